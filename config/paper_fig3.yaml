@@ -1,0 +1,39 @@
+# paper_fig3 — Dang et al. 2022, Section 5, Figures 3 and 4: Figure 1 with weaker kappa.
+#
+# Member data from the paper (Section 5 and the Figure 3/4 captions):
+#   starts x1(0) = [0, 0.5], x2(0) = [0.5, 0], x3(0) = [0, 0];
+#   targets m1 = [0.75, 0.75], m2 = [1.25, 1.25], m3 = [1, 1];
+#   omega = 0.1; beta = 5.87, 5.88, 5.85; kappa12 = 1.03, kappa13 = 1.05, kappa23 = 1.00;
+#   t in [0, 1]. The paper's Figure 4 (distances between members) is for this run.
+# Flight scales from the paper's AirSim runs (Section 5): ten metres per unit,
+# ten seconds for the whole run, altitude fifty metres.
+# Our choices (the paper gives none): 1000 control steps; min_separation (gamma of
+# eq 13) = 0.05.
+#
+# The tube: the paper does NOT publish its virtual ellipsoid (it computes one "according
+# to [29]" and shows it only in the figure). We chose this one and use the same tube
+# for all three paper scenarios (paper_fig1/2/3): the centre moves on a straight line
+# from the centroid of the starts [1/6, 1/6] to the centroid of the targets [1, 1];
+# the shape is constant, Q = 0.25 I (a circle of radius 0.5).
+name: paper_fig3
+dimension: 2
+horizon: {t0: 0.0, theta: 1.0, steps: 1000}
+omega: 0.1
+min_separation: 0.05
+members:
+  - {name: uav1, start: [0.0, 0.5], target: [0.75, 0.75], beta: 5.87}
+  - {name: uav2, start: [0.5, 0.0], target: [1.25, 1.25], beta: 5.88}
+  - {name: uav3, start: [0.0, 0.0], target: [1.0, 1.0], beta: 5.85}
+kappa:
+  [[0.0, 1.03, 1.05],
+   [1.03, 0.0, 1.00],
+   [1.05, 1.00, 0.0]]
+ellipsoid:
+  mode: waypoints
+  knots:
+    - {t: 0.0, center: [0.1666666666666667, 0.1666666666666667], shape: [[0.25, 0.0], [0.0, 0.25]]}
+    - {t: 1.0, center: [1.0, 1.0], shape: [[0.25, 0.0], [0.0, 0.25]]}
+flight:
+  time_scale: 10.0
+  length_scale: 10.0
+  altitude: 50.0

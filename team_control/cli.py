@@ -1,0 +1,203 @@
+"""The ``team-control`` command line (interfaces.md §3).
+
+Exit status: 0 success, 2 bad input (scenario, arguments), 3 ill-posed scenario
+(Riccati escape), 1 anything else. Errors are one line on stderr, no traceback
+(``--debug`` shows it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from team_control.errors import BadInput
+
+EXIT_OK = 0
+EXIT_FAILURE = 1
+EXIT_BAD_INPUT = 2
+EXIT_ILL_POSED = 3
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports a bad command line in one line with exit status 2."""
+
+    def error(self, message: str) -> None:  # noqa: D102 - argparse hook
+        self.exit(EXIT_BAD_INPUT, f'{self.prog}: error: {message}\n')
+
+
+def _progress(label: str) -> tuple[Callable[[int, int], None] | None, Callable[[], None]]:
+    """A progress callback drawing a bar on a terminal (none when stderr is not a TTY)."""
+    if not sys.stderr.isatty():
+        return None, lambda: None
+    from tqdm import tqdm
+
+    bar = tqdm(total=100, desc=label, unit='%', leave=False, file=sys.stderr)
+
+    def update(done: int, total: int) -> None:
+        bar.update(int(100 * done / total) - bar.n)
+
+    return update, bar.close
+
+
+def _load(path: str):
+    """Load and validate a scenario file (ScenarioError → exit 2)."""
+    from team_control.scenario_loader import load_scenario
+
+    return load_scenario(path)
+
+
+def _make_plan(scenario, method: str | None):
+    """Plan with a progress bar on a terminal."""
+    from team_control.numerics.plan import make_plan
+
+    update, close = _progress('planning')
+    try:
+        return make_plan(scenario, method=method, progress=update)
+    finally:
+        close()
+
+
+def _summary(plan, elapsed: float) -> list[str]:
+    """Human-readable plan summary lines."""
+    sc = plan.scenario
+    hz = sc.horizon
+    lines = [
+        f'scenario {sc.name}: {sc.m} members, n = {sc.dimension}, '
+        f'horizon [{hz.t0:g}, {hz.theta:g}] in {hz.steps} steps (dt = {hz.dt:g}), method {plan.method}',
+        f'tube ({sc.ellipsoid.mode}):',
+        *plan.tube_report.lines(),
+        f'team gains: well-posed (every stage matrix G_k positive definite, {hz.steps} steps)'
+        if plan.method == 'exact' else
+        f'team gains: explicit Euler, no escape detected ({hz.steps} steps)',
+        f'predicted optimal cost V(t0, X0) = {plan.predicted_cost:.12g}',
+        f'plan id {plan.plan_id}, computed in {elapsed:.2f} s',
+    ]
+    return lines
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    """team-control plan SCENARIO [-o PLAN]."""
+    scenario = _load(args.scenario)
+    start = time.perf_counter()
+    plan = _make_plan(scenario, args.method)
+    print('\n'.join(_summary(plan, time.perf_counter() - start)))
+    if args.output:
+        from team_control.plan_file import write_plan
+
+        path = write_plan(plan, args.output)
+        print(f'plan written to {path}')
+    return EXIT_OK
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    """team-control simulate SCENARIO -o DIR."""
+    from team_control.numerics.closed_loop import simulate
+    from team_control.numerics.metrics import run_metrics
+    from team_control.run_dir import write_run
+
+    scenario = _load(args.scenario)
+    start = time.perf_counter()
+    plan = _make_plan(scenario, args.method)
+    elapsed = time.perf_counter() - start
+    print('\n'.join(_summary(plan, elapsed)))
+    trajectory = simulate(plan.gains, scenario.starts, scenario.names)
+    metrics = run_metrics(trajectory, plan.tube, scenario, plan.predicted_cost, plan.method,
+                          plan.plan_id)
+    out = Path(args.output)
+    written = write_run(out, scenario, plan.tube, trajectory, metrics, figures=not args.no_figures)
+    print(f'closed-loop cost J = {metrics["closed_loop_cost"]:.12g} '
+          f'(J − V = {metrics["cost_gap"]:.3g})')
+    for path in written:
+        print(f'wrote {path}')
+    return EXIT_OK
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    """team-control report BAG_OR_DIR."""
+    from team_control.run_dir import format_metrics, read_metrics
+
+    metrics = read_metrics(Path(args.source))
+    if args.json:
+        print(json.dumps(metrics, indent=2))
+    else:
+        print('\n'.join(format_metrics(metrics)))
+    return EXIT_OK
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    """team-control plot BAG_OR_DIR -o DIR."""
+    from team_control.figures import draw_figures
+    from team_control.run_dir import read_record
+
+    record = read_record(Path(args.source))
+    for path in draw_figures(record, Path(args.output)):
+        print(f'wrote {path}')
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of every subcommand."""
+    parser = _Parser(prog='team-control', description=__doc__.splitlines()[0])
+    parser.add_argument('--debug', action='store_true', help='show tracebacks on errors')
+    sub = parser.add_subparsers(dest='command', required=True, parser_class=_Parser)
+
+    plan = sub.add_parser('plan', help='compute tube and gains, print a summary')
+    plan.add_argument('scenario', help='scenario YAML file')
+    plan.add_argument('-o', '--output', metavar='PLAN', help='also write the plan (.npz)')
+    plan.add_argument('--method', choices=('exact', 'euler'), help='override the scenario method')
+    plan.set_defaults(func=cmd_plan)
+
+    simulate = sub.add_parser('simulate', help='offline closed loop; metrics, trajectory, figures')
+    simulate.add_argument('scenario', help='scenario YAML file')
+    simulate.add_argument('-o', '--output', metavar='DIR', required=True, help='output directory')
+    simulate.add_argument('--method', choices=('exact', 'euler'), help='override the scenario method')
+    simulate.add_argument('--no-figures', action='store_true', help='skip the figures')
+    simulate.set_defaults(func=cmd_simulate)
+
+    report = sub.add_parser('report', help='print the metrics of a recorded flight or run')
+    report.add_argument('source', metavar='BAG_OR_DIR')
+    report.add_argument('--json', action='store_true', help='print metrics.json as is')
+    report.set_defaults(func=cmd_report)
+
+    plot = sub.add_parser('plot', help='draw the figures of a recorded flight or run')
+    plot.add_argument('source', metavar='BAG_OR_DIR')
+    plot.add_argument('-o', '--output', metavar='DIR', required=True, help='figure directory')
+    plot.set_defaults(func=cmd_plot)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run one subcommand and return its exit status."""
+    args = build_parser().parse_args(argv)
+    from team_control.numerics.wellposed import IllPosedError
+    from team_control.scenario_loader import ScenarioError
+
+    source = getattr(args, 'scenario', None) or getattr(args, 'source', '')
+    try:
+        return args.func(args)
+    except ScenarioError as error:
+        print(f'team-control: error: {source}: {error}', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except BadInput as error:
+        print(f'team-control: error: {error}', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except IllPosedError as error:
+        print(f'team-control: {source}: {error}', file=sys.stderr)
+        return EXIT_ILL_POSED
+    except KeyboardInterrupt:
+        print('team-control: interrupted', file=sys.stderr)
+        return 130
+    except Exception as error:  # noqa: BLE001 - the CLI's last resort, one line
+        if args.debug:
+            raise
+        print(f'team-control: error: {type(error).__name__}: {error}', file=sys.stderr)
+        return EXIT_FAILURE
+
+
+if __name__ == '__main__':
+    sys.exit(main())
+

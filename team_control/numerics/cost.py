@@ -1,0 +1,75 @@
+"""The member cost J (paper eq 17, corrected in interfaces.md §1) of a trajectory.
+
+    J = ∫ ω Σ|u_i|² + Σ β_i (x_i − q)ᵀQ⁻¹(x_i − q) − Σ_{i<j} κ_ij |x_i − x_j|² dt
+        + Σ |x_i(θ) − m_i|²
+
+evaluated member by member on the piecewise-linear trajectory
+x_i(t_k + s) = x_i(t_k) + s u_i[k]. This is written from the paper's terms, not from
+the stacked W of the planner, so J = V(t0, X0) is an independent check of the gains.
+The control and cohesion terms are polynomials in s and integrated in closed form;
+the containment term by Gauss–Legendre split at the tube's breakpoints.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from team_control.numerics.quadrature import DEFAULT_ORDER, step_nodes
+from team_control.numerics.trajectory import Trajectory
+from team_control.numerics.tube import Tube
+
+
+@dataclass(frozen=True)
+class CostTerms:
+    """The four terms of J and their sum."""
+
+    control: float
+    containment: float
+    cohesion: float
+    terminal: float
+
+    @property
+    def total(self) -> float:
+        """J = control + containment − cohesion + terminal."""
+        return self.control + self.containment - self.cohesion + self.terminal
+
+    def to_dict(self) -> dict[str, float]:
+        """Plain dict of the terms and the total."""
+        return {**asdict(self), 'total': self.total}
+
+
+def team_cost(trajectory: Trajectory, tube: Tube, omega: float, betas: np.ndarray,
+              kappa: np.ndarray, targets: np.ndarray, order: int = DEFAULT_ORDER) -> CostTerms:
+    """J of ``trajectory`` against ``tube`` (plan units)."""
+    x, u = trajectory.x, trajectory.u
+    h = np.diff(trajectory.t)
+    m = trajectory.m
+
+    control = omega * float(np.sum(h[:, None] * np.einsum('kin,kin->ki', u, u)))
+
+    nodes = step_nodes(trajectory.t, tube.breakpoints, order)
+    q, Q = tube.evaluate(nodes.t)
+    containment = 0.0
+    for i in range(m):
+        d = x[nodes.step, i] + nodes.s[:, None] * u[nodes.step, i] - q
+        quad = np.einsum('ja,ja->j', d, np.linalg.solve(Q, d[:, :, None])[:, :, 0])
+        containment += float(betas[i]) * float(nodes.w @ quad)
+
+    cohesion = 0.0
+    for i in range(m):
+        for j in range(i + 1, m):
+            weight = 0.5 * (kappa[i, j] + kappa[j, i])
+            if weight == 0.0:
+                continue
+            d0 = x[:-1, i] - x[:-1, j]
+            e = u[:, i] - u[:, j]
+            integral = (h * np.einsum('ka,ka->k', d0, d0) + h ** 2 * np.einsum('ka,ka->k', d0, e)
+                        + h ** 3 / 3.0 * np.einsum('ka,ka->k', e, e))
+            cohesion += float(weight) * float(integral.sum())
+
+    miss = x[-1] - targets
+    terminal = float(np.sum(miss * miss))
+    return CostTerms(control=control, containment=containment, cohesion=cohesion,
+                     terminal=terminal)

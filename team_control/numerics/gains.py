@@ -1,0 +1,74 @@
+"""Team feedback gains and each member's share of them.
+
+The team control on step k is U_k = −(K_k X_k + k_k) (interfaces.md §1), held
+constant on [t_k, t_k+1). Member i applies u_i = −(K_k[i] X_k + k_k[i]) with its own
+n rows of K_k and k_k and the positions of every member: full-state feedback computed
+locally (docs/paper-notes.md, "Decentralised").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def feedback(K: np.ndarray, k: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """The control −(K X + k) for stacked positions X (the one place the law is written)."""
+    return -(K @ X + k)
+
+
+@dataclass(frozen=True)
+class MemberGains:
+    """Member ``index``'s rows of the team gains: K of shape (steps, n, mn), k (steps, n)."""
+
+    index: int
+    t: np.ndarray
+    K: np.ndarray
+    k: np.ndarray
+
+    @property
+    def steps(self) -> int:
+        """Number of control steps."""
+        return len(self.t) - 1
+
+    def command(self, step: int, X: np.ndarray) -> np.ndarray:
+        """u_i on step ``step`` from the stacked positions X (mn,), plan units."""
+        return feedback(self.K[step], self.k[step], np.ravel(X))
+
+
+@dataclass(frozen=True)
+class TeamGains:
+    """Gains on the grid ``t`` (steps + 1 times) and the value function at t0.
+
+    V(t0, X) = XᵀP0 X + 2 p0ᵀX + r0 is the predicted optimal cost.
+    """
+
+    t: np.ndarray
+    m: int
+    n: int
+    K: np.ndarray
+    k: np.ndarray
+    P0: np.ndarray
+    p0: np.ndarray
+    r0: float
+    method: str
+
+    @property
+    def steps(self) -> int:
+        """Number of control steps."""
+        return len(self.t) - 1
+
+    def value(self, X: np.ndarray) -> float:
+        """V(t0, X) for stacked (or (m, n)) positions X."""
+        X = np.ravel(X)
+        return float(X @ self.P0 @ X + 2.0 * self.p0 @ X + self.r0)
+
+    def rows(self, i: int) -> slice:
+        """Rows of member i in the stacked state."""
+        return slice(i * self.n, (i + 1) * self.n)
+
+    def member(self, i: int) -> MemberGains:
+        """Member i's rows of K_k and k_k for every step (views, no copy)."""
+        rows = self.rows(i)
+        return MemberGains(index=i, t=self.t, K=self.K[:, rows, :], k=self.k[:, rows])

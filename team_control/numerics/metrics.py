@@ -1,0 +1,95 @@
+"""metrics.json of a run or flight (interfaces.md §3), in plan units.
+
+The same function serves ``simulate`` (offline trajectory) and ``fly`` (trajectory read
+back from the bag), so both files have the same keys.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from team_control.numerics.cost import team_cost
+from team_control.numerics.trajectory import Trajectory
+from team_control.numerics.tube import Tube
+from team_control.scenario import Scenario
+
+
+def closest_approach(trajectory: Trajectory) -> tuple[float, tuple[int, int], float]:
+    """Minimum over time and pairs of |x_i − x_j| on the piecewise-linear paths.
+
+    On a step the relative position is d0 + s e, s ∈ [0, h], whose norm is minimal at
+    s* = clamp(−d0·e / |e|², 0, h): exact, not sampled. Returns (distance, (i, j), t).
+    """
+    x, u, t = trajectory.x, trajectory.u, trajectory.t
+    h = np.diff(t)
+    best = (np.inf, (0, 0), float(t[0]))
+    for i in range(trajectory.m - 1):
+        d0 = x[:-1, i:i + 1] - x[:-1, i + 1:]
+        e = u[:, i:i + 1] - u[:, i + 1:]
+        ee = np.einsum('kja,kja->kj', e, e)
+        de = np.einsum('kja,kja->kj', d0, e)
+        with np.errstate(invalid='ignore', divide='ignore'):
+            s = np.where(ee > 0, np.clip(-de / ee, 0.0, h[:, None]), 0.0)
+        closest = d0 + s[:, :, None] * e
+        dist2 = np.einsum('kja,kja->kj', closest, closest)
+        end = x[-1, i] - x[-1, i + 1:]
+        k, j = np.unravel_index(np.argmin(dist2), dist2.shape)
+        if dist2[k, j] < best[0] ** 2:
+            best = (float(np.sqrt(dist2[k, j])), (i, i + 1 + int(j)), float(t[k] + s[k, j]))
+        j_end = int(np.argmin(np.einsum('ja,ja->j', end, end)))
+        d_end = float(np.linalg.norm(end[j_end]))
+        if d_end < best[0]:
+            best = (d_end, (i, i + 1 + j_end), float(t[-1]))
+    return best
+
+
+def containment(trajectory: Trajectory, tube: Tube) -> tuple[np.ndarray, np.ndarray]:
+    """(x_i − q)ᵀQ⁻¹(x_i − q) at the grid times and step midpoints: (times, values (T, m))."""
+    t = trajectory.t
+    mid = 0.5 * (t[:-1] + t[1:])
+    times = np.concatenate([t, mid])
+    x = np.concatenate([trajectory.x, trajectory.x[:-1] + 0.5 * np.diff(t)[:, None, None] * trajectory.u])
+    order = np.argsort(times, kind='stable')
+    times, x = times[order], x[order]
+    q, Q = tube.evaluate(times)
+    d = x - q[:, None, :]
+    solved = np.linalg.solve(Q[:, None], d[..., None])[..., 0]
+    return times, np.einsum('tia,tia->ti', d, solved)
+
+
+def run_metrics(trajectory: Trajectory, tube: Tube, scenario: Scenario, predicted_cost: float,
+                method: str, plan_id: str | None = None) -> dict[str, Any]:
+    """The metrics.json dictionary of one run (interfaces.md §3, plus a few extra keys)."""
+    cost = team_cost(trajectory, tube, scenario.omega, scenario.betas, scenario.kappa,
+                     scenario.targets)
+    terminal = trajectory.x[-1]
+    distance, pair, t_close = closest_approach(trajectory)
+    times, levels = containment(trajectory, tube)
+    worst_t, worst_i = np.unravel_index(np.argmax(levels), levels.shape)
+    max_containment = float(levels[worst_t, worst_i])
+    names = trajectory.names
+    return {
+        'scenario': scenario.name,
+        'plan_id': plan_id,
+        'predicted_cost': float(predicted_cost),
+        'closed_loop_cost': cost.total,
+        'cost_gap': cost.total - float(predicted_cost),
+        'cost_terms': cost.to_dict(),
+        'terminal_positions': terminal.tolist(),
+        'terminal_error': np.linalg.norm(terminal - scenario.targets, axis=1).tolist(),
+        'min_pairwise_distance': distance,
+        'min_pairwise_pair': [names[pair[0]], names[pair[1]]],
+        'min_pairwise_time': t_close,
+        'max_containment': max_containment,
+        'max_containment_member': names[int(worst_i)],
+        'max_containment_time': float(times[worst_t]),
+        'separation_ok': bool(distance >= scenario.min_separation),
+        'contained_ok': bool(max_containment <= 1.0),
+        'min_separation': float(scenario.min_separation),
+        'members': list(names),
+        'steps': int(trajectory.steps),
+        'dt': float(scenario.horizon.dt),
+        'method': method,
+    }

@@ -1,0 +1,163 @@
+"""Exact sampled-data LQ: the optimum over controls held constant on each step.
+
+With X_{k+1} = X_k + h U_k and U_k constant on [t_k, t_k + h], the stage cost
+∫ ω|U|² + XᵀWX + 2wᵀX + c over the step is, exactly (math-notes.md, "Sampled-data";
+Van Loan 1978, Levis–Schlueter–Athans 1971),
+
+    [X; U]ᵀ [[W0, W1], [W1, ωhI + W2]] [X; U] + 2 [w0; w1]ᵀ[X; U] + c0,
+    Wj = ∫ s^j W(t_k + s) ds,  wj = ∫ s^j w(t_k + s) ds,  c0 = ∫ c ds.
+
+With V_{k+1}(X) = XᵀΦX + 2φᵀX + ρ the dynamic-programming step is
+
+    G   = ωhI + W2 + h²Φ           (must be ≻ 0, else the cost is unbounded below)
+    S   = W1 + hΦ                  (symmetric)
+    K_k = G⁻¹S,   k_k = G⁻¹(w1 + hφ),   U_k = −(K_k X_k + k_k),
+    P_k = W0 + Φ − S G⁻¹ S,
+    p_k = w0 + φ − K_kᵀ(w1 + hφ),
+    r_k = c0 + ρ − (w1 + hφ)ᵀ k_k,
+
+from P_N = I, p_N = −M̄, r_N = |M̄|². The closed loop's cost equals
+V_0(X_0) = X_0ᵀP_0X_0 + 2p_0ᵀX_0 + r_0 exactly, and K_k → P(t_k)/ω, k_k → p(t_k)/ω
+as h → 0 with an O(h²) gap in the optimal cost.
+
+Implementation: G = LLᵀ (Cholesky), L⁻¹ explicitly (G is well conditioned:
+G ≈ ωh(I + hΦ/ω)); Yᵀ = S L⁻ᵀ, P_k = W0 + Φ − YᵀY (a symmetric rank update),
+K_kᵀ = Yᵀ L⁻¹ written in place into the gain array. All work buffers are allocated
+once; the structured parts of W (block diagonal β_i Q⁻¹ moments and Λ ⊗ I) are added
+without forming W.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from scipy.linalg import blas, lapack
+
+from team_control.numerics.gains import TeamGains
+from team_control.numerics.moments import TubeMoments
+from team_control.numerics.team_lq import TeamLQ
+from team_control.numerics.wellposed import IllPosedError
+
+Progress = Callable[[int, int], None]
+"""progress(done, total): called as steps are completed."""
+
+
+def block_diagonal_index(m: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Row and column indices of the m diagonal n × n blocks of an mn × mn matrix.
+
+    Entry e = (i·n + a)·n + b of a flattened (m, n, n) array sits at (i n + a, i n + b).
+    """
+    i, a, b = np.meshgrid(np.arange(m), np.arange(n), np.arange(n), indexing='ij')
+    return (i * n + a).ravel(), (i * n + b).ravel()
+
+
+class LowerToUpper:
+    """Copies the lower triangle of a square F-ordered matrix onto its upper triangle.
+
+    Off-diagonal blocks are copied as transposed slices; the small triangles inside the
+    diagonal blocks through precomputed flat indices (no per-call index building).
+    """
+
+    def __init__(self, size: int, block: int = 64) -> None:
+        self.size = size
+        self.edges = list(range(0, size, block)) + [size]
+        src, dst = [], []
+        for j0, j1 in zip(self.edges[:-1], self.edges[1:]):
+            r, c = np.triu_indices(j1 - j0, 1)
+            dst.append(np.ravel_multi_index((r + j0, c + j0), (size, size), order='F'))
+            src.append(np.ravel_multi_index((c + j0, r + j0), (size, size), order='F'))
+        self.src = np.concatenate(src)
+        self.dst = np.concatenate(dst)
+
+    def __call__(self, a: np.ndarray) -> None:
+        """Make ``a`` (size × size, Fortran order) symmetric from its lower triangle."""
+        for j0, j1 in zip(self.edges[:-1], self.edges[1:]):
+            a[j0:j1, j1:] = a[j1:, j0:j1].T
+        flat = a.reshape(-1, order='F')
+        flat[self.dst] = flat[self.src]
+
+
+class _CouplingTerms:
+    """The Λ ⊗ I_n parts of ∫ s^j W ds for a step length h (cached per h)."""
+
+    def __init__(self, lq: TeamLQ) -> None:
+        self.omega = lq.omega
+        self.coupling = np.asfortranarray(np.kron(lq.coupling, np.eye(lq.n)))
+        self.h = None
+
+    def update(self, h: float) -> None:
+        if h == self.h:
+            return
+        self.h = h
+        size = self.coupling.shape[0]
+        self.c0 = np.asfortranarray(-h * self.coupling)
+        self.c1 = np.asfortranarray(-(h ** 2 / 2.0) * self.coupling)
+        self.cg = np.asfortranarray(self.omega * h * np.eye(size) - (h ** 3 / 3.0) * self.coupling)
+
+
+def solve_sampled(lq: TeamLQ, moments: TubeMoments, t: np.ndarray,
+                  progress: Progress | None = None) -> TeamGains:
+    """Gains of the exact sampled-data optimum on the grid ``t`` (see the module docstring).
+
+    Raises IllPosedError with the escape time t_k when the stage matrix G_k is not
+    positive definite (a conjugate point: the cost is unbounded below).
+    """
+    m, n = lq.m, lq.n
+    size = m * n
+    steps = len(t) - 1
+    rows, cols = block_diagonal_index(m, n)
+    beta = lq.beta[:, None, None]
+    pull = lq.pull[:, None]
+    coupling = _CouplingTerms(lq)
+
+    K = np.empty((steps, size, size))
+    kvec = np.empty((steps, size))
+    Phi = np.asfortranarray(np.eye(size))
+    phi = -np.ravel(lq.target).astype(float)
+    rho = float(phi @ phi)
+    G = np.empty((size, size), order='F')
+    Pk = np.empty((size, size), order='F')
+    symmetrize = LowerToUpper(size)
+    every = max(1, steps // 100)
+
+    for step in range(steps - 1, -1, -1):
+        h = float(moments.h[step])
+        coupling.update(h)
+        Qinv = moments.Qinv[step]
+        np.multiply(Phi, h * h, out=G)
+        G += coupling.cg
+        G[rows, cols] += (beta * Qinv[2]).ravel()
+        B = K[step].T  # F-ordered view: holds S, then Yᵀ, then K_kᵀ
+        np.multiply(Phi, h, out=B)
+        B += coupling.c1
+        B[rows, cols] += (beta * Qinv[1]).ravel()
+        np.add(Phi, coupling.c0, out=Pk)
+        Pk[rows, cols] += (beta * Qinv[0]).ravel()
+
+        chol, info = lapack.dpotrf(G, lower=1, overwrite_a=1, clean=0)
+        if info != 0:
+            raise IllPosedError(t[step], detail=f'stage matrix G_k not positive definite at step {step}')
+        Linv, info = lapack.dtrtri(chol, lower=1, overwrite_c=1)
+        if info != 0:
+            raise IllPosedError(t[step], detail=f'stage matrix G_k singular at step {step}')
+        blas.dtrmm(1.0, Linv, B, side=1, lower=1, trans_a=1, overwrite_b=1)
+        blas.dsyrk(-1.0, B, beta=1.0, c=Pk, trans=0, lower=1, overwrite_c=1)
+        blas.dtrmm(1.0, Linv, B, side=1, lower=1, trans_a=0, overwrite_b=1)
+
+        w0 = -(pull * moments.Qinv_q[step, 0]).ravel()
+        qu = -(pull * moments.Qinv_q[step, 1]).ravel() + h * phi
+        y = blas.dtrmv(Linv, qu, lower=1)
+        kvec[step] = blas.dtrmv(Linv, y, lower=1, trans=1)
+        rho = lq.constant_weight * float(moments.qQq[step]) + rho - float(qu @ kvec[step])
+        phi = w0 + phi - B @ qu
+
+        symmetrize(Pk)
+        Phi, Pk = Pk, Phi
+        if progress is not None and (steps - step) % every == 0:
+            progress(steps - step, steps)
+
+    if not (np.all(np.isfinite(Phi)) and np.all(np.isfinite(phi))):
+        raise IllPosedError(t[0], detail='non-finite value function')
+    return TeamGains(t=np.asarray(t, dtype=float), m=m, n=n, K=K, k=kvec,
+                     P0=np.ascontiguousarray(Phi), p0=phi, r0=rho, method='exact')

@@ -1,0 +1,57 @@
+"""Flown or simulated team trajectories and sampled tubes (plan units)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """Members' states on the plan grid and the piecewise-constant controls between.
+
+    ``x[k, i]`` is x_i(t_k), shape (steps + 1, m, n); ``u[k, i]`` is the control u_i
+    applied on [t_k, t_k+1), shape (steps, m, n). Between grid points the state is
+    x_i(t_k + s) = x_i(t_k) + s·u_i[k] (paper eq 8 with x' = u).
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    names: tuple[str, ...]
+
+    @property
+    def steps(self) -> int:
+        """Number of control steps."""
+        return len(self.t) - 1
+
+    @property
+    def m(self) -> int:
+        """Number of members."""
+        return self.x.shape[1]
+
+    @property
+    def n(self) -> int:
+        """Space dimension."""
+        return self.x.shape[2]
+
+
+@dataclass(frozen=True)
+class TubeSamples:
+    """The tube q(t_j), Q(t_j) at sample times (what a plan message carries)."""
+
+    t: np.ndarray
+    q: np.ndarray
+    Q: np.ndarray
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """Everything the figures and the report need of one run or flight."""
+
+    name: str
+    trajectory: Trajectory
+    tube: TubeSamples
+    targets: np.ndarray
+    min_separation: float

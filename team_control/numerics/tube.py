@@ -1,0 +1,94 @@
+"""The tube: the moving virtual ellipsoid E(q(t), Q(t)) of paper eqs 1–4.
+
+A tube is anything that gives q(t), Q(t) and the ellipsoid's own controls v(t), V(t)
+(paper eqs 2–3: q' = A q + C v, Q' = T Q + Q Tᵀ + B V Bᵀ) at arbitrary plan times.
+``breakpoints`` lists the times inside (t0, θ) where the tube is not smooth, so that
+quadrature can split there (Gauss–Legendre is only exact to rounding on smooth pieces).
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+
+from team_control.scenario import Horizon, Knot, OptimalTubeSpec, TubeSpec, WaypointTubeSpec
+
+
+class Tube(Protocol):
+    """The interface every tube implements (plan units)."""
+
+    dimension: int
+    t0: float
+    theta: float
+    breakpoints: np.ndarray
+
+    def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Centre q(t), shape (T, n), and shape matrix Q(t), shape (T, n, n)."""
+
+    def controls(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The ellipsoid's controls v(t), shape (T, n), and V(t), shape (T, n, n)."""
+
+
+class WaypointTube:
+    """``mode: waypoints``: q and Q linear in t between knots.
+
+    With linear pieces the ellipsoid's controls (defaults A = 0, B = C = I, T = 0)
+    are v = q', V = Q', piecewise constant; at a knot the right derivative is used.
+    """
+
+    def __init__(self, knots: tuple[Knot, ...] | list[Knot], t0: float, theta: float) -> None:
+        """Build from knots whose times are increasing and cover [t0, θ]."""
+        self.knot_t = np.array([k.t for k in knots], dtype=float)
+        self.knot_q = np.array([k.center for k in knots], dtype=float)
+        self.knot_Q = np.array([k.shape for k in knots], dtype=float)
+        if self.knot_t[0] > t0 or self.knot_t[-1] < theta:
+            raise ValueError('knots must cover the horizon [t0, theta]')
+        self.dimension = self.knot_q.shape[1]
+        self.t0 = float(t0)
+        self.theta = float(theta)
+        inner = (self.knot_t > t0) & (self.knot_t < theta)
+        self.breakpoints = self.knot_t[inner]
+
+    def _segment(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Segment index j (t in [t_j, t_j+1)) and the fraction along it."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        if len(self.knot_t) == 1:
+            return np.zeros(t.shape, dtype=int), np.zeros(t.shape)
+        j = np.clip(np.searchsorted(self.knot_t, t, side='right') - 1, 0, len(self.knot_t) - 2)
+        span = self.knot_t[j + 1] - self.knot_t[j]
+        return j, (t - self.knot_t[j]) / span
+
+    def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """q(t), Q(t) by linear interpolation between knots."""
+        j, a = self._segment(t)
+        if len(self.knot_t) == 1:
+            return self.knot_q[j].copy(), self.knot_Q[j].copy()
+        q = self.knot_q[j] + a[:, None] * (self.knot_q[j + 1] - self.knot_q[j])
+        Q = self.knot_Q[j] + a[:, None, None] * (self.knot_Q[j + 1] - self.knot_Q[j])
+        return q, Q
+
+    def controls(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """v = q', V = Q' on the segment holding t (right derivative at a knot)."""
+        j, _ = self._segment(t)
+        if len(self.knot_t) == 1:
+            return np.zeros_like(self.knot_q[j]), np.zeros_like(self.knot_Q[j])
+        span = (self.knot_t[j + 1] - self.knot_t[j])
+        v = (self.knot_q[j + 1] - self.knot_q[j]) / span[:, None]
+        V = (self.knot_Q[j + 1] - self.knot_Q[j]) / span[:, None, None]
+        return v, V
+
+
+def build_tube(spec: TubeSpec, horizon: Horizon) -> Tube:
+    """The tube a scenario's ``ellipsoid`` section describes, on [t0, θ].
+
+    Raises :class:`team_control.numerics.wellposed.IllPosedError` when the tube's own
+    LQ problem (``mode: optimal``) has no solution on the horizon.
+    """
+    if isinstance(spec, WaypointTubeSpec):
+        return WaypointTube(spec.knots, horizon.t0, horizon.theta)
+    if isinstance(spec, OptimalTubeSpec):
+        from team_control.numerics.tube_lq import OptimalTube
+
+        return OptimalTube(spec, horizon.t0, horizon.theta)
+    raise TypeError(f'unknown tube spec {type(spec).__name__}')

@@ -1,0 +1,101 @@
+"""Run directories: what ``simulate`` (and later ``fly``) writes, and reading them back.
+
+    DIR/metrics.json     interfaces.md §3
+    DIR/trajectory.csv   interfaces.md §3
+    DIR/scenario.yaml    the scenario file the run used (so the tube can be rebuilt)
+    DIR/figures/*.png
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from team_control.errors import BadInput
+from team_control.numerics.trajectory import RunRecord, Trajectory, TubeSamples
+from team_control.numerics.tube import Tube, build_tube
+from team_control.scenario import Scenario
+
+METRICS = 'metrics.json'
+TRAJECTORY = 'trajectory.csv'
+SCENARIO = 'scenario.yaml'
+FIGURES = 'figures'
+
+
+def tube_samples(tube: Tube, t: np.ndarray) -> TubeSamples:
+    """The tube at times ``t``."""
+    q, Q = tube.evaluate(t)
+    return TubeSamples(t=np.asarray(t, dtype=float), q=q, Q=Q)
+
+
+def run_record(scenario: Scenario, tube: Tube, trajectory: Trajectory) -> RunRecord:
+    """What the figures need of a run."""
+    return RunRecord(name=scenario.name, trajectory=trajectory,
+                     tube=tube_samples(tube, trajectory.t), targets=scenario.targets,
+                     min_separation=scenario.min_separation)
+
+
+def write_run(out: Path, scenario: Scenario, tube: Tube, trajectory: Trajectory,
+              metrics: dict[str, Any], figures: bool = True) -> list[Path]:
+    """Write metrics, trajectory, the scenario and (optionally) the figures into ``out``."""
+    from team_control.trajectory_csv import write_trajectory_csv
+
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    path = out / METRICS
+    path.write_text(json.dumps(metrics, indent=2) + '\n')
+    written.append(path)
+    path = out / TRAJECTORY
+    write_trajectory_csv(path, trajectory)
+    written.append(path)
+    path = out / SCENARIO
+    if scenario.source is not None and Path(scenario.source).resolve() != path.resolve():
+        shutil.copyfile(scenario.source, path)
+        written.append(path)
+    if figures:
+        from team_control.figures import draw_figures
+
+        written += draw_figures(run_record(scenario, tube, trajectory), out / FIGURES)
+    return written
+
+
+def read_metrics(source: Path) -> dict[str, Any]:
+    """metrics.json of a run directory."""
+    path = source / METRICS if source.is_dir() else source
+    if not path.is_file():
+        raise BadInput(f'{source}: no {METRICS} here (expected a run directory or a bag)')
+    return json.loads(path.read_text())
+
+
+def read_record(source: Path) -> RunRecord:
+    """Rebuild the figures' input from a run directory (trajectory + scenario)."""
+    from team_control.scenario_loader import load_scenario
+    from team_control.trajectory_csv import read_trajectory_csv
+
+    for name in (TRAJECTORY, SCENARIO):
+        if not (source / name).is_file():
+            raise BadInput(f'{source}: no {name} here (expected a run directory or a bag)')
+    scenario = load_scenario(source / SCENARIO)
+    trajectory = read_trajectory_csv(source / TRAJECTORY)
+    tube = build_tube(scenario.ellipsoid, scenario.horizon)
+    return run_record(scenario, tube, trajectory)
+
+
+def format_metrics(metrics: dict[str, Any]) -> list[str]:
+    """Human-readable lines of a metrics dictionary."""
+    lines = [f"{metrics.get('scenario', '?')}: {metrics['steps']} steps, dt = {metrics['dt']:g}, "
+             f"method {metrics['method']}",
+             f"  predicted cost V(t0, X0)   {metrics['predicted_cost']:.12g}",
+             f"  closed-loop cost J         {metrics['closed_loop_cost']:.12g}",
+             f"  min pairwise distance      {metrics['min_pairwise_distance']:.6g}  "
+             f"({'ok' if metrics['separation_ok'] else 'VIOLATED'} against γ = "
+             f"{metrics.get('min_separation', float('nan')):g})",
+             f"  max containment            {metrics['max_containment']:.6g}  "
+             f"({'inside' if metrics['contained_ok'] else 'OUTSIDE'} the tube: ≤ 1 is inside)"]
+    names = metrics.get('members') or [f'member {i + 1}' for i in range(len(metrics['terminal_error']))]
+    for name, pos, err in zip(names, metrics['terminal_positions'], metrics['terminal_error']):
+        lines.append(f"  {name:10s} terminal {np.round(pos, 6).tolist()}  error {err:.3g}")
+    return lines

@@ -1,0 +1,184 @@
+"""Scenario files (interfaces.md §2): the typed model of one mission.
+
+A scenario is read once by :func:`team_control.scenario_loader.load_scenario`, which
+validates every field; everything downstream works on these frozen dataclasses.
+All quantities are in plan units (the paper's units); ``Flight`` holds the scales that
+turn them into seconds and metres.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+METHODS = ('exact', 'euler')
+"""Ways to compute the team gains: ``exact`` is the sampled-data optimum over
+piecewise-constant controls; ``euler`` is the paper's explicit Euler (typos fixed)."""
+
+
+@dataclass(frozen=True)
+class Horizon:
+    """Plan time interval [t0, θ] cut into ``steps`` equal control steps."""
+
+    t0: float
+    theta: float
+    steps: int
+
+    @property
+    def dt(self) -> float:
+        """Control step in plan time: (θ − t0) / steps."""
+        return (self.theta - self.t0) / self.steps
+
+    @property
+    def grid(self) -> np.ndarray:
+        """The steps + 1 grid times t_k = t0 + k·dt (t_steps = θ exactly)."""
+        t = self.t0 + self.dt * np.arange(self.steps + 1)
+        t[-1] = self.theta
+        return t
+
+
+@dataclass(frozen=True)
+class Member:
+    """One team member: its ROS name, start x_i(t0), terminal target m_i and weight β_i."""
+
+    name: str
+    start: np.ndarray
+    target: np.ndarray
+    beta: float
+
+
+@dataclass(frozen=True)
+class Knot:
+    """A waypoint of the tube: centre q and shape Q (symmetric positive definite) at time t."""
+
+    t: float
+    center: np.ndarray
+    shape: np.ndarray
+
+
+@dataclass(frozen=True)
+class TargetSet:
+    """The target set M_σ of paper eq 15: |q − m_f|² + [Q − M, Q − M] ≤ σ²."""
+
+    center: np.ndarray
+    shape: np.ndarray
+    sigma: float
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """The tube bounds of paper eqs 5–7; ``None`` where the file gives none.
+
+    ⟨v, v⟩ ≤ μ², [V, V] ≤ υ², λ₋² ≤ [Q, Q] ≤ λ₊².
+    """
+
+    mu: float | None = None
+    upsilon: float | None = None
+    lambda_minus: float | None = None
+    lambda_plus: float | None = None
+
+
+@dataclass(frozen=True)
+class TubeWeights:
+    """Weights of the ellipsoid cost Ψ (paper eq 16); D matrices are n × n."""
+
+    alpha1: float
+    alpha2: float
+    beta1: float
+    beta2: float
+    D_center: np.ndarray
+    D_shape: np.ndarray
+
+
+@dataclass(frozen=True)
+class WaypointTubeSpec:
+    """``mode: waypoints``: q and Q linear in t between knots (knots cover [t0, θ])."""
+
+    knots: tuple[Knot, ...]
+    target: TargetSet | None = None
+    bounds: Bounds = field(default_factory=Bounds)
+    mode: str = 'waypoints'
+
+
+@dataclass(frozen=True)
+class OptimalTubeSpec:
+    """``mode: optimal``: the Kurzhanski–Mesyats LQ of paper eqs 2–7, 15, 16.
+
+    q' = A q + C v, Q' = T Q + Q Tᵀ + B V Bᵀ from q(t0) = center, Q(t0) = shape,
+    steered towards ``target`` by minimising Ψ with ``weights``.
+    """
+
+    center: np.ndarray
+    shape: np.ndarray
+    target: TargetSet
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    T: np.ndarray
+    weights: TubeWeights
+    bounds: Bounds = field(default_factory=Bounds)
+    mode: str = 'optimal'
+
+
+TubeSpec = WaypointTubeSpec | OptimalTubeSpec
+
+
+@dataclass(frozen=True)
+class Flight:
+    """How plan units map to a flight: τ = time_scale·(t − t0), pose = length_scale·x."""
+
+    time_scale: float = 10.0
+    length_scale: float = 10.0
+    altitude: float = 50.0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One mission (interfaces.md §2), validated.
+
+    ``kappa`` is the full m × m symmetric matrix κ with zero diagonal, whatever form
+    the file used.
+    """
+
+    name: str
+    dimension: int
+    horizon: Horizon
+    omega: float
+    min_separation: float
+    members: tuple[Member, ...]
+    kappa: np.ndarray
+    ellipsoid: TubeSpec
+    flight: Flight = field(default_factory=Flight)
+    method: str = 'exact'
+    source: Path | None = None
+
+    @property
+    def m(self) -> int:
+        """Number of members."""
+        return len(self.members)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Member names in index order."""
+        return tuple(member.name for member in self.members)
+
+    @property
+    def starts(self) -> np.ndarray:
+        """Initial positions, shape (m, n)."""
+        return np.array([member.start for member in self.members], dtype=float)
+
+    @property
+    def targets(self) -> np.ndarray:
+        """Terminal targets m_i, shape (m, n)."""
+        return np.array([member.target for member in self.members], dtype=float)
+
+    @property
+    def betas(self) -> np.ndarray:
+        """Containment weights β_i, shape (m,)."""
+        return np.array([member.beta for member in self.members], dtype=float)
+
+    def index(self, name: str) -> int:
+        """Index i of the member called ``name`` (ValueError if unknown)."""
+        return self.names.index(name)

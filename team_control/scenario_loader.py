@@ -1,0 +1,812 @@
+"""Read and validate a scenario file (interfaces.md §2) into a :class:`Scenario`.
+
+Pure Python (PyYAML + numpy); never imports rclpy. Every field is checked and the
+first problem found, walking the file top to bottom, is raised as a
+:class:`ScenarioError` whose text is one line ``<field path>: <what is wrong>``,
+e.g. ``members[1].start: expected 2 numbers (dimension is 2), got 3``.
+Field paths look like ``horizon.steps``, ``members[1].start``, ``kappa[0][2]``,
+``ellipsoid.knots[1].shape``; ``yaml`` is used for YAML syntax errors and ``(file)``
+for a file that cannot be read, is empty or is not a mapping.
+
+Rules, besides "every key known, every required key present":
+
+* numbers are YAML ints or floats, never booleans, strings or null, and must be
+  finite (``.nan``/``.inf`` are rejected). Note that YAML 1.1 reads ``1e-3`` (no
+  ``.`` in the mantissa) as a *string*; the error message says to write ``0.001``.
+* ``name``: ``[A-Za-z0-9_.-]+`` (it is used as a file name); ``dimension``: 2 or 3;
+  ``horizon``: ``theta > t0``, ``steps`` an integer ≥ 1; ``omega > 0``;
+  ``min_separation ≥ 0``; ``method``: ``exact`` (default) or ``euler``.
+* ``members``: at least one mapping ``{name, start, target, beta}``; names are ROS
+  names ``[a-z][a-z0-9_]*`` without ``__`` or a trailing ``_``, unique, and not
+  ``team`` (reserved for the ``/team/*`` topics); ``start``/``target`` have
+  ``dimension`` numbers; ``beta ≥ 0``.
+* ``kappa``: an m × m matrix, symmetric (to 1e-12 absolute), zero diagonal, entries
+  ≥ 0; or a list of ``[name, name, value]`` pairs (members, two different ones, each
+  pair at most once in either order, value ≥ 0; absent pairs are 0; ``[]`` means no
+  interaction). It is a pair list when some entry is a list whose first item is a
+  string.
+* shapes (Q, M, D matrices) are ``dimension`` × ``dimension``, symmetric to
+  1e-12 · max|entry| and positive definite (Cholesky); they are stored exactly
+  symmetric, (S + Sᵀ)/2.
+* ``ellipsoid.mode: waypoints``: ``knots`` (≥ 1 mapping ``{t, center, shape}``) with
+  strictly increasing ``t`` that cover the horizon (first ``t ≤ t0``, last
+  ``t ≥ theta``; so in practice at least two knots).
+  **Extension** (not in interfaces.md §2): a waypoint tube may also give
+  ``target_center``, ``target_shape`` and ``sigma`` (all three or none; they become
+  ``WaypointTubeSpec.target``, the target set M_σ, for reporting only) and
+  ``bounds`` (reported, never enforced).
+* ``ellipsoid.mode: optimal``: ``center``, ``shape``, ``target_center``,
+  ``target_shape`` and ``sigma > 0`` required; ``A``, ``B``, ``C``, ``T`` optional
+  n × n matrices (defaults 0, I, I, 0; ``B`` must be invertible); ``weights``
+  optional ``{alpha1, alpha2 > 0; beta1, beta2 ≥ 0; D_center, D_shape}`` (defaults
+  1, 1, 0, 0, 100·I, 100·I), where a D is a positive number d (meaning d·I) or an
+  SPD matrix; ``bounds`` optional.
+* ``bounds``: any of ``mu``, ``upsilon``, ``lambda_minus``, ``lambda_plus``, each
+  > 0, and ``lambda_plus > lambda_minus`` when both are given.
+* ``flight`` (optional): ``time_scale > 0``, ``length_scale > 0``, ``altitude``
+  finite; defaults from :class:`team_control.scenario.Flight`.
+
+A mapping with the same key twice is rejected (PyYAML would silently keep the
+last one); this is the only thing the loader does beyond ``yaml.safe_load``.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import re
+from collections.abc import Callable, Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from team_control.scenario import (
+    METHODS,
+    Bounds,
+    Flight,
+    Horizon,
+    Knot,
+    Member,
+    OptimalTubeSpec,
+    Scenario,
+    TargetSet,
+    TubeWeights,
+    WaypointTubeSpec,
+)
+
+__all__ = ['ScenarioError', 'load_scenario', 'scenario_from_dict']
+
+MODES = ('waypoints', 'optimal')
+SCENARIO_NAME = re.compile(r'[A-Za-z0-9_.-]+')
+MEMBER_NAME = re.compile(r'[a-z][a-z0-9_]*')
+RESERVED_MEMBER_NAMES = ('team',)
+KAPPA_SYMMETRY_TOL = 1e-12
+SHAPE_SYMMETRY_RTOL = 1e-12
+B_MAX_CONDITION = 1e12
+
+
+class ScenarioError(Exception):
+    """A scenario file is invalid: ``field`` says where, ``message`` what is wrong.
+
+    ``str(error)`` is the single line ``f'{field}: {message}'``.
+    """
+
+    def __init__(self, field: str, message: str) -> None:
+        """Record the field path and the (one-line) message."""
+        self.field = field
+        self.message = ' '.join(str(message).split())
+        super().__init__(f'{self.field}: {self.message}')
+
+    def __str__(self) -> str:
+        """``<field>: <message>``, one line."""
+        return f'{self.field}: {self.message}'
+
+
+# --------------------------------------------------------------------------- reading
+
+class _Loader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that rejects a mapping holding the same key twice."""
+
+
+def _construct_mapping(loader: _Loader, node: yaml.MappingNode, deep: bool = False) -> dict:
+    loader.flatten_mapping(node)
+    seen: dict[Any, int] = {}
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=True)
+        try:
+            hash(key)
+        except TypeError:
+            continue  # the base constructor reports unhashable keys
+        if key in seen:
+            mark = key_node.start_mark
+            raise ScenarioError(
+                'yaml', f'line {mark.line + 1}, column {mark.column + 1}: duplicate key {key!r} '
+                f'(already given on line {seen[key] + 1})')
+        seen[key] = key_node.start_mark.line
+    return yaml.SafeLoader.construct_mapping(loader, node, deep=deep)
+
+
+_Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+
+
+def _parse_yaml(text: str) -> Any:
+    try:
+        return yaml.load(text, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
+    except yaml.MarkedYAMLError as error:
+        where = ''
+        mark = error.problem_mark or error.context_mark
+        if mark is not None:
+            where = f'line {mark.line + 1}, column {mark.column + 1}: '
+        what = error.problem or error.context or 'invalid YAML'
+        if error.context and error.problem:
+            what = f'{error.problem} ({error.context})'
+        raise ScenarioError('yaml', f'{where}{what}') from None
+    except yaml.YAMLError as error:
+        raise ScenarioError('yaml', str(error)) from None
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read, validate and return the scenario in ``path`` (raises :class:`ScenarioError`)."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding='utf-8')
+    except UnicodeDecodeError as error:
+        raise ScenarioError('(file)',
+                            f'not UTF-8 text ({error.reason} at byte {error.start})') from None
+    except OSError as error:
+        raise ScenarioError('(file)', f'cannot read the file: {error.strerror or error}') from None
+    data = _parse_yaml(text)
+    if data is None:
+        raise ScenarioError('(file)', 'the file is empty (expected a scenario mapping with keys '
+                            + ', '.join(_TOP_REQUIRED) + ')')
+    return scenario_from_dict(data, source=path)
+
+
+def scenario_from_dict(data: Mapping[str, Any], source: str | Path | None = None) -> Scenario:
+    """Validate an already parsed scenario mapping (e.g. from ``yaml.safe_load``)."""
+    if not isinstance(data, Mapping):
+        raise ScenarioError('(file)', f'expected a mapping of scenario keys at the top level '
+                            f'({", ".join(_TOP_REQUIRED)}), got {_kind(data)}')
+    top = _top_section(data)
+    top.walk()
+    return Scenario(
+        name=top.get('name'),
+        dimension=top.get('dimension'),
+        horizon=top.get('horizon'),
+        omega=top.get('omega'),
+        min_separation=top.get('min_separation'),
+        members=top.get('members'),
+        kappa=top.get('kappa'),
+        ellipsoid=top.get('ellipsoid'),
+        flight=top.get('flight', Flight()),
+        method=top.get('method', 'exact'),
+        source=None if source is None else Path(source),
+    )
+
+
+# --------------------------------------------------------------------------- sections
+
+_MISSING = object()
+Validator = Callable[[Any, str], Any]
+
+
+class _Section:
+    """One mapping of the file: its known fields, validated lazily and in file order.
+
+    ``fields`` maps key → (validator(value, path), description). ``get`` validates a
+    key on first use (so a field may depend on another one, e.g. ``members`` on
+    ``dimension``); ``walk`` visits the keys in file order, rejecting unknown ones,
+    then demands the required keys that were never given.
+    """
+
+    def __init__(self, data: Mapping, path: str, fields: dict[str, tuple[Validator, str]],
+                 required: Iterable[str], context: str = '') -> None:
+        self.data = data
+        self.path = path
+        self.fields = fields
+        self.required = tuple(required)
+        self.context = context
+        self._cache: dict[str, Any] = {}
+
+    def key_path(self, key: Any) -> str:
+        name = key if isinstance(key, str) else repr(key)
+        return f'{self.path}.{name}' if self.path else str(name)
+
+    def has(self, key: str) -> bool:
+        return key in self.data
+
+    def get(self, key: str, default: Any = _MISSING) -> Any:
+        if key in self._cache:
+            return self._cache[key]
+        if key not in self.data:
+            if key in self.required or default is _MISSING:
+                raise ScenarioError(self.key_path(key),
+                                    f'required key missing ({self.fields[key][1]})')
+            return default
+        validator = self.fields[key][0]
+        value = validator(self.data[key], self.key_path(key))
+        self._cache[key] = value
+        return value
+
+    def walk(self) -> None:
+        for key in self.data:
+            if key not in self.fields:
+                raise ScenarioError(self.key_path(key), self._unknown(key))
+            self.get(key)
+        for key in self.required:
+            self.get(key)
+
+    def _unknown(self, key: Any) -> str:
+        allowed = list(self.fields)
+        text = f'unknown key{self.context}'
+        if isinstance(key, str):
+            lowered = {name.lower(): name for name in allowed}
+            close = difflib.get_close_matches(key.lower(), list(lowered), n=1, cutoff=0.6)
+            if close:
+                text += f" (did you mean '{lowered[close[0]]}'?)"
+        else:
+            text += f' {key!r}'
+        return text + '; expected one of: ' + ', '.join(allowed)
+
+
+def _mapping(value: Any, path: str, what: str) -> Mapping:
+    if not isinstance(value, Mapping):
+        raise ScenarioError(path, f'expected a mapping {what}, got {_kind(value)}')
+    return value
+
+
+# --------------------------------------------------------------------------- scalars
+
+def _kind(value: Any) -> str:
+    """Describe a parsed YAML value in a few words, for error messages."""
+    if value is None:
+        return 'nothing (null)'
+    if isinstance(value, bool):
+        return f'the boolean {str(value).lower()}'
+    if isinstance(value, str):
+        shown = value if len(value) <= 40 else value[:37] + '...'
+        return f'the string {shown!r}'
+    if isinstance(value, Mapping):
+        return 'a mapping'
+    if isinstance(value, list):
+        return f'a list of {len(value)}'
+    if isinstance(value, (int, float)):
+        return repr(value)
+    return f'a {type(value).__name__} ({value})'
+
+
+_YAML11_TEXT_NUMBER = re.compile(r'[-+]?[0-9]+[eE][-+]?[0-9]+')
+
+
+def _string_hint(value: str) -> str:
+    """Explain why a string that looks like a number is not one."""
+    try:
+        number = float(value)
+    except ValueError:
+        return ''
+    if not math.isfinite(number):
+        return ' (numbers must be finite)'
+    if _YAML11_TEXT_NUMBER.fullmatch(value.strip()):
+        return (f' (YAML reads {value} as text because its mantissa has no "."; '
+                f'write {number!r})')
+    return ' (a quoted number is text: remove the quotes)'
+
+
+def _number(value: Any, path: str, role: str = '', expected: str = '') -> float:
+    """Return a finite int or float (never a bool or a string) as a float."""
+    expected = expected or ('a finite number' + (f' ({role})' if role else ''))
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        hint = _string_hint(value) if isinstance(value, str) else ''
+        raise ScenarioError(path, f'expected {expected}, got {_kind(value)}{hint}')
+    try:
+        number = float(value)
+    except OverflowError:
+        number = math.inf
+    if not math.isfinite(number):
+        raise ScenarioError(path, f'expected {expected}, got {_kind(value)}')
+    return number
+
+
+def _bounded(gt: float | None = None, ge: float | None = None, role: str = '') -> Validator:
+    """Make a validator of a finite number that is > gt or ≥ ge."""
+    def check(value: Any, path: str) -> float:
+        number = _number(value, path, role)
+        about = f' ({role})' if role else ''
+        if gt is not None and not number > gt:
+            raise ScenarioError(path, f'must be > {gt:g}{about}, got {_kind(value)}')
+        if ge is not None and not number >= ge:
+            raise ScenarioError(path, f'must be ≥ {ge:g}{about}, got {_kind(value)}')
+        return number
+    return check
+
+
+def _integer(value: Any, path: str, what: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        hint = ''
+        if isinstance(value, float) and math.isfinite(value) and value.is_integer():
+            hint = f' (write {int(value)} without a decimal point)'
+        elif isinstance(value, str):
+            hint = _string_hint(value)
+        raise ScenarioError(path, f'expected {what}, got {_kind(value)}{hint}')
+    return value
+
+
+def _choice(choices: tuple[str, ...], what: str) -> Validator:
+    def check(value: Any, path: str) -> str:
+        listed = ', '.join(repr(c) for c in choices)
+        if not isinstance(value, str):
+            raise ScenarioError(path, f'expected {what}: one of {listed}, got {_kind(value)}')
+        if value not in choices:
+            close = difflib.get_close_matches(value.lower(), list(choices), n=1, cutoff=0.6)
+            hint = f" (did you mean '{close[0]}'?)" if close else ''
+            raise ScenarioError(path, f'unknown {what} {value!r}{hint}; expected one of {listed}')
+        return value
+    return check
+
+
+# --------------------------------------------------------------------------- arrays
+
+def _vector(value: Any, path: str, n: int, what: str = 'numbers') -> np.ndarray:
+    if not isinstance(value, list):
+        raise ScenarioError(path, f'expected a list of {n} {what} (dimension is {n}), '
+                            f'got {_kind(value)}')
+    if len(value) != n:
+        raise ScenarioError(path, f'expected {n} {what} (dimension is {n}), got {len(value)}')
+    return np.array([_number(x, f'{path}[{i}]') for i, x in enumerate(value)], dtype=float)
+
+
+def _matrix(value: Any, path: str, n: int) -> np.ndarray:
+    expected = f'a {n} x {n} matrix (dimension is {n}), a list of {n} rows of {n} numbers'
+    if not isinstance(value, list):
+        raise ScenarioError(path, f'expected {expected}, got {_kind(value)}')
+    if len(value) != n:
+        raise ScenarioError(path, f'expected {expected}, got {len(value)} rows')
+    rows = []
+    for i, row in enumerate(value):
+        row_path = f'{path}[{i}]'
+        if not isinstance(row, list):
+            raise ScenarioError(row_path, f'expected a row of {n} numbers (dimension is {n}), '
+                                f'got {_kind(row)}')
+        if len(row) != n:
+            raise ScenarioError(row_path, f'expected a row of {n} numbers (dimension is {n}), '
+                                f'got {len(row)}')
+        rows.append([_number(x, f'{row_path}[{j}]') for j, x in enumerate(row)])
+    return np.array(rows, dtype=float)
+
+
+def _spd(value: Any, path: str, n: int) -> np.ndarray:
+    """Check an n × n symmetric positive definite matrix; return it exactly symmetric."""
+    S = _matrix(value, path, n)
+    scale = float(np.max(np.abs(S)))
+    for i in range(n):
+        for j in range(i):
+            if abs(S[i, j] - S[j, i]) > SHAPE_SYMMETRY_RTOL * scale:
+                raise ScenarioError(
+                    f'{path}[{i}][{j}]',
+                    f'the matrix must be symmetric: [{i}][{j}] = {float(S[i, j])!r} but '
+                    f'[{j}][{i}] = {float(S[j, i])!r}')
+    S = (S + S.T) / 2
+    try:
+        np.linalg.cholesky(S)
+    except np.linalg.LinAlgError:
+        eig = np.linalg.eigvalsh(S)
+        listed = ', '.join(f'{e:.6g}' for e in eig)
+        raise ScenarioError(path, f'must be positive definite, but its smallest eigenvalue is '
+                            f'{eig[0]:.6g} (eigenvalues {listed})') from None
+    return S
+
+
+def _spd_or_scalar(value: Any, path: str, n: int) -> np.ndarray:
+    """Check a positive number d (meaning d·I) or an n × n SPD matrix."""
+    if isinstance(value, list):
+        return _spd(value, path, n)
+    d = _number(value, path, expected=f'a number d > 0 (meaning d·I) or a {n} x {n} SPD matrix')
+    if not d > 0:
+        raise ScenarioError(path, f'must be > 0 (a number d means d·I), got {_kind(value)}')
+    return d * np.eye(n)
+
+
+# --------------------------------------------------------------------------- top level
+
+_TOP_REQUIRED = ('name', 'dimension', 'horizon', 'omega', 'min_separation', 'members', 'kappa',
+                 'ellipsoid')
+
+
+def _top_section(data: Mapping) -> _Section:
+    """Make the top-level section; its validators reach other top-level fields through it."""
+    top: _Section
+
+    def name(value: Any, path: str) -> str:
+        if not isinstance(value, str):
+            raise ScenarioError(path, f'expected a string, got {_kind(value)}')
+        if not SCENARIO_NAME.fullmatch(value) or value in ('.', '..'):
+            raise ScenarioError(path, f'{value!r} is not a valid scenario name: use only letters, '
+                                'digits, "_", "." and "-" (it is used as a file name)')
+        return value
+
+    def dimension(value: Any, path: str) -> int:
+        d = _integer(value, path, 'the integer 2 or 3')
+        if d not in (2, 3):
+            raise ScenarioError(path, f'expected 2 or 3, got {d}')
+        return d
+
+    def members(value: Any, path: str) -> tuple[Member, ...]:
+        return _members(value, path, top.get('dimension'))
+
+    def kappa(value: Any, path: str) -> np.ndarray:
+        return _kappa(value, path, top.get('members'))
+
+    def ellipsoid(value: Any, path: str) -> WaypointTubeSpec | OptimalTubeSpec:
+        return _ellipsoid(value, path, lambda: top.get('dimension'), lambda: top.get('horizon'))
+
+    fields: dict[str, tuple[Validator, str]] = {
+        'name': (name, 'the scenario name: letters, digits, "_", "." and "-"'),
+        'dimension': (dimension, '2 or 3'),
+        'horizon': (_horizon, 'a mapping {t0, theta, steps}'),
+        'omega': (_bounded(gt=0, role='the control weight omega'), 'the control weight omega > 0'),
+        'min_separation': (_bounded(ge=0, role='the separation gamma'),
+                           'the separation gamma ≥ 0 of eq 13'),
+        'members': (members, 'a list of {name, start, target, beta}'),
+        'kappa': (kappa, 'an m x m matrix or a list of [name, name, value] pairs'),
+        'ellipsoid': (ellipsoid, "a mapping with 'mode: waypoints' or 'mode: optimal'"),
+        'flight': (_flight, 'a mapping {time_scale, length_scale, altitude}'),
+        'method': (_choice(METHODS, 'method'), ' or '.join(METHODS)),
+    }
+    top = _Section(data, '', fields, _TOP_REQUIRED)
+    return top
+
+
+def _horizon(value: Any, path: str) -> Horizon:
+    data = _mapping(value, path, '{t0, theta, steps}')
+    section: _Section
+
+    def theta(raw: Any, p: str) -> float:
+        number = _number(raw, p, 'the final plan time theta')
+        t0 = section.get('t0')
+        if not number > t0:
+            raise ScenarioError(p, f'must be > t0 = {t0:g}, got {_kind(raw)}')
+        return number
+
+    def steps(raw: Any, p: str) -> int:
+        k = _integer(raw, p, 'an integer number of control steps ≥ 1')
+        if k < 1:
+            raise ScenarioError(p, f'must be an integer ≥ 1 (the number of control steps), '
+                                f'got {k}')
+        return k
+
+    section = _Section(data, path, {
+        't0': (lambda raw, p: _number(raw, p, 'the initial plan time t0'),
+               'the initial plan time'),
+        'theta': (theta, 'the final plan time, > t0'),
+        'steps': (steps, 'the number of control steps, an integer ≥ 1'),
+    }, ('t0', 'theta', 'steps'))
+    section.walk()
+    return Horizon(t0=section.get('t0'), theta=section.get('theta'), steps=section.get('steps'))
+
+
+# --------------------------------------------------------------------------- members
+
+def _member_name(value: Any, path: str, seen: dict[str, int]) -> str:
+    if not isinstance(value, str):
+        raise ScenarioError(path, f'expected a member name (a string), got {_kind(value)}')
+    rule = ('member names are ROS names: a lowercase letter, then lowercase letters, digits '
+            'or "_", with no "__" and no trailing "_"')
+    if not MEMBER_NAME.fullmatch(value) or '__' in value or value.endswith('_'):
+        if value == '':
+            why = 'the name is empty'
+        elif value.lower() != value and MEMBER_NAME.fullmatch(value.lower()):
+            why = f'it has uppercase letters (use {value.lower()!r})'
+        elif not value[0].isalpha() or not value[0].islower():
+            why = 'it must start with a lowercase letter'
+        elif '__' in value:
+            why = 'it contains "__"'
+        elif value.endswith('_'):
+            why = 'it ends with "_"'
+        else:
+            why = 'it has characters other than a-z, 0-9 and "_"'
+        raise ScenarioError(path, f'invalid member name {value!r}: {why}; {rule}')
+    if value in RESERVED_MEMBER_NAMES:
+        raise ScenarioError(path, f'the member name {value!r} is reserved (the /{value}/* topics)')
+    if value in seen:
+        raise ScenarioError(path, f'duplicate member name {value!r} '
+                            f'(also members[{seen[value]}].name)')
+    return value
+
+
+def _members(value: Any, path: str, n: int) -> tuple[Member, ...]:
+    if not isinstance(value, list):
+        raise ScenarioError(path, f'expected a list of members {{name, start, target, beta}}, '
+                            f'got {_kind(value)}')
+    if not value:
+        raise ScenarioError(path, 'expected at least one member, got an empty list')
+    seen: dict[str, int] = {}
+    members = []
+    for i, item in enumerate(value):
+        item_path = f'{path}[{i}]'
+        data = _mapping(item, item_path, '{name, start, target, beta}')
+        section = _Section(data, item_path, {
+            'name': (lambda raw, p: _member_name(raw, p, seen), 'a ROS name such as uav1'),
+            'start': (lambda raw, p: _vector(raw, p, n), f'the initial position, {n} numbers'),
+            'target': (lambda raw, p: _vector(raw, p, n), f'the terminal target, {n} numbers'),
+            'beta': (_bounded(ge=0, role='the containment weight beta'),
+                     'the containment weight beta ≥ 0'),
+        }, ('name', 'start', 'target', 'beta'))
+        section.walk()
+        member = Member(name=section.get('name'), start=section.get('start'),
+                        target=section.get('target'), beta=section.get('beta'))
+        seen[member.name] = i
+        members.append(member)
+    return tuple(members)
+
+
+# --------------------------------------------------------------------------- kappa
+
+def _is_pair_list(value: list) -> bool:
+    return not value or any(isinstance(item, list) and item and isinstance(item[0], str)
+                            for item in value)
+
+
+def _kappa(value: Any, path: str, members: tuple[Member, ...]) -> np.ndarray:
+    m = len(members)
+    expected = (f'a {m} x {m} symmetric matrix with zero diagonal (one row per member) or a '
+                'list of [name, name, value] pairs')
+    if not isinstance(value, list):
+        raise ScenarioError(path, f'expected {expected}, got {_kind(value)}')
+    if _is_pair_list(value):
+        return _kappa_pairs(value, path, members)
+    if len(value) != m:
+        raise ScenarioError(path, f'expected {expected}, got {len(value)} rows for {m} members')
+    K = np.zeros((m, m))
+    for i, row in enumerate(value):
+        row_path = f'{path}[{i}]'
+        if not isinstance(row, list) or len(row) != m:
+            got = f'{len(row)}' if isinstance(row, list) else _kind(row)
+            raise ScenarioError(row_path,
+                                f'expected a row of {m} numbers (one per member), got {got}')
+        for j, raw in enumerate(row):
+            p = f'{row_path}[{j}]'
+            x = _number(raw, p)
+            if i == j and x != 0:
+                raise ScenarioError(p, 'the diagonal of kappa must be 0 (a member does not '
+                                    f'interact with itself), got {_kind(raw)}')
+            if x < 0:
+                raise ScenarioError(p, f'must be ≥ 0, got {_kind(raw)}')
+            if j < i and abs(x - K[j, i]) > KAPPA_SYMMETRY_TOL:
+                raise ScenarioError(p, f'kappa must be symmetric: kappa[{i}][{j}] = {x!r} but '
+                                    f'kappa[{j}][{i}] = {float(K[j, i])!r}')
+            K[i, j] = x
+    return (K + K.T) / 2
+
+
+def _kappa_pairs(value: list, path: str, members: tuple[Member, ...]) -> np.ndarray:
+    names = [member.name for member in members]
+    index = {name: i for i, name in enumerate(names)}
+    m = len(names)
+    K = np.zeros((m, m))
+    given: dict[frozenset, int] = {}
+    for k, item in enumerate(value):
+        p = f'{path}[{k}]'
+        if not isinstance(item, list) or len(item) != 3:
+            got = f'{len(item)} items' if isinstance(item, list) else _kind(item)
+            raise ScenarioError(p, f'expected a pair [name, name, value], got {got}')
+        for side in (0, 1):
+            who = item[side]
+            if not isinstance(who, str):
+                raise ScenarioError(f'{p}[{side}]', f'expected a member name, got {_kind(who)}')
+            if who not in index:
+                close = difflib.get_close_matches(who, names, n=1, cutoff=0.6)
+                hint = f" (did you mean '{close[0]}'?)" if close else ''
+                raise ScenarioError(f'{p}[{side}]', f'unknown member {who!r}{hint}; members are '
+                                    + ', '.join(names))
+        a, b = item[0], item[1]
+        if a == b:
+            raise ScenarioError(f'{p}[1]', f'a pair needs two different members, got {a!r} twice')
+        key = frozenset((a, b))
+        if key in given:
+            raise ScenarioError(p, f'duplicate pair {a}, {b} (already given as '
+                                f'{path}[{given[key]}], in either order)')
+        given[key] = k
+        x = _number(item[2], f'{p}[2]', 'the weight kappa_ij')
+        if x < 0:
+            raise ScenarioError(f'{p}[2]', f'must be ≥ 0, got {_kind(item[2])}')
+        K[index[a], index[b]] = K[index[b], index[a]] = x
+    return K
+
+
+# --------------------------------------------------------------------------- ellipsoid
+
+def _ellipsoid(value: Any, path: str, dimension: Callable[[], int],
+               horizon: Callable[[], Horizon]) -> WaypointTubeSpec | OptimalTubeSpec:
+    data = _mapping(value, path, "with 'mode: waypoints' or 'mode: optimal'")
+    listed = ', '.join(repr(mode) for mode in MODES)
+    if 'mode' not in data:
+        raise ScenarioError(f'{path}.mode', f'required key missing (one of {listed})')
+    mode = _choice(MODES, 'mode')(data['mode'], f'{path}.mode')
+    n = dimension()
+    if mode == 'waypoints':
+        return _waypoints(data, path, n, horizon)
+    return _optimal(data, path, n)
+
+
+def _target_fields(n: int) -> dict[str, tuple[Validator, str]]:
+    return {
+        'target_center': (lambda raw, p: _vector(raw, p, n),
+                          f'the target centre m_f, {n} numbers'),
+        'target_shape': (lambda raw, p: _spd(raw, p, n), f'the target shape M, {n} x {n} SPD'),
+        'sigma': (_bounded(gt=0, role='the target radius sigma'), 'the target radius sigma > 0'),
+    }
+
+
+def _waypoints(data: Mapping, path: str, n: int,
+               horizon: Callable[[], Horizon]) -> WaypointTubeSpec:
+    fields: dict[str, tuple[Validator, str]] = {
+        'mode': (lambda raw, p: raw, 'waypoints'),
+        'knots': (lambda raw, p: _knots(raw, p, n, horizon()), 'a list of {t, center, shape}'),
+        **_target_fields(n),
+        'bounds': (_bounds, 'a mapping {mu, upsilon, lambda_minus, lambda_plus}'),
+    }
+    section = _Section(data, path, fields, ('mode', 'knots'), context=" for mode 'waypoints'")
+    section.walk()
+    group = ('target_center', 'target_shape', 'sigma')
+    present = [key for key in group if section.has(key)]
+    target = None
+    if present and len(present) < len(group):
+        missing = next(key for key in group if not section.has(key))
+        raise ScenarioError(section.key_path(missing),
+                            f'required when {" and ".join(present)} given: a waypoint tube takes '
+                            'target_center, target_shape and sigma together, or none of them')
+    if present:
+        target = TargetSet(center=section.get('target_center'), shape=section.get('target_shape'),
+                           sigma=section.get('sigma'))
+    return WaypointTubeSpec(knots=section.get('knots'), target=target,
+                            bounds=section.get('bounds', Bounds()))
+
+
+def _knots(value: Any, path: str, n: int, horizon: Horizon) -> tuple[Knot, ...]:
+    if not isinstance(value, list):
+        raise ScenarioError(path, 'expected a list of knots {t, center, shape}, '
+                            f'got {_kind(value)}')
+    if not value:
+        raise ScenarioError(path, 'expected at least two knots covering the horizon, '
+                            'got an empty list')
+    knots: list[Knot] = []
+    for i, item in enumerate(value):
+        item_path = f'{path}[{i}]'
+        data = _mapping(item, item_path, '{t, center, shape}')
+        section = _Section(data, item_path, {
+            't': (lambda raw, p: _number(raw, p, 'a time'), 'the knot time'),
+            'center': (lambda raw, p: _vector(raw, p, n), f'the centre q, {n} numbers'),
+            'shape': (lambda raw, p: _spd(raw, p, n), f'the shape Q, {n} x {n} SPD'),
+        }, ('t', 'center', 'shape'))
+        section.walk()
+        knot = Knot(t=section.get('t'), center=section.get('center'), shape=section.get('shape'))
+        t_path = f'{item_path}.t'
+        if i == 0 and knot.t > horizon.t0:
+            raise ScenarioError(t_path, f'the first knot must be at t ≤ t0 = {horizon.t0:g} '
+                                f'so that the knots cover the horizon, got {knot.t:g}')
+        if i > 0 and not knot.t > knots[-1].t:
+            raise ScenarioError(t_path, 'knot times must be strictly increasing: got '
+                                f'{knot.t:g} after {path}[{i - 1}].t = {knots[-1].t:g}')
+        knots.append(knot)
+    if knots[-1].t < horizon.theta:
+        if len(knots) == 1:
+            raise ScenarioError(path, 'one knot cannot cover the horizon: give at least two, '
+                                f'the first at t ≤ t0 = {horizon.t0:g} and the last at '
+                                f't ≥ theta = {horizon.theta:g}')
+        raise ScenarioError(f'{path}[{len(knots) - 1}].t',
+                            f'the last knot must be at t ≥ theta = {horizon.theta:g} so that '
+                            f'the knots cover the horizon, got {knots[-1].t:g}')
+    return tuple(knots)
+
+
+def _invertible(value: Any, path: str, n: int) -> np.ndarray:
+    B = _matrix(value, path, n)
+    rank = int(np.linalg.matrix_rank(B))
+    if rank < n or np.linalg.cond(B) > B_MAX_CONDITION:
+        raise ScenarioError(path, f'must be invertible, but it is singular (rank {rank} of {n}, '
+                            f'condition number {np.linalg.cond(B):.3g})')
+    return B
+
+
+def _optimal(data: Mapping, path: str, n: int) -> OptimalTubeSpec:
+    def matrix(raw: Any, p: str) -> np.ndarray:
+        return _matrix(raw, p, n)
+
+    fields: dict[str, tuple[Validator, str]] = {
+        'mode': (lambda raw, p: raw, 'optimal'),
+        'center': (lambda raw, p: _vector(raw, p, n), f'the initial centre q(t0), {n} numbers'),
+        'shape': (lambda raw, p: _spd(raw, p, n), f'the initial shape Q(t0), {n} x {n} SPD'),
+        **_target_fields(n),
+        'A': (matrix, f'a {n} x {n} matrix'),
+        'B': (lambda raw, p: _invertible(raw, p, n), f'an invertible {n} x {n} matrix'),
+        'C': (matrix, f'a {n} x {n} matrix'),
+        'T': (matrix, f'a {n} x {n} matrix'),
+        'weights': (lambda raw, p: _weights(raw, p, n),
+                    'a mapping {alpha1, alpha2, beta1, beta2, D_center, D_shape}'),
+        'bounds': (_bounds, 'a mapping {mu, upsilon, lambda_minus, lambda_plus}'),
+    }
+    required = ('mode', 'center', 'shape', 'target_center', 'target_shape', 'sigma')
+    section = _Section(data, path, fields, required, context=" for mode 'optimal'")
+    section.walk()
+    I, Z = np.eye(n), np.zeros((n, n))
+    return OptimalTubeSpec(
+        center=section.get('center'),
+        shape=section.get('shape'),
+        target=TargetSet(center=section.get('target_center'), shape=section.get('target_shape'),
+                         sigma=section.get('sigma')),
+        A=section.get('A', Z),
+        B=section.get('B', I.copy()),
+        C=section.get('C', I.copy()),
+        T=section.get('T', Z.copy()),
+        weights=section.get('weights', _default_weights(n)),
+        bounds=section.get('bounds', Bounds()),
+    )
+
+
+def _default_weights(n: int) -> TubeWeights:
+    return TubeWeights(alpha1=1.0, alpha2=1.0, beta1=0.0, beta2=0.0,
+                       D_center=100.0 * np.eye(n), D_shape=100.0 * np.eye(n))
+
+
+def _weights(value: Any, path: str, n: int) -> TubeWeights:
+    data = _mapping(value, path, '{alpha1, alpha2, beta1, beta2, D_center, D_shape}')
+    d_what = f'a number d > 0 (meaning d·I) or a {n} x {n} SPD matrix'
+    section = _Section(data, path, {
+        'alpha1': (_bounded(gt=0, role='the centre control weight alpha1'), 'a number > 0'),
+        'alpha2': (_bounded(gt=0, role='the shape control weight alpha2'), 'a number > 0'),
+        'beta1': (_bounded(ge=0, role='the weight beta1'), 'a number ≥ 0'),
+        'beta2': (_bounded(ge=0, role='the weight beta2'), 'a number ≥ 0'),
+        'D_center': (lambda raw, p: _spd_or_scalar(raw, p, n), d_what),
+        'D_shape': (lambda raw, p: _spd_or_scalar(raw, p, n), d_what),
+    }, ())
+    section.walk()
+    default = _default_weights(n)
+    return TubeWeights(
+        alpha1=section.get('alpha1', default.alpha1),
+        alpha2=section.get('alpha2', default.alpha2),
+        beta1=section.get('beta1', default.beta1),
+        beta2=section.get('beta2', default.beta2),
+        D_center=section.get('D_center', default.D_center),
+        D_shape=section.get('D_shape', default.D_shape),
+    )
+
+
+def _bounds(value: Any, path: str) -> Bounds:
+    data = _mapping(value, path, '{mu, upsilon, lambda_minus, lambda_plus}')
+    section = _Section(data, path, {
+        'mu': (_bounded(gt=0, role='the bound mu on |v|'), 'a number > 0'),
+        'upsilon': (_bounded(gt=0, role='the bound upsilon on [V, V]^(1/2)'), 'a number > 0'),
+        'lambda_minus': (_bounded(gt=0, role='the lower bound lambda_minus on [Q, Q]^(1/2)'),
+                         'a number > 0'),
+        'lambda_plus': (_bounded(gt=0, role='the upper bound lambda_plus on [Q, Q]^(1/2)'),
+                        'a number > 0'),
+    }, ())
+    section.walk()
+    low, high = section.get('lambda_minus', None), section.get('lambda_plus', None)
+    if low is not None and high is not None and not high > low:
+        keys = list(data)
+        later = max(('lambda_minus', 'lambda_plus'), key=keys.index)
+        raise ScenarioError(section.key_path(later), f'lambda_plus must be > lambda_minus, got '
+                            f'lambda_minus = {low:g} and lambda_plus = {high:g}')
+    return Bounds(mu=section.get('mu', None), upsilon=section.get('upsilon', None),
+                  lambda_minus=low, lambda_plus=high)
+
+
+# --------------------------------------------------------------------------- flight
+
+def _flight(value: Any, path: str) -> Flight:
+    data = _mapping(value, path, '{time_scale, length_scale, altitude}')
+    default = Flight()
+    section = _Section(data, path, {
+        'time_scale': (_bounded(gt=0, role='seconds of flight per unit of plan time'),
+                       'seconds of flight per unit of plan time, > 0'),
+        'length_scale': (_bounded(gt=0, role='metres per plan unit'), 'metres per plan unit, > 0'),
+        'altitude': (lambda raw, p: _number(raw, p, 'the altitude in metres'),
+                     'z in metres when dimension is 2'),
+    }, ())
+    section.walk()
+    return Flight(time_scale=section.get('time_scale', default.time_scale),
+                  length_scale=section.get('length_scale', default.length_scale),
+                  altitude=section.get('altitude', default.altitude))
