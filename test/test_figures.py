@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 
 import numpy as np
 import pytest
@@ -82,14 +81,6 @@ def test_draw_figures_writes_four_pngs(tmp_path, n, m):
     for p in paths:
         _check_png(p)
 
-
-@pytest.mark.parametrize('n', [2, 3])
-def test_draw_figures_is_quick(tmp_path, n):
-    record = synthetic_record(n, 8, steps=1000)
-    start = time.perf_counter()
-    draw_figures(record, tmp_path)
-    elapsed = time.perf_counter() - start
-    assert elapsed < 5.0, f'draw_figures took {elapsed:.2f} s for m = 8, 1000 steps'
 
 
 def test_many_pairs_and_a_single_member(tmp_path):

@@ -7,7 +7,7 @@ evaluated member by member on the piecewise-linear trajectory
 x_i(t_k + s) = x_i(t_k) + s u_i[k]. This is written from the paper's terms, not from
 the stacked W of the planner, so J = V(t0, X0) is an independent check of the gains.
 The control and cohesion terms are polynomials in s and integrated in closed form;
-the containment term by Gauss–Legendre split at the tube's breakpoints.
+the containment term by adaptive Gauss–Legendre split at the tube's breakpoints.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from team_control.numerics.quadrature import DEFAULT_ORDER, step_nodes
+from team_control.numerics.quadrature import DEFAULT_ORDER, integrate_steps
 from team_control.numerics.trajectory import Trajectory
 from team_control.numerics.tube import Tube
 
@@ -49,13 +49,15 @@ def team_cost(trajectory: Trajectory, tube: Tube, omega: float, betas: np.ndarra
 
     control = omega * float(np.sum(h[:, None] * np.einsum('kin,kin->ki', u, u)))
 
-    nodes = step_nodes(trajectory.t, tube.breakpoints, order)
-    q, Q = tube.evaluate(nodes.t)
-    containment = 0.0
-    for i in range(m):
-        d = x[nodes.step, i] + nodes.s[:, None] * u[nodes.step, i] - q
-        quad = np.einsum('ja,ja->j', d, np.linalg.solve(Q, d[:, :, None])[:, :, 0])
-        containment += float(betas[i]) * float(nodes.w @ quad)
+    def containment_integrand(t: np.ndarray, step: np.ndarray, s: np.ndarray) -> np.ndarray:
+        q, Q = tube.evaluate(t)
+        d = x[step] + s[:, None, None] * u[step] - q[:, None, :]
+        solved = np.linalg.solve(Q, np.swapaxes(d, 1, 2))
+        return np.einsum('jia,jai->ji', d, solved)
+
+    per_member = integrate_steps(containment_integrand, trajectory.t, tube.breakpoints,
+                                 order).sum(axis=0)
+    containment = float(np.asarray(betas, dtype=float) @ per_member)
 
     cohesion = 0.0
     for i in range(m):

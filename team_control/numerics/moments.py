@@ -7,8 +7,8 @@ form in (X_k, U_k) whose weights are the moments, for s ∈ [0, h_k],
     Qinv_q[k, j] = ∫ s^j Q⁻¹(t_k + s) q(t_k + s) ds  j = 0, 1      (n)
     qQq[k]       = ∫ q(t_k + s)ᵀ Q⁻¹ q(t_k + s) ds                (scalar)
 
-computed by Gauss–Legendre quadrature split at the tube's breakpoints (exact to
-rounding on smooth pieces).
+computed by adaptive Gauss–Legendre quadrature split at the tube's breakpoints (exact
+to rounding).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from team_control.numerics.quadrature import DEFAULT_ORDER, step_nodes
+from team_control.numerics.quadrature import DEFAULT_ORDER, integrate_steps
 from team_control.numerics.tube import Tube
 
 
@@ -53,9 +53,16 @@ def tube_points(tube: Tube, t: np.ndarray) -> TubePoints:
 
 def tube_moments(tube: Tube, grid: np.ndarray, order: int = DEFAULT_ORDER) -> TubeMoments:
     """Moments of Q⁻¹, Q⁻¹q and qᵀQ⁻¹q over every step of ``grid``."""
-    nodes = step_nodes(grid, tube.breakpoints, order)
-    pts = tube_points(tube, nodes.t)
-    powers = nodes.s[:, None] ** np.arange(3)[None, :]
-    Qinv = nodes.integrate(powers[:, :, None, None] * pts.Qinv[:, None])
-    Qinv_q = nodes.integrate(powers[:, :2, None] * pts.Qinv_q[:, None])
-    return TubeMoments(h=np.diff(grid), Qinv=Qinv, Qinv_q=Qinv_q, qQq=nodes.integrate(pts.qQq))
+    n = tube.dimension
+
+    def integrand(t: np.ndarray, step: np.ndarray, s: np.ndarray) -> np.ndarray:
+        pts = tube_points(tube, t)
+        powers = s[:, None] ** np.arange(3)[None, :]
+        return np.concatenate([(powers[:, :, None, None] * pts.Qinv[:, None]).reshape(len(t), -1),
+                               (powers[:, :2, None] * pts.Qinv_q[:, None]).reshape(len(t), -1),
+                               pts.qQq[:, None]], axis=1)
+
+    flat = integrate_steps(integrand, grid, tube.breakpoints, order)
+    k = 3 * n * n
+    return TubeMoments(h=np.diff(grid), Qinv=flat[:, :k].reshape(-1, 3, n, n),
+                       Qinv_q=flat[:, k:k + 2 * n].reshape(-1, 2, n), qQq=flat[:, -1])

@@ -1,57 +1,72 @@
-"""Gauss–Legendre quadrature on every control step, split at the tube's breakpoints.
+"""Adaptive Gauss–Legendre quadrature over every control step.
 
 The exact sampled-data problem needs integrals over each step [t_k, t_k+1] of smooth
-functions of the tube (math-notes.md, "Sampled-data"). A ``p``-point Gauss–Legendre
-rule is exact for polynomials of degree 2p − 1 and converges geometrically for
-analytic integrands, so on each smooth piece it is exact to rounding; a step that
-contains a tube breakpoint (a waypoint knot) is integrated piece by piece.
+functions of the tube (math-notes.md, "Sampled-data"). A p-point Gauss–Legendre rule
+converges geometrically for analytic integrands, at a rate set by the distance of the
+nearest complex singularity: Q⁻¹(t) has poles where Q(t) would become singular, and
+a waypoint tube whose shape changes a lot between close knots has such poles near the
+real axis. So a step is first split at the tube's breakpoints (knots, where the
+integrand is not smooth), then every piece is halved until the rule on the piece and
+the rule on its two halves agree to ``rtol`` — exact to rounding everywhere.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
 
 import numpy as np
 
 DEFAULT_ORDER = 6
-"""Gauss–Legendre points per smooth piece of a step."""
+"""Gauss–Legendre points per piece."""
+
+DEFAULT_RTOL = 1e-12
+"""Accept a piece when whole-piece and two-halves rules agree to this, relatively.
+
+Not smaller: a node's position is rounded to ε·|t|, which for a steep integrand on a
+short piece far from t = 0 limits any rule to about ε·|t|·|f'/f| ~ 1e-13."""
+
+Integrand = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+"""f(t, step, s) → values with first axis over the points: plan time t, the step each
+point lies in, and s = t − t_step."""
 
 
-@dataclass(frozen=True)
-class StepNodes:
-    """Quadrature nodes of every step, flattened.
-
-    Node ``j`` lies in step ``step[j]`` at plan time ``t[j]``, a distance
-    ``s[j] = t[j] − t_step`` after the start of its step, with weight ``w[j]``:
-    ∫_{t_k}^{t_k+1} f(t) dt ≈ Σ_{j: step[j] = k} w[j] f(t[j]).
-    """
-
-    t: np.ndarray
-    s: np.ndarray
-    w: np.ndarray
-    step: np.ndarray
-    steps: int
-
-    def integrate(self, values: np.ndarray) -> np.ndarray:
-        """Per-step integrals of ``values`` (first axis = nodes); shape (steps, ...)."""
-        out = np.zeros((self.steps,) + values.shape[1:])
-        np.add.at(out, self.step, self.w.reshape((-1,) + (1,) * (values.ndim - 1)) * values)
-        return out
+def _rule(a: np.ndarray, b: np.ndarray, order: int) -> tuple[np.ndarray, np.ndarray]:
+    """Nodes (P, order) and weights (P, order) of the Gauss–Legendre rule on [a, b]."""
+    xi, wi = np.polynomial.legendre.leggauss(order)
+    half = 0.5 * (b - a)
+    return (0.5 * (a + b))[:, None] + half[:, None] * xi, half[:, None] * wi
 
 
-def step_nodes(grid: np.ndarray, breakpoints: np.ndarray = np.empty(0),
-               order: int = DEFAULT_ORDER) -> StepNodes:
-    """Gauss–Legendre nodes on each step of ``grid``, splitting steps at ``breakpoints``."""
+def integrate_steps(f: Integrand, grid: np.ndarray, breakpoints: np.ndarray = np.empty(0),
+                    order: int = DEFAULT_ORDER, rtol: float = DEFAULT_RTOL,
+                    max_depth: int = 30) -> np.ndarray:
+    """∫_{t_k}^{t_k+1} f dt for every step k of ``grid``; shape (steps, *value shape)."""
     grid = np.asarray(grid, dtype=float)
     inner = np.asarray(breakpoints, dtype=float)
     inner = inner[(inner > grid[0]) & (inner < grid[-1])]
     edges = np.union1d(grid, inner)
     a, b = edges[:-1], edges[1:]
-    piece_step = np.searchsorted(grid, a, side='right') - 1
-    xi, wi = np.polynomial.legendre.leggauss(order)
-    half = 0.5 * (b - a)
-    t = (0.5 * (a + b))[:, None] + half[:, None] * xi[None, :]
-    w = half[:, None] * wi[None, :]
-    step = np.repeat(piece_step, order)
-    t = t.ravel()
-    return StepNodes(t=t, s=t - grid[step], w=w.ravel(), step=step, steps=len(grid) - 1)
+    step = np.searchsorted(grid, a, side='right') - 1
+    out = None
+    for _ in range(max_depth):
+        mid = 0.5 * (a + b)
+        nodes, weights = _rule(np.concatenate([a, a, mid]), np.concatenate([b, mid, b]), order)
+        pieces = len(a)
+        owner = np.tile(step, 3)
+        values = f(nodes.ravel(), np.repeat(owner, order), (nodes - grid[owner][:, None]).ravel())
+        values = values.reshape((3 * pieces, order) + values.shape[1:])
+        sums = np.einsum('po,po...->p...', weights, values)
+        whole, halves = sums[:pieces], sums[pieces:2 * pieces] + sums[2 * pieces:]
+        if out is None:
+            out = np.zeros((len(grid) - 1,) + whole.shape[1:])
+        flat_err = np.abs(whole - halves).reshape(pieces, -1).max(axis=1)
+        flat_size = np.abs(halves).reshape(pieces, -1).max(axis=1)
+        done = flat_err <= rtol * flat_size
+        np.add.at(out, step[done], halves[done])
+        if done.all():
+            return out
+        a, b, step = a[~done], b[~done], step[~done]
+        a, b, step = (np.concatenate([a, 0.5 * (a + b)]), np.concatenate([0.5 * (a + b), b]),
+                      np.concatenate([step, step]))
+    raise ArithmeticError(f'quadrature did not converge on {len(a)} pieces '
+                          f'(first at t = {a[0]:.6g})')
