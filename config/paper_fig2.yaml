@@ -35,6 +35,11 @@ ellipsoid:
   knots:
     - {t: 0.0, center: [0.1666666666666667, 0.1666666666666667], shape: [[0.25, 0.0], [0.0, 0.25]]}
     - {t: 1.0, center: [1.0, 1.0], shape: [[0.25, 0.0], [0.0, 0.25]]}
+  # the target set M_sigma of eq 15 (our extension of waypoints mode): `plan` reports
+  # whether the tube ends in it
+  target_center: [1.0, 1.0]
+  target_shape: [[0.25, 0.0], [0.0, 0.25]]
+  sigma: 0.05
 flight:
   time_scale: 10.0
   length_scale: 10.0

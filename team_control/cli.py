@@ -1,4 +1,5 @@
-"""The ``team-control`` command line (interfaces.md §3).
+"""
+The ``team-control`` command line (interfaces.md §3).
 
 Exit status: 0 success, 2 bad input (scenario, arguments), 3 ill-posed scenario
 (Riccati escape), 1 anything else. Errors are one line on stderr, no traceback
@@ -8,11 +9,12 @@ Exit status: 0 success, 2 bad input (scenario, arguments), 3 ill-posed scenario
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable, Sequence
 import json
+import os
+from pathlib import Path
 import sys
 import time
-from collections.abc import Callable, Sequence
-from pathlib import Path
 
 from team_control.errors import BadInput
 
@@ -30,7 +32,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _progress(label: str) -> tuple[Callable[[int, int], None] | None, Callable[[], None]]:
-    """A progress callback drawing a bar on a terminal (none when stderr is not a TTY)."""
+    """Return a progress callback drawing a bar on a terminal (none when stderr is not a TTY)."""
     if not sys.stderr.isatty():
         return None, lambda: None
     from tqdm import tqdm
@@ -67,7 +69,8 @@ def _summary(plan, elapsed: float) -> list[str]:
     hz = sc.horizon
     lines = [
         f'scenario {sc.name}: {sc.m} members, n = {sc.dimension}, '
-        f'horizon [{hz.t0:g}, {hz.theta:g}] in {hz.steps} steps (dt = {hz.dt:g}), method {plan.method}',
+        f'horizon [{hz.t0:g}, {hz.theta:g}] in {hz.steps} steps (dt = {hz.dt:g}), '
+        f'method {plan.method}',
         f'tube ({sc.ellipsoid.mode}):',
         *plan.tube_report.lines(),
         f'team gains: well-posed (every stage matrix G_k positive definite, {hz.steps} steps)'
@@ -140,8 +143,8 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of every subcommand."""
-    parser = _Parser(prog='team-control', description=__doc__.splitlines()[0])
+    """Build the argument parser of every subcommand."""
+    parser = _Parser(prog='team-control', description=__doc__.strip().splitlines()[0])
     parser.add_argument('--debug', action='store_true', help='show tracebacks on errors')
     sub = parser.add_subparsers(dest='command', required=True, parser_class=_Parser)
 
@@ -154,7 +157,8 @@ def build_parser() -> argparse.ArgumentParser:
     simulate = sub.add_parser('simulate', help='offline closed loop; metrics, trajectory, figures')
     simulate.add_argument('scenario', help='scenario YAML file')
     simulate.add_argument('-o', '--output', metavar='DIR', required=True, help='output directory')
-    simulate.add_argument('--method', choices=('exact', 'euler'), help='override the scenario method')
+    simulate.add_argument('--method', choices=('exact', 'euler'),
+                          help='override the scenario method')
     simulate.add_argument('--no-figures', action='store_true', help='skip the figures')
     simulate.set_defaults(func=cmd_simulate)
 
@@ -191,6 +195,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print('team-control: interrupted', file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # the reader went away (e.g. `| head`): stop quietly, as Unix tools do
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_FAILURE
     except Exception as error:  # noqa: BLE001 - the CLI's last resort, one line
         if args.debug:
             raise
@@ -200,4 +208,3 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 if __name__ == '__main__':
     sys.exit(main())
-

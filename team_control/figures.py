@@ -1,4 +1,5 @@
-"""The figures of a run or flight: analogues of Dang et al. 2022, Figures 1a/b/c, 4 and 5.
+"""
+The figures of a run or flight: analogues of Dang et al. 2022, Figures 1a/b/c, 4 and 5.
 
 :func:`draw_figures` writes four PNGs into a directory:
 
@@ -25,7 +26,6 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-import numpy as np
 from matplotlib import colormaps
 from matplotlib.axes import Axes
 from matplotlib.collections import LineCollection
@@ -33,6 +33,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.ticker import MaxNLocator
 from mpl_toolkits.mplot3d import Axes3D  # also registers the '3d' projection
+import numpy as np
 
 from team_control.numerics.trajectory import RunRecord, Trajectory, TubeSamples
 
@@ -67,7 +68,8 @@ def spd_sqrt(Q: np.ndarray) -> np.ndarray:
 
 
 def ellipse_boundary(q: np.ndarray, Q: np.ndarray, num: int = 96) -> np.ndarray:
-    """``num`` points q + Q^{1/2}[cos φ, sin φ] on the boundary of E(q, Q), shape (num, 2).
+    """
+    ``num`` points q + Q^{1/2}[cos φ, sin φ] on the boundary of E(q, Q), shape (num, 2).
 
     φ runs over [0, 2π] with both ends included, so the outline closes.
     """
@@ -88,7 +90,8 @@ def ellipsoid_surface(q: np.ndarray, Q: np.ndarray, n_lon: int = 24,
 
 
 def tube_at(tube: TubeSamples, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """q and Q at ``times`` (shapes (T, n), (T, n, n)), linear between the tube's samples.
+    """
+    Return q and Q at ``times`` (shapes (T, n), (T, n, n)), linear between the tube's samples.
 
     Times outside the samples take the end values. A convex combination of SPD
     matrices is SPD, so the interpolated shapes stay valid.
@@ -138,13 +141,17 @@ def _steps(t: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 # --------------------------------------------------------------------------- figures
 
 def _new_figure(width: float, height: float) -> Figure:
-    """A pyplot-free figure with constrained layout (legends outside do not clip)."""
+    """Create a pyplot-free figure with constrained layout (legends outside do not clip)."""
     return Figure(figsize=(width, height), dpi=DPI, layout='constrained')
 
 
 def _legend_outside(fig: Figure, handles_from: Axes, ncol: int = 1,
                     extra: tuple[Line2D, ...] = ()) -> None:
-    """The legend of ``handles_from`` (plus ``extra`` handles) right of the axes, off the data."""
+    """
+    Add a legend to ``fig``.
+
+    The legend of ``handles_from`` (plus ``extra`` handles) right of the axes, off the data.
+    """
     handles, labels = handles_from.get_legend_handles_labels()
     handles = list(handles) + list(extra)
     labels = list(labels) + [h.get_label() for h in extra]
@@ -379,7 +386,8 @@ def _fig4(record: RunRecord) -> Figure:
 
 
 def draw_figures(record: RunRecord, out_dir: str | os.PathLike[str]) -> list[Path]:
-    """Draw the four figures of ``record`` into ``out_dir`` (created if missing).
+    """
+    Draw the four figures of ``record`` into ``out_dir`` (created if missing).
 
     Returns the paths written, in the order of :data:`FIGURE_NAMES`.
     """

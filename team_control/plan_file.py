@@ -1,4 +1,5 @@
-"""``team-control plan -o PLAN``: the plan as a NumPy .npz archive.
+"""
+``team-control plan -o PLAN``: the plan as a NumPy .npz archive.
 
 Arrays: t (steps + 1), K (steps, mn, mn), k (steps, mn), P0, p0, r0 (value function at
 t0), tube_q, tube_Q (the tube on the grid); strings: plan_id, method, scenario, names.

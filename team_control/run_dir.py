@@ -1,4 +1,5 @@
-"""Run directories: what ``simulate`` (and later ``fly``) writes, and reading them back.
+"""
+Run directories: what ``simulate`` (and later ``fly``) writes, and reading them back.
 
     DIR/metrics.json     interfaces.md §3
     DIR/trajectory.csv   interfaces.md §3
@@ -9,14 +10,14 @@
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
+import shutil
 from typing import Any
 
 import numpy as np
 from team_control.errors import BadInput
 from team_control.numerics.trajectory import RunRecord, Trajectory, TubeSamples
-from team_control.numerics.tube import Tube, build_tube
+from team_control.numerics.tube import build_tube, Tube
 from team_control.scenario import Scenario
 
 METRICS = 'metrics.json'
@@ -26,13 +27,13 @@ FIGURES = 'figures'
 
 
 def tube_samples(tube: Tube, t: np.ndarray) -> TubeSamples:
-    """The tube at times ``t``."""
+    """Sample the tube at times ``t``."""
     q, Q = tube.evaluate(t)
     return TubeSamples(t=np.asarray(t, dtype=float), q=q, Q=Q)
 
 
 def run_record(scenario: Scenario, tube: Tube, trajectory: Trajectory) -> RunRecord:
-    """What the figures need of a run."""
+    """Collect what the figures need of a run."""
     return RunRecord(name=scenario.name, trajectory=trajectory,
                      tube=tube_samples(tube, trajectory.t), targets=scenario.targets,
                      min_separation=scenario.min_separation)
@@ -95,7 +96,8 @@ def format_metrics(metrics: dict[str, Any]) -> list[str]:
              f"{metrics.get('min_separation', float('nan')):g})",
              f"  max containment            {metrics['max_containment']:.6g}  "
              f"({'inside' if metrics['contained_ok'] else 'OUTSIDE'} the tube: ≤ 1 is inside)"]
-    names = metrics.get('members') or [f'member {i + 1}' for i in range(len(metrics['terminal_error']))]
+    names = metrics.get('members') or [f'member {i + 1}'
+                                       for i in range(len(metrics['terminal_error']))]
     for name, pos, err in zip(names, metrics['terminal_positions'], metrics['terminal_error']):
-        lines.append(f"  {name:10s} terminal {np.round(pos, 6).tolist()}  error {err:.3g}")
+        lines.append(f'  {name:10s} terminal {np.round(pos, 6).tolist()}  error {err:.3g}')
     return lines

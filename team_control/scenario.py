@@ -1,4 +1,5 @@
-"""Scenario files (interfaces.md §2): the typed model of one mission.
+"""
+Scenario files (interfaces.md §2): the typed model of one mission.
 
 A scenario is read once by :func:`team_control.scenario_loader.load_scenario`, which
 validates every field; everything downstream works on these frozen dataclasses.
@@ -33,7 +34,7 @@ class Horizon:
 
     @property
     def grid(self) -> np.ndarray:
-        """The steps + 1 grid times t_k = t0 + k·dt (t_steps = θ exactly)."""
+        """Return the steps + 1 grid times t_k = t0 + k·dt (t_steps = θ exactly)."""
         t = self.t0 + self.dt * np.arange(self.steps + 1)
         t[-1] = self.theta
         return t
@@ -69,7 +70,8 @@ class TargetSet:
 
 @dataclass(frozen=True)
 class Bounds:
-    """The tube bounds of paper eqs 5–7; ``None`` where the file gives none.
+    """
+    The tube bounds of paper eqs 5–7; ``None`` where the file gives none.
 
     ⟨v, v⟩ ≤ μ², [V, V] ≤ υ², λ₋² ≤ [Q, Q] ≤ λ₊².
     """
@@ -104,7 +106,8 @@ class WaypointTubeSpec:
 
 @dataclass(frozen=True)
 class OptimalTubeSpec:
-    """``mode: optimal``: the Kurzhanski–Mesyats LQ of paper eqs 2–7, 15, 16.
+    """
+    ``mode: optimal``: the Kurzhanski–Mesyats LQ of paper eqs 2–7, 15, 16.
 
     q' = A q + C v, Q' = T Q + Q Tᵀ + B V Bᵀ from q(t0) = center, Q(t0) = shape,
     steered towards ``target`` by minimising Ψ with ``weights``.
@@ -136,7 +139,8 @@ class Flight:
 
 @dataclass(frozen=True)
 class Scenario:
-    """One mission (interfaces.md §2), validated.
+    """
+    One mission (interfaces.md §2), validated.
 
     ``kappa`` is the full m × m symmetric matrix κ with zero diagonal, whatever form
     the file used.
@@ -156,7 +160,7 @@ class Scenario:
 
     @property
     def m(self) -> int:
-        """Number of members."""
+        """Return the number of members."""
         return len(self.members)
 
     @property
@@ -166,7 +170,7 @@ class Scenario:
 
     @property
     def starts(self) -> np.ndarray:
-        """Initial positions, shape (m, n)."""
+        """Return the initial positions, shape (m, n)."""
         return np.array([member.start for member in self.members], dtype=float)
 
     @property

@@ -1,4 +1,5 @@
-"""Read and validate a scenario file (interfaces.md §2) into a :class:`Scenario`.
+"""
+Read and validate a scenario file (interfaces.md §2) into a :class:`Scenario`.
 
 Pure Python (PyYAML + numpy); never imports rclpy. Every field is checked and the
 first problem found, walking the file top to bottom, is raised as a
@@ -52,29 +53,28 @@ last one); this is the only thing the loader does beyond ``yaml.safe_load``.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable, Mapping
 import difflib
 import math
-import re
-from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
+import re
 from typing import Any
 
 import numpy as np
-import yaml
-
 from team_control.scenario import (
-    METHODS,
     Bounds,
     Flight,
     Horizon,
     Knot,
     Member,
+    METHODS,
     OptimalTubeSpec,
     Scenario,
     TargetSet,
     TubeWeights,
     WaypointTubeSpec,
 )
+import yaml
 
 __all__ = ['ScenarioError', 'load_scenario', 'scenario_from_dict']
 
@@ -88,7 +88,8 @@ B_MAX_CONDITION = 1e12
 
 
 class ScenarioError(Exception):
-    """A scenario file is invalid: ``field`` says where, ``message`` what is wrong.
+    """
+    A scenario file is invalid: ``field`` says where, ``message`` what is wrong.
 
     ``str(error)`` is the single line ``f'{field}: {message}'``.
     """
@@ -193,7 +194,8 @@ Validator = Callable[[Any, str], Any]
 
 
 class _Section:
-    """One mapping of the file: its known fields, validated lazily and in file order.
+    """
+    One mapping of the file: its known fields, validated lazily and in file order.
 
     ``fields`` maps key → (validator(value, path), description). ``get`` validates a
     key on first use (so a field may depend on another one, e.g. ``members`` on

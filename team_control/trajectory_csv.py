@@ -1,4 +1,5 @@
-"""trajectory.csv: a team trajectory as text (interfaces.md §3).
+"""
+trajectory.csv: a team trajectory as text (interfaces.md §3).
 
 Header ``t,<name>_x,<name>_y[,<name>_z],<name>_ux,<name>_uy[,<name>_uz],...``:
 members in order, for each member its state columns then its control columns.
@@ -24,12 +25,12 @@ _FORBIDDEN = frozenset(',"\r\n')
 
 
 def member_columns(name: str, n: int) -> list[str]:
-    """The 2n column names of one member: its state columns, then its control columns."""
+    """Return the 2n column names of one member: its state columns, then its control columns."""
     return [f'{name}_{a}' for a in _AXES[:n]] + [f'{name}_u{a}' for a in _AXES[:n]]
 
 
 def trajectory_header(names: tuple[str, ...] | list[str], n: int) -> list[str]:
-    """The full header row for members ``names`` in dimension ``n``."""
+    """Return the full header row for members ``names`` in dimension ``n``."""
     if n not in (2, 3):
         raise ValueError(f'dimension must be 2 or 3, got {n}')
     header = ['t']
@@ -116,7 +117,8 @@ def _parse_header(header: list[str]) -> tuple[tuple[str, ...], int]:
 
 
 def read_trajectory_csv(path: str | os.PathLike[str]) -> Trajectory:
-    """Read a trajectory.csv written by :func:`write_trajectory_csv` (or anyone else).
+    """
+    Read a trajectory.csv written by :func:`write_trajectory_csv` (or anyone else).
 
     Validates the header and every row; raises ValueError naming the line and the
     problem. Member names and the dimension are inferred from the header.

@@ -1,4 +1,5 @@
-"""Independent references for the tests: written from the paper's terms, not from the package.
+"""
+Independent references for the tests: written from the paper's terms, not from the package.
 
 Nothing here calls the package's recursion or its stacked weights; the tests compare
 the package against these.
@@ -14,7 +15,7 @@ from team_control.scenario import (Horizon, Knot, Member, Scenario, WaypointTube
 
 def scenario(starts, targets, betas, kappa, knots, *, t0=0.0, theta=1.0, steps=100, omega=0.1,
              name='test', min_separation=0.0) -> Scenario:
-    """A Scenario built directly from arrays (no YAML)."""
+    """Build a Scenario directly from arrays (no YAML)."""
     starts = np.asarray(starts, dtype=float)
     targets = np.asarray(targets, dtype=float)
     members = tuple(Member(f'uav{i + 1}', starts[i], targets[i], float(betas[i]))
@@ -27,7 +28,7 @@ def scenario(starts, targets, betas, kappa, knots, *, t0=0.0, theta=1.0, steps=1
 
 
 def paper_fig1(steps=1000) -> Scenario:
-    """The Figure-1 data of paper Section 5 with the tube of config/paper_fig1.yaml."""
+    """Return the Figure-1 data of paper Section 5 with the tube of config/paper_fig1.yaml."""
     shape = 0.25 * np.eye(2)
     return scenario([[0, 0.5], [0.5, 0], [0, 0]], [[0.75, 0.75], [1.25, 1.25], [1, 1]],
                     [5.87, 5.88, 5.85],
@@ -37,7 +38,8 @@ def paper_fig1(steps=1000) -> Scenario:
 
 
 def running_weights(sc: Scenario, tube, t):
-    """W(t), w(t), c(t) at times ``t`` (T,), assembled member by member from paper eq 17.
+    """
+    W(t), w(t), c(t) at times ``t`` (T,), assembled member by member from paper eq 17.
 
     Σβ_i (x_i − q)ᵀQ⁻¹(x_i − q) − ½Σ_{i<j}(κ_ij + κ_ji)|x_i − x_j|² = XᵀWX + 2wᵀX + c.
     Shapes (T, mn, mn), (T, mn), (T,).
@@ -65,7 +67,8 @@ def running_weights(sc: Scenario, tube, t):
 
 
 def continuous_riccati(sc: Scenario, tube, rtol=1e-12, atol=1e-13):
-    """High-accuracy continuous Riccati (interfaces §1) by DOP853, backward from θ.
+    """
+    High-accuracy continuous Riccati (interfaces §1) by DOP853, backward from θ.
 
     −P' = W − P²/ω, −p' = w − Pp/ω, −r' = c − |p|²/ω; P(θ) = I, p(θ) = −M̄, r(θ) = |M̄|².
     Returns a function t ↦ (P, p, r). Knot times are integrated across separately.
@@ -81,7 +84,8 @@ def continuous_riccati(sc: Scenario, tube, rtol=1e-12, atol=1e-13):
 
     M = sc.targets.ravel()
     y = np.concatenate([np.eye(N).ravel(), -M, [M @ M]])
-    edges = np.unique(np.concatenate([[sc.horizon.theta], tube.breakpoints, [sc.horizon.t0]]))[::-1]
+    edges = np.unique(np.concatenate([[sc.horizon.theta], tube.breakpoints,
+                                      [sc.horizon.t0]]))[::-1]
     pieces = []
     for a, b in zip(edges[:-1], edges[1:]):
         sol = solve_ivp(rhs, (a, b), y, method='DOP853', rtol=rtol, atol=atol, dense_output=True)
@@ -107,7 +111,8 @@ def continuous_value(sc: Scenario, tube) -> float:
 
 
 def hamiltonian_bvp_cost(sc: Scenario, tube, tol=1e-9, nodes=200) -> float:
-    """Continuous optimal cost from the Hamiltonian two-point BVP (scipy solve_bvp).
+    """
+    Continuous optimal cost from the Hamiltonian two-point BVP (scipy solve_bvp).
 
     H = ω|U|² + XᵀWX + 2wᵀX + c + λᵀU ⇒ U = −λ/(2ω), λ' = −2(WX + w),
     X(t0) = X0, λ(θ) = 2(X(θ) − M̄). The cost is integrated along the solution with
@@ -125,7 +130,8 @@ def hamiltonian_bvp_cost(sc: Scenario, tube, tol=1e-9, nodes=200) -> float:
         W, w, c = running_weights(sc, tube, t)
         U = -lam / (2 * om)
         WX = np.einsum('tab,bt->at', W, X)
-        running = om * np.sum(U * U, axis=0) + np.sum(X * WX, axis=0) + 2 * np.sum(w.T * X, axis=0) + c
+        running = (om * np.sum(U * U, axis=0) + np.sum(X * WX, axis=0)
+                   + 2 * np.sum(w.T * X, axis=0) + c)
         return np.concatenate([U, -2 * (WX + w.T), running[None, :]])
 
     def bc(ya, yb):

@@ -3,15 +3,15 @@
 from __future__ import annotations
 
 
+from matplotlib import image
 import numpy as np
 import pytest
-from matplotlib import image
 
 from team_control.figures import (
-    FIGURE_NAMES,
     draw_figures,
     ellipse_boundary,
     ellipsoid_surface,
+    FIGURE_NAMES,
     pairwise_distances,
     spd_sqrt,
     tube_at,
@@ -25,7 +25,8 @@ def _rotation(n: int, seed: int) -> np.ndarray:
 
 
 def synthetic_record(n: int, m: int, steps: int, tube_samples: int = 51) -> RunRecord:
-    """Members circling the centre of a rotated, stretched ellipsoid moving on a line.
+    """
+    Members circling the centre of a rotated, stretched ellipsoid moving on a line.
 
     x_i(t) = q(t) + Q(t)^{1/2} r_i z_i(t) with r_i < 1, so every member stays inside;
     controls are the exact finite differences of the sampled states.
@@ -80,7 +81,6 @@ def test_draw_figures_writes_four_pngs(tmp_path, n, m):
     assert [p.name for p in paths] == list(FIGURE_NAMES)
     for p in paths:
         _check_png(p)
-
 
 
 def test_many_pairs_and_a_single_member(tmp_path):

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
+from hypothesis import assume, given, HealthCheck, settings, strategies as st
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings, strategies as st
 
 import reference as ref
 from team_control.numerics.closed_loop import simulate
@@ -12,13 +12,13 @@ from team_control.numerics.cost import team_cost
 from team_control.numerics.euler import solve_euler
 from team_control.numerics.moments import tube_moments, tube_points
 from team_control.numerics.sampled import solve_sampled
-from team_control.numerics.team_lq import TeamLQ, laplacian
+from team_control.numerics.team_lq import laplacian, TeamLQ
 from team_control.numerics.tube import WaypointTube
 from team_control.numerics.wellposed import IllPosedError
 
 
 def tube_of(sc):
-    """The waypoint tube of a test scenario."""
+    """Build the waypoint tube of a test scenario."""
     return WaypointTube(sc.ellipsoid.knots, sc.horizon.t0, sc.horizon.theta)
 
 
@@ -127,7 +127,7 @@ def test_continuous_reference_agrees_with_hamiltonian_bvp():
     sc = ref.paper_fig1()
     tube = tube_of(sc)
     assert ref.hamiltonian_bvp_cost(sc, tube) == pytest.approx(ref.continuous_value(sc, tube),
-                                                                rel=1e-8)
+                                                               rel=1e-8)
 
 
 def test_gains_tend_to_continuous_feedback_at_first_order():
@@ -135,7 +135,8 @@ def test_gains_tend_to_continuous_feedback_at_first_order():
     base = ref.scenario([[0, 0.5], [0.5, 0], [0, 0]], [[0.75, 0.75], [1.25, 1.25], [1, 1]],
                         [5.87, 5.88, 5.85], [[0, 1.13, 1.15], [1.13, 0, 1.10], [1.15, 1.10, 0]],
                         [(0.0, [0, 0], np.diag([0.3, 0.2])),
-                         (1.0, [1, 1], rotation(1.0, 2) @ np.diag([0.5, 0.2]) @ rotation(1.0, 2).T)])
+                         (1.0, [1, 1],
+                          rotation(1.0, 2) @ np.diag([0.5, 0.2]) @ rotation(1.0, 2).T)])
     tube = tube_of(base)
     P_of = ref.continuous_riccati(base, tube)
     errors = []
@@ -168,8 +169,12 @@ def equal_beta_scenario(steps=200):
 
 
 def test_equal_beta_gains_match_laplacian_modes():
-    """Diagonalising L_κ gives m independent n × n problems; the same recursion on each
-    reproduces the team gains to 1e-10."""
+    """
+    Check that the equal-β team gains match the Laplacian modes.
+
+    Diagonalising L_κ gives m independent n × n problems; the same recursion on each
+    reproduces the team gains to 1e-10.
+    """
     from team_control.numerics.team_lq import TeamLQ as LQ
 
     sc = equal_beta_scenario()
@@ -205,7 +210,8 @@ def closed_form_P(s, w, omega):
 
 
 def test_equal_beta_constant_Q_gains_match_closed_form_to_second_order():
-    """Equal β, constant Q: the modes are scalar, P(s) has the closed form of math-notes.
+    """
+    Equal β, constant Q: the modes are scalar, P(s) has the closed form of math-notes.
 
     One sampled step of a scalar mode with weight w is exactly
     K = (P_{k+1} + w h/2) / (ω + h P_{k+1} + w h²/3) (stage moments of a constant w), so
@@ -242,7 +248,11 @@ def test_equal_beta_constant_Q_gains_match_closed_form_to_second_order():
 # ill-posedness
 
 def conjugate_point_scenario(steps=1000):
-    """m = 2, equal β, constant Q = ρI; the difference mode has w = β/ρ − 2κ < 0."""
+    """
+    Return a conjugate-point scenario and its (w, ω).
+
+    m = 2, equal β, constant Q = ρI; the difference mode has w = β/ρ − 2κ < 0.
+    """
     rho, beta, kappa, omega = 0.25, 1.0, 6.0, 0.1
     return ref.scenario([[0, 0], [0.1, 0]], [[1, 1], [1.1, 1]], [beta, beta],
                         [[0, kappa], [kappa, 0]],
@@ -301,7 +311,8 @@ def test_control_minimises_stage_cost_plus_value():
         def total(U):
             """Stage cost over [t_k, t_k+1] (member-wise evaluator) + V_{k+1}(X + hU)."""
             from team_control.numerics.trajectory import Trajectory
-            one = Trajectory(t=grid[step:step + 2], x=np.stack([X, X + h * U]).reshape(2, sc.m, -1),
+            one = Trajectory(t=grid[step:step + 2],
+                             x=np.stack([X, X + h * U]).reshape(2, sc.m, -1),
                              u=U.reshape(1, sc.m, -1), names=sc.names)
             stage = team_cost(one, tube, sc.omega, sc.betas, sc.kappa, sc.targets, order=10)
             running = stage.total - stage.terminal

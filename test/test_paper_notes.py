@@ -17,12 +17,12 @@ from team_control.numerics.tube import WaypointTube
 
 
 def tube_of(sc):
-    """The waypoint tube of a test scenario."""
+    """Build the waypoint tube of a test scenario."""
     return WaypointTube(sc.ellipsoid.knots, sc.horizon.t0, sc.horizon.theta)
 
 
 def blocks(P, n, i, j):
-    """The (i, j) n × n block of a stacked matrix."""
+    """Return the (i, j) n × n block of a stacked matrix."""
     return P[i * n:(i + 1) * n, j * n:(j + 1) * n]
 
 
@@ -42,8 +42,12 @@ def rotating_scenario():
 # 1. k_i(θ) = 2β_i m_i is wrong; it must be −2 m_i -----------------------------------------
 
 def test_terminal_condition_of_k_is_minus_two_m():
-    """V(θ, X) = |X − M̄|² forces p(θ) = −M̄, i.e. k_i(θ) = 2p_i(θ) = −2m_i (with the paper's
-    own r(θ) = Σ|m_i|²). Flying the printed k_i(θ) = 2β_i m_i costs ~50× the optimum."""
+    """
+    Check that the terminal condition of k is k_i(θ) = −2m_i.
+
+    V(θ, X) = |X − M̄|² forces p(θ) = −M̄, i.e. k_i(θ) = 2p_i(θ) = −2m_i (with the paper's
+    own r(θ) = Σ|m_i|²). Flying the printed k_i(θ) = 2β_i m_i costs ~50× the optimum.
+    """
     rng = np.random.default_rng(0)
     M = rng.normal(size=6)
     X = rng.normal(size=6)
@@ -58,8 +62,9 @@ def test_terminal_condition_of_k_is_minus_two_m():
     moments = tube_moments(tube, grid)
     lq = TeamLQ.from_scenario(sc)
     right = solve_sampled(lq, moments, grid)
+
     def flown(target):
-        """True cost J of the gains whose terminal condition is p(θ) = −target."""
+        """Return the true cost J of the gains whose terminal condition is p(θ) = −target."""
         variant = TeamLQ(omega=lq.omega, beta=lq.beta, coupling=lq.coupling, pull=lq.pull,
                          constant_weight=lq.constant_weight, target=target)
         traj = simulate(solve_sampled(variant, moments, grid), sc.starts, sc.names)
@@ -81,17 +86,25 @@ def test_terminal_condition_of_k_is_minus_two_m():
 # 2. eq 30 as printed is wrong; eqs 28, 29, 31 hold with signs restored ----------------------
 
 def riccati_blocks_and_rates(sc, t, dt=1e-5):
-    """s_ii = P_ii, s_ij = 2P_ij, k_i = 2p_i from the independent continuous Riccati, and
-    their time derivatives by central differences of that solution."""
+    """
+    Return the Riccati blocks at t and their time derivatives.
+
+    s_ii = P_ii, s_ij = 2P_ij, k_i = 2p_i from the independent continuous Riccati, and
+    their time derivatives by central differences of that solution.
+    """
     at = ref.continuous_riccati(sc, tube_of(sc))
     (P, p, r), (Pa, pa, ra), (Pb, pb, rb) = at(t), at(t + dt), at(t - dt)
     return (P, p, r), ((Pa - Pb) / (2 * dt), (pa - pb) / (2 * dt), (ra - rb) / (2 * dt))
 
 
 def test_eq30_as_printed_is_not_the_riccati_block_equation():
-    """Corrected eq 30: ṡ_ij = (1/4ω)(4(s_ii s_ij + s_ij s_jj) + 2Σ_{l∉{i,j}} s_il s_lj)
+    """
+    Check that eq 30 as printed is not the Riccati block equation.
+
+    Corrected eq 30: ṡ_ij = (1/4ω)(4(s_ii s_ij + s_ij s_jj) + 2Σ_{l∉{i,j}} s_il s_lj)
     − (κ_ij + κ_ji)I holds on the Riccati solution; the printed 4 s_ii (s_ij + s_ji) form
-    does not (unequal β, rotating Q), and is not even symmetric in i, j."""
+    does not (unequal β, rotating Q), and is not even symmetric in i, j.
+    """
     sc = rotating_scenario()
     n, m, om = sc.dimension, sc.m, sc.omega
     (P, _, _), (Pdot, _, _) = riccati_blocks_and_rates(sc, 0.9)
@@ -101,24 +114,28 @@ def test_eq30_as_printed_is_not_the_riccati_block_equation():
         for j in range(m):
             if i == j:
                 continue
-            others = [l for l in range(m) if l not in (i, j)]
+            others = [ell for ell in range(m) if ell not in (i, j)]
             kap = (sc.kappa[i, j] + sc.kappa[j, i]) * np.eye(n)
             corrected = (4 * (s(i, i) @ s(i, j) + s(i, j) @ s(j, j))
-                         + 2 * sum(s(i, l) @ s(l, j) for l in others)) / (4 * om) - kap
+                         + 2 * sum(s(i, ell) @ s(ell, j) for ell in others)) / (4 * om) - kap
             printed = (4 * s(i, i) @ (s(i, j) + s(j, i))
-                       + 2 * sum(s(i, l) @ s(j, l) for l in others)) / (4 * om) - kap
+                       + 2 * sum(s(i, ell) @ s(j, ell) for ell in others)) / (4 * om) - kap
             assert np.abs(sdot(i, j) - corrected).max() < 1e-6 * np.abs(sdot(i, j)).max()
             assert np.abs(sdot(i, j) - printed).max() > 0.05 * np.abs(sdot(i, j)).max()
     # printed right-hand side for (i, j) versus (j, i): not transposes of each other
-    i, j, l = 0, 1, 2
-    E_ij = 4 * s(i, i) @ (s(i, j) + s(j, i)) + 2 * s(i, l) @ s(j, l)
-    E_ji = 4 * s(j, j) @ (s(j, i) + s(i, j)) + 2 * s(j, l) @ s(i, l)
+    i, j, ell = 0, 1, 2
+    E_ij = 4 * s(i, i) @ (s(i, j) + s(j, i)) + 2 * s(i, ell) @ s(j, ell)
+    E_ji = 4 * s(j, j) @ (s(j, i) + s(i, j)) + 2 * s(j, ell) @ s(i, ell)
     assert np.abs(E_ij - E_ji.T).max() > 1e-2 * np.abs(E_ij).max()
 
 
 def test_eqs_28_29_31_hold_with_signs_restored():
-    """On the Figure-1 data (isotropic Q, so the blocks commute) paper eqs 28, 29 and 31,
-    with the signs lost in print restored, are satisfied by the Riccati solution."""
+    """
+    Check that paper eqs 28, 29 and 31 hold with the signs restored.
+
+    On the Figure-1 data (isotropic Q, so the blocks commute) paper eqs 28, 29 and 31,
+    with the signs lost in print restored, are satisfied by the Riccati solution.
+    """
     sc = ref.paper_fig1(1000)
     n, m, om = sc.dimension, sc.m, sc.omega
     t = 0.9
@@ -146,8 +163,12 @@ def test_eqs_28_29_31_hold_with_signs_restored():
 # 3. s_ij = s_ji only when the blocks commute ------------------------------------------------
 
 def test_off_diagonal_blocks_are_not_symmetric_for_a_rotating_tube():
-    """With unequal β and a rotating Q the blocks P_ij are not symmetric (s_ij ≠ s_ji):
-    the full P must be kept. With isotropic Q (Figure 1) they are."""
+    """
+    Check that the off-diagonal blocks are not symmetric for a rotating tube.
+
+    With unequal β and a rotating Q the blocks P_ij are not symmetric (s_ij ≠ s_ji):
+    the full P must be kept. With isotropic Q (Figure 1) they are.
+    """
     for sc, symmetric in ((rotating_scenario(), False), (ref.paper_fig1(200), True)):
         gains = solve_sampled(TeamLQ.from_scenario(sc), tube_moments(tube_of(sc), sc.horizon.grid),
                               sc.horizon.grid)
@@ -177,10 +198,15 @@ def test_each_member_needs_every_members_position():
 # 6. Appendix C assumes convexity; the LQ optimum holds without it ------------------------
 
 def test_optimal_without_convexity():
-    """W(t) indefinite (the −κ term dominates) but no conjugate point: the gains are still
-    optimal — J = V, and any perturbation of the control sequence raises J."""
+    """
+    Check that the gains are optimal without convexity.
+
+    W(t) indefinite (the −κ term dominates) but no conjugate point: the gains are still
+    optimal — J = V, and any perturbation of the control sequence raises J.
+    """
     rho = 0.25
-    sc = ref.scenario([[0, 0.1], [0.1, 0], [0, 0]], [[1, 1], [1.1, 1.1], [0.9, 1]], [1.0, 1.2, 1.1],
+    sc = ref.scenario([[0, 0.1], [0.1, 0], [0, 0]], [[1, 1], [1.1, 1.1], [0.9, 1]],
+                      [1.0, 1.2, 1.1],
                       [[0, 1.6, 1.6], [1.6, 0, 1.6], [1.6, 1.6, 0]],
                       [(0.0, [0, 0], rho * np.eye(2)), (1.0, [1, 1], rho * np.eye(2))],
                       steps=100, omega=0.1)

@@ -2,19 +2,18 @@
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 import os
+from pathlib import Path
 import subprocess
 import sys
-from concurrent.futures import ThreadPoolExecutor
-from pathlib import Path
 
+from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
-import yaml
-from hypothesis import given, settings, strategies as st
-
 from team_control.scenario import Flight, OptimalTubeSpec, WaypointTubeSpec
-from team_control.scenario_loader import ScenarioError, load_scenario, scenario_from_dict
+from team_control.scenario_loader import load_scenario, scenario_from_dict, ScenarioError
+import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / 'config'
@@ -81,7 +80,7 @@ method: euler
 
 
 def mutate(base: str, old: str, new: str) -> str:
-    """``base`` with the single occurrence of ``old`` replaced by ``new``."""
+    """Return ``base`` with the single occurrence of ``old`` replaced by ``new``."""
     assert base.count(old) == 1, f'{old!r} occurs {base.count(old)} times in the base text'
     return base.replace(old, new)
 

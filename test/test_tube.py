@@ -1,4 +1,5 @@
-"""Tubes: the waypoint tube, the optimal (Kurzhanski–Mesyats LQ) tube and the tube report.
+"""
+Tubes: the waypoint tube, the optimal (Kurzhanski–Mesyats LQ) tube and the tube report.
 
 Expectations are independent of the code under test: closed forms of the scalar
 Euler–Lagrange equations, quadrature of the cost, re-integration of the matrix
@@ -13,7 +14,7 @@ import numpy as np
 import pytest
 from scipy.integrate import quad, solve_ivp
 
-from team_control.numerics.tube import WaypointTube, build_tube
+from team_control.numerics.tube import build_tube, WaypointTube
 from team_control.numerics.tube_lq import OptimalTube, smat, svec
 from team_control.numerics.tube_report import sample_times, tube_report
 from team_control.numerics.wellposed import IllPosedError
@@ -24,13 +25,13 @@ RNG = np.random.default_rng(20220612)
 
 
 def spd(n: int, low: float = 0.3) -> np.ndarray:
-    """A random symmetric positive definite matrix with eigenvalues ≥ low."""
+    """Return a random symmetric positive definite matrix with eigenvalues ≥ low."""
     X = RNG.normal(size=(n, n))
     return X @ X.T / n + low * np.eye(n)
 
 
 def sym(n: int) -> np.ndarray:
-    """A random symmetric matrix."""
+    """Return a random symmetric matrix."""
     X = RNG.normal(size=(n, n))
     return 0.5 * (X + X.T)
 
@@ -39,7 +40,7 @@ def optimal_spec(n: int = 2, *, q0=None, Q0=None, m_f=None, M=None, sigma: float
                  A=None, B=None, C=None, T=None, alpha1: float = 1.0, alpha2: float = 1.0,
                  beta1: float = 0.0, beta2: float = 0.0, D_center=None, D_shape=None,
                  bounds: Bounds = Bounds()) -> OptimalTubeSpec:
-    """An OptimalTubeSpec with defaults A = 0, B = C = I, T = 0, D = I."""
+    """Build an OptimalTubeSpec with defaults A = 0, B = C = I, T = 0, D = I."""
     eye, zero = np.eye(n), np.zeros((n, n))
     return OptimalTubeSpec(
         center=np.zeros(n) if q0 is None else np.asarray(q0, float),
@@ -56,7 +57,8 @@ def optimal_spec(n: int = 2, *, q0=None, Q0=None, m_f=None, M=None, sigma: float
 
 def scalar_optimum(tau: np.ndarray, x0: float, xf: float, alpha: float, c: float, d: float,
                    L: float) -> tuple[np.ndarray, np.ndarray]:
-    """x(τ), x'(τ) minimising ∫_0^L α x'² + c x² dτ + d (x(L) − xf)², x(0) = x0.
+    """
+    x(τ), x'(τ) minimising ∫_0^L α x'² + c x² dτ + d (x(L) − xf)², x(0) = x0.
 
     Euler–Lagrange α x'' = c x, transversality α x'(L) = −d (x(L) − xf):
     c > 0: x = x0 cosh kτ + b sinh kτ, k = √(c/α);  c = 0: x = x0 + b τ;
@@ -80,7 +82,8 @@ def scalar_optimum(tau: np.ndarray, x0: float, xf: float, alpha: float, c: float
 
 def closed_form_shape(t: np.ndarray, spec: OptimalTubeSpec, t0: float, theta: float,
                       d_diag: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Q(t), V(t) for T = 0, B = I, D_s = diag(d_diag), entry by entry.
+    """
+    Q(t), V(t) for T = 0, B = I, D_s = diag(d_diag), entry by entry.
 
     [E, D_s E] = Σ_ab d_b E_ab²: entry (a, b) has terminal weight (d_a + d_b)/2.
     """
@@ -210,7 +213,7 @@ def test_shape_closed_form(beta1, beta2):
 
 def general_spec(n: int = 3, beta1: float = 0.5, beta2: float = 2.0, D_scale: float = 1.0,
                  T=None) -> OptimalTubeSpec:
-    """A spec with every matrix generic (random, fixed seed)."""
+    """Build a spec with every matrix generic (random, fixed seed)."""
     return optimal_spec(
         n, q0=RNG.normal(size=n), Q0=spd(n), m_f=RNG.normal(size=n), M=spd(n),
         A=0.5 * RNG.normal(size=(n, n)), B=np.eye(n) + 0.3 * RNG.normal(size=(n, n)),
@@ -242,7 +245,8 @@ def test_cost_with_constants_needs_the_lambdas():
 
 
 def reintegrate(spec: OptimalTubeSpec, t0: float, theta: float, control):
-    """Integrate eqs 2–3 in matrix form with control(t) -> (v, V), and Ψ (running + terminal).
+    """
+    Integrate eqs 2–3 in matrix form with control(t) -> (v, V), and Ψ (running + terminal).
 
     Returns (q(θ), Q(θ), Ψ, dense solution of (q, vec Q)).
     """
@@ -267,8 +271,12 @@ def reintegrate(spec: OptimalTubeSpec, t0: float, theta: float, control):
 
 
 def test_rotation_matrix_dynamics_and_perturbations():
-    """T skew (rotation), small D_s: the returned controls reproduce the tube through the
-    matrix ODE, and a smooth perturbation ε(δv, δV) raises Ψ by exactly c ε² (LQ)."""
+    """
+    Check rotation-matrix dynamics and perturbations of the optimal tube.
+
+    T skew (rotation), small D_s: the returned controls reproduce the tube through the
+    matrix ODE, and a smooth perturbation ε(δv, δV) raises Ψ by exactly c ε² (LQ).
+    """
     n, t0, theta = 3, 0.0, 2.0
     W = RNG.normal(size=(n, n))
     spec = general_spec(n, beta1=0.2, beta2=1.0, D_scale=0.05, T=W - W.T)
@@ -305,8 +313,12 @@ def test_rotation_matrix_dynamics_and_perturbations():
 
 
 def test_escape_time_matches_the_scalar_riccati():
-    """T = 0, B = I, β1 − β2 = c: −P' = −P²/α2 − c, P(θ) = d escapes at
-    θ − s*, s* = (arctan(d/(α2 w)) + π/2)/w, w = √(c/α2)."""
+    """
+    Check that the escape time matches the scalar Riccati equation.
+
+    T = 0, B = I, β1 − β2 = c: −P' = −P²/α2 − c, P(θ) = d escapes at
+    θ − s*, s* = (arctan(d/(α2 w)) + π/2)/w, w = √(c/α2).
+    """
     alpha2, c, d, t0, theta = 1.0, 100.0, 1.0, 0.0, 1.0
     spec = optimal_spec(2, alpha2=alpha2, beta1=c, beta2=0.0, D_shape=d * np.eye(2))
     with pytest.raises(IllPosedError) as info:
@@ -392,8 +404,12 @@ def test_sample_times_cover_grid_steps_and_breakpoints():
 
 
 def test_report_finds_a_non_positive_definite_knot():
-    """Unit test of the detector only: the scenario loader rejects such a knot, and linear
-    interpolation of positive definite knots is positive definite (λ_min is concave)."""
+    """
+    Check that the report finds a non-positive-definite knot.
+
+    Unit test of the detector only: the scenario loader rejects such a knot, and linear
+    interpolation of positive definite knots is positive definite (λ_min is concave).
+    """
     knots = (Knot(0.0, np.zeros(2), np.eye(2)),
              Knot(0.4, np.zeros(2), np.array([[1.0, 1.2], [1.2, 1.0]])),
              Knot(1.0, np.zeros(2), np.eye(2)))
@@ -407,7 +423,8 @@ def test_report_finds_a_non_positive_definite_knot():
 
 
 def test_optimal_tube_can_leave_the_positive_definite_cone():
-    """An honest indefinite optimal tube: T = 0, B = I, D_s = diag(100, 1), β2 − β1 = 100.
+    """
+    An honest indefinite optimal tube: T = 0, B = I, D_s = diag(100, 1), β2 − β1 = 100.
 
     Entries (1,1), (1,2), (2,2) reach b(d) M_ab with b(d) ≈ d/(α2 k + d) and terminal
     weights 100, 50.5, 1; b is concave in d, so b(50.5)² > b(100) b(1) and Q(θ) ≈

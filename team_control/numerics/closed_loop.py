@@ -1,4 +1,5 @@
-"""Offline closed loop of the kinematic team: x_i' = u_i with sampled feedback.
+"""
+Offline closed loop of the kinematic team: x_i' = u_i with sampled feedback.
 
 On step k every member holds u_i = −(K_k[i] X_k + k_k[i]) for h_k = t_k+1 − t_k, so
 X_{k+1} = X_k + h_k U_k exactly (paper eq 8 with piecewise-constant controls). This
@@ -9,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from team_control.numerics.gains import TeamGains, feedback
+from team_control.numerics.gains import feedback, TeamGains
 from team_control.numerics.trajectory import Trajectory
 
 

@@ -1,4 +1,5 @@
-"""The member cost J (paper eq 17, corrected in interfaces.md §1) of a trajectory.
+"""
+The member cost J (paper eq 17, corrected in interfaces.md §1) of a trajectory.
 
     J = ∫ ω Σ|u_i|² + Σ β_i (x_i − q)ᵀQ⁻¹(x_i − q) − Σ_{i<j} κ_ij |x_i − x_j|² dt
         + Σ |x_i(θ) − m_i|²

@@ -1,4 +1,5 @@
-"""The paper's explicit Euler on the Riccati system (Algorithm 1, typos fixed).
+"""
+The paper's explicit Euler on the Riccati system (Algorithm 1, typos fixed).
 
 Kept as ``method: euler`` for comparison with the exact sampled-data gains. Backward
 in time from P(θ) = I, p(θ) = −M̄, r(θ) = |M̄|² (interfaces.md §1; the paper's
@@ -25,12 +26,13 @@ import numpy as np
 
 from team_control.numerics.gains import TeamGains
 from team_control.numerics.moments import TubePoints
-from team_control.numerics.sampled import Progress, block_diagonal_index
+from team_control.numerics.sampled import block_diagonal_index, Progress
 from team_control.numerics.team_lq import TeamLQ
 from team_control.numerics.wellposed import IllPosedError
 
 
-def running_weights(lq: TeamLQ, points: TubePoints, j: int) -> tuple[np.ndarray, np.ndarray, float]:
+def running_weights(lq: TeamLQ, points: TubePoints,
+                    j: int) -> tuple[np.ndarray, np.ndarray, float]:
     """W(t_j), w(t_j), c(t_j) of the stacked running cost at sample ``j``."""
     size = lq.m * lq.n
     rows, cols = block_diagonal_index(lq.m, lq.n)
@@ -58,7 +60,8 @@ def solve_euler(lq: TeamLQ, points: TubePoints, progress: Progress | None = None
         try:
             np.linalg.cholesky(np.eye(size) + (h / omega) * P)
         except np.linalg.LinAlgError:
-            raise IllPosedError(t[step + 1], detail=f'explicit Euler step unstable at step {step}') from None
+            raise IllPosedError(t[step + 1],
+                                detail=f'explicit Euler step unstable at step {step}') from None
         W, w, c = running_weights(lq, points, step + 1)
         P, p, r = (P + h * (W - P @ P / omega), p + h * (w - P @ p / omega),
                    r + h * (c - float(p @ p) / omega))

@@ -1,4 +1,5 @@
-"""Team feedback gains and each member's share of them.
+"""
+Team feedback gains and each member's share of them.
 
 The team control on step k is U_k = −(K_k X_k + k_k) (interfaces.md §1), held
 constant on [t_k, t_k+1). Member i applies u_i = −(K_k[i] X_k + k_k[i]) with its own
@@ -14,7 +15,7 @@ import numpy as np
 
 
 def feedback(K: np.ndarray, k: np.ndarray, X: np.ndarray) -> np.ndarray:
-    """The control −(K X + k) for stacked positions X (the one place the law is written)."""
+    """Return the control −(K X + k) for stacked positions X (the one place the law is written)."""
     return -(K @ X + k)
 
 
@@ -29,7 +30,7 @@ class MemberGains:
 
     @property
     def steps(self) -> int:
-        """Number of control steps."""
+        """Return the number of control steps."""
         return len(self.t) - 1
 
     def command(self, step: int, X: np.ndarray) -> np.ndarray:
@@ -39,7 +40,8 @@ class MemberGains:
 
 @dataclass(frozen=True)
 class TeamGains:
-    """Gains on the grid ``t`` (steps + 1 times) and the value function at t0.
+    """
+    Gains on the grid ``t`` (steps + 1 times) and the value function at t0.
 
     V(t0, X) = XᵀP0 X + 2 p0ᵀX + r0 is the predicted optimal cost.
     """
@@ -56,7 +58,7 @@ class TeamGains:
 
     @property
     def steps(self) -> int:
-        """Number of control steps."""
+        """Return the number of control steps."""
         return len(self.t) - 1
 
     def value(self, X: np.ndarray) -> float:

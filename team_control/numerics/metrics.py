@@ -1,4 +1,5 @@
-"""metrics.json of a run or flight (interfaces.md §3), in plan units.
+"""
+metrics.json of a run or flight (interfaces.md §3), in plan units.
 
 The same function serves ``simulate`` (offline trajectory) and ``fly`` (trajectory read
 back from the bag), so both files have the same keys.
@@ -17,7 +18,8 @@ from team_control.scenario import Scenario
 
 
 def closest_approach(trajectory: Trajectory) -> tuple[float, tuple[int, int], float]:
-    """Minimum over time and pairs of |x_i − x_j| on the piecewise-linear paths.
+    """
+    Minimum over time and pairs of |x_i − x_j| on the piecewise-linear paths.
 
     On a step the relative position is d0 + s e, s ∈ [0, h], whose norm is minimal at
     s* = clamp(−d0·e / |e|², 0, h): exact, not sampled. Returns (distance, (i, j), t).
@@ -50,7 +52,8 @@ def containment(trajectory: Trajectory, tube: Tube) -> tuple[np.ndarray, np.ndar
     t = trajectory.t
     mid = 0.5 * (t[:-1] + t[1:])
     times = np.concatenate([t, mid])
-    x = np.concatenate([trajectory.x, trajectory.x[:-1] + 0.5 * np.diff(t)[:, None, None] * trajectory.u])
+    x = np.concatenate([trajectory.x,
+                        trajectory.x[:-1] + 0.5 * np.diff(t)[:, None, None] * trajectory.u])
     order = np.argsort(times, kind='stable')
     times, x = times[order], x[order]
     q, Q = tube.evaluate(times)
@@ -61,7 +64,7 @@ def containment(trajectory: Trajectory, tube: Tube) -> tuple[np.ndarray, np.ndar
 
 def run_metrics(trajectory: Trajectory, tube: Tube, scenario: Scenario, predicted_cost: float,
                 method: str, plan_id: str | None = None) -> dict[str, Any]:
-    """The metrics.json dictionary of one run (interfaces.md §3, plus a few extra keys)."""
+    """Compute the metrics.json dictionary of one run (interfaces.md §3, plus a few extra keys)."""
     cost = team_cost(trajectory, tube, scenario.omega, scenario.betas, scenario.kappa,
                      scenario.targets)
     terminal = trajectory.x[-1]

@@ -1,4 +1,5 @@
-"""A plan: the tube, the team's gains and the predicted optimal cost of one scenario.
+"""
+A plan: the tube, the team's gains and the predicted optimal cost of one scenario.
 
 This is what ``team-control plan`` prints, what ``simulate`` flies offline and what the
 ellipsoid planner node publishes: one function, :func:`make_plan`, for all of them.
@@ -7,9 +8,9 @@ ellipsoid planner node publishes: one function, :func:`make_plan`, for all of th
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import dataclass
 import hashlib
 import json
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -18,8 +19,8 @@ from team_control.numerics.gains import TeamGains
 from team_control.numerics.moments import tube_moments, tube_points
 from team_control.numerics.sampled import Progress, solve_sampled
 from team_control.numerics.team_lq import TeamLQ
-from team_control.numerics.tube import Tube, build_tube
-from team_control.numerics.tube_report import TubeReport, tube_report
+from team_control.numerics.tube import build_tube, Tube
+from team_control.numerics.tube_report import tube_report, TubeReport
 from team_control.scenario import Scenario
 
 
@@ -58,14 +59,16 @@ def _plain(value: object) -> object:
 
 
 def plan_id(scenario: Scenario, method: str) -> str:
-    """A short digest of everything that determines the plan (scenario content and method)."""
-    text = json.dumps({'scenario': _plain(scenario), 'method': method}, sort_keys=True, default=str)
+    """Hash everything that determines the plan (scenario content and method) to a short digest."""
+    text = json.dumps({'scenario': _plain(scenario), 'method': method}, sort_keys=True,
+                      default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def make_plan(scenario: Scenario, method: str | None = None,
               progress: Progress | None = None) -> Plan:
-    """Compute the tube and the team gains of ``scenario``.
+    """
+    Compute the tube and the team gains of ``scenario``.
 
     Raises IllPosedError when the tube's or the team's Riccati solution escapes.
     """

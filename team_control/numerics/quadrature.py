@@ -1,4 +1,5 @@
-"""Adaptive Gauss–Legendre quadrature over every control step.
+"""
+Adaptive Gauss–Legendre quadrature over every control step.
 
 The exact sampled-data problem needs integrals over each step [t_k, t_k+1] of smooth
 functions of the tube (math-notes.md, "Sampled-data"). A p-point Gauss–Legendre rule

@@ -1,4 +1,5 @@
-"""Exact sampled-data LQ: the optimum over controls held constant on each step.
+"""
+Exact sampled-data LQ: the optimum over controls held constant on each step.
 
 With X_{k+1} = X_k + h U_k and U_k constant on [t_k, t_k + h], the stage cost
 ∫ ω|U|² + XᵀWX + 2wᵀX + c over the step is, exactly (math-notes.md, "Sampled-data";
@@ -44,7 +45,8 @@ Progress = Callable[[int, int], None]
 
 
 def block_diagonal_index(m: int, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Row and column indices of the m diagonal n × n blocks of an mn × mn matrix.
+    """
+    Row and column indices of the m diagonal n × n blocks of an mn × mn matrix.
 
     Entry e = (i·n + a)·n + b of a flattened (m, n, n) array sits at (i n + a, i n + b).
     """
@@ -53,7 +55,8 @@ def block_diagonal_index(m: int, n: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 class LowerToUpper:
-    """Copies the lower triangle of a square F-ordered matrix onto its upper triangle.
+    """
+    Copies the lower triangle of a square F-ordered matrix onto its upper triangle.
 
     Off-diagonal blocks are copied as transposed slices; the small triangles inside the
     diagonal blocks through precomputed flat indices (no per-call index building).
@@ -98,7 +101,8 @@ class _CouplingTerms:
 
 def solve_sampled(lq: TeamLQ, moments: TubeMoments, t: np.ndarray,
                   progress: Progress | None = None) -> TeamGains:
-    """Gains of the exact sampled-data optimum on the grid ``t`` (see the module docstring).
+    """
+    Gains of the exact sampled-data optimum on the grid ``t`` (see the module docstring).
 
     Raises IllPosedError with the escape time t_k when the stage matrix G_k is not
     positive definite (a conjugate point: the cost is unbounded below).
@@ -137,7 +141,8 @@ def solve_sampled(lq: TeamLQ, moments: TubeMoments, t: np.ndarray,
 
         chol, info = lapack.dpotrf(G, lower=1, overwrite_a=1, clean=0)
         if info != 0:
-            raise IllPosedError(t[step], detail=f'stage matrix G_k not positive definite at step {step}')
+            raise IllPosedError(t[step],
+                                detail=f'stage matrix G_k not positive definite at step {step}')
         Linv, info = lapack.dtrtri(chol, lower=1, overwrite_c=1)
         if info != 0:
             raise IllPosedError(t[step], detail=f'stage matrix G_k singular at step {step}')

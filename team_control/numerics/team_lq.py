@@ -1,4 +1,5 @@
-"""The team's LQ problem in the stacked state (interfaces.md §1, paper eqs 17–18).
+"""
+The team's LQ problem in the stacked state (interfaces.md §1, paper eqs 17–18).
 
 With X = [x_1; …; x_m] ∈ R^{mn} and X' = U the member cost is
 
@@ -25,7 +26,8 @@ from team_control.scenario import Scenario
 
 
 def laplacian(kappa: np.ndarray) -> np.ndarray:
-    """The κ-weighted graph Laplacian L = diag(k·1) − k with k = (κ + κᵀ)/2, zero diagonal.
+    """
+    Return the κ-weighted graph Laplacian L = diag(k·1) − k with k = (κ + κᵀ)/2, zero diagonal.
 
     The paper's cohesion term ½Σ_{i<j}(κ_ij + κ_ji)|x_i − x_j|² (eq 17) equals XᵀL⊗I X.
     """
@@ -47,7 +49,7 @@ class TeamLQ:
 
     @property
     def m(self) -> int:
-        """Number of members (blocks)."""
+        """Return the number of members (blocks)."""
         return len(self.beta)
 
     @property
@@ -57,7 +59,7 @@ class TeamLQ:
 
     @classmethod
     def from_scenario(cls, scenario: Scenario) -> TeamLQ:
-        """The team problem of a scenario: Λ = L_κ, γ = β, c_w = Σβ, M̄ = targets."""
+        """Build the team problem of a scenario: Λ = L_κ, γ = β, c_w = Σβ, M̄ = targets."""
         beta = scenario.betas
         return cls(omega=float(scenario.omega), beta=beta, coupling=laplacian(scenario.kappa),
                    pull=beta.copy(), constant_weight=float(beta.sum()),

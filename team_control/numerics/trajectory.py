@@ -9,7 +9,8 @@ import numpy as np
 
 @dataclass(frozen=True)
 class Trajectory:
-    """Members' states on the plan grid and the piecewise-constant controls between.
+    """
+    Members' states on the plan grid and the piecewise-constant controls between.
 
     ``x[k, i]`` is x_i(t_k), shape (steps + 1, m, n); ``u[k, i]`` is the control u_i
     applied on [t_k, t_k+1), shape (steps, m, n). Between grid points the state is
@@ -23,12 +24,12 @@ class Trajectory:
 
     @property
     def steps(self) -> int:
-        """Number of control steps."""
+        """Return the number of control steps."""
         return len(self.t) - 1
 
     @property
     def m(self) -> int:
-        """Number of members."""
+        """Return the number of members."""
         return self.x.shape[1]
 
     @property

@@ -1,4 +1,5 @@
-"""The tube: the moving virtual ellipsoid E(q(t), Q(t)) of paper eqs 1–4.
+"""
+The tube: the moving virtual ellipsoid E(q(t), Q(t)) of paper eqs 1–4.
 
 A tube is anything that gives q(t), Q(t) and the ellipsoid's own controls v(t), V(t)
 (paper eqs 2–3: q' = A q + C v, Q' = T Q + Q Tᵀ + B V Bᵀ) at arbitrary plan times.
@@ -27,11 +28,12 @@ class Tube(Protocol):
         """Centre q(t), shape (T, n), and shape matrix Q(t), shape (T, n, n)."""
 
     def controls(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The ellipsoid's controls v(t), shape (T, n), and V(t), shape (T, n, n)."""
+        """Return the ellipsoid's controls v(t), shape (T, n), and V(t), shape (T, n, n)."""
 
 
 class WaypointTube:
-    """``mode: waypoints``: q and Q linear in t between knots.
+    """
+    ``mode: waypoints``: q and Q linear in t between knots.
 
     With linear pieces the ellipsoid's controls (defaults A = 0, B = C = I, T = 0)
     are v = q', V = Q', piecewise constant; at a knot the right derivative is used.
@@ -69,7 +71,7 @@ class WaypointTube:
         return q, Q
 
     def controls(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """v = q', V = Q' on the segment holding t (right derivative at a knot)."""
+        """Return v = q', V = Q' on the segment holding t (right derivative at a knot)."""
         j, _ = self._segment(t)
         if len(self.knot_t) == 1:
             return np.zeros_like(self.knot_q[j]), np.zeros_like(self.knot_Q[j])
@@ -80,7 +82,8 @@ class WaypointTube:
 
 
 def build_tube(spec: TubeSpec, horizon: Horizon) -> Tube:
-    """The tube a scenario's ``ellipsoid`` section describes, on [t0, θ].
+    """
+    Build the tube a scenario's ``ellipsoid`` section describes, on [t0, θ].
 
     Raises :class:`team_control.numerics.wellposed.IllPosedError` when the tube's own
     LQ problem (``mode: optimal``) has no solution on the horizon.

@@ -1,4 +1,5 @@
-"""The optimal tube: the Kurzhanski–Mesyats LQ problem of paper eqs 2–7, 15, 16.
+"""
+The optimal tube: the Kurzhanski–Mesyats LQ problem of paper eqs 2–7, 15, 16.
 
 The ellipsoid E(q, Q) moves as (paper eqs 2–4)
 
@@ -38,7 +39,8 @@ ESCAPE_FACTOR = 1e8
 
 
 class LQSolution:
-    """Optimal solution of a time-invariant finite-horizon LQ problem.
+    """
+    Optimal solution of a time-invariant finite-horizon LQ problem.
 
     Minimise over u(·) on [t0, θ]
 
@@ -143,7 +145,7 @@ class LQSolution:
         self._state = sol.sol
 
     def _times(self, t: np.ndarray) -> np.ndarray:
-        """Times as a 1-D array, clipped to [t0, θ] (ValueError if clearly outside)."""
+        """Return times as a 1-D array, clipped to [t0, θ] (ValueError if clearly outside)."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
         slack = 1e-9 * (self.theta - self.t0)
         if np.any(t < self.t0 - slack) or np.any(t > self.theta + slack):
@@ -176,7 +178,8 @@ def solve_lq(F: np.ndarray, G: np.ndarray, R: np.ndarray, S: np.ndarray, D: np.n
 
 
 def sym_basis(n: int) -> np.ndarray:
-    """Orthonormal basis (Frobenius) of symmetric n × n matrices, shape (n(n+1)/2, n, n).
+    """
+    Orthonormal basis (Frobenius) of symmetric n × n matrices, shape (n(n+1)/2, n, n).
 
     Ordered like ``np.triu_indices(n)``: E_ii = e_i e_iᵀ, E_ij = (e_i e_jᵀ + e_j e_iᵀ)/√2.
     """
@@ -191,7 +194,8 @@ def sym_basis(n: int) -> np.ndarray:
 
 
 def svec(X: np.ndarray) -> np.ndarray:
-    """Coordinates of symmetric X (shape (..., n, n)) in :func:`sym_basis`.
+    """
+    Coordinates of symmetric X (shape (..., n, n)) in :func:`sym_basis`.
 
     Off-diagonal entries are scaled by √2, so [X, Y] = tr(XY) = svec X · svec Y.
     """
@@ -203,13 +207,13 @@ def svec(X: np.ndarray) -> np.ndarray:
 
 
 def smat(x: np.ndarray) -> np.ndarray:
-    """The symmetric matrix with svec coordinates x (shape (..., n(n+1)/2))."""
+    """Return the symmetric matrix with svec coordinates x (shape (..., n(n+1)/2))."""
     x = np.asarray(x, dtype=float)
     return np.einsum('...k,kij->...ij', x, sym_basis(_side(x.shape[-1])))
 
 
 def _side(size: int) -> int:
-    """n such that n(n+1)/2 = size."""
+    """Return n such that n(n+1)/2 = size."""
     n = int(round((np.sqrt(8 * size + 1) - 1) / 2))
     if n * (n + 1) // 2 != size:
         raise ValueError(f'{size} is not a triangular number')
@@ -217,7 +221,8 @@ def _side(size: int) -> int:
 
 
 def svec_operator(linear_map, n: int) -> np.ndarray:
-    """Matrix of a linear map on symmetric matrices (to symmetric matrices) in svec coordinates.
+    """
+    Matrix of a linear map on symmetric matrices (to symmetric matrices) in svec coordinates.
 
     Column k is svec(linear_map(E_k)) for the orthonormal basis E_k; exact, no assumptions
     on the map beyond linearity and symmetric values.
@@ -227,7 +232,8 @@ def svec_operator(linear_map, n: int) -> np.ndarray:
 
 
 class OptimalTube:
-    """``mode: optimal``: the tube that minimises Ψ (paper eq 16) subject to eqs 2–4.
+    """
+    ``mode: optimal``: the tube that minimises Ψ (paper eq 16) subject to eqs 2–4.
 
     Two independent LQ problems (:class:`LQSolution`):
 
@@ -274,7 +280,8 @@ class OptimalTube:
 
     @property
     def constant_cost(self) -> float | None:
-        """(θ − t0)(β1 λ₊² − β2 λ₋²), the terms of eq 16 that no control changes.
+        """
+        (θ − t0)(β1 λ₊² − β2 λ₋²), the terms of eq 16 that no control changes.
 
         None when β1 ≠ 0 and λ₊ is not given, or β2 ≠ 0 and λ₋ is not given.
         """

@@ -1,4 +1,5 @@
-"""Checks of a tube against the paper's conditions, for the plan summary.
+"""
+Checks of a tube against the paper's conditions, for the plan summary.
 
 Sampled densely on [t0, θ] (the horizon grid, 4 points inside every step, at least
 2001 equispaced points, and the tube's breakpoints), a tube is checked for
@@ -37,7 +38,8 @@ ROUNDING = 1e-12
 
 @dataclass(frozen=True)
 class TubeCheck:
-    """One check: ``value`` compared with ``bound``; ``margin`` ≥ 0 means satisfied.
+    """
+    One check: ``value`` compared with ``bound``; ``margin`` ≥ 0 means satisfied.
 
     For a check whose bound is not given, value, bound, margin, ok and time are None.
     ``time`` is where the worst value was found (plan units).
@@ -83,11 +85,11 @@ class TubeReport:
 
     @property
     def ok(self) -> bool:
-        """True when every given check passes."""
+        """Return True when every given check passes."""
         return all(check.ok for check in self.checks if check.given)
 
     def __getitem__(self, name: str) -> TubeCheck:
-        """The check called ``name`` (KeyError if none)."""
+        """Return the check called ``name`` (KeyError if none)."""
         for check in self.checks:
             if check.name == name:
                 return check
@@ -108,10 +110,10 @@ class TubeReport:
 
 
 def sample_times(tube: Tube, horizon: Horizon) -> np.ndarray:
-    """The sorted sample times: grid, 4 inside each step, ≥ 2001 points, breakpoints."""
+    """Return the sorted sample times: grid, 4 inside each step, ≥ 2001 points, breakpoints."""
     grid = horizon.grid
     inside = grid[:-1, None] + np.diff(grid)[:, None] * (np.arange(1, INSIDE_PER_STEP + 1)
-                                                          / (INSIDE_PER_STEP + 1))
+                                                         / (INSIDE_PER_STEP + 1))
     parts = [grid, inside.ravel(), np.asarray(tube.breakpoints, dtype=float)]
     if grid.size + inside.size < MIN_SAMPLES:
         parts.append(np.linspace(horizon.t0, horizon.theta, MIN_SAMPLES))
@@ -120,7 +122,7 @@ def sample_times(tube: Tube, horizon: Horizon) -> np.ndarray:
 
 
 def _passes(margin: float, bound: float) -> bool:
-    """margin ≥ 0 up to rounding of the bound's size."""
+    """Check margin ≥ 0 up to rounding of the bound's size."""
     return bool(margin >= -ROUNDING * max(1.0, abs(bound)))
 
 

@@ -1,4 +1,5 @@
-"""Ill-posedness: the Riccati solution escapes, the cost is unbounded below.
+"""
+Ill-posedness: the Riccati solution escapes, the cost is unbounded below.
 
 Because of the −κ term the running weight W(t) can be indefinite (interfaces.md §1);
 then the Riccati solution may reach a conjugate point inside [t0, θ]. Such a scenario
@@ -10,7 +11,8 @@ from __future__ import annotations
 
 
 class IllPosedError(Exception):
-    """The LQ problem has a conjugate point: the Riccati solution escapes at ``escape_time``.
+    """
+    The LQ problem has a conjugate point: the Riccati solution escapes at ``escape_time``.
 
     ``problem`` names which LQ escaped (``team gains`` or ``tube``).
     """
