@@ -1,4 +1,5 @@
-"""The bench's scenario family: one seeded generic team for every member count m.
+"""
+The bench's scenario family: one seeded generic team for every member count m.
 
 n = 3, 1 000 steps over [0, 1], ω = 0.1. The tube (the same for every m) has five
 waypoint knots: the centre moves along a bent path, the shape rotates about a tilted
@@ -32,19 +33,19 @@ def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
     return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * K @ K
 
 
-def tube_knots() -> list[Knot]:
+def tube_knots(scale: float = 1.0) -> list[Knot]:
     """Five knots: moving, turning (rotating non-diagonal shapes), stretching."""
     times = [0.0, 0.25, 0.5, 0.75, 1.0]
-    centres = [[0.0, 0.0, 0.0], [0.6, 0.2, 0.1], [1.0, 0.7, 0.3], [1.1, 1.3, 0.6],
-               [1.6, 1.6, 1.0]]
-    axes = [[0.2, 0.05, 0.03], [0.25, 0.06, 0.04], [0.35, 0.05, 0.05], [0.3, 0.08, 0.03],
-            [0.2, 0.1, 0.06]]
+    centres = [[0.0, 0.0, 0.0], [1.0, 0.3, 0.2], [1.8, 1.1, 0.5], [2.0, 2.1, 1.0],
+               [2.8, 2.6, 1.6]]
+    axes = [[0.6, 0.25, 0.15], [0.7, 0.3, 0.15], [0.9, 0.25, 0.2], [0.8, 0.35, 0.15],
+            [0.6, 0.4, 0.25]]
     angles = [0.0, 0.5, 1.1, 1.7, 2.2]
     tilt = np.array([1.0, 0.4, 0.7])
     knots = []
     for t, c, semi, ang in zip(times, centres, axes, angles):
         R = _rotation(tilt, ang)
-        Q = R @ np.diag(np.square(semi)) @ R.T
+        Q = R @ np.diag(np.square(scale * np.asarray(semi))) @ R.T
         knots.append(Knot(float(t), np.array(c, dtype=float), 0.5 * (Q + Q.T)))
     return knots
 
@@ -60,10 +61,16 @@ def _inside(rng: np.random.Generator, centre: np.ndarray, Q: np.ndarray, count: 
     return centre[None, :] + z @ root.T
 
 
-def make_scenario(m: int, steps: int = STEPS, seed: int = SEED) -> Scenario:
-    """The bench scenario with ``m`` members (deterministic for given m, steps, seed)."""
+def make_scenario(m: int, steps: int = STEPS, seed: int = SEED,
+                  tube_scale: float = 1.0) -> Scenario:
+    """
+    Build the bench scenario with ``m`` members (deterministic for m, steps, seed).
+
+    ``tube_scale`` multiplies every semi-axis of the tube (κ follows through the W ⪰ 0
+    scaling); 1 is the bench's family.
+    """
     rng = np.random.default_rng([seed, m])
-    knots = tube_knots()
+    knots = tube_knots(tube_scale)
     betas = rng.uniform(3.0, 6.0, size=m)
     starts = _inside(rng, knots[0].center, knots[0].shape, m, 0.8)
     targets = _inside(rng, knots[-1].center, knots[-1].shape, m, 0.8)

@@ -1,9 +1,10 @@
-"""Times the team planner against a continuous-Riccati baseline (see bench/README.md).
+"""
+Time the team planner against a continuous-Riccati baseline (see bench/README.md).
 
     python bench/planner.py [--quick] [--repeat R] [--ms 3,10,30,100] [--blas-threads T]
 
-For n = 3, 1 000 steps and m = 3, 10, 30, 100 members (bench/_scenarios.py) it runs,
-each repeat of each case in a fresh subprocess:
+For n = 3, 1 000 steps and m = 3, 10, 30, 100 members (bench/_scenarios.py) it runs
+three variants, every run in a fresh subprocess:
 
 exact     the package's planner: tube_moments + solve_sampled (the exact sampled-data
           optimum over piecewise-constant controls).
@@ -15,9 +16,18 @@ lu        a plain dense version of the same sampled-data recursion as the packag
           (LU solves on G_k, full P updates with plain matmul, arrays allocated every
           step); its gains are checked against the package's.
 
-For exact and baseline the closed loop is flown with the package's ``simulate`` and its
-member-wise cost J evaluated with ``team_cost`` (outside the timed region); the gap is
-J − V_sd with V_sd = the exact planner's predicted optimum gains.value(X0).
+Per m and variant there is one *check* run and ``--repeat`` *timed* runs:
+
+check     no warm-up: the peak RSS of the planner (ru_maxrss, reset after the imports
+          and the scenario set-up), its time in a cold process, and, outside the timed
+          region, the closed loop flown with the package's ``simulate`` and its member-wise
+          cost J from ``team_cost``; the parent reports J − V_sd with V_sd the exact
+          planner's predicted optimum gains.value(X0). The lu check also compares its
+          gains with the package's.
+timed     first the time to first-touch a fresh buffer of the gains' size ("touch"),
+          then a warm-up that touches what the check run of the case grew by (+15 %,
+          +64 MB) and keeps it in the process (glibc malloc told not to hand memory
+          back), then the timed run.
 
 Each worker prints one line ``RESULT {json}`` on stdout; nothing large goes to disk.
 The parent prints markdown tables to stdout and progress to stderr.
@@ -28,12 +38,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
+from pathlib import Path
 import platform
 import statistics
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -48,12 +58,21 @@ GOAL_SECONDS = 3.0
 MEMORY_LIMIT_MB = 1024.0
 RTOL, ATOL = 1e-8, 1e-10
 MB = 1024.0 * 1024.0
+CONTENDED = 0.3
+"""Other processes using more than this many cores during a timed run flag it as contended."""
+
+RETAIN_MEMORY = {'MALLOC_MMAP_MAX_': '0', 'MALLOC_TRIM_THRESHOLD_': str(2 ** 50)}
+"""glibc malloc settings of the timed workers: every block from the heap, never trimmed.
+
+So the warm-up's pages stay in the process and the planner's arrays reuse them. Without
+this, memory freed by the warm-up goes back to the host within ~2 s on this VM and the
+planner pays the host's first touch again (see bench/README.md)."""
 
 
 # --------------------------------------------------------------------------- memory
 
 def _status_kb(field: str) -> float:
-    """A field of /proc/self/status in kB (nan where unavailable)."""
+    """Return a field of /proc/self/status in kB (nan where unavailable)."""
     try:
         with open('/proc/self/status') as fh:
             for line in fh:
@@ -82,15 +101,13 @@ def peak_rss_mb() -> float:
 
 
 def touch_times(nbytes: int) -> dict:
-    """First write of a fresh buffer of ``nbytes``, a second write of the same buffer, and
-    the first write of a new buffer of the same size allocated after freeing the first.
-
-    ``touch`` includes the page faults (and, on a VM, the host backing fresh memory);
-    ``rewrite`` is the memory bandwidth alone; ``refault`` is what a fresh allocation of
-    the gains costs once the host has backed the memory (guest page faults only).
     """
-    count = max(1, nbytes // 8)
-    buf = np.empty(count)
+    Time the first and the second write of a fresh buffer of ``nbytes``.
+
+    ``touch`` includes the page faults (and, on a VM, the host backing memory it had
+    taken back); ``rewrite`` is the memory bandwidth alone.
+    """
+    buf = np.empty(max(1, nbytes // 8))
     t = time.perf_counter()
     buf.fill(1.0)
     touch = time.perf_counter() - t
@@ -98,32 +115,61 @@ def touch_times(nbytes: int) -> dict:
     buf.fill(2.0)
     rewrite = time.perf_counter() - t
     del buf
-    buf = np.empty(count)
-    t = time.perf_counter()
-    buf.fill(3.0)
-    refault = time.perf_counter() - t
-    del buf
-    return {'touch': touch, 'rewrite': rewrite, 'refault': refault}
+    return {'touch': touch, 'rewrite': rewrite}
 
 
 def warm_up(nbytes: int) -> float:
-    """Touch ``nbytes`` of memory and free it (so the host has backed it before timing)."""
+    """Touch ``nbytes`` of memory and free it (kept by the process under RETAIN_MEMORY)."""
     t = time.perf_counter()
     buf = np.ones(max(1, nbytes // 8))
-    buf[::512] += 1.0
     del buf
     return time.perf_counter() - t
 
 
+def cpu_counters() -> tuple[float, float]:
+    """
+    Machine-wide busy and steal CPU seconds so far (from /proc/stat; nan if unreadable).
+
+    busy = user + nice + system + irq + softirq over all CPUs; steal = time the host
+    gave this VM's virtual CPUs to someone else.
+    """
+    try:
+        with open('/proc/stat') as fh:
+            fields = [float(x) for x in fh.readline().split()[1:]]
+    except (OSError, ValueError):
+        return float('nan'), float('nan')
+    tick = os.sysconf('SC_CLK_TCK')
+    user, nice, system, _idle, _iowait, irq, softirq, steal = (fields + [0.0] * 8)[:8]
+    return (user + nice + system + irq + softirq) / tick, steal / tick
+
+
+def wait_for_quiet(max_wait: float, threshold: float = CONTENDED, window: float = 1.0) -> float:
+    """
+    Wait at most ``max_wait`` s for the other processes to use < ``threshold`` cores.
+
+    The load is averaged over ``window`` s; returns the last measured load in cores.
+    The parent is idle while it waits, so the machine's busy time is the others'.
+    """
+    started = time.perf_counter()
+    while True:
+        busy0, _ = cpu_counters()
+        t0 = time.perf_counter()
+        time.sleep(window)
+        busy1, _ = cpu_counters()
+        others = (busy1 - busy0) / (time.perf_counter() - t0)
+        if not others >= threshold or time.perf_counter() - started >= max_wait:
+            return others
+
+
 # --------------------------------------------------------------------------- problem
 
-def setup_case(m: int):
+def setup_case(m: int, tube_scale: float = 1.0):
     """Scenario, tube, team LQ and grid of the bench case with ``m`` members."""
     from _scenarios import make_scenario
     from team_control.numerics.team_lq import TeamLQ
     from team_control.numerics.tube import build_tube
 
-    sc = make_scenario(m)
+    sc = make_scenario(m, tube_scale=tube_scale)
     tube = build_tube(sc.ellipsoid, sc.horizon)
     return sc, tube, TeamLQ.from_scenario(sc), sc.horizon.grid
 
@@ -138,7 +184,7 @@ def closed_loop_cost(sc, tube, gains) -> float:
 
 
 def run_exact(sc, tube, lq, grid) -> tuple[dict, object]:
-    """The package's planner: tube_moments + solve_sampled (timed)."""
+    """Run the package's planner: tube_moments + solve_sampled (timed)."""
     from team_control.numerics.moments import tube_moments
     from team_control.numerics.sampled import solve_sampled
 
@@ -151,7 +197,8 @@ def run_exact(sc, tube, lq, grid) -> tuple[dict, object]:
 
 
 def running_weights(sc, tube, coupling_kron):
-    """W(t), w(t), c(t) assembled from the tube at time t (bench's own assembly).
+    """
+    W(t), w(t), c(t) assembled from the tube at time t (bench's own assembly).
 
     W = diag(β) ⊗ Q⁻¹(t) − L_κ ⊗ I,  w = −β ⊗ Q⁻¹q,  c = Σβ · qᵀQ⁻¹q.
     """
@@ -181,7 +228,9 @@ def run_baseline(sc, tube, lq, grid) -> tuple[dict, object]:
     m, n = sc.m, sc.dimension
     N = m * n
     omega = sc.omega
-    weights = running_weights(sc, tube, np.kron(lq.coupling, np.eye(n)))
+    k = 0.5 * (sc.kappa + sc.kappa.T)  # L_κ from the scenario, not from the package
+    np.fill_diagonal(k, 0.0)
+    weights = running_weights(sc, tube, np.kron(np.diag(k.sum(axis=1)) - k, np.eye(n)))
 
     def rhs(t, y):
         P = y[:N * N].reshape(N, N)
@@ -216,27 +265,27 @@ def run_baseline(sc, tube, lq, grid) -> tuple[dict, object]:
     K = np.empty((steps, N, N))
     kvec = np.empty((steps, N))
     filled = np.zeros(steps, dtype=bool)
-    chunk = 64
     scale = 1.0 / omega
     for lo, hi, dense in pieces:
         sel = np.nonzero((grid[:-1] >= lo) & (grid[:-1] <= hi) & ~filled)[0]
         filled[sel] = True
-        for start in range(sel[0] if len(sel) else 0, sel[-1] + 1 if len(sel) else 0, chunk):
-            part = slice(start, min(start + chunk, sel[-1] + 1))
-            Y = dense(grid[part])
-            np.multiply(Y[:N * N].T.reshape(-1, N, N), scale, out=K[part])
-            np.multiply(Y[N * N:N * N + N].T, scale, out=kvec[part])
+        for k in sel:  # one time at a time: contiguous copies, no transposes
+            Y = dense(grid[k])
+            np.multiply(Y[:N * N].reshape(N, N), scale, out=K[k])
+            np.multiply(Y[N * N:N * N + N], scale, out=kvec[k])
     end = pieces[-1][2](t0)
     gains = TeamGains(t=np.asarray(grid, dtype=float), m=m, n=n, K=K, k=kvec,
                       P0=end[:N * N].reshape(N, N).copy(), p0=end[N * N:N * N + N].copy(),
                       r0=float(end[-1]), method='baseline')
     t_end = time.perf_counter()
     return {'time': t_end - t_start, 'integrate_time': t_integrated - t_start,
-            'sample_time': t_end - t_integrated, 'nfev': int(nfev), 'ode_steps': int(nsteps)}, gains
+            'sample_time': t_end - t_integrated, 'nfev': int(nfev),
+            'ode_steps': int(nsteps)}, gains
 
 
 def run_lu(sc, tube, lq, grid) -> tuple[dict, object]:
-    """A plain dense sampled-data recursion with LU solves (same math as the package, timed).
+    """
+    Run a plain dense sampled-data recursion with LU solves (the package's math, timed).
 
     G = ωhI + W2 + h²Φ, S = W1 + hΦ, K_k = G⁻¹S, k_k = G⁻¹(w1 + hφ),
     P_k = W0 + Φ − S K_k, p_k = w0 + φ − K_kᵀ(w1 + hφ), r_k = c0 + ρ − (w1 + hφ)ᵀk_k.
@@ -248,6 +297,7 @@ def run_lu(sc, tube, lq, grid) -> tuple[dict, object]:
 
     t_start = time.perf_counter()
     moments = tube_moments(tube, grid)
+    t_moments = time.perf_counter()
     m, n = sc.m, sc.dimension
     N = m * n
     omega = sc.omega
@@ -280,34 +330,56 @@ def run_lu(sc, tube, lq, grid) -> tuple[dict, object]:
         kvec[step] = kk
     gains = TeamGains(t=np.asarray(grid, dtype=float), m=m, n=n, K=K, k=kvec, P0=Phi, p0=phi,
                       r0=rho, method='lu')
-    return {'time': time.perf_counter() - t_start}, gains
+    t_end = time.perf_counter()
+    return {'time': t_end - t_start, 'moments_time': t_moments - t_start,
+            'solve_time': t_end - t_moments}, gains
 
 
 RUNNERS = {'exact': run_exact, 'baseline': run_baseline, 'lu': run_lu}
 
 
-def worker(variant: str, m: int, check: bool) -> None:
-    """One timed run of ``variant`` for ``m`` members; prints ``RESULT {json}``."""
-    load_before = os.getloadavg()[0]
-    sc, tube, lq, grid = setup_case(m)
+def worker(variant: str, m: int, mode: str, tube_scale: float, warm_mb: float) -> None:
+    """
+    Run ``variant`` once for ``m`` members in ``mode`` (check / timed); print RESULT.
+
+    A timed run first touches ``warm_mb`` MB (the parent passes what the check run of the
+    same case grew by, plus a margin; at least 1.25 × the gains).
+    """
+    import scipy.integrate  # noqa: F401  (imports outside the timed region)
+    import scipy.linalg  # noqa: F401
+    import team_control.numerics.closed_loop  # noqa: F401
+    import team_control.numerics.cost  # noqa: F401
+    import team_control.numerics.moments  # noqa: F401
+    import team_control.numerics.sampled  # noqa: F401
+
+    sc, tube, lq, grid = setup_case(m, tube_scale)
     N = m * sc.dimension
     steps = len(grid) - 1
     gain_bytes = steps * N * N * 8 + steps * N * 8
-    out = {'variant': variant, 'm': m, 'N': N, 'gain_mb': gain_bytes / MB,
-           'load_before': load_before}
-    out.update(touch_times(gain_bytes))
-    out['warmup_time'] = warm_up(int(1.25 * gain_bytes) + 32 * 2 ** 20)
+    out = {'variant': variant, 'm': m, 'N': N, 'mode': mode, 'gain_mb': gain_bytes / MB}
+    if mode == 'timed':
+        out.update(touch_times(gain_bytes))
+        warm_bytes = max(int(warm_mb * MB), int(1.25 * gain_bytes)) + 64 * 2 ** 20
+        out['warmup_mb'] = warm_bytes / MB
+        out['warmup_time'] = warm_up(warm_bytes)
     out['rss_before_mb'] = _status_kb('VmRSS') / 1024.0
     out['peak_reset'] = reset_peak()
 
+    busy0, steal0 = cpu_counters()
     cpu = time.process_time()
+    wall = time.perf_counter()
     result, gains = RUNNERS[variant](sc, tube, lq, grid)
+    wall = time.perf_counter() - wall
     out['cpu_time'] = time.process_time() - cpu
+    out['wall_time'] = wall
+    busy1, steal1 = cpu_counters()
+    out['others_cores'] = max(0.0, (busy1 - busy0 - out['cpu_time']) / wall)
+    out['steal_cores'] = (steal1 - steal0) / wall
     out.update(result)
     out['peak_rss_mb'] = peak_rss_mb()
-    out['load_after'] = os.getloadavg()[0]
+    out['growth_mb'] = out['peak_rss_mb'] - out['rss_before_mb']
 
-    if check:
+    if mode == 'check':
         X0 = sc.starts.ravel()
         out['V'] = gains.value(X0) if np.isfinite(gains.r0) else float('nan')
         t = time.perf_counter()
@@ -315,10 +387,8 @@ def worker(variant: str, m: int, check: bool) -> None:
         out['cost_eval_time'] = time.perf_counter() - t
         if variant == 'lu':
             _, ref = run_exact(sc, tube, lq, grid)
-            scale_K = float(np.max(np.abs(ref.K)))
-            scale_k = float(np.max(np.abs(ref.k)))
-            out['lu_K_diff'] = float(np.max(np.abs(gains.K - ref.K))) / scale_K
-            out['lu_k_diff'] = float(np.max(np.abs(gains.k - ref.k))) / scale_k
+            out['lu_K_diff'] = float(np.max(np.abs(gains.K - ref.K) / np.max(np.abs(ref.K))))
+            out['lu_k_diff'] = float(np.max(np.abs(gains.k - ref.k) / np.max(np.abs(ref.k))))
             out['lu_V_diff'] = abs(gains.value(X0) - ref.value(X0)) / abs(ref.value(X0))
     print('RESULT ' + json.dumps(out), flush=True)
 
@@ -331,7 +401,8 @@ def machine_lines(env: dict) -> list[str]:
 
     lines = [f'- machine: {platform.machine()}, {os.cpu_count()} CPUs (nproc '
              f'{len(os.sched_getaffinity(0))}), {platform.platform()}',
-             f'- python {platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}']
+             f'- python {platform.python_version()}, numpy {np.__version__}, '
+             f'scipy {scipy.__version__}']
     try:
         with open('/proc/cpuinfo') as fh:
             model = next((line.split(':', 1)[1].strip() for line in fh
@@ -358,150 +429,243 @@ def machine_lines(env: dict) -> list[str]:
     return lines
 
 
-def run_worker(variant: str, m: int, check: bool, env: dict) -> dict:
-    """Run one worker subprocess and return its parsed RESULT line."""
-    cmd = [sys.executable, str(Path(__file__).resolve()), '--worker', variant, '--m', str(m)]
-    if check:
-        cmd.append('--check')
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
-    lines = [line for line in proc.stdout.splitlines() if line.startswith('RESULT ')]
-    if proc.returncode != 0 or not lines:
-        sys.stderr.write(proc.stdout + proc.stderr)
-        raise RuntimeError(f'worker {variant} m={m} failed (exit {proc.returncode})')
+def _rss_mb(pid: int) -> float:
+    """Return the current RSS of process ``pid`` in MB (0 if it is gone)."""
+    try:
+        with open(f'/proc/{pid}/status') as fh:
+            for line in fh:
+                if line.startswith('VmRSS:'):
+                    return float(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return 0.0
+
+
+def run_worker(variant: str, m: int, mode: str, env: dict, rss_cap_mb: float,
+               timeout: float, extra: list[str], warm_mb: float = 0.0) -> dict:
+    """
+    Run one worker subprocess and return its parsed RESULT line.
+
+    The worker is killed (and the bench stops) if its RSS passes ``rss_cap_mb`` or it runs
+    longer than ``timeout`` seconds: the machine is shared.
+    """
+    import tempfile
+
+    cmd = [sys.executable, str(Path(__file__).resolve()), '--worker', variant, '--m', str(m),
+           '--mode', mode, '--warm-mb', f'{warm_mb:.1f}'] + extra
+    if mode == 'timed':
+        env = {**env, **RETAIN_MEMORY}
+    with tempfile.TemporaryFile('w+') as out, tempfile.TemporaryFile('w+') as err:
+        proc = subprocess.Popen(cmd, stdout=out, stderr=err, text=True, env=env)
+        started, reason = time.perf_counter(), None
+        while proc.poll() is None:
+            if _rss_mb(proc.pid) > rss_cap_mb:
+                reason = f'RSS above {rss_cap_mb:.0f} MB'
+            elif time.perf_counter() - started > timeout:
+                reason = f'running longer than {timeout:.0f} s'
+            if reason:
+                proc.kill()
+                proc.wait()
+                break
+            time.sleep(0.05)
+        out.seek(0)
+        err.seek(0)
+        stdout, stderr = out.read(), err.read()
+    lines = [line for line in stdout.splitlines() if line.startswith('RESULT ')]
+    if reason or proc.returncode != 0 or not lines:
+        sys.stderr.write(stdout + stderr)
+        raise RuntimeError(f'worker {variant} m={m} failed (exit {proc.returncode}'
+                           f'{"; killed: " + reason if reason else ""})')
     return json.loads(lines[-1][len('RESULT '):])
 
 
 def _mm(values: list[float], fmt: str = '{:.3f}') -> str:
-    """'min / median' of ``values``."""
+    """Format 'min / median' of ``values``."""
     return f'{fmt.format(min(values))} / {fmt.format(statistics.median(values))}'
 
 
 def _rel(gap: float, ref: float) -> str:
+    """Format a gap relative to |ref|, signed."""
     return f'{gap / abs(ref):+.2e}'
 
 
-def report(results: dict, ms: tuple[int, ...], repeat: int) -> None:
+def report(checks: dict, timed: dict, ms: tuple[int, ...], repeat: int) -> None:
     """Print the markdown tables and the summary lines."""
-    def times(m, v, key='time'):
-        return [r[key] for r in results[m][v]]
+    def vals(m, v, key='time'):
+        return [r[key] for r in timed[m][v]]
 
-    print(f'\n### Planner vs baseline (n = 3, 1 000 steps; {repeat} repeat(s), '
-          'each in a fresh subprocess; times in s, min / median)\n')
+    def med(m, v, key='time'):
+        return statistics.median(vals(m, v, key))
+
+    print(f'\n### Exact planner vs baseline (n = 3, 1 000 steps; times in s, min / median '
+          f'of {repeat} timed run(s), each in a fresh subprocess, memory warm)\n')
     print('| m | N = mn | exact planner | baseline (RK45) | exact / baseline | RHS evals '
           '| exact J − V (rel) | baseline J − V_sd (rel) | peak RSS exact [MB] '
           '| peak RSS baseline [MB] | gains [MB] | touch [s] |')
     print('|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|')
     for m in ms:
-        ex, bl = results[m]['exact'], results[m]['baseline']
-        V = ex[0]['V']
-        ratio = statistics.median(times(m, 'exact')) / statistics.median(times(m, 'baseline'))
-        print(f"| {m} | {ex[0]['N']} | {_mm(times(m, 'exact'))} | {_mm(times(m, 'baseline'))} "
-              f"| {ratio:.2f} | {bl[0]['nfev']} | {_rel(ex[0]['J'] - V, V)} "
-              f"| {_rel(bl[0]['J'] - V, V)} | {max(r['peak_rss_mb'] for r in ex):.0f} "
-              f"| {max(r['peak_rss_mb'] for r in bl):.0f} | {ex[0]['gain_mb']:.1f} "
-              f"| {_mm(times(m, 'exact', 'touch'))} |")
+        ex, bl = checks[m]['exact'], checks[m]['baseline']
+        V = ex['V']
+        print(f"| {m} | {ex['N']} | {_mm(vals(m, 'exact'))} | {_mm(vals(m, 'baseline'))} "
+              f"| {med(m, 'exact') / med(m, 'baseline'):.2f} | {bl['nfev']} "
+              f"| {_rel(ex['J'] - V, V)} | {_rel(bl['J'] - V, V)} "
+              f"| {ex['peak_rss_mb']:.0f} | {bl['peak_rss_mb']:.0f} | {ex['gain_mb']:.1f} "
+              f"| {_mm(vals(m, 'exact', 'touch'))} |")
 
-    print('\n### Plain dense recursion with LU solves (same sampled-data math, '
-          'allocation per step)\n')
+    print('\n### Plain dense recursion with LU solves (same sampled-data math; LU on G_k, '
+          'full P updates by matmul, arrays allocated every step)\n')
     print('| m | dense LU [s] | exact [s] | LU / exact | max ΔK (rel) | max Δk (rel) '
           '| ΔV (rel) | peak RSS LU [MB] |')
     print('|---:|---:|---:|---:|---:|---:|---:|---:|')
     for m in ms:
-        lu = results[m]['lu']
-        ratio = statistics.median(times(m, 'lu')) / statistics.median(times(m, 'exact'))
-        print(f"| {m} | {_mm(times(m, 'lu'))} | {_mm(times(m, 'exact'))} | {ratio:.2f} "
-              f"| {lu[0]['lu_K_diff']:.1e} | {lu[0]['lu_k_diff']:.1e} | {lu[0]['lu_V_diff']:.1e} "
-              f"| {max(r['peak_rss_mb'] for r in lu):.0f} |")
+        lu = checks[m]['lu']
+        print(f"| {m} | {_mm(vals(m, 'lu'))} | {_mm(vals(m, 'exact'))} "
+              f"| {med(m, 'lu') / med(m, 'exact'):.2f} | {lu['lu_K_diff']:.1e} "
+              f"| {lu['lu_k_diff']:.1e} | {lu['lu_V_diff']:.1e} | {lu['peak_rss_mb']:.0f} |")
 
-    print('\n### Details (medians over repeats)\n')
-    print('| m | variant | moments / integrate [s] | solve / sample [s] | cpu / wall '
-          '| touch [s] | refault [s] | rewrite [s] | load before–after (max) | V_sd | J | J − V_sd |')
-    print('|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|')
+    print('\n### Details (timed runs: medians; others / steal: max over the timed runs)\n')
+    print('| m | variant | part 1 [s] | part 2 [s] | cpu / wall | others [cores] '
+          '| steal [cores] | touch [s] | rewrite [s] | cold run [s] | J | J − V_sd '
+          '| J − V_own (rel) |')
+    print('|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|')
+    parts = {'exact': ('moments_time', 'solve_time'), 'lu': ('moments_time', 'solve_time'),
+             'baseline': ('integrate_time', 'sample_time')}
     for m in ms:
-        V = results[m]['exact'][0]['V']
+        V = checks[m]['exact']['V']
         for v in VARIANTS:
-            rs = results[m][v]
-            med = {k: statistics.median(r[k] for r in rs)
-                   for k in ('time', 'cpu_time', 'touch', 'refault', 'rewrite')}
-            if v == 'exact':
-                a, b = (statistics.median(r['moments_time'] for r in rs),
-                        statistics.median(r['solve_time'] for r in rs))
-            elif v == 'baseline':
-                a, b = (statistics.median(r['integrate_time'] for r in rs),
-                        statistics.median(r['sample_time'] for r in rs))
-            else:
-                a = b = float('nan')
-            J = rs[0].get('J', float('nan'))
-            load = (f"{max(r['load_before'] for r in rs):.2f}–"
-                    f"{max(r['load_after'] for r in rs):.2f}")
-            print(f"| {m} | {v} | {a:.3f} | {b:.3f} | {med['cpu_time'] / med['time']:.2f} "
-                  f"| {med['touch']:.3f} | {med['refault']:.3f} | {med['rewrite']:.3f} | {load} "
-                  f"| {V:.10g} | {J:.10g} | {J - V:+.2e} |")
+            a, b = (med(m, v, key) for key in parts[v])
+            J = checks[m][v]['J']
+            print(f'| {m} | {v} | {a:.3f} | {b:.3f} '
+                  f"| {med(m, v, 'cpu_time') / med(m, v, 'wall_time'):.2f} "
+                  f"| {max(vals(m, v, 'others_cores')):.2f} "
+                  f"| {max(vals(m, v, 'steal_cores')):.2f} "
+                  f"| {med(m, v, 'touch'):.3f} | {med(m, v, 'rewrite'):.3f} "
+                  f"| {checks[m][v]['time']:.3f} | {J:.10g} | {J - V:+.2e} "
+                  f"| {_rel(J - checks[m][v]['V'], checks[m][v]['V'])} |")
+    print('\npart 1 / part 2: exact and lu = tube_moments / recursion; baseline = solve_ivp / '
+          'sampling the gains at the steps. cold run: the check run (no warm-up). V_own: '
+          'the value the variant itself predicts, X0ᵀP0X0 + 2p0ᵀX0 + r0 (for the baseline '
+          'the continuous-time value).')
 
     print()
     if GOAL_M in ms:
-        ex = times(GOAL_M, 'exact')
-        med = statistics.median(ex)
-        verdict = 'MET' if med <= GOAL_SECONDS else 'NOT MET'
+        ex = vals(GOAL_M, 'exact')
+        verdict = 'MET' if statistics.median(ex) <= GOAL_SECONDS else 'NOT MET'
         print(f'goal: exact planner at m = {GOAL_M} ≤ {GOAL_SECONDS:g} s: {verdict} '
-              f'({med:.2f} s median, {min(ex):.2f} s min)')
-        lu = times(GOAL_M, 'lu')
-        print(f'plain dense recursion with LU solves at m = {GOAL_M}: '
-              f'{statistics.median(lu):.2f} s median ({min(lu):.2f} s min); the package\'s '
-              f'Cholesky/symmetric recursion is {statistics.median(lu) / med:.2f}× faster '
-              f'(median), gains agree to {results[GOAL_M]["lu"][0]["lu_K_diff"]:.1e} (rel)')
-        peak = max(r['peak_rss_mb'] for r in results[GOAL_M]['exact'])
-        print(f'memory: exact planner peak RSS at m = {GOAL_M}: {peak:.0f} MB '
-              f'({"within" if peak <= MEMORY_LIMIT_MB else "OVER"} ~{MEMORY_LIMIT_MB:.0f} MB; '
-              f'gains {results[GOAL_M]["exact"][0]["gain_mb"]:.0f} MB)')
+              f'({statistics.median(ex):.2f} s median, {min(ex):.2f} s min; cold process '
+              f"{checks[GOAL_M]['exact']['time']:.2f} s)")
+        lu = vals(GOAL_M, 'lu')
+        speedup = statistics.median(lu) / statistics.median(ex)
+        agree = checks[GOAL_M]['lu']['lu_K_diff']
+        print(f'a plain dense recursion with LU solves at m = {GOAL_M}: '
+              f'{statistics.median(lu):.2f} s median ({min(lu):.2f} s min); the package’s '
+              f'Cholesky/symmetric recursion is {speedup:.2f}× faster (medians); their gains '
+              f'agree to {agree:.1e} (max |ΔK| / max |K|)')
+        peak = checks[GOAL_M]['exact']['peak_rss_mb']
+        within = 'within' if peak <= MEMORY_LIMIT_MB else 'OVER'
+        gain_mb = checks[GOAL_M]['exact']['gain_mb']
+        print(f'memory: exact planner peak RSS at m = {GOAL_M}: {peak:.0f} MB ({within} '
+              f'~{MEMORY_LIMIT_MB:.0f} MB; gain arrays {gain_mb:.0f} MB); baseline '
+              f"{checks[GOAL_M]['baseline']['peak_rss_mb']:.0f} MB")
     else:
         print(f'goal: exact planner at m = {GOAL_M} ≤ {GOAL_SECONDS:g} s: not measured '
               f'(m = {GOAL_M} not in this run)')
-    worst = max(abs(results[m]['exact'][0]['J'] - results[m]['exact'][0]['V'])
-                / abs(results[m]['exact'][0]['V']) for m in ms)
-    print(f'exact planner: max |J − V| / |V| over m = {worst:.1e} (J = V to rounding)')
+    worst = max(abs(checks[m]['exact']['J'] - checks[m]['exact']['V'])
+                / abs(checks[m]['exact']['V']) for m in ms)
+    print(f'exact planner: max |J − V| / |V| over all m = {worst:.1e}')
+    worst_lu = max(checks[m]['lu']['lu_K_diff'] for m in ms)
+    verdict = 'OK, ≤' if worst_lu <= 1e-9 else 'ABOVE'
+    print(f'dense LU vs package gains: max relative difference over all m = {worst_lu:.1e} '
+          f'({verdict} 1e-9)')
+    runs = [(m, v, i + 1, r['others_cores']) for m in ms for v in VARIANTS
+            for i, r in enumerate(timed[m][v])]
+    noisy = [run for run in runs if run[3] > CONTENDED]
+    if not noisy:
+        print(f'no timed run was contended (other processes ≤ {CONTENDED} cores while timing)')
+    elif len(noisy) > 6:
+        print(f'CONTENDED: in {len(noisy)} of {len(runs)} timed runs other processes used '
+              f'> {CONTENDED} cores (up to {max(run[3] for run in noisy):.2f}); '
+              'times are not those of an idle machine')
+    else:
+        print(f'contended timed runs (other processes > {CONTENDED} cores while timing): '
+              + ', '.join(f'm={m} {v} #{i} ({c:.2f})' for m, v, i, c in noisy))
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    """Parent: run every case in fresh workers and print the tables; or be a worker."""
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--quick', action='store_true',
-                        help='smoke run: m up to 30, 1 repeat')
+                        help='smoke run: m up to 30, 1 timed repeat')
     parser.add_argument('--repeat', type=int, default=None,
-                        help='fresh-subprocess repeats of every case (default 3; 1 with --quick)')
+                        help='timed fresh-subprocess runs of every case (default 3; 1 with '
+                             '--quick)')
     parser.add_argument('--ms', type=str, default=None,
                         help='comma-separated member counts (default 3,10,30,100)')
     parser.add_argument('--blas-threads', type=int, default=None,
-                        help='pin the workers\' BLAS threads (default: the library default)')
+                        help="pin the workers' BLAS threads (default: the library default)")
+    parser.add_argument('--tube-scale', type=float, default=1.0,
+                        help='scale the tube semi-axes (κ rescales with it; default 1)')
+    parser.add_argument('--quiet-wait', type=float, default=60.0,
+                        help='before each timed run wait up to this many s for the other '
+                             'processes to use < 0.3 cores (default 60; 0 = do not wait)')
+    parser.add_argument('--quiet-budget', type=float, default=300.0,
+                        help='total seconds the whole bench may spend waiting (default 300)')
+    parser.add_argument('--rss-cap', type=float, default=4096.0,
+                        help='kill a worker whose RSS passes this many MB (default 4096)')
+    parser.add_argument('--timeout', type=float, default=600.0,
+                        help='kill a worker running longer than this many s (default 600)')
     parser.add_argument('--worker', choices=VARIANTS, help=argparse.SUPPRESS)
     parser.add_argument('--m', type=int, help=argparse.SUPPRESS)
-    parser.add_argument('--check', action='store_true', help=argparse.SUPPRESS)
+    parser.add_argument('--mode', choices=('check', 'timed'), default='timed',
+                        help=argparse.SUPPRESS)
+    parser.add_argument('--warm-mb', type=float, default=0.0, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
 
     if args.worker:
-        worker(args.worker, args.m, args.check)
+        worker(args.worker, args.m, args.mode, args.tube_scale, args.warm_mb)
         return 0
 
     ms = tuple(int(s) for s in args.ms.split(',')) if args.ms else (
         MS_QUICK if args.quick else MS_FULL)
-    repeat = args.repeat if args.repeat is not None else (1 if args.quick else 3)
+    repeat = max(1, args.repeat if args.repeat is not None else (1 if args.quick else 3))
     env = dict(os.environ)
     if args.blas_threads:
         for key in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
             env[key] = str(args.blas_threads)
+    extra = ['--tube-scale', repr(args.tube_scale)] if args.tube_scale != 1.0 else []
 
     print('## bench/planner.py\n')
     print('\n'.join(machine_lines(env)))
-    results: dict = {m: {v: [] for v in VARIANTS} for m in ms}
+    if extra:
+        print(f'- tube semi-axes scaled by {args.tube_scale:g}')
+    checks: dict = {m: {} for m in ms}
+    timed: dict = {m: {v: [] for v in VARIANTS} for m in ms}
     started = time.perf_counter()
+
+    budget = [args.quiet_budget]
+
+    def run(v, m, mode, label):
+        quiet = float('nan')
+        wait = min(args.quiet_wait, budget[0])
+        if mode == 'timed' and wait > 0:
+            t0 = time.perf_counter()
+            quiet = wait_for_quiet(wait)
+            budget[0] -= time.perf_counter() - t0
+        warm = 1.15 * checks[m][v]['growth_mb'] if mode == 'timed' else 0.0
+        res = run_worker(v, m, mode, env, args.rss_cap, args.timeout, extra, warm)
+        res['others_before'] = quiet
+        sys.stderr.write(f'm={m:4d} {v:9s} {label:10s}: {res["time"]:.3f} s, peak '
+                         f'{res["peak_rss_mb"]:.0f} MB, other processes {quiet:.2f} before / '
+                         f'{res["others_cores"]:.2f} during (cores)\n')
+        return res
+
     for m in ms:
+        for v in VARIANTS:
+            checks[m][v] = run(v, m, 'check', 'check')
         for r in range(repeat):
             for v in VARIANTS:
-                res = run_worker(v, m, check=(r == 0), env=env)
-                results[m][v].append(res)
-                sys.stderr.write(f'm={m:4d} {v:9s} repeat {r + 1}/{repeat}: '
-                                 f"{res['time']:.3f} s, peak {res['peak_rss_mb']:.0f} MB, "
-                                 f"load {res['load_before']:.2f}\n")
-    report(results, ms, repeat)
+                timed[m][v].append(run(v, m, 'timed', f'timed {r + 1}/{repeat}'))
+    report(checks, timed, ms, repeat)
     print(f'\n(total bench wall time {time.perf_counter() - started:.0f} s)')
     return 0
 

@@ -76,7 +76,7 @@ from team_control.scenario import (
 )
 import yaml
 
-__all__ = ['ScenarioError', 'load_scenario', 'scenario_from_dict']
+__all__ = ['ScenarioError', 'load_scenario', 'scenario_from_dict', 'scenario_from_text']
 
 MODES = ('waypoints', 'optimal')
 SCENARIO_NAME = re.compile(r'[A-Za-z0-9_.-]+')
@@ -148,9 +148,29 @@ def _parse_yaml(text: str) -> Any:
         raise ScenarioError('yaml', str(error)) from None
 
 
+def resolve_scenario_path(path: str | Path) -> Path:
+    """Return ``path``, with ``package://<package>/<file>`` resolved through the ament index."""
+    text = str(path)
+    if not text.startswith('package://'):
+        return Path(path)
+    package, _, rest = text[len('package://'):].partition('/')
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        return Path(get_package_share_directory(package)) / rest
+    except (ImportError, LookupError, ValueError):
+        raise ScenarioError('(file)', f'cannot resolve {text}: package {package!r} is not in '
+                            'the ament index (is AMENT_PREFIX_PATH set?)') from None
+
+
 def load_scenario(path: str | Path) -> Scenario:
-    """Read, validate and return the scenario in ``path`` (raises :class:`ScenarioError`)."""
-    path = Path(path)
+    """
+    Read, validate and return the scenario in ``path`` (raises :class:`ScenarioError`).
+
+    ``package://<package>/<file>`` names a file in an installed package's share
+    directory, found through the ament index (as ROS params files name them).
+    """
+    path = resolve_scenario_path(path)
     try:
         text = path.read_text(encoding='utf-8')
     except UnicodeDecodeError as error:
@@ -158,11 +178,21 @@ def load_scenario(path: str | Path) -> Scenario:
                             f'not UTF-8 text ({error.reason} at byte {error.start})') from None
     except OSError as error:
         raise ScenarioError('(file)', f'cannot read the file: {error.strerror or error}') from None
+    return scenario_from_text(text, source=path)
+
+
+def scenario_from_text(text: str, source: str | Path | None = None) -> Scenario:
+    """
+    Validate the text of a scenario file (e.g. the copy a flight bag keeps).
+
+    The same checks as :func:`load_scenario`, duplicate keys included; ``source`` is
+    only recorded in the result.
+    """
     data = _parse_yaml(text)
     if data is None:
         raise ScenarioError('(file)', 'the file is empty (expected a scenario mapping with keys '
                             + ', '.join(_TOP_REQUIRED) + ')')
-    return scenario_from_dict(data, source=path)
+    return scenario_from_dict(data, source=source)
 
 
 def scenario_from_dict(data: Mapping[str, Any], source: str | Path | None = None) -> Scenario:

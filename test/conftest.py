@@ -1,22 +1,60 @@
-"""Shared fixtures of the test suite."""
+"""Shared fixtures of the test suite, and the networking rule for every ROS test.
+
+Networking rule (interfaces.md §5): every process that starts a ROS node in the tests
+runs with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a ROS_DOMAIN_ID reserved for this
+test session (domain_coordinator: a free id from 1 to 100, held until the session ends).
+Both are set here, before any test runs, so subprocesses inherit them.
+"""
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
 from pathlib import Path
 
 import pytest
 
-CONFIG = Path(__file__).resolve().parents[1] / 'config'
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / 'config'
+_session = contextlib.ExitStack()
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Apply the networking rule and reserve this session's ROS domain id."""
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    try:
+        from domain_coordinator import domain_id
+    except ImportError:
+        os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
+    else:
+        os.environ['ROS_DOMAIN_ID'] = str(_session.enter_context(domain_id()))
+    prefixes = [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
+    for prefix in (str(ROOT / 'install' / 'team_control'), sys.prefix):
+        if prefix not in prefixes and Path(prefix).is_dir():
+            prefixes.append(prefix)
+    os.environ['AMENT_PREFIX_PATH'] = os.pathsep.join(prefixes)
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    """Release the reserved domain id."""
+    _session.close()
+
+
+def pytest_report_header(config: pytest.Config) -> str:
+    """Say which ROS domain the session uses."""
+    return (f"ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID')} "
+            f"ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE')}")
 
 
 def shipped_scenario_files() -> list[Path]:
-    """Every scenario shipped in config/ (ROS params files excluded)."""
+    """Return every scenario shipped in config/ (ROS params files excluded)."""
     return sorted(p for p in CONFIG.glob('*.yaml') if not p.name.endswith('.params.yaml'))
 
 
 @pytest.fixture(scope='session')
 def shipped_plans():
-    """Plans of every shipped scenario, computed once per session."""
+    """Plan every shipped scenario once per session."""
     from team_control.numerics.plan import make_plan
     from team_control.scenario_loader import load_scenario
 

@@ -26,7 +26,7 @@ import numpy as np
 
 from team_control.numerics.gains import TeamGains
 from team_control.numerics.moments import TubePoints
-from team_control.numerics.sampled import block_diagonal_index, Progress
+from team_control.numerics.sampled import diagonal_blocks, Progress
 from team_control.numerics.team_lq import TeamLQ
 from team_control.numerics.wellposed import IllPosedError
 
@@ -35,9 +35,8 @@ def running_weights(lq: TeamLQ, points: TubePoints,
                     j: int) -> tuple[np.ndarray, np.ndarray, float]:
     """W(t_j), w(t_j), c(t_j) of the stacked running cost at sample ``j``."""
     size = lq.m * lq.n
-    rows, cols = block_diagonal_index(lq.m, lq.n)
     W = np.zeros((size, size))
-    W[rows, cols] = (lq.beta[:, None, None] * points.Qinv[j]).ravel()
+    diagonal_blocks(W, lq.m, lq.n)[...] = lq.beta[:, None, None] * points.Qinv[j]
     W -= np.kron(lq.coupling, np.eye(lq.n))
     w = -np.kron(lq.pull, points.Qinv_q[j])
     return W, w, lq.constant_weight * float(points.qQq[j])

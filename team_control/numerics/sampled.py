@@ -44,14 +44,15 @@ Progress = Callable[[int, int], None]
 """progress(done, total): called as steps are completed."""
 
 
-def block_diagonal_index(m: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+def diagonal_blocks(a: np.ndarray, m: int, n: int) -> np.ndarray:
     """
-    Row and column indices of the m diagonal n × n blocks of an mn × mn matrix.
+    Return a writeable (m, n, n) view of the m diagonal n × n blocks of an mn × mn matrix.
 
-    Entry e = (i·n + a)·n + b of a flattened (m, n, n) array sits at (i n + a, i n + b).
+    Block i starts at element (i n, i n), so it is i n (s0 + s1) bytes in for strides
+    (s0, s1): one strided view, whatever the memory order of ``a``.
     """
-    i, a, b = np.meshgrid(np.arange(m), np.arange(n), np.arange(n), indexing='ij')
-    return (i * n + a).ravel(), (i * n + b).ravel()
+    s0, s1 = a.strides
+    return np.lib.stride_tricks.as_strided(a, shape=(m, n, n), strides=(n * (s0 + s1), s0, s1))
 
 
 class LowerToUpper:
@@ -110,7 +111,6 @@ def solve_sampled(lq: TeamLQ, moments: TubeMoments, t: np.ndarray,
     m, n = lq.m, lq.n
     size = m * n
     steps = len(t) - 1
-    rows, cols = block_diagonal_index(m, n)
     beta = lq.beta[:, None, None]
     pull = lq.pull[:, None]
     coupling = _CouplingTerms(lq)
@@ -131,13 +131,13 @@ def solve_sampled(lq: TeamLQ, moments: TubeMoments, t: np.ndarray,
         Qinv = moments.Qinv[step]
         np.multiply(Phi, h * h, out=G)
         G += coupling.cg
-        G[rows, cols] += (beta * Qinv[2]).ravel()
+        diagonal_blocks(G, m, n)[...] += beta * Qinv[2]
         B = K[step].T  # F-ordered view: holds S, then Yᵀ, then K_kᵀ
         np.multiply(Phi, h, out=B)
         B += coupling.c1
-        B[rows, cols] += (beta * Qinv[1]).ravel()
+        diagonal_blocks(B, m, n)[...] += beta * Qinv[1]
         np.add(Phi, coupling.c0, out=Pk)
-        Pk[rows, cols] += (beta * Qinv[0]).ravel()
+        diagonal_blocks(Pk, m, n)[...] += beta * Qinv[0]
 
         chol, info = lapack.dpotrf(G, lower=1, overwrite_a=1, clean=0)
         if info != 0:
@@ -155,7 +155,7 @@ def solve_sampled(lq: TeamLQ, moments: TubeMoments, t: np.ndarray,
         y = blas.dtrmv(Linv, qu, lower=1)
         kvec[step] = blas.dtrmv(Linv, y, lower=1, trans=1)
         rho = lq.constant_weight * float(moments.qQq[step]) + rho - float(qu @ kvec[step])
-        phi = w0 + phi - B @ qu
+        phi = w0 + phi - blas.dgemv(1.0, B, qu)
 
         symmetrize(Pk)
         Phi, Pk = Pk, Phi

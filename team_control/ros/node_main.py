@@ -1,0 +1,55 @@
+"""The common main() of the team_control executables: init, spin, clean shutdown, exit status."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+from typing import NoReturn
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+
+
+class NodeExit(Exception):
+    """Raised while a node starts: stop with ``status`` after one error log line."""
+
+    def __init__(self, status: int, message: str) -> None:
+        """Record the exit status and the message."""
+        super().__init__(message)
+        self.status = status
+
+
+def finish(node: Node, status: int = 0) -> None:
+    """Stop spinning ``node``'s context from inside a callback; main() exits with ``status``."""
+    node.exit_status = status
+    node.context.try_shutdown()
+
+
+def run(factory: Callable[[], Node], name: str, args: list[str] | None = None) -> NoReturn:
+    """Create the node with ``factory``, spin it until shutdown, exit with its status.
+
+    Ctrl-C and SIGTERM (rclpy's signal handlers) shut the context down; the node's
+    ``close()`` (if any) runs before the process exits.
+    """
+    rclpy.init(args=args)
+    try:
+        node = factory()
+    except NodeExit as error:
+        rclpy.logging.get_logger(name).error(str(error))
+        rclpy.try_shutdown()
+        sys.exit(error.status)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        close = getattr(node, 'close', None)
+        if close is not None:
+            close()
+        executor.shutdown(timeout_sec=0.0)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    sys.exit(getattr(node, 'exit_status', 0))

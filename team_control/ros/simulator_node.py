@@ -1,0 +1,331 @@
+"""Executable ``kinematic_simulator``: integrates x_i' = u_i and publishes poses and /clock.
+
+    ros2 run team_control kinematic_simulator --ros-args -p scenario:=config/paper_fig1.yaml
+
+From the scenario's starts it publishes, for every step k, /clock (flight time
+τ_k = time_scale·(t_k − t0)), /<member>/pose (PoseStamped, ``world``, metres, stamped
+τ_k) and /team/poses (all members, one PoseArray), then integrates
+X_{k+1} = X_k + h U_k with the members' commands held over the step — the same
+:func:`team_control.numerics.closed_loop.integrate_step` the offline ``simulate`` uses.
+
+``mode: lockstep``: step k is integrated only once every member's command stamped τ_k
+has arrived, so a flight is deterministic and equals ``simulate`` to rounding; the
+current poses are sent again while a command is missing, and the flight stops with an
+error after ``stall_timeout`` seconds without one. ``mode: realtime``: one step per
+control period of wall time, the last command of each member held, a command older
+than ``command_timeout`` replaced by zero velocity; late ticks and commands missing at
+their tick are counted on /diagnostics together with the pose → command latency.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+from visualization_msgs.msg import MarkerArray
+
+from team_control.numerics.closed_loop import integrate_step
+from team_control.numerics.trajectory import Trajectory
+from team_control.numerics.tube import build_tube
+from team_control.ros import topics
+from team_control.ros.conversions import time_msg, Units
+from team_control.ros.diagnostics import diagnostic_array, ERROR, OK, WARN
+from team_control.ros.markers import flight_markers
+from team_control.ros.node_main import finish, NodeExit, run
+from team_control.scenario import Scenario
+from team_control.scenario_loader import load_scenario, ScenarioError
+
+MODES = ('lockstep', 'realtime')
+
+
+class KinematicSimulator(Node):
+    """The team's kinematics x_i' = u_i in lockstep or real time (see the module docstring)."""
+
+    def __init__(self, **kwargs) -> None:
+        """Declare parameters, load the scenario, wait for the controllers."""
+        super().__init__('kinematic_simulator', **kwargs)
+        describe = ParameterDescriptor
+        self.declare_parameter('scenario', '', describe(
+            description='scenario YAML file (interfaces.md §2)', read_only=True))
+        self.declare_parameter('mode', 'lockstep', describe(
+            description="'lockstep' (deterministic) or 'realtime' (fixed rate on wall time)",
+            read_only=True))
+        self.declare_parameter('command_timeout', 0.1, describe(
+            description='realtime: seconds after which a command is replaced by zero velocity'))
+        self.declare_parameter('resend_period', 0.5, describe(
+            description='lockstep: seconds without all commands before the poses are sent again'))
+        self.declare_parameter('stall_timeout', 30.0, describe(
+            description='lockstep: seconds without a missing command before the flight stops'))
+        self.declare_parameter('start_timeout', 60.0, describe(
+            description='seconds to wait for controllers and subscribers before giving up'))
+        self.declare_parameter('wait_for_subscribers', [''], describe(
+            description='node names that must subscribe to the poses and /clock first, '
+                        "e.g. ['flight_recorder']"))
+        self.declare_parameter('marker_period', 0.1, describe(
+            description='seconds of flight time between /team/markers updates'))
+        self.declare_parameter('diagnostics_period', 1.0, describe(
+            description='seconds between /diagnostics messages'))
+        self.declare_parameter('exit_at_end', True, describe(
+            description='exit (status 0) once the final poses are published'))
+
+        path = self.get_parameter('scenario').value
+        if not path:
+            raise NodeExit(2, 'parameter scenario is empty: give -p scenario:=FILE.yaml')
+        try:
+            self.scenario: Scenario = load_scenario(path)
+        except ScenarioError as error:
+            raise NodeExit(2, f'{path}: {error}') from None
+        self.mode = self.get_parameter('mode').value
+        if self.mode not in MODES:
+            raise NodeExit(2, f'parameter mode must be one of {MODES}, got {self.mode!r}')
+        sc = self.scenario
+        hz = sc.horizon
+        self.units = Units(t0=hz.t0, dt=hz.dt, steps=hz.steps, time_scale=sc.flight.time_scale,
+                           length_scale=sc.flight.length_scale, altitude=sc.flight.altitude,
+                           n=sc.dimension)
+        self.grid = hz.grid
+        self.tube = build_tube(sc.ellipsoid, hz)
+        self.period = self.units.period_ns / 1e9
+        self.wait_for = [name for name in self.get_parameter('wait_for_subscribers').value if name]
+
+        m = sc.m
+        self.step = 0
+        self.X = sc.starts.ravel().astype(float)
+        self.xs = [self.X.copy()]
+        self.us: list[np.ndarray] = []
+        self.pending: dict[int, np.ndarray] = {}
+        self.held: list[tuple[np.ndarray, float, int] | None] = [None] * m
+        self.counts: Counter[str] = Counter()
+        self.latency: list[float] = []
+        self.published_at: dict[int, float] = {}
+        self.min_distance = np.inf
+        self.max_containment = 0.0
+        self.started = False
+        self.finished = False
+        self.started_wall = 0.0
+        self.last_progress = time.monotonic()
+        self.last_marker_step = -10 ** 9
+        self.exit_status = 0
+
+        self.clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, topics.CLOCK_QOS)
+        self.pose_pubs = [self.create_publisher(PoseStamped, topics.pose_topic(name), topics.STATE)
+                          for name in sc.names]
+        self.team_pub = self.create_publisher(PoseArray, topics.TEAM_POSES, topics.STATE)
+        self.markers_pub = self.create_publisher(MarkerArray, topics.MARKERS, topics.MARKERS_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
+                                              topics.DIAGNOSTICS_QOS)
+        self.cmd_subs = [self.create_subscription(
+            TwistStamped, topics.cmd_topic(name), lambda msg, i=i: self.on_command(i, msg),
+            topics.STATE) for i, name in enumerate(sc.names)]
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.wait_timer = self.create_timer(0.05, self.check_ready, clock=self.steady)
+        self.create_timer(self.get_parameter('diagnostics_period').value,
+                          self.publish_diagnostics, clock=self.steady)
+        self.waiting_since = time.monotonic()
+        self.get_logger().info(
+            f'{sc.name}: {m} members, {hz.steps} steps of {self.period:g} s, {self.mode}; '
+            f'waiting for {m} controllers' + (f' and {self.wait_for}' if self.wait_for else ''))
+
+    # start -------------------------------------------------------------------------
+
+    def _missing(self) -> list[str]:
+        """What the flight still waits for: controllers without a publisher, subscribers."""
+        missing = [self.scenario.names[i] for i, sub in enumerate(self.cmd_subs)
+                   if sub.get_publisher_count() == 0]
+        published = [topics.CLOCK, topics.TEAM_POSES] + [topics.pose_topic(name)
+                                                         for name in self.scenario.names]
+        for node in self.wait_for:
+            for topic in published:
+                names = {info.node_name for info in self.get_subscriptions_info_by_topic(topic)}
+                if node not in names:
+                    missing.append(f'{node} on {topic}')
+                    break
+        return missing
+
+    def check_ready(self) -> None:
+        """Start the flight once every controller and awaited subscriber is there."""
+        missing = self._missing()
+        if missing:
+            if time.monotonic() - self.waiting_since > self.get_parameter('start_timeout').value:
+                self.get_logger().error(f'giving up: still waiting for {", ".join(missing)}')
+                finish(self, 1)
+            return
+        self.wait_timer.cancel()
+        self.started = True
+        self.started_wall = time.monotonic()
+        self.get_logger().info(f'flight starts ({self.mode})')
+        self.publish_state()
+        if self.mode == 'lockstep':
+            self.create_timer(self.get_parameter('resend_period').value, self.check_stall,
+                              clock=self.steady)
+        else:
+            self.create_timer(self.period, self.tick, clock=self.steady)
+
+    # commands ----------------------------------------------------------------------
+
+    def on_command(self, i: int, msg: TwistStamped) -> None:
+        """A member's command: counted if unusable; lockstep: advance once all are in."""
+        if not self.started or self.finished:
+            return
+        u = self.units.control(msg)
+        if msg.header.frame_id != topics.WORLD_FRAME or not np.all(np.isfinite(u)):
+            self.counts['bad_commands'] += 1
+            return
+        step = self.units.step_of(msg.header.stamp)
+        now = time.monotonic()
+        if self.mode == 'realtime':
+            previous = self.held[i]
+            if (previous is None or previous[2] < step) and step in self.published_at:
+                self.latency.append(now - self.published_at[step])
+            self.held[i] = (u, now, step)
+            return
+        if step != self.step:
+            self.counts['stale_commands'] += 1
+            return
+        self.pending.setdefault(i, u)
+        if len(self.pending) == self.scenario.m:
+            self.advance(np.concatenate([self.pending[j] for j in range(self.scenario.m)]))
+
+    def check_stall(self) -> None:
+        """Lockstep: send the poses again while commands are missing; stop after stall_timeout."""
+        if self.finished:
+            return
+        idle = time.monotonic() - self.last_progress
+        if idle < self.get_parameter('resend_period').value:
+            return
+        missing = [name for j, name in enumerate(self.scenario.names) if j not in self.pending]
+        if idle > self.get_parameter('stall_timeout').value:
+            self.get_logger().error(f'no command from {", ".join(missing)} for step {self.step} '
+                                    f'in {idle:.0f} s: stopping the flight')
+            finish(self, 1)
+            return
+        self.counts['resends'] += 1
+        self.publish_state()
+
+    def tick(self) -> None:
+        """Realtime: integrate one step with the held commands (zero when too old)."""
+        if self.finished:
+            return
+        now = time.monotonic()
+        if now - (self.started_wall + self.step * self.period) > 1.5 * self.period:
+            self.counts['late_ticks'] += 1
+        timeout = self.get_parameter('command_timeout').value
+        parts = []
+        for i, held in enumerate(self.held):
+            if held is None or now - held[1] > timeout:
+                self.counts['zero_commands'] += 1
+                parts.append(np.zeros(self.units.n))
+                continue
+            if held[2] < self.step:
+                self.counts['missed_deadlines'] += 1
+            parts.append(held[0])
+        self.advance(np.concatenate(parts))
+
+    # state -------------------------------------------------------------------------
+
+    def advance(self, U: np.ndarray) -> None:
+        """X_{k+1} = X_k + h U_k, then publish step k + 1."""
+        k = self.step
+        self.X = integrate_step(self.X, U, float(self.grid[k + 1] - self.grid[k]))
+        self.us.append(U.copy())
+        self.xs.append(self.X.copy())
+        self.step = k + 1
+        self.pending = {}
+        self.last_progress = time.monotonic()
+        self.publish_state()
+        if self.step == self.units.steps:
+            self.finished = True
+            self.get_logger().info(
+                f'flight complete: {self.units.steps} steps in '
+                f'{time.monotonic() - self.started_wall:.2f} s wall, min separation '
+                f'{self.min_distance:.4g}, max containment {self.max_containment:.4g}')
+            self.publish_diagnostics()
+            if self.get_parameter('exit_at_end').value:
+                self.create_timer(0.5, lambda: finish(self, 0), clock=self.steady)
+
+    def publish_state(self) -> None:
+        """Publish /clock, every member's pose and /team/poses for the current step."""
+        stamp_ns = self.units.stamp_ns(self.step)
+        stamp = time_msg(stamp_ns)
+        self.clock_pub.publish(ClockMsg(clock=stamp))
+        x = self.X.reshape(self.scenario.m, self.units.n)
+        team = PoseArray()
+        team.header.frame_id = topics.WORLD_FRAME
+        team.header.stamp = stamp
+        for pub, xi in zip(self.pose_pubs, x):
+            msg = self.units.pose(xi, stamp_ns)
+            pub.publish(msg)
+            team.poses.append(msg.pose)
+        self.team_pub.publish(team)
+        self.published_at[self.step] = time.monotonic()
+        self.published_at.pop(self.step - 64, None)
+        self.watch(x)
+        every = max(1, int(round(self.get_parameter('marker_period').value / self.period)))
+        if self.step - self.last_marker_step >= every or self.step == self.units.steps:
+            self.last_marker_step = self.step
+            q, Q = self.tube.evaluate(self.grid[self.step:self.step + 1])
+            self.markers_pub.publish(flight_markers(self.units, x, q[0], Q[0], stamp))
+        tenth = max(1, self.units.steps // 10)
+        if self.step % tenth == 0:
+            self.get_logger().info(f'step {self.step}/{self.units.steps}')
+
+    def watch(self, x: np.ndarray) -> None:
+        """Track the minimum separation and the maximum containment level so far."""
+        if len(x) > 1:
+            d = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=2)
+            self.min_distance = min(self.min_distance, float(d[np.triu_indices(len(x), 1)].min()))
+        q, Q = self.tube.evaluate(self.grid[self.step:self.step + 1])
+        r = x - q[0]
+        self.max_containment = max(self.max_containment, float(
+            np.max(np.einsum('ia,ia->i', r, np.linalg.solve(Q[0], r.T).T))))
+
+    def trajectory(self) -> Trajectory:
+        """The flight so far (plan units): states of the steps done and the controls between."""
+        m, n = self.scenario.m, self.units.n
+        steps = len(self.us)
+        u = np.array(self.us).reshape(steps, m, n) if steps else np.zeros((0, m, n))
+        return Trajectory(t=self.grid[:steps + 1].copy(), x=np.array(self.xs).reshape(-1, m, n),
+                          u=u, names=self.scenario.names)
+
+    def publish_diagnostics(self) -> None:
+        """Publish progress, containment margin, minimum separation and timing counters."""
+        sc = self.scenario
+        values = {'mode': self.mode, 'step': self.step, 'steps': self.units.steps,
+                  'min_separation': self.min_distance, 'gamma': sc.min_separation,
+                  'max_containment': self.max_containment}
+        values.update({key: count for key, count in sorted(self.counts.items())})
+        if self.latency:
+            lat = np.array(self.latency) * 1e3
+            values.update({'latency_ms.median': float(np.median(lat)),
+                           'latency_ms.p99': float(np.percentile(lat, 99)),
+                           'latency_ms.max': float(lat.max()), 'latency.samples': len(lat)})
+        problems = []
+        if self.min_distance < sc.min_separation:
+            problems.append('separation below gamma')
+        if self.max_containment > 1.0:
+            problems.append('a member left the tube')
+        if self.counts['missed_deadlines'] or self.counts['late_ticks']:
+            problems.append('missed deadlines')
+        level = ERROR if self.exit_status else WARN if problems else OK
+        state = ('flight complete' if self.finished else 'flying' if self.started
+                 else 'waiting for controllers')
+        message = '; '.join([state] + problems)
+        self.diag_pub.publish(diagnostic_array(f'{self.get_name()}: simulator', 'team', level,
+                                               message, values, time_msg(
+                                                   self.units.stamp_ns(self.step))))
+
+
+def main(args: list[str] | None = None) -> None:
+    """Run the simulator until the flight ends or it is shut down."""
+    run(KinematicSimulator, 'kinematic_simulator', args)
+
+
+if __name__ == '__main__':
+    main()

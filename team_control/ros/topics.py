@@ -1,0 +1,67 @@
+"""The one registry of topic names and QoS profiles (interfaces.md §4), used by every node.
+
+| topic               | type                                | QoS                                 |
+|---------------------|-------------------------------------|-------------------------------------|
+| /team/tube          | std_msgs/Float64MultiArray          | LATCHED                             |
+| /<member>/gains     | std_msgs/Float64MultiArray          | LATCHED                             |
+| /<member>/pose      | geometry_msgs/PoseStamped           | STATE                               |
+| /<member>/cmd_vel   | geometry_msgs/TwistStamped          | STATE                               |
+| /team/poses         | geometry_msgs/PoseArray             | STATE (simulator; all members)      |
+| /clock              | rosgraph_msgs/Clock                 | CLOCK                               |
+| /team/markers       | visualization_msgs/MarkerArray      | MARKERS                             |
+| /diagnostics        | diagnostic_msgs/DiagnosticArray     | DIAGNOSTICS                         |
+
+The layouts of the two Float64MultiArray plan messages are in
+:mod:`team_control.ros.plan_codec`.
+"""
+
+from __future__ import annotations
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+TUBE = '/team/tube'
+TEAM_POSES = '/team/poses'
+MARKERS = '/team/markers'
+CLOCK = '/clock'
+DIAGNOSTICS = '/diagnostics'
+WORLD_FRAME = 'world'
+
+LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+"""Plan and gains: a late subscriber still gets the last message (reliable, transient local, 1)."""
+
+STATE = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
+                   reliability=ReliabilityPolicy.RELIABLE,
+                   durability=DurabilityPolicy.VOLATILE)
+"""Poses and commands: reliable so that a lockstep flight loses nothing."""
+
+CLOCK_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+"""/clock from the simulator (rclpy's own best-effort /clock subscription accepts it)."""
+
+MARKERS_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+"""Markers: latched so that RViz/Foxglove opened mid-flight draws the tube at once."""
+
+DIAGNOSTICS_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
+                             reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE)
+"""/diagnostics, as diagnostic_updater publishes it."""
+
+
+def gains_topic(member: str) -> str:
+    """/<member>/gains: that member's rows of the feedback gains (latched)."""
+    return f'/{member}/gains'
+
+
+def pose_topic(member: str) -> str:
+    """/<member>/pose: geometry_msgs/PoseStamped in frame ``world``, metres."""
+    return f'/{member}/pose'
+
+
+def cmd_topic(member: str) -> str:
+    """/<member>/cmd_vel: geometry_msgs/TwistStamped, m/s, in frame ``world``."""
+    return f'/{member}/cmd_vel'
