@@ -26,6 +26,10 @@ setup(
     entry_points={
         'console_scripts': [
             'team-control = team_control.cli:main',
+            'ellipsoid_planner = team_control.ros.planner_node:main',
+            'uav_controller = team_control.ros.controller_node:main',
+            'kinematic_simulator = team_control.ros.simulator_node:main',
+            'flight_recorder = team_control.ros.recorder_node:main',
         ],
     },
 )

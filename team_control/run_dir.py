@@ -1,10 +1,14 @@
 """
-Run directories: what ``simulate`` (and later ``fly``) writes, and reading them back.
+Run directories: what ``simulate`` (and ``fly``) writes, and reading them back.
 
     DIR/metrics.json     interfaces.md §3
     DIR/trajectory.csv   interfaces.md §3
     DIR/scenario.yaml    the scenario file the run used (so the tube can be rebuilt)
     DIR/figures/*.png
+    DIR/bag/             ``fly``: the rosbag2 bag of the flight (:mod:`team_control.bag`)
+
+``report`` and ``plot`` also take a bag directory itself, or a DIR that has only
+``bag/``: the metrics and the figures are then computed from the bag.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ METRICS = 'metrics.json'
 TRAJECTORY = 'trajectory.csv'
 SCENARIO = 'scenario.yaml'
 FIGURES = 'figures'
+BAG = 'bag'
 
 
 def tube_samples(tube: Tube, t: np.ndarray) -> TubeSamples:
@@ -63,19 +68,44 @@ def write_run(out: Path, scenario: Scenario, tube: Tube, trajectory: Trajectory,
     return written
 
 
+def flight_bag(source: Path) -> Path | None:
+    """Return the bag to read for ``source``: itself if a bag, else DIR/bag (a ``fly`` run)."""
+    from team_control.bag import is_bag
+
+    if is_bag(source):
+        return source
+    if source.is_dir() and is_bag(source / BAG):
+        return source / BAG
+    return None
+
+
 def read_metrics(source: Path) -> dict[str, Any]:
-    """metrics.json of a run directory."""
+    """metrics.json of a run directory; computed from the bag for a bag or a DIR with only bag/."""
     path = source / METRICS if source.is_dir() else source
     if not path.is_file():
+        bag = flight_bag(source)
+        if bag is not None:
+            from team_control.bag import flight_metrics, read_flight
+
+            return flight_metrics(read_flight(bag))
         raise BadInput(f'{source}: no {METRICS} here (expected a run directory or a bag)')
     return json.loads(path.read_text())
 
 
 def read_record(source: Path) -> RunRecord:
-    """Rebuild the figures' input from a run directory (trajectory + scenario)."""
+    """Rebuild the figures' input from a run directory (trajectory + scenario) or a bag."""
     from team_control.scenario_loader import load_scenario
     from team_control.trajectory_csv import read_trajectory_csv
 
+    if not all((source / name).is_file() for name in (TRAJECTORY, SCENARIO)):
+        bag = flight_bag(source)
+        if bag is not None:
+            from team_control.bag import read_flight
+
+            flight = read_flight(bag)
+            scenario = flight.scenario
+            tube = build_tube(scenario.ellipsoid, scenario.horizon)
+            return run_record(scenario, tube, flight.trajectory)
     for name in (TRAJECTORY, SCENARIO):
         if not (source / name).is_file():
             raise BadInput(f'{source}: no {name} here (expected a run directory or a bag)')
@@ -96,6 +126,9 @@ def format_metrics(metrics: dict[str, Any]) -> list[str]:
              f"{metrics.get('min_separation', float('nan')):g})",
              f"  max containment            {metrics['max_containment']:.6g}  "
              f"({'inside' if metrics['contained_ok'] else 'OUTSIDE'} the tube: ≤ 1 is inside)"]
+    if metrics.get('complete') is False:
+        lines.insert(1, f"  INCOMPLETE flight ({metrics['steps']} steps flown): "
+                        f"{metrics.get('problem', '?')}")
     names = metrics.get('members') or [f'member {i + 1}'
                                        for i in range(len(metrics['terminal_error']))]
     for name, pos, err in zip(names, metrics['terminal_positions'], metrics['terminal_error']):

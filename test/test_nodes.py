@@ -13,7 +13,7 @@ from rclpy.node import Node
 from team_control.numerics.closed_loop import simulate
 from team_control.numerics.plan import make_plan
 from team_control.ros import topics
-from team_control.ros.conversions import time_msg
+from team_control.ros.stamps import time_msg
 from team_control.scenario_loader import load_scenario
 from team_control.testing import team_flight
 

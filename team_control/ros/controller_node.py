@@ -27,8 +27,8 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
-from team_control.ros import topics
-from team_control.ros.conversions import pose_problem, time_msg, Units
+from team_control.ros import topics, wire
+from team_control.ros.conversions import pose_problem, Units
 from team_control.ros.diagnostics import diagnostic_array, OK, WARN
 from team_control.ros.node_main import NodeExit, run
 from team_control.ros.plan_codec import decode_gains, GainsMessage, PlanMessageError
@@ -37,41 +37,56 @@ POSE_SOURCES = ('members', 'team')
 
 
 class PoseBook:
-    """Positions of the members by step (plan units), and why poses were dropped."""
+    """Positions of the members (plan units) for the last few steps, and the latest ones."""
 
-    def __init__(self, roster: tuple[str, ...], keep: int = 8) -> None:
-        """Start empty for ``roster``; keep the last ``keep`` steps."""
+    def __init__(self, roster: tuple[str, ...], n: int, keep: int = 8) -> None:
+        """Start empty for ``roster`` in R^n; keep the last ``keep`` steps."""
         self.roster = roster
         self.index = {name: i for i, name in enumerate(roster)}
+        self.n = n
         self.keep = keep
-        self.by_step: dict[int, dict[int, np.ndarray]] = {}
-        self.latest: dict[int, np.ndarray] = {}
+        self.by_step: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self.latest = np.zeros((len(roster), n))
+        self.have_latest = np.zeros(len(roster), dtype=bool)
         self.latest_step = -1
+
+    def _slot(self, step: int) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (m, n) and presence mask (m,) of ``step``, dropping steps too old."""
+        slot = self.by_step.get(step)
+        if slot is None:
+            slot = self.by_step[step] = (np.zeros((len(self.roster), self.n)),
+                                         np.zeros(len(self.roster), dtype=bool))
+            if len(self.by_step) > self.keep:
+                del self.by_step[min(self.by_step)]
+        self.latest_step = max(self.latest_step, step)
+        return slot
 
     def add(self, name: str, step: int, x: np.ndarray) -> bool:
         """Store member ``name``'s position at ``step``; False for a member not in the roster."""
         i = self.index.get(name)
         if i is None:
             return False
-        self.by_step.setdefault(step, {})[i] = x
-        self.latest[i] = x
-        self.latest_step = max(self.latest_step, step)
-        for old in [s for s in self.by_step if s < step - self.keep]:
-            del self.by_step[old]
+        positions, present = self._slot(step)
+        positions[i], present[i] = x, True
+        self.latest[i], self.have_latest[i] = x, True
         return True
 
+    def add_all(self, step: int, X: np.ndarray) -> None:
+        """Store every member's position (m, n) at ``step``."""
+        positions, present = self._slot(step)
+        positions[:], present[:] = X, True
+        self.latest[:], self.have_latest[:] = X, True
+
     def complete(self, step: int) -> np.ndarray | None:
-        """The stacked positions of ``step`` if every member's is in, else None."""
-        got = self.by_step.get(step, {})
-        if len(got) < len(self.roster):
+        """Return the stacked positions of ``step`` if every member's is in, else None."""
+        slot = self.by_step.get(step)
+        if slot is None or not slot[1].all():
             return None
-        return np.concatenate([got[i] for i in range(len(self.roster))])
+        return slot[0].ravel()
 
     def newest(self) -> np.ndarray | None:
-        """The stacked latest position of every member, or None while one is missing."""
-        if len(self.latest) < len(self.roster):
-            return None
-        return np.concatenate([self.latest[i] for i in range(len(self.roster))])
+        """Return the stacked latest position of every member, or None while one is missing."""
+        return self.latest.ravel() if self.have_latest.all() else None
 
 
 class UavController(Node):
@@ -103,7 +118,7 @@ class UavController(Node):
         self.units: Units | None = None
         self.book: PoseBook | None = None
         self.pose_subs = []
-        self.sent: dict[int, TwistStamped] = {}
+        self.sent: dict[int, bytes] = {}
         self.dropped: Counter[str] = Counter()
         self.commands = 0
         self.waiting_logged = False
@@ -116,7 +131,7 @@ class UavController(Node):
                                  self.on_gains, topics.LATCHED)
         if self.pose_source == 'team':
             self.create_subscription(PoseArray, topics.TEAM_POSES, self.on_team_poses,
-                                     topics.STATE)
+                                     topics.STATE, raw=True)
         self.create_timer(self.get_parameter('diagnostics_period').value, self.publish_diagnostics)
         self.get_logger().info(f'controller of {self.member}: waiting for the plan on '
                                f'{topics.gains_topic(self.member)}')
@@ -146,10 +161,10 @@ class UavController(Node):
             if self.pose_source == 'members':
                 self.pose_subs = [self.create_subscription(
                     PoseStamped, topics.pose_topic(name),
-                    lambda msg, name=name: self.on_pose(name, msg), topics.STATE)
+                    lambda raw, name=name: self.on_pose(name, raw), topics.STATE, raw=True)
                     for name in roster]
         self.plan, self.units = plan, Units.of(plan.info, n)
-        self.book = PoseBook(roster)
+        self.book = PoseBook(roster, n)
         self.sent.clear()
         self.get_logger().info(
             f'taking plan {plan.info.plan_id} ({plan.info.scenario}, {len(roster)} members, '
@@ -158,7 +173,7 @@ class UavController(Node):
 
     # poses ---------------------------------------------------------------------------
 
-    def _usable(self, msg: PoseStamped | PoseArray) -> int | None:
+    def _usable(self, msg: object) -> int | None:
         """The step of a pose message, or None (counted) when it cannot be used."""
         if self.plan is None:
             self.dropped['before_plan'] += 1
@@ -173,8 +188,9 @@ class UavController(Node):
             return None
         return step
 
-    def on_pose(self, name: str, msg: PoseStamped) -> None:
-        """One member's pose (pose_source: members)."""
+    def on_pose(self, name: str, raw: bytes) -> None:
+        """One member's pose (pose_source: members), as CDR bytes."""
+        msg = wire.decode(raw, 'geometry_msgs/msg/PoseStamped')
         problem = pose_problem(msg)
         if problem is not None:
             self.dropped[problem] += 1
@@ -187,8 +203,9 @@ class UavController(Node):
             return
         self.command(step)
 
-    def on_team_poses(self, msg: PoseArray) -> None:
-        """Every member's pose in roster order (pose_source: team)."""
+    def on_team_poses(self, raw: bytes) -> None:
+        """Every member's pose in roster order (pose_source: team), as CDR bytes."""
+        msg = wire.decode(raw, 'geometry_msgs/msg/PoseArray')
         if msg.header.frame_id != topics.WORLD_FRAME:
             self.dropped['wrong_frame'] += 1
             return
@@ -198,12 +215,12 @@ class UavController(Node):
         if len(msg.poses) != len(self.book.roster):
             self.dropped['unknown_member'] += 1
             return
-        positions = [self.units.position(pose) for pose in msg.poses]
-        if not all(np.all(np.isfinite(x)) for x in positions):
+        p = [pose.position for pose in msg.poses]
+        X = np.array([(q.x, q.y, q.z) for q in p])[:, :self.units.n] / self.units.length_scale
+        if not np.all(np.isfinite(X)):
             self.dropped['not_finite'] += 1
             return
-        for name, x in zip(self.book.roster, positions):
-            self.book.add(name, step, x)
+        self.book.add_all(step, X)
         self.command(step)
 
     # command -------------------------------------------------------------------------
@@ -220,7 +237,7 @@ class UavController(Node):
         if X is None or (not self.lockstep and step < self.book.latest_step):
             return
         u = self.plan.gains.command(step, X)
-        msg = self.units.command(u, time_msg(self.units.stamp_ns(step)))
+        msg = wire.encode(self.units.command(u, wire.stamp(self.units.stamp_ns(step))))
         self.cmd_pub.publish(msg)
         self.sent[step] = msg
         for old in [s for s in self.sent if s < step - 8]:

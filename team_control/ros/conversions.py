@@ -1,5 +1,6 @@
 """Plan units ↔ flight units, and plan steps ↔ message stamps (interfaces.md §4).
 
+Pure Python (no ROS message packages), so the bag reader shares it with the nodes.
 Flight time τ = time_scale · (t − t0) seconds (the simulator's /clock starts at 0);
 pose = length_scale · x metres in frame ``world`` (z = altitude for n = 2);
 cmd_vel = u · length_scale / time_scale m/s. Step k is stamped τ_k = time_scale·(t_k − t0),
@@ -12,19 +13,16 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Pose, PoseStamped, TwistStamped
 
-from team_control.ros.plan_codec import PlanInfo
-from team_control.ros.topics import WORLD_FRAME
+from team_control.ros import wire
+from team_control.ros.plan_info import PlanInfo
+from team_control.scenario import Scenario
 
-
-def time_msg(nanoseconds: int) -> Time:
-    """builtin_interfaces/Time of an integer number of nanoseconds."""
-    return Time(sec=int(nanoseconds // 1_000_000_000), nanosec=int(nanoseconds % 1_000_000_000))
+WORLD_FRAME = 'world'
+"""The frame of every pose, command and marker (interfaces.md §4)."""
 
 
-def nanoseconds(stamp: Time) -> int:
+def nanoseconds(stamp: object) -> int:
     """Integer nanoseconds of a builtin_interfaces/Time."""
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
@@ -47,6 +45,14 @@ class Units:
         return cls(t0=info.t0, dt=info.horizon.dt, steps=info.steps, time_scale=info.time_scale,
                    length_scale=info.length_scale, altitude=info.altitude, n=n)
 
+    @classmethod
+    def of_scenario(cls, scenario: Scenario) -> Units:
+        """Conversions for a scenario's horizon and flight scales."""
+        hz, flight = scenario.horizon, scenario.flight
+        return cls(t0=hz.t0, dt=hz.dt, steps=hz.steps, time_scale=flight.time_scale,
+                   length_scale=flight.length_scale, altitude=flight.altitude,
+                   n=scenario.dimension)
+
     @property
     def period_ns(self) -> int:
         """The control period in integer nanoseconds of flight time."""
@@ -56,51 +62,39 @@ class Units:
         """Flight-time stamp of step k (nanoseconds since the start of the flight)."""
         return int(round(self.time_scale * self.dt * step * 1e9))
 
-    def step_of(self, stamp: Time) -> int:
+    def step_of(self, stamp: object) -> int:
         """The step whose stamp is nearest to ``stamp``."""
         return int(round(nanoseconds(stamp) / (self.time_scale * self.dt * 1e9)))
 
-    def position(self, pose: Pose) -> np.ndarray:
-        """Plan-unit position x (n,) of a pose in metres."""
+    def position(self, pose: object) -> np.ndarray:
+        """Plan-unit position x (n,) of a pose in metres (rclpy or rosbags message)."""
         p = pose.position
         xyz = (p.x, p.y, p.z)[:self.n]
         return np.array(xyz, dtype=float) / self.length_scale
 
-    def pose(self, x: np.ndarray, stamp_ns: int) -> PoseStamped:
-        """PoseStamped in ``world`` (metres, identity orientation) of plan position x."""
-        msg = PoseStamped()
-        msg.header.frame_id = WORLD_FRAME
-        msg.header.stamp = time_msg(stamp_ns)
-        self.fill_pose(msg.pose, x)
-        return msg
-
-    def fill_pose(self, pose: Pose, x: np.ndarray) -> None:
-        """Write plan position x into a Pose (metres; z = altitude when n = 2)."""
+    def metres(self, x: np.ndarray) -> np.ndarray:
+        """Position (3,) in metres of plan position x (z = altitude when n = 2)."""
         m = self.length_scale * np.asarray(x, dtype=float)
-        pose.position.x = float(m[0])
-        pose.position.y = float(m[1])
-        pose.position.z = float(m[2]) if self.n == 3 else float(self.altitude)
-        pose.orientation.w = 1.0
+        return m if self.n == 3 else np.array([m[0], m[1], self.altitude])
 
-    def command(self, u: np.ndarray, stamp: Time) -> TwistStamped:
+    def pose(self, x: np.ndarray, stamp_ns: int) -> wire.PoseStamped:
+        """PoseStamped in ``world`` (metres, identity orientation) of plan position x."""
+        return wire.pose_stamped(stamp_ns, WORLD_FRAME, self.metres(x))
+
+    def command(self, u: np.ndarray, stamp: wire.Time) -> wire.TwistStamped:
         """TwistStamped (m/s, ``world``) of plan control u, stamped with its step's stamp."""
-        msg = TwistStamped()
-        msg.header.frame_id = WORLD_FRAME
-        msg.header.stamp = stamp
-        v = np.asarray(u, dtype=float) * (self.length_scale / self.time_scale)
-        msg.twist.linear.x = float(v[0])
-        msg.twist.linear.y = float(v[1])
-        msg.twist.linear.z = float(v[2]) if self.n == 3 else 0.0
-        return msg
+        v = np.zeros(3)
+        v[:self.n] = np.asarray(u, dtype=float) * (self.length_scale / self.time_scale)
+        return wire.twist_stamped(stamp, WORLD_FRAME, v)
 
-    def control(self, msg: TwistStamped) -> np.ndarray:
-        """Plan control u (n,) of a velocity command in m/s."""
+    def control(self, msg: object) -> np.ndarray:
+        """Plan control u (n,) of a velocity command in m/s (rclpy or rosbags message)."""
         v = msg.twist.linear
         return np.array((v.x, v.y, v.z)[:self.n], dtype=float) * (self.time_scale
                                                                   / self.length_scale)
 
 
-def pose_problem(msg: PoseStamped) -> str | None:
+def pose_problem(msg: object) -> str | None:
     """Why a pose message must not be used (``None`` when it is fine)."""
     if msg.header.frame_id != WORLD_FRAME:
         return 'wrong_frame'

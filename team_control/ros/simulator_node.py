@@ -34,8 +34,9 @@ from visualization_msgs.msg import MarkerArray
 from team_control.numerics.closed_loop import integrate_step
 from team_control.numerics.trajectory import Trajectory
 from team_control.numerics.tube import build_tube
-from team_control.ros import topics
-from team_control.ros.conversions import time_msg, Units
+from team_control.ros import topics, wire
+from team_control.ros.conversions import Units
+from team_control.ros.stamps import time_msg
 from team_control.ros.diagnostics import diagnostic_array, ERROR, OK, WARN
 from team_control.ros.markers import flight_markers
 from team_control.ros.node_main import finish, NodeExit, run
@@ -87,9 +88,7 @@ class KinematicSimulator(Node):
             raise NodeExit(2, f'parameter mode must be one of {MODES}, got {self.mode!r}')
         sc = self.scenario
         hz = sc.horizon
-        self.units = Units(t0=hz.t0, dt=hz.dt, steps=hz.steps, time_scale=sc.flight.time_scale,
-                           length_scale=sc.flight.length_scale, altitude=sc.flight.altitude,
-                           n=sc.dimension)
+        self.units = Units.of_scenario(sc)
         self.grid = hz.grid
         self.tube = build_tube(sc.ellipsoid, hz)
         self.period = self.units.period_ns / 1e9
@@ -122,8 +121,8 @@ class KinematicSimulator(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                               topics.DIAGNOSTICS_QOS)
         self.cmd_subs = [self.create_subscription(
-            TwistStamped, topics.cmd_topic(name), lambda msg, i=i: self.on_command(i, msg),
-            topics.STATE) for i, name in enumerate(sc.names)]
+            TwistStamped, topics.cmd_topic(name), lambda raw, i=i: self.on_command(i, raw),
+            topics.STATE, raw=True) for i, name in enumerate(sc.names)]
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.wait_timer = self.create_timer(0.05, self.check_ready, clock=self.steady)
         self.create_timer(self.get_parameter('diagnostics_period').value,
@@ -170,10 +169,11 @@ class KinematicSimulator(Node):
 
     # commands ----------------------------------------------------------------------
 
-    def on_command(self, i: int, msg: TwistStamped) -> None:
-        """A member's command: counted if unusable; lockstep: advance once all are in."""
+    def on_command(self, i: int, raw: bytes) -> None:
+        """A member's command (CDR bytes): counted if unusable; lockstep: advance once all are in."""
         if not self.started or self.finished:
             return
+        msg = wire.decode(raw, 'geometry_msgs/msg/TwistStamped')
         u = self.units.control(msg)
         if msg.header.frame_id != topics.WORLD_FRAME or not np.all(np.isfinite(u)):
             self.counts['bad_commands'] += 1
@@ -253,17 +253,12 @@ class KinematicSimulator(Node):
     def publish_state(self) -> None:
         """Publish /clock, every member's pose and /team/poses for the current step."""
         stamp_ns = self.units.stamp_ns(self.step)
-        stamp = time_msg(stamp_ns)
-        self.clock_pub.publish(ClockMsg(clock=stamp))
+        self.clock_pub.publish(wire.encode(wire.clock(stamp_ns)))
         x = self.X.reshape(self.scenario.m, self.units.n)
-        team = PoseArray()
-        team.header.frame_id = topics.WORLD_FRAME
-        team.header.stamp = stamp
-        for pub, xi in zip(self.pose_pubs, x):
-            msg = self.units.pose(xi, stamp_ns)
-            pub.publish(msg)
-            team.poses.append(msg.pose)
-        self.team_pub.publish(team)
+        metres = np.array([self.units.metres(xi) for xi in x])
+        for pub, row in zip(self.pose_pubs, metres):
+            pub.publish(wire.encode(wire.pose_stamped(stamp_ns, topics.WORLD_FRAME, row)))
+        self.team_pub.publish(wire.encode(wire.pose_array(stamp_ns, topics.WORLD_FRAME, metres)))
         self.published_at[self.step] = time.monotonic()
         self.published_at.pop(self.step - 64, None)
         self.watch(x)
@@ -271,7 +266,8 @@ class KinematicSimulator(Node):
         if self.step - self.last_marker_step >= every or self.step == self.units.steps:
             self.last_marker_step = self.step
             q, Q = self.tube.evaluate(self.grid[self.step:self.step + 1])
-            self.markers_pub.publish(flight_markers(self.units, x, q[0], Q[0], stamp))
+            self.markers_pub.publish(flight_markers(self.units, x, q[0], Q[0],
+                                                    time_msg(stamp_ns)))
         tenth = max(1, self.units.steps // 10)
         if self.step % tenth == 0:
             self.get_logger().info(f'step {self.step}/{self.units.steps}')

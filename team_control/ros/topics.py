@@ -19,12 +19,13 @@ from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from team_control.ros.conversions import WORLD_FRAME  # noqa: F401 - part of the registry
+
 TUBE = '/team/tube'
 TEAM_POSES = '/team/poses'
 MARKERS = '/team/markers'
 CLOCK = '/clock'
 DIAGNOSTICS = '/diagnostics'
-WORLD_FRAME = 'world'
 
 LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
                      reliability=ReliabilityPolicy.RELIABLE,

@@ -1,0 +1,343 @@
+r"""
+Executable ``flight_recorder``: records a flight into a rosbag2 bag (MCAP, version 9).
+
+    ros2 run team_control flight_recorder --ros-args \\
+        -p scenario:=config/paper_fig1.yaml -p output:=runs/fig1/bag
+
+Subscribes to every topic of the flight (interfaces.md §4, for the members named in
+the scenario) with ``raw=True`` and writes the serialized CDR bytes exactly as they
+came off the wire, stamped with the node's clock at reception (wall time, as
+``ros2 bag record`` does without ``--use-sim-time``):
+
+    /team/tube, /<member>/gains     std_msgs/msg/Float64MultiArray   latched
+    /<member>/pose                  geometry_msgs/msg/PoseStamped
+    /<member>/cmd_vel               geometry_msgs/msg/TwistStamped
+    /team/poses                     geometry_msgs/msg/PoseArray
+    /clock                          rosgraph_msgs/msg/Clock
+    /team/markers                   visualization_msgs/msg/MarkerArray
+    /diagnostics                    diagnostic_msgs/msg/DiagnosticArray
+
+A topic appears in the bag on its first message, with the QoS its publishers offer
+(``offered_qos_profiles``). The bag's custom data holds the scenario file's text
+(``team_control.scenario``), the simulator mode (``team_control.mode``) and the
+package version (``team_control.version``); :mod:`team_control.bag` reads it back.
+
+With ``stop_at_end`` (default) the recorder closes the bag and exits with status 0
+once the pose of the final step of every member is in (and nothing more has arrived
+for DRAIN_IDLE = 0.2 s, so the simulator's last /diagnostics gets in too). SIGINT
+(Ctrl-C) and SIGTERM stop it the same way, exit status 0: it stops waiting, writes
+what is still queued in its subscriptions (everything the middleware has acknowledged
+to a publisher), closes the bag (MCAP summary and metadata.yaml) and only then shuts
+ROS down. A bad parameter (no or unreadable scenario, existing output) is one error
+line and exit status 2.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+import signal
+import struct
+import sys
+import time
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
+from rcl_interfaces.msg import ParameterDescriptor
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from rclpy.signals import SignalHandlerOptions
+from rclpy.subscription import Subscription
+from rosbags.interfaces import (
+    Qos,
+    QosDurability,
+    QosHistory,
+    QosLiveliness,
+    QosReliability,
+    QosTime,
+)
+from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
+from rosbags.typesys import get_typestore, Stores
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64MultiArray
+from team_control import __version__
+from team_control.bag import CUSTOM_MODE, CUSTOM_SCENARIO, CUSTOM_VERSION
+from team_control.ros import topics
+from team_control.ros.conversions import Units
+from team_control.ros.node_main import NodeExit
+from team_control.scenario import Scenario
+from team_control.scenario_loader import scenario_from_text, ScenarioError
+from visualization_msgs.msg import MarkerArray
+
+MODES = ('lockstep', 'realtime')
+
+RECORD_DEPTH = 1000
+"""History depth of the recorder's subscriptions: a backlog it may fall behind by."""
+
+BURST = 256
+"""Messages one callback writes at most before returning to the executor."""
+
+SPIN_PERIOD = 0.1
+"""Seconds the executor waits at most, so a signal is acted on within this time."""
+
+DRAIN_IDLE = 0.2
+"""When stopping, keep writing until nothing has arrived for this long (seconds) ..."""
+
+DRAIN_MAX = 2.0
+"""... but for no longer than this (seconds)."""
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+_STAMP = struct.Struct('<iI')
+_STAMP_BE = struct.Struct('>iI')
+
+
+def type_name(msg_type: type) -> str:
+    """ROS 2 type name of a generated message class, e.g. ``geometry_msgs/msg/PoseStamped``."""
+    return f'{msg_type.__module__.split(".")[0]}/msg/{msg_type.__name__}'
+
+
+def bag_qos(profile: QoSProfile) -> Qos:
+    """Convert an rclpy QoS profile to rosbags' Qos (unknown policies map to UNKNOWN)."""
+    def enum(kind: Any, policy: Any) -> Any:
+        return kind.__members__.get(policy.name, kind.UNKNOWN)
+
+    def duration(value: Any) -> QosTime:
+        sec, nsec = divmod(int(value.nanoseconds), 1_000_000_000)
+        return QosTime(sec, nsec)
+
+    return Qos(history=enum(QosHistory, profile.history), depth=int(profile.depth),
+               reliability=enum(QosReliability, profile.reliability),
+               durability=enum(QosDurability, profile.durability),
+               deadline=duration(profile.deadline), lifespan=duration(profile.lifespan),
+               liveliness=enum(QosLiveliness, profile.liveliness),
+               liveliness_lease_duration=duration(profile.liveliness_lease_duration),
+               avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions))
+
+
+def cdr_stamp_ns(data: bytes) -> int:
+    """Header stamp (ns) of a serialized stamped message: the first field after the CDR header."""
+    unpack = _STAMP.unpack_from if data[1] & 1 else _STAMP_BE.unpack_from
+    sec, nanosec = unpack(data, 4)
+    return sec * 1_000_000_000 + nanosec
+
+
+def recorded_topics(scenario: Scenario) -> list[tuple[str, type, QoSProfile]]:
+    """Return (topic, message class, registry QoS) of everything a flight of ``scenario`` uses."""
+    out: list[tuple[str, type, QoSProfile]] = [(topics.TUBE, Float64MultiArray, topics.LATCHED)]
+    out += [(topics.gains_topic(name), Float64MultiArray, topics.LATCHED)
+            for name in scenario.names]
+    out += [(topics.pose_topic(name), PoseStamped, topics.STATE) for name in scenario.names]
+    out += [(topics.cmd_topic(name), TwistStamped, topics.STATE) for name in scenario.names]
+    out += [(topics.TEAM_POSES, PoseArray, topics.STATE),
+            (topics.CLOCK, Clock, topics.CLOCK_QOS),
+            (topics.MARKERS, MarkerArray, topics.MARKERS_QOS),
+            (topics.DIAGNOSTICS, DiagnosticArray, topics.DIAGNOSTICS_QOS)]
+    return out
+
+
+def recording_qos(profile: QoSProfile) -> QoSProfile:
+    """Return the registry profile (same reliability and durability) with a deeper history."""
+    return QoSProfile(history=profile.history, depth=max(profile.depth, RECORD_DEPTH),
+                      reliability=profile.reliability, durability=profile.durability)
+
+
+class FlightRecorder(Node):
+    """Writes every message of a flight, as serialized, into a rosbag2 MCAP bag."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        """Declare the parameters, open the bag and subscribe to the flight's topics."""
+        super().__init__('flight_recorder', **kwargs)
+        self.declare_parameter('scenario', '', ParameterDescriptor(
+            description='scenario YAML file (interfaces.md §2): the members to record; its '
+                        'text is stored in the bag', read_only=True))
+        self.declare_parameter('output', '', ParameterDescriptor(
+            description='bag directory to create (must not exist)', read_only=True))
+        self.declare_parameter('stop_at_end', True, ParameterDescriptor(
+            description="close the bag and exit once every member's final pose (step "
+                        '`steps`) is recorded', read_only=True))
+        self.declare_parameter('mode', 'lockstep', ParameterDescriptor(
+            description="simulator mode stored in the bag: 'lockstep' or 'realtime'",
+            read_only=True))
+
+        path = self.get_parameter('scenario').value
+        output = self.get_parameter('output').value
+        mode = self.get_parameter('mode').value
+        if not path:
+            raise NodeExit(2, 'parameter scenario is empty: give -p scenario:=FILE.yaml')
+        try:
+            text = Path(path).read_text(encoding='utf-8')
+            scenario = scenario_from_text(text, source=path)
+        except (OSError, UnicodeDecodeError) as error:
+            raise NodeExit(2, f'{path}: cannot read the scenario: {error}') from None
+        except ScenarioError as error:
+            raise NodeExit(2, f'{path}: {error}') from None
+        if not output:
+            raise NodeExit(2, 'parameter output is empty: give -p output:=BAG_DIR')
+        if Path(output).exists():
+            raise NodeExit(2, f'output {output} exists already (the recorder never overwrites)')
+        if mode not in MODES:
+            raise NodeExit(2, f"parameter mode must be 'lockstep' or 'realtime', got {mode!r}")
+
+        self.scenario = scenario
+        self.output = Path(output)
+        self.stop_at_end: bool = self.get_parameter('stop_at_end').value
+        self.finished = False
+        self.last_write = time.monotonic()
+        units = Units.of_scenario(scenario)
+        self._final_stamp_ns = units.stamp_ns(units.steps)
+        self._half_period_ns = 0.5 * units.period_ns
+        self._waiting_final = set(scenario.names)
+
+        self._typestore = get_typestore(Stores.ROS2_JAZZY)
+        self.writer: Writer | None = None
+        try:
+            writer = Writer(self.output, version=9, storage_plugin=StoragePlugin.MCAP)
+            writer.set_custom_data(CUSTOM_SCENARIO, text)
+            writer.set_custom_data(CUSTOM_MODE, mode)
+            writer.set_custom_data(CUSTOM_VERSION, __version__)
+            writer.open()
+        except (WriterError, OSError) as error:
+            raise NodeExit(2, f'cannot create the bag {output}: {error}') from None
+        self.writer = writer
+
+        members = {topics.pose_topic(name): name for name in scenario.names}
+        plan = recorded_topics(scenario)
+        for topic, msg_type, qos in plan:
+            channel = _Channel(self, topic, msg_type, qos, members.get(topic))
+            channel.subscription = self.create_subscription(msg_type, topic, channel,
+                                                            recording_qos(qos), raw=True)
+        self.get_logger().info(f'recording {len(plan)} topics to {self.output}')
+
+    def pose_recorded(self, member: str, data: bytes) -> None:
+        """Note a member's pose: stop (``stop_at_end``) once every final pose is in."""
+        if (member in self._waiting_final
+                and abs(cdr_stamp_ns(data) - self._final_stamp_ns) < self._half_period_ns):
+            self._waiting_final.discard(member)
+            if not self._waiting_final and self.stop_at_end:
+                self.get_logger().info('final poses of every member recorded')
+                self.finished = True
+
+    def add_connection(self, topic: str, msg_type: type, qos: QoSProfile) -> Any:
+        """Add ``topic`` to the bag with the QoS profiles its publishers offer."""
+        offered = [bag_qos(info.qos_profile) for info in self.get_publishers_info_by_topic(topic)]
+        assert self.writer is not None
+        return self.writer.add_connection(topic, type_name(msg_type), typestore=self._typestore,
+                                          offered_qos_profiles=offered or [bag_qos(qos)])
+
+    def close(self) -> None:
+        """Close the bag (MCAP summary, metadata.yaml); safe to call twice."""
+        writer, self.writer = self.writer, None
+        if writer is not None:
+            writer.close()
+            count = sum(writer.counts.values())
+            self.get_logger().info(f'bag closed: {count} messages in {self.output}')
+
+
+class _Channel:
+    """
+    One recorded topic: the subscription callback and the bag connection.
+
+    The connection is added on the first message, when the publishers' QoS is known.
+    Each call writes the message it gets and then takes whatever else is already
+    queued on the subscription (at most BURST), because one pass through rclpy's
+    executor costs far more than a write: this is what lets the recorder keep up with
+    a 16-member lockstep flight.
+    """
+
+    __slots__ = ('node', 'topic', 'msg_type', 'qos', 'member', 'connection', 'subscription')
+
+    def __init__(self, node: FlightRecorder, topic: str, msg_type: type, qos: QoSProfile,
+                 member: str | None) -> None:
+        self.node = node
+        self.topic = topic
+        self.msg_type = msg_type
+        self.qos = qos
+        self.member = member
+        self.connection: Any = None
+        self.subscription: Subscription | None = None
+
+    def __call__(self, data: bytes) -> None:
+        node = self.node
+        writer = node.writer
+        if writer is None:
+            return
+        if self.connection is None:
+            self.connection = node.add_connection(self.topic, self.msg_type, self.qos)
+        now = node.get_clock().now
+        handle = self.subscription.handle
+        for left in range(BURST - 1, -1, -1):
+            writer.write(self.connection, now().nanoseconds, data)
+            if self.member is not None:
+                node.pose_recorded(self.member, data)
+            if not left:
+                break
+            with handle:
+                taken = handle.take_message(self.msg_type, True)
+            if taken is None:
+                break
+            data = taken[0]
+        node.last_write = time.monotonic()
+
+
+class _Stop:
+    """SIGINT/SIGTERM handler: the first signal asks to stop, a second one interrupts."""
+
+    def __init__(self) -> None:
+        self.signal: int | None = None
+
+    def __call__(self, signum: int, frame: object) -> None:
+        if self.signal is not None:
+            raise KeyboardInterrupt
+        self.signal = signum
+
+
+def drain(executor: SingleThreadedExecutor, node: FlightRecorder) -> None:
+    """Write what is still queued or arriving until DRAIN_IDLE passes without a message."""
+    start = time.monotonic()
+    node.last_write = max(node.last_write, start)
+    while True:
+        now = time.monotonic()
+        if now - node.last_write >= DRAIN_IDLE or now - start >= DRAIN_MAX:
+            return
+        executor.spin_once(timeout_sec=DRAIN_IDLE / 4)
+
+
+def main(args: list[str] | None = None) -> None:
+    """Record until the final poses are in (stop_at_end) or SIGINT/SIGTERM; exit 0."""
+    # Own signal handling, not rclpy's: rclpy's handlers shut the context down at once,
+    # and whatever is still queued in the subscriptions would be lost.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = _Stop()
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, stop)
+    try:
+        node = FlightRecorder()
+    except NodeExit as error:
+        rclpy.logging.get_logger('flight_recorder').error(str(error))
+        rclpy.try_shutdown()
+        sys.exit(error.status)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        while stop.signal is None and not node.finished:
+            executor.spin_once(timeout_sec=SPIN_PERIOD)
+        if stop.signal is not None:
+            node.get_logger().info(f'{signal.Signals(stop.signal).name}: stopping')
+        drain(executor, node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        for sig in STOP_SIGNALS:  # a further signal must not cut the bag's summary short
+            signal.signal(sig, signal.SIG_IGN)
+        node.close()
+        executor.shutdown(timeout_sec=0.0)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    sys.exit(0)
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,597 @@
+"""
+flight_recorder (a real subprocess) and team_control.bag, against an in-process publisher.
+
+The publisher is a node of its own rclpy Context that plays a flight of paper_fig1 at
+20 steps: the plan (tube and gains, latched), then for every step the members' poses
+(stamped with the step's flight time), their commands, /team/poses and /clock, plus
+a MarkerArray and the planner's and simulator's /diagnostics. The flown trajectory is
+the offline closed loop, so the bag's metrics can be checked against the plan.
+
+Signals are tested for real: the recorder runs as ``python -m
+team_control.ros.recorder_node``. "Every message acknowledged before the signal is in
+the bag" is made deterministic with ``Publisher.wait_for_all_acked``: once it returns,
+the recorder's reader holds every message, and SIGINT/SIGTERM is sent at once, with no
+sleep; the recorder must then drain its queues before it closes the bag.
+"""
+
+from __future__ import annotations
+
+from contextlib import ExitStack
+import json
+import os
+from pathlib import Path
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / 'config'
+STEPS = 20
+RECORDER = [sys.executable, '-m', 'team_control.ros.recorder_node', '--ros-args']
+FIGURE_NAMES = ('fig1a_states.png', 'fig1b_controls.png', 'fig1c_control_norms.png',
+                'fig4_distances.png')
+
+pytestmark = pytest.mark.ros
+
+
+# --------------------------------------------------------------------------- fixtures
+
+@pytest.fixture(scope='module')
+def ros_env():
+    """Apply the networking rule and reserve a ROS domain id before anything starts rclpy."""
+    keys = ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID')
+    saved = {key: os.environ.get(key) for key in keys}
+    with ExitStack() as stack:
+        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        try:
+            from domain_coordinator import domain_id
+        except ImportError:
+            os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
+        else:
+            os.environ['ROS_DOMAIN_ID'] = str(stack.enter_context(domain_id()))
+        yield int(os.environ['ROS_DOMAIN_ID'])
+    for key, value in saved.items():
+        if value is None:
+            os.environ.pop(key, None)
+        else:
+            os.environ[key] = value
+
+
+@pytest.fixture(scope='module')
+def scenario_file(tmp_path_factory) -> Path:
+    """config/paper_fig1.yaml with 20 steps (the data of reference.paper_fig1(steps=20))."""
+    data = yaml.safe_load((CONFIG / 'paper_fig1.yaml').read_text())
+    data['horizon']['steps'] = STEPS
+    path = tmp_path_factory.mktemp('scenario') / 'paper_fig1_20.yaml'
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+@pytest.fixture(scope='module')
+def flight(scenario_file):
+    """Plan the scenario and fly it offline (what the publisher plays)."""
+    from team_control.numerics.closed_loop import simulate
+    from team_control.numerics.plan import make_plan
+    from team_control.scenario_loader import load_scenario
+
+    scenario = load_scenario(scenario_file)
+    plan = make_plan(scenario)
+    return plan, simulate(plan.gains, scenario.starts, scenario.names)
+
+
+class Recorder:
+    """flight_recorder as a subprocess."""
+
+    def __init__(self, scenario: Path, output: Path, **params) -> None:
+        """Start it with ``-p scenario:=… -p output:=…`` and ``params``."""
+        args = ([f'scenario:={scenario}'] if scenario else []) + [f'output:={output}'] + [
+            f'{key}:={str(value).lower() if isinstance(value, bool) else value}'
+            for key, value in params.items()]
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+            [str(ROOT)] + [p for p in os.environ.get('PYTHONPATH', '').split(os.pathsep) if p]))
+        command = RECORDER + [item for arg in args for item in ('-p', arg)]
+        self.output = output
+        self.process = subprocess.Popen(command, cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                                        stderr=subprocess.STDOUT, text=True)
+
+    def wait(self, timeout: float = 20.0) -> tuple[int, str]:
+        """Wait for the exit; return (status, output)."""
+        try:
+            out, _ = self.process.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.kill()
+            out, _ = self.process.communicate()
+            pytest.fail(f'flight_recorder did not exit within {timeout} s:\n{out}')
+        return self.process.returncode, out
+
+    def kill(self) -> None:
+        """Kill it if it still runs."""
+        if self.process.poll() is None:
+            self.process.kill()
+            self.process.wait()
+
+
+class Player:
+    """In-process publisher of a flight: own Context, node and executor."""
+
+    def __init__(self, plan, trajectory, domain: int) -> None:
+        """Create the node and every publisher of interfaces.md §4."""
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+        from rclpy.qos import QoSProfile
+        from rosgraph_msgs.msg import Clock
+        from std_msgs.msg import Float64MultiArray
+        from team_control.ros import topics
+        from visualization_msgs.msg import MarkerArray
+
+        def deep(profile: QoSProfile) -> QoSProfile:
+            # same policies as the registry, a history long enough for a whole test flight
+            return QoSProfile(depth=100, history=profile.history,
+                              reliability=profile.reliability, durability=profile.durability)
+
+        self.plan, self.trajectory = plan, trajectory
+        self.names = plan.scenario.names
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = Node('flight_player', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        pub = self.node.create_publisher
+        self.tube = pub(Float64MultiArray, topics.TUBE, topics.LATCHED)
+        self.gains = [pub(Float64MultiArray, topics.gains_topic(n), topics.LATCHED)
+                      for n in self.names]
+        self.poses = [pub(PoseStamped, topics.pose_topic(n), deep(topics.STATE))
+                      for n in self.names]
+        self.cmds = [pub(TwistStamped, topics.cmd_topic(n), deep(topics.STATE))
+                     for n in self.names]
+        self.team = pub(PoseArray, topics.TEAM_POSES, deep(topics.STATE))
+        self.clock = pub(Clock, topics.CLOCK, deep(topics.CLOCK_QOS))
+        self.markers = pub(MarkerArray, topics.MARKERS, topics.MARKERS_QOS)
+        self.diagnostics = pub(DiagnosticArray, topics.DIAGNOSTICS, deep(topics.DIAGNOSTICS_QOS))
+        self.state = self.poses + self.cmds + [self.team, self.clock, self.diagnostics]
+
+    @property
+    def publishers(self) -> list:
+        """Every publisher."""
+        return [self.tube, *self.gains, self.markers, *self.state]
+
+    def wait_for_recorder(self, timeout: float = 20.0) -> None:
+        """Wait until every publisher is matched with the recorder's subscription."""
+        deadline = time.monotonic() + timeout
+        while any(p.get_subscription_count() == 0 for p in self.publishers):
+            assert time.monotonic() < deadline, 'the recorder never subscribed'
+            self.executor.spin_once(timeout_sec=0.05)
+        self.executor.spin_once(timeout_sec=0.2)  # let the reader side match too
+
+    def publish_plan(self) -> None:
+        """Publish the tube, the gains and one MarkerArray (all latched)."""
+        from team_control.ros.plan_codec import encode_gains, encode_tube
+        from visualization_msgs.msg import Marker, MarkerArray
+
+        self.tube.publish(encode_tube(self.plan))
+        for index, pub in enumerate(self.gains):
+            pub.publish(encode_gains(self.plan, index))
+        marker = Marker(ns='tube', id=0, type=Marker.SPHERE, action=Marker.ADD)
+        marker.header.frame_id = 'world'
+        marker.scale.x = marker.scale.y = marker.scale.z = 1.0
+        self.markers.publish(MarkerArray(markers=[marker]))
+
+    def publish_planner_status(self) -> None:
+        """Publish the planner's /diagnostics: plan id and predicted cost."""
+        self.diagnostics.publish(self.diagnostic('ellipsoid_planner: plan', {
+            'plan_id': self.plan.plan_id, 'predicted_cost': repr(self.plan.predicted_cost)}))
+
+    def diagnostic(self, name: str, values: dict[str, str]):
+        """Return a one-status DiagnosticArray."""
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+        status = DiagnosticStatus(name=name, hardware_id='team', message='ok',
+                                  values=[KeyValue(key=k, value=v) for k, v in values.items()])
+        return DiagnosticArray(status=[status])
+
+    def publish_steps(self, steps: range) -> None:
+        """Publish /clock, poses, /team/poses and commands of ``steps`` (CDR, as the nodes do)."""
+        from team_control.ros import wire
+        from team_control.ros.conversions import Units
+
+        units = Units.of_scenario(self.plan.scenario)
+        x, u = self.trajectory.x, self.trajectory.u
+        for k in steps:
+            stamp_ns = units.stamp_ns(k)
+            self.clock.publish(wire.encode(wire.clock(stamp_ns)))
+            for i, pub in enumerate(self.poses):
+                pub.publish(wire.encode(units.pose(x[k, i], stamp_ns)))
+            metres = np.array([units.metres(xi) for xi in x[k]])
+            self.team.publish(wire.encode(wire.pose_array(stamp_ns, 'world', metres)))
+            if k < len(u):
+                for i, pub in enumerate(self.cmds):
+                    pub.publish(wire.encode(units.command(u[k, i], wire.stamp(stamp_ns))))
+            if k == STEPS:
+                self.diagnostics.publish(self.diagnostic('kinematic_simulator: simulator', {
+                    'mode': 'lockstep', 'step': str(k), 'missed_deadlines': '0'}))
+
+    def wait_acked(self, timeout: float = 10.0) -> None:
+        """Block until the recorder's readers acknowledged everything published."""
+        from rclpy.duration import Duration
+
+        for pub in self.publishers:
+            assert pub.wait_for_all_acked(Duration(seconds=timeout)), f'{pub.topic} not acked'
+
+    def close(self) -> None:
+        """Destroy the node and shut the context down."""
+        self.executor.shutdown(timeout_sec=0.0)
+        self.node.destroy_node()
+        self.context.try_shutdown()
+
+
+@pytest.fixture
+def player(ros_env, flight):
+    """Start a Player; shut it down after the test."""
+    plan, trajectory = flight
+    p = Player(plan, trajectory, ros_env)
+    yield p
+    p.close()
+
+
+def record(player: Player, scenario: Path, output: Path, steps: range, stop: int | None = None,
+           **params) -> tuple[int, str]:
+    """
+    Record ``steps`` of the flight; then either wait for the exit or send signal ``stop``.
+
+    The plan is published before the recorder starts: it must get it as a late joiner.
+    """
+    player.publish_plan()
+    recorder = Recorder(scenario, output, **params)
+    try:
+        player.wait_for_recorder()
+        player.publish_planner_status()
+        player.publish_steps(steps)
+        player.wait_acked()
+        if stop is not None:
+            recorder.process.send_signal(stop)
+        return recorder.wait()
+    finally:
+        recorder.kill()
+
+
+@pytest.fixture(scope='module')
+def full_bag(ros_env, flight, scenario_file, tmp_path_factory) -> tuple[Path, str, int, int]:
+    """Record a whole flight with stop_at_end (the recorder exits by itself)."""
+    plan, trajectory = flight
+    p = Player(plan, trajectory, ros_env)
+    try:
+        out = tmp_path_factory.mktemp('full') / 'bag'
+        start = time.time_ns()
+        status, log = record(p, scenario_file, out, range(STEPS + 1))
+        end = time.time_ns()
+    finally:
+        p.close()
+    assert status == 0, log
+    assert 'final poses of every member recorded' in log
+    return out, log, start, end
+
+
+# --------------------------------------------------------------------------- helpers
+
+def bag_contents(path: Path) -> dict[str, list[tuple[int, bytes]]]:
+    """Topic → [(timestamp, raw CDR)] with rosbags."""
+    from rosbags.rosbag2 import Reader
+
+    out: dict[str, list[tuple[int, bytes]]] = {}
+    with Reader(path) as reader:
+        for connection, timestamp, raw in reader.messages():
+            out.setdefault(connection.topic, []).append((timestamp, raw))
+    return out
+
+
+def mcap_decoded(path: Path, topics: list[str]) -> dict[str, list]:
+    """Topic → decoded messages, with the independent mcap + mcap_ros2 reader."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    (file,) = path.glob('*.mcap')
+    out: dict[str, list] = {}
+    with file.open('rb') as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        for _, channel, _, decoded in reader.iter_decoded_messages(topics=topics):
+            out.setdefault(channel.topic, []).append(decoded)
+    return out
+
+
+def expected_counts(names, steps: int) -> dict[str, int]:
+    """Messages per topic for steps 0 … ``steps`` − 1 (all of them: steps = STEPS + 1)."""
+    counts = {'/team/tube': 1, '/team/markers': 1, '/team/poses': steps, '/clock': steps,
+              '/diagnostics': 1 + (steps == STEPS + 1)}
+    for name in names:
+        counts[f'/{name}/gains'] = 1
+        counts[f'/{name}/pose'] = steps
+        counts[f'/{name}/cmd_vel'] = min(steps, STEPS)
+    return counts
+
+
+def team_control(*args: str) -> subprocess.CompletedProcess:
+    """Run the team-control command line."""
+    return subprocess.run([sys.executable, '-m', 'team_control.cli', *args], cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+
+
+# --------------------------------------------------------------------------- tests
+
+def test_bag_layout_with_rosbags(full_bag, flight, scenario_file):
+    """Topics, types, counts, version 9, MCAP, latched QoS and custom data as recorded."""
+    from rosbags.interfaces import QosDurability, QosReliability
+    from rosbags.rosbag2 import Reader
+
+    path, log, start, end = full_bag
+    plan, _ = flight
+    names = plan.scenario.names
+    expected = expected_counts(names, STEPS + 1)
+    assert 'recording 14 topics to' in log
+    assert f'bag closed: {sum(expected.values())} messages' in log
+    meta = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['version'] == 9
+    assert meta['storage_identifier'] == 'mcap'
+    assert meta['custom_data']['team_control.scenario'] == scenario_file.read_text()
+    assert meta['custom_data']['team_control.mode'] == 'lockstep'
+    types = {'/team/tube': 'std_msgs/msg/Float64MultiArray',
+             '/team/poses': 'geometry_msgs/msg/PoseArray', '/clock': 'rosgraph_msgs/msg/Clock',
+             '/team/markers': 'visualization_msgs/msg/MarkerArray',
+             '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray'}
+    for name in names:
+        types.update({f'/{name}/gains': 'std_msgs/msg/Float64MultiArray',
+                      f'/{name}/pose': 'geometry_msgs/msg/PoseStamped',
+                      f'/{name}/cmd_vel': 'geometry_msgs/msg/TwistStamped'})
+    with Reader(path) as reader:
+        assert {t: info.msgtype for t, info in reader.topics.items()} == types
+        assert {t: info.msgcount for t, info in reader.topics.items()} == expected
+        for connection in reader.connections:
+            qos = connection.ext.offered_qos_profiles
+            assert qos, connection.topic
+            if connection.topic in ('/team/tube', '/team/markers') or connection.topic.endswith(
+                    '/gains'):
+                assert all(q.durability == QosDurability.TRANSIENT_LOCAL for q in qos)
+            assert all(q.reliability == QosReliability.RELIABLE for q in qos)
+    contents = bag_contents(path)
+    # bag timestamps: the recorder's (wall) clock at reception, not the flight's /clock
+    stamps = [stamp for messages in contents.values() for stamp, _ in messages]
+    assert start <= min(stamps) <= max(stamps) <= end
+    assert contents[f'/{names[0]}/pose'][0][1][:4] == b'\x00\x01\x00\x00'  # CDR, little end.
+
+
+def test_bag_decodes_with_mcap_reader(full_bag, flight):
+    """The independent mcap + mcap_ros2 reader decodes poses and gains to the published values."""
+    from team_control.ros.conversions import Units
+    from team_control.ros.plan_codec import encode_gains
+
+    path = full_bag[0]
+    plan, trajectory = flight
+    names = plan.scenario.names
+    units = Units.of_scenario(plan.scenario)
+    decoded = mcap_decoded(path, [f'/{names[1]}/pose', f'/{names[1]}/gains'])
+    poses = decoded[f'/{names[1]}/pose']
+    assert len(poses) == STEPS + 1
+    for k, msg in enumerate(poses):
+        assert (msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec) == units.stamp_ns(k)
+        assert msg.header.frame_id == 'world'
+        assert [msg.pose.position.x, msg.pose.position.y] == (
+            units.length_scale * trajectory.x[k, 1]).tolist()
+        assert msg.pose.position.z == plan.scenario.flight.altitude
+    (gains,) = decoded[f'/{names[1]}/gains']
+    sent = encode_gains(plan, 1)
+    assert [d.label for d in gains.layout.dim] == [d.label for d in sent.layout.dim]
+    assert [d.size for d in gains.layout.dim] == [d.size for d in sent.layout.dim]
+    assert np.array_equal(np.asarray(gains.data), np.asarray(sent.data))
+
+
+def test_read_flight_equals_published(full_bag, flight):
+    """read_flight gives back the trajectory, plan id, cost, mode and simulator diagnostics."""
+    from team_control.bag import flight_metrics, read_flight
+
+    path = full_bag[0]
+    plan, trajectory = flight
+    got = read_flight(path)
+    assert got.complete and got.problem is None
+    assert got.scenario.names == plan.scenario.names
+    assert got.plan_id == plan.plan_id and got.method == plan.method
+    assert got.predicted_cost == plan.predicted_cost
+    assert got.mode == 'lockstep'
+    assert got.simulator == {'mode': 'lockstep', 'step': str(STEPS), 'missed_deadlines': '0'}
+    assert np.array_equal(got.trajectory.t, trajectory.t)
+    assert np.abs(got.trajectory.x - trajectory.x).max() <= 1e-12
+    assert np.abs(got.trajectory.u - trajectory.u).max() <= 1e-9
+    metrics = flight_metrics(got)
+    assert metrics['steps'] == STEPS and metrics['complete'] is True
+    assert metrics['plan_id_matches_scenario'] is True
+    assert metrics['closed_loop_cost'] == pytest.approx(plan.predicted_cost, rel=1e-9)
+
+
+def test_report_and_plot_on_the_bag(full_bag, tmp_path, flight):
+    """`team-control report BAG` prints the metrics; `plot BAG -o DIR` writes four figures."""
+    path = full_bag[0]
+    plan, _ = flight
+    result = team_control('report', str(path))
+    assert result.returncode == 0, result.stderr
+    assert 'predicted cost V(t0, X0)' in result.stdout and 'INCOMPLETE' not in result.stdout
+    assert f'{plan.predicted_cost:.12g}' in result.stdout
+    result = team_control('plot', str(path), '-o', str(tmp_path / 'figures'))
+    assert result.returncode == 0, result.stderr
+    for name in FIGURE_NAMES:
+        assert (tmp_path / 'figures' / name).stat().st_size > 0
+    # a `fly` run directory that holds only bag/ is read through its bag
+    shutil.copytree(path, tmp_path / 'run' / 'bag')
+    result = team_control('report', '--json', str(tmp_path / 'run'))
+    assert result.returncode == 0, result.stderr
+    assert json.loads(result.stdout)['predicted_cost'] == plan.predicted_cost
+
+
+@pytest.mark.parametrize('stop', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
+def test_signal_mid_recording_keeps_everything(player, scenario_file, tmp_path, stop):
+    """A signal mid-flight: exit 0, a valid bag with every acknowledged message, report works."""
+    from team_control.bag import read_flight
+
+    flown = 10
+    out = tmp_path / 'bag'
+    status, log = record(player, scenario_file, out, range(flown), stop=stop,
+                         stop_at_end=False, mode='realtime')
+    assert status == 0, log
+    assert f'{stop.name}: stopping' in log and 'bag closed: ' in log
+    names = player.names
+    counts = {topic: len(messages) for topic, messages in bag_contents(out).items()}
+    assert counts == expected_counts(names, flown)
+    decoded = mcap_decoded(out, [f'/{names[0]}/pose'])
+    assert len(decoded[f'/{names[0]}/pose']) == flown
+    got = read_flight(out)
+    assert not got.complete and got.mode == 'realtime'
+    assert got.problem == f'{names[0]} has no pose for step {flown} of {STEPS} ' \
+                          '(the recording stopped early)'
+    assert got.trajectory.steps == flown - 1
+    assert np.abs(got.trajectory.x - player.trajectory.x[:flown]).max() <= 1e-12
+    if stop != signal.SIGINT:
+        return
+    result = team_control('report', str(out))
+    assert result.returncode == 0, result.stderr
+    assert 'INCOMPLETE flight (9 steps flown)' in result.stdout
+
+
+def test_drain_writes_what_is_still_queued(player, scenario_file, tmp_path):
+    """
+    What the middleware acknowledged but the executor never handed over is written on stop.
+
+    The recorder node runs in-process and is never spun while the player publishes, so
+    every message waits in its subscriptions' queues (one topic more than BURST deep);
+    drain() and close() must put all of them in the bag.
+    """
+    from geometry_msgs.msg import PoseStamped
+    import rclpy
+    from rclpy.duration import Duration
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from rclpy.qos import QoSProfile
+    from team_control.ros import recorder_node, topics
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=int(os.environ['ROS_DOMAIN_ID']))
+    node = recorder_node.FlightRecorder(context=context, parameter_overrides=[
+        Parameter('scenario', value=str(scenario_file)),
+        Parameter('output', value=str(tmp_path / 'bag'))])
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    try:
+        burst = recorder_node.BURST + 44
+        state = topics.STATE
+        extra = player.node.create_publisher(
+            PoseStamped, topics.pose_topic(player.names[0]),
+            QoSProfile(depth=burst, history=state.history, reliability=state.reliability,
+                       durability=state.durability))
+        player.wait_for_recorder()
+        player.publish_plan()
+        player.publish_planner_status()
+        player.publish_steps(range(3))
+        for k in range(burst):
+            msg = PoseStamped()
+            msg.header.frame_id = 'world'
+            msg.pose.position.x = float(k)
+            extra.publish(msg)
+        player.wait_acked()
+        assert extra.wait_for_all_acked(Duration(seconds=10.0))
+        recorder_node.drain(executor, node)
+        node.close()
+    finally:
+        executor.shutdown(timeout_sec=0.0)
+        node.destroy_node()
+        context.try_shutdown()
+    counts = {topic: len(messages) for topic, messages in bag_contents(tmp_path / 'bag').items()}
+    expected = expected_counts(player.names, 3)
+    expected[topics.pose_topic(player.names[0])] += burst
+    assert counts == expected
+
+
+def test_bad_parameters_exit_2(ros_env, scenario_file, tmp_path):
+    """No scenario, an unreadable one, an existing output: one error line, exit status 2."""
+    for scenario, output, what in [('', tmp_path / 'a', 'parameter scenario is empty'),
+                                   (tmp_path / 'missing.yaml', tmp_path / 'b',
+                                    'cannot read the scenario'),
+                                   (scenario_file, tmp_path, 'exists already')]:
+        recorder = Recorder(scenario, output)
+        status, log = recorder.wait()
+        assert status == 2, log
+        errors = [line for line in log.splitlines() if '[ERROR]' in line]
+        assert len(errors) == 1 and what in errors[0], log
+    assert not (tmp_path / 'a').exists() and not (tmp_path / 'b').exists()
+
+
+def write_pose_bag(path: Path, scenario_file: Path, trajectory, skip: set[tuple[int, int]]):
+    """Write a bag of poses with rosbags alone (no ROS graph), leaving out (step, member)."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import get_typestore, Stores
+    from team_control.bag import CUSTOM_SCENARIO
+    from team_control.ros.conversions import Units
+    from team_control.scenario_loader import load_scenario
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    types = store.types
+    scenario = load_scenario(scenario_file)
+    units = Units.of_scenario(scenario)
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        writer.set_custom_data(CUSTOM_SCENARIO, scenario_file.read_text())
+        connections = [writer.add_connection(f'/{name}/pose', 'geometry_msgs/msg/PoseStamped',
+                                             typestore=store) for name in scenario.names]
+        for k in range(trajectory.steps + 1):
+            sec, nanosec = divmod(units.stamp_ns(k), 10**9)
+            for i, connection in enumerate(connections):
+                if (k, i) in skip:
+                    continue
+                x, y = units.length_scale * trajectory.x[k, i]
+                msg = types['geometry_msgs/msg/PoseStamped'](
+                    header=types['std_msgs/msg/Header'](
+                        stamp=types['builtin_interfaces/msg/Time'](sec=sec, nanosec=nanosec),
+                        frame_id='world'),
+                    pose=types['geometry_msgs/msg/Pose'](
+                        position=types['geometry_msgs/msg/Point'](x=x, y=y, z=50.0),
+                        orientation=types['geometry_msgs/msg/Quaternion'](x=0.0, y=0.0, z=0.0,
+                                                                          w=1.0)))
+                writer.write(connection, k, store.serialize_cdr(msg, msg.__msgtype__))
+
+
+def test_read_flight_names_a_lost_pose(scenario_file, flight, tmp_path):
+    """A pose lost mid-flight: the trajectory stops before it and the problem names it."""
+    from team_control.bag import flight_metrics, FlightBagError, read_flight
+
+    plan, trajectory = flight
+    write_pose_bag(tmp_path / 'lost', scenario_file, trajectory, skip={(7, 2)})
+    got = read_flight(tmp_path / 'lost')
+    assert not got.complete and got.trajectory.steps == 6
+    assert got.problem == ('uav3 has no pose for step 7 of 20 '
+                           '(later steps are there: poses were lost)')
+    assert got.plan_id is None and got.predicted_cost is None and got.mode is None
+    metrics = flight_metrics(got)  # no plan in the bag: the cost is recomputed
+    assert metrics['predicted_cost'] == plan.predicted_cost
+    assert metrics['predicted_cost_source'] == 'recomputed' and metrics['complete'] is False
+    write_pose_bag(tmp_path / 'none', scenario_file, trajectory, skip={(0, 1)})
+    with pytest.raises(FlightBagError, match='no complete step in the bag: uav2 has no pose '
+                                             'for step 0'):
+        read_flight(tmp_path / 'none')
+    with pytest.raises(FlightBagError, match='not a rosbag2 bag'):
+        read_flight(tmp_path)
+
+
+def test_reading_a_bag_does_not_import_rclpy(scenario_file, flight, tmp_path):
+    """report/plot of a bag need no ROS graph: team_control.bag never imports rclpy."""
+    write_pose_bag(tmp_path / 'bag', scenario_file, flight[1], skip=set())
+    code = ('import sys; from pathlib import Path; from team_control import run_dir; '
+            f'run_dir.read_metrics(Path({str(tmp_path / "bag")!r})); '
+            f'run_dir.read_record(Path({str(tmp_path / "bag")!r})); '
+            "print('rclpy' in sys.modules)")
+    result = subprocess.run([sys.executable, '-c', code], cwd=ROOT, capture_output=True,
+                            text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == 'False'
