@@ -32,6 +32,8 @@ import numpy as np
 from team_control.errors import BadInput
 from team_control.numerics.trajectory import Trajectory
 from team_control.ros.conversions import Units
+from team_control.ros.names import DIAGNOSTICS, pose_topic, TEAM_POSES, TUBE
+from team_control.ros.wire import pose_array_positions
 from team_control.scenario import Scenario
 import yaml
 
@@ -39,9 +41,6 @@ CUSTOM_SCENARIO = 'team_control.scenario'
 CUSTOM_MODE = 'team_control.mode'
 CUSTOM_VERSION = 'team_control.version'
 METADATA = 'metadata.yaml'
-
-TUBE = '/team/tube'
-DIAGNOSTICS = '/diagnostics'
 
 
 class FlightBagError(BadInput):
@@ -124,11 +123,12 @@ def read_flight(bag_path: str | Path) -> FlightBag:
                              f'{error}') from None
     units = Units.of_scenario(scenario)
     names = scenario.names
-    pose_topics = {f'/{name}/pose': i for i, name in enumerate(names)}
+    pose_topics = {pose_topic(name): i for i, name in enumerate(names)}
     store = get_typestore(Stores.ROS2_JAZZY)
     deserialize = store.deserialize_cdr
 
     positions: list[dict[int, np.ndarray]] = [{} for _ in names]
+    team: dict[int, np.ndarray] = {}
     info = None
     simulator: dict[str, str] = {}
     planner: dict[str, str] = {}
@@ -141,6 +141,11 @@ def read_flight(bag_path: str | Path) -> FlightBag:
                 msg = deserialize(raw, connection.msgtype)
                 step = units.step_of(msg.header.stamp)
                 positions[member].setdefault(step, units.position(msg.pose))
+            elif topic == TEAM_POSES:
+                stamp_ns, _, metres = pose_array_positions(raw)
+                if len(metres) == len(names):
+                    team.setdefault(units.step_of_ns(stamp_ns),
+                                    metres[:, :units.n] / units.length_scale)
             elif topic == TUBE and info is None:
                 msg = deserialize(raw, connection.msgtype)
                 try:
@@ -154,6 +159,9 @@ def read_flight(bag_path: str | Path) -> FlightBag:
                     elif 'planner' in status.name:
                         planner = _status_values(status)
 
+    if not any(positions) and team:
+        # recorded with poses:=team: the same positions, one /team/poses per step
+        positions = [{step: x[i] for step, x in team.items()} for i in range(len(names))]
     try:
         trajectory, problem = _trajectory(scenario, positions)
     except FlightBagError as error:

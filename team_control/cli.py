@@ -119,6 +119,20 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_fly(args: argparse.Namespace) -> int:
+    """team-control fly SCENARIO -o DIR."""
+    from team_control.fly import FlightFailed, FlightOptions, fly
+
+    options = FlightOptions(scenario=args.scenario, output=Path(args.output),
+                            realtime=args.realtime, pose_source=args.pose_source,
+                            timeout=args.timeout, figures=not args.no_figures)
+    try:
+        return fly(options)
+    except FlightFailed as failure:
+        print(f'team-control: error: {failure}', file=sys.stderr)
+        return failure.status
+
+
 def cmd_report(args: argparse.Namespace) -> int:
     """team-control report BAG_OR_DIR."""
     from team_control.run_dir import format_metrics, read_metrics
@@ -161,6 +175,20 @@ def build_parser() -> argparse.ArgumentParser:
                           help='override the scenario method')
     simulate.add_argument('--no-figures', action='store_true', help='skip the figures')
     simulate.set_defaults(func=cmd_simulate)
+
+    fly = sub.add_parser('fly', help='fly every node as its own process; record a bag; metrics')
+    fly.add_argument('scenario', help='scenario YAML file')
+    fly.add_argument('-o', '--output', metavar='DIR', required=True,
+                     help='output directory (the bag goes to DIR/bag, logs to DIR/logs)')
+    fly.add_argument('--realtime', action='store_true',
+                     help='simulator in realtime mode (wall-clock rate), controllers not lockstep')
+    fly.add_argument('--pose-source', choices=('team', 'members'), default='team',
+                     help="controllers' poses: the simulator's /team/poses (default) or every "
+                          '/<member>/pose')
+    fly.add_argument('--timeout', type=float, metavar='S',
+                     help='give up after S seconds (default: 10 x the flight time + 60 s)')
+    fly.add_argument('--no-figures', action='store_true', help='skip the figures')
+    fly.set_defaults(func=cmd_fly)
 
     report = sub.add_parser('report', help='print the metrics of a recorded flight or run')
     report.add_argument('source', metavar='BAG_OR_DIR')

@@ -1,4 +1,5 @@
-"""Launch-free test harness: fly a team in one process, with one executor and its own Context.
+"""
+Launch-free test harness: fly a team in one process, with one executor and its own Context.
 
 Use it in your own pytest tests (no launch files, no subprocesses)::
 
@@ -21,18 +22,17 @@ uses ``ROS_DOMAIN_ID`` from the environment (or ``domain_id=``). Extra nodes of 
 
 from __future__ import annotations
 
-import os
-import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
+import os
 from pathlib import Path
+import time
 
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-
 from team_control.numerics.trajectory import Trajectory
 from team_control.ros.controller_node import UavController
 from team_control.ros.planner_node import EllipsoidPlanner
@@ -123,7 +123,8 @@ class TeamFlight:
 def team_flight(scenario: str | Path, *, mode: str = 'lockstep', pose_source: str = 'team',
                 members: Sequence[str] | None = None, start: bool = True,
                 domain_id: int | None = None) -> Iterator[TeamFlight]:
-    """Planner, controllers and simulator of ``scenario`` in one process (see the module doc).
+    """
+    Planner, controllers and simulator of ``scenario`` in one process (see the module doc).
 
     ``members``: which controllers to start (default all); ``start=False`` starts none of
     the nodes, for tests that start them one by one.

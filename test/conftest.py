@@ -1,4 +1,5 @@
-"""Shared fixtures of the test suite, and the networking rule for every ROS test.
+"""
+Shared fixtures of the test suite, and the networking rule for every ROS test.
 
 Networking rule (interfaces.md §5): every process that starts a ROS node in the tests
 runs with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a ROS_DOMAIN_ID reserved for this
@@ -10,10 +11,11 @@ from __future__ import annotations
 
 import contextlib
 import os
-import sys
 from pathlib import Path
+import sys
 
 import pytest
+
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / 'config'

@@ -4,18 +4,18 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from geometry_msgs.msg import PoseArray, PoseStamped
 import numpy as np
 import pytest
-import yaml
-from geometry_msgs.msg import PoseArray, PoseStamped
 from rclpy.node import Node
-
 from team_control.numerics.closed_loop import simulate
 from team_control.numerics.plan import make_plan
 from team_control.ros import topics
 from team_control.ros.stamps import time_msg
 from team_control.scenario_loader import load_scenario
 from team_control.testing import team_flight
+import yaml
+
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config'
 pytestmark = pytest.mark.ros
@@ -34,7 +34,7 @@ def scenario_copy(tmp_path: Path, name: str, **changes) -> Path:
 
 
 def offline(path: Path):
-    """The offline closed loop of a scenario file (what `team-control simulate` flies)."""
+    """Return the offline closed loop of a scenario file (what `team-control simulate` flies)."""
     sc = load_scenario(path)
     plan = make_plan(sc)
     return simulate(plan.gains, sc.starts, sc.names), plan
@@ -61,8 +61,12 @@ def test_controllers_on_member_pose_topics_in_3d(tmp_path):
 
 
 def test_controller_before_planner_waits_and_late_controller_joins(tmp_path, capfd):
-    """A controller started before the planner waits (saying so once); the simulator waits
-    for a controller that joins late; the flight is still exactly the offline one."""
+    """
+    Start a controller before the planner and another one late.
+
+    The early controller waits (saying so once); the simulator waits for the controller
+    that joins late; the flight is still exactly the offline one.
+    """
     path = scenario_copy(tmp_path, 'paper_fig1.yaml', steps=100)
     with team_flight(path, start=False) as flight:
         early = flight.start_controller('uav1')
@@ -84,8 +88,12 @@ def test_controller_before_planner_waits_and_late_controller_joins(tmp_path, cap
 
 
 def test_planner_restart_with_a_new_plan_is_taken_whole(tmp_path):
-    """Restart the planner with another scenario: every controller switches to the new plan
-    id, and the flight equals the new scenario's offline closed loop (nothing of the old)."""
+    """
+    Restart the planner with another scenario.
+
+    Every controller switches to the new plan id, and the flight equals the new
+    scenario's offline closed loop (nothing of the old).
+    """
     first = scenario_copy(tmp_path, 'paper_fig1.yaml', steps=100)
     second_dir = tmp_path / 'second'
     second_dir.mkdir()
@@ -108,8 +116,11 @@ def test_planner_restart_with_a_new_plan_is_taken_whole(tmp_path):
 
 
 def test_bad_poses_are_dropped_counted_and_never_used(tmp_path):
-    """NaN and wrong-frame poses on /uav2/pose, and a team message with an extra member,
-    are dropped and counted by every controller; the flight is unchanged."""
+    """
+    Inject NaN and wrong-frame poses on /uav2/pose and a team message with an extra member.
+
+    They are dropped and counted by every controller; the flight is unchanged.
+    """
     path = scenario_copy(tmp_path, 'paper_fig1.yaml', steps=100)
     with team_flight(path, pose_source='members') as flight:
         injector = flight.add(bad_pose_injector(flight))

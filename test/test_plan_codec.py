@@ -7,19 +7,18 @@ import array
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
-from std_msgs.msg import Float64MultiArray
-
 import reference as ref
+from std_msgs.msg import Float64MultiArray
 from team_control.numerics.plan import make_plan
 from team_control.ros.conversions import Units
-from team_control.ros.stamps import time_msg
 from team_control.ros.plan_codec import (decode_gains, decode_tube, encode_gains, encode_tube,
                                          PlanInfo, PlanMessageError)
+from team_control.ros.stamps import time_msg
 
 
 @pytest.fixture(scope='module')
 def plan():
-    """A small 2-D plan (paper Figure 1 data, 40 steps)."""
+    """Plan paper Figure 1 with 40 steps (a small 2-D plan)."""
     return make_plan(ref.paper_fig1(40))
 
 
@@ -54,8 +53,8 @@ def test_gains_round_trip_is_exact_per_member(plan):
 @pytest.mark.parametrize('damage, reason', [
     (lambda m: m.layout.dim.pop(), 'dimensions'),
     (lambda m: setattr(m.layout.dim[0], 'label', 'tube of something'), 'plan'),
-    (lambda m: setattr(m.layout.dim[0], 'label', m.layout.dim[0].label.replace('steps=40',
-                                                                               'steps=x')), 'label'),
+    (lambda m: setattr(m.layout.dim[0], 'label',
+                       m.layout.dim[0].label.replace('steps=40', 'steps=x')), 'label'),
     (lambda m: setattr(m.layout.dim[0], 'label', m.layout.dim[0].label.replace('member=uav2',
                                                                                'member=uav9')),
      'member'),

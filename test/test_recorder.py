@@ -467,7 +467,7 @@ def test_drain_writes_what_is_still_queued(player, scenario_file, tmp_path):
     What the middleware acknowledged but the executor never handed over is written on stop.
 
     The recorder node runs in-process and is never spun while the player publishes, so
-    every message waits in its subscriptions' queues (one topic more than BURST deep);
+    every message waits in its subscriptions' queues (one topic 300 deep);
     drain() and close() must put all of them in the bag.
     """
     from geometry_msgs.msg import PoseStamped
@@ -486,7 +486,7 @@ def test_drain_writes_what_is_still_queued(player, scenario_file, tmp_path):
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     try:
-        burst = recorder_node.BURST + 44
+        burst = 300
         state = topics.STATE
         extra = player.node.create_publisher(
             PoseStamped, topics.pose_topic(player.names[0]),

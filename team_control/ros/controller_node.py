@@ -1,4 +1,5 @@
-"""Executable ``uav_controller``: one member's controller, one process per member.
+"""
+Executable ``uav_controller``: one member's controller, one process per member.
 
     ros2 run team_control uav_controller --ros-args -r __ns:=/uav2 -p member:=uav2
 
@@ -20,18 +21,18 @@ from __future__ import annotations
 
 from collections import Counter
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
+import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
-
 from team_control.ros import topics, wire
-from team_control.ros.conversions import pose_problem, Units
+from team_control.ros.conversions import nanoseconds, pose_problem, Units
 from team_control.ros.diagnostics import diagnostic_array, OK, WARN
 from team_control.ros.node_main import NodeExit, run
 from team_control.ros.plan_codec import decode_gains, GainsMessage, PlanMessageError
+
 
 POSE_SOURCES = ('members', 'team')
 
@@ -96,13 +97,13 @@ class UavController(Node):
         """Declare parameters; wait for the plan on /<member>/gains."""
         super().__init__('uav_controller', **kwargs)
         self.declare_parameter('member', '', ParameterDescriptor(
-            description='this member\'s name in the plan, e.g. uav2 (default: the namespace)',
+            description="this member's name in the plan, e.g. uav2 (default: the namespace)",
             read_only=True))
         self.declare_parameter('pose_source', 'members', ParameterDescriptor(
             description="'members': every /<name>/pose; 'team': the simulator's /team/poses",
             read_only=True))
         self.declare_parameter('lockstep', False, ParameterDescriptor(
-            description='command step k only once every member\'s pose of step k has arrived'))
+            description="command step k only once every member's pose of step k has arrived"))
         self.declare_parameter('diagnostics_period', 1.0, ParameterDescriptor(
             description='seconds between /diagnostics messages'))
         self.member = self.get_parameter('member').value or self.get_namespace().strip('/')
@@ -127,14 +128,19 @@ class UavController(Node):
                                              topics.STATE)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                               topics.DIAGNOSTICS_QOS)
-        self.create_subscription(Float64MultiArray, topics.gains_topic(self.member),
-                                 self.on_gains, topics.LATCHED)
+        self.gains_sub = self.create_subscription(
+            Float64MultiArray, topics.gains_topic(self.member), self.on_gains, topics.LATCHED)
         if self.pose_source == 'team':
-            self.create_subscription(PoseArray, topics.TEAM_POSES, self.on_team_poses,
-                                     topics.STATE, raw=True)
+            self.pose_subs = [self.create_subscription(PoseArray, topics.TEAM_POSES,
+                                                       self.on_team_poses, topics.STATE,
+                                                       raw=True)]
         self.create_timer(self.get_parameter('diagnostics_period').value, self.publish_diagnostics)
         self.get_logger().info(f'controller of {self.member}: waiting for the plan on '
                                f'{topics.gains_topic(self.member)}')
+
+    def hot_subscriptions(self) -> list:
+        """Return the subscriptions the lean loop serves: the poses and the plan."""
+        return [*self.pose_subs, self.gains_sub]
 
     # plan ----------------------------------------------------------------------------
 
@@ -155,10 +161,9 @@ class UavController(Node):
         n = plan.gains.K.shape[1]
         roster = plan.info.members
         if self.book is None or self.book.roster != roster:
-            for sub in self.pose_subs:
-                self.destroy_subscription(sub)
-            self.pose_subs = []
             if self.pose_source == 'members':
+                for sub in self.pose_subs:
+                    self.destroy_subscription(sub)
                 self.pose_subs = [self.create_subscription(
                     PoseStamped, topics.pose_topic(name),
                     lambda raw, name=name: self.on_pose(name, raw), topics.STATE, raw=True)
@@ -173,8 +178,8 @@ class UavController(Node):
 
     # poses ---------------------------------------------------------------------------
 
-    def _usable(self, msg: object) -> int | None:
-        """The step of a pose message, or None (counted) when it cannot be used."""
+    def _usable(self, stamp_ns: int) -> int | None:
+        """Return the step of a pose stamped ``stamp_ns``, or None (counted) if unusable."""
         if self.plan is None:
             self.dropped['before_plan'] += 1
             if not self.waiting_logged:
@@ -182,20 +187,20 @@ class UavController(Node):
                 self.get_logger().info('poses arrive but no plan yet: waiting for '
                                        f'{topics.gains_topic(self.member)}')
             return None
-        step = self.units.step_of(msg.header.stamp)
+        step = self.units.step_of_ns(stamp_ns)
         if not 0 <= step <= self.units.steps:
             self.dropped['outside_horizon'] += 1
             return None
         return step
 
     def on_pose(self, name: str, raw: bytes) -> None:
-        """One member's pose (pose_source: members), as CDR bytes."""
+        """Take one member's pose (pose_source: members), as CDR bytes."""
         msg = wire.decode(raw, 'geometry_msgs/msg/PoseStamped')
         problem = pose_problem(msg)
         if problem is not None:
             self.dropped[problem] += 1
             return
-        step = self._usable(msg)
+        step = self._usable(nanoseconds(msg.header.stamp))
         if step is None:
             return
         if not self.book.add(name, step, self.units.position(msg.pose)):
@@ -204,20 +209,19 @@ class UavController(Node):
         self.command(step)
 
     def on_team_poses(self, raw: bytes) -> None:
-        """Every member's pose in roster order (pose_source: team), as CDR bytes."""
-        msg = wire.decode(raw, 'geometry_msgs/msg/PoseArray')
-        if msg.header.frame_id != topics.WORLD_FRAME:
+        """Take every member's pose in roster order (pose_source: team), as CDR bytes."""
+        stamp_ns, frame, metres = wire.pose_array_positions(raw)
+        if frame != topics.WORLD_FRAME:
             self.dropped['wrong_frame'] += 1
             return
-        step = self._usable(msg)
+        step = self._usable(stamp_ns)
         if step is None:
             return
-        if len(msg.poses) != len(self.book.roster):
+        if len(metres) != len(self.book.roster):
             self.dropped['unknown_member'] += 1
             return
-        p = [pose.position for pose in msg.poses]
-        X = np.array([(q.x, q.y, q.z) for q in p])[:, :self.units.n] / self.units.length_scale
-        if not np.all(np.isfinite(X)):
+        X = metres[:, :self.units.n] / self.units.length_scale
+        if not np.isfinite(X).all():
             self.dropped['not_finite'] += 1
             return
         self.book.add_all(step, X)
@@ -249,7 +253,8 @@ class UavController(Node):
         values = {'member': self.member, 'plan_id': self.plan.info.plan_id if self.plan else '',
                   'commands': self.commands, 'lockstep': self.lockstep,
                   'pose_source': self.pose_source}
-        values.update({f'dropped.{reason}': count for reason, count in sorted(self.dropped.items())})
+        values.update({f'dropped.{reason}': count
+                       for reason, count in sorted(self.dropped.items())})
         bad = sum(c for r, c in self.dropped.items() if r not in ('before_plan',))
         level = WARN if self.plan is None or bad else OK
         message = ('waiting for the plan' if self.plan is None else

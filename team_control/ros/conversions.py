@@ -1,4 +1,5 @@
-"""Plan units ↔ flight units, and plan steps ↔ message stamps (interfaces.md §4).
+"""
+Plan units ↔ flight units, and plan steps ↔ message stamps (interfaces.md §4).
 
 Pure Python (no ROS message packages), so the bag reader shares it with the nodes.
 Flight time τ = time_scale · (t − t0) seconds (the simulator's /clock starts at 0);
@@ -9,17 +10,14 @@ rounded to the nanosecond; a stamp maps back to the nearest step.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 
 import numpy as np
-
 from team_control.ros import wire
+from team_control.ros.names import WORLD_FRAME
 from team_control.ros.plan_info import PlanInfo
 from team_control.scenario import Scenario
-
-WORLD_FRAME = 'world'
-"""The frame of every pose, command and marker (interfaces.md §4)."""
 
 
 def nanoseconds(stamp: object) -> int:
@@ -55,7 +53,7 @@ class Units:
 
     @property
     def period_ns(self) -> int:
-        """The control period in integer nanoseconds of flight time."""
+        """Return the control period in integer nanoseconds of flight time."""
         return int(round(self.time_scale * self.dt * 1e9))
 
     def stamp_ns(self, step: int) -> int:
@@ -63,8 +61,12 @@ class Units:
         return int(round(self.time_scale * self.dt * step * 1e9))
 
     def step_of(self, stamp: object) -> int:
-        """The step whose stamp is nearest to ``stamp``."""
-        return int(round(nanoseconds(stamp) / (self.time_scale * self.dt * 1e9)))
+        """Return the step whose stamp is nearest to ``stamp`` (a builtin_interfaces/Time)."""
+        return self.step_of_ns(nanoseconds(stamp))
+
+    def step_of_ns(self, stamp_ns: int) -> int:
+        """Return the step whose stamp is nearest to ``stamp_ns`` nanoseconds."""
+        return int(round(stamp_ns / (self.time_scale * self.dt * 1e9)))
 
     def position(self, pose: object) -> np.ndarray:
         """Plan-unit position x (n,) of a pose in metres (rclpy or rosbags message)."""
@@ -78,11 +80,11 @@ class Units:
         return m if self.n == 3 else np.array([m[0], m[1], self.altitude])
 
     def pose(self, x: np.ndarray, stamp_ns: int) -> wire.PoseStamped:
-        """PoseStamped in ``world`` (metres, identity orientation) of plan position x."""
+        """Return the PoseStamped in ``world`` (metres, identity orientation) of x."""
         return wire.pose_stamped(stamp_ns, WORLD_FRAME, self.metres(x))
 
     def command(self, u: np.ndarray, stamp: wire.Time) -> wire.TwistStamped:
-        """TwistStamped (m/s, ``world``) of plan control u, stamped with its step's stamp."""
+        """Return the TwistStamped (m/s, ``world``) of plan control u at its step's stamp."""
         v = np.zeros(3)
         v[:self.n] = np.asarray(u, dtype=float) * (self.length_scale / self.time_scale)
         return wire.twist_stamped(stamp, WORLD_FRAME, v)

@@ -1,4 +1,5 @@
-"""visualization_msgs/MarkerArray of the tube and the team for RViz and Foxglove (/team/markers).
+"""
+visualization_msgs/MarkerArray of the tube and the team for RViz and Foxglove (/team/markers).
 
 All markers are in frame ``world``, metres (pose = length_scale · x, z = altitude when
 n = 2). Namespaces: ``tube`` (the ellipse/ellipsoid at the current time), ``tube_plan``
@@ -8,14 +9,14 @@ n = 2). Namespaces: ``tube`` (the ellipse/ellipsoid at the current time), ``tube
 
 from __future__ import annotations
 
-import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point
+import numpy as np
 from std_msgs.msg import ColorRGBA
-from visualization_msgs.msg import Marker, MarkerArray
-
 from team_control.ros.conversions import Units
 from team_control.ros.topics import WORLD_FRAME
+from visualization_msgs.msg import Marker, MarkerArray
+
 
 _TUBE = ColorRGBA(r=0.3, g=0.5, b=0.9, a=0.35)
 _PLAN = ColorRGBA(r=0.5, g=0.5, b=0.5, a=0.6)
@@ -24,14 +25,14 @@ _TARGET = ColorRGBA(r=0.1, g=0.7, b=0.2, a=0.9)
 
 
 def _point(units: Units, x: np.ndarray) -> Point:
-    """A Point in metres of plan position x."""
+    """Return the Point in metres of plan position x."""
     m = units.length_scale * np.asarray(x, dtype=float)
     z = float(m[2]) if units.n == 3 else float(units.altitude)
     return Point(x=float(m[0]), y=float(m[1]), z=z)
 
 
 def _marker(ns: str, ident: int, kind: int, stamp: Time) -> Marker:
-    """An ADD marker in ``world`` with the common fields set."""
+    """Return an ADD marker in ``world`` with the common fields set."""
     marker = Marker()
     marker.header.frame_id = WORLD_FRAME
     marker.header.stamp = stamp

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Callable
+import gc
+import sys
 from typing import NoReturn
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from team_control.ros.hot_loop import spin_hot
 
 
 class NodeExit(Exception):
@@ -27,10 +29,13 @@ def finish(node: Node, status: int = 0) -> None:
 
 
 def run(factory: Callable[[], Node], name: str, args: list[str] | None = None) -> NoReturn:
-    """Create the node with ``factory``, spin it until shutdown, exit with its status.
+    """
+    Create the node with ``factory``, spin it until shutdown, exit with its status.
 
-    Ctrl-C and SIGTERM (rclpy's signal handlers) shut the context down; the node's
-    ``close()`` (if any) runs before the process exits.
+    A node with a ``hot_subscriptions()`` method is spun by
+    :func:`team_control.ros.hot_loop.spin_hot` (its per-step subscriptions on a lean wait
+    set), any other by the executor. Ctrl-C and SIGTERM (rclpy's signal handlers) shut
+    the context down; the node's ``close()`` (if any) runs before the process exits.
     """
     rclpy.init(args=args)
     try:
@@ -41,8 +46,15 @@ def run(factory: Callable[[], Node], name: str, args: list[str] | None = None) -
         sys.exit(error.status)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
+    # the node's start-up objects never need collecting: keep the cyclic collector off them
+    gc.collect()
+    gc.freeze()
+    hot = getattr(node, 'hot_subscriptions', None)
     try:
-        executor.spin()
+        if hot is None:
+            executor.spin()
+        else:
+            spin_hot(executor, node, hot)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

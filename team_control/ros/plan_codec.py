@@ -1,4 +1,5 @@
-"""The plan on the wire: /team/tube and /<member>/gains as std_msgs/Float64MultiArray.
+"""
+The plan on the wire: /team/tube and /<member>/gains as std_msgs/Float64MultiArray.
 
 Both messages are multi-dimensional arrays whose first dimension has size 1 and whose
 label identifies the plan, so a receiver never mixes two plans::
@@ -46,7 +47,7 @@ def _dims(*dims: tuple[str, int]) -> list[MultiArrayDimension]:
 
 
 def _data(values: np.ndarray) -> array.array:
-    """A float64[] field value from an array (one copy, no per-element conversion)."""
+    """Return a float64[] field value of an array (one copy, no per-element conversion)."""
     out = array.array('d')
     out.frombytes(np.ascontiguousarray(values, dtype=np.float64).tobytes())
     return out
@@ -58,7 +59,7 @@ def state_labels(names: tuple[str, ...], n: int) -> list[str]:
 
 
 def encode_tube(plan: Plan) -> Float64MultiArray:
-    """The /team/tube message of ``plan``: q(t_j), Q(t_j) on the plan grid."""
+    """Encode the /team/tube message of ``plan``: q(t_j), Q(t_j) on the plan grid."""
     info = PlanInfo.of(plan)
     t = plan.gains.t
     q, Q = plan.tube.evaluate(t)
@@ -91,7 +92,8 @@ def decode_tube(msg: Float64MultiArray) -> TubeMessage:
     samples, width = dims[1].size, dims[2].size
     n = int(round((np.sqrt(4 * width - 3) - 1) / 2))
     if samples != info.steps + 1 or width != 1 + n + n * n or n not in (2, 3):
-        raise PlanMessageError(f'tube layout {samples} x {width} does not match {info.steps} steps')
+        raise PlanMessageError(
+            f'tube layout {samples} x {width} does not match {info.steps} steps')
     data = np.frombuffer(msg.data, dtype=np.float64)
     if data.size != samples * width:
         raise PlanMessageError(f'tube message holds {data.size} values, layout says '
@@ -102,7 +104,7 @@ def decode_tube(msg: Float64MultiArray) -> TubeMessage:
 
 
 def encode_gains(plan: Plan, index: int) -> Float64MultiArray:
-    """The /<member>/gains message of member ``index``: its rows [K_k[i] | k_k[i]]."""
+    """Encode the /<member>/gains message of member ``index``: its rows [K_k[i] | k_k[i]]."""
     info = PlanInfo.of(plan)
     gains = plan.gains.member(index)
     name = info.members[index]

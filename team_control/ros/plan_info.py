@@ -1,4 +1,5 @@
-"""The identity of a plan on the wire: the label of dim[0] of /team/tube and /<member>/gains.
+"""
+The identity of a plan on the wire: the label of dim[0] of /team/tube and /<member>/gains.
 
     'plan id=<16 hex> scenario=<name> method=exact t0=<t0> theta=<θ> steps=<N>
      time_scale=<s/unit> length_scale=<m/unit> altitude=<m> members=uav1,uav2,...
@@ -38,7 +39,7 @@ class PlanInfo:
 
     @property
     def horizon(self) -> Horizon:
-        """The plan's time grid as a Horizon."""
+        """Return the plan's time grid as a Horizon."""
         return Horizon(self.t0, self.theta, self.steps)
 
     @property
@@ -48,7 +49,7 @@ class PlanInfo:
 
     @classmethod
     def of(cls, plan: Plan) -> PlanInfo:
-        """The identity of ``plan``."""
+        """Return the identity of ``plan``."""
         sc = plan.scenario
         hz = sc.horizon
         return cls(plan_id=plan.plan_id, scenario=sc.name, method=plan.method, t0=hz.t0,

@@ -1,4 +1,5 @@
-"""Executable ``ellipsoid_planner``: plans the tube and the team gains, publishes them latched.
+"""
+Executable ``ellipsoid_planner``: plans the tube and the team gains, publishes them latched.
 
     ros2 run team_control ellipsoid_planner --ros-args -p scenario:=config/paper_fig1.yaml
 
@@ -16,8 +17,6 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
-from visualization_msgs.msg import MarkerArray
-
 from team_control.numerics.plan import make_plan, Plan
 from team_control.numerics.wellposed import IllPosedError
 from team_control.ros import topics
@@ -27,6 +26,7 @@ from team_control.ros.markers import plan_markers
 from team_control.ros.node_main import NodeExit, run
 from team_control.ros.plan_codec import encode_gains, encode_tube, PlanInfo
 from team_control.scenario_loader import load_scenario, ScenarioError
+from visualization_msgs.msg import MarkerArray
 
 
 class EllipsoidPlanner(Node):

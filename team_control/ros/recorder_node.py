@@ -66,9 +66,10 @@ from team_control import __version__
 from team_control.bag import CUSTOM_MODE, CUSTOM_SCENARIO, CUSTOM_VERSION
 from team_control.ros import topics
 from team_control.ros.conversions import Units
+from team_control.ros.hot_loop import spin_hot
 from team_control.ros.node_main import NodeExit
 from team_control.scenario import Scenario
-from team_control.scenario_loader import scenario_from_text, ScenarioError
+from team_control.scenario_loader import resolve_scenario_path, scenario_from_text, ScenarioError
 from visualization_msgs.msg import MarkerArray
 
 MODES = ('lockstep', 'realtime')
@@ -76,10 +77,10 @@ MODES = ('lockstep', 'realtime')
 RECORD_DEPTH = 1000
 """History depth of the recorder's subscriptions: a backlog it may fall behind by."""
 
-BURST = 256
 """Messages one callback writes at most before returning to the executor."""
 
 SPIN_PERIOD = 0.1
+POSES = ('members', 'team')
 """Seconds the executor waits at most, so a signal is acted on within this time."""
 
 DRAIN_IDLE = 0.2
@@ -124,12 +125,19 @@ def cdr_stamp_ns(data: bytes) -> int:
     return sec * 1_000_000_000 + nanosec
 
 
-def recorded_topics(scenario: Scenario) -> list[tuple[str, type, QoSProfile]]:
-    """Return (topic, message class, registry QoS) of everything a flight of ``scenario`` uses."""
+def recorded_topics(scenario: Scenario,
+                    poses: str = 'members') -> list[tuple[str, type, QoSProfile]]:
+    """
+    Return (topic, message class, registry QoS) of everything a flight of ``scenario`` uses.
+
+    ``poses='team'`` leaves out the m /<member>/pose topics: /team/poses holds the same
+    positions in one message per step.
+    """
     out: list[tuple[str, type, QoSProfile]] = [(topics.TUBE, Float64MultiArray, topics.LATCHED)]
     out += [(topics.gains_topic(name), Float64MultiArray, topics.LATCHED)
             for name in scenario.names]
-    out += [(topics.pose_topic(name), PoseStamped, topics.STATE) for name in scenario.names]
+    if poses == 'members':
+        out += [(topics.pose_topic(name), PoseStamped, topics.STATE) for name in scenario.names]
     out += [(topics.cmd_topic(name), TwistStamped, topics.STATE) for name in scenario.names]
     out += [(topics.TEAM_POSES, PoseArray, topics.STATE),
             (topics.CLOCK, Clock, topics.CLOCK_QOS),
@@ -161,6 +169,9 @@ class FlightRecorder(Node):
         self.declare_parameter('mode', 'lockstep', ParameterDescriptor(
             description="simulator mode stored in the bag: 'lockstep' or 'realtime'",
             read_only=True))
+        self.declare_parameter('poses', 'members', ParameterDescriptor(
+            description="'members': record every /<member>/pose; 'team': only /team/poses "
+                        '(the same positions, one message per step)', read_only=True))
 
         path = self.get_parameter('scenario').value
         output = self.get_parameter('output').value
@@ -168,7 +179,7 @@ class FlightRecorder(Node):
         if not path:
             raise NodeExit(2, 'parameter scenario is empty: give -p scenario:=FILE.yaml')
         try:
-            text = Path(path).read_text(encoding='utf-8')
+            text = resolve_scenario_path(path).read_text(encoding='utf-8')
             scenario = scenario_from_text(text, source=path)
         except (OSError, UnicodeDecodeError) as error:
             raise NodeExit(2, f'{path}: cannot read the scenario: {error}') from None
@@ -180,6 +191,9 @@ class FlightRecorder(Node):
             raise NodeExit(2, f'output {output} exists already (the recorder never overwrites)')
         if mode not in MODES:
             raise NodeExit(2, f"parameter mode must be 'lockstep' or 'realtime', got {mode!r}")
+        poses = self.get_parameter('poses').value
+        if poses not in POSES:
+            raise NodeExit(2, f"parameter poses must be 'members' or 'team', got {poses!r}")
 
         self.scenario = scenario
         self.output = Path(output)
@@ -203,19 +217,29 @@ class FlightRecorder(Node):
             raise NodeExit(2, f'cannot create the bag {output}: {error}') from None
         self.writer = writer
 
-        members = {topics.pose_topic(name): name for name in scenario.names}
-        plan = recorded_topics(scenario)
+        # which members' final pose each topic carries (stop_at_end)
+        if poses == 'members':
+            finals = {topics.pose_topic(name): (name,) for name in scenario.names}
+        else:
+            finals = {topics.TEAM_POSES: scenario.names}
+        plan = recorded_topics(scenario, poses)
+        self.recorded: list[Subscription] = []
         for topic, msg_type, qos in plan:
-            channel = _Channel(self, topic, msg_type, qos, members.get(topic))
+            channel = _Channel(self, topic, msg_type, qos, finals.get(topic, ()))
             channel.subscription = self.create_subscription(msg_type, topic, channel,
                                                             recording_qos(qos), raw=True)
+            self.recorded.append(channel.subscription)
         self.get_logger().info(f'recording {len(plan)} topics to {self.output}')
 
-    def pose_recorded(self, member: str, data: bytes) -> None:
-        """Note a member's pose: stop (``stop_at_end``) once every final pose is in."""
-        if (member in self._waiting_final
+    def hot_subscriptions(self) -> list[Subscription]:
+        """Return every recorded topic's subscription: the lean loop serves them all."""
+        return self.recorded
+
+    def poses_recorded(self, members: tuple[str, ...], data: bytes) -> None:
+        """Note poses of ``members``: stop (``stop_at_end``) once every final pose is in."""
+        if (self._waiting_final.intersection(members)
                 and abs(cdr_stamp_ns(data) - self._final_stamp_ns) < self._half_period_ns):
-            self._waiting_final.discard(member)
+            self._waiting_final.difference_update(members)
             if not self._waiting_final and self.stop_at_end:
                 self.get_logger().info('final poses of every member recorded')
                 self.finished = True
@@ -241,21 +265,20 @@ class _Channel:
     One recorded topic: the subscription callback and the bag connection.
 
     The connection is added on the first message, when the publishers' QoS is known.
-    Each call writes the message it gets and then takes whatever else is already
-    queued on the subscription (at most BURST), because one pass through rclpy's
-    executor costs far more than a write: this is what lets the recorder keep up with
-    a 16-member lockstep flight.
+    The per-step topics are drained by :func:`team_control.ros.hot_loop.spin_hot`,
+    because one pass through rclpy's executor costs far more than a write: this is what
+    lets the recorder keep up with a 16-member lockstep flight.
     """
 
-    __slots__ = ('node', 'topic', 'msg_type', 'qos', 'member', 'connection', 'subscription')
+    __slots__ = ('node', 'topic', 'msg_type', 'qos', 'members', 'connection', 'subscription')
 
     def __init__(self, node: FlightRecorder, topic: str, msg_type: type, qos: QoSProfile,
-                 member: str | None) -> None:
+                 members: tuple[str, ...]) -> None:
         self.node = node
         self.topic = topic
         self.msg_type = msg_type
         self.qos = qos
-        self.member = member
+        self.members = members
         self.connection: Any = None
         self.subscription: Subscription | None = None
 
@@ -266,19 +289,9 @@ class _Channel:
             return
         if self.connection is None:
             self.connection = node.add_connection(self.topic, self.msg_type, self.qos)
-        now = node.get_clock().now
-        handle = self.subscription.handle
-        for left in range(BURST - 1, -1, -1):
-            writer.write(self.connection, now().nanoseconds, data)
-            if self.member is not None:
-                node.pose_recorded(self.member, data)
-            if not left:
-                break
-            with handle:
-                taken = handle.take_message(self.msg_type, True)
-            if taken is None:
-                break
-            data = taken[0]
+        writer.write(self.connection, node.get_clock().now().nanoseconds, data)
+        if self.members:
+            node.poses_recorded(self.members, data)
         node.last_write = time.monotonic()
 
 
@@ -322,8 +335,8 @@ def main(args: list[str] | None = None) -> None:
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
-        while stop.signal is None and not node.finished:
-            executor.spin_once(timeout_sec=SPIN_PERIOD)
+        spin_hot(executor, node, node.hot_subscriptions, period=SPIN_PERIOD,
+                 should_stop=lambda: stop.signal is not None or node.finished)
         if stop.signal is not None:
             node.get_logger().info(f'{signal.Signals(stop.signal).name}: stopping')
         drain(executor, node)

@@ -1,10 +1,12 @@
-"""Executable ``kinematic_simulator``: integrates x_i' = u_i and publishes poses and /clock.
+"""
+Executable ``kinematic_simulator``: integrates x_i' = u_i and publishes poses and /clock.
 
     ros2 run team_control kinematic_simulator --ros-args -p scenario:=config/paper_fig1.yaml
 
 From the scenario's starts it publishes, for every step k, /clock (flight time
 τ_k = time_scale·(t_k − t0)), /<member>/pose (PoseStamped, ``world``, metres, stamped
-τ_k) and /team/poses (all members, one PoseArray), then integrates
+τ_k; to the topics somebody subscribes to) and /team/poses (all members, one
+PoseArray), then integrates
 X_{k+1} = X_k + h U_k with the members' commands held over the step — the same
 :func:`team_control.numerics.closed_loop.integrate_step` the offline ``simulate`` uses.
 
@@ -19,29 +21,30 @@ their tick are counted on /diagnostics together with the pose → command latenc
 
 from __future__ import annotations
 
-import time
 from collections import Counter
+import time
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
+import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
-from visualization_msgs.msg import MarkerArray
-
 from team_control.numerics.closed_loop import integrate_step
+from team_control.numerics.moments import tube_points
 from team_control.numerics.trajectory import Trajectory
 from team_control.numerics.tube import build_tube
 from team_control.ros import topics, wire
 from team_control.ros.conversions import Units
-from team_control.ros.stamps import time_msg
 from team_control.ros.diagnostics import diagnostic_array, ERROR, OK, WARN
 from team_control.ros.markers import flight_markers
 from team_control.ros.node_main import finish, NodeExit, run
+from team_control.ros.stamps import time_msg
 from team_control.scenario import Scenario
 from team_control.scenario_loader import load_scenario, ScenarioError
+from visualization_msgs.msg import MarkerArray
+
 
 MODES = ('lockstep', 'realtime')
 
@@ -67,8 +70,10 @@ class KinematicSimulator(Node):
         self.declare_parameter('start_timeout', 60.0, describe(
             description='seconds to wait for controllers and subscribers before giving up'))
         self.declare_parameter('wait_for_subscribers', [''], describe(
-            description='node names that must subscribe to the poses and /clock first, '
-                        "e.g. ['flight_recorder']"))
+            description='node names that must subscribe to /clock and /team/poses before the '
+                        "flight starts, e.g. ['flight_recorder']"))
+        self.declare_parameter('wait_for_member_poses', False, describe(
+            description='those nodes must also subscribe to every /<member>/pose'))
         self.declare_parameter('marker_period', 0.1, describe(
             description='seconds of flight time between /team/markers updates'))
         self.declare_parameter('diagnostics_period', 1.0, describe(
@@ -90,7 +95,10 @@ class KinematicSimulator(Node):
         hz = sc.horizon
         self.units = Units.of_scenario(sc)
         self.grid = hz.grid
-        self.tube = build_tube(sc.ellipsoid, hz)
+        tube = build_tube(sc.ellipsoid, hz)
+        self.tube_q, self.tube_Q = tube.evaluate(hz.grid)
+        self.tube_Qinv = tube_points(tube, hz.grid).Qinv
+        self.upper = np.triu_indices(sc.m, 1)
         self.period = self.units.period_ns / 1e9
         self.wait_for = [name for name in self.get_parameter('wait_for_subscribers').value if name]
 
@@ -102,11 +110,13 @@ class KinematicSimulator(Node):
         self.pending: dict[int, np.ndarray] = {}
         self.held: list[tuple[np.ndarray, float, int] | None] = [None] * m
         self.counts: Counter[str] = Counter()
+        self.late_members: Counter[str] = Counter()
         self.latency: list[float] = []
         self.published_at: dict[int, float] = {}
         self.min_distance = np.inf
         self.max_containment = 0.0
         self.started = False
+        self.ticking = False
         self.finished = False
         self.started_wall = 0.0
         self.last_progress = time.monotonic()
@@ -132,14 +142,19 @@ class KinematicSimulator(Node):
             f'{sc.name}: {m} members, {hz.steps} steps of {self.period:g} s, {self.mode}; '
             f'waiting for {m} controllers' + (f' and {self.wait_for}' if self.wait_for else ''))
 
+    def hot_subscriptions(self) -> list:
+        """Return the subscriptions with a message every step: the members' commands."""
+        return self.cmd_subs
+
     # start -------------------------------------------------------------------------
 
     def _missing(self) -> list[str]:
-        """What the flight still waits for: controllers without a publisher, subscribers."""
+        """List what the flight still waits for: controllers without a publisher, subscribers."""
         missing = [self.scenario.names[i] for i, sub in enumerate(self.cmd_subs)
                    if sub.get_publisher_count() == 0]
-        published = [topics.CLOCK, topics.TEAM_POSES] + [topics.pose_topic(name)
-                                                         for name in self.scenario.names]
+        published = [topics.CLOCK, topics.TEAM_POSES]
+        if self.get_parameter('wait_for_member_poses').value:
+            published += [topics.pose_topic(name) for name in self.scenario.names]
         for node in self.wait_for:
             for topic in published:
                 names = {info.node_name for info in self.get_subscriptions_info_by_topic(topic)}
@@ -161,16 +176,27 @@ class KinematicSimulator(Node):
         self.started_wall = time.monotonic()
         self.get_logger().info(f'flight starts ({self.mode})')
         self.publish_state()
-        if self.mode == 'lockstep':
-            self.create_timer(self.get_parameter('resend_period').value, self.check_stall,
-                              clock=self.steady)
-        else:
-            self.create_timer(self.period, self.tick, clock=self.steady)
+        self.create_timer(self.get_parameter('resend_period').value, self.check_stall,
+                          clock=self.steady)
+
+    def start_real_time(self) -> None:
+        """
+        Realtime: start the wall-clock ticks once every member answered step 0.
+
+        The first pose over a newly matched connection can take much longer than the
+        next ones; waiting for one round of commands keeps that out of the flight (and
+        out of its deadline and latency counts).
+        """
+        self.ticking = True
+        self.started_wall = time.monotonic()
+        self.last_tick = self.started_wall
+        self.create_timer(self.period, self.tick, clock=self.steady)
+        self.get_logger().info('every member answered step 0: real-time ticks start')
 
     # commands ----------------------------------------------------------------------
 
     def on_command(self, i: int, raw: bytes) -> None:
-        """A member's command (CDR bytes): counted if unusable; lockstep: advance once all are in."""
+        """Take a member's command (CDR bytes); lockstep: advance once all are in."""
         if not self.started or self.finished:
             return
         msg = wire.decode(raw, 'geometry_msgs/msg/TwistStamped')
@@ -182,9 +208,12 @@ class KinematicSimulator(Node):
         now = time.monotonic()
         if self.mode == 'realtime':
             previous = self.held[i]
-            if (previous is None or previous[2] < step) and step in self.published_at:
+            if (self.ticking and (previous is None or previous[2] < step)
+                    and step in self.published_at):
                 self.latency.append(now - self.published_at[step])
             self.held[i] = (u, now, step)
+            if not self.ticking and all(held is not None for held in self.held):
+                self.start_real_time()
             return
         if step != self.step:
             self.counts['stale_commands'] += 1
@@ -194,13 +223,19 @@ class KinematicSimulator(Node):
             self.advance(np.concatenate([self.pending[j] for j in range(self.scenario.m)]))
 
     def check_stall(self) -> None:
-        """Lockstep: send the poses again while commands are missing; stop after stall_timeout."""
-        if self.finished:
+        """
+        Send the poses again while commands are missing; stop after stall_timeout.
+
+        Lockstep: at any step; realtime: until every member has answered step 0.
+        """
+        if self.finished or self.ticking:
             return
         idle = time.monotonic() - self.last_progress
         if idle < self.get_parameter('resend_period').value:
             return
-        missing = [name for j, name in enumerate(self.scenario.names) if j not in self.pending]
+        answered = (self.pending if self.mode == 'lockstep' else
+                    {j for j, held in enumerate(self.held) if held is not None})
+        missing = [name for j, name in enumerate(self.scenario.names) if j not in answered]
         if idle > self.get_parameter('stall_timeout').value:
             self.get_logger().error(f'no command from {", ".join(missing)} for step {self.step} '
                                     f'in {idle:.0f} s: stopping the flight')
@@ -214,18 +249,24 @@ class KinematicSimulator(Node):
         if self.finished:
             return
         now = time.monotonic()
-        if now - (self.started_wall + self.step * self.period) > 1.5 * self.period:
+        # late: more than 1.5 periods since the previous tick (rcl skips missed periods,
+        # so an absolute schedule would count every tick after one slip as late)
+        if now - self.last_tick > 1.5 * self.period:
             self.counts['late_ticks'] += 1
+        self.last_tick = now
         timeout = self.get_parameter('command_timeout').value
         parts = []
         for i, held in enumerate(self.held):
-            if held is None or now - held[1] > timeout:
+            if held[2] < self.step:
+                # the command for this step is not in: a missed deadline (the last one
+                # is held, or zero velocity once it is older than command_timeout)
+                self.counts['missed_deadlines'] += 1
+                self.late_members[self.scenario.names[i]] += 1
+            if now - held[1] > timeout:
                 self.counts['zero_commands'] += 1
                 parts.append(np.zeros(self.units.n))
-                continue
-            if held[2] < self.step:
-                self.counts['missed_deadlines'] += 1
-            parts.append(held[0])
+            else:
+                parts.append(held[0])
         self.advance(np.concatenate(parts))
 
     # state -------------------------------------------------------------------------
@@ -257,7 +298,8 @@ class KinematicSimulator(Node):
         x = self.X.reshape(self.scenario.m, self.units.n)
         metres = np.array([self.units.metres(xi) for xi in x])
         for pub, row in zip(self.pose_pubs, metres):
-            pub.publish(wire.encode(wire.pose_stamped(stamp_ns, topics.WORLD_FRAME, row)))
+            if pub.get_subscription_count():   # nobody listens in a /team/poses flight
+                pub.publish(wire.encode(wire.pose_stamped(stamp_ns, topics.WORLD_FRAME, row)))
         self.team_pub.publish(wire.encode(wire.pose_array(stamp_ns, topics.WORLD_FRAME, metres)))
         self.published_at[self.step] = time.monotonic()
         self.published_at.pop(self.step - 64, None)
@@ -265,8 +307,8 @@ class KinematicSimulator(Node):
         every = max(1, int(round(self.get_parameter('marker_period').value / self.period)))
         if self.step - self.last_marker_step >= every or self.step == self.units.steps:
             self.last_marker_step = self.step
-            q, Q = self.tube.evaluate(self.grid[self.step:self.step + 1])
-            self.markers_pub.publish(flight_markers(self.units, x, q[0], Q[0],
+            self.markers_pub.publish(flight_markers(self.units, x, self.tube_q[self.step],
+                                                    self.tube_Q[self.step],
                                                     time_msg(stamp_ns)))
         tenth = max(1, self.units.steps // 10)
         if self.step % tenth == 0:
@@ -275,15 +317,15 @@ class KinematicSimulator(Node):
     def watch(self, x: np.ndarray) -> None:
         """Track the minimum separation and the maximum containment level so far."""
         if len(x) > 1:
-            d = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=2)
-            self.min_distance = min(self.min_distance, float(d[np.triu_indices(len(x), 1)].min()))
-        q, Q = self.tube.evaluate(self.grid[self.step:self.step + 1])
-        r = x - q[0]
+            d = x[:, None, :] - x[None, :, :]
+            nearest = np.einsum('ija,ija->ij', d, d)[self.upper].min()
+            self.min_distance = min(self.min_distance, float(np.sqrt(nearest)))
+        r = x - self.tube_q[self.step]
         self.max_containment = max(self.max_containment, float(
-            np.max(np.einsum('ia,ia->i', r, np.linalg.solve(Q[0], r.T).T))))
+            np.einsum('ia,ab,ib->i', r, self.tube_Qinv[self.step], r).max()))
 
     def trajectory(self) -> Trajectory:
-        """The flight so far (plan units): states of the steps done and the controls between."""
+        """Return the flight so far (plan units): states of the steps done, controls between."""
         m, n = self.scenario.m, self.units.n
         steps = len(self.us)
         u = np.array(self.us).reshape(steps, m, n) if steps else np.zeros((0, m, n))
@@ -296,7 +338,9 @@ class KinematicSimulator(Node):
         values = {'mode': self.mode, 'step': self.step, 'steps': self.units.steps,
                   'min_separation': self.min_distance, 'gamma': sc.min_separation,
                   'max_containment': self.max_containment}
-        values.update({key: count for key, count in sorted(self.counts.items())})
+        values.update(dict(sorted(self.counts.items())))
+        values.update({f'missed_deadlines.{name}': count
+                       for name, count in sorted(self.late_members.items())})
         if self.latency:
             lat = np.array(self.latency) * 1e3
             values.update({'latency_ms.median': float(np.median(lat)),

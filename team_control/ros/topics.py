@@ -1,10 +1,11 @@
-"""The one registry of topic names and QoS profiles (interfaces.md §4), used by every node.
+"""
+The one registry of topic names and QoS profiles (interfaces.md §4), used by every node.
 
 | topic               | type                                | QoS                                 |
 |---------------------|-------------------------------------|-------------------------------------|
 | /team/tube          | std_msgs/Float64MultiArray          | LATCHED                             |
 | /<member>/gains     | std_msgs/Float64MultiArray          | LATCHED                             |
-| /<member>/pose      | geometry_msgs/PoseStamped           | STATE                               |
+| /<member>/pose      | geometry_msgs/PoseStamped           | STATE (simulator: when subscribed)  |
 | /<member>/cmd_vel   | geometry_msgs/TwistStamped          | STATE                               |
 | /team/poses         | geometry_msgs/PoseArray             | STATE (simulator; all members)      |
 | /clock              | rosgraph_msgs/Clock                 | CLOCK                               |
@@ -19,23 +20,20 @@ from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from team_control.ros.conversions import WORLD_FRAME  # noqa: F401 - part of the registry
-
-TUBE = '/team/tube'
-TEAM_POSES = '/team/poses'
-MARKERS = '/team/markers'
-CLOCK = '/clock'
-DIAGNOSTICS = '/diagnostics'
+from team_control.ros.names import (  # noqa: F401 - the names are part of the registry
+    CLOCK, cmd_topic, DIAGNOSTICS, gains_topic, MARKERS, pose_topic, TEAM_POSES, TUBE,
+    WORLD_FRAME)
 
 LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
                      reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 """Plan and gains: a late subscriber still gets the last message (reliable, transient local, 1)."""
 
-STATE = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
+STATE = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
                    reliability=ReliabilityPolicy.RELIABLE,
                    durability=DurabilityPolicy.VOLATILE)
-"""Poses and commands: reliable so that a lockstep flight loses nothing."""
+"""Poses and commands: reliable, and deep enough (100 steps) that a reader that falls
+behind for a moment (the recorder under load) loses nothing."""
 
 CLOCK_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
                        reliability=ReliabilityPolicy.RELIABLE,
@@ -51,18 +49,3 @@ DIAGNOSTICS_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
                              reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.VOLATILE)
 """/diagnostics, as diagnostic_updater publishes it."""
-
-
-def gains_topic(member: str) -> str:
-    """/<member>/gains: that member's rows of the feedback gains (latched)."""
-    return f'/{member}/gains'
-
-
-def pose_topic(member: str) -> str:
-    """/<member>/pose: geometry_msgs/PoseStamped in frame ``world``, metres."""
-    return f'/{member}/pose'
-
-
-def cmd_topic(member: str) -> str:
-    """/<member>/cmd_vel: geometry_msgs/TwistStamped, m/s, in frame ``world``."""
-    return f'/{member}/cmd_vel'

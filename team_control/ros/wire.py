@@ -1,12 +1,14 @@
-"""Hot-path messages on the wire, (de)serialised with rosbags' CDR instead of rclpy objects.
+"""
+Hot-path messages on the wire, (de)serialised with rosbags' CDR instead of rclpy objects.
 
 Poses, team poses, commands and /clock go out and come in once per control step and
 member. rclpy turns CDR into Python message objects slowly (a 16-pose PoseArray takes
 ~0.5 ms to deserialise here); rosbags' generated CDR code does the same in ~0.07 ms and
-writes byte-identical CDR. So the simulator and the controllers publish these as
-serialised bytes (``Publisher.publish(bytes)``) and subscribe with ``raw=True``; the
-topics, types and QoS are unchanged and any ROS 2 node talks to them as usual. The
-message objects here are rosbags dataclasses with the same field names as rclpy's.
+writes the CDR rclpy sends (equal but for alignment padding, which rosbags zeroes and
+Fast CDR leaves as it finds it; test/test_wire.py). So the simulator and the controllers
+publish these as serialised bytes (``Publisher.publish(bytes)``) and subscribe with
+``raw=True``; the topics, types and QoS are unchanged and any ROS 2 node talks to them as
+usual. The message objects here are rosbags dataclasses with the same field names as rclpy's.
 """
 
 from __future__ import annotations
@@ -44,35 +46,60 @@ def decode(raw: bytes, msgtype: str) -> object:
     return TYPESTORE.deserialize_cdr(raw, msgtype)
 
 
+def pose_array_positions(raw: bytes) -> tuple[int, str, np.ndarray]:
+    """
+    Read (stamp in ns, frame_id, positions (k, 3)) of a serialised PoseArray, with numpy.
+
+    The controllers take one /team/poses per step; building k Pose objects only to read
+    their positions is most of the cost of a step (~60 µs of ~240 µs at k = 16), so this
+    reads the CDR layout directly: after the 4-byte encapsulation header, stamp (int32,
+    uint32), frame_id (uint32 length including the NUL, then the bytes), the sequence
+    length (uint32, 4-aligned), then k Poses of 7 float64 each (8-aligned). The test
+    suite checks it against rosbags' deserialiser for frame ids of every alignment.
+    """
+    if raw[1] not in (0, 1):
+        raise ValueError(f'unsupported CDR encapsulation {raw[:2].hex()}')
+    order = '<' if raw[1] == 1 else '>'
+    sec, nanosec, length = np.frombuffer(raw, dtype=f'{order}u4', count=3, offset=4)
+    frame = bytes(raw[16:16 + length - 1]).decode()
+    offset = (12 + int(length) + 3) & ~3
+    count = int(np.frombuffer(raw, dtype=f'{order}u4', count=1, offset=4 + offset)[0])
+    offset = (offset + 4 + 7) & ~7
+    values = (np.frombuffer(raw, dtype=f'{order}f8', count=7 * count, offset=4 + offset)
+              if count else np.zeros(0))
+    sec = int(np.int32(np.uint32(sec)))
+    return sec * 1_000_000_000 + int(nanosec), frame, values.reshape(count, 7)[:, :3]
+
+
 def stamp(nanoseconds: int) -> Time:
     """builtin_interfaces/Time of integer nanoseconds."""
     return Time(sec=int(nanoseconds // 1_000_000_000), nanosec=int(nanoseconds % 1_000_000_000))
 
 
 def pose(xyz: Sequence[float]) -> Pose:
-    """A Pose at ``xyz`` metres with the identity orientation."""
+    """Return a Pose at ``xyz`` metres with the identity orientation."""
     return Pose(position=Point(x=float(xyz[0]), y=float(xyz[1]), z=float(xyz[2])),
                 orientation=_IDENTITY)
 
 
 def pose_stamped(nanoseconds: int, frame: str, xyz: Sequence[float]) -> PoseStamped:
-    """A PoseStamped at ``xyz`` metres."""
+    """Return a PoseStamped at ``xyz`` metres."""
     return PoseStamped(header=Header(stamp=stamp(nanoseconds), frame_id=frame), pose=pose(xyz))
 
 
 def pose_array(nanoseconds: int, frame: str, rows: np.ndarray) -> PoseArray:
-    """A PoseArray of positions ``rows`` (k, 3) metres."""
+    """Return a PoseArray of positions ``rows`` (k, 3) metres."""
     return PoseArray(header=Header(stamp=stamp(nanoseconds), frame_id=frame),
                      poses=[pose(row) for row in rows])
 
 
 def twist_stamped(time: Time, frame: str, velocity: Sequence[float]) -> TwistStamped:
-    """A TwistStamped of linear ``velocity`` (m/s) and zero angular velocity."""
+    """Return a TwistStamped of linear ``velocity`` (m/s) and zero angular velocity."""
     linear = Vector3(x=float(velocity[0]), y=float(velocity[1]), z=float(velocity[2]))
     return TwistStamped(header=Header(stamp=time, frame_id=frame),
                         twist=Twist(linear=linear, angular=_ZERO))
 
 
 def clock(nanoseconds: int) -> Clock:
-    """A rosgraph_msgs/Clock at ``nanoseconds``."""
+    """Return a rosgraph_msgs/Clock at ``nanoseconds``."""
     return Clock(clock=stamp(nanoseconds))

@@ -1,0 +1,92 @@
+"""
+A lean loop for a node's high-rate subscriptions and its timers.
+
+rclpy's SingleThreadedExecutor rebuilds a wait set of every entity of a node (timers,
+parameter services, QoS event handlers, …) for each message; for a controller that is
+~0.35 ms of CPU per message here, against ~0.12 ms when one fixed wait set holds only the
+subscriptions that carry a message every control step (measured with an echo between two
+processes). :func:`spin_hot` waits on a wait set of those subscriptions and of the node's
+timers; it takes every queued message of the subscriptions and passes it to the
+subscription's own callback, calls the timers that are due, and gives the executor a
+non-blocking turn for everything else (services, the other subscriptions) every
+``period`` seconds. Everything runs in this thread, one callback at a time; a message the
+executor happens to take goes to the same callback, so order is kept.
+
+The wait set and handle calls are rclpy's internal API (``rclpy.impl``), the one the
+executors themselves use: the same calls, in the same way, as Executor._take_timer and
+Executor._take_subscription.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from contextlib import ExitStack
+import time
+
+from rclpy.executors import Executor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
+from rclpy.subscription import Subscription
+from rclpy.timer import Timer
+
+
+def take_all(subscription: Subscription) -> int:
+    """Pass every queued message of ``subscription`` to its callback; return how many."""
+    count = 0
+    handle = subscription.handle
+    while True:
+        with handle:
+            taken = handle.take_message(subscription.msg_type, subscription.raw)
+        if taken is None:
+            return count
+        subscription.callback(taken[0])
+        count += 1
+
+
+def call_if_due(timer: Timer) -> None:
+    """Call ``timer``'s callback if its period has elapsed (as the executor does)."""
+    with timer.handle:
+        if not timer.handle.is_timer_ready():
+            return
+        timer.handle.call_timer()
+    timer.callback()
+
+
+def spin_hot(executor: Executor, node: Node, hot: Callable[[], list[Subscription]],
+             period: float = 0.5, should_stop: Callable[[], bool] = lambda: False) -> None:
+    """
+    Spin ``node`` until its context shuts down or ``should_stop()``; see the module doc.
+
+    ``hot()`` returns the node's high-rate subscriptions (it may change between calls).
+    """
+    context = node.context
+    last_turn = 0.0
+    timeout_ns = int(period * 1e9)
+    wait_set, size = None, None
+    while context.ok() and not should_stop():
+        subscriptions = hot()
+        timers = [timer for timer in node.timers if not timer.is_canceled()]
+        if not subscriptions and not timers:
+            executor.spin_once(timeout_sec=period)
+            continue
+        if size != (len(subscriptions), len(timers)):
+            size = (len(subscriptions), len(timers))
+            wait_set = _rclpy.WaitSet(size[0], 0, size[1], 0, 0, 0, context.handle)
+        with ExitStack() as handles:
+            for entity in (*subscriptions, *timers):
+                handles.enter_context(entity.handle)
+            handles.enter_context(context.handle)
+            wait_set.clear_entities()
+            for subscription in subscriptions:
+                wait_set.add_subscription(subscription.handle)
+            for timer in timers:
+                wait_set.add_timer(timer.handle)
+            wait_set.wait(timeout_ns)
+        for timer in timers:
+            call_if_due(timer)
+        for subscription in subscriptions:
+            take_all(subscription)
+        now = time.monotonic()
+        if now - last_turn >= period:
+            last_turn = now
+            executor.spin_once(timeout_sec=0.0)

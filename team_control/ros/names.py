@@ -1,0 +1,29 @@
+"""
+Topic names and the frame of the team_control graph (interfaces.md §4), without rclpy.
+
+Part of the registry :mod:`team_control.ros.topics` (which adds the QoS profiles and
+re-exports these); the bag reader uses them without importing rclpy.
+"""
+
+TUBE = '/team/tube'
+TEAM_POSES = '/team/poses'
+MARKERS = '/team/markers'
+CLOCK = '/clock'
+DIAGNOSTICS = '/diagnostics'
+WORLD_FRAME = 'world'
+"""The frame of every pose, command and marker."""
+
+
+def gains_topic(member: str) -> str:
+    """/<member>/gains: that member's rows of the feedback gains (latched)."""
+    return f'/{member}/gains'
+
+
+def pose_topic(member: str) -> str:
+    """/<member>/pose: geometry_msgs/PoseStamped in frame ``world``, metres."""
+    return f'/{member}/pose'
+
+
+def cmd_topic(member: str) -> str:
+    """/<member>/cmd_vel: geometry_msgs/TwistStamped, m/s, in frame ``world``."""
+    return f'/{member}/cmd_vel'

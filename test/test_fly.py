@@ -1,0 +1,581 @@
+"""
+``team-control fly``: every node its own process, a bag, metrics from the bag.
+
+The executables come from a colcon build of this repository into a temporary workspace
+(``--symlink-install``, built once per module by the ``installed`` fixture; the colcon
+test checks that layout), put first on AMENT_PREFIX_PATH of the ``fly`` subprocesses.
+Networking rule: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and the session's ROS_DOMAIN_ID
+(test/conftest.py) are inherited by every process; the capture test checks that no
+DDS packet leaves on a non-loopback interface.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+import fcntl
+import json
+import os
+from pathlib import Path
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+pytestmark = pytest.mark.ros
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / 'config'
+
+EXECUTABLES = ('ellipsoid_planner', 'uav_controller', 'kinematic_simulator', 'flight_recorder')
+
+
+# -- helpers ---------------------------------------------------------------------------
+
+
+@dataclass
+class Install:
+    """A colcon install of the package in a temporary workspace."""
+
+    workspace: Path
+    prefix: Path
+    build_seconds: float
+
+    @property
+    def lib(self) -> Path:
+        """Return install/team_control/lib/team_control, where ``ros2 run`` looks."""
+        return self.prefix / 'lib' / 'team_control'
+
+    def env(self, **extra: str) -> dict[str, str]:
+        """Return the environment of a child: this install first on AMENT_PREFIX_PATH."""
+        env = dict(os.environ)
+        env['AMENT_PREFIX_PATH'] = os.pathsep.join([str(self.prefix), sys.prefix])
+        env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        env.update(extra)
+        return env
+
+
+@pytest.fixture(scope='module')
+def installed(tmp_path_factory) -> Install:
+    """Build the package with colcon (symlink install) in a temporary workspace."""
+    ws = tmp_path_factory.mktemp('colcon_ws')
+    env = dict(os.environ, AMENT_PREFIX_PATH=sys.prefix)
+    start = time.monotonic()
+    result = subprocess.run(
+        [sys.executable, '-m', 'colcon', '--log-base', str(ws / 'log'), 'build',
+         '--symlink-install', '--base-paths', str(ROOT), '--build-base', str(ws / 'build'),
+         '--install-base', str(ws / 'install')],
+        cwd=ws, env=env, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    return Install(ws, ws / 'install' / 'team_control', time.monotonic() - start)
+
+
+def cli(args: list[str], env: dict[str, str], timeout: float = 240.0
+        ) -> subprocess.CompletedProcess:
+    """Run ``team-control ARGS`` to completion."""
+    return subprocess.run([sys.executable, '-m', 'team_control.cli', *map(str, args)], env=env,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def start_cli(args: list[str], env: dict[str, str], out: Path) -> subprocess.Popen:
+    """Start ``team-control ARGS`` in its own session, output to ``out``."""
+    with open(out, 'wb') as log:
+        return subprocess.Popen([sys.executable, '-m', 'team_control.cli', *map(str, args)],
+                                env=env, stdin=subprocess.DEVNULL, stdout=log,
+                                stderr=subprocess.STDOUT, start_new_session=True)
+
+
+def scenario_copy(tmp_path: Path, source: Path, **changes: object) -> Path:
+    """Write a copy of a shipped scenario with other horizon steps or flight scales."""
+    data = yaml.safe_load(source.read_text())
+    if 'steps' in changes:
+        data['horizon']['steps'] = changes.pop('steps')
+    data['flight'].update(changes)
+    path = tmp_path / f'{source.stem}_copy.yaml'
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def wait_for_line(path: Path, text: str, timeout: float, process: subprocess.Popen) -> None:
+    """Wait until ``path`` holds a line with ``text`` (fail if ``process`` ends first)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if path.is_file() and text in path.read_text(errors='replace'):
+            return
+        if process.poll() is not None:
+            pytest.fail(f'process ended (status {process.returncode}) before {text!r} '
+                        f'appeared in {path}')
+        time.sleep(0.05)
+    pytest.fail(f'{text!r} not in {path} after {timeout} s')
+
+
+def read_pids(out: Path, timeout: float = 60.0) -> dict:
+    """Return DIR/logs/pids.json once it lists the simulator."""
+    path = out / 'logs' / 'pids.json'
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if path.is_file():
+            try:
+                pids = json.loads(path.read_text())
+            except ValueError:
+                pids = {}
+            if 'kinematic_simulator' in pids.get('processes', {}):
+                return pids
+        time.sleep(0.05)
+    pytest.fail(f'{path} does not list the simulator after {timeout} s')
+
+
+def stop_process(process: subprocess.Popen) -> None:
+    """Kill a test's child process group if it is still running."""
+    if process.poll() is None:
+        os.killpg(process.pid, signal.SIGKILL)
+        process.wait(10)
+
+
+def proc_matches(marker: str, domain_id: str) -> list[str]:
+    """Return the processes (not this one, its ancestors) naming ``marker`` or in the domain."""
+    mine = set()
+    pid = os.getpid()
+    while pid > 1:
+        mine.add(pid)
+        try:
+            stat = Path(f'/proc/{pid}/stat').read_text()
+        except OSError:
+            break
+        pid = int(stat.rsplit(')', 1)[1].split()[1])
+    found = []
+    env_entry = f'ROS_DOMAIN_ID={domain_id}'.encode()
+    for entry in Path('/proc').iterdir():
+        if not entry.name.isdigit() or int(entry.name) in mine:
+            continue
+        try:
+            cmdline = (entry / 'cmdline').read_bytes().replace(b'\0', b' ').decode(
+                errors='replace')
+            environ = (entry / 'environ').read_bytes().split(b'\0')
+        except OSError:
+            continue
+        if marker in cmdline or env_entry in environ:
+            found.append(f'{entry.name}: {cmdline[:160]}')
+    return found
+
+
+def bag_poses(bag: Path, member: str, names: Sequence[str]) -> list[tuple[int, int, np.ndarray]]:
+    """
+    Return (bag receive time ns, header stamp ns, position) of every pose of ``member``.
+
+    Read with rosbags directly: /<member>/pose when the bag has it, else the member's row
+    of /team/poses (``names`` is the scenario's member order).
+    """
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import get_typestore, Stores
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    out = []
+    with Reader(bag) as reader:
+        topics = {c.topic for c in reader.connections}
+        topic = f'/{member}/pose' if f'/{member}/pose' in topics else '/team/poses'
+        assert topic in topics, f'{bag} has neither /{member}/pose nor /team/poses'
+        connections = [c for c in reader.connections if c.topic == topic]
+        for connection, received, raw in reader.messages(connections=connections):
+            msg = store.deserialize_cdr(raw, connection.msgtype)
+            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            pose = msg.pose if topic != '/team/poses' else msg.poses[list(names).index(member)]
+            p = pose.position
+            out.append((received, stamp, np.array([p.x, p.y, p.z])))
+    return out
+
+
+# -- colcon ----------------------------------------------------------------------------
+
+
+def test_colcon_symlink_install_runs_the_planner(installed, tmp_path):
+    """The colcon install has every executable; ellipsoid_planner publishes, then exits 0."""
+    print(f'colcon build --symlink-install took {installed.build_seconds:.1f} s')
+    for exe in EXECUTABLES:
+        assert os.access(installed.lib / exe, os.X_OK), f'{installed.lib / exe} missing'
+    log = tmp_path / 'planner.log'
+    with open(log, 'wb') as out:
+        planner = subprocess.Popen(
+            [str(installed.lib / 'ellipsoid_planner'), '--ros-args', '-p',
+             f'scenario:={CONFIG / "paper_fig1.yaml"}'], env=installed.env(), stdout=out,
+            stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        wait_for_line(log, 'published on /team/tube', 60.0, planner)
+        os.killpg(planner.pid, signal.SIGINT)
+        status = planner.wait(15)
+    finally:
+        stop_process(planner)
+    text = log.read_text()
+    assert status == 0, text
+    assert 'plan ' in text and 'paper_fig1' in text
+
+
+# -- lockstep flights equal simulate ------------------------------------------------------
+
+
+def _max_dx_against_simulate(installed: Install, scenario: Path, out: Path, sim: Path
+                             ) -> float:
+    """Fly and simulate ``scenario``; return max |Δx| of the bag's trajectory against simulate."""
+    from team_control.bag import read_flight
+    from team_control.trajectory_csv import read_trajectory_csv
+
+    flown = cli(['fly', scenario, '-o', out, '--no-figures'], installed.env())
+    assert flown.returncode == 0, flown.stdout[-3000:] + flown.stderr[-3000:]
+    simulated = cli(['simulate', scenario, '-o', sim, '--no-figures'], installed.env())
+    assert simulated.returncode == 0, simulated.stderr
+    bag = read_flight(out / 'bag')
+    assert bag.complete, bag.problem
+    reference = read_trajectory_csv(sim / 'trajectory.csv')
+    assert bag.trajectory.x.shape == reference.x.shape
+    return float(np.max(np.abs(bag.trajectory.x - reference.x)))
+
+
+def test_fly_paper_fig1_equals_simulate(installed, tmp_path):
+    """The shipped paper_fig1 flown in lockstep equals ``simulate``; metrics, report, plot."""
+    from team_control.bag import read_flight
+    from team_control.trajectory_csv import read_trajectory_csv
+
+    out, sim = tmp_path / 'fly', tmp_path / 'sim'
+    flown = cli(['fly', CONFIG / 'paper_fig1.yaml', '-o', out], installed.env())
+    print(flown.stdout)
+    assert flown.returncode == 0, flown.stdout[-3000:] + flown.stderr[-3000:]
+    simulated = cli(['simulate', CONFIG / 'paper_fig1.yaml', '-o', sim, '--no-figures'],
+                    installed.env())
+    assert simulated.returncode == 0, simulated.stderr
+
+    bag = read_flight(out / 'bag')
+    assert bag.complete, bag.problem
+    reference = read_trajectory_csv(sim / 'trajectory.csv')
+    assert bag.trajectory.x.shape == reference.x.shape == (1001, 3, 2)
+    dx = float(np.max(np.abs(bag.trajectory.x - reference.x)))
+    print(f'paper_fig1: max |Δx| bag vs simulate = {dx:.3g}')
+    assert dx <= 1e-9
+    written = read_trajectory_csv(out / 'trajectory.csv')
+    assert np.array_equal(written.x, bag.trajectory.x)
+
+    fly_metrics = json.loads((out / 'metrics.json').read_text())
+    sim_metrics = json.loads((sim / 'metrics.json').read_text())
+    # the keys of `simulate`, those `report` adds for a bag, and the flight's own section
+    assert set(fly_metrics) == set(sim_metrics) | {
+        'flight', 'source', 'mode', 'complete', 'predicted_cost_source',
+        'plan_id_matches_scenario', 'simulator'}
+    assert fly_metrics['predicted_cost_source'] == 'plan message'
+    assert fly_metrics['plan_id_matches_scenario'] is True
+    assert fly_metrics['predicted_cost'] == pytest.approx(sim_metrics['predicted_cost'],
+                                                          rel=1e-12)
+    assert fly_metrics['plan_id'] == sim_metrics['plan_id']
+    assert fly_metrics['closed_loop_cost'] == pytest.approx(sim_metrics['closed_loop_cost'],
+                                                            rel=1e-9)
+    flight = fly_metrics['flight']
+    assert flight['mode'] == 'lockstep' and flight['complete'] is True
+    assert flight['flight_wall_s'] > 0 and flight['wall_time_s'] >= flight['flight_wall_s']
+    assert (out / 'scenario.yaml').is_file()
+    assert sorted(p.name for p in (out / 'figures').glob('*.png'))
+
+    pids = json.loads((out / 'logs' / 'pids.json').read_text())
+    assert set(pids['processes']) == {'flight_recorder', 'ellipsoid_planner', 'controller_uav1',
+                                      'controller_uav2', 'controller_uav3',
+                                      'kinematic_simulator'}
+    for name in pids['processes']:
+        assert (out / 'logs' / f'{name}.log').is_file()
+
+    for source in (out, out / 'bag'):
+        report = cli(['report', source], installed.env())
+        assert report.returncode == 0, report.stderr
+        assert 'closed-loop cost J' in report.stdout
+    plot = cli(['plot', out / 'bag', '-o', tmp_path / 'plots'], installed.env())
+    assert plot.returncode == 0, plot.stderr
+    assert list((tmp_path / 'plots').glob('*.png'))
+
+
+def test_fly_swarm3d_equals_simulate(installed, tmp_path):
+    """The 3-D swarm (8 members; 300 of its 1000 steps, same flight time) equals ``simulate``."""
+    scenario = scenario_copy(tmp_path, CONFIG / 'swarm3d.yaml', steps=300)
+    dx = _max_dx_against_simulate(installed, scenario, tmp_path / 'fly', tmp_path / 'sim')
+    print(f'swarm3d (300 steps): max |Δx| bag vs simulate = {dx:.3g}')
+    assert dx <= 1e-9
+
+
+# -- failures and bad input ------------------------------------------------------------
+
+
+def test_fly_bad_scenario_exits_2_before_any_process(installed, tmp_path):
+    """A bad scenario is one error line and status 2; nothing is started or written."""
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text((CONFIG / 'paper_fig1.yaml').read_text().replace('omega: 0.1',
+                                                                    'omega: -0.1'))
+    result = cli(['fly', bad, '-o', tmp_path / 'out'], installed.env())
+    assert result.returncode == 2, result.stderr
+    assert 'omega' in result.stderr and len(result.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / 'out').exists()
+
+
+def test_fly_without_executables_exits_1_saying_colcon(tmp_path):
+    """No install on AMENT_PREFIX_PATH: one line naming colcon, status 1."""
+    env = dict(os.environ, AMENT_PREFIX_PATH=sys.prefix)
+    result = cli(['fly', CONFIG / 'paper_fig1.yaml', '-o', tmp_path / 'out'], env)
+    assert result.returncode == 1
+    assert 'colcon' in result.stderr and len(result.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / 'out').exists()
+
+
+def test_fly_ill_posed_scenario_exits_3_with_the_planner_line(installed, tmp_path):
+    """The planner's status 3 (Riccati escape) is passed on with its error; nothing is left."""
+    ill = tmp_path / 'ill.yaml'
+    ill.write_text(yaml.safe_dump({
+        'name': 'ill_posed', 'dimension': 2,
+        'horizon': {'t0': 0.0, 'theta': 1.0, 'steps': 200}, 'omega': 0.1,
+        'min_separation': 0.01,
+        'members': [{'name': 'uav1', 'start': [0.0, 0.0], 'target': [1.0, 1.0], 'beta': 1.0},
+                    {'name': 'uav2', 'start': [0.1, 0.0], 'target': [1.1, 1.0], 'beta': 1.0}],
+        'kappa': [[0.0, 6.0], [6.0, 0.0]],
+        'ellipsoid': {'mode': 'waypoints', 'knots': [
+            {'t': 0.0, 'center': [0.0, 0.0], 'shape': [[0.25, 0.0], [0.0, 0.25]]},
+            {'t': 1.0, 'center': [1.0, 1.0], 'shape': [[0.25, 0.0], [0.0, 0.25]]}]},
+        'flight': {'time_scale': 1.0, 'length_scale': 10.0, 'altitude': 50.0}}))
+    out = tmp_path / 'out'
+    result = cli(['fly', ill, '-o', out], installed.env(), timeout=120)
+    assert result.returncode == 3, result.stdout + result.stderr
+    assert 'ellipsoid_planner' in result.stderr and 'escape' in result.stderr.lower()
+    assert proc_matches(str(tmp_path), os.environ['ROS_DOMAIN_ID']) == []
+
+
+# -- realtime: a controller lost mid-flight ------------------------------------------------
+
+
+def test_realtime_controller_killed_its_uav_stops_others_finish(installed, tmp_path):
+    """SIGKILL one controller: its UAV stops within command_timeout; the bag is complete."""
+    from team_control.bag import read_flight
+
+    command_timeout = 0.1   # the simulator's default
+    scenario = scenario_copy(tmp_path, CONFIG / 'paper_fig1.yaml', steps=200, time_scale=4.0)
+    out = tmp_path / 'fly'
+    fly = start_cli(['fly', scenario, '-o', out, '--realtime', '--no-figures'],
+                    installed.env(), tmp_path / 'fly.log')
+    try:
+        pids = read_pids(out)
+        wait_for_line(out / 'logs' / 'kinematic_simulator.log', 'step 40/200', 60.0, fly)
+        os.killpg(pids['processes']['controller_uav2'], signal.SIGKILL)
+        killed_ns = time.time_ns()
+        status = fly.wait(120)
+    finally:
+        stop_process(fly)
+    text = (tmp_path / 'fly.log').read_text()
+    print(text)
+    assert status == 0, text
+    assert 'controller_uav2 exited' in text
+
+    flight = read_flight(out / 'bag')
+    assert flight.complete, flight.problem        # the final step of every member is in
+    assert flight.trajectory.x.shape[0] == 201
+    names = flight.scenario.names
+    poses = bag_poses(out / 'bag', 'uav2', names)
+    stamps = [stamp for _, stamp, _ in poses]
+    assert stamps[-1] == 4_000_000_000
+    # the first pose from which uav2 never moves again
+    last_move = max(j for j in range(1, len(poses))
+                    if not np.array_equal(poses[j][2], poses[j - 1][2]))
+    stopped_at = poses[last_move][0]
+    after_kill = (stopped_at - killed_ns) / 1e9
+    print(f'uav2 stopped {after_kill * 1e3:.0f} ms after the kill (step '
+          f'{stamps[last_move] / 20e6:.0f} of 200); command_timeout {command_timeout} s')
+    assert -0.05 <= after_kill <= command_timeout + 0.1
+    assert all(np.array_equal(p, poses[-1][2]) for _, _, p in poses[last_move:])
+    for name in ('uav1', 'uav3'):    # the others kept flying after the kill
+        others = bag_poses(out / 'bag', name, names)
+        late = [p for received, _, p in others if received > stopped_at]
+        assert len(late) > 10 and not np.array_equal(late[0], late[-1])
+    metrics = json.loads((out / 'metrics.json').read_text())
+    assert metrics['flight']['mode'] == 'realtime'
+    assert metrics['flight']['zero_commands'] > 0
+
+
+# -- Ctrl-C ------------------------------------------------------------------------------
+
+
+def test_sigint_to_fly_exits_130_bag_readable_nothing_left(installed, tmp_path):
+    """SIGINT mid-flight: status 130, the bag opens with rosbags, no process of it is left."""
+    from rosbags.rosbag2 import Reader
+
+    scenario = scenario_copy(tmp_path, CONFIG / 'paper_fig1.yaml', steps=2000)
+    out = tmp_path / 'fly'
+    fly = start_cli(['fly', scenario, '-o', out, '--no-figures'], installed.env(),
+                    tmp_path / 'fly.log')
+    try:
+        pids = read_pids(out)
+        wait_for_line(out / 'logs' / 'kinematic_simulator.log', 'step 200/2000', 60.0, fly)
+        os.kill(fly.pid, signal.SIGINT)
+        start = time.monotonic()
+        status = fly.wait(60)
+        stopped_in = time.monotonic() - start
+    finally:
+        stop_process(fly)
+    text = (tmp_path / 'fly.log').read_text()
+    print(text, f'fly stopped {stopped_in:.1f} s after SIGINT')
+    assert status == 130, text
+    for name, pid in pids['processes'].items():
+        with pytest.raises(ProcessLookupError):
+            os.killpg(pid, 0)
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+    assert proc_matches(str(tmp_path), os.environ['ROS_DOMAIN_ID']) == []
+    with Reader(out / 'bag') as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    assert counts.get('/team/poses', 0) > 200, counts     # the recorder's default poses:=team
+    assert 'bag closed' in (out / 'logs' / 'flight_recorder.log').read_text()
+
+
+# -- no DDS traffic off the machine ---------------------------------------------------------
+
+
+IFF_UP, IFF_LOOPBACK = 0x1, 0x8
+SIOCGIFBRDADDR = 0x8919
+PACKET_OUTGOING = 4
+PROBE = b'RTPS-probe'
+PROBE_PORT = 9   # discard
+
+
+def capture_interfaces() -> list[str]:
+    """Return the non-loopback interfaces that are up."""
+    names = []
+    for path in sorted(Path('/sys/class/net').iterdir()):
+        try:
+            flags = int((path / 'flags').read_text(), 16)
+            state = (path / 'operstate').read_text().strip()
+        except (OSError, ValueError):
+            continue
+        if flags & IFF_UP and not flags & IFF_LOOPBACK and state != 'down':
+            names.append(path.name)
+    return names
+
+
+def udp_of_frame(frame: bytes) -> tuple[int, int, bytes] | None:
+    """Return (source port, destination port, payload) of an Ethernet frame holding UDP."""
+    offset, ethertype = 14, struct.unpack_from('!H', frame, 12)[0] if len(frame) >= 14 else 0
+    while ethertype in (0x8100, 0x88A8) and len(frame) >= offset + 4:   # VLAN tags
+        ethertype = struct.unpack_from('!H', frame, offset + 2)[0]
+        offset += 4
+    if ethertype == 0x0800 and len(frame) >= offset + 20:
+        ihl = (frame[offset] & 0x0F) * 4
+        if frame[offset + 9] != 17:
+            return None
+        offset += ihl
+    elif ethertype == 0x86DD and len(frame) >= offset + 40:
+        if frame[offset + 6] != 17:
+            return None
+        offset += 40
+    else:
+        return None
+    if len(frame) < offset + 8:
+        return None
+    sport, dport = struct.unpack_from('!HH', frame, offset)
+    return sport, dport, frame[offset + 8:]
+
+
+class Capture:
+    """A raw AF_PACKET capture on some interfaces, in a thread, counting DDS-looking UDP."""
+
+    def __init__(self, interfaces: list[str], domain_id: int) -> None:
+        """Open one raw socket per interface (PermissionError without CAP_NET_RAW)."""
+        self.sockets = []
+        for name in interfaces:
+            sock = socket.socket(socket.AF_PACKET, socket.SOCK_RAW, socket.ntohs(0x0003))
+            sock.bind((name, 0))
+            sock.settimeout(0.2)
+            self.sockets.append((name, sock))
+        self.dds_ports = set(range(7400, 7701)) | set(range(7400 + 250 * domain_id,
+                                                            7400 + 250 * (domain_id + 1)))
+        self.frames = 0
+        self.probes = 0
+        self.outgoing: list[str] = []
+        self.incoming: list[str] = []
+        self.stop = threading.Event()
+        self.threads = [threading.Thread(target=self.loop, args=(name, sock), daemon=True)
+                        for name, sock in self.sockets]
+
+    def __enter__(self) -> Capture:
+        """Start capturing."""
+        for thread in self.threads:
+            thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        """Stop capturing and close the sockets."""
+        self.stop.set()
+        for thread in self.threads:
+            thread.join(2.0)
+        for _, sock in self.sockets:
+            sock.close()
+
+    def loop(self, name: str, sock: socket.socket) -> None:
+        """Receive frames until stopped; note the DDS-looking ones."""
+        while not self.stop.is_set():
+            try:
+                frame, address = sock.recvfrom(65535)
+            except socket.timeout:
+                continue
+            except OSError:
+                return
+            self.frames += 1
+            udp = udp_of_frame(frame)
+            if udp is None:
+                continue
+            sport, dport, payload = udp
+            if payload.startswith(PROBE):
+                self.probes += 1
+                continue
+            if payload.startswith(b'RTPS') or dport in self.dds_ports:
+                what = f'{name}: UDP {sport} -> {dport}, payload {payload[:8]!r}'
+                (self.outgoing if address[2] == PACKET_OUTGOING else self.incoming).append(what)
+
+
+def send_probe(interface: str) -> str | None:
+    """Send one UDP packet with payload RTPS-probe to the broadcast address of ``interface``."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        try:
+            request = struct.pack('256s', interface.encode()[:15])
+            broadcast = socket.inet_ntoa(fcntl.ioctl(sock.fileno(), SIOCGIFBRDADDR,
+                                                     request)[20:24])
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_BROADCAST, 1)
+            sock.sendto(PROBE, (broadcast, PROBE_PORT))
+        except OSError as error:
+            print(f'capture control: cannot send the probe on {interface}: {error}')
+            return None
+    return broadcast
+
+
+def test_no_dds_packet_leaves_on_non_loopback_interfaces(installed, tmp_path):
+    """During a fly, a raw capture on every non-loopback interface sees no DDS/RTPS packet."""
+    interfaces = capture_interfaces()
+    if not interfaces:
+        pytest.skip('no non-loopback interface is up: nothing to capture on')
+    domain_id = int(os.environ['ROS_DOMAIN_ID'])
+    try:
+        capture = Capture(interfaces, domain_id)
+    except PermissionError:
+        pytest.skip('raw AF_PACKET sockets are not permitted here (no CAP_NET_RAW)')
+    scenario = scenario_copy(tmp_path, CONFIG / 'paper_fig1.yaml', steps=300)
+    with capture:
+        sent = [send_probe(name) for name in interfaces]
+        deadline = time.monotonic() + 3.0
+        while any(sent) and capture.probes == 0 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        if any(sent):
+            print(f'capture control: probe sent to {[s for s in sent if s]}, seen '
+                  f'{capture.probes} time(s)')
+            assert capture.probes >= 1, 'the capture did not see our own probe packet'
+        else:
+            print('capture control: no probe could be sent; the capture is unverified')
+        result = cli(['fly', scenario, '-o', tmp_path / 'fly', '--no-figures'], installed.env())
+        time.sleep(0.5)
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
+    print(f'captured {capture.frames} frames on {interfaces}; DDS-looking: outgoing '
+          f'{len(capture.outgoing)}, incoming (other hosts) {len(capture.incoming)}')
+    assert capture.outgoing == [], capture.outgoing[:5]
