@@ -44,13 +44,16 @@ def run(factory: Callable[[], Node], name: str, args: list[str] | None = None) -
         rclpy.logging.get_logger(name).error(str(error))
         rclpy.try_shutdown()
         sys.exit(error.status)
+    except KeyboardInterrupt:       # Ctrl-C while starting: a normal shutdown
+        rclpy.try_shutdown()
+        sys.exit(0)
     executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    # the node's start-up objects never need collecting: keep the cyclic collector off them
-    gc.collect()
-    gc.freeze()
-    hot = getattr(node, 'hot_subscriptions', None)
     try:
+        executor.add_node(node)
+        # the node's start-up objects never need collecting: keep the collector off them
+        gc.collect()
+        gc.freeze()
+        hot = getattr(node, 'hot_subscriptions', None)
         if hot is None:
             executor.spin()
         else:

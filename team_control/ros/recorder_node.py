@@ -24,7 +24,9 @@ package version (``team_control.version``); :mod:`team_control.bag` reads it bac
 
 With ``stop_at_end`` (default) the recorder closes the bag and exits with status 0
 once the pose of the final step of every member is in (and nothing more has arrived
-for DRAIN_IDLE = 0.2 s, so the simulator's last /diagnostics gets in too). SIGINT
+for DRAIN_IDLE = 0.2 s, so the simulator's last /diagnostics gets in too; and every
+latched topic that has a publisher has its message: a late joiner may get the plan only
+at the publisher's next heartbeat, up to DRAIN_LATCHED = 5 s). SIGINT
 (Ctrl-C) and SIGTERM stop it the same way, exit status 0: it stops waiting, writes
 what is still queued in its subscriptions (everything the middleware has acknowledged
 to a publisher), closes the bag (MCAP summary and metadata.yaml) and only then shuts
@@ -47,7 +49,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
+from rclpy.qos import DurabilityPolicy, QoSProfile
 from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 from rosbags.interfaces import (
@@ -87,7 +89,10 @@ DRAIN_IDLE = 0.2
 """When stopping, keep writing until nothing has arrived for this long (seconds) ..."""
 
 DRAIN_MAX = 2.0
-"""... but for no longer than this (seconds)."""
+"""... but for no longer than this (seconds) ..."""
+
+DRAIN_LATCHED = 5.0
+"""... unless a latched topic with a publisher has not delivered yet: then up to this."""
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -224,11 +229,14 @@ class FlightRecorder(Node):
             finals = {topics.TEAM_POSES: scenario.names}
         plan = recorded_topics(scenario, poses)
         self.recorded: list[Subscription] = []
+        self.latched: list[_Channel] = []
         for topic, msg_type, qos in plan:
             channel = _Channel(self, topic, msg_type, qos, finals.get(topic, ()))
             channel.subscription = self.create_subscription(msg_type, topic, channel,
                                                             recording_qos(qos), raw=True)
             self.recorded.append(channel.subscription)
+            if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL:
+                self.latched.append(channel)
         self.get_logger().info(f'recording {len(plan)} topics to {self.output}')
 
     def hot_subscriptions(self) -> list[Subscription]:
@@ -243,6 +251,11 @@ class FlightRecorder(Node):
             if not self._waiting_final and self.stop_at_end:
                 self.get_logger().info('final poses of every member recorded')
                 self.finished = True
+
+    def latched_missing(self) -> list[str]:
+        """Return the latched topics that have a publisher but no message in the bag yet."""
+        return [c.topic for c in self.latched
+                if c.connection is None and self.count_publishers(c.topic) > 0]
 
     def add_connection(self, topic: str, msg_type: type, qos: QoSProfile) -> Any:
         """Add ``topic`` to the bag with the QoS profiles its publishers offer."""
@@ -308,14 +321,29 @@ class _Stop:
 
 
 def drain(executor: SingleThreadedExecutor, node: FlightRecorder) -> None:
-    """Write what is still queued or arriving until DRAIN_IDLE passes without a message."""
+    """
+    Write what is still queued or arriving until DRAIN_IDLE passes without a message.
+
+    For at most DRAIN_MAX, or DRAIN_LATCHED while a latched topic with a publisher has
+    not delivered its message (then the bag would lack the plan it was flown with).
+    """
     start = time.monotonic()
     node.last_write = max(node.last_write, start)
+    said = False
     while True:
         now = time.monotonic()
-        if now - node.last_write >= DRAIN_IDLE or now - start >= DRAIN_MAX:
-            return
-        executor.spin_once(timeout_sec=DRAIN_IDLE / 4)
+        missing = node.latched_missing()
+        if (missing and now - start < DRAIN_LATCHED) or (
+                now - node.last_write < DRAIN_IDLE and now - start < DRAIN_MAX):
+            if missing and not said and now - start >= DRAIN_IDLE:
+                node.get_logger().info(f'waiting for the latched {", ".join(missing)}')
+                said = True
+            executor.spin_once(timeout_sec=DRAIN_IDLE / 4)
+            continue
+        if missing:
+            node.get_logger().warning(f'closing without {", ".join(missing)}: not delivered '
+                                      f'within {DRAIN_LATCHED:g} s')
+        return
 
 
 def main(args: list[str] | None = None) -> None:
