@@ -83,9 +83,13 @@ def spin_hot(executor: Executor, node: Node, hot: Callable[[], list[Subscription
                 wait_set.add_timer(timer.handle)
             wait_set.wait(timeout_ns)
         for timer in timers:
-            call_if_due(timer)
+            if context.ok():
+                call_if_due(timer)
         for subscription in subscriptions:
-            take_all(subscription)
+            if context.ok():        # a callback may have ended the node (finish())
+                take_all(subscription)
+        if not context.ok():
+            break
         now = time.monotonic()
         if now - last_turn >= period:
             last_turn = now
