@@ -24,8 +24,9 @@ as h → 0 with an O(h²) gap in the optimal cost.
 Implementation: G = LLᵀ (Cholesky), L⁻¹ explicitly (G is well conditioned:
 G ≈ ωh(I + hΦ/ω)); Yᵀ = S L⁻ᵀ, P_k = W0 + Φ − YᵀY (a symmetric rank update),
 K_kᵀ = Yᵀ L⁻¹ written in place into the gain array. All work buffers are allocated
-once; the structured parts of W (block diagonal β_i Q⁻¹ moments and Λ ⊗ I) are added
-without forming W.
+once; the Cholesky factorisation runs on one BLAS thread (faster at these sizes,
+:mod:`team_control.numerics.blas_threads`); the structured parts of W (block
+diagonal β_i Q⁻¹ moments and Λ ⊗ I) are added without forming W.
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ from collections.abc import Callable
 import numpy as np
 from scipy.linalg import blas, lapack
 
+from team_control.numerics.blas_threads import SingleThreaded
 from team_control.numerics.gains import TeamGains
 from team_control.numerics.moments import TubeMoments
 from team_control.numerics.team_lq import TeamLQ
@@ -124,6 +126,7 @@ def solve_sampled(lq: TeamLQ, moments: TubeMoments, t: np.ndarray,
     Pk = np.empty((size, size), order='F')
     symmetrize = LowerToUpper(size)
     every = max(1, steps // 100)
+    single_threaded = SingleThreaded()
 
     for step in range(steps - 1, -1, -1):
         h = float(moments.h[step])
@@ -139,7 +142,8 @@ def solve_sampled(lq: TeamLQ, moments: TubeMoments, t: np.ndarray,
         np.add(Phi, coupling.c0, out=Pk)
         diagonal_blocks(Pk, m, n)[...] += beta * Qinv[0]
 
-        chol, info = lapack.dpotrf(G, lower=1, overwrite_a=1, clean=0)
+        with single_threaded:       # dpotrf at this size is faster on one thread
+            chol, info = lapack.dpotrf(G, lower=1, overwrite_a=1, clean=0)
         if info != 0:
             raise IllPosedError(t[step],
                                 detail=f'stage matrix G_k not positive definite at step {step}')

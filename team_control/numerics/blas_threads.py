@@ -1,0 +1,36 @@
+"""
+Run one LAPACK call single-threaded inside a multi-threaded BLAS recursion.
+
+Measured on the 2-core target at N = 300 (the m = 100 planner): OpenBLAS's dpotrf takes
+0.53 ms with one thread and 0.75 ms with two, while dtrtri, dtrmm and dsyrk are 1.2–1.8×
+faster with two. :class:`SingleThreaded` switches every loaded OpenBLAS to one thread
+for the Cholesky factorisation of each step and back afterwards (a switch costs ~2 µs),
+through threadpoolctl. Without threadpoolctl, or with one thread already, it does
+nothing: the results are the same either way, only the time differs.
+"""
+
+from __future__ import annotations
+
+from types import TracebackType
+
+
+class SingleThreaded:
+    """Context manager: OpenBLAS on one thread inside the ``with`` block."""
+
+    def __init__(self) -> None:
+        try:
+            from threadpoolctl import ThreadpoolController
+        except ImportError:
+            self._libs: list = []
+            return
+        self._libs = [(lib, lib.num_threads) for lib in ThreadpoolController().lib_controllers
+                      if lib.internal_api == 'openblas' and lib.num_threads > 1]
+
+    def __enter__(self) -> None:
+        for lib, _ in self._libs:
+            lib.set_num_threads(1)
+
+    def __exit__(self, kind: type[BaseException] | None, error: BaseException | None,
+                 traceback: TracebackType | None) -> None:
+        for lib, threads in self._libs:
+            lib.set_num_threads(threads)
