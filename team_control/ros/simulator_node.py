@@ -121,6 +121,8 @@ class KinematicSimulator(Node):
         self.started_wall = 0.0
         self.last_progress = time.monotonic()
         self.last_marker_step = -10 ** 9
+        self.marker_every = max(1, int(round(self.get_parameter('marker_period').value
+                                             / self.period)))
         self.exit_status = 0
 
         self.clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, topics.CLOCK_QOS)
@@ -292,10 +294,22 @@ class KinematicSimulator(Node):
                 self.create_timer(0.5, lambda: finish(self, 0), clock=self.steady)
 
     def publish_state(self) -> None:
-        """Publish /clock, every member's pose and /team/poses for the current step."""
+        """
+        Publish /clock, every member's pose and /team/poses for the current step.
+
+        The markers and the separation/containment watch are done first: after the poses
+        go out the simulator must be free to take the answers (in realtime their arrival
+        is the latency measured), and a MarkerArray takes ~1 ms to build.
+        """
         stamp_ns = self.units.stamp_ns(self.step)
-        self.clock_pub.publish(wire.encode(wire.clock(stamp_ns)))
         x = self.X.reshape(self.scenario.m, self.units.n)
+        self.watch(x)
+        if self.step - self.last_marker_step >= self.marker_every or self.step == self.units.steps:
+            self.last_marker_step = self.step
+            self.markers_pub.publish(flight_markers(self.units, x, self.tube_q[self.step],
+                                                    self.tube_Q[self.step],
+                                                    time_msg(stamp_ns)))
+        self.clock_pub.publish(wire.encode(wire.clock(stamp_ns)))
         metres = np.array([self.units.metres(xi) for xi in x])
         for pub, row in zip(self.pose_pubs, metres):
             if pub.get_subscription_count():   # nobody listens in a /team/poses flight
@@ -303,13 +317,6 @@ class KinematicSimulator(Node):
         self.team_pub.publish(wire.encode(wire.pose_array(stamp_ns, topics.WORLD_FRAME, metres)))
         self.published_at[self.step] = time.monotonic()
         self.published_at.pop(self.step - 64, None)
-        self.watch(x)
-        every = max(1, int(round(self.get_parameter('marker_period').value / self.period)))
-        if self.step - self.last_marker_step >= every or self.step == self.units.steps:
-            self.last_marker_step = self.step
-            self.markers_pub.publish(flight_markers(self.units, x, self.tube_q[self.step],
-                                                    self.tube_Q[self.step],
-                                                    time_msg(stamp_ns)))
         tenth = max(1, self.units.steps // 10)
         if self.step % tenth == 0:
             self.get_logger().info(f'step {self.step}/{self.units.steps}')
