@@ -49,6 +49,13 @@ def pytest_report_header(config: pytest.Config) -> str:
             f"ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE')}")
 
 
+@pytest.fixture(scope='session')
+def ros_domain() -> int:
+    """Return the session's ROS domain id (reserved in pytest_configure, localhost only)."""
+    assert os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+    return int(os.environ['ROS_DOMAIN_ID'])
+
+
 def shipped_scenario_files() -> list[Path]:
     """Return every scenario shipped in config/ (ROS params files excluded)."""
     return sorted(p for p in CONFIG.glob('*.yaml') if not p.name.endswith('.params.yaml'))

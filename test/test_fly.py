@@ -551,14 +551,13 @@ def send_probe(interface: str) -> str | None:
     return broadcast
 
 
-def test_no_dds_packet_leaves_on_non_loopback_interfaces(installed, tmp_path):
+def test_no_dds_packet_leaves_on_non_loopback_interfaces(installed, ros_domain, tmp_path):
     """During a fly, a raw capture on every non-loopback interface sees no DDS/RTPS packet."""
     interfaces = capture_interfaces()
     if not interfaces:
         pytest.skip('no non-loopback interface is up: nothing to capture on')
-    domain_id = int(os.environ['ROS_DOMAIN_ID'])
     try:
-        capture = Capture(interfaces, domain_id)
+        capture = Capture(interfaces, ros_domain)
     except PermissionError:
         pytest.skip('raw AF_PACKET sockets are not permitted here (no CAP_NET_RAW)')
     scenario = scenario_copy(tmp_path, CONFIG / 'paper_fig1.yaml', steps=300)

@@ -16,7 +16,6 @@ sleep; the recorder must then drain its queues before it closes the bag.
 
 from __future__ import annotations
 
-from contextlib import ExitStack
 import json
 import os
 from pathlib import Path
@@ -41,27 +40,6 @@ pytestmark = pytest.mark.ros
 
 
 # --------------------------------------------------------------------------- fixtures
-
-@pytest.fixture(scope='module')
-def ros_env():
-    """Apply the networking rule and reserve a ROS domain id before anything starts rclpy."""
-    keys = ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID')
-    saved = {key: os.environ.get(key) for key in keys}
-    with ExitStack() as stack:
-        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-        try:
-            from domain_coordinator import domain_id
-        except ImportError:
-            os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
-        else:
-            os.environ['ROS_DOMAIN_ID'] = str(stack.enter_context(domain_id()))
-        yield int(os.environ['ROS_DOMAIN_ID'])
-    for key, value in saved.items():
-        if value is None:
-            os.environ.pop(key, None)
-        else:
-            os.environ[key] = value
-
 
 @pytest.fixture(scope='module')
 def scenario_file(tmp_path_factory) -> Path:
@@ -234,10 +212,10 @@ class Player:
 
 
 @pytest.fixture
-def player(ros_env, flight):
+def player(ros_domain, flight):
     """Start a Player; shut it down after the test."""
     plan, trajectory = flight
-    p = Player(plan, trajectory, ros_env)
+    p = Player(plan, trajectory, ros_domain)
     yield p
     p.close()
 
@@ -264,10 +242,10 @@ def record(player: Player, scenario: Path, output: Path, steps: range, stop: int
 
 
 @pytest.fixture(scope='module')
-def full_bag(ros_env, flight, scenario_file, tmp_path_factory) -> tuple[Path, str, int, int]:
+def full_bag(ros_domain, flight, scenario_file, tmp_path_factory) -> tuple[Path, str, int, int]:
     """Record a whole flight with stop_at_end (the recorder exits by itself)."""
     plan, trajectory = flight
-    p = Player(plan, trajectory, ros_env)
+    p = Player(plan, trajectory, ros_domain)
     try:
         out = tmp_path_factory.mktemp('full') / 'bag'
         start = time.time_ns()
@@ -462,7 +440,7 @@ def test_signal_mid_recording_keeps_everything(player, scenario_file, tmp_path, 
     assert 'INCOMPLETE flight (9 steps flown)' in result.stdout
 
 
-def test_drain_writes_what_is_still_queued(player, scenario_file, tmp_path):
+def test_drain_writes_what_is_still_queued(player, ros_domain, scenario_file, tmp_path):
     """
     What the middleware acknowledged but the executor never handed over is written on stop.
 
@@ -479,7 +457,7 @@ def test_drain_writes_what_is_still_queued(player, scenario_file, tmp_path):
     from team_control.ros import recorder_node, topics
 
     context = rclpy.Context()
-    rclpy.init(context=context, domain_id=int(os.environ['ROS_DOMAIN_ID']))
+    rclpy.init(context=context, domain_id=ros_domain)
     node = recorder_node.FlightRecorder(context=context, parameter_overrides=[
         Parameter('scenario', value=str(scenario_file)),
         Parameter('output', value=str(tmp_path / 'bag'))])
@@ -515,7 +493,7 @@ def test_drain_writes_what_is_still_queued(player, scenario_file, tmp_path):
     assert counts == expected
 
 
-def test_bad_parameters_exit_2(ros_env, scenario_file, tmp_path):
+def test_bad_parameters_exit_2(ros_domain, scenario_file, tmp_path):
     """No scenario, an unreadable one, an existing output: one error line, exit status 2."""
     for scenario, output, what in [('', tmp_path / 'a', 'parameter scenario is empty'),
                                    (tmp_path / 'missing.yaml', tmp_path / 'b',

@@ -24,28 +24,25 @@ from team_control.ros.names import (  # noqa: F401 - the names are part of the r
     CLOCK, cmd_topic, DIAGNOSTICS, gains_topic, MARKERS, pose_topic, TEAM_POSES, TUBE,
     WORLD_FRAME)
 
-LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
-                     reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+def _reliable(depth: int, durability: DurabilityPolicy) -> QoSProfile:
+    """Return a reliable keep-last profile of ``depth`` with ``durability``."""
+    return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST,
+                      reliability=ReliabilityPolicy.RELIABLE, durability=durability)
+
+
+LATCHED = _reliable(1, DurabilityPolicy.TRANSIENT_LOCAL)
 """Plan and gains: a late subscriber still gets the last message (reliable, transient local, 1)."""
 
-STATE = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
-                   reliability=ReliabilityPolicy.RELIABLE,
-                   durability=DurabilityPolicy.VOLATILE)
+STATE = _reliable(100, DurabilityPolicy.VOLATILE)
 """Poses and commands: reliable, and deep enough (100 steps) that a reader that falls
 behind for a moment (the recorder under load) loses nothing."""
 
-CLOCK_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
-                       reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE)
+CLOCK_QOS = _reliable(10, DurabilityPolicy.VOLATILE)
 """/clock from the simulator (rclpy's own best-effort /clock subscription accepts it)."""
 
-MARKERS_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+MARKERS_QOS = _reliable(1, DurabilityPolicy.TRANSIENT_LOCAL)
 """Markers: latched so that RViz/Foxglove opened mid-flight draws the tube at once."""
 
-DIAGNOSTICS_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
-                             reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.VOLATILE)
+DIAGNOSTICS_QOS = _reliable(10, DurabilityPolicy.VOLATILE)
 """/diagnostics, as diagnostic_updater publishes it."""
