@@ -104,7 +104,7 @@ def _status_values(status: Any) -> dict[str, str]:
 def read_flight(bag_path: str | Path) -> FlightBag:
     """Read the flight recorded in the bag directory ``bag_path``."""
     from rosbags.typesys import get_typestore, Stores
-    from team_control.ros.plan_codec import PlanInfo, PlanMessageError
+    from team_control.ros.plan_info import PlanInfo, PlanMessageError
     from team_control.scenario_loader import scenario_from_text, ScenarioError
 
     path = Path(bag_path)

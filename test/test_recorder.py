@@ -392,6 +392,20 @@ def test_read_flight_equals_published(full_bag, flight):
     assert metrics['closed_loop_cost'] == pytest.approx(plan.predicted_cost, rel=1e-9)
 
 
+def test_reading_a_bag_needs_no_ros_message_packages(full_bag, flight):
+    """read_flight + flight_metrics in a fresh interpreter: rclpy and messages stay unloaded."""
+    plan, _ = flight
+    code = ('import sys\n'
+            'from team_control.bag import flight_metrics, read_flight\n'
+            f'metrics = flight_metrics(read_flight({str(full_bag[0])!r}))\n'
+            "print(metrics['plan_id'], sorted(k for k in sys.modules if k.split('.')[0] in "
+            "('rclpy', 'rosidl_runtime_py', 'std_msgs', 'geometry_msgs')))")
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         cwd=ROOT, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == [plan.plan_id, '[]'], out.stdout
+
+
 def test_report_and_plot_on_the_bag(full_bag, tmp_path, flight):
     """`team-control report BAG` prints the metrics; `plot BAG -o DIR` writes four figures."""
     path = full_bag[0]

@@ -14,6 +14,7 @@ import json
 
 import numpy as np
 
+from team_control.errors import BadInput
 from team_control.numerics.euler import solve_euler
 from team_control.numerics.gains import TeamGains
 from team_control.numerics.moments import tube_moments, tube_points
@@ -70,12 +71,19 @@ def make_plan(scenario: Scenario, method: str | None = None,
     """
     Compute the tube and the team gains of ``scenario``.
 
-    Raises IllPosedError when the tube's or the team's Riccati solution escapes.
+    Raises IllPosedError when the tube's or the team's Riccati solution escapes, and
+    BadInput when the tube's shape Q(t) leaves the positive definite cone (the team cost
+    weighs Q⁻¹(t): no gains exist for such a tube).
     """
     method = method or scenario.method
     grid = scenario.horizon.grid
     tube = build_tube(scenario.ellipsoid, scenario.horizon)
     report = tube_report(tube, scenario.ellipsoid, scenario.horizon)
+    shape = report['positive_definite']
+    if not shape.ok:
+        raise BadInput("ellipsoid: the tube's shape Q(t) is not positive definite at "
+                       f't = {shape.time:.6g} (smallest eigenvalue {shape.value:.3g}); the '
+                       'team cost needs Q(t) ≻ 0 on the whole horizon')
     lq = TeamLQ.from_scenario(scenario)
     if method == 'exact':
         gains = solve_sampled(lq, tube_moments(tube, grid), grid, progress)

@@ -17,6 +17,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
+from team_control.errors import BadInput
 from team_control.numerics.plan import make_plan, Plan
 from team_control.numerics.wellposed import IllPosedError
 from team_control.ros import topics
@@ -54,6 +55,8 @@ class EllipsoidPlanner(Node):
             self.plan: Plan = make_plan(scenario, method=method)
         except IllPosedError as error:
             raise NodeExit(3, f'{path}: {error}') from None
+        except BadInput as error:
+            raise NodeExit(2, f'{path}: {error}') from None
         elapsed = time.perf_counter() - start
 
         self.tube_pub = self.create_publisher(Float64MultiArray, topics.TUBE, topics.LATCHED)
