@@ -31,9 +31,10 @@ from typing import Any
 import numpy as np
 from team_control.errors import BadInput
 from team_control.numerics.trajectory import Trajectory
+from team_control.numerics.tube import Tube
 from team_control.ros.conversions import Units
 from team_control.ros.names import DIAGNOSTICS, pose_topic, TEAM_POSES, TUBE
-from team_control.ros.wire import pose_array_positions
+from team_control.ros.wire import decode, pose_array_positions
 from team_control.scenario import Scenario
 import yaml
 
@@ -62,7 +63,6 @@ class FlightBag:
     method: str | None
     predicted_cost: float | None
     simulator: dict[str, str] = field(default_factory=dict)
-    planner: dict[str, str] = field(default_factory=dict)
     message_counts: dict[str, int] = field(default_factory=dict)
 
 
@@ -103,7 +103,6 @@ def _status_values(status: Any) -> dict[str, str]:
 
 def read_flight(bag_path: str | Path) -> FlightBag:
     """Read the flight recorded in the bag directory ``bag_path``."""
-    from rosbags.typesys import get_typestore, Stores
     from team_control.ros.plan_info import PlanInfo, PlanMessageError
     from team_control.scenario_loader import scenario_from_text, ScenarioError
 
@@ -124,44 +123,40 @@ def read_flight(bag_path: str | Path) -> FlightBag:
     units = Units.of_scenario(scenario)
     names = scenario.names
     pose_topics = {pose_topic(name): i for i, name in enumerate(names)}
-    store = get_typestore(Stores.ROS2_JAZZY)
-    deserialize = store.deserialize_cdr
 
     positions: list[dict[int, np.ndarray]] = [{} for _ in names]
-    team: dict[int, np.ndarray] = {}
     info = None
     simulator: dict[str, str] = {}
-    planner: dict[str, str] = {}
     with _open_reader(path) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
-        for connection, _, raw in reader.messages():
+        # the members' own pose topics when recorded; else (poses:=team) /team/poses
+        team = not any(topic in counts for topic in pose_topics)
+        wanted = {TUBE, DIAGNOSTICS} | ({TEAM_POSES} if team else set(pose_topics))
+        connections = [c for c in reader.connections if c.topic in wanted]
+        for connection, _, raw in reader.messages(connections=connections):
             topic = connection.topic
             member = pose_topics.get(topic)
             if member is not None:
-                msg = deserialize(raw, connection.msgtype)
+                msg = decode(raw, connection.msgtype)
                 step = units.step_of(msg.header.stamp)
                 positions[member].setdefault(step, units.position(msg.pose))
             elif topic == TEAM_POSES:
                 stamp_ns, _, metres = pose_array_positions(raw)
                 if len(metres) == len(names):
-                    team.setdefault(units.step_of_ns(stamp_ns),
-                                    metres[:, :units.n] / units.length_scale)
+                    step = units.step_of_ns(stamp_ns)
+                    for got, x in zip(positions, metres[:, :units.n] / units.length_scale):
+                        got.setdefault(step, x)
             elif topic == TUBE and info is None:
-                msg = deserialize(raw, connection.msgtype)
+                msg = decode(raw, connection.msgtype)
                 try:
                     info, _ = PlanInfo.parse(msg.layout.dim[0].label if msg.layout.dim else '')
                 except PlanMessageError as error:
                     raise FlightBagError(f'{path}: {TUBE}: {error}') from None
             elif topic == DIAGNOSTICS:
-                for status in deserialize(raw, connection.msgtype).status:
+                for status in decode(raw, connection.msgtype).status:
                     if 'simulator' in status.name:
                         simulator = _status_values(status)
-                    elif 'planner' in status.name:
-                        planner = _status_values(status)
 
-    if not any(positions) and team:
-        # recorded with poses:=team: the same positions, one /team/poses per step
-        positions = [{step: x[i] for step, x in team.items()} for i in range(len(names))]
     try:
         trajectory, problem = _trajectory(scenario, positions)
     except FlightBagError as error:
@@ -172,7 +167,7 @@ def read_flight(bag_path: str | Path) -> FlightBag:
                      complete=problem is None, problem=problem, mode=custom.get(CUSTOM_MODE),
                      version=custom.get(CUSTOM_VERSION), plan_id=plan_id,
                      method=info.method if info is not None else None,
-                     predicted_cost=predicted, simulator=simulator, planner=planner,
+                     predicted_cost=predicted, simulator=simulator,
                      message_counts=counts)
 
 
@@ -198,8 +193,12 @@ def _trajectory(scenario: Scenario,
     return Trajectory(t=grid.copy(), x=x, u=u, names=scenario.names), problem
 
 
-def flight_metrics(flight: FlightBag) -> dict[str, Any]:
-    """metrics.json of a recorded flight: the keys of ``simulate``, plus the flight's own."""
+def flight_metrics(flight: FlightBag, tube: Tube | None = None) -> dict[str, Any]:
+    """
+    Return metrics.json of a recorded flight: the keys of ``simulate``, plus the flight's own.
+
+    ``tube``: the scenario's tube, if the caller has built it already.
+    """
     from team_control.numerics.metrics import run_metrics
     from team_control.numerics.plan import make_plan, plan_id
     from team_control.numerics.tube import build_tube
@@ -207,7 +206,8 @@ def flight_metrics(flight: FlightBag) -> dict[str, Any]:
     scenario = flight.scenario
     method = flight.method or scenario.method
     if flight.predicted_cost is not None:
-        tube = build_tube(scenario.ellipsoid, scenario.horizon)
+        if tube is None:
+            tube = build_tube(scenario.ellipsoid, scenario.horizon)
         predicted, source = flight.predicted_cost, 'plan message'
         pid = flight.plan_id
     else:

@@ -33,7 +33,8 @@ publication of step 0 to its 'flight complete' line; in lockstep step 0 is sent 
 until every controller has the plan, ``waited_for_plan_s`` before it),
 ``real_time_factor``, ``wall_time_s`` (fly until the bag is closed), the simulator's final
 counters (``missed_deadlines``, ``late_ticks``, ``zero_commands``, ``resends``, ...,
-``latency_ms`` median/p99/max) and ``simulator_diagnostics`` as recorded, ``complete``.
+``latency_ms`` median/p99/max), ``complete``; the simulator's diagnostics as recorded
+are the top-level ``simulator`` (as ``team-control report BAG`` gives them).
 
 Failures stop every process: the planner's status 2 or 3 (bad or ill-posed scenario)
 is passed on with its error line; a simulator that gives up (stall, start timeout), a
@@ -227,10 +228,6 @@ class Child:
         """Process id (and process group id)."""
         return self.popen.pid
 
-    def running(self) -> bool:
-        """Return whether the process has not exited yet."""
-        return self.popen is not None and self.popen.poll() is None
-
     def signal(self, signum: int) -> None:
         """Send ``signum`` to the child's process group."""
         if self.popen is None:
@@ -310,11 +307,10 @@ class Progress:
         if self.bar is not None:
             self.bar.update(k - self.bar.n)
             return
-        if k > self.shown or (k == 0 and self.shown == 0):
+        if k > self.shown:
             self.shown = k
-            if k:
-                print(f'fly: step {k}/{self.steps} ({100 * k // self.steps} %)', file=self.out,
-                      flush=True)
+            print(f'fly: step {k}/{self.steps} ({100 * k // self.steps} %)', file=self.out,
+                  flush=True)
 
     def close(self) -> None:
         """Close the bar."""
@@ -350,9 +346,9 @@ class Flight:
         self.scenario = scenario
         self.env = env
         self.logs = options.output / LOGS
-        from team_control.scenario_loader import resolve_scenario_path
-
-        path = str(resolve_scenario_path(options.scenario).resolve())
+        hz = scenario.horizon
+        self.flight_time = scenario.flight.time_scale * (hz.theta - hz.t0)   # scheduled, s
+        path = str(scenario.source.resolve())    # load_scenario resolved package:// paths
         mode = options.mode
         lockstep = 'false' if options.realtime else 'true'
 
@@ -478,19 +474,15 @@ class Flight:
 
     def shutdown(self) -> None:
         """Stop everything: first the nodes that produce, then the recorder (it closes the bag)."""
-        others = [c for c in self.children if c is not self.recorder]
         try:
             stop([self.simulator] + self.controllers + [self.planner])
         finally:
             stop([self.recorder], grace=RECORDER_CLOSE)
-        stop(others + [self.recorder])
 
     def run(self) -> None:
         """Start the processes, supervise the flight, stop everything (even on errors)."""
-        flight_time = self.scenario.flight.time_scale * (self.scenario.horizon.theta
-                                                         - self.scenario.horizon.t0)
         if self.options.timeout is None:
-            self.options.timeout = 10.0 * flight_time + 60.0
+            self.options.timeout = 10.0 * self.flight_time + 60.0
         deadline = self.started + self.options.timeout
         handlers = {signum: signal.signal(signum, self.on_signal)
                     for signum in (signal.SIGINT, signal.SIGTERM)}
@@ -517,7 +509,7 @@ def flight_section(flight: Flight, diagnostics: dict[str, Any], wall: float) -> 
     """Return metrics['flight']: mode, timings, and the simulator's final counters."""
     sc = flight.scenario
     progress = flight.progress
-    flight_time = sc.flight.time_scale * (sc.horizon.theta - sc.horizon.t0)
+    flight_time = flight.flight_time
     section: dict[str, Any] = {
         'mode': flight.options.mode,
         'pose_source': flight.options.pose_source,
@@ -576,7 +568,7 @@ def write_outputs(flight: Flight, wall: float) -> tuple[list[str], str | None]:
     record = read_flight(options.output / BAG)
     scenario = flight.scenario
     tube = build_tube(scenario.ellipsoid, scenario.horizon)
-    metrics = flight_metrics(record)      # the same metrics `team-control report` gives
+    metrics = flight_metrics(record, tube)   # the metrics `team-control report` gives
     section = flight_section(flight, record.simulator, wall)
     section.update({'complete': record.complete,
                     'recorded_messages': sum(record.message_counts.values())})

@@ -170,15 +170,20 @@ def load_scenario(path: str | Path) -> Scenario:
     ``package://<package>/<file>`` names a file in an installed package's share
     directory, found through the ament index (as ROS params files name them).
     """
+    path, text = read_scenario_text(path)
+    return scenario_from_text(text, source=path)
+
+
+def read_scenario_text(path: str | Path) -> tuple[Path, str]:
+    """Return the resolved path of a scenario file and its text (raises ScenarioError)."""
     path = resolve_scenario_path(path)
     try:
-        text = path.read_text(encoding='utf-8')
+        return path, path.read_text(encoding='utf-8')
     except UnicodeDecodeError as error:
         raise ScenarioError('(file)',
                             f'not UTF-8 text ({error.reason} at byte {error.start})') from None
     except OSError as error:
         raise ScenarioError('(file)', f'cannot read the file: {error.strerror or error}') from None
-    return scenario_from_text(text, source=path)
 
 
 def scenario_from_text(text: str, source: str | Path | None = None) -> Scenario:

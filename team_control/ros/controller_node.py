@@ -30,11 +30,9 @@ from std_msgs.msg import Float64MultiArray
 from team_control.ros import topics, wire
 from team_control.ros.conversions import nanoseconds, pose_problem, Units
 from team_control.ros.diagnostics import diagnostic_array, OK, WARN
+from team_control.ros.names import POSE_SOURCES
 from team_control.ros.node_main import NodeExit, run
 from team_control.ros.plan_codec import decode_gains, GainsMessage, PlanMessageError
-
-
-POSE_SOURCES = ('members', 'team')
 
 
 class PoseBook:

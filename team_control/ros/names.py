@@ -13,6 +13,12 @@ DIAGNOSTICS = '/diagnostics'
 WORLD_FRAME = 'world'
 """The frame of every pose, command and marker."""
 
+MODES = ('lockstep', 'realtime')
+"""Simulator (and recorded) modes."""
+
+POSE_SOURCES = ('members', 'team')
+"""Where poses come from: every /<member>/pose, or /team/poses."""
+
 
 def gains_topic(member: str) -> str:
     """/<member>/gains: that member's rows of the feedback gains (latched)."""

@@ -42,11 +42,6 @@ class PlanInfo:
         """Return the plan's time grid as a Horizon."""
         return Horizon(self.t0, self.theta, self.steps)
 
-    @property
-    def control_period(self) -> float:
-        """Seconds of flight per control step: time_scale · dt."""
-        return self.time_scale * self.horizon.dt
-
     @classmethod
     def of(cls, plan: Plan) -> PlanInfo:
         """Return the identity of ``plan``."""

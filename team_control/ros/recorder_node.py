@@ -38,7 +38,6 @@ from __future__ import annotations
 
 from pathlib import Path
 import signal
-import struct
 import sys
 import time
 from typing import Any
@@ -61,7 +60,6 @@ from rosbags.interfaces import (
     QosTime,
 )
 from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
-from rosbags.typesys import get_typestore, Stores
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 from team_control import __version__
@@ -69,20 +67,17 @@ from team_control.bag import CUSTOM_MODE, CUSTOM_SCENARIO, CUSTOM_VERSION
 from team_control.ros import topics
 from team_control.ros.conversions import Units
 from team_control.ros.hot_loop import spin_hot
+from team_control.ros.names import MODES, POSE_SOURCES
 from team_control.ros.node_main import NodeExit
+from team_control.ros.wire import header_stamp_ns, TYPESTORE
 from team_control.scenario import Scenario
-from team_control.scenario_loader import resolve_scenario_path, scenario_from_text, ScenarioError
+from team_control.scenario_loader import read_scenario_text, scenario_from_text, ScenarioError
 from visualization_msgs.msg import MarkerArray
-
-MODES = ('lockstep', 'realtime')
 
 RECORD_DEPTH = 1000
 """History depth of the recorder's subscriptions: a backlog it may fall behind by."""
 
-"""Messages one callback writes at most before returning to the executor."""
-
 SPIN_PERIOD = 0.1
-POSES = ('members', 'team')
 """Seconds the executor waits at most, so a signal is acted on within this time."""
 
 DRAIN_IDLE = 0.2
@@ -95,9 +90,6 @@ DRAIN_LATCHED = 5.0
 """... unless a latched topic with a publisher has not delivered yet: then up to this."""
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
-_STAMP = struct.Struct('<iI')
-_STAMP_BE = struct.Struct('>iI')
 
 
 def type_name(msg_type: type) -> str:
@@ -121,13 +113,6 @@ def bag_qos(profile: QoSProfile) -> Qos:
                liveliness=enum(QosLiveliness, profile.liveliness),
                liveliness_lease_duration=duration(profile.liveliness_lease_duration),
                avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions))
-
-
-def cdr_stamp_ns(data: bytes) -> int:
-    """Header stamp (ns) of a serialized stamped message: the first field after the CDR header."""
-    unpack = _STAMP.unpack_from if data[1] & 1 else _STAMP_BE.unpack_from
-    sec, nanosec = unpack(data, 4)
-    return sec * 1_000_000_000 + nanosec
 
 
 def recorded_topics(scenario: Scenario,
@@ -184,10 +169,11 @@ class FlightRecorder(Node):
         if not path:
             raise NodeExit(2, 'parameter scenario is empty: give -p scenario:=FILE.yaml')
         try:
-            text = resolve_scenario_path(path).read_text(encoding='utf-8')
-            scenario = scenario_from_text(text, source=path)
-        except (OSError, UnicodeDecodeError) as error:
+            source, text = read_scenario_text(path)     # the text goes into the bag
+        except ScenarioError as error:
             raise NodeExit(2, f'{path}: cannot read the scenario: {error}') from None
+        try:
+            scenario = scenario_from_text(text, source=source)
         except ScenarioError as error:
             raise NodeExit(2, f'{path}: {error}') from None
         if not output:
@@ -195,10 +181,10 @@ class FlightRecorder(Node):
         if Path(output).exists():
             raise NodeExit(2, f'output {output} exists already (the recorder never overwrites)')
         if mode not in MODES:
-            raise NodeExit(2, f"parameter mode must be 'lockstep' or 'realtime', got {mode!r}")
+            raise NodeExit(2, f'parameter mode must be one of {MODES}, got {mode!r}')
         poses = self.get_parameter('poses').value
-        if poses not in POSES:
-            raise NodeExit(2, f"parameter poses must be 'members' or 'team', got {poses!r}")
+        if poses not in POSE_SOURCES:
+            raise NodeExit(2, f'parameter poses must be one of {POSE_SOURCES}, got {poses!r}')
 
         self.scenario = scenario
         self.output = Path(output)
@@ -210,7 +196,6 @@ class FlightRecorder(Node):
         self._half_period_ns = 0.5 * units.period_ns
         self._waiting_final = set(scenario.names)
 
-        self._typestore = get_typestore(Stores.ROS2_JAZZY)
         self.writer: Writer | None = None
         try:
             writer = Writer(self.output, version=9, storage_plugin=StoragePlugin.MCAP)
@@ -232,9 +217,8 @@ class FlightRecorder(Node):
         self.latched: list[_Channel] = []
         for topic, msg_type, qos in plan:
             channel = _Channel(self, topic, msg_type, qos, finals.get(topic, ()))
-            channel.subscription = self.create_subscription(msg_type, topic, channel,
-                                                            recording_qos(qos), raw=True)
-            self.recorded.append(channel.subscription)
+            self.recorded.append(self.create_subscription(msg_type, topic, channel,
+                                                          recording_qos(qos), raw=True))
             if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL:
                 self.latched.append(channel)
         self.get_logger().info(f'recording {len(plan)} topics to {self.output}')
@@ -245,8 +229,13 @@ class FlightRecorder(Node):
 
     def poses_recorded(self, members: tuple[str, ...], data: bytes) -> None:
         """Note poses of ``members``: stop (``stop_at_end``) once every final pose is in."""
-        if (self._waiting_final.intersection(members)
-                and abs(cdr_stamp_ns(data) - self._final_stamp_ns) < self._half_period_ns):
+        if not self._waiting_final.intersection(members):
+            return
+        try:
+            stamp_ns = header_stamp_ns(data)
+        except ValueError:          # not plain CDR: written to the bag, never a final pose
+            return
+        if abs(stamp_ns - self._final_stamp_ns) < self._half_period_ns:
             self._waiting_final.difference_update(members)
             if not self._waiting_final and self.stop_at_end:
                 self.get_logger().info('final poses of every member recorded')
@@ -261,7 +250,7 @@ class FlightRecorder(Node):
         """Add ``topic`` to the bag with the QoS profiles its publishers offer."""
         offered = [bag_qos(info.qos_profile) for info in self.get_publishers_info_by_topic(topic)]
         assert self.writer is not None
-        return self.writer.add_connection(topic, type_name(msg_type), typestore=self._typestore,
+        return self.writer.add_connection(topic, type_name(msg_type), typestore=TYPESTORE,
                                           offered_qos_profiles=offered or [bag_qos(qos)])
 
     def close(self) -> None:
@@ -283,7 +272,7 @@ class _Channel:
     lets the recorder keep up with a 16-member lockstep flight.
     """
 
-    __slots__ = ('node', 'topic', 'msg_type', 'qos', 'members', 'connection', 'subscription')
+    __slots__ = ('node', 'topic', 'msg_type', 'qos', 'members', 'connection')
 
     def __init__(self, node: FlightRecorder, topic: str, msg_type: type, qos: QoSProfile,
                  members: tuple[str, ...]) -> None:
@@ -293,7 +282,6 @@ class _Channel:
         self.qos = qos
         self.members = members
         self.connection: Any = None
-        self.subscription: Subscription | None = None
 
     def __call__(self, data: bytes) -> None:
         node = self.node

@@ -39,14 +39,12 @@ from team_control.ros import topics, wire
 from team_control.ros.conversions import Units
 from team_control.ros.diagnostics import diagnostic_array, ERROR, OK, WARN
 from team_control.ros.markers import flight_markers
+from team_control.ros.names import MODES
 from team_control.ros.node_main import finish, NodeExit, run
 from team_control.ros.stamps import time_msg
 from team_control.scenario import Scenario
 from team_control.scenario_loader import load_scenario, ScenarioError
 from visualization_msgs.msg import MarkerArray
-
-
-MODES = ('lockstep', 'realtime')
 
 
 class KinematicSimulator(Node):

@@ -14,6 +14,7 @@ usual. The message objects here are rosbags dataclasses with the same field name
 from __future__ import annotations
 
 from collections.abc import Sequence
+import struct
 
 import numpy as np
 from rosbags.typesys import get_typestore, Stores
@@ -32,6 +33,9 @@ Twist = _T['geometry_msgs/msg/Twist']
 TwistStamped = _T['geometry_msgs/msg/TwistStamped']
 Clock = _T['rosgraph_msgs/msg/Clock']
 
+_STAMP = struct.Struct('<iI')
+_STAMP_BE = struct.Struct('>iI')
+
 _IDENTITY = Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
 _ZERO = Vector3(x=0.0, y=0.0, z=0.0)
 
@@ -46,6 +50,14 @@ def decode(raw: bytes, msgtype: str) -> object:
     return TYPESTORE.deserialize_cdr(raw, msgtype)
 
 
+def header_stamp_ns(raw: bytes) -> int:
+    """Read the header stamp (ns) of a serialised stamped message: its first field."""
+    if raw[1] not in (0, 1):
+        raise ValueError(f'unsupported CDR encapsulation {raw[:2].hex()}')
+    sec, nanosec = (_STAMP if raw[1] == 1 else _STAMP_BE).unpack_from(raw, 4)
+    return sec * 1_000_000_000 + nanosec
+
+
 def pose_array_positions(raw: bytes) -> tuple[int, str, np.ndarray]:
     """
     Read (stamp in ns, frame_id, positions (k, 3)) of a serialised PoseArray, with numpy.
@@ -54,21 +66,20 @@ def pose_array_positions(raw: bytes) -> tuple[int, str, np.ndarray]:
     their positions is most of the cost of a step (~60 µs of ~240 µs at k = 16), so this
     reads the CDR layout directly: after the 4-byte encapsulation header, stamp (int32,
     uint32), frame_id (uint32 length including the NUL, then the bytes), the sequence
-    length (uint32, 4-aligned), then k Poses of 7 float64 each (8-aligned). The test
-    suite checks it against rosbags' deserialiser for frame ids of every alignment.
+    length (uint32, 4-aligned), then k Poses of 7 float64 each (8-aligned).
+    test/test_wire.py checks it against rclpy's serialiser for frame ids of every
+    alignment and both byte orders.
     """
-    if raw[1] not in (0, 1):
-        raise ValueError(f'unsupported CDR encapsulation {raw[:2].hex()}')
+    stamp_ns = header_stamp_ns(raw)
     order = '<' if raw[1] == 1 else '>'
-    sec, nanosec, length = np.frombuffer(raw, dtype=f'{order}u4', count=3, offset=4)
+    length = int(np.frombuffer(raw, dtype=f'{order}u4', count=1, offset=12)[0])
     frame = bytes(raw[16:16 + length - 1]).decode()
-    offset = (12 + int(length) + 3) & ~3
+    offset = (12 + length + 3) & ~3
     count = int(np.frombuffer(raw, dtype=f'{order}u4', count=1, offset=4 + offset)[0])
     offset = (offset + 4 + 7) & ~7
     values = (np.frombuffer(raw, dtype=f'{order}f8', count=7 * count, offset=4 + offset)
               if count else np.zeros(0))
-    sec = int(np.int32(np.uint32(sec)))
-    return sec * 1_000_000_000 + int(nanosec), frame, values.reshape(count, 7)[:, :3]
+    return stamp_ns, frame, values.reshape(count, 7)[:, :3]
 
 
 def stamp(nanoseconds: int) -> Time:
