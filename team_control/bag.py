@@ -144,7 +144,7 @@ def read_flight(bag_path: str | Path) -> FlightBag:
                 stamp_ns, _, metres = pose_array_positions(raw)
                 if len(metres) == len(names):
                     step = units.step_of_ns(stamp_ns)
-                    for got, x in zip(positions, metres[:, :units.n] / units.length_scale):
+                    for got, x in zip(positions, units.positions(metres)):
                         got.setdefault(step, x)
             elif topic == TUBE and info is None:
                 msg = decode(raw, connection.msgtype)

@@ -37,7 +37,6 @@ from team_control.numerics.trajectory import Trajectory
 from team_control.ros.controller_node import UavController
 from team_control.ros.planner_node import EllipsoidPlanner
 from team_control.ros.simulator_node import KinematicSimulator
-from team_control.scenario_loader import load_scenario
 
 
 def apply_networking_rule(domain_id: int | None = None) -> int:
@@ -72,6 +71,11 @@ class TeamFlight:
         """Stop spinning ``node`` and destroy it (a planner restart, a controller lost)."""
         self.executor.remove_node(node)
         self.nodes.remove(node)
+        if node is self.planner:
+            self.planner = None
+        if node is self.simulator:
+            self.simulator = None
+        self.controllers = {name: c for name, c in self.controllers.items() if c is not node}
         node.destroy_node()
 
     def start_planner(self, scenario: str | Path | None = None) -> EllipsoidPlanner:
@@ -135,8 +139,8 @@ def team_flight(scenario: str | Path, *, mode: str = 'lockstep', pose_source: st
     flight = TeamFlight(context, executor, Path(scenario))
     try:
         if start:
-            flight.start_planner()
-            names = load_scenario(scenario).names if members is None else members
+            planner = flight.start_planner()
+            names = planner.plan.scenario.names if members is None else members
             for name in names:
                 flight.start_controller(name, lockstep=mode == 'lockstep',
                                         pose_source=pose_source)

@@ -179,3 +179,19 @@ def bad_pose_injector(flight, team: bool = False) -> Node:
 
     node.create_timer(0.01, inject)
     return node
+
+
+def test_harness_forgets_a_removed_node(tmp_path):
+    """flight.remove() drops the node from planner/controllers/simulator, not only the executor."""
+    path = scenario_copy(tmp_path, 'paper_fig1.yaml', steps=20)
+    with team_flight(path, start=False) as flight:
+        flight.start_planner()
+        flight.start_controller('uav1')
+        simulator = flight.start_simulator()
+        flight.remove(flight.controllers['uav1'])
+        flight.remove(simulator)
+        flight.remove(flight.planner)
+        assert flight.controllers == {} and flight.nodes == []
+        assert flight.simulator is None and flight.planner is None
+        with pytest.raises(RuntimeError, match='start_simulator'):
+            flight.fly(timeout=1.0)

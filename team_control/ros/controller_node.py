@@ -218,7 +218,7 @@ class UavController(Node):
         if len(metres) != len(self.book.roster):
             self.dropped['unknown_member'] += 1
             return
-        X = metres[:, :self.units.n] / self.units.length_scale
+        X = self.units.positions(metres)
         if not np.isfinite(X).all():
             self.dropped['not_finite'] += 1
             return

@@ -75,9 +75,22 @@ class Units:
         return np.array(xyz, dtype=float) / self.length_scale
 
     def metres(self, x: np.ndarray) -> np.ndarray:
-        """Position (3,) in metres of plan position x (z = altitude when n = 2)."""
+        """
+        Convert plan positions x, shape (..., n), to metres, shape (..., 3).
+
+        For n = 2 the z coordinate is the flight altitude.
+        """
         m = self.length_scale * np.asarray(x, dtype=float)
-        return m if self.n == 3 else np.array([m[0], m[1], self.altitude])
+        if self.n == 3:
+            return m
+        out = np.empty(m.shape[:-1] + (3,))
+        out[..., :2] = m
+        out[..., 2] = self.altitude
+        return out
+
+    def positions(self, metres: np.ndarray) -> np.ndarray:
+        """Convert points in metres, shape (..., 3), to plan positions, shape (..., n)."""
+        return np.asarray(metres)[..., :self.n] / self.length_scale
 
     def pose(self, x: np.ndarray, stamp_ns: int) -> wire.PoseStamped:
         """Return the PoseStamped in ``world`` (metres, identity orientation) of x."""

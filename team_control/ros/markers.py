@@ -26,9 +26,8 @@ _TARGET = ColorRGBA(r=0.1, g=0.7, b=0.2, a=0.9)
 
 def _point(units: Units, x: np.ndarray) -> Point:
     """Return the Point in metres of plan position x."""
-    m = units.length_scale * np.asarray(x, dtype=float)
-    z = float(m[2]) if units.n == 3 else float(units.altitude)
-    return Point(x=float(m[0]), y=float(m[1]), z=z)
+    m = units.metres(x)
+    return Point(x=float(m[0]), y=float(m[1]), z=float(m[2]))
 
 
 def _marker(ns: str, ident: int, kind: int, stamp: Time) -> Marker:

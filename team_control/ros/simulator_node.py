@@ -308,7 +308,7 @@ class KinematicSimulator(Node):
                                                     self.tube_Q[self.step],
                                                     time_msg(stamp_ns)))
         self.clock_pub.publish(wire.encode(wire.clock(stamp_ns)))
-        metres = np.array([self.units.metres(xi) for xi in x])
+        metres = self.units.metres(x)
         for pub, row in zip(self.pose_pubs, metres):
             if pub.get_subscription_count():   # nobody listens in a /team/poses flight
                 pub.publish(wire.encode(wire.pose_stamped(stamp_ns, topics.WORLD_FRAME, row)))
