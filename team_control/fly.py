@@ -153,17 +153,24 @@ def child_environment(domain_id: int | None, log_dir: Path) -> dict[str, str]:
 
 
 @contextlib.contextmanager
-def reserved_domain() -> Any:
-    """Yield the user's ROS_DOMAIN_ID (None: keep it) or a free one, reserved meanwhile."""
-    if os.environ.get('ROS_DOMAIN_ID', '').strip():
-        yield None
-        return
+def free_domain() -> Any:
+    """Yield a ROS domain id no other process of this machine uses, reserved meanwhile."""
     try:
         from domain_coordinator import domain_id
     except ImportError:
         yield 1 + os.getpid() % 100
         return
     with domain_id() as reserved:
+        yield reserved
+
+
+@contextlib.contextmanager
+def reserved_domain() -> Any:
+    """Yield the user's ROS_DOMAIN_ID (None: keep it) or a free one, reserved meanwhile."""
+    if os.environ.get('ROS_DOMAIN_ID', '').strip():
+        yield None
+        return
+    with free_domain() as reserved:
         yield reserved
 
 

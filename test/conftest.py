@@ -15,7 +15,7 @@ from pathlib import Path
 import sys
 
 import pytest
-
+from team_control.fly import free_domain
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / 'config'
@@ -25,12 +25,7 @@ _session = contextlib.ExitStack()
 def pytest_configure(config: pytest.Config) -> None:
     """Apply the networking rule and reserve this session's ROS domain id."""
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    try:
-        from domain_coordinator import domain_id
-    except ImportError:
-        os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
-    else:
-        os.environ['ROS_DOMAIN_ID'] = str(_session.enter_context(domain_id()))
+    os.environ['ROS_DOMAIN_ID'] = str(_session.enter_context(free_domain()))
     prefixes = [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
     for prefix in (str(ROOT / 'install' / 'team_control'), sys.prefix):
         if prefix not in prefixes and Path(prefix).is_dir():

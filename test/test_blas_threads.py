@@ -7,27 +7,36 @@ from team_control.numerics.blas_threads import SingleThreaded
 import threadpoolctl   # in requirements.txt: the switch must be tested, not skipped
 
 
-def test_single_threaded_switches_and_restores():
+def thread_counts(api: str | None = 'openblas') -> dict[str, int]:
+    """Return the thread count of every loaded OpenBLAS (every thread pool: ``api=None``)."""
+    return {lib.filepath: lib.num_threads
+            for lib in threadpoolctl.ThreadpoolController().lib_controllers
+            if api is None or lib.internal_api == api}
+
+
+@pytest.fixture
+def two_threads():
+    """Run the test with every BLAS on two threads (so that the switch has work to do)."""
+    with threadpoolctl.threadpool_limits(limits=2, user_api='blas'):
+        blas = thread_counts()
+        assert blas and all(count == 2 for count in blas.values()), blas
+        yield thread_counts(api=None)
+
+
+def test_single_threaded_switches_and_restores(two_threads):
     """Inside the block every OpenBLAS has one thread; after it, what it had before."""
-    before = {lib.filepath: lib.num_threads
-              for lib in threadpoolctl.ThreadpoolController().lib_controllers}
     switch = SingleThreaded()
     a = np.asfortranarray(np.eye(50) * 4.0 + 0.1)
     with switch:
-        inside = threadpoolctl.ThreadpoolController().lib_controllers
-        assert all(lib.num_threads == 1 for lib in inside if lib.internal_api == 'openblas')
+        assert set(thread_counts().values()) == {1}
         chol, info = lapack.dpotrf(a, lower=1)
     assert info == 0 and np.allclose(np.tril(chol) @ np.tril(chol).T, a)
-    after = {lib.filepath: lib.num_threads
-             for lib in threadpoolctl.ThreadpoolController().lib_controllers}
-    assert after == before
+    assert thread_counts(api=None) == two_threads
 
 
-def test_single_threaded_restores_after_an_error():
+def test_single_threaded_restores_after_an_error(two_threads):
     """An exception inside the block (e.g. an ill-posed step) still restores the threads."""
-    before = [lib.num_threads for lib in threadpoolctl.ThreadpoolController().lib_controllers]
     with pytest.raises(ZeroDivisionError):
         with SingleThreaded():
             1 / 0
-    assert [lib.num_threads
-            for lib in threadpoolctl.ThreadpoolController().lib_controllers] == before
+    assert thread_counts(api=None) == two_threads

@@ -27,6 +27,7 @@ import time
 
 import numpy as np
 import pytest
+from scenario_files import scenario_copy
 import yaml
 
 pytestmark = pytest.mark.ros
@@ -90,17 +91,6 @@ def start_cli(args: list[str], env: dict[str, str], out: Path) -> subprocess.Pop
         return subprocess.Popen([sys.executable, '-m', 'team_control.cli', *map(str, args)],
                                 env=env, stdin=subprocess.DEVNULL, stdout=log,
                                 stderr=subprocess.STDOUT, start_new_session=True)
-
-
-def scenario_copy(tmp_path: Path, source: Path, **changes: object) -> Path:
-    """Write a copy of a shipped scenario with other horizon steps or flight scales."""
-    data = yaml.safe_load(source.read_text())
-    if 'steps' in changes:
-        data['horizon']['steps'] = changes.pop('steps')
-    data['flight'].update(changes)
-    path = tmp_path / f'{source.stem}_copy.yaml'
-    path.write_text(yaml.safe_dump(data, sort_keys=False))
-    return path
 
 
 def wait_for_line(path: Path, text: str, timeout: float, process: subprocess.Popen) -> None:
@@ -220,39 +210,30 @@ def test_colcon_symlink_install_runs_the_planner(installed, tmp_path):
 # -- lockstep flights equal simulate ------------------------------------------------------
 
 
-def _max_dx_against_simulate(installed: Install, scenario: Path, out: Path, sim: Path
-                             ) -> float:
-    """Fly and simulate ``scenario``; return max |Δx| of the bag's trajectory against simulate."""
+def fly_and_simulate(installed: Install, scenario: Path, out: Path, sim: Path,
+                     figures: bool = False) -> tuple[object, object]:
+    """Fly and simulate ``scenario``; return the flight read from the bag and simulate's."""
     from team_control.bag import read_flight
     from team_control.trajectory_csv import read_trajectory_csv
 
-    flown = cli(['fly', scenario, '-o', out, '--no-figures'], installed.env())
+    flown = cli(['fly', scenario, '-o', out] + ([] if figures else ['--no-figures']),
+                installed.env())
+    print(flown.stdout)
     assert flown.returncode == 0, flown.stdout[-3000:] + flown.stderr[-3000:]
     simulated = cli(['simulate', scenario, '-o', sim, '--no-figures'], installed.env())
     assert simulated.returncode == 0, simulated.stderr
     bag = read_flight(out / 'bag')
     assert bag.complete, bag.problem
-    reference = read_trajectory_csv(sim / 'trajectory.csv')
-    assert bag.trajectory.x.shape == reference.x.shape
-    return float(np.max(np.abs(bag.trajectory.x - reference.x)))
+    return bag, read_trajectory_csv(sim / 'trajectory.csv')
 
 
 def test_fly_paper_fig1_equals_simulate(installed, tmp_path):
     """The shipped paper_fig1 flown in lockstep equals ``simulate``; metrics, report, plot."""
-    from team_control.bag import read_flight
     from team_control.trajectory_csv import read_trajectory_csv
 
     out, sim = tmp_path / 'fly', tmp_path / 'sim'
-    flown = cli(['fly', CONFIG / 'paper_fig1.yaml', '-o', out], installed.env())
-    print(flown.stdout)
-    assert flown.returncode == 0, flown.stdout[-3000:] + flown.stderr[-3000:]
-    simulated = cli(['simulate', CONFIG / 'paper_fig1.yaml', '-o', sim, '--no-figures'],
-                    installed.env())
-    assert simulated.returncode == 0, simulated.stderr
-
-    bag = read_flight(out / 'bag')
-    assert bag.complete, bag.problem
-    reference = read_trajectory_csv(sim / 'trajectory.csv')
+    bag, reference = fly_and_simulate(installed, CONFIG / 'paper_fig1.yaml', out, sim,
+                                      figures=True)
     assert bag.trajectory.x.shape == reference.x.shape == (1001, 3, 2)
     dx = float(np.max(np.abs(bag.trajectory.x - reference.x)))
     print(f'paper_fig1: max |Δx| bag vs simulate = {dx:.3g}')
@@ -298,7 +279,9 @@ def test_fly_paper_fig1_equals_simulate(installed, tmp_path):
 def test_fly_swarm3d_equals_simulate(installed, tmp_path):
     """The 3-D swarm (8 members; 300 of its 1000 steps, same flight time) equals ``simulate``."""
     scenario = scenario_copy(tmp_path, CONFIG / 'swarm3d.yaml', steps=300)
-    dx = _max_dx_against_simulate(installed, scenario, tmp_path / 'fly', tmp_path / 'sim')
+    bag, reference = fly_and_simulate(installed, scenario, tmp_path / 'fly', tmp_path / 'sim')
+    assert bag.trajectory.x.shape == reference.x.shape == (301, 8, 3)
+    dx = float(np.max(np.abs(bag.trajectory.x - reference.x)))
     print(f'swarm3d (300 steps): max |Δx| bag vs simulate = {dx:.3g}')
     assert dx <= 1e-9
 

@@ -2,42 +2,16 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from geometry_msgs.msg import PoseArray, PoseStamped
 import numpy as np
 import pytest
 from rclpy.node import Node
-from team_control.numerics.closed_loop import simulate
-from team_control.numerics.plan import make_plan
+from scenario_files import offline, scenario_copy
 from team_control.ros import topics
 from team_control.ros.stamps import time_msg
-from team_control.scenario_loader import load_scenario
 from team_control.testing import team_flight
-import yaml
 
-
-CONFIG = Path(__file__).resolve().parents[1] / 'config'
 pytestmark = pytest.mark.ros
-
-
-def scenario_copy(tmp_path: Path, name: str, **changes) -> Path:
-    """Write config/<name> with top-level ``changes`` (horizon steps via ``steps``)."""
-    data = yaml.safe_load((CONFIG / name).read_text())
-    steps = changes.pop('steps', None)
-    if steps is not None:
-        data['horizon']['steps'] = steps
-    data.update(changes)
-    path = tmp_path / name
-    path.write_text(yaml.safe_dump(data, sort_keys=False))
-    return path
-
-
-def offline(path: Path):
-    """Return the offline closed loop of a scenario file (what `team-control simulate` flies)."""
-    sc = load_scenario(path)
-    plan = make_plan(sc)
-    return simulate(plan.gains, sc.starts, sc.names), plan
 
 
 def test_lockstep_in_process_equals_simulate(tmp_path):

@@ -17,7 +17,6 @@ sleep; the recorder must then drain its queues before it closes the bag.
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 import shutil
 import signal
@@ -27,14 +26,14 @@ import time
 
 import numpy as np
 import pytest
+from scenario_files import offline, scenario_copy
+from team_control.figures import FIGURE_NAMES
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / 'config'
 STEPS = 20
 RECORDER = [sys.executable, '-m', 'team_control.ros.recorder_node', '--ros-args']
-FIGURE_NAMES = ('fig1a_states.png', 'fig1b_controls.png', 'fig1c_control_norms.png',
-                'fig4_distances.png')
 
 pytestmark = pytest.mark.ros
 
@@ -44,23 +43,14 @@ pytestmark = pytest.mark.ros
 @pytest.fixture(scope='module')
 def scenario_file(tmp_path_factory) -> Path:
     """config/paper_fig1.yaml with 20 steps (the data of reference.paper_fig1(steps=20))."""
-    data = yaml.safe_load((CONFIG / 'paper_fig1.yaml').read_text())
-    data['horizon']['steps'] = STEPS
-    path = tmp_path_factory.mktemp('scenario') / 'paper_fig1_20.yaml'
-    path.write_text(yaml.safe_dump(data, sort_keys=False))
-    return path
+    return scenario_copy(tmp_path_factory.mktemp('scenario'), 'paper_fig1.yaml', steps=STEPS)
 
 
 @pytest.fixture(scope='module')
 def flight(scenario_file):
     """Plan the scenario and fly it offline (what the publisher plays)."""
-    from team_control.numerics.closed_loop import simulate
-    from team_control.numerics.plan import make_plan
-    from team_control.scenario_loader import load_scenario
-
-    scenario = load_scenario(scenario_file)
-    plan = make_plan(scenario)
-    return plan, simulate(plan.gains, scenario.starts, scenario.names)
+    trajectory, plan = offline(scenario_file)
+    return plan, trajectory
 
 
 class Recorder:
@@ -71,11 +61,9 @@ class Recorder:
         args = ([f'scenario:={scenario}'] if scenario else []) + [f'output:={output}'] + [
             f'{key}:={str(value).lower() if isinstance(value, bool) else value}'
             for key, value in params.items()]
-        env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-            [str(ROOT)] + [p for p in os.environ.get('PYTHONPATH', '').split(os.pathsep) if p]))
         command = RECORDER + [item for arg in args for item in ('-p', arg)]
         self.output = output
-        self.process = subprocess.Popen(command, cwd=ROOT, env=env, stdout=subprocess.PIPE,
+        self.process = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE,
                                         stderr=subprocess.STDOUT, text=True)
 
     def wait(self, timeout: float = 20.0) -> tuple[int, str]:

@@ -767,3 +767,15 @@ def test_any_replacement_gives_a_scenario_or_a_scenario_error(which, index, valu
         scenario_from_dict(mutated)
     except ScenarioError as error:
         assert error.field and error.message and '\n' not in str(error)
+
+
+def test_package_url_resolves_through_the_ament_index():
+    """package://team_control/config/X.yaml is the installed copy of config/X.yaml."""
+    from team_control.numerics.plan import plan_id
+
+    via_index = load_scenario('package://team_control/config/paper_fig1.yaml')
+    direct = load_scenario(CONFIG / 'paper_fig1.yaml')
+    assert via_index.source.parts[-4:] == ('share', 'team_control', 'config', 'paper_fig1.yaml')
+    assert plan_id(via_index, 'exact') == plan_id(direct, 'exact')
+    with pytest.raises(ScenarioError, match="package 'no_such_package' is not in the ament index"):
+        load_scenario('package://no_such_package/config/x.yaml')
