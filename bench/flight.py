@@ -43,6 +43,7 @@ import sys
 import tempfile
 import time
 
+from _machine import cpu_counters, wait_for_quiet
 import yaml
 
 FLIGHT_SECONDS = 10.0
@@ -91,14 +92,6 @@ def bench_scenario(m: int, steps: int, flight_seconds: float = FLIGHT_SECONDS) -
 
 # ---------------------------------------------------------------------------- /proc
 
-def machine_busy() -> float:
-    """Return the machine's busy CPU seconds so far (all cores; /proc/stat)."""
-    with open('/proc/stat') as stream:
-        fields = [int(v) for v in stream.readline().split()[1:]]
-    idle = fields[3] + (fields[4] if len(fields) > 4 else 0)
-    return (sum(fields[:8]) - idle) / TICK
-
-
 def process_cpu(pid: int) -> float | None:
     """Return utime + stime of ``pid`` in seconds (None once it is gone)."""
     try:
@@ -107,17 +100,6 @@ def process_cpu(pid: int) -> float | None:
     except OSError:
         return None
     return (int(rest[11]) + int(rest[12])) / TICK
-
-
-def wait_quiet(max_wait: float) -> float:
-    """Wait until the machine uses < QUIET_CORES (1 s windows, at most ``max_wait`` s)."""
-    deadline = time.monotonic() + max_wait
-    while True:
-        before, t0 = machine_busy(), time.monotonic()
-        time.sleep(1.0)
-        cores = (machine_busy() - before) / (time.monotonic() - t0)
-        if cores < QUIET_CORES or time.monotonic() > deadline:
-            return cores
 
 
 @dataclass
@@ -166,7 +148,7 @@ def run_case(case: Case, workdir: Path, env: dict[str, str], quiet_wait: float) 
     scenario = workdir / f'{case.label}.yaml'
     scenario.write_text(yaml.safe_dump(bench_scenario(case.m, case.steps), sort_keys=False))
     out = workdir / case.label
-    case.quiet_before = wait_quiet(quiet_wait)
+    case.quiet_before = wait_for_quiet(quiet_wait, QUIET_CORES)
     args = [sys.executable, '-m', 'team_control.cli', 'fly', str(scenario), '-o', str(out),
             '--no-figures', '--pose-source', case.pose_source]
     if case.realtime:
@@ -186,7 +168,7 @@ def run_case(case: Case, workdir: Path, env: dict[str, str], quiet_wait: float) 
                 except (OSError, ValueError, KeyError):
                     pids = {}
             cpu = {name: process_cpu(pid) for name, pid in pids.items()}
-            samples.append(Sample(time.time(), machine_busy(),
+            samples.append(Sample(time.time(), cpu_counters()[0],
                                   {k: v for k, v in cpu.items() if v is not None}))
             time.sleep(SAMPLE)
     case.fly_seconds = time.monotonic() - start

@@ -45,6 +45,7 @@ import subprocess
 import sys
 import time
 
+from _machine import cpu_counters, wait_for_quiet
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
@@ -124,41 +125,6 @@ def warm_up(nbytes: int) -> float:
     buf = np.ones(max(1, nbytes // 8))
     del buf
     return time.perf_counter() - t
-
-
-def cpu_counters() -> tuple[float, float]:
-    """
-    Machine-wide busy and steal CPU seconds so far (from /proc/stat; nan if unreadable).
-
-    busy = user + nice + system + irq + softirq over all CPUs; steal = time the host
-    gave this VM's virtual CPUs to someone else.
-    """
-    try:
-        with open('/proc/stat') as fh:
-            fields = [float(x) for x in fh.readline().split()[1:]]
-    except (OSError, ValueError):
-        return float('nan'), float('nan')
-    tick = os.sysconf('SC_CLK_TCK')
-    user, nice, system, _idle, _iowait, irq, softirq, steal = (fields + [0.0] * 8)[:8]
-    return (user + nice + system + irq + softirq) / tick, steal / tick
-
-
-def wait_for_quiet(max_wait: float, threshold: float = CONTENDED, window: float = 1.0) -> float:
-    """
-    Wait at most ``max_wait`` s for the other processes to use < ``threshold`` cores.
-
-    The load is averaged over ``window`` s; returns the last measured load in cores.
-    The parent is idle while it waits, so the machine's busy time is the others'.
-    """
-    started = time.perf_counter()
-    while True:
-        busy0, _ = cpu_counters()
-        t0 = time.perf_counter()
-        time.sleep(window)
-        busy1, _ = cpu_counters()
-        others = (busy1 - busy0) / (time.perf_counter() - t0)
-        if not others >= threshold or time.perf_counter() - started >= max_wait:
-            return others
 
 
 # --------------------------------------------------------------------------- problem
@@ -649,7 +615,7 @@ def main(argv: list[str] | None = None) -> int:
         wait = min(args.quiet_wait, budget[0])
         if mode == 'timed' and wait > 0:
             t0 = time.perf_counter()
-            quiet = wait_for_quiet(wait)
+            quiet = wait_for_quiet(wait, CONTENDED)
             budget[0] -= time.perf_counter() - t0
         warm = 1.15 * checks[m][v]['growth_mb'] if mode == 'timed' else 0.0
         res = run_worker(v, m, mode, env, args.rss_cap, args.timeout, extra, warm)
