@@ -25,7 +25,7 @@ from team_control.ros.conversions import Units
 from team_control.ros.diagnostics import diagnostic_array, OK, WARN
 from team_control.ros.markers import plan_markers
 from team_control.ros.node_main import NodeExit, run
-from team_control.ros.plan_codec import encode_gains, encode_tube, PlanInfo
+from team_control.ros.plan_codec import encode_gains, encode_tube
 from team_control.scenario_loader import load_scenario, ScenarioError
 from visualization_msgs.msg import MarkerArray
 
@@ -68,8 +68,7 @@ class EllipsoidPlanner(Node):
         self.tube_pub.publish(encode_tube(self.plan))
         for index, pub in enumerate(self.gains_pubs):
             pub.publish(encode_gains(self.plan, index))
-        info = PlanInfo.of(self.plan)
-        units = Units.of(info, scenario.dimension)
+        units = Units.of_scenario(scenario)
         q, Q = self.plan.tube.evaluate(self.plan.gains.t)
         self.markers_pub.publish(plan_markers(units, self.plan.gains.t, q, Q, scenario.targets,
                                               self.get_clock().now().to_msg()))
