@@ -5,9 +5,14 @@ The figures of a run or flight: analogues of Dang et al. 2022, Figures 1a/b/c, 4
 
 ``fig1a_states.png``
     Figure 1a (n = 2): the members' paths x_i(t) in 3-D axes with time vertical, inside
-    the tube drawn as ellipse outlines E(q(t), Q(t)); the targets m_i at t = θ.
+    the tube drawn as ellipse outlines E(q(t), Q(t)); the targets m_i at t = θ. At
+    :data:`SEPARATION_SNAPSHOTS` evenly spaced times and at the closest approach every
+    member carries a circle of radius γ/2 (two circles are disjoint exactly when the
+    members are at least γ apart); the closest pair is joined by a segment labelled with
+    its distance, and a plan-view panel shows the discs at the closest approach.
     For n = 3 a Figure 5-like view: paths in (x, y, z) and the ellipsoid at
-    t = t0 + (0, 0.40, 0.85, 1.00)·(θ − t0).
+    t = t0 + (0, 0.40, 0.85, 1.00)·(θ − t0), small markers at the same snapshot times
+    and the closest-approach segment.
 ``fig1b_controls.png``
     Figure 1b: the piecewise-constant controls u_i(t) (n = 2: 3-D, time vertical;
     n = 3: u_x, u_y, u_z against t).
@@ -15,7 +20,12 @@ The figures of a run or flight: analogues of Dang et al. 2022, Figures 1a/b/c, 4
     Figure 1c: |u_i(t)| against t.
 ``fig4_distances.png``
     Figure 4: pairwise distances |x_i(t) − x_j(t)| against t with the minimum
-    separation γ.
+    separation γ, linear and (second panel) logarithmic. Every pair has its own colour,
+    line style and width (wider lines below, so coincident curves stay visible) and its
+    minimum in the legend. The curves are the true distances on the piecewise-linear
+    paths (each step's interior minimum included), never offset. Where the record says
+    when the safety filter acted, those intervals are shaded and a strip per member
+    shows which member it was.
 
 Everything is in plan units. Only the object-oriented matplotlib API is used
 (``matplotlib.figure.Figure`` rendered by Agg), so no pyplot state is created or leaked.
@@ -27,11 +37,13 @@ import os
 from pathlib import Path
 
 from matplotlib import colormaps
+from matplotlib.artist import Artist
 from matplotlib.axes import Axes
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
-from matplotlib.ticker import MaxNLocator
+from matplotlib.patches import Circle, Patch
+from matplotlib.ticker import LogLocator, MaxNLocator
 from mpl_toolkits.mplot3d import Axes3D  # also registers the '3d' projection
 import numpy as np
 
@@ -47,6 +59,19 @@ MAX_COLOURED_PAIRS = 10
 """Above this many pairs only the closest ones get a colour and a label (Figure 4)."""
 HIGHLIGHTED_PAIRS = 3
 """How many closest pairs are highlighted when there are too many pairs."""
+SEPARATION_SNAPSHOTS = 7
+"""Evenly spaced times (t0 and θ included) of the γ/2 circles / markers in Figure 1a."""
+PAIR_LINESTYLES = ('-', '--', ':', '-.')
+"""Line styles cycled over the pairs of Figure 4 (with distinct colours and widths)."""
+FILTER_COLOUR = '#e0b400'
+"""Colour of the safety-filter shading in Figure 4."""
+GID_FILTER_SPAN = 'safety-filter-span'
+GID_FILTER_STRIP = 'safety-filter-strip'
+GID_SEPARATION_CIRCLE = 'separation-circle'
+GID_SNAPSHOT_MARKER = 'snapshot-marker'
+GID_CLOSEST = 'closest-approach'
+GID_PAIR = 'pair-distance'
+"""Artist gids (``Artist.get_gid``) by which tests and readers find the overlays."""
 
 FIGURE_NAMES = ('fig1a_states.png', 'fig1b_controls.png', 'fig1c_control_norms.png',
                 'fig4_distances.png')
@@ -119,6 +144,112 @@ def pairwise_distances(trajectory: Trajectory) -> tuple[list[tuple[int, int]], n
     return pairs, np.linalg.norm(x[:, i] - x[:, j], axis=-1)
 
 
+def positions_at(trajectory: Trajectory, times: np.ndarray) -> np.ndarray:
+    """
+    Return x_i(t) at ``times`` on the piecewise-linear paths, shape (T, m, n).
+
+    On [t_k, t_k+1) the state is x_i(t_k) + (t − t_k)·u_i[k] (the Trajectory model);
+    t ≤ t0 gives x(t0) and t ≥ θ gives x(θ).
+    """
+    t = np.asarray(trajectory.t, dtype=float)
+    x = np.asarray(trajectory.x, dtype=float)
+    times = np.atleast_1d(np.asarray(times, dtype=float))
+    if trajectory.steps == 0:
+        return np.repeat(x[:1], len(times), axis=0)
+    u = np.asarray(trajectory.u, dtype=float)
+    k = np.clip(np.searchsorted(t, times, side='right') - 1, 0, trajectory.steps - 1)
+    s = np.clip(times - t[k], 0.0, None)
+    p = x[k] + s[:, None, None] * u[k]
+    p[times >= t[-1]] = x[-1]
+    return p
+
+
+def pair_distance_curves(trajectory: Trajectory) -> tuple[list[tuple[int, int]],
+                                                          list[tuple[np.ndarray, np.ndarray]]]:
+    """
+    Every pair i < j and its distance curve (times, |x_i − x_j|) on the piecewise-linear paths.
+
+    The curve has the grid times and, on every step whose relative motion d0 + s·e
+    comes closest strictly inside the step, that exact minimum at s* = −d0·e / |e|²;
+    so the curve's minimum is the pair's true minimum (as ``closest_approach`` in
+    metrics.json), not the sampled one, and nothing is interpolated or offset.
+    """
+    pairs, d_grid = pairwise_distances(trajectory)
+    t = np.asarray(trajectory.t, dtype=float)
+    if not pairs or trajectory.steps == 0:
+        return pairs, [(t, d_grid[:, p]) for p in range(len(pairs))]
+    x = np.asarray(trajectory.x, dtype=float)
+    u = np.asarray(trajectory.u, dtype=float)
+    i, j = np.array(pairs).T
+    d0 = x[:-1, i] - x[:-1, j]
+    e = u[:, i] - u[:, j]
+    ee = np.einsum('kpa,kpa->kp', e, e)
+    de = np.einsum('kpa,kpa->kp', d0, e)
+    with np.errstate(invalid='ignore', divide='ignore'):
+        s = np.where(ee > 0.0, -de / ee, 0.0)
+    inside = (s > 0.0) & (s < np.diff(t)[:, None])
+    d_star = np.linalg.norm(d0 + np.where(inside, s, 0.0)[:, :, None] * e, axis=-1)
+    curves = []
+    for p in range(len(pairs)):
+        ks = inside[:, p]
+        tt = np.concatenate([t, t[:-1][ks] + s[ks, p]])
+        dd = np.concatenate([d_grid[:, p], d_star[ks, p]])
+        order = np.argsort(tt, kind='stable')
+        curves.append((tt[order], dd[order]))
+    return pairs, curves
+
+
+def pair_minima(curves: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    """Each curve's minimum and its (first) time, shapes (number of pairs,)."""
+    dmin = np.array([float(np.min(d)) for _, d in curves])
+    tmin = np.array([float(tt[int(np.argmin(d))]) for tt, d in curves])
+    return dmin, tmin
+
+
+def active_intervals(t: np.ndarray, active: np.ndarray) -> list[tuple[float, float]]:
+    """
+    Time intervals [t_a, t_b] of the contiguous runs of True in ``active`` (one per step).
+
+    ``active[k]`` flags the step [t_k, t_k+1); adjacent flagged steps merge into one
+    interval.
+    """
+    a = np.concatenate([[0], np.asarray(active, dtype=bool).astype(int), [0]])
+    edges = np.flatnonzero(np.diff(a))
+    return [(float(t[k0]), float(t[k1])) for k0, k1 in zip(edges[::2], edges[1::2])]
+
+
+def _filter_flags(record: RunRecord) -> np.ndarray | None:
+    """``record.filter_active`` as a bool array (steps, m), checked; None when absent."""
+    if record.filter_active is None:
+        return None
+    flags = np.asarray(record.filter_active, dtype=bool)
+    want = (record.trajectory.steps, record.trajectory.m)
+    if flags.shape != want:
+        raise ValueError(f'filter_active has shape {flags.shape}, expected (steps, m) = {want}')
+    return flags
+
+
+def _closest(record: RunRecord) -> tuple[float, tuple[int, int], float] | None:
+    """Closest approach (distance, (i, j), time) over all pairs; None with fewer than 2."""
+    pairs, curves = pair_distance_curves(record.trajectory)
+    if not pairs:
+        return None
+    dmin, tmin = pair_minima(curves)
+    p = int(np.argmin(dmin))
+    return float(dmin[p]), pairs[p], float(tmin[p])
+
+
+def _snapshot_times(record: RunRecord,
+                    closest: tuple[float, tuple[int, int], float] | None) -> np.ndarray:
+    """:data:`SEPARATION_SNAPSHOTS` evenly spaced times and the closest approach, sorted."""
+    t = np.asarray(record.trajectory.t, dtype=float)
+    times = np.linspace(float(t[0]), float(t[-1]), SEPARATION_SNAPSHOTS)
+    if closest is not None and not np.any(np.isclose(times, closest[2], rtol=0.0,
+                                                     atol=1e-12 * (1.0 + abs(closest[2])))):
+        times = np.sort(np.append(times, closest[2]))
+    return times
+
+
 def member_colours(m: int) -> list[tuple[float, float, float, float]]:
     """One distinct colour per member (tab10, tab20 for up to 20, then a smooth map)."""
     if m <= 10:
@@ -146,7 +277,7 @@ def _new_figure(width: float, height: float) -> Figure:
 
 
 def _legend_outside(fig: Figure, handles_from: Axes, ncol: int = 1,
-                    extra: tuple[Line2D, ...] = ()) -> None:
+                    extra: tuple[Artist, ...] = ()) -> None:
     """
     Add a legend to ``fig``.
 
@@ -186,13 +317,122 @@ def _square_limits(points: np.ndarray, pad: float = 0.05) -> list[tuple[float, f
     return [(float(c - span / 2), float(c + span / 2)) for c in mid]
 
 
+def _closest_label(record: RunRecord, closest: tuple[float, tuple[int, int], float]) -> str:
+    """'closest approach d (a–b, t = …)' with the comparison to γ."""
+    d, (i, j), tc = closest
+    gamma = float(record.min_separation)
+    names = record.trajectory.names
+    relation = '<' if d < gamma else '≥'
+    return (f'closest approach {d:.4g} {relation} γ = {gamma:g}\n'
+            f'({names[i]}–{names[j]}, t = {tc:.4g})')
+
+
+def _separation_proxy(record: RunRecord, count: int, circles: bool) -> Line2D:
+    """Legend entry for the γ/2 circles (n = 2) or the snapshot markers (n = 3)."""
+    gamma = float(record.min_separation)
+    if circles:
+        return Line2D([], [], ls='', marker='o', ms=9, mfc='none', mec='k', mew=0.8,
+                      label=f'circle of radius γ/2 = {gamma / 2:g} around each member\n'
+                            f'at {count} times (disjoint ⇔ distance ≥ γ)')
+    return Line2D([], [], ls='', marker='o', ms=4, mfc='0.6', mec='k', mew=0.3,
+                  label=f'x_i at {count} times\n(evenly spaced, and closest approach)')
+
+
+def _separation_circles_time_vertical(ax: Axes3D, record: RunRecord, times: np.ndarray,
+                                      colours: list) -> None:
+    """Circles of radius γ/2 around every member at ``times`` (n = 2, time vertical)."""
+    radius = 0.5 * float(record.min_separation)
+    phi = np.linspace(0.0, 2.0 * np.pi, 65)
+    ring = radius * np.stack([np.cos(phi), np.sin(phi)], axis=1)
+    for tk, pk in zip(times, positions_at(record.trajectory, times)):
+        for i, c in enumerate(pk):
+            ax.plot(c[0] + ring[:, 0], c[1] + ring[:, 1], np.full(len(phi), tk),
+                    color=colours[i], lw=1.0, gid=GID_SEPARATION_CIRCLE)
+
+
+def _snapshot_markers(ax: Axes3D, record: RunRecord, times: np.ndarray,
+                      colours: list) -> None:
+    """Small markers at every member's position at ``times`` (n = 3)."""
+    p = positions_at(record.trajectory, times)
+    for i in range(record.trajectory.m):
+        ax.scatter(p[:, i, 0], p[:, i, 1], p[:, i, 2], color=colours[i], s=12, marker='o',
+                   edgecolors='k', linewidths=0.3, depthshade=False, gid=GID_SNAPSHOT_MARKER)
+
+
+def _closest_segment(ax: Axes3D, record: RunRecord,
+                     closest: tuple[float, tuple[int, int], float]) -> None:
+    """The closest pair joined by a segment at the closest time, annotated with the distance."""
+    d, (i, j), tc = closest
+    p = positions_at(record.trajectory, [tc])[0]
+    a, b = p[i], p[j]
+    if record.trajectory.n == 2:
+        a, b = np.append(a, tc), np.append(b, tc)
+    label = _closest_label(record, closest)
+    ax.plot([a[0], b[0]], [a[1], b[1]], [a[2], b[2]], color='k', lw=1.8,
+            marker='x', ms=5, gid=GID_CLOSEST, label=label)
+    mid = 0.5 * (a + b)
+    ax.text(mid[0], mid[1], mid[2], '  ' + label, fontsize=8, ha='left', va='bottom',
+            gid=GID_CLOSEST, zorder=10,
+            bbox=dict(boxstyle='round,pad=0.2', fc='white', ec='0.5', lw=0.5, alpha=0.85))
+
+
+def _closest_plan_view(ax: Axes, record: RunRecord,
+                       closest: tuple[float, tuple[int, int], float], colours: list) -> None:
+    """
+    Plan view (x, y) around the closest approach: every member's disc of radius γ/2 then.
+
+    Equal scale on both axes, so the discs are true circles; two discs overlap exactly
+    when the members are closer than γ.
+    """
+    traj = record.trajectory
+    x = np.asarray(traj.x, dtype=float)
+    d, (i, j), tc = closest
+    gamma = float(record.min_separation)
+    p = positions_at(traj, [tc])[0]
+    centre = 0.5 * (p[i] + p[j])
+    half = max(2.0 * gamma, 0.6 * d + gamma)
+    # Coincident circles stay visible: wider outlines below, a line style per member.
+    widths = np.linspace(4.0, 1.5, traj.m) if traj.m > 1 else np.array([1.5])
+    for k, name in enumerate(traj.names):
+        ax.plot(x[:, k, 0], x[:, k, 1], color=colours[k], lw=0.9, alpha=0.6, zorder=2.0)
+        ax.add_patch(Circle(tuple(p[k]), 0.5 * gamma, facecolor=(*colours[k][:3], 0.06),
+                            edgecolor=colours[k], lw=float(widths[k]),
+                            ls=PAIR_LINESTYLES[k % len(PAIR_LINESTYLES)],
+                            zorder=3.0 + 0.01 * k, gid=GID_SEPARATION_CIRCLE))
+        ax.plot([p[k, 0]], [p[k, 1]], 'o', color=colours[k], ms=3, zorder=4.0)
+    ax.plot([p[i, 0], p[j, 0]], [p[i, 1], p[j, 1]], color='k', lw=1.4, gid=GID_CLOSEST)
+    ax.annotate(f'{d:.4g}\n({traj.names[i]}–{traj.names[j]})', xy=tuple(centre),
+                xytext=(0.5, 0.93), textcoords='axes fraction', ha='center', va='top',
+                fontsize=9, gid=GID_CLOSEST,
+                arrowprops=dict(arrowstyle='->', color='k', lw=0.8),
+                bbox=dict(boxstyle='round,pad=0.2', fc='white', ec='0.5', lw=0.5))
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    ax.set_aspect('equal', adjustable='box')
+    ax.xaxis.set_major_locator(MaxNLocator(nbins=4))
+    ax.yaxis.set_major_locator(MaxNLocator(nbins=4))
+    ax.tick_params(labelsize=8)
+    ax.grid(True, lw=0.4, alpha=0.5)
+    ax.set_xlabel(f'x ({_UNIT})')
+    ax.set_ylabel(f'y ({_UNIT})')
+    ax.set_title(f'plan view at the closest approach, t = {tc:.4g}\n'
+                 'circles of radius γ/2: overlap ⇔ distance < γ', fontsize=9)
+
+
 def _fig1a_2d(record: RunRecord) -> Figure:
     traj = record.trajectory
     t, x = np.asarray(traj.t), np.asarray(traj.x)
     t0, theta = float(t[0]), float(t[-1])
     colours = member_colours(traj.m)
-    fig = _new_figure(9.0, 7.0)
-    ax = fig.add_subplot(projection='3d')
+    closest = _closest(record)
+    if closest is None:
+        fig = _new_figure(9.0, 7.0)
+        ax = fig.add_subplot(projection='3d')
+    else:
+        fig = _new_figure(14.0, 7.0)
+        grid = fig.add_gridspec(1, 2, width_ratios=(2.1, 1.0))
+        ax = fig.add_subplot(grid[0], projection='3d')
+        _closest_plan_view(fig.add_subplot(grid[1]), record, closest, colours)
 
     # The tube: thin grey outlines at evenly spaced times, generators joining them,
     # the outlines at t0 and θ emphasised, and the centre path q(t).
@@ -217,6 +457,10 @@ def _fig1a_2d(record: RunRecord) -> Figure:
     targets = np.asarray(record.targets, dtype=float)
     ax.scatter(targets[:, 0], targets[:, 1], np.full(traj.m, theta), c=colours, s=140,
                marker='*', edgecolors='k', linewidths=0.6, depthshade=False)
+    snap_t = _snapshot_times(record, closest)
+    _separation_circles_time_vertical(ax, record, snap_t, colours)
+    if closest is not None:
+        _closest_segment(ax, record, closest)
 
     pts = np.concatenate([x[:, :, :2].reshape(-1, 2), rings.reshape(-1, 2), targets[:, :2]])
     (xl, yl) = _square_limits(pts)
@@ -231,8 +475,9 @@ def _fig1a_2d(record: RunRecord) -> Figure:
     ax.view_init(elev=18, azim=-55)
     ax.set_title(f'Figure 1a analogue — member states x_i(t) in the tube\n{record.name}',
                  fontsize=12)
-    _legend_outside(fig, ax, ncol=_legend_columns(traj.m + 5),
-                    extra=_marker_proxies('target m_i at t = θ'))
+    _legend_outside(fig, ax, ncol=_legend_columns(traj.m + 7),
+                    extra=(*_marker_proxies('target m_i at t = θ'),
+                           _separation_proxy(record, len(snap_t), circles=True)))
     return fig
 
 
@@ -241,7 +486,7 @@ def _fig1a_3d(record: RunRecord) -> Figure:
     t, x = np.asarray(traj.t), np.asarray(traj.x)
     t0, theta = float(t[0]), float(t[-1])
     colours = member_colours(traj.m)
-    fig = _new_figure(9.0, 7.0)
+    fig = _new_figure(10.0, 7.5)
     ax = fig.add_subplot(projection='3d')
 
     snap_t = t0 + np.asarray(SNAPSHOT_FRACTIONS) * (theta - t0)
@@ -264,6 +509,11 @@ def _fig1a_3d(record: RunRecord) -> Figure:
     targets = np.asarray(record.targets, dtype=float)
     ax.scatter(targets[:, 0], targets[:, 1], targets[:, 2], c=colours, s=140, marker='*',
                edgecolors='k', linewidths=0.6, depthshade=False)
+    closest = _closest(record)
+    times = _snapshot_times(record, closest)
+    _snapshot_markers(ax, record, times, colours)
+    if closest is not None:
+        _closest_segment(ax, record, closest)
 
     pts = np.concatenate([x.reshape(-1, 3), targets, *surf_pts])
     xl, yl, zl = _square_limits(pts)
@@ -278,8 +528,9 @@ def _fig1a_3d(record: RunRecord) -> Figure:
     ax.view_init(elev=22, azim=-55)
     ax.set_title('Figure 1a / Figure 5 analogue — member paths in the ellipsoid\n'
                  f'{record.name}', fontsize=12)
-    _legend_outside(fig, ax, ncol=_legend_columns(traj.m + len(snap_t) + 3),
-                    extra=(*snaps, *_marker_proxies('target m_i')))
+    _legend_outside(fig, ax, ncol=_legend_columns(traj.m + len(snap_t) + 5),
+                    extra=(*snaps, *_marker_proxies('target m_i'),
+                           _separation_proxy(record, len(times), circles=False)))
     return fig
 
 
@@ -347,41 +598,112 @@ def _fig1c(record: RunRecord) -> Figure:
     return fig
 
 
+def _pair_styles(count: int) -> list[dict]:
+    """
+    Colour, line style, width and z-order of each of ``count`` highlighted pairs.
+
+    Colours (tab10) and line styles (cycling solid, dashed, dotted, dash-dot) differ
+    from pair to pair; the widths decrease and the z-order rises, so thinner lines are
+    drawn on top of wider ones and curves that coincide stay visible as a coloured
+    core inside a coloured rim.
+    """
+    widths = np.linspace(3.6, 1.2, count) if count > 1 else np.array([2.0])
+    cmap = colormaps['tab10']
+    return [dict(color=cmap(p % 10), ls=PAIR_LINESTYLES[p % len(PAIR_LINESTYLES)],
+                 lw=float(widths[p]), zorder=3.0 + 0.01 * p) for p in range(count)]
+
+
+def _filter_panel(ax: Axes, record: RunRecord, flags: np.ndarray) -> None:
+    """One strip per member: the steps on which the safety filter changed its command."""
+    t = np.asarray(record.trajectory.t, dtype=float)
+    m = record.trajectory.m
+    for i in range(m):
+        spans = [(a, b - a) for a, b in active_intervals(t, flags[:, i])]
+        if spans:
+            ax.broken_barh(spans, (i - 0.4, 0.8), facecolors=FILTER_COLOUR, edgecolors='none',
+                           gid=GID_FILTER_STRIP)
+    ax.set_ylim(m - 0.5, -0.5)
+    ax.set_yticks(range(m))
+    ax.set_yticklabels([f'{name} ({int(flags[:, i].sum())})'
+                        for i, name in enumerate(record.trajectory.names)], fontsize=8)
+    ax.set_ylabel('filter', fontsize=9)
+    ax.grid(True, axis='x', lw=0.4, alpha=0.5)
+
+
 def _fig4(record: RunRecord) -> Figure:
     traj = record.trajectory
-    t = np.asarray(traj.t)
-    pairs, d = pairwise_distances(traj)
+    t = np.asarray(traj.t, dtype=float)
+    pairs, curves = pair_distance_curves(traj)
     names = traj.names
     gamma = float(record.min_separation)
-    fig = _new_figure(9.0, 5.5)
-    ax = fig.add_subplot()
+    flags = _filter_flags(record)
     label = [f'{names[i]}–{names[j]}' for i, j in pairs]
-    if len(pairs) <= MAX_COLOURED_PAIRS:
-        cmap = colormaps['tab10']
-        for p in range(len(pairs)):
-            ax.plot(t, d[:, p], color=cmap(p), lw=1.5, label=label[p])
+    dmin, tmin = pair_minima(curves) if pairs else (np.zeros(0), np.zeros(0))
+
+    if flags is None:
+        fig = _new_figure(10.0, 7.5)
+        ax, ax_log = fig.subplots(2, 1, sharex=True, height_ratios=(3.0, 2.0))
+        panels = (ax, ax_log)
     else:
-        segs = np.stack([np.broadcast_to(t, d.T.shape), d.T], axis=-1)
-        ax.add_collection(LineCollection(segs, colors='0.65', linewidths=0.5,
-                                         label=f'all {len(pairs)} pairs'))
-        closest = np.argsort(d.min(axis=0), kind='stable')[:HIGHLIGHTED_PAIRS]
-        for rank, p in enumerate(closest):
-            ax.plot(t, d[:, p], color=colormaps['tab10'](rank), lw=1.8,
-                    label=f'{label[p]} (closest #{rank + 1})')
-    if len(pairs):
-        k, p = np.unravel_index(int(np.argmin(d)), d.shape)
-        ax.plot([t[k]], [d[k, p]], 'o', color='k', ms=5, mfc='none',
-                label=f'closest approach {d[k, p]:.3g}\n({label[p]}, t = {t[k]:.3g})')
-    ax.axhline(gamma, color='red', ls='--', lw=1.5, label=f'γ = {gamma:g}')
-    top = max(float(d.max()) if d.size else 0.0, gamma)
-    ax.set_xlim(float(t[0]), float(t[-1]))
+        strip = 0.25 + 0.14 * traj.m
+        fig = _new_figure(10.0, 7.5 + strip)
+        ax, ax_log, ax_filter = fig.subplots(3, 1, sharex=True,
+                                             height_ratios=(3.0, 2.0, strip))
+        panels = (ax, ax_log, ax_filter)
+
+    if len(pairs) <= MAX_COLOURED_PAIRS:
+        shown = list(range(len(pairs)))
+        texts = [f'{label[p]}: min {dmin[p]:.4g} at t = {tmin[p]:.3g}' for p in shown]
+    else:
+        shown = [int(p) for p in np.argsort(dmin, kind='stable')[:HIGHLIGHTED_PAIRS]]
+        texts = [f'{label[p]} (closest #{r + 1}): min {dmin[p]:.4g} at t = {tmin[p]:.3g}'
+                 for r, p in enumerate(shown)]
+        for a in (ax, ax_log):
+            a.add_collection(LineCollection(
+                [np.stack(c, axis=1) for c in curves], colors='0.7', linewidths=0.5,
+                zorder=2.0, label=f'all {len(pairs)} pairs (min {dmin.min():.4g})'
+                if a is ax else None))
+    for style, p, text in zip(_pair_styles(len(shown)), shown, texts):
+        for a in (ax, ax_log):
+            a.plot(*curves[p], label=text if a is ax else None, gid=GID_PAIR, **style)
+
+    if pairs:
+        c = int(np.argmin(dmin))
+        for a in (ax, ax_log):
+            a.plot([tmin[c]], [dmin[c]], 'o', color='k', ms=7, mfc='none', mew=1.2, zorder=5.0,
+                   label=f'closest approach {dmin[c]:.4g}\n({label[c]}, t = {tmin[c]:.4g})'
+                   if a is ax else None)
+    for a in (ax, ax_log):
+        a.axhline(gamma, color='red', ls='--', lw=1.5, zorder=4.0,
+                  label=f'γ = {gamma:g}' if a is ax else None)
+
+    extra: tuple[Artist, ...] = ()
+    if flags is not None:
+        intervals = active_intervals(t, flags.any(axis=1))
+        for a in panels:
+            for lo, hi in intervals:
+                a.axvspan(lo, hi, color=FILTER_COLOUR, alpha=0.18, lw=0, zorder=0.5,
+                          gid=GID_FILTER_SPAN)
+        extra = (Patch(facecolor=FILTER_COLOUR, alpha=0.35, edgecolor='none',
+                       label=f'safety filter active ({int(flags.sum())} member-steps)'),)
+        _filter_panel(ax_filter, record, flags)
+
+    top = max([float(d.max()) for _, d in curves] + [gamma])
     ax.set_ylim(0.0, 1.05 * top or 1.0)
-    ax.set_xlabel(f't ({_UNIT})')
+    positive = [float(d[d > 0].min()) for _, d in curves if np.any(d > 0)]
+    ax_log.set_yscale('log')
+    ax_log.set_ylim(min(positive + [gamma]) / 3.0, 2.0 * top)
+    ax_log.yaxis.set_major_locator(LogLocator(base=10.0, numticks=12))
+    ax.set_xlim(float(t[0]), float(t[-1]))
+    panels[-1].set_xlabel(f't ({_UNIT})')
     ax.set_ylabel(f'|x_i(t) − x_j(t)| ({_UNIT})')
-    ax.grid(True, lw=0.4, alpha=0.5)
-    ax.set_title('Figure 4 analogue — distances between members, minimum separation γ\n'
+    ax_log.set_ylabel('same, log scale')
+    for a in (ax, ax_log):
+        a.grid(True, lw=0.4, alpha=0.5)
+    ax_log.grid(True, which='minor', lw=0.3, alpha=0.3)
+    fig.suptitle('Figure 4 analogue — distances between members, minimum separation γ\n'
                  f'{record.name}', fontsize=12)
-    _legend_outside(fig, ax)
+    _legend_outside(fig, ax, extra=extra)
     return fig
 
 

@@ -17,6 +17,11 @@ import numpy as np
 METHODS = ('exact', 'euler')
 """Ways to compute the team gains: ``exact`` is the sampled-data optimum over
 piecewise-constant controls; ``euler`` is the paper's explicit Euler (typos fixed)."""
+SAFETY_FILTERS = ('barrier', 'none')
+"""``safety.filter``: ``barrier`` holds eqs 12–14 in every controller (safety-notes.md);
+``none`` is the paper's soft problem, where (13) and (14) are only measured."""
+DEADLOCK_RULES = ('right_hand', 'none')
+"""``safety.deadlock``: how the filter breaks symmetric jams (never weakens separation)."""
 
 
 @dataclass(frozen=True)
@@ -48,6 +53,32 @@ class Member:
     start: np.ndarray
     target: np.ndarray
     beta: float
+    max_speed: float | None = None
+    """This member's P_i radius (|u_i| ≤ max_speed), overriding ``safety.max_speed``."""
+
+
+@dataclass(frozen=True)
+class Safety:
+    """
+    The ``safety`` block (interfaces.md §2.1): how each controller holds eqs 12–14.
+
+    ``max_speed`` is the radius of P_i (eq 12), plan units per unit plan time; ``rate``
+    is α ∈ (0, 1], the share of a pair's separation margin one step may spend
+    (safety-notes.md §2); ``deadlock`` the symmetry-breaking rule of the filter's
+    objective. ``declared`` is False when the file had no ``safety`` block (then the
+    filter is ``none`` and ``plan`` warns that nothing is guaranteed).
+    """
+
+    filter: str = 'none'  # noqa: A003 - the field name is fixed by interfaces.md §2.1
+    max_speed: float = float('inf')
+    rate: float = 1.0
+    deadlock: str = 'right_hand'
+    declared: bool = False
+
+    @property
+    def enabled(self) -> bool:
+        """Return True when the controllers filter their commands (``filter: barrier``)."""
+        return self.filter == 'barrier'
 
 
 @dataclass(frozen=True)
@@ -156,6 +187,7 @@ class Scenario:
     ellipsoid: TubeSpec
     flight: Flight = field(default_factory=Flight)
     method: str = 'exact'
+    safety: Safety = field(default_factory=Safety)
     source: Path | None = None
 
     @property
@@ -182,6 +214,12 @@ class Scenario:
     def betas(self) -> np.ndarray:
         """Containment weights β_i, shape (m,)."""
         return np.array([member.beta for member in self.members], dtype=float)
+
+    @property
+    def max_speeds(self) -> np.ndarray:
+        """Radius of each member's P_i, shape (m,): its own max_speed or safety.max_speed."""
+        return np.array([self.safety.max_speed if member.max_speed is None else member.max_speed
+                         for member in self.members], dtype=float)
 
     def index(self, name: str) -> int:
         """Index i of the member called ``name`` (ValueError if unknown)."""

@@ -20,7 +20,8 @@ Rules, besides "every key known, every required key present":
 * ``members``: at least one mapping ``{name, start, target, beta}``; names are ROS
   names ``[a-z][a-z0-9_]*`` without ``__`` or a trailing ``_``, unique, and not
   ``team`` (reserved for the ``/team/*`` topics); ``start``/``target`` have
-  ``dimension`` numbers; ``beta ≥ 0``.
+  ``dimension`` numbers; ``beta ≥ 0``; optional ``max_speed > 0`` (this member's
+  P_i radius, overriding ``safety.max_speed``).
 * ``kappa``: an m × m matrix, symmetric (to 1e-12 absolute), zero diagonal, entries
   ≥ 0; or a list of ``[name, name, value]`` pairs (members, two different ones, each
   pair at most once in either order, value ≥ 0; absent pairs are 0; ``[]`` means no
@@ -46,6 +47,13 @@ Rules, besides "every key known, every required key present":
   > 0, and ``lambda_plus > lambda_minus`` when both are given.
 * ``flight`` (optional): ``time_scale > 0``, ``length_scale > 0``, ``altitude``
   finite; defaults from :class:`team_control.scenario.Flight`.
+* ``safety`` (optional, interfaces.md §2.1): a mapping ``{filter, max_speed, rate,
+  deadlock}``, all optional: ``filter`` ``barrier`` (the default once the block is
+  given) or ``none``; ``max_speed > 0`` (default unbounded); ``0 < rate ≤ 1``
+  (default 1); ``deadlock`` ``right_hand`` (default) or ``none``. With ``filter:
+  barrier`` every member needs a speed limit: ``safety.max_speed`` is required unless
+  every member gives its own ``max_speed``. A file without the block gets
+  ``Safety()`` (filter ``none``, ``declared`` False); with it, ``declared`` is True.
 
 A mapping with the same key twice is rejected (PyYAML would silently keep the
 last one); this is the only thing the loader does beyond ``yaml.safe_load``.
@@ -63,12 +71,15 @@ from typing import Any
 import numpy as np
 from team_control.scenario import (
     Bounds,
+    DEADLOCK_RULES,
     Flight,
     Horizon,
     Knot,
     Member,
     METHODS,
     OptimalTubeSpec,
+    Safety,
+    SAFETY_FILTERS,
     Scenario,
     TargetSet,
     TubeWeights,
@@ -218,6 +229,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str | Path | None = None
         ellipsoid=top.get('ellipsoid'),
         flight=top.get('flight', Flight()),
         method=top.get('method', 'exact'),
+        safety=top.get('safety', Safety()),
         source=None if source is None else Path(source),
     )
 
@@ -346,8 +358,9 @@ def _number(value: Any, path: str, role: str = '', expected: str = '') -> float:
     return number
 
 
-def _bounded(gt: float | None = None, ge: float | None = None, role: str = '') -> Validator:
-    """Make a validator of a finite number that is > gt or ≥ ge."""
+def _bounded(gt: float | None = None, ge: float | None = None, role: str = '',
+             le: float | None = None) -> Validator:
+    """Make a validator of a finite number that is > gt or ≥ ge (and ≤ le if given)."""
     def check(value: Any, path: str) -> float:
         number = _number(value, path, role)
         about = f' ({role})' if role else ''
@@ -355,6 +368,8 @@ def _bounded(gt: float | None = None, ge: float | None = None, role: str = '') -
             raise ScenarioError(path, f'must be > {gt:g}{about}, got {_kind(value)}')
         if ge is not None and not number >= ge:
             raise ScenarioError(path, f'must be ≥ {ge:g}{about}, got {_kind(value)}')
+        if le is not None and not number <= le:
+            raise ScenarioError(path, f'must be ≤ {le:g}{about}, got {_kind(value)}')
         return number
     return check
 
@@ -478,6 +493,9 @@ def _top_section(data: Mapping) -> _Section:
     def ellipsoid(value: Any, path: str) -> WaypointTubeSpec | OptimalTubeSpec:
         return _ellipsoid(value, path, lambda: top.get('dimension'), lambda: top.get('horizon'))
 
+    def safety(value: Any, path: str) -> Safety:
+        return _safety(value, path, lambda: top.get('members'))
+
     fields: dict[str, tuple[Validator, str]] = {
         'name': (name, 'the scenario name: letters, digits, "_", "." and "-"'),
         'dimension': (dimension, '2 or 3'),
@@ -490,6 +508,7 @@ def _top_section(data: Mapping) -> _Section:
         'ellipsoid': (ellipsoid, "a mapping with 'mode: waypoints' or 'mode: optimal'"),
         'flight': (_flight, 'a mapping {time_scale, length_scale, altitude}'),
         'method': (_choice(METHODS, 'method'), ' or '.join(METHODS)),
+        'safety': (safety, 'a mapping {filter, max_speed, rate, deadlock}'),
     }
     top = _Section(data, '', fields, _TOP_REQUIRED)
     return top
@@ -569,10 +588,13 @@ def _members(value: Any, path: str, n: int) -> tuple[Member, ...]:
             'target': (lambda raw, p: _vector(raw, p, n), f'the terminal target, {n} numbers'),
             'beta': (_bounded(ge=0, role='the containment weight beta'),
                      'the containment weight beta ≥ 0'),
+            'max_speed': (_bounded(gt=0, role="this member's speed limit |u_i| ≤ max_speed"),
+                          "this member's speed limit, > 0"),
         }, ('name', 'start', 'target', 'beta'))
         section.walk()
         member = Member(name=section.get('name'), start=section.get('start'),
-                        target=section.get('target'), beta=section.get('beta'))
+                        target=section.get('target'), beta=section.get('beta'),
+                        max_speed=section.get('max_speed', None))
         seen[member.name] = i
         members.append(member)
     return tuple(members)
@@ -847,3 +869,39 @@ def _flight(value: Any, path: str) -> Flight:
     return Flight(time_scale=section.get('time_scale', default.time_scale),
                   length_scale=section.get('length_scale', default.length_scale),
                   altitude=section.get('altitude', default.altitude))
+
+
+# --------------------------------------------------------------------------- safety
+
+def _safety(value: Any, path: str, members: Callable[[], tuple[Member, ...]]) -> Safety:
+    data = _mapping(value, path, '{filter, max_speed, rate, deadlock}')
+    filters = ' or '.join(SAFETY_FILTERS)
+    section = _Section(data, path, {
+        'filter': (_choice(SAFETY_FILTERS, 'safety filter'),
+                   f'{filters} (barrier when the safety block is given)'),
+        'max_speed': (_bounded(gt=0, role='the speed limit |u_i| ≤ max_speed of eq 12'),
+                      'the speed limit of eq 12, > 0'),
+        'rate': (_bounded(gt=0, le=1, role='alpha, the share of the separation margin one '
+                          'step may spend, in (0, 1]'), 'alpha in (0, 1]'),
+        'deadlock': (_choice(DEADLOCK_RULES, 'deadlock rule'), ' or '.join(DEADLOCK_RULES)),
+    }, ())
+    section.walk()
+    default = Safety()
+    safety = Safety(filter=section.get('filter', 'barrier'),
+                    max_speed=section.get('max_speed', default.max_speed),
+                    rate=section.get('rate', default.rate),
+                    deadlock=section.get('deadlock', default.deadlock),
+                    declared=True)
+    if safety.enabled and not section.has('max_speed'):
+        unlimited = [f'members[{i}] ({member.name})' for i, member in enumerate(members())
+                     if member.max_speed is None]
+        if unlimited:
+            how = 'filter is barrier'
+            if not section.has('filter'):
+                how += ' (the default when a safety block is given)'
+            verb = 'does' if len(unlimited) == 1 else 'do'
+            raise ScenarioError(section.key_path('max_speed'),
+                                f'required when {how}, unless every member gives max_speed '
+                                f'(the radius of its P_i, eq 12); {", ".join(unlimited)} '
+                                f'{verb} not')
+    return safety

@@ -11,7 +11,7 @@ import sys
 from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
-from team_control.scenario import Flight, OptimalTubeSpec, WaypointTubeSpec
+from team_control.scenario import Flight, OptimalTubeSpec, Safety, WaypointTubeSpec
 from team_control.scenario_loader import load_scenario, scenario_from_dict, ScenarioError
 import yaml
 
@@ -87,6 +87,17 @@ def mutate(base: str, old: str, new: str) -> str:
 
 W, P, OPT = WAYPOINTS, PAIRS, OPTIMAL
 MEMBER1 = '{name: uav2, start: [0.5, 0.0], target: [1.25, 1.25], beta: 5.88}'
+
+# ... and the waypoint scenario with a full safety block (interfaces.md §2.1) and one
+# member overriding its speed limit.
+SAFETY_BLOCK = """\
+safety:
+  filter: barrier
+  max_speed: 3.0
+  rate: 0.5
+  deadlock: right_hand
+"""
+SAFE = mutate(W, 'beta: 5.88}', 'beta: 5.88, max_speed: 1.5}') + SAFETY_BLOCK
 KNOT1 = '{t: 0.5, center: [0.6, 0.6], shape: [[0.3, 0.05], [0.05, 0.2]]}'
 
 # (id, file text, the field the error must name)
@@ -305,6 +316,121 @@ MALFORMED = [
         mutate(OPT, '[[0.4, 0.1], [0.1, 0.2]]', '[[0.4, 0.1], [0.1, .nan]]'),
         'ellipsoid.target_shape[1][1]',
     ),
+    # the safety block and members[i].max_speed
+    ('safety-not-a-mapping', W + 'safety: barrier\n', 'safety'),
+    ('safety-null', W + 'safety:\n', 'safety'),
+    ('safety-list', W + 'safety: [barrier, 3.0]\n', 'safety'),
+    ('safety-filter-unknown', mutate(SAFE, 'filter: barrier', 'filter: cbf'), 'safety.filter'),
+    ('safety-filter-typo', mutate(SAFE, 'filter: barrier', 'filter: barier'), 'safety.filter'),
+    (
+        'safety-filter-yaml-boolean',
+        mutate(SAFE, 'filter: barrier', 'filter: off'),
+        'safety.filter',
+    ),
+    ('safety-filter-null', mutate(SAFE, 'filter: barrier', 'filter: null'), 'safety.filter'),
+    (
+        'safety-deadlock-unknown',
+        mutate(SAFE, 'deadlock: right_hand', 'deadlock: left_hand'),
+        'safety.deadlock',
+    ),
+    (
+        'safety-deadlock-number',
+        mutate(SAFE, 'deadlock: right_hand', 'deadlock: 1'),
+        'safety.deadlock',
+    ),
+    (
+        'safety-unknown-key-typo',
+        mutate(SAFE, '  max_speed: 3.0', '  max_sped: 3.0'),
+        'safety.max_sped',
+    ),
+    (
+        'safety-key-of-other-block',
+        mutate(SAFE, '  rate: 0.5\n', '  rate: 0.5\n  gamma: 0.05\n'),
+        'safety.gamma',
+    ),
+    ('safety-max-speed-zero', mutate(SAFE, 'max_speed: 3.0', 'max_speed: 0'), 'safety.max_speed'),
+    (
+        'safety-max-speed-negative',
+        mutate(SAFE, 'max_speed: 3.0', 'max_speed: -3.0'),
+        'safety.max_speed',
+    ),
+    (
+        'safety-max-speed-inf',
+        mutate(SAFE, 'max_speed: 3.0', 'max_speed: .inf'),
+        'safety.max_speed',
+    ),
+    (
+        'safety-max-speed-nan',
+        mutate(SAFE, 'max_speed: 3.0', 'max_speed: .nan'),
+        'safety.max_speed',
+    ),
+    (
+        'safety-max-speed-string',
+        mutate(SAFE, 'max_speed: 3.0', "max_speed: '3.0'"),
+        'safety.max_speed',
+    ),
+    (
+        'safety-max-speed-bool',
+        mutate(SAFE, 'max_speed: 3.0', 'max_speed: true'),
+        'safety.max_speed',
+    ),
+    (
+        'safety-max-speed-list',
+        mutate(SAFE, 'max_speed: 3.0', 'max_speed: [3.0, 3.0]'),
+        'safety.max_speed',
+    ),
+    ('safety-rate-zero', mutate(SAFE, 'rate: 0.5', 'rate: 0'), 'safety.rate'),
+    ('safety-rate-above-one', mutate(SAFE, 'rate: 0.5', 'rate: 1.5'), 'safety.rate'),
+    ('safety-rate-negative', mutate(SAFE, 'rate: 0.5', 'rate: -0.5'), 'safety.rate'),
+    ('safety-rate-exponent-without-dot', mutate(SAFE, 'rate: 0.5', 'rate: 5e-1'), 'safety.rate'),
+    ('safety-rate-bool', mutate(SAFE, 'rate: 0.5', 'rate: yes'), 'safety.rate'),
+    (
+        'safety-barrier-without-max-speed',
+        mutate(SAFE, '  max_speed: 3.0\n', ''),
+        'safety.max_speed',
+    ),
+    ('safety-empty-block-means-barrier', W + 'safety: {}\n', 'safety.max_speed'),
+    (
+        'safety-barrier-some-members-unlimited',
+        mutate(mutate(SAFE, '  max_speed: 3.0\n', ''), 'beta: 5.87}', 'beta: 5.87, max_speed: 2}'),
+        'safety.max_speed',
+    ),
+    ('safety-duplicate-key', SAFE + '  rate: 0.7\n', 'yaml'),
+    (
+        'member-max-speed-zero',
+        mutate(SAFE, 'max_speed: 1.5}', 'max_speed: 0}'),
+        'members[1].max_speed',
+    ),
+    (
+        'member-max-speed-negative',
+        mutate(SAFE, 'max_speed: 1.5}', 'max_speed: -1.5}'),
+        'members[1].max_speed',
+    ),
+    (
+        'member-max-speed-inf',
+        mutate(SAFE, 'max_speed: 1.5}', 'max_speed: .inf}'),
+        'members[1].max_speed',
+    ),
+    (
+        'member-max-speed-string',
+        mutate(SAFE, 'max_speed: 1.5}', 'max_speed: fast}'),
+        'members[1].max_speed',
+    ),
+    (
+        'member-max-speed-null',
+        mutate(SAFE, 'max_speed: 1.5}', 'max_speed: null}'),
+        'members[1].max_speed',
+    ),
+    (
+        'member-max-speed-bool',
+        mutate(SAFE, 'max_speed: 1.5}', 'max_speed: false}'),
+        'members[1].max_speed',
+    ),
+    (
+        'member-max-speed-typo',
+        mutate(SAFE, 'max_speed: 1.5}', 'maxspeed: 1.5}'),
+        'members[1].maxspeed',
+    ),
 ]
 MALFORMED_IDS = [case[0] for case in MALFORMED]
 assert len(set(MALFORMED_IDS)) == len(MALFORMED_IDS)
@@ -320,7 +446,7 @@ def write(tmp_path: Path, name: str, text: str) -> Path:
 
 
 def test_base_texts_are_valid(tmp_path):
-    for name, text in (('w', W), ('p', P), ('o', OPT)):
+    for name, text in (('w', W), ('p', P), ('o', OPT), ('s', SAFE)):
         load_scenario(write(tmp_path, name, text))
 
 
@@ -465,6 +591,105 @@ def test_knots_may_extend_beyond_the_horizon():
         0.5,
         2.0,
     ]
+
+
+def test_safety_absent_means_filter_none_undeclared():
+    sc = scenario_from_dict(yaml.safe_load(W))
+    assert sc.safety == Safety()
+    assert sc.safety.filter == 'none' and not sc.safety.enabled and not sc.safety.declared
+    assert all(member.max_speed is None for member in sc.members)
+    np.testing.assert_array_equal(sc.max_speeds, [np.inf] * 3)
+    sc = scenario_from_dict(yaml.safe_load(OPT))
+    assert sc.safety == Safety() and not sc.safety.declared
+
+
+def test_safety_full_block_and_member_override():
+    sc = scenario_from_dict(yaml.safe_load(SAFE))
+    assert sc.safety == Safety(filter='barrier', max_speed=3.0, rate=0.5, deadlock='right_hand',
+                               declared=True)
+    assert sc.safety.enabled
+    assert [member.max_speed for member in sc.members] == [None, 1.5, None]
+    assert sc.max_speeds.dtype == float and sc.max_speeds.shape == (3,)
+    np.testing.assert_array_equal(sc.max_speeds, [3.0, 1.5, 3.0])
+    text = mutate(SAFE, 'deadlock: right_hand', 'deadlock: none')
+    assert scenario_from_dict(yaml.safe_load(text)).safety.deadlock == 'none'
+
+
+def test_safety_block_defaults():
+    """Once the block is given: filter barrier, rate 1, deadlock right_hand, declared."""
+    sc = scenario_from_dict(yaml.safe_load(W + 'safety: {max_speed: 2}\n'))
+    assert sc.safety == Safety(filter='barrier', max_speed=2.0, rate=1.0, deadlock='right_hand',
+                               declared=True)
+    assert isinstance(sc.safety.max_speed, float)
+    np.testing.assert_array_equal(sc.max_speeds, [2.0] * 3)
+
+
+def test_safety_filter_none_needs_no_speed_limit():
+    sc = scenario_from_dict(yaml.safe_load(W + 'safety: {filter: none}\n'))
+    assert sc.safety.declared and not sc.safety.enabled and sc.safety.filter == 'none'
+    assert sc.safety.max_speed == np.inf
+    np.testing.assert_array_equal(sc.max_speeds, [np.inf] * 3)
+    # a member may still give its own limit
+    text = mutate(W, 'beta: 5.85}', 'beta: 5.85, max_speed: 0.5}') + 'safety: {filter: none}\n'
+    np.testing.assert_array_equal(scenario_from_dict(yaml.safe_load(text)).max_speeds,
+                                  [np.inf, np.inf, 0.5])
+
+
+def test_safety_barrier_with_every_member_limited_needs_no_block_limit():
+    text = mutate(W, 'beta: 5.87}', 'beta: 5.87, max_speed: 1}')
+    text = mutate(text, 'beta: 5.88}', 'beta: 5.88, max_speed: 2.5}')
+    text = mutate(text, 'beta: 5.85}', 'beta: 5.85, max_speed: 0.25}')
+    sc = scenario_from_dict(yaml.safe_load(text + 'safety: {filter: barrier}\n'))
+    assert sc.safety.enabled and sc.safety.max_speed == np.inf
+    np.testing.assert_array_equal(sc.max_speeds, [1.0, 2.5, 0.25])
+
+
+def test_safety_rate_bounds_are_inclusive_at_one():
+    for rate, expected in (('1', 1.0), ('1.0', 1.0), ('0.001', 0.001)):
+        text = mutate(SAFE, 'rate: 0.5', f'rate: {rate}')
+        assert scenario_from_dict(yaml.safe_load(text)).safety.rate == expected
+
+
+def test_safety_block_may_come_before_members():
+    """The barrier check reads the members lazily, wherever the block is in the file."""
+    members = mutate(W, 'beta: 5.88}', 'beta: 5.88, max_speed: 1.5}')
+    text = 'safety: {max_speed: 3.0, rate: 0.25}\n' + members
+    sc = scenario_from_dict(yaml.safe_load(text))
+    np.testing.assert_array_equal(sc.max_speeds, [3.0, 1.5, 3.0])
+    with pytest.raises(ScenarioError) as err:
+        scenario_from_dict(yaml.safe_load('safety: {}\n' + W))
+    assert err.value.field == 'safety.max_speed'
+
+
+@pytest.mark.parametrize(
+    ('text', 'expected'),
+    [
+        (mutate(SAFE, '  max_speed: 3.0', '  max_sped: 3.0'), "did you mean 'max_speed'?"),
+        (mutate(SAFE, 'filter: barrier', 'filter: barier'), "did you mean 'barrier'?"),
+        (
+            mutate(SAFE, 'deadlock: right_hand', 'deadlock: righthand'),
+            "did you mean 'right_hand'?",
+        ),
+        (mutate(SAFE, 'filter: barrier', 'filter: off'), 'got the boolean false'),
+        (mutate(SAFE, 'rate: 0.5', 'rate: 1.5'), 'must be ≤ 1'),
+        (mutate(SAFE, 'rate: 0.5', 'rate: 0'), 'must be > 0'),
+        (mutate(SAFE, 'max_speed: 1.5}', 'max_speed: 0}'), 'must be > 0'),
+        (W + 'safety: 3\n', 'expected a mapping {filter, max_speed, rate, deadlock}, got 3'),
+        (
+            mutate(SAFE, '  max_speed: 3.0\n', ''),
+            'required when filter is barrier, unless every member gives max_speed '
+            '(the radius of its P_i, eq 12); members[0] (uav1), members[2] (uav3) do not',
+        ),
+        (
+            W + 'safety: {}\n',
+            'required when filter is barrier (the default when a safety block is given)',
+        ),
+    ],
+)
+def test_safety_messages_are_helpful(text, expected):
+    with pytest.raises(ScenarioError) as err:
+        scenario_from_dict(yaml.safe_load(text))
+    assert expected in str(err.value)
 
 
 def test_missing_file():
@@ -754,11 +979,11 @@ _VALUES = st.recursive(
     _LEAVES, lambda inner: st.lists(inner, max_size=4)
     | st.dictionaries(st.sampled_from(['t', 'mode', 'mu', 'x', 'name']), inner, max_size=3),
     max_leaves=8)
-_TREES = [yaml.safe_load(text) for text in (WAYPOINTS, PAIRS, OPTIMAL)]
+_TREES = [yaml.safe_load(text) for text in (WAYPOINTS, PAIRS, OPTIMAL, SAFE)]
 
 
 @settings(max_examples=300, deadline=None)
-@given(which=st.integers(0, 2), index=st.integers(0, 10**6), value=_VALUES)
+@given(which=st.integers(0, len(_TREES) - 1), index=st.integers(0, 10**6), value=_VALUES)
 def test_any_replacement_gives_a_scenario_or_a_scenario_error(which, index, value):
     tree = _TREES[which]
     paths = [path for path, _ in _paths(tree)]

@@ -3,14 +3,20 @@ Offline closed loop of the kinematic team: x_i' = u_i with sampled feedback.
 
 On step k every member holds u_i = −(K_k[i] X_k + k_k[i]) for h_k = t_k+1 − t_k, so
 X_{k+1} = X_k + h_k U_k exactly (paper eq 8 with piecewise-constant controls). This
-is what the kinematic simulator integrates too, step for step.
+is what the kinematic simulator integrates too, step for step. With a safety filter
+(``safety.filter: barrier``) each member's LQ command goes through its own
+:class:`~team_control.numerics.safety_filter.SafetyFilter` first, from the same X_k,
+exactly as every ``uav_controller`` does.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from team_control.numerics.gains import feedback, TeamGains
+from team_control.numerics.safety_filter import FilterLog, TeamSafety
 from team_control.numerics.trajectory import Trajectory
 
 
@@ -19,15 +25,34 @@ def integrate_step(X: np.ndarray, U: np.ndarray, h: float) -> np.ndarray:
     return X + h * U
 
 
-def simulate(gains: TeamGains, starts: np.ndarray, names: tuple[str, ...]) -> Trajectory:
-    """Fly the team from ``starts`` (m, n) with ``gains``; returns the trajectory."""
+@dataclass(frozen=True)
+class ClosedLoop:
+    """A simulated run: the trajectory and, with a safety filter, what the filter did."""
+
+    trajectory: Trajectory
+    filter_log: FilterLog | None = None
+
+
+def simulate_team(gains: TeamGains, starts: np.ndarray, names: tuple[str, ...],
+                  safety: TeamSafety | None = None) -> ClosedLoop:
+    """Fly the team from ``starts`` (m, n) with ``gains`` (and ``safety``'s filters, if given)."""
     m, n = gains.m, gains.n
     x = np.empty((gains.steps + 1, m * n))
     u = np.empty((gains.steps, m * n))
     x[0] = np.ravel(starts)
     h = np.diff(gains.t)
+    log = FilterLog.empty(gains.steps, m) if safety is not None else None
     for step in range(gains.steps):
         u[step] = feedback(gains.K[step], gains.k[step], x[step])
+        if safety is not None:
+            u[step] = safety.team_command(step, x[step], u[step], h[step], log).ravel()
         x[step + 1] = integrate_step(x[step], u[step], h[step])
-    return Trajectory(t=gains.t.copy(), x=x.reshape(-1, m, n), u=u.reshape(-1, m, n),
-                      names=tuple(names))
+    trajectory = Trajectory(t=gains.t.copy(), x=x.reshape(-1, m, n), u=u.reshape(-1, m, n),
+                            names=tuple(names))
+    return ClosedLoop(trajectory=trajectory, filter_log=log)
+
+
+def simulate(gains: TeamGains, starts: np.ndarray, names: tuple[str, ...],
+             safety: TeamSafety | None = None) -> Trajectory:
+    """Fly the team from ``starts`` (m, n) with ``gains``; returns the trajectory."""
+    return simulate_team(gains, starts, names, safety).trajectory

@@ -56,3 +56,6 @@ class RunRecord:
     tube: TubeSamples
     targets: np.ndarray
     min_separation: float
+    filter_active: np.ndarray | None = None
+    """Member-steps on which the safety filter changed the LQ command, bool (steps, m);
+    None when the run had no filter (or the record does not say)."""
