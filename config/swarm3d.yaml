@@ -61,6 +61,13 @@ ellipsoid:
     - t: 2.0
       center: [1.8, 2.9, 3.0]
       shape: [[0.1602, -0.0058, 0.0006], [-0.0058, 0.3578, -0.0199], [0.0006, -0.0199, 0.162]]
+safety:
+  # eqs 12-14 held by every controller's filter (safety-notes.md; README "What it
+  # guarantees"). filter: none flies the paper's soft problem (13, 14 only measured).
+  filter: barrier
+  max_speed: 3.0         # P_i of eq 12: |u_i| <= 3 plan units per unit plan time
+  rate: 1.0              # alpha: share of a pair's separation margin one step may spend
+  deadlock: right_hand   # symmetry-breaking rule of the filter's objective
 flight:
   time_scale: 10.0
   length_scale: 10.0

@@ -63,8 +63,8 @@ def _make_plan(scenario, method: str | None):
         close()
 
 
-def _summary(plan, elapsed: float) -> list[str]:
-    """Human-readable plan summary lines."""
+def _summary(plan, elapsed: float, fit=None) -> list[str]:
+    """Human-readable plan summary lines (with the team-fit checks when ``fit`` is given)."""
     sc = plan.scenario
     hz = sc.horizon
     lines = [
@@ -77,6 +77,7 @@ def _summary(plan, elapsed: float) -> list[str]:
         if plan.method == 'exact' else
         f'team gains: explicit Euler, no escape detected ({hz.steps} steps)',
         f'predicted optimal cost V(t0, X0) = {plan.predicted_cost:.12g}',
+        *(fit.lines() if fit is not None else ()),
         f'plan id {plan.plan_id}, computed in {elapsed:.2f} s',
     ]
     return lines
@@ -84,10 +85,18 @@ def _summary(plan, elapsed: float) -> list[str]:
 
 def cmd_plan(args: argparse.Namespace) -> int:
     """team-control plan SCENARIO [-o PLAN]."""
+    from team_control.numerics.team_fit import team_fit
+
     scenario = _load(args.scenario)
     start = time.perf_counter()
     plan = _make_plan(scenario, args.method)
-    print('\n'.join(_summary(plan, time.perf_counter() - start)))
+    fit = team_fit(plan)
+    try:
+        fit.raise_errors()
+    except BadInput as error:
+        # the team cannot be a team motion in this tube (eqs 12-14): one line, exit 2
+        raise BadInput(f'{args.scenario}: {error}') from error
+    print('\n'.join(_summary(plan, time.perf_counter() - start, fit)))
     if args.output:
         from team_control.plan_file import write_plan
 
@@ -98,7 +107,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     """team-control simulate SCENARIO -o DIR."""
-    from team_control.numerics.closed_loop import simulate
+    from team_control.numerics.closed_loop import simulate_plan
     from team_control.numerics.metrics import run_metrics
     from team_control.run_dir import write_run
 
@@ -107,11 +116,13 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     plan = _make_plan(scenario, args.method)
     elapsed = time.perf_counter() - start
     print('\n'.join(_summary(plan, elapsed)))
-    trajectory = simulate(plan.gains, scenario.starts, scenario.names)
+    run = simulate_plan(plan)
+    trajectory, log = run.trajectory, run.filter_log
     metrics = run_metrics(trajectory, plan.tube, scenario, plan.predicted_cost, plan.method,
-                          plan.plan_id)
+                          plan.plan_id, log.counts() if log is not None else None)
     out = Path(args.output)
-    written = write_run(out, scenario, plan.tube, trajectory, metrics, figures=not args.no_figures)
+    written = write_run(out, scenario, plan.tube, trajectory, metrics, figures=not args.no_figures,
+                        filter_active=log.active if log is not None else None)
     print(f'closed-loop cost J = {metrics["closed_loop_cost"]:.12g} '
           f'(J − V = {metrics["cost_gap"]:.3g})')
     for path in written:

@@ -355,13 +355,13 @@ def _snapshot_markers(ax: Axes3D, record: RunRecord, times: np.ndarray,
     """Small markers at every member's position at ``times`` (n = 3)."""
     p = positions_at(record.trajectory, times)
     for i in range(record.trajectory.m):
-        ax.scatter(p[:, i, 0], p[:, i, 1], p[:, i, 2], color=colours[i], s=12, marker='o',
-                   edgecolors='k', linewidths=0.3, depthshade=False, gid=GID_SNAPSHOT_MARKER)
+        ax.plot(p[:, i, 0], p[:, i, 1], p[:, i, 2], ls='', marker='o', ms=4, mfc=colours[i],
+                mec='k', mew=0.3, gid=GID_SNAPSHOT_MARKER)
 
 
 def _closest_segment(ax: Axes3D, record: RunRecord,
                      closest: tuple[float, tuple[int, int], float]) -> None:
-    """The closest pair joined by a segment at the closest time, annotated with the distance."""
+    """Join the closest pair by a segment at the closest time, annotated with the distance."""
     d, (i, j), tc = closest
     p = positions_at(record.trajectory, [tc])[0]
     a, b = p[i], p[j]
@@ -373,7 +373,8 @@ def _closest_segment(ax: Axes3D, record: RunRecord,
     mid = 0.5 * (a + b)
     ax.text(mid[0], mid[1], mid[2], '  ' + label, fontsize=8, ha='left', va='bottom',
             gid=GID_CLOSEST, zorder=10,
-            bbox=dict(boxstyle='round,pad=0.2', fc='white', ec='0.5', lw=0.5, alpha=0.85))
+            bbox={'boxstyle': 'round,pad=0.2', 'fc': 'white', 'ec': '0.5', 'lw': 0.5,
+                  'alpha': 0.85})
 
 
 def _closest_plan_view(ax: Axes, record: RunRecord,
@@ -404,8 +405,8 @@ def _closest_plan_view(ax: Axes, record: RunRecord,
     ax.annotate(f'{d:.4g}\n({traj.names[i]}–{traj.names[j]})', xy=tuple(centre),
                 xytext=(0.5, 0.93), textcoords='axes fraction', ha='center', va='top',
                 fontsize=9, gid=GID_CLOSEST,
-                arrowprops=dict(arrowstyle='->', color='k', lw=0.8),
-                bbox=dict(boxstyle='round,pad=0.2', fc='white', ec='0.5', lw=0.5))
+                arrowprops={'arrowstyle': '->', 'color': 'k', 'lw': 0.8},
+                bbox={'boxstyle': 'round,pad=0.2', 'fc': 'white', 'ec': '0.5', 'lw': 0.5})
     ax.set_xlim(centre[0] - half, centre[0] + half)
     ax.set_ylim(centre[1] - half, centre[1] + half)
     ax.set_aspect('equal', adjustable='box')
@@ -609,8 +610,8 @@ def _pair_styles(count: int) -> list[dict]:
     """
     widths = np.linspace(3.6, 1.2, count) if count > 1 else np.array([2.0])
     cmap = colormaps['tab10']
-    return [dict(color=cmap(p % 10), ls=PAIR_LINESTYLES[p % len(PAIR_LINESTYLES)],
-                 lw=float(widths[p]), zorder=3.0 + 0.01 * p) for p in range(count)]
+    return [{'color': cmap(p % 10), 'ls': PAIR_LINESTYLES[p % len(PAIR_LINESTYLES)],
+             'lw': float(widths[p]), 'zorder': 3.0 + 0.01 * p} for p in range(count)]
 
 
 def _filter_panel(ax: Axes, record: RunRecord, flags: np.ndarray) -> None:

@@ -37,15 +37,17 @@ def tube_samples(tube: Tube, t: np.ndarray) -> TubeSamples:
     return TubeSamples(t=np.asarray(t, dtype=float), q=q, Q=Q)
 
 
-def run_record(scenario: Scenario, tube: Tube, trajectory: Trajectory) -> RunRecord:
-    """Collect what the figures need of a run."""
+def run_record(scenario: Scenario, tube: Tube, trajectory: Trajectory,
+               filter_active: np.ndarray | None = None) -> RunRecord:
+    """Collect what the figures need of a run (``filter_active``: (steps, m) bool, or None)."""
     return RunRecord(name=scenario.name, trajectory=trajectory,
                      tube=tube_samples(tube, trajectory.t), targets=scenario.targets,
-                     min_separation=scenario.min_separation)
+                     min_separation=scenario.min_separation, filter_active=filter_active)
 
 
 def write_run(out: Path, scenario: Scenario, tube: Tube, trajectory: Trajectory,
-              metrics: dict[str, Any], figures: bool = True) -> list[Path]:
+              metrics: dict[str, Any], figures: bool = True,
+              filter_active: np.ndarray | None = None) -> list[Path]:
     """Write metrics, trajectory, the scenario and (optionally) the figures into ``out``."""
     from team_control.trajectory_csv import write_trajectory_csv
 
@@ -64,7 +66,8 @@ def write_run(out: Path, scenario: Scenario, tube: Tube, trajectory: Trajectory,
     if figures:
         from team_control.figures import draw_figures
 
-        written += draw_figures(run_record(scenario, tube, trajectory), out / FIGURES)
+        written += draw_figures(run_record(scenario, tube, trajectory, filter_active),
+                                out / FIGURES)
     return written
 
 
@@ -115,6 +118,27 @@ def read_record(source: Path) -> RunRecord:
     return run_record(scenario, tube, trajectory)
 
 
+def _safety_lines(metrics: dict[str, Any]) -> list[str]:
+    """Report lines of the safety filter keys (interfaces.md §3)."""
+    limits = [r for r in metrics.get('max_speed') or [] if r is not None]
+    limit = f'max_speed {max(limits):g}' if limits else 'no max_speed'
+    lines = [f"  safety filter              {metrics['safety_filter']}",
+             f"  max speed used             {metrics['max_speed_used']:.6g}  ({limit}; "
+             f"{'ok' if metrics.get('speed_ok', True) else 'EXCEEDED'})"]
+    if metrics['safety_filter'] != 'none':
+        lines += [f"  filter active              {metrics['filter_active_steps']} member-steps, "
+                  f"max |u − u_LQ| {metrics['max_filter_deviation']:.6g}",
+                  f"  containment relaxed        {metrics['containment_relaxed_steps']} "
+                  'member-steps',
+                  f"  QP failures (fallback u=0) {metrics['qp_failures']} member-steps"]
+    late = {name: t for name, t in (metrics.get('tube_entry_time') or {}).items()
+            if t is None or t > metrics.get('tube_entry_time_start', 0.0)}
+    for name, t in late.items():
+        lines.append(f'  {name:10s} ' + ('never settles inside the tube' if t is None
+                                          else f'inside the tube from t = {t:.6g}'))
+    return lines
+
+
 def format_metrics(metrics: dict[str, Any]) -> list[str]:
     """Human-readable lines of a metrics dictionary."""
     lines = [f"{metrics.get('scenario', '?')}: {metrics['steps']} steps, dt = {metrics['dt']:g}, "
@@ -126,6 +150,8 @@ def format_metrics(metrics: dict[str, Any]) -> list[str]:
              f"{metrics.get('min_separation', float('nan')):g})",
              f"  max containment            {metrics['max_containment']:.6g}  "
              f"({'inside' if metrics['contained_ok'] else 'OUTSIDE'} the tube: ≤ 1 is inside)"]
+    if 'safety_filter' in metrics:
+        lines += _safety_lines(metrics)
     if metrics.get('complete') is False:
         lines.insert(1, f"  INCOMPLETE flight ({metrics['steps']} steps flown): "
                         f"{metrics.get('problem', '?')}")

@@ -2,20 +2,37 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+import re
 
 from matplotlib import image
+from matplotlib.collections import PolyCollection
+from matplotlib.patches import Circle
 import numpy as np
 import pytest
 
 from team_control.figures import (
+    _fig1a_2d,
+    _fig1a_3d,
+    _fig4,
+    active_intervals,
     draw_figures,
     ellipse_boundary,
     ellipsoid_surface,
     FIGURE_NAMES,
+    GID_CLOSEST,
+    GID_FILTER_SPAN,
+    GID_FILTER_STRIP,
+    GID_PAIR,
+    GID_SEPARATION_CIRCLE,
+    GID_SNAPSHOT_MARKER,
+    pair_distance_curves,
     pairwise_distances,
+    SEPARATION_SNAPSHOTS,
     spd_sqrt,
     tube_at,
 )
+from team_control.numerics.metrics import closest_approach
 from team_control.numerics.trajectory import RunRecord, Trajectory, TubeSamples
 
 
@@ -151,3 +168,253 @@ def test_rejects_other_dimensions(tmp_path):
     bad = Trajectory(traj.t, np.zeros((6, 2, 1)), np.zeros((5, 2, 1)), traj.names)
     with pytest.raises(ValueError, match='dimension'):
         draw_figures(RunRecord(rec.name, bad, rec.tube, rec.targets, 0.05), tmp_path)
+
+
+# ------------------------------------------------------------- separation and filter
+
+
+def _with_states(record: RunRecord, x: np.ndarray) -> RunRecord:
+    """``record`` with states ``x`` and the controls that fly them exactly."""
+    t = record.trajectory.t
+    u = np.diff(x, axis=0) / np.diff(t)[:, None, None]
+    return replace(record, trajectory=Trajectory(t, x, u, record.trajectory.names))
+
+
+def _hidden_pair_record(steps: int = 120) -> RunRecord:
+    """uav2 exactly midway between uav1 and uav3: |x1 − x2| ≡ |x2 − x3| (curves coincide)."""
+    rec = synthetic_record(2, 3, steps=steps)
+    x = np.array(rec.trajectory.x)
+    x[:, 2] = 2.0 * x[:, 1] - x[:, 0]
+    return _with_states(rec, x)
+
+
+def _pair_minimum(traj: Trajectory, i: int, j: int) -> float:
+    """Return one pair's exact minimum distance (metrics.closest_approach on the two)."""
+    two = Trajectory(traj.t, traj.x[:, [i, j]], traj.u[:, [i, j]], (traj.names[i], traj.names[j]))
+    return closest_approach(two)[0]
+
+
+def _number_after(prefix: str, text: str) -> float:
+    match = re.search(re.escape(prefix) + r'\s*([-+0-9.eE]+)', text)
+    assert match, (prefix, text)
+    return float(match.group(1))
+
+
+def _legend_texts(fig) -> list[str]:
+    return [t.get_text() for legend in fig.legends for t in legend.get_texts()]
+
+
+def test_fig4_every_pair_has_its_own_visible_line():
+    rec = _hidden_pair_record()
+    traj = rec.trajectory
+    _, d = pairwise_distances(traj)
+    np.testing.assert_allclose(d[:, 0], d[:, 2], rtol=1e-12)  # uav1–uav2 ≡ uav2–uav3
+    fig = _fig4(rec)
+    ax, ax_log = fig.axes
+    assert ax_log.get_yscale() == 'log'
+    names = ['uav1–uav2', 'uav1–uav3', 'uav2–uav3']
+    for a in (ax, ax_log):
+        lines = [ln for ln in a.get_lines() if ln.get_gid() == GID_PAIR]
+        assert len(lines) == 3
+        styles = {(tuple(ln.get_color()), ln.get_linestyle()) for ln in lines}
+        assert len({c for c, _ in styles}) == 3 and len({s for _, s in styles}) == 3
+        # thinner lines are drawn above wider ones
+        widths = [ln.get_linewidth() for ln in sorted(lines, key=lambda ln: ln.get_zorder())]
+        assert widths == sorted(widths, reverse=True) and len(set(widths)) == 3
+        for ln, (i, j) in zip(lines, [(0, 1), (0, 2), (1, 2)]):
+            # true data: the curve holds the grid distances unchanged (no offset)
+            tt, dd = ln.get_data()
+            on_grid = np.isin(tt, traj.t)
+            np.testing.assert_array_equal(tt[on_grid], traj.t)
+            np.testing.assert_allclose(dd[on_grid], np.linalg.norm(
+                traj.x[:, i] - traj.x[:, j], axis=-1), rtol=0, atol=1e-15)
+    labels = [ln.get_label() for ln in ax.get_lines() if ln.get_gid() == GID_PAIR]
+    for label, name, (i, j) in zip(labels, names, [(0, 1), (0, 2), (1, 2)]):
+        assert label.startswith(name)
+        assert _number_after('min', label) == pytest.approx(_pair_minimum(traj, i, j),
+                                                            rel=1e-3)
+    legend = _legend_texts(fig)
+    assert sum(text.startswith(names[1]) for text in legend) == 1
+    assert any(text.startswith('γ = 0.05') for text in legend)
+    assert any(abs(ln.get_ydata()[0] - 0.05) < 1e-15 for ln in ax.get_lines()
+               if ln.get_gid() is None and len(ln.get_ydata()) == 2)  # the γ line
+
+
+def test_pair_distance_curves_hold_the_exact_minimum_inside_a_step():
+    t = np.linspace(0.0, 1.0, 4)  # 0, 1/3, 2/3, 1: the crossing at t = 1/2 is mid-step
+    x = np.stack([np.stack([t, np.full_like(t, 0.01)], axis=1),
+                  np.stack([1.0 - t, np.zeros_like(t)], axis=1)], axis=1)
+    traj = Trajectory(t, x, np.diff(x, axis=0) / np.diff(t)[:, None, None], ('a', 'b'))
+    pairs, curves = pair_distance_curves(traj)
+    assert pairs == [(0, 1)]
+    tt, dd = curves[0]
+    assert np.all(np.diff(tt) >= 0)
+    k = int(np.argmin(dd))
+    assert tt[k] == pytest.approx(0.5) and dd[k] == pytest.approx(0.01, abs=1e-15)
+    assert dd[k] == pytest.approx(closest_approach(traj)[0], abs=1e-15)
+    assert pairwise_distances(traj)[1].min() > 0.3  # sampled on the grid it is missed
+
+
+def _filter_record():
+    rec = synthetic_record(2, 3, steps=40)
+    flags = np.zeros((40, 3), dtype=bool)
+    flags[3:8, 0] = True
+    flags[6:11, 1] = True      # overlaps member 0: one merged interval [t3, t11]
+    flags[20, 2] = True
+    flags[30:, 2] = True       # runs to the end: [t30, t40]
+    return replace(rec, filter_active=flags)
+
+
+def _span_extents(ax, gid=GID_FILTER_SPAN):
+    spans = [p for p in ax.patches if p.get_gid() == gid]
+    return sorted((p.get_x(), p.get_x() + p.get_width()) for p in spans)
+
+
+def test_active_intervals_merge_contiguous_steps():
+    t = np.arange(7.0)
+    assert active_intervals(t, [True, True, False, True, False, True]) == [
+        (0.0, 2.0), (3.0, 4.0), (5.0, 6.0)]
+    assert active_intervals(t, np.zeros(6, bool)) == []
+
+
+def test_fig4_shades_where_the_safety_filter_acted():
+    rec = _filter_record()
+    t = rec.trajectory.t
+    fig = _fig4(rec)
+    ax, ax_log, ax_filter = fig.axes
+    expected = [(t[3], t[11]), (t[20], t[21]), (t[30], t[40])]
+    for a in (ax, ax_log, ax_filter):
+        np.testing.assert_allclose(_span_extents(a), expected, rtol=0, atol=1e-15)
+    legend = _legend_texts(fig)
+    assert legend.count('safety filter active (21 member-steps)') == 1
+    # per member strip: exactly that member's active steps
+    strips = [c for c in ax_filter.collections if c.get_gid() == GID_FILTER_STRIP]
+    assert all(isinstance(c, PolyCollection) for c in strips)
+    got = {}
+    for c in strips:
+        for path in c.get_paths():
+            v = path.vertices
+            row = int(round(v[:, 1].mean()))
+            got.setdefault(row, []).append((v[:, 0].min(), v[:, 0].max()))
+    want = {0: [(t[3], t[8])], 1: [(t[6], t[11])], 2: [(t[20], t[21]), (t[30], t[40])]}
+    assert sorted(got) == sorted(want)
+    for row, spans in want.items():
+        np.testing.assert_allclose(sorted(got[row]), spans, rtol=0, atol=1e-15)
+
+
+def test_fig4_filter_that_never_acted_and_bad_shape():
+    rec = _filter_record()
+    fig = _fig4(replace(rec, filter_active=np.zeros((40, 3), dtype=bool)))
+    assert all(_span_extents(a) == [] for a in fig.axes)
+    assert 'safety filter active (0 member-steps)' in _legend_texts(fig)
+    with pytest.raises(ValueError, match='filter_active'):
+        _fig4(replace(rec, filter_active=np.zeros((41, 3), dtype=bool)))
+
+
+def test_fig4_without_filter_record_has_no_shading():
+    rec = _filter_record()
+    fig = _fig4(replace(rec, filter_active=None))
+    assert len(fig.axes) == 2
+    for a in fig.axes:
+        assert [p for p in a.patches if p.get_gid() in (GID_FILTER_SPAN, GID_FILTER_STRIP)] == []
+        assert [c for c in a.collections if c.get_gid() == GID_FILTER_STRIP] == []
+    assert not any('safety filter' in text for text in _legend_texts(fig))
+
+
+def test_draw_figures_with_filter_record(tmp_path):
+    flags = _filter_record().filter_active
+    for n in (2, 3):
+        rec = replace(synthetic_record(n, 3, steps=40), filter_active=flags)
+        for p in draw_figures(rec, tmp_path / f'n{n}'):
+            _check_png(p)
+
+
+def _positions(traj: Trajectory, tk: float) -> np.ndarray:
+    """x_i(tk) by linear interpolation of the states (independent of the module)."""
+    return np.array([[np.interp(tk, traj.t, traj.x[:, i, a]) for a in range(traj.n)]
+                     for i in range(traj.m)])
+
+
+def test_fig1a_2d_draws_gamma_half_circles_and_the_closest_approach():
+    rec = _hidden_pair_record(steps=90)
+    traj = rec.trajectory
+    gamma = rec.min_separation
+    d_min, (ci, cj), t_min = closest_approach(traj)
+    times = np.linspace(traj.t[0], traj.t[-1], SEPARATION_SNAPSHOTS)
+    assert np.min(np.abs(times - t_min)) > 1e-6  # so the closest time is an extra snapshot
+    times = np.sort(np.append(times, t_min))
+    assert 6 <= SEPARATION_SNAPSHOTS <= 8
+
+    fig = _fig1a_2d(rec)
+    ax3, plan = fig.axes
+    circles = [ln for ln in ax3.lines if ln.get_gid() == GID_SEPARATION_CIRCLE]
+    assert len(circles) == traj.m * len(times)
+    by_time: dict[int, list[np.ndarray]] = {}
+    for ln in circles:
+        cx, cy, cz = (np.asarray(v, dtype=float) for v in ln.get_data_3d())
+        k = int(np.argmin(np.abs(times - cz[0])))
+        np.testing.assert_allclose(cz, times[k], rtol=0, atol=1e-12)
+        centre = np.array([0.5 * (cx.max() + cx.min()), 0.5 * (cy.max() + cy.min())])
+        np.testing.assert_allclose(np.hypot(cx - centre[0], cy - centre[1]), gamma / 2,
+                                   rtol=1e-9)
+        by_time.setdefault(k, []).append(centre)
+    assert sorted(by_time) == list(range(len(times)))
+    for k, centres in by_time.items():
+        want = _positions(traj, times[k])
+        np.testing.assert_allclose(sorted(map(tuple, centres)), sorted(map(tuple, want)),
+                                   atol=1e-9)
+
+    # the closest pair: a segment of the right length at t_min, annotated with d_min
+    seg = [ln for ln in ax3.lines if ln.get_gid() == GID_CLOSEST]
+    assert len(seg) == 1
+    sx, sy, sz = (np.asarray(v, dtype=float) for v in seg[0].get_data_3d())
+    assert np.hypot(sx[1] - sx[0], sy[1] - sy[0]) == pytest.approx(d_min, rel=1e-9)
+    np.testing.assert_allclose(sz, t_min)
+    texts = [tx.get_text() for tx in ax3.texts if tx.get_gid() == GID_CLOSEST]
+    assert len(texts) == 1
+    assert _number_after('closest approach', texts[0]) == pytest.approx(d_min, rel=1e-3)
+    assert f'{traj.names[ci]}–{traj.names[cj]}' in texts[0]
+
+    # the plan view at the closest approach: true circles of radius γ/2 around each member
+    discs = [p for p in plan.patches if p.get_gid() == GID_SEPARATION_CIRCLE]
+    assert len(discs) == traj.m and all(isinstance(p, Circle) for p in discs)
+    assert all(p.get_radius() == gamma / 2 for p in discs)
+    np.testing.assert_allclose([p.center for p in discs], _positions(traj, t_min), atol=1e-9)
+    note = [tx.get_text() for tx in plan.texts if tx.get_gid() == GID_CLOSEST]
+    assert len(note) == 1 and float(note[0].split()[0]) == pytest.approx(d_min, rel=1e-3)
+
+
+def test_fig1a_3d_marks_snapshots_and_the_closest_approach():
+    rec = synthetic_record(3, 4, steps=80)
+    traj = rec.trajectory
+    d_min, (ci, cj), t_min = closest_approach(traj)
+    times = np.linspace(traj.t[0], traj.t[-1], SEPARATION_SNAPSHOTS)
+    if np.min(np.abs(times - t_min)) > 1e-12:
+        times = np.sort(np.append(times, t_min))
+    fig = _fig1a_3d(rec)
+    ax = fig.axes[0]
+    markers = [ln for ln in ax.lines if ln.get_gid() == GID_SNAPSHOT_MARKER]
+    assert len(markers) == traj.m
+    for i, ln in enumerate(markers):
+        xs, ys, zs = ln.get_data_3d()
+        want = np.array([_positions(traj, tk)[i] for tk in times])
+        np.testing.assert_allclose(np.stack([xs, ys, zs], axis=1), want, atol=1e-9)
+    seg = [ln for ln in ax.lines if ln.get_gid() == GID_CLOSEST]
+    assert len(seg) == 1
+    pts = np.stack([np.asarray(v, dtype=float) for v in seg[0].get_data_3d()], axis=1)
+    assert np.linalg.norm(pts[1] - pts[0]) == pytest.approx(d_min, rel=1e-9)
+    texts = [tx.get_text() for tx in ax.texts if tx.get_gid() == GID_CLOSEST]
+    assert len(texts) == 1
+    assert _number_after('closest approach', texts[0]) == pytest.approx(d_min, rel=1e-3)
+    assert f'{traj.names[ci]}–{traj.names[cj]}' in texts[0]
+
+
+def test_single_member_has_no_closest_approach():
+    rec = synthetic_record(2, 1, steps=20)
+    fig = _fig1a_2d(rec)
+    assert len(fig.axes) == 1
+    ax = fig.axes[0]
+    assert len([ln for ln in ax.lines if ln.get_gid() == GID_SEPARATION_CIRCLE]) == \
+        SEPARATION_SNAPSHOTS
+    assert [tx for tx in ax.texts if tx.get_gid() == GID_CLOSEST] == []
+    assert [ln for ln in _fig4(rec).axes[0].get_lines() if ln.get_gid() == GID_PAIR] == []

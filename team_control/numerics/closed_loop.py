@@ -52,6 +52,16 @@ def simulate_team(gains: TeamGains, starts: np.ndarray, names: tuple[str, ...],
     return ClosedLoop(trajectory=trajectory, filter_log=log)
 
 
+def simulate_plan(plan) -> ClosedLoop:
+    """
+    Fly a plan offline as its scenario says: with every member's filter if ``safety.filter``
+    is ``barrier``, else the plain LQ (what ``team-control simulate`` runs).
+    """
+    sc = plan.scenario
+    safety = TeamSafety.of_plan(plan) if sc.safety.enabled else None
+    return simulate_team(plan.gains, sc.starts, sc.names, safety)
+
+
 def simulate(gains: TeamGains, starts: np.ndarray, names: tuple[str, ...],
              safety: TeamSafety | None = None) -> Trajectory:
     """Fly the team from ``starts`` (m, n) with ``gains``; returns the trajectory."""

@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from team_control.numerics.cost import team_cost
+from team_control.numerics.safety_filter import FilterCounts
 from team_control.numerics.trajectory import Trajectory
 from team_control.numerics.tube import Tube
 from team_control.scenario import Scenario
@@ -62,9 +63,33 @@ def containment(trajectory: Trajectory, tube: Tube) -> tuple[np.ndarray, np.ndar
     return times, np.einsum('tia,tia->ti', d, solved)
 
 
+def entry_times(levels: np.ndarray, times: np.ndarray) -> list[float | None]:
+    """
+    Per member, the first time from which it stays inside the tube (level ≤ 1) to the end.
+
+    ``levels`` (T, m) and ``times`` (T,) as :func:`containment` returns them; 0-based
+    ``times[0]`` for a member inside throughout, None for one that never settles inside.
+    """
+    out: list[float | None] = []
+    for column in levels.T:
+        outside = np.flatnonzero(column > 1.0)
+        if not len(outside):
+            out.append(float(times[0]))
+        elif outside[-1] + 1 < len(times):
+            out.append(float(times[outside[-1] + 1]))
+        else:
+            out.append(None)
+    return out
+
+
 def run_metrics(trajectory: Trajectory, tube: Tube, scenario: Scenario, predicted_cost: float,
-                method: str, plan_id: str | None = None) -> dict[str, Any]:
-    """Compute the metrics.json dictionary of one run (interfaces.md §3, plus a few extra keys)."""
+                method: str, plan_id: str | None = None,
+                filter_counts: FilterCounts | None = None) -> dict[str, Any]:
+    """
+    Compute the metrics.json dictionary of one run (interfaces.md §3, plus a few extra keys).
+
+    ``filter_counts``: what the members' safety filters did (None: no filter ran, all 0).
+    """
     cost = team_cost(trajectory, tube, scenario.omega, scenario.betas, scenario.kappa,
                      scenario.targets)
     terminal = trajectory.x[-1]
@@ -73,6 +98,9 @@ def run_metrics(trajectory: Trajectory, tube: Tube, scenario: Scenario, predicte
     worst_t, worst_i = np.unravel_index(np.argmax(levels), levels.shape)
     max_containment = float(levels[worst_t, worst_i])
     names = trajectory.names
+    counts = filter_counts or FilterCounts()
+    speeds = np.linalg.norm(trajectory.u, axis=-1)
+    entered = entry_times(levels, times)
     return {
         'scenario': scenario.name,
         'plan_id': plan_id,
@@ -95,4 +123,14 @@ def run_metrics(trajectory: Trajectory, tube: Tube, scenario: Scenario, predicte
         'steps': int(trajectory.steps),
         'dt': float(scenario.horizon.dt),
         'method': method,
+        'safety_filter': scenario.safety.filter,
+        'filter_active_steps': counts.active_steps,
+        'max_filter_deviation': counts.max_deviation,
+        'max_speed_used': float(speeds.max(initial=0.0)),
+        'containment_relaxed_steps': counts.relaxed_steps,
+        'qp_failures': counts.qp_failures,
+        'max_speed': [float(r) if np.isfinite(r) else None for r in scenario.max_speeds],
+        'speed_ok': bool(np.all(speeds <= scenario.max_speeds[None, :])),
+        'tube_entry_time': dict(zip(names, entered)),
+        'tube_entry_time_start': float(times[0]),
     }

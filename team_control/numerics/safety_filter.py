@@ -48,6 +48,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
 import time
 
 import clarabel
@@ -69,6 +70,7 @@ SPEED_ROOM = 1e-12
 MAX_ROUNDS = 5
 """daqp cutting-plane rounds before the step goes to the conic solver (clarabel)."""
 _EXIT_OPTIMAL = (1, 2)
+_EYE = {n: np.eye(n) for n in (1, 2, 3)}
 _EXIT_INFEASIBLE = -1
 
 
@@ -179,6 +181,9 @@ class SafetyFilter:
         self.r = float(settings.max_speeds[index])
         self.others = np.array([j for j in range(len(settings.max_speeds)) if j != index],
                                dtype=int)
+        self._speed_sum = self.r + np.asarray(settings.max_speeds, dtype=float)[self.others]
+        self._gamma2 = settings.gamma ** 2
+        self._room2 = (settings.gamma * (1.0 + SEPARATION_ROOM)) ** 2
 
     # constraints ----------------------------------------------------------------------
 
@@ -193,23 +198,29 @@ class SafetyFilter:
         only a pair already closer than γ keeps b_ij < 0 (move apart). A row with
         2h |d_ij| r_i ≤ α b_ij / 2 cannot bind for |u| ≤ r_i and is left out.
         """
-        s = self.settings
         d = X[self.index] - X[self.others]
-        gamma = s.gamma * (1.0 + SEPARATION_ROOM) + margin * (self.r + s.max_speeds[self.others])
-        dist2 = np.einsum('ja,ja->j', d, d)
-        b = dist2 - gamma * gamma
-        b = np.where((b < 0.0) & (dist2 >= s.gamma * s.gamma), 0.0,
-                     np.where(dist2 >= s.gamma * s.gamma, b, dist2 - s.gamma * s.gamma))
-        rhs = 0.5 * s.rate * b
-        near = 2.0 * h * np.sqrt(dist2) * self.r > rhs
-        return -2.0 * h * d[near], rhs[near]
+        dist2 = (d * d).sum(axis=1)
+        if margin:
+            gamma = self.settings.gamma * (1.0 + SEPARATION_ROOM) + margin * self._speed_sum
+            b = dist2 - gamma * gamma
+        else:
+            b = dist2 - self._room2
+        if b.min() < 0.0:
+            apart = dist2 >= self._gamma2
+            b = np.where(apart, np.maximum(b, 0.0), dist2 - self._gamma2)
+        rhs = (0.5 * self.settings.rate) * b
+        near = (2.0 * h * self.r) * np.sqrt(dist2) > rhs
+        if near.all():
+            return (-2.0 * h) * d, rhs
+        return (-2.0 * h) * d[near], rhs[near]
 
     @staticmethod
-    def _containment(x: np.ndarray, u: np.ndarray, h: float, tube: TubeStep) -> np.ndarray:
+    def _containment(x: np.ndarray, u: np.ndarray, h: float, tube: TubeStep
+                     ) -> tuple[float, float]:
         """Return the levels |W_e (x + s_e u − q_e)|² at the step's midpoint and end."""
-        s = np.array([0.5 * h, h])
-        z = np.einsum('eab,eb->ea', tube.whiten, x + s[:, None] * u - tube.centers)
-        return np.einsum('ea,ea->e', z, z)
+        z0 = tube.whiten[0] @ (x + (0.5 * h) * u - tube.centers[0])
+        z1 = tube.whiten[1] @ (x + h * u - tube.centers[1])
+        return (float(z0 @ z0), float(z1 @ z1))
 
     @staticmethod
     def _containment_cut(x: np.ndarray, u: np.ndarray, h: float, tube: TubeStep, e: int
@@ -218,7 +229,7 @@ class SafetyFilter:
         s = (0.5 * h, h)[e]
         W = tube.whiten[e]
         z = W @ (x + s * u - tube.centers[e])
-        z_hat = z / np.linalg.norm(z)
+        z_hat = z / math.sqrt(float(z @ z))
         wz = W.T @ z_hat
         return s * wz, float(np.sqrt(CONTAINMENT_LEVEL) - wz @ (x - tube.centers[e]))
 
@@ -295,13 +306,13 @@ class SafetyFilter:
                        ) -> list[tuple[np.ndarray, float]] | None:
         """Return the cuts of every set ``u`` violates by more than TOLERANCE (None: none)."""
         cuts = []
-        speed = float(np.linalg.norm(u))
+        speed = math.sqrt(float(u @ u))
         if speed > self.r * (1.0 + TOLERANCE):
             cuts.append((u / speed, self.r))
         if tube is not None:
-            levels = self._containment(x, u, h, tube)
-            for e in np.flatnonzero(levels > CONTAINMENT_LEVEL + TOLERANCE):
-                cuts.append(self._containment_cut(x, u, h, tube, int(e)))
+            for e, level in enumerate(self._containment(x, u, h, tube)):
+                if level > CONTAINMENT_LEVEL + TOLERANCE:
+                    cuts.append(self._containment_cut(x, u, h, tube, e))
         return cuts or None
 
     def _into_star(self, u: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray | None:
@@ -314,7 +325,7 @@ class SafetyFilter:
         below the γ·1e-9 of SEPARATION_ROOM.
         """
         lam = 1.0
-        speed = float(np.linalg.norm(u))
+        speed = math.sqrt(float(u @ u))
         if speed > self.r * (1.0 - SPEED_ROOM):
             lam = self.r * (1.0 - SPEED_ROOM) / speed
         if not len(b):
@@ -323,10 +334,12 @@ class SafetyFilter:
         over = (lhs > b) & (b >= 0.0)
         if over.any():
             lam = min(lam, float(np.min(b[over] / lhs[over])) * (1.0 - SPEED_ROOM))
+        if lam == 1.0 and not (lhs > b).any():
+            return u
         u = lam * u
         lhs = A @ u
         # rounding of A u (|A_j||u| ≫ |b_j| near the boundary), far inside SEPARATION_ROOM
-        rounding = 1e-12 * (np.linalg.norm(A, axis=1) * float(np.linalg.norm(u)) + np.abs(b))
+        rounding = 1e-12 * (np.sqrt((A * A).sum(axis=1)) * math.sqrt(float(u @ u)) + np.abs(b))
         slack = np.where(b >= 0.0, rounding,
                          rounding + 1e-9 * np.abs(lhs) + 1e-12 * self.settings.gamma ** 2)
         if np.any(lhs > b + slack):
@@ -346,17 +359,16 @@ class SafetyFilter:
         u_lq = np.asarray(u_lq, dtype=float)
         x = X[self.index]
         A, b = self.pair_rows(X, h, margin)
-        admissible = (float(np.linalg.norm(u_lq)) <= self.r and bool(np.all(A @ u_lq <= b))
+        admissible = (float(u_lq @ u_lq) <= self.r * self.r and not (A @ u_lq > b).any()
                       and (tube is None
-                           or bool(np.all(self._containment(x, u_lq, h, tube)
-                                          <= CONTAINMENT_LEVEL))))
+                           or max(self._containment(x, u_lq, h, tube)) <= CONTAINMENT_LEVEL))
         if admissible:
             return FilterResult(u=u_lq, active=False)
         target = u_lq
         if self.settings.deadlock == 'right_hand':
             target = u_lq + RIGHT_HAND_GAIN * _right_turn(u_lq)
         n = len(x)
-        u, flag, solves = self._cutting_planes(np.eye(n), -target, A, b, x, h, tube, target)
+        u, flag, solves = self._cutting_planes(_EYE[n], -target, A, b, x, h, tube, target)
         relaxed = False
         if u is None and flag == _EXIT_INFEASIBLE and tube is not None:
             # containment cannot be held with (12)-(13): come as close into the tube as we can

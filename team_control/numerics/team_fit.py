@@ -1,5 +1,5 @@
 """
-Can the team be a team motion in this tube? (paper Definition 1: eqs 12–14 for all t.)
+Whether the team can be a team motion in its tube (paper Definition 1: eqs 12–14).
 
 Before anything flies, ``team-control plan`` checks the three things a tube must allow
 for the members to hold (12) |u_i| ≤ s_i (s_i = max_speed of member i), (13)
@@ -49,7 +49,8 @@ Everything here is numpy only and works on any :class:`~team_control.numerics.tu
    (paper eqs 2–3); any other tube a finite difference of ``evaluate``. The maxima
    over d start from 64 directions on the circle (2-D) or a 200-point Fibonacci
    sphere (3-D), plus ±the eigenvectors of Q and Q' (of Q_{k+1} − Q_k for e_k) and
-   ±q' / |q'|, and are then refined by a pattern search on the sphere to ~1e-9 rad.
+   ±q' / |q'|, and are then refined by a pattern search on the sphere to 1e-7 rad (the value
+   to ~1e-14 relative: it is stationary there).
 
 2. Packing (eqs 13 and 14): do m members at mutual distance γ fit in E(t)?
    *Necessary.* The balls of radius r = γ/2 around the members are disjoint and lie in
@@ -110,6 +111,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
+import functools
 import math
 
 import numpy as np
@@ -121,6 +123,9 @@ from team_control.scenario import OptimalTubeSpec, Scenario
 CIRCLE_DIRECTIONS = 64
 SPHERE_DIRECTIONS = 200
 PACKING_TIMES = 200
+FD_STEP = 1e-5
+FD_STEP_ONE_SIDED = 1e-6
+"""Finite-difference steps (relative to the horizon) for tubes without known rates."""
 LATTICE_STRETCH = 1.0 + 1e-9
 ROUNDING = 1e-9
 """Relative tolerance of every comparison (so equalities pass despite rounding)."""
@@ -165,7 +170,7 @@ class TeamFit:
     """Every check of :func:`team_fit`, in a fixed order (see the module docstring)."""
 
     checks: tuple[FitCheck, ...]
-    filter: str
+    safety_filter: str
     declared: bool
 
     def __getitem__(self, name: str) -> FitCheck:
@@ -177,12 +182,12 @@ class TeamFit:
 
     @property
     def errors(self) -> tuple[FitCheck, ...]:
-        """The checks at level 'error' (only with ``filter: barrier``)."""
+        """Return the checks at level 'error' (only with ``filter: barrier``)."""
         return tuple(check for check in self.checks if check.level == 'error')
 
     @property
     def warnings(self) -> tuple[FitCheck, ...]:
-        """The checks at level 'warning'."""
+        """Return the checks at level 'warning'."""
         return tuple(check for check in self.checks if check.level == 'warning')
 
     @property
@@ -194,9 +199,10 @@ class TeamFit:
         """Summary lines for ``team-control plan`` (one warning line without a safety block)."""
         if not self.declared:
             return [NO_SAFETY_LINE]
-        head = (f'team motion (Definition 1, eqs 12-14), safety filter {self.filter}'
-                + ('' if self.filter == 'barrier' else ': nothing enforced, failures are '
-                   'warnings') + ':')
+        head = f'team motion (Definition 1, eqs 12-14), safety filter {self.safety_filter}'
+        if self.safety_filter != 'barrier':
+            head += ': nothing enforced, failures are warnings'
+        head += ':'
         return [head, *(check.line() for check in self.checks)]
 
     def raise_errors(self) -> None:
@@ -210,20 +216,20 @@ class TeamFit:
         raise BadInput(message)
 
     def to_dict(self) -> dict:
-        """JSON-able: {'filter', 'declared', 'ok', 'checks': {name: {...}}}."""
+        """JSON-able: {'safety_filter', 'declared', 'ok', 'checks': {name: {...}}}."""
         checks = {}
         for check in self.checks:
             entry = asdict(check)
             del entry['name']
             checks[check.name] = entry
-        return {'filter': self.filter, 'declared': bool(self.declared), 'ok': bool(self.ok),
-                'checks': checks}
+        return {'safety_filter': self.safety_filter, 'declared': bool(self.declared),
+                'ok': bool(self.ok), 'checks': checks}
 
 
 # --------------------------------------------------------------------------- directions
 
 def unit_directions(n: int) -> np.ndarray:
-    """Return the fixed sample of unit directions: 64 on the circle or a 200-point Fibonacci sphere."""
+    """Return the fixed unit directions: 64 on the circle, a 200-point Fibonacci sphere."""
     if n == 2:
         angle = 2.0 * np.pi * np.arange(CIRCLE_DIRECTIONS) / CIRCLE_DIRECTIONS
         return np.stack([np.cos(angle), np.sin(angle)], axis=1)
@@ -252,7 +258,7 @@ def _tangent_basis(d: np.ndarray) -> np.ndarray:
 
 
 def maximise_on_sphere(f: Callable[[np.ndarray], np.ndarray], candidates: np.ndarray,
-                       step: float, tolerance: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
+                       step: float, tolerance: float = 1e-7) -> tuple[np.ndarray, np.ndarray]:
     """
     Maximise f over unit d, for T problems at once.
 
@@ -291,7 +297,7 @@ def maximise_on_sphere(f: Callable[[np.ndarray], np.ndarray], candidates: np.nda
 
 
 def _candidates(n: int, extra: list[np.ndarray]) -> np.ndarray:
-    """Fixed directions plus, per time, ± each extra direction (T, K_e, n): (T, K, n)."""
+    """Return the fixed directions plus, per time, ± each extra direction (T, K_e, n)."""
     fixed = unit_directions(n)
     T = extra[0].shape[0]
     parts = [np.broadcast_to(fixed, (T,) + fixed.shape)]
@@ -308,8 +314,9 @@ def _eigenvectors(S: np.ndarray) -> np.ndarray:
 
 def _start_step(n: int) -> float:
     """Angular spacing of the fixed direction sample, the first pattern-search step."""
-    return 2.0 * np.pi / CIRCLE_DIRECTIONS if n == 2 else math.sqrt(4.0 * np.pi
-                                                                     / SPHERE_DIRECTIONS)
+    if n == 2:
+        return 2.0 * np.pi / CIRCLE_DIRECTIONS
+    return math.sqrt(4.0 * np.pi / SPHERE_DIRECTIONS)
 
 
 # --------------------------------------------------------------------------- reach
@@ -333,24 +340,24 @@ def tube_rates(tube: Tube, t: np.ndarray, side: str = 'right') -> tuple[np.ndarr
         A, B, C, T = (np.asarray(X, dtype=float) for X in (spec.A, spec.B, spec.C, spec.T))
         return q @ A.T + v @ C.T, T @ Q + Q @ T.T + B @ V @ B.T
     span = tube.theta - tube.t0
-    breaks = np.asarray(tube.breakpoints, dtype=float)
-    at_break = np.isin(t, breaks)
-    delta = np.where(at_break, 1e-7, 1e-5) * span
-    lo = t - delta
-    hi = t + delta
-    one_sided_right = (lo < tube.t0) | (at_break & (side == 'right'))
-    one_sided_left = (hi > tube.theta) | (at_break & (side == 'left'))
-    lo = np.where(one_sided_right, t, lo)
-    hi = np.where(one_sided_left & ~one_sided_right, t, hi)
-    q_lo, Q_lo = tube.evaluate(lo)
-    q_hi, Q_hi = tube.evaluate(hi)
-    width = hi - lo
-    return (q_hi - q_lo) / width[:, None], (Q_hi - Q_lo) / width[:, None, None]
+    at_break = np.isin(t, np.asarray(tube.breakpoints, dtype=float))
+    # one-sided three-point stencils at the ends and (on ``side``) at breakpoints
+    forward = (t - FD_STEP * span < tube.t0) | (at_break & (side == 'right'))
+    backward = ~forward & ((t + FD_STEP * span > tube.theta) | (at_break & (side == 'left')))
+    central = ~forward & ~backward
+    delta = np.where(central, FD_STEP, FD_STEP_ONE_SIDED) * span
+    sign = np.where(backward, -1.0, 1.0)
+    points = np.stack([t, t + sign * delta, np.where(central, t - delta, t + 2 * sign * delta)])
+    weights = np.where(central, [[0.0], [0.5], [-0.5]], [[-1.5], [2.0], [-0.5]] * sign) / delta
+    q, Q = tube.evaluate(points.ravel())
+    q = q.reshape(3, t.size, -1)
+    Q = Q.reshape((3, t.size) + Q.shape[1:])
+    return (np.einsum('st,stn->tn', weights, q), np.einsum('st,stab->tab', weights, Q))
 
 
 def _quad(d: np.ndarray, S: np.ndarray) -> np.ndarray:
     """dᵀ S d for directions (T, K, n) and matrices (T, n, n): (T, K)."""
-    return np.einsum('tkn,tnm,tkm->tk', d, S, d)
+    return np.sum((d @ S) * d, axis=-1)
 
 
 def support_rate(q_dot: np.ndarray, Q: np.ndarray, Q_dot: np.ndarray,
@@ -373,3 +380,419 @@ def inward_speed(q_dot: np.ndarray, Q: np.ndarray,
 def _rate_extras(q_dot: np.ndarray, Q: np.ndarray, Q_dot: np.ndarray) -> list[np.ndarray]:
     """Per-time extra candidate directions: eigenvectors of Q and Q', and q'."""
     return [_eigenvectors(Q), _eigenvectors(Q_dot), q_dot[:, None, :]]
+
+
+def step_excess(q: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Excess of E_k over E_{k+1} for consecutive samples: e_k = max_d (h_k(d) − h_{k+1}(d))⁺.
+
+    e_k = max over x ∈ E_k of dist(x, E_{k+1}): the distance a member anywhere in E_k
+    may have to cover to be in E_{k+1}. Returns e (T − 1,) and the worst normals.
+    """
+    q0, q1, Q0, Q1 = q[:-1], q[1:], Q[:-1], Q[1:]
+    dq = q0 - q1
+    dQ = Q0 - Q1
+
+    def f(d: np.ndarray) -> np.ndarray:
+        # √a − √b = (a − b) / (√a + √b): no cancellation when the step is small
+        return (np.einsum('tn,tkn->tk', dq, d)
+                + _quad(d, dQ) / (np.sqrt(_quad(d, Q0)) + np.sqrt(_quad(d, Q1))))
+
+    n = Q.shape[1]
+    cand = _candidates(n, [_eigenvectors(Q0), _eigenvectors(dQ), dq[:, None, :]])
+    value, d = maximise_on_sphere(f, cand, _start_step(n))
+    return np.maximum(value, 0.0), d
+
+
+@dataclass(frozen=True)
+class Reach:
+    """
+    The speed a member needs to stay inside the tube from anywhere (see the module docstring).
+
+    ``required`` = max(``rate``, ``step``) at ``time``; ``rate`` = max R(t) over the grid
+    and both sides of the breakpoints (at ``rate_time``, worst normal ``rate_normal``);
+    ``step`` = max e_k / h_k (the step [t_k, t_k+1] starting at ``step_time``).
+    """
+
+    required: float
+    time: float
+    rate: float
+    rate_time: float
+    rate_normal: np.ndarray
+    step: float
+    step_time: float
+
+
+def _first_max(values: np.ndarray) -> int:
+    """Index of the first value within rounding of the maximum (the earliest worst time)."""
+    top = float(np.max(values))
+    return int(np.argmax(values >= top - ROUNDING * max(1.0, abs(top))))
+
+
+def required_speed(tube: Tube, grid: np.ndarray) -> Reach:
+    """Evaluate the reach check of ``tube`` on ``grid`` (the flight's control grid)."""
+    grid = np.asarray(grid, dtype=float)
+    q, Q = tube.evaluate(grid)
+    q_dot, Q_dot = tube_rates(tube, grid, 'right')
+    breaks = np.asarray(tube.breakpoints, dtype=float)
+    breaks = breaks[(breaks > grid[0]) & (breaks <= grid[-1])]
+    times = grid
+    if breaks.size:
+        qb, Qb = tube.evaluate(breaks)
+        qb_dot, Qb_dot = tube_rates(tube, breaks, 'left')
+        times = np.concatenate([grid, breaks])
+        Q = np.concatenate([Q, Qb])
+        q_dot = np.concatenate([q_dot, qb_dot])
+        Q_dot = np.concatenate([Q_dot, Qb_dot])
+    rate, normal = inward_speed(q_dot, Q, Q_dot)
+    order = np.argsort(times, kind='stable')
+    i = int(order[_first_max(rate[order])])
+    if grid.size > 1:
+        excess, _ = step_excess(q, Q[:grid.size])
+        per_step = excess / np.diff(grid)
+        k = _first_max(per_step)
+        step, step_time = float(per_step[k]), float(grid[k])
+    else:
+        step, step_time = 0.0, float(grid[0])
+    rate_value, rate_time = float(rate[i]), float(times[i])
+    if rate_value >= step:
+        required, time = rate_value, rate_time
+    else:
+        required, time = step, step_time
+    return Reach(required=required, time=time, rate=rate_value, rate_time=rate_time,
+                 rate_normal=normal[i], step=step, step_time=step_time)
+
+
+# --------------------------------------------------------------------------- packing
+
+def _sphere_rule(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Quadrature nodes (K, n) and weights (K,) (summing to 1) for the mean over unit d."""
+    if n == 2:
+        angle = 2.0 * np.pi * np.arange(512) / 512
+        return np.stack([np.cos(angle), np.sin(angle)], axis=1), np.full(512, 1.0 / 512)
+    z, wz = np.polynomial.legendre.leggauss(48)
+    phi = 2.0 * np.pi * np.arange(96) / 96
+    rho = np.sqrt(1.0 - z * z)
+    nodes = np.stack([np.outer(rho, np.cos(phi)), np.outer(rho, np.sin(phi)),
+                      np.outer(z, np.ones_like(phi))], axis=-1).reshape(-1, 3)
+    weights = np.outer(wz / 2.0, np.full(96, 1.0 / 96)).ravel()
+    return nodes, weights
+
+
+def semi_axes(Q: np.ndarray) -> np.ndarray:
+    """Semi-axes a_l = √λ_l(Q), ascending, shape (T, n)."""
+    Q = np.asarray(Q, dtype=float)
+    lam = np.linalg.eigvalsh(0.5 * (Q + np.swapaxes(Q, -1, -2)))
+    return np.sqrt(np.clip(lam, 0.0, None))
+
+
+def packing_capacity(Q: np.ndarray, gamma: float) -> np.ndarray:
+    """
+    Upper bound of how many points at mutual distance ≥ γ fit in E(q, Q), shape (T,).
+
+    vol(E ⊕ (γ/2)B) / vol((γ/2)B) by Steiner's formula, and in 2-D also Oler's
+    (2/√3) A/γ² + P/(2γ) + 1; the smaller (see the module docstring).
+    """
+    a = semi_axes(np.asarray(Q, dtype=float).reshape((-1,) + np.shape(Q)[-2:]))
+    n = a.shape[1]
+    nodes, weights = _sphere_rule(n)
+    r = 0.5 * float(gamma)
+    out = np.empty(a.shape[0])
+    for lo in range(0, a.shape[0], 64):
+        chunk = a[lo:lo + 64]
+        width = np.sqrt((nodes[None] ** 2 * chunk[:, None, :] ** 2).sum(axis=2)) @ weights
+        if n == 2:
+            area = np.pi * chunk[:, 0] * chunk[:, 1]
+            perimeter = 2.0 * np.pi * width
+            volume = (area + perimeter * r + np.pi * r * r) / (np.pi * r * r)
+            oler = 2.0 / math.sqrt(3.0) * area / gamma ** 2 + perimeter / (2.0 * gamma) + 1.0
+            out[lo:lo + 64] = np.minimum(volume, oler)
+        else:
+            prod = np.prod(chunk, axis=1)
+            pair = np.stack([chunk[:, 1] * chunk[:, 2], chunk[:, 0] * chunk[:, 2],
+                             chunk[:, 0] * chunk[:, 1]], axis=1)
+            surface = 4.0 * np.pi * (np.sqrt((nodes[None] ** 2 * pair[:, None, :] ** 2)
+                                             .sum(axis=2)) @ weights)
+            mean_curvature = 4.0 * np.pi * width
+            ball = 4.0 * np.pi / 3.0
+            out[lo:lo + 64] = ((ball * prod + surface * r + mean_curvature * r * r
+                                + ball * r ** 3) / (ball * r ** 3))
+    return out
+
+
+def _lattice_basis(n: int, gamma: float) -> np.ndarray:
+    """Columns: generators of the hexagonal (2-D) / FCC (3-D) lattice, nearest spacing γ."""
+    if n == 2:
+        return gamma * np.array([[1.0, 0.5], [0.0, math.sqrt(3.0) / 2.0]])
+    return gamma / math.sqrt(2.0) * np.array([[0.0, 1.0, 1.0], [1.0, 0.0, 1.0],
+                                              [1.0, 1.0, 0.0]])
+
+
+@functools.lru_cache(maxsize=2)
+def _lattice_trials(n: int) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
+    """(rotation, offset in lattice coordinates) pairs to try, deterministic."""
+    if n == 2:
+        offsets = [np.zeros(2), np.array([1.0, 1.0]) / 3.0, np.array([0.5, 0.0])]
+        rotations = []
+        for angle in (0.0, np.pi / 12, np.pi / 6, np.pi / 4):
+            c, s = math.cos(angle), math.sin(angle)
+            rotations.append(np.array([[c, -s], [s, c]]))
+    else:
+        offsets = [np.zeros(3), np.full(3, 0.5), np.full(3, 0.25)]
+        rng = np.random.default_rng(20220607)
+        rotations = [np.eye(3)]
+        for _ in range(5):
+            R, upper = np.linalg.qr(rng.standard_normal((3, 3)))
+            R = R * np.sign(np.diag(upper))
+            if np.linalg.det(R) < 0:
+                R[:, 0] = -R[:, 0]
+            rotations.append(R)
+    return tuple((R, o) for R in rotations for o in offsets)
+
+
+MAX_LATTICE_CANDIDATES = 4_000_000
+
+
+def lattice_placement(Q: np.ndarray, gamma: float, m: int) -> np.ndarray:
+    """
+    Points of a lattice of spacing γ(1 + 1e-9) inside E(0, Q), world frame, shape (k, n).
+
+    Tries the rotations and offsets of :func:`_lattice_trials` (first inside a shrunk
+    copy s·E ⊂ E just big enough for about 3m points, then in E itself) and returns the
+    first set with k ≥ m points, or the largest found. All pairwise distances are
+    ≥ γ and every point satisfies pᵀQ⁻¹p ≤ 1.
+    """
+    Q = 0.5 * (np.asarray(Q, dtype=float) + np.asarray(Q, dtype=float).T)
+    lam, U = np.linalg.eigh(Q)
+    lam = np.clip(lam, 0.0, None)
+    a = np.sqrt(lam)
+    n = Q.shape[0]
+    basis = _lattice_basis(n, gamma * LATTICE_STRETCH)
+    cell = abs(np.linalg.det(basis))
+    volume = (np.pi if n == 2 else 4.0 * np.pi / 3.0) * float(np.prod(a))
+    scales = [1.0]
+    if volume > 0:
+        s = 1.2 * ((3 * m + 20) * cell / volume) ** (1.0 / n)
+        if s < 1.0:
+            scales.insert(0, s)
+    best = np.zeros((0, n))
+    inv_lam = 1.0 / np.maximum(lam, np.finfo(float).tiny)  # a flat axis admits only 0
+    for s in scales:
+        for R, offset in _lattice_trials(n):
+            G = R @ basis
+            o = G @ offset
+            G_inv = np.linalg.inv(G)
+            reach = np.abs(G_inv) @ (s * a + np.abs(o))
+            K = np.ceil(reach).astype(int) + 1
+            if np.prod(2 * K + 1) > MAX_LATTICE_CANDIDATES:
+                continue
+            k = np.stack(np.meshgrid(*[np.arange(-j, j + 1) for j in K], indexing='ij'),
+                         axis=-1).reshape(-1, n)
+            y = k @ G.T + o
+            with np.errstate(over='ignore'):
+                level = np.sum(y * y * inv_lam, axis=1)
+            inside = y[level <= s * s]
+            if len(inside) > len(best):
+                best = inside @ U.T
+            if len(best) >= m:
+                return best
+    return best
+
+
+def _packing_times(capacity: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """Return the indices of at most PACKING_TIMES grid times for the sufficient check."""
+    T = capacity.shape[0]
+    if T <= PACKING_TIMES:
+        return np.arange(T)
+    a = semi_axes(Q)
+    special = [0, T - 1, int(np.argmin(capacity)), int(np.argmin(np.prod(a, axis=1))),
+               int(np.argmin(a[:, 0]))]
+    fill = np.round(np.linspace(0, T - 1, PACKING_TIMES - len(special))).astype(int)
+    return np.unique(np.concatenate([special, fill]))
+
+
+# --------------------------------------------------------------------------- the checks
+
+def _at_most(value: float, limit: float) -> bool:
+    """Return value ≤ limit, up to rounding."""
+    return bool(value <= limit + ROUNDING * max(1.0, abs(limit)))
+
+
+def _level(name: str, ok: bool | None, barrier: bool) -> str:
+    if ok is True:
+        return 'ok'
+    return 'error' if (barrier and ok is False and name in HARD) else 'warning'
+
+
+def _members_text(names: list[str], limit: int = 3) -> str:
+    if len(names) <= limit:
+        return ', '.join(names)
+    return ', '.join(names[:limit]) + f' and {len(names) - limit} more'
+
+
+def _reach_check(scenario: Scenario, reach: Reach, barrier: bool) -> FitCheck:
+    speeds = scenario.max_speeds
+    names = list(scenario.names)
+    where = f'at t={reach.time:.3f}'
+    label = 'reach (eqs 12, 14)'
+    if not np.any(np.isfinite(speeds)):
+        return FitCheck('reach', label, True, 'ok', reach.time, reach.required, None,
+                        'safety.max_speed',
+                        f'the tube needs speed {reach.required:.4g} at t = {reach.time:.6g}; '
+                        'no max_speed, P_i unbounded',
+                        f'required speed {reach.required:.4g} {where} (no max_speed: P_i '
+                        'unbounded)')
+    i = int(np.argmin(speeds))
+    slowest = float(speeds[i])
+    ok = _at_most(reach.required, slowest)
+    own = scenario.members[i].max_speed is not None
+    field = f'members[{i}].max_speed' if own else 'safety.max_speed'
+    failing = [names[j] for j in np.argsort(speeds, kind='stable')
+               if not _at_most(reach.required, float(speeds[j]))]
+    finite = speeds[np.isfinite(speeds)]
+    who = ('every member' if finite.size == len(names) and np.all(finite == slowest)
+           else f'slowest {names[i]}')
+    if ok:
+        message = (f'the tube needs speed {reach.required:.4g} at t = {reach.time:.6g}, '
+                   f'within max_speed {slowest:g} ({who})')
+        detail = f'required speed {reach.required:.4g} <= max_speed {slowest:g} ({who}) {where}'
+
+    else:
+        others = '' if len(failing) == 1 else f' (and {_members_text(failing[1:])})'
+        message = (f"{field}: the tube's boundary moves inward at {reach.required:.4g} at "
+                   f't = {reach.time:.6g}, faster than max_speed {slowest:g} of {names[i]}'
+                   f'{others}: a member on the boundary there cannot stay inside '
+                   '(eqs 12 and 14)')
+        detail = (f'required speed {reach.required:.4g} > max_speed {slowest:g} of '
+                  f'{_members_text(failing)} {where}')
+    return FitCheck('reach', label, ok, _level('reach', ok, barrier), reach.time,
+                    reach.required, slowest, field, message, detail)
+
+
+def _packing_checks(scenario: Scenario, tube: Tube, grid: np.ndarray,
+                    barrier: bool) -> tuple[FitCheck, FitCheck]:
+    m = scenario.m
+    gamma = float(scenario.min_separation)
+    _, Q = tube.evaluate(grid)
+    capacity = packing_capacity(Q, gamma) if gamma > 0 else np.full(grid.size, np.inf)
+    j = _first_max(-capacity)
+    room = float(capacity[j])
+    ok = _at_most(m, room)
+    where = f'at t={grid[j]:.3f}'
+    bound = 'volume/Oler bound' if scenario.dimension == 2 else 'volume bound'
+    if ok:
+        message = (f'room for at most {room:.4g} members at mutual distance {gamma:g} at '
+                   f't = {grid[j]:.6g}, {m} needed')
+        detail = f'room for at most {room:.4g} >= {m} members {where} ({bound})'
+    else:
+        message = (f'min_separation: {m} members at mutual distance {gamma:g} do not fit in '
+                   f'the tube at t = {grid[j]:.6g}: room for at most {room:.4g} '
+                   f'({bound}; eqs 13 and 14 cannot both hold)')
+        detail = f'room for at most {room:.4g} < {m} members {where} ({bound})'
+    necessary = FitCheck('packing_necessary', 'packing, necessary', ok,
+                         _level('packing_necessary', ok, barrier), float(grid[j]), room,
+                         float(m), 'min_separation', message, detail)
+
+    lattice = 'hexagonal' if scenario.dimension == 2 else 'FCC'
+    indices = _packing_times(capacity, Q)
+    fewest, fewest_time = None, None
+    for k in indices:
+        if gamma <= 0 or m <= 1:
+            break
+        if not _at_most(m, float(capacity[k])):
+            count = 0
+        else:
+            count = len(lattice_placement(Q[k], gamma, m))
+        if count < m and (fewest is None or count < fewest):
+            fewest, fewest_time = count, float(grid[k])
+    if fewest is None:
+        ok_s = True
+        message = (f'a {lattice} lattice places {m} members at mutual distance {gamma:g} in '
+                   f'the tube at each of {len(indices)} checked times')
+        detail = f'{lattice} lattice places {m} at all {len(indices)} checked times'
+        value, time = float(m), None
+    else:
+        ok_s = None
+        message = (f'min_separation: no placement of {m} members at mutual distance '
+                   f'{gamma:g} found in the tube at t = {fewest_time:.6g} (a {lattice} '
+                   f'lattice fits {fewest}); they may still fit')
+        detail = (f'unknown: {lattice} lattice fits only {fewest} < {m} at '
+                  f't={fewest_time:.3f} ({len(indices)} times checked)')
+        value, time = float(fewest), fewest_time
+    sufficient = FitCheck('packing_sufficient', 'packing, sufficient', ok_s,
+                          _level('packing_sufficient', ok_s, barrier), time, value, float(m),
+                          'min_separation', message, detail)
+    return necessary, sufficient
+
+
+def _start_checks(scenario: Scenario, tube: Tube, barrier: bool) -> tuple[FitCheck, FitCheck]:
+    x = scenario.starts
+    names = scenario.names
+    t0 = float(scenario.horizon.t0)
+    gamma = float(scenario.min_separation)
+    m = scenario.m
+    if m > 1:
+        dist = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=2)
+        dist[np.diag_indices(m)] = np.inf
+        i, j = np.unravel_index(int(np.argmin(dist)), dist.shape)
+        i, j = min(i, j), max(i, j)
+        closest = float(dist[i, j])
+        ok = bool(closest >= gamma * (1.0 - ROUNDING))
+        pair = f'{names[i]}, {names[j]}'
+    else:
+        i = j = 0
+        closest, ok, pair = float('inf'), True, names[0]
+    field = f'members[{j}].start'
+    if ok:
+        message = f'the starts are at least {closest:.4g} apart (min_separation {gamma:g})'
+        detail = f'min distance {closest:.4g} ({pair}) >= gamma {gamma:g} at t={t0:.3f}'
+    else:
+        message = (f'{field}: {names[j]} starts {closest:.4g} from {names[i]} at t = {t0:g}, '
+                   f'closer than min_separation {gamma:g} (eq 13 fails from the start)')
+        detail = f'min distance {closest:.4g} ({pair}) < gamma {gamma:g} at t={t0:.3f}'
+    apart = FitCheck('starts_apart', 'starts apart (eq 13)', ok,
+                     _level('starts_apart', ok, barrier), t0, closest, gamma, field,
+                     message, detail)
+
+    q, Q = tube.evaluate(np.array([t0]))
+    diff = x - q[0]
+    level = np.einsum('in,in->i', diff, np.linalg.solve(Q[0], diff.T).T)
+    k = int(np.argmax(level))
+    outside = [i for i in range(m) if not _at_most(float(level[i]), 1.0)]
+    ok_in = not outside
+    if ok_in:
+        message = f'every member starts inside E(t0) (largest level {level[k]:.4g})'
+        detail = f'max level {level[k]:.4g} ({names[k]}) <= 1 at t={t0:.3f}'
+        field_in = 'members[].start'
+    else:
+        listed = ', '.join(f'{names[i]} (level {level[i]:.4g})' for i in outside)
+        message = (f'members[{outside[0]}].start: {listed} start outside the tube E(t0) at '
+                   f't = {t0:g} (eq 14 is relaxed until they are in)')
+        detail = f'{listed} outside E(t0) at t={t0:.3f}'
+        field_in = f'members[{outside[0]}].start'
+    inside = FitCheck('starts_inside', 'starts inside (eq 14)', ok_in,
+                      _level('starts_inside', ok_in, barrier), t0, float(level[k]), 1.0,
+                      field_in, message, detail)
+    return apart, inside
+
+
+def team_fit(plan_or_scenario, tube: Tube | None = None) -> TeamFit:
+    """
+    Check whether the team can be a team motion in the tube (see the module docstring).
+
+    Call with a plan (anything with ``scenario`` and ``tube``, e.g. the result of
+    :func:`team_control.numerics.plan.make_plan`) or with ``(scenario, tube)``.
+    """
+    if tube is None:
+        scenario = plan_or_scenario.scenario
+        tube = plan_or_scenario.tube
+    else:
+        scenario = plan_or_scenario
+    safety = scenario.safety
+    barrier = safety.filter == 'barrier'
+    grid = scenario.horizon.grid
+    reach = _reach_check(scenario, required_speed(tube, grid), barrier)
+    necessary, sufficient = _packing_checks(scenario, tube, grid, barrier)
+    apart, inside = _start_checks(scenario, tube, barrier)
+    return TeamFit(checks=(reach, necessary, sufficient, apart, inside),
+                   safety_filter=safety.filter, declared=bool(safety.declared))
