@@ -13,7 +13,18 @@ Uses the rosbags library only; never imports rclpy, so ``team-control report BAG
   with step k (stamp → step as ``Units.step_of`` of :mod:`team_control.ros.conversions`),
   ``u[k] = (x[k+1] − x[k]) / h_k``, the velocity actually flown (in lockstep the
   command, to rounding);
-* the last key/values of the simulator's /diagnostics status.
+* the last key/values of the simulator's /diagnostics status, and of every member's
+  controller status (name ``…: controller``, hardware id = the member) of the plan
+  flown;
+* with the safety filter (``safety.filter: barrier``): :attr:`FlightBag.filter_counts`,
+  the sum over the controllers of their last status (``filter.active_steps``,
+  ``filter.max_deviation``, ``filter.relaxed_steps``, ``filter.qp_failures``; each
+  controller sends its totals right after commanding the final step, and the recorder
+  waits for them), and :attr:`FlightBag.filter_active`, (steps, m) booleans: True where
+  /<member>/cmd_vel_nominal holds a message for the step (stamp → step), i.e. where the
+  filter changed the member's command. A controller whose final status is missing
+  (killed mid-flight) counts with its last periodic one, and if it has none, with its
+  /cmd_vel_nominal messages as its active steps.
 
 A flight that stopped early (Ctrl-C) or lost poses gives the trajectory up to the last
 step every member has, with ``complete=False`` and ``problem`` naming the member and
@@ -30,11 +41,12 @@ from typing import Any
 
 import numpy as np
 from team_control.errors import BadInput
+from team_control.numerics.safety_filter import FilterCounts
 from team_control.numerics.trajectory import Trajectory
 from team_control.numerics.tube import Tube
 from team_control.ros.conversions import Units
-from team_control.ros.names import DIAGNOSTICS, pose_topic, TEAM_POSES, TUBE
-from team_control.ros.wire import decode, pose_array_positions
+from team_control.ros.names import DIAGNOSTICS, nominal_topic, pose_topic, TEAM_POSES, TUBE
+from team_control.ros.wire import decode, header_stamp_ns, pose_array_positions
 from team_control.scenario import Scenario
 import yaml
 
@@ -64,6 +76,12 @@ class FlightBag:
     predicted_cost: float | None
     simulator: dict[str, str] = field(default_factory=dict)
     message_counts: dict[str, int] = field(default_factory=dict)
+    controllers: dict[str, dict[str, str]] = field(default_factory=dict)
+    """Member → key/values of its controller's last /diagnostics status (of the plan flown)."""
+    filter_counts: FilterCounts | None = None
+    """What the members' filters did (None: the scenario flies without the filter)."""
+    filter_active: np.ndarray | None = None
+    """(steps flown, m) bool: the steps with a /<member>/cmd_vel_nominal (None: no filter)."""
 
 
 def is_bag(path: Path) -> bool:
@@ -124,19 +142,25 @@ def read_flight(bag_path: str | Path) -> FlightBag:
     names = scenario.names
     pose_topics = {pose_topic(name): i for i, name in enumerate(names)}
 
+    nominal_topics = {nominal_topic(name): i for i, name in enumerate(names)}
     positions: list[dict[int, np.ndarray]] = [{} for _ in names]
+    nominal: list[set[int]] = [set() for _ in names]
     info = None
     simulator: dict[str, str] = {}
+    controllers: dict[str, dict[str, str]] = {}
     with _open_reader(path) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
         # the members' own pose topics when recorded; else (poses:=team) /team/poses
         team = not any(topic in counts for topic in pose_topics)
-        wanted = {TUBE, DIAGNOSTICS} | ({TEAM_POSES} if team else set(pose_topics))
+        wanted = ({TUBE, DIAGNOSTICS} | ({TEAM_POSES} if team else set(pose_topics))
+                  | set(nominal_topics))
         connections = [c for c in reader.connections if c.topic in wanted]
         for connection, _, raw in reader.messages(connections=connections):
             topic = connection.topic
             member = pose_topics.get(topic)
-            if member is not None:
+            if topic in nominal_topics:
+                nominal[nominal_topics[topic]].add(units.step_of_ns(header_stamp_ns(raw)))
+            elif member is not None:
                 msg = decode(raw, connection.msgtype)
                 step = units.step_of(msg.header.stamp)
                 positions[member].setdefault(step, units.position(msg.pose))
@@ -156,6 +180,10 @@ def read_flight(bag_path: str | Path) -> FlightBag:
                 for status in decode(raw, connection.msgtype).status:
                     if 'simulator' in status.name:
                         simulator = _status_values(status)
+                    elif status.name.endswith(': controller') and status.hardware_id in names:
+                        values = _status_values(status)
+                        if info is None or values.get('plan_id') in (None, info.plan_id):
+                            controllers[status.hardware_id] = values
 
     try:
         trajectory, problem = _trajectory(scenario, positions)
@@ -163,12 +191,38 @@ def read_flight(bag_path: str | Path) -> FlightBag:
         raise FlightBagError(f'{path}: {error}') from None
     plan_id = info.plan_id if info is not None else None
     predicted = info.predicted_cost if info is not None else None
+    filter_counts = active = None
+    if scenario.safety.enabled:
+        active = np.zeros((trajectory.steps, len(names)), dtype=bool)
+        for i, steps in enumerate(nominal):
+            flown = [k for k in steps if 0 <= k < trajectory.steps]
+            active[flown, i] = True
+        filter_counts = _filter_counts(names, controllers, nominal)
     return FlightBag(path=path, scenario=scenario, trajectory=trajectory,
                      complete=problem is None, problem=problem, mode=custom.get(CUSTOM_MODE),
                      version=custom.get(CUSTOM_VERSION), plan_id=plan_id,
                      method=info.method if info is not None else None,
                      predicted_cost=predicted, simulator=simulator,
-                     message_counts=counts)
+                     message_counts=counts, controllers=controllers,
+                     filter_counts=filter_counts, filter_active=active)
+
+
+def _filter_counts(names: tuple[str, ...], controllers: dict[str, dict[str, str]],
+                   nominal: list[set[int]]) -> FilterCounts:
+    """Sum the controllers' last statuses (a member without one: its nominal commands)."""
+    total = FilterCounts()
+    for name, steps in zip(names, nominal):
+        values = controllers.get(name, {})
+        try:
+            total += FilterCounts(
+                active_steps=int(values.get('filter.active_steps', len(steps))),
+                max_deviation=float(values.get('filter.max_deviation', 0.0)),
+                relaxed_steps=int(values.get('filter.relaxed_steps', 0)),
+                qp_failures=int(values.get('filter.qp_failures', 0)))
+        except ValueError as error:
+            raise FlightBagError(f"the controller of {name}'s /diagnostics status holds a bad "
+                                 f'filter counter: {error}') from None
+    return total
 
 
 def _trajectory(scenario: Scenario,
@@ -214,7 +268,7 @@ def flight_metrics(flight: FlightBag, tube: Tube | None = None) -> dict[str, Any
         plan = make_plan(scenario, method=method)
         tube, predicted, source, pid = plan.tube, plan.predicted_cost, 'recomputed', plan.plan_id
     metrics = run_metrics(flight.trajectory, tube, scenario, predicted, method,
-                          flight.plan_id or pid)
+                          flight.plan_id or pid, flight.filter_counts)
     metrics.update({
         'source': 'bag',
         'mode': flight.mode,

@@ -83,8 +83,8 @@ def _summary(plan, elapsed: float, fit=None) -> list[str]:
     return lines
 
 
-def cmd_plan(args: argparse.Namespace) -> int:
-    """team-control plan SCENARIO [-o PLAN]."""
+def _checked_plan(args: argparse.Namespace):
+    """Plan, and refuse (exit 2) a team that cannot be a team motion in its tube (team_fit)."""
     from team_control.numerics.team_fit import team_fit
 
     scenario = _load(args.scenario)
@@ -97,6 +97,12 @@ def cmd_plan(args: argparse.Namespace) -> int:
         # the team cannot be a team motion in this tube (eqs 12-14): one line, exit 2
         raise BadInput(f'{args.scenario}: {error}') from error
     print('\n'.join(_summary(plan, time.perf_counter() - start, fit)))
+    return plan
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    """team-control plan SCENARIO [-o PLAN]."""
+    plan = _checked_plan(args)
     if args.output:
         from team_control.plan_file import write_plan
 
@@ -111,11 +117,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from team_control.numerics.metrics import run_metrics
     from team_control.run_dir import write_run
 
-    scenario = _load(args.scenario)
-    start = time.perf_counter()
-    plan = _make_plan(scenario, args.method)
-    elapsed = time.perf_counter() - start
-    print('\n'.join(_summary(plan, elapsed)))
+    plan = _checked_plan(args)
+    scenario = plan.scenario
     run = simulate_plan(plan)
     trajectory, log = run.trajectory, run.filter_log
     metrics = run_metrics(trajectory, plan.tube, scenario, plan.predicted_cost, plan.method,

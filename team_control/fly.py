@@ -33,8 +33,13 @@ publication of step 0 to its 'flight complete' line; in lockstep step 0 is sent 
 until every controller has the plan, ``waited_for_plan_s`` before it),
 ``real_time_factor``, ``wall_time_s`` (fly until the bag is closed), the simulator's final
 counters (``missed_deadlines``, ``late_ticks``, ``zero_commands``, ``resends``, ...,
-``latency_ms`` median/p99/max), ``complete``; the simulator's diagnostics as recorded
-are the top-level ``simulator`` (as ``team-control report BAG`` gives them).
+``latency_ms`` median/p99/max), ``complete``, and with the safety filter
+``filter_solve_us`` (per member: median, p99, max of its controller's last filter
+calls, from its last /diagnostics status); the simulator's diagnostics as recorded
+are the top-level ``simulator`` (as ``team-control report BAG`` gives them). The
+filter's counts in metrics.json (``filter_active_steps``, ``qp_failures``, ...) are the
+sums of the controllers' final statuses in the bag, and the figures mark the steps
+where /<member>/cmd_vel_nominal shows the filter changed a command.
 
 Failures stop every process: the planner's status 2 or 3 (bad or ill-posed scenario)
 is passed on with its error line; a simulator that gives up (stall, start timeout), a
@@ -512,8 +517,9 @@ class Flight:
                     signal.signal(signum, handler)
 
 
-def flight_section(flight: Flight, diagnostics: dict[str, Any], wall: float) -> dict[str, Any]:
-    """Return metrics['flight']: mode, timings, and the simulator's final counters."""
+def flight_section(flight: Flight, diagnostics: dict[str, Any], wall: float,
+                   controllers: dict[str, dict[str, str]] | None = None) -> dict[str, Any]:
+    """Return metrics['flight']: mode, timings, the simulator's and controllers' counters."""
     sc = flight.scenario
     progress = flight.progress
     flight_time = flight.flight_time
@@ -544,6 +550,15 @@ def flight_section(flight: Flight, diagnostics: dict[str, Any], wall: float) -> 
         ('samples', 'latency.samples')) if key in values}
     if latency:
         section['latency_ms'] = latency
+    solve = {}
+    for name, status in sorted((controllers or {}).items()):
+        values = {key: _number(value) for key, value in status.items()}
+        times = {part: values[f'filter.solve_us.{part}'] for part in ('median', 'p99', 'max')
+                 if f'filter.solve_us.{part}' in values}
+        if times:
+            solve[name] = times
+    if solve:
+        section['filter_solve_us'] = solve
     return section
 
 
@@ -576,20 +591,27 @@ def write_outputs(flight: Flight, wall: float) -> tuple[list[str], str | None]:
     scenario = flight.scenario
     tube = build_tube(scenario.ellipsoid, scenario.horizon)
     metrics = flight_metrics(record, tube)   # the metrics `team-control report` gives
-    section = flight_section(flight, record.simulator, wall)
+    section = flight_section(flight, record.simulator, wall, record.controllers)
     section.update({'complete': record.complete,
                     'recorded_messages': sum(record.message_counts.values())})
     if record.problem:
         section['problem'] = record.problem
     metrics['flight'] = section
     written = write_run(options.output, scenario, tube, record.trajectory, metrics,
-                        figures=options.figures)
+                        figures=options.figures, filter_active=record.filter_active)
     lines = [f'closed-loop cost J = {metrics["closed_loop_cost"]:.12g} '
              f'(J − V = {metrics["cost_gap"]:.3g})']
     if 'real_time_factor' in section:
         lines.append(f'flown in {section["flight_wall_s"]:.2f} s wall for '
                      f'{section["flight_time_s"]:g} s of flight '
                      f'({section["real_time_factor"]:.2f}× real time); fly took {wall:.1f} s')
+    if metrics.get('safety_filter') == 'barrier':
+        worst = max((t.get('p99', 0.0) for t in section.get('filter_solve_us', {}).values()),
+                    default=float('nan'))
+        lines.append(f'safety filter: active on {metrics["filter_active_steps"]} member-steps, '
+                     f'containment relaxed on {metrics["containment_relaxed_steps"]}, QP '
+                     f'failures {metrics["qp_failures"]}; solve time p99 (worst member) '
+                     f'{worst:.3g} µs')
     if options.realtime:
         latency = section.get('latency_ms', {})
         lines.append(f'missed deadlines {section["missed_deadlines"]}, late ticks '

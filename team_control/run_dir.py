@@ -134,8 +134,9 @@ def _safety_lines(metrics: dict[str, Any]) -> list[str]:
     late = {name: t for name, t in (metrics.get('tube_entry_time') or {}).items()
             if t is None or t > metrics.get('tube_entry_time_start', 0.0)}
     for name, t in late.items():
-        lines.append(f'  {name:10s} ' + ('never settles inside the tube' if t is None
-                                          else f'inside the tube from t = {t:.6g}'))
+        where = ('never settles inside the tube' if t is None
+                 else f'inside the tube from t = {t:.6g}')
+        lines.append(f'  {name:10s} {where}')
     return lines
 
 

@@ -22,6 +22,13 @@ SAFETY_FILTERS = ('barrier', 'none')
 ``none`` is the paper's soft problem, where (13) and (14) are only measured."""
 DEADLOCK_RULES = ('right_hand', 'none')
 """``safety.deadlock``: how the filter breaks symmetric jams (never weakens separation)."""
+OBSTACLE_KINDS = ('sphere', 'ellipsoid')
+"""``obstacles[i].kind``: a ball (a disc in 2-D) of ``radius``, or an ellipsoid of ``shape``."""
+VOLUME_MEASURES = ('frobenius', 'trace')
+"""``ellipsoid.volume_measure`` of mode constrained: [Q, Q] in eqs 6–7, or tr Q (paper Case 4)."""
+TERMINAL_MODES = ('hard', 'soft')
+"""``ellipsoid.terminal`` of mode constrained: M_σ (eq 15) as a constraint, or only the cost's
+D terms (as in mode optimal; M_σ is then reported)."""
 
 
 @dataclass(frozen=True)
@@ -156,7 +163,88 @@ class OptimalTubeSpec:
     mode: str = 'optimal'
 
 
-TubeSpec = WaypointTubeSpec | OptimalTubeSpec
+@dataclass(frozen=True)
+class Obstacle:
+    """
+    One obstacle of the paper's Case 2 (top-level ``obstacles``), in plan units.
+
+    ``center`` is its centre at t = t0; it moves at the constant ``velocity`` (zero for a
+    static one), so its centre at t is center + velocity·(t − t0). A ``sphere`` (a disc
+    in 2-D) has ``radius``; an ``ellipsoid`` is {x : (x − c)ᵀ shape⁻¹ (x − c) ≤ 1}. The
+    tube keeps at least ``clearance`` from it (mode constrained enforces it, the other
+    modes report it).
+    """
+
+    name: str
+    kind: str
+    center: np.ndarray
+    velocity: np.ndarray
+    clearance: float = 0.0
+    radius: float | None = None
+    shape: np.ndarray | None = None
+
+    @property
+    def matrix(self) -> np.ndarray:
+        """Return the obstacle's shape matrix: radius²·I for a sphere, ``shape`` otherwise."""
+        if self.kind == 'sphere':
+            return float(self.radius) ** 2 * np.eye(len(self.center))
+        return np.asarray(self.shape, dtype=float)
+
+    def center_at(self, t: np.ndarray, t0: float) -> np.ndarray:
+        """Centre at plan times ``t`` (shape (T, n)): center + velocity·(t − t0)."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        return self.center[None, :] + (t - t0)[:, None] * self.velocity[None, :]
+
+
+@dataclass(frozen=True)
+class TeamLimits:
+    """
+    What mode constrained needs to know of the team to keep it a team motion (eqs 12–14).
+
+    Set from ``safety`` and ``members`` when ``safety.filter`` is ``barrier``: the
+    tube's boundary must move within ``max_speed`` (the slowest member's P_i radius,
+    inf when unbounded) and ``members`` at mutual distance ``gamma`` must fit in it.
+    """
+
+    max_speed: float
+    members: int
+    gamma: float
+
+
+@dataclass(frozen=True)
+class ConstrainedTubeSpec:
+    """
+    ``mode: constrained``: the cost Ψ of mode optimal (eq 16) under hard constraints.
+
+    The fields shared with :class:`OptimalTubeSpec` mean the same; ``bounds`` (eqs 5–7)
+    are constraints, on [Q, Q] or, with ``volume_measure`` ``trace``, on tr Q (Case 4,
+    which also replaces [Q, Q] by tr Q in Ψ's β terms); Q(t) ⪰ ``min_eig``·I;
+    ``terminal`` ``hard`` puts E(θ) in M_σ (eq 15). ``intervals`` is the number of
+    transcription intervals on [t0, θ] (their nodes lie on the flight grid).
+    ``obstacles`` (a copy of the scenario's) are kept at their clearance; ``team``
+    (None without a barrier filter) adds the team-fit constraints.
+    See :mod:`team_control.numerics.tube_constrained`.
+    """
+
+    center: np.ndarray
+    shape: np.ndarray
+    target: TargetSet
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    T: np.ndarray
+    weights: TubeWeights
+    bounds: Bounds = field(default_factory=Bounds)
+    intervals: int = 100
+    volume_measure: str = 'frobenius'
+    min_eig: float = 1e-3
+    terminal: str = 'hard'
+    obstacles: tuple[Obstacle, ...] = ()
+    team: TeamLimits | None = None
+    mode: str = 'constrained'
+
+
+TubeSpec = WaypointTubeSpec | OptimalTubeSpec | ConstrainedTubeSpec
 
 
 @dataclass(frozen=True)
@@ -189,6 +277,8 @@ class Scenario:
     method: str = 'exact'
     safety: Safety = field(default_factory=Safety)
     source: Path | None = None
+    obstacles: tuple[Obstacle, ...] = ()
+    """The paper's Case 2 obstacles (top-level ``obstacles``); empty when none."""
 
     @property
     def m(self) -> int:

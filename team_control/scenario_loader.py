@@ -43,8 +43,24 @@ Rules, besides "every key known, every required key present":
   optional ``{alpha1, alpha2 > 0; beta1, beta2 ≥ 0; D_center, D_shape}`` (defaults
   1, 1, 0, 0, 100·I, 100·I), where a D is a positive number d (meaning d·I) or an
   SPD matrix; ``bounds`` optional.
+* ``ellipsoid.mode: constrained`` (interfaces.md §2.1): the keys of mode optimal
+  (``C`` must be invertible too: the centre path is the transcription's variable) plus
+  ``intervals`` (an integer, 1 ≤ intervals ≤ horizon.steps; default min(100, steps)),
+  ``volume_measure`` (``frobenius``, the default, or ``trace``), ``min_eig`` (> 0,
+  default 0.001, below the smallest eigenvalue of ``shape``) and ``terminal``
+  (``hard``, the default, or ``soft``). What no tube can satisfy is refused here with
+  the bound's field: Q(t0) = ``shape`` outside λ₋² ≤ [Q, Q] ≤ λ₊² (or the same on
+  tr Q), and, with ``terminal: hard``, a target set M_σ that holds no shape within
+  those bounds. The spec carries a copy of ``obstacles`` and, with ``safety.filter:
+  barrier``, the team's limits (slowest max_speed, m, γ).
 * ``bounds``: any of ``mu``, ``upsilon``, ``lambda_minus``, ``lambda_plus``, each
   > 0, and ``lambda_plus > lambda_minus`` when both are given.
+* ``obstacles`` (optional, top level, interfaces.md §2.1): a list of mappings
+  ``{name, kind, center, radius | shape, velocity, clearance}``; ``name`` a non-empty
+  string of letters, digits, ``_``, ``-`` and ``.``, unique; ``kind`` ``sphere``
+  (needs ``radius > 0``, no ``shape``) or ``ellipsoid`` (needs an SPD ``shape``, no
+  ``radius``); ``center`` (at t0) and optional ``velocity`` (default 0) have
+  ``dimension`` numbers; ``clearance ≥ 0`` (default 0). ``[]`` means none.
 * ``flight`` (optional): ``time_scale > 0``, ``length_scale > 0``, ``altitude``
   finite; defaults from :class:`team_control.scenario.Flight`.
 * ``safety`` (optional, interfaces.md §2.1): a mapping ``{filter, max_speed, rate,
@@ -71,25 +87,33 @@ from typing import Any
 import numpy as np
 from team_control.scenario import (
     Bounds,
+    ConstrainedTubeSpec,
     DEADLOCK_RULES,
     Flight,
     Horizon,
     Knot,
     Member,
     METHODS,
+    Obstacle,
+    OBSTACLE_KINDS,
     OptimalTubeSpec,
     Safety,
     SAFETY_FILTERS,
     Scenario,
     TargetSet,
+    TeamLimits,
+    TERMINAL_MODES,
     TubeWeights,
+    VOLUME_MEASURES,
     WaypointTubeSpec,
 )
 import yaml
 
 __all__ = ['ScenarioError', 'load_scenario', 'scenario_from_dict', 'scenario_from_text']
 
-MODES = ('waypoints', 'optimal')
+MODES = ('waypoints', 'optimal', 'constrained')
+OBSTACLE_NAME = re.compile(r'[A-Za-z0-9_.-]+')
+DEFAULT_INTERVALS = 100
 SCENARIO_NAME = re.compile(r'[A-Za-z0-9_.-]+')
 MEMBER_NAME = re.compile(r'[a-z][a-z0-9_]*')
 RESERVED_MEMBER_NAMES = ('team',)
@@ -231,6 +255,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str | Path | None = None
         method=top.get('method', 'exact'),
         safety=top.get('safety', Safety()),
         source=None if source is None else Path(source),
+        obstacles=top.get('obstacles', ()),
     )
 
 
@@ -491,7 +516,11 @@ def _top_section(data: Mapping) -> _Section:
         return _kappa(value, path, top.get('members'))
 
     def ellipsoid(value: Any, path: str) -> WaypointTubeSpec | OptimalTubeSpec:
-        return _ellipsoid(value, path, lambda: top.get('dimension'), lambda: top.get('horizon'))
+        return _ellipsoid(value, path, lambda: top.get('dimension'), lambda: top.get('horizon'),
+                          lambda: _world(top))
+
+    def obstacles(value: Any, path: str) -> tuple[Obstacle, ...]:
+        return _obstacles(value, path, top.get('dimension'))
 
     def safety(value: Any, path: str) -> Safety:
         return _safety(value, path, lambda: top.get('members'))
@@ -505,10 +534,13 @@ def _top_section(data: Mapping) -> _Section:
                            'the separation gamma ≥ 0 of eq 13'),
         'members': (members, 'a list of {name, start, target, beta}'),
         'kappa': (kappa, 'an m x m matrix or a list of [name, name, value] pairs'),
-        'ellipsoid': (ellipsoid, "a mapping with 'mode: waypoints' or 'mode: optimal'"),
+        'ellipsoid': (ellipsoid, "a mapping with 'mode: waypoints', 'mode: optimal' or "
+                      "'mode: constrained'"),
         'flight': (_flight, 'a mapping {time_scale, length_scale, altitude}'),
         'method': (_choice(METHODS, 'method'), ' or '.join(METHODS)),
         'safety': (safety, 'a mapping {filter, max_speed, rate, deadlock}'),
+        'obstacles': (obstacles, 'a list of {name, kind, center, radius or shape, velocity, '
+                      'clearance}'),
     }
     top = _Section(data, '', fields, _TOP_REQUIRED)
     return top
@@ -676,9 +708,24 @@ def _kappa_pairs(value: list, path: str, members: tuple[Member, ...]) -> np.ndar
 
 # --------------------------------------------------------------------------- ellipsoid
 
+def _world(top: _Section) -> tuple[tuple[Obstacle, ...], TeamLimits | None]:
+    """Return the obstacles and, with a barrier filter, the team's limits (mode constrained)."""
+    obstacles = top.get('obstacles', ())
+    safety = top.get('safety', Safety())
+    if not safety.enabled:
+        return obstacles, None
+    members = top.get('members')
+    speeds = [safety.max_speed if m.max_speed is None else m.max_speed for m in members]
+    return obstacles, TeamLimits(max_speed=float(min(speeds)), members=len(members),
+                                 gamma=float(top.get('min_separation')))
+
+
 def _ellipsoid(value: Any, path: str, dimension: Callable[[], int],
-               horizon: Callable[[], Horizon]) -> WaypointTubeSpec | OptimalTubeSpec:
-    data = _mapping(value, path, "with 'mode: waypoints' or 'mode: optimal'")
+               horizon: Callable[[], Horizon],
+               world: Callable[[], tuple[tuple[Obstacle, ...], TeamLimits | None]] | None = None,
+               ) -> WaypointTubeSpec | OptimalTubeSpec | ConstrainedTubeSpec:
+    data = _mapping(value, path, "with 'mode: waypoints', 'mode: optimal' or "
+                    "'mode: constrained'")
     listed = ', '.join(repr(mode) for mode in MODES)
     if 'mode' not in data:
         raise ScenarioError(f'{path}.mode', f'required key missing (one of {listed})')
@@ -686,6 +733,9 @@ def _ellipsoid(value: Any, path: str, dimension: Callable[[], int],
     n = dimension()
     if mode == 'waypoints':
         return _waypoints(data, path, n, horizon)
+    if mode == 'constrained':
+        obstacles, team = world() if world is not None else ((), None)
+        return _constrained(data, path, n, horizon(), obstacles, team)
     return _optimal(data, path, n)
 
 
@@ -769,12 +819,13 @@ def _invertible(value: Any, path: str, n: int) -> np.ndarray:
     return B
 
 
-def _optimal(data: Mapping, path: str, n: int) -> OptimalTubeSpec:
+def _optimal_fields(n: int, mode: str) -> dict[str, tuple[Validator, str]]:
+    """Return the fields of mode optimal (shared by mode constrained)."""
     def matrix(raw: Any, p: str) -> np.ndarray:
         return _matrix(raw, p, n)
 
-    fields: dict[str, tuple[Validator, str]] = {
-        'mode': (lambda raw, p: raw, 'optimal'),
+    return {
+        'mode': (lambda raw, p: raw, mode),
         'center': (lambda raw, p: _vector(raw, p, n), f'the initial centre q(t0), {n} numbers'),
         'shape': (lambda raw, p: _spd(raw, p, n), f'the initial shape Q(t0), {n} x {n} SPD'),
         **_target_fields(n),
@@ -786,8 +837,14 @@ def _optimal(data: Mapping, path: str, n: int) -> OptimalTubeSpec:
                     'a mapping {alpha1, alpha2, beta1, beta2, D_center, D_shape}'),
         'bounds': (_bounds, 'a mapping {mu, upsilon, lambda_minus, lambda_plus}'),
     }
-    required = ('mode', 'center', 'shape', 'target_center', 'target_shape', 'sigma')
-    section = _Section(data, path, fields, required, context=" for mode 'optimal'")
+
+
+_OPTIMAL_REQUIRED = ('mode', 'center', 'shape', 'target_center', 'target_shape', 'sigma')
+
+
+def _optimal(data: Mapping, path: str, n: int) -> OptimalTubeSpec:
+    section = _Section(data, path, _optimal_fields(n, 'optimal'), _OPTIMAL_REQUIRED,
+                       context=" for mode 'optimal'")
     section.walk()
     I, Z = np.eye(n), np.zeros((n, n))
     return OptimalTubeSpec(
@@ -802,6 +859,99 @@ def _optimal(data: Mapping, path: str, n: int) -> OptimalTubeSpec:
         weights=section.get('weights', _default_weights(n)),
         bounds=section.get('bounds', Bounds()),
     )
+
+
+def _constrained(data: Mapping, path: str, n: int, horizon: Horizon,
+                 obstacles: tuple[Obstacle, ...], team: TeamLimits | None) -> ConstrainedTubeSpec:
+    steps = horizon.steps
+
+    def intervals(raw: Any, p: str) -> int:
+        k = _integer(raw, p, 'an integer number of transcription intervals ≥ 1')
+        if not 1 <= k <= steps:
+            raise ScenarioError(p, f'must be an integer in [1, horizon.steps = {steps}] (the '
+                                f'transcription nodes lie on the flight grid), got {k}')
+        return k
+
+    def min_eig(raw: Any, p: str) -> float:
+        value = _bounded(gt=0, role='the floor of Q(t) >= min_eig I')(raw, p)
+        if section.has('shape'):
+            low = float(np.linalg.eigvalsh(section.get('shape'))[0])
+            if not value < low:
+                raise ScenarioError(p, f'must be below the smallest eigenvalue {low:.6g} of '
+                                    f'Q(t0) = shape (Q(t) >= min_eig I from t0 on), got '
+                                    f'{_kind(raw)}')
+        return value
+
+    fields = _optimal_fields(n, 'constrained')
+    fields['C'] = (lambda raw, p: _invertible(raw, p, n), f'an invertible {n} x {n} matrix')
+    fields.update({
+        'intervals': (intervals, f'transcription intervals, 1 ... {steps}'),
+        'volume_measure': (_choice(VOLUME_MEASURES, 'volume measure'),
+                           ' or '.join(VOLUME_MEASURES)),
+        'min_eig': (min_eig, 'a number > 0 below the smallest eigenvalue of shape'),
+        'terminal': (_choice(TERMINAL_MODES, 'terminal condition'), ' or '.join(TERMINAL_MODES)),
+    })
+    section = _Section(data, path, fields, _OPTIMAL_REQUIRED, context=" for mode 'constrained'")
+    section.walk()
+    I, Z = np.eye(n), np.zeros((n, n))
+    spec = ConstrainedTubeSpec(
+        center=section.get('center'),
+        shape=section.get('shape'),
+        target=TargetSet(center=section.get('target_center'), shape=section.get('target_shape'),
+                         sigma=section.get('sigma')),
+        A=section.get('A', Z),
+        B=section.get('B', I.copy()),
+        C=section.get('C', I.copy()),
+        T=section.get('T', Z.copy()),
+        weights=section.get('weights', _default_weights(n)),
+        bounds=section.get('bounds', Bounds()),
+        intervals=section.get('intervals', min(DEFAULT_INTERVALS, steps)),
+        volume_measure=section.get('volume_measure', 'frobenius'),
+        min_eig=section.get('min_eig', 1e-3),
+        terminal=section.get('terminal', 'hard'),
+        obstacles=tuple(obstacles),
+        team=team,
+    )
+    _feasible_bounds(spec, section)
+    return spec
+
+
+def _feasible_bounds(spec: ConstrainedTubeSpec, section: _Section) -> None:
+    """Refuse hard bounds (eqs 6–7) that Q(t0) or, with terminal hard, M_σ cannot meet."""
+    b = spec.bounds
+    if b.lambda_minus is None and b.lambda_plus is None:
+        return
+    trace = spec.volume_measure == 'trace'
+    what = 'tr Q' if trace else '[Q, Q]^(1/2)'
+
+    def measure(Q: np.ndarray) -> float:
+        return float(np.trace(Q)) if trace else float(np.linalg.norm(Q))
+
+    low = -math.inf if b.lambda_minus is None else (b.lambda_minus ** 2 if trace
+                                                      else b.lambda_minus)
+    high = math.inf if b.lambda_plus is None else (b.lambda_plus ** 2 if trace
+                                                     else b.lambda_plus)
+    bounds_path = section.key_path('bounds')
+    start = measure(spec.shape)
+    if start > high or start < low:
+        key = 'lambda_plus' if start > high else 'lambda_minus'
+        side = 'above' if start > high else 'below'
+        limit = high if start > high else low
+        raise ScenarioError(f'{bounds_path}.{key}', f'Q(t0) = shape has {what} = {start:.6g}, '
+                            f'{side} the hard bound {limit:.6g} of mode constrained (eqs 6-7'
+                            f'{", Case 4" if trace else ""}): no tube starts inside the bounds')
+    if spec.terminal != 'hard':
+        return
+    n = spec.shape.shape[0]
+    sigma = spec.target.sigma
+    reach = math.sqrt(n) * sigma if trace else sigma
+    centre = measure(spec.target.shape)
+    if centre - reach > high or centre + reach < low:
+        key = 'lambda_plus' if centre - reach > high else 'lambda_minus'
+        raise ScenarioError(f'{bounds_path}.{key}', f'the target set M_sigma (eq 15) holds only '
+                            f'shapes with {what} in [{centre - reach:.6g}, {centre + reach:.6g}], '
+                            f'outside the hard bounds [{low:.6g}, {high:.6g}] of mode constrained '
+                            f'(terminal: hard): no tube can end in M_sigma')
 
 
 def _default_weights(n: int) -> TubeWeights:
@@ -851,6 +1001,56 @@ def _bounds(value: Any, path: str) -> Bounds:
                             f'lambda_minus = {low:g} and lambda_plus = {high:g}')
     return Bounds(mu=section.get('mu', None), upsilon=section.get('upsilon', None),
                   lambda_minus=low, lambda_plus=high)
+
+
+# --------------------------------------------------------------------------- obstacles
+
+def _obstacles(value: Any, path: str, n: int) -> tuple[Obstacle, ...]:
+    what = '{name, kind, center, radius or shape, velocity, clearance}'
+    if not isinstance(value, list):
+        raise ScenarioError(path, f'expected a list of obstacles {what}, got {_kind(value)}')
+    seen: dict[str, int] = {}
+    obstacles = []
+    for i, item in enumerate(value):
+        item_path = f'{path}[{i}]'
+        data = _mapping(item, item_path, what)
+
+        def name(raw: Any, p: str) -> str:
+            if not isinstance(raw, str) or not OBSTACLE_NAME.fullmatch(raw):
+                shown = _kind(raw)
+                raise ScenarioError(p, 'expected an obstacle name (letters, digits, "_", "-" '
+                                    f'and "."), got {shown}')
+            if raw in seen:
+                raise ScenarioError(p, f'duplicate obstacle name {raw!r} '
+                                    f'(also {path}[{seen[raw]}].name)')
+            return raw
+
+        section = _Section(data, item_path, {
+            'name': (name, 'a unique name such as radar'),
+            'kind': (_choice(OBSTACLE_KINDS, 'obstacle kind'), ' or '.join(OBSTACLE_KINDS)),
+            'center': (lambda raw, p: _vector(raw, p, n), f'the centre at t0, {n} numbers'),
+            'radius': (_bounded(gt=0, role='the radius of a sphere obstacle'), 'a number > 0'),
+            'shape': (lambda raw, p: _spd(raw, p, n), f'the shape, {n} x {n} SPD'),
+            'velocity': (lambda raw, p: _vector(raw, p, n), f'the velocity, {n} numbers'),
+            'clearance': (_bounded(ge=0, role='the distance the tube keeps from it'),
+                          'a number ≥ 0'),
+        }, ('name', 'kind', 'center'))
+        section.walk()
+        kind = section.get('kind')
+        needed, other = ('radius', 'shape') if kind == 'sphere' else ('shape', 'radius')
+        if section.has(other):
+            raise ScenarioError(section.key_path(other), f'a {kind} obstacle takes {needed}, '
+                                f'not {other}')
+        if not section.has(needed):
+            raise ScenarioError(section.key_path(needed), f'required key missing (a {kind} '
+                                f'obstacle needs its {needed})')
+        obstacle = Obstacle(name=section.get('name'), kind=kind, center=section.get('center'),
+                            velocity=section.get('velocity', np.zeros(n)),
+                            clearance=section.get('clearance', 0.0),
+                            radius=section.get('radius', None), shape=section.get('shape', None))
+        seen[obstacle.name] = i
+        obstacles.append(obstacle)
+    return tuple(obstacles)
 
 
 # --------------------------------------------------------------------------- flight

@@ -18,6 +18,10 @@ networking rule (interfaces.md §5) before the context starts: it sets
 uses ``ROS_DOMAIN_ID`` from the environment (or ``domain_id=``). Extra nodes of your own
 (an injector, a late controller) join with :meth:`TeamFlight.add`, created with
 ``context=flight.context``.
+
+The nodes are the executables' own classes, so a scenario with ``safety: {filter:
+barrier}`` flies with every controller's safety filter, exactly as ``fly`` and
+``simulate``; each controller's counters are on ``flight.controllers[name].stats``.
 """
 
 from __future__ import annotations
@@ -87,11 +91,13 @@ class TeamFlight:
         return self.planner
 
     def start_controller(self, member: str, *, lockstep: bool = True,
-                         pose_source: str = 'team') -> UavController:
-        """Start the controller of ``member``."""
-        node = UavController(context=self.context, namespace=f'/{member}', parameter_overrides=[
-            Parameter('member', value=member), Parameter('lockstep', value=lockstep),
-            Parameter('pose_source', value=pose_source)])
+                         pose_source: str = 'team', **parameters: object) -> UavController:
+        """Start the controller of ``member`` (``parameters``: more, e.g. pose_age_bound)."""
+        overrides = [Parameter('member', value=member), Parameter('lockstep', value=lockstep),
+                     Parameter('pose_source', value=pose_source)]
+        overrides += [Parameter(name, value=value) for name, value in parameters.items()]
+        node = UavController(context=self.context, namespace=f'/{member}',
+                             parameter_overrides=overrides)
         self.controllers[member] = self.add(node)
         return node
 

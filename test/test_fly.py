@@ -277,8 +277,14 @@ def test_fly_paper_fig1_equals_simulate(installed, tmp_path):
 
 
 def test_fly_swarm3d_equals_simulate(installed, tmp_path):
-    """The 3-D swarm (8 members; 300 of its 1000 steps, same flight time) equals ``simulate``."""
-    scenario = scenario_copy(tmp_path, CONFIG / 'swarm3d.yaml', steps=300)
+    """
+    The 3-D swarm (8 members; 300 of its 1000 steps, same flight time) equals ``simulate``.
+
+    The LQ alone (``safety: none``): the processes and the wire in 3-D. The 3-D flight
+    with the safety filter, and why it is not equal to 1e-9, is in test_safety_flight.py.
+    """
+    scenario = scenario_copy(tmp_path, CONFIG / 'swarm3d.yaml', steps=300,
+                             safety={'filter': 'none'})
     bag, reference = fly_and_simulate(installed, scenario, tmp_path / 'fly', tmp_path / 'sim')
     assert bag.trajectory.x.shape == reference.x.shape == (301, 8, 3)
     dx = float(np.max(np.abs(bag.trajectory.x - reference.x)))

@@ -15,7 +15,7 @@ pytestmark = pytest.mark.ros
 
 
 def test_lockstep_in_process_equals_simulate(tmp_path):
-    """The harness flies paper_fig1 (200 steps) exactly as the offline closed loop."""
+    """The harness flies paper_fig1 (200 steps, its safety filter on) exactly as ``simulate``."""
     path = scenario_copy(tmp_path, 'paper_fig1.yaml', steps=200)
     with team_flight(path) as flight:
         flown = flight.fly(timeout=60)
@@ -26,8 +26,13 @@ def test_lockstep_in_process_equals_simulate(tmp_path):
 
 
 def test_controllers_on_member_pose_topics_in_3d(tmp_path):
-    """pose_source 'members' (m² deliveries, as with real UAVs) flies the 3-D scenario too."""
-    path = scenario_copy(tmp_path, 'swarm3d.yaml', steps=60)
+    """
+    pose_source 'members' (m² deliveries, as with real UAVs) flies the 3-D scenario too.
+
+    The LQ alone (``safety: none``): this is the pose transport; the 3-D flight with the
+    filter, and why it is not equal to 1e-9, is in test_safety_flight.py.
+    """
+    path = scenario_copy(tmp_path, 'swarm3d.yaml', steps=60, safety={'filter': 'none'})
     with team_flight(path, pose_source='members') as flight:
         flown = flight.fly(timeout=90)
     expected, _ = offline(path)

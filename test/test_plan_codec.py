@@ -8,12 +8,17 @@ import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 import reference as ref
+from scenario_files import scenario_copy
 from std_msgs.msg import Float64MultiArray
 from team_control.numerics.plan import make_plan
+from team_control.numerics.safety_filter import FilterSettings, TeamSafety
 from team_control.ros.conversions import Units
 from team_control.ros.plan_codec import (decode_gains, decode_tube, encode_gains, encode_tube,
-                                         PlanInfo, PlanMessageError)
+                                         GRID_ONLY, PlanInfo, PlanMessageError, SAMPLES)
+from team_control.ros.plan_info import filter_settings
 from team_control.ros.stamps import time_msg
+from team_control.scenario_loader import load_scenario
+import yaml
 
 
 @pytest.fixture(scope='module')
@@ -27,14 +32,105 @@ def wire(msg: Float64MultiArray) -> Float64MultiArray:
     return deserialize_message(serialize_message(msg), Float64MultiArray)
 
 
+def safety_plan(directory, source: str, steps: int, **safety):
+    """Plan a copy of config/``source`` with ``steps`` and a ``safety`` block."""
+    path = scenario_copy(directory, source, steps=steps)
+    data = yaml.safe_load(path.read_text())
+    data['safety'] = safety
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return make_plan(load_scenario(path))
+
+
 def test_tube_round_trip_is_exact(plan):
-    """The tube samples, the grid and the plan identity survive the wire bit for bit."""
-    got = decode_tube(wire(encode_tube(plan)))
-    q, Q = plan.tube.evaluate(plan.gains.t)
+    """The tube samples, the midpoints, the grid and the plan identity survive bit for bit."""
+    msg = wire(encode_tube(plan))
+    got = decode_tube(msg)
+    t = plan.gains.t
+    mid = 0.5 * (t[:-1] + t[1:])
+    q, Q = plan.tube.evaluate(t)
+    q_mid, Q_mid = plan.tube.evaluate(mid)
     assert got.info == PlanInfo.of(plan)
-    assert np.array_equal(got.t, plan.gains.t)
-    assert np.array_equal(got.info.horizon.grid, plan.gains.t)
+    assert msg.layout.dim[1].label == SAMPLES and msg.layout.dim[1].size == 2 * 40 + 1
+    assert np.array_equal(np.frombuffer(msg.data).reshape(81, -1)[:3, 0],
+                          [t[0], mid[0], t[1]])          # rows interleaved t0, t0 + h/2, t1
+    assert np.array_equal(got.t, t)
+    assert np.array_equal(got.info.horizon.grid, t)
     assert np.array_equal(got.q, q) and np.array_equal(got.Q, Q)
+    assert np.array_equal(got.t_mid, mid)
+    assert np.array_equal(got.q_mid, q_mid) and np.array_equal(got.Q_mid, Q_mid)
+
+
+@pytest.mark.parametrize('source', ['paper_fig1.yaml', 'swarm3d.yaml', 'swarm3d_optimal.yaml'])
+def test_filter_inputs_from_the_wire_equal_simulates(tmp_path, source):
+    """
+    A controller's filter inputs from /team/tube and the label equal ``simulate``'s.
+
+    centers/whiten of every step (from the midpoints and ends on the wire) and the
+    FilterSettings (from the label) are bit for bit those of TeamSafety.of_plan.
+    """
+    plan = safety_plan(tmp_path, source, 60, filter='barrier', max_speed=3.0, rate=0.5,
+                       deadlock='none')
+    team = TeamSafety.of_plan(plan)
+    got = decode_tube(wire(encode_tube(plan)))
+    centers, whiten = got.filter_steps()
+    assert np.array_equal(centers, team.centers) and np.array_equal(whiten, team.whiten)
+    settings = filter_settings(decode_gains(wire(encode_gains(plan, 1))).info)
+    expected = FilterSettings.of_scenario(plan.scenario)
+    assert (settings.gamma, settings.rate, settings.deadlock) == (
+        expected.gamma, expected.rate, expected.deadlock) == (
+        plan.scenario.min_separation, 0.5, 'none')
+    assert np.array_equal(settings.max_speeds, expected.max_speeds)
+
+
+def test_label_carries_the_safety_settings(tmp_path):
+    """safety, gamma, rate, deadlock and max_speeds (inf too) round-trip through the label."""
+    plan = safety_plan(tmp_path, 'paper_fig1.yaml', 10, filter='barrier', max_speed=3.0)
+    info = PlanInfo.of(plan)
+    label = info.label('uav2')
+    assert ' safety=barrier gamma=0.05 rate=1.0 deadlock=right_hand max_speeds=3.0,3.0,3.0 ' \
+        'member=uav2' in label
+    assert PlanInfo.parse(label) == (info, 'uav2')
+    unbounded = PlanInfo.of(make_plan(ref.paper_fig1(10)))
+    assert unbounded.safety == 'none' and unbounded.max_speeds == (float('inf'),) * 3
+    assert 'safety=none gamma=0.05 rate=1.0 deadlock=right_hand max_speeds=inf,inf,inf' in \
+        unbounded.label()
+    assert PlanInfo.parse(unbounded.label())[0] == unbounded
+    assert filter_settings(unbounded) is None
+
+
+def test_old_labels_and_grid_only_tubes_still_read(plan):
+    """A label without the safety fields reads as safety=none; a grid-only tube has no mids."""
+    info = PlanInfo.of(plan)
+    old = info.label().split(' safety=')[0]
+    parsed, member = PlanInfo.parse(old + ' member=uav1')
+    assert member == 'uav1' and parsed.safety == 'none' and parsed.gamma is None
+    assert parsed.max_speeds is None and filter_settings(parsed) is None
+    msg = wire(encode_tube(plan))
+    rows = np.frombuffer(msg.data).reshape(81, -1)[0::2]
+    msg.layout.dim[0].label = old
+    msg.layout.dim[1].label, msg.layout.dim[1].size = GRID_ONLY, 41
+    msg.data = array.array('d', rows.ravel().tolist())
+    got = decode_tube(msg)
+    assert np.array_equal(got.t, plan.gains.t) and got.q_mid is None
+    with pytest.raises(PlanMessageError, match='midpoints'):
+        got.filter_steps()
+
+
+@pytest.mark.parametrize('damage, reason', [
+    (lambda m: setattr(m.layout.dim[1], 'size', 41), 'layout'),
+    (lambda m: setattr(m.layout.dim[1], 'label', 'samples'), 'layout'),
+    (lambda m: m.data.__setitem__(9, float('inf')), 'non-finite'),
+    (lambda m: setattr(m.layout.dim[0], 'label', m.layout.dim[0].label.replace(
+        'safety=none', 'safety=maybe')), 'safety'),
+    (lambda m: setattr(m.layout.dim[0], 'label', m.layout.dim[0].label.replace(
+        'max_speeds=inf,inf,inf', 'max_speeds=inf,inf')), 'max_speeds'),
+])
+def test_malformed_tubes_are_rejected(plan, damage, reason):
+    """A tube message that does not follow the layout (or a bad safety field) is rejected."""
+    msg = wire(encode_tube(plan))
+    damage(msg)
+    with pytest.raises(PlanMessageError, match=reason):
+        decode_tube(msg)
 
 
 def test_gains_round_trip_is_exact_per_member(plan):

@@ -3,9 +3,12 @@ flight_recorder (a real subprocess) and team_control.bag, against an in-process 
 
 The publisher is a node of its own rclpy Context that plays a flight of paper_fig1 at
 20 steps: the plan (tube and gains, latched), then for every step the members' poses
-(stamped with the step's flight time), their commands, /team/poses and /clock, plus
-a MarkerArray and the planner's and simulator's /diagnostics. The flown trajectory is
-the offline closed loop, so the bag's metrics can be checked against the plan.
+(stamped with the step's flight time), their commands (and the LQ command on
+/<member>/cmd_vel_nominal where the safety filter changed it), /team/poses and /clock,
+plus a MarkerArray and the planner's, simulator's and controllers' /diagnostics (the
+controllers' final status with the filter's totals). The flown trajectory is
+``simulate``'s closed loop (with paper_fig1's filter), so the bag's metrics can be
+checked against the plan and the filter log.
 
 Signals are tested for real: the recorder runs as ``python -m
 team_control.ros.recorder_node``. "Every message acknowledged before the signal is in
@@ -86,7 +89,7 @@ class Recorder:
 class Player:
     """In-process publisher of a flight: own Context, node and executor."""
 
-    def __init__(self, plan, trajectory, domain: int) -> None:
+    def __init__(self, plan, trajectory, domain: int, finals: bool = True) -> None:
         """Create the node and every publisher of interfaces.md §4."""
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
@@ -104,7 +107,11 @@ class Player:
             return QoSProfile(depth=100, history=profile.history,
                               reliability=profile.reliability, durability=profile.durability)
 
+        from team_control.numerics.closed_loop import simulate_plan
+
         self.plan, self.trajectory = plan, trajectory
+        self.log = simulate_plan(plan).filter_log     # what each member's filter did
+        self.finals = finals
         self.names = plan.scenario.names
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain)
@@ -119,11 +126,14 @@ class Player:
                       for n in self.names]
         self.cmds = [pub(TwistStamped, topics.cmd_topic(n), deep(topics.STATE))
                      for n in self.names]
+        self.nominal = [pub(TwistStamped, topics.nominal_topic(n), deep(topics.STATE))
+                        for n in self.names]
         self.team = pub(PoseArray, topics.TEAM_POSES, deep(topics.STATE))
         self.clock = pub(Clock, topics.CLOCK, deep(topics.CLOCK_QOS))
         self.markers = pub(MarkerArray, topics.MARKERS, topics.MARKERS_QOS)
         self.diagnostics = pub(DiagnosticArray, topics.DIAGNOSTICS, deep(topics.DIAGNOSTICS_QOS))
-        self.state = self.poses + self.cmds + [self.team, self.clock, self.diagnostics]
+        self.state = self.poses + self.cmds + self.nominal + [self.team, self.clock,
+                                                              self.diagnostics]
 
     @property
     def publishers(self) -> list:
@@ -156,21 +166,35 @@ class Player:
         self.diagnostics.publish(self.diagnostic('ellipsoid_planner: plan', {
             'plan_id': self.plan.plan_id, 'predicted_cost': repr(self.plan.predicted_cost)}))
 
-    def diagnostic(self, name: str, values: dict[str, str]):
+    def diagnostic(self, name: str, values: dict[str, str], hardware_id: str = 'team'):
         """Return a one-status DiagnosticArray."""
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-        status = DiagnosticStatus(name=name, hardware_id='team', message='ok',
+        status = DiagnosticStatus(name=name, hardware_id=hardware_id, message='ok',
                                   values=[KeyValue(key=k, value=v) for k, v in values.items()])
         return DiagnosticArray(status=[status])
+
+    def controller_status(self, i: int) -> dict[str, str]:
+        """Return member ``i``'s final controller status: the filter's totals of the flight."""
+        log = self.log
+        return {'member': self.names[i], 'plan_id': self.plan.plan_id, 'final': 'True',
+                'filter.active_steps': str(int(log.active[:, i].sum())),
+                'filter.max_deviation': repr(float(log.deviation[:, i].max())),
+                'filter.relaxed_steps': str(int(log.relaxed[:, i].sum())),
+                'filter.qp_failures': str(int(log.failed[:, i].sum())),
+                'filter.solve_us.median': '12.5', 'filter.solve_us.p99': '40.0',
+                'filter.solve_us.max': '55.0'}
 
     def publish_steps(self, steps: range) -> None:
         """Publish /clock, poses, /team/poses and commands of ``steps`` (CDR, as the nodes do)."""
         from team_control.ros import wire
         from team_control.ros.conversions import Units
 
+        from team_control.numerics.gains import feedback
+
         units = Units.of_scenario(self.plan.scenario)
         x, u = self.trajectory.x, self.trajectory.u
+        gains = self.plan.gains
         for k in steps:
             stamp_ns = units.stamp_ns(k)
             self.clock.publish(wire.encode(wire.clock(stamp_ns)))
@@ -179,8 +203,16 @@ class Player:
             metres = np.array([units.metres(xi) for xi in x[k]])
             self.team.publish(wire.encode(wire.pose_array(stamp_ns, 'world', metres)))
             if k < len(u):
+                lq = feedback(gains.K[k], gains.k[k], x[k].ravel()).reshape(u[k].shape)
                 for i, pub in enumerate(self.cmds):
                     pub.publish(wire.encode(units.command(u[k, i], wire.stamp(stamp_ns))))
+                    if self.log.active[k, i]:
+                        self.nominal[i].publish(wire.encode(units.command(
+                            lq[i], wire.stamp(stamp_ns))))
+            if k == STEPS - 1 and self.finals:
+                for i, name in enumerate(self.names):
+                    self.diagnostics.publish(self.diagnostic(
+                        f'/{name}/uav_controller: controller', self.controller_status(i), name))
             if k == STEPS:
                 self.diagnostics.publish(self.diagnostic('kinematic_simulator: simulator', {
                     'mode': 'lockstep', 'step': str(k), 'missed_deadlines': '0'}))
@@ -230,8 +262,9 @@ def record(player: Player, scenario: Path, output: Path, steps: range, stop: int
 
 
 @pytest.fixture(scope='module')
-def full_bag(ros_domain, flight, scenario_file, tmp_path_factory) -> tuple[Path, str, int, int]:
-    """Record a whole flight with stop_at_end (the recorder exits by itself)."""
+def full_bag(ros_domain, flight, scenario_file, tmp_path_factory
+             ) -> tuple[Path, str, int, int, Player]:
+    """Record a whole flight with stop_at_end (the recorder exits by itself); and its player."""
     plan, trajectory = flight
     p = Player(plan, trajectory, ros_domain)
     try:
@@ -243,7 +276,8 @@ def full_bag(ros_domain, flight, scenario_file, tmp_path_factory) -> tuple[Path,
         p.close()
     assert status == 0, log
     assert 'final poses of every member recorded' in log
-    return out, log, start, end
+    assert 'final diagnostics of every controller recorded' in log
+    return out, log, start, end, p
 
 
 # --------------------------------------------------------------------------- helpers
@@ -273,14 +307,19 @@ def mcap_decoded(path: Path, topics: list[str]) -> dict[str, list]:
     return out
 
 
-def expected_counts(names, steps: int) -> dict[str, int]:
+def expected_counts(player: Player, steps: int) -> dict[str, int]:
     """Messages per topic for steps 0 … ``steps`` − 1 (all of them: steps = STEPS + 1)."""
+    names = player.names
+    finals = len(names) if steps >= STEPS and player.finals else 0
     counts = {'/team/tube': 1, '/team/markers': 1, '/team/poses': steps, '/clock': steps,
-              '/diagnostics': 1 + (steps == STEPS + 1)}
-    for name in names:
+              '/diagnostics': 1 + (steps == STEPS + 1) + finals}
+    for i, name in enumerate(names):
         counts[f'/{name}/gains'] = 1
         counts[f'/{name}/pose'] = steps
         counts[f'/{name}/cmd_vel'] = min(steps, STEPS)
+        nominal = int(player.log.active[:min(steps, STEPS), i].sum())
+        if nominal:     # a topic is in the bag from its first message on
+            counts[f'/{name}/cmd_vel_nominal'] = nominal
     return counts
 
 
@@ -297,11 +336,11 @@ def test_bag_layout_with_rosbags(full_bag, flight, scenario_file):
     from rosbags.interfaces import QosDurability, QosReliability
     from rosbags.rosbag2 import Reader
 
-    path, log, start, end = full_bag
+    path, log, start, end, player = full_bag
     plan, _ = flight
     names = plan.scenario.names
-    expected = expected_counts(names, STEPS + 1)
-    assert 'recording 14 topics to' in log
+    expected = expected_counts(player, STEPS + 1)
+    assert 'recording 17 topics to' in log
     assert f'bag closed: {sum(expected.values())} messages' in log
     meta = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert meta['version'] == 9
@@ -315,7 +354,8 @@ def test_bag_layout_with_rosbags(full_bag, flight, scenario_file):
     for name in names:
         types.update({f'/{name}/gains': 'std_msgs/msg/Float64MultiArray',
                       f'/{name}/pose': 'geometry_msgs/msg/PoseStamped',
-                      f'/{name}/cmd_vel': 'geometry_msgs/msg/TwistStamped'})
+                      f'/{name}/cmd_vel': 'geometry_msgs/msg/TwistStamped',
+                      f'/{name}/cmd_vel_nominal': 'geometry_msgs/msg/TwistStamped'})
     with Reader(path) as reader:
         assert {t: info.msgtype for t, info in reader.topics.items()} == types
         assert {t: info.msgcount for t, info in reader.topics.items()} == expected
@@ -359,10 +399,10 @@ def test_bag_decodes_with_mcap_reader(full_bag, flight):
 
 
 def test_read_flight_equals_published(full_bag, flight):
-    """read_flight gives back the trajectory, plan id, cost, mode and simulator diagnostics."""
+    """read_flight gives back trajectory, plan id, cost, mode, diagnostics and filter counts."""
     from team_control.bag import flight_metrics, read_flight
 
-    path = full_bag[0]
+    path, player = full_bag[0], full_bag[4]
     plan, trajectory = flight
     got = read_flight(path)
     assert got.complete and got.problem is None
@@ -374,10 +414,49 @@ def test_read_flight_equals_published(full_bag, flight):
     assert np.array_equal(got.trajectory.t, trajectory.t)
     assert np.abs(got.trajectory.x - trajectory.x).max() <= 1e-12
     assert np.abs(got.trajectory.u - trajectory.u).max() <= 1e-9
+    # the filter: counts summed over the controllers' final statuses, active steps from
+    # /<member>/cmd_vel_nominal
+    assert got.filter_counts == player.log.counts() and got.filter_counts.active_steps > 0
+    assert np.array_equal(got.filter_active, player.log.active)
+    assert set(got.controllers) == set(plan.scenario.names)
     metrics = flight_metrics(got)
     assert metrics['steps'] == STEPS and metrics['complete'] is True
     assert metrics['plan_id_matches_scenario'] is True
-    assert metrics['closed_loop_cost'] == pytest.approx(plan.predicted_cost, rel=1e-9)
+    assert metrics['safety_filter'] == 'barrier'
+    counts = player.log.counts()
+    assert (metrics['filter_active_steps'], metrics['max_filter_deviation'],
+            metrics['containment_relaxed_steps'], metrics['qp_failures']) == (
+        counts.active_steps, counts.max_deviation, counts.relaxed_steps, counts.qp_failures)
+
+
+def test_recorder_waits_for_the_controllers_final_status_at_most_2_s(
+        ros_domain, flight, scenario_file, tmp_path):
+    """Without the controllers' final statuses the recorder still closes, 2 s after the poses."""
+    from team_control.bag import read_flight
+
+    plan, trajectory = flight
+    player = Player(plan, trajectory, ros_domain, finals=False)
+    try:
+        player.publish_plan()
+        recorder = Recorder(scenario_file, tmp_path / 'bag')
+        try:
+            player.wait_for_recorder()
+            player.publish_steps(range(STEPS + 1))
+            finished = time.monotonic()
+            status, log = recorder.wait()
+            waited = time.monotonic() - finished
+        finally:
+            recorder.kill()
+    finally:
+        player.close()
+    assert status == 0, log
+    assert 'no final diagnostics from the controller of uav1, uav2, uav3 within 2 s' in log
+    assert 2.0 <= waited <= 10.0, waited
+    got = read_flight(tmp_path / 'bag')
+    assert got.complete and got.controllers == {}
+    # no status: each member's active steps are its /cmd_vel_nominal messages
+    assert got.filter_counts.active_steps == int(player.log.active.sum())
+    assert got.filter_counts.qp_failures == 0
 
 
 def test_reading_a_bag_needs_no_ros_message_packages(full_bag, flight):
@@ -426,7 +505,7 @@ def test_signal_mid_recording_keeps_everything(player, scenario_file, tmp_path, 
     assert f'{stop.name}: stopping' in log and 'bag closed: ' in log
     names = player.names
     counts = {topic: len(messages) for topic, messages in bag_contents(out).items()}
-    assert counts == expected_counts(names, flown)
+    assert counts == expected_counts(player, flown)
     decoded = mcap_decoded(out, [f'/{names[0]}/pose'])
     assert len(decoded[f'/{names[0]}/pose']) == flown
     got = read_flight(out)
@@ -490,7 +569,7 @@ def test_drain_writes_what_is_still_queued(player, ros_domain, scenario_file, tm
         node.destroy_node()
         context.try_shutdown()
     counts = {topic: len(messages) for topic, messages in bag_contents(tmp_path / 'bag').items()}
-    expected = expected_counts(player.names, 3)
+    expected = expected_counts(player, 3)
     expected[topics.pose_topic(player.names[0])] += burst
     assert counts == expected
 

@@ -42,10 +42,15 @@ def simulate_team(gains: TeamGains, starts: np.ndarray, names: tuple[str, ...],
     x[0] = np.ravel(starts)
     h = np.diff(gains.t)
     log = FilterLog.empty(gains.steps, m) if safety is not None else None
+    members = [gains.member(i) for i in range(m)]
     for step in range(gains.steps):
-        u[step] = feedback(gains.K[step], gains.k[step], x[step])
-        if safety is not None:
-            u[step] = safety.team_command(step, x[step], u[step], h[step], log).ravel()
+        if safety is None:
+            u[step] = feedback(gains.K[step], gains.k[step], x[step])
+        else:
+            # each member from its own rows, as its controller computes it (bit for bit:
+            # the team product can differ in the last bit, and the filter is not smooth)
+            lq = np.concatenate([member.command(step, x[step]) for member in members])
+            u[step] = safety.team_command(step, x[step], lq, h[step], log).ravel()
         x[step + 1] = integrate_step(x[step], u[step], h[step])
     trajectory = Trajectory(t=gains.t.copy(), x=x.reshape(-1, m, n), u=u.reshape(-1, m, n),
                             names=tuple(names))
@@ -54,8 +59,9 @@ def simulate_team(gains: TeamGains, starts: np.ndarray, names: tuple[str, ...],
 
 def simulate_plan(plan) -> ClosedLoop:
     """
-    Fly a plan offline as its scenario says: with every member's filter if ``safety.filter``
-    is ``barrier``, else the plain LQ (what ``team-control simulate`` runs).
+    Fly a plan offline as its scenario says (what ``team-control simulate`` runs).
+
+    With every member's filter if ``safety.filter`` is ``barrier``, else the plain LQ.
     """
     sc = plan.scenario
     safety = TeamSafety.of_plan(plan) if sc.safety.enabled else None

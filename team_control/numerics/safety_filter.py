@@ -42,12 +42,20 @@ which admissible command is closest, never the constraints; symmetric jams
 **Pose age** (realtime): positions up to ``age`` old can be off by r_j·age each; the
 filter then uses γ + (r_i + r_j)·age in b_ij (``margin``), which restores (13) for
 the true positions (safety-notes §2).
+
+**Cost** (bench/safety.py). A step costs a few µs of numpy per call on arrays of 2–3
+entries, so the filter keeps numpy for every number that reaches the answer (the pair
+rows, the cuts, the QP data, the final scaling: bit for bit the same arithmetic as
+before) and decides the yes/no questions (is ū_i admissible, which set does a QP answer
+still violate, does it need scaling) on Python floats with a guard far above their
+rounding; a question within the guard of its threshold is decided by the numpy
+expression itself, so every decision is the one numpy would take. daqp gets its lower
+bounds (−1e30, its own default) from a cache, which halves its per-call overhead.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-
 import math
 import time
 
@@ -72,6 +80,47 @@ MAX_ROUNDS = 5
 _EXIT_OPTIMAL = (1, 2)
 _EYE = {n: np.eye(n) for n in (1, 2, 3)}
 _EXIT_INFEASIBLE = -1
+_GUARD = 1e-13
+"""Relative guard of the float fast paths: Python-float sums of 2–3 products differ from
+numpy's (BLAS, fused multiply–add) by a few 1e-16 of the sum of the terms' sizes; within
+1e-13 of it a decision is left to the numpy expression the filter always used."""
+_SQRT_LEVEL = math.sqrt(CONTAINMENT_LEVEL)
+_CUT_LEVEL = CONTAINMENT_LEVEL + TOLERANCE
+_NO_ROWS = {n: (np.zeros((1, n)), np.ones(1)) for n in (1, 2, 3)}
+_LOWER: dict[int, np.ndarray] = {}
+_count = np.count_nonzero
+"""Number of True entries: ``bool(_count(mask))`` is ``mask.any()`` at a third of its cost."""
+
+
+def _csc(M: np.ndarray) -> sparse.csc_matrix:
+    """
+    Return ``scipy.sparse.csc_matrix(M)`` of a dense matrix, built directly.
+
+    The same data, row indices (int32, sorted in each column) and column pointers as
+    scipy's own conversion, in a quarter of its time.
+    """
+    MT = M.T
+    cols, rows = np.nonzero(MT)
+    indptr = np.zeros(M.shape[1] + 1, dtype=np.int32)
+    np.cumsum(np.count_nonzero(M, axis=0), out=indptr[1:])
+    return sparse.csc_matrix((MT[cols, rows], rows.astype(np.int32), indptr), shape=M.shape)
+
+
+_UPPER_EYE = {n: _csc(np.triu(np.eye(n))) for n in (1, 2, 3)}
+"""The conic problem's P for H = I (clarabel only reads it)."""
+
+
+def _lower(rows: int) -> np.ndarray:
+    """
+    Return daqp's lower bounds for ``rows`` constraints: −1e30 (= −DAQP_INF) each.
+
+    The same bounds daqp.solve builds itself when none are given (its answers are
+    identical), but built once: that is about half of a small solve's overhead.
+    """
+    lower = _LOWER.get(rows)
+    if lower is None:
+        lower = _LOWER[rows] = np.full(rows, -1e30)   # daqp reads it only (checked)
+    return lower
 
 
 @dataclass(frozen=True)
@@ -106,6 +155,68 @@ class TubeStep:
 
     centers: np.ndarray
     whiten: np.ndarray
+
+    def _floats(self) -> tuple[float, ...]:
+        """W_0, q_0, W_1, q_1 flattened to Python floats, then |W_0|²_F, |W_1|²_F (cached)."""
+        floats = self.__dict__.get('_cached_floats')
+        if floats is None:
+            W, q = self.whiten.reshape(2, -1).tolist(), self.centers.tolist()
+            norms = [sum([w * w for w in We]) for We in W]
+            floats = self.__dict__['_cached_floats'] = (*W[0], *q[0], *W[1], *q[1], *norms)
+        return floats
+
+    def _relax_hessian(self, h: float) -> np.ndarray:
+        """Return 2 Σ_e s_e² W_eᵀW_e (the relaxed problem's H; the same for every member)."""
+        cache = self.__dict__.setdefault('_cached_relax_H', {})
+        H = cache.get(h)
+        if H is None:
+            s = np.array([0.5 * h, h])
+            H = cache[h] = 2.0 * np.einsum('eca,ecb,e->ab', self.whiten, self.whiten, s * s)
+        return H
+
+
+def _levels(x: list, u: list, h: float, tube: TubeStep) -> tuple[float, float, float, float]:
+    """
+    Return the levels |W_e (x + s_e u − q_e)|² in Python floats, each with its guard.
+
+    (level_0, guard_0, level_1, guard_1); a guard (_GUARD |W_e|²_F |v_e|²) bounds by far
+    how much numpy's value of the same level can differ.
+    """
+    s = 0.5 * h
+    if len(x) == 3:
+        (a00, a01, a02, a10, a11, a12, a20, a21, a22, p0, p1, p2,
+         b00, b01, b02, b10, b11, b12, b20, b21, b22, c0, c1, c2, n0, n1) = tube._floats()
+        x0, x1, x2 = x
+        u0, u1, u2 = u
+        v0, v1, v2 = x0 + s * u0 - p0, x1 + s * u1 - p1, x2 + s * u2 - p2
+        w0, w1, w2 = x0 + h * u0 - c0, x1 + h * u1 - c1, x2 + h * u2 - c2
+        z0 = a00 * v0 + a01 * v1 + a02 * v2
+        z1 = a10 * v0 + a11 * v1 + a12 * v2
+        z2 = a20 * v0 + a21 * v1 + a22 * v2
+        y0 = b00 * w0 + b01 * w1 + b02 * w2
+        y1 = b10 * w0 + b11 * w1 + b12 * w2
+        y2 = b20 * w0 + b21 * w1 + b22 * w2
+        return (z0 * z0 + z1 * z1 + z2 * z2, _GUARD * n0 * (v0 * v0 + v1 * v1 + v2 * v2),
+                y0 * y0 + y1 * y1 + y2 * y2, _GUARD * n1 * (w0 * w0 + w1 * w1 + w2 * w2))
+    if len(x) == 2:
+        a00, a01, a10, a11, p0, p1, b00, b01, b10, b11, c0, c1, n0, n1 = tube._floats()
+        x0, x1 = x
+        u0, u1 = u
+        v0, v1 = x0 + s * u0 - p0, x1 + s * u1 - p1
+        w0, w1 = x0 + h * u0 - c0, x1 + h * u1 - c1
+        z0, z1 = a00 * v0 + a01 * v1, a10 * v0 + a11 * v1
+        y0, y1 = b00 * w0 + b01 * w1, b10 * w0 + b11 * w1
+        return (z0 * z0 + z1 * z1, _GUARD * n0 * (v0 * v0 + v1 * v1),
+                y0 * y0 + y1 * y1, _GUARD * n1 * (w0 * w0 + w1 * w1))
+    n = len(x)
+    floats = tube._floats()
+    out = []
+    for e, step in ((0, s), (1, h)):
+        part = floats[e * (n * n + n):(e + 1) * (n * n + n)]
+        v = [xa + step * ua - qa for xa, ua, qa in zip(x, u, part[n * n:])]
+        z = [sum(w * vb for w, vb in zip(part[a * n:(a + 1) * n], v)) for a in range(n)]
+        out += [sum(za * za for za in z), _GUARD * floats[-2 + e] * sum(vb * vb for vb in v)]
+    return tuple(out)
 
 
 @dataclass(frozen=True)
@@ -166,6 +277,15 @@ def _right_turn(u: np.ndarray) -> np.ndarray:
     return out
 
 
+def _square(u: list) -> float:
+    """Return |u|² of a short list of floats."""
+    if len(u) == 3:
+        return u[0] * u[0] + u[1] * u[1] + u[2] * u[2]
+    if len(u) == 2:
+        return u[0] * u[0] + u[1] * u[1]
+    return sum(a * a for a in u)
+
+
 class SafetyFilter:
     """
     Member ``index``'s filter (one per controller; ``simulate`` holds one per member).
@@ -181,9 +301,22 @@ class SafetyFilter:
         self.r = float(settings.max_speeds[index])
         self.others = np.array([j for j in range(len(settings.max_speeds)) if j != index],
                                dtype=int)
-        self._speed_sum = self.r + np.asarray(settings.max_speeds, dtype=float)[self.others]
+        speeds = np.asarray(settings.max_speeds, dtype=float)
+        self._m = len(speeds)
+        # r_i + r_j for every j, 0 for j = i (that row is never kept: its distance is inf)
+        self._speed_sum = np.where(np.arange(self._m) == index, 0.0, self.r + speeds)
+        self._speed_max = float(self._speed_sum.max())
         self._gamma2 = settings.gamma ** 2
-        self._room2 = (settings.gamma * (1.0 + SEPARATION_ROOM)) ** 2
+        self._room = settings.gamma * (1.0 + SEPARATION_ROOM)
+        self._room2 = self._room ** 2
+        self._half_rate = 0.5 * settings.rate
+        self._r2 = self.r * self.r
+        self._star = self.r * (1.0 - SPEED_ROOM)
+        self._star2 = self._star * self._star * (1.0 - 1e3 * _GUARD)
+        self._ball = self.r * (1.0 + TOLERANCE)
+        self._ball_above = self._ball * self._ball * (1.0 + 1e3 * _GUARD)
+        self._ball_below = self._ball * self._ball * (1.0 - 1e3 * _GUARD)
+        self._right_hand = settings.deadlock == 'right_hand'
 
     # constraints ----------------------------------------------------------------------
 
@@ -198,20 +331,36 @@ class SafetyFilter:
         only a pair already closer than γ keeps b_ij < 0 (move apart). A row with
         2h |d_ij| r_i ≤ α b_ij / 2 cannot bind for |u| ≤ r_i and is left out.
         """
-        d = X[self.index] - X[self.others]
-        dist2 = (d * d).sum(axis=1)
+        d = X[self.index] - X
+        dist2 = np.add.reduce(d * d, axis=1)   # = (d * d).sum(axis=1)
+        dist2[self.index] = math.inf   # i's own row: b = inf, never near
+        reach = 2.0 * h * self.r
+        # Far pairs, cheaply: for |d| ≥ γ_ij a row is near iff α/2 (|d|² − γ_ij²) < 2h r_i |d|,
+        # i.e. |d| < D* = (2h r_i + √((2h r_i)² + (α γ_ij)²)) / α. Rows beyond D* (1 + 1e-6),
+        # far beyond rounding, are left out before the exact test below.
+        gamma = self._room + margin * self._speed_max if margin else self._room
+        rate = self.settings.rate
+        cutoff = math.inf
+        if rate > 0.0 and margin >= 0.0 and reach >= 0.0:
+            cutoff = (reach + math.sqrt(reach * reach + (rate * gamma) ** 2)) / rate * (1.0 + 1e-6)
+        if cutoff < math.inf:
+            close = dist2 < cutoff * cutoff
+            if not _count(close):
+                return np.empty((0, X.shape[1])), np.empty(0)
+            d, dist2 = d[close], dist2[close]
+            if margin:
+                gamma = self._room + margin * self._speed_sum[close]
+        elif margin:
+            gamma = self._room + margin * self._speed_sum
         if margin:
-            gamma = self.settings.gamma * (1.0 + SEPARATION_ROOM) + margin * self._speed_sum
             b = dist2 - gamma * gamma
         else:
             b = dist2 - self._room2
-        if b.min() < 0.0:
+        if np.minimum.reduce(b) < 0.0:
             apart = dist2 >= self._gamma2
             b = np.where(apart, np.maximum(b, 0.0), dist2 - self._gamma2)
-        rhs = (0.5 * self.settings.rate) * b
-        near = (2.0 * h * self.r) * np.sqrt(dist2) > rhs
-        if near.all():
-            return (-2.0 * h) * d, rhs
+        rhs = self._half_rate * b
+        near = reach * np.sqrt(dist2) > rhs
         return (-2.0 * h) * d[near], rhs[near]
 
     @staticmethod
@@ -231,7 +380,17 @@ class SafetyFilter:
         z = W @ (x + s * u - tube.centers[e])
         z_hat = z / math.sqrt(float(z @ z))
         wz = W.T @ z_hat
-        return s * wz, float(np.sqrt(CONTAINMENT_LEVEL) - wz @ (x - tube.centers[e]))
+        return s * wz, float(_SQRT_LEVEL - wz @ (x - tube.centers[e]))
+
+    def _inside(self, x: np.ndarray, u: np.ndarray, h: float, tube: TubeStep,
+                xl: list, ul: list) -> bool:
+        """Return max_e |W_e (x + s_e u − q_e)|² ≤ CONTAINMENT_LEVEL, as numpy decides it."""
+        l0, g0, l1, g1 = _levels(xl, ul, h, tube)
+        if l0 > CONTAINMENT_LEVEL + g0 or l1 > CONTAINMENT_LEVEL + g1:
+            return False
+        if l0 <= CONTAINMENT_LEVEL - g0 and l1 <= CONTAINMENT_LEVEL - g1:
+            return True
+        return max(self._containment(x, u, h, tube)) <= CONTAINMENT_LEVEL
 
     # solving --------------------------------------------------------------------------
 
@@ -244,27 +403,42 @@ class SafetyFilter:
         Returns (u or None, exit flag of the last solve, solves). ``start`` is the
         unconstrained minimiser, whose violated sets seed the first cuts.
         """
-        n = len(x)
-        rows, rhs = [A], [b]
+        return self._planes(H, f, A, b, x, x.tolist(), h, tube, start)
+
+    def _planes(self, H: np.ndarray, f: np.ndarray, A: np.ndarray, b: np.ndarray,
+                x: np.ndarray, xl: list, h: float, tube: TubeStep | None, start: np.ndarray
+                ) -> tuple[np.ndarray | None, int, int]:
+        """:meth:`_cutting_planes` with ``x`` also as a list ``xl``."""
+        n = len(xl)
+        k = rows = len(b)
+        A_all, b_all = A, b
+        A_buf = b_buf = None
         count = 0
         probe = start
         for _ in range(MAX_ROUNDS):
-            cuts = self._violated_cuts(probe, x, h, tube)
+            cuts = self._violated(probe, x, xl, h, tube)
             if cuts is None and count:
                 return probe, 1, count
-            for a, c in cuts or ():
-                rows.append(a[None, :])
-                rhs.append(np.array([c]))
-            A_all = np.concatenate(rows) if len(rows) > 1 else A
-            b_all = np.concatenate(rhs) if len(rhs) > 1 else b
-            if A_all.shape[0] == 0:
-                A_all, b_all = np.zeros((1, n)), np.ones(1)
-            u, _, flag, _ = daqp.solve(H, f, np.ascontiguousarray(A_all), b_all)
+            if cuts:
+                if A_buf is None:
+                    # room for every cut of every round: at most 3 (ball, 2 ellipsoids) each
+                    A_buf = np.empty((k + 3 * MAX_ROUNDS, n))
+                    b_buf = np.empty(k + 3 * MAX_ROUNDS)
+                    A_buf[:k] = A
+                    b_buf[:k] = b
+                for a, c in cuts:
+                    A_buf[rows] = a
+                    b_buf[rows] = c
+                    rows += 1
+                A_all, b_all = A_buf[:rows], b_buf[:rows]
+            if rows == 0:
+                A_all, b_all = _NO_ROWS[n] if n in _NO_ROWS else (np.zeros((1, n)), np.ones(1))
+            u, _, flag, _ = daqp.solve(H, f, A_all, b_all, _lower(len(b_all)))
             count += 1
             if flag not in _EXIT_OPTIMAL:
                 return None, int(flag), count
-            probe = np.asarray(u, dtype=float)
-        if self._violated_cuts(probe, x, h, tube) is None:
+            probe = u
+        if self._violated(probe, x, xl, h, tube) is None:
             return probe, 1, count
         u, status = self._conic(H, f, A, b, x, h, tube)
         if u is not None:
@@ -293,9 +467,9 @@ class SafetyFilter:
             rows, rhs, cones = rows[1:], rhs[1:], cones[1:]
         settings = clarabel.DefaultSettings()
         settings.verbose = False
-        solver = clarabel.DefaultSolver(sparse.csc_matrix(np.triu(H)), f,
-                                        sparse.csc_matrix(np.concatenate(rows)),
-                                        np.concatenate(rhs), cones, settings)
+        P = _UPPER_EYE[n] if H is _EYE.get(n) else _csc(np.triu(H))
+        solver = clarabel.DefaultSolver(P, f, _csc(np.concatenate(rows)), np.concatenate(rhs),
+                                        cones, settings)
         result = solver.solve()
         status = str(result.status)
         if status not in ('Solved', 'AlmostSolved'):
@@ -305,14 +479,37 @@ class SafetyFilter:
     def _violated_cuts(self, u: np.ndarray, x: np.ndarray, h: float, tube: TubeStep | None
                        ) -> list[tuple[np.ndarray, float]] | None:
         """Return the cuts of every set ``u`` violates by more than TOLERANCE (None: none)."""
+        return self._violated(u, x, x.tolist(), h, tube)
+
+    def _violated(self, u: np.ndarray, x: np.ndarray, xl: list, h: float,
+                  tube: TubeStep | None) -> list[tuple[np.ndarray, float]] | None:
+        """
+        :meth:`_violated_cuts` with ``x`` also as a list ``xl``.
+
+        Which sets are violated is decided on floats (numpy's own expression when a level
+        is within the guard of its bound); the cuts themselves are computed in numpy.
+        """
         cuts = []
-        speed = math.sqrt(float(u @ u))
-        if speed > self.r * (1.0 + TOLERANCE):
-            cuts.append((u / speed, self.r))
+        ul = u.tolist()
+        u2 = _square(ul)
+        if u2 > self._ball_above or (u2 >= self._ball_below
+                                     and math.sqrt(float(u @ u)) > self._ball):
+            cuts.append((u / math.sqrt(float(u @ u)), self.r))
         if tube is not None:
-            for e, level in enumerate(self._containment(x, u, h, tube)):
-                if level > CONTAINMENT_LEVEL + TOLERANCE:
-                    cuts.append(self._containment_cut(x, u, h, tube, e))
+            l0, g0, l1, g1 = _levels(xl, ul, h, tube)
+            if l0 > _CUT_LEVEL - g0 or l1 > _CUT_LEVEL - g1:
+                exact = None
+                for e, level, guard in ((0, l0, g0), (1, l1, g1)):
+                    if level > _CUT_LEVEL + guard:
+                        violated = True
+                    elif level > _CUT_LEVEL - guard:
+                        if exact is None:
+                            exact = self._containment(x, u, h, tube)
+                        violated = exact[e] > _CUT_LEVEL
+                    else:
+                        violated = False
+                    if violated:
+                        cuts.append(self._containment_cut(x, u, h, tube, e))
         return cuts or None
 
     def _into_star(self, u: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray | None:
@@ -325,26 +522,40 @@ class SafetyFilter:
         below the γ·1e-9 of SEPARATION_ROOM.
         """
         lam = 1.0
-        speed = math.sqrt(float(u @ u))
-        if speed > self.r * (1.0 - SPEED_ROOM):
-            lam = self.r * (1.0 - SPEED_ROOM) / speed
+        if _square(u.tolist()) >= self._star2:
+            speed = math.sqrt(float(u @ u))
+            if speed > self._star:
+                lam = self._star / speed
         if not len(b):
             return lam * u
         lhs = A @ u
-        over = (lhs > b) & (b >= 0.0)
-        if over.any():
-            lam = min(lam, float(np.min(b[over] / lhs[over])) * (1.0 - SPEED_ROOM))
-        if lam == 1.0 and not (lhs > b).any():
+        above = lhs > b
+        if _count(above):
+            over = above & (b >= 0.0)
+            if _count(over):
+                lam = min(lam, float(np.min(b[over] / lhs[over])) * (1.0 - SPEED_ROOM))
+        elif lam == 1.0:
             return u
         u = lam * u
         lhs = A @ u
+        if not _count(lhs > b):
+            return u   # then also lhs ≤ b + slack below (slack ≥ 0)
         # rounding of A u (|A_j||u| ≫ |b_j| near the boundary), far inside SEPARATION_ROOM
         rounding = 1e-12 * (np.sqrt((A * A).sum(axis=1)) * math.sqrt(float(u @ u)) + np.abs(b))
         slack = np.where(b >= 0.0, rounding,
                          rounding + 1e-9 * np.abs(lhs) + 1e-12 * self.settings.gamma ** 2)
-        if np.any(lhs > b + slack):
+        if _count(lhs > b + slack):
             return None
         return u
+
+    def _speed_ok(self, u: np.ndarray, ul: list) -> bool:
+        """Return |u|² ≤ r² as numpy's u @ u decides it."""
+        u2 = _square(ul)
+        if u2 <= self._r2 * (1.0 - 1e3 * _GUARD):
+            return True
+        if u2 > self._r2 * (1.0 + 1e3 * _GUARD):
+            return False
+        return float(u @ u) <= self._r2
 
     def command(self, X: np.ndarray, u_lq: np.ndarray, h: float, tube: TubeStep | None,
                 margin: float = 0.0) -> FilterResult:
@@ -355,30 +566,36 @@ class SafetyFilter:
         held step (plan time), ``tube`` where containment is checked (None: not
         enforced), ``margin`` the pose age that inflates γ (plan time; 0 in lockstep).
         """
-        X = np.asarray(X, dtype=float).reshape(len(self.settings.max_speeds), -1)
+        X = np.asarray(X, dtype=float).reshape(self._m, -1)
         u_lq = np.asarray(u_lq, dtype=float)
+        h = float(h)   # a numpy scalar would make every float operation below slow
         x = X[self.index]
         A, b = self.pair_rows(X, h, margin)
-        admissible = (float(u_lq @ u_lq) <= self.r * self.r and not (A @ u_lq > b).any()
-                      and (tube is None
-                           or max(self._containment(x, u_lq, h, tube)) <= CONTAINMENT_LEVEL))
+        ul, xl = u_lq.tolist(), x.tolist()
+        admissible = (self._speed_ok(u_lq, ul) and not (len(b) and _count(A @ u_lq > b))
+                      and (tube is None or self._inside(x, u_lq, h, tube, xl, ul)))
         if admissible:
             return FilterResult(u=u_lq, active=False)
-        target = u_lq
-        if self.settings.deadlock == 'right_hand':
+        n = len(ul)
+        if self._right_hand and n >= 2:
+            # u_lq + RIGHT_HAND_GAIN · (quarter turn of u_lq), element by element as numpy
+            turned = [ul[0] + RIGHT_HAND_GAIN * ul[1], ul[1] + RIGHT_HAND_GAIN * -ul[0]]
+            turned += [a + RIGHT_HAND_GAIN * 0.0 for a in ul[2:]]
+            target = np.array(turned)
+        elif self._right_hand:
             target = u_lq + RIGHT_HAND_GAIN * _right_turn(u_lq)
-        n = len(x)
-        u, flag, solves = self._cutting_planes(_EYE[n], -target, A, b, x, h, tube, target)
+        else:
+            target = u_lq
+        u, flag, solves = self._planes(_EYE[n], -target, A, b, x, xl, h, tube, target)
         relaxed = False
         if u is None and flag == _EXIT_INFEASIBLE and tube is not None:
             # containment cannot be held with (12)-(13): come as close into the tube as we can
             relaxed = True
             s = np.array([0.5 * h, h])
-            H = 2.0 * np.einsum('eca,ecb,e->ab', tube.whiten, tube.whiten, s * s)
+            H = tube._relax_hessian(h)
             offsets = np.einsum('eab,eb->ea', tube.whiten, x - tube.centers)
             f = 2.0 * np.einsum('eca,ec,e->a', tube.whiten, offsets, s)
-            u, flag, more = self._cutting_planes(H, f, A, b, x, h, None,
-                                                 np.linalg.solve(H, -f))
+            u, flag, more = self._planes(H, f, A, b, x, xl, h, None, np.linalg.solve(H, -f))
             solves += more
         if u is not None:
             u = self._into_star(u, A, b)
@@ -416,7 +633,8 @@ class FilterLog:
         self.active[step, i] = result.active
         self.relaxed[step, i] = result.relaxed
         self.failed[step, i] = result.failed
-        self.deviation[step, i] = float(np.linalg.norm(result.u - u_lq))
+        # an inactive result is u_lq itself: |u − u_lq| = 0 exactly
+        self.deviation[step, i] = float(np.linalg.norm(result.u - u_lq)) if result.active else 0.0
         self.solve_s[step, i] = seconds
 
     def counts(self) -> FilterCounts:

@@ -22,16 +22,16 @@ Everything here is numpy only and works on any :class:`~team_control.numerics.tu
        s ≥ R(t) = max over unit d of (−ḣ(d, t))⁺,
 
    the fastest inward normal speed of the boundary. If s ≥ R(t) for all t, E is a
-   viability tube of x' = u, |u| ≤ s (Nagumo's theorem for a moving convex set): a
-   member that starts inside can always stay inside. If s < R(t*), a member sitting on
-   the boundary point with the worst normal d* at t* leaves E whatever it does, so
-   containment cannot be guaranteed. R is exact; the two bounds one might use instead
-   are not: max |ḣ| is too strict (a growing circle, ḣ = r' > 0, needs no speed at
-   all), and |q'| + max (−dᵀQ'd / (2√(dᵀQd)))⁺ is only an upper bound of R (equal
-   when the worst directions of the two terms coincide). Analytic cases (tested): a
-   translating circle needs R = |q'|, a circle of radius r(t) shrinking needs R = −r',
-   an ellipse rotating about its centre at rate ω needs the largest inward normal
-   component of the boundary velocity ω J x.
+   viability tube of x' = u, |u| ≤ s (the tangency condition of Nagumo's theorem for
+   a moving convex set): a member that starts inside can always stay inside. If
+   s < R(t*), a member sitting on the boundary point with the worst normal d* at t*
+   leaves E whatever it does, so containment cannot be guaranteed. R is exact; the
+   two bounds one might use instead are not: max |ḣ| is too strict (a growing circle,
+   ḣ = r' > 0, needs no speed at all), and |q'| + max (−dᵀQ'd / (2√(dᵀQd)))⁺ is only
+   an upper bound of R (equal when the worst directions of the two terms coincide).
+   Analytic cases (tested): a translating circle needs R = |q'|, a circle of radius
+   r(t) shrinking needs R = −r', an ellipse rotating about its centre at rate ω needs
+   the largest inward normal component of the boundary velocity ω J (x − q).
 
    The filter holds (14) at the grid times: from x_k ∈ E_k = E(t_k) a member reaches
    E_{k+1} with one held command iff dist(x_k, E_{k+1}) ≤ s·h. Over all x_k ∈ E_k
@@ -42,15 +42,16 @@ Everything here is numpy only and works on any :class:`~team_control.numerics.tu
    the excess of E_k over E_{k+1}. e_k / h → R as h → 0 and e_k / h ≤ max of R over the
    step, so it also catches what the sampling of R between grid times could miss. The
    **required speed** reported is the larger of max_k R(t_k) (on the grid, both sides
-   of every breakpoint) and max_k e_k / h; for the analytic cases above both are exact.
+   of every breakpoint) and max_k e_k / h; for a translating circle and a circle whose
+   radius shrinks linearly both are exact.
 
    q' and Q' come from the tube: waypoints v = q', V = Q' (the right derivative; the
    left one at breakpoints); mode optimal q' = A q + C v, Q' = T Q + Q Tᵀ + B V Bᵀ
    (paper eqs 2–3); any other tube a finite difference of ``evaluate``. The maxima
    over d start from 64 directions on the circle (2-D) or a 200-point Fibonacci
    sphere (3-D), plus ±the eigenvectors of Q and Q' (of Q_{k+1} − Q_k for e_k) and
-   ±q' / |q'|, and are then refined by a pattern search on the sphere to 1e-7 rad (the value
-   to ~1e-14 relative: it is stationary there).
+   ±q' / |q'|, and are then refined by a pattern search on the sphere to 1e-7 rad
+   (the value is stationary there, so it is found to ~1e-14 relative).
 
 2. Packing (eqs 13 and 14): do m members at mutual distance γ fit in E(t)?
    *Necessary.* The balls of radius r = γ/2 around the members are disjoint and lie in
@@ -68,8 +69,10 @@ Everything here is numpy only and works on any :class:`~team_control.numerics.tu
    trapezoid (circle, 512 angles) and Gauss–Legendre × trapezoid (sphere, 48 × 96)
    quadrature. (safety-notes.md §3 writes the bound as m (γ/2)ⁿ ≤ Π (a_l + γ/2). The
    ellipsoid with semi-axes a_l + r lies *inside* E ⊕ rB — ‖diag(a + r) d‖ ≤ ‖diag(a)
-   d‖ + r — not around it, so the volume argument does not give that formula; it is
-   equal to the one here only for a ball and would refuse some teams that fit.)
+   d‖ + r — not around it, so the volume argument does not prove that formula: it is
+   stricter than the volume bound for every ellipsoid but a ball. We know no proof
+   and found no counterexample, so an error is never based on it. In 2-D, Oler's
+   bound is the tighter of the two on every case we tried.)
    Checked at every grid time; reported at the time of least room.
 
    *Sufficient.* A placement: the points of a hexagonal (2-D) or face-centred cubic
@@ -129,6 +132,8 @@ FD_STEP_ONE_SIDED = 1e-6
 LATTICE_STRETCH = 1.0 + 1e-9
 ROUNDING = 1e-9
 """Relative tolerance of every comparison (so equalities pass despite rounding)."""
+CHUNK = 256
+"""Times per batch of the direction searches (memory ~ CHUNK × 220 directions)."""
 LEVELS = ('ok', 'warning', 'error')
 HARD = ('reach', 'packing_necessary', 'starts_apart')
 """Checks that are errors with ``filter: barrier`` (the others are warnings)."""
@@ -423,6 +428,12 @@ class Reach:
     step_time: float
 
 
+def _chunked(fn, *arrays: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Apply ``fn`` to CHUNK rows of ``arrays`` at a time (bounded memory); concatenate."""
+    parts = [fn(*(a[lo:lo + CHUNK] for a in arrays)) for lo in range(0, len(arrays[0]), CHUNK)]
+    return (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]))
+
+
 def _first_max(values: np.ndarray) -> int:
     """Index of the first value within rounding of the maximum (the earliest worst time)."""
     top = float(np.max(values))
@@ -432,23 +443,26 @@ def _first_max(values: np.ndarray) -> int:
 def required_speed(tube: Tube, grid: np.ndarray) -> Reach:
     """Evaluate the reach check of ``tube`` on ``grid`` (the flight's control grid)."""
     grid = np.asarray(grid, dtype=float)
-    q, Q = tube.evaluate(grid)
+    q_grid, Q_grid = tube.evaluate(grid)
+    Q = Q_grid
     q_dot, Q_dot = tube_rates(tube, grid, 'right')
     breaks = np.asarray(tube.breakpoints, dtype=float)
     breaks = breaks[(breaks > grid[0]) & (breaks <= grid[-1])]
     times = grid
     if breaks.size:
-        qb, Qb = tube.evaluate(breaks)
+        _, Qb = tube.evaluate(breaks)
         qb_dot, Qb_dot = tube_rates(tube, breaks, 'left')
         times = np.concatenate([grid, breaks])
         Q = np.concatenate([Q, Qb])
         q_dot = np.concatenate([q_dot, qb_dot])
         Q_dot = np.concatenate([Q_dot, Qb_dot])
-    rate, normal = inward_speed(q_dot, Q, Q_dot)
+    rate, normal = _chunked(inward_speed, q_dot, Q, Q_dot)
     order = np.argsort(times, kind='stable')
     i = int(order[_first_max(rate[order])])
     if grid.size > 1:
-        excess, _ = step_excess(q, Q[:grid.size])
+        excess = np.concatenate([
+            step_excess(q_grid[lo:lo + CHUNK + 1], Q_grid[lo:lo + CHUNK + 1])[0]
+            for lo in range(0, grid.size - 1, CHUNK)])
         per_step = excess / np.diff(grid)
         k = _first_max(per_step)
         step, step_time = float(per_step[k]), float(grid[k])
@@ -559,8 +573,9 @@ def lattice_placement(Q: np.ndarray, gamma: float, m: int) -> np.ndarray:
 
     Tries the rotations and offsets of :func:`_lattice_trials` (first inside a shrunk
     copy s·E ⊂ E just big enough for about 3m points, then in E itself) and returns the
-    first set with k ≥ m points, or the largest found. All pairwise distances are
-    ≥ γ and every point satisfies pᵀQ⁻¹p ≤ 1.
+    first set with k ≥ m points, or the largest found (a trial that would need more
+    than MAX_LATTICE_CANDIDATES candidate points is skipped). All pairwise distances
+    are ≥ γ and every point satisfies pᵀQ⁻¹p ≤ 1.
     """
     Q = 0.5 * (np.asarray(Q, dtype=float) + np.asarray(Q, dtype=float).T)
     lam, U = np.linalg.eigh(Q)
@@ -656,7 +671,6 @@ def _reach_check(scenario: Scenario, reach: Reach, barrier: bool) -> FitCheck:
         message = (f'the tube needs speed {reach.required:.4g} at t = {reach.time:.6g}, '
                    f'within max_speed {slowest:g} ({who})')
         detail = f'required speed {reach.required:.4g} <= max_speed {slowest:g} ({who}) {where}'
-
     else:
         others = '' if len(failing) == 1 else f' (and {_members_text(failing[1:])})'
         message = (f"{field}: the tube's boundary moves inward at {reach.required:.4g} at "

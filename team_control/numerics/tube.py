@@ -13,7 +13,8 @@ from typing import Protocol
 
 import numpy as np
 
-from team_control.scenario import Horizon, Knot, OptimalTubeSpec, TubeSpec, WaypointTubeSpec
+from team_control.scenario import (ConstrainedTubeSpec, Horizon, Knot, OptimalTubeSpec, TubeSpec,
+                                   WaypointTubeSpec)
 
 
 class Tube(Protocol):
@@ -86,7 +87,10 @@ def build_tube(spec: TubeSpec, horizon: Horizon) -> Tube:
     Build the tube a scenario's ``ellipsoid`` section describes, on [t0, θ].
 
     Raises :class:`team_control.numerics.wellposed.IllPosedError` when the tube's own
-    LQ problem (``mode: optimal``) has no solution on the horizon.
+    LQ problem (``mode: optimal``) has no solution on the horizon, or when IPOPT finds no
+    constrained tube (``mode: constrained``: its subclass
+    :class:`~team_control.numerics.tube_constrained.TubeInfeasible`); BadInput when the
+    constraints of mode constrained cannot be met from the start.
     """
     if isinstance(spec, WaypointTubeSpec):
         return WaypointTube(spec.knots, horizon.t0, horizon.theta)
@@ -94,4 +98,8 @@ def build_tube(spec: TubeSpec, horizon: Horizon) -> Tube:
         from team_control.numerics.tube_lq import OptimalTube
 
         return OptimalTube(spec, horizon.t0, horizon.theta)
+    if isinstance(spec, ConstrainedTubeSpec):
+        from team_control.numerics.tube_constrained import constrained_tube
+
+        return constrained_tube(spec, horizon)
     raise TypeError(f'unknown tube spec {type(spec).__name__}')

@@ -33,3 +33,13 @@ def pose_topic(member: str) -> str:
 def cmd_topic(member: str) -> str:
     """/<member>/cmd_vel: geometry_msgs/TwistStamped, m/s, in frame ``world``."""
     return f'/{member}/cmd_vel'
+
+
+def nominal_topic(member: str) -> str:
+    """
+    /<member>/cmd_vel_nominal: the LQ command, on the steps where the safety filter changed it.
+
+    geometry_msgs/TwistStamped, same stamp (the step) and units as /<member>/cmd_vel; sparse:
+    a step without a message is a step on which the applied command was the LQ command.
+    """
+    return f'/{member}/cmd_vel_nominal'

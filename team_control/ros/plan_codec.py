@@ -6,14 +6,22 @@ label identifies the plan, so a receiver never mixes two plans::
 
     dim[0].label = 'plan id=<16 hex> scenario=<name> method=exact t0=<t0> theta=<θ>
                     steps=<N> time_scale=<s/unit> length_scale=<m/unit> altitude=<m>
-                    members=uav1,uav2,... [member=<name>]'
+                    members=uav1,uav2,... predicted_cost=<V> safety=<barrier|none>
+                    gamma=<γ> rate=<α> deadlock=<rule> max_speeds=<r_1>,... [member=<name>]'
 
-The time grid is t_k = t0 + k (θ − t0)/N, k = 0 … N (t_N = θ exactly), the same
-floating-point values as :attr:`team_control.scenario.Horizon.grid`. Floats in labels
-are written with ``repr`` (round-trip exact).
+(:mod:`team_control.ros.plan_info`). The time grid is t_k = t0 + k (θ − t0)/N, k = 0 … N
+(t_N = θ exactly), the same floating-point values as
+:attr:`team_control.scenario.Horizon.grid`. Floats in labels are written with ``repr``
+(round-trip exact).
 
-/team/tube: dims [plan (1), sample (N + 1), 't,q_x,q_y,Q_xx,Q_xy,Q_yx,Q_yy' (1 + n + n²)];
-row j is t_j, q(t_j), Q(t_j) row-major.
+/team/tube: dims [plan (1), 'sample:grid,mid' (2N + 1), 't,q_x,q_y,Q_xx,Q_xy,Q_yx,Q_yy'
+(1 + n + n²)]; row j is t, q(t), Q(t) row-major at the grid times and the step
+midpoints interleaved: row 2k is t_k, row 2k + 1 is the midpoint (t_k + t_k+1)/2 of step k
+(the same floats as :func:`team_control.numerics.safety_filter.tube_steps` evaluates),
+so the rows are t_0, t_0 + h/2, t_1, …, t_N. The safety filter checks containment of
+step k at its midpoint (row 2k + 1) and end (row 2k + 2). A message with dims[1] label
+'sample' and N + 1 rows (grid only, before midpoints were sent) is still read: it has
+no midpoints, and a plan with ``safety=barrier`` cannot be flown with it.
 
 /<member>/gains: dims [plan (1), step (N), 'row:<member>_x,…' (n),
 'col:uav1_x,…,uav3_y,1' (mn + 1)]; on step k the member's control is
@@ -58,49 +66,98 @@ def state_labels(names: tuple[str, ...], n: int) -> list[str]:
     return [f'{name}_{_AXES[a]}' for name in names for a in range(n)]
 
 
+SAMPLES = 'sample:grid,mid'
+"""dims[1] label of /team/tube: grid times and step midpoints interleaved (2N + 1 rows)."""
+GRID_ONLY = 'sample'
+"""dims[1] label of a /team/tube with the grid times only (N + 1 rows; no longer sent)."""
+
+
 def encode_tube(plan: Plan) -> Float64MultiArray:
-    """Encode the /team/tube message of ``plan``: q(t_j), Q(t_j) on the plan grid."""
+    """Encode the /team/tube message of ``plan``: q, Q at the grid times and step midpoints."""
     info = PlanInfo.of(plan)
     t = plan.gains.t
+    mid = 0.5 * (t[:-1] + t[1:])
     q, Q = plan.tube.evaluate(t)
+    q_mid, Q_mid = plan.tube.evaluate(mid)
     n = q.shape[1]
     cols = ['t'] + [f'q_{_AXES[a]}' for a in range(n)] + [
         f'Q_{_AXES[a]}{_AXES[b]}' for a in range(n) for b in range(n)]
-    rows = np.concatenate([t[:, None], q, Q.reshape(len(t), -1)], axis=1)
+    rows = np.empty((2 * len(t) - 1, len(cols)))
+    rows[0::2] = np.concatenate([t[:, None], q, Q.reshape(len(t), -1)], axis=1)
+    rows[1::2] = np.concatenate([mid[:, None], q_mid, Q_mid.reshape(len(mid), -1)], axis=1)
     msg = Float64MultiArray()
-    msg.layout.dim = _dims((info.label(), 1), ('sample', len(t)), (','.join(cols), len(cols)))
+    msg.layout.dim = _dims((info.label(), 1), (SAMPLES, len(rows)), (','.join(cols), len(cols)))
     msg.data = _data(rows)
     return msg
 
 
 @dataclass(frozen=True)
 class TubeMessage:
-    """A decoded /team/tube: plan info and the samples t (N+1,), q (N+1, n), Q (N+1, n, n)."""
+    """
+    A decoded /team/tube: plan info, the grid samples and the step midpoints.
+
+    ``t`` (N+1,), ``q`` (N+1, n), ``Q`` (N+1, n, n) at the grid times; ``t_mid`` (N,),
+    ``q_mid`` (N, n), ``Q_mid`` (N, n, n) at the step midpoints (None in a grid-only
+    message).
+    """
 
     info: PlanInfo
     t: np.ndarray
     q: np.ndarray
     Q: np.ndarray
+    t_mid: np.ndarray | None = None
+    q_mid: np.ndarray | None = None
+    Q_mid: np.ndarray | None = None
+
+    def filter_steps(self) -> tuple[np.ndarray, np.ndarray]:
+        """
+        Return the safety filter's (``centers`` (N, 2, n), ``whiten`` (N, 2, n, n)).
+
+        Exactly what :func:`~team_control.numerics.safety_filter.tube_steps` gives for the
+        plan (``simulate``): step k's TubeStep is (centers[k], whiten[k]). Raises
+        PlanMessageError without midpoints or when a Q is not positive definite.
+        """
+        from team_control.numerics.safety_filter import steps_of_samples
+
+        if self.q_mid is None:
+            raise PlanMessageError('tube message has no step midpoints (grid-only layout): '
+                                   'the safety filter cannot check containment')
+        try:
+            return steps_of_samples(self.q_mid, self.Q_mid, self.q[1:], self.Q[1:])
+        except np.linalg.LinAlgError:
+            raise PlanMessageError('tube message holds a shape Q that is not positive '
+                                   'definite') from None
 
 
 def decode_tube(msg: Float64MultiArray) -> TubeMessage:
-    """Check and unpack a /team/tube message."""
+    """Check and unpack a /team/tube message (either layout of the module docstring)."""
     dims = msg.layout.dim
     if len(dims) != 3:
         raise PlanMessageError(f'tube message has {len(dims)} dimensions, expected 3')
     info, _ = PlanInfo.parse(dims[0].label)
     samples, width = dims[1].size, dims[2].size
     n = int(round((np.sqrt(4 * width - 3) - 1) / 2))
-    if samples != info.steps + 1 or width != 1 + n + n * n or n not in (2, 3):
-        raise PlanMessageError(
-            f'tube layout {samples} x {width} does not match {info.steps} steps')
+    interleaved = dims[1].label == SAMPLES
+    expected = 2 * info.steps + 1 if interleaved else info.steps + 1
+    if (dims[1].label not in (SAMPLES, GRID_ONLY) or samples != expected
+            or width != 1 + n + n * n or n not in (2, 3)):
+        raise PlanMessageError(f'tube layout {dims[1].label!r} {samples} x {width} does not '
+                               f'match {info.steps} steps')
     data = np.frombuffer(msg.data, dtype=np.float64)
     if data.size != samples * width:
         raise PlanMessageError(f'tube message holds {data.size} values, layout says '
                                f'{samples * width}')
+    if not np.all(np.isfinite(data)):
+        raise PlanMessageError('tube message holds non-finite values')
     rows = data.reshape(samples, width)
-    return TubeMessage(info=info, t=rows[:, 0].copy(), q=rows[:, 1:1 + n].copy(),
-                       Q=rows[:, 1 + n:].reshape(samples, n, n).copy())
+    grid = rows[0::2] if interleaved else rows
+    parts = {}
+    if interleaved:
+        mid = rows[1::2]
+        parts = {'t_mid': mid[:, 0].copy(), 'q_mid': mid[:, 1:1 + n].copy(),
+                 'Q_mid': mid[:, 1 + n:].reshape(len(mid), n, n).copy()}
+    return TubeMessage(info=info, t=grid[:, 0].copy(), q=grid[:, 1:1 + n].copy(),
+                       Q=grid[:, 1 + n:].reshape(len(grid), n, n).copy(), **parts)
 
 
 def encode_gains(plan: Plan, index: int) -> Float64MultiArray:

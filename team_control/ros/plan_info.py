@@ -3,18 +3,29 @@ The identity of a plan on the wire: the label of dim[0] of /team/tube and /<memb
 
     'plan id=<16 hex> scenario=<name> method=exact t0=<t0> theta=<θ> steps=<N>
      time_scale=<s/unit> length_scale=<m/unit> altitude=<m> members=uav1,uav2,...
-     predicted_cost=<V(t0, X0)> [member=<name>]'
+     predicted_cost=<V(t0, X0)>
+     safety=<barrier|none> gamma=<γ> rate=<α> deadlock=<right_hand|none>
+     max_speeds=<r_1>,<r_2>,... [member=<name>]'
 
-Floats are written with ``repr`` (round-trip exact). Pure Python: the bag reader uses it
-without ROS message packages.
+Floats are written with ``repr`` (round-trip exact; an unbounded speed is ``inf``). The
+safety fields are what every controller's filter needs of the team (safety-notes.md §1):
+γ of eq 13 (``min_separation``), α (``safety.rate``), the deadlock rule and every
+member's P_j radius r_j, in plan units; :func:`filter_settings` builds the filter's
+settings from them. A label without them (written before they existed) reads as
+``safety=none``. Pure Python: the bag reader uses it without ROS message packages.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
+from typing import TYPE_CHECKING
 
 from team_control.numerics.plan import Plan
-from team_control.scenario import Horizon
+from team_control.scenario import DEADLOCK_RULES, Horizon, SAFETY_FILTERS
+
+if TYPE_CHECKING:   # the bag reader never needs the filter (daqp, clarabel)
+    from team_control.numerics.safety_filter import FilterSettings
 
 
 class PlanMessageError(ValueError):
@@ -23,7 +34,7 @@ class PlanMessageError(ValueError):
 
 @dataclass(frozen=True)
 class PlanInfo:
-    """What identifies a plan and its time grid (the label of dim[0])."""
+    """What identifies a plan and its time grid (the label of dim[0]), and its safety settings."""
 
     plan_id: str
     scenario: str
@@ -36,11 +47,25 @@ class PlanInfo:
     altitude: float
     members: tuple[str, ...]
     predicted_cost: float | None = None
+    safety: str = 'none'
+    """``barrier``: every controller filters its command (safety-notes.md); ``none``: the LQ."""
+    gamma: float | None = None
+    """γ of eq 13 (None in a label written before the safety fields existed)."""
+    rate: float = 1.0
+    """α of the separation rows, in (0, 1]."""
+    deadlock: str = 'right_hand'
+    max_speeds: tuple[float, ...] | None = None
+    """r_j of every member's P_j, in ``members`` order (plan units per unit plan time)."""
 
     @property
     def horizon(self) -> Horizon:
         """Return the plan's time grid as a Horizon."""
         return Horizon(self.t0, self.theta, self.steps)
+
+    @property
+    def filtered(self) -> bool:
+        """Return True when the controllers filter their commands (``safety=barrier``)."""
+        return self.safety == 'barrier'
 
     @classmethod
     def of(cls, plan: Plan) -> PlanInfo:
@@ -50,7 +75,10 @@ class PlanInfo:
         return cls(plan_id=plan.plan_id, scenario=sc.name, method=plan.method, t0=hz.t0,
                    theta=hz.theta, steps=hz.steps, time_scale=sc.flight.time_scale,
                    length_scale=sc.flight.length_scale, altitude=sc.flight.altitude,
-                   members=sc.names, predicted_cost=plan.predicted_cost)
+                   members=sc.names, predicted_cost=plan.predicted_cost,
+                   safety=sc.safety.filter, gamma=float(sc.min_separation),
+                   rate=float(sc.safety.rate), deadlock=sc.safety.deadlock,
+                   max_speeds=tuple(float(r) for r in sc.max_speeds))
 
     def label(self, member: str | None = None) -> str:
         """Encode as the dim[0] label."""
@@ -60,6 +88,10 @@ class PlanInfo:
                 f'altitude={self.altitude!r} members={",".join(self.members)}')
         if self.predicted_cost is not None:
             text += f' predicted_cost={self.predicted_cost!r}'
+        if self.gamma is not None and self.max_speeds is not None:
+            text += (f' safety={self.safety} gamma={self.gamma!r} rate={self.rate!r} '
+                     f'deadlock={self.deadlock} '
+                     f'max_speeds={",".join(repr(float(r)) for r in self.max_speeds)}')
         return text if member is None else f'{text} member={member}'
 
     @classmethod
@@ -70,14 +102,56 @@ class PlanInfo:
             raise PlanMessageError(f'dim[0] label does not start with "plan": {label[:40]!r}')
         try:
             fields = dict(word.split('=', 1) for word in words[1:])
+            members = tuple(fields['members'].split(','))
             info = cls(plan_id=fields['id'], scenario=fields['scenario'], method=fields['method'],
                        t0=float(fields['t0']), theta=float(fields['theta']),
                        steps=int(fields['steps']), time_scale=float(fields['time_scale']),
                        length_scale=float(fields['length_scale']),
                        altitude=float(fields['altitude']),
-                       members=tuple(fields['members'].split(',')),
+                       members=members,
                        predicted_cost=(float(fields['predicted_cost'])
-                                       if 'predicted_cost' in fields else None))
+                                       if 'predicted_cost' in fields else None),
+                       **_safety_fields(fields, len(members)))
         except (KeyError, ValueError) as error:
             raise PlanMessageError(f'bad plan label ({error}): {label[:80]!r}') from None
         return info, fields.get('member')
+
+
+def _safety_fields(fields: dict[str, str], m: int) -> dict[str, object]:
+    """Return the safety fields of a label (none of them: ``safety=none``); ValueError if bad."""
+    if 'safety' not in fields:
+        return {}
+    safety, deadlock = fields['safety'], fields.get('deadlock', 'right_hand')
+    if safety not in SAFETY_FILTERS:
+        raise ValueError(f'safety={safety!r} is not one of {SAFETY_FILTERS}')
+    if deadlock not in DEADLOCK_RULES:
+        raise ValueError(f'deadlock={deadlock!r} is not one of {DEADLOCK_RULES}')
+    gamma, rate = float(fields['gamma']), float(fields['rate'])
+    speeds = tuple(float(r) for r in fields['max_speeds'].split(','))
+    if len(speeds) != m:
+        raise ValueError(f'max_speeds has {len(speeds)} values for {m} members')
+    if not (math.isfinite(gamma) and gamma >= 0.0 and 0.0 < rate <= 1.0
+            and all(r > 0.0 for r in speeds)):
+        raise ValueError('gamma must be finite and >= 0, 0 < rate <= 1, every max_speed > 0')
+    return {'safety': safety, 'gamma': gamma, 'rate': rate, 'deadlock': deadlock,
+            'max_speeds': speeds}
+
+
+def filter_settings(info: PlanInfo) -> FilterSettings | None:
+    """
+    Return the safety filter's settings of a plan (None when the plan flies without one).
+
+    The same :class:`~team_control.numerics.safety_filter.FilterSettings` that
+    ``FilterSettings.of_scenario`` gives for the plan's scenario (``simulate``), built
+    from the label alone, so a controller needs nothing but the plan messages.
+    """
+    if not info.filtered:
+        return None
+    import numpy as np
+    from team_control.numerics.safety_filter import FilterSettings
+
+    if info.gamma is None or info.max_speeds is None:
+        raise PlanMessageError('plan label says safety=barrier without gamma and max_speeds')
+    return FilterSettings(gamma=info.gamma, rate=info.rate,
+                          max_speeds=np.array(info.max_speeds, dtype=float),
+                          deadlock=info.deadlock)

@@ -12,6 +12,7 @@ came off the wire, stamped with the node's clock at reception (wall time, as
     /team/tube, /<member>/gains     std_msgs/msg/Float64MultiArray   latched
     /<member>/pose                  geometry_msgs/msg/PoseStamped
     /<member>/cmd_vel               geometry_msgs/msg/TwistStamped
+    /<member>/cmd_vel_nominal       geometry_msgs/msg/TwistStamped   (steps the filter changed)
     /team/poses                     geometry_msgs/msg/PoseArray
     /clock                          rosgraph_msgs/msg/Clock
     /team/markers                   visualization_msgs/msg/MarkerArray
@@ -23,10 +24,14 @@ A topic appears in the bag on its first message, with the QoS its publishers off
 package version (``team_control.version``); :mod:`team_control.bag` reads it back.
 
 With ``stop_at_end`` (default) the recorder closes the bag and exits with status 0
-once the pose of the final step of every member is in (and nothing more has arrived
-for DRAIN_IDLE = 0.2 s, so the simulator's last /diagnostics gets in too; and every
-latched topic that has a publisher has its message: a late joiner may get the plan only
-at the publisher's next heartbeat, up to DRAIN_LATCHED = 5 s). SIGINT
+once the pose of the final step of every member is in and every member's controller
+has sent its final /diagnostics status (``final: True``, sent right after it commanded
+the final step: the filter's totals), or FINAL_STATUS_WAIT = 2 s after the final poses
+for a controller that never does (killed, or not a team_control controller); then it
+drains until nothing more has arrived for DRAIN_IDLE = 0.2 s (so the simulator's last
+/diagnostics gets in too) and every latched topic that has a publisher has its message
+(a late joiner may get the plan only at the publisher's next heartbeat, up to
+DRAIN_LATCHED = 5 s). SIGINT
 (Ctrl-C) and SIGTERM stop it the same way, exit status 0: it stops waiting, writes
 what is still queued in its subscriptions (everything the middleware has acknowledged
 to a publisher), closes the bag (MCAP summary and metadata.yaml) and only then shuts
@@ -69,7 +74,7 @@ from team_control.ros.conversions import Units
 from team_control.ros.hot_loop import spin_hot
 from team_control.ros.names import MODES, POSE_SOURCES
 from team_control.ros.node_main import NodeExit
-from team_control.ros.wire import header_stamp_ns, TYPESTORE
+from team_control.ros.wire import decode, header_stamp_ns, TYPESTORE
 from team_control.scenario import Scenario
 from team_control.scenario_loader import read_scenario_text, scenario_from_text, ScenarioError
 from visualization_msgs.msg import MarkerArray
@@ -79,6 +84,9 @@ RECORD_DEPTH = 1000
 
 SPIN_PERIOD = 0.1
 """Seconds the executor waits at most, so a signal is acted on within this time."""
+
+FINAL_STATUS_WAIT = 2.0
+"""Seconds after the final poses to wait for the controllers' final /diagnostics status."""
 
 DRAIN_IDLE = 0.2
 """When stopping, keep writing until nothing has arrived for this long (seconds) ..."""
@@ -129,6 +137,7 @@ def recorded_topics(scenario: Scenario,
     if poses == 'members':
         out += [(topics.pose_topic(name), PoseStamped, topics.STATE) for name in scenario.names]
     out += [(topics.cmd_topic(name), TwistStamped, topics.STATE) for name in scenario.names]
+    out += [(topics.nominal_topic(name), TwistStamped, topics.STATE) for name in scenario.names]
     out += [(topics.TEAM_POSES, PoseArray, topics.STATE),
             (topics.CLOCK, Clock, topics.CLOCK_QOS),
             (topics.MARKERS, MarkerArray, topics.MARKERS_QOS),
@@ -195,6 +204,8 @@ class FlightRecorder(Node):
         self._final_stamp_ns = units.stamp_ns(units.steps)
         self._half_period_ns = 0.5 * units.period_ns
         self._waiting_final = set(scenario.names)
+        self._waiting_status = set(scenario.names)
+        self._final_poses_at: float | None = None
 
         self.writer: Writer | None = None
         try:
@@ -216,7 +227,8 @@ class FlightRecorder(Node):
         self.recorded: list[Subscription] = []
         self.latched: list[_Channel] = []
         for topic, msg_type, qos in plan:
-            channel = _Channel(self, topic, msg_type, qos, finals.get(topic, ()))
+            channel = _Channel(self, topic, msg_type, qos, finals.get(topic, ()),
+                               topic == topics.DIAGNOSTICS)
             self.recorded.append(self.create_subscription(msg_type, topic, channel,
                                                           recording_qos(qos), raw=True))
             if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL:
@@ -228,7 +240,7 @@ class FlightRecorder(Node):
         return self.recorded
 
     def poses_recorded(self, members: tuple[str, ...], data: bytes) -> None:
-        """Note poses of ``members``: stop (``stop_at_end``) once every final pose is in."""
+        """Note poses of ``members``: the final ones of every member start the end."""
         if not self._waiting_final.intersection(members):
             return
         try:
@@ -239,7 +251,38 @@ class FlightRecorder(Node):
             self._waiting_final.difference_update(members)
             if not self._waiting_final and self.stop_at_end:
                 self.get_logger().info('final poses of every member recorded')
-                self.finished = True
+                self._final_poses_at = time.monotonic()
+                self.check_end()
+
+    def status_recorded(self, data: bytes) -> None:
+        """Note the controllers' final /diagnostics statuses (``final: True``)."""
+        if not self._waiting_status:
+            return
+        try:
+            msg = decode(data, 'diagnostic_msgs/msg/DiagnosticArray')
+        except Exception:       # noqa: B902 - a message we cannot read is still recorded
+            return
+        for status in msg.status:
+            if (status.name.endswith(': controller') and status.hardware_id in self._waiting_status
+                    and any(kv.key == 'final' and kv.value == 'True' for kv in status.values)):
+                self._waiting_status.discard(status.hardware_id)
+        if self._final_poses_at is not None:
+            self.check_end()
+
+    def check_end(self) -> bool:
+        """Return (and note in ``finished``) whether recording is over (``stop_at_end``)."""
+        if self.finished or self._final_poses_at is None:
+            return self.finished
+        if not self._waiting_status:
+            self.get_logger().info('final diagnostics of every controller recorded')
+            self.finished = True
+        elif time.monotonic() - self._final_poses_at > FINAL_STATUS_WAIT:
+            self.get_logger().warning(
+                f'no final diagnostics from the controller of '
+                f'{", ".join(sorted(self._waiting_status))} within {FINAL_STATUS_WAIT:g} s of '
+                'the final poses: closing without them')
+            self.finished = True
+        return self.finished
 
     def latched_missing(self) -> list[str]:
         """Return the latched topics that have a publisher but no message in the bag yet."""
@@ -272,15 +315,16 @@ class _Channel:
     lets the recorder keep up with a 16-member lockstep flight.
     """
 
-    __slots__ = ('node', 'topic', 'msg_type', 'qos', 'members', 'connection')
+    __slots__ = ('node', 'topic', 'msg_type', 'qos', 'members', 'statuses', 'connection')
 
     def __init__(self, node: FlightRecorder, topic: str, msg_type: type, qos: QoSProfile,
-                 members: tuple[str, ...]) -> None:
+                 members: tuple[str, ...], statuses: bool = False) -> None:
         self.node = node
         self.topic = topic
         self.msg_type = msg_type
         self.qos = qos
         self.members = members
+        self.statuses = statuses
         self.connection: Any = None
 
     def __call__(self, data: bytes) -> None:
@@ -293,6 +337,8 @@ class _Channel:
         writer.write(self.connection, node.get_clock().now().nanoseconds, data)
         if self.members:
             node.poses_recorded(self.members, data)
+        elif self.statuses:
+            node.status_recorded(data)
         node.last_write = time.monotonic()
 
 
@@ -352,7 +398,7 @@ def main(args: list[str] | None = None) -> None:
     executor.add_node(node)
     try:
         spin_hot(executor, node, node.hot_subscriptions, period=SPIN_PERIOD,
-                 should_stop=lambda: stop.signal is not None or node.finished)
+                 should_stop=lambda: stop.signal is not None or node.check_end())
         if stop.signal is not None:
             node.get_logger().info(f'{signal.Signals(stop.signal).name}: stopping')
         drain(executor, node)

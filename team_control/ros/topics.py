@@ -1,16 +1,17 @@
 """
 The one registry of topic names and QoS profiles (interfaces.md §4), used by every node.
 
-| topic               | type                                | QoS                                 |
-|---------------------|-------------------------------------|-------------------------------------|
-| /team/tube          | std_msgs/Float64MultiArray          | LATCHED                             |
-| /<member>/gains     | std_msgs/Float64MultiArray          | LATCHED                             |
-| /<member>/pose      | geometry_msgs/PoseStamped           | STATE (simulator: when subscribed)  |
-| /<member>/cmd_vel   | geometry_msgs/TwistStamped          | STATE                               |
-| /team/poses         | geometry_msgs/PoseArray             | STATE (simulator; all members)      |
-| /clock              | rosgraph_msgs/Clock                 | CLOCK                               |
-| /team/markers       | visualization_msgs/MarkerArray      | MARKERS                             |
-| /diagnostics        | diagnostic_msgs/DiagnosticArray     | DIAGNOSTICS                         |
+| topic                     | type                            | QoS                               |
+|---------------------------|---------------------------------|-----------------------------------|
+| /team/tube                | std_msgs/Float64MultiArray      | LATCHED                           |
+| /<member>/gains           | std_msgs/Float64MultiArray      | LATCHED                           |
+| /<member>/pose            | geometry_msgs/PoseStamped       | STATE (simulator: if subscribed)  |
+| /<member>/cmd_vel         | geometry_msgs/TwistStamped      | STATE                             |
+| /<member>/cmd_vel_nominal | geometry_msgs/TwistStamped      | STATE (steps the filter changed)  |
+| /team/poses               | geometry_msgs/PoseArray         | STATE (simulator; all members)    |
+| /clock                    | rosgraph_msgs/Clock             | CLOCK                             |
+| /team/markers             | visualization_msgs/MarkerArray  | MARKERS                           |
+| /diagnostics              | diagnostic_msgs/DiagnosticArray | DIAGNOSTICS                       |
 
 The layouts of the two Float64MultiArray plan messages are in
 :mod:`team_control.ros.plan_codec`.
@@ -21,8 +22,8 @@ from __future__ import annotations
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from team_control.ros.names import (  # noqa: F401 - the names are part of the registry
-    CLOCK, cmd_topic, DIAGNOSTICS, gains_topic, MARKERS, pose_topic, TEAM_POSES, TUBE,
-    WORLD_FRAME)
+    CLOCK, cmd_topic, DIAGNOSTICS, gains_topic, MARKERS, nominal_topic, pose_topic, TEAM_POSES,
+    TUBE, WORLD_FRAME)
 
 
 def _reliable(depth: int, durability: DurabilityPolicy) -> QoSProfile:

@@ -1,0 +1,540 @@
+"""
+Time the safety filter (team_control/numerics/safety_filter.py; see bench/README.md).
+
+    python bench/safety.py [--quick] [--repeat R] [--ms 3,16,100] [--max-speed V]
+                           [--separation G] [--flight-repeat F] [--no-flight]
+
+Three measurements, each a ratio against a baseline measured in the same run:
+
+in process   every member's filter on every step of the offline closed loop
+             (``simulate_plan``; the log's per-call wall time is one member's
+             ``SafetyFilter.command``, what a controller runs per step): median and p99
+             over all member-steps, the share of member-steps where the filter acted, and
+             which path they took (LQ command admissible / one daqp QP / several cutting-
+             plane rounds / the conic fallback). The floor is one bare ``daqp.solve`` of the
+             same QPs (captured from the filter, re-solved alone). Scenarios: the
+             bench/_scenarios.py family (3-D, seeded, m = 3, 16, 100) with a safety block
+             (γ = ``--separation``, max_speed = ``--max-speed``, rate 1, right_hand), and
+             bench/flight.py's 2-D flight scenario at m = 16 with the same block as below.
+simulate     ``simulate_plan`` of each family case with the filter against the same plan
+             with ``safety.filter: none`` (ratio of the medians).
+flights      lockstep m = 16 through ``team-control fly SCENARIO -o DIR --no-figures``
+             (bench/flight.py's scenario, case runner and /proc sampling), once with
+             ``safety.filter: barrier`` and once with ``none``, otherwise identical; the
+             flights alternate. A flight with the filter that fails, or whose controllers
+             did not filter (metrics.json ``filter_active_steps`` 0), is reported as such
+             and the speed ratio as not measured.
+
+Timed runs wait (bounded) for a quiet machine and report the cores other processes used
+meanwhile (bench/_machine.py; > 0.3: contended). Planning is not timed (it runs with
+one BLAS thread). Tables go to stdout (markdown), progress to stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+from contextlib import contextmanager
+import dataclasses
+import gc
+import json
+import math
+import os
+from pathlib import Path
+import shutil
+import statistics
+import sys
+import tempfile
+import time
+import timeit
+
+from _machine import cpu_counters, wait_for_quiet
+import flight
+import numpy as np
+from planner import machine_lines
+
+MS_FULL = (3, 16, 100)
+MS_QUICK = (3, 16)
+STEPS = 1000
+SEPARATION = 0.02
+"""γ of the family: the unfiltered LQ paths come within 2e-4 of each other (m ≥ 3)."""
+MAX_SPEED = 6.0
+"""P_i radius of the family, ≈ 1.4× the unfiltered LQ's median speed (4.2–4.4): it cuts
+the LQ's peaks (up to 8–9), not its cruise."""
+FLIGHT_M = 16
+FLIGHT_MAX_SPEED = 1.6
+"""P_i radius of the flight scenario, ≈ 1.4× its LQ's median speed (1.18; peak 5.7)."""
+GOAL_M = 16
+GOAL_P99_US = 100.0
+GOAL_FLIGHT_RATIO = 0.9
+SIMULATE_M = 100
+CONTENDED = 0.3
+FLOOR_SAMPLES = 300
+PATHS = ('admissible', '1 QP', '2–5 QPs', 'conic')
+
+
+# ---------------------------------------------------------------------------- scenarios
+
+def safety_block(filter_: str, max_speed: float) -> dict:
+    """Return the scenario's ``safety`` block (``filter`` barrier or none)."""
+    return {'filter': filter_, 'max_speed': max_speed, 'rate': 1.0, 'deadlock': 'right_hand'}
+
+
+def family_scenario(m: int, steps: int, separation: float, max_speed: float):
+    """Return bench/_scenarios.py's scenario with ``m`` members and a barrier safety block."""
+    from _scenarios import make_scenario
+
+    from team_control.scenario import Safety
+
+    sc = make_scenario(m, steps=steps)
+    return dataclasses.replace(sc, name=f'safety_m{m}', min_separation=separation,
+                               safety=Safety(**safety_block('barrier', max_speed),
+                                             declared=True))
+
+
+_FLIGHT_SCENARIO = flight.bench_scenario
+
+
+def flight_scenario(m: int, steps: int, filter_: str,
+                    flight_seconds: float = flight.FLIGHT_SECONDS) -> dict:
+    """Return bench/flight.py's scenario with a safety block (``filter`` barrier or none)."""
+    data = _FLIGHT_SCENARIO(m, steps, flight_seconds)
+    data['name'] = f'{data["name"]}_{filter_}'
+    data['safety'] = safety_block(filter_, FLIGHT_MAX_SPEED)
+    return data
+
+
+@contextmanager
+def flight_safety(filter_: str):
+    """Make bench/flight.py's ``run_case`` fly its scenario with this safety block."""
+    def with_safety(m: int, steps: int, flight_seconds: float = flight.FLIGHT_SECONDS) -> dict:
+        return flight_scenario(m, steps, filter_, flight_seconds)
+
+    flight.bench_scenario = with_safety
+    try:
+        yield
+    finally:
+        flight.bench_scenario = _FLIGHT_SCENARIO
+
+
+def without_filter(plan):
+    """Return ``plan`` flown with ``safety.filter: none`` (the gains do not depend on it)."""
+    sc = plan.scenario
+    return dataclasses.replace(plan, scenario=dataclasses.replace(
+        sc, safety=dataclasses.replace(sc.safety, filter='none')))
+
+
+def make_plan_quietly(scenario):
+    """Plan ``scenario`` with one BLAS thread (not timed; robust on a shared machine)."""
+    from threadpoolctl import threadpool_limits
+
+    from team_control.numerics.plan import make_plan
+
+    with threadpool_limits(1):
+        return make_plan(scenario)
+
+
+# ---------------------------------------------------------------------------- timing
+
+class Quiet:
+    """Bounded waits for a quiet machine before timed runs (bench/_machine.py)."""
+
+    def __init__(self, per_run: float, budget: float) -> None:
+        self.per_run, self.budget = per_run, budget
+
+    def wait(self) -> float:
+        """Wait (within the budget); return the other processes' cores before the run."""
+        wait = min(self.per_run, self.budget)
+        if wait <= 0:
+            return math.nan
+        t0 = time.perf_counter()
+        others = wait_for_quiet(wait, CONTENDED)
+        self.budget -= time.perf_counter() - t0
+        return others
+
+
+def timed(fn):
+    """Return (fn(), wall seconds, cores other processes used meanwhile)."""
+    busy0, _ = cpu_counters()
+    cpu0, t0 = time.process_time(), time.perf_counter()
+    out = fn()
+    wall = time.perf_counter() - t0
+    others = (cpu_counters()[0] - busy0 - (time.process_time() - cpu0)) / wall
+    return out, wall, others
+
+
+def classify(plan) -> tuple[np.ndarray, list[tuple]]:
+    """
+    Fly ``plan`` once more, instrumented (not timed): each member-step's path, QPs.
+
+    Returns the index into PATHS of every member-step (steps, m) — simulate is
+    deterministic, so it is the path of the same member-step in the timed runs — and
+    the first daqp problem (H, f, A, b) of a sample of the member-steps that solve one.
+    """
+    from team_control.numerics import safety_filter as sf
+    from team_control.numerics.closed_loop import simulate_team
+
+    sc, steps = plan.scenario, plan.gains.steps
+    path = np.zeros(steps * sc.m, dtype=np.int8)
+    problems: list[tuple] = []
+    state = {'call': 0, 'conic': 0, 'want': False}
+    every = max(1, steps * sc.m // (4 * FLOOR_SAMPLES))
+    real_daqp, real_conic = sf.daqp, sf.SafetyFilter._conic
+
+    class Recorder:
+        """Stands in for the daqp module in the filter: records, then solves."""
+
+        @staticmethod
+        def solve(H, f, A, b, *rest, **kw):
+            if state['want'] and len(problems) < FLOOR_SAMPLES:
+                problems.append(tuple(np.array(a) for a in (H, f, A, b)))
+            state['want'] = False
+            return real_daqp.solve(H, f, A, b, *rest, **kw)
+
+    def counting_conic(self, *args):
+        state['conic'] += 1
+        return real_conic(self, *args)
+
+    def recording(command):
+        def call(*args, **kw):
+            state['want'] = state['call'] % every == 0
+            before = state['conic']
+            result = command(*args, **kw)
+            path[state['call']] = (0 if not result.active else 3 if state['conic'] > before
+                                   else 1 if result.solves <= 1 else 2)
+            state['call'] += 1
+            return result
+        return call
+
+    safety = sf.TeamSafety.of_plan(plan)
+    for member in safety.filters:
+        member.command = recording(member.command)
+    sf.daqp, sf.SafetyFilter._conic = Recorder, counting_conic
+    try:
+        simulate_team(plan.gains, sc.starts, sc.names, safety)
+    finally:
+        sf.daqp, sf.SafetyFilter._conic = real_daqp, real_conic
+    return path.reshape(steps, sc.m), problems
+
+
+def daqp_floor(problems: list[tuple]) -> tuple[float, float]:
+    """Median wall time of one bare ``daqp.solve(H, f, A, b)`` over ``problems``; rows."""
+    import daqp
+
+    if not problems:
+        return math.nan, math.nan
+    times = []
+    for H, f, A, b in problems:
+        times.append(min(timeit.repeat(lambda: daqp.solve(H, f, A, b), number=20, repeat=3))
+                     / 20)
+    return statistics.median(times), statistics.median(len(b) for *_, b in problems)
+
+
+@dataclasses.dataclass
+class InProcess:
+    """One scenario's in-process figures (medians over the timed repeats)."""
+
+    label: str
+    m: int
+    n: int
+    member_steps: int = 0
+    active: float = math.nan
+    shares: tuple = ()
+    path_us: tuple = ()
+    median_us: float = math.nan
+    mean_us: float = math.nan
+    p99_us: float = math.nan
+    max_us: float = math.nan
+    floor_us: float = math.nan
+    floor_rows: float = math.nan
+    simulate_filter_s: float = math.nan
+    simulate_plain_s: float = math.nan
+    relaxed: int = 0
+    failed: int = 0
+    others: float = math.nan
+    repeats: list = dataclasses.field(default_factory=list)
+
+
+def run_in_process(label: str, plan, repeat: int, quiet: Quiet) -> InProcess:
+    """Time ``plan``'s closed loop with and without the filter ``repeat`` times each."""
+    from team_control.numerics.closed_loop import simulate_plan
+
+    sc = plan.scenario
+    res = InProcess(label, sc.m, sc.dimension)
+    plain = without_filter(plan)
+    print(f'bench: {label}: classifying paths, capturing daqp problems', file=sys.stderr,
+          flush=True)
+    path, problems = classify(plan)
+    res.floor_us, res.floor_rows = daqp_floor(problems)
+    res.floor_us *= 1e6
+    gc.collect()
+    gc.freeze()   # as the controllers do after start-up
+    filt_s, plain_s, others, medians, means, p99s, maxes = [], [], [], [], [], [], []
+    per_path = [[] for _ in PATHS]
+    for r in range(repeat):
+        order = ('filter', 'plain') if r % 2 == 0 else ('plain', 'filter')
+        for which in order:
+            before = quiet.wait()
+            if which == 'plain':
+                _, wall, busy = timed(lambda: simulate_plan(plain))
+                plain_s.append(wall)
+                continue
+            run, wall, busy = timed(lambda: simulate_plan(plan))
+            filt_s.append(wall)
+            others.append(busy)
+            log = run.filter_log
+            us = log.solve_s * 1e6
+            medians.append(float(np.median(us)))
+            means.append(float(us.mean()))
+            p99s.append(float(np.percentile(us, 99)))
+            maxes.append(float(us.max()))
+            for p in range(len(PATHS)):
+                if (path == p).any():
+                    per_path[p].append(float(np.median(us[path == p])))
+            res.active = float(log.active.mean())
+            res.relaxed, res.failed = int(log.relaxed.sum()), int(log.failed.sum())
+            res.member_steps = us.size
+            print(f'bench: {label} run {r + 1}/{repeat}: simulate {wall:.2f} s, filter median '
+                  f'{medians[-1]:.1f} µs, p99 {p99s[-1]:.1f} µs (machine at {before:.2f} '
+                  f'cores before, others {busy:.2f})', file=sys.stderr, flush=True)
+    gc.unfreeze()
+    res.shares = tuple(float((path == p).mean()) for p in range(len(PATHS)))
+    res.path_us = tuple(statistics.median(v) if v else math.nan for v in per_path)
+    res.median_us, res.p99_us = statistics.median(medians), statistics.median(p99s)
+    res.mean_us = statistics.median(means)
+    res.max_us = max(maxes)
+    res.simulate_filter_s = statistics.median(filt_s)
+    res.simulate_plain_s = statistics.median(plain_s)
+    res.others = max(others)
+    res.repeats = list(zip(medians, p99s))
+    return res
+
+
+# ---------------------------------------------------------------------------- flights
+
+def run_flights(repeat: int, steps: int, quiet_wait: float) -> list:
+    """Fly the m = 16 flight scenario with and without the filter, alternating."""
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE=os.environ.get(
+        'ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST'))
+    workdir = Path(tempfile.mkdtemp(prefix='bench_safety_'))
+    cases = []
+    try:
+        for r in range(repeat):
+            for filter_ in (('none', 'barrier') if r % 2 == 0 else ('barrier', 'none')):
+                case = flight.Case(f'safety_{filter_}_m{FLIGHT_M}_{r + 1}', FLIGHT_M, steps)
+                case.filter = filter_
+                with flight_safety(filter_):
+                    flight.run_case(case, workdir, env, quiet_wait)
+                metrics = workdir / case.label / 'metrics.json'
+                case.metrics = json.loads(metrics.read_text()) if case.status == 0 else {}
+                if case.error:
+                    print(f'bench: {case.label} failed:\n{case.error}', file=sys.stderr)
+                cases.append(case)
+    finally:
+        shutil.rmtree(workdir, ignore_errors=True)
+    return cases
+
+
+def flight_filter_ran(case) -> bool:
+    """Return True when a barrier flight's metrics say the controllers filtered."""
+    return case.status == 0 and case.metrics.get('filter_active_steps', 0) > 0
+
+
+# ---------------------------------------------------------------------------- report
+
+def _f(value: float, fmt: str = '{:.1f}') -> str:
+    """Format a number, '–' for nan."""
+    return '–' if not math.isfinite(value) else fmt.format(value)
+
+
+def in_process_tables(results: list[InProcess]) -> list[str]:
+    """Return the in-process and simulate tables."""
+    lines = ['| scenario | m | n | member-steps | active | filter median [µs] | p99 [µs] | '
+             'mean [µs] | max [µs] | daqp floor [µs] (rows) | median / floor | p99 / floor | '
+             'others (cores) |',
+             '|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|']
+    for r in results:
+        lines.append(f'| {r.label} | {r.m} | {r.n} | {r.member_steps} | {r.active:.1%} | '
+                     f'{_f(r.median_us)} | {_f(r.p99_us)} | {_f(r.mean_us)} | '
+                     f'{_f(r.max_us, "{:.0f}")} | '
+                     f'{_f(r.floor_us)} ({_f(r.floor_rows, "{:.0f}")}) | '
+                     f'{_f(r.median_us / r.floor_us, "{:.2f}")} | '
+                     f'{_f(r.p99_us / r.floor_us, "{:.2f}")} | {r.others:.2f} |')
+    lines += ['', 'Paths (share of member-steps, median time of one call [µs]); relaxed = '
+              'containment given up, failed = fallback u = 0:', '',
+              '| scenario | m | ' + ' | '.join(PATHS) + ' | relaxed | failed |',
+              '|---|---:|' + '---:|' * (len(PATHS) + 2)]
+    for r in results:
+        cells = [f'{share:.1%}: {_f(us)}' for share, us in zip(r.shares, r.path_us)]
+        lines.append(f'| {r.label} | {r.m} | ' + ' | '.join(cells)
+                     + f' | {r.relaxed} | {r.failed} |')
+    lines += ['', '| scenario | m | simulate without filter [s] | with filter [s] | '
+              'with / without |', '|---|---:|---:|---:|---:|']
+    for r in results:
+        lines.append(f'| {r.label} | {r.m} | {r.simulate_plain_s:.3f} | '
+                     f'{r.simulate_filter_s:.3f} | '
+                     f'{r.simulate_filter_s / r.simulate_plain_s:.1f}× |')
+    return lines
+
+
+def flight_tables(cases: list) -> list[str]:
+    """Return bench/flight.py's table of the flights and the filter's own columns."""
+    lines = flight.table(cases)
+    lines += ['', '| case | safety.filter | status | flight portion (s) | × real time | '
+              'filter active member-steps | max speed used (max_speed) | qp failures | '
+              'CPU of the controllers per member-step [µs] | filter in the controllers: '
+              'median / worst p99 [µs] |',
+              '|---|---|---|---:|---:|---:|---:|---:|---:|---:|']
+    for case in cases:
+        m = case.metrics
+        wall = case.flight.get('flight_wall_s', math.nan) if case.status == 0 else math.nan
+        lines.append(f'| {case.label} | {case.filter} | {case.status} | {_f(wall, "{:.2f}")} | '
+                     f'{_f(flight.FLIGHT_SECONDS / wall, "{:.2f}")} | '
+                     f'{m.get("filter_active_steps", "–")} | '
+                     f'{_f(m.get("max_speed_used", math.nan), "{:.3f}")} '
+                     f'({FLIGHT_MAX_SPEED:g}) | {m.get("qp_failures", "–")} | '
+                     f'{_f(controller_us(case) if case.status == 0 else math.nan, "{:.0f}")} | '
+                     f'{in_flight(case)} |')
+    return lines
+
+
+def in_flight(case) -> str:
+    """Return 'median / worst p99' of the members' filter times in a flight (fly's metrics)."""
+    solve = case.flight.get('filter_solve_us', {}) if case.status == 0 else {}
+    if not solve:
+        return '–'
+    median = statistics.median(t.get('median', math.nan) for t in solve.values())
+    return f'{median:.1f} / {max(t.get("p99", math.nan) for t in solve.values()):.1f}'
+
+
+def controller_us(case) -> float:
+    """Return the controllers' CPU time per member-step during the flight portion [µs]."""
+    wall = case.flight.get('flight_wall_s', math.nan)
+    return 1e6 * case.cores.get('controllers', math.nan) * wall / (case.steps * case.m)
+
+
+def goal_lines(results: list[InProcess], cases: list | None) -> list[str]:
+    """Return the goal lines (MET / NOT MET / NOT MEASURED)."""
+    lines = []
+    for r in results:
+        if r.m == GOAL_M:
+            verdict = 'MET' if r.p99_us <= GOAL_P99_US else 'NOT MET'
+            lines.append(f'- in process, {r.label}: filter p99 {r.p99_us:.1f} µs per member per '
+                         f'step (median {r.median_us:.1f} µs; conic fallback on '
+                         f'{r.shares[3]:.1%} of member-steps), goal ≤ {GOAL_P99_US:g} µs: '
+                         f'{verdict}')
+    for r in results:
+        if r.m == SIMULATE_M:
+            lines.append(f'- simulate at m = {r.m} ({r.label}): with the filter '
+                         f'{r.simulate_filter_s:.2f} s, without {r.simulate_plain_s:.3f} s '
+                         f'({r.simulate_filter_s / r.simulate_plain_s:.0f}×)')
+    if cases is not None:
+        barrier = [c for c in cases if c.filter == 'barrier']
+        plain = [c for c in cases if c.filter == 'none' and c.status == 0]
+        failed = [c for c in barrier if c.status != 0]
+        unfiltered = [c for c in barrier if c.status == 0 and not flight_filter_ran(c)]
+        ok = [c for c in barrier if flight_filter_ran(c)]
+        if failed:
+            lines.append(f'- FLY WITH THE FILTER FAILED in {len(failed)} of {len(barrier)} '
+                         f'flights (status {", ".join(str(c.status) for c in failed)}); see '
+                         'stderr for the end of its output')
+        if unfiltered:
+            lines.append(f'- in {len(unfiltered)} of {len(barrier)} barrier flights the '
+                         'controllers did NOT filter (metrics.json filter_active_steps = 0; '
+                         'max speed used ' + ', '.join(
+                             f'{c.metrics.get("max_speed_used", math.nan):.2f}'
+                             for c in unfiltered) + f' against max_speed {FLIGHT_MAX_SPEED:g}): '
+                         'the ROS controllers do not run the filter yet')
+        if ok and plain:
+            walls = [c.flight['flight_wall_s'] for c in ok]
+            plain_walls = [c.flight['flight_wall_s'] for c in plain]
+            ratio = statistics.median(plain_walls) / statistics.median(walls)
+            lines.append(f'- lockstep m = {FLIGHT_M} with the filter at {ratio:.2f}× the speed of '
+                         f'the same flight without it (flight portion, medians of {len(ok)} / '
+                         f'{len(plain)} flights: {statistics.median(walls):.2f} s / '
+                         f'{statistics.median(plain_walls):.2f} s), goal ≥ '
+                         f'{GOAL_FLIGHT_RATIO:g}×: '
+                         f'{"MET" if ratio >= GOAL_FLIGHT_RATIO else "NOT MET"}')
+            flown = [r for r in results if r.label.startswith('flight')]
+            extra = (statistics.median(controller_us(c) for c in ok)
+                     - statistics.median(controller_us(c) for c in plain))
+            lines.append(f'- the controllers used {extra:+.0f} µs of CPU per member-step with the '
+                         'filter (medians); in process the filter itself takes '
+                         + (f'{flown[0].mean_us:.0f} µs per member-step on average'
+                            if flown else '(not measured)'))
+        else:
+            lines.append(f'- lockstep m = {FLIGHT_M} with the filter against without it: NOT '
+                         'MEASURED (no flight with a working filter'
+                         + ('' if plain else ', or none without it') + ')')
+        contended = [c.label for c in cases if c.background > CONTENDED]
+        if contended:
+            lines.append(f'- contended flights (others > {CONTENDED} cores): '
+                         f'{", ".join(contended)}')
+    contended = [r.label for r in results if r.others > CONTENDED]
+    if contended:
+        lines.append(f'- contended in-process runs (others > {CONTENDED} cores in some '
+                     f'repeat): {", ".join(contended)}')
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the in-process cases and the flights, print the tables."""
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
+    parser.add_argument('--quick', action='store_true',
+                        help='short run: m = 3, 16, 1 repeat, one pair of flights')
+    parser.add_argument('--repeat', type=int, default=None,
+                        help='timed in-process repeats per case (default 3; 1 with --quick)')
+    parser.add_argument('--ms', default=None, help='family member counts (default 3,16,100)')
+    parser.add_argument('--max-speed', type=float, default=MAX_SPEED,
+                        help=f'safety.max_speed of the family (default {MAX_SPEED:g})')
+    parser.add_argument('--separation', type=float, default=SEPARATION,
+                        help=f'min_separation γ of the family (default {SEPARATION:g})')
+    parser.add_argument('--flight-repeat', type=int, default=None,
+                        help='flight pairs (default 3; 1 with --quick)')
+    parser.add_argument('--flight-steps', type=int, default=STEPS)
+    parser.add_argument('--no-flight', action='store_true', help='skip the flights')
+    parser.add_argument('--quiet-wait', type=float, default=30.0,
+                        help='wait at most this many s for a quiet machine before each '
+                             'timed run (default 30)')
+    parser.add_argument('--quiet-budget', type=float, default=240.0,
+                        help='total seconds of such waits (default 240)')
+    args = parser.parse_args(argv)
+    ms = tuple(int(m) for m in args.ms.split(',')) if args.ms else (
+        MS_QUICK if args.quick else MS_FULL)
+    repeat = args.repeat or (1 if args.quick else 3)
+    flight_repeat = args.flight_repeat or (1 if args.quick else 3)
+    quiet = Quiet(args.quiet_wait, args.quiet_budget)
+
+    from team_control.scenario_loader import scenario_from_dict
+
+    started = time.perf_counter()
+    print('## bench/safety.py\n')
+    print('\n'.join(machine_lines(dict(os.environ))))
+    print(f'- family: bench/_scenarios.py, {STEPS} steps, γ = {args.separation:g}, max_speed '
+          f'{args.max_speed:g}, rate 1, right_hand; flight scenario: bench/flight.py m = '
+          f'{FLIGHT_M}, max_speed {FLIGHT_MAX_SPEED:g}; in-process repeats {repeat}\n')
+    results = []
+    for m in ms:
+        print(f'bench: planning the family at m = {m}', file=sys.stderr, flush=True)
+        plan = make_plan_quietly(family_scenario(m, STEPS, args.separation, args.max_speed))
+        results.append(run_in_process(f'family m = {m}', plan, repeat, quiet))
+        del plan
+        gc.collect()
+    plan = make_plan_quietly(scenario_from_dict(flight_scenario(FLIGHT_M, args.flight_steps,
+                                                                'barrier')))
+    results.append(run_in_process(f'flight m = {FLIGHT_M} (2-D)', plan, repeat, quiet))
+    del plan
+    print('\n'.join(in_process_tables(results)))
+    cases = None
+    if not args.no_flight:
+        cases = run_flights(flight_repeat, args.flight_steps, args.quiet_wait)
+        print(f'\nFlights through `team-control fly` (lockstep m = {FLIGHT_M}, '
+              f'{args.flight_steps} steps, {flight.FLIGHT_SECONDS:g} s; filter barrier vs none)\n')
+        print('\n'.join(flight_tables(cases)))
+    print()
+    print('\n'.join(goal_lines(results, cases)))
+    print(f'\n(bench time {time.perf_counter() - started:.0f} s)')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

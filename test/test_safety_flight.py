@@ -1,0 +1,495 @@
+"""
+The safety filter in flight, and the pose-age bound of realtime flights.
+
+The controllers' SafetyFilter against ``simulate``'s:
+
+* Lockstep ``fly`` (every node its own process, a bag) with the filter equals
+  ``simulate_plan`` in 2-D; the filter counts read back from the bag equal simulate's
+  (2-D and 3-D). In 3-D the trajectories agree only to ~1e-6, for two reasons outside
+  the ROS side, measured here: see THREE_D.
+* A controller whose solver raises, fails or answers NaN commands zero velocity, counts
+  the failure on /diagnostics and logs it once; the flight goes on.
+* Realtime: the filter keeps γ; a controller killed mid-flight (its UAV stopped by the
+  simulator's command timeout) is avoided by the others, which would otherwise fly
+  through it.
+* The pose-age bound (pure numerics): positions off by up to r_j·a each, margin a.
+  The filter's inflation γ → γ + (r_i + r_j)·a does **not** keep the true distances ≥ γ:
+  counterexamples below (strict xfail, see POSE_AGE). A robust form of the pair rows
+  that does keep them is checked on random and on those worst cases.
+
+Flights use copies of the shipped scenarios with 200 steps (scenario_files.py), so each
+takes a few seconds. Networking: the session's localhost-only domain (conftest.py).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+import signal
+import time
+
+import numpy as np
+import pytest
+from scenario_files import offline_run, scenario_copy
+from team_control.numerics import safety_filter
+from team_control.numerics.closed_loop import simulate_plan
+from team_control.numerics.metrics import run_metrics
+from team_control.numerics.plan import make_plan
+from team_control.numerics.safety_filter import FilterSettings, SafetyFilter
+from team_control.scenario_loader import load_scenario
+from test_fly import (cli, installed, read_pids, start_cli,  # noqa: F401 - installed: fixture
+                      stop_process, wait_for_line)
+import yaml
+
+SAFETY = {'filter': 'barrier', 'max_speed': 3.0}
+STEPS = 200
+
+THREE_D = (
+    'lockstep 3-D flight with the filter equals simulate only to ~1e-6, not 1e-9: (1) the '
+    "controller's LQ command −(K_k[i] X + k_k[i]) from its own rows differs in the last bit "
+    "from row i of simulate's team product K_k X (OpenBLAS dgemv on 3 x 24 vs 24 x 24: 811 of "
+    '1600 member-steps of swarm3d; none in 2-D); (2) positions in metres round-trip with '
+    '1-ulp errors for length_scale 10, and the filter answers through clarabel (after 5 '
+    'daqp cutting-plane rounds, ~4 % of the active member-steps of swarm3d) only to ~1e-8, '
+    'so 1-ulp input differences become 1e-8 command differences. With simulate computing '
+    'each member from its own rows and power-of-two scales the flight is bit-identical.')
+
+POSE_AGE = (
+    'the inflation gamma -> gamma + (r_i + r_j) a of the pair rows does not hold (13) for '
+    'positions off by up to r_j a: the direction of d_ij is off by up to delta / |d_ij|, '
+    'delta = (r_i + r_j) a, so a member moving across its own view of d_ij truly approaches '
+    'faster than its row allows, by up to delta |u_i| / |d_ij|; and between gamma and '
+    'gamma + delta the rows (b = 0) only forbid approaching in the view. Robust rows hold '
+    'it: see test_robust_pair_rows_keep_gamma_for_aged_positions')
+
+
+def safety_copy(directory: Path, source: str, steps: int = STEPS, **flight: object) -> Path:
+    """Write a copy of config/``source`` with ``steps`` and SAFETY (filter on, max speed 3)."""
+    return scenario_copy(directory, source, steps=steps, safety=SAFETY, **flight)
+
+
+# -- the pose-age bound (numerics only) ----------------------------------------------------
+
+GAMMA, H, SPEED = 0.05, 0.005, 3.0
+
+
+def closest(d: np.ndarray, delta: np.ndarray, h: float) -> float:
+    """Return min over s in [0, h] of |d + s delta| (a pair's exact distance over a held step)."""
+    dd = float(delta @ delta)
+    s = 0.0 if dd == 0.0 else float(np.clip(-(d @ delta) / dd, 0.0, h))
+    return float(np.linalg.norm(d + s * delta))
+
+
+def true_min_distance(X: np.ndarray, U: np.ndarray, h: float) -> float:
+    """Return the smallest true distance of any pair over the step (positions X, commands U)."""
+    m = len(X)
+    return min(closest(X[i] - X[j], U[i] - U[j], h) for i in range(m) for j in range(i + 1, m))
+
+
+def random_case(rng: np.random.Generator, m: int, n: int, a: float
+                ) -> tuple[np.ndarray, list[np.ndarray]] | None:
+    """
+    Return true positions (all pairs ≥ γ, some near) and each member's view, off by ≤ r·a.
+
+    None when no placement is found.
+    """
+    spread = (GAMMA + 3 * H * SPEED + 2 * SPEED * a) * 0.8
+    for _ in range(1000):
+        X = rng.uniform(-1.0, 1.0, (m, n)) * spread
+        d = np.linalg.norm(X[:, None] - X[None], axis=-1)[np.triu_indices(m, 1)]
+        if d.min() >= GAMMA:
+            break
+    else:
+        return None
+    views = []
+    for _ in range(m):
+        E = rng.normal(size=(m, n))
+        E *= SPEED * a * rng.choice([1.0, rng.uniform()], size=(m, 1)) / np.linalg.norm(
+            E, axis=1, keepdims=True)
+        views.append(X + E)
+    return X, views
+
+
+def aimed_command(rng: np.random.Generator, X: np.ndarray, i: int) -> np.ndarray:
+    """Return an LQ-like command of member i, twice its speed limit: at a neighbour or anywhere."""
+    j = int(rng.integers(len(X)))
+    u = X[j] - X[i] if j != i else rng.normal(size=X.shape[1])
+    return 2.0 * SPEED * u / np.linalg.norm(u)
+
+
+def test_exact_positions_keep_gamma_over_the_step():
+    """Exact positions (a = 0, lockstep): every true distance stays ≥ γ over the step."""
+    rng = np.random.default_rng(3)
+    worst = np.inf
+    for case in range(600):
+        m, n = 2 + case % 3, 2 + case % 2
+        X, _ = random_case(rng, m, n, 0.0)
+        settings = FilterSettings(GAMMA, 1.0, np.full(m, SPEED))
+        U = np.array([SafetyFilter(i, settings).command(X, aimed_command(rng, X, i), H, None).u
+                      for i in range(m)])
+        worst = min(worst, true_min_distance(X, U, H))
+    print(f'a = 0: worst true distance {worst / GAMMA:.12f} γ over 600 cases')
+    assert worst >= GAMMA * (1 - 1e-12)
+
+
+@pytest.mark.xfail(strict=True, reason=POSE_AGE)
+def test_pose_age_margin_keeps_gamma_for_perturbed_positions():
+    """
+    Positions off by up to r_j·a in each member's view, margin = a: true distances stay ≥ γ.
+
+    2-4 members in 2-D, a = h/4 and a = h, 2000 random cases each. Fails: 11 of the 4000
+    cases come closer than γ (the worst to 0.935 γ), see POSE_AGE.
+    """
+    rng = np.random.default_rng(1)
+    violations, worst = 0, np.inf
+    for a in (H / 4, H):
+        for case in range(2000):
+            m = 2 + case % 3
+            X, views = random_case(rng, m, 2, a)
+            settings = FilterSettings(GAMMA, 1.0, np.full(m, SPEED), deadlock='none')
+            U = np.array([SafetyFilter(i, settings).command(views[i], aimed_command(rng, X, i),
+                                                            H, None, margin=a).u
+                          for i in range(m)])
+            d = true_min_distance(X, U, H)
+            violations += d < GAMMA * (1 - 1e-12)
+            worst = min(worst, d)
+    print(f'{violations} of 4000 cases below γ; worst {worst / GAMMA:.4f} γ')
+    assert violations == 0
+
+
+def counterexample(kind: str) -> tuple[np.ndarray, list[np.ndarray], list[np.ndarray], str,
+                                       float]:
+    """
+    Return (true X, views, LQ commands, deadlock rule, a) of a documented counterexample.
+
+    ``band``: a = h (the realtime default); member 1 stopped at true distance γ; both
+    views (one snapshot) see it √(γ² + (2ra)²) away, rotated: member 0's row only forbids
+    approaching in that view, it turns right (the deadlock rule) and truly comes to
+    0.884 γ. ``views``: a = h/4; true distance γ + 2ra; each member's view sees
+    0.0641 > γ + 2ra, tilted by ±30° of perturbation; both slide the same way across
+    their views and truly approach each other, to 0.9906 γ.
+    """
+    if kind == 'band':
+        a = H
+        ra = SPEED * a
+        X = np.array([[0.0, 0.0], [GAMMA, 0.0]])
+        view = X + np.array([[0.0, -ra], [0.0, ra]])
+        return X, [view, view], [np.array([6.0, 0.0]), np.zeros(2)], 'right_hand', a
+    a = H / 4
+    ra = SPEED * a
+    X = np.array([[0.0, 0.0], [GAMMA + 2 * ra, 0.0]])
+    t = np.radians(30.0)
+    e0, e1 = ra * np.array([-np.cos(t), np.sin(t)]), ra * np.array([np.cos(t), -np.sin(t)])
+    views = [X + np.array([e0, e1]), X + np.array([[e0[0], -e0[1]], [e1[0], -e1[1]]])]
+    u = [6.0 * np.array([np.cos(np.radians(d)), np.sin(np.radians(d))]) for d in (60.0, 120.0)]
+    return X, views, u, 'none', a
+
+
+@pytest.mark.xfail(strict=True, reason=POSE_AGE)
+@pytest.mark.parametrize('kind', ['band', 'views'])
+def test_pose_age_margin_on_the_worst_cases(kind):
+    """The two counterexamples of :func:`counterexample` keep γ (they do not: POSE_AGE)."""
+    X, views, u_lq, rule, a = counterexample(kind)
+    settings = FilterSettings(GAMMA, 1.0, np.full(2, SPEED), deadlock=rule)
+    U = np.array([SafetyFilter(i, settings).command(views[i], u_lq[i], H, None, margin=a).u
+                  for i in range(2)])
+    for view in views:      # every position within r·a of the truth
+        assert np.all(np.linalg.norm(view - X, axis=1) <= SPEED * a * (1 + 1e-12))
+    d = true_min_distance(X, U, H)
+    print(f'{kind}: true distance {d / GAMMA:.4f} γ (views see '
+          f'{[round(float(np.linalg.norm(v[0] - v[1])), 5) for v in views]})')
+    assert d >= GAMMA * (1 - 1e-12)
+
+
+def robust_scale(view: np.ndarray, i: int, target: np.ndarray, a: float, rate: float = 1.0
+                 ) -> np.ndarray:
+    """
+    Scale ``target`` into the robust rows of member i (bisection on λ ∈ [0, 1]).
+
+    The robust half-row of pair ij, with d̂ = x̂_i − x̂_j in i's view, δ = (r_i + r_j)·a
+    and b_low = max(|d̂| − δ, 0)² − γ² (≤ the true b_ij):
+
+        d̂ᵀu − δ|u| ≥ −α·max(b_low, 0) / (4h),   and |u| ≤ r_i.
+
+    It holds dᵀu ≥ d̂ᵀu − δ|u| for the true d, so the two halves sum to the exact rows
+    of safety-notes §2 for the true positions; it is convex and contains u = 0.
+    """
+    m = len(view)
+
+    def ok(u: np.ndarray) -> bool:
+        if np.linalg.norm(u) > SPEED:
+            return False
+        for j in range(m):
+            if j == i:
+                continue
+            d = view[i] - view[j]
+            delta = 2 * SPEED * a
+            low = max(np.linalg.norm(d) - delta, 0.0) ** 2 - GAMMA ** 2
+            if d @ u - delta * np.linalg.norm(u) < -rate * max(low, 0.0) / (4 * H):
+                return False
+        return True
+
+    lo, hi = 0.0, 1.0
+    if ok(target):
+        return target
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if ok(mid * target) else (lo, mid)
+    return lo * target
+
+
+def test_robust_pair_rows_keep_gamma_for_aged_positions():
+    """
+    The robust rows of :func:`robust_scale` keep every true distance ≥ γ (2-D and 3-D).
+
+    On random cases (commands at the boundary of the robust set, every view off by up to
+    r·a) and on the two counterexamples of the filter's inflation.
+    """
+    rng = np.random.default_rng(2)
+    worst = np.inf
+    for a in (H / 4, H, 3 * H):
+        for case in range(400):
+            m, n = 2 + case % 3, 2 + case % 2
+            X, views = random_case(rng, m, n, a)
+            U = np.array([robust_scale(views[i], i, aimed_command(rng, X, i), a)
+                          for i in range(m)])
+            worst = min(worst, true_min_distance(X, U, H))
+    for kind in ('band', 'views'):
+        X, views, u_lq, _, a = counterexample(kind)
+        U = np.array([robust_scale(views[i], i, u_lq[i], a) for i in range(2)])
+        worst = min(worst, true_min_distance(X, U, H))
+    print(f'robust rows: worst true distance {worst / GAMMA:.12f} γ')
+    assert worst >= GAMMA * (1 - 1e-12)
+
+
+# -- lockstep flights equal simulate -----------------------------------------------------------
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('source', ['paper_fig1.yaml', 'swarm3d.yaml'], ids=['2d', '3d'])
+def test_lockstep_fly_with_the_filter_equals_simulate(installed, tmp_path, source):  # noqa: F811
+    """
+    ``fly`` (lockstep, every node its own process) with the filter equals ``simulate_plan``.
+
+    The filter is active on many member-steps (not vacuous); the bag's filter counts
+    (the controllers' final /diagnostics) and the steps with /<member>/cmd_vel_nominal
+    equal simulate's filter log. 2-D: max |Δx| ≤ 1e-9. 3-D: see THREE_D (xfail after the
+    checks that hold).
+    """
+    from team_control.bag import read_flight
+
+    scenario = safety_copy(tmp_path, source)
+    run, plan = offline_run(scenario)
+    log = run.filter_log
+    out = tmp_path / 'fly'
+    start = time.monotonic()
+    figures = source == 'paper_fig1.yaml'      # the figures mark the filtered steps
+    flown = cli(['fly', scenario, '-o', out] + ([] if figures else ['--no-figures']),
+                installed.env())
+    print(flown.stdout, f'fly took {time.monotonic() - start:.1f} s')
+    assert flown.returncode == 0, flown.stdout[-3000:] + flown.stderr[-3000:]
+    bag = read_flight(out / 'bag')
+    assert bag.complete, bag.problem
+    metrics = json.loads((out / 'metrics.json').read_text())
+    expected = run_metrics(run.trajectory, plan.tube, plan.scenario, plan.predicted_cost,
+                           plan.method, plan.plan_id, log.counts())
+    assert metrics['safety_filter'] == expected['safety_filter'] == 'barrier'
+    assert log.active.sum() > 50 and log.active.any(axis=0).all()   # every member filtered
+    for key in ('filter_active_steps', 'containment_relaxed_steps', 'qp_failures'):
+        assert metrics[key] == expected[key], key
+    assert np.array_equal(bag.filter_active, log.active)
+    assert set(bag.controllers) == set(plan.scenario.names)
+    assert all(status['final'] == 'True' for status in bag.controllers.values())
+    assert metrics['separation_ok'] and metrics['min_pairwise_distance'] >= 0.05
+    assert 'filter_solve_us' in metrics['flight']
+    dx = float(np.max(np.abs(bag.trajectory.x - run.trajectory.x)))
+    print(f'{source}: max |Δx| bag vs simulate = {dx:.3g}; filter active on '
+          f'{metrics["filter_active_steps"]} member-steps; max |u − u_LQ| '
+          f'{metrics["max_filter_deviation"]:.6g} vs {expected["max_filter_deviation"]:.6g}')
+    if plan.scenario.dimension == 2:
+        assert dx <= 1e-9
+        assert metrics['max_filter_deviation'] == pytest.approx(
+            expected['max_filter_deviation'], abs=1e-9)
+        assert (out / 'figures').is_dir()
+        return
+    assert dx <= 1e-5
+    assert metrics['max_filter_deviation'] == pytest.approx(expected['max_filter_deviation'],
+                                                            abs=1e-5)
+    if dx > 1e-9:
+        pytest.xfail(THREE_D)
+
+
+# -- a failing QP --------------------------------------------------------------------------
+
+
+def status_listener(flight, statuses: dict[str, dict[str, str]]):
+    """Return a node that keeps each controller's last /diagnostics status values."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.node import Node
+    from team_control.ros import topics
+
+    node = Node('status_listener', context=flight.context)
+
+    def take(msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.name.endswith(': controller'):
+                statuses[status.hardware_id] = {kv.key: kv.value for kv in status.values}
+
+    node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, take, topics.DIAGNOSTICS_QOS)
+    return node
+
+
+LOGGED = {'raises': 'the safety filter raised RuntimeError: daqp exploded',
+          'fails': 'the safety QP gave no solution',
+          'nan': 'the safety filter raised FloatingPointError'}
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('mode', ['raises', 'fails', 'nan'])
+def test_a_failed_qp_never_crashes_a_controller(tmp_path, monkeypatch, capfd, mode):
+    """
+    The QP solver (daqp, in-process) raises, reports a failure, or answers NaN.
+
+    Every controller keeps commanding (zero velocity on those steps), counts the
+    failures in its /diagnostics status, and logs the failure once; the flight completes.
+    A reported failure is the filter's own fallback: the flight then equals ``simulate``
+    with the same solver.
+    """
+    from team_control.testing import team_flight
+
+    path = safety_copy(tmp_path, 'paper_fig1.yaml', steps=100)
+
+    def solve(H, f, A, b, *rest):
+        if mode == 'raises':
+            raise RuntimeError('daqp exploded (test)')
+        n = len(f)
+        if mode == 'fails':
+            return np.zeros(n), 0.0, -5, {}
+        return np.full(n, np.nan), 0.0, 1, {}
+
+    monkeypatch.setattr(safety_filter.daqp, 'solve', solve)
+    statuses: dict[str, dict[str, str]] = {}
+    with team_flight(path) as flight:
+        flight.add(status_listener(flight, statuses))
+        flown = flight.fly(timeout=60)
+        names = tuple(flight.controllers)
+        assert flight.spin_until(lambda: all(statuses.get(name, {}).get('final') == 'True'
+                                             for name in names), timeout=10)
+        failures = {name: c.stats.failures for name, c in flight.controllers.items()}
+        commands = {name: c.commands for name, c in flight.controllers.items()}
+    assert sum(failures.values()) > 0 and all(c == 100 for c in commands.values())
+    for name in names:
+        assert int(statuses[name]['filter.qp_failures']) == failures[name]
+        assert int(statuses[name]['commands']) == 100
+    zero = int(np.sum(np.all(flown.u == 0.0, axis=2)))
+    assert zero >= sum(failures.values())
+    err = capfd.readouterr().err
+    for name in names:
+        if failures[name]:
+            lines = [line for line in err.splitlines()
+                     if f'[{name}.uav_controller]' in line and LOGGED[mode] in line]
+            assert len(lines) == 1, (name, lines)
+    if mode == 'fails':
+        run = simulate_plan(make_plan(load_scenario(path)))
+        assert np.abs(flown.x - run.trajectory.x).max() <= 1e-9
+        assert run.filter_log.counts().qp_failures == sum(failures.values())
+
+
+# -- realtime ----------------------------------------------------------------------------------
+
+
+@pytest.mark.ros
+def test_realtime_flight_with_the_filter_keeps_gamma(installed, tmp_path):  # noqa: F811
+    """paper_fig1 (200 steps of 20 ms) in real time: every pair stays ≥ γ, from the bag."""
+    scenario = safety_copy(tmp_path, 'paper_fig1.yaml', time_scale=4.0)
+    out = tmp_path / 'fly'
+    flown = cli(['fly', scenario, '-o', out, '--realtime', '--no-figures'], installed.env())
+    print(flown.stdout)
+    assert flown.returncode == 0, flown.stdout[-3000:] + flown.stderr[-3000:]
+    metrics = json.loads((out / 'metrics.json').read_text())
+    print(f'realtime: min distance {metrics["min_pairwise_distance"]:.6g} (γ 0.05), filter '
+          f'active on {metrics["filter_active_steps"]} member-steps, missed deadlines '
+          f'{metrics["flight"]["missed_deadlines"]}')
+    assert metrics['complete'] is True and metrics['mode'] == 'realtime'
+    assert metrics['filter_active_steps'] > 0 and metrics['qp_failures'] == 0
+    assert metrics['min_pairwise_distance'] >= 0.05 and metrics['separation_ok']
+
+
+def on_path_scenario(directory: Path) -> Path:
+    """
+    Three members, no coupling (κ = 0, β = 0), a static tube holding them all.
+
+    uav1 flies (0, 0) → (1, 0) and uav3 (0.45, −0.5) → (0.45, 0.5); uav2 drifts slowly
+    along uav1's line, (0.4, 0) → (0.6, 0): wherever it stops, uav1's LQ path (a straight
+    line, independent of the others) goes through it and uav3's passes within 0.05.
+    """
+    path = directory / 'on_path.yaml'
+    eye = [[1.0, 0.0], [0.0, 1.0]]
+    path.write_text(yaml.safe_dump({
+        'name': 'on_path', 'dimension': 2,
+        'horizon': {'t0': 0.0, 'theta': 1.0, 'steps': STEPS}, 'omega': 0.1,
+        'min_separation': 0.05,
+        'members': [{'name': 'uav1', 'start': [0.0, 0.0], 'target': [1.0, 0.0], 'beta': 0.0},
+                    {'name': 'uav2', 'start': [0.4, 0.0], 'target': [0.6, 0.0], 'beta': 0.0},
+                    {'name': 'uav3', 'start': [0.45, -0.5], 'target': [0.45, 0.5],
+                     'beta': 0.0}],
+        'kappa': [[0.0] * 3] * 3,
+        'ellipsoid': {'mode': 'waypoints', 'knots': [
+            {'t': 0.0, 'center': [0.5, 0.0], 'shape': eye},
+            {'t': 1.0, 'center': [0.5, 0.0], 'shape': eye}]},
+        'safety': SAFETY,
+        'flight': {'time_scale': 4.0, 'length_scale': 10.0, 'altitude': 50.0}},
+        sort_keys=False))
+    return path
+
+
+@pytest.mark.ros
+def test_realtime_killed_controller_is_avoided_by_the_others(installed, tmp_path):  # noqa: F811
+    """
+    SIGKILL uav2's controller at step 20 of 200 (real time): the simulator stops uav2.
+
+    uav1 and uav3 keep γ from it to the end (from the bag), although their LQ paths go
+    through (or within γ of) where it stopped: without the filter they would not.
+    """
+    from team_control.bag import read_flight
+
+    scenario = on_path_scenario(tmp_path)
+    out = tmp_path / 'fly'
+    fly = start_cli(['fly', scenario, '-o', out, '--realtime', '--no-figures'],
+                    installed.env(), tmp_path / 'fly.log')
+    try:
+        pids = read_pids(out)
+        wait_for_line(out / 'logs' / 'kinematic_simulator.log', 'step 20/200', 60.0, fly)
+        os.killpg(pids['processes']['controller_uav2'], signal.SIGKILL)
+        status = fly.wait(120)
+    finally:
+        stop_process(fly)
+    text = (tmp_path / 'fly.log').read_text()
+    print(text)
+    assert status == 0, text
+    assert 'controller_uav2 exited' in text
+    flight = read_flight(out / 'bag')
+    assert flight.complete, flight.problem
+    x = flight.trajectory.x
+    # uav2 stopped for good early in the flight
+    moving = np.flatnonzero(np.any(np.diff(x[:, 1], axis=0) != 0.0, axis=1))
+    stopped_at = int(moving[-1]) + 1 if len(moving) else 0
+    assert stopped_at < STEPS // 4, stopped_at
+    stop = x[-1, 1]
+    # unfiltered (the LQ alone), uav1 and uav3 would come within γ of where uav2 stopped
+    lq, _ = offline_run(scenario_copy(tmp_path, scenario, safety={'filter': 'none'}))
+    lq_path = lq.trajectory.x
+    for i in (0, 2):
+        unfiltered = min(closest(lq_path[k, i] - stop, lq_path[k + 1, i] - lq_path[k, i], 1.0)
+                         for k in range(STEPS))
+        kept = min(closest(x[k, i] - x[k, 1], (x[k + 1, i] - x[k, i]) - (x[k + 1, 1] - x[k, 1]),
+                           1.0) for k in range(STEPS))
+        print(f'{flight.scenario.names[i]}: unfiltered {unfiltered:.4g} from the stopped uav2, '
+              f'flown {kept:.6g} (γ 0.05)')
+        assert unfiltered < 0.05
+        assert kept >= 0.05
+    metrics = json.loads((out / 'metrics.json').read_text())
+    assert metrics['min_pairwise_distance'] >= 0.05 and metrics['separation_ok']
+    assert metrics['flight']['zero_commands'] > 0
+    assert 'uav2' not in flight.controllers or flight.controllers['uav2']['final'] == 'False'
