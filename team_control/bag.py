@@ -20,9 +20,10 @@ Uses the rosbags library only; never imports rclpy, so ``team-control report BAG
   the sum over the controllers of their last status (``filter.active_steps``,
   ``filter.max_deviation``, ``filter.relaxed_steps``, ``filter.qp_failures``; each
   controller sends its totals right after commanding the final step, and the recorder
-  waits for them), and :attr:`FlightBag.filter_active`, (steps, m) booleans: True where
-  /<member>/cmd_vel_nominal holds a message for the step (stamp → step), i.e. where the
-  filter changed the member's command. A controller whose final status is missing
+  waits for them), and :attr:`FlightBag.filter_active`, (steps, m) booleans: True on the
+  steps where the filter changed the member's command — the runs in the controller's
+  last ``filter.active_runs``, and the steps of any /<member>/cmd_vel_nominal message
+  (published with ``publish_nominal``). A controller whose final status is missing
   (killed mid-flight) counts with its last periodic one, and if it has none, with its
   /cmd_vel_nominal messages as its active steps.
 
@@ -194,7 +195,8 @@ def read_flight(bag_path: str | Path) -> FlightBag:
     filter_counts = active = None
     if scenario.safety.enabled:
         active = np.zeros((trajectory.steps, len(names)), dtype=bool)
-        for i, steps in enumerate(nominal):
+        for i, (name, steps) in enumerate(zip(names, nominal)):
+            steps = steps | _active_runs(controllers.get(name, {}).get('filter.active_runs', ''))
             flown = [k for k in steps if 0 <= k < trajectory.steps]
             active[flown, i] = True
         filter_counts = _filter_counts(names, controllers, nominal)
@@ -205,6 +207,18 @@ def read_flight(bag_path: str | Path) -> FlightBag:
                      predicted_cost=predicted, simulator=simulator,
                      message_counts=counts, controllers=controllers,
                      filter_counts=filter_counts, filter_active=active)
+
+
+def _active_runs(text: str) -> set[int]:
+    """Return the steps of a controller's ``filter.active_runs`` ('3-7,12-12'; '' for none)."""
+    steps: set[int] = set()
+    for run in filter(None, text.split(',')):
+        try:
+            first, last = (int(k) for k in run.split('-'))
+        except ValueError:
+            raise FlightBagError(f'bad filter.active_runs entry {run!r} in /diagnostics') from None
+        steps.update(range(first, last + 1))
+    return steps
 
 
 def _filter_counts(names: tuple[str, ...], controllers: dict[str, dict[str, str]],

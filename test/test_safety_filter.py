@@ -317,9 +317,8 @@ def test_conic_fallback_is_the_same_optimum(n, with_tube):
     """
     The clarabel path (steps the cutting planes do not settle) solves the same problem.
 
-    FAILS at present: clarabel at its default tolerances (gap 1e-8) leaves u up to
-    ~5e-5 off the optimum (objective ~1e-8 above it). Safety is not affected: the
-    answer is feasible and the final scaling keeps (12) and (13).
+    Clarabel alone (gap 1e-8) leaves u up to ~5e-5 off the optimum; the filter's polish
+    (daqp on the supporting planes at clarabel's answer) brings it to the optimum.
     """
     errors = []
     cases = step_cases(n, with_tube, 30, 77 + n + 10 * with_tube)
@@ -329,6 +328,8 @@ def test_conic_fallback_is_the_same_optimum(n, with_tube):
         step = None if tube is None else TubeStep(tube[0], whitening(tube[1]))
         u, status = member._conic(np.eye(n), -u_lq, A, b, X[i], h, step)
         assert status in ('Solved', 'AlmostSolved')
+        u, _ = member._polish(np.eye(n), -u_lq, A, b, X[i], X[i].tolist(), h, step, u)
+        assert u is not None
         expected = reference(X, i, u_lq, h, gamma, rate, speeds[i], tube)
         error = float(np.abs(u - expected).max())
         if error > OPTIMUM_TOL * max(1.0, speeds[i]):

@@ -4,18 +4,18 @@ The safety filter in flight, and the pose-age bound of realtime flights.
 The controllers' SafetyFilter against ``simulate``'s:
 
 * Lockstep ``fly`` (every node its own process, a bag) with the filter equals
-  ``simulate_plan`` in 2-D; the filter counts read back from the bag equal simulate's
-  (2-D and 3-D). In 3-D the trajectories agree only to ~1e-6, for two reasons outside
-  the ROS side, measured here: see THREE_D.
+  ``simulate_plan`` to 1e-9 in 2-D and 3-D; the filter counts read back from the bag
+  equal simulate's.
 * A controller whose solver raises, fails or answers NaN commands zero velocity, counts
   the failure on /diagnostics and logs it once; the flight goes on.
 * Realtime: the filter keeps γ; a controller killed mid-flight (its UAV stopped by the
   simulator's command timeout) is avoided by the others, which would otherwise fly
   through it.
 * The pose-age bound (pure numerics): positions off by up to r_j·a each, margin a.
-  The filter's inflation γ → γ + (r_i + r_j)·a does **not** keep the true distances ≥ γ:
-  counterexamples below (strict xfail, see POSE_AGE). A robust form of the pair rows
-  that does keep them is checked on random and on those worst cases.
+  A plain inflation γ → γ + (r_i + r_j)·a of the pair rows would not keep the true
+  distances ≥ γ (the two counterexamples below, found against it: POSE_AGE); the
+  filter's robust rows (SafetyFilter.robust_rows) do, on random and on those worst
+  cases, and so does an independent bisection on the same rows (robust_scale).
 
 Flights use copies of the shipped scenarios with 200 steps (scenario_files.py), so each
 takes a few seconds. Networking: the session's localhost-only domain (conftest.py).
@@ -46,16 +46,14 @@ SAFETY = {'filter': 'barrier', 'max_speed': 3.0}
 STEPS = 200
 
 THREE_D = (
-    'lockstep 3-D flight with the filter equals simulate only to ~1e-6, not 1e-9: (1) the '
-    "controller's LQ command −(K_k[i] X + k_k[i]) from its own rows differs in the last bit "
-    "from row i of simulate's team product K_k X (OpenBLAS dgemv on 3 x 24 vs 24 x 24: 811 of "
-    '1600 member-steps of swarm3d; none in 2-D); (2) positions in metres round-trip with '
-    '1-ulp errors for length_scale 10, and the filter answers through clarabel (after 5 '
-    'daqp cutting-plane rounds, ~4 % of the active member-steps of swarm3d) only to ~1e-8, '
-    'so 1-ulp input differences become 1e-8 command differences. With simulate computing '
-    'each member from its own rows and power-of-two scales the flight is bit-identical.')
+    'lockstep 3-D flight with the filter must equal simulate to 1e-9. Causes of a gap seen '
+    'before: (1) simulate took row i of the team product K_k X, the controller its own rows '
+    '(OpenBLAS: last-bit differences; now simulate uses the rows of each member); (2) daqp '
+    'at its default primal tolerance 1e-6 and clarabel at 1e-8 turned the 1-ulp differences '
+    'of positions round-tripped through metres into 1e-8 command differences (now daqp runs '
+    'at 1e-12, the cutting planes to 1e-13, and the conic answer is polished).')
 
-POSE_AGE = (
+POSE_AGE = (   # why the filter uses robust rows, not an inflated gamma
     'the inflation gamma -> gamma + (r_i + r_j) a of the pair rows does not hold (13) for '
     'positions off by up to r_j a: the direction of d_ij is off by up to delta / |d_ij|, '
     'delta = (r_i + r_j) a, so a member moving across its own view of d_ij truly approaches '
@@ -133,13 +131,13 @@ def test_exact_positions_keep_gamma_over_the_step():
     assert worst >= GAMMA * (1 - 1e-12)
 
 
-@pytest.mark.xfail(strict=True, reason=POSE_AGE)
 def test_pose_age_margin_keeps_gamma_for_perturbed_positions():
     """
     Positions off by up to r_j·a in each member's view, margin = a: true distances stay ≥ γ.
 
-    2-4 members in 2-D, a = h/4 and a = h, 2000 random cases each. Fails: 11 of the 4000
-    cases come closer than γ (the worst to 0.935 γ), see POSE_AGE.
+    2-4 members in 2-D, a = h/4 and a = h, 2000 random cases each. With the plain
+    inflation of γ (before the robust rows) 11 of the 4000 cases came closer than γ (the
+    worst to 0.935 γ), see POSE_AGE.
     """
     rng = np.random.default_rng(1)
     violations, worst = 0, np.inf
@@ -186,10 +184,9 @@ def counterexample(kind: str) -> tuple[np.ndarray, list[np.ndarray], list[np.nda
     return X, views, u, 'none', a
 
 
-@pytest.mark.xfail(strict=True, reason=POSE_AGE)
 @pytest.mark.parametrize('kind', ['band', 'views'])
 def test_pose_age_margin_on_the_worst_cases(kind):
-    """The two counterexamples of :func:`counterexample` keep γ (they do not: POSE_AGE)."""
+    """The two counterexamples of :func:`counterexample` (against an inflated γ) keep γ."""
     X, views, u_lq, rule, a = counterexample(kind)
     settings = FilterSettings(GAMMA, 1.0, np.full(2, SPEED), deadlock=rule)
     U = np.array([SafetyFilter(i, settings).command(views[i], u_lq[i], H, None, margin=a).u
@@ -274,8 +271,7 @@ def test_lockstep_fly_with_the_filter_equals_simulate(installed, tmp_path, sourc
 
     The filter is active on many member-steps (not vacuous); the bag's filter counts
     (the controllers' final /diagnostics) and the steps with /<member>/cmd_vel_nominal
-    equal simulate's filter log. 2-D: max |Δx| ≤ 1e-9. 3-D: see THREE_D (xfail after the
-    checks that hold).
+    equal simulate's filter log. max |Δx| ≤ 1e-9 in 2-D and 3-D (THREE_D).
     """
     from team_control.bag import read_flight
 
@@ -313,11 +309,11 @@ def test_lockstep_fly_with_the_filter_equals_simulate(installed, tmp_path, sourc
             expected['max_filter_deviation'], abs=1e-9)
         assert (out / 'figures').is_dir()
         return
-    assert dx <= 1e-5
+    # 3-D: positions round-trip through metres with 1-ulp errors; the filter's answer is
+    # exact to its tolerances (daqp at 1e-12, cutting planes to 1e-13), so they stay small
+    assert dx <= 1e-9, THREE_D
     assert metrics['max_filter_deviation'] == pytest.approx(expected['max_filter_deviation'],
-                                                            abs=1e-5)
-    if dx > 1e-9:
-        pytest.xfail(THREE_D)
+                                                            abs=1e-9)
 
 
 # -- a failing QP --------------------------------------------------------------------------
@@ -342,7 +338,7 @@ def status_listener(flight, statuses: dict[str, dict[str, str]]):
 
 LOGGED = {'raises': 'the safety filter raised RuntimeError: daqp exploded',
           'fails': 'the safety QP gave no solution',
-          'nan': 'the safety filter raised FloatingPointError'}
+          'nan': 'the safety QP gave no solution'}   # the filter itself refuses a NaN
 
 
 @pytest.mark.ros
@@ -360,7 +356,7 @@ def test_a_failed_qp_never_crashes_a_controller(tmp_path, monkeypatch, capfd, mo
 
     path = safety_copy(tmp_path, 'paper_fig1.yaml', steps=100)
 
-    def solve(H, f, A, b, *rest):
+    def solve(H, f, A, b, *rest, **settings):
         if mode == 'raises':
             raise RuntimeError('daqp exploded (test)')
         n = len(f)

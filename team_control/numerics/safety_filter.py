@@ -21,10 +21,14 @@ and a stopped member keeps its half.
 
 **How it is solved.** The linear rows and outer cutting planes of the two convex sets
 (the ball of P_i, the containment ellipsoids) go to daqp (a dense active-set QP
-solver), whose exit flag is checked on every call. Each round adds the supporting
-hyperplane of every set the current solution still violates (at its radial point in
-the set's own metric), until the violation is below ``tolerance``; an outer
-approximation that is infeasible proves the true problem infeasible. When containment
+solver, primal tolerance PRIMAL_TOL = 1e-12), whose exit flag — and the finiteness of
+its answer — is checked on every call. Each round adds the supporting hyperplane of
+every set the current solution still violates (at its radial point in the set's own
+metric), until the violation is below TOLERANCE (1e-13); an outer approximation that
+is infeasible proves the true problem infeasible. A step that does not settle in
+MAX_ROUNDS goes to clarabel with the ball and ellipsoids as second-order cones (status
+checked), and clarabel's answer (accurate to ~1e-8) is polished by daqp on the
+supporting planes at it, which land within rounding of the optimum. When containment
 cannot be held with (12) and (13), it is **relaxed**: the member takes the command
 that brings it closest into the tube (min Σ_e |W_e(x_i + s_e u − q_e)|² under (12),
 (13)), and the step is counted. A final scaling u ← λu, λ ∈ [0, 1], puts the answer
@@ -39,18 +43,27 @@ axis, z in 3-D), on the steps where ū_i itself is not admissible. This changes 
 which admissible command is closest, never the constraints; symmetric jams
 (antipodal swaps) then resolve as a roundabout. Progress is still not guaranteed.
 
-**Pose age** (realtime): positions up to ``age`` old can be off by r_j·age each; the
-filter then uses γ + (r_i + r_j)·age in b_ij (``margin``), which restores (13) for
-the true positions (safety-notes §2).
+**Pose age** (realtime, ``margin`` > 0): positions up to ``age`` old can be off by
+r_j·age each, so the relative position d̂_ij a member holds is within δ_ij =
+(r_i + r_j)·age of the truth. The filter then uses the robust rows of
+:meth:`SafetyFilter.robust_rows`, 2h d̂ᵀu − 2hδ|u| ≥ −α max(b_low, 0)/2 with
+b_low = max(|d̂| − δ, 0)² − γ²: since dᵀu ≥ d̂ᵀu − δ|u| for the true d, the two halves
+again add up to the exact pair constraint, and (13) holds on the whole held step for
+the TRUE positions. (A plain inflation γ → γ + δ, which safety-notes §2 suggests, does
+not: test/test_safety_flight.py keeps its two counterexamples.) The rows are
+second-order cones containing u = 0: cut like the ball, a cone in clarabel, scaled like
+the rest. The guarantee assumes each command is held at most h/α (α = 1: one step).
 
-**Cost** (bench/safety.py). A step costs a few µs of numpy per call on arrays of 2–3
-entries, so the filter keeps numpy for every number that reaches the answer (the pair
-rows, the cuts, the QP data, the final scaling: bit for bit the same arithmetic as
-before) and decides the yes/no questions (is ū_i admissible, which set does a QP answer
-still violate, does it need scaling) on Python floats with a guard far above their
-rounding; a question within the guard of its threshold is decided by the numpy
-expression itself, so every decision is the one numpy would take. daqp gets its lower
-bounds (−1e30, its own default) from a cache, which halves its per-call overhead.
+**Cost** (bench/safety.py). On arrays of 2–3 entries every numpy call costs about a
+µs, so the filter computes every number that reaches the answer (the cuts, the QP data,
+the final scaling) with the same numpy expressions as the plain implementation, or, for
+the pair rows of teams up to FLOAT_PAIRS_MAX, with the same IEEE operations on Python
+floats (bit for bit the same rows); the yes/no questions (is ū_i admissible, which set
+does a QP answer still violate, must it be scaled) are decided on Python floats with a
+guard far above their rounding, and a question within the guard of its threshold by the
+numpy expression itself, so every decision is the one numpy would take. Far pairs are
+dropped by a distance bound before the exact row test; daqp gets its lower bounds
+(−1e30, its own default) from a cache, which halves its per-call overhead.
 """
 
 from __future__ import annotations
@@ -66,7 +79,7 @@ from scipy import sparse
 
 RIGHT_HAND_GAIN = 0.5
 """η of the right-hand rule: the sideways share added to ū_i when it is not admissible."""
-TOLERANCE = 1e-10
+TOLERANCE = 1e-13
 """Cutting planes stop once each convex set is violated by less than this (relative)."""
 CONTAINMENT_LEVEL = 1.0 - 1e-7
 """The containment bound the filter enforces: (x − q)ᵀQ⁻¹(x − q) ≤ 1 − 1e-7 (room for
@@ -75,7 +88,13 @@ SEPARATION_ROOM = 1e-9
 """The filter keeps pairs γ (1 + 1e-9) apart: room for rounding, so flown distances stay ≥ γ."""
 SPEED_ROOM = 1e-12
 """The final scaling aims at |u| ≤ r (1 − 1e-12): rounding never takes a command past r."""
+PRIMAL_TOL = 1e-12
+"""daqp's primal feasibility tolerance (its default 1e-6 lets the cutting planes stall
+~1e-6 outside the ball, and send the step to the slower conic solver)."""
 MAX_ROUNDS = 5
+POLISH_ROUNDS = 30
+"""Rounds of the polish after the conic solver (rare steps; an ill-conditioned relaxed
+objective converges slowly). Without convergence its last iterate is used."""
 """daqp cutting-plane rounds before the step goes to the conic solver (clarabel)."""
 _EXIT_OPTIMAL = (1, 2)
 _EYE = {n: np.eye(n) for n in (1, 2, 3)}
@@ -89,6 +108,9 @@ _CUT_LEVEL = CONTAINMENT_LEVEL + TOLERANCE
 _NO_ROWS = {n: (np.zeros((1, n)), np.ones(1)) for n in (1, 2, 3)}
 _LOWER: dict[int, np.ndarray] = {}
 _count = np.count_nonzero
+FLOAT_PAIRS_MAX = 32
+"""Teams up to this size build their pair rows on Python floats (bit for bit numpy's),
+larger ones in numpy (a Python loop over m − 1 pairs then costs more than numpy's calls)."""
 """Number of True entries: ``bool(_count(mask))`` is ``mask.any()`` at a third of its cost."""
 
 
@@ -108,6 +130,11 @@ def _csc(M: np.ndarray) -> sparse.csc_matrix:
 
 _UPPER_EYE = {n: _csc(np.triu(np.eye(n))) for n in (1, 2, 3)}
 """The conic problem's P for H = I (clarabel only reads it)."""
+
+
+def _finite(u: np.ndarray) -> bool:
+    """Return whether every entry of a solver's answer is a finite number."""
+    return bool(np.isfinite(u).all())
 
 
 def _lower(rows: int) -> np.ndarray:
@@ -306,6 +333,7 @@ class SafetyFilter:
         # r_i + r_j for every j, 0 for j = i (that row is never kept: its distance is inf)
         self._speed_sum = np.where(np.arange(self._m) == index, 0.0, self.r + speeds)
         self._speed_max = float(self._speed_sum.max())
+        self._speed_sum_list = self._speed_sum.tolist()
         self._gamma2 = settings.gamma ** 2
         self._room = settings.gamma * (1.0 + SEPARATION_ROOM)
         self._room2 = self._room ** 2
@@ -317,6 +345,8 @@ class SafetyFilter:
         self._ball_above = self._ball * self._ball * (1.0 + 1e3 * _GUARD)
         self._ball_below = self._ball * self._ball * (1.0 - 1e3 * _GUARD)
         self._right_hand = settings.deadlock == 'right_hand'
+        self._robust: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        """The robust pair rows (A, b, c) of the step being solved with aged positions."""
 
     # constraints ----------------------------------------------------------------------
 
@@ -331,27 +361,49 @@ class SafetyFilter:
         only a pair already closer than γ keeps b_ij < 0 (move apart). A row with
         2h |d_ij| r_i ≤ α b_ij / 2 cannot bind for |u| ≤ r_i and is left out.
         """
+        X = np.asarray(X, dtype=float)
+        h = float(h)
+        if self._floats_ok(X, margin):
+            pairs = self._pairs_floats(X.tolist(), h, margin)
+            if pairs is not None:
+                return self._arrays(*pairs, X.shape[1])
+        return self._pairs_numpy(X, h, margin)
+
+    def _floats_ok(self, X: np.ndarray, margin: float) -> bool:
+        """Return whether :meth:`_pairs_floats` applies (small team, n ≤ 3, margin ≥ 0)."""
+        return self._m <= FLOAT_PAIRS_MAX and X.shape[1] <= 3 and margin >= 0.0
+
+    def _cutoff(self, reach: float, margin: float) -> float:
+        """
+        Return the distance beyond which no pair row can be near (inf: do not prune).
+
+        For |d| ≥ γ_ij a row is near iff α/2 (|d|² − γ_ij²) < 2h r_i |d| (= reach·|d|),
+        i.e. |d| < D* = (reach + √(reach² + (α γ_ij)²)) / α, increasing in γ_ij. Rows
+        beyond D* (1 + 1e-6), far beyond rounding, are left out before the exact test.
+        """
+        rate = self.settings.rate
+        if not (rate > 0.0 and margin >= 0.0 and reach >= 0.0):
+            return math.inf
+        gamma = self._room + margin * self._speed_max if margin else self._room
+        return (reach + math.sqrt(reach * reach + (rate * gamma) ** 2)) / rate * (1.0 + 1e-6)
+
+    def _pairs_numpy(self, X: np.ndarray, h: float, margin: float
+                     ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`pair_rows` in numpy (any team size)."""
         d = X[self.index] - X
         dist2 = np.add.reduce(d * d, axis=1)   # = (d * d).sum(axis=1)
         dist2[self.index] = math.inf   # i's own row: b = inf, never near
         reach = 2.0 * h * self.r
-        # Far pairs, cheaply: for |d| ≥ γ_ij a row is near iff α/2 (|d|² − γ_ij²) < 2h r_i |d|,
-        # i.e. |d| < D* = (2h r_i + √((2h r_i)² + (α γ_ij)²)) / α. Rows beyond D* (1 + 1e-6),
-        # far beyond rounding, are left out before the exact test below.
-        gamma = self._room + margin * self._speed_max if margin else self._room
-        rate = self.settings.rate
-        cutoff = math.inf
-        if rate > 0.0 and margin >= 0.0 and reach >= 0.0:
-            cutoff = (reach + math.sqrt(reach * reach + (rate * gamma) ** 2)) / rate * (1.0 + 1e-6)
-        if cutoff < math.inf:
+        cutoff = self._cutoff(reach, margin)
+        if cutoff < math.inf and np.minimum.reduce(dist2) == np.minimum.reduce(dist2):
+            # (no nan distance: a nan would have turned the b < 0 test below off for all rows)
             close = dist2 < cutoff * cutoff
             if not _count(close):
                 return np.empty((0, X.shape[1])), np.empty(0)
             d, dist2 = d[close], dist2[close]
-            if margin:
-                gamma = self._room + margin * self._speed_sum[close]
-        elif margin:
-            gamma = self._room + margin * self._speed_sum
+            gamma = self._room + margin * self._speed_sum[close] if margin else None
+        else:
+            gamma = self._room + margin * self._speed_sum if margin else None
         if margin:
             b = dist2 - gamma * gamma
         else:
@@ -362,6 +414,107 @@ class SafetyFilter:
         rhs = self._half_rate * b
         near = reach * np.sqrt(dist2) > rhs
         return (-2.0 * h) * d[near], rhs[near]
+
+    def _pairs_floats(self, Xl: list, h: float, margin: float
+                      ) -> tuple[list, list] | None:
+        """
+        :meth:`pair_rows` on Python floats, as (rows, rhs) lists; None if a distance is nan.
+
+        The same numbers bit for bit: every step is one IEEE operation on the same
+        operands as in numpy, and |d|² is summed left to right as numpy sums 2–3 terms.
+        Per-row clamping equals numpy's (applied to all rows when any b < 0) because a
+        row with b ≥ 0 and margin ≥ 0 is at least γ apart, where the clamp keeps b.
+        """
+        i = self.index
+        xi = Xl[i]
+        n = len(xi)
+        reach = 2.0 * h * self.r
+        scale = -2.0 * h
+        cutoff = self._cutoff(reach, margin)
+        cut2 = cutoff * cutoff
+        room2, gamma2, half = self._room2, self._gamma2, self._half_rate
+        sums = self._speed_sum_list
+        rows, rhs = [], []
+        for j, xj in enumerate(Xl):
+            if j == i:
+                continue
+            if n == 3:
+                d0, d1, d2 = xi[0] - xj[0], xi[1] - xj[1], xi[2] - xj[2]
+                dist2 = d0 * d0 + d1 * d1 + d2 * d2
+            elif n == 2:
+                d0, d1 = xi[0] - xj[0], xi[1] - xj[1]
+                dist2 = d0 * d0 + d1 * d1
+            else:
+                d0 = xi[0] - xj[0]
+                dist2 = d0 * d0
+            if not dist2 < cut2:
+                if dist2 != dist2:
+                    return None
+                continue
+            if margin:
+                gamma = self._room + margin * sums[j]
+                b = dist2 - gamma * gamma
+            else:
+                b = dist2 - room2
+            if b < 0.0:
+                b = 0.0 if dist2 >= gamma2 else dist2 - gamma2
+            b = half * b
+            if reach * math.sqrt(dist2) > b:
+                rows.append([scale * d0, scale * d1, scale * d2] if n == 3
+                            else [scale * d0, scale * d1] if n == 2 else [scale * d0])
+                rhs.append(b)
+        return rows, rhs
+
+    @staticmethod
+    def _arrays(rows: list, rhs: list, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """Return pair rows given as lists as the arrays (A, b) of :meth:`pair_rows`."""
+        if not rows:
+            return np.empty((0, n)), np.empty(0)
+        return np.array(rows), np.array(rhs)
+
+    @staticmethod
+    def _rows_hold(rows: list, rhs: list, u: list) -> bool | None:
+        """
+        Return whether A u ≤ b on every row as numpy's A @ u decides it (None: too close).
+
+        Each row is decided on floats with a guard of _GUARD Σ_a |A_ja u_a|, far above
+        the difference to numpy's sum; a row within it is left to numpy (None).
+        """
+        for row, c in zip(rows, rhs):
+            terms = [a * b for a, b in zip(row, u)]
+            lhs = sum(terms)
+            guard = _GUARD * sum(abs(t) for t in terms)
+            if lhs > c + guard:
+                return False
+            if not lhs <= c - guard:
+                return None
+        return True
+
+    def robust_rows(self, X: np.ndarray, h: float, age: float
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """
+        Return member i's pair halves for positions up to ``age`` old: A u + c|u| ≤ b.
+
+        Every position may be off by r_j·age, so d̂_ij = x̂_i − x̂_j is within δ_ij =
+        (r_i + r_j)·age of the true d_ij. Row j,
+
+            −2h d̂_ijᵀu + 2h δ_ij |u| ≤ α max(b_low, 0) / 2,
+            b_low = max(|d̂_ij| − δ_ij, 0)² − γ²  (≤ the true b_ij),
+
+        implies the exact half for the TRUE positions (dᵀu ≥ d̂ᵀu − δ|u|), so the two
+        members' halves again add up to the pair constraint of §2 and (13) holds on the
+        whole step. It is a second-order cone containing u = 0. Returns A (k, n), b (k,)
+        and c = 2h δ (k,) for the rows that can bind.
+        """
+        X = np.asarray(X, dtype=float)
+        d = X[self.index] - X[self.others]
+        dist = np.sqrt((d * d).sum(axis=1))
+        delta = age * self._speed_sum[self.others]
+        low = np.maximum(dist - delta, 0.0)
+        b = self._half_rate * np.maximum(low * low - self._room2, 0.0)
+        c = 2.0 * h * delta
+        near = (2.0 * h * self.r) * (dist + delta) > b
+        return (-2.0 * h) * d[near], b[near], c[near]
 
     @staticmethod
     def _containment(x: np.ndarray, u: np.ndarray, h: float, tube: TubeStep
@@ -433,17 +586,57 @@ class SafetyFilter:
                 A_all, b_all = A_buf[:rows], b_buf[:rows]
             if rows == 0:
                 A_all, b_all = _NO_ROWS[n] if n in _NO_ROWS else (np.zeros((1, n)), np.ones(1))
-            u, _, flag, _ = daqp.solve(H, f, A_all, b_all, _lower(len(b_all)))
+            u, _, flag, _ = daqp.solve(H, f, A_all, b_all, _lower(len(b_all)),
+                                       primal_tol=PRIMAL_TOL)
             count += 1
             if flag not in _EXIT_OPTIMAL:
                 return None, int(flag), count
+            if not _finite(u):
+                return None, 0, count   # an "optimal" answer that is not a number: a failure
             probe = u
         if self._violated(probe, x, xl, h, tube) is None:
             return probe, 1, count
         u, status = self._conic(H, f, A, b, x, h, tube)
-        if u is not None:
-            return u, 1, count + 1
-        return None, (_EXIT_INFEASIBLE if 'Infeasible' in status else 0), count + 1
+        if u is None:
+            return None, (_EXIT_INFEASIBLE if 'Infeasible' in status else 0), count + 1
+        polished, solves = self._polish(H, f, A, b, x, xl, h, tube, u)
+        return (u if polished is None else polished), 1, count + 1 + solves
+
+    def _polish(self, H: np.ndarray, f: np.ndarray, A: np.ndarray, b: np.ndarray,
+                x: np.ndarray, xl: list, h: float, tube: TubeStep | None, u: np.ndarray
+                ) -> tuple[np.ndarray | None, int]:
+        """
+        Refine the conic answer ``u`` (accurate to ~1e-8) to the cutting planes' accuracy.
+
+        The supporting hyperplanes of the ball and the ellipsoids at ``u``'s radial points
+        approximate those sets to second order near the optimum, so daqp on them lands
+        within ~1e-16 of it; then the usual rounds. Returns (u or None, solves).
+        """
+        n = len(xl)
+        cuts = [(u / math.sqrt(float(u @ u)), self.r)] if float(u @ u) > 0.0 else []
+        if tube is not None:
+            cuts += [self._containment_cut(x, u, h, tube, e) for e in (0, 1)
+                     if self._containment(x, u, h, tube)[e] > 0.0]
+        rows = np.concatenate([A.reshape(-1, n)] + [a[None, :] for a, _ in cuts])
+        rhs = np.concatenate([b] + [np.array([c]) for _, c in cuts])
+        solves = 0
+        best = None
+        for _ in range(POLISH_ROUNDS):
+            v, _, flag, _ = daqp.solve(H, f, rows, rhs, _lower(len(rhs)), primal_tol=PRIMAL_TOL)
+            solves += 1
+            if flag not in _EXIT_OPTIMAL or not _finite(v):
+                # e.g. cycling on nearly parallel cuts: the last optimal iterate stands
+                return best, solves
+            best = v
+            more = self._violated(v, x, xl, h, tube)
+            if more is None:
+                return v, solves
+            rows = np.concatenate([rows] + [a[None, :] for a, _ in more])
+            rhs = np.concatenate([rhs] + [np.array([c]) for _, c in more])
+        # not settled to TOLERANCE (an ill-conditioned objective converges linearly): the
+        # last iterate is still far closer than the conic answer; the final scaling makes
+        # (12)-(13) exact and command() re-checks containment
+        return v, solves
 
     def _conic(self, H: np.ndarray, f: np.ndarray, A: np.ndarray, b: np.ndarray,
                x: np.ndarray, h: float, tube: TubeStep | None) -> tuple[np.ndarray | None, str]:
@@ -462,6 +655,12 @@ class SafetyFilter:
                 W = tube.whiten[e]
                 rows += [np.zeros((1, n)), -s * W]
                 rhs += [np.array([np.sqrt(CONTAINMENT_LEVEL)]), W @ (x - tube.centers[e])]
+                cones.append(clarabel.SecondOrderConeT(n + 1))
+        if self._robust is not None:
+            for a_j, b_j, c_j in zip(*self._robust):
+                # ‖c_j u‖ ≤ b_j − a_jᵀu
+                rows += [a_j[None, :], -c_j * np.eye(n)]
+                rhs += [np.array([b_j]), np.zeros(n)]
                 cones.append(clarabel.SecondOrderConeT(n + 1))
         if not len(b):
             rows, rhs, cones = rows[1:], rhs[1:], cones[1:]
@@ -490,6 +689,8 @@ class SafetyFilter:
         is within the guard of its bound); the cuts themselves are computed in numpy.
         """
         cuts = []
+        if self._robust is not None:
+            cuts += self._robust_cuts(u)
         ul = u.tolist()
         u2 = _square(ul)
         if u2 > self._ball_above or (u2 >= self._ball_below
@@ -511,6 +712,29 @@ class SafetyFilter:
                     if violated:
                         cuts.append(self._containment_cut(x, u, h, tube, e))
         return cuts or None
+
+    def _robust_cuts(self, u: np.ndarray) -> list[tuple[np.ndarray, float]]:
+        """Return the cuts (A_j + c_j u/|u|)ᵀv ≤ b_j of the robust rows ``u`` violates."""
+        A, b, c = self._robust
+        speed = math.sqrt(float(u @ u))
+        if not len(b) or speed == 0.0:
+            return []
+        lhs = A @ u + c * speed
+        bad = lhs > b + TOLERANCE * np.maximum(1.0, np.abs(b))
+        return [(A[j] + c[j] * (u / speed), float(b[j])) for j in np.flatnonzero(bad)]
+
+    def _robust_scale(self, u: np.ndarray) -> np.ndarray | None:
+        """Scale u into the robust rows (a star set around 0), or None if rounding defeats it."""
+        A, b, c = self._robust
+        if not len(b):
+            return u
+        speed = math.sqrt(float(u @ u))
+        lhs = A @ u + c * speed
+        over = lhs > b
+        if _count(over):
+            u = u * (float(np.min(b[over] / lhs[over])) * (1.0 - SPEED_ROOM))
+            lhs = A @ u + c * math.sqrt(float(u @ u))
+        return u if not _count(lhs > b) else None
 
     def _into_star(self, u: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray | None:
         """
@@ -564,18 +788,40 @@ class SafetyFilter:
 
         ``X`` (m, n) are the positions at the start of the step (plan units), ``h`` the
         held step (plan time), ``tube`` where containment is checked (None: not
-        enforced), ``margin`` the pose age that inflates γ (plan time; 0 in lockstep).
+        enforced), ``margin`` the age of the positions (plan time; 0 in lockstep): with
+        margin > 0 the pair rows are the robust ones of :meth:`robust_rows`.
         """
         X = np.asarray(X, dtype=float).reshape(self._m, -1)
         u_lq = np.asarray(u_lq, dtype=float)
         h = float(h)   # a numpy scalar would make every float operation below slow
         x = X[self.index]
-        A, b = self.pair_rows(X, h, margin)
         ul, xl = u_lq.tolist(), x.tolist()
-        admissible = (self._speed_ok(u_lq, ul) and not (len(b) and _count(A @ u_lq > b))
+        n = len(ul)
+        if margin > 0.0:
+            return self._aged_command(X, u_lq, h, tube, margin)
+        pairs = self._pairs_floats(X.tolist(), h, margin) if self._floats_ok(X, margin) else None
+        if pairs is None:
+            A, b = self._pairs_numpy(X, h, margin)
+            hold = not (len(b) and _count(A @ u_lq > b))
+        else:
+            A = None
+            hold = self._rows_hold(*pairs, ul)
+            if hold is None:
+                A, b = self._arrays(*pairs, n)
+                hold = not (len(b) and _count(A @ u_lq > b))
+        admissible = (self._speed_ok(u_lq, ul) and hold
                       and (tube is None or self._inside(x, u_lq, h, tube, xl, ul)))
         if admissible:
             return FilterResult(u=u_lq, active=False)
+        if A is None:
+            A, b = self._arrays(*pairs, n)
+        return self._solve(X, u_lq, h, tube, A, b)
+
+    def _solve(self, X: np.ndarray, u_lq: np.ndarray, h: float, tube: TubeStep | None,
+               A: np.ndarray, b: np.ndarray) -> FilterResult:
+        """Solve the filter's QP of a step whose LQ command is not admissible."""
+        x = X[self.index]
+        ul, xl = u_lq.tolist(), x.tolist()
         n = len(ul)
         if self._right_hand and n >= 2:
             # u_lq + RIGHT_HAND_GAIN · (quarter turn of u_lq), element by element as numpy
@@ -599,10 +845,31 @@ class SafetyFilter:
             solves += more
         if u is not None:
             u = self._into_star(u, A, b)
+        if u is not None and self._robust is not None:
+            u = self._robust_scale(u)
+        if (u is not None and tube is not None and not relaxed
+                and max(self._containment(x, u, h, tube)) > 1.0):
+            relaxed = True      # solver tolerances ate the containment room: say so
         if u is None:
             return FilterResult(u=np.zeros(n), active=True, relaxed=relaxed, failed=True,
                                 solves=solves)
         return FilterResult(u=u, active=True, relaxed=relaxed, solves=solves)
+
+    def _aged_command(self, X: np.ndarray, u_lq: np.ndarray, h: float, tube: TubeStep | None,
+                      age: float) -> FilterResult:
+        """:meth:`command` for positions up to ``age`` old (robust pair rows)."""
+        A, b, c = self.robust_rows(X, h, age)
+        x = X[self.index]
+        speed = math.sqrt(float(u_lq @ u_lq))
+        if (speed <= self.r and not (len(b) and _count(A @ u_lq + c * speed > b))
+                and (tube is None or max(self._containment(x, u_lq, h, tube))
+                     <= CONTAINMENT_LEVEL)):
+            return FilterResult(u=u_lq, active=False)
+        self._robust = (A, b, c)
+        try:
+            return self._solve(X, u_lq, h, tube, A, b)
+        finally:
+            self._robust = None
 
 
 @dataclass

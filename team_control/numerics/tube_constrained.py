@@ -112,7 +112,10 @@ from team_control.scenario import ConstrainedTubeSpec, Horizon, Obstacle
 CHECKS_PER_INTERVAL = 6
 """K: obstacle check points per transcription interval."""
 SMOOTH = 1e-9
-"""δ_s of √(x² + δ_s²), the smoothed norms of the reach and Lipschitz bounds."""
+"""δ of √(x² + δ²) in the obstacle rows (√ of the level, smooth where z = 0)."""
+GROW_SMOOTH = 1e-3
+"""δ_g/√λ_max(Q0) of the smoothed Hausdorff speed √(2(|Δq|² + ‖ΔL‖²) + δ_g²) (a radius
+inflation of δ_g/(2K) at most: it keeps the Hessian of the square root bounded)."""
 TIGHTEN = 1e-9
 """Relative tightening of every inequality, room for IPOPT's tolerances."""
 ACTIVE = 1e-6
@@ -139,6 +142,8 @@ WARM_OPTIONS = {
     'ipopt.mu_init': 1e-6,
 }
 ACCEPTED = ('Solve_Succeeded', 'Solved_To_Acceptable_Level')
+AUX_BOUND = 25.0
+"""|log a| ≤ 25 for the parameters a of the external approximations (e^25 ≈ 7e10)."""
 
 Progress = Callable[[int, float, float, float], None]
 """progress(iteration, objective, infeasibility, elapsed seconds) after every IPOPT iteration."""
@@ -179,28 +184,32 @@ def tril_indices(n: int) -> tuple[np.ndarray, np.ndarray]:
     return np.tril_indices(n)
 
 
-def factor_matrix(l: np.ndarray, n: int) -> np.ndarray:
-    """Lower-triangular L (shape (..., n, n)) from its entries l (shape (..., n(n+1)/2))."""
+def sym_matrix(l: np.ndarray, n: int) -> np.ndarray:
+    """Symmetric Q (shape (..., n, n)) from its lower-triangular entries (shape (..., n(n+1)/2))."""
     l = np.asarray(l, dtype=float)
-    L = np.zeros(l.shape[:-1] + (n, n))
+    Q = np.zeros(l.shape[:-1] + (n, n))
     rows, cols = tril_indices(n)
-    L[..., rows, cols] = l
-    return L
+    Q[..., rows, cols] = l
+    Q[..., cols, rows] = l
+    return Q
 
 
-def factor_entries(L: np.ndarray) -> np.ndarray:
-    """Return the lower-triangular entries of L (shape (..., n, n)) as (..., n(n+1)/2)."""
-    n = L.shape[-1]
+def sym_entries(Q: np.ndarray) -> np.ndarray:
+    """Return the lower-triangular entries of symmetric Q (shape (..., n, n)) as (..., n(n+1)/2)."""
+    Q = np.asarray(Q, dtype=float)
+    n = Q.shape[-1]
     rows, cols = tril_indices(n)
-    return np.asarray(L)[..., rows, cols]
+    return 0.5 * (Q[..., rows, cols] + Q[..., cols, rows])
 
 
-def _sx_factor(l, n: int):
-    L = ca.SX.zeros(n, n)
+def _sym(entries, n: int, zeros=ca.SX.zeros):
+    """Symmetric n × n CasADi matrix from its lower-triangular entries (row-major)."""
+    X = zeros(n, n)
     rows, cols = tril_indices(n)
     for k, (i, j) in enumerate(zip(rows, cols)):
-        L[int(i), int(j)] = l[k]
-    return L
+        X[int(i), int(j)] = entries[k]
+        X[int(j), int(i)] = entries[k]
+    return X
 
 
 def _sx_adj_det(N, n: int):
@@ -216,6 +225,17 @@ def _sx_adj_det(N, n: int):
     adj = ca.vertcat(*[ca.horzcat(*[c[j][i] for j in range(3)]) for i in range(3)])
     det = N[0, 0] * c[0][0] + N[0, 1] * c[0][1] + N[0, 2] * c[0][2]
     return adj, det
+
+
+def _principal_minors(X, n: int) -> list:
+    """All principal minors of a symmetric n × n SX matrix (n = 2 or 3): X ⪰ 0 iff all ≥ 0."""
+    if n == 2:
+        return [X[0, 0], X[1, 1], X[0, 0] * X[1, 1] - X[0, 1] * X[1, 0]]
+    out = [X[0, 0], X[1, 1], X[2, 2]]
+    for i, j in ((0, 1), (0, 2), (1, 2)):
+        out.append(X[i, i] * X[j, j] - X[i, j] * X[j, i])
+    out.append(_sx_adj_det(X, 3)[1])
+    return out
 
 
 def _frob2(X):
@@ -351,14 +371,12 @@ class _NLP:
         params = _Params()
         for name, size in (('eps', 1), ('A', n * n), ('T', n * n), ('Binv', n * n),
                            ('Cinv', n * n), ('alpha1', 1), ('alpha2', 1), ('beta', 1),
-                           ('Dc', n * n), ('Ds', n * n), ('mf', n), ('M', n * n), ('sigma2', 1),
-                           ('speed', 1), ('q0', n), ('l0', nl), ('t', N + 1), ('t0', 1)):
+                           ('Dc', n * n), ('Ds', n * n), ('mf', n), ('M', n * n), ('speed', 1),
+                           ('q0', n), ('l0', nl), ('t', N + 1), ('t0', 1), ('scale', 1)):
             params.add(name, size)
         for k, kind in enumerate(s.obstacles):
-            params.add(f'o{k}_c', n)
-            params.add(f'o{k}_w', n)
-            params.add(f'o{k}_wn', 1)
-            params.add(f'o{k}_r', 1)
+            for name, size in (('c', n), ('w', n), ('wn', 1), ('r', 1)):
+                params.add(f'o{k}_{name}', size)
             if kind == 'ellipsoid':
                 params.add(f'o{k}_S', n * n)
         self.params = params
@@ -368,156 +386,162 @@ class _NLP:
         # ------------------------------------------------------------ one interval
         qa, qb = ca.SX.sym('qa', n), ca.SX.sym('qb', n)
         la, lb = ca.SX.sym('la', nl), ca.SX.sym('lb', nl)
-        h = ca.SX.sym('h')
-        eps = ca.SX.sym('eps')
+        h, eps, scale, speed, kappa = (ca.SX.sym(name) for name in
+                                       ('h', 'eps', 'scale', 'speed', 'kappa'))
         A, T, Binv, Cinv = (ca.reshape(ca.SX.sym(name, n * n), n, n)
                             for name in ('A', 'T', 'Binv', 'Cinv'))
-        a1, a2, beta, speed = ca.SX.sym('a1'), ca.SX.sym('a2'), ca.SX.sym('beta'), ca.SX.sym('s')
+        a1, a2, beta = ca.SX.sym('a1'), ca.SX.sym('a2'), ca.SX.sym('beta')
         I = ca.SX.eye(n)
-        La, Lb = _sx_factor(la, n), _sx_factor(lb, n)
-        dq, dL = (qb - qa) / h, (Lb - La) / h
-        v = [ca.mtimes(Cinv, dq - ca.mtimes(A, qa)), ca.mtimes(Cinv, dq - ca.mtimes(A, qb))]
-        Qc = [eps * I + ca.mtimes(La, La.T),
-              eps * I + 0.5 * (ca.mtimes(La, Lb.T) + ca.mtimes(Lb, La.T)),
-              eps * I + ca.mtimes(Lb, Lb.T)]
-        Pd = [ca.mtimes(dL, La.T) + ca.mtimes(La, dL.T), ca.mtimes(dL, Lb.T) + ca.mtimes(Lb, dL.T)]
-        if s.linear_V:
-            V = [ca.mtimes([Binv, X, Binv.T]) for X in Pd]
-        else:
-            Pe = [Pd[0], 0.5 * (Pd[0] + Pd[1]), Pd[1]]
-            V = [ca.mtimes([Binv, Pe[k] - ca.mtimes(T, Qc[k]) - ca.mtimes(Qc[k], T.T), Binv.T])
-                 for k in range(3)]
-        if s.linear_v:
-            v = v[:1]
+        Qa, Qb = _sym(la, n), _sym(lb, n)
+        dq, dQ = (qb - qa) / h, (Qb - Qa) / h
+        ends = [(qa, Qa), (qb, Qb)]
+        v = [ca.mtimes(Cinv, dq - ca.mtimes(A, x)) for x, _ in ends[:1 if s.linear_v else 2]]
+        V = [ca.mtimes([Binv, dQ - ca.mtimes(T, X) - ca.mtimes(X, T.T), Binv.T])
+             for _, X in ends[:1 if s.linear_V else 2]]
         cost = a1 * h * _mean(_bernstein_product(v, v, ca.dot))
         cost = cost + a2 * h * _mean(_bernstein_product(V, V, _inner))
         if s.trace:
-            measure_coeffs = [ca.trace(X) for X in Qc]
+            cost = cost + beta * h * 0.5 * (ca.trace(Qa) + ca.trace(Qb))
         else:
-            measure_coeffs = _bernstein_product(Qc, Qc, _inner)
-        cost = cost + beta * h * _mean(measure_coeffs)
-        g_mu = ca.vertcat(*[ca.sumsqr(x) for x in v])
-        g_ups = ca.vertcat(*[_frob2(X) for X in V])
-        g_meas = ca.vertcat(*measure_coeffs[1:-1])
-        lip = (_norm_smooth(qb - qa) + _norm_smooth(la - lb)) / h
+            cost = cost + beta * h * _mean(_bernstein_product([Qa, Qb], [Qa, Qb], _inner))
+        outs = {
+            'cost': cost,
+            'center_speed': ca.vertcat(*[ca.sumsqr(x) for x in v]),
+            'shape_rate': ca.vertcat(*[ca.sumsqr(X) for X in V]),
+            # the middle Bernstein coefficient of the convex quadratic [Q(s), Q(s)]
+            'size_inner': _inner(Qa, Qb),
+        }
+        if s.reach:
+            # Q' + κ Q(t) ⪰ 0 on the interval (at both ends: it is affine), and
+            # |q'| + (κ/2) [Q, Q]^(1/4) ≤ max_speed at both ends
+            minors, room, over = [], [], []
+            for X in (Qa, Qb):
+                minors += _principal_minors(dQ + kappa * X, n)
+                head = speed - 0.5 * kappa * (ca.sumsqr(X)) ** 0.25
+                room.append(head)
+                over.append(ca.sumsqr(dq) - head * head)
+            outs['reach_shape'] = ca.vertcat(*minors)
+            outs['reach_room'] = ca.vertcat(*room)
+            outs['reach_speed'] = ca.vertcat(*over)
         ins = [qa, la, qb, lb, h, eps, ca.vec(A), ca.vec(T), ca.vec(Binv), ca.vec(Cinv),
-               a1, a2, beta]
-        self.interval = ca.Function('interval', ins, [cost, g_mu, g_ups, g_meas, lip])
-        qn, ln = ca.SX.sym('q', n), ca.SX.sym('l', nl)
-        Ln = _sx_factor(ln, n)
-        Qn = eps * I + ca.mtimes(Ln, Ln.T)
-        self.node = ca.Function('node', [qn, ln, eps],
-                                [ca.trace(Qn) if s.trace else _frob2(Qn)])
+               a1, a2, beta, speed, kappa]
+        self.out_names = list(outs)
+        self.interval = ca.Function('interval', ins, list(outs.values()))
+        ln = ca.SX.sym('l', nl)
+        Qn = _sym(ln, n)
+        self.node = ca.Function('node', [ln, eps], [ca.trace(Qn) if s.trace else ca.sumsqr(Qn),
+                                                    ca.vertcat(*_principal_minors(Qn - eps * I,
+                                                                                  n))])
 
         # ------------------------------------------------------------ obstacles
-        sc, half, tc, wn, r = (ca.SX.sym(name) for name in ('sc', 'half', 'tc', 'wn', 'r'))
-        c, w, t0 = ca.SX.sym('c', n), ca.SX.sym('w', n), ca.SX.sym('t0')
-        Lc = (1 - sc) * La + sc * Lb
+        sc, tc, wn, r, t0 = (ca.SX.sym(name) for name in ('sc', 'tc', 'wn', 'r', 't0'))
+        c, w = ca.SX.sym('c', n), ca.SX.sym('w', n)
+        half = 0.5 / K
+        # E(q(s), Q(s)) for |s − s_c| ≤ half lies in E(q_c, Q_c + half ‖ΔQ‖ I) ⊕ B(half |Δq|)
+        grow_Q = half * ca.sqrt(ca.sumsqr(Qb - Qa) + (GROW_SMOOTH * scale * scale) ** 2)
+        grow_q = half * ca.sqrt(ca.sumsqr(qb - qa) + (GROW_SMOOTH * scale) ** 2)
+        Qc = (1 - sc) * Qa + sc * Qb + grow_Q * I
         qc = (1 - sc) * qa + sc * qb
-        Q_check = eps * I + ca.mtimes(Lc, Lc.T)
         z = c + w * (tc - t0) - qc
-        grow = half * (lip + wn)
-        self.obstacle_fns = []
+        rr = r + grow_q + wn * half * h
+        self.obstacle_fns = {}
         for kind in ('sphere', 'ellipsoid'):
             if kind == 'sphere':
                 pa = ca.SX.sym('pa')
                 a = ca.exp(pa)
-                rr = r + grow
-                Nm = Q_check + (rr * rr / a) * I
+                Nm = Qc + (rr * rr / a) * I
                 spread = 1 + a
-                aux = [pa]
-                extra = []
+                aux, extra = [pa], []
             else:
                 pa, pb = ca.SX.sym('pa'), ca.SX.sym('pb')
                 a, b = ca.exp(pa), ca.exp(pb)
                 S = ca.reshape(ca.SX.sym('S', n * n), n, n)
-                rr = r + grow
-                Nm = Q_check + S / a + (rr * rr / b) * I
+                Nm = Qc + S / a + (rr * rr / b) * I
                 spread = 1 + a + b
-                aux = [pa, pb]
-                extra = [ca.vec(S)]
+                aux, extra = [pa, pb], [ca.vec(S)]
             adj, det = _sx_adj_det(Nm, n)
             level = ca.sqrt(ca.mtimes([z.T, adj, z]) / (det * spread) + SMOOTH ** 2)
-            self.obstacle_fns.append(ca.Function(
+            self.obstacle_fns[kind] = ca.Function(
                 f'obstacle_{kind}',
-                [qa, la, qb, lb, h, eps, sc, half, tc, c, w, wn, r, t0, ca.vertcat(*aux), *extra],
-                [level, lip]))
-        sphere_fn, ellipsoid_fn = self.obstacle_fns
+                [qa, la, qb, lb, h, eps, scale, sc, tc, c, w, wn, r, t0, ca.vertcat(*aux),
+                 *extra], [level])
 
         # ------------------------------------------------------------ assemble
         nq, nL = n * N, nl * N
+        nk = N if s.reach else 0
         self.n_aux = [1 if kind == 'sphere' else 2 for kind in s.obstacles]
-        n_x = nq + nL + K * N * sum(self.n_aux)
+        n_x = nq + nL + nk + K * N * sum(self.n_aux)
         X = ca.MX.sym('x', n_x)
         qn_all = ca.reshape(X[:nq], n, N)
         ln_all = ca.reshape(X[nq:nq + nL], nl, N)
+        kappa_all = X[nq + nL:nq + nL + nk].T if s.reach else ca.MX.zeros(1, N)
         q_a = ca.horzcat(pp['q0'], qn_all[:, :N - 1])
         l_a = ca.horzcat(pp['l0'], ln_all[:, :N - 1])
         times = pp['t']
         h_all = (times[1:] - times[:N]).T
         shared = [pp['eps'], pp['A'], pp['T'], pp['Binv'], pp['Cinv'], pp['alpha1'],
-                  pp['alpha2'], pp['beta']]
-        cost, g_mu, g_ups, g_meas, lip_all = self.interval.map(N)(
-            q_a, l_a, qn_all, ln_all, h_all, *shared)
-        node_meas = self.node.map(N)(qn_all, ln_all, pp['eps'])
-        J = ca.sum2(cost)
-        # terminal cost and set (eq 15)
+                  pp['alpha2'], pp['beta'], pp['speed']]
+        mapped = dict(zip(self.out_names, self.interval.map(N)(
+            q_a, l_a, qn_all, ln_all, h_all, *shared[:-1], shared[-1], kappa_all)))
+        J = ca.sum2(mapped['cost'])
         qN, lN = qn_all[:, N - 1], ln_all[:, N - 1]
-        LN = ca.MX.zeros(n, n)
-        rows, cols = tril_indices(n)
-        for k, (i, j) in enumerate(zip(rows, cols)):
-            LN[int(i), int(j)] = lN[k]
-        QN = pp['eps'] * ca.MX.eye(n) + ca.mtimes(LN, LN.T)
+        QN = _sym(lN, n, ca.MX.zeros)
         Dc, Ds, M = (ca.reshape(pp[name], n, n) for name in ('Dc', 'Ds', 'M'))
         dqN, dQN = qN - pp['mf'], QN - M
         J = J + ca.mtimes([dqN.T, Dc, dqN]) + ca.trace(ca.mtimes([dQN, Ds, dQN]))
-        terminal = ca.sumsqr(dqN) + ca.sumsqr(dQN)
 
-        g, self.lbg_parts, self.ubg_parts, self.layout = [], [], [], []
+        g, self.layout = [], []
 
-        def add(name: str, expr, kind: str) -> None:
-            size = expr.numel()
-            self.layout.append((name, kind, size))
+        def add(name: str, expr) -> None:
+            self.layout.append((name, int(expr.numel())))
             g.append(ca.vec(expr))
 
+        node_measure, node_minors = self.node.map(N)(ln_all, pp['eps'])
+        add('floor', node_minors)
+
         if s.mu:
-            add('center_speed', g_mu, 'upper')
+            add('center_speed', mapped['center_speed'])
         if s.upsilon:
-            add('shape_rate', g_ups, 'upper')
+            add('shape_rate', mapped['shape_rate'])
         if s.lower or s.upper:
-            add('size_nodes', node_meas, 'range')
-            if g_meas.numel():
-                add('size_inner', g_meas, 'range')
+            add('size_nodes', node_measure)
+        if s.lower and not s.trace:
+            add('size_inner', mapped['size_inner'])
         if s.terminal:
-            add('target', terminal, 'upper')
+            add('target', ca.sumsqr(dqN) + ca.sumsqr(dQN))
         if s.reach:
-            add('reach', lip_all, 'upper')
-        offset = nq + nL
+            add('reach_shape', mapped['reach_shape'])
+            add('reach_room', mapped['reach_room'])
+            add('reach_speed', mapped['reach_speed'])
+        offset = nq + nL + nk
         seg = np.repeat(np.arange(N), K)
         frac = np.tile((np.arange(K) + 0.5) / K, N)
         self.check_segment, self.check_fraction = seg, frac
+        sel = [int(j) for j in seg]
         for k, kind in enumerate(s.obstacles):
             count = self.n_aux[k]
             aux = ca.reshape(X[offset:offset + count * K * N], count, K * N)
             offset += count * K * N
-            sel = [int(j) for j in seg]
             h_c = h_all[:, sel]
             t_c = times[sel].T + frac[None, :] * h_c
             args = [q_a[:, sel], l_a[:, sel], qn_all[:, sel], ln_all[:, sel], h_c, pp['eps'],
-                    ca.DM(frac).T, h_c / (2 * K), t_c, pp[f'o{k}_c'], pp[f'o{k}_w'],
+                    pp['scale'], ca.DM(frac).T, t_c, pp[f'o{k}_c'], pp[f'o{k}_w'],
                     pp[f'o{k}_wn'], pp[f'o{k}_r'], pp['t0'], aux]
-            fn = sphere_fn if kind == 'sphere' else ellipsoid_fn
             if kind == 'ellipsoid':
                 args.append(pp[f'o{k}_S'])
-            level, _ = fn.map(K * N)(*args)
-            add(f'obstacle{k}', level, 'lower')
+            add(f'obstacle{k}', self.obstacle_fns[kind].map(K * N)(*args))
         self.n_x = n_x
+        self.n_kappa = nk
+        self.lbx = np.full(n_x, -np.inf)
+        self.ubx = np.full(n_x, np.inf)
+        self.lbx[nq + nL:nq + nL + nk] = 0.0
+        self.lbx[nq + nL + nk:] = -AUX_BOUND
+        self.ubx[nq + nL + nk:] = AUX_BOUND
         self.g = ca.vertcat(*g)
         self.f = J
         self.x = X
         self.p = P
-        nlp = {'x': X, 'p': P, 'f': J, 'g': self.g}
-        self.nlp = nlp
+        self.nlp = {'x': X, 'p': P, 'f': J, 'g': self.g}
         self.functions = ca.Function('nlp_fg', [X, P], [J, self.g])
         self._solvers: dict[bool, object] = {}
         self.callback: _Callback | None = None
@@ -685,26 +709,21 @@ class ConstrainedTube:
 
     def _pieces(self, t: np.ndarray):
         j, s = self._segment(t)
-        q = self.node_q[j] + s[:, None] * (self.node_q[j + 1] - self.node_q[j])
-        L = self.node_L[j] + s[:, None, None] * (self.node_L[j + 1] - self.node_L[j])
-        h = (self.node_t[j + 1] - self.node_t[j])
+        h = self.node_t[j + 1] - self.node_t[j]
         dq = (self.node_q[j + 1] - self.node_q[j]) / h[:, None]
-        dL = (self.node_L[j + 1] - self.node_L[j]) / h[:, None, None]
-        return q, L, dq, dL
+        dQ = (self.node_Q[j + 1] - self.node_Q[j]) / h[:, None, None]
+        q = self.node_q[j] + s[:, None] * (self.node_q[j + 1] - self.node_q[j])
+        Q = self.node_Q[j] + s[:, None, None] * (self.node_Q[j + 1] - self.node_Q[j])
+        return q, Q, dq, dQ
 
     def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Centre q(t), shape (T, n), and shape matrix Q(t) = εI + L(t)L(t)ᵀ, shape (T, n, n)."""
-        q, L, _, _ = self._pieces(t)
-        Q = self.eps * np.eye(self.dimension) + L @ np.swapaxes(L, 1, 2)
-        return q, 0.5 * (Q + np.swapaxes(Q, 1, 2))
+        """Centre q(t), shape (T, n), and shape matrix Q(t), shape (T, n, n): linear between nodes."""
+        q, Q, _, _ = self._pieces(t)
+        return q, Q
 
     def controls(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Return v = C⁻¹(q' − Aq) and V = B⁻¹(Q' − TQ − QTᵀ)B⁻ᵀ (right derivative at a knot)."""
-        q, L, dq, dL = self._pieces(t)
-        Q = self.eps * np.eye(self.dimension) + L @ np.swapaxes(L, 1, 2)
-        Q = 0.5 * (Q + np.swapaxes(Q, 1, 2))
-        dQ = dL @ np.swapaxes(L, 1, 2)
-        dQ = dQ + np.swapaxes(dQ, 1, 2)
+        q, Q, dq, dQ = self._pieces(t)
         v = (dq - q @ self.A.T) @ self.Cinv.T
         TQ = self.T @ Q
         V = self.Binv @ (dQ - TQ - np.swapaxes(TQ, 1, 2)) @ self.Binv.T
@@ -712,9 +731,8 @@ class ConstrainedTube:
 
     def rates(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Return q'(t) and Q'(t) of the interpolant (right derivative at a knot)."""
-        _, L, dq, dL = self._pieces(t)
-        dQ = dL @ np.swapaxes(L, 1, 2)
-        return dq, dQ + np.swapaxes(dQ, 1, 2)
+        _, _, dq, dQ = self._pieces(t)
+        return dq, dQ
 
     # ---------------------------------------------------------------- costs
     @property
@@ -739,15 +757,15 @@ class ConstrainedTube:
     def _parameters(self) -> dict:
         spec, n = self.spec, self.dimension
         w = spec.weights
-        L0 = np.linalg.cholesky(np.asarray(spec.shape, dtype=float) - self.eps * np.eye(n))
         values = {
             'eps': self.eps, 'A': self.A.T, 'T': self.T.T, 'Binv': self.Binv.T,
             'Cinv': self.Cinv.T, 'alpha1': w.alpha1, 'alpha2': w.alpha2,
             'beta': (w.beta2 - w.beta1), 'Dc': np.asarray(w.D_center).T,
             'Ds': np.asarray(w.D_shape).T, 'mf': spec.target.center,
-            'M': np.asarray(spec.target.shape).T, 'sigma2': spec.target.sigma ** 2,
+            'M': np.asarray(spec.target.shape).T,
             'speed': self.max_speed if self.max_speed is not None else 0.0,
-            'q0': spec.center, 'l0': factor_entries(L0), 't': self.node_t, 't0': self.t0,
+            'q0': spec.center, 'l0': sym_entries(spec.shape), 't': self.node_t, 't0': self.t0,
+            'scale': math.sqrt(float(np.linalg.eigvalsh(np.asarray(spec.shape))[-1])),
         }
         for k, o in enumerate(spec.obstacles):
             values[f'o{k}_c'] = o.center
@@ -762,47 +780,60 @@ class ConstrainedTube:
 
     def _bounds(self, nlp: _NLP) -> tuple[np.ndarray, np.ndarray, list[_Group]]:
         spec, b = self.spec, self.spec.bounds
-        N, K = spec.intervals, CHECKS_PER_INTERVAL
+        K = CHECKS_PER_INTERVAL
         lbg, ubg, groups = [], [], []
         start = 0
-        seg_t = self.node_t
-        h = np.diff(seg_t)
+        node_t = self.node_t
+        h = np.diff(node_t)
+
+        def along(per: int) -> np.ndarray:
+            """Times of ``per`` rows per interval at its ends (one row: its start)."""
+            return (node_t[:-1, None] + h[:, None] * np.linspace(0, 1, per)[None]).ravel()
+
         measure = 'tr Q' if spec.volume_measure == 'trace' else '[Q,Q]'
         lam_lo = None if b.lambda_minus is None else b.lambda_minus ** 2
         lam_hi = None if b.lambda_plus is None else b.lambda_plus ** 2
-        for name, kind, size in nlp.layout:
-            if name == 'center_speed':
-                hi, lo, label = b.mu ** 2, None, '<v,v> <= mu^2 (5)'
-                per = size // N
-                times = (seg_t[:-1, None] + h[:, None] * np.linspace(0, 1, per)[None]).ravel()
+        rate = float(np.linalg.norm(spec.shape)) / (self.theta - self.t0)
+        speed = self.max_speed if self.max_speed is not None else 1.0
+        for name, size in nlp.layout:
+            per = max(size // self.spec.intervals, 1)
+            if name == 'floor':
+                lo, hi, label = 0.0, None, 'Q(t) >= eps I (minors of Q_j - eps I)'
+                times = np.repeat(node_t[1:], per)
+            elif name == 'center_speed':
+                lo, hi, label, times = None, b.mu ** 2, '<v,v> <= mu^2 (5)', along(per)
             elif name == 'shape_rate':
-                hi, lo, label = b.upsilon ** 2, None, '[V,V] <= upsilon^2 (5)'
-                per = size // N
-                times = (seg_t[:-1, None] + h[:, None] * np.linspace(0, 1, per)[None]).ravel()
+                lo, hi, label, times = None, b.upsilon ** 2, '[V,V] <= upsilon^2 (5)', along(per)
             elif name == 'size_nodes':
-                hi, lo, label = lam_hi, lam_lo, f'{measure} in [lambda-^2, lambda+^2] (6, 7)'
-                times = seg_t[1:]
+                label = f'{measure} in [lambda-^2, lambda+^2] (6, 7)'
+                lo, hi, times = lam_lo, lam_hi, node_t[1:]
             elif name == 'size_inner':
-                hi, lo, label = lam_hi, lam_lo, f'{measure} in [lambda-^2, lambda+^2] (6, 7)'
-                per = size // N
-                frac = np.arange(1, per + 1) / (per + 1)
-                times = (seg_t[:-1, None] + h[:, None] * frac[None]).ravel()
+                lo, hi, label = lam_lo, None, '[Q,Q] >= lambda-^2 between nodes (7)'
+                times = node_t[:-1] + 0.5 * h
             elif name == 'target':
-                hi, lo, label = spec.target.sigma ** 2, None, 'target set M_sigma (15)'
+                lo, hi, label = None, spec.target.sigma ** 2, 'target set M_sigma (15)'
                 times = np.array([self.theta])
-            elif name == 'reach':
-                hi, lo, label = self.max_speed, None, "reach |q'| + |L'|_F <= max_speed"
-                times = seg_t[:-1]
+            elif name == 'reach_shape':
+                lo, hi, label = 0.0, None, "reach: Q' + kappa Q >= 0"
+                times = np.repeat(node_t[:-1], per)
+            elif name == 'reach_room':
+                lo, hi, label = 0.0, None, 'reach: (kappa/2)[Q,Q]^(1/4) <= max_speed'
+                times = along(per)
+            elif name == 'reach_speed':
+                lo, hi = None, 0.0
+                label = "reach: |q'| + (kappa/2)[Q,Q]^(1/4) <= max_speed"
+                times = along(per)
             else:
                 k = int(name[len('obstacle'):])
-                obstacle = spec.obstacles[k]
-                hi, lo, label = None, 1.0, f'clear of {obstacle.name}'
-                times = (seg_t[:-1, None] + h[:, None]
-                         * ((np.arange(K) + 0.5) / K)[None]).ravel()
-            scale = max(abs(hi) if hi is not None else 0.0, abs(lo) if lo is not None else 0.0,
-                        1e-300)
-            up = np.full(size, np.inf) if hi is None else np.full(size, hi - TIGHTEN * abs(hi))
-            down = np.full(size, -np.inf) if lo is None else np.full(size, lo + TIGHTEN * abs(lo))
+                lo, hi, label = 1.0, None, f'clear of {spec.obstacles[k].name}'
+                times = (node_t[:-1, None] + h[:, None] * ((np.arange(K) + 0.5) / K)[None]).ravel()
+            scale = {'floor': self.eps ** self.dimension,
+                     'reach_shape': rate ** (2 if self.dimension == 2 else 3),
+                     'reach_room': speed, 'reach_speed': speed ** 2}.get(
+                name, max(abs(hi) if hi is not None else 0.0, abs(lo) if lo is not None else 0.0))
+            scale = max(scale, 1e-300)
+            up = np.full(size, np.inf) if hi is None else np.full(size, hi - TIGHTEN * scale)
+            down = np.full(size, -np.inf) if lo is None else np.full(size, lo + TIGHTEN * scale)
             lbg.append(down)
             ubg.append(up)
             groups.append(_Group(name, label, start, start + size, times, scale))
@@ -812,7 +843,7 @@ class ConstrainedTube:
         return np.concatenate(lbg), np.concatenate(ubg), groups
 
     def _initial_guess(self, nlp: _NLP, values: dict) -> np.ndarray:
-        spec, n, N = self.spec, self.dimension, self.spec.intervals
+        spec, n = self.spec, self.dimension
         t = self.node_t[1:]
         q = Q = None
         try:
@@ -830,18 +861,19 @@ class ConstrainedTube:
             a = ((t - self.t0) / (self.theta - self.t0))[:, None]
             q = (1 - a) * spec.center + a * spec.target.center
             Q = (1 - a[:, :, None]) * spec.shape + a[:, :, None] * spec.target.shape
-        L = project_factors(Q, self.eps)
-        x = [q.T.ravel(order='F'), factor_entries(L).T.ravel(order='F')]
-        Qg = self.eps * np.eye(n) + L @ np.swapaxes(L, 1, 2)
-        x += self._aux_guess(q, Qg, nlp)
+        q = self._detour(t, q, Q)
+        Q = project_floor(Q, self.eps)
+        x = [q.ravel(), sym_entries(Q).ravel()]
+        q_all = np.concatenate([np.asarray(spec.center, dtype=float)[None], q])
+        Q_all = np.concatenate([np.asarray(spec.shape, dtype=float)[None], Q])
+        if nlp.n_kappa:
+            x.append(_kappa_guess(Q_all, np.diff(self.node_t)))
+        x += self._aux_guess(q_all, Q_all, nlp)
         return np.concatenate(x)
 
-    def _aux_guess(self, q_nodes: np.ndarray, Q_nodes: np.ndarray, nlp: _NLP) -> list:
-        """Log-parameters of the external approximations, tight towards the obstacle centre."""
-        spec, N, K = self.spec, self.spec.intervals, CHECKS_PER_INTERVAL
-        n = self.dimension
-        q_all = np.concatenate([np.asarray(spec.center, dtype=float)[None], q_nodes])
-        Q_all = np.concatenate([np.asarray(spec.shape, dtype=float)[None], Q_nodes])
+    def _aux_guess(self, q_all: np.ndarray, Q_all: np.ndarray, nlp: _NLP) -> list:
+        """Log-parameters of the external approximations, tight towards each obstacle centre."""
+        spec = self.spec
         seg, frac = nlp.check_segment, nlp.check_fraction
         qc = (1 - frac)[:, None] * q_all[seg] + frac[:, None] * q_all[seg + 1]
         Qc = (1 - frac)[:, None, None] * Q_all[seg] + frac[:, None, None] * Q_all[seg + 1]
@@ -850,17 +882,60 @@ class ConstrainedTube:
         for o in spec.obstacles:
             d = o.center_at(tc, self.t0) - qc
             d = d / np.maximum(np.linalg.norm(d, axis=1), 1e-12)[:, None]
-            sq = np.sqrt(np.einsum('ti,tij,tj->t', d, Qc, d))
-            r = float(o.radius) + o.clearance if o.kind == 'sphere' else max(o.clearance, 1e-3)
+            pQ = np.sqrt(np.einsum('ti,tij,tj->t', d, Qc, d))
+            r = float(o.radius) + o.clearance if o.kind == 'sphere' else max(o.clearance, 1e-6)
+            pb = np.clip(np.log(r / pQ), -AUX_BOUND, AUX_BOUND)
             if o.kind == 'sphere':
-                out.append(np.log(np.maximum(r / sq, 1e-12)))
+                out.append(pb)
             else:
-                sS = np.sqrt(np.einsum('ti,ij,tj->t', d, np.asarray(o.shape), d))
-                pa = np.log(np.maximum(sS / sq, 1e-12))
-                pb = np.log(np.maximum(r / sq, 1e-12))
+                pS = np.sqrt(np.einsum('ti,ij,tj->t', d, np.asarray(o.shape), d))
+                pa = np.clip(np.log(pS / pQ), -AUX_BOUND, AUX_BOUND)
                 out.append(np.stack([pa, pb]).T.ravel())
-        del n, N, K
         return out
+
+    def _detour(self, t: np.ndarray, q: np.ndarray, Q: np.ndarray) -> np.ndarray:
+        """
+        Bend the initial centre path around the obstacles (a start that IPOPT can repair).
+
+        Taking the tube as the ball of radius √λ_max(Q) and an obstacle as the ball of
+        radius √λ_max(S) (plus clearance), the node that needs the largest push away
+        from the obstacle's centre (sideways to the straight path if it sits on it) sets a
+        direction u and a size P; every node moves by P·bump((t − t*)/W) along u, a smooth
+        bump of half-width W = 3P / (a speed budget: μ/2, or the path's mean speed), cut
+        to end at t0 and θ (where the tube is given).
+        """
+        spec = self.spec
+        if not spec.obstacles:
+            return q
+        q = np.array(q, dtype=float)
+        path = np.asarray(spec.target.center, dtype=float) - np.asarray(spec.center, dtype=float)
+        side = np.zeros(self.dimension)
+        side[0], side[1] = -path[1], path[0]
+        if not np.any(side):
+            side[1] = 1.0
+        side = side / np.linalg.norm(side)
+        span = self.theta - self.t0
+        budget = (0.5 * spec.bounds.mu if spec.bounds.mu is not None
+                  else max(np.linalg.norm(path) / span, 1e-3))
+        size = np.sqrt(np.linalg.eigvalsh(Q)[:, -1])
+        for o in spec.obstacles:
+            c = o.center_at(t, self.t0)
+            reach = math.sqrt(float(np.linalg.eigvalsh(o.matrix)[-1])) + o.clearance
+            need = 1.1 * (size + reach)
+            gap = q - c
+            dist = np.linalg.norm(gap, axis=1)
+            push = np.maximum(need - dist, 0.0)
+            if not np.any(push > 0):
+                continue
+            k = int(np.argmax(push))
+            u = gap[k] / dist[k] if dist[k] > 1e-9 * need[k] else side
+            width = max(3.0 * push[k] / budget, 4.0 * span / max(len(t), 1))
+            left, right = min(width, t[k] - self.t0), min(width, self.theta - t[k])
+            x = np.where(t < t[k], (t - t[k]) / max(left, 1e-300),
+                         (t - t[k]) / max(right, 1e-300))
+            x = np.clip(x, -1.0, 1.0)
+            q = q + push[k] * np.cos(0.5 * np.pi * x)[:, None] ** 2 * u[None, :]
+        return q
 
     def _solve(self, warm_start: ConstrainedTube | None, progress: Progress | None) -> None:
         started = time.perf_counter()
@@ -872,7 +947,7 @@ class ConstrainedTube:
                 == self.structure)
         solver = nlp.solver(warm)
         built = time.perf_counter()
-        args = {'p': p, 'lbg': lbg, 'ubg': ubg}
+        args = {'p': p, 'lbg': lbg, 'ubg': ubg, 'lbx': nlp.lbx, 'ubx': nlp.ubx}
         if warm:
             args.update(x0=warm_start.solution.x, lam_x0=warm_start.solution.lam_x,
                         lam_g0=warm_start.solution.lam_g)
@@ -908,7 +983,11 @@ class ConstrainedTube:
         q = x[:n * N].reshape(N, n)
         ls = x[n * N:n * N + nl * N].reshape(N, nl)
         self.node_q = np.concatenate([np.asarray(self.spec.center, dtype=float)[None], q])
-        self.node_L = factor_matrix(np.concatenate([values['l0'][None], ls]), n)
+        # IPOPT leaves the floor's minors within ~1e-10 of their bound: lift the few nodes whose
+        # λ_min is below ε by that much, so that Q(t) ⪰ εI holds exactly (by convexity between)
+        self.node_Q = lift_floor(sym_matrix(np.concatenate([values['l0'][None], ls]), n),
+                                 self.eps)
+        self.node_Q[0] = np.asarray(self.spec.shape, dtype=float)
         self.cost = float(result['f'])
         """Ψ at the solution without the constant terms (θ − t0)(β1 λ₊² − β2 λ₋²)."""
         self.summary = _summaries(self.solution)
@@ -931,10 +1010,13 @@ class ConstrainedTube:
         """
         nlp = _nlp(self.structure)
         q, Q = other.evaluate(self.node_t[1:])
-        L = project_factors(Q, self.eps)
-        x = np.concatenate([q.ravel(), factor_entries(L).ravel(),
-                            self.solution.x[self.dimension * self.spec.intervals
-                                            + nlp.nl * self.spec.intervals:]])
+        Q = project_floor(Q, self.eps)
+        x = np.concatenate([q.ravel(), sym_entries(Q).ravel(),
+                            self.solution.x[(self.dimension + nlp.nl) * self.spec.intervals:]])
+        if nlp.n_kappa:
+            Q_all = np.concatenate([np.asarray(self.spec.shape, dtype=float)[None], Q])
+            k0 = (self.dimension + nlp.nl) * self.spec.intervals
+            x[k0:k0 + nlp.n_kappa] = _kappa_guess(Q_all, np.diff(self.node_t))
         f, g = nlp.functions(x, self.solution.p)
         g = np.asarray(g).ravel()
         lam = self.solution.lam_g
@@ -943,12 +1025,31 @@ class ConstrainedTube:
         return float(f), float(np.sum(terms[np.isfinite(terms)]))
 
 
-def project_factors(Q: np.ndarray, eps: float) -> np.ndarray:
-    """chol(Q − εI) of each Q (T, n, n), eigenvalues below ε·(1 + 1e-6) lifted first."""
+def _kappa_guess(Q: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """Smallest κ_j ≥ 0 with Q' + κ_j Q ⪰ 0 at both ends of every interval, times 1.1 (+ 1e-3)."""
+    dQ = np.diff(Q, axis=0) / h[:, None, None]
+    worst = np.zeros(len(h))
+    for X in (Q[:-1], Q[1:]):
+        lam = np.linalg.eigvals(np.linalg.solve(X, dQ)).real.min(axis=1)
+        worst = np.maximum(worst, -lam)
+    return 1.1 * worst + 1e-3 / max(float(np.sum(h)), 1e-300)
+
+
+def project_floor(Q: np.ndarray, eps: float) -> np.ndarray:
+    """Q (T, n, n) with every eigenvalue below ε·(1 + 1e-3) raised to it (a start inside the floor)."""
     Q = 0.5 * (np.asarray(Q, dtype=float) + np.swapaxes(np.asarray(Q, dtype=float), 1, 2))
     e, U = np.linalg.eigh(Q)
-    e = np.maximum(e - eps, 1e-6 * max(eps, 1e-12) + 1e-9 * np.max(np.abs(e)))
-    return np.linalg.cholesky(np.einsum('tij,tj,tkj->tik', U, e, U))
+    e = np.maximum(e, eps * (1.0 + 1e-3))
+    return np.einsum('tij,tj,tkj->tik', U, e, U)
+
+
+def lift_floor(Q: np.ndarray, eps: float) -> np.ndarray:
+    """Return Q + (ε − λ_min(Q))⁺ I per matrix (T, n, n): λ_min ≥ ε exactly, others unchanged."""
+    Q = 0.5 * (np.asarray(Q, dtype=float) + np.swapaxes(np.asarray(Q, dtype=float), 1, 2))
+    low = np.linalg.eigvalsh(Q)[:, 0]
+    lift = np.maximum(eps - low, 0.0)
+    lift = np.where(lift > 0, lift + 4 * np.finfo(float).eps * np.abs(Q).max(axis=(1, 2)), 0.0)
+    return Q + lift[:, None, None] * np.eye(Q.shape[-1])
 
 
 def _violations(g: np.ndarray, lbg: np.ndarray, ubg: np.ndarray,

@@ -16,9 +16,11 @@ TubeStep(centers[k], whiten[k]), margin)``, with the tube's step midpoints and e
 /team/tube (latched). The filter is built once per plan, and only once the tube and the
 gains of the *same* plan id are both in; until then the controller does not command
 (it says so once). On the steps where the filter changed the command, ū_i is published
-too, on /<member>/cmd_vel_nominal (same stamp and units; sparse). A failed QP never
-stops the controller: the filter's own fallback (u = 0, ``failed``) and any exception
-or non-finite answer of the solver give zero velocity, counted as ``qp_failures`` and
+too, on /<member>/cmd_vel_nominal (same stamp and units; sparse) when ``publish_nominal``
+is true; the steps where it acted are always in /diagnostics ``filter.active_runs``.
+A failed QP never stops the controller: the filter's own fallback (u = 0, ``failed``) and
+any exception or
+non-finite answer of the solver give zero velocity, counted as ``qp_failures`` and
 logged once per kind. The counters (commands, active steps, max |u − ū|, relaxed
 containment, QP failures, solve time median/p99/max in µs over the last SOLVE_WINDOW
 calls) go out on /diagnostics every ``diagnostics_period`` and right after the final
@@ -87,6 +89,15 @@ class FilterStats:
         self.exceptions = 0
         self.max_margin = 0.0
         self.solve_us: deque[float] = deque(maxlen=SOLVE_WINDOW)
+        self.runs: list[list[int]] = []
+        """The steps on which the filter changed the command, as [first, last] runs."""
+
+    def note_active(self, step: int) -> None:
+        """Add ``step`` to the active runs (steps come in increasing order)."""
+        if self.runs and self.runs[-1][1] == step - 1:
+            self.runs[-1][1] = step
+        elif not self.runs or self.runs[-1][1] < step:
+            self.runs.append([step, step])
 
     def record(self, result: FilterResult, u_lq: np.ndarray, seconds: float,
                margin: float) -> None:
@@ -105,7 +116,8 @@ class FilterStats:
             'filter.active_steps': self.active, 'filter.max_deviation': self.max_deviation,
             'filter.relaxed_steps': self.relaxed, 'filter.qp_failures': self.failures,
             'filter.exceptions': self.exceptions, 'filter.max_margin': self.max_margin,
-            'filter.solve_us.samples': len(self.solve_us)}
+            'filter.solve_us.samples': len(self.solve_us),
+            'filter.active_runs': ','.join(f'{a}-{b}' for a, b in self.runs)}
         if self.solve_us:
             window = np.array(self.solve_us)
             out.update({'filter.solve_us.median': float(np.median(window)),
@@ -191,6 +203,11 @@ class UavController(Node):
                         'may be; the filter keeps gamma + (r_i + r_j) * bound / time_scale. '
                         '0: 0 with lockstep, one control period without (then the actual age '
                         'of the oldest pose used counts if larger)', read_only=True))
+        self.declare_parameter('publish_nominal', False, ParameterDescriptor(
+            description='also publish the LQ command on /<member>/cmd_vel_nominal on the steps '
+                        'where the safety filter changed it (one more message on those steps; '
+                        'the active steps are in /diagnostics filter.active_runs anyway)',
+            read_only=True))
         self.declare_parameter('diagnostics_period', 1.0, ParameterDescriptor(
             description='seconds between /diagnostics messages'))
         self.member = self.get_parameter('member').value or self.get_namespace().strip('/')
@@ -228,6 +245,7 @@ class UavController(Node):
 
         self.cmd_pub = self.create_publisher(TwistStamped, topics.cmd_topic(self.member),
                                              topics.STATE)
+        self.publish_nominal = bool(self.get_parameter('publish_nominal').value)
         self.nominal_pub = self.create_publisher(TwistStamped, topics.nominal_topic(self.member),
                                                  topics.STATE)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
@@ -423,7 +441,7 @@ class UavController(Node):
         stamp = wire.stamp(self.units.stamp_ns(step))
         msg = wire.encode(self.units.command(u, stamp))
         self.cmd_pub.publish(msg)
-        if result is not None and result.active:
+        if result is not None and result.active and self.publish_nominal:
             self.nominal_pub.publish(wire.encode(self.units.command(u_lq, stamp)))
         self.sent[step] = msg
         for old in [s for s in self.sent if s < step - 8]:
@@ -471,6 +489,8 @@ class UavController(Node):
                               f'step {step}: the safety QP gave no solution; commanding zero '
                               'velocity (counted as qp_failures on /diagnostics; logged once)')
         self.stats.record(result, u_lq, seconds, margin)
+        if result.active:
+            self.stats.note_active(step)
         return result
 
     def publish_diagnostics(self) -> None:
