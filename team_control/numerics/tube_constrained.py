@@ -386,8 +386,8 @@ class _NLP:
         # ------------------------------------------------------------ one interval
         qa, qb = ca.SX.sym('qa', n), ca.SX.sym('qb', n)
         la, lb = ca.SX.sym('la', nl), ca.SX.sym('lb', nl)
-        h, eps, scale, speed, kappa = (ca.SX.sym(name) for name in
-                                       ('h', 'eps', 'scale', 'speed', 'kappa'))
+        h, eps, scale, speed, kappa, span = (ca.SX.sym(name) for name in
+                                             ('h', 'eps', 'scale', 'speed', 'kappa', 'span'))
         A, T, Binv, Cinv = (ca.reshape(ca.SX.sym(name, n * n), n, n)
                             for name in ('A', 'T', 'Binv', 'Cinv'))
         a1, a2, beta = ca.SX.sym('a1'), ca.SX.sym('a2'), ca.SX.sym('beta')
@@ -414,17 +414,15 @@ class _NLP:
         if s.reach:
             # Q' + κ Q(t) ⪰ 0 on the interval (at both ends: it is affine), and
             # |q'| + (κ/2) [Q, Q]^(1/4) ≤ max_speed at both ends
-            minors, room, over = [], [], []
+            minors, rows = [], []
+            move = ca.sqrt(ca.sumsqr(dq) + (GROW_SMOOTH * scale / span) ** 2)
             for X in (Qa, Qb):
                 minors += _principal_minors(dQ + kappa * X, n)
-                head = speed - 0.5 * kappa * (ca.sumsqr(X)) ** 0.25
-                room.append(head)
-                over.append(ca.sumsqr(dq) - head * head)
+                rows.append(move + 0.5 * kappa * (ca.sumsqr(X)) ** 0.25)
             outs['reach_shape'] = ca.vertcat(*minors)
-            outs['reach_room'] = ca.vertcat(*room)
-            outs['reach_speed'] = ca.vertcat(*over)
+            outs['reach_speed'] = ca.vertcat(*rows)
         ins = [qa, la, qb, lb, h, eps, ca.vec(A), ca.vec(T), ca.vec(Binv), ca.vec(Cinv),
-               a1, a2, beta, speed, kappa]
+               a1, a2, beta, speed, kappa, scale, span]
         self.out_names = list(outs)
         self.interval = ca.Function('interval', ins, list(outs.values()))
         ln = ca.SX.sym('l', nl)
@@ -482,7 +480,8 @@ class _NLP:
         shared = [pp['eps'], pp['A'], pp['T'], pp['Binv'], pp['Cinv'], pp['alpha1'],
                   pp['alpha2'], pp['beta'], pp['speed']]
         mapped = dict(zip(self.out_names, self.interval.map(N)(
-            q_a, l_a, qn_all, ln_all, h_all, *shared[:-1], shared[-1], kappa_all)))
+            q_a, l_a, qn_all, ln_all, h_all, *shared, kappa_all, pp['scale'],
+            times[N] - times[0])))
         J = ca.sum2(mapped['cost'])
         qN, lN = qn_all[:, N - 1], ln_all[:, N - 1]
         QN = _sym(lN, n, ca.MX.zeros)
@@ -511,7 +510,6 @@ class _NLP:
             add('target', ca.sumsqr(dqN) + ca.sumsqr(dQN))
         if s.reach:
             add('reach_shape', mapped['reach_shape'])
-            add('reach_room', mapped['reach_room'])
             add('reach_speed', mapped['reach_speed'])
         offset = nq + nL + nk
         seg = np.repeat(np.arange(N), K)
@@ -816,11 +814,8 @@ class ConstrainedTube:
             elif name == 'reach_shape':
                 lo, hi, label = 0.0, None, "reach: Q' + kappa Q >= 0"
                 times = np.repeat(node_t[:-1], per)
-            elif name == 'reach_room':
-                lo, hi, label = 0.0, None, 'reach: (kappa/2)[Q,Q]^(1/4) <= max_speed'
-                times = along(per)
             elif name == 'reach_speed':
-                lo, hi = None, 0.0
+                lo, hi = None, self.max_speed
                 label = "reach: |q'| + (kappa/2)[Q,Q]^(1/4) <= max_speed"
                 times = along(per)
             else:
@@ -829,7 +824,7 @@ class ConstrainedTube:
                 times = (node_t[:-1, None] + h[:, None] * ((np.arange(K) + 0.5) / K)[None]).ravel()
             scale = {'floor': self.eps ** self.dimension,
                      'reach_shape': rate ** (2 if self.dimension == 2 else 3),
-                     'reach_room': speed, 'reach_speed': speed ** 2}.get(
+                     'reach_speed': speed}.get(
                 name, max(abs(hi) if hi is not None else 0.0, abs(lo) if lo is not None else 0.0))
             scale = max(scale, 1e-300)
             up = np.full(size, np.inf) if hi is None else np.full(size, hi - TIGHTEN * scale)
