@@ -927,10 +927,10 @@ def _feasible_bounds(spec: ConstrainedTubeSpec, section: _Section) -> None:
     def measure(Q: np.ndarray) -> float:
         return float(np.trace(Q)) if trace else float(np.linalg.norm(Q))
 
-    low = -math.inf if b.lambda_minus is None else (b.lambda_minus ** 2 if trace
-                                                      else b.lambda_minus)
-    high = math.inf if b.lambda_plus is None else (b.lambda_plus ** 2 if trace
-                                                     else b.lambda_plus)
+    low = -math.inf if b.lambda_minus is None else (
+        b.lambda_minus ** 2 if trace else b.lambda_minus)
+    high = math.inf if b.lambda_plus is None else (
+        b.lambda_plus ** 2 if trace else b.lambda_plus)
     bounds_path = section.key_path('bounds')
     start = measure(spec.shape)
     if start > high or start < low:

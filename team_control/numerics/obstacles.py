@@ -99,7 +99,7 @@ def _newton(y: np.ndarray, e: np.ndarray, lo: np.ndarray, hi: np.ndarray,
 
 def _left_start(y: np.ndarray, e: np.ndarray, lo: np.ndarray) -> np.ndarray:
     """
-    A point left of the root: max_i (√e_i |y_i| − e_i), where term i of φ alone is 1.
+    Return a point left of the root: max_i (√e_i |y_i| − e_i), where term i of φ alone is 1.
 
     Every such μ_i > −e_min has φ(μ_i) ≥ 0; ``lo`` (also left of the root) otherwise.
     """

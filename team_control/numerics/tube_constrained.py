@@ -184,18 +184,18 @@ def tril_indices(n: int) -> tuple[np.ndarray, np.ndarray]:
     return np.tril_indices(n)
 
 
-def sym_matrix(l: np.ndarray, n: int) -> np.ndarray:
-    """Symmetric Q (shape (..., n, n)) from its lower-triangular entries (shape (..., n(n+1)/2))."""
-    l = np.asarray(l, dtype=float)
-    Q = np.zeros(l.shape[:-1] + (n, n))
+def sym_matrix(entries: np.ndarray, n: int) -> np.ndarray:
+    """Return symmetric Q (..., n, n) from its lower-triangular entries (..., n(n+1)/2)."""
+    entries = np.asarray(entries, dtype=float)
+    Q = np.zeros(entries.shape[:-1] + (n, n))
     rows, cols = tril_indices(n)
-    Q[..., rows, cols] = l
-    Q[..., cols, rows] = l
+    Q[..., rows, cols] = entries
+    Q[..., cols, rows] = entries
     return Q
 
 
 def sym_entries(Q: np.ndarray) -> np.ndarray:
-    """Return the lower-triangular entries of symmetric Q (shape (..., n, n)) as (..., n(n+1)/2)."""
+    """Return the lower-triangular entries of symmetric Q (..., n, n) as (..., n(n+1)/2)."""
     Q = np.asarray(Q, dtype=float)
     n = Q.shape[-1]
     rows, cols = tril_indices(n)
@@ -324,14 +324,14 @@ class _Structure:
 
 @dataclass
 class _Group:
-    """A block of constraints g[start:stop], for reports and failure messages."""
+    """A block of constraints g[start:stop] (each row's scale), for reports and failures."""
 
     name: str
     label: str
     start: int
     stop: int
     times: np.ndarray
-    scale: float
+    scale: np.ndarray
 
 
 class _Params:
@@ -391,7 +391,7 @@ class _NLP:
         A, T, Binv, Cinv = (ca.reshape(ca.SX.sym(name, n * n), n, n)
                             for name in ('A', 'T', 'Binv', 'Cinv'))
         a1, a2, beta = ca.SX.sym('a1'), ca.SX.sym('a2'), ca.SX.sym('beta')
-        I = ca.SX.eye(n)
+        I = ca.SX.eye(n)  # noqa: E741 - the identity, as in the paper
         Qa, Qb = _sym(la, n), _sym(lb, n)
         dq, dQ = (qb - qa) / h, (Qb - Qa) / h
         ends = [(qa, Qa), (qb, Qb)]
@@ -536,10 +536,13 @@ class _NLP:
         self.lbx[nq + nL + nk:] = -AUX_BOUND
         self.ubx[nq + nL + nk:] = AUX_BOUND
         self.g = ca.vertcat(*g)
+        self.n_g = int(self.g.numel())
+        # every row is divided by its scale (a parameter): IPOPT's barrier then sees O(1) slacks
+        G = ca.MX.sym('row_scale', self.n_g)
         self.f = J
         self.x = X
         self.p = P
-        self.nlp = {'x': X, 'p': P, 'f': J, 'g': self.g}
+        self.nlp = {'x': X, 'p': ca.vertcat(P, G), 'f': J, 'g': self.g * G}
         self.functions = ca.Function('nlp_fg', [X, P], [J, self.g])
         self._solvers: dict[bool, object] = {}
         self.callback: _Callback | None = None
@@ -548,7 +551,7 @@ class _NLP:
         """Return IPOPT on this NLP (built on first use; ``warm`` takes warm-start options)."""
         if warm not in self._solvers:
             if self.callback is None:
-                self.callback = _Callback(self.n_x, int(self.g.numel()), self.params.size)
+                self.callback = _Callback(self.n_x, self.n_g, self.params.size + self.n_g)
             options = {'expand': True, 'print_time': False, 'iteration_callback': self.callback,
                        **IPOPT_OPTIONS}
             if warm:
@@ -589,7 +592,7 @@ class _Callback(ca.Callback):
             return ca.Sparsity.dense(self.ng)
         return ca.Sparsity(0, 0)
 
-    def eval(self, arg):  # noqa: D102 - CasADi hook
+    def eval(self, arg):  # noqa: D102, A003 - CasADi hook
         self.iterations += 1
         if self.target is not None:
             self.target(self.iterations, float(arg[1]), 0.0)
@@ -610,7 +613,7 @@ def _nlp(structure: _Structure) -> _NLP:
 # --------------------------------------------------------------------------- the tube
 
 def node_indices(steps: int, intervals: int) -> np.ndarray:
-    """Grid indices of the transcription nodes: round(j·steps/N), j = 0 … N (strictly increasing)."""
+    """Return the grid indices of the nodes: round(j·steps/N), j = 0 … N (increasing)."""
     if not 1 <= intervals <= steps:
         raise ValueError(f'intervals must be in [1, {steps}], got {intervals}')
     return np.round(np.arange(intervals + 1) * steps / intervals).astype(int)
@@ -715,7 +718,7 @@ class ConstrainedTube:
         return q, Q, dq, dQ
 
     def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Centre q(t), shape (T, n), and shape matrix Q(t), shape (T, n, n): linear between nodes."""
+        """Return q(t) (T, n) and Q(t) (T, n, n): linear between nodes."""
         q, Q, _, _ = self._pieces(t)
         return q, Q
 
@@ -753,7 +756,7 @@ class ConstrainedTube:
 
     # ---------------------------------------------------------------- solving
     def _parameters(self) -> dict:
-        spec, n = self.spec, self.dimension
+        spec = self.spec
         w = spec.weights
         values = {
             'eps': self.eps, 'A': self.A.T, 'T': self.T.T, 'Binv': self.Binv.T,
@@ -785,13 +788,14 @@ class ConstrainedTube:
         h = np.diff(node_t)
 
         def along(per: int) -> np.ndarray:
-            """Times of ``per`` rows per interval at its ends (one row: its start)."""
+            """Return the times of ``per`` rows per interval at its ends (one row: its start)."""
             return (node_t[:-1, None] + h[:, None] * np.linspace(0, 1, per)[None]).ravel()
 
         measure = 'tr Q' if spec.volume_measure == 'trace' else '[Q,Q]'
         lam_lo = None if b.lambda_minus is None else b.lambda_minus ** 2
         lam_hi = None if b.lambda_plus is None else b.lambda_plus ** 2
-        rate = float(np.linalg.norm(spec.shape)) / (self.theta - self.t0)
+        shape_scale = float(np.linalg.eigvalsh(np.asarray(spec.shape, dtype=float))[-1])
+        span = self.theta - self.t0
         speed = self.max_speed if self.max_speed is not None else 1.0
         for name, size in nlp.layout:
             per = max(size // self.spec.intervals, 1)
@@ -822,11 +826,17 @@ class ConstrainedTube:
                 k = int(name[len('obstacle'):])
                 lo, hi, label = 1.0, None, f'clear of {spec.obstacles[k].name}'
                 times = (node_t[:-1, None] + h[:, None] * ((np.arange(K) + 0.5) / K)[None]).ravel()
-            scale = {'floor': self.eps ** self.dimension,
-                     'reach_shape': rate ** (2 if self.dimension == 2 else 3),
-                     'reach_speed': speed}.get(
-                name, max(abs(hi) if hi is not None else 0.0, abs(lo) if lo is not None else 0.0))
-            scale = max(scale, 1e-300)
+            if name in ('floor', 'reach_shape'):
+                # minors of order 1, 1, 2 (2-D) or 1, 1, 1, 2, 2, 2, 3 (3-D), per matrix
+                order = np.array([1, 1, 2] if self.dimension == 2 else [1, 1, 1, 2, 2, 2, 3])
+                unit = shape_scale if name == 'floor' else shape_scale / span
+                scale = unit ** np.resize(order, size).astype(float)
+            elif name == 'reach_speed':
+                scale = np.full(size, speed)
+            else:
+                scale = np.full(size, max(abs(hi) if hi is not None else 0.0,
+                                          abs(lo) if lo is not None else 0.0))
+            scale = np.maximum(scale, 1e-300)
             up = np.full(size, np.inf) if hi is None else np.full(size, hi - TIGHTEN * scale)
             down = np.full(size, -np.inf) if lo is None else np.full(size, lo + TIGHTEN * scale)
             lbg.append(down)
@@ -838,7 +848,7 @@ class ConstrainedTube:
         return np.concatenate(lbg), np.concatenate(ubg), groups
 
     def _initial_guess(self, nlp: _NLP, values: dict) -> np.ndarray:
-        spec, n = self.spec, self.dimension
+        spec = self.spec
         t = self.node_t[1:]
         q = Q = None
         try:
@@ -942,10 +952,13 @@ class ConstrainedTube:
                 == self.structure)
         solver = nlp.solver(warm)
         built = time.perf_counter()
-        args = {'p': p, 'lbg': lbg, 'ubg': ubg, 'lbx': nlp.lbx, 'ubx': nlp.ubx}
+        row = (np.concatenate([group.scale for group in groups]) if groups
+               else np.zeros(0))
+        args = {'p': np.concatenate([p, 1.0 / row]), 'lbg': lbg / row, 'ubg': ubg / row,
+                'lbx': nlp.lbx, 'ubx': nlp.ubx}
         if warm:
             args.update(x0=warm_start.solution.x, lam_x0=warm_start.solution.lam_x,
-                        lam_g0=warm_start.solution.lam_g)
+                        lam_g0=warm_start.solution.lam_g * row)
         else:
             args['x0'] = self._initial_guess(nlp, values)
         reporter = progress if progress is not None else _terminal_progress()
@@ -963,14 +976,14 @@ class ConstrainedTube:
         status = str(stats.get('return_status', 'unknown'))
         iterations = int(stats.get('iter_count', nlp.callback.iterations))
         x = np.asarray(result['x']).ravel()
-        g = np.asarray(result['g']).ravel()
+        g = np.asarray(result['g']).ravel() * row
         violation, worst = _violations(g, lbg, ubg, groups)
         if status not in ACCEPTED or violation > FEASIBLE or not np.all(np.isfinite(x)):
             group, when = worst
             raise TubeInfeasible(status, group.label if group else '(none)', violation, when,
                                  iterations, solved - built)
         self.solution = Solution(x=x, lam_x=np.asarray(result['lam_x']).ravel(),
-                                 lam_g=np.asarray(result['lam_g']).ravel(), g=g, lbg=lbg,
+                                 lam_g=np.asarray(result['lam_g']).ravel() / row, g=g, lbg=lbg,
                                  ubg=ubg, p=p, status=status, iterations=iterations,
                                  build_seconds=built - started, solve_seconds=solved - built,
                                  groups=groups)
@@ -1031,7 +1044,7 @@ def _kappa_guess(Q: np.ndarray, h: np.ndarray) -> np.ndarray:
 
 
 def project_floor(Q: np.ndarray, eps: float) -> np.ndarray:
-    """Q (T, n, n) with every eigenvalue below ε·(1 + 1e-3) raised to it (a start inside the floor)."""
+    """Return Q (T, n, n) with each eigenvalue below ε·(1 + 1e-3) raised to it."""
     Q = 0.5 * (np.asarray(Q, dtype=float) + np.swapaxes(np.asarray(Q, dtype=float), 1, 2))
     e, U = np.linalg.eigh(Q)
     e = np.maximum(e, eps * (1.0 + 1e-3))
