@@ -532,7 +532,8 @@ class _NLP:
         self.n_kappa = nk
         self.lbx = np.full(n_x, -np.inf)
         self.ubx = np.full(n_x, np.inf)
-        self.lbx[nq + nL:nq + nL + nk] = 0.0
+        import os as _os
+        self.lbx[nq + nL:nq + nL + nk] = float(_os.environ.get('KMIN', '0'))
         self.lbx[nq + nL + nk:] = -AUX_BOUND
         self.ubx[nq + nL + nk:] = AUX_BOUND
         self.g = ca.vertcat(*g)
