@@ -113,7 +113,7 @@ measured)`` (the checks are still computed and available in :class:`TeamFit`).
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 import functools
 import math
 
@@ -121,6 +121,7 @@ import numpy as np
 
 from team_control.errors import BadInput
 from team_control.numerics.tube import Tube, WaypointTube
+from team_control.numerics.tube_report import checks_by_name
 from team_control.scenario import OptimalTubeSpec, Scenario
 
 CIRCLE_DIRECTIONS = 64
@@ -222,13 +223,8 @@ class TeamFit:
 
     def to_dict(self) -> dict:
         """JSON-able: {'safety_filter', 'declared', 'ok', 'checks': {name: {...}}}."""
-        checks = {}
-        for check in self.checks:
-            entry = asdict(check)
-            del entry['name']
-            checks[check.name] = entry
         return {'safety_filter': self.safety_filter, 'declared': bool(self.declared),
-                'ok': bool(self.ok), 'checks': checks}
+                'ok': bool(self.ok), 'checks': checks_by_name(self.checks)}
 
 
 # --------------------------------------------------------------------------- directions

@@ -36,6 +36,16 @@ MIN_SAMPLES = 2001
 ROUNDING = 1e-12
 
 
+def checks_by_name(checks) -> dict:
+    """Return {check.name: the check's other fields} of dataclass checks (JSON-able reports)."""
+    out = {}
+    for check in checks:
+        entry = asdict(check)
+        del entry['name']
+        out[check.name] = entry
+    return out
+
+
 @dataclass(frozen=True)
 class TubeCheck:
     """
@@ -97,12 +107,8 @@ class TubeReport:
 
     def to_dict(self) -> dict:
         """JSON-able: {'ok', 'samples', 'checks': {name: {label, inequality, given, ...}}}."""
-        checks = {}
-        for check in self.checks:
-            entry = asdict(check)
-            del entry['name']
-            checks[check.name] = entry
-        return {'ok': bool(self.ok), 'samples': int(self.samples), 'checks': checks}
+        return {'ok': bool(self.ok), 'samples': int(self.samples),
+                'checks': checks_by_name(self.checks)}
 
     def lines(self) -> list[str]:
         """Human-readable lines, one per check, for the CLI summary."""
