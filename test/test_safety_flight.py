@@ -489,3 +489,23 @@ def test_realtime_killed_controller_is_avoided_by_the_others(installed, tmp_path
     assert metrics['min_pairwise_distance'] >= 0.05 and metrics['separation_ok']
     assert metrics['flight']['zero_commands'] > 0
     assert 'uav2' not in flight.controllers or flight.controllers['uav2']['final'] == 'False'
+
+
+@pytest.mark.ros
+def test_a_controller_says_once_at_every_severity(tmp_path, capfd):
+    """
+    say_once at warning, then error, then info from one controller never raises.
+
+    rclpy keys a logger call's context on its source line and raises "Logger severity
+    cannot be changed between calls" when one line logs at two severities; a controller
+    whose QP first failed (warning) and then raised (error) used to die of it.
+    """
+    from team_control.testing import team_flight
+
+    path = safety_copy(tmp_path, 'paper_fig1.yaml', steps=20)
+    with team_flight(path, start=False) as flight:
+        controller = flight.start_controller('uav1')
+        for level in ('warning', 'error', 'info', 'error'):
+            controller.say_once(f'test:{level}:{len(controller.said)}', level, f'said at {level}')
+    err = capfd.readouterr().err
+    assert sum('said at' in line for line in err.splitlines()) == 4

@@ -268,9 +268,18 @@ class UavController(Node):
 
     def say_once(self, key: str, level: str, text: str) -> None:
         """Log ``text`` at ``level`` the first time ``key`` comes up (per plan)."""
-        if key not in self.said:
-            self.said.add(key)
-            getattr(self.get_logger(), level)(text)
+        if key in self.said:
+            return
+        self.said.add(key)
+        # one call site per severity: rclpy keys a logger's context on the caller's line and
+        # refuses another severity from the same line ("Logger severity cannot be changed")
+        logger = self.get_logger()
+        if level == 'error':
+            logger.error(text)
+        elif level == 'warning':
+            logger.warning(text)
+        else:
+            logger.info(text)
 
     # plan ----------------------------------------------------------------------------
 
