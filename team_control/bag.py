@@ -9,10 +9,15 @@ Uses the rosbags library only; never imports rclpy, so ``team-control report BAG
   version of team_control that recorded it;
 * the plan id and method from the label of the /team/tube message, and the predicted
   cost V(t0, X0) from the plan label of /team/tube (``predicted_cost``), if present;
+* the flight start S from /team/flight_start (the one of the plan flown; 0 in a bag
+  without it);
 * the trajectory in plan units: ``x[k, i]`` is the position of /<member_i>/pose stamped
-  with step k (stamp → step as ``Units.step_of`` of :mod:`team_control.ros.conversions`),
+  S + τ_k (stamp → step as ``Units.step_of_ns`` of :mod:`team_control.ros.conversions`),
   ``u[k] = (x[k+1] − x[k]) / h_k``, the velocity actually flown (in lockstep the
-  command, to rounding);
+  command, to rounding). Poses stamped off the grid (a real UAV's driver publishes at its
+  own rate and clock) are resampled: x[k, i] is the linear interpolation of the member's
+  poses at S + τ_k, for the steps within its first and last pose (``pose_timing:
+  'resampled'``);
 * the last key/values of the simulator's /diagnostics status, and of every member's
   controller status (name ``…: controller``, hardware id = the member) of the plan
   flown;
@@ -46,7 +51,8 @@ from team_control.numerics.safety_filter import FilterCounts
 from team_control.numerics.trajectory import Trajectory
 from team_control.numerics.tube import Tube
 from team_control.ros.conversions import Units
-from team_control.ros.names import DIAGNOSTICS, nominal_topic, pose_topic, TEAM_POSES, TUBE
+from team_control.ros.names import (DIAGNOSTICS, FLIGHT_START, nominal_topic, pose_topic,
+                                    TEAM_POSES, TUBE)
 from team_control.ros.wire import decode, header_stamp_ns, pose_array_positions
 from team_control.scenario import Scenario
 import yaml
@@ -83,6 +89,10 @@ class FlightBag:
     """What the members' filters did (None: the scenario flies without the filter)."""
     filter_active: np.ndarray | None = None
     """(steps flown, m) bool: the steps with a /<member>/cmd_vel_nominal (None: no filter)."""
+    start_ns: int = 0
+    """The flight start S (ROS time, ns) from /team/flight_start; 0 if the bag has none."""
+    pose_timing: str = 'grid'
+    """'grid': every pose stamped on a step; 'resampled': interpolated at the steps."""
 
 
 def is_bag(path: Path) -> bool:
@@ -144,8 +154,9 @@ def read_flight(bag_path: str | Path) -> FlightBag:
     pose_topics = {pose_topic(name): i for i, name in enumerate(names)}
 
     nominal_topics = {nominal_topic(name): i for i, name in enumerate(names)}
-    positions: list[dict[int, np.ndarray]] = [{} for _ in names]
-    nominal: list[set[int]] = [set() for _ in names]
+    samples: list[list[tuple[int, np.ndarray]]] = [[] for _ in names]
+    nominal_ns: list[list[int]] = [[] for _ in names]
+    starts: list[tuple[str, int]] = []
     info = None
     simulator: dict[str, str] = {}
     controllers: dict[str, dict[str, str]] = {}
@@ -153,24 +164,25 @@ def read_flight(bag_path: str | Path) -> FlightBag:
         counts = {c.topic: c.msgcount for c in reader.connections}
         # the members' own pose topics when recorded; else (poses:=team) /team/poses
         team = not any(topic in counts for topic in pose_topics)
-        wanted = ({TUBE, DIAGNOSTICS} | ({TEAM_POSES} if team else set(pose_topics))
+        wanted = ({TUBE, DIAGNOSTICS, FLIGHT_START} | ({TEAM_POSES} if team else set(pose_topics))
                   | set(nominal_topics))
         connections = [c for c in reader.connections if c.topic in wanted]
         for connection, _, raw in reader.messages(connections=connections):
             topic = connection.topic
             member = pose_topics.get(topic)
             if topic in nominal_topics:
-                nominal[nominal_topics[topic]].add(units.step_of_ns(header_stamp_ns(raw)))
+                nominal_ns[nominal_topics[topic]].append(header_stamp_ns(raw))
             elif member is not None:
                 msg = decode(raw, connection.msgtype)
-                step = units.step_of(msg.header.stamp)
-                positions[member].setdefault(step, units.position(msg.pose))
+                samples[member].append((header_stamp_ns(raw), units.position(msg.pose)))
             elif topic == TEAM_POSES:
                 stamp_ns, _, metres = pose_array_positions(raw)
                 if len(metres) == len(names):
-                    step = units.step_of_ns(stamp_ns)
-                    for got, x in zip(positions, units.positions(metres)):
-                        got.setdefault(step, x)
+                    for got, x in zip(samples, units.positions(metres)):
+                        got.append((stamp_ns, x))
+            elif topic == FLIGHT_START:
+                msg = decode(raw, connection.msgtype)
+                starts.append((msg.frame_id, header_stamp_ns(raw)))
             elif topic == TUBE and info is None:
                 msg = decode(raw, connection.msgtype)
                 try:
@@ -186,6 +198,9 @@ def read_flight(bag_path: str | Path) -> FlightBag:
                         if info is None or values.get('plan_id') in (None, info.plan_id):
                             controllers[status.hardware_id] = values
 
+    start_ns = _flight_start(starts, info.plan_id if info is not None else None)
+    positions, timing = _positions(units, samples, start_ns)
+    nominal = [{units.step_of_ns(stamp - start_ns) for stamp in stamps} for stamps in nominal_ns]
     try:
         trajectory, problem = _trajectory(scenario, positions)
     except FlightBagError as error:
@@ -206,7 +221,50 @@ def read_flight(bag_path: str | Path) -> FlightBag:
                      method=info.method if info is not None else None,
                      predicted_cost=predicted, simulator=simulator,
                      message_counts=counts, controllers=controllers,
-                     filter_counts=filter_counts, filter_active=active)
+                     filter_counts=filter_counts, filter_active=active, start_ns=start_ns,
+                     pose_timing=timing)
+
+
+def _flight_start(starts: list[tuple[str, int]], plan_id: str | None) -> int:
+    """Return S: the last /team/flight_start of the plan flown (any, if none is; 0: none)."""
+    mine = [stamp for frame, stamp in starts if frame == plan_id]
+    if mine:
+        return mine[-1]
+    return starts[-1][1] if starts else 0
+
+
+def _positions(units: Units, samples: list[list[tuple[int, np.ndarray]]],
+               start_ns: int) -> tuple[list[dict[int, np.ndarray]], str]:
+    """
+    Return each member's position by step, and 'grid' or 'resampled' (module docstring).
+
+    On the grid (every stamp within 1 µs of some S + τ_k) a step keeps its first pose;
+    otherwise every member is interpolated at the steps within its first and last pose.
+    """
+    def on_grid(stamp: int) -> bool:
+        step = units.step_of_ns(stamp - start_ns)
+        return abs(stamp - start_ns - units.stamp_ns(step)) <= 1000
+
+    if all(on_grid(stamp) for got in samples for stamp, _ in got):
+        positions: list[dict[int, np.ndarray]] = [{} for _ in samples]
+        for got, by_step in zip(samples, positions):
+            for stamp, x in got:
+                by_step.setdefault(units.step_of_ns(stamp - start_ns), x)
+        return positions, 'grid'
+    grid_ns = start_ns + np.array([units.stamp_ns(k) for k in range(units.steps + 1)])
+    positions = []
+    for got in samples:
+        by_step = {}
+        if got:
+            got = sorted(got, key=lambda sample: sample[0])
+            t = np.array([stamp for stamp, _ in got], dtype=float)
+            x = np.array([x for _, x in got])
+            inside = np.flatnonzero((grid_ns >= t[0]) & (grid_ns <= t[-1]))
+            for k in inside:
+                by_step[int(k)] = np.array([np.interp(float(grid_ns[k]), t, x[:, a])
+                                            for a in range(x.shape[1])])
+        positions.append(by_step)
+    return positions, 'resampled'
 
 
 def _active_runs(text: str) -> set[int]:

@@ -139,7 +139,9 @@ def cmd_fly(args: argparse.Namespace) -> int:
 
     options = FlightOptions(scenario=args.scenario, output=Path(args.output),
                             realtime=args.realtime, pose_source=args.pose_source,
-                            timeout=args.timeout, figures=not args.no_figures)
+                            timeout=args.timeout, figures=not args.no_figures,
+                            external=args.external, start_now=args.start_now,
+                            pose_frame=args.pose_frame, remaps=list(args.remap))
     try:
         return fly(options)
     except FlightFailed as failure:
@@ -202,6 +204,17 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument('--timeout', type=float, metavar='S',
                      help='give up after S seconds (default: 10 x the flight time + 60 s)')
     fly.add_argument('--no-figures', action='store_true', help='skip the figures')
+    fly.add_argument('--external', action='store_true',
+                     help='real UAVs: planner, controllers and recorder, no simulator; waits '
+                          "for every member's /<member>/pose, starts on /team/start")
+    fly.add_argument('--start-now', action='store_true',
+                     help='with --external: call /team/start once every pose is in')
+    fly.add_argument('--pose-frame', default='world', metavar='FRAME',
+                     help="with --external: the frame_id of the drivers' poses (default world; "
+                          'map for MAVROS)')
+    fly.add_argument('--remap', action='append', default=[], metavar='FROM:=TO',
+                     help='a remapping rule for every process, e.g. '
+                          '/uav1/pose:=/uav1/mavros/local_position/pose (repeatable)')
     fly.set_defaults(func=cmd_fly)
 
     report = sub.add_parser('report', help='print the metrics of a recorded flight or run')

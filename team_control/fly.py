@@ -41,6 +41,19 @@ filter's counts in metrics.json (``filter_active_steps``, ``qp_failures``, ...) 
 sums of the controllers' final statuses in the bag, and the figures mark the steps
 where /<member>/cmd_vel_nominal shows the filter changed a command.
 
+**External** (``--external``, real UAVs: no simulator): the recorder (``poses:
+members``, best effort, ``stop_at_end: false``), the planner and the controllers
+(realtime on wall time, /<member>/pose best effort in ``--pose-frame``, zero velocity
+before the start) start as above, each with the ``--remap`` rules (``-r`` of every
+process, e.g. ``/uav1/pose:=/uav1/mavros/local_position/pose``). Then fly's own node
+(:mod:`team_control.ros.flight_link`) waits for a pose of every member, calls
+/team/start with ``--start-now`` (else waits for somebody to call it), follows
+/team/flight_start, and EXTERNAL_TAIL s after the horizon calls /team/stop (every
+controller then commands zero velocity) and ends the flight: recorder first (the bag),
+then the others. Ctrl-C calls /team/stop first, too. The bag is read as any other, its
+off-grid poses resampled at the steps (:mod:`team_control.bag`). No timeout applies
+before the start unless ``--timeout`` is given.
+
 Failures stop every process: the planner's status 2 or 3 (bad or ill-posed scenario)
 is passed on with its error line; a simulator that gives up (stall, start timeout), a
 recorder that fails, or the overall timeout (default 10 × the flight time + 60 s) is
@@ -79,6 +92,12 @@ CONTROLLER_READY = 'taking plan'
 
 START_TIMEOUT = 60.0
 """Seconds to wait for every controller to take the plan."""
+
+EXTERNAL_TAIL = 2.0
+"""External flights: seconds of hover recorded after the horizon before fly stops the team."""
+
+STOP_SETTLE = 0.5
+"""Seconds after /team/stop before the processes stop (the zeros go out and are recorded)."""
 
 RECORDER_GRACE = 30.0
 """Seconds the recorder may take after the simulator's end to see the final poses."""
@@ -341,11 +360,18 @@ class FlightOptions:
     pose_source: str = 'team'
     timeout: float | None = None
     figures: bool = True
+    external: bool = False
+    """Real UAVs: no simulator (module docstring)."""
+    start_now: bool = False
+    """External: call /team/start once every member's pose is in."""
+    pose_frame: str = 'world'
+    remaps: list[str] = field(default_factory=list)
+    """``from:=to`` remapping rules given to every process (``-r``)."""
 
     @property
     def mode(self) -> str:
-        """Return the simulator's mode."""
-        return 'realtime' if self.realtime else 'lockstep'
+        """Return the flight's mode: the simulator's, or ``external``."""
+        return 'external' if self.external else 'realtime' if self.realtime else 'lockstep'
 
 
 class Flight:
@@ -362,32 +388,48 @@ class Flight:
         self.flight_time = scenario.flight.time_scale * (hz.theta - hz.t0)   # scheduled, s
         path = str(scenario.source.resolve())    # load_scenario resolved package:// paths
         mode = options.mode
-        lockstep = 'false' if options.realtime else 'true'
+        lockstep = 'false' if options.realtime or options.external else 'true'
+        remaps = [part for rule in options.remaps for part in ('-r', rule)]
 
         def child(name: str, exe: str, *args: str) -> Child:
-            return Child(name, [str(lib / exe), '--ros-args', *args], self.logs / f'{name}.log')
+            return Child(name, [str(lib / exe), '--ros-args', *args, *remaps],
+                         self.logs / f'{name}.log')
+
+        if options.external:
+            options.pose_source = 'members'
 
         # with /team/poses the recorder takes the positions from it, one message per step
         # instead of m; with --pose-source members it records every /<member>/pose
         member_poses = options.pose_source == 'members'
+        # the simulator's poses are reliable (lockstep must not lose one); drivers' best effort
+        pose_qos = 'sensor_data' if options.external else 'reliable'
         self.recorder = child(RECORDER, RECORDER, '-p', f'scenario:={path}', '-p',
                               f'output:={options.output.resolve() / BAG}', '-p', f'mode:={mode}',
-                              '-p', 'stop_at_end:=true',
-                              '-p', f"poses:={'members' if member_poses else 'team'}")
-        if options.realtime:
+                              '-p', f'stop_at_end:={str(not options.external).lower()}',
+                              '-p', f"poses:={'members' if member_poses else 'team'}",
+                              '-p', f'pose_qos:={pose_qos}')
+        if options.realtime or options.external:
             # a real-time flight leaves CPU to spare: the recorder catches up in it, and
             # never delays a pose or a command (in lockstep every core is busy, and a
             # recorder left behind would lose samples)
             self.recorder.nice = 10
         self.planner = child(PLANNER, PLANNER, '-p', f'scenario:={path}')
+        external = ['-p', 'hover_before_start:=true', '-p', f'pose_frame:={options.pose_frame}'
+                    ] if options.external else []
         self.controllers = [child(f'controller_{name}', 'uav_controller', '-r', f'__ns:=/{name}',
                                   '-p', f'member:={name}', '-p', f'lockstep:={lockstep}',
-                                  '-p', f'pose_source:={options.pose_source}')
+                                  '-p', f'pose_source:={options.pose_source}',
+                                  '-p', f'pose_qos:={pose_qos}', *external)
                             for name in scenario.names]
-        self.simulator = child(SIMULATOR, SIMULATOR, '-p', f'scenario:={path}', '-p',
-                               f'mode:={mode}', '-p', f"wait_for_subscribers:=['{RECORDER}']",
-                               '-p', f'wait_for_member_poses:={str(member_poses).lower()}')
-        self.children = [self.recorder, self.planner, *self.controllers, self.simulator]
+        self.simulator: Child | None = None
+        if not options.external:
+            self.simulator = child(SIMULATOR, SIMULATOR, '-p', f'scenario:={path}', '-p',
+                                   f'mode:={mode}', '-p', f"wait_for_subscribers:=['{RECORDER}']",
+                                   '-p', f'wait_for_member_poses:={str(member_poses).lower()}')
+        self.children = [self.recorder, self.planner, *self.controllers,
+                         *([self.simulator] if self.simulator else [])]
+        self.link: Any = None
+        self.start_ns: int | None = None
         self.signal: int | None = None
         self.started = time.monotonic()
         self.progress: Progress | None = None
@@ -427,7 +469,7 @@ class Flight:
         if status is not None and status != 0:
             line = last_error(self.recorder.log) or ''
             raise FlightFailed(f'{RECORDER} failed (status {status}): {line}')
-        if self.simulator.popen is not None:
+        if self.simulator is not None and self.simulator.popen is not None:
             status = self.simulator.popen.poll()
             if status is not None and status != 0:
                 line = last_error(self.simulator.log) or ''
@@ -484,17 +526,80 @@ class Flight:
         finally:
             self.progress.close()
 
+    def external_flight(self, deadline: float) -> None:
+        """External: wait for the poses, start (``--start-now``), follow the flight, stop."""
+        from team_control.ros.flight_link import FlightLink
+
+        sc = self.scenario
+        domain = int(self.env.get('ROS_DOMAIN_ID', '0') or 0)
+        os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE',
+                              self.env['ROS_AUTOMATIC_DISCOVERY_RANGE'])
+        self.link = FlightLink(sc.names, domain, self.options.remaps)
+        said: list[str] | None = None
+        while self.link.missing_poses():
+            self.check(deadline)
+            missing = self.link.missing_poses()
+            if missing != said:
+                said = missing
+                print(f'fly: waiting for the poses of {", ".join(missing)}', flush=True)
+            time.sleep(POLL)
+        print(f'fly: poses of every member are in ({", ".join(sc.names)})', flush=True)
+        if self.options.start_now:
+            ok, message = self.link.call('start')
+            if not ok:
+                raise FlightFailed(f'/team/start: {message}')
+            print(f'fly: /team/start: {message}', flush=True)
+        else:
+            print('fly: waiting for /team/start (ros2 service call /team/start '
+                  'std_srvs/srv/Trigger)', flush=True)
+        while self.link.flight_start() is None:
+            self.check(deadline)
+            time.sleep(POLL)
+        _, self.start_ns = self.link.flight_start()
+        period_ns = sc.flight.time_scale * sc.horizon.dt * 1e9
+        end_ns = self.start_ns + int(round((self.flight_time + EXTERNAL_TAIL) * 1e9))
+        if self.options.timeout is None or self.options.timeout == float('inf'):
+            deadline = time.monotonic() + (end_ns - self.link.now_ns()) / 1e9 + 60.0
+        self.progress = Progress(sc.horizon.steps)
+        try:
+            while self.link.now_ns() < end_ns:
+                self.check(deadline)
+                step = int((self.link.now_ns() - self.start_ns) // period_ns)
+                if 0 < step <= sc.horizon.steps:
+                    self.progress.step(step)
+                time.sleep(POLL)
+        finally:
+            self.progress.close()
+        ok, message = self.link.call('stop')
+        print(f'fly: the horizon is over; /team/stop: {message}', flush=True)
+        time.sleep(STOP_SETTLE)
+
+    def stop_team(self) -> None:
+        """External, on Ctrl-C: call /team/stop (zero velocity) before the processes go."""
+        if self.link is None:
+            return
+        ok, message = self.link.call('stop', timeout=2.0)
+        print(f'fly: /team/stop: {message}', file=sys.stderr, flush=True)
+        time.sleep(STOP_SETTLE)
+
     def shutdown(self) -> None:
         """Stop everything: first the nodes that produce, then the recorder (it closes the bag)."""
         try:
-            stop([self.simulator] + self.controllers + [self.planner])
+            if self.options.external:
+                # the recorder first: it keeps the last zero commands; then the team
+                stop([self.recorder], grace=RECORDER_CLOSE)
+            stop(([self.simulator] if self.simulator else []) + self.controllers
+                 + [self.planner])
         finally:
             stop([self.recorder], grace=RECORDER_CLOSE)
+            if self.link is not None:
+                self.link.close()
 
     def run(self) -> None:
         """Start the processes, supervise the flight, stop everything (even on errors)."""
         if self.options.timeout is None:
-            self.options.timeout = 10.0 * self.flight_time + 60.0
+            self.options.timeout = (float('inf') if self.options.external
+                                    else 10.0 * self.flight_time + 60.0)
         deadline = self.started + self.options.timeout
         handlers = {signum: signal.signal(signum, self.on_signal)
                     for signum in (signal.SIGINT, signal.SIGTERM)}
@@ -506,6 +611,13 @@ class Flight:
             # first steps must not be flown without one, and in lockstep the controllers'
             # start-up would otherwise compete with the first steps for the two cores
             self.wait_for_controllers(deadline)
+            if self.options.external:
+                try:
+                    self.external_flight(deadline)
+                except Interrupted:
+                    self.stop_team()
+                    raise
+                return
             self.start(self.simulator)
             self.write_pids()
             self.supervise(deadline)
@@ -533,6 +645,8 @@ def flight_section(flight: Flight, diagnostics: dict[str, Any], wall: float,
         'wall_time_s': wall,
         'domain_id': flight.env.get('ROS_DOMAIN_ID'),
     }
+    if flight.start_ns is not None:
+        section['flight_start_ns'] = flight.start_ns
     if progress is not None and progress.flying_from is not None \
             and progress.completed_at is not None:
         # from the last publication of step 0 (the one the controllers answered)
@@ -629,6 +743,14 @@ def fly(options: FlightOptions) -> int:
     scenario = load_scenario(options.scenario)
     if options.pose_source not in ('team', 'members'):
         raise BadInput(f'--pose-source must be team or members, got {options.pose_source!r}')
+    if options.start_now and not options.external:
+        raise BadInput('--start-now needs --external (a simulated flight starts by itself)')
+    if options.external and options.realtime:
+        raise BadInput('--realtime and --external exclude each other (an external flight '
+                       'is real time)')
+    bad = [rule for rule in options.remaps if ':=' not in rule]
+    if bad:
+        raise BadInput(f'--remap must be FROM:=TO, got {bad[0]!r}')
     if options.timeout is not None and not options.timeout > 0:
         raise BadInput(f'--timeout must be positive, got {options.timeout:g}')
     bag = options.output / BAG
@@ -638,13 +760,14 @@ def fly(options: FlightOptions) -> int:
     logs = options.output / LOGS
     logs.mkdir(parents=True, exist_ok=True)
     start = time.monotonic()
+    team_poses = options.pose_source == 'team' and not options.external
     with reserved_domain() as domain:
         env = child_environment(domain, logs)
         flight = Flight(options, scenario, lib, env)
         hz = scenario.horizon
         print(f'fly: {scenario.name}, {scenario.m} members, {hz.steps} steps of '
               f'{scenario.flight.time_scale * hz.dt:g} s, {options.mode}, poses from '
-              f'{"/team/poses" if options.pose_source == "team" else "/<member>/pose"}, '
+              f'{"/team/poses" if team_poses else "/<member>/pose"}, '
               f'ROS_DOMAIN_ID={env.get("ROS_DOMAIN_ID", "0")}; logs in {logs}', flush=True)
         try:
             flight.run()

@@ -93,6 +93,9 @@ class TeamFlight:
     def start_controller(self, member: str, *, lockstep: bool = True,
                          pose_source: str = 'team', **parameters: object) -> UavController:
         """Start the controller of ``member`` (``parameters``: more, e.g. pose_age_bound)."""
+        # the simulator publishes reliable and a lockstep flight must not lose a pose (what
+        # fly does too); a stand-in for real drivers passes pose_qos='sensor_data'
+        parameters.setdefault('pose_qos', 'reliable')
         overrides = [Parameter('member', value=member), Parameter('lockstep', value=lockstep),
                      Parameter('pose_source', value=pose_source)]
         overrides += [Parameter(name, value=value) for name, value in parameters.items()]

@@ -366,7 +366,9 @@ def test_realtime_controller_killed_its_uav_stops_others_finish(installed, tmp_p
     assert flight.trajectory.x.shape[0] == 201
     names = flight.scenario.names
     poses = bag_poses(out / 'bag', 'uav2', names)
-    stamps = [stamp for _, stamp, _ in poses]
+    # realtime: stamped S + τ_k, S the flight start on the simulator's wall clock
+    assert flight.start_ns > 1e18
+    stamps = [stamp - flight.start_ns for _, stamp, _ in poses]
     assert stamps[-1] == 4_000_000_000
     # the first pose from which uav2 never moves again
     last_move = max(j for j in range(1, len(poses))

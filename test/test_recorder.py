@@ -340,7 +340,7 @@ def test_bag_layout_with_rosbags(full_bag, flight, scenario_file):
     plan, _ = flight
     names = plan.scenario.names
     expected = expected_counts(player, STEPS + 1)
-    assert 'recording 17 topics to' in log
+    assert 'recording 19 topics to' in log   # 17 + /team/flight_start, /team/stopped
     assert f'bag closed: {sum(expected.values())} messages' in log
     meta = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert meta['version'] == 9

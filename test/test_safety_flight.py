@@ -260,6 +260,38 @@ def test_robust_pair_rows_keep_gamma_for_aged_positions():
     assert worst >= GAMMA * (1 - 1e-12)
 
 
+def test_filter_with_one_age_per_member_keeps_gamma():
+    """
+    ``margin`` as one age per member (a lost member's grows): true distances stay ≥ γ.
+
+    Each member's view of member j is off by up to r·a_j (a_j its own age); member i's
+    filter gets the ages array. With equal ages it answers as with the one scalar age.
+    """
+    rng = np.random.default_rng(5)
+    worst = np.inf
+    for case in range(300):
+        m, n = 2 + case % 3, 2 + case % 2
+        ages = rng.choice([0.0, H / 2, H, 4 * H], size=m)
+        X, _ = random_case(rng, m, n, float(ages.max()))
+        settings = FilterSettings(GAMMA, 1.0, np.full(m, SPEED))
+        U = []
+        for i in range(m):
+            E = rng.normal(size=(m, n))
+            E *= (SPEED * ages * rng.uniform(size=m))[:, None] / np.linalg.norm(
+                E, axis=1, keepdims=True)
+            view = X + E
+            result = SafetyFilter(i, settings).command(view, aimed_command(rng, X, i), H, None,
+                                                       ages)
+            U.append(result.u)
+            u_lq = aimed_command(rng, X, i)
+            scalar = SafetyFilter(i, settings).command(view, u_lq, H, None, H)
+            equal = SafetyFilter(i, settings).command(view, u_lq, H, None, np.full(m, H))
+            assert np.array_equal(scalar.u, equal.u)
+        worst = min(worst, true_min_distance(X, np.array(U), H))
+    print(f'per-member ages: worst true distance {worst / GAMMA:.12f} γ')
+    assert worst >= GAMMA * (1 - 1e-12)
+
+
 # -- lockstep flights equal simulate -----------------------------------------------------------
 
 

@@ -34,8 +34,13 @@ class ClosedLoop:
 
 
 def simulate_team(gains: TeamGains, starts: np.ndarray, names: tuple[str, ...],
-                  safety: TeamSafety | None = None) -> ClosedLoop:
-    """Fly the team from ``starts`` (m, n) with ``gains`` (and ``safety``'s filters, if given)."""
+                  safety: TeamSafety | None = None, margin: float = 0.0) -> ClosedLoop:
+    """
+    Fly the team from ``starts`` (m, n) with ``gains`` (and ``safety``'s filters, if given).
+
+    ``margin``: the pose age (plan time) the filters allow for; 0 (exact positions) is
+    ``simulate`` and lockstep; a realtime controller allows for one control period.
+    """
     m, n = gains.m, gains.n
     x = np.empty((gains.steps + 1, m * n))
     u = np.empty((gains.steps, m * n))
@@ -50,22 +55,23 @@ def simulate_team(gains: TeamGains, starts: np.ndarray, names: tuple[str, ...],
             # each member from its own rows, as its controller computes it (bit for bit:
             # the team product can differ in the last bit, and the filter is not smooth)
             lq = np.concatenate([member.command(step, x[step]) for member in members])
-            u[step] = safety.team_command(step, x[step], lq, h[step], log).ravel()
+            u[step] = safety.team_command(step, x[step], lq, h[step], log, margin).ravel()
         x[step + 1] = integrate_step(x[step], u[step], h[step])
     trajectory = Trajectory(t=gains.t.copy(), x=x.reshape(-1, m, n), u=u.reshape(-1, m, n),
                             names=tuple(names))
     return ClosedLoop(trajectory=trajectory, filter_log=log)
 
 
-def simulate_plan(plan) -> ClosedLoop:
+def simulate_plan(plan, margin: float = 0.0) -> ClosedLoop:
     """
     Fly a plan offline as its scenario says (what ``team-control simulate`` runs).
 
-    With every member's filter if ``safety.filter`` is ``barrier``, else the plain LQ.
+    With every member's filter if ``safety.filter`` is ``barrier``, else the plain LQ;
+    ``margin`` as in :func:`simulate_team`.
     """
     sc = plan.scenario
     safety = TeamSafety.of_plan(plan) if sc.safety.enabled else None
-    return simulate_team(plan.gains, sc.starts, sc.names, safety)
+    return simulate_team(plan.gains, sc.starts, sc.names, safety, margin)
 
 
 def simulate(gains: TeamGains, starts: np.ndarray, names: tuple[str, ...],

@@ -332,6 +332,7 @@ class SafetyFilter:
         self._m = len(speeds)
         # r_i + r_j for every j, 0 for j = i (that row is never kept: its distance is inf)
         self._speed_sum = np.where(np.arange(self._m) == index, 0.0, self.r + speeds)
+        self._speeds = speeds
         self._speed_max = float(self._speed_sum.max())
         self._speed_sum_list = self._speed_sum.tolist()
         self._gamma2 = settings.gamma ** 2
@@ -490,13 +491,14 @@ class SafetyFilter:
                 return None
         return True
 
-    def robust_rows(self, X: np.ndarray, h: float, age: float
+    def robust_rows(self, X: np.ndarray, h: float, age: float | np.ndarray
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """
         Return member i's pair halves for positions up to ``age`` old: A u + c|u| ≤ b.
 
         Every position may be off by r_j·age, so d̂_ij = x̂_i − x̂_j is within δ_ij =
-        (r_i + r_j)·age of the true d_ij. Row j,
+        (r_i + r_j)·age of the true d_ij; with one age per member (an array (m,): a lost
+        member's grows with the time since its last pose) δ_ij = r_i·a_i + r_j·a_j. Row j,
 
             −2h d̂_ijᵀu + 2h δ_ij |u| ≤ α max(b_low, 0) / 2,
             b_low = max(|d̂_ij| − δ_ij, 0)² − γ²  (≤ the true b_ij),
@@ -509,7 +511,11 @@ class SafetyFilter:
         X = np.asarray(X, dtype=float)
         d = X[self.index] - X[self.others]
         dist = np.sqrt((d * d).sum(axis=1))
-        delta = age * self._speed_sum[self.others]
+        if np.ndim(age) == 0:
+            delta = age * self._speed_sum[self.others]
+        else:
+            ages = np.asarray(age, dtype=float)
+            delta = self.r * ages[self.index] + self._speeds[self.others] * ages[self.others]
         low = np.maximum(dist - delta, 0.0)
         b = self._half_rate * np.maximum(low * low - self._room2, 0.0)
         c = 2.0 * h * delta
@@ -782,15 +788,24 @@ class SafetyFilter:
         return float(u @ u) <= self._r2
 
     def command(self, X: np.ndarray, u_lq: np.ndarray, h: float, tube: TubeStep | None,
-                margin: float = 0.0) -> FilterResult:
+                margin: float | np.ndarray = 0.0) -> FilterResult:
         """
         Return the admissible command closest to ``u_lq`` (see the module docstring).
 
         ``X`` (m, n) are the positions at the start of the step (plan units), ``h`` the
         held step (plan time), ``tube`` where containment is checked (None: not
-        enforced), ``margin`` the age of the positions (plan time; 0 in lockstep): with
-        margin > 0 the pair rows are the robust ones of :meth:`robust_rows`.
+        enforced), ``margin`` the age of the positions (plan time; 0 in lockstep), or one
+        age per member (an array (m,)): with an age > 0 the pair rows are the robust ones
+        of :meth:`robust_rows`.
         """
+        if not isinstance(margin, float):
+            if np.ndim(margin):
+                if np.any(np.asarray(margin) > 0.0):
+                    X = np.asarray(X, dtype=float).reshape(self._m, -1)
+                    return self._aged_command(X, np.asarray(u_lq, dtype=float), float(h),
+                                              tube, np.asarray(margin, dtype=float))
+                margin = 0.0
+            margin = float(margin)
         X = np.asarray(X, dtype=float).reshape(self._m, -1)
         u_lq = np.asarray(u_lq, dtype=float)
         h = float(h)   # a numpy scalar would make every float operation below slow
@@ -856,7 +871,7 @@ class SafetyFilter:
         return FilterResult(u=u, active=True, relaxed=relaxed, solves=solves)
 
     def _aged_command(self, X: np.ndarray, u_lq: np.ndarray, h: float, tube: TubeStep | None,
-                      age: float) -> FilterResult:
+                      age: float | np.ndarray) -> FilterResult:
         """:meth:`command` for positions up to ``age`` old (robust pair rows)."""
         A, b, c = self.robust_rows(X, h, age)
         x = X[self.index]
@@ -956,8 +971,13 @@ class TeamSafety:
         return TubeStep(self.centers[k], self.whiten[k])
 
     def team_command(self, k: int, X: np.ndarray, U_lq: np.ndarray, h: float,
-                     log: FilterLog | None = None) -> np.ndarray:
-        """Filter every member's LQ command of step ``k``, each from the same X_k; (m, n)."""
+                     log: FilterLog | None = None, margin: float = 0.0) -> np.ndarray:
+        """
+        Filter every member's LQ command of step ``k``, each from the same X_k; (m, n).
+
+        ``margin``: the positions' age (plan time) the filters allow for, as a realtime
+        controller does (0: exact positions, lockstep).
+        """
         m = len(self.filters)
         X = np.asarray(X, dtype=float).reshape(m, -1)
         U_lq = np.asarray(U_lq, dtype=float).reshape(m, -1)
@@ -965,7 +985,7 @@ class TeamSafety:
         out = np.empty_like(U_lq)
         for i, member in enumerate(self.filters):
             start = time.perf_counter()
-            result = member.command(X, U_lq[i], h, tube)
+            result = member.command(X, U_lq[i], h, tube, margin)
             seconds = time.perf_counter() - start
             out[i] = result.u
             if log is not None:

@@ -28,25 +28,50 @@ step (k = N − 1) is commanded (``final: True``), so a bag always holds the tot
 
 **Pose age bound** (``pose_age_bound``, seconds of flight time). The filter's pair rows
 are exact when every member filters from the same, current X_k (lockstep). A pose
-that is ``a`` old may be off by r_j·a (r_j the member's speed limit); the filter then
-replaces γ by γ + (r_i + r_j)·margin in b_ij with margin = a / time_scale (plan time),
-safety-notes.md §2. The margin used on step k is ``pose_age_bound`` (0, the default:
-0 in lockstep, one control period otherwise), and without lockstep the larger of that
-and the actual age of the oldest pose used, relative to step k's stamp. Known limit
-(test/test_safety_flight.py): this inflation of γ is not a proof for perturbed
-positions. The direction of d_ij is off by up to δ/|d_ij|, δ = (r_i + r_j)·a, so a member
-can approach faster than its row allows, by up to δ·|u_i|/|d_ij|; and within γ + δ the
-rows (b_ij = 0) only forbid approaching in the member's own view: the true distance can
-drop below γ (counterexamples there: 0.88 γ at a = one control period). Lockstep
-(margin 0) is exact.
+that is ``a_j`` old may be off by r_j·a_j (r_j the member's speed limit); with ages > 0
+the filter uses its robust rows (SafetyFilter.robust_rows: d̂_ij within
+δ_ij = r_i a_i + r_j a_j of the truth), which keep (13) for the true positions as long
+as every member's view is within those bounds and a command is held at most one step.
+The ages used on step k are ``pose_age_bound`` (0, the default: 0 in lockstep, one
+control period otherwise) and, without lockstep, each member's actual age if larger.
+What the bound cannot see: the latency from the command to the UAV applying it, and a
+driver's own delay between sampling and stamping; ``pose_age_bound`` is where to add them.
+
+**Time base.** Step k is the ROS time S + τ_k, S the flight's start on
+/team/flight_start (latched; published by the planner's /team/start for a real flight,
+by the simulator for a simulated one; frame_id = the plan id). A start for another plan
+id is refused (logged, ``dropped.other_plan_start``); a start that comes before the
+plan is kept until the plan of that id is in; poses that overtake the start are kept
+(EARLY_POSES) and used once it is in. Before the start nothing is commanded (with
+``hover_before_start``, zero velocity at the control period, for drivers that want a
+setpoint stream before they switch mode).
+
+**Lockstep** (``lockstep: true``, the simulator in lockstep): step k (the nearest step
+of the stamp) is commanded once the poses of every member for step k are in, so a
+flight is deterministic. **Realtime** (``lockstep: false``, real UAVs): a pose stamped
+in [S + τ_k, S + τ_k+1) commands step k at once (if not yet commanded) from the newest
+pose of every member, and a timer on this node's clock (TICKS_PER_PERIOD per control
+period) commands a step no pose has triggered FALLBACK_AFTER periods after its stamp:
+poses arrive at their own rates, members apart. The filter's margin is one age per
+member, max(``pose_age_bound``, now − the stamp of its newest pose).
+
+**Lost tracking** (realtime). A member whose newest pose is older than
+``lost_timeout`` is lost: its own controller commands zero velocity; the others keep
+γ from its last known position inflated by r_j times its age (its ages entry grows),
+and say so in /diagnostics (``lost``; level WARN) and once in the log.
+
+**End and stop.** After the horizon (realtime) every controller commands zero velocity
+at the control period (hover: PX4 offboard mode needs a continuous setpoint stream).
+/team/stopped (latched; the planner's /team/stop) makes the controller command zero
+velocity at once and for good, whatever the plan, also when it starts after the stop.
 
 Poses come from each member's /<name>/pose (``pose_source: members``, as real UAVs
-publish them) or from the simulator's /team/poses, one PoseArray per step
-(``pose_source: team``: m deliveries per step instead of m²). With ``lockstep: true``
-step k is commanded only once the poses of every member for step k are in, so a
-lockstep flight is deterministic. Bad poses (NaN/inf, a frame other than ``world``,
-a member not in the plan) are dropped and counted on /diagnostics, never used. A new
-plan (other plan id) is taken whole: gains, roster, grid and filter switch together.
+publish them; best effort by default, ``pose_qos``; frame ``pose_frame``, which the
+commands carry too) or from the simulator's /team/poses, one PoseArray per step
+(``pose_source: team``: m deliveries per step instead of m²). Bad poses (NaN/inf, another
+frame, a member not in the plan) are dropped and counted on /diagnostics, never used.
+A new plan (other plan id) is taken whole: gains, roster, grid, filter and start switch
+together.
 """
 
 from __future__ import annotations
@@ -59,12 +84,12 @@ from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, Header
 from team_control.numerics.safety_filter import FilterResult, SafetyFilter, TubeStep
 from team_control.ros import topics, wire
 from team_control.ros.conversions import nanoseconds, pose_problem, Units
 from team_control.ros.diagnostics import diagnostic_array, OK, WARN
-from team_control.ros.names import POSE_SOURCES
+from team_control.ros.names import POSE_QOS, POSE_SOURCES, WORLD_FRAME
 from team_control.ros.node_main import NodeExit, run
 from team_control.ros.plan_codec import (decode_gains, decode_tube, GainsMessage,
                                          PlanMessageError, TubeMessage)
@@ -73,7 +98,18 @@ from team_control.ros.plan_info import filter_settings
 SOLVE_WINDOW = 1000
 """Filter calls over which /diagnostics gives the solve time median, p99 and max."""
 
-NOT_BAD = ('before_plan', 'before_tube')
+TICKS_PER_PERIOD = 4
+"""Realtime: the controller's timer runs this many times per control period."""
+
+FALLBACK_AFTER = 0.5
+"""Realtime: a step no pose has triggered is commanded this many periods after its stamp,
+from the newest poses (a pose stamped in the step triggers it at once)."""
+
+EARLY_POSES = 64
+"""Poses kept from before the flight start message, replayed when it comes (poses and the
+start travel on different topics, so the first poses may overtake it)."""
+
+NOT_BAD = ('before_plan', 'before_tube', 'before_start', 'other_plan_start')
 """Dropped poses that are no fault of the sender: they came before the plan was complete."""
 
 
@@ -127,7 +163,12 @@ class FilterStats:
 
 
 class PoseBook:
-    """Positions of the members (plan units) for the last few steps, and the latest ones."""
+    """
+    Positions of the members (plan units): by step for the last few steps, and the latest.
+
+    ``latest_stamps_ns`` holds the stamp (ROS time, ns) of each member's latest position,
+    what its age is measured from.
+    """
 
     def __init__(self, roster: tuple[str, ...], n: int, keep: int = 8) -> None:
         """Start empty for ``roster`` in R^n; keep the last ``keep`` steps."""
@@ -138,8 +179,7 @@ class PoseBook:
         self.by_step: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self.latest = np.zeros((len(roster), n))
         self.have_latest = np.zeros(len(roster), dtype=bool)
-        self.latest_steps = np.full(len(roster), -1)
-        self.latest_step = -1
+        self.latest_stamps_ns = np.zeros(len(roster), dtype=np.int64)
 
     def _slot(self, step: int) -> tuple[np.ndarray, np.ndarray]:
         """Positions (m, n) and presence mask (m,) of ``step``, dropping steps too old."""
@@ -149,24 +189,29 @@ class PoseBook:
                                          np.zeros(len(self.roster), dtype=bool))
             if len(self.by_step) > self.keep:
                 del self.by_step[min(self.by_step)]
-        self.latest_step = max(self.latest_step, step)
         return slot
 
-    def add(self, name: str, step: int, x: np.ndarray) -> bool:
-        """Store member ``name``'s position at ``step``; False for a member not in the roster."""
+    def add(self, name: str, step: int | None, x: np.ndarray, stamp_ns: int) -> bool:
+        """
+        Store member ``name``'s position stamped ``stamp_ns`` (at ``step``, if not None).
+
+        Returns False for a member not in the roster.
+        """
         i = self.index.get(name)
         if i is None:
             return False
-        positions, present = self._slot(step)
-        positions[i], present[i] = x, True
-        self.latest[i], self.have_latest[i], self.latest_steps[i] = x, True, step
+        if step is not None:
+            positions, present = self._slot(step)
+            positions[i], present[i] = x, True
+        self.latest[i], self.have_latest[i], self.latest_stamps_ns[i] = x, True, stamp_ns
         return True
 
-    def add_all(self, step: int, X: np.ndarray) -> None:
-        """Store every member's position (m, n) at ``step``."""
-        positions, present = self._slot(step)
-        positions[:], present[:] = X, True
-        self.latest[:], self.have_latest[:], self.latest_steps[:] = X, True, step
+    def add_all(self, step: int | None, X: np.ndarray, stamp_ns: int) -> None:
+        """Store every member's position (m, n) stamped ``stamp_ns`` (at ``step``)."""
+        if step is not None:
+            positions, present = self._slot(step)
+            positions[:], present[:] = X, True
+        self.latest[:], self.have_latest[:], self.latest_stamps_ns[:] = X, True, stamp_ns
 
     def complete(self, step: int) -> np.ndarray | None:
         """Return the stacked positions of ``step`` if every member's is in, else None."""
@@ -179,9 +224,9 @@ class PoseBook:
         """Return the stacked latest position of every member, or None while one is missing."""
         return self.latest.ravel() if self.have_latest.all() else None
 
-    def oldest_step(self) -> int:
-        """Return the step of the oldest of the latest positions (what :meth:`newest` mixes)."""
-        return int(self.latest_steps.min())
+    def ages_s(self, now_ns: int) -> np.ndarray:
+        """Return how old each member's latest position is at ``now_ns`` [s] (≥ 0)."""
+        return np.maximum(now_ns - self.latest_stamps_ns, 0) / 1e9
 
 
 class UavController(Node):
@@ -190,25 +235,44 @@ class UavController(Node):
     def __init__(self, **kwargs) -> None:
         """Declare parameters; wait for the plan on /<member>/gains and /team/tube."""
         super().__init__('uav_controller', **kwargs)
-        self.declare_parameter('member', '', ParameterDescriptor(
+        describe = ParameterDescriptor
+        self.declare_parameter('member', '', describe(
             description="this member's name in the plan, e.g. uav2 (default: the namespace)",
             read_only=True))
-        self.declare_parameter('pose_source', 'members', ParameterDescriptor(
+        self.declare_parameter('pose_source', 'members', describe(
             description="'members': every /<name>/pose; 'team': the simulator's /team/poses",
             read_only=True))
-        self.declare_parameter('lockstep', False, ParameterDescriptor(
-            description="command step k only once every member's pose of step k has arrived"))
-        self.declare_parameter('pose_age_bound', 0.0, ParameterDescriptor(
+        self.declare_parameter('pose_qos', 'sensor_data', describe(
+            description="/<name>/pose subscriptions: 'sensor_data' (best effort, as UAV "
+                        "drivers publish; matches reliable publishers too) or 'reliable'",
+            read_only=True))
+        self.declare_parameter('pose_frame', WORLD_FRAME, describe(
+            description="frame_id the poses must have (e.g. 'map' for MAVROS); the commands "
+                        'are published in it too', read_only=True))
+        self.declare_parameter('lockstep', False, describe(
+            description="command step k only once every member's pose of step k has arrived "
+                        '(the simulator in lockstep); false: command at the control period on '
+                        "this node's clock from the newest pose of every member"))
+        self.declare_parameter('lost_timeout', 0.5, describe(
+            description='realtime: seconds without a new pose after which a member is lost '
+                        '(its own controller commands zero velocity; the others keep gamma '
+                        'from its last position, inflated by max_speed times its age)',
+            read_only=True))
+        self.declare_parameter('hover_before_start', False, describe(
+            description='realtime: publish zero velocity at the control period while waiting '
+                        'for the flight start (drivers such as PX4 offboard want a setpoint '
+                        'stream before they switch mode)', read_only=True))
+        self.declare_parameter('pose_age_bound', 0.0, describe(
             description='seconds (flight time): how old the positions the safety filter uses '
-                        'may be; the filter keeps gamma + (r_i + r_j) * bound / time_scale. '
-                        '0: 0 with lockstep, one control period without (then the actual age '
-                        'of the oldest pose used counts if larger)', read_only=True))
-        self.declare_parameter('publish_nominal', False, ParameterDescriptor(
+                        'may be; the filter keeps gamma + r_i a_i + r_j a_j. 0: 0 with '
+                        'lockstep, one control period without (then the actual age of each '
+                        'pose counts if larger)', read_only=True))
+        self.declare_parameter('publish_nominal', False, describe(
             description='also publish the LQ command on /<member>/cmd_vel_nominal on the steps '
                         'where the safety filter changed it (one more message on those steps; '
                         'the active steps are in /diagnostics filter.active_runs anyway)',
             read_only=True))
-        self.declare_parameter('diagnostics_period', 1.0, ParameterDescriptor(
+        self.declare_parameter('diagnostics_period', 1.0, describe(
             description='seconds between /diagnostics messages'))
         self.member = self.get_parameter('member').value or self.get_namespace().strip('/')
         if not self.member or '/' in self.member:
@@ -217,11 +281,23 @@ class UavController(Node):
         if self.pose_source not in POSE_SOURCES:
             raise NodeExit(2, f'parameter pose_source must be one of {POSE_SOURCES}, '
                               f'got {self.pose_source!r}')
+        self.pose_qos = self.get_parameter('pose_qos').value
+        if self.pose_qos not in POSE_QOS:
+            raise NodeExit(2, f'parameter pose_qos must be one of {POSE_QOS}, '
+                              f'got {self.pose_qos!r}')
+        self.frame = self.get_parameter('pose_frame').value
+        if not self.frame:
+            raise NodeExit(2, 'parameter pose_frame is empty: give the frame of the poses')
         self.lockstep = bool(self.get_parameter('lockstep').value)
         self.pose_age_bound = float(self.get_parameter('pose_age_bound').value)
         if not self.pose_age_bound >= 0.0:
             raise NodeExit(2, f'parameter pose_age_bound must be >= 0 seconds, got '
                               f'{self.pose_age_bound!r}')
+        self.lost_timeout = float(self.get_parameter('lost_timeout').value)
+        if not self.lost_timeout > 0.0:
+            raise NodeExit(2, f'parameter lost_timeout must be > 0 seconds, got '
+                              f'{self.lost_timeout!r}')
+        self.hover_before_start = bool(self.get_parameter('hover_before_start').value)
 
         self.plan: GainsMessage | None = None
         self.units: Units | None = None
@@ -236,6 +312,18 @@ class UavController(Node):
         self.stats = FilterStats()
         self.last_step = -1
         self.final_commanded = False
+        self.start_offer: tuple[str, int] | None = None
+        """(plan id, stamp ns) of the latest /team/flight_start."""
+        self.start_ns: int | None = None
+        """The flight's start S (ROS time, ns) of the plan in use; None: not started."""
+        self.stopped = False
+        self.lost = np.zeros(0, dtype=bool)
+        self.hover_commands = 0
+        self.hover_step = -1
+        self.zero_period = -1
+        self.tick_timer = None
+        self.early: deque[tuple[str | None, int, np.ndarray]] = deque(maxlen=EARLY_POSES)
+        """Poses that came before the flight start (replayed once it is in)."""
         self.pose_subs = []
         self.sent: dict[int, bytes] = {}
         self.dropped: Counter[str] = Counter()
@@ -254,6 +342,10 @@ class UavController(Node):
             Float64MultiArray, topics.gains_topic(self.member), self.on_gains, topics.LATCHED)
         self.tube_sub = self.create_subscription(Float64MultiArray, topics.TUBE, self.on_tube,
                                                  topics.LATCHED)
+        self.start_sub = self.create_subscription(Header, topics.FLIGHT_START,
+                                                  self.on_flight_start, topics.LATCHED)
+        self.stop_sub = self.create_subscription(Header, topics.STOPPED, self.on_stopped,
+                                                 topics.LATCHED)
         if self.pose_source == 'team':
             self.pose_subs = [self.create_subscription(PoseArray, topics.TEAM_POSES,
                                                        self.on_team_poses, topics.STATE,
@@ -263,8 +355,8 @@ class UavController(Node):
                                f'{topics.gains_topic(self.member)}')
 
     def hot_subscriptions(self) -> list:
-        """Return the subscriptions the lean loop serves: the poses and the plan."""
-        return [*self.pose_subs, self.gains_sub, self.tube_sub]
+        """Return the subscriptions the lean loop serves: poses, plan, start and stop."""
+        return [*self.pose_subs, self.gains_sub, self.tube_sub, self.start_sub, self.stop_sub]
 
     def say_once(self, key: str, level: str, text: str) -> None:
         """Log ``text`` at ``level`` the first time ``key`` comes up (per plan)."""
@@ -280,6 +372,10 @@ class UavController(Node):
             logger.warning(text)
         else:
             logger.info(text)
+
+    def now_ns(self) -> int:
+        """Return this node's clock (ROS time) in nanoseconds."""
+        return self.get_clock().now().nanoseconds
 
     # plan ----------------------------------------------------------------------------
 
@@ -303,21 +399,30 @@ class UavController(Node):
             if self.pose_source == 'members':
                 for sub in self.pose_subs:
                     self.destroy_subscription(sub)
+                qos = topics.pose_qos(self.pose_qos)
                 self.pose_subs = [self.create_subscription(
                     PoseStamped, topics.pose_topic(name),
-                    lambda raw, name=name: self.on_pose(name, raw), topics.STATE, raw=True)
+                    lambda raw, name=name: self.on_pose(name, raw), qos, raw=True)
                     for name in roster]
         self.plan, self.units = plan, Units.of(plan.info, n)
         self.book = PoseBook(roster, n)
+        self.lost = np.zeros(len(roster), dtype=bool)
         self.h = np.diff(plan.gains.t)
         self.age_bound_s = (self.pose_age_bound if self.pose_age_bound > 0.0 else
                             0.0 if self.lockstep else self.units.period_ns / 1e9)
         self.safety = self.centers = self.whiten = None
         self.ready = not plan.info.filtered
         self.stats = FilterStats()
-        self.last_step, self.final_commanded = -1, False
+        self.last_step, self.final_commanded, self.hover_step = -1, False, -1
+        self.start_ns = None
+        self.early.clear()
         self.said.clear()
         self.sent.clear()
+        if not self.lockstep:
+            if self.tick_timer is not None:
+                self.destroy_timer(self.tick_timer)
+            self.tick_timer = self.create_timer(self.units.period_ns / 1e9 / TICKS_PER_PERIOD,
+                                                self.tick)
         if self.ready:
             self.log_taking()
         else:
@@ -326,6 +431,7 @@ class UavController(Node):
                 self.get_logger().info(
                     f'plan {plan.info.plan_id} flies with the safety filter: waiting for '
                     f'{topics.TUBE} of the same plan before commanding')
+        self.apply_start()
 
     def on_tube(self, msg: Float64MultiArray) -> None:
         """Keep the latest /team/tube; arm the filter if it belongs to the plan in use."""
@@ -368,58 +474,168 @@ class UavController(Node):
         info = self.plan.info
         safety = (f'safety filter barrier (max speed {self.safety.r:g}, pose age bound '
                   f'{self.age_bound_s:g} s)' if self.safety is not None else 'no safety filter')
+        poses = ('/team/poses' if self.pose_source == 'team' else
+                 f'/<member>/pose ({self.pose_qos}, frame {self.frame})')
         self.get_logger().info(
             f'taking plan {info.plan_id} ({info.scenario}, {len(info.members)} members, '
-            f'{info.steps} steps of {self.units.period_ns / 1e9:g} s, '
-            f'poses from {"/team/poses" if self.pose_source == "team" else "/<member>/pose"}, '
-            f'{safety})')
+            f'{info.steps} steps of {self.units.period_ns / 1e9:g} s, poses from {poses}, '
+            f'{"lockstep" if self.lockstep else "realtime"}, {safety})')
+
+    # start and stop ------------------------------------------------------------------
+
+    def on_flight_start(self, msg: Header) -> None:
+        """Note the flight's start (/team/flight_start); apply it if it is the plan's."""
+        self.start_offer = (msg.frame_id, nanoseconds(msg.stamp))
+        self.apply_start()
+
+    def apply_start(self) -> None:
+        """Take the latest flight start if it belongs to the plan in use (else refuse it)."""
+        if self.start_offer is None:
+            return
+        plan_id, stamp_ns = self.start_offer
+        if self.plan is None:
+            self.say_once(f'start-before-plan:{plan_id}', 'info',
+                          f'flight start for plan {plan_id} received before any plan: kept '
+                          'until the plan is in')
+            return
+        if plan_id != self.plan.info.plan_id:
+            self.dropped['other_plan_start'] += 1
+            self.say_once(f'refused-start:{plan_id}', 'error',
+                          f'refusing the flight start of plan {plan_id!r}: this controller '
+                          f'flies plan {self.plan.info.plan_id}')
+            return
+        if self.start_ns == stamp_ns:
+            return
+        moved = self.start_ns is not None
+        self.start_ns = stamp_ns
+        if moved:       # the steps begin again from the new start
+            self.last_step, self.final_commanded, self.hover_step = -1, False, -1
+            self.sent.clear()
+            self.book = PoseBook(self.book.roster, self.units.n)
+        self.get_logger().info(
+            f'flight of plan {plan_id} starts at {stamp_ns / 1e9:.3f} s (ROS time)'
+            + (' (start moved)' if moved else ''))
+        early, self.early = list(self.early), deque(maxlen=EARLY_POSES)
+        for name, pose_ns, x in early:      # poses that came before the start message
+            if name is None:
+                self.take_team(pose_ns, x)
+            else:
+                self.take_pose(name, pose_ns, x)
+
+    def on_stopped(self, msg: Header) -> None:
+        """/team/stopped: zero velocity from now on, for good, whatever the plan."""
+        if self.stopped:
+            return
+        self.stopped = True
+        self.sent.clear()
+        self.get_logger().warning(f'team stopped (/team/stop, plan {msg.frame_id or "?"}): '
+                                  'commanding zero velocity from now on, for good')
+        if self.plan is not None:
+            self.publish_zero(self.current_step())
+
+    def current_step(self) -> int:
+        """Return the step to stamp a command with now (lockstep: the next one not sent)."""
+        if self.start_ns is None:
+            return max(self.last_step, 0)
+        if self.lockstep:
+            return self.last_step + 1
+        return max(self.units.step_in_ns(self.now_ns() - self.start_ns), 0)
+
+    def stamp_ns(self, step: int) -> int:
+        """Return the ROS time stamp (ns) of ``step``: S + τ_k (S = 0 before the start)."""
+        return (self.start_ns or 0) + self.units.stamp_ns(step)
+
+    def publish_zero(self, step: int, stamp_ns: int | None = None) -> None:
+        """Publish zero velocity stamped ``stamp_ns`` (default: ``step``'s stamp)."""
+        stamp = wire.stamp(self.stamp_ns(step) if stamp_ns is None else stamp_ns)
+        self.cmd_pub.publish(wire.encode(self.units.command(np.zeros(self.units.n), stamp,
+                                                            self.frame)))
 
     # poses ---------------------------------------------------------------------------
 
-    def _usable(self, stamp_ns: int) -> int | None:
-        """Return the step of a pose stamped ``stamp_ns``, or None (counted) if unusable."""
+    def _usable(self) -> bool:
+        """Return whether poses can be used now (the plan and its filter are in; counted)."""
         if self.plan is None:
             self.dropped['before_plan'] += 1
             if not self.waiting_logged:
                 self.waiting_logged = True
                 self.get_logger().info('poses arrive but no plan yet: waiting for '
                                        f'{topics.gains_topic(self.member)}')
-            return None
+            return False
         if not self.ready:
             self.dropped['before_tube'] += 1
             self.say_once('before_tube', 'info',
                           f'poses arrive but the safety filter of plan {self.plan.info.plan_id} '
                           f'has no {topics.TUBE} of that plan yet: not commanding')
+            return False
+        return True
+
+    def _step(self, stamp_ns: int) -> int | None:
+        """
+        Return the step of a pose stamped ``stamp_ns`` (ROS time), or None.
+
+        Lockstep: the nearest step (None, counted, before the start or outside the
+        horizon). Realtime: the step whose interval holds the stamp (None before the start
+        or after the horizon: the timer hovers then).
+        """
+        if self.start_ns is None:
+            if self.lockstep:
+                self.dropped['before_start'] += 1
+                self.say_once('before_start', 'info',
+                              f'poses arrive but plan {self.plan.info.plan_id} has no flight '
+                              f'start on {topics.FLIGHT_START} yet: not commanding')
             return None
-        step = self.units.step_of_ns(stamp_ns)
-        if not 0 <= step <= self.units.steps:
-            self.dropped['outside_horizon'] += 1
-            return None
-        return step
+        if self.lockstep:
+            step = self.units.step_of_ns(stamp_ns - self.start_ns)
+            if not 0 <= step <= self.units.steps:
+                self.dropped['outside_horizon'] += 1
+                self.say_once('outside_horizon', 'warning',
+                              f'a pose stamped {stamp_ns / 1e9:.3f} s is outside the flight of '
+                              f'plan {self.plan.info.plan_id} (start {self.start_ns / 1e9:.3f}'
+                              f' s, {self.units.steps} steps): dropped (counted as '
+                              'dropped.outside_horizon; logged once)')
+                return None
+            return step
+        step = self.units.step_in_ns(stamp_ns - self.start_ns)
+        return step if 0 <= step < self.units.steps else None
 
     def on_pose(self, name: str, raw: bytes) -> None:
         """Take one member's pose (pose_source: members), as CDR bytes."""
         msg = wire.decode(raw, 'geometry_msgs/msg/PoseStamped')
-        problem = pose_problem(msg)
+        problem = pose_problem(msg, self.frame)
         if problem is not None:
             self.dropped[problem] += 1
+            if problem == 'wrong_frame':
+                self.say_once('wrong_frame', 'warning',
+                              f'a pose of {name} in frame {msg.header.frame_id!r}, expected '
+                              f'{self.frame!r} (parameter pose_frame): dropped (counted as '
+                              'dropped.wrong_frame; logged once)')
             return
-        step = self._usable(nanoseconds(msg.header.stamp))
-        if step is None:
+        if not self._usable():
             return
-        if not self.book.add(name, step, self.units.position(msg.pose)):
+        stamp_ns = nanoseconds(msg.header.stamp)
+        if self.start_ns is None and name in self.book.index:
+            self.early.append((name, stamp_ns, self.units.position(msg.pose)))
+        self.take_pose(name, stamp_ns, self.units.position(msg.pose))
+
+    def take_pose(self, name: str, stamp_ns: int, x: np.ndarray) -> None:
+        """Store one member's position (plan units) stamped ``stamp_ns``; command if due."""
+        step = self._step(stamp_ns)
+        if self.lockstep and step is None:
+            return
+        if not self.book.add(name, step, x, stamp_ns):
             self.dropped['unknown_member'] += 1
             return
-        self.command(step)
+        if step is not None:
+            self.command(step)
 
     def on_team_poses(self, raw: bytes) -> None:
         """Take every member's pose in roster order (pose_source: team), as CDR bytes."""
         stamp_ns, frame, metres = wire.pose_array_positions(raw)
-        if frame != topics.WORLD_FRAME:
+        if frame != self.frame:
             self.dropped['wrong_frame'] += 1
             return
-        step = self._usable(stamp_ns)
-        if step is None:
+        if not self._usable():
             return
         if len(metres) != len(self.book.roster):
             self.dropped['unknown_member'] += 1
@@ -428,10 +644,86 @@ class UavController(Node):
         if not np.isfinite(X).all():
             self.dropped['not_finite'] += 1
             return
-        self.book.add_all(step, X)
-        self.command(step)
+        if self.start_ns is None:
+            self.early.append((None, stamp_ns, X))
+        self.take_team(stamp_ns, X)
+
+    def take_team(self, stamp_ns: int, X: np.ndarray) -> None:
+        """Store every member's position (m, n) stamped ``stamp_ns``; command if due."""
+        step = self._step(stamp_ns)
+        if self.lockstep and step is None:
+            return
+        self.book.add_all(step, X, stamp_ns)
+        if step is not None:
+            self.command(step)
 
     # command -------------------------------------------------------------------------
+
+    def tick(self) -> None:
+        """
+        Realtime, every control period on this node's clock: lost members, hover, fallback.
+
+        Commands the step due (half a period after its stamp) from the newest poses when
+        no pose has triggered it; after the horizon, and once stopped, zero velocity.
+        """
+        if self.plan is None:
+            return
+        now = self.now_ns()
+        self.watch_lost(now)
+        if self.stopped or self.start_ns is None:
+            # zero velocity once per control period (the timer ticks TICKS_PER_PERIOD times)
+            period = int((now - (self.start_ns or 0)) // self.units.period_ns)
+            if period > self.zero_period and (self.stopped or self.hover_before_start):
+                self.zero_period = period
+                if self.stopped:
+                    self.publish_zero(self.current_step())
+                else:
+                    self.publish_zero(0, stamp_ns=now)
+                self.hover_commands += 1
+            return
+        if not self.ready:
+            return
+        due = self.units.step_in_ns(now - self.start_ns - int(FALLBACK_AFTER
+                                                              * self.units.period_ns))
+        if due < 0:
+            return
+        if due >= self.units.steps:
+            self.hover(due)
+            return
+        if due > self.last_step:
+            self.command(due)
+
+    def hover(self, step: int) -> None:
+        """After the horizon: zero velocity at every control period (drivers need a stream)."""
+        if step <= self.hover_step:
+            return
+        self.hover_step = step
+        self.say_once('hover', 'info',
+                      f'horizon of plan {self.plan.info.plan_id} over: commanding zero velocity '
+                      '(hover) at every control period')
+        self.publish_zero(step)
+        self.hover_commands += 1
+        if not self.final_commanded:
+            self.final_commanded = True
+            self.publish_diagnostics()
+
+    def watch_lost(self, now_ns: int) -> None:
+        """Mark the members whose latest pose is older than ``lost_timeout`` (logged)."""
+        if self.book is None or self.start_ns is None:
+            return
+        ages = self.book.ages_s(now_ns)
+        lost = self.book.have_latest & (ages > self.lost_timeout)
+        lost |= ~self.book.have_latest & (now_ns - self.start_ns > self.lost_timeout * 1e9)
+        for i in np.flatnonzero(lost != self.lost):
+            name = self.book.roster[i]
+            if lost[i]:
+                what = ('commanding zero velocity' if name == self.member else
+                        'keeping gamma from its last position, inflated by max_speed × age')
+                self.get_logger().warning(f'{name} lost: no pose for {ages[i]:.2f} s '
+                                          f'(lost_timeout {self.lost_timeout:g} s); {what}')
+            else:
+                self.get_logger().info(f'{name} tracked again')
+        self.lost = lost
 
     def command(self, step: int) -> None:
         """Publish u_i for ``step`` once its positions are known (see the module docstring)."""
@@ -441,17 +733,30 @@ class UavController(Node):
             if self.lockstep:
                 self.cmd_pub.publish(self.sent[step])   # the simulator asked again
             return
-        X = self.book.complete(step) if self.lockstep else self.book.newest()
-        if X is None or (not self.lockstep and step < self.book.latest_step):
+        if self.lockstep:
+            X = self.book.complete(step)
+            margin: float | np.ndarray = self.age_bound_s / self.units.time_scale
+        else:
+            if step <= self.last_step:
+                return
+            X = self.book.newest()
+            ages = self.book.ages_s(self.now_ns())
+            margin = np.maximum(ages, self.age_bound_s) / self.units.time_scale
+        if X is None:
             return
-        u_lq = self.plan.gains.command(step, X)
-        result = None if self.safety is None else self.filtered(step, X, u_lq)
-        u = u_lq if result is None else result.u
-        stamp = wire.stamp(self.units.stamp_ns(step))
-        msg = wire.encode(self.units.command(u, stamp))
+        own_lost = not self.lockstep and bool(self.lost[self.plan.gains.index])
+        if self.stopped or own_lost:
+            u_lq = u = np.zeros(self.units.n)
+            result = None
+        else:
+            u_lq = self.plan.gains.command(step, X)
+            result = None if self.safety is None else self.filtered(step, X, u_lq, margin)
+            u = u_lq if result is None else result.u
+        stamp = wire.stamp(self.stamp_ns(step))
+        msg = wire.encode(self.units.command(u, stamp, self.frame))
         self.cmd_pub.publish(msg)
         if result is not None and result.active and self.publish_nominal:
-            self.nominal_pub.publish(wire.encode(self.units.command(u_lq, stamp)))
+            self.nominal_pub.publish(wire.encode(self.units.command(u_lq, stamp, self.frame)))
         self.sent[step] = msg
         for old in [s for s in self.sent if s < step - 8]:
             del self.sent[old]
@@ -461,22 +766,16 @@ class UavController(Node):
             self.final_commanded = True
             self.publish_diagnostics()      # the totals, right after the final step
 
-    def margin(self, step: int) -> float:
-        """Return the filter's pose-age margin for ``step`` in plan time (module docstring)."""
-        age_s = self.age_bound_s
-        if not self.lockstep:
-            oldest = self.book.oldest_step()
-            age_s = max(age_s, (self.units.stamp_ns(step) - self.units.stamp_ns(oldest)) / 1e9)
-        return age_s / self.units.time_scale
-
-    def filtered(self, step: int, X: np.ndarray, u_lq: np.ndarray) -> FilterResult:
+    def filtered(self, step: int, X: np.ndarray, u_lq: np.ndarray,
+                 margin: float | np.ndarray) -> FilterResult:
         """
         Return the filter's answer for ``step`` (as ``simulate`` asks it), counted.
 
-        Never raises: an exception or a non-finite command gives u = 0, ``failed``.
+        ``margin``: the positions' age in plan time, one for all (lockstep) or one per
+        member (realtime). Never raises: an exception or a non-finite command gives u = 0,
+        ``failed``.
         """
         n = self.units.n
-        margin = self.margin(step)
         start = time.perf_counter()
         try:
             result = self.safety.command(X.reshape(-1, n), u_lq, float(self.h[step]),
@@ -497,7 +796,7 @@ class UavController(Node):
                 self.say_once('qp_failed', 'warning',
                               f'step {step}: the safety QP gave no solution; commanding zero '
                               'velocity (counted as qp_failures on /diagnostics; logged once)')
-        self.stats.record(result, u_lq, seconds, margin)
+        self.stats.record(result, u_lq, seconds, float(np.max(margin)))
         if result.active:
             self.stats.note_active(step)
         return result
@@ -505,27 +804,37 @@ class UavController(Node):
     def publish_diagnostics(self) -> None:
         """Publish the plan in use, commands sent, the filter's counters and dropped poses."""
         info = self.plan.info if self.plan else None
+        lost = ([name for name, gone in zip(self.book.roster, self.lost) if gone]
+                if self.book is not None else [])
         values = {'member': self.member, 'plan_id': info.plan_id if info else '',
                   'commands': self.commands, 'step': self.last_step,
                   'steps': info.steps if info else 0, 'final': self.final_commanded,
                   'lockstep': self.lockstep, 'pose_source': self.pose_source,
-                  'safety_filter': info.safety if info else '',
-                  'pose_age_bound_s': self.age_bound_s}
+                  'pose_frame': self.frame, 'safety_filter': info.safety if info else '',
+                  'pose_age_bound_s': self.age_bound_s,
+                  'flight_start_ns': self.start_ns if self.start_ns is not None else '',
+                  'stopped': self.stopped, 'lost': ','.join(lost),
+                  'hover_commands': self.hover_commands}
         if self.safety is not None:
             values.update(self.stats.values())
         values.update({f'dropped.{reason}': count
                        for reason, count in sorted(self.dropped.items())})
         bad = sum(c for r, c in self.dropped.items() if r not in NOT_BAD)
         problems = []
+        if lost:
+            problems.append(f'lost: {", ".join(lost)}')
         if self.stats.failures:
             problems.append(f'{self.stats.failures} QP failures (zero velocity)')
         if self.stats.relaxed:
             problems.append(f'containment relaxed on {self.stats.relaxed} steps')
         if bad:
             problems.append(f'{bad} bad messages dropped')
-        level = WARN if not self.ready or problems else OK
+        level = WARN if not self.ready or problems or self.stopped else OK
         state = ('waiting for the plan' if self.plan is None else
                  'waiting for the tube' if not self.ready else
+                 'stopped by /team/stop: zero velocity' if self.stopped else
+                 'waiting for the flight start' if self.start_ns is None else
+                 'horizon over: hovering' if self.hover_step >= 0 else
                  'final step commanded' if self.final_commanded else 'commanding')
         self.diag_pub.publish(diagnostic_array(f'{self.get_fully_qualified_name()}: controller',
                                                self.member, level, '; '.join([state] + problems),

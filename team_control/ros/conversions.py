@@ -2,10 +2,12 @@
 Plan units ↔ flight units, and plan steps ↔ message stamps (interfaces.md §4).
 
 Pure Python (no ROS message packages), so the bag reader shares it with the nodes.
-Flight time τ = time_scale · (t − t0) seconds (the simulator's /clock starts at 0);
-pose = length_scale · x metres in frame ``world`` (z = altitude for n = 2);
-cmd_vel = u · length_scale / time_scale m/s. Step k is stamped τ_k = time_scale·(t_k − t0),
-rounded to the nanosecond; a stamp maps back to the nearest step.
+Flight time τ = time_scale · (t − t0) seconds from the flight's start S (ROS time, on
+/team/flight_start); pose = length_scale · x metres in frame ``world`` (z = altitude for
+n = 2); cmd_vel = u · length_scale / time_scale m/s. Step k is stamped S + τ_k,
+τ_k = time_scale·(t_k − t0) rounded to the nanosecond. The methods here take times
+relative to S (``stamp − S``): lockstep maps a stamp back to the nearest step
+(:meth:`Units.step_of_ns`), realtime to the step it falls in (:meth:`Units.step_in_ns`).
 """
 
 from __future__ import annotations
@@ -18,6 +20,10 @@ from team_control.ros import wire
 from team_control.ros.names import WORLD_FRAME
 from team_control.ros.plan_info import PlanInfo
 from team_control.scenario import Scenario
+
+
+STAMP_SLACK_NS = 1000
+"""Nanoseconds by which a stamp may precede its step's τ_k and still belong to step k."""
 
 
 def nanoseconds(stamp: object) -> int:
@@ -68,6 +74,14 @@ class Units:
         """Return the step whose stamp is nearest to ``stamp_ns`` nanoseconds."""
         return int(round(stamp_ns / (self.time_scale * self.dt * 1e9)))
 
+    def step_in_ns(self, elapsed_ns: int) -> int:
+        """
+        Return the step whose interval [τ_k, τ_k+1) holds ``elapsed_ns`` (ns since the start).
+
+        A stamp within STAMP_SLACK_NS before τ_k counts as τ_k (the stamps are rounded).
+        """
+        return math.floor((elapsed_ns + STAMP_SLACK_NS) / (self.time_scale * self.dt * 1e9))
+
     def position(self, pose: object) -> np.ndarray:
         """Plan-unit position x (n,) of a pose in metres (rclpy or rosbags message)."""
         p = pose.position
@@ -96,11 +110,12 @@ class Units:
         """Return the PoseStamped in ``world`` (metres, identity orientation) of x."""
         return wire.pose_stamped(stamp_ns, WORLD_FRAME, self.metres(x))
 
-    def command(self, u: np.ndarray, stamp: wire.Time) -> wire.TwistStamped:
-        """Return the TwistStamped (m/s, ``world``) of plan control u at its step's stamp."""
+    def command(self, u: np.ndarray, stamp: wire.Time,
+                frame: str = WORLD_FRAME) -> wire.TwistStamped:
+        """Return the TwistStamped (m/s, in ``frame``) of plan control u at its step's stamp."""
         v = np.zeros(3)
         v[:self.n] = np.asarray(u, dtype=float) * (self.length_scale / self.time_scale)
-        return wire.twist_stamped(stamp, WORLD_FRAME, v)
+        return wire.twist_stamped(stamp, frame, v)
 
     def control(self, msg: object) -> np.ndarray:
         """Plan control u (n,) of a velocity command in m/s (rclpy or rosbags message)."""
@@ -109,9 +124,9 @@ class Units:
                                                                   / self.length_scale)
 
 
-def pose_problem(msg: object) -> str | None:
-    """Why a pose message must not be used (``None`` when it is fine)."""
-    if msg.header.frame_id != WORLD_FRAME:
+def pose_problem(msg: object, frame: str = WORLD_FRAME) -> str | None:
+    """Why a pose message must not be used (``None`` when it is fine); ``frame``: the expected."""
+    if msg.header.frame_id != frame:
         return 'wrong_frame'
     p = msg.pose.position
     if not all(math.isfinite(v) for v in (p.x, p.y, p.z)):

@@ -10,14 +10,28 @@ TEAM_POSES = '/team/poses'
 MARKERS = '/team/markers'
 CLOCK = '/clock'
 DIAGNOSTICS = '/diagnostics'
+FLIGHT_START = '/team/flight_start'
+"""std_msgs/Header, latched: stamp = the flight's start in ROS time, frame_id = plan id."""
+STOPPED = '/team/stopped'
+"""std_msgs/Header, latched: stamp = when /team/stop was called, frame_id = plan id."""
+START_SERVICE = '/team/start'
+"""std_srvs/srv/Trigger (planner): fix the flight's start at now + ``start_lead``."""
+STOP_SERVICE = '/team/stop'
+"""std_srvs/srv/Trigger (planner): every controller commands zero velocity, for good."""
 WORLD_FRAME = 'world'
 """The frame of every pose, command and marker."""
 
 MODES = ('lockstep', 'realtime')
-"""Simulator (and recorded) modes."""
+"""Simulator modes."""
+
+RECORDED_MODES = (*MODES, 'external')
+"""Modes a bag records: the simulator's, or ``external`` (real UAVs, no simulator)."""
 
 POSE_SOURCES = ('members', 'team')
 """Where poses come from: every /<member>/pose, or /team/poses."""
+
+POSE_QOS = ('sensor_data', 'reliable')
+"""How /<member>/pose is subscribed: best effort (as drivers publish), or reliable."""
 
 
 def gains_topic(member: str) -> str:

@@ -5,7 +5,22 @@ Executable ``ellipsoid_planner``: plans the tube and the team gains, publishes t
 
 Publishes /team/tube and /<member>/gains once (reliable, transient local, depth 1: a
 controller started later still gets them), the planned tube on /team/markers, and its
-status on /diagnostics. A bad scenario file exits with status 2, an ill-posed one
+status on /diagnostics.
+
+**Start and stop** (real flights; a simulator publishes its own start). The services
+exist once the plan is published:
+
+* ``/team/start`` (std_srvs/Trigger) fixes the flight's start S = now + ``start_lead``
+  on this node's clock and publishes it latched on /team/flight_start (std_msgs/Header:
+  stamp S, frame_id the plan id); every controller maps pose stamps to steps from S.
+  A second start is refused (``success: false``, the start already fixed is in the
+  message), as is a start after a stop.
+* ``/team/stop`` (std_srvs/Trigger) publishes /team/stopped latched (stamp: now, frame_id:
+  the plan id): every controller commands zero velocity at once and for good, also one
+  that starts later. A stop before the start is a stop too (the flight never starts); a
+  second stop answers ``success: true`` ("already stopped").
+
+A bad scenario file exits with status 2, an ill-posed one
 (Riccati escape) with status 3 — one log line each, no gains published.
 """
 
@@ -16,7 +31,8 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, Header
+from std_srvs.srv import Trigger
 from team_control.errors import BadInput
 from team_control.numerics.plan import make_plan, Plan
 from team_control.numerics.wellposed import IllPosedError
@@ -26,6 +42,7 @@ from team_control.ros.diagnostics import diagnostic_array, OK, WARN
 from team_control.ros.markers import plan_markers
 from team_control.ros.node_main import NodeExit, run
 from team_control.ros.plan_codec import encode_gains, encode_tube
+from team_control.ros.stamps import time_msg
 from team_control.scenario_loader import load_scenario, ScenarioError
 from visualization_msgs.msg import MarkerArray
 
@@ -42,6 +59,13 @@ class EllipsoidPlanner(Node):
             description="'exact' or 'euler'; empty: the scenario's method", read_only=True))
         self.declare_parameter('diagnostics_period', 1.0, ParameterDescriptor(
             description='seconds between /diagnostics messages'))
+        self.declare_parameter('start_lead', 1.0, ParameterDescriptor(
+            description='seconds from a /team/start call to the flight start it fixes '
+                        '(time for the start to reach every controller)', read_only=True))
+        self.start_lead = float(self.get_parameter('start_lead').value)
+        if not self.start_lead >= 0.0:
+            raise NodeExit(2, f'parameter start_lead must be >= 0 seconds, got '
+                              f'{self.start_lead!r}')
         path = self.get_parameter('scenario').value
         if not path:
             raise NodeExit(2, 'parameter scenario is empty: give -p scenario:=FILE.yaml')
@@ -77,15 +101,61 @@ class EllipsoidPlanner(Node):
             f'{scenario.horizon.steps} steps, method {self.plan.method}, '
             f'V(t0, X0) = {self.plan.predicted_cost:.9g}, computed in {elapsed:.2f} s; '
             f'published on {topics.TUBE} and /<member>/gains')
+        self.start_ns: int | None = None
+        self.stopped_ns: int | None = None
+        self.start_pub = self.create_publisher(Header, topics.FLIGHT_START, topics.LATCHED)
+        self.stop_pub = self.create_publisher(Header, topics.STOPPED, topics.LATCHED)
+        self.create_service(Trigger, topics.START_SERVICE, self.on_start)
+        self.create_service(Trigger, topics.STOP_SERVICE, self.on_stop)
         self.create_timer(self.get_parameter('diagnostics_period').value, self.publish_diagnostics)
         self.publish_diagnostics()
+
+    def on_start(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        """/team/start: fix the start at now + start_lead, once (see the module docstring)."""
+        plan_id = self.plan.plan_id
+        if self.stopped_ns is not None:
+            response.success = False
+            response.message = (f'refused: the team was stopped (/team/stop) at '
+                                f'{self.stopped_ns / 1e9:.3f} s; a stopped team does not start '
+                                'again (restart the planner)')
+        elif self.start_ns is not None:
+            response.success = False
+            response.message = (f'refused: plan {plan_id} already starts at '
+                                f'{self.start_ns / 1e9:.3f} s (ROS time); one start per plan')
+        else:
+            self.start_ns = self.get_clock().now().nanoseconds + int(round(self.start_lead * 1e9))
+            self.start_pub.publish(Header(stamp=time_msg(self.start_ns), frame_id=plan_id))
+            response.success = True
+            response.message = (f'plan {plan_id} starts at {self.start_ns / 1e9:.3f} s (ROS '
+                                f'time), in {self.start_lead:g} s')
+        # one call site per severity (rclpy refuses two severities from one line)
+        if response.success:
+            self.get_logger().info(f'{topics.START_SERVICE}: {response.message}')
+        else:
+            self.get_logger().warning(f'{topics.START_SERVICE}: {response.message}')
+        return response
+
+    def on_stop(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        """/team/stop: publish /team/stopped, latched: zero velocity for good."""
+        response.success = True
+        if self.stopped_ns is not None:
+            response.message = f'already stopped at {self.stopped_ns / 1e9:.3f} s'
+            return response
+        self.stopped_ns = self.get_clock().now().nanoseconds
+        self.stop_pub.publish(Header(stamp=time_msg(self.stopped_ns), frame_id=self.plan.plan_id))
+        response.message = (f'team stopped at {self.stopped_ns / 1e9:.3f} s: every controller '
+                            'commands zero velocity, for good')
+        self.get_logger().warning(f'{topics.STOP_SERVICE}: {response.message}')
+        return response
 
     def publish_diagnostics(self) -> None:
         """Publish the plan's status: id, predicted cost, tube checks."""
         report = self.plan.tube_report
         values = {'plan_id': self.plan.plan_id, 'scenario': self.plan.scenario.name,
                   'method': self.plan.method, 'predicted_cost': self.plan.predicted_cost,
-                  'tube_checks_ok': report.ok}
+                  'tube_checks_ok': report.ok,
+                  'flight_start_ns': self.start_ns if self.start_ns is not None else '',
+                  'stopped': self.stopped_ns is not None}
         for check in report.checks:
             if check.given:
                 values[f'tube.{check.name}.margin'] = check.margin

@@ -10,6 +10,8 @@ came off the wire, stamped with the node's clock at reception (wall time, as
 ``ros2 bag record`` does without ``--use-sim-time``):
 
     /team/tube, /<member>/gains     std_msgs/msg/Float64MultiArray   latched
+    /team/flight_start              std_msgs/msg/Header              latched (the start S)
+    /team/stopped                   std_msgs/msg/Header              latched (a stop)
     /<member>/pose                  geometry_msgs/msg/PoseStamped
     /<member>/cmd_vel               geometry_msgs/msg/TwistStamped
     /<member>/cmd_vel_nominal       geometry_msgs/msg/TwistStamped   (steps the filter changed)
@@ -23,8 +25,13 @@ A topic appears in the bag on its first message, with the QoS its publishers off
 (``team_control.scenario``), the simulator mode (``team_control.mode``) and the
 package version (``team_control.version``); :mod:`team_control.bag` reads it back.
 
+The /<member>/pose subscriptions are reliable (``pose_qos: reliable``, the default: the
+package's simulator, nothing lost) or best effort (``sensor_data``: real UAV drivers
+publish so, and a reliable subscription would not match them).
+
 With ``stop_at_end`` (default) the recorder closes the bag and exits with status 0
-once the pose of the final step of every member is in and every member's controller
+once the pose of the final step (stamped S + τ_N, S from /team/flight_start) of every
+member is in and every member's controller
 has sent its final /diagnostics status (``final: True``, sent right after it commanded
 the final step: the filter's totals), or FINAL_STATUS_WAIT = 2 s after the final poses
 for a controller that never does (killed, or not a team_control controller); then it
@@ -66,13 +73,13 @@ from rosbags.interfaces import (
 )
 from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
 from rosgraph_msgs.msg import Clock
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, Header
 from team_control import __version__
 from team_control.bag import CUSTOM_MODE, CUSTOM_SCENARIO, CUSTOM_VERSION
 from team_control.ros import topics
 from team_control.ros.conversions import Units
 from team_control.ros.hot_loop import spin_hot
-from team_control.ros.names import MODES, POSE_SOURCES
+from team_control.ros.names import POSE_QOS, POSE_SOURCES, RECORDED_MODES
 from team_control.ros.node_main import NodeExit
 from team_control.ros.wire import decode, header_stamp_ns, TYPESTORE
 from team_control.scenario import Scenario
@@ -123,19 +130,22 @@ def bag_qos(profile: QoSProfile) -> Qos:
                avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions))
 
 
-def recorded_topics(scenario: Scenario,
-                    poses: str = 'members') -> list[tuple[str, type, QoSProfile]]:
+def recorded_topics(scenario: Scenario, poses: str = 'members',
+                    pose_qos: str = 'reliable') -> list[tuple[str, type, QoSProfile]]:
     """
     Return (topic, message class, registry QoS) of everything a flight of ``scenario`` uses.
 
     ``poses='team'`` leaves out the m /<member>/pose topics: /team/poses holds the same
     positions in one message per step.
     """
-    out: list[tuple[str, type, QoSProfile]] = [(topics.TUBE, Float64MultiArray, topics.LATCHED)]
+    out: list[tuple[str, type, QoSProfile]] = [(topics.TUBE, Float64MultiArray, topics.LATCHED),
+                                               (topics.FLIGHT_START, Header, topics.LATCHED),
+                                               (topics.STOPPED, Header, topics.LATCHED)]
     out += [(topics.gains_topic(name), Float64MultiArray, topics.LATCHED)
             for name in scenario.names]
     if poses == 'members':
-        out += [(topics.pose_topic(name), PoseStamped, topics.STATE) for name in scenario.names]
+        qos = topics.pose_qos(pose_qos)
+        out += [(topics.pose_topic(name), PoseStamped, qos) for name in scenario.names]
     out += [(topics.cmd_topic(name), TwistStamped, topics.STATE) for name in scenario.names]
     out += [(topics.nominal_topic(name), TwistStamped, topics.STATE) for name in scenario.names]
     out += [(topics.TEAM_POSES, PoseArray, topics.STATE),
@@ -166,11 +176,15 @@ class FlightRecorder(Node):
             description="close the bag and exit once every member's final pose (step "
                         '`steps`) is recorded', read_only=True))
         self.declare_parameter('mode', 'lockstep', ParameterDescriptor(
-            description="simulator mode stored in the bag: 'lockstep' or 'realtime'",
+            description="mode stored in the bag: the simulator's ('lockstep', 'realtime') or "
+                        "'external' (real UAVs)",
             read_only=True))
         self.declare_parameter('poses', 'members', ParameterDescriptor(
             description="'members': record every /<member>/pose; 'team': only /team/poses "
                         '(the same positions, one message per step)', read_only=True))
+        self.declare_parameter('pose_qos', 'reliable', ParameterDescriptor(
+            description="/<member>/pose subscriptions: 'reliable' (the simulator) or "
+                        "'sensor_data' (best effort, as UAV drivers publish)", read_only=True))
 
         path = self.get_parameter('scenario').value
         output = self.get_parameter('output').value
@@ -189,13 +203,17 @@ class FlightRecorder(Node):
             raise NodeExit(2, 'parameter output is empty: give -p output:=BAG_DIR')
         if Path(output).exists():
             raise NodeExit(2, f'output {output} exists already (the recorder never overwrites)')
-        if mode not in MODES:
-            raise NodeExit(2, f'parameter mode must be one of {MODES}, got {mode!r}')
+        if mode not in RECORDED_MODES:
+            raise NodeExit(2, f'parameter mode must be one of {RECORDED_MODES}, got {mode!r}')
         poses = self.get_parameter('poses').value
         if poses not in POSE_SOURCES:
             raise NodeExit(2, f'parameter poses must be one of {POSE_SOURCES}, got {poses!r}')
 
+        pose_qos = self.get_parameter('pose_qos').value
+        if pose_qos not in POSE_QOS:
+            raise NodeExit(2, f'parameter pose_qos must be one of {POSE_QOS}, got {pose_qos!r}')
         self.scenario = scenario
+        self.start_ns = 0
         self.output = Path(output)
         self.stop_at_end: bool = self.get_parameter('stop_at_end').value
         self.finished = False
@@ -223,15 +241,17 @@ class FlightRecorder(Node):
             finals = {topics.pose_topic(name): (name,) for name in scenario.names}
         else:
             finals = {topics.TEAM_POSES: scenario.names}
-        plan = recorded_topics(scenario, poses)
+        plan = recorded_topics(scenario, poses, pose_qos)
         self.recorded: list[Subscription] = []
         self.latched: list[_Channel] = []
         for topic, msg_type, qos in plan:
             channel = _Channel(self, topic, msg_type, qos, finals.get(topic, ()),
-                               topic == topics.DIAGNOSTICS)
+                               topic == topics.DIAGNOSTICS, topic == topics.FLIGHT_START)
             self.recorded.append(self.create_subscription(msg_type, topic, channel,
                                                           recording_qos(qos), raw=True))
-            if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL:
+            # /team/stopped has a publisher (the planner) in every flight, a message only
+            # after a stop: the bag must not wait for it
+            if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL and topic != topics.STOPPED:
                 self.latched.append(channel)
         self.get_logger().info(f'recording {len(plan)} topics to {self.output}')
 
@@ -247,12 +267,19 @@ class FlightRecorder(Node):
             stamp_ns = header_stamp_ns(data)
         except ValueError:          # not plain CDR: written to the bag, never a final pose
             return
-        if abs(stamp_ns - self._final_stamp_ns) < self._half_period_ns:
+        if abs(stamp_ns - self.start_ns - self._final_stamp_ns) < self._half_period_ns:
             self._waiting_final.difference_update(members)
             if not self._waiting_final and self.stop_at_end:
                 self.get_logger().info('final poses of every member recorded')
                 self._final_poses_at = time.monotonic()
                 self.check_end()
+
+    def start_recorded(self, data: bytes) -> None:
+        """Note the flight start S (/team/flight_start): final poses are stamped S + τ_N."""
+        try:
+            self.start_ns = header_stamp_ns(data)
+        except ValueError:
+            return
 
     def status_recorded(self, data: bytes) -> None:
         """Note the controllers' final /diagnostics statuses (``final: True``)."""
@@ -315,16 +342,18 @@ class _Channel:
     lets the recorder keep up with a 16-member lockstep flight.
     """
 
-    __slots__ = ('node', 'topic', 'msg_type', 'qos', 'members', 'statuses', 'connection')
+    __slots__ = ('node', 'topic', 'msg_type', 'qos', 'members', 'statuses', 'start',
+                 'connection')
 
     def __init__(self, node: FlightRecorder, topic: str, msg_type: type, qos: QoSProfile,
-                 members: tuple[str, ...], statuses: bool = False) -> None:
+                 members: tuple[str, ...], statuses: bool = False, start: bool = False) -> None:
         self.node = node
         self.topic = topic
         self.msg_type = msg_type
         self.qos = qos
         self.members = members
         self.statuses = statuses
+        self.start = start
         self.connection: Any = None
 
     def __call__(self, data: bytes) -> None:
@@ -339,6 +368,8 @@ class _Channel:
             node.poses_recorded(self.members, data)
         elif self.statuses:
             node.status_recorded(data)
+        elif self.start:
+            node.start_recorded(data)
         node.last_write = time.monotonic()
 
 

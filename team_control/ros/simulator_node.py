@@ -3,9 +3,16 @@ Executable ``kinematic_simulator``: integrates x_i' = u_i and publishes poses an
 
     ros2 run team_control kinematic_simulator --ros-args -p scenario:=config/paper_fig1.yaml
 
-From the scenario's starts it publishes, for every step k, /clock (flight time
+It waits for the plan on /team/tube (for its plan id), fixes the flight's start S and
+publishes it latched on /team/flight_start (std_msgs/Header: stamp S, frame_id the plan
+id), the same message the planner's /team/start publishes for a real flight, so the
+controllers map stamps to steps the same way in both. Lockstep: S = ``start_time`` on
+its /clock (default 0). Realtime: S = its ROS clock (wall time) + ``start_lead``; the
+ticks keep to the schedule S + τ_k on wall time.
+
+From the scenario's starts it publishes, for every step k, /clock (S + τ_k, flight time
 τ_k = time_scale·(t_k − t0)), /<member>/pose (PoseStamped, ``world``, metres, stamped
-τ_k; to the topics somebody subscribes to) and /team/poses (all members, one
+S + τ_k; to the topics somebody subscribes to) and /team/poses (all members, one
 PoseArray), then integrates
 X_{k+1} = X_k + h U_k with the members' commands held over the step — the same
 :func:`team_control.numerics.closed_loop.integrate_step` the offline ``simulate`` uses.
@@ -31,16 +38,18 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
+from std_msgs.msg import Float64MultiArray, Header
 from team_control.numerics.closed_loop import integrate_step
 from team_control.numerics.moments import tube_points
 from team_control.numerics.trajectory import Trajectory
 from team_control.numerics.tube import build_tube
 from team_control.ros import topics, wire
-from team_control.ros.conversions import Units
+from team_control.ros.conversions import nanoseconds as header_ns, Units
 from team_control.ros.diagnostics import diagnostic_array, ERROR, OK, WARN
 from team_control.ros.markers import flight_markers
 from team_control.ros.names import MODES
 from team_control.ros.node_main import finish, NodeExit, run
+from team_control.ros.plan_info import PlanInfo, PlanMessageError
 from team_control.ros.stamps import time_msg
 from team_control.scenario import Scenario
 from team_control.scenario_loader import load_scenario, ScenarioError
@@ -78,6 +87,13 @@ class KinematicSimulator(Node):
             description='seconds between /diagnostics messages'))
         self.declare_parameter('exit_at_end', True, describe(
             description='exit (status 0) once the final poses are published'))
+        self.declare_parameter('start_time', 0.0, describe(
+            description='lockstep: the flight start S on /clock [s]; step k is stamped '
+                        'S + time_scale·(t_k − t0)', read_only=True))
+        self.declare_parameter('start_lead', 1.0, describe(
+            description='realtime: the flight starts this many seconds after the controllers '
+                        'are there (its step-0 poses go out at once, so every member answers '
+                        'step 0 before it; if one does not, the start moves)', read_only=True))
 
         path = self.get_parameter('scenario').value
         if not path:
@@ -114,7 +130,11 @@ class KinematicSimulator(Node):
         self.min_distance = np.inf
         self.max_containment = 0.0
         self.started = False
+        self.plan_id: str | None = None
+        self.start_ns = 0
         self.ticking = False
+        self.tick_armed = False
+        self.arm_timer = None
         self.finished = False
         self.started_wall = 0.0
         self.last_progress = time.monotonic()
@@ -130,6 +150,9 @@ class KinematicSimulator(Node):
         self.markers_pub = self.create_publisher(MarkerArray, topics.MARKERS, topics.MARKERS_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                               topics.DIAGNOSTICS_QOS)
+        self.start_pub = self.create_publisher(Header, topics.FLIGHT_START, topics.LATCHED)
+        self.tube_sub = self.create_subscription(Float64MultiArray, topics.TUBE, self.on_tube,
+                                                 topics.LATCHED)
         self.cmd_subs = [self.create_subscription(
             TwistStamped, topics.cmd_topic(name), lambda raw, i=i: self.on_command(i, raw),
             topics.STATE, raw=True) for i, name in enumerate(sc.names)]
@@ -148,10 +171,36 @@ class KinematicSimulator(Node):
 
     # start -------------------------------------------------------------------------
 
+    def on_tube(self, msg: Float64MultiArray) -> None:
+        """Note the plan id of /team/tube; a new plan mid-flight gets the same start."""
+        try:
+            info, _ = PlanInfo.parse(msg.layout.dim[0].label if msg.layout.dim else '')
+        except PlanMessageError as error:
+            self.get_logger().error(f'ignoring a malformed {topics.TUBE}: {error}')
+            return
+        if info.members != self.scenario.names or info.steps != self.units.steps:
+            self.get_logger().error(
+                f'{topics.TUBE} plan {info.plan_id} is for members {",".join(info.members)} '
+                f'and {info.steps} steps, this simulator flies {",".join(self.scenario.names)} '
+                f'and {self.units.steps}: not flying it')
+            return
+        if info.plan_id == self.plan_id:
+            return
+        self.plan_id = info.plan_id
+        if self.started:
+            self.get_logger().info(f'new plan {info.plan_id}: same flight start')
+            self.publish_start()
+
+    def publish_start(self) -> None:
+        """Publish the flight start S of the plan in use on /team/flight_start (latched)."""
+        self.start_pub.publish(Header(stamp=time_msg(self.start_ns), frame_id=self.plan_id))
+
     def _missing(self) -> list[str]:
-        """List what the flight still waits for: controllers without a publisher, subscribers."""
+        """List what the flight still waits for: the plan, controllers, subscribers."""
         missing = [self.scenario.names[i] for i, sub in enumerate(self.cmd_subs)
                    if sub.get_publisher_count() == 0]
+        if self.plan_id is None:
+            missing.append(f'the plan on {topics.TUBE}')
         published = [topics.CLOCK, topics.TEAM_POSES]
         if self.get_parameter('wait_for_member_poses').value:
             published += [topics.pose_topic(name) for name in self.scenario.names]
@@ -174,19 +223,46 @@ class KinematicSimulator(Node):
         self.wait_timer.cancel()
         self.started = True
         self.started_wall = time.monotonic()
-        self.get_logger().info(f'flight starts ({self.mode})')
+        self.fix_start()
         self.publish_state()
         self.create_timer(self.get_parameter('resend_period').value, self.check_stall,
                           clock=self.steady)
 
-    def start_real_time(self) -> None:
+    def fix_start(self) -> None:
+        """Fix the flight start S (module docstring) and publish it."""
+        if self.mode == 'lockstep':
+            self.start_ns = int(round(self.get_parameter('start_time').value * 1e9))
+        else:
+            lead = self.get_parameter('start_lead').value
+            self.start_ns = self.get_clock().now().nanoseconds + int(round(lead * 1e9))
+        self.publish_start()
+        self.get_logger().info(f'flight starts ({self.mode}) at {self.start_ns / 1e9:.3f} s, '
+                               f'plan {self.plan_id}')
+
+    def arm_ticks(self) -> None:
         """
-        Realtime: start the wall-clock ticks once every member answered step 0.
+        Realtime: start the wall-clock ticks at S once every member answered step 0.
 
         The first pose over a newly matched connection can take much longer than the
         next ones; waiting for one round of commands keeps that out of the flight (and
-        out of its deadline and latency counts).
+        out of its deadline and latency counts). A member that answers only after S
+        moves the start: a new S, step 0 again.
         """
+        if self.get_clock().now().nanoseconds >= self.start_ns:
+            self.get_logger().warning('a member answered step 0 after the flight start: '
+                                      'moving the start')
+            self.held = [None] * self.scenario.m
+            self.fix_start()
+            self.publish_state()
+            return
+        self.tick_armed = True
+        self.arm_timer = self.create_timer(0.002, self.start_ticks, clock=self.steady)
+
+    def start_ticks(self) -> None:
+        """Realtime: at S, start the ticks (one per control period on the steady clock)."""
+        if self.get_clock().now().nanoseconds < self.start_ns:
+            return
+        self.destroy_timer(self.arm_timer)
         self.ticking = True
         self.started_wall = time.monotonic()
         self.last_tick = self.started_wall
@@ -204,16 +280,19 @@ class KinematicSimulator(Node):
         if msg.header.frame_id != topics.WORLD_FRAME or not np.all(np.isfinite(u)):
             self.counts['bad_commands'] += 1
             return
-        step = self.units.step_of(msg.header.stamp)
+        step = self.units.step_of_ns(header_ns(msg.header.stamp) - self.start_ns)
         now = time.monotonic()
         if self.mode == 'realtime':
             previous = self.held[i]
             if (self.ticking and (previous is None or previous[2] < step)
                     and step in self.published_at):
                 self.latency.append(now - self.published_at[step])
+            if previous is not None and previous[2] > step:
+                return      # an older command overtaken by a newer one
             self.held[i] = (u, now, step)
-            if not self.ticking and all(held is not None for held in self.held):
-                self.start_real_time()
+            if (not self.ticking and not self.tick_armed
+                    and all(held is not None and held[2] >= 0 for held in self.held)):
+                self.arm_ticks()
             return
         if step != self.step:
             self.counts['stale_commands'] += 1
@@ -228,7 +307,7 @@ class KinematicSimulator(Node):
 
         Lockstep: at any step; realtime: until every member has answered step 0.
         """
-        if self.finished or self.ticking:
+        if self.finished or self.ticking or self.tick_armed:
             return
         idle = time.monotonic() - self.last_progress
         if idle < self.get_parameter('resend_period').value:
@@ -299,7 +378,7 @@ class KinematicSimulator(Node):
         go out the simulator must be free to take the answers (in realtime their arrival
         is the latency measured), and a MarkerArray takes ~1 ms to build.
         """
-        stamp_ns = self.units.stamp_ns(self.step)
+        stamp_ns = self.start_ns + self.units.stamp_ns(self.step)
         x = self.X.reshape(self.scenario.m, self.units.n)
         self.watch(x)
         if self.step - self.last_marker_step >= self.marker_every or self.step == self.units.steps:
@@ -364,7 +443,8 @@ class KinematicSimulator(Node):
         message = '; '.join([state] + problems)
         self.diag_pub.publish(diagnostic_array(f'{self.get_name()}: simulator', 'team', level,
                                                message, values, time_msg(
-                                                   self.units.stamp_ns(self.step))))
+                                                   self.start_ns
+                                                   + self.units.stamp_ns(self.step))))
 
 
 def main(args: list[str] | None = None) -> None:

@@ -5,13 +5,22 @@ The one registry of topic names and QoS profiles (interfaces.md §4), used by ev
 |---------------------------|---------------------------------|-----------------------------------|
 | /team/tube                | std_msgs/Float64MultiArray      | LATCHED                           |
 | /<member>/gains           | std_msgs/Float64MultiArray      | LATCHED                           |
-| /<member>/pose            | geometry_msgs/PoseStamped       | STATE (simulator: if subscribed)  |
+| /<member>/pose            | geometry_msgs/PoseStamped       | STATE; subscribed SENSOR_DATA     |
 | /<member>/cmd_vel         | geometry_msgs/TwistStamped      | STATE                             |
 | /<member>/cmd_vel_nominal | geometry_msgs/TwistStamped      | STATE (steps the filter changed)  |
 | /team/poses               | geometry_msgs/PoseArray         | STATE (simulator; all members)    |
 | /clock                    | rosgraph_msgs/Clock             | CLOCK                             |
 | /team/markers             | visualization_msgs/MarkerArray  | MARKERS                           |
 | /diagnostics              | diagnostic_msgs/DiagnosticArray | DIAGNOSTICS                       |
+| /team/flight_start        | std_msgs/Header                 | LATCHED                           |
+| /team/stopped             | std_msgs/Header                 | LATCHED                           |
+| /team/start, /team/stop   | std_srvs/srv/Trigger (services) | services of the planner           |
+
+Subscribers of /<member>/pose take it best effort by default (SENSOR_DATA: what UAV
+drivers and mocap publish; a best-effort subscription also matches a reliable
+publisher), or reliable (``pose_qos: reliable``: the package's own simulator, whose
+lockstep must not lose a pose). Commands are published reliable, which both reliable
+and best-effort subscribers (MAVROS setpoint plugins) match.
 
 The layouts of the two Float64MultiArray plan messages are in
 :mod:`team_control.ros.plan_codec`.
@@ -22,8 +31,8 @@ from __future__ import annotations
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from team_control.ros.names import (  # noqa: F401 - the names are part of the registry
-    CLOCK, cmd_topic, DIAGNOSTICS, gains_topic, MARKERS, nominal_topic, pose_topic, TEAM_POSES,
-    TUBE, WORLD_FRAME)
+    CLOCK, cmd_topic, DIAGNOSTICS, FLIGHT_START, gains_topic, MARKERS, nominal_topic, pose_topic,
+    START_SERVICE, STOP_SERVICE, STOPPED, TEAM_POSES, TUBE, WORLD_FRAME)
 
 
 def _reliable(depth: int, durability: DurabilityPolicy) -> QoSProfile:
@@ -47,3 +56,13 @@ MARKERS_QOS = _reliable(1, DurabilityPolicy.TRANSIENT_LOCAL)
 
 DIAGNOSTICS_QOS = _reliable(10, DurabilityPolicy.VOLATILE)
 """/diagnostics, as diagnostic_updater publishes it."""
+
+SENSOR_DATA = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
+                         reliability=ReliabilityPolicy.BEST_EFFORT,
+                         durability=DurabilityPolicy.VOLATILE)
+"""Poses as drivers publish them (rclpy's qos_profile_sensor_data): best effort, depth 10."""
+
+
+def pose_qos(kind: str) -> QoSProfile:
+    """Return the /<member>/pose subscription profile of ``kind`` ('sensor_data', 'reliable')."""
+    return SENSOR_DATA if kind == 'sensor_data' else STATE

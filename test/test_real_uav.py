@@ -1,0 +1,350 @@
+"""
+Flying UAVs that are not the package's simulator: the start, the stop, hover, lost tracking.
+
+The UAVs are :mod:`uav_stand_in` (written apart from the package: best-effort poses
+stamped with the ROS clock at 50 Hz, cmd_vel integrated at 200 Hz on the wall clock).
+The planner and the controllers are the executables' node classes in one process
+(team_control.testing), and, in the last test, the colcon-installed executables
+started by ``team-control fly --external``.
+
+Scenario: paper_fig1 (its safety filter on: γ = 0.05, max_speed 3) with 200 steps of
+20 ms (time_scale 4: a 4 s flight, 10 m per plan unit).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+import pytest
+from rclpy.node import Node
+from scenario_files import scenario_copy
+from std_msgs.msg import Header
+from std_srvs.srv import Trigger
+from team_control.numerics.closed_loop import simulate_plan
+from team_control.numerics.plan import make_plan
+from team_control.ros import topics
+from team_control.scenario_loader import load_scenario
+from team_control.testing import team_flight
+from test_fly import installed, start_cli, stop_process  # noqa: F401 - a fixture
+from uav_stand_in import UavStandIn
+
+pytestmark = pytest.mark.ros
+
+STEPS = 200
+TIME_SCALE = 4.0
+FLIGHT_S = TIME_SCALE * 1.0
+TERMINAL_TOLERANCE = {'none': 0.01, 'barrier': 0.05}
+"""
+Plan units (10 m each) between the stand-ins' terminal positions and the offline flight's.
+
+``none`` (the LQ alone) against ``simulate``: a realtime flight is the sampled-data loop
+with every command late by the pose age and the latency (a few ms of 20 ms steps); the
+feedback corrects most of it: measured 0.003 here. ``barrier``: paper_fig1 is a jam (the
+filter acts on ~60 % of the member-steps), and how it resolves depends on the pose-age
+margin the filters allow for, which in real time is max(one period, each pose's actual
+age): offline runs with margins of 1 and 1.5 periods end 0.1 apart. So the reference is
+``simulate_plan(plan, margin)`` for the margin in MARGINS (periods) closest to the
+flight: measured 0.01-0.05 here.
+"""
+
+MARGINS = (1.0, 1.25, 1.5, 1.75, 2.0)
+"""Pose-age margins (control periods) of the offline references of the filtered flights."""
+
+
+def terminal_gap(sc, terminal: np.ndarray, safety: str) -> tuple[float, float]:
+    """Return (max |Δ| to the nearest offline reference's terminal positions, its margin)."""
+    plan = make_plan(sc)
+    margins = (0.0,) if safety == 'none' else tuple(k * sc.horizon.dt for k in MARGINS)
+    gaps = [(float(np.abs(terminal - simulate_plan(plan, margin).trajectory.x[-1]).max()),
+             margin) for margin in margins]
+    return min(gaps)
+
+
+def scenario(tmp_path, safety: str = 'barrier'):
+    """Return the paper_fig1 copy of the module docstring (``safety='none'``: the LQ alone)."""
+    return scenario_copy(tmp_path, 'paper_fig1.yaml', steps=STEPS, time_scale=TIME_SCALE,
+                         **({'safety': {'filter': 'none'}} if safety == 'none' else {}))
+
+
+def starts_m(path) -> dict[str, np.ndarray]:
+    """Every member's start in metres (z = the flight altitude)."""
+    sc = load_scenario(path)
+    scale, z = sc.flight.length_scale, sc.flight.altitude
+    return {name: np.array([*(scale * sc.starts[i]), z]) for i, name in enumerate(sc.names)}
+
+
+class Caller(Node):
+    """Calls /team/start and /team/stop as a user would (``ros2 service call``)."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('caller', **kwargs)
+        self.clients_ = {which: self.create_client(Trigger, f'/team/{which}')
+                         for which in ('start', 'stop')}
+        self.start_pub = self.create_publisher(Header, topics.FLIGHT_START, topics.LATCHED)
+
+    def call(self, flight, which: str) -> Trigger.Response:
+        client = self.clients_[which]
+        assert flight.spin_until(client.service_is_ready, timeout=10)
+        future = client.call_async(Trigger.Request())
+        assert flight.spin_until(future.done, timeout=10)
+        return future.result()
+
+
+def team(tmp_path, path, **controller):
+    """Planner and a realtime controller per member, poses as drivers publish them."""
+    flight_cm = team_flight(path, start=False)
+    flight = flight_cm.__enter__()
+    planner = flight.start_planner()
+    for name in planner.plan.scenario.names:
+        flight.start_controller(name, lockstep=False, pose_source='members',
+                                pose_qos='sensor_data', **controller)
+    return flight_cm, flight, planner
+
+
+def plan_units(path, x_m: np.ndarray) -> np.ndarray:
+    """Metres (..., 3) to plan units (..., 2)."""
+    return x_m[..., :2] / load_scenario(path).flight.length_scale
+
+
+def pairwise_min(x: np.ndarray) -> float:
+    """Return the minimum over samples and pairs of |x_i − x_j|, x (k, m, n)."""
+    d = x[:, :, None, :] - x[:, None, :, :]
+    dist = np.sqrt((d ** 2).sum(-1))
+    m = x.shape[1]
+    return float(dist[:, np.triu_indices(m, 1)[0], np.triu_indices(m, 1)[1]].min())
+
+
+def at(t: np.ndarray, x: np.ndarray, when: float) -> np.ndarray:
+    """Linear interpolation of the path x (k, m, n) at wall time ``when``."""
+    return np.stack([[np.interp(when, t, x[:, i, a]) for a in range(x.shape[2])]
+                     for i in range(x.shape[1])])
+
+
+def commanded_steps(commands, start_ns: int, period_ns: float) -> set[int]:
+    """Return the steps 0 … STEPS−1 for which a command stamped S + τ_k arrived."""
+    steps = {int(round((stamp - start_ns) / period_ns)) for stamp, _, _ in commands}
+    return {k for k in steps if 0 <= k < STEPS}
+
+
+@pytest.mark.parametrize('safety', ['none', 'barrier'])
+def test_stand_in_team_flies_hovers_and_stops(tmp_path, safety):
+    """
+    Started by /team/start, the team flies the stand-ins as ``simulate`` flies the plan.
+
+    Every member is commanded on ≥ 90 % of the steps; the terminal positions are within
+    TERMINAL_TOLERANCE of simulate's; the stand-ins' own paths (200 Hz) keep γ; after the
+    horizon the controllers keep sending zero velocity (hover) and the stand-ins stay put;
+    /team/stop makes every command zero from then on. The LQ alone (``safety: none``)
+    collapses the team (docs/paper-notes.md §9): γ is checked with the filter only.
+    """
+    path = scenario(tmp_path, safety)
+    cm, flight, planner = team(tmp_path, path)
+    try:
+        stand_in = flight.add(UavStandIn(starts_m(path), context=flight.context))
+        caller = flight.add(Caller(context=flight.context))
+        names = planner.plan.scenario.names
+        # the controllers see the poses before the start and do not command
+        flight.spin_until(lambda: False, timeout=1.0)
+        assert all(not stand_in.commands(name) for name in names)
+        response = caller.call(flight, 'start')
+        assert response.success, response.message
+        start_ns = planner.start_ns
+        assert flight.spin_until(lambda: all(c.start_ns == start_ns
+                                             for c in flight.controllers.values()), 5)
+        end_wall = start_ns / 1e9 + FLIGHT_S
+        flight.spin_until(lambda: time.time() > end_wall + 1.0, timeout=FLIGHT_S + 10)
+        hover_until = time.time()
+        response = caller.call(flight, 'stop')
+        assert response.success
+        stopped_wall = time.time()
+        flight.spin_until(lambda: False, timeout=0.5)
+        t, x_m = stand_in.paths()
+        statuses = dict(flight.controllers)
+    finally:
+        cm.__exit__(None, None, None)
+
+    sc = load_scenario(path)
+    period_ns = TIME_SCALE * sc.horizon.dt * 1e9
+    for name in names:
+        got = commanded_steps(stand_in.commands(name), start_ns, period_ns)
+        print(f'{name}: commanded on {len(got)}/{STEPS} steps')
+        assert len(got) >= 0.9 * STEPS
+    x = plan_units(path, x_m)
+    error, margin = terminal_gap(sc, at(t, x, end_wall), safety)
+    print(f'terminal positions vs simulate (margin {margin:g}): max |Δ| = {error:.3g} plan '
+          f'units (tolerance {TERMINAL_TOLERANCE[safety]})')
+    assert error <= TERMINAL_TOLERANCE[safety]
+    flying = (t >= start_ns / 1e9) & (t <= stopped_wall)
+    separation = pairwise_min(x[flying])
+    print(f"min separation on the stand-ins' paths {separation:.4g} (γ = {sc.min_separation})")
+    if safety == 'barrier':
+        assert separation >= sc.min_separation
+    # hover: zero velocity commands after the horizon, still coming, and nobody moves
+    for name in names:
+        after = [(stamp, v) for stamp, wall, v in stand_in.commands(name)
+                 if end_wall + 0.1 < wall < hover_until]
+        assert len(after) >= 0.5 / (period_ns / 1e9), f'{name}: no hover stream'
+        assert all(np.all(v == 0.0) for _, v in after)
+        assert all(stamp >= start_ns + STEPS * period_ns for stamp, _ in after)
+    hovering = (t > end_wall + 0.1) & (t < hover_until)
+    assert np.ptp(x[hovering], axis=0).max() < 1e-12
+    # stop: only zeros after it, the controllers say so
+    for name in names:
+        late = [v for _, wall, v in stand_in.commands(name) if wall > stopped_wall + 0.05]
+        assert late and all(np.all(v == 0.0) for v in late)
+        assert statuses[name].stopped
+
+
+def test_lost_member_commands_zero_and_the_others_keep_gamma(tmp_path):
+    """
+    One stand-in stops publishing poses mid-flight (its driver fails, it keeps flying).
+
+    After lost_timeout its own controller commands zero velocity; the other controllers
+    mark it lost (diagnostics) and keep γ from it, inflated by r_j times its age; the
+    stand-ins' true paths keep γ.
+    """
+    path = scenario(tmp_path)
+    lost_timeout = 0.3
+    cm, flight, planner = team(tmp_path, path, lost_timeout=lost_timeout)
+    try:
+        stand_in = flight.add(UavStandIn(starts_m(path), context=flight.context))
+        caller = flight.add(Caller(context=flight.context))
+        flight.spin_until(lambda: False, timeout=0.5)
+        assert caller.call(flight, 'start').success
+        start_ns = planner.start_ns
+        lost_at = start_ns / 1e9 + 0.4 * FLIGHT_S
+        flight.spin_until(lambda: time.time() > lost_at, timeout=10)
+        stand_in.silence('uav2')
+        silenced = time.time()
+        flight.spin_until(lambda: time.time() > start_ns / 1e9 + FLIGHT_S + 0.5, timeout=10)
+        controllers = dict(flight.controllers)
+        for controller in controllers.values():
+            controller.publish_diagnostics()
+        lost = {name: list(c.lost) for name, c in controllers.items()}
+        t, x_m = stand_in.paths()
+    finally:
+        cm.__exit__(None, None, None)
+    sc = load_scenario(path)
+    index = sc.names.index('uav2')
+    assert all(flags[index] for flags in lost.values()), lost
+    late = [v for _, wall, v in stand_in.commands('uav2') if wall > silenced + lost_timeout + 0.1]
+    assert late and all(np.all(v == 0.0) for v in late)
+    x = plan_units(path, x_m)
+    flying = t >= start_ns / 1e9
+    separation = pairwise_min(x[flying])
+    print(f'min separation with uav2 lost: {separation:.4g} (γ = {sc.min_separation})')
+    assert separation >= sc.min_separation
+
+
+def test_start_and_stop_edge_cases(tmp_path):
+    """
+    The documented outcomes (README "Flying real UAVs").
+
+    * a start before the controllers have the plan: they keep it and obey it when the
+      plan comes; a start for another plan id is refused (counted, logged);
+    * a second start: refused (``success: false``), the first start stands;
+    * a stop before the start: accepted; the start after it is refused; the controllers
+      send zero velocity only.
+    """
+    path = scenario(tmp_path)
+    with team_flight(path, start=False) as flight:
+        planner = flight.start_planner()
+        caller = flight.add(Caller(context=flight.context))
+        first = caller.call(flight, 'start')
+        assert first.success, first.message
+        second = caller.call(flight, 'start')
+        assert not second.success and 'already starts' in second.message
+        late = flight.start_controller('uav1', lockstep=False, pose_source='members')
+        assert flight.spin_until(lambda: late.start_ns == planner.start_ns, timeout=10)
+        # a start of another plan: refused, the plan's own start stands
+        caller.start_pub.publish(Header(stamp=first_stamp(planner), frame_id='0123456789abcdef'))
+        assert flight.spin_until(lambda: late.dropped['other_plan_start'] == 1, timeout=5)
+        assert late.start_ns == planner.start_ns
+
+    with team_flight(path, start=False) as flight:
+        planner = flight.start_planner()
+        caller = flight.add(Caller(context=flight.context))
+        for name in planner.plan.scenario.names:
+            flight.start_controller(name, lockstep=False, pose_source='members',
+                                    pose_qos='sensor_data')
+        stand_in = flight.add(UavStandIn(starts_m(path), context=flight.context))
+        assert caller.call(flight, 'stop').success
+        refused = caller.call(flight, 'start')
+        assert not refused.success and 'stopped' in refused.message
+        flight.spin_until(lambda: False, timeout=1.0)
+        names = planner.plan.scenario.names
+        assert all(c.stopped and c.start_ns is None for c in flight.controllers.values())
+        for name in names:
+            got = stand_in.commands(name)
+            assert got and all(np.all(v == 0.0) for _, _, v in got)
+        t, x = stand_in.paths()
+        assert np.ptp(x, axis=0).max() == 0.0
+
+
+def first_stamp(planner):
+    """Return the planner's start as a builtin_interfaces/Time."""
+    from team_control.ros.stamps import time_msg
+
+    return time_msg(planner.start_ns)
+
+
+def test_fly_external_flies_the_stand_ins(installed, tmp_path):  # noqa: F811
+    """
+    ``team-control fly --external --start-now``: the installed executables fly the stand-ins.
+
+    fly waits for every member's pose, calls /team/start, records the bag (its off-grid
+    poses resampled at the steps), stops the team after the horizon and writes the same
+    outputs as a simulated flight.
+    """
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    path = scenario(tmp_path)
+    out = tmp_path / 'ext'
+    context = Context()
+    rclpy.init(context=context)
+    executor = SingleThreadedExecutor(context=context)
+    stand_in = UavStandIn(starts_m(path), context=context)
+    executor.add_node(stand_in)
+    fly = start_cli(['fly', path, '-o', out, '--external', '--start-now', '--no-figures'],
+                    installed.env(), tmp_path / 'fly.log')
+    try:
+        deadline = time.monotonic() + 120
+        while fly.poll() is None and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.02)
+        status = fly.wait(5)
+        t, x_m = stand_in.paths()
+        commands = {name: stand_in.commands(name) for name in stand_in.members}
+    finally:
+        stop_process(fly)
+        executor.shutdown(timeout_sec=1.0)
+        stand_in.destroy_node()
+        context.try_shutdown()
+    text = (tmp_path / 'fly.log').read_text()
+    print(text)
+    assert status == 0, text
+    assert 'poses of every member are in' in text
+    metrics = json.loads((out / 'metrics.json').read_text())
+    assert metrics['flight']['mode'] == 'external'
+    start_ns = metrics['flight']['flight_start_ns']
+    sc = load_scenario(path)
+    period_ns = TIME_SCALE * sc.horizon.dt * 1e9
+    for name, got in commands.items():
+        assert len(commanded_steps(got, start_ns, period_ns)) >= 0.9 * STEPS
+    x = plan_units(path, x_m)
+    error, margin = terminal_gap(sc, at(t, x, start_ns / 1e9 + FLIGHT_S), 'barrier')
+    print(f'fly --external: terminal positions vs simulate (margin {margin:g}): max |Δ| = '
+          f'{error:.3g}')
+    assert error <= TERMINAL_TOLERANCE['barrier']
+    assert pairwise_min(x[t >= start_ns / 1e9]) >= sc.min_separation
+    # the bag: complete, resampled at the steps, the same end as the stand-ins' paths
+    from team_control.bag import read_flight
+
+    record = read_flight(out / 'bag')
+    assert record.complete, record.problem
+    assert record.pose_timing == 'resampled' and record.start_ns == start_ns
+    assert np.abs(record.trajectory.x[-1] - at(t, x, start_ns / 1e9 + FLIGHT_S)).max() <= 0.01
+    assert metrics['separation_ok'] and metrics['steps'] == STEPS

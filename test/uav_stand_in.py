@@ -1,0 +1,117 @@
+"""
+A stand-in for a team of real UAVs and their drivers, written apart from the package.
+
+It imports nothing of team_control: it publishes what a UAV driver publishes (MAVROS's
+``local_position/pose``, a mocap bridge) and flies what a velocity setpoint asks:
+
+* every member's PoseStamped on /<member>/pose, best effort (sensor-data QoS, depth
+  10), frame ``frame``, stamped with this node's ROS clock (wall time) at ``pose_rate``;
+* every member's TwistStamped on /<member>/cmd_vel, taken best effort, held from its
+  arrival until the next one (a driver's zero-order hold), integrated x' = v by forward
+  Euler at ``integrate_rate`` on the wall clock.
+
+Positions are metres; the test maps them to plan units. ``silence(member)`` stops that
+member's poses (lost tracking) while it keeps flying its commands.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import threading
+import time
+
+from geometry_msgs.msg import PoseStamped, TwistStamped
+import numpy as np
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
+
+
+@dataclass
+class Member:
+    """One stand-in UAV: its state [m], the command it holds [m/s], what it saw."""
+
+    name: str
+    position: np.ndarray
+    velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    path: list[tuple[float, np.ndarray]] = field(default_factory=list)
+    """(wall time [s], position [m]) after every integration step."""
+    commands: list[tuple[int, float, np.ndarray]] = field(default_factory=list)
+    """(stamp [ns], wall time received [s], velocity [m/s]) of every cmd_vel."""
+    silent: bool = False
+
+
+class UavStandIn(Node):
+    """The stand-in team (see the module docstring)."""
+
+    def __init__(self, starts: dict[str, np.ndarray], frame: str = 'world',
+                 pose_rate: float = 50.0, integrate_rate: float = 200.0, **kwargs) -> None:
+        """Start members at ``starts`` (name → position [m], 3-vector)."""
+        super().__init__('uav_stand_in', **kwargs)
+        self.frame = frame
+        self.lock = threading.Lock()
+        self.members = {name: Member(name, np.array(x, dtype=float)) for name, x in starts.items()}
+        self.pubs = {name: self.create_publisher(PoseStamped, f'/{name}/pose',
+                                                 qos_profile_sensor_data)
+                     for name in starts}
+        self.subs = [self.create_subscription(TwistStamped, f'/{name}/cmd_vel',
+                                              lambda msg, name=name: self.on_cmd(name, msg),
+                                              qos_profile_sensor_data)
+                     for name in starts]
+        self.dt = 1.0 / integrate_rate
+        self.last = time.monotonic()
+        self.create_timer(self.dt, self.integrate)
+        self.create_timer(1.0 / pose_rate, self.publish_poses)
+
+    def on_cmd(self, name: str, msg: TwistStamped) -> None:
+        """Hold the new setpoint from now on."""
+        v = msg.twist.linear
+        velocity = np.array([v.x, v.y, v.z])
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        with self.lock:
+            member = self.members[name]
+            member.velocity = velocity
+            member.commands.append((stamp, time.time(), velocity))
+
+    def integrate(self) -> None:
+        """Integrate x += v dt over the wall time since the last call."""
+        now = time.monotonic()
+        dt, self.last = now - self.last, now
+        wall = time.time()
+        with self.lock:
+            for member in self.members.values():
+                member.position = member.position + dt * member.velocity
+                member.path.append((wall, member.position.copy()))
+
+    def publish_poses(self) -> None:
+        """Publish every member's pose (but a silenced one's), stamped with the ROS clock."""
+        stamp = self.get_clock().now().to_msg()
+        with self.lock:
+            members = [(m.name, m.position.copy(), m.silent) for m in self.members.values()]
+        for name, x, silent in members:
+            if silent:
+                continue
+            msg = PoseStamped()
+            msg.header.stamp = stamp
+            msg.header.frame_id = self.frame
+            msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(v) for v in x)
+            msg.pose.orientation.w = 1.0
+            self.pubs[name].publish(msg)
+
+    def silence(self, name: str) -> None:
+        """Stop publishing ``name``'s poses (it still flies its commands)."""
+        with self.lock:
+            self.members[name].silent = True
+
+    def paths(self) -> tuple[np.ndarray, np.ndarray]:
+        """Return (wall times (k,), positions (k, m, 3)) of the integration steps so far."""
+        with self.lock:
+            names = list(self.members)
+            count = min(len(self.members[n].path) for n in names)
+            t = np.array([self.members[names[0]].path[j][0] for j in range(count)])
+            x = np.array([[self.members[n].path[j][1] for n in names] for j in range(count)])
+        return t, x
+
+    def commands(self, name: str) -> list[tuple[int, float, np.ndarray]]:
+        """Return a copy of the commands ``name`` received."""
+        with self.lock:
+            return list(self.members[name].commands)
