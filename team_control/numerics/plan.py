@@ -78,7 +78,7 @@ def make_plan(scenario: Scenario, method: str | None = None,
     method = method or scenario.method
     grid = scenario.horizon.grid
     tube = build_tube(scenario.ellipsoid, scenario.horizon)
-    report = tube_report(tube, scenario.ellipsoid, scenario.horizon)
+    report = tube_report(tube, scenario.ellipsoid, scenario.horizon, scenario.obstacles)
     shape = report['positive_definite']
     if not shape.ok:
         raise BadInput("ellipsoid: the tube's shape Q(t) is not positive definite at "

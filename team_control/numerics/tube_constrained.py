@@ -16,81 +16,92 @@ the β terms weigh tr Q, the paper's Case 4) is minimised subject to
     and, with ``safety.filter: barrier``, the team-fit conditions (below).
 
 **Transcription** (direct collocation of the flat outputs). The flight grid's points
-t_{k_j}, k_j = round(j·steps/N), j = 0…N, are the nodes τ_j (so every knot of the
-tube is a control-step boundary). The decision variables are, at every node, the
-centre q_j and a lower-triangular factor L_j; between nodes both are linear in t:
+t_{k_j}, k_j = round(j·steps/N), j = 0…N, are the nodes τ_j (every knot of the tube is
+a control-step boundary). The decision variables are, at every node j ≥ 1, the centre
+q_j and a lower-triangular factor L_j with
 
-    q(t) = (1 − s) q_j + s q_{j+1},   L(t) = (1 − s) L_j + s L_{j+1},   s = (t − τ_j)/h_j,
-    Q(t) = ε I + L(t) L(t)ᵀ,          ε = max(min_eig, ρ_fit²)  (below).
+    Q_j = ε I + L_j L_jᵀ,     ε = max(min_eig, ρ_fit²)·(1 + 1e-9)  (ρ_fit below),
 
-That *is* the tube (:class:`ConstrainedTube` evaluates exactly this at any t; its
-knots are its ``breakpoints``): q is piecewise linear, Q piecewise quadratic, and
-Q(t) ⪰ ε I holds at every t by construction. Its controls are what eqs 2–3 require of
-this path, v = C⁻¹(q' − A q) and V = B⁻¹(Q' − T Q − Q Tᵀ) B⁻ᵀ with q' = (q_{j+1} − q_j)/h_j,
-Q' = L'Lᵀ + L L'ᵀ, L' = (L_{j+1} − L_j)/h_j — so the dynamics hold exactly on the whole
-horizon, not only at the nodes, and there is no defect constraint. Every quantity is
-then a polynomial in s on each interval, written in the Bernstein basis: v is affine,
-Q quadratic (control matrices εI + L_jL_jᵀ, εI + (L_jL_{j+1}ᵀ + L_{j+1}L_jᵀ)/2,
-εI + L_{j+1}L_{j+1}ᵀ), V affine (T = 0) or quadratic. Ψ's integrals are exact (the
-integral of a Bernstein polynomial on [0, 1] is the mean of its coefficients).
+and between nodes q and Q are linear in t (s = (t − τ_j)/h_j ∈ [0, 1]):
 
-**Constraints hold at every t** (hence on the flight grid and between its points), by
-the convex-hull property of Bernstein polynomials — a polynomial lies between its
-smallest and largest coefficient, and a matrix polynomial's norm is at most the
-largest norm of its coefficients:
+    q(t) = (1 − s) q_j + s q_{j+1},        Q(t) = (1 − s) Q_j + s Q_{j+1}.
 
-* eq 5, ⟨v, v⟩ ≤ μ²: v is affine, |v|² convex: its values at both ends of each
-  interval (exact);
-* eq 5, [V, V] ≤ υ²: the norms of V's Bernstein matrices (exact when T = 0, affine V);
-* eqs 6–7: the five Bernstein coefficients of the quartic [Q(s), Q(s)] (or the three
-  of the quadratic tr Q(s)) in [λ₋², λ₊²] — node values once per node, the interior
-  coefficients per interval (sufficient; they converge to the values as h → 0);
-* eq 15: |q_N − m_f|² + [Q_N − M, Q_N − M] ≤ σ² at the last node (exact);
+That *is* the tube (:class:`ConstrainedTube` evaluates exactly this at any t; its knots
+are its ``breakpoints``). Q(t) ⪰ ε I holds at every t **by construction** (a convex
+combination of matrices ⪰ εI), with no constraint row. The controls are what eqs 2–3
+require of this path, v = C⁻¹(q' − A q), V = B⁻¹(Q' − T Q − Q Tᵀ) B⁻ᵀ, with q', Q'
+the constant slopes of the interval: the dynamics hold exactly on the whole horizon
+and there is no defect constraint. On each interval v and V are affine in s and Q is
+affine; Ψ's integrands are quadratics in s, integrated exactly in the Bernstein basis
+(the integral over [0, 1] is the mean of the coefficients).
+
+**Constraints hold at every t** (so on the flight grid and between its points):
+
+* eq 5, ⟨v, v⟩ ≤ μ² and [V, V] ≤ υ²: v, V affine, so |v|², [V, V] are convex in s:
+  their values at both ends of each interval (one end when A = 0, resp. T = 0: then
+  they are constant) — exact;
+* eq 6, [Q, Q] ≤ λ₊² (or tr Q): convex (linear) in s, so at the nodes — exact;
+* eq 7, [Q, Q] ≥ λ₋²: the three Bernstein coefficients |Q_j|², ⟨Q_j, Q_{j+1}⟩,
+  |Q_{j+1}|² of the quadratic [Q(s), Q(s)] are ≥ λ₋² (sufficient: a polynomial lies
+  above its smallest Bernstein coefficient); tr Q is linear: the nodes — exact;
+* eq 15: |q_N − m_f|² + [Q_N − M, Q_N − M] ≤ σ² at the last node — exact;
 * Q ⪰ min_eig I: by construction.
 
-**Obstacles** (Case 2). An obstacle is a ball B(c(t), ρ) or an ellipsoid E(c(t), S),
-c(t) = c + w (t − t0); the tube keeps ``clearance`` δ. A ball: dist(E(q, Q), B(c, ρ)) ≥ δ
-iff c ∉ E(q, Q) ⊕ B(r), r = ρ + δ. Kurzhanski's external approximations
-E(q, Q) ⊕ B(r) ⊆ E(q, (1 + a)(Q + r² I / a)), a > 0, are tight in every direction for
-some a, so "c outside E(q, (1 + a)(Q + r²I/a)) for some a > 0" is *equivalent* to the
-clearance, and smooth: with a = e^π (π a decision variable per check point),
+**Obstacles** (Case 2) are balls B(c(t), ρ) or ellipsoids E(c(t), S) whose centre moves
+as c(t) = c + w (t − t0); the tube keeps ``clearance`` δ. For convex sets the distance
+is a maximum over directions of the gap between support functions, so (with the
+support function h_E(d) = qᵀd + √(dᵀQd) of E(q, Q)) the clearance holds at t when some
+d with |d| ≤ 1 has
 
-    zᵀ N⁻¹ z ≥ 1 + a,   N = Q + (r²/a) I,   z = c − q,
+    G(d, t) = dᵀ(c(t) − q(t)) − √(dᵀQ(t)d) − √(dᵀSd) ≥ r       (S-term absent for a ball)
 
-(N⁻¹ through the adjugate, n ≤ 3). An ellipsoid obstacle uses the three-term
-approximation E(Q) ⊕ E(S) ⊕ B(δ) ⊆ E((1 + a + b)(Q + S/a + δ² I/b)), tight in every
-direction for some a, b > 0, the same way. The condition is imposed at K = 6 check
-points per interval (the midpoints of K equal parts), each covering its part of
-half-width w_c = h_j/(2K) with the radius inflated by w_c (ℓ_j + |w|): the support
-function of E(q, εI + LLᵀ) is qᵀd + √(ε + |Lᵀd|²), so the tube's Hausdorff speed on the
-interval is at most ℓ_j = |q'| + ‖L'‖_F, and the obstacle's is |w|. So the clearance
-holds at every t, not only at the check points.
+with r = ρ + δ for a ball and r = δ for an ellipsoid (then the slab between the two
+supporting planes of normal d/|d| has width ≥ r/|d| ≥ r: *sufficient*, and exact at
+each t for the best unit d — this is the separating-hyperplane form of the condition;
+Kurzhanski's external approximation of E ⊕ B(r) given in the issue is its dual). One
+decision direction d_j per interval and obstacle, 1/4 ≤ |d_j|² ≤ 1 (the lower bound
+only keeps d away from 0, where the condition is vacuous when r = 0). The interval
+condition is made linear in s: dᵀ(c − q) is linear in s, and √(x(s)),
+x(s) = dᵀQ(s)d linear in s, is concave, so it lies below its tangent at the midpoint x_m:
+
+    √x(s) ≤ √x_m + (x(s) − x_m) / (2√x_m),
+
+and G(d, t) ≥ (a linear function of s) whose values at s = 0 and s = 1 are the two rows
+(both ≥ r). Hence the clearance holds at every t of the interval (√ is evaluated as
+√(x + δ_s²), δ_s = 1e-9, which only makes the rows stricter). Conservative by one
+direction per interval and by the tangent's error (√x_a − √x_m)²/(2√x_m) = O(h²).
 
 **Team fit** (with ``safety.filter: barrier``; team_control/numerics/team_fit.py has the
-checks ``plan`` runs). *Reach*: the boundary's inward normal speed is
-R(t) = max_d (−ḣ(d))⁺ ≤ |q'| + |L'ᵀd| ≤ |q'| + ‖L'‖_F (from the support function
-above), so √(|Δq|² + δ_s²) + √(‖ΔL‖_F² + δ_s²) ≤ max_speed · h_j per interval
-(δ_s = 1e-9, smoothing) is a smooth sufficient condition for R(t) ≤ max_speed at every
-t (it is exact for a translating circle, √n too strict for a shrinking one, and it also
-limits growth). *Packing*: ρ_fit is the smallest radius (to 1e-6 relative, by bisection)
-of a ball in which team_fit's hexagonal / FCC lattice search places m points at mutual
-distance γ; with ε ≥ ρ_fit², E(t) contains that ball at every t, so the m members fit
-(and the necessary Steiner/Oler bound of ``plan`` holds). Sufficient, and strict for a
-flat tube.
+checks ``plan`` runs). *Reach*: a member can stay inside iff max_speed ≥ R(t), the
+fastest inward normal speed of the boundary, max over unit d of −ḣ(d),
+ḣ(d) = q'ᵀd + dᵀQ'd / (2√(dᵀQd)). On an interval q' is constant and √(dᵀQ(s)d) is
+concave in s, so its slope is smallest at s = 1: the shape part of R is largest at the
+interval's end, ≤ max_d (dᵀQ_jd − dᵀQ_{j+1}d)⁺ / (2h√(dᵀQ_{j+1}d)). With a = |L_jᵀd|,
+b = |L_{j+1}ᵀd|, g = |ΔLᵀd| ≥ a − b (ΔL = L_{j+1} − L_j) this is
+(a − b)(a + b) / (2h√(ε + b²)) ≤ g (2b + g) / (2h√(ε + b²)) ≤ (g/h)(1 + g/(2√ε)), so
+
+    (|Δq| + ‖ΔL‖_F (1 + ‖ΔL‖_F / (2√ε))) / h_j ≤ max_speed           (one row per interval)
+
+is a sufficient condition for R(t) ≤ max_speed at every t (exact for a translating
+ball; norms smoothed as √(x² + δ_s²)). It bounds the step excess of team_fit too
+(e_k/h ≤ max R over the step). *Packing*: ρ_fit is the smallest radius (to 1e-6
+relative, by bisection) of a ball in which team_fit's hexagonal / FCC lattice search
+places m points at mutual distance γ; with ε ≥ ρ_fit², E(t) contains that ball at every
+t, so the m members fit. Sufficient, and strict for a flat tube.
 
 **Solving**: CasADi builds the NLP once per structure (dimension, intervals, which
 bounds, obstacles by kind; the scenario's numbers are parameters) and IPOPT solves it
 (exact Hessian, MUMPS). The cold start is the optimal (LQ) tube of the same data
-(linear interpolation if that one is ill-posed), with L_j = chol(Q_j − εI).
-``ConstrainedTube(..., warm_start=previous)`` starts from a previous solution of the
-same structure, its multipliers included. Every inequality is tightened by 1e-9
-(relative) so that IPOPT's tolerances cannot leave the returned tube outside a bound.
-What no tube can meet is refused before solving (:class:`BadInput`, exit 2, naming the
-field): Q(t0) below the packing floor, an obstacle within its clearance of E(t0), an
-obstacle covering M_σ. When IPOPT fails (infeasible, iteration limit, ...) the error is
-:class:`TubeInfeasible` (an IllPosedError: exit 3), one line with IPOPT's status and the
-constraint most violated at its last iterate, normalised by its bound — the one most
-likely infeasible.
+(linear interpolation if that one is ill-posed), bent around the obstacles, with
+L_j = chol(Q_j − εI). ``ConstrainedTube(..., warm_start=previous)`` starts from a
+previous solution of the same structure, its multipliers included. Every inequality is
+tightened by 1e-9 (relative) so that IPOPT's tolerances cannot leave the returned tube
+outside a bound. What no tube can meet is refused before solving (:class:`BadInput`,
+exit 2, naming the field): Q(t0) below the packing floor, an obstacle within its
+clearance of E(t0), an obstacle covering M_σ. When IPOPT fails (infeasible, iteration
+limit, ...) the error is :class:`TubeInfeasible` (an IllPosedError: exit 3), one line
+with IPOPT's status and the constraint most violated at its last iterate, normalised by
+its bound — the one most likely infeasible.
 """
 
 from __future__ import annotations
@@ -109,41 +120,37 @@ from team_control.errors import BadInput
 from team_control.numerics.wellposed import IllPosedError
 from team_control.scenario import ConstrainedTubeSpec, Horizon, Obstacle
 
-CHECKS_PER_INTERVAL = 6
-"""K: obstacle check points per transcription interval."""
 SMOOTH = 1e-9
-"""δ of √(x² + δ²) in the obstacle rows (√ of the level, smooth where z = 0)."""
-GROW_SMOOTH = 1e-3
-"""δ_g/√λ_max(Q0) of the smoothed Hausdorff speed √(2(|Δq|² + ‖ΔL‖²) + δ_g²) (a radius
-inflation of δ_g/(2K) at most: it keeps the Hessian of the square root bounded)."""
+"""δ_s of the smoothed norms √(x² + δ_s²) (they only make the rows stricter)."""
+FLOOR_MARGIN = 1e-9
+"""ε = max(min_eig, ρ_fit²)·(1 + FLOOR_MARGIN): room for rounding in Q_j = εI + L_jL_jᵀ."""
 TIGHTEN = 1e-9
 """Relative tightening of every inequality, room for IPOPT's tolerances."""
 ACTIVE = 1e-6
-"""A constraint is reported active when its NLP slack is below this, relative to its bound."""
+"""A constraint is reported active when its NLP slack is below this, relative to its scale."""
 FEASIBLE = 1e-7
 """Largest normalised violation accepted from IPOPT (after the tightening, ~1e-10 is usual)."""
 PROGRESS_AFTER = 1.0
 """Seconds of solving before the progress line appears (on a terminal)."""
+NORMAL_RANGE = (0.25, 1.0)
+"""Range of |d|² of the separating directions (|d| ≤ 1 makes the rows sufficient)."""
 IPOPT_OPTIONS = {
-    'ipopt.tol': 1e-9,
+    'ipopt.tol': 1e-8,
     'ipopt.constr_viol_tol': 1e-10,
-    'ipopt.acceptable_tol': 1e-7,
+    'ipopt.acceptable_tol': 1e-6,
     'ipopt.acceptable_constr_viol_tol': 1e-9,
-    'ipopt.max_iter': 1000,
+    'ipopt.max_iter': 500,
     'ipopt.print_level': 0,
     'ipopt.sb': 'yes',
 }
 WARM_OPTIONS = {
     'ipopt.warm_start_init_point': 'yes',
-    'ipopt.warm_start_bound_push': 1e-9,
-    'ipopt.warm_start_slack_bound_push': 1e-9,
-    'ipopt.warm_start_mult_bound_push': 1e-9,
-    'ipopt.mu_strategy': 'monotone',
-    'ipopt.mu_init': 1e-6,
+    'ipopt.warm_start_bound_push': 1e-6,
+    'ipopt.warm_start_slack_bound_push': 1e-6,
+    'ipopt.warm_start_mult_bound_push': 1e-6,
+    'ipopt.mu_init': 1e-5,
 }
 ACCEPTED = ('Solve_Succeeded', 'Solved_To_Acceptable_Level')
-AUX_BOUND = 25.0
-"""|log a| ≤ 25 for the parameters a of the external approximations (e^25 ≈ 7e10)."""
 
 Progress = Callable[[int, float, float, float], None]
 """progress(iteration, objective, infeasibility, elapsed seconds) after every IPOPT iteration."""
@@ -165,8 +172,8 @@ class TubeInfeasible(IllPosedError):
         self.constraint = constraint
         self.violation = violation
         where = '' if when is None else f' at t = {when:.6g}'
-        culprit = (f'most likely infeasible: {constraint} (violated by {violation:.3g}'
-                   f'{where})' if violation > 0 else
+        culprit = (f'most likely infeasible: {constraint} (violated by {violation:.3g} of its '
+                   f'scale{where})' if violation > 0 else
                    'the last iterate violates no constraint (IPOPT did not converge)')
         self.text = (f'ellipsoid: mode constrained: no tube found: IPOPT {status} after '
                      f'{iterations} iterations ({seconds:.2f} s); {culprit}')
@@ -184,62 +191,29 @@ def tril_indices(n: int) -> tuple[np.ndarray, np.ndarray]:
     return np.tril_indices(n)
 
 
-def sym_matrix(entries: np.ndarray, n: int) -> np.ndarray:
-    """Return symmetric Q (..., n, n) from its lower-triangular entries (..., n(n+1)/2)."""
+def tril_matrix(entries: np.ndarray, n: int) -> np.ndarray:
+    """Return lower-triangular L (..., n, n) from its entries (..., n(n+1)/2), row-major."""
     entries = np.asarray(entries, dtype=float)
-    Q = np.zeros(entries.shape[:-1] + (n, n))
+    L = np.zeros(entries.shape[:-1] + (n, n))
     rows, cols = tril_indices(n)
-    Q[..., rows, cols] = entries
-    Q[..., cols, rows] = entries
-    return Q
+    L[..., rows, cols] = entries
+    return L
 
 
-def sym_entries(Q: np.ndarray) -> np.ndarray:
-    """Return the lower-triangular entries of symmetric Q (..., n, n) as (..., n(n+1)/2)."""
-    Q = np.asarray(Q, dtype=float)
-    n = Q.shape[-1]
-    rows, cols = tril_indices(n)
-    return 0.5 * (Q[..., rows, cols] + Q[..., cols, rows])
+def tril_entries(L: np.ndarray) -> np.ndarray:
+    """Return the lower-triangular entries (..., n(n+1)/2) of L (..., n, n), row-major."""
+    L = np.asarray(L, dtype=float)
+    rows, cols = tril_indices(L.shape[-1])
+    return L[..., rows, cols]
 
 
-def _sym(entries, n: int, zeros=ca.SX.zeros):
-    """Symmetric n × n CasADi matrix from its lower-triangular entries (row-major)."""
-    X = zeros(n, n)
+def _ca_tril(entries, n: int):
+    """Lower-triangular n × n SX matrix from its entries (row-major)."""
+    L = ca.SX.zeros(n, n)
     rows, cols = tril_indices(n)
     for k, (i, j) in enumerate(zip(rows, cols)):
-        X[int(i), int(j)] = entries[k]
-        X[int(j), int(i)] = entries[k]
-    return X
-
-
-def _sx_adj_det(N, n: int):
-    """Adjugate and determinant of a symmetric n × n SX matrix (n = 2 or 3)."""
-    if n == 2:
-        adj = ca.vertcat(ca.horzcat(N[1, 1], -N[0, 1]), ca.horzcat(-N[1, 0], N[0, 0]))
-        return adj, N[0, 0] * N[1, 1] - N[0, 1] * N[1, 0]
-    if n != 3:
-        raise ValueError('dimension must be 2 or 3')
-    c = [[N[(i + 1) % 3, (j + 1) % 3] * N[(i + 2) % 3, (j + 2) % 3]
-          - N[(i + 1) % 3, (j + 2) % 3] * N[(i + 2) % 3, (j + 1) % 3] for j in range(3)]
-         for i in range(3)]
-    adj = ca.vertcat(*[ca.horzcat(*[c[j][i] for j in range(3)]) for i in range(3)])
-    det = N[0, 0] * c[0][0] + N[0, 1] * c[0][1] + N[0, 2] * c[0][2]
-    return adj, det
-
-
-def _principal_minors(X, n: int) -> list:
-    """All principal minors of a symmetric n × n SX matrix (n = 2 or 3): X ⪰ 0 iff all ≥ 0."""
-    if n == 2:
-        return [X[0, 0], X[1, 1], X[0, 0] * X[1, 1] - X[0, 1] * X[1, 0]]
-    out = [X[0, 0], X[1, 1], X[2, 2]]
-    for i, j in ((0, 1), (0, 2), (1, 2)):
-        out.append(X[i, i] * X[j, j] - X[i, j] * X[j, i])
-    out.append(_sx_adj_det(X, 3)[1])
-    return out
-
-
-def _frob2(X):
-    return ca.sumsqr(X)
+        L[int(i), int(j)] = entries[k]
+    return L
 
 
 def _inner(X, Y):
@@ -268,6 +242,19 @@ def _mean(values: list):
 
 def _norm_smooth(x):
     return ca.sqrt(ca.sumsqr(x) + SMOOTH ** 2)
+
+
+def floor_factor(Q: np.ndarray, eps: float, lift: float = 1e-3) -> np.ndarray:
+    """
+    Return L (T, n, n), lower triangular, with ε I + L Lᵀ ≈ Q (T, n, n).
+
+    Eigenvalues of Q below ε(1 + ``lift``) are raised to it first, so that Q − εI is
+    positive definite and has a Cholesky factor.
+    """
+    Q = 0.5 * (np.asarray(Q, dtype=float) + np.swapaxes(np.asarray(Q, dtype=float), -1, -2))
+    e, U = np.linalg.eigh(Q)
+    e = np.maximum(e, eps * (1.0 + lift)) - eps
+    return np.linalg.cholesky(np.einsum('...ij,...j,...kj->...ik', U, e, U))
 
 
 # --------------------------------------------------------------------------- packing radius
@@ -319,7 +306,7 @@ class _Structure:
     linear_v: bool
     """A = 0: v constant on each interval."""
     linear_V: bool
-    """T = 0: V affine on each interval."""
+    """T = 0: V constant on each interval."""
 
 
 @dataclass
@@ -332,6 +319,8 @@ class _Group:
     stop: int
     times: np.ndarray
     scale: np.ndarray
+    auxiliary: bool = False
+    """Rows of the formulation (the separating directions' norms), not constraints of the tube."""
 
 
 class _Params:
@@ -367,15 +356,14 @@ class _NLP:
         n, N = s.n, s.N
         nl = n * (n + 1) // 2
         self.nl = nl
-        K = CHECKS_PER_INTERVAL
         params = _Params()
         for name, size in (('eps', 1), ('A', n * n), ('T', n * n), ('Binv', n * n),
                            ('Cinv', n * n), ('alpha1', 1), ('alpha2', 1), ('beta', 1),
-                           ('Dc', n * n), ('Ds', n * n), ('mf', n), ('M', n * n), ('speed', 1),
-                           ('q0', n), ('l0', nl), ('t', N + 1), ('t0', 1), ('scale', 1)):
+                           ('Dc', n * n), ('Ds', n * n), ('mf', n), ('M', n * n),
+                           ('q0', n), ('l0', nl), ('t', N + 1), ('t0', 1)):
             params.add(name, size)
         for k, kind in enumerate(s.obstacles):
-            for name, size in (('c', n), ('w', n), ('wn', 1), ('r', 1)):
+            for name, size in (('c', n), ('w', n), ('r', 1)):
                 params.add(f'o{k}_{name}', size)
             if kind == 'ellipsoid':
                 params.add(f'o{k}_S', n * n)
@@ -386,13 +374,14 @@ class _NLP:
         # ------------------------------------------------------------ one interval
         qa, qb = ca.SX.sym('qa', n), ca.SX.sym('qb', n)
         la, lb = ca.SX.sym('la', nl), ca.SX.sym('lb', nl)
-        h, eps, scale, speed, kappa, span = (ca.SX.sym(name) for name in
-                                             ('h', 'eps', 'scale', 'speed', 'kappa', 'span'))
+        h, eps = ca.SX.sym('h'), ca.SX.sym('eps')
         A, T, Binv, Cinv = (ca.reshape(ca.SX.sym(name, n * n), n, n)
                             for name in ('A', 'T', 'Binv', 'Cinv'))
         a1, a2, beta = ca.SX.sym('a1'), ca.SX.sym('a2'), ca.SX.sym('beta')
         I = ca.SX.eye(n)  # noqa: E741 - the identity, as in the paper
-        Qa, Qb = _sym(la, n), _sym(lb, n)
+        La, Lb = _ca_tril(la, n), _ca_tril(lb, n)
+        Qa = eps * I + ca.mtimes(La, La.T)
+        Qb = eps * I + ca.mtimes(Lb, Lb.T)
         dq, dQ = (qb - qa) / h, (Qb - Qa) / h
         ends = [(qa, Qa), (qb, Qb)]
         v = [ca.mtimes(Cinv, dq - ca.mtimes(A, x)) for x, _ in ends[:1 if s.linear_v else 2]]
@@ -408,83 +397,72 @@ class _NLP:
             'cost': cost,
             'center_speed': ca.vertcat(*[ca.sumsqr(x) for x in v]),
             'shape_rate': ca.vertcat(*[ca.sumsqr(X) for X in V]),
-            # the middle Bernstein coefficient of the convex quadratic [Q(s), Q(s)]
+            # the middle Bernstein coefficient of the quadratic [Q(s), Q(s)]
             'size_inner': _inner(Qa, Qb),
+            'measure': ca.trace(Qb) if s.trace else ca.sumsqr(Qb),
         }
+        ca_, cb_ = ca.SX.sym('reach_a'), ca.SX.sym('reach_b')
         if s.reach:
-            # Q' + κ Q(t) ⪰ 0 on the interval (at both ends: it is affine), and
-            # |q'| + (κ/2) [Q, Q]^(1/4) ≤ max_speed at both ends
-            minors, rows = [], []
-            move = ca.sqrt(ca.sumsqr(dq) + (GROW_SMOOTH * scale / span) ** 2)
-            for X in (Qa, Qb):
-                minors += _principal_minors(dQ + kappa * X, n)
-                rows.append(move + 0.5 * kappa * (ca.sumsqr(X)) ** 0.25)
-            outs['reach_shape'] = ca.vertcat(*minors)
-            outs['reach_speed'] = ca.vertcat(*rows)
+            # a ≥ |Δq|, b ≥ ‖ΔL‖_F as smooth rows |Δq|² ≤ a², ‖ΔL‖² ≤ b² (a, b ≥ 0):
+            # |x| itself has no bounded Hessian where x = 0 (a shape that does not change)
+            outs['reach'] = (ca_ + cb_ * (1 + cb_ / (2 * ca.sqrt(eps)))) / h
+            outs['reach_center'] = ca.sumsqr(qb - qa) - ca_ * ca_
+            outs['reach_factor'] = ca.sumsqr(lb - la) - cb_ * cb_
         ins = [qa, la, qb, lb, h, eps, ca.vec(A), ca.vec(T), ca.vec(Binv), ca.vec(Cinv),
-               a1, a2, beta, speed, kappa, scale, span]
+               a1, a2, beta, ca_, cb_]
         self.out_names = list(outs)
         self.interval = ca.Function('interval', ins, list(outs.values()))
-        ln = ca.SX.sym('l', nl)
-        Qn = _sym(ln, n)
-        self.node = ca.Function('node', [ln, eps], [ca.trace(Qn) if s.trace else ca.sumsqr(Qn),
-                                                    ca.vertcat(*_principal_minors(Qn - eps * I,
-                                                                                  n))])
 
         # ------------------------------------------------------------ obstacles
-        sc, tc, wn, r, t0 = (ca.SX.sym(name) for name in ('sc', 'tc', 'wn', 'r', 't0'))
-        c, w = ca.SX.sym('c', n), ca.SX.sym('w', n)
-        half = 0.5 / K
-        # E(q(s), Q(s)) for |s − s_c| ≤ half lies in E(q_c, Q_c + half ‖ΔQ‖ I) ⊕ B(half |Δq|)
-        grow_Q = half * ca.sqrt(ca.sumsqr(Qb - Qa) + (GROW_SMOOTH * scale * scale) ** 2)
-        grow_q = half * ca.sqrt(ca.sumsqr(qb - qa) + (GROW_SMOOTH * scale) ** 2)
-        Qc = (1 - sc) * Qa + sc * Qb + grow_Q * I
-        qc = (1 - sc) * qa + sc * qb
-        z = c + w * (tc - t0) - qc
-        rr = r + grow_q + wn * half * h
+        ta, tb, t0, r = (ca.SX.sym(name) for name in ('ta', 'tb', 't0', 'r'))
+        c, w, d = ca.SX.sym('c', n), ca.SX.sym('w', n), ca.SX.sym('d', n)
+        xa = ca.mtimes([d.T, Qa, d])
+        xb = ca.mtimes([d.T, Qb, d])
+        root = ca.sqrt(0.5 * (xa + xb) + SMOOTH ** 2)
+        # tangent of √ at the midpoint: an upper bound of √(dᵀQ(s)d), linear in s
+        upper_a = root + (xa - xb) / (4 * root)
+        upper_b = root + (xb - xa) / (4 * root)
+        gap_a = ca.dot(d, c + w * (ta - t0) - qa) - upper_a - r
+        gap_b = ca.dot(d, c + w * (tb - t0) - qb) - upper_b - r
         self.obstacle_fns = {}
         for kind in ('sphere', 'ellipsoid'):
-            if kind == 'sphere':
-                pa = ca.SX.sym('pa')
-                a = ca.exp(pa)
-                Nm = Qc + (rr * rr / a) * I
-                spread = 1 + a
-                aux, extra = [pa], []
-            else:
-                pa, pb = ca.SX.sym('pa'), ca.SX.sym('pb')
-                a, b = ca.exp(pa), ca.exp(pb)
+            extra, inputs = 0, []
+            if kind == 'ellipsoid':
                 S = ca.reshape(ca.SX.sym('S', n * n), n, n)
-                Nm = Qc + S / a + (rr * rr / b) * I
-                spread = 1 + a + b
-                aux, extra = [pa, pb], [ca.vec(S)]
-            adj, det = _sx_adj_det(Nm, n)
-            level = ca.sqrt(ca.mtimes([z.T, adj, z]) / (det * spread) + SMOOTH ** 2)
+                extra = ca.sqrt(ca.mtimes([d.T, S, d]) + SMOOTH ** 2)
+                inputs = [ca.vec(S)]
             self.obstacle_fns[kind] = ca.Function(
-                f'obstacle_{kind}',
-                [qa, la, qb, lb, h, eps, scale, sc, tc, c, w, wn, r, t0, ca.vertcat(*aux),
-                 *extra], [level])
+                f'obstacle_{kind}', [qa, la, qb, lb, eps, ta, tb, t0, c, w, r, d, *inputs],
+                [ca.vertcat(gap_a - extra, gap_b - extra), ca.sumsqr(d)])
 
         # ------------------------------------------------------------ assemble
-        nq, nL = n * N, nl * N
-        nk = N if s.reach else 0
-        self.n_aux = [1 if kind == 'sphere' else 2 for kind in s.obstacles]
-        n_x = nq + nL + nk + K * N * sum(self.n_aux)
+        nq, nL, nd = n * N, nl * N, n * N
+        nr = 2 * N if s.reach else 0
+        n_x = nq + nL + nr + nd * len(s.obstacles)
         X = ca.MX.sym('x', n_x)
         qn_all = ca.reshape(X[:nq], n, N)
         ln_all = ca.reshape(X[nq:nq + nL], nl, N)
-        kappa_all = X[nq + nL:nq + nL + nk].T if s.reach else ca.MX.zeros(1, N)
         q_a = ca.horzcat(pp['q0'], qn_all[:, :N - 1])
         l_a = ca.horzcat(pp['l0'], ln_all[:, :N - 1])
         times = pp['t']
         h_all = (times[1:] - times[:N]).T
         shared = [pp['eps'], pp['A'], pp['T'], pp['Binv'], pp['Cinv'], pp['alpha1'],
-                  pp['alpha2'], pp['beta'], pp['speed']]
+                  pp['alpha2'], pp['beta']]
+        if s.reach:
+            reach_ab = ca.reshape(X[nq + nL:nq + nL + nr], 2, N)
+            reach_a, reach_b = reach_ab[0, :], reach_ab[1, :]
+        else:
+            reach_a = reach_b = ca.MX.zeros(1, N)
+        self.reach_slice = slice(nq + nL, nq + nL + nr)
         mapped = dict(zip(self.out_names, self.interval.map(N)(
-            q_a, l_a, qn_all, ln_all, h_all, *shared, kappa_all, pp['scale'],
-            times[N] - times[0])))
+            q_a, l_a, qn_all, ln_all, h_all, *shared, reach_a, reach_b)))
         J = ca.sum2(mapped['cost'])
         qN, lN = qn_all[:, N - 1], ln_all[:, N - 1]
-        QN = _sym(lN, n, ca.MX.zeros)
+        LN = ca.MX.zeros(n, n)
+        rows, cols = tril_indices(n)
+        for k, (i, j) in enumerate(zip(rows, cols)):
+            LN[int(i), int(j)] = lN[k]
+        QN = pp['eps'] * ca.MX.eye(n) + ca.mtimes(LN, LN.T)
         Dc, Ds, M = (ca.reshape(pp[name], n, n) for name in ('Dc', 'Ds', 'M'))
         dqN, dQN = qN - pp['mf'], QN - M
         J = J + ca.mtimes([dqN.T, Dc, dqN]) + ca.trace(ca.mtimes([dQN, Ds, dQN]))
@@ -495,54 +473,40 @@ class _NLP:
             self.layout.append((name, int(expr.numel())))
             g.append(ca.vec(expr))
 
-        node_measure, node_minors = self.node.map(N)(ln_all, pp['eps'])
-        add('floor', node_minors)
-
         if s.mu:
             add('center_speed', mapped['center_speed'])
         if s.upsilon:
             add('shape_rate', mapped['shape_rate'])
         if s.lower or s.upper:
-            add('size_nodes', node_measure)
+            add('size_nodes', mapped['measure'])
         if s.lower and not s.trace:
             add('size_inner', mapped['size_inner'])
         if s.terminal:
             add('target', ca.sumsqr(dqN) + ca.sumsqr(dQN))
         if s.reach:
-            add('reach_shape', mapped['reach_shape'])
-            add('reach_speed', mapped['reach_speed'])
-        offset = nq + nL + nk
-        seg = np.repeat(np.arange(N), K)
-        frac = np.tile((np.arange(K) + 0.5) / K, N)
-        self.check_segment, self.check_fraction = seg, frac
-        sel = [int(j) for j in seg]
+            add('reach', mapped['reach'])
+            add('reach_center', mapped['reach_center'])
+            add('reach_factor', mapped['reach_factor'])
+        offset = nq + nL + nr
+        self.direction_slices = []
         for k, kind in enumerate(s.obstacles):
-            count = self.n_aux[k]
-            aux = ca.reshape(X[offset:offset + count * K * N], count, K * N)
-            offset += count * K * N
-            h_c = h_all[:, sel]
-            t_c = times[sel].T + frac[None, :] * h_c
-            args = [q_a[:, sel], l_a[:, sel], qn_all[:, sel], ln_all[:, sel], h_c, pp['eps'],
-                    pp['scale'], ca.DM(frac).T, t_c, pp[f'o{k}_c'], pp[f'o{k}_w'],
-                    pp[f'o{k}_wn'], pp[f'o{k}_r'], pp['t0'], aux]
+            d_all = ca.reshape(X[offset:offset + nd], n, N)
+            self.direction_slices.append(slice(offset, offset + nd))
+            offset += nd
+            args = [q_a, l_a, qn_all, ln_all, pp['eps'], times[:N].T, times[1:].T, pp['t0'],
+                    pp[f'o{k}_c'], pp[f'o{k}_w'], pp[f'o{k}_r'], d_all]
             if kind == 'ellipsoid':
                 args.append(pp[f'o{k}_S'])
-            add(f'obstacle{k}', self.obstacle_fns[kind].map(K * N)(*args))
+            gaps, norms = self.obstacle_fns[kind].map(N)(*args)
+            add(f'obstacle{k}', gaps)
+            add(f'normal{k}', norms)
         self.n_x = n_x
-        self.n_kappa = nk
         self.lbx = np.full(n_x, -np.inf)
-        self.ubx = np.full(n_x, np.inf)
-        import os as _os
-        self.lbx[nq + nL:nq + nL + nk] = float(_os.environ.get('KMIN', '0'))
-        self.lbx[nq + nL + nk:] = -AUX_BOUND
-        self.ubx[nq + nL + nk:] = AUX_BOUND
+        self.lbx[self.reach_slice] = 0.0
         self.g = ca.vertcat(*g)
         self.n_g = int(self.g.numel())
         # every row is divided by its scale (a parameter): IPOPT's barrier then sees O(1) slacks
         G = ca.MX.sym('row_scale', self.n_g)
-        self.f = J
-        self.x = X
-        self.p = P
         self.nlp = {'x': X, 'p': ca.vertcat(P, G), 'f': J, 'g': self.g * G}
         self.functions = ca.Function('nlp_fg', [X, P], [J, self.g])
         self._solvers: dict[bool, object] = {}
@@ -662,7 +626,8 @@ class ConstrainedTube:
     ``mode: constrained``: the tube of Ψ (eq 16) under hard constraints (module docstring).
 
     Build with ``ConstrainedTube(spec, t0, θ, steps)`` (or :func:`build_tube`). The tube is
-    the transcription's interpolant itself: q, L linear between the nodes, Q = εI + LLᵀ.
+    the transcription's interpolant itself: q and Q linear between the nodes, where
+    Q_j = εI + L_jL_jᵀ (so Q(t) ⪰ εI at every t).
     ``cost`` is Ψ without the constant terms (as :class:`OptimalTube.cost`),
     ``cost_with_constants`` with them; ``summary`` lists every constraint group with
     its NLP margin, activity and multiplier; ``solution`` holds IPOPT's answer.
@@ -687,7 +652,7 @@ class ConstrainedTube:
         team = spec.team
         self.fit_radius = (packing_radius(n, team.members, team.gamma) if team is not None
                            else 0.0)
-        self.eps = max(float(spec.min_eig), self.fit_radius ** 2)
+        self.eps = max(float(spec.min_eig), self.fit_radius ** 2) * (1.0 + FLOOR_MARGIN)
         self.max_speed = (team.max_speed if team is not None and math.isfinite(team.max_speed)
                           else None)
         _precheck(self)
@@ -764,15 +729,14 @@ class ConstrainedTube:
             'Cinv': self.Cinv.T, 'alpha1': w.alpha1, 'alpha2': w.alpha2,
             'beta': (w.beta2 - w.beta1), 'Dc': np.asarray(w.D_center).T,
             'Ds': np.asarray(w.D_shape).T, 'mf': spec.target.center,
-            'M': np.asarray(spec.target.shape).T,
-            'speed': self.max_speed if self.max_speed is not None else 0.0,
-            'q0': spec.center, 'l0': sym_entries(spec.shape), 't': self.node_t, 't0': self.t0,
-            'scale': math.sqrt(float(np.linalg.eigvalsh(np.asarray(spec.shape))[-1])),
+            'M': np.asarray(spec.target.shape).T, 'q0': spec.center,
+            'l0': tril_entries(floor_factor(np.asarray(spec.shape, dtype=float), self.eps,
+                                            lift=0.0)),
+            't': self.node_t, 't0': self.t0,
         }
         for k, o in enumerate(spec.obstacles):
             values[f'o{k}_c'] = o.center
             values[f'o{k}_w'] = o.velocity
-            values[f'o{k}_wn'] = float(np.linalg.norm(o.velocity))
             if o.kind == 'sphere':
                 values[f'o{k}_r'] = float(o.radius) + o.clearance
             else:
@@ -781,29 +745,26 @@ class ConstrainedTube:
         return values
 
     def _bounds(self, nlp: _NLP) -> tuple[np.ndarray, np.ndarray, list[_Group]]:
+        """Bounds and labelled groups of the NLP's rows (each row divided by its scale)."""
         spec, b = self.spec, self.spec.bounds
-        K = CHECKS_PER_INTERVAL
         lbg, ubg, groups = [], [], []
         start = 0
         node_t = self.node_t
-        h = np.diff(node_t)
+        N = spec.intervals
 
         def along(per: int) -> np.ndarray:
             """Return the times of ``per`` rows per interval at its ends (one row: its start)."""
+            h = np.diff(node_t)
             return (node_t[:-1, None] + h[:, None] * np.linspace(0, 1, per)[None]).ravel()
 
         measure = 'tr Q' if spec.volume_measure == 'trace' else '[Q,Q]'
         lam_lo = None if b.lambda_minus is None else b.lambda_minus ** 2
         lam_hi = None if b.lambda_plus is None else b.lambda_plus ** 2
-        shape_scale = float(np.linalg.eigvalsh(np.asarray(spec.shape, dtype=float))[-1])
-        span = self.theta - self.t0
-        speed = self.max_speed if self.max_speed is not None else 1.0
+        length = math.sqrt(float(np.linalg.eigvalsh(np.asarray(spec.shape, dtype=float))[-1]))
         for name, size in nlp.layout:
-            per = max(size // self.spec.intervals, 1)
-            if name == 'floor':
-                lo, hi, label = 0.0, None, 'Q(t) >= eps I (minors of Q_j - eps I)'
-                times = np.repeat(node_t[1:], per)
-            elif name == 'center_speed':
+            per = max(size // N, 1)
+            aux = False
+            if name == 'center_speed':
                 lo, hi, label, times = None, b.mu ** 2, '<v,v> <= mu^2 (5)', along(per)
             elif name == 'shape_rate':
                 lo, hi, label, times = None, b.upsilon ** 2, '[V,V] <= upsilon^2 (5)', along(per)
@@ -812,37 +773,40 @@ class ConstrainedTube:
                 lo, hi, times = lam_lo, lam_hi, node_t[1:]
             elif name == 'size_inner':
                 lo, hi, label = lam_lo, None, '[Q,Q] >= lambda-^2 between nodes (7)'
-                times = node_t[:-1] + 0.5 * h
+                times = 0.5 * (node_t[:-1] + node_t[1:])
             elif name == 'target':
                 lo, hi, label = None, spec.target.sigma ** 2, 'target set M_sigma (15)'
                 times = np.array([self.theta])
-            elif name == 'reach_shape':
-                lo, hi, label = 0.0, None, "reach: Q' + kappa Q >= 0"
-                times = np.repeat(node_t[:-1], per)
-            elif name == 'reach_speed':
-                lo, hi = None, self.max_speed
-                label = "reach: |q'| + (kappa/2)[Q,Q]^(1/4) <= max_speed"
-                times = along(per)
-            else:
+            elif name == 'reach':
+                lo, hi, label = None, self.max_speed, 'reach: inward speed <= max_speed (12, 14)'
+                times = node_t[:-1]
+            elif name in ('reach_center', 'reach_factor'):
+                lo, hi, aux = None, 0.0, True
+                label = ('reach: |q_j+1 - q_j| <= a_j' if name == 'reach_center' else
+                         'reach: |L_j+1 - L_j| <= b_j')
+                times = node_t[:-1]
+            elif name.startswith('obstacle'):
                 k = int(name[len('obstacle'):])
-                lo, hi, label = 1.0, None, f'clear of {spec.obstacles[k].name}'
-                times = (node_t[:-1, None] + h[:, None] * ((np.arange(K) + 0.5) / K)[None]).ravel()
-            if name in ('floor', 'reach_shape'):
-                # minors of order 1, 1, 2 (2-D) or 1, 1, 1, 2, 2, 2, 3 (3-D), per matrix
-                order = np.array([1, 1, 2] if self.dimension == 2 else [1, 1, 1, 2, 2, 2, 3])
-                unit = shape_scale if name == 'floor' else shape_scale / span
-                scale = unit ** np.resize(order, size).astype(float)
-            elif name == 'reach_speed':
-                scale = np.full(size, speed)
+                lo, hi, label = 0.0, None, f'clear of obstacle {spec.obstacles[k].name} (Case 2)'
+                times = np.stack([node_t[:-1], node_t[1:]], axis=1).ravel()
             else:
-                scale = np.full(size, max(abs(hi) if hi is not None else 0.0,
-                                          abs(lo) if lo is not None else 0.0))
-            scale = np.maximum(scale, 1e-300)
+                k = int(name[len('normal'):])
+                (lo, hi), aux = NORMAL_RANGE, True
+                label = f'separating direction of {spec.obstacles[k].name}'
+                times = node_t[:-1]
+            if name.startswith(('obstacle', 'normal')):
+                scale = length if name.startswith('obstacle') else 1.0
+            elif name in ('reach_center', 'reach_factor'):
+                unit = (length if name == 'reach_center' else math.sqrt(length)) * 1.0
+                scale = (unit / N) ** 2
+            else:
+                scale = max(abs(hi) if hi is not None else 0.0, abs(lo) if lo is not None else 0.0)
+            scale = np.full(size, max(scale, 1e-300))
             up = np.full(size, np.inf) if hi is None else np.full(size, hi - TIGHTEN * scale)
             down = np.full(size, -np.inf) if lo is None else np.full(size, lo + TIGHTEN * scale)
             lbg.append(down)
             ubg.append(up)
-            groups.append(_Group(name, label, start, start + size, times, scale))
+            groups.append(_Group(name, label, start, start + size, times, scale, aux))
             start += size
         if not groups:
             return np.zeros(0), np.zeros(0), groups
@@ -861,42 +825,42 @@ class ConstrainedTube:
                 C=spec.C, T=spec.T, weights=spec.weights, bounds=spec.bounds),
                 self.t0, self.theta)
             q, Q = base.evaluate(t)
-        except (IllPosedError, ValueError, RuntimeError):
+        except (IllPosedError, ValueError, RuntimeError, np.linalg.LinAlgError):
             pass
-        if q is None:
+        if q is None or not (np.all(np.isfinite(q)) and np.all(np.isfinite(Q))):
             a = ((t - self.t0) / (self.theta - self.t0))[:, None]
             q = (1 - a) * spec.center + a * spec.target.center
             Q = (1 - a[:, :, None]) * spec.shape + a[:, :, None] * spec.target.shape
         q = self._detour(t, q, Q)
-        Q = project_floor(Q, self.eps)
-        x = [q.ravel(), sym_entries(Q).ravel()]
+        L = floor_factor(Q, self.eps)
+        Q = self.eps * np.eye(self.dimension) + L @ np.swapaxes(L, 1, 2)
         q_all = np.concatenate([np.asarray(spec.center, dtype=float)[None], q])
         Q_all = np.concatenate([np.asarray(spec.shape, dtype=float)[None], Q])
-        if nlp.n_kappa:
-            x.append(_kappa_guess(Q_all, np.diff(self.node_t)))
-        x += self._aux_guess(q_all, Q_all, nlp)
-        return np.concatenate(x)
+        return np.concatenate([q.ravel(), tril_entries(L).ravel(),
+                               *self._reach_guess(q_all, L, values, nlp),
+                               *self._direction_guess(q_all, Q_all)])
 
-    def _aux_guess(self, q_all: np.ndarray, Q_all: np.ndarray, nlp: _NLP) -> list:
-        """Log-parameters of the external approximations, tight towards each obstacle centre."""
-        spec = self.spec
-        seg, frac = nlp.check_segment, nlp.check_fraction
-        qc = (1 - frac)[:, None] * q_all[seg] + frac[:, None] * q_all[seg + 1]
-        Qc = (1 - frac)[:, None, None] * Q_all[seg] + frac[:, None, None] * Q_all[seg + 1]
-        tc = self.node_t[seg] + frac * np.diff(self.node_t)[seg]
+    def _reach_guess(self, q_all: np.ndarray, L: np.ndarray, values: dict, nlp: _NLP) -> list:
+        """Return a_j = |Δq|, b_j = ‖ΔL‖_F of the start (the reach rows' auxiliaries)."""
+        if not self.structure.reach:
+            return []
+        l_all = np.concatenate([values['l0'][None], tril_entries(L)])
+        a = np.linalg.norm(np.diff(q_all, axis=0), axis=1)
+        b = np.linalg.norm(np.diff(l_all, axis=0), axis=1)
+        return [np.stack([a, b], axis=1).ravel() * (1 + 1e-6) + 1e-9]
+
+    def _direction_guess(self, q_all: np.ndarray, Q_all: np.ndarray) -> list:
+        """Return unit directions from the tube to each obstacle at every interval's midpoint."""
         out = []
-        for o in spec.obstacles:
-            d = o.center_at(tc, self.t0) - qc
-            d = d / np.maximum(np.linalg.norm(d, axis=1), 1e-12)[:, None]
-            pQ = np.sqrt(np.einsum('ti,tij,tj->t', d, Qc, d))
-            r = float(o.radius) + o.clearance if o.kind == 'sphere' else max(o.clearance, 1e-6)
-            pb = np.clip(np.log(r / pQ), -AUX_BOUND, AUX_BOUND)
-            if o.kind == 'sphere':
-                out.append(pb)
-            else:
-                pS = np.sqrt(np.einsum('ti,ij,tj->t', d, np.asarray(o.shape), d))
-                pa = np.clip(np.log(pS / pQ), -AUX_BOUND, AUX_BOUND)
-                out.append(np.stack([pa, pb]).T.ravel())
+        mid_t = 0.5 * (self.node_t[:-1] + self.node_t[1:])
+        qm = 0.5 * (q_all[:-1] + q_all[1:])
+        for o in self.spec.obstacles:
+            d = o.center_at(mid_t, self.t0) - qm
+            size = np.linalg.norm(d, axis=1)
+            d = np.where(size[:, None] > 1e-12, d / np.maximum(size, 1e-300)[:, None],
+                         np.eye(self.dimension)[0])
+            out.append(d.ravel())
+        del Q_all
         return out
 
     def _detour(self, t: np.ndarray, q: np.ndarray, Q: np.ndarray) -> np.ndarray:
@@ -956,12 +920,13 @@ class ConstrainedTube:
         row = (np.concatenate([group.scale for group in groups]) if groups
                else np.zeros(0))
         args = {'p': np.concatenate([p, 1.0 / row]), 'lbg': lbg / row, 'ubg': ubg / row,
-                'lbx': nlp.lbx, 'ubx': nlp.ubx}
+                'lbx': nlp.lbx}
         if warm:
             args.update(x0=warm_start.solution.x, lam_x0=warm_start.solution.lam_x,
                         lam_g0=warm_start.solution.lam_g * row)
         else:
             args['x0'] = self._initial_guess(nlp, values)
+        self.warm_started = warm
         reporter = progress if progress is not None else _terminal_progress()
         nlp.callback.iterations = 0
         nlp.callback.target = (lambda k, f, _: reporter(k, f, float('nan'),
@@ -990,13 +955,15 @@ class ConstrainedTube:
                                  groups=groups)
         n, N, nl = self.dimension, self.spec.intervals, nlp.nl
         q = x[:n * N].reshape(N, n)
-        ls = x[n * N:n * N + nl * N].reshape(N, nl)
+        L = tril_matrix(np.concatenate([values['l0'][None], x[n * N:(n + nl) * N].reshape(N, nl)]),
+                        n)
         self.node_q = np.concatenate([np.asarray(self.spec.center, dtype=float)[None], q])
-        # IPOPT leaves the floor's minors within ~1e-10 of their bound: lift the few nodes whose
-        # λ_min is below ε by that much, so that Q(t) ⪰ εI holds exactly (by convexity between)
-        self.node_Q = lift_floor(sym_matrix(np.concatenate([values['l0'][None], ls]), n),
-                                 self.eps)
+        self.node_L = L
+        """Factors L_j (N + 1, n, n) of the nodes: Q_j = εI + L_jL_jᵀ (L_0 = chol(Q0 − εI))."""
+        self.node_Q = self.eps * np.eye(n) + L @ np.swapaxes(L, 1, 2)
         self.node_Q[0] = np.asarray(self.spec.shape, dtype=float)
+        self.directions = [x[sl].reshape(N, n) for sl in nlp.direction_slices]
+        """Per obstacle, the separating direction d_j of every interval (N, n)."""
         self.cost = float(result['f'])
         """Ψ at the solution without the constant terms (θ − t0)(β1 λ₊² − β2 λ₋²)."""
         self.summary = _summaries(self.solution)
@@ -1008,76 +975,49 @@ class ConstrainedTube:
                 return item
         raise KeyError(name)
 
-    def dual_bound(self, other) -> tuple[float, float]:
+    def transcribed_cost(self, other) -> float:
         """
-        Return (Ψ_N(x̂), Σ λ_i (g_i(x̂) − b_i)) for ``other`` tube projected on the transcription.
+        Return Ψ_N(x̂), the NLP's cost of ``other`` tube's nodes (e.g. the optimal tube).
 
-        x̂: q_j = q(τ_j), L_j = chol(Q(τ_j) − εI) of ``other`` (e.g. the optimal tube); Ψ_N is the
-        NLP's cost of its interpolant, the sum the price of the constraints the multipliers
-        λ of this solution put on x̂ (b_i the bound each multiplier belongs to). For a convex
-        problem (the centre part always is) Ψ ≤ Ψ_N(x̂) + price (Lagrangian duality).
+        x̂: q_j = q(τ_j), L_j = chol(Q(τ_j) − εI) (eigenvalues below ε(1 + 1e-3) raised), so
+        the value is Ψ (without constants) of the interpolant of ``other`` on this tube's nodes.
         """
         nlp = _nlp(self.structure)
         q, Q = other.evaluate(self.node_t[1:])
-        Q = project_floor(Q, self.eps)
-        x = np.concatenate([q.ravel(), sym_entries(Q).ravel(),
-                            self.solution.x[(self.dimension + nlp.nl) * self.spec.intervals:]])
-        if nlp.n_kappa:
-            Q_all = np.concatenate([np.asarray(self.spec.shape, dtype=float)[None], Q])
-            k0 = (self.dimension + nlp.nl) * self.spec.intervals
-            x[k0:k0 + nlp.n_kappa] = _kappa_guess(Q_all, np.diff(self.node_t))
-        f, g = nlp.functions(x, self.solution.p)
-        g = np.asarray(g).ravel()
-        lam = self.solution.lam_g
-        bound = np.where(lam > 0, self.solution.ubg, self.solution.lbg)
-        terms = np.where(lam != 0, lam * (g - bound), 0.0)
-        return float(f), float(np.sum(terms[np.isfinite(terms)]))
-
-
-def _kappa_guess(Q: np.ndarray, h: np.ndarray) -> np.ndarray:
-    """Smallest κ_j ≥ 0 with Q' + κ_j Q ⪰ 0 at both ends of every interval, times 1.1 (+ 1e-3)."""
-    dQ = np.diff(Q, axis=0) / h[:, None, None]
-    worst = np.zeros(len(h))
-    for X in (Q[:-1], Q[1:]):
-        lam = np.linalg.eigvals(np.linalg.solve(X, dQ)).real.min(axis=1)
-        worst = np.maximum(worst, -lam)
-    return 1.1 * worst + 1e-3 / max(float(np.sum(h)), 1e-300)
-
-
-def project_floor(Q: np.ndarray, eps: float) -> np.ndarray:
-    """Return Q (T, n, n) with each eigenvalue below ε·(1 + 1e-3) raised to it."""
-    Q = 0.5 * (np.asarray(Q, dtype=float) + np.swapaxes(np.asarray(Q, dtype=float), 1, 2))
-    e, U = np.linalg.eigh(Q)
-    e = np.maximum(e, eps * (1.0 + 1e-3))
-    return np.einsum('tij,tj,tkj->tik', U, e, U)
-
-
-def lift_floor(Q: np.ndarray, eps: float) -> np.ndarray:
-    """Return Q + (ε − λ_min(Q))⁺ I per matrix (T, n, n): λ_min ≥ ε exactly, others unchanged."""
-    Q = 0.5 * (np.asarray(Q, dtype=float) + np.swapaxes(np.asarray(Q, dtype=float), 1, 2))
-    low = np.linalg.eigvalsh(Q)[:, 0]
-    lift = np.maximum(eps - low, 0.0)
-    lift = np.where(lift > 0, lift + 4 * np.finfo(float).eps * np.abs(Q).max(axis=(1, 2)), 0.0)
-    return Q + lift[:, None, None] * np.eye(Q.shape[-1])
+        N = self.spec.intervals
+        x = self.solution.x.copy()
+        x[:(self.dimension + nlp.nl) * N] = np.concatenate([
+            q.ravel(), tril_entries(floor_factor(Q, self.eps)).ravel()])
+        f, _ = nlp.functions(x, self.solution.p)
+        return float(f)
 
 
 def _violations(g: np.ndarray, lbg: np.ndarray, ubg: np.ndarray,
                 groups: list[_Group]) -> tuple[float, tuple[_Group | None, float | None]]:
-    """Largest violation of g ∈ [lbg, ubg] relative to each group's scale, and where."""
-    worst, where = 0.0, (None, None)
+    """
+    Largest violation of g ∈ [lbg, ubg] relative to each group's scale, and where.
+
+    The culprit named is the most violated constraint of the tube; the formulation's
+    auxiliary rows are named only when nothing else is violated.
+    """
+    best: dict[bool, tuple[float, tuple[_Group | None, float | None]]] = {
+        False: (0.0, (None, None)), True: (0.0, (None, None))}
     for group in groups:
         sl = slice(group.start, group.stop)
         over = np.maximum(g[sl] - ubg[sl], lbg[sl] - g[sl]) / group.scale
         over = np.where(np.isfinite(over), over, np.inf)
-        if over.size and np.max(over) > worst:
+        if over.size and np.max(over) > best[group.auxiliary][0]:
             k = int(np.argmax(over))
-            worst, where = float(np.max(over)), (group, float(group.times[k]))
-    return worst, where
+            best[group.auxiliary] = (float(np.max(over)), (group, float(group.times[k])))
+    worst = max(best[False][0], best[True][0])
+    return worst, (best[False] if best[False][0] > 0 else best[True])[1]
 
 
 def _summaries(solution: Solution) -> tuple[ConstraintSummary, ...]:
     out = []
     for group in solution.groups:
+        if group.auxiliary:
+            continue
         sl = slice(group.start, group.stop)
         g, lo, hi = solution.g[sl], solution.lbg[sl], solution.ubg[sl]
         slack = np.minimum(np.where(np.isfinite(hi), hi - g, np.inf),

@@ -12,6 +12,15 @@ Sampled densely on [t0, θ] (the horizon grid, 4 points inside every step, at le
 * eq 15, the target set M_σ: |q(θ) − m_f|² + [Q(θ) − M, Q(θ) − M] ≤ σ²,
   margin σ² minus the left side;
 
+* with obstacles (the paper's Case 2): the clearance margin dist(E(t), O_i(t)) −
+  clearance_i, minimised over the samples, the distance computed exactly at each
+  sample (numerics/obstacles.py: the secular equation for a ball, the support-function
+  maximisation for an ellipsoid);
+* mode constrained only: Q(t) ⪰ min_eig·I (margin min λ_min(Q) − min_eig), and one
+  line per constraint group of the NLP (:attr:`TubeReport.constraints`): its worst
+  margin in the NLP's terms (relative to the group's scale), where, whether it is active
+  and its largest multiplier.
+
 with [X, Y] = tr(XᵀY) (= tr(XY) for symmetric X, Y). A bound the scenario does not
 give is reported as 'not given' (ok = None) and does not count towards ``ok``.
 A margin passes when it is ≥ −1e-12·max(1, |bound|) (rounding of an equality), except
@@ -29,7 +38,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from team_control.numerics.tube import Tube
-from team_control.scenario import Horizon, TubeSpec
+from team_control.scenario import ConstrainedTubeSpec, Horizon, TubeSpec
 
 INSIDE_PER_STEP = 4
 MIN_SAMPLES = 2001
@@ -70,8 +79,8 @@ class TubeCheck:
         if not self.given:
             return f'  {self.label:<25}{"-":<7}not given'
         status = 'ok' if self.ok else 'FAIL'
-        detail = _DETAIL[self.name].format(value=self.value, bound=self.bound,
-                                           margin=self.margin, time=self.time)
+        detail = _DETAIL[self.name.split(':')[0]].format(
+            value=self.value, bound=self.bound, margin=self.margin, time=self.time)
         return f'  {self.label:<25}{status:<7}{detail}'
 
 
@@ -83,6 +92,9 @@ _DETAIL = {
     'size_lower': 'min [Q,Q] {value:.4g} >= {bound:.4g} (margin {margin:.3g}) at t={time:.3f}',
     'target': 'distance^2 {value:.4g} <= sigma^2 {bound:.4g} (margin {margin:.3g}) '
               'at t={time:.3f}',
+    'min_eig': 'min eig {value:.4g} >= min_eig {bound:.4g} (margin {margin:.3g}) at t={time:.3f}',
+    'clearance': 'distance {value:.4g} >= clearance {bound:.4g} (margin {margin:.3g}) '
+                 'at t={time:.3f}',
 }
 
 
@@ -92,6 +104,8 @@ class TubeReport:
 
     checks: tuple[TubeCheck, ...]
     samples: int
+    constraints: tuple = ()
+    """Mode constrained: the NLP's constraint groups (tube_constrained.ConstraintSummary)."""
 
     @property
     def ok(self) -> bool:
@@ -108,11 +122,19 @@ class TubeReport:
     def to_dict(self) -> dict:
         """JSON-able: {'ok', 'samples', 'checks': {name: {label, inequality, given, ...}}}."""
         return {'ok': bool(self.ok), 'samples': int(self.samples),
-                'checks': checks_by_name(self.checks)}
+                'checks': checks_by_name(self.checks),
+                'constraints': checks_by_name(self.constraints)}
 
     def lines(self) -> list[str]:
-        """Human-readable lines, one per check, for the CLI summary."""
-        return [check.line() for check in self.checks]
+        """Human-readable lines, one per check (and per NLP constraint), for the CLI summary."""
+        out = [check.line() for check in self.checks]
+        if self.constraints:
+            out.append('  NLP constraints (worst margin relative to scale, where, active, '
+                       'multiplier):')
+            out += [f'    {c.label:<46}{"ACTIVE" if c.active else "inactive":<9}'
+                    f'margin {c.margin:.3g} at t={c.time:.3f}, multiplier {c.multiplier:.3g}'
+                    for c in self.constraints]
+        return out
 
 
 def sample_times(tube: Tube, horizon: Horizon) -> np.ndarray:
@@ -144,8 +166,13 @@ def _upper(name: str, label: str, inequality: str, values: np.ndarray, t: np.nda
                      _passes(margin, bound), float(t[j]))
 
 
-def tube_report(tube: Tube, spec: TubeSpec, horizon: Horizon) -> TubeReport:
-    """Check ``tube`` (built from ``spec``) on ``horizon``; see the module docstring."""
+def tube_report(tube: Tube, spec: TubeSpec, horizon: Horizon,
+                obstacles: tuple | None = None) -> TubeReport:
+    """
+    Check ``tube`` (built from ``spec``) on ``horizon``; see the module docstring.
+
+    ``obstacles`` (the scenario's) default to those of a mode-constrained ``spec``.
+    """
     t = sample_times(tube, horizon)
     q, Q = tube.evaluate(t)
     v, V = tube.controls(t)
@@ -190,4 +217,24 @@ def tube_report(tube: Tube, spec: TubeSpec, horizon: Horizon) -> TubeReport:
         checks.append(TubeCheck('target', 'target set M_sigma (15)', inequality, True,
                                 value, bound, margin, _passes(margin, bound),
                                 float(horizon.theta)))
-    return TubeReport(tuple(checks), int(t.size))
+    if isinstance(spec, ConstrainedTubeSpec):
+        floor = float(spec.min_eig)
+        j = int(np.argmin(eig_min))
+        margin = float(eig_min[j]) - floor
+        checks.insert(1, TubeCheck('min_eig', 'Q(t) >= min_eig I', 'lambda_min(Q) >= min_eig',
+                                   True, float(eig_min[j]), floor, margin,
+                                   bool(margin >= -ROUNDING * floor), float(t[j])))
+    if obstacles is None:
+        obstacles = getattr(spec, 'obstacles', ())
+    if obstacles:
+        from team_control.numerics.obstacles import obstacle_separation
+
+        for o in obstacles:
+            sep = obstacle_separation(o, q, Q, t, horizon.t0)
+            j = int(np.argmin(sep))
+            margin = float(sep[j]) - o.clearance
+            checks.append(TubeCheck(f'clearance:{o.name}', f'clear of {o.name} (Case 2)',
+                                    f'dist(E(t), {o.name}) >= clearance', True, float(sep[j]),
+                                    float(o.clearance), margin,
+                                    _passes(margin, max(o.clearance, 1e-3)), float(t[j])))
+    return TubeReport(tuple(checks), int(t.size), tuple(getattr(tube, 'summary', ())))
