@@ -201,7 +201,7 @@ def _flight_window(log: Path) -> tuple[float, float]:
     In lockstep the simulator sends step 0 again until every controller has the plan; the
     last time is the one the controllers answered (``fly`` measures from it too).
     """
-    from team_control.fly import parse_log_line
+    from team_control.flight.processes import parse_log_line
 
     start = end = math.nan
     for line in log.read_text(errors='replace').splitlines():

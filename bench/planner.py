@@ -557,6 +557,130 @@ def report(checks: dict, timed: dict, ms: tuple[int, ...], repeat: int) -> None:
               + ', '.join(f'm={m} {v} #{i} ({c:.2f})' for m, v, i, c in noisy))
 
 
+# --------------------------------------------------------------------------- structured (issue 12)
+
+STRUCTURED_CASES = (
+    ('generic', 'dense', (10, 100)),
+    ('axes', 'per_axis', (10, 100)),
+    ('equal', 'modal', (10, 100, 1000)),
+    ('both', 'per_axis_modal', (10, 100, 1000)),
+    ('uniform', 'uniform', (10, 100, 1000, 10000)),
+)
+"""(family of bench/_structured.py, the path auto takes, the m measured). per_axis at
+m = 1 000 would store n N m² = 24 GB of gains and dense 72 GB; modal at m = 10 000
+needs a dense eigendecomposition of L (10⁴ × 10⁴): not run."""
+
+
+def structured_worker(family: str, m: int) -> None:
+    """Plan (make_plan) one structured case in this fresh process; fly it; print RESULT."""
+    import team_control.numerics.closed_loop  # noqa: F401  (imports outside the timed region)
+    from team_control.numerics.closed_loop import simulate
+    from team_control.numerics.cost import team_cost
+    from team_control.numerics.plan import make_plan
+    from _structured import make_structured
+
+    sc = make_structured(family, m)
+    reset_peak()
+    before = _status_kb('VmRSS') / 1024.0
+    t = time.perf_counter()
+    plan = make_plan(sc)
+    elapsed = time.perf_counter() - t
+    out = {'family': family, 'm': m, 'path': plan.gains.path, 'time': elapsed,
+           'peak_mb': peak_rss_mb(), 'growth_mb': peak_rss_mb() - before,
+           'V': plan.predicted_cost}
+    if m <= 1000:
+        t = time.perf_counter()
+        trajectory = simulate(plan.gains, sc.starts, sc.names)
+        out['fly_time'] = time.perf_counter() - t
+        out['J'] = team_cost(trajectory, plan.tube, sc.omega, sc.betas, sc.kappa,
+                             sc.targets).total
+    print('RESULT ' + json.dumps(out), flush=True)
+
+
+def _child(cmd: list[str], env: dict) -> dict:
+    """Run ``cmd`` as a whole process: wall time, its own peak RSS (os.wait4), stdout."""
+    import tempfile
+
+    with tempfile.TemporaryFile('w+') as out, tempfile.TemporaryFile('w+') as err:
+        t = time.perf_counter()
+        proc = subprocess.Popen(cmd, env=env, stdout=out, stderr=err, text=True)
+        _, status, usage = os.wait4(proc.pid, 0)
+        wall = time.perf_counter() - t
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        out.seek(0)
+        err.seek(0)
+        stdout, stderr = out.read(), err.read()
+    if proc.returncode != 0:
+        sys.stderr.write(stdout + stderr)
+        raise RuntimeError(f'{cmd} failed (exit {proc.returncode})')
+    return {'time': wall, 'peak_mb': usage.ru_maxrss / 1024.0, 'stdout': stdout}
+
+
+def structured_main(args, env: dict) -> int:
+    """Run the structured bench: per path and m, and the three whole-process goals."""
+    import tempfile
+
+    from _structured import make_structured, write_yaml
+
+    print('## bench/planner.py --structured (issue 12: planner paths)\n')
+    print('\n'.join(machine_lines(env)))
+    started = time.perf_counter()
+    rows = []
+    for family, path, ms in STRUCTURED_CASES:
+        for m in ms:
+            cmd = [sys.executable, str(Path(__file__).resolve()), '--structured-worker', family,
+                   '--m', str(m)]
+            res = _child(cmd, env)
+            line = [x for x in res['stdout'].splitlines() if x.startswith('RESULT ')][-1]
+            r = json.loads(line[len('RESULT '):])
+            r['process_peak_mb'] = res['peak_mb']
+            rows.append(r)
+            sys.stderr.write(f"{family:8s} m={m:5d} {r['path']:15s} {r['time']:.3f} s\n")
+    dense = {r['m']: r['time'] for r in rows if r['path'] == 'dense'}
+    print('\n### Planner paths (make_plan in a fresh process; n = 3, 1 000 steps)\n')
+    print('| family | path | m | plan [s] | / dense at same m | peak RSS [MB] '
+          '| flown J − V (rel) |')
+    print('|---|---|---:|---:|---:|---:|---:|')
+    for r in rows:
+        ratio = f"{r['time'] / dense[r['m']]:.3f}" if r['m'] in dense else '—'
+        gap = _rel(r['J'] - r['V'], r['V']) if 'J' in r else 'not flown'
+        print(f"| {r['family']} | {r['path']} | {r['m']} | {r['time']:.3f} | {ratio} "
+              f"| {r['process_peak_mb']:.0f} | {gap} |")
+
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        axes = write_yaml(make_structured('axes', 100), tmp / 'axes100.yaml')
+        equal = write_yaml(make_structured('equal', 1000), tmp / 'equal1000.yaml')
+        cli = [sys.executable, '-m', 'team_control.cli']
+        script = [sys.executable, str(HERE / 'rk45_script.py')]
+        plan_runs, script_runs = [], []
+        for _ in range(args.repeat or 3):
+            plan_runs.append(_child(cli + ['plan', str(axes)], env))
+            script_runs.append(_child(script + [str(axes)], env))
+        sim = _child(cli + ['simulate', str(equal), '-o', str(tmp / 'sim'), '--no-figures'], env)
+    p = statistics.median(r['time'] for r in plan_runs)
+    b = statistics.median(r['time'] for r in script_runs)
+    print('\n### Whole processes\n')
+    each = ', '.join(f"{r['time']:.2f}" for r in plan_runs)
+    print(f'- `team-control plan` m = 100, fixed axes (per_axis): median {p:.2f} s ({each}); '
+          f'plain RK45 script (bench/rk45_script.py) on the same file: median {b:.2f} s; '
+          f"ratio {p / b:.3f} (goal ≤ 1: {'MET' if p <= b else 'NOT MET'}); peak RSS "
+          f"{max(r['peak_mb'] for r in plan_runs):.0f} MB vs "
+          f"{max(r['peak_mb'] for r in script_runs):.0f} MB")
+    print('- `team-control simulate --no-figures` m = 1 000, equal β (modal): '
+          f"{sim['time']:.1f} s, peak RSS {sim['peak_mb']:.0f} MB (goal ≤ 60 s and ≤ 4 GB: "
+          f"{'MET' if sim['time'] <= 60 and sim['peak_mb'] <= 4096 else 'NOT MET'})")
+    uni = [r for r in rows if r['family'] == 'uniform' and r['m'] == 10000]
+    if uni:
+        u = uni[0]
+        print(f"- uniform κ, m = 10 000: make_plan {u['time']:.2f} s in process, peak RSS "
+              f"{u['process_peak_mb']:.0f} MB (goal `plan` ≤ 10 s: "
+              f"{'MET' if u['time'] <= 10 else 'NOT MET'} in process; a scenario file with "
+              'm = 10 000 cannot state a uniform κ compactly: see bench/README.md)')
+    print(f'\n(total bench wall time {time.perf_counter() - started:.0f} s)')
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """Parent: run every case in fresh workers and print the tables; or be a worker."""
     parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
@@ -580,7 +704,11 @@ def main(argv: list[str] | None = None) -> int:
                         help='kill a worker whose RSS passes this many MB (default 4096)')
     parser.add_argument('--timeout', type=float, default=600.0,
                         help='kill a worker running longer than this many s (default 600)')
+    parser.add_argument('--structured', action='store_true',
+                        help='the planner paths of issue 12 (per-axis, modal, uniform) and the '
+                             'whole-process goals, instead of the dense tables')
     parser.add_argument('--worker', choices=VARIANTS, help=argparse.SUPPRESS)
+    parser.add_argument('--structured-worker', help=argparse.SUPPRESS)
     parser.add_argument('--m', type=int, help=argparse.SUPPRESS)
     parser.add_argument('--mode', choices=('check', 'timed'), default='timed',
                         help=argparse.SUPPRESS)
@@ -589,6 +717,9 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.worker:
         worker(args.worker, args.m, args.mode, args.tube_scale, args.warm_mb)
+        return 0
+    if args.structured_worker:
+        structured_worker(args.structured_worker, args.m)
         return 0
 
     ms = tuple(int(s) for s in args.ms.split(',')) if args.ms else (
@@ -600,6 +731,8 @@ def main(argv: list[str] | None = None) -> int:
             env[key] = str(args.blas_threads)
     extra = ['--tube-scale', repr(args.tube_scale)] if args.tube_scale != 1.0 else []
 
+    if args.structured:
+        return structured_main(args, env)
     print('## bench/planner.py\n')
     print('\n'.join(machine_lines(env)))
     if extra:

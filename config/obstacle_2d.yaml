@@ -1,5 +1,5 @@
 # obstacle_2d — our own 2-D scenario (not from the paper): the paper's Figure-1 team in a
-# constrained tube (mode constrained, interfaces.md §2.1) that keeps clear of a static
+# constrained tube (mode constrained, docs/interface.md §2.1) that keeps clear of a static
 # disc and a moving ellipse (the paper's Case 2, Section 6).
 #
 # Every number here is our choice:

@@ -1,5 +1,5 @@
 # obstacle_3d — our own 3-D scenario (not from the paper): swarm3d_optimal's six UAVs
-# and tube data in a constrained tube (mode constrained, interfaces.md §2.1) that keeps
+# and tube data in a constrained tube (mode constrained, docs/interface.md §2.1) that keeps
 # clear of one static sphere (the paper's Case 2, Section 6).
 #
 # Every number here is our choice; the members, kappa, tube dynamics (A, T), start and

@@ -5,7 +5,7 @@
 #   targets m1 = [0.75, 0.75], m2 = [1.25, 1.25], m3 = [1, 1];
 #   omega = 0.1; beta = 5.87, 5.88, 5.85; kappa12 = 1.13, kappa13 = 1.15, kappa23 = 1.10;
 #   t in [0, 1].
-# Flight scales from the paper's AirSim runs (Section 5): ten metres per unit,
+# Flight scales from the paper's AirSim runs (Section 6): ten metres per unit,
 # ten seconds for the whole run, altitude fifty metres.
 # Our choices (the paper gives none): 1000 control steps; min_separation (gamma of
 # eq 13) = 0.05.
@@ -39,7 +39,7 @@ ellipsoid:
   target_shape: [[0.25, 0.0], [0.0, 0.25]]
   sigma: 0.05
 safety:
-  # eqs 12-14 held by every controller's filter (safety-notes.md; README "What it
+  # eqs 12-14 held by every controller's filter (docs/safety.md; README "What it
   # guarantees"). filter: none flies the paper's soft problem (13, 14 only measured).
   filter: barrier
   max_speed: 3.0         # P_i of eq 12: |u_i| <= 3 plan units per unit plan time

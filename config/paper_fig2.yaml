@@ -7,7 +7,7 @@
 #   t in [0, 1].
 # uav1 and uav2 start OUTSIDE the initial ellipse, on purpose (the paper's Figure 2
 # starts, kept as published): the beta term has to pull them into the tube.
-# Flight scales from the paper's AirSim runs (Section 5): ten metres per unit,
+# Flight scales from the paper's AirSim runs (Section 6): ten metres per unit,
 # ten seconds for the whole run, altitude fifty metres.
 # Our choices (the paper gives none): 1000 control steps; min_separation (gamma of
 # eq 13) = 0.05.
@@ -41,7 +41,7 @@ ellipsoid:
   target_shape: [[0.25, 0.0], [0.0, 0.25]]
   sigma: 0.05
 safety:
-  # eqs 12-14 held by every controller's filter (safety-notes.md; README "What it
+  # eqs 12-14 held by every controller's filter (docs/safety.md; README "What it
   # guarantees"). filter: none flies the paper's soft problem (13, 14 only measured).
   filter: barrier
   max_speed: 3.0         # P_i of eq 12: |u_i| <= 3 plan units per unit plan time

@@ -11,7 +11,7 @@
 #   (x - q)^T Q^-1 (x - q)), targets on a tilted octagon inside the last one (level
 #   0.58), permuted so the team rearranges; pairwise distances >= 0.32 at both ends.
 # * betas unequal (3.0 ... 6.0); kappa in pair-list form: a ring plus four chords.
-# * well-posed by the sufficient condition W(t) >= 0 (math-notes.md): lambda_max(L_kappa)
+# * well-posed by the sufficient condition W(t) >= 0 (docs/math.md §2): lambda_max(L_kappa)
 #   = 3.38 <= min beta / max_t lambda_max(Q(t)) = 3.0 / 0.49 = 6.12 (55 %, i.e. a 45 %
 #   margin; lambda_max is convex in Q, so with Q linear between knots the knots bound
 #   it; test_scenario_loader.py::test_swarm3d_sufficient_condition checks it).
@@ -62,7 +62,7 @@ ellipsoid:
       center: [1.8, 2.9, 3.0]
       shape: [[0.1602, -0.0058, 0.0006], [-0.0058, 0.3578, -0.0199], [0.0006, -0.0199, 0.162]]
 safety:
-  # eqs 12-14 held by every controller's filter (safety-notes.md; README "What it
+  # eqs 12-14 held by every controller's filter (docs/safety.md; README "What it
   # guarantees"). filter: none flies the paper's soft problem (13, 14 only measured).
   filter: barrier
   max_speed: 3.0         # P_i of eq 12: |u_i| <= 3 plan units per unit plan time

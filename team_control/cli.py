@@ -1,5 +1,5 @@
 """
-The ``team-control`` command line (interfaces.md §3).
+The ``team-control`` command line (docs/interface.md §3).
 
 Exit status: 0 success, 2 bad input (scenario, arguments), 3 ill-posed scenario
 (Riccati escape), 1 anything else. Errors are one line on stderr, no traceback
@@ -76,6 +76,7 @@ def _summary(plan, elapsed: float, fit=None) -> list[str]:
         f'team gains: well-posed (every stage matrix G_k positive definite, {hz.steps} steps)'
         if plan.method == 'exact' else
         f'team gains: explicit Euler, no escape detected ({hz.steps} steps)',
+        *((plan.structure.line(),) if plan.structure is not None else ()),
         f'predicted optimal cost V(t0, X0) = {plan.predicted_cost:.12g}',
         *(fit.lines() if fit is not None else ()),
         f'plan id {plan.plan_id}, computed in {elapsed:.2f} s',
@@ -104,7 +105,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     """team-control plan SCENARIO [-o PLAN]."""
     plan = _checked_plan(args)
     if args.output:
-        from team_control.plan_file import write_plan
+        from team_control.records.plan_file import write_plan
 
         path = write_plan(plan, args.output)
         print(f'plan written to {path}')
@@ -115,7 +116,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     """team-control simulate SCENARIO -o DIR."""
     from team_control.numerics.closed_loop import simulate_plan
     from team_control.numerics.metrics import run_metrics
-    from team_control.run_dir import write_run
+    from team_control.records.run_dir import write_run
 
     plan = _checked_plan(args)
     scenario = plan.scenario
@@ -135,13 +136,15 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 def cmd_fly(args: argparse.Namespace) -> int:
     """team-control fly SCENARIO -o DIR."""
-    from team_control.fly import FlightFailed, FlightOptions, fly
+    from team_control.flight.fly import FlightOptions, fly
+    from team_control.errors import FlightFailed
 
     options = FlightOptions(scenario=args.scenario, output=Path(args.output),
                             realtime=args.realtime, pose_source=args.pose_source,
                             timeout=args.timeout, figures=not args.no_figures,
                             external=args.external, start_now=args.start_now,
-                            pose_frame=args.pose_frame, remaps=list(args.remap))
+                            pose_frame=args.pose_frame, remaps=list(args.remap),
+                            log_level=args.log_level)
     try:
         return fly(options)
     except FlightFailed as failure:
@@ -151,7 +154,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
 
 def cmd_report(args: argparse.Namespace) -> int:
     """team-control report BAG_OR_DIR."""
-    from team_control.run_dir import format_metrics, read_metrics
+    from team_control.records.run_dir import format_metrics, read_metrics
 
     metrics = read_metrics(Path(args.source))
     if args.json:
@@ -163,8 +166,8 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 def cmd_plot(args: argparse.Namespace) -> int:
     """team-control plot BAG_OR_DIR -o DIR."""
-    from team_control.figures import draw_figures
-    from team_control.run_dir import read_record
+    from team_control.records.figures import draw_figures
+    from team_control.records.run_dir import read_record
 
     record = read_record(Path(args.source))
     for path in draw_figures(record, Path(args.output)):
@@ -212,6 +215,9 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument('--pose-frame', default='world', metavar='FRAME',
                      help="with --external: the frame_id of the drivers' poses (default world; "
                           'map for MAVROS)')
+    fly.add_argument('--log-level', default='', metavar='LEVEL',
+                     help='--log-level of every node: debug, info, warn, error or fatal '
+                          '(fatal: silent; fly follows the flight by messages, not logs)')
     fly.add_argument('--remap', action='append', default=[], metavar='FROM:=TO',
                      help='a remapping rule for every process, e.g. '
                           '/uav1/pose:=/uav1/mavros/local_position/pose (repeatable)')
@@ -232,8 +238,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one subcommand and return its exit status."""
     args = build_parser().parse_args(argv)
-    from team_control.numerics.wellposed import IllPosedError
-    from team_control.scenario_loader import ScenarioError
+    from team_control.errors import IllPosedError
+    from team_control.errors import ScenarioError
 
     source = getattr(args, 'scenario', None) or getattr(args, 'source', '')
     try:

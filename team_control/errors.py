@@ -1,5 +1,120 @@
-"""Errors the command line maps to exit statuses (interfaces.md §3)."""
+"""
+Every exception the command line maps to an exit status (docs/interface.md, "Exit status").
+
+| exception | raised by | exit |
+|---|---|---|
+| BadInput, ScenarioError, FlightBagError | a bad argument, scenario file or bag | 2 |
+| IllPosedError, TubeInfeasible | a Riccati escape; IPOPT finds no constrained tube | 3 |
+| PlanMessageError | a plan message that breaks its layout (nodes: logged, dropped) | 1 |
+| FlightFailed | ``fly``: a process failed (its ``status``, 2 and 3 passed on) | status |
+| Interrupted | ``fly``: SIGINT/SIGTERM | 128 + signal |
+"""
+
+from __future__ import annotations
+
+import signal
 
 
 class BadInput(Exception):
     """An argument or input file is unusable: exit status 2, one line."""
+
+
+class ScenarioError(Exception):
+    """
+    A scenario file is invalid: ``field`` says where, ``message`` what is wrong.
+
+    ``str(error)`` is the single line ``f'{field}: {message}'``.
+    """
+
+    def __init__(self, field: str, message: str) -> None:
+        """Record the field path and the (one-line) message."""
+        self.field = field
+        self.message = ' '.join(str(message).split())
+        super().__init__(f'{self.field}: {self.message}')
+
+    def __str__(self) -> str:
+        """``<field>: <message>``, one line."""
+        return f'{self.field}: {self.message}'
+
+
+class IllPosedError(Exception):
+    """
+    The LQ problem has a conjugate point: the Riccati solution escapes at ``escape_time``.
+
+    Because of the −κ term the running weight W(t) can be indefinite (docs/interface.md
+    §1); then the Riccati solution may reach a conjugate point inside [t0, θ]. Such a
+    scenario has no optimal control and is never flown: the planner raises this with the
+    escape time in plan units.
+
+    ``problem`` names which LQ escaped (``team gains`` or ``tube``).
+    """
+
+    def __init__(self, escape_time: float, problem: str = 'team gains', detail: str = '') -> None:
+        """Record the escape time (plan units) and which problem escaped."""
+        self.escape_time = float(escape_time)
+        self.problem = problem
+        self.detail = detail
+        text = (f'ill-posed: the {problem} Riccati solution escapes at t = {self.escape_time:.6g} '
+                '(conjugate point; the cost is unbounded below)')
+        if detail:
+            text += f'; {detail}'
+        super().__init__(text)
+
+
+class TubeInfeasible(IllPosedError):
+    """
+    IPOPT found no constrained tube: exit status 3, one line.
+
+    ``status`` is IPOPT's return status, ``constraint`` the label of the constraint most
+    violated at the last iterate (the most likely infeasible one), ``time`` where.
+    """
+
+    def __init__(self, status: str, constraint: str, violation: float, when: float | None,
+                 iterations: int, seconds: float) -> None:
+        """Record what IPOPT said and which constraint is the likely culprit."""
+        super().__init__(when if when is not None else float('nan'), problem='tube')
+        self.status = status
+        self.constraint = constraint
+        self.violation = violation
+        where = '' if when is None else f' at t = {when:.6g}'
+        culprit = (f'most likely infeasible: {constraint} (violated by {violation:.3g} of its '
+                   f'scale{where})' if violation > 0 else
+                   'the last iterate violates no constraint (IPOPT did not converge)')
+        self.text = (f'ellipsoid: mode constrained: no tube found: IPOPT {status} after '
+                     f'{iterations} iterations ({seconds:.2f} s); {culprit}')
+        self.args = (self.text,)
+
+    def __str__(self) -> str:
+        """Return the one-line message."""
+        return self.text
+
+
+class FlightBagError(BadInput):
+    """A bag that is not a readable team_control flight (exit status 2 on the command line)."""
+
+
+class PlanMessageError(ValueError):
+    """A plan or gains message that does not follow the layout above."""
+
+
+class FlightFailed(Exception):
+    """The flight could not be flown: one line for the user and the exit status."""
+
+    def __init__(self, message: str, status: int = 1) -> None:
+        """Record the message and the exit status."""
+        super().__init__(message)
+        self.status = status
+
+
+class Interrupted(Exception):
+    """SIGINT or SIGTERM reached ``fly`` while flying."""
+
+    def __init__(self, signum: int) -> None:
+        """Record which signal it was."""
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+    @property
+    def status(self) -> int:
+        """Exit status: 128 + the signal number (130 for SIGINT)."""
+        return 128 + self.signum

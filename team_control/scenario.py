@@ -1,5 +1,5 @@
 """
-Scenario files (interfaces.md §2): the typed model of one mission.
+Scenario files (docs/interface.md §2): the typed model of one mission.
 
 A scenario is read once by :func:`team_control.scenario_loader.load_scenario`, which
 validates every field; everything downstream works on these frozen dataclasses.
@@ -17,8 +17,11 @@ import numpy as np
 METHODS = ('exact', 'euler')
 """Ways to compute the team gains: ``exact`` is the sampled-data optimum over
 piecewise-constant controls; ``euler`` is the paper's explicit Euler (typos fixed)."""
+PLANNER_PATHS = ('auto', 'dense', 'per_axis', 'modal', 'per_axis_modal', 'uniform')
+"""``planner_path``: ``auto`` (default) picks the cheapest exact path; the others force one
+(numerics/structured.py; a forced path the structure does not allow is refused by ``plan``)."""
 SAFETY_FILTERS = ('barrier', 'none')
-"""``safety.filter``: ``barrier`` holds eqs 12–14 in every controller (safety-notes.md);
+"""``safety.filter``: ``barrier`` holds eqs 12–14 in every controller (docs/safety.md);
 ``none`` is the paper's soft problem, where (13) and (14) are only measured."""
 DEADLOCK_RULES = ('right_hand', 'none')
 """``safety.deadlock``: how the filter breaks symmetric jams (never weakens separation)."""
@@ -67,16 +70,16 @@ class Member:
 @dataclass(frozen=True)
 class Safety:
     """
-    The ``safety`` block (interfaces.md §2.1): how each controller holds eqs 12–14.
+    The ``safety`` block (docs/interface.md §2.1): how each controller holds eqs 12–14.
 
     ``max_speed`` is the radius of P_i (eq 12), plan units per unit plan time; ``rate``
     is α ∈ (0, 1], the share of a pair's separation margin one step may spend
-    (safety-notes.md §2); ``deadlock`` the symmetry-breaking rule of the filter's
+    (docs/safety.md §2); ``deadlock`` the symmetry-breaking rule of the filter's
     objective. ``declared`` is False when the file had no ``safety`` block (then the
     filter is ``none`` and ``plan`` warns that nothing is guaranteed).
     """
 
-    filter: str = 'none'  # noqa: A003 - the field name is fixed by interfaces.md §2.1
+    filter: str = 'none'  # noqa: A003 - the field name is fixed by docs/interface.md §2.1
     max_speed: float = float('inf')
     rate: float = 1.0
     deadlock: str = 'right_hand'
@@ -259,7 +262,7 @@ class Flight:
 @dataclass(frozen=True)
 class Scenario:
     """
-    One mission (interfaces.md §2), validated.
+    One mission (docs/interface.md §2), validated.
 
     ``kappa`` is the full m × m symmetric matrix κ with zero diagonal, whatever form
     the file used.
@@ -279,6 +282,9 @@ class Scenario:
     source: Path | None = None
     obstacles: tuple[Obstacle, ...] = ()
     """The paper's Case 2 obstacles (top-level ``obstacles``); empty when none."""
+    planner_path: str = 'auto'
+    """``planner_path`` (PLANNER_PATHS): force a planner path (testing); ``auto`` takes the
+    cheapest exact path the team's structure allows (numerics/structured.py)."""
 
     @property
     def m(self) -> int:

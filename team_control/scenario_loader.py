@@ -1,5 +1,5 @@
 """
-Read and validate a scenario file (interfaces.md §2) into a :class:`Scenario`.
+Read and validate a scenario file (docs/interface.md §2) into a :class:`Scenario`.
 
 Pure Python (PyYAML + numpy); never imports rclpy. Every field is checked and the
 first problem found, walking the file top to bottom, is raised as a
@@ -16,7 +16,8 @@ Rules, besides "every key known, every required key present":
   ``.`` in the mantissa) as a *string*; the error message says to write ``0.001``.
 * ``name``: ``[A-Za-z0-9_.-]+`` (it is used as a file name); ``dimension``: 2 or 3;
   ``horizon``: ``theta > t0``, ``steps`` an integer ≥ 1; ``omega > 0``;
-  ``min_separation ≥ 0``; ``method``: ``exact`` (default) or ``euler``.
+  ``min_separation ≥ 0``; ``method``: ``exact`` (default) or ``euler``; ``planner_path``:
+  one of ``auto`` (default), ``dense``, ``per_axis``, ``modal``, ``per_axis_modal``, ``uniform``.
 * ``members``: at least one mapping ``{name, start, target, beta}``; names are ROS
   names ``[a-z][a-z0-9_]*`` without ``__`` or a trailing ``_``, unique, and not
   ``team`` (reserved for the ``/team/*`` topics); ``start``/``target`` have
@@ -33,7 +34,7 @@ Rules, besides "every key known, every required key present":
 * ``ellipsoid.mode: waypoints``: ``knots`` (≥ 1 mapping ``{t, center, shape}``) with
   strictly increasing ``t`` that cover the horizon (first ``t ≤ t0``, last
   ``t ≥ theta``; so in practice at least two knots).
-  **Extension** (not in interfaces.md §2): a waypoint tube may also give
+  **Extension** (ours; docs/interface.md §2): a waypoint tube may also give
   ``target_center``, ``target_shape`` and ``sigma`` (all three or none; they become
   ``WaypointTubeSpec.target``, the target set M_σ, for reporting only) and
   ``bounds`` (reported, never enforced).
@@ -43,7 +44,7 @@ Rules, besides "every key known, every required key present":
   optional ``{alpha1, alpha2 > 0; beta1, beta2 ≥ 0; D_center, D_shape}`` (defaults
   1, 1, 0, 0, 100·I, 100·I), where a D is a positive number d (meaning d·I) or an
   SPD matrix; ``bounds`` optional.
-* ``ellipsoid.mode: constrained`` (interfaces.md §2.1): the keys of mode optimal
+* ``ellipsoid.mode: constrained`` (docs/interface.md §2.1): the keys of mode optimal
   (``C`` must be invertible too: the centre path is the transcription's variable) plus
   ``intervals`` (an integer, 1 ≤ intervals ≤ horizon.steps; default min(100, steps)),
   ``volume_measure`` (``frobenius``, the default, or ``trace``), ``min_eig`` (> 0,
@@ -55,7 +56,7 @@ Rules, besides "every key known, every required key present":
   barrier``, the team's limits (slowest max_speed, m, γ).
 * ``bounds``: any of ``mu``, ``upsilon``, ``lambda_minus``, ``lambda_plus``, each
   > 0, and ``lambda_plus > lambda_minus`` when both are given.
-* ``obstacles`` (optional, top level, interfaces.md §2.1): a list of mappings
+* ``obstacles`` (optional, top level, docs/interface.md §2.1): a list of mappings
   ``{name, kind, center, radius | shape, velocity, clearance}``; ``name`` a non-empty
   string of letters, digits, ``_``, ``-`` and ``.``, unique; ``kind`` ``sphere``
   (needs ``radius > 0``, no ``shape``) or ``ellipsoid`` (needs an SPD ``shape``, no
@@ -63,7 +64,7 @@ Rules, besides "every key known, every required key present":
   ``dimension`` numbers; ``clearance ≥ 0`` (default 0). ``[]`` means none.
 * ``flight`` (optional): ``time_scale > 0``, ``length_scale > 0``, ``altitude``
   finite; defaults from :class:`team_control.scenario.Flight`.
-* ``safety`` (optional, interfaces.md §2.1): a mapping ``{filter, max_speed, rate,
+* ``safety`` (optional, docs/interface.md §2.1): a mapping ``{filter, max_speed, rate,
   deadlock}``, all optional: ``filter`` ``barrier`` (the default once the block is
   given) or ``none``; ``max_speed > 0`` (default unbounded); ``0 < rate ≤ 1``
   (default 1); ``deadlock`` ``right_hand`` (default) or ``none``. With ``filter:
@@ -85,28 +86,12 @@ import re
 from typing import Any
 
 import numpy as np
-from team_control.scenario import (
-    Bounds,
-    ConstrainedTubeSpec,
-    DEADLOCK_RULES,
-    Flight,
-    Horizon,
-    Knot,
-    Member,
-    METHODS,
-    Obstacle,
-    OBSTACLE_KINDS,
-    OptimalTubeSpec,
-    Safety,
-    SAFETY_FILTERS,
-    Scenario,
-    TargetSet,
-    TeamLimits,
-    TERMINAL_MODES,
-    TubeWeights,
-    VOLUME_MEASURES,
-    WaypointTubeSpec,
-)
+from team_control.errors import ScenarioError
+from team_control.scenario import (Bounds, ConstrainedTubeSpec, DEADLOCK_RULES, Flight, Horizon,
+                                   Knot, Member, METHODS, Obstacle, OBSTACLE_KINDS,
+                                   OptimalTubeSpec, PLANNER_PATHS, Safety, SAFETY_FILTERS,
+                                   Scenario, TargetSet, TeamLimits, TERMINAL_MODES, TubeWeights,
+                                   VOLUME_MEASURES, WaypointTubeSpec)
 import yaml
 
 __all__ = ['ScenarioError', 'load_scenario', 'scenario_from_dict', 'scenario_from_text']
@@ -122,28 +107,15 @@ SHAPE_SYMMETRY_RTOL = 1e-12
 B_MAX_CONDITION = 1e12
 
 
-class ScenarioError(Exception):
-    """
-    A scenario file is invalid: ``field`` says where, ``message`` what is wrong.
-
-    ``str(error)`` is the single line ``f'{field}: {message}'``.
-    """
-
-    def __init__(self, field: str, message: str) -> None:
-        """Record the field path and the (one-line) message."""
-        self.field = field
-        self.message = ' '.join(str(message).split())
-        super().__init__(f'{self.field}: {self.message}')
-
-    def __str__(self) -> str:
-        """``<field>: <message>``, one line."""
-        return f'{self.field}: {self.message}'
-
-
 # --------------------------------------------------------------------------- reading
 
-class _Loader(yaml.SafeLoader):
-    """``yaml.SafeLoader`` that rejects a mapping holding the same key twice."""
+_BASE_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
+"""libyaml's C parser when PyYAML has it (about 10× faster on a large team's file), else
+the pure-Python one; both are the safe loader."""
+
+
+class _Loader(_BASE_LOADER):  # type: ignore[misc,valid-type]
+    """The safe loader (C when present) that rejects a mapping holding the same key twice."""
 
 
 def _construct_mapping(loader: _Loader, node: yaml.MappingNode, deep: bool = False) -> dict:
@@ -161,7 +133,7 @@ def _construct_mapping(loader: _Loader, node: yaml.MappingNode, deep: bool = Fal
                 'yaml', f'line {mark.line + 1}, column {mark.column + 1}: duplicate key {key!r} '
                 f'(already given on line {seen[key] + 1})')
         seen[key] = key_node.start_mark.line
-    return yaml.SafeLoader.construct_mapping(loader, node, deep=deep)
+    return yaml.constructor.SafeConstructor.construct_mapping(loader, node, deep=deep)
 
 
 _Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
@@ -169,7 +141,7 @@ _Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _constru
 
 def _parse_yaml(text: str) -> Any:
     try:
-        return yaml.load(text, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
+        return yaml.load(text, Loader=_Loader)  # noqa: S506 - a safe loader
     except yaml.MarkedYAMLError as error:
         where = ''
         mark = error.problem_mark or error.context_mark
@@ -256,6 +228,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str | Path | None = None
         safety=top.get('safety', Safety()),
         source=None if source is None else Path(source),
         obstacles=top.get('obstacles', ()),
+        planner_path=top.get('planner_path', 'auto'),
     )
 
 
@@ -538,6 +511,7 @@ def _top_section(data: Mapping) -> _Section:
                       "'mode: constrained'"),
         'flight': (_flight, 'a mapping {time_scale, length_scale, altitude}'),
         'method': (_choice(METHODS, 'method'), ' or '.join(METHODS)),
+        'planner_path': (_choice(PLANNER_PATHS, 'planner path'), ', '.join(PLANNER_PATHS)),
         'safety': (safety, 'a mapping {filter, max_speed, rate, deadlock}'),
         'obstacles': (obstacles, 'a list of {name, kind, center, radius or shape, velocity, '
                       'clearance}'),

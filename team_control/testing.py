@@ -13,7 +13,7 @@ Use it in your own pytest tests (no launch files, no subprocesses)::
 :func:`team_flight` starts the ellipsoid planner, one controller per member and the
 kinematic simulator (lockstep by default) as nodes of a private
 :class:`rclpy.context.Context`, spun by one SingleThreadedExecutor. It applies the
-networking rule (interfaces.md §5) before the context starts: it sets
+networking rule (docs/interface.md §5) before the context starts: it sets
 ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` unless the environment already sets it, and
 uses ``ROS_DOMAIN_ID`` from the environment (or ``domain_id=``). Extra nodes of your own
 (an injector, a late controller) join with :meth:`TeamFlight.add`, created with

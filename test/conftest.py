@@ -1,7 +1,7 @@
 """
 Shared fixtures of the test suite, and the networking rule for every ROS test.
 
-Networking rule (interfaces.md §5): every process that starts a ROS node in the tests
+Networking rule (docs/interface.md §5): every process that starts a ROS node in the tests
 runs with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a ROS_DOMAIN_ID reserved for this
 test session (domain_coordinator: a free id from 1 to 100, held until the session ends).
 Both are set here, before any test runs, so subprocesses inherit them.
@@ -15,7 +15,7 @@ from pathlib import Path
 import sys
 
 import pytest
-from team_control.fly import free_domain
+from team_control.flight.environment import free_domain
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / 'config'

@@ -68,7 +68,7 @@ def running_weights(sc: Scenario, tube, t):
 
 def continuous_riccati(sc: Scenario, tube, rtol=1e-12, atol=1e-13):
     """
-    High-accuracy continuous Riccati (interfaces §1) by DOP853, backward from θ.
+    High-accuracy continuous Riccati (docs/interface.md §1) by DOP853, backward from θ.
 
     −P' = W − P²/ω, −p' = w − Pp/ω, −r' = c − |p|²/ω; P(θ) = I, p(θ) = −M̄, r(θ) = |M̄|².
     Returns a function t ↦ (P, p, r). Knot times are integrated across separately.

@@ -11,29 +11,15 @@ from matplotlib.patches import Circle
 import numpy as np
 import pytest
 
-from team_control.figures import (
-    _fig1a_2d,
-    _fig1a_3d,
-    _fig4,
-    active_intervals,
-    draw_figures,
-    ellipse_boundary,
-    ellipsoid_surface,
-    FIGURE_NAMES,
-    GID_CLOSEST,
-    GID_FILTER_SPAN,
-    GID_FILTER_STRIP,
-    GID_PAIR,
-    GID_SEPARATION_CIRCLE,
-    GID_SNAPSHOT_MARKER,
-    pair_distance_curves,
-    pairwise_distances,
-    SEPARATION_SNAPSHOTS,
-    spd_sqrt,
-    tube_at,
-)
 from team_control.numerics.metrics import closest_approach
 from team_control.numerics.trajectory import RunRecord, Trajectory, TubeSamples
+from team_control.records.figures import (_fig1a_2d, _fig1a_3d, _fig4, active_intervals,
+                                          draw_figures, ellipse_boundary, ellipsoid_surface,
+                                          FIGURE_NAMES, GID_CLOSEST, GID_FILTER_SPAN,
+                                          GID_FILTER_STRIP, GID_PAIR, GID_SEPARATION_CIRCLE,
+                                          GID_SNAPSHOT_MARKER, pair_distance_curves,
+                                          pairwise_distances, SEPARATION_SNAPSHOTS, spd_sqrt,
+                                          tube_at)
 
 
 def _rotation(n: int, seed: int) -> np.ndarray:

@@ -5,13 +5,15 @@ The executables come from a colcon build of this repository into a temporary wor
 (``--symlink-install``, built once per module by the ``installed`` fixture; the colcon
 test checks that layout), put first on AMENT_PREFIX_PATH of the ``fly`` subprocesses.
 Networking rule: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and the session's ROS_DOMAIN_ID
-(test/conftest.py) are inherited by every process; the capture test checks that no
-DDS packet leaves on a non-loopback interface.
+(test/conftest.py) are inherited by every process, except in the capture test: it runs
+fly with both unset (fly's own default) and checks that no DDS packet leaves on a
+non-loopback interface.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+import dataclasses
 from dataclasses import dataclass
 import fcntl
 import json
@@ -24,6 +26,7 @@ import subprocess
 import sys
 import threading
 import time
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -182,6 +185,67 @@ def bag_poses(bag: Path, member: str, names: Sequence[str]) -> list[tuple[int, i
     return out
 
 
+def plain(value: object) -> object:
+    """Return a decoded message as nested dicts/lists of Python scalars (either reader's)."""
+    if dataclasses.is_dataclass(value):     # rosbags; ROS 2 constants are UPPER_CASE
+        return {field.name: plain(getattr(value, field.name))
+                for field in dataclasses.fields(value)
+                if field.name != '__msgtype__' and not field.name.isupper()}
+    if isinstance(value, SimpleNamespace):              # mcap_ros2: the fields are its slots
+        return {name: plain(getattr(value, name)) for name in type(value).__slots__}
+    if isinstance(value, (bytes, bytearray)):
+        return list(value)
+    if isinstance(value, np.ndarray):
+        return [plain(item) for item in value.tolist()]
+    if isinstance(value, (list, tuple)) or type(value).__name__ == 'array':
+        return [plain(item) for item in value]
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return repr(float(value))       # NaN equal to NaN, -0.0 apart from 0.0
+    return value
+
+
+def mcap_decodes_every_topic(bag: Path) -> dict[str, list]:
+    """
+    Decode every message of every topic of ``bag`` with mcap + mcap_ros2; return them.
+
+    Each topic decodes from the schema the bag itself carries, and every message equals
+    what rosbags decodes (with the Jazzy type store, by type name) from the same record.
+    """
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import get_typestore, Stores
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    expected: dict[str, list] = {}
+    types: dict[str, str] = {}
+    with Reader(bag) as reader:
+        for connection, _, raw in reader.messages():
+            types[connection.topic] = connection.msgtype
+            expected.setdefault(connection.topic, []).append(
+                store.deserialize_cdr(raw, connection.msgtype))
+    (file,) = bag.glob('*.mcap')
+    decoded: dict[str, list] = {}
+    with file.open('rb') as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
+        for schema, channel, _, msg in reader.iter_decoded_messages():
+            assert channel.message_encoding == 'cdr' and schema.encoding == 'ros2msg'
+            assert schema.name == types[channel.topic], channel.topic
+            decoded.setdefault(channel.topic, []).append(msg)
+    assert {c.topic for c in summary.channels.values()} == set(types)
+    assert sorted(decoded) == sorted(expected), "topics mcap decodes != the bag's topics"
+    for topic, messages in expected.items():
+        assert len(decoded[topic]) == len(messages), topic
+        for k, (ours, theirs) in enumerate(zip(decoded[topic], messages)):
+            assert plain(ours) == plain(theirs), f'{topic} message {k}: mcap != rosbags'
+    return decoded
+
+
 # -- colcon ----------------------------------------------------------------------------
 
 
@@ -213,8 +277,8 @@ def test_colcon_symlink_install_runs_the_planner(installed, tmp_path):
 def fly_and_simulate(installed: Install, scenario: Path, out: Path, sim: Path,
                      figures: bool = False) -> tuple[object, object]:
     """Fly and simulate ``scenario``; return the flight read from the bag and simulate's."""
-    from team_control.bag import read_flight
-    from team_control.trajectory_csv import read_trajectory_csv
+    from team_control.records.bag import read_flight
+    from team_control.records.trajectory_csv import read_trajectory_csv
 
     flown = cli(['fly', scenario, '-o', out] + ([] if figures else ['--no-figures']),
                 installed.env())
@@ -229,7 +293,7 @@ def fly_and_simulate(installed: Install, scenario: Path, out: Path, sim: Path,
 
 def test_fly_paper_fig1_equals_simulate(installed, tmp_path):
     """The shipped paper_fig1 flown in lockstep equals ``simulate``; metrics, report, plot."""
-    from team_control.trajectory_csv import read_trajectory_csv
+    from team_control.records.trajectory_csv import read_trajectory_csv
 
     out, sim = tmp_path / 'fly', tmp_path / 'sim'
     bag, reference = fly_and_simulate(installed, CONFIG / 'paper_fig1.yaml', out, sim,
@@ -241,12 +305,36 @@ def test_fly_paper_fig1_equals_simulate(installed, tmp_path):
     written = read_trajectory_csv(out / 'trajectory.csv')
     assert np.array_equal(written.x, bag.trajectory.x)
 
+    # the independent mcap + mcap_ros2 reader decodes every topic of this real bag
+    decoded = mcap_decodes_every_topic(out / 'bag')
+    names = bag.scenario.names
+    scales = bag.scenario.flight
+    required = {'/team/tube', '/team/poses', '/clock', '/team/markers', '/diagnostics',
+                '/team/flight_start'} | {f'/{name}/{what}' for name in names
+                                         for what in ('gains', 'cmd_vel')}
+    print(f'mcap decoded {sum(map(len, decoded.values()))} messages on {len(decoded)} topics')
+    assert required <= set(decoded), required - set(decoded)
+    period_ns = 10_000_000          # time_scale 10 × dt 1/1000
+    team = decoded['/team/poses']
+    assert len(team) == 1001
+    for k, msg in enumerate(team):
+        assert msg.header.stamp.sec * 10 ** 9 + msg.header.stamp.nanosec == k * period_ns
+        xy = np.array([[p.position.x, p.position.y] for p in msg.poses]) / scales.length_scale
+        assert np.abs(xy - reference.x[k]).max() <= 1e-9
+    for i, name in enumerate(names):
+        commands = decoded[f'/{name}/cmd_vel']
+        assert len(commands) == 1000
+        v = np.array([[c.twist.linear.x, c.twist.linear.y] for c in commands])
+        assert np.abs(v * scales.time_scale / scales.length_scale
+                      - reference.u[:, i]).max() <= 1e-9
+
     fly_metrics = json.loads((out / 'metrics.json').read_text())
     sim_metrics = json.loads((sim / 'metrics.json').read_text())
     # the keys of `simulate`, those `report` adds for a bag, and the flight's own section
     assert set(fly_metrics) == set(sim_metrics) | {
         'flight', 'source', 'mode', 'complete', 'predicted_cost_source',
-        'plan_id_matches_scenario', 'simulator'}
+        'plan_id_matches_scenario', 'simulator', 'missing_steps'}
+    assert fly_metrics['missing_steps'] == {}      # the recorder's check at close
     assert fly_metrics['predicted_cost_source'] == 'plan message'
     assert fly_metrics['plan_id_matches_scenario'] is True
     assert fly_metrics['predicted_cost'] == pytest.approx(sim_metrics['predicted_cost'],
@@ -339,12 +427,64 @@ def test_fly_ill_posed_scenario_exits_3_with_the_planner_line(installed, tmp_pat
 # -- realtime: a controller lost mid-flight ------------------------------------------------
 
 
+def command_steps(bag: Path, member: str, start_ns: int, period_ns: int) -> list[int]:
+    """Return the steps of ``member``'s /<member>/cmd_vel in the bag, from their stamps."""
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import get_typestore, Stores
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    steps = []
+    with Reader(bag) as reader:
+        connections = [c for c in reader.connections if c.topic == f'/{member}/cmd_vel']
+        assert connections, f'{bag} has no /{member}/cmd_vel'
+        for connection, _, raw in reader.messages(connections=connections):
+            stamp = store.deserialize_cdr(raw, connection.msgtype).header.stamp
+            elapsed = stamp.sec * 1_000_000_000 + stamp.nanosec - start_ns
+            steps.append(int(round(elapsed / period_ns)))     # stamped S + τ_k
+    return steps
+
+
+def killed_member_steps(bag: Path, member: str, names: Sequence[str], start_ns: int,
+                        period_ns: int) -> tuple[int, int]:
+    """
+    Return (its last command's step j, the step s of its last move) for a killed member.
+
+    From stamps only (S + τ_k, S the flight start): j from /<member>/cmd_vel, s the step of
+    the first pose from which the member never moves again.
+    """
+    poses = bag_poses(bag, member, names)
+    last_move = max(j for j in range(1, len(poses))
+                    if not np.array_equal(poses[j][2], poses[j - 1][2]))
+    assert all(np.array_equal(p, poses[-1][2]) for _, _, p in poses[last_move:])
+    elapsed = poses[last_move][1] - start_ns
+    assert elapsed % period_ns == 0, elapsed
+    return max(command_steps(bag, member, start_ns, period_ns)), elapsed // period_ns
+
+
+def stop_bound_steps(command_timeout: float, period_ns: int) -> int:
+    """
+    Return how many steps after its last command's step a member may still move.
+
+    Its command is used from tick j (or j + 1 when it comes late) while younger than
+    command_timeout: at most command_timeout / period + 1 ticks (rcl skips the ticks a
+    busy machine misses, so ticks never come faster than the period on average), one
+    more for a tick jitter, and the pose after the last tick.
+    """
+    return int(np.ceil(command_timeout * 1e9 / period_ns)) + 3
+
+
 def test_realtime_controller_killed_its_uav_stops_others_finish(installed, tmp_path):
-    """SIGKILL one controller: its UAV stops within command_timeout; the bag is complete."""
-    from team_control.bag import read_flight
+    """
+    SIGKILL one controller: its UAV stops within command_timeout; the bag is complete.
+
+    Counted in steps from the bag's stamps (no wall-clock window): uav2 moves until its
+    last command's step j is flown and stops within command_timeout of flight time after.
+    """
+    from team_control.records.bag import read_flight
 
     command_timeout = 0.1   # the simulator's default
     scenario = scenario_copy(tmp_path, CONFIG / 'paper_fig1.yaml', steps=200, time_scale=4.0)
+    period_ns = 20_000_000  # time_scale 4 × dt 1/200
     out = tmp_path / 'fly'
     fly = start_cli(['fly', scenario, '-o', out, '--realtime', '--no-figures'],
                     installed.env(), tmp_path / 'fly.log')
@@ -352,7 +492,6 @@ def test_realtime_controller_killed_its_uav_stops_others_finish(installed, tmp_p
         pids = read_pids(out)
         wait_for_line(out / 'logs' / 'kinematic_simulator.log', 'step 40/200', 60.0, fly)
         os.killpg(pids['processes']['controller_uav2'], signal.SIGKILL)
-        killed_ns = time.time_ns()
         status = fly.wait(120)
     finally:
         stop_process(fly)
@@ -365,24 +504,23 @@ def test_realtime_controller_killed_its_uav_stops_others_finish(installed, tmp_p
     assert flight.complete, flight.problem        # the final step of every member is in
     assert flight.trajectory.x.shape[0] == 201
     names = flight.scenario.names
-    poses = bag_poses(out / 'bag', 'uav2', names)
     # realtime: stamped S + τ_k, S the flight start on the simulator's wall clock
     assert flight.start_ns > 1e18
-    stamps = [stamp - flight.start_ns for _, stamp, _ in poses]
-    assert stamps[-1] == 4_000_000_000
-    # the first pose from which uav2 never moves again
-    last_move = max(j for j in range(1, len(poses))
-                    if not np.array_equal(poses[j][2], poses[j - 1][2]))
-    stopped_at = poses[last_move][0]
-    after_kill = (stopped_at - killed_ns) / 1e9
-    print(f'uav2 stopped {after_kill * 1e3:.0f} ms after the kill (step '
-          f'{stamps[last_move] / 20e6:.0f} of 200); command_timeout {command_timeout} s')
-    assert -0.05 <= after_kill <= command_timeout + 0.1
-    assert all(np.array_equal(p, poses[-1][2]) for _, _, p in poses[last_move:])
-    for name in ('uav1', 'uav3'):    # the others kept flying after the kill
-        others = bag_poses(out / 'bag', name, names)
-        late = [p for received, _, p in others if received > stopped_at]
+    poses = bag_poses(out / 'bag', 'uav2', names)
+    assert poses[-1][1] - flight.start_ns == 200 * period_ns
+    commanded, stopped = killed_member_steps(out / 'bag', 'uav2', names, flight.start_ns,
+                                             period_ns)
+    bound = stop_bound_steps(command_timeout, period_ns)
+    print(f'uav2: last command for step {commanded}, last move at step {stopped} of 200 '
+          f'(at most {bound} steps after: command_timeout {command_timeout} s, '
+          f'period {period_ns / 1e9:g} s)')
+    assert 40 <= commanded < 180                   # killed mid-flight, after step 40
+    assert commanded + 1 <= stopped <= commanded + bound
+    stopped_ns = flight.start_ns + stopped * period_ns
+    for name in ('uav1', 'uav3'):    # the others kept flying after uav2 stopped
+        late = [p for _, stamp, p in bag_poses(out / 'bag', name, names) if stamp > stopped_ns]
         assert len(late) > 10 and not np.array_equal(late[0], late[-1])
+        assert 199 in command_steps(out / 'bag', name, flight.start_ns, period_ns)
     metrics = json.loads((out / 'metrics.json').read_text())
     assert metrics['flight']['mode'] == 'realtime'
     assert metrics['flight']['zero_commands'] > 0
@@ -429,8 +567,11 @@ def test_sigint_to_fly_exits_130_bag_readable_nothing_left(installed, tmp_path):
 IFF_UP, IFF_LOOPBACK = 0x1, 0x8
 SIOCGIFBRDADDR = 0x8919
 PACKET_OUTGOING = 4
-PROBE = b'RTPS-probe'
+PROBE = b'team_control capture probe'   # not RTPS: nobody's DDS takes it for a message
 PROBE_PORT = 9   # discard
+PROBE_GROUP = '239.255.0.1'     # the RTPS discovery group, when an interface has no broadcast
+NETWORK_VARIABLES = ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID', 'ROS_LOCALHOST_ONLY',
+                     'ROS_STATIC_PEERS')
 
 
 def capture_interfaces() -> list[str]:
@@ -470,10 +611,15 @@ def udp_of_frame(frame: bytes) -> tuple[int, int, bytes] | None:
     return sport, dport, frame[offset + 8:]
 
 
-class Capture:
-    """A raw AF_PACKET capture on some interfaces, in a thread, counting DDS-looking UDP."""
+def dds_ports(domain_id: int) -> range:
+    """Return the UDP ports of a ROS domain (RTPS: 7400 + 250 d … + 249)."""
+    return range(7400 + 250 * domain_id, 7400 + 250 * (domain_id + 1))
 
-    def __init__(self, interfaces: list[str], domain_id: int) -> None:
+
+class Capture:
+    """A raw AF_PACKET capture on some interfaces, in a thread, keeping the UDP it sees."""
+
+    def __init__(self, interfaces: list[str]) -> None:
         """Open one raw socket per interface (PermissionError without CAP_NET_RAW)."""
         self.sockets = []
         for name in interfaces:
@@ -481,12 +627,12 @@ class Capture:
             sock.bind((name, 0))
             sock.settimeout(0.2)
             self.sockets.append((name, sock))
-        self.dds_ports = set(range(7400, 7701)) | set(range(7400 + 250 * domain_id,
-                                                            7400 + 250 * (domain_id + 1)))
         self.frames = 0
-        self.probes = 0
-        self.outgoing: list[str] = []
-        self.incoming: list[str] = []
+        self.probes = dict.fromkeys(interfaces, 0)
+        """Our own probe, seen going out on each interface."""
+        self.outgoing: list[tuple[str, int, int, bytes]] = []
+        """(interface, source port, destination port, payload head) of outgoing UDP."""
+        self.incoming_rtps = 0
         self.stop = threading.Event()
         self.threads = [threading.Thread(target=self.loop, args=(name, sock), daemon=True)
                         for name, sock in self.sockets]
@@ -506,7 +652,7 @@ class Capture:
             sock.close()
 
     def loop(self, name: str, sock: socket.socket) -> None:
-        """Receive frames until stopped; note the DDS-looking ones."""
+        """Receive frames until stopped; keep the UDP ones (and our probes)."""
         while not self.stop.is_set():
             try:
                 frame, address = sock.recvfrom(65535)
@@ -519,53 +665,105 @@ class Capture:
             if udp is None:
                 continue
             sport, dport, payload = udp
-            if payload.startswith(PROBE):
-                self.probes += 1
-                continue
-            if payload.startswith(b'RTPS') or dport in self.dds_ports:
-                what = f'{name}: UDP {sport} -> {dport}, payload {payload[:8]!r}'
-                (self.outgoing if address[2] == PACKET_OUTGOING else self.incoming).append(what)
+            if address[2] != PACKET_OUTGOING:
+                self.incoming_rtps += payload.startswith(b'RTPS')
+            elif payload.startswith(PROBE):
+                self.probes[name] += 1
+            else:
+                self.outgoing.append((name, sport, dport, payload[:8]))
+
+    def dds(self, domain_id: int) -> list[str]:
+        """Return the outgoing UDP that is DDS: RTPS messages, or to the domain's ports."""
+        ports = dds_ports(domain_id)
+        return [f'{name}: UDP {sport} -> {dport}, payload {head!r}'
+                for name, sport, dport, head in self.outgoing
+                if head.startswith(b'RTPS') or dport in ports]
 
 
-def send_probe(interface: str) -> str | None:
-    """Send one UDP packet with payload RTPS-probe to the broadcast address of ``interface``."""
+def send_probe(interface: str) -> str:
+    """
+    Send one UDP packet (payload PROBE, to the discard port) out of ``interface``.
+
+    To its IPv4 broadcast address, else (no broadcast address) to the RTPS discovery
+    group through the interface. Returns where it went; fails the test when it cannot
+    be sent, naming why (the capture could not be shown to work there).
+    """
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
         try:
             request = struct.pack('256s', interface.encode()[:15])
-            broadcast = socket.inet_ntoa(fcntl.ioctl(sock.fileno(), SIOCGIFBRDADDR,
-                                                     request)[20:24])
+            target = socket.inet_ntoa(fcntl.ioctl(sock.fileno(), SIOCGIFBRDADDR,
+                                                  request)[20:24])
+            if target == '0.0.0.0':
+                raise OSError('no broadcast address')
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_BROADCAST, 1)
-            sock.sendto(PROBE, (broadcast, PROBE_PORT))
+        except OSError:
+            target = PROBE_GROUP
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_BINDTODEVICE, interface.encode())
+            sock.sendto(PROBE, (target, PROBE_PORT))
         except OSError as error:
-            print(f'capture control: cannot send the probe on {interface}: {error}')
-            return None
-    return broadcast
+            pytest.fail(f'cannot send the capture probe out of {interface} (to {target}): '
+                        f'{error}; without it the capture there is unverified')
+    return target
 
 
-def test_no_dds_packet_leaves_on_non_loopback_interfaces(installed, ros_domain, tmp_path):
-    """During a fly, a raw capture on every non-loopback interface sees no DDS/RTPS packet."""
+def environ_of(pid: int) -> dict[str, str]:
+    """Return the environment of process ``pid`` (from /proc)."""
+    entries = Path(f'/proc/{pid}/environ').read_bytes().split(b'\0')
+    return dict(e.decode(errors='replace').split('=', 1) for e in entries if b'=' in e)
+
+
+def test_no_dds_packet_leaves_on_non_loopback_interfaces(installed, tmp_path):
+    """
+    During a fly, a raw capture on every non-loopback interface sees no DDS/RTPS packet.
+
+    fly runs with ROS_AUTOMATIC_DISCOVERY_RANGE and ROS_DOMAIN_ID unset: its own default
+    (LOCALHOST, a free domain it reserves) is what keeps DDS on the machine. The capture
+    proves it works: a probe it sends out of each interface must be seen there going out.
+    It needs an interface that is up and raw sockets (CAP_NET_RAW); without either the
+    test fails saying so.
+    """
     interfaces = capture_interfaces()
     if not interfaces:
-        pytest.skip('no non-loopback interface is up: nothing to capture on')
+        pytest.fail('no non-loopback network interface is up: the DDS capture needs one to '
+                    'watch (see /sys/class/net)')
     try:
-        capture = Capture(interfaces, ros_domain)
+        capture = Capture(interfaces)
     except PermissionError:
-        pytest.skip('raw AF_PACKET sockets are not permitted here (no CAP_NET_RAW)')
+        pytest.fail('raw AF_PACKET sockets are not permitted: the DDS capture needs '
+                    'CAP_NET_RAW (run as root, or setcap cap_net_raw+ep on the Python '
+                    f'interpreter {sys.executable})')
+    env = installed.env()
+    for name in NETWORK_VARIABLES:
+        env.pop(name, None)
     scenario = scenario_copy(tmp_path, CONFIG / 'paper_fig1.yaml', steps=300)
+    out = tmp_path / 'fly'
     with capture:
-        sent = [send_probe(name) for name in interfaces]
+        targets = {name: send_probe(name) for name in interfaces}
         deadline = time.monotonic() + 3.0
-        while any(sent) and capture.probes == 0 and time.monotonic() < deadline:
+        while not all(capture.probes.values()) and time.monotonic() < deadline:
             time.sleep(0.05)
-        if any(sent):
-            print(f'capture control: probe sent to {[s for s in sent if s]}, seen '
-                  f'{capture.probes} time(s)')
-            assert capture.probes >= 1, 'the capture did not see our own probe packet'
-        else:
-            print('capture control: no probe could be sent; the capture is unverified')
-        result = cli(['fly', scenario, '-o', tmp_path / 'fly', '--no-figures'], installed.env())
+        print(f'capture control: probes to {targets}, seen going out {capture.probes}')
+        unseen = [name for name, seen in capture.probes.items() if not seen]
+        assert not unseen, f'the capture did not see its own probe leave on {unseen}'
+        fly = start_cli(['fly', scenario, '-o', out, '--no-figures'], env,
+                        tmp_path / 'fly.log')
+        try:
+            pids = read_pids(out)
+            children = {name: environ_of(pid) for name, pid in pids['processes'].items()}
+            status = fly.wait(240)
+        finally:
+            stop_process(fly)
         time.sleep(0.5)
-    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
-    print(f'captured {capture.frames} frames on {interfaces}; DDS-looking: outgoing '
-          f'{len(capture.outgoing)}, incoming (other hosts) {len(capture.incoming)}')
-    assert capture.outgoing == [], capture.outgoing[:5]
+    text = (tmp_path / 'fly.log').read_text()
+    assert status == 0, text[-3000:]
+    domain = int(pids['domain_id'])
+    leaked = capture.dds(domain)
+    print(f'captured {capture.frames} frames on {interfaces}, fly in domain {domain}; '
+          f'outgoing UDP {len(capture.outgoing)}, of it DDS {len(leaked)}; incoming RTPS '
+          f'(other hosts) {capture.incoming_rtps}')
+    assert leaked == [], leaked[:5]
+    # the default that kept it on the machine is fly's own: every child got it from fly
+    for name, environ in children.items():
+        assert environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE') == 'LOCALHOST', name
+        assert environ.get('ROS_DOMAIN_ID') == str(domain), name

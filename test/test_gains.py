@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import reference as ref
+from team_control.errors import IllPosedError
 from team_control.numerics.closed_loop import simulate
 from team_control.numerics.cost import team_cost
 from team_control.numerics.euler import solve_euler
@@ -14,7 +15,6 @@ from team_control.numerics.moments import tube_moments, tube_points
 from team_control.numerics.sampled import solve_sampled
 from team_control.numerics.team_lq import laplacian, TeamLQ
 from team_control.numerics.tube import WaypointTube
-from team_control.numerics.wellposed import IllPosedError
 
 
 def tube_of(sc):
@@ -203,7 +203,7 @@ def test_equal_beta_gains_match_laplacian_modes():
 
 
 def closed_form_P(s, w, omega):
-    """Scalar Riccati dP/ds = w − P²/ω, P(0) = 1 (math-notes 'Structure'), for w > 0."""
+    """Scalar Riccati dP/ds = w − P²/ω, P(0) = 1 (docs/math.md §2), for w > 0."""
     a, b = np.sqrt(w / omega), np.sqrt(omega * w)
     th = np.tanh(a * s)
     return b * (1 + b * th) / (b + th)
@@ -211,7 +211,7 @@ def closed_form_P(s, w, omega):
 
 def test_equal_beta_constant_Q_gains_match_closed_form_to_second_order():
     """
-    Equal β, constant Q: the modes are scalar, P(s) has the closed form of math-notes.
+    Equal β, constant Q: the modes are scalar, P(s) has the closed form of docs/math.md §2.
 
     One sampled step of a scalar mode with weight w is exactly
     K = (P_{k+1} + w h/2) / (ω + h P_{k+1} + w h²/3) (stage moments of a constant w), so
@@ -261,17 +261,40 @@ def conjugate_point_scenario(steps=1000):
 
 
 def analytic_escape_time(w, omega, theta=1.0):
-    """θ − s*, s* = (π/2 + arctan(1/√(ω|w|)))/√(|w|/ω) (math-notes 'Well-posedness')."""
+    """θ − s*, s* = (π/2 + arctan(1/√(ω|w|)))/√(|w|/ω) (docs/math.md §2)."""
     s = (np.pi / 2 + np.arctan(1 / np.sqrt(omega * abs(w)))) / np.sqrt(abs(w) / omega)
     return theta - s
 
 
+def euler_mode_escape_time(w, omega, t):
+    """
+    Where the paper's explicit Euler on the difference mode alone stops: the scalar p.
+
+    p(θ) = 1, p_k = p_{k+1} + h (w − p_{k+1}²/ω), declared escaped at t_{k+1} once
+    1 + (h/ω) p_{k+1} ≤ 0 (the step's own stability condition); None if it never does.
+    """
+    p = 1.0
+    for step in range(len(t) - 2, -1, -1):
+        h = t[step + 1] - t[step]
+        if 1.0 + (h / omega) * p <= 0.0:
+            return float(t[step + 1])
+        p += h * (w - p * p / omega)
+    return None
+
+
 @pytest.mark.parametrize('solver', ['exact', 'euler'])
 def test_conjugate_point_rejected_with_analytic_escape_time(solver):
-    """A scenario with a known conjugate point is rejected; escape time within 1 % of θ − t0."""
+    """
+    A scenario with a known conjugate point is rejected at the right control step.
+
+    Exact: within one control step h of the analytic θ − s*. Euler (first order in h, its
+    escape 3 steps from the analytic one at h = 1e-3): at the step where the same scheme
+    run on the scalar difference mode escapes, and within O(h) of the analytic one.
+    """
     sc, (w, omega) = conjugate_point_scenario()
     t_star = analytic_escape_time(w, omega)
     assert 0 < t_star < 1
+    h = (sc.horizon.theta - sc.horizon.t0) / sc.horizon.steps
     tube = tube_of(sc)
     grid = sc.horizon.grid
     with pytest.raises(IllPosedError) as info:
@@ -279,8 +302,14 @@ def test_conjugate_point_rejected_with_analytic_escape_time(solver):
             solve_sampled(TeamLQ.from_scenario(sc), tube_moments(tube, grid), grid)
         else:
             solve_euler(TeamLQ.from_scenario(sc), tube_points(tube, grid))
-    print(solver, 'escape', info.value.escape_time, 'analytic', t_star)
-    assert abs(info.value.escape_time - t_star) < 0.01 * (sc.horizon.theta - sc.horizon.t0)
+    escape = info.value.escape_time
+    mode = euler_mode_escape_time(w, omega, grid)
+    print(solver, 'escape', escape, 'analytic', t_star, 'scalar Euler', mode, 'h', h)
+    if solver == 'exact':
+        assert abs(escape - t_star) <= h
+    else:
+        assert mode is not None and abs(escape - mode) <= h / 2     # the same step
+        assert abs(escape - t_star) <= 10 * h
 
 
 # --------------------------------------------------------------------------------------

@@ -1,23 +1,158 @@
-"""The numerics never import rclpy; the offline command line does not need ROS."""
+"""
+Each folder has one job, and the imports say so (README "Layout").
 
+| package  | may import (of team_control)                     | never                   |
+|----------|--------------------------------------------------|-------------------------|
+| numerics | numerics, scenario, errors                       | rclpy, contract, ros, … |
+| contract | contract, numerics, scenario, errors             | rclpy, ros, records, …  |
+| records  | records, contract, numerics, scenario(_loader), … | rclpy, ros, flight      |
+| ros      | ros, contract, numerics, scenario(_loader), …     | records, flight         |
+| flight   | flight, records, contract, ros.topics, …         | the node modules of ros |
+
+Every module of ``ros`` imports rclpy or a ROS message package (it is the ROS side);
+no module outside ``ros`` and ``flight`` loads rclpy (checked by importing them).
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
 import pkgutil
 import subprocess
 import sys
 
-import team_control.numerics
+import pytest
+import team_control
+
+PACKAGE = Path(team_control.__file__).parent
+ROS_MESSAGES = ('rclpy', 'builtin_interfaces', 'std_msgs', 'geometry_msgs', 'std_srvs',
+                'diagnostic_msgs', 'visualization_msgs', 'rosgraph_msgs', 'rcl_interfaces')
+TOP = {'scenario', 'scenario_loader', 'errors', 'cli', 'testing'}
+
+ALLOWED = {
+    'numerics': {'numerics', 'scenario', 'errors'},
+    'contract': {'contract', 'numerics', 'scenario', 'errors'},
+    'records': {'records', 'contract', 'numerics', 'scenario', 'scenario_loader', 'errors'},
+    'ros': {'ros', 'contract', 'numerics', 'scenario', 'scenario_loader', 'errors'},
+    'flight': {'flight', 'records', 'contract', 'numerics', 'scenario', 'scenario_loader',
+               'errors', 'ros.topics'},
+}
 
 
-def test_numerics_and_offline_cli_do_not_import_rclpy():
-    """Import every numerics module and the offline CLI path; rclpy must stay unloaded."""
-    modules = [f'team_control.numerics.{m.name}'
-               for m in pkgutil.iter_modules(team_control.numerics.__path__)]
-    modules += ['team_control.cli', 'team_control.scenario_loader', 'team_control.run_dir',
-                'team_control.bag',
-                'team_control.figures', 'team_control.trajectory_csv', 'team_control.plan_file']
-    code = ('import sys\n' + ''.join(f'import {m}\n' for m in modules)
-            + "print(sorted(k for k in sys.modules if k.split('.')[0] in "
-              "('rclpy', 'rosidl_runtime_py', 'std_msgs', 'geometry_msgs')))")
+def modules() -> dict[str, Path]:
+    """Return every module of the package: dotted name below team_control → file."""
+    out = {}
+    for path in PACKAGE.rglob('*.py'):
+        parts = path.relative_to(PACKAGE).with_suffix('').parts
+        out['.'.join(p for p in parts if p != '__init__') or '__init__'] = path
+    return out
+
+
+def imports(path: Path) -> tuple[set[str], set[str]]:
+    """
+    Return (team_control modules, other top-level packages) that ``path`` imports.
+
+    ``from team_control.x import y`` counts as x.y (y a module or a name of x); the
+    package's own ``__version__`` is everybody's.
+    """
+    ours, others = set(), set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        names = []
+        if isinstance(node, ast.Import):
+            names = [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names = [f'{node.module}.{alias.name}' for alias in node.names]
+        for name in names:
+            if name.startswith('team_control.'):
+                if name != 'team_control.__version__':
+                    ours.add(name[len('team_control.'):])
+            elif name != 'team_control':
+                others.add(name.split('.')[0])
+    return ours, others
+
+
+def allowed(package: str, target: str) -> bool:
+    """Return whether a module of ``package`` may import team_control.``target``."""
+    for rule in ALLOWED[package]:
+        if target == rule or target.startswith(rule + '.'):
+            return True
+    return False
+
+
+@pytest.mark.parametrize('package', sorted(ALLOWED))
+def test_each_package_imports_only_what_its_job_allows(package):
+    """The table of the module docstring, on every import statement (also inside functions)."""
+    found = [(name, path) for name, path in modules().items()
+             if name == package or name.startswith(package + '.')]
+    assert found, package
+    wrong = []
+    for name, path in found:
+        ours, others = imports(path)
+        wrong += [f'{name} imports team_control.{target}' for target in sorted(ours)
+                  if not allowed(package, target)]
+        if package in ('numerics', 'contract', 'records'):
+            wrong += [f'{name} imports {other}' for other in sorted(others & set(ROS_MESSAGES))]
+    assert not wrong, '\n'.join(wrong)
+
+
+def test_ros_holds_only_the_ros_side():
+    """Every module of ros/ imports rclpy or a ROS message package."""
+    plain = [name for name, path in modules().items()
+             if name.startswith('ros.') and not (imports(path)[1] & set(ROS_MESSAGES))]
+    assert plain == [], f'rclpy-free modules in ros/: {plain} (they belong in contract/)'
+
+
+def test_every_exception_the_cli_maps_lives_in_errors():
+    """No module but errors.py defines an Exception subclass the command line maps."""
+    mapped = {'BadInput', 'ScenarioError', 'IllPosedError', 'TubeInfeasible', 'FlightBagError',
+              'PlanMessageError', 'FlightFailed', 'Interrupted'}
+    defined = {}
+    for name, path in modules().items():
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ClassDef) and node.name in mapped:
+                defined.setdefault(node.name, []).append(name)
+    assert defined == {cls: ['errors'] for cls in mapped}
+
+
+def test_numerics_contract_records_and_offline_cli_do_not_import_rclpy():
+    """Import them all in a fresh interpreter; rclpy and the message packages stay unloaded."""
+    names = [f'team_control.{name}' for name in modules()
+             if name.split('.')[0] in ('numerics', 'contract', 'records')
+             or name in ('cli', 'scenario_loader')]
+    code = ('import sys\n' + ''.join(f'import {m}\n' for m in names)
+            + f'print(sorted(k for k in sys.modules if k.split(".")[0] in {ROS_MESSAGES!r}))')
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                          check=True).stdout.strip()
-    assert len(modules) > 15
+    assert len(names) > 25
     assert out == '[]', out
+
+
+def test_the_package_list_of_setup_finds_every_folder():
+    """setup.py packages every folder with modules (a moved module must still install)."""
+    found = {m.name for m in pkgutil.walk_packages([str(PACKAGE)], prefix='')
+             if m.ispkg}
+    assert {'numerics', 'contract', 'records', 'ros', 'flight'} <= found
+    assert TOP <= {name for name in modules() if '.' not in name}
+
+
+def test_the_readme_layout_matches_the_tree():
+    """Every module of the package is named in README "Layout", and every name there exists."""
+    import re
+
+    readme = (PACKAGE.parent / 'README.md').read_text()
+    block = readme[readme.index('## Layout'):]
+    block = block[block.index('```') + 3:]
+    block = block[:block.index('```')]
+    listed, folder = set(), ''
+    for line in block.splitlines():
+        indent = len(line) - len(line.lstrip())
+        entry = line.strip().split('  ')[0]
+        if indent == 2 and entry.endswith('/'):
+            folder = entry
+        elif indent in (2, 4):
+            prefix = folder if indent == 4 else ''
+            listed |= {prefix + name for name in re.findall(r'\w+\.py', entry)}
+    tree = {str(path.relative_to(PACKAGE)) for path in PACKAGE.rglob('*.py')
+            if path.name != '__init__.py'}
+    assert sorted(tree - listed) == [], 'modules missing from README "Layout"'
+    assert sorted(listed - tree) == [], 'README "Layout" names modules that do not exist'

@@ -2,16 +2,22 @@
 
 from __future__ import annotations
 
-from geometry_msgs.msg import PoseArray, PoseStamped
+from pathlib import Path
+
+from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
 import numpy as np
 import pytest
 from rclpy.node import Node
 from scenario_files import offline, scenario_copy
+from std_msgs.msg import Float64MultiArray
 from team_control.ros import topics
 from team_control.ros.stamps import time_msg
 from team_control.testing import team_flight
+import yaml
 
 pytestmark = pytest.mark.ros
+
+CONFIG = Path(__file__).resolve().parents[1] / 'config'
 
 
 def test_lockstep_in_process_equals_simulate(tmp_path):
@@ -43,16 +49,40 @@ def test_controller_before_planner_waits_and_late_controller_joins(tmp_path, cap
     """
     Start a controller before the planner and another one late.
 
-    The early controller waits (saying so once); the simulator waits for the controller
-    that joins late; the flight is still exactly the offline one.
+    Before the plan the early controller is sent poses and another member's gains on its
+    own gains topic: it takes no plan, commands nothing and says it is waiting for the
+    plan once, however many poses come. The simulator waits for the controller that
+    joins late; the flight is still exactly the offline one.
     """
+    from team_control.ros.plan_codec import encode_gains
+
     path = scenario_copy(tmp_path, 'paper_fig1.yaml', steps=100)
+    expected, plan = offline(path)
     with team_flight(path, start=False) as flight:
         early = flight.start_controller('uav1')
-        flight.spin_until(lambda: False, timeout=0.5)
-        assert early.plan is None
+        listener = flight.add(CommandListener(flight, plan.scenario.names))
+        meddler = flight.add(Node('meddler', context=flight.context))
+        foreign = meddler.create_publisher(Float64MultiArray, topics.gains_topic('uav1'),
+                                           topics.LATCHED)
+        foreign.publish(encode_gains(plan, plan.scenario.names.index('uav2')))
+        poses = meddler.create_publisher(PoseArray, topics.TEAM_POSES, topics.STATE)
+        for _ in range(5):
+            msg = PoseArray()
+            msg.header.frame_id = topics.WORLD_FRAME
+            msg.header.stamp = time_msg(0)
+            msg.poses = [PoseStamped().pose for _ in plan.scenario.names]
+            poses.publish(msg)
+            flight.spin_until(lambda: False, timeout=0.1)
+        flight.spin_until(lambda: early.dropped['bad_plan'] >= 1
+                          and early.dropped['before_plan'] >= 5, timeout=5.0)
+        assert early.dropped['bad_plan'] == 1, dict(early.dropped)    # uav2's gains refused
+        assert early.dropped['before_plan'] == 5, dict(early.dropped)  # every pose, unused
+        assert early.plan is None and early.book is None
+        assert early.commands == 0 and listener.received == []
+        flight.remove(meddler)
         flight.start_planner()
         assert flight.spin_until(lambda: early.plan is not None, timeout=10)
+        assert early.plan.member == 'uav1' and early.plan.info.plan_id == plan.plan_id
         flight.start_controller('uav2')
         sim = flight.start_simulator()
         flight.spin_until(lambda: False, timeout=1.0)
@@ -60,38 +90,149 @@ def test_controller_before_planner_waits_and_late_controller_joins(tmp_path, cap
         late = flight.start_controller('uav3')
         flown = flight.fly(timeout=60)
         assert late.plan is not None and late.commands == 100
-    expected, _ = offline(path)
     assert np.abs(flown.x - expected.x).max() <= 1e-9
     err = capfd.readouterr().err
+    # the constructor's line, then the one said when poses come before the plan: once
     assert err.count('controller of uav1: waiting for the plan') == 1
+    # (the late uav3 may say it too: /team/poses can reach it before its gains)
+    assert err.count('[uav1.uav_controller]: poses arrive but no plan yet') == 1, err
+    assert err.count('ignoring gains of uav2 on my topic') == 1
 
 
-def test_planner_restart_with_a_new_plan_is_taken_whole(tmp_path):
+class CommandListener(Node):
+    """Records every /<member>/cmd_vel of ``names``: (member, stamp ns, (vx, vy, vz), frame)."""
+
+    def __init__(self, flight, names) -> None:
+        """Subscribe (reliable, as the simulator) to the command topic of every member."""
+        super().__init__('command_listener', context=flight.context)
+        self.received: list[tuple[str, int, tuple[float, float, float], str]] = []
+        for name in names:
+            self.create_subscription(TwistStamped, topics.cmd_topic(name),
+                                     lambda msg, name=name: self.take(name, msg), topics.STATE)
+
+    def take(self, name: str, msg: TwistStamped) -> None:
+        """Keep one command."""
+        v = msg.twist.linear
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        self.received.append((name, stamp, (v.x, v.y, v.z), msg.header.frame_id))
+
+    def of(self, name: str, since: int = 0) -> dict[int, np.ndarray]:
+        """Return stamp ns → velocity (m/s) of ``name``'s commands (from message ``since``)."""
+        out: dict[int, np.ndarray] = {}
+        for member, stamp, v, _ in self.received[since:]:
+            if member == name:
+                assert stamp not in out or np.array_equal(out[stamp], v), 'two commands differ'
+                out[stamp] = np.array(v)
+        return out
+
+
+def test_cmd_vel_is_in_metres_per_second_at_other_scales(tmp_path):
     """
-    Restart the planner with another scenario.
+    time_scale 4, length_scale 2.5: /<member>/cmd_vel = u · 2.5 / 4 m/s, stamped 4·(t_k − t0) s.
 
-    Every controller switches to the new plan id, and the flight equals the new
-    scenario's offline closed loop (nothing of the old).
+    u is ``simulate``'s control in plan units (every shipped config has both scales 10,
+    where a unit bug in the command cannot show).
+    """
+    time_scale, length_scale = 4.0, 2.5
+    path = scenario_copy(tmp_path, 'paper_fig1.yaml', steps=100, time_scale=time_scale,
+                         length_scale=length_scale)
+    expected, _ = offline(path)
+    names = expected.names
+    with team_flight(path) as flight:
+        listener = flight.add(CommandListener(flight, names))
+        flown = flight.fly(timeout=60)
+        flight.spin_until(lambda: len(listener.received) >= 3 * 100, timeout=5.0)
+    assert np.abs(flown.x - expected.x).max() <= 1e-9
+    assert {frame for *_, frame in listener.received} == {topics.WORLD_FRAME}
+    stamps = [int(round(time_scale * (t - expected.t[0]) * 1e9)) for t in expected.t[:-1]]
+    for i, name in enumerate(names):
+        commands = listener.of(name)
+        assert sorted(commands) == stamps, name
+        metres_per_second = np.array([commands[s] for s in stamps])
+        assert np.abs(metres_per_second[:, 2]).max() == 0.0
+        u = expected.u[:, i, :]
+        assert np.abs(u).max() > 0.1
+        # to 1e-9, as the flight equals simulate (a unit error is a factor, e.g. 2.56)
+        np.testing.assert_allclose(metres_per_second[:, :2], u * length_scale / time_scale,
+                                   rtol=0.0, atol=1e-9)
+
+
+def second_roster(directory, steps: int):
+    """
+    Write a scenario with another roster and grid than paper_fig1: uav2 and uav4 only.
+
+    uav4 flies uav3's data of paper_fig1; ``steps`` steps over the same horizon.
+    """
+    data = yaml.safe_load((CONFIG / 'paper_fig1.yaml').read_text())
+    members = {m['name']: m for m in data['members']}
+    data['name'] = 'paper_fig1_uav2_uav4'
+    data['members'] = [members['uav2'], dict(members['uav3'], name='uav4')]
+    data['kappa'] = [[0.0, 1.10], [1.10, 0.0]]
+    data['horizon']['steps'] = steps
+    path = directory / 'second.yaml'
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def test_planner_restart_mid_flight_with_another_roster_and_grid(tmp_path):
+    """
+    Restart the planner mid-flight with another roster (uav2, uav4) and grid (60 steps).
+
+    What must happen:
+    - the controller of uav2 (in both rosters) takes the new plan whole (plan id, roster,
+      grid; the old flight's start refused) and sends no command on the old flight;
+      uav1 and uav3 (not in the new roster) keep the old plan;
+    - the old simulator refuses the new plan (another roster) and flies on no step: it
+      waits for uav2, and what it flew up to there is the old plan's offline flight;
+    - a simulator of the new scenario and uav4's controller fly the new plan, exactly
+      its offline closed loop (nothing of the old plan in it).
     """
     first = scenario_copy(tmp_path, 'paper_fig1.yaml', steps=100)
-    second_dir = tmp_path / 'second'
-    second_dir.mkdir()
-    second = scenario_copy(second_dir, 'paper_fig3.yaml', steps=100)
-    _, plan_a = offline(first)
-    expected, plan_b = offline(second)
+    second = second_roster(tmp_path, steps=60)
+    expected_a, plan_a = offline(first)
+    expected_b, plan_b = offline(second)
     assert plan_a.plan_id != plan_b.plan_id
     with team_flight(first, start=False) as flight:
         flight.start_planner()
-        controllers = [flight.start_controller(name) for name in ('uav1', 'uav2', 'uav3')]
-        assert flight.spin_until(lambda: all(c.plan is not None for c in controllers), 10)
-        assert {c.plan.info.plan_id for c in controllers} == {plan_a.plan_id}
-        flight.start_planner(second)
-        assert flight.spin_until(lambda: all(c.plan.info.plan_id == plan_b.plan_id
-                                             for c in controllers), 10)
+        controllers = {name: flight.start_controller(name) for name in ('uav1', 'uav2', 'uav3')}
+        listener = flight.add(CommandListener(flight, ('uav1', 'uav2', 'uav3', 'uav4')))
+        old = flight.start_simulator()
+        assert flight.spin_until(lambda: old.step >= 30, timeout=30)
+        assert {c.plan.info.plan_id for c in controllers.values()} == {plan_a.plan_id}
+
+        flight.start_planner(second)                      # mid-flight
+        uav2 = controllers['uav2']
+        assert flight.spin_until(lambda: uav2.plan.info.plan_id == plan_b.plan_id
+                                 and uav2.ready, timeout=10)
+        switched_at = len(listener.received)
+        flight.spin_until(lambda: False, timeout=1.5)     # > the simulator's resend_period
+        stalled_at = old.step
+        flight.spin_until(lambda: False, timeout=1.0)
+        assert 30 <= stalled_at == old.step < 100, 'the old simulator must not fly on'
+        assert old.plan_id == plan_a.plan_id
+        # uav2: the new plan whole, and nothing commanded on the old flight since
+        assert uav2.book.roster == ('uav2', 'uav4') and uav2.units.steps == 60
+        assert uav2.plan.gains.steps == 60 and np.array_equal(uav2.plan.gains.t,
+                                                              plan_b.gains.t)
+        assert uav2.start_ns is None and uav2.dropped['other_plan_start'] >= 1
+        assert listener.of('uav2', since=switched_at) == {}
+        for name in ('uav1', 'uav3'):
+            assert controllers[name].plan.info.plan_id == plan_a.plan_id
+        flown_a = old.trajectory()
+        assert flown_a.x.shape[0] == stalled_at + 1
+        assert np.abs(flown_a.x - expected_a.x[:stalled_at + 1]).max() <= 1e-9
+
+        flight.remove(old)
         flight.scenario = second
-        flight.start_simulator()
-        flown = flight.fly(timeout=60)
-    assert np.abs(flown.x - expected.x).max() <= 1e-9
+        new = flight.start_simulator()
+        flight.start_controller('uav4')
+        flown_b = flight.fly(timeout=60)
+        assert new.plan_id == plan_b.plan_id
+        for name in ('uav1', 'uav3'):     # they refused the new flight's start
+            assert controllers[name].dropped['other_plan_start'] >= 1
+    assert flown_b.x.shape == expected_b.x.shape == (61, 2, 2)
+    assert np.abs(flown_b.x - expected_b.x).max() <= 1e-9
+    assert np.abs(flown_b.u - expected_b.u).max() <= 1e-9
 
 
 def test_bad_poses_are_dropped_counted_and_never_used(tmp_path):
@@ -113,9 +254,15 @@ def test_bad_poses_are_dropped_counted_and_never_used(tmp_path):
         assert dropped.get('wrong_frame', 0) >= 1, (name, dropped)
 
 
-def test_team_poses_with_an_unknown_member_are_dropped(tmp_path):
-    """A /team/poses message whose members do not match the plan is dropped, counted."""
-    path = scenario_copy(tmp_path, 'paper_fig1.yaml', steps=50)
+def test_bad_team_poses_are_dropped_counted_and_never_used(tmp_path):
+    """
+    Inject /team/poses with an extra member, with NaN and with ±inf (the PoseArray path).
+
+    The NaN and inf messages have the plan's roster, the world frame and the stamp of the
+    simulator's next step, so they come before that step's real poses: every controller
+    drops and counts them (unknown_member, not_finite); the flight is unchanged.
+    """
+    path = scenario_copy(tmp_path, 'paper_fig1.yaml', steps=100)
     with team_flight(path, pose_source='team') as flight:
         injector = flight.add(bad_pose_injector(flight, team=True))
         flown = flight.fly(timeout=60)
@@ -123,7 +270,10 @@ def test_team_poses_with_an_unknown_member_are_dropped(tmp_path):
         assert injector.sent > 0
     expected, _ = offline(path)
     assert np.abs(flown.x - expected.x).max() <= 1e-9
+    assert np.abs(flown.u - expected.u).max() <= 1e-9
     assert all(c.get('unknown_member', 0) >= 1 for c in counts), counts
+    # three non-finite messages (NaN, +inf, -inf) per injection
+    assert all(c.get('not_finite', 0) >= 3 for c in counts), counts
 
 
 def bad_pose_injector(flight, team: bool = False) -> Node:
@@ -133,17 +283,28 @@ def bad_pose_injector(flight, team: bool = False) -> Node:
     pose_pub = node.create_publisher(PoseStamped, topics.pose_topic('uav2'), topics.STATE)
     team_pub = node.create_publisher(PoseArray, topics.TEAM_POSES, topics.STATE)
 
+    def team_message(stamp, members: int, bad: tuple[int, str, float] | None = None):
+        msg = PoseArray()
+        msg.header.frame_id = topics.WORLD_FRAME
+        msg.header.stamp = stamp
+        msg.poses = [PoseStamped().pose for _ in range(members)]
+        if bad is not None:
+            member, axis, value = bad
+            setattr(msg.poses[member].position, axis, value)
+        return msg
+
     def inject() -> None:
         sim = flight.simulator
         if sim is None or not sim.started or sim.finished:
             return
         stamp = time_msg(sim.units.stamp_ns(sim.step))
         if team:
-            msg = PoseArray()
-            msg.header.frame_id = topics.WORLD_FRAME
-            msg.header.stamp = stamp
-            msg.poses = [PoseStamped().pose for _ in range(len(sim.scenario.names) + 1)]
-            team_pub.publish(msg)
+            m = len(sim.scenario.names)
+            team_pub.publish(team_message(stamp, m + 1))
+            ahead = time_msg(sim.units.stamp_ns(min(sim.step + 1, sim.units.steps)))
+            for bad in ((0, 'x', float('nan')), (m - 1, 'y', float('inf')),
+                        (1, 'x', float('-inf'))):
+                team_pub.publish(team_message(ahead, m, bad))
         else:
             nan = PoseStamped()
             nan.header.frame_id = topics.WORLD_FRAME

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import array
+import dataclasses
 
 import numpy as np
 import pytest
@@ -10,12 +11,12 @@ from rclpy.serialization import deserialize_message, serialize_message
 import reference as ref
 from scenario_files import scenario_copy
 from std_msgs.msg import Float64MultiArray
+from team_control.contract.plan_info import filter_settings
+from team_control.contract.units import Units
 from team_control.numerics.plan import make_plan
 from team_control.numerics.safety_filter import FilterSettings, TeamSafety
-from team_control.ros.conversions import Units
 from team_control.ros.plan_codec import (decode_gains, decode_tube, encode_gains, encode_tube,
                                          GRID_ONLY, PlanInfo, PlanMessageError, SAMPLES)
-from team_control.ros.plan_info import filter_settings
 from team_control.ros.stamps import time_msg
 from team_control.scenario_loader import load_scenario
 import yaml
@@ -23,8 +24,25 @@ import yaml
 
 @pytest.fixture(scope='module')
 def plan():
-    """Plan paper Figure 1 with 40 steps (a small 2-D plan)."""
-    return make_plan(ref.paper_fig1(40))
+    """Plan paper Figure 1 with 40 steps (a small 2-D plan), on the dense path (its layout)."""
+    return make_plan(dataclasses.replace(ref.paper_fig1(40), planner_path='dense'))
+
+
+def test_structured_gains_message_is_the_structured_form():
+    """Auto takes per_axis for Figure 1 (round tube): the message is that form, not dense rows."""
+    auto = make_plan(ref.paper_fig1(40))
+    assert auto.gains.path == 'per_axis'
+    msg = wire(encode_gains(auto, 1))
+    assert msg.layout.dim[1].label == 'layout:per_axis'
+    assert [d.label for d in msg.layout.dim[2:]] == ['array:R:2x2', 'array:K:2x40x3',
+                                                     'array:k:2x40']
+    got = decode_gains(msg)
+    X = np.arange(6.0)
+    assert np.array_equal(got.gains.command(7, X), auto.gains.member(1).command(7, X))
+    broken = wire(encode_gains(auto, 1))
+    broken.layout.dim[3].label = 'array:K:2x39x3'
+    with pytest.raises(PlanMessageError):
+        decode_gains(broken)
 
 
 def wire(msg: Float64MultiArray) -> Float64MultiArray:
@@ -166,7 +184,7 @@ def test_malformed_gains_are_rejected(plan, damage, reason):
 
 
 def test_units_round_trip_and_step_stamps(plan):
-    """Plan units ↔ metres and seconds, and step ↔ stamp, as interfaces §4 defines them."""
+    """Plan units ↔ metres and seconds, and step ↔ stamp, as docs/interface.md §4 defines them."""
     info = PlanInfo.of(plan)
     units = Units.of(info, 2)
     assert units.period_ns == 10_000_000 * 25        # 10 s over 40 steps

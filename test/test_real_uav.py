@@ -341,7 +341,7 @@ def test_fly_external_flies_the_stand_ins(installed, tmp_path):  # noqa: F811
     assert error <= TERMINAL_TOLERANCE['barrier']
     assert pairwise_min(x[t >= start_ns / 1e9]) >= sc.min_separation
     # the bag: complete, resampled at the steps, the same end as the stand-ins' paths
-    from team_control.bag import read_flight
+    from team_control.records.bag import read_flight
 
     record = read_flight(out / 'bag')
     assert record.complete, record.problem

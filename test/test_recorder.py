@@ -1,5 +1,5 @@
 """
-flight_recorder (a real subprocess) and team_control.bag, against an in-process publisher.
+flight_recorder (a real subprocess) and team_control.records.bag, against an in-process publisher.
 
 The publisher is a node of its own rclpy Context that plays a flight of paper_fig1 at
 20 steps: the plan (tube and gains, latched), then for every step the members' poses
@@ -30,7 +30,7 @@ import time
 import numpy as np
 import pytest
 from scenario_files import offline, scenario_copy
-from team_control.figures import FIGURE_NAMES
+from team_control.records.figures import FIGURE_NAMES
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -90,7 +90,7 @@ class Player:
     """In-process publisher of a flight: own Context, node and executor."""
 
     def __init__(self, plan, trajectory, domain: int, finals: bool = True) -> None:
-        """Create the node and every publisher of interfaces.md §4."""
+        """Create the node and every publisher of docs/interface.md §4."""
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
         import rclpy
@@ -187,8 +187,8 @@ class Player:
 
     def publish_steps(self, steps: range) -> None:
         """Publish /clock, poses, /team/poses and commands of ``steps`` (CDR, as the nodes do)."""
-        from team_control.ros import wire
-        from team_control.ros.conversions import Units
+        from team_control.contract import cdr
+        from team_control.contract.units import Units
 
         from team_control.numerics.gains import feedback
 
@@ -197,18 +197,18 @@ class Player:
         gains = self.plan.gains
         for k in steps:
             stamp_ns = units.stamp_ns(k)
-            self.clock.publish(wire.encode(wire.clock(stamp_ns)))
+            self.clock.publish(cdr.encode(cdr.clock(stamp_ns)))
             for i, pub in enumerate(self.poses):
-                pub.publish(wire.encode(units.pose(x[k, i], stamp_ns)))
+                pub.publish(cdr.encode(units.pose(x[k, i], stamp_ns)))
             metres = np.array([units.metres(xi) for xi in x[k]])
-            self.team.publish(wire.encode(wire.pose_array(stamp_ns, 'world', metres)))
+            self.team.publish(cdr.encode(cdr.pose_array(stamp_ns, 'world', metres)))
             if k < len(u):
                 lq = feedback(gains.K[k], gains.k[k], x[k].ravel()).reshape(u[k].shape)
                 for i, pub in enumerate(self.cmds):
-                    pub.publish(wire.encode(units.command(u[k, i], wire.stamp(stamp_ns))))
+                    pub.publish(cdr.encode(units.command(u[k, i], cdr.stamp(stamp_ns))))
                     if self.log.active[k, i]:
-                        self.nominal[i].publish(wire.encode(units.command(
-                            lq[i], wire.stamp(stamp_ns))))
+                        self.nominal[i].publish(cdr.encode(units.command(
+                            lq[i], cdr.stamp(stamp_ns))))
             if k == STEPS - 1 and self.finals:
                 for i, name in enumerate(self.names):
                     self.diagnostics.publish(self.diagnostic(
@@ -340,7 +340,8 @@ def test_bag_layout_with_rosbags(full_bag, flight, scenario_file):
     plan, _ = flight
     names = plan.scenario.names
     expected = expected_counts(player, STEPS + 1)
-    assert 'recording 19 topics to' in log   # 17 + /team/flight_start, /team/stopped
+    # 17 + /team/flight_start, /team/stopped, /team/flight_status
+    assert 'recording 20 topics to' in log
     assert f'bag closed: {sum(expected.values())} messages' in log
     meta = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert meta['version'] == 9
@@ -375,7 +376,7 @@ def test_bag_layout_with_rosbags(full_bag, flight, scenario_file):
 
 def test_bag_decodes_with_mcap_reader(full_bag, flight):
     """The independent mcap + mcap_ros2 reader decodes poses and gains to the published values."""
-    from team_control.ros.conversions import Units
+    from team_control.contract.units import Units
     from team_control.ros.plan_codec import encode_gains
 
     path = full_bag[0]
@@ -400,7 +401,7 @@ def test_bag_decodes_with_mcap_reader(full_bag, flight):
 
 def test_read_flight_equals_published(full_bag, flight):
     """read_flight gives back trajectory, plan id, cost, mode, diagnostics and filter counts."""
-    from team_control.bag import flight_metrics, read_flight
+    from team_control.records.bag import flight_metrics, read_flight
 
     path, player = full_bag[0], full_bag[4]
     plan, trajectory = flight
@@ -432,7 +433,7 @@ def test_read_flight_equals_published(full_bag, flight):
 def test_recorder_waits_for_the_controllers_final_status_at_most_2_s(
         ros_domain, flight, scenario_file, tmp_path):
     """Without the controllers' final statuses the recorder still closes, 2 s after the poses."""
-    from team_control.bag import read_flight
+    from team_control.records.bag import read_flight
 
     plan, trajectory = flight
     player = Player(plan, trajectory, ros_domain, finals=False)
@@ -463,7 +464,7 @@ def test_reading_a_bag_needs_no_ros_message_packages(full_bag, flight):
     """read_flight + flight_metrics in a fresh interpreter: rclpy and messages stay unloaded."""
     plan, _ = flight
     code = ('import sys\n'
-            'from team_control.bag import flight_metrics, read_flight\n'
+            'from team_control.records.bag import flight_metrics, read_flight\n'
             f'metrics = flight_metrics(read_flight({str(full_bag[0])!r}))\n'
             "print(metrics['plan_id'], sorted(k for k in sys.modules if k.split('.')[0] in "
             "('rclpy', 'rosidl_runtime_py', 'std_msgs', 'geometry_msgs')))")
@@ -495,7 +496,7 @@ def test_report_and_plot_on_the_bag(full_bag, tmp_path, flight):
 @pytest.mark.parametrize('stop', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
 def test_signal_mid_recording_keeps_everything(player, scenario_file, tmp_path, stop):
     """A signal mid-flight: exit 0, a valid bag with every acknowledged message, report works."""
-    from team_control.bag import read_flight
+    from team_control.records.bag import read_flight
 
     flown = 10
     out = tmp_path / 'bag'
@@ -592,8 +593,8 @@ def write_pose_bag(path: Path, scenario_file: Path, trajectory, skip: set[tuple[
     """Write a bag of poses with rosbags alone (no ROS graph), leaving out (step, member)."""
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import get_typestore, Stores
-    from team_control.bag import CUSTOM_SCENARIO
-    from team_control.ros.conversions import Units
+    from team_control.records.bag import CUSTOM_SCENARIO
+    from team_control.contract.units import Units
     from team_control.scenario_loader import load_scenario
 
     store = get_typestore(Stores.ROS2_JAZZY)
@@ -623,7 +624,8 @@ def write_pose_bag(path: Path, scenario_file: Path, trajectory, skip: set[tuple[
 
 def test_read_flight_names_a_lost_pose(scenario_file, flight, tmp_path):
     """A pose lost mid-flight: the trajectory stops before it and the problem names it."""
-    from team_control.bag import flight_metrics, FlightBagError, read_flight
+    from team_control.records.bag import flight_metrics, read_flight
+    from team_control.errors import FlightBagError
 
     plan, trajectory = flight
     write_pose_bag(tmp_path / 'lost', scenario_file, trajectory, skip={(7, 2)})
@@ -644,9 +646,9 @@ def test_read_flight_names_a_lost_pose(scenario_file, flight, tmp_path):
 
 
 def test_reading_a_bag_does_not_import_rclpy(scenario_file, flight, tmp_path):
-    """report/plot of a bag need no ROS graph: team_control.bag never imports rclpy."""
+    """report/plot of a bag need no ROS graph: team_control.records.bag never imports rclpy."""
     write_pose_bag(tmp_path / 'bag', scenario_file, flight[1], skip=set())
-    code = ('import sys; from pathlib import Path; from team_control import run_dir; '
+    code = ('import sys; from pathlib import Path; from team_control.records import run_dir; '
             f'run_dir.read_metrics(Path({str(tmp_path / "bag")!r})); '
             f'run_dir.read_record(Path({str(tmp_path / "bag")!r})); '
             "print('rclpy' in sys.modules)")

@@ -753,9 +753,11 @@ def assert_bit_identical_and_optimal(data: dict) -> Trajectory:
     Fly ``data`` with and without the filter: same flight bit for bit, J = V(t0, X0).
 
     Both fly the same plan's gains (``simulate_plan`` with ``filter: barrier``, and the
-    plain ``simulate_team``); returns the LQ trajectory.
+    plain ``simulate_team``); returns the LQ trajectory. On the dense path, where the
+    filter's per-member rows and the team product are the same arithmetic (a structured
+    path computes the team command in its own coordinates: equal to ~1e-15, not bits).
     """
-    plan = make_plan(scenario_from_dict(data))
+    plan = make_plan(scenario_from_dict({**data, 'planner_path': 'dense'}))
     sc = plan.scenario
     assert sc.safety.enabled
     filtered = simulate_plan(plan)
@@ -785,7 +787,8 @@ def test_fig1_filter_is_inert_until_the_lq_breaks_a_pair_half():
     (computed here from the formula), and the filter acts on exactly that step.
     """
     data = slack(paper_fig1())
-    plan = make_plan(scenario_from_dict(data))
+    # the dense path: the team product and the members' rows are the same arithmetic
+    plan = make_plan(scenario_from_dict({**data, 'planner_path': 'dense'}))
     sc = plan.scenario
     lq = simulate_team(plan.gains, sc.starts, sc.names).trajectory
     filtered = simulate_plan(plan)

@@ -38,8 +38,8 @@ from team_control.numerics.metrics import run_metrics
 from team_control.numerics.plan import make_plan
 from team_control.numerics.safety_filter import FilterSettings, SafetyFilter
 from team_control.scenario_loader import load_scenario
-from test_fly import (cli, installed, read_pids, start_cli,  # noqa: F401 - installed: fixture
-                      stop_process, wait_for_line)
+from test_fly import (cli, installed, killed_member_steps,  # noqa: F401 - installed: fixture
+                      read_pids, start_cli, stop_bound_steps, stop_process, wait_for_line)
 import yaml
 
 SAFETY = {'filter': 'barrier', 'max_speed': 3.0}
@@ -210,7 +210,7 @@ def robust_scale(view: np.ndarray, i: int, target: np.ndarray, a: float, rate: f
         d̂ᵀu − δ|u| ≥ −α·max(b_low, 0) / (4h),   and |u| ≤ r_i.
 
     It holds dᵀu ≥ d̂ᵀu − δ|u| for the true d, so the two halves sum to the exact rows
-    of safety-notes §2 for the true positions; it is convex and contains u = 0.
+    of docs/safety.md §2 for the true positions; it is convex and contains u = 0.
     """
     m = len(view)
 
@@ -305,7 +305,7 @@ def test_lockstep_fly_with_the_filter_equals_simulate(installed, tmp_path, sourc
     (the controllers' final /diagnostics) and the steps with /<member>/cmd_vel_nominal
     equal simulate's filter log. max |Δx| ≤ 1e-9 in 2-D and 3-D (THREE_D).
     """
-    from team_control.bag import read_flight
+    from team_control.records.bag import read_flight
 
     scenario = safety_copy(tmp_path, source)
     run, plan = offline_run(scenario)
@@ -475,12 +475,12 @@ def on_path_scenario(directory: Path) -> Path:
 @pytest.mark.ros
 def test_realtime_killed_controller_is_avoided_by_the_others(installed, tmp_path):  # noqa: F811
     """
-    SIGKILL uav2's controller at step 20 of 200 (real time): the simulator stops uav2.
+    SIGKILL uav2's controller after step 20 of 200 (real time): the simulator stops uav2.
 
     uav1 and uav3 keep γ from it to the end (from the bag), although their LQ paths go
     through (or within γ of) where it stopped: without the filter they would not.
     """
-    from team_control.bag import read_flight
+    from team_control.records.bag import read_flight
 
     scenario = on_path_scenario(tmp_path)
     out = tmp_path / 'fly'
@@ -500,11 +500,16 @@ def test_realtime_killed_controller_is_avoided_by_the_others(installed, tmp_path
     flight = read_flight(out / 'bag')
     assert flight.complete, flight.problem
     x = flight.trajectory.x
-    # uav2 stopped for good early in the flight
-    moving = np.flatnonzero(np.any(np.diff(x[:, 1], axis=0) != 0.0, axis=1))
-    stopped_at = int(moving[-1]) + 1 if len(moving) else 0
-    assert stopped_at < STEPS // 4, stopped_at
+    # uav2 stopped for good within command_timeout (0.1 s) of its last command, counted in
+    # steps from the bag's stamps, and while uav1 was still short of where it stopped
+    period_ns = 20_000_000      # time_scale 4 × dt 1/200
+    commanded, stopped_at = killed_member_steps(out / 'bag', 'uav2', flight.scenario.names,
+                                                flight.start_ns, period_ns)
+    print(f'uav2: last command for step {commanded}, stopped at step {stopped_at}')
+    assert 20 <= commanded
+    assert commanded + 1 <= stopped_at <= commanded + stop_bound_steps(0.1, period_ns)
     stop = x[-1, 1]
+    assert x[stopped_at, 0, 0] < stop[0] - 0.05, (x[stopped_at, 0], stop)
     # unfiltered (the LQ alone), uav1 and uav3 would come within γ of where uav2 stopped
     lq, _ = offline_run(scenario_copy(tmp_path, scenario, safety={'filter': 'none'}))
     lq_path = lq.trajectory.x

@@ -11,8 +11,9 @@ import sys
 from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
+from team_control.errors import ScenarioError
 from team_control.scenario import Flight, OptimalTubeSpec, Safety, WaypointTubeSpec
-from team_control.scenario_loader import load_scenario, scenario_from_dict, ScenarioError
+from team_control.scenario_loader import load_scenario, scenario_from_dict
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -88,7 +89,7 @@ def mutate(base: str, old: str, new: str) -> str:
 W, P, OPT = WAYPOINTS, PAIRS, OPTIMAL
 MEMBER1 = '{name: uav2, start: [0.5, 0.0], target: [1.25, 1.25], beta: 5.88}'
 
-# ... and the waypoint scenario with a full safety block (interfaces.md §2.1) and one
+# ... and the waypoint scenario with a full safety block (docs/interface.md §2.1) and one
 # member overriding its speed limit.
 SAFETY_BLOCK = """\
 safety:

@@ -1,4 +1,4 @@
-"""trajectory.csv writer and reader (interfaces.md §3)."""
+"""trajectory.csv writer and reader (docs/interface.md §3)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from team_control.numerics.trajectory import Trajectory
-from team_control.trajectory_csv import read_trajectory_csv, write_trajectory_csv
+from team_control.records.trajectory_csv import read_trajectory_csv, write_trajectory_csv
 
 
 def _random_trajectory(n: int, m: int, steps: int, seed: int = 0) -> Trajectory:

@@ -14,12 +14,12 @@ import numpy as np
 import pytest
 from scipy.integrate import quad, solve_ivp
 
+from team_control.errors import IllPosedError
 from team_control.numerics.tube import build_tube, WaypointTube
 from team_control.numerics.tube_lq import OptimalTube, smat, svec
 from team_control.numerics.tube_report import sample_times, tube_report
-from team_control.numerics.wellposed import IllPosedError
-from team_control.scenario import (Bounds, Horizon, Knot, OptimalTubeSpec, TargetSet,
-                                   TubeWeights, WaypointTubeSpec)
+from team_control.scenario import (Bounds, Horizon, Knot, OptimalTubeSpec, TargetSet, TubeWeights,
+                                   WaypointTubeSpec)
 
 RNG = np.random.default_rng(20220612)
 

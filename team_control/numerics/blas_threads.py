@@ -12,6 +12,7 @@ nothing: the results are the same either way, only the time differs.
 from __future__ import annotations
 
 from types import TracebackType
+from typing import Any
 
 
 class SingleThreaded:
@@ -21,7 +22,7 @@ class SingleThreaded:
         try:
             from threadpoolctl import ThreadpoolController
         except ImportError:
-            self._libs: list = []
+            self._libs: list[tuple[Any, int]] = []  # threadpoolctl is untyped
             return
         self._libs = [(lib, lib.num_threads) for lib in ThreadpoolController().lib_controllers
                       if lib.internal_api == 'openblas' and lib.num_threads > 1]

@@ -2,7 +2,10 @@
 Offline closed loop of the kinematic team: x_i' = u_i with sampled feedback.
 
 On step k every member holds u_i = −(K_k[i] X_k + k_k[i]) for h_k = t_k+1 − t_k, so
-X_{k+1} = X_k + h_k U_k exactly (paper eq 8 with piecewise-constant controls). This
+X_{k+1} = X_k + h_k U_k exactly (paper eq 8 with piecewise-constant controls). The gains
+may be dense (:class:`TeamGains`) or structured (numerics/structured.py): both give
+``team_command(step, X)`` and ``member(i).command(step, X)``; structured gains are applied
+in their per-axis / modal coordinates, never as a dense (mn)² matrix. This
 is what the kinematic simulator integrates too, step for step. With a safety filter
 (``safety.filter: barrier``) each member's LQ command goes through its own
 :class:`~team_control.numerics.safety_filter.SafetyFilter` first, from the same X_k,
@@ -12,17 +15,17 @@ exactly as every ``uav_controller`` does.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from team_control.numerics.gains import feedback, TeamGains
+from team_control.numerics.gains import TeamGains
 from team_control.numerics.safety_filter import FilterLog, TeamSafety
+from team_control.numerics.team_model import integrate_step
 from team_control.numerics.trajectory import Trajectory
 
-
-def integrate_step(X: np.ndarray, U: np.ndarray, h: float) -> np.ndarray:
-    """Positions after holding controls U for h plan time units: X + h U."""
-    return X + h * U
+if TYPE_CHECKING:
+    from team_control.numerics.plan import Plan
 
 
 @dataclass(frozen=True)
@@ -50,7 +53,7 @@ def simulate_team(gains: TeamGains, starts: np.ndarray, names: tuple[str, ...],
     members = [gains.member(i) for i in range(m)]
     for step in range(gains.steps):
         if safety is None:
-            u[step] = feedback(gains.K[step], gains.k[step], x[step])
+            u[step] = gains.team_command(step, x[step])
         else:
             # each member from its own rows, as its controller computes it (bit for bit:
             # the team product can differ in the last bit, and the filter is not smooth)
@@ -62,7 +65,7 @@ def simulate_team(gains: TeamGains, starts: np.ndarray, names: tuple[str, ...],
     return ClosedLoop(trajectory=trajectory, filter_log=log)
 
 
-def simulate_plan(plan, margin: float = 0.0) -> ClosedLoop:
+def simulate_plan(plan: Plan, margin: float = 0.0) -> ClosedLoop:
     """
     Fly a plan offline as its scenario says (what ``team-control simulate`` runs).
 

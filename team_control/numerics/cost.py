@@ -1,5 +1,5 @@
 """
-The member cost J (paper eq 17, corrected in interfaces.md §1) of a trajectory.
+The member cost J (paper eq 17, corrected in docs/interface.md §1) of a trajectory.
 
     J = ∫ ω Σ|u_i|² + Σ β_i (x_i − q)ᵀQ⁻¹(x_i − q) − Σ_{i<j} κ_ij |x_i − x_j|² dt
         + Σ |x_i(θ) − m_i|²
@@ -46,7 +46,6 @@ def team_cost(trajectory: Trajectory, tube: Tube, omega: float, betas: np.ndarra
     """J of ``trajectory`` against ``tube`` (plan units)."""
     x, u = trajectory.x, trajectory.u
     h = np.diff(trajectory.t)
-    m = trajectory.m
 
     control = omega * float(np.sum(h[:, None] * np.einsum('kin,kin->ki', u, u)))
 
@@ -54,23 +53,32 @@ def team_cost(trajectory: Trajectory, tube: Tube, omega: float, betas: np.ndarra
         q, Q = tube.evaluate(t)
         d = x[step] + s[:, None, None] * u[step] - q[:, None, :]
         solved = np.linalg.solve(Q, np.swapaxes(d, 1, 2))
-        return np.einsum('jia,jai->ji', d, solved)
+        level: np.ndarray = np.einsum('jia,jai->ji', d, solved)
+        return level
 
     per_member = integrate_steps(containment_integrand, trajectory.t, tube.breakpoints,
                                  order).sum(axis=0)
     containment = float(np.asarray(betas, dtype=float) @ per_member)
 
+    # Σ_{i<j} k_ij |d_ij(s)|² = tr(X(s)ᵀ L X(s)) with X(s) = x_k + s u_k on each step,
+    # integrated exactly: h x_kᵀLx_k + h² x_kᵀLu_k + h³/3 u_kᵀLu_k (L from k = (κ + κᵀ)/2)
+    k = 0.5 * (np.asarray(kappa, dtype=float) + np.asarray(kappa, dtype=float).T)
+    np.fill_diagonal(k, 0.0)
+    L = np.diag(k.sum(axis=1)) - k
     cohesion = 0.0
-    for i in range(m):
-        for j in range(i + 1, m):
-            weight = 0.5 * (kappa[i, j] + kappa[j, i])
-            if weight == 0.0:
-                continue
-            d0 = x[:-1, i] - x[:-1, j]
-            e = u[:, i] - u[:, j]
-            integral = (h * np.einsum('ka,ka->k', d0, d0) + h ** 2 * np.einsum('ka,ka->k', d0, e)
-                        + h ** 3 / 3.0 * np.einsum('ka,ka->k', e, e))
-            cohesion += float(weight) * float(integral.sum())
+    if np.any(k):
+        x0 = x[:-1]
+        steps, members, n = u.shape
+
+        def apply(a: np.ndarray) -> np.ndarray:    # L @ a[k] for every k, as one GEMM
+            flat = np.ascontiguousarray(a.transpose(1, 0, 2)).reshape(members, -1)
+            product: np.ndarray = (L @ flat).reshape(members, steps, n).transpose(1, 0, 2)
+            return product
+
+        Lx, Lu = apply(x0), apply(u)
+        cohesion = float(np.sum(h * np.einsum('kia,kia->k', x0, Lx))
+                         + np.sum(h ** 2 * np.einsum('kia,kia->k', x0, Lu))
+                         + np.sum(h ** 3 / 3.0 * np.einsum('kia,kia->k', u, Lu)))
 
     miss = x[-1] - targets
     terminal = float(np.sum(miss * miss))

@@ -2,7 +2,7 @@
 The paper's explicit Euler on the Riccati system (Algorithm 1, typos fixed).
 
 Kept as ``method: euler`` for comparison with the exact sampled-data gains. Backward
-in time from P(θ) = I, p(θ) = −M̄, r(θ) = |M̄|² (interfaces.md §1; the paper's
+in time from P(θ) = I, p(θ) = −M̄, r(θ) = |M̄|² (docs/interface.md §1; the paper's
 printed k_i(θ) = 2β_i m_i is wrong, docs/paper-notes.md):
 
     P_k = P_{k+1} + h (W(t_{k+1}) − P_{k+1}²/ω)
@@ -24,11 +24,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from team_control.errors import IllPosedError
 from team_control.numerics.gains import TeamGains
 from team_control.numerics.moments import TubePoints
 from team_control.numerics.sampled import diagonal_blocks, Progress
 from team_control.numerics.team_lq import TeamLQ
-from team_control.numerics.wellposed import IllPosedError
 
 
 def running_weights(lq: TeamLQ, points: TubePoints,

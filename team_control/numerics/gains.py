@@ -1,7 +1,7 @@
 """
 Team feedback gains and each member's share of them.
 
-The team control on step k is U_k = −(K_k X_k + k_k) (interfaces.md §1), held
+The team control on step k is U_k = −(K_k X_k + k_k) (docs/interface.md §1), held
 constant on [t_k, t_k+1). Member i applies u_i = −(K_k[i] X_k + k_k[i]) with its own
 n rows of K_k and k_k and the positions of every member: full-state feedback computed
 locally (docs/paper-notes.md, "Decentralised").
@@ -16,7 +16,8 @@ import numpy as np
 
 def feedback(K: np.ndarray, k: np.ndarray, X: np.ndarray) -> np.ndarray:
     """Return the control −(K X + k) for stacked positions X (the one place the law is written)."""
-    return -(K @ X + k)
+    control: np.ndarray = -(K @ X + k)
+    return control
 
 
 @dataclass(frozen=True)
@@ -32,6 +33,11 @@ class MemberGains:
     def steps(self) -> int:
         """Return the number of control steps."""
         return len(self.t) - 1
+
+    @property
+    def n(self) -> int:
+        """Space dimension: the rows of the member's gain blocks."""
+        return int(self.K.shape[1])
 
     def command(self, step: int, X: np.ndarray) -> np.ndarray:
         """u_i on step ``step`` from the stacked positions X (mn,), plan units."""
@@ -60,6 +66,19 @@ class TeamGains:
     def steps(self) -> int:
         """Return the number of control steps."""
         return len(self.t) - 1
+
+    @property
+    def path(self) -> str:
+        """Return the planner path: always ``dense`` (the others: numerics/structured.py)."""
+        return 'dense'
+
+    def team_command(self, step: int, X: np.ndarray) -> np.ndarray:
+        """Return the team control U_k = −(K_k X + k_k) (mn,) from stacked positions X."""
+        return feedback(self.K[step], self.k[step], np.ravel(X))
+
+    def dense(self) -> TeamGains:
+        """Return itself (the structured gains materialise their dense form here)."""
+        return self
 
     def value(self, X: np.ndarray) -> float:
         """V(t0, X) for stacked (or (m, n)) positions X."""

@@ -1,5 +1,5 @@
 """
-metrics.json of a run or flight (interfaces.md §3), in plan units.
+metrics.json of a run or flight (docs/interface.md §3), in plan units.
 
 The same function serves ``simulate`` (offline trajectory) and ``fly`` (trajectory read
 back from the bag), so both files have the same keys.
@@ -15,36 +15,63 @@ from team_control.numerics.cost import team_cost
 from team_control.numerics.safety_filter import FilterCounts
 from team_control.numerics.trajectory import Trajectory
 from team_control.numerics.tube import Tube
+from team_control.numerics.watch import closest_on_step, levels, pair_min
 from team_control.scenario import Scenario
+
+
+PRUNE_ABOVE = 64
+"""Teams larger than this look for the closest pair of a step among candidate pairs only."""
+
+
+def _closest_pruned(X: np.ndarray, U: np.ndarray, h: float) -> tuple[float, int, int, float]:
+    """
+    :func:`closest_on_step` on the pairs that can hold the step's minimum (same result).
+
+    On the step |d0 + s e| ≥ |d0| − h(|u_i| + |u_j|), and the step's minimum is at most
+    B = the closest pair at s = 0; so only pairs with |d0| ≤ B + 2h max|u| can hold it.
+    They come from a k-d tree (scipy cKDTree), in the order of np.triu_indices, and get
+    exactly the arithmetic of closest_on_step (bitwise the same minimum and pair).
+    """
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(X)
+    nearest = float(tree.query(X, k=2)[0][:, 1].min())
+    speed = float(np.sqrt(np.einsum('ia,ia->i', U, U)).max()) if len(U) else 0.0
+    radius = (nearest + 2.0 * h * speed) * (1.0 + 1e-9) + 1e-300
+    pairs = tree.query_pairs(radius, output_type='ndarray')
+    pairs = np.sort(pairs, axis=1)
+    pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+    i, j = pairs[:, 0], pairs[:, 1]
+    d0 = X[i] - X[j]
+    e = U[i] - U[j]
+    ee = np.einsum('pa,pa->p', e, e)
+    de = np.einsum('pa,pa->p', d0, e)
+    with np.errstate(invalid='ignore', divide='ignore'):
+        s = np.where(ee > 0, np.clip(-de / ee, 0.0, h), 0.0)
+    closest = d0 + s[:, None] * e
+    dist2 = np.einsum('pa,pa->p', closest, closest)
+    p = int(np.argmin(dist2))
+    return float(np.sqrt(dist2[p])), int(i[p]), int(j[p]), float(s[p])
 
 
 def closest_approach(trajectory: Trajectory) -> tuple[float, tuple[int, int], float]:
     """
     Minimum over time and pairs of |x_i − x_j| on the piecewise-linear paths.
 
-    On a step the relative position is d0 + s e, s ∈ [0, h], whose norm is minimal at
-    s* = clamp(−d0·e / |e|², 0, h): exact, not sampled. Returns (distance, (i, j), t).
+    Exact on every step (:func:`team_control.numerics.watch.closest_on_step`, the same
+    watch the simulator node keeps). Returns (distance, (i, j), t).
     """
     x, u, t = trajectory.x, trajectory.u, trajectory.t
-    h = np.diff(t)
     best = (np.inf, (0, 0), float(t[0]))
-    for i in range(trajectory.m - 1):
-        d0 = x[:-1, i:i + 1] - x[:-1, i + 1:]
-        e = u[:, i:i + 1] - u[:, i + 1:]
-        ee = np.einsum('kja,kja->kj', e, e)
-        de = np.einsum('kja,kja->kj', d0, e)
-        with np.errstate(invalid='ignore', divide='ignore'):
-            s = np.where(ee > 0, np.clip(-de / ee, 0.0, h[:, None]), 0.0)
-        closest = d0 + s[:, :, None] * e
-        dist2 = np.einsum('kja,kja->kj', closest, closest)
-        end = x[-1, i] - x[-1, i + 1:]
-        k, j = np.unravel_index(np.argmin(dist2), dist2.shape)
-        if dist2[k, j] < best[0] ** 2:
-            best = (float(np.sqrt(dist2[k, j])), (i, i + 1 + int(j)), float(t[k] + s[k, j]))
-        j_end = int(np.argmin(np.einsum('ja,ja->j', end, end)))
-        d_end = float(np.linalg.norm(end[j_end]))
-        if d_end < best[0]:
-            best = (d_end, (i, i + 1 + j_end), float(t[-1]))
+    on_step = closest_on_step if trajectory.m <= PRUNE_ABOVE else _closest_pruned
+    for k in range(len(u)):
+        distance, i, j, s = on_step(x[k], u[k], float(t[k + 1] - t[k]))
+        if distance < best[0]:
+            best = (distance, (i, j), float(t[k] + s))
+    distance, i, j = (pair_min(x[-1]) if trajectory.m <= PRUNE_ABOVE else
+                      _closest_pruned(x[-1], np.zeros_like(x[-1]), 0.0)[:3])
+    if distance < best[0]:
+        best = (distance, (i, j), float(t[-1]))
     return best
 
 
@@ -58,9 +85,7 @@ def containment(trajectory: Trajectory, tube: Tube) -> tuple[np.ndarray, np.ndar
     order = np.argsort(times, kind='stable')
     times, x = times[order], x[order]
     q, Q = tube.evaluate(times)
-    d = x - q[:, None, :]
-    solved = np.linalg.solve(Q[:, None], d[..., None])[..., 0]
-    return times, np.einsum('tia,tia->ti', d, solved)
+    return times, levels(x, q, np.linalg.inv(Q))
 
 
 def entry_times(levels: np.ndarray, times: np.ndarray) -> list[float | None]:
@@ -86,7 +111,7 @@ def run_metrics(trajectory: Trajectory, tube: Tube, scenario: Scenario, predicte
                 method: str, plan_id: str | None = None,
                 filter_counts: FilterCounts | None = None) -> dict[str, Any]:
     """
-    Compute the metrics.json dictionary of one run (interfaces.md §3, plus a few extra keys).
+    Compute the metrics.json dictionary of one run (docs/interface.md §3, plus a few extra keys).
 
     ``filter_counts``: what the members' safety filters did (None: no filter ran, all 0).
     """

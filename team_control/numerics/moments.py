@@ -1,5 +1,5 @@
 """
-Stage moments of the tube terms over each control step (math-notes.md, "Sampled-data").
+Stage moments of the tube terms over each control step (docs/math.md §3, "Sampled-data").
 
 With U constant on a step, X(t_k + s) = X_k + s U_k, so the stage cost is a quadratic
 form in (X_k, U_k) whose weights are the moments, for s ∈ [0, h_k],

@@ -31,9 +31,14 @@ Everything is exact to rounding, nothing is sampled in space:
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from team_control.scenario import Obstacle
+
+if TYPE_CHECKING:
+    from team_control.numerics.tube import Tube
 
 NEWTON_ITERATIONS = 200
 """Cap on the safeguarded Newton iterations of the secular equation (typically < 30)."""
@@ -105,7 +110,8 @@ def _left_start(y: np.ndarray, e: np.ndarray, lo: np.ndarray) -> np.ndarray:
     """
     mu_i = np.sqrt(e) * np.abs(y) - e
     mu_i = np.where(mu_i > -e[:, :1], mu_i, -np.inf)
-    return np.maximum(lo, np.max(mu_i, axis=1))
+    start: np.ndarray = np.maximum(lo, np.max(mu_i, axis=1))
+    return start
 
 
 def _outside(y: np.ndarray, e: np.ndarray) -> np.ndarray:
@@ -113,7 +119,8 @@ def _outside(y: np.ndarray, e: np.ndarray) -> np.ndarray:
     hi = np.sqrt(e[:, -1]) * np.linalg.norm(y, axis=1)
     lo = np.zeros(len(y))
     mu = _newton(y, e, lo, hi, _left_start(y, e, lo))
-    return mu * np.linalg.norm(y / (e + mu[:, None]), axis=1)
+    distance: np.ndarray = mu * np.linalg.norm(y / (e + mu[:, None]), axis=1)
+    return distance
 
 
 def _inside(y: np.ndarray, e: np.ndarray) -> np.ndarray:
@@ -147,7 +154,8 @@ def _inside(y: np.ndarray, e: np.ndarray) -> np.ndarray:
 
 def support(q: np.ndarray, Q: np.ndarray, d: np.ndarray) -> np.ndarray:
     """Support function h(d) = qᵀd + √(dᵀQd) of E(q, Q); q (T, n), Q (T, n, n), d (T, K, n)."""
-    return np.einsum('tn,tkn->tk', q, d) + np.sqrt(np.sum((d @ Q) * d, axis=-1))
+    h: np.ndarray = np.einsum('tn,tkn->tk', q, d) + np.sqrt(np.sum((d @ Q) * d, axis=-1))
+    return h
 
 
 def ellipsoid_separation_bounds(q1: np.ndarray, Q1: np.ndarray, q2: np.ndarray,
@@ -173,8 +181,10 @@ def ellipsoid_separation_bounds(q1: np.ndarray, Q1: np.ndarray, q2: np.ndarray,
     gap = q2 - q1
 
     def f(d: np.ndarray) -> np.ndarray:
-        return (np.einsum('tn,tkn->tk', gap, d) - np.sqrt(np.sum((d @ Q1) * d, axis=-1))
-                - np.sqrt(np.sum((d @ Q2) * d, axis=-1)))
+        lower: np.ndarray = (np.einsum('tn,tkn->tk', gap, d)
+                             - np.sqrt(np.sum((d @ Q1) * d, axis=-1))
+                             - np.sqrt(np.sum((d @ Q2) * d, axis=-1)))
+        return lower
 
     metric = np.linalg.solve(Q1 + Q2, gap[:, :, None])[:, :, 0]
     cand = _candidates(n, [_eigenvectors(Q1), _eigenvectors(Q2), gap[:, None, :],
@@ -204,11 +214,13 @@ def obstacle_separation(obstacle: Obstacle, q: np.ndarray, Q: np.ndarray, t: np.
     """
     c = obstacle.center_at(t, t0)
     if obstacle.kind == 'sphere':
-        return point_ellipsoid_distance(c, q, Q) - float(obstacle.radius)
+        assert obstacle.radius is not None  # a sphere always has one (scenario validation)
+        separation: np.ndarray = point_ellipsoid_distance(c, q, Q) - float(obstacle.radius)
+        return separation
     return ellipsoid_separation(q, Q, c, obstacle.matrix)
 
 
-def tube_clearance(tube, obstacles: tuple[Obstacle, ...], t: np.ndarray,
+def tube_clearance(tube: Tube, obstacles: tuple[Obstacle, ...], t: np.ndarray,
                    t0: float) -> np.ndarray:
     """Clearance margins separation − clearance, shape (len(obstacles), T), of ``tube`` at t."""
     t = np.atleast_1d(np.asarray(t, dtype=float))

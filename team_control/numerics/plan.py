@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from functools import cached_property
 import hashlib
 import json
 
@@ -18,7 +19,8 @@ from team_control.errors import BadInput
 from team_control.numerics.euler import solve_euler
 from team_control.numerics.gains import TeamGains
 from team_control.numerics.moments import tube_moments, tube_points
-from team_control.numerics.sampled import Progress, solve_sampled
+from team_control.numerics.sampled import Progress
+from team_control.numerics.structured import detect_structure, solve_structured, Structure
 from team_control.numerics.team_lq import TeamLQ
 from team_control.numerics.tube import build_tube, Tube
 from team_control.numerics.tube_report import tube_report, TubeReport
@@ -27,14 +29,24 @@ from team_control.scenario import Scenario
 
 @dataclass(frozen=True)
 class Plan:
-    """Tube, gains and predicted cost V(t0, X0) of a scenario, tagged with a plan id."""
+    """
+    Tube, gains and predicted cost V(t0, X0) of a scenario, tagged with a plan id.
+
+    ``gains`` is a dense :class:`TeamGains` or structured gains (per-axis, modal,
+    uniform; numerics/structured.py), whichever path ``structure`` names.
+    """
 
     scenario: Scenario
     tube: Tube
-    lq: TeamLQ
     gains: TeamGains
     tube_report: TubeReport
     plan_id: str
+    structure: Structure | None = None
+
+    @cached_property
+    def lq(self) -> TeamLQ:
+        """Return the team LQ of the scenario (built on demand: L_κ is m × m)."""
+        return TeamLQ.from_scenario(self.scenario)
 
     @property
     def method(self) -> str:
@@ -47,13 +59,27 @@ class Plan:
         return self.gains.value(self.scenario.starts)
 
 
+LARGE_ARRAY = 100_000
+"""Arrays with more elements than this (a large team's κ) are hashed by their bytes."""
+
+
 def _plain(value: object) -> object:
-    """JSON-able form of scenario values (arrays to nested lists, exact float repr)."""
+    """
+    JSON-able form of scenario values (arrays to nested lists, exact float repr).
+
+    Large arrays become the SHA-256 of their float64 bytes (κ at m = 10 000 has 10⁸
+    entries); ``planner_path: auto`` is left out, so the ids of plans from files
+    without the option are unchanged.
+    """
     if isinstance(value, np.ndarray):
+        if value.size > LARGE_ARRAY:
+            data = np.ascontiguousarray(value, dtype=np.float64)
+            return {'shape': list(value.shape), 'sha256': hashlib.sha256(data.data).hexdigest()}
         return value.tolist()
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
         return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)
-                if f.name != 'source'}
+                if f.name != 'source'
+                and not (f.name == 'planner_path' and getattr(value, f.name) == 'auto')}
     if isinstance(value, (list, tuple)):
         return [_plain(v) for v in value]
     return value
@@ -71,7 +97,11 @@ def make_plan(scenario: Scenario, method: str | None = None,
     """
     Compute the tube and the team gains of ``scenario``.
 
-    Raises IllPosedError when the tube's or the team's Riccati solution escapes, and
+    The team gains take the cheapest exact path the team's structure allows (or the
+    scenario's ``planner_path``): dense, per-axis, modal, both, uniform κ
+    (:func:`~team_control.numerics.structured.detect_structure`); every path is the same
+    exact sampled-data optimum. Raises IllPosedError when the tube's or the team's Riccati
+    solution escapes, BadInput for a forced path the structure does not allow, and
     BadInput when the tube's shape Q(t) leaves the positive definite cone (the team cost
     weighs Q⁻¹(t): no gains exist for such a tube).
     """
@@ -84,12 +114,14 @@ def make_plan(scenario: Scenario, method: str | None = None,
         raise BadInput("ellipsoid: the tube's shape Q(t) is not positive definite at "
                        f't = {shape.time:.6g} (smallest eigenvalue {shape.value:.3g}); the '
                        'team cost needs Q(t) ≻ 0 on the whole horizon')
-    lq = TeamLQ.from_scenario(scenario)
     if method == 'exact':
-        gains = solve_sampled(lq, tube_moments(tube, grid), grid, progress)
+        moments = tube_moments(tube, grid)
+        structure = detect_structure(scenario, moments, method, scenario.planner_path)
+        gains = solve_structured(structure, scenario, moments, grid, progress)
     elif method == 'euler':
-        gains = solve_euler(lq, tube_points(tube, grid), progress)
+        structure = detect_structure(scenario, None, method, scenario.planner_path)
+        gains = solve_euler(TeamLQ.from_scenario(scenario), tube_points(tube, grid), progress)
     else:
         raise ValueError(f'unknown method {method!r}')
-    return Plan(scenario=scenario, tube=tube, lq=lq, gains=gains, tube_report=report,
-                plan_id=plan_id(scenario, method))
+    return Plan(scenario=scenario, tube=tube, gains=gains, tube_report=report,
+                plan_id=plan_id(scenario, method), structure=structure)

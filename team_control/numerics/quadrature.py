@@ -2,7 +2,7 @@
 Adaptive Gauss–Legendre quadrature over every control step.
 
 The exact sampled-data problem needs integrals over each step [t_k, t_k+1] of smooth
-functions of the tube (math-notes.md, "Sampled-data"). A p-point Gauss–Legendre rule
+functions of the tube (docs/math.md §3, "Sampled-data"). A p-point Gauss–Legendre rule
 converges geometrically for analytic integrands, at a rate set by the distance of the
 nearest complex singularity: Q⁻¹(t) has poles where Q(t) would become singular, and
 a waypoint tube whose shape changes a lot between close knots has such poles near the

@@ -2,7 +2,7 @@
 The decentralised safety filter: each member's command holds the paper's eqs 12–14.
 
 Member i on step k, from the positions X_k it holds and its LQ command ū_i
-(interfaces.md §1), solves (safety-notes.md §1)::
+(docs/interface.md §1), solves (docs/safety.md §1)::
 
     minimise   |u_i − ū_i|²
     subject to |u_i| ≤ r_i                                         (12)  P_i
@@ -13,7 +13,7 @@ with h the held step, d_ij = x_i − x_j, b_ij = |d_ij|² − γ², α = ``safet
 W_e = chol(Q_e)⁻¹ the tube's shape at the step's midpoint and end (so the containment
 is the tube's own (x − q)ᵀQ⁻¹(x − q) ≤ 1 at the times metrics.json checks).
 
-**Why the pair rows are exact between samples** (safety-notes §2): with member j's
+**Why the pair rows are exact between samples** (docs/safety.md §2): with member j's
 mirrored half, Δ = u_i − u_j satisfies 2h dᵀΔ ≥ −α b, and convexity of |·|² gives
 |d + sΔ|² − γ² ≥ b + 2s dᵀΔ ≥ (1 − α s/h) b ≥ 0 for every s ∈ [0, h]. u_i = 0
 satisfies every half (b ≥ 0), so without containment the problem is always feasible
@@ -49,7 +49,7 @@ r_j·age each, so the relative position d̂_ij a member holds is within δ_ij =
 :meth:`SafetyFilter.robust_rows`, 2h d̂ᵀu − 2hδ|u| ≥ −α max(b_low, 0)/2 with
 b_low = max(|d̂| − δ, 0)² − γ²: since dᵀu ≥ d̂ᵀu − δ|u| for the true d, the two halves
 again add up to the exact pair constraint, and (13) holds on the whole held step for
-the TRUE positions. (A plain inflation γ → γ + δ, which safety-notes §2 suggests, does
+the TRUE positions. (A plain inflation γ → γ + δ, discussed in docs/safety.md §2, does
 not: test/test_safety_flight.py keeps its two counterexamples.) The rows are
 second-order cones containing u = 0: cut like the ball, a cone in clarabel, scaled like
 the rest. The guarantee assumes each command is held at most h/α (α = 1: one step).
@@ -929,7 +929,7 @@ class FilterLog:
 
 @dataclass(frozen=True)
 class FilterCounts:
-    """Totals over a run's member-steps (metrics.json, interfaces.md §3)."""
+    """Totals over a run's member-steps (metrics.json, docs/interface.md §3)."""
 
     active_steps: int = 0
     max_deviation: float = 0.0

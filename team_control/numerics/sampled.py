@@ -2,7 +2,7 @@
 Exact sampled-data LQ: the optimum over controls held constant on each step.
 
 With X_{k+1} = X_k + h U_k and U_k constant on [t_k, t_k + h], the stage cost
-∫ ω|U|² + XᵀWX + 2wᵀX + c over the step is, exactly (math-notes.md, "Sampled-data";
+∫ ω|U|² + XᵀWX + 2wᵀX + c over the step is, exactly (docs/math.md §3, "Sampled-data";
 Van Loan 1978, Levis–Schlueter–Athans 1971),
 
     [X; U]ᵀ [[W0, W1], [W1, ωhI + W2]] [X; U] + 2 [w0; w1]ᵀ[X; U] + c0,
@@ -36,11 +36,11 @@ from collections.abc import Callable
 import numpy as np
 from scipy.linalg import blas, lapack
 
+from team_control.errors import IllPosedError
 from team_control.numerics.blas_threads import SingleThreaded
 from team_control.numerics.gains import TeamGains
 from team_control.numerics.moments import TubeMoments
 from team_control.numerics.team_lq import TeamLQ
-from team_control.numerics.wellposed import IllPosedError
 
 Progress = Callable[[int, int], None]
 """progress(done, total): called as steps are completed."""
@@ -90,7 +90,7 @@ class _CouplingTerms:
     def __init__(self, lq: TeamLQ) -> None:
         self.omega = lq.omega
         self.coupling = np.asfortranarray(np.kron(lq.coupling, np.eye(lq.n)))
-        self.h = None
+        self.h: float | None = None
 
     def update(self, h: float) -> None:
         if h == self.h:

@@ -67,7 +67,7 @@ Everything here is numpy only and works on any :class:`~team_control.numerics.tu
    (2/√3) A/γ² + P/(2γ) + 1 points at mutual distance ≥ γ fit in a convex set of
    area A and perimeter P. The capacity is the smaller of the two; the means are by
    trapezoid (circle, 512 angles) and Gauss–Legendre × trapezoid (sphere, 48 × 96)
-   quadrature. (safety-notes.md §3 writes the bound as m (γ/2)ⁿ ≤ Π (a_l + γ/2). The
+   quadrature. (docs/safety.md §3 discusses the bound m (γ/2)ⁿ ≤ Π (a_l + γ/2). The
    ellipsoid with semi-axes a_l + r lies *inside* E ⊕ rB — ‖diag(a + r) d‖ ≤ ‖diag(a)
    d‖ + r — not around it, so the volume argument does not prove that formula: it is
    stricter than the volume bound for every ellipsoid but a ball. We know no proof
@@ -89,7 +89,7 @@ Everything here is numpy only and works on any :class:`~team_control.numerics.tu
    start lies in E(t0) (the paper's Figure 2 starts outside on purpose).
 
 Errors and warnings. With ``safety.filter: barrier`` the controllers *hold* (12) and
-(13) and relax only (14) (safety-notes.md §3), so a scenario that makes them
+(13) and relax only (14) (docs/safety.md §3), so a scenario that makes them
 impossible is refused (``team-control plan`` exits 2 with one line naming the field,
 the time and the numbers, e.g. ``safety.max_speed: the tube's boundary moves inward
 at 3.41 at t = 0.25, faster than max_speed 3 of uav2 ...``):

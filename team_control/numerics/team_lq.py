@@ -1,5 +1,5 @@
 """
-The team's LQ problem in the stacked state (interfaces.md §1, paper eqs 17–18).
+The team's LQ problem in the stacked state (docs/interface.md §1, paper eqs 17–18).
 
 With X = [x_1; …; x_m] ∈ R^{mn} and X' = U the member cost is
 
@@ -13,7 +13,7 @@ For the team, Λ = L_κ (the κ-weighted graph Laplacian, so that XᵀΛ⊗I X =
 Σ_{i<j} κ_ij |x_i − x_j|²), γ = β and c_w = Σ β_i: the running cost is
 Σ β_i (x_i − q)ᵀQ⁻¹(x_i − q) − Σ_{i<j} κ_ij |x_i − x_j|² + ω Σ |u_i|².
 The general Λ, γ, c_w let the same solver run one mode of a diagonalised problem
-(math-notes.md, "Structure").
+(docs/math.md §4, "Structure").
 """
 
 from __future__ import annotations
@@ -33,7 +33,8 @@ def laplacian(kappa: np.ndarray) -> np.ndarray:
     """
     k = 0.5 * (np.asarray(kappa, dtype=float) + np.asarray(kappa, dtype=float).T)
     np.fill_diagonal(k, 0.0)
-    return np.diag(k.sum(axis=1)) - k
+    L: np.ndarray = np.diag(k.sum(axis=1)) - k
+    return L
 
 
 @dataclass(frozen=True)
@@ -55,7 +56,7 @@ class TeamLQ:
     @property
     def n(self) -> int:
         """Space dimension."""
-        return self.target.shape[1]
+        return int(self.target.shape[1])
 
     @classmethod
     def from_scenario(cls, scenario: Scenario) -> TeamLQ:

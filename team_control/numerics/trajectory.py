@@ -30,12 +30,12 @@ class Trajectory:
     @property
     def m(self) -> int:
         """Return the number of members."""
-        return self.x.shape[1]
+        return int(self.x.shape[1])
 
     @property
     def n(self) -> int:
         """Space dimension."""
-        return self.x.shape[2]
+        return int(self.x.shape[2])
 
 
 @dataclass(frozen=True)

@@ -86,7 +86,7 @@ def build_tube(spec: TubeSpec, horizon: Horizon) -> Tube:
     """
     Build the tube a scenario's ``ellipsoid`` section describes, on [t0, θ].
 
-    Raises :class:`team_control.numerics.wellposed.IllPosedError` when the tube's own
+    Raises :class:`team_control.errors.IllPosedError` when the tube's own
     LQ problem (``mode: optimal``) has no solution on the horizon, or when IPOPT finds no
     constrained tube (``mode: constrained``: its subclass
     :class:`~team_control.numerics.tube_constrained.TubeInfeasible`); BadInput when the

@@ -117,7 +117,8 @@ import casadi as ca
 import numpy as np
 
 from team_control.errors import BadInput
-from team_control.numerics.wellposed import IllPosedError
+from team_control.errors import IllPosedError
+from team_control.errors import TubeInfeasible
 from team_control.scenario import ConstrainedTubeSpec, Horizon, Obstacle
 
 SMOOTH = 1e-9
@@ -154,34 +155,6 @@ ACCEPTED = ('Solve_Succeeded', 'Solved_To_Acceptable_Level')
 
 Progress = Callable[[int, float, float, float], None]
 """progress(iteration, objective, infeasibility, elapsed seconds) after every IPOPT iteration."""
-
-
-class TubeInfeasible(IllPosedError):
-    """
-    IPOPT found no constrained tube: exit status 3, one line.
-
-    ``status`` is IPOPT's return status, ``constraint`` the label of the constraint most
-    violated at the last iterate (the most likely infeasible one), ``time`` where.
-    """
-
-    def __init__(self, status: str, constraint: str, violation: float, when: float | None,
-                 iterations: int, seconds: float) -> None:
-        """Record what IPOPT said and which constraint is the likely culprit."""
-        super().__init__(when if when is not None else float('nan'), problem='tube')
-        self.status = status
-        self.constraint = constraint
-        self.violation = violation
-        where = '' if when is None else f' at t = {when:.6g}'
-        culprit = (f'most likely infeasible: {constraint} (violated by {violation:.3g} of its '
-                   f'scale{where})' if violation > 0 else
-                   'the last iterate violates no constraint (IPOPT did not converge)')
-        self.text = (f'ellipsoid: mode constrained: no tube found: IPOPT {status} after '
-                     f'{iterations} iterations ({seconds:.2f} s); {culprit}')
-        self.args = (self.text,)
-
-    def __str__(self) -> str:
-        """Return the one-line message."""
-        return self.text
 
 
 # --------------------------------------------------------------------------- small algebra

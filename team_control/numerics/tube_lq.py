@@ -25,11 +25,13 @@ them (see :mod:`team_control.numerics.tube_report`).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.linalg import cho_factor, cho_solve
 
-from team_control.numerics.wellposed import IllPosedError
+from team_control.errors import IllPosedError
 from team_control.scenario import OptimalTubeSpec
 
 RTOL = 1e-11
@@ -110,10 +112,12 @@ class LQSolution:
         limit = ESCAPE_FACTOR * scale
 
         def escape(_s: float, y: np.ndarray) -> float:
-            return limit - np.abs(y[:N * N]).max()
+            margin: float = limit - np.abs(y[:N * N]).max()
+            return margin
 
-        escape.terminal = True
-        escape.direction = -1
+        # solve_ivp reads these attributes off the event function (its documented API)
+        escape.terminal = True  # type: ignore[attr-defined]
+        escape.direction = -1  # type: ignore[attr-defined]
 
         r_end = self.z_f @ self.D @ self.z_f
         y_end = np.concatenate([self.D.ravel(), -self.D @ self.z_f, [r_end]])
@@ -136,7 +140,8 @@ class LQSolution:
 
         def rhs(t: float, z: np.ndarray) -> np.ndarray:
             P, p = self.riccati(np.array([t]))
-            return F @ z - GK @ (P[0] @ z + p[0])
+            dz: np.ndarray = F @ z - GK @ (P[0] @ z + p[0])
+            return dz
 
         sol = solve_ivp(rhs, (self.t0, self.theta), self.z0, method='DOP853', rtol=RTOL,
                         atol=ATOL, dense_output=True)
@@ -150,7 +155,8 @@ class LQSolution:
         slack = 1e-9 * (self.theta - self.t0)
         if np.any(t < self.t0 - slack) or np.any(t > self.theta + slack):
             raise ValueError(f'times must lie in [{self.t0}, {self.theta}]')
-        return np.clip(t, self.t0, self.theta)
+        clipped: np.ndarray = np.clip(t, self.t0, self.theta)
+        return clipped
 
     def riccati(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """P(t), shape (T, N, N), and p(t), shape (T, N)."""
@@ -161,13 +167,15 @@ class LQSolution:
 
     def state(self, t: np.ndarray) -> np.ndarray:
         """Optimal state z(t), shape (T, N)."""
-        return self._state(self._times(t)).T
+        z: np.ndarray = self._state(self._times(t)).T
+        return z
 
     def control(self, t: np.ndarray) -> np.ndarray:
         """Optimal control u*(t) = −R⁻¹ Gᵀ (P(t) z(t) + p(t)), shape (T, k)."""
         P, p = self.riccati(t)
         z = self.state(t)
-        return -(np.einsum('tij,tj->ti', P, z) + p) @ self.K.T
+        u: np.ndarray = -(np.einsum('tij,tj->ti', P, z) + p) @ self.K.T
+        return u
 
 
 def solve_lq(F: np.ndarray, G: np.ndarray, R: np.ndarray, S: np.ndarray, D: np.ndarray,
@@ -209,7 +217,8 @@ def svec(X: np.ndarray) -> np.ndarray:
 def smat(x: np.ndarray) -> np.ndarray:
     """Return the symmetric matrix with svec coordinates x (shape (..., n(n+1)/2))."""
     x = np.asarray(x, dtype=float)
-    return np.einsum('...k,kij->...ij', x, sym_basis(_side(x.shape[-1])))
+    X: np.ndarray = np.einsum('...k,kij->...ij', x, sym_basis(_side(x.shape[-1])))
+    return X
 
 
 def _side(size: int) -> int:
@@ -220,7 +229,7 @@ def _side(size: int) -> int:
     return n
 
 
-def svec_operator(linear_map, n: int) -> np.ndarray:
+def svec_operator(linear_map: Callable[[np.ndarray], np.ndarray], n: int) -> np.ndarray:
     """
     Matrix of a linear map on symmetric matrices (to symmetric matrices) in svec coordinates.
 

@@ -33,21 +33,36 @@ give Q(t) ≻ 0 throughout. Only min [Q, Q] may fall between samples.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from collections.abc import Iterable
+from dataclasses import asdict, dataclass, Field
+from typing import Any, ClassVar, Protocol, TYPE_CHECKING
 
 import numpy as np
 
 from team_control.numerics.tube import Tube
-from team_control.scenario import ConstrainedTubeSpec, Horizon, TubeSpec
+from team_control.scenario import ConstrainedTubeSpec, Horizon, Obstacle, TubeSpec
+
+if TYPE_CHECKING:
+    from team_control.numerics.tube_constrained import ConstraintSummary
 
 INSIDE_PER_STEP = 4
 MIN_SAMPLES = 2001
 ROUNDING = 1e-12
 
 
-def checks_by_name(checks) -> dict:
+class NamedCheck(Protocol):
+    """A dataclass instance with a ``name``: what :func:`checks_by_name` takes."""
+
+    __dataclass_fields__: ClassVar[dict[str, Field[Any]]]
+
+    @property
+    def name(self) -> str:
+        """Return the check's name."""
+
+
+def checks_by_name(checks: Iterable[NamedCheck]) -> dict[str, dict[str, Any]]:
     """Return {check.name: the check's other fields} of dataclass checks (JSON-able reports)."""
-    out = {}
+    out: dict[str, dict[str, Any]] = {}
     for check in checks:
         entry = asdict(check)
         del entry['name']
@@ -104,7 +119,7 @@ class TubeReport:
 
     checks: tuple[TubeCheck, ...]
     samples: int
-    constraints: tuple = ()
+    constraints: tuple[ConstraintSummary, ...] = ()
     """Mode constrained: the NLP's constraint groups (tube_constrained.ConstraintSummary)."""
 
     @property
@@ -119,7 +134,7 @@ class TubeReport:
                 return check
         raise KeyError(name)
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         """JSON-able: {'ok', 'samples', 'checks': {name: {label, inequality, given, ...}}}."""
         return {'ok': bool(self.ok), 'samples': int(self.samples),
                 'checks': checks_by_name(self.checks),
@@ -167,7 +182,7 @@ def _upper(name: str, label: str, inequality: str, values: np.ndarray, t: np.nda
 
 
 def tube_report(tube: Tube, spec: TubeSpec, horizon: Horizon,
-                obstacles: tuple | None = None) -> TubeReport:
+                obstacles: tuple[Obstacle, ...] | None = None) -> TubeReport:
     """
     Check ``tube`` (built from ``spec``) on ``horizon``; see the module docstring.
 

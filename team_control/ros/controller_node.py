@@ -85,15 +85,16 @@ import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray, Header
+from team_control.contract import cdr
+from team_control.contract.names import POSE_QOS, POSE_SOURCES, WORLD_FRAME
+from team_control.contract.plan_info import filter_settings
+from team_control.contract.units import nanoseconds, pose_problem, Units
 from team_control.numerics.safety_filter import FilterResult, SafetyFilter, TubeStep
-from team_control.ros import topics, wire
-from team_control.ros.conversions import nanoseconds, pose_problem, Units
+from team_control.ros import topics
 from team_control.ros.diagnostics import diagnostic_array, OK, WARN
-from team_control.ros.names import POSE_QOS, POSE_SOURCES, WORLD_FRAME
 from team_control.ros.node_main import NodeExit, run
-from team_control.ros.plan_codec import (decode_gains, decode_tube, GainsMessage,
-                                         PlanMessageError, TubeMessage)
-from team_control.ros.plan_info import filter_settings
+from team_control.ros.plan_codec import (decode_gains, decode_tube, GainsMessage, PlanMessageError,
+                                         TubeMessage)
 
 SOLVE_WINDOW = 1000
 """Filter calls over which /diagnostics gives the solve time median, p99 and max."""
@@ -393,7 +394,7 @@ class UavController(Node):
             return
         if self.plan is not None and plan.info.plan_id == self.plan.info.plan_id:
             return
-        n = plan.gains.K.shape[1]
+        n = plan.gains.n
         roster = plan.info.members
         if self.book is None or self.book.roster != roster:
             if self.pose_source == 'members':
@@ -480,6 +481,7 @@ class UavController(Node):
             f'taking plan {info.plan_id} ({info.scenario}, {len(info.members)} members, '
             f'{info.steps} steps of {self.units.period_ns / 1e9:g} s, poses from {poses}, '
             f'{"lockstep" if self.lockstep else "realtime"}, {safety})')
+        self.publish_diagnostics()      # says at once that this controller holds the plan
 
     # start and stop ------------------------------------------------------------------
 
@@ -547,9 +549,9 @@ class UavController(Node):
 
     def publish_zero(self, step: int, stamp_ns: int | None = None) -> None:
         """Publish zero velocity stamped ``stamp_ns`` (default: ``step``'s stamp)."""
-        stamp = wire.stamp(self.stamp_ns(step) if stamp_ns is None else stamp_ns)
-        self.cmd_pub.publish(wire.encode(self.units.command(np.zeros(self.units.n), stamp,
-                                                            self.frame)))
+        stamp = cdr.stamp(self.stamp_ns(step) if stamp_ns is None else stamp_ns)
+        zero = np.zeros(self.units.n)
+        self.cmd_pub.publish(cdr.encode(self.units.command(zero, stamp, self.frame)))
 
     # poses ---------------------------------------------------------------------------
 
@@ -601,7 +603,7 @@ class UavController(Node):
 
     def on_pose(self, name: str, raw: bytes) -> None:
         """Take one member's pose (pose_source: members), as CDR bytes."""
-        msg = wire.decode(raw, 'geometry_msgs/msg/PoseStamped')
+        msg = cdr.decode(raw, 'geometry_msgs/msg/PoseStamped')
         problem = pose_problem(msg, self.frame)
         if problem is not None:
             self.dropped[problem] += 1
@@ -631,7 +633,7 @@ class UavController(Node):
 
     def on_team_poses(self, raw: bytes) -> None:
         """Take every member's pose in roster order (pose_source: team), as CDR bytes."""
-        stamp_ns, frame, metres = wire.pose_array_positions(raw)
+        stamp_ns, frame, metres = cdr.pose_array_positions(raw)
         if frame != self.frame:
             self.dropped['wrong_frame'] += 1
             return
@@ -752,11 +754,11 @@ class UavController(Node):
             u_lq = self.plan.gains.command(step, X)
             result = None if self.safety is None else self.filtered(step, X, u_lq, margin)
             u = u_lq if result is None else result.u
-        stamp = wire.stamp(self.stamp_ns(step))
-        msg = wire.encode(self.units.command(u, stamp, self.frame))
+        stamp = cdr.stamp(self.stamp_ns(step))
+        msg = cdr.encode(self.units.command(u, stamp, self.frame))
         self.cmd_pub.publish(msg)
         if result is not None and result.active and self.publish_nominal:
-            self.nominal_pub.publish(wire.encode(self.units.command(u_lq, stamp, self.frame)))
+            self.nominal_pub.publish(cdr.encode(self.units.command(u_lq, stamp, self.frame)))
         self.sent[step] = msg
         for old in [s for s in self.sent if s < step - 8]:
             del self.sent[old]

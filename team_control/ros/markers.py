@@ -13,7 +13,7 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point
 import numpy as np
 from std_msgs.msg import ColorRGBA
-from team_control.ros.conversions import Units
+from team_control.contract.units import Units
 from team_control.ros.topics import WORLD_FRAME
 from visualization_msgs.msg import Marker, MarkerArray
 

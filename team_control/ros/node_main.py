@@ -1,16 +1,39 @@
-"""The common main() of the team_control executables: init, spin, clean shutdown, exit status."""
+"""
+The one main() of the team_control executables: init, spin, signals, clean shutdown, status.
+
+Every executable is ``run(NodeClass, name)``. SIGINT (Ctrl-C) and SIGTERM are handled
+here, not by rclpy (whose handlers shut the context down at once, losing what is still
+queued): the first asks the node to stop — the spin loop ends within ``spin_period``
+seconds (a node attribute; default SPIN_PERIOD) — and a second one interrupts. A node
+may define:
+
+* ``hot_subscriptions()``: its per-step subscriptions, spun on a lean wait set
+  (:func:`team_control.ros.hot_loop.spin_hot`); otherwise the executor spins it;
+* ``should_stop()``: True once it is done (the recorder, at the end of a flight);
+* ``drain(executor)``: work after the loop and before closing (the recorder writes what
+  is still queued);
+* ``close()``: runs before the process exits (the recorder closes its bag);
+* ``exit_status``: the process's exit status (:func:`finish` sets it).
+"""
 
 from __future__ import annotations
 
 from collections.abc import Callable
 import gc
+import signal
 import sys
 from typing import NoReturn
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from team_control.ros.hot_loop import spin_hot
+
+SPIN_PERIOD = 0.5
+"""Seconds the loop waits at most: how soon a stop signal is acted on."""
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 class NodeExit(Exception):
@@ -22,6 +45,20 @@ class NodeExit(Exception):
         self.status = status
 
 
+class StopSignal:
+    """SIGINT/SIGTERM handler: the first signal asks to stop, a second one interrupts."""
+
+    def __init__(self) -> None:
+        """No signal yet."""
+        self.signal: int | None = None
+
+    def __call__(self, signum: int, frame: object) -> None:
+        """Note the first signal; raise KeyboardInterrupt on the second."""
+        if self.signal is not None:
+            raise KeyboardInterrupt
+        self.signal = signum
+
+
 def finish(node: Node, status: int = 0) -> None:
     """Stop spinning ``node``'s context from inside a callback; main() exits with ``status``."""
     node.exit_status = status
@@ -29,38 +66,52 @@ def finish(node: Node, status: int = 0) -> None:
 
 
 def run(factory: Callable[[], Node], name: str, args: list[str] | None = None) -> NoReturn:
-    """
-    Create the node with ``factory``, spin it until shutdown, exit with its status.
-
-    A node with a ``hot_subscriptions()`` method is spun by
-    :func:`team_control.ros.hot_loop.spin_hot` (its per-step subscriptions on a lean wait
-    set), any other by the executor. Ctrl-C and SIGTERM (rclpy's signal handlers) shut
-    the context down; the node's ``close()`` (if any) runs before the process exits.
-    """
-    rclpy.init(args=args)
+    """Create the node with ``factory``, spin it until it stops, exit with its status."""
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = StopSignal()
+    for signum in STOP_SIGNALS:
+        signal.signal(signum, stop)
     try:
         node = factory()
     except NodeExit as error:
         rclpy.logging.get_logger(name).error(str(error))
         rclpy.try_shutdown()
         sys.exit(error.status)
-    except KeyboardInterrupt:       # Ctrl-C while starting: a normal shutdown
+    except KeyboardInterrupt:       # a second signal while starting
+        rclpy.try_shutdown()
+        sys.exit(0)
+    if stop.signal is not None:     # a signal while starting: a normal shutdown
+        node.destroy_node()
         rclpy.try_shutdown()
         sys.exit(0)
     executor = SingleThreadedExecutor()
+    node_done = getattr(node, 'should_stop', None)
+
+    def should_stop() -> bool:
+        return stop.signal is not None or (node_done is not None and node_done())
+
     try:
         executor.add_node(node)
         # the node's start-up objects never need collecting: keep the collector off them
         gc.collect()
         gc.freeze()
+        period = getattr(node, 'spin_period', SPIN_PERIOD)
         hot = getattr(node, 'hot_subscriptions', None)
         if hot is None:
-            executor.spin()
+            while node.context.ok() and not should_stop():
+                executor.spin_once(timeout_sec=period)
         else:
-            spin_hot(executor, node, hot)
+            spin_hot(executor, node, hot, period=period, should_stop=should_stop)
+        if stop.signal is not None:
+            node.get_logger().info(f'{signal.Signals(stop.signal).name}: stopping')
+        drain = getattr(node, 'drain', None)
+        if drain is not None and node.context.ok():
+            drain(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        for signum in STOP_SIGNALS:     # a further signal must not cut the closing short
+            signal.signal(signum, signal.SIG_IGN)
         close = getattr(node, 'close', None)
         if close is not None:
             close()

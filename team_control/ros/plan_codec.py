@@ -9,7 +9,7 @@ label identifies the plan, so a receiver never mixes two plans::
                     members=uav1,uav2,... predicted_cost=<V> safety=<barrier|none>
                     gamma=<γ> rate=<α> deadlock=<rule> max_speeds=<r_1>,... [member=<name>]'
 
-(:mod:`team_control.ros.plan_info`). The time grid is t_k = t0 + k (θ − t0)/N, k = 0 … N
+(:mod:`team_control.contract.plan_info`). The time grid is t_k = t0 + k (θ − t0)/N, k = 0 … N
 (t_N = θ exactly), the same floating-point values as
 :attr:`team_control.scenario.Horizon.grid`. Floats in labels are written with ``repr``
 (round-trip exact).
@@ -26,7 +26,24 @@ no midpoints, and a plan with ``safety=barrier`` cannot be flown with it.
 /<member>/gains: dims [plan (1), step (N), 'row:<member>_x,…' (n),
 'col:uav1_x,…,uav3_y,1' (mn + 1)]; on step k the member's control is
 u_i = −[K_k[i] | k_k[i]] · [X_k; 1] with X_k the stacked positions in plan units in the
-order of the column labels.
+order of the column labels. That is the layout of a dense plan (planner path ``dense``).
+
+Structured plans (docs/paper-notes.md §11) send the member's gains as what they are:
+dims [plan (1), 'layout:<kind>' (1), 'array:<name>:<d1>x<d2>…' (size) …], the arrays'
+row-major values concatenated in the order of the dims; ``kind`` and the arrays
+(N steps, m members, n dimensions; X_k = the stacked positions, row order of the plan's
+member list, as m × n):
+
+* ``per_axis``: R (n, n), K (n, N, m) — the member's row of each axis's m × m block —,
+  k (n, N); u_i = −R z, z_l = K[l, k] · (X_k R)[:, l] + k[l, k]. n (m + 1) numbers a
+  step; cost 2 m n² + 2 m n flops.
+* ``modal`` (equal β; also fixed axes): U (m, m) with L_κ = U Λ Uᵀ, R (n, n), K (N, m, n, n)
+  (or (N, m, n): diagonal per axis), k (N, m, n); u_i = −(U[i] · V) Rᵀ with
+  V_j = K[k, j] Z_j + k[k, j], Z = Uᵀ X_k R. m² + N m (n² + n) numbers; 2 m² n flops a step
+  (the modes couple every member: no smaller than the dense rows).
+* ``uniform`` (equal β, uniform κ): K0, Kd (N, n, n), k (N, n);
+  u_i = −(K0[k] x̄ + Kd[k] (x_i − x̄) + k[k]) with x̄ the team mean: N (2n² + n)
+  numbers, whatever m; O(m n) flops a step (the mean).
 """
 
 from __future__ import annotations
@@ -37,9 +54,11 @@ from dataclasses import dataclass
 import numpy as np
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from team_control.numerics.gains import MemberGains
+from team_control.contract.plan_info import PlanInfo
+from team_control.errors import PlanMessageError
+from team_control.numerics.gains import MemberGains, TeamGains
 from team_control.numerics.plan import Plan
-from team_control.ros.plan_info import PlanInfo, PlanMessageError
+from team_control.numerics.structured import MEMBER_CLASSES
 
 _AXES = 'xyz'
 
@@ -161,10 +180,12 @@ def decode_tube(msg: Float64MultiArray) -> TubeMessage:
 
 
 def encode_gains(plan: Plan, index: int) -> Float64MultiArray:
-    """Encode the /<member>/gains message of member ``index``: its rows [K_k[i] | k_k[i]]."""
+    """Encode the /<member>/gains message of member ``index`` (dense rows or structured)."""
     info = PlanInfo.of(plan)
     gains = plan.gains.member(index)
     name = info.members[index]
+    if not isinstance(plan.gains, TeamGains):
+        return _encode_structured(info.label(name), gains)
     n = plan.gains.n
     cols = state_labels(info.members, n) + ['1']
     rows = [f'{name}_{_AXES[a]}' for a in range(n)]
@@ -183,11 +204,15 @@ class GainsMessage:
     info: PlanInfo
     member: str
     gains: MemberGains
+    """A MemberGains (dense rows) or a structured member (AxisMember, ModalMember,
+    UniformMember): each has index, n, t, steps and command(step, X)."""
 
 
 def decode_gains(msg: Float64MultiArray) -> GainsMessage:
-    """Check and unpack a /<member>/gains message."""
+    """Check and unpack a /<member>/gains message (either layout of the module docstring)."""
     dims = msg.layout.dim
+    if len(dims) >= 2 and dims[1].label.startswith(LAYOUT):
+        return _decode_structured(msg)
     if len(dims) != 4:
         raise PlanMessageError(f'gains message has {len(dims)} dimensions, expected 4')
     info, member = PlanInfo.parse(dims[0].label)
@@ -206,4 +231,73 @@ def decode_gains(msg: Float64MultiArray) -> GainsMessage:
     block = data.reshape(steps, n, width)
     gains = MemberGains(index=info.members.index(member), t=info.horizon.grid,
                         K=block[:, :, :-1].copy(), k=block[:, :, -1].copy())
+    return GainsMessage(info=info, member=member, gains=gains)
+
+
+LAYOUT = 'layout:'
+"""dims[1] label prefix of a structured /<member>/gains message."""
+ARRAY = 'array:'
+
+
+def _encode_structured(label: str, gains) -> Float64MultiArray:
+    """Encode structured member gains: one dim per named array, values concatenated."""
+    arrays = gains.arrays()
+    dims = [(label, 1), (LAYOUT + gains.kind, 1)]
+    for key, value in arrays.items():
+        shape = 'x'.join(str(d) for d in value.shape)
+        dims.append((f'{ARRAY}{key}:{shape}', int(value.size)))
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=lab, size=size, stride=size)
+                      for lab, size in dims]
+    msg.data = _data(np.concatenate([np.ravel(v) for v in arrays.values()]))
+    return msg
+
+
+def _expected_shapes(kind: str, steps: int, m: int, n: int) -> dict[str, tuple[tuple, ...]]:
+    """Return the allowed shapes of each array of a structured member message."""
+    if kind == 'per_axis':
+        return {'R': ((n, n),), 'K': ((n, steps, m),), 'k': ((n, steps),)}
+    if kind == 'modal':
+        return {'U': ((m, m),), 'R': ((n, n),), 'K': ((steps, m, n, n), (steps, m, n)),
+                'k': ((steps, m, n),)}
+    return {'K0': ((steps, n, n),), 'Kd': ((steps, n, n),), 'k': ((steps, n),)}
+
+
+def _decode_structured(msg: Float64MultiArray) -> GainsMessage:
+    """Check and unpack a structured /<member>/gains message."""
+    dims = msg.layout.dim
+    info, member = PlanInfo.parse(dims[0].label)
+    if member is None or member not in info.members:
+        raise PlanMessageError(f'gains message names member {member!r}, not one of the plan')
+    kind = dims[1].label[len(LAYOUT):]
+    if kind not in MEMBER_CLASSES:
+        raise PlanMessageError(f'gains message has unknown layout {kind!r}')
+    data = np.frombuffer(msg.data, dtype=np.float64)
+    if sum(d.size for d in dims[2:]) != data.size:
+        raise PlanMessageError(f'gains message holds {data.size} values, layout says '
+                               f'{sum(d.size for d in dims[2:])}')
+    if not np.all(np.isfinite(data)):
+        raise PlanMessageError('gains message holds non-finite values')
+    arrays, start = {}, 0
+    for dim in dims[2:]:
+        try:
+            prefix, key, shape_text = dim.label.split(':')
+            shape = tuple(int(d) for d in shape_text.split('x'))
+        except ValueError:
+            raise PlanMessageError(f'gains message has a bad array label {dim.label!r}') from None
+        if prefix + ':' != ARRAY or int(np.prod(shape)) != dim.size:
+            raise PlanMessageError(f'gains message has a bad array label {dim.label!r}')
+        arrays[key] = data[start:start + dim.size].reshape(shape).copy()
+        start += dim.size
+    m = len(info.members)
+    n = int(arrays['R'].shape[0] if 'R' in arrays else arrays['k'].shape[-1]
+            if 'k' in arrays else 0)
+    expected = _expected_shapes(kind, info.steps, m, n)
+    if set(arrays) != set(expected) or any(arrays[key].shape not in shapes
+                                           for key, shapes in expected.items()):
+        raise PlanMessageError(f'{kind} gains arrays do not match the plan ({info.steps} '
+                               f'steps, {m} members): '
+                               + ', '.join(f'{k} {v.shape}' for k, v in arrays.items()))
+    gains = MEMBER_CLASSES[kind].from_arrays(info.members.index(member), info.horizon.grid,
+                                             arrays)
     return GainsMessage(info=info, member=member, gains=gains)

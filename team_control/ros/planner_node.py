@@ -33,17 +33,18 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray, Header
 from std_srvs.srv import Trigger
+from team_control.contract.units import Units
 from team_control.errors import BadInput
+from team_control.errors import IllPosedError
+from team_control.errors import ScenarioError
 from team_control.numerics.plan import make_plan, Plan
-from team_control.numerics.wellposed import IllPosedError
 from team_control.ros import topics
-from team_control.ros.conversions import Units
 from team_control.ros.diagnostics import diagnostic_array, OK, WARN
 from team_control.ros.markers import plan_markers
 from team_control.ros.node_main import NodeExit, run
 from team_control.ros.plan_codec import encode_gains, encode_tube
 from team_control.ros.stamps import time_msg
-from team_control.scenario_loader import load_scenario, ScenarioError
+from team_control.scenario_loader import load_scenario
 from visualization_msgs.msg import MarkerArray
 
 
@@ -54,7 +55,7 @@ class EllipsoidPlanner(Node):
         """Declare parameters, plan, publish."""
         super().__init__('ellipsoid_planner', **kwargs)
         self.declare_parameter('scenario', '', ParameterDescriptor(
-            description='scenario YAML file (interfaces.md §2)', read_only=True))
+            description='scenario YAML file (docs/interface.md §2)', read_only=True))
         self.declare_parameter('method', '', ParameterDescriptor(
             description="'exact' or 'euler'; empty: the scenario's method", read_only=True))
         self.declare_parameter('diagnostics_period', 1.0, ParameterDescriptor(

@@ -4,7 +4,7 @@ Executable ``flight_recorder``: records a flight into a rosbag2 bag (MCAP, versi
     ros2 run team_control flight_recorder --ros-args \\
         -p scenario:=config/paper_fig1.yaml -p output:=runs/fig1/bag
 
-Subscribes to every topic of the flight (interfaces.md §4, for the members named in
+Subscribes to every topic of the flight (docs/interface.md §4, for the members named in
 the scenario) with ``raw=True`` and writes the serialized CDR bytes exactly as they
 came off the wire, stamped with the node's clock at reception (wall time, as
 ``ros2 bag record`` does without ``--use-sim-time``):
@@ -12,6 +12,7 @@ came off the wire, stamped with the node's clock at reception (wall time, as
     /team/tube, /<member>/gains     std_msgs/msg/Float64MultiArray   latched
     /team/flight_start              std_msgs/msg/Header              latched (the start S)
     /team/stopped                   std_msgs/msg/Header              latched (a stop)
+    /team/flight_status             diagnostic_msgs/msg/DiagnosticStatus latched (simulator)
     /<member>/pose                  geometry_msgs/msg/PoseStamped
     /<member>/cmd_vel               geometry_msgs/msg/TwistStamped
     /<member>/cmd_vel_nominal       geometry_msgs/msg/TwistStamped   (steps the filter changed)
@@ -20,10 +21,22 @@ came off the wire, stamped with the node's clock at reception (wall time, as
     /team/markers                   visualization_msgs/msg/MarkerArray
     /diagnostics                    diagnostic_msgs/msg/DiagnosticArray
 
+**Nothing lost silently.** The recorder says on /diagnostics (status ``flight_recorder:
+recorder``, value ``matched``) once every topic a flight must have has a matched
+publisher: the plan (/team/tube, every /<member>/gains), every /<member>/cmd_vel, the
+poses (/team/poses or every /<member>/pose) and /clock (not in ``mode: external``); the
+simulator starts step 0 only after that (``wait_for_subscribers``), and ``fly --external``
+calls /team/start only after it. At close it checks
+which steps each per-step topic holds (by stamp, relative to the flight start): in
+lockstep every /<member>/cmd_vel for steps 0 … N − 1 and the poses for 0 … N; in
+realtime the poses (a command may be missed by design; the simulator counts it). What
+is missing is logged and written into the bag's custom data (``team_control.missing``,
+JSON {topic: [[first, last], …]}), which ``report`` and metrics.json show.
+
 A topic appears in the bag on its first message, with the QoS its publishers offer
 (``offered_qos_profiles``). The bag's custom data holds the scenario file's text
 (``team_control.scenario``), the simulator mode (``team_control.mode``) and the
-package version (``team_control.version``); :mod:`team_control.bag` reads it back.
+package version (``team_control.version``); :mod:`team_control.records.bag` reads it back.
 
 The /<member>/pose subscriptions are reliable (``pose_qos: reliable``, the default: the
 package's simulator, nothing lost) or best effort (``sensor_data``: real UAV drivers
@@ -39,7 +52,8 @@ drains until nothing more has arrived for DRAIN_IDLE = 0.2 s (so the simulator's
 /diagnostics gets in too) and every latched topic that has a publisher has its message
 (a late joiner may get the plan only at the publisher's next heartbeat, up to
 DRAIN_LATCHED = 5 s). SIGINT
-(Ctrl-C) and SIGTERM stop it the same way, exit status 0: it stops waiting, writes
+(Ctrl-C) and SIGTERM (handled by the common main, :mod:`team_control.ros.node_main`)
+stop it the same way, exit status 0: it stops waiting, writes
 what is still queued in its subscriptions (everything the middleware has acknowledged
 to a publisher), closes the bag (MCAP summary and metadata.yaml) and only then shuts
 ROS down. A bad parameter (no or unreadable scenario, existing output) is one error
@@ -48,42 +62,34 @@ line and exit status 2.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
-import signal
-import sys
 import time
 from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
 from rcl_interfaces.msg import ParameterDescriptor
-import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
-from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
-from rosbags.interfaces import (
-    Qos,
-    QosDurability,
-    QosHistory,
-    QosLiveliness,
-    QosReliability,
-    QosTime,
-)
+from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness, QosReliability,
+                                QosTime)
 from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray, Header
 from team_control import __version__
-from team_control.bag import CUSTOM_MODE, CUSTOM_SCENARIO, CUSTOM_VERSION
+from team_control.contract.bag_keys import (CUSTOM_MISSING, CUSTOM_MODE, CUSTOM_SCENARIO,
+                                            CUSTOM_VERSION)
+from team_control.contract.cdr import decode, header_stamp_ns, TYPESTORE
+from team_control.contract.names import POSE_QOS, POSE_SOURCES, RECORDED_MODES
+from team_control.contract.units import Units
+from team_control.errors import ScenarioError
 from team_control.ros import topics
-from team_control.ros.conversions import Units
-from team_control.ros.hot_loop import spin_hot
-from team_control.ros.names import POSE_QOS, POSE_SOURCES, RECORDED_MODES
-from team_control.ros.node_main import NodeExit
-from team_control.ros.wire import decode, header_stamp_ns, TYPESTORE
+from team_control.ros.node_main import NodeExit, run
 from team_control.scenario import Scenario
-from team_control.scenario_loader import read_scenario_text, scenario_from_text, ScenarioError
+from team_control.scenario_loader import read_scenario_text, scenario_from_text
 from visualization_msgs.msg import MarkerArray
 
 RECORD_DEPTH = 1000
@@ -103,8 +109,6 @@ DRAIN_MAX = 2.0
 
 DRAIN_LATCHED = 5.0
 """... unless a latched topic with a publisher has not delivered yet: then up to this."""
-
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 def type_name(msg_type: type) -> str:
@@ -150,6 +154,7 @@ def recorded_topics(scenario: Scenario, poses: str = 'members',
     out += [(topics.nominal_topic(name), TwistStamped, topics.STATE) for name in scenario.names]
     out += [(topics.TEAM_POSES, PoseArray, topics.STATE),
             (topics.CLOCK, Clock, topics.CLOCK_QOS),
+            (topics.FLIGHT_STATUS, DiagnosticStatus, topics.LATCHED),
             (topics.MARKERS, MarkerArray, topics.MARKERS_QOS),
             (topics.DIAGNOSTICS, DiagnosticArray, topics.DIAGNOSTICS_QOS)]
     return out
@@ -168,7 +173,7 @@ class FlightRecorder(Node):
         """Declare the parameters, open the bag and subscribe to the flight's topics."""
         super().__init__('flight_recorder', **kwargs)
         self.declare_parameter('scenario', '', ParameterDescriptor(
-            description='scenario YAML file (interfaces.md §2): the members to record; its '
+            description='scenario YAML file (docs/interface.md §2): the members to record; its '
                         'text is stored in the bag', read_only=True))
         self.declare_parameter('output', '', ParameterDescriptor(
             description='bag directory to create (must not exist)', read_only=True))
@@ -219,6 +224,8 @@ class FlightRecorder(Node):
         self.finished = False
         self.last_write = time.monotonic()
         units = Units.of_scenario(scenario)
+        self.units = units
+        self.mode = mode
         self._final_stamp_ns = units.stamp_ns(units.steps)
         self._half_period_ns = 0.5 * units.period_ns
         self._waiting_final = set(scenario.names)
@@ -242,22 +249,109 @@ class FlightRecorder(Node):
         else:
             finals = {topics.TEAM_POSES: scenario.names}
         plan = recorded_topics(scenario, poses, pose_qos)
+        # the per-step topics whose steps are checked at close, and what must be matched
+        pose_topics = ([topics.pose_topic(name) for name in scenario.names] if poses == 'members'
+                       else [topics.TEAM_POSES])
+        cmd_topics = [topics.cmd_topic(name) for name in scenario.names]
+        self.steps_seen: dict[str, set[int]] = {
+            topic: set() for topic in pose_topics + (cmd_topics if mode == 'lockstep' else [])}
+        if mode == 'external':
+            self.steps_seen = {}
+        must = [topics.TUBE, *(topics.gains_topic(name) for name in scenario.names), *cmd_topics,
+                *pose_topics]
+        if mode != 'external':
+            must.append(topics.CLOCK)
+        self.must_match = must
+        self.matched = False
         self.recorded: list[Subscription] = []
         self.latched: list[_Channel] = []
         for topic, msg_type, qos in plan:
             channel = _Channel(self, topic, msg_type, qos, finals.get(topic, ()),
-                               topic == topics.DIAGNOSTICS, topic == topics.FLIGHT_START)
+                               topic == topics.DIAGNOSTICS, topic == topics.FLIGHT_START,
+                               self.steps_seen.get(topic))
             self.recorded.append(self.create_subscription(msg_type, topic, channel,
                                                           recording_qos(qos), raw=True))
             # /team/stopped has a publisher (the planner) in every flight, a message only
             # after a stop: the bag must not wait for it
             if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL and topic != topics.STOPPED:
                 self.latched.append(channel)
+        # by the topic asked for (a remap -r changes the subscription's own topic_name)
+        self.subscriptions_by_topic = {topic: sub for (topic, _, _), sub
+                                       in zip(plan, self.recorded)}
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
+                                              topics.DIAGNOSTICS_QOS)
+        self.own_status = f'{self.get_name()}: recorder'.encode() + b'\x00'
+        """The CDR of this recorder's status name (its /diagnostics are not recorded)."""
+        self.match_timer = self.create_timer(0.1, self.report_matched)
         self.get_logger().info(f'recording {len(plan)} topics to {self.output}')
+
+    def unmatched(self) -> list[str]:
+        """Return the topics that must have a publisher and have none matched yet."""
+        return [topic for topic in self.must_match
+                if self.subscriptions_by_topic[topic].get_publisher_count() == 0]
+
+    def report_matched(self) -> None:
+        """Publish whether every topic the flight needs has a matched publisher."""
+        missing = self.unmatched()
+        if not missing and not self.matched:
+            self.matched = True
+            self.get_logger().info('every publisher of the flight is matched')
+            self.destroy_timer(self.match_timer)
+            self.match_timer = self.create_timer(1.0, self.report_matched)
+        values = [KeyValue(key='matched', value=str(not missing)),
+                  KeyValue(key='unmatched', value=','.join(missing))]
+        status = DiagnosticStatus(level=DiagnosticStatus.OK if not missing
+                                  else DiagnosticStatus.WARN,
+                                  name=f'{self.get_name()}: recorder', hardware_id='team',
+                                  message='recording' if not missing else
+                                  f'waiting for publishers of {len(missing)} topics',
+                                  values=values)
+        self.diag_pub.publish(DiagnosticArray(header=Header(stamp=self.get_clock().now().to_msg()),
+                                              status=[status]))
+
+    def step_recorded(self, steps: set[int], data: bytes) -> None:
+        """Note the stamp of a per-step message, for the check at close."""
+        try:
+            stamp_ns = header_stamp_ns(data)
+        except ValueError:
+            return
+        steps.add(stamp_ns)     # a step only at close: the start S may come later
+
+    def missing_steps(self) -> dict[str, list[list[int]]]:
+        """Return, per checked topic, the runs of steps it lacks (see the module docstring)."""
+        if not self.steps_seen:
+            return {}
+        by_topic = {topic: {self.units.step_of_ns(stamp - self.start_ns) for stamp in stamps}
+                    for topic, stamps in self.steps_seen.items()}
+        last = self.units.steps if not self._waiting_final else max(
+            (max(steps) for steps in by_topic.values() if steps), default=-1)
+        out = {}
+        for topic, steps in by_topic.items():
+            top = min(last, self.units.steps - 1) if topic.endswith('/cmd_vel') else last
+            gone = sorted(set(range(top + 1)) - steps)
+            if gone:
+                runs: list[list[int]] = []
+                for k in gone:
+                    if runs and runs[-1][1] == k - 1:
+                        runs[-1][1] = k
+                    else:
+                        runs.append([k, k])
+                out[topic] = runs
+        return out
+
+    spin_period = SPIN_PERIOD
 
     def hot_subscriptions(self) -> list[Subscription]:
         """Return every recorded topic's subscription: the lean loop serves them all."""
         return self.recorded
+
+    def should_stop(self) -> bool:
+        """Return True once the flight is recorded (``stop_at_end``; see check_end)."""
+        return self.check_end()
+
+    def drain(self, executor: SingleThreadedExecutor) -> None:
+        """Write what is still queued or arriving before the bag closes (:func:`drain`)."""
+        drain(executor, self)
 
     def poses_recorded(self, members: tuple[str, ...], data: bytes) -> None:
         """Note poses of ``members``: the final ones of every member start the end."""
@@ -327,6 +421,15 @@ class FlightRecorder(Node):
         """Close the bag (MCAP summary, metadata.yaml); safe to call twice."""
         writer, self.writer = self.writer, None
         if writer is not None:
+            missing = self.missing_steps()
+            writer.set_custom_data(CUSTOM_MISSING, json.dumps(missing, sort_keys=True))
+            for topic, runs in missing.items():
+                count = sum(b - a + 1 for a, b in runs)
+                self.get_logger().error(
+                    f'{topic}: {count} steps missing from the bag (steps '
+                    f'{", ".join(f"{a}-{b}" for a, b in runs[:5])}'
+                    f'{" ..." if len(runs) > 5 else ""}); noted in its custom data '
+                    f'{CUSTOM_MISSING}')
             writer.close()
             count = sum(writer.counts.values())
             self.get_logger().info(f'bag closed: {count} messages in {self.output}')
@@ -343,10 +446,11 @@ class _Channel:
     """
 
     __slots__ = ('node', 'topic', 'msg_type', 'qos', 'members', 'statuses', 'start',
-                 'connection')
+                 'steps', 'connection')
 
     def __init__(self, node: FlightRecorder, topic: str, msg_type: type, qos: QoSProfile,
-                 members: tuple[str, ...], statuses: bool = False, start: bool = False) -> None:
+                 members: tuple[str, ...], statuses: bool = False, start: bool = False,
+                 steps: set[int] | None = None) -> None:
         self.node = node
         self.topic = topic
         self.msg_type = msg_type
@@ -354,6 +458,7 @@ class _Channel:
         self.members = members
         self.statuses = statuses
         self.start = start
+        self.steps = steps
         self.connection: Any = None
 
     def __call__(self, data: bytes) -> None:
@@ -361,9 +466,13 @@ class _Channel:
         writer = node.writer
         if writer is None:
             return
+        if self.statuses and node.own_status in data:
+            return      # the recorder's own status is about the recording, not the flight
         if self.connection is None:
             self.connection = node.add_connection(self.topic, self.msg_type, self.qos)
         writer.write(self.connection, node.get_clock().now().nanoseconds, data)
+        if self.steps is not None:
+            node.step_recorded(self.steps, data)
         if self.members:
             node.poses_recorded(self.members, data)
         elif self.statuses:
@@ -371,18 +480,6 @@ class _Channel:
         elif self.start:
             node.start_recorded(data)
         node.last_write = time.monotonic()
-
-
-class _Stop:
-    """SIGINT/SIGTERM handler: the first signal asks to stop, a second one interrupts."""
-
-    def __init__(self) -> None:
-        self.signal: int | None = None
-
-    def __call__(self, signum: int, frame: object) -> None:
-        if self.signal is not None:
-            raise KeyboardInterrupt
-        self.signal = signum
 
 
 def drain(executor: SingleThreadedExecutor, node: FlightRecorder) -> None:
@@ -413,36 +510,7 @@ def drain(executor: SingleThreadedExecutor, node: FlightRecorder) -> None:
 
 def main(args: list[str] | None = None) -> None:
     """Record until the final poses are in (stop_at_end) or SIGINT/SIGTERM; exit 0."""
-    # Own signal handling, not rclpy's: rclpy's handlers shut the context down at once,
-    # and whatever is still queued in the subscriptions would be lost.
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = _Stop()
-    for sig in STOP_SIGNALS:
-        signal.signal(sig, stop)
-    try:
-        node = FlightRecorder()
-    except NodeExit as error:
-        rclpy.logging.get_logger('flight_recorder').error(str(error))
-        rclpy.try_shutdown()
-        sys.exit(error.status)
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    try:
-        spin_hot(executor, node, node.hot_subscriptions, period=SPIN_PERIOD,
-                 should_stop=lambda: stop.signal is not None or node.check_end())
-        if stop.signal is not None:
-            node.get_logger().info(f'{signal.Signals(stop.signal).name}: stopping')
-        drain(executor, node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        for sig in STOP_SIGNALS:  # a further signal must not cut the bag's summary short
-            signal.signal(sig, signal.SIG_IGN)
-        node.close()
-        executor.shutdown(timeout_sec=0.0)
-        node.destroy_node()
-        rclpy.try_shutdown()
-    sys.exit(0)
+    run(FlightRecorder, 'flight_recorder', args)
 
 
 if __name__ == '__main__':

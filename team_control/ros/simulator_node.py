@@ -14,8 +14,13 @@ From the scenario's starts it publishes, for every step k, /clock (S + τ_k, fli
 τ_k = time_scale·(t_k − t0)), /<member>/pose (PoseStamped, ``world``, metres, stamped
 S + τ_k; to the topics somebody subscribes to) and /team/poses (all members, one
 PoseArray), then integrates
-X_{k+1} = X_k + h U_k with the members' commands held over the step — the same
-:func:`team_control.numerics.closed_loop.integrate_step` the offline ``simulate`` uses.
+X_{k+1} with the members' commands held over the step by its team model (a
+:class:`team_control.numerics.team_model.TeamModel` backend: ``kinematic``, X + h U, the
+integrator the offline ``simulate`` steps), and keeps the safety watch of
+:mod:`team_control.numerics.watch` (the one ``simulate``'s metrics use): the node is a
+shell over both. It publishes its state on /team/flight_status (latched;
+:mod:`team_control.contract.flight_status`): waiting, flying (with the step), done or
+failed — what ``fly`` follows.
 
 ``mode: lockstep``: step k is integrated only once every member's command stamped τ_k
 has arrived, so a flight is deterministic and equals ``simulate`` to rounding; the
@@ -31,7 +36,7 @@ from __future__ import annotations
 from collections import Counter
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
@@ -39,20 +44,24 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64MultiArray, Header
-from team_control.numerics.closed_loop import integrate_step
-from team_control.numerics.moments import tube_points
+from team_control.contract import cdr
+from team_control.contract import flight_status
+from team_control.contract.names import MODES
+from team_control.contract.plan_info import PlanInfo
+from team_control.contract.units import nanoseconds as header_ns, Units
+from team_control.errors import PlanMessageError
+from team_control.errors import ScenarioError
+from team_control.numerics.team_model import team_model, TeamModel
 from team_control.numerics.trajectory import Trajectory
 from team_control.numerics.tube import build_tube
-from team_control.ros import topics, wire
-from team_control.ros.conversions import nanoseconds as header_ns, Units
+from team_control.numerics.watch import SafetyWatch
+from team_control.ros import topics
 from team_control.ros.diagnostics import diagnostic_array, ERROR, OK, WARN
 from team_control.ros.markers import flight_markers
-from team_control.ros.names import MODES
 from team_control.ros.node_main import finish, NodeExit, run
-from team_control.ros.plan_info import PlanInfo, PlanMessageError
 from team_control.ros.stamps import time_msg
 from team_control.scenario import Scenario
-from team_control.scenario_loader import load_scenario, ScenarioError
+from team_control.scenario_loader import load_scenario
 from visualization_msgs.msg import MarkerArray
 
 
@@ -64,7 +73,7 @@ class KinematicSimulator(Node):
         super().__init__('kinematic_simulator', **kwargs)
         describe = ParameterDescriptor
         self.declare_parameter('scenario', '', describe(
-            description='scenario YAML file (interfaces.md §2)', read_only=True))
+            description='scenario YAML file (docs/interface.md §2)', read_only=True))
         self.declare_parameter('mode', 'lockstep', describe(
             description="'lockstep' (deterministic) or 'realtime' (fixed rate on wall time)",
             read_only=True))
@@ -111,15 +120,21 @@ class KinematicSimulator(Node):
         self.grid = hz.grid
         tube = build_tube(sc.ellipsoid, hz)
         self.tube_q, self.tube_Q = tube.evaluate(hz.grid)
-        self.tube_Qinv = tube_points(tube, hz.grid).Qinv
+        # the watch's tube rows: t_0, t_0 + h/2, t_1, …, t_N (where the filter holds (14))
+        rows = np.empty(2 * hz.steps + 1)
+        rows[0::2], rows[1::2] = hz.grid, 0.5 * (hz.grid[:-1] + hz.grid[1:])
+        watch_q, watch_Q = tube.evaluate(rows)
+        self.watch = SafetyWatch(watch_q, np.linalg.inv(watch_Q))
         self.upper = np.triu_indices(sc.m, 1)
         self.period = self.units.period_ns / 1e9
         self.wait_for = [name for name in self.get_parameter('wait_for_subscribers').value if name]
 
         m = sc.m
         self.step = 0
-        self.X = sc.starts.ravel().astype(float)
+        self.model: TeamModel = team_model(sc.starts, getattr(sc.flight, 'backend', 'kinematic'))
+        self.X = self.model.positions.ravel().copy()
         self.xs = [self.X.copy()]
+        self.watch.start(self.model.positions)
         self.us: list[np.ndarray] = []
         self.pending: dict[int, np.ndarray] = {}
         self.held: list[tuple[np.ndarray, float, int] | None] = [None] * m
@@ -127,8 +142,6 @@ class KinematicSimulator(Node):
         self.late_members: Counter[str] = Counter()
         self.latency: list[float] = []
         self.published_at: dict[int, float] = {}
-        self.min_distance = np.inf
-        self.max_containment = 0.0
         self.started = False
         self.plan_id: str | None = None
         self.start_ns = 0
@@ -151,6 +164,13 @@ class KinematicSimulator(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                               topics.DIAGNOSTICS_QOS)
         self.start_pub = self.create_publisher(Header, topics.FLIGHT_START, topics.LATCHED)
+        self.status_pub = self.create_publisher(DiagnosticStatus, topics.FLIGHT_STATUS,
+                                                topics.LATCHED)
+        self.ready_nodes: set[str] = set()
+        self.diag_sub = None
+        if self.wait_for:       # their "every publisher matched" status (the recorder's)
+            self.diag_sub = self.create_subscription(DiagnosticArray, topics.DIAGNOSTICS,
+                                                     self.on_diagnostics, topics.DIAGNOSTICS_QOS)
         self.tube_sub = self.create_subscription(Float64MultiArray, topics.TUBE, self.on_tube,
                                                  topics.LATCHED)
         self.cmd_subs = [self.create_subscription(
@@ -161,12 +181,22 @@ class KinematicSimulator(Node):
         self.create_timer(self.get_parameter('diagnostics_period').value,
                           self.publish_diagnostics, clock=self.steady)
         self.waiting_since = time.monotonic()
+        self.flying_from: float | None = None
+        self.status_every = max(1, self.units.steps // flight_status.STATUS_EVERY)
+        self.publish_status('waiting')
         self.get_logger().info(
             f'{sc.name}: {m} members, {hz.steps} steps of {self.period:g} s, {self.mode}; '
             f'waiting for {m} controllers' + (f' and {self.wait_for}' if self.wait_for else ''))
 
     def hot_subscriptions(self) -> list:
-        """Return the subscriptions with a message every step: the members' commands."""
+        """
+        Return the subscriptions the lean loop drains: every member's commands.
+
+        Before the start also /diagnostics: the awaited nodes' status must not drown in
+        the others' (the executor takes one message per turn).
+        """
+        if self.diag_sub is not None and not self.started:
+            return [*self.cmd_subs, self.diag_sub]
         return self.cmd_subs
 
     # start -------------------------------------------------------------------------
@@ -191,6 +221,34 @@ class KinematicSimulator(Node):
             self.get_logger().info(f'new plan {info.plan_id}: same flight start')
             self.publish_start()
 
+    def on_diagnostics(self, msg: DiagnosticArray) -> None:
+        """Note the awaited nodes that say every publisher they need is matched."""
+        for status in msg.status:
+            node = status.name.split(':', 1)[0]
+            if node in self.wait_for and any(kv.key == 'matched' and kv.value == 'True'
+                                             for kv in status.values):
+                self.ready_nodes.add(node)
+
+    def publish_status(self, state: str, reason: str = '') -> None:
+        """Publish /team/flight_status (latched): the state, the step, the timings."""
+        now = time.monotonic()
+        flying = 0.0 if self.flying_from is None else now - self.flying_from
+        waited = (0.0 if self.flying_from is None or not self.started
+                  else self.flying_from - self.started_wall)
+        extra = {'min_separation': repr(float(self.watch.min_distance)),
+                 'max_containment': repr(float(self.watch.max_containment))}
+        self.status_pub.publish(flight_status.encode(flight_status.FlightStatus(
+            state=state, plan_id=self.plan_id or '', step=self.step, steps=self.units.steps,
+            mode=self.mode, start_ns=self.start_ns, flying_s=flying, waited_s=waited,
+            reason=reason, extra=extra)))
+
+    def fail(self, reason: str) -> None:
+        """Log ``reason``, publish the state ``failed`` and exit with status 1."""
+        self.get_logger().error(reason)
+        self.exit_status = 1
+        self.publish_status('failed', reason)
+        finish(self, 1)
+
     def publish_start(self) -> None:
         """Publish the flight start S of the plan in use on /team/flight_start (latched)."""
         self.start_pub.publish(Header(stamp=time_msg(self.start_ns), frame_id=self.plan_id))
@@ -205,6 +263,9 @@ class KinematicSimulator(Node):
         if self.get_parameter('wait_for_member_poses').value:
             published += [topics.pose_topic(name) for name in self.scenario.names]
         for node in self.wait_for:
+            if node not in self.ready_nodes:
+                missing.append(f'{node} to match every publisher')
+                continue
             for topic in published:
                 names = {info.node_name for info in self.get_subscriptions_info_by_topic(topic)}
                 if node not in names:
@@ -217,8 +278,7 @@ class KinematicSimulator(Node):
         missing = self._missing()
         if missing:
             if time.monotonic() - self.waiting_since > self.get_parameter('start_timeout').value:
-                self.get_logger().error(f'giving up: still waiting for {", ".join(missing)}')
-                finish(self, 1)
+                self.fail(f'giving up: still waiting for {", ".join(missing)}')
             return
         self.wait_timer.cancel()
         self.started = True
@@ -275,7 +335,7 @@ class KinematicSimulator(Node):
         """Take a member's command (CDR bytes); lockstep: advance once all are in."""
         if not self.started or self.finished:
             return
-        msg = wire.decode(raw, 'geometry_msgs/msg/TwistStamped')
+        msg = cdr.decode(raw, 'geometry_msgs/msg/TwistStamped')
         u = self.units.control(msg)
         if msg.header.frame_id != topics.WORLD_FRAME or not np.all(np.isfinite(u)):
             self.counts['bad_commands'] += 1
@@ -316,9 +376,8 @@ class KinematicSimulator(Node):
                     {j for j, held in enumerate(self.held) if held is not None})
         missing = [name for j, name in enumerate(self.scenario.names) if j not in answered]
         if idle > self.get_parameter('stall_timeout').value:
-            self.get_logger().error(f'no command from {", ".join(missing)} for step {self.step} '
-                                    f'in {idle:.0f} s: stopping the flight')
-            finish(self, 1)
+            self.fail(f'no command from {", ".join(missing)} for step {self.step} '
+                      f'in {idle:.0f} s: stopping the flight')
             return
         self.counts['resends'] += 1
         self.publish_state()
@@ -353,7 +412,10 @@ class KinematicSimulator(Node):
     def advance(self, U: np.ndarray) -> None:
         """X_{k+1} = X_k + h U_k, then publish step k + 1."""
         k = self.step
-        self.X = integrate_step(self.X, U, float(self.grid[k + 1] - self.grid[k]))
+        h = float(self.grid[k + 1] - self.grid[k])
+        m, n = self.scenario.m, self.units.n
+        self.watch.step(k, self.model.positions, U.reshape(m, n), h)
+        self.X = self.model.step(U.reshape(m, n), h).ravel().copy()
         self.us.append(U.copy())
         self.xs.append(self.X.copy())
         self.step = k + 1
@@ -365,7 +427,9 @@ class KinematicSimulator(Node):
             self.get_logger().info(
                 f'flight complete: {self.units.steps} steps in '
                 f'{time.monotonic() - self.started_wall:.2f} s wall, min separation '
-                f'{self.min_distance:.4g}, max containment {self.max_containment:.4g}')
+                f'{self.watch.min_distance:.4g}, max containment '
+                f'{self.watch.max_containment:.4g}')
+            self.publish_status('done')
             self.publish_diagnostics()
             if self.get_parameter('exit_at_end').value:
                 self.create_timer(0.5, lambda: finish(self, 0), clock=self.steady)
@@ -380,33 +444,26 @@ class KinematicSimulator(Node):
         """
         stamp_ns = self.start_ns + self.units.stamp_ns(self.step)
         x = self.X.reshape(self.scenario.m, self.units.n)
-        self.watch(x)
         if self.step - self.last_marker_step >= self.marker_every or self.step == self.units.steps:
             self.last_marker_step = self.step
             self.markers_pub.publish(flight_markers(self.units, x, self.tube_q[self.step],
                                                     self.tube_Q[self.step],
                                                     time_msg(stamp_ns)))
-        self.clock_pub.publish(wire.encode(wire.clock(stamp_ns)))
+        self.clock_pub.publish(cdr.encode(cdr.clock(stamp_ns)))
         metres = self.units.metres(x)
         for pub, row in zip(self.pose_pubs, metres):
             if pub.get_subscription_count():   # nobody listens in a /team/poses flight
-                pub.publish(wire.encode(wire.pose_stamped(stamp_ns, topics.WORLD_FRAME, row)))
-        self.team_pub.publish(wire.encode(wire.pose_array(stamp_ns, topics.WORLD_FRAME, metres)))
+                pub.publish(cdr.encode(cdr.pose_stamped(stamp_ns, topics.WORLD_FRAME, row)))
+        self.team_pub.publish(cdr.encode(cdr.pose_array(stamp_ns, topics.WORLD_FRAME, metres)))
         self.published_at[self.step] = time.monotonic()
+        if self.step == 0:
+            self.flying_from = self.published_at[0]    # the last step-0 publication counts
+        if self.started and not self.finished and (self.step % self.status_every == 0):
+            self.publish_status('flying')
         self.published_at.pop(self.step - 64, None)
         tenth = max(1, self.units.steps // 10)
         if self.step % tenth == 0:
             self.get_logger().info(f'step {self.step}/{self.units.steps}')
-
-    def watch(self, x: np.ndarray) -> None:
-        """Track the minimum separation and the maximum containment level so far."""
-        if len(x) > 1:
-            d = x[:, None, :] - x[None, :, :]
-            nearest = np.einsum('ija,ija->ij', d, d)[self.upper].min()
-            self.min_distance = min(self.min_distance, float(np.sqrt(nearest)))
-        r = x - self.tube_q[self.step]
-        self.max_containment = max(self.max_containment, float(
-            np.einsum('ia,ab,ib->i', r, self.tube_Qinv[self.step], r).max()))
 
     def trajectory(self) -> Trajectory:
         """Return the flight so far (plan units): states of the steps done, controls between."""
@@ -420,8 +477,8 @@ class KinematicSimulator(Node):
         """Publish progress, containment margin, minimum separation and timing counters."""
         sc = self.scenario
         values = {'mode': self.mode, 'step': self.step, 'steps': self.units.steps,
-                  'min_separation': self.min_distance, 'gamma': sc.min_separation,
-                  'max_containment': self.max_containment}
+                  'min_separation': self.watch.min_distance, 'gamma': sc.min_separation,
+                  'max_containment': self.watch.max_containment}
         values.update(dict(sorted(self.counts.items())))
         values.update({f'missed_deadlines.{name}': count
                        for name, count in sorted(self.late_members.items())})
@@ -431,9 +488,9 @@ class KinematicSimulator(Node):
                            'latency_ms.p99': float(np.percentile(lat, 99)),
                            'latency_ms.max': float(lat.max()), 'latency.samples': len(lat)})
         problems = []
-        if self.min_distance < sc.min_separation:
+        if self.watch.min_distance < sc.min_separation:
             problems.append('separation below gamma')
-        if self.max_containment > 1.0:
+        if self.watch.max_containment > 1.0:
             problems.append('a member left the tube')
         if self.counts['missed_deadlines'] or self.counts['late_ticks']:
             problems.append('missed deadlines')

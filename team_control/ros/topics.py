@@ -1,5 +1,5 @@
 """
-The one registry of topic names and QoS profiles (interfaces.md §4), used by every node.
+The one registry of topic names and QoS profiles (docs/interface.md §4), used by every node.
 
 | topic                     | type                            | QoS                               |
 |---------------------------|---------------------------------|-----------------------------------|
@@ -14,6 +14,7 @@ The one registry of topic names and QoS profiles (interfaces.md §4), used by ev
 | /diagnostics              | diagnostic_msgs/DiagnosticArray | DIAGNOSTICS                       |
 | /team/flight_start        | std_msgs/Header                 | LATCHED                           |
 | /team/stopped             | std_msgs/Header                 | LATCHED                           |
+| /team/flight_status       | diagnostic_msgs/DiagnosticStatus| LATCHED (contract/flight_status)  |
 | /team/start, /team/stop   | std_srvs/srv/Trigger (services) | services of the planner           |
 
 Subscribers of /<member>/pose take it best effort by default (SENSOR_DATA: what UAV
@@ -30,9 +31,10 @@ from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from team_control.ros.names import (  # noqa: F401 - the names are part of the registry
-    CLOCK, cmd_topic, DIAGNOSTICS, FLIGHT_START, gains_topic, MARKERS, nominal_topic, pose_topic,
-    START_SERVICE, STOP_SERVICE, STOPPED, TEAM_POSES, TUBE, WORLD_FRAME)
+from team_control.contract.names import (  # noqa: F401 - the names are part of the registry
+    CLOCK, cmd_topic, DIAGNOSTICS, FLIGHT_START, FLIGHT_STATUS, gains_topic, MARKERS,
+    nominal_topic, pose_topic, START_SERVICE, STOP_SERVICE, STOPPED, TEAM_POSES, TUBE,
+    WORLD_FRAME)
 
 
 def _reliable(depth: int, durability: DurabilityPolicy) -> QoSProfile:

@@ -1,5 +1,5 @@
 """
-Hot-path CDR (team_control.ros.wire) against rclpy's own serialiser.
+Hot-path CDR (team_control.contract.cdr) against rclpy's own serialiser.
 
 The simulator and the controllers publish and read poses as CDR bytes made by rosbags
 and, for /team/poses, read by a numpy layout reader. Here both are checked against an
@@ -15,7 +15,7 @@ from geometry_msgs.msg import TwistStamped as RosTwistStamped
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
-from team_control.ros import wire
+from team_control.contract import cdr
 
 
 def ros_pose_array(stamp_ns: int, frame: str, rows: np.ndarray) -> RosPoseArray:
@@ -42,7 +42,7 @@ def test_pose_array_positions_reads_rclpy_cdr(frame, count):
     rows = rng.normal(scale=100.0, size=(count, 3))
     stamp_ns = -3_000_000_000 + 123_456_789 if count % 2 else 98_765_432_123
     raw = serialize_message(ros_pose_array(stamp_ns, frame, rows))
-    got_stamp, got_frame, positions = wire.pose_array_positions(raw)
+    got_stamp, got_frame, positions = cdr.pose_array_positions(raw)
     assert got_stamp == stamp_ns
     assert got_frame == frame
     assert positions.shape == (count, 3)
@@ -53,10 +53,10 @@ def test_pose_array_positions_reads_rclpy_cdr(frame, count):
 def test_pose_array_positions_reads_big_endian_cdr(frame):
     """CDR in big-endian (encapsulation 00 00), written by rosbags, reads the same."""
     rows = np.arange(12, dtype=float).reshape(4, 3) - 5.5
-    msg = wire.pose_array(1_500_000_000, frame, rows)
-    raw = bytes(wire.TYPESTORE.serialize_cdr(msg, msg.__msgtype__, little_endian=False))
+    msg = cdr.pose_array(1_500_000_000, frame, rows)
+    raw = bytes(cdr.TYPESTORE.serialize_cdr(msg, msg.__msgtype__, little_endian=False))
     assert raw[:2] == b'\x00\x00'
-    stamp_ns, got_frame, positions = wire.pose_array_positions(raw)
+    stamp_ns, got_frame, positions = cdr.pose_array_positions(raw)
     assert (stamp_ns, got_frame) == (1_500_000_000, frame)
     assert np.array_equal(positions, rows)
 
@@ -78,22 +78,22 @@ def test_rosbags_cdr_is_the_cdr_rclpy_sends():
     ros.header.frame_id = 'world'
     ros.pose.position.x, ros.pose.position.y, ros.pose.position.z = xyz
     ros.pose.orientation.w = 1.0
-    ours = wire.encode(wire.pose_stamped(stamp_ns, 'world', xyz))
+    ours = cdr.encode(cdr.pose_stamped(stamp_ns, 'world', xyz))
     assert same_cdr(ours, serialize_message(ros))
     assert deserialize_message(ours, RosPoseStamped) == ros
-    back = wire.decode(serialize_message(ros), 'geometry_msgs/msg/PoseStamped')
+    back = cdr.decode(serialize_message(ros), 'geometry_msgs/msg/PoseStamped')
     assert [back.pose.position.x, back.pose.position.y, back.pose.position.z] == xyz
 
     twist = RosTwistStamped()
     twist.header.stamp.sec, twist.header.stamp.nanosec = 7, 123
     twist.header.frame_id = 'world'
     twist.twist.linear.x, twist.twist.linear.y, twist.twist.linear.z = xyz
-    ours = wire.encode(wire.twist_stamped(wire.stamp(stamp_ns), 'world', xyz))
+    ours = cdr.encode(cdr.twist_stamped(cdr.stamp(stamp_ns), 'world', xyz))
     assert same_cdr(ours, serialize_message(twist))
     assert deserialize_message(ours, RosTwistStamped) == twist
 
     rows = np.array([[0.5, 1.5, 2.5], [-1.0, 0.0, 3.0]])
-    raw = wire.encode(wire.pose_array(stamp_ns, 'world', rows))
+    raw = cdr.encode(cdr.pose_array(stamp_ns, 'world', rows))
     back = deserialize_message(raw, RosPoseArray)
     assert [(p.position.x, p.position.y, p.position.z) for p in back.poses] == \
         [tuple(r) for r in rows]
@@ -105,4 +105,4 @@ def test_pose_array_positions_rejects_unknown_encapsulation():
     raw = bytearray(serialize_message(ros_pose_array(0, 'world', np.zeros((1, 3)))))
     raw[1] = 7
     with pytest.raises(ValueError, match='encapsulation'):
-        wire.pose_array_positions(bytes(raw))
+        cdr.pose_array_positions(bytes(raw))

@@ -1,5 +1,5 @@
 """
-Topic names and the frame of the team_control graph (interfaces.md §4), without rclpy.
+Topic names and the frame of the team_control graph (docs/interface.md §4), without rclpy.
 
 Part of the registry :mod:`team_control.ros.topics` (which adds the QoS profiles and
 re-exports these); the bag reader uses them without importing rclpy.
@@ -12,6 +12,8 @@ CLOCK = '/clock'
 DIAGNOSTICS = '/diagnostics'
 FLIGHT_START = '/team/flight_start'
 """std_msgs/Header, latched: stamp = the flight's start in ROS time, frame_id = plan id."""
+FLIGHT_STATUS = '/team/flight_status'
+"""diagnostic_msgs/DiagnosticStatus, latched: the simulator's state (contract/flight_status.py)."""
 STOPPED = '/team/stopped'
 """std_msgs/Header, latched: stamp = when /team/stop was called, frame_id = plan id."""
 START_SERVICE = '/team/start'

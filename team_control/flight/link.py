@@ -1,17 +1,19 @@
 """
-What ``team-control fly --external`` needs of the ROS graph, from its own process.
+How ``team-control fly`` follows a flight: by messages, from its own node.
 
 A small node in a private context (the same domain and networking rule as the flight's
-processes): it watches every member's /<member>/pose (best effort, as drivers publish,
-with the flight's remaps), follows /team/flight_start, and calls /team/start and
-/team/stop of the planner. ``fly`` polls it between its looks at the processes; it is
-spun by one executor in a background thread.
+processes, the flight's remaps): it reads the controllers' /diagnostics (which of them
+hold the plan), the simulator's /team/flight_status and /team/flight_start, and, for
+``--external``, watches every member's /<member>/pose (best effort, as drivers publish)
+and calls /team/start and /team/stop of the planner. ``fly`` polls it between its looks
+at the processes; one executor spins it in a background thread.
 """
 
 from __future__ import annotations
 
 import threading
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 import rclpy
 from rclpy.context import Context
@@ -19,29 +21,37 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
+from team_control.contract import flight_status
+from team_control.contract.units import nanoseconds
 from team_control.ros import topics
-from team_control.ros.conversions import nanoseconds
 
 
 class FlightLink:
-    """The node of ``fly --external`` (see the module docstring)."""
+    """fly's node (see the module docstring)."""
 
     def __init__(self, members: tuple[str, ...], domain_id: int, remaps: list[str],
-                 pose_qos: str = 'sensor_data') -> None:
+                 watch_poses: bool = False, pose_qos: str = 'sensor_data') -> None:
         """Start the node in a context of ``domain_id`` with ``remaps`` ('from:=to')."""
         args = ['--ros-args', *[part for rule in remaps for part in ('-r', rule)]]
         self.context = Context()
         rclpy.init(args=args, context=self.context, domain_id=domain_id,
                    signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-        self.node = Node('fly_external', context=self.context)
+        self.node = Node('fly', context=self.context)
         self.members = members
         self.seen: set[str] = set()
         self.start: tuple[str, int] | None = None
+        self.status: flight_status.FlightStatus | None = None
+        self.holding_plan: set[str] = set()
+        self.recorder_matched = False
         self.lock = threading.Lock()
         qos = topics.pose_qos(pose_qos)
         self.pose_subs = [self.node.create_subscription(
             PoseStamped, topics.pose_topic(name), lambda msg, name=name: self._pose(name), qos)
-            for name in members]
+            for name in (members if watch_poses else ())]
+        self.status_sub = self.node.create_subscription(
+            DiagnosticStatus, topics.FLIGHT_STATUS, self._status, topics.LATCHED, raw=True)
+        self.diag_sub = self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS,
+                                                      self._diagnostics, topics.DIAGNOSTICS_QOS)
         self.start_sub = self.node.create_subscription(Header, topics.FLIGHT_START, self._start,
                                                        topics.LATCHED)
         self.start_client = self.node.create_client(Trigger, topics.START_SERVICE)
@@ -66,6 +76,47 @@ class FlightLink:
     def _start(self, msg: Header) -> None:
         with self.lock:
             self.start = (msg.frame_id, nanoseconds(msg.stamp))
+
+    def _status(self, raw: bytes) -> None:
+        try:
+            status = flight_status.decode(raw)
+        except ValueError:
+            return
+        with self.lock:
+            self.status = status
+
+    def _diagnostics(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.name.endswith(': recorder'):
+                with self.lock:
+                    self.recorder_matched = any(kv.key == 'matched' and kv.value == 'True'
+                                                for kv in status.values)
+                continue
+            if not status.name.endswith(': controller') or status.hardware_id not in self.members:
+                continue
+            values = {kv.key: kv.value for kv in status.values}
+            holds = bool(values.get('plan_id')) and not status.message.startswith(
+                ('waiting for the plan', 'waiting for the tube'))
+            with self.lock:
+                if holds:
+                    self.holding_plan.add(status.hardware_id)
+                else:
+                    self.holding_plan.discard(status.hardware_id)
+
+    def recorder_ready(self) -> bool:
+        """Return whether the recorder said it matched every publisher of the flight."""
+        with self.lock:
+            return self.recorder_matched
+
+    def controllers_waiting(self) -> list[str]:
+        """Return the members whose controller has not said it holds the plan."""
+        with self.lock:
+            return [name for name in self.members if name not in self.holding_plan]
+
+    def flight_status(self) -> flight_status.FlightStatus | None:
+        """Return the latest status of the simulator (None before the first)."""
+        with self.lock:
+            return self.status
 
     def missing_poses(self) -> list[str]:
         """Return the members whose pose has not been seen yet."""

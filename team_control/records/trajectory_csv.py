@@ -1,5 +1,5 @@
 """
-trajectory.csv: a team trajectory as text (interfaces.md §3).
+trajectory.csv: a team trajectory as text (docs/interface.md §3).
 
 Header ``t,<name>_x,<name>_y[,<name>_z],<name>_ux,<name>_uy[,<name>_uz],...``:
 members in order, for each member its state columns then its control columns.

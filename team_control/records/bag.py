@@ -12,7 +12,7 @@ Uses the rosbags library only; never imports rclpy, so ``team-control report BAG
 * the flight start S from /team/flight_start (the one of the plan flown; 0 in a bag
   without it);
 * the trajectory in plan units: ``x[k, i]`` is the position of /<member_i>/pose stamped
-  S + τ_k (stamp → step as ``Units.step_of_ns`` of :mod:`team_control.ros.conversions`),
+  S + τ_k (stamp → step as ``Units.step_of_ns`` of :mod:`team_control.contract.units`),
   ``u[k] = (x[k+1] − x[k]) / h_k``, the velocity actually flown (in lockstep the
   command, to rounding). Poses stamped off the grid (a real UAV's driver publishes at its
   own rate and clock) are resampled: x[k, i] is the linear interpolation of the member's
@@ -42,29 +42,23 @@ from __future__ import annotations
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from team_control.errors import BadInput
+from team_control.contract.bag_keys import (CUSTOM_MISSING, CUSTOM_MODE, CUSTOM_SCENARIO,
+                                            CUSTOM_VERSION, METADATA)
+from team_control.contract.cdr import decode, header_stamp_ns, pose_array_positions
+from team_control.contract.names import (DIAGNOSTICS, FLIGHT_START, nominal_topic, pose_topic,
+                                         TEAM_POSES, TUBE)
+from team_control.contract.units import Units
+from team_control.errors import FlightBagError
 from team_control.numerics.safety_filter import FilterCounts
 from team_control.numerics.trajectory import Trajectory
 from team_control.numerics.tube import Tube
-from team_control.ros.conversions import Units
-from team_control.ros.names import (DIAGNOSTICS, FLIGHT_START, nominal_topic, pose_topic,
-                                    TEAM_POSES, TUBE)
-from team_control.ros.wire import decode, header_stamp_ns, pose_array_positions
 from team_control.scenario import Scenario
 import yaml
-
-CUSTOM_SCENARIO = 'team_control.scenario'
-CUSTOM_MODE = 'team_control.mode'
-CUSTOM_VERSION = 'team_control.version'
-METADATA = 'metadata.yaml'
-
-
-class FlightBagError(BadInput):
-    """A bag that is not a readable team_control flight (exit status 2 on the command line)."""
 
 
 @dataclass(frozen=True)
@@ -91,6 +85,8 @@ class FlightBag:
     """(steps flown, m) bool: the steps with a /<member>/cmd_vel_nominal (None: no filter)."""
     start_ns: int = 0
     """The flight start S (ROS time, ns) from /team/flight_start; 0 if the bag has none."""
+    missing: dict[str, list[list[int]]] = field(default_factory=dict)
+    """What the recorder found missing at close: topic → runs [first, last] of steps."""
     pose_timing: str = 'grid'
     """'grid': every pose stamped on a step; 'resampled': interpolated at the steps."""
 
@@ -132,8 +128,10 @@ def _status_values(status: Any) -> dict[str, str]:
 
 def read_flight(bag_path: str | Path) -> FlightBag:
     """Read the flight recorded in the bag directory ``bag_path``."""
-    from team_control.ros.plan_info import PlanInfo, PlanMessageError
-    from team_control.scenario_loader import scenario_from_text, ScenarioError
+    from team_control.contract.plan_info import PlanInfo
+    from team_control.errors import PlanMessageError
+    from team_control.scenario_loader import scenario_from_text
+    from team_control.errors import ScenarioError
 
     path = Path(bag_path)
     if not is_bag(path):
@@ -222,7 +220,19 @@ def read_flight(bag_path: str | Path) -> FlightBag:
                      predicted_cost=predicted, simulator=simulator,
                      message_counts=counts, controllers=controllers,
                      filter_counts=filter_counts, filter_active=active, start_ns=start_ns,
+                     missing=_missing(custom),
                      pose_timing=timing)
+
+
+def _missing(custom: dict[str, str]) -> dict[str, list[list[int]]]:
+    """Return the recorder's check at close (custom data ``team_control.missing``; {})."""
+    try:
+        missing = json.loads(custom.get(CUSTOM_MISSING, '{}'))
+    except ValueError:
+        raise FlightBagError(f'bad custom data {CUSTOM_MISSING}: not JSON') from None
+    if not isinstance(missing, dict):
+        raise FlightBagError(f'bad custom data {CUSTOM_MISSING}: not a mapping')
+    return missing
 
 
 def _flight_start(starts: list[tuple[str, int]], plan_id: str | None) -> int:
@@ -351,6 +361,8 @@ def flight_metrics(flight: FlightBag, tube: Tube | None = None) -> dict[str, Any
     })
     if not flight.complete:
         metrics['problem'] = flight.problem
+    metrics['missing_steps'] = {topic: sum(b - a + 1 for a, b in runs)
+                                for topic, runs in flight.missing.items()}
     if flight.simulator:
         metrics['simulator'] = dict(flight.simulator)
     return metrics

@@ -1,5 +1,5 @@
 """
-Plan units ↔ flight units, and plan steps ↔ message stamps (interfaces.md §4).
+Plan units ↔ flight units, and plan steps ↔ message stamps (docs/interface.md §4).
 
 Pure Python (no ROS message packages), so the bag reader shares it with the nodes.
 Flight time τ = time_scale · (t − t0) seconds from the flight's start S (ROS time, on
@@ -14,11 +14,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
+from typing import Any
 
 import numpy as np
-from team_control.ros import wire
-from team_control.ros.names import WORLD_FRAME
-from team_control.ros.plan_info import PlanInfo
+from team_control.contract import cdr
+from team_control.contract.names import WORLD_FRAME
+from team_control.contract.plan_info import PlanInfo
 from team_control.scenario import Scenario
 
 
@@ -26,7 +27,7 @@ STAMP_SLACK_NS = 1000
 """Nanoseconds by which a stamp may precede its step's τ_k and still belong to step k."""
 
 
-def nanoseconds(stamp: object) -> int:
+def nanoseconds(stamp: Any) -> int:
     """Integer nanoseconds of a builtin_interfaces/Time."""
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
@@ -66,7 +67,7 @@ class Units:
         """Flight-time stamp of step k (nanoseconds since the start of the flight)."""
         return int(round(self.time_scale * self.dt * step * 1e9))
 
-    def step_of(self, stamp: object) -> int:
+    def step_of(self, stamp: Any) -> int:
         """Return the step whose stamp is nearest to ``stamp`` (a builtin_interfaces/Time)."""
         return self.step_of_ns(nanoseconds(stamp))
 
@@ -82,7 +83,7 @@ class Units:
         """
         return math.floor((elapsed_ns + STAMP_SLACK_NS) / (self.time_scale * self.dt * 1e9))
 
-    def position(self, pose: object) -> np.ndarray:
+    def position(self, pose: Any) -> np.ndarray:
         """Plan-unit position x (n,) of a pose in metres (rclpy or rosbags message)."""
         p = pose.position
         xyz = (p.x, p.y, p.z)[:self.n]
@@ -106,25 +107,25 @@ class Units:
         """Convert points in metres, shape (..., 3), to plan positions, shape (..., n)."""
         return np.asarray(metres)[..., :self.n] / self.length_scale
 
-    def pose(self, x: np.ndarray, stamp_ns: int) -> wire.PoseStamped:
+    def pose(self, x: np.ndarray, stamp_ns: int) -> cdr.PoseStamped:
         """Return the PoseStamped in ``world`` (metres, identity orientation) of x."""
-        return wire.pose_stamped(stamp_ns, WORLD_FRAME, self.metres(x))
+        return cdr.pose_stamped(stamp_ns, WORLD_FRAME, self.metres(x))
 
-    def command(self, u: np.ndarray, stamp: wire.Time,
-                frame: str = WORLD_FRAME) -> wire.TwistStamped:
+    def command(self, u: np.ndarray, stamp: cdr.Time,
+                frame: str = WORLD_FRAME) -> cdr.TwistStamped:
         """Return the TwistStamped (m/s, in ``frame``) of plan control u at its step's stamp."""
         v = np.zeros(3)
         v[:self.n] = np.asarray(u, dtype=float) * (self.length_scale / self.time_scale)
-        return wire.twist_stamped(stamp, frame, v)
+        return cdr.twist_stamped(stamp, frame, v)
 
-    def control(self, msg: object) -> np.ndarray:
+    def control(self, msg: Any) -> np.ndarray:
         """Plan control u (n,) of a velocity command in m/s (rclpy or rosbags message)."""
         v = msg.twist.linear
         return np.array((v.x, v.y, v.z)[:self.n], dtype=float) * (self.time_scale
                                                                   / self.length_scale)
 
 
-def pose_problem(msg: object, frame: str = WORLD_FRAME) -> str | None:
+def pose_problem(msg: Any, frame: str = WORLD_FRAME) -> str | None:
     """Why a pose message must not be used (``None`` when it is fine); ``frame``: the expected."""
     if msg.header.frame_id != frame:
         return 'wrong_frame'

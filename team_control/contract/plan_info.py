@@ -8,7 +8,7 @@ The identity of a plan on the wire: the label of dim[0] of /team/tube and /<memb
      max_speeds=<r_1>,<r_2>,... [member=<name>]'
 
 Floats are written with ``repr`` (round-trip exact; an unbounded speed is ``inf``). The
-safety fields are what every controller's filter needs of the team (safety-notes.md §1):
+safety fields are what every controller's filter needs of the team (docs/safety.md §1):
 γ of eq 13 (``min_separation``), α (``safety.rate``), the deadlock rule and every
 member's P_j radius r_j, in plan units; :func:`filter_settings` builds the filter's
 settings from them. A label without them (written before they existed) reads as
@@ -19,17 +19,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
-from typing import TYPE_CHECKING
+from typing import Any, TYPE_CHECKING
 
+from team_control.errors import PlanMessageError
 from team_control.numerics.plan import Plan
 from team_control.scenario import DEADLOCK_RULES, Horizon, SAFETY_FILTERS
 
 if TYPE_CHECKING:   # the bag reader never needs the filter (daqp, clarabel)
     from team_control.numerics.safety_filter import FilterSettings
-
-
-class PlanMessageError(ValueError):
-    """A plan or gains message that does not follow the layout above."""
 
 
 @dataclass(frozen=True)
@@ -48,7 +45,7 @@ class PlanInfo:
     members: tuple[str, ...]
     predicted_cost: float | None = None
     safety: str = 'none'
-    """``barrier``: every controller filters its command (safety-notes.md); ``none``: the LQ."""
+    """``barrier``: every controller filters its command (docs/safety.md); ``none``: the LQ."""
     gamma: float | None = None
     """γ of eq 13 (None in a label written before the safety fields existed)."""
     rate: float = 1.0
@@ -117,7 +114,7 @@ class PlanInfo:
         return info, fields.get('member')
 
 
-def _safety_fields(fields: dict[str, str], m: int) -> dict[str, object]:
+def _safety_fields(fields: dict[str, str], m: int) -> dict[str, Any]:
     """Return the safety fields of a label (none of them: ``safety=none``); ValueError if bad."""
     if 'safety' not in fields:
         return {}

@@ -15,23 +15,34 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 import struct
+from typing import Any
 
 import numpy as np
 from rosbags.typesys import get_typestore, Stores
+from rosbags.typesys.stores.ros2_jazzy import (
+    builtin_interfaces__msg__Time as Time,
+    geometry_msgs__msg__Point as Point,
+    geometry_msgs__msg__Pose as Pose,
+    geometry_msgs__msg__PoseArray as PoseArray,
+    geometry_msgs__msg__PoseStamped as PoseStamped,
+    geometry_msgs__msg__Quaternion as Quaternion,
+    geometry_msgs__msg__Twist as Twist,
+    geometry_msgs__msg__TwistStamped as TwistStamped,
+    geometry_msgs__msg__Vector3 as Vector3,
+    rosgraph_msgs__msg__Clock as Clock,
+    std_msgs__msg__Header as Header,
+)
+
+__all__ = ['Clock', 'clock', 'decode', 'encode', 'Header', 'header_stamp_ns', 'Point', 'Pose',
+           'pose', 'pose_array', 'pose_array_positions', 'pose_stamped', 'PoseArray',
+           'PoseStamped', 'Quaternion', 'stamp', 'Time', 'Twist', 'twist_stamped',
+           'TwistStamped', 'TYPESTORE', 'Vector', 'Vector3']
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
-_T = TYPESTORE.types
-Time = _T['builtin_interfaces/msg/Time']
-Header = _T['std_msgs/msg/Header']
-Point = _T['geometry_msgs/msg/Point']
-Quaternion = _T['geometry_msgs/msg/Quaternion']
-Pose = _T['geometry_msgs/msg/Pose']
-PoseStamped = _T['geometry_msgs/msg/PoseStamped']
-PoseArray = _T['geometry_msgs/msg/PoseArray']
-Vector3 = _T['geometry_msgs/msg/Vector3']
-Twist = _T['geometry_msgs/msg/Twist']
-TwistStamped = _T['geometry_msgs/msg/TwistStamped']
-Clock = _T['rosgraph_msgs/msg/Clock']
+"""The ROS 2 Jazzy message definitions (the classes above are its types)."""
+
+Vector = Sequence[float] | np.ndarray
+"""Three coordinates, as a sequence or an array."""
 
 _STAMP = struct.Struct('<iI')
 _STAMP_BE = struct.Struct('>iI')
@@ -40,12 +51,12 @@ _IDENTITY = Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
 _ZERO = Vector3(x=0.0, y=0.0, z=0.0)
 
 
-def encode(msg: object) -> bytes:
+def encode(msg: Any) -> bytes:
     """Serialise a rosbags message object to CDR bytes (what rclpy would send)."""
     return bytes(TYPESTORE.serialize_cdr(msg, msg.__msgtype__))
 
 
-def decode(raw: bytes, msgtype: str) -> object:
+def decode(raw: bytes, msgtype: str) -> Any:
     """Deserialise CDR bytes of ``msgtype`` (e.g. 'geometry_msgs/msg/PoseArray')."""
     return TYPESTORE.deserialize_cdr(raw, msgtype)
 
@@ -55,7 +66,7 @@ def header_stamp_ns(raw: bytes) -> int:
     if raw[1] not in (0, 1):
         raise ValueError(f'unsupported CDR encapsulation {raw[:2].hex()}')
     sec, nanosec = (_STAMP if raw[1] == 1 else _STAMP_BE).unpack_from(raw, 4)
-    return sec * 1_000_000_000 + nanosec
+    return int(sec) * 1_000_000_000 + int(nanosec)
 
 
 def pose_array_positions(raw: bytes) -> tuple[int, str, np.ndarray]:
@@ -87,13 +98,13 @@ def stamp(nanoseconds: int) -> Time:
     return Time(sec=int(nanoseconds // 1_000_000_000), nanosec=int(nanoseconds % 1_000_000_000))
 
 
-def pose(xyz: Sequence[float]) -> Pose:
+def pose(xyz: Vector) -> Pose:
     """Return a Pose at ``xyz`` metres with the identity orientation."""
     return Pose(position=Point(x=float(xyz[0]), y=float(xyz[1]), z=float(xyz[2])),
                 orientation=_IDENTITY)
 
 
-def pose_stamped(nanoseconds: int, frame: str, xyz: Sequence[float]) -> PoseStamped:
+def pose_stamped(nanoseconds: int, frame: str, xyz: Vector) -> PoseStamped:
     """Return a PoseStamped at ``xyz`` metres."""
     return PoseStamped(header=Header(stamp=stamp(nanoseconds), frame_id=frame), pose=pose(xyz))
 
@@ -104,7 +115,7 @@ def pose_array(nanoseconds: int, frame: str, rows: np.ndarray) -> PoseArray:
                      poses=[pose(row) for row in rows])
 
 
-def twist_stamped(time: Time, frame: str, velocity: Sequence[float]) -> TwistStamped:
+def twist_stamped(time: Time, frame: str, velocity: Vector) -> TwistStamped:
     """Return a TwistStamped of linear ``velocity`` (m/s) and zero angular velocity."""
     linear = Vector3(x=float(velocity[0]), y=float(velocity[1]), z=float(velocity[2]))
     return TwistStamped(header=Header(stamp=time, frame_id=frame),

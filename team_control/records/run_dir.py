@@ -1,11 +1,11 @@
 """
 Run directories: what ``simulate`` (and ``fly``) writes, and reading them back.
 
-    DIR/metrics.json     interfaces.md §3
-    DIR/trajectory.csv   interfaces.md §3
+    DIR/metrics.json     docs/interface.md §3
+    DIR/trajectory.csv   docs/interface.md §3
     DIR/scenario.yaml    the scenario file the run used (so the tube can be rebuilt)
     DIR/figures/*.png
-    DIR/bag/             ``fly``: the rosbag2 bag of the flight (:mod:`team_control.bag`)
+    DIR/bag/             ``fly``: the rosbag2 bag of the flight (:mod:`team_control.records.bag`)
 
 ``report`` and ``plot`` also take a bag directory itself, or a DIR that has only
 ``bag/``: the metrics and the figures are then computed from the bag.
@@ -49,7 +49,7 @@ def write_run(out: Path, scenario: Scenario, tube: Tube, trajectory: Trajectory,
               metrics: dict[str, Any], figures: bool = True,
               filter_active: np.ndarray | None = None) -> list[Path]:
     """Write metrics, trajectory, the scenario and (optionally) the figures into ``out``."""
-    from team_control.trajectory_csv import write_trajectory_csv
+    from team_control.records.trajectory_csv import write_trajectory_csv
 
     out.mkdir(parents=True, exist_ok=True)
     written = []
@@ -64,7 +64,7 @@ def write_run(out: Path, scenario: Scenario, tube: Tube, trajectory: Trajectory,
         shutil.copyfile(scenario.source, path)
         written.append(path)
     if figures:
-        from team_control.figures import draw_figures
+        from team_control.records.figures import draw_figures
 
         written += draw_figures(run_record(scenario, tube, trajectory, filter_active),
                                 out / FIGURES)
@@ -73,7 +73,7 @@ def write_run(out: Path, scenario: Scenario, tube: Tube, trajectory: Trajectory,
 
 def flight_bag(source: Path) -> Path | None:
     """Return the bag to read for ``source``: itself if a bag, else DIR/bag (a ``fly`` run)."""
-    from team_control.bag import is_bag
+    from team_control.records.bag import is_bag
 
     if is_bag(source):
         return source
@@ -88,7 +88,7 @@ def read_metrics(source: Path) -> dict[str, Any]:
     if not path.is_file():
         bag = flight_bag(source)
         if bag is not None:
-            from team_control.bag import flight_metrics, read_flight
+            from team_control.records.bag import flight_metrics, read_flight
 
             return flight_metrics(read_flight(bag))
         raise BadInput(f'{source}: no {METRICS} here (expected a run directory or a bag)')
@@ -98,12 +98,12 @@ def read_metrics(source: Path) -> dict[str, Any]:
 def read_record(source: Path) -> RunRecord:
     """Rebuild the figures' input from a run directory (trajectory + scenario) or a bag."""
     from team_control.scenario_loader import load_scenario
-    from team_control.trajectory_csv import read_trajectory_csv
+    from team_control.records.trajectory_csv import read_trajectory_csv
 
     if not all((source / name).is_file() for name in (TRAJECTORY, SCENARIO)):
         bag = flight_bag(source)
         if bag is not None:
-            from team_control.bag import read_flight
+            from team_control.records.bag import read_flight
 
             flight = read_flight(bag)
             scenario = flight.scenario
@@ -119,7 +119,7 @@ def read_record(source: Path) -> RunRecord:
 
 
 def _safety_lines(metrics: dict[str, Any]) -> list[str]:
-    """Report lines of the safety filter keys (interfaces.md §3)."""
+    """Report lines of the safety filter keys (docs/interface.md §3)."""
     limits = [r for r in metrics.get('max_speed') or [] if r is not None]
     limit = f'max_speed {max(limits):g}' if limits else 'no max_speed'
     lines = [f"  safety filter              {metrics['safety_filter']}",
@@ -153,6 +153,10 @@ def format_metrics(metrics: dict[str, Any]) -> list[str]:
              f"({'inside' if metrics['contained_ok'] else 'OUTSIDE'} the tube: ≤ 1 is inside)"]
     if 'safety_filter' in metrics:
         lines += _safety_lines(metrics)
+    missing = metrics.get('missing_steps') or {}
+    if missing:
+        lines.insert(1, "  MISSING from the bag (the recorder's check): " + ', '.join(
+            f'{topic} {count} steps' for topic, count in sorted(missing.items())))
     if metrics.get('complete') is False:
         lines.insert(1, f"  INCOMPLETE flight ({metrics['steps']} steps flown): "
                         f"{metrics.get('problem', '?')}")

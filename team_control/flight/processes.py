@@ -1,0 +1,102 @@
+"""
+The processes of a flight: each in its own session (process group), output to a log file.
+
+Stopping is by process group: SIGINT, then SIGTERM after a grace, then SIGKILL, until no
+process of any group is left. The log files are for the user (and for the last error
+line a failure reports); nothing here follows a flight by its log text.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from dataclasses import dataclass
+import os
+from pathlib import Path
+import re
+import signal
+import subprocess
+import time
+
+from team_control.errors import FlightFailed
+
+STOP_GRACE = 5.0
+"""Seconds between SIGINT and SIGTERM (and between SIGTERM and SIGKILL) when stopping."""
+
+LOG_FORMAT = '[{severity}] [{time}] [{name}]: {message}'
+_LOG_LINE = re.compile(r'^\[(?P<severity>[A-Z]+)\] \[(?P<time>[0-9.]+)\] \[(?P<name>[^\]]*)\]: '
+                       r'(?P<message>.*)$')
+
+
+def parse_log_line(line: str) -> tuple[str, float, str] | None:
+    """Return (severity, time, message) of a ROS console log line, or None."""
+    match = _LOG_LINE.match(line.strip())
+    if match is None:
+        return None
+    return match['severity'], float(match['time']), match['message']
+
+
+def last_error(path: Path) -> str | None:
+    """Return the last ERROR/FATAL message of a log file (or its last line)."""
+    try:
+        lines = path.read_text(errors='replace').splitlines()
+    except OSError:
+        return None
+    found = None
+    for line in lines:
+        parsed = parse_log_line(line)
+        if parsed is not None and parsed[0] in ('ERROR', 'FATAL'):
+            found = parsed[2]
+    if found is None and lines:
+        found = lines[-1].strip()
+    return found
+
+
+@dataclass
+class Child:
+    """One process of the flight."""
+
+    name: str
+    argv: list[str]
+    log: Path
+    popen: subprocess.Popen | None = None
+    nice: int = 0
+
+    @property
+    def pid(self) -> int:
+        """Process id (and process group id)."""
+        return self.popen.pid
+
+    def signal(self, signum: int) -> None:
+        """Send ``signum`` to the child's process group."""
+        if self.popen is None:
+            return
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(self.popen.pid, signum)
+
+    def group_alive(self) -> bool:
+        """Return whether any process of the child's group is left."""
+        if self.popen is None:
+            return False
+        if self.popen.poll() is None:
+            return True
+        try:
+            os.killpg(self.popen.pid, 0)
+        except (ProcessLookupError, PermissionError):
+            return False
+        return True
+
+
+def stop(children: list[Child], grace: float = STOP_GRACE) -> None:
+    """SIGINT every child's group, then SIGTERM after ``grace`` s, then SIGKILL; reap all."""
+    for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+        alive = [child for child in children if child.group_alive()]
+        if not alive:
+            return
+        for child in alive:
+            child.signal(signum)
+        deadline = time.monotonic() + (grace if signum != signal.SIGKILL else 2.0)
+        while time.monotonic() < deadline and any(child.group_alive() for child in alive):
+            time.sleep(0.05)
+    left = [f'{child.name} ({child.pid})' for child in children if child.group_alive()]
+    if left:
+        raise FlightFailed(f'could not stop {", ".join(left)}')
