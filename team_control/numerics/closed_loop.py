@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from team_control.numerics.gains import TeamGains
+from team_control.numerics.gains import Gains
 from team_control.numerics.safety_filter import FilterLog, TeamSafety
 from team_control.numerics.team_model import integrate_step
 from team_control.numerics.trajectory import Trajectory
@@ -36,7 +36,7 @@ class ClosedLoop:
     filter_log: FilterLog | None = None
 
 
-def simulate_team(gains: TeamGains, starts: np.ndarray, names: tuple[str, ...],
+def simulate_team(gains: Gains, starts: np.ndarray, names: tuple[str, ...],
                   safety: TeamSafety | None = None, margin: float = 0.0) -> ClosedLoop:
     """
     Fly the team from ``starts`` (m, n) with ``gains`` (and ``safety``'s filters, if given).
@@ -77,7 +77,7 @@ def simulate_plan(plan: Plan, margin: float = 0.0) -> ClosedLoop:
     return simulate_team(plan.gains, sc.starts, sc.names, safety, margin)
 
 
-def simulate(gains: TeamGains, starts: np.ndarray, names: tuple[str, ...],
+def simulate(gains: Gains, starts: np.ndarray, names: tuple[str, ...],
              safety: TeamSafety | None = None) -> Trajectory:
     """Fly the team from ``starts`` (m, n) with ``gains``; returns the trajectory."""
     return simulate_team(gains, starts, names, safety).trajectory

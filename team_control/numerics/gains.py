@@ -10,6 +10,7 @@ locally (docs/paper-notes.md, "Decentralised").
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -18,6 +19,80 @@ def feedback(K: np.ndarray, k: np.ndarray, X: np.ndarray) -> np.ndarray:
     """Return the control −(K X + k) for stacked positions X (the one place the law is written)."""
     control: np.ndarray = -(K @ X + k)
     return control
+
+
+class MemberCommand(Protocol):
+    """A member's share of team gains, dense or structured: what its controller applies."""
+
+    @property
+    def index(self) -> int:
+        """Return the member's index in the team."""
+
+    @property
+    def t(self) -> np.ndarray:
+        """Return the grid (steps + 1 times)."""
+
+    @property
+    def steps(self) -> int:
+        """Return the number of control steps."""
+
+    @property
+    def n(self) -> int:
+        """Return the space dimension."""
+
+    def command(self, step: int, X: np.ndarray) -> np.ndarray:
+        """u_i on step ``step`` from the stacked positions X (mn,), plan units."""
+
+
+class Gains(Protocol):
+    """
+    Team gains: :class:`TeamGains` or the structured gains of numerics/structured.py.
+
+    What plans, ``simulate`` and the safety filters use of either.
+    """
+
+    @property
+    def t(self) -> np.ndarray:
+        """Return the grid (steps + 1 times)."""
+
+    @property
+    def m(self) -> int:
+        """Return the number of members."""
+
+    @property
+    def n(self) -> int:
+        """Return the space dimension."""
+
+    @property
+    def method(self) -> str:
+        """Return how the gains were computed (``exact`` or ``euler``)."""
+
+    @property
+    def path(self) -> str:
+        """Return the planner path."""
+
+    @property
+    def steps(self) -> int:
+        """Return the number of control steps."""
+
+    @property
+    def r0(self) -> float:
+        """Return r0 of the value function at t0."""
+
+    def team_command(self, step: int, X: np.ndarray) -> np.ndarray:
+        """Return the team control U_k = −(K_k X + k_k) (mn,) from stacked positions X."""
+
+    def member(self, i: int) -> MemberCommand:
+        """Return member i's share of the gains."""
+
+    def value(self, X: np.ndarray) -> float:
+        """V(t0, X) for stacked (or (m, n)) positions X."""
+
+    def dense(self) -> TeamGains:
+        """Return the dense gains."""
+
+    def rows(self, i: int) -> slice:
+        """Rows of member i in the stacked state."""
 
 
 @dataclass(frozen=True)

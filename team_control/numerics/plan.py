@@ -17,7 +17,7 @@ import numpy as np
 
 from team_control.errors import BadInput
 from team_control.numerics.euler import solve_euler
-from team_control.numerics.gains import TeamGains
+from team_control.numerics.gains import Gains
 from team_control.numerics.moments import tube_moments, tube_points
 from team_control.numerics.sampled import Progress
 from team_control.numerics.structured import detect_structure, solve_structured, Structure
@@ -38,7 +38,7 @@ class Plan:
 
     scenario: Scenario
     tube: Tube
-    gains: TeamGains
+    gains: Gains
     tube_report: TubeReport
     plan_id: str
     structure: Structure | None = None

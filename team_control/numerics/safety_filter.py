@@ -71,11 +71,17 @@ from __future__ import annotations
 from dataclasses import dataclass
 import math
 import time
+from typing import TYPE_CHECKING
 
 import clarabel
 import daqp
 import numpy as np
 from scipy import sparse
+
+if TYPE_CHECKING:
+    from team_control.numerics.plan import Plan
+    from team_control.numerics.tube import Tube
+    from team_control.scenario import Scenario
 
 RIGHT_HAND_GAIN = 0.5
 """η of the right-hand rule: the sideways share added to ū_i when it is not admissible."""
@@ -165,7 +171,7 @@ class FilterSettings:
     deadlock: str = 'right_hand'
 
     @classmethod
-    def of_scenario(cls, scenario) -> FilterSettings:
+    def of_scenario(cls, scenario: Scenario) -> FilterSettings:
         """Return the settings of a scenario's ``safety`` block and ``min_separation``."""
         return cls(gamma=float(scenario.min_separation), rate=float(scenario.safety.rate),
                    max_speeds=scenario.max_speeds, deadlock=scenario.safety.deadlock)
@@ -194,7 +200,7 @@ class TubeStep:
 
     def _relax_hessian(self, h: float) -> np.ndarray:
         """Return 2 Σ_e s_e² W_eᵀW_e (the relaxed problem's H; the same for every member)."""
-        cache = self.__dict__.setdefault('_cached_relax_H', {})
+        cache: dict[float, np.ndarray] = self.__dict__.setdefault('_cached_relax_H', {})
         H = cache.get(h)
         if H is None:
             s = np.array([0.5 * h, h])
@@ -202,7 +208,8 @@ class TubeStep:
         return H
 
 
-def _levels(x: list, u: list, h: float, tube: TubeStep) -> tuple[float, float, float, float]:
+def _levels(x: list[float], u: list[float], h: float, tube: TubeStep
+            ) -> tuple[float, float, float, float]:
     """
     Return the levels |W_e (x + s_e u − q_e)|² in Python floats, each with its guard.
 
@@ -237,13 +244,13 @@ def _levels(x: list, u: list, h: float, tube: TubeStep) -> tuple[float, float, f
                 y0 * y0 + y1 * y1, _GUARD * n1 * (w0 * w0 + w1 * w1))
     n = len(x)
     floats = tube._floats()
-    out = []
+    out: list[float] = []
     for e, step in ((0, s), (1, h)):
         part = floats[e * (n * n + n):(e + 1) * (n * n + n)]
         v = [xa + step * ua - qa for xa, ua, qa in zip(x, u, part[n * n:])]
         z = [sum(w * vb for w, vb in zip(part[a * n:(a + 1) * n], v)) for a in range(n)]
         out += [sum(za * za for za in z), _GUARD * floats[-2 + e] * sum(vb * vb for vb in v)]
-    return tuple(out)
+    return out[0], out[1], out[2], out[3]
 
 
 @dataclass(frozen=True)
@@ -271,7 +278,7 @@ def whitening(Q: np.ndarray) -> np.ndarray:
     return np.linalg.solve(L, eye)
 
 
-def tube_steps(t: np.ndarray, tube) -> tuple[np.ndarray, np.ndarray]:
+def tube_steps(t: np.ndarray, tube: Tube) -> tuple[np.ndarray, np.ndarray]:
     """
     Sample a tube for the filter: midpoints and ends of every step of grid ``t``.
 
@@ -304,7 +311,7 @@ def _right_turn(u: np.ndarray) -> np.ndarray:
     return out
 
 
-def _square(u: list) -> float:
+def _square(u: list[float]) -> float:
     """Return |u|² of a short list of floats."""
     if len(u) == 3:
         return u[0] * u[0] + u[1] * u[1] + u[2] * u[2]
@@ -405,7 +412,7 @@ class SafetyFilter:
             gamma = self._room + margin * self._speed_sum[close] if margin else None
         else:
             gamma = self._room + margin * self._speed_sum if margin else None
-        if margin:
+        if gamma is not None:   # i.e. margin: gamma is None exactly when margin is 0
             b = dist2 - gamma * gamma
         else:
             b = dist2 - self._room2
@@ -416,8 +423,8 @@ class SafetyFilter:
         near = reach * np.sqrt(dist2) > rhs
         return (-2.0 * h) * d[near], rhs[near]
 
-    def _pairs_floats(self, Xl: list, h: float, margin: float
-                      ) -> tuple[list, list] | None:
+    def _pairs_floats(self, Xl: list[list[float]], h: float, margin: float
+                      ) -> tuple[list[list[float]], list[float]] | None:
         """
         :meth:`pair_rows` on Python floats, as (rows, rhs) lists; None if a distance is nan.
 
@@ -467,14 +474,15 @@ class SafetyFilter:
         return rows, rhs
 
     @staticmethod
-    def _arrays(rows: list, rhs: list, n: int) -> tuple[np.ndarray, np.ndarray]:
+    def _arrays(rows: list[list[float]], rhs: list[float], n: int
+                ) -> tuple[np.ndarray, np.ndarray]:
         """Return pair rows given as lists as the arrays (A, b) of :meth:`pair_rows`."""
         if not rows:
             return np.empty((0, n)), np.empty(0)
         return np.array(rows), np.array(rhs)
 
     @staticmethod
-    def _rows_hold(rows: list, rhs: list, u: list) -> bool | None:
+    def _rows_hold(rows: list[list[float]], rhs: list[float], u: list[float]) -> bool | None:
         """
         Return whether A u ≤ b on every row as numpy's A @ u decides it (None: too close).
 
@@ -542,7 +550,7 @@ class SafetyFilter:
         return s * wz, float(_SQRT_LEVEL - wz @ (x - tube.centers[e]))
 
     def _inside(self, x: np.ndarray, u: np.ndarray, h: float, tube: TubeStep,
-                xl: list, ul: list) -> bool:
+                xl: list[float], ul: list[float]) -> bool:
         """Return max_e |W_e (x + s_e u − q_e)|² ≤ CONTAINMENT_LEVEL, as numpy decides it."""
         l0, g0, l1, g1 = _levels(xl, ul, h, tube)
         if l0 > CONTAINMENT_LEVEL + g0 or l1 > CONTAINMENT_LEVEL + g1:
@@ -565,13 +573,14 @@ class SafetyFilter:
         return self._planes(H, f, A, b, x, x.tolist(), h, tube, start)
 
     def _planes(self, H: np.ndarray, f: np.ndarray, A: np.ndarray, b: np.ndarray,
-                x: np.ndarray, xl: list, h: float, tube: TubeStep | None, start: np.ndarray
+                x: np.ndarray, xl: list[float], h: float, tube: TubeStep | None, start: np.ndarray
                 ) -> tuple[np.ndarray | None, int, int]:
         """:meth:`_cutting_planes` with ``x`` also as a list ``xl``."""
         n = len(xl)
         k = rows = len(b)
         A_all, b_all = A, b
-        A_buf = b_buf = None
+        A_buf: np.ndarray | None = None
+        b_buf: np.ndarray   # allocated together with A_buf, read only after it
         count = 0
         probe = start
         for _ in range(MAX_ROUNDS):
@@ -609,7 +618,7 @@ class SafetyFilter:
         return (u if polished is None else polished), 1, count + 1 + solves
 
     def _polish(self, H: np.ndarray, f: np.ndarray, A: np.ndarray, b: np.ndarray,
-                x: np.ndarray, xl: list, h: float, tube: TubeStep | None, u: np.ndarray
+                x: np.ndarray, xl: list[float], h: float, tube: TubeStep | None, u: np.ndarray
                 ) -> tuple[np.ndarray | None, int]:
         """
         Refine the conic answer ``u`` (accurate to ~1e-8) to the cutting planes' accuracy.
@@ -686,7 +695,7 @@ class SafetyFilter:
         """Return the cuts of every set ``u`` violates by more than TOLERANCE (None: none)."""
         return self._violated(u, x, x.tolist(), h, tube)
 
-    def _violated(self, u: np.ndarray, x: np.ndarray, xl: list, h: float,
+    def _violated(self, u: np.ndarray, x: np.ndarray, xl: list[float], h: float,
                   tube: TubeStep | None) -> list[tuple[np.ndarray, float]] | None:
         """
         :meth:`_violated_cuts` with ``x`` also as a list ``xl``.
@@ -721,6 +730,7 @@ class SafetyFilter:
 
     def _robust_cuts(self, u: np.ndarray) -> list[tuple[np.ndarray, float]]:
         """Return the cuts (A_j + c_j u/|u|)ᵀv ≤ b_j of the robust rows ``u`` violates."""
+        assert self._robust is not None   # called only while a step has robust rows
         A, b, c = self._robust
         speed = math.sqrt(float(u @ u))
         if not len(b) or speed == 0.0:
@@ -731,6 +741,7 @@ class SafetyFilter:
 
     def _robust_scale(self, u: np.ndarray) -> np.ndarray | None:
         """Scale u into the robust rows (a star set around 0), or None if rounding defeats it."""
+        assert self._robust is not None   # called only while a step has robust rows
         A, b, c = self._robust
         if not len(b):
             return u
@@ -778,7 +789,7 @@ class SafetyFilter:
             return None
         return u
 
-    def _speed_ok(self, u: np.ndarray, ul: list) -> bool:
+    def _speed_ok(self, u: np.ndarray, ul: list[float]) -> bool:
         """Return |u|² ≤ r² as numpy's u @ u decides it."""
         u2 = _square(ul)
         if u2 <= self._r2 * (1.0 - 1e3 * _GUARD):
@@ -815,6 +826,7 @@ class SafetyFilter:
         if margin > 0.0:
             return self._aged_command(X, u_lq, h, tube, margin)
         pairs = self._pairs_floats(X.tolist(), h, margin) if self._floats_ok(X, margin) else None
+        hold: bool | None
         if pairs is None:
             A, b = self._pairs_numpy(X, h, margin)
             hold = not (len(b) and _count(A @ u_lq > b))
@@ -829,6 +841,7 @@ class SafetyFilter:
         if admissible:
             return FilterResult(u=u_lq, active=False)
         if A is None:
+            assert pairs is not None   # A is None only on the float path
             A, b = self._arrays(*pairs, n)
         return self._solve(X, u_lq, h, tube, A, b)
 
@@ -961,7 +974,7 @@ class TeamSafety:
         self.whiten = whiten
 
     @classmethod
-    def of_plan(cls, plan) -> TeamSafety:
+    def of_plan(cls, plan: Plan) -> TeamSafety:
         """Return the team's filters for ``plan`` (its scenario's safety block and tube)."""
         centers, whiten = tube_steps(plan.gains.t, plan.tube)
         return cls(FilterSettings.of_scenario(plan.scenario), centers, whiten)

@@ -48,13 +48,15 @@ moments h^{j+1}/(j+1)).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from team_control.errors import BadInput, IllPosedError
-from team_control.numerics.gains import TeamGains
+from team_control.numerics.gains import Gains, TeamGains
 from team_control.numerics.moments import TubeMoments
 from team_control.numerics.sampled import Progress, solve_sampled
 from team_control.numerics.team_lq import laplacian, TeamLQ
@@ -263,6 +265,11 @@ class _Structured:
     method: str
     path: str
 
+    if TYPE_CHECKING:   # a field of some subclasses, a property of others: declared only
+        @property
+        def r0(self) -> float:
+            """Return r0 of the value function at t0."""
+
     @property
     def steps(self) -> int:
         """Return the number of control steps."""
@@ -291,7 +298,8 @@ class _Structured:
     def team_command(self, step: int, X: np.ndarray) -> np.ndarray:
         """Return the team control U_k = −(K_k X + k_k), (mn,), from stacked positions X."""
         Xm = np.reshape(X, (self.m, self.n, 1))
-        return -(self.linear(step, Xm)[..., 0] + self.offset(step)).ravel()
+        result: np.ndarray = -(self.linear(step, Xm)[..., 0] + self.offset(step)).ravel()
+        return result
 
     def value(self, X: np.ndarray) -> float:
         """V(t0, X) = XᵀP0X + 2p0ᵀX + r0 for stacked (or (m, n)) positions X."""
@@ -372,14 +380,16 @@ class AxisMember:
         """u_i on step ``step`` from the stacked positions X (mn,), plan units."""
         Y = np.reshape(X, (-1, self.n)) @ self.R
         z = np.array([self.K[a][step] @ Y[:, a] + self.k[a][step] for a in range(self.n)])
-        return -(self.R @ z)
+        result: np.ndarray = -(self.R @ z)
+        return result
 
     def arrays(self) -> dict[str, np.ndarray]:
         """Return the arrays that define it (what /<member>/gains carries)."""
         return {'R': self.R, 'K': np.stack(self.K), 'k': np.stack(self.k)}
 
     @classmethod
-    def from_arrays(cls, index: int, t: np.ndarray, arrays: dict) -> AxisMember:
+    def from_arrays(cls, index: int, t: np.ndarray,
+                    arrays: Mapping[str, np.ndarray]) -> AxisMember:
         """Rebuild from :meth:`arrays`."""
         K, k = arrays['K'], arrays['k']
         return cls(index=index, t=t, R=arrays['R'], K=tuple(K), k=tuple(k))
@@ -407,10 +417,12 @@ class AxisGains(_Structured):
         return float(sum(g.r0 for g in self.axes))
 
     def _rotate(self, X: np.ndarray) -> np.ndarray:
-        return np.einsum('inc,nl->ilc', X, self.R)
+        result: np.ndarray = np.einsum('inc,nl->ilc', X, self.R)
+        return result
 
     def _back(self, Y: np.ndarray) -> np.ndarray:
-        return np.einsum('ilc,nl->inc', Y, self.R)
+        result: np.ndarray = np.einsum('ilc,nl->inc', Y, self.R)
+        return result
 
     def linear(self, step: int, X: np.ndarray) -> np.ndarray:
         """Return K_k X, X of shape (m, n, c)."""
@@ -420,7 +432,8 @@ class AxisGains(_Structured):
 
     def offset(self, step: int) -> np.ndarray:
         """Return k_k (m, n)."""
-        return np.stack([g.k[step] for g in self.axes], axis=1) @ self.R.T
+        result: np.ndarray = np.stack([g.k[step] for g in self.axes], axis=1) @ self.R.T
+        return result
 
     def value_linear(self, X: np.ndarray) -> np.ndarray:
         """Return P0 X."""
@@ -430,13 +443,15 @@ class AxisGains(_Structured):
 
     def value_offset(self) -> np.ndarray:
         """Return p0 (m, n)."""
-        return np.stack([g.p0 for g in self.axes], axis=1) @ self.R.T
+        result: np.ndarray = np.stack([g.p0 for g in self.axes], axis=1) @ self.R.T
+        return result
 
     def team_command(self, step: int, X: np.ndarray) -> np.ndarray:
         """Return U_k = −(K_k X + k_k) (mn,): n m × m products in the rotated frame."""
         Y = np.reshape(X, (self.m, self.n)) @ self.R
         Z = np.stack([g.K[step] @ Y[:, a] + g.k[step] for a, g in enumerate(self.axes)], axis=1)
-        return -(Z @ self.R.T).ravel()
+        result: np.ndarray = -(Z @ self.R.T).ravel()
+        return result
 
     def member(self, i: int) -> AxisMember:
         """Member i's rows of every axis block (views, no copy)."""
@@ -451,7 +466,7 @@ class AxisGains(_Structured):
         return out
 
     @classmethod
-    def from_arrays(cls, t: np.ndarray, m: int, n: int, arrays: dict,
+    def from_arrays(cls, t: np.ndarray, m: int, n: int, arrays: Mapping[str, np.ndarray],
                     method: str = 'exact') -> AxisGains:
         """Rebuild from :meth:`arrays`."""
         axes = tuple(TeamGains(t=t, m=m, n=1, K=arrays[f'K{a}'], k=arrays[f'k{a}'],
@@ -462,9 +477,12 @@ class AxisGains(_Structured):
 
 def _modal_apply(K: np.ndarray, Z: np.ndarray) -> np.ndarray:
     """Apply mode gains K ((m, n) diagonal or (m, n, n)) to modal coordinates Z (m, n, c)."""
+    result: np.ndarray
     if K.ndim == 2:
-        return K[..., None] * Z
-    return K @ Z
+        result = K[..., None] * Z
+        return result
+    result = K @ Z
+    return result
 
 
 @dataclass(frozen=True, eq=False)
@@ -498,14 +516,16 @@ class ModalMember:
         """u_i on step ``step`` from the stacked positions X (mn,), plan units."""
         Z = self.U.T @ (np.reshape(X, (-1, self.n)) @ self.R)
         V = _modal_apply(self.K[step], Z[..., None])[..., 0] + self.k[step]
-        return -((self.U[self.index] @ V) @ self.R.T)
+        result: np.ndarray = -((self.U[self.index] @ V) @ self.R.T)
+        return result
 
     def arrays(self) -> dict[str, np.ndarray]:
         """Return the arrays that define it."""
         return {'U': self.U, 'R': self.R, 'K': self.K, 'k': self.k}
 
     @classmethod
-    def from_arrays(cls, index: int, t: np.ndarray, arrays: dict) -> ModalMember:
+    def from_arrays(cls, index: int, t: np.ndarray,
+                    arrays: Mapping[str, np.ndarray]) -> ModalMember:
         """Rebuild from :meth:`arrays`."""
         return cls(index=index, t=t, **{key: arrays[key] for key in ('U', 'R', 'K', 'k')})
 
@@ -534,11 +554,13 @@ class ModalGains(_Structured):
 
     def _to_modes(self, X: np.ndarray) -> np.ndarray:
         Y = np.einsum('inc,nl->ilc', X, self.R)
-        return (self.U.T @ Y.reshape(self.m, -1)).reshape(Y.shape)
+        result: np.ndarray = (self.U.T @ Y.reshape(self.m, -1)).reshape(Y.shape)
+        return result
 
     def _from_modes(self, Z: np.ndarray) -> np.ndarray:
         Y = (self.U @ Z.reshape(self.m, -1)).reshape(Z.shape)
-        return np.einsum('ilc,nl->inc', Y, self.R)
+        result: np.ndarray = np.einsum('ilc,nl->inc', Y, self.R)
+        return result
 
     def linear(self, step: int, X: np.ndarray) -> np.ndarray:
         """Return K_k X, X of shape (m, n, c)."""
@@ -546,7 +568,8 @@ class ModalGains(_Structured):
 
     def offset(self, step: int) -> np.ndarray:
         """Return k_k (m, n)."""
-        return self.U @ self.kmodes[step] @ self.R.T
+        result: np.ndarray = self.U @ self.kmodes[step] @ self.R.T
+        return result
 
     def value_linear(self, X: np.ndarray) -> np.ndarray:
         """Return P0 X."""
@@ -554,26 +577,28 @@ class ModalGains(_Structured):
 
     def value_offset(self) -> np.ndarray:
         """Return p0 (m, n)."""
-        return self.U @ self.p0modes @ self.R.T
+        result: np.ndarray = self.U @ self.p0modes @ self.R.T
+        return result
 
     def team_command(self, step: int, X: np.ndarray) -> np.ndarray:
         """Return U_k (mn,): to modes (m² n), per mode, back (m² n)."""
         Z = self.U.T @ (np.reshape(X, (self.m, self.n)) @ self.R)
         V = _modal_apply(self.Kmodes[step], Z[..., None])[..., 0] + self.kmodes[step]
-        return -((self.U @ V) @ self.R.T).ravel()
+        result: np.ndarray = -((self.U @ V) @ self.R.T).ravel()
+        return result
 
     def member(self, i: int) -> ModalMember:
         """Member i's view (shares every array, no copy)."""
         return ModalMember(index=i, t=self.t, U=self.U, R=self.R, K=self.Kmodes, k=self.kmodes)
 
-    def arrays(self) -> dict[str, np.ndarray]:
+    def arrays(self) -> dict[str, np.ndarray | np.float64]:
         """Return the arrays that define the gains."""
         return {'U': self.U, 'R': self.R, 'K': self.Kmodes, 'k': self.kmodes,
                 'P0': self.P0modes, 'p0': self.p0modes, 'r0': np.float64(self.r0)}
 
     @classmethod
-    def from_arrays(cls, t: np.ndarray, m: int, n: int, arrays: dict, method: str = 'exact',
-                    path: str = 'modal') -> ModalGains:
+    def from_arrays(cls, t: np.ndarray, m: int, n: int, arrays: Mapping[str, np.ndarray],
+                    method: str = 'exact', path: str = 'modal') -> ModalGains:
         """Rebuild from :meth:`arrays`."""
         return cls(t=t, m=m, n=n, U=arrays['U'], R=arrays['R'], Kmodes=arrays['K'],
                    kmodes=arrays['k'], P0modes=arrays['P0'], p0modes=arrays['p0'],
@@ -610,14 +635,17 @@ class UniformMember:
         """u_i on step ``step`` from the stacked positions X (mn,): uses x_i and the mean."""
         X = np.reshape(X, (-1, self.n))
         mean = X.mean(axis=0)
-        return -(self.K0[step] @ mean + self.Kd[step] @ (X[self.index] - mean) + self.k[step])
+        result: np.ndarray = -(self.K0[step] @ mean + self.Kd[step] @ (X[self.index] - mean)
+                               + self.k[step])
+        return result
 
     def arrays(self) -> dict[str, np.ndarray]:
         """Return the arrays that define it."""
         return {'K0': self.K0, 'Kd': self.Kd, 'k': self.k}
 
     @classmethod
-    def from_arrays(cls, index: int, t: np.ndarray, arrays: dict) -> UniformMember:
+    def from_arrays(cls, index: int, t: np.ndarray,
+                    arrays: Mapping[str, np.ndarray]) -> UniformMember:
         """Rebuild from :meth:`arrays`."""
         return cls(index=index, t=t, **{key: arrays[key] for key in ('K0', 'Kd', 'k')})
 
@@ -655,55 +683,65 @@ class UniformGains(_Structured):
     def linear(self, step: int, X: np.ndarray) -> np.ndarray:
         """Return K_k X, X of shape (m, n, c)."""
         mean, dev = self._split(X)
-        return (self.K0[step] @ mean)[None] + self.Kd[step] @ dev
+        result: np.ndarray = (self.K0[step] @ mean)[None] + self.Kd[step] @ dev
+        return result
 
     def offset(self, step: int) -> np.ndarray:
         """Return k_k (m, n): k0/√m + Ed d_i."""
-        return self.k0[step] / np.sqrt(self.m) + self.deviation @ self.Ed[step].T
+        result: np.ndarray = self.k0[step] / np.sqrt(self.m) + self.deviation @ self.Ed[step].T
+        return result
 
     def value_linear(self, X: np.ndarray) -> np.ndarray:
         """Return P0 X (P0 = u0u0ᵀ ⊗ P00 + (I − u0u0ᵀ) ⊗ P0d)."""
         mean, dev = self._split(X)
-        return (self.P00 @ mean)[None] + self.P0d @ dev
+        result: np.ndarray = (self.P00 @ mean)[None] + self.P0d @ dev
+        return result
 
     def value_offset(self) -> np.ndarray:
         """Return p0 (m, n): p00/√m + F0 d_i."""
-        return self.p00 / np.sqrt(self.m) + self.deviation @ self.F0.T
+        result: np.ndarray = self.p00 / np.sqrt(self.m) + self.deviation @ self.F0.T
+        return result
 
     def team_command(self, step: int, X: np.ndarray) -> np.ndarray:
         """Return U_k (mn,): O(m n²)."""
         X = np.reshape(X, (self.m, self.n))
         mean = X.mean(axis=0)
-        return -((self.K0[step] @ mean + self.k0[step] / np.sqrt(self.m))[None]
-                 + (X - mean) @ self.Kd[step].T + self.deviation @ self.Ed[step].T).ravel()
+        result: np.ndarray = -((self.K0[step] @ mean + self.k0[step] / np.sqrt(self.m))[None]
+                               + (X - mean) @ self.Kd[step].T
+                               + self.deviation @ self.Ed[step].T).ravel()
+        return result
 
     def member(self, i: int) -> UniformMember:
         """Member i's gains: the shared blocks and its own offset (steps, n)."""
         own = self.k0 / np.sqrt(self.m) + self.Ed @ self.deviation[i]
         return UniformMember(index=i, t=self.t, K0=self.K0, Kd=self.Kd, k=own)
 
-    def arrays(self) -> dict[str, np.ndarray]:
+    def arrays(self) -> dict[str, np.ndarray | np.float64]:
         """Return the arrays that define the gains."""
         return {'K0': self.K0, 'k0': self.k0, 'Kd': self.Kd, 'Ed': self.Ed,
                 'deviation': self.deviation, 'P00': self.P00, 'p00': self.p00,
                 'P0d': self.P0d, 'F0': self.F0, 'r0': np.float64(self.r0)}
 
     @classmethod
-    def from_arrays(cls, t: np.ndarray, m: int, n: int, arrays: dict,
+    def from_arrays(cls, t: np.ndarray, m: int, n: int, arrays: Mapping[str, np.ndarray],
                     method: str = 'exact') -> UniformGains:
         """Rebuild from :meth:`arrays`."""
-        keys = ('K0', 'k0', 'Kd', 'Ed', 'deviation', 'P00', 'p00', 'P0d', 'F0')
         return cls(t=t, m=m, n=n, r0=float(arrays['r0']), method=method,
-                   **{key: arrays[key] for key in keys})
+                   K0=arrays['K0'], k0=arrays['k0'], Kd=arrays['Kd'], Ed=arrays['Ed'],
+                   deviation=arrays['deviation'], P00=arrays['P00'], p00=arrays['p00'],
+                   P0d=arrays['P0d'], F0=arrays['F0'])
 
 
-GAIN_CLASSES = {'per_axis': AxisGains, 'modal': ModalGains, 'per_axis_modal': ModalGains,
-                'uniform': UniformGains}
-MEMBER_CLASSES = {'per_axis': AxisMember, 'modal': ModalMember, 'uniform': UniformMember}
+GAIN_CLASSES: dict[str, type[AxisGains] | type[ModalGains] | type[UniformGains]] = {
+    'per_axis': AxisGains, 'modal': ModalGains, 'per_axis_modal': ModalGains,
+    'uniform': UniformGains}
+MEMBER_CLASSES: dict[str, type[AxisMember] | type[ModalMember] | type[UniformMember]] = {
+    'per_axis': AxisMember, 'modal': ModalMember, 'uniform': UniformMember}
 
 
-def gains_from_arrays(path: str, t: np.ndarray, m: int, n: int, arrays: dict,
-                      method: str = 'exact'):
+def gains_from_arrays(path: str, t: np.ndarray, m: int, n: int,
+                      arrays: Mapping[str, np.ndarray],
+                      method: str = 'exact') -> AxisGains | ModalGains | UniformGains:
     """Rebuild structured team gains of ``path`` from their :meth:`arrays`."""
     if path == 'per_axis_modal':
         return ModalGains.from_arrays(t, m, n, arrays, method, path)
@@ -812,12 +850,13 @@ def solve_uniform(scenario: Scenario, moments: TubeMoments, t: np.ndarray,
 
 
 def solve_structured(structure: Structure, scenario: Scenario, moments: TubeMoments,
-                     t: np.ndarray, progress: Progress | None = None):
+                     t: np.ndarray, progress: Progress | None = None) -> Gains:
     """Gains of ``scenario`` on the path ``structure`` chose (dense: solve_sampled)."""
     path = structure.path
     if path == 'dense':
         return solve_sampled(TeamLQ.from_scenario(scenario), moments, t, progress)
     if path == 'per_axis':
+        assert structure.R is not None   # detect_structure offers per_axis only with a frame
         return solve_per_axis(scenario, moments, t, structure.R, progress)
     if path == 'modal':
         return solve_modal(scenario, moments, t, None, progress)

@@ -116,6 +116,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 import functools
 import math
+from typing import Any, cast, Protocol
 
 import numpy as np
 
@@ -123,6 +124,19 @@ from team_control.errors import BadInput
 from team_control.numerics.tube import Tube, WaypointTube
 from team_control.numerics.tube_report import checks_by_name
 from team_control.scenario import OptimalTubeSpec, Scenario
+
+
+class _PlanLike(Protocol):
+    """What :func:`team_fit` reads of a plan: its scenario and its tube."""
+
+    @property
+    def scenario(self) -> Scenario:
+        """Return the plan's scenario."""
+
+    @property
+    def tube(self) -> Tube:
+        """Return the plan's tube."""
+
 
 CIRCLE_DIRECTIONS = 64
 SPHERE_DIRECTIONS = 200
@@ -221,7 +235,7 @@ class TeamFit:
             message += ' (also failing: ' + ', '.join(e.field for e in errors[1:]) + ')'
         raise BadInput(message)
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         """JSON-able: {'safety_filter', 'declared', 'ok', 'checks': {name: {...}}}."""
         return {'safety_filter': self.safety_filter, 'declared': bool(self.declared),
                 'ok': bool(self.ok), 'checks': checks_by_name(self.checks)}
@@ -246,7 +260,8 @@ def unit_directions(n: int) -> np.ndarray:
 def _normalise(d: np.ndarray) -> np.ndarray:
     """Scale the last axis to unit length (a zero vector becomes NaN, dropped later)."""
     with np.errstate(invalid='ignore', divide='ignore'):
-        return d / np.linalg.norm(d, axis=-1, keepdims=True)
+        unit: np.ndarray = d / np.linalg.norm(d, axis=-1, keepdims=True)
+    return unit
 
 
 def _tangent_basis(d: np.ndarray) -> np.ndarray:
@@ -358,14 +373,16 @@ def tube_rates(tube: Tube, t: np.ndarray, side: str = 'right') -> tuple[np.ndarr
 
 def _quad(d: np.ndarray, S: np.ndarray) -> np.ndarray:
     """dᵀ S d for directions (T, K, n) and matrices (T, n, n): (T, K)."""
-    return np.sum((d @ S) * d, axis=-1)
+    value: np.ndarray = np.sum((d @ S) * d, axis=-1)
+    return value
 
 
 def support_rate(q_dot: np.ndarray, Q: np.ndarray, Q_dot: np.ndarray,
                  d: np.ndarray) -> np.ndarray:
     """ḣ(d) = q'ᵀd + dᵀQ'd / (2√(dᵀQd)): the boundary's outward normal speed at normal d (T, K)."""
-    return (np.einsum('tn,tkn->tk', q_dot, d)
-            + _quad(d, Q_dot) / (2.0 * np.sqrt(_quad(d, Q))))
+    rate: np.ndarray = (np.einsum('tn,tkn->tk', q_dot, d)
+                        + _quad(d, Q_dot) / (2.0 * np.sqrt(_quad(d, Q))))
+    return rate
 
 
 def inward_speed(q_dot: np.ndarray, Q: np.ndarray,
@@ -396,8 +413,9 @@ def step_excess(q: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
     def f(d: np.ndarray) -> np.ndarray:
         # √a − √b = (a − b) / (√a + √b): no cancellation when the step is small
-        return (np.einsum('tn,tkn->tk', dq, d)
-                + _quad(d, dQ) / (np.sqrt(_quad(d, Q0)) + np.sqrt(_quad(d, Q1))))
+        change: np.ndarray = (np.einsum('tn,tkn->tk', dq, d)
+                              + _quad(d, dQ) / (np.sqrt(_quad(d, Q0)) + np.sqrt(_quad(d, Q1))))
+        return change
 
     n = Q.shape[1]
     cand = _candidates(n, [_eigenvectors(Q0), _eigenvectors(dQ), dq[:, None, :]])
@@ -424,7 +442,8 @@ class Reach:
     step_time: float
 
 
-def _chunked(fn, *arrays: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _chunked(fn: Callable[..., tuple[np.ndarray, np.ndarray]], *arrays: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray]:
     """Apply ``fn`` to CHUNK rows of ``arrays`` at a time (bounded memory); concatenate."""
     parts = [fn(*(a[lo:lo + CHUNK] for a in arrays)) for lo in range(0, len(arrays[0]), CHUNK)]
     return (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]))
@@ -493,7 +512,8 @@ def semi_axes(Q: np.ndarray) -> np.ndarray:
     """Semi-axes a_l = √λ_l(Q), ascending, shape (T, n)."""
     Q = np.asarray(Q, dtype=float)
     lam = np.linalg.eigvalsh(0.5 * (Q + np.swapaxes(Q, -1, -2)))
-    return np.sqrt(np.clip(lam, 0.0, None))
+    axes: np.ndarray = np.sqrt(np.clip(lam, 0.0, None))
+    return axes
 
 
 def packing_capacity(Q: np.ndarray, gamma: float) -> np.ndarray:
@@ -741,6 +761,8 @@ def _start_checks(scenario: Scenario, tube: Tube, barrier: bool) -> tuple[FitChe
     t0 = float(scenario.horizon.t0)
     gamma = float(scenario.min_separation)
     m = scenario.m
+    i: int | np.intp
+    j: int | np.intp
     if m > 1:
         dist = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=2)
         dist[np.diag_indices(m)] = np.inf
@@ -786,18 +808,20 @@ def _start_checks(scenario: Scenario, tube: Tube, barrier: bool) -> tuple[FitChe
     return apart, inside
 
 
-def team_fit(plan_or_scenario, tube: Tube | None = None) -> TeamFit:
+def team_fit(plan_or_scenario: _PlanLike | Scenario, tube: Tube | None = None) -> TeamFit:
     """
     Check whether the team can be a team motion in the tube (see the module docstring).
 
     Call with a plan (anything with ``scenario`` and ``tube``, e.g. the result of
     :func:`team_control.numerics.plan.make_plan`) or with ``(scenario, tube)``.
     """
+    # the call form (a plan alone, or a scenario and its tube) is told by ``tube``
     if tube is None:
-        scenario = plan_or_scenario.scenario
-        tube = plan_or_scenario.tube
+        plan = cast(_PlanLike, plan_or_scenario)
+        scenario = plan.scenario
+        tube = plan.tube
     else:
-        scenario = plan_or_scenario
+        scenario = cast(Scenario, plan_or_scenario)
     safety = scenario.safety
     barrier = safety.filter == 'barrier'
     grid = scenario.horizon.grid

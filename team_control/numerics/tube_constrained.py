@@ -106,12 +106,13 @@ its bound — the one most likely infeasible.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 import hashlib
 import math
 import sys
 import time
+from typing import Any, TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
@@ -120,6 +121,9 @@ from team_control.errors import BadInput
 from team_control.errors import IllPosedError
 from team_control.errors import TubeInfeasible
 from team_control.scenario import ConstrainedTubeSpec, Horizon, Obstacle
+
+if TYPE_CHECKING:
+    from team_control.numerics.tube import Tube
 
 SMOOTH = 1e-9
 """δ_s of the smoothed norms √(x² + δ_s²) (they only make the rows stricter)."""
@@ -180,7 +184,7 @@ def tril_entries(L: np.ndarray) -> np.ndarray:
     return L[..., rows, cols]
 
 
-def _ca_tril(entries, n: int):
+def _ca_tril(entries: ca.SX, n: int) -> ca.SX:
     """Lower-triangular n × n SX matrix from its entries (row-major)."""
     L = ca.SX.zeros(n, n)
     rows, cols = tril_indices(n)
@@ -189,16 +193,17 @@ def _ca_tril(entries, n: int):
     return L
 
 
-def _inner(X, Y):
+def _inner(X: ca.SX, Y: ca.SX) -> ca.SX:
     return ca.sum1(ca.sum2(X * Y))
 
 
-def _bernstein_product(a: list, b: list, inner) -> list:
+def _bernstein_product(a: list[ca.SX], b: list[ca.SX],
+                       inner: Callable[[ca.SX, ca.SX], ca.SX]) -> list[ca.SX | int]:
     """Bernstein coefficients of the product of two polynomials of degrees len − 1."""
     p, r = len(a) - 1, len(b) - 1
-    out = []
+    out: list[ca.SX | int] = []
     for k in range(p + r + 1):
-        total = 0
+        total: ca.SX | int = 0
         for i in range(max(0, k - r), min(p, k) + 1):
             total = total + (math.comb(p, i) * math.comb(r, k - i) / math.comb(p + r, k)
                              * inner(a[i], b[k - i]))
@@ -206,14 +211,14 @@ def _bernstein_product(a: list, b: list, inner) -> list:
     return out
 
 
-def _mean(values: list):
-    total = 0
+def _mean(values: list[ca.SX | int]) -> ca.SX | float:
+    total: ca.SX | int = 0
     for v in values:
         total = total + v
     return total / len(values)
 
 
-def _norm_smooth(x):
+def _norm_smooth(x: ca.SX) -> ca.SX:
     return ca.sqrt(ca.sumsqr(x) + SMOOTH ** 2)
 
 
@@ -309,14 +314,15 @@ class _Params:
     def size(self) -> int:
         return sum(size for _, size in self.blocks)
 
-    def split(self, p) -> dict:
-        out, k = {}, 0
+    def split(self, p: ca.MX) -> dict[str, ca.MX]:
+        out: dict[str, ca.MX] = {}
+        k = 0
         for name, size in self.blocks:
             out[name] = p[k:k + size]
             k += size
         return out
 
-    def vector(self, values: dict) -> np.ndarray:
+    def vector(self, values: dict[str, Any]) -> np.ndarray:
         return np.concatenate([np.ravel(np.asarray(values[name], dtype=float)).reshape(size)
                                for name, size in self.blocks])
 
@@ -397,9 +403,10 @@ class _NLP:
         upper_b = root + (xb - xa) / (4 * root)
         gap_a = ca.dot(d, c + w * (ta - t0) - qa) - upper_a - r
         gap_b = ca.dot(d, c + w * (tb - t0) - qb) - upper_b - r
-        self.obstacle_fns = {}
+        self.obstacle_fns: dict[str, ca.Function] = {}
         for kind in ('sphere', 'ellipsoid'):
-            extra, inputs = 0, []
+            extra: ca.SX | int = 0
+            inputs: list[ca.SX] = []
             if kind == 'ellipsoid':
                 S = ca.reshape(ca.SX.sym('S', n * n), n, n)
                 extra = ca.sqrt(ca.mtimes([d.T, S, d]) + SMOOTH ** 2)
@@ -440,9 +447,10 @@ class _NLP:
         dqN, dQN = qN - pp['mf'], QN - M
         J = J + ca.mtimes([dqN.T, Dc, dqN]) + ca.trace(ca.mtimes([dQN, Ds, dQN]))
 
-        g, self.layout = [], []
+        g: list[ca.MX] = []
+        self.layout: list[tuple[str, int]] = []
 
-        def add(name: str, expr) -> None:
+        def add(name: str, expr: ca.MX) -> None:
             self.layout.append((name, int(expr.numel())))
             g.append(ca.vec(expr))
 
@@ -461,7 +469,7 @@ class _NLP:
             add('reach_center', mapped['reach_center'])
             add('reach_factor', mapped['reach_factor'])
         offset = nq + nL + nr
-        self.direction_slices = []
+        self.direction_slices: list[slice] = []
         for k, kind in enumerate(s.obstacles):
             d_all = ca.reshape(X[offset:offset + nd], n, N)
             self.direction_slices.append(slice(offset, offset + nd))
@@ -482,16 +490,16 @@ class _NLP:
         G = ca.MX.sym('row_scale', self.n_g)
         self.nlp = {'x': X, 'p': ca.vertcat(P, G), 'f': J, 'g': self.g * G}
         self.functions = ca.Function('nlp_fg', [X, P], [J, self.g])
-        self._solvers: dict[bool, object] = {}
+        self._solvers: dict[bool, ca.Function] = {}
         self.callback: _Callback | None = None
 
-    def solver(self, warm: bool):
+    def solver(self, warm: bool) -> ca.Function:
         """Return IPOPT on this NLP (built on first use; ``warm`` takes warm-start options)."""
         if warm not in self._solvers:
             if self.callback is None:
                 self.callback = _Callback(self.n_x, self.n_g, self.params.size + self.n_g)
-            options = {'expand': True, 'print_time': False, 'iteration_callback': self.callback,
-                       **IPOPT_OPTIONS}
+            options: dict[str, Any] = {'expand': True, 'print_time': False,
+                                       'iteration_callback': self.callback, **IPOPT_OPTIONS}
             if warm:
                 options.update(WARM_OPTIONS)
             self._solvers[warm] = ca.nlpsol('tube', 'ipopt', self.nlp, options)
@@ -520,7 +528,7 @@ class _Callback(ca.Callback):
     def get_name_out(self, i: int) -> str:  # noqa: D102 - CasADi hook
         return 'ret'
 
-    def get_sparsity_in(self, i: int):  # noqa: D102 - CasADi hook
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:  # noqa: D102 - CasADi hook
         name = ca.nlpsol_out(i)
         if name == 'f':
             return ca.Sparsity.scalar()
@@ -530,7 +538,7 @@ class _Callback(ca.Callback):
             return ca.Sparsity.dense(self.ng)
         return ca.Sparsity(0, 0)
 
-    def eval(self, arg):  # noqa: D102, A003 - CasADi hook
+    def eval(self, arg: Sequence[ca.DM]) -> list[int]:  # noqa: D102, A003 - CasADi hook
         self.iterations += 1
         if self.target is not None:
             self.target(self.iterations, float(arg[1]), 0.0)
@@ -591,7 +599,7 @@ class Solution:
     iterations: int
     build_seconds: float
     solve_seconds: float
-    groups: list = field(default_factory=list)
+    groups: list[_Group] = field(default_factory=list)
 
 
 class ConstrainedTube:
@@ -605,6 +613,8 @@ class ConstrainedTube:
     ``cost_with_constants`` with them; ``summary`` lists every constraint group with
     its NLP margin, activity and multiplier; ``solution`` holds IPOPT's answer.
     """
+
+    solution: Solution
 
     def __init__(self, spec: ConstrainedTubeSpec, t0: float, theta: float, steps: int,
                  warm_start: ConstrainedTube | None = None,
@@ -647,7 +657,8 @@ class ConstrainedTube:
         h = self.node_t[j + 1] - self.node_t[j]
         return j, (t - self.node_t[j]) / h
 
-    def _pieces(self, t: np.ndarray):
+    def _pieces(self, t: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         j, s = self._segment(t)
         h = self.node_t[j + 1] - self.node_t[j]
         dq = (self.node_q[j + 1] - self.node_q[j]) / h[:, None]
@@ -694,7 +705,7 @@ class ConstrainedTube:
         return None if constant is None else self.cost + constant
 
     # ---------------------------------------------------------------- solving
-    def _parameters(self) -> dict:
+    def _parameters(self) -> dict[str, Any]:
         spec = self.spec
         w = spec.weights
         values = {
@@ -711,6 +722,7 @@ class ConstrainedTube:
             values[f'o{k}_c'] = o.center
             values[f'o{k}_w'] = o.velocity
             if o.kind == 'sphere':
+                assert o.radius is not None   # a sphere always has one (scenario validation)
                 values[f'o{k}_r'] = float(o.radius) + o.clearance
             else:
                 values[f'o{k}_r'] = o.clearance
@@ -728,18 +740,24 @@ class ConstrainedTube:
         def along(per: int) -> np.ndarray:
             """Return the times of ``per`` rows per interval at its ends (one row: its start)."""
             h = np.diff(node_t)
-            return (node_t[:-1, None] + h[:, None] * np.linspace(0, 1, per)[None]).ravel()
+            result: np.ndarray = (node_t[:-1, None]
+                                  + h[:, None] * np.linspace(0, 1, per)[None]).ravel()
+            return result
 
         measure = 'tr Q' if spec.volume_measure == 'trace' else '[Q,Q]'
         lam_lo = None if b.lambda_minus is None else b.lambda_minus ** 2
         lam_hi = None if b.lambda_plus is None else b.lambda_plus ** 2
         length = math.sqrt(float(np.linalg.eigvalsh(np.asarray(spec.shape, dtype=float))[-1]))
+        lo: float | None
+        hi: float | None
         for name, size in nlp.layout:
             per = max(size // N, 1)
             aux = False
             if name == 'center_speed':
+                assert b.mu is not None   # the row exists only with mu given
                 lo, hi, label, times = None, b.mu ** 2, '<v,v> <= mu^2 (5)', along(per)
             elif name == 'shape_rate':
+                assert b.upsilon is not None   # the row exists only with upsilon given
                 lo, hi, label, times = None, b.upsilon ** 2, '[V,V] <= upsilon^2 (5)', along(per)
             elif name == 'size_nodes':
                 label = f'{measure} in [lambda-^2, lambda+^2] (6, 7)'
@@ -774,21 +792,22 @@ class ConstrainedTube:
                 scale = (unit / N) ** 2
             else:
                 scale = max(abs(hi) if hi is not None else 0.0, abs(lo) if lo is not None else 0.0)
-            scale = np.full(size, max(scale, 1e-300))
-            up = np.full(size, np.inf) if hi is None else np.full(size, hi - TIGHTEN * scale)
-            down = np.full(size, -np.inf) if lo is None else np.full(size, lo + TIGHTEN * scale)
+            scales = np.full(size, max(scale, 1e-300))
+            up = np.full(size, np.inf) if hi is None else np.full(size, hi - TIGHTEN * scales)
+            down = np.full(size, -np.inf) if lo is None else np.full(size, lo + TIGHTEN * scales)
             lbg.append(down)
             ubg.append(up)
-            groups.append(_Group(name, label, start, start + size, times, scale, aux))
+            groups.append(_Group(name, label, start, start + size, times, scales, aux))
             start += size
         if not groups:
             return np.zeros(0), np.zeros(0), groups
         return np.concatenate(lbg), np.concatenate(ubg), groups
 
-    def _initial_guess(self, nlp: _NLP, values: dict) -> np.ndarray:
+    def _initial_guess(self, nlp: _NLP, values: dict[str, Any]) -> np.ndarray:
         spec = self.spec
         t = self.node_t[1:]
-        q = Q = None
+        q: np.ndarray | None = None
+        Q: np.ndarray | None = None
         try:
             from team_control.numerics.tube_lq import OptimalTube
             from team_control.scenario import OptimalTubeSpec
@@ -800,7 +819,7 @@ class ConstrainedTube:
             q, Q = base.evaluate(t)
         except (IllPosedError, ValueError, RuntimeError, np.linalg.LinAlgError):
             pass
-        if q is None or not (np.all(np.isfinite(q)) and np.all(np.isfinite(Q))):
+        if q is None or Q is None or not (np.all(np.isfinite(q)) and np.all(np.isfinite(Q))):
             a = ((t - self.t0) / (self.theta - self.t0))[:, None]
             q = (1 - a) * spec.center + a * spec.target.center
             Q = (1 - a[:, :, None]) * spec.shape + a[:, :, None] * spec.target.shape
@@ -813,7 +832,8 @@ class ConstrainedTube:
                                *self._reach_guess(q_all, L, values, nlp),
                                *self._direction_guess(q_all, Q_all)])
 
-    def _reach_guess(self, q_all: np.ndarray, L: np.ndarray, values: dict, nlp: _NLP) -> list:
+    def _reach_guess(self, q_all: np.ndarray, L: np.ndarray, values: dict[str, Any],
+                     nlp: _NLP) -> list[np.ndarray]:
         """Return a_j = |Δq|, b_j = ‖ΔL‖_F of the start (the reach rows' auxiliaries)."""
         if not self.structure.reach:
             return []
@@ -822,9 +842,9 @@ class ConstrainedTube:
         b = np.linalg.norm(np.diff(l_all, axis=0), axis=1)
         return [np.stack([a, b], axis=1).ravel() * (1 + 1e-6) + 1e-9]
 
-    def _direction_guess(self, q_all: np.ndarray, Q_all: np.ndarray) -> list:
+    def _direction_guess(self, q_all: np.ndarray, Q_all: np.ndarray) -> list[np.ndarray]:
         """Return unit directions from the tube to each obstacle at every interval's midpoint."""
-        out = []
+        out: list[np.ndarray] = []
         mid_t = 0.5 * (self.node_t[:-1] + self.node_t[1:])
         qm = 0.5 * (q_all[:-1] + q_all[1:])
         for o in self.spec.obstacles:
@@ -895,12 +915,14 @@ class ConstrainedTube:
         args = {'p': np.concatenate([p, 1.0 / row]), 'lbg': lbg / row, 'ubg': ubg / row,
                 'lbx': nlp.lbx}
         if warm:
+            assert warm_start is not None   # warm implies a warm start was given
             args.update(x0=warm_start.solution.x, lam_x0=warm_start.solution.lam_x,
                         lam_g0=warm_start.solution.lam_g * row)
         else:
             args['x0'] = self._initial_guess(nlp, values)
         self.warm_started = warm
         reporter = progress if progress is not None else _terminal_progress()
+        assert nlp.callback is not None   # nlp.solver() made it
         nlp.callback.iterations = 0
         nlp.callback.target = (lambda k, f, _: reporter(k, f, float('nan'),
                                                         time.perf_counter() - built))
@@ -948,7 +970,7 @@ class ConstrainedTube:
                 return item
         raise KeyError(name)
 
-    def transcribed_cost(self, other) -> float:
+    def transcribed_cost(self, other: Tube) -> float:
         """
         Return Ψ_N(x̂), the NLP's cost of ``other`` tube's nodes (e.g. the optimal tube).
 
@@ -1036,6 +1058,7 @@ def _precheck(tube: ConstrainedTube) -> None:
     low = float(np.linalg.eigvalsh(Q0)[0])
     if tube.fit_radius ** 2 >= low:
         team = spec.team
+        assert team is not None   # fit_radius > 0 needs a team (Q0 is positive definite)
         raise BadInput(f'min_separation: mode constrained keeps a ball of radius '
                        f'{tube.fit_radius:.4g} (where {team.members} members at mutual distance '
                        f'{team.gamma:g} fit) inside the tube, but Q(t0) = ellipsoid.shape has '
@@ -1052,8 +1075,10 @@ def _precheck(tube: ConstrainedTube) -> None:
             c = o.center_at(np.array([tube.theta]), tube.t0)
             m_f = np.asarray(spec.target.center, dtype=float)[None]
             if o.kind == 'sphere':
+                assert o.radius is not None   # a sphere always has one (scenario validation)
                 depth = float(np.linalg.norm(m_f - c)) - float(o.radius)
             else:
+                assert o.shape is not None   # an ellipsoid always has one (scenario validation)
                 depth = float(point_ellipsoid_distance(m_f, c, o.shape)[0])
             room = depth + spec.target.sigma - o.clearance - math.sqrt(tube.eps)
             if room < 0:
