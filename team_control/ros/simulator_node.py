@@ -87,7 +87,7 @@ class KinematicSimulator(Node):
             description='seconds to wait for controllers and subscribers before giving up'))
         self.declare_parameter('wait_for_subscribers', [''], describe(
             description='node names that must subscribe to /clock and /team/poses, and say '
-                        "matched: True on /diagnostics (every publisher they record matched), "
+                        'matched: True on /diagnostics (every publisher they record matched), '
                         "before the flight starts, e.g. ['flight_recorder']"))
         self.declare_parameter('wait_for_member_poses', False, describe(
             description='those nodes must also subscribe to every /<member>/pose'))
