@@ -19,41 +19,6 @@ from team_control.numerics.watch import closest_on_step, levels, pair_min
 from team_control.scenario import Scenario
 
 
-PRUNE_ABOVE = 64
-"""Teams larger than this look for the closest pair of a step among candidate pairs only."""
-
-
-def _closest_pruned(X: np.ndarray, U: np.ndarray, h: float) -> tuple[float, int, int, float]:
-    """
-    :func:`closest_on_step` on the pairs that can hold the step's minimum (same result).
-
-    On the step |d0 + s e| ≥ |d0| − h(|u_i| + |u_j|), and the step's minimum is at most
-    B = the closest pair at s = 0; so only pairs with |d0| ≤ B + 2h max|u| can hold it.
-    They come from a k-d tree (scipy cKDTree), in the order of np.triu_indices, and get
-    exactly the arithmetic of closest_on_step (bitwise the same minimum and pair).
-    """
-    from scipy.spatial import cKDTree
-
-    tree = cKDTree(X)
-    nearest = float(tree.query(X, k=2)[0][:, 1].min())
-    speed = float(np.sqrt(np.einsum('ia,ia->i', U, U)).max()) if len(U) else 0.0
-    radius = (nearest + 2.0 * h * speed) * (1.0 + 1e-9) + 1e-300
-    pairs = tree.query_pairs(radius, output_type='ndarray')
-    pairs = np.sort(pairs, axis=1)
-    pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
-    i, j = pairs[:, 0], pairs[:, 1]
-    d0 = X[i] - X[j]
-    e = U[i] - U[j]
-    ee = np.einsum('pa,pa->p', e, e)
-    de = np.einsum('pa,pa->p', d0, e)
-    with np.errstate(invalid='ignore', divide='ignore'):
-        s = np.where(ee > 0, np.clip(-de / ee, 0.0, h), 0.0)
-    closest = d0 + s[:, None] * e
-    dist2 = np.einsum('pa,pa->p', closest, closest)
-    p = int(np.argmin(dist2))
-    return float(np.sqrt(dist2[p])), int(i[p]), int(j[p]), float(s[p])
-
-
 def closest_approach(trajectory: Trajectory) -> tuple[float, tuple[int, int], float]:
     """
     Minimum over time and pairs of |x_i − x_j| on the piecewise-linear paths.
@@ -63,13 +28,11 @@ def closest_approach(trajectory: Trajectory) -> tuple[float, tuple[int, int], fl
     """
     x, u, t = trajectory.x, trajectory.u, trajectory.t
     best = (np.inf, (0, 0), float(t[0]))
-    on_step = closest_on_step if trajectory.m <= PRUNE_ABOVE else _closest_pruned
     for k in range(len(u)):
-        distance, i, j, s = on_step(x[k], u[k], float(t[k + 1] - t[k]))
+        distance, i, j, s = closest_on_step(x[k], u[k], float(t[k + 1] - t[k]))
         if distance < best[0]:
             best = (distance, (i, j), float(t[k] + s))
-    distance, i, j = (pair_min(x[-1]) if trajectory.m <= PRUNE_ABOVE else
-                      _closest_pruned(x[-1], np.zeros_like(x[-1]), 0.0)[:3])
+    distance, i, j = pair_min(x[-1])
     if distance < best[0]:
         best = (distance, (i, j), float(t[-1]))
     return best

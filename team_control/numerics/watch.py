@@ -14,16 +14,13 @@ from __future__ import annotations
 import numpy as np
 
 
-def closest_on_step(X: np.ndarray, U: np.ndarray, h: float) -> tuple[float, int, int, float]:
-    """
-    Return (min distance, i, j, s*) over every pair on one step: X, U (m, n), held for h.
+PRUNE_ABOVE = 64
+"""Teams larger than this look for the closest pair of a step among candidate pairs only."""
 
-    With one member the distance is inf.
-    """
-    m = len(X)
-    if m < 2:
-        return np.inf, 0, 0, 0.0
-    i, j = np.triu_indices(m, 1)
+
+def _closest_of_pairs(X: np.ndarray, U: np.ndarray, h: float, i: np.ndarray, j: np.ndarray
+                      ) -> tuple[float, int, int, float]:
+    """Return (min distance, i, j, s*) over the pairs (i[p], j[p]) on one step."""
     d0 = X[i] - X[j]
     e = U[i] - U[j]
     ee = np.einsum('pa,pa->p', e, e)
@@ -34,6 +31,40 @@ def closest_on_step(X: np.ndarray, U: np.ndarray, h: float) -> tuple[float, int,
     dist2 = np.einsum('pa,pa->p', closest, closest)
     p = int(np.argmin(dist2))
     return float(np.sqrt(dist2[p])), int(i[p]), int(j[p]), float(s[p])
+
+
+def _candidate_pairs(X: np.ndarray, U: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Return the pairs that can hold the step's minimum, in the order of np.triu_indices.
+
+    On the step |d0 + s e| ≥ |d0| − h(|u_i| + |u_j|), and the step's minimum is at most
+    B = the closest pair at s = 0; so only pairs with |d0| ≤ B + 2h max|u| can hold it.
+    They come from a k-d tree (scipy cKDTree).
+    """
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(X)
+    nearest = float(tree.query(X, k=2)[0][:, 1].min())
+    speed = float(np.sqrt(np.einsum('ia,ia->i', U, U)).max()) if len(U) else 0.0
+    radius = (nearest + 2.0 * h * speed) * (1.0 + 1e-9) + 1e-300
+    pairs = np.sort(tree.query_pairs(radius, output_type='ndarray'), axis=1)
+    pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+    return pairs[:, 0], pairs[:, 1]
+
+
+def closest_on_step(X: np.ndarray, U: np.ndarray, h: float) -> tuple[float, int, int, float]:
+    """
+    Return (min distance, i, j, s*) over every pair on one step: X, U (m, n), held for h.
+
+    With one member the distance is inf. Above PRUNE_ABOVE members only the candidate
+    pairs of :func:`_candidate_pairs` are evaluated, with the same arithmetic in the same
+    order: bitwise the same minimum and pair.
+    """
+    m = len(X)
+    if m < 2:
+        return np.inf, 0, 0, 0.0
+    i, j = _candidate_pairs(X, U, h) if m > PRUNE_ABOVE else np.triu_indices(m, 1)
+    return _closest_of_pairs(X, U, h, i, j)
 
 
 def pair_min(X: np.ndarray) -> tuple[float, int, int]:

@@ -120,13 +120,13 @@ class KinematicSimulator(Node):
         self.units = Units.of_scenario(sc)
         self.grid = hz.grid
         tube = build_tube(sc.ellipsoid, hz)
-        self.tube_q, self.tube_Q = tube.evaluate(hz.grid)
-        # the watch's tube rows: t_0, t_0 + h/2, t_1, …, t_N (where the filter holds (14))
+        # the tube at t_0, t_0 + h/2, t_1, …, t_N: the watch's rows (where the filter holds
+        # (14)); the markers use the grid rows
         rows = np.empty(2 * hz.steps + 1)
         rows[0::2], rows[1::2] = hz.grid, 0.5 * (hz.grid[:-1] + hz.grid[1:])
         watch_q, watch_Q = tube.evaluate(rows)
+        self.tube_q, self.tube_Q = watch_q[0::2], watch_Q[0::2]
         self.watch = SafetyWatch(watch_q, np.linalg.inv(watch_Q))
-        self.upper = np.triu_indices(sc.m, 1)
         self.period = self.units.period_ns / 1e9
         self.wait_for = [name for name in self.get_parameter('wait_for_subscribers').value if name]
 
