@@ -49,6 +49,10 @@ age): offline runs with margins of 1 and 1.5 periods end 0.1 apart. So the refer
 flight: measured 0.01-0.05 here.
 """
 
+RESAMPLE_TOLERANCE = 0.003
+"""Plan units: the bag's poses (50 Hz, the driver's stamps) interpolated at S + τ_k against
+the stand-ins' own 200 Hz paths there (the stamp is taken when the pose is sent)."""
+
 MARGINS = (1.0, 1.25, 1.5, 1.75, 2.0)
 """Pose-age margins (control periods) of the offline references of the filtered flights."""
 
@@ -197,15 +201,17 @@ def test_stand_in_team_flies_hovers_and_stops(tmp_path, safety):
         assert statuses[name].stopped
 
 
-def test_lost_member_commands_zero_and_the_others_keep_gamma(tmp_path):
+@pytest.mark.parametrize('safety', ['none', 'barrier'])
+def test_lost_member_commands_zero_and_the_others_keep_gamma(tmp_path, safety):
     """
     One stand-in stops publishing poses mid-flight (its driver fails, it keeps flying).
 
     After lost_timeout its own controller commands zero velocity; the other controllers
     mark it lost (diagnostics) and keep γ from it, inflated by r_j times its age; the
-    stand-ins' true paths keep γ.
+    stand-ins' true paths keep γ (with the filter; the LQ alone collapses the team, and
+    there the zero command is the controller's own doing, not the filter's empty set).
     """
-    path = scenario(tmp_path)
+    path = scenario(tmp_path, safety)
     lost_timeout = 0.3
     cm, flight, planner = team(tmp_path, path, lost_timeout=lost_timeout)
     try:
@@ -235,7 +241,8 @@ def test_lost_member_commands_zero_and_the_others_keep_gamma(tmp_path):
     flying = t >= start_ns / 1e9
     separation = pairwise_min(x[flying])
     print(f'min separation with uav2 lost: {separation:.4g} (γ = {sc.min_separation})')
-    assert separation >= sc.min_separation
+    if safety == 'barrier':
+        assert separation >= sc.min_separation
 
 
 def test_start_and_stop_edge_cases(tmp_path):
@@ -346,5 +353,11 @@ def test_fly_external_flies_the_stand_ins(installed, tmp_path):  # noqa: F811
     record = read_flight(out / 'bag')
     assert record.complete, record.problem
     assert record.pose_timing == 'resampled' and record.start_ns == start_ns
-    assert np.abs(record.trajectory.x[-1] - at(t, x, start_ns / 1e9 + FLIGHT_S)).max() <= 0.01
+    # every step: the bag's resampled poses are where the stand-ins were at S + τ_k (their
+    # own 200 Hz paths; a one-step shift would be ~0.01 off where they fly fast)
+    stamps = start_ns / 1e9 + TIME_SCALE * (record.trajectory.t - sc.horizon.t0)
+    gap = max(np.abs(record.trajectory.x[k] - at(t, x, stamps[k])).max()
+              for k in range(len(stamps)))
+    print(f'bag (resampled) vs the stand-ins\' own paths: max |Δ| = {gap:.3g}')
+    assert gap <= RESAMPLE_TOLERANCE
     assert metrics['separation_ok'] and metrics['steps'] == STEPS

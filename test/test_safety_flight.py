@@ -276,9 +276,14 @@ def test_filter_with_one_age_per_member_keeps_gamma():
         settings = FilterSettings(GAMMA, 1.0, np.full(m, SPEED))
         U = []
         for i in range(m):
-            E = rng.normal(size=(m, n))
-            E *= (SPEED * ages * rng.uniform(size=m))[:, None] / np.linalg.norm(
-                E, axis=1, keepdims=True)
+            if case % 2:    # random errors within r·a_j
+                E = rng.normal(size=(m, n))
+                E *= (SPEED * ages * rng.uniform(size=m))[:, None] / np.linalg.norm(
+                    E, axis=1, keepdims=True)
+            else:           # the worst: every other member looks r·a_j farther away than it is
+                away = X - X[i]
+                away[i] = X[i] - X[(i + 1) % m]
+                E = SPEED * ages[:, None] * away / np.linalg.norm(away, axis=1, keepdims=True)
             view = X + E
             result = SafetyFilter(i, settings).command(view, aimed_command(rng, X, i), H, None,
                                                        ages)
