@@ -358,6 +358,6 @@ def test_fly_external_flies_the_stand_ins(installed, tmp_path):  # noqa: F811
     stamps = start_ns / 1e9 + TIME_SCALE * (record.trajectory.t - sc.horizon.t0)
     gap = max(np.abs(record.trajectory.x[k] - at(t, x, stamps[k])).max()
               for k in range(len(stamps)))
-    print(f'bag (resampled) vs the stand-ins\' own paths: max |Δ| = {gap:.3g}')
+    print(f"bag (resampled) vs the stand-ins' own paths: max |Δ| = {gap:.3g}")
     assert gap <= RESAMPLE_TOLERANCE
     assert metrics['separation_ok'] and metrics['steps'] == STEPS
