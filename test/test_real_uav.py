@@ -49,9 +49,11 @@ age): offline runs with margins of 1 and 1.5 periods end 0.1 apart. So the refer
 flight: measured 0.01-0.05 here.
 """
 
-RESAMPLE_TOLERANCE = 0.003
-"""Plan units: the bag's poses (50 Hz, the driver's stamps) interpolated at S + τ_k against
-the stand-ins' own 200 Hz paths there (the stamp is taken when the pose is sent)."""
+RESAMPLE_TOLERANCE = 2 * 3.0 * (1 / 200) / TIME_SCALE
+"""Plan units (0.0075): the bag's poses (50 Hz, the driver's stamps) interpolated at S + τ_k
+against the stand-ins' own 200 Hz paths there. A pose's position may be one integration
+step (5 ms wall) older than its stamp, at up to max_speed 3: two such steps allowed
+(measured 0.0004-0.004). A resampling shifted by one control step is ~0.015 off."""
 
 MARGINS = (1.0, 1.25, 1.5, 1.75, 2.0)
 """Pose-age margins (control periods) of the offline references of the filtered flights."""
