@@ -28,6 +28,7 @@ setup(
             'team-control = team_control.cli:main',
             'ellipsoid_planner = team_control.ros.planner_node:main',
             'uav_controller = team_control.ros.controller_node:main',
+            'uav_controllers = team_control.ros.controller_group:main',
             'kinematic_simulator = team_control.ros.simulator_node:main',
             'flight_recorder = team_control.ros.recorder_node:main',
         ],

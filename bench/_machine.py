@@ -39,3 +39,18 @@ def wait_for_quiet(max_wait: float, threshold: float, window: float = 1.0) -> fl
         others = (busy1 - busy0) / (time.perf_counter() - t0)
         if not others >= threshold or time.perf_counter() - started >= max_wait:
             return others
+
+
+def describe() -> str:
+    """One line naming the machine: CPU model, CPUs usable / online, kernel, Python."""
+    import platform
+
+    model = platform.processor() or platform.machine()
+    try:
+        with open('/proc/cpuinfo') as fh:
+            model = next((line.split(':', 1)[1].strip() for line in fh
+                          if line.startswith('model name')), model)
+    except OSError:
+        pass
+    return (f'{model}, {len(os.sched_getaffinity(0))} of {os.cpu_count()} CPUs, '
+            f'{platform.system()} {platform.release()}, Python {platform.python_version()}')

@@ -15,7 +15,8 @@ uniform    the rotating tube, all β = 4.5, uniform κ: uniform.
 seeded weights (a pair list: O(m) lines of YAML); every κ is scaled so that
 λ_max(L_κ) = 0.5 β_min / max_t λ_max(Q(t)), so W(t) ⪰ 0 (bench/_scenarios.py). For
 uniform κ the non-zero Laplacian eigenvalue is κ m, so κ = 0.5 β / (m max λ_max(Q)):
-the κ·m scaling of docs/paper-notes.md §11.
+the κ·m scaling of docs/paper-notes.md §11; it is held in O(m) and written as
+``kappa: {uniform: κ}``.
 """
 
 from __future__ import annotations
@@ -25,7 +26,8 @@ from pathlib import Path
 from _scenarios import _inside, _rotation, N_DIM, OMEGA, SEED, STEPS, tube_knots
 import numpy as np
 
-from team_control.scenario import Horizon, Knot, Member, Scenario, WaypointTubeSpec
+from team_control.scenario import (Horizon, Knot, Member, Scenario, uniform_kappa_matrix,
+                                   WaypointTubeSpec)
 
 FAMILIES = ('generic', 'axes', 'equal', 'both', 'uniform')
 EQUAL_BETA = 4.5
@@ -65,8 +67,7 @@ def make_structured(family: str, m: int, steps: int = STEPS) -> Scenario:
     targets = _inside(rng, knots[-1].center, knots[-1].shape, m, 0.8)
     lam_Q = max(float(np.linalg.eigvalsh(knot.shape)[-1]) for knot in knots)
     if family == 'uniform':
-        kappa = np.full((m, m), 0.5 * betas.min() / lam_Q / m)
-        np.fill_diagonal(kappa, 0.0)
+        kappa = uniform_kappa_matrix(m, 0.5 * betas.min() / lam_Q / m)   # O(m), never m × m
     else:
         kappa = ring_pairs(m, rng)
         L = np.diag(kappa.sum(axis=1)) - kappa
@@ -80,7 +81,7 @@ def make_structured(family: str, m: int, steps: int = STEPS) -> Scenario:
 
 
 def write_yaml(sc: Scenario, path: Path) -> Path:
-    """Write ``sc`` as a scenario file (κ as a pair list of its non-zero entries)."""
+    """Write ``sc`` as a scenario file (κ as ``{uniform: ..}`` or a pair list of its non-zeros)."""
     r = repr
     lines = [f'name: {sc.name}', f'dimension: {sc.dimension}',
              f'horizon: {{t0: {r(sc.horizon.t0)}, theta: {r(sc.horizon.theta)}, '
@@ -89,10 +90,14 @@ def write_yaml(sc: Scenario, path: Path) -> Path:
     for mem in sc.members:
         lines.append(f'  - {{name: {mem.name}, start: {[float(v) for v in mem.start]}, '
                      f'target: {[float(v) for v in mem.target]}, beta: {r(mem.beta)}}}')
-    i, j = np.nonzero(np.triu(sc.kappa, 1))
-    lines.append('kappa:' + ('' if len(i) else ' []'))
-    names = sc.names
-    lines += [f'  - [{names[a]}, {names[b]}, {r(float(sc.kappa[a, b]))}]' for a, b in zip(i, j)]
+    if sc.kappa_uniform is not None and sc.kappa_uniform != 0:
+        lines.append(f'kappa: {{uniform: {r(sc.kappa_uniform)}}}')
+    else:
+        i, j = np.nonzero(np.triu(sc.kappa, 1))
+        lines.append('kappa:' + ('' if len(i) else ' []'))
+        names = sc.names
+        lines += [f'  - [{names[a]}, {names[b]}, {r(float(sc.kappa[a, b]))}]'
+                  for a, b in zip(i, j)]
     lines += ['ellipsoid:', '  mode: waypoints', '  knots:']
     for knot in sc.ellipsoid.knots:
         lines.append(f'    - {{t: {r(knot.t)}, center: {[float(v) for v in knot.center]}, '

@@ -1,13 +1,23 @@
 """
-Time whole flights through ``team-control fly`` (every node its own process).
+Time whole flights through ``team-control fly``, both deployments, against their floor.
 
-    python bench/flight.py [--ms 3,8,16] [--steps 1000] [--no-members] [--no-realtime]
+    python bench/flight.py [--ms 3,16,64] [--steps 1000] [--deployments separate,composed]
+                           [--realtime-ms 4,8,10,12,16,24,32] [--no-realtime] [--members]
                            [--env NAME=VALUE] [--keep DIR]
 
-Lockstep cases: m = 3, 8, 16 members, 2-D, 1 000 steps, a 10 s flight (time_scale 10,
-control period 10 ms), poses from /team/poses; and m = 16 with every /<member>/pose
-(``--pose-source members``: m² pose deliveries per step instead of m). Realtime case:
-m = 10 at 50 Hz (500 steps of 20 ms, the same 10 s flight).
+Deployments: ``separate`` (one ``uav_controller`` process per member, ``fly``'s default)
+and ``composed`` (``fly --compose``: every controller node in one ``uav_controllers``
+process). Lockstep cases: m = 3, 16, 64 members, 2-D, 1 000 steps, a 10 s flight
+(time_scale 10, control period 10 ms), poses from /team/poses (``--members``: m = 16 with
+every /<member>/pose as well: m² pose deliveries per step instead of m). The floor of every
+case is ``team-control simulate --no-figures`` of the same scenario (the same numerics,
+no middleware), timed in the same run as a whole process and, in a process of its own,
+its closed loop alone (``simulate_plan``: what a flight does from step 0 to the end): the
+table gives the whole ``fly`` over the whole ``simulate``, and the flight portion over
+the closed loop — the ROS overhead against its floor. Realtime: for each deployment, m is
+raised through ``--realtime-ms`` at 50 Hz (500 steps of 20 ms, the same 10 s flight) until a flight
+misses a deadline; the largest m that held 50 Hz with 0 missed deadlines (and 0 late
+ticks) is reported, with the pose → command latency of every run.
 
 The scenarios are written by the bench, in the style of config/paper_fig1.yaml: the
 same moving circular tube (centre from the starts' centroid to the targets', Q = 0.25 I),
@@ -18,15 +28,14 @@ same moving circular tube (centre from the starts' centroid to the targets', Q =
 For every case the bench waits until the machine is quiet (other processes below 0.3
 cores, at most ``--quiet-wait`` s), runs ``fly --no-figures``, and samples /proc every
 0.25 s: the CPU time of each process of the flight (DIR/logs/pids.json) and of the whole
-machine. It reports the flight portion (from the simulator's last 'step 0/N' log line, i.e.
-'flight starts' plus the wait for the controllers' plan, to 'flight complete'; metrics.json's
-``flight.flight_wall_s``) as flight time over wall time, the whole ``fly`` command
-(split into the time before the flight portion and after it), the cores each role used
-during the flight portion and the
-cores other processes used meanwhile (``background``: a run with background > 0.3 is
-contended). Realtime: missed deadlines and the pose → command latency (median, p99)
-from the simulator's final /diagnostics. A markdown table goes to stdout, progress to
-stderr. Run directories go to a temporary directory (``--keep DIR`` keeps them).
+machine. It reports the flight portion (from the simulator's last 'step 0/N' log line to
+'flight complete'; metrics.json's ``flight.flight_wall_s``) as flight time over wall time,
+the whole ``fly`` command split into start-up (fly's start to step 0) and the time after
+the flight, the cores each role used during the flight portion and the cores other
+processes used meanwhile (``background``: a run with background > 0.3 is contended).
+Realtime: missed deadlines and the pose → command latency (median, p99) from the
+simulator's final /diagnostics. A markdown table goes to stdout, progress to stderr. Run
+directories go to a temporary directory (``--keep DIR`` keeps them).
 """
 
 from __future__ import annotations
@@ -49,7 +58,13 @@ import yaml
 FLIGHT_SECONDS = 10.0
 GOAL_SPEED_M = 16
 GOAL_SPEED = 2.0
+"""Composed lockstep m = 16: ≥ 2× real time, and ≥ 2× the separate deployment's speed."""
+GOAL_LARGE_M = 64
+GOAL_LARGE_SPEED = 0.5
+GOAL_STARTUP_S = 4.0
+GOAL_REALTIME_M = 10
 GOAL_P99_MS = 5.0
+DEPLOYMENTS = ('separate', 'composed')
 QUIET_CORES = 0.3
 SAMPLE = 0.25
 TICK = os.sysconf('SC_CLK_TCK')
@@ -120,6 +135,11 @@ class Case:
     steps: int
     pose_source: str = 'team'
     realtime: bool = False
+    deployment: str = 'separate'
+    floor_seconds: float = math.nan
+    """``simulate --no-figures`` of the same scenario, whole process (s)."""
+    floor_loop_seconds: float = math.nan
+    """The offline closed loop alone (``simulate_plan``, in a process of its own) (s)."""
     status: int | None = None
     fly_seconds: float = math.nan
     flight: dict = field(default_factory=dict)
@@ -138,7 +158,7 @@ class Case:
 
 def role(name: str) -> str:
     """Return the role of a process named in pids.json."""
-    return 'controllers' if name.startswith('controller_') else {
+    return 'controllers' if 'controller' in name else {
         'kinematic_simulator': 'simulator', 'flight_recorder': 'recorder',
         'ellipsoid_planner': 'planner'}.get(name, name)
 
@@ -153,9 +173,12 @@ def run_case(case: Case, workdir: Path, env: dict[str, str], quiet_wait: float) 
             '--no-figures', '--pose-source', case.pose_source]
     if case.realtime:
         args.append('--realtime')
+    if case.deployment == 'composed':
+        args.append('--compose')
     print(f'bench: {case.label} (m = {case.m}, {case.steps} steps, '
-          f'{"realtime" if case.realtime else "lockstep"}, poses {case.pose_source}; machine '
-          f'at {case.quiet_before:.2f} cores before)', file=sys.stderr, flush=True)
+          f'{"realtime" if case.realtime else "lockstep"}, poses {case.pose_source}, '
+          f'{case.deployment}; machine at {case.quiet_before:.2f} cores before)',
+          file=sys.stderr, flush=True)
     samples: list[Sample] = []
     pids: dict[str, int] = {}
     start, start_wall = time.monotonic(), time.time()
@@ -216,19 +239,55 @@ def _flight_window(log: Path) -> tuple[float, float]:
     return start, end
 
 
+LOOP_ONLY = """
+import json, sys, time
+from team_control.numerics.closed_loop import simulate_plan
+from team_control.numerics.plan import make_plan
+from team_control.scenario_loader import load_scenario
+plan = make_plan(load_scenario(sys.argv[1]))
+start = time.perf_counter()
+simulate_plan(plan)
+print(json.dumps({'loop_s': time.perf_counter() - start}))
+"""
+"""The floor's closed loop alone: what a flight's portion from step 0 to the end does."""
+
+
+def run_floor(case: Case, workdir: Path, env: dict[str, str], quiet_wait: float,
+              floors: dict[tuple[int, int], tuple[float, float]]) -> None:
+    """Time ``simulate --no-figures`` and its closed loop once per (m, steps)."""
+    key = (case.m, case.steps)
+    if key not in floors:
+        scenario = workdir / f'floor_m{case.m}_{case.steps}.yaml'
+        scenario.write_text(yaml.safe_dump(bench_scenario(case.m, case.steps), sort_keys=False))
+        wait_for_quiet(quiet_wait, QUIET_CORES)
+        start = time.monotonic()
+        done = subprocess.run([sys.executable, '-m', 'team_control.cli', 'simulate',
+                               str(scenario), '-o', str(workdir / f'floor_m{case.m}'),
+                               '--no-figures'], env=env, capture_output=True, text=True)
+        whole = time.monotonic() - start if done.returncode == 0 else math.nan
+        loop = subprocess.run([sys.executable, '-c', LOOP_ONLY, str(scenario)], env=env,
+                              capture_output=True, text=True)
+        loop_s = json.loads(loop.stdout)['loop_s'] if loop.returncode == 0 else math.nan
+        floors[key] = (whole, loop_s)
+        print(f'bench: floor m = {case.m}: simulate took {whole:.2f} s, its closed loop '
+              f'{loop_s:.3f} s', file=sys.stderr, flush=True)
+    case.floor_seconds, case.floor_loop_seconds = floors[key]
+
+
 # ---------------------------------------------------------------------------- report
 
 def table(cases: list[Case]) -> list[str]:
     """Return the markdown table of the lockstep and realtime cases."""
-    lines = ['| case | m | poses | mode | steps × period | flight portion (s) | '
-             '× real time | whole fly (s): before + after | cores: sim / ctl (all) / rec | '
-             'background | missed deadlines | latency median / p99 (ms) |',
-             '|---|---|---|---|---|---|---|---|---|---|---|---|']
+    lines = ['| case | m | controllers | mode | steps × period | flight portion (s) | '
+             '× real time | floor: simulate, its loop (s) | fly / simulate, flight / loop | '
+             'whole fly (s): start-up + after | cores: sim / ctl (all) / rec | background | '
+             'missed deadlines | latency median / p99 (ms) |',
+             '|---|---|---|---|---|---|---|---|---|---|---|---|---|---|']
     for case in cases:
+        mode = 'realtime' if case.realtime else 'lockstep'
         if case.status != 0:
-            lines.append(f'| {case.label} | {case.m} | {case.pose_source} | '
-                         f'{"realtime" if case.realtime else "lockstep"} | | FAILED '
-                         f'(status {case.status}) | | {case.fly_seconds:.1f} | | | | |')
+            lines.append(f'| {case.label} | {case.m} | {case.deployment} | {mode} | | FAILED '
+                         f'(status {case.status}) | | | | {case.fly_seconds:.1f} | | | | |')
             continue
         f = case.flight
         wall = f.get('flight_wall_s', math.nan)
@@ -239,38 +298,76 @@ def table(cases: list[Case]) -> list[str]:
         realtime = (f'{f.get("missed_deadlines", 0)} (late ticks {f.get("late_ticks", 0)})',
                     f'{latency.get("median", math.nan):.2f} / {latency.get("p99", math.nan):.2f}'
                     ) if case.realtime else ('', '')
+        floor = (f'{case.floor_seconds:.2f}, {case.floor_loop_seconds:.3f} | '
+                 f'{case.fly_seconds / case.floor_seconds:.1f}×, '
+                 f'{wall / case.floor_loop_seconds:.0f}×' if not case.realtime else ' | ')
         lines.append(
-            f'| {case.label} | {case.m} | {case.pose_source} | '
-            f'{"realtime" if case.realtime else "lockstep"} | {case.steps} × '
-            f'{case.period_ms:g} ms | {wall:.2f} | {FLIGHT_SECONDS / wall:.2f}× | '
+            f'| {case.label} | {case.m} | {case.deployment} | {mode} | {case.steps} × '
+            f'{case.period_ms:g} ms | {wall:.2f} | {FLIGHT_SECONDS / wall:.2f}× | {floor} | '
             f'{case.fly_seconds:.1f}: {case.startup:.1f} + {case.after:.1f} | {cores} | '
-            f'{case.background:.2f} | {realtime[0]} | '
-            f'{realtime[1]} |')
+            f'{case.background:.2f} | {realtime[0]} | {realtime[1]} |')
     return lines
+
+
+def speed(case: Case | None) -> float:
+    """Return a lockstep case's × real time (0 if it failed or is missing)."""
+    if case is None or case.status != 0:
+        return 0.0
+    return FLIGHT_SECONDS / case.flight.get('flight_wall_s', math.inf)
+
+
+def held(case: Case) -> bool:
+    """Return whether a realtime case held its rate: no missed deadline, no late tick."""
+    return case.status == 0 and (case.flight.get('missed_deadlines', 0)
+                                 + case.flight.get('late_ticks', 0)) == 0
+
+
+def met(ok: bool) -> str:
+    """MET or NOT MET."""
+    return 'MET' if ok else 'NOT MET'
 
 
 def goals(cases: list[Case]) -> list[str]:
     """Return the goal lines (MET / NOT MET)."""
     lines = []
-    speed = [c for c in cases if not c.realtime and c.m == GOAL_SPEED_M
-             and c.pose_source == 'team']
-    for case in speed:
-        wall = case.flight.get('flight_wall_s', math.inf) if case.status == 0 else math.inf
-        ratio = FLIGHT_SECONDS / wall
-        lines.append(f'- lockstep m = {case.m}: {ratio:.2f}× real time, goal ≥ {GOAL_SPEED:g}×: '
-                     f'{"MET" if ratio >= GOAL_SPEED else "NOT MET"}')
-    for case in [c for c in cases if c.realtime]:
-        if case.status != 0:
-            lines.append(f'- realtime m = {case.m}: FAILED (status {case.status})')
+
+    def lockstep(m: int, deployment: str) -> Case | None:
+        return next((c for c in cases if not c.realtime and c.m == m and c.pose_source == 'team'
+                     and c.deployment == deployment), None)
+
+    composed, separate = lockstep(GOAL_SPEED_M, 'composed'), lockstep(GOAL_SPEED_M, 'separate')
+    if composed is not None:
+        lines.append(f'- composed lockstep m = {GOAL_SPEED_M}: {speed(composed):.2f}× real time, '
+                     f'goal ≥ {GOAL_SPEED:g}×: {met(speed(composed) >= GOAL_SPEED)}')
+        if separate is not None:
+            ratio = speed(composed) / speed(separate) if speed(separate) else math.inf
+            lines.append(f'- composed / separate at m = {GOAL_SPEED_M}: {ratio:.2f}× '
+                         f'(separate {speed(separate):.2f}× real time), goal ≥ 2×: '
+                         f'{met(ratio >= 2.0)}')
+        lines.append(f'- start-up (fly to step 0), composed m = {GOAL_SPEED_M}: '
+                     f'{composed.startup:.1f} s, goal ≤ {GOAL_STARTUP_S:g} s: '
+                     f'{met(composed.startup <= GOAL_STARTUP_S)}')
+    large = lockstep(GOAL_LARGE_M, 'composed')
+    if large is not None:
+        lines.append(f'- composed lockstep m = {GOAL_LARGE_M}: {speed(large):.2f}× real time, '
+                     f'goal ≥ {GOAL_LARGE_SPEED:g}×: {met(speed(large) >= GOAL_LARGE_SPEED)}')
+    for deployment in DEPLOYMENTS:
+        sweep = [c for c in cases if c.realtime and c.deployment == deployment]
+        if not sweep:
             continue
-        missed = case.flight.get('missed_deadlines', 0) + case.flight.get('late_ticks', 0)
-        p99 = case.flight.get('latency_ms', {}).get('p99', math.inf)
-        lines.append(f'- realtime m = {case.m} at {1e3 / case.period_ms:g} Hz: missed deadlines '
-                     f'{case.flight.get("missed_deadlines", 0)}, late ticks '
-                     f'{case.flight.get("late_ticks", 0)}, goal 0: '
-                     f'{"MET" if missed == 0 else "NOT MET"}')
-        lines.append(f'- realtime m = {case.m}: pose → command latency p99 {p99:.2f} ms, goal ≤ '
-                     f'{GOAL_P99_MS:g} ms: {"MET" if p99 <= GOAL_P99_MS else "NOT MET"}')
+        good = [c.m for c in sweep if held(c)]
+        tried = ', '.join(str(c.m) for c in sweep)
+        lines.append(f'- realtime 50 Hz, {deployment}: largest m with 0 missed deadlines: '
+                     f'{max(good) if good else "none"} (tried {tried})')
+        target = next((c for c in sweep if c.m == GOAL_REALTIME_M), None)
+        if target is None or deployment != 'composed':
+            continue
+        p99 = target.flight.get('latency_ms', {}).get('p99', math.inf)
+        lines.append(f'- realtime m = {GOAL_REALTIME_M}, composed: missed deadlines '
+                     f'{target.flight.get("missed_deadlines", "?")}, late ticks '
+                     f'{target.flight.get("late_ticks", "?")}, goal 0: {met(held(target))}; '
+                     f'latency p99 {p99:.2f} ms, goal ≤ {GOAL_P99_MS:g} ms: '
+                     f'{met(p99 <= GOAL_P99_MS)}')
     contended = [c.label for c in cases if c.background > QUIET_CORES]
     if contended:
         lines.append(f'- contended runs (other processes > {QUIET_CORES} cores meanwhile): '
@@ -280,13 +377,19 @@ def goals(cases: list[Case]) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the cases and print the table."""
+    from _machine import describe
+
     parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
-    parser.add_argument('--ms', default='3,8,16', help='lockstep member counts (default 3,8,16)')
+    parser.add_argument('--ms', default='3,16,64', help='lockstep member counts (default 3,16,64)')
     parser.add_argument('--steps', type=int, default=1000, help='lockstep steps (default 1000)')
-    parser.add_argument('--no-members', action='store_true',
-                        help='skip m = 16 with pose_source members')
-    parser.add_argument('--no-realtime', action='store_true', help='skip the realtime case')
-    parser.add_argument('--realtime-m', type=int, default=10)
+    parser.add_argument('--deployments', default=','.join(DEPLOYMENTS),
+                        help='separate, composed or both (default both)')
+    parser.add_argument('--members', action='store_true',
+                        help='also m = 16 with pose_source members')
+    parser.add_argument('--no-realtime', action='store_true', help='skip the realtime sweep')
+    parser.add_argument('--realtime-ms', default='4,8,10,12,16,24,32',
+                        help='realtime member counts, tried in order until one misses a '
+                             'deadline (default 4,8,10,12,16,24,32)')
     parser.add_argument('--realtime-hz', type=float, default=50.0)
     parser.add_argument('--env', action='append', default=[], metavar='NAME=VALUE',
                         help='set an environment variable for fly and its nodes (repeatable)')
@@ -295,14 +398,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--keep', metavar='DIR', help='keep the run directories in DIR')
     args = parser.parse_args(argv)
 
+    deployments = [d for d in args.deployments.split(',') if d]
+    bad = [d for d in deployments if d not in DEPLOYMENTS]
+    if bad:
+        parser.error(f'--deployments: unknown {bad[0]!r} (separate, composed)')
     ms = [int(m) for m in args.ms.split(',') if m]
-    cases = [Case(f'lockstep_m{m}', m, args.steps) for m in ms]
-    if not args.no_members:
-        cases.append(Case(f'lockstep_m{GOAL_SPEED_M}_members', GOAL_SPEED_M, args.steps,
-                          pose_source='members'))
-    if not args.no_realtime:
-        cases.append(Case(f'realtime_m{args.realtime_m}', args.realtime_m,
-                          int(round(FLIGHT_SECONDS * args.realtime_hz)), realtime=True))
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE=os.environ.get(
         'ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST'))
     for item in args.env:
@@ -310,17 +410,41 @@ def main(argv: list[str] | None = None) -> int:
         env[name] = value
     workdir = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix='bench_flight_'))
     workdir.mkdir(parents=True, exist_ok=True)
+    cases: list[Case] = []
+    floors: dict[tuple[int, int], tuple[float, float]] = {}
     try:
+        for m in ms:
+            for deployment in deployments:
+                case = Case(f'lockstep_m{m}_{deployment}', m, args.steps, deployment=deployment)
+                run_floor(case, workdir, env, args.quiet_wait, floors)
+                run_case(case, workdir, env, args.quiet_wait)
+                cases.append(case)
+        if args.members:
+            for deployment in deployments:
+                case = Case(f'lockstep_m{GOAL_SPEED_M}_members_{deployment}', GOAL_SPEED_M,
+                            args.steps, pose_source='members', deployment=deployment)
+                run_floor(case, workdir, env, args.quiet_wait, floors)
+                run_case(case, workdir, env, args.quiet_wait)
+                cases.append(case)
+        if not args.no_realtime:
+            steps = int(round(FLIGHT_SECONDS * args.realtime_hz))
+            for deployment in deployments:
+                for m in [int(m) for m in args.realtime_ms.split(',') if m]:
+                    case = Case(f'realtime_m{m}_{deployment}', m, steps, realtime=True,
+                                deployment=deployment)
+                    run_case(case, workdir, env, args.quiet_wait)
+                    cases.append(case)
+                    if not held(case):
+                        break
         for case in cases:
-            run_case(case, workdir, env, args.quiet_wait)
             if case.error:
                 print(f'bench: {case.label} failed:\n{case.error}', file=sys.stderr)
     finally:
         if not args.keep:
             shutil.rmtree(workdir, ignore_errors=True)
     extra = f'; {" ".join(args.env)}' if args.env else ''
-    print(f'Flights through `team-control fly` ({os.cpu_count()} cores; flight '
-          f'{FLIGHT_SECONDS:g} s{extra})\n')
+    print(f'Flights through `team-control fly` on {describe()} (flight {FLIGHT_SECONDS:g} s'
+          f'{extra})\n')
     print('\n'.join(table(cases)))
     print()
     print('\n'.join(goals(cases)))

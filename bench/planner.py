@@ -2,6 +2,7 @@
 Time the team planner against a continuous-Riccati baseline (see bench/README.md).
 
     python bench/planner.py [--quick] [--repeat R] [--ms 3,10,30,100] [--blas-threads T]
+    python bench/planner.py --structured [--quick] [--repeat R] [--ms 10,100,1000,10000]
 
 For n = 3, 1 000 steps and m = 3, 10, 30, 100 members (bench/_scenarios.py) it runs
 three variants, every run in a fresh subprocess:
@@ -30,6 +31,12 @@ timed     first the time to first-touch a fresh buffer of the gains' size ("touc
           back), then the timed run.
 
 Each worker prints one line ``RESULT {json}`` on stdout; nothing large goes to disk.
+
+``--structured`` (issue 12) instead runs the planner paths (per_axis, modal, uniform) at
+m = 10, 100, 1 000, 10 000 where each can: ``team-control plan`` as a whole process
+against bench/rk45_script.py on the same scenario file in the same run, make_plan in a
+fresh worker with the flown J − V, and ``team-control simulate`` at m = 100 and 1 000
+(see :func:`structured_main`).
 The parent prints markdown tables to stdout and progress to stderr.
 """
 
@@ -566,9 +573,14 @@ STRUCTURED_CASES = (
     ('both', 'per_axis_modal', (10, 100, 1000)),
     ('uniform', 'uniform', (10, 100, 1000, 10000)),
 )
-"""(family of bench/_structured.py, the path auto takes, the m measured). per_axis at
-m = 1 000 would store n N m² = 24 GB of gains and dense 72 GB; modal at m = 10 000
-needs a dense eigendecomposition of L (10⁴ × 10⁴): not run."""
+"""(family of bench/_structured.py, the path auto takes, the m it can run). Not run: dense
+at m = 1 000 (its gains are steps (mn)² = 72 GB), per_axis at m = 1 000 (n·steps·m² =
+24 GB), modal at m = 10 000 (U alone is 800 MB and its eigendecomposition O(m³))."""
+STRUCTURED_MS = (10, 100, 1000, 10000)
+SCRIPT_MAX_M = 100
+"""The RK45 script (bench/rk45_script.py) runs up to this m: at m = 1 000 its sampled gains
+alone would be steps (mn)² · 8 B = 72 GB, and every RK stage a 3 000³ product."""
+SIMULATE_M = 1000
 
 
 def structured_worker(family: str, m: int) -> None:
@@ -588,24 +600,32 @@ def structured_worker(family: str, m: int) -> None:
     out = {'family': family, 'm': m, 'path': plan.gains.path, 'time': elapsed,
            'peak_mb': peak_rss_mb(), 'growth_mb': peak_rss_mb() - before,
            'V': plan.predicted_cost}
-    if m <= 1000:
-        t = time.perf_counter()
-        trajectory = simulate(plan.gains, sc.starts, sc.names)
-        out['fly_time'] = time.perf_counter() - t
-        out['J'] = team_cost(trajectory, plan.tube, sc.omega, sc.betas, sc.kappa,
-                             sc.targets).total
+    t = time.perf_counter()
+    trajectory = simulate(plan.gains, sc.starts, sc.names)
+    out['fly_time'] = time.perf_counter() - t
+    t = time.perf_counter()
+    out['J'] = team_cost(trajectory, plan.tube, sc.omega, sc.betas, sc.kappa,
+                         sc.targets).total
+    out['cost_time'] = time.perf_counter() - t
     print('RESULT ' + json.dumps(out), flush=True)
 
 
 def _child(cmd: list[str], env: dict) -> dict:
-    """Run ``cmd`` as a whole process: wall time, its own peak RSS (os.wait4), stdout."""
+    """
+    Run ``cmd`` as a whole process: wall time, its own peak RSS and CPU (os.wait4), stdout.
+
+    ``others``: the cores the rest of the machine used meanwhile (/proc/stat busy time
+    minus the child's own CPU, over the wall time; > CONTENDED flags a contended run).
+    """
     import tempfile
 
     with tempfile.TemporaryFile('w+') as out, tempfile.TemporaryFile('w+') as err:
+        busy0, _ = cpu_counters()
         t = time.perf_counter()
         proc = subprocess.Popen(cmd, env=env, stdout=out, stderr=err, text=True)
         _, status, usage = os.wait4(proc.pid, 0)
         wall = time.perf_counter() - t
+        busy1, _ = cpu_counters()
         proc.returncode = os.waitstatus_to_exitcode(status)
         out.seek(0)
         err.seek(0)
@@ -613,70 +633,133 @@ def _child(cmd: list[str], env: dict) -> dict:
     if proc.returncode != 0:
         sys.stderr.write(stdout + stderr)
         raise RuntimeError(f'{cmd} failed (exit {proc.returncode})')
-    return {'time': wall, 'peak_mb': usage.ru_maxrss / 1024.0, 'stdout': stdout}
+    cpu = usage.ru_utime + usage.ru_stime
+    return {'time': wall, 'peak_mb': usage.ru_maxrss / 1024.0, 'stdout': stdout, 'cpu': cpu,
+            'others': max(0.0, (busy1 - busy0 - cpu) / wall)}
+
+
+def _median_run(runs: list[dict]) -> dict:
+    """Median time, max peak RSS and max others' load of repeated whole-process runs."""
+    return {'time': statistics.median(r['time'] for r in runs),
+            'times': [r['time'] for r in runs],
+            'peak_mb': max(r['peak_mb'] for r in runs),
+            'others': max(r['others'] for r in runs)}
 
 
 def structured_main(args, env: dict) -> int:
-    """Run the structured bench: per path and m, and the three whole-process goals."""
+    """
+    Run the structured bench: per path and m, whole processes against the RK45 script.
+
+    For each (family, m): ``team-control plan FILE`` and, for m ≤ SCRIPT_MAX_M, the plain
+    RK45 script on the same file, alternately, ``--repeat`` times each (medians; their
+    ratio is the same-run comparison); make_plan in a fresh worker (time, flown J − V).
+    Then ``team-control simulate --no-figures`` at m = 100 and 1 000 (equal β).
+    """
     import tempfile
 
     from _structured import make_structured, write_yaml
 
+    ms = tuple(int(v) for v in args.ms.split(',')) if args.ms else STRUCTURED_MS
+    repeat = max(1, args.repeat if args.repeat is not None else (1 if args.quick else 3))
     print('## bench/planner.py --structured (issue 12: planner paths)\n')
     print('\n'.join(machine_lines(env)))
+    print(f'- {repeat} whole-process run(s) per case (medians), m in {list(ms)}')
     started = time.perf_counter()
+    cli = [sys.executable, '-m', 'team_control.cli']
+    script = [sys.executable, str(HERE / 'rk45_script.py')]
     rows = []
-    for family, path, ms in STRUCTURED_CASES:
-        for m in ms:
-            cmd = [sys.executable, str(Path(__file__).resolve()), '--structured-worker', family,
-                   '--m', str(m)]
-            res = _child(cmd, env)
-            line = [x for x in res['stdout'].splitlines() if x.startswith('RESULT ')][-1]
-            r = json.loads(line[len('RESULT '):])
-            r['process_peak_mb'] = res['peak_mb']
-            rows.append(r)
-            sys.stderr.write(f"{family:8s} m={m:5d} {r['path']:15s} {r['time']:.3f} s\n")
-    dense = {r['m']: r['time'] for r in rows if r['path'] == 'dense'}
-    print('\n### Planner paths (make_plan in a fresh process; n = 3, 1 000 steps)\n')
-    print('| family | path | m | plan [s] | / dense at same m | peak RSS [MB] '
-          '| flown J − V (rel) |')
-    print('|---|---|---:|---:|---:|---:|---:|')
-    for r in rows:
-        ratio = f"{r['time'] / dense[r['m']]:.3f}" if r['m'] in dense else '—'
-        gap = _rel(r['J'] - r['V'], r['V']) if 'J' in r else 'not flown'
-        print(f"| {r['family']} | {r['path']} | {r['m']} | {r['time']:.3f} | {ratio} "
-              f"| {r['process_peak_mb']:.0f} | {gap} |")
-
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        axes = write_yaml(make_structured('axes', 100), tmp / 'axes100.yaml')
-        equal = write_yaml(make_structured('equal', 1000), tmp / 'equal1000.yaml')
-        cli = [sys.executable, '-m', 'team_control.cli']
-        script = [sys.executable, str(HERE / 'rk45_script.py')]
-        plan_runs, script_runs = [], []
-        for _ in range(args.repeat or 3):
-            plan_runs.append(_child(cli + ['plan', str(axes)], env))
-            script_runs.append(_child(script + [str(axes)], env))
-        sim = _child(cli + ['simulate', str(equal), '-o', str(tmp / 'sim'), '--no-figures'], env)
-    p = statistics.median(r['time'] for r in plan_runs)
-    b = statistics.median(r['time'] for r in script_runs)
-    print('\n### Whole processes\n')
-    each = ', '.join(f"{r['time']:.2f}" for r in plan_runs)
-    print(f'- `team-control plan` m = 100, fixed axes (per_axis): median {p:.2f} s ({each}); '
-          f'plain RK45 script (bench/rk45_script.py) on the same file: median {b:.2f} s; '
-          f"ratio {p / b:.3f} (goal ≤ 1: {'MET' if p <= b else 'NOT MET'}); peak RSS "
-          f"{max(r['peak_mb'] for r in plan_runs):.0f} MB vs "
-          f"{max(r['peak_mb'] for r in script_runs):.0f} MB")
-    print('- `team-control simulate --no-figures` m = 1 000, equal β (modal): '
-          f"{sim['time']:.1f} s, peak RSS {sim['peak_mb']:.0f} MB (goal ≤ 60 s and ≤ 4 GB: "
-          f"{'MET' if sim['time'] <= 60 and sim['peak_mb'] <= 4096 else 'NOT MET'})")
-    uni = [r for r in rows if r['family'] == 'uniform' and r['m'] == 10000]
+        for family, path, possible in STRUCTURED_CASES:
+            for m in (m for m in ms if m in possible):
+                scenario_file = write_yaml(make_structured(family, m), tmp / f'{family}{m}.yaml')
+                cmd = [sys.executable, str(Path(__file__).resolve()), '--structured-worker',
+                       family, '--m', str(m)]
+                res = _child(cmd, env)
+                line = [x for x in res['stdout'].splitlines() if x.startswith('RESULT ')][-1]
+                r = json.loads(line[len('RESULT '):])
+                r['file_kb'] = scenario_file.stat().st_size / 1024.0
+                plans, scripts = [], []
+                for _ in range(repeat):
+                    plans.append(_child(cli + ['plan', str(scenario_file)], env))
+                    if m <= SCRIPT_MAX_M:
+                        scripts.append(_child(script + [str(scenario_file)], env))
+                written = _child(cli + ['plan', str(scenario_file), '-o', str(tmp / 'plan.npz')],
+                                 env)
+                r['plan_o'] = written['time']
+                r['plan_file_kb'] = (tmp / 'plan.npz').stat().st_size / 1024.0
+                (tmp / 'plan.npz').unlink()
+                r['plan'] = _median_run(plans)
+                r['script'] = _median_run(scripts) if scripts else None
+                rows.append(r)
+                ratio = (f" / script {r['script']['time']:.2f} s" if scripts else '')
+                sys.stderr.write(f"{family:8s} m={m:5d} {r['path']:15s} plan "
+                                 f"{r['plan']['time']:.2f} s{ratio}\n")
+        sims = {}
+        if SIMULATE_M in ms or 100 in ms:
+            for m in sorted({100, SIMULATE_M} & set(ms)):
+                equal = write_yaml(make_structured('equal', m), tmp / f'sim{m}.yaml')
+                sims[m] = _child(cli + ['simulate', str(equal), '-o', str(tmp / f'sim{m}'),
+                                        '--no-figures'], env)
+                sys.stderr.write(f"simulate equal m={m}: {sims[m]['time']:.1f} s\n")
+
+    print('\n### Planner paths: `team-control plan FILE` as a whole process vs the '
+          'plain RK45 script on the same file, same run (n = 3, 1 000 steps)\n')
+    print('| family | path | m | plan [s] | RK45 script [s] | plan / script | make_plan in '
+          'process [s] | peak RSS plan / script [MB] | scenario / plan file [kB] '
+          '| flown J − V (rel) | others [cores] |')
+    print('|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|')
+    for r in rows:
+        sc_ = r['script']
+        script_time = f"{sc_['time']:.2f}" if sc_ else f'not run (m > {SCRIPT_MAX_M})'
+        ratio = f"{r['plan']['time'] / sc_['time']:.3f}" if sc_ else '—'
+        peaks = f"{r['plan']['peak_mb']:.0f} / " + (f"{sc_['peak_mb']:.0f}" if sc_ else '—')
+        others = max(r['plan']['others'], sc_['others'] if sc_ else 0.0)
+        print(f"| {r['family']} | {r['path']} | {r['m']} | {r['plan']['time']:.2f} "
+              f"| {script_time} | {ratio} | {r['time']:.3f} | {peaks} "
+              f"| {r['file_kb']:.0f} / {r['plan_file_kb']:.0f} | {_rel(r['J'] - r['V'], r['V'])} "
+              f'| {others:.2f} |')
+    print('\nplan [s]: median wall time of `team-control plan FILE` as a whole process '
+          '(start-up, YAML, tube, gains, team-fit checks); the plan file is from one more run '
+          'with -o (its time in the goals below); others: the most cores the rest of the '
+          "machine used during any of the case's runs.")
+
+    print('\n### Goals\n')
+    by = {(r['family'], r['m']): r for r in rows}
+    axes = by.get(('axes', 100))
+    if axes and axes['script']:
+        ratio = axes['plan']['time'] / axes['script']['time']
+        print(f"- `plan` m = 100, fixed axes (per_axis): {axes['plan']['time']:.2f} s vs the "
+              f"RK45 script {axes['script']['time']:.2f} s: {ratio:.3f}× (goal ≤ 1×: "
+              f"{'MET' if ratio <= 1 else 'NOT MET'})")
+    if SIMULATE_M in sims:
+        sim = sims[SIMULATE_M]
+        ok = sim['time'] <= 60 and sim['peak_mb'] <= 4096
+        base = sims.get(100)
+        same_run = (f"; simulate at m = 100 {base['time']:.1f} s in this run, so "
+                    f"{sim['time'] / base['time']:.1f}× for 10× the members" if base else '')
+        equal100 = by.get(('equal', 100))
+        vs_script = (f"; {sim['time'] / equal100['script']['time']:.2f}× the RK45 script's "
+                     'plan alone at m = 100' if equal100 and equal100['script'] else '')
+        print(f'- `simulate --no-figures` m = {SIMULATE_M}, equal β (modal): '
+              f"{sim['time']:.1f} s, peak RSS {sim['peak_mb']:.0f} MB (goal ≤ 60 s and "
+              f"≤ 4 GB: {'MET' if ok else 'NOT MET'}; others {sim['others']:.2f} cores)"
+              f'{same_run}{vs_script}')
+    uni = by.get(('uniform', 10000))
     if uni:
-        u = uni[0]
-        print(f"- uniform κ, m = 10 000: make_plan {u['time']:.2f} s in process, peak RSS "
-              f"{u['process_peak_mb']:.0f} MB (goal `plan` ≤ 10 s: "
-              f"{'MET' if u['time'] <= 10 else 'NOT MET'} in process; a scenario file with "
-              'm = 10 000 cannot state a uniform κ compactly: see bench/README.md)')
+        print('- `plan` m = 10 000, uniform κ (`kappa: {uniform: ..}`, a '
+              f"{uni['file_kb'] / 1024:.1f} MB file): {uni['plan']['time']:.2f} s, peak RSS "
+              f"{uni['plan']['peak_mb']:.0f} MB (goal ≤ 10 s: "
+              f"{'MET' if uni['plan']['time'] <= 10 else 'NOT MET'}); with -o "
+              f"{uni['plan_o']:.2f} s and a {uni['plan_file_kb'] / 1024:.1f} MB plan file")
+    dense = by.get(('generic', 100))
+    if dense and dense['script']:
+        print(f"- dense path m = 100 (rotating axes, unequal β): {dense['plan']['time']:.2f} s "
+              f"vs the RK45 script {dense['script']['time']:.2f} s "
+              f"({dense['plan']['time'] / dense['script']['time']:.2f}×; the issue measured "
+              '1.5–2.0× before: the dense recursion is unchanged)')
+    worst = max(abs(r['J'] - r['V']) / abs(r['V']) for r in rows) if rows else float('nan')
+    print(f'- flown J − V over every case: max {worst:.1e} relative')
     print(f'\n(total bench wall time {time.perf_counter() - started:.0f} s)')
     return 0
 
@@ -706,7 +789,8 @@ def main(argv: list[str] | None = None) -> int:
                         help='kill a worker running longer than this many s (default 600)')
     parser.add_argument('--structured', action='store_true',
                         help='the planner paths of issue 12 (per-axis, modal, uniform) and the '
-                             'whole-process goals, instead of the dense tables')
+                             'whole-process goals, instead of the dense tables (--ms: '
+                             'default 10,100,1000,10000; --quick: 1 run per case)')
     parser.add_argument('--worker', choices=VARIANTS, help=argparse.SUPPRESS)
     parser.add_argument('--structured-worker', help=argparse.SUPPRESS)
     parser.add_argument('--m', type=int, help=argparse.SUPPRESS)

@@ -3,9 +3,10 @@ The plain script a user would write instead of ``team-control plan`` (issue 12's
 
     python bench/rk45_script.py SCENARIO.yaml
 
-yaml.safe_load, W(t), w(t), c(t) from the file (waypoint tube, κ as a pair list or a
-matrix), scipy solve_ivp RK45 (rtol 1e-8, atol 1e-10) on the flattened continuous
-Riccati ODE for P (mn × mn), p and r backward from θ, knot to knot, with dense output;
+yaml.safe_load, W(t), w(t), c(t) from the file (waypoint tube, κ as a pair list, a
+matrix or {uniform: value}), scipy solve_ivp RK45 (rtol 1e-8, atol 1e-10) on the
+flattened continuous Riccati ODE for P (mn × mn), p and r backward from θ, knot to knot,
+with dense output;
 then the continuous gains sampled at every step, K_k = P(t_k)/ω, k_k = p(t_k)/ω. Prints
 V(t0, X0) of the continuous solution.
 """
@@ -31,7 +32,10 @@ def main(path: str) -> None:
     beta = np.array([float(mem['beta']) for mem in members])
     kappa = np.zeros((m, m))
     raw = data['kappa']
-    if raw and isinstance(raw[0][0], str):
+    if isinstance(raw, dict):   # kappa: {uniform: value}
+        kappa = np.full((m, m), float(raw['uniform']))
+        np.fill_diagonal(kappa, 0.0)
+    elif raw and isinstance(raw[0][0], str):
         for a, b, value in raw:
             kappa[names.index(a), names.index(b)] = kappa[names.index(b), names.index(a)] = value
     elif raw:

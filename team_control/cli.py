@@ -71,6 +71,8 @@ def _summary(plan, elapsed: float, fit=None) -> list[str]:
         f'scenario {sc.name}: {sc.m} members, n = {sc.dimension}, '
         f'horizon [{hz.t0:g}, {hz.theta:g}] in {hz.steps} steps (dt = {hz.dt:g}), '
         f'method {plan.method}',
+        *(sc.dynamics.lines() if getattr(sc, 'dynamics', None) is not None else ()),
+        *(sc.wind.lines() if getattr(sc, 'wind', None) is not None else ()),
         f'tube ({sc.ellipsoid.mode}):',
         *plan.tube_report.lines(),
         f'team gains: well-posed (every stage matrix G_k positive definite, {hz.steps} steps)'
@@ -144,7 +146,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
                             timeout=args.timeout, figures=not args.no_figures,
                             external=args.external, start_now=args.start_now,
                             pose_frame=args.pose_frame, remaps=list(args.remap),
-                            log_level=args.log_level)
+                            log_level=args.log_level, compose=args.compose)
     try:
         return fly(options)
     except FlightFailed as failure:
@@ -218,6 +220,9 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument('--log-level', default='', metavar='LEVEL',
                      help='--log-level of every node: debug, info, warn, error or fatal '
                           '(fatal: silent; fly follows the flight by messages, not logs)')
+    fly.add_argument('--compose', action='store_true',
+                     help='every controller node in one process (uav_controllers, ROS 2 '
+                          'composition) instead of one process per member')
     fly.add_argument('--remap', action='append', default=[], metavar='FROM:=TO',
                      help='a remapping rule for every process, e.g. '
                           '/uav1/pose:=/uav1/mavros/local_position/pose (repeatable)')

@@ -250,13 +250,154 @@ class ConstrainedTubeSpec:
 TubeSpec = WaypointTubeSpec | OptimalTubeSpec | ConstrainedTubeSpec
 
 
+FLIGHT_BACKENDS = ('kinematic', 'mujoco')
+"""``flight.backend``: ``kinematic`` (x_i' = u_i, exact) or ``mujoco`` (each member a
+quadrotor rigid body with an inner velocity loop, numerics/mujoco_team.py)."""
+
+
+@dataclass(frozen=True)
+class Quadrotor:
+    """
+    The ``mujoco`` backend's vehicle and inner loop (``flight.quadrotor``; README "MuJoCo").
+
+    An X2-like 1 kg quadrotor in X configuration. Units and frames: mass [kg]; arm [m;
+    body: centre to each rotor]; inertia [kg m²; body principal axes x, y, z];
+    max_thrust [N per rotor; along body z]; yaw_moment [N·m of rotor torque per N of
+    thrust; about body z]; motor_time_constant [s; first-order lag of each rotor's
+    thrust]; drag [N per m/s; world: F = −drag·(v − v_air)]; timestep [s; the largest
+    physics step, ≤ 0.002]; velocity_gain, attitude_gain, rate_gain, altitude_gain [1/s]
+    (the cascade velocity → attitude → body rate; altitude hold in 2-D); max_tilt [rad;
+    the largest angle between body z and up the velocity loop may ask for].
+    """
+
+    mass: float = 1.0
+    arm: float = 0.18
+    inertia: tuple[float, float, float] = (0.010, 0.010, 0.018)
+    max_thrust: float = 6.0
+    yaw_moment: float = 0.016
+    motor_time_constant: float = 0.02
+    drag: float = 0.3
+    timestep: float = 0.002
+    velocity_gain: float = 4.0
+    attitude_gain: float = 12.0
+    rate_gain: float = 30.0
+    altitude_gain: float = 2.0
+    max_tilt: float = 0.6
+
+
 @dataclass(frozen=True)
 class Flight:
-    """How plan units map to a flight: τ = time_scale·(t − t0), pose = length_scale·x."""
+    """
+    How plan units map to a flight: τ = time_scale·(t − t0), pose = length_scale·x.
+
+    ``backend`` (FLIGHT_BACKENDS) is what the simulator and ``simulate`` step; ``quadrotor``
+    the vehicle of the ``mujoco`` backend.
+    """
 
     time_scale: float = 10.0
     length_scale: float = 10.0
     altitude: float = 50.0
+    backend: str = 'kinematic'
+    quadrotor: Quadrotor = field(default_factory=Quadrotor)
+
+    def backend_options(self, t0: float = 0.0) -> dict[str, object]:
+        """
+        Return the keyword options the backend needs beyond starts, dynamics, wind and t0.
+
+        For :func:`team_control.numerics.team_model.team_model` (which passes ``t0`` to
+        every backend itself, so ``t0`` is not repeated here): none for ``kinematic``;
+        ``mujoco`` takes this flight section.
+        """
+        del t0
+        return {} if self.backend == 'kinematic' else {'flight': self}
+
+
+@dataclass(frozen=True)
+class Dynamics:
+    """
+    The ``dynamics`` block: every member follows x_i' = A x_i + B u_i + w0(t) (paper Case 3).
+
+    ``A`` and ``B`` are n × n (defaults 0 and I); ``w0`` is the drift the controllers know
+    (Case 1's mean wind), plan units per unit plan time: piecewise linear in t through the
+    knots (``w0_times`` strictly increasing, ``w0_values`` one row per knot) and constant
+    before the first and after the last knot; a constant w0 is one knot. The team LQ, the
+    exact sampled-data recursion and the kinematic backend all use this model
+    (numerics/dynamics.py; docs/math.md §6).
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    w0_times: np.ndarray
+    w0_values: np.ndarray
+
+    @property
+    def trivial(self) -> bool:
+        """Return True for x_i' = u_i (A = 0, B = I, w0 = 0): today's exact integrator path."""
+        n = self.A.shape[0]
+        return bool(not np.any(self.A) and np.array_equal(self.B, np.eye(n))
+                    and not np.any(self.w0_values))
+
+    def w0(self, t: np.ndarray) -> np.ndarray:
+        """Return the known drift at plan times ``t`` (T,): shape (T, n)."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        return np.stack([np.interp(t, self.w0_times, column) for column in self.w0_values.T],
+                        axis=-1)
+
+    def lines(self) -> list[str]:
+        """Describe the model for the summary ``plan`` prints."""
+        def matrix(M: np.ndarray) -> str:
+            return '[' + '; '.join(' '.join(f'{v:g}' for v in row) for row in M) + ']'
+
+        if len(self.w0_times) == 1:
+            drift = 'w0 = [' + ' '.join(f'{v:g}' for v in self.w0_values[0]) + '] (constant)'
+        else:
+            drift = (f'w0(t) piecewise linear through {len(self.w0_times)} knots on '
+                     f'[{self.w0_times[0]:g}, {self.w0_times[-1]:g}]')
+        return [f"dynamics (Case 3): x_i' = A x_i + B u_i + w0(t), A = {matrix(self.A)}, "
+                f'B = {matrix(self.B)}, {drift}']
+
+
+@dataclass(frozen=True)
+class Gusts:
+    """
+    ``wind.gusts``: a seeded gust per member and axis the controllers do not know.
+
+    Each component is an Ornstein–Uhlenbeck process with stationary standard deviation
+    ``intensity`` [plan units per unit plan time] and correlation time
+    ``correlation_time`` [plan time], sampled exactly on a lattice of spacing
+    ``resolution`` [plan time] anchored at t0 and held between lattice points
+    (numerics/wind.py); ``seed`` fixes it.
+    """
+
+    intensity: float
+    correlation_time: float
+    seed: int
+    resolution: float
+
+
+@dataclass(frozen=True)
+class WindSpec:
+    """
+    The ``wind`` block (paper Case 1): disturbances the controllers do NOT know.
+
+    ``gusts`` (or None) and ``field``, an entry point ``package.module:function`` of
+    w(x, t) -> R^n (or None). The simulator adds both to x_i' (numerics/wind.py).
+    """
+
+    gusts: Gusts | None = None
+    field: str | None = None
+
+    def lines(self) -> list[str]:
+        """Describe the wind in one line (what ``plan`` prints)."""
+        parts = []
+        if self.gusts is not None:
+            g = self.gusts
+            parts.append(f'gusts OU std {g.intensity:g}, correlation time {g.correlation_time:g}, '
+                         f'lattice {g.resolution:g}, seed {g.seed}')
+        if self.field is not None:
+            parts.append(f'field {self.field}')
+        return [f"wind (unknown to the controllers; the simulator adds it to x_i'): "
+                f"{'; '.join(parts) or 'none'}"]
 
 
 @dataclass(frozen=True)
@@ -285,6 +426,10 @@ class Scenario:
     planner_path: str = 'auto'
     """``planner_path`` (PLANNER_PATHS): force a planner path (testing); ``auto`` takes the
     cheapest exact path the team's structure allows (numerics/structured.py)."""
+    dynamics: Dynamics | None = None
+    """The member dynamics (``dynamics``); None: x_i' = u_i (no block)."""
+    wind: WindSpec | None = None
+    """The unknown wind (``wind``); None: no wind."""
 
     @property
     def m(self) -> int:
@@ -320,3 +465,48 @@ class Scenario:
     def index(self, name: str) -> int:
         """Index i of the member called ``name`` (ValueError if unknown)."""
         return self.names.index(name)
+
+    @property
+    def kappa_uniform(self) -> float | None:
+        """Return the one κ of every pair when κ is uniform (either form), else None."""
+        return uniform_kappa_value(self.kappa)
+
+
+def uniform_kappa_matrix(m: int, value: float) -> np.ndarray:
+    """
+    Return the m × m uniform κ (``value`` off the diagonal, 0 on it) in O(m) memory.
+
+    A read-only Toeplitz view of one buffer of 2m − 1 numbers (entry (i, j) is
+    buffer[m − 1 + j − i]): a true ndarray with the matrix's values, so every consumer
+    works unchanged, while the planner's uniform path reads only ``value`` and m
+    (:func:`uniform_kappa_value`); what needs the matrix itself materialises it.
+    """
+    buffer = np.full(max(2 * m - 1, 1), float(value))
+    buffer[m - 1] = 0.0
+    step = buffer.itemsize
+    view: np.ndarray = np.lib.stride_tricks.as_strided(
+        buffer[m - 1:], shape=(m, m), strides=(-step, step), writeable=False)
+    return view
+
+
+def uniform_kappa_value(kappa: np.ndarray, dense: bool = True) -> float | None:
+    """
+    Return κ when every off-diagonal entry of ``kappa`` is one number κ and the diagonal is 0.
+
+    O(m) for the view of :func:`uniform_kappa_matrix` (its first row and column are its
+    whole buffer); for any other matrix an O(m²) check, or None at once when ``dense`` is
+    False. None for fewer than two members.
+    """
+    m = kappa.shape[0] if kappa.ndim == 2 else 0
+    if m < 2 or kappa.shape != (m, m):
+        return None
+    value = float(kappa[0, 1])
+    if kappa.strides == (-kappa.itemsize, kappa.itemsize):
+        ok = (kappa[0, 0] == 0 and bool(np.all(kappa[0, 1:] == value))
+              and bool(np.all(kappa[1:, 0] == value)))
+        return value if ok else None
+    if not dense:
+        return None
+    differ = int(np.count_nonzero(kappa != value))
+    ok = differ == (m if value != 0 else 0) and not np.any(np.diagonal(kappa))
+    return value if ok else None

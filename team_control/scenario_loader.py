@@ -27,7 +27,10 @@ Rules, besides "every key known, every required key present":
   ≥ 0; or a list of ``[name, name, value]`` pairs (members, two different ones, each
   pair at most once in either order, value ≥ 0; absent pairs are 0; ``[]`` means no
   interaction). It is a pair list when some entry is a list whose first item is a
-  string.
+  string. **Extension** (ours): ``{uniform: value}`` (value ≥ 0) gives every pair the
+  same κ; it is the same matrix, held in O(m) memory
+  (:func:`team_control.scenario.uniform_kappa_matrix`), so a team of 10 000 never
+  spells out (or allocates) 10⁸ entries.
 * shapes (Q, M, D matrices) are ``dimension`` × ``dimension``, symmetric to
   1e-12 · max|entry| and positive definite (Cholesky); they are stored exactly
   symmetric, (S + Sᵀ)/2.
@@ -63,7 +66,10 @@ Rules, besides "every key known, every required key present":
   ``radius``); ``center`` (at t0) and optional ``velocity`` (default 0) have
   ``dimension`` numbers; ``clearance ≥ 0`` (default 0). ``[]`` means none.
 * ``flight`` (optional): ``time_scale > 0``, ``length_scale > 0``, ``altitude``
-  finite; defaults from :class:`team_control.scenario.Flight`.
+  finite, ``backend`` ``kinematic`` (default) or ``mujoco``, ``quadrotor`` a mapping of
+  :class:`team_control.scenario.Quadrotor` fields (each > 0; ``inertia`` three numbers
+  > 0, ``timestep`` ≤ 0.002, ``max_tilt`` < π/2); defaults from
+  :class:`team_control.scenario.Flight`.
 * ``safety`` (optional, docs/interface.md §2.1): a mapping ``{filter, max_speed, rate,
   deadlock}``, all optional: ``filter`` ``barrier`` (the default once the block is
   given) or ``none``; ``max_speed > 0`` (default unbounded); ``0 < rate ≤ 1``
@@ -86,12 +92,14 @@ import re
 from typing import Any
 
 import numpy as np
+from team_control.contract.names import MEMBER_NAME, RESERVED_MEMBER_NAMES
 from team_control.errors import ScenarioError
-from team_control.scenario import (Bounds, ConstrainedTubeSpec, DEADLOCK_RULES, Flight, Horizon,
-                                   Knot, Member, METHODS, Obstacle, OBSTACLE_KINDS,
-                                   OptimalTubeSpec, PLANNER_PATHS, Safety, SAFETY_FILTERS,
-                                   Scenario, TargetSet, TeamLimits, TERMINAL_MODES, TubeWeights,
-                                   VOLUME_MEASURES, WaypointTubeSpec)
+from team_control.scenario import (Bounds, ConstrainedTubeSpec, DEADLOCK_RULES, Dynamics, Flight,
+                                   FLIGHT_BACKENDS, Gusts, Horizon, Knot, Member, METHODS,
+                                   Obstacle, OBSTACLE_KINDS, OptimalTubeSpec, PLANNER_PATHS,
+                                   Quadrotor, Safety, SAFETY_FILTERS, Scenario, TargetSet,
+                                   TeamLimits, TERMINAL_MODES, TubeWeights, uniform_kappa_matrix,
+                                   VOLUME_MEASURES, WaypointTubeSpec, WindSpec)
 import yaml
 
 __all__ = ['ScenarioError', 'load_scenario', 'scenario_from_dict', 'scenario_from_text']
@@ -100,8 +108,6 @@ MODES = ('waypoints', 'optimal', 'constrained')
 OBSTACLE_NAME = re.compile(r'[A-Za-z0-9_.-]+')
 DEFAULT_INTERVALS = 100
 SCENARIO_NAME = re.compile(r'[A-Za-z0-9_.-]+')
-MEMBER_NAME = re.compile(r'[a-z][a-z0-9_]*')
-RESERVED_MEMBER_NAMES = ('team',)
 KAPPA_SYMMETRY_TOL = 1e-12
 SHAPE_SYMMETRY_RTOL = 1e-12
 B_MAX_CONDITION = 1e12
@@ -229,6 +235,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str | Path | None = None
         source=None if source is None else Path(source),
         obstacles=top.get('obstacles', ()),
         planner_path=top.get('planner_path', 'auto'),
+        **_world_model(top),
     )
 
 
@@ -498,6 +505,12 @@ def _top_section(data: Mapping) -> _Section:
     def safety(value: Any, path: str) -> Safety:
         return _safety(value, path, lambda: top.get('members'))
 
+    def dynamics(value: Any, path: str) -> Dynamics:
+        return _dynamics(value, path, top.get('dimension'), top.get('horizon'))
+
+    def wind(value: Any, path: str) -> WindSpec:
+        return _wind(value, path, top.get('dimension'), top.get('horizon'), top.get('members'))
+
     fields: dict[str, tuple[Validator, str]] = {
         'name': (name, 'the scenario name: letters, digits, "_", "." and "-"'),
         'dimension': (dimension, '2 or 3'),
@@ -506,15 +519,19 @@ def _top_section(data: Mapping) -> _Section:
         'min_separation': (_bounded(ge=0, role='the separation gamma'),
                            'the separation gamma ≥ 0 of eq 13'),
         'members': (members, 'a list of {name, start, target, beta}'),
-        'kappa': (kappa, 'an m x m matrix or a list of [name, name, value] pairs'),
+        'kappa': (kappa, 'an m x m matrix, a list of [name, name, value] pairs or '
+                  '{uniform: value}'),
         'ellipsoid': (ellipsoid, "a mapping with 'mode: waypoints', 'mode: optimal' or "
                       "'mode: constrained'"),
-        'flight': (_flight, 'a mapping {time_scale, length_scale, altitude}'),
+        'flight': (_flight, 'a mapping {time_scale, length_scale, altitude, backend, '
+                   'quadrotor}'),
         'method': (_choice(METHODS, 'method'), ' or '.join(METHODS)),
         'planner_path': (_choice(PLANNER_PATHS, 'planner path'), ', '.join(PLANNER_PATHS)),
         'safety': (safety, 'a mapping {filter, max_speed, rate, deadlock}'),
         'obstacles': (obstacles, 'a list of {name, kind, center, radius or shape, velocity, '
                       'clearance}'),
+        'dynamics': (dynamics, "a mapping {A, B, w0}: x_i' = A x_i + B u_i + w0(t)"),
+        'wind': (wind, 'a mapping {gusts, field}: wind the controllers do not know'),
     }
     top = _Section(data, '', fields, _TOP_REQUIRED)
     return top
@@ -615,8 +632,10 @@ def _is_pair_list(value: list) -> bool:
 
 def _kappa(value: Any, path: str, members: tuple[Member, ...]) -> np.ndarray:
     m = len(members)
-    expected = (f'a {m} x {m} symmetric matrix with zero diagonal (one row per member) or a '
-                'list of [name, name, value] pairs')
+    expected = (f'a {m} x {m} symmetric matrix with zero diagonal (one row per member), a '
+                'list of [name, name, value] pairs or {uniform: value}')
+    if isinstance(value, Mapping):
+        return _kappa_uniform(value, path, m)
     if not isinstance(value, list):
         raise ScenarioError(path, f'expected {expected}, got {_kind(value)}')
     if _is_pair_list(value):
@@ -643,6 +662,16 @@ def _kappa(value: Any, path: str, members: tuple[Member, ...]) -> np.ndarray:
                                     f'kappa[{j}][{i}] = {float(K[j, i])!r}')
             K[i, j] = x
     return (K + K.T) / 2
+
+
+def _kappa_uniform(value: Mapping, path: str, m: int) -> np.ndarray:
+    """``kappa: {uniform: value}``: every pair the same κ, held in O(m) (uniform_kappa_matrix)."""
+    section = _Section(value, path, {
+        'uniform': (_bounded(ge=0, role='the weight kappa_ij of every pair'),
+                    'the weight kappa_ij ≥ 0 of every pair'),
+    }, ('uniform',))
+    section.walk()
+    return uniform_kappa_matrix(m, section.get('uniform'))
 
 
 def _kappa_pairs(value: list, path: str, members: tuple[Member, ...]) -> np.ndarray:
@@ -1029,8 +1058,37 @@ def _obstacles(value: Any, path: str, n: int) -> tuple[Obstacle, ...]:
 
 # --------------------------------------------------------------------------- flight
 
+def _quadrotor(value: Any, path: str) -> Quadrotor:
+    data = _mapping(value, path, '{mass, arm, inertia, max_thrust, ...} (README "MuJoCo")')
+    default = Quadrotor()
+
+    def inertia(raw: Any, p: str) -> tuple[float, ...]:
+        values = _vector(raw, p, 3, 'numbers [kg m²; body x, y, z]')
+        if not np.all(values > 0):
+            raise ScenarioError(p, f'every principal inertia must be > 0, got {values.tolist()}')
+        return tuple(float(v) for v in values)
+
+    roles = {'mass': 'kg', 'arm': 'm, centre to rotor', 'max_thrust': 'N per rotor',
+             'yaw_moment': 'N m per N of thrust', 'motor_time_constant': 's',
+             'drag': 'N per m/s', 'velocity_gain': '1/s', 'attitude_gain': '1/s',
+             'rate_gain': '1/s', 'altitude_gain': '1/s'}
+    fields: dict[str, tuple[Validator, str]] = {
+        key: (_bounded(gt=0, role=role), f'> 0 [{role}]') for key, role in roles.items()}
+    fields['inertia'] = (inertia, 'three principal inertias > 0 [kg m²]')
+    fields['timestep'] = (_bounded(gt=0, le=0.002, role='s, physics step: at least 500 Hz'),
+                          'the physics step in (0, 0.002] s')
+    fields['max_tilt'] = (_bounded(gt=0, le=1.5, role='rad'), 'the tilt limit in (0, 1.5] rad')
+    section = _Section(data, path, fields, ())
+    section.walk()
+    vehicle = Quadrotor(**{key: section.get(key, getattr(default, key)) for key in fields})
+    if not 4.0 * vehicle.max_thrust > 9.81 * vehicle.mass:
+        raise ScenarioError(section.key_path('max_thrust'), f'four rotors of '
+                            f'{vehicle.max_thrust:g} N cannot hold {vehicle.mass:g} kg up')
+    return vehicle
+
+
 def _flight(value: Any, path: str) -> Flight:
-    data = _mapping(value, path, '{time_scale, length_scale, altitude}')
+    data = _mapping(value, path, '{time_scale, length_scale, altitude, backend, quadrotor}')
     default = Flight()
     section = _Section(data, path, {
         'time_scale': (_bounded(gt=0, role='seconds of flight per unit of plan time'),
@@ -1038,11 +1096,15 @@ def _flight(value: Any, path: str) -> Flight:
         'length_scale': (_bounded(gt=0, role='metres per plan unit'), 'metres per plan unit, > 0'),
         'altitude': (lambda raw, p: _number(raw, p, 'the altitude in metres'),
                      'z in metres when dimension is 2'),
+        'backend': (_choice(FLIGHT_BACKENDS, 'flight backend'), ' or '.join(FLIGHT_BACKENDS)),
+        'quadrotor': (_quadrotor, 'the vehicle and inner loop of the mujoco backend'),
     }, ())
     section.walk()
     return Flight(time_scale=section.get('time_scale', default.time_scale),
                   length_scale=section.get('length_scale', default.length_scale),
-                  altitude=section.get('altitude', default.altitude))
+                  altitude=section.get('altitude', default.altitude),
+                  backend=section.get('backend', default.backend),
+                  quadrotor=section.get('quadrotor', default.quadrotor))
 
 
 # --------------------------------------------------------------------------- safety
@@ -1079,3 +1141,124 @@ def _safety(value: Any, path: str, members: Callable[[], tuple[Member, ...]]) ->
                                 f'(the radius of its P_i, eq 12); {", ".join(unlimited)} '
                                 f'{verb} not')
     return safety
+
+
+# --------------------------------------------------------------------------- dynamics, wind
+
+MAX_GROWTH = 50.0
+"""Largest ‖A‖₂·(θ − t0): e^{A t} (and the Riccati solution with it) must stay representable."""
+
+
+def _dynamics(value: Any, path: str, n: int, horizon: Horizon) -> Dynamics:
+    """``dynamics: {A, B, w0}`` (docs/interface.md §2.1; paper Case 3)."""
+    data = _mapping(value, path, "{A, B, w0} of x_i' = A x_i + B u_i + w0(t)")
+    span = horizon.theta - horizon.t0
+
+    def matrix_a(raw: Any, p: str) -> np.ndarray:
+        A = _matrix(raw, p, n)
+        growth = float(np.linalg.norm(A, 2)) * span
+        if growth > MAX_GROWTH:
+            raise ScenarioError(p, f'‖A‖·(theta − t0) = {growth:.3g} is above {MAX_GROWTH:g}: '
+                                'e^(A t) grows too much over the horizon to plan with')
+        return A
+
+    section = _Section(data, path, {
+        'A': (matrix_a, f'a {n} x {n} matrix (default 0)'),
+        'B': (lambda raw, p: _matrix(raw, p, n), f'a {n} x {n} matrix (default I)'),
+        'w0': (lambda raw, p: _drift(raw, p, n),
+               f'the known drift: {n} numbers, or {{knots: [{{t, value}}, ...]}}'),
+    }, ())
+    section.walk()
+    times, values = section.get('w0', (np.array([horizon.t0]), np.zeros((1, n))))
+    return Dynamics(A=section.get('A', np.zeros((n, n))), B=section.get('B', np.eye(n)),
+                    w0_times=times, w0_values=values)
+
+
+def _drift(value: Any, path: str, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``w0``: n numbers (constant) or ``{knots: [{t, value}, ...]}`` (piecewise linear)."""
+    if isinstance(value, list):
+        return np.zeros(1), _vector(value, path, n)[None, :]
+    data = _mapping(value, path, f'(or a list of {n} numbers) {{knots: [{{t, value}}, ...]}}')
+
+    def knots(raw: Any, p: str) -> tuple[np.ndarray, np.ndarray]:
+        if not isinstance(raw, list) or not raw:
+            raise ScenarioError(p, f'expected a non-empty list of {{t, value}}, got {_kind(raw)}')
+        times, rows = [], []
+        for j, item in enumerate(raw):
+            knot_path = f'{p}[{j}]'
+            knot = _Section(_mapping(item, knot_path, '{t, value}'), knot_path, {
+                't': (lambda r, q: _number(r, q, 'the plan time of the knot'), 'plan time'),
+                'value': (lambda r, q: _vector(r, q, n), f'w0 at t, {n} numbers'),
+            }, ('t', 'value'))
+            knot.walk()
+            t = knot.get('t')
+            if times and not t > times[-1]:
+                raise ScenarioError(knot.key_path('t'), f'knot times must increase strictly: '
+                                    f'{t:g} after {times[-1]:g}')
+            times.append(t)
+            rows.append(knot.get('value'))
+        return np.array(times, dtype=float), np.array(rows, dtype=float)
+
+    section = _Section(data, path, {
+        'knots': (knots, 'a list of {t, value}: w0 linear between, constant outside'),
+    }, ('knots',))
+    section.walk()
+    result: tuple[np.ndarray, np.ndarray] = section.get('knots')
+    return result
+
+
+def _wind(value: Any, path: str, n: int, horizon: Horizon,
+          members: tuple[Member, ...]) -> WindSpec:
+    """``wind: {gusts, field}`` (docs/interface.md §2.1; paper Case 1)."""
+    data = _mapping(value, path, '{gusts, field}')
+
+    def gusts(raw: Any, p: str) -> Gusts:
+        section = _Section(_mapping(raw, p, '{intensity, correlation_time, seed, resolution}'),
+                           p, {
+            'intensity': (_bounded(ge=0, role='the standard deviation of the gusts, plan units '
+                                   'per unit plan time'), 'a number ≥ 0'),
+            'correlation_time': (_bounded(gt=0, role='plan time'), 'a number > 0 (plan time)'),
+            'seed': (lambda r, q: _seed(r, q), 'an integer ≥ 0'),
+            'resolution': (_bounded(gt=0, role='the gust lattice spacing, plan time'),
+                           'a number > 0 (plan time; default correlation_time / 10)'),
+        }, ('intensity', 'correlation_time'))
+        section.walk()
+        tau = section.get('correlation_time')
+        return Gusts(intensity=section.get('intensity'), correlation_time=tau,
+                     seed=section.get('seed', 0), resolution=section.get('resolution', tau / 10))
+
+    def field(raw: Any, p: str) -> str:
+        from team_control.numerics.wind import check_field, resolve_field
+
+        function = resolve_field(raw, p)
+        start = members[0].start if members else np.zeros(n)
+        check_field(function, start, horizon.t0, p)
+        return str(raw)
+
+    section = _Section(data, path, {
+        'gusts': (gusts, '{intensity, correlation_time, seed, resolution}'),
+        'field': (field, 'an entry point package.module:function of w(x, t) -> n numbers'),
+    }, ())
+    section.walk()
+    return WindSpec(gusts=section.get('gusts', None), field=section.get('field', None))
+
+
+def _seed(value: Any, path: str) -> int:
+    seed = _integer(value, path, 'an integer seed ≥ 0')
+    if seed < 0:
+        raise ScenarioError(path, f'must be an integer ≥ 0, got {seed}')
+    return seed
+
+
+def _world_model(top: _Section) -> dict[str, Any]:
+    """``dynamics`` and ``wind`` (None when absent), checked against the rest of the file."""
+    dynamics = top.get('dynamics', None)
+    if dynamics is not None and not dynamics.trivial:
+        if top.get('safety', Safety()).enabled:
+            raise ScenarioError('safety.filter', "barrier predicts x + h u (x' = u) and cannot "
+                                'hold eqs 12-14 for dynamics with A ≠ 0, B ≠ I or w0 ≠ 0; use '
+                                'filter: none with a dynamics block')
+        if top.get('method', 'exact') == 'euler':
+            raise ScenarioError('method', "euler integrates x' = u only; use method exact with "
+                                'a dynamics block')
+    return {'dynamics': dynamics, 'wind': top.get('wind', None)}

@@ -106,3 +106,47 @@ def test_pose_array_positions_rejects_unknown_encapsulation():
     raw[1] = 7
     with pytest.raises(ValueError, match='encapsulation'):
         cdr.pose_array_positions(bytes(raw))
+
+
+def ros_twist(stamp_ns: int, frame: str, linear: np.ndarray) -> RosTwistStamped:
+    """Build an rclpy TwistStamped with a zero angular velocity."""
+    msg = RosTwistStamped()
+    msg.header.stamp.sec = stamp_ns // 1_000_000_000
+    msg.header.stamp.nanosec = stamp_ns % 1_000_000_000
+    msg.header.frame_id = frame
+    msg.twist.linear.x, msg.twist.linear.y, msg.twist.linear.z = map(float, linear)
+    return msg
+
+
+FRAMES = ['', 'w', 'wo', 'wor', 'worl', 'world', 'world1', 'world12', 'world123', 'map/äbc']
+
+
+@pytest.mark.parametrize('frame', FRAMES)
+def test_command_encoder_writes_what_rclpy_and_rosbags_write(frame):
+    """Every frame-id length (every padding case), stamps of both signs: the same bytes."""
+    encoder = cdr.CommandEncoder(frame)
+    rng = np.random.default_rng(len(frame))
+    for stamp_ns in (0, 7_000_000_123, -3_000_000_000 + 5, 2 ** 40 + 17):
+        linear = rng.normal(scale=10.0, size=3)
+        ours = encoder(stamp_ns, linear)
+        assert ours == cdr.encode(cdr.twist_stamped(cdr.stamp(stamp_ns), frame, linear))
+        theirs = serialize_message(ros_twist(stamp_ns, frame, linear))
+        assert same_cdr(ours, theirs)
+        assert deserialize_message(ours, RosTwistStamped) == ros_twist(stamp_ns, frame, linear)
+        # the reader, on rclpy's bytes
+        got_stamp, got_frame, got = cdr.twist_stamped_linear(theirs)
+        assert (got_stamp, got_frame) == (stamp_ns, frame)
+        assert np.array_equal(got, linear)
+
+
+@pytest.mark.parametrize('frame', ['', 'abc', 'world', 'world123'])
+def test_twist_stamped_linear_reads_big_endian_and_refuses_short(frame):
+    """Big-endian CDR (written by rosbags) reads the same; a truncated payload is refused."""
+    msg = cdr.twist_stamped(cdr.stamp(1_500_000_000), frame, (0.5, -1.5, 2.5))
+    raw = bytes(cdr.TYPESTORE.serialize_cdr(msg, msg.__msgtype__, little_endian=False))
+    assert raw[:2] == b'\x00\x00'
+    stamp_ns, got_frame, linear = cdr.twist_stamped_linear(raw)
+    assert (stamp_ns, got_frame) == (1_500_000_000, frame)
+    assert linear.tolist() == [0.5, -1.5, 2.5]
+    with pytest.raises(ValueError, match='too short'):
+        cdr.twist_stamped_linear(raw[:-8])

@@ -38,7 +38,8 @@ pytestmark = pytest.mark.ros
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / 'config'
 
-EXECUTABLES = ('ellipsoid_planner', 'uav_controller', 'kinematic_simulator', 'flight_recorder')
+EXECUTABLES = ('ellipsoid_planner', 'uav_controller', 'uav_controllers', 'kinematic_simulator',
+               'flight_recorder')
 
 
 # -- helpers ---------------------------------------------------------------------------
@@ -126,10 +127,19 @@ def read_pids(out: Path, timeout: float = 60.0) -> dict:
 
 
 def stop_process(process: subprocess.Popen) -> None:
-    """Kill a test's child process group if it is still running."""
+    """
+    Stop a test's child process group if it is still running.
+
+    SIGINT first: ``fly`` then stops its own children (each in its own session, which a
+    SIGKILL to fly's group would leave running); SIGKILL only if it does not exit.
+    """
     if process.poll() is None:
-        os.killpg(process.pid, signal.SIGKILL)
-        process.wait(10)
+        os.killpg(process.pid, signal.SIGINT)
+        try:
+            process.wait(40)
+        except subprocess.TimeoutExpired:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait(10)
 
 
 def proc_matches(marker: str, domain_id: str) -> list[str]:
@@ -269,6 +279,22 @@ def test_colcon_symlink_install_runs_the_planner(installed, tmp_path):
     text = log.read_text()
     assert status == 0, text
     assert 'plan ' in text and 'paper_fig1' in text
+
+
+@pytest.mark.parametrize('members, said', [
+    ('[]', 'parameter members is empty'),
+    ('[uav1, Uav2]', "parameter members: 'Uav2' is not a member name"),
+    ('[uav1, uav1]', 'parameter members names a member twice'),
+    ('[uav1, team]', "parameter members: 'team' is not a member name")])
+def test_composed_controllers_refuse_bad_members(installed, members, said):
+    """``uav_controllers`` with a bad ``members``: status 2, one error line naming it."""
+    done = subprocess.run([str(installed.lib / 'uav_controllers'), '--ros-args', '-p',
+                           f'members:={members}'], env=installed.env(), capture_output=True,
+                          text=True, timeout=60)
+    errors = [line for line in (done.stdout + done.stderr).splitlines() if 'ERROR' in line]
+    assert done.returncode == 2, done.stdout + done.stderr
+    assert len(errors) == 1 and said in errors[0], errors
+    assert 'Traceback' not in done.stderr
 
 
 # -- lockstep flights equal simulate ------------------------------------------------------
@@ -427,8 +453,13 @@ def test_fly_ill_posed_scenario_exits_3_with_the_planner_line(installed, tmp_pat
 # -- realtime: a controller lost mid-flight ------------------------------------------------
 
 
-def command_steps(bag: Path, member: str, start_ns: int, period_ns: int) -> list[int]:
-    """Return the steps of ``member``'s /<member>/cmd_vel in the bag, from their stamps."""
+def command_steps(bag: Path, member: str, start_ns: int, period_ns: int,
+                  moving: bool = False) -> list[int]:
+    """
+    Return the steps of ``member``'s /<member>/cmd_vel in the bag, from their stamps.
+
+    ``moving``: only the commands of a non-zero velocity.
+    """
     from rosbags.rosbag2 import Reader
     from rosbags.typesys import get_typestore, Stores
 
@@ -438,8 +469,11 @@ def command_steps(bag: Path, member: str, start_ns: int, period_ns: int) -> list
         connections = [c for c in reader.connections if c.topic == f'/{member}/cmd_vel']
         assert connections, f'{bag} has no /{member}/cmd_vel'
         for connection, _, raw in reader.messages(connections=connections):
-            stamp = store.deserialize_cdr(raw, connection.msgtype).header.stamp
-            elapsed = stamp.sec * 1_000_000_000 + stamp.nanosec - start_ns
+            msg = store.deserialize_cdr(raw, connection.msgtype)
+            v = msg.twist.linear
+            if moving and v.x == v.y == v.z == 0.0:
+                continue
+            elapsed = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec - start_ns
             steps.append(int(round(elapsed / period_ns)))     # stamped S + τ_k
     return steps
 
@@ -447,10 +481,12 @@ def command_steps(bag: Path, member: str, start_ns: int, period_ns: int) -> list
 def killed_member_steps(bag: Path, member: str, names: Sequence[str], start_ns: int,
                         period_ns: int) -> tuple[int, int]:
     """
-    Return (its last command's step j, the step s of its last move) for a killed member.
+    Return (its last moving command's step j, the step s of its last move) for a lost member.
 
-    From stamps only (S + τ_k, S the flight start): j from /<member>/cmd_vel, s the step of
-    the first pose from which the member never moves again.
+    From stamps only (S + τ_k, S the flight start): j from /<member>/cmd_vel (the last
+    command of a non-zero velocity: a controller may command zero before it goes, e.g.
+    when its own poses come late), s the step of the first pose from which the member
+    never moves again. A command held from step j moves it at j + 1, so s ≥ j + 1.
     """
     poses = bag_poses(bag, member, names)
     last_move = max(j for j in range(1, len(poses))
@@ -458,7 +494,8 @@ def killed_member_steps(bag: Path, member: str, names: Sequence[str], start_ns: 
     assert all(np.array_equal(p, poses[-1][2]) for _, _, p in poses[last_move:])
     elapsed = poses[last_move][1] - start_ns
     assert elapsed % period_ns == 0, elapsed
-    return max(command_steps(bag, member, start_ns, period_ns)), elapsed // period_ns
+    return max(command_steps(bag, member, start_ns, period_ns, moving=True)), \
+        elapsed // period_ns
 
 
 def stop_bound_steps(command_timeout: float, period_ns: int) -> int:
@@ -473,12 +510,59 @@ def stop_bound_steps(command_timeout: float, period_ns: int) -> int:
     return int(np.ceil(command_timeout * 1e9 / period_ns)) + 3
 
 
-def test_realtime_controller_killed_its_uav_stops_others_finish(installed, tmp_path):
-    """
-    SIGKILL one controller: its UAV stops within command_timeout; the bag is complete.
+class GroupMembers:
+    """A client of /uav_controllers/set_parameters (the composed controllers) in this process."""
 
-    Counted in steps from the bag's stamps (no wall-clock window): uav2 moves until its
-    last command's step j is flown and stops within command_timeout of flight time after.
+    def __init__(self) -> None:
+        """Start a node in its own context; discovery goes on while the flight starts."""
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rcl_interfaces.srv import SetParameters
+
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node('group_members', context=self.context)
+        self.client = self.node.create_client(SetParameters, '/uav_controllers/set_parameters')
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def wait(self, timeout: float) -> None:
+        """Wait until the service is there."""
+        assert self.client.wait_for_service(timeout_sec=timeout), \
+            'no /uav_controllers/set_parameters'
+
+    def set_members(self, members: list[str], timeout: float = 10.0) -> None:
+        """Set ``members``: the nodes of the members left out are unloaded."""
+        from rclpy.parameter import Parameter
+        from rcl_interfaces.srv import SetParameters
+
+        request = SetParameters.Request(
+            parameters=[Parameter('members', value=members).to_parameter_msg()])
+        future = self.client.call_async(request)
+        self.executor.spin_until_future_complete(future, timeout_sec=timeout)
+        assert future.done(), 'set_parameters did not answer'
+        result = future.result().results[0]
+        assert result.successful, result.reason
+
+    def close(self) -> None:
+        """Shut the context down."""
+        import rclpy
+
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+@pytest.mark.parametrize('deployment', ['separate', 'composed'])
+def test_realtime_controller_lost_its_uav_stops_others_finish(installed, tmp_path, deployment):
+    """
+    One controller goes mid-flight: its UAV stops within command_timeout; the bag is complete.
+
+    Separate processes: SIGKILL to its process. Composed (``--compose``): its node is
+    unloaded from the one controller process (``members`` set without it), the other
+    nodes of that process fly on. Counted in steps from the bag's stamps (no wall-clock
+    window): uav2 moves until its last command's step j is flown and stops within
+    command_timeout of flight time after.
     """
     from team_control.records.bag import read_flight
 
@@ -486,19 +570,34 @@ def test_realtime_controller_killed_its_uav_stops_others_finish(installed, tmp_p
     scenario = scenario_copy(tmp_path, CONFIG / 'paper_fig1.yaml', steps=200, time_scale=4.0)
     period_ns = 20_000_000  # time_scale 4 × dt 1/200
     out = tmp_path / 'fly'
-    fly = start_cli(['fly', scenario, '-o', out, '--realtime', '--no-figures'],
+    compose = ['--compose'] if deployment == 'composed' else []
+    fly = start_cli(['fly', scenario, '-o', out, '--realtime', '--no-figures', *compose],
                     installed.env(), tmp_path / 'fly.log')
+    group = GroupMembers() if compose else None
     try:
         pids = read_pids(out)
+        if group is not None:       # discovered before the flight starts
+            group.wait(60.0)
         wait_for_line(out / 'logs' / 'kinematic_simulator.log', 'step 40/200', 60.0, fly)
-        os.killpg(pids['processes']['controller_uav2'], signal.SIGKILL)
+        if group is not None:
+            group.set_members(['uav1', 'uav3'])
+        else:
+            os.killpg(pids['processes']['controller_uav2'], signal.SIGKILL)
         status = fly.wait(120)
     finally:
         stop_process(fly)
+        if group is not None:
+            group.close()
     text = (tmp_path / 'fly.log').read_text()
     print(text)
     assert status == 0, text
-    assert 'controller_uav2 exited' in text
+    if compose:
+        assert set(pids['processes']) == {'flight_recorder', 'ellipsoid_planner',
+                                          'uav_controllers', 'kinematic_simulator'}
+        log = (out / 'logs' / 'uav_controllers.log').read_text()
+        assert 'unloaded the controller of uav2' in log
+    else:
+        assert 'controller_uav2 exited' in text
 
     flight = read_flight(out / 'bag')
     assert flight.complete, flight.problem        # the final step of every member is in
@@ -514,8 +613,10 @@ def test_realtime_controller_killed_its_uav_stops_others_finish(installed, tmp_p
     print(f'uav2: last command for step {commanded}, last move at step {stopped} of 200 '
           f'(at most {bound} steps after: command_timeout {command_timeout} s, '
           f'period {period_ns / 1e9:g} s)')
-    assert 40 <= commanded < 180                   # killed mid-flight, after step 40
-    assert commanded + 1 <= stopped <= commanded + bound
+    assert 40 <= commanded < 180                   # lost mid-flight, after step 40
+    # its last commands may die with their writer (the recorder took them, the simulator
+    # had not yet): the move they would have made may be missing, never a later one
+    assert commanded - 1 <= stopped <= commanded + bound
     stopped_ns = flight.start_ns + stopped * period_ns
     for name in ('uav1', 'uav3'):    # the others kept flying after uav2 stopped
         late = [p for _, stamp, p in bag_poses(out / 'bag', name, names) if stamp > stopped_ns]
@@ -523,19 +624,22 @@ def test_realtime_controller_killed_its_uav_stops_others_finish(installed, tmp_p
         assert 199 in command_steps(out / 'bag', name, flight.start_ns, period_ns)
     metrics = json.loads((out / 'metrics.json').read_text())
     assert metrics['flight']['mode'] == 'realtime'
+    assert metrics['flight']['controllers'] == deployment
     assert metrics['flight']['zero_commands'] > 0
 
 
 # -- Ctrl-C ------------------------------------------------------------------------------
 
 
-def test_sigint_to_fly_exits_130_bag_readable_nothing_left(installed, tmp_path):
+@pytest.mark.parametrize('deployment', ['separate', 'composed'])
+def test_sigint_to_fly_exits_130_bag_readable_nothing_left(installed, tmp_path, deployment):
     """SIGINT mid-flight: status 130, the bag opens with rosbags, no process of it is left."""
     from rosbags.rosbag2 import Reader
 
     scenario = scenario_copy(tmp_path, CONFIG / 'paper_fig1.yaml', steps=2000)
     out = tmp_path / 'fly'
-    fly = start_cli(['fly', scenario, '-o', out, '--no-figures'], installed.env(),
+    compose = ['--compose'] if deployment == 'composed' else []
+    fly = start_cli(['fly', scenario, '-o', out, '--no-figures', *compose], installed.env(),
                     tmp_path / 'fly.log')
     try:
         pids = read_pids(out)

@@ -8,12 +8,13 @@ import pytest
 
 import reference as ref
 from team_control.errors import IllPosedError
-from team_control.numerics.closed_loop import simulate
+from team_control.numerics.closed_loop import simulate, simulate_team
 from team_control.numerics.cost import team_cost
 from team_control.numerics.euler import solve_euler
 from team_control.numerics.moments import tube_moments, tube_points
 from team_control.numerics.sampled import solve_sampled
 from team_control.numerics.team_lq import laplacian, TeamLQ
+from team_control.numerics.team_model import team_model
 from team_control.numerics.tube import WaypointTube
 
 
@@ -31,8 +32,14 @@ def exact_gains(sc, tube=None):
 
 def closed_loop_cost(sc, gains, tube, order=10):
     """J on the simulated trajectory, by the member-wise evaluator at a higher order."""
-    traj = simulate(gains, sc.starts, sc.names)
-    return team_cost(traj, tube, sc.omega, sc.betas, sc.kappa, sc.targets, order=order).total
+    dynamics = getattr(sc, 'dynamics', None)
+    if dynamics is not None:    # Case 3 (config/case3_drift.yaml): the model's exact flow
+        model = team_model(sc.starts, dynamics=dynamics, t0=sc.horizon.t0)
+        traj = simulate_team(gains, sc.starts, sc.names, model=model).trajectory
+    else:
+        traj = simulate(gains, sc.starts, sc.names)
+    return team_cost(traj, tube, sc.omega, sc.betas, sc.kappa, sc.targets, order=order,
+                     dynamics=dynamics).total
 
 
 def rotation(angle, n):

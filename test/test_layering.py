@@ -127,6 +127,24 @@ def test_numerics_contract_records_and_offline_cli_do_not_import_rclpy():
     assert out == '[]', out
 
 
+def test_the_per_step_nodes_start_without_scipy():
+    """
+    The controllers (one or many per process), the simulator and the recorder load no scipy.
+
+    scipy (~0.3–0.5 s of imports here) is the planner's: a node that only applies gains,
+    integrates held commands or writes a bag imports it where a rare path needs it (the
+    filter's conic fallback, a wind field's ODE, the k-d tree of a large team's watch).
+    Sixteen controller processes start ~5 CPU-seconds sooner without it.
+    """
+    code = ('import sys\n'
+            'import team_control.ros.controller_node, team_control.ros.controller_group\n'
+            'import team_control.ros.simulator_node, team_control.ros.recorder_node\n'
+            'print(sorted(k for k in sys.modules if k.split(".")[0] == "scipy")[:5])')
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == '[]', out
+
+
 def test_the_package_list_of_setup_finds_every_folder():
     """setup.py packages every folder with modules (a moved module must still install)."""
     found = {m.name for m in pkgutil.walk_packages([str(PACKAGE)], prefix='')

@@ -538,7 +538,7 @@ def test_conic_status_is_checked(monkeypatch, status):
     """Clarabel's status is never ignored: anything but solved is a failure (u = 0)."""
     monkeypatch.setattr(sf.daqp, 'solve', never_converging_daqp)
     monkeypatch.setattr(FakeClarabel, 'status', getattr(clarabel.SolverStatus, status))
-    monkeypatch.setattr(sf.clarabel, 'DefaultSolver', FakeClarabel)
+    monkeypatch.setattr(clarabel, 'DefaultSolver', FakeClarabel)   # imported on use
     member, X, u_lq, h, _ = blocked_step(False)
     result = member.command(X, u_lq, h, None)
     assert result.failed and result.solves == sf.MAX_ROUNDS + 1

@@ -301,10 +301,15 @@ def test_filter_with_one_age_per_member_keeps_gamma():
 
 
 @pytest.mark.ros
+@pytest.mark.parametrize('deployment', ['separate', 'composed'])
 @pytest.mark.parametrize('source', ['paper_fig1.yaml', 'swarm3d.yaml'], ids=['2d', '3d'])
-def test_lockstep_fly_with_the_filter_equals_simulate(installed, tmp_path, source):  # noqa: F811
+def test_lockstep_fly_with_the_filter_equals_simulate(installed, tmp_path, source,  # noqa: F811
+                                                      deployment):
     """
-    ``fly`` (lockstep, every node its own process) with the filter equals ``simulate_plan``.
+    ``fly`` (lockstep) with the filter equals ``simulate_plan``, in both deployments.
+
+    ``separate``: every node its own process; ``composed`` (``--compose``): the controller
+    nodes in one process (each still its own subscriptions, filter and publisher).
 
     The filter is active on many member-steps (not vacuous); the bag's filter counts
     (the controllers' final /diagnostics) and the steps with /<member>/cmd_vel_nominal
@@ -318,8 +323,8 @@ def test_lockstep_fly_with_the_filter_equals_simulate(installed, tmp_path, sourc
     out = tmp_path / 'fly'
     start = time.monotonic()
     figures = source == 'paper_fig1.yaml'      # the figures mark the filtered steps
-    flown = cli(['fly', scenario, '-o', out] + ([] if figures else ['--no-figures']),
-                installed.env())
+    flown = cli(['fly', scenario, '-o', out] + ([] if figures else ['--no-figures'])
+                + (['--compose'] if deployment == 'composed' else []), installed.env())
     print(flown.stdout, f'fly took {time.monotonic() - start:.1f} s')
     assert flown.returncode == 0, flown.stdout[-3000:] + flown.stderr[-3000:]
     bag = read_flight(out / 'bag')
@@ -336,6 +341,11 @@ def test_lockstep_fly_with_the_filter_equals_simulate(installed, tmp_path, sourc
     assert all(status['final'] == 'True' for status in bag.controllers.values())
     assert metrics['separation_ok'] and metrics['min_pairwise_distance'] >= 0.05
     assert 'filter_solve_us' in metrics['flight']
+    assert metrics['flight']['controllers'] == deployment
+    pids = json.loads((out / 'logs' / 'pids.json').read_text())['processes']
+    controllers = sorted(name for name in pids if 'controller' in name)
+    assert controllers == (['uav_controllers'] if deployment == 'composed' else
+                           [f'controller_{name}' for name in plan.scenario.names])
     dx = float(np.max(np.abs(bag.trajectory.x - run.trajectory.x)))
     print(f'{source}: max |Δx| bag vs simulate = {dx:.3g}; filter active on '
           f'{metrics["filter_active_steps"]} member-steps; max |u − u_LQ| '
@@ -447,6 +457,12 @@ def test_realtime_flight_with_the_filter_keeps_gamma(installed, tmp_path):  # no
     assert metrics['complete'] is True and metrics['mode'] == 'realtime'
     assert metrics['filter_active_steps'] > 0 and metrics['qp_failures'] == 0
     assert metrics['min_pairwise_distance'] >= 0.05 and metrics['separation_ok']
+    # step 0 is flown with the members' step-0 answers (they come before S, which is what
+    # starts the ticks), not with zero velocity as commands older than command_timeout
+    from team_control.records.bag import read_flight
+
+    x = read_flight(out / 'bag').trajectory.x
+    assert np.all(np.linalg.norm(x[1] - x[0], axis=1) > 0), x[:2]
 
 
 def on_path_scenario(directory: Path) -> Path:

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from team_control.errors import BadInput
+from team_control.errors import BadInput, ScenarioError
 from team_control.numerics.closed_loop import simulate_team
 from team_control.numerics.cost import team_cost
 from team_control.numerics.moments import tube_moments
@@ -27,7 +27,9 @@ from team_control.numerics.plan import make_plan
 from team_control.numerics.sampled import solve_sampled
 from team_control.numerics.team_lq import TeamLQ
 from team_control.numerics.tube import build_tube
-from team_control.scenario import Horizon, Knot, Member, Scenario, WaypointTubeSpec
+from team_control.scenario import (Horizon, Knot, Member, Scenario, uniform_kappa_matrix,
+                                   WaypointTubeSpec)
+from team_control.scenario_loader import scenario_from_text
 from test_fly import installed  # noqa: F401 - the colcon-installed package (fixture)
 
 N = 3
@@ -63,13 +65,16 @@ def scenario(m: int, fixed_axes: bool, equal_beta: bool, kappa_kind: str = 'rand
     lam_Q = max(float(np.linalg.eigvalsh(k.shape)[-1]) for k in knots)
     if kappa_kind == 'uniform':
         kappa = np.full((m, m), 0.5 * betas.min() / lam_Q / m)
+    elif kappa_kind == 'uniform_view':   # kappa: {uniform: ..}: the O(m) view of the same matrix
+        kappa = uniform_kappa_matrix(m, 0.5 * betas.min() / lam_Q / m)
     else:
         kappa = rng.uniform(0.0, 1.0, size=(m, m))
         kappa = 0.5 * (kappa + kappa.T)
         np.fill_diagonal(kappa, 0.0)
         lam_L = float(np.linalg.eigvalsh(np.diag(kappa.sum(axis=1)) - kappa)[-1])
         kappa *= 0.5 * betas.min() / lam_Q / lam_L
-    np.fill_diagonal(kappa, 0.0)
+    if kappa_kind != 'uniform_view':
+        np.fill_diagonal(kappa, 0.0)
     starts = knots[0].center + rng.uniform(-0.1, 0.1, size=(m, N))
     targets = knots[-1].center + rng.uniform(-0.1, 0.1, size=(m, N))
     members = tuple(Member(f'uav{i + 1}', starts[i], targets[i], float(betas[i]))
@@ -86,6 +91,7 @@ FAMILIES = {
     'both': ((True, True, 'random'), 'per_axis_modal', ('per_axis_modal', 'modal', 'per_axis')),
     'uniform': ((False, True, 'uniform'), 'uniform', ('uniform', 'modal')),
     'uniform_axes': ((True, True, 'uniform'), 'uniform', ('uniform', 'per_axis_modal')),
+    'uniform_view': ((False, True, 'uniform_view'), 'uniform', ('uniform', 'modal')),
 }
 CASES = [(family, path) for family, (_, _, paths) in FAMILIES.items() for path in paths]
 
@@ -162,6 +168,87 @@ def test_unstructured_scenario_takes_the_dense_path_unchanged():
     for path in ('per_axis', 'modal', 'per_axis_modal', 'uniform'):
         with pytest.raises(BadInput, match=f'planner_path: {path} is not exact'):
             make_plan(dataclasses.replace(sc, planner_path=path))
+
+
+# --------------------------------------------------------------------------- kappa: {uniform: ..}
+
+def _uniform_file(kappa: object, steps: int = 60) -> str:
+    """Return the Figure-1 team with all β equal and ``kappa`` as given, as scenario text."""
+    import yaml
+
+    from scenario_files import CONFIG
+
+    data = yaml.safe_load((CONFIG / 'paper_fig1.yaml').read_text())
+    data['horizon']['steps'] = steps
+    for member in data['members']:
+        member['beta'] = 5.87
+    data['kappa'] = kappa
+    return yaml.safe_dump(data, sort_keys=False)
+
+
+def test_uniform_kappa_form_equals_the_same_kappa_as_a_matrix():
+    """
+    ``kappa: {uniform: 1.1}`` reads as the matrix with 1.1 off the diagonal, held in O(m).
+
+    Its plan (the uniform path, which reads only κ and m) equals the plan of the matrix
+    form forced dense (which reads every entry): commands on random states, member by
+    member, V and the predicted cost to 1e-10 relative.
+    """
+    compact = scenario_from_text(_uniform_file({'uniform': 1.1}))
+    matrix = scenario_from_text(_uniform_file([[0, 1.1, 1.1], [1.1, 0, 1.1], [1.1, 1.1, 0]]))
+    np.testing.assert_array_equal(compact.kappa, matrix.kappa)
+    assert compact.kappa_uniform == matrix.kappa_uniform == 1.1
+    assert compact.kappa.base is not None and not compact.kappa.flags.writeable   # a view
+    plan = make_plan(compact)
+    dense = make_plan(dataclasses.replace(matrix, planner_path='dense'))
+    assert plan.structure.path == 'uniform' and dense.structure.path == 'dense'
+    rng = np.random.default_rng(4)
+    for step in (0, 17, plan.gains.steps - 1):
+        X = rng.normal(size=6)
+        ref = dense.gains.team_command(step, X)
+        assert _rel(plan.gains.team_command(step, X), ref) < 1e-10
+        members = np.concatenate([plan.gains.member(i).command(step, X) for i in range(3)])
+        assert _rel(members, ref) < 1e-10
+        assert abs(plan.gains.value(X) - dense.gains.value(X)) < 1e-10 * abs(dense.gains.value(X))
+    assert abs(plan.predicted_cost - dense.predicted_cost) < 1e-10 * abs(dense.predicted_cost)
+
+
+@pytest.mark.parametrize('kappa,field,says', [
+    ({'uniform': -0.5}, 'kappa.uniform', 'must be ≥ 0'),
+    ({'uniform': 'much'}, 'kappa.uniform', 'expected a finite number'),
+    ({'uniform': True}, 'kappa.uniform', 'the boolean true'),
+    ({'unifrom': 1.0}, 'kappa.unifrom', "did you mean 'uniform'"),
+    ({}, 'kappa.uniform', 'required key missing'),
+    ({'uniform': 1.0, 'scale': 2}, 'kappa.scale', 'unknown key'),
+])
+def test_a_bad_uniform_kappa_is_one_line_naming_the_field(kappa, field, says):
+    """Every bad ``kappa: {uniform: ..}`` is a ScenarioError of one line ``<field>: <what>``."""
+    with pytest.raises(ScenarioError) as error:
+        scenario_from_text(_uniform_file(kappa))
+    text = str(error.value)
+    assert text.startswith(f'{field}: ') and says in text and '\n' not in text
+
+
+def test_a_large_uniform_team_never_allocates_an_m_by_m_kappa():
+    """
+    Plan m = 6 000 with the uniform view: far less memory than one m × m matrix.
+
+    A dense κ or Laplacian would be 288 MB (a boolean m × m mask 36 MB); the uniform path
+    reads κ and m only, and the plan id hashes the view by its value (tracemalloc sees
+    numpy's allocations; the plan itself takes ~5–9 MB whatever m).
+    """
+    import tracemalloc
+
+    m = 6000
+    sc = scenario(m, fixed_axes=False, equal_beta=True, kappa_kind='uniform_view', steps=40)
+    tracemalloc.start()
+    try:
+        plan = make_plan(sc)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert plan.structure.path == 'uniform'
+    assert peak < m * m, peak   # bytes: 1/8 of one dense m × m float64 matrix
 
 
 # --------------------------------------------------------------------------- convergence

@@ -126,3 +126,30 @@ def test_writer_rejects_inconsistent_trajectory(tmp_path):
     bad = Trajectory(t=good.t, x=good.x, u=good.u, names=('a,b', 'c'))
     with pytest.raises(ValueError, match='column prefix'):
         write_trajectory_csv(tmp_path / 'x.csv', bad)
+
+
+def _reference_csv(trajectory: Trajectory) -> bytes:
+    """Return the file written cell by cell: repr of every float, row by row (the definition)."""
+    n = trajectory.x.shape[2]
+    axes = 'xyz'[:n]
+    header = ['t'] + [f'{name}_{kind}{a}' for name in trajectory.names
+                      for kind in ('', 'u') for a in axes]
+    lines = [','.join(header)]
+    steps = len(trajectory.t) - 1
+    for k in range(steps + 1):
+        row = [repr(float(trajectory.t[k]))]
+        for i in range(len(trajectory.names)):
+            row += [repr(float(v)) for v in trajectory.x[k, i]]
+            row += [repr(float(v)) for v in trajectory.u[k, i]] if k < steps else [''] * n
+        lines.append(','.join(row))
+    return ('\n'.join(lines) + '\n').encode('utf-8')
+
+
+@pytest.mark.parametrize(('n', 'm', 'steps'),
+                         [(2, 3, 17), (3, 7, 40), (2, 1, 1), (3, 2, 0), (3, 1, 5)])
+def test_bytes_equal_the_cell_by_cell_definition(tmp_path, n, m, steps):
+    """The table-at-once writer gives byte for byte the cell-by-cell file."""
+    traj = _random_trajectory(n, m, steps, seed=7 * n + m)
+    path = tmp_path / 'trajectory.csv'
+    write_trajectory_csv(path, traj)
+    assert path.read_bytes() == _reference_csv(traj)

@@ -5,7 +5,7 @@ Poses, team poses, commands and /clock go out and come in once per control step 
 member. rclpy turns CDR into Python message objects slowly (a 16-pose PoseArray takes
 ~0.5 ms to deserialise here); rosbags' generated CDR code does the same in ~0.07 ms and
 writes the CDR rclpy sends (equal but for alignment padding, which rosbags zeroes and
-Fast CDR leaves as it finds it; test/test_wire.py). So the simulator and the controllers
+Fast CDR leaves as it finds it; test/test_cdr.py). So the simulator and the controllers
 publish these as serialised bytes (``Publisher.publish(bytes)``) and subscribe with
 ``raw=True``; the topics, types and QoS are unchanged and any ROS 2 node talks to them as
 usual. The message objects here are rosbags dataclasses with the same field names as rclpy's.
@@ -33,10 +33,11 @@ from rosbags.typesys.stores.ros2_jazzy import (
     std_msgs__msg__Header as Header,
 )
 
-__all__ = ['Clock', 'clock', 'decode', 'encode', 'Header', 'header_stamp_ns', 'Point', 'Pose',
-           'pose', 'pose_array', 'pose_array_positions', 'pose_stamped', 'PoseArray',
-           'PoseStamped', 'Quaternion', 'stamp', 'Time', 'Twist', 'twist_stamped',
-           'TwistStamped', 'TYPESTORE', 'Vector', 'Vector3']
+__all__ = ['Clock', 'clock', 'CommandEncoder', 'decode', 'encode', 'Header', 'header_stamp_ns',
+           'Point', 'Pose', 'pose', 'pose_array', 'pose_array_positions', 'pose_stamped',
+           'PoseArray', 'PoseStamped', 'Quaternion', 'stamp', 'Time', 'Twist',
+           'twist_stamped', 'twist_stamped_linear', 'TwistStamped', 'TYPESTORE', 'Vector',
+           'Vector3']
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 """The ROS 2 Jazzy message definitions (the classes above are its types)."""
@@ -46,6 +47,9 @@ Vector = Sequence[float] | np.ndarray
 
 _STAMP = struct.Struct('<iI')
 _STAMP_BE = struct.Struct('>iI')
+_LINEAR = struct.Struct('<3d')
+_TWIST_TAIL = 48
+"""A serialised TwistStamped ends with its Twist: linear then angular, 3 float64 each."""
 
 _IDENTITY = Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
 _ZERO = Vector3(x=0.0, y=0.0, z=0.0)
@@ -78,7 +82,7 @@ def pose_array_positions(raw: bytes) -> tuple[int, str, np.ndarray]:
     reads the CDR layout directly: after the 4-byte encapsulation header, stamp (int32,
     uint32), frame_id (uint32 length including the NUL, then the bytes), the sequence
     length (uint32, 4-aligned), then k Poses of 7 float64 each (8-aligned).
-    test/test_wire.py checks it against rclpy's serialiser for frame ids of every
+    test/test_cdr.py checks it against rclpy's serialiser for frame ids of every
     alignment and both byte orders.
     """
     stamp_ns = header_stamp_ns(raw)
@@ -93,26 +97,80 @@ def pose_array_positions(raw: bytes) -> tuple[int, str, np.ndarray]:
     return stamp_ns, frame, values.reshape(count, 7)[:, :3]
 
 
+class CommandEncoder:
+    """
+    Serialised TwistStamped commands of one frame_id: rosbags' bytes, two fields patched.
+
+    A controller sends one command per step and member; building rosbags objects and
+    serialising them costs ~14 µs, most of a step's own work. The layout of a TwistStamped
+    is fixed once its frame_id is: so rosbags serialises one template (little-endian CDR)
+    and each command is the template with the stamp (bytes 4–11) and the linear velocity
+    (the 48-byte Twist at the end: linear x, y, z, then the angular zeros) written in
+    place. test/test_cdr.py checks every frame-id length against rosbags and rclpy.
+    """
+
+    def __init__(self, frame: str) -> None:
+        """Serialise the template of ``frame`` (stamp 0, zero velocity)."""
+        template = encode(twist_stamped(Time(sec=0, nanosec=0), frame, (0.0, 0.0, 0.0)))
+        if template[1] != 1:
+            raise ValueError('the template is not little-endian CDR')
+        self.frame = frame
+        self.template = template
+        self.linear_at = len(template) - _TWIST_TAIL
+
+    def __call__(self, nanoseconds: int, velocity: Vector) -> bytes:
+        """Return the CDR of a command stamped ``nanoseconds`` of ``velocity`` (m/s, 3)."""
+        buffer = bytearray(self.template)
+        _STAMP.pack_into(buffer, 4, nanoseconds // 1_000_000_000, nanoseconds % 1_000_000_000)
+        _LINEAR.pack_into(buffer, self.linear_at, float(velocity[0]), float(velocity[1]),
+                          float(velocity[2]))
+        return bytes(buffer)
+
+
+def twist_stamped_linear(raw: bytes) -> tuple[int, str, np.ndarray]:
+    """
+    Read (stamp in ns, frame_id, linear velocity (3,)) of a serialised TwistStamped.
+
+    The layout: encapsulation (4 bytes), stamp (int32, uint32), frame_id (uint32 length
+    including the NUL, then the bytes), then the Twist (8-aligned: linear, angular).
+    """
+    stamp_ns = header_stamp_ns(raw)
+    order = '<' if raw[1] == 1 else '>'
+    length = int(np.frombuffer(raw, dtype=f'{order}u4', count=1, offset=12)[0])
+    frame = bytes(raw[16:16 + length - 1]).decode()
+    offset = 4 + ((12 + length + 7) & ~7)
+    if len(raw) < offset + _TWIST_TAIL:
+        raise ValueError(f'a TwistStamped of {len(raw)} bytes is too short')
+    return stamp_ns, frame, np.frombuffer(raw, dtype=f'{order}f8', count=3, offset=offset)
+
+
 def stamp(nanoseconds: int) -> Time:
     """builtin_interfaces/Time of integer nanoseconds."""
     return Time(sec=int(nanoseconds // 1_000_000_000), nanosec=int(nanoseconds % 1_000_000_000))
 
 
-def pose(xyz: Vector) -> Pose:
-    """Return a Pose at ``xyz`` metres with the identity orientation."""
+def pose(xyz: Vector, xyzw: Vector | None = None) -> Pose:
+    """Return a Pose at ``xyz`` metres, orientation ``xyzw`` (quaternion; None: identity)."""
+    orientation = (_IDENTITY if xyzw is None else
+                   Quaternion(x=float(xyzw[0]), y=float(xyzw[1]), z=float(xyzw[2]),
+                              w=float(xyzw[3])))
     return Pose(position=Point(x=float(xyz[0]), y=float(xyz[1]), z=float(xyz[2])),
-                orientation=_IDENTITY)
+                orientation=orientation)
 
 
-def pose_stamped(nanoseconds: int, frame: str, xyz: Vector) -> PoseStamped:
-    """Return a PoseStamped at ``xyz`` metres."""
-    return PoseStamped(header=Header(stamp=stamp(nanoseconds), frame_id=frame), pose=pose(xyz))
+def pose_stamped(nanoseconds: int, frame: str, xyz: Vector,
+                 xyzw: Vector | None = None) -> PoseStamped:
+    """Return a PoseStamped at ``xyz`` metres (orientation ``xyzw``, None: identity)."""
+    return PoseStamped(header=Header(stamp=stamp(nanoseconds), frame_id=frame),
+                       pose=pose(xyz, xyzw))
 
 
-def pose_array(nanoseconds: int, frame: str, rows: np.ndarray) -> PoseArray:
-    """Return a PoseArray of positions ``rows`` (k, 3) metres."""
+def pose_array(nanoseconds: int, frame: str, rows: np.ndarray,
+               orientations: np.ndarray | None = None) -> PoseArray:
+    """Return a PoseArray of positions ``rows`` (k, 3) metres (``orientations`` (k, 4) xyzw)."""
+    quats = [None] * len(rows) if orientations is None else list(orientations)
     return PoseArray(header=Header(stamp=stamp(nanoseconds), frame_id=frame),
-                     poses=[pose(row) for row in rows])
+                     poses=[pose(row, q) for row, q in zip(rows, quats)])
 
 
 def twist_stamped(time: Time, frame: str, velocity: Vector) -> TwistStamped:

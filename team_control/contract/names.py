@@ -5,6 +5,8 @@ Part of the registry :mod:`team_control.ros.topics` (which adds the QoS profiles
 re-exports these); the bag reader uses them without importing rclpy.
 """
 
+import re
+
 TUBE = '/team/tube'
 TEAM_POSES = '/team/poses'
 MARKERS = '/team/markers'
@@ -31,6 +33,21 @@ RECORDED_MODES = (*MODES, 'external')
 
 POSE_SOURCES = ('members', 'team')
 """Where poses come from: every /<member>/pose, or /team/poses."""
+
+MEMBER_NAME = re.compile(r'[a-z][a-z0-9_]*')
+"""A member's name: a ROS name (it is the namespace of its topics)."""
+
+
+RESERVED_MEMBER_NAMES = ('team',)
+"""Names a member may not have (/team/... are the team's topics)."""
+
+
+def is_member_name(name: object) -> bool:
+    """Return whether ``name`` can name a member (as the scenario loader checks it)."""
+    return (isinstance(name, str) and MEMBER_NAME.fullmatch(name) is not None
+            and '__' not in name and not name.endswith('_')
+            and name not in RESERVED_MEMBER_NAMES)
+
 
 POSE_QOS = ('sensor_data', 'reliable')
 """How /<member>/pose is subscribed: best effort (as drivers publish), or reliable."""

@@ -22,10 +22,10 @@ import math
 from typing import Any, TYPE_CHECKING
 
 from team_control.errors import PlanMessageError
-from team_control.numerics.plan import Plan
 from team_control.scenario import DEADLOCK_RULES, Horizon, SAFETY_FILTERS
 
-if TYPE_CHECKING:   # the bag reader never needs the filter (daqp, clarabel)
+if TYPE_CHECKING:   # annotations only: bag readers need no filter, controllers no planner
+    from team_control.numerics.plan import Plan
     from team_control.numerics.safety_filter import FilterSettings
 
 

@@ -111,18 +111,25 @@ class Units:
         """Return the PoseStamped in ``world`` (metres, identity orientation) of x."""
         return cdr.pose_stamped(stamp_ns, WORLD_FRAME, self.metres(x))
 
+    def velocity(self, u: np.ndarray) -> np.ndarray:
+        """Return the velocity [m/s; world], shape (3,), of plan control u, shape (n,)."""
+        v = np.zeros(3)
+        v[:self.n] = np.asarray(u, dtype=float) * (self.length_scale / self.time_scale)
+        return v
+
     def command(self, u: np.ndarray, stamp: cdr.Time,
                 frame: str = WORLD_FRAME) -> cdr.TwistStamped:
         """Return the TwistStamped (m/s, in ``frame``) of plan control u at its step's stamp."""
-        v = np.zeros(3)
-        v[:self.n] = np.asarray(u, dtype=float) * (self.length_scale / self.time_scale)
-        return cdr.twist_stamped(stamp, frame, v)
+        return cdr.twist_stamped(stamp, frame, self.velocity(u))
+
+    def control_of(self, linear: np.ndarray) -> np.ndarray:
+        """Plan control u (n,) of a linear velocity (3,) [m/s; world]."""
+        return np.asarray(linear[:self.n], dtype=float) * (self.time_scale / self.length_scale)
 
     def control(self, msg: Any) -> np.ndarray:
         """Plan control u (n,) of a velocity command in m/s (rclpy or rosbags message)."""
         v = msg.twist.linear
-        return np.array((v.x, v.y, v.z)[:self.n], dtype=float) * (self.time_scale
-                                                                  / self.length_scale)
+        return self.control_of(np.array((v.x, v.y, v.z), dtype=float))
 
 
 def pose_problem(msg: Any, frame: str = WORLD_FRAME) -> str | None:

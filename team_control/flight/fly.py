@@ -12,9 +12,16 @@ stdout and stderr to ``DIR/logs/<name>.log``, in this order:
    final pose of every member is in the bag (``stop_at_end``);
 2. ``ellipsoid_planner``: publishes the tube and the gains, latched;
 3. one ``uav_controller`` per member (``controller_<member>``, namespace /<member>);
-4. ``kinematic_simulator``, started once every controller has said on /diagnostics
-   that it holds the plan, and waiting for the recorder to say it matched every
-   publisher of the flight before its first step.
+   with ``--compose``, one ``uav_controllers`` process hosting every member's controller
+   node (ROS 2 composition: each node still its own subscriptions, u_i and publisher;
+   :mod:`team_control.ros.controller_group`);
+4. ``kinematic_simulator``, which waits by itself for every controller's command
+   publisher and its word on /diagnostics that it holds the plan
+   (``wait_for_controllers``), and for the recorder's word that it matched every
+   publisher of the flight, before its first step.
+
+All start at once (their imports and DDS discovery overlap). With ``--external`` fly's own
+node then waits until every controller says on /diagnostics that it holds the plan.
 
 fly follows the flight by messages only, never by log text: its own node
 (:mod:`team_control.flight.link`) reads the controllers' /diagnostics, the simulator's
@@ -78,6 +85,8 @@ from team_control.scenario import Scenario
 RECORDER = 'flight_recorder'
 PLANNER = 'ellipsoid_planner'
 SIMULATOR = 'kinematic_simulator'
+COMPOSED = 'uav_controllers'
+"""``--compose``: the executable hosting every controller node in one process."""
 LOGS = 'logs'
 BAG = 'bag'
 PIDS = 'pids.json'
@@ -103,6 +112,9 @@ RECORDER_CLOSE = 20.0
 POLL = 0.1
 """Seconds between two looks at the processes and the simulator's log."""
 
+FINAL_STATUS_WAIT = 2.0
+"""Seconds fly waits, after the recorder is done, for the simulator's final status."""
+
 
 @dataclass
 class FlightOptions:
@@ -123,6 +135,8 @@ class FlightOptions:
     """``--log-level`` of every node ('' : the ROS default, info)."""
     remaps: list[str] = field(default_factory=list)
     """``from:=to`` remapping rules given to every process (``-r``)."""
+    compose: bool = False
+    """Every controller node in one process (``uav_controllers``) instead of one each."""
 
     @property
     def mode(self) -> str:
@@ -173,16 +187,22 @@ class Flight:
         level = ['--log-level', options.log_level] if options.log_level else []
         external = ['-p', 'hover_before_start:=true', '-p', f'pose_frame:={options.pose_frame}'
                     ] if options.external else []
-        self.controllers = [child(f'controller_{name}', 'uav_controller', '-r', f'__ns:=/{name}',
-                                  '-p', f'member:={name}', '-p', f'lockstep:={lockstep}',
-                                  '-p', f'pose_source:={options.pose_source}',
-                                  '-p', f'pose_qos:={pose_qos}', *external, *level)
-                            for name in scenario.names]
+        settings = ('-p', f'lockstep:={lockstep}', '-p', f'pose_source:={options.pose_source}',
+                    '-p', f'pose_qos:={pose_qos}', *external, *level)
+        if options.compose:
+            members = ', '.join(scenario.names)
+            self.controllers = [child(COMPOSED, COMPOSED, '-p', f'members:=[{members}]',
+                                      *settings)]
+        else:
+            self.controllers = [child(f'controller_{name}', 'uav_controller', '-r',
+                                      f'__ns:=/{name}', '-p', f'member:={name}', *settings)
+                                for name in scenario.names]
         self.simulator: Child | None = None
         if not options.external:
             self.simulator = child(SIMULATOR, SIMULATOR, '-p', f'scenario:={path}', '-p',
                                    f'mode:={mode}', '-p', f"wait_for_subscribers:=['{RECORDER}']",
                                    '-p', f'wait_for_member_poses:={str(member_poses).lower()}',
+                                   '-p', 'wait_for_controllers:=true',
                                    *level)
         self.children = [self.recorder, self.planner, *self.controllers,
                          *([self.simulator] if self.simulator else [])]
@@ -287,12 +307,25 @@ class Flight:
                         RECORDER_GRACE:
                     raise FlightFailed(f'{RECORDER} did not record the final poses within '
                                        f'{RECORDER_GRACE:g} s of the end of the flight')
+                started = self.status is not None and self.status.state != 'waiting'
                 for child in self.controllers:
                     if child.name not in reported and child.popen.poll() is not None:
+                        if not started:     # the simulator would wait for it in vain
+                            raise FlightFailed(f'{child.name} exited with status '
+                                               f'{child.popen.returncode} before the flight: '
+                                               f'{last_error(child.log)}')
                         reported.add(child.name)
                         print(f'fly: warning: {child.name} exited with status '
                               f'{child.popen.returncode} during the flight', file=sys.stderr)
                 time.sleep(POLL)
+            # the simulator's final status (latched) may reach fly's node just after the
+            # recorder is done: wait a moment for it (metrics take the flight's timings)
+            settle = time.monotonic() + FINAL_STATUS_WAIT
+            while time.monotonic() < settle:
+                said = self.link.flight_status()
+                if said is not None and said.state in ('done', 'failed'):
+                    break
+                time.sleep(0.02)
             self.status = self.link.flight_status() or self.status
         finally:
             self.progress.close()
@@ -374,23 +407,24 @@ class Flight:
         handlers = {signum: signal.signal(signum, self.on_signal)
                     for signum in (signal.SIGINT, signal.SIGTERM)}
         try:
-            self.open_link()
-            for child in [self.recorder, self.planner, *self.controllers]:
+            # every process at once, discovery and imports overlapping; fly's own node
+            # after them. The simulator waits by itself for every controller's commands,
+            # the plan and the recorder's handshake, and in real time for every member's
+            # answer to step 0 (the first steps are never flown without a plan)
+            for child in self.children:
                 self.start(child)
             self.write_pids()
-            # the simulator starts once every controller holds the plan: in real time the
-            # first steps must not be flown without one, and in lockstep the controllers'
-            # start-up would otherwise compete with the first steps for the two cores
-            self.wait_for_controllers(deadline)
+            self.open_link()
             if self.options.external:
+                self.wait_for_controllers(deadline)
                 try:
                     self.external_flight(deadline)
                 except Interrupted:
                     self.stop_team()
                     raise
                 return
-            self.start(self.simulator)
-            self.write_pids()
+            # simulated: the simulator waits for the controllers itself (and says on
+            # /team/flight_status why it gave up, if it does)
             self.supervise(deadline)
         finally:
             try:
@@ -434,7 +468,8 @@ def fly(options: FlightOptions) -> int:
         hz = scenario.horizon
         print(f'fly: {scenario.name}, {scenario.m} members, {hz.steps} steps of '
               f'{scenario.flight.time_scale * hz.dt:g} s, {options.mode}, poses from '
-              f'{"/team/poses" if team_poses else "/<member>/pose"}, '
+              f'{"/team/poses" if team_poses else "/<member>/pose"}, controllers '
+              f'{"in one process" if options.compose else "one process each"}, '
               f'ROS_DOMAIN_ID={env.get("ROS_DOMAIN_ID", "0")}; logs in {logs}', flush=True)
         try:
             flight.run()

@@ -27,6 +27,7 @@ def flight_section(flight: Any, diagnostics: dict[str, Any], wall: float,
     section: dict[str, Any] = {
         'mode': flight.options.mode,
         'pose_source': flight.options.pose_source,
+        'controllers': 'composed' if flight.options.compose else 'separate',
         'members': sc.m,
         'steps': sc.horizon.steps,
         'control_period_s': sc.flight.time_scale * sc.horizon.dt,

@@ -1,8 +1,10 @@
 """
-Offline closed loop of the kinematic team: x_i' = u_i with sampled feedback.
+Offline closed loop of the team with sampled feedback.
 
 On step k every member holds u_i = −(K_k[i] X_k + k_k[i]) for h_k = t_k+1 − t_k, so
-X_{k+1} = X_k + h_k U_k exactly (paper eq 8 with piecewise-constant controls). The gains
+X_{k+1} = X_k + h_k U_k exactly (paper eq 8 with piecewise-constant controls); with a
+``dynamics`` block or ``wind`` the team model of numerics/team_model.py moves the team
+(x' = A x + B u + w0 (+ w), exact step map), as the simulator node does. The gains
 may be dense (:class:`TeamGains`) or structured (numerics/structured.py): both give
 ``team_command(step, X)`` and ``member(i).command(step, X)``; structured gains are applied
 in their per-axis / modal coordinates, never as a dense (mn)² matrix. This
@@ -19,10 +21,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from team_control.numerics.dynamics import is_trivial
 from team_control.numerics.gains import Gains
 from team_control.numerics.safety_filter import FilterLog, TeamSafety
-from team_control.numerics.team_model import integrate_step
+from team_control.numerics.team_model import integrate_step, team_model, TeamModel
 from team_control.numerics.trajectory import Trajectory
+from team_control.numerics.wind import wind_of
 
 if TYPE_CHECKING:
     from team_control.numerics.plan import Plan
@@ -37,12 +41,14 @@ class ClosedLoop:
 
 
 def simulate_team(gains: Gains, starts: np.ndarray, names: tuple[str, ...],
-                  safety: TeamSafety | None = None, margin: float = 0.0) -> ClosedLoop:
+                  safety: TeamSafety | None = None, margin: float = 0.0,
+                  model: TeamModel | None = None) -> ClosedLoop:
     """
     Fly the team from ``starts`` (m, n) with ``gains`` (and ``safety``'s filters, if given).
 
     ``margin``: the pose age (plan time) the filters allow for; 0 (exact positions) is
     ``simulate`` and lockstep; a realtime controller allows for one control period.
+    ``model``: the backend that moves the team (None: x' = u, X + h U exactly).
     """
     m, n = gains.m, gains.n
     x = np.empty((gains.steps + 1, m * n))
@@ -59,7 +65,10 @@ def simulate_team(gains: Gains, starts: np.ndarray, names: tuple[str, ...],
             # the team product can differ in the last bit, and the filter is not smooth)
             lq = np.concatenate([member.command(step, x[step]) for member in members])
             u[step] = safety.team_command(step, x[step], lq, h[step], log, margin).ravel()
-        x[step + 1] = integrate_step(x[step], u[step], h[step])
+        if model is None:
+            x[step + 1] = integrate_step(x[step], u[step], h[step])
+        else:
+            x[step + 1] = model.step(u[step].reshape(m, n), float(h[step])).ravel()
     trajectory = Trajectory(t=gains.t.copy(), x=x.reshape(-1, m, n), u=u.reshape(-1, m, n),
                             names=tuple(names))
     return ClosedLoop(trajectory=trajectory, filter_log=log)
@@ -70,11 +79,16 @@ def simulate_plan(plan: Plan, margin: float = 0.0) -> ClosedLoop:
     Fly a plan offline as its scenario says (what ``team-control simulate`` runs).
 
     With every member's filter if ``safety.filter`` is ``barrier``, else the plain LQ;
-    ``margin`` as in :func:`simulate_team`.
+    ``margin`` as in :func:`simulate_team`; the team moved by ``flight.backend``.
     """
     sc = plan.scenario
     safety = TeamSafety.of_plan(plan) if sc.safety.enabled else None
-    return simulate_team(plan.gains, sc.starts, sc.names, safety, margin)
+    wind = wind_of(sc)
+    plain = sc.flight.backend == 'kinematic' and is_trivial(sc.dynamics) and wind is None
+    model = (None if plain else     # None: X + h U, bit for bit as without the blocks
+             team_model(sc.starts, sc.flight.backend, dynamics=sc.dynamics, wind=wind,
+                        t0=sc.horizon.t0, **sc.flight.backend_options(sc.horizon.t0)))
+    return simulate_team(plan.gains, sc.starts, sc.names, safety, margin, model)
 
 
 def simulate(gains: Gains, starts: np.ndarray, names: tuple[str, ...],

@@ -8,7 +8,18 @@ evaluated member by member on the piecewise-linear trajectory
 x_i(t_k + s) = x_i(t_k) + s u_i[k]. This is written from the paper's terms, not from
 the stacked W of the planner, so J = V(t0, X0) is an independent check of the gains.
 The control and cohesion terms are polynomials in s and integrated in closed form;
-the containment term by adaptive Gauss–Legendre split at the tube's breakpoints.
+the containment term by adaptive Gauss–Legendre split at the tube's breakpoints. Both
+are summed over the members before integrating (numerics/cost_sums.py: n × n sums per
+step, so J at m = 1 000 costs no m-sized quadrature).
+
+With member dynamics (``dynamics``, paper Case 3) the path between samples is the
+model's, x_i(t_k + s) = φ(s) x_i(t_k) + Γ(s) u_i[k] + δ_k(s) (numerics/dynamics.py): the
+containment term is integrated on it the same way (split at w0's knots too), and the
+cohesion term is Σ_k tr(C(h_k) Z_kᵀ L Z_k) with Z_k = [x(t_k), u_k] (m × 2n) and
+C(h) = ∫_0^h [φ, Γ]ᵀ[φ, Γ] ds from Van Loan's block exponential (the drift cancels in
+x_i − x_j). This is exact for a flight of the model. Under unknown wind the sampled
+states carry the wind's effect, but between samples J still follows the model's path
+from each x(t_k): the controllers' view, and what a bag of sampled poses allows.
 """
 
 from __future__ import annotations
@@ -17,9 +28,12 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from team_control.numerics.cost_sums import cohesion_sum, containment_sum
+from team_control.numerics.dynamics import is_trivial, LinearModel
 from team_control.numerics.quadrature import DEFAULT_ORDER, integrate_steps
 from team_control.numerics.trajectory import Trajectory
 from team_control.numerics.tube import Tube
+from team_control.scenario import Dynamics
 
 
 @dataclass(frozen=True)
@@ -42,43 +56,59 @@ class CostTerms:
 
 
 def team_cost(trajectory: Trajectory, tube: Tube, omega: float, betas: np.ndarray,
-              kappa: np.ndarray, targets: np.ndarray, order: int = DEFAULT_ORDER) -> CostTerms:
-    """J of ``trajectory`` against ``tube`` (plan units)."""
+              kappa: np.ndarray, targets: np.ndarray, order: int = DEFAULT_ORDER,
+              dynamics: Dynamics | None = None) -> CostTerms:
+    """J of ``trajectory`` against ``tube`` (plan units); ``dynamics``: the members' model."""
+    if not is_trivial(dynamics):
+        assert dynamics is not None
+        return _dynamic_cost(trajectory, tube, omega, betas, kappa, targets, order,
+                             LinearModel(dynamics))
     x, u = trajectory.x, trajectory.u
     h = np.diff(trajectory.t)
 
     control = omega * float(np.sum(h[:, None] * np.einsum('kin,kin->ki', u, u)))
 
+    # both summed over the members first: a few n × n sums per step (numerics/cost_sums.py)
+    containment = containment_sum(x, u, trajectory.t, tube, betas, order)
+    cohesion = cohesion_sum(x, u, h, kappa)
+
+    miss = x[-1] - targets
+    terminal = float(np.sum(miss * miss))
+    return CostTerms(control=control, containment=containment, cohesion=cohesion,
+                     terminal=terminal)
+
+
+def _dynamic_cost(trajectory: Trajectory, tube: Tube, omega: float, betas: np.ndarray,
+                  kappa: np.ndarray, targets: np.ndarray, order: int,
+                  model: LinearModel) -> CostTerms:
+    """J on the model's path x_i(t_k + s) = φ(s) x_i + Γ(s) u_i + δ_k(s) (module docstring)."""
+    x, u, grid = trajectory.x, trajectory.u, trajectory.t
+    h = np.diff(grid)
+    control = omega * float(np.sum(h[:, None] * np.einsum('kin,kin->ki', u, u)))
+
     def containment_integrand(t: np.ndarray, step: np.ndarray, s: np.ndarray) -> np.ndarray:
         q, Q = tube.evaluate(t)
-        d = x[step] + s[:, None, None] * u[step] - q[:, None, :]
+        phi, gam, delta = model.node_path(grid, t, step)
+        xs = (np.einsum('pab,pib->pia', phi, x[step]) + np.einsum('pab,pib->pia', gam, u[step])
+              + delta[:, None, :])
+        d = xs - q[:, None, :]
         solved = np.linalg.solve(Q, np.swapaxes(d, 1, 2))
         level: np.ndarray = np.einsum('jia,jai->ji', d, solved)
         return level
 
-    per_member = integrate_steps(containment_integrand, trajectory.t, tube.breakpoints,
-                                 order).sum(axis=0)
+    breaks = np.union1d(tube.breakpoints, model.breakpoints())
+    per_member = integrate_steps(containment_integrand, grid, breaks, order).sum(axis=0)
     containment = float(np.asarray(betas, dtype=float) @ per_member)
 
-    # Σ_{i<j} k_ij |d_ij(s)|² = tr(X(s)ᵀ L X(s)) with X(s) = x_k + s u_k on each step,
-    # integrated exactly: h x_kᵀLx_k + h² x_kᵀLu_k + h³/3 u_kᵀLu_k (L from k = (κ + κᵀ)/2)
     k = 0.5 * (np.asarray(kappa, dtype=float) + np.asarray(kappa, dtype=float).T)
     np.fill_diagonal(k, 0.0)
     L = np.diag(k.sum(axis=1)) - k
     cohesion = 0.0
     if np.any(k):
-        x0 = x[:-1]
-        steps, members, n = u.shape
-
-        def apply(a: np.ndarray) -> np.ndarray:    # L @ a[k] for every k, as one GEMM
-            flat = np.ascontiguousarray(a.transpose(1, 0, 2)).reshape(members, -1)
-            product: np.ndarray = (L @ flat).reshape(members, steps, n).transpose(1, 0, 2)
-            return product
-
-        Lx, Lu = apply(x0), apply(u)
-        cohesion = float(np.sum(h * np.einsum('kia,kia->k', x0, Lx))
-                         + np.sum(h ** 2 * np.einsum('kia,kia->k', x0, Lu))
-                         + np.sum(h ** 3 / 3.0 * np.einsum('kia,kia->k', u, Lu)))
+        Z = np.concatenate([x[:-1], u], axis=2)             # (steps, m, 2n)
+        LZ = np.einsum('ij,kja->kia', L, Z)
+        C = model.coupling_gram(h)                          # (steps, 2n, 2n)
+        cohesion = float(np.einsum('kia,kib,kab->', Z, LZ, C))
 
     miss = x[-1] - targets
     terminal = float(np.sum(miss * miss))

@@ -15,36 +15,47 @@ from team_control.numerics.cost import team_cost
 from team_control.numerics.safety_filter import FilterCounts
 from team_control.numerics.trajectory import Trajectory
 from team_control.numerics.tube import Tube
-from team_control.numerics.watch import closest_on_step, levels, pair_min
-from team_control.scenario import Scenario
+from team_control.numerics.watch import closest_over_steps, levels, model_of, path_points
+from team_control.scenario import Dynamics, Scenario
 
 
-def closest_approach(trajectory: Trajectory) -> tuple[float, tuple[int, int], float]:
+def closest_approach(trajectory: Trajectory, dynamics: Dynamics | None = None
+                     ) -> tuple[float, tuple[int, int], float]:
     """
     Minimum over time and pairs of |x_i − x_j| on the piecewise-linear paths.
 
-    Exact on every step (:func:`team_control.numerics.watch.closest_on_step`, the same
-    watch the simulator node keeps). Returns (distance, (i, j), t).
+    With ``dynamics`` (non-trivial) on the model's curved paths instead, certified to
+    :data:`team_control.numerics.watch.CURVED_TOL` (docs/math.md §6.1).
+
+    Exact on every step (:func:`team_control.numerics.watch.closest_over_steps`: the
+    watch the simulator node keeps, step by step, searched over all steps at once).
+    Returns (distance, (i, j), t).
     """
-    x, u, t = trajectory.x, trajectory.u, trajectory.t
-    best = (np.inf, (0, 0), float(t[0]))
-    for k in range(len(u)):
-        distance, i, j, s = closest_on_step(x[k], u[k], float(t[k + 1] - t[k]))
-        if distance < best[0]:
-            best = (distance, (i, j), float(t[k] + s))
-    distance, i, j = pair_min(x[-1])
-    if distance < best[0]:
-        best = (distance, (i, j), float(t[-1]))
-    return best
+    t = trajectory.t
+    distance, i, j, step, s = closest_over_steps(trajectory.x, trajectory.u, t,
+                                                 model_of(dynamics))
+    if not np.isfinite(distance):
+        return distance, (0, 0), float(t[0])
+    return distance, (i, j), float(t[step] + s) if step < len(t) - 1 else float(t[-1])
 
 
-def containment(trajectory: Trajectory, tube: Tube) -> tuple[np.ndarray, np.ndarray]:
-    """(x_i − q)ᵀQ⁻¹(x_i − q) at the grid times and step midpoints: (times, values (T, m))."""
+def containment(trajectory: Trajectory, tube: Tube, dynamics: Dynamics | None = None
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """
+    (x_i − q)ᵀQ⁻¹(x_i − q) at the grid times and step midpoints: (times, values (T, m)).
+
+    ``dynamics`` (non-trivial): the midpoints are on the model's path (watch.path_points).
+    """
     t = trajectory.t
     mid = 0.5 * (t[:-1] + t[1:])
     times = np.concatenate([t, mid])
-    x = np.concatenate([trajectory.x,
-                        trajectory.x[:-1] + 0.5 * np.diff(t)[:, None, None] * trajectory.u])
+    model = model_of(dynamics)
+    if model is None:
+        middle = trajectory.x[:-1] + 0.5 * np.diff(t)[:, None, None] * trajectory.u
+    else:
+        middle = path_points(model, t, trajectory.x[:-1], trajectory.u,
+                             np.arange(trajectory.steps), mid)
+    x = np.concatenate([trajectory.x, middle])
     order = np.argsort(times, kind='stable')
     times, x = times[order], x[order]
     q, Q = tube.evaluate(times)
@@ -72,17 +83,21 @@ def entry_times(levels: np.ndarray, times: np.ndarray) -> list[float | None]:
 
 def run_metrics(trajectory: Trajectory, tube: Tube, scenario: Scenario, predicted_cost: float,
                 method: str, plan_id: str | None = None,
-                filter_counts: FilterCounts | None = None) -> dict[str, Any]:
+                filter_counts: FilterCounts | None = None,
+                cost_inexact: str | None = None) -> dict[str, Any]:
     """
     Compute the metrics.json dictionary of one run (docs/interface.md §3, plus a few extra keys).
 
     ``filter_counts``: what the members' safety filters did (None: no filter ran, all 0).
+    ``cost_inexact``: why J is not the cost of the controls the members applied (a flight
+    whose controls could not be recovered exactly; None: it is), written as
+    ``closed_loop_cost_exact`` and ``closed_loop_cost_inexact_reason``.
     """
     cost = team_cost(trajectory, tube, scenario.omega, scenario.betas, scenario.kappa,
-                     scenario.targets)
+                     scenario.targets, dynamics=scenario.dynamics)
     terminal = trajectory.x[-1]
-    distance, pair, t_close = closest_approach(trajectory)
-    times, levels = containment(trajectory, tube)
+    distance, pair, t_close = closest_approach(trajectory, scenario.dynamics)
+    times, levels = containment(trajectory, tube, scenario.dynamics)
     worst_t, worst_i = np.unravel_index(np.argmax(levels), levels.shape)
     max_containment = float(levels[worst_t, worst_i])
     names = trajectory.names
@@ -95,6 +110,8 @@ def run_metrics(trajectory: Trajectory, tube: Tube, scenario: Scenario, predicte
         'predicted_cost': float(predicted_cost),
         'closed_loop_cost': cost.total,
         'cost_gap': cost.total - float(predicted_cost),
+        'closed_loop_cost_exact': cost_inexact is None,
+        'closed_loop_cost_inexact_reason': cost_inexact,
         'cost_terms': cost.to_dict(),
         'terminal_positions': terminal.tolist(),
         'terminal_error': np.linalg.norm(terminal - scenario.targets, axis=1).tolist(),

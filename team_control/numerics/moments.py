@@ -18,8 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from team_control.numerics.dynamics import LinearModel
 from team_control.numerics.quadrature import DEFAULT_ORDER, integrate_steps
 from team_control.numerics.tube import Tube
+from team_control.scenario import Dynamics
 
 
 @dataclass(frozen=True)
@@ -67,3 +69,62 @@ def tube_moments(tube: Tube, grid: np.ndarray, order: int = DEFAULT_ORDER) -> Tu
     k = 3 * n * n
     return TubeMoments(h=np.diff(grid), Qinv=flat[:, :k].reshape(-1, 3, n, n),
                        Qinv_q=flat[:, k:k + 2 * n].reshape(-1, 2, n), qQq=flat[:, -1])
+
+
+@dataclass(frozen=True)
+class DynamicMoments:
+    """
+    Per-step weights of the exact sampled-data problem with member dynamics (docs/math.md §6).
+
+    With u held on step k, x_i(t_k + s) = E_k(s) [x_i; u_i; 1] where
+    E_k(s) = [φ(s), Γ(s), δ_k(s)] (numerics/dynamics.py), so every tube term of the stage
+    cost is a quadratic form in (x_i, u_i, 1) weighted by
+
+        gram[k] = ∫_0^h F(s)ᵀ Q⁻¹(t_k + s) F(s) ds,   F(s) = [φ(s), Γ(s), δ_k(s), q(t_k + s)],
+
+    a (2n + 2) × (2n + 2) matrix: its blocks are ∫φᵀQ⁻¹φ, ∫φᵀQ⁻¹Γ, ∫ΓᵀQ⁻¹Γ, the drift's
+    ∫φᵀQ⁻¹δ, ∫ΓᵀQ⁻¹δ, ∫δᵀQ⁻¹δ, the centre's ∫φᵀQ⁻¹q, ∫ΓᵀQ⁻¹q, ∫δᵀQ⁻¹q and ∫qᵀQ⁻¹q.
+    (With A = 0, B = I, w0 = 0 they are the moments ∫ s^j Q⁻¹ of :class:`TubeMoments`.)
+    ``phi``, ``gamma`` (steps, n, n) and ``drift`` (steps, n) are the step map
+    x_{k+1} = φ x_k + Γ u_k + δ_k; ``coupling`` (steps, 2n, 2n) is
+    ∫_0^h [φ, Γ]ᵀ[φ, Γ] ds, the weight of the Λ ⊗ I_n term (Van Loan).
+    """
+
+    h: np.ndarray
+    gram: np.ndarray
+    phi: np.ndarray
+    gamma: np.ndarray
+    drift: np.ndarray
+    coupling: np.ndarray
+
+
+def dynamic_moments(tube: Tube, grid: np.ndarray, dynamics: Dynamics,
+                    order: int = DEFAULT_ORDER) -> DynamicMoments:
+    """
+    Weights of every step of ``grid`` for members x' = A x + B u + w0(t) (see the class).
+
+    The tube terms by adaptive Gauss–Legendre (numerics/quadrature.py) split at the
+    tube's breakpoints and w0's knots, with φ, Γ, δ at every node from one block
+    exponential (exact to rounding, like :func:`tube_moments`).
+    """
+    model = LinearModel(dynamics)
+    n = tube.dimension
+    grid = np.asarray(grid, dtype=float)
+
+    def integrand(t: np.ndarray, step: np.ndarray, s: np.ndarray) -> np.ndarray:
+        q, Q = tube.evaluate(t)
+        Qinv = np.linalg.inv(Q)
+        Qinv = 0.5 * (Qinv + np.swapaxes(Qinv, 1, 2))
+        phi, gam, delta = model.node_path(grid, t, step)
+        F = np.concatenate([phi, gam, delta[:, :, None], q[:, :, None]], axis=2)
+        values: np.ndarray = np.einsum('pai,pab,pbj->pij', F, Qinv, F).reshape(len(t), -1)
+        return values
+
+    breaks = np.union1d(tube.breakpoints, model.breakpoints())
+    size = 2 * n + 2
+    gram = integrate_steps(integrand, grid, breaks, order).reshape(-1, size, size)
+    gram = 0.5 * (gram + np.swapaxes(gram, 1, 2))
+    h = np.diff(grid)
+    phi, gamma = model.step_maps(h)
+    return DynamicMoments(h=h, gram=gram, phi=phi, gamma=gamma, drift=model.drifts(grid),
+                          coupling=model.coupling_gram(h))

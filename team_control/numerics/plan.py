@@ -16,15 +16,16 @@ import json
 import numpy as np
 
 from team_control.errors import BadInput
+from team_control.numerics.dynamics import is_trivial
 from team_control.numerics.euler import solve_euler
 from team_control.numerics.gains import Gains
-from team_control.numerics.moments import tube_moments, tube_points
-from team_control.numerics.sampled import Progress
+from team_control.numerics.moments import dynamic_moments, tube_moments, tube_points
+from team_control.numerics.sampled import Progress, solve_sampled_dynamics
 from team_control.numerics.structured import detect_structure, solve_structured, Structure
 from team_control.numerics.team_lq import TeamLQ
 from team_control.numerics.tube import build_tube, Tube
 from team_control.numerics.tube_report import tube_report, TubeReport
-from team_control.scenario import Scenario
+from team_control.scenario import Scenario, uniform_kappa_value
 
 
 @dataclass(frozen=True)
@@ -68,10 +69,14 @@ def _plain(value: object) -> object:
     JSON-able form of scenario values (arrays to nested lists, exact float repr).
 
     Large arrays become the SHA-256 of their float64 bytes (κ at m = 10 000 has 10⁸
-    entries); ``planner_path: auto`` is left out, so the ids of plans from files
-    without the option are unchanged.
+    entries), a large uniform κ held in O(m) (``kappa: {uniform: ..}``) its shape and
+    value; ``planner_path: auto`` and absent ``dynamics`` / ``wind`` blocks are left out,
+    so the ids of plans from files without them are unchanged.
     """
     if isinstance(value, np.ndarray):
+        uniform = uniform_kappa_value(value, dense=False) if value.size > LARGE_ARRAY else None
+        if uniform is not None:   # kappa: {uniform: ..} held in O(m): its value, not 10⁸ bytes
+            return {'shape': list(value.shape), 'uniform': uniform}
         if value.size > LARGE_ARRAY:
             data = np.ascontiguousarray(value, dtype=np.float64)
             return {'shape': list(value.shape), 'sha256': hashlib.sha256(data.data).hexdigest()}
@@ -79,7 +84,8 @@ def _plain(value: object) -> object:
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
         return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)
                 if f.name != 'source'
-                and not (f.name == 'planner_path' and getattr(value, f.name) == 'auto')}
+                and not (f.name == 'planner_path' and getattr(value, f.name) == 'auto')
+                and not (f.name in ('dynamics', 'wind') and getattr(value, f.name) is None)}
     if isinstance(value, (list, tuple)):
         return [_plain(v) for v in value]
     return value
@@ -114,10 +120,22 @@ def make_plan(scenario: Scenario, method: str | None = None,
         raise BadInput("ellipsoid: the tube's shape Q(t) is not positive definite at "
                        f't = {shape.time:.6g} (smallest eigenvalue {shape.value:.3g}); the '
                        'team cost needs Q(t) ≻ 0 on the whole horizon')
-    if method == 'exact':
+    dynamics = scenario.dynamics
+    gains: Gains
+    if method == 'exact' and not is_trivial(dynamics):
+        assert dynamics is not None
+        # Case 3 (docs/math.md §6): the dense exact recursion with the step map and weights
+        # of x' = A x + B u + w0
+        structure = detect_structure(scenario, None, method, scenario.planner_path)
+        gains = solve_sampled_dynamics(TeamLQ.from_scenario(scenario),
+                                       dynamic_moments(tube, grid, dynamics), grid, progress)
+    elif method == 'exact':
         moments = tube_moments(tube, grid)
         structure = detect_structure(scenario, moments, method, scenario.planner_path)
         gains = solve_structured(structure, scenario, moments, grid, progress)
+    elif method == 'euler' and not is_trivial(dynamics):
+        raise BadInput("method: euler does not model dynamics (it integrates x' = u); use "
+                       'method exact with a dynamics block')
     elif method == 'euler':
         structure = detect_structure(scenario, None, method, scenario.planner_path)
         gains = solve_euler(TeamLQ.from_scenario(scenario), tube_points(tube, grid), progress)

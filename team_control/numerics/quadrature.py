@@ -8,7 +8,12 @@ nearest complex singularity: Q⁻¹(t) has poles where Q(t) would become singula
 a waypoint tube whose shape changes a lot between close knots has such poles near the
 real axis. So a step is first split at the tube's breakpoints (knots, where the
 integrand is not smooth), then every piece is halved until the rule on the piece and
-the rule on its two halves agree to ``rtol`` — exact to rounding everywhere.
+the rule on its two halves agree to ``rtol`` of the larger of the piece's integral and
+FLOOR times the largest first-level piece's — exact to rounding everywhere. The floor
+matters where an integrand is nothing but rounding noise relative to itself (a sum with
+cancellation, e.g. the cohesion Σκ|x_i − x_j|² of members 1e-8 apart): a purely relative
+test never accepts it, and halving every piece to ``max_depth`` levels would take 2³⁰ of
+them; its pieces change no sum of these integrals beyond rounding.
 """
 
 from __future__ import annotations
@@ -25,6 +30,12 @@ DEFAULT_RTOL = 1e-12
 
 Not smaller: a node's position is rounded to ε·|t|, which for a steep integrand on a
 short piece far from t = 0 limits any rule to about ε·|t|·|f'/f| ~ 1e-13."""
+
+FLOOR = 1e-3
+"""Pieces are judged relative to at least FLOOR × the largest first-level piece's integral."""
+
+MAX_PIECES = 100_000
+"""More pieces than this (and than 64 per first-level piece) left unsettled: give up."""
 
 Integrand = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 """f(t, step, s) → values with first axis over the points: plan time t, the step each
@@ -47,8 +58,10 @@ def integrate_steps(f: Integrand, grid: np.ndarray, breakpoints: np.ndarray = np
     inner = inner[(inner > grid[0]) & (inner < grid[-1])]
     edges = np.union1d(grid, inner)
     a, b = edges[:-1], edges[1:]
+    budget = max(MAX_PIECES, 64 * len(a))
     step = np.searchsorted(grid, a, side='right') - 1
     out = None
+    floor = None
     for _ in range(max_depth):
         mid = 0.5 * (a + b)
         nodes, weights = _rule(np.concatenate([a, a, mid]), np.concatenate([b, mid, b]), order)
@@ -62,11 +75,15 @@ def integrate_steps(f: Integrand, grid: np.ndarray, breakpoints: np.ndarray = np
             out = np.zeros((len(grid) - 1,) + whole.shape[1:])
         flat_err = np.abs(whole - halves).reshape(pieces, -1).max(axis=1)
         flat_size = np.abs(halves).reshape(pieces, -1).max(axis=1)
-        done = flat_err <= rtol * flat_size
+        if floor is None:
+            floor = FLOOR * float(flat_size.max(initial=0.0))
+        done = flat_err <= rtol * np.maximum(flat_size, floor)
         np.add.at(out, step[done], halves[done])
         if done.all():
             return out
         a, b, step = a[~done], b[~done], step[~done]
+        if 2 * len(a) > budget:     # never settling: say so instead of halving on
+            break
         a, b, step = (np.concatenate([a, 0.5 * (a + b)]), np.concatenate([0.5 * (a + b), b]),
                       np.concatenate([step, step]))
     raise ArithmeticError(f'quadrature did not converge on {len(a)} pieces '

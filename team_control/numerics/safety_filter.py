@@ -73,12 +73,12 @@ import math
 import time
 from typing import TYPE_CHECKING
 
-import clarabel
 import daqp
 import numpy as np
-from scipy import sparse
 
 if TYPE_CHECKING:
+    from scipy import sparse
+
     from team_control.numerics.plan import Plan
     from team_control.numerics.tube import Tube
     from team_control.scenario import Scenario
@@ -125,8 +125,12 @@ def _csc(M: np.ndarray) -> sparse.csc_matrix:
     Return ``scipy.sparse.csc_matrix(M)`` of a dense matrix, built directly.
 
     The same data, row indices (int32, sorted in each column) and column pointers as
-    scipy's own conversion, in a quarter of its time.
+    scipy's own conversion, in a quarter of its time. scipy (like clarabel) is imported
+    on the first fallback to the conic solver: a controller that never needs it starts
+    faster.
     """
+    from scipy import sparse
+
     MT = M.T
     cols, rows = np.nonzero(MT)
     indptr = np.zeros(M.shape[1] + 1, dtype=np.int32)
@@ -134,8 +138,8 @@ def _csc(M: np.ndarray) -> sparse.csc_matrix:
     return sparse.csc_matrix((MT[cols, rows], rows.astype(np.int32), indptr), shape=M.shape)
 
 
-_UPPER_EYE = {n: _csc(np.triu(np.eye(n))) for n in (1, 2, 3)}
-"""The conic problem's P for H = I (clarabel only reads it)."""
+_UPPER_EYE: dict[int, sparse.csc_matrix] = {}
+"""The conic problem's P for H = I (clarabel only reads it), by n; built on first use."""
 
 
 def _finite(u: np.ndarray) -> bool:
@@ -661,6 +665,8 @@ class SafetyFilter:
         For steps the cutting planes did not settle within MAX_ROUNDS. Returns (u or None,
         solver status).
         """
+        import clarabel     # and scipy.sparse with it: only when the planes did not settle
+
         n = len(x)
         rows = [A, np.zeros((1, n)), -np.eye(n)]
         rhs = [b, np.array([self.r]), np.zeros(n)]
@@ -681,7 +687,12 @@ class SafetyFilter:
             rows, rhs, cones = rows[1:], rhs[1:], cones[1:]
         settings = clarabel.DefaultSettings()
         settings.verbose = False
-        P = _UPPER_EYE[n] if H is _EYE.get(n) else _csc(np.triu(H))
+        if H is _EYE.get(n):
+            if n not in _UPPER_EYE:
+                _UPPER_EYE[n] = _csc(np.triu(np.eye(n)))
+            P = _UPPER_EYE[n]
+        else:
+            P = _csc(np.triu(H))
         solver = clarabel.DefaultSolver(P, f, _csc(np.concatenate(rows)), np.concatenate(rhs),
                                         cones, settings)
         result = solver.solve()

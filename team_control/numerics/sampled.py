@@ -39,7 +39,7 @@ from scipy.linalg import blas, lapack
 from team_control.errors import IllPosedError
 from team_control.numerics.blas_threads import SingleThreaded
 from team_control.numerics.gains import TeamGains
-from team_control.numerics.moments import TubeMoments
+from team_control.numerics.moments import DynamicMoments, TubeMoments
 from team_control.numerics.team_lq import TeamLQ
 
 Progress = Callable[[int, int], None]
@@ -170,3 +170,85 @@ def solve_sampled(lq: TeamLQ, moments: TubeMoments, t: np.ndarray,
         raise IllPosedError(t[0], detail='non-finite value function')
     return TeamGains(t=np.asarray(t, dtype=float), m=m, n=n, K=K, k=kvec,
                      P0=np.ascontiguousarray(Phi), p0=phi, r0=rho, method='exact')
+
+
+def solve_sampled_dynamics(lq: TeamLQ, moments: DynamicMoments, t: np.ndarray,
+                           progress: Progress | None = None) -> TeamGains:
+    """
+    Gains of the exact sampled-data optimum for members x' = A x + B u + w0 (docs/math.md §6).
+
+    Step map X_{k+1} = F X_k + G U_k + d_k (F = I_m ⊗ φ, G = I_m ⊗ Γ, d_k = 1_m ⊗ δ_k) and the
+    stage cost [X; U]ᵀ[[Sxx, Sxu], [Sxuᵀ, Suu]][X; U] + 2 wxᵀX + 2 wuᵀU + c0 from the
+    moments (member i's blocks β_i ∫E_zᵀQ⁻¹E_z, its linear terms β_i ∫E_zᵀQ⁻¹δ − γ_i ∫E_zᵀQ⁻¹q,
+    minus Λ ⊗ ∫E_zᵀE_z for the cohesion; the drift cancels in Λ ⊗ I since Λ1 = 0 for the
+    team's Laplacian). With V_{k+1}(X) = XᵀΠX + 2πᵀX + ρ:
+
+        H   = Suu + GᵀΠG                 (must be ≻ 0, else the cost is unbounded below)
+        S   = Sxuᵀ + GᵀΠF,   e = Πd + π,   g = wu + Gᵀe
+        K_k = H⁻¹S,   k_k = H⁻¹g,   U_k = −(K_k X_k + k_k),
+        P_k = Sxx + FᵀΠF − SᵀK_k,
+        p_k = wx + Fᵀe − K_kᵀg,
+        r_k = c0 + dᵀΠd + 2πᵀd + ρ − gᵀk_k,
+
+    from P_N = I, p_N = −M̄, r_N = |M̄|². With A = 0, B = I, w0 = 0 this is
+    :func:`solve_sampled` (which the planner keeps for that case).
+    """
+    m, n = lq.m, lq.n
+    size = m * n
+    steps = len(t) - 1
+    X, U, D, Qc = slice(0, n), slice(n, 2 * n), 2 * n, 2 * n + 1
+    beta = lq.beta[:, None, None]
+    pull = lq.pull[:, None]
+    coupling = np.asarray(lq.coupling, dtype=float)
+    eye = np.eye(m)
+    K = np.empty((steps, size, size))
+    kvec = np.empty((steps, size))
+    Pi = np.eye(size)
+    pi = -np.ravel(lq.target).astype(float)
+    rho = float(pi @ pi)
+    every = max(1, steps // 100)
+    for step in range(steps - 1, -1, -1):
+        h = float(moments.h[step])
+        gram = moments.gram[step]
+        C = moments.coupling[step]
+        F = np.kron(eye, moments.phi[step])
+        G = np.kron(eye, moments.gamma[step])
+        d = np.tile(moments.drift[step], m)
+
+        Sxx = -np.kron(coupling, C[X, X])
+        Sxu = -np.kron(coupling, C[X, U])
+        Suu = lq.omega * h * np.eye(size) - np.kron(coupling, C[U, U])
+        diagonal_blocks(Sxx, m, n)[...] += beta * gram[X, X]
+        diagonal_blocks(Sxu, m, n)[...] += beta * gram[X, U]
+        diagonal_blocks(Suu, m, n)[...] += beta * gram[U, U]
+        wx = (beta[:, :, 0] * gram[X, D] - pull * gram[X, Qc]).ravel()
+        wu = (beta[:, :, 0] * gram[U, D] - pull * gram[U, Qc]).ravel()
+        c0 = (float(lq.beta.sum()) * gram[D, D] - 2.0 * float(lq.pull.sum()) * gram[D, Qc]
+              + lq.constant_weight * gram[Qc, Qc])
+
+        PiF = Pi @ F
+        PiG = Pi @ G
+        H = Suu + G.T @ PiG
+        S = Sxu.T + G.T @ PiF
+        e = Pi @ d + pi
+        g = wu + G.T @ e
+        with SingleThreaded():
+            chol, info = lapack.dpotrf(0.5 * (H + H.T), lower=1, clean=1)
+        if info != 0:
+            raise IllPosedError(t[step],
+                                detail=f'stage matrix H_k not positive definite at step {step}')
+        Kk = lapack.dpotrs(chol, S, lower=1)[0]
+        kk = lapack.dpotrs(chol, g, lower=1)[0]
+        K[step] = Kk
+        kvec[step] = kk
+        P_next = Sxx + F.T @ PiF - S.T @ Kk
+        rho = float(c0 + d @ (Pi @ d) + 2.0 * pi @ d + rho - g @ kk)
+        pi = wx + F.T @ e - Kk.T @ g
+        Pi = 0.5 * (P_next + P_next.T)
+        if progress is not None and (steps - step) % every == 0:
+            progress(steps - step, steps)
+
+    if not (np.all(np.isfinite(Pi)) and np.all(np.isfinite(pi))):
+        raise IllPosedError(t[0], detail='non-finite value function')
+    return TeamGains(t=np.asarray(t, dtype=float), m=m, n=n, K=K, k=kvec,
+                     P0=np.ascontiguousarray(Pi), p0=pi, r0=rho, method='exact')

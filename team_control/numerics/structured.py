@@ -58,9 +58,11 @@ import numpy as np
 from team_control.errors import BadInput, IllPosedError
 from team_control.numerics.gains import Gains, TeamGains
 from team_control.numerics.moments import TubeMoments
-from team_control.numerics.sampled import Progress, solve_sampled
 from team_control.numerics.team_lq import laplacian, TeamLQ
-from team_control.scenario import Scenario
+from team_control.scenario import Scenario, uniform_kappa_value
+
+if TYPE_CHECKING:   # solve_sampled (scipy) is imported where it runs: controllers need none
+    from team_control.numerics.sampled import Progress
 
 PATHS = ('auto', 'dense', 'per_axis', 'modal', 'per_axis_modal', 'uniform')
 """Planner paths (``planner_path`` in a scenario; ``auto`` picks the cheapest exact one)."""
@@ -123,12 +125,7 @@ def principal_axes(moments: TubeMoments) -> tuple[np.ndarray, float]:
 
 def uniform_kappa(kappa: np.ndarray) -> bool:
     """Return True when every off-diagonal κ_ij is one and the same number (exactly)."""
-    m = kappa.shape[0]
-    if m < 2:
-        return False
-    v = kappa[0, 1]
-    differ = int(np.count_nonzero(kappa != v))
-    return differ == (m if v != 0 else 0) and not np.any(np.diagonal(kappa))
+    return uniform_kappa_value(kappa) is not None
 
 
 def detect_structure(scenario: Scenario, moments: TubeMoments | None, method: str,
@@ -144,6 +141,14 @@ def detect_structure(scenario: Scenario, moments: TubeMoments | None, method: st
     betas = scenario.betas
     equal = bool(np.all(betas == betas[0]))
     uniform = equal and uniform_kappa(scenario.kappa)
+    dynamics = getattr(scenario, 'dynamics', None)
+    if dynamics is not None and not dynamics.trivial:
+        # the structured recursions solve x' = u only; Case 3 (A, B, w0) plans dense
+        if forced not in ('auto', 'dense'):
+            raise BadInput(f'planner_path: {forced} is not available with dynamics (A ≠ 0, '
+                           'B ≠ I or w0 ≠ 0: only the dense path solves Case 3)')
+        return Structure('dense', 'dynamics: A ≠ 0, B ≠ I or w0 ≠ 0 → dense (the structured '
+                         "paths solve x' = u only)", None, float('nan'), equal, uniform)
     if method != 'exact' or moments is None:
         if forced not in ('auto', 'dense'):
             raise BadInput(f'planner_path: {forced} needs method exact (the {method} method '
@@ -234,13 +239,19 @@ def solve_blocks(omega: float, t: np.ndarray, h: np.ndarray, A: np.ndarray, a: n
         G = al * Ak[2] - (hk ** 3 / 3.0) * lm + hk * hk * Phi + (omega * hk) * eye
         S = W1 + hk * Phi
         g = -gm * ak[1][..., None] + hk * phi
-        try:
-            np.linalg.cholesky(G)
-        except np.linalg.LinAlgError:
-            raise IllPosedError(t[step], detail='stage matrix G_k not positive definite at '
-                                f'step {step}') from None
-        sol = np.linalg.solve(G, np.concatenate([S, g], axis=2))
-        Kk, kk = sol[..., :d], sol[..., d:]
+        if d == 1:   # scalar blocks (per_axis_modal): G > 0 is Cholesky, the solve a division
+            if not np.all(G > 0):
+                raise IllPosedError(t[step], detail='stage matrix G_k not positive definite '
+                                    f'at step {step}')
+            Kk, kk = S / G, g / G
+        else:
+            try:
+                np.linalg.cholesky(G)
+            except np.linalg.LinAlgError:
+                raise IllPosedError(t[step], detail='stage matrix G_k not positive definite at '
+                                    f'step {step}') from None
+            sol = np.linalg.solve(G, np.concatenate([S, g], axis=2))
+            Kk, kk = sol[..., :d], sol[..., d:]
         K[step] = Kk
         kvec[step] = kk
         rho -= np.einsum('bdi,bdj->ij', g, kk)
@@ -764,6 +775,8 @@ def solve_per_axis(scenario: Scenario, moments: TubeMoments, t: np.ndarray, R: n
     Axis l: W_l = diag(β) ∫ s^j/a_l − L_κ ∫ s^j, w_l = −β (RᵀQ⁻¹q)_l, target (M̄ R)_l;
     qᵀQ⁻¹q (the constant) is carried by axis 0.
     """
+    from team_control.numerics.sampled import solve_sampled
+
     lq = TeamLQ.from_scenario(scenario)
     n = scenario.dimension
     A, a = _rotated(moments, R)
@@ -852,6 +865,8 @@ def solve_uniform(scenario: Scenario, moments: TubeMoments, t: np.ndarray,
 def solve_structured(structure: Structure, scenario: Scenario, moments: TubeMoments,
                      t: np.ndarray, progress: Progress | None = None) -> Gains:
     """Gains of ``scenario`` on the path ``structure`` chose (dense: solve_sampled)."""
+    from team_control.numerics.sampled import solve_sampled
+
     path = structure.path
     if path == 'dense':
         return solve_sampled(TeamLQ.from_scenario(scenario), moments, t, progress)

@@ -123,6 +123,7 @@ import numpy as np
 from team_control.errors import BadInput
 from team_control.numerics.tube import Tube, WaypointTube
 from team_control.numerics.tube_report import checks_by_name
+from team_control.numerics.watch import pair_min
 from team_control.scenario import OptimalTubeSpec, Scenario
 
 
@@ -764,11 +765,7 @@ def _start_checks(scenario: Scenario, tube: Tube, barrier: bool) -> tuple[FitChe
     i: int | np.intp
     j: int | np.intp
     if m > 1:
-        dist = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=2)
-        dist[np.diag_indices(m)] = np.inf
-        i, j = np.unravel_index(int(np.argmin(dist)), dist.shape)
-        i, j = min(i, j), max(i, j)
-        closest = float(dist[i, j])
+        closest, i, j = pair_min(x)   # the first closest pair (i < j); k-d tree for large m
         ok = bool(closest >= gamma * (1.0 - ROUNDING))
         pair = f'{names[i]}, {names[j]}'
     else:

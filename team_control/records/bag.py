@@ -13,11 +13,20 @@ Uses the rosbags library only; never imports rclpy, so ``team-control report BAG
   without it);
 * the trajectory in plan units: ``x[k, i]`` is the position of /<member_i>/pose stamped
   S + τ_k (stamp → step as ``Units.step_of_ns`` of :mod:`team_control.contract.units`),
-  ``u[k] = (x[k+1] − x[k]) / h_k``, the velocity actually flown (in lockstep the
-  command, to rounding). Poses stamped off the grid (a real UAV's driver publishes at its
-  own rate and clock) are resampled: x[k, i] is the linear interpolation of the member's
-  poses at S + τ_k, for the steps within its first and last pose (``pose_timing:
-  'resampled'``);
+  and ``u[k]`` the controls the members applied on step k (:attr:`FlightBag.controls`
+  says how they were found, :func:`_applied_controls`): for x' = u (the kinematic
+  backend without ``dynamics`` or ``wind``) ``u[k] = (x[k+1] − x[k]) / h_k``, the
+  velocity actually flown (in lockstep the command, to rounding); otherwise, in lockstep,
+  the /<member>/cmd_vel of step k (what the simulator applied: the first valid command
+  stamped τ_k; with the safety filter the filtered one), and in realtime (the simulator
+  holds the last command, zero after its timeout) u recovered from the poses by the
+  exact step map X_{k+1} = F X_k + G U_k + d_k (docs/math.md §6), U_k = G⁺(X_{k+1} −
+  F X_k − d_k). That is exact only with G invertible (B invertible), no unknown wind and
+  the kinematic backend; otherwise :attr:`FlightBag.cost_inexact` says why, and the
+  metrics say ``closed_loop_cost_exact: false``. Poses stamped off the grid (a real
+  UAV's driver publishes at its own rate and clock) are resampled: x[k, i] is the
+  linear interpolation of the member's poses at S + τ_k, for the steps within its first
+  and last pose (``pose_timing: 'resampled'``);
 * the last key/values of the simulator's /diagnostics status, and of every member's
   controller status (name ``…: controller``, hardware id = the member) of the plan
   flown;
@@ -50,14 +59,15 @@ import numpy as np
 from team_control.contract.bag_keys import (CUSTOM_MISSING, CUSTOM_MODE, CUSTOM_SCENARIO,
                                             CUSTOM_VERSION, METADATA)
 from team_control.contract.cdr import decode, header_stamp_ns, pose_array_positions
-from team_control.contract.names import (DIAGNOSTICS, FLIGHT_START, nominal_topic, pose_topic,
-                                         TEAM_POSES, TUBE)
+from team_control.contract.names import (cmd_topic, DIAGNOSTICS, FLIGHT_START, nominal_topic,
+                                         pose_topic, TEAM_POSES, TUBE, WORLD_FRAME)
 from team_control.contract.units import Units
 from team_control.errors import FlightBagError
+from team_control.numerics.dynamics import is_trivial, LinearModel
 from team_control.numerics.safety_filter import FilterCounts
 from team_control.numerics.trajectory import Trajectory
 from team_control.numerics.tube import Tube
-from team_control.scenario import Scenario
+from team_control.scenario import Dynamics, Scenario
 import yaml
 
 
@@ -89,6 +99,11 @@ class FlightBag:
     """What the recorder found missing at close: topic → runs [first, last] of steps."""
     pose_timing: str = 'grid'
     """'grid': every pose stamped on a step; 'resampled': interpolated at the steps."""
+    controls: str = 'poses'
+    """How ``trajectory.u`` was found: 'poses' (Δx/h, x' = u), 'cmd_vel' (lockstep: the
+    commands applied) or 'step map' (recovered from the poses by the model's step map)."""
+    cost_inexact: str | None = None
+    """Why J of this flight is not the cost of the controls applied (None: it is)."""
 
 
 def is_bag(path: Path) -> bool:
@@ -152,6 +167,9 @@ def read_flight(bag_path: str | Path) -> FlightBag:
     pose_topics = {pose_topic(name): i for i, name in enumerate(names)}
 
     nominal_topics = {nominal_topic(name): i for i, name in enumerate(names)}
+    # the commands, where the poses do not give the controls (x' = u does not hold)
+    cmd_topics = {} if _plain(scenario) else {cmd_topic(name): i for i, name in enumerate(names)}
+    commanded: list[list[tuple[int, np.ndarray]]] = [[] for _ in names]
     samples: list[list[tuple[int, np.ndarray]]] = [[] for _ in names]
     nominal_ns: list[list[int]] = [[] for _ in names]
     starts: list[tuple[str, int]] = []
@@ -163,13 +181,17 @@ def read_flight(bag_path: str | Path) -> FlightBag:
         # the members' own pose topics when recorded; else (poses:=team) /team/poses
         team = not any(topic in counts for topic in pose_topics)
         wanted = ({TUBE, DIAGNOSTICS, FLIGHT_START} | ({TEAM_POSES} if team else set(pose_topics))
-                  | set(nominal_topics))
+                  | set(nominal_topics) | set(cmd_topics))
         connections = [c for c in reader.connections if c.topic in wanted]
         for connection, _, raw in reader.messages(connections=connections):
             topic = connection.topic
             member = pose_topics.get(topic)
             if topic in nominal_topics:
                 nominal_ns[nominal_topics[topic]].append(header_stamp_ns(raw))
+            elif topic in cmd_topics:
+                command = _command(units, raw)
+                if command is not None:
+                    commanded[cmd_topics[topic]].append(command)
             elif member is not None:
                 msg = decode(raw, connection.msgtype)
                 samples[member].append((header_stamp_ns(raw), units.position(msg.pose)))
@@ -203,6 +225,15 @@ def read_flight(bag_path: str | Path) -> FlightBag:
         trajectory, problem = _trajectory(scenario, positions)
     except FlightBagError as error:
         raise FlightBagError(f'{path}: {error}') from None
+    controls, inexact = 'poses', None
+    if cmd_topics:
+        by_step: list[dict[int, np.ndarray]] = [{} for _ in names]
+        for got, steps_of in zip(commanded, by_step):
+            for stamp, u in got:      # the first valid command of a step (as the simulator)
+                steps_of.setdefault(units.step_of_ns(stamp - start_ns), u)
+        u, controls, inexact = _applied_controls(scenario, custom.get(CUSTOM_MODE), trajectory,
+                                                 by_step)
+        trajectory = Trajectory(t=trajectory.t, x=trajectory.x, u=u, names=trajectory.names)
     plan_id = info.plan_id if info is not None else None
     predicted = info.predicted_cost if info is not None else None
     filter_counts = active = None
@@ -221,7 +252,105 @@ def read_flight(bag_path: str | Path) -> FlightBag:
                      message_counts=counts, controllers=controllers,
                      filter_counts=filter_counts, filter_active=active, start_ns=start_ns,
                      missing=_missing(custom),
-                     pose_timing=timing)
+                     pose_timing=timing, controls=controls, cost_inexact=inexact)
+
+
+def _windy(scenario: Scenario) -> bool:
+    """Tell whether the scenario has unknown wind (gusts of some intensity, or a field)."""
+    wind = scenario.wind
+    return wind is not None and (wind.field is not None or (
+        wind.gusts is not None and wind.gusts.intensity > 0))
+
+
+def _plain(scenario: Scenario) -> bool:
+    """Tell whether the members are x' = u exactly (kinematic, no dynamics, no unknown wind)."""
+    return (scenario.flight.backend == 'kinematic' and is_trivial(scenario.dynamics)
+            and not _windy(scenario))
+
+
+def _command(units: Units, raw: bytes) -> tuple[int, np.ndarray] | None:
+    """Return (stamp ns, u) of a /<member>/cmd_vel the simulator would apply (else None)."""
+    from team_control.contract.cdr import twist_stamped_linear
+
+    try:
+        stamp_ns, frame, linear = twist_stamped_linear(raw)
+    except (ValueError, UnicodeDecodeError):
+        return None
+    u = units.control_of(linear)      # the simulator's own conversion: the same bits
+    return (stamp_ns, u) if frame == WORLD_FRAME and np.all(np.isfinite(u)) else None
+
+
+def _applied_controls(scenario: Scenario, mode: str | None, trajectory: Trajectory,
+                      commands: list[dict[int, np.ndarray]]
+                      ) -> tuple[np.ndarray, str, str | None]:
+    """
+    Return (u, how, why not exact) of a flight whose members are not x' = u.
+
+    ``commands``: per member, step → the first valid /<member>/cmd_vel stamped on it.
+    Lockstep: the simulator applied exactly these, so u is them ('cmd_vel', exact). Else
+    (realtime, external, or a lockstep bag missing a command) u is recovered from the
+    poses by the step map (:func:`recover_controls`), exact only as it says.
+    """
+    steps = trajectory.steps
+    lost = None
+    if mode == 'lockstep':
+        lost = next(((name, k) for k in range(steps)
+                     for name, got in zip(scenario.names, commands) if k not in got), None)
+        if lost is None:
+            u = np.array([[got[k] for got in commands] for k in range(steps)])
+            return u.reshape(trajectory.u.shape), 'cmd_vel', None
+    u, why = recover_controls(scenario, trajectory.t, trajectory.x)
+    if why is not None:
+        if lost is not None:
+            why = (f'lockstep bag without /{lost[0]}/cmd_vel for step {lost[1]}, so the '
+                   f'controls come from the poses, and {why}')
+        elif mode == 'realtime':
+            why = ('realtime: the simulator holds the last command (zero after its timeout), '
+                   'so /<member>/cmd_vel is not what it applied; the controls come from the '
+                   f'poses, and {why}')
+        else:
+            why = (f'{mode or "unknown"} mode: what the members applied is not recorded; '
+                   f'the controls come from the poses, and {why}')
+    return u, 'step map', why
+
+
+def recover_controls(scenario: Scenario, grid: np.ndarray, x: np.ndarray
+                     ) -> tuple[np.ndarray, str | None]:
+    """
+    Return the controls that move the poses ``x`` (steps + 1, m, n) by the model's step map.
+
+    x_{k+1} = φ(h_k) x_k + Γ(h_k) u_k + δ_k (docs/math.md §6; A = 0, B = I, w0 = 0
+    without ``dynamics``), so u_k = Γ(h_k)⁺ (x_{k+1} − φ(h_k) x_k − δ_k) (least squares
+    when Γ is singular). Also returns why these are not the controls applied (None when
+    they are): unknown wind moved the members too, Γ is singular (B is), or the backend
+    is not the linear model (``mujoco``).
+    """
+    n = x.shape[-1]
+    dynamics = scenario.dynamics
+    if dynamics is None or is_trivial(dynamics):
+        dynamics = Dynamics(A=np.zeros((n, n)), B=np.eye(n), w0_times=np.zeros(1),
+                            w0_values=np.zeros((1, n)))
+    model = LinearModel(dynamics)
+    h = np.diff(grid)
+    phi, gamma = model.step_maps(h)
+    rest = (x[1:] - np.einsum('kab,kib->kia', phi, x[:-1])
+            - model.drifts(grid)[:, None, :])
+    u: np.ndarray = np.einsum('kab,kib->kia', np.linalg.pinv(gamma), rest)
+    why = []
+    if scenario.flight.backend != 'kinematic':
+        why.append(f'the {scenario.flight.backend} backend does not move the members by the '
+                   'linear model')
+    if _windy(scenario):
+        why.append('the unknown wind moved the members too (its part of X_{k+1} is not '
+                   'G U_k)')
+    if np.linalg.cond(gamma).max(initial=0.0) > SINGULAR:
+        why.append('G = Γ(h) is singular (B is): the step map does not determine U '
+                   '(least-squares controls)')
+    return u, ('; '.join(why) + ': J is not exact') if why else None
+
+
+SINGULAR = 1e10
+"""cond(Γ(h)) above which the step map is taken not to determine the controls."""
 
 
 def _missing(custom: dict[str, str]) -> dict[str, list[list[int]]]:
@@ -350,7 +479,7 @@ def flight_metrics(flight: FlightBag, tube: Tube | None = None) -> dict[str, Any
         plan = make_plan(scenario, method=method)
         tube, predicted, source, pid = plan.tube, plan.predicted_cost, 'recomputed', plan.plan_id
     metrics = run_metrics(flight.trajectory, tube, scenario, predicted, method,
-                          flight.plan_id or pid, flight.filter_counts)
+                          flight.plan_id or pid, flight.filter_counts, flight.cost_inexact)
     metrics.update({
         'source': 'bag',
         'mode': flight.mode,

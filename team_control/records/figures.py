@@ -727,3 +727,87 @@ def draw_figures(record: RunRecord, out_dir: str | os.PathLike[str]) -> list[Pat
         fig.savefig(path, dpi=DPI)
         paths.append(path)
     return paths
+
+
+# --------------------------------------------------------------------------- the gap (issue 11)
+
+TOP_VIEW_OUTLINES = 6
+"""Tube outlines (evenly spaced in time) of :func:`top_view_figure`."""
+
+
+def top_view_figure(record: RunRecord, reference: Trajectory | None = None,
+                    title: str | None = None) -> Figure:
+    """
+    Return a top view of a flight in the style of the paper's Figures 5–6.
+
+    The x–y plane (plan units; in 3-D the tube's shadow, the ellipse of Q's x–y block):
+    the tube outlines at :data:`TOP_VIEW_OUTLINES` times shaded from light to dark, the
+    centre path, every member's path (solid) with its start (circle) and target (star),
+    and ``reference`` (e.g. the kinematic flight of the same plan) dashed in the same
+    colours. bench/gap.py writes it for the mujoco flights.
+    """
+    traj = record.trajectory
+    t, x = np.asarray(traj.t), np.asarray(traj.x)
+    colours = member_colours(traj.m)
+    fig = _new_figure(8.0, 7.5)
+    ax = fig.add_subplot()
+    times = np.linspace(float(t[0]), float(t[-1]), TOP_VIEW_OUTLINES)
+    qs, Qs = tube_at(record.tube, times)
+    rings = []
+    for k, (qk, Qk) in enumerate(zip(qs, Qs)):
+        ring = ellipse_boundary(np.asarray(qk)[:2], np.asarray(Qk)[:2, :2])
+        rings.append(ring)
+        shade = 0.8 - 0.6 * k / max(1, len(times) - 1)
+        ax.plot(ring[:, 0], ring[:, 1], color=str(shade), lw=1.2,
+                label=f'tube at t = {times[k]:.3g}')
+    qc, _ = tube_at(record.tube, t)
+    ax.plot(qc[:, 0], qc[:, 1], color='0.4', lw=1.0, ls=':', label='tube centre q(t)')
+    for i, name in enumerate(traj.names):
+        ax.plot(x[:, i, 0], x[:, i, 1], color=colours[i], lw=1.8, label=name)
+        if reference is not None:
+            ref = np.asarray(reference.x)
+            ax.plot(ref[:, i, 0], ref[:, i, 1], color=colours[i], lw=1.0, ls='--')
+    ax.scatter(x[0, :, 0], x[0, :, 1], c=colours, s=36, marker='o', edgecolors='k',
+               linewidths=0.5, zorder=3)
+    targets = np.asarray(record.targets, dtype=float)
+    ax.scatter(targets[:, 0], targets[:, 1], c=colours, s=150, marker='*', edgecolors='k',
+               linewidths=0.6, zorder=3)
+    pts = np.concatenate([x[:, :, :2].reshape(-1, 2), np.concatenate(rings), targets[:, :2]])
+    (xl, yl) = _square_limits(pts)
+    ax.set_xlim(*xl)
+    ax.set_ylim(*yl)
+    ax.set_aspect('equal')
+    ax.set_xlabel(f'x ({_UNIT})')
+    ax.set_ylabel(f'y ({_UNIT})')
+    ax.grid(True, lw=0.4, alpha=0.5)
+    extra: tuple[Artist, ...] = _marker_proxies('target m_i')
+    if reference is not None:
+        extra += (Line2D([], [], color='0.3', lw=1.0, ls='--', label='reference (dashed)'),)
+    ax.set_title(title or f'top view — {record.name}', fontsize=12)
+    _legend_outside(fig, ax, ncol=_legend_columns(traj.m + TOP_VIEW_OUTLINES + 3), extra=extra)
+    return fig
+
+
+def gap_figure(dynamic: Trajectory, kinematic: Trajectory, min_separation: float,
+               title: str | None = None) -> Figure:
+    """
+    Return the kinematic-vs-dynamic gap over time: |x_i^dyn(t) − x_i^kin(t)| per member.
+
+    Both trajectories on the same grid (plan units); the maximum over the members is
+    drawn thick, with γ (``min_separation``) for scale. bench/gap.py writes it.
+    """
+    t = np.asarray(dynamic.t)
+    gap = np.linalg.norm(np.asarray(dynamic.x) - np.asarray(kinematic.x), axis=2)
+    colours = member_colours(dynamic.m)
+    fig = _new_figure(9.0, 4.8)
+    ax = fig.add_subplot()
+    for i, name in enumerate(dynamic.names):
+        ax.plot(t, gap[:, i], color=colours[i], lw=1.0, label=name)
+    ax.plot(t, gap.max(axis=1), color='k', lw=2.0, label='max over members')
+    ax.axhline(min_separation, color='tab:red', lw=1.0, ls='--', label=f'γ = {min_separation:g}')
+    ax.set_xlabel(f't ({_UNIT})')
+    ax.set_ylabel(f'position gap ({_UNIT})')
+    ax.grid(True, lw=0.4, alpha=0.5)
+    ax.set_title(title or 'kinematic vs dynamic: position gap', fontsize=12)
+    _legend_outside(fig, ax, ncol=_legend_columns(dynamic.m + 2))
+    return fig

@@ -151,6 +151,9 @@ def format_metrics(metrics: dict[str, Any]) -> list[str]:
              f"{metrics.get('min_separation', float('nan')):g})",
              f"  max containment            {metrics['max_containment']:.6g}  "
              f"({'inside' if metrics['contained_ok'] else 'OUTSIDE'} the tube: ≤ 1 is inside)"]
+    if metrics.get('closed_loop_cost_exact') is False:
+        lines.insert(3, '    NOT EXACT: J is not the cost of the controls applied: '
+                        f"{metrics.get('closed_loop_cost_inexact_reason')}")
     if 'safety_filter' in metrics:
         lines += _safety_lines(metrics)
     missing = metrics.get('missing_steps') or {}

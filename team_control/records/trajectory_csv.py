@@ -69,17 +69,20 @@ def write_trajectory_csv(path: str | os.PathLike[str], trajectory: Trajectory) -
     x = np.asarray(trajectory.x, dtype=float)
     u = np.asarray(trajectory.u, dtype=float)
     steps, m, n = len(t) - 1, x.shape[1], x.shape[2]
-    # Row layout per member: n state cells then n control cells.
+    # One table of every cell (row k: t_k, then per member n state and n control cells),
+    # each float written by repr in one pass; the last row's control cells stay empty.
+    table = np.empty((steps + 1, m, 2 * n))
+    table[:, :, :n] = x
+    table[:-1, :, n:] = u
+    table[-1, :, n:] = 0.0
+    cells = list(map(float.__repr__, table.reshape(steps + 1, -1).ravel().tolist()))
+    width = 2 * n * m
+    for i in range(m):
+        first = steps * width + 2 * n * i + n
+        cells[first:first + n] = [''] * n
+    times = list(map(float.__repr__, t.tolist()))
     lines = [','.join(trajectory_header(trajectory.names, n))]
-    xs = x.tolist()
-    us = u.tolist()
-    ts = t.tolist()
-    for k in range(steps + 1):
-        row = [repr(ts[k])]
-        for i in range(m):
-            row += [repr(v) for v in xs[k][i]]
-            row += [repr(v) for v in us[k][i]] if k < steps else [''] * n
-        lines.append(','.join(row))
+    lines += [','.join([times[k]] + cells[k * width:(k + 1) * width]) for k in range(steps + 1)]
     Path(path).write_text('\n'.join(lines) + '\n', encoding='utf-8')
 
 

@@ -42,9 +42,10 @@ driver's own delay between sampling and stamping; ``pose_age_bound`` is where to
 by the simulator for a simulated one; frame_id = the plan id). A start for another plan
 id is refused (logged, ``dropped.other_plan_start``); a start that comes before the
 plan is kept until the plan of that id is in; poses that overtake the start are kept
-(EARLY_POSES) and used once it is in. Before the start nothing is commanded (with
-``hover_before_start``, zero velocity at the control period, for drivers that want a
-setpoint stream before they switch mode).
+(EARLY_POSES) and used once it is in (poses before the plan are not: nothing says they
+belong to it). Before the start nothing is commanded (with ``hover_before_start``, zero
+velocity at the control period, for drivers that want a setpoint stream before they
+switch mode).
 
 **Lockstep** (``lockstep: true``, the simulator in lockstep): step k (the nearest step
 of the stamp) is commanded once the poses of every member for step k are in, so a
@@ -83,6 +84,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.event_handler import PublisherEventCallbacks, QoSPublisherMatchedInfo
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray, Header
 from team_control.contract import cdr
@@ -289,6 +291,8 @@ class UavController(Node):
         self.frame = self.get_parameter('pose_frame').value
         if not self.frame:
             raise NodeExit(2, 'parameter pose_frame is empty: give the frame of the poses')
+        self.encode = cdr.CommandEncoder(self.frame)
+        """Commands as CDR bytes in ``pose_frame``: encode(stamp ns, velocity (3,) m/s)."""
         self.lockstep = bool(self.get_parameter('lockstep').value)
         self.pose_age_bound = float(self.get_parameter('pose_age_bound').value)
         if not self.pose_age_bound >= 0.0:
@@ -319,6 +323,7 @@ class UavController(Node):
         """The flight's start S (ROS time, ns) of the plan in use; None: not started."""
         self.stopped = False
         self.lost = np.zeros(0, dtype=bool)
+        self.lost_checked_ns = -(1 << 62)
         self.hover_commands = 0
         self.hover_step = -1
         self.zero_period = -1
@@ -337,8 +342,11 @@ class UavController(Node):
         self.publish_nominal = bool(self.get_parameter('publish_nominal').value)
         self.nominal_pub = self.create_publisher(TwistStamped, topics.nominal_topic(self.member),
                                                  topics.STATE)
-        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
-                                              topics.DIAGNOSTICS_QOS)
+        # a new /diagnostics reader (the simulator, fly, the recorder) hears at once whether
+        # this controller holds a plan, not only at the next diagnostics_period
+        self.diag_pub = self.create_publisher(
+            DiagnosticArray, topics.DIAGNOSTICS, topics.DIAGNOSTICS_QOS,
+            event_callbacks=PublisherEventCallbacks(matched=self.on_diagnostics_matched))
         self.gains_sub = self.create_subscription(
             Float64MultiArray, topics.gains_topic(self.member), self.on_gains, topics.LATCHED)
         self.tube_sub = self.create_subscription(Float64MultiArray, topics.TUBE, self.on_tube,
@@ -354,6 +362,11 @@ class UavController(Node):
         self.create_timer(self.get_parameter('diagnostics_period').value, self.publish_diagnostics)
         self.get_logger().info(f'controller of {self.member}: waiting for the plan on '
                                f'{topics.gains_topic(self.member)}')
+
+    def on_diagnostics_matched(self, info: QoSPublisherMatchedInfo) -> None:
+        """Send the status again to a new /diagnostics reader once a plan is held."""
+        if info.current_count_change > 0 and self.plan is not None:
+            self.publish_diagnostics()
 
     def hot_subscriptions(self) -> list:
         """Return the subscriptions the lean loop serves: poses, plan, start and stop."""
@@ -549,9 +562,8 @@ class UavController(Node):
 
     def publish_zero(self, step: int, stamp_ns: int | None = None) -> None:
         """Publish zero velocity stamped ``stamp_ns`` (default: ``step``'s stamp)."""
-        stamp = cdr.stamp(self.stamp_ns(step) if stamp_ns is None else stamp_ns)
-        zero = np.zeros(self.units.n)
-        self.cmd_pub.publish(cdr.encode(self.units.command(zero, stamp, self.frame)))
+        self.cmd_pub.publish(self.encode(self.stamp_ns(step) if stamp_ns is None else stamp_ns,
+                                         np.zeros(3)))
 
     # poses ---------------------------------------------------------------------------
 
@@ -671,7 +683,9 @@ class UavController(Node):
         if self.plan is None:
             return
         now = self.now_ns()
-        self.watch_lost(now)
+        if now - self.lost_checked_ns >= self.units.period_ns:     # once per control period
+            self.lost_checked_ns = now
+            self.watch_lost(now)
         if self.stopped or self.start_ns is None:
             # zero velocity once per control period (the timer ticks TICKS_PER_PERIOD times)
             period = int((now - (self.start_ns or 0)) // self.units.period_ns)
@@ -754,11 +768,11 @@ class UavController(Node):
             u_lq = self.plan.gains.command(step, X)
             result = None if self.safety is None else self.filtered(step, X, u_lq, margin)
             u = u_lq if result is None else result.u
-        stamp = cdr.stamp(self.stamp_ns(step))
-        msg = cdr.encode(self.units.command(u, stamp, self.frame))
+        stamp_ns = self.stamp_ns(step)
+        msg = self.encode(stamp_ns, self.units.velocity(u))
         self.cmd_pub.publish(msg)
         if result is not None and result.active and self.publish_nominal:
-            self.nominal_pub.publish(cdr.encode(self.units.command(u_lq, stamp, self.frame)))
+            self.nominal_pub.publish(self.encode(stamp_ns, self.units.velocity(u_lq)))
         self.sent[step] = msg
         for old in [s for s in self.sent if s < step - 8]:
             del self.sent[old]

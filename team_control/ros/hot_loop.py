@@ -7,7 +7,7 @@ parameter services, QoS event handlers, …) for each message; for a controller 
 subscriptions that carry a message every control step (measured with an echo between two
 processes). :func:`spin_hot` waits on a wait set of those subscriptions and of the node's
 timers; it takes every queued message of the subscriptions and passes it to the
-subscription's own callback, calls the timers that are due, and gives the executor a
+subscription's own callback, then calls the timers that are due, and gives the executor a
 non-blocking turn for everything else (services, the other subscriptions) every
 ``period`` seconds. Everything runs in this thread, one callback at a time; a message the
 executor happens to take goes to the same callback, so order is kept.
@@ -20,7 +20,6 @@ Executor._take_subscription.
 from __future__ import annotations
 
 from collections.abc import Callable
-from contextlib import ExitStack
 import time
 
 from rclpy.executors import Executor
@@ -53,44 +52,69 @@ def call_if_due(timer: Timer) -> None:
 
 
 def spin_hot(executor: Executor, node: Node, hot: Callable[[], list[Subscription]],
-             period: float = 0.5, should_stop: Callable[[], bool] = lambda: False) -> None:
+             period: float = 0.5, should_stop: Callable[[], bool] = lambda: False,
+             nodes: Callable[[], list[Node]] | None = None, batch: float = 0.0) -> None:
     """
     Spin ``node`` until its context shuts down or ``should_stop()``; see the module doc.
 
-    ``hot()`` returns the node's high-rate subscriptions (it may change between calls).
+    ``hot()`` returns the high-rate subscriptions (it may change between calls). The timers
+    served are those of ``nodes()`` (default: ``node`` alone): a process that hosts several
+    nodes (:mod:`team_control.ros.controller_group`) serves them all in one wait set.
+    ``batch`` > 0: after a turn, sleep until ``batch`` seconds have passed since it began,
+    so that messages gather and one wake-up takes many (a node that needs no low latency:
+    the recorder).
     """
     context = node.context
     last_turn = 0.0
     timeout_ns = int(period * 1e9)
     wait_set, size = None, None
+    hosted = nodes if nodes is not None else (lambda: [node])
     while context.ok() and not should_stop():
+        began = time.monotonic()
         subscriptions = hot()
-        timers = [timer for timer in node.timers if not timer.is_canceled()]
+        timers = [timer for member in hosted() for timer in member.timers
+                  if not timer.is_canceled()]
         if not subscriptions and not timers:
             executor.spin_once(timeout_sec=period)
             continue
         if size != (len(subscriptions), len(timers)):
             size = (len(subscriptions), len(timers))
             wait_set = _rclpy.WaitSet(size[0], 0, size[1], 0, 0, 0, context.handle)
-        with ExitStack() as handles:
-            for entity in (*subscriptions, *timers):
-                handles.enter_context(entity.handle)
-            handles.enter_context(context.handle)
+        # the handles are held while the wait set refers to them (as the executors do);
+        # entered and left directly: an ExitStack costs ~1 µs per entity, and a process
+        # hosting sixteen controllers has ~100 of them
+        held = [entity.handle for entity in (*subscriptions, *timers)]
+        held.append(context.handle)
+        for handle in held:
+            handle.__enter__()
+        try:
             wait_set.clear_entities()
             for subscription in subscriptions:
                 wait_set.add_subscription(subscription.handle)
             for timer in timers:
                 wait_set.add_timer(timer.handle)
             wait_set.wait(timeout_ns)
-        for timer in timers:
-            if context.ok():
-                call_if_due(timer)
+        finally:
+            for handle in reversed(held):
+                handle.__exit__(None, None, None)
+        ready_timers = wait_set.get_ready_entities('timer')
+        ready = wait_set.get_ready_entities('subscription')
+        # messages first: a pose waiting behind the timers that came due with it (a process
+        # hosting ten controllers has forty tick timers) would wait for all of them
         for subscription in subscriptions:
-            if context.ok():        # a callback may have ended the node (finish())
+            # a callback may have ended the node (finish())
+            if subscription.handle.pointer in ready and context.ok():
                 take_all(subscription)
+        for timer in timers:
+            if timer.handle.pointer in ready_timers and context.ok():
+                call_if_due(timer)
         if not context.ok():
             break
         now = time.monotonic()
         if now - last_turn >= period:
             last_turn = now
             executor.spin_once(timeout_sec=0.0)
+        if batch > 0.0:
+            rest = batch - (time.monotonic() - began)
+            if rest > 0.0:
+                time.sleep(rest)

@@ -9,6 +9,11 @@ may define:
 
 * ``hot_subscriptions()``: its per-step subscriptions, spun on a lean wait set
   (:func:`team_control.ros.hot_loop.spin_hot`); otherwise the executor spins it;
+* ``spin_batch``: seconds the lean loop lets messages gather between two turns (the
+  recorder's ``batch_period``);
+* ``hosted_nodes()``: the nodes it hosts in this process besides itself (the composed
+  controllers, :mod:`team_control.ros.controller_group`): their timers are served by the
+  same loop; the host adds them to the executor itself (``node.executor``);
 * ``should_stop()``: True once it is done (the recorder, at the end of a flight);
 * ``drain(executor)``: work after the loop and before closing (the recorder writes what
   is still queued);
@@ -101,7 +106,10 @@ def run(factory: Callable[[], Node], name: str, args: list[str] | None = None) -
             while node.context.ok() and not should_stop():
                 executor.spin_once(timeout_sec=period)
         else:
-            spin_hot(executor, node, hot, period=period, should_stop=should_stop)
+            hosted = getattr(node, 'hosted_nodes', None)
+            spin_hot(executor, node, hot, period=period, should_stop=should_stop,
+                     nodes=None if hosted is None else lambda: [node, *hosted()],
+                     batch=getattr(node, 'spin_batch', 0.0))
         if stop.signal is not None:
             node.get_logger().info(f'{signal.Signals(stop.signal).name}: stopping')
         drain = getattr(node, 'drain', None)

@@ -50,6 +50,7 @@ from __future__ import annotations
 
 import array
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -57,8 +58,10 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from team_control.contract.plan_info import PlanInfo
 from team_control.errors import PlanMessageError
 from team_control.numerics.gains import MemberGains, TeamGains
-from team_control.numerics.plan import Plan
 from team_control.numerics.structured import MEMBER_CLASSES
+
+if TYPE_CHECKING:       # a controller decodes plans, it never makes one (scipy)
+    from team_control.numerics.plan import Plan
 
 _AXES = 'xyz'
 

@@ -3,9 +3,10 @@ Executable ``ellipsoid_planner``: plans the tube and the team gains, publishes t
 
     ros2 run team_control ellipsoid_planner --ros-args -p scenario:=config/paper_fig1.yaml
 
-Publishes /team/tube and /<member>/gains once (reliable, transient local, depth 1: a
-controller started later still gets them), the planned tube on /team/markers, and its
-status on /diagnostics.
+Publishes /team/tube and /<member>/gains (reliable, transient local, depth 1: a
+controller started later still gets them; each is published again when a new reader
+matches, so that reader need not wait for the writer's next heartbeat), the planned tube
+on /team/markers, and its status on /diagnostics.
 
 **Start and stop** (real flights; a simulator publishes its own start). The services
 exist once the plan is published:
@@ -30,6 +31,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.event_handler import PublisherEventCallbacks, QoSPublisherMatchedInfo
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray, Header
 from std_srvs.srv import Trigger
@@ -84,15 +86,19 @@ class EllipsoidPlanner(Node):
             raise NodeExit(2, f'{path}: {error}') from None
         elapsed = time.perf_counter() - start
 
-        self.tube_pub = self.create_publisher(Float64MultiArray, topics.TUBE, topics.LATCHED)
-        self.gains_pubs = [self.create_publisher(Float64MultiArray, topics.gains_topic(name),
-                                                 topics.LATCHED) for name in scenario.names]
+        self.plan_msgs = [encode_tube(self.plan)] + [encode_gains(self.plan, index)
+                                                     for index in range(scenario.m)]
+        self.republished = 0
+        self.tube_pub, *self.gains_pubs = [
+            self.create_publisher(Float64MultiArray, topic, topics.LATCHED,
+                                  event_callbacks=PublisherEventCallbacks(
+                                      matched=lambda info, k=k: self.on_matched(k, info)))
+            for k, topic in enumerate([topics.TUBE, *map(topics.gains_topic, scenario.names)])]
         self.markers_pub = self.create_publisher(MarkerArray, topics.MARKERS, topics.MARKERS_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                               topics.DIAGNOSTICS_QOS)
-        self.tube_pub.publish(encode_tube(self.plan))
-        for index, pub in enumerate(self.gains_pubs):
-            pub.publish(encode_gains(self.plan, index))
+        for pub, msg in zip((self.tube_pub, *self.gains_pubs), self.plan_msgs):
+            pub.publish(msg)
         units = Units.of_scenario(scenario)
         q, Q = self.plan.tube.evaluate(self.plan.gains.t)
         self.markers_pub.publish(plan_markers(units, self.plan.gains.t, q, Q, scenario.targets,
@@ -149,6 +155,20 @@ class EllipsoidPlanner(Node):
         self.get_logger().warning(f'{topics.STOP_SERVICE}: {response.message}')
         return response
 
+    def on_matched(self, k: int, info: QoSPublisherMatchedInfo) -> None:
+        """
+        Publish plan message ``k`` (0: the tube, 1 + i: member i's gains) again to a new reader.
+
+        A latched message reaches a reader that matches later through the writer's
+        heartbeat (every 3 s with Fast DDS' defaults), and a late reader of a large gains
+        message waited for it at start-up; published again when the writer sees the
+        reader, it goes out at once. Readers that have it already take the same plan id
+        and ignore it.
+        """
+        if info.current_count_change > 0:
+            self.republished += 1
+            (self.tube_pub, *self.gains_pubs)[k].publish(self.plan_msgs[k])
+
     def publish_diagnostics(self) -> None:
         """Publish the plan's status: id, predicted cost, tube checks."""
         report = self.plan.tube_report
@@ -156,7 +176,8 @@ class EllipsoidPlanner(Node):
                   'method': self.plan.method, 'predicted_cost': self.plan.predicted_cost,
                   'tube_checks_ok': report.ok,
                   'flight_start_ns': self.start_ns if self.start_ns is not None else '',
-                  'stopped': self.stopped_ns is not None}
+                  'stopped': self.stopped_ns is not None,
+                  'republished': self.republished}
         for check in report.checks:
             if check.given:
                 values[f'tube.{check.name}.margin'] = check.margin

@@ -70,6 +70,7 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
@@ -190,6 +191,15 @@ class FlightRecorder(Node):
         self.declare_parameter('pose_qos', 'reliable', ParameterDescriptor(
             description="/<member>/pose subscriptions: 'reliable' (the simulator) or "
                         "'sensor_data' (best effort, as UAV drivers publish)", read_only=True))
+        self.declare_parameter('batch_period', 0.005, ParameterDescriptor(
+            description='seconds the recorder lets messages gather between two looks (they '
+                        'queue in DDS, depth 100 per topic); waking once per message costs '
+                        'CPU the flight needs. 0: take each message as it comes',
+            read_only=True))
+        self.spin_batch = float(self.get_parameter('batch_period').value)
+        if not 0.0 <= self.spin_batch <= 0.1:
+            raise NodeExit(2, f'parameter batch_period must be in [0, 0.1] seconds, got '
+                              f'{self.spin_batch!r}')
 
         path = self.get_parameter('scenario').value
         output = self.get_parameter('output').value
@@ -278,8 +288,15 @@ class FlightRecorder(Node):
         # by the topic asked for (a remap -r changes the subscription's own topic_name)
         self.subscriptions_by_topic = {topic: sub for (topic, _, _), sub
                                        in zip(plan, self.recorded)}
-        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
-                                              topics.DIAGNOSTICS_QOS)
+        # a new /diagnostics reader (the simulator waiting for the handshake) hears the
+        # status at once, not at the next report
+        self.diag_pub = self.create_publisher(
+            DiagnosticArray, topics.DIAGNOSTICS, topics.DIAGNOSTICS_QOS,
+            event_callbacks=PublisherEventCallbacks(
+                matched=lambda info: self.report_matched() if info.current_count_change > 0
+                else None))
+        self.sim_time = bool(self.get_parameter('use_sim_time').value)
+        """Receive times from /clock (use_sim_time) instead of the system clock."""
         self.own_status = f'{self.get_name()}: recorder'.encode() + b'\x00'
         """The CDR of this recorder's status name (its /diagnostics are not recorded)."""
         self.match_timer = self.create_timer(0.1, self.report_matched)
@@ -470,7 +487,9 @@ class _Channel:
             return      # the recorder's own status is about the recording, not the flight
         if self.connection is None:
             self.connection = node.add_connection(self.topic, self.msg_type, self.qos)
-        writer.write(self.connection, node.get_clock().now().nanoseconds, data)
+        # the receive time: the system clock (as rosbag2 records), or /clock with use_sim_time
+        stamp = time.time_ns() if not node.sim_time else node.get_clock().now().nanoseconds
+        writer.write(self.connection, stamp, data)
         if self.steps is not None:
             node.step_recorded(self.steps, data)
         if self.members:

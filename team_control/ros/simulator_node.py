@@ -3,7 +3,12 @@ Executable ``kinematic_simulator``: integrates x_i' = u_i and publishes poses an
 
     ros2 run team_control kinematic_simulator --ros-args -p scenario:=config/paper_fig1.yaml
 
-It waits for the plan on /team/tube (for its plan id), fixes the flight's start S and
+It waits for the plan on /team/tube (for its plan id), for a command publisher of every
+member, for every member's controller (the node in namespace /<member>) to subscribe to
+/team/poses or to its own /<member>/pose (else the first steps' poses would reach
+nobody and be sent again after ``resend_period``), with ``wait_for_controllers`` for
+every controller to say on /diagnostics that it holds the plan, and for the nodes of
+``wait_for_subscribers`` (the recorder's handshake); then it fixes the flight's start S and
 publishes it latched on /team/flight_start (std_msgs/Header: stamp S, frame_id the plan
 id), the same message the planner's /team/start publishes for a real flight, so the
 controllers map stamps to steps the same way in both. Lockstep: S = ``start_time`` on
@@ -34,6 +39,7 @@ their tick are counted on /diagnostics together with the pose → command latenc
 from __future__ import annotations
 
 from collections import Counter
+import math
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -48,13 +54,14 @@ from team_control.contract import cdr
 from team_control.contract import flight_status
 from team_control.contract.names import MODES
 from team_control.contract.plan_info import PlanInfo
-from team_control.contract.units import nanoseconds as header_ns, Units
+from team_control.contract.units import Units
 from team_control.errors import PlanMessageError
 from team_control.errors import ScenarioError
 from team_control.numerics.team_model import team_model, TeamModel
 from team_control.numerics.trajectory import Trajectory
 from team_control.numerics.tube import build_tube
 from team_control.numerics.watch import SafetyWatch
+from team_control.numerics.wind import wind_of
 from team_control.ros import topics
 from team_control.ros.diagnostics import diagnostic_array, ERROR, OK, WARN
 from team_control.ros.markers import flight_markers
@@ -89,6 +96,11 @@ class KinematicSimulator(Node):
             description='node names that must subscribe to /clock and /team/poses, and say '
                         'matched: True on /diagnostics (every publisher they record matched), '
                         "before the flight starts, e.g. ['flight_recorder']"))
+        self.declare_parameter('wait_for_controllers', False, describe(
+            description="also wait until every member's controller says on /diagnostics "
+                        'that it holds the plan of /team/tube (its status "<node>: '
+                        'controller", hardware_id the member, value plan_id; fly sets it)',
+            read_only=True))
         self.declare_parameter('wait_for_member_poses', False, describe(
             description='those nodes must also subscribe to every /<member>/pose'))
         self.declare_parameter('marker_period', 0.1, describe(
@@ -126,13 +138,15 @@ class KinematicSimulator(Node):
         rows[0::2], rows[1::2] = hz.grid, 0.5 * (hz.grid[:-1] + hz.grid[1:])
         watch_q, watch_Q = tube.evaluate(rows)
         self.tube_q, self.tube_Q = watch_q[0::2], watch_Q[0::2]
-        self.watch = SafetyWatch(watch_q, np.linalg.inv(watch_Q))
+        self.watch = SafetyWatch(watch_q, np.linalg.inv(watch_Q), sc.dynamics, hz.grid)
         self.period = self.units.period_ns / 1e9
         self.wait_for = [name for name in self.get_parameter('wait_for_subscribers').value if name]
 
         m = sc.m
         self.step = 0
-        self.model: TeamModel = team_model(sc.starts, getattr(sc.flight, 'backend', 'kinematic'))
+        self.model: TeamModel = team_model(      # the same team model as simulate
+            sc.starts, sc.flight.backend, dynamics=sc.dynamics, wind=wind_of(sc),
+            t0=sc.horizon.t0, **sc.flight.backend_options(sc.horizon.t0))
         self.X = self.model.positions.ravel().copy()
         self.xs = [self.X.copy()]
         self.watch.start(self.model.positions)
@@ -168,8 +182,12 @@ class KinematicSimulator(Node):
         self.status_pub = self.create_publisher(DiagnosticStatus, topics.FLIGHT_STATUS,
                                                 topics.LATCHED)
         self.ready_nodes: set[str] = set()
+        self.wait_for_controllers = bool(self.get_parameter('wait_for_controllers').value)
+        self.holding: dict[str, str] = {}
+        """The plan id each member's controller last said it holds (/diagnostics)."""
         self.diag_sub = None
-        if self.wait_for:       # their "every publisher matched" status (the recorder's)
+        if self.wait_for or self.wait_for_controllers:
+            # their "every publisher matched" status (the recorder's), the controllers' plan
             self.diag_sub = self.create_subscription(DiagnosticArray, topics.DIAGNOSTICS,
                                                      self.on_diagnostics, topics.DIAGNOSTICS_QOS)
         self.tube_sub = self.create_subscription(Float64MultiArray, topics.TUBE, self.on_tube,
@@ -229,6 +247,9 @@ class KinematicSimulator(Node):
             if node in self.wait_for and any(kv.key == 'matched' and kv.value == 'True'
                                              for kv in status.values):
                 self.ready_nodes.add(node)
+            if status.name.endswith(': controller'):
+                plan_id = next((kv.value for kv in status.values if kv.key == 'plan_id'), '')
+                self.holding[status.hardware_id] = plan_id
 
     def publish_status(self, state: str, reason: str = '') -> None:
         """Publish /team/flight_status (latched): the state, the step, the timings."""
@@ -258,8 +279,22 @@ class KinematicSimulator(Node):
         """List what the flight still waits for: the plan, controllers, subscribers."""
         missing = [self.scenario.names[i] for i, sub in enumerate(self.cmd_subs)
                    if sub.get_publisher_count() == 0]
+        if not missing:     # every controller must also hear this simulator's poses
+            team = {info.node_namespace
+                    for info in self.get_subscriptions_info_by_topic(topics.TEAM_POSES)}
+            for name in self.scenario.names:
+                if f'/{name}' in team:
+                    continue
+                own = {info.node_namespace for info in
+                       self.get_subscriptions_info_by_topic(topics.pose_topic(name))}
+                if f'/{name}' not in own:
+                    missing.append(f'the controller of {name} on its poses')
         if self.plan_id is None:
             missing.append(f'the plan on {topics.TUBE}')
+        elif self.wait_for_controllers:
+            missing += [f'the controller of {name} to hold plan {self.plan_id}'
+                        for name in self.scenario.names
+                        if self.holding.get(name) != self.plan_id]
         published = [topics.CLOCK, topics.TEAM_POSES]
         if self.get_parameter('wait_for_member_poses').value:
             published += [topics.pose_topic(name) for name in self.scenario.names]
@@ -327,6 +362,10 @@ class KinematicSimulator(Node):
         self.ticking = True
         self.started_wall = time.monotonic()
         self.last_tick = self.started_wall
+        # the step-0 answers came before S (that is what armed the ticks): they are the
+        # commands of the step that starts now, not commands older than command_timeout
+        self.held = [None if held is None else (held[0], self.started_wall, held[2])
+                     for held in self.held]
         self.create_timer(self.period, self.tick, clock=self.steady)
         self.get_logger().info('every member answered step 0: real-time ticks start')
 
@@ -336,12 +375,16 @@ class KinematicSimulator(Node):
         """Take a member's command (CDR bytes); lockstep: advance once all are in."""
         if not self.started or self.finished:
             return
-        msg = cdr.decode(raw, 'geometry_msgs/msg/TwistStamped')
-        u = self.units.control(msg)
-        if msg.header.frame_id != topics.WORLD_FRAME or not np.all(np.isfinite(u)):
+        try:
+            stamp_ns, frame, linear = cdr.twist_stamped_linear(raw)
+        except (ValueError, UnicodeDecodeError):
             self.counts['bad_commands'] += 1
             return
-        step = self.units.step_of_ns(header_ns(msg.header.stamp) - self.start_ns)
+        u = self.units.control_of(linear)
+        if frame != topics.WORLD_FRAME or not all(map(math.isfinite, linear)):
+            self.counts['bad_commands'] += 1
+            return
+        step = self.units.step_of_ns(stamp_ns - self.start_ns)
         now = time.monotonic()
         if self.mode == 'realtime':
             previous = self.held[i]
@@ -452,10 +495,13 @@ class KinematicSimulator(Node):
                                                     time_msg(stamp_ns)))
         self.clock_pub.publish(cdr.encode(cdr.clock(stamp_ns)))
         metres = self.units.metres(x)
-        for pub, row in zip(self.pose_pubs, metres):
+        quats = self.model.orientations      # the backend's attitudes [x, y, z, w]
+        for pub, row, quat in zip(self.pose_pubs, metres, quats):
             if pub.get_subscription_count():   # nobody listens in a /team/poses flight
-                pub.publish(cdr.encode(cdr.pose_stamped(stamp_ns, topics.WORLD_FRAME, row)))
-        self.team_pub.publish(cdr.encode(cdr.pose_array(stamp_ns, topics.WORLD_FRAME, metres)))
+                pub.publish(cdr.encode(cdr.pose_stamped(stamp_ns, topics.WORLD_FRAME, row,
+                                                        quat)))
+        self.team_pub.publish(cdr.encode(cdr.pose_array(stamp_ns, topics.WORLD_FRAME, metres,
+                                                        quats)))
         self.published_at[self.step] = time.monotonic()
         if self.step == 0:
             self.flying_from = self.published_at[0]    # the last step-0 publication counts
