@@ -102,6 +102,15 @@ class _CouplingTerms:
         self.cg = np.asfortranarray(self.omega * h * np.eye(size) - (h ** 3 / 3.0) * self.coupling)
 
 
+def _gains(t: np.ndarray, m: int, n: int, K: np.ndarray, k: np.ndarray, P0: np.ndarray,
+           p0: np.ndarray, r0: float) -> TeamGains:
+    """Return the recursion's gains and V_0, or raise IllPosedError if V_0 is not finite."""
+    if not (np.all(np.isfinite(P0)) and np.all(np.isfinite(p0))):
+        raise IllPosedError(t[0], detail='non-finite value function')
+    return TeamGains(t=np.asarray(t, dtype=float), m=m, n=n, K=K, k=k,
+                     P0=np.ascontiguousarray(P0), p0=p0, r0=r0, method='exact')
+
+
 def solve_sampled(lq: TeamLQ, moments: TubeMoments, t: np.ndarray,
                   progress: Progress | None = None) -> TeamGains:
     """
@@ -166,10 +175,7 @@ def solve_sampled(lq: TeamLQ, moments: TubeMoments, t: np.ndarray,
         if progress is not None and (steps - step) % every == 0:
             progress(steps - step, steps)
 
-    if not (np.all(np.isfinite(Phi)) and np.all(np.isfinite(phi))):
-        raise IllPosedError(t[0], detail='non-finite value function')
-    return TeamGains(t=np.asarray(t, dtype=float), m=m, n=n, K=K, k=kvec,
-                     P0=np.ascontiguousarray(Phi), p0=phi, r0=rho, method='exact')
+    return _gains(t, m, n, K, kvec, Phi, phi, rho)
 
 
 def solve_sampled_dynamics(lq: TeamLQ, moments: DynamicMoments, t: np.ndarray,
@@ -248,7 +254,4 @@ def solve_sampled_dynamics(lq: TeamLQ, moments: DynamicMoments, t: np.ndarray,
         if progress is not None and (steps - step) % every == 0:
             progress(steps - step, steps)
 
-    if not (np.all(np.isfinite(Pi)) and np.all(np.isfinite(pi))):
-        raise IllPosedError(t[0], detail='non-finite value function')
-    return TeamGains(t=np.asarray(t, dtype=float), m=m, n=n, K=K, k=kvec,
-                     P0=np.ascontiguousarray(Pi), p0=pi, r0=rho, method='exact')
+    return _gains(t, m, n, K, kvec, Pi, pi, rho)

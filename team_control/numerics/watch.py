@@ -143,6 +143,23 @@ def pair_min(X: np.ndarray) -> tuple[float, int, int]:
     return closest_on_step(X, np.zeros_like(X), 0.0)[:3]
 
 
+def _first_closest(found: dict[int, tuple[float, int, int, float]],
+                   final: tuple[float, int, int] | tuple[float, int, int, float],
+                   steps: int) -> tuple[float, int, int, int, float]:
+    """
+    Return (distance, i, j, step, s*) of the smallest of the steps' minima in ``found``.
+
+    The first step wins a tie; the final positions (step ``steps``, s* = 0) only when
+    strictly closer.
+    """
+    best = (np.inf, 0, 0, 0, 0.0)
+    for k in sorted(found):
+        distance, i, j, s = found[k]
+        if distance < best[0]:
+            best = (distance, i, j, k, s)
+    return (final[0], final[1], final[2], steps, 0.0) if final[0] < best[0] else best
+
+
 def closest_over_steps(x: np.ndarray, u: np.ndarray, t: np.ndarray,
                        model: LinearModel | None = None) -> tuple[float, int, int, int, float]:
     """
@@ -194,12 +211,7 @@ def closest_over_steps(x: np.ndarray, u: np.ndarray, t: np.ndarray,
         if len(pairs):
             found[k] = _closest_of_pairs(x[k], u[k], hk, *_ordered(pairs))
             bound = min(bound, found[k][0])
-    best = (np.inf, 0, 0, 0, 0.0)
-    for k in sorted(found):
-        distance, i, j, s = found[k]
-        if distance < best[0]:
-            best = (distance, i, j, k, s)
-    return (final[0], final[1], final[2], steps, 0.0) if final[0] < best[0] else best
+    return _first_closest(found, final, steps)
 
 
 # -- members with dynamics: curved paths between samples (docs/math.md §6.1) ----
@@ -410,12 +422,7 @@ def _closest_over_curved_steps(x: np.ndarray, u: np.ndarray, h: np.ndarray,
         for k in range(steps):
             found[k] = closest_on_curved_step(x[k], u[k], float(h[k]), model, bound)
             bound = min(bound, found[k][0])
-    best = (np.inf, 0, 0, 0, 0.0)
-    for k in sorted(found):
-        distance, i, j, s = found[k]
-        if distance < best[0]:
-            best = (distance, i, j, k, s)
-    return (final[0], final[1], final[2], steps, 0.0) if final[0] < best[0] else best
+    return _first_closest(found, final, steps)
 
 
 def path_points(model: LinearModel, grid: np.ndarray, x: np.ndarray, u: np.ndarray,

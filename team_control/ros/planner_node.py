@@ -50,6 +50,10 @@ from team_control.scenario_loader import load_scenario
 from visualization_msgs.msg import MarkerArray
 
 
+REPUBLISH_AFTER = 0.25
+"""Seconds after a new reader matched before its plan message goes out a second time."""
+
+
 class EllipsoidPlanner(Node):
     """Plans once from the ``scenario`` parameter and publishes the plan, latched."""
 
@@ -89,6 +93,8 @@ class EllipsoidPlanner(Node):
         self.plan_msgs = [encode_tube(self.plan)] + [encode_gains(self.plan, index)
                                                      for index in range(scenario.m)]
         self.republished = 0
+        self.again: set[int] = set()
+        self.again_timer = None
         self.tube_pub, *self.gains_pubs = [
             self.create_publisher(Float64MultiArray, topic, topics.LATCHED,
                                   event_callbacks=PublisherEventCallbacks(
@@ -162,12 +168,29 @@ class EllipsoidPlanner(Node):
         A latched message reaches a reader that matches later through the writer's
         heartbeat (every 3 s with Fast DDS' defaults), and a late reader of a large gains
         message waited for it at start-up; published again when the writer sees the
-        reader, it goes out at once. Readers that have it already take the same plan id
-        and ignore it.
+        reader, it goes out at once — and once more REPUBLISH_AFTER later, for a reader
+        that had not yet seen the writer when the first copy came (discovery is not
+        symmetric). Readers that have it already take the same plan id and ignore it.
         """
         if info.current_count_change > 0:
-            self.republished += 1
-            (self.tube_pub, *self.gains_pubs)[k].publish(self.plan_msgs[k])
+            self.republish(k)
+            self.again.add(k)
+            if self.again_timer is None:
+                self.again_timer = self.create_timer(REPUBLISH_AFTER, self.republish_again)
+
+    def republish(self, k: int) -> None:
+        """Publish plan message ``k`` again (counted in /diagnostics ``republished``)."""
+        self.republished += 1
+        (self.tube_pub, *self.gains_pubs)[k].publish(self.plan_msgs[k])
+
+    def republish_again(self) -> None:
+        """Send the second copy to the readers matched since the last tick (on_matched)."""
+        again, self.again = sorted(self.again), set()
+        for k in again:
+            self.republish(k)
+        if not again and self.again_timer is not None:
+            self.destroy_timer(self.again_timer)
+            self.again_timer = None
 
     def publish_diagnostics(self) -> None:
         """Publish the plan's status: id, predicted cost, tube checks."""
