@@ -310,7 +310,10 @@ class Flight:
                 started = self.status is not None and self.status.state != 'waiting'
                 for child in self.controllers:
                     if child.name not in reported and child.popen.poll() is not None:
-                        if not started:     # the simulator would wait for it in vain
+                        # a controller that failed (status > 0: a bad parameter, …) before
+                        # the flight: the simulator would wait for it in vain. A signal is
+                        # somebody stopping it; fly's view of the start may lag: go on
+                        if not started and child.popen.returncode > 0:
                             raise FlightFailed(f'{child.name} exited with status '
                                                f'{child.popen.returncode} before the flight: '
                                                f'{last_error(child.log)}')
