@@ -330,6 +330,8 @@ class Flight:
                     break
                 time.sleep(0.02)
             self.status = self.link.flight_status() or self.status
+            if self.status is not None:
+                self.progress.step(self.status.step)    # the last step, shown
         finally:
             self.progress.close()
 
