@@ -269,6 +269,12 @@ class Flight:
         self.link = FlightLink(self.scenario.names, domain, self.options.remaps,
                                watch_poses=self.options.external)
 
+    @staticmethod
+    def early_exit(child: Child) -> FlightFailed:
+        """Return the failure of a controller that exited before the flight (its last error)."""
+        return FlightFailed(f'{child.name} exited with status {child.popen.returncode} before '
+                            f'the flight: {last_error(child.log)}')
+
     def wait_for_controllers(self, deadline: float) -> None:
         """Wait until every controller says on /diagnostics that it holds the plan."""
         limit = min(deadline, time.monotonic() + START_TIMEOUT)
@@ -278,10 +284,8 @@ class Flight:
             if not waiting:
                 return
             for child in self.controllers:
-                status = child.popen.poll()
-                if status is not None:
-                    raise FlightFailed(f'{child.name} exited with status {status} before the '
-                                       f'flight: {last_error(child.log)}')
+                if child.popen.poll() is not None:
+                    raise self.early_exit(child)
             if time.monotonic() > limit:
                 raise FlightFailed(f'the controllers of {", ".join(waiting)} did not take the '
                                    f'plan within {START_TIMEOUT:g} s (logs in {self.logs})')
@@ -314,9 +318,7 @@ class Flight:
                         # the flight: the simulator would wait for it in vain. A signal is
                         # somebody stopping it; fly's view of the start may lag: go on
                         if not started and child.popen.returncode > 0:
-                            raise FlightFailed(f'{child.name} exited with status '
-                                               f'{child.popen.returncode} before the flight: '
-                                               f'{last_error(child.log)}')
+                            raise self.early_exit(child)
                         reported.add(child.name)
                         print(f'fly: warning: {child.name} exited with status '
                               f'{child.popen.returncode} during the flight', file=sys.stderr)
