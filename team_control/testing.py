@@ -19,6 +19,12 @@ uses ``ROS_DOMAIN_ID`` from the environment (or ``domain_id=``). Extra nodes of 
 (an injector, a late controller) join with :meth:`TeamFlight.add`, created with
 ``context=flight.context``.
 
+``lean=True`` spins them with the executables' own lean loop
+(:func:`team_control.ros.hot_loop.spin_hot`: every node's per-step subscriptions and
+timers in one wait set, everything else in an executor turn every
+``UavController.spin_period``), the loop a ``uav_controllers`` process runs; the default
+is the plain executor.
+
 The nodes are the executables' own classes, so a scenario with ``safety: {filter:
 barrier}`` flies with every controller's safety filter, exactly as ``fly`` and
 ``simulate``; each controller's counters are on ``flight.controllers[name].stats``.
@@ -39,6 +45,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from team_control.numerics.trajectory import Trajectory
 from team_control.ros.controller_node import UavController
+from team_control.ros.hot_loop import spin_hot
 from team_control.ros.planner_node import EllipsoidPlanner
 from team_control.ros.simulator_node import KinematicSimulator
 
@@ -55,9 +62,10 @@ class TeamFlight:
     """Nodes of one in-process flight and the executor that spins them."""
 
     def __init__(self, context: Context, executor: SingleThreadedExecutor,
-                 scenario: Path) -> None:
+                 scenario: Path, lean: bool = False) -> None:
         """Hold the context and the executor; nodes are added by :func:`team_flight`."""
         self.context = context
+        self.lean = lean
         self.executor = executor
         self.scenario = scenario
         self.planner: EllipsoidPlanner | None = None
@@ -116,11 +124,21 @@ class TeamFlight:
     def spin_until(self, done: Callable[[], bool], timeout: float = 60.0) -> bool:
         """Spin until ``done()`` is true; False after ``timeout`` seconds."""
         deadline = time.monotonic() + timeout
+        if self.lean and self.nodes:
+            spin_hot(self.executor, self.nodes[0], self.hot_subscriptions,
+                     period=UavController.spin_period, nodes=lambda: list(self.nodes),
+                     should_stop=lambda: done() or time.monotonic() > deadline)
+            return done()
         while not done():
             if time.monotonic() > deadline:
                 return False
             self.executor.spin_once(timeout_sec=0.05)
         return True
+
+    def hot_subscriptions(self) -> list:
+        """Return the per-step subscriptions of every node that has them (the lean loop's)."""
+        return [sub for node in self.nodes if hasattr(node, 'hot_subscriptions')
+                for sub in node.hot_subscriptions()]
 
     def fly(self, timeout: float = 120.0) -> Trajectory:
         """Spin until the simulator's flight is complete and return the flown trajectory."""
@@ -135,17 +153,18 @@ class TeamFlight:
 @contextmanager
 def team_flight(scenario: str | Path, *, mode: str = 'lockstep', pose_source: str = 'team',
                 members: Sequence[str] | None = None, start: bool = True,
-                domain_id: int | None = None) -> Iterator[TeamFlight]:
+                domain_id: int | None = None, lean: bool = False) -> Iterator[TeamFlight]:
     """
     Planner, controllers and simulator of ``scenario`` in one process (see the module doc).
 
     ``members``: which controllers to start (default all); ``start=False`` starts none of
-    the nodes, for tests that start them one by one.
+    the nodes, for tests that start them one by one; ``lean``: spin with the executables'
+    lean loop instead of the executor.
     """
     context = Context()
     rclpy.init(context=context, domain_id=apply_networking_rule(domain_id))
     executor = SingleThreadedExecutor(context=context)
-    flight = TeamFlight(context, executor, Path(scenario))
+    flight = TeamFlight(context, executor, Path(scenario), lean)
     try:
         if start:
             planner = flight.start_planner()

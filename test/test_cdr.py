@@ -150,3 +150,45 @@ def test_twist_stamped_linear_reads_big_endian_and_refuses_short(frame):
     assert linear.tolist() == [0.5, -1.5, 2.5]
     with pytest.raises(ValueError, match='too short'):
         cdr.twist_stamped_linear(raw[:-8])
+
+
+def ros_poses(stamp_ns: int, frame: str, rows: np.ndarray, quats: np.ndarray) -> RosPoseArray:
+    """Build an rclpy PoseArray of positions ``rows`` and orientations ``quats`` (xyzw)."""
+    msg = ros_pose_array(stamp_ns, frame, rows)
+    for pose, (x, y, z, w) in zip(msg.poses, quats):
+        pose.orientation.x, pose.orientation.y = float(x), float(y)
+        pose.orientation.z, pose.orientation.w = float(z), float(w)
+    return msg
+
+
+@pytest.mark.parametrize('count', [0, 1, 3, 16])
+@pytest.mark.parametrize('frame', FRAMES)
+def test_pose_array_encoder_writes_what_rclpy_and_rosbags_write(frame, count):
+    """Every frame-id length and team size, stamps of both signs: the same bytes and values."""
+    encoder = cdr.PoseArrayEncoder(frame, count)
+    rng = np.random.default_rng(len(frame) * 31 + count)
+    for stamp_ns in (0, 7_000_000_123, -3_000_000_000 + 5, 2 ** 40 + 17):
+        rows = rng.normal(scale=50.0, size=(count, 3))
+        quats = rng.normal(size=(count, 4))
+        ours = encoder(stamp_ns, rows, quats)
+        assert ours == cdr.encode(cdr.pose_array(stamp_ns, frame, rows, quats))
+        theirs = serialize_message(ros_poses(stamp_ns, frame, rows, quats))
+        assert same_cdr(ours, theirs)
+        assert deserialize_message(ours, RosPoseArray) == ros_poses(stamp_ns, frame, rows, quats)
+        assert encoder(stamp_ns, rows, quats) == ours      # the template is not changed
+        got_stamp, got_frame, positions = cdr.pose_array_positions(ours)
+        assert (got_stamp, got_frame) == (stamp_ns, frame)
+        assert np.array_equal(positions, rows)
+
+
+def test_clock_bytes_are_what_rclpy_and_rosbags_write():
+    """/clock from clock_bytes: rosbags' bytes, and rclpy reads back the same time."""
+    from rosgraph_msgs.msg import Clock as RosClock
+
+    for stamp_ns in (0, 1, 999_999_999, 7_000_000_123, -3_000_000_000 + 5, 2 ** 40 + 17):
+        ours = cdr.clock_bytes(stamp_ns)
+        assert ours == cdr.encode(cdr.clock(stamp_ns))
+        msg = RosClock()
+        msg.clock.sec, msg.clock.nanosec = stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000
+        assert same_cdr(ours, serialize_message(msg))
+        assert deserialize_message(ours, RosClock) == msg

@@ -371,6 +371,9 @@ def test_fly_paper_fig1_equals_simulate(installed, tmp_path):
     flight = fly_metrics['flight']
     assert flight['mode'] == 'lockstep' and flight['complete'] is True
     assert flight['flight_wall_s'] > 0 and flight['wall_time_s'] >= flight['flight_wall_s']
+    # the timings are the simulator's final status as the bag holds it
+    assert bag.flight_status is not None and bag.flight_status.state == 'done'
+    assert flight['flight_wall_s'] == bag.flight_status.flying_s
     assert (out / 'scenario.yaml').is_file()
     assert sorted(p.name for p in (out / 'figures').glob('*.png'))
 
@@ -617,9 +620,12 @@ def test_realtime_controller_lost_its_uav_stops_others_finish(installed, tmp_pat
           f'(at most {bound} steps after: command_timeout {command_timeout} s, '
           f'period {period_ns / 1e9:g} s)')
     assert 40 <= commanded < 180                   # lost mid-flight, after step 40
-    # its last commands may die with their writer (the recorder took them, the simulator
-    # had not yet): the move they would have made may be missing, never a later one
-    assert commanded - 1 <= stopped <= commanded + bound
+    # never a move later than the timeout allows. Earlier is possible: its last commands
+    # may die with their writer (the recorder took them, the simulator had not yet); on a
+    # loaded machine the controllers' process may stall for longer than command_timeout
+    # (zero velocity, by design) and the commands it then sends in a burst die with the
+    # writer it is unloading (seen in CI: stopped at 57, commands in the bag up to 67)
+    assert 40 <= stopped <= commanded + bound
     stopped_ns = flight.start_ns + stopped * period_ns
     for name in ('uav1', 'uav3'):    # the others kept flying after uav2 stopped
         late = [p for _, stamp, p in bag_poses(out / 'bag', name, names) if stamp > stopped_ns]
@@ -874,3 +880,66 @@ def test_no_dds_packet_leaves_on_non_loopback_interfaces(installed, tmp_path):
     for name, environ in children.items():
         assert environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE') == 'LOCALHOST', name
         assert environ.get('ROS_DOMAIN_ID') == str(domain), name
+
+
+def test_flight_processes_get_the_fastdds_profile(installed, tmp_path, monkeypatch):
+    """
+    The flight's processes get the installed config/fastdds.xml.
+
+    Unless a profile file is named already; Fast DDS loads it without an error (a broken
+    copy shows what an error looks like).
+    """
+    from team_control.flight.environment import child_environment, PROFILE_VARIABLES
+
+    for name in PROFILE_VARIABLES:
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setenv('AMENT_PREFIX_PATH', installed.env()['AMENT_PREFIX_PATH'])
+    profile = Path(child_environment(None, tmp_path)['FASTRTPS_DEFAULT_PROFILES_FILE'])
+    assert profile == installed.prefix / 'share' / 'team_control' / 'config' / 'fastdds.xml'
+    assert profile.samefile(ROOT / 'config' / 'fastdds.xml')
+    for name in PROFILE_VARIABLES:       # the user's own profile is kept, under either name
+        monkeypatch.setenv(name, '/elsewhere/profile.xml')
+        env = child_environment(None, tmp_path)
+        assert env[name] == '/elsewhere/profile.xml'
+        assert all(env.get(other) is None for other in PROFILE_VARIABLES if other != name)
+        monkeypatch.delenv(name)
+
+    node = ('import rclpy; from std_msgs.msg import Header; rclpy.init(); '
+            "n = rclpy.create_node('profile_check'); "
+            "n.create_publisher(Header, 'profile_check', 10).publish(Header()); "
+            'n.destroy_node(); rclpy.shutdown()')
+    broken = tmp_path / 'broken.xml'
+    broken.write_text(profile.read_text().replace('heartbeatPeriod>', 'heartbeatPeriodX>'))
+    for path, errors in ((profile, False), (broken, True)):
+        result = subprocess.run([sys.executable, '-c', node], capture_output=True, text=True,
+                                timeout=60, env=installed.env(
+                                    FASTRTPS_DEFAULT_PROFILES_FILE=str(path)))
+        said = result.stdout + result.stderr        # Fast DDS logs to stdout
+        assert result.returncode == 0, said[-2000:]
+        assert ('XMLPARSER' in said) == errors, said[-2000:]
+
+
+def test_flight_timings_come_from_the_bag_when_fly_missed_the_final_status():
+    """The flight's timings: the bag's final status (fly's node may miss the last one)."""
+    from types import SimpleNamespace
+
+    from team_control.contract.flight_status import FlightStatus
+    from team_control.flight.outputs import flight_section
+    from team_control.scenario_loader import load_scenario
+
+    sc = load_scenario(CONFIG / 'paper_fig1.yaml')
+    flying = FlightStatus(state='flying', plan_id='p', step=990, steps=1000)
+    done = FlightStatus(state='done', plan_id='p', step=1000, steps=1000, flying_s=4.0,
+                        waited_s=0.5)
+    flight = SimpleNamespace(scenario=sc, flight_time=10.0, env={}, start_ns=0,
+                             options=SimpleNamespace(mode='lockstep', pose_source='team',
+                                                     compose=False))
+    for heard in (None, flying, done):
+        flight.status = heard
+        section = flight_section(flight, {}, 7.0, recorded=done)
+        assert (section['flight_wall_s'], section['waited_for_plan_s']) == (4.0, 0.5)
+        assert section['real_time_factor'] == 2.5
+    flight.status = flying
+    assert 'flight_wall_s' not in flight_section(flight, {}, 7.0, recorded=None)
+    flight.status = done       # no status in the bag: what fly heard
+    assert flight_section(flight, {}, 7.0, recorded=None)['flight_wall_s'] == 4.0

@@ -20,10 +20,11 @@ pytestmark = pytest.mark.ros
 CONFIG = Path(__file__).resolve().parents[1] / 'config'
 
 
-def test_lockstep_in_process_equals_simulate(tmp_path):
+@pytest.mark.parametrize('lean', [False, True], ids=['executor', 'lean_loop'])
+def test_lockstep_in_process_equals_simulate(tmp_path, lean):
     """The harness flies paper_fig1 (200 steps, its safety filter on) exactly as ``simulate``."""
     path = scenario_copy(tmp_path, 'paper_fig1.yaml', steps=200)
-    with team_flight(path) as flight:
+    with team_flight(path, lean=lean) as flight:
         flown = flight.fly(timeout=60)
     expected, _ = offline(path)
     assert flown.x.shape == expected.x.shape
@@ -174,9 +175,13 @@ def second_roster(directory, steps: int):
     return path
 
 
-def test_planner_restart_mid_flight_with_another_roster_and_grid(tmp_path):
+@pytest.mark.parametrize('lean', [False, True], ids=['executor', 'lean_loop'])
+def test_planner_restart_mid_flight_with_another_roster_and_grid(tmp_path, lean):
     """
     Restart the planner mid-flight with another roster (uav2, uav4) and grid (60 steps).
+
+    ``lean_loop``: spun as the executables spin (a flying controller's lean wait set has
+    only its poses and /team/stopped: the new plan and start come in the executor's turn).
 
     What must happen:
     - the controller of uav2 (in both rosters) takes the new plan whole (plan id, roster,
@@ -187,12 +192,15 @@ def test_planner_restart_mid_flight_with_another_roster_and_grid(tmp_path):
     - a simulator of the new scenario and uav4's controller fly the new plan, exactly
       its offline closed loop (nothing of the old plan in it).
     """
-    first = scenario_copy(tmp_path, 'paper_fig1.yaml', steps=100)
+    # the lean loop flies ~10x faster: a longer first flight, so that it is still flying
+    # when the new plan comes (within the executor's turn, UavController.spin_period)
+    steps = 1000 if lean else 100
+    first = scenario_copy(tmp_path, 'paper_fig1.yaml', steps=steps)
     second = second_roster(tmp_path, steps=60)
     expected_a, plan_a = offline(first)
     expected_b, plan_b = offline(second)
     assert plan_a.plan_id != plan_b.plan_id
-    with team_flight(first, start=False) as flight:
+    with team_flight(first, start=False, lean=lean) as flight:
         flight.start_planner()
         controllers = {name: flight.start_controller(name) for name in ('uav1', 'uav2', 'uav3')}
         listener = flight.add(CommandListener(flight, ('uav1', 'uav2', 'uav3', 'uav4')))
@@ -204,18 +212,22 @@ def test_planner_restart_mid_flight_with_another_roster_and_grid(tmp_path):
         uav2 = controllers['uav2']
         assert flight.spin_until(lambda: uav2.plan.info.plan_id == plan_b.plan_id
                                  and uav2.ready, timeout=10)
-        switched_at = len(listener.received)
+        switched_at, commands_at_switch = len(listener.received), uav2.commands
         flight.spin_until(lambda: False, timeout=1.5)     # > the simulator's resend_period
         stalled_at = old.step
         flight.spin_until(lambda: False, timeout=1.0)
-        assert 30 <= stalled_at == old.step < 100, 'the old simulator must not fly on'
+        assert 30 <= stalled_at == old.step < steps, 'the old simulator must not fly on'
         assert old.plan_id == plan_a.plan_id
         # uav2: the new plan whole, and nothing commanded on the old flight since
         assert uav2.book.roster == ('uav2', 'uav4') and uav2.units.steps == 60
         assert uav2.plan.gains.steps == 60 and np.array_equal(uav2.plan.gains.t,
                                                               plan_b.gains.t)
         assert uav2.start_ns is None and uav2.dropped['other_plan_start'] >= 1
-        assert listener.of('uav2', since=switched_at) == {}
+        # nothing sent since; commands on their way when the plan switched may still come,
+        # none of them for a step the old simulator did not fly past
+        assert uav2.commands == commands_at_switch
+        stalled_stamp = old.start_ns + old.units.stamp_ns(stalled_at)
+        assert all(stamp < stalled_stamp for stamp in listener.of('uav2', since=switched_at))
         for name in ('uav1', 'uav3'):
             assert controllers[name].plan.info.plan_id == plan_a.plan_id
         flown_a = old.trajectory()
@@ -335,3 +347,24 @@ def test_harness_forgets_a_removed_node(tmp_path):
         assert flight.simulator is None and flight.planner is None
         with pytest.raises(RuntimeError, match='start_simulator'):
             flight.fly(timeout=1.0)
+
+
+def test_simulator_waits_for_its_status_readers(tmp_path):
+    """``wait_for_status_readers``: no step 0 before that node reads /team/flight_status."""
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from rclpy.node import Node
+
+    path = scenario_copy(tmp_path, 'paper_fig1.yaml', steps=50)
+    with team_flight(path, start=False) as flight:
+        flight.start_planner()
+        for name in ('uav1', 'uav2', 'uav3'):
+            flight.start_controller(name)
+        simulator = flight.start_simulator(wait_for_status_readers=['late_reader'])
+        flight.spin_until(lambda: False, timeout=2.0)
+        assert not simulator.started and simulator.step == 0
+        assert simulator._missing() == [f'late_reader on {topics.FLIGHT_STATUS}']
+        reader = flight.add(Node('late_reader', context=flight.context))
+        reader.create_subscription(DiagnosticStatus, topics.FLIGHT_STATUS, lambda msg: None,
+                                   topics.LATCHED)
+        flown = flight.fly(timeout=60)
+    assert flown.x.shape[0] == 51

@@ -33,11 +33,11 @@ from rosbags.typesys.stores.ros2_jazzy import (
     std_msgs__msg__Header as Header,
 )
 
-__all__ = ['Clock', 'clock', 'CommandEncoder', 'decode', 'encode', 'Header', 'header_stamp_ns',
-           'Point', 'Pose', 'pose', 'pose_array', 'pose_array_positions', 'pose_stamped',
-           'PoseArray', 'PoseStamped', 'Quaternion', 'stamp', 'Time', 'Twist',
-           'twist_stamped', 'twist_stamped_linear', 'TwistStamped', 'TYPESTORE', 'Vector',
-           'Vector3']
+__all__ = ['Clock', 'clock', 'clock_bytes', 'CommandEncoder', 'decode', 'encode', 'Header',
+           'header_stamp_ns', 'Point', 'Pose', 'pose', 'pose_array', 'pose_array_positions',
+           'pose_stamped', 'PoseArray', 'PoseArrayEncoder', 'PoseStamped', 'Quaternion', 'stamp',
+           'Time', 'Twist', 'twist_stamped', 'twist_stamped_linear', 'TwistStamped', 'TYPESTORE',
+           'Vector', 'Vector3']
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 """The ROS 2 Jazzy message definitions (the classes above are its types)."""
@@ -47,7 +47,11 @@ Vector = Sequence[float] | np.ndarray
 
 _STAMP = struct.Struct('<iI')
 _STAMP_BE = struct.Struct('>iI')
+_U4 = struct.Struct('<I')
+_U4_BE = struct.Struct('>I')
 _LINEAR = struct.Struct('<3d')
+_CLOCK_HEADER = b'\x00\x01\x00\x00'
+"""The CDR encapsulation header of little-endian plain CDR (what rosbags and Fast CDR write)."""
 _TWIST_TAIL = 48
 """A serialised TwistStamped ends with its Twist: linear then angular, 3 float64 each."""
 
@@ -87,10 +91,11 @@ def pose_array_positions(raw: bytes) -> tuple[int, str, np.ndarray]:
     """
     stamp_ns = header_stamp_ns(raw)
     order = '<' if raw[1] == 1 else '>'
-    length = int(np.frombuffer(raw, dtype=f'{order}u4', count=1, offset=12)[0])
+    u4 = _U4 if raw[1] == 1 else _U4_BE
+    length = u4.unpack_from(raw, 12)[0]
     frame = bytes(raw[16:16 + length - 1]).decode()
     offset = (12 + length + 3) & ~3
-    count = int(np.frombuffer(raw, dtype=f'{order}u4', count=1, offset=4 + offset)[0])
+    count = u4.unpack_from(raw, 4 + offset)[0]
     offset = (offset + 4 + 7) & ~7
     values = (np.frombuffer(raw, dtype=f'{order}f8', count=7 * count, offset=4 + offset)
               if count else np.zeros(0))
@@ -125,6 +130,45 @@ class CommandEncoder:
         _LINEAR.pack_into(buffer, self.linear_at, float(velocity[0]), float(velocity[1]),
                           float(velocity[2]))
         return bytes(buffer)
+
+
+class PoseArrayEncoder:
+    """
+    Serialised PoseArray messages of one frame_id and pose count: a template, patched.
+
+    The simulator sends one /team/poses a step; rosbags builds and serialises k Pose
+    objects for it (~40 µs at k = 16), and the controllers wait for it. With the frame and
+    the count fixed the layout is: rosbags serialises one template (little-endian CDR),
+    and each message is the template with the stamp (bytes 4–11) and the k poses (7
+    float64 each, position then orientation xyzw, at the end) written in place.
+    test/test_cdr.py checks it against rosbags and rclpy for frame ids of every length.
+    """
+
+    def __init__(self, frame: str, count: int) -> None:
+        """Serialise the template of ``count`` poses in ``frame`` (stamp 0, origin, identity)."""
+        template = encode(pose_array(0, frame, np.zeros((count, 3))))
+        if template[1] != 1:
+            raise ValueError('the template is not little-endian CDR')
+        self.frame = frame
+        self.count = count
+        self.template = template
+        self.poses_at = len(template) - 56 * count
+
+    def __call__(self, nanoseconds: int, rows: np.ndarray, orientations: np.ndarray) -> bytes:
+        """Return the CDR of ``rows`` (k, 3) metres, ``orientations`` (k, 4) xyzw."""
+        buffer = bytearray(self.template)
+        _STAMP.pack_into(buffer, 4, nanoseconds // 1_000_000_000, nanoseconds % 1_000_000_000)
+        poses = np.frombuffer(buffer, dtype='<f8', count=7 * self.count,
+                              offset=self.poses_at).reshape(self.count, 7)
+        poses[:, :3] = rows
+        poses[:, 3:] = orientations
+        return bytes(buffer)
+
+
+def clock_bytes(nanoseconds: int) -> bytes:
+    """Return the CDR of a rosgraph_msgs/Clock at ``nanoseconds`` (little-endian)."""
+    return _CLOCK_HEADER + _STAMP.pack(nanoseconds // 1_000_000_000,
+                                       nanoseconds % 1_000_000_000)
 
 
 def twist_stamped_linear(raw: bytes) -> tuple[int, str, np.ndarray]:

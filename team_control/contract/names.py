@@ -24,6 +24,8 @@ STOP_SERVICE = '/team/stop'
 """std_srvs/srv/Trigger (planner): every controller commands zero velocity, for good."""
 WORLD_FRAME = 'world'
 """The frame of every pose, command and marker."""
+LINK_NODE = 'fly'
+"""The name of ``team-control fly``'s own node (team_control/flight/link.py)."""
 
 MODES = ('lockstep', 'realtime')
 """Simulator modes."""

@@ -6,7 +6,10 @@ The executables are the ones ``ros2 run team_control <exe>`` starts
 get the parent's environment plus ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a free
 ``ROS_DOMAIN_ID`` (reserved with domain_coordinator for as long as the flight runs)
 unless the environment sets them, ``AMENT_PREFIX_PATH`` including ``sys.prefix``,
-``ROS_LOG_DIR=DIR/logs/ros`` (unless set) and the default console log format.
+``ROS_LOG_DIR=DIR/logs/ros`` (unless set), the default console log format, and the
+package's Fast DDS profile (``share/team_control/config/fastdds.xml``: reliable writers send
+a heartbeat every 100 ms instead of 3 s, so that a plan message a late reader lost a
+fragment of is repaired at once) unless the environment names a profile file.
 """
 
 from __future__ import annotations
@@ -19,6 +22,9 @@ from typing import Any
 
 from team_control.errors import FlightFailed
 from team_control.flight.processes import LOG_FORMAT
+
+PROFILE_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
+"""The environment variables by which Fast DDS 2.x (and 3.x) finds a default XML profile."""
 
 EXECUTABLES = ('flight_recorder', 'ellipsoid_planner', 'uav_controller', 'kinematic_simulator')
 
@@ -56,7 +62,21 @@ def child_environment(domain_id: int | None, log_dir: Path) -> dict[str, str]:
     env['RCUTILS_COLORIZED_OUTPUT'] = '0'
     env['RCUTILS_LOGGING_BUFFERED_STREAM'] = '1'
     env['PYTHONUNBUFFERED'] = '1'
+    profile = fastdds_profile()
+    if profile is not None and not any(env.get(name) for name in PROFILE_VARIABLES):
+        env[PROFILE_VARIABLES[0]] = str(profile)
     return env
+
+
+def fastdds_profile() -> Path | None:
+    """Return the installed ``share/team_control/config/fastdds.xml``, or None."""
+    from ament_index_python.packages import get_package_share_directory, PackageNotFoundError
+
+    try:
+        path = Path(get_package_share_directory('team_control')) / 'config' / 'fastdds.xml'
+    except (PackageNotFoundError, ValueError, OSError):
+        return None
+    return path if path.is_file() else None
 
 
 @contextlib.contextmanager

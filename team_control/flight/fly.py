@@ -74,6 +74,7 @@ import sys
 import time
 from typing import Any
 
+from team_control.contract.names import LINK_NODE
 from team_control.errors import BadInput, FlightFailed, Interrupted
 from team_control.flight.environment import (child_environment, executable_dir,
                                              reserved_domain)
@@ -201,6 +202,7 @@ class Flight:
         if not options.external:
             self.simulator = child(SIMULATOR, SIMULATOR, '-p', f'scenario:={path}', '-p',
                                    f'mode:={mode}', '-p', f"wait_for_subscribers:=['{RECORDER}']",
+                                   '-p', f"wait_for_status_readers:=['{LINK_NODE}']",
                                    '-p', f'wait_for_member_poses:={str(member_poses).lower()}',
                                    '-p', 'wait_for_controllers:=true',
                                    *level)

@@ -22,6 +22,7 @@ from rclpy.node import Node
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 from team_control.contract import flight_status
+from team_control.contract.names import LINK_NODE
 from team_control.contract.units import nanoseconds
 from team_control.ros import topics
 
@@ -36,7 +37,7 @@ class FlightLink:
         self.context = Context()
         rclpy.init(args=args, context=self.context, domain_id=domain_id,
                    signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-        self.node = Node('fly', context=self.context)
+        self.node = Node(LINK_NODE, context=self.context)
         self.members = members
         self.seen: set[str] = set()
         self.start: tuple[str, int] | None = None

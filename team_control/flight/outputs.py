@@ -5,7 +5,8 @@ metrics.json (the keys of ``simulate`` plus a ``flight`` section), trajectory.cs
 scenario.yaml and figures/.
 
 ``flight`` holds the mode, pose source, ``flight_time_s`` (scheduled), ``flight_wall_s``
-(from the simulator's last publication of step 0 to the end, by /team/flight_status; in
+(from the simulator's last publication of step 0 to the end, by its final
+/team/flight_status: as recorded in the bag, else as fly's node heard it; in
 lockstep step 0 is sent again until every controller has the plan, ``waited_for_plan_s``
 before it), ``real_time_factor``, ``wall_time_s`` (fly until the bag is closed), the
 simulator's final counters (``missed_deadlines``, ``late_ticks``, ``zero_commands``,
@@ -20,8 +21,14 @@ from typing import Any
 
 
 def flight_section(flight: Any, diagnostics: dict[str, Any], wall: float,
-                   controllers: dict[str, dict[str, str]] | None = None) -> dict[str, Any]:
-    """Return metrics['flight']: mode, timings, the simulator's and controllers' counters."""
+                   controllers: dict[str, dict[str, str]] | None = None,
+                   recorded: Any = None) -> dict[str, Any]:
+    """
+    Return metrics['flight']: mode, timings, the simulator's and controllers' counters.
+
+    ``recorded``: the final /team/flight_status in the bag, which has the timings even
+    when fly's own node missed the simulator's last message (it exits soon after).
+    """
     sc = flight.scenario
     flight_time = flight.flight_time
     section: dict[str, Any] = {
@@ -37,7 +44,7 @@ def flight_section(flight: Any, diagnostics: dict[str, Any], wall: float,
     }
     if flight.start_ns is not None:
         section['flight_start_ns'] = flight.start_ns
-    status = flight.status
+    status = recorded if recorded is not None and recorded.state == 'done' else flight.status
     if status is not None and status.state == 'done' and status.flying_s > 0:
         # from the last publication of step 0 (the one the controllers answered) to the end
         section['flight_wall_s'] = status.flying_s
@@ -94,7 +101,8 @@ def write_outputs(flight: Any, wall: float) -> tuple[list[str], str | None]:
     scenario = flight.scenario
     tube = build_tube(scenario.ellipsoid, scenario.horizon)
     metrics = flight_metrics(record, tube)   # the metrics `team-control report` gives
-    section = flight_section(flight, record.simulator, wall, record.controllers)
+    section = flight_section(flight, record.simulator, wall, record.controllers,
+                             record.flight_status)
     section.update({'complete': record.complete,
                     'recorded_messages': sum(record.message_counts.values())})
     if record.problem:

@@ -59,8 +59,10 @@ import numpy as np
 from team_control.contract.bag_keys import (CUSTOM_MISSING, CUSTOM_MODE, CUSTOM_SCENARIO,
                                             CUSTOM_VERSION, METADATA)
 from team_control.contract.cdr import decode, header_stamp_ns, pose_array_positions
-from team_control.contract.names import (cmd_topic, DIAGNOSTICS, FLIGHT_START, nominal_topic,
-                                         pose_topic, TEAM_POSES, TUBE, WORLD_FRAME)
+from team_control.contract.flight_status import decode as decode_status, FlightStatus
+from team_control.contract.names import (cmd_topic, DIAGNOSTICS, FLIGHT_START, FLIGHT_STATUS,
+                                         nominal_topic, pose_topic, TEAM_POSES, TUBE,
+                                         WORLD_FRAME)
 from team_control.contract.units import Units
 from team_control.errors import FlightBagError
 from team_control.numerics.dynamics import is_trivial, LinearModel
@@ -104,6 +106,8 @@ class FlightBag:
     commands applied) or 'step map' (recovered from the poses by the model's step map)."""
     cost_inexact: str | None = None
     """Why J of this flight is not the cost of the controls applied (None: it is)."""
+    flight_status: FlightStatus | None = None
+    """The last /team/flight_status in the bag (the simulator's; None: none recorded)."""
 
 
 def is_bag(path: Path) -> bool:
@@ -176,11 +180,13 @@ def read_flight(bag_path: str | Path) -> FlightBag:
     info = None
     simulator: dict[str, str] = {}
     controllers: dict[str, dict[str, str]] = {}
+    last_status: FlightStatus | None = None
     with _open_reader(path) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
         # the members' own pose topics when recorded; else (poses:=team) /team/poses
         team = not any(topic in counts for topic in pose_topics)
-        wanted = ({TUBE, DIAGNOSTICS, FLIGHT_START} | ({TEAM_POSES} if team else set(pose_topics))
+        wanted = ({TUBE, DIAGNOSTICS, FLIGHT_START, FLIGHT_STATUS}
+                  | ({TEAM_POSES} if team else set(pose_topics))
                   | set(nominal_topics) | set(cmd_topics))
         connections = [c for c in reader.connections if c.topic in wanted]
         for connection, _, raw in reader.messages(connections=connections):
@@ -203,6 +209,11 @@ def read_flight(bag_path: str | Path) -> FlightBag:
             elif topic == FLIGHT_START:
                 msg = decode(raw, connection.msgtype)
                 starts.append((msg.frame_id, header_stamp_ns(raw)))
+            elif topic == FLIGHT_STATUS:
+                try:
+                    last_status = decode_status(raw)
+                except ValueError:
+                    pass        # not the simulator's layout: not a status of this flight
             elif topic == TUBE and info is None:
                 msg = decode(raw, connection.msgtype)
                 try:
@@ -252,7 +263,8 @@ def read_flight(bag_path: str | Path) -> FlightBag:
                      message_counts=counts, controllers=controllers,
                      filter_counts=filter_counts, filter_active=active, start_ns=start_ns,
                      missing=_missing(custom),
-                     pose_timing=timing, controls=controls, cost_inexact=inexact)
+                     pose_timing=timing, controls=controls, cost_inexact=inexact,
+                     flight_status=last_status)
 
 
 def _windy(scenario: Scenario) -> bool:

@@ -18,7 +18,12 @@ every other process before the flight can start (``ros2 param`` on the host node
 
 All hosted nodes are served by one lean loop (:func:`team_control.ros.hot_loop.spin_hot`
 over the poses, plans, starts and stops of all of them, and all their timers): on a two-core
-machine sixteen controllers then cost one Python process instead of sixteen.
+machine sixteen controllers then cost one Python process instead of sixteen. In lockstep
+each node's command is published by its own publisher right after the loop's turn that
+computed it (``UavController.outbox``, :meth:`ControllerGroup.after_messages`): the
+sixteen commands of a step then leave together, and the simulator takes them in one or
+two wake-ups instead of sixteen (measured at m = 16 here: 3.2× → 3.5–3.8× real time). In
+realtime each command goes out as soon as it is computed (its own latency counts).
 
 **Loading and unloading at run time.** ``members`` may be set while the process runs
 (``ros2 param set /uav_controllers members "[uav1, uav3]"``): a member no longer listed has
@@ -44,6 +49,8 @@ GROUP_NODE = 'uav_controllers'
 
 class ControllerGroup(Node):
     """Hosts one UavController node per member of ``members`` (see the module docstring)."""
+
+    spin_period = UavController.spin_period
 
     def __init__(self, **kwargs) -> None:
         """Declare ``members`` and create one controller node per member."""
@@ -95,6 +102,7 @@ class ControllerGroup(Node):
         node = UavController(namespace=f'/{name}', context=self.context,
                              start_parameter_services=self.node_services,
                              parameter_overrides=overrides)
+        node.outbox = [] if node.lockstep else None     # see the module docstring
         self.controllers[name] = node
         self.unattached.append(node)
 
@@ -133,6 +141,11 @@ class ControllerGroup(Node):
             for node in self.unattached:
                 self.executor.add_node(node)
             self.unattached = []
+
+    def after_messages(self) -> None:
+        """Publish the commands the hosted nodes computed in this turn (lockstep)."""
+        for node in self.controllers.values():
+            node.flush()
 
     def hosted_nodes(self) -> list[Node]:
         """Return the hosted controller nodes (their timers run in the host's loop)."""

@@ -72,7 +72,8 @@ commands carry too) or from the simulator's /team/poses, one PoseArray per step
 (``pose_source: team``: m deliveries per step instead of m²). Bad poses (NaN/inf, another
 frame, a member not in the plan) are dropped and counted on /diagnostics, never used.
 A new plan (other plan id) is taken whole: gains, roster, grid, filter and start switch
-together.
+together; one that comes in flight is taken within ``spin_period`` (0.1 s: in flight the
+lean loop's wait set holds only the poses and /team/stopped, see hot_subscriptions).
 """
 
 from __future__ import annotations
@@ -235,6 +236,9 @@ class PoseBook:
 class UavController(Node):
     """Computes and publishes one member's velocity command at every control step."""
 
+    spin_period = 0.1
+    """Seconds between the executor's turns (services; a plan or start that comes in flight)."""
+
     def __init__(self, **kwargs) -> None:
         """Declare parameters; wait for the plan on /<member>/gains and /team/tube."""
         super().__init__('uav_controller', **kwargs)
@@ -332,6 +336,9 @@ class UavController(Node):
         """Poses that came before the flight start (replayed once it is in)."""
         self.pose_subs = []
         self.sent: dict[int, bytes] = {}
+        self.outbox: list[bytes] | None = None
+        """None: commands go out at once; a list (a composed lockstep flight,
+        controller_group.py): they are held there until the host's loop calls flush()."""
         self.dropped: Counter[str] = Counter()
         self.commands = 0
         self.waiting_logged = False
@@ -363,14 +370,37 @@ class UavController(Node):
         self.get_logger().info(f'controller of {self.member}: waiting for the plan on '
                                f'{topics.gains_topic(self.member)}')
 
+    def send(self, msg: bytes) -> None:
+        """Publish the command ``msg`` (CDR bytes) on /<member>/cmd_vel, or hold it (outbox)."""
+        if self.outbox is None:
+            self.cmd_pub.publish(msg)
+        else:
+            self.outbox.append(msg)
+
+    def flush(self) -> None:
+        """Publish the commands held in ``outbox``, in order."""
+        if self.outbox:
+            for msg in self.outbox:
+                self.cmd_pub.publish(msg)
+            self.outbox.clear()
+
     def on_diagnostics_matched(self, info: QoSPublisherMatchedInfo) -> None:
         """Send the status again to a new /diagnostics reader once a plan is held."""
         if info.current_count_change > 0 and self.plan is not None:
             self.publish_diagnostics()
 
     def hot_subscriptions(self) -> list:
-        """Return the subscriptions the lean loop serves: poses, plan, start and stop."""
-        return [*self.pose_subs, self.gains_sub, self.tube_sub, self.start_sub, self.stop_sub]
+        """
+        Return the subscriptions the lean loop serves: poses and stop (and before the start).
+
+        Before the flight starts also the plan and the start; in flight another plan or
+        start is taken by the executor's turn, within ``spin_period`` (each entity of the
+        lean wait set costs every wake-up).
+        """
+        if self.start_ns is None:
+            return [*self.pose_subs, self.gains_sub, self.tube_sub, self.start_sub,
+                    self.stop_sub]
+        return [*self.pose_subs, self.stop_sub]
 
     def say_once(self, key: str, level: str, text: str) -> None:
         """Log ``text`` at ``level`` the first time ``key`` comes up (per plan)."""
@@ -562,8 +592,8 @@ class UavController(Node):
 
     def publish_zero(self, step: int, stamp_ns: int | None = None) -> None:
         """Publish zero velocity stamped ``stamp_ns`` (default: ``step``'s stamp)."""
-        self.cmd_pub.publish(self.encode(self.stamp_ns(step) if stamp_ns is None else stamp_ns,
-                                         np.zeros(3)))
+        self.send(self.encode(self.stamp_ns(step) if stamp_ns is None else stamp_ns,
+                              np.zeros(3)))
 
     # poses ---------------------------------------------------------------------------
 
@@ -747,7 +777,7 @@ class UavController(Node):
             return
         if step in self.sent:
             if self.lockstep:
-                self.cmd_pub.publish(self.sent[step])   # the simulator asked again
+                self.send(self.sent[step])   # the simulator asked again
             return
         if self.lockstep:
             X = self.book.complete(step)
@@ -770,7 +800,7 @@ class UavController(Node):
             u = u_lq if result is None else result.u
         stamp_ns = self.stamp_ns(step)
         msg = self.encode(stamp_ns, self.units.velocity(u))
-        self.cmd_pub.publish(msg)
+        self.send(msg)
         if result is not None and result.active and self.publish_nominal:
             self.nominal_pub.publish(self.encode(stamp_ns, self.units.velocity(u_lq)))
         self.sent[step] = msg

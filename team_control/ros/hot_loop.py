@@ -6,9 +6,10 @@ parameter services, QoS event handlers, …) for each message; for a controller 
 ~0.35 ms of CPU per message here, against ~0.12 ms when one fixed wait set holds only the
 subscriptions that carry a message every control step (measured with an echo between two
 processes). :func:`spin_hot` waits on a wait set of those subscriptions and of the node's
-timers; it takes every queued message of the subscriptions and passes it to the
-subscription's own callback, then calls the timers that are due, and gives the executor a
-non-blocking turn for everything else (services, the other subscriptions) every
+timers; it takes the oldest queued message of each ready subscription (every queued one
+with ``batch``) and passes it to the subscription's own callback, then calls the timers
+that are due, and gives the executor a non-blocking turn for everything else (services,
+the other subscriptions: every callback ready then, :func:`executor_turn`) every
 ``period`` seconds. Everything runs in this thread, one callback at a time; a message the
 executor happens to take goes to the same callback, so order is kept.
 
@@ -22,7 +23,8 @@ from __future__ import annotations
 from collections.abc import Callable
 import time
 
-from rclpy.executors import Executor
+from rclpy.executors import (ConditionReachedException, Executor, ShutdownException,
+                             TimeoutException)
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.subscription import Subscription
@@ -42,6 +44,42 @@ def take_all(subscription: Subscription) -> int:
         count += 1
 
 
+TURN_BUDGET = 256
+"""The most callbacks one executor turn runs (what the lean wait set does not serve)."""
+
+
+def executor_turn(executor: Executor, budget: int = TURN_BUDGET) -> int:
+    """
+    Run the executor's ready callbacks without waiting, at most ``budget``; return how many.
+
+    ``Executor.spin_once`` runs one callback: a turn every ``period`` seconds would serve
+    a message of a non-hot subscription (a new plan in flight) only after every message
+    queued before it elsewhere (a listener, /clock), one per period.
+    """
+    done = 0
+    while done < budget:
+        try:
+            handler, _, _ = executor.wait_for_ready_callbacks(0.0)
+        except (TimeoutException, ShutdownException, ConditionReachedException):
+            break
+        handler()
+        if handler.exception() is not None:
+            raise handler.exception()
+        done += 1
+    return done
+
+
+def take_one(subscription: Subscription) -> int:
+    """Pass the oldest queued message of ``subscription`` to its callback; return 0 or 1."""
+    handle = subscription.handle
+    with handle:
+        taken = handle.take_message(subscription.msg_type, subscription.raw)
+    if taken is None:
+        return 0
+    subscription.callback(taken[0])
+    return 1
+
+
 def call_if_due(timer: Timer) -> None:
     """Call ``timer``'s callback if its period has elapsed (as the executor does)."""
     with timer.handle:
@@ -53,7 +91,8 @@ def call_if_due(timer: Timer) -> None:
 
 def spin_hot(executor: Executor, node: Node, hot: Callable[[], list[Subscription]],
              period: float = 0.5, should_stop: Callable[[], bool] = lambda: False,
-             nodes: Callable[[], list[Node]] | None = None, batch: float = 0.0) -> None:
+             nodes: Callable[[], list[Node]] | None = None, batch: float = 0.0,
+             after_messages: Callable[[], None] | None = None) -> None:
     """
     Spin ``node`` until its context shuts down or ``should_stop()``; see the module doc.
 
@@ -62,7 +101,8 @@ def spin_hot(executor: Executor, node: Node, hot: Callable[[], list[Subscription
     nodes (:mod:`team_control.ros.controller_group`) serves them all in one wait set.
     ``batch`` > 0: after a turn, sleep until ``batch`` seconds have passed since it began,
     so that messages gather and one wake-up takes many (a node that needs no low latency:
-    the recorder).
+    the recorder). ``after_messages()`` is called after the messages of each turn, before
+    its timers (the composed controllers publish the commands of the turn then).
     """
     context = node.context
     last_turn = 0.0
@@ -100,11 +140,16 @@ def spin_hot(executor: Executor, node: Node, hot: Callable[[], list[Subscription
         ready_timers = wait_set.get_ready_entities('timer')
         ready = wait_set.get_ready_entities('subscription')
         # messages first: a pose waiting behind the timers that came due with it (a process
-        # hosting ten controllers has forty tick timers) would wait for all of them
+        # hosting ten controllers has forty tick timers) would wait for all of them; one
+        # message per ready subscription and turn (a subscription with more stays ready: the
+        # next wait returns at once), all of them when batching
+        take = take_all if batch > 0.0 else take_one
         for subscription in subscriptions:
             # a callback may have ended the node (finish())
             if subscription.handle.pointer in ready and context.ok():
-                take_all(subscription)
+                take(subscription)
+        if after_messages is not None:
+            after_messages()
         for timer in timers:
             if timer.handle.pointer in ready_timers and context.ok():
                 call_if_due(timer)
@@ -113,7 +158,7 @@ def spin_hot(executor: Executor, node: Node, hot: Callable[[], list[Subscription
         now = time.monotonic()
         if now - last_turn >= period:
             last_turn = now
-            executor.spin_once(timeout_sec=0.0)
+            executor_turn(executor)
         if batch > 0.0:
             rest = batch - (time.monotonic() - began)
             if rest > 0.0:

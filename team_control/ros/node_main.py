@@ -14,6 +14,8 @@ may define:
 * ``hosted_nodes()``: the nodes it hosts in this process besides itself (the composed
   controllers, :mod:`team_control.ros.controller_group`): their timers are served by the
   same loop; the host adds them to the executor itself (``node.executor``);
+* ``after_messages()``: called by the lean loop after the messages of each turn (the
+  composed controllers publish the commands of the turn);
 * ``should_stop()``: True once it is done (the recorder, at the end of a flight);
 * ``drain(executor)``: work after the loop and before closing (the recorder writes what
   is still queued);
@@ -109,7 +111,8 @@ def run(factory: Callable[[], Node], name: str, args: list[str] | None = None) -
             hosted = getattr(node, 'hosted_nodes', None)
             spin_hot(executor, node, hot, period=period, should_stop=should_stop,
                      nodes=None if hosted is None else lambda: [node, *hosted()],
-                     batch=getattr(node, 'spin_batch', 0.0))
+                     batch=getattr(node, 'spin_batch', 0.0),
+                     after_messages=getattr(node, 'after_messages', None))
         if stop.signal is not None:
             node.get_logger().info(f'{signal.Signals(stop.signal).name}: stopping')
         drain = getattr(node, 'drain', None)

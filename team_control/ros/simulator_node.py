@@ -8,7 +8,9 @@ member, for every member's controller (the node in namespace /<member>) to subsc
 /team/poses or to its own /<member>/pose (else the first steps' poses would reach
 nobody and be sent again after ``resend_period``), with ``wait_for_controllers`` for
 every controller to say on /diagnostics that it holds the plan, and for the nodes of
-``wait_for_subscribers`` (the recorder's handshake); then it fixes the flight's start S and
+``wait_for_subscribers`` (the recorder's handshake) and for the nodes of
+``wait_for_status_readers`` to subscribe to /team/flight_status (fly's own node, which
+would otherwise miss a short flight); then it fixes the flight's start S and
 publishes it latched on /team/flight_start (std_msgs/Header: stamp S, frame_id the plan
 id), the same message the planner's /team/start publishes for a real flight, so the
 controllers map stamps to steps the same way in both. Lockstep: S = ``start_time`` on
@@ -96,6 +98,10 @@ class KinematicSimulator(Node):
             description='node names that must subscribe to /clock and /team/poses, and say '
                         'matched: True on /diagnostics (every publisher they record matched), '
                         "before the flight starts, e.g. ['flight_recorder']"))
+        self.declare_parameter('wait_for_status_readers', [''], describe(
+            description='node names that must subscribe to /team/flight_status before the '
+                        "flight starts, e.g. ['fly'] (team-control fly's own node, which "
+                        'follows the flight by it)'))
         self.declare_parameter('wait_for_controllers', False, describe(
             description="also wait until every member's controller says on /diagnostics "
                         'that it holds the plan of /team/tube (its status "<node>: '
@@ -141,6 +147,8 @@ class KinematicSimulator(Node):
         self.watch = SafetyWatch(watch_q, np.linalg.inv(watch_Q), sc.dynamics, hz.grid)
         self.period = self.units.period_ns / 1e9
         self.wait_for = [name for name in self.get_parameter('wait_for_subscribers').value if name]
+        self.status_readers = [name for name in
+                               self.get_parameter('wait_for_status_readers').value if name]
 
         m = sc.m
         self.step = 0
@@ -175,6 +183,8 @@ class KinematicSimulator(Node):
         self.pose_pubs = [self.create_publisher(PoseStamped, topics.pose_topic(name), topics.STATE)
                           for name in sc.names]
         self.team_pub = self.create_publisher(PoseArray, topics.TEAM_POSES, topics.STATE)
+        self.encode_team = cdr.PoseArrayEncoder(topics.WORLD_FRAME, self.scenario.m)
+        """/team/poses as CDR bytes: encode_team(stamp ns, metres (m, 3), xyzw (m, 4))."""
         self.markers_pub = self.create_publisher(MarkerArray, topics.MARKERS, topics.MARKERS_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                               topics.DIAGNOSTICS_QOS)
@@ -295,6 +305,11 @@ class KinematicSimulator(Node):
             missing += [f'the controller of {name} to hold plan {self.plan_id}'
                         for name in self.scenario.names
                         if self.holding.get(name) != self.plan_id]
+        if self.status_readers:
+            readers = {info.node_name
+                       for info in self.get_subscriptions_info_by_topic(topics.FLIGHT_STATUS)}
+            missing += [f'{node} on {topics.FLIGHT_STATUS}' for node in self.status_readers
+                        if node not in readers]
         published = [topics.CLOCK, topics.TEAM_POSES]
         if self.get_parameter('wait_for_member_poses').value:
             published += [topics.pose_topic(name) for name in self.scenario.names]
@@ -454,18 +469,21 @@ class KinematicSimulator(Node):
     # state -------------------------------------------------------------------------
 
     def advance(self, U: np.ndarray) -> None:
-        """X_{k+1} = X_k + h U_k, then publish step k + 1."""
+        """X_{k+1} = X_k + h U_k, then publish step k + 1 and watch step k."""
         k = self.step
         h = float(self.grid[k + 1] - self.grid[k])
         m, n = self.scenario.m, self.units.n
-        self.watch.step(k, self.model.positions, U.reshape(m, n), h)
-        self.X = self.model.step(U.reshape(m, n), h).ravel().copy()
-        self.us.append(U.copy())
+        X_k = self.model.positions.copy()
+        U = U.reshape(m, n)
+        self.X = self.model.step(U, h).ravel().copy()
+        self.us.append(U.ravel().copy())
         self.xs.append(self.X.copy())
         self.step = k + 1
         self.pending = {}
         self.last_progress = time.monotonic()
         self.publish_state()
+        # after the poses are out: the watch of step k is done while the controllers compute
+        self.watch.step(k, X_k, U, h)
         if self.step == self.units.steps:
             self.finished = True
             self.get_logger().info(
@@ -480,29 +498,30 @@ class KinematicSimulator(Node):
 
     def publish_state(self) -> None:
         """
-        Publish /clock, every member's pose and /team/poses for the current step.
+        Publish /team/poses, every member's pose and /clock for the current step.
 
-        The markers and the separation/containment watch are done first: after the poses
-        go out the simulator must be free to take the answers (in realtime their arrival
-        is the latency measured), and a MarkerArray takes ~1 ms to build.
+        The poses go first (the controllers wait for them), from a template
+        (cdr.PoseArrayEncoder). The markers (a MarkerArray takes ~1 ms to build) are built
+        while the controllers compute in lockstep, and before the poses go out in
+        realtime, where the simulator must then be free to take the answers (their arrival
+        is the latency measured).
         """
         stamp_ns = self.start_ns + self.units.stamp_ns(self.step)
         x = self.X.reshape(self.scenario.m, self.units.n)
-        if self.step - self.last_marker_step >= self.marker_every or self.step == self.units.steps:
-            self.last_marker_step = self.step
-            self.markers_pub.publish(flight_markers(self.units, x, self.tube_q[self.step],
-                                                    self.tube_Q[self.step],
-                                                    time_msg(stamp_ns)))
-        self.clock_pub.publish(cdr.encode(cdr.clock(stamp_ns)))
+        realtime = self.mode == 'realtime'
+        if realtime:
+            self.publish_markers(stamp_ns, x)
         metres = self.units.metres(x)
         quats = self.model.orientations      # the backend's attitudes [x, y, z, w]
+        self.team_pub.publish(self.encode_team(stamp_ns, metres, quats))
         for pub, row, quat in zip(self.pose_pubs, metres, quats):
             if pub.get_subscription_count():   # nobody listens in a /team/poses flight
                 pub.publish(cdr.encode(cdr.pose_stamped(stamp_ns, topics.WORLD_FRAME, row,
                                                         quat)))
-        self.team_pub.publish(cdr.encode(cdr.pose_array(stamp_ns, topics.WORLD_FRAME, metres,
-                                                        quats)))
+        self.clock_pub.publish(cdr.clock_bytes(stamp_ns))
         self.published_at[self.step] = time.monotonic()
+        if not realtime:
+            self.publish_markers(stamp_ns, x)
         if self.step == 0:
             self.flying_from = self.published_at[0]    # the last step-0 publication counts
         if self.started and not self.finished and (self.step % self.status_every == 0):
@@ -511,6 +530,14 @@ class KinematicSimulator(Node):
         tenth = max(1, self.units.steps // 10)
         if self.step % tenth == 0:
             self.get_logger().info(f'step {self.step}/{self.units.steps}')
+
+    def publish_markers(self, stamp_ns: int, x: np.ndarray) -> None:
+        """Publish the team and the tube on /team/markers every ``marker_every`` steps."""
+        if self.step - self.last_marker_step >= self.marker_every or self.step == self.units.steps:
+            self.last_marker_step = self.step
+            self.markers_pub.publish(flight_markers(self.units, x, self.tube_q[self.step],
+                                                    self.tube_Q[self.step],
+                                                    time_msg(stamp_ns)))
 
     def trajectory(self) -> Trajectory:
         """Return the flight so far (plan units): states of the steps done, controls between."""
