@@ -44,28 +44,28 @@ def take_all(subscription: Subscription) -> int:
         count += 1
 
 
-TURN_BUDGET = 256
-"""The most callbacks one executor turn runs (what the lean wait set does not serve)."""
-
-
-def executor_turn(executor: Executor, budget: int = TURN_BUDGET) -> int:
+def executor_turn(executor: Executor) -> int:
     """
-    Run the executor's ready callbacks without waiting, at most ``budget``; return how many.
+    Run the callbacks of one non-blocking wait of the executor; return how many.
 
     ``Executor.spin_once`` runs one callback: a turn every ``period`` seconds would serve
     a message of a non-hot subscription (a new plan in flight) only after every message
-    queued before it elsewhere (a listener, /clock), one per period.
+    queued before it elsewhere (a listener, /clock), one per period. One wait's callbacks,
+    all of them: a loop until nothing is ready would follow the per-step traffic that the
+    lean wait set serves, one full wait of every entity per message (~2 ms each in a
+    process hosting sixteen controllers; it halved a composed flight's speed).
+    ``_wait_for_ready_callbacks`` is the generator behind ``spin_once``: one wait, then
+    every ready callback (rclpy's internal API, as above).
     """
     done = 0
-    while done < budget:
-        try:
-            handler, _, _ = executor.wait_for_ready_callbacks(0.0)
-        except (TimeoutException, ShutdownException, ConditionReachedException):
-            break
-        handler()
-        if handler.exception() is not None:
-            raise handler.exception()
-        done += 1
+    try:
+        for handler, _, _ in executor._wait_for_ready_callbacks(timeout_sec=0.0):
+            handler()
+            if handler.exception() is not None:
+                raise handler.exception()
+            done += 1
+    except (TimeoutException, ShutdownException, ConditionReachedException):
+        pass
     return done
 
 
@@ -102,7 +102,8 @@ def spin_hot(executor: Executor, node: Node, hot: Callable[[], list[Subscription
     ``batch`` > 0: after a turn, sleep until ``batch`` seconds have passed since it began,
     so that messages gather and one wake-up takes many (a node that needs no low latency:
     the recorder). ``after_messages()`` is called after the messages of each turn, before
-    its timers (the composed controllers publish the commands of the turn then).
+    its timers, and after an executor turn that ran a callback (the composed controllers
+    publish the commands of the turn then).
     """
     context = node.context
     last_turn = 0.0
@@ -158,7 +159,9 @@ def spin_hot(executor: Executor, node: Node, hot: Callable[[], list[Subscription
         now = time.monotonic()
         if now - last_turn >= period:
             last_turn = now
-            executor_turn(executor)
+            # the executor may take hot messages too (its wait set holds every entity)
+            if executor_turn(executor) and after_messages is not None:
+                after_messages()
         if batch > 0.0:
             rest = batch - (time.monotonic() - began)
             if rest > 0.0:

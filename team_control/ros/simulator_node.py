@@ -221,8 +221,8 @@ class KinematicSimulator(Node):
         """
         Return the subscriptions the lean loop drains: every member's commands.
 
-        Before the start also /diagnostics: the awaited nodes' status must not drown in
-        the others' (the executor takes one message per turn).
+        Before the start also /diagnostics: the awaited nodes' status must not wait for
+        the executor's turn (every ``spin_period``) behind the others'.
         """
         if self.diag_sub is not None and not self.started:
             return [*self.cmd_subs, self.diag_sub]

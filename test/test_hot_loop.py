@@ -1,0 +1,100 @@
+"""
+The lean loop (team_control.ros.hot_loop) in one process: what the executor's turn serves.
+
+The lean wait set holds a node's per-step subscriptions; everything else waits for the
+executor's turn every ``period``. These tests use a private context and plain topics.
+"""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from std_msgs.msg import Header
+from team_control.ros import topics
+from team_control.ros.hot_loop import executor_turn, spin_hot
+from team_control.testing import apply_networking_rule
+
+
+@pytest.fixture
+def context():
+    """Yield a private rclpy Context, initialised under the networking rule."""
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=apply_networking_rule())
+    yield ctx
+    ctx.try_shutdown()
+
+
+def matched(subscriptions, timeout: float = 10.0) -> None:
+    """Wait until every subscription in ``subscriptions`` has matched its publisher."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and not all(
+            sub.handle.get_publisher_count() for sub in subscriptions):
+        time.sleep(0.01)
+
+
+SETTLE = 1.0
+"""Seconds given to the middleware to deliver a message within the process."""
+
+
+def test_executor_turn_serves_every_ready_entity_at_once(context):
+    """One turn runs the callbacks of every ready subscription (spin_once would run one)."""
+    executor = SingleThreadedExecutor(context=context)
+    node = Node('turn_check', context=context)
+    executor.add_node(node)
+    got: list[str] = []
+    names = ('a', 'b', 'c')
+    subs = [node.create_subscription(Header, f'/turn_check/{name}',
+                                     lambda msg: got.append(msg.frame_id), topics.LATCHED)
+            for name in names]
+    pubs = [node.create_publisher(Header, f'/turn_check/{name}', topics.LATCHED)
+            for name in names]
+    matched(subs)
+    for pub, name in zip(pubs, names):
+        pub.publish(Header(frame_id=name))
+    time.sleep(SETTLE)
+    assert executor_turn(executor) == 3
+    assert sorted(got) == list(names), got
+    assert executor_turn(executor) == 0         # nothing left: one empty wait, no block
+    executor.shutdown(timeout_sec=0.0)
+    node.destroy_node()
+
+
+def test_what_an_executor_turn_computes_leaves_in_that_turn(context):
+    """
+    A hot message the executor happens to take: ``after_messages`` runs right after it.
+
+    The composed controllers hold their commands until ``after_messages``; before this was
+    so, a pose taken by the executor's turn left its command waiting for the next wake-up of
+    the lean wait set, which in lockstep never comes (halving a composed flight's speed).
+    """
+    executor = SingleThreadedExecutor(context=context)
+    node = Node('flush_check', context=context)
+    executor.add_node(node)
+    held: list[float] = []
+    sent: list[float] = []
+    sub = node.create_subscription(Header, '/flush_check/in',
+                                   lambda msg: held.append(time.monotonic()), topics.STATE)
+    pub = node.create_publisher(Header, '/flush_check/in', topics.STATE)
+    node.create_timer(30.0, lambda: None)     # a timer in the lean wait set, never due
+
+    def after_messages() -> None:
+        if len(held) > len(sent):
+            sent.append(time.monotonic())
+
+    matched([sub])
+    pub.publish(Header(frame_id='pose'))
+    time.sleep(SETTLE)
+    period = 1.0
+    started = time.monotonic()
+    # the subscription is not in the lean wait set (hot: none): only the executor takes it
+    spin_hot(executor, node, lambda: [], period=period, after_messages=after_messages,
+             should_stop=lambda: bool(sent) or time.monotonic() > started + 5 * period)
+    assert held and sent, (held, sent)
+    assert sent[0] - held[0] < period / 2, sent[0] - held[0]
+    executor.shutdown(timeout_sec=0.0)
+    node.destroy_node()
