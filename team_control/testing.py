@@ -22,7 +22,7 @@ uses ``ROS_DOMAIN_ID`` from the environment (or ``domain_id=``). Extra nodes of 
 ``lean=True`` spins them with the executables' own lean loop
 (:func:`team_control.ros.hot_loop.spin_hot`: every node's per-step subscriptions and
 timers in one wait set, everything else in an executor turn every
-``UavController.spin_period``), the loop a ``uav_controllers`` process runs; the default
+``SPIN_PERIOD``), the loop a ``uav_controllers`` process runs; the default
 is the plain executor.
 
 The nodes are the executables' own classes, so a scenario with ``safety: {filter:
@@ -46,6 +46,7 @@ from rclpy.parameter import Parameter
 from team_control.numerics.trajectory import Trajectory
 from team_control.ros.controller_node import UavController
 from team_control.ros.hot_loop import spin_hot
+from team_control.ros.node_main import SPIN_PERIOD
 from team_control.ros.planner_node import EllipsoidPlanner
 from team_control.ros.simulator_node import KinematicSimulator
 
@@ -126,7 +127,7 @@ class TeamFlight:
         deadline = time.monotonic() + timeout
         if self.lean and self.nodes:
             spin_hot(self.executor, self.nodes[0], self.hot_subscriptions,
-                     period=UavController.spin_period, nodes=lambda: list(self.nodes),
+                     period=SPIN_PERIOD, nodes=lambda: list(self.nodes),
                      should_stop=lambda: done() or time.monotonic() > deadline)
             return done()
         while not done():

@@ -180,8 +180,8 @@ def test_planner_restart_mid_flight_with_another_roster_and_grid(tmp_path, lean)
     """
     Restart the planner mid-flight with another roster (uav2, uav4) and grid (60 steps).
 
-    ``lean_loop``: spun as the executables spin (a flying controller's lean wait set has
-    only its poses and /team/stopped: the new plan and start come in the executor's turn).
+    ``lean_loop``: spun as the executables spin (the lean wait set of every node, the
+    others' messages in the executor's turn).
 
     What must happen:
     - the controller of uav2 (in both rosters) takes the new plan whole (plan id, roster,
@@ -193,7 +193,7 @@ def test_planner_restart_mid_flight_with_another_roster_and_grid(tmp_path, lean)
       its offline closed loop (nothing of the old plan in it).
     """
     # the lean loop flies ~10x faster: a longer first flight, so that it is still flying
-    # when the new plan comes (within the executor's turn, UavController.spin_period)
+    # when the new plan comes
     steps = 1000 if lean else 100
     first = scenario_copy(tmp_path, 'paper_fig1.yaml', steps=steps)
     second = second_roster(tmp_path, steps=60)

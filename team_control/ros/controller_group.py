@@ -50,8 +50,6 @@ GROUP_NODE = 'uav_controllers'
 class ControllerGroup(Node):
     """Hosts one UavController node per member of ``members`` (see the module docstring)."""
 
-    spin_period = UavController.spin_period
-
     def __init__(self, **kwargs) -> None:
         """Declare ``members`` and create one controller node per member."""
         super().__init__(GROUP_NODE, **kwargs)

@@ -72,8 +72,7 @@ commands carry too) or from the simulator's /team/poses, one PoseArray per step
 (``pose_source: team``: m deliveries per step instead of m²). Bad poses (NaN/inf, another
 frame, a member not in the plan) are dropped and counted on /diagnostics, never used.
 A new plan (other plan id) is taken whole: gains, roster, grid, filter and start switch
-together; one that comes in flight is taken within ``spin_period`` (0.1 s: in flight the
-lean loop's wait set holds only the poses and /team/stopped, see hot_subscriptions).
+together.
 """
 
 from __future__ import annotations
@@ -236,9 +235,6 @@ class PoseBook:
 class UavController(Node):
     """Computes and publishes one member's velocity command at every control step."""
 
-    spin_period = 0.1
-    """Seconds between the executor's turns (services; a plan or start that comes in flight)."""
-
     def __init__(self, **kwargs) -> None:
         """Declare parameters; wait for the plan on /<member>/gains and /team/tube."""
         super().__init__('uav_controller', **kwargs)
@@ -390,17 +386,8 @@ class UavController(Node):
             self.publish_diagnostics()
 
     def hot_subscriptions(self) -> list:
-        """
-        Return the subscriptions the lean loop serves: poses and stop (and before the start).
-
-        Before the flight starts also the plan and the start; in flight another plan or
-        start is taken by the executor's turn, within ``spin_period`` (each entity of the
-        lean wait set costs every wake-up).
-        """
-        if self.start_ns is None:
-            return [*self.pose_subs, self.gains_sub, self.tube_sub, self.start_sub,
-                    self.stop_sub]
-        return [*self.pose_subs, self.stop_sub]
+        """Return the subscriptions the lean loop serves: poses, plan, start and stop."""
+        return [*self.pose_subs, self.gains_sub, self.tube_sub, self.start_sub, self.stop_sub]
 
     def say_once(self, key: str, level: str, text: str) -> None:
         """Log ``text`` at ``level`` the first time ``key`` comes up (per plan)."""
