@@ -150,7 +150,8 @@ def test_realtime_controls_come_from_the_step_map(tmp_path):
     ('singular', 'singular'),
 ])
 def test_realtime_inexact_controls_are_said(tmp_path, case, words):
-    """Unknown wind or a singular B: metrics say J is not exact, and why (report too)."""
+    """Unknown wind or a singular B: metrics say J is not exact, and why (report, fly too)."""
+    from team_control.flight.outputs import cost_line
     from team_control.records.run_dir import format_metrics
 
     text = (scenario_text(wind=True) if case == 'wind'
@@ -165,6 +166,8 @@ def test_realtime_inexact_controls_are_said(tmp_path, case, words):
     assert metrics['closed_loop_cost_exact'] is False
     assert words in metrics['closed_loop_cost_inexact_reason']
     assert any('NOT EXACT' in line for line in format_metrics(metrics))
+    assert 'NOT EXACT' in cost_line(metrics) and words in cost_line(metrics)   # fly's line
+    assert 'NOT EXACT' not in cost_line(dict(metrics, closed_loop_cost_exact=True))
 
 
 def test_lockstep_controls_are_the_commands(tmp_path):

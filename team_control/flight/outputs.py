@@ -71,6 +71,16 @@ def flight_section(flight: Any, diagnostics: dict[str, Any], wall: float,
     return section
 
 
+def cost_line(metrics: dict[str, Any]) -> str:
+    """Return fly's line of J and J − V, saying when J is not the cost of what was applied."""
+    line = (f'closed-loop cost J = {metrics["closed_loop_cost"]:.12g} '
+            f'(J − V = {metrics["cost_gap"]:.3g})')
+    if metrics.get('closed_loop_cost_exact') is False:
+        line += ('; NOT EXACT: J is not the cost of the controls applied: '
+                 f'{metrics.get("closed_loop_cost_inexact_reason")}')
+    return line
+
+
 def _number(text: Any) -> Any:
     """Return a diagnostic value as int, float or bool when it reads as one."""
     if not isinstance(text, str):
@@ -112,8 +122,7 @@ def write_outputs(flight: Any, wall: float) -> tuple[list[str], str | None]:
     metrics['flight'] = section
     written = write_run(options.output, scenario, tube, record.trajectory, metrics,
                         figures=options.figures, filter_active=record.filter_active)
-    lines = [f'closed-loop cost J = {metrics["closed_loop_cost"]:.12g} '
-             f'(J − V = {metrics["cost_gap"]:.3g})']
+    lines = [cost_line(metrics)]
     if 'real_time_factor' in section:
         lines.append(f'flown in {section["flight_wall_s"]:.2f} s wall for '
                      f'{section["flight_time_s"]:g} s of flight '

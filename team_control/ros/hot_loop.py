@@ -51,11 +51,11 @@ def executor_turn(executor: Executor) -> int:
     ``Executor.spin_once`` runs one callback: a turn every ``period`` seconds would serve
     a message of a non-hot subscription (a new plan in flight) only after every message
     queued before it elsewhere (a listener, /clock), one per period. One wait's callbacks,
-    all of them: a loop until nothing is ready would follow the per-step traffic that the
-    lean wait set serves, one full wait of every entity per message (~2 ms each in a
-    process hosting sixteen controllers; it halved a composed flight's speed).
-    ``_wait_for_ready_callbacks`` is the generator behind ``spin_once``: one wait, then
-    every ready callback (rclpy's internal API, as above).
+    all of them, and no more: a loop until nothing is ready would follow the per-step
+    traffic that the lean wait set serves, with a wait on every entity of every node per
+    message (one turn of one wait took up to 11 ms in a process hosting sixteen
+    controllers). ``_wait_for_ready_callbacks`` is the generator behind ``spin_once``:
+    one wait, then every ready callback (rclpy's internal API, as above).
     """
     done = 0
     try:
