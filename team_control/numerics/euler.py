@@ -25,9 +25,10 @@ from __future__ import annotations
 import numpy as np
 
 from team_control.errors import IllPosedError
+from team_control.numerics.backward import backward_steps, Progress, terminal_value
 from team_control.numerics.gains import TeamGains
 from team_control.numerics.moments import TubePoints
-from team_control.numerics.sampled import diagonal_blocks, Progress
+from team_control.numerics.sampled import diagonal_blocks
 from team_control.numerics.team_lq import TeamLQ
 
 
@@ -50,11 +51,8 @@ def solve_euler(lq: TeamLQ, points: TubePoints, progress: Progress | None = None
     omega = lq.omega
     K = np.empty((steps, size, size))
     kvec = np.empty((steps, size))
-    P = np.eye(size)
-    p = -np.ravel(lq.target).astype(float)
-    r = float(p @ p)
-    every = max(1, steps // 100)
-    for step in range(steps - 1, -1, -1):
+    P, p, r = terminal_value(lq)
+    for step in backward_steps(steps, progress):
         h = float(t[step + 1] - t[step])
         try:
             np.linalg.cholesky(np.eye(size) + (h / omega) * P)
@@ -67,8 +65,6 @@ def solve_euler(lq: TeamLQ, points: TubePoints, progress: Progress | None = None
         P = 0.5 * (P + P.T)
         K[step] = P / omega
         kvec[step] = p / omega
-        if progress is not None and (steps - step) % every == 0:
-            progress(steps - step, steps)
     if not (np.all(np.isfinite(P)) and np.all(np.isfinite(p))):
         raise IllPosedError(t[0], detail='non-finite Euler solution')
     return TeamGains(t=np.asarray(t, dtype=float), m=lq.m, n=lq.n, K=K, k=kvec, P0=P, p0=p,

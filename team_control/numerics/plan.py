@@ -16,11 +16,12 @@ import json
 import numpy as np
 
 from team_control.errors import BadInput
+from team_control.numerics.backward import Progress
 from team_control.numerics.dynamics import is_trivial
 from team_control.numerics.euler import solve_euler
 from team_control.numerics.gains import Gains
 from team_control.numerics.moments import dynamic_moments, tube_moments, tube_points
-from team_control.numerics.sampled import Progress, solve_sampled_dynamics
+from team_control.numerics.sampled import solve_sampled_dynamics
 from team_control.numerics.structured import detect_structure, solve_structured, Structure
 from team_control.numerics.team_lq import TeamLQ
 from team_control.numerics.tube import build_tube, Tube

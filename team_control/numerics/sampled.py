@@ -31,19 +31,15 @@ diagonal β_i Q⁻¹ moments and Λ ⊗ I) are added without forming W.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
 from scipy.linalg import blas, lapack
 
 from team_control.errors import IllPosedError
+from team_control.numerics.backward import backward_steps, Progress, terminal_value
 from team_control.numerics.blas_threads import SingleThreaded
 from team_control.numerics.gains import TeamGains
 from team_control.numerics.moments import DynamicMoments, TubeMoments
 from team_control.numerics.team_lq import TeamLQ
-
-Progress = Callable[[int, int], None]
-"""progress(done, total): called as steps are completed."""
 
 
 def diagonal_blocks(a: np.ndarray, m: int, n: int) -> np.ndarray:
@@ -128,16 +124,14 @@ def solve_sampled(lq: TeamLQ, moments: TubeMoments, t: np.ndarray,
 
     K = np.empty((steps, size, size))
     kvec = np.empty((steps, size))
-    Phi = np.asfortranarray(np.eye(size))
-    phi = -np.ravel(lq.target).astype(float)
-    rho = float(phi @ phi)
+    Phi, phi, rho = terminal_value(lq)
+    Phi = np.asfortranarray(Phi)
     G = np.empty((size, size), order='F')
     Pk = np.empty((size, size), order='F')
     symmetrize = LowerToUpper(size)
-    every = max(1, steps // 100)
     single_threaded = SingleThreaded()
 
-    for step in range(steps - 1, -1, -1):
+    for step in backward_steps(steps, progress):
         h = float(moments.h[step])
         coupling.update(h)
         Qinv = moments.Qinv[step]
@@ -172,8 +166,6 @@ def solve_sampled(lq: TeamLQ, moments: TubeMoments, t: np.ndarray,
 
         symmetrize(Pk)
         Phi, Pk = Pk, Phi
-        if progress is not None and (steps - step) % every == 0:
-            progress(steps - step, steps)
 
     return _gains(t, m, n, K, kvec, Phi, phi, rho)
 
@@ -209,11 +201,8 @@ def solve_sampled_dynamics(lq: TeamLQ, moments: DynamicMoments, t: np.ndarray,
     eye = np.eye(m)
     K = np.empty((steps, size, size))
     kvec = np.empty((steps, size))
-    Pi = np.eye(size)
-    pi = -np.ravel(lq.target).astype(float)
-    rho = float(pi @ pi)
-    every = max(1, steps // 100)
-    for step in range(steps - 1, -1, -1):
+    Pi, pi, rho = terminal_value(lq)
+    for step in backward_steps(steps, progress):
         h = float(moments.h[step])
         gram = moments.gram[step]
         C = moments.coupling[step]
@@ -251,7 +240,5 @@ def solve_sampled_dynamics(lq: TeamLQ, moments: DynamicMoments, t: np.ndarray,
         rho = float(c0 + d @ (Pi @ d) + 2.0 * pi @ d + rho - g @ kk)
         pi = wx + F.T @ e - Kk.T @ g
         Pi = 0.5 * (P_next + P_next.T)
-        if progress is not None and (steps - step) % every == 0:
-            progress(steps - step, steps)
 
     return _gains(t, m, n, K, kvec, Pi, pi, rho)

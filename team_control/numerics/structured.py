@@ -56,13 +56,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from team_control.errors import BadInput, IllPosedError
+from team_control.numerics.backward import backward_steps, Progress
 from team_control.numerics.gains import Gains, TeamGains
 from team_control.numerics.moments import TubeMoments
 from team_control.numerics.team_lq import laplacian, TeamLQ
 from team_control.scenario import Scenario, uniform_kappa_value
 
-if TYPE_CHECKING:   # solve_sampled (scipy) is imported where it runs: controllers need none
-    from team_control.numerics.sampled import Progress
 
 PATHS = ('auto', 'dense', 'per_axis', 'modal', 'per_axis_modal', 'uniform')
 """Planner paths (``planner_path`` in a scenario; ``auto`` picks the cheapest exact one)."""
@@ -229,8 +228,7 @@ def solve_blocks(omega: float, t: np.ndarray, h: np.ndarray, A: np.ndarray, a: n
     al = alpha[:, None, None]
     lm = lam[:, None, None] * eye
     gm = gamma[:, None, None]
-    every = max(1, steps // 100)
-    for step in range(steps - 1, -1, -1):
+    for step in backward_steps(steps, progress):
         hk = float(h[step])
         Ak = A[step][:, 0][:, None] if shared else A[step][:, group]
         ak = a[step][:, 0][:, None] if shared else a[step][:, group]
@@ -258,8 +256,6 @@ def solve_blocks(omega: float, t: np.ndarray, h: np.ndarray, A: np.ndarray, a: n
         phi = -gm * ak[0][..., None] + phi - np.swapaxes(Kk, 1, 2) @ g
         Phi = W0 + Phi - S @ Kk
         Phi = 0.5 * (Phi + np.swapaxes(Phi, 1, 2))
-        if progress is not None and (steps - step) % every == 0:
-            progress(steps - step, steps)
     if not (np.all(np.isfinite(Phi)) and np.all(np.isfinite(phi))):
         raise IllPosedError(t[0], detail='non-finite value function')
     return BlockSolution(K=K, k=kvec, P0=Phi, p0=phi, r0=rho)
