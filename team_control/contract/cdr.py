@@ -77,6 +77,19 @@ def header_stamp_ns(raw: bytes) -> int:
     return int(sec) * 1_000_000_000 + int(nanosec)
 
 
+def _header(raw: bytes) -> tuple[int, str, str, int]:
+    """
+    Read a serialised stamped message's header: (stamp ns, byte order, frame_id, end).
+
+    ``end`` is the offset after the frame_id, counted from the end of the 4-byte
+    encapsulation (where CDR alignment counts from); the byte order is '<' or '>'.
+    """
+    stamp_ns = header_stamp_ns(raw)
+    little = raw[1] == 1
+    length = (_U4 if little else _U4_BE).unpack_from(raw, 12)[0]
+    return stamp_ns, '<' if little else '>', bytes(raw[16:16 + length - 1]).decode(), 12 + length
+
+
 def pose_array_positions(raw: bytes) -> tuple[int, str, np.ndarray]:
     """
     Read (stamp in ns, frame_id, positions (k, 3)) of a serialised PoseArray, with numpy.
@@ -89,13 +102,9 @@ def pose_array_positions(raw: bytes) -> tuple[int, str, np.ndarray]:
     test/test_cdr.py checks it against rclpy's serialiser for frame ids of every
     alignment and both byte orders.
     """
-    stamp_ns = header_stamp_ns(raw)
-    order = '<' if raw[1] == 1 else '>'
-    u4 = _U4 if raw[1] == 1 else _U4_BE
-    length = u4.unpack_from(raw, 12)[0]
-    frame = bytes(raw[16:16 + length - 1]).decode()
-    offset = (12 + length + 3) & ~3
-    count = u4.unpack_from(raw, 4 + offset)[0]
+    stamp_ns, order, frame, end = _header(raw)
+    offset = (end + 3) & ~3
+    count = (_U4 if order == '<' else _U4_BE).unpack_from(raw, 4 + offset)[0]
     offset = (offset + 4 + 7) & ~7
     values = (np.frombuffer(raw, dtype=f'{order}f8', count=7 * count, offset=4 + offset)
               if count else np.zeros(0))
@@ -178,11 +187,8 @@ def twist_stamped_linear(raw: bytes) -> tuple[int, str, np.ndarray]:
     The layout: encapsulation (4 bytes), stamp (int32, uint32), frame_id (uint32 length
     including the NUL, then the bytes), then the Twist (8-aligned: linear, angular).
     """
-    stamp_ns = header_stamp_ns(raw)
-    order = '<' if raw[1] == 1 else '>'
-    length = int(np.frombuffer(raw, dtype=f'{order}u4', count=1, offset=12)[0])
-    frame = bytes(raw[16:16 + length - 1]).decode()
-    offset = 4 + ((12 + length + 7) & ~7)
+    stamp_ns, order, frame, end = _header(raw)
+    offset = 4 + ((end + 7) & ~7)
     if len(raw) < offset + _TWIST_TAIL:
         raise ValueError(f'a TwistStamped of {len(raw)} bytes is too short')
     return stamp_ns, frame, np.frombuffer(raw, dtype=f'{order}f8', count=3, offset=offset)
