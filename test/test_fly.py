@@ -619,7 +619,9 @@ def test_realtime_controller_lost_its_uav_stops_others_finish(installed, tmp_pat
     print(f'uav2: last command for step {commanded}, last move at step {stopped} of 200 '
           f'(at most {bound} steps after: command_timeout {command_timeout} s, '
           f'period {period_ns / 1e9:g} s)')
-    assert 40 <= commanded < 180                   # lost mid-flight, after step 40
+    # lost mid-flight: 'step 40/200' is logged when step 40's poses are out, and the kill
+    # (or the unload) may come before uav2 answers them, not before it answered step 39's
+    assert 39 <= commanded < 180
     # never a move later than the timeout allows. Earlier is possible: its last commands
     # may die with their writer (the recorder took them, the simulator had not yet); on a
     # loaded machine the controllers' process may stall for longer than command_timeout

@@ -527,7 +527,9 @@ def test_realtime_killed_controller_is_avoided_by_the_others(installed, tmp_path
     commanded, stopped_at = killed_member_steps(out / 'bag', 'uav2', flight.scenario.names,
                                                 flight.start_ns, period_ns)
     print(f'uav2: last command for step {commanded}, stopped at step {stopped_at}')
-    assert 20 <= commanded
+    # 'step 20/200' is logged when step 20's poses are out: the kill may come before uav2
+    # answers them (seen in CI: last command for step 19), not before it answered step 19's
+    assert 19 <= commanded
     assert commanded + 1 <= stopped_at <= commanded + stop_bound_steps(0.1, period_ns)
     stop = x[-1, 1]
     assert x[stopped_at, 0, 0] < stop[0] - 0.05, (x[stopped_at, 0], stop)
