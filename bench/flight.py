@@ -32,8 +32,10 @@ machine. It reports the flight portion (from the simulator's last 'step 0/N' log
 'flight complete'; metrics.json's ``flight.flight_wall_s``) as flight time over wall time,
 the whole ``fly`` command split into start-up (fly's start to step 0) and the time after
 the flight, the cores each role used during the flight portion and the cores other
-processes used meanwhile (``background``: a run with background > 0.3 is contended).
-Realtime: missed deadlines and the pose → command latency (median, p99) from the
+processes used meanwhile (``background``: a run with background > 0.3 is contended),
+and the context switches per control step of every thread of the flight's processes,
+voluntary (a thread that waits: a wake-up) and involuntary (a thread preempted while it
+could run). Realtime: missed deadlines and the pose → command latency (median, p99) from the
 simulator's final /diagnostics. A markdown table goes to stdout, progress to stderr. Run
 directories go to a temporary directory (``--keep DIR`` keeps them).
 """
@@ -67,6 +69,9 @@ GOAL_P99_MS = 5.0
 DEPLOYMENTS = ('separate', 'composed')
 QUIET_CORES = 0.3
 SAMPLE = 0.25
+SWITCHES_EVERY = 2
+"""Context switches are read every 2nd sample: a file per thread, ~300 at m = 16 separate
+(~6 ms, ~1 % of a core at this rate)."""
 TICK = os.sysconf('SC_CLK_TCK')
 
 
@@ -117,6 +122,31 @@ def process_cpu(pid: int) -> float | None:
     return (int(rest[11]) + int(rest[12])) / TICK
 
 
+def process_switches(pid: int) -> tuple[int, int] | None:
+    """
+    Return the (voluntary, involuntary) context switches of every thread of ``pid``.
+
+    Summed over /proc/PID/task/*/status (None once the process is gone). A thread that
+    ended since the last look takes its switches with it: rare during a flight.
+    """
+    try:
+        tasks = os.listdir(f'/proc/{pid}/task')
+    except OSError:
+        return None
+    voluntary = involuntary = 0
+    for task in tasks:
+        try:
+            with open(f'/proc/{pid}/task/{task}/status') as stream:
+                for line in stream:
+                    if line.startswith('voluntary_ctxt_switches'):
+                        voluntary += int(line.split()[1])
+                    elif line.startswith('nonvoluntary_ctxt_switches'):
+                        involuntary += int(line.split()[1])
+        except OSError:
+            continue
+    return voluntary, involuntary
+
+
 @dataclass
 class Sample:
     """One look at the machine and the flight's processes."""
@@ -124,6 +154,8 @@ class Sample:
     wall: float
     busy: float
     cpu: dict[str, float]
+    switches: dict[str, tuple[int, int]] | None = None
+    """Every SWITCHES_EVERY-th sample: context switches of each process (process_switches)."""
 
 
 @dataclass
@@ -144,6 +176,11 @@ class Case:
     fly_seconds: float = math.nan
     flight: dict = field(default_factory=dict)
     cores: dict[str, float] = field(default_factory=dict)
+    switches_per_step: tuple[float, float] = (math.nan, math.nan)
+    """Context switches per control step during the flight portion, every thread of every
+    process of the flight: (voluntary, involuntary). An involuntary one is a thread
+    preempted while it could run: on two cores, the cost of more runnable threads than
+    cores at the moments a step's chain (poses → commands → poses) needs one."""
     background: float = math.nan
     quiet_before: float = math.nan
     startup: float = math.nan
@@ -191,8 +228,12 @@ def run_case(case: Case, workdir: Path, env: dict[str, str], quiet_wait: float) 
                 except (OSError, ValueError, KeyError):
                     pids = {}
             cpu = {name: process_cpu(pid) for name, pid in pids.items()}
+            switches = None
+            if pids and len(samples) % SWITCHES_EVERY == 0:
+                read = {name: process_switches(pid) for name, pid in pids.items()}
+                switches = {k: v for k, v in read.items() if v is not None}
             samples.append(Sample(time.time(), cpu_counters()[0],
-                                  {k: v for k, v in cpu.items() if v is not None}))
+                                  {k: v for k, v in cpu.items() if v is not None}, switches))
             time.sleep(SAMPLE)
     case.fly_seconds = time.monotonic() - start
     end_wall = time.time()
@@ -215,6 +256,15 @@ def run_case(case: Case, workdir: Path, env: dict[str, str], quiet_wait: float) 
                 totals[role(name)] = totals.get(role(name), 0.0) + last.cpu[name] - first.cpu[name]
         case.cores = {name: value / span for name, value in totals.items()}
         case.background = (last.busy - first.busy) / span - sum(case.cores.values())
+    counted = [s for s in window if s.switches]
+    flight_wall = case.flight.get('flight_wall_s', math.nan)
+    if len(counted) >= 2 and flight_wall > 0:
+        first, last = counted[0], counted[-1]
+        steps = case.steps * (last.wall - first.wall) / flight_wall
+        both = [name for name in last.switches if name in first.switches]
+        case.switches_per_step = tuple(
+            sum(last.switches[name][j] - first.switches[name][j] for name in both) / steps
+            for j in (0, 1))
 
 
 def _flight_window(log: Path) -> tuple[float, float]:
@@ -281,13 +331,14 @@ def table(cases: list[Case]) -> list[str]:
     lines = ['| case | m | controllers | mode | steps × period | flight portion (s) | '
              '× real time | floor: simulate, its loop (s) | fly / simulate, flight / loop | '
              'whole fly (s): start-up + after | cores: sim / ctl (all) / rec | background | '
+             'context switches per step: voluntary / involuntary | '
              'missed deadlines | latency median / p99 (ms) |',
-             '|---|---|---|---|---|---|---|---|---|---|---|---|---|---|']
+             '|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|']
     for case in cases:
         mode = 'realtime' if case.realtime else 'lockstep'
         if case.status != 0:
             lines.append(f'| {case.label} | {case.m} | {case.deployment} | {mode} | | FAILED '
-                         f'(status {case.status}) | | | | {case.fly_seconds:.1f} | | | | |')
+                         f'(status {case.status}) | | | | {case.fly_seconds:.1f} | | | | | |')
             continue
         f = case.flight
         wall = f.get('flight_wall_s', math.nan)
@@ -305,7 +356,8 @@ def table(cases: list[Case]) -> list[str]:
             f'| {case.label} | {case.m} | {case.deployment} | {mode} | {case.steps} × '
             f'{case.period_ms:g} ms | {wall:.2f} | {FLIGHT_SECONDS / wall:.2f}× | {floor} | '
             f'{case.fly_seconds:.1f}: {case.startup:.1f} + {case.after:.1f} | {cores} | '
-            f'{case.background:.2f} | {realtime[0]} | {realtime[1]} |')
+            f'{case.background:.2f} | {case.switches_per_step[0]:.1f} / '
+            f'{case.switches_per_step[1]:.1f} | {realtime[0]} | {realtime[1]} |')
     return lines
 
 
