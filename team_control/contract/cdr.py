@@ -50,8 +50,6 @@ _STAMP_BE = struct.Struct('>iI')
 _U4 = struct.Struct('<I')
 _U4_BE = struct.Struct('>I')
 _LINEAR = struct.Struct('<3d')
-_CLOCK_HEADER = b'\x00\x01\x00\x00'
-"""The CDR encapsulation header of little-endian plain CDR (what rosbags and Fast CDR write)."""
 _TWIST_TAIL = 48
 """A serialised TwistStamped ends with its Twist: linear then angular, 3 float64 each."""
 
@@ -75,6 +73,21 @@ def header_stamp_ns(raw: bytes) -> int:
         raise ValueError(f'unsupported CDR encapsulation {raw[:2].hex()}')
     sec, nanosec = (_STAMP if raw[1] == 1 else _STAMP_BE).unpack_from(raw, 4)
     return int(sec) * 1_000_000_000 + int(nanosec)
+
+
+def _template(msg: Any) -> bytes:
+    """Return ``msg`` serialised as an encoder's template (little-endian CDR, checked)."""
+    template = encode(msg)
+    if template[1] != 1:
+        raise ValueError('the template is not little-endian CDR')
+    return template
+
+
+def _stamped(template: bytes, nanoseconds: int) -> bytearray:
+    """Return a copy of ``template`` with the Time at bytes 4–11 set to ``nanoseconds``."""
+    buffer = bytearray(template)
+    _STAMP.pack_into(buffer, 4, *divmod(nanoseconds, 1_000_000_000))
+    return buffer
 
 
 def _header(raw: bytes) -> tuple[int, str, str, int]:
@@ -125,17 +138,14 @@ class CommandEncoder:
 
     def __init__(self, frame: str) -> None:
         """Serialise the template of ``frame`` (stamp 0, zero velocity)."""
-        template = encode(twist_stamped(Time(sec=0, nanosec=0), frame, (0.0, 0.0, 0.0)))
-        if template[1] != 1:
-            raise ValueError('the template is not little-endian CDR')
+        template = _template(twist_stamped(Time(sec=0, nanosec=0), frame, (0.0, 0.0, 0.0)))
         self.frame = frame
         self.template = template
         self.linear_at = len(template) - _TWIST_TAIL
 
     def __call__(self, nanoseconds: int, velocity: Vector) -> bytes:
         """Return the CDR of a command stamped ``nanoseconds`` of ``velocity`` (m/s, 3)."""
-        buffer = bytearray(self.template)
-        _STAMP.pack_into(buffer, 4, nanoseconds // 1_000_000_000, nanoseconds % 1_000_000_000)
+        buffer = _stamped(self.template, nanoseconds)
         _LINEAR.pack_into(buffer, self.linear_at, float(velocity[0]), float(velocity[1]),
                           float(velocity[2]))
         return bytes(buffer)
@@ -155,9 +165,7 @@ class PoseArrayEncoder:
 
     def __init__(self, frame: str, count: int) -> None:
         """Serialise the template of ``count`` poses in ``frame`` (stamp 0, origin, identity)."""
-        template = encode(pose_array(0, frame, np.zeros((count, 3))))
-        if template[1] != 1:
-            raise ValueError('the template is not little-endian CDR')
+        template = _template(pose_array(0, frame, np.zeros((count, 3))))
         self.frame = frame
         self.count = count
         self.template = template
@@ -165,8 +173,7 @@ class PoseArrayEncoder:
 
     def __call__(self, nanoseconds: int, rows: np.ndarray, orientations: np.ndarray) -> bytes:
         """Return the CDR of ``rows`` (k, 3) metres, ``orientations`` (k, 4) xyzw."""
-        buffer = bytearray(self.template)
-        _STAMP.pack_into(buffer, 4, nanoseconds // 1_000_000_000, nanoseconds % 1_000_000_000)
+        buffer = _stamped(self.template, nanoseconds)
         poses = np.frombuffer(buffer, dtype='<f8', count=7 * self.count,
                               offset=self.poses_at).reshape(self.count, 7)
         poses[:, :3] = rows
@@ -176,8 +183,7 @@ class PoseArrayEncoder:
 
 def clock_bytes(nanoseconds: int) -> bytes:
     """Return the CDR of a rosgraph_msgs/Clock at ``nanoseconds`` (little-endian)."""
-    return _CLOCK_HEADER + _STAMP.pack(nanoseconds // 1_000_000_000,
-                                       nanoseconds % 1_000_000_000)
+    return bytes(_stamped(_CLOCK, nanoseconds))
 
 
 def twist_stamped_linear(raw: bytes) -> tuple[int, str, np.ndarray]:
@@ -233,3 +239,7 @@ def twist_stamped(time: Time, frame: str, velocity: Vector) -> TwistStamped:
 def clock(nanoseconds: int) -> Clock:
     """Return a rosgraph_msgs/Clock at ``nanoseconds``."""
     return Clock(clock=stamp(nanoseconds))
+
+
+_CLOCK = _template(clock(0))
+"""clock_bytes' template: a Clock is its Time, at bytes 4–11."""

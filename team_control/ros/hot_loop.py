@@ -110,6 +110,7 @@ def spin_hot(executor: Executor, node: Node, hot: Callable[[], list[Subscription
     timeout_ns = int(period * 1e9)
     wait_set, size = None, None
     hosted = nodes if nodes is not None else (lambda: [node])
+    take = take_all if batch > 0.0 else take_one
     while context.ok() and not should_stop():
         began = time.monotonic()
         subscriptions = hot()
@@ -143,8 +144,7 @@ def spin_hot(executor: Executor, node: Node, hot: Callable[[], list[Subscription
         # messages first: a pose waiting behind the timers that came due with it (a process
         # hosting ten controllers has forty tick timers) would wait for all of them; one
         # message per ready subscription and turn (a subscription with more stays ready: the
-        # next wait returns at once), all of them when batching
-        take = take_all if batch > 0.0 else take_one
+        # next wait returns at once), all of them when batching (take)
         for subscription in subscriptions:
             # a callback may have ended the node (finish())
             if subscription.handle.pointer in ready and context.ok():
