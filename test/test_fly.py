@@ -13,6 +13,7 @@ non-loopback interface.
 from __future__ import annotations
 
 from collections.abc import Sequence
+import contextlib
 import dataclasses
 from dataclasses import dataclass
 import fcntl
@@ -108,6 +109,18 @@ def wait_for_line(path: Path, text: str, timeout: float, process: subprocess.Pop
                         f'appeared in {path}')
         time.sleep(0.05)
     pytest.fail(f'{text!r} not in {path} after {timeout} s')
+
+
+def scheduling(pid: int) -> tuple[set[int], set[int]]:
+    """Return the scheduling policies and nice values of every thread of process ``pid``."""
+    policies, nices = set(), set()
+    for task in Path(f'/proc/{pid}/task').iterdir():
+        tid = int(task.name)
+        with contextlib.suppress(ProcessLookupError, FileNotFoundError):
+            policies.add(os.sched_getscheduler(tid))
+            # /proc/TID/stat: field 19 is the nice value (after the parenthesised name)
+            nices.add(int((task / 'stat').read_text().rpartition(')')[2].split()[16]))
+    return policies, nices
 
 
 def read_pids(out: Path, timeout: float = 60.0) -> dict:
@@ -585,6 +598,8 @@ def test_realtime_controller_lost_its_uav_stops_others_finish(installed, tmp_pat
         if group is not None:       # discovered before the flight starts
             group.wait(60.0)
         wait_for_line(out / 'logs' / 'kinematic_simulator.log', 'step 40/200', 60.0, fly)
+        # real time keeps the normal policy (its latency is measured); the recorder nice 10
+        running = {name: scheduling(pid) for name, pid in pids['processes'].items()}
         if group is not None:
             group.set_members(['uav1', 'uav3'])
         else:
@@ -637,6 +652,9 @@ def test_realtime_controller_lost_its_uav_stops_others_finish(installed, tmp_pat
     assert metrics['flight']['mode'] == 'realtime'
     assert metrics['flight']['controllers'] == deployment
     assert metrics['flight']['zero_commands'] > 0
+    for name, (policies, nices) in running.items():
+        assert policies == {os.SCHED_OTHER}, (name, policies)
+        assert nices == ({10} if name == 'flight_recorder' else {0}), (name, nices)
 
 
 # -- Ctrl-C ------------------------------------------------------------------------------
@@ -655,6 +673,8 @@ def test_sigint_to_fly_exits_130_bag_readable_nothing_left(installed, tmp_path, 
     try:
         pids = read_pids(out)
         wait_for_line(out / 'logs' / 'kinematic_simulator.log', 'step 200/2000', 60.0, fly)
+        # a lockstep flight is batch work: every thread of every process at SCHED_BATCH
+        running = {name: scheduling(pid) for name, pid in pids['processes'].items()}
         os.kill(fly.pid, signal.SIGINT)
         start = time.monotonic()
         status = fly.wait(60)
@@ -664,6 +684,9 @@ def test_sigint_to_fly_exits_130_bag_readable_nothing_left(installed, tmp_path, 
     text = (tmp_path / 'fly.log').read_text()
     print(text, f'fly stopped {stopped_in:.1f} s after SIGINT')
     assert status == 130, text
+    for name, (policies, nices) in running.items():
+        assert policies == {os.SCHED_BATCH}, (name, policies)
+        assert nices == {0}, (name, nices)
     for name, pid in pids['processes'].items():
         with pytest.raises(ProcessLookupError):
             os.killpg(pid, 0)

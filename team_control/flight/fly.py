@@ -208,6 +208,16 @@ class Flight:
                                    *level)
         self.children = [self.recorder, self.planner, *self.controllers,
                          *([self.simulator] if self.simulator else [])]
+        if lockstep == 'true':
+            # a lockstep flight is batch work: throughput, no deadline. Its processes take
+            # turns at every step (poses, then commands), and a normal thread woken by a
+            # message preempts the one running — the sender, mid-way through the step's
+            # other messages. At SCHED_BATCH (processes.Child.prepare) the woken thread
+            # waits for the tick instead: m = 16 lockstep here ran 12-15 % faster in both
+            # deployments (bench/README). Real time keeps the normal policy: its latency
+            # is what it is measured by.
+            for process in self.children:
+                process.batch = True
         for process in (self.recorder, self.planner):
             process.argv += level
         self.link: Any = None
@@ -222,11 +232,11 @@ class Flight:
 
     def start(self, child: Child) -> None:
         """Start ``child`` in its own session, output to its log file."""
-        renice = (lambda: os.nice(child.nice)) if child.nice else None
+        prepare = child.prepare if child.nice or child.batch else None
         with open(child.log, 'wb') as log:
             child.popen = subprocess.Popen(child.argv, stdin=subprocess.DEVNULL, stdout=log,
                                            stderr=subprocess.STDOUT, env=self.env,
-                                           start_new_session=True, preexec_fn=renice)
+                                           start_new_session=True, preexec_fn=prepare)
 
     def write_pids(self) -> None:
         """Write DIR/logs/pids.json (the module docstring says what it holds)."""

@@ -53,13 +53,36 @@ def last_error(path: Path) -> str | None:
 
 @dataclass
 class Child:
-    """One process of the flight."""
+    """
+    One process of the flight.
+
+    ``nice``: its nice value; ``batch``: it runs at SCHED_BATCH (Linux), with every thread
+    it starts (Fast DDS' threads inherit it). Both are set by :meth:`prepare` in the new
+    process, before it executes its program.
+    """
 
     name: str
     argv: list[str]
     log: Path
     popen: subprocess.Popen | None = None
     nice: int = 0
+    batch: bool = False
+
+    def prepare(self) -> None:
+        """
+        In the new process, before exec: the nice value, the scheduling policy.
+
+        SCHED_BATCH (sched(7)): "for workloads that want a deterministic scheduling policy
+        without interactivity causing extra preemptions (between the workload's tasks)": a
+        thread it wakes does not preempt the one running, it waits for the scheduler's
+        tick. Where the policy does not exist (not Linux) or is refused, the process runs
+        at the normal one.
+        """
+        if self.nice:
+            os.nice(self.nice)
+        if self.batch and hasattr(os, 'SCHED_BATCH'):
+            with contextlib.suppress(OSError):
+                os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
 
     @property
     def pid(self) -> int:
