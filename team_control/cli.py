@@ -148,10 +148,18 @@ def cmd_fly(args: argparse.Namespace) -> int:
                             pose_frame=args.pose_frame, remaps=list(args.remap),
                             log_level=args.log_level, compose=args.compose)
     try:
-        return fly(options)
+        status = fly(options)
     except FlightFailed as failure:
         print(f'team-control: error: {failure}', file=sys.stderr)
-        return failure.status
+        status = failure.status
+    if 'team_control.flight.link' in sys.modules:
+        from team_control.flight.link import abandoned
+
+        if abandoned():     # the middleware's destructors would wait for good
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(status)
+    return status
 
 
 def cmd_report(args: argparse.Namespace) -> int:

@@ -944,6 +944,52 @@ def test_flight_processes_get_the_fastdds_profile(installed, tmp_path, monkeypat
         assert ('XMLPARSER' in said) == errors, said[-2000:]
 
 
+def test_fly_leaves_its_node_when_the_middleware_does_not_let_it_go(tmp_path, monkeypatch):
+    """
+    A shutdown stuck in the middleware (a Fast DDS deadlock seen once) does not hang fly.
+
+    FlightLink.close gives up after its timeout and says so (abandoned()); the CLI then
+    leaves with os._exit(fly's status), where nothing else is stuck it returns normally;
+    and fly closes its own node before it stops the flight's processes.
+    """
+    from team_control import cli
+    from team_control.flight import fly as fly_module
+    from team_control.flight import link as link_module
+
+    monkeypatch.setattr(link_module, '_ABANDONED', [])
+    link = link_module.FlightLink(('uav1',), int(os.environ['ROS_DOMAIN_ID']), [])
+    release = threading.Event()
+    shutdown = link.context.try_shutdown
+    monkeypatch.setattr(link.context, 'try_shutdown', lambda: release.wait(30.0))
+    start = time.monotonic()
+    assert link.close(timeout=0.5) is False
+    assert time.monotonic() - start < 2.0
+    assert link_module.abandoned()
+    shutdown()
+    release.set()
+    link.closer.join(10.0)
+    assert not link.closer.is_alive()
+
+    exits: list[int] = []
+    monkeypatch.setattr(fly_module, 'fly', lambda options: 4)
+    monkeypatch.setattr(os, '_exit', exits.append)
+    argv = ['fly', str(CONFIG / 'paper_fig1.yaml'), '-o', str(tmp_path / 'out')]
+    assert cli.main(argv) == 4
+    assert exits == [4]
+    monkeypatch.setattr(link_module, '_ABANDONED', [])
+    assert cli.main(argv) == 4
+    assert exits == [4]
+
+    calls: list[str] = []
+    monkeypatch.setattr(fly_module, 'stop', lambda children, grace=0.0: calls.append(
+        'stop ' + ' '.join(child for child in children)))
+    flight = SimpleNamespace(options=SimpleNamespace(external=False), simulator='simulator',
+                             controllers=['uav1'], planner='planner', recorder='recorder',
+                             close_link=lambda: calls.append('close link'))
+    fly_module.Flight.shutdown(flight)
+    assert calls == ['close link', 'stop simulator uav1 planner', 'stop recorder']
+
+
 def test_flight_timings_come_from_the_bag_when_fly_missed_the_final_status():
     """The flight's timings: the bag's final status (fly's node may miss the last one)."""
     from types import SimpleNamespace

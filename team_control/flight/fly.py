@@ -405,8 +405,15 @@ class Flight:
         time.sleep(STOP_SETTLE)
 
     def shutdown(self) -> None:
-        """Stop everything: first the nodes that produce, then the recorder (it closes the bag)."""
+        """
+        Stop everything: fly's node, the nodes that produce, then the recorder (it closes the bag).
+
+        fly's own node goes first, while the others are still there: a participant that
+        sees many others go away while it is destroyed is where Fast DDS can deadlock
+        (:meth:`team_control.flight.link.FlightLink.close`, which bounds the wait).
+        """
         try:
+            self.close_link()
             if self.options.external:
                 # the recorder first: it keeps the last zero commands; then the team
                 stop([self.recorder], grace=RECORDER_CLOSE)
@@ -414,8 +421,16 @@ class Flight:
                  + [self.planner])
         finally:
             stop([self.recorder], grace=RECORDER_CLOSE)
-            if self.link is not None:
-                self.link.close()
+
+    def close_link(self) -> None:
+        """Close fly's own node (once); say so if the middleware would not let it go."""
+        from team_control.flight.link import CLOSE_TIMEOUT
+
+        link, self.link = self.link, None
+        if link is not None and not link.close():
+            print('fly: warning: the middleware did not let the node of fly go within '
+                  f'{CLOSE_TIMEOUT:g} s (a Fast DDS deadlock at shutdown); fly leaves it',
+                  file=sys.stderr)
 
     def run(self) -> None:
         """Start the processes, supervise the flight, stop everything (even on errors)."""

@@ -27,6 +27,22 @@ from team_control.contract.units import nanoseconds
 from team_control.ros import topics
 
 
+CLOSE_TIMEOUT = 10.0
+"""Seconds :meth:`FlightLink.close` waits for the middleware to let the node go."""
+
+_ABANDONED: list[FlightLink] = []
+
+
+def abandoned() -> bool:
+    """
+    Return whether a FlightLink of this process could not be closed (FlightLink.close).
+
+    The process must then end with ``os._exit`` once its output is flushed: at a normal
+    exit the middleware's destructors wait for the locks its stuck threads hold.
+    """
+    return bool(_ABANDONED)
+
+
 class FlightLink:
     """fly's node (see the module docstring)."""
 
@@ -45,6 +61,7 @@ class FlightLink:
         self.holding_plan: set[str] = set()
         self.recorder_matched = False
         self.lock = threading.Lock()
+        self.closer: threading.Thread | None = None
         qos = topics.pose_qos(pose_qos)
         self.pose_subs = [self.node.create_subscription(
             PoseStamped, topics.pose_topic(name), lambda msg, name=name: self._pose(name), qos)
@@ -145,8 +162,27 @@ class FlightLink:
             return False, f'{client.srv_name} did not answer within {timeout:g} s'
         return bool(future.result().success), str(future.result().message)
 
-    def close(self) -> None:
-        """Stop spinning and shut the context down."""
+    def close(self, timeout: float = CLOSE_TIMEOUT) -> bool:
+        """
+        Stop spinning and shut the context down; False if that did not end in ``timeout`` s.
+
+        Fast DDS 2.14 can deadlock in a participant while remote endpoints go away: its
+        receive thread holds the discovery mutex and waits for the event thread, which
+        waits for that mutex (seen once here, in this node, after 64 controller processes
+        stopped together: fly hung for good in ``try_shutdown``). The shutdown then stays
+        in a daemon thread, and the process must leave without running the middleware's
+        destructors, which would wait for the same locks (:func:`abandoned`).
+        """
+        self.closer = threading.Thread(target=self._close, name='link_close', daemon=True)
+        self.closer.start()
+        self.closer.join(timeout)
+        if self.closer.is_alive():
+            _ABANDONED.append(self)
+            return False
+        return True
+
+    def _close(self) -> None:
+        """Shut the context down, end the spin thread, destroy the node."""
         self.context.try_shutdown()
         self.thread.join(timeout=2.0)
         self.node.destroy_node()
