@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+import time
 
 from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
 import numpy as np
@@ -347,6 +348,40 @@ def test_harness_forgets_a_removed_node(tmp_path):
         assert flight.simulator is None and flight.planner is None
         with pytest.raises(RuntimeError, match='start_simulator'):
             flight.fly(timeout=1.0)
+
+
+def test_simulator_start_timeout_counts_from_the_last_progress(tmp_path):
+    """
+    ``start_timeout``: the simulator gives up after that long without progress.
+
+    A team that comes up slowly — each controller sooner than the timeout after the one
+    before, all of them later than it — flies; a team of which nothing more comes gives
+    up after the timeout, saying what is missing.
+    """
+    path = scenario_copy(tmp_path, 'paper_fig1.yaml', steps=50)
+    with team_flight(path, start=False) as flight:
+        flight.start_planner()
+        simulator = flight.start_simulator(start_timeout=1.5)
+        began = time.monotonic()
+        for name in ('uav1', 'uav2', 'uav3'):
+            flight.spin_until(lambda: False, timeout=1.0)
+            assert not simulator.started and flight.context.ok()
+            flight.start_controller(name)
+        flown = flight.fly(timeout=60)
+        assert simulator.started_wall - began > 3.0      # twice start_timeout
+    assert flown.x.shape[0] == 51
+
+    with team_flight(path, start=False) as flight:
+        flight.start_planner()
+        flight.start_controller('uav1')
+        simulator = flight.start_simulator(start_timeout=1.0)
+        began = time.monotonic()
+        flight.spin_until(lambda: not flight.context.ok(), timeout=30.0)
+        waited = time.monotonic() - began
+        assert simulator.exit_status == 1 and not simulator.started
+        assert 1.0 < waited < 5.0, waited
+        said = simulator.last_missing
+    assert said == {'uav2', 'uav3'}, said
 
 
 def test_simulator_waits_for_its_status_readers(tmp_path):

@@ -93,7 +93,9 @@ class KinematicSimulator(Node):
         self.declare_parameter('stall_timeout', 30.0, describe(
             description='lockstep: seconds without a missing command before the flight stops'))
         self.declare_parameter('start_timeout', 60.0, describe(
-            description='seconds to wait for controllers and subscribers before giving up'))
+            description='seconds to wait for controllers, the plan and subscribers without '
+                        'progress before giving up: whatever of them comes in starts the '
+                        'count again (a large team on a small machine comes up slowly)'))
         self.declare_parameter('wait_for_subscribers', [''], describe(
             description='node names that must subscribe to /clock and /team/poses, and say '
                         'matched: True on /diagnostics (every publisher they record matched), '
@@ -210,6 +212,7 @@ class KinematicSimulator(Node):
         self.create_timer(self.get_parameter('diagnostics_period').value,
                           self.publish_diagnostics, clock=self.steady)
         self.waiting_since = time.monotonic()
+        self.last_missing: set[str] | None = None
         self.flying_from: float | None = None
         self.status_every = max(1, self.units.steps // flight_status.STATUS_EVERY)
         self.publish_status('waiting')
@@ -328,8 +331,14 @@ class KinematicSimulator(Node):
         """Start the flight once every controller and awaited subscriber is there."""
         missing = self._missing()
         if missing:
-            if time.monotonic() - self.waiting_since > self.get_parameter('start_timeout').value:
-                self.fail(f'giving up: still waiting for {", ".join(missing)}')
+            now = time.monotonic()
+            if self.last_missing is not None and self.last_missing - set(missing):
+                self.waiting_since = now    # progress: something waited for came in
+            self.last_missing = set(missing)
+            timeout = self.get_parameter('start_timeout').value
+            if now - self.waiting_since > timeout:
+                self.fail(f'giving up: nothing more came in {timeout:g} s (start_timeout): '
+                          f'still waiting for {", ".join(missing)}')
             return
         self.wait_timer.cancel()
         self.started = True
