@@ -958,6 +958,19 @@ def test_fly_leaves_its_node_when_the_middleware_does_not_let_it_go(tmp_path, mo
 
     monkeypatch.setattr(link_module, '_ABANDONED', [])
     link = link_module.FlightLink(('uav1',), int(os.environ['ROS_DOMAIN_ID']), [])
+    # what fly waits for before it starts late controllers: the nodes its node sees
+    import rclpy
+    from rclpy.context import Context
+
+    other = Context()
+    rclpy.init(context=other, domain_id=int(os.environ['ROS_DOMAIN_ID']))
+    node = rclpy.create_node('early_starter', context=other)
+    deadline = time.monotonic() + 20.0
+    while 'early_starter' not in link.node_names() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert {'early_starter', 'fly'} <= link.node_names()
+    node.destroy_node()
+    other.try_shutdown()
     release = threading.Event()
     shutdown = link.context.try_shutdown
     monkeypatch.setattr(link.context, 'try_shutdown', lambda: release.wait(30.0))
@@ -988,6 +1001,50 @@ def test_fly_leaves_its_node_when_the_middleware_does_not_let_it_go(tmp_path, mo
                              close_link=lambda: calls.append('close link'))
     fly_module.Flight.shutdown(flight)
     assert calls == ['close link', 'stop simulator uav1 planner', 'stop recorder']
+
+
+def test_large_separate_flights_start_the_controllers_after_the_others():
+    """
+    More participants than find each other on one host (32): the controllers start last.
+
+    rmw_fastrtps announces a participant on localhost to participant ids 0–31 only; the
+    recorder, the planner and the simulator start first and the controllers once fly's
+    node sees those three (then they hold ids below 32, which every controller reaches).
+    At m = 40 without it the simulator never saw 10 of the controllers nor the plan
+    (bench/README.md, issue 9, fourth pass); with it the flight flies.
+    """
+    from team_control.flight import fly as fly_module
+
+    def flight(m: int, compose: bool = False) -> fly_module.Flight:
+        new = object.__new__(fly_module.Flight)
+        names = ['uav_controllers'] if compose else [f'controller_uav{i}' for i in range(m)]
+        new.controllers = [SimpleNamespace(name=name) for name in names]
+        new.children = [SimpleNamespace(name=name) for name in (
+            'flight_recorder', 'ellipsoid_planner')] + new.controllers + [
+            SimpleNamespace(name='kinematic_simulator')]
+        return new
+
+    assert fly_module.LOCALHOST_PARTICIPANTS == 32
+    assert flight(28).late_starters() == []          # 31 processes and fly's node
+    big = flight(29)
+    assert big.late_starters() == big.controllers
+    assert flight(200, compose=True).late_starters() == []
+
+    calls: list[str] = []
+    big.options = SimpleNamespace(timeout=10.0, external=False)
+    big.started = time.monotonic()
+    big.start = lambda child: calls.append(f'start {child.name}')
+    big.open_link = lambda: calls.append('link')
+    big.wait_for_nodes = lambda names, deadline: calls.append('wait ' + ' '.join(names))
+    big.write_pids = lambda: calls.append('pids')
+    big.supervise = lambda deadline: calls.append('supervise')
+    big.shutdown = lambda: calls.append('shutdown')
+    big.run()
+    first = ['start flight_recorder', 'start ellipsoid_planner', 'start kinematic_simulator',
+             'link', 'wait flight_recorder ellipsoid_planner kinematic_simulator']
+    assert calls[:5] == first
+    assert calls[5:34] == [f'start controller_uav{i}' for i in range(29)]
+    assert calls[34:] == ['pids', 'supervise', 'shutdown']
 
 
 def test_flight_timings_come_from_the_bag_when_fly_missed_the_final_status():

@@ -113,6 +113,14 @@ RECORDER_CLOSE = 20.0
 POLL = 0.1
 """Seconds between two looks at the processes and the simulator's log."""
 
+LOCALHOST_PARTICIPANTS = 32
+"""Participants that find each other on one host with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST.
+
+rmw_fastrtps announces a participant to the localhost ports of participant ids 0–31 only
+(its UDP transport's maxInitialPeersRange, fixed at 32): two participants with higher ids
+never discover each other. A flight of more processes starts the others first (see
+:meth:`Flight.run`), so that they get the low ids and every controller finds them."""
+
 FINAL_STATUS_WAIT = 2.0
 """Seconds fly waits, after the recorder is done, for the simulator's final status."""
 
@@ -281,6 +289,28 @@ class Flight:
         self.link = FlightLink(self.scenario.names, domain, self.options.remaps,
                                watch_poses=self.options.external)
 
+    def late_starters(self) -> list[Child]:
+        """
+        Return the processes to start once the others are discovered (none, mostly).
+
+        With more participants than LOCALHOST_PARTICIPANTS (the processes and fly's own
+        node), the controllers start after the recorder, the planner and the simulator
+        are seen by fly's node: those then have participant ids below 32, which every
+        controller announces itself to, whatever its own id.
+        """
+        if len(self.children) + 1 <= LOCALHOST_PARTICIPANTS:
+            return []
+        return list(self.controllers)
+
+    def wait_for_nodes(self, names: list[str], deadline: float) -> None:
+        """Wait until fly's node sees the nodes ``names`` (their processes are up)."""
+        print(f'fly: {len(self.children) + 1} participants, more than the '
+              f'{LOCALHOST_PARTICIPANTS} that find each other on one host: the controllers '
+              f'start once {", ".join(names)} are up', flush=True)
+        while set(names) - self.link.node_names():
+            self.check(deadline)
+            time.sleep(POLL)
+
     @staticmethod
     def early_exit(child: Child) -> FlightFailed:
         """Return the failure of a controller that exited before the flight (its last error)."""
@@ -445,10 +475,16 @@ class Flight:
             # after them. The simulator waits by itself for every controller's commands,
             # the plan and the recorder's handshake, and in real time for every member's
             # answer to step 0 (the first steps are never flown without a plan)
+            late = self.late_starters()
             for child in self.children:
-                self.start(child)
-            self.write_pids()
+                if child not in late:
+                    self.start(child)
             self.open_link()
+            if late:
+                self.wait_for_nodes([c.name for c in self.children if c not in late], deadline)
+                for child in late:
+                    self.start(child)
+            self.write_pids()
             if self.options.external:
                 self.wait_for_controllers(deadline)
                 try:

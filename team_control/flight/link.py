@@ -126,6 +126,10 @@ class FlightLink:
         with self.lock:
             return self.recorder_matched
 
+    def node_names(self) -> set[str]:
+        """Return the names of the nodes this node has discovered (itself included)."""
+        return set(self.node.get_node_names())
+
     def controllers_waiting(self) -> list[str]:
         """Return the members whose controller has not said it holds the plan."""
         with self.lock:
