@@ -652,9 +652,12 @@ def test_realtime_controller_lost_its_uav_stops_others_finish(installed, tmp_pat
     assert metrics['flight']['mode'] == 'realtime'
     assert metrics['flight']['controllers'] == deployment
     assert metrics['flight']['zero_commands'] > 0
+    # the children inherit this process' policy and nice value (a CI runner may set them)
+    own_policy, own_nice = os.sched_getscheduler(0), os.nice(0)
     for name, (policies, nices) in running.items():
-        assert policies == {os.SCHED_OTHER}, (name, policies)
-        assert nices == ({10} if name == 'flight_recorder' else {0}), (name, nices)
+        assert policies == {own_policy}, (name, policies)
+        expected = min(own_nice + 10, 19) if name == 'flight_recorder' else own_nice
+        assert nices == {expected}, (name, nices)
 
 
 # -- Ctrl-C ------------------------------------------------------------------------------
@@ -686,7 +689,7 @@ def test_sigint_to_fly_exits_130_bag_readable_nothing_left(installed, tmp_path, 
     assert status == 130, text
     for name, (policies, nices) in running.items():
         assert policies == {os.SCHED_BATCH}, (name, policies)
-        assert nices == {0}, (name, nices)
+        assert nices == {os.nice(0)}, (name, nices)        # this process' (inherited)
     for name, pid in pids['processes'].items():
         with pytest.raises(ProcessLookupError):
             os.killpg(pid, 0)

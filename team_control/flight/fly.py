@@ -458,8 +458,8 @@ class Flight:
 
         link, self.link = self.link, None
         if link is not None and not link.close():
-            print('fly: warning: the middleware did not let the node of fly go within '
-                  f'{CLOSE_TIMEOUT:g} s (a Fast DDS deadlock at shutdown); fly leaves it',
+            print(f"fly: warning: the middleware did not let fly's own node go within "
+                  f'{CLOSE_TIMEOUT:g} s (a Fast DDS deadlock at shutdown): leaving without it',
                   file=sys.stderr)
 
     def run(self) -> None:
@@ -471,10 +471,11 @@ class Flight:
         handlers = {signum: signal.signal(signum, self.on_signal)
                     for signum in (signal.SIGINT, signal.SIGTERM)}
         try:
-            # every process at once, discovery and imports overlapping; fly's own node
-            # after them. The simulator waits by itself for every controller's commands,
-            # the plan and the recorder's handshake, and in real time for every member's
-            # answer to step 0 (the first steps are never flown without a plan)
+            # every process at once, discovery and imports overlapping (but the
+            # controllers of a flight of more than 32 participants: late_starters); fly's
+            # own node after them. The simulator waits by itself for every controller's
+            # commands, the plan and the recorder's handshake, and in real time for every
+            # member's answer to step 0 (the first steps are never flown without a plan)
             late = self.late_starters()
             for child in self.children:
                 if child not in late:
