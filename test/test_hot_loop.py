@@ -16,7 +16,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from std_msgs.msg import Header
 from team_control.ros import topics
-from team_control.ros.hot_loop import executor_turn, spin_hot
+from team_control.ros.hot_loop import executor_turn, spin_hot, take_all, take_one
 from team_control.testing import apply_networking_rule
 
 
@@ -97,4 +97,21 @@ def test_what_an_executor_turn_computes_leaves_in_that_turn(context):
     assert held and sent, (held, sent)
     assert sent[0] - held[0] < period / 2, sent[0] - held[0]
     executor.shutdown(timeout_sec=0.0)
+    node.destroy_node()
+
+
+def test_take_one_takes_the_oldest_take_all_every_queued_message(context):
+    """take_one: the oldest queued message; take_all (the batching recorder): all, in order."""
+    node = Node('take_check', context=context)
+    got: list[str] = []
+    sub = node.create_subscription(Header, '/take_check', lambda msg: got.append(msg.frame_id),
+                                   topics.STATE)
+    pub = node.create_publisher(Header, '/take_check', topics.STATE)
+    matched([sub])
+    for name in ('a', 'b', 'c', 'd'):
+        pub.publish(Header(frame_id=name))
+    time.sleep(SETTLE)
+    assert take_one(sub) == 1 and got == ['a']
+    assert take_all(sub) == 3 and got == ['a', 'b', 'c', 'd']
+    assert take_one(sub) == 0 and take_all(sub) == 0
     node.destroy_node()

@@ -31,17 +31,23 @@ from rclpy.subscription import Subscription
 from rclpy.timer import Timer
 
 
+def take_one(subscription: Subscription) -> int:
+    """Pass the oldest queued message of ``subscription`` to its callback; return 0 or 1."""
+    handle = subscription.handle
+    with handle:
+        taken = handle.take_message(subscription.msg_type, subscription.raw)
+    if taken is None:
+        return 0
+    subscription.callback(taken[0])
+    return 1
+
+
 def take_all(subscription: Subscription) -> int:
     """Pass every queued message of ``subscription`` to its callback; return how many."""
     count = 0
-    handle = subscription.handle
-    while True:
-        with handle:
-            taken = handle.take_message(subscription.msg_type, subscription.raw)
-        if taken is None:
-            return count
-        subscription.callback(taken[0])
+    while take_one(subscription):
         count += 1
+    return count
 
 
 def executor_turn(executor: Executor) -> int:
@@ -67,17 +73,6 @@ def executor_turn(executor: Executor) -> int:
     except (TimeoutException, ShutdownException, ConditionReachedException):
         pass
     return done
-
-
-def take_one(subscription: Subscription) -> int:
-    """Pass the oldest queued message of ``subscription`` to its callback; return 0 or 1."""
-    handle = subscription.handle
-    with handle:
-        taken = handle.take_message(subscription.msg_type, subscription.raw)
-    if taken is None:
-        return 0
-    subscription.callback(taken[0])
-    return 1
 
 
 def call_if_due(timer: Timer) -> None:
