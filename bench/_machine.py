@@ -41,6 +41,28 @@ def wait_for_quiet(max_wait: float, threshold: float, window: float = 1.0) -> fl
             return others
 
 
+PROBE_LOOPS = 200_000
+
+
+def probe_ms(repeat: int = 3) -> float:
+    """
+    Milliseconds of CPU time a fixed pure-Python loop takes here now (best of ``repeat``).
+
+    The same loop on this project's 2-core VM, idle, took anywhere from 1× to 2× its
+    fastest time from one second to the next (the host's load, not this machine's):
+    a bench that compares two runs prints it before each, so that a run on a slow
+    moment shows as one.
+    """
+    best = float('inf')
+    for _ in range(repeat):
+        start = time.thread_time()
+        total = 0
+        for i in range(PROBE_LOOPS):
+            total += i * i
+        best = min(best, time.thread_time() - start)
+    return best * 1e3
+
+
 def describe() -> str:
     """One line naming the machine: CPU model, CPUs usable / online, kernel, Python."""
     import platform

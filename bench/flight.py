@@ -1,7 +1,8 @@
 """
 Time whole flights through ``team-control fly``, both deployments, against their floor.
 
-    python bench/flight.py [--ms 3,16,64] [--steps 1000] [--deployments separate,composed]
+    python bench/flight.py [--ms 3,16,64] [--steps 1000] [--pairs 5]
+                           [--deployments separate,composed]
                            [--realtime-ms 4,8,10,12,16,24,32] [--no-realtime] [--members]
                            [--env NAME=VALUE] [--keep DIR]
 
@@ -9,7 +10,11 @@ Deployments: ``separate`` (one ``uav_controller`` process per member, ``fly``'s 
 and ``composed`` (``fly --compose``: every controller node in one ``uav_controllers``
 process). Lockstep cases: m = 3, 16, 64 members, 2-D, 1 000 steps, a 10 s flight
 (time_scale 10, control period 10 ms), poses from /team/poses (``--members``: m = 16 with
-every /<member>/pose as well: m² pose deliveries per step instead of m). The floor of every
+every /<member>/pose as well: m² pose deliveries per step instead of m). At m = 16 (the
+goals' case) each deployment flies ``--pairs`` times (default 5), in interleaved pairs
+(separate, composed; composed, separate; …): the goal lines give the median speed and the
+median of the pairs' ratios, with every pair's (on this project's VM one run of each is
+not a measurement of their ratio: see PAIRS). The floor of every
 case is ``team-control simulate --no-figures`` of the same scenario (the same numerics,
 no middleware), timed in the same run as a whole process and, in a process of its own,
 its closed loop alone (``simulate_plan``: what a flight does from step 0 to the end): the
@@ -26,7 +31,8 @@ same moving circular tube (centre from the starts' centroid to the targets', Q =
 λ_max(L_κ) ≤ 4 · 1.15 < min β / λ_max(Q) = 23.4.
 
 For every case the bench waits until the machine is quiet (other processes below 0.3
-cores, at most ``--quiet-wait`` s), runs ``fly --no-figures``, and samples /proc every
+cores, at most ``--quiet-wait`` s), times a fixed pure-Python loop (``probe``, ms: the
+host's speed at that moment), runs ``fly --no-figures``, and samples /proc every
 0.25 s: the CPU time of each process of the flight (DIR/logs/pids.json) and of the whole
 machine. It reports the flight portion (from the simulator's last 'step 0/N' log line to
 'flight complete'; metrics.json's ``flight.flight_wall_s``) as flight time over wall time,
@@ -49,12 +55,13 @@ import math
 import os
 from pathlib import Path
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
 import time
 
-from _machine import cpu_counters, wait_for_quiet
+from _machine import cpu_counters, probe_ms, wait_for_quiet
 import yaml
 
 FLIGHT_SECONDS = 10.0
@@ -67,6 +74,11 @@ GOAL_STARTUP_S = 4.0
 GOAL_REALTIME_M = 10
 GOAL_P99_MS = 5.0
 DEPLOYMENTS = ('separate', 'composed')
+PAIRS = 5
+"""Lockstep m = GOAL_SPEED_M: runs of each deployment, in interleaved pairs. One run of
+each is not a measurement of their ratio here: the same flight, back to back, ran 4.0×
+and 5.9× real time, and the same pure-Python loop on the idle VM 1× to 2× its best time
+(bench/README, "fifth pass"); the goals use the median over the pairs."""
 QUIET_CORES = 0.3
 SAMPLE = 0.25
 SWITCHES_EVERY = 2
@@ -183,6 +195,10 @@ class Case:
     cores at the moments a step's chain (poses → commands → poses) needs one."""
     background: float = math.nan
     quiet_before: float = math.nan
+    probe: float = math.nan
+    """_machine.probe_ms() right before the flight: the host's speed at that moment."""
+    pair: int = 0
+    """The m = GOAL_SPEED_M lockstep runs: which interleaved pair (1, 2, ...; 0: not paired)."""
     startup: float = math.nan
     after: float = math.nan
     error: str = ''
@@ -206,6 +222,7 @@ def run_case(case: Case, workdir: Path, env: dict[str, str], quiet_wait: float) 
     scenario.write_text(yaml.safe_dump(bench_scenario(case.m, case.steps), sort_keys=False))
     out = workdir / case.label
     case.quiet_before = wait_for_quiet(quiet_wait, QUIET_CORES)
+    case.probe = probe_ms()
     args = [sys.executable, '-m', 'team_control.cli', 'fly', str(scenario), '-o', str(out),
             '--no-figures', '--pose-source', case.pose_source]
     if case.realtime:
@@ -214,7 +231,8 @@ def run_case(case: Case, workdir: Path, env: dict[str, str], quiet_wait: float) 
         args.append('--compose')
     print(f'bench: {case.label} (m = {case.m}, {case.steps} steps, '
           f'{"realtime" if case.realtime else "lockstep"}, poses {case.pose_source}, '
-          f'{case.deployment}; machine at {case.quiet_before:.2f} cores before)',
+          f'{case.deployment}; machine at {case.quiet_before:.2f} cores before, probe '
+          f'{case.probe:.1f} ms)',
           file=sys.stderr, flush=True)
     samples: list[Sample] = []
     pids: dict[str, int] = {}
@@ -331,14 +349,15 @@ def table(cases: list[Case]) -> list[str]:
     lines = ['| case | m | controllers | mode | steps × period | flight portion (s) | '
              '× real time | floor: simulate, its loop (s) | fly / simulate, flight / loop | '
              'whole fly (s): start-up + after | cores: sim / ctl (all) / rec | background | '
-             'context switches per step: voluntary / involuntary | '
+             'probe (ms) | context switches per step: voluntary / involuntary | '
              'missed deadlines | latency median / p99 (ms) |',
-             '|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|']
+             '|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|']
     for case in cases:
         mode = 'realtime' if case.realtime else 'lockstep'
         if case.status != 0:
             lines.append(f'| {case.label} | {case.m} | {case.deployment} | {mode} | | FAILED '
-                         f'(status {case.status}) | | | | {case.fly_seconds:.1f} | | | | | |')
+                         f'(status {case.status}) | | | | {case.fly_seconds:.1f} | | | '
+                         f'{case.probe:.1f} | | | |')
             continue
         f = case.flight
         wall = f.get('flight_wall_s', math.nan)
@@ -356,7 +375,7 @@ def table(cases: list[Case]) -> list[str]:
             f'| {case.label} | {case.m} | {case.deployment} | {mode} | {case.steps} × '
             f'{case.period_ms:g} ms | {wall:.2f} | {FLIGHT_SECONDS / wall:.2f}× | {floor} | '
             f'{case.fly_seconds:.1f}: {case.startup:.1f} + {case.after:.1f} | {cores} | '
-            f'{case.background:.2f} | {case.switches_per_step[0]:.1f} / '
+            f'{case.background:.2f} | {case.probe:.1f} | {case.switches_per_step[0]:.1f} / '
             f'{case.switches_per_step[1]:.1f} | {realtime[0]} | {realtime[1]} |')
     return lines
 
@@ -374,6 +393,14 @@ def held(case: Case) -> bool:
                                  + case.flight.get('late_ticks', 0)) == 0
 
 
+def spread(values: list[float], unit: str = '×') -> str:
+    """Return ' (median of N runs, min–max)' for more than one value, else ''."""
+    if len(values) < 2:
+        return ''
+    gap = '' if unit == '×' else ' '
+    return f' (median of {len(values)} runs, {min(values):.2f}–{max(values):.2f}{gap}{unit})'
+
+
 def met(ok: bool) -> str:
     """MET or NOT MET."""
     return 'MET' if ok else 'NOT MET'
@@ -383,23 +410,34 @@ def goals(cases: list[Case]) -> list[str]:
     """Return the goal lines (MET / NOT MET)."""
     lines = []
 
-    def lockstep(m: int, deployment: str) -> Case | None:
-        return next((c for c in cases if not c.realtime and c.m == m and c.pose_source == 'team'
-                     and c.deployment == deployment), None)
+    def lockstep(m: int, deployment: str) -> list[Case]:
+        return [c for c in cases if not c.realtime and c.m == m and c.pose_source == 'team'
+                and c.deployment == deployment]
 
     composed, separate = lockstep(GOAL_SPEED_M, 'composed'), lockstep(GOAL_SPEED_M, 'separate')
-    if composed is not None:
-        lines.append(f'- composed lockstep m = {GOAL_SPEED_M}: {speed(composed):.2f}× real time, '
-                     f'goal ≥ {GOAL_SPEED:g}×: {met(speed(composed) >= GOAL_SPEED)}')
-        if separate is not None:
-            ratio = speed(composed) / speed(separate) if speed(separate) else math.inf
-            lines.append(f'- composed / separate at m = {GOAL_SPEED_M}: {ratio:.2f}× '
-                         f'(separate {speed(separate):.2f}× real time), goal ≥ 2×: '
-                         f'{met(ratio >= 2.0)}')
+    if composed:
+        speeds = [speed(c) for c in composed]
+        lines.append(f'- composed lockstep m = {GOAL_SPEED_M}: {statistics.median(speeds):.2f}× '
+                     f'real time{spread(speeds)}, goal ≥ {GOAL_SPEED:g}×: '
+                     f'{met(statistics.median(speeds) >= GOAL_SPEED)}')
+        pairs = {c.pair: [c] for c in composed}
+        for c in separate:
+            pairs.setdefault(c.pair, []).append(c)
+        ratios = [speed(a) / speed(b) if speed(b) else math.inf
+                  for a, b in (pair for pair in pairs.values() if len(pair) == 2)]
+        if ratios:
+            median = statistics.median(ratios)
+            each = ', '.join(f'{r:.2f}×' for r in ratios)
+            lines.append(f'- composed / separate at m = {GOAL_SPEED_M}: {median:.2f}× '
+                         + (f'(median of {len(ratios)} interleaved pairs: {each}; ≥ 2× in '
+                            f'{sum(r >= 2.0 for r in ratios)}) ' if len(ratios) > 1 else '')
+                         + f'(separate {statistics.median(speed(c) for c in separate):.2f}× '
+                         f'real time), goal ≥ 2×: {met(median >= 2.0)}')
+        startups = [c.startup for c in composed]
         lines.append(f'- start-up (fly to step 0), composed m = {GOAL_SPEED_M}: '
-                     f'{composed.startup:.1f} s, goal ≤ {GOAL_STARTUP_S:g} s: '
-                     f'{met(composed.startup <= GOAL_STARTUP_S)}')
-    large = lockstep(GOAL_LARGE_M, 'composed')
+                     f'{statistics.median(startups):.1f} s{spread(startups, "s")}, goal ≤ '
+                     f'{GOAL_STARTUP_S:g} s: {met(statistics.median(startups) <= GOAL_STARTUP_S)}')
+    large = next(iter(lockstep(GOAL_LARGE_M, 'composed')), None)
     if large is not None:
         lines.append(f'- composed lockstep m = {GOAL_LARGE_M}: {speed(large):.2f}× real time, '
                      f'goal ≥ {GOAL_LARGE_SPEED:g}×: {met(speed(large) >= GOAL_LARGE_SPEED)}')
@@ -434,6 +472,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--ms', default='3,16,64', help='lockstep member counts (default 3,16,64)')
     parser.add_argument('--steps', type=int, default=1000, help='lockstep steps (default 1000)')
+    parser.add_argument('--pairs', type=int, default=PAIRS,
+                        help=f'lockstep m = {GOAL_SPEED_M}: fly both deployments this many times, '
+                             f'in interleaved pairs; the goals use the medians (default {PAIRS})')
     parser.add_argument('--deployments', default=','.join(DEPLOYMENTS),
                         help='separate, composed or both (default both)')
     parser.add_argument('--members', action='store_true',
@@ -466,11 +507,16 @@ def main(argv: list[str] | None = None) -> int:
     floors: dict[tuple[int, int], tuple[float, float]] = {}
     try:
         for m in ms:
-            for deployment in deployments:
-                case = Case(f'lockstep_m{m}_{deployment}', m, args.steps, deployment=deployment)
-                run_floor(case, workdir, env, args.quiet_wait, floors)
-                run_case(case, workdir, env, args.quiet_wait)
-                cases.append(case)
+            runs = max(1, args.pairs) if m == GOAL_SPEED_M else 1
+            for pair in range(1, runs + 1):
+                # ABBA: a drift of the host's speed over the pairs favours neither
+                for deployment in deployments if pair % 2 else deployments[::-1]:
+                    label = f'lockstep_m{m}_{deployment}' + (f'_{pair}' if runs > 1 else '')
+                    case = Case(label, m, args.steps, deployment=deployment,
+                                pair=pair if runs > 1 else 0)
+                    run_floor(case, workdir, env, args.quiet_wait, floors)
+                    run_case(case, workdir, env, args.quiet_wait)
+                    cases.append(case)
         if args.members:
             for deployment in deployments:
                 case = Case(f'lockstep_m{GOAL_SPEED_M}_members_{deployment}', GOAL_SPEED_M,

@@ -947,6 +947,53 @@ def test_flight_processes_get_the_fastdds_profile(installed, tmp_path, monkeypat
         assert ('XMLPARSER' in said) == errors, said[-2000:]
 
 
+def _announcements(installed, profile: Path, domain: int) -> int:
+    """
+    Count the discovery datagrams a new participant sends in its first 2.8 s.
+
+    Counted on the metatraffic unicast port of participant id 31 (RTPS: 7400 + 250 d + 10 +
+    2 · 31), the highest that rmw_fastrtps announces a LOCALHOST participant to, with a UDP
+    socket of the test on 127.0.0.1 (no participant of the domain has that id here).
+    """
+    node = ('import time, rclpy; rclpy.init(); '
+            "n = rclpy.create_node('announcement_check'); time.sleep(2.8); "
+            'n.destroy_node(); rclpy.shutdown()')
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as listener:
+        listener.bind(('127.0.0.1', 7400 + 250 * domain + 10 + 2 * 31))
+        listener.settimeout(0.1)
+        process = subprocess.Popen([sys.executable, '-c', node], stdout=subprocess.DEVNULL,
+                                   stderr=subprocess.DEVNULL, env=installed.env(
+                                       FASTRTPS_DEFAULT_PROFILES_FILE=str(profile)))
+        count = 0
+        deadline = time.monotonic() + 60
+        while process.poll() is None and time.monotonic() < deadline:
+            with contextlib.suppress(TimeoutError):
+                count += listener.recv(65536).startswith(b'RTPS')
+        process.kill()
+        assert process.wait() == 0
+    return count
+
+
+def test_profile_makes_a_new_participant_announce_itself_longer(installed, tmp_path,
+                                                                ros_domain):
+    """
+    With config/fastdds.xml a new participant announces itself ~19 times in its first 2.8 s.
+
+    20 announcements 150 ms apart (the profile) against Fast DDS' 5, 100 ms apart, and the
+    next one 3 s later (the same file without its participant profile): a flight's
+    participants that lost each other's first announcements while the flight's processes
+    started (a UDP buffer overflow on a busy machine) meet again within 150 ms, not 3 s.
+    """
+    profile = Path(installed.prefix / 'share' / 'team_control' / 'config' / 'fastdds.xml')
+    text = profile.read_text()
+    default = tmp_path / 'without_participant_profile.xml'
+    default.write_text(text[:text.index('  <participant ')]
+                       + text[text.index('</participant>') + len('</participant>\n'):])
+    assert '<participant' not in default.read_text() and '<publisher' in default.read_text()
+    assert _announcements(installed, profile, ros_domain) >= 15
+    assert _announcements(installed, default, ros_domain) <= 10
+
+
 def test_fly_leaves_its_node_when_the_middleware_does_not_let_it_go(tmp_path, monkeypatch):
     """
     A shutdown stuck in the middleware (a Fast DDS deadlock seen once) does not hang fly.

@@ -115,3 +115,59 @@ def test_take_one_takes_the_oldest_take_all_every_queued_message(context):
     assert take_all(sub) == 3 and got == ['a', 'b', 'c', 'd']
     assert take_one(sub) == 0 and take_all(sub) == 0
     node.destroy_node()
+
+
+def test_composed_realtime_tick_timers_come_due_together(context, tmp_path):
+    """
+    Composed realtime controllers whose plans came at different times tick together.
+
+    Once the loop has had a turn (ControllerGroup.align_ticks) one wake-up serves every
+    node's tick timer, not one per node. Each node keeps its own timer; a node that takes a
+    new plan (a new timer) is brought into phase again.
+    """
+    from rclpy.parameter import Parameter
+    from rclpy.serialization import deserialize_message, serialize_message
+    from scenario_files import scenario_copy
+    from std_msgs.msg import Float64MultiArray
+    from team_control.numerics.plan import make_plan
+    from team_control.ros.controller_group import ControllerGroup
+    from team_control.ros.plan_codec import encode_gains
+    from team_control.scenario_loader import load_scenario
+
+    plan = make_plan(load_scenario(scenario_copy(tmp_path, 'paper_fig1.yaml', steps=50)))
+    (tmp_path / 'other').mkdir()
+    other = make_plan(load_scenario(scenario_copy(tmp_path / 'other', 'paper_fig1.yaml',
+                                                  steps=50, safety={'filter': 'none'})))
+    assert other.plan_id != plan.plan_id
+    group = ControllerGroup(context=context, parameter_overrides=[
+        Parameter('members', value=['uav1', 'uav2', 'uav3']),
+        Parameter('lockstep', value=False), Parameter('pose_source', value='team')])
+
+    def give_plans(nodes, plan=plan) -> None:
+        for node in nodes:
+            node.on_gains(deserialize_message(
+                serialize_message(encode_gains(plan, int(node.member[3:]) - 1)),
+                Float64MultiArray))
+            time.sleep(node.tick_timer.timer_period_ns / 3e9)    # a third of a tick apart
+
+    def spread_ms() -> float:
+        """Largest difference between two nodes' next ticks, modulo the tick (ms)."""
+        timers = [node.tick_timer for node in group.controllers.values()]
+        tick = timers[0].timer_period_ns
+        due = sorted(timer.time_until_next_call() % tick for timer in timers)
+        gaps = [b - a for a, b in zip(due, due[1:])] + [due[0] + tick - due[-1]]
+        return (tick - max(gaps)) / 1e6
+
+    nodes = list(group.controllers.values())
+    give_plans(nodes)
+    tick_ms = nodes[0].tick_timer.timer_period_ns / 1e6
+    assert spread_ms() > tick_ms / 2            # a third of a tick apart each: 2/3 of a tick
+    group.hot_subscriptions()                   # what the lean loop calls at every turn
+    assert spread_ms() < 0.2
+    first = [node.tick_timer for node in nodes]
+    give_plans(nodes[1:2], other)               # uav2: a new plan, a new timer
+    assert nodes[1].tick_timer is not first[1] and spread_ms() > 0.2
+    group.hot_subscriptions()
+    assert spread_ms() < 0.2
+    assert [node.tick_timer for node in nodes][::2] == first[::2]   # the others kept theirs
+    group.destroy_node()

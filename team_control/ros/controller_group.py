@@ -23,7 +23,9 @@ each node's command is published by its own publisher right after the loop's tur
 computed it (``UavController.outbox``, :meth:`ControllerGroup.after_messages`): the
 sixteen commands of a step then leave together, and the simulator takes them in one or
 two wake-ups instead of sixteen (measured at m = 16 here: 3.2× → 3.5–3.8× real time). In
-realtime each command goes out as soon as it is computed (its own latency counts).
+realtime each command goes out as soon as it is computed (its own latency counts), and the
+nodes' tick timers are given one phase (:meth:`ControllerGroup.align_ticks`), so that one
+wake-up of the loop serves all of them.
 
 **Loading and unloading at run time.** ``members`` may be set while the process runs
 (``ros2 param set /uav_controllers members "[uav1, uav3]"``): a member no longer listed has
@@ -74,6 +76,8 @@ class ControllerGroup(Node):
         self.controllers: dict[str, UavController] = {}
         self.wanted = members
         self.unattached: list[UavController] = []
+        self.phased: tuple = ()
+        """The tick timers last given one phase (align_ticks)."""
         for name in members:
             self.load(name)
         self.add_on_set_parameters_callback(self.on_set_parameters)
@@ -139,6 +143,26 @@ class ControllerGroup(Node):
             for node in self.unattached:
                 self.executor.add_node(node)
             self.unattached = []
+        self.align_ticks()
+
+    def align_ticks(self) -> None:
+        """
+        Give the hosted controllers' tick timers one phase (realtime; see below).
+
+        Each realtime controller has its own tick timer, TICKS_PER_PERIOD per control
+        period, created when its plan comes in: at ten members and 50 Hz, 2 000 wake-ups of
+        the loop a second at ten phases. Reset together (rcl: next call = now + period),
+        they come due together and one wake-up serves all of them: the process used 0.46
+        of a core before, 0.22 after (realtime m = 10 at 50 Hz here, 4 interleaved pairs).
+        Each timer stays its node's; only its phase changes, when the set of timers does.
+        """
+        timers = [node.tick_timer for node in self.controllers.values()
+                  if node.tick_timer is not None]
+        phased = tuple(timers)
+        if phased != self.phased:
+            for timer in timers:
+                timer.reset()
+            self.phased = phased
 
     def after_messages(self) -> None:
         """Publish the commands the hosted nodes computed in this turn (lockstep)."""
