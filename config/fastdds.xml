@@ -17,8 +17,8 @@
      overflows (the kernel counted 30-300 dropped datagrams per flight here). A participant
      whose five announcements were all dropped by a peer was found by it only at its next
      periodic announcement, 3 s later: start-up of a 16-member flight (composed) took
-     4.8-5.4 s in 4 of 23 runs, 1.7-2.6 s in the others; with 20 announcements, 1.7-2.6 s
-     in all of 23 runs. The periodic announcement stays every 3 s.
+     4.7-5.4 s in 7 of 32 runs, ~2 s in the others; with 20 announcements over 4.7 s in
+     1 of 36 runs (4.8 s). The periodic announcement stays every 3 s.
 
   `team-control fly` gives it to its processes unless FASTRTPS_DEFAULT_PROFILES_FILE or
   FASTDDS_DEFAULT_PROFILES_FILE is set. On real UAVs, export it yourself:
