@@ -598,7 +598,7 @@ def test_realtime_controller_lost_its_uav_stops_others_finish(installed, tmp_pat
         if group is not None:       # discovered before the flight starts
             group.wait(60.0)
         wait_for_line(out / 'logs' / 'kinematic_simulator.log', 'step 40/200', 60.0, fly)
-        # real time keeps the normal policy (its latency is measured); the recorder nice 10
+        # real time keeps the normal policy (its latency is measured); the recorder gives way
         running = {name: scheduling(pid) for name, pid in pids['processes'].items()}
         if group is not None:
             group.set_members(['uav1', 'uav3'])
@@ -652,12 +652,13 @@ def test_realtime_controller_lost_its_uav_stops_others_finish(installed, tmp_pat
     assert metrics['flight']['mode'] == 'realtime'
     assert metrics['flight']['controllers'] == deployment
     assert metrics['flight']['zero_commands'] > 0
-    # the children inherit this process' policy and nice value (a CI runner may set them)
+    # the children inherit this process' policy and nice value (a CI runner may set them);
+    # the recorder gives way: nice 10 and SCHED_BATCH
     own_policy, own_nice = os.sched_getscheduler(0), os.nice(0)
     for name, (policies, nices) in running.items():
-        assert policies == {own_policy}, (name, policies)
-        expected = min(own_nice + 10, 19) if name == 'flight_recorder' else own_nice
-        assert nices == {expected}, (name, nices)
+        recorder = name == 'flight_recorder'
+        assert policies == {os.SCHED_BATCH if recorder else own_policy}, (name, policies)
+        assert nices == {min(own_nice + 10, 19) if recorder else own_nice}, (name, nices)
 
 
 # -- Ctrl-C ------------------------------------------------------------------------------
