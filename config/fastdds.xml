@@ -18,7 +18,7 @@
      whose five announcements were all dropped by a peer was found by it only at its next
      periodic announcement, 3 s later: start-up of a 16-member flight (composed) took
      4.7-5.4 s in 7 of 32 runs, ~2 s in the others; with 20 announcements over 4.7 s in
-     1 of 36 runs (4.8 s). The periodic announcement stays every 3 s.
+     3 of 41 runs (4.8-4.9 s): rarer, not gone. The periodic announcement stays every 3 s.
 
   `team-control fly` gives it to its processes unless FASTRTPS_DEFAULT_PROFILES_FILE or
   FASTDDS_DEFAULT_PROFILES_FILE is set. On real UAVs, export it yourself:
