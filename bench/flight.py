@@ -417,9 +417,10 @@ def goals(cases: list[Case]) -> list[str]:
     composed, separate = lockstep(GOAL_SPEED_M, 'composed'), lockstep(GOAL_SPEED_M, 'separate')
     if composed:
         speeds = [speed(c) for c in composed]
-        lines.append(f'- composed lockstep m = {GOAL_SPEED_M}: {statistics.median(speeds):.2f}× '
+        fast = statistics.median(speeds)
+        lines.append(f'- composed lockstep m = {GOAL_SPEED_M}: {fast:.2f}× '
                      f'real time{spread(speeds)}, goal ≥ {GOAL_SPEED:g}×: '
-                     f'{met(statistics.median(speeds) >= GOAL_SPEED)}')
+                     f'{met(fast >= GOAL_SPEED)}')
         pairs = {c.pair: [c] for c in composed}
         for c in separate:
             pairs.setdefault(c.pair, []).append(c)
@@ -434,9 +435,10 @@ def goals(cases: list[Case]) -> list[str]:
                          + f'(separate {statistics.median(speed(c) for c in separate):.2f}× '
                          f'real time), goal ≥ 2×: {met(median >= 2.0)}')
         startups = [c.startup for c in composed]
+        startup = statistics.median(startups)
         lines.append(f'- start-up (fly to step 0), composed m = {GOAL_SPEED_M}: '
-                     f'{statistics.median(startups):.1f} s{spread(startups, "s")}, goal ≤ '
-                     f'{GOAL_STARTUP_S:g} s: {met(statistics.median(startups) <= GOAL_STARTUP_S)}')
+                     f'{startup:.1f} s{spread(startups, "s")}, goal ≤ '
+                     f'{GOAL_STARTUP_S:g} s: {met(startup <= GOAL_STARTUP_S)}')
     large = next(iter(lockstep(GOAL_LARGE_M, 'composed')), None)
     if large is not None:
         lines.append(f'- composed lockstep m = {GOAL_LARGE_M}: {speed(large):.2f}× real time, '

@@ -146,7 +146,7 @@ def test_composed_realtime_tick_timers_come_due_together(context, tmp_path):
     def give_plans(nodes, plan=plan) -> None:
         for node in nodes:
             node.on_gains(deserialize_message(
-                serialize_message(encode_gains(plan, int(node.member[3:]) - 1)),
+                serialize_message(encode_gains(plan, plan.scenario.names.index(node.member))),
                 Float64MultiArray))
             time.sleep(node.tick_timer.timer_period_ns / 3e9)    # a third of a tick apart
 
