@@ -297,6 +297,83 @@ def test_filter_with_one_age_per_member_keeps_gamma():
     assert worst >= GAMMA * (1 - 1e-12)
 
 
+@pytest.mark.ros
+@pytest.mark.parametrize('lockstep', [False, True], ids=['realtime', 'lockstep'])
+def test_a_controller_gives_its_filter_each_members_pose_age(tmp_path, lockstep):
+    """
+    The margin a controller's filter gets is the poses' age in plan time (module docstring).
+
+    Realtime: one per member, each member's actual age at the command, at least one
+    control period (pose_age_bound 0): a member whose latest pose is 0.3 s old gets ≥ 0.3 s
+    (over time_scale), the fresh ones exactly the period. Lockstep: pose_age_bound, one for
+    all (0 here). The poses go in as CDR through the node's own callback; the filter's
+    answer is not looked at.
+    """
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.parameter import Parameter
+    from rclpy.serialization import deserialize_message, serialize_message
+    from std_msgs.msg import Float64MultiArray, Header
+    from team_control.contract import cdr
+    from team_control.ros import topics
+    from team_control.ros.controller_node import UavController
+    from team_control.ros.plan_codec import encode_gains, encode_tube
+    from team_control.testing import apply_networking_rule
+
+    plan = make_plan(load_scenario(safety_copy(tmp_path, 'paper_fig1.yaml', steps=400)))
+    names = plan.scenario.names
+    apply_networking_rule()
+    context = Context()
+    rclpy.init(context=context)
+    node = UavController(namespace=f'/{names[0]}', context=context, parameter_overrides=[
+        Parameter('member', value=names[0]), Parameter('lockstep', value=lockstep),
+        Parameter('pose_source', value='members')])
+    try:
+        for msg, callback in ((encode_gains(plan, 0), node.on_gains),
+                              (encode_tube(plan), node.on_tube)):
+            callback(deserialize_message(serialize_message(msg), Float64MultiArray))
+        assert node.ready and node.safety is not None
+        period_ns, scale = node.units.period_ns, node.units.time_scale
+        step = 100
+        start_ns = node.now_ns() - step * period_ns - period_ns // 4
+        start = Header(frame_id=plan.plan_id)
+        start.stamp.sec, start.stamp.nanosec = divmod(start_ns, 10**9)
+        node.on_flight_start(start)
+        margins = []
+        command = node.safety.command
+
+        def spy(X, u_lq, h, tube, margin):
+            margins.append(np.array(margin, dtype=float))
+            return command(X, u_lq, h, tube, margin)
+
+        node.safety.command = spy
+        old = 2 if len(names) > 2 else 1
+        stale_ns = 0 if lockstep else int(0.3e9)    # lockstep: one complete step
+        X0 = plan.scenario.starts.reshape(len(names), -1)
+        before_ns = node.now_ns()
+        for i in (old, *[j for j in range(len(names)) if j != old]):
+            stamp_ns = start_ns + node.units.stamp_ns(step) - (stale_ns if i == old else 0)
+            node.on_pose(names[i], cdr.encode(cdr.pose_stamped(
+                stamp_ns, topics.WORLD_FRAME, node.units.metres(X0[i]))))
+        after_ns = node.now_ns()
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+    if lockstep:
+        assert margins and all(margin.shape == () and margin == 0.0 for margin in margins)
+        return
+    assert len(margins) == 1
+    margin = margins[0] * scale         # back to seconds of flight time
+    assert margin.shape == (len(names),)
+    fresh_ns = start_ns + node.units.stamp_ns(step)
+    fresh = np.delete(margin, old)      # a quarter of a period old: the period (unless slow)
+    assert np.all(fresh >= period_ns / 1e9 * (1 - 1e-12))
+    assert np.all(fresh <= max(period_ns, after_ns - fresh_ns) / 1e9 * (1 + 1e-12))
+    stale = fresh_ns - stale_ns
+    assert (before_ns - stale) / 1e9 - 1e-9 <= margin[old] <= (after_ns - stale) / 1e9 + 1e-9
+    assert margin[old] >= 0.3
+
+
 # -- lockstep flights equal simulate -----------------------------------------------------------
 
 

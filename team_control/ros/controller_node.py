@@ -768,13 +768,10 @@ class UavController(Node):
             return
         if self.lockstep:
             X = self.book.complete(step)
-            margin: float | np.ndarray = self.age_bound_s / self.units.time_scale
         else:
             if step <= self.last_step:
                 return
             X = self.book.newest()
-            ages = self.book.ages_s(self.now_ns())
-            margin = np.maximum(ages, self.age_bound_s) / self.units.time_scale
         if X is None:
             return
         own_lost = not self.lockstep and bool(self.lost[self.plan.gains.index])
@@ -783,7 +780,8 @@ class UavController(Node):
             result = None
         else:
             u_lq = self.plan.gains.command(step, X)
-            result = None if self.safety is None else self.filtered(step, X, u_lq, margin)
+            result = None if self.safety is None else self.filtered(step, X, u_lq,
+                                                                    self.pose_margin())
             u = u_lq if result is None else result.u
         stamp_ns = self.stamp_ns(step)
         msg = self.encode(stamp_ns, self.units.velocity(u))
@@ -798,6 +796,19 @@ class UavController(Node):
         if step == self.units.steps - 1:
             self.final_commanded = True
             self.publish_diagnostics()      # the totals, right after the final step
+
+    def pose_margin(self) -> float | np.ndarray:
+        """
+        Return the positions' age the filter allows for, in plan time (see the module doc).
+
+        Lockstep: ``pose_age_bound`` (0 by default), one for all; realtime: each member's
+        actual age now, at least the bound (one control period by default). Only the
+        filter needs it: a flight without one skips the clock read (~10 µs a step).
+        """
+        if self.lockstep:
+            return self.age_bound_s / self.units.time_scale
+        ages = self.book.ages_s(self.now_ns())
+        return np.maximum(ages, self.age_bound_s) / self.units.time_scale
 
     def filtered(self, step: int, X: np.ndarray, u_lq: np.ndarray,
                  margin: float | np.ndarray) -> FilterResult:
