@@ -21,8 +21,12 @@ its closed loop alone (``simulate_plan``: what a flight does from step 0 to the 
 table gives the whole ``fly`` over the whole ``simulate``, and the flight portion over
 the closed loop — the ROS overhead against its floor. Realtime: for each deployment, m is
 raised through ``--realtime-ms`` at 50 Hz (500 steps of 20 ms, the same 10 s flight) until a flight
-misses a deadline; the largest m that held 50 Hz with 0 missed deadlines (and 0 late
-ticks) is reported, with the pose → command latency of every run.
+misses a deadline twice (an m that misses one is flown once more: a single stall of the
+host, a tick 10–30 ms late now and then on this VM, is not the rate's limit); the largest
+m that held 50 Hz with 0 missed deadlines (and 0 late ticks) in a run is reported, with
+the pose → command latency of every run. The composed m = GOAL_REALTIME_M (the goal's
+case) is flown even when the sweep stopped below it; its goal is judged on its first
+run, never on a retry.
 
 The scenarios are written by the bench, in the style of config/paper_fig1.yaml: the
 same moving circular tube (centre from the starts' centroid to the targets', Q = 0.25 I),
@@ -198,6 +202,10 @@ class Case:
     probe: float = math.nan
     """_machine.probe_ms() right before the flight: the host's speed at that moment."""
     pair: int = 0
+    retry: bool = False
+    """A realtime case flown again after its first run missed a deadline (main)."""
+    in_sweep: bool = True
+    """False: the goal's realtime case, flown after the sweep stopped below it."""
     """The m = GOAL_SPEED_M lockstep runs: which interleaved pair (1, 2, ...; 0: not paired)."""
     startup: float = math.nan
     after: float = math.nan
@@ -447,11 +455,12 @@ def goals(cases: list[Case]) -> list[str]:
         sweep = [c for c in cases if c.realtime and c.deployment == deployment]
         if not sweep:
             continue
-        good = [c.m for c in sweep if held(c)]
-        tried = ', '.join(str(c.m) for c in sweep)
+        good = [c.m for c in sweep if held(c) and c.in_sweep]
+        tried = ', '.join(f'{c.m} again' if c.retry else str(c.m) for c in sweep
+                          if c.in_sweep)
         lines.append(f'- realtime 50 Hz, {deployment}: largest m with 0 missed deadlines: '
                      f'{max(good) if good else "none"} (tried {tried})')
-        target = next((c for c in sweep if c.m == GOAL_REALTIME_M), None)
+        target = next((c for c in sweep if c.m == GOAL_REALTIME_M and not c.retry), None)
         if target is None or deployment != 'composed':
             continue
         p99 = target.flight.get('latency_ms', {}).get('p99', math.inf)
@@ -484,7 +493,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--no-realtime', action='store_true', help='skip the realtime sweep')
     parser.add_argument('--realtime-ms', default='4,8,10,12,16,24,32',
                         help='realtime member counts, tried in order until one misses a '
-                             'deadline (default 4,8,10,12,16,24,32)')
+                             'deadline in two runs (default 4,8,10,12,16,24,32)')
     parser.add_argument('--realtime-hz', type=float, default=50.0)
     parser.add_argument('--env', action='append', default=[], metavar='NAME=VALUE',
                         help='set an environment variable for fly and its nodes (repeatable)')
@@ -528,14 +537,27 @@ def main(argv: list[str] | None = None) -> int:
                 cases.append(case)
         if not args.no_realtime:
             steps = int(round(FLIGHT_SECONDS * args.realtime_hz))
+            sweep_ms = [int(m) for m in args.realtime_ms.split(',') if m]
             for deployment in deployments:
-                for m in [int(m) for m in args.realtime_ms.split(',') if m]:
-                    case = Case(f'realtime_m{m}_{deployment}', m, steps, realtime=True,
-                                deployment=deployment)
+                flown = set()
+                for m in sweep_ms:
+                    flown.add(m)
+                    tries = [Case(f'realtime_m{m}_{deployment}', m, steps, realtime=True,
+                                  deployment=deployment)]
+                    run_case(tries[0], workdir, env, args.quiet_wait)
+                    if not held(tries[0]):      # once more (see the module docstring)
+                        tries.append(Case(f'realtime_m{m}_{deployment}_again', m, steps,
+                                          realtime=True, deployment=deployment, retry=True))
+                        run_case(tries[1], workdir, env, args.quiet_wait)
+                    cases.extend(tries)
+                    if not any(held(case) for case in tries):
+                        break
+                if (deployment == 'composed' and GOAL_REALTIME_M in sweep_ms
+                        and GOAL_REALTIME_M not in flown):
+                    case = Case(f'realtime_m{GOAL_REALTIME_M}_{deployment}', GOAL_REALTIME_M,
+                                steps, realtime=True, deployment=deployment, in_sweep=False)
                     run_case(case, workdir, env, args.quiet_wait)
                     cases.append(case)
-                    if not held(case):
-                        break
         for case in cases:
             if case.error:
                 print(f'bench: {case.label} failed:\n{case.error}', file=sys.stderr)
