@@ -202,11 +202,11 @@ class Case:
     probe: float = math.nan
     """_machine.probe_ms() right before the flight: the host's speed at that moment."""
     pair: int = 0
+    """The m = GOAL_SPEED_M lockstep runs: which interleaved pair (1, 2, ...; 0: not paired)."""
     retry: bool = False
     """A realtime case flown again after its first run missed a deadline (main)."""
     in_sweep: bool = True
     """False: the goal's realtime case, flown after the sweep stopped below it."""
-    """The m = GOAL_SPEED_M lockstep runs: which interleaved pair (1, 2, ...; 0: not paired)."""
     startup: float = math.nan
     after: float = math.nan
     error: str = ''
@@ -539,7 +539,7 @@ def main(argv: list[str] | None = None) -> int:
             steps = int(round(FLIGHT_SECONDS * args.realtime_hz))
             sweep_ms = [int(m) for m in args.realtime_ms.split(',') if m]
             for deployment in deployments:
-                flown = set()
+                flown: set[int] = set()
                 for m in sweep_ms:
                     flown.add(m)
                     tries = [Case(f'realtime_m{m}_{deployment}', m, steps, realtime=True,
