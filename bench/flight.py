@@ -455,9 +455,9 @@ def goals(cases: list[Case]) -> list[str]:
         sweep = [c for c in cases if c.realtime and c.deployment == deployment]
         if not sweep:
             continue
-        good = [c.m for c in sweep if held(c) and c.in_sweep]
-        tried = ', '.join(f'{c.m} again' if c.retry else str(c.m) for c in sweep
-                          if c.in_sweep)
+        swept = [c for c in sweep if c.in_sweep]
+        good = [c.m for c in swept if held(c)]
+        tried = ', '.join(f'{c.m} again' if c.retry else str(c.m) for c in swept)
         lines.append(f'- realtime 50 Hz, {deployment}: largest m with 0 missed deadlines: '
                      f'{max(good) if good else "none"} (tried {tried})')
         target = next((c for c in sweep if c.m == GOAL_REALTIME_M and not c.retry), None)
@@ -538,26 +538,24 @@ def main(argv: list[str] | None = None) -> int:
         if not args.no_realtime:
             steps = int(round(FLIGHT_SECONDS * args.realtime_hz))
             sweep_ms = [int(m) for m in args.realtime_ms.split(',') if m]
+
+            def fly_realtime(m: int, deployment: str, suffix: str = '', **fields) -> Case:
+                case = Case(f'realtime_m{m}_{deployment}{suffix}', m, steps, realtime=True,
+                            deployment=deployment, **fields)
+                run_case(case, workdir, env, args.quiet_wait)
+                cases.append(case)
+                return case
+
             for deployment in deployments:
-                flown: set[int] = set()
                 for m in sweep_ms:
-                    flown.add(m)
-                    tries = [Case(f'realtime_m{m}_{deployment}', m, steps, realtime=True,
-                                  deployment=deployment)]
-                    run_case(tries[0], workdir, env, args.quiet_wait)
-                    if not held(tries[0]):      # once more (see the module docstring)
-                        tries.append(Case(f'realtime_m{m}_{deployment}_again', m, steps,
-                                          realtime=True, deployment=deployment, retry=True))
-                        run_case(tries[1], workdir, env, args.quiet_wait)
-                    cases.extend(tries)
-                    if not any(held(case) for case in tries):
+                    # a miss: once more (see the module docstring)
+                    if (not held(fly_realtime(m, deployment))
+                            and not held(fly_realtime(m, deployment, '_again', retry=True))):
                         break
                 if (deployment == 'composed' and GOAL_REALTIME_M in sweep_ms
-                        and GOAL_REALTIME_M not in flown):
-                    case = Case(f'realtime_m{GOAL_REALTIME_M}_{deployment}', GOAL_REALTIME_M,
-                                steps, realtime=True, deployment=deployment, in_sweep=False)
-                    run_case(case, workdir, env, args.quiet_wait)
-                    cases.append(case)
+                        and not any(c.realtime and c.deployment == deployment
+                                    and c.m == GOAL_REALTIME_M for c in cases)):
+                    fly_realtime(GOAL_REALTIME_M, deployment, in_sweep=False)
         for case in cases:
             if case.error:
                 print(f'bench: {case.label} failed:\n{case.error}', file=sys.stderr)

@@ -44,6 +44,19 @@ def pytest_report_header(config: pytest.Config) -> str:
             f"ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE')}")
 
 
+@pytest.fixture
+def context():
+    """Yield a private rclpy Context, initialised under the networking rule."""
+    import rclpy
+    from rclpy.context import Context
+    from team_control.testing import apply_networking_rule
+
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=apply_networking_rule())
+    yield ctx
+    ctx.try_shutdown()
+
+
 @pytest.fixture(scope='session')
 def ros_domain() -> int:
     """Return the session's ROS domain id (reserved in pytest_configure, localhost only)."""

@@ -9,24 +9,11 @@ from __future__ import annotations
 
 import time
 
-import pytest
-import rclpy
-from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from std_msgs.msg import Header
 from team_control.ros import topics
 from team_control.ros.hot_loop import executor_turn, spin_hot, take_all, take_one
-from team_control.testing import apply_networking_rule
-
-
-@pytest.fixture
-def context():
-    """Yield a private rclpy Context, initialised under the networking rule."""
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=apply_networking_rule())
-    yield ctx
-    ctx.try_shutdown()
 
 
 def matched(subscriptions, timeout: float = 10.0) -> None:

@@ -299,18 +299,16 @@ def test_filter_with_one_age_per_member_keeps_gamma():
 
 @pytest.mark.ros
 @pytest.mark.parametrize('lockstep', [False, True], ids=['realtime', 'lockstep'])
-def test_a_controller_gives_its_filter_each_members_pose_age(tmp_path, lockstep):
+def test_a_controller_gives_its_filter_each_members_pose_age(context, tmp_path, lockstep):
     """
     The margin a controller's filter gets is the poses' age in plan time (module docstring).
 
     Realtime: one per member, each member's actual age at the command, at least one
     control period (pose_age_bound 0): a member whose latest pose is 0.3 s old gets ≥ 0.3 s
-    (over time_scale), the fresh ones exactly the period. Lockstep: pose_age_bound, one for
-    all (0 here). The poses go in as CDR through the node's own callback; the filter's
-    answer is not looked at.
+    (over time_scale), the fresh ones the period (their age, if a slow machine made it
+    larger). Lockstep: pose_age_bound, one for all (0 here). The poses go in as CDR
+    through the node's own callback; the filter's answer is not looked at.
     """
-    import rclpy
-    from rclpy.context import Context
     from rclpy.parameter import Parameter
     from rclpy.serialization import deserialize_message, serialize_message
     from std_msgs.msg import Float64MultiArray, Header
@@ -318,13 +316,9 @@ def test_a_controller_gives_its_filter_each_members_pose_age(tmp_path, lockstep)
     from team_control.ros import topics
     from team_control.ros.controller_node import UavController
     from team_control.ros.plan_codec import encode_gains, encode_tube
-    from team_control.testing import apply_networking_rule
 
     plan = make_plan(load_scenario(safety_copy(tmp_path, 'paper_fig1.yaml', steps=400)))
     names = plan.scenario.names
-    apply_networking_rule()
-    context = Context()
-    rclpy.init(context=context)
     node = UavController(namespace=f'/{names[0]}', context=context, parameter_overrides=[
         Parameter('member', value=names[0]), Parameter('lockstep', value=lockstep),
         Parameter('pose_source', value='members')])
@@ -347,9 +341,9 @@ def test_a_controller_gives_its_filter_each_members_pose_age(tmp_path, lockstep)
             return command(X, u_lq, h, tube, margin)
 
         node.safety.command = spy
-        old = 2 if len(names) > 2 else 1
+        old = len(names) - 1        # not the node's own member
         stale_ns = 0 if lockstep else int(0.3e9)    # lockstep: one complete step
-        X0 = plan.scenario.starts.reshape(len(names), -1)
+        X0 = plan.scenario.starts
         before_ns = node.now_ns()
         for i in (old, *[j for j in range(len(names)) if j != old]):
             stamp_ns = start_ns + node.units.stamp_ns(step) - (stale_ns if i == old else 0)
@@ -358,7 +352,6 @@ def test_a_controller_gives_its_filter_each_members_pose_age(tmp_path, lockstep)
         after_ns = node.now_ns()
     finally:
         node.destroy_node()
-        rclpy.shutdown(context=context)
     if lockstep:
         assert margins and all(margin.shape == () and margin == 0.0 for margin in margins)
         return
