@@ -33,7 +33,7 @@ from scipy.optimize import minimize
 from scipy.stats import special_ortho_group
 
 from team_control.numerics import safety_filter as sf
-from team_control.numerics.closed_loop import simulate_plan, simulate_team
+from team_control.numerics.closed_loop import simulate_plan, simulate_team, wire_of
 from team_control.numerics.cost import team_cost
 from team_control.numerics.metrics import closest_approach, containment
 from team_control.numerics.plan import make_plan
@@ -761,7 +761,7 @@ def assert_bit_identical_and_optimal(data: dict) -> Trajectory:
     sc = plan.scenario
     assert sc.safety.enabled
     filtered = simulate_plan(plan)
-    lq = simulate_team(plan.gains, sc.starts, sc.names).trajectory
+    lq = simulate_team(plan.gains, sc.starts, sc.names, wire=wire_of(sc)).trajectory
     assert not filtered.filter_log.active.any()
     assert np.array_equal(filtered.trajectory.x, lq.x)
     assert np.array_equal(filtered.trajectory.u, lq.u)
@@ -790,7 +790,7 @@ def test_fig1_filter_is_inert_until_the_lq_breaks_a_pair_half():
     # the dense path: the team product and the members' rows are the same arithmetic
     plan = make_plan(scenario_from_dict({**data, 'planner_path': 'dense'}))
     sc = plan.scenario
-    lq = simulate_team(plan.gains, sc.starts, sc.names).trajectory
+    lq = simulate_team(plan.gains, sc.starts, sc.names, wire=wire_of(sc)).trajectory
     filtered = simulate_plan(plan)
     h = np.diff(lq.t)
     first = next(k for k in range(lq.steps) for i in range(lq.m)

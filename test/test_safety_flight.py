@@ -4,8 +4,8 @@ The safety filter in flight, and the pose-age bound of realtime flights.
 The controllers' SafetyFilter against ``simulate``'s:
 
 * Lockstep ``fly`` (every node its own process, a bag) with the filter equals
-  ``simulate_plan`` to 1e-9 in 2-D and 3-D; the filter counts read back from the bag
-  equal simulate's.
+  ``simulate_plan`` bit for bit in 2-D and 3-D, on any BLAS kernel; the filter counts read
+  back from the bag equal simulate's.
 * A controller whose solver raises, fails or answers NaN commands zero velocity, counts
   the failure on /diagnostics and logs it once; the flight goes on.
 * Realtime: the filter keeps γ; a controller killed mid-flight (its UAV stopped by the
@@ -33,7 +33,7 @@ import numpy as np
 import pytest
 from scenario_files import offline_run, scenario_copy
 from team_control.numerics import safety_filter
-from team_control.numerics.closed_loop import simulate_plan
+from team_control.numerics.closed_loop import simulate_plan, wire_of
 from team_control.numerics.metrics import run_metrics
 from team_control.numerics.plan import make_plan
 from team_control.numerics.safety_filter import FilterSettings, SafetyFilter
@@ -45,13 +45,15 @@ import yaml
 SAFETY = {'filter': 'barrier', 'max_speed': 3.0}
 STEPS = 200
 
-THREE_D = (
-    'lockstep 3-D flight with the filter must equal simulate to 1e-9. Causes of a gap seen '
-    'before: (1) simulate took row i of the team product K_k X, the controller its own rows '
-    '(OpenBLAS: last-bit differences; now simulate uses the rows of each member); (2) daqp '
-    'at its default primal tolerance 1e-6 and clarabel at 1e-8 turned the 1-ulp differences '
-    'of positions round-tripped through metres into 1e-8 command differences (now daqp runs '
-    'at 1e-12, the cutting planes to 1e-13, and the conic answer is polished).')
+SAME_ARITHMETIC = (
+    'a lockstep flight with the filter must equal simulate bit for bit: both compute the '
+    'command of every member from the same positions (read back from metres: Wire.seen), with '
+    'the same member rows and the same filter, and move by the same commands (read back from '
+    'm/s: Wire.applied). A gap means one side computes differently. Causes of gaps seen before: '
+    '(1) simulate took row i of the team product K_k X (OpenBLAS: last-bit differences); '
+    '(2) positions round-tripped through metres on the flight side only: 1-ulp differences, '
+    'which the filter (not smooth: an active set) turned into 1e-9 command differences that '
+    'crossed a 1e-9 tolerance under OpenBLAS Haswell kernels but not SkylakeX ones.')
 
 POSE_AGE = (   # why the filter uses robust rows, not an inflated gamma
     'the inflation gamma -> gamma + (r_i + r_j) a of the pair rows does not hold (13) for '
@@ -383,7 +385,7 @@ def test_lockstep_fly_with_the_filter_equals_simulate(installed, tmp_path, sourc
 
     The filter is active on many member-steps (not vacuous); the bag's filter counts
     (the controllers' final /diagnostics) and the steps with /<member>/cmd_vel_nominal
-    equal simulate's filter log. max |Δx| ≤ 1e-9 in 2-D and 3-D (THREE_D).
+    equal simulate's filter log. The trajectories are bit-identical (SAME_ARITHMETIC).
     """
     from team_control.records.bag import read_flight
 
@@ -416,21 +418,18 @@ def test_lockstep_fly_with_the_filter_equals_simulate(installed, tmp_path, sourc
     controllers = sorted(name for name in pids if 'controller' in name)
     assert controllers == (['uav_controllers'] if deployment == 'composed' else
                            [f'controller_{name}' for name in plan.scenario.names])
-    dx = float(np.max(np.abs(bag.trajectory.x - run.trajectory.x)))
+    # the same arithmetic by construction (numerics/wire.py): simulate reads its positions
+    # back from metres and its commands back from m/s, as the nodes do, so the flight is
+    # bit-identical to it whatever the CPU and BLAS kernel (SAME_ARITHMETIC)
+    seen = wire_of(plan.scenario).seen(run.trajectory.x)
+    dx = float(np.max(np.abs(bag.trajectory.x - seen)))
     print(f'{source}: max |Δx| bag vs simulate = {dx:.3g}; filter active on '
           f'{metrics["filter_active_steps"]} member-steps; max |u − u_LQ| '
           f'{metrics["max_filter_deviation"]:.6g} vs {expected["max_filter_deviation"]:.6g}')
+    assert np.array_equal(bag.trajectory.x, seen), SAME_ARITHMETIC
+    assert metrics['max_filter_deviation'] == expected['max_filter_deviation']
     if plan.scenario.dimension == 2:
-        assert dx <= 1e-9
-        assert metrics['max_filter_deviation'] == pytest.approx(
-            expected['max_filter_deviation'], abs=1e-9)
         assert (out / 'figures').is_dir()
-        return
-    # 3-D: positions round-trip through metres with 1-ulp errors; the filter's answer is
-    # exact to its tolerances (daqp at 1e-12, cutting planes to 1e-13), so they stay small
-    assert dx <= 1e-9, THREE_D
-    assert metrics['max_filter_deviation'] == pytest.approx(expected['max_filter_deviation'],
-                                                            abs=1e-9)
 
 
 # -- a failing QP --------------------------------------------------------------------------

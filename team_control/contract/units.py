@@ -20,6 +20,7 @@ import numpy as np
 from team_control.contract import cdr
 from team_control.contract.names import WORLD_FRAME
 from team_control.contract.plan_info import PlanInfo
+from team_control.numerics.wire import from_metres, from_speed, to_metres, to_speed, Wire
 from team_control.scenario import Scenario
 
 
@@ -59,6 +60,11 @@ class Units:
                    n=scenario.dimension)
 
     @property
+    def wire(self) -> Wire:
+        """Return the round trips of these scales (numerics/wire.py)."""
+        return Wire(self.length_scale, self.time_scale)
+
+    @property
     def period_ns(self) -> int:
         """Return the control period in integer nanoseconds of flight time."""
         return int(round(self.time_scale * self.dt * 1e9))
@@ -87,7 +93,7 @@ class Units:
         """Plan-unit position x (n,) of a pose in metres (rclpy or rosbags message)."""
         p = pose.position
         xyz = (p.x, p.y, p.z)[:self.n]
-        return np.array(xyz, dtype=float) / self.length_scale
+        return from_metres(np.array(xyz, dtype=float), self.length_scale)
 
     def metres(self, x: np.ndarray) -> np.ndarray:
         """
@@ -95,7 +101,7 @@ class Units:
 
         For n = 2 the z coordinate is the flight altitude.
         """
-        m = self.length_scale * np.asarray(x, dtype=float)
+        m = to_metres(x, self.length_scale)
         if self.n == 3:
             return m
         out = np.empty(m.shape[:-1] + (3,))
@@ -105,7 +111,7 @@ class Units:
 
     def positions(self, metres: np.ndarray) -> np.ndarray:
         """Convert points in metres, shape (..., 3), to plan positions, shape (..., n)."""
-        return np.asarray(metres)[..., :self.n] / self.length_scale
+        return from_metres(np.asarray(metres)[..., :self.n], self.length_scale)
 
     def pose(self, x: np.ndarray, stamp_ns: int) -> cdr.PoseStamped:
         """Return the PoseStamped in ``world`` (metres, identity orientation) of x."""
@@ -114,7 +120,7 @@ class Units:
     def velocity(self, u: np.ndarray) -> np.ndarray:
         """Return the velocity [m/s; world], shape (3,), of plan control u, shape (n,)."""
         v = np.zeros(3)
-        v[:self.n] = np.asarray(u, dtype=float) * (self.length_scale / self.time_scale)
+        v[:self.n] = to_speed(u, self.length_scale, self.time_scale)
         return v
 
     def command(self, u: np.ndarray, stamp: cdr.Time,
@@ -124,7 +130,8 @@ class Units:
 
     def control_of(self, linear: np.ndarray) -> np.ndarray:
         """Plan control u (n,) of a linear velocity (3,) [m/s; world]."""
-        return np.asarray(linear[:self.n], dtype=float) * (self.time_scale / self.length_scale)
+        return from_speed(np.asarray(linear[:self.n], dtype=float), self.length_scale,
+                          self.time_scale)
 
     def control(self, msg: Any) -> np.ndarray:
         """Plan control u (n,) of a velocity command in m/s (rclpy or rosbags message)."""

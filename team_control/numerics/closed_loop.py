@@ -11,7 +11,10 @@ in their per-axis / modal coordinates, never as a dense (mn)² matrix. This
 is what the kinematic simulator integrates too, step for step. With a safety filter
 (``safety.filter: barrier``) each member's LQ command goes through its own
 :class:`~team_control.numerics.safety_filter.SafetyFilter` first, from the same X_k,
-exactly as every ``uav_controller`` does.
+exactly as every ``uav_controller`` does. ``simulate_plan`` also applies what a flight's
+messages do (numerics/wire.py): the members see their positions as read back from poses in
+metres and the team moves by the commands as read back from cmd_vel, so a lockstep flight
+and ``simulate`` are the same arithmetic and their trajectories are bit-identical.
 """
 
 from __future__ import annotations
@@ -27,9 +30,11 @@ from team_control.numerics.safety_filter import FilterLog, TeamSafety
 from team_control.numerics.team_model import integrate_step, team_model, TeamModel
 from team_control.numerics.trajectory import Trajectory
 from team_control.numerics.wind import wind_of
+from team_control.numerics.wire import Wire
 
 if TYPE_CHECKING:
     from team_control.numerics.plan import Plan
+    from team_control.scenario import Scenario
 
 
 @dataclass(frozen=True)
@@ -42,13 +47,16 @@ class ClosedLoop:
 
 def simulate_team(gains: Gains, starts: np.ndarray, names: tuple[str, ...],
                   safety: TeamSafety | None = None, margin: float = 0.0,
-                  model: TeamModel | None = None) -> ClosedLoop:
+                  model: TeamModel | None = None, wire: Wire | None = None) -> ClosedLoop:
     """
     Fly the team from ``starts`` (m, n) with ``gains`` (and ``safety``'s filters, if given).
 
     ``margin``: the pose age (plan time) the filters allow for; 0 (exact positions) is
     ``simulate`` and lockstep; a realtime controller allows for one control period.
     ``model``: the backend that moves the team (None: x' = u, X + h U exactly).
+    ``wire``: the flight's round trips through metres (None: none). With one, the members
+    compute from ``wire.seen(X_k)`` and the team moves by ``wire.applied(U_k)``, which is
+    what ``trajectory.u`` holds; ``trajectory.x`` holds the true positions.
     """
     m, n = gains.m, gains.n
     x = np.empty((gains.steps + 1, m * n))
@@ -58,13 +66,15 @@ def simulate_team(gains: Gains, starts: np.ndarray, names: tuple[str, ...],
     log = FilterLog.empty(gains.steps, m) if safety is not None else None
     members = [gains.member(i) for i in range(m)]
     for step in range(gains.steps):
+        X = x[step] if wire is None else wire.seen(x[step])
         if safety is None:
-            u[step] = gains.team_command(step, x[step])
+            command = gains.team_command(step, X)
         else:
             # each member from its own rows, as its controller computes it (bit for bit:
             # the team product can differ in the last bit, and the filter is not smooth)
-            lq = np.concatenate([member.command(step, x[step]) for member in members])
-            u[step] = safety.team_command(step, x[step], lq, h[step], log, margin).ravel()
+            lq = np.concatenate([member.command(step, X) for member in members])
+            command = safety.team_command(step, X, lq, h[step], log, margin).ravel()
+        u[step] = command if wire is None else wire.applied(command)
         if model is None:
             x[step + 1] = integrate_step(x[step], u[step], h[step])
         else:
@@ -79,7 +89,8 @@ def simulate_plan(plan: Plan, margin: float = 0.0) -> ClosedLoop:
     Fly a plan offline as its scenario says (what ``team-control simulate`` runs).
 
     With every member's filter if ``safety.filter`` is ``barrier``, else the plain LQ;
-    ``margin`` as in :func:`simulate_team`; the team moved by ``flight.backend``.
+    ``margin`` as in :func:`simulate_team`; the team moved by ``flight.backend``; positions
+    and commands through the flight's round trips (``wire``), as in a lockstep flight.
     """
     sc = plan.scenario
     safety = TeamSafety.of_plan(plan) if sc.safety.enabled else None
@@ -88,7 +99,13 @@ def simulate_plan(plan: Plan, margin: float = 0.0) -> ClosedLoop:
     model = (None if plain else     # None: X + h U, bit for bit as without the blocks
              team_model(sc.starts, sc.flight.backend, dynamics=sc.dynamics, wind=wind,
                         t0=sc.horizon.t0, **sc.flight.backend_options(sc.horizon.t0)))
-    return simulate_team(plan.gains, sc.starts, sc.names, safety, margin, model)
+    return simulate_team(plan.gains, sc.starts, sc.names, safety, margin, model,
+                         wire_of(sc))
+
+
+def wire_of(scenario: Scenario) -> Wire:
+    """Return the round trips of a scenario's flight scales (``flight.length_scale``, ...)."""
+    return Wire(scenario.flight.length_scale, scenario.flight.time_scale)
 
 
 def simulate(gains: Gains, starts: np.ndarray, names: tuple[str, ...],
