@@ -14,6 +14,7 @@ import os
 from pathlib import Path
 import sys
 
+from flights import build_install, Install
 import pytest
 from team_control.flight.environment import free_domain
 
@@ -31,6 +32,13 @@ def pytest_configure(config: pytest.Config) -> None:
         if prefix not in prefixes and Path(prefix).is_dir():
             prefixes.append(prefix)
     os.environ['AMENT_PREFIX_PATH'] = os.pathsep.join(prefixes)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark every test that starts ROS 2 nodes (``ros``) as a ``flight`` too (pytest.ini)."""
+    for item in items:
+        if item.get_closest_marker('ros') is not None:
+            item.add_marker(pytest.mark.flight)
 
 
 def pytest_unconfigure(config: pytest.Config) -> None:
@@ -76,3 +84,19 @@ def shipped_plans():
     from team_control.scenario_loader import load_scenario
 
     return {path.stem: make_plan(load_scenario(path)) for path in shipped_scenario_files()}
+
+
+@pytest.fixture(scope='session')
+def installed(tmp_path_factory) -> Install:
+    """
+    Build the package with colcon (symlink install) once per session, in a temp workspace.
+
+    With TEAM_CONTROL_TEST_INSTALL set (the prefix of a colcon install of this checkout,
+    e.g. install/team_control: scripts/test's second-kernel run) that install is used.
+    """
+    given = os.environ.get('TEAM_CONTROL_TEST_INSTALL')
+    if given:
+        prefix = Path(given).resolve()
+        assert (prefix / 'lib' / 'team_control').is_dir(), f'{prefix} is no colcon install'
+        return Install(prefix.parents[1], prefix, 0.0)
+    return build_install(tmp_path_factory.mktemp('colcon_ws'))

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from flights import cli
 import numpy as np
 import pytest
 from scenario_files import scenario_copy
@@ -19,13 +20,13 @@ from team_control.contract import cdr
 from team_control.contract.bag_keys import CUSTOM_MODE, CUSTOM_SCENARIO, CUSTOM_VERSION
 from team_control.contract.names import cmd_topic, FLIGHT_START, pose_topic
 from team_control.contract.units import Units
+from team_control.numerics.closed_loop import wire_of
 from team_control.numerics.cost import team_cost
 from team_control.numerics.team_model import KinematicTeam
 from team_control.numerics.tube import build_tube
 from team_control.numerics.wind import wind_of
 from team_control.records.bag import flight_metrics, read_flight
 from team_control.scenario_loader import scenario_from_text
-from test_fly import cli, installed  # noqa: F401 - installed: the colcon fixture
 import yaml
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config'
@@ -213,12 +214,12 @@ def test_plain_kinematic_flight_keeps_the_pose_differences(tmp_path):
 
 
 @pytest.mark.ros
-def test_lockstep_fly_case3_equals_simulate(installed, tmp_path):  # noqa: F811
+def test_lockstep_fly_case3_equals_simulate(installed, tmp_path):
     """
     config/case3_drift.yaml (200 steps; dynamics and gusts) flown in lockstep = simulate.
 
-    Positions and controls to 1e-9, J to 1e-9 relative, and the watch's separation and
-    containment on the curved paths the same.
+    Positions and controls bit for bit (the nodes and simulate do the same arithmetic), J the
+    same, and the watch's separation and containment on the curved paths the same.
     """
     from team_control.records.trajectory_csv import read_trajectory_csv
 
@@ -232,7 +233,8 @@ def test_lockstep_fly_case3_equals_simulate(installed, tmp_path):  # noqa: F811
     assert bag.complete
     reference = read_trajectory_csv(sim / 'trajectory.csv')
     written = read_trajectory_csv(out / 'trajectory.csv')
-    dx = float(np.abs(bag.trajectory.x - reference.x).max())
+    seen = wire_of(bag.scenario).seen(reference.x)
+    dx = float(np.abs(bag.trajectory.x - seen).max())
     du = float(np.abs(bag.trajectory.u - reference.u).max())
     assert np.array_equal(written.u, bag.trajectory.u)
     fly_metrics = json.loads((out / 'metrics.json').read_text())
@@ -240,7 +242,11 @@ def test_lockstep_fly_case3_equals_simulate(installed, tmp_path):  # noqa: F811
     J, V = fly_metrics['closed_loop_cost'], sim_metrics['closed_loop_cost']
     print(f'case3_drift (200 steps): |Δx| {dx:.3g}, |Δu| {du:.3g}, J fly {J:.12g}, '
           f'simulate {V:.12g}')
-    assert dx <= 1e-9 and du <= 1e-9
+    # the same arithmetic (numerics/wire.py): bit for bit. J of the flight is computed from
+    # the bag's positions (read back from metres, each within an ulp of simulate's): a sum
+    # of O(steps·m) terms, each off by a few ulps, so 1e-9 relative is 1e6 times its rounding
+    assert np.array_equal(bag.trajectory.x, seen)
+    assert np.array_equal(bag.trajectory.u, reference.u)
     assert J == pytest.approx(V, rel=1e-9)
     assert bag.controls == 'cmd_vel' and fly_metrics['closed_loop_cost_exact'] is True
     for key in ('min_pairwise_distance', 'max_containment'):

@@ -1,5 +1,7 @@
 """The planner's one-thread Cholesky switch: one thread inside, the old count after."""
 
+import os
+
 import numpy as np
 import pytest
 from scipy.linalg import lapack
@@ -40,3 +42,23 @@ def test_single_threaded_restores_after_an_error(two_threads):
         with SingleThreaded():
             1 / 0
     assert thread_counts(api=None) == two_threads
+
+
+@pytest.mark.kernel
+def test_openblas_runs_the_kernel_it_is_told():
+    """
+    With OPENBLAS_CORETYPE set, OpenBLAS runs that kernel (scripts/test's second run).
+
+    What makes the ``kernel`` tests' second run under another kernel a real one: numpy's
+    OpenBLAS reports the kernel it picked at load time (threadpoolctl).
+    """
+    import blas_kernel
+
+    told = os.environ.get('OPENBLAS_CORETYPE')
+    running = blas_kernel.current()
+    print(f'OPENBLAS_CORETYPE={told}: OpenBLAS runs {running}')
+    assert running, 'numpy has no OpenBLAS'
+    if told:
+        assert running.lower() == told.lower()
+    other = blas_kernel.other()
+    assert other.lower() != running.lower()

@@ -3,6 +3,8 @@
 from ament_flake8.main import main_with_errors
 import pytest
 
+pytestmark = pytest.mark.static
+
 
 @pytest.mark.flake8
 @pytest.mark.linter

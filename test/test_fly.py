@@ -2,7 +2,8 @@
 ``team-control fly``: every node its own process, a bag, metrics from the bag.
 
 The executables come from a colcon build of this repository into a temporary workspace
-(``--symlink-install``, built once per module by the ``installed`` fixture; the colcon
+(``--symlink-install``, built once per session by the ``installed`` fixture of
+conftest.py, with flights.build_install; the colcon
 test checks that layout), put first on AMENT_PREFIX_PATH of the ``fly`` subprocesses.
 Networking rule: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and the session's ROS_DOMAIN_ID
 (test/conftest.py) are inherited by every process, except in the capture test: it runs
@@ -12,10 +13,8 @@ non-loopback interface.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 import contextlib
 import dataclasses
-from dataclasses import dataclass
 import fcntl
 import json
 import os
@@ -29,6 +28,8 @@ import threading
 import time
 from types import SimpleNamespace
 
+from flights import (bag_poses, cli, command_steps, Install, killed_member_steps, read_pids,
+                     start_cli, stop_bound_steps, stop_process, wait_for_line)
 import numpy as np
 import pytest
 from scenario_files import scenario_copy
@@ -46,71 +47,6 @@ EXECUTABLES = ('ellipsoid_planner', 'uav_controller', 'uav_controllers', 'kinema
 # -- helpers ---------------------------------------------------------------------------
 
 
-@dataclass
-class Install:
-    """A colcon install of the package in a temporary workspace."""
-
-    workspace: Path
-    prefix: Path
-    build_seconds: float
-
-    @property
-    def lib(self) -> Path:
-        """Return install/team_control/lib/team_control, where ``ros2 run`` looks."""
-        return self.prefix / 'lib' / 'team_control'
-
-    def env(self, **extra: str) -> dict[str, str]:
-        """Return the environment of a child: this install first on AMENT_PREFIX_PATH."""
-        env = dict(os.environ)
-        env['AMENT_PREFIX_PATH'] = os.pathsep.join([str(self.prefix), sys.prefix])
-        env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-        env.update(extra)
-        return env
-
-
-@pytest.fixture(scope='module')
-def installed(tmp_path_factory) -> Install:
-    """Build the package with colcon (symlink install) in a temporary workspace."""
-    ws = tmp_path_factory.mktemp('colcon_ws')
-    env = dict(os.environ, AMENT_PREFIX_PATH=sys.prefix)
-    start = time.monotonic()
-    result = subprocess.run(
-        [sys.executable, '-m', 'colcon', '--log-base', str(ws / 'log'), 'build',
-         '--symlink-install', '--base-paths', str(ROOT), '--build-base', str(ws / 'build'),
-         '--install-base', str(ws / 'install')],
-        cwd=ws, env=env, capture_output=True, text=True, timeout=300)
-    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-    return Install(ws, ws / 'install' / 'team_control', time.monotonic() - start)
-
-
-def cli(args: list[str], env: dict[str, str], timeout: float = 240.0
-        ) -> subprocess.CompletedProcess:
-    """Run ``team-control ARGS`` to completion."""
-    return subprocess.run([sys.executable, '-m', 'team_control.cli', *map(str, args)], env=env,
-                          capture_output=True, text=True, timeout=timeout)
-
-
-def start_cli(args: list[str], env: dict[str, str], out: Path) -> subprocess.Popen:
-    """Start ``team-control ARGS`` in its own session, output to ``out``."""
-    with open(out, 'wb') as log:
-        return subprocess.Popen([sys.executable, '-m', 'team_control.cli', *map(str, args)],
-                                env=env, stdin=subprocess.DEVNULL, stdout=log,
-                                stderr=subprocess.STDOUT, start_new_session=True)
-
-
-def wait_for_line(path: Path, text: str, timeout: float, process: subprocess.Popen) -> None:
-    """Wait until ``path`` holds a line with ``text`` (fail if ``process`` ends first)."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if path.is_file() and text in path.read_text(errors='replace'):
-            return
-        if process.poll() is not None:
-            pytest.fail(f'process ended (status {process.returncode}) before {text!r} '
-                        f'appeared in {path}')
-        time.sleep(0.05)
-    pytest.fail(f'{text!r} not in {path} after {timeout} s')
-
-
 def scheduling(pid: int) -> tuple[set[int], set[int]]:
     """Return the scheduling policies and nice values of every thread of process ``pid``."""
     policies, nices = set(), set()
@@ -121,38 +57,6 @@ def scheduling(pid: int) -> tuple[set[int], set[int]]:
             # /proc/TID/stat: field 19 is the nice value (after the parenthesised name)
             nices.add(int((task / 'stat').read_text().rpartition(')')[2].split()[16]))
     return policies, nices
-
-
-def read_pids(out: Path, timeout: float = 60.0) -> dict:
-    """Return DIR/logs/pids.json once it lists the simulator."""
-    path = out / 'logs' / 'pids.json'
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if path.is_file():
-            try:
-                pids = json.loads(path.read_text())
-            except ValueError:
-                pids = {}
-            if 'kinematic_simulator' in pids.get('processes', {}):
-                return pids
-        time.sleep(0.05)
-    pytest.fail(f'{path} does not list the simulator after {timeout} s')
-
-
-def stop_process(process: subprocess.Popen) -> None:
-    """
-    Stop a test's child process group if it is still running.
-
-    SIGINT first: ``fly`` then stops its own children (each in its own session, which a
-    SIGKILL to fly's group would leave running); SIGKILL only if it does not exit.
-    """
-    if process.poll() is None:
-        os.killpg(process.pid, signal.SIGINT)
-        try:
-            process.wait(40)
-        except subprocess.TimeoutExpired:
-            os.killpg(process.pid, signal.SIGKILL)
-            process.wait(10)
 
 
 def proc_matches(marker: str, domain_id: str) -> list[str]:
@@ -180,32 +84,6 @@ def proc_matches(marker: str, domain_id: str) -> list[str]:
         if marker in cmdline or env_entry in environ:
             found.append(f'{entry.name}: {cmdline[:160]}')
     return found
-
-
-def bag_poses(bag: Path, member: str, names: Sequence[str]) -> list[tuple[int, int, np.ndarray]]:
-    """
-    Return (bag receive time ns, header stamp ns, position) of every pose of ``member``.
-
-    Read with rosbags directly: /<member>/pose when the bag has it, else the member's row
-    of /team/poses (``names`` is the scenario's member order).
-    """
-    from rosbags.rosbag2 import Reader
-    from rosbags.typesys import get_typestore, Stores
-
-    store = get_typestore(Stores.ROS2_JAZZY)
-    out = []
-    with Reader(bag) as reader:
-        topics = {c.topic for c in reader.connections}
-        topic = f'/{member}/pose' if f'/{member}/pose' in topics else '/team/poses'
-        assert topic in topics, f'{bag} has neither /{member}/pose nor /team/poses'
-        connections = [c for c in reader.connections if c.topic == topic]
-        for connection, received, raw in reader.messages(connections=connections):
-            msg = store.deserialize_cdr(raw, connection.msgtype)
-            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-            pose = msg.pose if topic != '/team/poses' else msg.poses[list(names).index(member)]
-            p = pose.position
-            out.append((received, stamp, np.array([p.x, p.y, p.z])))
-    return out
 
 
 def plain(value: object) -> object:
@@ -332,15 +210,19 @@ def fly_and_simulate(installed: Install, scenario: Path, out: Path, sim: Path,
 
 def test_fly_paper_fig1_equals_simulate(installed, tmp_path):
     """The shipped paper_fig1 flown in lockstep equals ``simulate``; metrics, report, plot."""
+    from team_control.numerics.closed_loop import wire_of
+    from team_control.numerics.wire import from_speed, to_metres
     from team_control.records.trajectory_csv import read_trajectory_csv
 
     out, sim = tmp_path / 'fly', tmp_path / 'sim'
     bag, reference = fly_and_simulate(installed, CONFIG / 'paper_fig1.yaml', out, sim,
                                       figures=True)
     assert bag.trajectory.x.shape == reference.x.shape == (1001, 3, 2)
-    dx = float(np.max(np.abs(bag.trajectory.x - reference.x)))
+    wire = wire_of(bag.scenario)
+    dx = float(np.max(np.abs(bag.trajectory.x - wire.seen(reference.x))))
     print(f'paper_fig1: max |Δx| bag vs simulate = {dx:.3g}')
-    assert dx <= 1e-9
+    # the same arithmetic (numerics/wire.py): the poses are simulate's positions in metres
+    assert np.array_equal(bag.trajectory.x, wire.seen(reference.x))
     written = read_trajectory_csv(out / 'trajectory.csv')
     assert np.array_equal(written.x, bag.trajectory.x)
 
@@ -358,14 +240,14 @@ def test_fly_paper_fig1_equals_simulate(installed, tmp_path):
     assert len(team) == 1001
     for k, msg in enumerate(team):
         assert msg.header.stamp.sec * 10 ** 9 + msg.header.stamp.nanosec == k * period_ns
-        xy = np.array([[p.position.x, p.position.y] for p in msg.poses]) / scales.length_scale
-        assert np.abs(xy - reference.x[k]).max() <= 1e-9
+        xy = np.array([[p.position.x, p.position.y] for p in msg.poses])
+        assert np.array_equal(xy, to_metres(reference.x[k], scales.length_scale))
     for i, name in enumerate(names):
         commands = decoded[f'/{name}/cmd_vel']
         assert len(commands) == 1000
         v = np.array([[c.twist.linear.x, c.twist.linear.y] for c in commands])
-        assert np.abs(v * scales.time_scale / scales.length_scale
-                      - reference.u[:, i]).max() <= 1e-9
+        assert np.array_equal(from_speed(v, scales.length_scale, scales.time_scale),
+                              reference.u[:, i])
 
     fly_metrics = json.loads((out / 'metrics.json').read_text())
     sim_metrics = json.loads((sim / 'metrics.json').read_text())
@@ -404,22 +286,6 @@ def test_fly_paper_fig1_equals_simulate(installed, tmp_path):
     plot = cli(['plot', out / 'bag', '-o', tmp_path / 'plots'], installed.env())
     assert plot.returncode == 0, plot.stderr
     assert list((tmp_path / 'plots').glob('*.png'))
-
-
-def test_fly_swarm3d_equals_simulate(installed, tmp_path):
-    """
-    The 3-D swarm (8 members; 300 of its 1000 steps, same flight time) equals ``simulate``.
-
-    The LQ alone (``safety: none``): the processes and the wire in 3-D. The 3-D flight
-    with the safety filter, and why it is not equal to 1e-9, is in test_safety_flight.py.
-    """
-    scenario = scenario_copy(tmp_path, CONFIG / 'swarm3d.yaml', steps=300,
-                             safety={'filter': 'none'})
-    bag, reference = fly_and_simulate(installed, scenario, tmp_path / 'fly', tmp_path / 'sim')
-    assert bag.trajectory.x.shape == reference.x.shape == (301, 8, 3)
-    dx = float(np.max(np.abs(bag.trajectory.x - reference.x)))
-    print(f'swarm3d (300 steps): max |Δx| bag vs simulate = {dx:.3g}')
-    assert dx <= 1e-9
 
 
 # -- failures and bad input ------------------------------------------------------------
@@ -467,63 +333,6 @@ def test_fly_ill_posed_scenario_exits_3_with_the_planner_line(installed, tmp_pat
 
 
 # -- realtime: a controller lost mid-flight ------------------------------------------------
-
-
-def command_steps(bag: Path, member: str, start_ns: int, period_ns: int,
-                  moving: bool = False) -> list[int]:
-    """
-    Return the steps of ``member``'s /<member>/cmd_vel in the bag, from their stamps.
-
-    ``moving``: only the commands of a non-zero velocity.
-    """
-    from rosbags.rosbag2 import Reader
-    from rosbags.typesys import get_typestore, Stores
-
-    store = get_typestore(Stores.ROS2_JAZZY)
-    steps = []
-    with Reader(bag) as reader:
-        connections = [c for c in reader.connections if c.topic == f'/{member}/cmd_vel']
-        assert connections, f'{bag} has no /{member}/cmd_vel'
-        for connection, _, raw in reader.messages(connections=connections):
-            msg = store.deserialize_cdr(raw, connection.msgtype)
-            v = msg.twist.linear
-            if moving and v.x == v.y == v.z == 0.0:
-                continue
-            elapsed = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec - start_ns
-            steps.append(int(round(elapsed / period_ns)))     # stamped S + τ_k
-    return steps
-
-
-def killed_member_steps(bag: Path, member: str, names: Sequence[str], start_ns: int,
-                        period_ns: int) -> tuple[int, int]:
-    """
-    Return (its last moving command's step j, the step s of its last move) for a lost member.
-
-    From stamps only (S + τ_k, S the flight start): j from /<member>/cmd_vel (the last
-    command of a non-zero velocity: a controller may command zero before it goes, e.g.
-    when its own poses come late), s the step of the first pose from which the member
-    never moves again. A command held from step j moves it at j + 1, so s ≥ j + 1.
-    """
-    poses = bag_poses(bag, member, names)
-    last_move = max(j for j in range(1, len(poses))
-                    if not np.array_equal(poses[j][2], poses[j - 1][2]))
-    assert all(np.array_equal(p, poses[-1][2]) for _, _, p in poses[last_move:])
-    elapsed = poses[last_move][1] - start_ns
-    assert elapsed % period_ns == 0, elapsed
-    return max(command_steps(bag, member, start_ns, period_ns, moving=True)), \
-        elapsed // period_ns
-
-
-def stop_bound_steps(command_timeout: float, period_ns: int) -> int:
-    """
-    Return how many steps after its last command's step a member may still move.
-
-    Its command is used from tick j (or j + 1 when it comes late) while younger than
-    command_timeout: at most command_timeout / period + 1 ticks (rcl skips the ticks a
-    busy machine misses, so ticks never come faster than the period on average), one
-    more for a tick jitter, and the pose after the last tick.
-    """
-    return int(np.ceil(command_timeout * 1e9 / period_ns)) + 3
 
 
 class GroupMembers:

@@ -10,15 +10,16 @@ from __future__ import annotations
 
 import json
 
+from flights import cli
 import numpy as np
 import pytest
 from scenario_files import offline, scenario_copy
-from test_fly import cli, installed  # noqa: F401 - a fixture
+from team_control.numerics.closed_loop import wire_of
 
 pytestmark = pytest.mark.ros
 
 
-def test_fly_with_every_node_silent_still_flies(installed, tmp_path):  # noqa: F811
+def test_fly_with_every_node_silent_still_flies(installed, tmp_path):
     """No node logs a line, and fly flies, shows progress and equals simulate."""
     from rosbags.rosbag2 import Reader
     from team_control.contract import flight_status
@@ -39,7 +40,8 @@ def test_fly_with_every_node_silent_still_flies(installed, tmp_path):  # noqa: F
     metrics = json.loads((out / 'metrics.json').read_text())
     assert metrics['flight']['flight_wall_s'] > 0 and metrics['missing_steps'] == {}
     expected, _ = offline(path)
-    assert np.abs(read_flight(out / 'bag').trajectory.x - expected.x).max() <= 1e-9
+    flown = read_flight(out / 'bag')
+    assert np.array_equal(flown.trajectory.x, wire_of(flown.scenario).seen(expected.x))
     with Reader(out / 'bag') as reader:
         wanted = [c for c in reader.connections if c.topic == '/team/flight_status']
         states = [flight_status.decode(raw) for _, _, raw in reader.messages(connections=wanted)]

@@ -11,6 +11,7 @@ import pytest
 from rclpy.node import Node
 from scenario_files import offline, scenario_copy
 from std_msgs.msg import Float64MultiArray
+from team_control.numerics.wire import from_speed
 from team_control.ros import topics
 from team_control.ros.stamps import time_msg
 from team_control.testing import team_flight
@@ -23,14 +24,14 @@ CONFIG = Path(__file__).resolve().parents[1] / 'config'
 
 @pytest.mark.parametrize('lean', [False, True], ids=['executor', 'lean_loop'])
 def test_lockstep_in_process_equals_simulate(tmp_path, lean):
-    """The harness flies paper_fig1 (200 steps, its safety filter on) exactly as ``simulate``."""
+    """The harness flies paper_fig1 (200 steps, its filter on) as ``simulate``, bit for bit."""
     path = scenario_copy(tmp_path, 'paper_fig1.yaml', steps=200)
     with team_flight(path, lean=lean) as flight:
         flown = flight.fly(timeout=60)
     expected, _ = offline(path)
     assert flown.x.shape == expected.x.shape
-    assert np.abs(flown.x - expected.x).max() <= 1e-9
-    assert np.abs(flown.u - expected.u).max() <= 1e-9
+    assert np.array_equal(flown.x, expected.x)
+    assert np.array_equal(flown.u, expected.u)
 
 
 def test_controllers_on_member_pose_topics_in_3d(tmp_path):
@@ -38,13 +39,13 @@ def test_controllers_on_member_pose_topics_in_3d(tmp_path):
     pose_source 'members' (m² deliveries, as with real UAVs) flies the 3-D scenario too.
 
     The LQ alone (``safety: none``): this is the pose transport; the 3-D flight with the
-    filter, and why it is not equal to 1e-9, is in test_safety_flight.py.
+    filter through processes is in test_safety_flight.py.
     """
     path = scenario_copy(tmp_path, 'swarm3d.yaml', steps=60, safety={'filter': 'none'})
     with team_flight(path, pose_source='members') as flight:
         flown = flight.fly(timeout=90)
     expected, _ = offline(path)
-    assert np.abs(flown.x - expected.x).max() <= 1e-9
+    assert np.array_equal(flown.x, expected.x)
 
 
 def test_controller_before_planner_waits_and_late_controller_joins(tmp_path, capfd):
@@ -92,7 +93,7 @@ def test_controller_before_planner_waits_and_late_controller_joins(tmp_path, cap
         late = flight.start_controller('uav3')
         flown = flight.fly(timeout=60)
         assert late.plan is not None and late.commands == 100
-    assert np.abs(flown.x - expected.x).max() <= 1e-9
+    assert np.array_equal(flown.x, expected.x)
     err = capfd.readouterr().err
     # the constructor's line, then the one said when poses come before the plan: once
     assert err.count('controller of uav1: waiting for the plan') == 1
@@ -144,7 +145,7 @@ def test_cmd_vel_is_in_metres_per_second_at_other_scales(tmp_path):
         listener = flight.add(CommandListener(flight, names))
         flown = flight.fly(timeout=60)
         flight.spin_until(lambda: len(listener.received) >= 3 * 100, timeout=5.0)
-    assert np.abs(flown.x - expected.x).max() <= 1e-9
+    assert np.array_equal(flown.x, expected.x)
     assert {frame for *_, frame in listener.received} == {topics.WORLD_FRAME}
     stamps = [int(round(time_scale * (t - expected.t[0]) * 1e9)) for t in expected.t[:-1]]
     for i, name in enumerate(names):
@@ -154,9 +155,8 @@ def test_cmd_vel_is_in_metres_per_second_at_other_scales(tmp_path):
         assert np.abs(metres_per_second[:, 2]).max() == 0.0
         u = expected.u[:, i, :]
         assert np.abs(u).max() > 0.1
-        # to 1e-9, as the flight equals simulate (a unit error is a factor, e.g. 2.56)
-        np.testing.assert_allclose(metres_per_second[:, :2], u * length_scale / time_scale,
-                                   rtol=0.0, atol=1e-9)
+        # bit for bit, as the flight equals simulate (a unit error is a factor, e.g. 2.56)
+        assert np.array_equal(from_speed(metres_per_second[:, :2], length_scale, time_scale), u)
 
 
 def second_roster(directory, steps: int):
@@ -233,7 +233,7 @@ def test_planner_restart_mid_flight_with_another_roster_and_grid(tmp_path, lean)
             assert controllers[name].plan.info.plan_id == plan_a.plan_id
         flown_a = old.trajectory()
         assert flown_a.x.shape[0] == stalled_at + 1
-        assert np.abs(flown_a.x - expected_a.x[:stalled_at + 1]).max() <= 1e-9
+        assert np.array_equal(flown_a.x, expected_a.x[:stalled_at + 1])
 
         flight.remove(old)
         flight.scenario = second
@@ -244,8 +244,8 @@ def test_planner_restart_mid_flight_with_another_roster_and_grid(tmp_path, lean)
         for name in ('uav1', 'uav3'):     # they refused the new flight's start
             assert controllers[name].dropped['other_plan_start'] >= 1
     assert flown_b.x.shape == expected_b.x.shape == (61, 2, 2)
-    assert np.abs(flown_b.x - expected_b.x).max() <= 1e-9
-    assert np.abs(flown_b.u - expected_b.u).max() <= 1e-9
+    assert np.array_equal(flown_b.x, expected_b.x)
+    assert np.array_equal(flown_b.u, expected_b.u)
 
 
 def test_bad_poses_are_dropped_counted_and_never_used(tmp_path):
@@ -261,7 +261,7 @@ def test_bad_poses_are_dropped_counted_and_never_used(tmp_path):
         counts = {name: dict(c.dropped) for name, c in flight.controllers.items()}
         assert injector.sent > 0
     expected, _ = offline(path)
-    assert np.abs(flown.x - expected.x).max() <= 1e-9
+    assert np.array_equal(flown.x, expected.x)
     for name, dropped in counts.items():
         assert dropped.get('not_finite', 0) >= 1, (name, dropped)
         assert dropped.get('wrong_frame', 0) >= 1, (name, dropped)
@@ -282,8 +282,8 @@ def test_bad_team_poses_are_dropped_counted_and_never_used(tmp_path):
         counts = [dict(c.dropped) for c in flight.controllers.values()]
         assert injector.sent > 0
     expected, _ = offline(path)
-    assert np.abs(flown.x - expected.x).max() <= 1e-9
-    assert np.abs(flown.u - expected.u).max() <= 1e-9
+    assert np.array_equal(flown.x, expected.x)
+    assert np.array_equal(flown.u, expected.u)
     assert all(c.get('unknown_member', 0) >= 1 for c in counts), counts
     # three non-finite messages (NaN, +inf, -inf) per injection
     assert all(c.get('not_finite', 0) >= 3 for c in counts), counts

@@ -3,6 +3,8 @@
 from ament_pep257.main import main
 import pytest
 
+pytestmark = pytest.mark.static
+
 
 @pytest.mark.linter
 @pytest.mark.pep257

@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import time
 
+from flights import start_cli, stop_process
 import numpy as np
 import pytest
 from rclpy.node import Node
@@ -27,7 +28,6 @@ from team_control.numerics.plan import make_plan
 from team_control.ros import topics
 from team_control.scenario_loader import load_scenario
 from team_control.testing import team_flight
-from test_fly import installed, start_cli, stop_process  # noqa: F401 - a fixture
 from uav_stand_in import UavStandIn
 
 pytestmark = pytest.mark.ros
@@ -299,7 +299,7 @@ def first_stamp(planner):
     return time_msg(planner.start_ns)
 
 
-def test_fly_external_flies_the_stand_ins(installed, tmp_path):  # noqa: F811
+def test_fly_external_flies_the_stand_ins(installed, tmp_path):
     """
     ``team-control fly --external --start-now``: the installed executables fly the stand-ins.
 

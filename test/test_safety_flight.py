@@ -3,9 +3,9 @@ The safety filter in flight, and the pose-age bound of realtime flights.
 
 The controllers' SafetyFilter against ``simulate``'s:
 
-* Lockstep ``fly`` (every node its own process, a bag) with the filter equals
-  ``simulate_plan`` bit for bit in 2-D and 3-D, on any BLAS kernel; the filter counts read
-  back from the bag equal simulate's.
+* Lockstep ``fly`` (every node its own process, or the controllers composed; a bag) with
+  the filter equals ``simulate_plan`` bit for bit in 3-D, on any BLAS kernel; the filter
+  counts read back from the bag equal simulate's.
 * A controller whose solver raises, fails or answers NaN commands zero velocity, counts
   the failure on /diagnostics and logs it once; the flight goes on.
 * Realtime: the filter keeps γ; a controller killed mid-flight (its UAV stopped by the
@@ -29,6 +29,8 @@ from pathlib import Path
 import signal
 import time
 
+from flights import (cli, killed_member_steps, read_pids, start_cli, stop_bound_steps,
+                     stop_process, wait_for_line)
 import numpy as np
 import pytest
 from scenario_files import offline_run, scenario_copy
@@ -38,8 +40,6 @@ from team_control.numerics.metrics import run_metrics
 from team_control.numerics.plan import make_plan
 from team_control.numerics.safety_filter import FilterSettings, SafetyFilter
 from team_control.scenario_loader import load_scenario
-from test_fly import (cli, installed, killed_member_steps,  # noqa: F401 - installed: fixture
-                      read_pids, start_cli, stop_bound_steps, stop_process, wait_for_line)
 import yaml
 
 SAFETY = {'filter': 'barrier', 'max_speed': 3.0}
@@ -373,10 +373,9 @@ def test_a_controller_gives_its_filter_each_members_pose_age(context, tmp_path, 
 
 
 @pytest.mark.ros
+@pytest.mark.kernel
 @pytest.mark.parametrize('deployment', ['separate', 'composed'])
-@pytest.mark.parametrize('source', ['paper_fig1.yaml', 'swarm3d.yaml'], ids=['2d', '3d'])
-def test_lockstep_fly_with_the_filter_equals_simulate(installed, tmp_path, source,  # noqa: F811
-                                                      deployment):
+def test_lockstep_fly_with_the_filter_equals_simulate(installed, tmp_path, deployment):
     """
     ``fly`` (lockstep) with the filter equals ``simulate_plan``, in both deployments.
 
@@ -386,16 +385,19 @@ def test_lockstep_fly_with_the_filter_equals_simulate(installed, tmp_path, sourc
     The filter is active on many member-steps (not vacuous); the bag's filter counts
     (the controllers' final /diagnostics) and the steps with /<member>/cmd_vel_nominal
     equal simulate's filter log. The trajectories are bit-identical (SAME_ARITHMETIC).
+
+    In 3-D (swarm3d, 8 members), where the filter binds on most steps; the 2-D filter through
+    processes is test_fly.py's paper_fig1 (its shipped filter), and in process test_nodes.py.
     """
     from team_control.records.bag import read_flight
 
+    source = 'swarm3d.yaml'
     scenario = safety_copy(tmp_path, source)
     run, plan = offline_run(scenario)
     log = run.filter_log
     out = tmp_path / 'fly'
     start = time.monotonic()
-    figures = source == 'paper_fig1.yaml'      # the figures mark the filtered steps
-    flown = cli(['fly', scenario, '-o', out] + ([] if figures else ['--no-figures'])
+    flown = cli(['fly', scenario, '-o', out, '--no-figures']
                 + (['--compose'] if deployment == 'composed' else []), installed.env())
     print(flown.stdout, f'fly took {time.monotonic() - start:.1f} s')
     assert flown.returncode == 0, flown.stdout[-3000:] + flown.stderr[-3000:]
@@ -428,8 +430,6 @@ def test_lockstep_fly_with_the_filter_equals_simulate(installed, tmp_path, sourc
           f'{metrics["max_filter_deviation"]:.6g} vs {expected["max_filter_deviation"]:.6g}')
     assert np.array_equal(bag.trajectory.x, seen), SAME_ARITHMETIC
     assert metrics['max_filter_deviation'] == expected['max_filter_deviation']
-    if plan.scenario.dimension == 2:
-        assert (out / 'figures').is_dir()
 
 
 # -- a failing QP --------------------------------------------------------------------------
@@ -512,7 +512,7 @@ def test_a_failed_qp_never_crashes_a_controller(tmp_path, monkeypatch, capfd, mo
 
 
 @pytest.mark.ros
-def test_realtime_flight_with_the_filter_keeps_gamma(installed, tmp_path):  # noqa: F811
+def test_realtime_flight_with_the_filter_keeps_gamma(installed, tmp_path):
     """paper_fig1 (200 steps of 20 ms) in real time: every pair stays ≥ γ, from the bag."""
     scenario = safety_copy(tmp_path, 'paper_fig1.yaml', time_scale=4.0)
     out = tmp_path / 'fly'
@@ -563,7 +563,7 @@ def on_path_scenario(directory: Path) -> Path:
 
 
 @pytest.mark.ros
-def test_realtime_killed_controller_is_avoided_by_the_others(installed, tmp_path):  # noqa: F811
+def test_realtime_killed_controller_is_avoided_by_the_others(installed, tmp_path):
     """
     SIGKILL uav2's controller after step 20 of 200 (real time): the simulator stops uav2.
 

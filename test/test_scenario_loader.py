@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
 import os
 from pathlib import Path
 import subprocess
@@ -766,39 +765,43 @@ def test_malformed_in_process(tmp_path, name, text, field):
     assert '\n' not in str(error) and error.message
 
 
-@pytest.fixture(scope='module')
-def cli_runs(tmp_path_factory):
-    """Run ``team-control plan`` on every malformed file, in a small thread pool."""
-    directory = tmp_path_factory.mktemp('malformed')
-    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get('PYTHONPATH', ''))
-
-    def run(case):
-        name, text, _ = case
-        path = write(directory, name, text)
-        done = subprocess.run(
-            [sys.executable, '-m', 'team_control.cli', 'plan', str(path)],
-            capture_output=True,
-            text=True,
-            timeout=120,
-            env=env,
-            cwd=directory,
-        )
-        return name, (path, done)
-
-    with ThreadPoolExecutor(max_workers=min(8, os.cpu_count() or 2)) as pool:
-        return dict(pool.map(run, MALFORMED))
+def assert_one_error_line(path: Path, field: str, status: int, stdout: str, stderr: str) -> None:
+    """``plan`` on a malformed file: status 2, one stderr line naming the field and the file."""
+    assert status == 2, stderr
+    assert 'Traceback' not in stderr
+    lines = stderr.splitlines()
+    assert len(lines) == 1, stderr
+    assert f'{field}: ' in lines[0]
+    assert str(path) in lines[0]
+    assert stdout == ''
 
 
 @pytest.mark.parametrize(('name', 'text', 'field'), MALFORMED, ids=MALFORMED_IDS)
-def test_malformed_cli(cli_runs, name, text, field):
-    path, done = cli_runs[name]
-    assert done.returncode == 2, done.stderr
-    assert 'Traceback' not in done.stderr
-    lines = done.stderr.splitlines()
-    assert len(lines) == 1, done.stderr
-    assert f'{field}: ' in lines[0]
-    assert str(path) in lines[0]
-    assert done.stdout == ''
+def test_malformed_cli(tmp_path, capsys, name, text, field):
+    """``team-control plan`` (the CLI's main, in process) on every malformed file."""
+    from team_control import cli
+
+    path = write(tmp_path, name, text)
+    status = cli.main(['plan', str(path)])
+    out = capsys.readouterr()
+    assert_one_error_line(path, field, status, out.out, out.err)
+
+
+CLI_PROCESSES = ('missing-name', 'shape-indefinite', 'yaml-syntax-error', 'empty-file',
+                 'kappa-string-entry', 'safety-max-speed-nan')
+"""A handful of kinds (a missing key, a bad matrix, YAML that does not parse, nothing at all,
+a wrong type, a NaN) also through a real ``python -m team_control.cli`` process."""
+
+
+@pytest.mark.parametrize('name', CLI_PROCESSES)
+def test_malformed_cli_process(tmp_path, name):
+    """The same as a process: exit 2, one line, no traceback, nothing on stdout."""
+    _, text, field = next(case for case in MALFORMED if case[0] == name)
+    path = write(tmp_path, name, text)
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get('PYTHONPATH', ''))
+    done = subprocess.run([sys.executable, '-m', 'team_control.cli', 'plan', str(path)],
+                          capture_output=True, text=True, timeout=120, env=env, cwd=tmp_path)
+    assert_one_error_line(path, field, done.returncode, done.stdout, done.stderr)
 
 
 # --------------------------------------------------------------------------- shipped files

@@ -30,7 +30,6 @@ from team_control.numerics.tube import build_tube
 from team_control.scenario import (Horizon, Knot, Member, Scenario, uniform_kappa_matrix,
                                    WaypointTubeSpec)
 from team_control.scenario_loader import scenario_from_text
-from test_fly import installed  # noqa: F401 - the colcon-installed package (fixture)
 
 N = 3
 OMEGA = 0.1
@@ -349,20 +348,23 @@ def test_plan_file_and_gains_message_carry_the_structured_form(family, tmp_path)
 
 @pytest.mark.ros
 @pytest.mark.parametrize('path', ['modal', 'uniform'])
-def test_lockstep_fly_with_a_structured_plan_equals_simulate(
-        installed, tmp_path, path):  # noqa: F811
+def test_lockstep_flight_with_a_structured_plan_equals_simulate(tmp_path, path):
     """
-    ``fly`` (lockstep, every node its own process) with modal / uniform gains equals ``simulate``.
+    A lockstep flight (the harness) with modal / uniform gains equals the offline loop.
 
     The paper's Figure-1 team with all β equal (and, for uniform, one κ for every pair):
     every controller decodes its structured /<member>/gains and computes u_i from the
-    modal coordinates (or the team mean) of the poses it has; max |Δx| ≤ 1e-9.
+    modal coordinates (or the team mean) of the poses it has. Bit for bit against the
+    offline loop computing each member's command from its own gains (``by_member``), as the
+    controllers do; ``simulate`` computes the team command at once in the same coordinates
+    (equal to the dense path to 1e-10: test_structured_path_equals_dense).
     """
     import yaml
 
-    from scenario_files import offline_run, scenario_copy
-    from test_fly import cli
-    from team_control.records.bag import read_flight
+    from scenario_files import scenario_copy
+    from team_control.numerics.closed_loop import wire_of
+    from team_control.scenario_loader import load_scenario
+    from team_control.testing import team_flight
 
     copy = scenario_copy(tmp_path, 'paper_fig1.yaml', steps=200, safety={'filter': 'none'})
     data = yaml.safe_load(copy.read_text())
@@ -373,14 +375,16 @@ def test_lockstep_fly_with_a_structured_plan_equals_simulate(
         data['kappa'] = [[a, b, 1.1] for i, a in enumerate(names) for b in names[i + 1:]]
     data['planner_path'] = path
     copy.write_text(yaml.safe_dump(data, sort_keys=False))
-    run, plan = offline_run(copy)
+    plan = make_plan(load_scenario(copy))
+    sc = plan.scenario
     assert plan.structure.path == path == plan.gains.path
-    out = tmp_path / 'fly'
-    flown = cli(['fly', copy, '-o', out, '--no-figures'], installed.env())
-    assert flown.returncode == 0, flown.stdout[-3000:] + flown.stderr[-3000:]
-    bag = read_flight(out / 'bag')
-    assert bag.complete, bag.problem
-    assert bag.trajectory.x.shape == run.trajectory.x.shape == (201, 3, 2)
-    dx = float(np.max(np.abs(bag.trajectory.x - run.trajectory.x)))
-    print(f'{path}: max |Δx| bag vs simulate = {dx:.3g}')
-    assert dx <= 1e-9
+    run = simulate_team(plan.gains, sc.starts, sc.names, wire=wire_of(sc), by_member=True)
+    with team_flight(copy) as flight:
+        flown = flight.fly(timeout=60)
+        assert all(type(c.plan.gains) is type(plan.gains.member(0))
+                   for c in flight.controllers.values())
+    assert flown.x.shape == run.trajectory.x.shape == (201, 3, 2)
+    dx = float(np.max(np.abs(flown.x - run.trajectory.x)))
+    print(f'{path}: max |Δx| flight vs the offline loop = {dx:.3g}')
+    assert np.array_equal(flown.x, run.trajectory.x)
+    assert np.array_equal(flown.u, run.trajectory.u)

@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from team_control.numerics.dynamics import is_trivial
-from team_control.numerics.gains import Gains
+from team_control.numerics.gains import Gains, TeamGains
 from team_control.numerics.safety_filter import FilterLog, TeamSafety
 from team_control.numerics.team_model import integrate_step, team_model, TeamModel
 from team_control.numerics.trajectory import Trajectory
@@ -47,7 +47,8 @@ class ClosedLoop:
 
 def simulate_team(gains: Gains, starts: np.ndarray, names: tuple[str, ...],
                   safety: TeamSafety | None = None, margin: float = 0.0,
-                  model: TeamModel | None = None, wire: Wire | None = None) -> ClosedLoop:
+                  model: TeamModel | None = None, wire: Wire | None = None,
+                  by_member: bool | None = None) -> ClosedLoop:
     """
     Fly the team from ``starts`` (m, n) with ``gains`` (and ``safety``'s filters, if given).
 
@@ -57,6 +58,10 @@ def simulate_team(gains: Gains, starts: np.ndarray, names: tuple[str, ...],
     ``wire``: the flight's round trips through metres (None: none). With one, the members
     compute from ``wire.seen(X_k)`` and the team moves by ``wire.applied(U_k)``, which is
     what ``trajectory.u`` holds; ``trajectory.x`` holds the true positions.
+    ``by_member``: compute the LQ command member by member, from each member's own gains,
+    as the controllers do (True), or as one team command (False). None: by member for dense
+    gains and with a filter; structured gains without a filter as one team command in their
+    own coordinates (O(m) a step, not O(m²); equal to the members' to ~1e-15, not bits).
     """
     m, n = gains.m, gains.n
     x = np.empty((gains.steps + 1, m * n))
@@ -65,15 +70,18 @@ def simulate_team(gains: Gains, starts: np.ndarray, names: tuple[str, ...],
     h = np.diff(gains.t)
     log = FilterLog.empty(gains.steps, m) if safety is not None else None
     members = [gains.member(i) for i in range(m)]
+    # each member from its own rows, as its controller computes it (bit for bit: the team
+    # product can differ in the last bit, and the filter is not smooth)
+    if by_member is None:
+        by_member = safety is not None or isinstance(gains, TeamGains)
     for step in range(gains.steps):
         X = x[step] if wire is None else wire.seen(x[step])
-        if safety is None:
-            command = gains.team_command(step, X)
+        if by_member:
+            command = np.concatenate([member.command(step, X) for member in members])
         else:
-            # each member from its own rows, as its controller computes it (bit for bit:
-            # the team product can differ in the last bit, and the filter is not smooth)
-            lq = np.concatenate([member.command(step, X) for member in members])
-            command = safety.team_command(step, X, lq, h[step], log, margin).ravel()
+            command = gains.team_command(step, X)
+        if safety is not None:
+            command = safety.team_command(step, X, command, h[step], log, margin).ravel()
         u[step] = command if wire is None else wire.applied(command)
         if model is None:
             x[step + 1] = integrate_step(x[step], u[step], h[step])
