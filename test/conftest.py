@@ -35,8 +35,16 @@ def pytest_configure(config: pytest.Config) -> None:
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Mark every test that starts ROS 2 nodes (``ros``) as a ``flight`` too (pytest.ini)."""
+    """
+    Mark every test that starts ROS 2 nodes as ``ros`` and ``flight`` (pytest.ini).
+
+    Those marked ``ros`` by their module, and those that take a node fixture (``context``,
+    a private rclpy Context; ``installed``, the executables).
+    """
     for item in items:
+        nodes = {'context', 'installed'} & set(getattr(item, 'fixturenames', ()))
+        if nodes and item.get_closest_marker('ros') is None:
+            item.add_marker(pytest.mark.ros)
         if item.get_closest_marker('ros') is not None:
             item.add_marker(pytest.mark.flight)
 

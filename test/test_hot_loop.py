@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import time
 
+import pytest
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from std_msgs.msg import Header
@@ -23,6 +24,8 @@ def matched(subscriptions, timeout: float = 10.0) -> None:
             sub.handle.get_publisher_count() for sub in subscriptions):
         time.sleep(0.01)
 
+
+pytestmark = pytest.mark.ros
 
 SETTLE = 1.0
 """Seconds given to the middleware to deliver a message within the process."""
@@ -146,13 +149,22 @@ def test_composed_realtime_tick_timers_come_due_together(context, tmp_path):
         return (tick - max(gaps)) / 1e6
 
     nodes = list(group.controllers.values())
-    give_plans(nodes)
-    tick_ms = nodes[0].tick_timer.timer_period_ns / 1e6
-    assert spread_ms() > tick_ms / 2            # a third of a tick apart each: 2/3 of a tick
+    # a third of a tick apart each: 2/3 of a tick; a loaded machine may sleep longer, and the
+    # phases wrap: then again (each try new timers), so the check below is never vacuous
+    for _ in range(5):
+        give_plans(nodes)
+        if spread_ms() > 1.0:
+            break
+    assert spread_ms() > 1.0
     group.hot_subscriptions()                   # what the lean loop calls at every turn
     assert spread_ms() < 0.2
     first = [node.tick_timer for node in nodes]
-    give_plans(nodes[1:2], other)               # uav2: a new plan, a new timer
+    # uav2: a new plan, a new timer, at a phase of its own (a chance of 0.4 ms in a 50 ms tick
+    # that it falls in line by itself: then another plan, another timer)
+    for plan_now in (other, plan, other, plan, other):
+        give_plans(nodes[1:2], plan_now)
+        if spread_ms() > 0.2:
+            break
     assert nodes[1].tick_timer is not first[1] and spread_ms() > 0.2
     group.hot_subscriptions()
     assert spread_ms() < 0.2

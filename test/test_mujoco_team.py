@@ -132,6 +132,7 @@ def scenario_copy_path(directory=None, steps: int | None = None):
     return scenario_copy(directory, 'paper_fig1.yaml', steps=steps, backend='mujoco')
 
 
+@pytest.mark.ros
 def test_simulate_and_a_lockstep_flight_fly_the_same_quadrotors(tmp_path):
     """`simulate` honours flight.backend; a lockstep flight of it is bit-identical, twice."""
     path = scenario_copy_path(tmp_path, steps=200)

@@ -22,6 +22,7 @@ pytestmark = pytest.mark.ros
 CONFIG = Path(__file__).resolve().parents[1] / 'config'
 
 
+@pytest.mark.kernel
 @pytest.mark.parametrize('lean', [False, True], ids=['executor', 'lean_loop'])
 def test_lockstep_in_process_equals_simulate(tmp_path, lean):
     """The harness flies paper_fig1 (200 steps, its filter on) as ``simulate``, bit for bit."""

@@ -776,6 +776,7 @@ def paper_fig1() -> dict:
     return yaml.safe_load((CONFIG / 'paper_fig1.yaml').read_text())
 
 
+@pytest.mark.kernel
 def test_fig1_filter_is_inert_until_the_lq_breaks_a_pair_half():
     """
     paper_fig1 (1000 steps), γ = 1e-6: the LQ flight is not slack for the pair halves.
@@ -803,6 +804,7 @@ def test_fig1_filter_is_inert_until_the_lq_breaks_a_pair_half():
     assert closest_approach(filtered.trajectory)[0] >= 1e-6
 
 
+@pytest.mark.kernel
 def test_fig1_slack_flight_is_the_lq_flight():
     """
     paper_fig1 data on 25000 steps: every constraint slack, flights identical, J = V.
@@ -816,6 +818,7 @@ def test_fig1_slack_flight_is_the_lq_flight():
     assert pair_ratio(lq, 1.0, 1e-6) < 0.75
 
 
+@pytest.mark.kernel
 def test_3d_slack_flight_is_the_lq_flight():
     """A 3-D team far apart in a wide moving tube: identical flights, J = V."""
     data = {
