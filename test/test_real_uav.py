@@ -2,7 +2,7 @@
 Flying UAVs that are not the package's simulator: the start, the stop, hover, lost tracking.
 
 The UAVs are :mod:`uav_stand_in` (written apart from the package: best-effort poses
-stamped with the ROS clock at 50 Hz, cmd_vel integrated at 200 Hz on the wall clock).
+stamped with the ROS clock at 50 Hz, cmd_vel held from its arrival, paths integrated exactly).
 The planner and the controllers are the executables' node classes in one process
 (team_control.testing), and, in the last test, the colcon-installed executables
 started by ``team-control fly --external``.
@@ -380,7 +380,9 @@ def test_fly_external_flies_the_stand_ins(installed, tmp_path):
         assert len(commanded_steps(got, start_ns, period_ns)) >= MIN_COMMANDED * STEPS
     x = plan_units(path, x_m)
     assert_arrives(sc, at(t, x, start_ns / 1e9 + FLIGHT_S), 'barrier')
-    assert pairwise_min(x[t >= start_ns / 1e9]) >= sc.min_separation
+    separation = pairwise_min(x[t >= start_ns / 1e9])
+    print(f"min separation on the stand-ins' paths {separation:.4g} (γ = {sc.min_separation})")
+    assert separation >= sc.min_separation
     # the bag: complete, resampled at the steps, the same end as the stand-ins' paths
     from team_control.records.bag import read_flight
 

@@ -7,8 +7,11 @@ It imports nothing of team_control: it publishes what a UAV driver publishes (MA
 * every member's PoseStamped on /<member>/pose, best effort (sensor-data QoS, depth
   10), frame ``frame``, stamped with this node's ROS clock (wall time) at ``pose_rate``;
 * every member's TwistStamped on /<member>/cmd_vel, taken best effort, held from its
-  arrival until the next one (a driver's zero-order hold), integrated x' = v by forward
-  Euler at ``integrate_rate`` on the wall clock.
+  arrival until the next one (a driver's zero-order hold), x' = v integrated exactly: up
+  to the arrival before the new velocity holds, up to the stamp before a pose goes out,
+  and at ``integrate_rate`` on the wall clock in between (the path's samples). A late
+  callback (a loaded machine) delays when a command takes effect, never moves it back in
+  time, and a pose is where the member was at its stamp.
 
 Positions are metres; the test maps them to plan units. ``silence(member)`` stops that
 member's poses (lost tracking) while it keeps flying its commands.
@@ -63,29 +66,35 @@ class UavStandIn(Node):
         self.create_timer(1.0 / pose_rate, self.publish_poses)
 
     def on_cmd(self, name: str, msg: TwistStamped) -> None:
-        """Hold the new setpoint from now on."""
+        """Hold the new setpoint from now on (the old one up to now)."""
         v = msg.twist.linear
         velocity = np.array([v.x, v.y, v.z])
         stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         with self.lock:
+            self.advance()
             member = self.members[name]
             member.velocity = velocity
             member.commands.append((stamp, time.time(), velocity))
 
     def integrate(self) -> None:
-        """Integrate x += v dt over the wall time since the last call."""
+        """Move every member to now (a sample of the paths)."""
+        with self.lock:
+            self.advance()
+
+    def advance(self) -> None:
+        """x += v dt over the wall time since the last advance, each member its velocity."""
         now = time.monotonic()
         dt, self.last = now - self.last, now
         wall = time.time()
-        with self.lock:
-            for member in self.members.values():
-                member.position = member.position + dt * member.velocity
-                member.path.append((wall, member.position.copy()))
+        for member in self.members.values():
+            member.position = member.position + dt * member.velocity
+            member.path.append((wall, member.position.copy()))
 
     def publish_poses(self) -> None:
         """Publish every member's pose (but a silenced one's), stamped with the ROS clock."""
-        stamp = self.get_clock().now().to_msg()
         with self.lock:
+            self.advance()
+            stamp = self.get_clock().now().to_msg()
             members = [(m.name, m.position.copy(), m.silent) for m in self.members.values()]
         for name, x, silent in members:
             if silent:
