@@ -65,6 +65,8 @@ def _make_plan(scenario, method: str | None):
 
 def _summary(plan, elapsed: float, fit=None) -> list[str]:
     """Human-readable plan summary lines (with the team-fit checks when ``fit`` is given)."""
+    from team_control.numerics.vehicle_bound import bound_lines
+
     sc = plan.scenario
     hz = sc.horizon
     lines = [
@@ -73,6 +75,7 @@ def _summary(plan, elapsed: float, fit=None) -> list[str]:
         f'method {plan.method}',
         *(sc.dynamics.lines() if getattr(sc, 'dynamics', None) is not None else ()),
         *(sc.wind.lines() if getattr(sc, 'wind', None) is not None else ()),
+        *bound_lines(sc),
         f'tube ({sc.ellipsoid.mode}):',
         *plan.tube_report.lines(),
         f'team gains: well-posed (every stage matrix G_k positive definite, {hz.steps} steps)'

@@ -56,6 +56,46 @@ class Horizon:
 
 
 @dataclass(frozen=True)
+class Vehicle:
+    """
+    The ``vehicle`` block (docs/interface.md §2.1): how a real vehicle follows a command.
+
+    SI units, as a vehicle's data sheet or ``team-control identify`` gives them; the
+    model is v' = (u − v)/τ, x' = v + w (docs/safety.md §6). Every field defaults to the
+    kinematic vehicle x' = u (all zeros, ``max_acceleration`` and ``max_tracking_error``
+    None): then the filter is the one of docs/safety.md §1–§3, bit for bit.
+    """
+
+    velocity_time_constant: float = 0.0
+    """τ [s; per axis, world frame]: the velocity loop v' = (u − v)/τ (0: follows at once)."""
+    max_acceleration: float | None = None
+    """[m/s²; world frame, the norm of v']: what it can brake and accelerate with (None:
+    what τ and max_speed imply, 2·max_speed/τ)."""
+    command_latency: float = 0.0
+    """ℓ [s; at most]: from a controller publishing a command to the vehicle applying it."""
+    pose_latency: float = 0.0
+    """a [s; at most]: from a pose being measured to the controllers receiving it."""
+    max_disturbance: float = 0.0
+    """w_max [m/s; world frame, the norm]: at most, what moves the vehicle beside its
+    command (x' = v + w, unknown wind)."""
+    max_tracking_error: float | None = None
+    """[m; world frame, |x − p|]: a measured bound used instead of the derived τ·(r + w_max)
+    (None: derived)."""
+
+    @property
+    def kinematic(self) -> bool:
+        """Return True for x' = u with exact, synchronous commands (every field zero/None)."""
+        return (self.velocity_time_constant == 0.0 and self.max_acceleration is None
+                and self.command_latency == 0.0 and self.pose_latency == 0.0
+                and self.max_disturbance == 0.0 and self.max_tracking_error is None)
+
+
+VEHICLE_KEYS = ('velocity_time_constant', 'max_acceleration', 'command_latency', 'pose_latency',
+                'max_disturbance', 'max_tracking_error')
+"""The keys of a ``vehicle`` block, in the order of docs/interface.md §2.1."""
+
+
+@dataclass(frozen=True)
 class Member:
     """One team member: its ROS name, start x_i(t0), terminal target m_i and weight β_i."""
 
@@ -65,6 +105,9 @@ class Member:
     beta: float
     max_speed: float | None = None
     """This member's P_i radius (|u_i| ≤ max_speed), overriding ``safety.max_speed``."""
+    vehicle: Vehicle | None = None
+    """This member's vehicle: the top-level ``vehicle`` block with ``members[i].vehicle``
+    laid over it key by key (None: the kinematic vehicle, no block anywhere)."""
 
 
 @dataclass(frozen=True)
@@ -430,6 +473,19 @@ class Scenario:
     """The member dynamics (``dynamics``); None: x_i' = u_i (no block)."""
     wind: WindSpec | None = None
     """The unknown wind (``wind``); None: no wind."""
+    vehicle: Vehicle | None = None
+    """The top-level ``vehicle`` block as given (None: none); each member's own, with its
+    override, is ``members[i].vehicle`` (see :attr:`vehicles`)."""
+
+    @property
+    def vehicles(self) -> tuple[Vehicle, ...]:
+        """Return every member's vehicle (the kinematic ``Vehicle()`` where none is given)."""
+        return tuple(member.vehicle or Vehicle() for member in self.members)
+
+    @property
+    def kinematic_vehicles(self) -> bool:
+        """Return True when every member's vehicle is kinematic (x' = u, no latency)."""
+        return all(vehicle.kinematic for vehicle in self.vehicles)
 
     @property
     def m(self) -> int:

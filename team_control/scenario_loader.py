@@ -77,6 +77,14 @@ Rules, besides "every key known, every required key present":
   barrier`` every member needs a speed limit: ``safety.max_speed`` is required unless
   every member gives its own ``max_speed``. A file without the block gets
   ``Safety()`` (filter ``none``, ``declared`` False); with it, ``declared`` is True.
+* ``vehicle`` (optional, docs/interface.md §2.1; SI units): a mapping of any of
+  ``velocity_time_constant`` (≥ 0 s), ``max_acceleration`` (> 0 m/s², or null: what τ
+  and max_speed imply; needs ``velocity_time_constant > 0``), ``command_latency`` and
+  ``pose_latency`` (≥ 0 s), ``max_disturbance`` (≥ 0 m/s) and ``max_tracking_error``
+  (≥ 0 m, or null: derived). ``members[i].vehicle`` takes the same keys and overrides
+  the top-level block key by key for that member; the merged block is checked, with the
+  path of the key that set the offending value. Without any block a member's vehicle
+  is kinematic (``Vehicle()``, all zeros).
 
 A mapping with the same key twice is rejected (PyYAML would silently keep the
 last one); this is the only thing the loader does beyond ``yaml.safe_load``.
@@ -99,7 +107,8 @@ from team_control.scenario import (Bounds, ConstrainedTubeSpec, DEADLOCK_RULES, 
                                    Obstacle, OBSTACLE_KINDS, OptimalTubeSpec, PLANNER_PATHS,
                                    Quadrotor, Safety, SAFETY_FILTERS, Scenario, TargetSet,
                                    TeamLimits, TERMINAL_MODES, TubeWeights, uniform_kappa_matrix,
-                                   VOLUME_MEASURES, WaypointTubeSpec, WindSpec)
+                                   Vehicle, VEHICLE_KEYS, VOLUME_MEASURES, WaypointTubeSpec,
+                                   WindSpec)
 import yaml
 
 __all__ = ['ScenarioError', 'load_scenario', 'scenario_from_dict', 'scenario_from_text']
@@ -220,13 +229,15 @@ def scenario_from_dict(data: Mapping[str, Any], source: str | Path | None = None
                             f'({", ".join(_TOP_REQUIRED)}), got {_kind(data)}')
     top = _top_section(data)
     top.walk()
+    vehicle, members = _vehicles(top)
     return Scenario(
         name=top.get('name'),
         dimension=top.get('dimension'),
         horizon=top.get('horizon'),
         omega=top.get('omega'),
         min_separation=top.get('min_separation'),
-        members=top.get('members'),
+        members=members,
+        vehicle=vehicle,
         kappa=top.get('kappa'),
         ellipsoid=top.get('ellipsoid'),
         flight=top.get('flight', Flight()),
@@ -532,6 +543,7 @@ def _top_section(data: Mapping) -> _Section:
                       'clearance}'),
         'dynamics': (dynamics, "a mapping {A, B, w0}: x_i' = A x_i + B u_i + w0(t)"),
         'wind': (wind, 'a mapping {gusts, field}: wind the controllers do not know'),
+        'vehicle': (_vehicle_keys, 'a mapping {' + ', '.join(VEHICLE_KEYS) + '} (SI units)'),
     }
     top = _Section(data, '', fields, _TOP_REQUIRED)
     return top
@@ -613,11 +625,14 @@ def _members(value: Any, path: str, n: int) -> tuple[Member, ...]:
                      'the containment weight beta ≥ 0'),
             'max_speed': (_bounded(gt=0, role="this member's speed limit |u_i| ≤ max_speed"),
                           "this member's speed limit, > 0"),
+            'vehicle': (_vehicle_keys, "this member's vehicle keys, overriding the top-level "
+                        'vehicle block key by key'),
         }, ('name', 'start', 'target', 'beta'))
         section.walk()
         member = Member(name=section.get('name'), start=section.get('start'),
                         target=section.get('target'), beta=section.get('beta'),
                         max_speed=section.get('max_speed', None))
+        section.get('vehicle', None)   # validated here; merged with the top level by _vehicles
         seen[member.name] = i
         members.append(member)
     return tuple(members)
@@ -1141,6 +1156,71 @@ def _safety(value: Any, path: str, members: Callable[[], tuple[Member, ...]]) ->
                                 f'(the radius of its P_i, eq 12); {", ".join(unlimited)} '
                                 f'{verb} not')
     return safety
+
+
+# --------------------------------------------------------------------------- vehicle
+
+_VEHICLE_ROLES = {
+    'velocity_time_constant': ("s, the velocity lag tau of v' = (u - v) / tau", 'ge'),
+    'max_acceleration': ('m/s^2, what the vehicle can brake and accelerate with', 'gt'),
+    'command_latency': ('s, at most, from publishing a command to the vehicle applying it',
+                        'ge'),
+    'pose_latency': ('s, at most, from measuring a pose to the controllers receiving it', 'ge'),
+    'max_disturbance': ('m/s, at most, what moves the vehicle beside its command', 'ge'),
+    'max_tracking_error': ('m, a measured bound of |x - p|', 'ge'),
+}
+_VEHICLE_NULLABLE = ('max_acceleration', 'max_tracking_error')
+
+
+def _vehicle_keys(value: Any, path: str) -> dict[str, tuple[float | None, str]]:
+    """Validate a ``vehicle`` mapping (top level or a member's): key → (value, its path)."""
+    data = _mapping(value, path, '{' + ', '.join(VEHICLE_KEYS) + '} (SI units)')
+
+    def field(key: str) -> Validator:
+        role, kind = _VEHICLE_ROLES[key]
+        number = _bounded(gt=0, role=role) if kind == 'gt' else _bounded(ge=0, role=role)
+
+        def check(raw: Any, p: str) -> float | None:
+            if raw is None and key in _VEHICLE_NULLABLE:
+                return None
+            return number(raw, p)
+        return check
+
+    section = _Section(data, path, {key: (field(key), _VEHICLE_ROLES[key][0])
+                                    for key in VEHICLE_KEYS}, ())
+    section.walk()
+    return {key: (section.get(key), section.key_path(key)) for key in VEHICLE_KEYS
+            if section.has(key)}
+
+
+def _vehicle(keys: Mapping[str, tuple[float | None, str]]) -> Vehicle:
+    """Return the vehicle of merged keys, checked together (the path of the key at fault)."""
+    values = {key: value for key, (value, _) in keys.items()}
+    vehicle = Vehicle(**values)
+    if vehicle.max_acceleration is not None and not vehicle.velocity_time_constant > 0:
+        where = keys['max_acceleration'][1]
+        raise ScenarioError(where, 'needs velocity_time_constant > 0 (a vehicle that follows '
+                            'its command at once, tau = 0, has no acceleration limit to obey)')
+    return vehicle
+
+
+def _vehicles(top: _Section) -> tuple[Vehicle | None, tuple[Member, ...]]:
+    """Return the top-level vehicle and the members, each with its merged vehicle."""
+    shared = top.get('vehicle', None)
+    base = _vehicle(shared) if shared is not None else None
+    members = []
+    for i, member in enumerate(top.get('members')):
+        raw = top.data['members'][i].get('vehicle')
+        own = None if raw is None else _vehicle_keys(raw, f'members[{i}].vehicle')
+        if own is None and base is None:
+            members.append(member)
+            continue
+        merged = dict(shared or {})
+        merged.update(own or {})
+        members.append(Member(name=member.name, start=member.start, target=member.target,
+                              beta=member.beta, max_speed=member.max_speed,
+                              vehicle=_vehicle(merged)))
+    return base, tuple(members)
 
 
 # --------------------------------------------------------------------------- dynamics, wind

@@ -14,7 +14,10 @@ is what the kinematic simulator integrates too, step for step. With a safety fil
 exactly as every ``uav_controller`` does. ``simulate_plan`` also applies what a flight's
 messages do (numerics/wire.py): the members see their positions as read back from poses in
 metres and the team moves by the commands as read back from cmd_vel, so a lockstep flight
-and ``simulate`` are the same arithmetic and their trajectories are bit-identical.
+and ``simulate`` are the same arithmetic and their trajectories are bit-identical. With
+vehicles that are not kinematic (a ``vehicle`` block, docs/safety.md §6) ``simulate_plan``
+flies them instead on their true continuous paths, asynchronously and late
+(numerics/vehicle_loop.py).
 """
 
 from __future__ import annotations
@@ -24,11 +27,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from team_control.errors import BadInput
 from team_control.numerics.dynamics import is_trivial
 from team_control.numerics.gains import Gains
 from team_control.numerics.safety_filter import FilterLog, TeamSafety
 from team_control.numerics.team_model import integrate_step, team_model, TeamModel
 from team_control.numerics.trajectory import Trajectory
+from team_control.numerics.vehicle_loop import simulate_vehicles, VehicleRun
 from team_control.numerics.wind import wind_of
 from team_control.numerics.wire import Wire
 
@@ -43,6 +48,8 @@ class ClosedLoop:
 
     trajectory: Trajectory
     filter_log: FilterLog | None = None
+    vehicles: VehicleRun | None = None
+    """With vehicles that are not kinematic: their true continuous paths (else None)."""
 
 
 def simulate_team(gains: Gains, starts: np.ndarray, names: tuple[str, ...],
@@ -93,6 +100,12 @@ def simulate_plan(plan: Plan, margin: float = 0.0) -> ClosedLoop:
     and commands through the flight's round trips (``wire``), as in a lockstep flight.
     """
     sc = plan.scenario
+    if not sc.kinematic_vehicles:
+        if sc.flight.backend != 'kinematic' or not is_trivial(sc.dynamics) or sc.wind:
+            raise BadInput('vehicle: simulate flies a vehicle block with flight.backend '
+                           'kinematic and no dynamics or wind blocks only')
+        run = simulate_vehicles(plan, filtered=sc.safety.enabled)
+        return ClosedLoop(trajectory=run.trajectory, filter_log=run.filter_log, vehicles=run)
     safety = TeamSafety.of_plan(plan) if sc.safety.enabled else None
     wind = wind_of(sc)
     plain = sc.flight.backend == 'kinematic' and is_trivial(sc.dynamics) and wind is None

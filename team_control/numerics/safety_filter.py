@@ -760,8 +760,15 @@ class SafetyFilter:
         lhs = A @ u + c * speed
         over = lhs > b
         if _count(over):
-            u = u * (float(np.min(b[over] / lhs[over])) * (1.0 - SPEED_ROOM))
-            lhs = A @ u + c * math.sqrt(float(u @ u))
+            # only rows with b ≥ 0 contain 0 (a disturbance can leave b < 0, §6): those
+            # must hold as solved, to 1e-9 relative
+            scalable = over & (b >= 0.0)
+            if _count(scalable):
+                u = u * (float(np.min(b[scalable] / lhs[scalable])) * (1.0 - SPEED_ROOM))
+                lhs = A @ u + c * math.sqrt(float(u @ u))
+            if _count(b < 0.0):
+                return u if not _count(lhs > b + np.where(b < 0.0, 1e-9 * np.abs(b), 0.0)) \
+                    else None
         return u if not _count(lhs > b) else None
 
     def _into_star(self, u: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray | None:
@@ -894,10 +901,65 @@ class SafetyFilter:
                                 solves=solves)
         return FilterResult(u=u, active=True, relaxed=relaxed, solves=solves)
 
+    def lead_rows(self, P: np.ndarray, h: float, need: np.ndarray, delta: np.ndarray,
+                  own_reach: float, push: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """
+        Return member i's pair halves for lead points (docs/safety.md §6): A u + c|u| ≤ b.
+
+        ``P`` (m, n): row i the member's own lead point predicted at the instant its
+        command takes effect, the others' lead points as last measured. ``need`` (m,) the
+        pair distance Γ_ij = γ + ρ_i + ρ_j; ``delta`` (m,) δ_ij, how far the true
+        p_i − p_j can be from P_i − P_j beside i's own commanded motion at any instant
+        the command is held; ``own_reach`` = r_i·H, that motion; ``push`` w_i, the
+        member's own unknown disturbance. Row j,
+
+            −2h d̂ᵀu + 2h δ|u| ≤ α max(low² − Γ², 0)/2 − 2h w_i (|d̂| + δ + r_i H),
+            low = max(|d̂| − δ − r_i H, 0),
+
+        implies 2h dᵀ(u + w_i) ≥ −α b/2 for the TRUE d(t) = p_i(t) − p_j(t) and
+        b(t) = |d(t)|² − Γ² at every instant of the hold; the two halves add up to
+        h b' ≥ −α b, whatever the instants each member switches at. Returns A, b, c as
+        :meth:`robust_rows` (only the rows that can bind for |u| ≤ r_i).
+        """
+        P = np.asarray(P, dtype=float)
+        others = self.others
+        d = P[self.index] - P[others]
+        dist = np.sqrt((d * d).sum(axis=1))
+        delta = np.asarray(delta, dtype=float)[others]
+        room = np.asarray(need, dtype=float)[others] * (1.0 + SEPARATION_ROOM)
+        low = np.maximum(dist - delta - own_reach, 0.0)
+        b = self._half_rate * np.maximum(low * low - room * room, 0.0)
+        if push:
+            b = b - 2.0 * h * push * (dist + delta + own_reach)
+        c = 2.0 * h * delta
+        near = (2.0 * h * self.r) * (dist + delta) > b
+        return (-2.0 * h) * d[near], b[near], c[near]
+
+    def lead_command(self, P: np.ndarray, u_lq: np.ndarray, h: float, tube: TubeStep | None,
+                     need: np.ndarray, delta: np.ndarray, own_reach: float, push: float = 0.0
+                     ) -> FilterResult:
+        """
+        Return the admissible command of a lagging, late vehicle's lead point (§6).
+
+        The rows are :meth:`lead_rows`; ``tube`` is checked at the lead point's
+        prediction (the tube shrunk by ρ_i, sampled at the command's own midpoint and
+        end). The fallback of a failed QP is u = 0, which for a lead point is the
+        braking command: p' = u stops p, and x, within τ r of it, brakes towards it
+        along the vehicle's lag (docs/safety.md §6).
+        """
+        P = np.asarray(P, dtype=float).reshape(self._m, -1)
+        rows = self.lead_rows(P, float(h), need, delta, float(own_reach), float(push))
+        return self._robust_command(P, np.asarray(u_lq, dtype=float), float(h), tube, rows)
+
     def _aged_command(self, X: np.ndarray, u_lq: np.ndarray, h: float, tube: TubeStep | None,
                       age: float | np.ndarray) -> FilterResult:
         """:meth:`command` for positions up to ``age`` old (robust pair rows)."""
-        A, b, c = self.robust_rows(X, h, age)
+        return self._robust_command(X, u_lq, h, tube, self.robust_rows(X, h, age))
+
+    def _robust_command(self, X: np.ndarray, u_lq: np.ndarray, h: float, tube: TubeStep | None,
+                        rows: tuple[np.ndarray, np.ndarray, np.ndarray]) -> FilterResult:
+        """:meth:`command` with the robust pair rows ``rows`` = (A, b, c): A u + c|u| ≤ b."""
+        A, b, c = rows
         x = X[self.index]
         speed = math.sqrt(float(u_lq @ u_lq))
         if (speed <= self.r and not (len(b) and _count(A @ u_lq + c * speed > b))

@@ -123,6 +123,7 @@ import numpy as np
 from team_control.errors import BadInput
 from team_control.numerics.tube import Tube, WaypointTube
 from team_control.numerics.tube_report import checks_by_name
+from team_control.numerics.vehicle_bound import ShrunkTube, speeds, team_bounds
 from team_control.numerics.watch import pair_min
 from team_control.scenario import OptimalTubeSpec, Scenario
 
@@ -662,8 +663,9 @@ def _members_text(names: list[str], limit: int = 3) -> str:
     return ', '.join(names[:limit]) + f' and {len(names) - limit} more'
 
 
-def _reach_check(scenario: Scenario, reach: Reach, barrier: bool) -> FitCheck:
-    speeds = scenario.max_speeds
+def _reach_check(scenario: Scenario, reach: Reach, barrier: bool,
+                 speeds: np.ndarray | None = None) -> FitCheck:
+    speeds = scenario.max_speeds if speeds is None else speeds
     names = list(scenario.names)
     where = f'at t={reach.time:.3f}'
     label = 'reach (eqs 12, 14)'
@@ -700,10 +702,18 @@ def _reach_check(scenario: Scenario, reach: Reach, barrier: bool) -> FitCheck:
                     reach.required, slowest, field, message, detail)
 
 
-def _packing_checks(scenario: Scenario, tube: Tube, grid: np.ndarray,
-                    barrier: bool) -> tuple[FitCheck, FitCheck]:
+def _packing_checks(scenario: Scenario, tube: Tube, grid: np.ndarray, barrier: bool,
+                    vehicle: tuple[float, float] | None = None) -> tuple[FitCheck, FitCheck]:
     m = scenario.m
     gamma = float(scenario.min_separation)
+    about = ''
+    if vehicle is not None:
+        # the filter's own constraints: lead points γ + ρ_i + ρ_j apart in the tube shrunk
+        # by ρ_i; with the smallest ρ this is still necessary for them (docs/safety.md §6)
+        rho = vehicle[0]
+        about = (f' (gamma {gamma:g} + 2 x vehicle rho {rho:.4g}, in the tube shrunk by '
+                 f'{rho:.4g})')
+        gamma = vehicle[1]
     _, Q = tube.evaluate(grid)
     capacity = packing_capacity(Q, gamma) if gamma > 0 else np.full(grid.size, np.inf)
     j = _first_max(-capacity)
@@ -716,8 +726,8 @@ def _packing_checks(scenario: Scenario, tube: Tube, grid: np.ndarray,
                    f't = {grid[j]:.6g}, {m} needed')
         detail = f'room for at most {room:.4g} >= {m} members {where} ({bound})'
     else:
-        message = (f'min_separation: {m} members at mutual distance {gamma:g} do not fit in '
-                   f'the tube at t = {grid[j]:.6g}: room for at most {room:.4g} '
+        message = (f'min_separation: {m} members at mutual distance {gamma:.4g}{about} do not '
+                   f'fit in the tube at t = {grid[j]:.6g}: room for at most {room:.4g} '
                    f'({bound}; eqs 13 and 14 cannot both hold)')
         detail = f'room for at most {room:.4g} < {m} members {where} ({bound})'
     necessary = FitCheck('packing_necessary', 'packing, necessary', ok,
@@ -756,7 +766,8 @@ def _packing_checks(scenario: Scenario, tube: Tube, grid: np.ndarray,
     return necessary, sufficient
 
 
-def _start_checks(scenario: Scenario, tube: Tube, barrier: bool) -> tuple[FitCheck, FitCheck]:
+def _start_checks(scenario: Scenario, tube: Tube, barrier: bool,
+                  rho: np.ndarray | None = None) -> tuple[FitCheck, FitCheck]:
     x = scenario.starts
     names = scenario.names
     t0 = float(scenario.horizon.t0)
@@ -764,21 +775,33 @@ def _start_checks(scenario: Scenario, tube: Tube, barrier: bool) -> tuple[FitChe
     m = scenario.m
     i: int | np.intp
     j: int | np.intp
-    if m > 1:
+    about = ''
+    if m > 1 and rho is not None:
+        # lead points start at rest (p = x) and must be γ + ρ_i + ρ_j apart
+        i, j, need, closest = _closest_against(x, gamma, rho)
+        ok = bool(closest >= need * (1.0 - ROUNDING))
+        pair = f'{names[i]}, {names[j]}'
+        about = f' + vehicle rho {float(rho[i]):.4g} + {float(rho[j]):.4g}'
+        gamma_text = f'{need:.4g}'
+    elif m > 1:
         closest, i, j = pair_min(x)   # the first closest pair (i < j); k-d tree for large m
         ok = bool(closest >= gamma * (1.0 - ROUNDING))
         pair = f'{names[i]}, {names[j]}'
+        gamma_text = f'{gamma:g}'
     else:
         i = j = 0
         closest, ok, pair = float('inf'), True, names[0]
+        gamma_text = f'{gamma:g}'
     field = f'members[{j}].start'
     if ok:
-        message = f'the starts are at least {closest:.4g} apart (min_separation {gamma:g})'
-        detail = f'min distance {closest:.4g} ({pair}) >= gamma {gamma:g} at t={t0:.3f}'
+        message = (f'the starts are at least {closest:.4g} apart (min_separation '
+                   f'{gamma_text}{about})')
+        detail = f'min distance {closest:.4g} ({pair}) >= gamma {gamma_text} at t={t0:.3f}'
     else:
         message = (f'{field}: {names[j]} starts {closest:.4g} from {names[i]} at t = {t0:g}, '
-                   f'closer than min_separation {gamma:g} (eq 13 fails from the start)')
-        detail = f'min distance {closest:.4g} ({pair}) < gamma {gamma:g} at t={t0:.3f}'
+                   f'closer than {gamma_text} (min_separation {gamma:g}{about}; eq 13 fails '
+                   'from the start)')
+        detail = f'min distance {closest:.4g} ({pair}) < gamma {gamma_text} at t={t0:.3f}'
     apart = FitCheck('starts_apart', 'starts apart (eq 13)', ok,
                      _level('starts_apart', ok, barrier), t0, closest, gamma, field,
                      message, detail)
@@ -805,6 +828,29 @@ def _start_checks(scenario: Scenario, tube: Tube, barrier: bool) -> tuple[FitChe
     return apart, inside
 
 
+def _closest_against(x: np.ndarray, gamma: float, rho: np.ndarray
+                     ) -> tuple[int, int, float, float]:
+    """
+    Return (i, j, need, distance) of the pair (i < j) least apart relative to its need.
+
+    need_ij = γ + ρ_i + ρ_j; the pair with the least |x_i − x_j| / need_ij (the first on
+    a tie), computed in chunks of 512 rows (O(m²) time, O(512 m) memory).
+    """
+    m = x.shape[0]
+    best = (0, 1, math.inf, math.inf, math.inf)
+    for lo in range(0, m, 512):
+        rows = np.arange(lo, min(lo + 512, m))
+        d = np.sqrt(((x[rows, None, :] - x[None, :, :]) ** 2).sum(axis=-1))
+        need = gamma + rho[rows, None] + rho[None, :]
+        with np.errstate(divide='ignore', invalid='ignore'):
+            ratio = np.where(rows[:, None] < np.arange(m)[None, :], d / need, np.inf)
+        k = int(np.argmin(ratio))
+        a, b = divmod(k, m)
+        if ratio[a, b] < best[4]:
+            best = (int(rows[a]), b, float(need[a, b]), float(d[a, b]), float(ratio[a, b]))
+    return best[0], best[1], best[2], best[3]
+
+
 def team_fit(plan_or_scenario: _PlanLike | Scenario, tube: Tube | None = None) -> TeamFit:
     """
     Check whether the team can be a team motion in the tube (see the module docstring).
@@ -822,8 +868,25 @@ def team_fit(plan_or_scenario: _PlanLike | Scenario, tube: Tube | None = None) -
     safety = scenario.safety
     barrier = safety.filter == 'barrier'
     grid = scenario.horizon.grid
-    reach = _reach_check(scenario, required_speed(tube, grid), barrier)
-    necessary, sufficient = _packing_checks(scenario, tube, grid, barrier)
-    apart, inside = _start_checks(scenario, tube, barrier)
+    if scenario.kinematic_vehicles:
+        reach = _reach_check(scenario, required_speed(tube, grid), barrier)
+        necessary, sufficient = _packing_checks(scenario, tube, grid, barrier)
+        apart, inside = _start_checks(scenario, tube, barrier)
+    else:
+        # vehicles: the filter's constraints on lead points (docs/safety.md §6)
+        bounds = team_bounds(scenario)
+        rho = np.array([b.rho for b in bounds])
+        least = float(rho.min())
+        shrunk = ShrunkTube(tube, least)
+        try:
+            shrunk.evaluate(grid)
+        except ValueError as error:
+            raise BadInput(f'vehicle: {error}: the lead points cannot be held in the tube '
+                           f'(min_separation {scenario.min_separation:g})') from error
+        gamma = float(scenario.min_separation)
+        reach = _reach_check(scenario, required_speed(shrunk, grid), barrier, speeds(bounds))
+        necessary, sufficient = _packing_checks(scenario, shrunk, grid, barrier,
+                                                (least, gamma + 2.0 * least))
+        apart, inside = _start_checks(scenario, tube, barrier, rho)
     return TeamFit(checks=(reach, necessary, sufficient, apart, inside),
                    safety_filter=safety.filter, declared=bool(safety.declared))

@@ -1,0 +1,337 @@
+"""
+The offline closed loop of vehicles that lag, wait and switch on their own clocks.
+
+What ``simulate`` flies when a scenario's vehicles are not kinematic (docs/safety.md §6,
+numerics/vehicle_bound.py). Member i's vehicle is v' = (u − v)/τ_i, x' = v (τ_i = 0:
+x' = u), integrated **exactly** between the instants any command changes: over a held
+command u, with e = exp(−s/τ),
+
+    v(s) = u + (v0 − u) e,    x(s) = x0 + u s + τ (v0 − u)(1 − e)    (1 − e = −expm1(−s/τ)),
+
+the closed form of the linear flow (numpy's expm1; no integrator). Member i's
+controller ticks at c_ik = t0 + φ_i + k h (k = 0 … steps − 1) with its own phase φ_i in
+[0, h) (:func:`phases`: deterministic from the scenario), reads every member j's pose
+and velocity as measured a_j = ``pose_latency`` earlier (lead point p_j = x_j + τ_j v_j),
+predicts its own lead point at the instant its command takes effect, c_ik + ℓ_i
+(ℓ_i = ``command_latency``), from the commands it has in flight, and computes the LQ
+command and the filter's command (:meth:`SafetyFilter.lead_command`) from those lead
+points. The command is applied from c_ik + ℓ_i until the next one (H = h); before the
+first one and after the last one's hold the command is 0 (the vehicle brakes, p stops).
+
+:func:`closest_approach_exact` returns the minimum distance of every pair on these TRUE
+continuous paths (not only at samples), to 1e-12 of the time: sampled on every interval
+between command changes, every sub-interval whose Lipschitz bound could hold a smaller
+distance refined by scipy's bounded scalar minimisation.
+"""
+
+from __future__ import annotations
+
+from bisect import bisect_right
+from dataclasses import dataclass, field
+import math
+import time
+from typing import TYPE_CHECKING
+import zlib
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+
+from team_control.numerics.safety_filter import (FilterLog, FilterSettings, SafetyFilter,
+                                                 steps_of_samples, TubeStep)
+from team_control.numerics.trajectory import Trajectory
+from team_control.numerics.vehicle_bound import MemberBound, shrink_factors, speeds, team_bounds
+
+if TYPE_CHECKING:
+    from team_control.numerics.plan import Plan
+    from team_control.numerics.tube import Tube
+    from team_control.scenario import Scenario
+
+
+def phases(scenario: Scenario) -> np.ndarray:
+    """Return every member's phase φ_i ∈ [0, h) (m,): CRC-32 of the scenario and member names."""
+    h = scenario.horizon.dt
+    return np.array([h * (zlib.crc32(f'{scenario.name}/{name}'.encode()) / 2.0 ** 32)
+                     for name in scenario.names])
+
+
+def flow(x0: np.ndarray, v0: np.ndarray, u: np.ndarray, tau: float, s: float | np.ndarray
+         ) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Return (x, v) after holding ``u`` for ``s`` from (x0, v0): the exact first-order lag.
+
+    ``s`` a number or an array (S,) (then the results have a leading axis S); τ = 0 is
+    x' = u (v = u at once).
+    """
+    s_arr = np.asarray(s, dtype=float)
+    grow = s_arr[..., None] if s_arr.ndim else s_arr
+    if tau <= 0.0:
+        return x0 + grow * u, np.broadcast_to(u, np.shape(x0 + grow * u)).copy()
+    e = np.exp(-grow / tau)
+    one_minus = -np.expm1(-grow / tau)
+    return x0 + grow * u + tau * (v0 - u) * one_minus, u + (v0 - u) * e
+
+
+@dataclass
+class _Member:
+    """One member's command history: breakpoints, the command after each, the state at each."""
+
+    tau: float
+    times: list[float]
+    commands: list[np.ndarray]
+    states: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)
+
+    def state(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Return (x, v) at time t (every command in effect before t must be known)."""
+        k = bisect_right(self.times, t) - 1
+        if k < 0:
+            return self.states[0]
+        self._fill(k)
+        x0, v0 = self.states[k]
+        if t == self.times[k]:
+            return x0, v0
+        x, v = flow(x0, v0, self.commands[k], self.tau, t - self.times[k])
+        return x, v
+
+    def _fill(self, k: int) -> None:
+        """Compute the states at breakpoints up to ``k`` (their previous commands are known)."""
+        while len(self.states) <= k:
+            j = len(self.states) - 1
+            x0, v0 = self.states[j]
+            self.states.append(flow(x0, v0, self.commands[j], self.tau,
+                                    self.times[j + 1] - self.times[j]))
+
+    def travel(self, start: float, end: float) -> np.ndarray:
+        """Return ∫ u over [start, end] of the known commands (the lead point's own motion)."""
+        total = np.zeros_like(self.commands[0])
+        k = max(bisect_right(self.times, start) - 1, 0)
+        while k < len(self.times) and self.times[k] < end:
+            lo = max(self.times[k], start)
+            hi = min(self.times[k + 1], end) if k + 1 < len(self.times) else end
+            if hi > lo:
+                total = total + (hi - lo) * self.commands[k]
+            k += 1
+        return total
+
+
+@dataclass(frozen=True)
+class VehicleRun:
+    """
+    A flight of vehicles on their true continuous paths.
+
+    ``times[i]`` member i's breakpoints (t0, then every instant a command takes effect,
+    then the end of the last hold); ``commands[i]`` (len(times[i]), n) the command from
+    each breakpoint on; ``states[i]`` the (x, v) at each; ``taus`` (m,) the lags.
+    ``trajectory`` samples the true positions at the plan grid (its ``u`` the command
+    each member's controller computed on step k); ``filter_log`` what the filters did.
+    """
+
+    times: tuple[np.ndarray, ...]
+    commands: tuple[np.ndarray, ...]
+    positions: tuple[np.ndarray, ...]
+    velocities: tuple[np.ndarray, ...]
+    taus: np.ndarray
+    trajectory: Trajectory
+    filter_log: FilterLog | None
+    bounds: tuple[MemberBound, ...]
+
+    def state(self, i: int, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Return member i's true (x, v) at time ``t``."""
+        times = self.times[i]
+        k = max(int(np.searchsorted(times, t, side='right')) - 1, 0)
+        return flow(self.positions[i][k], self.velocities[i][k], self.commands[i][k],
+                    float(self.taus[i]), max(t - float(times[k]), 0.0))
+
+    def tracking_error(self) -> np.ndarray:
+        """Return max over the breakpoints of |x_i − p_i| = τ_i |v_i| per member (m,)."""
+        return np.array([float(tau * np.max(np.linalg.norm(v, axis=1)))
+                         for tau, v in zip(self.taus, self.velocities)])
+
+
+def simulate_vehicles(plan: Plan, phase: np.ndarray | None = None, filtered: bool = True,
+                      old_filter: bool = False) -> VehicleRun:
+    """
+    Fly a plan's team as its vehicles (module docstring) with every member's filter.
+
+    ``phase`` (m,) overrides :func:`phases`; ``filtered`` False flies the LQ alone;
+    ``old_filter`` True uses the filter of docs/safety.md §2 on measured positions with
+    the pose ages declared (:meth:`SafetyFilter.command` with one age per member) — the
+    kinematic realtime filter, kept to show what asynchronous switching does to it.
+    """
+    sc = plan.scenario
+    gains = plan.gains
+    m, n = sc.m, sc.dimension
+    h = float(sc.horizon.dt)
+    t0 = float(sc.horizon.t0)
+    bounds = team_bounds(sc)
+    phase = phases(sc) if phase is None else np.asarray(phase, dtype=float)
+    taus = np.array([b.tau for b in bounds])
+    ages = np.array([b.pose_age for b in bounds])
+    latency = np.array([b.latency for b in bounds])
+    members = []
+    for i in range(m):
+        effect = [t0 + float(phase[i]) + k * h + float(latency[i]) for k in range(gains.steps)]
+        times = [t0] + effect + [effect[-1] + h]
+        members.append(_Member(tau=float(taus[i]), times=times,
+                               commands=[np.zeros(n) for _ in times],
+                               states=[(np.array(sc.starts[i], dtype=float), np.zeros(n))]))
+    filters, tubes, need, delta = None, None, None, None
+    log = FilterLog.empty(gains.steps, m) if filtered else None
+    if filtered:
+        r = speeds(bounds) if not old_filter else np.asarray(sc.max_speeds, dtype=float)
+        settings = FilterSettings(gamma=float(sc.min_separation), rate=float(sc.safety.rate),
+                                  max_speeds=r, deadlock=sc.safety.deadlock)
+        filters = [SafetyFilter(i, settings) for i in range(m)]
+        rho = np.array([b.rho for b in bounds]) if not old_filter else np.zeros(m)
+        tubes = [member_tube(plan.tube, np.array(members[i].times[1:-1]), h, float(rho[i]))
+                 for i in range(m)]
+        need = float(sc.min_separation) + rho[:, None] + rho[None, :]
+        delta = np.array([[bounds[i].drift + (r[j] + bounds[j].disturbance)
+                           * (ages[j] + latency[i] + h) for j in range(m)] for i in range(m)])
+    member_gains = [gains.member(i) for i in range(m)]
+    ticks = sorted((t0 + float(phase[i]) + k * h, i, k)
+                   for i in range(m) for k in range(gains.steps))
+    computed = np.zeros((gains.steps, m, n))
+    for c, i, k in ticks:
+        P = np.empty((m, n))
+        X = np.empty((m, n))
+        for j in range(m):
+            x, v = members[j].state(max(c - float(ages[j]), t0))
+            X[j] = x
+            P[j] = x + taus[j] * v
+        own = members[i]
+        seen = max(c - float(ages[i]), t0)
+        if not old_filter:
+            P[i] = P[i] + own.travel(seen, c + float(latency[i]))
+        state = X if old_filter else P
+        lq = member_gains[i].command(k, state.ravel())
+        u = lq
+        if filters is not None and tubes is not None and need is not None \
+                and delta is not None and log is not None:
+            start = time.perf_counter()
+            tube = TubeStep(tubes[i][0][k], tubes[i][1][k])
+            if old_filter:
+                result = filters[i].command(X, lq, h, tube, ages)
+            else:
+                result = filters[i].lead_command(P, lq, h, tube, need[i], delta[i],
+                                                 float(filters[i].r) * h,
+                                                 bounds[i].disturbance)
+            log.record(k, i, result, lq, time.perf_counter() - start)
+            u = result.u
+        own.commands[k + 1] = np.array(u, dtype=float)
+        computed[k, i] = u
+    for member in members:
+        member._fill(len(member.times) - 1)
+    grid = np.asarray(gains.t, dtype=float)
+    x_grid = np.array([[members[i].state(float(t))[0] for i in range(m)] for t in grid])
+    trajectory = Trajectory(t=grid.copy(), x=x_grid, u=computed, names=tuple(sc.names))
+    return VehicleRun(times=tuple(np.array(mb.times) for mb in members),
+                      commands=tuple(np.array(mb.commands) for mb in members),
+                      positions=tuple(np.array([s[0] for s in mb.states]) for mb in members),
+                      velocities=tuple(np.array([s[1] for s in mb.states]) for mb in members),
+                      taus=taus, trajectory=trajectory, filter_log=log, bounds=bounds)
+
+
+def member_tube(tube: Tube, effect: np.ndarray, h: float, rho: float
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Sample the tube shrunk by ``rho`` where a member's commands hold containment.
+
+    ``effect`` (steps,) the instants its commands take effect; each is checked at the
+    midpoint and end of its own hold (clipped to [t0, θ]). Returns (centers, whiten) as
+    :func:`~team_control.numerics.safety_filter.tube_steps`, W divided by the shrink s.
+    """
+    lo, hi = tube.t0, tube.theta
+    mid = np.clip(effect + 0.5 * h, lo, hi)
+    end = np.clip(effect + h, lo, hi)
+    q_mid, Q_mid = tube.evaluate(mid)
+    q_end, Q_end = tube.evaluate(end)
+    centers, whiten = steps_of_samples(q_mid, Q_mid, q_end, Q_end)
+    if rho > 0.0:
+        scale = shrink_factors(np.stack([Q_mid, Q_end], axis=1), rho)
+        whiten = whiten / scale[:, :, None, None]
+    return centers, whiten
+
+
+def closest_approach_exact(run: VehicleRun, until: float | None = None
+                           ) -> tuple[float, int, int, float]:
+    """
+    Return (distance, i, j, t) of the closest approach on the TRUE continuous paths.
+
+    Over [t0, ``until``] (None: the end of the last hold plus 5 τ_max, when every lead
+    point has stopped). Every interval between command changes of any member is sampled
+    at 16 sub-intervals; a sub-interval whose bound (mean of its ends − half its length ×
+    the pair's largest relative speed) is below the best sample is refined by bounded
+    scalar minimisation (xatol 1e-12 of the interval), so the result is the minimum to
+    that accuracy.
+    """
+    m = len(run.times)
+    tau_max = float(np.max(run.taus)) if m else 0.0
+    end = max(float(t[-1]) for t in run.times) + 5.0 * tau_max if until is None else until
+    t0 = float(run.times[0][0])
+    events = np.unique(np.concatenate([t[t <= end] for t in run.times] + [np.array([end])]))
+    events = events[(events >= t0) & (events <= end)]
+    samples = 16
+    frac = np.linspace(0.0, 1.0, samples + 1)
+    best = (math.inf, 0, 1, t0)
+    # per member: at each event interval, the state at its start and the command held
+    starts = events[:-1]
+    lengths = np.diff(events)
+    pos, vel, cmd = [], [], []
+    for i in range(m):
+        times = run.times[i]
+        k = np.clip(np.searchsorted(times, starts, side='right') - 1, 0, len(times) - 1)
+        s = starts - times[k]
+        x, v = _flow_many(run.positions[i][k], run.velocities[i][k], run.commands[i][k],
+                          float(run.taus[i]), s)
+        pos.append(x)
+        vel.append(v)
+        cmd.append(run.commands[i][k])
+    ts = starts[:, None] + lengths[:, None] * frac[None, :]     # (E, S+1)
+    for i in range(m):
+        xi = _flow_grid(pos[i], vel[i], cmd[i], float(run.taus[i]), ts - starts[:, None])
+        speed_i = np.maximum(np.linalg.norm(vel[i], axis=1), np.linalg.norm(cmd[i], axis=1))
+        for j in range(i + 1, m):
+            xj = _flow_grid(pos[j], vel[j], cmd[j], float(run.taus[j]), ts - starts[:, None])
+            dist = np.linalg.norm(xi - xj, axis=-1)                    # (E, S+1)
+            e, s = np.unravel_index(int(np.argmin(dist)), dist.shape)
+            if dist[e, s] < best[0]:
+                best = (float(dist[e, s]), i, j, float(ts[e, s]))
+            speed = speed_i + np.maximum(np.linalg.norm(vel[j], axis=1),
+                                         np.linalg.norm(cmd[j], axis=1))
+            bound = (0.5 * (dist[:, :-1] + dist[:, 1:])
+                     - 0.5 * (lengths / samples * speed)[:, None])
+            for e, s in zip(*np.nonzero(bound < best[0])):
+                lo, hi = frac[s] * lengths[e], frac[s + 1] * lengths[e]
+                if hi <= lo:
+                    continue
+
+                def gap(t: float, e: int = int(e), i: int = i, j: int = j) -> float:
+                    a = flow(pos[i][e], vel[i][e], cmd[i][e], float(run.taus[i]), t)[0]
+                    b = flow(pos[j][e], vel[j][e], cmd[j][e], float(run.taus[j]), t)[0]
+                    return float(np.linalg.norm(a - b))
+                found = minimize_scalar(gap, bounds=(lo, hi), method='bounded',
+                                        options={'xatol': 1e-12 * max(lengths[e], 1e-300)})
+                value = float(found.fun)
+                if value < best[0]:
+                    best = (value, i, j, float(starts[e] + found.x))
+    return best
+
+
+def _flow_many(x0: np.ndarray, v0: np.ndarray, u: np.ndarray, tau: float, s: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`flow` row by row: x0, v0, u (E, n), s (E,)."""
+    s = s[:, None]
+    if tau <= 0.0:
+        return x0 + s * u, u.copy()
+    one_minus = -np.expm1(-s / tau)
+    return x0 + s * u + tau * (v0 - u) * one_minus, u + (v0 - u) * np.exp(-s / tau)
+
+
+def _flow_grid(x0: np.ndarray, v0: np.ndarray, u: np.ndarray, tau: float, s: np.ndarray
+               ) -> np.ndarray:
+    """Positions of :func:`flow` for x0, v0, u (E, n) at offsets s (E, S): (E, S, n)."""
+    s = s[:, :, None]
+    out: np.ndarray = x0[:, None, :] + s * u[:, None, :]
+    if tau > 0.0:
+        out = out + tau * (v0 - u)[:, None, :] * -np.expm1(-s / tau)
+    return out

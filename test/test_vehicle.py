@@ -1,0 +1,310 @@
+"""
+Vehicles that lag, wait and switch on their own clocks (issue 22; docs/safety.md §6).
+
+- the ``vehicle`` block and ``members[i].vehicle`` load, merge key by key and are
+  validated (one line, exit 2 through the command line);
+- the per-member bounds in plan units (numerics/vehicle_bound.py) are the documented
+  formulas; ``plan`` prints them in plan units and metres; a team whose enlarged γ does
+  not fit is exit 2 with one line giving the numbers;
+- the exact step map of the lag equals the matrix exponential of the linear system
+  (scipy), and u = 0 stops the lead point (the braking fallback);
+- a kinematic vehicle block (all zeros) flies bit for bit as no block;
+- the head-on asynchronous counterexample of safety-notes §5: the filter of §2 on
+  positions goes below γ on the true paths, the lead-point filter keeps γ; the same with
+  a lag and with a latency (each of which the planted bugs of the report break);
+- a seeded random property test: lags 0.1–0.5 s, latencies up to 50 ms, phases, m 2–8,
+  2-D and 3-D; the exact minimum distance on the TRUE continuous paths is never below γ.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from hypothesis import given, HealthCheck, settings, strategies as st
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from team_control.cli import main
+from team_control.errors import ScenarioError
+from team_control.numerics.closed_loop import simulate_plan
+from team_control.numerics.plan import make_plan
+from team_control.numerics.vehicle_bound import member_bound, team_bounds
+from team_control.numerics.vehicle_loop import (closest_approach_exact, flow, phases,
+                                                simulate_vehicles)
+from team_control.scenario import Vehicle
+from team_control.scenario_loader import scenario_from_dict
+import yaml
+
+CONFIG = Path(__file__).resolve().parents[1] / 'config'
+H = 0.01
+"""The control period of the head-on pair [plan time] (0.1 s at time_scale 10)."""
+
+
+def fig1(**extra) -> dict:
+    """Return paper_fig1 as a dict, with ``extra`` top-level keys."""
+    data = yaml.safe_load((CONFIG / 'paper_fig1.yaml').read_text())
+    data.update(extra)
+    return data
+
+
+def head_on(vehicle: dict | None, r: float = 2.0, gamma: float = 0.1, steps: int = 100) -> dict:
+    """Return a head-on pair: each member's target is the other's start, a wide still tube."""
+    data = {
+        'name': 'head_on', 'dimension': 2,
+        'horizon': {'t0': 0.0, 'theta': 1.0, 'steps': steps},
+        'omega': 0.1, 'min_separation': gamma,
+        'members': [{'name': 'a', 'start': [-0.5, 0.0], 'target': [0.5, 0.0], 'beta': 0.0},
+                    {'name': 'b', 'start': [0.5, 0.0], 'target': [-0.5, 0.0], 'beta': 0.0}],
+        'kappa': [[0, 0], [0, 0]],
+        'ellipsoid': {'mode': 'waypoints', 'knots': [
+            {'t': 0.0, 'center': [0.0, 0.0], 'shape': [[4.0, 0.0], [0.0, 4.0]]},
+            {'t': 1.0, 'center': [0.0, 0.0], 'shape': [[4.0, 0.0], [0.0, 4.0]]}]},
+        'safety': {'filter': 'barrier', 'max_speed': r, 'rate': 1.0, 'deadlock': 'none'},
+        'flight': {'time_scale': 10.0, 'length_scale': 10.0},
+    }
+    if vehicle is not None:
+        data['vehicle'] = vehicle
+    return data
+
+
+# --------------------------------------------------------------------------- the block
+
+def test_block_and_member_override_merge_key_by_key():
+    data = fig1(vehicle={'velocity_time_constant': 0.3, 'command_latency': 0.03,
+                         'max_tracking_error': None})
+    data['members'][1]['vehicle'] = {'velocity_time_constant': 0.1, 'max_acceleration': 5.0}
+    sc = scenario_from_dict(data)
+    assert sc.vehicle == Vehicle(velocity_time_constant=0.3, command_latency=0.03)
+    assert sc.vehicles[0] == sc.vehicles[2] == sc.vehicle
+    assert sc.vehicles[1] == Vehicle(velocity_time_constant=0.1, max_acceleration=5.0,
+                                     command_latency=0.03)
+    assert not sc.kinematic_vehicles
+
+
+def test_no_block_is_kinematic():
+    sc = scenario_from_dict(fig1())
+    assert sc.vehicle is None and sc.kinematic_vehicles
+    assert all(v == Vehicle() for v in sc.vehicles)
+    zeros = scenario_from_dict(fig1(vehicle=dict.fromkeys(
+        ('velocity_time_constant', 'command_latency', 'pose_latency', 'max_disturbance'), 0.0)))
+    assert zeros.kinematic_vehicles
+
+
+@pytest.mark.parametrize('where, value, message', [
+    ('velocity_time_constant', -0.1, 'vehicle.velocity_time_constant: must be ≥ 0'),
+    ('command_latency', '0.03', 'vehicle.command_latency: expected a finite number'),
+    ('pose_latency', True, 'vehicle.pose_latency: expected a finite number'),
+    ('max_acceleration', 0.0, 'vehicle.max_acceleration: must be > 0'),
+    ('max_disturbance', float('nan'), 'vehicle.max_disturbance: expected a finite number'),
+    ('max_tracking_eror', 0.1, 'vehicle.max_tracking_eror: unknown key (did you mean '
+                               "'max_tracking_error'?)"),
+])
+def test_bad_values_are_one_line_naming_the_field(where, value, message):
+    with pytest.raises(ScenarioError) as error:
+        scenario_from_dict(fig1(vehicle={where: value}))
+    assert str(error.value).startswith(message)
+    assert '\n' not in str(error.value)
+
+
+def test_member_override_is_checked_merged_with_its_own_path():
+    data = fig1(vehicle={'max_acceleration': 4.0})
+    with pytest.raises(ScenarioError, match=r'^vehicle\.max_acceleration: needs '
+                                            r'velocity_time_constant > 0'):
+        scenario_from_dict(data)
+    data = fig1(vehicle={'velocity_time_constant': 0.2})
+    data['members'][2]['vehicle'] = {'velocity_time_constant': 0.0, 'max_acceleration': 4.0}
+    with pytest.raises(ScenarioError, match=r'^members\[2\]\.vehicle\.max_acceleration: '):
+        scenario_from_dict(data)
+    data['members'][2]['vehicle'] = {'pose_latency': -1}
+    with pytest.raises(ScenarioError, match=r'^members\[2\]\.vehicle\.pose_latency: must be'):
+        scenario_from_dict(data)
+
+
+def test_bad_block_is_exit_2_one_line(tmp_path, capsys):
+    path = tmp_path / 'bad.yaml'
+    path.write_text(yaml.safe_dump(fig1(vehicle={'command_latency': -0.01})))
+    assert main(['plan', str(path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and 'vehicle.command_latency: must be ≥ 0' in err
+
+
+# --------------------------------------------------------------------------- the bounds
+
+def test_member_bound_formulas_in_plan_units():
+    vehicle = Vehicle(velocity_time_constant=0.3, max_acceleration=6.0, command_latency=0.03,
+                      pose_latency=0.01, max_disturbance=0.5)
+    L, T, h, r = 10.0, 10.0, 0.01, 3.0
+    b = member_bound(vehicle, r, h, L, T)
+    tau = 0.03
+    speed = min(r, 0.5 * 6.0 * T * T / L * tau)          # a_max τ / 2 in plan units
+    w = 0.5 * T / L
+    span = 0.001 + 0.003 + h
+    assert b.tau == pytest.approx(tau) and b.speed == pytest.approx(speed)
+    assert b.lag == pytest.approx(tau * (speed + w))
+    assert b.drift == pytest.approx(w * span)
+    assert b.hold == pytest.approx((speed + w) * span)
+    assert b.rho == pytest.approx(b.lag + b.drift)
+    assert b.bound == pytest.approx(b.rho + b.hold)
+    measured = member_bound(Vehicle(velocity_time_constant=0.3, max_tracking_error=0.2),
+                            r, h, L, T)
+    assert measured.lag == pytest.approx(0.02) and measured.measured
+
+
+def test_plan_prints_each_bound_in_plan_units_and_metres(tmp_path, capsys):
+    path = tmp_path / 'v.yaml'
+    path.write_text(yaml.safe_dump(fig1(vehicle={'velocity_time_constant': 0.25,
+                                                 'command_latency': 0.03})))
+    assert main(['plan', str(path)]) == 0
+    out = capsys.readouterr().out
+    for name in ('uav1', 'uav2', 'uav3'):
+        line = next(line for line in out.splitlines() if line.strip().startswith(name + ':'))
+        bound = team_bounds(scenario_from_dict(fig1(vehicle={
+            'velocity_time_constant': 0.25, 'command_latency': 0.03})))[0].bound
+        assert f'bound {bound:.4g} ({10 * bound:.3g} m)' in line
+    assert 'starts apart (eq 13)     ok' in out
+
+
+def test_a_team_that_no_longer_fits_is_exit_2_with_the_numbers(tmp_path, capsys):
+    data = yaml.safe_load((CONFIG / 'crowded_swap.yaml').read_text())
+    data['vehicle'] = {'velocity_time_constant': 0.4}
+    path = tmp_path / 'crowded.yaml'
+    path.write_text(yaml.safe_dump(data))
+    assert main(['plan', str(path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert 'vehicle rho' in err and 'min_separation' in err
+
+
+# --------------------------------------------------------------------------- the vehicle
+
+def test_flow_is_the_matrix_exponential_of_the_lag():
+    rng = np.random.default_rng(4)
+    tau, s = 0.03, 0.017
+    x0, v0, u = rng.normal(size=3), rng.normal(size=3), rng.normal(size=3)
+    # z = [x, v, u]: x' = v, v' = (u − v)/τ, u' = 0
+    M = np.zeros((9, 9))
+    M[0:3, 3:6] = np.eye(3)
+    M[3:6, 3:6] = -np.eye(3) / tau
+    M[3:6, 6:9] = np.eye(3) / tau
+    z = expm(M * s) @ np.concatenate([x0, v0, u])
+    x, v = flow(x0, v0, u, tau, s)
+    np.testing.assert_allclose(x, z[0:3], rtol=0, atol=1e-14)
+    np.testing.assert_allclose(v, z[3:6], rtol=0, atol=1e-14)
+
+
+def test_zero_command_stops_the_lead_point_and_x_brakes_towards_it():
+    tau = 0.05
+    x0, v0 = np.array([0.1, -0.2]), np.array([2.0, 1.0])
+    p0 = x0 + tau * v0
+    s = np.linspace(0.0, 0.5, 51)
+    x, v = flow(x0, v0, np.zeros(2), tau, s)
+    np.testing.assert_allclose(x + tau * v, np.broadcast_to(p0, x.shape), atol=1e-15)
+    gap = np.linalg.norm(x - p0, axis=1)
+    assert np.all(np.diff(gap) <= 0.0) and gap[0] == pytest.approx(tau * np.linalg.norm(v0))
+
+
+def test_kinematic_vehicle_block_flies_bit_for_bit_as_no_block():
+    plain = simulate_plan(make_plan(scenario_from_dict(fig1())))
+    zeros = simulate_plan(make_plan(scenario_from_dict(fig1(vehicle={
+        'velocity_time_constant': 0.0, 'command_latency': 0.0, 'pose_latency': 0.0}))))
+    assert zeros.vehicles is None
+    np.testing.assert_array_equal(plain.trajectory.x, zeros.trajectory.x)
+    np.testing.assert_array_equal(plain.trajectory.u, zeros.trajectory.u)
+
+
+def test_phases_are_deterministic_and_within_a_period():
+    sc = scenario_from_dict(fig1())
+    first, again = phases(sc), phases(sc)
+    np.testing.assert_array_equal(first, again)
+    assert np.all((first >= 0.0) & (first < sc.horizon.dt)) and len(set(first)) == sc.m
+
+
+# --------------------------------------------------------------------------- counterexamples
+
+def fly_head_on(vehicle: dict, old: bool, r: float = 2.0) -> float:
+    """Return the closest approach / γ of the head-on pair, switching half a period apart."""
+    sc = scenario_from_dict(head_on(vehicle, r=r))
+    run = simulate_vehicles(make_plan(sc), phase=np.array([0.0, 0.5 * H]), old_filter=old)
+    assert run.filter_log is not None
+    if not old:
+        assert run.filter_log.counts().qp_failures == 0
+    return closest_approach_exact(run)[0] / sc.min_separation
+
+
+def test_asynchronous_head_on_breaks_the_old_filter_and_holds_with_the_new():
+    """safety-notes §5: poses 0.001 h old and declared so, commands half a period apart."""
+    vehicle = {'pose_latency': 0.001 * H * 10.0}        # 0.001 h in seconds
+    old = fly_head_on(vehicle, old=True)
+    assert old < 0.995          # measured 0.9923 (the notes: 0.984 on their pair)
+    assert fly_head_on(vehicle, old=False) >= 1.0
+
+
+def test_head_on_with_a_lag_holds():
+    """A 0.5 s lag: the filter of §2 on positions comes to about 0.5 γ."""
+    vehicle = {'velocity_time_constant': 0.5}
+    assert fly_head_on(vehicle, old=True, r=0.5) < 0.9
+    assert fly_head_on(vehicle, old=False, r=0.5) >= 1.0
+
+
+def test_head_on_with_a_latency_holds():
+    """50 ms command latency, no lag, switching half a period apart."""
+    vehicle = {'command_latency': 0.05}
+    assert fly_head_on(vehicle, old=True) < 1.0
+    assert fly_head_on(vehicle, old=False) >= 1.0
+
+
+# --------------------------------------------------------------------------- property
+
+def random_team(rng: np.random.Generator, n: int, m: int, taus: list[float],
+                latencies: list[float], pose: float) -> dict:
+    """Return a crossing team in a still ball: starts on a lattice, targets a permutation."""
+    gamma = 0.05
+    r = float(rng.uniform(0.8, 1.5))
+    spacing = 0.3
+    side = int(np.ceil(m ** (1.0 / n)))
+    cells = np.array(np.meshgrid(*[np.arange(side)] * n, indexing='ij')).reshape(n, -1).T
+    starts = (cells[rng.permutation(len(cells))[:m]] - 0.5 * (side - 1)) * spacing
+    starts = starts + rng.uniform(-0.02, 0.02, starts.shape)
+    targets = starts[rng.permutation(m)] * -1.0
+    radius = 0.5 * spacing * side + 0.5
+    shape = (radius ** 2 * np.eye(n)).tolist()
+    members = []
+    for i in range(m):
+        members.append({'name': f'uav{i + 1}', 'start': starts[i].tolist(),
+                        'target': targets[i].tolist(), 'beta': 0.1,
+                        'vehicle': {'velocity_time_constant': taus[i],
+                                    'command_latency': latencies[i]}})
+    return {
+        'name': 'random_vehicles', 'dimension': n,
+        'horizon': {'t0': 0.0, 'theta': 1.0, 'steps': 80},
+        'omega': float(rng.uniform(0.05, 0.3)), 'min_separation': gamma,
+        'members': members, 'kappa': np.zeros((m, m)).tolist(),
+        'ellipsoid': {'mode': 'waypoints', 'knots': [
+            {'t': 0.0, 'center': [0.0] * n, 'shape': shape},
+            {'t': 1.0, 'center': [0.0] * n, 'shape': shape}]},
+        'safety': {'filter': 'barrier', 'max_speed': r, 'rate': float(rng.uniform(0.3, 1.0)),
+                   'deadlock': str(rng.choice(['none', 'right_hand']))},
+        'flight': {'time_scale': 10.0, 'length_scale': 10.0},
+        'vehicle': {'pose_latency': pose},
+    }
+
+
+@settings(max_examples=12, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(n=st.sampled_from([2, 3]), m=st.integers(2, 8), seed=st.integers(0, 2 ** 32 - 1),
+       data=st.data())
+def test_random_vehicles_never_come_closer_than_gamma(n, m, seed, data):
+    """Lag 0.1–0.5 s, latency ≤ 50 ms, pose age ≤ 10 ms, any phases: ≥ γ on the true paths."""
+    rng = np.random.default_rng(seed)
+    taus = data.draw(st.lists(st.floats(0.1, 0.5), min_size=m, max_size=m))
+    latencies = data.draw(st.lists(st.floats(0.0, 0.05), min_size=m, max_size=m))
+    pose = data.draw(st.floats(0.0, 0.01))
+    sc = scenario_from_dict(random_team(rng, n, m, taus, latencies, pose))
+    h = sc.horizon.dt
+    phase = np.array(data.draw(st.lists(st.floats(0.0, 0.999), min_size=m, max_size=m))) * h
+    run = simulate_vehicles(make_plan(sc), phase=phase)
+    closest = closest_approach_exact(run)[0]
+    assert closest >= sc.min_separation, (closest, sc.min_separation)
+    bounds = team_bounds(sc)
+    assert np.all(run.tracking_error() <= np.array([b.lag for b in bounds]) * (1 + 1e-12))
