@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from hypothesis import given, HealthCheck, settings, strategies as st
+from hypothesis import given, HealthCheck, Phase, settings, strategies as st
 import numpy as np
 import pytest
 from scipy.linalg import expm
@@ -30,8 +30,8 @@ from team_control.errors import ScenarioError
 from team_control.numerics.closed_loop import simulate_plan
 from team_control.numerics.plan import make_plan
 from team_control.numerics.vehicle_bound import member_bound, team_bounds
-from team_control.numerics.vehicle_loop import (closest_approach_exact, flow, phases,
-                                                simulate_vehicles)
+from team_control.numerics.vehicle_loop import (closest_approach_exact, closest_lead_approach,
+                                                flow, phases, simulate_vehicles)
 from team_control.scenario import Vehicle
 from team_control.scenario_loader import scenario_from_dict
 import yaml
@@ -222,10 +222,11 @@ def test_phases_are_deterministic_and_within_a_period():
 
 # --------------------------------------------------------------------------- counterexamples
 
-def fly_head_on(vehicle: dict, old: bool, r: float = 2.0) -> float:
+def fly_head_on(vehicle: dict, old: bool, r: float = 2.0, steps: int = 100) -> float:
     """Return the closest approach / γ of the head-on pair, switching half a period apart."""
-    sc = scenario_from_dict(head_on(vehicle, r=r))
-    run = simulate_vehicles(make_plan(sc), phase=np.array([0.0, 0.5 * H]), old_filter=old)
+    sc = scenario_from_dict(head_on(vehicle, r=r, steps=steps))
+    h = sc.horizon.dt
+    run = simulate_vehicles(make_plan(sc), phase=np.array([0.0, 0.5 * h]), old_filter=old)
     assert run.filter_log is not None
     if not old:
         assert run.filter_log.counts().qp_failures == 0
@@ -248,16 +249,16 @@ def test_head_on_with_a_lag_holds():
 
 
 def test_head_on_with_a_latency_holds():
-    """50 ms command latency, no lag, switching half a period apart."""
+    """50 ms command latency (two periods of 25 ms), no lag, switching half a period apart."""
     vehicle = {'command_latency': 0.05}
-    assert fly_head_on(vehicle, old=True) < 1.0
-    assert fly_head_on(vehicle, old=False) >= 1.0
+    assert fly_head_on(vehicle, old=True, r=1.0, steps=400) < 1.0
+    assert fly_head_on(vehicle, old=False, r=1.0, steps=400) >= 1.0   # measured 1.058
 
 
 # --------------------------------------------------------------------------- property
 
 def random_team(rng: np.random.Generator, n: int, m: int, taus: list[float],
-                latencies: list[float], pose: float) -> dict:
+                latencies: list[float], pose: float, steps: int) -> dict:
     """Return a crossing team in a still ball: starts on a lattice, targets a permutation."""
     gamma = 0.05
     r = float(rng.uniform(0.8, 1.5))
@@ -277,7 +278,7 @@ def random_team(rng: np.random.Generator, n: int, m: int, taus: list[float],
                                     'command_latency': latencies[i]}})
     return {
         'name': 'random_vehicles', 'dimension': n,
-        'horizon': {'t0': 0.0, 'theta': 1.0, 'steps': 80},
+        'horizon': {'t0': 0.0, 'theta': 1.0, 'steps': steps},
         'omega': float(rng.uniform(0.05, 0.3)), 'min_separation': gamma,
         'members': members, 'kappa': np.zeros((m, m)).tolist(),
         'ellipsoid': {'mode': 'waypoints', 'knots': [
@@ -291,20 +292,30 @@ def random_team(rng: np.random.Generator, n: int, m: int, taus: list[float],
 
 
 @settings(max_examples=12, deadline=None, derandomize=True,
+          phases=[Phase.explicit, Phase.reuse, Phase.generate],      # a failure: no shrinking
           suppress_health_check=[HealthCheck.too_slow])
 @given(n=st.sampled_from([2, 3]), m=st.integers(2, 8), seed=st.integers(0, 2 ** 32 - 1),
-       data=st.data())
-def test_random_vehicles_never_come_closer_than_gamma(n, m, seed, data):
-    """Lag 0.1–0.5 s, latency ≤ 50 ms, pose age ≤ 10 ms, any phases: ≥ γ on the true paths."""
+       steps=st.sampled_from([80, 250]), data=st.data())
+def test_random_vehicles_never_come_closer_than_gamma(n, m, seed, steps, data):
+    """
+    Lag 0.1–0.5 s, latency ≤ 50 ms, pose age ≤ 10 ms, any phases: ≥ γ on the true paths.
+
+    Control periods of 125 ms and 40 ms (time_scale 10 s, 80 or 250 steps).
+    """
     rng = np.random.default_rng(seed)
     taus = data.draw(st.lists(st.floats(0.1, 0.5), min_size=m, max_size=m))
     latencies = data.draw(st.lists(st.floats(0.0, 0.05), min_size=m, max_size=m))
     pose = data.draw(st.floats(0.0, 0.01))
-    sc = scenario_from_dict(random_team(rng, n, m, taus, latencies, pose))
+    sc = scenario_from_dict(random_team(rng, n, m, taus, latencies, pose, steps))
     h = sc.horizon.dt
     phase = np.array(data.draw(st.lists(st.floats(0.0, 0.999), min_size=m, max_size=m))) * h
     run = simulate_vehicles(make_plan(sc), phase=phase)
     closest = closest_approach_exact(run)[0]
     assert closest >= sc.min_separation, (closest, sc.min_separation)
     bounds = team_bounds(sc)
+    # the proof's own invariant, exact: lead points keep Γ_ij = γ + ρ_i + ρ_j
+    rho = np.array([b.rho for b in bounds])
+    need = sc.min_separation + rho[:, None] + rho[None, :]
+    gap = closest_lead_approach(run, need)[0]
+    assert gap >= 0.0, gap
     assert np.all(run.tracking_error() <= np.array([b.lag for b in bounds]) * (1 + 1e-12))

@@ -317,6 +317,43 @@ def closest_approach_exact(run: VehicleRun, until: float | None = None
     return best
 
 
+def closest_lead_approach(run: VehicleRun, need: np.ndarray) -> tuple[float, int, int, float]:
+    """
+    Return (gap, i, j, t): the least |p_i(t) − p_j(t)| − need_ij on the true paths.
+
+    The lead points p = x + τv move as p' = u, straight between command changes, so the
+    minimum on each interval is that of a linear relative motion (closed form). ``need``
+    (m, m) the pair distances the filter keeps (Γ_ij = γ + ρ_i + ρ_j).
+    """
+    m = len(run.times)
+    t0 = float(run.times[0][0])
+    end = max(float(t[-1]) for t in run.times)
+    events = np.unique(np.concatenate(list(run.times)))
+    events = events[(events >= t0) & (events <= end)]
+    starts, lengths = events[:-1], np.diff(events)
+    lead, cmd = [], []
+    for i in range(m):
+        times = run.times[i]
+        k = np.clip(np.searchsorted(times, starts, side='right') - 1, 0, len(times) - 1)
+        x, v = _flow_many(run.positions[i][k], run.velocities[i][k], run.commands[i][k],
+                          float(run.taus[i]), starts - times[k])
+        lead.append(x + float(run.taus[i]) * v)
+        cmd.append(run.commands[i][k])
+    best = (math.inf, 0, 1, t0)
+    for i in range(m):
+        for j in range(i + 1, m):
+            d0, delta = lead[i] - lead[j], cmd[i] - cmd[j]
+            speed2 = np.einsum('en,en->e', delta, delta)
+            with np.errstate(divide='ignore', invalid='ignore'):
+                s = np.where(speed2 > 0.0, -np.einsum('en,en->e', d0, delta) / speed2, 0.0)
+            s = np.clip(s, 0.0, lengths)
+            gap = np.linalg.norm(d0 + s[:, None] * delta, axis=1) - float(need[i, j])
+            e = int(np.argmin(gap))
+            if gap[e] < best[0]:
+                best = (float(gap[e]), i, j, float(starts[e] + s[e]))
+    return best
+
+
 def _flow_many(x0: np.ndarray, v0: np.ndarray, u: np.ndarray, tau: float, s: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`flow` row by row: x0, v0, u (E, n), s (E,)."""
