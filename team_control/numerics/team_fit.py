@@ -726,8 +726,9 @@ def _packing_checks(scenario: Scenario, tube: Tube, grid: np.ndarray, barrier: b
                    f't = {grid[j]:.6g}, {m} needed')
         detail = f'room for at most {room:.4g} >= {m} members {where} ({bound})'
     else:
-        message = (f'min_separation: {m} members at mutual distance {gamma:.4g}{about} do not '
-                   f'fit in the tube at t = {grid[j]:.6g}: room for at most {room:.4g} '
+        distance = f'{gamma:.4g}{about}' if about else f'{gamma:g}'
+        message = (f'min_separation: {m} members at mutual distance {distance} do not fit in '
+                   f'the tube at t = {grid[j]:.6g}: room for at most {room:.4g} '
                    f'({bound}; eqs 13 and 14 cannot both hold)')
         detail = f'room for at most {room:.4g} < {m} members {where} ({bound})'
     necessary = FitCheck('packing_necessary', 'packing, necessary', ok,
@@ -797,11 +798,15 @@ def _start_checks(scenario: Scenario, tube: Tube, barrier: bool,
         message = (f'the starts are at least {closest:.4g} apart (min_separation '
                    f'{gamma_text}{about})')
         detail = f'min distance {closest:.4g} ({pair}) >= gamma {gamma_text} at t={t0:.3f}'
+    elif about:
+        message = (f'{field}: {names[j]} starts {closest:.4g} from {names[i]} at t = {t0:g}, '
+                   f'closer than {gamma_text} = min_separation {gamma:g}{about} (the lead '
+                   'points, eq 13, fail from the start)')
+        detail = f'min distance {closest:.4g} ({pair}) < gamma {gamma_text} at t={t0:.3f}'
     else:
         message = (f'{field}: {names[j]} starts {closest:.4g} from {names[i]} at t = {t0:g}, '
-                   f'closer than {gamma_text} (min_separation {gamma:g}{about}; eq 13 fails '
-                   'from the start)')
-        detail = f'min distance {closest:.4g} ({pair}) < gamma {gamma_text} at t={t0:.3f}'
+                   f'closer than min_separation {gamma:g} (eq 13 fails from the start)')
+        detail = f'min distance {closest:.4g} ({pair}) < gamma {gamma:g} at t={t0:.3f}'
     apart = FitCheck('starts_apart', 'starts apart (eq 13)', ok,
                      _level('starts_apart', ok, barrier), t0, closest, gamma, field,
                      message, detail)
