@@ -258,16 +258,23 @@ def test_head_on_with_a_latency_holds():
 # --------------------------------------------------------------------------- property
 
 def random_team(rng: np.random.Generator, n: int, m: int, taus: list[float],
-                latencies: list[float], pose: float, steps: int) -> dict:
-    """Return a crossing team in a still ball: starts on a lattice, targets a permutation."""
+                latencies: list[float], pose: float, steps: int, swap: bool) -> dict:
+    """
+    Return a crossing team in a still ball: starts on a lattice, targets a permutation.
+
+    With ``swap`` every target is the antipode of the start (head-on through the centre)
+    and α = 1 (the filter's fastest approach); the lattice spacing leaves the lead points
+    γ + ρ_i + ρ_j apart at the start (the team-fit check refuses less).
+    """
     gamma = 0.05
-    r = float(rng.uniform(0.8, 1.5))
-    spacing = 0.3
+    r = float(rng.uniform(0.8, 3.0))
+    lag = max(taus) / 10.0 * r                  # τ [s] / time_scale · r
+    spacing = 0.25 + 2.0 * lag + 0.05
     side = int(np.ceil(m ** (1.0 / n)))
     cells = np.array(np.meshgrid(*[np.arange(side)] * n, indexing='ij')).reshape(n, -1).T
     starts = (cells[rng.permutation(len(cells))[:m]] - 0.5 * (side - 1)) * spacing
     starts = starts + rng.uniform(-0.02, 0.02, starts.shape)
-    targets = starts[rng.permutation(m)] * -1.0
+    targets = -starts if swap else -starts[rng.permutation(m)]
     radius = 0.5 * spacing * side + 0.5
     shape = (radius ** 2 * np.eye(n)).tolist()
     members = []
@@ -284,31 +291,38 @@ def random_team(rng: np.random.Generator, n: int, m: int, taus: list[float],
         'ellipsoid': {'mode': 'waypoints', 'knots': [
             {'t': 0.0, 'center': [0.0] * n, 'shape': shape},
             {'t': 1.0, 'center': [0.0] * n, 'shape': shape}]},
-        'safety': {'filter': 'barrier', 'max_speed': r, 'rate': float(rng.uniform(0.3, 1.0)),
+        'safety': {'filter': 'barrier', 'max_speed': r,
+                   'rate': 1.0 if swap else float(rng.uniform(0.3, 1.0)),
                    'deadlock': str(rng.choice(['none', 'right_hand']))},
         'flight': {'time_scale': 10.0, 'length_scale': 10.0},
         'vehicle': {'pose_latency': pose},
     }
 
 
-@settings(max_examples=12, deadline=None, derandomize=True,
+@settings(max_examples=20, deadline=None, derandomize=True,
           phases=[Phase.explicit, Phase.reuse, Phase.generate],      # a failure: no shrinking
           suppress_health_check=[HealthCheck.too_slow])
 @given(n=st.sampled_from([2, 3]), m=st.integers(2, 8), seed=st.integers(0, 2 ** 32 - 1),
-       steps=st.sampled_from([80, 250]), data=st.data())
-def test_random_vehicles_never_come_closer_than_gamma(n, m, seed, steps, data):
+       steps=st.sampled_from([80, 250]), swap=st.booleans(), data=st.data())
+def test_random_vehicles_never_come_closer_than_gamma(n, m, seed, steps, swap, data):
     """
     Lag 0.1–0.5 s, latency ≤ 50 ms, pose age ≤ 10 ms, any phases: ≥ γ on the true paths.
 
-    Control periods of 125 ms and 40 ms (time_scale 10 s, 80 or 250 steps).
+    Control periods of 125 ms and 40 ms (time_scale 10 s, 80 or 250 steps); a swap flies
+    every member head-on through the centre, α = 1, neighbours half a period apart.
     """
     rng = np.random.default_rng(seed)
     taus = data.draw(st.lists(st.floats(0.1, 0.5), min_size=m, max_size=m))
-    latencies = data.draw(st.lists(st.floats(0.0, 0.05), min_size=m, max_size=m))
-    pose = data.draw(st.floats(0.0, 0.01))
-    sc = scenario_from_dict(random_team(rng, n, m, taus, latencies, pose, steps))
+    # a few values, 0 among them: a latency hides a missing hold term (the planted bug)
+    latencies = data.draw(st.lists(st.sampled_from([0.0, 0.01, 0.03, 0.05]), min_size=m,
+                                   max_size=m))
+    pose = data.draw(st.sampled_from([0.0, 0.001, 0.01]))
+    sc = scenario_from_dict(random_team(rng, n, m, taus, latencies, pose, steps, swap))
     h = sc.horizon.dt
-    phase = np.array(data.draw(st.lists(st.floats(0.0, 0.999), min_size=m, max_size=m))) * h
+    if swap:
+        phase = (np.arange(m) % 2) * 0.5 * h
+    else:
+        phase = np.array(data.draw(st.lists(st.floats(0.0, 0.999), min_size=m, max_size=m))) * h
     run = simulate_vehicles(make_plan(sc), phase=phase)
     closest = closest_approach_exact(run)[0]
     assert closest >= sc.min_separation, (closest, sc.min_separation)

@@ -593,9 +593,11 @@ class SafetyFilter:
                 return probe, 1, count
             if cuts:
                 if A_buf is None:
-                    # room for every cut of every round: at most 3 (ball, 2 ellipsoids) each
-                    A_buf = np.empty((k + 3 * MAX_ROUNDS, n))
-                    b_buf = np.empty(k + 3 * MAX_ROUNDS)
+                    # room for every cut of every round: at most 3 (ball, 2 ellipsoids) each,
+                    # and one per robust pair row (an aged or lead-point step)
+                    per_round = 3 + (len(self._robust[1]) if self._robust is not None else 0)
+                    A_buf = np.empty((k + per_round * MAX_ROUNDS, n))
+                    b_buf = np.empty(k + per_round * MAX_ROUNDS)
                     A_buf[:k] = A
                     b_buf[:k] = b
                 for a, c in cuts:
