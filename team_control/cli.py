@@ -127,8 +127,15 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     scenario = plan.scenario
     run = simulate_plan(plan)
     trajectory, log = run.trajectory, run.filter_log
+    inexact = None if run.vehicles is None else (
+        'vehicles: J of the commands on the plan grid, each applied later and lagged')
     metrics = run_metrics(trajectory, plan.tube, scenario, plan.predicted_cost, plan.method,
-                          plan.plan_id, log.counts() if log is not None else None)
+                          plan.plan_id, log.counts() if log is not None else None,
+                          cost_inexact=inexact)
+    if run.vehicles is not None:
+        from team_control.numerics.vehicle_loop import vehicle_metrics
+
+        metrics.update(vehicle_metrics(run.vehicles, float(scenario.min_separation)))
     out = Path(args.output)
     written = write_run(out, scenario, plan.tube, trajectory, metrics, figures=not args.no_figures,
                         filter_active=log.active if log is not None else None)

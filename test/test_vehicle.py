@@ -9,7 +9,7 @@ Vehicles that lag, wait and switch on their own clocks (issue 22; docs/safety.md
 - the exact step map of the lag equals the matrix exponential of the linear system
   (scipy), and u = 0 stops the lead point (the braking fallback);
 - a kinematic vehicle block (all zeros) flies bit for bit as no block;
-- the head-on asynchronous counterexample of safety-notes §5: the filter of §2 on
+- the head-on asynchronous counterexample (docs/safety.md §6): the filter of §2 on
   positions goes below γ on the true paths, the lead-point filter keeps γ; the same with
   a lag and with a latency (each of which the planted bugs of the report break);
 - a seeded random property test: lags 0.1–0.5 s, latencies up to 50 ms, phases, m 2–8,
@@ -18,6 +18,7 @@ Vehicles that lag, wait and switch on their own clocks (issue 22; docs/safety.md
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from hypothesis import given, HealthCheck, Phase, settings, strategies as st
@@ -234,7 +235,7 @@ def fly_head_on(vehicle: dict, old: bool, r: float = 2.0, steps: int = 100) -> f
 
 
 def test_asynchronous_head_on_breaks_the_old_filter_and_holds_with_the_new():
-    """safety-notes §5: poses 0.001 h old and declared so, commands half a period apart."""
+    """Poses 0.001 h old and declared so, commands half a period apart (docs/safety.md §6)."""
     vehicle = {'pose_latency': 0.001 * H * 10.0}        # 0.001 h in seconds
     old = fly_head_on(vehicle, old=True)
     assert old < 0.995          # measured 0.9923 (the notes: 0.984 on their pair)
@@ -333,3 +334,16 @@ def test_random_vehicles_never_come_closer_than_gamma(n, m, seed, steps, swap, d
     gap = closest_lead_approach(run, need)[0]
     assert gap >= 0.0, gap
     assert np.all(run.tracking_error() <= np.array([b.lag for b in bounds]) * (1 + 1e-12))
+
+
+def test_simulate_writes_the_vehicle_metrics(tmp_path, capsys):
+    path = tmp_path / 'lag.yaml'
+    path.write_text(yaml.safe_dump(fig1(vehicle={'velocity_time_constant': 0.25})))
+    assert main(['simulate', str(path), '-o', str(tmp_path / 'run'), '--no-figures']) == 0
+    capsys.readouterr()
+    metrics = json.loads((tmp_path / 'run' / 'metrics.json').read_text())
+    assert metrics['qp_failures'] == 0 and metrics['separation_ok']
+    assert metrics['min_pairwise_distance'] >= 0.05               # measured 0.190
+    assert metrics['tracking_bound'] == pytest.approx([0.075] * 3)
+    assert 0.0 < metrics['max_tracking_error'] <= 0.075
+    assert metrics['closed_loop_cost_exact'] is False

@@ -8,10 +8,11 @@ A member's vehicle (the ``vehicle`` block, SI units) is taken as
 commands replaced every control period h (the hold H = h), applied ℓ after they were
 published (``command_latency``), computed from poses up to a old (``pose_latency``).
 Everything here is in plan units (lengths / length_scale, times / time_scale; the
-conversions are numerics/wire.py's). The bounds, with the equations of
-../shared/safety-notes.md they come from:
+conversions are numerics/wire.py's). The bounds, with the paragraphs of docs/safety.md §6
+(which restates the team's safety notes on lagging vehicles and asynchronous switching)
+they come from:
 
-* **Lead point** (notes §4). p = x + τv moves as p' = v + w + τ(u − v)/τ = u + w: for
+* **Lead point** ("Lead point", eq T). p = x + τv moves as p' = v + w + τ(u − v)/τ = u + w: for
   w = 0 exactly the x' = u the filter assumes. |v| stays ≤ r when |u| ≤ r (v is a
   convex combination of its start and the commands), so the tracking error
   |x − p| = τ|v| ≤ τ r. A disturbance that enters the velocity loop instead,
@@ -20,13 +21,13 @@ conversions are numerics/wire.py's). The bounds, with the equations of
 * **Acceleration.** |v'| = |u − v|/τ ≤ 2r/τ. The vehicle behaves as the declared lag
   only if that is within a_max, so the filter's speed limit is
   **r = min(max_speed, a_max τ / 2)** (absent a_max: max_speed, whose 2r/τ it implies).
-* **Span** (notes §5). A command computed at c from poses measured at c − a takes
+* **Span** (assumptions V3, V4). A command computed at c from poses measured at c − a takes
   effect at c + ℓ and is held until c + ℓ + H: the uncertain span of every position
   the filter holds is **s = a + ℓ + H**.
 * **Drift.** The filter predicts p by the commands alone; with |w| ≤ w_max the true p
   drifts from that prediction by at most **drift = w_max · s** over the span.
 * **Hold.** What the others must allow for this member's lead point over the span:
-  **hold = (r + w_max) · s**; the notes' δ_ij = r_i(a_i + H_i + ℓ_i) + r_j(a_j + H_j + ℓ_j)
+  **hold = (r + w_max) · s**; the bound δ_ij = r_i(a_i + H_i + ℓ_i) + r_j(a_j + H_j + ℓ_j)
   is hold_i + hold_j at w = 0. (The filter uses a tighter split of it: a member knows
   its own commands in flight, docs/safety.md §6.)
 

@@ -372,3 +372,20 @@ def _flow_grid(x0: np.ndarray, v0: np.ndarray, u: np.ndarray, tau: float, s: np.
     if tau > 0.0:
         out = out + tau * (v0 - u)[:, None, :] * -np.expm1(-s / tau)
     return out
+
+
+def vehicle_metrics(run: VehicleRun, gamma: float) -> dict[str, object]:
+    """
+    Return the metrics.json keys of a vehicle flight (docs/interface.md §3, plan units).
+
+    ``max_tracking_error`` max over members and time of |x_i − p_i| = τ_i |v_i| (the lead
+    point is the reference the filter steers; |v| is largest at a breakpoint, since v
+    moves straight between them), ``tracking_bound`` each member's declared or derived
+    bound of it, and ``min_pairwise_distance`` / ``separation_ok`` on the TRUE continuous
+    paths (:func:`closest_approach_exact`), replacing the values of the sampled grid.
+    """
+    closest = closest_approach_exact(run)[0]
+    return {'max_tracking_error': float(np.max(run.tracking_error(), initial=0.0)),
+            'tracking_bound': [float(b.lag) for b in run.bounds],
+            'min_pairwise_distance': float(closest),
+            'separation_ok': bool(closest >= gamma)}
