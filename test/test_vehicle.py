@@ -21,7 +21,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from hypothesis import given, HealthCheck, Phase, settings, strategies as st
+from hypothesis import event, given, HealthCheck, Phase, settings, strategies as st
 import numpy as np
 import pytest
 from scipy.linalg import expm
@@ -347,3 +347,60 @@ def test_simulate_writes_the_vehicle_metrics(tmp_path, capsys):
     assert metrics['tracking_bound'] == pytest.approx([0.075] * 3)
     assert 0.0 < metrics['max_tracking_error'] <= 0.075
     assert metrics['closed_loop_cost_exact'] is False
+
+
+def flight_end(run) -> float:
+    """Return the end of the last command's hold (after it the vehicles get u = 0)."""
+    return max(float(times[-1]) for times in run.times)
+
+
+@pytest.mark.parametrize('declared, holds', [(0.3, True), (0.0, False)])
+def test_head_on_in_a_wind_pushing_them_together(declared, holds):
+    """0.3 m/s of wind the controllers do not know pushes the pair together; lag 0.3 s."""
+    sc = scenario_from_dict(head_on({'velocity_time_constant': 0.3, 'max_disturbance': declared},
+                                    r=1.0))
+    h = sc.horizon.dt
+    w = 0.3                                       # 0.3 m/s = 0.3 plan units per unit plan time
+    run = simulate_vehicles(make_plan(sc), phase=np.array([0.0, 0.5 * h]),
+                            winds=np.array([[w, 0.0], [-w, 0.0]]))
+    closest = closest_approach_exact(run, until=flight_end(run))[0] / sc.min_separation
+    if holds:
+        assert run.filter_log is not None and run.filter_log.counts().qp_failures == 0
+        assert closest >= 1.0                     # measured 1.93
+    else:
+        assert closest < 0.5                      # they are pushed into each other
+
+
+@settings(max_examples=10, deadline=None, derandomize=True,
+          phases=[Phase.explicit, Phase.reuse, Phase.generate],
+          suppress_health_check=[HealthCheck.too_slow])
+@given(n=st.sampled_from([2, 3]), m=st.integers(2, 8), seed=st.integers(0, 2 ** 32 - 1),
+       steps=st.sampled_from([80, 250]), swap=st.booleans(), data=st.data())
+def test_random_vehicles_in_a_declared_wind(n, m, seed, steps, swap, data):
+    """
+    A constant unknown wind per member within the declared max_disturbance (≤ 0.3 m/s).
+
+    The proof covers flights whose QPs were all feasible (a push can make them infeasible,
+    docs/safety.md §6): then lead points keep Γ_ij and members γ until the last hold ends.
+    """
+    rng = np.random.default_rng(seed)
+    taus = data.draw(st.lists(st.floats(0.1, 0.5), min_size=m, max_size=m))
+    latencies = data.draw(st.lists(st.sampled_from([0.0, 0.01, 0.03, 0.05]), min_size=m,
+                                   max_size=m))
+    team = random_team(rng, n, m, taus, latencies, 0.001, steps, swap)
+    w_max = data.draw(st.floats(0.05, 0.3))
+    team['vehicle']['max_disturbance'] = w_max
+    sc = scenario_from_dict(team)
+    h = sc.horizon.dt
+    winds = rng.normal(size=(m, n))
+    winds *= w_max * rng.uniform(0.5, 1.0, (m, 1)) / np.linalg.norm(winds, axis=1, keepdims=True)
+    phase = (np.arange(m) % 2) * 0.5 * h if swap else rng.uniform(0.0, 1.0, m) * h
+    run = simulate_vehicles(make_plan(sc), phase=phase, winds=winds)
+    assert run.filter_log is not None
+    if run.filter_log.counts().qp_failures:
+        event('a QP infeasible under the push (braked, counted)')
+        return
+    rho = np.array([b.rho for b in team_bounds(sc)])
+    need = sc.min_separation + rho[:, None] + rho[None, :]
+    assert closest_lead_approach(run, need)[0] >= 0.0
+    assert closest_approach_exact(run, until=flight_end(run))[0] >= sc.min_separation

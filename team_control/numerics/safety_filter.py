@@ -92,6 +92,10 @@ CONTAINMENT_LEVEL = 1.0 - 1e-7
 the solvers' tolerances, so the flown level stays ≤ 1)."""
 SEPARATION_ROOM = 1e-9
 """The filter keeps pairs γ (1 + 1e-9) apart: room for rounding, so flown distances stay ≥ γ."""
+LEAD_ROOM = 1e-7
+"""The lead-point rows (§6) keep pairs Γ (1 + 1e-7) apart: room for rows with b < 0 (a
+declared disturbance), which the final scaling cannot restore and which therefore only
+hold to 1e-7 of their terms (:meth:`SafetyFilter._robust_scale`)."""
 SPEED_ROOM = 1e-12
 """The final scaling aims at |u| ≤ r (1 − 1e-12): rounding never takes a command past r."""
 PRIMAL_TOL = 1e-12
@@ -760,17 +764,18 @@ class SafetyFilter:
             return u
         speed = math.sqrt(float(u @ u))
         lhs = A @ u + c * speed
+        if _count(b < 0.0):
+            # a disturbance left rows with b < 0 (§6): they do not contain 0, so scaling
+            # towards 0 cannot restore them; every row must hold as solved, within
+            # 1e-7 of the row's terms (the solvers' tolerance on them), far inside the
+            # Γ·1e-7 of LEAD_ROOM
+            terms = np.abs(b) + (np.sqrt((A * A).sum(axis=1)) + c) * speed
+            slack = TOLERANCE * np.maximum(1.0, np.abs(b)) + 1e-7 * terms
+            return u if not _count(lhs > b + slack) else None
         over = lhs > b
         if _count(over):
-            # only rows with b ≥ 0 contain 0 (a disturbance can leave b < 0, §6): those
-            # must hold as solved, to 1e-9 relative
-            scalable = over & (b >= 0.0)
-            if _count(scalable):
-                u = u * (float(np.min(b[scalable] / lhs[scalable])) * (1.0 - SPEED_ROOM))
-                lhs = A @ u + c * math.sqrt(float(u @ u))
-            if _count(b < 0.0):
-                return u if not _count(lhs > b + np.where(b < 0.0, 1e-9 * np.abs(b), 0.0)) \
-                    else None
+            u = u * (float(np.min(b[over] / lhs[over])) * (1.0 - SPEED_ROOM))
+            lhs = A @ u + c * math.sqrt(float(u @ u))
         return u if not _count(lhs > b) else None
 
     def _into_star(self, u: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray | None:
@@ -928,7 +933,7 @@ class SafetyFilter:
         d = P[self.index] - P[others]
         dist = np.sqrt((d * d).sum(axis=1))
         delta = np.asarray(delta, dtype=float)[others]
-        room = np.asarray(need, dtype=float)[others] * (1.0 + SEPARATION_ROOM)
+        room = np.asarray(need, dtype=float)[others] * (1.0 + LEAD_ROOM)
         low = np.maximum(dist - delta - own_reach, 0.0)
         b = self._half_rate * np.maximum(low * low - room * room, 0.0)
         if push:

@@ -17,6 +17,8 @@ predicts its own lead point at the instant its command takes effect, c_ik + ℓ_
 command and the filter's command (:meth:`SafetyFilter.lead_command`) from those lead
 points. The command is applied from c_ik + ℓ_i until the next one (H = h); before the
 first one and after the last one's hold the command is 0 (the vehicle brakes, p stops).
+A constant wind per member the controllers do not know (``winds``, x' = v + w) can be
+added: the flow then gains w·s.
 
 :func:`closest_approach_exact` returns the minimum distance of every pair on these TRUE
 continuous paths (not only at samples), to 1e-12 of the time: sampled on every interval
@@ -54,21 +56,23 @@ def phases(scenario: Scenario) -> np.ndarray:
                      for name in scenario.names])
 
 
-def flow(x0: np.ndarray, v0: np.ndarray, u: np.ndarray, tau: float, s: float | np.ndarray
-         ) -> tuple[np.ndarray, np.ndarray]:
+def flow(x0: np.ndarray, v0: np.ndarray, u: np.ndarray, tau: float, s: float | np.ndarray,
+         wind: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """
     Return (x, v) after holding ``u`` for ``s`` from (x0, v0): the exact first-order lag.
 
     ``s`` a number or an array (S,) (then the results have a leading axis S); τ = 0 is
-    x' = u (v = u at once).
+    x' = u (v = u at once). ``wind`` a constant w of x' = v + w (None: 0).
     """
     s_arr = np.asarray(s, dtype=float)
     grow = s_arr[..., None] if s_arr.ndim else s_arr
+    drift = 0.0 if wind is None else grow * wind
     if tau <= 0.0:
-        return x0 + grow * u, np.broadcast_to(u, np.shape(x0 + grow * u)).copy()
+        x = x0 + grow * u + drift
+        return x, np.broadcast_to(u, np.shape(x)).copy()
     e = np.exp(-grow / tau)
     one_minus = -np.expm1(-grow / tau)
-    return x0 + grow * u + tau * (v0 - u) * one_minus, u + (v0 - u) * e
+    return x0 + grow * u + tau * (v0 - u) * one_minus + drift, u + (v0 - u) * e
 
 
 @dataclass
@@ -79,6 +83,7 @@ class _Member:
     times: list[float]
     commands: list[np.ndarray]
     states: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)
+    wind: np.ndarray | None = None
 
     def state(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Return (x, v) at time t (every command in effect before t must be known)."""
@@ -89,7 +94,7 @@ class _Member:
         x0, v0 = self.states[k]
         if t == self.times[k]:
             return x0, v0
-        x, v = flow(x0, v0, self.commands[k], self.tau, t - self.times[k])
+        x, v = flow(x0, v0, self.commands[k], self.tau, t - self.times[k], self.wind)
         return x, v
 
     def _fill(self, k: int) -> None:
@@ -98,7 +103,7 @@ class _Member:
             j = len(self.states) - 1
             x0, v0 = self.states[j]
             self.states.append(flow(x0, v0, self.commands[j], self.tau,
-                                    self.times[j + 1] - self.times[j]))
+                                    self.times[j + 1] - self.times[j], self.wind))
 
     def travel(self, start: float, end: float) -> np.ndarray:
         """Return ∫ u over [start, end] of the known commands (the lead point's own motion)."""
@@ -133,13 +138,15 @@ class VehicleRun:
     trajectory: Trajectory
     filter_log: FilterLog | None
     bounds: tuple[MemberBound, ...]
+    winds: np.ndarray
+    """(m, n) the constant unknown wind of each member's x' = v + w (zeros: none)."""
 
     def state(self, i: int, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Return member i's true (x, v) at time ``t``."""
         times = self.times[i]
         k = max(int(np.searchsorted(times, t, side='right')) - 1, 0)
         return flow(self.positions[i][k], self.velocities[i][k], self.commands[i][k],
-                    float(self.taus[i]), max(t - float(times[k]), 0.0))
+                    float(self.taus[i]), max(t - float(times[k]), 0.0), self.winds[i])
 
     def tracking_error(self) -> np.ndarray:
         """Return max over the breakpoints of |x_i − p_i| = τ_i |v_i| per member (m,)."""
@@ -148,7 +155,7 @@ class VehicleRun:
 
 
 def simulate_vehicles(plan: Plan, phase: np.ndarray | None = None, filtered: bool = True,
-                      old_filter: bool = False) -> VehicleRun:
+                      old_filter: bool = False, winds: np.ndarray | None = None) -> VehicleRun:
     """
     Fly a plan's team as its vehicles (module docstring) with every member's filter.
 
@@ -156,6 +163,8 @@ def simulate_vehicles(plan: Plan, phase: np.ndarray | None = None, filtered: boo
     ``old_filter`` True uses the filter of docs/safety.md §2 on measured positions with
     the pose ages declared (:meth:`SafetyFilter.command` with one age per member) — the
     kinematic realtime filter, kept to show what asynchronous switching does to it.
+    ``winds`` (m, n): a constant wind per member the controllers do not know,
+    x' = v + w [plan units per unit plan time] (None: none).
     """
     sc = plan.scenario
     gains = plan.gains
@@ -167,13 +176,15 @@ def simulate_vehicles(plan: Plan, phase: np.ndarray | None = None, filtered: boo
     taus = np.array([b.tau for b in bounds])
     ages = np.array([b.pose_age for b in bounds])
     latency = np.array([b.latency for b in bounds])
+    winds = np.zeros((m, n)) if winds is None else np.asarray(winds, dtype=float).reshape(m, n)
     members = []
     for i in range(m):
         effect = [t0 + float(phase[i]) + k * h + float(latency[i]) for k in range(gains.steps)]
         times = [t0] + effect + [effect[-1] + h]
         members.append(_Member(tau=float(taus[i]), times=times,
                                commands=[np.zeros(n) for _ in times],
-                               states=[(np.array(sc.starts[i], dtype=float), np.zeros(n))]))
+                               states=[(np.array(sc.starts[i], dtype=float), np.zeros(n))],
+                               wind=winds[i] if np.any(winds[i]) else None))
     filters, tubes, need, delta = None, None, None, None
     log = FilterLog.empty(gains.steps, m) if filtered else None
     if filtered:
@@ -228,7 +239,8 @@ def simulate_vehicles(plan: Plan, phase: np.ndarray | None = None, filtered: boo
                       commands=tuple(np.array(mb.commands) for mb in members),
                       positions=tuple(np.array([s[0] for s in mb.states]) for mb in members),
                       velocities=tuple(np.array([s[1] for s in mb.states]) for mb in members),
-                      taus=taus, trajectory=trajectory, filter_log=log, bounds=bounds)
+                      taus=taus, trajectory=trajectory, filter_log=log, bounds=bounds,
+                      winds=winds)
 
 
 def member_tube(tube: Tube, effect: np.ndarray, h: float, rho: float
@@ -282,22 +294,27 @@ def closest_approach_exact(run: VehicleRun, until: float | None = None
         k = np.clip(np.searchsorted(times, starts, side='right') - 1, 0, len(times) - 1)
         s = starts - times[k]
         x, v = _flow_many(run.positions[i][k], run.velocities[i][k], run.commands[i][k],
-                          float(run.taus[i]), s)
+                          float(run.taus[i]), s, run.winds[i])
         pos.append(x)
         vel.append(v)
         cmd.append(run.commands[i][k])
     ts = starts[:, None] + lengths[:, None] * frac[None, :]     # (E, S+1)
     for i in range(m):
-        xi = _flow_grid(pos[i], vel[i], cmd[i], float(run.taus[i]), ts - starts[:, None])
-        speed_i = np.maximum(np.linalg.norm(vel[i], axis=1), np.linalg.norm(cmd[i], axis=1))
+        wi = run.winds[i]
+        xi = _flow_grid(pos[i], vel[i], cmd[i], float(run.taus[i]), ts - starts[:, None], wi)
+        speed_i = (np.maximum(np.linalg.norm(vel[i], axis=1), np.linalg.norm(cmd[i], axis=1))
+                   + float(np.linalg.norm(wi)))
         for j in range(i + 1, m):
-            xj = _flow_grid(pos[j], vel[j], cmd[j], float(run.taus[j]), ts - starts[:, None])
+            wj = run.winds[j]
+            xj = _flow_grid(pos[j], vel[j], cmd[j], float(run.taus[j]), ts - starts[:, None],
+                            wj)
             dist = np.linalg.norm(xi - xj, axis=-1)                    # (E, S+1)
             e, s = np.unravel_index(int(np.argmin(dist)), dist.shape)
             if dist[e, s] < best[0]:
                 best = (float(dist[e, s]), i, j, float(ts[e, s]))
-            speed = speed_i + np.maximum(np.linalg.norm(vel[j], axis=1),
-                                         np.linalg.norm(cmd[j], axis=1))
+            speed = (speed_i + np.maximum(np.linalg.norm(vel[j], axis=1),
+                                          np.linalg.norm(cmd[j], axis=1))
+                     + float(np.linalg.norm(wj)))
             bound = (0.5 * (dist[:, :-1] + dist[:, 1:])
                      - 0.5 * (lengths / samples * speed)[:, None])
             for e, s in zip(*np.nonzero(bound < best[0])):
@@ -306,8 +323,10 @@ def closest_approach_exact(run: VehicleRun, until: float | None = None
                     continue
 
                 def gap(t: float, e: int = int(e), i: int = i, j: int = j) -> float:
-                    a = flow(pos[i][e], vel[i][e], cmd[i][e], float(run.taus[i]), t)[0]
-                    b = flow(pos[j][e], vel[j][e], cmd[j][e], float(run.taus[j]), t)[0]
+                    a = flow(pos[i][e], vel[i][e], cmd[i][e], float(run.taus[i]), t,
+                             run.winds[i])[0]
+                    b = flow(pos[j][e], vel[j][e], cmd[j][e], float(run.taus[j]), t,
+                             run.winds[j])[0]
                     return float(np.linalg.norm(a - b))
                 found = minimize_scalar(gap, bounds=(lo, hi), method='bounded',
                                         options={'xatol': 1e-12 * max(lengths[e], 1e-300)})
@@ -336,9 +355,9 @@ def closest_lead_approach(run: VehicleRun, need: np.ndarray) -> tuple[float, int
         times = run.times[i]
         k = np.clip(np.searchsorted(times, starts, side='right') - 1, 0, len(times) - 1)
         x, v = _flow_many(run.positions[i][k], run.velocities[i][k], run.commands[i][k],
-                          float(run.taus[i]), starts - times[k])
+                          float(run.taus[i]), starts - times[k], run.winds[i])
         lead.append(x + float(run.taus[i]) * v)
-        cmd.append(run.commands[i][k])
+        cmd.append(run.commands[i][k] + run.winds[i])     # p' = u + w
     best = (math.inf, 0, 1, t0)
     for i in range(m):
         for j in range(i + 1, m):
@@ -354,21 +373,22 @@ def closest_lead_approach(run: VehicleRun, need: np.ndarray) -> tuple[float, int
     return best
 
 
-def _flow_many(x0: np.ndarray, v0: np.ndarray, u: np.ndarray, tau: float, s: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`flow` row by row: x0, v0, u (E, n), s (E,)."""
+def _flow_many(x0: np.ndarray, v0: np.ndarray, u: np.ndarray, tau: float, s: np.ndarray,
+               wind: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`flow` row by row: x0, v0, u (E, n), s (E,), one wind (n,)."""
     s = s[:, None]
     if tau <= 0.0:
-        return x0 + s * u, u.copy()
+        return x0 + s * u + s * wind, u.copy()
     one_minus = -np.expm1(-s / tau)
-    return x0 + s * u + tau * (v0 - u) * one_minus, u + (v0 - u) * np.exp(-s / tau)
+    return (x0 + s * u + tau * (v0 - u) * one_minus + s * wind,
+            u + (v0 - u) * np.exp(-s / tau))
 
 
-def _flow_grid(x0: np.ndarray, v0: np.ndarray, u: np.ndarray, tau: float, s: np.ndarray
-               ) -> np.ndarray:
+def _flow_grid(x0: np.ndarray, v0: np.ndarray, u: np.ndarray, tau: float, s: np.ndarray,
+               wind: np.ndarray) -> np.ndarray:
     """Positions of :func:`flow` for x0, v0, u (E, n) at offsets s (E, S): (E, S, n)."""
     s = s[:, :, None]
-    out: np.ndarray = x0[:, None, :] + s * u[:, None, :]
+    out: np.ndarray = x0[:, None, :] + s * (u[:, None, :] + wind)
     if tau > 0.0:
         out = out + tau * (v0 - u)[:, None, :] * -np.expm1(-s / tau)
     return out
