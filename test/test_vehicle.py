@@ -27,7 +27,7 @@ import pytest
 from scipy.linalg import expm
 
 from team_control.cli import main
-from team_control.errors import ScenarioError
+from team_control.errors import BadInput, ScenarioError
 from team_control.numerics.closed_loop import simulate_plan
 from team_control.numerics.plan import make_plan
 from team_control.numerics.vehicle_bound import member_bound, team_bounds
@@ -404,3 +404,34 @@ def test_random_vehicles_in_a_declared_wind(n, m, seed, steps, swap, data):
     need = sc.min_separation + rho[:, None] + rho[None, :]
     assert closest_lead_approach(run, need)[0] >= 0.0
     assert closest_approach_exact(run, until=flight_end(run))[0] >= sc.min_separation
+
+
+def test_a_tube_too_tight_for_the_lagging_team_is_exit_2_with_the_numbers(tmp_path, capsys):
+    """Starts far apart, a tube shrinking to radius 0.25: 4 points fit, lagging vehicles not."""
+    data = head_on(None, r=3.0)
+    data['members'] = [{'name': f'uav{i + 1}', 'start': start, 'target': [0.0, 0.0], 'beta': 1.0}
+                       for i, start in enumerate([[0.5, 0.0], [-0.5, 0.0], [0.0, 0.5],
+                                                  [0.0, -0.5]])]
+    data['kappa'] = np.zeros((4, 4)).tolist()
+    data['ellipsoid']['knots'][0]['shape'] = [[1.0, 0.0], [0.0, 1.0]]
+    data['ellipsoid']['knots'][1]['shape'] = [[0.0625, 0.0], [0.0, 0.0625]]
+    path = tmp_path / 'kinematic.yaml'
+    path.write_text(yaml.safe_dump(data))
+    assert main(['plan', str(path)]) == 0
+    capsys.readouterr()
+    data['vehicle'] = {'velocity_time_constant': 0.5}          # lag = 0.05 · 3 = 0.15
+    path.write_text(yaml.safe_dump(data))
+    assert main(['plan', str(path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert ('min_separation: 4 members at mutual distance 0.4 (gamma 0.1 + 2 x vehicle rho '
+            '0.15, in the tube shrunk by 0.15) do not fit in the tube at t = 1') in err
+
+
+def test_simulate_refuses_a_vehicle_block_with_another_backend():
+    data = fig1(vehicle={'velocity_time_constant': 0.2})
+    data['flight'] = {'backend': 'mujoco'}
+    plan = make_plan(scenario_from_dict(data))
+    with pytest.raises(BadInput, match='^vehicle: simulate flies a vehicle block with '
+                                       'flight.backend kinematic'):
+        simulate_plan(plan)
