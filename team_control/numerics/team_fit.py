@@ -873,7 +873,8 @@ def team_fit(plan_or_scenario: _PlanLike | Scenario, tube: Tube | None = None) -
     safety = scenario.safety
     barrier = safety.filter == 'barrier'
     grid = scenario.horizon.grid
-    if scenario.kinematic_vehicles:
+    if scenario.kinematic_vehicles or not barrier:
+        # (the vehicle bounds are the filter's: without one the checks are the plain ones)
         reach = _reach_check(scenario, required_speed(tube, grid), barrier)
         necessary, sufficient = _packing_checks(scenario, tube, grid, barrier)
         apart, inside = _start_checks(scenario, tube, barrier)

@@ -134,9 +134,11 @@ def bound_lines(scenario: Scenario) -> list[str]:
     if scenario.kinematic_vehicles:
         return []
     L = scenario.flight.length_scale
-    lines = ["vehicles (v' = (u - v)/tau, x' = v + w; docs/safety.md §6): the filter keeps "
-             'lead points p = x + tau v gamma + rho_i + rho_j apart, inside the tube shrunk '
-             'by rho_i; bound = rho + hold (what pose age, latency and hold can add):']
+    what = ('the filter keeps lead points p = x + tau v gamma + rho_i + rho_j apart, inside '
+            'the tube shrunk by rho_i' if scenario.safety.enabled else
+            'no safety filter: the bounds are not enforced')
+    lines = [f"vehicles (v' = (u - v)/tau, x' = v + w; docs/safety.md §6): {what}; "
+             'bound = rho + hold (what pose age, latency and hold can add):']
     for name, b in zip(scenario.names, team_bounds(scenario)):
         source = 'measured' if b.measured else 'tau (r + w)'
         bound_m = float(to_metres(np.array(b.bound), L))

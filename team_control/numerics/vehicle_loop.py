@@ -401,11 +401,13 @@ def vehicle_metrics(run: VehicleRun, gamma: float) -> dict[str, object]:
     ``max_tracking_error`` max over members and time of |x_i − p_i| = τ_i |v_i| (the lead
     point is the reference the filter steers; |v| is largest at a breakpoint, since v
     moves straight between them), ``tracking_bound`` each member's declared or derived
-    bound of it, and ``min_pairwise_distance`` / ``separation_ok`` on the TRUE continuous
-    paths (:func:`closest_approach_exact`), replacing the values of the sampled grid.
+    bound of it (None without a speed limit), and ``min_pairwise_distance`` /
+    ``separation_ok`` on the TRUE continuous paths (:func:`closest_approach_exact`),
+    replacing the values of the sampled grid.
     """
     closest = closest_approach_exact(run)[0]
     return {'max_tracking_error': float(np.max(run.tracking_error(), initial=0.0)),
-            'tracking_bound': [float(b.lag) for b in run.bounds],
+            'tracking_bound': [float(b.lag) if math.isfinite(b.lag) else None
+                               for b in run.bounds],
             'min_pairwise_distance': float(closest),
             'separation_ok': bool(closest >= gamma)}
