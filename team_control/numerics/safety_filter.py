@@ -363,6 +363,8 @@ class SafetyFilter:
         self._right_hand = settings.deadlock == 'right_hand'
         self._robust: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         """The robust pair rows (A, b, c) of the step being solved with aged positions."""
+        self._lead = False
+        """Whether the step being solved has lead-point rows (§6)."""
 
     # constraints ----------------------------------------------------------------------
 
@@ -776,6 +778,11 @@ class SafetyFilter:
         if _count(over):
             u = u * (float(np.min(b[over] / lhs[over])) * (1.0 - SPEED_ROOM))
             lhs = A @ u + c * math.sqrt(float(u @ u))
+        if self._lead and _count(lhs > b):
+            # lead-point rows: a b ~1e-12 next to terms ~1e-5 leaves the scaled row a few
+            # 1e-22 over by rounding alone; 1e-12 of the terms is far inside LEAD_ROOM
+            terms = np.abs(b) + (np.sqrt((A * A).sum(axis=1)) + c) * math.sqrt(float(u @ u))
+            return u if not _count(lhs > b + 1e-12 * terms) else None
         return u if not _count(lhs > b) else None
 
     def _into_star(self, u: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray | None:
@@ -956,7 +963,11 @@ class SafetyFilter:
         """
         P = np.asarray(P, dtype=float).reshape(self._m, -1)
         rows = self.lead_rows(P, float(h), need, delta, float(own_reach), float(push))
-        return self._robust_command(P, np.asarray(u_lq, dtype=float), float(h), tube, rows)
+        self._lead = True
+        try:
+            return self._robust_command(P, np.asarray(u_lq, dtype=float), float(h), tube, rows)
+        finally:
+            self._lead = False
 
     def _aged_command(self, X: np.ndarray, u_lq: np.ndarray, h: float, tube: TubeStep | None,
                       age: float | np.ndarray) -> FilterResult:
