@@ -54,6 +54,15 @@ not: test/test_safety_flight.py keeps its two counterexamples.) The rows are
 second-order cones containing u = 0: cut like the ball, a cone in clarabel, scaled like
 the rest. The guarantee assumes each command is held at most h/α (α = 1: one step).
 
+**Vehicles** (docs/safety.md §6). For vehicles that lag (v' = (u − v)/τ), wait (pose
+age, command latency) and switch on their own clocks, :meth:`SafetyFilter.lead_command`
+filters the lead point p = x + τv, which moves as p' = u: robust rows
+(:meth:`SafetyFilter.lead_rows`) with pair distance Γ_ij = γ + ρ_i + ρ_j and an
+uncertainty δ_ij that covers the others' motion since their poses, the latency and the
+hold until the next command, so that each member's half holds at every instant of its own
+hold, whenever the other switches. Its fallback u = 0 stops the lead point: the braking
+the proof assumes.
+
 **Cost** (bench/safety.py). On arrays of 2–3 entries every numpy call costs about a
 µs, so the filter computes every number that reaches the answer (the cuts, the QP data,
 the final scaling) with the same numpy expressions as the plain implementation, or, for
