@@ -83,6 +83,15 @@ def test_block_and_member_override_merge_key_by_key():
     assert not sc.kinematic_vehicles
 
 
+def test_a_member_block_alone_leaves_the_others_kinematic():
+    data = fig1()
+    data['members'][0]['vehicle'] = {'command_latency': 0.02}
+    sc = scenario_from_dict(data)
+    assert sc.vehicle is None
+    assert sc.vehicles == (Vehicle(command_latency=0.02), Vehicle(), Vehicle())
+    assert not sc.kinematic_vehicles
+
+
 def test_no_block_is_kinematic():
     sc = scenario_from_dict(fig1())
     assert sc.vehicle is None and sc.kinematic_vehicles
