@@ -65,6 +65,8 @@ def _make_plan(scenario, method: str | None):
 
 def _summary(plan, elapsed: float, fit=None) -> list[str]:
     """Human-readable plan summary lines (with the team-fit checks when ``fit`` is given)."""
+    from team_control.numerics.vehicle_bound import bound_lines
+
     sc = plan.scenario
     hz = sc.horizon
     lines = [
@@ -73,6 +75,7 @@ def _summary(plan, elapsed: float, fit=None) -> list[str]:
         f'method {plan.method}',
         *(sc.dynamics.lines() if getattr(sc, 'dynamics', None) is not None else ()),
         *(sc.wind.lines() if getattr(sc, 'wind', None) is not None else ()),
+        *bound_lines(sc),
         f'tube ({sc.ellipsoid.mode}):',
         *plan.tube_report.lines(),
         f'team gains: well-posed (every stage matrix G_k positive definite, {hz.steps} steps)'
@@ -124,8 +127,15 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     scenario = plan.scenario
     run = simulate_plan(plan)
     trajectory, log = run.trajectory, run.filter_log
+    inexact = None if run.vehicles is None else (
+        'vehicles: J of the commands on the plan grid, each applied later and lagged')
     metrics = run_metrics(trajectory, plan.tube, scenario, plan.predicted_cost, plan.method,
-                          plan.plan_id, log.counts() if log is not None else None)
+                          plan.plan_id, log.counts() if log is not None else None,
+                          cost_inexact=inexact)
+    if run.vehicles is not None:
+        from team_control.numerics.vehicle_loop import vehicle_metrics
+
+        metrics.update(vehicle_metrics(run.vehicles, float(scenario.min_separation)))
     out = Path(args.output)
     written = write_run(out, scenario, plan.tube, trajectory, metrics, figures=not args.no_figures,
                         filter_active=log.active if log is not None else None)

@@ -54,6 +54,15 @@ not: test/test_safety_flight.py keeps its two counterexamples.) The rows are
 second-order cones containing u = 0: cut like the ball, a cone in clarabel, scaled like
 the rest. The guarantee assumes each command is held at most h/α (α = 1: one step).
 
+**Vehicles** (docs/safety.md §6). For vehicles that lag (v' = (u − v)/τ), wait (pose
+age, command latency) and switch on their own clocks, :meth:`SafetyFilter.lead_command`
+filters the lead point p = x + τv, which moves as p' = u: robust rows
+(:meth:`SafetyFilter.lead_rows`) with pair distance Γ_ij = γ + ρ_i + ρ_j and an
+uncertainty δ_ij that covers the others' motion since their poses, the latency and the
+hold until the next command, so that each member's half holds at every instant of its own
+hold, whenever the other switches. Its fallback u = 0 stops the lead point: the braking
+the proof assumes.
+
 **Cost** (bench/safety.py). On arrays of 2–3 entries every numpy call costs about a
 µs, so the filter computes every number that reaches the answer (the cuts, the QP data,
 the final scaling) with the same numpy expressions as the plain implementation, or, for
@@ -92,6 +101,10 @@ CONTAINMENT_LEVEL = 1.0 - 1e-7
 the solvers' tolerances, so the flown level stays ≤ 1)."""
 SEPARATION_ROOM = 1e-9
 """The filter keeps pairs γ (1 + 1e-9) apart: room for rounding, so flown distances stay ≥ γ."""
+LEAD_ROOM = 1e-7
+"""The lead-point rows (§6) keep pairs Γ (1 + 1e-7) apart: room for rows with b < 0 (a
+declared disturbance), which the final scaling cannot restore and which therefore only
+hold to 1e-7 of their terms (:meth:`SafetyFilter._robust_scale`)."""
 SPEED_ROOM = 1e-12
 """The final scaling aims at |u| ≤ r (1 − 1e-12): rounding never takes a command past r."""
 PRIMAL_TOL = 1e-12
@@ -359,6 +372,8 @@ class SafetyFilter:
         self._right_hand = settings.deadlock == 'right_hand'
         self._robust: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         """The robust pair rows (A, b, c) of the step being solved with aged positions."""
+        self._lead = False
+        """Whether the step being solved has lead-point rows (§6)."""
 
     # constraints ----------------------------------------------------------------------
 
@@ -593,9 +608,11 @@ class SafetyFilter:
                 return probe, 1, count
             if cuts:
                 if A_buf is None:
-                    # room for every cut of every round: at most 3 (ball, 2 ellipsoids) each
-                    A_buf = np.empty((k + 3 * MAX_ROUNDS, n))
-                    b_buf = np.empty(k + 3 * MAX_ROUNDS)
+                    # room for every cut of every round: at most 3 (ball, 2 ellipsoids) each,
+                    # and one per robust pair row (an aged or lead-point step)
+                    per_round = 3 + (len(self._robust[1]) if self._robust is not None else 0)
+                    A_buf = np.empty((k + per_round * MAX_ROUNDS, n))
+                    b_buf = np.empty(k + per_round * MAX_ROUNDS)
                     A_buf[:k] = A
                     b_buf[:k] = b
                 for a, c in cuts:
@@ -758,10 +775,23 @@ class SafetyFilter:
             return u
         speed = math.sqrt(float(u @ u))
         lhs = A @ u + c * speed
+        if _count(b < 0.0):
+            # a disturbance left rows with b < 0 (§6): they do not contain 0, so scaling
+            # towards 0 cannot restore them; every row must hold as solved, within
+            # 1e-7 of the row's terms (the solvers' tolerance on them), far inside the
+            # Γ·1e-7 of LEAD_ROOM
+            terms = np.abs(b) + (np.sqrt((A * A).sum(axis=1)) + c) * speed
+            slack = TOLERANCE * np.maximum(1.0, np.abs(b)) + 1e-7 * terms
+            return u if not _count(lhs > b + slack) else None
         over = lhs > b
         if _count(over):
             u = u * (float(np.min(b[over] / lhs[over])) * (1.0 - SPEED_ROOM))
             lhs = A @ u + c * math.sqrt(float(u @ u))
+        if self._lead and _count(lhs > b):
+            # lead-point rows: a b ~1e-12 next to terms ~1e-5 leaves the scaled row a few
+            # 1e-22 over by rounding alone; 1e-12 of the terms is far inside LEAD_ROOM
+            terms = np.abs(b) + (np.sqrt((A * A).sum(axis=1)) + c) * math.sqrt(float(u @ u))
+            return u if not _count(lhs > b + 1e-12 * terms) else None
         return u if not _count(lhs > b) else None
 
     def _into_star(self, u: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray | None:
@@ -894,10 +924,69 @@ class SafetyFilter:
                                 solves=solves)
         return FilterResult(u=u, active=True, relaxed=relaxed, solves=solves)
 
+    def lead_rows(self, P: np.ndarray, h: float, need: np.ndarray, delta: np.ndarray,
+                  own_reach: float, push: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """
+        Return member i's pair halves for lead points (docs/safety.md §6): A u + c|u| ≤ b.
+
+        ``P`` (m, n): row i the member's own lead point predicted at the instant its
+        command takes effect, the others' lead points as last measured. ``need`` (m,) the
+        pair distance Γ_ij = γ + ρ_i + ρ_j; ``delta`` (m,) δ_ij, how far the true
+        p_i − p_j can be from P_i − P_j beside i's own commanded motion at any instant
+        the command is held; ``own_reach`` = r_i·H, that motion; ``push`` w_i, the
+        member's own unknown disturbance. Row j,
+
+            −2h d̂ᵀu + 2h δ|u| ≤ α max(low² − Γ², 0)/2 − 2h w_i (|d̂| + δ + r_i H),
+            low = max(|d̂| − δ − r_i H, 0),
+
+        implies 2h dᵀ(u + w_i) ≥ −α b/2 for the TRUE d(t) = p_i(t) − p_j(t) and
+        b(t) = |d(t)|² − Γ² at every instant of the hold; the two halves add up to
+        h b' ≥ −α b, whatever the instants each member switches at. Returns A, b, c as
+        :meth:`robust_rows` (only the rows that can bind for |u| ≤ r_i).
+        """
+        P = np.asarray(P, dtype=float)
+        others = self.others
+        d = P[self.index] - P[others]
+        dist = np.sqrt((d * d).sum(axis=1))
+        delta = np.asarray(delta, dtype=float)[others]
+        room = np.asarray(need, dtype=float)[others] * (1.0 + LEAD_ROOM)
+        low = np.maximum(dist - delta - own_reach, 0.0)
+        b = self._half_rate * np.maximum(low * low - room * room, 0.0)
+        if push:
+            b = b - 2.0 * h * push * (dist + delta + own_reach)
+        c = 2.0 * h * delta
+        near = (2.0 * h * self.r) * (dist + delta) > b
+        return (-2.0 * h) * d[near], b[near], c[near]
+
+    def lead_command(self, P: np.ndarray, u_lq: np.ndarray, h: float, tube: TubeStep | None,
+                     need: np.ndarray, delta: np.ndarray, own_reach: float, push: float = 0.0
+                     ) -> FilterResult:
+        """
+        Return the admissible command of a lagging, late vehicle's lead point (§6).
+
+        The rows are :meth:`lead_rows`; ``tube`` is checked at the lead point's
+        prediction (the tube shrunk by ρ_i, sampled at the command's own midpoint and
+        end). The fallback of a failed QP is u = 0, which for a lead point is the
+        braking command: p' = u stops p, and x, within τ r of it, brakes towards it
+        along the vehicle's lag (docs/safety.md §6).
+        """
+        P = np.asarray(P, dtype=float).reshape(self._m, -1)
+        rows = self.lead_rows(P, float(h), need, delta, float(own_reach), float(push))
+        self._lead = True
+        try:
+            return self._robust_command(P, np.asarray(u_lq, dtype=float), float(h), tube, rows)
+        finally:
+            self._lead = False
+
     def _aged_command(self, X: np.ndarray, u_lq: np.ndarray, h: float, tube: TubeStep | None,
                       age: float | np.ndarray) -> FilterResult:
         """:meth:`command` for positions up to ``age`` old (robust pair rows)."""
-        A, b, c = self.robust_rows(X, h, age)
+        return self._robust_command(X, u_lq, h, tube, self.robust_rows(X, h, age))
+
+    def _robust_command(self, X: np.ndarray, u_lq: np.ndarray, h: float, tube: TubeStep | None,
+                        rows: tuple[np.ndarray, np.ndarray, np.ndarray]) -> FilterResult:
+        """:meth:`command` with the robust pair rows ``rows`` = (A, b, c): A u + c|u| ≤ b."""
+        A, b, c = rows
         x = X[self.index]
         speed = math.sqrt(float(u_lq @ u_lq))
         if (speed <= self.r and not (len(b) and _count(A @ u_lq + c * speed > b))
