@@ -82,7 +82,7 @@ class UavStandIn(Node):
             self.advance()
 
     def advance(self) -> None:
-        """x += v dt over the wall time since the last advance, each member its velocity."""
+        """Move each member by v dt (its velocity, the wall time since the last advance)."""
         now = time.monotonic()
         dt, self.last = now - self.last, now
         wall = time.time()
