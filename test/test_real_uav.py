@@ -105,7 +105,7 @@ controllers do not run it yet. What is checked: the filter keeps them apart. See
 
 
 def assert_separated(sc, separation: float) -> None:
-    """The stand-ins' true closest approach: at least APART·γ (see APART)."""
+    """Assert the stand-ins' true closest approach is at least APART·γ (see APART)."""
     print(f"min separation on the stand-ins' paths {separation:.4g} (γ = {sc.min_separation})")
     assert separation >= APART * sc.min_separation
 
