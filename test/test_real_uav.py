@@ -60,22 +60,36 @@ to 80 ms old on a loaded machine), 0.593. A team that does not arrive is far abo
 cores.
 """
 
-MIN_COMMANDED = 0.5
+MIN_COMMANDED = 0.8
 """
-Share of the steps each member's commands must cover (stamps S + τ_k, k = 0 … STEPS−1).
+Share of the steps with a pose that each member's commands must cover.
 
-A realtime controller commands the step due: on a starved machine it skips the steps its
-callbacks came too late for. Seen: all 200 idle, 164-166 of 200 with a second test suite on
-the two cores. A controller that stops commanding, or stamps for the wrong steps, covers
-far fewer.
+A realtime controller commands step k when a pose stamped in [S + τ_k, S + τ_k+1) comes
+in (or its tick finds the step due): on a starved machine the stand-ins publish late and
+skip rounds, and then the controllers cannot command those steps either. So the steps
+that count are those in which the stand-ins published (idle: all 200; two test suites on
+two cores: 89 commanded of 200). Seen: every step with a pose commanded, idle and loaded;
+a controller that stops commanding, or stamps for the wrong steps, covers far fewer.
 """
 
 
-RESAMPLE_TOLERANCE = 2 * 3.0 * (1 / 200) / TIME_SCALE
-"""Plan units (0.0075): the bag's poses (50 Hz, the driver's stamps) interpolated at S + τ_k
-against the stand-ins' own 200 Hz paths there. A pose's position may be one integration
-step (5 ms wall) older than its stamp, at up to max_speed 3: two such steps allowed
-(measured 0.0004-0.004). A resampling shifted by one control step is ~0.015 off."""
+def resample_bounds(pose_stamps_ns: list[int], times_s: np.ndarray, speed: float) -> np.ndarray:
+    """
+    Return, per step, how far the bag's resampled pose may be from the stand-ins' path.
+
+    The bag interpolates each member's poses linearly at S + τ_k; the stand-ins' poses are
+    exactly where they were at their stamps (uav_stand_in), and their paths are straight
+    between commands, at speeds up to r = ``speed`` [plan units per unit plan time]. The
+    linear interpolant of such a path over a gap Δt between two poses is off by at most
+    (2r/time_scale)·Δt/4 (the velocity's range inside the ball, times Δt/4). Δt_k is the gap
+    between the poses around S + τ_k, as published: 20 ms on time (0.0075 plan units), more
+    where a loaded machine published late. A resampling shifted by one control step is
+    ~0.015 off where they fly fast.
+    """
+    stamps = np.asarray(sorted(pose_stamps_ns), dtype=float) / 1e9
+    after = np.clip(np.searchsorted(stamps, times_s), 1, len(stamps) - 1)
+    gaps = stamps[after] - stamps[after - 1]
+    return speed * gaps / (2.0 * TIME_SCALE) + 1e-9
 
 
 def terminal_gap(sc, terminal: np.ndarray) -> float:
@@ -185,6 +199,12 @@ def at(t: np.ndarray, x: np.ndarray, when: float) -> np.ndarray:
                      for i in range(x.shape[1])])
 
 
+def posed_steps(pose_stamps_ns: list[int], start_ns: int, period_ns: float) -> set[int]:
+    """Return the steps 0 … STEPS−1 in which the stand-ins published a round of poses."""
+    steps = {int((stamp - start_ns) // period_ns) for stamp in pose_stamps_ns}
+    return {k for k in steps if 0 <= k < STEPS}
+
+
 def commanded_steps(commands, start_ns: int, period_ns: float) -> set[int]:
     """Return the steps 0 … STEPS−1 for which a command stamped S + τ_k arrived."""
     steps = {int(round((stamp - start_ns) / period_ns)) for stamp, _, _ in commands}
@@ -224,6 +244,7 @@ def test_stand_in_team_flies_hovers_and_stops(tmp_path, safety):
         stopped_wall = time.time()
         flight.spin_until(lambda: False, timeout=0.5)
         t, x_m = stand_in.paths()
+        published = stand_in.published()
         statuses = dict(flight.controllers)
     finally:
         cm.__exit__(None, None, None)
@@ -232,8 +253,9 @@ def test_stand_in_team_flies_hovers_and_stops(tmp_path, safety):
     period_ns = TIME_SCALE * sc.horizon.dt * 1e9
     for name in names:
         got = commanded_steps(stand_in.commands(name), start_ns, period_ns)
-        print(f'{name}: commanded on {len(got)}/{STEPS} steps')
-        assert len(got) >= MIN_COMMANDED * STEPS
+        posed = posed_steps(published, start_ns, period_ns)
+        print(f'{name}: commanded on {len(got)}/{STEPS} steps, {len(posed)} with poses')
+        assert len(got & posed) >= MIN_COMMANDED * len(posed) and len(posed) >= STEPS / 4
     x = plan_units(path, x_m)
     assert_arrives(sc, at(t, x, end_wall), safety)
     flying = (t >= start_ns / 1e9) & (t <= stopped_wall)
@@ -384,6 +406,7 @@ def test_fly_external_flies_the_stand_ins(installed, tmp_path):
         status = fly.wait(5)
         t, x_m = stand_in.paths()
         commands = {name: stand_in.commands(name) for name in stand_in.members}
+        published = stand_in.published()
     finally:
         stop_process(fly)
         executor.shutdown(timeout_sec=1.0)
@@ -399,7 +422,9 @@ def test_fly_external_flies_the_stand_ins(installed, tmp_path):
     sc = load_scenario(path)
     period_ns = TIME_SCALE * sc.horizon.dt * 1e9
     for name, got in commands.items():
-        assert len(commanded_steps(got, start_ns, period_ns)) >= MIN_COMMANDED * STEPS
+        posed = posed_steps(published, start_ns, period_ns)
+        assert len(commanded_steps(got, start_ns, period_ns) & posed) >= MIN_COMMANDED * len(posed)
+        assert len(posed) >= STEPS / 4
     x = plan_units(path, x_m)
     assert_arrives(sc, at(t, x, start_ns / 1e9 + FLIGHT_S), 'barrier')
     separation = pairwise_min(x[t >= start_ns / 1e9])
@@ -413,8 +438,12 @@ def test_fly_external_flies_the_stand_ins(installed, tmp_path):
     # every step: the bag's resampled poses are where the stand-ins were at S + τ_k (their
     # own 200 Hz paths; a one-step shift would be ~0.01 off where they fly fast)
     stamps = start_ns / 1e9 + TIME_SCALE * (record.trajectory.t - sc.horizon.t0)
-    gap = max(np.abs(record.trajectory.x[k] - at(t, x, stamps[k])).max()
-              for k in range(len(stamps)))
-    print(f"bag (resampled) vs the stand-ins' own paths: max |Δ| = {gap:.3g}")
-    assert gap <= RESAMPLE_TOLERANCE
-    assert metrics['separation_ok'] and metrics['steps'] == STEPS
+    gaps = np.array([np.abs(record.trajectory.x[k] - at(t, x, stamps[k])).max()
+                     for k in range(len(stamps))])
+    bounds = resample_bounds(published, stamps, float(sc.max_speeds.max()))
+    print(f"bag (resampled) vs the stand-ins' own paths: max |Δ| = {gaps.max():.3g} (bound "
+          f'{bounds[gaps.argmax()]:.3g} there; bounds {bounds.min():.3g}-{bounds.max():.3g})')
+    assert np.all(gaps <= bounds)
+    # the bag's own closest approach (its resampled poses): what assert_separated says
+    assert metrics['min_pairwise_distance'] >= APART * sc.min_separation
+    assert metrics['steps'] == STEPS

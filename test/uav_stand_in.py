@@ -60,6 +60,8 @@ class UavStandIn(Node):
                                               lambda msg, name=name: self.on_cmd(name, msg),
                                               qos_profile_sensor_data)
                      for name in starts]
+        self.pose_stamps: list[int] = []
+        """The stamp [ns; ROS time] of every round of poses published."""
         self.dt = 1.0 / integrate_rate
         self.last = time.monotonic()
         self.create_timer(self.dt, self.integrate)
@@ -94,7 +96,9 @@ class UavStandIn(Node):
         """Publish every member's pose (but a silenced one's), stamped with the ROS clock."""
         with self.lock:
             self.advance()
-            stamp = self.get_clock().now().to_msg()
+            now = self.get_clock().now()
+            stamp = now.to_msg()
+            self.pose_stamps.append(now.nanoseconds)
             members = [(m.name, m.position.copy(), m.silent) for m in self.members.values()]
         for name, x, silent in members:
             if silent:
@@ -119,6 +123,11 @@ class UavStandIn(Node):
             t = np.array([self.members[names[0]].path[j][0] for j in range(count)])
             x = np.array([[self.members[n].path[j][1] for n in names] for j in range(count)])
         return t, x
+
+    def published(self) -> list[int]:
+        """Return the stamps [ns] of the rounds of poses published so far."""
+        with self.lock:
+            return list(self.pose_stamps)
 
     def commands(self, name: str) -> list[tuple[int, float, np.ndarray]]:
         """Return a copy of the commands ``name`` received."""
