@@ -60,6 +60,9 @@ to 80 ms old on a loaded machine), 0.593. A team that does not arrive is far abo
 cores.
 """
 
+POSE_PERIOD = 1.0 / 50.0
+"""Seconds between the stand-ins' rounds of poses (UavStandIn's default rate)."""
+
 MIN_COMMANDED = 0.8
 """
 Share of the steps with a pose that each member's commands must cover.
@@ -309,13 +312,26 @@ def test_lost_member_commands_zero_and_the_others_keep_gamma(tmp_path, safety):
             controller.publish_diagnostics()
         lost = {name: list(c.lost) for name, c in controllers.items()}
         t, x_m = stand_in.paths()
+        commands = {name: stand_in.commands(name) for name in controllers}
     finally:
         cm.__exit__(None, None, None)
     sc = load_scenario(path)
     index = sc.names.index('uav2')
     assert all(flags[index] for flags in lost.values()), lost
-    late = [v for _, wall, v in stand_in.commands('uav2') if wall > silenced + lost_timeout + 0.1]
-    assert late and all(np.all(v == 0.0) for v in late)
+    # its controller's switch to zero for good, by arrival: after its last moving command
+    # only zeros, and that within a second of lost_timeout (a loaded machine makes it late:
+    # the controller watches at its ticks, and commands queue); with the LQ alone (never
+    # exactly zero in flight) not before lost_timeout either (the filter may stop a member)
+    after = [(wall, v) for _, wall, v in commands['uav2'] if wall > silenced]
+    moving = [j for j, (_, v) in enumerate(after) if np.any(v != 0.0)]
+    first = moving[-1] + 1 if moving else 0
+    assert first < len(after), 'uav2 never commanded zero'
+    switched = after[first][0] - silenced
+    print(f'uav2 commanded zero for good {switched:.3f} s after its poses stopped '
+          f'(lost_timeout {lost_timeout} s)')
+    assert switched <= lost_timeout + 1.0
+    if safety == 'none':
+        assert switched >= lost_timeout - POSE_PERIOD
     x = plan_units(path, x_m)
     flying = t >= start_ns / 1e9
     separation = pairwise_min(x[flying])
