@@ -28,7 +28,7 @@ from team_control.numerics.plan import make_plan
 from team_control.ros import topics
 from team_control.scenario_loader import load_scenario
 from team_control.testing import team_flight
-from uav_stand_in import UavStandIn
+from uav_stand_in import POSE_RATE, UavStandIn
 
 pytestmark = pytest.mark.ros
 
@@ -60,7 +60,7 @@ to 80 ms old on a loaded machine), 0.593. A team that does not arrive is far abo
 cores.
 """
 
-POSE_PERIOD = 1.0 / 50.0
+POSE_PERIOD = 1.0 / POSE_RATE
 """Seconds between the stand-ins' rounds of poses (UavStandIn's default rate)."""
 
 MIN_COMMANDED = 0.8

@@ -28,6 +28,9 @@ import numpy as np
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 
+POSE_RATE = 50.0
+"""Rounds of poses a second, by default [Hz]."""
+
 
 @dataclass
 class Member:
@@ -47,7 +50,7 @@ class UavStandIn(Node):
     """The stand-in team (see the module docstring)."""
 
     def __init__(self, starts: dict[str, np.ndarray], frame: str = 'world',
-                 pose_rate: float = 50.0, integrate_rate: float = 200.0, **kwargs) -> None:
+                 pose_rate: float = POSE_RATE, integrate_rate: float = 200.0, **kwargs) -> None:
         """Start members at ``starts`` (name → position [m], 3-vector)."""
         super().__init__('uav_stand_in', **kwargs)
         self.frame = frame

@@ -20,7 +20,7 @@ import numpy as np
 from team_control.contract import cdr
 from team_control.contract.names import WORLD_FRAME
 from team_control.contract.plan_info import PlanInfo
-from team_control.numerics.wire import from_metres, from_speed, to_metres, to_speed, Wire
+from team_control.numerics.wire import from_metres, from_speed, to_metres, to_speed
 from team_control.scenario import Scenario
 
 
@@ -58,11 +58,6 @@ class Units:
         return cls(t0=hz.t0, dt=hz.dt, steps=hz.steps, time_scale=flight.time_scale,
                    length_scale=flight.length_scale, altitude=flight.altitude,
                    n=scenario.dimension)
-
-    @property
-    def wire(self) -> Wire:
-        """Return the round trips of these scales (numerics/wire.py)."""
-        return Wire(self.length_scale, self.time_scale)
 
     @property
     def period_ns(self) -> int:

@@ -4,7 +4,7 @@ What a flight's messages do to positions and commands: plan units → SI → pla
 A pose carries x · length_scale metres and a command u · (length_scale / time_scale)
 m/s (docs/interface.md §4); the receiver divides back. In floating point neither round
 trip is the identity: x · 10 / 10 differs from x in the last bit for about one value in
-six, and the safety filter is not smooth (an active set), so a last-bit difference in a
+ten, and the safety filter is not smooth (an active set), so a last-bit difference in a
 position can become a 1e-9 difference in a command, which a BLAS kernel can move either
 way. These functions are the only place the conversions are written: the nodes use them
 (contract/units.py) and so does the offline closed loop (numerics/closed_loop.py, through
