@@ -38,10 +38,11 @@ import zlib
 import numpy as np
 from scipy.optimize import minimize_scalar
 
+from team_control.numerics.lead_team import LeadTeam
 from team_control.numerics.safety_filter import (FilterLog, FilterSettings, SafetyFilter,
                                                  steps_of_samples, TubeStep)
 from team_control.numerics.trajectory import Trajectory
-from team_control.numerics.vehicle_bound import MemberBound, shrink_factors, speeds, team_bounds
+from team_control.numerics.vehicle_bound import MemberBound, shrink_factors, team_bounds
 
 if TYPE_CHECKING:
     from team_control.numerics.plan import Plan
@@ -185,30 +186,27 @@ def simulate_vehicles(plan: Plan, phase: np.ndarray | None = None, filtered: boo
                                commands=[np.zeros(n) for _ in times],
                                states=[(np.array(sc.starts[i], dtype=float), np.zeros(n))],
                                wind=winds[i] if np.any(winds[i]) else None))
-    filters, tubes, need, delta = None, None, None, None
+    filters, tubes = None, None
+    lead = LeadTeam.of(bounds, float(sc.min_separation), h)
     log = FilterLog.empty(gains.steps, m) if filtered else None
     if filtered:
-        r = speeds(bounds) if not old_filter else np.asarray(sc.max_speeds, dtype=float)
-        settings = FilterSettings(gamma=float(sc.min_separation), rate=float(sc.safety.rate),
-                                  max_speeds=r, deadlock=sc.safety.deadlock)
+        settings = (lead.settings(float(sc.min_separation), float(sc.safety.rate),
+                                  sc.safety.deadlock) if not old_filter
+                    else FilterSettings.of_scenario(sc))
         filters = [SafetyFilter(i, settings) for i in range(m)]
-        rho = np.array([b.rho for b in bounds]) if not old_filter else np.zeros(m)
+        rho = lead.rho if not old_filter else np.zeros(m)
         tubes = [member_tube(plan.tube, np.array(members[i].times[1:-1]), h, float(rho[i]))
                  for i in range(m)]
-        need = float(sc.min_separation) + rho[:, None] + rho[None, :]
-        delta = np.array([[bounds[i].drift + (r[j] + bounds[j].disturbance)
-                           * (ages[j] + latency[i] + h) for j in range(m)] for i in range(m)])
     member_gains = [gains.member(i) for i in range(m)]
     ticks = sorted((t0 + float(phase[i]) + k * h, i, k)
                    for i in range(m) for k in range(gains.steps))
     computed = np.zeros((gains.steps, m, n))
     for c, i, k in ticks:
-        P = np.empty((m, n))
         X = np.empty((m, n))
+        V = np.empty((m, n))
         for j in range(m):
-            x, v = members[j].state(max(c - float(ages[j]), t0))
-            X[j] = x
-            P[j] = x + taus[j] * v
+            X[j], V[j] = members[j].state(max(c - float(ages[j]), t0))
+        P = lead.lead_points(X, V)
         own = members[i]
         seen = max(c - float(ages[i]), t0)
         if not old_filter:
@@ -216,16 +214,13 @@ def simulate_vehicles(plan: Plan, phase: np.ndarray | None = None, filtered: boo
         state = X if old_filter else P
         lq = member_gains[i].command(k, state.ravel())
         u = lq
-        if filters is not None and tubes is not None and need is not None \
-                and delta is not None and log is not None:
+        if filters is not None and tubes is not None and log is not None:
             start = time.perf_counter()
             tube = TubeStep(tubes[i][0][k], tubes[i][1][k])
             if old_filter:
                 result = filters[i].command(X, lq, h, tube, ages)
             else:
-                result = filters[i].lead_command(P, lq, h, tube, need[i], delta[i],
-                                                 float(filters[i].r) * h,
-                                                 bounds[i].disturbance)
+                result = lead.command(filters[i], P, lq, tube)
             log.record(k, i, result, lq, time.perf_counter() - start)
             u = result.u
         own.commands[k + 1] = np.array(u, dtype=float)
