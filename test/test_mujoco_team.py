@@ -97,6 +97,30 @@ def test_the_attitude_tilts_into_an_acceleration():
     np.testing.assert_allclose(np.linalg.norm(quats, axis=1), 1.0, rtol=1e-12)
 
 
+def test_chattering_commands_never_tip_a_quadrotor_over():
+    """
+    3-D commands jumping between 0 and 3 m/s in random directions every 50 ms: tilt stays bounded.
+
+    What a safety filter near its barriers sends. The rotor mixing gives roll and pitch
+    priority over yaw (numerics/quadrotor_control.py, step 5); clipping A⁻¹(T, τ) instead
+    let the weak yaw axis take the rotors and tipped 12 of these 40 members past 1.2 rad
+    (up to 2.5 rad: upside down). Tilt limit 0.6 rad, seen 0.64 with the priorities.
+    """
+    rng = np.random.default_rng(0)
+    flight = Flight(backend='mujoco', time_scale=1.0, length_scale=1.0)
+    team = MujocoTeam(np.zeros((40, 3)), flight=flight)
+    worst = np.zeros(40)
+    command = np.zeros((40, 3))
+    for k in range(400):
+        if k % 5 == 0:
+            d = rng.normal(size=(40, 3))
+            d /= np.linalg.norm(d, axis=1)[:, None]
+            command = np.where(rng.random((40, 1)) < 0.5, 0.0, 3.0) * d
+        team.step(command, 0.01)
+        worst = np.maximum(worst, np.arccos(np.clip(team._xmat[:, 2, 2], -1.0, 1.0)))
+    assert worst.max() <= flight.quadrotor.max_tilt + 0.1, worst.max()
+
+
 def test_two_runs_are_bit_identical():
     """The same commands give the same positions, attitudes and clock, bit for bit."""
     rng = np.random.default_rng(3)

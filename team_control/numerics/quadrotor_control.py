@@ -15,8 +15,15 @@ A cascade, run at every physics step for every member at once (numpy over the te
    setpoint ω_d = −K_R e_R [rad/s; body].
 4. **Body-rate P**: τ = J K_ω (ω_d − ω) + ω × Jω [N·m; body] (the gyroscopic term
    cancelled).
-5. **Mixing**: f = A⁻¹ (T, τ) with A of :func:`~team_control.numerics.quadrotor_model.
-   allocation`, each f_k clipped to [0, max_thrust].
+5. **Mixing with priorities** (A of :func:`~team_control.numerics.quadrotor_model.
+   allocation`): f = T/4 + f_rp + s f_yaw, with f_rp = A⁻¹(0, τx, τy, 0) and
+   f_yaw = A⁻¹(0, 0, 0, τz). Roll and pitch come first: if the spread of f_rp exceeds
+   [0, max_thrust] it is scaled to fit, and the collective T/4 is shifted (the least
+   change) until T/4 + f_rp fits; yaw takes what room is left (s ∈ [0, 1], the largest
+   that keeps every f_k in [0, max_thrust]). Unsaturated, this is f = A⁻¹(T, τ) (to
+   rounding). Clipping A⁻¹(T, τ) instead lets the weak yaw axis (yaw_moment 0.016 N·m
+   per N) take the rotors from roll and pitch on a full-tilt reversal: the body then
+   overshoots past 90° and falls (seen on swarm3d with the lead-point filter).
 
 Gains (``flight.quadrotor``; defaults): K_v = velocity_gain = 4 /s, K_R =
 attitude_gain = 12 /s, K_ω = rate_gain = 30 /s. Each loop is about 2.5–3× faster than
@@ -84,6 +91,27 @@ class InnerLoop:
         omega_d = -self.kR * e_R
         Jw = self.J * omega
         torque = self.J * (self.kw * (omega_d - omega)) + np.cross(omega, Jw)
-        wrench = np.concatenate((collective[:, None], torque), axis=1)
-        thrusts: np.ndarray = np.clip(wrench @ self.mix, 0.0, self.vehicle.max_thrust)
+        return self.mixed(collective, torque)
+
+    def mixed(self, collective: np.ndarray, torque: np.ndarray) -> np.ndarray:
+        """
+        Return the rotor thrusts (m, 4) [N] of collective thrusts (m,) [N] and torques (m, 3).
+
+        Step 5 of the module docstring: roll and pitch first, then the collective, yaw last.
+        """
+        top = self.vehicle.max_thrust
+        roll_pitch = torque[:, :2] @ self.mix[1:3]           # A⁻¹ (0, τx, τy, 0)
+        yaw = torque[:, 2:3] * self.mix[3]                     # A⁻¹ (0, 0, 0, τz)
+        low, high = roll_pitch.min(axis=1), roll_pitch.max(axis=1)
+        spread = high - low
+        shrink = np.where(spread > top, top / np.maximum(spread, 1e-300), 1.0)
+        roll_pitch = roll_pitch * shrink[:, None]
+        low, high = low * shrink, high * shrink
+        base = np.clip(0.25 * collective, -low, top - high)   # each T/4 + f_rp in [0, top]
+        f = base[:, None] + roll_pitch
+        # the largest s ≤ 1 with 0 ≤ f + s·yaw ≤ top, rotor by rotor
+        with np.errstate(divide='ignore', invalid='ignore'):
+            room = np.where(yaw > 0.0, (top - f) / yaw, np.where(yaw < 0.0, -f / yaw, np.inf))
+        s = np.clip(room.min(axis=1), 0.0, 1.0)
+        thrusts: np.ndarray = np.clip(f + s[:, None] * yaw, 0.0, top)
         return thrusts
