@@ -127,8 +127,12 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     scenario = plan.scenario
     run = simulate_plan(plan)
     trajectory, log = run.trajectory, run.filter_log
-    inexact = None if run.vehicles is None else (
-        'vehicles: J of the commands on the plan grid, each applied later and lagged')
+    inexact = None
+    if run.vehicles is not None:
+        inexact = 'vehicles: J of the commands on the plan grid, each applied later and lagged'
+    elif run.quadrotors is not None:
+        inexact = ('quadrotors: J of the commands sent on the plan grid and the positions '
+                   'there, not of their own paths between')
     metrics = run_metrics(trajectory, plan.tube, scenario, plan.predicted_cost, plan.method,
                           plan.plan_id, log.counts() if log is not None else None,
                           cost_inexact=inexact)
@@ -136,6 +140,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         from team_control.numerics.vehicle_loop import vehicle_metrics
 
         metrics.update(vehicle_metrics(run.vehicles, float(scenario.min_separation)))
+    if run.quadrotors is not None:
+        metrics.update(run.quadrotors.metrics(float(scenario.min_separation), plan.tube))
     out = Path(args.output)
     written = write_run(out, scenario, plan.tube, trajectory, metrics, figures=not args.no_figures,
                         filter_active=log.active if log is not None else None)

@@ -10,6 +10,7 @@ turn them into seconds and metres.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+import math
 from pathlib import Path
 
 import numpy as np
@@ -79,15 +80,35 @@ class Vehicle:
     """w_max [m/s; world frame, the norm]: at most, what moves the vehicle beside its
     command (x' = v + w, unknown wind)."""
     max_tracking_error: float | None = None
-    """[m; world frame, |x − p|]: a measured bound used instead of the derived τ·(r + w_max)
-    (None: derived)."""
+    """[m; world frame, |x − q|, q the member's reference (q = p without a tracker)]: a
+    measured bound used instead of the derived τ·(r + w_max) (None: derived)."""
+    lead_stray: float = 0.0
+    """E [m; world frame, |p − q|]: how far the lead point strays from the reference q
+    (q' = u) the vehicle is made to chase (``reference_gain`` > 0). Derived only
+    (``flight.backend: mujoco``, numerics/quadrotor_vehicle.py); not a key of the block."""
+    reference_gain: float = 0.0
+    """k [1/s]: the reference tracker v_cmd = u + k (q − p) (docs/safety.md §6; 0: none,
+    the vehicle is sent u and q is its measured lead point). Derived only."""
+    velocity_ball: float = math.inf
+    """β [m/s; world, |v_cmd − v|]: the largest velocity step the vehicle follows without
+    saturating; every command is scaled towards 0 to keep within it. Derived only."""
+    speed_limit: float = math.inf
+    """[m/s; world]: the filter's speed limit the vehicle's bounds hold for (the smaller of
+    it and the member's max_speed is used). Derived only."""
 
     @property
     def kinematic(self) -> bool:
         """Return True for x' = u with exact, synchronous commands (every field zero/None)."""
         return (self.velocity_time_constant == 0.0 and self.max_acceleration is None
                 and self.command_latency == 0.0 and self.pose_latency == 0.0
-                and self.max_disturbance == 0.0 and self.max_tracking_error is None)
+                and self.max_disturbance == 0.0 and self.max_tracking_error is None
+                and self.lead_stray == 0.0 and self.reference_gain == 0.0
+                and self.velocity_ball == math.inf and self.speed_limit == math.inf)
+
+    @property
+    def tracked(self) -> bool:
+        """Return True when the vehicle chases a reference q (``reference_gain`` > 0)."""
+        return self.reference_gain > 0.0
 
 
 VEHICLE_KEYS = ('velocity_time_constant', 'max_acceleration', 'command_latency', 'pose_latency',
@@ -108,6 +129,9 @@ class Member:
     vehicle: Vehicle | None = None
     """This member's vehicle: the top-level ``vehicle`` block with ``members[i].vehicle``
     laid over it key by key (None: the kinematic vehicle, no block anywhere)."""
+    vehicle_keys: tuple[str, ...] = ()
+    """The keys of ``vehicle`` the file gave (top level or the member's own): with
+    ``flight.backend: mujoco`` each replaces its value derived from ``flight.quadrotor``."""
 
 
 @dataclass(frozen=True)
@@ -479,12 +503,24 @@ class Scenario:
 
     @property
     def vehicles(self) -> tuple[Vehicle, ...]:
-        """Return every member's vehicle (the kinematic ``Vehicle()`` where none is given)."""
+        """
+        Return every member's vehicle (the kinematic ``Vehicle()`` where none is given).
+
+        With ``flight.backend: mujoco`` every member's vehicle is derived from
+        ``flight.quadrotor``, the keys a block gives replacing the derived values
+        (numerics/quadrotor_vehicle.py; a characterisation flight of the quadrotor, cached).
+        """
+        if self.flight.backend == 'mujoco':
+            from team_control.numerics.quadrotor_vehicle import derived_vehicles
+
+            return derived_vehicles(self)
         return tuple(member.vehicle or Vehicle() for member in self.members)
 
     @property
     def kinematic_vehicles(self) -> bool:
         """Return True when every member's vehicle is kinematic (x' = u, no latency)."""
+        if self.flight.backend == 'mujoco':
+            return False            # quadrotors: derived, never x' = u
         return all(vehicle.kinematic for vehicle in self.vehicles)
 
     @property

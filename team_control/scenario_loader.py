@@ -84,7 +84,10 @@ Rules, besides "every key known, every required key present":
   (≥ 0 m, or null: derived). ``members[i].vehicle`` takes the same keys and overrides
   the top-level block key by key for that member; the merged block is checked, with the
   path of the key that set the offending value. Without any block a member's vehicle
-  is kinematic (``Vehicle()``, all zeros).
+  is kinematic (``Vehicle()``, all zeros), except with ``flight.backend: mujoco``:
+  there every member's vehicle is derived from ``flight.quadrotor``
+  (numerics/quadrotor_vehicle.py) and the keys given replace the derived values; a
+  latency is refused (the quadrotors fly in lockstep).
 
 A mapping with the same key twice is rejected (PyYAML would silently keep the
 last one); this is the only thing the loader does beyond ``yaml.safe_load``.
@@ -1193,10 +1196,22 @@ def _vehicle_keys(value: Any, path: str) -> dict[str, tuple[float | None, str]]:
             if section.has(key)}
 
 
-def _vehicle(keys: Mapping[str, tuple[float | None, str]]) -> Vehicle:
-    """Return the vehicle of merged keys, checked together (the path of the key at fault)."""
+def _vehicle(keys: Mapping[str, tuple[float | None, str]], mujoco: bool = False) -> Vehicle:
+    """
+    Return the vehicle of merged keys, checked together (the path of the key at fault).
+
+    ``mujoco``: the keys replace those derived from ``flight.quadrotor`` (τ among them),
+    and the quadrotors fly in lockstep: a latency is refused.
+    """
     values = {key: value for key, (value, _) in keys.items()}
     vehicle = Vehicle(**values)
+    if mujoco:
+        for key in ('command_latency', 'pose_latency'):
+            if key in keys and values[key]:
+                raise ScenarioError(keys[key][1], 'flight.backend mujoco flies the quadrotors '
+                                    'in lockstep with their controllers (no latency); the '
+                                    'reference tracker of its derived vehicle assumes it')
+        return vehicle
     if vehicle.max_acceleration is not None and not vehicle.velocity_time_constant > 0:
         where = keys['max_acceleration'][1]
         raise ScenarioError(where, 'needs velocity_time_constant > 0 (a vehicle that follows '
@@ -1207,7 +1222,8 @@ def _vehicle(keys: Mapping[str, tuple[float | None, str]]) -> Vehicle:
 def _vehicles(top: _Section) -> tuple[Vehicle | None, tuple[Member, ...]]:
     """Return the top-level vehicle and the members, each with its merged vehicle."""
     shared = top.get('vehicle', None)
-    base = _vehicle(shared) if shared is not None else None
+    mujoco = top.get('flight', Flight()).backend == 'mujoco'
+    base = _vehicle(shared, mujoco) if shared is not None else None
     members = []
     for i, member in enumerate(top.get('members')):
         raw = top.data['members'][i].get('vehicle')
@@ -1219,7 +1235,7 @@ def _vehicles(top: _Section) -> tuple[Vehicle | None, tuple[Member, ...]]:
         merged.update(own or {})
         members.append(Member(name=member.name, start=member.start, target=member.target,
                               beta=member.beta, max_speed=member.max_speed,
-                              vehicle=_vehicle(merged)))
+                              vehicle=_vehicle(merged, mujoco), vehicle_keys=tuple(merged)))
     return base, tuple(members)
 
 

@@ -15,7 +15,7 @@ import pytest
 from scenario_files import CONFIG, scenario_copy
 from team_control.contract.units import Units
 from team_control.errors import ScenarioError
-from team_control.numerics.closed_loop import simulate_plan, simulate_team
+from team_control.numerics.closed_loop import simulate_team
 from team_control.numerics.metrics import run_metrics
 from team_control.numerics.mujoco_team import MujocoTeam, physics_steps
 from team_control.numerics.plan import make_plan
@@ -23,7 +23,6 @@ from team_control.numerics.team_model import team_model
 from team_control.numerics.tracking_margin import inflated_safety, RECOMMENDED
 from team_control.scenario import Dynamics, Flight
 from team_control.scenario_loader import load_scenario
-from team_control.testing import team_flight
 
 FLIGHT = Flight(backend='mujoco')
 DT = 0.001                      # plan time: 10 ms of flight
@@ -156,22 +155,25 @@ def scenario_copy_path(directory=None, steps: int | None = None):
     return scenario_copy(directory, 'paper_fig1.yaml', steps=steps, backend='mujoco')
 
 
-@pytest.mark.ros
-def test_simulate_and_a_lockstep_flight_fly_the_same_quadrotors(tmp_path):
-    """`simulate` honours flight.backend; a lockstep flight of it is bit-identical, twice."""
-    path = scenario_copy_path(tmp_path, steps=200)
-    sc = load_scenario(path)
-    assert sc.flight.backend == 'mujoco'
-    offline = simulate_plan(make_plan(sc)).trajectory
-    kinematic = simulate_plan(make_plan(dataclasses.replace(
-        sc, flight=dataclasses.replace(sc.flight, backend='kinematic')))).trajectory
-    assert np.abs(offline.x - kinematic.x).max() > 1e-3      # it is another backend
-    flown = []
-    for _ in range(2):
-        with team_flight(path) as flight:
-            flown.append(flight.fly(timeout=120.0))
-    assert np.array_equal(flown[0].x, flown[1].x)
-    assert np.array_equal(flown[0].x, offline.x)
+def test_fly_refuses_the_quadrotors_until_its_nodes_fly_their_vehicle(tmp_path, capsys):
+    """
+    ``fly`` with backend mujoco: exit 2, one line, nothing started.
+
+    Its vehicle is derived from flight.quadrotor and ``simulate`` flies the lead-point
+    filter with the reference tracker (numerics/quadrotor_loop.py); the flight nodes do
+    not yet, and a flight of the kinematic filter on positions comes to 0.02 (γ 0.05)
+    with 2 355 QP failures (issue 22). A lockstep flight will equal ``simulate`` bit for
+    bit once the controllers call numerics/lead_team.py's ``lead_tick`` as it does.
+    """
+    from team_control.cli import main
+
+    path = scenario_copy_path(tmp_path, steps=50)
+    out = tmp_path / 'out'
+    status = main(['fly', str(path), '-o', str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert status == 2 and len(err) == 1, err
+    assert "flight.backend: the flight nodes do not fly the quadrotors' vehicle-aware" in err[0]
+    assert not out.exists()
 
 
 def test_wind_acts_as_drag_against_the_air_velocity():

@@ -437,12 +437,14 @@ def test_a_tube_too_tight_for_the_lagging_team_is_exit_2_with_the_numbers(tmp_pa
             '0.15, in the tube shrunk by 0.15) do not fit in the tube at t = 1') in err
 
 
-def test_simulate_refuses_a_vehicle_block_with_another_backend():
-    data = fig1(vehicle={'velocity_time_constant': 0.2})
-    data['flight'] = {'backend': 'mujoco'}
+def test_simulate_refuses_a_vehicle_block_with_a_kinematic_wind():
+    """The kinematic vehicle loop has no unknown wind (mujoco flies a block with one)."""
+    data = fig1(vehicle={'velocity_time_constant': 0.2},
+                wind={'gusts': {'intensity': 0.2, 'correlation_time': 0.1, 'seed': 7}})
     plan = make_plan(scenario_from_dict(data))
     with pytest.raises(BadInput, match='^vehicle: simulate flies a vehicle block with '
-                                       'flight.backend kinematic'):
+                                       'flight.backend kinematic only without dynamics or '
+                                       'wind blocks'):
         simulate_plan(plan)
 
 

@@ -515,6 +515,11 @@ def fly(options: FlightOptions) -> int:
     from team_control.scenario_loader import load_scenario
 
     scenario = load_scenario(options.scenario)
+    if scenario.flight.backend == 'mujoco':
+        # its vehicle is derived from flight.quadrotor (docs/safety.md §6); the
+        # controllers do not fly the lead-point filter and reference tracker yet
+        raise BadInput("flight.backend: the flight nodes do not fly the quadrotors' "
+                       'vehicle-aware filter yet (simulate does)')
     if not scenario.kinematic_vehicles:
         # the controllers do not read the block yet: a flight would hold eqs 12-14 for
         # kinematic points only, whatever the block says (README "Vehicles")

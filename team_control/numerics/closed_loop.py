@@ -17,7 +17,9 @@ metres and the team moves by the commands as read back from cmd_vel, so a lockst
 and ``simulate`` are the same arithmetic and their trajectories are bit-identical. With
 vehicles that are not kinematic (a ``vehicle`` block, docs/safety.md §6) ``simulate_plan``
 flies them instead on their true continuous paths, asynchronously and late
-(numerics/vehicle_loop.py).
+(numerics/vehicle_loop.py). With ``flight.backend: mujoco`` the members are quadrotors
+whose vehicle is derived from ``flight.quadrotor``: ``simulate_plan`` flies them with the
+lead-point filter and each member's reference tracker (numerics/quadrotor_loop.py).
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ import numpy as np
 from team_control.errors import BadInput
 from team_control.numerics.dynamics import is_trivial
 from team_control.numerics.gains import Gains, TeamGains
+from team_control.numerics.quadrotor_loop import QuadrotorRun, simulate_quadrotors
 from team_control.numerics.safety_filter import FilterLog, TeamSafety
 from team_control.numerics.team_model import integrate_step, team_model, TeamModel
 from team_control.numerics.trajectory import Trajectory
@@ -50,6 +53,8 @@ class ClosedLoop:
     filter_log: FilterLog | None = None
     vehicles: VehicleRun | None = None
     """With vehicles that are not kinematic: their true continuous paths (else None)."""
+    quadrotors: QuadrotorRun | None = None
+    """With ``flight.backend: mujoco``: the quadrotors' states at every physics step."""
 
 
 def simulate_team(gains: Gains, starts: np.ndarray, names: tuple[str, ...],
@@ -108,10 +113,15 @@ def simulate_plan(plan: Plan, margin: float = 0.0) -> ClosedLoop:
     and commands through the flight's round trips (``wire``), as in a lockstep flight.
     """
     sc = plan.scenario
+    if sc.flight.backend == 'mujoco':
+        quadrotors = simulate_quadrotors(plan, filtered=sc.safety.enabled, wind=wind_of(sc))
+        return ClosedLoop(trajectory=quadrotors.trajectory, filter_log=quadrotors.filter_log,
+                          quadrotors=quadrotors)
     if not sc.kinematic_vehicles:
-        if sc.flight.backend != 'kinematic' or not is_trivial(sc.dynamics) or sc.wind:
+        if not is_trivial(sc.dynamics) or sc.wind:
             raise BadInput('vehicle: simulate flies a vehicle block with flight.backend '
-                           'kinematic and no dynamics or wind blocks only')
+                           'kinematic only without dynamics or wind blocks (with mujoco, '
+                           'wind too)')
         run = simulate_vehicles(plan, filtered=sc.safety.enabled)
         return ClosedLoop(trajectory=run.trajectory, filter_log=run.filter_log, vehicles=run)
     safety = TeamSafety.of_plan(plan) if sc.safety.enabled else None

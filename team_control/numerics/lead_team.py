@@ -14,14 +14,28 @@ member j's position x_j and velocity v_j measured a_j earlier (plan units),
 and :meth:`SafetyFilter.lead_command` solves member i's rows with them. ``a_j`` is the
 declared ``pose_latency`` offline and the measured age (at least the declared one) in a
 controller; H = h the hold; ℓ_i the declared ``command_latency``.
+
+**Tracked vehicles** (a quadrotor of ``flight.backend: mujoco``; ``gain`` k_i > 0,
+numerics/quadrotor_vehicle.py). Member i holds its reference q_i (q_i' = u_i exactly,
+q_i(t0) = p_i(t0)) instead of its measured lead point: row i of the filter's points is
+q_i, the vehicle is sent u_i + k_i (q_i − p_i), and the others' measured lead points
+are within E_j (``stray``) of their references, so
+
+    δ_ij += E_j.
+
+:func:`lead_tick` is one member's whole tick in lockstep (no latency): what
+``simulate`` (numerics/quadrotor_loop.py) and a lockstep controller both call, from the
+team's positions and velocities at the tick.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
 
 import numpy as np
 
+from team_control.numerics.gains import MemberCommand
 from team_control.numerics.safety_filter import (FilterResult, FilterSettings, SafetyFilter,
                                                  TubeStep)
 from team_control.numerics.vehicle_bound import MemberBound
@@ -35,7 +49,9 @@ class LeadTeam:
     ``tau`` (m,) τ_j [plan time]; ``speed`` (m,) the filters' speed limits r_j [plan units
     / plan time]; ``push`` (m,) w_j; ``age`` (m,) the declared pose ages a_j and
     ``latency`` (m,) ℓ_j [plan time]; ``rho`` (m,) ρ_j [plan units]; ``need`` (m, m)
-    Γ_ij; ``hold`` H = h [plan time].
+    Γ_ij; ``hold`` H = h [plan time]; ``stray`` (m,) E_j [plan units] and ``gain``
+    (m,) k_j [1/plan time] and ``ball`` (m,) β_j [plan units / plan time] of tracked
+    vehicles (0, 0, inf: untracked).
     """
 
     tau: np.ndarray
@@ -46,6 +62,9 @@ class LeadTeam:
     rho: np.ndarray
     need: np.ndarray
     hold: float
+    stray: np.ndarray | None = None
+    gain: np.ndarray | None = None
+    ball: np.ndarray | None = None
 
     @classmethod
     def of(cls, bounds: tuple[MemberBound, ...], gamma: float, h: float) -> LeadTeam:
@@ -56,7 +75,10 @@ class LeadTeam:
                    push=np.array([b.disturbance for b in bounds], dtype=float),
                    age=np.array([b.pose_age for b in bounds], dtype=float),
                    latency=np.array([b.latency for b in bounds], dtype=float),
-                   rho=rho, need=float(gamma) + rho[:, None] + rho[None, :], hold=float(h))
+                   rho=rho, need=float(gamma) + rho[:, None] + rho[None, :], hold=float(h),
+                   stray=np.array([b.stray for b in bounds], dtype=float),
+                   gain=np.array([b.gain for b in bounds], dtype=float),
+                   ball=np.array([b.ball for b in bounds], dtype=float))
 
     def settings(self, gamma: float, rate: float, deadlock: str) -> FilterSettings:
         """Return the filters' settings: the lead points' speed limits r_i = min(r, a τ / 2)."""
@@ -78,8 +100,11 @@ class LeadTeam:
         h = self.hold
         span = a + float(self.latency[i]) + h
         drift = float(self.push[i]) * (float(a[i]) + float(self.latency[i]) + h)
-        return np.array([drift + (float(self.speed[j]) + float(self.push[j])) * float(span[j])
-                         for j in range(len(self.tau))])
+        delta = np.array([drift + (float(self.speed[j]) + float(self.push[j])) * float(span[j])
+                          for j in range(len(self.tau))])
+        if self.stray is not None and np.any(self.stray):
+            delta = delta + self.stray       # (entry i is not a row of member i's)
+        return delta
 
     def command(self, safety: SafetyFilter, P: np.ndarray, u_lq: np.ndarray,
                 tube: TubeStep | None, ages: np.ndarray | None = None) -> FilterResult:
@@ -93,3 +118,76 @@ class LeadTeam:
         i = safety.index
         return safety.lead_command(P, u_lq, self.hold, tube, self.need[i], self.delta(i, ages),
                                    float(safety.r) * self.hold, float(self.push[i]))
+
+
+@dataclass(frozen=True)
+class LeadTick:
+    """
+    One member's tick (:func:`lead_tick`), plan units.
+
+    ``u`` (n,) the filter's command [plan units / plan time]: the velocity of the
+    reference q (of the lead point, untracked); ``command`` (n,) what the vehicle is sent,
+    u + k (q − p_i) (u untracked); ``reference`` (n,) q after this command's hold,
+    q + h u (None untracked: the next tick measures it); ``lq`` (n,) the LQ command;
+    ``result`` the filter's (None without a filter).
+    """
+
+    u: np.ndarray
+    command: np.ndarray
+    reference: np.ndarray | None
+    lq: np.ndarray
+    result: FilterResult | None
+
+
+def lead_tick(lead: LeadTeam, i: int, gains: MemberCommand, safety: SafetyFilter | None,
+              k: int, X: np.ndarray, V: np.ndarray, tube: TubeStep | None,
+              reference: np.ndarray | None = None) -> LeadTick:
+    """
+    Return member ``i``'s tick ``k`` in lockstep from every member's X, V (m, n), plan units.
+
+    With P = X + τ V (the lead points) and row i replaced by the member's ``reference``
+    q_i (tracked; None: its first tick, q_i = p_i), u_lq = ``gains``.command(k, P) (the
+    LQ on the lead points), u = the filter's command (``safety``; the LQ's without),
+    ``tube`` the tube shrunk by ρ_i where this command holds containment. Tracked
+    (k_i > 0): the vehicle gets u + k_i (q_i − p_i) and q_i moves on to q_i + h u.
+    """
+    P = lead.lead_points(X, V)
+    gain = 0.0 if lead.gain is None else float(lead.gain[i])
+    own = P[i].copy() if reference is None else np.asarray(reference, dtype=float)
+    if gain:
+        measured = P[i].copy()
+        P[i] = own
+    lq = gains.command(k, P.ravel())
+    result = None if safety is None else lead.command(safety, P, lq, tube)
+    u = lq if result is None else result.u
+    if not gain:
+        return LeadTick(u=u, command=u, reference=None, lq=lq, result=result)
+    pull = gain * (own - measured)
+    if lead.ball is not None and math.isfinite(float(lead.ball[i])):
+        u = into_ball(u, np.asarray(V[i], dtype=float) - pull, float(lead.ball[i]))
+    command: np.ndarray = u + pull
+    return LeadTick(u=u, command=command, reference=own + lead.hold * u, lq=lq, result=result)
+
+
+def into_ball(u: np.ndarray, centre: np.ndarray, radius: float) -> np.ndarray:
+    """
+    Return s·u with the largest s ∈ [0, 1] such that |s u − centre| ≤ radius.
+
+    If no s does (|centre| > radius), the s of the point of the segment [0, u] closest to
+    the ball. Scaling towards 0 keeps every convex constraint that holds at 0 and at u
+    (the filter's rows and speed limit): a tracked vehicle's command is kept within the
+    velocity step β it follows unsaturated, v_cmd − v = s u − (v − k (q − p)).
+    """
+    d = u - centre
+    if float(d @ d) <= radius * radius:
+        return u
+    uu, uc, cc = float(u @ u), float(u @ centre), float(centre @ centre)
+    if uu == 0.0:
+        return u
+    disc = uc * uc - uu * (cc - radius * radius)
+    if disc < 0.0 or (uc + math.sqrt(disc)) < 0.0:
+        s = min(max(uc / uu, 0.0), 1.0)     # the line misses the ball: its closest point
+    else:
+        s = min(max((uc + math.sqrt(disc)) / uu, 0.0), 1.0)
+    scaled: np.ndarray = s * u
+    return scaled

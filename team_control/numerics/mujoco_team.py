@@ -16,7 +16,12 @@ at rest, at length_scale·x_i(t0) (n = 3) or (length_scale·x_i(t0), altitude) (
 its rotors at hover thrust. ``positions`` are plan units (n = 2: x, y only; the
 altitude is held by the inner loop, v_z,cmd = altitude_gain·(altitude − z));
 ``orientations`` are the bodies' attitudes as quaternions [x, y, z, w] (MuJoCo's
-[w, x, y, z] reordered), world frame, the convention of geometry_msgs/Pose.
+[w, x, y, z] reordered), world frame, the convention of geometry_msgs/Pose;
+``velocities`` (m, n) the bodies' linear velocities [m/s; world] (n = 2: v_x, v_y), as a
+simulator publishes them (numerics/wire.py ``from_speed`` turns them into plan units).
+With ``record`` set, every physics step appends the positions [plan units] and
+velocities [m/s] after it to ``substeps`` (the true states between control steps, for
+the metrics of numerics/quadrotor_loop.py; the arithmetic of the step is unchanged).
 
 Wind (``wind``, the disturbance the controllers do not know): its velocity w (plan units
 per unit plan time; world) is evaluated at the start of every physics step, at the
@@ -36,6 +41,7 @@ plain numpy, so two runs with the same commands are bit-identical.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 import math
 from typing import TYPE_CHECKING
 
@@ -66,7 +72,8 @@ class MujocoTeam:
     """
 
     def __init__(self, starts: np.ndarray, *, flight: Flight, t0: float = 0.0,
-                 dynamics: Dynamics | None = None, wind: Wind | None = None) -> None:
+                 dynamics: Dynamics | None = None,
+                 wind: Wind | Callable[[np.ndarray, float], np.ndarray] | None = None) -> None:
         """Build the model with every member level and hovering at its start."""
         import mujoco  # the heavy import only when the backend is used
 
@@ -105,6 +112,9 @@ class MujocoTeam:
         self.physics_steps_done = 0
         self.positions = starts.copy()
         self.orientations = np.zeros((self.m, 4))
+        self.velocities = np.zeros((self.m, self.n))
+        self.record = False
+        self.substeps: list[tuple[np.ndarray, np.ndarray]] = []
         self._read()
 
     @property
@@ -113,8 +123,9 @@ class MujocoTeam:
         return float(self.data.time)
 
     def _read(self) -> None:
-        """Update ``positions`` [plan units] and ``orientations`` [x, y, z, w]."""
+        """Update ``positions`` [plan units], ``velocities`` [m/s] and ``orientations``."""
         self.positions = self._qpos[:, :self.n] / self.scale
+        self.velocities = self._qvel[:, :self.n].copy()
         q = self._qpos[:, 3:7]
         self.orientations = np.concatenate((q[:, 1:4], q[:, :1]), axis=1)
 
@@ -148,6 +159,8 @@ class MujocoTeam:
             self._ctrl[:] = loop.thrusts(xmat, v, qvel[:, 3:], v_cmd)
             self._force[:] = -drag * (v - air)
             mj.mj_step2(model, data)
+            if self.record:
+                self.substeps.append((qpos[:, :self.n] / self.scale, qvel[:, :self.n].copy()))
         self.physics_steps_done += n_sub
         self.t += float(dt)
         self._read()

@@ -681,6 +681,14 @@ def _reach_check(scenario: Scenario, reach: Reach, barrier: bool,
     ok = _at_most(reach.required, slowest)
     own = scenario.members[i].max_speed is not None
     field = f'members[{i}].max_speed' if own else 'safety.max_speed'
+    limit = 'max_speed'
+    if slowest < float(scenario.max_speeds[i]):
+        # the vehicle's own limit (docs/safety.md §6), not the file's max_speed
+        field = ('flight.quadrotor' if scenario.flight.backend == 'mujoco'
+                 else 'vehicle.max_acceleration')
+        limit = ('the speed limit its quadrotor brakes from within its tilt'
+                 if scenario.flight.backend == 'mujoco' else
+                 'the speed limit its vehicle accelerates within')
     failing = [names[j] for j in np.argsort(speeds, kind='stable')
                if not _at_most(reach.required, float(speeds[j]))]
     finite = speeds[np.isfinite(speeds)]
@@ -693,7 +701,7 @@ def _reach_check(scenario: Scenario, reach: Reach, barrier: bool,
     else:
         others = '' if len(failing) == 1 else f' (and {_members_text(failing[1:])})'
         message = (f"{field}: the tube's boundary moves inward at {reach.required:.4g} at "
-                   f't = {reach.time:.6g}, faster than max_speed {slowest:g} of {names[i]}'
+                   f't = {reach.time:.6g}, faster than {limit} {slowest:.4g} of {names[i]}'
                    f'{others}: a member on the boundary there cannot stay inside '
                    '(eqs 12 and 14)')
         detail = (f'required speed {reach.required:.4g} > max_speed {slowest:g} of '

@@ -34,11 +34,22 @@ they come from:
 ``rho = lag + drift`` is what the filter adds to the pair distance and shrinks the tube
 by (Γ_ij = γ + ρ_i + ρ_j), and ``bound = rho + hold`` the room a member can need in all
 (what ``plan`` prints and the team-fit check allows).
+
+**Tracked vehicles** (``reference_gain`` k > 0: the quadrotors of ``flight.backend:
+mujoco``, numerics/quadrotor_vehicle.py). The member keeps a reference q, q' = u
+exactly, and sends the vehicle u + k (q − p); the filter holds q. Then ``lag`` is the
+declared bound of |x − q| (``max_tracking_error``), **stray** E the bound of |p − q|
+(how far the lead point the others measure is from the reference the filter holds:
+added to their δ_ij), the disturbance is inside both (the rows get w = 0: q has none),
+the speed limit is the smaller of max_speed and the vehicle's, and every command is
+scaled towards 0 into the **velocity ball** |u + k (q − p) − v| ≤ β, within which the
+vehicle does not saturate (numerics/quadrotor_vehicle.py derives all of them).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
 
 import numpy as np
 
@@ -55,7 +66,10 @@ class MemberBound:
     ``tau`` [plan time] the lag τ; ``speed`` [plan units / plan time] the filter's speed
     limit r; ``disturbance`` w_max [plan units / plan time]; ``pose_age`` a,
     ``latency`` ℓ and ``hold_time`` H [plan time]; ``lag`` [plan units] the bound of
-    |x − p|; ``measured`` whether ``lag`` is the declared ``max_tracking_error``.
+    |x − q| (q = p untracked); ``measured`` whether ``lag`` is the declared
+    ``max_tracking_error``; ``stray`` E [plan units] the bound of |p − q|, ``gain``
+    k [1/plan time] and ``ball`` β [plan units / plan time] of a tracked vehicle
+    (0, 0, inf: untracked, q = p).
     """
 
     tau: float
@@ -66,6 +80,9 @@ class MemberBound:
     hold_time: float
     lag: float
     measured: bool = False
+    stray: float = 0.0
+    gain: float = 0.0
+    ball: float = math.inf
 
     @property
     def span(self) -> float:
@@ -103,6 +120,20 @@ def member_bound(vehicle: Vehicle, max_speed: float, h: float, length_scale: flo
     """
     tau = vehicle.velocity_time_constant / time_scale
     speed = float(max_speed)
+    if vehicle.tracked:
+        # a tracked vehicle (module docstring): its bounds are measured, w is inside them
+        assert vehicle.max_tracking_error is not None
+        limit = float(from_speed(np.array(vehicle.speed_limit), length_scale, time_scale))
+        return MemberBound(tau=tau, speed=min(speed, limit), disturbance=0.0,
+                           pose_age=vehicle.pose_latency / time_scale,
+                           latency=vehicle.command_latency / time_scale, hold_time=float(h),
+                           lag=float(from_metres(np.array(vehicle.max_tracking_error),
+                                                 length_scale)),
+                           measured=True,
+                           stray=float(from_metres(np.array(vehicle.lead_stray), length_scale)),
+                           gain=vehicle.reference_gain * time_scale,
+                           ball=float(from_speed(np.array(vehicle.velocity_ball), length_scale,
+                                                 time_scale)))
     if vehicle.max_acceleration is not None and tau > 0.0:
         # a_max [m/s²] in plan units per unit plan time²: (T²/L)·a_max
         a_max = np.array(vehicle.max_acceleration)
@@ -139,14 +170,20 @@ def bound_lines(scenario: Scenario) -> list[str]:
             'no safety filter: the bounds are not enforced')
     lines = [f"vehicles (v' = (u - v)/tau, x' = v + w; docs/safety.md §6): {what}; "
              'bound = rho + hold (what pose age, latency and hold can add):']
+    if scenario.flight.backend == 'mujoco':
+        from team_control.numerics.quadrotor_vehicle import derivation_lines
+
+        lines += derivation_lines(scenario)
     for name, b in zip(scenario.names, team_bounds(scenario)):
         source = 'measured' if b.measured else 'tau (r + w)'
         bound_m = float(to_metres(np.array(b.bound), L))
         rho_m = float(to_metres(np.array(b.rho), L))
+        stray = (f', lead point within {b.stray:.4g} '
+                 f'({float(to_metres(np.array(b.stray), L)):.3g} m) of it' if b.gain else '')
         lines.append(
             f'  {name}: bound {b.bound:.4g} ({bound_m:.3g} m) = lag {b.lag:.4g} ({source}) + '
-            f'drift {b.drift:.4g} + hold {b.hold:.4g}; rho {b.rho:.4g} ({rho_m:.3g} m), '
-            f'speed limit {b.speed:.4g}')
+            f'drift {b.drift:.4g} + hold {b.hold:.4g}; rho {b.rho:.4g} ({rho_m:.3g} m)'
+            f'{stray}, speed limit {b.speed:.4g}')
     return lines
 
 
