@@ -169,6 +169,27 @@ def lead_tick(lead: LeadTeam, i: int, gains: MemberCommand, safety: SafetyFilter
     return LeadTick(u=u, command=command, reference=own + lead.hold * u, lq=lq, result=result)
 
 
+def into_balls(U: np.ndarray, centres: np.ndarray, radius: float | np.ndarray) -> np.ndarray:
+    """Return :func:`into_ball` of every row of ``U`` (m, n) with ``centres`` (m, n), vectorised."""
+    U = np.asarray(U, dtype=float)
+    C = np.asarray(centres, dtype=float)
+    R = np.broadcast_to(np.asarray(radius, dtype=float), (U.shape[0],))
+    d = U - C
+    outside = np.einsum('mn,mn->m', d, d) > R * R
+    uu = np.einsum('mn,mn->m', U, U)
+    uc = np.einsum('mn,mn->m', U, C)
+    cc = np.einsum('mn,mn->m', C, C)
+    disc = uc * uc - uu * (cc - R * R)
+    root = np.sqrt(np.maximum(disc, 0.0))
+    with np.errstate(divide='ignore', invalid='ignore'):
+        hit = np.clip((uc + root) / uu, 0.0, 1.0)
+        miss = np.clip(uc / uu, 0.0, 1.0)
+    s = np.where((disc < 0.0) | (uc + root < 0.0), miss, hit)
+    s = np.where(outside & (uu > 0.0), s, 1.0)
+    scaled: np.ndarray = s[:, None] * U
+    return scaled
+
+
 def into_ball(u: np.ndarray, centre: np.ndarray, radius: float) -> np.ndarray:
     """
     Return s·u with the largest s ∈ [0, 1] such that |s u − centre| ≤ radius.

@@ -14,43 +14,37 @@ numerics/vehicle_bound.py):
 
 * **τ** = 1 / (velocity_gain + drag / mass) [s]: the velocity loop with its drag
   feed-forward, v' = (K_v + c/m)(u − v) while the tilt is free and follows at once.
-* **a** [m/s²] (:func:`tilt_acceleration`): the acceleration the tilt limit always
-  allows: g·tan(max_tilt) horizontally in 2-D (altitude held), and in 3-D the radius of
-  the ball about hover inside the feasible set, min(g·sin(max_tilt), 3g/4, 4 max_thrust
-  / mass − g) (a descent leaves less thrust to tilt with).
+* **a** [m/s²] (:func:`tilt_acceleration`): the acceleration demand the tilt limit always
+  meets: g·tan(max_tilt) horizontally in 2-D (altitude held), and in 3-D the radius of
+  the ball about hover inside the feasible set, min(g·sin(max_tilt), 3g/4,
+  4 max_thrust / mass − g) (a descent leaves less thrust to tilt with).
+* **The speed limit** r = min(max_speed, r*), r* = a τ: braking from r (the filter's
+  fallback u = 0, and any stop) asks the velocity loop for K_v r ≤ a: within the tilt.
 * **The reference tracker.** Each member keeps a reference q, q' = u exactly (its own
   integral of its commands from q(t0) = x(t0)), and sends the vehicle
   v_cmd = u + k (q − p), k = :data:`REFERENCE_GAIN`: the vehicle chases q (the planning
   point of FaSTrack, Herbert et al. 2017) and the filter holds q, which moves exactly as
   it assumes; the others see the member's lead point p.
-* **The velocity ball** β [m/s]: v_cmd within β of the vehicle's velocity asks the
-  velocity loop for at most K_v β + (c/m)|v_cmd| ≤ a, within the tilt:
-  β = (a − (c/m) r_c) / K_v, r_c = r + k E the largest |v_cmd|. Every command is
-  scaled towards 0 into |u − c| ≤ β, c = v − k (q − p) (numerics/lead_team.py): the
-  rows still hold (they are convex and hold at 0 and at u), and the vehicle never
-  saturates, so it stays the linear system below.
-* **The speed limit** r = min(max_speed, r*): r* the largest speed at which u = 0 is
-  always inside the ball, g_c r + g_cw w ≤ β (so the filter's fallback u = 0 is always a
-  command the vehicle follows unsaturated: q stops, the vehicle brakes onto it).
-* **E and ρ from the linear gains** (:func:`linear_gains`): the closed loop of tracker
-  and quadrotor is linear while the tilt is free, so for any commands |u| ≤ r and winds
-  |w| ≤ w_max (``max_disturbance``, air velocity [m/s]),
-
-      |p − q| ≤ E = M (e_u r + e_w w),   |x − q| ≤ ρ = M (g_u r + g_w w),
-      |v − k (q − p)| ≤ M (g_c r + g_cw w),
-
-  where e_u, g_u, g_c (e_w, g_w, g_cw) are the ℓ1 norms of the responses of p − q,
-  x − q and v + k (p − q) to a unit command (wind) pulse one control period long — the
-  worst-case gain of a linear system for piecewise-constant inputs on the control grid
-  — sampled at every physics step, measured on the MuJoCo model itself with a 1 mm/s
-  pulse, and M = :data:`MARGIN` for what is not linear (the tilt reaches 0.6 rad).
-  In 3-D the horizontal and vertical responses are combined step by step (the larger
-  of the two, a bound of the block-diagonal response).
+* **The velocity ball** β = (a − (c/m) r) / K_v [m/s]: every command is scaled towards 0
+  into |u − c| ≤ β, c = v − k (q − p) (numerics/lead_team.py ``into_ball``), so that
+  |v_cmd − v| ≤ β asks for at most K_v β + (c/m) r = a. Scaling towards 0 keeps the
+  filter's rows and speed limit (convex, holding at 0 and at u). (At r = r*, β = r.)
+* **E and ρ by characterisation** (:func:`characterise`): the tracked quadrotor flies,
+  on MuJoCo, the commands a filter can send within r — starts, stops, turns, reversals
+  after several dwells, ±r flipped every 1 … 32 control periods, seeded random
+  sequences switching at 0.02 … 0.7 per period — in still air and, with a declared wind
+  w (``max_disturbance``, air velocity [m/s]), in a steady wind against and in random
+  winds within w; every tick is the member's (ball, tracker) and |p − q|, |x − q| are
+  taken at every physics step. E = M max |p − q| (``lead_stray``) and ρ = M max |x − q|
+  (``max_tracking_error``), M = :data:`MARGIN`. The chattering is what sets them: the
+  attitude cannot follow a tilt demand reversed every few periods (its rotors saturate
+  in torque), and the lead point falls behind by more than the linear loop's worst case
+  (0.24 m at these numbers, the ℓ1 gain of its response): measured, not derived.
 
 For the default quadrotor at 10 ms periods in 2-D and still air: τ = 0.2326 s,
-a = 6.711 m/s², r* = 1.432 m/s, β = 1.546 m/s, E = 0.266 m, ρ = 0.366 m
-(test/test_mujoco_vehicle.py holds random commands and winds within these to E and ρ on
-MuJoCo, and the shipped flights too).
+a = 6.711 m/s², r = β = 1.561 m/s, E = 0.66 m, ρ = 0.57 m (set by ±r flipped every
+4 periods). test/test_mujoco_vehicle.py flies other random commands and winds within
+these and holds them to E and ρ on MuJoCo, and the shipped flights too.
 """
 
 from __future__ import annotations
@@ -62,7 +56,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from team_control.errors import ScenarioError
 from team_control.numerics.quadrotor_model import GRAVITY
 from team_control.scenario import Flight, Quadrotor, Vehicle
 
@@ -73,12 +66,10 @@ REFERENCE_GAIN = 1.0
 """k [1/s] of the reference tracker v_cmd = u + k (q − p): slow beside the lead point's
 own lag (~0.1 s), so the tracking loop is damped and adds little to |v_cmd|; fast enough
 that a steady wind leaves only (its push on p)/k of stray."""
-MARGIN = 1.1
-"""M: the linear gains' bounds are taken 10 % larger for the tilt's nonlinearity."""
-PULSE = 1e-3
-"""[m/s] the command (and wind) pulse of :func:`linear_gains`: small, so the loop is linear."""
-SETTLE = 10.0
-"""[s] how long :func:`linear_gains` follows each response (e^{−k·10} of the tracker's tail)."""
+MARGIN = 1.25
+"""M: E and ρ are the characterisation's largest |p − q| and |x − q| times this."""
+DURATION = 8.0
+"""[s] how long every characterisation case flies."""
 
 
 def velocity_time_constant(vehicle: Quadrotor) -> float:
@@ -100,74 +91,138 @@ def tilt_acceleration(vehicle: Quadrotor, dimension: int) -> float:
 
 
 @dataclass(frozen=True)
-class LinearGains:
+class Characterisation:
     """
-    ℓ1 gains of the tracked quadrotor's linear closed loop (module docstring).
+    What the tracked quadrotor did on :func:`characterise`'s commands (SI).
 
-    Per unit command speed [m per m/s] ``stray`` e_u (p − q), ``error`` g_u (x − q), and
-    [m/s per m/s] ``centre`` g_c (v + k (p − q)); ``wind_stray`` e_w, ``wind_error`` g_w
-    [m per m/s of wind] and ``wind_centre`` g_cw [m/s per m/s].
+    ``stray`` max |p − q| [m], ``error`` max |x − q| [m] and ``centre`` max
+    |v + k (p − q)| [m/s] over every case and physics step (before :data:`MARGIN`);
+    ``worst`` the case that set ``stray``; ``cases`` how many were flown.
     """
 
     stray: float
     error: float
     centre: float
-    wind_stray: float
-    wind_error: float
-    wind_centre: float
+    worst: str
+    cases: int
+
+
+def _cases(speed: float, dimension: int, wind: float, period: float, steps: int
+           ) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """
+    Return the names, commands (steps, m, n) and winds (steps, m, n) [m/s] of the cases.
+
+    The random commands come from one seeded stream and the winds from another, so a
+    wind adds cases and blows on the same commands as still air.
+    """
+    rng, gusts = np.random.default_rng(0), np.random.default_rng(1)
+    n, r, w = dimension, float(speed), float(wind)
+    e = np.eye(n)
+    names: list[str] = []
+    commands: list[np.ndarray] = []
+    winds: list[np.ndarray] = []
+    t = np.arange(steps) * period
+
+    def add(name: str, u: np.ndarray, blow: np.ndarray | None = None) -> None:
+        names.append(name)
+        commands.append(u)
+        winds.append(np.zeros((steps, n)) if blow is None else blow)
+
+    def held(values: list[tuple[float, np.ndarray]]) -> np.ndarray:
+        out = np.zeros((steps, n))
+        for since, value in values:
+            out[t >= since - 1e-9] = value
+        return out
+
+    blows = [('still air', None)]
+    if w > 0.0:
+        blows.append(('a steady wind against', np.tile(-w * e[0], (steps, 1))))
+    for label, blow in blows:
+        add(f'start, {label}', held([(0.0, r * e[0])]), blow)
+        add(f'stop, {label}', held([(0.0, r * e[0]), (2.0, 0.0 * e[0])]), blow)
+        add(f'turn, {label}', held([(0.0, r * e[0]), (2.0, r * e[1])]), blow)
+        for dwell in (0.25, 0.5, 1.0, 2.0):
+            add(f'reverse after {dwell:g} s, {label}',
+                held([(0.0, r * e[0]), (dwell, -r * e[0])]), blow)
+    axes = [('x', e[0])]
+    if n == 3:
+        axes += [('z', e[2]), ('x + z', (e[0] + e[2]) / math.sqrt(2.0))]
+    for label, axis in axes:
+        for every in (1, 2, 4, 8, 16, 32):
+            sign = np.where((np.arange(steps) // every) % 2 == 0, 1.0, -1.0)
+            for air, blow in blows:
+                add(f'+-r along {label} flipped every {every} periods, {air}',
+                    sign[:, None] * r * axis, blow)
+    for j, rate in enumerate(np.geomspace(0.02, 0.7, 24)):
+        switch = rng.random(steps) < rate
+        switch[0] = True
+        d = rng.normal(size=(steps, n))
+        d /= np.linalg.norm(d, axis=1)[:, None]
+        size = r * (rng.random(steps) < 0.5) if j % 2 else r * rng.random(steps) ** 0.3
+        u = np.zeros((steps, n))
+        for k in range(steps):
+            u[k] = size[k] * d[k] if switch[k] else u[k - 1]
+        add(f'random commands switching at {rate:.3g} per period, still air', u)
+        if w > 0.0:
+            gust = gusts.random(steps) < 0.05
+            gust[0] = True
+            g = gusts.normal(size=(steps, n))
+            g *= (w * gusts.random(steps) ** 0.3 / np.linalg.norm(g, axis=1))[:, None]
+            blow = np.zeros((steps, n))
+            for k in range(steps):
+                blow[k] = g[k] if gust[k] else blow[k - 1]
+            add(f'random commands switching at {rate:.3g} per period, random winds', u, blow)
+    return names, np.stack(commands, axis=1), np.stack(winds, axis=1)
 
 
 @lru_cache(maxsize=32)
-def linear_gains(vehicle: Quadrotor, period: float, dimension: int, tau: float,
-                 gain: float = REFERENCE_GAIN) -> LinearGains:
+def characterise(vehicle: Quadrotor, speed: float, period: float, dimension: int, wind: float,
+                 tau: float, ball: float, gain: float = REFERENCE_GAIN) -> Characterisation:
     """
-    Measure the ℓ1 gains on the MuJoCo model: unit pulses of command and wind (SI).
+    Fly the characterisation cases on MuJoCo, as a member flies them; return the largest strays.
 
-    One model holds a member per pulse (command along x, wind along x; in 3-D also along
-    z), each tracking its reference q with gain ``gain`` [1/s] from hover; ``period`` h
-    [s] the control period, ``tau`` the lead point's τ [s]. Each response r(t) (per unit
-    pulse) is sampled at every physics step; the gain is max over the phase j within a
-    period of Σ_k |r(j + k S)| (S physics steps per period).
+    One model holds a quadrotor per case (module docstring: starts, stops, turns,
+    reversals after several dwells, ±r flipped every 1 … 32 control periods along x (in
+    3-D also z and x + z), and 24 seeded random command sequences within ``speed`` r
+    [m/s] switching at 0.02 … 0.7 per period, in random winds within ``wind`` w [m/s];
+    8 s each). Each tick is the member's: the command scaled into the ``ball`` β [m/s]
+    about v − k (q − p) (numerics/lead_team.py ``into_balls``), the vehicle sent
+    u + k (q − p), the reference moved on by h u; ``period`` h [s], ``tau`` τ [s],
+    ``gain`` k [1/s]. |p − q|, |x − q| and |v + k (p − q)| are taken at every physics
+    step. Deterministic (seeds 0 and 1; plan units are metres and seconds here).
     """
+    from team_control.numerics.lead_team import into_balls
     from team_control.numerics.mujoco_team import MujocoTeam
 
-    n = int(dimension)
-    axes = [0, 0] if n == 2 else [0, 0, 2, 2]
-    winds = [False, True] * (len(axes) // 2)
-    m = len(axes)
+    steps = int(math.ceil(DURATION / period))
+    names, commands, winds = _cases(speed, dimension, wind, period, steps)
+    m, n = len(names), int(dimension)
     air = np.zeros((m, n))
     flight = Flight(time_scale=1.0, length_scale=1.0, altitude=50.0, backend='mujoco',
                     quadrotor=vehicle)
-    team = MujocoTeam(np.zeros((m, n)), flight=flight, wind=lambda positions, t: air)
+    team = MujocoTeam(np.zeros((m, n)), flight=flight,
+                      wind=(lambda positions, t: air) if wind > 0.0 else None)
     team.record = True
     q = np.zeros((m, n))
-    responses: dict[str, list[np.ndarray]] = {'stray': [], 'error': [], 'centre': []}
-    for k in range(int(math.ceil(SETTLE / period))):
-        u = np.zeros((m, n))
-        air[:] = 0.0
-        if k == 0:
-            for i, (axis, wind) in enumerate(zip(axes, winds)):
-                (air if wind else u)[i, axis] = PULSE
+    stray, error, centre = np.zeros(m), np.zeros(m), np.zeros(m)
+    for k in range(steps):
+        air[:] = winds[k]
         p = team.positions + tau * team.velocities
+        pull = gain * (q - p)
+        u = into_balls(commands[k], team.velocities - pull, ball)
         team.substeps.clear()
-        team.step(u + gain * (q - p), period)
+        team.step(u + pull, period)
         for j, (xs, vs) in enumerate(team.substeps, start=1):
-            qs = q + (j * period / len(team.substeps)) * u
-            stray = xs + tau * vs - qs
-            responses['stray'].append(np.linalg.norm(stray, axis=1) / PULSE)
-            responses['error'].append(np.linalg.norm(xs - qs, axis=1) / PULSE)
-            responses['centre'].append(np.linalg.norm(vs + gain * stray, axis=1) / PULSE)
+            off = xs + tau * vs - (q + (j * period / len(team.substeps)) * u)
+            stray = np.maximum(stray, np.sqrt(np.einsum('mn,mn->m', off, off)))
+            back = off - tau * vs
+            error = np.maximum(error, np.sqrt(np.einsum('mn,mn->m', back, back)))
+            c = vs + gain * off
+            centre = np.maximum(centre, np.sqrt(np.einsum('mn,mn->m', c, c)))
         q = q + period * u
-    S = len(team.substeps)
-    out = {}
-    for name, rows in responses.items():
-        r = np.array(rows)                                   # (T, m)
-        for wind in (False, True):
-            own = [i for i in range(m) if winds[i] == wind]
-            worst = r[:, own].max(axis=1)                    # the larger axis, step by step
-            out[('wind_' if wind else '') + name] = max(float(worst[j::S].sum())
-                                                        for j in range(S))
-    return LinearGains(**out)
+    return Characterisation(stray=float(stray.max()), error=float(error.max()),
+                            centre=float(centre.max()), worst=names[int(np.argmax(stray))],
+                            cases=m)
 
 
 @dataclass(frozen=True)
@@ -175,8 +230,9 @@ class QuadrotorLimits:
     """
     A member's derived numbers (SI; module docstring).
 
-    ``tau`` [s]; ``acceleration`` a [m/s²]; ``braking`` r* [m/s]; ``speed`` r [m/s];
-    ``ball`` β [m/s]; ``stray`` E and ``error`` ρ [m]; ``wind`` w [m/s]; ``gains``.
+    ``tau`` [s]; ``acceleration`` a [m/s²]; ``braking`` r* = a τ [m/s]; ``speed`` r
+    [m/s]; ``ball`` β [m/s]; ``stray`` E and ``error`` ρ [m]; ``wind`` w [m/s];
+    ``found`` the characterisation they come from.
     """
 
     tau: float
@@ -187,7 +243,7 @@ class QuadrotorLimits:
     stray: float
     error: float
     wind: float
-    gains: LinearGains
+    found: Characterisation
 
 
 def limits(vehicle: Quadrotor, max_speed: float, period: float, dimension: int,
@@ -196,45 +252,34 @@ def limits(vehicle: Quadrotor, max_speed: float, period: float, dimension: int,
     """
     Return a member's derived numbers (module docstring) for ``max_speed`` [m/s] (inf: none).
 
-    ``period`` [s] the control period, ``wind`` w [m/s], ``tau`` [s] and ``acceleration``
-    [m/s²] override the derived τ and a. ValueError if no speed leaves u = 0 in the ball.
+    ``period`` [s] the control period, ``wind`` w [m/s]; ``tau`` [s] and ``acceleration``
+    [m/s²] replace the derived τ and a.
     """
     tau = velocity_time_constant(vehicle) if tau is None else float(tau)
     a = tilt_acceleration(vehicle, dimension) if acceleration is None else float(acceleration)
-    g = linear_gains(vehicle, float(period), int(dimension), tau)
-    k, kv, cm, M, w = REFERENCE_GAIN, vehicle.velocity_gain, vehicle.drag / vehicle.mass, \
-        MARGIN, float(wind)
-    # M (g_c r + g_cw w) <= (a - cm (r + k M (e_u r + e_w w))) / kv, solved for r
-    braking = ((a - cm * k * M * g.wind_stray * w) / kv - M * g.wind_centre * w) / (
-        M * g.centre + cm * (1.0 + k * M * g.stray) / kv)
-    if not braking > 0.0:
-        raise ValueError(f'a wind of {w:g} m/s leaves this quadrotor no speed it can brake from '
-                         f'within its tilt (acceleration {a:.4g} m/s^2)')
+    braking = a * tau
     speed = min(float(max_speed), braking)
-    stray = M * (g.stray * speed + g.wind_stray * w)
-    ball = (a - cm * (speed + k * stray)) / kv
+    ball = (a - vehicle.drag / vehicle.mass * speed) / vehicle.velocity_gain
+    found = characterise(vehicle, speed, float(period), int(dimension), float(wind), tau, ball)
     return QuadrotorLimits(tau=tau, acceleration=a, braking=braking, speed=speed, ball=ball,
-                           stray=stray, error=M * (g.error * speed + g.wind_error * w),
-                           wind=w, gains=g)
+                           stray=MARGIN * found.stray, error=MARGIN * found.error,
+                           wind=float(wind), found=found)
 
 
 def derived_vehicle(vehicle: Quadrotor, given: Vehicle, keys: tuple[str, ...], max_speed: float,
-                    period: float, dimension: int, where: str = 'vehicle') -> Vehicle:
+                    period: float, dimension: int) -> Vehicle:
     """
     Return a member's vehicle derived from ``vehicle`` (module docstring; SI).
 
     ``given`` is the member's merged ``vehicle`` block and ``keys`` the keys it gave: each
     replaces the derived value (``max_disturbance`` is the wind the bounds are for;
     ``max_tracking_error`` replaces ρ). ``max_speed`` [m/s] is the member's P_i radius
-    (inf: none), ``period`` the control period [s]; ``where`` names the member's block.
+    (inf: none), ``period`` the control period [s].
     """
     tau = given.velocity_time_constant if 'velocity_time_constant' in keys else None
     accel = (given.max_acceleration if 'max_acceleration' in keys
              and given.max_acceleration is not None else None)
-    try:
-        found = limits(vehicle, max_speed, period, dimension, given.max_disturbance, tau, accel)
-    except ValueError as error:
-        raise ScenarioError(f'{where}.max_disturbance', str(error)) from error
+    found = limits(vehicle, max_speed, period, dimension, given.max_disturbance, tau, accel)
     error_m = (given.max_tracking_error if 'max_tracking_error' in keys
                and given.max_tracking_error is not None else found.error)
     return Vehicle(velocity_time_constant=found.tau, max_acceleration=found.acceleration,
@@ -251,9 +296,8 @@ def derived_vehicles(scenario: Scenario) -> tuple[Vehicle, ...]:
     period = flight.time_scale * scenario.horizon.dt
     return tuple(derived_vehicle(flight.quadrotor, member.vehicle or Vehicle(),
                                  member.vehicle_keys, float(r) * speed, period,
-                                 scenario.dimension, f'members[{i}].vehicle'
-                                 if member.vehicle_keys else 'vehicle')
-                 for i, (member, r) in enumerate(zip(scenario.members, scenario.max_speeds)))
+                                 scenario.dimension)
+                 for member, r in zip(scenario.members, scenario.max_speeds))
 
 
 def derivation_lines(scenario: Scenario) -> list[str]:
@@ -272,15 +316,14 @@ def derivation_lines(scenario: Scenario) -> list[str]:
         found = limits(flight.quadrotor, given, period, scenario.dimension,
                        derived.max_disturbance, derived.velocity_time_constant,
                        derived.max_acceleration)
-        g = found.gains
+        c = found.found
         lines.append(
             f'  quadrotor of flight.quadrotor ({member.name}'
             f'{" and the members like it" if scenario.m > 1 else ""}): tau = 1/(velocity_gain '
-            f'+ drag/mass) = {found.tau:.4g} s, tilt-limited acceleration '
-            f'{found.acceleration:.4g} m/s^2, reference tracker k = {REFERENCE_GAIN:g}/s; '
-            f'linear gains per m/s of command (wind) |p - q| {g.stray:.4g} ({g.wind_stray:.4g})'
-            f' m, |x - q| {g.error:.4g} ({g.wind_error:.4g}) m, x {MARGIN:g}; wind '
-            f'{found.wind:g} m/s: speed limit min(max_speed {given:.4g}, braking '
+            f'+ drag/mass) = {found.tau:.4g} s, tilt-limited acceleration a = '
+            f'{found.acceleration:.4g} m/s^2, speed limit min(max_speed {given:.4g}, a tau '
             f'{found.braking:.4g}) = {found.speed:.4g} m/s, velocity ball {found.ball:.4g} m/s, '
-            f'|p - q| <= {found.stray:.3g} m, |x - q| <= {found.error:.3g} m')
+            f'reference tracker k = {REFERENCE_GAIN:g}/s; {c.cases} characterisation cases on '
+            f'MuJoCo (wind {found.wind:g} m/s) x {MARGIN:g}: |p - q| <= {found.stray:.3g} m, '
+            f'|x - q| <= {found.error:.3g} m (largest: {c.worst})')
     return lines
