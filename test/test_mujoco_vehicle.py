@@ -1,0 +1,324 @@
+"""
+MuJoCo knows its vehicle (issue 22, item 3; docs/safety.md §6, numerics/quadrotor_vehicle.py).
+
+- the vehicle derived from ``flight.quadrotor``: τ, the tilt-limited acceleration, the
+  speed limit and the velocity ball are the documented formulas; ``plan`` prints them
+  with the characterised bounds; a block's keys replace derived values; a latency is
+  refused (the quadrotors fly in lockstep);
+- the bounds hold on MuJoCo for commands the characterisation did not fly (other seeds
+  and shapes, in 2-D and 3-D, in still air and in winds within the declared one), and
+  without the velocity ball they do not (it is what keeps the quadrotor within them);
+- the QP's fallback u = 0 is the braking the proof assumes: the reference stops, the
+  quadrotor brakes onto it within its bounds, in a declared wind too (and without the
+  tracker the wind carries it off);
+- paper_fig1 as shipped with ``flight: {backend: mujoco}`` added: ``simulate`` keeps γ
+  on the states at every physics step with no QP failure, inside the tube, within the
+  bounds, and the team arrives; in declared gusts too; swarm3d's tube moves faster than
+  the quadrotors can brake from: exit 2 with the numbers.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from team_control.cli import main
+from team_control.errors import ScenarioError
+from team_control.numerics.lead_team import into_ball, into_balls, lead_tick, LeadTeam
+from team_control.numerics.mujoco_team import MujocoTeam
+from team_control.numerics.quadrotor_vehicle import limits, REFERENCE_GAIN
+from team_control.numerics.safety_filter import SafetyFilter
+from team_control.numerics.vehicle_bound import MemberBound, team_bounds
+from team_control.scenario import Flight, Quadrotor
+from team_control.scenario_loader import scenario_from_dict
+
+CONFIG = Path(__file__).resolve().parents[1] / 'config'
+QUAD = Quadrotor()
+G = 9.81
+
+
+def shipped(name: str, **extra) -> dict:
+    """Return config/<name>.yaml with ``flight.backend: mujoco`` and ``extra`` top-level keys."""
+    data = yaml.safe_load((CONFIG / f'{name}.yaml').read_text())
+    data['flight']['backend'] = 'mujoco'
+    data.update(extra)
+    return data
+
+
+def write(tmp_path: Path, data: dict) -> Path:
+    """Write a scenario mapping to a file."""
+    path = tmp_path / f'{data["name"]}_mujoco.yaml'
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+# --------------------------------------------------------------------------- the derivation
+
+def test_the_default_quadrotor_is_derived_as_documented(tmp_path, capsys):
+    """τ = 1/(K_v + c/m), a = g tan(0.6), r = min(3, a τ), β = (a − (c/m) r)/K_v; plan says so."""
+    sc = scenario_from_dict(shipped('paper_fig1'))
+    assert not sc.kinematic_vehicles
+    vehicle = sc.vehicles[0]
+    tau = 1.0 / (4.0 + 0.3 / 1.0)
+    accel = G * math.tan(0.6)
+    assert vehicle.velocity_time_constant == pytest.approx(tau, rel=1e-12)
+    assert vehicle.max_acceleration == pytest.approx(accel, rel=1e-12)
+    assert vehicle.speed_limit == pytest.approx(min(3.0, accel * tau), rel=1e-12)
+    speed = accel * tau                                           # 1.5608 m/s < 3
+    assert vehicle.velocity_ball == pytest.approx((accel - 0.3 * speed) / 4.0, rel=1e-12)
+    assert vehicle.reference_gain == REFERENCE_GAIN
+    assert vehicle.command_latency == vehicle.pose_latency == 0.0
+    # the characterised bounds: at least the linear loop's worst case (ℓ1 gain of x − q
+    # is τ per m/s), at most the 1.6 m a reversal at 3 m/s costs without the ball
+    assert tau * speed < vehicle.max_tracking_error < 1.0
+    assert 0.2 < vehicle.lead_stray < 1.0
+    bound = team_bounds(sc)[0]                                     # plan units: / 10
+    assert bound.speed == pytest.approx(speed, rel=1e-12)
+    assert bound.lag == pytest.approx(vehicle.max_tracking_error / 10.0, rel=1e-12)
+    assert bound.stray == pytest.approx(vehicle.lead_stray / 10.0, rel=1e-12)
+    assert bound.gain == pytest.approx(REFERENCE_GAIN * 10.0)
+    assert bound.disturbance == 0.0 and bound.rho == bound.lag     # the wind is inside ρ
+    assert main(['plan', str(write(tmp_path, shipped('paper_fig1')))]) == 0
+    out = capsys.readouterr().out
+    assert 'tau = 1/(velocity_gain + drag/mass) = 0.2326 s' in out
+    assert 'speed limit min(max_speed 3, a tau 1.561) = 1.561 m/s' in out
+    assert f'lead point within {bound.stray:.4g} ({vehicle.lead_stray:.3g} m) of it' in out
+
+
+def test_block_keys_replace_derived_values_and_latencies_are_refused():
+    """``vehicle: {max_tracking_error}`` replaces ρ; a latency is one line naming the key."""
+    sc = scenario_from_dict(shipped('paper_fig1', vehicle={'max_tracking_error': 0.9}))
+    assert [v.max_tracking_error for v in sc.vehicles] == [0.9] * 3
+    assert team_bounds(sc)[0].lag == pytest.approx(0.09)
+    data = shipped('paper_fig1')
+    data['members'][1]['vehicle'] = {'command_latency': 0.02}
+    with pytest.raises(ScenarioError, match=r'^members\[1\]\.vehicle\.command_latency: '
+                                            'flight.backend mujoco flies the quadrotors in '
+                                            'lockstep'):
+        scenario_from_dict(data)
+
+
+# --------------------------------------------------------------------------- the bounds
+
+def fly_commands(n: int, period: float, wind: float, seed: int, ball: bool = True,
+                 gain: float = REFERENCE_GAIN, members: int = 40, seconds: float = 6.0
+                 ) -> tuple[float, float, float, float]:
+    """
+    Fly random commands within the derived speed limit as members do (ball, tracker).
+
+    The commands are not the characterisation's: each member holds a command for an
+    exponentially distributed time (mean 0.01–0.5 s), then jumps to a new one — the
+    reverse of the last (a third of them), r in a random direction, or a random speed
+    in a random direction; winds within ``wind`` [m/s] jump likewise (mean 0.3 s).
+    Returns (max |p − q|, max |x − q|, E, ρ) [m] over members and physics steps.
+    """
+    found = limits(QUAD, 3.0, period, n, wind)
+    rng = np.random.default_rng(seed)
+    flight = Flight(time_scale=1.0, length_scale=1.0, backend='mujoco', quadrotor=QUAD)
+    air = np.zeros((members, n))
+    team = MujocoTeam(np.zeros((members, n)), flight=flight,
+                      wind=(lambda positions, t: air) if wind else None)
+    team.record = True
+    r, tau = found.speed, found.tau
+    mean = np.geomspace(0.01, 0.5, members)
+    kind = np.arange(members) % 3
+    u = np.zeros((members, n))
+    u[:, 0] = r
+    q = np.zeros((members, n))
+    due = rng.exponential(mean)
+    gusts = rng.exponential(0.3, members)
+    stray = error = 0.0
+    for k in range(int(seconds / period)):
+        t = k * period
+        jump = t >= due
+        d = rng.normal(size=(members, n))
+        d /= np.linalg.norm(d, axis=1)[:, None]
+        new = np.where((kind == 0)[:, None], -u, np.where((kind == 1)[:, None], r * d,
+                                                          r * rng.random((members, 1)) * d))
+        u = np.where(jump[:, None], new, u)
+        due = np.where(jump, t + rng.exponential(mean), due)
+        if wind:
+            blow = t >= gusts
+            g = rng.normal(size=(members, n))
+            g *= (wind * rng.random(members) / np.linalg.norm(g, axis=1))[:, None]
+            air[:] = np.where(blow[:, None], g, air)
+            gusts = np.where(blow, t + rng.exponential(0.3, members), gusts)
+        p = team.positions + tau * team.velocities
+        pull = gain * (q - p)
+        sent = into_balls(u, team.velocities - pull, found.ball) if ball else u
+        team.substeps.clear()
+        team.step(sent + pull, period)
+        for j, (xs, vs) in enumerate(team.substeps, start=1):
+            qs = q + (j * period / len(team.substeps)) * sent
+            stray = max(stray, float(np.linalg.norm(xs + tau * vs - qs, axis=1).max()))
+            error = max(error, float(np.linalg.norm(xs - qs, axis=1).max()))
+        q = q + period * sent
+    return stray, error, found.stray, found.error
+
+
+@pytest.mark.parametrize('n, period, wind', [(2, 0.01, 0.0), (2, 0.01, 1.5), (3, 0.02, 0.0)])
+def test_other_commands_and_winds_stay_within_the_derived_bounds(n, period, wind):
+    """Random commands and winds the characterisation did not fly: |p − q| ≤ E, |x − q| ≤ ρ."""
+    stray, error, E, rho = fly_commands(n, period, wind, seed=11)
+    assert stray <= E, (stray, E)
+    assert error <= rho, (error, rho)
+
+
+def test_without_the_velocity_ball_the_quadrotor_leaves_its_bounds():
+    """The same commands sent unscaled: the tilt saturates and the lead point falls behind."""
+    stray, error, E, rho = fly_commands(2, 0.01, 0.0, seed=11, ball=False)
+    assert stray > E, (stray, E)
+
+
+@pytest.mark.parametrize('wind', [0.0, 1.5])
+def test_the_fallback_stops_the_reference_and_the_quadrotor_brakes_onto_it(wind):
+    """
+    u = 0 after 2 s at the speed limit: q stops, |p − q| ≤ E and |x − q| ≤ ρ, v → 0.
+
+    In a steady wind (declared) against the motion too; without the tracker (k = 0) the
+    same wind carries the quadrotor off its stopped reference, beyond E.
+    """
+    found = limits(QUAD, 3.0, 0.01, 2, wind)
+    flight = Flight(time_scale=1.0, length_scale=1.0, backend='mujoco', quadrotor=QUAD)
+    air = np.array([[-wind, 0.0], [-wind, 0.0]])
+    team = MujocoTeam(np.zeros((2, 2)), flight=flight, wind=lambda positions, t: air)
+    gains = np.array([REFERENCE_GAIN, 0.0])
+    q = np.zeros((2, 2))
+    stray, error, tilt = np.zeros(2), np.zeros(2), 0.0
+    for k in range(1500):
+        u = np.array([[found.speed, 0.0]] * 2) if k < 200 else np.zeros((2, 2))
+        p = team.positions + found.tau * team.velocities
+        pull = gains[:, None] * (q - p)
+        u = into_balls(u, team.velocities - pull, found.ball)
+        team.step(u + pull, 0.01)
+        q = q + 0.01 * u
+        if k == 199:
+            stopped = q.copy()
+        p = team.positions + found.tau * team.velocities
+        stray = np.maximum(stray, np.linalg.norm(p - q, axis=1))
+        error = np.maximum(error, np.linalg.norm(team.positions - q, axis=1))
+        tilt = max(tilt, float(np.arccos(team._xmat[0, 2, 2])))
+    assert np.array_equal(q, stopped) and q[0, 0] > 1.9 * found.speed   # u = 0: q stops
+    assert stray[0] <= found.stray and error[0] <= found.error
+    assert np.linalg.norm(team.velocities[0]) < 0.05           # at rest on its reference
+    assert tilt <= QUAD.max_tilt + 0.05                        # it braked within its tilt
+    if wind:
+        assert stray[1] > found.stray                          # no tracker: blown off
+
+
+def test_into_ball_scales_towards_zero_and_keeps_convex_rows():
+    """s u with the largest s; a row A u + c|u| ≤ b holding at 0 and at u holds at s u."""
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        u, centre = rng.normal(size=2) * 2.0, rng.normal(size=2)
+        radius = float(np.linalg.norm(centre)) + rng.random()      # 0 inside the ball
+        out = into_ball(u, centre, radius)
+        s = float(out @ u / (u @ u))
+        assert np.allclose(out, s * u) and 0.0 <= s <= 1.0
+        assert np.linalg.norm(out - centre) <= radius * (1.0 + 1e-12)
+        if s < 1.0:                                                # the largest such s
+            assert np.linalg.norm((s + 1e-6) * u - centre) > radius
+        A, c = rng.normal(size=2), abs(rng.normal())
+        b = max(float(A @ u + c * np.linalg.norm(u)), 0.0)
+        assert A @ out + c * np.linalg.norm(out) <= b + 1e-12
+
+
+def test_a_tracked_tick_sends_the_reference_tracker_command():
+    """lead_tick: row i is q_i; u in the ball about v − k(q − p); sent u + k(q − p); q += h u."""
+    tracked = MemberBound(tau=0.02, speed=1.5, disturbance=0.0, pose_age=0.0, latency=0.0,
+                          hold_time=0.01, lag=0.05, measured=True, stray=0.02, gain=10.0,
+                          ball=1.2)
+    lead = LeadTeam.of((tracked, tracked), 0.05, 0.01)
+    X = np.array([[0.0, 0.0], [1.0, 0.0]])
+    V = np.array([[1.0, 0.0], [0.0, 0.0]])
+    q = np.array([0.03, 0.01])
+
+    class Toward:
+        def command(self, k, P):
+            self.P = P.reshape(2, 2)
+            return np.array([-1.5, 0.0])       # a reversal: 2.5 from v, beyond the ball
+
+    gains = Toward()
+    safety = SafetyFilter(0, lead.settings(0.05, 1.0, 'none'))
+    tick = lead_tick(lead, 0, gains, safety, 0, X, V, None, q)
+    p = X[0] + 0.02 * V[0]
+    assert np.array_equal(gains.P[0], q) and np.array_equal(gains.P[1], X[1])
+    pull = 10.0 * (q - p)
+    assert np.allclose(tick.u, into_ball(np.array([-1.5, 0.0]), V[0] - pull, 1.2))
+    assert np.linalg.norm(tick.u + pull - V[0]) == pytest.approx(1.2)
+    assert np.array_equal(tick.command, tick.u + pull)
+    assert np.array_equal(tick.reference, q + 0.01 * tick.u)
+    assert lead.delta(0)[1] == pytest.approx(1.5 * 0.01 + 0.02)   # δ_ij + E_j
+
+
+# --------------------------------------------------------------------------- the shipped flights
+
+def simulate(tmp_path: Path, data: dict) -> dict:
+    """Return the metrics.json of ``team-control simulate`` on ``data``."""
+    out = tmp_path / 'run'
+    assert main(['simulate', str(write(tmp_path, data)), '-o', str(out), '--no-figures']) == 0
+    metrics: dict = json.loads((out / 'metrics.json').read_text())
+    return metrics
+
+
+def test_paper_fig1_as_shipped_flies_safely_on_the_quadrotors(tmp_path):
+    """
+    γ on the states at every physics step, 0 QP failures, inside the tube, within the bounds.
+
+    The kinematic flight of the filter on positions comes to 0.0204 with 2 355 QP failures
+    and containment 3.3 on these quadrotors (issue 22); the team arrives (its terminal
+    error, 0.32 at most, is the cost of the lower speed limit: 0.25 kinematic).
+    """
+    metrics = simulate(tmp_path, shipped('paper_fig1'))
+    assert metrics['min_pairwise_distance'] >= 0.05
+    assert metrics['qp_failures'] == 0
+    assert metrics['max_containment'] <= 1.0
+    assert metrics['max_tracking_error'] <= min(metrics['tracking_bound'])
+    assert metrics['max_lead_stray'] <= min(metrics['lead_stray_bound'])
+    assert max(metrics['terminal_error']) < 0.35
+    assert metrics['closed_loop_cost_exact'] is False
+
+
+def test_paper_fig1_in_gusts_within_the_declared_bound(tmp_path):
+    """Gusts σ = 0.3 m/s, their bound 1.5 m/s declared (``max_disturbance``): the same holds."""
+    data = shipped('paper_fig1', wind={'gusts': {'intensity': 0.3, 'correlation_time': 0.1,
+                                                 'seed': 7}},
+                   vehicle={'max_disturbance': 1.5})
+    sc = scenario_from_dict(data)
+    from team_control.numerics.wind import wind_of
+
+    wind = wind_of(sc)
+    largest = max(float(np.linalg.norm(wind(sc.starts, t), axis=1).max())
+                  for t in np.arange(0.0, 1.0, 0.001))
+    assert largest <= 1.5                       # the declared bound holds (m/s = plan here)
+    metrics = simulate(tmp_path, data)
+    assert metrics['min_pairwise_distance'] >= 0.05
+    assert metrics['qp_failures'] == 0
+    assert metrics['max_containment'] <= 1.0
+    assert metrics['max_tracking_error'] <= min(metrics['tracking_bound'])
+    assert metrics['max_lead_stray'] <= min(metrics['lead_stray_bound'])
+
+
+def test_a_tube_faster_than_the_quadrotors_brake_from_is_exit_2(tmp_path, capsys):
+    """swarm3d's tube moves inward at 2.15; a 3-D quadrotor brakes within its tilt from 1.29."""
+    assert main(['plan', str(write(tmp_path, shipped('swarm3d')))]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    accel = G * math.sin(0.6)                       # the ball about hover in the tilt cone
+    speed = accel / (4.0 + 0.3)
+    assert (f"flight.quadrotor: the tube's boundary moves inward at 2.15") in err[0]
+    assert f'the speed limit its quadrotor brakes from within its tilt {speed:.4g}' in err[0]
+
+
+def test_the_team_reads_velocities_in_metres_per_second():
+    """MujocoTeam.velocities are the bodies' [m/s; world] (plan units: numerics/wire.py)."""
+    team = MujocoTeam(np.zeros((2, 2)), flight=Flight(backend='mujoco'))
+    for _ in range(30):
+        team.step(np.array([[2.0, 0.0], [0.0, -1.0]]), 0.001)
+    assert np.array_equal(team.velocities, team.data.qvel.reshape(2, 6)[:, :2])
+    assert team.velocities[0, 0] > 1.0 and team.velocities[1, 1] < -0.5
