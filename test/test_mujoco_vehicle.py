@@ -25,8 +25,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
-
 from team_control.cli import main
 from team_control.errors import ScenarioError
 from team_control.numerics.lead_team import into_ball, into_balls, lead_tick, LeadTeam
@@ -36,6 +34,7 @@ from team_control.numerics.safety_filter import SafetyFilter
 from team_control.numerics.vehicle_bound import MemberBound, team_bounds
 from team_control.scenario import Flight, Quadrotor
 from team_control.scenario_loader import scenario_from_dict
+import yaml
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config'
 QUAD = Quadrotor()
@@ -178,7 +177,7 @@ def test_without_the_velocity_ball_the_quadrotor_leaves_its_bounds():
 @pytest.mark.parametrize('wind', [0.0, 1.5])
 def test_the_fallback_stops_the_reference_and_the_quadrotor_brakes_onto_it(wind):
     """
-    u = 0 after 2 s at the speed limit: q stops, |p − q| ≤ E and |x − q| ≤ ρ, v → 0.
+    After 2 s at the speed limit, u = 0: q stops, |p − q| ≤ E and |x − q| ≤ ρ, v → 0.
 
     In a steady wind (declared) against the motion too; without the tracker (k = 0) the
     same wind carries the quadrotor off its stopped reference, beyond E.
@@ -212,7 +211,7 @@ def test_the_fallback_stops_the_reference_and_the_quadrotor_brakes_onto_it(wind)
 
 
 def test_into_ball_scales_towards_zero_and_keeps_convex_rows():
-    """s u with the largest s; a row A u + c|u| ≤ b holding at 0 and at u holds at s u."""
+    """The largest s ≤ 1 that puts s u in the ball; a convex row holding at 0 and u holds."""
     rng = np.random.default_rng(3)
     for _ in range(200):
         u, centre = rng.normal(size=2) * 2.0, rng.normal(size=2)
@@ -239,6 +238,7 @@ def test_a_tracked_tick_sends_the_reference_tracker_command():
     q = np.array([0.03, 0.01])
 
     class Toward:
+
         def command(self, k, P):
             self.P = P.reshape(2, 2)
             return np.array([-1.5, 0.0])       # a reversal: 2.5 from v, beyond the ball
@@ -311,7 +311,7 @@ def test_a_tube_faster_than_the_quadrotors_brake_from_is_exit_2(tmp_path, capsys
     assert len(err) == 1, err
     accel = G * math.sin(0.6)                       # the ball about hover in the tilt cone
     speed = accel / (4.0 + 0.3)
-    assert (f"flight.quadrotor: the tube's boundary moves inward at 2.15") in err[0]
+    assert "flight.quadrotor: the tube's boundary moves inward at 2.15" in err[0]
     assert f'the speed limit its quadrotor brakes from within its tilt {speed:.4g}' in err[0]
 
 

@@ -170,7 +170,7 @@ def lead_tick(lead: LeadTeam, i: int, gains: MemberCommand, safety: SafetyFilter
 
 
 def into_balls(U: np.ndarray, centres: np.ndarray, radius: float | np.ndarray) -> np.ndarray:
-    """Return :func:`into_ball` of every row of ``U`` (m, n) with ``centres`` (m, n), vectorised."""
+    """Return :func:`into_ball` of each row of ``U`` (m, n) with ``centres`` (m, n), at once."""
     U = np.asarray(U, dtype=float)
     C = np.asarray(centres, dtype=float)
     R = np.broadcast_to(np.asarray(radius, dtype=float), (U.shape[0],))

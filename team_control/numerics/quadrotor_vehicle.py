@@ -134,7 +134,7 @@ def _cases(speed: float, dimension: int, wind: float, period: float, steps: int
             out[t >= since - 1e-9] = value
         return out
 
-    blows = [('still air', None)]
+    blows: list[tuple[str, np.ndarray | None]] = [('still air', None)]
     if w > 0.0:
         blows.append(('a steady wind against', np.tile(-w * e[0], (steps, 1))))
     for label, blow in blows:
