@@ -165,8 +165,11 @@ def bound_lines(scenario: Scenario) -> list[str]:
     if scenario.kinematic_vehicles:
         return []
     L = scenario.flight.length_scale
-    what = ('the filter keeps lead points p = x + tau v gamma + rho_i + rho_j apart, inside '
-            'the tube shrunk by rho_i' if scenario.safety.enabled else
+    point = ("each member's reference q (q' = u, its quadrotor chases it; the others see "
+             'its lead point p = x + tau v)' if scenario.flight.backend == 'mujoco'
+             else 'lead points p = x + tau v')
+    what = (f'the filter keeps {point} gamma + rho_i + rho_j apart, inside the tube shrunk '
+            'by rho_i' if scenario.safety.enabled else
             'no safety filter: the bounds are not enforced')
     lines = [f"vehicles (v' = (u - v)/tau, x' = v + w; docs/safety.md §6): {what}; "
              'bound = rho + hold (what pose age, latency and hold can add):']
