@@ -116,6 +116,44 @@ def test_label_carries_the_safety_settings(tmp_path):
     assert filter_settings(unbounded) is None
 
 
+def test_label_carries_every_members_vehicle(tmp_path):
+    """
+    A plan of lagging vehicles carries each member's block (SI) whole; a kinematic team none.
+
+    The controllers derive their lead-point bounds from it (numerics/vehicle_bound.py), so
+    the bounds from the label equal ``simulate``'s from the scenario, bit for bit.
+    """
+    from team_control.numerics.vehicle_bound import member_bound, team_bounds
+    from team_control.scenario_loader import scenario_from_dict
+
+    path = scenario_copy(tmp_path, 'paper_fig1.yaml', steps=10)
+    data = yaml.safe_load(path.read_text())
+    data['vehicle'] = {'velocity_time_constant': 0.1 + 1e-17, 'command_latency': 0.03,
+                       'pose_latency': 0.01, 'max_acceleration': 6.0}
+    data['members'][1]['vehicle'] = {'velocity_time_constant': 0.3, 'max_disturbance': 0.2,
+                                     'max_tracking_error': 0.05}
+    sc = scenario_from_dict(data)
+    info = PlanInfo.of(make_plan(sc))
+    label = info.label('uav1')
+    tau = repr(0.1 + 1e-17)     # one ulp above 0.1: the label keeps it
+    assert (f' vehicles={tau}:6.0:0.03:0.01:0.0:-,0.3:6.0:0.03:0.01:0.2:0.05,'
+            f'{tau}:6.0:0.03:0.01:0.0:- member=uav1') in label
+    parsed, member = PlanInfo.parse(label)
+    assert parsed == info and member == 'uav1' and parsed.vehicles == sc.vehicles
+    from_label = tuple(member_bound(v, r, sc.horizon.dt, parsed.length_scale, parsed.time_scale)
+                       for v, r in zip(parsed.vehicles, parsed.max_speeds))
+    assert from_label == team_bounds(sc)
+    assert PlanInfo.of(make_plan(ref.paper_fig1(10))).vehicles is None
+    for bad, reason in (('0.1:6.0:0.03:0.01:0.0', '5 values'), ('-:6:0:0:0:-', 'may be "-"'),
+                        ('0.1:-1:0:0:0:-', 'negative or non-finite'),
+                        ('0.1:6:0:nan:0:-', 'negative or non-finite')):
+        text = label.split(' vehicles=')[0] + f' vehicles={bad},{bad},{bad} member=uav1'
+        with pytest.raises(PlanMessageError, match=reason):
+            PlanInfo.parse(text)
+    with pytest.raises(PlanMessageError, match='2 blocks for 3 members'):
+        PlanInfo.parse(label.split(' vehicles=')[0] + ' vehicles=0:-:0:0:0:-,0:-:0:0:0:-')
+
+
 def test_old_labels_and_grid_only_tubes_still_read(plan):
     """A label without the safety fields reads as safety=none; a grid-only tube has no mids."""
     info = PlanInfo.of(plan)

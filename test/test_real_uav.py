@@ -45,19 +45,20 @@ controller commands the step due); the feedback corrects most of it: measured 0.
 0.004 with two busy processes on the two cores.
 """
 
-MARGINS = (1.0, 1.25, 1.5, 2.0, 3.0, 4.0)
+AGE_PERIODS = (1.0, 2.0, 4.0)
 """
-Pose-age margins (control periods) of the offline references of the filtered flights.
+Pose ages (control periods) of the offline references of the filtered flights.
 
-With the filter, paper_fig1 is a jam (it acts on ~60 % of the member-steps) whose outcome
-depends on the pose-age margin the filters allow for, max(one period, each pose's actual
-age), chaotically: offline, margins of 1, 1.5 and 2 periods end with member terminal errors
-of 0.16/0.25/0.08, 0.24/0.31/0.21 and 0.24/0.59/0.04 (which member is held back changes).
-Terminal positions are then no reference: the team's largest terminal error must be no
-worse than the largest of the offline runs over these margins (up to 4 periods: poses up
-to 80 ms old on a loaded machine), 0.593. A team that does not arrive is far above it
-(at the start: 1.46). Seen: 0.25 idle; 0.25 and 0.49 with two busy processes on the two
-cores.
+With the filter, paper_fig1 is a jam (the filter acts on most member-steps) whose outcome
+depends on how old the poses the filters allow for are, and on when each member switches:
+a realtime controller runs the lead-point filter of docs/safety.md §6 (asynchronous
+switching, the hold of one period, each pose's actual age), which for kinematic vehicles is
+numerics/vehicle_loop.py with ``pose_latency`` the age. Offline, with phases drawn at
+random, ages of 1, 4 and 8 periods end with largest terminal errors of 0.26, 0.61 and 0.62,
+and 12 periods freezes the team (1.33). Terminal positions are then no reference: the team's
+largest terminal error must be no worse than the largest of the offline runs over these ages
+and the largest age the flight's filters actually allowed for (a loaded machine makes poses
+older). A team that does not arrive is far above it (at the start: 1.46).
 """
 
 POSE_PERIOD = 1.0 / POSE_RATE
@@ -101,23 +102,42 @@ def terminal_gap(sc, terminal: np.ndarray) -> float:
     return float(np.abs(terminal - reference).max())
 
 
-def worst_offline_error(sc) -> float:
-    """Return the largest terminal error |x_i(θ) − target_i| of the offline runs (MARGINS)."""
-    plan = make_plan(sc)
-    return max(float(np.linalg.norm(simulate_plan(plan, k * sc.horizon.dt).trajectory.x[-1]
-                                    - sc.targets, axis=1).max()) for k in MARGINS)
+def worst_offline_error(sc, max_age: float) -> float:
+    """
+    Return the largest terminal error |x_i(θ) − target_i| of the offline runs (AGE_PERIODS).
+
+    ``max_age`` [plan time] the largest age the flight's filters allowed for: run too. Each
+    age with the default phases and two drawn at random (seeded).
+    """
+    from dataclasses import replace
+
+    from team_control.numerics.vehicle_loop import simulate_vehicles
+    from team_control.scenario import Vehicle
+
+    h = sc.horizon.dt
+    ages = sorted({*(k * h for k in AGE_PERIODS), float(max_age)})
+    rng = np.random.default_rng(7)
+    worst = 0.0
+    for age in ages:
+        vehicle = Vehicle(pose_latency=age * sc.flight.time_scale)
+        plan = make_plan(replace(sc, members=tuple(replace(member, vehicle=vehicle)
+                                                   for member in sc.members)))
+        for phase in (None, rng.uniform(0, h, sc.m), rng.uniform(0, h, sc.m)):
+            x = simulate_vehicles(plan, phase=phase).trajectory.x[-1]
+            worst = max(worst, float(np.linalg.norm(x - sc.targets, axis=1).max()))
+    return worst
 
 
-APART = 0.5
+APART = 1.0
 """
-Share of γ the stand-ins' true closest approach must keep with the filter.
+Share of γ the stand-ins' true closest approach must keep with the filter: all of it.
 
-Not γ: the realtime filter's guarantee assumes every member switches at the same
-instants, and these stand-ins apply each command when it arrives, on their own clocks,
-some ms late; γ for them needs the age, the hold and the latency in the bound, which only
-the vehicle-aware filter has (docs/safety.md §6; README "What it guarantees"), and the
-controllers do not run it yet. What is checked: the filter keeps them apart. Seen:
-0.042-0.082 (γ 0.05) over the flights of this change, the worst 0.84γ; the LQ alone 1.4e-4.
+The realtime controllers run the lead-point filter (docs/safety.md §6), whose rows hold
+eqs 13 for the TRUE positions whatever instants each member switches at, with each pose's
+actual age and the hold of one period; the stand-ins apply each command when it arrives,
+on their own clocks (a latency of ~1 ms, not declared: within the rows' room). Seen:
+0.072-0.095 (γ 0.05) over the flights of this change; the LQ alone 1.2e-4. (Before the
+lead-point filter, 0.042-0.082: the robust rows of §2 assume synchronous switching.)
 """
 
 
@@ -127,8 +147,12 @@ def assert_separated(sc, separation: float) -> None:
     assert separation >= APART * sc.min_separation
 
 
-def assert_arrives(sc, terminal: np.ndarray, safety: str) -> None:
-    """Assert the terminal positions are simulate's (LQ alone), or as good as offline (filter)."""
+def assert_arrives(sc, terminal: np.ndarray, safety: str, max_age: float = 0.0) -> None:
+    """
+    Assert the terminal positions are simulate's (LQ alone), or as good as offline (filter).
+
+    ``max_age`` [plan time]: the largest pose age the flight's filters allowed for.
+    """
     if safety == 'none':
         error = terminal_gap(sc, terminal)
         print(f'terminal positions vs simulate: max |Δ| = {error:.3g} plan units '
@@ -136,9 +160,9 @@ def assert_arrives(sc, terminal: np.ndarray, safety: str) -> None:
         assert error <= TERMINAL_TOLERANCE
         return
     errors = np.linalg.norm(terminal - sc.targets, axis=1)
-    worst = worst_offline_error(sc)
-    print(f'terminal errors {np.round(errors, 3)}; the largest offline over margins {MARGINS} '
-          f'periods: {worst:.3f}')
+    worst = worst_offline_error(sc, max_age)
+    print(f'terminal errors {np.round(errors, 3)}; the largest offline over ages {AGE_PERIODS} '
+          f"periods and {max_age / sc.horizon.dt:.2f} (the flight's largest): {worst:.3f}")
     assert errors.max() <= worst
 
 
@@ -249,6 +273,7 @@ def test_stand_in_team_flies_hovers_and_stops(tmp_path, safety):
         t, x_m = stand_in.paths()
         published = stand_in.published()
         statuses = dict(flight.controllers)
+        max_age = max(c.stats.max_margin for c in statuses.values())
     finally:
         cm.__exit__(None, None, None)
 
@@ -260,7 +285,7 @@ def test_stand_in_team_flies_hovers_and_stops(tmp_path, safety):
         print(f'{name}: commanded on {len(got)}/{STEPS} steps, {len(posed)} with poses')
         assert len(got & posed) >= MIN_COMMANDED * len(posed) and len(posed) >= STEPS / 4
     x = plan_units(path, x_m)
-    assert_arrives(sc, at(t, x, end_wall), safety)
+    assert_arrives(sc, at(t, x, end_wall), safety, max_age)
     flying = (t >= start_ns / 1e9) & (t <= stopped_wall)
     separation = pairwise_min(x[flying])
     if safety == 'barrier':
@@ -442,7 +467,8 @@ def test_fly_external_flies_the_stand_ins(installed, tmp_path):
         assert len(commanded_steps(got, start_ns, period_ns) & posed) >= MIN_COMMANDED * len(posed)
         assert len(posed) >= STEPS / 4
     x = plan_units(path, x_m)
-    assert_arrives(sc, at(t, x, start_ns / 1e9 + FLIGHT_S), 'barrier')
+    max_age = max(metrics['flight']['filter_max_age'].values())
+    assert_arrives(sc, at(t, x, start_ns / 1e9 + FLIGHT_S), 'barrier', max_age)
     separation = pairwise_min(x[t >= start_ns / 1e9])
     assert_separated(sc, separation)
     # the bag: complete, resampled at the steps, the same end as the stand-ins' paths
@@ -460,6 +486,116 @@ def test_fly_external_flies_the_stand_ins(installed, tmp_path):
     print(f"bag (resampled) vs the stand-ins' own paths: max |Δ| = {gaps.max():.3g} (bound "
           f'{bounds[gaps.argmax()]:.3g} there; bounds {bounds.min():.3g}-{bounds.max():.3g})')
     assert np.all(gaps <= bounds)
-    # the bag's own closest approach (its resampled poses): what assert_separated says
-    assert metrics['min_pairwise_distance'] >= APART * sc.min_separation
+    # the bag's own closest approach (its resampled poses): the stand-ins' true one, up to
+    # the resampling of both members of the pair
+    assert metrics['min_pairwise_distance'] >= separation - 2 * float(bounds.max())
     assert metrics['steps'] == STEPS
+
+
+LAGGING = [(0.1, 0.05, None), (0.5, 0.03, 4.0)]
+"""(velocity lag [s], command latency [s], max acceleration [m/s²] or None) of the stand-ins."""
+
+
+def lagging_scenario(tmp_path, lag: float, latency: float, accel: float | None):
+    """paper_fig1 (200 steps of 50 ms, a 10 s flight) with the stand-ins' vehicle declared."""
+    import yaml
+
+    path = scenario_copy(tmp_path, 'paper_fig1.yaml', steps=STEPS)
+    data = yaml.safe_load(path.read_text())
+    data['vehicle'] = {'velocity_time_constant': lag, 'command_latency': latency,
+                       'pose_latency': 0.01, **({'max_acceleration': accel} if accel else {})}
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def worst_offline_vehicles(sc, max_age: float) -> float:
+    """
+    Return the largest terminal error of the offline vehicle loop of ``sc`` (its block).
+
+    Pose ages: the declared one and ``max_age`` [plan time], the largest the flight's
+    filters allowed for; phases: the default and two drawn at random (seeded).
+    """
+    from dataclasses import replace
+
+    from team_control.numerics.vehicle_loop import simulate_vehicles
+
+    rng = np.random.default_rng(11)
+    worst = 0.0
+    for age in sorted({sc.vehicles[0].pose_latency, max_age * sc.flight.time_scale}):
+        members = tuple(replace(member, vehicle=replace(member.vehicle, pose_latency=age))
+                        for member in sc.members)
+        plan = make_plan(replace(sc, members=members))
+        for phase in (None, *(rng.uniform(0, sc.horizon.dt, sc.m) for _ in range(2))):
+            x = simulate_vehicles(plan, phase=phase).trajectory.x[-1]
+            worst = max(worst, float(np.linalg.norm(x - sc.targets, axis=1).max()))
+    return worst
+
+
+@pytest.mark.parametrize('lag, latency, accel', LAGGING, ids=['lag0.1-50ms', 'lag0.5-30ms-a4'])
+def test_fly_external_keeps_gamma_for_lagging_late_stand_ins(installed, tmp_path, lag, latency,
+                                                             accel):
+    """
+    Issue 22's realtime must-show: the installed executables fly stand-ins that lag and wait.
+
+    The stand-ins follow each command through a first-order velocity lag, apply it
+    ``latency`` after it arrives, on their own clocks (asynchronously), and publish their
+    true velocity; the scenario declares that vehicle. The true paths (the stand-ins' own
+    exact flow, sampled at 200 Hz; between samples a pair closes at most 2 r · 2.5 ms)
+    keep γ; no QP fails; every controller's own tracking error |x − p| = τ|v| stays
+    within its bound (no WARN); the team ends as well as the offline vehicle loop
+    (numerics/vehicle_loop.py) of the same block at the ages the flight saw, to 0.05 (a
+    jam's outcome depends on the phases). Seen: closest 0.164 and 0.171 (γ 0.05);
+    terminal errors 0.27/0.67/0.22 and 0.13/0.58/0.57 against 0.13/0.58/0.57 offline —
+    the price of the bounds (the kinematic flight: 0.17/0.26/0.11).
+    """
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    path = lagging_scenario(tmp_path, lag, latency, accel)
+    sc = load_scenario(path)
+    out = tmp_path / 'ext'
+    context = Context()
+    rclpy.init(context=context)
+    executor = SingleThreadedExecutor(context=context)
+    stand_in = UavStandIn(starts_m(path), context=context, lag=lag, latency=latency)
+    executor.add_node(stand_in)
+    fly = start_cli(['fly', path, '-o', out, '--external', '--start-now', '--no-figures'],
+                    installed.env(), tmp_path / 'fly.log')
+    try:
+        deadline = time.monotonic() + 180
+        while fly.poll() is None and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.02)
+        status = fly.wait(5)
+        t, x_m = stand_in.paths()
+    finally:
+        stop_process(fly)
+        executor.shutdown(timeout_sec=1.0)
+        stand_in.destroy_node()
+        context.try_shutdown()
+    text = (tmp_path / 'fly.log').read_text()
+    assert status == 0, text
+    metrics = json.loads((out / 'metrics.json').read_text())
+    start_ns = metrics['flight']['flight_start_ns']
+    x = plan_units(path, x_m)
+    flying = t >= start_ns / 1e9
+    between = 2 * float(sc.max_speeds.max()) * (0.5 / 200.0) / sc.flight.time_scale
+    separation = pairwise_min(x[flying]) - between
+    print(f"closest on the stand-ins' true paths ≥ {separation:.4g} (γ {sc.min_separation})")
+    assert separation >= sc.min_separation
+    assert metrics['qp_failures'] == 0
+    tracking = metrics['flight']['vehicle_tracking']
+    print('tracking', tracking)
+    assert set(tracking) == set(sc.names)
+    assert all(v['outside'] == 0 and v['error'] <= v['bound'] * 1.05 + 1e-6
+               for v in tracking.values())
+    assert metrics['max_tracking_error'] <= max(metrics['tracking_bound']) * 1.05 + 1e-6
+    from team_control.records.bag import read_flight
+
+    counts = read_flight(out / 'bag').message_counts
+    assert all(counts.get(f'/{name}/velocity', 0) > 0 for name in sc.names), counts
+    max_age = max(metrics['flight']['filter_max_age'].values())
+    errors = np.linalg.norm(at(t, x, start_ns / 1e9 + sc.flight.time_scale) - sc.targets, axis=1)
+    worst = worst_offline_vehicles(sc, max_age)
+    print(f'terminal errors {np.round(errors, 3)}; offline vehicle loop at most {worst:.3f}')
+    assert errors.max() <= worst + 0.05

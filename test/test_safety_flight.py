@@ -305,11 +305,12 @@ def test_a_controller_gives_its_filter_each_members_pose_age(context, tmp_path, 
     """
     The margin a controller's filter gets is the poses' age in plan time (module docstring).
 
-    Realtime: one per member, each member's actual age at the command, at least one
-    control period (pose_age_bound 0): a member whose latest pose is 0.3 s old gets ≥ 0.3 s
-    (over time_scale), the fresh ones the period (their age, if a slow machine made it
-    larger). Lockstep: pose_age_bound, one for all (0 here). The poses go in as CDR
-    through the node's own callback; the filter's answer is not looked at.
+    Realtime: the lead-point filter (docs/safety.md §6) with one age per member, each
+    member's actual age at the command (pose_age_bound 0): a member whose latest pose is
+    0.3 s old gets ≥ 0.3 s (over time_scale), the fresh ones a quarter of a period (their
+    age, more if a slow machine made it larger); each row's δ_ij = r_j (a_j + H) holds the
+    hold H of one period besides. Lockstep: pose_age_bound, one for all (0 here). The poses
+    go in as CDR through the node's own callback; the filter's answer is not looked at.
     """
     from rclpy.parameter import Parameter
     from rclpy.serialization import deserialize_message, serialize_message
@@ -335,14 +336,18 @@ def test_a_controller_gives_its_filter_each_members_pose_age(context, tmp_path, 
         start = Header(frame_id=plan.plan_id)
         start.stamp.sec, start.stamp.nanosec = divmod(start_ns, 10**9)
         node.on_flight_start(start)
-        margins = []
-        command = node.safety.command
+        margins, deltas = [], []
+        command, lead_command = node.safety.command, node.safety.lead_command
 
         def spy(X, u_lq, h, tube, margin):
             margins.append(np.array(margin, dtype=float))
             return command(X, u_lq, h, tube, margin)
 
-        node.safety.command = spy
+        def lead_spy(P, u_lq, h, tube, need, delta, own_reach, push=0.0):
+            deltas.append((np.array(delta, dtype=float), h))
+            return lead_command(P, u_lq, h, tube, need, delta, own_reach, push)
+
+        node.safety.command, node.safety.lead_command = spy, lead_spy
         old = len(names) - 1        # not the node's own member
         stale_ns = 0 if lockstep else int(0.3e9)    # lockstep: one complete step
         X0 = plan.scenario.starts
@@ -357,16 +362,100 @@ def test_a_controller_gives_its_filter_each_members_pose_age(context, tmp_path, 
     if lockstep:
         assert margins and all(margin.shape == () and margin == 0.0 for margin in margins)
         return
-    assert len(margins) == 1
-    margin = margins[0] * scale         # back to seconds of flight time
+    assert not margins and len(deltas) == 1
+    delta, hold = deltas[0]
+    r = plan.scenario.max_speeds
+    assert hold == plan.scenario.horizon.dt
+    margin = (delta / r - hold) * scale     # a_j back to seconds of flight time
     assert margin.shape == (len(names),)
     fresh_ns = start_ns + node.units.stamp_ns(step)
-    fresh = np.delete(margin, old)      # a quarter of a period old: the period (unless slow)
-    assert np.all(fresh >= period_ns / 1e9 * (1 - 1e-12))
-    assert np.all(fresh <= max(period_ns, after_ns - fresh_ns) / 1e9 * (1 + 1e-12))
+    fresh = np.delete(margin, old)      # a quarter of a period old (more if slow)
+    assert np.all(fresh >= (before_ns - fresh_ns) / 1e9 - 1e-9)
+    assert np.all(fresh <= (after_ns - fresh_ns) / 1e9 + 1e-9)
     stale = fresh_ns - stale_ns
     assert (before_ns - stale) / 1e9 - 1e-9 <= margin[old] <= (after_ns - stale) / 1e9 + 1e-9
     assert margin[old] >= 0.3
+
+
+@pytest.mark.ros
+def test_a_realtime_controller_of_lagging_vehicles_floors_ages_and_watches_its_vehicle(
+        context, tmp_path):
+    """
+    Issue 22, items 5 and 7: the age floor, the velocities, the tracking watch.
+
+    A plan whose vehicles lag (τ 0.2 s) with poses up to 20 ms late, and a controller
+    given ``pose_age_bound`` 5 ms: the bound is raised to the declared 20 ms (per member
+    floor 0.02 s / time_scale). Without every member's /<member>/velocity it does not
+    command; with them its filter gets the lead points p_j = x_j + τ_j v_j (its own moved
+    by nothing: no command in flight yet), and /diagnostics shows its tracking error τ|v|
+    against the bound τ r, WARN once a velocity leaves it (the vehicle is not behaving as
+    declared).
+    """
+    from rclpy.parameter import Parameter
+    from rclpy.serialization import deserialize_message, serialize_message
+    from std_msgs.msg import Float64MultiArray, Header
+    from team_control.contract import cdr
+    from team_control.ros import topics
+    from team_control.ros.controller_node import UavController
+    from team_control.ros.plan_codec import encode_gains, encode_tube
+
+    path = safety_copy(tmp_path, 'paper_fig1.yaml', steps=400)
+    data = yaml.safe_load(path.read_text())
+    data['vehicle'] = {'velocity_time_constant': 0.2, 'pose_latency': 0.02}
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    plan = make_plan(load_scenario(path))
+    sc = plan.scenario
+    names = sc.names
+    node = UavController(namespace=f'/{names[0]}', context=context, parameter_overrides=[
+        Parameter('member', value=names[0]), Parameter('lockstep', value=False),
+        Parameter('pose_source', value='members'), Parameter('pose_age_bound', value=0.005)])
+    try:
+        for msg, callback in ((encode_gains(plan, 0), node.on_gains),
+                              (encode_tube(plan), node.on_tube)):
+            callback(deserialize_message(serialize_message(msg), Float64MultiArray))
+        scale = node.units.time_scale
+        assert node.ready and node.lead is not None and node.needs_velocity
+        assert np.array_equal(node.age_floor, np.full(len(names), 0.02 / scale))
+        tau = 0.2 / scale
+        bound = tau * float(sc.max_speeds[0])
+        assert node.tracking.bound == bound and node.tracking.tau == tau
+        seen = []
+        lead_command = node.safety.lead_command
+
+        def spy(P, u_lq, h, tube, need, delta, own_reach, push=0.0):
+            seen.append(np.array(P))
+            return lead_command(P, u_lq, h, tube, need, delta, own_reach, push)
+
+        node.safety.lead_command = spy
+        step = 100
+        start_ns = node.now_ns() - step * node.units.period_ns - node.units.period_ns // 4
+        start = Header(frame_id=plan.plan_id)
+        start.stamp.sec, start.stamp.nanosec = divmod(start_ns, 10**9)
+        node.on_flight_start(start)
+        stamp_ns = start_ns + node.units.stamp_ns(step)
+        X0 = sc.starts
+        V = np.array([[0.5, 0.0], [0.0, -1.0], [1.0, 1.0]])        # plan units / plan time
+        for i, name in enumerate(names):
+            node.on_pose(name, cdr.encode(cdr.pose_stamped(stamp_ns, topics.WORLD_FRAME,
+                                                           node.units.metres(X0[i]))))
+        assert not seen and node.commands == 0         # no velocities yet: no command
+        for i, name in enumerate(names):
+            node.on_velocity(name, cdr.encode(cdr.twist_stamped(
+                cdr.stamp(stamp_ns), topics.WORLD_FRAME, node.units.velocity(V[i]))))
+        node.command(step)
+        assert len(seen) == 1 and node.commands == 1
+        assert np.allclose(seen[0], X0 + tau * V, rtol=0, atol=1e-12)
+        node.publish_diagnostics()
+        assert node.tracking.outside == 0 and node.tracking.max_error == pytest.approx(tau * 0.5)
+        fast = np.array([1.2 * float(sc.max_speeds[0]), 0.0])   # beyond r: not as declared
+        node.on_velocity(names[0], cdr.encode(cdr.twist_stamped(
+            cdr.stamp(stamp_ns + node.units.period_ns), topics.WORLD_FRAME,
+            node.units.velocity(fast))))
+        node.command(step + 1)
+        assert node.tracking.outside == 1
+        assert node.tracking.values()['vehicle.tracking_error'] == pytest.approx(tau * fast[0])
+    finally:
+        node.destroy_node()
 
 
 # -- lockstep flights equal simulate -----------------------------------------------------------

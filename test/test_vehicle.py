@@ -447,7 +447,7 @@ def test_simulate_refuses_a_vehicle_block_with_another_backend():
 
 
 def test_fly_refuses_vehicles_its_nodes_do_not_fly(tmp_path, capsys):
-    """``fly`` with a non-kinematic vehicle block: exit 2, one line, nothing started."""
+    """Simulated ``fly`` of a non-kinematic vehicle block: exit 2, one line, nothing started."""
     path = tmp_path / 'lagging.yaml'
     data = yaml.safe_load((CONFIG / 'paper_fig1.yaml').read_text())
     data['vehicle'] = {'velocity_time_constant': 0.3}
@@ -456,5 +456,6 @@ def test_fly_refuses_vehicles_its_nodes_do_not_fly(tmp_path, capsys):
     status = main(['fly', str(path), '-o', str(out)])
     err = capsys.readouterr().err.strip().splitlines()
     assert status == 2 and len(err) == 1, err
-    assert 'vehicle: the flight nodes do not fly the vehicle-aware filter yet' in err[0]
+    assert "vehicle: the kinematic simulator flies x' = u, not the vehicle" in err[0]
+    assert '--external' in err[0]
     assert not out.exists()

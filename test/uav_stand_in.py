@@ -7,11 +7,18 @@ It imports nothing of team_control: it publishes what a UAV driver publishes (MA
 * every member's PoseStamped on /<member>/pose, best effort (sensor-data QoS, depth
   10), frame ``frame``, stamped with this node's ROS clock (wall time) at ``pose_rate``;
 * every member's TwistStamped on /<member>/cmd_vel, taken best effort, held from its
-  arrival until the next one (a driver's zero-order hold), x' = v integrated exactly: up
-  to the arrival before the new velocity holds, up to the stamp before a pose goes out,
-  and at ``integrate_rate`` on the wall clock in between (the path's samples). A late
-  callback (a loaded machine) delays when a command takes effect, never moves it back in
-  time, and a pose is where the member was at its stamp.
+  arrival (plus ``latency`` seconds) until the next one takes effect (a driver's
+  zero-order hold);
+* the vehicle follows the held command u through a first-order velocity loop of time
+  constant ``lag`` [s], v' = (u − v)/lag, x' = v (``lag`` 0: x' = u), integrated exactly
+  (the closed form v(s) = u + (v0 − u) e^{−s/lag},
+  x(s) = x0 + u s + lag (v0 − u)(1 − e^{−s/lag})): up to each instant a command takes
+  effect, up to the stamp before a pose goes out, and at ``integrate_rate`` on the wall
+  clock in between (the path's samples). A late callback (a
+  loaded machine) delays when a command takes effect, never moves it back in time, and a
+  pose is where the member was at its stamp;
+* every member's true velocity on /<member>/velocity (TwistStamped, the pose's stamp and
+  frame), as a driver's twist.
 
 Positions are metres; the test maps them to plan units. ``silence(member)`` stops that
 member's poses (lost tracking) while it keeps flying its commands.
@@ -39,6 +46,11 @@ class Member:
     name: str
     position: np.ndarray
     velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    """The vehicle's true velocity [m/s]."""
+    command: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    """The command it holds [m/s]."""
+    pending: list[tuple[float, np.ndarray]] = field(default_factory=list)
+    """(monotonic time it takes effect [s], velocity [m/s]) of commands not yet applied."""
     path: list[tuple[float, np.ndarray]] = field(default_factory=list)
     """(wall time [s], position [m]) after every integration step."""
     commands: list[tuple[int, float, np.ndarray]] = field(default_factory=list)
@@ -50,15 +62,20 @@ class UavStandIn(Node):
     """The stand-in team (see the module docstring)."""
 
     def __init__(self, starts: dict[str, np.ndarray], frame: str = 'world',
-                 pose_rate: float = POSE_RATE, integrate_rate: float = 200.0, **kwargs) -> None:
-        """Start members at ``starts`` (name → position [m], 3-vector)."""
+                 pose_rate: float = POSE_RATE, integrate_rate: float = 200.0, lag: float = 0.0,
+                 latency: float = 0.0, **kwargs) -> None:
+        """Start members at ``starts`` (name → position [m], 3-vector), at rest."""
         super().__init__('uav_stand_in', **kwargs)
         self.frame = frame
+        self.lag, self.latency = float(lag), float(latency)
         self.lock = threading.Lock()
         self.members = {name: Member(name, np.array(x, dtype=float)) for name, x in starts.items()}
         self.pubs = {name: self.create_publisher(PoseStamped, f'/{name}/pose',
                                                  qos_profile_sensor_data)
                      for name in starts}
+        self.velocity_pubs = {name: self.create_publisher(TwistStamped, f'/{name}/velocity',
+                                                          qos_profile_sensor_data)
+                              for name in starts}
         self.subs = [self.create_subscription(TwistStamped, f'/{name}/cmd_vel',
                                               lambda msg, name=name: self.on_cmd(name, msg),
                                               qos_profile_sensor_data)
@@ -78,7 +95,7 @@ class UavStandIn(Node):
         with self.lock:
             self.advance()
             member = self.members[name]
-            member.velocity = velocity
+            member.pending.append((time.monotonic() + self.latency, velocity))
             member.commands.append((stamp, time.time(), velocity))
 
     def integrate(self) -> None:
@@ -87,13 +104,33 @@ class UavStandIn(Node):
             self.advance()
 
     def advance(self) -> None:
-        """Move each member by v dt (its velocity, the wall time since the last advance)."""
+        """Move each member to now, switching commands at the instants they take effect."""
         now = time.monotonic()
-        dt, self.last = now - self.last, now
         wall = time.time()
         for member in self.members.values():
-            member.position = member.position + dt * member.velocity
+            t = self.last
+            while member.pending and member.pending[0][0] <= now:
+                effect, command = member.pending.pop(0)
+                effect = max(effect, t)
+                self.flow(member, effect - t)
+                t, member.command = effect, command
+            self.flow(member, now - t)
             member.path.append((wall, member.position.copy()))
+        self.last = now
+
+    def flow(self, member: Member, s: float) -> None:
+        """Move ``member`` by ``s`` seconds holding its command (the closed form above)."""
+        if s <= 0.0:
+            return
+        u = member.command
+        if self.lag == 0.0:
+            member.position = member.position + s * u
+            member.velocity = u.copy()
+            return
+        decay = np.exp(-s / self.lag)
+        member.position = (member.position + u * s
+                           + self.lag * (member.velocity - u) * (1.0 - decay))
+        member.velocity = u + (member.velocity - u) * decay
 
     def publish_poses(self) -> None:
         """Publish every member's pose (but a silenced one's), stamped with the ROS clock."""
@@ -102,16 +139,22 @@ class UavStandIn(Node):
             now = self.get_clock().now()
             stamp = now.to_msg()
             self.pose_stamps.append(now.nanoseconds)
-            members = [(m.name, m.position.copy(), m.silent) for m in self.members.values()]
-        for name, x, silent in members:
+            members = [(m.name, m.position.copy(), m.velocity.copy(), m.silent)
+                       for m in self.members.values()]
+        for name, x, v, silent in members:
             if silent:
                 continue
             msg = PoseStamped()
             msg.header.stamp = stamp
             msg.header.frame_id = self.frame
-            msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(v) for v in x)
+            msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(a) for a in x)
             msg.pose.orientation.w = 1.0
             self.pubs[name].publish(msg)
+            twist = TwistStamped()
+            twist.header = msg.header
+            linear = twist.twist.linear
+            linear.x, linear.y, linear.z = (float(a) for a in v)
+            self.velocity_pubs[name].publish(twist)
 
     def silence(self, name: str) -> None:
         """Stop publishing ``name``'s poses (it still flies its commands)."""

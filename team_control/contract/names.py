@@ -65,6 +65,17 @@ def pose_topic(member: str) -> str:
     return f'/{member}/pose'
 
 
+def velocity_topic(member: str) -> str:
+    """
+    /<member>/velocity: geometry_msgs/TwistStamped, the vehicle's velocity [m/s; world].
+
+    Stamped with the same measurement time as its pose (a driver's twist, or the
+    simulator's). Read by the controllers only when some vehicle lags (a ``vehicle`` block):
+    the lead point p = x + τ v needs it (docs/safety.md §6).
+    """
+    return f'/{member}/velocity'
+
+
 def cmd_topic(member: str) -> str:
     """/<member>/cmd_vel: geometry_msgs/TwistStamped, m/s, in frame ``world``."""
     return f'/{member}/cmd_vel'

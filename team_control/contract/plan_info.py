@@ -5,14 +5,18 @@ The identity of a plan on the wire: the label of dim[0] of /team/tube and /<memb
      time_scale=<s/unit> length_scale=<m/unit> altitude=<m> members=uav1,uav2,...
      predicted_cost=<V(t0, X0)>
      safety=<barrier|none> gamma=<γ> rate=<α> deadlock=<right_hand|none>
-     max_speeds=<r_1>,<r_2>,... [member=<name>]'
+     max_speeds=<r_1>,<r_2>,... [vehicles=<v_1>,<v_2>,...] [member=<name>]'
 
 Floats are written with ``repr`` (round-trip exact; an unbounded speed is ``inf``). The
 safety fields are what every controller's filter needs of the team (docs/safety.md §1):
 γ of eq 13 (``min_separation``), α (``safety.rate``), the deadlock rule and every
 member's P_j radius r_j, in plan units; :func:`filter_settings` builds the filter's
 settings from them. A label without them (written before they existed) reads as
-``safety=none``. Pure Python: the bag reader uses it without ROS message packages.
+``safety=none``. ``vehicles`` (only when some member's vehicle is not kinematic) is every
+member's ``vehicle`` block in SI units, ``τ:a_max:ℓ:a:w_max:e_max`` in the order of
+docs/interface.md §2.1 (``-`` for an absent a_max or e_max): a controller derives its lead
+point bounds (numerics/vehicle_bound.py) from it as ``simulate`` does from the scenario.
+Pure Python: the bag reader uses it without ROS message packages.
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ import math
 from typing import Any, TYPE_CHECKING
 
 from team_control.errors import PlanMessageError
-from team_control.scenario import DEADLOCK_RULES, Horizon, SAFETY_FILTERS
+from team_control.scenario import DEADLOCK_RULES, Horizon, SAFETY_FILTERS, Vehicle
 
 if TYPE_CHECKING:   # annotations only: bag readers need no filter, controllers no planner
     from team_control.numerics.plan import Plan
@@ -53,6 +57,8 @@ class PlanInfo:
     deadlock: str = 'right_hand'
     max_speeds: tuple[float, ...] | None = None
     """r_j of every member's P_j, in ``members`` order (plan units per unit plan time)."""
+    vehicles: tuple[Vehicle, ...] | None = None
+    """Every member's vehicle (SI), in ``members`` order; None: every one kinematic."""
 
     @property
     def horizon(self) -> Horizon:
@@ -75,7 +81,8 @@ class PlanInfo:
                    members=sc.names, predicted_cost=plan.predicted_cost,
                    safety=sc.safety.filter, gamma=float(sc.min_separation),
                    rate=float(sc.safety.rate), deadlock=sc.safety.deadlock,
-                   max_speeds=tuple(float(r) for r in sc.max_speeds))
+                   max_speeds=tuple(float(r) for r in sc.max_speeds),
+                   vehicles=None if sc.kinematic_vehicles else sc.vehicles)
 
     def label(self, member: str | None = None) -> str:
         """Encode as the dim[0] label."""
@@ -89,6 +96,8 @@ class PlanInfo:
             text += (f' safety={self.safety} gamma={self.gamma!r} rate={self.rate!r} '
                      f'deadlock={self.deadlock} '
                      f'max_speeds={",".join(repr(float(r)) for r in self.max_speeds)}')
+        if self.vehicles is not None:
+            text += f' vehicles={",".join(_vehicle_word(v) for v in self.vehicles)}'
         return text if member is None else f'{text} member={member}'
 
     @classmethod
@@ -108,10 +117,41 @@ class PlanInfo:
                        members=members,
                        predicted_cost=(float(fields['predicted_cost'])
                                        if 'predicted_cost' in fields else None),
+                       vehicles=(_vehicles(fields['vehicles'], len(members))
+                                 if 'vehicles' in fields else None),
                        **_safety_fields(fields, len(members)))
         except (KeyError, ValueError) as error:
             raise PlanMessageError(f'bad plan label ({error}): {label[:80]!r}') from None
         return info, fields.get('member')
+
+
+def _vehicle_word(vehicle: Vehicle) -> str:
+    """Return a vehicle block as ``τ:a_max:ℓ:a:w_max:e_max`` (SI, ``repr``; ``-``: None)."""
+    values = (vehicle.velocity_time_constant, vehicle.max_acceleration, vehicle.command_latency,
+              vehicle.pose_latency, vehicle.max_disturbance, vehicle.max_tracking_error)
+    return ':'.join('-' if v is None else repr(float(v)) for v in values)
+
+
+def _vehicles(text: str, m: int) -> tuple[Vehicle, ...]:
+    """Return the vehicles of a label's ``vehicles=`` value; ValueError if malformed."""
+    words = text.split(',')
+    if len(words) != m:
+        raise ValueError(f'vehicles has {len(words)} blocks for {m} members')
+    out = []
+    for word in words:
+        parts = word.split(':')
+        if len(parts) != 6:
+            raise ValueError(f'a vehicle block has {len(parts)} values, expected 6: {word!r}')
+        tau, accel, command, pose, push, track = (None if p == '-' else float(p) for p in parts)
+        if tau is None or command is None or pose is None or push is None:
+            raise ValueError(f'only max_acceleration and max_tracking_error may be "-": {word!r}')
+        if not all(math.isfinite(v) and v >= 0.0 for v in (tau, command, pose, push)) or \
+                not all(v is None or (math.isfinite(v) and v > 0.0) for v in (accel, track)):
+            raise ValueError(f'a vehicle block holds a negative or non-finite value: {word!r}')
+        out.append(Vehicle(velocity_time_constant=tau, max_acceleration=accel,
+                           command_latency=command, pose_latency=pose, max_disturbance=push,
+                           max_tracking_error=track))
+    return tuple(out)
 
 
 def _safety_fields(fields: dict[str, str], m: int) -> dict[str, Any]:

@@ -515,11 +515,12 @@ def fly(options: FlightOptions) -> int:
     from team_control.scenario_loader import load_scenario
 
     scenario = load_scenario(options.scenario)
-    if not scenario.kinematic_vehicles:
-        # the controllers do not read the block yet: a flight would hold eqs 12-14 for
-        # kinematic points only, whatever the block says (README "Vehicles")
-        raise BadInput('vehicle: the flight nodes do not fly the vehicle-aware filter yet '
-                       '(simulate does); remove the block to fly the kinematic filter')
+    if not scenario.kinematic_vehicles and not options.external:
+        # the kinematic simulator flies x' = u: lagging vehicles are real UAVs (--external)
+        # or a simulate run (numerics/vehicle_loop.py)
+        raise BadInput("vehicle: the kinematic simulator flies x' = u, not the vehicle this "
+                       'block declares; fly it with --external (real UAVs, whose drivers '
+                       'publish /<member>/velocity) or simulate it')
     if options.pose_source not in ('team', 'members'):
         raise BadInput(f'--pose-source must be team or members, got {options.pose_source!r}')
     if options.log_level and options.log_level not in LOG_LEVELS:

@@ -59,15 +59,27 @@ def flight_section(flight: Any, diagnostics: dict[str, Any], wall: float,
         ('samples', 'latency.samples')) if key in values}
     if latency:
         section['latency_ms'] = latency
-    solve = {}
+    solve, ages, tracking = {}, {}, {}
     for name, status in sorted((controllers or {}).items()):
         values = {key: _number(value) for key, value in status.items()}
         times = {part: values[f'filter.solve_us.{part}'] for part in ('median', 'p99', 'max')
                  if f'filter.solve_us.{part}' in values}
         if times:
             solve[name] = times
+        if 'filter.max_margin' in values:
+            ages[name] = values['filter.max_margin']
+        if 'vehicle.tracking_error' in values:
+            tracking[name] = {'error': values['vehicle.tracking_error'],
+                              'bound': values.get('vehicle.tracking_bound'),
+                              'outside': int(values.get('vehicle.outside_bound', 0) or 0)}
     if solve:
         section['filter_solve_us'] = solve
+    if ages:
+        # the largest age [plan time] each controller's filter allowed for (docs/safety.md)
+        section['filter_max_age'] = ages
+    if tracking:
+        # each controller's own |x − p| = τ|v| [plan units] against its bound (§6)
+        section['vehicle_tracking'] = tracking
     return section
 
 

@@ -18,13 +18,35 @@ controller; H = h the hold; ℓ_i the declared ``command_latency``.
 
 from __future__ import annotations
 
+from bisect import bisect_right
 from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
 
 from team_control.numerics.safety_filter import (FilterResult, FilterSettings, SafetyFilter,
                                                  TubeStep)
 from team_control.numerics.vehicle_bound import MemberBound
+
+
+def travel(times: Sequence[float], commands: Sequence[np.ndarray], start: float,
+           end: float) -> np.ndarray:
+    """
+    Return ∫_start^end u [plan units] of a held command history (the own lead point's motion).
+
+    ``times`` (sorted) the instants the ``commands`` take effect, each held until the next
+    (the last one on); before the first one u = 0. A lead point obeys p' = u, so this is
+    how far the member's own commands in flight move it (module docstring, p̂_i).
+    """
+    total = np.zeros_like(np.asarray(commands[0], dtype=float)) if len(commands) else 0.0
+    k = max(bisect_right(times, start) - 1, 0)
+    while k < len(times) and times[k] < end:
+        lo = max(times[k], start)
+        hi = min(times[k + 1], end) if k + 1 < len(times) else end
+        if hi > lo:
+            total = total + (hi - lo) * commands[k]
+        k += 1
+    return np.asarray(total, dtype=float)
 
 
 @dataclass(frozen=True)

@@ -38,7 +38,7 @@ import zlib
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from team_control.numerics.lead_team import LeadTeam
+from team_control.numerics.lead_team import LeadTeam, travel
 from team_control.numerics.safety_filter import (FilterLog, FilterSettings, SafetyFilter,
                                                  steps_of_samples, TubeStep)
 from team_control.numerics.trajectory import Trajectory
@@ -108,15 +108,7 @@ class _Member:
 
     def travel(self, start: float, end: float) -> np.ndarray:
         """Return ∫ u over [start, end] of the known commands (the lead point's own motion)."""
-        total = np.zeros_like(self.commands[0])
-        k = max(bisect_right(self.times, start) - 1, 0)
-        while k < len(self.times) and self.times[k] < end:
-            lo = max(self.times[k], start)
-            hi = min(self.times[k + 1], end) if k + 1 < len(self.times) else end
-            if hi > lo:
-                total = total + (hi - lo) * self.commands[k]
-            k += 1
-        return total
+        return travel(self.times, self.commands, start, end)
 
 
 @dataclass(frozen=True)

@@ -506,4 +506,25 @@ def flight_metrics(flight: FlightBag, tube: Tube | None = None) -> dict[str, Any
                                 for topic, runs in flight.missing.items()}
     if flight.simulator:
         metrics['simulator'] = dict(flight.simulator)
+    if not scenario.kinematic_vehicles:
+        metrics.update(_tracking(flight))
     return metrics
+
+
+def _tracking(flight: FlightBag) -> dict[str, Any]:
+    """
+    Return ``max_tracking_error`` and ``tracking_bound`` of a flight of lagging vehicles.
+
+    What each member's controller measured of its own vehicle (its last /diagnostics:
+    ``vehicle.tracking_error``, max τ_i|v_i| over the velocities it received, and
+    ``vehicle.tracking_bound``, the lag_i its filter allowed for; docs/safety.md §6), in
+    plan units; None for a member whose controller said nothing.
+    """
+    errors, bounds = [], []
+    for name in flight.scenario.names:
+        values = flight.controllers.get(name, {})
+        error, bound = values.get('vehicle.tracking_error'), values.get('vehicle.tracking_bound')
+        errors.append(None if error is None else float(error))
+        bounds.append(None if bound is None else float(bound))
+    seen = [e for e in errors if e is not None]
+    return {'max_tracking_error': max(seen) if seen else None, 'tracking_bound': bounds}

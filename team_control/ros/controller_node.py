@@ -26,16 +26,31 @@ containment, QP failures, solve time median/p99/max in µs over the last SOLVE_W
 calls) go out on /diagnostics every ``diagnostics_period`` and right after the final
 step (k = N − 1) is commanded (``final: True``), so a bag always holds the totals.
 
-**Pose age bound** (``pose_age_bound``, seconds of flight time). The filter's pair rows
-are exact when every member filters from the same, current X_k (lockstep). A pose
-that is ``a_j`` old may be off by r_j·a_j (r_j the member's speed limit); with ages > 0
-the filter uses its robust rows (SafetyFilter.robust_rows: d̂_ij within
-δ_ij = r_i a_i + r_j a_j of the truth), which keep (13) for the true positions as long
-as every member's view is within those bounds and a command is held at most one step.
-The ages used on step k are ``pose_age_bound`` (0, the default: 0 in lockstep, one
-control period otherwise) and, without lockstep, each member's actual age if larger.
-What the bound cannot see: the latency from the command to the UAV applying it, and a
-driver's own delay between sampling and stamping; ``pose_age_bound`` is where to add them.
+**Pose age bound** (``pose_age_bound``, seconds of flight time). Lockstep with kinematic
+vehicles: the filter's pair rows are exact when every member filters from the same,
+current X_k; ``pose_age_bound`` (0 by default) > 0 makes them robust rows
+(SafetyFilter.robust_rows: d̂_ij within δ_ij = r_i a + r_j a of the truth).
+
+**Realtime, and vehicles that lag** (docs/safety.md §6). Without lockstep, and in
+lockstep when the plan declares vehicles that are not kinematic (its ``vehicles`` label,
+plan_info.py), the controller runs the lead-point filter of numerics/lead_team.py, as
+``simulate`` does (numerics/vehicle_loop.py): every member's lead point p_j = x_j + τ_j v_j
+from its newest pose and velocity (``/<member>/velocity``, TwistStamped [m/s; the pose
+frame], stamped like the pose: a driver's twist; read only when some τ_j > 0), its own
+predicted at the instant its command takes effect (now + ``command_latency``) from the
+commands it sent, the LQ command of the lead points, and rows whose
+δ_ij = w_i(a_i + ℓ_i + H) + (r_j + w_j)(a_j + ℓ_i + H) hold eq 13 for the TRUE positions
+whatever instants the members switch at. a_j is each measurement's actual age (now − its
+stamp), at least its floor: ``pose_age_bound`` and the vehicle's declared ``pose_latency``
+(a ``pose_age_bound`` below a declared ``pose_latency`` is raised to it, with one warning);
+H is one control period, always. The tube is the step's that holds the instant the command
+takes effect, shrunk by ρ_i. /diagnostics shows the own vehicle's tracking error
+τ_i|v_i| against its bound (``vehicle.tracking_error``, ``vehicle.tracking_bound``) and
+goes WARN when a measurement leaves it (the vehicle is not behaving as declared): the
+controller flies on with the declared bounds (nothing better is known), and the guarantee
+is void until the block is fixed — stop the team (/team/stop) or re-identify the vehicle.
+What the rows cannot see: a latency that varies (they assume the declared one, constant),
+a tick later than one period (the hold), a driver's delay between sampling and stamping.
 
 **Time base.** Step k is the ROS time S + τ_k, S the flight's start on
 /team/flight_start (latched; published by the planner's /team/start for a real flight,
@@ -53,8 +68,8 @@ flight is deterministic. **Realtime** (``lockstep: false``, real UAVs): a pose s
 in [S + τ_k, S + τ_k+1) commands step k at once (if not yet commanded) from the newest
 pose of every member, and a timer on this node's clock (TICKS_PER_PERIOD per control
 period) commands a step no pose has triggered FALLBACK_AFTER periods after its stamp:
-poses arrive at their own rates, members apart. The filter's margin is one age per
-member, max(``pose_age_bound``, now − the stamp of its newest pose).
+poses arrive at their own rates, members apart. The filter is the lead-point filter above,
+with one age per member.
 
 **Lost tracking** (realtime). A member whose newest pose is older than
 ``lost_timeout`` is lost: its own controller commands zero velocity; the others keep
@@ -79,6 +94,7 @@ from __future__ import annotations
 
 from collections import Counter, deque
 import time
+from typing import Callable
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
@@ -91,12 +107,15 @@ from team_control.contract import cdr
 from team_control.contract.names import POSE_QOS, POSE_SOURCES, WORLD_FRAME
 from team_control.contract.plan_info import filter_settings
 from team_control.contract.units import nanoseconds, pose_problem, Units
+from team_control.numerics.lead_team import LeadTeam, travel
 from team_control.numerics.safety_filter import FilterResult, SafetyFilter, TubeStep
+from team_control.numerics.vehicle_bound import member_bound, shrink_factors
 from team_control.ros import topics
 from team_control.ros.diagnostics import diagnostic_array, OK, WARN
 from team_control.ros.node_main import NodeExit, run
 from team_control.ros.plan_codec import (decode_gains, decode_tube, GainsMessage, PlanMessageError,
                                          TubeMessage)
+from team_control.scenario import Vehicle
 
 SOLVE_WINDOW = 1000
 """Filter calls over which /diagnostics gives the solve time median, p99 and max."""
@@ -111,6 +130,13 @@ from the newest poses (a pose stamped in the step triggers it at once)."""
 EARLY_POSES = 64
 """Poses kept from before the flight start message, replayed when it comes (poses and the
 start travel on different topics, so the first poses may overtake it)."""
+
+OWN_HISTORY = 64
+"""Own commands kept (effect instant, command) for the lead point's prediction (§6)."""
+
+TRACKING_SLACK = 0.05
+"""/diagnostics WARNs when the vehicle's tracking error exceeds its bound by this share
+(and 1e-6 plan units): measurement noise is not a vehicle leaving its declared behaviour."""
 
 NOT_BAD = ('before_plan', 'before_tube', 'before_start', 'other_plan_start')
 """Dropped poses that are no fault of the sender: they came before the plan was complete."""
@@ -163,6 +189,34 @@ class FilterStats:
                         'filter.solve_us.p99': float(np.percentile(window, 99)),
                         'filter.solve_us.max': float(window.max())})
         return out
+
+
+class TrackingWatch:
+    """
+    The own vehicle's tracking error |x_i − p_i| = τ_i |v_i| against its bound (§6, eq T).
+
+    ``bound`` the lag_i the filter allows for [plan units]; ``tau`` τ_i [plan time]. A
+    measurement beyond bound·(1 + TRACKING_SLACK) + 1e-6 counts as the vehicle leaving
+    its declared behaviour (/diagnostics WARN).
+    """
+
+    def __init__(self, bound: float = 0.0, tau: float = 0.0) -> None:
+        """Watch a vehicle of lag ``tau`` [plan time] held to ``bound`` [plan units]."""
+        self.bound, self.tau = float(bound), float(tau)
+        self.max_error = 0.0
+        self.outside = 0
+
+    def note(self, v: np.ndarray) -> None:
+        """Take one velocity measurement v_i [plan units / plan time]."""
+        error = self.tau * float(np.sqrt(v @ v))
+        self.max_error = max(self.max_error, error)
+        if error > self.bound * (1.0 + TRACKING_SLACK) + 1e-6:
+            self.outside += 1
+
+    def values(self) -> dict[str, object]:
+        """Return what /diagnostics shows of the vehicle (plan units)."""
+        return {'vehicle.tracking_error': self.max_error, 'vehicle.tracking_bound': self.bound,
+                'vehicle.outside_bound': self.outside}
 
 
 class PoseBook:
@@ -266,10 +320,11 @@ class UavController(Node):
                         'for the flight start (drivers such as PX4 offboard want a setpoint '
                         'stream before they switch mode)', read_only=True))
         self.declare_parameter('pose_age_bound', 0.0, describe(
-            description='seconds (flight time): how old the positions the safety filter uses '
-                        'may be; the filter keeps gamma + r_i a_i + r_j a_j. 0: 0 with '
-                        'lockstep, one control period without (then the actual age of each '
-                        'pose counts if larger)', read_only=True))
+            description='seconds (flight time): the least age the safety filter allows for '
+                        "each member's pose (lockstep: the age of every pose, 0 by default). "
+                        'Realtime: the actual age of each pose counts if larger, the hold of '
+                        'one control period is always added, and a bound below a vehicle '
+                        "block's pose_latency is raised to it (one warning)", read_only=True))
         self.declare_parameter('publish_nominal', False, describe(
             description='also publish the LQ command on /<member>/cmd_vel_nominal on the steps '
                         'where the safety filter changed it (one more message on those steps; '
@@ -309,6 +364,20 @@ class UavController(Node):
         self.book: PoseBook | None = None
         self.tube: TubeMessage | None = None
         self.safety: SafetyFilter | None = None
+        self.lead: LeadTeam | None = None
+        """The lead-point filter's constants (docs/safety.md §6): realtime, or vehicles
+        that lag; None: the filter of §1–§3 on X_k (lockstep with kinematic vehicles)."""
+        self.lead_whiten: np.ndarray | None = None
+        self.age_floor = np.zeros(0)
+        """Realtime: the least age [plan time] of each member's measurement (pose_age_bound,
+        the vehicle's pose_latency)."""
+        self.velocity_book: PoseBook | None = None
+        self.velocity_subs: list = []
+        self.needs_velocity = False
+        self.effects: list[float] = []
+        self.own_commands: list[np.ndarray] = []
+        """Own commands in flight: the plan times they take effect (+ℓ_i), and the commands."""
+        self.tracking = TrackingWatch()
         self.centers: np.ndarray | None = None
         self.whiten: np.ndarray | None = None
         self.h: np.ndarray | None = None
@@ -330,6 +399,7 @@ class UavController(Node):
         self.tick_timer = None
         self.early: deque[tuple[str | None, int, np.ndarray]] = deque(maxlen=EARLY_POSES)
         """Poses that came before the flight start (replayed once it is in)."""
+        self.early_velocities: deque[tuple[str, int, np.ndarray]] = deque(maxlen=EARLY_POSES)
         self.pose_subs = []
         self.sent: dict[int, bytes] = {}
         self.outbox: list[bytes] | None = None
@@ -387,7 +457,8 @@ class UavController(Node):
 
     def hot_subscriptions(self) -> list:
         """Return the subscriptions the lean loop serves: poses, plan, start and stop."""
-        return [*self.pose_subs, self.gains_sub, self.tube_sub, self.start_sub, self.stop_sub]
+        return [*self.pose_subs, *self.velocity_subs, self.gains_sub, self.tube_sub,
+                self.start_sub, self.stop_sub]
 
     def say_once(self, key: str, level: str, text: str) -> None:
         """Log ``text`` at ``level`` the first time ``key`` comes up (per plan)."""
@@ -435,8 +506,20 @@ class UavController(Node):
                     PoseStamped, topics.pose_topic(name),
                     lambda raw, name=name: self.on_pose(name, raw), qos, raw=True)
                     for name in roster]
+        self.needs_velocity = plan.info.filtered and plan.info.vehicles is not None and any(
+            vehicle.velocity_time_constant > 0.0 for vehicle in plan.info.vehicles)
+        for sub in self.velocity_subs:
+            self.destroy_subscription(sub)
+        self.velocity_subs = ([self.create_subscription(
+            TwistStamped, topics.velocity_topic(name),
+            lambda raw, name=name: self.on_velocity(name, raw), topics.pose_qos(self.pose_qos),
+            raw=True) for name in roster] if self.needs_velocity else [])
         self.plan, self.units = plan, Units.of(plan.info, n)
         self.book = PoseBook(roster, n)
+        self.velocity_book = PoseBook(roster, n)
+        self.lead = self.lead_whiten = None
+        self.effects, self.own_commands = [], []
+        self.tracking = TrackingWatch()
         self.lost = np.zeros(len(roster), dtype=bool)
         self.h = np.diff(plan.gains.t)
         self.age_bound_s = (self.pose_age_bound if self.pose_age_bound > 0.0 else
@@ -447,6 +530,7 @@ class UavController(Node):
         self.last_step, self.final_commanded, self.hover_step = -1, False, -1
         self.start_ns = None
         self.early.clear()
+        self.early_velocities.clear()
         self.said.clear()
         self.sent.clear()
         if not self.lockstep:
@@ -495,16 +579,62 @@ class UavController(Node):
             self.get_logger().error(f'cannot fly plan {plan.info.plan_id} with its safety '
                                     f'filter: {error}')
             return
+        if plan.info.vehicles is not None or not self.lockstep:
+            try:
+                self.lead, self.lead_whiten = self.lead_filter(plan, tube, whiten)
+            except ValueError as error:
+                self.dropped['bad_plan'] += 1
+                self.get_logger().error(f'cannot fly plan {plan.info.plan_id} with its safety '
+                                        f'filter: {error}')
+                return
+            settings = self.lead.settings(settings.gamma, settings.rate, settings.deadlock)
         self.safety = SafetyFilter(plan.gains.index, settings)
         self.centers, self.whiten = centers, whiten
         self.ready = True
         self.log_taking()
 
+    def lead_filter(self, plan: GainsMessage, tube: TubeMessage, whiten: np.ndarray
+                    ) -> tuple[LeadTeam, np.ndarray]:
+        """
+        Return the lead-point constants and this member's shrunk tube (docs/safety.md §6).
+
+        The bounds are numerics/vehicle_bound.py's of the plan's vehicles (kinematic where
+        the plan has none), as ``simulate`` derives them; the tube is step k's samples
+        (midpoint, end) shrunk by ρ_i, as vehicle_loop.member_tube shrinks them. Sets the
+        realtime age floors (one warning when ``pose_age_bound`` is raised).
+        """
+        info, units = plan.info, self.units
+        vehicles = info.vehicles or tuple(Vehicle() for _ in info.members)
+        bounds = tuple(member_bound(vehicle, float(r), units.dt, units.length_scale,
+                                    units.time_scale)
+                       for vehicle, r in zip(vehicles, info.max_speeds))
+        lead = LeadTeam.of(bounds, float(info.gamma), units.dt)
+        i = plan.gains.index
+        rho = float(lead.rho[i])
+        if rho > 0.0:
+            scale = shrink_factors(np.stack([tube.Q_mid, tube.Q[1:]], axis=1), rho)
+            whiten = whiten / scale[:, :, None, None]
+        declared = np.array([vehicle.pose_latency for vehicle in vehicles])
+        if 0.0 < self.pose_age_bound < float(declared.max()):
+            self.get_logger().warning(
+                f'pose_age_bound {self.pose_age_bound:g} s is below the pose_latency '
+                f'{float(declared.max()):g} s the plan declares: raised to it per member '
+                '(docs/safety.md §6)')
+        self.age_floor = np.maximum(self.pose_age_bound, declared) / units.time_scale
+        self.age_bound_s = float(np.max(self.age_floor)) * units.time_scale
+        self.tracking = TrackingWatch(bounds[i].lag, bounds[i].tau)
+        return lead, whiten
+
     def log_taking(self) -> None:
         """Say that the plan is taken and commands will go out (``fly`` waits for this line)."""
         info = self.plan.info
-        safety = (f'safety filter barrier (max speed {self.safety.r:g}, pose age bound '
-                  f'{self.age_bound_s:g} s)' if self.safety is not None else 'no safety filter')
+        safety = ('no safety filter' if self.safety is None else
+                  f'safety filter barrier (max speed {self.safety.r:g}, pose age bound '
+                  f'{self.age_bound_s:g} s)' if self.lead is None else
+                  f'safety filter barrier on lead points (max speed {self.safety.r:g}, '
+                  f'rho {float(self.lead.rho[self.plan.gains.index]):g}, hold one period, '
+                  + ('velocities from /<member>/velocity)' if self.needs_velocity
+                     else 'kinematic vehicles)'))
         poses = ('/team/poses' if self.pose_source == 'team' else
                  f'/<member>/pose ({self.pose_qos}, frame {self.frame})')
         self.get_logger().info(
@@ -544,9 +674,15 @@ class UavController(Node):
             self.last_step, self.final_commanded, self.hover_step = -1, False, -1
             self.sent.clear()
             self.book = PoseBook(self.book.roster, self.units.n)
+            self.velocity_book = PoseBook(self.book.roster, self.units.n)
+            self.effects, self.own_commands = [], []
         self.get_logger().info(
             f'flight of plan {plan_id} starts at {stamp_ns / 1e9:.3f} s (ROS time)'
             + (' (start moved)' if moved else ''))
+        velocities, self.early_velocities = (list(self.early_velocities),
+                                             deque(maxlen=EARLY_POSES))
+        for name, stamp, v in velocities:
+            self.take_velocity(name, stamp, v)
         early, self.early = list(self.early), deque(maxlen=EARLY_POSES)
         for name, pose_ns, x in early:      # poses that came before the start message
             if name is None:
@@ -658,6 +794,37 @@ class UavController(Node):
             self.dropped['unknown_member'] += 1
             return
         if step is not None:
+            self.command(step)
+
+    def on_velocity(self, name: str, raw: bytes) -> None:
+        """Take one member's velocity (/<name>/velocity, TwistStamped in m/s), as CDR bytes."""
+        try:
+            stamp_ns, frame, linear = cdr.twist_stamped_linear(raw)
+        except ValueError:
+            self.dropped['bad_velocity'] += 1
+            return
+        if frame != self.frame:
+            self.dropped['wrong_frame'] += 1
+            return
+        if not np.all(np.isfinite(linear)):
+            self.dropped['not_finite'] += 1
+            return
+        if not self._usable():
+            return
+        if self.start_ns is None:
+            self.early_velocities.append((name, stamp_ns, self.units.control_of(linear)))
+            return
+        self.take_velocity(name, stamp_ns, self.units.control_of(linear))
+
+    def take_velocity(self, name: str, stamp_ns: int, v: np.ndarray) -> None:
+        """Store one member's velocity (plan units) stamped ``stamp_ns``; command if due."""
+        step = self._step(stamp_ns)
+        if self.lockstep and step is None:
+            return
+        if not self.velocity_book.add(name, step, v, stamp_ns):
+            self.dropped['unknown_member'] += 1
+            return
+        if step is not None and self.lockstep:
             self.command(step)
 
     def on_team_poses(self, raw: bytes) -> None:
@@ -775,14 +942,24 @@ class UavController(Node):
         if X is None:
             return
         own_lost = not self.lockstep and bool(self.lost[self.plan.gains.index])
+        lead = None if self.lead is None else self.lead_points(step, X)
+        if lead is None and self.lead is not None:
+            return          # a velocity is missing (said once)
         if self.stopped or own_lost:
             u_lq = u = np.zeros(self.units.n)
             result = None
+        elif lead is not None:
+            P, ages, now = lead
+            u_lq = self.plan.gains.command(step, P.ravel())
+            result = self.lead_filtered(step, P, u_lq, ages, now)
+            u = result.u
         else:
             u_lq = self.plan.gains.command(step, X)
             result = None if self.safety is None else self.filtered(step, X, u_lq,
                                                                     self.pose_margin())
             u = u_lq if result is None else result.u
+        if lead is not None:
+            self.note_own(lead[2], u)
         stamp_ns = self.stamp_ns(step)
         msg = self.encode(stamp_ns, self.units.velocity(u))
         self.send(msg)
@@ -810,6 +987,77 @@ class UavController(Node):
         ages = self.book.ages_s(self.now_ns())
         return np.maximum(ages, self.age_bound_s) / self.units.time_scale
 
+    def lead_points(self, step: int, X: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray | None, float] | None:
+        """
+        Return (P, ages, now) of this tick of the lead-point filter (docs/safety.md §6).
+
+        P (m, n) the lead points x_j + τ_j v_j, row i this member's own predicted at the
+        instant its command takes effect (its commands in flight, numerics/lead_team.py);
+        ages (m,) [plan time] each measurement's age, at least its floor (None in lockstep:
+        the declared ones); now the tick's plan time. None while a velocity is missing.
+        """
+        lead, units = self.lead, self.units
+        m, n = len(self.book.roster), units.n
+        X = np.asarray(X, dtype=float).reshape(m, n)
+        V = np.zeros((m, n))
+        if self.needs_velocity:
+            seen = (self.velocity_book.complete(step) if self.lockstep
+                    else self.velocity_book.newest())
+            if seen is None:
+                self.say_once('no_velocity', 'info',
+                              "poses arrive but not every member's /<member>/velocity yet "
+                              '(the lead points need them, docs/safety.md §6): not commanding')
+                return None
+            V = seen.reshape(m, n)
+        i = self.plan.gains.index
+        P = lead.lead_points(X, V)
+        scale = units.time_scale * 1e9
+        if self.lockstep:
+            now = float(self.plan.gains.t[step])
+            ages, since = None, now - float(lead.age[i])
+        else:
+            now_ns = self.now_ns()
+            stamps = self.book.latest_stamps_ns
+            if self.needs_velocity:
+                stamps = np.minimum(stamps, self.velocity_book.latest_stamps_ns)
+            now = units.t0 + (now_ns - self.start_ns) / scale
+            ages = np.maximum(np.maximum(now_ns - stamps, 0) / scale, self.age_floor)
+            since = units.t0 + (int(stamps[i]) - self.start_ns) / scale
+        P[i] = P[i] + travel(self.effects, self.own_commands, since,
+                             now + float(lead.latency[i]))
+        if self.needs_velocity:
+            self.tracking.note(V[i])
+        return P, ages, now
+
+    def note_own(self, now: float, u: np.ndarray) -> None:
+        """Keep the command just sent: it takes effect at ``now`` + ℓ_i (plan time)."""
+        effect = now + float(self.lead.latency[self.plan.gains.index])
+        if self.effects and effect < self.effects[-1]:
+            effect = self.effects[-1]       # a command never takes effect before the last
+        self.effects.append(effect)
+        self.own_commands.append(np.array(u, dtype=float))
+        if len(self.effects) > OWN_HISTORY:
+            del self.effects[0], self.own_commands[0]
+
+    def lead_filtered(self, step: int, P: np.ndarray, u_lq: np.ndarray,
+                      ages: np.ndarray | None, now: float) -> FilterResult:
+        """
+        Return the lead-point filter's answer for ``step``, counted (as :meth:`filtered`).
+
+        The tube is the step's whose interval holds the instant the command takes effect
+        (realtime: now + ℓ_i; lockstep: step k), shrunk by ρ_i.
+        """
+        lead = self.lead
+        k = step
+        if not self.lockstep:
+            effect = now + float(lead.latency[self.plan.gains.index])
+            k = min(max(int((effect - self.units.t0) // self.units.dt), 0), self.units.steps - 1)
+        tube = TubeStep(self.centers[k], self.lead_whiten[k])
+        margin = 0.0 if ages is None else float(np.max(ages))
+        return self.guarded(step, u_lq, margin,
+                            lambda: lead.command(self.safety, P, u_lq, tube, ages))
+
     def filtered(self, step: int, X: np.ndarray, u_lq: np.ndarray,
                  margin: float | np.ndarray) -> FilterResult:
         """
@@ -820,10 +1068,21 @@ class UavController(Node):
         ``failed``.
         """
         n = self.units.n
+        tube = TubeStep(self.centers[step], self.whiten[step])
+        return self.guarded(step, u_lq, float(np.max(margin)), lambda: self.safety.command(
+            X.reshape(-1, n), u_lq, float(self.h[step]), tube, margin))
+
+    def guarded(self, step: int, u_lq: np.ndarray, margin: float,
+                solve: Callable[[], FilterResult]) -> FilterResult:
+        """
+        Return ``solve()``, counted; an exception or a non-finite command gives u = 0.
+
+        For a lead point u = 0 is the braking command of docs/safety.md §6 (p stops).
+        """
+        n = self.units.n
         start = time.perf_counter()
         try:
-            result = self.safety.command(X.reshape(-1, n), u_lq, float(self.h[step]),
-                                         TubeStep(self.centers[step], self.whiten[step]), margin)
+            result = solve()
             if np.shape(result.u) != (n,) or not np.all(np.isfinite(result.u)):
                 raise FloatingPointError(f'the filter answered a non-finite command {result.u}')
         except Exception as error:      # noqa: B902 - whatever the solver does, fly on
@@ -840,7 +1099,7 @@ class UavController(Node):
                 self.say_once('qp_failed', 'warning',
                               f'step {step}: the safety QP gave no solution; commanding zero '
                               'velocity (counted as qp_failures on /diagnostics; logged once)')
-        self.stats.record(result, u_lq, seconds, float(np.max(margin)))
+        self.stats.record(result, u_lq, seconds, margin)
         if result.active:
             self.stats.note_active(step)
         return result
@@ -861,6 +1120,8 @@ class UavController(Node):
                   'hover_commands': self.hover_commands}
         if self.safety is not None:
             values.update(self.stats.values())
+        if self.needs_velocity:
+            values.update(self.tracking.values())
         values.update({f'dropped.{reason}': count
                        for reason, count in sorted(self.dropped.items())})
         bad = sum(c for r, c in self.dropped.items() if r not in NOT_BAD)
@@ -873,6 +1134,10 @@ class UavController(Node):
             problems.append(f'containment relaxed on {self.stats.relaxed} steps')
         if bad:
             problems.append(f'{bad} bad messages dropped')
+        if self.tracking.outside:
+            problems.append(f'vehicle outside its tracking bound ({self.tracking.max_error:.4g} > '
+                            f'{self.tracking.bound:.4g} plan units, {self.tracking.outside} '
+                            'times): not behaving as declared')
         level = WARN if not self.ready or problems or self.stopped else OK
         state = ('waiting for the plan' if self.plan is None else
                  'waiting for the tube' if not self.ready else

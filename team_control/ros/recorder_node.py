@@ -151,6 +151,9 @@ def recorded_topics(scenario: Scenario, poses: str = 'members',
     if poses == 'members':
         qos = topics.pose_qos(pose_qos)
         out += [(topics.pose_topic(name), PoseStamped, qos) for name in scenario.names]
+    if not scenario.kinematic_vehicles:     # the drivers' velocities, as the controllers read
+        qos = topics.pose_qos(pose_qos)
+        out += [(topics.velocity_topic(name), TwistStamped, qos) for name in scenario.names]
     out += [(topics.cmd_topic(name), TwistStamped, topics.STATE) for name in scenario.names]
     out += [(topics.nominal_topic(name), TwistStamped, topics.STATE) for name in scenario.names]
     out += [(topics.TEAM_POSES, PoseArray, topics.STATE),

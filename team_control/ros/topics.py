@@ -6,6 +6,7 @@ The one registry of topic names and QoS profiles (docs/interface.md §4), used b
 | /team/tube                | std_msgs/Float64MultiArray      | LATCHED                           |
 | /<member>/gains           | std_msgs/Float64MultiArray      | LATCHED                           |
 | /<member>/pose            | geometry_msgs/PoseStamped       | STATE; subscribed SENSOR_DATA     |
+| /<member>/velocity        | geometry_msgs/TwistStamped      | STATE; subscribed SENSOR_DATA     |
 | /<member>/cmd_vel         | geometry_msgs/TwistStamped      | STATE                             |
 | /<member>/cmd_vel_nominal | geometry_msgs/TwistStamped      | STATE (steps the filter changed)  |
 | /team/poses               | geometry_msgs/PoseArray         | STATE (simulator; all members)    |
@@ -34,7 +35,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from team_control.contract.names import (  # noqa: F401 - the names are part of the registry
     CLOCK, cmd_topic, DIAGNOSTICS, FLIGHT_START, FLIGHT_STATUS, gains_topic, MARKERS,
     nominal_topic, pose_topic, START_SERVICE, STOP_SERVICE, STOPPED, TEAM_POSES, TUBE,
-    WORLD_FRAME)
+    velocity_topic, WORLD_FRAME)
 
 
 def _reliable(depth: int, durability: DurabilityPolicy) -> QoSProfile:
