@@ -59,7 +59,7 @@ def flight_section(flight: Any, diagnostics: dict[str, Any], wall: float,
         ('samples', 'latency.samples')) if key in values}
     if latency:
         section['latency_ms'] = latency
-    solve, ages, tracking = {}, {}, {}
+    solve, ages, tracking, late = {}, {}, {}, {}
     for name, status in sorted((controllers or {}).items()):
         values = {key: _number(value) for key, value in status.items()}
         times = {part: values[f'filter.solve_us.{part}'] for part in ('median', 'p99', 'max')
@@ -68,6 +68,8 @@ def flight_section(flight: Any, diagnostics: dict[str, Any], wall: float,
             solve[name] = times
         if 'filter.max_margin' in values:
             ages[name] = values['filter.max_margin']
+        if values.get('filter.late_holds'):
+            late[name] = int(values['filter.late_holds'])
         if 'vehicle.tracking_error' in values:
             tracking[name] = {'error': values['vehicle.tracking_error'],
                               'bound': values.get('vehicle.tracking_bound'),
@@ -77,6 +79,9 @@ def flight_section(flight: Any, diagnostics: dict[str, Any], wall: float,
     if ages:
         # the largest age [plan time] each controller's filter allowed for (docs/safety.md)
         section['filter_max_age'] = ages
+    if late:
+        # commands held longer than the hold their rows allowed for: outside the guarantee
+        section['filter_late_holds'] = late
     if tracking:
         # each controller's own |x − p| = τ|v| [plan units] against its bound (§6)
         section['vehicle_tracking'] = tracking

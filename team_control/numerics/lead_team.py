@@ -90,28 +90,35 @@ class LeadTeam:
         P: np.ndarray = np.asarray(X, dtype=float) + self.tau[:, None] * np.asarray(V, dtype=float)
         return P
 
-    def delta(self, i: int, ages: np.ndarray | None = None) -> np.ndarray:
+    def delta(self, i: int, ages: np.ndarray | None = None,
+              hold: float | None = None) -> np.ndarray:
         """
         Return δ_ij (m,) of member i's rows (module docstring).
 
-        ``ages`` (m,) the measurements' ages a_j [plan time] (None: the declared ones).
+        ``ages`` (m,) the measurements' ages a_j [plan time] (None: the declared ones);
+        ``hold`` how long this command may be held, H [plan time] (None: h).
         """
         a = self.age if ages is None else np.asarray(ages, dtype=float)
-        h = self.hold
+        h = self.hold if hold is None else float(hold)
         span = a + float(self.latency[i]) + h
         drift = float(self.push[i]) * (float(a[i]) + float(self.latency[i]) + h)
         return np.array([drift + (float(self.speed[j]) + float(self.push[j])) * float(span[j])
                          for j in range(len(self.tau))])
 
     def command(self, safety: SafetyFilter, P: np.ndarray, u_lq: np.ndarray,
-                tube: TubeStep | None, ages: np.ndarray | None = None) -> FilterResult:
+                tube: TubeStep | None, ages: np.ndarray | None = None,
+                hold: float | None = None) -> FilterResult:
         """
         Return member ``safety.index``'s filtered command from the lead points ``P`` (m, n).
 
         Row i of ``P`` is the member's own prediction p̂_i at the instant its command
         takes effect; ``tube`` the tube shrunk by ρ_i where this command holds
-        containment; ``ages`` as :meth:`delta`.
+        containment; ``ages`` and ``hold`` as :meth:`delta`. The hold enters δ and the
+        own reach r_i H only: the rate of the rows stays α/h, and members with other
+        holds still add up (each row covers every instant of its own hold).
         """
         i = safety.index
-        return safety.lead_command(P, u_lq, self.hold, tube, self.need[i], self.delta(i, ages),
-                                   float(safety.r) * self.hold, float(self.push[i]))
+        H = self.hold if hold is None else float(hold)
+        return safety.lead_command(P, u_lq, self.hold, tube, self.need[i],
+                                   self.delta(i, ages, hold), float(safety.r) * H,
+                                   float(self.push[i]))

@@ -43,14 +43,17 @@ commands it sent, the LQ command of the lead points, and rows whose
 whatever instants the members switch at. a_j is each measurement's actual age (now − its
 stamp), at least its floor: ``pose_age_bound`` and the vehicle's declared ``pose_latency``
 (a ``pose_age_bound`` below a declared ``pose_latency`` is raised to it, with one warning);
-H is one control period, always. The tube is the step's that holds the instant the command
-takes effect, shrunk by ρ_i. /diagnostics shows the own vehicle's tracking error
+H is one control period, or the longest of the last HOLD_WINDOW gaps between its own
+commands if a loaded machine ticked later; a command held longer than the H it allowed
+for is counted (``filter.late_holds``, ``filter.max_hold``; WARN): outside the guarantee.
+The tube is the step's that holds the instant the command takes effect, shrunk by ρ_i. /diagnostics shows the own vehicle's tracking error
 τ_i|v_i| against its bound (``vehicle.tracking_error``, ``vehicle.tracking_bound``) and
 goes WARN when a measurement leaves it (the vehicle is not behaving as declared): the
 controller flies on with the declared bounds (nothing better is known), and the guarantee
 is void until the block is fixed — stop the team (/team/stop) or re-identify the vehicle.
 What the rows cannot see: a latency that varies (they assume the declared one, constant),
-a tick later than one period (the hold), a driver's delay between sampling and stamping.
+a tick later than the hold allowed (counted), a driver's delay between sampling and
+stamping.
 
 **Time base.** Step k is the ROS time S + τ_k, S the flight's start on
 /team/flight_start (latched; published by the planner's /team/start for a real flight,
@@ -134,6 +137,11 @@ start travel on different topics, so the first poses may overtake it)."""
 OWN_HISTORY = 64
 """Own commands kept (effect instant, command) for the lead point's prediction (§6)."""
 
+HOLD_WINDOW = 16
+"""Realtime: the hold H a command allows for is the longest of the last HOLD_WINDOW gaps
+between this controller's own commands, at least one control period (a starved machine
+ticks late; docs/safety.md §6)."""
+
 TRACKING_SLACK = 0.05
 """/diagnostics WARNs when the vehicle's tracking error exceeds its bound by this share
 (and 1e-6 plan units): measurement noise is not a vehicle leaving its declared behaviour."""
@@ -153,6 +161,10 @@ class FilterStats:
         self.failures = 0
         self.exceptions = 0
         self.max_margin = 0.0
+        self.late_holds = 0
+        """Realtime: commands held longer than the hold they allowed for (a late tick: outside
+        the guarantee of docs/safety.md §6)."""
+        self.max_hold = 0.0
         self.solve_us: deque[float] = deque(maxlen=SOLVE_WINDOW)
         self.runs: list[list[int]] = []
         """The steps on which the filter changed the command, as [first, last] runs."""
@@ -181,6 +193,7 @@ class FilterStats:
             'filter.active_steps': self.active, 'filter.max_deviation': self.max_deviation,
             'filter.relaxed_steps': self.relaxed, 'filter.qp_failures': self.failures,
             'filter.exceptions': self.exceptions, 'filter.max_margin': self.max_margin,
+            'filter.late_holds': self.late_holds, 'filter.max_hold': self.max_hold,
             'filter.solve_us.samples': len(self.solve_us),
             'filter.active_runs': ','.join(f'{a}-{b}' for a, b in self.runs)}
         if self.solve_us:
@@ -375,6 +388,8 @@ class UavController(Node):
         self.velocity_subs: list = []
         self.needs_velocity = False
         self.effects: list[float] = []
+        self.assumed_hold = float('inf')
+        """The hold H [plan time] the last command sent allowed for (inf: none yet)."""
         self.own_commands: list[np.ndarray] = []
         """Own commands in flight: the plan times they take effect (+ℓ_i), and the commands."""
         self.tracking = TrackingWatch()
@@ -519,6 +534,7 @@ class UavController(Node):
         self.velocity_book = PoseBook(roster, n)
         self.lead = self.lead_whiten = None
         self.effects, self.own_commands = [], []
+        self.assumed_hold = float('inf')
         self.tracking = TrackingWatch()
         self.lost = np.zeros(len(roster), dtype=bool)
         self.h = np.diff(plan.gains.t)
@@ -676,6 +692,7 @@ class UavController(Node):
             self.book = PoseBook(self.book.roster, self.units.n)
             self.velocity_book = PoseBook(self.book.roster, self.units.n)
             self.effects, self.own_commands = [], []
+            self.assumed_hold = float('inf')
         self.get_logger().info(
             f'flight of plan {plan_id} starts at {stamp_ns / 1e9:.3f} s (ROS time)'
             + (' (start moved)' if moved else ''))
@@ -1030,11 +1047,26 @@ class UavController(Node):
             self.tracking.note(V[i])
         return P, ages, now
 
+    def hold(self) -> float:
+        """
+        Return the hold H [plan time] the next command allows for (realtime; HOLD_WINDOW).
+
+        One control period, or the longest recent gap between this controller's commands
+        if a loaded machine made its ticks later; lockstep: one period.
+        """
+        if self.lockstep or len(self.effects) < 2:
+            return self.units.dt
+        recent = np.diff(self.effects[-HOLD_WINDOW - 1:])
+        return max(self.units.dt, float(recent.max()))
+
     def note_own(self, now: float, u: np.ndarray) -> None:
         """Keep the command just sent: it takes effect at ``now`` + ℓ_i (plan time)."""
         effect = now + float(self.lead.latency[self.plan.gains.index])
         if self.effects and effect < self.effects[-1]:
             effect = self.effects[-1]       # a command never takes effect before the last
+        if self.effects and effect - self.effects[-1] > self.assumed_hold * (1 + 1e-9):
+            self.stats.late_holds += 1      # the last command was held longer than it allowed
+            self.stats.max_hold = max(self.stats.max_hold, effect - self.effects[-1])
         self.effects.append(effect)
         self.own_commands.append(np.array(u, dtype=float))
         if len(self.effects) > OWN_HISTORY:
@@ -1055,8 +1087,9 @@ class UavController(Node):
             k = min(max(int((effect - self.units.t0) // self.units.dt), 0), self.units.steps - 1)
         tube = TubeStep(self.centers[k], self.lead_whiten[k])
         margin = 0.0 if ages is None else float(np.max(ages))
-        return self.guarded(step, u_lq, margin,
-                            lambda: lead.command(self.safety, P, u_lq, tube, ages))
+        hold = self.assumed_hold = self.hold()
+        return self.guarded(step, u_lq, margin, lambda: lead.command(
+            self.safety, P, u_lq, tube, ages, None if self.lockstep else hold))
 
     def filtered(self, step: int, X: np.ndarray, u_lq: np.ndarray,
                  margin: float | np.ndarray) -> FilterResult:
@@ -1134,6 +1167,9 @@ class UavController(Node):
             problems.append(f'containment relaxed on {self.stats.relaxed} steps')
         if bad:
             problems.append(f'{bad} bad messages dropped')
+        if self.stats.late_holds:
+            problems.append(f'{self.stats.late_holds} commands held longer than their rows '
+                            f'allowed (late ticks, up to {self.stats.max_hold:.3g} plan time)')
         if self.tracking.outside:
             problems.append(f'vehicle outside its tracking bound ({self.tracking.max_error:.4g} > '
                             f'{self.tracking.bound:.4g} plan units, {self.tracking.outside} '
