@@ -195,6 +195,26 @@ def cmd_plot(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_identify(args: argparse.Namespace) -> int:
+    """team-control identify BAG [--member NAME]."""
+    from team_control.records.run_dir import flight_bag
+    from team_control.records.vehicle_report import identify_bag
+
+    source = Path(args.source)
+    bag = flight_bag(source)
+    if bag is None:
+        raise BadInput(f'{source}: not a bag (no metadata.yaml here or in {source}/bag)')
+    if args.window is not None and not args.window > 0.0:
+        raise BadInput(f'--window: {args.window:g} s is not positive')
+    update, close = _progress('identifying')
+    try:
+        lines = identify_bag(bag, args.member, args.command_time, args.window, update)
+    finally:
+        close()
+    print('\n'.join(lines))
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Build the argument parser of every subcommand."""
     parser = _Parser(prog='team-control', description=__doc__.strip().splitlines()[0])
@@ -255,6 +275,19 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument('source', metavar='BAG_OR_DIR')
     plot.add_argument('-o', '--output', metavar='DIR', required=True, help='figure directory')
     plot.set_defaults(func=cmd_plot)
+
+    identify = sub.add_parser('identify', help="estimate each member's vehicle block from a "
+                                               'recorded flight; print it as YAML')
+    identify.add_argument('source', metavar='BAG', help='a flight bag, or a fly run directory')
+    identify.add_argument('--member', metavar='NAME', help='only this member (prints one '
+                                                           'vehicle: block)')
+    identify.add_argument('--command-time', choices=('auto', 'arrival', 'stamp'), default='auto',
+                          help='hold each command from its arrival at the recorder or from '
+                               'its stamp (auto: stamp for a lockstep bag, else arrival)')
+    identify.add_argument('--window', type=float, metavar='S',
+                          help='seconds of flight per fresh initial state of the fit '
+                               '(default 2: numerics/identify.py WINDOW)')
+    identify.set_defaults(func=cmd_identify)
     return parser
 
 

@@ -4,6 +4,7 @@ Every exception the command line maps to an exit status (docs/interface.md, "Exi
 | exception | raised by | exit |
 |---|---|---|
 | BadInput, ScenarioError, FlightBagError | a bad argument, scenario file or bag | 2 |
+| IdentifyError | ``identify``: a member without commands, or too short a flight | 2 |
 | IllPosedError, TubeInfeasible | a Riccati escape; IPOPT finds no constrained tube | 3 |
 | PlanMessageError | a plan message that breaks its layout (nodes: logged, dropped) | 1 |
 | FlightFailed | ``fly``: a process failed (its ``status``, 2 and 3 passed on) | status |
@@ -91,6 +92,10 @@ class TubeInfeasible(IllPosedError):
 
 class FlightBagError(BadInput):
     """A bag that is not a readable team_control flight (exit status 2 on the command line)."""
+
+
+class IdentifyError(BadInput):
+    """A recorded member whose vehicle cannot be identified (exit status 2, one line)."""
 
 
 class PlanMessageError(ValueError):

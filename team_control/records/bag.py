@@ -126,7 +126,7 @@ def _custom_data(path: Path) -> dict[str, str]:
 
 
 @contextmanager
-def _open_reader(path: Path) -> Iterator[Any]:
+def open_reader(path: Path) -> Iterator[Any]:
     """Open a bag with rosbags, turning its errors into one-line FlightBagErrors."""
     from rosbags.rosbag2 import Reader, ReaderError
 
@@ -145,14 +145,11 @@ def _status_values(status: Any) -> dict[str, str]:
     return {kv.key: kv.value for kv in status.values}
 
 
-def read_flight(bag_path: str | Path) -> FlightBag:
-    """Read the flight recorded in the bag directory ``bag_path``."""
-    from team_control.contract.plan_info import PlanInfo
-    from team_control.errors import PlanMessageError
+def stored_scenario(path: Path) -> tuple[Scenario, dict[str, str]]:
+    """Return the scenario the recorder stored in the bag ``path``, and its custom data."""
     from team_control.scenario_loader import scenario_from_text
     from team_control.errors import ScenarioError
 
-    path = Path(bag_path)
     if not is_bag(path):
         raise FlightBagError(f'{path}: not a rosbag2 bag (no {METADATA}; was the recorder '
                              'killed before it could close the bag?)')
@@ -166,6 +163,16 @@ def read_flight(bag_path: str | Path) -> FlightBag:
     except ScenarioError as error:
         raise FlightBagError(f'{path}: the scenario stored in the bag is invalid: '
                              f'{error}') from None
+    return scenario, custom
+
+
+def read_flight(bag_path: str | Path) -> FlightBag:
+    """Read the flight recorded in the bag directory ``bag_path``."""
+    from team_control.contract.plan_info import PlanInfo
+    from team_control.errors import PlanMessageError
+
+    path = Path(bag_path)
+    scenario, custom = stored_scenario(path)
     units = Units.of_scenario(scenario)
     names = scenario.names
     pose_topics = {pose_topic(name): i for i, name in enumerate(names)}
@@ -181,7 +188,7 @@ def read_flight(bag_path: str | Path) -> FlightBag:
     simulator: dict[str, str] = {}
     controllers: dict[str, dict[str, str]] = {}
     last_status: FlightStatus | None = None
-    with _open_reader(path) as reader:
+    with open_reader(path) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
         # the members' own pose topics when recorded; else (poses:=team) /team/poses
         team = not any(topic in counts for topic in pose_topics)
