@@ -379,3 +379,74 @@ def test_command_line_refuses_what_it_cannot_identify(installed, stand_in_flight
         print(args[1:], '->', lines)
         assert result.returncode == 2 and len(lines) == 1 and expected in lines[0], result.stderr
         assert 'Traceback' not in result.stderr
+
+
+def mujoco_flight(installed, tmp_path, **quadrotor) -> tuple[object, object]:
+    """Fly paper_fig1 (200 steps of 50 ms) lockstep on MuJoCo quadrotors; (scenario, run dir)."""
+    tmp_path.mkdir(parents=True, exist_ok=True)
+    path = scenario_copy(tmp_path, 'paper_fig1.yaml', steps=200, backend='mujoco',
+                         **({'quadrotor': quadrotor} if quadrotor else {}))
+    out = tmp_path / 'run'
+    flown = cli(['fly', path, '-o', out, '--no-figures'], installed.env())
+    assert flown.returncode == 0, flown.stdout + flown.stderr
+    return path, out
+
+
+def kinematic_rms(motion) -> float:
+    """Return the position residual RMS [m] of the kinematic model x' = u on a member's poses."""
+    from team_control.numerics.identify import TAU_MIN
+    from team_control.records.vehicle_report import recording
+
+    record = recording(motion, 'stamp')
+    t, x, _ = model_states(record, TAU_MIN, 0.0)
+    return float(np.sqrt(np.mean(np.sum((record.positions[np.isin(record.pose_times, t)] - x)
+                                        ** 2, axis=1))))
+
+
+def test_identify_mujoco_quadrotors(installed, tmp_path):
+    """
+    identify on lockstep MuJoCo flights (the installed executables; commands at their stamps).
+
+    * A quadrotor flown in the linear range of its inner loop (velocity_gain 2: paper_fig1's
+      commands ask at most ~6.9 m/s², about its tilt limit): its velocity loop linearised is
+      v' = (K_v + d/m)(u − v) through an attitude loop of mean delay 1/K_R (a type-1 loop of
+      velocity constant K_R), so its response to a command has mean delay
+      (1 + d/(m K_R)) / (K_v + d/m) = 0.446 s; the first-order fit's τ̂ + ℓ̂ (its own mean
+      delay) is within 10 % of that, and the fit explains the poses far better than x' = u.
+    * The default quadrotor (velocity_gain 4, tilt-limited at the start): the block printed
+      (what docs/safety.md §6 reports); the fit beats x' = u by a factor of 3 or more and
+      max_tracking_error covers the |x − p| seen.
+    """
+    from team_control.records.recorded_motion import read_motion
+    from team_control.scenario import Quadrotor
+
+    vehicle = Quadrotor(velocity_gain=2.0)
+    drag = vehicle.drag / vehicle.mass
+    expected = (1.0 + drag / vehicle.attitude_gain) / (vehicle.velocity_gain + drag)
+    _, slow = mujoco_flight(installed, tmp_path / 'slow', velocity_gain=2.0)
+    block, text = identify([slow], installed.env())
+    print(text)
+    motion = read_motion(slow / 'bag')
+    for entry in block['members']:
+        v = entry['vehicle']
+        delay = v['velocity_time_constant'] + v['command_latency']
+        kinematic = kinematic_rms(motion.members[entry['name']])
+        print(f"{entry['name']}: tau + l = {delay:.4f} s (linearised cascade {expected:.4f}); "
+              f'x\' = u residual RMS {kinematic:.4f} m')
+        assert close(delay, expected)
+        assert 'pose_latency' not in v        # lockstep: not measurable
+    fits = [line for line in text.splitlines() if line.strip().startswith('# fit:')]
+    rms = [float(line.split('residual RMS ')[1].split()[0]) for line in fits]
+    assert all(r < 0.1 * kinematic_rms(motion.members[e['name']])
+               for r, e in zip(rms, block['members']))
+
+    _, default = mujoco_flight(installed, tmp_path / 'default')
+    block, text = identify([default], installed.env())
+    print('the default quadrotor:\n' + text)
+    motion = read_motion(default / 'bag')
+    fits = [line for line in text.splitlines() if line.strip().startswith('# fit:')]
+    for entry, line in zip(block['members'], fits):
+        rms = float(line.split('residual RMS ')[1].split()[0])
+        seen = float(line.split('|x - p| seen ')[1].split()[0])
+        assert rms * 3.0 <= kinematic_rms(motion.members[entry['name']])
+        assert entry['vehicle']['max_tracking_error'] >= seen
