@@ -33,7 +33,7 @@ def lag_flow(x: np.ndarray, v: np.ndarray, u: np.ndarray, tau: float, s: float
 
 
 class LaggingStandIn(UavStandIn):
-    """The stand-in team of :mod:`uav_stand_in`, each member lagging and late (module docstring)."""
+    """The stand-ins of :mod:`uav_stand_in`, each member lagging and late (module docstring)."""
 
     def __init__(self, starts: dict[str, np.ndarray], tau: float, latency: float,
                  **kwargs) -> None:

@@ -17,7 +17,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-import json
 import time
 
 from flights import cli, start_cli, stop_process
@@ -115,7 +114,7 @@ def test_recovers_tau_and_latency_of_the_exact_model(tau, latency):
 @given(tau=st.floats(0.1, 0.5), latency=st.floats(0.0, 0.05), seed=st.integers(0, 2 ** 16),
        n=st.sampled_from([2, 3]))
 def test_recovers_random_tau_and_latency(tau, latency, seed, n):
-    """Property: any τ ∈ [0.1, 0.5] s, ℓ ∈ [0, 50] ms, 2-D or 3-D, back within 10 % (ℓ: or 1 ms)."""
+    """Property: any τ ∈ [0.1, 0.5] s, ℓ ∈ [0, 50] ms, 2-D or 3-D: back within 10 % (or 1 ms)."""
     fit = fit_vehicle(exact_flight(tau, latency, seed=seed, n=n).record)
     assert close(fit.tau, tau), (fit.tau, tau)
     assert close(fit.latency, latency, floor=1e-3), (fit.latency, latency)
@@ -350,8 +349,10 @@ def copy_bag(source, target, keep) -> None:
 
 def test_command_line_refuses_what_it_cannot_identify(installed, stand_in_flight, tmp_path):
     """
-    Exit 2 with one line naming what is wrong: an unknown member, a member without
-    commands, a flight too short, a directory that is no bag.
+    Exit 2 with one line naming what is wrong.
+
+    An unknown member, a member without commands (the others still identified with
+    --member), a flight too short, a directory that is no bag, a window of 0 s.
     """
     bag = stand_in_flight.out / 'bag'
     env = installed.env()
@@ -405,7 +406,7 @@ def kinematic_rms(motion) -> float:
 
 def test_identify_mujoco_quadrotors(installed, tmp_path):
     """
-    identify on lockstep MuJoCo flights (the installed executables; commands at their stamps).
+    Identify the quadrotors of lockstep MuJoCo flights (installed executables; stamps).
 
     * A quadrotor flown in the linear range of its inner loop (velocity_gain 2: paper_fig1's
       commands ask at most ~6.9 m/s², about its tilt limit): its velocity loop linearised is
@@ -432,7 +433,7 @@ def test_identify_mujoco_quadrotors(installed, tmp_path):
         delay = v['velocity_time_constant'] + v['command_latency']
         kinematic = kinematic_rms(motion.members[entry['name']])
         print(f"{entry['name']}: tau + l = {delay:.4f} s (linearised cascade {expected:.4f}); "
-              f'x\' = u residual RMS {kinematic:.4f} m')
+              f"x' = u residual RMS {kinematic:.4f} m")
         assert close(delay, expected)
         assert 'pose_latency' not in v        # lockstep: not measurable
     fits = [line for line in text.splitlines() if line.strip().startswith('# fit:')]

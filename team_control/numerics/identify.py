@@ -237,29 +237,28 @@ def fit_vehicle(record: Recording, window: float = WINDOW, latency: float | None
     (None: fitted). IdentifyError for a recording without commands or too short.
     """
     cut = _windows(record, window)
+    fitted = latency is None
 
     def residuals(params: np.ndarray) -> np.ndarray:
-        tau, ell = float(params[0]), float(params[1]) if latency is None else latency
-        x, _ = _project(record, cut, tau, ell)
+        ell = float(params[1]) if fitted else float(latency or 0.0)
+        x, _ = _project(record, cut, float(params[0]), ell)
         out: np.ndarray = (cut.positions - x).ravel()
         return out
 
     def grid_cost(point: np.ndarray) -> float:
-        params = np.array([math.exp(point[0]), point[-1]])
+        params = np.atleast_1d(point).astype(float)
+        params[0] = math.exp(params[0])
         return float(np.sum(residuals(params) ** 2))
 
-    if latency is None:
-        start = brute(grid_cost, GRID, finish=None)
-        lower, upper = [TAU_MIN, 0.0], [TAU_MAX, LATENCY_MAX]
-        x0 = np.clip([math.exp(start[0]), start[1]], lower, upper)
-    else:
-        start = brute(grid_cost, (GRID[0],), finish=None)
-        lower, upper = [TAU_MIN], [TAU_MAX]
-        x0 = np.clip([math.exp(float(np.atleast_1d(start)[0]))], lower, upper)
-    result = least_squares(residuals, x0, bounds=(lower, upper), x_scale=[0.1, 0.01][:len(x0)],
-                           diff_step=1e-4, xtol=1e-12, ftol=1e-12, gtol=1e-12)
+    grid = GRID if fitted else GRID[:1]
+    start = np.atleast_1d(brute(grid_cost, grid, finish=None)).astype(float)
+    start[0] = math.exp(start[0])
+    lower, upper = [TAU_MIN, 0.0][:len(grid)], [TAU_MAX, LATENCY_MAX][:len(grid)]
+    result = least_squares(residuals, np.clip(start, lower, upper), bounds=(lower, upper),
+                           x_scale=[0.1, 0.01][:len(grid)], diff_step=1e-4,
+                           xtol=1e-12, ftol=1e-12, gtol=1e-12)
     tau = float(result.x[0])
-    ell = float(result.x[1]) if latency is None else float(latency)
+    ell = float(result.x[1]) if fitted else float(latency or 0.0)
     x_hat, v_hat = _project(record, cut, tau, ell)
     e = cut.positions - x_hat
     norms = np.linalg.norm(e, axis=1)
@@ -268,7 +267,7 @@ def fit_vehicle(record: Recording, window: float = WINDOW, latency: float | None
     errors = _standard_errors(result.jac, float(np.sum(e ** 2)), dof)
     lead = x_hat + tau * v_hat
     return VehicleFit(tau=tau, latency=ell, tau_error=errors[0],
-                      latency_error=errors[1] if latency is None else 0.0,
+                      latency_error=errors[1] if fitted else 0.0,
                       residual_rms=float(np.sqrt(np.mean(norms ** 2))),
                       residual_max=float(norms.max()),
                       residual_bound=residual_bound(cut.times, e),

@@ -46,6 +46,7 @@ from team_control.records.recorded_motion import MemberMotion, read_motion, Reco
 PLAUSIBLE_AGE = 1.0
 """Largest pose age [s] taken as a latency; anything older says the clocks differ."""
 
+
 @dataclass(frozen=True)
 class MemberBlock:
     """
