@@ -48,8 +48,8 @@ commands if a loaded machine ticked later; a command held longer than the H it a
 for is counted (``filter.late_holds``, ``filter.max_hold``; WARN): outside the guarantee.
 The tube is the step's that holds the instant the command takes effect, shrunk by ρ_i.
 /diagnostics shows the own vehicle's tracking error τ_i|v_i| against its bound
-(``vehicle.tracking_error``, ``vehicle.tracking_bound``) and goes WARN when a measurement leaves it (the vehicle is not behaving as declared): the
-controller flies on with the declared bounds (nothing better is known), and the guarantee
+(``vehicle.tracking_error``, ``vehicle.tracking_bound``) and goes WARN when a measurement
+leaves it (the vehicle is not behaving as declared): the controller flies on with the declared bounds (nothing better is known), and the guarantee
 is void until the block is fixed — stop the team (/team/stop) or re-identify the vehicle.
 What the rows cannot see: a latency that varies (they assume the declared one, constant),
 a tick later than the hold allowed (counted), a driver's delay between sampling and
