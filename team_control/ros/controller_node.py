@@ -31,29 +31,29 @@ vehicles: the filter's pair rows are exact when every member filters from the sa
 current X_k; ``pose_age_bound`` (0 by default) > 0 makes them robust rows
 (SafetyFilter.robust_rows: d̂_ij within δ_ij = r_i a + r_j a of the truth).
 
-**Realtime, and vehicles that lag** (docs/safety.md §6). Without lockstep, and in
-lockstep when the plan declares vehicles that are not kinematic (its ``vehicles`` label,
+**Realtime, and vehicles that lag** (docs/safety.md §6). Without lockstep, and in lockstep
+when the plan declares vehicles that are not kinematic (its ``vehicles`` label,
 plan_info.py), the controller runs the lead-point filter of numerics/lead_team.py, as
 ``simulate`` does (numerics/vehicle_loop.py): every member's lead point p_j = x_j + τ_j v_j
 from its newest pose and velocity (``/<member>/velocity``, TwistStamped [m/s; the pose
 frame], stamped like the pose: a driver's twist; read only when some τ_j > 0), its own
 predicted at the instant its command takes effect (now + ``command_latency``) from the
-commands it sent, the LQ command of the lead points, and rows whose
-δ_ij = w_i(a_i + ℓ_i + H) + (r_j + w_j)(a_j + ℓ_i + H) hold eq 13 for the TRUE positions
-whatever instants the members switch at. a_j is each measurement's actual age (now − its
-stamp), at least its floor: ``pose_age_bound`` and the vehicle's declared ``pose_latency``
-(a ``pose_age_bound`` below a declared ``pose_latency`` is raised to it, with one warning);
-H is one control period, or the longest of the last HOLD_WINDOW gaps between its own
-commands if a loaded machine ticked later; a command held longer than the H it allowed
-for is counted (``filter.late_holds``, ``filter.max_hold``; WARN): outside the guarantee.
-The tube is the step's that holds the instant the command takes effect, shrunk by ρ_i.
-/diagnostics shows the own vehicle's tracking error τ_i|v_i| against its bound
-(``vehicle.tracking_error``, ``vehicle.tracking_bound``) and goes WARN when a measurement
-leaves it (the vehicle is not behaving as declared): the controller flies on with the declared bounds (nothing better is known), and the guarantee
-is void until the block is fixed — stop the team (/team/stop) or re-identify the vehicle.
-What the rows cannot see: a latency that varies (they assume the declared one, constant),
-a tick later than the hold allowed (counted), a driver's delay between sampling and
-stamping.
+commands it sent, the LQ command of the lead points, and rows whose δ_ij = w_i(a_i + ℓ_i +
+H) + (r_j + w_j)(a_j + ℓ_i + H) hold eq 13 for the TRUE positions whatever instants the
+members switch at. a_j is each measurement's actual age (now − its stamp), at least its
+floor: ``pose_age_bound`` and the vehicle's declared ``pose_latency`` (a ``pose_age_bound``
+below a declared ``pose_latency`` is raised to it, with one warning); H is one control
+period, or the longest of the last HOLD_WINDOW gaps between its own commands if a loaded
+machine ticked later; a command held longer than the H it allowed for is counted
+(``filter.late_holds``, ``filter.max_hold``; WARN): outside the guarantee. The tube is the
+step's that holds the instant the command takes effect, shrunk by ρ_i. /diagnostics shows
+the own vehicle's tracking error τ_i|v_i| against its bound (``vehicle.tracking_error``,
+``vehicle.tracking_bound``) and goes WARN when a measurement leaves it (the vehicle is not
+behaving as declared): the controller flies on with the declared bounds (nothing better is
+known), and the guarantee is void until the block is fixed — stop the team (/team/stop) or
+re-identify the vehicle. What the rows cannot see: a latency that varies (they assume the
+declared one, constant), a tick later than the hold allowed (counted), a driver's delay
+between sampling and stamping.
 
 **Time base.** Step k is the ROS time S + τ_k, S the flight's start on
 /team/flight_start (latched; published by the planner's /team/start for a real flight,
