@@ -299,7 +299,11 @@ def test_identify_a_realtime_flight_of_lagging_stand_ins(installed, stand_in_fli
               f'stand-in received the commands, {1e3 * np.mean(offsets):.2f} ms after the '
               f'recorder on average, median {1e3 * np.median(offsets):.2f} ms)')
         assert close(vehicle['velocity_time_constant'], LAG)
-        assert abs(vehicle['command_latency'] - true_latency) <= 0.1 * LATENCY
+        # a loaded machine delays the stand-in's receipt by a varying amount (seen: 0.3-1.6
+        # ms idle, 7-9 ms with other suites beside): the latency identify can see from the
+        # recorder's receipt then lies within the offsets' spread, to 10 % of LATENCY
+        low, high = LATENCY + np.percentile(offsets, [10, 90])
+        assert low - 0.1 * LATENCY <= vehicle['command_latency'] <= high + 0.1 * LATENCY
         ages = (mine.pose_received - mine.pose_stamps) / 1e9
         assert vehicle['pose_latency'] == pytest.approx(ages.max(), abs=1e-4)
         tau = vehicle['velocity_time_constant']
