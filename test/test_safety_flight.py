@@ -454,6 +454,17 @@ def test_a_realtime_controller_of_lagging_vehicles_floors_ages_and_watches_its_v
         node.command(step + 1)
         assert node.tracking.outside == 1
         assert node.tracking.values()['vehicle.tracking_error'] == pytest.approx(tau * fast[0])
+        # standing still far from its target for 13 control periods (from the pose of step
+        # 100 to that of step 113): a stall, WARN
+        period = node.units.period_ns
+        for k in range(2, 14):
+            for i, name in enumerate(names):
+                node.on_pose(name, cdr.encode(cdr.pose_stamped(
+                    stamp_ns + k * period, topics.WORLD_FRAME, node.units.metres(X0[i]))))
+            node.command(step + k)
+        assert node.stall is not None
+        assert node.stall.current == pytest.approx(13 * sc.horizon.dt)
+        assert node.stall.longest == node.stall.current
     finally:
         node.destroy_node()
 

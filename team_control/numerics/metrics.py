@@ -13,6 +13,7 @@ import numpy as np
 
 from team_control.numerics.cost import team_cost
 from team_control.numerics.safety_filter import FilterCounts
+from team_control.numerics.stall import stall_times
 from team_control.numerics.trajectory import Trajectory
 from team_control.numerics.tube import Tube
 from team_control.numerics.watch import closest_over_steps, levels, model_of, path_points
@@ -137,5 +138,7 @@ def run_metrics(trajectory: Trajectory, tube: Tube, scenario: Scenario, predicte
         'max_speed': [float(r) if np.isfinite(r) else None for r in scenario.max_speeds],
         'speed_ok': bool(np.all(speeds <= scenario.max_speeds[None, :])),
         'tube_entry_time': dict(zip(names, entered)),
+        'stall_time': stall_times(trajectory.t, trajectory.x, scenario.targets,
+                                  scenario.max_speeds, float(scenario.min_separation)).tolist(),
         'tube_entry_time_start': float(times[0]),
     }

@@ -165,6 +165,10 @@ def format_metrics(metrics: dict[str, Any]) -> list[str]:
                         f"{metrics.get('problem', '?')}")
     names = metrics.get('members') or [f'member {i + 1}'
                                        for i in range(len(metrics['terminal_error']))]
-    for name, pos, err in zip(names, metrics['terminal_positions'], metrics['terminal_error']):
-        lines.append(f'  {name:10s} terminal {np.round(pos, 6).tolist()}  error {err:.3g}')
+    stalls = metrics.get('stall_time') or [None] * len(names)
+    for name, pos, err, stall in zip(names, metrics['terminal_positions'],
+                                     metrics['terminal_error'], stalls):
+        stalled = '' if not stall else f'  STALLED {stall:.3g} (plan time, longest)'
+        lines.append(f'  {name:10s} terminal {np.round(pos, 6).tolist()}  error {err:.3g}'
+                     + stalled)
     return lines

@@ -112,6 +112,7 @@ from team_control.contract.plan_info import filter_settings
 from team_control.contract.units import nanoseconds, pose_problem, Units
 from team_control.numerics.lead_team import LeadTeam, travel
 from team_control.numerics.safety_filter import FilterResult, SafetyFilter, TubeStep
+from team_control.numerics.stall import StallWatch
 from team_control.numerics.vehicle_bound import member_bound, shrink_factors
 from team_control.ros import topics
 from team_control.ros.diagnostics import diagnostic_array, OK, WARN
@@ -141,6 +142,10 @@ HOLD_WINDOW = 16
 """Realtime: the hold H a command allows for is the longest of the last HOLD_WINDOW gaps
 between this controller's own commands, at least one control period (a starved machine
 ticks late; docs/safety.md §6)."""
+
+STALL_WARN_STEPS = 10
+"""/diagnostics WARNs while this member has stalled (numerics/stall.py) this many control
+periods in a row: it stands still far from its target (a jam)."""
 
 TRACKING_SLACK = 0.05
 """/diagnostics WARNs when the vehicle's tracking error exceeds its bound by this share
@@ -393,6 +398,8 @@ class UavController(Node):
         self.own_commands: list[np.ndarray] = []
         """Own commands in flight: the plan times they take effect (+ℓ_i), and the commands."""
         self.tracking = TrackingWatch()
+        self.stall: StallWatch | None = None
+        """This member's stall (numerics/stall.py) on its own positions, as they come."""
         self.centers: np.ndarray | None = None
         self.whiten: np.ndarray | None = None
         self.h: np.ndarray | None = None
@@ -536,6 +543,10 @@ class UavController(Node):
         self.effects, self.own_commands = [], []
         self.assumed_hold = float('inf')
         self.tracking = TrackingWatch()
+        info = plan.info
+        self.stall = (None if plan.target is None or info.gamma is None
+                      or info.max_speeds is None else
+                      StallWatch(plan.target, info.max_speeds[plan.gains.index], info.gamma))
         self.lost = np.zeros(len(roster), dtype=bool)
         self.h = np.diff(plan.gains.t)
         self.age_bound_s = (self.pose_age_bound if self.pose_age_bound > 0.0 else
@@ -977,6 +988,7 @@ class UavController(Node):
             u = u_lq if result is None else result.u
         if lead is not None:
             self.note_own(lead[2], u)
+        self.note_stall(step, X)
         stamp_ns = self.stamp_ns(step)
         msg = self.encode(stamp_ns, self.units.velocity(u))
         self.send(msg)
@@ -1003,6 +1015,17 @@ class UavController(Node):
             return self.age_bound_s / self.units.time_scale
         ages = self.book.ages_s(self.now_ns())
         return np.maximum(ages, self.age_bound_s) / self.units.time_scale
+
+    def note_stall(self, step: int, X: np.ndarray) -> None:
+        """Feed this member's own position (at its pose's time) to its stall watch."""
+        if self.stall is None or self.start_ns is None:
+            return
+        i = self.plan.gains.index
+        n = self.units.n
+        t = (float(self.plan.gains.t[step]) if self.lockstep else self.units.t0
+             + (int(self.book.latest_stamps_ns[i]) - self.start_ns) / (self.units.time_scale
+                                                                       * 1e9))
+        self.stall.note(t, np.asarray(X, dtype=float)[i * n:(i + 1) * n])
 
     def lead_points(self, step: int, X: np.ndarray
                     ) -> tuple[np.ndarray, np.ndarray | None, float] | None:
@@ -1155,6 +1178,9 @@ class UavController(Node):
             values.update(self.stats.values())
         if self.needs_velocity:
             values.update(self.tracking.values())
+        if self.stall is not None:
+            values.update({'stall.current': self.stall.current,
+                           'stall.longest': self.stall.longest})
         values.update({f'dropped.{reason}': count
                        for reason, count in sorted(self.dropped.items())})
         bad = sum(c for r, c in self.dropped.items() if r not in NOT_BAD)
@@ -1167,6 +1193,9 @@ class UavController(Node):
             problems.append(f'containment relaxed on {self.stats.relaxed} steps')
         if bad:
             problems.append(f'{bad} bad messages dropped')
+        if self.stall is not None and self.stall.current >= STALL_WARN_STEPS * self.units.dt:
+            problems.append(f'stalled for {self.stall.current:.3g} plan time: slower than 2 % '
+                            'of max_speed, far from the target (a jam)')
         if self.stats.late_holds:
             problems.append(f'{self.stats.late_holds} commands held longer than their rows '
                             f'allowed (late ticks, up to {self.stats.max_hold:.3g} plan time)')

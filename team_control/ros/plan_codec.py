@@ -187,14 +187,16 @@ def encode_gains(plan: Plan, index: int) -> Float64MultiArray:
     info = PlanInfo.of(plan)
     gains = plan.gains.member(index)
     name = info.members[index]
+    label = info.label(name) + ' target=' + ','.join(
+        repr(float(v)) for v in plan.scenario.targets[index])
     if not isinstance(plan.gains, TeamGains):
-        return _encode_structured(info.label(name), gains)
+        return _encode_structured(label, gains)
     n = plan.gains.n
     cols = state_labels(info.members, n) + ['1']
     rows = [f'{name}_{_AXES[a]}' for a in range(n)]
     block = np.concatenate([gains.K, gains.k[:, :, None]], axis=2)
     msg = Float64MultiArray()
-    msg.layout.dim = _dims((info.label(name), 1), ('step', gains.steps),
+    msg.layout.dim = _dims((label, 1), ('step', gains.steps),
                            ('row:' + ','.join(rows), n), ('col:' + ','.join(cols), len(cols)))
     msg.data = _data(block)
     return msg
@@ -209,6 +211,23 @@ class GainsMessage:
     gains: MemberGains
     """A MemberGains (dense rows) or a structured member (AxisMember, ModalMember,
     UniformMember): each has index, n, t, steps and command(step, X)."""
+    target: np.ndarray | None = None
+    """The member's target m_i (n,) [plan units] (the label's ``target=``; None: not given)."""
+
+
+def _target(label: str, n: int) -> np.ndarray | None:
+    """Return the ``target=`` of a gains label (None without one); PlanMessageError if bad."""
+    for word in label.split():
+        if word.startswith('target='):
+            try:
+                target = np.array([float(v) for v in word[len('target='):].split(',')])
+            except ValueError:
+                raise PlanMessageError(f'bad target in the gains label: {word[:60]!r}') from None
+            if target.shape != (n,) or not np.all(np.isfinite(target)):
+                raise PlanMessageError(f'the gains label target is not {n} finite numbers: '
+                                       f'{word[:60]!r}')
+            return target
+    return None
 
 
 def decode_gains(msg: Float64MultiArray) -> GainsMessage:
@@ -234,7 +253,7 @@ def decode_gains(msg: Float64MultiArray) -> GainsMessage:
     block = data.reshape(steps, n, width)
     gains = MemberGains(index=info.members.index(member), t=info.horizon.grid,
                         K=block[:, :, :-1].copy(), k=block[:, :, -1].copy())
-    return GainsMessage(info=info, member=member, gains=gains)
+    return GainsMessage(info=info, member=member, gains=gains, target=_target(dims[0].label, n))
 
 
 LAYOUT = 'layout:'
@@ -303,4 +322,5 @@ def _decode_structured(msg: Float64MultiArray) -> GainsMessage:
                                + ', '.join(f'{k} {v.shape}' for k, v in arrays.items()))
     gains = MEMBER_CLASSES[kind].from_arrays(info.members.index(member), info.horizon.grid,
                                              arrays)
-    return GainsMessage(info=info, member=member, gains=gains)
+    return GainsMessage(info=info, member=member, gains=gains,
+                        target=_target(dims[0].label, gains.n))
