@@ -131,7 +131,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         'vehicles: J of the commands on the plan grid, each applied later and lagged')
     metrics = run_metrics(trajectory, plan.tube, scenario, plan.predicted_cost, plan.method,
                           plan.plan_id, log.counts() if log is not None else None,
-                          cost_inexact=inexact)
+                          cost_inexact=inexact,
+                          path=run.vehicles.positions_at if run.vehicles is not None else None)
     if run.vehicles is not None:
         from team_control.numerics.vehicle_loop import vehicle_metrics
 

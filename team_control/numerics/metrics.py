@@ -7,14 +7,14 @@ back from the bag), so both files have the same keys.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
 from team_control.numerics.cost import team_cost
 from team_control.numerics.safety_filter import FilterCounts
 from team_control.numerics.trajectory import Trajectory
-from team_control.numerics.tube import Tube
+from team_control.numerics.tube import knot_rows, Tube
 from team_control.numerics.watch import closest_over_steps, levels, model_of, path_points
 from team_control.scenario import Dynamics, Scenario
 
@@ -39,23 +39,40 @@ def closest_approach(trajectory: Trajectory, dynamics: Dynamics | None = None
     return distance, (i, j), float(t[step] + s) if step < len(t) - 1 else float(t[-1])
 
 
-def containment(trajectory: Trajectory, tube: Tube, dynamics: Dynamics | None = None
-                ) -> tuple[np.ndarray, np.ndarray]:
-    """
-    (x_i − q)ᵀQ⁻¹(x_i − q) at the grid times and step midpoints: (times, values (T, m)).
+PositionsAt = Callable[[np.ndarray], np.ndarray]
+"""The members' true positions at given plan times: times (T,) → x (T, m, n)."""
 
-    ``dynamics`` (non-trivial): the midpoints are on the model's path (watch.path_points).
+
+def containment(trajectory: Trajectory, tube: Tube, dynamics: Dynamics | None = None,
+                path: PositionsAt | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """
+    (x_i − q)ᵀQ⁻¹(x_i − q) at the grid times, step midpoints and knots: (times, values (T, m)).
+
+    The knots are the tube's breakpoints strictly inside a step (a waypoint knot off the
+    grid, :func:`~team_control.numerics.safety_filter.knot_rows`), where q and Q kink and
+    the level can peak between the other samples (docs/safety.md §3). Between grid points
+    the member is where the flight puts it: x_k + s u_k with the held command (x' = u);
+    ``dynamics`` (non-trivial): on the model's path (watch.path_points); ``path``: the
+    members' true positions at those times (a vehicle flight,
+    :meth:`~team_control.numerics.vehicle_loop.VehicleRun.positions_at`). The grid
+    samples are the trajectory's own x_k.
     """
     t = trajectory.t
     mid = 0.5 * (t[:-1] + t[1:])
-    times = np.concatenate([t, mid])
+    step, when, _, _ = knot_rows(t, tube)
+    times = np.concatenate([t, mid, when])
     model = model_of(dynamics)
-    if model is None:
+    x_k, u_k = trajectory.x[step], trajectory.u[step]
+    if path is not None:
+        middle, knots = path(mid), path(when)
+    elif model is None:
         middle = trajectory.x[:-1] + 0.5 * np.diff(t)[:, None, None] * trajectory.u
+        knots = x_k + (when - t[step])[:, None, None] * u_k
     else:
         middle = path_points(model, t, trajectory.x[:-1], trajectory.u,
                              np.arange(trajectory.steps), mid)
-    x = np.concatenate([trajectory.x, middle])
+        knots = path_points(model, t, x_k, u_k, step, when) if len(when) else x_k
+    x = np.concatenate([trajectory.x, middle, knots])
     order = np.argsort(times, kind='stable')
     times, x = times[order], x[order]
     q, Q = tube.evaluate(times)
@@ -84,20 +101,23 @@ def entry_times(levels: np.ndarray, times: np.ndarray) -> list[float | None]:
 def run_metrics(trajectory: Trajectory, tube: Tube, scenario: Scenario, predicted_cost: float,
                 method: str, plan_id: str | None = None,
                 filter_counts: FilterCounts | None = None,
-                cost_inexact: str | None = None) -> dict[str, Any]:
+                cost_inexact: str | None = None, path: PositionsAt | None = None
+                ) -> dict[str, Any]:
     """
     Compute the metrics.json dictionary of one run (docs/interface.md §3, plus a few extra keys).
 
     ``filter_counts``: what the members' safety filters did (None: no filter ran, all 0).
     ``cost_inexact``: why J is not the cost of the controls the members applied (a flight
     whose controls could not be recovered exactly; None: it is), written as
-    ``closed_loop_cost_exact`` and ``closed_loop_cost_inexact_reason``.
+    ``closed_loop_cost_exact`` and ``closed_loop_cost_inexact_reason``. ``path``: the
+    members' true positions between grid points, where containment is measured (a vehicle
+    flight; None: the trajectory's segments), as in :func:`containment`.
     """
     cost = team_cost(trajectory, tube, scenario.omega, scenario.betas, scenario.kappa,
                      scenario.targets, dynamics=scenario.dynamics)
     terminal = trajectory.x[-1]
     distance, pair, t_close = closest_approach(trajectory, scenario.dynamics)
-    times, levels = containment(trajectory, tube, scenario.dynamics)
+    times, levels = containment(trajectory, tube, scenario.dynamics, path)
     worst_t, worst_i = np.unravel_index(np.argmax(levels), levels.shape)
     max_containment = float(levels[worst_t, worst_i])
     names = trajectory.names

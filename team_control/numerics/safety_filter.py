@@ -77,13 +77,15 @@ dropped by a distance bound before the exact row test; daqp gets its lower bound
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import math
 import time
 from typing import TYPE_CHECKING
 
 import daqp
 import numpy as np
+
+from team_control.numerics.tube import knot_rows
 
 if TYPE_CHECKING:
     from scipy import sparse
@@ -197,32 +199,105 @@ class FilterSettings:
 @dataclass(frozen=True)
 class TubeStep:
     """
-    The tube where step k's containment is checked: midpoint and end of the step.
+    The tube where step k's containment is checked: midpoint, end, and every knot inside.
 
     ``centers`` (2, n) are q(t_k + h/2), q(t_k+1); ``whiten`` (2, n, n) the matrices W
     with WᵀW = Q⁻¹ (W = L⁻¹, Q = L Lᵀ), so (x − q)ᵀQ⁻¹(x − q) = |W (x − q)|².
+    ``knot_offsets`` (k,): where the tube has a knot inside the step, t_k + s with
+    0 < s < h (docs/safety.md §3: q and Q kink there), the offsets s; ``knot_centers``
+    (k, n) and ``knot_whiten`` (k, n, n) the tube there. None: no knot inside the step.
     """
 
     centers: np.ndarray
     whiten: np.ndarray
+    knot_offsets: np.ndarray | None = None
+    knot_centers: np.ndarray | None = None
+    knot_whiten: np.ndarray | None = None
 
     def _floats(self) -> tuple[float, ...]:
         """W_0, q_0, W_1, q_1 flattened to Python floats, then |W_0|²_F, |W_1|²_F (cached)."""
         floats = self.__dict__.get('_cached_floats')
         if floats is None:
-            W, q = self.whiten.reshape(2, -1).tolist(), self.centers.tolist()
+            W, q = self.whiten[:2].reshape(2, -1).tolist(), self.centers[:2].tolist()
             norms = [sum([w * w for w in We]) for We in W]
             floats = self.__dict__['_cached_floats'] = (*W[0], *q[0], *W[1], *q[1], *norms)
         return floats
+
+    def samples(self, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """
+        Return every sample of the step: offsets s_e (E,), centres (E, n), W_e (E, n, n).
+
+        The midpoint and the end (s = h/2, h) first, then the knots inside the step; the
+        filter holds |W_e (x + s_e u − q_e)|² ≤ 1 at each.
+        """
+        if self.knot_offsets is None:
+            return np.array([0.5 * h, h]), self.centers, self.whiten
+        assert self.knot_centers is not None and self.knot_whiten is not None
+        return (np.concatenate([[0.5 * h, h], self.knot_offsets]),
+                np.concatenate([self.centers, self.knot_centers]),
+                np.concatenate([self.whiten, self.knot_whiten]))
 
     def _relax_hessian(self, h: float) -> np.ndarray:
         """Return 2 Σ_e s_e² W_eᵀW_e (the relaxed problem's H; the same for every member)."""
         cache: dict[float, np.ndarray] = self.__dict__.setdefault('_cached_relax_H', {})
         H = cache.get(h)
         if H is None:
-            s = np.array([0.5 * h, h])
-            H = cache[h] = 2.0 * np.einsum('eca,ecb,e->ab', self.whiten, self.whiten, s * s)
+            s, _, whiten = self.samples(h)
+            H = cache[h] = 2.0 * np.einsum('eca,ecb,e->ab', whiten, whiten, s * s)
         return H
+
+
+@dataclass(frozen=True)
+class TubeSteps:
+    """
+    The tube sampled for the filter on every step of a flight (:func:`tube_steps`).
+
+    ``centers`` (steps, 2, n), ``whiten`` (steps, 2, n, n): each step's midpoint and end,
+    as :class:`TubeStep`; ``knot_step`` (K,) the step of each knot inside a step (sorted),
+    ``knot_offsets`` (K,) its offset s = t_knot − t_k from the step's start,
+    ``knot_centers`` (K, n) and ``knot_whiten`` (K, n, n) the tube there.
+    """
+
+    centers: np.ndarray
+    whiten: np.ndarray
+    knot_step: np.ndarray
+    knot_offsets: np.ndarray
+    knot_centers: np.ndarray
+    knot_whiten: np.ndarray
+
+    @property
+    def steps(self) -> int:
+        """Return the number of steps."""
+        return int(self.centers.shape[0])
+
+    @property
+    def dimension(self) -> int:
+        """Return the space dimension n."""
+        return int(self.centers.shape[2])
+
+    def step(self, k: int) -> TubeStep:
+        """Return where step ``k``'s containment is checked."""
+        if not len(self.knot_step):
+            return TubeStep(self.centers[k], self.whiten[k])
+        first = self.__dict__.get('_first')
+        if first is None:
+            first = self.__dict__['_first'] = np.searchsorted(
+                self.knot_step, np.arange(self.steps + 1)).tolist()
+        a, b = first[k], first[k + 1]
+        if a == b:
+            return TubeStep(self.centers[k], self.whiten[k])
+        return TubeStep(self.centers[k], self.whiten[k], self.knot_offsets[a:b],
+                        self.knot_centers[a:b], self.knot_whiten[a:b])
+
+    def scaled(self, main: np.ndarray, knots: np.ndarray) -> TubeSteps:
+        """
+        Return the samples with every W divided by a factor: the tube shrunk about q.
+
+        ``main`` (steps, 2) the factors of the midpoints and ends, ``knots`` (K,) those of
+        the knot samples; |W (x − q)/c|² ≤ 1 is x in q + c (E(q, Q) − q).
+        """
+        return replace(self, whiten=self.whiten / main[:, :, None, None],
+                       knot_whiten=self.knot_whiten / np.asarray(knots)[:, None, None])
 
 
 def _levels(x: list[float], u: list[float], h: float, tube: TubeStep
@@ -295,30 +370,54 @@ def whitening(Q: np.ndarray) -> np.ndarray:
     return np.linalg.solve(L, eye)
 
 
-def tube_steps(t: np.ndarray, tube: Tube) -> tuple[np.ndarray, np.ndarray]:
+def tube_steps(t: np.ndarray, tube: Tube) -> TubeSteps:
     """
-    Sample a tube for the filter: midpoints and ends of every step of grid ``t``.
+    Sample a tube for the filter: midpoints, ends and knots inside every step of grid ``t``.
 
-    Returns ``centers`` (steps, 2, n) and ``whiten`` (steps, 2, n, n); step k's
-    :class:`TubeStep` is ``TubeStep(centers[k], whiten[k])``.
+    Step k's :class:`TubeStep` is ``tube_steps(t, tube).step(k)``: the midpoint and end of
+    [t_k, t_k+1] and every knot t_k < t_knot < t_k+1 of a waypoint (or constrained) tube,
+    where q and Q kink (docs/safety.md §3).
     """
     t = np.asarray(t, dtype=float)
     q_mid, Q_mid = tube.evaluate(0.5 * (t[:-1] + t[1:]))
     q_end, Q_end = tube.evaluate(t[1:])
-    return steps_of_samples(q_mid, Q_mid, q_end, Q_end)
+    step, when, q_knot, Q_knot = knot_rows(t, tube)
+    return steps_of_samples(q_mid, Q_mid, q_end, Q_end, step, when - t[:-1][step], q_knot,
+                            Q_knot)
 
 
 def steps_of_samples(q_mid: np.ndarray, Q_mid: np.ndarray, q_end: np.ndarray,
-                     Q_end: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                     Q_end: np.ndarray, knot_step: np.ndarray | None = None,
+                     knot_offsets: np.ndarray | None = None, q_knot: np.ndarray | None = None,
+                     Q_knot: np.ndarray | None = None) -> TubeSteps:
     """
-    Return (``centers``, ``whiten``) of :func:`tube_steps` from tube samples.
+    Return the :class:`TubeSteps` of :func:`tube_steps` from tube samples.
 
     ``q_mid`` (steps, n), ``Q_mid`` (steps, n, n) at the step midpoints t_k + h/2;
-    ``q_end``, ``Q_end`` at the step ends t_k+1 (what /team/tube carries).
+    ``q_end``, ``Q_end`` at the step ends t_k+1 (what /team/tube carries); the knots inside
+    steps (None: none): ``knot_step`` (K,) their steps, ``knot_offsets`` (K,) s = t_knot − t_k,
+    ``q_knot`` (K, n), ``Q_knot`` (K, n, n) the tube there.
     """
     centers = np.stack([q_mid, q_end], axis=1)
     whiten = whitening(np.stack([Q_mid, Q_end], axis=1))
-    return centers, whiten
+    n = centers.shape[2]
+    if knot_step is None or not len(knot_step):
+        return TubeSteps(centers, whiten, np.zeros(0, dtype=int), np.zeros(0),
+                         np.zeros((0, n)), np.zeros((0, n, n)))
+    assert knot_offsets is not None and q_knot is not None and Q_knot is not None
+    return TubeSteps(centers, whiten, np.asarray(knot_step, dtype=int),
+                     np.asarray(knot_offsets, dtype=float), np.asarray(q_knot, dtype=float),
+                     whitening(np.asarray(Q_knot, dtype=float)))
+
+
+def _knot_levels(x: np.ndarray, u: np.ndarray, tube: TubeStep) -> np.ndarray:
+    """Return |W_e (x + s_e u − q_e)|² at the knots inside the step, (k,)."""
+    assert tube.knot_offsets is not None and tube.knot_whiten is not None
+    assert tube.knot_centers is not None
+    v = x[None, :] + tube.knot_offsets[:, None] * u[None, :] - tube.knot_centers
+    z = np.einsum('eab,eb->ea', tube.knot_whiten, v)
+    out: np.ndarray = np.einsum('ea,ea->e', z, z)
+    return out
 
 
 def _right_turn(u: np.ndarray) -> np.ndarray:
@@ -551,22 +650,33 @@ class SafetyFilter:
 
     @staticmethod
     def _containment(x: np.ndarray, u: np.ndarray, h: float, tube: TubeStep
-                     ) -> tuple[float, float]:
-        """Return the levels |W_e (x + s_e u − q_e)|² at the step's midpoint and end."""
+                     ) -> tuple[float, ...]:
+        """
+        Return the levels |W_e (x + s_e u − q_e)|² at every sample of the step.
+
+        The midpoint and the end, then the knots inside the step (:meth:`TubeStep.samples`).
+        """
         z0 = tube.whiten[0] @ (x + (0.5 * h) * u - tube.centers[0])
         z1 = tube.whiten[1] @ (x + h * u - tube.centers[1])
-        return (float(z0 @ z0), float(z1 @ z1))
+        if tube.knot_offsets is None:
+            return (float(z0 @ z0), float(z1 @ z1))
+        return (float(z0 @ z0), float(z1 @ z1), *_knot_levels(x, u, tube).tolist())
 
     @staticmethod
     def _containment_cut(x: np.ndarray, u: np.ndarray, h: float, tube: TubeStep, e: int
                          ) -> tuple[np.ndarray, float]:
         """Supporting hyperplane aᵀu ≤ c of containment set ``e`` at u's radial point."""
-        s = (0.5 * h, h)[e]
-        W = tube.whiten[e]
-        z = W @ (x + s * u - tube.centers[e])
+        if e < 2:
+            s, W, q = (0.5 * h, h)[e], tube.whiten[e], tube.centers[e]
+        else:
+            assert tube.knot_offsets is not None and tube.knot_whiten is not None
+            assert tube.knot_centers is not None
+            s = float(tube.knot_offsets[e - 2])
+            W, q = tube.knot_whiten[e - 2], tube.knot_centers[e - 2]
+        z = W @ (x + s * u - q)
         z_hat = z / math.sqrt(float(z @ z))
         wz = W.T @ z_hat
-        return s * wz, float(_SQRT_LEVEL - wz @ (x - tube.centers[e]))
+        return s * wz, float(_SQRT_LEVEL - wz @ (x - q))
 
     def _inside(self, x: np.ndarray, u: np.ndarray, h: float, tube: TubeStep,
                 xl: list[float], ul: list[float]) -> bool:
@@ -574,6 +684,8 @@ class SafetyFilter:
         l0, g0, l1, g1 = _levels(xl, ul, h, tube)
         if l0 > CONTAINMENT_LEVEL + g0 or l1 > CONTAINMENT_LEVEL + g1:
             return False
+        if tube.knot_offsets is not None:
+            return max(self._containment(x, u, h, tube)) <= CONTAINMENT_LEVEL
         if l0 <= CONTAINMENT_LEVEL - g0 and l1 <= CONTAINMENT_LEVEL - g1:
             return True
         return max(self._containment(x, u, h, tube)) <= CONTAINMENT_LEVEL
@@ -608,9 +720,12 @@ class SafetyFilter:
                 return probe, 1, count
             if cuts:
                 if A_buf is None:
-                    # room for every cut of every round: at most 3 (ball, 2 ellipsoids) each,
-                    # and one per robust pair row (an aged or lead-point step)
+                    # room for every cut of every round: at most the ball and one per
+                    # containment sample (midpoint, end, knots) each, and one per robust
+                    # pair row (an aged or lead-point step)
                     per_round = 3 + (len(self._robust[1]) if self._robust is not None else 0)
+                    if tube is not None and tube.knot_offsets is not None:
+                        per_round += len(tube.knot_offsets)
                     A_buf = np.empty((k + per_round * MAX_ROUNDS, n))
                     b_buf = np.empty(k + per_round * MAX_ROUNDS)
                     A_buf[:k] = A
@@ -651,8 +766,8 @@ class SafetyFilter:
         n = len(xl)
         cuts = [(u / math.sqrt(float(u @ u)), self.r)] if float(u @ u) > 0.0 else []
         if tube is not None:
-            cuts += [self._containment_cut(x, u, h, tube, e) for e in (0, 1)
-                     if self._containment(x, u, h, tube)[e] > 0.0]
+            cuts += [self._containment_cut(x, u, h, tube, e)
+                     for e, level in enumerate(self._containment(x, u, h, tube)) if level > 0.0]
         rows = np.concatenate([A.reshape(-1, n)] + [a[None, :] for a, _ in cuts])
         rhs = np.concatenate([b] + [np.array([c]) for _, c in cuts])
         solves = 0
@@ -689,10 +804,9 @@ class SafetyFilter:
         rhs = [b, np.array([self.r]), np.zeros(n)]
         cones = [clarabel.NonnegativeConeT(len(b)), clarabel.SecondOrderConeT(n + 1)]
         if tube is not None:
-            for e, s in enumerate((0.5 * h, h)):
-                W = tube.whiten[e]
+            for s, q, W in zip(*tube.samples(h)):
                 rows += [np.zeros((1, n)), -s * W]
-                rhs += [np.array([np.sqrt(CONTAINMENT_LEVEL)]), W @ (x - tube.centers[e])]
+                rhs += [np.array([np.sqrt(CONTAINMENT_LEVEL)]), W @ (x - q)]
                 cones.append(clarabel.SecondOrderConeT(n + 1))
         if self._robust is not None:
             for a_j, b_j, c_j in zip(*self._robust):
@@ -753,6 +867,10 @@ class SafetyFilter:
                     else:
                         violated = False
                     if violated:
+                        cuts.append(self._containment_cut(x, u, h, tube, e))
+            if tube.knot_offsets is not None:
+                for e, level in enumerate(_knot_levels(x, u, tube).tolist(), start=2):
+                    if level > _CUT_LEVEL:
                         cuts.append(self._containment_cut(x, u, h, tube, e))
         return cuts or None
 
@@ -906,10 +1024,10 @@ class SafetyFilter:
         if u is None and flag == _EXIT_INFEASIBLE and tube is not None:
             # containment cannot be held with (12)-(13): come as close into the tube as we can
             relaxed = True
-            s = np.array([0.5 * h, h])
+            s, centers, whiten = tube.samples(h)
             H = tube._relax_hessian(h)
-            offsets = np.einsum('eab,eb->ea', tube.whiten, x - tube.centers)
-            f = 2.0 * np.einsum('eca,ec,e->a', tube.whiten, offsets, s)
+            offsets = np.einsum('eab,eb->ea', whiten, x - centers)
+            f = 2.0 * np.einsum('eca,ec,e->a', whiten, offsets, s)
             u, flag, more = self._planes(H, f, A, b, x, xl, h, None, np.linalg.solve(H, -f))
             solves += more
         if u is not None:
@@ -1061,27 +1179,24 @@ class TeamSafety:
     """
     Every member's filter and the tube sampled for them: what ``simulate`` runs.
 
-    A controller holds one :class:`SafetyFilter` and builds the same ``centers`` /
-    ``whiten`` arrays from /team/tube; this class only loops over the members.
+    A controller holds one :class:`SafetyFilter` and builds the same :class:`TubeSteps`
+    from /team/tube (``TubeMessage.filter_steps``); this class only loops over the members.
     """
 
-    def __init__(self, settings: FilterSettings, centers: np.ndarray, whiten: np.ndarray
-                 ) -> None:
-        """Build every member's filter; ``centers``, ``whiten`` from :func:`tube_steps`."""
+    def __init__(self, settings: FilterSettings, tube: TubeSteps) -> None:
+        """Build every member's filter; ``tube`` from :func:`tube_steps`."""
         self.settings = settings
         self.filters = [SafetyFilter(i, settings) for i in range(len(settings.max_speeds))]
-        self.centers = centers
-        self.whiten = whiten
+        self.tube = tube
 
     @classmethod
     def of_plan(cls, plan: Plan) -> TeamSafety:
         """Return the team's filters for ``plan`` (its scenario's safety block and tube)."""
-        centers, whiten = tube_steps(plan.gains.t, plan.tube)
-        return cls(FilterSettings.of_scenario(plan.scenario), centers, whiten)
+        return cls(FilterSettings.of_scenario(plan.scenario), tube_steps(plan.gains.t, plan.tube))
 
     def step(self, k: int) -> TubeStep:
         """Return where step ``k``'s containment is checked."""
-        return TubeStep(self.centers[k], self.whiten[k])
+        return self.tube.step(k)
 
     def team_command(self, k: int, X: np.ndarray, U_lq: np.ndarray, h: float,
                      log: FilterLog | None = None, margin: float = 0.0) -> np.ndarray:

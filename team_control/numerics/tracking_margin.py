@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from team_control.numerics.safety_filter import FilterSettings, TeamSafety, tube_steps
+from team_control.numerics.tube import knot_rows
 
 if TYPE_CHECKING:
     from team_control.numerics.plan import Plan
@@ -52,17 +53,20 @@ def inflated_safety(plan: Plan, inflation: float, rate: float | None = None) -> 
     alpha = float(sc.safety.rate if rate is None else rate)
     if not 0.0 < alpha <= 1.0:
         raise ValueError(f'the rate must be in (0, 1], got {rate!r}')
-    centers, whiten = tube_steps(plan.gains.t, plan.tube)
+    samples = tube_steps(plan.gains.t, plan.tube)
     settings = FilterSettings(gamma=float(sc.min_separation) + float(inflation), rate=alpha,
                               max_speeds=sc.max_speeds, deadlock=sc.safety.deadlock)
     if inflation == 0.0:
-        return TeamSafety(settings, centers, whiten)
+        return TeamSafety(settings, samples)
     t = np.asarray(plan.gains.t, dtype=float)
     _, Q_mid = plan.tube.evaluate(0.5 * (t[:-1] + t[1:]))
     _, Q_end = plan.tube.evaluate(t[1:])
+    Q_knot = knot_rows(t, plan.tube)[3]
     smallest = np.linalg.eigvalsh(np.stack([Q_mid, Q_end], axis=1))[..., 0]    # (steps, 2)
+    knot_smallest = np.linalg.eigvalsh(Q_knot)[..., 0] if len(Q_knot) else np.ones(0)
     shrink = 1.0 - float(inflation) / np.sqrt(smallest)
-    if not np.all(shrink > 0.0):
+    knot_shrink = 1.0 - float(inflation) / np.sqrt(knot_smallest)
+    if not (np.all(shrink > 0.0) and np.all(knot_shrink > 0.0)):
         raise ValueError(f'an inflation of {inflation:g} is wider than the tube '
                          f'(smallest semi-axis {float(np.sqrt(smallest.min())):.4g})')
-    return TeamSafety(settings, centers, whiten / shrink[:, :, None, None])
+    return TeamSafety(settings, samples.scaled(shrink, knot_shrink))

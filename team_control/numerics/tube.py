@@ -82,6 +82,53 @@ class WaypointTube:
         return v, V
 
 
+def knots_inside(starts: np.ndarray, mids: np.ndarray, ends: np.ndarray, knots: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Return (step (K,), index (K,)) of every knot strictly inside a step, sorted by step.
+
+    Step k is (``starts[k]``, ``ends[k]``) with midpoint ``mids[k]`` (starts increasing);
+    ``knots`` the tube's breakpoints (:attr:`Tube.breakpoints`). A knot on a step's start,
+    end or midpoint is left out: it is sampled already. ``index`` is into ``knots``.
+    """
+    starts, mids, ends = (np.asarray(a, dtype=float) for a in (starts, mids, ends))
+    knots = np.asarray(knots, dtype=float)
+    if not len(knots) or not len(starts):
+        return np.zeros(0, dtype=int), np.zeros(0, dtype=int)
+    last = np.searchsorted(starts, knots, side='right') - 1     # the last start ≤ knot
+    steps, index = [], []
+    for k in (last - 1, last):      # a step's end may overlap the next start by rounding
+        ok = (k >= 0) & (k < len(starts))
+        kk = np.where(ok, k, 0)
+        ok &= (starts[kk] < knots) & (knots < ends[kk]) & (knots != mids[kk])
+        steps.append(kk[ok])
+        index.append(np.flatnonzero(ok))
+    step, where = np.concatenate(steps), np.concatenate(index)
+    order = np.lexsort((knots[where], step))
+    return step[order], where[order]
+
+
+def knot_rows(t: np.ndarray, tube: Tube) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                  np.ndarray]:
+    """
+    Return the tube at every knot inside a step of grid ``t``: (step, time, q, Q).
+
+    step (K,), time (K,) the knot times t_knot (:func:`knots_inside` of the tube's
+    breakpoints), q (K, n), Q (K, n, n) the tube there. What /team/tube carries beside
+    the grid and the midpoints, and
+    :func:`~team_control.numerics.safety_filter.tube_steps` samples.
+    """
+    t = np.asarray(t, dtype=float)
+    breaks = np.asarray(tube.breakpoints, dtype=float)
+    step, index = knots_inside(t[:-1], 0.5 * (t[:-1] + t[1:]), t[1:], breaks)
+    when = breaks[index]
+    n = tube.dimension
+    if not len(when):
+        return step, when, np.zeros((0, n)), np.zeros((0, n, n))
+    q, Q = tube.evaluate(when)
+    return step, when, q, Q
+
+
 def build_tube(spec: TubeSpec, horizon: Horizon) -> Tube:
     """
     Build the tube a scenario's ``ellipsoid`` section describes, on [t0, θ].

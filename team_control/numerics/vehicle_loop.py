@@ -39,8 +39,9 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 
 from team_control.numerics.safety_filter import (FilterLog, FilterSettings, SafetyFilter,
-                                                 steps_of_samples, TubeStep)
+                                                 steps_of_samples, TubeSteps)
 from team_control.numerics.trajectory import Trajectory
+from team_control.numerics.tube import knots_inside
 from team_control.numerics.vehicle_bound import MemberBound, shrink_factors, speeds, team_bounds
 
 if TYPE_CHECKING:
@@ -148,6 +149,20 @@ class VehicleRun:
         return flow(self.positions[i][k], self.velocities[i][k], self.commands[i][k],
                     float(self.taus[i]), max(t - float(times[k]), 0.0), self.winds[i])
 
+    def positions_at(self, times: np.ndarray) -> np.ndarray:
+        """
+        Return every member's true position x_i(t) at ``times`` (T,): (T, m, n).
+
+        :meth:`state` at each time: the exact flow from the last breakpoint before it.
+        """
+        times = np.asarray(times, dtype=float)
+        m, n = len(self.times), self.trajectory.n
+        out = np.empty((len(times), m, n))
+        for a, t in enumerate(times.tolist()):
+            for i in range(m):
+                out[a, i] = self.state(i, t)[0]
+        return out
+
     def tracking_error(self) -> np.ndarray:
         """Return max over the breakpoints of |x_i − p_i| = τ_i |v_i| per member (m,)."""
         return np.array([float(tau * np.max(np.linalg.norm(v, axis=1)))
@@ -219,7 +234,7 @@ def simulate_vehicles(plan: Plan, phase: np.ndarray | None = None, filtered: boo
         if filters is not None and tubes is not None and need is not None \
                 and delta is not None and log is not None:
             start = time.perf_counter()
-            tube = TubeStep(tubes[i][0][k], tubes[i][1][k])
+            tube = tubes[i].step(k)
             if old_filter:
                 result = filters[i].command(X, lq, h, tube, ages)
             else:
@@ -243,25 +258,33 @@ def simulate_vehicles(plan: Plan, phase: np.ndarray | None = None, filtered: boo
                       winds=winds)
 
 
-def member_tube(tube: Tube, effect: np.ndarray, h: float, rho: float
-                ) -> tuple[np.ndarray, np.ndarray]:
+def member_tube(tube: Tube, effect: np.ndarray, h: float, rho: float) -> TubeSteps:
     """
     Sample the tube shrunk by ``rho`` where a member's commands hold containment.
 
     ``effect`` (steps,) the instants its commands take effect; each is checked at the
-    midpoint and end of its own hold (clipped to [t0, θ]). Returns (centers, whiten) as
-    :func:`~team_control.numerics.safety_filter.tube_steps`, W divided by the shrink s.
+    midpoint and end of its own hold (clipped to [t0, θ]) and at every knot of the tube
+    inside the hold (at s = t_knot − effect, docs/safety.md §3). Returns the
+    :class:`~team_control.numerics.safety_filter.TubeSteps` of the holds, each W divided by
+    the shrink factor of its sample.
     """
     lo, hi = tube.t0, tube.theta
+    effect = np.asarray(effect, dtype=float)
     mid = np.clip(effect + 0.5 * h, lo, hi)
     end = np.clip(effect + h, lo, hi)
     q_mid, Q_mid = tube.evaluate(mid)
     q_end, Q_end = tube.evaluate(end)
-    centers, whiten = steps_of_samples(q_mid, Q_mid, q_end, Q_end)
+    breaks = np.asarray(tube.breakpoints, dtype=float)
+    step, index = knots_inside(effect, mid, end, breaks)
+    when = breaks[index]
+    q_knot, Q_knot = (tube.evaluate(when) if len(when) else
+                      (np.zeros((0,) + q_mid.shape[1:]), np.zeros((0,) + Q_mid.shape[1:])))
+    samples = steps_of_samples(q_mid, Q_mid, q_end, Q_end, step, when - effect[step], q_knot,
+                               Q_knot)
     if rho > 0.0:
-        scale = shrink_factors(np.stack([Q_mid, Q_end], axis=1), rho)
-        whiten = whiten / scale[:, :, None, None]
-    return centers, whiten
+        samples = samples.scaled(shrink_factors(np.stack([Q_mid, Q_end], axis=1), rho),
+                                 shrink_factors(Q_knot, rho) if len(when) else np.zeros(0))
+    return samples
 
 
 def closest_approach_exact(run: VehicleRun, until: float | None = None
@@ -401,13 +424,18 @@ def vehicle_metrics(run: VehicleRun, gamma: float) -> dict[str, object]:
     ``max_tracking_error`` max over members and time of |x_i − p_i| = τ_i |v_i| (the lead
     point is the reference the filter steers; |v| is largest at a breakpoint, since v
     moves straight between them), ``tracking_bound`` each member's declared or derived
-    bound of it (None without a speed limit), and ``min_pairwise_distance`` /
-    ``separation_ok`` on the TRUE continuous paths (:func:`closest_approach_exact`),
-    replacing the values of the sampled grid.
+    bound of it (None without a speed limit), and ``min_pairwise_distance``,
+    ``min_pairwise_pair``, ``min_pairwise_time`` and ``separation_ok`` on the TRUE
+    continuous paths (:func:`closest_approach_exact`), replacing the values of the sampled
+    grid. (Containment on the true paths is :func:`~team_control.numerics.metrics.run_metrics`
+    with ``path=run.positions_at``.)
     """
-    closest = closest_approach_exact(run)[0]
+    closest, i, j, t = closest_approach_exact(run)
+    names = run.trajectory.names
     return {'max_tracking_error': float(np.max(run.tracking_error(), initial=0.0)),
             'tracking_bound': [float(b.lag) if math.isfinite(b.lag) else None
                                for b in run.bounds],
             'min_pairwise_distance': float(closest),
+            'min_pairwise_pair': [names[i], names[j]],
+            'min_pairwise_time': float(t),
             'separation_ok': bool(closest >= gamma)}

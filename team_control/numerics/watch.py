@@ -9,8 +9,8 @@ sampled. A large team evaluates only the pairs that can hold the minimum (a k-d 
 the mid-step positions, within the bound plus h·max|u − ū|: a common motion moves no pair
 apart), and a whole flight is searched with one bound for all steps
 (:func:`closest_over_steps`, what metrics.json's closest approach uses). Containment
-(x − q)ᵀQ⁻¹(x − q) is taken at the grid times and the step midpoints, where the safety
-filter holds it (docs/safety.md §3).
+(x − q)ᵀQ⁻¹(x − q) is taken at the grid times, the step midpoints and the tube's knots
+inside a step, where the safety filter holds it (docs/safety.md §3).
 
 With member dynamics x' = A x + B u + w0(t) (a ``dynamics`` block) the members move on
 the model's curved paths x(t_k + s) = φ(s) x_k + Γ(s) u_k + δ_k(s) (numerics/dynamics.py),
@@ -458,15 +458,24 @@ class SafetyWatch:
     """The running minimum separation and maximum containment level of a flight."""
 
     def __init__(self, q: np.ndarray, Q_inv: np.ndarray, dynamics: Dynamics | None = None,
-                 grid: np.ndarray | None = None) -> None:
+                 grid: np.ndarray | None = None,
+                 knots: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+                 ) -> None:
         """
         Watch against the tube sampled at t_0, t_0 + h/2, t_1, …, t_N (2N + 1 rows).
 
         ``q`` (2N + 1, n) and ``Q_inv`` (2N + 1, n, n). ``dynamics``: the members' model
         (the scenario's block; None or trivial: x' = u); with one, ``grid`` (t_0 … t_N) is
-        needed, and a step is watched on the model's path (:meth:`step`).
+        needed, and a step is watched on the model's path (:meth:`step`). ``knots``: the
+        tube at its knots inside steps, (step (K,), time (K,), q (K, n), Q⁻¹ (K, n, n))
+        (from :func:`~team_control.numerics.safety_filter.knot_rows`; None: none); a knot
+        of step k is watched at x_k + (t_knot − t_k) u_k (with dynamics: on the model's
+        path), which needs ``grid``.
         """
         self.q, self.Q_inv = q, Q_inv
+        self.knots = knots if knots is not None and len(knots[0]) else None
+        if self.knots is not None and grid is None:
+            raise ValueError('SafetyWatch with knots needs the grid t_0 … t_N')
         self.model = model_of(dynamics)
         if self.model is not None and grid is None:
             raise ValueError('SafetyWatch with dynamics needs the grid t_0 … t_N')
@@ -489,12 +498,32 @@ class SafetyWatch:
         taken at X (t_k), at the model's midpoint and, on the last step, at its end (the
         grid rows of later steps are their own X: under unknown wind the flown positions).
         """
+        if self.knots is not None:
+            self._knots(k, X, U)
         if self.model is not None:
             self._curved_step(k, X, U, h, self.model)
             return
         self._pairs(k, X, U, h)
         self._at(2 * k + 1, X + 0.5 * h * U)
         self._at(2 * k + 2, X + h * U)
+
+    def _knots(self, k: int, X: np.ndarray, U: np.ndarray) -> None:
+        """Take the levels at the tube's knots inside step k (on the members' path)."""
+        assert self.knots is not None and self.grid is not None
+        step, when, q, Q_inv = self.knots
+        a, b = np.searchsorted(step, [k, k + 1])
+        if a == b:
+            return
+        s = when[a:b] - self.grid[k]
+        if self.model is None:
+            points = X[None] + s[:, None, None] * U[None]
+        else:
+            count = int(b - a)
+            points = path_points(self.model, self.grid, np.repeat(X[None], count, axis=0),
+                                 np.repeat(U[None], count, axis=0), np.full(count, k),
+                                 when[a:b])
+        self.max_containment = max(self.max_containment,
+                                   float(levels(points, q[a:b], Q_inv[a:b]).max()))
 
     def _curved_step(self, k: int, X: np.ndarray, U: np.ndarray, h: float,
                      model: LinearModel) -> None:

@@ -12,9 +12,10 @@ computed locally: the member needs every member's pose (docs/paper-notes.md §5)
 command published is not ū_i but the member's own
 :class:`~team_control.numerics.safety_filter.SafetyFilter` answer, called exactly as
 ``simulate`` calls it (``TeamSafety.team_command``): ``command(X_k (m, n), ū_i, h_k,
-TubeStep(centers[k], whiten[k]), margin)``, with the tube's step midpoints and ends from
-/team/tube (latched). The filter is built once per plan, and only once the tube and the
-gains of the *same* plan id are both in; until then the controller does not command
+samples.step(k), margin)``, with the tube's step midpoints, ends and knots inside steps
+from /team/tube (latched; ``TubeMessage.filter_steps``, the numerics of ``simulate``).
+The filter is built once per plan, and only once the tube and the gains of the *same*
+plan id are both in; until then the controller does not command
 (it says so once). On the steps where the filter changed the command, ū_i is published
 too, on /<member>/cmd_vel_nominal (same stamp and units; sparse) when ``publish_nominal``
 is true; the steps where it acted are always in /diagnostics ``filter.active_runs``.
@@ -91,7 +92,7 @@ from team_control.contract import cdr
 from team_control.contract.names import POSE_QOS, POSE_SOURCES, WORLD_FRAME
 from team_control.contract.plan_info import filter_settings
 from team_control.contract.units import nanoseconds, pose_problem, Units
-from team_control.numerics.safety_filter import FilterResult, SafetyFilter, TubeStep
+from team_control.numerics.safety_filter import FilterResult, SafetyFilter, TubeSteps
 from team_control.ros import topics
 from team_control.ros.diagnostics import diagnostic_array, OK, WARN
 from team_control.ros.node_main import NodeExit, run
@@ -309,8 +310,7 @@ class UavController(Node):
         self.book: PoseBook | None = None
         self.tube: TubeMessage | None = None
         self.safety: SafetyFilter | None = None
-        self.centers: np.ndarray | None = None
-        self.whiten: np.ndarray | None = None
+        self.samples: TubeSteps | None = None
         self.h: np.ndarray | None = None
         self.ready = False
         self.age_bound_s = 0.0
@@ -441,7 +441,7 @@ class UavController(Node):
         self.h = np.diff(plan.gains.t)
         self.age_bound_s = (self.pose_age_bound if self.pose_age_bound > 0.0 else
                             0.0 if self.lockstep else self.units.period_ns / 1e9)
-        self.safety = self.centers = self.whiten = None
+        self.safety = self.samples = None
         self.ready = not plan.info.filtered
         self.stats = FilterStats()
         self.last_step, self.final_commanded, self.hover_step = -1, False, -1
@@ -485,10 +485,10 @@ class UavController(Node):
             return
         try:
             settings = filter_settings(plan.info)
-            centers, whiten = tube.filter_steps()
-            if centers.shape[0] != plan.info.steps or centers.shape[2] != self.units.n:
-                raise PlanMessageError(f'tube has {centers.shape[0]} steps in R^'
-                                       f'{centers.shape[2]}, the gains {plan.info.steps} in '
+            samples = tube.filter_steps()
+            if samples.steps != plan.info.steps or samples.dimension != self.units.n:
+                raise PlanMessageError(f'tube has {samples.steps} steps in R^'
+                                       f'{samples.dimension}, the gains {plan.info.steps} in '
                                        f'R^{self.units.n}')
         except PlanMessageError as error:
             self.dropped['bad_plan'] += 1
@@ -496,7 +496,7 @@ class UavController(Node):
                                     f'filter: {error}')
             return
         self.safety = SafetyFilter(plan.gains.index, settings)
-        self.centers, self.whiten = centers, whiten
+        self.samples = samples
         self.ready = True
         self.log_taking()
 
@@ -823,7 +823,7 @@ class UavController(Node):
         start = time.perf_counter()
         try:
             result = self.safety.command(X.reshape(-1, n), u_lq, float(self.h[step]),
-                                         TubeStep(self.centers[step], self.whiten[step]), margin)
+                                         self.samples.step(step), margin)
             if np.shape(result.u) != (n,) or not np.all(np.isfinite(result.u)):
                 raise FloatingPointError(f'the filter answered a non-finite command {result.u}')
         except Exception as error:      # noqa: B902 - whatever the solver does, fly on

@@ -14,14 +14,18 @@ label identifies the plan, so a receiver never mixes two plans::
 :attr:`team_control.scenario.Horizon.grid`. Floats in labels are written with ``repr``
 (round-trip exact).
 
-/team/tube: dims [plan (1), 'sample:grid,mid' (2N + 1), 't,q_x,q_y,Q_xx,Q_xy,Q_yx,Q_yy'
-(1 + n + n²)]; row j is t, q(t), Q(t) row-major at the grid times and the step
-midpoints interleaved: row 2k is t_k, row 2k + 1 is the midpoint (t_k + t_k+1)/2 of step k
-(the same floats as :func:`team_control.numerics.safety_filter.tube_steps` evaluates),
-so the rows are t_0, t_0 + h/2, t_1, …, t_N. The safety filter checks containment of
-step k at its midpoint (row 2k + 1) and end (row 2k + 2). A message with dims[1] label
-'sample' and N + 1 rows (grid only, before midpoints were sent) is still read: it has
-no midpoints, and a plan with ``safety=barrier`` cannot be flown with it.
+/team/tube: dims [plan (1), 'sample:grid,mid,knot' (2N + 1 + K),
+'t,q_x,q_y,Q_xx,Q_xy,Q_yx,Q_yy' (1 + n + n²)]; row j is t, q(t), Q(t) row-major at the
+grid times and the step midpoints interleaved: row 2k is t_k, row 2k + 1 is the midpoint
+(t_k + t_k+1)/2 of step k (the same floats as
+:func:`team_control.numerics.safety_filter.tube_steps` evaluates), so the rows are t_0,
+t_0 + h/2, t_1, …, t_N; then K rows at the tube's knots strictly inside a step
+(:func:`~team_control.numerics.safety_filter.knot_rows`: a waypoint knot off the grid,
+where q and Q kink), in time order. The safety filter checks containment of step k at
+its midpoint (row 2k + 1), its end (row 2k + 2) and at each knot inside it
+(docs/safety.md §3). Older layouts are still read, but a plan with ``safety=barrier``
+cannot be flown with them: 'sample:grid,mid' (2N + 1 rows) does not say whether the tube
+has knots inside a step, 'sample' (N + 1 rows, grid only) has no midpoints.
 
 /<member>/gains: dims [plan (1), step (N), 'row:<member>_x,…' (n),
 'col:uav1_x,…,uav3_y,1' (mn + 1)]; on step k the member's control is
@@ -62,6 +66,7 @@ from team_control.numerics.structured import MEMBER_CLASSES
 
 if TYPE_CHECKING:       # a controller decodes plans, it never makes one (scipy)
     from team_control.numerics.plan import Plan
+    from team_control.numerics.safety_filter import TubeSteps
 
 _AXES = 'xyz'
 
@@ -88,25 +93,35 @@ def state_labels(names: tuple[str, ...], n: int) -> list[str]:
     return [f'{name}_{_AXES[a]}' for name in names for a in range(n)]
 
 
-SAMPLES = 'sample:grid,mid'
-"""dims[1] label of /team/tube: grid times and step midpoints interleaved (2N + 1 rows)."""
+SAMPLES = 'sample:grid,mid,knot'
+"""dims[1] label of /team/tube: grid times and step midpoints interleaved (2N + 1 rows),
+then the knots inside steps (K rows)."""
+MID_ONLY = 'sample:grid,mid'
+"""dims[1] label of a /team/tube without its knot rows (2N + 1 rows; no longer sent)."""
 GRID_ONLY = 'sample'
 """dims[1] label of a /team/tube with the grid times only (N + 1 rows; no longer sent)."""
 
 
 def encode_tube(plan: Plan) -> Float64MultiArray:
-    """Encode the /team/tube message of ``plan``: q, Q at the grid times and step midpoints."""
+    """Encode the /team/tube message of ``plan``: q, Q at the grid times, midpoints, knots."""
+    from team_control.numerics.tube import knot_rows
+
     info = PlanInfo.of(plan)
     t = plan.gains.t
     mid = 0.5 * (t[:-1] + t[1:])
     q, Q = plan.tube.evaluate(t)
     q_mid, Q_mid = plan.tube.evaluate(mid)
+    _, t_knot, q_knot, Q_knot = knot_rows(t, plan.tube)
     n = q.shape[1]
     cols = ['t'] + [f'q_{_AXES[a]}' for a in range(n)] + [
         f'Q_{_AXES[a]}{_AXES[b]}' for a in range(n) for b in range(n)]
-    rows = np.empty((2 * len(t) - 1, len(cols)))
-    rows[0::2] = np.concatenate([t[:, None], q, Q.reshape(len(t), -1)], axis=1)
-    rows[1::2] = np.concatenate([mid[:, None], q_mid, Q_mid.reshape(len(mid), -1)], axis=1)
+    grid_rows = 2 * len(t) - 1
+    rows = np.empty((grid_rows + len(t_knot), len(cols)))
+    rows[0:grid_rows:2] = np.concatenate([t[:, None], q, Q.reshape(len(t), -1)], axis=1)
+    rows[1:grid_rows:2] = np.concatenate([mid[:, None], q_mid, Q_mid.reshape(len(mid), -1)],
+                                         axis=1)
+    rows[grid_rows:] = np.concatenate([t_knot[:, None], q_knot,
+                                       Q_knot.reshape(len(t_knot), -1)], axis=1)
     msg = Float64MultiArray()
     msg.layout.dim = _dims((info.label(), 1), (SAMPLES, len(rows)), (','.join(cols), len(cols)))
     msg.data = _data(rows)
@@ -116,11 +131,12 @@ def encode_tube(plan: Plan) -> Float64MultiArray:
 @dataclass(frozen=True)
 class TubeMessage:
     """
-    A decoded /team/tube: plan info, the grid samples and the step midpoints.
+    A decoded /team/tube: plan info, the grid samples, the step midpoints and the knots.
 
     ``t`` (N+1,), ``q`` (N+1, n), ``Q`` (N+1, n, n) at the grid times; ``t_mid`` (N,),
     ``q_mid`` (N, n), ``Q_mid`` (N, n, n) at the step midpoints (None in a grid-only
-    message).
+    message); ``t_knot`` (K,), ``q_knot`` (K, n), ``Q_knot`` (K, n, n) at the tube's knots
+    inside steps (None in a message of an older layout, which does not say).
     """
 
     info: PlanInfo
@@ -130,22 +146,38 @@ class TubeMessage:
     t_mid: np.ndarray | None = None
     q_mid: np.ndarray | None = None
     Q_mid: np.ndarray | None = None
+    t_knot: np.ndarray | None = None
+    q_knot: np.ndarray | None = None
+    Q_knot: np.ndarray | None = None
 
-    def filter_steps(self) -> tuple[np.ndarray, np.ndarray]:
+    def filter_steps(self) -> TubeSteps:
         """
-        Return the safety filter's (``centers`` (N, 2, n), ``whiten`` (N, 2, n, n)).
+        Return the safety filter's samples of every step (midpoint, end, knots inside).
 
         Exactly what :func:`~team_control.numerics.safety_filter.tube_steps` gives for the
-        plan (``simulate``): step k's TubeStep is (centers[k], whiten[k]). Raises
-        PlanMessageError without midpoints or when a Q is not positive definite.
+        plan (``simulate``), from the same floats by the same functions: step k's TubeStep
+        is ``filter_steps().step(k)``. Raises PlanMessageError without midpoints or knot
+        rows (an older layout), for a knot row that is not inside a step, or when a Q is
+        not positive definite.
         """
         from team_control.numerics.safety_filter import steps_of_samples
+        from team_control.numerics.tube import knots_inside
 
-        if self.q_mid is None:
+        if self.q_mid is None or self.t_mid is None or self.Q_mid is None:
             raise PlanMessageError('tube message has no step midpoints (grid-only layout): '
                                    'the safety filter cannot check containment')
+        if self.t_knot is None or self.q_knot is None or self.Q_knot is None:
+            raise PlanMessageError(f'tube message has no knot rows (layout {MID_ONLY!r}): '
+                                   'the safety filter cannot check containment at knots '
+                                   'inside a step')
+        start = self.t[:-1]
+        step, index = knots_inside(start, self.t_mid, self.t[1:], self.t_knot)
+        if len(index) != len(self.t_knot) or np.any(index != np.arange(len(index))):
+            raise PlanMessageError('tube message has knot rows that are not inside a step '
+                                   'in time order')
         try:
-            return steps_of_samples(self.q_mid, self.Q_mid, self.q[1:], self.Q[1:])
+            return steps_of_samples(self.q_mid, self.Q_mid, self.q[1:], self.Q[1:], step,
+                                    self.t_knot - start[step], self.q_knot, self.Q_knot)
         except np.linalg.LinAlgError:
             raise PlanMessageError('tube message holds a shape Q that is not positive '
                                    'definite') from None
@@ -159,9 +191,10 @@ def decode_tube(msg: Float64MultiArray) -> TubeMessage:
     info, _ = PlanInfo.parse(dims[0].label)
     samples, width = dims[1].size, dims[2].size
     n = int(round((np.sqrt(4 * width - 3) - 1) / 2))
-    interleaved = dims[1].label == SAMPLES
-    expected = 2 * info.steps + 1 if interleaved else info.steps + 1
-    if (dims[1].label not in (SAMPLES, GRID_ONLY) or samples != expected
+    interleaved = dims[1].label in (SAMPLES, MID_ONLY)
+    grid_rows = 2 * info.steps + 1 if interleaved else info.steps + 1
+    fits = samples >= grid_rows if dims[1].label == SAMPLES else samples == grid_rows
+    if (dims[1].label not in (SAMPLES, MID_ONLY, GRID_ONLY) or not fits
             or width != 1 + n + n * n or n not in (2, 3)):
         raise PlanMessageError(f'tube layout {dims[1].label!r} {samples} x {width} does not '
                                f'match {info.steps} steps')
@@ -172,12 +205,16 @@ def decode_tube(msg: Float64MultiArray) -> TubeMessage:
     if not np.all(np.isfinite(data)):
         raise PlanMessageError('tube message holds non-finite values')
     rows = data.reshape(samples, width)
-    grid = rows[0::2] if interleaved else rows
+    grid = rows[0:grid_rows:2] if interleaved else rows
     parts = {}
     if interleaved:
-        mid = rows[1::2]
+        mid = rows[1:grid_rows:2]
         parts = {'t_mid': mid[:, 0].copy(), 'q_mid': mid[:, 1:1 + n].copy(),
                  'Q_mid': mid[:, 1 + n:].reshape(len(mid), n, n).copy()}
+    if dims[1].label == SAMPLES:
+        knot = rows[grid_rows:]
+        parts.update({'t_knot': knot[:, 0].copy(), 'q_knot': knot[:, 1:1 + n].copy(),
+                      'Q_knot': knot[:, 1 + n:].reshape(len(knot), n, n).copy()})
     return TubeMessage(info=info, t=grid[:, 0].copy(), q=grid[:, 1:1 + n].copy(),
                        Q=grid[:, 1 + n:].reshape(len(grid), n, n).copy(), **parts)
 
