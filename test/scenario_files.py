@@ -45,3 +45,43 @@ def offline_run(path: Path) -> tuple[ClosedLoop, Plan]:
     """Return ``simulate``'s closed loop of a scenario file (with its filter log) and its plan."""
     plan = make_plan(load_scenario(path))
     return simulate_plan(plan), plan
+
+
+KNOT = 0.5025
+"""The reviewer's knot off the control grid (issue 22, item 6): inside step 50 of h = 0.01."""
+
+
+def knot_off_grid(filter: str = 'barrier', narrow: float = 0.085, steps: int = 100,
+                  vehicle: dict | None = None, reach: float = 2.0) -> dict:
+    """
+    Return the reviewer's case as a scenario mapping: a waypoint knot at t = 0.5025, h = 0.01.
+
+    The tube moves along x with semi-axes 0.5 and 0.5; at the knot its y semi-axis narrows to
+    √``narrow`` (0.29 for 0.085) and widens back after, a kink between grid points t = 0.50
+    and 0.51. The two members' targets lie far outside in ±y (at ±``reach``; β 0.1: the LQ
+    barely pulls them in), so the filter holds them against the tube's wall.
+    """
+    data = {
+        'name': 'knot_off_grid', 'dimension': 2,
+        'horizon': {'t0': 0.0, 'theta': 1.0, 'steps': steps},
+        'omega': 0.1, 'min_separation': 0.05,
+        'members': [{'name': 'uav1', 'start': [0.0, 0.3], 'target': [1.0, reach], 'beta': 0.1},
+                    {'name': 'uav2', 'start': [0.0, -0.3], 'target': [1.0, -reach], 'beta': 0.1}],
+        'kappa': [],
+        'ellipsoid': {'mode': 'waypoints', 'knots': [
+            {'t': 0.0, 'center': [0.0, 0.0], 'shape': [[0.25, 0.0], [0.0, 0.25]]},
+            {'t': KNOT, 'center': [KNOT, 0.0], 'shape': [[0.25, 0.0], [0.0, narrow]]},
+            {'t': 1.0, 'center': [1.0, 0.0], 'shape': [[0.25, 0.0], [0.0, 0.25]]}]},
+        'safety': {'filter': filter, 'max_speed': 3.0},
+        'flight': {'time_scale': 10.0, 'length_scale': 10.0, 'altitude': 50.0},
+    }
+    if vehicle is not None:
+        data['vehicle'] = vehicle
+    return data
+
+
+def write_scenario(directory: Path, data: dict) -> Path:
+    """Write a scenario mapping to ``directory``/<name>.yaml and return the path."""
+    path = Path(directory) / f"{data['name']}.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path

@@ -9,14 +9,15 @@ import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 import reference as ref
-from scenario_files import scenario_copy
+from scenario_files import KNOT, knot_off_grid, scenario_copy, write_scenario
 from std_msgs.msg import Float64MultiArray
 from team_control.contract.plan_info import filter_settings
 from team_control.contract.units import Units
 from team_control.numerics.plan import make_plan
-from team_control.numerics.safety_filter import FilterSettings, TeamSafety
+from team_control.numerics.safety_filter import FilterSettings, TeamSafety, TubeSteps
 from team_control.ros.plan_codec import (decode_gains, decode_tube, encode_gains, encode_tube,
-                                         GRID_ONLY, PlanInfo, PlanMessageError, SAMPLES)
+                                         GRID_ONLY, MID_ONLY, PlanInfo, PlanMessageError,
+                                         SAMPLES)
 from team_control.ros.stamps import time_msg
 from team_control.scenario_loader import load_scenario
 import yaml
@@ -69,6 +70,7 @@ def test_tube_round_trip_is_exact(plan):
     q_mid, Q_mid = plan.tube.evaluate(mid)
     assert got.info == PlanInfo.of(plan)
     assert msg.layout.dim[1].label == SAMPLES and msg.layout.dim[1].size == 2 * 40 + 1
+    assert got.t_knot is not None and len(got.t_knot) == 0         # paper_fig1: no knot inside
     assert np.array_equal(np.frombuffer(msg.data).reshape(81, -1)[:3, 0],
                           [t[0], mid[0], t[1]])          # rows interleaved t0, t0 + h/2, t1
     assert np.array_equal(got.t, t)
@@ -78,20 +80,42 @@ def test_tube_round_trip_is_exact(plan):
     assert np.array_equal(got.q_mid, q_mid) and np.array_equal(got.Q_mid, Q_mid)
 
 
-@pytest.mark.parametrize('source', ['paper_fig1.yaml', 'swarm3d.yaml', 'swarm3d_optimal.yaml'])
+def same_samples(a: TubeSteps, b: TubeSteps) -> bool:
+    """Return whether two flights' filter samples are equal bit for bit, field by field."""
+    return all(np.array_equal(getattr(a, name), getattr(b, name)) and
+               getattr(a, name).dtype == getattr(b, name).dtype
+               for name in ('centers', 'whiten', 'knot_step', 'knot_offsets', 'knot_centers',
+                            'knot_whiten'))
+
+
+@pytest.mark.parametrize('source', ['paper_fig1.yaml', 'swarm3d.yaml', 'swarm3d_optimal.yaml',
+                                    'knot_off_grid'])
 def test_filter_inputs_from_the_wire_equal_simulates(tmp_path, source):
     """
     A controller's filter inputs from /team/tube and the label equal ``simulate``'s.
 
-    centers/whiten of every step (from the midpoints and ends on the wire) and the
-    FilterSettings (from the label) are bit for bit those of TeamSafety.of_plan.
+    The samples of every step (from the midpoints, ends and knot rows on the wire) and the
+    FilterSettings (from the label) are bit for bit those of TeamSafety.of_plan; the
+    reviewer's case (a knot at 0.5025, h = 0.01) has its knot sample on step 50.
     """
-    plan = safety_plan(tmp_path, source, 60, filter='barrier', max_speed=3.0, rate=0.5,
-                       deadlock='none')
+    if source == 'knot_off_grid':
+        data = knot_off_grid(steps=60)
+        data['safety'] = {'filter': 'barrier', 'max_speed': 3.0, 'rate': 0.5, 'deadlock': 'none'}
+        plan = make_plan(load_scenario(write_scenario(tmp_path, data)))
+    else:
+        plan = safety_plan(tmp_path, source, 60, filter='barrier', max_speed=3.0, rate=0.5,
+                           deadlock='none')
     team = TeamSafety.of_plan(plan)
-    got = decode_tube(wire(encode_tube(plan)))
-    centers, whiten = got.filter_steps()
-    assert np.array_equal(centers, team.centers) and np.array_equal(whiten, team.whiten)
+    msg = wire(encode_tube(plan))
+    got = decode_tube(msg)
+    knots = 1 if source == 'knot_off_grid' else 0
+    assert msg.layout.dim[1].label == SAMPLES and msg.layout.dim[1].size == 2 * 60 + 1 + knots
+    samples = got.filter_steps()
+    assert same_samples(samples, team.tube)
+    assert len(samples.knot_step) == knots
+    if knots:       # 0.5025 is in step 30 of h = 1/60, at s = 0.5025 − 30/60
+        assert samples.knot_step.tolist() == [30] and got.t_knot.tolist() == [KNOT]
+        assert abs(float(samples.knot_offsets[0]) - (KNOT - 0.5)) <= 1e-15
     settings = filter_settings(decode_gains(wire(encode_gains(plan, 1))).info)
     expected = FilterSettings.of_scenario(plan.scenario)
     assert (settings.gamma, settings.rate, settings.deadlock) == (
@@ -132,6 +156,31 @@ def test_old_labels_and_grid_only_tubes_still_read(plan):
     assert np.array_equal(got.t, plan.gains.t) and got.q_mid is None
     with pytest.raises(PlanMessageError, match='midpoints'):
         got.filter_steps()
+
+
+def test_a_tube_without_knot_rows_cannot_be_flown_with_the_filter(tmp_path):
+    """
+    The layout before knot rows ('sample:grid,mid') is read, but the filter refuses it.
+
+    It does not say whether the tube has knots inside a step, so a filter built from it
+    could not hold containment there; a knot row outside every step is refused too.
+    """
+    data = knot_off_grid(steps=40)
+    plan = make_plan(load_scenario(write_scenario(tmp_path, data)))
+    msg = wire(encode_tube(plan))
+    rows = np.frombuffer(msg.data).reshape(82, -1)
+    old = wire(encode_tube(plan))
+    old.layout.dim[1].label, old.layout.dim[1].size = MID_ONLY, 81
+    old.data = array.array('d', rows[:81].ravel().tolist())
+    got = decode_tube(old)
+    assert np.array_equal(got.q_mid, decode_tube(msg).q_mid) and got.t_knot is None
+    with pytest.raises(PlanMessageError, match='knot rows'):
+        got.filter_steps()
+    moved = rows.copy()
+    moved[81, 0] = plan.gains.t[20]         # the knot row on a grid time: inside no step
+    msg.data = array.array('d', moved.ravel().tolist())
+    with pytest.raises(PlanMessageError, match='not inside a step'):
+        decode_tube(msg).filter_steps()
 
 
 @pytest.mark.parametrize('damage, reason', [

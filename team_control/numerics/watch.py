@@ -28,6 +28,7 @@ import math
 import numpy as np
 
 from team_control.numerics.dynamics import flows, is_trivial, LinearModel
+from team_control.numerics.tube import knot_rows, Tube
 from team_control.scenario import Dynamics
 
 
@@ -484,6 +485,23 @@ class SafetyWatch:
         self.closest: tuple[int, int, int, float] = (0, 0, 0, 0.0)
         """(step, i, j, s*) where the minimum distance is."""
         self.max_containment = 0.0
+
+    @classmethod
+    def of_tube(cls, tube: Tube, grid: np.ndarray, dynamics: Dynamics | None = None
+                ) -> SafetyWatch:
+        """
+        Return the watch of a flight on ``grid`` in ``tube``: the rows of :meth:`__init__`.
+
+        The tube at t_0, t_0 + h/2, t_1, …, t_N and at its knots inside steps
+        (:func:`~team_control.numerics.tube.knot_rows`): where the filter holds (14).
+        """
+        grid = np.asarray(grid, dtype=float)
+        rows = np.empty(2 * len(grid) - 1)
+        rows[0::2], rows[1::2] = grid, 0.5 * (grid[:-1] + grid[1:])
+        q, Q = tube.evaluate(rows)
+        step, when, q_knot, Q_knot = knot_rows(grid, tube)
+        return cls(q, np.linalg.inv(Q), dynamics, grid,
+                   (step, when, q_knot, np.linalg.inv(Q_knot)))
 
     def start(self, X: np.ndarray) -> None:
         """Take the positions at t_0."""

@@ -121,7 +121,7 @@ def encode_tube(plan: Plan) -> Float64MultiArray:
     rows[1:grid_rows:2] = np.concatenate([mid[:, None], q_mid, Q_mid.reshape(len(mid), -1)],
                                          axis=1)
     rows[grid_rows:] = np.concatenate([t_knot[:, None], q_knot,
-                                       Q_knot.reshape(len(t_knot), -1)], axis=1)
+                                       Q_knot.reshape(len(t_knot), n * n)], axis=1)
     msg = Float64MultiArray()
     msg.layout.dim = _dims((info.label(), 1), (SAMPLES, len(rows)), (','.join(cols), len(cols)))
     msg.data = _data(rows)

@@ -61,7 +61,7 @@ from team_control.errors import PlanMessageError
 from team_control.errors import ScenarioError
 from team_control.numerics.team_model import team_model, TeamModel
 from team_control.numerics.trajectory import Trajectory
-from team_control.numerics.tube import build_tube, knot_rows
+from team_control.numerics.tube import build_tube
 from team_control.numerics.watch import SafetyWatch
 from team_control.numerics.wind import wind_of
 from team_control.ros import topics
@@ -140,15 +140,10 @@ class KinematicSimulator(Node):
         self.units = Units.of_scenario(sc)
         self.grid = hz.grid
         tube = build_tube(sc.ellipsoid, hz)
-        # the tube at t_0, t_0 + h/2, t_1, …, t_N: the watch's rows (where the filter holds
-        # (14)); the markers use the grid rows
-        rows = np.empty(2 * hz.steps + 1)
-        rows[0::2], rows[1::2] = hz.grid, 0.5 * (hz.grid[:-1] + hz.grid[1:])
-        watch_q, watch_Q = tube.evaluate(rows)
-        self.tube_q, self.tube_Q = watch_q[0::2], watch_Q[0::2]
-        knot_step, knot_t, knot_q, knot_Q = knot_rows(hz.grid, tube)   # knots inside steps
-        self.watch = SafetyWatch(watch_q, np.linalg.inv(watch_Q), sc.dynamics, hz.grid,
-                                 (knot_step, knot_t, knot_q, np.linalg.inv(knot_Q)))
+        # the markers use the tube at the grid times; the watch takes it at t_0, t_0 + h/2,
+        # t_1, …, t_N and at the knots inside steps, where the filter holds (14)
+        self.tube_q, self.tube_Q = tube.evaluate(hz.grid)
+        self.watch = SafetyWatch.of_tube(tube, hz.grid, sc.dynamics)
         self.period = self.units.period_ns / 1e9
         self.wait_for = [name for name in self.get_parameter('wait_for_subscribers').value if name]
         self.status_readers = [name for name in
