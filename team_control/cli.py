@@ -139,7 +139,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         metrics.update(vehicle_metrics(run.vehicles, float(scenario.min_separation)))
     out = Path(args.output)
     written = write_run(out, scenario, plan.tube, trajectory, metrics, figures=not args.no_figures,
-                        filter_active=log.active if log is not None else None)
+                        filter_active=log.active if log is not None else None,
+                        vehicles=run.vehicles)
     print(f'closed-loop cost J = {metrics["closed_loop_cost"]:.12g} '
           f'(J − V = {metrics["cost_gap"]:.3g})')
     for path in written:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import replace
+import json
 import re
 
 from matplotlib import image
@@ -16,10 +17,11 @@ from team_control.numerics.trajectory import RunRecord, Trajectory, TubeSamples
 from team_control.records.figures import (_fig1a_2d, _fig1a_3d, _fig4, active_intervals,
                                           draw_figures, ellipse_boundary, ellipsoid_surface,
                                           FIGURE_NAMES, GID_CLOSEST, GID_FILTER_SPAN,
-                                          GID_FILTER_STRIP, GID_PAIR, GID_SEPARATION_CIRCLE,
+                                          GID_FILTER_STRIP, GID_GAMMA, GID_MINIMUM, GID_PAIR,
+                                          GID_SEPARATION_CIRCLE,
                                           GID_SNAPSHOT_MARKER, pair_distance_curves,
-                                          pairwise_distances, SEPARATION_SNAPSHOTS, spd_sqrt,
-                                          tube_at)
+                                          pairwise_distances, positions_at, SEPARATION_SNAPSHOTS,
+                                          spd_sqrt, tube_at)
 
 
 def _rotation(n: int, seed: int) -> np.ndarray:
@@ -223,7 +225,7 @@ def test_fig4_every_pair_has_its_own_visible_line():
     assert sum(text.startswith(names[1]) for text in legend) == 1
     assert any(text.startswith('γ = 0.05') for text in legend)
     assert any(abs(ln.get_ydata()[0] - 0.05) < 1e-15 for ln in ax.get_lines()
-               if ln.get_gid() is None and len(ln.get_ydata()) == 2)  # the γ line
+               if ln.get_gid() == GID_GAMMA and len(ln.get_ydata()) == 2)  # the γ line
 
 
 def test_pair_distance_curves_hold_the_exact_minimum_inside_a_step():
@@ -404,3 +406,142 @@ def test_single_member_has_no_closest_approach():
         SEPARATION_SNAPSHOTS
     assert [tx for tx in ax.texts if tx.get_gid() == GID_CLOSEST] == []
     assert [ln for ln in _fig4(rec).axes[0].get_lines() if ln.get_gid() == GID_PAIR] == []
+
+
+# -- Figure 4: the true closest distance against γ (issue 22, item 7) ------------------------
+
+
+def _capture_fig4(monkeypatch) -> list:
+    """Make draw_figures keep the Figure 4 it draws (returned list, filled on each call)."""
+    from team_control.records import figures
+
+    drawn: list = []
+    build = figures._fig4
+
+    def keep(record):
+        fig = build(record)
+        drawn.append((record, fig))
+        return fig
+    monkeypatch.setattr(figures, '_fig4', keep)
+    return drawn
+
+
+def _marker(fig, gid=GID_MINIMUM) -> tuple[float, float]:
+    """Return (t, d) of the closest-approach marker of Figure 4's first panel."""
+    (line,) = [ln for ln in fig.axes[0].get_lines() if ln.get_gid() == gid]
+    tt, dd = line.get_data()
+    return float(tt[0]), float(dd[0])
+
+
+def _plotted_minimum(fig) -> float:
+    """Return the least distance of every pair's curve in Figure 4's first panel."""
+    return min(float(np.min(ln.get_ydata())) for ln in fig.axes[0].get_lines()
+               if ln.get_gid() == GID_PAIR)
+
+
+def _vehicle_scenario(tmp_path):
+    """paper_fig1 with 200 steps and a lagging, late vehicle (docs/safety.md §6)."""
+    from pathlib import Path
+
+    import yaml
+
+    config = Path(__file__).resolve().parents[1] / 'config'
+    data = yaml.safe_load((config / 'paper_fig1.yaml').read_text())
+    data['horizon']['steps'] = 200
+    data['vehicle'] = {'velocity_time_constant': 0.25, 'command_latency': 0.03,
+                       'pose_latency': 0.01}
+    path = tmp_path / 'fig1_lag.yaml'
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def test_fig4_of_a_vehicle_flight_is_the_true_closest_distance(tmp_path, monkeypatch):
+    """
+    ``simulate`` with a ``vehicle`` block: Figure 4 is drawn on the TRUE continuous paths.
+
+    Its marked minimum is metrics.json's ``min_pairwise_distance`` and ``_time`` (the exact
+    closest approach, ``closest_approach_exact``), no curve goes below it, and the curves
+    are the distances of the vehicles' true states (VehicleRun.state) at times between the
+    control steps, DENSE_PER_STEP per step — not the straight segments of the computed
+    commands, whose minimum differs.
+    """
+    from team_control.cli import main
+    from team_control.numerics.closed_loop import simulate_plan
+    from team_control.numerics.plan import make_plan
+    from team_control.records.figures import DENSE_PER_STEP
+    from team_control.scenario_loader import load_scenario
+
+    drawn = _capture_fig4(monkeypatch)
+    scenario = _vehicle_scenario(tmp_path)
+    assert main(['simulate', str(scenario), '-o', str(tmp_path / 'run')]) == 0
+    metrics = json.loads((tmp_path / 'run' / 'metrics.json').read_text())
+    (record, fig), = drawn
+    t_min, d_min = _marker(fig)
+    print(f'vehicle flight: plotted minimum {d_min!r} at t = {t_min!r}; metrics '
+          f"{metrics['min_pairwise_distance']!r} at {metrics['min_pairwise_time']!r}")
+    assert d_min == metrics['min_pairwise_distance'] and t_min == metrics['min_pairwise_time']
+    assert metrics['min_pairwise_distance'] >= metrics['min_separation']
+    assert _plotted_minimum(fig) == d_min
+    names = record.trajectory.names
+    assert metrics['min_pairwise_pair'] == [names[i] for i in record.closest[1:3]]
+    assert 'TRUE continuous paths' in fig._suptitle.get_text()
+    assert _marker(fig, GID_GAMMA)[1] == metrics['min_separation']
+    # the curves: true states between the control steps (an independent evaluation)
+    run = simulate_plan(make_plan(load_scenario(scenario)))
+    line = [ln for ln in fig.axes[0].get_lines() if ln.get_gid() == GID_PAIR][0]
+    tt, dd = line.get_data()
+    steps = record.trajectory.steps
+    assert len(tt) >= DENSE_PER_STEP * steps
+    for k in np.linspace(0, len(tt) - 1, 25).astype(int):
+        a, b = run.vehicles.state(0, float(tt[k]))[0], run.vehicles.state(1, float(tt[k]))[0]
+        assert abs(dd[k] - float(np.linalg.norm(a - b))) <= 1e-12
+    # the straight segments x_k + s u_k of the computed commands (the figure before): not the
+    # flight, which lags behind its commands
+    inside = tt <= record.trajectory.t[-1]
+    seg = positions_at(record.trajectory, tt[inside])
+    straight = np.linalg.norm(seg[:, 0] - seg[:, 1], axis=-1)
+    assert float(np.max(np.abs(straight - dd[inside]))) > 1e-3
+
+
+def test_fig4_of_a_kinematic_run_is_the_exact_minimum_of_metrics(tmp_path, monkeypatch):
+    """``simulate`` without a vehicle block: the exact minimum on the straight paths x' = u."""
+    from scenario_files import knot_off_grid, write_scenario
+    from team_control.cli import main
+
+    drawn = _capture_fig4(monkeypatch)
+    scenario = write_scenario(tmp_path, knot_off_grid())
+    assert main(['simulate', str(scenario), '-o', str(tmp_path / 'run')]) == 0
+    metrics = json.loads((tmp_path / 'run' / 'metrics.json').read_text())
+    (record, fig), = drawn
+    assert record.path is None
+    t_min, d_min = _marker(fig)
+    assert d_min == metrics['min_pairwise_distance'] == _plotted_minimum(fig)
+    assert t_min == metrics['min_pairwise_time']
+    assert "straight paths x' = u" in fig._suptitle.get_text()
+
+
+@pytest.mark.parametrize('dynamics', [False, True], ids=['kinematic', 'dynamics'])
+def test_fig4_of_a_bag_says_it_is_the_recorded_poses(tmp_path, dynamics):
+    """
+    ``plot BAG``: Figure 4 of what the bag holds, and the title says so.
+
+    A synthetic bag (test_bag_dynamics.write_bag) of a realtime flight: without dynamics
+    the straight chords between the recorded poses, with the Case 3 model its paths from
+    each recorded pose; the marked minimum is the bag's metrics ``min_pairwise_distance``.
+    """
+    from test_bag_dynamics import held_flight, scenario_text, write_bag
+    from team_control.records.bag import flight_metrics, read_flight
+    from team_control.records.run_dir import read_record
+
+    text = scenario_text(wind=False, dynamics=dynamics)
+    x, _, commands = held_flight(text)
+    write_bag(tmp_path / 'bag', text, 'lockstep' if dynamics else 'realtime', x, commands)
+    metrics = flight_metrics(read_flight(tmp_path / 'bag'))
+    record = read_record(tmp_path / 'bag')
+    fig = _fig4(record)
+    title = fig._suptitle.get_text().replace('\n', ' ')
+    assert 'recorded poses of the bag' in title
+    assert ("model's paths" in title) == dynamics
+    t_min, d_min = _marker(fig)
+    assert d_min == metrics['min_pairwise_distance'] and t_min == metrics['min_pairwise_time']
+    assert _plotted_minimum(fig) >= d_min

@@ -121,7 +121,8 @@ def write_outputs(flight: Any, wall: float) -> tuple[list[str], str | None]:
         section['missing'] = record.missing
     metrics['flight'] = section
     written = write_run(options.output, scenario, tube, record.trajectory, metrics,
-                        figures=options.figures, filter_active=record.filter_active)
+                        figures=options.figures, filter_active=record.filter_active,
+                        recorded=True)
     lines = [cost_line(metrics)]
     if 'real_time_factor' in section:
         lines.append(f'flown in {section["flight_wall_s"]:.2f} s wall for '

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -59,3 +60,13 @@ class RunRecord:
     filter_active: np.ndarray | None = None
     """Member-steps on which the safety filter changed the LQ command, bool (steps, m);
     None when the run had no filter (or the record does not say)."""
+    path: Callable[[np.ndarray], np.ndarray] | None = None
+    """The members' positions at any plan times (T,) → (T, m, n), where the run knows its
+    continuous path beyond the trajectory's straight segments x_k + s u_k (a vehicle
+    flight's TRUE paths, a ``dynamics`` model's curves); None: those segments."""
+    closest: tuple[float, int, int, float] | None = None
+    """The exact closest approach (distance, i, j, t) on ``path`` (metrics.json's
+    ``min_pairwise_distance``, pair and time); None: found on the straight segments."""
+    source: str = ''
+    """What the distances are measured on, in words (Figure 4 says it; '': the straight
+    segments of a simulated run, exact)."""

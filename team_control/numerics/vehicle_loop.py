@@ -153,14 +153,18 @@ class VehicleRun:
         """
         Return every member's true position x_i(t) at ``times`` (T,): (T, m, n).
 
-        :meth:`state` at each time: the exact flow from the last breakpoint before it.
+        The position of :meth:`state` at each time, the same floats (the exact flow from
+        the last breakpoint before it, by the same operations), for all times at once.
         """
         times = np.asarray(times, dtype=float)
         m, n = len(self.times), self.trajectory.n
         out = np.empty((len(times), m, n))
-        for a, t in enumerate(times.tolist()):
-            for i in range(m):
-                out[a, i] = self.state(i, t)[0]
+        for i in range(m):
+            breaks = self.times[i]
+            k = np.maximum(np.searchsorted(breaks, times, side='right') - 1, 0)
+            out[:, i] = _flow_many(self.positions[i][k], self.velocities[i][k],
+                                   self.commands[i][k], float(self.taus[i]),
+                                   np.maximum(times - breaks[k], 0.0), self.winds[i])[0]
         return out
 
     def tracking_error(self) -> np.ndarray:

@@ -22,9 +22,15 @@ The figures of a run or flight: analogues of Dang et al. 2022, Figures 1a/b/c, 4
     Figure 4: pairwise distances |x_i(t) − x_j(t)| against t with the minimum
     separation γ, linear and (second panel) logarithmic. Every pair has its own colour,
     line style and width (wider lines below, so coincident curves stay visible) and its
-    minimum in the legend. The curves are the true distances on the piecewise-linear
-    paths (each step's interior minimum included), never offset. Where the record says
-    when the safety filter acted, those intervals are shaded and a strip per member
+    minimum in the legend. The curves are the true distances, never offset: on the
+    piecewise-linear paths x_k + s u_k (each step's interior minimum included, exact), or,
+    where the record knows the continuous path (``RunRecord.path``: a vehicle flight's
+    TRUE paths, a dynamics model's), that path sampled :data:`DENSE_PER_STEP` times per
+    step with the exact closest approach (``RunRecord.closest``, metrics.json's
+    ``min_pairwise_distance``) on the closest pair's curve; the closest approach is
+    marked with its value and time, γ drawn, and the title says what the distances are
+    measured on (``RunRecord.source``: e.g. a bag's recorded poses). Where the record
+    says when the safety filter acted, those intervals are shaded and a strip per member
     shows which member it was.
 
 Everything is in plan units. Only the object-oriented matplotlib API is used
@@ -35,6 +41,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+import textwrap
 
 from matplotlib import colormaps
 from matplotlib.artist import Artist
@@ -59,6 +66,8 @@ MAX_COLOURED_PAIRS = 10
 """Above this many pairs only the closest ones get a colour and a label (Figure 4)."""
 HIGHLIGHTED_PAIRS = 3
 """How many closest pairs are highlighted when there are too many pairs."""
+DENSE_PER_STEP = 16
+"""Samples per control step of Figure 4's curves on a continuous path (RunRecord.path)."""
 SEPARATION_SNAPSHOTS = 7
 """Evenly spaced times (t0 and θ included) of the γ/2 circles / markers in Figure 1a."""
 PAIR_LINESTYLES = ('-', '--', ':', '-.')
@@ -71,6 +80,8 @@ GID_SEPARATION_CIRCLE = 'separation-circle'
 GID_SNAPSHOT_MARKER = 'snapshot-marker'
 GID_CLOSEST = 'closest-approach'
 GID_PAIR = 'pair-distance'
+GID_MINIMUM = 'closest-approach-marker'
+GID_GAMMA = 'min-separation'
 """Artist gids (``Artist.get_gid``) by which tests and readers find the overlays."""
 
 FIGURE_NAMES = ('fig1a_states.png', 'fig1b_controls.png', 'fig1c_control_norms.png',
@@ -197,6 +208,73 @@ def pair_distance_curves(trajectory: Trajectory) -> tuple[list[tuple[int, int]],
         order = np.argsort(tt, kind='stable')
         curves.append((tt[order], dd[order]))
     return pairs, curves
+
+
+def dense_times(t: np.ndarray, per_step: int = DENSE_PER_STEP, until: float | None = None
+                ) -> np.ndarray:
+    """
+    Return the grid times and ``per_step`` − 1 evenly spaced times inside every step.
+
+    ``until`` beyond the last grid time extends the samples at the last step's spacing
+    up to it (a vehicle flight's closest approach can come after θ, while it brakes).
+    """
+    t = np.asarray(t, dtype=float)
+    frac = np.arange(per_step) / per_step
+    inner = (t[:-1, None] + np.diff(t)[:, None] * frac[None, :]).ravel()
+    parts = [inner, t[-1:]]
+    if until is not None and until > t[-1] and len(t) > 1:
+        spacing = float(t[-1] - t[-2]) / per_step
+        parts.append(t[-1] + spacing * np.arange(1, int(np.ceil((until - t[-1]) / spacing)) + 1))
+    return np.concatenate(parts)
+
+
+Closest = tuple[float, tuple[int, int], float]
+"""A closest approach: (distance, (i, j), time)."""
+
+
+def record_distance_curves(record: RunRecord) -> tuple[list[tuple[int, int]],
+                                                       list[tuple[np.ndarray, np.ndarray]],
+                                                       Closest | None]:
+    """
+    Every pair i < j, its distance curve (times, |x_i − x_j|) and the closest approach.
+
+    Without ``record.path``: :func:`pair_distance_curves` (exact on the straight
+    segments) and the least of their minima. With it: |x_i(t) − x_j(t)| on the path at
+    :func:`dense_times`, the closest pair's curve also through ``record.closest`` (the
+    exact minimum, then the one returned; None: the least sample).
+    """
+    traj = record.trajectory
+    if record.path is None:
+        pairs, curves = pair_distance_curves(traj)
+        return pairs, curves, _closest_of(pairs, curves)
+    m = traj.m
+    pairs = [(i, j) for i in range(m) for j in range(i + 1, m)]
+    if not pairs:
+        return pairs, [], None
+    until = record.closest[3] if record.closest is not None else None
+    times = dense_times(traj.t, until=until)
+    x = record.path(times)
+    i, j = np.array(pairs).T
+    d = np.linalg.norm(x[:, i] - x[:, j], axis=-1)
+    curves = [(times, d[:, p]) for p in range(len(pairs))]
+    if record.closest is None:
+        return pairs, curves, _closest_of(pairs, curves)
+    dist, a, b, when = record.closest
+    p = pairs.index((min(a, b), max(a, b)))
+    tt = np.append(times, when)
+    order = np.argsort(tt, kind='stable')
+    curves[p] = (tt[order], np.append(d[:, p], dist)[order])
+    return pairs, curves, (float(dist), pairs[p], float(when))
+
+
+def _closest_of(pairs: list[tuple[int, int]], curves: list[tuple[np.ndarray, np.ndarray]]
+                ) -> Closest | None:
+    """Return (distance, pair, time) of the least point of the curves (None: no pair)."""
+    if not pairs:
+        return None
+    dmin, tmin = pair_minima(curves)
+    p = int(np.argmin(dmin))
+    return float(dmin[p]), pairs[p], float(tmin[p])
 
 
 def pair_minima(curves: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
@@ -634,7 +712,7 @@ def _filter_panel(ax: Axes, record: RunRecord, flags: np.ndarray) -> None:
 def _fig4(record: RunRecord) -> Figure:
     traj = record.trajectory
     t = np.asarray(traj.t, dtype=float)
-    pairs, curves = pair_distance_curves(traj)
+    pairs, curves, closest = record_distance_curves(record)
     names = traj.names
     gamma = float(record.min_separation)
     flags = _filter_flags(record)
@@ -668,14 +746,19 @@ def _fig4(record: RunRecord) -> Figure:
         for a in (ax, ax_log):
             a.plot(*curves[p], label=text if a is ax else None, gid=GID_PAIR, **style)
 
-    if pairs:
-        c = int(np.argmin(dmin))
+    if closest is not None:
+        d_c, pair_c, t_c = closest
+        c = pairs.index(pair_c)
+        relation = '<' if d_c < gamma else '≥'
         for a in (ax, ax_log):
-            a.plot([tmin[c]], [dmin[c]], 'o', color='k', ms=7, mfc='none', mew=1.2, zorder=5.0,
-                   label=f'closest approach {dmin[c]:.4g}\n({label[c]}, t = {tmin[c]:.4g})'
+            a.plot([t_c], [d_c], 'o', color='k', ms=7, mfc='none', mew=1.2, zorder=5.0,
+                   gid=GID_MINIMUM,
+                   label=f'closest approach {d_c:.6g} {relation} γ\n({label[c]}, t = {t_c:.6g})'
                    if a is ax else None)
+            a.annotate(f'{d_c:.4g} at t = {t_c:.4g}', (t_c, d_c), xytext=(-6, -14),
+                       textcoords='offset points', fontsize=8, ha='right')
     for a in (ax, ax_log):
-        a.axhline(gamma, color='red', ls='--', lw=1.5, zorder=4.0,
+        a.axhline(gamma, color='red', ls='--', lw=1.5, zorder=4.0, gid=GID_GAMMA,
                   label=f'γ = {gamma:g}' if a is ax else None)
 
     extra: tuple[Artist, ...] = ()
@@ -695,15 +778,19 @@ def _fig4(record: RunRecord) -> Figure:
     ax_log.set_yscale('log')
     ax_log.set_ylim(min(positive + [gamma]) / 3.0, 2.0 * top)
     ax_log.yaxis.set_major_locator(LogLocator(base=10.0, numticks=12))
-    ax.set_xlim(float(t[0]), float(t[-1]))
+    end = max([float(t[-1])] + [float(tt[-1]) for tt, _ in curves])
+    ax.set_xlim(float(t[0]), end)
     panels[-1].set_xlabel(f't ({_UNIT})')
     ax.set_ylabel(f'|x_i(t) − x_j(t)| ({_UNIT})')
     ax_log.set_ylabel('same, log scale')
     for a in (ax, ax_log):
         a.grid(True, lw=0.4, alpha=0.5)
     ax_log.grid(True, which='minor', lw=0.3, alpha=0.3)
+    measured = record.source or "the straight paths x' = u between control steps (exact)"
+    if record.path is not None:
+        measured += f'; {DENSE_PER_STEP} samples per control step'
     fig.suptitle('Figure 4 analogue — distances between members, minimum separation γ\n'
-                 f'{record.name}', fontsize=12)
+                 + textwrap.fill(f'{record.name}: distances on {measured}', 100), fontsize=11)
     _legend_outside(fig, ax, extra=extra)
     return fig
 

@@ -16,13 +16,16 @@ from __future__ import annotations
 import json
 from pathlib import Path
 import shutil
-from typing import Any
+from typing import Any, TYPE_CHECKING
 
 import numpy as np
 from team_control.errors import BadInput
 from team_control.numerics.trajectory import RunRecord, Trajectory, TubeSamples
 from team_control.numerics.tube import build_tube, Tube
 from team_control.scenario import Scenario
+
+if TYPE_CHECKING:
+    from team_control.numerics.vehicle_loop import VehicleRun
 
 METRICS = 'metrics.json'
 TRAJECTORY = 'trajectory.csv'
@@ -37,18 +40,97 @@ def tube_samples(tube: Tube, t: np.ndarray) -> TubeSamples:
     return TubeSamples(t=np.asarray(t, dtype=float), q=q, Q=Q)
 
 
+RECORDED = 'the recorded poses of the bag at the control steps'
+"""Figure 4's note for a flight read back from its bag: what the bag holds."""
+
+
 def run_record(scenario: Scenario, tube: Tube, trajectory: Trajectory,
-               filter_active: np.ndarray | None = None) -> RunRecord:
-    """Collect what the figures need of a run (``filter_active``: (steps, m) bool, or None)."""
+               filter_active: np.ndarray | None = None, vehicles: VehicleRun | None = None,
+               recorded: bool = False) -> RunRecord:
+    """
+    Collect what the figures need of a run (``filter_active``: (steps, m) bool, or None).
+
+    Where the members were between grid points (RunRecord.path, closest, source; Figure 4):
+
+    - ``vehicles`` (``simulate`` of a ``vehicle`` block): their TRUE continuous paths
+      (:meth:`VehicleRun.positions_at`) and the exact closest approach on them
+      (:func:`~team_control.numerics.vehicle_loop.closest_approach_exact`, as metrics.json);
+    - a vehicle block without the run (a run directory read back): the true positions at
+      the grid times only, straight between them (chords), and said so;
+    - a ``dynamics`` block: the model's paths from each sample and the exact closest
+      approach on them (:func:`~team_control.numerics.metrics.closest_approach`);
+    - otherwise the straight segments x_k + s u_k, exact for x' = u.
+
+    ``recorded``: the trajectory is a bag's (``fly``, ``plot BAG``): Figure 4 says the
+    distances are of its recorded poses.
+    """
+    path = closest = None
+    source = ''
+    if vehicles is not None:
+        from team_control.numerics.vehicle_loop import closest_approach_exact
+
+        path, closest = vehicles.positions_at, closest_approach_exact(vehicles)
+        source = ('the TRUE continuous paths of the vehicles (lag, latency, own clocks); '
+                  'closest approach exact')
+    elif not scenario.kinematic_vehicles:
+        path = _chords(trajectory)
+        source = ('the true positions at the control steps only, straight between them '
+                  "(not the vehicles' paths: simulate draws those)")
+    else:
+        from team_control.numerics.watch import model_of
+
+        model = model_of(scenario.dynamics)
+        if model is not None:
+            from team_control.numerics.metrics import closest_approach
+
+            d, (i, j), t = closest_approach(trajectory, scenario.dynamics)
+            path, closest = _model_path(trajectory, model), (d, i, j, t)
+            source = "the model's paths (dynamics block); closest approach exact"
+    if recorded:
+        source = RECORDED + (", the model's paths (dynamics block) between them; closest "
+                             'approach exact' if closest is not None else
+                             ', straight between them with the flown controls (exact)')
     return RunRecord(name=scenario.name, trajectory=trajectory,
                      tube=tube_samples(tube, trajectory.t), targets=scenario.targets,
-                     min_separation=scenario.min_separation, filter_active=filter_active)
+                     min_separation=scenario.min_separation, filter_active=filter_active,
+                     path=path, closest=closest, source=source)
+
+
+def _chords(trajectory: Trajectory):
+    """Return the positions at any times on the chords between grid samples (np.interp)."""
+    t, x = trajectory.t, trajectory.x
+
+    def at(times: np.ndarray) -> np.ndarray:
+        flat = x.reshape(len(t), -1)
+        out = np.stack([np.interp(times, t, flat[:, c]) for c in range(flat.shape[1])], axis=1)
+        return out.reshape(len(times), *x.shape[1:])
+    return at
+
+
+def _model_path(trajectory: Trajectory, model):
+    """Return the positions at any times on a dynamics model's paths from each grid sample."""
+    from team_control.numerics.watch import path_points
+
+    t = trajectory.t
+
+    def at(times: np.ndarray) -> np.ndarray:
+        times = np.clip(np.asarray(times, dtype=float), t[0], t[-1])
+        k = np.clip(np.searchsorted(t, times, side='right') - 1, 0, trajectory.steps - 1)
+        out: np.ndarray = path_points(model, t, trajectory.x[k], trajectory.u[k], k, times)
+        return out
+    return at
 
 
 def write_run(out: Path, scenario: Scenario, tube: Tube, trajectory: Trajectory,
               metrics: dict[str, Any], figures: bool = True,
-              filter_active: np.ndarray | None = None) -> list[Path]:
-    """Write metrics, trajectory, the scenario and (optionally) the figures into ``out``."""
+              filter_active: np.ndarray | None = None, vehicles: VehicleRun | None = None,
+              recorded: bool = False) -> list[Path]:
+    """
+    Write metrics, trajectory, the scenario and (optionally) the figures into ``out``.
+
+    ``vehicles``, ``recorded``: where the members were between grid points, as
+    :func:`run_record`.
+    """
     from team_control.records.trajectory_csv import write_trajectory_csv
 
     out.mkdir(parents=True, exist_ok=True)
@@ -66,8 +148,8 @@ def write_run(out: Path, scenario: Scenario, tube: Tube, trajectory: Trajectory,
     if figures:
         from team_control.records.figures import draw_figures
 
-        written += draw_figures(run_record(scenario, tube, trajectory, filter_active),
-                                out / FIGURES)
+        written += draw_figures(run_record(scenario, tube, trajectory, filter_active,
+                                           vehicles, recorded), out / FIGURES)
     return written
 
 
@@ -108,7 +190,8 @@ def read_record(source: Path) -> RunRecord:
             flight = read_flight(bag)
             scenario = flight.scenario
             tube = build_tube(scenario.ellipsoid, scenario.horizon)
-            return run_record(scenario, tube, flight.trajectory)
+            return run_record(scenario, tube, flight.trajectory, flight.filter_active,
+                              recorded=True)
     for name in (TRAJECTORY, SCENARIO):
         if not (source / name).is_file():
             raise BadInput(f'{source}: no {name} here (expected a run directory or a bag)')
