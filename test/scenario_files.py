@@ -51,7 +51,7 @@ KNOT = 0.5025
 """The reviewer's knot off the control grid (issue 22, item 6): inside step 50 of h = 0.01."""
 
 
-def knot_off_grid(filter: str = 'barrier', narrow: float = 0.085, steps: int = 100,
+def knot_off_grid(safety_filter: str = 'barrier', narrow: float = 0.085, steps: int = 100,
                   vehicle: dict | None = None, reach: float = 2.0) -> dict:
     """
     Return the reviewer's case as a scenario mapping: a waypoint knot at t = 0.5025, h = 0.01.
@@ -72,7 +72,7 @@ def knot_off_grid(filter: str = 'barrier', narrow: float = 0.085, steps: int = 1
             {'t': 0.0, 'center': [0.0, 0.0], 'shape': [[0.25, 0.0], [0.0, 0.25]]},
             {'t': KNOT, 'center': [KNOT, 0.0], 'shape': [[0.25, 0.0], [0.0, narrow]]},
             {'t': 1.0, 'center': [1.0, 0.0], 'shape': [[0.25, 0.0], [0.0, 0.25]]}]},
-        'safety': {'filter': filter, 'max_speed': 3.0},
+        'safety': {'filter': safety_filter, 'max_speed': 3.0},
         'flight': {'time_scale': 10.0, 'length_scale': 10.0, 'altitude': 50.0},
     }
     if vehicle is not None:

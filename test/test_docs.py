@@ -48,7 +48,8 @@ def _text_files() -> list[Path]:
             if path.is_dir():
                 if path.name not in SKIP_DIRS and not path.name.endswith('.egg-info'):
                     stack.append(path)
-            elif path.is_file() and path.stat().st_size <= MAX_BYTES:
+            elif (path.is_file() and path.name not in SKIP_DIRS   # .git of a worktree
+                  and path.stat().st_size <= MAX_BYTES):
                 files.append(path)
     return files
 

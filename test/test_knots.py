@@ -60,7 +60,7 @@ def no_knots(t, tube):
 
 
 def tube_at(data: dict, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Return q(t), Q(t) of a waypoint scenario mapping, interpolated entry by entry (np.interp)."""
+    """Return q(t), Q(t) of a waypoint scenario mapping, entry by entry by np.interp."""
     knots = data['ellipsoid']['knots']
     kt = np.array([k['t'] for k in knots], dtype=float)
     kq = np.array([k['center'] for k in knots], dtype=float)
@@ -103,7 +103,7 @@ def fly(data: dict) -> tuple[ClosedLoop, Plan, dict]:
 
 
 def check_containment_held(data: dict, run: ClosedLoop, metrics: dict) -> None:
-    """The flight stays inside between samples, and metrics.json says what the flight did."""
+    """Check the flight stays inside between samples, and metrics.json says what it did."""
     peak, when = dense_maximum(data, run.trajectory)
     print(f'dense maximum level {peak:.10g} at t = {when:.6g}; metrics '
           f'{metrics["max_containment"]:.10g} at t = {metrics["max_containment_time"]:.6g}')
@@ -230,7 +230,7 @@ def test_member_holds_sample_the_knots_inside_them():
 
 
 def wall_step() -> tuple[TubeStep, np.ndarray]:
-    """A step whose tube is wide at its midpoint and end but narrow at a knot inside it."""
+    """Return a step whose tube is wide at its midpoint and end, narrow at a knot inside."""
     wide, narrow = np.diag([4.0, 4.0]), np.diag([1.0, 0.09])
     centers = np.zeros((2, 2))
     step = TubeStep(centers, whitening(np.stack([wide, wide])), np.array([0.02]),
@@ -281,8 +281,9 @@ def test_the_watch_measures_the_knots(monkeypatch):
     trajectory = run.trajectory
     watch = SafetyWatch.of_tube(plan.tube, trajectory.t, plan.scenario.dynamics)
     watch.start(trajectory.x[0])
+    h = np.diff(trajectory.t)
     for k in range(trajectory.steps):
-        watch.step(k, trajectory.x[k], trajectory.u[k], float(trajectory.t[k + 1] - trajectory.t[k]))
+        watch.step(k, trajectory.x[k], trajectory.u[k], float(h[k]))
     assert abs(watch.max_containment - metrics['max_containment']) <= 1e-12
     assert watch.max_containment > 1.009
 
@@ -298,7 +299,7 @@ def test_a_vehicle_is_measured_at_the_knot_on_its_true_path(tmp_path):
     """
     from team_control.numerics.vehicle_loop import simulate_vehicles
 
-    data = knot_off_grid(filter='none', narrow=0.02, reach=0.3,
+    data = knot_off_grid(safety_filter='none', narrow=0.02, reach=0.3,
                          vehicle={'velocity_time_constant': 0.3, 'command_latency': 0.03})
     path = write_scenario(tmp_path, data)
     assert main(['simulate', str(path), '-o', str(tmp_path / 'run'), '--no-figures']) == 0

@@ -89,7 +89,7 @@ def run_record(scenario: Scenario, tube: Tube, trajectory: Trajectory,
     if recorded:
         source = RECORDED + (", the model's paths (dynamics block) between them; closest "
                              'approach exact' if closest is not None else
-                             ', straight between them with the flown controls (exact)')
+                             ', straight between them with the flown controls')
     return RunRecord(name=scenario.name, trajectory=trajectory,
                      tube=tube_samples(tube, trajectory.t), targets=scenario.targets,
                      min_separation=scenario.min_separation, filter_active=filter_active,
