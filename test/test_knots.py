@@ -17,7 +17,9 @@ segments x_k + (t − t_k) u_k, both at 1e-4 spacing (the knot is one of those t
   metrics' maximum is the dense one to 1e-9; the planted bugs (the knot samples left out
   of the filter, or of the metrics) fail these checks;
 - the samples themselves: which knots are inside a step, the cone and polish paths of the
-  filter with knot samples, the vehicle loop's holds, the simulator's watch;
+  filter with knot samples, relaxation, the vehicle loop's holds, the simulator's watch;
+- the metrics between grid points on the path the member flies: a ``dynamics`` model's
+  curve, a lagging vehicle's true state (VehicleRun.state);
 - a lockstep flight of the reviewer's case equals ``simulate`` bit for bit (the
   controllers build their knot samples from /team/tube by the same numerics).
 """
@@ -286,6 +288,38 @@ def test_the_watch_measures_the_knots(monkeypatch):
         watch.step(k, trajectory.x[k], trajectory.u[k], float(h[k]))
     assert abs(watch.max_containment - metrics['max_containment']) <= 1e-12
     assert watch.max_containment > 1.009
+
+
+def test_with_dynamics_the_knot_is_measured_on_the_models_path():
+    """
+    A ``dynamics`` block (a known drift w0): the knot's level is on the model's curved path.
+
+    metrics.json and the simulator's watch agree, and the metrics' value at the knot is
+    the model's position there (the exact step map over s = t_knot − t_k), not the
+    straight segment's.
+    """
+    from team_control.numerics.dynamics import LinearModel
+
+    data = knot_off_grid(safety_filter='none', narrow=0.02, reach=0.3)
+    data['dynamics'] = {'A': [[0.0, 0.5], [-0.5, 0.0]], 'w0': [0.3, 0.0]}
+    run, plan, metrics = fly(data)
+    trajectory = run.trajectory
+    watch = SafetyWatch.of_tube(plan.tube, trajectory.t, plan.scenario.dynamics)
+    watch.start(trajectory.x[0])
+    h = np.diff(trajectory.t)
+    for k in range(trajectory.steps):
+        watch.step(k, trajectory.x[k], trajectory.u[k], float(h[k]))
+    assert abs(watch.max_containment - metrics['max_containment']) <= 1e-12
+    assert metrics['max_containment_time'] == KNOT
+    model = LinearModel(plan.scenario.dynamics)
+    k = KNOT_STEP
+    phi, gam, delta = model.node_path(trajectory.t, np.array([KNOT]), np.array([k]))
+    x = (np.einsum('ab,ib->ia', phi[0], trajectory.x[k])
+         + np.einsum('ab,ib->ia', gam[0], trajectory.u[k]) + delta[0])
+    at_knot = levels_at(data, x[None], np.array([KNOT]))[0]
+    assert abs(metrics['max_containment'] - at_knot.max()) <= 1e-12 * at_knot.max()
+    straight = levels_at(data, on_segments(trajectory, np.array([KNOT])), np.array([KNOT]))[0]
+    assert abs(straight.max() - at_knot.max()) > 1e-6 * at_knot.max()
 
 
 def test_a_vehicle_is_measured_at_the_knot_on_its_true_path(tmp_path):
