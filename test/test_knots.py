@@ -21,7 +21,8 @@ segments x_k + (t − t_k) u_k, both at 1e-4 spacing (the knot is one of those t
 - the metrics between grid points on the path the member flies: a ``dynamics`` model's
   curve, a lagging vehicle's true state (VehicleRun.state);
 - a lockstep flight of the reviewer's case equals ``simulate`` bit for bit (the
-  controllers build their knot samples from /team/tube by the same numerics).
+  controllers build their knot samples from /team/tube by the same numerics); in process,
+  a controller's samples hold the knot, shrunk by ρ_i for a lagging vehicle's lead point.
 """
 
 from __future__ import annotations
@@ -382,3 +383,48 @@ def test_lockstep_fly_of_the_reviewers_case_equals_simulate(installed, tmp_path)
     metrics = json.loads((out / 'metrics.json').read_text())
     assert metrics['contained_ok'] and metrics['max_containment'] <= 1.0
     assert abs(metrics['max_containment'] - expected['max_containment']) <= 1e-9
+
+
+@pytest.mark.ros
+def test_a_controller_takes_the_knot_samples_from_the_tube_message(context, tmp_path):
+    """
+    A controller's filter samples hold the knot, as ``simulate``'s (in process, no flight).
+
+    Lockstep with kinematic members: step 50's samples are tube_steps' bit for bit, the
+    knot among them. Realtime with a lagging vehicle (the lead-point filter): the knot's
+    sample is shrunk by ρ_i like the midpoint's and the end's, W / (1 − ρ_i/√λ_min(Q)).
+    """
+    from rclpy.parameter import Parameter
+    from rclpy.serialization import deserialize_message, serialize_message
+    from std_msgs.msg import Float64MultiArray
+    from team_control.ros.controller_node import UavController
+    from team_control.ros.plan_codec import encode_gains, encode_tube
+
+    for lockstep, vehicle in ((True, None), (False, {'velocity_time_constant': 0.2})):
+        data = knot_off_grid(vehicle=vehicle)
+        plan = make_plan(scenario_from_dict(data))
+        name = plan.scenario.names[0]
+        node = UavController(namespace=f'/{name}', context=context, parameter_overrides=[
+            Parameter('member', value=name), Parameter('lockstep', value=lockstep)])
+        try:
+            for msg, callback in ((encode_gains(plan, 0), node.on_gains),
+                                  (encode_tube(plan), node.on_tube)):
+                callback(deserialize_message(serialize_message(msg), Float64MultiArray))
+            assert node.ready and node.samples is not None
+            expected = tube_steps(plan.gains.t, plan.tube).step(KNOT_STEP)
+            got = node.samples.step(KNOT_STEP)
+            assert got.knot_offsets is not None and len(got.knot_offsets) == 1
+            for field in ('centers', 'whiten', 'knot_offsets', 'knot_centers', 'knot_whiten'):
+                assert np.array_equal(getattr(got, field), getattr(expected, field)), field
+            if lockstep:
+                assert node.lead is None
+                continue
+            assert node.lead is not None and node.lead_samples is not None
+            rho = float(node.lead.rho[0])
+            _, Q = plan.tube.evaluate(np.array([KNOT]))
+            shrink = 1.0 - rho / np.sqrt(np.linalg.eigvalsh(Q[0])[0])
+            lead = node.lead_samples.step(KNOT_STEP)
+            assert rho > 0.0 and np.allclose(lead.knot_whiten[0], got.knot_whiten[0] / shrink,
+                                             rtol=1e-14, atol=0)
+        finally:
+            node.destroy_node()
