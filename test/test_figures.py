@@ -501,6 +501,17 @@ def test_fig4_of_a_vehicle_flight_is_the_true_closest_distance(tmp_path, monkeyp
     seg = positions_at(record.trajectory, tt[inside])
     straight = np.linalg.norm(seg[:, 0] - seg[:, 1], axis=-1)
     assert float(np.max(np.abs(straight - dd[inside]))) > 1e-3
+    # ``plot DIR`` later: trajectory.csv holds the true positions at the control steps only;
+    # Figure 4 is then drawn on the chords between them, and says so
+    from team_control.records.run_dir import read_record
+
+    replot = _fig4(read_record(tmp_path / 'run'))
+    assert 'control steps only' in replot._suptitle.get_text().replace('\n', ' ')
+    x = record.trajectory.x
+    chords = Trajectory(record.trajectory.t, x, np.diff(x, axis=0) / np.diff(
+        record.trajectory.t)[:, None, None], names)
+    exact = min(float(np.min(d)) for _, d in pair_distance_curves(chords)[1])
+    assert abs(_marker(replot)[1] - exact) <= 1e-12 and _marker(replot)[1] >= d_min - 1e-3
 
 
 def test_fig4_of_a_kinematic_run_is_the_exact_minimum_of_metrics(tmp_path, monkeypatch):

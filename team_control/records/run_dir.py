@@ -64,8 +64,11 @@ def run_record(scenario: Scenario, tube: Tube, trajectory: Trajectory,
     ``recorded``: the trajectory is a bag's (``fly``, ``plot BAG``): Figure 4 says the
     distances are of its recorded poses.
     """
+    from team_control.numerics.metrics import closest_approach
+
     path = closest = None
     source = ''
+    curved = False
     if vehicles is not None:
         from team_control.numerics.vehicle_loop import closest_approach_exact
 
@@ -73,7 +76,13 @@ def run_record(scenario: Scenario, tube: Tube, trajectory: Trajectory,
         source = ('the TRUE continuous paths of the vehicles (lag, latency, own clocks); '
                   'closest approach exact')
     elif not scenario.kinematic_vehicles:
-        path = _chords(trajectory)
+        # the computed commands are not how a lagging vehicle moved: the chords between
+        # its sampled positions, and their exact closest approach
+        chords = Trajectory(t=trajectory.t, x=trajectory.x,
+                            u=np.diff(trajectory.x, axis=0) / np.diff(trajectory.t)[:, None, None],
+                            names=trajectory.names)
+        d, (i, j), t = closest_approach(chords)
+        path, closest = _chords(trajectory), (d, i, j, t)
         source = ('the true positions at the control steps only, straight between them '
                   "(not the vehicles' paths: simulate draws those)")
     else:
@@ -81,15 +90,12 @@ def run_record(scenario: Scenario, tube: Tube, trajectory: Trajectory,
 
         model = model_of(scenario.dynamics)
         if model is not None:
-            from team_control.numerics.metrics import closest_approach
-
             d, (i, j), t = closest_approach(trajectory, scenario.dynamics)
-            path, closest = _model_path(trajectory, model), (d, i, j, t)
+            path, closest, curved = _model_path(trajectory, model), (d, i, j, t), True
             source = "the model's paths (dynamics block); closest approach exact"
     if recorded:
         source = RECORDED + (", the model's paths (dynamics block) between them; closest "
-                             'approach exact' if closest is not None else
-                             ', straight between them with the flown controls')
+                             'approach exact' if curved else ', straight between them')
     return RunRecord(name=scenario.name, trajectory=trajectory,
                      tube=tube_samples(tube, trajectory.t), targets=scenario.targets,
                      min_separation=scenario.min_separation, filter_active=filter_active,
