@@ -131,14 +131,16 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         'vehicles: J of the commands on the plan grid, each applied later and lagged')
     metrics = run_metrics(trajectory, plan.tube, scenario, plan.predicted_cost, plan.method,
                           plan.plan_id, log.counts() if log is not None else None,
-                          cost_inexact=inexact)
+                          cost_inexact=inexact,
+                          path=run.vehicles.positions_at if run.vehicles is not None else None)
     if run.vehicles is not None:
         from team_control.numerics.vehicle_loop import vehicle_metrics
 
         metrics.update(vehicle_metrics(run.vehicles, float(scenario.min_separation)))
     out = Path(args.output)
     written = write_run(out, scenario, plan.tube, trajectory, metrics, figures=not args.no_figures,
-                        filter_active=log.active if log is not None else None)
+                        filter_active=log.active if log is not None else None,
+                        vehicles=run.vehicles)
     print(f'closed-loop cost J = {metrics["closed_loop_cost"]:.12g} '
           f'(J − V = {metrics["cost_gap"]:.3g})')
     for path in written:

@@ -12,9 +12,10 @@ computed locally: the member needs every member's pose (docs/paper-notes.md §5)
 command published is not ū_i but the member's own
 :class:`~team_control.numerics.safety_filter.SafetyFilter` answer, called exactly as
 ``simulate`` calls it (``TeamSafety.team_command``): ``command(X_k (m, n), ū_i, h_k,
-TubeStep(centers[k], whiten[k]), margin)``, with the tube's step midpoints and ends from
-/team/tube (latched). The filter is built once per plan, and only once the tube and the
-gains of the *same* plan id are both in; until then the controller does not command
+samples.step(k), margin)``, with the tube's step midpoints, ends and knots inside steps
+from /team/tube (latched; ``TubeMessage.filter_steps``, the numerics of ``simulate``).
+The filter is built once per plan, and only once the tube and the gains of the *same*
+plan id are both in; until then the controller does not command
 (it says so once). On the steps where the filter changed the command, ū_i is published
 too, on /<member>/cmd_vel_nominal (same stamp and units; sparse) when ``publish_nominal``
 is true; the steps where it acted are always in /diagnostics ``filter.active_runs``.
@@ -111,7 +112,7 @@ from team_control.contract.names import POSE_QOS, POSE_SOURCES, WORLD_FRAME
 from team_control.contract.plan_info import filter_settings
 from team_control.contract.units import nanoseconds, pose_problem, Units
 from team_control.numerics.lead_team import LeadTeam, travel
-from team_control.numerics.safety_filter import FilterResult, SafetyFilter, TubeStep
+from team_control.numerics.safety_filter import FilterResult, SafetyFilter, TubeSteps
 from team_control.numerics.stall import StallWatch
 from team_control.numerics.vehicle_bound import member_bound, shrink_factors
 from team_control.ros import topics
@@ -385,7 +386,8 @@ class UavController(Node):
         self.lead: LeadTeam | None = None
         """The lead-point filter's constants (docs/safety.md §6): realtime, or vehicles
         that lag; None: the filter of §1–§3 on X_k (lockstep with kinematic vehicles)."""
-        self.lead_whiten: np.ndarray | None = None
+        self.lead_samples: TubeSteps | None = None
+        """The tube samples of this member's lead point: every sample shrunk by ρ_i."""
         self.age_floor = np.zeros(0)
         """Realtime: the least age [plan time] of each member's measurement (pose_age_bound,
         the vehicle's pose_latency)."""
@@ -400,8 +402,7 @@ class UavController(Node):
         self.tracking = TrackingWatch()
         self.stall: StallWatch | None = None
         """This member's stall (numerics/stall.py) on its own positions, as they come."""
-        self.centers: np.ndarray | None = None
-        self.whiten: np.ndarray | None = None
+        self.samples: TubeSteps | None = None
         self.h: np.ndarray | None = None
         self.ready = False
         self.age_bound_s = 0.0
@@ -539,7 +540,7 @@ class UavController(Node):
         self.plan, self.units = plan, Units.of(plan.info, n)
         self.book = PoseBook(roster, n)
         self.velocity_book = PoseBook(roster, n)
-        self.lead = self.lead_whiten = None
+        self.lead = self.lead_samples = None
         self.effects, self.own_commands = [], []
         self.assumed_hold = float('inf')
         self.tracking = TrackingWatch()
@@ -551,7 +552,7 @@ class UavController(Node):
         self.h = np.diff(plan.gains.t)
         self.age_bound_s = (self.pose_age_bound if self.pose_age_bound > 0.0 else
                             0.0 if self.lockstep else self.units.period_ns / 1e9)
-        self.safety = self.centers = self.whiten = None
+        self.safety = self.samples = None
         self.ready = not plan.info.filtered
         self.stats = FilterStats()
         self.last_step, self.final_commanded, self.hover_step = -1, False, -1
@@ -596,10 +597,10 @@ class UavController(Node):
             return
         try:
             settings = filter_settings(plan.info)
-            centers, whiten = tube.filter_steps()
-            if centers.shape[0] != plan.info.steps or centers.shape[2] != self.units.n:
-                raise PlanMessageError(f'tube has {centers.shape[0]} steps in R^'
-                                       f'{centers.shape[2]}, the gains {plan.info.steps} in '
+            samples = tube.filter_steps()
+            if samples.steps != plan.info.steps or samples.dimension != self.units.n:
+                raise PlanMessageError(f'tube has {samples.steps} steps in R^'
+                                       f'{samples.dimension}, the gains {plan.info.steps} in '
                                        f'R^{self.units.n}')
         except PlanMessageError as error:
             self.dropped['bad_plan'] += 1
@@ -608,7 +609,7 @@ class UavController(Node):
             return
         if plan.info.vehicles is not None or not self.lockstep:
             try:
-                self.lead, self.lead_whiten = self.lead_filter(plan, tube, whiten)
+                self.lead, self.lead_samples = self.lead_filter(plan, tube, samples)
             except ValueError as error:
                 self.dropped['bad_plan'] += 1
                 self.get_logger().error(f'cannot fly plan {plan.info.plan_id} with its safety '
@@ -616,19 +617,20 @@ class UavController(Node):
                 return
             settings = self.lead.settings(settings.gamma, settings.rate, settings.deadlock)
         self.safety = SafetyFilter(plan.gains.index, settings)
-        self.centers, self.whiten = centers, whiten
+        self.samples = samples
         self.ready = True
         self.log_taking()
 
-    def lead_filter(self, plan: GainsMessage, tube: TubeMessage, whiten: np.ndarray
-                    ) -> tuple[LeadTeam, np.ndarray]:
+    def lead_filter(self, plan: GainsMessage, tube: TubeMessage, samples: TubeSteps
+                    ) -> tuple[LeadTeam, TubeSteps]:
         """
         Return the lead-point constants and this member's shrunk tube (docs/safety.md §6).
 
         The bounds are numerics/vehicle_bound.py's of the plan's vehicles (kinematic where
         the plan has none), as ``simulate`` derives them; the tube is step k's samples
-        (midpoint, end) shrunk by ρ_i, as vehicle_loop.member_tube shrinks them. Sets the
-        realtime age floors (one warning when ``pose_age_bound`` is raised).
+        (midpoint, end, knots inside the step) shrunk by ρ_i, as vehicle_loop.member_tube
+        shrinks them. Sets the realtime age floors (one warning when ``pose_age_bound`` is
+        raised).
         """
         info, units = plan.info, self.units
         vehicles = info.vehicles or tuple(Vehicle() for _ in info.members)
@@ -639,8 +641,10 @@ class UavController(Node):
         i = plan.gains.index
         rho = float(lead.rho[i])
         if rho > 0.0:
-            scale = shrink_factors(np.stack([tube.Q_mid, tube.Q[1:]], axis=1), rho)
-            whiten = whiten / scale[:, :, None, None]
+            knots = tube.Q_knot if tube.Q_knot is not None else np.zeros((0, 1, 1))
+            samples = samples.scaled(
+                shrink_factors(np.stack([tube.Q_mid, tube.Q[1:]], axis=1), rho),
+                shrink_factors(knots, rho) if len(knots) else np.zeros(0))
         declared = np.array([vehicle.pose_latency for vehicle in vehicles])
         if 0.0 < self.pose_age_bound < float(declared.max()):
             self.get_logger().warning(
@@ -650,7 +654,7 @@ class UavController(Node):
         self.age_floor = np.maximum(self.pose_age_bound, declared) / units.time_scale
         self.age_bound_s = float(np.max(self.age_floor)) * units.time_scale
         self.tracking = TrackingWatch(bounds[i].lag, bounds[i].tau)
-        return lead, whiten
+        return lead, samples
 
     def log_taking(self) -> None:
         """Say that the plan is taken and commands will go out (``fly`` waits for this line)."""
@@ -1108,7 +1112,7 @@ class UavController(Node):
         if not self.lockstep:
             effect = now + float(lead.latency[self.plan.gains.index])
             k = min(max(int((effect - self.units.t0) // self.units.dt), 0), self.units.steps - 1)
-        tube = TubeStep(self.centers[k], self.lead_whiten[k])
+        tube = self.lead_samples.step(k)
         margin = 0.0 if ages is None else float(np.max(ages))
         hold = self.assumed_hold = self.hold()
         return self.guarded(step, u_lq, margin, lambda: lead.command(
@@ -1124,7 +1128,7 @@ class UavController(Node):
         ``failed``.
         """
         n = self.units.n
-        tube = TubeStep(self.centers[step], self.whiten[step])
+        tube = self.samples.step(step)
         return self.guarded(step, u_lq, float(np.max(margin)), lambda: self.safety.command(
             X.reshape(-1, n), u_lq, float(self.h[step]), tube, margin))
 
