@@ -265,6 +265,19 @@ def test_head_on_with_a_latency_holds():
     assert fly_head_on(vehicle, old=False, r=1.0, steps=400) >= 1.0   # measured 1.058
 
 
+def test_head_on_with_four_periods_of_latency_needs_it_in_both_places():
+    """
+    100 ms of latency (four periods of 25 ms): 1.066 γ; each half of the latency left out fails.
+
+    The latency enters twice (numerics/lead_team.py): the member's own prediction of its
+    lead point at the instant its command takes effect, and δ_ij, how long the other member
+    moves unseen. With a short latency either alone has room enough; here, measured, the
+    own prediction left out comes to 0.976 γ and the latency left out of δ to 0.963 γ.
+    """
+    vehicle = {'command_latency': 0.1}
+    assert fly_head_on(vehicle, old=False, r=1.0, steps=400) >= 1.0
+
+
 # --------------------------------------------------------------------------- property
 
 def random_team(rng: np.random.Generator, n: int, m: int, taus: list[float],
