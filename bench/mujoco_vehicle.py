@@ -71,13 +71,13 @@ def scenario(name: str, mujoco: bool, gusts: tuple[float, float, int] | None = N
 
 def after_entry(run, tube, entered: dict) -> float | None:
     """Return the largest level on the physics-step states after each member's entry."""
-    level = run.containment(tube)
+    times, level = run.containment(tube)
     worst = 0.0
     for i, name in enumerate(run.trajectory.names):
         t = entered.get(name)
         if t is None:
             return None
-        worst = max(worst, float(level[run.times >= t, i].max()))
+        worst = max(worst, float(level[times >= t, i].max()))
     return worst
 
 
@@ -103,7 +103,8 @@ def fly(sc):
     cpu = time.process_time() - started
     log = run.filter_log
     metrics = run_metrics(run.trajectory, plan.tube, sc, plan.predicted_cost, plan.method,
-                          plan.plan_id, log.counts() if log is not None else None)
+                          plan.plan_id, log.counts() if log is not None else None,
+                          path=run.quadrotors.positions_at if run.quadrotors else None)
     if run.quadrotors is not None:
         metrics.update(run.quadrotors.metrics(float(sc.min_separation), plan.tube))
     return metrics, run, plan, cpu

@@ -135,7 +135,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                    'there, not of their own paths between')
     metrics = run_metrics(trajectory, plan.tube, scenario, plan.predicted_cost, plan.method,
                           plan.plan_id, log.counts() if log is not None else None,
-                          cost_inexact=inexact)
+                          cost_inexact=inexact,
+                          path=(run.vehicles.positions_at if run.vehicles is not None else
+                                run.quadrotors.positions_at if run.quadrotors is not None
+                                else None))
     if run.vehicles is not None:
         from team_control.numerics.vehicle_loop import vehicle_metrics
 
@@ -144,7 +147,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         metrics.update(run.quadrotors.metrics(float(scenario.min_separation), plan.tube))
     out = Path(args.output)
     written = write_run(out, scenario, plan.tube, trajectory, metrics, figures=not args.no_figures,
-                        filter_active=log.active if log is not None else None)
+                        filter_active=log.active if log is not None else None,
+                        vehicles=run.vehicles)
     print(f'closed-loop cost J = {metrics["closed_loop_cost"]:.12g} '
           f'(J − V = {metrics["cost_gap"]:.3g})')
     for path in written:
@@ -198,6 +202,26 @@ def cmd_plot(args: argparse.Namespace) -> int:
     record = read_record(Path(args.source))
     for path in draw_figures(record, Path(args.output)):
         print(f'wrote {path}')
+    return EXIT_OK
+
+
+def cmd_identify(args: argparse.Namespace) -> int:
+    """team-control identify BAG [--member NAME]."""
+    from team_control.records.run_dir import flight_bag
+    from team_control.records.vehicle_report import identify_bag
+
+    source = Path(args.source)
+    bag = flight_bag(source)
+    if bag is None:
+        raise BadInput(f'{source}: not a bag (no metadata.yaml here or in {source}/bag)')
+    if args.window is not None and not args.window > 0.0:
+        raise BadInput(f'--window: {args.window:g} s is not positive')
+    update, close = _progress('identifying')
+    try:
+        lines = identify_bag(bag, args.member, args.command_time, args.window, update)
+    finally:
+        close()
+    print('\n'.join(lines))
     return EXIT_OK
 
 
@@ -261,6 +285,19 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument('source', metavar='BAG_OR_DIR')
     plot.add_argument('-o', '--output', metavar='DIR', required=True, help='figure directory')
     plot.set_defaults(func=cmd_plot)
+
+    identify = sub.add_parser('identify', help="estimate each member's vehicle block from a "
+                                               'recorded flight; print it as YAML')
+    identify.add_argument('source', metavar='BAG', help='a flight bag, or a fly run directory')
+    identify.add_argument('--member', metavar='NAME', help='only this member (prints one '
+                                                           'vehicle: block)')
+    identify.add_argument('--command-time', choices=('auto', 'arrival', 'stamp'), default='auto',
+                          help='hold each command from its arrival at the recorder or from '
+                               'its stamp (auto: stamp for a lockstep bag, else arrival)')
+    identify.add_argument('--window', type=float, metavar='S',
+                          help='seconds of flight per fresh initial state of the fit '
+                               '(default 2: numerics/identify.py WINDOW)')
+    identify.set_defaults(func=cmd_identify)
     return parser
 
 

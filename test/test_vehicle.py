@@ -265,6 +265,19 @@ def test_head_on_with_a_latency_holds():
     assert fly_head_on(vehicle, old=False, r=1.0, steps=400) >= 1.0   # measured 1.058
 
 
+def test_head_on_with_four_periods_of_latency_needs_it_in_both_places():
+    """
+    100 ms of latency (four periods of 25 ms): 1.066 γ; each half of the latency left out fails.
+
+    The latency enters twice (numerics/lead_team.py): the member's own prediction of its
+    lead point at the instant its command takes effect, and δ_ij, how long the other member
+    moves unseen. With a short latency either alone has room enough; here, measured, the
+    own prediction left out comes to 0.976 γ and the latency left out of δ to 0.963 γ.
+    """
+    vehicle = {'command_latency': 0.1}
+    assert fly_head_on(vehicle, old=False, r=1.0, steps=400) >= 1.0
+
+
 # --------------------------------------------------------------------------- property
 
 def random_team(rng: np.random.Generator, n: int, m: int, taus: list[float],
@@ -449,7 +462,7 @@ def test_simulate_refuses_a_vehicle_block_with_a_kinematic_wind():
 
 
 def test_fly_refuses_vehicles_its_nodes_do_not_fly(tmp_path, capsys):
-    """``fly`` with a non-kinematic vehicle block: exit 2, one line, nothing started."""
+    """Simulated ``fly`` of a non-kinematic vehicle block: exit 2, one line, nothing started."""
     path = tmp_path / 'lagging.yaml'
     data = yaml.safe_load((CONFIG / 'paper_fig1.yaml').read_text())
     data['vehicle'] = {'velocity_time_constant': 0.3}
@@ -458,5 +471,6 @@ def test_fly_refuses_vehicles_its_nodes_do_not_fly(tmp_path, capsys):
     status = main(['fly', str(path), '-o', str(out)])
     err = capsys.readouterr().err.strip().splitlines()
     assert status == 2 and len(err) == 1, err
-    assert 'vehicle: the flight nodes do not fly the vehicle-aware filter yet' in err[0]
+    assert "vehicle: the kinematic simulator flies x' = u, not the vehicle" in err[0]
+    assert '--external' in err[0]
     assert not out.exists()

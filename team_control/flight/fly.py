@@ -516,15 +516,18 @@ def fly(options: FlightOptions) -> int:
 
     scenario = load_scenario(options.scenario)
     if scenario.flight.backend == 'mujoco':
-        # its vehicle is derived from flight.quadrotor (docs/safety.md §6); the
-        # controllers do not fly the lead-point filter and reference tracker yet
-        raise BadInput("flight.backend: the flight nodes do not fly the quadrotors' "
-                       'vehicle-aware filter yet (simulate does)')
-    if not scenario.kinematic_vehicles:
-        # the controllers do not read the block yet: a flight would hold eqs 12-14 for
-        # kinematic points only, whatever the block says (README "Vehicles")
-        raise BadInput('vehicle: the flight nodes do not fly the vehicle-aware filter yet '
-                       '(simulate does); remove the block to fly the kinematic filter')
+        # its vehicle is derived from flight.quadrotor (docs/safety.md §6) and simulate
+        # flies it; the controllers do not run the reference tracker yet, and the plan's
+        # label carries no vehicles for mujoco (contract/plan_info.py): they filter X_k
+        print("fly: warning: flight.backend mujoco: the controllers filter the quadrotors' "
+              'positions, not their derived vehicle (simulate flies it; docs/safety.md §6): '
+              'gamma is not held', file=sys.stderr, flush=True)
+    if not scenario.kinematic_vehicles and not options.external:
+        # the kinematic simulator flies x' = u: lagging vehicles are real UAVs (--external)
+        # or a simulate run (numerics/vehicle_loop.py)
+        raise BadInput("vehicle: the kinematic simulator flies x' = u, not the vehicle this "
+                       'block declares; fly it with --external (real UAVs, whose drivers '
+                       'publish /<member>/velocity) or simulate it')
     if options.pose_source not in ('team', 'members'):
         raise BadInput(f'--pose-source must be team or members, got {options.pose_source!r}')
     if options.log_level and options.log_level not in LOG_LEVELS:

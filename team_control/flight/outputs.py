@@ -59,15 +59,32 @@ def flight_section(flight: Any, diagnostics: dict[str, Any], wall: float,
         ('samples', 'latency.samples')) if key in values}
     if latency:
         section['latency_ms'] = latency
-    solve = {}
+    solve, ages, tracking, late = {}, {}, {}, {}
     for name, status in sorted((controllers or {}).items()):
         values = {key: _number(value) for key, value in status.items()}
         times = {part: values[f'filter.solve_us.{part}'] for part in ('median', 'p99', 'max')
                  if f'filter.solve_us.{part}' in values}
         if times:
             solve[name] = times
+        if 'filter.max_margin' in values:
+            ages[name] = values['filter.max_margin']
+        if values.get('filter.late_holds'):
+            late[name] = int(values['filter.late_holds'])
+        if 'vehicle.tracking_error' in values:
+            tracking[name] = {'error': values['vehicle.tracking_error'],
+                              'bound': values.get('vehicle.tracking_bound'),
+                              'outside': int(values.get('vehicle.outside_bound', 0) or 0)}
     if solve:
         section['filter_solve_us'] = solve
+    if ages:
+        # the largest age [plan time] each controller's filter allowed for (docs/safety.md)
+        section['filter_max_age'] = ages
+    if late:
+        # commands held longer than the hold their rows allowed for: outside the guarantee
+        section['filter_late_holds'] = late
+    if tracking:
+        # each controller's own |x − p| = τ|v| [plan units] against its bound (§6)
+        section['vehicle_tracking'] = tracking
     return section
 
 
@@ -121,7 +138,8 @@ def write_outputs(flight: Any, wall: float) -> tuple[list[str], str | None]:
         section['missing'] = record.missing
     metrics['flight'] = section
     written = write_run(options.output, scenario, tube, record.trajectory, metrics,
-                        figures=options.figures, filter_active=record.filter_active)
+                        figures=options.figures, filter_active=record.filter_active,
+                        recorded=True)
     lines = [cost_line(metrics)]
     if 'real_time_factor' in section:
         lines.append(f'flown in {section["flight_wall_s"]:.2f} s wall for '

@@ -30,8 +30,10 @@ team's positions and velocities at the tick.
 
 from __future__ import annotations
 
+from bisect import bisect_right
 from dataclasses import dataclass
 import math
+from typing import Sequence
 
 import numpy as np
 
@@ -39,6 +41,26 @@ from team_control.numerics.gains import MemberCommand
 from team_control.numerics.safety_filter import (FilterResult, FilterSettings, SafetyFilter,
                                                  TubeStep)
 from team_control.numerics.vehicle_bound import MemberBound
+
+
+def travel(times: Sequence[float], commands: Sequence[np.ndarray], start: float,
+           end: float) -> np.ndarray:
+    """
+    Return ∫_start^end u [plan units] of a held command history (the own lead point's motion).
+
+    ``times`` (sorted) the instants the ``commands`` take effect, each held until the next
+    (the last one on); before the first one u = 0. A lead point obeys p' = u, so this is
+    how far the member's own commands in flight move it (module docstring, p̂_i).
+    """
+    total = np.zeros_like(np.asarray(commands[0], dtype=float)) if len(commands) else 0.0
+    k = max(bisect_right(times, start) - 1, 0)
+    while k < len(times) and times[k] < end:
+        lo = max(times[k], start)
+        hi = min(times[k + 1], end) if k + 1 < len(times) else end
+        if hi > lo:
+            total = total + (hi - lo) * commands[k]
+        k += 1
+    return np.asarray(total, dtype=float)
 
 
 @dataclass(frozen=True)
@@ -90,14 +112,16 @@ class LeadTeam:
         P: np.ndarray = np.asarray(X, dtype=float) + self.tau[:, None] * np.asarray(V, dtype=float)
         return P
 
-    def delta(self, i: int, ages: np.ndarray | None = None) -> np.ndarray:
+    def delta(self, i: int, ages: np.ndarray | None = None,
+              hold: float | None = None) -> np.ndarray:
         """
         Return δ_ij (m,) of member i's rows (module docstring).
 
-        ``ages`` (m,) the measurements' ages a_j [plan time] (None: the declared ones).
+        ``ages`` (m,) the measurements' ages a_j [plan time] (None: the declared ones);
+        ``hold`` how long this command may be held, H [plan time] (None: h).
         """
         a = self.age if ages is None else np.asarray(ages, dtype=float)
-        h = self.hold
+        h = self.hold if hold is None else float(hold)
         span = a + float(self.latency[i]) + h
         drift = float(self.push[i]) * (float(a[i]) + float(self.latency[i]) + h)
         delta = np.array([drift + (float(self.speed[j]) + float(self.push[j])) * float(span[j])
@@ -107,17 +131,22 @@ class LeadTeam:
         return delta
 
     def command(self, safety: SafetyFilter, P: np.ndarray, u_lq: np.ndarray,
-                tube: TubeStep | None, ages: np.ndarray | None = None) -> FilterResult:
+                tube: TubeStep | None, ages: np.ndarray | None = None,
+                hold: float | None = None) -> FilterResult:
         """
         Return member ``safety.index``'s filtered command from the lead points ``P`` (m, n).
 
         Row i of ``P`` is the member's own prediction p̂_i at the instant its command
         takes effect; ``tube`` the tube shrunk by ρ_i where this command holds
-        containment; ``ages`` as :meth:`delta`.
+        containment; ``ages`` and ``hold`` as :meth:`delta`. The hold enters δ and the
+        own reach r_i H only: the rate of the rows stays α/h, and members with other
+        holds still add up (each row covers every instant of its own hold).
         """
         i = safety.index
-        return safety.lead_command(P, u_lq, self.hold, tube, self.need[i], self.delta(i, ages),
-                                   float(safety.r) * self.hold, float(self.push[i]))
+        H = self.hold if hold is None else float(hold)
+        return safety.lead_command(P, u_lq, self.hold, tube, self.need[i],
+                                   self.delta(i, ages, hold), float(safety.r) * H,
+                                   float(self.push[i]))
 
 
 @dataclass(frozen=True)

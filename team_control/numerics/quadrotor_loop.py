@@ -12,7 +12,8 @@ by the member's reference tracker. At every control step k, in lockstep (no late
    (numerics/wire.py ``from_speed``);
 2. each member's tick (:func:`~team_control.numerics.lead_team.lead_tick`): the lead
    points P = X + τ V, its own row its reference q_i, the LQ on them, its filter on the
-   tube shrunk by ρ_i (``member_tube``: sampled at the midpoint and end of this hold),
+   tube shrunk by ρ_i (``member_tube``: sampled at the midpoint and end of this hold and
+   at the tube's knots inside it),
    the vehicle command u_i + k (q_i − p_i);
 3. the MuJoCo team flies the commands as the simulator reads them from cmd_vel
    (``Wire.applied``) for h, and records every physics step.
@@ -32,7 +33,7 @@ import numpy as np
 
 from team_control.numerics.lead_team import lead_tick, LeadTeam
 from team_control.numerics.mujoco_team import MujocoTeam
-from team_control.numerics.safety_filter import FilterLog, SafetyFilter, TubeStep
+from team_control.numerics.safety_filter import FilterLog, SafetyFilter
 from team_control.numerics.trajectory import Trajectory
 from team_control.numerics.vehicle_bound import MemberBound, team_bounds
 from team_control.numerics.vehicle_loop import member_tube
@@ -109,30 +110,51 @@ class QuadrotorRun:
                     best = (float(gap[e]), i, j, t)
         return best
 
-    def containment(self, tube: Tube) -> np.ndarray:
-        """Return (x_i − q)ᵀQ⁻¹(x_i − q) at every physics step (S + 1, m)."""
-        q, Q = tube.evaluate(np.clip(self.times, tube.t0, tube.theta))
-        level: np.ndarray = levels(self.positions, q, np.linalg.inv(Q))
-        return level
+    def positions_at(self, t: np.ndarray) -> np.ndarray:
+        """Return the positions (T, m, n) at plan times ``t`` (T,), straight between steps."""
+        t = np.clip(np.asarray(t, dtype=float), self.times[0], self.times[-1])
+        k = np.clip(np.searchsorted(self.times, t, side='right') - 1, 0, len(self.times) - 2)
+        s = (t - self.times[k]) / (self.times[k + 1] - self.times[k])
+        step = self.positions[k + 1] - self.positions[k]
+        x: np.ndarray = self.positions[k] + s[:, None, None] * step
+        return x
+
+    def containment(self, tube: Tube) -> tuple[np.ndarray, np.ndarray]:
+        """
+        Return (times, (x_i − q)ᵀQ⁻¹(x_i − q) (T, m)) at every physics step and tube knot.
+
+        The knots inside the flight (where q and Q kink, docs/safety.md §3) at the
+        positions between the physics steps around them.
+        """
+        knots = np.asarray(tube.breakpoints, dtype=float)
+        knots = knots[(knots > self.times[0]) & (knots < self.times[-1])]
+        times = np.concatenate([self.times, knots])
+        x = np.concatenate([self.positions, self.positions_at(knots)])
+        order = np.argsort(times, kind='stable')
+        times, x = times[order], x[order]
+        q, Q = tube.evaluate(np.clip(times, tube.t0, tube.theta))
+        level: np.ndarray = levels(x, q, np.linalg.inv(Q))
+        return times, level
 
     def metrics(self, gamma: float, tube: Tube) -> dict[str, object]:
         """
         Return the metrics.json keys of the flight on its true states (docs/interface.md §3).
 
         ``min_pairwise_distance`` (and pair, time), ``separation_ok``, ``max_containment``
-        (and member, time), ``contained_ok`` on the physics-step states (replacing the
-        grid's); ``max_tracking_error`` max |x_i − q_i| and ``tracking_bound`` the ρ_i it
-        is bounded by; ``max_lead_stray`` max |p_i − q_i| and ``lead_stray_bound`` E_i.
+        (and member, time), ``contained_ok`` on the physics-step states and at the tube's
+        knots (replacing the grid's); ``max_tracking_error`` max |x_i − q_i| and
+        ``tracking_bound`` the ρ_i it is bounded by; ``max_lead_stray`` max |p_i − q_i| and
+        ``lead_stray_bound`` E_i.
         """
         distance, i, j, t = self.closest()
-        level = self.containment(tube)
+        times, level = self.containment(tube)
         worst_s, worst_i = np.unravel_index(int(np.argmax(level)), level.shape)
         names = self.trajectory.names
         return {'min_pairwise_distance': distance, 'min_pairwise_pair': [names[i], names[j]],
                 'min_pairwise_time': t, 'separation_ok': bool(distance >= gamma),
                 'max_containment': float(level[worst_s, worst_i]),
                 'max_containment_member': names[int(worst_i)],
-                'max_containment_time': float(self.times[worst_s]),
+                'max_containment_time': float(times[worst_s]),
                 'contained_ok': bool(level.max() <= 1.0),
                 'max_tracking_error': float(self.tracking_errors().max()),
                 'tracking_bound': [float(b.lag) for b in self.bounds],
@@ -182,7 +204,7 @@ def simulate_quadrotors(plan: Plan, filtered: bool = True, wind: Wind | None = N
         moving = np.empty((m, n))
         for i in range(m):
             began = time.perf_counter()
-            tube = None if tubes is None else TubeStep(tubes[i][0][k], tubes[i][1][k])
+            tube = None if tubes is None else tubes[i].step(k)
             tick = lead_tick(lead, i, members[i], filters[i], k, X, V, tube, references[i])
             if log is not None and tick.result is not None:
                 log.record(k, i, tick.result, tick.lq, time.perf_counter() - began)
