@@ -515,14 +515,15 @@ def fly(options: FlightOptions) -> int:
     from team_control.scenario_loader import load_scenario
 
     scenario = load_scenario(options.scenario)
-    if scenario.flight.backend == 'mujoco':
+    mujoco = scenario.flight.backend == 'mujoco'
+    if mujoco:
         # its vehicle is derived from flight.quadrotor (docs/safety.md §6) and simulate
         # flies it; the controllers do not run the reference tracker yet, and the plan's
         # label carries no vehicles for mujoco (contract/plan_info.py): they filter X_k
         print("fly: warning: flight.backend mujoco: the controllers filter the quadrotors' "
               'positions, not their derived vehicle (simulate flies it; docs/safety.md §6): '
               'gamma is not held', file=sys.stderr, flush=True)
-    if not scenario.kinematic_vehicles and not options.external:
+    if not scenario.kinematic_vehicles and not mujoco and not options.external:
         # the kinematic simulator flies x' = u: lagging vehicles are real UAVs (--external)
         # or a simulate run (numerics/vehicle_loop.py)
         raise BadInput("vehicle: the kinematic simulator flies x' = u, not the vehicle this "
