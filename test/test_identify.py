@@ -9,8 +9,8 @@
 * the tracking bound: covers |x − p| of a vehicle that is not first order;
 * the command line on bags: one line and exit 2 for a bag without the member, without
   commands, too short;
-* a realtime flight of lagging, late stand-in UAVs (test/lagging_stand_in.py) through
-  the installed executables (``fly --external``), identified from its bag;
+* a realtime flight of lagging, late stand-in UAVs (test/uav_stand_in.py with a lag and a
+  latency) through the installed executables (``fly --external``), identified from its bag;
 * a lockstep MuJoCo flight's bag (the default quadrotor).
 """
 
@@ -228,13 +228,13 @@ def stand_in_flight(installed, tmp_path_factory) -> StandInFlight:
     Fly paper_fig1 (200 steps of 20 ms: a 4 s flight) with ``fly --external`` on stand-ins.
 
     The installed planner, controllers and recorder; the stand-ins
-    (test/lagging_stand_in.py) apply each command LATENCY after it arrives and follow it
-    through their lag LAG.
+    (test/uav_stand_in.py with a lag and a latency) apply each command LATENCY after it
+    arrives and follow it through their lag LAG.
     """
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
-    from lagging_stand_in import LaggingStandIn
+    from uav_stand_in import UavStandIn
 
     tmp_path = tmp_path_factory.mktemp('identify_flight')
     path = scenario_copy(tmp_path, 'paper_fig1.yaml', steps=200, time_scale=4.0)
@@ -245,7 +245,7 @@ def stand_in_flight(installed, tmp_path_factory) -> StandInFlight:
     context = Context()
     rclpy.init(context=context)
     executor = SingleThreadedExecutor(context=context)
-    stand_in = LaggingStandIn(starts, tau=LAG, latency=LATENCY, context=context)
+    stand_in = UavStandIn(starts, lag=LAG, latency=LATENCY, context=context)
     executor.add_node(stand_in)
     fly = start_cli(['fly', path, '-o', out, '--external', '--start-now', '--no-figures'],
                     installed.env(), tmp_path / 'fly.log')

@@ -158,14 +158,15 @@ def scenario_copy_path(directory=None, steps: int | None = None):
 
 
 @pytest.mark.ros
-def test_a_lockstep_flight_flies_the_quadrotors_of_the_filter_on_positions(tmp_path):
+def test_a_lockstep_flight_flies_the_quadrotors_as_simulate_bit_for_bit(tmp_path):
     """
-    A lockstep flight of a mujoco scenario is bit-identical, twice, to the filter on positions.
+    A lockstep flight of a mujoco scenario equals ``simulate``, bit for bit, twice.
 
-    ``simulate`` flies the quadrotors' derived vehicle (the lead-point filter and the
-    reference tracker, numerics/quadrotor_loop.py); the controllers do not run it yet and
-    filter the members' positions (``fly`` warns): the offline closed loop of that filter
-    on the same MuJoCo team, through the same wire, is what they fly.
+    ``simulate`` flies the quadrotors' derived vehicle: the lead-point filter on each
+    member's tracked reference (numerics/quadrotor_loop.py); the controllers run the same
+    tick (numerics/lead_team.py ``lead_tick``) from the simulator's poses and
+    /<member>/velocity, with the constants the planner derived (the label's ``tracked=``).
+    The filter on positions (what the controllers flew before) is another flight.
     """
     path = scenario_copy_path(tmp_path, steps=200)
     sc = load_scenario(path)
@@ -173,16 +174,17 @@ def test_a_lockstep_flight_flies_the_quadrotors_of_the_filter_on_positions(tmp_p
     plan = make_plan(sc)
     team = team_model(sc.starts, 'mujoco', t0=sc.horizon.t0,
                       **sc.flight.backend_options(sc.horizon.t0))
-    offline = simulate_team(plan.gains, sc.starts, sc.names, TeamSafety.of_plan(plan),
-                            model=team, wire=wire_of(sc)).trajectory
+    on_positions = simulate_team(plan.gains, sc.starts, sc.names, TeamSafety.of_plan(plan),
+                                 model=team, wire=wire_of(sc)).trajectory
     derived = simulate_plan(plan).trajectory
-    assert np.abs(offline.x - derived.x).max() > 1e-3        # simulate flies another filter
+    assert np.abs(on_positions.x - derived.x).max() > 1e-3     # another filter
     flown = []
     for _ in range(2):
         with team_flight(path) as flight:
             flown.append(flight.fly(timeout=120.0))
     assert np.array_equal(flown[0].x, flown[1].x)
-    assert np.array_equal(flown[0].x, offline.x)
+    print('fly vs simulate: max |Δx| =', float(np.abs(flown[0].x - derived.x).max()))
+    assert np.array_equal(flown[0].x, derived.x)
 
 
 def test_wind_acts_as_drag_against_the_air_velocity():

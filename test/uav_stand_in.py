@@ -92,11 +92,12 @@ class UavStandIn(Node):
         v = msg.twist.linear
         velocity = np.array([v.x, v.y, v.z])
         stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        arrived, wall = time.monotonic(), time.time()
         with self.lock:
             self.advance()
             member = self.members[name]
-            member.pending.append((time.monotonic() + self.latency, velocity))
-            member.commands.append((stamp, time.time(), velocity))
+            member.pending.append((arrived + self.latency, velocity))
+            member.commands.append((stamp, wall, velocity))
 
     def integrate(self) -> None:
         """Move every member to now (a sample of the paths)."""

@@ -59,6 +59,11 @@ class PlanInfo:
     """r_j of every member's P_j, in ``members`` order (plan units per unit plan time)."""
     vehicles: tuple[Vehicle, ...] | None = None
     """Every member's vehicle (SI), in ``members`` order; None: every one kinematic."""
+    tracked: tuple[tuple[float, ...], ...] | None = None
+    """A mujoco team's tracked vehicles: every member's lead-point constants in plan units,
+    (τ, r, w, a, ℓ, ρ, E, k, β) as numerics/lead_team.py's LeadTeam holds them (None: not
+    a mujoco team with the filter). Derived once by the planner (numerics/quadrotor_vehicle.py
+    characterises the quadrotor on MuJoCo), so a controller needs no MuJoCo."""
 
     @property
     def horizon(self) -> Horizon:
@@ -82,10 +87,11 @@ class PlanInfo:
                    safety=sc.safety.filter, gamma=float(sc.min_separation),
                    rate=float(sc.safety.rate), deadlock=sc.safety.deadlock,
                    max_speeds=tuple(float(r) for r in sc.max_speeds),
-                   # mujoco's derived vehicles are simulate's until the controllers
-                   # run its reference tracker (numerics/lead_team.py lead_tick)
+                   # mujoco's derived vehicles travel as the constants they give
+                   # (tracked): the controllers run its reference tracker (lead_tick)
                    vehicles=(None if sc.kinematic_vehicles or sc.flight.backend == 'mujoco'
-                             else sc.vehicles))
+                             else sc.vehicles),
+                   tracked=_tracked_of(sc))
 
     def label(self, member: str | None = None) -> str:
         """Encode as the dim[0] label."""
@@ -101,6 +107,9 @@ class PlanInfo:
                      f'max_speeds={",".join(repr(float(r)) for r in self.max_speeds)}')
         if self.vehicles is not None:
             text += f' vehicles={",".join(_vehicle_word(v) for v in self.vehicles)}'
+        if self.tracked is not None:
+            text += ' tracked=' + ','.join(':'.join(repr(float(v)) for v in row)
+                                           for row in self.tracked)
         return text if member is None else f'{text} member={member}'
 
     @classmethod
@@ -122,10 +131,43 @@ class PlanInfo:
                                        if 'predicted_cost' in fields else None),
                        vehicles=(_vehicles(fields['vehicles'], len(members))
                                  if 'vehicles' in fields else None),
+                       tracked=(_tracked(fields['tracked'], len(members))
+                                if 'tracked' in fields else None),
                        **_safety_fields(fields, len(members)))
         except (KeyError, ValueError) as error:
             raise PlanMessageError(f'bad plan label ({error}): {label[:80]!r}') from None
         return info, fields.get('member')
+
+
+TRACKED_FIELDS = ('tau', 'speed', 'push', 'age', 'latency', 'rho', 'stray', 'gain', 'ball')
+"""The LeadTeam constants a ``tracked=`` word holds per member, in this order."""
+
+
+def _tracked_of(scenario: Any) -> tuple[tuple[float, ...], ...] | None:
+    """Return a mujoco team's lead-point constants per member (plan units), else None."""
+    if scenario.flight.backend != 'mujoco' or not scenario.safety.enabled:
+        return None
+    from team_control.numerics.vehicle_bound import team_bounds
+
+    return tuple((b.tau, b.speed, b.disturbance, b.pose_age, b.latency, b.rho, b.stray,
+                  b.gain, b.ball) for b in team_bounds(scenario))
+
+
+def _tracked(text: str, m: int) -> tuple[tuple[float, ...], ...]:
+    """Return the rows of a label's ``tracked=`` value; ValueError if malformed."""
+    rows = []
+    for word in text.split(','):
+        row = tuple(float(v) for v in word.split(':'))
+        if len(row) != len(TRACKED_FIELDS):
+            raise ValueError(f'a tracked block has {len(row)} values, expected '
+                             f'{len(TRACKED_FIELDS)}: {word!r}')
+        if not all(v >= 0.0 and (math.isfinite(v) or name == 'ball')
+                   for v, name in zip(row, TRACKED_FIELDS)):
+            raise ValueError(f'a tracked block holds a negative or non-finite value: {word!r}')
+        rows.append(row)
+    if len(rows) != m:
+        raise ValueError(f'tracked has {len(rows)} blocks for {m} members')
+    return tuple(rows)
 
 
 def _vehicle_word(vehicle: Vehicle) -> str:

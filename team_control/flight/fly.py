@@ -516,13 +516,12 @@ def fly(options: FlightOptions) -> int:
 
     scenario = load_scenario(options.scenario)
     mujoco = scenario.flight.backend == 'mujoco'
-    if mujoco:
-        # its vehicle is derived from flight.quadrotor (docs/safety.md §6) and simulate
-        # flies it; the controllers do not run the reference tracker yet, and the plan's
-        # label carries no vehicles for mujoco (contract/plan_info.py): they filter X_k
-        print("fly: warning: flight.backend mujoco: the controllers filter the quadrotors' "
-              'positions, not their derived vehicle (simulate flies it; docs/safety.md §6): '
-              'gamma is not held', file=sys.stderr, flush=True)
+    if mujoco and scenario.safety.enabled and options.realtime:
+        # its vehicle is derived from flight.quadrotor and tracked (docs/safety.md §6): the
+        # controllers run the reference tracker in lockstep only (numerics/lead_team.py)
+        raise BadInput('flight.backend: mujoco flies the safety filter in lockstep only (the '
+                       "controllers track each quadrotor's reference step by step); drop "
+                       '--realtime')
     if not scenario.kinematic_vehicles and not mujoco and not options.external:
         # the kinematic simulator flies x' = u: lagging vehicles are real UAVs (--external)
         # or a simulate run (numerics/vehicle_loop.py)

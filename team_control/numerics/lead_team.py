@@ -102,6 +102,21 @@ class LeadTeam:
                    gain=np.array([b.gain for b in bounds], dtype=float),
                    ball=np.array([b.ball for b in bounds], dtype=float))
 
+    @classmethod
+    def of_rows(cls, rows: tuple[tuple[float, ...], ...], gamma: float, h: float) -> LeadTeam:
+        """
+        Return the constants of per-member rows (τ, r, w, a, ℓ, ρ, E, k, β), as :meth:`of`.
+
+        What a plan label's ``tracked=`` carries (contract/plan_info.py): the same arrays
+        :meth:`of` builds from the members' bounds, value for value.
+        """
+        a = np.array(rows, dtype=float).reshape(len(rows), 9)
+        rho = a[:, 5].copy()
+        return cls(tau=a[:, 0].copy(), speed=a[:, 1].copy(), push=a[:, 2].copy(),
+                   age=a[:, 3].copy(), latency=a[:, 4].copy(), rho=rho,
+                   need=float(gamma) + rho[:, None] + rho[None, :], hold=float(h),
+                   stray=a[:, 6].copy(), gain=a[:, 7].copy(), ball=a[:, 8].copy())
+
     def settings(self, gamma: float, rate: float, deadlock: str) -> FilterSettings:
         """Return the filters' settings: the lead points' speed limits r_i = min(r, a τ / 2)."""
         return FilterSettings(gamma=float(gamma), rate=float(rate), max_speeds=self.speed,

@@ -36,7 +36,7 @@ from team_control.numerics.mujoco_team import MujocoTeam
 from team_control.numerics.safety_filter import FilterLog, SafetyFilter
 from team_control.numerics.trajectory import Trajectory
 from team_control.numerics.vehicle_bound import MemberBound, team_bounds
-from team_control.numerics.vehicle_loop import member_tube
+from team_control.numerics.vehicle_loop import grid_tube
 from team_control.numerics.watch import levels
 from team_control.numerics.wire import from_speed, Wire
 
@@ -185,10 +185,11 @@ def simulate_quadrotors(plan: Plan, filtered: bool = True, wind: Wind | None = N
     if filtered:
         settings = lead.settings(gamma, float(sc.safety.rate), sc.safety.deadlock)
         filters = [SafetyFilter(i, settings) for i in range(m)]
-        effect = t0 + h * np.arange(gains.steps)
-        tubes = [member_tube(plan.tube, effect, h, float(lead.rho[i])) for i in range(m)]
+        # lockstep: the grid's samples (as /team/tube carries them) shrunk by ρ_i
+        tubes = [grid_tube(gains.t, plan.tube, float(lead.rho[i])) for i in range(m)]
     log = FilterLog.empty(gains.steps, m) if filtered else None
     members = [gains.member(i) for i in range(m)]
+    grid = np.asarray(gains.t, dtype=float)
     team = MujocoTeam(sc.starts, flight=sc.flight, t0=t0, dynamics=sc.dynamics, wind=wind)
     team.record = True
     references: list[np.ndarray | None] = [None] * m
@@ -215,7 +216,7 @@ def simulate_quadrotors(plan: Plan, filtered: bool = True, wind: Wind | None = N
             references[i] = tick.reference
         sent[k] = wire.applied(U)
         team.substeps.clear()
-        team.step(sent[k], h)
+        team.step(sent[k], float(grid[k + 1] - grid[k]))     # as the simulator node steps
         sub = len(team.substeps)
         for j, (xs, vs) in enumerate(team.substeps, start=1):
             s = h * j / sub

@@ -50,12 +50,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from team_control.numerics.tube import Tube
 from team_control.numerics.wire import from_metres, from_speed, to_metres
 from team_control.scenario import Scenario, Vehicle
+
+if TYPE_CHECKING:
+    from team_control.numerics.safety_filter import TubeSteps
 
 
 @dataclass(frozen=True)
@@ -233,3 +237,18 @@ def shrink_factors(Q: np.ndarray, rho: float) -> np.ndarray:
         raise ValueError(f'a vehicle bound of {rho:.4g} is not below the smallest semi-axis '
                          f'{float(smallest.min()):.4g} of the tube')
     return scale
+
+
+def shrink_steps(samples: TubeSteps, Q_mid: np.ndarray, Q_end: np.ndarray, Q_knot: np.ndarray,
+                 rho: float) -> TubeSteps:
+    """
+    Return ``samples`` of the tube shrunk by ``rho``: each W over its sample's shrink factor.
+
+    ``Q_mid``, ``Q_end`` (steps, n, n) and ``Q_knot`` (K, n, n) the shapes the samples were
+    made of (s = 1 − ρ/√λ_min(Q), numerics/vehicle_bound.py). The one shrink of the offline
+    loops and the controllers (which have the shapes from /team/tube).
+    """
+    if rho <= 0.0:
+        return samples
+    return samples.scaled(shrink_factors(np.stack([Q_mid, Q_end], axis=1), rho),
+                          shrink_factors(Q_knot, rho) if len(Q_knot) else np.zeros(0))

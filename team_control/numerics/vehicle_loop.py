@@ -40,10 +40,10 @@ from scipy.optimize import minimize_scalar
 
 from team_control.numerics.lead_team import LeadTeam, travel
 from team_control.numerics.safety_filter import (FilterLog, FilterSettings, SafetyFilter,
-                                                 steps_of_samples, TubeSteps)
+                                                 steps_of_samples, tube_steps, TubeSteps)
 from team_control.numerics.trajectory import Trajectory
-from team_control.numerics.tube import knots_inside
-from team_control.numerics.vehicle_bound import MemberBound, shrink_factors, team_bounds
+from team_control.numerics.tube import knot_rows, knots_inside
+from team_control.numerics.vehicle_bound import MemberBound, shrink_steps, team_bounds
 
 if TYPE_CHECKING:
     from team_control.numerics.plan import Plan
@@ -272,10 +272,21 @@ def member_tube(tube: Tube, effect: np.ndarray, h: float, rho: float) -> TubeSte
                       (np.zeros((0,) + q_mid.shape[1:]), np.zeros((0,) + Q_mid.shape[1:])))
     samples = steps_of_samples(q_mid, Q_mid, q_end, Q_end, step, when - effect[step], q_knot,
                                Q_knot)
-    if rho > 0.0:
-        samples = samples.scaled(shrink_factors(np.stack([Q_mid, Q_end], axis=1), rho),
-                                 shrink_factors(Q_knot, rho) if len(when) else np.zeros(0))
-    return samples
+    return shrink_steps(samples, Q_mid, Q_end, Q_knot, rho)
+
+
+def grid_tube(t: np.ndarray, tube: Tube, rho: float) -> TubeSteps:
+    """
+    Return the tube of commands that take effect on the grid ``t`` (lockstep), shrunk by ρ.
+
+    The samples of :func:`~team_control.numerics.safety_filter.tube_steps` (what /team/tube
+    carries, so a lockstep controller builds the same ones) through :func:`shrink_steps`.
+    """
+    t = np.asarray(t, dtype=float)
+    _, Q_mid = tube.evaluate(0.5 * (t[:-1] + t[1:]))
+    _, Q_end = tube.evaluate(t[1:])
+    Q_knot = knot_rows(t, tube)[3]
+    return shrink_steps(tube_steps(t, tube), Q_mid, Q_end, Q_knot, rho)
 
 
 def closest_approach_exact(run: VehicleRun, until: float | None = None

@@ -111,10 +111,10 @@ from team_control.contract import cdr
 from team_control.contract.names import POSE_QOS, POSE_SOURCES, WORLD_FRAME
 from team_control.contract.plan_info import filter_settings
 from team_control.contract.units import nanoseconds, pose_problem, Units
-from team_control.numerics.lead_team import LeadTeam, travel
+from team_control.numerics.lead_team import lead_tick, LeadTeam, LeadTick, travel
 from team_control.numerics.safety_filter import FilterResult, SafetyFilter, TubeSteps
 from team_control.numerics.stall import StallWatch
-from team_control.numerics.vehicle_bound import member_bound, shrink_factors
+from team_control.numerics.vehicle_bound import member_bound, shrink_steps
 from team_control.ros import topics
 from team_control.ros.diagnostics import diagnostic_array, OK, WARN
 from team_control.ros.node_main import NodeExit, run
@@ -226,8 +226,11 @@ class TrackingWatch:
         self.outside = 0
 
     def note(self, v: np.ndarray) -> None:
-        """Take one velocity measurement v_i [plan units / plan time]."""
-        error = self.tau * float(np.sqrt(v @ v))
+        """Take one velocity measurement v_i [plan units / plan time]: |x − p| = τ|v|."""
+        self.note_error(self.tau * float(np.sqrt(v @ v)))
+
+    def note_error(self, error: float) -> None:
+        """Take one tracking error [plan units] (a tracked vehicle: |x − q|)."""
         self.max_error = max(self.max_error, error)
         if error > self.bound * (1.0 + TRACKING_SLACK) + 1e-6:
             self.outside += 1
@@ -400,6 +403,8 @@ class UavController(Node):
         self.own_commands: list[np.ndarray] = []
         """Own commands in flight: the plan times they take effect (+ℓ_i), and the commands."""
         self.tracking = TrackingWatch()
+        self.reference: np.ndarray | None = None
+        """A tracked vehicle's reference q_i (q' = u; numerics/lead_team.py lead_tick)."""
         self.stall: StallWatch | None = None
         """This member's stall (numerics/stall.py) on its own positions, as they come."""
         self.samples: TubeSteps | None = None
@@ -529,8 +534,11 @@ class UavController(Node):
                     PoseStamped, topics.pose_topic(name),
                     lambda raw, name=name: self.on_pose(name, raw), qos, raw=True)
                     for name in roster]
-        self.needs_velocity = plan.info.filtered and plan.info.vehicles is not None and any(
-            vehicle.velocity_time_constant > 0.0 for vehicle in plan.info.vehicles)
+        self.needs_velocity = plan.info.filtered and (
+            (plan.info.vehicles is not None and any(
+                vehicle.velocity_time_constant > 0.0 for vehicle in plan.info.vehicles))
+            or (plan.info.tracked is not None and any(row[0] > 0.0
+                                                      for row in plan.info.tracked)))
         for sub in self.velocity_subs:
             self.destroy_subscription(sub)
         self.velocity_subs = ([self.create_subscription(
@@ -543,6 +551,7 @@ class UavController(Node):
         self.lead = self.lead_samples = None
         self.effects, self.own_commands = [], []
         self.assumed_hold = float('inf')
+        self.reference = None
         self.tracking = TrackingWatch()
         info = plan.info
         self.stall = (None if plan.target is None or info.gamma is None
@@ -607,7 +616,8 @@ class UavController(Node):
             self.get_logger().error(f'cannot fly plan {plan.info.plan_id} with its safety '
                                     f'filter: {error}')
             return
-        if plan.info.vehicles is not None or not self.lockstep:
+        if (plan.info.vehicles is not None or plan.info.tracked is not None
+                or not self.lockstep):
             try:
                 self.lead, self.lead_samples = self.lead_filter(plan, tube, samples)
             except ValueError as error:
@@ -633,18 +643,21 @@ class UavController(Node):
         raised).
         """
         info, units = plan.info, self.units
-        vehicles = info.vehicles or tuple(Vehicle() for _ in info.members)
-        bounds = tuple(member_bound(vehicle, float(r), units.dt, units.length_scale,
-                                    units.time_scale)
-                       for vehicle, r in zip(vehicles, info.max_speeds))
-        lead = LeadTeam.of(bounds, float(info.gamma), units.dt)
         i = plan.gains.index
-        rho = float(lead.rho[i])
-        if rho > 0.0:
-            knots = tube.Q_knot if tube.Q_knot is not None else np.zeros((0, 1, 1))
-            samples = samples.scaled(
-                shrink_factors(np.stack([tube.Q_mid, tube.Q[1:]], axis=1), rho),
-                shrink_factors(knots, rho) if len(knots) else np.zeros(0))
+        vehicles = info.vehicles or tuple(Vehicle() for _ in info.members)
+        if info.tracked is not None:    # a mujoco team: the planner's derived constants
+            if not self.lockstep:
+                raise ValueError('a tracked (mujoco) team flies in lockstep only')
+            lead = LeadTeam.of_rows(info.tracked, float(info.gamma), units.dt)
+            tracking = TrackingWatch(float(lead.rho[i]), float(lead.tau[i]))
+        else:
+            bounds = tuple(member_bound(vehicle, float(r), units.dt, units.length_scale,
+                                        units.time_scale)
+                           for vehicle, r in zip(vehicles, info.max_speeds))
+            lead = LeadTeam.of(bounds, float(info.gamma), units.dt)
+            tracking = TrackingWatch(bounds[i].lag, bounds[i].tau)
+        knots = tube.Q_knot if tube.Q_knot is not None else np.zeros((0, 1, 1))
+        samples = shrink_steps(samples, tube.Q_mid, tube.Q[1:], knots, float(lead.rho[i]))
         declared = np.array([vehicle.pose_latency for vehicle in vehicles])
         if 0.0 < self.pose_age_bound < float(declared.max()):
             self.get_logger().warning(
@@ -653,7 +666,7 @@ class UavController(Node):
                 '(docs/safety.md §6)')
         self.age_floor = np.maximum(self.pose_age_bound, declared) / units.time_scale
         self.age_bound_s = float(np.max(self.age_floor)) * units.time_scale
-        self.tracking = TrackingWatch(bounds[i].lag, bounds[i].tau)
+        self.tracking = tracking
         return lead, samples
 
     def log_taking(self) -> None:
@@ -708,6 +721,7 @@ class UavController(Node):
             self.velocity_book = PoseBook(self.book.roster, self.units.n)
             self.effects, self.own_commands = [], []
             self.assumed_hold = float('inf')
+            self.reference = None
         self.get_logger().info(
             f'flight of plan {plan_id} starts at {stamp_ns / 1e9:.3f} s (ROS time)'
             + (' (start moved)' if moved else ''))
@@ -980,6 +994,8 @@ class UavController(Node):
         if self.stopped or own_lost:
             u_lq = u = np.zeros(self.units.n)
             result = None
+        elif lead is not None and self.tracked:
+            u_lq, result, u = self.tracked_command(step, X)
         elif lead is not None:
             P, ages, now = lead
             u_lq = self.plan.gains.command(step, P.ravel())
@@ -1019,6 +1035,59 @@ class UavController(Node):
             return self.age_bound_s / self.units.time_scale
         ages = self.book.ages_s(self.now_ns())
         return np.maximum(ages, self.age_bound_s) / self.units.time_scale
+
+    @property
+    def tracked(self) -> bool:
+        """Return True for a tracked vehicle (a mujoco team's reference tracker, lockstep)."""
+        gain = None if self.lead is None else self.lead.gain
+        return gain is not None and float(gain[self.plan.gains.index]) > 0.0
+
+    def tracked_command(self, step: int, X: np.ndarray
+                        ) -> tuple[np.ndarray, FilterResult, np.ndarray]:
+        """
+        Return (u_lq, the filter's result, the command sent) of a tracked member's tick.
+
+        :func:`~team_control.numerics.lead_team.lead_tick`, as ``simulate`` calls it
+        (numerics/quadrotor_loop.py): the filter holds the reference q_i, the vehicle gets
+        u + k_i (q_i − p_i) within its velocity ball, and q_i moves on by h u. An exception
+        or a non-finite answer gives u = 0: the reference stops, the vehicle is pulled onto
+        it (the braking of docs/safety.md §6), counted as a QP failure.
+        """
+        m, n = len(self.book.roster), self.units.n
+        i = self.plan.gains.index
+        Xm = np.asarray(X, dtype=float).reshape(m, n)
+        V = self.velocity_book.complete(step).reshape(m, n)
+        tube = self.lead_samples.step(step)
+        start = time.perf_counter()
+        try:
+            tick: LeadTick = lead_tick(self.lead, i, self.plan.gains, self.safety, step, Xm, V,
+                                       tube, self.reference)
+            if tick.result is None or not np.all(np.isfinite(tick.command)):
+                raise FloatingPointError(f'the tracked tick answered {tick.command}')
+            result = tick.result
+        except Exception as error:      # noqa: B902 - whatever the solver does, fly on
+            p = Xm[i] + float(self.lead.tau[i]) * V[i]
+            own = p if self.reference is None else self.reference
+            command = float(self.lead.gain[i]) * (own - p)
+            result = FilterResult(u=np.zeros(n), active=True, failed=True)
+            self.stats.exceptions += 1
+            self.say_once(f'exception:{type(error).__name__}', 'error',
+                          f'step {step}: the tracked tick raised {type(error).__name__}: '
+                          f'{error}; the reference stops (counted as qp_failures; logged once)')
+            tick = LeadTick(u=result.u, command=command, reference=own, lq=np.zeros(n),
+                            result=result)
+        seconds = time.perf_counter() - start
+        if result.failed:
+            self.say_once('qp_failed', 'warning',
+                          f'step {step}: the safety QP gave no solution; the reference stops '
+                          '(counted as qp_failures on /diagnostics; logged once)')
+        self.stats.record(result, tick.lq, seconds, 0.0)
+        if result.active:
+            self.stats.note_active(step)
+        if self.reference is not None:      # |x_i − q_i| now (q: the last tick's reference)
+            self.tracking.note_error(float(np.linalg.norm(Xm[i] - self.reference)))
+        self.reference = tick.reference
+        return tick.lq, result, tick.command
 
     def note_stall(self, step: int, X: np.ndarray) -> None:
         """Feed this member's own position (at its pose's time) to its stall watch."""
@@ -1070,7 +1139,7 @@ class UavController(Node):
             since = units.t0 + (int(stamps[i]) - self.start_ns) / scale
         P[i] = P[i] + travel(self.effects, self.own_commands, since,
                              now + float(lead.latency[i]))
-        if self.needs_velocity:
+        if self.needs_velocity and not self.tracked:
             self.tracking.note(V[i])
         return P, ages, now
 

@@ -182,6 +182,10 @@ class KinematicSimulator(Node):
         self.pose_pubs = [self.create_publisher(PoseStamped, topics.pose_topic(name), topics.STATE)
                           for name in sc.names]
         self.team_pub = self.create_publisher(PoseArray, topics.TEAM_POSES, topics.STATE)
+        # a mujoco team's velocities: its controllers' lead points need them (§6)
+        self.velocity_pubs = ([self.create_publisher(TwistStamped, topics.velocity_topic(name),
+                                                     topics.STATE) for name in sc.names]
+                              if sc.flight.backend == 'mujoco' and sc.safety.enabled else [])
         self.encode_team = cdr.PoseArrayEncoder(topics.WORLD_FRAME, self.scenario.m)
         """/team/poses as CDR bytes: encode_team(stamp ns, metres (m, 3), xyzw (m, 4))."""
         self.markers_pub = self.create_publisher(MarkerArray, topics.MARKERS, topics.MARKERS_QOS)
@@ -524,6 +528,12 @@ class KinematicSimulator(Node):
             if pub.get_subscription_count():   # nobody listens in a /team/poses flight
                 pub.publish(cdr.encode(cdr.pose_stamped(stamp_ns, topics.WORLD_FRAME, row,
                                                         quat)))
+        if self.velocity_pubs:
+            speeds = np.zeros((self.scenario.m, 3))
+            speeds[:, :self.units.n] = self.model.velocities     # [m/s; world]
+            stamp = cdr.stamp(stamp_ns)
+            for pub, v in zip(self.velocity_pubs, speeds):
+                pub.publish(cdr.encode(cdr.twist_stamped(stamp, topics.WORLD_FRAME, v)))
         self.clock_pub.publish(cdr.clock_bytes(stamp_ns))
         self.published_at[self.step] = time.monotonic()
         if not realtime:
