@@ -17,6 +17,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+import json
 import time
 
 from flights import cli, start_cli, stop_process
@@ -420,7 +421,10 @@ def test_identify_mujoco_quadrotors(installed, tmp_path):
       delay) is within 10 % of that, and the fit explains the poses far better than x' = u.
     * The default quadrotor (velocity_gain 4, tilt-limited at the start): the block printed
       (what docs/safety.md §6 reports); the fit beats x' = u by a factor of 3 or more and
-      max_tracking_error covers the |x − p| seen.
+      max_tracking_error covers the |x − p| seen; and that block keeps the flight safe:
+      ``simulate`` with it (each member's max_tracking_error as its ρ) holds γ with no QP
+      failure, inside the tube, its tracking error within the bound (seen on the shipped
+      1000 steps: closest 0.212, γ 0.05; tracking 0.040 within 0.046).
     """
     from team_control.records.recorded_motion import read_motion
     from team_control.scenario import Quadrotor
@@ -455,3 +459,22 @@ def test_identify_mujoco_quadrotors(installed, tmp_path):
         seen = float(line.split('|x - p| seen ')[1].split()[0])
         assert rms * 3.0 <= kinematic_rms(motion.members[entry['name']])
         assert entry['vehicle']['max_tracking_error'] >= seen
+    # the block keeps that flight safe: its max_tracking_error as each member's ρ (the keys
+    # a block gives replace the derived values; mujoco flies in lockstep: no latencies)
+    from team_control.cli import main
+
+    path = default.parent / 'paper_fig1_copy.yaml'
+    data = yaml.safe_load(path.read_text())
+    for member, entry in zip(data['members'], block['members']):
+        member['vehicle'] = {'max_tracking_error': entry['vehicle']['max_tracking_error']}
+    identified = default.parent / 'identified.yaml'
+    identified.write_text(yaml.safe_dump(data, sort_keys=False))
+    out = default.parent / 'identified_run'
+    assert main(['simulate', str(identified), '-o', str(out), '--no-figures']) == 0
+    metrics = json.loads((out / 'metrics.json').read_text())
+    print('simulate with the identified blocks:', {key: metrics[key] for key in (
+        'min_pairwise_distance', 'qp_failures', 'max_containment', 'max_tracking_error',
+        'tracking_bound', 'terminal_error')})
+    assert metrics['min_pairwise_distance'] >= metrics['min_separation']
+    assert metrics['qp_failures'] == 0 and metrics['max_containment'] <= 1.0
+    assert metrics['max_tracking_error'] <= min(metrics['tracking_bound'])
