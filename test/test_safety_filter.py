@@ -42,6 +42,7 @@ from team_control.numerics.safety_filter import (CONTAINMENT_LEVEL, FilterSettin
                                                  whitening)
 from team_control.numerics.team_lq import laplacian
 from team_control.numerics.trajectory import Trajectory
+from team_control.numerics.tube import knot_rows
 from team_control.scenario_loader import scenario_from_dict
 import yaml
 
@@ -702,13 +703,24 @@ def test_random_flights_keep_eqs_12_to_14(n, m, crossing, shrink, turn, seed):
     assert np.all(np.linalg.norm(trajectory.u, axis=-1) <= scenario.max_speeds[None, :])
     # (14) at the grid times and step midpoints, on every member-step the filter did not
     # relax (the starts are inside by construction)
+    # (and at every tube knot inside a step: metrics measures there too, docs/safety.md §3)
     times, level = containment(trajectory, plan.tube)
     t = trajectory.t
-    assert np.allclose(times[1::2], 0.5 * (t[:-1] + t[1:])) and np.allclose(times[::2], t)
-    assert np.all(level[0] <= 1.0)
+    step, knots, _, _ = knot_rows(t, plan.tube)
+    # which samples are knots: containment sorts grid, midpoints, knots (stable) by time
+    order = np.argsort(np.concatenate([t, 0.5 * (t[:-1] + t[1:]), knots]), kind='stable')
+    on_grid = order < 2 * len(t) - 1
+    grid_times, grid_level = times[on_grid], level[on_grid]
+    assert np.allclose(grid_times[1::2], 0.5 * (t[:-1] + t[1:]))
+    assert np.allclose(grid_times[::2], t)
+    assert np.all(grid_level[0] <= 1.0)
     held = ~log.relaxed
-    assert np.all(level[1::2][held] <= 1.0), level[1::2][held].max()
-    assert np.all(level[2::2][held] <= 1.0), level[2::2][held].max()
+    assert np.all(grid_level[1::2][held] <= 1.0), grid_level[1::2][held].max()
+    assert np.all(grid_level[2::2][held] <= 1.0), grid_level[2::2][held].max()
+    if len(knots):      # a knot's step: held unless that member's step was relaxed
+        at_knot = level[~on_grid]
+        kept = held[step[np.argsort(knots, kind='stable')]]
+        assert np.all(at_knot[kept] <= 1.0 + 1e-9), at_knot[kept].max()
     counts = log.counts()
     assert counts.qp_failures == int(log.failed.sum())
     assert counts.qp_failures == 0
