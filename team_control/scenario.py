@@ -524,6 +524,18 @@ class Scenario:
         return all(vehicle.kinematic for vehicle in self.vehicles)
 
     @property
+    def lead_points(self) -> bool:
+        """
+        Return True when the filter flies lead points (docs/safety.md §6).
+
+        A vehicle that is not kinematic, or a mujoco team with the filter (its vehicle is
+        derived from ``flight.quadrotor``): the flight then carries each member's velocity
+        (/<member>/velocity) and metrics.json the tracking error against its bound.
+        """
+        return not self.kinematic_vehicles or (self.flight.backend == 'mujoco'
+                                                and self.safety.enabled)
+
+    @property
     def m(self) -> int:
         """Return the number of members."""
         return len(self.members)

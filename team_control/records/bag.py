@@ -513,7 +513,7 @@ def flight_metrics(flight: FlightBag, tube: Tube | None = None) -> dict[str, Any
                                 for topic, runs in flight.missing.items()}
     if flight.simulator:
         metrics['simulator'] = dict(flight.simulator)
-    if not scenario.kinematic_vehicles:
+    if scenario.lead_points:
         metrics.update(_tracking(flight))
     return metrics
 

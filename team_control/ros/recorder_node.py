@@ -151,7 +151,7 @@ def recorded_topics(scenario: Scenario, poses: str = 'members',
     if poses == 'members':
         qos = topics.pose_qos(pose_qos)
         out += [(topics.pose_topic(name), PoseStamped, qos) for name in scenario.names]
-    if not scenario.kinematic_vehicles:     # the drivers' velocities, as the controllers read
+    if scenario.lead_points:     # the velocities, as the controllers read them
         qos = topics.pose_qos(pose_qos)
         out += [(topics.velocity_topic(name), TwistStamped, qos) for name in scenario.names]
     out += [(topics.cmd_topic(name), TwistStamped, topics.STATE) for name in scenario.names]
