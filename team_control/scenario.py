@@ -532,8 +532,8 @@ class Scenario:
         derived from ``flight.quadrotor``): the flight then carries each member's velocity
         (/<member>/velocity) and metrics.json the tracking error against its bound.
         """
-        return not self.kinematic_vehicles or (self.flight.backend == 'mujoco'
-                                                and self.safety.enabled)
+        mujoco = self.flight.backend == 'mujoco' and self.safety.enabled
+        return mujoco or not self.kinematic_vehicles
 
     @property
     def m(self) -> int:
