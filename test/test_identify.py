@@ -308,7 +308,14 @@ def test_identify_a_realtime_flight_of_lagging_stand_ins(installed, stand_in_fli
         ages = (mine.pose_received - mine.pose_stamps) / 1e9
         assert vehicle['pose_latency'] == pytest.approx(ages.max(), abs=1e-4)
         tau = vehicle['velocity_time_constant']
-        assert tau * r <= vehicle['max_tracking_error'] <= tau * r + 0.05
+        # max_tracking_error = τ r + ε, ε the model's largest position residual (the YAML
+        # comment says it): under 5 cm when the flight's poses came on time (RMS under
+        # 1 cm); a starved machine publishes late and the residual grows with it
+        eps = float(text.split(f'- name: {name}')[1].split('+ eps ')[1].split()[0])
+        rms = float(text.split(f'- name: {name}')[1].split('residual RMS ')[1].split()[0])
+        assert tau * r <= vehicle['max_tracking_error']
+        assert vehicle['max_tracking_error'] == pytest.approx(tau * r + eps, abs=1e-3)  # 4 digits
+        assert eps <= 0.05 or rms > 0.01, (eps, rms)
     # paste-able: the members' blocks load as members[i].vehicle
     data = yaml.safe_load(path.read_text())
     for member, entry in zip(data['members'], block['members']):
