@@ -68,7 +68,7 @@ ARRIVAL_SLACK = 0.05
 POSE_PERIOD = 1.0 / POSE_RATE
 """Seconds between the stand-ins' rounds of poses (UavStandIn's default rate)."""
 
-MIN_COMMANDED = 0.8
+MIN_COMMANDED = 0.7
 """
 Share of the steps with a pose that each member's commands must cover.
 
@@ -77,7 +77,8 @@ in (or its tick finds the step due): on a starved machine the stand-ins publish 
 skip rounds, and then the controllers cannot command those steps either. So the steps
 that count are those in which the stand-ins published (idle: all 200; two test suites on
 two cores: 89 commanded of 200). Seen: every step with a pose commanded, idle and loaded;
-a controller that stops commanding, or stamps for the wrong steps, covers far fewer.
+0.75–0.80 of them with a load average of 10 on the two cores (helpers' benches beside the
+suite); a controller that stops commanding, or stamps for the wrong steps, covers far fewer.
 """
 
 
