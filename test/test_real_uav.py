@@ -264,7 +264,7 @@ def test_stand_in_team_flies_hovers_and_stops(tmp_path, safety):
     """
     Started by /team/start, the team flies the stand-ins as ``simulate`` flies the plan.
 
-    Every member is commanded on ≥ 90 % of the steps; the terminal positions are within
+    Every member is commanded on most steps with poses; the terminal positions are within
     TERMINAL_TOLERANCE of simulate's; the stand-ins' own paths (200 Hz) keep γ; after the
     horizon the controllers keep sending zero velocity (hover) and the stand-ins stay put;
     /team/stop makes every command zero from then on. The LQ alone (``safety: none``)
