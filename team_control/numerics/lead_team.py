@@ -139,10 +139,19 @@ class LeadTeam:
         h = self.hold if hold is None else float(hold)
         span = a + float(self.latency[i]) + h
         drift = float(self.push[i]) * (float(a[i]) + float(self.latency[i]) + h)
-        delta = np.array([drift + (float(self.speed[j]) + float(self.push[j])) * float(span[j])
-                          for j in range(len(self.tau))])
+        # element by element drift + (r_j + w_j)·span_j: the same IEEE operations as a loop
+        delta: np.ndarray = drift + (self.speed + self.push) * span
         if self.stray is not None and np.any(self.stray):
             delta = delta + self.stray       # (entry i is not a row of member i's)
+        return delta
+
+    def _declared_delta(self, i: int) -> np.ndarray:
+        """Return :meth:`delta` of member i with the declared ages and H = h (cached)."""
+        cache: dict[int, np.ndarray] = self.__dict__.setdefault('_cached_delta', {})
+        delta = cache.get(i)
+        if delta is None:
+            delta = cache[i] = self.delta(i)
+            delta.flags.writeable = False
         return delta
 
     def command(self, safety: SafetyFilter, P: np.ndarray, u_lq: np.ndarray,
@@ -159,9 +168,10 @@ class LeadTeam:
         """
         i = safety.index
         H = self.hold if hold is None else float(hold)
-        return safety.lead_command(P, u_lq, self.hold, tube, self.need[i],
-                                   self.delta(i, ages, hold), float(safety.r) * H,
-                                   float(self.push[i]))
+        delta = (self._declared_delta(i) if ages is None and hold is None
+                 else self.delta(i, ages, hold))
+        return safety.lead_command(P, u_lq, self.hold, tube, self.need[i], delta,
+                                   float(safety.r) * H, float(self.push[i]))
 
 
 @dataclass(frozen=True)

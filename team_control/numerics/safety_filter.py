@@ -159,7 +159,10 @@ _UPPER_EYE: dict[int, sparse.csc_matrix] = {}
 
 def _finite(u: np.ndarray) -> bool:
     """Return whether every entry of a solver's answer is a finite number."""
-    return bool(np.isfinite(u).all())
+    for a in u.tolist():
+        if not math.isfinite(a):
+            return False
+    return True
 
 
 def _lower(rows: int) -> np.ndarray:
@@ -173,6 +176,26 @@ def _lower(rows: int) -> np.ndarray:
     if lower is None:
         lower = _LOWER[rows] = np.full(rows, -1e30)   # daqp reads it only (checked)
     return lower
+
+
+def _write_cuts(A_buf: np.ndarray, b_buf: np.ndarray, rows: int,
+                cuts: list[tuple[np.ndarray, np.ndarray | float]]) -> int:
+    """
+    Write ``cuts`` into the buffers from row ``rows`` on; return the new row count.
+
+    A cut is a row aᵀu ≤ c (a (n,), c a number) or a block of them (a (q, n), c (q,)).
+    """
+    for a, c in cuts:
+        if a.ndim == 2:
+            end = rows + len(a)
+            A_buf[rows:end] = a
+            b_buf[rows:end] = c
+            rows = end
+        else:
+            A_buf[rows] = a
+            b_buf[rows] = c
+            rows += 1
+    return rows
 
 
 @dataclass(frozen=True)
@@ -436,6 +459,39 @@ def _square(u: list[float]) -> float:
     return sum(a * a for a in u)
 
 
+def _cone_above(rows: list[list[float]], rhs: list[float], cs: list[float], u: list[float],
+                speed: float) -> list[int] | None:
+    """
+    Return the rows j with A_j u + c_j |u| > rhs_j as numpy decides them (None: too close).
+
+    ``speed`` is |u| on floats; each row is decided with a guard of _GUARD times the sum
+    of its terms' sizes, far above the difference to numpy's ``A @ u + c * speed``; a row
+    within it is left to numpy (None).
+    """
+    out = []
+    if len(u) == 2:
+        u0, u1 = u
+        for j, (row, bj, cj) in enumerate(zip(rows, rhs, cs)):
+            t0, t1, tc = row[0] * u0, row[1] * u1, cj * speed
+            lhs = t0 + t1 + tc
+            guard = _GUARD * (abs(t0) + abs(t1) + abs(tc))
+            if lhs > bj + guard:
+                out.append(j)
+            elif not lhs <= bj - guard:
+                return None
+        return out
+    for j, (row, bj, cj) in enumerate(zip(rows, rhs, cs)):
+        terms = [a * b for a, b in zip(row, u)]
+        tc = cj * speed
+        lhs = sum(terms) + tc
+        guard = _GUARD * (sum([abs(t) for t in terms]) + abs(tc))
+        if lhs > bj + guard:
+            out.append(j)
+        elif not lhs <= bj - guard:
+            return None
+    return out
+
+
 class SafetyFilter:
     """
     Member ``index``'s filter (one per controller; ``simulate`` holds one per member).
@@ -473,6 +529,12 @@ class SafetyFilter:
         """The robust pair rows (A, b, c) of the step being solved with aged positions."""
         self._lead = False
         """Whether the step being solved has lead-point rows (§6)."""
+        self._robust_bound: np.ndarray | None = None
+        """b + TOLERANCE max(1, |b|) of the robust rows being solved (built on first use)."""
+        self._robust_lists: tuple[list, list, list, list] | None = None
+        """The robust rows being solved as lists: A, b + TOLERANCE max(1, |b|), c, b."""
+        self._checked: np.ndarray | None = None
+        """The answer of the step being solved that passed every set's check, if any."""
 
     # constraints ----------------------------------------------------------------------
 
@@ -678,6 +740,15 @@ class SafetyFilter:
         wz = W.T @ z_hat
         return s * wz, float(_SQRT_LEVEL - wz @ (x - q))
 
+    def _above_one(self, x: np.ndarray, u: np.ndarray, h: float, tube: TubeStep) -> bool:
+        """Return max_e |W_e (x + s_e u − q_e)|² > 1, as numpy decides it (knots included)."""
+        l0, g0, l1, g1 = _levels(x.tolist(), u.tolist(), h, tube)
+        if l0 > 1.0 + g0 or l1 > 1.0 + g1:
+            return True
+        if tube.knot_offsets is None and l0 <= 1.0 - g0 and l1 <= 1.0 - g1:
+            return False
+        return max(self._containment(x, u, h, tube)) > 1.0
+
     def _inside(self, x: np.ndarray, u: np.ndarray, h: float, tube: TubeStep,
                 xl: list[float], ul: list[float]) -> bool:
         """Return max_e |W_e (x + s_e u − q_e)|² ≤ CONTAINMENT_LEVEL, as numpy decides it."""
@@ -706,7 +777,12 @@ class SafetyFilter:
     def _planes(self, H: np.ndarray, f: np.ndarray, A: np.ndarray, b: np.ndarray,
                 x: np.ndarray, xl: list[float], h: float, tube: TubeStep | None, start: np.ndarray
                 ) -> tuple[np.ndarray | None, int, int]:
-        """:meth:`_cutting_planes` with ``x`` also as a list ``xl``."""
+        """
+        :meth:`_cutting_planes` with ``x`` also as a list ``xl``.
+
+        An answer that passed the final check of every set is kept in ``_checked`` (so
+        :meth:`_solve` need not check its containment again).
+        """
         n = len(xl)
         k = rows = len(b)
         A_all, b_all = A, b
@@ -717,6 +793,7 @@ class SafetyFilter:
         for _ in range(MAX_ROUNDS):
             cuts = self._violated(probe, x, xl, h, tube)
             if cuts is None and count:
+                self._checked = probe
                 return probe, 1, count
             if cuts:
                 if A_buf is None:
@@ -730,10 +807,7 @@ class SafetyFilter:
                     b_buf = np.empty(k + per_round * MAX_ROUNDS)
                     A_buf[:k] = A
                     b_buf[:k] = b
-                for a, c in cuts:
-                    A_buf[rows] = a
-                    b_buf[rows] = c
-                    rows += 1
+                rows = _write_cuts(A_buf, b_buf, rows, cuts)
                 A_all, b_all = A_buf[:rows], b_buf[:rows]
             if rows == 0:
                 A_all, b_all = _NO_ROWS[n] if n in _NO_ROWS else (np.zeros((1, n)), np.ones(1))
@@ -746,6 +820,7 @@ class SafetyFilter:
                 return None, 0, count   # an "optimal" answer that is not a number: a failure
             probe = u
         if self._violated(probe, x, xl, h, tube) is None:
+            self._checked = probe
             return probe, 1, count
         u, status = self._conic(H, f, A, b, x, h, tube)
         if u is None:
@@ -768,11 +843,21 @@ class SafetyFilter:
         if tube is not None:
             cuts += [self._containment_cut(x, u, h, tube, e)
                      for e, level in enumerate(self._containment(x, u, h, tube)) if level > 0.0]
-        rows = np.concatenate([A.reshape(-1, n)] + [a[None, :] for a, _ in cuts])
-        rhs = np.concatenate([b] + [np.array([c]) for _, c in cuts])
+        # room for the first cuts and every round's: the ball and one per containment
+        # sample (midpoint, end, knots) each, and one per robust row
+        per_round = 3 + (len(self._robust[1]) if self._robust is not None else 0)
+        if tube is not None and tube.knot_offsets is not None:
+            per_round += len(tube.knot_offsets)
+        k = len(b)
+        rows_buf = np.empty((k + per_round * (POLISH_ROUNDS + 1), n))
+        rhs_buf = np.empty(len(rows_buf))
+        rows_buf[:k] = A.reshape(-1, n)
+        rhs_buf[:k] = b
+        count = _write_cuts(rows_buf, rhs_buf, k, cuts)
         solves = 0
         best = None
         for _ in range(POLISH_ROUNDS):
+            rows, rhs = rows_buf[:count], rhs_buf[:count]
             v, _, flag, _ = daqp.solve(H, f, rows, rhs, _lower(len(rhs)), primal_tol=PRIMAL_TOL)
             solves += 1
             if flag not in _EXIT_OPTIMAL or not _finite(v):
@@ -781,9 +866,9 @@ class SafetyFilter:
             best = v
             more = self._violated(v, x, xl, h, tube)
             if more is None:
+                self._checked = v
                 return v, solves
-            rows = np.concatenate([rows] + [a[None, :] for a, _ in more])
-            rhs = np.concatenate([rhs] + [np.array([c]) for _, c in more])
+            count = _write_cuts(rows_buf, rhs_buf, count, more)
         # not settled to TOLERANCE (an ill-conditioned objective converges linearly): the
         # last iterate is still far closer than the conic answer; the final scaling makes
         # (12)-(13) exact and command() re-checks containment
@@ -846,9 +931,9 @@ class SafetyFilter:
         is within the guard of its bound); the cuts themselves are computed in numpy.
         """
         cuts = []
-        if self._robust is not None:
-            cuts += self._robust_cuts(u)
         ul = u.tolist()
+        if self._robust is not None:
+            cuts += self._robust_cuts(u, ul)
         u2 = _square(ul)
         if u2 > self._ball_above or (u2 >= self._ball_below
                                      and math.sqrt(float(u @ u)) > self._ball):
@@ -874,16 +959,51 @@ class SafetyFilter:
                         cuts.append(self._containment_cut(x, u, h, tube, e))
         return cuts or None
 
-    def _robust_cuts(self, u: np.ndarray) -> list[tuple[np.ndarray, float]]:
-        """Return the cuts (A_j + c_j u/|u|)ᵀv ≤ b_j of the robust rows ``u`` violates."""
+    def _lists(self) -> tuple[list, list, list, list]:
+        """Return the robust rows being solved as lists (A, the cut bound, c, b), cached."""
+        lists = self._robust_lists
+        if lists is None:
+            assert self._robust is not None   # called only while a step has robust rows
+            A, b, c = self._robust
+            bound = self._robust_bound
+            if bound is None:
+                bound = self._robust_bound = b + TOLERANCE * np.maximum(1.0, np.abs(b))
+            lists = self._robust_lists = (A.tolist(), bound.tolist(), c.tolist(), b.tolist())
+        return lists
+
+    def _robust_cuts(self, u: np.ndarray, ul: list[float] | None = None
+                     ) -> list[tuple[np.ndarray, np.ndarray | float]]:
+        """
+        Return the cuts (A_j + c_j u/|u|)ᵀv ≤ b_j of the robust rows ``u`` violates.
+
+        One block (rows (q, n), right-hand sides (q,)) in the rows' order, or none. Which
+        rows are violated is decided on floats (numpy's expression when a row is within
+        the guard); the cuts themselves are computed in numpy.
+        """
         assert self._robust is not None   # called only while a step has robust rows
         A, b, c = self._robust
-        speed = math.sqrt(float(u @ u))
-        if not len(b) or speed == 0.0:
+        if not len(b):
             return []
-        lhs = A @ u + c * speed
-        bad = lhs > b + TOLERANCE * np.maximum(1.0, np.abs(b))
-        return [(A[j] + c[j] * (u / speed), float(b[j])) for j in np.flatnonzero(bad)]
+        ul = u.tolist() if ul is None else ul
+        u2 = _square(ul)
+        bad: list[int] | np.ndarray | None = None
+        if u2 > 1e-200:     # far from underflow: numpy's |u| is not 0 either
+            rows, bound_l, cs, _ = self._lists()
+            bad = _cone_above(rows, bound_l, cs, ul, math.sqrt(u2))
+            if bad is not None and not bad:
+                return []
+        speed = math.sqrt(float(u @ u))
+        if bad is None:
+            if speed == 0.0:
+                return []
+            bound = self._robust_bound
+            if bound is None:
+                bound = self._robust_bound = b + TOLERANCE * np.maximum(1.0, np.abs(b))
+            bad = A @ u + c * speed > bound
+            if not _count(bad):
+                return []
+        # row by row A_j + c_j (u / |u|): the same elementwise operations on a block
+        return [(A[bad] + c[bad][:, None] * (u / speed), b[bad])]
 
     def _robust_scale(self, u: np.ndarray) -> np.ndarray | None:
         """Scale u into the robust rows (a star set around 0), or None if rounding defeats it."""
@@ -891,6 +1011,11 @@ class SafetyFilter:
         A, b, c = self._robust
         if not len(b):
             return u
+        rows, _, cs, rhs = self._lists()
+        ul = u.tolist()
+        u2 = _square(ul)
+        if u2 > 1e-200 and _cone_above(rows, rhs, cs, ul, math.sqrt(u2)) == [] and min(rhs) >= 0.0:
+            return u    # no row over: numpy's checks below would all pass u as it is
         speed = math.sqrt(float(u @ u))
         lhs = A @ u + c * speed
         if _count(b < 0.0):
@@ -912,22 +1037,28 @@ class SafetyFilter:
             return u if not _count(lhs > b + 1e-12 * terms) else None
         return u if not _count(lhs > b) else None
 
-    def _into_star(self, u: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray | None:
+    def _into_star(self, u: np.ndarray, A: np.ndarray, b: np.ndarray,
+                   lists: tuple[list[list[float]], list[float]] | None = None
+                   ) -> np.ndarray | None:
         """
         Scale u by the largest λ ∈ [0, 1] that keeps |λu| ≤ r and A λu ≤ b.
 
         Both sets contain 0 when b ≥ 0, so this only undoes solver tolerances. A row with
         b < 0 (a pair already closer than γ) does not contain 0: it must hold as solved
         (to 1e-9 relative), else None. Checks allow the rounding of A u, which is far
-        below the γ·1e-9 of SEPARATION_ROOM.
+        below the γ·1e-9 of SEPARATION_ROOM. ``lists``: A and b as lists, if at hand (an
+        answer that needs no scaling is then recognised on floats).
         """
         lam = 1.0
-        if _square(u.tolist()) >= self._star2:
+        ul = u.tolist()
+        if _square(ul) >= self._star2:
             speed = math.sqrt(float(u @ u))
             if speed > self._star:
                 lam = self._star / speed
         if not len(b):
-            return lam * u
+            return u if lam == 1.0 else lam * u   # 1.0 · u is u, bit for bit
+        if lam == 1.0 and lists is not None and self._rows_hold(lists[0], lists[1], ul):
+            return u    # no row above b as numpy decides it: u as it is
         lhs = A @ u
         above = lhs > b
         if _count(above):
@@ -1002,14 +1133,23 @@ class SafetyFilter:
         if A is None:
             assert pairs is not None   # A is None only on the float path
             A, b = self._arrays(*pairs, n)
-        return self._solve(X, u_lq, h, tube, A, b)
+        return self._solve(X, u_lq, h, tube, A, b, x, xl, ul, pairs)
 
     def _solve(self, X: np.ndarray, u_lq: np.ndarray, h: float, tube: TubeStep | None,
-               A: np.ndarray, b: np.ndarray) -> FilterResult:
-        """Solve the filter's QP of a step whose LQ command is not admissible."""
-        x = X[self.index]
-        ul, xl = u_lq.tolist(), x.tolist()
+               A: np.ndarray, b: np.ndarray, x: np.ndarray | None = None,
+               xl: list[float] | None = None, ul: list[float] | None = None,
+               lists: tuple[list[list[float]], list[float]] | None = None) -> FilterResult:
+        """
+        Solve the filter's QP of a step whose LQ command is not admissible.
+
+        ``x``, ``xl``, ``ul``: the member's position (array and list) and ``u_lq`` as a
+        list, if the caller has them already; ``lists`` the rows A, b as lists.
+        """
+        if x is None or xl is None or ul is None:
+            x = X[self.index]
+            ul, xl = u_lq.tolist(), x.tolist()
         n = len(ul)
+        self._checked = None
         if self._right_hand and n >= 2:
             # u_lq + RIGHT_HAND_GAIN · (quarter turn of u_lq), element by element as numpy
             turned = [ul[0] + RIGHT_HAND_GAIN * ul[1], ul[1] + RIGHT_HAND_GAIN * -ul[0]]
@@ -1031,11 +1171,12 @@ class SafetyFilter:
             u, flag, more = self._planes(H, f, A, b, x, xl, h, None, np.linalg.solve(H, -f))
             solves += more
         if u is not None:
-            u = self._into_star(u, A, b)
+            u = self._into_star(u, A, b, lists)
         if u is not None and self._robust is not None:
             u = self._robust_scale(u)
-        if (u is not None and tube is not None and not relaxed
-                and max(self._containment(x, u, h, tube)) > 1.0):
+        if (u is not None and tube is not None and not relaxed and u is not self._checked
+                and self._above_one(x, u, h, tube)):
+            # (an answer the cutting planes checked is within CONTAINMENT_LEVEL + guard < 1)
             relaxed = True      # solver tolerances ate the containment room: say so
         if u is None:
             return FilterResult(u=np.zeros(n), active=True, relaxed=relaxed, failed=True,
@@ -1063,6 +1204,12 @@ class SafetyFilter:
         :meth:`robust_rows` (only the rows that can bind for |u| ≤ r_i).
         """
         P = np.asarray(P, dtype=float)
+        h, own_reach, push = float(h), float(own_reach), float(push)
+        if self._m <= FLOAT_PAIRS_MAX and 2 <= P.shape[1] <= 3:
+            rows = self._lead_floats(P.tolist(), h, np.asarray(need, dtype=float).tolist(),
+                                     np.asarray(delta, dtype=float).tolist(), own_reach, push)
+            if rows is not None:
+                return rows
         others = self.others
         d = P[self.index] - P[others]
         dist = np.sqrt((d * d).sum(axis=1))
@@ -1075,6 +1222,60 @@ class SafetyFilter:
         c = 2.0 * h * delta
         near = (2.0 * h * self.r) * (dist + delta) > b
         return (-2.0 * h) * d[near], b[near], c[near]
+
+    def _lead_floats(self, Pl: list[list[float]], h: float, need: list[float],
+                     delta: list[float], own_reach: float, push: float
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """
+        :meth:`lead_rows` on Python floats (n = 2, 3); None if a number is not finite.
+
+        The same numbers bit for bit: every step is one IEEE operation on the same
+        operands as in numpy (|d|² summed left to right, as numpy sums 2–3 terms), and
+        max(·, 0) is numpy's maximum for every finite operand (a −0 can only become a
+        product's +0). A nan or inf goes to numpy (None).
+        """
+        i = self.index
+        pi = Pl[i]
+        n = len(pi)
+        half = self._half_rate
+        scale, rate_reach = -2.0 * h, 2.0 * h * self.r
+        two_h, push_scale = 2.0 * h, 2.0 * h * push
+        room_scale = 1.0 + LEAD_ROOM
+        rows: list[list[float]] = []
+        rhs: list[float] = []
+        cs: list[float] = []
+        check = 0.0
+        for j, pj in enumerate(Pl):
+            if j == i:
+                continue
+            if n == 3:
+                d0, d1, d2 = pi[0] - pj[0], pi[1] - pj[1], pi[2] - pj[2]
+                dist = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+            else:
+                d0, d1 = pi[0] - pj[0], pi[1] - pj[1]
+                dist = math.sqrt(d0 * d0 + d1 * d1)
+            dj = delta[j]
+            room = need[j] * room_scale
+            low = dist - dj - own_reach
+            if low < 0.0:
+                low = 0.0
+            b = low * low - room * room
+            if b < 0.0:
+                b = 0.0
+            b = half * b
+            if push:
+                b = b - push_scale * (dist + dj + own_reach)
+            check += b + dist + dj   # nan or inf anywhere shows here
+            if rate_reach * (dist + dj) > b:
+                rows.append([scale * d0, scale * d1, scale * d2] if n == 3
+                            else [scale * d0, scale * d1])
+                rhs.append(b)
+                cs.append(two_h * dj)
+        if not math.isfinite(check):
+            return None
+        if not rows:
+            return np.empty((0, n)), np.empty(0), np.empty(0)
+        return np.array(rows), np.array(rhs), np.array(cs)
 
     def lead_command(self, P: np.ndarray, u_lq: np.ndarray, h: float, tube: TubeStep | None,
                      need: np.ndarray, delta: np.ndarray, own_reach: float, push: float = 0.0
@@ -1106,16 +1307,42 @@ class SafetyFilter:
         """:meth:`command` with the robust pair rows ``rows`` = (A, b, c): A u + c|u| ≤ b."""
         A, b, c = rows
         x = X[self.index]
-        speed = math.sqrt(float(u_lq @ u_lq))
-        if (speed <= self.r and not (len(b) and _count(A @ u_lq + c * speed > b))
-                and (tube is None or max(self._containment(x, u_lq, h, tube))
-                     <= CONTAINMENT_LEVEL)):
+        ul, xl = u_lq.tolist(), x.tolist()
+        Al, bl, cl = A.tolist(), b.tolist(), c.tolist()
+        if (self._robust_hold(u_lq, ul, A, b, c, Al, bl, cl)
+                and (tube is None or self._inside(x, u_lq, h, tube, xl, ul))):
             return FilterResult(u=u_lq, active=False)
         self._robust = (A, b, c)
+        bound = self._robust_bound = b + TOLERANCE * np.maximum(1.0, np.abs(b))
+        self._robust_lists = (Al, bound.tolist(), cl, bl)
         try:
-            return self._solve(X, u_lq, h, tube, A, b)
+            return self._solve(X, u_lq, h, tube, A, b, x, xl, ul, (Al, bl))
         finally:
-            self._robust = None
+            self._robust = self._robust_bound = self._robust_lists = None
+
+    def _robust_hold(self, u: np.ndarray, ul: list[float], A: np.ndarray, b: np.ndarray,
+                     c: np.ndarray, Al: list[list[float]], bl: list[float], cl: list[float]
+                     ) -> bool:
+        """
+        Return |u| ≤ r and A u + c|u| ≤ b on every row, as numpy decides it.
+
+        That is, ``speed <= r and not any(A @ u + c * speed > b)`` with speed =
+        √(u·u) in numpy; decided on floats with guards, and by that expression itself
+        when a number is within its guard.
+        """
+        u2 = _square(ul)
+        if u2 <= self._r2 * (1.0 - 1e3 * _GUARD):
+            fast = True
+        elif u2 > self._r2 * (1.0 + 1e3 * _GUARD):
+            return False
+        else:
+            fast = False
+        if fast and u2 > 1e-200:
+            above = _cone_above(Al, bl, cl, ul, math.sqrt(u2)) if bl else []
+            if above is not None:
+                return not above
+        speed = math.sqrt(float(u @ u))
+        return speed <= self.r and not (len(b) and _count(A @ u + c * speed > b))
 
 
 @dataclass
