@@ -132,6 +132,8 @@ _count = np.count_nonzero
 FLOAT_PAIRS_MAX = 32
 """Teams up to this size build their pair rows on Python floats (bit for bit numpy's),
 larger ones in numpy (a Python loop over m − 1 pairs then costs more than numpy's calls)."""
+FLOAT_BLOCK = 256
+"""Steps whose tube floats :meth:`TubeSteps.step` converts at a time."""
 """Number of True entries: ``bool(_count(mask))`` is ``mask.any()`` at a third of its cost."""
 
 
@@ -301,16 +303,38 @@ class TubeSteps:
     def step(self, k: int) -> TubeStep:
         """Return where step ``k``'s containment is checked."""
         if not len(self.knot_step):
-            return TubeStep(self.centers[k], self.whiten[k])
+            return self._with_floats(k, TubeStep(self.centers[k], self.whiten[k]))
         first = self.__dict__.get('_first')
         if first is None:
             first = self.__dict__['_first'] = np.searchsorted(
                 self.knot_step, np.arange(self.steps + 1)).tolist()
         a, b = first[k], first[k + 1]
         if a == b:
-            return TubeStep(self.centers[k], self.whiten[k])
-        return TubeStep(self.centers[k], self.whiten[k], self.knot_offsets[a:b],
-                        self.knot_centers[a:b], self.knot_whiten[a:b])
+            return self._with_floats(k, TubeStep(self.centers[k], self.whiten[k]))
+        return self._with_floats(k, TubeStep(self.centers[k], self.whiten[k],
+                                             self.knot_offsets[a:b], self.knot_centers[a:b],
+                                             self.knot_whiten[a:b]))
+
+    def _with_floats(self, k: int, step: TubeStep) -> TubeStep:
+        """
+        Give step ``k``'s TubeStep its Python floats (:meth:`TubeStep._floats`), cached.
+
+        The same floats, from the same arrays, as the TubeStep computes itself, but
+        converted FLOAT_BLOCK steps at a time: a controller (or the offline loop's members)
+        builds a fresh TubeStep every step, and converting its 2–3 small arrays is most of
+        that.
+        """
+        blocks: dict[int, tuple[list, list]] = self.__dict__.setdefault('_float_blocks', {})
+        block = blocks.get(k // FLOAT_BLOCK)
+        if block is None:
+            lo = k - k % FLOAT_BLOCK
+            whiten, centers = self.whiten[lo:lo + FLOAT_BLOCK], self.centers[lo:lo + FLOAT_BLOCK]
+            block = blocks[k // FLOAT_BLOCK] = (
+                whiten.reshape(len(whiten), 2, -1).tolist(), centers.tolist())
+        W, q = block[0][k % FLOAT_BLOCK], block[1][k % FLOAT_BLOCK]
+        norms = [sum([w * w for w in We]) for We in W]
+        step.__dict__['_cached_floats'] = (*W[0], *q[0], *W[1], *q[1], *norms)
+        return step
 
     def scaled(self, main: np.ndarray, knots: np.ndarray) -> TubeSteps:
         """
@@ -384,6 +408,27 @@ class FilterResult:
     relaxed: bool = False
     failed: bool = False
     solves: int = 0
+
+
+_new = object.__new__
+
+
+def _result(u: np.ndarray, active: bool, relaxed: bool = False, failed: bool = False,
+            solves: int = 0) -> FilterResult:
+    """
+    Return ``FilterResult(u, active, relaxed, failed, solves)``, built directly.
+
+    The same frozen instance as the dataclass constructor makes (its fields in its
+    ``__dict__``), at a third of its cost: it is built once per member and step.
+    """
+    result = _new(FilterResult)
+    fields = result.__dict__
+    fields['u'] = u
+    fields['active'] = active
+    fields['relaxed'] = relaxed
+    fields['failed'] = failed
+    fields['solves'] = solves
+    return result
 
 
 def whitening(Q: np.ndarray) -> np.ndarray:
@@ -480,6 +525,17 @@ def _cone_above(rows: list[list[float]], rhs: list[float], cs: list[float], u: l
             elif not lhs <= bj - guard:
                 return None
         return out
+    if len(u) == 3:
+        u0, u1, u2 = u
+        for j, (row, bj, cj) in enumerate(zip(rows, rhs, cs)):
+            t0, t1, t2, tc = row[0] * u0, row[1] * u1, row[2] * u2, cj * speed
+            lhs = t0 + t1 + t2 + tc
+            guard = _GUARD * (abs(t0) + abs(t1) + abs(t2) + abs(tc))
+            if lhs > bj + guard:
+                out.append(j)
+            elif not lhs <= bj - guard:
+                return None
+        return out
     for j, (row, bj, cj) in enumerate(zip(rows, rhs, cs)):
         terms = [a * b for a, b in zip(row, u)]
         tc = cj * speed
@@ -535,6 +591,8 @@ class SafetyFilter:
         """The robust rows being solved as lists: A, b + TOLERANCE max(1, |b|), c, b."""
         self._checked: np.ndarray | None = None
         """The answer of the step being solved that passed every set's check, if any."""
+        self._cut2: dict[float, float] = {}
+        """The squared pruning distance of :meth:`_pairs_plain`, by step h."""
 
     # constraints ----------------------------------------------------------------------
 
@@ -618,9 +676,11 @@ class SafetyFilter:
         n = len(xi)
         reach = 2.0 * h * self.r
         scale = -2.0 * h
+        room2, gamma2, half = self._room2, self._gamma2, self._half_rate
+        if not margin and 2 <= n <= 3:
+            return self._pairs_plain(Xl, h, reach, scale)
         cutoff = self._cutoff(reach, margin)
         cut2 = cutoff * cutoff
-        room2, gamma2, half = self._room2, self._gamma2, self._half_rate
         sums = self._speed_sum_list
         rows, rhs = [], []
         for j, xj in enumerate(Xl):
@@ -653,6 +713,58 @@ class SafetyFilter:
                 rhs.append(b)
         return rows, rhs
 
+    def _pairs_plain(self, Xl: list[list[float]], h: float, reach: float, scale: float
+                     ) -> tuple[list[list[float]], list[float]] | None:
+        """
+        :meth:`_pairs_floats` without a margin, n = 2 or 3: the same operations, unrolled.
+
+        (The hot loop of every lockstep step: one pass over the other members.)
+        """
+        cut2 = self._cut2.get(h)
+        if cut2 is None:
+            cutoff = self._cutoff(reach, 0.0)
+            cut2 = self._cut2[h] = cutoff * cutoff
+        room2, gamma2, half = self._room2, self._gamma2, self._half_rate
+        i = self.index
+        xi = Xl[i]
+        others = Xl[:i] + Xl[i + 1:]
+        rows: list[list[float]] = []
+        rhs: list[float] = []
+        sqrt = math.sqrt
+        if len(xi) == 2:
+            x0, x1 = xi
+            for xj in others:
+                d0, d1 = x0 - xj[0], x1 - xj[1]
+                dist2 = d0 * d0 + d1 * d1
+                if not dist2 < cut2:
+                    if dist2 != dist2:
+                        return None
+                    continue
+                b = dist2 - room2
+                if b < 0.0:
+                    b = 0.0 if dist2 >= gamma2 else dist2 - gamma2
+                b = half * b
+                if reach * sqrt(dist2) > b:
+                    rows.append([scale * d0, scale * d1])
+                    rhs.append(b)
+            return rows, rhs
+        x0, x1, x2 = xi
+        for xj in others:
+            d0, d1, d2 = x0 - xj[0], x1 - xj[1], x2 - xj[2]
+            dist2 = d0 * d0 + d1 * d1 + d2 * d2
+            if not dist2 < cut2:
+                if dist2 != dist2:
+                    return None
+                continue
+            b = dist2 - room2
+            if b < 0.0:
+                b = 0.0 if dist2 >= gamma2 else dist2 - gamma2
+            b = half * b
+            if reach * sqrt(dist2) > b:
+                rows.append([scale * d0, scale * d1, scale * d2])
+                rhs.append(b)
+        return rows, rhs
+
     @staticmethod
     def _arrays(rows: list[list[float]], rhs: list[float], n: int
                 ) -> tuple[np.ndarray, np.ndarray]:
@@ -669,6 +781,28 @@ class SafetyFilter:
         Each row is decided on floats with a guard of _GUARD Σ_a |A_ja u_a|, far above
         the difference to numpy's sum; a row within it is left to numpy (None).
         """
+        if len(u) == 2:
+            u0, u1 = u
+            for (a0, a1), c in zip(rows, rhs):
+                t0, t1 = a0 * u0, a1 * u1
+                lhs = t0 + t1
+                guard = _GUARD * (abs(t0) + abs(t1))
+                if lhs > c + guard:
+                    return False
+                if not lhs <= c - guard:
+                    return None
+            return True
+        if len(u) == 3:
+            u0, u1, u2 = u
+            for (a0, a1, a2), c in zip(rows, rhs):
+                t0, t1, t2 = a0 * u0, a1 * u1, a2 * u2
+                lhs = t0 + t1 + t2
+                guard = _GUARD * (abs(t0) + abs(t1) + abs(t2))
+                if lhs > c + guard:
+                    return False
+                if not lhs <= c - guard:
+                    return None
+            return True
         for row, c in zip(rows, rhs):
             terms = [a * b for a, b in zip(row, u)]
             lhs = sum(terms)
@@ -999,11 +1133,12 @@ class SafetyFilter:
             bound = self._robust_bound
             if bound is None:
                 bound = self._robust_bound = b + TOLERANCE * np.maximum(1.0, np.abs(b))
-            bad = A @ u + c * speed > bound
-            if not _count(bad):
+            bad = np.flatnonzero(A @ u + c * speed > bound).tolist()
+            if not bad:
                 return []
-        # row by row A_j + c_j (u / |u|): the same elementwise operations on a block
-        return [(A[bad] + c[bad][:, None] * (u / speed), b[bad])]
+        _, _, cs, rhs = self._lists()
+        unit = u / speed
+        return [(A[j] + cs[j] * unit, rhs[j]) for j in bad]
 
     def _robust_scale(self, u: np.ndarray) -> np.ndarray | None:
         """Scale u into the robust rows (a star set around 0), or None if rounding defeats it."""
@@ -1129,7 +1264,7 @@ class SafetyFilter:
         admissible = (self._speed_ok(u_lq, ul) and hold
                       and (tube is None or self._inside(x, u_lq, h, tube, xl, ul)))
         if admissible:
-            return FilterResult(u=u_lq, active=False)
+            return _result(u_lq, False)
         if A is None:
             assert pairs is not None   # A is None only on the float path
             A, b = self._arrays(*pairs, n)
@@ -1179,9 +1314,8 @@ class SafetyFilter:
             # (an answer the cutting planes checked is within CONTAINMENT_LEVEL + guard < 1)
             relaxed = True      # solver tolerances ate the containment room: say so
         if u is None:
-            return FilterResult(u=np.zeros(n), active=True, relaxed=relaxed, failed=True,
-                                solves=solves)
-        return FilterResult(u=u, active=True, relaxed=relaxed, solves=solves)
+            return _result(np.zeros(n), True, relaxed, True, solves)
+        return _result(u, True, relaxed, False, solves)
 
     def lead_rows(self, P: np.ndarray, h: float, need: np.ndarray, delta: np.ndarray,
                   own_reach: float, push: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -1245,15 +1379,21 @@ class SafetyFilter:
         rhs: list[float] = []
         cs: list[float] = []
         check = 0.0
+        cut2 = self._lead_cutoff(rate_reach, max(delta), max(max(need), -min(need)) * room_scale,
+                                 own_reach, push) ** 2
+        p0, p1, p2 = pi[0], pi[1], pi[2] if n == 3 else 0.0
         for j, pj in enumerate(Pl):
             if j == i:
                 continue
             if n == 3:
-                d0, d1, d2 = pi[0] - pj[0], pi[1] - pj[1], pi[2] - pj[2]
-                dist = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+                d0, d1, d2 = p0 - pj[0], p1 - pj[1], p2 - pj[2]
+                dist2 = d0 * d0 + d1 * d1 + d2 * d2
             else:
-                d0, d1 = pi[0] - pj[0], pi[1] - pj[1]
-                dist = math.sqrt(d0 * d0 + d1 * d1)
+                d0, d1 = p0 - pj[0], p1 - pj[1]
+                dist2 = d0 * d0 + d1 * d1
+            if dist2 > cut2:
+                continue    # no row beyond the cutoff can be near (not nan: nan > x is False)
+            dist = math.sqrt(dist2)
             dj = delta[j]
             room = need[j] * room_scale
             low = dist - dj - own_reach
@@ -1276,6 +1416,26 @@ class SafetyFilter:
         if not rows:
             return np.empty((0, n)), np.empty(0), np.empty(0)
         return np.array(rows), np.array(rhs), np.array(cs)
+
+    def _lead_cutoff(self, reach: float, delta: float, room: float, own_reach: float,
+                     push: float) -> float:
+        """
+        Return the distance beyond which no lead-point row can be near (inf: do not prune).
+
+        ``delta`` and ``room`` bound every δ_ij and Γ_ij(1 + LEAD_ROOM) from above. With
+        y = |d̂| − δ − r_i H ≥ 0 the row's b is at least α/2 (y² − Γ²) and it is near iff
+        b < reach (|d̂| + δ) (reach = 2h r_i); that cannot hold once
+        α/2 y² − reach y − α/2 Γ² − reach (2δ + r_i H) ≥ 0, i.e. beyond the larger root
+        y*. Rows beyond (y* + δ + r_i H)(1 + 1e-6), far beyond rounding, are left out
+        before the exact test. A disturbance (push > 0), a nan or inf: no pruning.
+        """
+        half = self._half_rate
+        if not (push == 0.0 and half > 0.0 and reach >= 0.0 and delta >= 0.0
+                and math.isfinite(delta + room + own_reach + reach)):
+            return math.inf
+        c = half * room * room + reach * (2.0 * delta + own_reach)
+        y = (reach + math.sqrt(reach * reach + 4.0 * half * c)) / (2.0 * half)
+        return (y + delta + own_reach) * (1.0 + 1e-6)
 
     def lead_command(self, P: np.ndarray, u_lq: np.ndarray, h: float, tube: TubeStep | None,
                      need: np.ndarray, delta: np.ndarray, own_reach: float, push: float = 0.0
@@ -1311,7 +1471,7 @@ class SafetyFilter:
         Al, bl, cl = A.tolist(), b.tolist(), c.tolist()
         if (self._robust_hold(u_lq, ul, A, b, c, Al, bl, cl)
                 and (tube is None or self._inside(x, u_lq, h, tube, xl, ul))):
-            return FilterResult(u=u_lq, active=False)
+            return _result(u_lq, False)
         self._robust = (A, b, c)
         bound = self._robust_bound = b + TOLERANCE * np.maximum(1.0, np.abs(b))
         self._robust_lists = (Al, bound.tolist(), cl, bl)
