@@ -1164,6 +1164,10 @@ class SafetyFilter:
         over = lhs > b
         if _count(over):
             u = u * (float(np.min(b[over] / lhs[over])) * (1.0 - SPEED_ROOM))
+            ul = u.tolist()
+            u2 = _square(ul)
+            if u2 > 1e-200 and _cone_above(rows, rhs, cs, ul, math.sqrt(u2)) == []:
+                return u    # every scaled row at or below b, as numpy decides it
             lhs = A @ u + c * math.sqrt(float(u @ u))
         if self._lead and _count(lhs > b):
             # lead-point rows: a b ~1e-12 next to terms ~1e-5 leaves the scaled row a few

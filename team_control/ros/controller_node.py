@@ -97,6 +97,7 @@ together.
 from __future__ import annotations
 
 from collections import Counter, deque
+import math
 import time
 from typing import Callable
 
@@ -156,6 +157,16 @@ NOT_BAD = ('before_plan', 'before_tube', 'before_start', 'other_plan_start')
 """Dropped poses that are no fault of the sender: they came before the plan was complete."""
 
 
+def finite_command(u: np.ndarray, n: int) -> bool:
+    """Return whether ``u`` is a command of shape (n,) with every entry finite."""
+    if type(u) is np.ndarray and u.dtype == np.float64 and u.shape == (n,):
+        for value in u.tolist():     # (a third of np.all(np.isfinite(u))'s cost)
+            if not math.isfinite(value):
+                return False
+        return True
+    return np.shape(u) == (n,) and bool(np.all(np.isfinite(u)))
+
+
 class FilterStats:
     """What one member's filter did on the steps of one plan (the /diagnostics counters)."""
 
@@ -188,8 +199,9 @@ class FilterStats:
         self.active += bool(result.active)
         self.relaxed += bool(result.relaxed)
         self.failures += bool(result.failed)
-        self.max_deviation = max(self.max_deviation,
-                                 float(np.linalg.norm(result.u - u_lq)))
+        if result.active:   # an inactive result is u_lq itself: |u − u_lq| = 0 exactly
+            self.max_deviation = max(self.max_deviation,
+                                     float(np.linalg.norm(result.u - u_lq)))
         self.max_margin = max(self.max_margin, margin)
         self.solve_us.append(seconds * 1e6)
 
@@ -1198,7 +1210,8 @@ class UavController(Node):
         """
         n = self.units.n
         tube = self.samples.step(step)
-        return self.guarded(step, u_lq, float(np.max(margin)), lambda: self.safety.command(
+        most = margin if type(margin) is float else float(np.max(margin))
+        return self.guarded(step, u_lq, most, lambda: self.safety.command(
             X.reshape(-1, n), u_lq, float(self.h[step]), tube, margin))
 
     def guarded(self, step: int, u_lq: np.ndarray, margin: float,
@@ -1212,7 +1225,7 @@ class UavController(Node):
         start = time.perf_counter()
         try:
             result = solve()
-            if np.shape(result.u) != (n,) or not np.all(np.isfinite(result.u)):
+            if not finite_command(result.u, n):
                 raise FloatingPointError(f'the filter answered a non-finite command {result.u}')
         except Exception as error:      # noqa: B902 - whatever the solver does, fly on
             seconds = time.perf_counter() - start
