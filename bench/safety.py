@@ -3,8 +3,9 @@ Time the safety filter (team_control/numerics/safety_filter.py; see bench/README
 
     python bench/safety.py [--quick] [--repeat R] [--ms 3,16,100] [--max-speed V]
                            [--separation G] [--flight-repeat F] [--no-flight]
+                           [--no-vehicles] [--no-price] [--price-scenarios A,B]
 
-Three measurements, each a ratio against a baseline measured in the same run:
+Five measurements, each a ratio against a baseline measured in the same run:
 
 in process   every member's filter on every step of the offline closed loop
              (``simulate_plan``; the log's per-call wall time is one member's
@@ -16,8 +17,22 @@ in process   every member's filter on every step of the offline closed loop
              bench/_scenarios.py family (3-D, seeded, m = 3, 16, 100) with a safety block
              (γ = ``--separation``, max_speed = ``--max-speed``, rate 1, right_hand), and
              bench/flight.py's 2-D flight scenario at m = 16 with the same block as below.
-simulate     ``simulate_plan`` of each family case with the filter against the same plan
-             with ``safety.filter: none`` (ratio of the medians).
+vehicles     the vehicle-aware filter (docs/safety.md §6) on the m = 16 cases of the in-
+             process part: the same plans with a ``vehicle`` block, flown by ``simulate_plan``
+             as numerics/vehicle_loop.py's ``simulate_vehicles`` flies them — every member's
+             tick calls ``LeadTeam.command`` (numerics/lead_team.py), i.e.
+             ``SafetyFilter.lead_command``, and the loop's log holds each call's wall time —
+             against today's filter (``command``, the in-process row of the same scenario)
+             and the daqp floor of its own QPs. The block is VEHICLE (the flight scenario)
+             and FAMILY_VEHICLE (the 3-D family: VEHICLE's times / 5, so that ρ ≈ 1.5 γ as
+             in the flight scenario; VEHICLE's ρ = 0.15 would be as wide as the tube).
+simulate     ``simulate_plan`` of each case with the filter against the same plan with
+             ``safety.filter: none`` (ratio of the medians).
+price        the shipped scenarios (PRICE_SCENARIOS, config/) simulated as ``team-control
+             simulate`` does (``simulate_plan``, metrics as metrics.json's) without and with
+             the VEHICLE block: J (``closed_loop_cost``), mean and max terminal error, the
+             closest approach (on the true continuous paths with the block), QP failures,
+             relaxed steps, the filter's time per member-step.
 flights      lockstep m = 16 through ``team-control fly SCENARIO -o DIR --no-figures``
              (bench/flight.py's scenario, case runner and /proc sampling), once with
              ``safety.filter: barrier`` and once with ``none``, otherwise identical; the
@@ -27,7 +42,8 @@ flights      lockstep m = 16 through ``team-control fly SCENARIO -o DIR --no-fig
 
 Timed runs wait (bounded) for a quiet machine and report the cores other processes used
 meanwhile (bench/_machine.py; > 0.3: contended). Planning is not timed (it runs with
-one BLAS thread). Tables go to stdout (markdown), progress to stderr.
+one BLAS thread). Tables go to stdout (markdown), progress to stderr. The machine (CPU,
+libraries, daqp and clarabel, the probe of bench/_machine.py) heads the report.
 """
 
 from __future__ import annotations
@@ -64,12 +80,21 @@ FLIGHT_M = 16
 FLIGHT_MAX_SPEED = 1.6
 """P_i radius of the flight scenario, ≈ 1.4× its LQ's median speed (1.18; peak 5.7)."""
 GOAL_M = 16
-GOAL_P99_US = 100.0
+GOAL_P99_US = 50.0
+"""Issue 22: p99 ≤ 50 µs per member-step at m = 16 (issue 6 asked for 100 µs)."""
 GOAL_FLIGHT_RATIO = 0.9
 SIMULATE_M = 100
 CONTENDED = 0.3
 FLOOR_SAMPLES = 300
 PATHS = ('admissible', '1 QP', '2–5 QPs', 'conic')
+VEHICLE = {'velocity_time_constant': 0.25, 'command_latency': 0.03, 'pose_latency': 0.01}
+"""The vehicle block of the price table and of the flight scenario's vehicle row (SI)."""
+FAMILY_VEHICLE = {'velocity_time_constant': 0.05, 'command_latency': 0.006,
+                  'pose_latency': 0.002}
+"""The 3-D family's block: VEHICLE's times / 5 (ρ = 0.03 ≈ 1.5 γ; VEHICLE's 0.15 would
+fill the tube's thinnest semi-axis)."""
+PRICE_SCENARIOS = ('paper_fig1', 'paper_fig2', 'paper_fig3', 'swarm3d', 'crowded_swap')
+CONFIG = Path(__file__).resolve().parent.parent / 'config'
 
 
 # ---------------------------------------------------------------------------- scenarios
@@ -123,6 +148,15 @@ def without_filter(plan):
         sc, safety=dataclasses.replace(sc.safety, filter='none')))
 
 
+def with_vehicle(scenario, block: dict):
+    """Return ``scenario`` with a top-level ``vehicle`` block (every member's vehicle)."""
+    from team_control.scenario import Vehicle
+
+    vehicle = Vehicle(**block)
+    return dataclasses.replace(scenario, vehicle=vehicle, members=tuple(
+        dataclasses.replace(member, vehicle=vehicle) for member in scenario.members))
+
+
 def make_plan_quietly(scenario):
     """Plan ``scenario`` with one BLAS thread (not timed; robust on a shared machine)."""
     from threadpoolctl import threadpool_limits
@@ -169,12 +203,18 @@ def classify(plan) -> tuple[np.ndarray, list[tuple]]:
     Returns the index into PATHS of every member-step (steps, m) — simulate is
     deterministic, so it is the path of the same member-step in the timed runs — and
     the first daqp problem (H, f, A, b) of a sample of the member-steps that solve one.
+    A plan with vehicles is flown by ``simulate_vehicles`` (its calls of
+    ``SafetyFilter.lead_command``, in the loop's tick order, are laid out by step and
+    member as its log is).
     """
     from team_control.numerics import safety_filter as sf
     from team_control.numerics.closed_loop import simulate_team
+    from team_control.numerics.vehicle_loop import simulate_vehicles
 
     sc, steps = plan.scenario, plan.gains.steps
+    vehicles = not sc.kinematic_vehicles
     path = np.zeros(steps * sc.m, dtype=np.int8)
+    where: list[int] = []
     problems: list[tuple] = []
     state = {'call': 0, 'conic': 0, 'want': False}
     every = max(1, steps * sc.m // (4 * FLOOR_SAMPLES))
@@ -205,14 +245,35 @@ def classify(plan) -> tuple[np.ndarray, list[tuple]]:
             return result
         return call
 
-    safety = sf.TeamSafety.of_plan(plan)
-    for member in safety.filters:
-        member.command = recording(member.command)
+    real_lead = sf.SafetyFilter.lead_command
     sf.daqp, sf.SafetyFilter._conic = Recorder, counting_conic
     try:
-        simulate_team(plan.gains, sc.starts, sc.names, safety)
+        if vehicles:
+            lead = recording(real_lead)
+
+            def lead_command(self, *args, **kw):
+                where.append(self.index)
+                return lead(self, *args, **kw)
+
+            sf.SafetyFilter.lead_command = lead_command
+            run = simulate_vehicles(plan)
+        else:
+            safety = sf.TeamSafety.of_plan(plan)
+            for member in safety.filters:
+                member.command = recording(member.command)
+            simulate_team(plan.gains, sc.starts, sc.names, safety)
     finally:
         sf.daqp, sf.SafetyFilter._conic = real_daqp, real_conic
+        sf.SafetyFilter.lead_command = real_lead
+    if vehicles:
+        # the ticks come in time order, each member's k-th tick is its step k
+        out = np.zeros((steps, sc.m), dtype=np.int8)
+        seen = np.zeros(sc.m, dtype=int)
+        for call, i in enumerate(where):
+            out[seen[i], i] = path[call]
+            seen[i] += 1
+        assert run.filter_log is not None and np.all(seen == steps)
+        return out, problems
     return path.reshape(steps, sc.m), problems
 
 
@@ -236,6 +297,8 @@ class InProcess:
     label: str
     m: int
     n: int
+    method: str = 'command'
+    """The filter timed: ``command`` (today's) or ``lead_command`` (the vehicle-aware one)."""
     member_steps: int = 0
     active: float = math.nan
     shares: tuple = ()
@@ -259,7 +322,8 @@ def run_in_process(label: str, plan, repeat: int, quiet: Quiet) -> InProcess:
     from team_control.numerics.closed_loop import simulate_plan
 
     sc = plan.scenario
-    res = InProcess(label, sc.m, sc.dimension)
+    res = InProcess(label, sc.m, sc.dimension,
+                    'command' if sc.kinematic_vehicles else 'lead_command')
     plain = without_filter(plan)
     print(f'bench: {label}: classifying paths, capturing daqp problems', file=sys.stderr,
           flush=True)
@@ -309,6 +373,98 @@ def run_in_process(label: str, plan, repeat: int, quiet: Quiet) -> InProcess:
     return res
 
 
+# ---------------------------------------------------------------------------- price
+
+@dataclasses.dataclass
+class Price:
+    """One shipped scenario simulated as ``team-control simulate`` does, one vehicle block."""
+
+    scenario: str
+    vehicle: str
+    m: int = 0
+    n: int = 0
+    gamma: float = math.nan
+    cost: float = math.nan
+    predicted: float = math.nan
+    terminal_mean: float = math.nan
+    terminal_max: float = math.nan
+    closest: float = math.nan
+    qp_failures: int = 0
+    relaxed: int = 0
+    max_containment: float = math.nan
+    median_us: float = math.nan
+    p99_us: float = math.nan
+    simulate_s: float = math.nan
+    others: float = math.nan
+
+
+def shipped_scenario(name: str, block: dict | None):
+    """Return config/NAME.yaml as the loader reads it, with ``vehicle: block`` added."""
+    import yaml
+
+    from team_control.scenario_loader import scenario_from_dict
+
+    path = CONFIG / f'{name}.yaml'
+    data = yaml.safe_load(path.read_text())
+    if block is not None:
+        data['vehicle'] = dict(block)
+    return scenario_from_dict(data, source=path)
+
+
+def run_price(name: str, block: dict | None, quiet: Quiet) -> Price:
+    """Simulate config/NAME.yaml (with ``block``) and take metrics.json's figures."""
+    from team_control.numerics.closed_loop import simulate_plan
+    from team_control.numerics.metrics import run_metrics
+    from team_control.numerics.vehicle_loop import vehicle_metrics
+
+    plan = make_plan_quietly(shipped_scenario(name, block))
+    sc = plan.scenario
+    out = Price(name, 'kinematic' if block is None else 'vehicle', sc.m, sc.dimension,
+                float(sc.min_separation), predicted=float(plan.predicted_cost))
+    quiet.wait()
+    run, out.simulate_s, out.others = timed(lambda: simulate_plan(plan))
+    log = run.filter_log
+    metrics = run_metrics(run.trajectory, plan.tube, sc, plan.predicted_cost, plan.method,
+                          plan.plan_id, log.counts() if log is not None else None,
+                          cost_inexact=None if run.vehicles is None else 'vehicles',
+                          path=run.vehicles.positions_at if run.vehicles is not None else None)
+    if run.vehicles is not None:
+        metrics.update(vehicle_metrics(run.vehicles, float(sc.min_separation)))
+    terminal = np.asarray(metrics['terminal_error'], dtype=float)
+    out.cost = float(metrics['closed_loop_cost'])
+    out.terminal_mean, out.terminal_max = float(terminal.mean()), float(terminal.max())
+    out.closest = float(metrics['min_pairwise_distance'])
+    out.qp_failures = int(metrics['qp_failures'])
+    out.relaxed = int(metrics['containment_relaxed_steps'])
+    out.max_containment = float(metrics['max_containment'])
+    if log is not None:
+        us = log.solve_s * 1e6
+        out.median_us, out.p99_us = float(np.median(us)), float(np.percentile(us, 99))
+    print(f'bench: price {name} ({out.vehicle}): simulate {out.simulate_s:.1f} s, J '
+          f'{out.cost:.6g}, terminal error {out.terminal_mean:.3f}, closest {out.closest:.4f} '
+          f'(others {out.others:.2f})', file=sys.stderr, flush=True)
+    return out
+
+
+def price_table(prices: list[Price]) -> list[str]:
+    """Return the table of what a vehicle block costs on each shipped scenario."""
+    by = {(p.scenario, p.vehicle): p for p in prices}
+    lines = ['| scenario | m | n | vehicle | J | J / J kinematic | J / V | terminal error mean / '
+             'max | closest approach (γ) | QP failures | relaxed steps | max containment | '
+             'filter median / p99 [µs] | simulate [s] |',
+             '|---|---:|---:|---|---:|---:|---:|---|---|---:|---:|---:|---:|---:|']
+    for p in prices:
+        base = by.get((p.scenario, 'kinematic'))
+        ratio = p.cost / base.cost if base is not None and base.cost else math.nan
+        lines.append(f'| {p.scenario} | {p.m} | {p.n} | {p.vehicle} | {p.cost:.6g} | '
+                     f'{_f(ratio, "{:.3f}")} | {_f(p.cost / p.predicted, "{:.3f}")} | '
+                     f'{p.terminal_mean:.3f} / {p.terminal_max:.3f} | '
+                     f'{p.closest:.4f} ({p.gamma:g}) | {p.qp_failures} | {p.relaxed} | '
+                     f'{p.max_containment:.3f} | {_f(p.median_us)} / {_f(p.p99_us)} | '
+                     f'{p.simulate_s:.1f} |')
+    return lines
+
+
 # ---------------------------------------------------------------------------- flights
 
 def run_flights(repeat: int, steps: int, quiet_wait: float) -> list:
@@ -348,25 +504,42 @@ def _f(value: float, fmt: str = '{:.1f}') -> str:
 
 def in_process_tables(results: list[InProcess]) -> list[str]:
     """Return the in-process and simulate tables."""
-    lines = ['| scenario | m | n | member-steps | active | filter median [µs] | p99 [µs] | '
-             'mean [µs] | max [µs] | daqp floor [µs] (rows) | median / floor | p99 / floor | '
-             'others (cores) |',
-             '|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|']
+    lines = ['| scenario | m | n | filter | member-steps | active | filter median [µs] | '
+             'p99 [µs] | mean [µs] | max [µs] | daqp floor [µs] (rows) | median / floor | '
+             'p99 / floor | others (cores) |',
+             '|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|']
     for r in results:
-        lines.append(f'| {r.label} | {r.m} | {r.n} | {r.member_steps} | {r.active:.1%} | '
-                     f'{_f(r.median_us)} | {_f(r.p99_us)} | {_f(r.mean_us)} | '
+        lines.append(f'| {r.label} | {r.m} | {r.n} | {r.method} | {r.member_steps} | '
+                     f'{r.active:.1%} | {_f(r.median_us)} | {_f(r.p99_us)} | {_f(r.mean_us)} | '
                      f'{_f(r.max_us, "{:.0f}")} | '
                      f'{_f(r.floor_us)} ({_f(r.floor_rows, "{:.0f}")}) | '
                      f'{_f(r.median_us / r.floor_us, "{:.2f}")} | '
                      f'{_f(r.p99_us / r.floor_us, "{:.2f}")} | {r.others:.2f} |')
     lines += ['', 'Paths (share of member-steps, median time of one call [µs]); relaxed = '
               'containment given up, failed = fallback u = 0:', '',
-              '| scenario | m | ' + ' | '.join(PATHS) + ' | relaxed | failed |',
-              '|---|---:|' + '---:|' * (len(PATHS) + 2)]
+              '| scenario | m | filter | ' + ' | '.join(PATHS) + ' | relaxed | failed |',
+              '|---|---:|---|' + '---:|' * (len(PATHS) + 2)]
     for r in results:
         cells = [f'{share:.1%}: {_f(us)}' for share, us in zip(r.shares, r.path_us)]
-        lines.append(f'| {r.label} | {r.m} | ' + ' | '.join(cells)
+        lines.append(f'| {r.label} | {r.m} | {r.method} | ' + ' | '.join(cells)
                      + f' | {r.relaxed} | {r.failed} |')
+    pairs = [(r, today(results, r)) for r in results if r.method == 'lead_command']
+    if pairs:
+        lines += ['', "The vehicle-aware filter against today's (same scenario and plan, this "
+                  'run; µs per member-step):', '',
+                  '| scenario | m | n | vehicle block | today: median / p99 | vehicle-aware: '
+                  "median / p99 | median / today's | p99 / today's | p99 / its daqp floor |",
+                  '|---|---:|---:|---|---:|---:|---:|---:|---:|']
+        for r, base in pairs:
+            block = FAMILY_VEHICLE if r.n == 3 else VEHICLE
+            lines.append(
+                f'| {r.label} | {r.m} | {r.n} | τ {block["velocity_time_constant"]:g} s, '
+                f'ℓ {block["command_latency"]:g} s, a {block["pose_latency"]:g} s | '
+                + (f'{_f(base.median_us)} / {_f(base.p99_us)} | ' if base else '– | ')
+                + f'{_f(r.median_us)} / {_f(r.p99_us)} | '
+                + (f'{_f(r.median_us / base.median_us, "{:.2f}")} | '
+                   f'{_f(r.p99_us / base.p99_us, "{:.2f}")} | ' if base else '– | – | ')
+                + f'{_f(r.p99_us / r.floor_us, "{:.1f}")} |')
     lines += ['', '| scenario | m | simulate without filter [s] | with filter [s] | '
               'with / without |', '|---|---:|---:|---:|---:|']
     for r in results:
@@ -374,6 +547,13 @@ def in_process_tables(results: list[InProcess]) -> list[str]:
                      f'{r.simulate_filter_s:.3f} | '
                      f'{r.simulate_filter_s / r.simulate_plain_s:.1f}× |')
     return lines
+
+
+def today(results: list[InProcess], r: InProcess) -> InProcess | None:
+    """Return today's filter's row of the scenario of a vehicle-aware row, if measured."""
+    return next((b for b in results if b.method == 'command' and b.m == r.m and b.n == r.n
+                 and b.label.split(' (')[0] == r.label.split(' (')[0].removesuffix(', vehicles')),
+                None)
 
 
 def flight_tables(cases: list) -> list[str]:
@@ -418,8 +598,9 @@ def goal_lines(results: list[InProcess], cases: list | None) -> list[str]:
     for r in results:
         if r.m == GOAL_M:
             verdict = 'MET' if r.p99_us <= GOAL_P99_US else 'NOT MET'
-            lines.append(f'- in process, {r.label}: filter p99 {r.p99_us:.1f} µs per member per '
-                         f'step (median {r.median_us:.1f} µs; conic fallback on '
+            lines.append(f'- in process, {r.label} ({r.method}): filter p99 {r.p99_us:.1f} µs '
+                         f'per member per step (median {r.median_us:.1f} µs; daqp floor '
+                         f'{r.floor_us:.1f} µs; 2–5 QPs on {r.shares[2]:.1%}, conic fallback on '
                          f'{r.shares[3]:.1%} of member-steps), goal ≤ {GOAL_P99_US:g} µs: '
                          f'{verdict}')
     for r in results:
@@ -476,6 +657,22 @@ def goal_lines(results: list[InProcess], cases: list | None) -> list[str]:
     return lines
 
 
+def solver_lines() -> list[str]:
+    """Return the solvers' versions and the probe of bench/_machine.py (the report's head)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    from _machine import describe, probe_ms
+
+    versions = []
+    for package in ('daqp', 'clarabel'):
+        try:
+            versions.append(f'{package} {version(package)}')
+        except PackageNotFoundError:
+            versions.append(f'{package} (not installed)')
+    return [f'- {describe()}', f'- {", ".join(versions)}; probe (bench/_machine.py) '
+            f'{probe_ms():.1f} ms']
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the in-process cases and the flights, print the tables."""
     parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
@@ -492,6 +689,13 @@ def main(argv: list[str] | None = None) -> int:
                         help='flight pairs (default 3; 1 with --quick)')
     parser.add_argument('--flight-steps', type=int, default=STEPS)
     parser.add_argument('--no-flight', action='store_true', help='skip the flights')
+    parser.add_argument('--no-vehicles', action='store_true',
+                        help='skip the vehicle-aware filter in process')
+    parser.add_argument('--no-price', action='store_true',
+                        help='skip the price of a vehicle block on the shipped scenarios')
+    parser.add_argument('--price-scenarios', default=','.join(PRICE_SCENARIOS),
+                        help='config/ scenarios of the price table (default: '
+                             f'{",".join(PRICE_SCENARIOS)})')
     parser.add_argument('--quiet-wait', type=float, default=30.0,
                         help='wait at most this many s for a quiet machine before each '
                              'timed run (default 30)')
@@ -509,21 +713,44 @@ def main(argv: list[str] | None = None) -> int:
     started = time.perf_counter()
     print('## bench/safety.py\n')
     print('\n'.join(machine_lines(dict(os.environ))))
+    print('\n'.join(solver_lines()))
     print(f'- family: bench/_scenarios.py, {STEPS} steps, γ = {args.separation:g}, max_speed '
           f'{args.max_speed:g}, rate 1, right_hand; flight scenario: bench/flight.py m = '
-          f'{FLIGHT_M}, max_speed {FLIGHT_MAX_SPEED:g}; in-process repeats {repeat}\n')
+          f'{FLIGHT_M}, max_speed {FLIGHT_MAX_SPEED:g}; in-process repeats {repeat}; vehicle '
+          f'blocks: {VEHICLE} (flight scenario, price table), {FAMILY_VEHICLE} (family)\n')
     results = []
     for m in ms:
         print(f'bench: planning the family at m = {m}', file=sys.stderr, flush=True)
-        plan = make_plan_quietly(family_scenario(m, STEPS, args.separation, args.max_speed))
+        scenario = family_scenario(m, STEPS, args.separation, args.max_speed)
+        plan = make_plan_quietly(scenario)
         results.append(run_in_process(f'family m = {m}', plan, repeat, quiet))
         del plan
         gc.collect()
-    plan = make_plan_quietly(scenario_from_dict(flight_scenario(FLIGHT_M, args.flight_steps,
-                                                                'barrier')))
+        if m == GOAL_M and not args.no_vehicles:
+            plan = make_plan_quietly(with_vehicle(scenario, FAMILY_VEHICLE))
+            results.append(run_in_process(f'family m = {m}, vehicles', plan, repeat, quiet))
+            del plan
+            gc.collect()
+    scenario = scenario_from_dict(flight_scenario(FLIGHT_M, args.flight_steps, 'barrier'))
+    plan = make_plan_quietly(scenario)
     results.append(run_in_process(f'flight m = {FLIGHT_M} (2-D)', plan, repeat, quiet))
     del plan
+    if not args.no_vehicles:
+        plan = make_plan_quietly(with_vehicle(scenario, VEHICLE))
+        results.append(run_in_process(f'flight m = {FLIGHT_M}, vehicles (2-D)', plan, repeat,
+                                      quiet))
+        del plan
+    gc.collect()
     print('\n'.join(in_process_tables(results)))
+    if not args.no_price:
+        prices = []
+        for name in (n for n in args.price_scenarios.split(',') if n):
+            for block in (None, VEHICLE):
+                prices.append(run_price(name, block, quiet))
+        print(f'\nThe price of a vehicle block ({VEHICLE}) on the shipped scenarios '
+              "(`simulate`, metrics.json's figures; with the block the closest approach is on "
+              'the true continuous paths and J that of the commands on the plan grid):\n')
+        print('\n'.join(price_table(prices)))
     cases = None
     if not args.no_flight:
         cases = run_flights(flight_repeat, args.flight_steps, args.quiet_wait)

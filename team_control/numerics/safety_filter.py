@@ -181,22 +181,12 @@ def _lower(rows: int) -> np.ndarray:
 
 
 def _write_cuts(A_buf: np.ndarray, b_buf: np.ndarray, rows: int,
-                cuts: list[tuple[np.ndarray, np.ndarray | float]]) -> int:
-    """
-    Write ``cuts`` into the buffers from row ``rows`` on; return the new row count.
-
-    A cut is a row aᵀu ≤ c (a (n,), c a number) or a block of them (a (q, n), c (q,)).
-    """
+                cuts: list[tuple[np.ndarray, float]]) -> int:
+    """Write the cuts aᵀu ≤ c into the buffers from row ``rows`` on; return the row count."""
     for a, c in cuts:
-        if a.ndim == 2:
-            end = rows + len(a)
-            A_buf[rows:end] = a
-            b_buf[rows:end] = c
-            rows = end
-        else:
-            A_buf[rows] = a
-            b_buf[rows] = c
-            rows += 1
+        A_buf[rows] = a
+        b_buf[rows] = c
+        rows += 1
     return rows
 
 
@@ -324,7 +314,8 @@ class TubeSteps:
         builds a fresh TubeStep every step, and converting its 2–3 small arrays is most of
         that.
         """
-        blocks: dict[int, tuple[list, list]] = self.__dict__.setdefault('_float_blocks', {})
+        blocks: dict[int, tuple[list[list[list[float]]], list[list[list[float]]]]] = (
+            self.__dict__.setdefault('_float_blocks', {}))
         block = blocks.get(k // FLOAT_BLOCK)
         if block is None:
             lo = k - k % FLOAT_BLOCK
@@ -548,6 +539,10 @@ def _cone_above(rows: list[list[float]], rhs: list[float], cs: list[float], u: l
     return out
 
 
+_Lists = tuple[list[list[float]], list[float], list[float], list[float]]
+"""Robust rows as lists: A, the cut bound b + TOLERANCE max(1, |b|), c, b."""
+
+
 class SafetyFilter:
     """
     Member ``index``'s filter (one per controller; ``simulate`` holds one per member).
@@ -587,7 +582,7 @@ class SafetyFilter:
         """Whether the step being solved has lead-point rows (§6)."""
         self._robust_bound: np.ndarray | None = None
         """b + TOLERANCE max(1, |b|) of the robust rows being solved (built on first use)."""
-        self._robust_lists: tuple[list, list, list, list] | None = None
+        self._robust_lists: _Lists | None = None
         """The robust rows being solved as lists: A, b + TOLERANCE max(1, |b|), c, b."""
         self._checked: np.ndarray | None = None
         """The answer of the step being solved that passed every set's check, if any."""
@@ -1093,7 +1088,7 @@ class SafetyFilter:
                         cuts.append(self._containment_cut(x, u, h, tube, e))
         return cuts or None
 
-    def _lists(self) -> tuple[list, list, list, list]:
+    def _lists(self) -> _Lists:
         """Return the robust rows being solved as lists (A, the cut bound, c, b), cached."""
         lists = self._robust_lists
         if lists is None:
@@ -1106,13 +1101,13 @@ class SafetyFilter:
         return lists
 
     def _robust_cuts(self, u: np.ndarray, ul: list[float] | None = None
-                     ) -> list[tuple[np.ndarray, np.ndarray | float]]:
+                     ) -> list[tuple[np.ndarray, float]]:
         """
         Return the cuts (A_j + c_j u/|u|)ᵀv ≤ b_j of the robust rows ``u`` violates.
 
-        One block (rows (q, n), right-hand sides (q,)) in the rows' order, or none. Which
-        rows are violated is decided on floats (numpy's expression when a row is within
-        the guard); the cuts themselves are computed in numpy.
+        In the rows' order. Which rows are violated is decided on floats (numpy's
+        expression when a row is within the guard); the cuts themselves are computed in
+        numpy, row by row as before.
         """
         assert self._robust is not None   # called only while a step has robust rows
         A, b, c = self._robust
@@ -1120,7 +1115,7 @@ class SafetyFilter:
             return []
         ul = u.tolist() if ul is None else ul
         u2 = _square(ul)
-        bad: list[int] | np.ndarray | None = None
+        bad: list[int] | None = None
         if u2 > 1e-200:     # far from underflow: numpy's |u| is not 0 either
             rows, bound_l, cs, _ = self._lists()
             bad = _cone_above(rows, bound_l, cs, ul, math.sqrt(u2))
