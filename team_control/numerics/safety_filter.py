@@ -72,7 +72,14 @@ does a QP answer still violate, must it be scaled) are decided on Python floats 
 guard far above their rounding, and a question within the guard of its threshold by the
 numpy expression itself, so every decision is the one numpy would take. Far pairs are
 dropped by a distance bound before the exact row test; daqp gets its lower bounds
-(−1e30, its own default) from a cache, which halves its per-call overhead.
+(−1e30, its own default) from a cache, which halves its per-call overhead. The same
+holds for the vehicle-aware filter: its lead-point rows are built on floats (with their
+own distance bound, :meth:`SafetyFilter._lead_cutoff`), the robust rows' yes/no
+questions (admissible, violated, must be scaled) are decided on floats, and their cuts
+computed in numpy row by row. An answer the cutting planes checked is not checked for
+containment again; results and each step's tube floats are built directly
+(:func:`_result`, :meth:`TubeSteps.step`). Every command, flag and solve count is bit for
+bit what the plain numpy implementation gives (bench/README.md "safety.py").
 """
 
 from __future__ import annotations
