@@ -307,6 +307,10 @@ class InProcess:
     mean_us: float = math.nan
     p99_us: float = math.nan
     max_us: float = math.nan
+    best_median_us: float = math.nan
+    best_p99_us: float = math.nan
+    """Median and p99 of each member-step's best time over the repeats (the same
+    computation every repeat: simulate is deterministic), the uncontended estimate."""
     floor_us: float = math.nan
     floor_rows: float = math.nan
     simulate_filter_s: float = math.nan
@@ -333,6 +337,7 @@ def run_in_process(label: str, plan, repeat: int, quiet: Quiet) -> InProcess:
     gc.collect()
     gc.freeze()   # as the controllers do after start-up
     filt_s, plain_s, others, medians, means, p99s, maxes = [], [], [], [], [], [], []
+    best: np.ndarray | None = None
     per_path = [[] for _ in PATHS]
     for r in range(repeat):
         order = ('filter', 'plain') if r % 2 == 0 else ('plain', 'filter')
@@ -347,6 +352,7 @@ def run_in_process(label: str, plan, repeat: int, quiet: Quiet) -> InProcess:
             others.append(busy)
             log = run.filter_log
             us = log.solve_s * 1e6
+            best = us if best is None else np.minimum(best, us)
             medians.append(float(np.median(us)))
             means.append(float(us.mean()))
             p99s.append(float(np.percentile(us, 99)))
@@ -366,6 +372,9 @@ def run_in_process(label: str, plan, repeat: int, quiet: Quiet) -> InProcess:
     res.median_us, res.p99_us = statistics.median(medians), statistics.median(p99s)
     res.mean_us = statistics.median(means)
     res.max_us = max(maxes)
+    if best is not None:
+        res.best_median_us = float(np.median(best))
+        res.best_p99_us = float(np.percentile(best, 99))
     res.simulate_filter_s = statistics.median(filt_s)
     res.simulate_plain_s = statistics.median(plain_s)
     res.others = max(others)
@@ -505,13 +514,14 @@ def _f(value: float, fmt: str = '{:.1f}') -> str:
 def in_process_tables(results: list[InProcess]) -> list[str]:
     """Return the in-process and simulate tables."""
     lines = ['| scenario | m | n | filter | member-steps | active | filter median [µs] | '
-             'p99 [µs] | mean [µs] | max [µs] | daqp floor [µs] (rows) | median / floor | '
-             'p99 / floor | others (cores) |',
-             '|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|']
+             'p99 [µs] | mean [µs] | max [µs] | best of the repeats: median / p99 [µs] | '
+             'daqp floor [µs] (rows) | median / floor | p99 / floor | others (cores) |',
+             '|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|']
     for r in results:
         lines.append(f'| {r.label} | {r.m} | {r.n} | {r.method} | {r.member_steps} | '
                      f'{r.active:.1%} | {_f(r.median_us)} | {_f(r.p99_us)} | {_f(r.mean_us)} | '
                      f'{_f(r.max_us, "{:.0f}")} | '
+                     f'{_f(r.best_median_us)} / {_f(r.best_p99_us)} | '
                      f'{_f(r.floor_us)} ({_f(r.floor_rows, "{:.0f}")}) | '
                      f'{_f(r.median_us / r.floor_us, "{:.2f}")} | '
                      f'{_f(r.p99_us / r.floor_us, "{:.2f}")} | {r.others:.2f} |')
@@ -527,18 +537,22 @@ def in_process_tables(results: list[InProcess]) -> list[str]:
     if pairs:
         lines += ['', "The vehicle-aware filter against today's (same scenario and plan, this "
                   'run; µs per member-step):', '',
-                  '| scenario | m | n | vehicle block | today: median / p99 | vehicle-aware: '
-                  "median / p99 | median / today's | p99 / today's | p99 / its daqp floor |",
-                  '|---|---:|---:|---|---:|---:|---:|---:|---:|']
+                  '| scenario | m | n | vehicle block | today: median / p99 (best p99) | '
+                  "vehicle-aware: median / p99 (best p99) | median / today's | p99 / today's | "
+                  "best p99 / today's | p99 / its daqp floor |",
+                  '|---|---:|---:|---|---:|---:|---:|---:|---:|---:|']
         for r, base in pairs:
             block = FAMILY_VEHICLE if r.n == 3 else VEHICLE
             lines.append(
                 f'| {r.label} | {r.m} | {r.n} | τ {block["velocity_time_constant"]:g} s, '
                 f'ℓ {block["command_latency"]:g} s, a {block["pose_latency"]:g} s | '
-                + (f'{_f(base.median_us)} / {_f(base.p99_us)} | ' if base else '– | ')
-                + f'{_f(r.median_us)} / {_f(r.p99_us)} | '
+                + (f'{_f(base.median_us)} / {_f(base.p99_us)} ({_f(base.best_p99_us)}) | '
+                   if base else '– | ')
+                + f'{_f(r.median_us)} / {_f(r.p99_us)} ({_f(r.best_p99_us)}) | '
                 + (f'{_f(r.median_us / base.median_us, "{:.2f}")} | '
-                   f'{_f(r.p99_us / base.p99_us, "{:.2f}")} | ' if base else '– | – | ')
+                   f'{_f(r.p99_us / base.p99_us, "{:.2f}")} | '
+                   f'{_f(r.best_p99_us / base.best_p99_us, "{:.2f}")} | '
+                   if base else '– | – | – | ')
                 + f'{_f(r.p99_us / r.floor_us, "{:.1f}")} |')
     lines += ['', '| scenario | m | simulate without filter [s] | with filter [s] | '
               'with / without |', '|---|---:|---:|---:|---:|']
@@ -598,11 +612,14 @@ def goal_lines(results: list[InProcess], cases: list | None) -> list[str]:
     for r in results:
         if r.m == GOAL_M:
             verdict = 'MET' if r.p99_us <= GOAL_P99_US else 'NOT MET'
+            best = 'MET' if r.best_p99_us <= GOAL_P99_US else 'NOT MET'
             lines.append(f'- in process, {r.label} ({r.method}): filter p99 {r.p99_us:.1f} µs '
-                         f'per member per step (median {r.median_us:.1f} µs; daqp floor '
-                         f'{r.floor_us:.1f} µs; 2–5 QPs on {r.shares[2]:.1%}, conic fallback on '
-                         f'{r.shares[3]:.1%} of member-steps), goal ≤ {GOAL_P99_US:g} µs: '
-                         f'{verdict}')
+                         f'per member per step (median {r.median_us:.1f} µs; the best of the '
+                         f'repeats of each member-step: p99 {r.best_p99_us:.1f} µs, median '
+                         f'{r.best_median_us:.1f} µs; daqp floor {r.floor_us:.1f} µs; 2–5 QPs '
+                         f'on {r.shares[2]:.1%}, conic fallback on {r.shares[3]:.1%} of '
+                         f'member-steps), goal ≤ {GOAL_P99_US:g} µs: {verdict} (best of the '
+                         f'repeats: {best})')
     for r in results:
         if r.m == SIMULATE_M:
             lines.append(f'- simulate at m = {r.m} ({r.label}): with the filter '
