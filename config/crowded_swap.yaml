@@ -3,8 +3,9 @@
 # The unfiltered LQ sends every member straight through the tube's centre: pairs meet
 # head-on there (the LQ's soft terms keep no distance). With the safety filter and no
 # deadlock rule (`deadlock: none`) the members jam in the middle; with the right-hand
-# rule they pass each other as on a roundabout. test/test_deadlock.py and
-# docs/paper-notes.md report both.
+# rule (`right_hand`, and `roundabout`, the default) they pass each other as on a
+# roundabout while the tube moves. test/test_safety_paper.py and docs/paper-notes.md
+# report both; test/test_liveness.py the same swaps in a stationary tube.
 name: crowded_swap
 dimension: 2
 horizon: {t0: 0.0, theta: 1.0, steps: 500}
@@ -29,7 +30,7 @@ safety:
   filter: barrier
   max_speed: 3.0
   rate: 1.0
-  deadlock: right_hand
+  deadlock: roundabout
 flight:
   time_scale: 10.0
   length_scale: 10.0

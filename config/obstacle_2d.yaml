@@ -51,7 +51,7 @@ safety:
   filter: barrier
   max_speed: 3.0
   rate: 1.0
-  deadlock: right_hand
+  deadlock: roundabout
 flight:
   time_scale: 10.0
   length_scale: 10.0

@@ -44,7 +44,7 @@ safety:
   filter: barrier
   max_speed: 3.0         # P_i of eq 12: |u_i| <= 3 plan units per unit plan time
   rate: 1.0              # alpha: share of a pair's separation margin one step may spend
-  deadlock: right_hand   # symmetry-breaking rule of the filter's objective
+  deadlock: roundabout   # symmetry-breaking rule of the filter's objective (docs/safety.md §1)
 flight:
   time_scale: 10.0
   length_scale: 10.0

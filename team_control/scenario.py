@@ -23,8 +23,10 @@ PLANNER_PATHS = ('auto', 'dense', 'per_axis', 'modal', 'per_axis_modal', 'unifor
 SAFETY_FILTERS = ('barrier', 'none')
 """``safety.filter``: ``barrier`` holds eqs 12–14 in every controller (docs/safety.md);
 ``none`` is the paper's soft problem, where (13) and (14) are only measured."""
-DEADLOCK_RULES = ('right_hand', 'none')
-"""``safety.deadlock``: how the filter breaks symmetric jams (never weakens separation)."""
+DEADLOCK_RULES = ('roundabout', 'right_hand', 'none')
+"""``safety.deadlock``: how the filter breaks symmetric jams, by its objective only (never
+weakens separation): ``roundabout`` (the default: the right-hand aim, and a circulation when
+neighbours block the member, numerics/deadlock.py), ``right_hand``, ``none``."""
 OBSTACLE_KINDS = ('sphere', 'ellipsoid')
 """``obstacles[i].kind``: a ball (a disc in 2-D) of ``radius``, or an ellipsoid of ``shape``."""
 VOLUME_MEASURES = ('frobenius', 'trace')
@@ -125,7 +127,7 @@ class Safety:
     filter: str = 'none'  # noqa: A003 - the field name is fixed by docs/interface.md §2.1
     max_speed: float = float('inf')
     rate: float = 1.0
-    deadlock: str = 'right_hand'
+    deadlock: str = 'roundabout'
     declared: bool = False
 
     @property

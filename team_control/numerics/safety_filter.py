@@ -39,8 +39,11 @@ u_i = 0, which keeps (12) and every pair half; it is counted as a failure.
 
 **Deadlock.** With ``deadlock: right_hand`` the objective's target is ū_i turned
 towards the member's right, ū_i + η·R ū_i (R: a quarter turn clockwise about the up
-axis, z in 3-D), on the steps where ū_i itself is not admissible. This changes only
-which admissible command is closest, never the constraints; symmetric jams
+axis, z in 3-D), on the steps where ū_i itself is not admissible. With ``roundabout``
+(the default) the same, and when that leaves the member blocked by its neighbours (most
+of the aim lost, a pair row active) one or two further solves aim along the consistent
+circulation of numerics/deadlock.py (docs/safety.md §1, "Frozen members"). Both change
+only which admissible command is chosen, never the constraints; symmetric jams
 (antipodal swaps) then resolve as a roundabout. Progress is still not guaranteed.
 
 **Pose age** (realtime, ``margin`` > 0): positions up to ``age`` old can be off by
@@ -85,6 +88,7 @@ from typing import TYPE_CHECKING
 import daqp
 import numpy as np
 
+from team_control.numerics.deadlock import circulation_aims, frozen
 from team_control.numerics.tube import knot_rows
 
 if TYPE_CHECKING:
@@ -181,13 +185,13 @@ class FilterSettings:
     What every member's filter knows of the team (plan units).
 
     ``gamma`` is γ of eq 13; ``rate`` α ∈ (0, 1]; ``max_speeds`` the radius r_j of
-    every member's P_j, shape (m,); ``deadlock`` ``right_hand`` or ``none``.
+    every member's P_j, shape (m,); ``deadlock`` ``roundabout``, ``right_hand`` or ``none``.
     """
 
     gamma: float
     rate: float
     max_speeds: np.ndarray
-    deadlock: str = 'right_hand'
+    deadlock: str = 'roundabout'
 
     @classmethod
     def of_scenario(cls, scenario: Scenario) -> FilterSettings:
@@ -468,7 +472,8 @@ class SafetyFilter:
         self._ball = self.r * (1.0 + TOLERANCE)
         self._ball_above = self._ball * self._ball * (1.0 + 1e3 * _GUARD)
         self._ball_below = self._ball * self._ball * (1.0 - 1e3 * _GUARD)
-        self._right_hand = settings.deadlock == 'right_hand'
+        self._right_hand = settings.deadlock in ('right_hand', 'roundabout')
+        self._circulate = settings.deadlock == 'roundabout'
         self._robust: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         """The robust pair rows (A, b, c) of the step being solved with aged positions."""
         self._lead = False
@@ -1020,6 +1025,16 @@ class SafetyFilter:
         else:
             target = u_lq
         u, flag, solves = self._planes(_EYE[n], -target, A, b, x, xl, h, tube, target)
+        if self._circulate and u is not None:
+            # deadlock: roundabout (numerics/deadlock.py): only the aim changes
+            for aim in circulation_aims(target, u_lq, u, A, b, None if self._robust is None
+                                        else self._robust[2], self.r):
+                v, flag_v, more = self._planes(_EYE[n], -aim, A, b, x, xl, h, tube, aim)
+                solves += more
+                if v is not None:
+                    u, flag = v, flag_v
+                    if not frozen(v, self.r):
+                        break
         relaxed = False
         if u is None and flag == _EXIT_INFEASIBLE and tube is not None:
             # containment cannot be held with (12)-(13): come as close into the tube as we can

@@ -1,0 +1,476 @@
+"""
+The jam rate of the safety filter's deadlock rules over many random swaps (issue 23).
+
+    python bench/liveness.py [--quick] [--workers W] [--seeds S] [--ms 4,8,16,32]
+                             [--families antipodal,permutation,crossing,dense]
+                             [--rules roundabout,right_hand,none] [--json FILE]
+
+Every run is one seeded scenario (γ = 0.1, max_speed 3, rate 1, horizon [0, 1] in 500
+steps, ω = 0.1, β = 1, no cohesion), planned once and flown offline (``simulate_plan``,
+what ``team-control simulate`` and a lockstep flight fly) with ``safety.filter: none`` (the
+LQ) and with the filter under each deadlock rule in ``--rules``, the same plan each time
+(the gains do not depend on the filter). Families, each in 2-D and 3-D, in a stationary
+tube (a ball centred at 0) and a moving one (the same ball translating by 1 along x over
+the horizon; the targets move with it), for m = 4, 8, 16, 32:
+
+antipodal    members on a circle (2-D) or a Fibonacci sphere (3-D) of radius ρ, each aiming
+             at its antipode; starts and targets each moved by noise of radius U(0, 0.05)
+             (uniform in the ball).
+permutation  starts drawn uniformly in the ball of radius 0.8 R, at least 1.2 γ apart (R
+             0.6, or more so that their discs of radius 0.6 γ fill at most 30 % of it,
+             20 % in 3-D); the targets are the starts in a random order.
+crossing     two blocks of m/2 members (rows of ⌈√(m/2)⌉ or a square grid in 3-D, 1.5 γ
+             apart) on opposite sides of the centre along two directions at an angle
+             U(60°, 180°); each block crosses to the far side of its own direction.
+dense        a hexagonal (2-D) / FCC (3-D) lattice placement (numerics/team_fit.py) in a
+             ball whose packing bound (team_fit.packing_capacity) is m / f, f ~ U(0.5, 0.8):
+             m of its points at random as starts, the targets a random permutation of them.
+
+A run **arrives** under a rule when its max terminal error is at most the LQ's + 0.05; it
+**stalls** when some member's ``stall_time`` (numerics/stall.py) is > 0; its **price** is
+J / J_LQ (``closed_loop_cost`` against the LQ's). Every filtered run is also checked for
+γ kept (the exact closest approach of metrics.json) and counts its relaxed containment
+steps and QP failures. Runs go to a process pool (concurrent.futures, ``--workers``
+processes, each with one BLAS thread: numerics/blas_threads.py). Tables go to stdout
+(markdown), progress to stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+from concurrent.futures import as_completed, ProcessPoolExecutor
+import dataclasses
+import json
+import math
+import os
+from pathlib import Path
+import statistics
+import sys
+import time
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+FAMILIES = ('antipodal', 'permutation', 'crossing', 'dense')
+RULES = ('roundabout', 'right_hand', 'none')
+MS = (4, 8, 16, 32)
+GAMMA = 0.1
+MAX_SPEED = 3.0
+STEPS = 500
+RADIUS = 0.6
+"""The tube's radius unless a family needs more room (antipodal m = 32, crossing)."""
+SLACK = 0.05
+"""A run arrives when its max terminal error is at most the LQ's + SLACK."""
+NOISE = 0.05
+MOVE = 1.0
+"""How far the moving tube translates (along x) over the horizon."""
+SEEDS = 8
+QUICK_SEEDS = 1
+QUICK_MS = (4, 8, 16)
+
+
+# ---------------------------------------------------------------------------- scenarios
+
+def _unit(rng: np.random.Generator, n: int) -> np.ndarray:
+    v = rng.standard_normal(n)
+    return v / np.linalg.norm(v)
+
+
+def _in_ball(rng: np.random.Generator, n: int, radius: float) -> np.ndarray:
+    """A point uniform in the ball of ``radius``."""
+    return _unit(rng, n) * radius * rng.uniform() ** (1.0 / n)
+
+
+def _apart(points: np.ndarray, distance: float) -> bool:
+    """Return whether every pair of ``points`` (k, n) is at least ``distance`` apart."""
+    d = points[:, None, :] - points[None, :, :]
+    dist = np.sqrt((d * d).sum(axis=2)) + np.eye(len(points)) * 1e9
+    return bool(dist.min() >= distance)
+
+
+def _sphere(m: int) -> np.ndarray:
+    """m points of a Fibonacci sphere (unit radius), (m, 3)."""
+    k = np.arange(m) + 0.5
+    z = 1.0 - 2.0 * k / m
+    phi = math.pi * (3.0 - math.sqrt(5.0)) * k
+    rho = np.sqrt(1.0 - z * z)
+    return np.stack([rho * np.cos(phi), rho * np.sin(phi), z], axis=1)
+
+
+def antipodal(rng: np.random.Generator, n: int, m: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """Starts, targets and tube radius of the antipodal family."""
+    if n == 2:
+        a = 2.0 * math.pi * np.arange(m) / m + rng.uniform(0.0, 2.0 * math.pi / m)
+        unit = np.stack([np.cos(a), np.sin(a)], axis=1)
+        rho = max(0.4, 1.4 * GAMMA / (2.0 * math.sin(math.pi / m)))
+    else:
+        R = np.linalg.qr(rng.standard_normal((3, 3)))[0]
+        unit = _sphere(m) @ R.T
+        rho = 0.4
+    radius = max(RADIUS, rho + 2.0 * NOISE + 0.02)
+    sigma = rng.uniform(0.0, NOISE)
+    for _ in range(1000):
+        starts = rho * unit + np.array([_in_ball(rng, n, sigma) for _ in range(m)])
+        targets = -rho * unit + np.array([_in_ball(rng, n, sigma) for _ in range(m)])
+        if _apart(starts, 1.05 * GAMMA):
+            return starts, targets, radius
+    raise RuntimeError('antipodal: no starts apart')
+
+
+def permutation(rng: np.random.Generator, n: int, m: int
+                ) -> tuple[np.ndarray, np.ndarray, float]:
+    """Starts, targets and tube radius of the random-permutation family."""
+    # room: the members' discs (balls) of radius 0.6 γ fill at most 30 % (20 %) of the
+    # ball of radius 0.8 R the starts are drawn in
+    fill = 0.3 if n == 2 else 0.2
+    radius = max(RADIUS, (m * (0.6 * GAMMA) ** n / fill) ** (1.0 / n) / 0.8)
+    for _ in range(100):
+        points: list[np.ndarray] = []
+        for _ in range(100 * m):
+            p = _in_ball(rng, n, 0.8 * radius)
+            if all(np.linalg.norm(p - q) >= 1.2 * GAMMA for q in points):
+                points.append(p)
+                if len(points) == m:
+                    starts = np.array(points)
+                    return starts, starts[rng.permutation(m)], radius
+    raise RuntimeError('permutation: no starts apart')
+
+
+def _block(count: int, n: int, across: np.ndarray, spacing: float) -> np.ndarray:
+    """``count`` points in rows (2-D) or a square grid (3-D) perpendicular to ``across``."""
+    if n == 2:
+        side = np.array([-across[1], across[0]])
+        width = math.ceil(math.sqrt(count))
+        out = []
+        for k in range(count):
+            row, col = divmod(k, width)
+            out.append((col - (width - 1) / 2.0) * spacing * side - row * spacing * across)
+        return np.array(out)
+    basis = np.linalg.svd(across[None, :])[2][1:]      # two unit vectors ⊥ across
+    width = math.ceil(math.sqrt(count))
+    out = []
+    for k in range(count):
+        row, col = divmod(k, width)
+        out.append((col - (width - 1) / 2.0) * spacing * basis[0]
+                   + (row - (width - 1) / 2.0) * spacing * basis[1])
+    return np.array(out)
+
+
+def crossing(rng: np.random.Generator, n: int, m: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """Starts, targets and tube radius of the crossing family (two blocks)."""
+    spacing = 1.5 * GAMMA
+    half = m // 2
+    for _ in range(1000):
+        d1 = _unit(rng, n)
+        angle = math.radians(rng.uniform(60.0, 180.0))
+        other = _unit(rng, n)
+        other -= (other @ d1) * d1
+        other /= np.linalg.norm(other)
+        d2 = math.cos(angle) * d1 + math.sin(angle) * other
+        starts, targets = [], []
+        for d, count in ((d1, half), (d2, m - half)):
+            shape = _block(count, n, d, spacing)
+            shape = shape - shape.mean(axis=0)
+            along = shape @ d
+            reach = 0.3 + 0.5 * float(along.max() - along.min())
+            starts.append(shape - reach * d)
+            targets.append(shape + reach * d)
+        starts, targets = np.concatenate(starts), np.concatenate(targets)
+        if _apart(starts, 1.05 * GAMMA) and _apart(targets, 1.05 * GAMMA):
+            ends = np.concatenate([starts, targets])
+            radius = max(RADIUS, float(np.max(np.linalg.norm(ends, axis=1))) + 0.05)
+            return starts, targets, radius
+    raise RuntimeError('crossing: no starts apart')
+
+
+def _radius_for(capacity: float, n: int) -> float:
+    """The ball radius whose packing bound (team_fit.packing_capacity) is ``capacity``."""
+    from team_control.numerics.team_fit import packing_capacity
+
+    lo, hi = 0.0, 10.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if packing_capacity(mid * mid * np.eye(n), GAMMA)[0] < capacity:
+            lo = mid
+        else:
+            hi = mid
+    return hi
+
+
+def packing(rng: np.random.Generator, n: int, m: int, radius: float, tries: int = 4
+            ) -> np.ndarray | None:
+    """
+    Return m points at mutual distance ≥ 1.001 γ inside the ball of ``radius``, or None.
+
+    The hexagonal / FCC lattice placement of numerics/team_fit.py first; else minimise the
+    squared overlaps Σ (g − |x_a − x_b|)⁺² + Σ (|x_a| − (radius − 1e-6))⁺² (L-BFGS,
+    ``tries`` random starts) and accept a placement that meets both bounds.
+    """
+    from scipy.optimize import minimize
+
+    from team_control.numerics.team_fit import lattice_placement
+
+    points = lattice_placement(radius * radius * np.eye(n) * (1.0 - 1e-6), GAMMA, m)
+    if len(points) >= m:
+        return points[rng.choice(len(points), m, replace=False)]
+    g = 1.002 * GAMMA
+    wall = radius - 1e-6
+    upper = np.triu(np.ones((m, m), dtype=bool), 1)
+
+    def energy(flat: np.ndarray) -> tuple[float, np.ndarray]:
+        x = flat.reshape(m, n)
+        d = x[:, None, :] - x[None, :, :]
+        dist = np.sqrt((d * d).sum(axis=2)) + np.eye(m)
+        over = np.where(upper | upper.T, np.maximum(g - dist, 0.0), 0.0)
+        grad = -2.0 * ((over / dist)[:, :, None] * d).sum(axis=1)
+        norm = np.sqrt((x * x).sum(axis=1))
+        out = np.maximum(norm - wall, 0.0)
+        grad += 2.0 * (out / np.maximum(norm, 1e-12))[:, None] * x
+        return float(0.5 * (over ** 2).sum() + (out ** 2).sum()), grad.ravel()
+
+    for _ in range(tries):
+        start = np.array([_in_ball(rng, n, radius) for _ in range(m)])
+        result = minimize(energy, start.ravel(), jac=True, method='L-BFGS-B',
+                          options={'maxiter': 2000, 'gtol': 1e-12, 'ftol': 1e-15})
+        x = result.x.reshape(m, n)
+        if _apart(x, 1.001 * GAMMA) and np.all(np.linalg.norm(x, axis=1) <= radius * (1 - 1e-7)):
+            return x
+    return None
+
+
+def dense(rng: np.random.Generator, n: int, m: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """
+    Starts, targets and tube radius of the dense-pack family.
+
+    The share f ~ U(0.5, 0.8) of the packing bound asked for; where no placement is found
+    at that radius (3-D: the Steiner bound is far above the densest packings of a small
+    ball), the radius grows by 3 % until one is: the share flown is then lower (each run
+    reports its own, ``share``).
+    """
+    share = rng.uniform(0.5, 0.8)
+    radius = _radius_for(m / share, n)
+    for _ in range(200):
+        points = packing(rng, n, m, radius)
+        if points is not None:
+            return points, points[rng.permutation(m)], radius
+        radius *= 1.03
+    raise RuntimeError('dense: no placement')
+
+
+GENERATORS = {'antipodal': antipodal, 'permutation': permutation, 'crossing': crossing,
+              'dense': dense}
+
+
+@dataclasses.dataclass(frozen=True)
+class Case:
+    """One run of the bench: a family, the dimension, the tube, m and the seed's index."""
+
+    family: str
+    n: int
+    moving: bool
+    m: int
+    index: int
+
+    @property
+    def label(self) -> str:
+        """Return e.g. ``antipodal 2-D stationary m=8 #3``."""
+        tube = 'moving' if self.moving else 'stationary'
+        return f'{self.family} {self.n}-D {tube} m={self.m} #{self.index}'
+
+
+def scenario_data(case: Case, rule: str = RULES[0]) -> dict:
+    """Return the scenario mapping of ``case`` (seeded by its fields) flown with ``rule``."""
+    rng = np.random.default_rng([FAMILIES.index(case.family), case.n, int(case.moving),
+                                 case.m, case.index])
+    starts, targets, radius = GENERATORS[case.family](rng, case.n, case.m)
+    n = case.n
+    move = np.zeros(n)
+    if case.moving:
+        move[0] = MOVE
+    shape = (radius * radius * np.eye(n)).tolist()
+    members = [{'name': f'uav{i + 1}', 'start': starts[i].tolist(),
+                'target': (targets[i] + move).tolist(), 'beta': 1.0} for i in range(case.m)]
+    return {
+        'name': f'liveness_{case.family}', 'dimension': n,
+        'horizon': {'t0': 0.0, 'theta': 1.0, 'steps': STEPS},
+        'omega': 0.1, 'min_separation': GAMMA, 'members': members, 'kappa': [],
+        'ellipsoid': {'mode': 'waypoints', 'knots': [
+            {'t': 0.0, 'center': [0.0] * n, 'shape': shape},
+            {'t': 1.0, 'center': move.tolist(), 'shape': shape}]},
+        'safety': {'filter': 'barrier', 'max_speed': MAX_SPEED, 'rate': 1.0, 'deadlock': rule},
+        'flight': {'time_scale': 10.0, 'length_scale': 10.0, 'altitude': 50.0},
+    }
+
+
+# ---------------------------------------------------------------------------- runs
+
+def _with(plan, **safety):
+    """Return ``plan`` with its scenario's safety block changed (the gains do not depend on it)."""
+    sc = plan.scenario
+    return dataclasses.replace(plan, scenario=dataclasses.replace(
+        sc, safety=dataclasses.replace(sc.safety, **safety)))
+
+
+def fly(plan) -> dict:
+    """Fly ``plan`` offline; return the numbers the tables use."""
+    from team_control.numerics.closed_loop import simulate_plan
+    from team_control.numerics.metrics import run_metrics
+
+    start = time.perf_counter()
+    run = simulate_plan(plan)
+    seconds = time.perf_counter() - start
+    counts = run.filter_log.counts() if run.filter_log is not None else None
+    metrics = run_metrics(run.trajectory, plan.tube, plan.scenario, plan.predicted_cost,
+                          plan.method, filter_counts=counts)
+    return {'error': max(metrics['terminal_error']), 'stall': max(metrics['stall_time']),
+            'cost': metrics['closed_loop_cost'], 'closest': metrics['min_pairwise_distance'],
+            'relaxed': metrics['containment_relaxed_steps'],
+            'failures': metrics['qp_failures'], 'seconds': seconds}
+
+
+def run_case(case: Case, rules: tuple[str, ...]) -> dict:
+    """Plan ``case`` once and fly it as the LQ and under every rule; one result row."""
+    from team_control.numerics.plan import make_plan
+    from team_control.scenario_loader import scenario_from_dict
+
+    plan = make_plan(scenario_from_dict(scenario_data(case)))
+    row: dict = {'case': dataclasses.asdict(case), 'lq': fly(_with(plan, filter='none'))}
+    for rule in rules:
+        row[rule] = fly(_with(plan, deadlock=rule))
+    return row
+
+
+def _worker_init() -> None:
+    """One BLAS thread in each worker process (numerics/blas_threads.py)."""
+    from team_control.numerics.blas_threads import SingleThreaded
+
+    SingleThreaded().__enter__()
+
+
+def cases(families: tuple[str, ...], ms: tuple[int, ...], seeds: int) -> list[Case]:
+    """Return every case: family × dimension × tube × m × seed, the largest m first."""
+    out = [Case(f, n, moving, m, k) for m in sorted(ms, reverse=True) for f in families
+           for n in (2, 3) for moving in (False, True) for k in range(seeds)]
+    return out
+
+
+# ---------------------------------------------------------------------------- tables
+
+def arrived(row: dict, rule: str) -> bool:
+    """Return whether ``rule``'s run arrived: max terminal error ≤ the LQ's + SLACK."""
+    return row[rule]['error'] <= row['lq']['error'] + SLACK
+
+
+def _share(values: list[bool]) -> str:
+    return f'{100.0 * sum(values) / len(values):.1f} %' if values else '–'
+
+
+def tables(rows: list[dict], rules: tuple[str, ...], by: tuple[str, ...]) -> list[str]:
+    """Return a markdown table of ``rows`` grouped by the case fields ``by``."""
+    groups: dict[tuple, list[dict]] = {}
+    for row in rows:
+        key = tuple(row['case'][k] for k in by)
+        groups.setdefault(key, []).append(row)
+    head = ' | '.join(by) + ' | runs | ' + ' | '.join(
+        f'{rule}: arrive / stall / J price' for rule in rules)
+    lines = ['| ' + head + ' |', '|' + '---|' * (len(by) + 1 + len(rules))]
+    for key in sorted(groups):
+        group = groups[key]
+        cells = []
+        for rule in rules:
+            price = statistics.median(r[rule]['cost'] / r['lq']['cost'] for r in group)
+            cells.append(f"{_share([arrived(r, rule) for r in group])} / "
+                         f"{_share([r[rule]['stall'] > 0.0 for r in group])} / {price:.3f}")
+        names = [('3-D' if v == 3 else '2-D') if k == 'n' else
+                 ('moving' if v else 'stationary') if k == 'moving' else str(v)
+                 for k, v in zip(by, key)]
+        lines.append('| ' + ' | '.join(names) + f' | {len(group)} | ' + ' | '.join(cells) + ' |')
+    return lines
+
+
+def safety_lines(rows: list[dict], rules: tuple[str, ...]) -> list[str]:
+    """Return one line per rule: γ kept on every run, relaxed steps, QP failures."""
+    out = []
+    for rule in rules:
+        closest = min(r[rule]['closest'] for r in rows)
+        relaxed = sum(r[rule]['relaxed'] for r in rows)
+        with_relaxed = sum(r[rule]['relaxed'] > 0 for r in rows)
+        failures = sum(r[rule]['failures'] for r in rows)
+        seconds = statistics.median(r[rule]['seconds'] for r in rows)
+        out.append(f'- {rule}: closest approach over all runs {closest:.6f} (γ {GAMMA}: '
+                   f"{'kept' if closest >= GAMMA else 'BROKEN'}), containment relaxed on "
+                   f'{relaxed} member-steps in {with_relaxed} runs, {failures} QP failures, '
+                   f'median simulate {seconds:.2f} s')
+    return out
+
+
+def failures_lines(rows: list[dict], rule: str, limit: int = 20) -> list[str]:
+    """Return the runs that did not arrive under ``rule`` (at most ``limit``)."""
+    bad = [r for r in rows if not arrived(r, rule)]
+    out = []
+    for r in bad[:limit]:
+        case = Case(**r['case'])
+        out.append(f"- {case.label}: max terminal error {r[rule]['error']:.3f} "
+                   f"(LQ {r['lq']['error']:.3f}), longest stall {r[rule]['stall']:.3f}")
+    if len(bad) > limit:
+        out.append(f'- … and {len(bad) - limit} more')
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the bench; tables to stdout, progress to stderr."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--quick', action='store_true',
+                        help=f'one seed per case, m = {", ".join(map(str, QUICK_MS))}')
+    parser.add_argument('--workers', type=int, default=2, help='worker processes (default 2)')
+    parser.add_argument('--seeds', type=int, default=None,
+                        help=f'runs per family × dimension × tube × m (default {SEEDS})')
+    parser.add_argument('--ms', default=None, help='member counts (default 4,8,16,32)')
+    parser.add_argument('--families', default=','.join(FAMILIES))
+    parser.add_argument('--rules', default=','.join(RULES))
+    parser.add_argument('--json', type=Path, default=None, help='also write every row here')
+    args = parser.parse_args(argv)
+    seeds = args.seeds or (QUICK_SEEDS if args.quick else SEEDS)
+    ms = tuple(int(v) for v in args.ms.split(',')) if args.ms else (QUICK_MS if args.quick
+                                                                      else MS)
+    families = tuple(args.families.split(','))
+    rules = tuple(args.rules.split(','))
+    todo = cases(families, ms, seeds)
+    for var in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
+        os.environ[var] = '1'
+    from planner import machine_lines
+
+    start = time.time()
+    rows: list[dict] = []
+    print(f'liveness: {len(todo)} runs × (LQ + {len(rules)} rules) on {args.workers} workers',
+          file=sys.stderr, flush=True)
+    with ProcessPoolExecutor(args.workers, initializer=_worker_init) as pool:
+        futures = {pool.submit(run_case, case, rules): case for case in todo}
+        for done, future in enumerate(as_completed(futures), 1):
+            case = futures[future]
+            row = future.result()
+            rows.append(row)
+            flags = ' '.join(f"{rule} {'ok' if arrived(row, rule) else 'NO'}" for rule in rules)
+            print(f'[{done}/{len(todo)} {time.time() - start:.0f} s] {case.label}: {flags}',
+                  file=sys.stderr, flush=True)
+    rows.sort(key=lambda r: tuple(r['case'].values()))
+    if args.json is not None:
+        args.json.write_text(json.dumps(rows))
+    out = [f'# bench/liveness.py: {len(rows)} runs, {time.time() - start:.0f} s on '
+           f'{args.workers} workers', '']
+    out += machine_lines(dict(os.environ)) + ['']
+    out += ['## Per family', ''] + tables(rows, rules, ('family',)) + ['']
+    out += ['## Per family, dimension and tube', '']
+    out += tables(rows, rules, ('family', 'n', 'moving')) + ['']
+    out += ['## Per family and m', ''] + tables(rows, rules, ('family', 'm')) + ['']
+    out += ['## Safety', ''] + safety_lines(rows, rules) + ['']
+    out += [f'## Runs that did not arrive under {rules[0]}', '']
+    out += failures_lines(rows, rules[0]) or ['- none']
+    print('\n'.join(out))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
