@@ -1,0 +1,317 @@
+"""
+Teams that arrive (issue 23): symmetric swaps in a stationary tube, and the rule that frees them.
+
+The reviewer's swaps (γ = 0.1, a stationary disc / ball of radius 0.6, max_speed 3): with
+``deadlock: right_hand`` (the rule before issue 23) and ``none`` every member stops with two
+neighbours at exactly γ and never moves again. With ``roundabout`` (numerics/deadlock.py,
+docs/safety.md §1, "Frozen members") each swap arrives: max terminal error at most the
+LQ's + 0.05, the LQ being the same scenario flown with ``filter: none`` (computed here),
+γ kept on the exact closest approach of the piecewise-linear paths (computed here, and
+metrics.json's), no containment relaxed, no QP failure.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from team_control.numerics import deadlock
+from team_control.numerics.closed_loop import simulate_plan
+from team_control.numerics.metrics import run_metrics
+from team_control.numerics.plan import make_plan
+from team_control.numerics.safety_filter import FilterSettings, SafetyFilter
+from team_control.scenario import DEADLOCK_RULES
+from team_control.scenario_loader import scenario_from_dict
+
+GAMMA = 0.1
+RADIUS = 0.6
+MAX_SPEED = 3.0
+SLACK = 0.05
+"""Arrival: max terminal error ≤ the LQ's + SLACK (issue 23)."""
+
+
+def _ring(m: int, rho: float = 0.4) -> np.ndarray:
+    a = 2.0 * math.pi * np.arange(m) / m
+    return rho * np.stack([np.cos(a), np.sin(a)], axis=1)
+
+
+_OCTAHEDRON = 0.4 * np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1],
+                              [0, 0, -1]], dtype=float)
+_SQUARE = np.array([[-0.25, -0.25], [0.25, -0.25], [-0.25, 0.25], [0.25, 0.25]])
+_CROSS = np.array([[-0.4, 0.0], [0.4, 0.0], [0.0, -0.25], [0.0, 0.25]])
+
+SWAPS = {
+    # name: (starts, targets); every member aims at the point opposite the centre
+    'antipodal_4': (_ring(4), -_ring(4)),
+    'antipodal_6': (_ring(6), -_ring(6)),
+    'antipodal_8': (_ring(8), -_ring(8)),
+    'diagonal_2x2': (_SQUARE, -_SQUARE),              # each corner to the opposite one
+    'cross_4': (_CROSS, -_CROSS),                     # two pairs on the axes, arms 0.4 and 0.25
+    'octahedron_3d': (_OCTAHEDRON, -_OCTAHEDRON),     # six members on the axes
+}
+
+
+def swap_data(name: str, deadlock_rule: str = 'roundabout', safety_filter: str = 'barrier'
+              ) -> dict:
+    """Return swap ``name`` as a scenario mapping: the stationary tube of the review."""
+    starts, targets = SWAPS[name]
+    n = starts.shape[1]
+    shape = (RADIUS ** 2 * np.eye(n)).tolist()
+    return {
+        'name': name, 'dimension': n,
+        'horizon': {'t0': 0.0, 'theta': 1.0, 'steps': 500},
+        'omega': 0.1, 'min_separation': GAMMA,
+        'members': [{'name': f'uav{i + 1}', 'start': s.tolist(), 'target': t.tolist(),
+                     'beta': 1.0} for i, (s, t) in enumerate(zip(starts, targets))],
+        'kappa': [],
+        'ellipsoid': {'mode': 'waypoints', 'knots': [
+            {'t': 0.0, 'center': [0.0] * n, 'shape': shape},
+            {'t': 1.0, 'center': [0.0] * n, 'shape': shape}]},
+        'safety': {'filter': safety_filter, 'max_speed': MAX_SPEED, 'rate': 1.0,
+                   'deadlock': deadlock_rule},
+        'flight': {'time_scale': 10.0, 'length_scale': 10.0, 'altitude': 50.0},
+    }
+
+
+def exact_closest(x: np.ndarray) -> float:
+    """
+    Return the closest approach of any pair on the piecewise-linear paths x (T, m, n).
+
+    Between samples each member moves on a straight segment, so a pair's difference is
+    d(s) = d_k + s Δ_k, s ∈ [0, 1], whose minimum norm is at s* = clip(−d_kᵀΔ_k / |Δ_k|², 0, 1).
+    """
+    best = math.inf
+    m = x.shape[1]
+    for i in range(m):
+        for j in range(i + 1, m):
+            d = x[:, i] - x[:, j]
+            d0, step = d[:-1], d[1:] - d[:-1]
+            dd = (step * step).sum(axis=1)
+            s = np.clip(-(d0 * step).sum(axis=1) / np.where(dd > 0.0, dd, 1.0), 0.0, 1.0)
+            closest = d0 + s[:, None] * step
+            best = min(best, float(np.sqrt((closest * closest).sum(axis=1)).min()))
+    return best
+
+
+@pytest.fixture(scope='module')
+def plans():
+    """One plan per swap (the gains do not depend on the filter or its rule)."""
+    return {name: make_plan(scenario_from_dict(swap_data(name))) for name in SWAPS}
+
+
+def flown(plan, **safety):
+    """Return (closed loop, scenario) of ``plan`` with its safety block changed."""
+    sc = plan.scenario
+    sc = dataclasses.replace(sc, safety=dataclasses.replace(sc.safety, **safety))
+    return simulate_plan(dataclasses.replace(plan, scenario=sc)), sc
+
+
+def lq_error(plan) -> float:
+    """Return the LQ's max terminal error: the same scenario with ``filter: none``."""
+    run, sc = flown(plan, filter='none')
+    assert run.filter_log is None
+    return float(np.linalg.norm(run.trajectory.x[-1] - sc.targets, axis=1).max())
+
+
+def max_error(run, sc) -> float:
+    """Return the max terminal error |x_i(θ) − m_i| of a run."""
+    return float(np.linalg.norm(run.trajectory.x[-1] - sc.targets, axis=1).max())
+
+
+@pytest.mark.parametrize('name', list(SWAPS))
+def test_symmetric_swaps_arrive_in_a_stationary_tube(plans, name):
+    """Each swap arrives (≤ LQ + 0.05), γ kept exactly, nothing relaxed, no QP failure."""
+    plan = plans[name]
+    run, sc = flown(plan, deadlock='roundabout')
+    x = run.trajectory.x
+    error, reference = max_error(run, sc), lq_error(plan)
+    closest = exact_closest(x)
+    metrics = run_metrics(run.trajectory, plan.tube, sc, plan.predicted_cost, plan.method,
+                          filter_counts=run.filter_log.counts())
+    print(f'{name}: max terminal error {error:.4f} (LQ {reference:.4f}), closest {closest:.6f}, '
+          f"relaxed {metrics['containment_relaxed_steps']}, "
+          f"stall {max(metrics['stall_time']):.3f}")
+    assert error <= reference + SLACK
+    assert closest >= GAMMA
+    assert metrics['min_pairwise_distance'] == pytest.approx(closest, abs=1e-12)
+    assert metrics['containment_relaxed_steps'] == 0 and metrics['qp_failures'] == 0
+    # inside the disc at every sample, hence on every segment (the disc is convex)
+    assert np.all(np.linalg.norm(x, axis=2) <= RADIUS)
+    assert np.all(np.linalg.norm(run.trajectory.u, axis=2) <= MAX_SPEED)
+
+
+@pytest.mark.parametrize('rule', ['right_hand', 'none'])
+@pytest.mark.parametrize('name', list(SWAPS))
+def test_without_the_roundabout_the_swaps_freeze(plans, name, rule):
+    """The same swaps under the rules of before issue 23: they stop for good, far off."""
+    plan = plans[name]
+    run, sc = flown(plan, deadlock=rule)
+    metrics = run_metrics(run.trajectory, plan.tube, sc, plan.predicted_cost, plan.method,
+                          filter_counts=run.filter_log.counts())
+    error = max_error(run, sc)
+    print(f'{name} {rule}: max terminal error {error:.4f}, '
+          f"stall {max(metrics['stall_time']):.3f}")
+    assert error > lq_error(plan) + SLACK
+    assert max(metrics['stall_time']) > 0.5          # half the horizon standing still
+    assert exact_closest(run.trajectory.x) >= GAMMA  # safe, only not arriving
+
+
+def never_when_frozen(original):
+    """Planted bug: the rule keeps its aims, but never for a member whose first solve is 0."""
+    def rule(aim, u_lq, u, A, b, c, r):
+        if deadlock.frozen(u, r):
+            return []
+        return original(aim, u_lq, u, A, b, c, r)
+    return rule
+
+
+@pytest.mark.parametrize('name', list(SWAPS))
+def test_the_roundabout_without_its_circulation_freezes(plans, name, monkeypatch):
+    """Planted bug: the rule keeps its right-hand aim but never engages the circulation."""
+    import team_control.numerics.safety_filter as safety_filter
+
+    monkeypatch.setattr(safety_filter, 'circulation_aims', lambda *args: [])
+    plan = plans[name]
+    run, sc = flown(plan, deadlock='roundabout')
+    error = max_error(run, sc)
+    print(f'{name} planted (never engaged): max terminal error {error:.4f}')
+    assert error > lq_error(plan) + SLACK
+
+
+@pytest.mark.parametrize('name', ['antipodal_6', 'antipodal_8'])
+def test_the_part_that_frees_a_frozen_member_is_needed(plans, name, monkeypatch):
+    """
+    Planted bug: the circulation engaged only while the member still moves (|u*| ≥ FROZEN r).
+
+    The swaps of 4 avoid the jam before anyone is frozen; those of 6 and 8 reach it and stay.
+    """
+    import team_control.numerics.safety_filter as safety_filter
+
+    monkeypatch.setattr(safety_filter, 'circulation_aims',
+                        never_when_frozen(deadlock.circulation_aims))
+    plan = plans[name]
+    run, sc = flown(plan, deadlock='roundabout')
+    error = max_error(run, sc)
+    print(f'{name} planted (not when frozen): max terminal error {error:.4f}')
+    assert error > lq_error(plan) + SLACK
+
+
+# ------------------------------------------------------------------ the frozen step itself
+
+def jam_of_four() -> np.ndarray:
+    """A square of side γ(1 + 1e-9) centred at 0: the antipodal 4-swap's frozen state."""
+    half = 0.5 * GAMMA * (1.0 + 1e-9)
+    return np.array([[half, half], [-half, half], [-half, -half], [half, -half]])
+
+
+def test_right_hand_is_optimal_at_zero_in_the_jam_and_the_roundabout_moves():
+    """
+    The KKT check of the review: at the jam, u = 0 solves the right-hand QP; roundabout moves.
+
+    Member 0 of the square aims at the opposite corner (ū = −3 x_0/|x_0|). Its rows active
+    at u = 0 are those of its two neighbours (b ≈ 0), with normals n_j; u = 0 is optimal for
+    min |u − a|² under them iff a ∈ cone{n_j} (KKT: a = Σ λ_j n_j, λ ≥ 0).
+    """
+    X = jam_of_four()
+    h = 0.002
+    u_lq = -MAX_SPEED * X[0] / np.linalg.norm(X[0])
+    settings = FilterSettings(GAMMA, 1.0, np.full(4, MAX_SPEED), 'right_hand')
+    member = SafetyFilter(0, settings)
+    A, b = member.pair_rows(X, h)
+    aim = u_lq + 0.5 * np.array([u_lq[1], -u_lq[0]])
+    near = np.abs(b) < 1e-9
+    normals = A[near] / np.linalg.norm(A[near], axis=1)[:, None]
+    lam = np.linalg.lstsq(normals.T, aim, rcond=None)[0]
+    assert near.sum() == 2 and np.all(lam > 0) and np.allclose(normals.T @ lam, aim)
+    frozen = member.command(X, u_lq, h, None)
+    assert frozen.active and np.linalg.norm(frozen.u) < 1e-5
+    moving = SafetyFilter(0, dataclasses.replace(settings, deadlock='roundabout'))
+    result = moving.command(X, u_lq, h, None)
+    assert np.linalg.norm(result.u) > 0.5 * MAX_SPEED
+    assert np.all(A @ result.u <= b + 1e-15) and np.linalg.norm(result.u) <= MAX_SPEED
+
+
+def test_three_neighbours_whose_turned_sum_is_blocked_still_move():
+    """
+    Three neighbours at 0°, 100°, 160°: Σ R n_j lies in their cone; the cone's edge frees it.
+
+    R(n_1 + n_2 + n_3) points at 4.9°, inside cone{n_j} (their sector is 0°–160°), so the
+    circulation solve leaves the member at u = 0; the edge e (n at 0° turned clockwise,
+    −90°) is in C = {u : n_jᵀu ≤ 0} and the third solve moves along it.
+    """
+    h = 0.002
+    angles = np.radians([0.0, 100.0, 160.0])
+    ring = GAMMA * (1.0 + 1e-9) * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    X = np.concatenate([[[0.0, 0.0]], ring])
+    total = sum(deadlock.tangent(d / np.linalg.norm(d)) for d in ring)
+    lam = np.linalg.lstsq((ring / GAMMA).T[:, :2], total, rcond=None)[0]
+    assert np.all(lam > 0)           # the sum lies in cone{n_1, n_2} ⊂ cone{n_j}
+    u_lq = np.array([0.3, 2.0])      # into the cone of the neighbours
+    settings = FilterSettings(GAMMA, 1.0, np.full(4, MAX_SPEED), 'roundabout')
+    result = SafetyFilter(0, settings).command(X, u_lq, h, None)
+    assert np.linalg.norm(result.u) > 0.5 * MAX_SPEED
+    assert np.degrees(math.atan2(result.u[1], result.u[0])) == pytest.approx(-90.0, abs=1.0)
+    frozen = SafetyFilter(0, dataclasses.replace(settings, deadlock='right_hand')).command(
+        X, u_lq, h, None)
+    assert np.linalg.norm(frozen.u) < 1e-5
+
+
+def test_without_the_edge_three_neighbours_stay_frozen(monkeypatch):
+    """Planted bug: only the circulation solve (no edge of the cone): the member stays at 0."""
+    import team_control.numerics.safety_filter as safety_filter
+
+    original = deadlock.circulation_aims
+    monkeypatch.setattr(safety_filter, 'circulation_aims', lambda *args: original(*args)[:1])
+    angles = np.radians([0.0, 100.0, 160.0])
+    ring = GAMMA * (1.0 + 1e-9) * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    X = np.concatenate([[[0.0, 0.0]], ring])
+    settings = FilterSettings(GAMMA, 1.0, np.full(4, MAX_SPEED), 'roundabout')
+    result = SafetyFilter(0, settings).command(X, np.array([0.3, 2.0]), 0.002, None)
+    assert np.linalg.norm(result.u) < 1e-5
+
+
+@pytest.mark.parametrize('seed', range(40))
+def test_the_edge_lies_in_the_cone(seed):
+    """Random neighbour sets: in 2-D within a closed half-plane, in 3-D in an open half-space."""
+    rng = np.random.default_rng(seed)
+    n = 2 if seed % 2 else 3
+    k = int(rng.integers(1, 7))
+    axis = rng.normal(size=n)
+    axis /= np.linalg.norm(axis)
+    directions = []
+    while len(directions) < k:
+        d = rng.normal(size=n)
+        d /= np.linalg.norm(d)
+        if d @ axis > 0.05:          # all on one side of a plane through 0
+            directions.append(d)
+    N = np.array(directions)
+    e = deadlock.edge(N)
+    assert e is not None and np.linalg.norm(e) == pytest.approx(1.0)
+    if n == 2 or np.all(N @ e <= 1e-12):
+        assert np.all(N @ e <= 1e-12)      # e ∈ C: moving along e approaches no neighbour
+    else:
+        # the retreat: not in the polar cone, so the projection onto C is not 0
+        lam = np.linalg.lstsq(N.T, e, rcond=None)[0]
+        assert not (np.all(lam >= 0) and np.allclose(N.T @ lam, e))
+
+
+def test_the_circulation_turns_a_pair_about_its_centre():
+    """Two members at γ: their circulation directions are opposite (a turn about the midpoint)."""
+    for n in (2, 3):
+        d = np.zeros(n)
+        d[0] = 1.0
+        t_i, t_j = deadlock.tangent(d), deadlock.tangent(-d)
+        assert np.allclose(t_i, -t_j) and abs(t_i @ d) < 1e-15
+    up = np.array([0.0, 0.0, 1.0])       # a vertical pair turns about x instead
+    assert np.allclose(deadlock.tangent(up), [0.0, 1.0, 0.0])
+
+
+def test_roundabout_is_the_default_and_the_rules_are_listed():
+    """A safety block without ``deadlock`` gets the roundabout; every rule stays selectable."""
+    data = swap_data('antipodal_4')
+    del data['safety']['deadlock']
+    assert scenario_from_dict(data).safety.deadlock == 'roundabout'
+    assert DEADLOCK_RULES == ('roundabout', 'right_hand', 'none')
+    assert FilterSettings(GAMMA, 1.0, np.ones(2)).deadlock == 'roundabout'
