@@ -79,7 +79,7 @@ def _unit(rng: np.random.Generator, n: int) -> np.ndarray:
 
 
 def _in_ball(rng: np.random.Generator, n: int, radius: float) -> np.ndarray:
-    """A point uniform in the ball of ``radius``."""
+    """Return a point uniform in the ball of ``radius``."""
     return _unit(rng, n) * radius * rng.uniform() ** (1.0 / n)
 
 
@@ -91,7 +91,7 @@ def _apart(points: np.ndarray, distance: float) -> bool:
 
 
 def _sphere(m: int) -> np.ndarray:
-    """m points of a Fibonacci sphere (unit radius), (m, 3)."""
+    """Return m points of a Fibonacci sphere (unit radius), (m, 3)."""
     k = np.arange(m) + 0.5
     z = 1.0 - 2.0 * k / m
     phi = math.pi * (3.0 - math.sqrt(5.0)) * k
@@ -100,7 +100,7 @@ def _sphere(m: int) -> np.ndarray:
 
 
 def antipodal(rng: np.random.Generator, n: int, m: int) -> tuple[np.ndarray, np.ndarray, float]:
-    """Starts, targets and tube radius of the antipodal family."""
+    """Return starts, targets and tube radius of the antipodal family."""
     if n == 2:
         a = 2.0 * math.pi * np.arange(m) / m + rng.uniform(0.0, 2.0 * math.pi / m)
         unit = np.stack([np.cos(a), np.sin(a)], axis=1)
@@ -121,7 +121,7 @@ def antipodal(rng: np.random.Generator, n: int, m: int) -> tuple[np.ndarray, np.
 
 def permutation(rng: np.random.Generator, n: int, m: int
                 ) -> tuple[np.ndarray, np.ndarray, float]:
-    """Starts, targets and tube radius of the random-permutation family."""
+    """Return starts, targets and tube radius of the random-permutation family."""
     # room: the members' discs (balls) of radius 0.6 γ fill at most 30 % (20 %) of the
     # ball of radius 0.8 R the starts are drawn in
     fill = 0.3 if n == 2 else 0.2
@@ -159,7 +159,7 @@ def _block(count: int, n: int, across: np.ndarray, spacing: float) -> np.ndarray
 
 
 def crossing(rng: np.random.Generator, n: int, m: int) -> tuple[np.ndarray, np.ndarray, float]:
-    """Starts, targets and tube radius of the crossing family (two blocks)."""
+    """Return starts, targets and tube radius of the crossing family (two blocks)."""
     spacing = 1.5 * GAMMA
     half = m // 2
     for _ in range(1000):
@@ -186,7 +186,7 @@ def crossing(rng: np.random.Generator, n: int, m: int) -> tuple[np.ndarray, np.n
 
 
 def _radius_for(capacity: float, n: int) -> float:
-    """The ball radius whose packing bound (team_fit.packing_capacity) is ``capacity``."""
+    """Return the ball radius whose packing bound (team_fit.packing_capacity) is ``capacity``."""
     from team_control.numerics.team_fit import packing_capacity
 
     lo, hi = 0.0, 10.0
@@ -242,7 +242,7 @@ def packing(rng: np.random.Generator, n: int, m: int, radius: float, tries: int 
 
 def dense(rng: np.random.Generator, n: int, m: int) -> tuple[np.ndarray, np.ndarray, float]:
     """
-    Starts, targets and tube radius of the dense-pack family.
+    Return starts, targets and tube radius of the dense-pack family.
 
     The share f ~ U(0.5, 0.8) of the packing bound asked for; where no placement is found
     at that radius (3-D: the Steiner bound is far above the densest packings of a small
@@ -381,8 +381,9 @@ def tables(rows: list[dict], rules: tuple[str, ...], by: tuple[str, ...]) -> lis
         cells = []
         for rule in rules:
             price = statistics.median(r[rule]['cost'] / r['lq']['cost'] for r in group)
-            cells.append(f"{_share([arrived(r, rule) for r in group])} / "
-                         f"{_share([r[rule]['stall'] > 0.0 for r in group])} / {price:.3f}")
+            arrive = _share([arrived(r, rule) for r in group])
+            stall = _share([r[rule]['stall'] > 0.0 for r in group])
+            cells.append(f'{arrive} / {stall} / {price:.3f}')
         names = [('3-D' if v == 3 else '2-D') if k == 'n' else
                  ('moving' if v else 'stationary') if k == 'moving' else str(v)
                  for k, v in zip(by, key)]
@@ -433,8 +434,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--json', type=Path, default=None, help='also write every row here')
     args = parser.parse_args(argv)
     seeds = args.seeds or (QUICK_SEEDS if args.quick else SEEDS)
-    ms = tuple(int(v) for v in args.ms.split(',')) if args.ms else (QUICK_MS if args.quick
-                                                                      else MS)
+    ms = (tuple(int(v) for v in args.ms.split(',')) if args.ms
+          else QUICK_MS if args.quick else MS)
     families = tuple(args.families.split(','))
     rules = tuple(args.rules.split(','))
     todo = cases(families, ms, seeds)

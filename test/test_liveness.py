@@ -4,7 +4,7 @@ Teams that arrive (issue 23): symmetric swaps in a stationary tube, and the rule
 The reviewer's swaps (γ = 0.1, a stationary disc / ball of radius 0.6, max_speed 3): with
 ``deadlock: right_hand`` (the rule before issue 23) and ``none`` every member stops with two
 neighbours at exactly γ and never moves again. With ``roundabout`` (numerics/deadlock.py,
-docs/safety.md §1, "Frozen members") each swap arrives: max terminal error at most the
+docs/safety.md §1.1) each swap arrives: max terminal error at most the
 LQ's + 0.05, the LQ being the same scenario flown with ``filter: none`` (computed here),
 γ kept on the exact closest approach of the piecewise-linear paths (computed here, and
 metrics.json's), no containment relaxed, no QP failure.
@@ -201,7 +201,7 @@ def test_the_part_that_frees_a_frozen_member_is_needed(plans, name, monkeypatch)
 # ------------------------------------------------------------------ the frozen step itself
 
 def jam_of_four() -> np.ndarray:
-    """A square of side γ(1 + 1e-9) centred at 0: the antipodal 4-swap's frozen state."""
+    """Return a square of side γ(1 + 1e-9) centred at 0: the antipodal 4-swap's frozen state."""
     half = 0.5 * GAMMA * (1.0 + 1e-9)
     return np.array([[half, half], [-half, half], [-half, -half], [half, -half]])
 

@@ -1,5 +1,5 @@
 """
-The roundabout rule: the aim of a member whose neighbours block it (docs/safety.md §1).
+The roundabout rule: the aim of a member whose neighbours block it (docs/safety.md §1.1).
 
 The safety filter (numerics/safety_filter.py) chooses member i's command as the admissible
 command closest to an aim a (the right-hand aim ū_i + ½ R ū_i of ``deadlock: right_hand``
