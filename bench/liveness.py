@@ -22,17 +22,23 @@ permutation  starts drawn uniformly in the ball of radius 0.8 R, at least 1.2 γ
 crossing     two blocks of m/2 members (rows of ⌈√(m/2)⌉ or a square grid in 3-D, 1.5 γ
              apart) on opposite sides of the centre along two directions at an angle
              U(60°, 180°); each block crosses to the far side of its own direction.
-dense        a hexagonal (2-D) / FCC (3-D) lattice placement (numerics/team_fit.py) in a
-             ball whose packing bound (team_fit.packing_capacity) is m / f, f ~ U(0.5, 0.8):
-             m of its points at random as starts, the targets a random permutation of them.
+dense        m members packed at mutual distance ≥ γ in a ball whose packing bound
+             (team_fit.packing_capacity) is m / f, f ~ U(0.5, 0.8): m points of the
+             hexagonal / FCC lattice placement of numerics/team_fit.py if it holds them,
+             else a packing found by minimising the overlaps (the radius grown by 3 %
+             until one is: in 3-D the Steiner bound is far above the densest packings of a
+             small ball, and the share flown is 0.35–0.50); the targets a random
+             permutation of the starts.
 
 A run **arrives** under a rule when its max terminal error is at most the LQ's + 0.05; it
-**stalls** when some member's ``stall_time`` (numerics/stall.py) is > 0; its **price** is
+**stalls** when some member's ``stall_time`` (numerics/stall.py) is > 0 (and for long when
+it is ≥ 0.25, a quarter of the horizon); its **price** is
 J / J_LQ (``closed_loop_cost`` against the LQ's). Every filtered run is also checked for
 γ kept (the exact closest approach of metrics.json) and counts its relaxed containment
 steps and QP failures. Runs go to a process pool (concurrent.futures, ``--workers``
 processes, each with one BLAS thread: numerics/blas_threads.py). Tables go to stdout
-(markdown), progress to stderr.
+(markdown), progress to stderr; ``--json FILE`` keeps every row, ``--from-json FILE``
+prints the tables of such a file again.
 """
 
 from __future__ import annotations
@@ -66,6 +72,8 @@ SLACK = 0.05
 NOISE = 0.05
 MOVE = 1.0
 """How far the moving tube translates (along x) over the horizon."""
+LONG_STALL = 0.25
+"""A stall at least this long (a quarter of the horizon) counts as a jam that held."""
 SEEDS = 8
 QUICK_SEEDS = 1
 QUICK_MS = (4, 8, 16)
@@ -246,8 +254,8 @@ def dense(rng: np.random.Generator, n: int, m: int) -> tuple[np.ndarray, np.ndar
 
     The share f ~ U(0.5, 0.8) of the packing bound asked for; where no placement is found
     at that radius (3-D: the Steiner bound is far above the densest packings of a small
-    ball), the radius grows by 3 % until one is: the share flown is then lower (each run
-    reports its own, ``share``).
+    ball), the radius grows by 3 % until one is: the share flown is then lower (in 3-D
+    0.35–0.50; bench/README.md).
     """
     share = rng.uniform(0.5, 0.8)
     radius = _radius_for(m / share, n)
@@ -374,7 +382,7 @@ def tables(rows: list[dict], rules: tuple[str, ...], by: tuple[str, ...]) -> lis
         key = tuple(row['case'][k] for k in by)
         groups.setdefault(key, []).append(row)
     head = ' | '.join(by) + ' | runs | ' + ' | '.join(
-        f'{rule}: arrive / stall / J price' for rule in rules)
+        f'{rule}: arrive / stall / stall ≥ {LONG_STALL:g} / J price' for rule in rules)
     lines = ['| ' + head + ' |', '|' + '---|' * (len(by) + 1 + len(rules))]
     for key in sorted(groups):
         group = groups[key]
@@ -383,7 +391,8 @@ def tables(rows: list[dict], rules: tuple[str, ...], by: tuple[str, ...]) -> lis
             price = statistics.median(r[rule]['cost'] / r['lq']['cost'] for r in group)
             arrive = _share([arrived(r, rule) for r in group])
             stall = _share([r[rule]['stall'] > 0.0 for r in group])
-            cells.append(f'{arrive} / {stall} / {price:.3f}')
+            long = _share([r[rule]['stall'] >= LONG_STALL for r in group])
+            cells.append(f'{arrive} / {stall} / {long} / {price:.3f}')
         names = [('3-D' if v == 3 else '2-D') if k == 'n' else
                  ('moving' if v else 'stationary') if k == 'moving' else str(v)
                  for k, v in zip(by, key)]
@@ -432,17 +441,24 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--families', default=','.join(FAMILIES))
     parser.add_argument('--rules', default=','.join(RULES))
     parser.add_argument('--json', type=Path, default=None, help='also write every row here')
+    parser.add_argument('--from-json', type=Path, default=None,
+                        help='print the tables of the rows a run wrote with --json (no runs)')
     args = parser.parse_args(argv)
     seeds = args.seeds or (QUICK_SEEDS if args.quick else SEEDS)
     ms = (tuple(int(v) for v in args.ms.split(',')) if args.ms
           else QUICK_MS if args.quick else MS)
     families = tuple(args.families.split(','))
     rules = tuple(args.rules.split(','))
+    if args.from_json is not None:
+        saved = json.loads(args.from_json.read_text())
+        print('\n'.join(report(saved['rows'], rules, saved['header'])))
+        return 0
     todo = cases(families, ms, seeds)
     for var in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
         os.environ[var] = '1'
     from planner import machine_lines
 
+    machine = machine_lines(dict(os.environ))
     start = time.time()
     rows: list[dict] = []
     print(f'liveness: {len(todo)} runs × (LQ + {len(rules)} rules) on {args.workers} workers',
@@ -457,11 +473,20 @@ def main(argv: list[str] | None = None) -> int:
             print(f'[{done}/{len(todo)} {time.time() - start:.0f} s] {case.label}: {flags}',
                   file=sys.stderr, flush=True)
     rows.sort(key=lambda r: tuple(r['case'].values()))
+    header = [f'# bench/liveness.py: {len(rows)} runs, {time.time() - start:.0f} s on '
+              f'{args.workers} workers', ''] + machine + ['']
     if args.json is not None:
-        args.json.write_text(json.dumps(rows))
-    out = [f'# bench/liveness.py: {len(rows)} runs, {time.time() - start:.0f} s on '
-           f'{args.workers} workers', '']
-    out += machine_lines(dict(os.environ)) + ['']
+        args.json.write_text(json.dumps({'header': header, 'rows': rows}))
+    print('\n'.join(report(rows, rules, header)))
+    return 0
+
+
+def report(rows: list[dict], rules: tuple[str, ...], header: list[str]) -> list[str]:
+    """Return the markdown report of ``rows``: the header, then the tables."""
+    out = list(header)
+    out += [f'Each run: LQ + {", ".join(rules)}; arrive: max terminal error ≤ the LQ\'s + '
+            f'{SLACK:g}; stall: some member\'s stall_time > 0; stall ≥ {LONG_STALL:g}: at '
+            f'least a quarter of the horizon; J price: median of J / J_LQ.', '']
     out += ['## Per family', ''] + tables(rows, rules, ('family',)) + ['']
     out += ['## Per family, dimension and tube', '']
     out += tables(rows, rules, ('family', 'n', 'moving')) + ['']
@@ -469,8 +494,7 @@ def main(argv: list[str] | None = None) -> int:
     out += ['## Safety', ''] + safety_lines(rows, rules) + ['']
     out += [f'## Runs that did not arrive under {rules[0]}', '']
     out += failures_lines(rows, rules[0]) or ['- none']
-    print('\n'.join(out))
-    return 0
+    return out
 
 
 if __name__ == '__main__':
