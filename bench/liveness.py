@@ -484,8 +484,8 @@ def main(argv: list[str] | None = None) -> int:
 def report(rows: list[dict], rules: tuple[str, ...], header: list[str]) -> list[str]:
     """Return the markdown report of ``rows``: the header, then the tables."""
     out = list(header)
-    out += [f'Each run: LQ + {", ".join(rules)}; arrive: max terminal error ≤ the LQ\'s + '
-            f'{SLACK:g}; stall: some member\'s stall_time > 0; stall ≥ {LONG_STALL:g}: at '
+    out += [f'Each run: LQ + {", ".join(rules)}; arrive: max terminal error ≤ that of the LQ + '
+            f'{SLACK:g}; stall: the stall_time of some member > 0; stall ≥ {LONG_STALL:g}: at '
             f'least a quarter of the horizon; J price: median of J / J_LQ.', '']
     out += ['## Per family', ''] + tables(rows, rules, ('family',)) + ['']
     out += ['## Per family, dimension and tube', '']
