@@ -217,6 +217,61 @@ def cmd_identify(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _sweep_progress(total: int, done: int):
+    """Return (callback, close) drawing the sweep's bar on a terminal: runs done, failed, time left."""
+    if not sys.stderr.isatty() or total == 0:
+        return None, lambda: None
+    from collections import Counter
+
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, desc='sweep', unit='run', file=sys.stderr,
+               bar_format='{desc} {n_fmt}/{total_fmt} runs |{bar}| {elapsed}<{remaining} '
+                          'left {postfix}')
+    counts: Counter[str] = Counter()
+    if done:
+        bar.set_description(f'sweep ({done} already done)')
+
+    def update(spec, record) -> None:
+        counts[record['status']] += 1
+        bar.set_postfix_str(', '.join(f'{status} {n}' for status, n in counts.items()))
+        bar.update(1)
+
+    return update, bar.close
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """team-control sweep SWEEP -o DIR [--workers N] [--scheduler ADDRESS]."""
+    from team_control.sweep.grid import expand
+    from team_control.sweep.runner import finished, run_sweep
+    from team_control.sweep.sweep_file import load_sweep
+
+    if args.workers is not None and args.workers < 1:
+        raise BadInput(f'--workers: {args.workers} is not a number of workers ≥ 1')
+    if args.workers is not None and args.scheduler is not None:
+        raise BadInput('--workers: the cluster at --scheduler has the workers it has')
+    sweep = load_sweep(args.source)
+    out = Path(args.output)
+    specs = expand(sweep)
+    done = sum(1 for spec in specs if finished(out, spec) is not None)
+    update, close = _sweep_progress(len(specs) - done, done)
+    try:
+        outcome = run_sweep(sweep, out, workers=args.workers, scheduler=args.scheduler,
+                            progress=update, figures=not args.no_figures)
+    except ConnectionError as error:
+        print(f'team-control: error: {error}', file=sys.stderr)
+        return EXIT_FAILURE
+    finally:
+        close()
+    counts = ', '.join(f'{n} {status}' for status, n in outcome.counts().items())
+    where = f'on {outcome.workers} workers' if outcome.ran else 'nothing to run'
+    print(f'sweep {sweep.name}: {len(outcome.rows)} runs ({counts}); {outcome.ran} ran now '
+          f'{where}, {len(specs) - outcome.ran} were done; {outcome.seconds:.1f} s')
+    for path in outcome.written:
+        print(f'wrote {path}')
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Build the argument parser of every subcommand."""
     parser = _Parser(prog='team-control', description=__doc__.strip().splitlines()[0])
@@ -290,6 +345,20 @@ def build_parser() -> argparse.ArgumentParser:
                           help='seconds of flight per fresh initial state of the fit '
                                '(default 2: numerics/identify.py WINDOW)')
     identify.set_defaults(func=cmd_identify)
+
+    sweep = sub.add_parser('sweep', help='run every scenario of a sweep file on Dask; a table '
+                                         'of results and figures')
+    sweep.add_argument('source', metavar='SWEEP', help='sweep YAML file (docs/interface.md §3)')
+    sweep.add_argument('-o', '--output', metavar='DIR', required=True,
+                       help='output directory: results.csv, results.parquet, runs/, figures/; '
+                            'a second call runs only what is not finished')
+    sweep.add_argument('--workers', type=int, metavar='N',
+                       help='worker processes of the local cluster (default: one per core)')
+    sweep.add_argument('--scheduler', metavar='ADDRESS',
+                       help='a running Dask scheduler, e.g. tcp://host:8786, whose workers '
+                            'have team_control installed')
+    sweep.add_argument('--no-figures', action='store_true', help='skip the figures')
+    sweep.set_defaults(func=cmd_sweep)
     return parser
 
 

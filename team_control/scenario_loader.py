@@ -196,6 +196,18 @@ def load_scenario(path: str | Path) -> Scenario:
     return scenario_from_text(text, source=path)
 
 
+def read_yaml_file(path: str | Path) -> tuple[Path, Any]:
+    """
+    Return the resolved path of a YAML file and what it holds, parsed but not validated.
+
+    The reading of :func:`load_scenario` (``package://``, a mapping holding a key twice
+    refused, ScenarioError ``yaml`` / ``(file)``), for files that are not scenarios yet:
+    a sweep file, and the base scenario it edits (team_control/sweep).
+    """
+    path, text = read_scenario_text(path)
+    return path, _parse_yaml(text)
+
+
 def read_scenario_text(path: str | Path) -> tuple[Path, str]:
     """Return the resolved path of a scenario file and its text (raises ScenarioError)."""
     path = resolve_scenario_path(path)

@@ -1,5 +1,6 @@
 """
-Run one LAPACK call single-threaded inside a multi-threaded BLAS recursion.
+Run one LAPACK call single-threaded inside a multi-threaded BLAS recursion (and a whole
+process's work on one thread: :class:`OneThreadEach`).
 
 Measured on the 2-core target at N = 300 (the m = 100 planner): OpenBLAS's dpotrf takes
 0.53 ms with one thread and 0.75 ms with two, while dtrtri, dtrmm and dsyrk are 1.2–1.8×
@@ -35,3 +36,34 @@ class SingleThreaded:
                  traceback: TracebackType | None) -> None:
         for lib, threads in self._libs:
             lib.set_num_threads(threads)
+
+
+class OneThreadEach:
+    """
+    Context manager: every BLAS and OpenMP pool loaded so far on one thread in the block.
+
+    For a process that shares the machine with others of its kind (a sweep's Dask
+    workers: N workers, N cores). The pools are those threadpoolctl finds *now*: load
+    numpy and scipy.linalg first. Without threadpoolctl it does nothing. ``threads``
+    (after ``__enter__``): each pool's thread count inside the block, to say so.
+    """
+
+    def __init__(self) -> None:
+        self._limit: Any = None  # threadpoolctl is untyped
+        self.threads: dict[str, int] = {}
+
+    def __enter__(self) -> OneThreadEach:
+        try:
+            from threadpoolctl import threadpool_info, threadpool_limits
+        except ImportError:
+            return self
+        self._limit = threadpool_limits(limits=1)
+        self.threads = {f"{info['internal_api']} {info['filepath'].rsplit('/', 1)[-1]}":
+                        int(info['num_threads']) for info in threadpool_info()}
+        return self
+
+    def __exit__(self, kind: type[BaseException] | None, error: BaseException | None,
+                 traceback: TracebackType | None) -> None:
+        if self._limit is not None:
+            self._limit.restore_original_limits()
+            self._limit = None

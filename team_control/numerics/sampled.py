@@ -159,8 +159,9 @@ def solve_sampled(lq: TeamLQ, moments: TubeMoments, t: np.ndarray,
 
         w0 = -(pull * moments.Qinv_q[step, 0]).ravel()
         qu = -(pull * moments.Qinv_q[step, 1]).ravel() + h * phi
-        y = blas.dtrmv(Linv, qu, lower=1)
-        kvec[step] = blas.dtrmv(Linv, y, lower=1, trans=1)
+        with single_threaded:       # OpenBLAS's threaded trmv sums in another order (n ≥ 6)
+            y = blas.dtrmv(Linv, qu, lower=1)
+            kvec[step] = blas.dtrmv(Linv, y, lower=1, trans=1)
         rho = lq.constant_weight * float(moments.qQq[step]) + rho - float(qu @ kvec[step])
         phi = w0 + phi - blas.dgemv(1.0, B, qu)
 
