@@ -2,8 +2,8 @@
 The figures of a sweep: each scalar metric against each varied field (DIR/figures/).
 
 One PNG per metric (every numeric or boolean column of the table that takes more than
-one value over the ``ok`` rows, and ``wall_s``), ``<metric>.png``, with one panel per
-varied field:
+one value over the ``ok`` rows and is not a copy of an earlier one, and ``wall_s``),
+``<metric>.png``, with one panel per varied field:
 
 - x: the field's values in the sweep file's order (on a numeric axis when they are all
   numbers);
@@ -16,8 +16,9 @@ varied field:
 With two varied fields a last panel shows the seed mean over the whole grid as a
 heat map, the value written in each cell, and a cell without an ``ok`` run says why.
 ``summary.png`` puts the main metrics side by side (:data:`SUMMARY`): the study at a
-glance. Only the object-oriented matplotlib API is used (Agg), as in
-team_control/records/figures.py.
+glance. Each figure is one call of :func:`render` (PNG bytes), so that a sweep's
+cluster can draw them in parallel. Only the object-oriented matplotlib API is used
+(Agg), as in team_control/records/figures.py.
 """
 
 from __future__ import annotations
@@ -50,17 +51,18 @@ def _value(row: Mapping[str, Any], metric: str) -> float | None:
 
 
 def metrics(rows: Sequence[Mapping[str, Any]], fields: Sequence[str]) -> list[str]:
-    """The columns drawn: numeric (or boolean) over the ok rows, more than one value."""
+    """The columns drawn: numeric (or boolean), more than one value, not a copy of another."""
     ok = [row for row in rows if row.get('status') == 'ok']
     skip = {'run', *fields, *FIXED} - {'wall_s'}
     names: list[str] = []
     for row in ok:
         names += [key for key in row if key not in skip and key not in names]
-    drawn = []
+    drawn, seen = [], set()
     for name in names:
-        values = {_value(row, name) for row in ok} - {None}
-        if len(values) > 1:
+        values = tuple(_value(row, name) for row in ok)
+        if len(set(values) - {None}) > 1 and values not in seen:   # cost_terms.total = J
             drawn.append(name)
+            seen.add(values)
     return drawn
 
 
@@ -172,9 +174,10 @@ def _panel(ax: Any, rows: Sequence[Mapping[str, Any]], metric: str, field: str,
     for k, x in enumerate(xs):
         if not any(line.samples[k] for line in lines):
             bad = sum((line.statuses[k] for line in lines), Counter())
-            ax.annotate(bad.most_common(1)[0][0] if bad else 'no run', (x, 0.02),
+            ax.annotate(bad.most_common(1)[0][0] if bad else 'no run', (x, 0.5),
                         xycoords=('data', 'axes fraction'), rotation=90, ha='center',
-                        va='bottom', color='tab:red', fontsize=8)
+                        va='center', color='tab:red', fontsize=9,
+                        bbox={'fc': 'white', 'ec': 'none', 'alpha': 0.8})
     if not _numeric(values):
         ax.set_xticks(xs, [_short(v) for v in values])
     else:
@@ -186,7 +189,8 @@ def _panel(ax: Any, rows: Sequence[Mapping[str, Any]], metric: str, field: str,
         ax.legend(fontsize=7, loc='best')
 
 
-def _heat(ax: Any, rows: Sequence[Mapping[str, Any]], metric: str, sweep: Sweep) -> None:
+def _heat(ax: Any, rows: Sequence[Mapping[str, Any]], metric: str, sweep: Sweep,
+          colorbar: str | None = None) -> None:
     import numpy as np
 
     (first, xs), (second, ys) = sweep.vary[0], sweep.vary[1]
@@ -208,55 +212,76 @@ def _heat(ax: Any, rows: Sequence[Mapping[str, Any]], metric: str, sweep: Sweep)
     ax.set_yticks(range(len(ys)), [_short(v) for v in ys], fontsize=8)
     ax.set_xlabel(sweep.label(first))
     ax.set_ylabel(sweep.label(second))
-    ax.figure.colorbar(image, ax=ax, label=f'{metric} (seed mean)')
+    ax.figure.colorbar(image, ax=ax, fraction=0.08, pad=0.03,
+                       label=f'{metric} (seed mean)' if colorbar is None else colorbar)
 
 
-def _file_name(metric: str) -> str:
-    return re.sub(r'[^A-Za-z0-9_.-]+', '_', metric) + '.png'
+def _title(sweep: Sweep, rows: Sequence[Mapping[str, Any]]) -> str:
+    ok = sum(1 for row in rows if row.get('status') == 'ok')
+    spread = (f'{sweep.seeds} seeds: line the mean, band min–max, a dot per seed'
+              if sweep.seeds > 1 else '1 seed')
+    return f'sweep {sweep.name}: {ok} of {len(rows)} runs ok ({spread})'
 
 
-def draw_sweep_figures(sweep: Sweep, rows: Sequence[Mapping[str, Any]],
-                       out: Path) -> list[Path]:
-    """Draw every metric's figure and summary.png into ``out``; return the files."""
+def figure_names(sweep: Sweep, rows: Sequence[Mapping[str, Any]]) -> list[str]:
+    """The figures to draw: every metric of :func:`metrics`, then ``summary``."""
+    if not sweep.fields:
+        return []
+    drawn = metrics(rows, sweep.fields)
+    return drawn + (['summary'] if any(name in drawn for name in SUMMARY) else [])
+
+
+def render(sweep: Sweep, rows: Sequence[Mapping[str, Any]], name: str) -> bytes:
+    """The PNG of one figure of :func:`figure_names` (a task a Dask worker can run)."""
+    import io
+
     from matplotlib.figure import Figure
 
+    fields = sweep.fields
+    heat = len(fields) == 2
+    if name == 'summary':
+        panels: list[tuple[str, str | None]] = [(m, None if heat else fields[0])
+                                                for m in SUMMARY
+                                                if m in metrics(rows, fields)]
+        title = _title(sweep, rows)
+    else:
+        panels = [(name, field) for field in fields] + ([(name, None)] if heat else [])
+        title = f'{name} — {_title(sweep, rows)}'
+    columns = min(3, len(panels)) if name == 'summary' else len(panels)
+    lines = -(-len(panels) // columns)
+    fig = Figure(figsize=(4.8 * columns, 3.6 * lines + 0.5), dpi=DPI)
+    fig.subplots_adjust(left=0.3 / columns, right=1 - 0.15 / columns,
+                        bottom=0.5 / (3.6 * lines + 0.5), top=1 - 0.55 / (3.6 * lines + 0.5),
+                        wspace=0.45, hspace=0.45)
+    axes = fig.subplots(lines, columns, squeeze=False).ravel()
+    for ax in axes[len(panels):]:
+        ax.set_visible(False)
+    for ax, (metric, field) in zip(axes, panels):
+        if field is None:
+            _heat(ax, rows, metric, sweep, colorbar='' if name == 'summary' else None)
+        else:
+            _panel(ax, rows, metric, field, sweep)
+        if name == 'summary':
+            ax.set_title(metric, fontsize=9)
+    fig.suptitle(title, fontsize=10)
+    out = io.BytesIO()
+    fig.savefig(out, format='png')
+    return out.getvalue()
+
+
+def file_name(name: str) -> str:
+    """``<name>.png``, with anything but letters, digits, ``_.-`` replaced."""
+    return re.sub(r'[^A-Za-z0-9_.-]+', '_', name) + '.png'
+
+
+def write_figures(out: Path, figures: Mapping[str, bytes]) -> list[Path]:
+    """Replace DIR/figures/*.png by ``figures`` (name → PNG); return the files."""
     out.mkdir(parents=True, exist_ok=True)
     for old in out.glob('*.png'):
         old.unlink()
-    fields = sweep.fields
-    if not fields:
-        return []
-    ok = sum(1 for row in rows if row.get('status') == 'ok')
-    spread = (f'{sweep.seeds} seeds: line the mean, band min–max' if sweep.seeds > 1
-              else '1 seed')
-    heat = len(fields) == 2
     written = []
-    drawn = metrics(rows, fields)
-    for metric in drawn:
-        panels = len(fields) + (1 if heat else 0)
-        fig = Figure(figsize=(4.6 * panels, 3.8), dpi=DPI, layout='constrained')
-        axes = fig.subplots(1, panels, squeeze=False)[0]
-        for ax, field in zip(axes, fields):
-            _panel(ax, rows, metric, field, sweep)
-        if heat:
-            _heat(axes[-1], rows, metric, sweep)
-        fig.suptitle(f'{metric} — sweep {sweep.name} ({ok} of {len(rows)} runs ok; {spread})',
-                     fontsize=10)
-        path = out / _file_name(metric)
-        fig.savefig(path)
-        written.append(path)
-    summary = [name for name in SUMMARY if name in drawn]
-    if summary:
-        fig = Figure(figsize=(4.2 * len(summary), 3.8), dpi=DPI, layout='constrained')
-        axes = fig.subplots(1, len(summary), squeeze=False)[0]
-        for ax, metric in zip(axes, summary):
-            if heat:
-                _heat(ax, rows, metric, sweep)
-                ax.set_title(metric, fontsize=9)
-            else:
-                _panel(ax, rows, metric, fields[0], sweep)
-        fig.suptitle(f'sweep {sweep.name}: {ok} of {len(rows)} runs ok ({spread})', fontsize=10)
-        path = out / 'summary.png'
-        fig.savefig(path)
+    for name, data in figures.items():
+        path = out / file_name(name)
+        path.write_bytes(data)
         written.append(path)
     return written

@@ -60,6 +60,7 @@ class RunResult:
     wall_s: float
     files: dict[str, bytes] = field(default_factory=dict)
     host: str = ''
+    worker: str = ''
     blas_threads: dict[str, int] = field(default_factory=dict)
     ros_domain: int | None = None
 
@@ -124,6 +125,16 @@ def _fly(scenario: Path, out: Path, result: RunResult) -> tuple[int, str]:
     return done.returncode, done.stderr
 
 
+def _worker() -> str:
+    """The address of the Dask worker running this, or '' outside one."""
+    try:
+        from distributed import get_worker
+
+        return str(get_worker().address)
+    except (ImportError, ValueError):
+        return ''
+
+
 def run_one(spec: RunSpec) -> RunResult:
     """Run ``spec`` (see the module docstring); never raises for a run that fails."""
     import platform
@@ -133,7 +144,7 @@ def run_one(spec: RunSpec) -> RunResult:
     from team_control.numerics.blas_threads import OneThreadEach
 
     result = RunResult(status=FAILED, exit_code=1, error='', wall_s=0.0,
-                       host=platform.node())
+                       host=platform.node(), worker=_worker())
     with tempfile.TemporaryDirectory(prefix=f'team-control-sweep-{spec.run}-') as tmp:
         folder = Path(tmp)
         scenario = folder / SCENARIO

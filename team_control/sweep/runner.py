@@ -5,7 +5,8 @@ Run a sweep on Dask and leave its directory (docs/interface.md §3, README "Swee
     DIR/runs/<run>/metrics.json     what ``simulate`` (or ``fly``) wrote, and the rest of
     DIR/runs/<run>/trajectory.csv   its files (a flight's bag/ and logs/)
     DIR/runs/<run>/run.json         the run's outcome: key, seed, values, status,
-                                    exit_code, error, wall_s, host, blas_threads, ros_domain
+                                    exit_code, error, wall_s, host, worker,
+                                    blas_threads, ros_domain
     DIR/results.csv, DIR/results.parquet, DIR/figures/*.png
 
 run.json is written last: a run is finished when it is there with the run's key and a
@@ -106,7 +107,7 @@ def store(out: Path, spec: RunSpec, result: RunResult) -> dict[str, Any]:
     record = {'run': spec.run, 'key': spec.key, 'kind': spec.kind, 'seed': spec.seed,
               'values': dict(spec.values), 'status': result.status,
               'exit_code': result.exit_code, 'error': result.error, 'wall_s': result.wall_s,
-              'host': result.host, 'blas_threads': result.blas_threads,
+              'host': result.host, 'worker': result.worker, 'blas_threads': result.blas_threads,
               'ros_domain': result.ros_domain}
     (folder / RECORD).write_text(json.dumps(record, indent=2) + '\n', encoding='utf-8')
     return record
@@ -143,15 +144,19 @@ def client(workers: int, scheduler: str | None) -> Iterator[Any]:
     for name in ('distributed', 'tornado'):
         logging.getLogger(name).setLevel(logging.ERROR)
     if scheduler is not None:
+        address = check_address(scheduler)
         try:
-            with Client(check_address(scheduler), timeout='20s') as connected:
-                yield connected
+            connected = Client(address, timeout='20s')
         except (OSError, TimeoutError) as error:
             raise ConnectionError(f'--scheduler {scheduler}: cannot reach the Dask scheduler '
-                                  f'({type(error).__name__}: {error})') from None
+                                  f'({type(error).__name__}: {" ".join(str(error).split())})'
+                                  ) from None
+        with connected:
+            yield connected
         return
     with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                      host=LOCALHOST, scheduler_port=0, dashboard_address=None,
+                      host=LOCALHOST, scheduler_port=0, dashboard_address=f'{LOCALHOST}:0',
+                      worker_dashboard_address=f'{LOCALHOST}:0',
                       silence_logs=logging.ERROR) as cluster, Client(cluster) as local:
         yield local
 
@@ -171,42 +176,70 @@ def run_sweep(sweep: Sweep, out: Path, workers: int | None = None,
               scheduler: str | None = None, progress: Progress | None = None,
               figures: bool = True) -> SweepOutcome:
     """Run every run of ``sweep`` not finished in ``out``; write the table and the figures."""
-    from distributed import as_completed
-
-    from team_control.sweep.run import run_one
-
     started = time.perf_counter()
     specs = expand(sweep)
     out.mkdir(parents=True, exist_ok=True)
     records = {spec.run: record for spec in specs
                if (record := finished(out, spec)) is not None}
     todo = [spec for spec in specs if spec.run not in records]
-    count = workers or default_workers()
+    outcome = SweepOutcome(rows=[], columns=[], ran=len(todo), seconds=0.0,
+                           workers=workers or default_workers())
+    draw = figures and (bool(todo) or not (out / FIGURES).is_dir())
     if todo:
         for spec in todo:
             prepare(out, spec)
-        with client(count, scheduler) as dask:
-            count = len(dask.scheduler_info(n_workers=-1)['workers']) or count
-            futures = {dask.submit(run_one, spec, pure=False): spec for spec in todo}
-            for future in as_completed(futures):
-                spec = futures[future]
-                try:
-                    result = future.result()
-                except Exception as error:  # noqa: BLE001 - a run that fails is a row
-                    result = _failure(error)
-                records[spec.run] = store(out, spec, result)
-                if progress is not None:
-                    progress(spec, records[spec.run])
-    rows = [row(out, spec, records[spec.run]) for spec in specs]
-    names = columns(sweep.fields, rows)
-    outcome = SweepOutcome(rows=rows, columns=names, ran=len(todo),
-                           seconds=0.0, workers=count)
-    for name, writer in ((CSV, write_csv), (PARQUET, write_parquet)):
-        writer(out / name, names, rows)
-        outcome.written.append(out / name)
-    if figures and (todo or not (out / FIGURES).is_dir()):
-        from team_control.sweep.figures import draw_sweep_figures
-
-        outcome.written += draw_sweep_figures(sweep, rows, out / FIGURES)
+        with client(outcome.workers, scheduler) as dask:
+            if scheduler is not None:
+                outcome.workers = len(dask.scheduler_info(n_workers=-1)['workers'])
+            _run(dask, out, todo, records, progress)
+            _table(sweep, out, specs, records, outcome)
+            if draw:
+                _figures(sweep, out, outcome, dask)
+    else:
+        _table(sweep, out, specs, records, outcome)
+        if draw:
+            _figures(sweep, out, outcome, None)
     outcome.seconds = time.perf_counter() - started
     return outcome
+
+
+def _run(dask: Any, out: Path, todo: list[RunSpec], records: dict[str, dict[str, Any]],
+         progress: Progress | None) -> None:
+    """Every run of ``todo`` as a task; each stored as it finishes."""
+    from distributed import as_completed
+
+    from team_control.sweep.run import run_one
+
+    futures = {dask.submit(run_one, spec, pure=False): spec for spec in todo}
+    for future in as_completed(futures):
+        spec = futures.pop(future)
+        try:
+            result = future.result()
+        except Exception as error:  # noqa: BLE001 - a run that fails is a row
+            result = _failure(error)
+        future.release()
+        records[spec.run] = store(out, spec, result)
+        if progress is not None:
+            progress(spec, records[spec.run])
+
+
+def _table(sweep: Sweep, out: Path, specs: list[RunSpec], records: dict[str, dict[str, Any]],
+           outcome: SweepOutcome) -> None:
+    outcome.rows = [row(out, spec, records[spec.run]) for spec in specs]
+    outcome.columns = columns(sweep.fields, outcome.rows)
+    for name, writer in ((CSV, write_csv), (PARQUET, write_parquet)):
+        writer(out / name, outcome.columns, outcome.rows)
+        outcome.written.append(out / name)
+
+
+def _figures(sweep: Sweep, out: Path, outcome: SweepOutcome, dask: Any) -> None:
+    """Draw the figures, on the cluster's workers when there is one."""
+    from team_control.sweep.figures import figure_names, render, write_figures
+
+    names = figure_names(sweep, outcome.rows)
+    if dask is not None and names:
+        futures = [dask.submit(render, sweep, outcome.rows, name, pure=False) for name in names]
+        pictures = dict(zip(names, dask.gather(futures)))
+    else:
+        pictures = {name: render(sweep, outcome.rows, name) for name in names}
+    outcome.written += write_figures(out / FIGURES, pictures)
