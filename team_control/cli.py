@@ -218,7 +218,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
 
 
 def _sweep_progress(total: int, done: int):
-    """Return (callback, close) drawing the sweep's bar on a terminal: runs done, failed, time left."""
+    """Return (callback, close) of the sweep's bar on a terminal: runs done, failed, time left."""
     if not sys.stderr.isatty() or total == 0:
         return None, lambda: None
     from collections import Counter

@@ -39,7 +39,7 @@ LOCALHOST = '127.0.0.1'
 
 
 def base_scenario(steps: int) -> dict:
-    """config/paper_fig3.yaml with ``steps`` control steps."""
+    """Return config/paper_fig3.yaml with ``steps`` control steps."""
     data = yaml.safe_load((CONFIG / 'paper_fig3.yaml').read_text())
     data['horizon']['steps'] = steps
     return data
@@ -60,13 +60,13 @@ def write_sweep(folder: Path, rates=RATES, run: str = 'simulate', steps: int = 2
 
 
 def read_rows(out: Path) -> list[dict[str, str]]:
-    """results.csv as text cells."""
+    """Return results.csv as text cells."""
     with (out / 'results.csv').open(newline='') as fh:
         return list(csv.DictReader(fh))
 
 
 def listening(pids: list[int]) -> set[str]:
-    """The IP addresses of every socket of these processes and their children."""
+    """Return the IP addresses of every socket of these processes and their children."""
     import psutil
 
     found = set()

@@ -1,6 +1,7 @@
 """
-Run one LAPACK call single-threaded inside a multi-threaded BLAS recursion (and a whole
-process's work on one thread: :class:`OneThreadEach`).
+Run one LAPACK call single-threaded inside a multi-threaded BLAS recursion.
+
+And a whole process's work on one thread (:class:`OneThreadEach`).
 
 Measured on the 2-core target at N = 300 (the m = 100 planner): OpenBLAS's dpotrf takes
 0.53 ms with one thread and 0.75 ms with two, while dtrtri, dtrmm and dsyrk are 1.2–1.8×

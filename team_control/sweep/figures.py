@@ -51,7 +51,7 @@ def _value(row: Mapping[str, Any], metric: str) -> float | None:
 
 
 def metrics(rows: Sequence[Mapping[str, Any]], fields: Sequence[str]) -> list[str]:
-    """The columns drawn: numeric (or boolean), more than one value, not a copy of another."""
+    """Return the columns to draw: numeric (or boolean), not constant, not a copy of another."""
     ok = [row for row in rows if row.get('status') == 'ok']
     skip = {'run', *fields, *FIXED} - {'wall_s'}
     names: list[str] = []
@@ -78,7 +78,7 @@ class Line:
 def series(rows: Sequence[Mapping[str, Any]], metric: str, field: str,
            vary: Sequence[tuple[str, Sequence[Any]]]) -> list[Line]:
     """
-    The lines of ``metric`` against ``field``: one per combination of the other fields.
+    Return the lines of ``metric`` against ``field``: one per combination of the others.
 
     ``vary``: the sweep's fields and values, in order. Line i's ``samples[k]`` are the
     metric's values (one per seed) at the field's k-th value, ``statuses[k]`` the
@@ -101,7 +101,7 @@ def series(rows: Sequence[Mapping[str, Any]], metric: str, field: str,
 
 
 def pooled(lines: Sequence[Line]) -> Line:
-    """Every line's samples together (the box plot of a panel with many lines)."""
+    """Return every line's samples together (the box plot of a panel with many lines)."""
     out = Line('all', [[] for _ in lines[0].samples], [Counter() for _ in lines[0].samples])
     for line in lines:
         for k, (samples, statuses) in enumerate(zip(line.samples, line.statuses)):
@@ -113,7 +113,7 @@ def pooled(lines: Sequence[Line]) -> Line:
 def grid_means(rows: Sequence[Mapping[str, Any]], metric: str,
                vary: Sequence[tuple[str, Sequence[Any]]]) -> tuple[list[list[float | None]],
                                                                    list[list[str]]]:
-    """The seed mean of ``metric`` on a 2-field grid [second field][first field], and why not."""
+    """Return the seed mean of ``metric`` on a 2-field grid ([second][first]), and why not."""
     (first, xs), (second, ys) = vary[0], vary[1]
     at: dict[tuple[str, str], list[Mapping[str, Any]]] = {}
     for row in rows:
@@ -146,7 +146,7 @@ def _numeric(values: Sequence[Any]) -> bool:
 def _panel(ax: Any, rows: Sequence[Mapping[str, Any]], metric: str, field: str,
            sweep: Sweep) -> None:
     values = dict(sweep.vary)[field]
-    xs = [float(v) for v in values] if _numeric(values) else list(range(len(values)))
+    xs = [float(v) for v in values] if _numeric(values) else [float(k) for k in range(len(values))]
     lines = series(rows, metric, field, sweep.vary)
     boxes = len(lines) > MAX_LINES
     if boxes:
@@ -161,11 +161,11 @@ def _panel(ax: Any, rows: Sequence[Mapping[str, Any]], metric: str, field: str,
             ax.boxplot([line.samples[k] for k in have], positions=[xs[k] for k in have],
                        widths=width, manage_ticks=False)
             continue
-        x = [xs[k] for k in have]
+        at = [xs[k] for k in have]
         mean = [math.fsum(line.samples[k]) / len(line.samples[k]) for k in have]
-        ax.plot(x, mean, '-o', color=colour, ms=4, label=line.label or None)
+        ax.plot(at, mean, '-o', color=colour, ms=4, label=line.label or None)
         if max(len(line.samples[k]) for k in have) > 1:
-            ax.fill_between(x, [min(line.samples[k]) for k in have],
+            ax.fill_between(at, [min(line.samples[k]) for k in have],
                             [max(line.samples[k]) for k in have], color=colour, alpha=0.2,
                             lw=0)
             for k in have:
@@ -224,7 +224,7 @@ def _title(sweep: Sweep, rows: Sequence[Mapping[str, Any]]) -> str:
 
 
 def figure_names(sweep: Sweep, rows: Sequence[Mapping[str, Any]]) -> list[str]:
-    """The figures to draw: every metric of :func:`metrics`, then ``summary``."""
+    """Return the figures to draw: every metric of :func:`metrics`, then ``summary``."""
     if not sweep.fields:
         return []
     drawn = metrics(rows, sweep.fields)
@@ -232,7 +232,7 @@ def figure_names(sweep: Sweep, rows: Sequence[Mapping[str, Any]]) -> list[str]:
 
 
 def render(sweep: Sweep, rows: Sequence[Mapping[str, Any]], name: str) -> bytes:
-    """The PNG of one figure of :func:`figure_names` (a task a Dask worker can run)."""
+    """Return the PNG of one figure of :func:`figure_names` (a task a Dask worker can run)."""
     import io
 
     from matplotlib.figure import Figure
@@ -270,7 +270,7 @@ def render(sweep: Sweep, rows: Sequence[Mapping[str, Any]], name: str) -> bytes:
 
 
 def file_name(name: str) -> str:
-    """``<name>.png``, with anything but letters, digits, ``_.-`` replaced."""
+    """Return ``<name>.png``, with anything but letters, digits, ``_.-`` replaced."""
     return re.sub(r'[^A-Za-z0-9_.-]+', '_', name) + '.png'
 
 

@@ -41,14 +41,14 @@ class RunSpec:
     scenario: dict[str, Any]
 
     def scenario_text(self) -> str:
-        """The run's scenario file (YAML; floats written round-trip exact)."""
+        """Return the run's scenario file (YAML; floats written round-trip exact)."""
         text: str = yaml.safe_dump(self.scenario, sort_keys=False, default_flow_style=None,
                                    allow_unicode=True, width=100)
         return text
 
 
 def jitter(seed: int, radius: float, dimensions: list[int]) -> list[np.ndarray]:
-    """One displacement per member (``dimensions``: each start's length), |d| ≤ radius."""
+    """Return one displacement per member (``dimensions``: each start's length), |d| ≤ radius."""
     rng = np.random.default_rng(seed)
     out = []
     for n in dimensions:
@@ -72,23 +72,26 @@ def seeded(scenario: dict[str, Any], seed: int, radius: float) -> dict[str, Any]
         set_path(out, SEED_PATH, seed)
     members = out.get('members')
     if radius > 0 and isinstance(members, list):
-        starts = [m.get('start') if isinstance(m, dict) else None for m in members]
-        usable = [isinstance(s, list) and all(_number(x) for x in s) for s in starts]
-        moves = jitter(seed, radius, [len(s) if ok else 0 for s, ok in zip(starts, usable)])
-        for member, start, ok, move in zip(members, starts, usable, moves):
-            if ok:
+        starts: list[list[Any]] = []
+        for member in members:
+            start = member.get('start') if isinstance(member, dict) else None
+            usable = isinstance(start, list) and all(_number(x) for x in start)
+            starts.append(start if usable and isinstance(start, list) else [])
+        moves = jitter(seed, radius, [len(start) for start in starts])
+        for member, start, move in zip(members, starts, moves):
+            if start:
                 member['start'] = [float(x) + float(d) for x, d in zip(start, move)]
     return out
 
 
 def run_key(kind: str, seed: int, scenario: dict[str, Any]) -> str:
-    """SHA-256 (hex) of what a run runs, its seed and its scenario."""
+    """Return the SHA-256 (hex) of what a run runs, its seed and its scenario."""
     text = canonical({'run': kind, 'seed': seed, 'scenario': scenario})
     return hashlib.sha256(text.encode()).hexdigest()
 
 
 def expand(sweep: Sweep) -> list[RunSpec]:
-    """Every run of ``sweep``: grid points in file order (the last field fastest), seeds inside."""
+    """Return every run of ``sweep``: the grid in file order (last field fastest), seeds inside."""
     paths = [(path, parse_path(path, f'vary.{path}')) for path, _ in sweep.vary]
     runs = []
     for point in itertools.product(*(values for _, values in sweep.vary)):

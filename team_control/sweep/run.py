@@ -66,12 +66,12 @@ class RunResult:
 
 
 def status_of(code: int) -> str:
-    """The row status of an exit code."""
+    """Return the row status of an exit code."""
     return STATUS.get(code, FAILED)
 
 
 def error_line(stderr: str, scenario: Path) -> str:
-    """The command's one error line, without ``team-control: [error: ]<scenario>: ``."""
+    """Return the command's one error line, without ``team-control: [error: ]<scenario>: ``."""
     lines = [line.strip() for line in stderr.splitlines() if line.strip()]
     mine = [line for line in lines if line.startswith('team-control:')]
     if not mine:
@@ -85,7 +85,7 @@ def error_line(stderr: str, scenario: Path) -> str:
 
 
 def _files(folder: Path) -> dict[str, bytes]:
-    """Every file below ``folder`` but the scenario, by relative path."""
+    """Return every file below ``folder`` but the scenario, by relative path."""
     return {path.relative_to(folder).as_posix(): path.read_bytes()
             for path in sorted(folder.rglob('*'))
             if path.is_file() and path.relative_to(folder).as_posix() != SCENARIO}
@@ -104,7 +104,7 @@ def _simulate(scenario: Path, out: Path) -> tuple[int, str]:
 
 
 def fly_environment(domain: int) -> dict[str, str]:
-    """The environment of a ``run: fly`` flight: localhost discovery, its own domain."""
+    """Return the environment of a ``run: fly`` flight: localhost discovery, its own domain."""
     env = dict(os.environ)
     env.update({'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST', 'ROS_DOMAIN_ID': str(domain),
                 'OPENBLAS_NUM_THREADS': '1', 'OMP_NUM_THREADS': '1', 'MKL_NUM_THREADS': '1',
@@ -126,7 +126,7 @@ def _fly(scenario: Path, out: Path, result: RunResult) -> tuple[int, str]:
 
 
 def _worker() -> str:
-    """The address of the Dask worker running this, or '' outside one."""
+    """Return the address of the Dask worker running this, or '' outside one."""
     try:
         from distributed import get_worker
 

@@ -66,17 +66,17 @@ class SweepOutcome:
     written: list[Path] = field(default_factory=list)
 
     def counts(self) -> Counter[str]:
-        """Rows per status."""
+        """Return the rows per status."""
         return Counter(str(row['status']) for row in self.rows)
 
 
 def run_dir(out: Path, spec: RunSpec) -> Path:
-    """DIR/runs/<run>/."""
+    """Return DIR/runs/<run>/."""
     return out / RUNS / spec.run
 
 
 def finished(out: Path, spec: RunSpec) -> dict[str, Any] | None:
-    """The run's run.json if the run is finished (module docstring), else None."""
+    """Return the record (run.json) of a finished run (module docstring), else None."""
     path = run_dir(out, spec) / RECORD
     try:
         record: dict[str, Any] = json.loads(path.read_text(encoding='utf-8'))
@@ -114,7 +114,7 @@ def store(out: Path, spec: RunSpec, result: RunResult) -> dict[str, Any]:
 
 
 def row(out: Path, spec: RunSpec, record: dict[str, Any]) -> dict[str, Any]:
-    """The table row of a finished run (its metrics read from its metrics.json)."""
+    """Return the table row of a finished run (its metrics read from its metrics.json)."""
     cells: dict[str, Any] = {'run': spec.run, **dict(spec.values), 'seed': spec.seed,
                              'status': record['status'], 'exit_code': record['exit_code'],
                              'error': record['error'], 'wall_s': record['wall_s']}
@@ -126,7 +126,7 @@ def row(out: Path, spec: RunSpec, record: dict[str, Any]) -> dict[str, Any]:
 
 
 def check_address(address: str) -> str:
-    """A scheduler address as Dask takes it (``tcp://host:port``); BadInput otherwise."""
+    """Return a scheduler address as Dask takes it (``tcp://host:port``), or raise BadInput."""
     scheme, sep, rest = address.partition('://')
     host, colon, port = rest.rpartition(':')
     if not sep or scheme not in ('tcp', 'tls', 'ws', 'wss', 'inproc', 'ucx') \
@@ -138,7 +138,7 @@ def check_address(address: str) -> str:
 
 @contextlib.contextmanager
 def client(workers: int, scheduler: str | None) -> Iterator[Any]:
-    """A Dask client of the running cluster at ``scheduler``, or of a LocalCluster."""
+    """Yield a Dask client of the running cluster at ``scheduler``, or of a LocalCluster."""
     from distributed import Client, LocalCluster
 
     for name in ('distributed', 'tornado'):
@@ -146,7 +146,7 @@ def client(workers: int, scheduler: str | None) -> Iterator[Any]:
     if scheduler is not None:
         address = check_address(scheduler)
         try:
-            connected = Client(address, timeout='20s')
+            connected = Client(address, timeout='20s')  # type: ignore[no-untyped-call]
         except (OSError, TimeoutError) as error:
             raise ConnectionError(f'--scheduler {scheduler}: cannot reach the Dask scheduler '
                                   f'({type(error).__name__}: {" ".join(str(error).split())})'
@@ -154,15 +154,16 @@ def client(workers: int, scheduler: str | None) -> Iterator[Any]:
         with connected:
             yield connected
         return
-    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                      host=LOCALHOST, scheduler_port=0, dashboard_address=f'{LOCALHOST}:0',
-                      worker_dashboard_address=f'{LOCALHOST}:0',
-                      silence_logs=logging.ERROR) as cluster, Client(cluster) as local:
+    cluster = LocalCluster(  # type: ignore[no-untyped-call]
+        n_workers=workers, threads_per_worker=1, processes=True, host=LOCALHOST,
+        scheduler_port=0, dashboard_address=f'{LOCALHOST}:0',
+        worker_dashboard_address=f'{LOCALHOST}:0', silence_logs=logging.ERROR)
+    with cluster, Client(cluster) as local:  # type: ignore[no-untyped-call]
         yield local
 
 
 def default_workers() -> int:
-    """One worker per usable core."""
+    """Return one worker per usable core."""
     return len(os.sched_getaffinity(0)) if hasattr(os, 'sched_getaffinity') else \
         (os.cpu_count() or 1)
 
@@ -205,13 +206,13 @@ def run_sweep(sweep: Sweep, out: Path, workers: int | None = None,
 
 def _run(dask: Any, out: Path, todo: list[RunSpec], records: dict[str, dict[str, Any]],
          progress: Progress | None) -> None:
-    """Every run of ``todo`` as a task; each stored as it finishes."""
+    """Run every run of ``todo`` as a task; store each as it finishes."""
     from distributed import as_completed
 
     from team_control.sweep.run import run_one
 
     futures = {dask.submit(run_one, spec, pure=False): spec for spec in todo}
-    for future in as_completed(futures):
+    for future in as_completed(futures):  # type: ignore[no-untyped-call]
         spec = futures.pop(future)
         try:
             result = future.result()

@@ -32,8 +32,8 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 import copy
-import difflib
 from dataclasses import dataclass, field
+import difflib
 import json
 import math
 from pathlib import Path
@@ -69,16 +69,16 @@ class Sweep:
 
     @property
     def name(self) -> str:
-        """The sweep's name: its file's stem."""
+        """Return the sweep's name: its file's stem."""
         return self.source.stem
 
     @property
     def fields(self) -> tuple[str, ...]:
-        """The varied field paths, in file order."""
+        """Return the varied field paths, in file order."""
         return tuple(path for path, _ in self.vary)
 
     def label(self, path: str) -> str:
-        """How the figures name a varied field (``labels``, else its path)."""
+        """Return how the figures name a varied field (``labels``, else its path)."""
         return self.labels.get(path, path)
 
 
@@ -175,7 +175,8 @@ def _seeds(value: Any) -> int:
 
 def _jitter(value: Any) -> float:
     if not isinstance(value, Mapping):
-        raise ScenarioError('jitter', f'expected a mapping {{start: distance}}, got {_kind(value)}')
+        raise ScenarioError('jitter', 'expected a mapping {start: distance}, got '
+                                      f'{_kind(value)}')
     for key in value:
         if key != 'start':
             raise _unknown(key, 'jitter.', ('start',))
@@ -265,7 +266,8 @@ def load_sweep(path: str | Path) -> Sweep:
         for i, value in enumerate(values):
             text = canonical(value)
             if text in seen:
-                raise ScenarioError(f'{where}[{i}]', f'{text} is given twice (also [{seen[text]}])')
+                raise ScenarioError(f'{where}[{i}]',
+                                    f'{text} is given twice (also [{seen[text]}])')
             seen[text] = i
         vary.append((key, tuple(values)))
 
@@ -287,4 +289,4 @@ def load_sweep(path: str | Path) -> Sweep:
 
 def _no_seed(steps: tuple[Step, ...], where: str) -> None:
     if steps[:len(SEED_PATH)] == SEED_PATH:
-        raise ScenarioError(where, 'the seed of wind.gusts is the run\'s (seeds: 0 .. seeds−1)')
+        raise ScenarioError(where, "the seed of wind.gusts is the run's (seeds: 0 .. seeds−1)")

@@ -49,7 +49,7 @@ def _stats(values: Sequence[Any]) -> tuple[float | None, float | None]:
 
 
 def metric_columns(metrics: Mapping[str, Any]) -> dict[str, Any]:
-    """The table's cells of one metrics.json (see the module docstring)."""
+    """Return the table's cells of one metrics.json (see the module docstring)."""
     members = set(metrics.get('members') or ())
     out: dict[str, Any] = {}
 
@@ -73,7 +73,7 @@ def metric_columns(metrics: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def columns(fields: Sequence[str], rows: Iterable[Mapping[str, Any]]) -> list[str]:
-    """``run``, the fields, FIXED, then every other key of ``rows`` in first-seen order."""
+    """Return ``run``, the fields, FIXED, then every other key of ``rows`` in first-seen order."""
     head = ['run', *fields, *FIXED]
     seen = dict.fromkeys(head)
     for row in rows:
@@ -104,7 +104,7 @@ def write_csv(path: Path, names: Sequence[str], rows: Sequence[Mapping[str, Any]
 
 
 def column_type(values: Sequence[Any]) -> str:
-    """``bool``, ``int64``, ``float64``, ``string`` or ``json`` for a column's values."""
+    """Return ``bool``, ``int64``, ``float64``, ``string`` or ``json`` for a column."""
     present = [v for v in values if v is not None]
     if present and all(isinstance(v, bool) for v in present):
         return 'bool'
@@ -137,6 +137,6 @@ def write_parquet(path: Path, names: Sequence[str], rows: Sequence[Mapping[str, 
 
 
 def read_csv(path: Path) -> list[dict[str, str]]:
-    """The rows of a results.csv as text cells (for scripts and tests)."""
+    """Return the rows of a results.csv as text cells (for scripts and tests)."""
     with path.open(newline='', encoding='utf-8') as fh:
         return list(csv.DictReader(fh))
