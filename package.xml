@@ -22,7 +22,8 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- pip only (no rosdep keys): rosbags, daqp, clarabel, mujoco; see requirements.txt -->
+  <!-- pip only (no rosdep keys): rosbags, daqp, clarabel, mujoco, dask, distributed,
+       pyarrow (team-control sweep); see requirements.txt -->
 
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>

@@ -15,6 +15,7 @@ setup(
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config',
          sorted(glob('config/*.yaml')) + ['config/fastdds.xml']),
+        ('share/' + package_name + '/config/sweeps', sorted(glob('config/sweeps/*.yaml'))),
     ],
     package_data={package_name: ['py.typed']},
     install_requires=['setuptools'],

@@ -76,20 +76,22 @@ class Line:
 
 
 def series(rows: Sequence[Mapping[str, Any]], metric: str, field: str,
-           vary: Sequence[tuple[str, Sequence[Any]]]) -> list[Line]:
+           vary: Sequence[tuple[str, Sequence[Any]]],
+           labels: Mapping[str, str] | None = None) -> list[Line]:
     """
     Return the lines of ``metric`` against ``field``: one per combination of the others.
 
     ``vary``: the sweep's fields and values, in order. Line i's ``samples[k]`` are the
     metric's values (one per seed) at the field's k-th value, ``statuses[k]`` the
-    statuses of every run there.
+    statuses of every run there. ``labels``: how to name the other fields (else by path).
     """
     values = dict(vary)[field]
     position = {canonical(v): k for k, v in enumerate(values)}
     others = [name for name, _ in vary if name != field]
     lines: dict[str, Line] = {}
     for row in rows:
-        label = ', '.join(f'{name} = {_short(row.get(name))}' for name in others)
+        label = ', '.join(f'{(labels or {}).get(name, name)} = {_short(row.get(name))}'
+                          for name in others)
         line = lines.setdefault(label, Line(label, [[] for _ in values],
                                             [Counter() for _ in values]))
         k = position[canonical(row.get(field))]
@@ -139,6 +141,11 @@ def _short(value: Any) -> str:
     return str(value)
 
 
+def _cell(value: float) -> str:
+    """A heat map cell's number: 3 significant digits, whole numbers from 1000 on."""
+    return f'{value:.0f}' if abs(value) >= 1000 else f'{value:.3g}'
+
+
 def _numeric(values: Sequence[Any]) -> bool:
     return all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
 
@@ -147,7 +154,7 @@ def _panel(ax: Any, rows: Sequence[Mapping[str, Any]], metric: str, field: str,
            sweep: Sweep) -> None:
     values = dict(sweep.vary)[field]
     xs = [float(v) for v in values] if _numeric(values) else [float(k) for k in range(len(values))]
-    lines = series(rows, metric, field, sweep.vary)
+    lines = series(rows, metric, field, sweep.vary, sweep.labels)
     boxes = len(lines) > MAX_LINES
     if boxes:
         lines = [pooled(lines)]
@@ -204,7 +211,7 @@ def _heat(ax: Any, rows: Sequence[Mapping[str, Any]], metric: str, sweep: Sweep,
     for j in range(len(ys)):
         for i in range(len(xs)):
             value = grid[j, i]
-            text = f'{value:.3g}' if np.isfinite(value) else why[j][i]
+            text = _cell(value) if np.isfinite(value) else why[j][i]
             ax.text(i, j, text, ha='center', va='center', fontsize=7,
                     color=('white' if np.isfinite(value) and value < middle else
                            'black' if np.isfinite(value) else 'tab:red'))

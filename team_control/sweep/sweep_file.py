@@ -17,7 +17,8 @@ The sweep file (docs/interface.md §3, "sweep file"), read and checked.
 
 A field path is the scenario loader's (``members[1].start``, ``kappa[0][2]``,
 ``wind.gusts.intensity``): keys joined by dots, list indices in brackets. Every path of
-``vary`` and ``set`` must lead into the base scenario: a list index that is not there, a
+``vary`` and ``set`` must lead into the base scenario (``set`` applied first: a varied
+path may lead into what ``set`` gave, not replace it): a list index that is not there, a
 key below a number, or a path inside another varied one is refused here, once, and not
 as a failed row per run. A key that is not in the base is added (``wind.gusts.seed``
 needs no ``wind`` block in the base); whether the result is a valid scenario is the
@@ -256,8 +257,8 @@ def load_sweep(path: str | Path) -> Sweep:
         where = f'vary.{key}'
         _no_seed(steps, where)
         for other, other_steps in changes.items():
-            if steps[:len(other_steps)] == other_steps or other_steps[:len(steps)] == steps:
-                raise ScenarioError(where, f'set.{other} changes the same field')
+            if other_steps[:len(steps)] == steps:      # vary would undo set (inside: fine)
+                raise ScenarioError(where, f'replaces set.{other}: vary it instead')
         check_path(base, steps, where)
         values = raw_vary[key]
         if not isinstance(values, list) or not values:
