@@ -20,7 +20,9 @@ Contention: before each timed call the bench waits (at most ``--quiet-wait`` s) 
 other processes of the machine use less than 0.3 cores, and it reports the cores they
 used *during* the call (/proc/stat's busy time less the call's own, from getrusage of
 its waited-for process tree, over its wall time): a call with more than 0.3 was
-contended, and so is a ratio that involves one. Markdown to stdout, progress to stderr.
+contended, and so is a ratio that involves one. The table also gives the cores the
+sweep itself used (its process tree's CPU time over its wall time): 2 workers on a
+quiet 2-core machine use close to 2. Markdown to stdout, progress to stderr.
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ import sys
 import tempfile
 import time
 
-from _machine import cpu_counters, describe, probe_ms, wait_for_quiet
+from _machine import cpu_counters, probe_ms, wait_for_quiet
 from planner import machine_lines
 import yaml
 
@@ -129,19 +131,19 @@ def main() -> int:
     same = table(last[1]) == table(last[2])
 
     print('## bench/sweep.py\n')
-    print(f'- machine: {describe()}')
     print('\n'.join(machine_lines(env)))
     print(f'- study: config/paper_fig3.yaml at {args.steps} steps, 4 rates × 2 betas × '
           f'{args.seeds} seeds = {runs} runs of simulate, start jitter 0.01\n')
-    print('| pair | 1 worker (s) | 2 workers (s) | ratio 2/1 | others during 1 / 2 (cores) '
-          '| probe 1 / 2 (ms) |')
-    print('|---|---|---|---|---|---|')
+    print("| pair | 1 worker (s) | 2 workers (s) | ratio 2/1 | the sweep's cores 1 / 2 "
+          '| others during 1 / 2 (cores) | probe 1 / 2 (ms) |')
+    print('|---|---|---|---|---|---|---|')
     ratios = []
     for k, (one, two) in enumerate(zip(results[1], results[2])):
         ratio = two['wall'] / one['wall']
         ratios.append(ratio)
         flag = ' (contended)' if max(one['others'], two['others']) > CONTENDED else ''
         print(f'| {k + 1} | {one["wall"]:.2f} | {two["wall"]:.2f} | {ratio:.3f}{flag} | '
+              f'{one["cpu"] / one["wall"]:.2f} / {two["cpu"] / two["wall"]:.2f} | '
               f'{one["others"]:.2f} / {two["others"]:.2f} | {one["probe"]:.1f} / '
               f'{two["probe"]:.1f} |')
     median = statistics.median(ratios)
@@ -150,9 +152,10 @@ def main() -> int:
     resumed = resume['wall'] / first
     print(f'\n- 2 workers / 1 worker, median of {len(ratios)} pairs: **{median:.3f}** (goal ≤ '
           f'{GOAL_SPEEDUP}: {"met" if median <= GOAL_SPEEDUP else "NOT met"})'
-          f'{"; measured CONTENDED (other processes > 0.3 cores during a call)" if contended else ""}')
-    print(f'- resume (every run finished) {resume["wall"]:.2f} s over the first 2-worker call '
-          f'{first:.2f} s: **{resumed:.3f}** (goal ≤ {GOAL_RESUME}: '
+          + ('; measured CONTENDED (other processes > 0.3 cores during a call)'
+             if contended else ''))
+    print(f'- resume (every run finished) {resume["wall"]:.2f} s over the 2-worker call that '
+          f'ran them {first:.2f} s: **{resumed:.3f}** (goal ≤ {GOAL_RESUME}: '
           f'{"met" if resumed <= GOAL_RESUME else "NOT met"}); others during it '
           f'{resume["others"]:.2f} cores')
     print(f'- the 1- and 2-worker tables (all columns but wall_s): '

@@ -264,9 +264,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     finally:
         close()
     counts = ', '.join(f'{n} {status}' for status, n in outcome.counts().items())
-    where = f'on {outcome.workers} workers' if outcome.ran else 'nothing to run'
-    print(f'sweep {sweep.name}: {len(outcome.rows)} runs ({counts}); {outcome.ran} ran now '
-          f'{where}, {len(specs) - outcome.ran} were done; {outcome.seconds:.1f} s')
+    ran = (f'{outcome.ran} ran now on {outcome.workers} workers, {len(specs) - outcome.ran} '
+           'were finished' if outcome.ran else f'nothing to run, all {len(specs)} were finished')
+    print(f'sweep {sweep.name}: {len(outcome.rows)} runs ({counts}); {ran}; '
+          f'{outcome.seconds:.1f} s')
     for path in outcome.written:
         print(f'wrote {path}')
     return EXIT_OK

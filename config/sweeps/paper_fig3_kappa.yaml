@@ -7,9 +7,10 @@
 # more). This sweep takes the Figure-3 scenario (config/paper_fig3.yaml: the same team,
 # tube and safety filter) and varies kappa12 (uav1-uav2) and kappa13 (uav1-uav3) over a
 # grid from 0 to 12, kappa23 held at 1.00. The grid's second column and row are the
-# paper's own values; from about kappa12 + kappa13 = 15 on the Riccati solution escapes
-# (the -kappa term makes the running weight indefinite): those cells are 'ill-posed'
-# rows, exit status 3, with the escape time in their error, and the heat maps say so.
+# paper's own values. Where either kappa reaches 12, or both reach 9, the Riccati
+# solution escapes (the -kappa term makes the running weight indefinite): those cells
+# are 'ill-posed' rows (exit status 3, the escape time in their error; 24 of the 72),
+# and the heat maps say so.
 #
 # Two seeds, each moving every member's start by up to 0.01 (plan units, the seed's own
 # displacement at every grid point): the band in the figures is how much a small start

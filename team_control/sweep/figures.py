@@ -142,7 +142,7 @@ def _short(value: Any) -> str:
 
 
 def _cell(value: float) -> str:
-    """A heat map cell's number: 3 significant digits, whole numbers from 1000 on."""
+    """Return a heat map cell's number: 3 significant digits, whole numbers from 1000 on."""
     return f'{value:.0f}' if abs(value) >= 1000 else f'{value:.3g}'
 
 
