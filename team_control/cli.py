@@ -225,17 +225,25 @@ def _sweep_progress(total: int, done: int):
 
     from tqdm import tqdm
 
+    from team_control.sweep.run import STATUSES
+
     bar = tqdm(total=total, desc='sweep', unit='run', file=sys.stderr,
-               bar_format='{desc} {n_fmt}/{total_fmt} runs |{bar}| {elapsed}<{remaining} '
-                          'left {postfix}')
+               bar_format='{desc} {n_fmt}/{total_fmt} runs |{bar}| {elapsed}, '
+                          '{remaining} left{postfix}')
     counts: Counter[str] = Counter()
     if done:
-        bar.set_description(f'sweep ({done} already done)')
+        bar.set_description(f'sweep ({done} were finished)')
+
+    def show() -> None:
+        bar.set_postfix_str(', '.join(f'{status} {counts[status]}' for status in STATUSES
+                                      if counts[status] or status == 'failed'), refresh=False)
 
     def update(spec, record) -> None:
         counts[record['status']] += 1
-        bar.set_postfix_str(', '.join(f'{status} {n}' for status, n in counts.items()))
+        show()
         bar.update(1)
+
+    show()
 
     return update, bar.close
 

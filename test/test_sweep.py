@@ -1,5 +1,5 @@
 """
-team-control sweep (issue 27; docs/interface.md §3, "sweep file"; README "Sweeps").
+team-control sweep (issue 27; docs/interface.md, "Sweeps"; README "Sweeps").
 
 The study of the issue's "Must show": the paper's Figure-3 team at 200 steps over
 safety.rate ∈ {0.5, 1.0, 1.5} (1.5 is outside (0, 1]: bad input) × members[0].beta ∈
@@ -429,3 +429,23 @@ def test_run_fly_flies_each_run_in_its_own_domain_as_simulate_does(tmp_path):
         for key in ('closed_loop_cost', 'min_pairwise_distance', 'max_containment'):
             assert metrics[key] == pytest.approx(simulated[key], rel=1e-9, abs=1e-12), key
     assert len(set(domains)) == 2 and str(os.environ['ROS_DOMAIN_ID']) not in map(str, domains)
+
+
+def test_the_shipped_kappa_study_holds_the_papers_figure_3_run():
+    """config/sweeps/paper_fig3_kappa.yaml: 6 × 6 × 2 runs; at (1.03, 1.05), paper_fig3's κ."""
+    from team_control.scenario_loader import load_scenario, scenario_from_dict
+    from team_control.sweep.grid import expand
+    from team_control.sweep.sweep_file import load_sweep
+
+    sweep = load_sweep(CONFIG / 'sweeps' / 'paper_fig3_kappa.yaml')
+    runs = expand(sweep)
+    assert len(runs) == 72 and len({run.run for run in runs}) == 72
+    assert sweep.label('kappa[0][2]').startswith('κ12')
+    paper = load_scenario(CONFIG / 'paper_fig3.yaml')
+    paper_point = {'kappa[0][2]': 1.03, 'kappa[1][2]': 1.05}
+    point = [run for run in runs if dict(run.values) == paper_point]
+    assert [run.seed for run in point] == [0, 1]
+    for run in point:
+        used = scenario_from_dict(yaml.safe_load(run.scenario_text()))
+        assert np.array_equal(used.kappa, paper.kappa)
+        assert 0 < np.abs(used.starts - paper.starts).max() <= 0.01

@@ -21,7 +21,7 @@ workers need not see (a cluster without a shared file system works the same).
 BLAS and OpenMP run on one thread inside a run (:class:`OneThreadEach`; a Dask nanny also
 starts its workers with ``OPENBLAS_NUM_THREADS=1``), so N workers use N cores.
 
-Status from the exit code (docs/interface.md §3, "Exit status"): 0 ``ok``, 2 ``bad
+Status from the exit code (docs/interface.md, "Exit status"): 0 ``ok``, 2 ``bad
 input``, 3 ``ill-posed``, anything else ``failed``; ``error`` is the command's one error
 line without its ``team-control: error: <file>:`` prefix.
 """

@@ -1,5 +1,5 @@
 """
-The sweep file (docs/interface.md §3, "sweep file"), read and checked.
+The sweep file (docs/interface.md, "Sweeps"), read and checked.
 
 .. code-block:: yaml
 

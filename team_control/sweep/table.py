@@ -1,5 +1,5 @@
 """
-results.csv and results.parquet: one row per run (docs/interface.md §3, "sweep file").
+results.csv and results.parquet: one row per run (docs/interface.md, "Sweeps").
 
 Columns, in this order: ``run``, each varied field by its path, ``seed``, ``status``
 (``ok``, ``bad input``, ``ill-posed``, ``failed``), ``exit_code``, ``error``, ``wall_s``,
