@@ -23,7 +23,10 @@ as h → 0 with an O(h²) gap in the optimal cost.
 
 Implementation: G = LLᵀ (Cholesky), L⁻¹ explicitly (G is well conditioned:
 G ≈ ωh(I + hΦ/ω)); Yᵀ = S L⁻ᵀ, P_k = W0 + Φ − YᵀY (a symmetric rank update),
-K_kᵀ = Yᵀ L⁻¹ written in place into the gain array. All work buffers are allocated
+K_kᵀ = Yᵀ L⁻¹ written in place into the gain array; k_k by two triangular solves
+with L (OpenBLAS's trsv is never threaded: k_k does not depend on the number of BLAS
+threads, where its threaded trmv with L⁻¹ summed in another order on two threads from
+N = 6 on; and trsv was faster at every N measured, 6–300). All work buffers are allocated
 once; the Cholesky factorisation runs on one BLAS thread (faster at these sizes,
 :mod:`team_control.numerics.blas_threads`); the structured parts of W (block
 diagonal β_i Q⁻¹ moments and Λ ⊗ I) are added without forming W.
@@ -150,6 +153,11 @@ def solve_sampled(lq: TeamLQ, moments: TubeMoments, t: np.ndarray,
         if info != 0:
             raise IllPosedError(t[step],
                                 detail=f'stage matrix G_k not positive definite at step {step}')
+        # k_k = G_k⁻¹ q_u with the factor, before dtrtri overwrites it (module docstring)
+        w0 = -(pull * moments.Qinv_q[step, 0]).ravel()
+        qu = -(pull * moments.Qinv_q[step, 1]).ravel() + h * phi
+        y = blas.dtrsv(chol, qu, lower=1)
+        kvec[step] = blas.dtrsv(chol, y, lower=1, trans=1)
         Linv, info = lapack.dtrtri(chol, lower=1, overwrite_c=1)
         if info != 0:
             raise IllPosedError(t[step], detail=f'stage matrix G_k singular at step {step}')
@@ -157,11 +165,6 @@ def solve_sampled(lq: TeamLQ, moments: TubeMoments, t: np.ndarray,
         blas.dsyrk(-1.0, B, beta=1.0, c=Pk, trans=0, lower=1, overwrite_c=1)
         blas.dtrmm(1.0, Linv, B, side=1, lower=1, trans_a=0, overwrite_b=1)
 
-        w0 = -(pull * moments.Qinv_q[step, 0]).ravel()
-        qu = -(pull * moments.Qinv_q[step, 1]).ravel() + h * phi
-        with single_threaded:       # OpenBLAS's threaded trmv sums in another order (n ≥ 6)
-            y = blas.dtrmv(Linv, qu, lower=1)
-            kvec[step] = blas.dtrmv(Linv, y, lower=1, trans=1)
         rho = lq.constant_weight * float(moments.qQq[step]) + rho - float(qu @ kvec[step])
         phi = w0 + phi - blas.dgemv(1.0, B, qu)
 
