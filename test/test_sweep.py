@@ -115,6 +115,8 @@ def test_twelve_rows_four_of_them_bad_input(study):
     rows = read_rows(study.out)
     assert study.ran == 12
     assert len(rows) == 12
+    assert list(rows[0])[:8] == ['run', 'safety.rate', 'members[0].beta', 'seed', 'status',
+                                 'exit_code', 'error', 'wall_s']
     assert sorted((float(r['safety.rate']), float(r['members[0].beta']), int(r['seed']))
                   for r in rows) == sorted(itertools.product(RATES, BETAS, range(SEEDS)))
     assert len({r['run'] for r in rows}) == 12
@@ -181,7 +183,14 @@ def test_rows_rerun_by_hand_with_simulate_are_the_same_bit_for_bit(study, tmp_pa
         mine = json.loads((out / 'metrics.json').read_text())
         assert json.loads((run / 'metrics.json').read_text()) == mine
         assert (run / 'trajectory.csv').read_bytes() == (out / 'trajectory.csv').read_bytes()
-        # the table's cells are those metrics: scalars as written, per-member max and mean
+        # the table's cells are those metrics: every scalar as written, per-member max, mean
+        for key, value in mine.items():
+            if value is None or isinstance(value, str):
+                assert r[key] == (value or ''), key
+            elif isinstance(value, bool):
+                assert r[key] == ('true' if value else 'false'), key
+            elif isinstance(value, (int, float)):
+                assert float(r[key]) == value, key
         for key in ('closed_loop_cost', 'predicted_cost', 'min_pairwise_distance',
                     'max_containment', 'filter_active_steps'):
             assert float(r[key]) == mine[key], key
@@ -449,3 +458,18 @@ def test_the_shipped_kappa_study_holds_the_papers_figure_3_run():
         used = scenario_from_dict(yaml.safe_load(run.scenario_text()))
         assert np.array_equal(used.kappa, paper.kappa)
         assert 0 < np.abs(used.starts - paper.starts).max() <= 0.01
+
+
+def test_the_seed_is_the_gusts_seed_and_a_base_without_wind_gets_none(tmp_path):
+    """wind.gusts.seed = the run's seed; without a wind block the seed only moves the starts."""
+    from team_control.sweep.grid import expand
+    from team_control.sweep.sweep_file import load_sweep
+
+    gusty = write_sweep(tmp_path / 'gusty', vary={'safety.rate': [0.5]},
+                        set={'wind': {'gusts': {'intensity': 0.2, 'correlation_time': 0.1,
+                                                'seed': 99}}, 'safety.filter': 'none'})
+    runs = expand(load_sweep(gusty))
+    assert [(run.seed, run.scenario['wind']['gusts']['seed']) for run in runs] == [(0, 0), (1, 1)]
+    assert runs[0].scenario['wind']['gusts']['intensity'] == 0.2
+    calm = expand(load_sweep(write_sweep(tmp_path / 'calm', vary={'safety.rate': [0.5]})))
+    assert all('wind' not in run.scenario for run in calm)
