@@ -65,7 +65,7 @@ def read_rows(out: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(fh))
 
 
-def listening(pids: list[int]) -> set[str]:
+def listening(pids: list[int], kind: str = 'inet') -> set[str]:
     """Return the IP addresses of every socket of these processes and their children."""
     import psutil
 
@@ -74,7 +74,7 @@ def listening(pids: list[int]) -> set[str]:
         try:
             top = psutil.Process(pid)
             for process in [top, *top.children(recursive=True)]:
-                for conn in process.net_connections('inet'):
+                for conn in process.net_connections(kind):
                     found.add(conn.laddr.ip)
                     if conn.raddr:
                         found.add(conn.raddr.ip)
@@ -104,7 +104,9 @@ def study(tmp_path_factory) -> Study:
     ips: set[str] = set()
 
     def watch(spec, record) -> None:
-        ips.update(listening([os.getpid()]))
+        # TCP (Dask's transport): this pytest process may hold the UDP sockets of a DDS
+        # participant of an earlier test file; its children are the cluster's workers
+        ips.update(listening([os.getpid()], 'tcp'))
 
     outcome = run_sweep(load_sweep(path), folder / 'out', workers=2, progress=watch)
     return Study(path, folder / 'out', ips, outcome.ran)
@@ -225,7 +227,7 @@ def test_the_parquet_file_holds_the_same_table(study):
 
 
 def test_the_local_cluster_listens_on_localhost_and_runs_blas_on_one_thread(study):
-    """Every socket of the sweep's process and its workers is 127.0.0.1; BLAS 1 thread."""
+    """Every TCP socket of the sweep's process and its workers is 127.0.0.1; BLAS 1 thread."""
     assert LOCALHOST in study.ips and study.ips <= {LOCALHOST}, study.ips
     for record in (study.out / 'runs').glob('*/run.json'):
         threads = json.loads(record.read_text())['blas_threads']
@@ -473,3 +475,19 @@ def test_the_seed_is_the_gusts_seed_and_a_base_without_wind_gets_none(tmp_path):
     assert runs[0].scenario['wind']['gusts']['intensity'] == 0.2
     calm = expand(load_sweep(write_sweep(tmp_path / 'calm', vary={'safety.rate': [0.5]})))
     assert all('wind' not in run.scenario for run in calm)
+
+
+def test_the_documented_sweep_files_are_what_ships_and_what_loads():
+    """README "Sweeps" shows config/sweeps/paper_fig3_kappa.yaml; interface.md's example parses."""
+    import re
+
+    from team_control.sweep.sweep_file import KEYS
+
+    readme = (ROOT / 'README.md').read_text()
+    section = readme[readme.index('## Sweeps'):]
+    shown = yaml.safe_load(re.search(r'```yaml\n(.*?)```', section, re.S).group(1))
+    assert shown == yaml.safe_load((CONFIG / 'sweeps' / 'paper_fig3_kappa.yaml').read_text())
+    interface = (ROOT / 'docs' / 'interface.md').read_text()
+    part = interface[interface.index('### Sweeps'):]
+    example = yaml.safe_load(re.search(r'```yaml\n(.*?)```', part, re.S).group(1))
+    assert set(example) == set(KEYS)
