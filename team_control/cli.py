@@ -272,8 +272,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     finally:
         close()
     counts = ', '.join(f'{n} {status}' for status, n in outcome.counts().items())
-    ran = (f'{outcome.ran} ran now on {outcome.workers} workers, {len(specs) - outcome.ran} '
-           'were finished' if outcome.ran else f'nothing to run, all {len(specs)} were finished')
+    ran = (f'{outcome.ran} ran now on {outcome.workers} workers ({len(specs) - outcome.ran} '
+           'were finished before)' if outcome.ran else
+           f'nothing to run, all {len(specs)} were finished')
     print(f'sweep {sweep.name}: {len(outcome.rows)} runs ({counts}); {ran}; '
           f'{outcome.seconds:.1f} s')
     for path in outcome.written:

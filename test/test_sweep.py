@@ -287,7 +287,8 @@ def test_a_second_call_runs_what_is_not_finished_only(study, tmp_path):
     with contextlib.redirect_stdout(text):
         assert cli.main(['sweep', str(changed), '-o', str(out), '--no-figures',
                          '--workers', '2']) == 0
-    assert '; 5 ran now on 2 workers, 7 were finished; ' in text.getvalue(), text.getvalue()
+    assert '; 5 ran now on 2 workers (7 were finished before); ' in text.getvalue(), \
+        text.getvalue()
     rows = read_rows(out)
     assert len(rows) == 12 and sorted({float(r['safety.rate']) for r in rows}) == [0.75, 1, 1.5]
     again = {p.parent.name: p.stat().st_mtime_ns for p in out.glob('runs/*/run.json')}
