@@ -1,12 +1,13 @@
 """
 Time ``team-control sweep`` with 1 and 2 local workers, and a resumed sweep, in one run.
 
-    python bench/sweep.py [--pairs 2] [--seeds 2] [--steps 1000] [--quiet-wait 60]
+    python bench/sweep.py [--pairs 2] [--seeds 4] [--steps 1000] [--quiet-wait 60]
                           [--keep DIR]
 
 The study: config/paper_fig3.yaml (``--steps`` control steps) over safety.rate ∈ {0.25,
 0.5, 0.75, 1.0} × members[0].beta ∈ {4, 6}, ``--seeds`` seeds with a start jitter of
-0.01 — 8 × seeds runs of ``simulate`` (16 by default), each about a second of one core.
+0.01 — 8 × seeds runs of ``simulate`` (32 by default), each about half a second of one
+core: the cluster's start and the figures are then a small part, as in a real study.
 Every timed call is the whole command in a fresh process, as a user runs it, into a fresh
 directory: the local cluster's start, the runs, the table and the figures, and the
 cluster's close (``--workers 1`` and ``--workers 2``). The two are timed in ``--pairs``
@@ -100,7 +101,7 @@ def main() -> int:
     """Run the bench; print the report."""
     parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--pairs', type=int, default=2, help='interleaved 1/2-worker pairs')
-    parser.add_argument('--seeds', type=int, default=2, help='seeds per grid point (8 points)')
+    parser.add_argument('--seeds', type=int, default=4, help='seeds per grid point (8 points)')
     parser.add_argument('--steps', type=int, default=1000, help='control steps of each run')
     parser.add_argument('--quiet-wait', type=float, default=60.0, metavar='S',
                         help='wait at most S s before each timed call for < 0.3 cores of '

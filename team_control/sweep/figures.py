@@ -175,9 +175,9 @@ def _panel(ax: Any, rows: Sequence[Mapping[str, Any]], metric: str, field: str,
             ax.fill_between(at, [min(line.samples[k]) for k in have],
                             [max(line.samples[k]) for k in have], color=colour, alpha=0.2,
                             lw=0)
-            for k in have:
-                ax.plot([xs[k]] * len(line.samples[k]), line.samples[k], '.', color=colour,
-                        ms=3, alpha=0.7)
+            ax.plot([xs[k] for k in have for _ in line.samples[k]],
+                    [v for k in have for v in line.samples[k]], '.', color=colour, ms=3,
+                    alpha=0.7)
     for k, x in enumerate(xs):
         if not any(line.samples[k] for line in lines):
             bad = sum((line.statuses[k] for line in lines), Counter())
