@@ -81,9 +81,19 @@ def proc_matches(marker: str, domain_id: str) -> list[str]:
             environ = (entry / 'environ').read_bytes().split(b'\0')
         except OSError:
             continue
+        if parent_of(entry) == os.getpid() and 'multiprocessing.' in cmdline:
+            continue    # this test process' own helper (a sweep test's resource tracker)
         if marker in cmdline or env_entry in environ:
             found.append(f'{entry.name}: {cmdline[:160]}')
     return found
+
+
+def parent_of(entry: Path) -> int:
+    """Return the parent pid of the process at /proc/PID (0 once it is gone)."""
+    try:
+        return int((entry / 'stat').read_text().rsplit(')', 1)[1].split()[1])
+    except (OSError, IndexError, ValueError):
+        return 0
 
 
 def plain(value: object) -> object:
