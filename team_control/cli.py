@@ -166,7 +166,8 @@ def cmd_fly(args: argparse.Namespace) -> int:
                             timeout=args.timeout, figures=not args.no_figures,
                             external=args.external, start_now=args.start_now,
                             pose_frame=args.pose_frame, remaps=list(args.remap),
-                            log_level=args.log_level, compose=args.compose)
+                            log_level=args.log_level, compose=args.compose,
+                            command_timeout=args.command_timeout)
     try:
         status = fly(options)
     except FlightFailed as failure:
@@ -336,6 +337,11 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument('--compose', action='store_true',
                      help='every controller node in one process (uav_controllers, ROS 2 '
                           'composition) instead of one process per member')
+    fly.add_argument('--command-timeout', type=float, metavar='S',
+                     help='seconds a vehicle holds one command at most before it brakes '
+                          "(zero velocity): the simulator's, and with --external your "
+                          "drivers' (PX4: the offboard loss timeout); the safety filter covers "
+                          'every command for that long. Default: 3 control periods')
     fly.add_argument('--remap', action='append', default=[], metavar='FROM:=TO',
                      help='a remapping rule for every process, e.g. '
                           '/uav1/pose:=/uav1/mavros/local_position/pose (repeatable)')

@@ -2,7 +2,10 @@
 Flying UAVs that are not the package's simulator: the start, the stop, hover, lost tracking.
 
 The UAVs are :mod:`uav_stand_in` (written apart from the package: best-effort poses
-stamped with the ROS clock at 50 Hz, cmd_vel held from its arrival, paths integrated exactly).
+stamped with the ROS clock at 50 Hz, cmd_vel held from its arrival for at most
+``command_timeout`` — then zero velocity, as a driver's setpoint timeout — paths
+integrated exactly). The controllers are given the same ``command_timeout`` (``fly``'s
+default: HOLD_PERIODS control periods).
 The planner and the controllers are the executables' node classes in one process
 (team_control.testing), and, in the last test, the colcon-installed executables
 started by ``team-control fly --external``.
@@ -23,6 +26,7 @@ from rclpy.node import Node
 from scenario_files import scenario_copy
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
+from team_control.flight.fly import HOLD_PERIODS
 from team_control.numerics.closed_loop import simulate_plan
 from team_control.numerics.plan import make_plan
 from team_control.ros import topics
@@ -35,6 +39,10 @@ pytestmark = pytest.mark.ros
 STEPS = 200
 TIME_SCALE = 4.0
 FLIGHT_S = TIME_SCALE * 1.0
+PERIOD_S = FLIGHT_S / STEPS
+COMMAND_TIMEOUT = HOLD_PERIODS * PERIOD_S
+"""Seconds the stand-ins hold a command at most (and the controllers allow for): fly's
+default, 3 periods of 20 ms."""
 TERMINAL_TOLERANCE = 0.01
 """
 Plan units (10 m each) between the stand-ins' terminal positions and ``simulate``'s, LQ alone.
@@ -139,29 +147,20 @@ Share of γ the stand-ins' true closest approach must keep with the filter: all 
 
 The realtime controllers run the lead-point filter (docs/safety.md §6), whose rows hold
 eqs 13 for the TRUE positions whatever instants each member switches at, with each pose's
-actual age and the hold of one period; the stand-ins apply each command when it arrives,
-on their own clocks (a latency of ~1 ms, not declared: within the rows' room). Seen:
-0.072-0.095 (γ 0.05) over the flights of this change; the LQ alone 1.2e-4. (Before the
-lead-point filter, 0.042-0.082: the robust rows of §2 assume synchronous switching.)
-"""
-
-
-LOADED_APART = 0.5
-"""
-Share of γ kept when some controller ticked late (a starved machine: ``late_holds`` > 0).
-
-A command held longer than the hold its rows allowed for is outside the guarantee
-(docs/safety.md §6), and counted on /diagnostics; the controllers then allow the longest
-recent hold. Seen with three other test suites on the two cores: 0.036 (γ 0.05) with late
-holds of up to 30 periods.
+actual age and the longest hold the stand-in applies (its command timeout: a late or
+missing tick is covered until the stand-in brakes on its own); the stand-ins apply each
+command when it arrives, on their own clocks (a latency of ~1 ms, not declared: within
+the rows' room). So a starved machine (late holds) needs no allowance any more. Before
+the rows allowed for the timeout (and the stand-ins had none), seen 0.072-0.095 (γ 0.05)
+idle, and 0.036 and once 0.0016 on a starved machine; the LQ alone 1.2e-4.
 """
 
 
 def assert_separated(sc, separation: float, late_holds: int) -> None:
     """Assert the stand-ins' true closest approach is at least APART·γ (see APART)."""
     print(f"min separation on the stand-ins' paths {separation:.4g} (γ = {sc.min_separation}); "
-          f'commands held late: {late_holds}')
-    assert separation >= (APART if not late_holds else LOADED_APART) * sc.min_separation
+          f'commands not replaced within the timeout (the stand-in braked): {late_holds}')
+    assert separation >= APART * sc.min_separation
 
 
 def assert_arrives(sc, terminal: np.ndarray, safety: str, max_age: float = 0.0,
@@ -224,7 +223,8 @@ def team(tmp_path, path, **controller):
     planner = flight.start_planner()
     for name in planner.plan.scenario.names:
         flight.start_controller(name, lockstep=False, pose_source='members',
-                                pose_qos='sensor_data', **controller)
+                                pose_qos='sensor_data',
+                                **{'command_timeout': COMMAND_TIMEOUT, **controller})
     return flight_cm, flight, planner
 
 
@@ -273,7 +273,8 @@ def test_stand_in_team_flies_hovers_and_stops(tmp_path, safety):
     path = scenario(tmp_path, safety)
     cm, flight, planner = team(tmp_path, path)
     try:
-        stand_in = flight.add(UavStandIn(starts_m(path), context=flight.context))
+        stand_in = flight.add(UavStandIn(starts_m(path), context=flight.context,
+                                         timeout=COMMAND_TIMEOUT))
         caller = flight.add(Caller(context=flight.context))
         names = planner.plan.scenario.names
         # the controllers see the poses before the start and do not command
@@ -345,7 +346,8 @@ def test_lost_member_commands_zero_and_the_others_keep_gamma(tmp_path, safety):
     lost_timeout = 0.3
     cm, flight, planner = team(tmp_path, path, lost_timeout=lost_timeout)
     try:
-        stand_in = flight.add(UavStandIn(starts_m(path), context=flight.context))
+        stand_in = flight.add(UavStandIn(starts_m(path), context=flight.context,
+                                         timeout=COMMAND_TIMEOUT))
         caller = flight.add(Caller(context=flight.context))
         flight.spin_until(lambda: False, timeout=0.5)
         assert caller.call(flight, 'start').success
@@ -422,7 +424,8 @@ def test_start_and_stop_edge_cases(tmp_path):
         for name in planner.plan.scenario.names:
             flight.start_controller(name, lockstep=False, pose_source='members',
                                     pose_qos='sensor_data')
-        stand_in = flight.add(UavStandIn(starts_m(path), context=flight.context))
+        stand_in = flight.add(UavStandIn(starts_m(path), context=flight.context,
+                                         timeout=COMMAND_TIMEOUT))
         assert caller.call(flight, 'stop').success
         refused = caller.call(flight, 'start')
         assert not refused.success and 'stopped' in refused.message
@@ -460,7 +463,7 @@ def test_fly_external_flies_the_stand_ins(installed, tmp_path):
     context = Context()
     rclpy.init(context=context)
     executor = SingleThreadedExecutor(context=context)
-    stand_in = UavStandIn(starts_m(path), context=context)
+    stand_in = UavStandIn(starts_m(path), context=context, timeout=COMMAND_TIMEOUT)
     executor.add_node(stand_in)
     fly = start_cli(['fly', path, '-o', out, '--external', '--start-now', '--no-figures'],
                     installed.env(), tmp_path / 'fly.log')
@@ -516,6 +519,104 @@ def test_fly_external_flies_the_stand_ins(installed, tmp_path):
     # the resampling of both members of the pair
     assert metrics['min_pairwise_distance'] >= separation - 2 * float(bounds.max())
     assert metrics['steps'] == STEPS
+
+
+def controller_pid(out, member: str, timeout: float = 60.0) -> int:
+    """Return the process id of ``member``'s controller from fly's DIR/logs/pids.json."""
+    path = out / 'logs' / 'pids.json'
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            return int(json.loads(path.read_text())['processes'][f'controller_{member}'])
+        except (OSError, ValueError, KeyError):
+            time.sleep(0.05)
+    pytest.fail(f'{path} does not list controller_{member} after {timeout} s')
+
+
+PAUSE_S = 0.5
+"""Seconds the paused controller stops commanding: 25 periods, 8 command timeouts."""
+
+
+def test_a_paused_controller_s_stand_in_brakes_and_gamma_holds(installed, tmp_path):
+    """
+    ``fly --external``: uav2's controller process is stopped (SIGSTOP) for PAUSE_S mid-flight.
+
+    A starved machine, a crashed or cut-off controller as the vehicle sees it: no
+    command comes. Its stand-in holds the last one COMMAND_TIMEOUT after it took effect,
+    then brakes (zero velocity; kinematic: it stands still) until the controller, resumed
+    (SIGCONT), commands again; the others fly on. The rows allow for that hold without
+    having seen any lateness, so the true paths keep γ; the resumed controller counts the
+    gap (``filter_late_holds``). With the stand-in's timeout removed (it flies its last
+    command on) the guarantee is gone: that is the offline tests' planted case
+    (test/test_vehicle.py), not repeated here.
+    """
+    import os
+    import signal
+
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    path = scenario(tmp_path)
+    out = tmp_path / 'ext'
+    context = Context()
+    rclpy.init(context=context)
+    executor = SingleThreadedExecutor(context=context)
+    stand_in = UavStandIn(starts_m(path), context=context, timeout=COMMAND_TIMEOUT)
+    executor.add_node(stand_in)
+    fly = start_cli(['fly', path, '-o', out, '--external', '--start-now', '--no-figures'],
+                    installed.env(), tmp_path / 'fly.log')
+    paused = resumed = None
+    try:
+        pid = controller_pid(out, 'uav2')
+        deadline = time.monotonic() + 120
+        while fly.poll() is None and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.01)
+            if paused is None:
+                moving = [wall for _, wall, v in stand_in.commands('uav2') if np.any(v != 0.0)]
+                if moving and time.time() > moving[0] + 0.4 * FLIGHT_S:
+                    os.killpg(pid, signal.SIGSTOP)
+                    paused = time.time()
+            elif resumed is None and time.time() > paused + PAUSE_S:
+                os.killpg(pid, signal.SIGCONT)
+                resumed = time.time()
+        status = fly.wait(5)
+        t, x_m = stand_in.paths()
+        commands = stand_in.commands('uav2')
+        brakes = stand_in.brakes('uav2')
+    finally:
+        if paused is not None and resumed is None:
+            os.killpg(pid, signal.SIGCONT)
+        stop_process(fly)
+        executor.shutdown(timeout_sec=1.0)
+        stand_in.destroy_node()
+        context.try_shutdown()
+    text = (tmp_path / 'fly.log').read_text()
+    assert status == 0, text
+    assert paused is not None and resumed is not None
+    metrics = json.loads((out / 'metrics.json').read_text())
+    start_ns = metrics['flight']['flight_start_ns']
+    # the stand-in braked in the pause, COMMAND_TIMEOUT after the last command it got
+    # before it (commands already on their way may still come in just after SIGSTOP)
+    before = [wall for _, wall, _ in commands if wall < paused + PAUSE_S]
+    during = [b for b in brakes if paused <= b <= paused + PAUSE_S]
+    into = [round(b - paused, 3) for b in during]
+    print(f'uav2 paused {PAUSE_S} s; its stand-in braked {into} s into the pause (timeout '
+          f'{COMMAND_TIMEOUT:g} s)')
+    assert during, (brakes, paused)
+    last = max(wall for wall in before if wall < during[0])
+    assert during[0] - last == pytest.approx(COMMAND_TIMEOUT, abs=0.01)
+    x = plan_units(path, x_m)
+    i = load_scenario(path).names.index('uav2')
+    still = (t > during[0] + 0.005) & (t < paused + PAUSE_S - 0.05)
+    assert still.sum() > 10 and np.ptp(x[still, i], axis=0).max() < 1e-12
+    # γ on the true paths, however late the ticks
+    sc = load_scenario(path)
+    separation = pairwise_min(x[t >= start_ns / 1e9])
+    late = metrics['flight'].get('filter_late_holds', {})
+    assert_separated(sc, separation, sum(late.values()))
+    assert late.get('uav2', 0) >= 1, late
+    assert metrics['qp_failures'] == 0
 
 
 LAGGING = [(0.1, 0.05, None), (0.5, 0.03, 4.0)]
@@ -584,7 +685,10 @@ def test_fly_external_keeps_gamma_for_lagging_late_stand_ins(installed, tmp_path
     context = Context()
     rclpy.init(context=context)
     executor = SingleThreadedExecutor(context=context)
-    stand_in = UavStandIn(starts_m(path), context=context, lag=lag, latency=latency)
+    # fly's default command timeout: 3 periods of 50 ms, from when a command took effect
+    timeout = HOLD_PERIODS * sc.flight.time_scale * sc.horizon.dt
+    stand_in = UavStandIn(starts_m(path), context=context, lag=lag, latency=latency,
+                          timeout=timeout)
     executor.add_node(stand_in)
     fly = start_cli(['fly', path, '-o', out, '--external', '--start-now', '--no-figures'],
                     installed.env(), tmp_path / 'fly.log')
@@ -609,8 +713,8 @@ def test_fly_external_keeps_gamma_for_lagging_late_stand_ins(installed, tmp_path
     separation = pairwise_min(x[flying]) - between
     late = sum(metrics['flight'].get('filter_late_holds', {}).values())
     print(f"closest on the stand-ins' true paths ≥ {separation:.4g} (γ {sc.min_separation}); "
-          f'commands held late: {late}')
-    assert separation >= (1.0 if not late else LOADED_APART) * sc.min_separation
+          f'commands not replaced within the timeout (the stand-in braked): {late}')
+    assert separation >= APART * sc.min_separation
     assert metrics['qp_failures'] == 0
     tracking = metrics['flight']['vehicle_tracking']
     print('tracking', tracking)

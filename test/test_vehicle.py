@@ -474,3 +474,118 @@ def test_fly_refuses_vehicles_its_nodes_do_not_fly(tmp_path, capsys):
     assert "vehicle: the kinematic simulator flies x' = u, not the vehicle" in err[0]
     assert '--external' in err[0]
     assert not out.exists()
+
+
+# --------------------------------------------------------------------------- command timeout
+
+def starved_head_on(vehicle: dict, r: float, steps: int, timeout: int, window: int,
+                    starved: tuple[int, ...], hold: int | None = None,
+                    holds_forever: bool = False, every: int = 2) -> np.ndarray:
+    """
+    Return the closest approach / γ of the head-on pair for every starvation start k0.
+
+    The ``starved`` members' controllers miss ticks k0 … k0 + ``window`` − 1 (a starved
+    machine, a paused or cut-off controller) for k0 = 0, ``every``, … up to 70 % of the
+    steps; each vehicle holds a command at most ``timeout`` periods, then brakes (u = 0;
+    ``holds_forever``: no timeout); the rows allow for ``hold`` periods (None: the
+    timeout, as the controllers do). Neighbours switch half a period apart.
+    """
+    sc = scenario_from_dict(head_on(vehicle, r=r, steps=steps))
+    plan = make_plan(sc)
+    h = sc.horizon.dt
+    out = []
+    for k0 in range(0, int(0.7 * steps), every):
+        run = simulate_vehicles(plan, phase=np.array([0.0, 0.5 * h]),
+                                timeout=None if holds_forever else timeout * h,
+                                starved={i: range(k0, k0 + window) for i in starved},
+                                hold=(None if hold is None and not holds_forever else
+                                      (timeout if hold is None else hold) * h))
+        assert run.filter_log is not None and run.filter_log.counts().qp_failures == 0
+        out.append(closest_approach_exact(run)[0] / sc.min_separation)
+    return np.array(out)
+
+
+def test_starved_controllers_are_covered_until_their_vehicles_brake():
+    """
+    Both controllers miss 20 ticks mid-approach, the vehicles brake 5 periods on: γ holds.
+
+    Each vehicle brakes 5 periods after its last command took effect; γ holds on the
+    true paths for every starvation start.
+
+    The rows allow for the whole hold the vehicle can apply (H = its timeout), so nobody
+    needs to see the lateness. Planted: the rows' hold left at one period (the lateness
+    not covered) comes to 0.909 γ; a vehicle without a timeout (it flies its last command
+    on) collides. Measured with the timeout in the rows: at least 2.765 γ.
+    """
+    fixed = starved_head_on({}, 2.0, 100, timeout=5, window=20, starved=(0, 1))
+    assert fixed.min() >= 1.0, fixed.min()
+    assert starved_head_on({}, 2.0, 100, timeout=5, window=20, starved=(0, 1),
+                           hold=1).min() < 0.95
+    assert starved_head_on({}, 2.0, 100, timeout=5, window=20, starved=(0, 1),
+                           holds_forever=True).min() < 0.5
+
+
+def test_a_starved_controller_with_latency_is_covered_until_its_vehicle_brakes():
+    """
+    One controller of a 50 ms-latency pair misses 30 ticks, its vehicle brakes: γ holds.
+
+    25 ms periods; the vehicle brakes 10 periods after the last command took effect; γ
+    holds for every starvation start.
+
+    Planted: the rows' hold left at one period comes to 0.967 γ, no timeout at all
+    (the rows allowing for 10 periods) to 0.903 γ. Measured with the fix: ≥ 1.380 γ.
+    """
+    vehicle = {'command_latency': 0.05}
+    fixed = starved_head_on(vehicle, 1.0, 400, timeout=10, window=30, starved=(0,), every=8)
+    assert fixed.min() >= 1.0, fixed.min()
+    assert starved_head_on(vehicle, 1.0, 400, timeout=10, window=30, starved=(0,),
+                           hold=1, every=8).min() < 1.0
+    assert starved_head_on(vehicle, 1.0, 400, timeout=10, window=30, starved=(0,),
+                           holds_forever=True, every=8).min() < 1.0
+
+
+def test_the_own_prediction_knows_the_vehicle_brakes_at_its_timeout():
+    """travel(): a command ends at the next one or its timeout, whichever comes first."""
+    from team_control.numerics.lead_team import travel
+
+    times = [0.0, 1.0, 5.0]
+    commands = [np.array([1.0]), np.array([2.0]), np.array([4.0])]
+    # held on: 1·1 + 2·4 + 4·1 over [0, 6]
+    assert travel(times, commands, 0.0, 6.0)[0] == pytest.approx(13.0)
+    # timeout 1.5: 1·1 + 2·1.5 + 4·1 (the second command braked at 2.5, zero until 5)
+    assert travel(times, commands, 0.0, 6.0, timeout=1.5)[0] == pytest.approx(8.0)
+    assert travel(times, commands, 3.0, 6.0, timeout=1.5)[0] == pytest.approx(4.0)
+
+
+@settings(max_examples=10, deadline=None, derandomize=True,
+          phases=[Phase.explicit, Phase.reuse, Phase.generate],
+          suppress_health_check=[HealthCheck.too_slow])
+@given(n=st.sampled_from([2, 3]), m=st.integers(2, 6), seed=st.integers(0, 2 ** 32 - 1),
+       swap=st.booleans(), data=st.data())
+def test_random_teams_with_starved_controllers_never_come_closer_than_gamma(n, m, seed, swap,
+                                                                            data):
+    """
+    Random teams whose controllers all miss the same ticks keep γ and Γ_ij on true paths.
+
+    Lags, latencies and phases as above, a command timeout of 2–8 periods, and every
+    controller missing the same window of 10–40 ticks (a starved machine).
+    """
+    rng = np.random.default_rng(seed)
+    steps = 80
+    taus = data.draw(st.lists(st.floats(0.1, 0.5), min_size=m, max_size=m))
+    latencies = data.draw(st.lists(st.sampled_from([0.0, 0.01, 0.03, 0.05]), min_size=m,
+                                   max_size=m))
+    sc = scenario_from_dict(random_team(rng, n, m, taus, latencies, 0.01, steps, swap))
+    h = sc.horizon.dt
+    phase = (np.arange(m) % 2) * 0.5 * h if swap else rng.uniform(0.0, h, m)
+    timeout = data.draw(st.integers(2, 8)) * h
+    # a starved machine: every controller on it misses the same ticks (here: all of them)
+    k0, length = data.draw(st.integers(steps // 5, steps // 2)), data.draw(st.integers(10, 40))
+    starved = dict.fromkeys(range(m), range(k0, k0 + length))
+    run = simulate_vehicles(make_plan(sc), phase=phase, timeout=timeout, starved=starved)
+    closest = closest_approach_exact(run)[0]
+    event(f'closest/gamma {closest / sc.min_separation:.1f}')
+    assert closest >= sc.min_separation, (closest, sc.min_separation)
+    rho = np.array([b.rho for b in team_bounds(sc)])
+    need = sc.min_separation + rho[:, None] + rho[None, :]
+    assert closest_lead_approach(run, need)[0] >= 0.0

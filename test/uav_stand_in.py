@@ -8,7 +8,11 @@ It imports nothing of team_control: it publishes what a UAV driver publishes (MA
   10), frame ``frame``, stamped with this node's ROS clock (wall time) at ``pose_rate``;
 * every member's TwistStamped on /<member>/cmd_vel, taken best effort, held from its
   arrival (plus ``latency`` seconds) until the next one takes effect (a driver's
-  zero-order hold);
+  zero-order hold), but at most ``timeout`` seconds from the instant it took effect
+  (arrival + ``latency``, on this node's monotonic clock, not the command's stamp: a
+  driver's setpoint timeout, PX4's offboard loss timeout, counts from the setpoint it
+  received); then the command is zero velocity, the braking of docs/safety.md §6, until
+  the next one takes effect (``timeout`` None: held forever, as before drivers had one);
 * the vehicle follows the held command u through a first-order velocity loop of time
   constant ``lag`` [s], v' = (u − v)/lag, x' = v (``lag`` 0: x' = u), integrated exactly
   (the closed form v(s) = u + (v0 − u) e^{−s/lag},
@@ -21,7 +25,8 @@ It imports nothing of team_control: it publishes what a UAV driver publishes (MA
   frame), as a driver's twist.
 
 Positions are metres; the test maps them to plan units. ``silence(member)`` stops that
-member's poses (lost tracking) while it keeps flying its commands.
+member's poses (lost tracking) while it keeps flying its commands. ``brakes(member)``
+lists the instants its timeout replaced a command by zero velocity.
 """
 
 from __future__ import annotations
@@ -51,6 +56,10 @@ class Member:
     """The command it holds [m/s]."""
     pending: list[tuple[float, np.ndarray]] = field(default_factory=list)
     """(monotonic time it takes effect [s], velocity [m/s]) of commands not yet applied."""
+    expires: float = float('inf')
+    """Monotonic time [s] at which the held command times out (braking: zero velocity)."""
+    braked: list[float] = field(default_factory=list)
+    """Wall times [s] at which the timeout replaced a command by zero velocity."""
     path: list[tuple[float, np.ndarray]] = field(default_factory=list)
     """(wall time [s], position [m]) after every integration step."""
     commands: list[tuple[int, float, np.ndarray]] = field(default_factory=list)
@@ -63,11 +72,12 @@ class UavStandIn(Node):
 
     def __init__(self, starts: dict[str, np.ndarray], frame: str = 'world',
                  pose_rate: float = POSE_RATE, integrate_rate: float = 200.0, lag: float = 0.0,
-                 latency: float = 0.0, **kwargs) -> None:
+                 latency: float = 0.0, timeout: float | None = None, **kwargs) -> None:
         """Start members at ``starts`` (name → position [m], 3-vector), at rest."""
         super().__init__('uav_stand_in', **kwargs)
         self.frame = frame
         self.lag, self.latency = float(lag), float(latency)
+        self.timeout = float('inf') if timeout is None else float(timeout)
         self.lock = threading.Lock()
         self.members = {name: Member(name, np.array(x, dtype=float)) for name, x in starts.items()}
         self.pubs = {name: self.create_publisher(PoseStamped, f'/{name}/pose',
@@ -105,16 +115,31 @@ class UavStandIn(Node):
             self.advance()
 
     def advance(self) -> None:
-        """Move each member to now, switching commands at the instants they take effect."""
+        """
+        Move each member to now, switching commands at the instants they take effect.
+
+        A held command ends at its timeout (``expires``): zero velocity from that instant
+        exactly, until the next command takes effect.
+        """
         now = time.monotonic()
         wall = time.time()
         for member in self.members.values():
             t = self.last
-            while member.pending and member.pending[0][0] <= now:
+            while True:
+                effect = member.pending[0][0] if member.pending else float('inf')
+                if min(effect, member.expires) > now:
+                    break
+                if member.expires < effect:         # the timeout comes first: brake
+                    self.flow(member, member.expires - t)
+                    t, member.command = max(member.expires, t), np.zeros(3)
+                    member.braked.append(wall - (now - t))
+                    member.expires = float('inf')
+                    continue
                 effect, command = member.pending.pop(0)
                 effect = max(effect, t)
                 self.flow(member, effect - t)
                 t, member.command = effect, command
+                member.expires = effect + self.timeout
             self.flow(member, now - t)
             member.path.append((wall, member.position.copy()))
         self.last = now
@@ -175,6 +200,11 @@ class UavStandIn(Node):
         """Return the stamps [ns] of the rounds of poses published so far."""
         with self.lock:
             return list(self.pose_stamps)
+
+    def brakes(self, name: str) -> list[float]:
+        """Return the wall times [s] at which ``name``'s timeout braked it (zero velocity)."""
+        with self.lock:
+            return list(self.members[name].braked)
 
     def commands(self, name: str) -> list[tuple[int, float, np.ndarray]]:
         """Return a copy of the commands ``name`` received."""

@@ -66,6 +66,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 import json
+import math
 import os
 from pathlib import Path
 import signal
@@ -121,6 +122,12 @@ rmw_fastrtps announces a participant to the localhost ports of participant ids 0
 never discover each other. A flight of more processes starts the others first (see
 :meth:`Flight.run`), so that they get the low ids and every controller finds them."""
 
+HOLD_PERIODS = 3
+"""``--command-timeout`` by default, in control periods: the longest one command is held
+before the vehicle brakes (the simulator's, and what the controllers' safety rows allow
+for, docs/safety.md §6). Three periods leave two for a late tick or an arrival jitter
+before a vehicle brakes; each period more costs r·h twice in the rows' margin."""
+
 FINAL_STATUS_WAIT = 2.0
 """Seconds fly waits, after the recorder is done, for the simulator's final status."""
 
@@ -146,6 +153,9 @@ class FlightOptions:
     """``from:=to`` remapping rules given to every process (``-r``)."""
     compose: bool = False
     """Every controller node in one process (``uav_controllers``) instead of one each."""
+    command_timeout: float | None = None
+    """Seconds a vehicle holds one command at most (None: HOLD_PERIODS control periods):
+    the simulator's ``command_timeout`` and every controller's (real UAVs: the driver's)."""
 
     @property
     def mode(self) -> str:
@@ -201,8 +211,12 @@ class Flight:
         level = ['--log-level', options.log_level] if options.log_level else []
         external = ['-p', 'hover_before_start:=true', '-p', f'pose_frame:={options.pose_frame}'
                     ] if options.external else []
+        period = scenario.flight.time_scale * hz.dt
+        self.command_timeout = (HOLD_PERIODS * period if options.command_timeout is None
+                                else options.command_timeout)
+        timeout = ('-p', f'command_timeout:={self.command_timeout!r}')
         settings = ('-p', f'lockstep:={lockstep}', '-p', f'pose_source:={options.pose_source}',
-                    '-p', f'pose_qos:={pose_qos}', *external, *level)
+                    '-p', f'pose_qos:={pose_qos}', *timeout, *external, *level)
         if options.compose:
             members = ', '.join(scenario.names)
             self.controllers = [child(COMPOSED, COMPOSED, '-p', f'members:=[{members}]',
@@ -217,7 +231,7 @@ class Flight:
                                    f'mode:={mode}', '-p', f"wait_for_subscribers:=['{RECORDER}']",
                                    '-p', f"wait_for_status_readers:=['{LINK_NODE}']",
                                    '-p', f'wait_for_member_poses:={str(member_poses).lower()}',
-                                   '-p', 'wait_for_controllers:=true',
+                                   '-p', 'wait_for_controllers:=true', *timeout,
                                    *level)
         self.children = [self.recorder, self.planner, *self.controllers,
                          *([self.simulator] if self.simulator else [])]
@@ -543,6 +557,12 @@ def fly(options: FlightOptions) -> int:
         raise BadInput(f'--remap must be FROM:=TO, got {bad[0]!r}')
     if options.timeout is not None and not options.timeout > 0:
         raise BadInput(f'--timeout must be positive, got {options.timeout:g}')
+    period = scenario.flight.time_scale * scenario.horizon.dt
+    if options.command_timeout is not None and not (
+            math.isfinite(options.command_timeout)
+            and options.command_timeout >= period * (1.0 - 1e-9)):
+        raise BadInput(f'--command-timeout must be at least one control period ({period:g} s), '
+                       f'got {options.command_timeout:g}')
     bag = options.output / BAG
     if bag.exists():
         raise BadInput(f'{bag} exists already: choose another output directory')
@@ -559,7 +579,9 @@ def fly(options: FlightOptions) -> int:
               f'{scenario.flight.time_scale * hz.dt:g} s, {options.mode}, poses from '
               f'{"/team/poses" if team_poses else "/<member>/pose"}, controllers '
               f'{"in one process" if options.compose else "one process each"}, '
-              f'ROS_DOMAIN_ID={env.get("ROS_DOMAIN_ID", "0")}; logs in {logs}', flush=True)
+              + (f'command timeout {flight.command_timeout:g} s, ' if options.mode != 'lockstep'
+                 else '')
+              + f'ROS_DOMAIN_ID={env.get("ROS_DOMAIN_ID", "0")}; logs in {logs}', flush=True)
         try:
             flight.run()
         except Interrupted as interrupt:

@@ -80,7 +80,7 @@ def flight_section(flight: Any, diagnostics: dict[str, Any], wall: float,
         # the largest age [plan time] each controller's filter allowed for (docs/safety.md)
         section['filter_max_age'] = ages
     if late:
-        # commands held longer than the hold their rows allowed for: outside the guarantee
+        # commands not replaced within command_timeout: the vehicle braked on its own (§6)
         section['filter_late_holds'] = late
     if tracking:
         # each controller's own |x − p| = τ|v| [plan units] against its bound (§6)

@@ -13,7 +13,11 @@ member j's position x_j and velocity v_j measured a_j earlier (plan units),
 
 and :meth:`SafetyFilter.lead_command` solves member i's rows with them. ``a_j`` is the
 declared ``pose_latency`` offline and the measured age (at least the declared one) in a
-controller; H = h the hold; ℓ_i the declared ``command_latency``.
+controller; ℓ_i the declared ``command_latency``; H the longest the vehicle can hold the
+command: h in lockstep, and where the vehicle brakes on its own ``command_timeout`` T
+(a realtime controller, the offline loop given one) H = max(T, h), so that a command the
+controller does not replace in time (starved, crashed, lost) is still covered until the
+vehicle's own braking ends it (docs/safety.md §6, "Commands held until a timeout").
 
 **Tracked vehicles** (a quadrotor of ``flight.backend: mujoco``; ``gain`` k_i > 0,
 numerics/quadrotor_vehicle.py). Member i holds its reference q_i (q_i' = u_i exactly,
@@ -44,19 +48,22 @@ from team_control.numerics.vehicle_bound import MemberBound
 
 
 def travel(times: Sequence[float], commands: Sequence[np.ndarray], start: float,
-           end: float) -> np.ndarray:
+           end: float, timeout: float = math.inf) -> np.ndarray:
     """
     Return ∫_start^end u [plan units] of a held command history (the own lead point's motion).
 
     ``times`` (sorted) the instants the ``commands`` take effect, each held until the next
-    (the last one on); before the first one u = 0. A lead point obeys p' = u, so this is
-    how far the member's own commands in flight move it (module docstring, p̂_i).
+    (the last one on) or until ``timeout`` [plan time] after it took effect, whichever
+    comes first: then the vehicle brakes, u = 0 (docs/safety.md §6, the command timeout);
+    before the first one u = 0. A lead point obeys p' = u, so this is how far the member's
+    own commands in flight move it (module docstring, p̂_i).
     """
     total = np.zeros_like(np.asarray(commands[0], dtype=float)) if len(commands) else 0.0
     k = max(bisect_right(times, start) - 1, 0)
     while k < len(times) and times[k] < end:
         lo = max(times[k], start)
         hi = min(times[k + 1], end) if k + 1 < len(times) else end
+        hi = min(hi, times[k] + timeout)
         if hi > lo:
             total = total + (hi - lo) * commands[k]
         k += 1

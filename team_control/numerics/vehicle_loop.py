@@ -17,6 +17,10 @@ predicts its own lead point at the instant its command takes effect, c_ik + ℓ_
 command and the filter's command (:meth:`SafetyFilter.lead_command`) from those lead
 points. The command is applied from c_ik + ℓ_i until the next one (H = h); before the
 first one and after the last one's hold the command is 0 (the vehicle brakes, p stops).
+A vehicle with a command ``timeout`` T holds a command at most T after it took effect,
+then brakes (u = 0) until the next one; ``starved`` ticks do not happen (a controller
+that stops commanding for a while: starved, crashed, cut off), and the rows allow for
+the longest hold the vehicle can apply, H = max(T, h) (docs/safety.md §6).
 A constant wind per member the controllers do not know (``winds``, x' = v + w) can be
 added: the flow then gains w·s.
 
@@ -32,7 +36,7 @@ from bisect import bisect_right
 from dataclasses import dataclass, field
 import math
 import time
-from typing import TYPE_CHECKING
+from typing import Collection, TYPE_CHECKING
 import zlib
 
 import numpy as np
@@ -167,7 +171,10 @@ class VehicleRun:
 
 
 def simulate_vehicles(plan: Plan, phase: np.ndarray | None = None, filtered: bool = True,
-                      old_filter: bool = False, winds: np.ndarray | None = None) -> VehicleRun:
+                      old_filter: bool = False, winds: np.ndarray | None = None,
+                      timeout: float | None = None,
+                      starved: dict[int, Collection[int]] | None = None,
+                      hold: float | None = None) -> VehicleRun:
     """
     Fly a plan's team as its vehicles (module docstring) with every member's filter.
 
@@ -176,7 +183,11 @@ def simulate_vehicles(plan: Plan, phase: np.ndarray | None = None, filtered: boo
     the pose ages declared (:meth:`SafetyFilter.command` with one age per member) — the
     kinematic realtime filter, kept to show what asynchronous switching does to it.
     ``winds`` (m, n): a constant wind per member the controllers do not know,
-    x' = v + w [plan units per unit plan time] (None: none).
+    x' = v + w [plan units per unit plan time] (None: none). ``timeout`` T [plan time]:
+    every vehicle holds a command at most T after it took effect, then u = 0 (None: until
+    the next one, however late). ``starved`` member → the ticks k its controller misses
+    (no command: the vehicle holds the last one). ``hold`` the H the rows allow for
+    (None: max(T, h) with a timeout, else h).
     """
     sc = plan.scenario
     gains = plan.gains
@@ -189,14 +200,29 @@ def simulate_vehicles(plan: Plan, phase: np.ndarray | None = None, filtered: boo
     ages = np.array([b.pose_age for b in bounds])
     latency = np.array([b.latency for b in bounds])
     winds = np.zeros((m, n)) if winds is None else np.asarray(winds, dtype=float).reshape(m, n)
-    members = []
+    skipped = {} if starved is None else {int(i): set(ks) for i, ks in starved.items()}
+    limit = math.inf if timeout is None else float(timeout)
+    rows_hold = (None if hold is None and timeout is None
+                 else float(hold) if hold is not None else max(limit, h))
+    members, effects, slots = [], [], []
     for i in range(m):
         effect = [t0 + float(phase[i]) + k * h + float(latency[i]) for k in range(gains.steps)]
-        times = [t0] + effect + [effect[-1] + h]
+        ticked = [k for k in range(gains.steps) if k not in skipped.get(i, ())]
+        times, slot = [t0], {}
+        for a, k in enumerate(ticked):
+            slot[k] = len(times)
+            times.append(effect[k])
+            until = effect[ticked[a + 1]] if a + 1 < len(ticked) else effect[k] + h
+            if effect[k] + limit < until:
+                times.append(effect[k] + limit)     # the vehicle's timeout: u = 0 (braking)
+        if len(ticked) and effect[ticked[-1]] + limit >= effect[ticked[-1]] + h:
+            times.append(effect[ticked[-1]] + h)
         members.append(_Member(tau=float(taus[i]), times=times,
                                commands=[np.zeros(n) for _ in times],
                                states=[(np.array(sc.starts[i], dtype=float), np.zeros(n))],
                                wind=winds[i] if np.any(winds[i]) else None))
+        effects.append(np.array(effect))
+        slots.append(slot)
     filters, tubes = None, None
     lead = LeadTeam.of(bounds, float(sc.min_separation), h)
     log = FilterLog.empty(gains.steps, m) if filtered else None
@@ -206,11 +232,10 @@ def simulate_vehicles(plan: Plan, phase: np.ndarray | None = None, filtered: boo
                     else FilterSettings.of_scenario(sc))
         filters = [SafetyFilter(i, settings) for i in range(m)]
         rho = lead.rho if not old_filter else np.zeros(m)
-        tubes = [member_tube(plan.tube, np.array(members[i].times[1:-1]), h, float(rho[i]))
-                 for i in range(m)]
+        tubes = [member_tube(plan.tube, effects[i], h, float(rho[i])) for i in range(m)]
     member_gains = [gains.member(i) for i in range(m)]
     ticks = sorted((t0 + float(phase[i]) + k * h, i, k)
-                   for i in range(m) for k in range(gains.steps))
+                   for i in range(m) for k in slots[i])
     computed = np.zeros((gains.steps, m, n))
     for c, i, k in ticks:
         X = np.empty((m, n))
@@ -231,10 +256,10 @@ def simulate_vehicles(plan: Plan, phase: np.ndarray | None = None, filtered: boo
             if old_filter:
                 result = filters[i].command(X, lq, h, tube, ages)
             else:
-                result = lead.command(filters[i], P, lq, tube)
+                result = lead.command(filters[i], P, lq, tube, hold=rows_hold)
             log.record(k, i, result, lq, time.perf_counter() - start)
             u = result.u
-        own.commands[k + 1] = np.array(u, dtype=float)
+        own.commands[slots[i][k]] = np.array(u, dtype=float)
         computed[k, i] = u
     for member in members:
         member._fill(len(member.times) - 1)

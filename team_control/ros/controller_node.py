@@ -43,18 +43,24 @@ commands it sent, the LQ command of the lead points, and rows whose δ_ij = w_i(
 H) + (r_j + w_j)(a_j + ℓ_i + H) hold eq 13 for the TRUE positions whatever instants the
 members switch at. a_j is each measurement's actual age (now − its stamp), at least its
 floor: ``pose_age_bound`` and the vehicle's declared ``pose_latency`` (a ``pose_age_bound``
-below a declared ``pose_latency`` is raised to it, with one warning); H is one control
-period, or the longest of the last HOLD_WINDOW gaps between its own commands if a loaded
-machine ticked later; a command held longer than the H it allowed for is counted
-(``filter.late_holds``, ``filter.max_hold``; WARN): outside the guarantee. The tube is the
+below a declared ``pose_latency`` is raised to it, with one warning); H is the longest
+the vehicle can hold one command, its ``command_timeout`` T (the vehicle holds a command
+at most T after it takes effect, then commands itself zero velocity, the braking the proof
+assumes; a T below one control period is raised to one period in the rows, with one
+warning). So a controller that stops commanding — starved, crashed, cut off — stays
+inside the guarantee without having seen it happen: its last command is covered until the
+vehicle's timeout ends it. Its own prediction models that timeout too. A command not
+replaced within T is counted (``filter.late_holds``, the longest gap ``filter.max_hold``;
+WARN): the vehicle braked on its own, which is inside the guarantee as long as it honours
+its declared timeout. The tube is the
 step's that holds the instant the command takes effect, shrunk by ρ_i. /diagnostics shows
 the own vehicle's tracking error τ_i|v_i| against its bound (``vehicle.tracking_error``,
 ``vehicle.tracking_bound``) and goes WARN when a measurement leaves it (the vehicle is not
 behaving as declared): the controller flies on with the declared bounds (nothing better is
 known), and the guarantee is void until the block is fixed — stop the team (/team/stop) or
 re-identify the vehicle. What the rows cannot see: a latency that varies (they assume the
-declared one, constant), a tick later than the hold allowed (counted), a driver's delay
-between sampling and stamping.
+declared one, constant), a vehicle that holds a command longer than its declared
+``command_timeout``, a driver's delay between sampling and stamping.
 
 **Time base.** Step k is the ROS time S + τ_k, S the flight's start on
 /team/flight_start (latched; published by the planner's /team/start for a real flight,
@@ -123,6 +129,9 @@ from team_control.ros.plan_codec import (decode_gains, decode_tube, GainsMessage
                                          TubeMessage)
 from team_control.scenario import Vehicle
 
+DEFAULT_COMMAND_TIMEOUT = 0.1
+"""Seconds: the controllers' default ``command_timeout``, the simulator's default too."""
+
 SOLVE_WINDOW = 1000
 """Filter calls over which /diagnostics gives the solve time median, p99 and max."""
 
@@ -139,11 +148,6 @@ start travel on different topics, so the first poses may overtake it)."""
 
 OWN_HISTORY = 64
 """Own commands kept (effect instant, command) for the lead point's prediction (§6)."""
-
-HOLD_WINDOW = 16
-"""Realtime: the hold H a command allows for is the longest of the last HOLD_WINDOW gaps
-between this controller's own commands, at least one control period (a starved machine
-ticks late; docs/safety.md §6)."""
 
 STALL_WARN_STEPS = 10
 """/diagnostics WARNs while this member has stalled (numerics/stall.py) this many control
@@ -179,9 +183,10 @@ class FilterStats:
         self.exceptions = 0
         self.max_margin = 0.0
         self.late_holds = 0
-        """Realtime: commands held longer than the hold they allowed for (a late tick: outside
-        the guarantee of docs/safety.md §6)."""
+        """Realtime: commands not replaced within the vehicle's command_timeout (it braked on
+        its own: inside the guarantee of docs/safety.md §6; a starved or paused controller)."""
         self.max_hold = 0.0
+        """Realtime: the longest gap between two of this controller's commands [plan time]."""
         self.solve_us: deque[float] = deque(maxlen=SOLVE_WINDOW)
         self.runs: list[list[int]] = []
         """The steps on which the filter changed the command, as [first, last] runs."""
@@ -356,9 +361,18 @@ class UavController(Node):
         self.declare_parameter('pose_age_bound', 0.0, describe(
             description='seconds (flight time): the least age the safety filter allows for '
                         "each member's pose (lockstep: the age of every pose, 0 by default). "
-                        'Realtime: the actual age of each pose counts if larger, the hold of '
-                        'one control period is always added, and a bound below a vehicle '
+                        'Realtime: the actual age of each pose counts if larger, the hold '
+                        '(command_timeout) is always added, and a bound below a vehicle '
                         "block's pose_latency is raised to it (one warning)", read_only=True))
+        self.declare_parameter('command_timeout', DEFAULT_COMMAND_TIMEOUT, describe(
+            description='realtime: seconds (flight time) the vehicle holds one command at most, '
+                        'from the instant it takes effect; then the vehicle itself commands '
+                        'zero velocity until the next one (the simulator: its own '
+                        "command_timeout; PX4: the offboard loss timeout; MAVROS: the driver's "
+                        'setpoint timeout). The safety filter covers every command for this '
+                        'long, so a controller that stops commanding stays safe. Must be > 0; '
+                        'below one control period the filter allows one period (one warning)',
+            read_only=True))
         self.declare_parameter('publish_nominal', False, describe(
             description='also publish the LQ command on /<member>/cmd_vel_nominal on the steps '
                         'where the safety filter changed it (one more message on those steps; '
@@ -392,6 +406,10 @@ class UavController(Node):
             raise NodeExit(2, f'parameter lost_timeout must be > 0 seconds, got '
                               f'{self.lost_timeout!r}')
         self.hover_before_start = bool(self.get_parameter('hover_before_start').value)
+        self.command_timeout = float(self.get_parameter('command_timeout').value)
+        if not (self.command_timeout > 0.0 and math.isfinite(self.command_timeout)):
+            raise NodeExit(2, f'parameter command_timeout must be a finite number of seconds '
+                              f'> 0, got {self.command_timeout!r}')
 
         self.plan: GainsMessage | None = None
         self.units: Units | None = None
@@ -410,8 +428,11 @@ class UavController(Node):
         self.velocity_subs: list = []
         self.needs_velocity = False
         self.effects: list[float] = []
-        self.assumed_hold = float('inf')
-        """The hold H [plan time] the last command sent allowed for (inf: none yet)."""
+        self.hold_bound = 0.0
+        """Realtime: the hold H [plan time] every command's rows allow for: the vehicle's
+        command_timeout, at least one control period."""
+        self.vehicle_timeout = math.inf
+        """Realtime: the vehicle's command_timeout [plan time] (its own prediction's)."""
         self.own_commands: list[np.ndarray] = []
         """Own commands in flight: the plan times they take effect (+ℓ_i), and the commands."""
         self.tracking = TrackingWatch()
@@ -562,7 +583,6 @@ class UavController(Node):
         self.velocity_book = PoseBook(roster, n)
         self.lead = self.lead_samples = None
         self.effects, self.own_commands = [], []
-        self.assumed_hold = float('inf')
         self.reference = None
         self.tracking = TrackingWatch()
         info = plan.info
@@ -677,6 +697,15 @@ class UavController(Node):
                 f'{float(declared.max()):g} s the plan declares: raised to it per member '
                 '(docs/safety.md §6)')
         self.age_floor = np.maximum(self.pose_age_bound, declared) / units.time_scale
+        if not self.lockstep:
+            period_s = units.period_ns / 1e9
+            if self.command_timeout < period_s * (1.0 - 1e-9):
+                self.get_logger().warning(
+                    f'command_timeout {self.command_timeout:g} s is below the control period '
+                    f'{period_s:g} s (the vehicle brakes between two commands): the filter '
+                    'allows one period (docs/safety.md §6)')
+            self.vehicle_timeout = self.command_timeout / units.time_scale
+            self.hold_bound = max(self.vehicle_timeout, units.dt)
         self.age_bound_s = float(np.max(self.age_floor)) * units.time_scale
         self.tracking = tracking
         return lead, samples
@@ -688,7 +717,9 @@ class UavController(Node):
                   f'safety filter barrier (max speed {self.safety.r:g}, pose age bound '
                   f'{self.age_bound_s:g} s)' if self.lead is None else
                   f'safety filter barrier on lead points (max speed {self.safety.r:g}, '
-                  f'rho {float(self.lead.rho[self.plan.gains.index]):g}, hold one period, '
+                  f'rho {float(self.lead.rho[self.plan.gains.index]):g}, '
+                  + ('hold one period, ' if self.lockstep else
+                     f'hold up to command_timeout {self.hold_bound * self.units.time_scale:g} s, ')
                   + ('velocities from /<member>/velocity)' if self.needs_velocity
                      else 'kinematic vehicles)'))
         poses = ('/team/poses' if self.pose_source == 'team' else
@@ -732,7 +763,6 @@ class UavController(Node):
             self.book = PoseBook(self.book.roster, self.units.n)
             self.velocity_book = PoseBook(self.book.roster, self.units.n)
             self.effects, self.own_commands = [], []
-            self.assumed_hold = float('inf')
             self.reference = None
         self.get_logger().info(
             f'flight of plan {plan_id} starts at {stamp_ns / 1e9:.3f} s (ROS time)'
@@ -1150,31 +1180,31 @@ class UavController(Node):
             ages = np.maximum(np.maximum(now_ns - stamps, 0) / scale, self.age_floor)
             since = units.t0 + (int(stamps[i]) - self.start_ns) / scale
         P[i] = P[i] + travel(self.effects, self.own_commands, since,
-                             now + float(lead.latency[i]))
+                             now + float(lead.latency[i]),
+                             math.inf if self.lockstep else self.vehicle_timeout)
         if self.needs_velocity and not self.tracked:
             self.tracking.note(V[i])
         return P, ages, now
 
     def hold(self) -> float:
         """
-        Return the hold H [plan time] the next command allows for (realtime; HOLD_WINDOW).
+        Return the hold H [plan time] the next command allows for (docs/safety.md §6).
 
-        One control period, or the longest recent gap between this controller's commands
-        if a loaded machine made its ticks later; lockstep: one period.
+        Realtime: the longest the vehicle holds it, its ``command_timeout`` (at least one
+        control period), however late the next tick comes; lockstep: one period.
         """
-        if self.lockstep or len(self.effects) < 2:
-            return self.units.dt
-        recent = np.diff(self.effects[-HOLD_WINDOW - 1:])
-        return max(self.units.dt, float(recent.max()))
+        return self.units.dt if self.lockstep else self.hold_bound
 
     def note_own(self, now: float, u: np.ndarray) -> None:
         """Keep the command just sent: it takes effect at ``now`` + ℓ_i (plan time)."""
         effect = now + float(self.lead.latency[self.plan.gains.index])
         if self.effects and effect < self.effects[-1]:
             effect = self.effects[-1]       # a command never takes effect before the last
-        if self.effects and effect - self.effects[-1] > self.assumed_hold * (1 + 1e-9):
-            self.stats.late_holds += 1      # the last command was held longer than it allowed
-            self.stats.max_hold = max(self.stats.max_hold, effect - self.effects[-1])
+        if self.effects and not self.lockstep:
+            gap = effect - self.effects[-1]
+            self.stats.max_hold = max(self.stats.max_hold, gap)
+            if gap > self.hold_bound * (1 + 1e-9):
+                self.stats.late_holds += 1      # not replaced in time: the vehicle braked
         self.effects.append(effect)
         self.own_commands.append(np.array(u, dtype=float))
         if len(self.effects) > OWN_HISTORY:
@@ -1195,7 +1225,7 @@ class UavController(Node):
             k = min(max(int((effect - self.units.t0) // self.units.dt), 0), self.units.steps - 1)
         tube = self.lead_samples.step(k)
         margin = 0.0 if ages is None else float(np.max(ages))
-        hold = self.assumed_hold = self.hold()
+        hold = self.hold()
         return self.guarded(step, u_lq, margin, lambda: lead.command(
             self.safety, P, u_lq, tube, ages, None if self.lockstep else hold))
 
@@ -1257,6 +1287,7 @@ class UavController(Node):
                   'lockstep': self.lockstep, 'pose_source': self.pose_source,
                   'pose_frame': self.frame, 'safety_filter': info.safety if info else '',
                   'pose_age_bound_s': self.age_bound_s,
+                  'command_timeout_s': self.command_timeout,
                   'flight_start_ns': self.start_ns if self.start_ns is not None else '',
                   'stopped': self.stopped, 'lost': ','.join(lost),
                   'hover_commands': self.hover_commands}
@@ -1283,8 +1314,9 @@ class UavController(Node):
             problems.append(f'stalled for {self.stall.current:.3g} plan time: slower than 2 % '
                             'of max_speed, far from the target (a jam)')
         if self.stats.late_holds:
-            problems.append(f'{self.stats.late_holds} commands held longer than their rows '
-                            f'allowed (late ticks, up to {self.stats.max_hold:.3g} plan time)')
+            problems.append(f'{self.stats.late_holds} commands not replaced within '
+                            f'command_timeout (the vehicle braked; gaps up to '
+                            f'{self.stats.max_hold:.3g} plan time: a starved controller)')
         if self.tracking.outside:
             problems.append(f'vehicle outside its tracking bound ({self.tracking.max_error:.4g} > '
                             f'{self.tracking.bound:.4g} plan units, {self.tracking.outside} '

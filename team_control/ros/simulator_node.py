@@ -33,9 +33,13 @@ failed — what ``fly`` follows.
 has arrived, so a flight is deterministic and equals ``simulate`` to rounding; the
 current poses are sent again while a command is missing, and the flight stops with an
 error after ``stall_timeout`` seconds without one. ``mode: realtime``: one step per
-control period of wall time, the last command of each member held, a command older
-than ``command_timeout`` replaced by zero velocity; late ticks and commands missing at
-their tick are counted on /diagnostics together with the pose → command latency.
+control period of wall time, the last command of each member held, but at most
+``command_timeout`` of flight time from the step it first flew (whole steps: floor(T/h)
+of them, T ≥ one control period h), then replaced by zero velocity until the member's
+next command — the vehicle's own braking, which the controllers' rows allow for when they
+are given the same ``command_timeout`` (docs/safety.md §6; ``fly`` gives both the same);
+late ticks and commands missing at their tick are counted on /diagnostics together with
+the pose → command latency.
 """
 
 from __future__ import annotations
@@ -87,7 +91,10 @@ class KinematicSimulator(Node):
             description="'lockstep' (deterministic) or 'realtime' (fixed rate on wall time)",
             read_only=True))
         self.declare_parameter('command_timeout', 0.1, describe(
-            description='realtime: seconds after which a command is replaced by zero velocity'))
+            description='realtime: seconds of flight time a command is held at most, from the '
+                        'step it first flies (whole steps, at least one control period); then '
+                        'zero velocity until the next command. Give the controllers the same '
+                        'value (their command_timeout)', read_only=True))
         self.declare_parameter('resend_period', 0.5, describe(
             description='lockstep: seconds without all commands before the poses are sent again'))
         self.declare_parameter('stall_timeout', 30.0, describe(
@@ -145,6 +152,12 @@ class KinematicSimulator(Node):
         self.tube_q, self.tube_Q = tube.evaluate(hz.grid)
         self.watch = SafetyWatch.of_tube(tube, hz.grid, sc.dynamics)
         self.period = self.units.period_ns / 1e9
+        timeout = float(self.get_parameter('command_timeout').value)
+        if not timeout >= self.period * (1.0 - 1e-9):
+            raise NodeExit(2, f'parameter command_timeout must be at least one control period '
+                              f'({self.period:g} s), got {timeout!r}')
+        self.hold_steps = int(math.floor(timeout / self.period + 1e-9))
+        """Realtime: the steps a command is flown at most (command_timeout, whole steps)."""
         self.wait_for = [name for name in self.get_parameter('wait_for_subscribers').value if name]
         self.status_readers = [name for name in
                                self.get_parameter('wait_for_status_readers').value if name]
@@ -159,7 +172,8 @@ class KinematicSimulator(Node):
         self.watch.start(self.model.positions)
         self.us: list[np.ndarray] = []
         self.pending: dict[int, np.ndarray] = {}
-        self.held: list[tuple[np.ndarray, float, int] | None] = [None] * m
+        self.held: list[tuple[np.ndarray, int, int] | None] = [None] * m
+        """Realtime: each member's last command (u, steps flown so far, its step)."""
         self.counts: Counter[str] = Counter()
         self.late_members: Counter[str] = Counter()
         self.latency: list[float] = []
@@ -388,9 +402,8 @@ class KinematicSimulator(Node):
         self.started_wall = time.monotonic()
         self.last_tick = self.started_wall
         # the step-0 answers came before S (that is what armed the ticks): they are the
-        # commands of the step that starts now, not commands older than command_timeout
-        self.held = [None if held is None else (held[0], self.started_wall, held[2])
-                     for held in self.held]
+        # commands of the step that starts now, none of them flown yet
+        self.held = [None if held is None else (held[0], 0, held[2]) for held in self.held]
         self.create_timer(self.period, self.tick, clock=self.steady)
         self.get_logger().info('every member answered step 0: real-time ticks start')
 
@@ -418,7 +431,7 @@ class KinematicSimulator(Node):
                 self.latency.append(now - self.published_at[step])
             if previous is not None and previous[2] > step:
                 return      # an older command overtaken by a newer one
-            self.held[i] = (u, now, step)
+            self.held[i] = (u, 0, step)
             if (not self.ticking and not self.tick_armed
                     and all(held is not None and held[2] >= 0 for held in self.held)):
                 self.arm_ticks()
@@ -461,18 +474,18 @@ class KinematicSimulator(Node):
         if now - self.last_tick > 1.5 * self.period:
             self.counts['late_ticks'] += 1
         self.last_tick = now
-        timeout = self.get_parameter('command_timeout').value
         parts = []
         for i, held in enumerate(self.held):
             if held[2] < self.step:
                 # the command for this step is not in: a missed deadline (the last one
-                # is held, or zero velocity once it is older than command_timeout)
+                # is held, or zero velocity once it has flown command_timeout)
                 self.counts['missed_deadlines'] += 1
                 self.late_members[self.scenario.names[i]] += 1
-            if now - held[1] > timeout:
+            if held[1] >= self.hold_steps:
                 self.counts['zero_commands'] += 1
                 parts.append(np.zeros(self.units.n))
             else:
+                self.held[i] = (held[0], held[1] + 1, held[2])
                 parts.append(held[0])
         self.advance(np.concatenate(parts))
 
