@@ -120,7 +120,8 @@ def worst_offline_error(sc, max_age: float) -> float:
     Return the largest terminal error |x_i(θ) − target_i| of the offline runs (AGE_PERIODS).
 
     ``max_age`` [plan time] the largest age the flight's filters allowed for: run too. Each
-    age with the default phases and two drawn at random (seeded).
+    age with the default phases and two drawn at random (seeded), and the controllers'
+    hold: vehicles that brake at COMMAND_TIMEOUT, rows that allow for it.
     """
     from dataclasses import replace
 
@@ -136,7 +137,8 @@ def worst_offline_error(sc, max_age: float) -> float:
         plan = make_plan(replace(sc, members=tuple(replace(member, vehicle=vehicle)
                                                    for member in sc.members)))
         for phase in (None, rng.uniform(0, h, sc.m), rng.uniform(0, h, sc.m)):
-            x = simulate_vehicles(plan, phase=phase).trajectory.x[-1]
+            x = simulate_vehicles(plan, phase=phase,
+                                  timeout=COMMAND_TIMEOUT / sc.flight.time_scale).trajectory.x[-1]
             worst = max(worst, float(np.linalg.norm(x - sc.targets, axis=1).max()))
     return worst
 
@@ -640,7 +642,8 @@ def worst_offline_vehicles(sc, max_age: float) -> float:
     Return the largest terminal error of the offline vehicle loop of ``sc`` (its block).
 
     Pose ages: the declared one and ``max_age`` [plan time], the largest the flight's
-    filters allowed for; phases: the default and two drawn at random (seeded).
+    filters allowed for; phases: the default and two drawn at random (seeded); the hold of
+    fly's default command timeout (HOLD_PERIODS periods), as the controllers allow for.
     """
     from dataclasses import replace
 
@@ -653,7 +656,8 @@ def worst_offline_vehicles(sc, max_age: float) -> float:
                         for member in sc.members)
         plan = make_plan(replace(sc, members=members))
         for phase in (None, *(rng.uniform(0, sc.horizon.dt, sc.m) for _ in range(2))):
-            x = simulate_vehicles(plan, phase=phase).trajectory.x[-1]
+            x = simulate_vehicles(plan, phase=phase,
+                                  timeout=HOLD_PERIODS * sc.horizon.dt).trajectory.x[-1]
             worst = max(worst, float(np.linalg.norm(x - sc.targets, axis=1).max()))
     return worst
 

@@ -17,7 +17,7 @@ controller; ℓ_i the declared ``command_latency``; H the longest the vehicle ca
 command: h in lockstep, and where the vehicle brakes on its own ``command_timeout`` T
 (a realtime controller, the offline loop given one) H = max(T, h), so that a command the
 controller does not replace in time (starved, crashed, lost) is still covered until the
-vehicle's own braking ends it (docs/safety.md §6, "Commands held until a timeout").
+vehicle's own braking ends it (docs/safety.md §6, commands held until a timeout).
 
 **Tracked vehicles** (a quadrotor of ``flight.backend: mujoco``; ``gain`` k_i > 0,
 numerics/quadrotor_vehicle.py). Member i holds its reference q_i (q_i' = u_i exactly,
