@@ -309,7 +309,8 @@ def test_a_controller_gives_its_filter_each_members_pose_age(context, tmp_path, 
     member's actual age at the command (pose_age_bound 0): a member whose latest pose is
     0.3 s old gets ≥ 0.3 s (over time_scale), the fresh ones a quarter of a period (their
     age, more if a slow machine made it larger); each row's δ_ij = r_j (a_j + H) holds the
-    hold H of one period besides. Lockstep: pose_age_bound, one for all (0 here). The poses
+    hold H besides: the vehicle's command_timeout (the default 0.1 s; the own reach r_i H
+    says which H the rows took), while the rows' rate keeps h. Lockstep: pose_age_bound, one for all (0 here). The poses
     go in as CDR through the node's own callback; the filter's answer is not looked at.
     """
     from rclpy.parameter import Parameter
@@ -344,7 +345,7 @@ def test_a_controller_gives_its_filter_each_members_pose_age(context, tmp_path, 
             return command(X, u_lq, h, tube, margin)
 
         def lead_spy(P, u_lq, h, tube, need, delta, own_reach, push=0.0):
-            deltas.append((np.array(delta, dtype=float), h))
+            deltas.append((np.array(delta, dtype=float), h, own_reach))
             return lead_command(P, u_lq, h, tube, need, delta, own_reach, push)
 
         node.safety.command, node.safety.lead_command = spy, lead_spy
@@ -363,9 +364,11 @@ def test_a_controller_gives_its_filter_each_members_pose_age(context, tmp_path, 
         assert margins and all(margin.shape == () and margin == 0.0 for margin in margins)
         return
     assert not margins and len(deltas) == 1
-    delta, hold = deltas[0]
+    delta, rate_h, own_reach = deltas[0]
     r = plan.scenario.max_speeds
-    assert hold == plan.scenario.horizon.dt
+    assert rate_h == plan.scenario.horizon.dt
+    hold = own_reach / r[0]         # H, from the own reach r_i H
+    assert hold == pytest.approx(0.1 / scale, rel=1e-12)     # command_timeout's default
     margin = (delta / r - hold) * scale     # a_j back to seconds of flight time
     assert margin.shape == (len(names),)
     fresh_ns = start_ns + node.units.stamp_ns(step)
