@@ -310,8 +310,9 @@ def test_a_controller_gives_its_filter_each_members_pose_age(context, tmp_path, 
     0.3 s old gets ≥ 0.3 s (over time_scale), the fresh ones a quarter of a period (their
     age, more if a slow machine made it larger); each row's δ_ij = r_j (a_j + H) holds the
     hold H besides: the vehicle's command_timeout (the default 0.1 s; the own reach r_i H
-    says which H the rows took), while the rows' rate keeps h. Lockstep: pose_age_bound, one for all (0 here). The poses
-    go in as CDR through the node's own callback; the filter's answer is not looked at.
+    says which H the rows took), while the rows' rate keeps h. Lockstep: pose_age_bound,
+    one for all (0 here). The poses go in as CDR through the node's own callback; the
+    filter's answer is not looked at.
     """
     from rclpy.parameter import Parameter
     from rclpy.serialization import deserialize_message, serialize_message

@@ -153,10 +153,10 @@ class KinematicSimulator(Node):
         self.watch = SafetyWatch.of_tube(tube, hz.grid, sc.dynamics)
         self.period = self.units.period_ns / 1e9
         timeout = float(self.get_parameter('command_timeout').value)
-        if not timeout >= self.period * (1.0 - 1e-9):
+        if self.mode == 'realtime' and not timeout >= self.period * (1.0 - 1e-9):
             raise NodeExit(2, f'parameter command_timeout must be at least one control period '
-                              f'({self.period:g} s), got {timeout!r}')
-        self.hold_steps = int(math.floor(timeout / self.period + 1e-9))
+                              f'({self.period:g} s) in realtime, got {timeout!r}')
+        self.hold_steps = max(int(math.floor(timeout / self.period + 1e-9)), 1)
         """Realtime: the steps a command is flown at most (command_timeout, whole steps)."""
         self.wait_for = [name for name in self.get_parameter('wait_for_subscribers').value if name]
         self.status_readers = [name for name in
