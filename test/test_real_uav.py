@@ -60,8 +60,8 @@ Pose ages (control periods) of the offline references of the filtered flights.
 With the filter, paper_fig1 is a jam (the filter acts on most member-steps) whose outcome
 depends on how old the poses the filters allow for are, and on when each member switches:
 a realtime controller runs the lead-point filter of docs/safety.md §6 (asynchronous
-switching, the hold of one period, each pose's actual age), which for kinematic vehicles is
-numerics/vehicle_loop.py with ``pose_latency`` the age. Offline, with phases drawn at
+switching, the hold of the command timeout, each pose's actual age), which for kinematic
+vehicles is numerics/vehicle_loop.py with ``pose_latency`` the age and the same timeout. Offline, with phases drawn at
 random, ages of 1, 4 and 8 periods end with largest terminal errors of 0.26, 0.61 and 0.62,
 and 12 periods freezes the team (1.33). Terminal positions are then no reference: the team's
 largest terminal error must be no worse than the largest of the offline runs over these ages
@@ -152,7 +152,9 @@ eqs 13 for the TRUE positions whatever instants each member switches at, with ea
 actual age and the longest hold the stand-in applies (its command timeout: a late or
 missing tick is covered until the stand-in brakes on its own); the stand-ins apply each
 command when it arrives, on their own clocks (a latency of ~1 ms, not declared: within
-the rows' room). So a starved machine (late holds) needs no allowance any more. Before
+the rows' room). So a starved machine (late holds) needs no allowance any more: seen
+0.145-0.172 with a load average of 16 on the two cores, 0-7 commands per flight not
+replaced in time, and a controller paused for 25 periods. Before
 the rows allowed for the timeout (and the stand-ins had none), seen 0.072-0.095 (γ 0.05)
 idle, and 0.036 and once 0.0016 on a starved machine; the LQ alone 1.2e-4.
 """
@@ -675,9 +677,11 @@ def test_fly_external_keeps_gamma_for_lagging_late_stand_ins(installed, tmp_path
     keep γ; no QP fails; every controller's own tracking error |x − p| = τ|v| stays
     within its bound (no WARN); the team ends as well as the offline vehicle loop
     (numerics/vehicle_loop.py) of the same block at the ages the flight saw, to 0.05 (a
-    jam's outcome depends on the phases). Seen: closest 0.164 and 0.171 (γ 0.05);
-    terminal errors 0.27/0.67/0.22 and 0.13/0.58/0.57 against 0.13/0.58/0.57 offline —
-    the price of the bounds (the kinematic flight: 0.17/0.26/0.11).
+    jam's outcome depends on the phases). The stand-ins brake 3 periods after a command
+    took effect (fly's default command timeout, which the rows allow for). Seen: closest
+    0.218-0.225 and 0.189 (γ 0.05), load average 16 on the two cores; terminal errors
+    0.31/0.48/0.27 and 0.15/0.60/0.63 against at most 0.81 and 0.62 offline — the price
+    of the bounds (the kinematic flight: 0.17/0.26/0.11).
     """
     import rclpy
     from rclpy.context import Context

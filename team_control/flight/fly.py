@@ -20,6 +20,11 @@ stdout and stderr to ``DIR/logs/<name>.log``, in this order:
    (``wait_for_controllers``), and for the recorder's word that it matched every
    publisher of the flight, before its first step.
 
+Realtime and external flights give the simulator and every controller the same
+``command_timeout`` (``--command-timeout S``, default HOLD_PERIODS control periods): the
+longest a vehicle holds one command before it brakes by itself, which the controllers'
+safety rows cover (docs/safety.md §6). With ``--external`` it must be the drivers' own.
+
 All start at once (their imports and DDS discovery overlap). With ``--external`` fly's own
 node then waits until every controller says on /diagnostics that it holds the plan.
 
