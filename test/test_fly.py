@@ -302,6 +302,21 @@ def test_fly_bad_scenario_exits_2_before_any_process(installed, tmp_path):
     assert not (tmp_path / 'out').exists()
 
 
+@pytest.mark.parametrize('value', ['0.001', 'nan'])
+def test_fly_refuses_a_command_timeout_below_one_period(tmp_path, capsys, value):
+    """``--command-timeout`` below one control period (20 ms here) is exit 2, one line."""
+    from team_control.cli import main
+
+    scenario = scenario_copy(tmp_path, CONFIG / 'paper_fig1.yaml', steps=200, time_scale=4.0)
+    status = main(['fly', str(scenario), '-o', str(tmp_path / 'out'), '--realtime',
+                   '--command-timeout', value])
+    err = capsys.readouterr().err.strip()
+    assert status == 2, err
+    assert len(err.splitlines()) == 1
+    assert '--command-timeout must be at least one control period (0.02 s)' in err
+    assert not (tmp_path / 'out' / 'bag').exists()
+
+
 def test_fly_without_executables_exits_1_saying_colcon(tmp_path):
     """No install on AMENT_PREFIX_PATH: one line naming colcon, status 1."""
     env = dict(os.environ, AMENT_PREFIX_PATH=sys.prefix)
