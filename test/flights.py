@@ -194,9 +194,8 @@ def stop_bound_steps(command_timeout: float, period_ns: int) -> int:
     """
     Return how many steps after its last command's step a member may still move.
 
-    Its command is used from tick j (or j + 1 when it comes late) while younger than
-    command_timeout: at most command_timeout / period + 1 ticks (rcl skips the ticks a
-    busy machine misses, so ticks never come faster than the period on average), one
-    more for a tick jitter, and the pose after the last tick.
+    Its command is used from tick j (or j + 1 when it comes late) for at most
+    floor(command_timeout / period) ticks (the simulator counts the steps it flew), one
+    more for the late case, one for a tick jitter, and the pose after the last tick.
     """
     return int(np.ceil(command_timeout * 1e9 / period_ns)) + 3

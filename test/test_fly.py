@@ -406,7 +406,9 @@ def test_realtime_controller_lost_its_uav_stops_others_finish(installed, tmp_pat
     """
     from team_control.records.bag import read_flight
 
-    command_timeout = 0.1   # the simulator's default
+    from team_control.flight.fly import HOLD_PERIODS
+
+    command_timeout = HOLD_PERIODS * 0.02     # fly's default: 3 control periods
     # the LQ alone: with the safety filter the others may stop for good beside the lost
     # member, wherever it stopped (test_safety_flight.py has that flight)
     scenario = scenario_copy(tmp_path, CONFIG / 'paper_fig1.yaml', steps=200, time_scale=4.0,

@@ -694,7 +694,7 @@ def test_realtime_killed_controller_is_avoided_by_the_others(installed, tmp_path
     flight = read_flight(out / 'bag')
     assert flight.complete, flight.problem
     x = flight.trajectory.x
-    # uav2 stopped for good within command_timeout (0.1 s) of its last command, counted in
+    # uav2 stopped for good within command_timeout (fly's 3 periods) of its last command, in
     # steps from the bag's stamps, and while uav1 was still short of where it stopped
     period_ns = 20_000_000      # time_scale 4 × dt 1/200
     commanded, stopped_at = killed_member_steps(out / 'bag', 'uav2', flight.scenario.names,
