@@ -64,8 +64,8 @@ switching, the hold of the command timeout, each pose's actual age), which for k
 vehicles is numerics/vehicle_loop.py with ``pose_latency`` the age and the same timeout.
 Offline, with phases drawn at random and the hold of one period, ages of 1, 4 and 8
 periods end with largest terminal errors of 0.26, 0.61 and 0.62, and 12 periods freezes
-the team (1.33); the hold of 3 periods takes the first to 0.285. Terminal positions are then no reference: the team's
-largest terminal error must be no worse than the largest of the offline runs over these ages
+the team (1.33); the hold of 3 periods takes the first to 0.285. Terminal positions are
+then no reference: the team's largest terminal error must be no worse than the largest of the offline runs over these ages
 and the largest age the flight's filters actually allowed for (a loaded machine makes poses
 older). A team that does not arrive is far above it (at the start: 1.46). ARRIVAL_SLACK on top:
 late ticks on a loaded machine change the jam's outcome too (seen: 0.63 against 0.605).
