@@ -58,17 +58,18 @@ AGE_PERIODS = (1.0, 2.0, 4.0)
 Pose ages (control periods) of the offline references of the filtered flights.
 
 With the filter, paper_fig1 is a jam (the filter acts on most member-steps) whose outcome
-depends on how old the poses the filters allow for are, and on when each member switches:
-a realtime controller runs the lead-point filter of docs/safety.md §6 (asynchronous
+depends on how old the poses the filters allow for are, and on when each member switches: a
+realtime controller runs the lead-point filter of docs/safety.md §6 (asynchronous
 switching, the hold of the command timeout, each pose's actual age), which for kinematic
 vehicles is numerics/vehicle_loop.py with ``pose_latency`` the age and the same timeout.
-Offline, with phases drawn at random and the hold of one period, ages of 1, 4 and 8
-periods end with largest terminal errors of 0.26, 0.61 and 0.62, and 12 periods freezes
-the team (1.33); the hold of 3 periods takes the first to 0.285. Terminal positions are
-then no reference: the team's largest terminal error must be no worse than the largest of the offline runs over these ages
-and the largest age the flight's filters actually allowed for (a loaded machine makes poses
-older). A team that does not arrive is far above it (at the start: 1.46). ARRIVAL_SLACK on top:
-late ticks on a loaded machine change the jam's outcome too (seen: 0.63 against 0.605).
+Offline, with phases drawn at random and the hold of one period, ages of 1, 4 and 8 periods
+end with largest terminal errors of 0.26, 0.61 and 0.62, and 12 periods freezes the team
+(1.33); the hold of 3 periods takes the first to 0.285. Terminal positions are then no
+reference: the team's largest terminal error must be no worse than the largest of the
+offline runs over these ages and the largest age the flight's filters actually allowed for
+(a loaded machine makes poses older). A team that does not arrive is far above it (at the
+start: 1.46). ARRIVAL_SLACK on top: late ticks on a loaded machine change the jam's outcome
+too (seen: 0.63 against 0.605).
 """
 
 ARRIVAL_SLACK = 0.05
