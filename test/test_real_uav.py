@@ -681,7 +681,7 @@ def test_fly_external_keeps_gamma_for_lagging_late_stand_ins(installed, tmp_path
     (numerics/vehicle_loop.py) of the same block at the ages the flight saw, to 0.05 (a
     jam's outcome depends on the phases). The stand-ins brake 3 periods after a command
     took effect (fly's default command timeout, which the rows allow for). Seen: closest
-    0.218-0.225 and 0.189 (γ 0.05), load average 16 on the two cores; terminal errors
+    0.218-0.225 and 0.189-0.191 (γ 0.05), load average 16 on the two cores; terminal errors
     0.31/0.48/0.27 and 0.15/0.60/0.63 against at most 0.81 and 0.62 offline — the price
     of the bounds (the kinematic flight: 0.17/0.26/0.11).
     """
