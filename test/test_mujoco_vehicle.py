@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +30,7 @@ from team_control.cli import main
 from team_control.errors import ScenarioError
 from team_control.numerics.lead_team import into_ball, into_balls, lead_tick, LeadTeam
 from team_control.numerics.mujoco_team import MujocoTeam
-from team_control.numerics.quadrotor_vehicle import limits, REFERENCE_GAIN
+from team_control.numerics.quadrotor_vehicle import limits, reference_gain
 from team_control.numerics.safety_filter import SafetyFilter
 from team_control.numerics.vehicle_bound import MemberBound, team_bounds
 from team_control.scenario import Flight, Quadrotor
@@ -70,7 +71,7 @@ def test_the_default_quadrotor_is_derived_as_documented(tmp_path, capsys):
     assert vehicle.speed_limit == pytest.approx(min(3.0, accel * tau), rel=1e-12)
     speed = accel * tau                                           # 1.5608 m/s < 3
     assert vehicle.velocity_ball == pytest.approx((accel - 0.3 * speed) / 4.0, rel=1e-12)
-    assert vehicle.reference_gain == REFERENCE_GAIN
+    assert vehicle.reference_gain == pytest.approx(1.0 / tau, rel=1e-12)   # k = 1/τ
     assert vehicle.command_latency == vehicle.pose_latency == 0.0
     # the characterised bounds: at least the linear loop's worst case (ℓ1 gain of x − q
     # is τ per m/s), at most the 1.6 m a reversal at 3 m/s costs without the ball
@@ -80,7 +81,7 @@ def test_the_default_quadrotor_is_derived_as_documented(tmp_path, capsys):
     assert bound.speed == pytest.approx(speed, rel=1e-12)
     assert bound.lag == pytest.approx(vehicle.max_tracking_error / 10.0, rel=1e-12)
     assert bound.stray == pytest.approx(vehicle.lead_stray / 10.0, rel=1e-12)
-    assert bound.gain == pytest.approx(REFERENCE_GAIN * 10.0)
+    assert bound.gain == pytest.approx(10.0 / tau)
     assert bound.disturbance == 0.0 and bound.rho == bound.lag     # the wind is inside ρ
     assert main(['plan', str(write(tmp_path, shipped('paper_fig1')))]) == 0
     out = capsys.readouterr().out
@@ -105,7 +106,7 @@ def test_block_keys_replace_derived_values_and_latencies_are_refused():
 # --------------------------------------------------------------------------- the bounds
 
 def fly_commands(n: int, period: float, wind: float, seed: int, ball: bool = True,
-                 gain: float = REFERENCE_GAIN, members: int = 40, seconds: float = 6.0
+                 gain: float | None = None, members: int = 40, seconds: float = 6.0
                  ) -> tuple[float, float, float, float]:
     """
     Fly random commands within the derived speed limit as members do (ball, tracker).
@@ -117,6 +118,7 @@ def fly_commands(n: int, period: float, wind: float, seed: int, ball: bool = Tru
     Returns (max |p − q|, max |x − q|, E, ρ) [m] over members and physics steps.
     """
     found = limits(QUAD, 3.0, period, n, wind)
+    gain = found.gain if gain is None else gain
     rng = np.random.default_rng(seed)
     flight = Flight(time_scale=1.0, length_scale=1.0, backend='mujoco', quadrotor=QUAD)
     air = np.zeros((members, n))
@@ -174,6 +176,25 @@ def test_without_the_velocity_ball_the_quadrotor_leaves_its_bounds():
     assert stray > E, (stray, E)
 
 
+@pytest.mark.parametrize('n, period', [(2, 0.01), (3, 0.02)])
+def test_a_tracker_as_fast_as_the_velocity_loop_keeps_the_bounds_near_the_lag(n, period):
+    """
+    k = 1/τ: the characterised bounds stay near τ r, the lag's own |x − p| at cruise.
+
+    The stray a command step leaves on the lead point decays within τ; with a soft
+    tracker (k = 1/s, an earlier default) it piles up while the commands chatter:
+    E = 0.73 m, ρ = 0.69 m (2-D, 2.0 and 1.9 τ r) and 2.2 m, 2.0 m (3-D, 7 τ r). The
+    bound of |x − q| can be no less than the cruise offset τ r (any tracker of the lead
+    point shows it), and stays within 1.4 τ r (2-D: 0.40 m, 0.49 m) and 4 τ r (3-D:
+    1.1 m, 0.99 m).
+    """
+    found = limits(QUAD, 3.0, period, n)
+    assert found.gain == pytest.approx(1.0 / found.tau)
+    lag = found.tau * found.speed
+    assert lag < found.error <= (1.4 if n == 2 else 4.0) * lag, (found.error, lag)
+    assert found.stray <= (1.2 if n == 2 else 4.0) * lag, (found.stray, lag)
+
+
 @pytest.mark.parametrize('wind', [0.0, 1.5])
 def test_the_fallback_stops_the_reference_and_the_quadrotor_brakes_onto_it(wind):
     """
@@ -186,7 +207,7 @@ def test_the_fallback_stops_the_reference_and_the_quadrotor_brakes_onto_it(wind)
     flight = Flight(time_scale=1.0, length_scale=1.0, backend='mujoco', quadrotor=QUAD)
     air = np.array([[-wind, 0.0], [-wind, 0.0]])
     team = MujocoTeam(np.zeros((2, 2)), flight=flight, wind=lambda positions, t: air)
-    gains = np.array([REFERENCE_GAIN, 0.0])
+    gains = np.array([found.gain, 0.0])
     q = np.zeros((2, 2))
     stray, error, tilt = np.zeros(2), np.zeros(2), 0.0
     for k in range(1500):
@@ -308,13 +329,14 @@ def test_paper_fig1_in_gusts_within_the_declared_bound(tmp_path):
 
 
 def test_a_tube_faster_than_the_quadrotors_brake_from_is_exit_2(tmp_path, capsys):
-    """swarm3d's tube moves inward at 2.15; a 3-D quadrotor brakes within its tilt from 1.29."""
+    """swarm3d's tube moves inward at 2.17; a 3-D quadrotor brakes within its tilt from 1.29."""
     assert main(['plan', str(write(tmp_path, shipped('swarm3d')))]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1, err
     accel = G * math.sin(0.6)                       # the ball about hover in the tilt cone
     speed = accel / (4.0 + 0.3)
-    assert "flight.quadrotor: the tube's boundary moves inward at 2.15" in err[0]
+    # (the tube shrunk by ρ: its centre alone moves at 2.1)
+    assert re.search(r": flight\.quadrotor: the tube.s boundary moves inward at 2\.1\d", err[0])
     assert f'the speed limit its quadrotor brakes from within its tilt {speed:.4g}' in err[0]
 
 

@@ -22,7 +22,7 @@ numerics/vehicle_bound.py):
   fallback u = 0, and any stop) asks the velocity loop for K_v r ≤ a: within the tilt.
 * **The reference tracker.** Each member keeps a reference q, q' = u exactly (its own
   integral of its commands from q(t0) = x(t0)), and sends the vehicle
-  v_cmd = u + k (q − p), k = :data:`REFERENCE_GAIN`: the vehicle chases q (the planning
+  v_cmd = u + k (q − p), k = 1/τ (:func:`reference_gain`): the vehicle chases q (the planning
   point of FaSTrack, Herbert et al. 2017) and the filter holds q, which moves exactly as
   it assumes; the others see the member's lead point p.
 * **The velocity ball** β = (a − (c/m) r) / K_v [m/s]: every command is scaled towards 0
@@ -31,20 +31,24 @@ numerics/vehicle_bound.py):
   filter's rows and speed limit (convex, holding at 0 and at u). (At r = r*, β = r.)
 * **E and ρ by characterisation** (:func:`characterise`): the tracked quadrotor flies,
   on MuJoCo, the commands a filter can send within r — starts, stops, turns, reversals
-  after several dwells, ±r flipped every 1 … 32 control periods, seeded random
-  sequences switching at 0.02 … 0.7 per period — in still air and, with a declared wind
-  w (``max_disturbance``, air velocity [m/s]), in a steady wind against and in random
-  winds within w; every tick is the member's (ball, tracker) and |p − q|, |x − q| are
-  taken at every physics step. E = M max |p − q| (``lead_stray``) and ρ = M max |x − q|
-  (``max_tracking_error``), M = :data:`MARGIN`. The chattering is what sets them: the
-  attitude cannot follow a tilt demand reversed every few periods (its rotors saturate
-  in torque), and the lead point falls behind by more than the linear loop's worst case
-  (0.24 m at these numbers, the ℓ1 gain of its response): measured, not derived.
+  after several dwells, ±r flipped every 1 … 32 control periods, ±r reversed after
+  random dwells (mean 0.01 … 0.5 s), seeded random sequences switching at 0.02 … 0.7
+  per period, and random sequences that also reverse — in still air and, with a
+  declared wind w (``max_disturbance``, air velocity [m/s]), in a steady wind against
+  and in random winds within w; every tick is the member's (ball, tracker) and
+  |p − q|, |x − q| are taken at every physics step. E = M max |p − q| (``lead_stray``)
+  and ρ = M max |x − q| (``max_tracking_error``), M = :data:`MARGIN`. With the tracker
+  as fast as the velocity loop, ρ is close to τ r, the lead point's own offset at
+  cruise (|x − p| = τ|v|); what is left above it is the chattering: the attitude cannot
+  follow a tilt demand reversed every few periods (its rotors saturate in torque), the
+  more so in 3-D, where climbing and descending take the collective thrust the torques
+  need: measured, not derived.
 
 For the default quadrotor at 10 ms periods in 2-D and still air: τ = 0.2326 s,
-a = 6.711 m/s², r = β = 1.561 m/s, E = 0.66 m, ρ = 0.57 m (set by ±r flipped every
-4 periods). test/test_mujoco_vehicle.py flies other random commands and winds within
-these and holds them to E and ρ on MuJoCo, and the shipped flights too.
+a = 6.711 m/s², r = β = 1.561 m/s, k = 4.3 /s, E = 0.40 m, ρ = 0.49 m (τ r = 0.36 m;
+set by ±r reversed after random dwells). test/test_mujoco_vehicle.py flies other random
+commands and winds within these and holds them to E and ρ on MuJoCo, and the shipped
+flights too.
 """
 
 from __future__ import annotations
@@ -62,10 +66,22 @@ from team_control.scenario import Flight, Quadrotor, Vehicle
 if TYPE_CHECKING:
     from team_control.scenario import Scenario
 
-REFERENCE_GAIN = 1.0
-"""k [1/s] of the reference tracker v_cmd = u + k (q − p): slow beside the lead point's
-own lag (~0.1 s), so the tracking loop is damped and adds little to |v_cmd|; fast enough
-that a steady wind leaves only (its push on p)/k of stray."""
+def reference_gain(tau: float) -> float:
+    """
+    Return k = 1/τ [1/s] of the reference tracker v_cmd = u + k (q − p) (module docstring).
+
+    The lead point strays from q only in the transients a command step leaves (the
+    attitude's ~0.1 s: p' = u − Δu at first); e = p − q obeys e' = −k e + (those), so a
+    slow tracker lets the transients of a chattering filter pile up over 1/k, and E, ρ
+    are set by the chattering instead of the lag. As fast as the velocity loop itself,
+    they decay within τ. Measured on the default quadrotor (characterisation × 1.25;
+    τ r = 0.36 m in 2-D, 0.30 m in 3-D): k = 1/s (an earlier default) gave E = 0.73 m,
+    ρ = 0.69 m (2-D, 10 ms) and 2.2 m, 2.0 m (3-D, 20 ms); k = 1/τ = 4.3/s gives 0.40 m,
+    0.49 m and 1.1 m, 0.99 m. A faster tracker, 2/τ, tightens 3-D further (0.63 m,
+    0.49 m) but its pull k (q − p) moves the velocity ball's centre, the ball scales the
+    filter's commands more, and paper_fig1's references fall out of the tube (1.21).
+    """
+    return 1.0 / float(tau)
 MARGIN = 1.25
 """M: E and ρ are the characterisation's largest |p − q| and |x − q| times this."""
 DURATION = 8.0
@@ -172,20 +188,44 @@ def _cases(speed: float, dimension: int, wind: float, period: float, steps: int
             for k in range(steps):
                 blow[k] = g[k] if gust[k] else blow[k - 1]
             add(f'random commands switching at {rate:.3g} per period, random winds', u, blow)
+    for mean in np.geomspace(0.01, 0.5, 12):
+        # ±r reversed after random dwells (exponential, mean 0.01 … 0.5 s), along a
+        # random axis: what a filter's chattering at a barrier does, at no fixed period
+        d = rng.normal(size=n)
+        d /= np.linalg.norm(d)
+        flips = np.cumsum(rng.exponential(mean, steps)) // period
+        sign = np.where(np.isin(np.arange(steps), flips.astype(int)), -1.0, 1.0)
+        add(f'+-r reversed after random dwells of mean {mean:.3g} s, still air',
+            np.cumprod(sign)[:, None] * r * d)
+    for rate in np.geomspace(0.02, 1.0, 12):
+        # random commands that also reverse: at each switch the last command reversed,
+        # r in a random direction or a random speed in one, a third each
+        switch = rng.random(steps) < rate
+        kind = rng.integers(0, 3, steps)
+        d = rng.normal(size=(steps, n))
+        d /= np.linalg.norm(d, axis=1)[:, None]
+        size = r * rng.random(steps)
+        u = np.zeros((steps, n))
+        u[0] = r * d[0]
+        for k in range(1, steps):
+            u[k] = u[k - 1] if not switch[k] else (
+                -u[k - 1] if kind[k] == 0 else (r if kind[k] == 1 else size[k]) * d[k])
+        add(f'random commands reversing or jumping at {rate:.3g} per period, still air', u)
     return names, np.stack(commands, axis=1), np.stack(winds, axis=1)
 
 
 @lru_cache(maxsize=32)
 def characterise(vehicle: Quadrotor, speed: float, period: float, dimension: int, wind: float,
-                 tau: float, ball: float, gain: float = REFERENCE_GAIN) -> Characterisation:
+                 tau: float, ball: float, gain: float) -> Characterisation:
     """
     Fly the characterisation cases on MuJoCo, as a member flies them; return the largest strays.
 
     One model holds a quadrotor per case (module docstring: starts, stops, turns,
     reversals after several dwells, ±r flipped every 1 … 32 control periods along x (in
-    3-D also z and x + z), and 24 seeded random command sequences within ``speed`` r
-    [m/s] switching at 0.02 … 0.7 per period, in random winds within ``wind`` w [m/s];
-    8 s each). Each tick is the member's: the command scaled into the ``ball`` β [m/s]
+    3-D also z and x + z), 12 of ±r reversed after random dwells along random axes, 24
+    seeded random command sequences within ``speed`` r [m/s] switching at 0.02 … 0.7
+    per period, in random winds within ``wind`` w [m/s], and 12 that also reverse at
+    0.02 … 1 per period; 8 s each). Each tick is the member's: the command scaled into the ``ball`` β [m/s]
     about v − k (q − p) (numerics/lead_team.py ``into_balls``), the vehicle sent
     u + k (q − p), the reference moved on by h u; ``period`` h [s], ``tau`` τ [s],
     ``gain`` k [1/s]. |p − q|, |x − q| and |v + k (p − q)| are taken at every physics
@@ -232,10 +272,11 @@ class QuadrotorLimits:
 
     ``tau`` [s]; ``acceleration`` a [m/s²]; ``braking`` r* = a τ [m/s]; ``speed`` r
     [m/s]; ``ball`` β [m/s]; ``stray`` E and ``error`` ρ [m]; ``wind`` w [m/s];
-    ``found`` the characterisation they come from.
+    ``gain`` k [1/s]; ``found`` the characterisation they come from.
     """
 
     tau: float
+    gain: float
     acceleration: float
     braking: float
     speed: float
@@ -260,8 +301,10 @@ def limits(vehicle: Quadrotor, max_speed: float, period: float, dimension: int,
     braking = a * tau
     speed = min(float(max_speed), braking)
     ball = (a - vehicle.drag / vehicle.mass * speed) / vehicle.velocity_gain
-    found = characterise(vehicle, speed, float(period), int(dimension), float(wind), tau, ball)
-    return QuadrotorLimits(tau=tau, acceleration=a, braking=braking, speed=speed, ball=ball,
+    gain = reference_gain(tau)
+    found = characterise(vehicle, speed, float(period), int(dimension), float(wind), tau, ball,
+                         gain)
+    return QuadrotorLimits(tau=tau, gain=gain, acceleration=a, braking=braking, speed=speed, ball=ball,
                            stray=MARGIN * found.stray, error=MARGIN * found.error,
                            wind=float(wind), found=found)
 
@@ -285,7 +328,7 @@ def derived_vehicle(vehicle: Quadrotor, given: Vehicle, keys: tuple[str, ...], m
     return Vehicle(velocity_time_constant=found.tau, max_acceleration=found.acceleration,
                    command_latency=given.command_latency, pose_latency=given.pose_latency,
                    max_disturbance=found.wind, max_tracking_error=error_m,
-                   lead_stray=found.stray, reference_gain=REFERENCE_GAIN,
+                   lead_stray=found.stray, reference_gain=found.gain,
                    velocity_ball=found.ball, speed_limit=found.speed)
 
 
@@ -323,7 +366,7 @@ def derivation_lines(scenario: Scenario) -> list[str]:
             f'+ drag/mass) = {found.tau:.4g} s, tilt-limited acceleration a = '
             f'{found.acceleration:.4g} m/s^2, speed limit min(max_speed {given:.4g}, a tau '
             f'{found.braking:.4g}) = {found.speed:.4g} m/s, velocity ball {found.ball:.4g} m/s, '
-            f'reference tracker k = {REFERENCE_GAIN:g}/s; {c.cases} characterisation cases on '
+            f'reference tracker k = 1/tau = {found.gain:.4g}/s; {c.cases} characterisation cases on '
             f'MuJoCo (wind {found.wind:g} m/s) x {MARGIN:g}: |p - q| <= {found.stray:.3g} m, '
             f'|x - q| <= {found.error:.3g} m (largest: {c.worst})')
     return lines
