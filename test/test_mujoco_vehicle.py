@@ -21,8 +21,8 @@ from __future__ import annotations
 
 import json
 import math
-import re
 from pathlib import Path
+import re
 
 import numpy as np
 import pytest
@@ -30,7 +30,7 @@ from team_control.cli import main
 from team_control.errors import ScenarioError
 from team_control.numerics.lead_team import into_ball, into_balls, lead_tick, LeadTeam
 from team_control.numerics.mujoco_team import MujocoTeam
-from team_control.numerics.quadrotor_vehicle import limits, reference_gain
+from team_control.numerics.quadrotor_vehicle import limits
 from team_control.numerics.safety_filter import SafetyFilter
 from team_control.numerics.vehicle_bound import MemberBound, team_bounds
 from team_control.scenario import Flight, Quadrotor
@@ -179,7 +179,7 @@ def test_without_the_velocity_ball_the_quadrotor_leaves_its_bounds():
 @pytest.mark.parametrize('n, period', [(2, 0.01), (3, 0.02)])
 def test_a_tracker_as_fast_as_the_velocity_loop_keeps_the_bounds_near_the_lag(n, period):
     """
-    k = 1/τ: the characterised bounds stay near τ r, the lag's own |x − p| at cruise.
+    A tracker k = 1/τ keeps the characterised bounds near τ r, the lag's cruise |x − p|.
 
     The stray a command step leaves on the lead point decays within τ; with a soft
     tracker (k = 1/s, an earlier default) it piles up while the commands chatter:
@@ -189,10 +189,10 @@ def test_a_tracker_as_fast_as_the_velocity_loop_keeps_the_bounds_near_the_lag(n,
     1.1 m, 0.99 m).
     """
     found = limits(QUAD, 3.0, period, n)
-    assert found.gain == pytest.approx(1.0 / found.tau)
     lag = found.tau * found.speed
     assert lag < found.error <= (1.4 if n == 2 else 4.0) * lag, (found.error, lag)
     assert found.stray <= (1.2 if n == 2 else 4.0) * lag, (found.stray, lag)
+    assert found.gain == pytest.approx(1.0 / found.tau)
 
 
 @pytest.mark.parametrize('wind', [0.0, 1.5])
@@ -336,7 +336,8 @@ def test_a_tube_faster_than_the_quadrotors_brake_from_is_exit_2(tmp_path, capsys
     accel = G * math.sin(0.6)                       # the ball about hover in the tilt cone
     speed = accel / (4.0 + 0.3)
     # (the tube shrunk by ρ: its centre alone moves at 2.1)
-    assert re.search(r": flight\.quadrotor: the tube.s boundary moves inward at 2\.1\d", err[0])
+    assert re.search(r": flight\.quadrotor: the tube's boundary moves inward at 2\.1\d",
+                     err[0])
     assert f'the speed limit its quadrotor brakes from within its tilt {speed:.4g}' in err[0]
 
 

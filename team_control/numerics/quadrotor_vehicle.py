@@ -66,6 +66,12 @@ from team_control.scenario import Flight, Quadrotor, Vehicle
 if TYPE_CHECKING:
     from team_control.scenario import Scenario
 
+MARGIN = 1.25
+"""M: E and ρ are the characterisation's largest |p − q| and |x − q| times this."""
+DURATION = 8.0
+"""[s] how long every characterisation case flies."""
+
+
 def reference_gain(tau: float) -> float:
     """
     Return k = 1/τ [1/s] of the reference tracker v_cmd = u + k (q − p) (module docstring).
@@ -79,13 +85,9 @@ def reference_gain(tau: float) -> float:
     ρ = 0.69 m (2-D, 10 ms) and 2.2 m, 2.0 m (3-D, 20 ms); k = 1/τ = 4.3/s gives 0.40 m,
     0.49 m and 1.1 m, 0.99 m. A faster tracker, 2/τ, tightens 3-D further (0.63 m,
     0.49 m) but its pull k (q − p) moves the velocity ball's centre, the ball scales the
-    filter's commands more, and paper_fig1's references fall out of the tube (1.21).
+    filter's commands more, and paper_fig1 jammed out of its tube (1.21; docs/safety.md).
     """
     return 1.0 / float(tau)
-MARGIN = 1.25
-"""M: E and ρ are the characterisation's largest |p − q| and |x − q| times this."""
-DURATION = 8.0
-"""[s] how long every characterisation case flies."""
 
 
 def velocity_time_constant(vehicle: Quadrotor) -> float:
@@ -225,10 +227,10 @@ def characterise(vehicle: Quadrotor, speed: float, period: float, dimension: int
     3-D also z and x + z), 12 of ±r reversed after random dwells along random axes, 24
     seeded random command sequences within ``speed`` r [m/s] switching at 0.02 … 0.7
     per period, in random winds within ``wind`` w [m/s], and 12 that also reverse at
-    0.02 … 1 per period; 8 s each). Each tick is the member's: the command scaled into the ``ball`` β [m/s]
-    about v − k (q − p) (numerics/lead_team.py ``into_balls``), the vehicle sent
-    u + k (q − p), the reference moved on by h u; ``period`` h [s], ``tau`` τ [s],
-    ``gain`` k [1/s]. |p − q|, |x − q| and |v + k (p − q)| are taken at every physics
+    0.02 … 1 per period; 8 s each). Each tick is the member's: the command scaled into
+    the ``ball`` β [m/s] about v − k (q − p) (numerics/lead_team.py ``into_balls``), the
+    vehicle sent u + k (q − p), the reference moved on by h u; ``period`` h [s], ``tau``
+    τ [s], ``gain`` k [1/s]. |p − q|, |x − q| and |v + k (p − q)| are taken at every physics
     step. Deterministic (seeds 0 and 1; plan units are metres and seconds here).
     """
     from team_control.numerics.lead_team import into_balls
@@ -304,8 +306,8 @@ def limits(vehicle: Quadrotor, max_speed: float, period: float, dimension: int,
     gain = reference_gain(tau)
     found = characterise(vehicle, speed, float(period), int(dimension), float(wind), tau, ball,
                          gain)
-    return QuadrotorLimits(tau=tau, gain=gain, acceleration=a, braking=braking, speed=speed, ball=ball,
-                           stray=MARGIN * found.stray, error=MARGIN * found.error,
+    return QuadrotorLimits(tau=tau, gain=gain, acceleration=a, braking=braking, speed=speed,
+                           ball=ball, stray=MARGIN * found.stray, error=MARGIN * found.error,
                            wind=float(wind), found=found)
 
 
@@ -366,7 +368,8 @@ def derivation_lines(scenario: Scenario) -> list[str]:
             f'+ drag/mass) = {found.tau:.4g} s, tilt-limited acceleration a = '
             f'{found.acceleration:.4g} m/s^2, speed limit min(max_speed {given:.4g}, a tau '
             f'{found.braking:.4g}) = {found.speed:.4g} m/s, velocity ball {found.ball:.4g} m/s, '
-            f'reference tracker k = 1/tau = {found.gain:.4g}/s; {c.cases} characterisation cases on '
+            f'reference tracker k = 1/tau = {found.gain:.4g}/s; {c.cases} characterisation '
+            f'cases on '
             f'MuJoCo (wind {found.wind:g} m/s) x {MARGIN:g}: |p - q| <= {found.stray:.3g} m, '
             f'|x - q| <= {found.error:.3g} m (largest: {c.worst})')
     return lines
