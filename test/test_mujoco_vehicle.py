@@ -293,10 +293,11 @@ def test_paper_fig1_as_shipped_flies_safely_on_the_quadrotors(tmp_path):
 
     The kinematic flight of the filter on positions comes to 0.0204 with 2 355 QP failures
     and containment 3.3 on these quadrotors (issue 22); the team arrives (its terminal
-    error, 0.49 at most, is the cost of the lower speed limit and the wider pairs: 0.25
-    kinematic). The jam's outcome is chaotic: a step length one ulp shorter (the horizon's
-    dt instead of the grid's t_k+1 − t_k, which the simulator node steps) gave 0.32; 0.6 is
-    what a team that does not arrive stays above (at the start: 1.46).
+    error, 0.32 at most with k = 1/τ and 0.49 with k = 1 /s, is the cost of the lower
+    speed limit and the wider pairs: 0.25 kinematic). The jam's outcome is chaotic: a step
+    length one ulp shorter (the horizon's dt instead of the grid's t_k+1 − t_k, which the
+    simulator node steps) moved it from 0.49 to 0.32 with k = 1 /s; 0.6 is what a team
+    that does not arrive stays above (at the start: 1.46).
     """
     metrics = simulate(tmp_path, shipped('paper_fig1'))
     assert metrics['min_pairwise_distance'] >= 0.05
