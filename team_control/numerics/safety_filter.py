@@ -99,8 +99,6 @@ from team_control.numerics.deadlock import circulation_aims, frozen
 from team_control.numerics.tube import knot_rows
 
 if TYPE_CHECKING:
-    from scipy import sparse
-
     from team_control.numerics.plan import Plan
     from team_control.numerics.tube import Tube
     from team_control.scenario import Scenario
@@ -148,25 +146,41 @@ FLOAT_BLOCK = 256
 """Number of True entries: ``bool(_count(mask))`` is ``mask.any()`` at a third of its cost."""
 
 
-def _csc(M: np.ndarray) -> sparse.csc_matrix:
+class _Csc:
     """
-    Return ``scipy.sparse.csc_matrix(M)`` of a dense matrix, built directly.
+    A compressed-sparse-column matrix as clarabel's Python interface reads one.
+
+    clarabel takes the ``data``, ``indices``, ``indptr``, ``shape`` and
+    ``has_canonical_format`` of a ``scipy.sparse.csc_matrix``; this holds exactly those
+    (the same arrays scipy would hold), without scipy's constructor and its format
+    check (~20 µs, most of building the conic problem).
+    """
+
+    has_canonical_format = True
+    __slots__ = ('data', 'indices', 'indptr', 'shape')
+
+    def __init__(self, data: np.ndarray, indices: np.ndarray, indptr: np.ndarray,
+                 shape: tuple[int, int]) -> None:
+        """Hold the arrays (sorted row indices in each column, no duplicates)."""
+        self.data, self.indices, self.indptr, self.shape = data, indices, indptr, shape
+
+
+def _csc(M: np.ndarray) -> _Csc:
+    """
+    Return ``scipy.sparse.csc_matrix(M)`` of a dense matrix as clarabel reads it.
 
     The same data, row indices (int32, sorted in each column) and column pointers as
-    scipy's own conversion, in a quarter of its time. scipy (like clarabel) is imported
-    on the first fallback to the conic solver: a controller that never needs it starts
-    faster.
+    scipy's own conversion (:class:`_Csc`). clarabel is imported on the first fallback
+    to the conic solver: a controller that never needs it starts faster.
     """
-    from scipy import sparse
-
     MT = M.T
     cols, rows = np.nonzero(MT)
     indptr = np.zeros(M.shape[1] + 1, dtype=np.int32)
     np.cumsum(np.count_nonzero(M, axis=0), out=indptr[1:])
-    return sparse.csc_matrix((MT[cols, rows], rows.astype(np.int32), indptr), shape=M.shape)
+    return _Csc(MT[cols, rows], rows.astype(np.int32), indptr, M.shape)
 
 
-_UPPER_EYE: dict[int, sparse.csc_matrix] = {}
+_UPPER_EYE: dict[int, _Csc] = {}
 """The conic problem's P for H = I (clarabel only reads it), by n; built on first use."""
 
 
@@ -191,8 +205,12 @@ def _lower(rows: int) -> np.ndarray:
     return lower
 
 
+_Cut = tuple[np.ndarray | list[float], float]
+"""One cut aᵀu ≤ c: ``a`` an array, or floats (a robust row's, SafetyFilter._robust_cuts)."""
+
+
 def _write_cuts(A_buf: np.ndarray, b_buf: np.ndarray, rows: int,
-                cuts: list[tuple[np.ndarray, float]]) -> int:
+                cuts: list[_Cut]) -> int:
     """Write the cuts aᵀu ≤ c into the buffers from row ``rows`` on; return the row count."""
     for a, c in cuts:
         A_buf[rows] = a
@@ -1026,22 +1044,37 @@ class SafetyFilter:
         import clarabel     # and scipy.sparse with it: only when the planes did not settle
 
         n = len(x)
-        rows = [A, np.zeros((1, n)), -np.eye(n)]
-        rhs = [b, np.array([self.r]), np.zeros(n)]
-        cones = [clarabel.NonnegativeConeT(len(b)), clarabel.SecondOrderConeT(n + 1)]
-        if tube is not None:
-            for s, q, W in zip(*tube.samples(h)):
-                rows += [np.zeros((1, n)), -s * W]
-                rhs += [np.array([np.sqrt(CONTAINMENT_LEVEL)]), W @ (x - q)]
+        k = len(b)
+        samples = tube.samples(h) if tube is not None else None
+        robust = self._robust
+        cones = ([clarabel.NonnegativeConeT(k)] if k else []) + [clarabel.SecondOrderConeT(n + 1)]
+        blocks = 1 + (len(samples[0]) if samples is not None else 0) + (
+            len(robust[1]) if robust is not None else 0)
+        # one block of n + 1 rows per cone: [0; −I] ≤ [r; 0] (the ball), then each sample's
+        # [0; −s W] ≤ [√level; W (x − q)] and each robust row's [a_j; −c_j I] ≤ [b_j; 0]
+        # (‖c_j u‖ ≤ b_j − a_jᵀu); zero entries are left out of the matrix (_csc)
+        G = np.zeros((k + blocks * (n + 1), n))
+        rhs = np.zeros(len(G))
+        G[:k] = A
+        rhs[:k] = b
+        diagonal = np.arange(n)
+        G[k + 1 + diagonal, diagonal] = -1.0
+        rhs[k] = self.r
+        row = k + n + 1
+        if samples is not None:
+            for s, q, W in zip(*samples):
+                G[row + 1:row + 1 + n] = -s * W
+                rhs[row] = np.sqrt(CONTAINMENT_LEVEL)
+                rhs[row + 1:row + 1 + n] = W @ (x - q)
                 cones.append(clarabel.SecondOrderConeT(n + 1))
-        if self._robust is not None:
-            for a_j, b_j, c_j in zip(*self._robust):
-                # ‖c_j u‖ ≤ b_j − a_jᵀu
-                rows += [a_j[None, :], -c_j * np.eye(n)]
-                rhs += [np.array([b_j]), np.zeros(n)]
+                row += n + 1
+        if robust is not None:
+            for a_j, b_j, c_j in zip(*robust):
+                G[row] = a_j
+                G[row + 1 + diagonal, diagonal] = -c_j
+                rhs[row] = b_j
                 cones.append(clarabel.SecondOrderConeT(n + 1))
-        if not len(b):
-            rows, rhs, cones = rows[1:], rhs[1:], cones[1:]
+                row += n + 1
         settings = clarabel.DefaultSettings()
         settings.verbose = False
         if H is _EYE.get(n):
@@ -1050,8 +1083,7 @@ class SafetyFilter:
             P = _UPPER_EYE[n]
         else:
             P = _csc(np.triu(H))
-        solver = clarabel.DefaultSolver(P, f, _csc(np.concatenate(rows)), np.concatenate(rhs),
-                                        cones, settings)
+        solver = clarabel.DefaultSolver(P, f, _csc(G), rhs, cones, settings)
         result = solver.solve()
         status = str(result.status)
         if status not in ('Solved', 'AlmostSolved'):
@@ -1059,12 +1091,12 @@ class SafetyFilter:
         return np.array(result.x, dtype=float), status
 
     def _violated_cuts(self, u: np.ndarray, x: np.ndarray, h: float, tube: TubeStep | None
-                       ) -> list[tuple[np.ndarray, float]] | None:
+                       ) -> list[_Cut] | None:
         """Return the cuts of every set ``u`` violates by more than TOLERANCE (None: none)."""
         return self._violated(u, x, x.tolist(), h, tube)
 
     def _violated(self, u: np.ndarray, x: np.ndarray, xl: list[float], h: float,
-                  tube: TubeStep | None) -> list[tuple[np.ndarray, float]] | None:
+                  tube: TubeStep | None) -> list[_Cut] | None:
         """
         :meth:`_violated_cuts` with ``x`` also as a list ``xl``.
 
@@ -1113,13 +1145,14 @@ class SafetyFilter:
         return lists
 
     def _robust_cuts(self, u: np.ndarray, ul: list[float] | None = None
-                     ) -> list[tuple[np.ndarray, float]]:
+                     ) -> list[_Cut]:
         """
         Return the cuts (A_j + c_j u/|u|)ᵀv ≤ b_j of the robust rows ``u`` violates.
 
         In the rows' order. Which rows are violated is decided on floats (numpy's
-        expression when a row is within the guard); the cuts themselves are computed in
-        numpy, row by row as before.
+        expression when a row is within the guard); the cuts are numpy's
+        ``A[j] + c_j * (u / |u|)`` computed element by element on floats (the same IEEE
+        operations, so the same bits).
         """
         assert self._robust is not None   # called only while a step has robust rows
         A, b, c = self._robust
@@ -1143,9 +1176,10 @@ class SafetyFilter:
             bad = np.flatnonzero(A @ u + c * speed > bound).tolist()
             if not bad:
                 return []
-        _, _, cs, rhs = self._lists()
-        unit = u / speed
-        return [(A[j] + cs[j] * unit, rhs[j]) for j in bad]
+        rows, _, cs, rhs = self._lists()
+        # numpy's A[j] + c_j (u / |u|), element by element on floats: the same operations
+        units = [a / speed for a in ul]
+        return [([a + cs[j] * e for a, e in zip(rows[j], units)], rhs[j]) for j in bad]
 
     def _robust_scale(self, u: np.ndarray) -> np.ndarray | None:
         """Scale u into the robust rows (a star set around 0), or None if rounding defeats it."""
