@@ -141,6 +141,34 @@ def flight_safety(filter_: str):
         flight.bench_scenario = _FLIGHT_SCENARIO
 
 
+@contextmanager
+def filter_clock(clock: str):
+    """
+    Time the filter logs' calls with ``clock``: ``wall`` (perf_counter, as shipped) or ``cpu``.
+
+    ``cpu`` is the calling thread's CPU time (``time.thread_time``, ~1.4 µs a read here):
+    a call the scheduler preempts is not charged for the time it waited, so a shared
+    machine's load moves it less (cache misses after the wait are still counted).
+    """
+    if clock == 'wall':
+        yield
+        return
+    from types import SimpleNamespace
+
+    from team_control.numerics import quadrotor_loop, safety_filter, vehicle_loop
+
+    modules = (safety_filter, vehicle_loop, quadrotor_loop)
+    saved = [module.time for module in modules]
+    shim = SimpleNamespace(perf_counter=time.thread_time)
+    for module in modules:
+        module.time = shim  # type: ignore[assignment]
+    try:
+        yield
+    finally:
+        for module, clock_module in zip(modules, saved):
+            module.time = clock_module
+
+
 def without_filter(plan):
     """Return ``plan`` flown with ``safety.filter: none`` (the gains do not depend on it)."""
     sc = plan.scenario
@@ -318,10 +346,13 @@ class InProcess:
     relaxed: int = 0
     failed: int = 0
     others: float = math.nan
+    load: tuple = (math.nan, math.nan)
+    """The 1-minute load average before the first and after the last timed run."""
     repeats: list = dataclasses.field(default_factory=list)
 
 
-def run_in_process(label: str, plan, repeat: int, quiet: Quiet) -> InProcess:
+def run_in_process(label: str, plan, repeat: int, quiet: Quiet, clock: str = 'wall'
+                   ) -> InProcess:
     """Time ``plan``'s closed loop with and without the filter ``repeat`` times each."""
     from team_control.numerics.closed_loop import simulate_plan
 
@@ -338,6 +369,7 @@ def run_in_process(label: str, plan, repeat: int, quiet: Quiet) -> InProcess:
     gc.freeze()   # as the controllers do after start-up
     filt_s, plain_s, others, medians, means, p99s, maxes = [], [], [], [], [], [], []
     best: np.ndarray | None = None
+    load0 = math.nan
     per_path = [[] for _ in PATHS]
     for r in range(repeat):
         order = ('filter', 'plain') if r % 2 == 0 else ('plain', 'filter')
@@ -347,7 +379,10 @@ def run_in_process(label: str, plan, repeat: int, quiet: Quiet) -> InProcess:
                 _, wall, busy = timed(lambda: simulate_plan(plain))
                 plain_s.append(wall)
                 continue
-            run, wall, busy = timed(lambda: simulate_plan(plan))
+            if not filt_s:
+                load0 = os.getloadavg()[0]
+            with filter_clock(clock):
+                run, wall, busy = timed(lambda: simulate_plan(plan))
             filt_s.append(wall)
             others.append(busy)
             log = run.filter_log
@@ -378,6 +413,7 @@ def run_in_process(label: str, plan, repeat: int, quiet: Quiet) -> InProcess:
     res.simulate_filter_s = statistics.median(filt_s)
     res.simulate_plain_s = statistics.median(plain_s)
     res.others = max(others)
+    res.load = (load0, os.getloadavg()[0])
     res.repeats = list(zip(medians, p99s))
     return res
 
@@ -420,7 +456,7 @@ def shipped_scenario(name: str, block: dict | None):
     return scenario_from_dict(data, source=path)
 
 
-def run_price(name: str, block: dict | None, quiet: Quiet) -> Price:
+def run_price(name: str, block: dict | None, quiet: Quiet, clock: str = 'wall') -> Price:
     """Simulate config/NAME.yaml (with ``block``) and take metrics.json's figures."""
     from team_control.numerics.closed_loop import simulate_plan
     from team_control.numerics.metrics import run_metrics
@@ -431,7 +467,8 @@ def run_price(name: str, block: dict | None, quiet: Quiet) -> Price:
     out = Price(name, 'kinematic' if block is None else 'vehicle', sc.m, sc.dimension,
                 float(sc.min_separation), predicted=float(plan.predicted_cost))
     quiet.wait()
-    run, out.simulate_s, out.others = timed(lambda: simulate_plan(plan))
+    with filter_clock(clock):
+        run, out.simulate_s, out.others = timed(lambda: simulate_plan(plan))
     log = run.filter_log
     metrics = run_metrics(run.trajectory, plan.tube, sc, plan.predicted_cost, plan.method,
                           plan.plan_id, log.counts() if log is not None else None,
@@ -515,8 +552,9 @@ def in_process_tables(results: list[InProcess]) -> list[str]:
     """Return the in-process and simulate tables."""
     lines = ['| scenario | m | n | filter | member-steps | active | filter median [µs] | '
              'p99 [µs] | mean [µs] | max [µs] | best of the repeats: median / p99 [µs] | '
-             'daqp floor [µs] (rows) | median / floor | p99 / floor | others (cores) |',
-             '|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|']
+             'daqp floor [µs] (rows) | median / floor | p99 / floor | others (cores) | '
+             'load average before / after |',
+             '|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|']
     for r in results:
         lines.append(f'| {r.label} | {r.m} | {r.n} | {r.method} | {r.member_steps} | '
                      f'{r.active:.1%} | {_f(r.median_us)} | {_f(r.p99_us)} | {_f(r.mean_us)} | '
@@ -524,7 +562,8 @@ def in_process_tables(results: list[InProcess]) -> list[str]:
                      f'{_f(r.best_median_us)} / {_f(r.best_p99_us)} | '
                      f'{_f(r.floor_us)} ({_f(r.floor_rows, "{:.0f}")}) | '
                      f'{_f(r.median_us / r.floor_us, "{:.2f}")} | '
-                     f'{_f(r.p99_us / r.floor_us, "{:.2f}")} | {r.others:.2f} |')
+                     f'{_f(r.p99_us / r.floor_us, "{:.2f}")} | {r.others:.2f} | '
+                     f'{r.load[0]:.2f} / {r.load[1]:.2f} |')
     lines += ['', 'Paths (share of member-steps, median time of one call [µs]); relaxed = '
               'containment given up, failed = fallback u = 0:', '',
               '| scenario | m | filter | ' + ' | '.join(PATHS) + ' | relaxed | failed |',
@@ -713,6 +752,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--price-scenarios', default=','.join(PRICE_SCENARIOS),
                         help='config/ scenarios of the price table (default: '
                              f'{",".join(PRICE_SCENARIOS)})')
+    parser.add_argument('--clock', choices=('wall', 'cpu'), default='wall',
+                        help='clock of the per-call filter times: wall (as shipped, default) '
+                             "or cpu (the thread's CPU time: preemption on a shared machine "
+                             'is not counted)')
     parser.add_argument('--quiet-wait', type=float, default=30.0,
                         help='wait at most this many s for a quiet machine before each '
                              'timed run (default 30)')
@@ -733,29 +776,31 @@ def main(argv: list[str] | None = None) -> int:
     print('\n'.join(solver_lines()))
     print(f'- family: bench/_scenarios.py, {STEPS} steps, γ = {args.separation:g}, max_speed '
           f'{args.max_speed:g}, rate 1, right_hand; flight scenario: bench/flight.py m = '
-          f'{FLIGHT_M}, max_speed {FLIGHT_MAX_SPEED:g}; in-process repeats {repeat}; vehicle '
+          f'{FLIGHT_M}, max_speed {FLIGHT_MAX_SPEED:g}; in-process repeats {repeat}; filter '
+          f'times on the {args.clock} clock; vehicle '
           f'blocks: {VEHICLE} (flight scenario, price table), {FAMILY_VEHICLE} (family)\n')
     results = []
     for m in ms:
         print(f'bench: planning the family at m = {m}', file=sys.stderr, flush=True)
         scenario = family_scenario(m, STEPS, args.separation, args.max_speed)
         plan = make_plan_quietly(scenario)
-        results.append(run_in_process(f'family m = {m}', plan, repeat, quiet))
+        results.append(run_in_process(f'family m = {m}', plan, repeat, quiet, args.clock))
         del plan
         gc.collect()
         if m == GOAL_M and not args.no_vehicles:
             plan = make_plan_quietly(with_vehicle(scenario, FAMILY_VEHICLE))
-            results.append(run_in_process(f'family m = {m}, vehicles', plan, repeat, quiet))
+            results.append(run_in_process(f'family m = {m}, vehicles', plan, repeat, quiet,
+                                          args.clock))
             del plan
             gc.collect()
     scenario = scenario_from_dict(flight_scenario(FLIGHT_M, args.flight_steps, 'barrier'))
     plan = make_plan_quietly(scenario)
-    results.append(run_in_process(f'flight m = {FLIGHT_M} (2-D)', plan, repeat, quiet))
+    results.append(run_in_process(f'flight m = {FLIGHT_M} (2-D)', plan, repeat, quiet, args.clock))
     del plan
     if not args.no_vehicles:
         plan = make_plan_quietly(with_vehicle(scenario, VEHICLE))
         results.append(run_in_process(f'flight m = {FLIGHT_M}, vehicles (2-D)', plan, repeat,
-                                      quiet))
+                                      quiet, args.clock))
         del plan
     gc.collect()
     print('\n'.join(in_process_tables(results)))
@@ -763,7 +808,7 @@ def main(argv: list[str] | None = None) -> int:
         prices = []
         for name in (n for n in args.price_scenarios.split(',') if n):
             for block in (None, VEHICLE):
-                prices.append(run_price(name, block, quiet))
+                prices.append(run_price(name, block, quiet, args.clock))
         print(f'\nThe price of a vehicle block ({VEHICLE}) on the shipped scenarios '
               "(`simulate`, metrics.json's figures; with the block the closest approach is on "
               'the true continuous paths and J that of the commands on the plan grid):\n')
@@ -776,7 +821,8 @@ def main(argv: list[str] | None = None) -> int:
         print('\n'.join(flight_tables(cases)))
     print()
     print('\n'.join(goal_lines(results, cases)))
-    print(f'\n(bench time {time.perf_counter() - started:.0f} s)')
+    print(f'\n(bench time {time.perf_counter() - started:.0f} s; load average at the end '
+          f'{os.getloadavg()[0]:.2f})')
     return 0
 
 

@@ -90,7 +90,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 import math
 import time
-from typing import TYPE_CHECKING
+from typing import Sequence, TYPE_CHECKING
 
 import daqp
 import numpy as np
@@ -210,7 +210,7 @@ _Cut = tuple[np.ndarray | list[float], float]
 
 
 def _write_cuts(A_buf: np.ndarray, b_buf: np.ndarray, rows: int,
-                cuts: list[_Cut]) -> int:
+                cuts: Sequence[_Cut]) -> int:
     """Write the cuts aᵀu ≤ c into the buffers from row ``rows`` on; return the row count."""
     for a, c in cuts:
         A_buf[rows] = a
