@@ -93,6 +93,8 @@ FAMILY_VEHICLE = {'velocity_time_constant': 0.05, 'command_latency': 0.006,
                   'pose_latency': 0.002}
 """The 3-D family's block: VEHICLE's times / 5 (ρ = 0.03 ≈ 1.5 γ; VEHICLE's 0.15 would
 fill the tube's thinnest semi-axis)."""
+DEPLOYMENTS = ('separate', 'composed')
+"""The flights' controllers: one process per member, or all in one (``fly --compose``)."""
 PRICE_SCENARIOS = ('paper_fig1', 'paper_fig2', 'paper_fig3', 'swarm3d', 'crowded_swap')
 CONFIG = Path(__file__).resolve().parent.parent / 'config'
 
@@ -513,7 +515,8 @@ def price_table(prices: list[Price]) -> list[str]:
 
 # ---------------------------------------------------------------------------- flights
 
-def run_flights(repeat: int, steps: int, quiet_wait: float) -> list:
+def run_flights(repeat: int, steps: int, quiet_wait: float,
+                deployments: tuple[str, ...] = DEPLOYMENTS) -> list:
     """Fly the m = 16 flight scenario with and without the filter, alternating."""
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE=os.environ.get(
         'ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST'))
@@ -521,8 +524,10 @@ def run_flights(repeat: int, steps: int, quiet_wait: float) -> list:
     cases = []
     try:
         for r in range(repeat):
-            for filter_ in (('none', 'barrier') if r % 2 == 0 else ('barrier', 'none')):
-                case = flight.Case(f'safety_{filter_}_m{FLIGHT_M}_{r + 1}', FLIGHT_M, steps)
+            for deployment, filter_ in ((d, f) for d in deployments for f in (
+                    ('none', 'barrier') if r % 2 == 0 else ('barrier', 'none'))):
+                case = flight.Case(f'safety_{filter_}_m{FLIGHT_M}_{deployment}_{r + 1}',
+                                   FLIGHT_M, steps, deployment=deployment)
                 case.filter = filter_
                 with flight_safety(filter_):
                     flight.run_case(case, workdir, env, quiet_wait)
@@ -665,43 +670,9 @@ def goal_lines(results: list[InProcess], cases: list | None) -> list[str]:
                          f'{r.simulate_filter_s:.2f} s, without {r.simulate_plain_s:.3f} s '
                          f'({r.simulate_filter_s / r.simulate_plain_s:.0f}×)')
     if cases is not None:
-        barrier = [c for c in cases if c.filter == 'barrier']
-        plain = [c for c in cases if c.filter == 'none' and c.status == 0]
-        failed = [c for c in barrier if c.status != 0]
-        unfiltered = [c for c in barrier if c.status == 0 and not flight_filter_ran(c)]
-        ok = [c for c in barrier if flight_filter_ran(c)]
-        if failed:
-            lines.append(f'- FLY WITH THE FILTER FAILED in {len(failed)} of {len(barrier)} '
-                         f'flights (status {", ".join(str(c.status) for c in failed)}); see '
-                         'stderr for the end of its output')
-        if unfiltered:
-            lines.append(f'- in {len(unfiltered)} of {len(barrier)} barrier flights the '
-                         'controllers did NOT filter (metrics.json filter_active_steps = 0; '
-                         'max speed used ' + ', '.join(
-                             f'{c.metrics.get("max_speed_used", math.nan):.2f}'
-                             for c in unfiltered) + f' against max_speed {FLIGHT_MAX_SPEED:g}): '
-                         'the ROS controllers do not run the filter yet')
-        if ok and plain:
-            walls = [c.flight['flight_wall_s'] for c in ok]
-            plain_walls = [c.flight['flight_wall_s'] for c in plain]
-            ratio = statistics.median(plain_walls) / statistics.median(walls)
-            lines.append(f'- lockstep m = {FLIGHT_M} with the filter at {ratio:.2f}× the speed of '
-                         f'the same flight without it (flight portion, medians of {len(ok)} / '
-                         f'{len(plain)} flights: {statistics.median(walls):.2f} s / '
-                         f'{statistics.median(plain_walls):.2f} s), goal ≥ '
-                         f'{GOAL_FLIGHT_RATIO:g}×: '
-                         f'{"MET" if ratio >= GOAL_FLIGHT_RATIO else "NOT MET"}')
-            flown = [r for r in results if r.label.startswith('flight')]
-            extra = (statistics.median(controller_us(c) for c in ok)
-                     - statistics.median(controller_us(c) for c in plain))
-            lines.append(f'- the controllers used {extra:+.0f} µs of CPU per member-step with the '
-                         'filter (medians); in process the filter itself takes '
-                         + (f'{flown[0].mean_us:.0f} µs per member-step on average'
-                            if flown else '(not measured)'))
-        else:
-            lines.append(f'- lockstep m = {FLIGHT_M} with the filter against without it: NOT '
-                         'MEASURED (no flight with a working filter'
-                         + ('' if plain else ', or none without it') + ')')
+        for deployment in [d for d in DEPLOYMENTS if any(c.deployment == d for c in cases)]:
+            lines += flight_goal_lines(results, [c for c in cases if c.deployment == deployment],
+                                       deployment)
         contended = [c.label for c in cases if c.background > CONTENDED]
         if contended:
             lines.append(f'- contended flights (others > {CONTENDED} cores): '
@@ -710,6 +681,50 @@ def goal_lines(results: list[InProcess], cases: list | None) -> list[str]:
     if contended:
         lines.append(f'- contended in-process runs (others > {CONTENDED} cores in some '
                      f'repeat): {", ".join(contended)}')
+    return lines
+
+
+def flight_goal_lines(results: list[InProcess], cases: list, deployment: str) -> list[str]:
+    """Return the flight goal's lines of one deployment's flights."""
+    lines: list[str] = []
+    barrier = [c for c in cases if c.filter == 'barrier']
+    plain = [c for c in cases if c.filter == 'none' and c.status == 0]
+    failed = [c for c in barrier if c.status != 0]
+    unfiltered = [c for c in barrier if c.status == 0 and not flight_filter_ran(c)]
+    ok = [c for c in barrier if flight_filter_ran(c)]
+    if failed:
+        lines.append(f'- FLY WITH THE FILTER FAILED in {len(failed)} of {len(barrier)} '
+                     f'flights (status {", ".join(str(c.status) for c in failed)}); see '
+                     'stderr for the end of its output')
+    if unfiltered:
+        lines.append(f'- in {len(unfiltered)} of {len(barrier)} barrier flights the '
+                     'controllers did NOT filter (metrics.json filter_active_steps = 0; '
+                     'max speed used ' + ', '.join(
+                         f'{c.metrics.get("max_speed_used", math.nan):.2f}'
+                         for c in unfiltered) + f' against max_speed {FLIGHT_MAX_SPEED:g}): '
+                     'the ROS controllers do not run the filter yet')
+    if ok and plain:
+        walls = [c.flight['flight_wall_s'] for c in ok]
+        plain_walls = [c.flight['flight_wall_s'] for c in plain]
+        ratio = statistics.median(plain_walls) / statistics.median(walls)
+        lines.append(f'- lockstep m = {FLIGHT_M} ({deployment}) with the filter at {ratio:.2f}× '
+                     'the speed of the same flight without it (flight portion, medians of '
+                     f'{len(ok)} / '
+                     f'{len(plain)} flights: {statistics.median(walls):.2f} s / '
+                     f'{statistics.median(plain_walls):.2f} s), goal ≥ '
+                     f'{GOAL_FLIGHT_RATIO:g}×: '
+                     f'{"MET" if ratio >= GOAL_FLIGHT_RATIO else "NOT MET"}')
+        flown = [r for r in results if r.label.startswith('flight')]
+        extra = (statistics.median(controller_us(c) for c in ok)
+                 - statistics.median(controller_us(c) for c in plain))
+        lines.append(f'- {deployment}: the controllers used {extra:+.0f} µs of CPU per '
+                     'member-step with the filter (medians); in process the filter itself takes '
+                     + (f'{flown[0].mean_us:.0f} µs per member-step on average'
+                        if flown else '(not measured)'))
+    else:
+        lines.append(f'- lockstep m = {FLIGHT_M} ({deployment}) with the filter against without '
+                     'it: NOT MEASURED (no flight with a working filter'
+                     + ('' if plain else ', or none without it') + ')')
     return lines
 
 
@@ -745,6 +760,10 @@ def main(argv: list[str] | None = None) -> int:
                         help='flight pairs (default 3; 1 with --quick)')
     parser.add_argument('--flight-steps', type=int, default=STEPS)
     parser.add_argument('--no-flight', action='store_true', help='skip the flights')
+    parser.add_argument('--deployments', default=','.join(DEPLOYMENTS),
+                        help='controllers of the flights: separate (a process per member), '
+                             'composed (fly --compose), or both (default '
+                             f'{",".join(DEPLOYMENTS)})')
     parser.add_argument('--no-vehicles', action='store_true',
                         help='skip the vehicle-aware filter in process')
     parser.add_argument('--no-price', action='store_true',
@@ -815,7 +834,8 @@ def main(argv: list[str] | None = None) -> int:
         print('\n'.join(price_table(prices)))
     cases = None
     if not args.no_flight:
-        cases = run_flights(flight_repeat, args.flight_steps, args.quiet_wait)
+        cases = run_flights(flight_repeat, args.flight_steps, args.quiet_wait,
+                            tuple(d for d in args.deployments.split(',') if d))
         print(f'\nFlights through `team-control fly` (lockstep m = {FLIGHT_M}, '
               f'{args.flight_steps} steps, {flight.FLIGHT_SECONDS:g} s; filter barrier vs none)\n')
         print('\n'.join(flight_tables(cases)))
