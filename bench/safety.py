@@ -81,7 +81,7 @@ FLIGHT_MAX_SPEED = 1.6
 """P_i radius of the flight scenario, ≈ 1.4× its LQ's median speed (1.18; peak 5.7)."""
 GOAL_M = 16
 GOAL_P99_US = 50.0
-"""Issue 22: p99 ≤ 50 µs per member-step at m = 16 (issue 6 asked for 100 µs)."""
+"""The goal: p99 ≤ 50 µs per member-step at m = 16 (an earlier goal was 100 µs)."""
 GOAL_FLIGHT_RATIO = 0.9
 SIMULATE_M = 100
 CONTENDED = 0.3

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import copy
 import itertools
+import math
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -336,6 +337,114 @@ def test_conic_fallback_is_the_same_optimum(n, with_tube):
         if error > OPTIMUM_TOL * max(1.0, speeds[i]):
             errors.append((error, sf.MAX_ROUNDS + 1))
     assert not errors, off_the_optimum(errors, len(cases))
+
+
+def written_out_cones(A, b, r, x, h, samples, robust):
+    """
+    Return clarabel's (G, rhs, cones) of the conic fallback, written out with scipy.
+
+    min ½|u|² + fᵀu s.t. A u ≤ b (nonnegative cone), |u| ≤ r, |W_e (x + s_e u − q_e)| ≤
+    √level at every sample, and |c_j u| ≤ b_j − a_jᵀu for every robust row: each cone
+    is b − G u ∈ K, G stacked row block by row block, as ``scipy.sparse`` converts it.
+    """
+    from scipy import sparse
+
+    n = len(x)
+    rows, rhs, cones = [], [], []
+    if len(b):
+        rows.append(A)
+        rhs.append(b)
+        cones.append(('NonnegativeConeT', len(b)))
+    rows += [np.zeros((1, n)), -np.eye(n)]
+    rhs += [np.array([r]), np.zeros(n)]
+    cones.append(('SecondOrderConeT', n + 1))
+    for s, q, W in zip(*samples):
+        rows += [np.zeros((1, n)), -s * W]
+        rhs += [np.array([np.sqrt(CONTAINMENT_LEVEL)]), W @ (x - q)]
+        cones.append(('SecondOrderConeT', n + 1))
+    for a_j, b_j, c_j in zip(*robust):
+        rows += [a_j[None, :], -c_j * np.eye(n)]
+        rhs += [np.array([b_j]), np.zeros(n)]
+        cones.append(('SecondOrderConeT', n + 1))
+    return sparse.csc_matrix(np.vstack(rows)), np.concatenate(rhs), cones
+
+
+@pytest.mark.parametrize('n', [2, 3])
+def test_conic_fallback_hands_clarabel_the_written_out_cones(monkeypatch, n):
+    """
+    The conic problem the filter builds is the one written out with scipy, entry for entry.
+
+    Pair rows, the ball, the tube's samples (midpoint, end and a knot) and robust rows
+    A u + c|u| ≤ b (as a lead-point or aged step has them): the matrix's data, row indices
+    and column pointers, the right-hand side and the cones clarabel gets are equal, bit
+    for bit (the polish after clarabel would hide a wrong cone in the answer).
+    """
+    seen = {}
+    real = clarabel.DefaultSolver
+
+    def capture(P, q, A, b, cones, settings):
+        seen.update(P=P, q=q, A=A, b=b, cones=cones)
+        return real(P, q, A, b, cones, settings)
+
+    monkeypatch.setattr(clarabel, 'DefaultSolver', capture)
+    rng = np.random.default_rng(404 + n)
+    checked = 0
+    for X, i, u_lq, h, gamma, rate, speeds, tube in step_cases(n, True, 12, 91 + n):
+        member = SafetyFilter(i, FilterSettings(gamma, rate, speeds, deadlock='none'))
+        A, b = member.pair_rows(X, h)
+        q, Q = tube
+        W = whitening(Q)
+        step = TubeStep(q, W, np.array([0.3 * h]), q[:1] + 0.01, W[:1] * 1.1)
+        k = int(rng.integers(1, 5))
+        robust = (rng.normal(size=(k, n)) * h, rng.uniform(0.0, 1.0, k) * h,
+                  rng.uniform(0.0, 0.5, k) * h)
+        member._robust = robust
+        member._conic(np.eye(n), -u_lq, A, b, X[i], h, step)
+        G, rhs, cones = written_out_cones(A, b, float(speeds[i]), X[i], h, step.samples(h),
+                                          robust)
+        got = seen['A']
+        assert got.shape == G.shape
+        for name in ('data', 'indices', 'indptr'):
+            assert np.array_equal(np.asarray(getattr(got, name)), getattr(G, name)), name
+        assert np.array_equal(seen['b'], rhs)
+        assert np.array_equal(seen['q'], -u_lq)
+        assert [(type(c).__name__, c.dim) for c in seen['cones']] == cones
+        checked += 1
+    assert checked == 12
+
+
+@pytest.mark.parametrize('n', [2, 3])
+def test_robust_cuts_are_numpys_linearisation(n):
+    """
+    A violated robust row's cut is numpy's (A_j + c_j u/|u|)ᵀv ≤ b_j, bit for bit.
+
+    The rows A u + c|u| ≤ b that ``u`` violates, in order, and each cut as
+    ``A[j] + c[j] * (u / sqrt(u @ u))`` evaluates in numpy (the filter computes it on
+    floats).
+    """
+    rng = np.random.default_rng(17 + n)
+    cut_rows = 0
+    for _ in range(200):
+        k = int(rng.integers(1, 8))
+        A = rng.normal(size=(k, n))
+        b = rng.uniform(-0.5, 1.0, k)
+        c = rng.uniform(0.0, 0.5, k)
+        u = rng.normal(size=n) * rng.uniform(0.1, 3.0)
+        member = SafetyFilter(0, FilterSettings(0.1, 1.0, np.ones(2), deadlock='none'))
+        member._robust = (A, b, c)
+        member._robust_lists = None
+        member._robust_bound = None
+        cuts = member._robust_cuts(u)
+        speed = math.sqrt(float(u @ u))
+        bound = b + sf.TOLERANCE * np.maximum(1.0, np.abs(b))
+        bad = np.flatnonzero(A @ u + c * speed > bound)
+        assert len(cuts) == len(bad)
+        for (a, rhs), j in zip(cuts, bad):
+            expected = A[j] + c[j] * (u / speed)
+            assert np.array_equal(np.asarray(a, dtype=float), expected)
+            assert rhs == b[j]
+        cut_rows += len(cuts)
+    assert cut_rows >= 100
 
 
 def test_whitening_inverts_the_shape():
