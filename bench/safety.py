@@ -81,7 +81,7 @@ FLIGHT_MAX_SPEED = 1.6
 """P_i radius of the flight scenario, ≈ 1.4× its LQ's median speed (1.18; peak 5.7)."""
 GOAL_M = 16
 GOAL_P99_US = 50.0
-"""Issue 22: p99 ≤ 50 µs per member-step at m = 16 (issue 6 asked for 100 µs)."""
+"""The goal: p99 ≤ 50 µs per member-step at m = 16 (an earlier goal was 100 µs)."""
 GOAL_FLIGHT_RATIO = 0.9
 SIMULATE_M = 100
 CONTENDED = 0.3
@@ -93,6 +93,8 @@ FAMILY_VEHICLE = {'velocity_time_constant': 0.05, 'command_latency': 0.006,
                   'pose_latency': 0.002}
 """The 3-D family's block: VEHICLE's times / 5 (ρ = 0.03 ≈ 1.5 γ; VEHICLE's 0.15 would
 fill the tube's thinnest semi-axis)."""
+DEPLOYMENTS = ('separate', 'composed')
+"""The flights' controllers: one process per member, or all in one (``fly --compose``)."""
 PRICE_SCENARIOS = ('paper_fig1', 'paper_fig2', 'paper_fig3', 'swarm3d', 'crowded_swap')
 CONFIG = Path(__file__).resolve().parent.parent / 'config'
 
@@ -139,6 +141,34 @@ def flight_safety(filter_: str):
         yield
     finally:
         flight.bench_scenario = _FLIGHT_SCENARIO
+
+
+@contextmanager
+def filter_clock(clock: str):
+    """
+    Time the filter logs' calls with ``clock``: ``wall`` (perf_counter, as shipped) or ``cpu``.
+
+    ``cpu`` is the calling thread's CPU time (``time.thread_time``, ~1.4 µs a read here):
+    a call the scheduler preempts is not charged for the time it waited, so a shared
+    machine's load moves it less (cache misses after the wait are still counted).
+    """
+    if clock == 'wall':
+        yield
+        return
+    from types import SimpleNamespace
+
+    from team_control.numerics import quadrotor_loop, safety_filter, vehicle_loop
+
+    modules = (safety_filter, vehicle_loop, quadrotor_loop)
+    saved = [module.time for module in modules]
+    shim = SimpleNamespace(perf_counter=time.thread_time)
+    for module in modules:
+        module.time = shim  # type: ignore[assignment]
+    try:
+        yield
+    finally:
+        for module, clock_module in zip(modules, saved):
+            module.time = clock_module
 
 
 def without_filter(plan):
@@ -318,10 +348,13 @@ class InProcess:
     relaxed: int = 0
     failed: int = 0
     others: float = math.nan
+    load: tuple = (math.nan, math.nan)
+    """The 1-minute load average before the first and after the last timed run."""
     repeats: list = dataclasses.field(default_factory=list)
 
 
-def run_in_process(label: str, plan, repeat: int, quiet: Quiet) -> InProcess:
+def run_in_process(label: str, plan, repeat: int, quiet: Quiet, clock: str = 'wall'
+                   ) -> InProcess:
     """Time ``plan``'s closed loop with and without the filter ``repeat`` times each."""
     from team_control.numerics.closed_loop import simulate_plan
 
@@ -338,6 +371,7 @@ def run_in_process(label: str, plan, repeat: int, quiet: Quiet) -> InProcess:
     gc.freeze()   # as the controllers do after start-up
     filt_s, plain_s, others, medians, means, p99s, maxes = [], [], [], [], [], [], []
     best: np.ndarray | None = None
+    load0 = math.nan
     per_path = [[] for _ in PATHS]
     for r in range(repeat):
         order = ('filter', 'plain') if r % 2 == 0 else ('plain', 'filter')
@@ -347,7 +381,10 @@ def run_in_process(label: str, plan, repeat: int, quiet: Quiet) -> InProcess:
                 _, wall, busy = timed(lambda: simulate_plan(plain))
                 plain_s.append(wall)
                 continue
-            run, wall, busy = timed(lambda: simulate_plan(plan))
+            if not filt_s:
+                load0 = os.getloadavg()[0]
+            with filter_clock(clock):
+                run, wall, busy = timed(lambda: simulate_plan(plan))
             filt_s.append(wall)
             others.append(busy)
             log = run.filter_log
@@ -378,6 +415,7 @@ def run_in_process(label: str, plan, repeat: int, quiet: Quiet) -> InProcess:
     res.simulate_filter_s = statistics.median(filt_s)
     res.simulate_plain_s = statistics.median(plain_s)
     res.others = max(others)
+    res.load = (load0, os.getloadavg()[0])
     res.repeats = list(zip(medians, p99s))
     return res
 
@@ -420,7 +458,7 @@ def shipped_scenario(name: str, block: dict | None):
     return scenario_from_dict(data, source=path)
 
 
-def run_price(name: str, block: dict | None, quiet: Quiet) -> Price:
+def run_price(name: str, block: dict | None, quiet: Quiet, clock: str = 'wall') -> Price:
     """Simulate config/NAME.yaml (with ``block``) and take metrics.json's figures."""
     from team_control.numerics.closed_loop import simulate_plan
     from team_control.numerics.metrics import run_metrics
@@ -431,7 +469,8 @@ def run_price(name: str, block: dict | None, quiet: Quiet) -> Price:
     out = Price(name, 'kinematic' if block is None else 'vehicle', sc.m, sc.dimension,
                 float(sc.min_separation), predicted=float(plan.predicted_cost))
     quiet.wait()
-    run, out.simulate_s, out.others = timed(lambda: simulate_plan(plan))
+    with filter_clock(clock):
+        run, out.simulate_s, out.others = timed(lambda: simulate_plan(plan))
     log = run.filter_log
     metrics = run_metrics(run.trajectory, plan.tube, sc, plan.predicted_cost, plan.method,
                           plan.plan_id, log.counts() if log is not None else None,
@@ -476,7 +515,8 @@ def price_table(prices: list[Price]) -> list[str]:
 
 # ---------------------------------------------------------------------------- flights
 
-def run_flights(repeat: int, steps: int, quiet_wait: float) -> list:
+def run_flights(repeat: int, steps: int, quiet_wait: float,
+                deployments: tuple[str, ...] = DEPLOYMENTS) -> list:
     """Fly the m = 16 flight scenario with and without the filter, alternating."""
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE=os.environ.get(
         'ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST'))
@@ -484,8 +524,10 @@ def run_flights(repeat: int, steps: int, quiet_wait: float) -> list:
     cases = []
     try:
         for r in range(repeat):
-            for filter_ in (('none', 'barrier') if r % 2 == 0 else ('barrier', 'none')):
-                case = flight.Case(f'safety_{filter_}_m{FLIGHT_M}_{r + 1}', FLIGHT_M, steps)
+            for deployment, filter_ in ((d, f) for d in deployments for f in (
+                    ('none', 'barrier') if r % 2 == 0 else ('barrier', 'none'))):
+                case = flight.Case(f'safety_{filter_}_m{FLIGHT_M}_{deployment}_{r + 1}',
+                                   FLIGHT_M, steps, deployment=deployment)
                 case.filter = filter_
                 with flight_safety(filter_):
                     flight.run_case(case, workdir, env, quiet_wait)
@@ -515,8 +557,9 @@ def in_process_tables(results: list[InProcess]) -> list[str]:
     """Return the in-process and simulate tables."""
     lines = ['| scenario | m | n | filter | member-steps | active | filter median [µs] | '
              'p99 [µs] | mean [µs] | max [µs] | best of the repeats: median / p99 [µs] | '
-             'daqp floor [µs] (rows) | median / floor | p99 / floor | others (cores) |',
-             '|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|']
+             'daqp floor [µs] (rows) | median / floor | p99 / floor | others (cores) | '
+             'load average before / after |',
+             '|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|']
     for r in results:
         lines.append(f'| {r.label} | {r.m} | {r.n} | {r.method} | {r.member_steps} | '
                      f'{r.active:.1%} | {_f(r.median_us)} | {_f(r.p99_us)} | {_f(r.mean_us)} | '
@@ -524,7 +567,8 @@ def in_process_tables(results: list[InProcess]) -> list[str]:
                      f'{_f(r.best_median_us)} / {_f(r.best_p99_us)} | '
                      f'{_f(r.floor_us)} ({_f(r.floor_rows, "{:.0f}")}) | '
                      f'{_f(r.median_us / r.floor_us, "{:.2f}")} | '
-                     f'{_f(r.p99_us / r.floor_us, "{:.2f}")} | {r.others:.2f} |')
+                     f'{_f(r.p99_us / r.floor_us, "{:.2f}")} | {r.others:.2f} | '
+                     f'{r.load[0]:.2f} / {r.load[1]:.2f} |')
     lines += ['', 'Paths (share of member-steps, median time of one call [µs]); relaxed = '
               'containment given up, failed = fallback u = 0:', '',
               '| scenario | m | filter | ' + ' | '.join(PATHS) + ' | relaxed | failed |',
@@ -626,43 +670,9 @@ def goal_lines(results: list[InProcess], cases: list | None) -> list[str]:
                          f'{r.simulate_filter_s:.2f} s, without {r.simulate_plain_s:.3f} s '
                          f'({r.simulate_filter_s / r.simulate_plain_s:.0f}×)')
     if cases is not None:
-        barrier = [c for c in cases if c.filter == 'barrier']
-        plain = [c for c in cases if c.filter == 'none' and c.status == 0]
-        failed = [c for c in barrier if c.status != 0]
-        unfiltered = [c for c in barrier if c.status == 0 and not flight_filter_ran(c)]
-        ok = [c for c in barrier if flight_filter_ran(c)]
-        if failed:
-            lines.append(f'- FLY WITH THE FILTER FAILED in {len(failed)} of {len(barrier)} '
-                         f'flights (status {", ".join(str(c.status) for c in failed)}); see '
-                         'stderr for the end of its output')
-        if unfiltered:
-            lines.append(f'- in {len(unfiltered)} of {len(barrier)} barrier flights the '
-                         'controllers did NOT filter (metrics.json filter_active_steps = 0; '
-                         'max speed used ' + ', '.join(
-                             f'{c.metrics.get("max_speed_used", math.nan):.2f}'
-                             for c in unfiltered) + f' against max_speed {FLIGHT_MAX_SPEED:g}): '
-                         'the ROS controllers do not run the filter yet')
-        if ok and plain:
-            walls = [c.flight['flight_wall_s'] for c in ok]
-            plain_walls = [c.flight['flight_wall_s'] for c in plain]
-            ratio = statistics.median(plain_walls) / statistics.median(walls)
-            lines.append(f'- lockstep m = {FLIGHT_M} with the filter at {ratio:.2f}× the speed of '
-                         f'the same flight without it (flight portion, medians of {len(ok)} / '
-                         f'{len(plain)} flights: {statistics.median(walls):.2f} s / '
-                         f'{statistics.median(plain_walls):.2f} s), goal ≥ '
-                         f'{GOAL_FLIGHT_RATIO:g}×: '
-                         f'{"MET" if ratio >= GOAL_FLIGHT_RATIO else "NOT MET"}')
-            flown = [r for r in results if r.label.startswith('flight')]
-            extra = (statistics.median(controller_us(c) for c in ok)
-                     - statistics.median(controller_us(c) for c in plain))
-            lines.append(f'- the controllers used {extra:+.0f} µs of CPU per member-step with the '
-                         'filter (medians); in process the filter itself takes '
-                         + (f'{flown[0].mean_us:.0f} µs per member-step on average'
-                            if flown else '(not measured)'))
-        else:
-            lines.append(f'- lockstep m = {FLIGHT_M} with the filter against without it: NOT '
-                         'MEASURED (no flight with a working filter'
-                         + ('' if plain else ', or none without it') + ')')
+        for deployment in [d for d in DEPLOYMENTS if any(c.deployment == d for c in cases)]:
+            lines += flight_goal_lines(results, [c for c in cases if c.deployment == deployment],
+                                       deployment)
         contended = [c.label for c in cases if c.background > CONTENDED]
         if contended:
             lines.append(f'- contended flights (others > {CONTENDED} cores): '
@@ -671,6 +681,50 @@ def goal_lines(results: list[InProcess], cases: list | None) -> list[str]:
     if contended:
         lines.append(f'- contended in-process runs (others > {CONTENDED} cores in some '
                      f'repeat): {", ".join(contended)}')
+    return lines
+
+
+def flight_goal_lines(results: list[InProcess], cases: list, deployment: str) -> list[str]:
+    """Return the flight goal's lines of one deployment's flights."""
+    lines: list[str] = []
+    barrier = [c for c in cases if c.filter == 'barrier']
+    plain = [c for c in cases if c.filter == 'none' and c.status == 0]
+    failed = [c for c in barrier if c.status != 0]
+    unfiltered = [c for c in barrier if c.status == 0 and not flight_filter_ran(c)]
+    ok = [c for c in barrier if flight_filter_ran(c)]
+    if failed:
+        lines.append(f'- FLY WITH THE FILTER FAILED in {len(failed)} of {len(barrier)} '
+                     f'flights (status {", ".join(str(c.status) for c in failed)}); see '
+                     'stderr for the end of its output')
+    if unfiltered:
+        lines.append(f'- in {len(unfiltered)} of {len(barrier)} barrier flights the '
+                     'controllers did NOT filter (metrics.json filter_active_steps = 0; '
+                     'max speed used ' + ', '.join(
+                         f'{c.metrics.get("max_speed_used", math.nan):.2f}'
+                         for c in unfiltered) + f' against max_speed {FLIGHT_MAX_SPEED:g}): '
+                     'the ROS controllers do not run the filter yet')
+    if ok and plain:
+        walls = [c.flight['flight_wall_s'] for c in ok]
+        plain_walls = [c.flight['flight_wall_s'] for c in plain]
+        ratio = statistics.median(plain_walls) / statistics.median(walls)
+        lines.append(f'- lockstep m = {FLIGHT_M} ({deployment}) with the filter at {ratio:.2f}× '
+                     'the speed of the same flight without it (flight portion, medians of '
+                     f'{len(ok)} / '
+                     f'{len(plain)} flights: {statistics.median(walls):.2f} s / '
+                     f'{statistics.median(plain_walls):.2f} s), goal ≥ '
+                     f'{GOAL_FLIGHT_RATIO:g}×: '
+                     f'{"MET" if ratio >= GOAL_FLIGHT_RATIO else "NOT MET"}')
+        flown = [r for r in results if r.label.startswith('flight')]
+        extra = (statistics.median(controller_us(c) for c in ok)
+                 - statistics.median(controller_us(c) for c in plain))
+        lines.append(f'- {deployment}: the controllers used {extra:+.0f} µs of CPU per '
+                     'member-step with the filter (medians); in process the filter itself takes '
+                     + (f'{flown[0].mean_us:.0f} µs per member-step on average'
+                        if flown else '(not measured)'))
+    else:
+        lines.append(f'- lockstep m = {FLIGHT_M} ({deployment}) with the filter against without '
+                     'it: NOT MEASURED (no flight with a working filter'
+                     + ('' if plain else ', or none without it') + ')')
     return lines
 
 
@@ -706,6 +760,10 @@ def main(argv: list[str] | None = None) -> int:
                         help='flight pairs (default 3; 1 with --quick)')
     parser.add_argument('--flight-steps', type=int, default=STEPS)
     parser.add_argument('--no-flight', action='store_true', help='skip the flights')
+    parser.add_argument('--deployments', default=','.join(DEPLOYMENTS),
+                        help='controllers of the flights: separate (a process per member), '
+                             'composed (fly --compose), or both (default '
+                             f'{",".join(DEPLOYMENTS)})')
     parser.add_argument('--no-vehicles', action='store_true',
                         help='skip the vehicle-aware filter in process')
     parser.add_argument('--no-price', action='store_true',
@@ -713,6 +771,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--price-scenarios', default=','.join(PRICE_SCENARIOS),
                         help='config/ scenarios of the price table (default: '
                              f'{",".join(PRICE_SCENARIOS)})')
+    parser.add_argument('--clock', choices=('wall', 'cpu'), default='wall',
+                        help='clock of the per-call filter times: wall (as shipped, default) '
+                             "or cpu (the thread's CPU time: preemption on a shared machine "
+                             'is not counted)')
     parser.add_argument('--quiet-wait', type=float, default=30.0,
                         help='wait at most this many s for a quiet machine before each '
                              'timed run (default 30)')
@@ -733,29 +795,31 @@ def main(argv: list[str] | None = None) -> int:
     print('\n'.join(solver_lines()))
     print(f'- family: bench/_scenarios.py, {STEPS} steps, γ = {args.separation:g}, max_speed '
           f'{args.max_speed:g}, rate 1, right_hand; flight scenario: bench/flight.py m = '
-          f'{FLIGHT_M}, max_speed {FLIGHT_MAX_SPEED:g}; in-process repeats {repeat}; vehicle '
+          f'{FLIGHT_M}, max_speed {FLIGHT_MAX_SPEED:g}; in-process repeats {repeat}; filter '
+          f'times on the {args.clock} clock; vehicle '
           f'blocks: {VEHICLE} (flight scenario, price table), {FAMILY_VEHICLE} (family)\n')
     results = []
     for m in ms:
         print(f'bench: planning the family at m = {m}', file=sys.stderr, flush=True)
         scenario = family_scenario(m, STEPS, args.separation, args.max_speed)
         plan = make_plan_quietly(scenario)
-        results.append(run_in_process(f'family m = {m}', plan, repeat, quiet))
+        results.append(run_in_process(f'family m = {m}', plan, repeat, quiet, args.clock))
         del plan
         gc.collect()
         if m == GOAL_M and not args.no_vehicles:
             plan = make_plan_quietly(with_vehicle(scenario, FAMILY_VEHICLE))
-            results.append(run_in_process(f'family m = {m}, vehicles', plan, repeat, quiet))
+            results.append(run_in_process(f'family m = {m}, vehicles', plan, repeat, quiet,
+                                          args.clock))
             del plan
             gc.collect()
     scenario = scenario_from_dict(flight_scenario(FLIGHT_M, args.flight_steps, 'barrier'))
     plan = make_plan_quietly(scenario)
-    results.append(run_in_process(f'flight m = {FLIGHT_M} (2-D)', plan, repeat, quiet))
+    results.append(run_in_process(f'flight m = {FLIGHT_M} (2-D)', plan, repeat, quiet, args.clock))
     del plan
     if not args.no_vehicles:
         plan = make_plan_quietly(with_vehicle(scenario, VEHICLE))
         results.append(run_in_process(f'flight m = {FLIGHT_M}, vehicles (2-D)', plan, repeat,
-                                      quiet))
+                                      quiet, args.clock))
         del plan
     gc.collect()
     print('\n'.join(in_process_tables(results)))
@@ -763,20 +827,22 @@ def main(argv: list[str] | None = None) -> int:
         prices = []
         for name in (n for n in args.price_scenarios.split(',') if n):
             for block in (None, VEHICLE):
-                prices.append(run_price(name, block, quiet))
+                prices.append(run_price(name, block, quiet, args.clock))
         print(f'\nThe price of a vehicle block ({VEHICLE}) on the shipped scenarios '
               "(`simulate`, metrics.json's figures; with the block the closest approach is on "
               'the true continuous paths and J that of the commands on the plan grid):\n')
         print('\n'.join(price_table(prices)))
     cases = None
     if not args.no_flight:
-        cases = run_flights(flight_repeat, args.flight_steps, args.quiet_wait)
+        cases = run_flights(flight_repeat, args.flight_steps, args.quiet_wait,
+                            tuple(d for d in args.deployments.split(',') if d))
         print(f'\nFlights through `team-control fly` (lockstep m = {FLIGHT_M}, '
               f'{args.flight_steps} steps, {flight.FLIGHT_SECONDS:g} s; filter barrier vs none)\n')
         print('\n'.join(flight_tables(cases)))
     print()
     print('\n'.join(goal_lines(results, cases)))
-    print(f'\n(bench time {time.perf_counter() - started:.0f} s)')
+    print(f'\n(bench time {time.perf_counter() - started:.0f} s; load average at the end '
+          f'{os.getloadavg()[0]:.2f})')
     return 0
 
 
