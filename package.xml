@@ -22,6 +22,7 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-networkx</exec_depend>
   <!-- pip only (no rosdep keys): rosbags, daqp, clarabel, mujoco, dask, distributed,
        pyarrow (team-control sweep); see requirements.txt -->
 

@@ -78,6 +78,7 @@ def _summary(plan, elapsed: float, fit=None) -> list[str]:
         *bound_lines(sc),
         f'tube ({sc.ellipsoid.mode}):',
         *plan.tube_report.lines(),
+        *getattr(plan.tube, 'notes', ()),
         f'team gains: well-posed (every stage matrix G_k positive definite, {hz.steps} steps)'
         if plan.method == 'exact' else
         f'team gains: explicit Euler, no escape detected ({hz.steps} steps)',

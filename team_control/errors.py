@@ -5,7 +5,7 @@ Every exception the command line maps to an exit status (docs/interface.md, "Exi
 |---|---|---|
 | BadInput, ScenarioError, FlightBagError | a bad argument, scenario file or bag | 2 |
 | IdentifyError | ``identify``: a member without commands, or too short a flight | 2 |
-| IllPosedError, TubeInfeasible | a Riccati escape; IPOPT finds no constrained tube | 3 |
+| IllPosedError, TubeInfeasible, TubeBlocked | a Riccati escape; IPOPT finds no constrained tube; obstacles leave no way | 3 |
 | PlanMessageError | a plan message that breaks its layout (nodes: logged, dropped) | 1 |
 | FlightFailed | ``fly``: a process failed (its ``status``, 2 and 3 passed on) | status |
 | Interrupted | ``fly``: SIGINT/SIGTERM | 128 + signal |
@@ -123,3 +123,24 @@ class Interrupted(Exception):
     def status(self) -> int:
         """Exit status: 128 + the signal number (130 for SIGINT)."""
         return 128 + self.signum
+
+
+class TubeBlocked(IllPosedError):
+    """
+    No constrained tube exists, proved before solving (numerics/blocking.py): exit 3, one line.
+
+    ``field`` names the culprit (the obstacles that close the way, or the bound), ``reason``
+    the numbers.
+    """
+
+    def __init__(self, field: str, reason: str) -> None:
+        """Record the culprit and the reason."""
+        super().__init__(float('nan'), problem='tube')
+        self.field = field
+        self.reason = reason
+        self.text = f'ellipsoid: mode constrained: no tube exists: {field}: {reason}'
+        self.args = (self.text,)
+
+    def __str__(self) -> str:
+        """Return the one-line message."""
+        return self.text

@@ -156,6 +156,8 @@ WARM_OPTIONS = {
     'ipopt.mu_init': 1e-5,
 }
 ACCEPTED = ('Solve_Succeeded', 'Solved_To_Acceptable_Level')
+WAYS_SOLVED = 3
+"""At most this many ways around are solved (detour.py returns them shortest first)."""
 
 Progress = Callable[[int, float, float, float], None]
 """progress(iteration, objective, infeasibility, elapsed seconds) after every IPOPT iteration."""
@@ -584,6 +586,19 @@ class ConstraintSummary:
     multiplier: float
 
 
+@dataclass(frozen=True)
+class Attempt:
+    """One IPOPT solve from one start: what it returned and what became of it."""
+
+    label: str
+    status: str
+    iterations: int
+    seconds: float
+    cost: float
+    verdict: str
+    """'converged', 'accepted: ...' (not converged, checked on the grid) or 'failed'."""
+
+
 @dataclass
 class Solution:
     """What IPOPT returned, for reports, warm starts and the dual bound."""
@@ -803,7 +818,8 @@ class ConstrainedTube:
             return np.zeros(0), np.zeros(0), groups
         return np.concatenate(lbg), np.concatenate(ubg), groups
 
-    def _initial_guess(self, nlp: _NLP, values: dict[str, Any]) -> np.ndarray:
+    def _base_tube(self) -> tuple[np.ndarray, np.ndarray]:
+        """Return q, Q at the nodes τ_1..τ_N of the optimal (LQ) tube (linear if ill-posed)."""
         spec = self.spec
         t = self.node_t[1:]
         q: np.ndarray | None = None
@@ -823,7 +839,71 @@ class ConstrainedTube:
             a = ((t - self.t0) / (self.theta - self.t0))[:, None]
             q = (1 - a) * spec.center + a * spec.target.center
             Q = (1 - a[:, :, None]) * spec.shape + a[:, :, None] * spec.target.shape
-        q = self._detour(t, q, Q)
+        return q, Q
+
+    def guess_speed(self) -> float:
+        """Return the centre speed the guesses' timing keeps to: 0.8 of what eq 5 and reach allow."""
+        limits = [math.inf]
+        b = self.spec.bounds
+        if b.mu is not None and not np.any(self.A):
+            limits.append(0.8 * b.mu / float(np.linalg.norm(self.Cinv, 2)))
+        if self.max_speed is not None:
+            limits.append(0.8 * self.max_speed)
+        return min(limits)
+
+    def _initial_guesses(self, nlp: _NLP, values: dict[str, Any]) -> list[tuple[str, np.ndarray]]:
+        """
+        Return the starts to solve from, in order: the ways around, then the bent LQ tube.
+
+        Each way around (numerics/detour.py) is a centre path clear of every obstacle grown
+        by its clearance + √ε; the shape is the LQ tube's, scaled down where the ball of
+        radius ρ(t) = min_i dist(q(t), O_i(t)) − δ_i around the centre is smaller, so that
+        the start's ellipsoids clear the obstacles too (Q ⪰ εI kept).
+        """
+        from team_control.numerics.detour import centre_guesses
+
+        spec = self.spec
+        t = self.node_t[1:]
+        q_base, Q_base = self._base_tube()
+        out: list[tuple[str, np.ndarray]] = []
+        self.guess_paths: list[np.ndarray] = []
+        """The centre paths q(τ_j) (N + 1, n) of the ways around, in solving order."""
+        if spec.obstacles:
+            q0 = np.asarray(spec.center, dtype=float)
+            qf = np.asarray(spec.target.center, dtype=float)
+            paths = centre_guesses(q0, qf, spec.obstacles, math.sqrt(self.eps), self.node_t,
+                                   self.guess_speed(), self.t0)
+            for k, path in enumerate(paths):
+                self.guess_paths.append(path)
+                q = path[1:]
+                Q = self._shrink(t, q, Q_base)
+                out.append((f'way around {k + 1} of {len(paths)}', self._pack(nlp, values, q, Q)))
+        q = self._detour(t, q_base, Q_base)
+        out.append(('the LQ tube bent around the obstacles' if spec.obstacles else
+                    'the LQ tube', self._pack(nlp, values, q, Q_base)))
+        return out
+
+    def _shrink(self, t: np.ndarray, q: np.ndarray, Q: np.ndarray) -> np.ndarray:
+        """Scale Q(t) so that E(q(t), Q(t)) lies in the ball that clears every obstacle (0.9 ρ)."""
+        from team_control.numerics.obstacles import point_ellipsoid_distance
+
+        room = np.full(len(t), np.inf)
+        for o in self.spec.obstacles:
+            c = o.center_at(t, self.t0)
+            if o.kind == 'sphere':
+                d = np.linalg.norm(q - c, axis=1) - float(o.radius or 0.0)
+            else:
+                d = point_ellipsoid_distance(q, c, o.matrix)
+            room = np.minimum(room, d - o.clearance)
+        big = np.linalg.eigvalsh(Q)[:, -1]
+        scale = np.minimum(1.0, (0.9 * np.maximum(room, 0.0)) ** 2 / big)
+        result: np.ndarray = Q * scale[:, None, None]
+        return result
+
+    def _pack(self, nlp: _NLP, values: dict[str, Any], q: np.ndarray,
+              Q: np.ndarray) -> np.ndarray:
+        """Return the NLP's x for centres q and shapes Q at τ_1..τ_N (Q floored at εI)."""
+        spec = self.spec
         L = floor_factor(Q, self.eps)
         Q = self.eps * np.eye(self.dimension) + L @ np.swapaxes(L, 1, 2)
         q_all = np.concatenate([np.asarray(spec.center, dtype=float)[None], q])
@@ -901,6 +981,16 @@ class ConstrainedTube:
         return q
 
     def _solve(self, warm_start: ConstrainedTube | None, progress: Progress | None) -> None:
+        """
+        Solve from the warm start, or from each initial guess in turn; keep the best tube.
+
+        A start's result counts when IPOPT converged (:data:`ACCEPTED`) with every row
+        within :data:`FEASIBLE`, or when it stopped otherwise but its iterate meets every
+        row *and* passes the independent check on the flight grid (:meth:`_holds`). Every
+        way around within :data:`WAYS_SOLVED` is solved and the cheapest result kept; the
+        bent LQ tube is tried only when no way around gave one. No result: TubeInfeasible
+        (exit 3) with the first failure's status and culprit.
+        """
         started = time.perf_counter()
         nlp = _nlp(self.structure)
         values = self._parameters()
@@ -912,42 +1002,93 @@ class ConstrainedTube:
         built = time.perf_counter()
         row = (np.concatenate([group.scale for group in groups]) if groups
                else np.zeros(0))
-        args = {'p': np.concatenate([p, 1.0 / row]), 'lbg': lbg / row, 'ubg': ubg / row,
+        base = {'p': np.concatenate([p, 1.0 / row]), 'lbg': lbg / row, 'ubg': ubg / row,
                 'lbx': nlp.lbx}
+        self.warm_started = warm
+        starts: list[tuple[str, dict[str, Any]]]
         if warm:
             assert warm_start is not None   # warm implies a warm start was given
-            args.update(x0=warm_start.solution.x, lam_x0=warm_start.solution.lam_x,
-                        lam_g0=warm_start.solution.lam_g * row)
+            starts = [('the warm start', dict(base, x0=warm_start.solution.x,
+                                              lam_x0=warm_start.solution.lam_x,
+                                              lam_g0=warm_start.solution.lam_g * row))]
+            self.guess_paths = []
         else:
-            args['x0'] = self._initial_guess(nlp, values)
-        self.warm_started = warm
+            starts = [(label, dict(base, x0=x0)) for label, x0
+                      in self._initial_guesses(nlp, values)]
+        self.attempts: list[Attempt] = []
+        """Every start solved: its label, IPOPT status, iterations, seconds, cost, verdict."""
+        best: tuple[float, Any, str, int, str] | None = None
+        failure: TubeInfeasible | None = None
+        ways = [k for k, (label, _) in enumerate(starts) if label.startswith('way around')]
+        for k, (label, args) in enumerate(starts):
+            if best is not None and (k not in ways or k >= WAYS_SOLVED):
+                break
+            t_start = time.perf_counter()
+            result, status, iterations = self._run(nlp, solver, args, progress, t_start)
+            seconds = time.perf_counter() - t_start
+            x = np.asarray(result['x']).ravel()
+            g = np.asarray(result['g']).ravel() * row
+            violation, worst = _violations(g, lbg, ubg, groups)
+            finite = bool(np.all(np.isfinite(x)))
+            cost = float(result['f'])
+            if status in ACCEPTED and violation <= FEASIBLE and finite:
+                verdict = 'converged'
+            elif violation <= FEASIBLE and finite and self._holds(x, values, nlp):
+                verdict = 'accepted: not converged, but meets every constraint on the grid'
+            else:
+                verdict = 'failed'
+                if failure is None:
+                    group, when = worst
+                    failure = TubeInfeasible(status, group.label if group else '(none)',
+                                             violation, when, iterations, seconds)
+            self.attempts.append(Attempt(label, status, iterations, seconds, cost, verdict))
+            if verdict != 'failed' and (best is None or cost < best[0]):
+                best = (cost, result, status, iterations, label)
+        solved = time.perf_counter()
+        if best is None:
+            assert failure is not None   # no result means some start failed
+            if len(self.attempts) > 1:
+                failure.text += f' ({len(self.attempts)} starts tried)'
+                failure.args = (failure.text,)
+            raise failure
+        cost, result, status, iterations, label = best
+        self.start_label = label
+        """Which start gave the kept tube."""
+        x = np.asarray(result['x']).ravel()
+        g = np.asarray(result['g']).ravel() * row
+        self.solution = Solution(x=x, lam_x=np.asarray(result['lam_x']).ravel(),
+                                 lam_g=np.asarray(result['lam_g']).ravel() / row, g=g, lbg=lbg,
+                                 ubg=ubg, p=p, status=status, iterations=iterations,
+                                 build_seconds=built - started, solve_seconds=solved - built,
+                                 groups=groups)
+        self._set_nodes(x, values, nlp)
+        self.directions = [x[sl].reshape(self.spec.intervals, self.dimension)
+                           for sl in nlp.direction_slices]
+        """Per obstacle, the separating direction d_j of every interval (N, n)."""
+        self.cost = float(result['f'])
+        """Ψ at the solution without the constant terms (θ − t0)(β1 λ₊² − β2 λ₋²)."""
+        self.summary = _summaries(self.solution)
+
+    def _run(self, nlp: _NLP, solver: ca.Function, args: dict[str, Any],
+             progress: Progress | None, started: float) -> tuple[Any, str, int]:
+        """One IPOPT solve from ``args``: (result, status, iterations)."""
         reporter = progress if progress is not None else _terminal_progress()
         assert nlp.callback is not None   # nlp.solver() made it
         nlp.callback.iterations = 0
         nlp.callback.target = (lambda k, f, _: reporter(k, f, float('nan'),
-                                                        time.perf_counter() - built))
+                                                        time.perf_counter() - started))
         try:
             result = solver(**args)
         finally:
             nlp.callback.target = None
             if progress is None:
                 reporter(-1, 0.0, 0.0, 0.0)
-        solved = time.perf_counter()
         stats = solver.stats()
         status = str(stats.get('return_status', 'unknown'))
-        iterations = int(stats.get('iter_count', nlp.callback.iterations))
-        x = np.asarray(result['x']).ravel()
-        g = np.asarray(result['g']).ravel() * row
-        violation, worst = _violations(g, lbg, ubg, groups)
-        if status not in ACCEPTED or violation > FEASIBLE or not np.all(np.isfinite(x)):
-            group, when = worst
-            raise TubeInfeasible(status, group.label if group else '(none)', violation, when,
-                                 iterations, solved - built)
-        self.solution = Solution(x=x, lam_x=np.asarray(result['lam_x']).ravel(),
-                                 lam_g=np.asarray(result['lam_g']).ravel() / row, g=g, lbg=lbg,
-                                 ubg=ubg, p=p, status=status, iterations=iterations,
-                                 build_seconds=built - started, solve_seconds=solved - built,
-                                 groups=groups)
+        return result, status, int(stats.get('iter_count', nlp.callback.iterations))
+
+    def _set_nodes(self, x: np.ndarray, values: dict[str, Any], nlp: _NLP) -> None:
+        """Set node_q, node_L, node_Q (the tube) from the NLP's x."""
         n, N, nl = self.dimension, self.spec.intervals, nlp.nl
         q = x[:n * N].reshape(N, n)
         L = tril_matrix(np.concatenate([values['l0'][None], x[n * N:(n + nl) * N].reshape(N, nl)]),
@@ -957,11 +1098,48 @@ class ConstrainedTube:
         """Factors L_j (N + 1, n, n) of the nodes: Q_j = εI + L_jL_jᵀ (L_0 = chol(Q0 − εI))."""
         self.node_Q = self.eps * np.eye(n) + L @ np.swapaxes(L, 1, 2)
         self.node_Q[0] = np.asarray(self.spec.shape, dtype=float)
-        self.directions = [x[sl].reshape(N, n) for sl in nlp.direction_slices]
-        """Per obstacle, the separating direction d_j of every interval (N, n)."""
-        self.cost = float(result['f'])
-        """Ψ at the solution without the constant terms (θ − t0)(β1 λ₊² − β2 λ₋²)."""
-        self.summary = _summaries(self.solution)
+
+    def _holds(self, x: np.ndarray, values: dict[str, Any], nlp: _NLP) -> bool:
+        """
+        Check the tube of ``x`` independently of the NLP's rows, on the flight grid.
+
+        tube_report's dense samples (the grid, 4 points inside every step, the nodes):
+        eqs 5–7, eq 15, Q ⪰ min_eig·I, the exact clearance of every obstacle; and, with a
+        team, team_fit's reach R(t) ≤ max_speed on the grid.
+        """
+        from team_control.numerics.tube_report import tube_report
+
+        self._set_nodes(x, values, nlp)
+        report = tube_report(self, self.spec, Horizon(self.t0, self.theta, self.steps),
+                             self.spec.obstacles)
+        if not report.ok:
+            return False
+        if self.max_speed is not None:
+            from team_control.numerics.team_fit import required_speed
+
+            grid = Horizon(self.t0, self.theta, self.steps).grid
+            if required_speed(self, grid).required > self.max_speed * (1 + 1e-9):
+                return False
+        return True
+
+    @property
+    def notes(self) -> tuple[str, ...]:
+        """Summary lines: which start gave the tube, and how every start fared."""
+        if not getattr(self, 'attempts', None):
+            return ()
+        kept = next(a for a in self.attempts if a.label == self.start_label
+                    and a.verdict != 'failed')
+        out = [f'  solved from {kept.label}: IPOPT {kept.status} after {kept.iterations} '
+               f'iterations ({kept.seconds:.2f} s), cost {kept.cost:.6g}'
+               + ('' if kept.verdict == 'converged' else
+                  '; IPOPT did not converge, but its last iterate meets every constraint on '
+                  'the flight grid (checked independently): accepted')]
+        if len(self.attempts) > 1:
+            out.append('  starts tried: ' + '; '.join(
+                f'{a.label}: {a.status}, cost {a.cost:.6g}'
+                + ('' if a.verdict == 'converged' else f' ({a.verdict.split(":")[0]})')
+                for a in self.attempts))
+        return tuple(out)
 
     def group(self, name: str) -> ConstraintSummary:
         """Return the summary of constraint group ``name`` (KeyError if the NLP has none)."""
@@ -1088,6 +1266,28 @@ def _precheck(tube: ConstrainedTube) -> None:
                                f'{math.sqrt(tube.eps):.3g} to it at theta = {tube.theta:g}, so no '
                                'tube in M_sigma (eq 15) keeps the clearance')
     del n
+    _blocked(tube)
+
+
+def _blocked(tube: ConstrainedTube) -> None:
+    """Refuse (TubeBlocked, exit 3) a scenario whose obstacles or speed bound leave no way."""
+    from team_control.errors import TubeBlocked
+    from team_control.numerics import blocking
+
+    spec = tube.spec
+    if spec.terminal != 'hard':
+        return
+    reach = blocking.travel(spec.bounds.mu, tube.A, tube.C, tube.theta - tube.t0)
+    if reach is None:
+        return
+    q0 = np.asarray(spec.center, dtype=float)
+    m_f = np.asarray(spec.target.center, dtype=float)
+    found = blocking.too_far(q0, m_f, spec.target.sigma, reach)
+    if found is None and spec.obstacles:
+        found = blocking.walled_off(q0, m_f, spec.target.sigma, reach, spec.obstacles,
+                                    math.sqrt(tube.eps))
+    if found is not None:
+        raise TubeBlocked(found.field, found.reason)
 
 
 # --------------------------------------------------------------------------- entry point
