@@ -37,7 +37,7 @@ from scipy import ndimage
 
 from team_control.scenario import Obstacle
 
-MAX_CELLS = {2: 400_000, 3: 2_000_000}
+MAX_CELLS = {2: 250_000, 3: 1_000_000}
 """Grid size of the walled-off check (its resolution follows)."""
 
 
@@ -81,6 +81,26 @@ def _signed_distance(o: Obstacle, x: np.ndarray) -> np.ndarray:
     return point_ellipsoid_distance(x, o.center[None], o.matrix)
 
 
+def _within(o: Obstacle, x: np.ndarray, rho: float) -> np.ndarray:
+    """
+    Return which points x lie in O ⊕ B(ρ), by the exact signed distance ≤ ρ.
+
+    For an ellipsoid E(c, S) (semi-axes a_min … a_max) the distance is computed only
+    between two level sets: λE ⊂ E ⊕ B(ρ) for λ = 1 + ρ/a_max (a point λy, y ∈ E, is
+    within (λ − 1)|y| ≤ ρ of y), and E ⊕ B(ρ) ⊂ (1 + ρ/a_min)E.
+    """
+    if o.kind == 'sphere' or rho <= 0:
+        return _signed_distance(o, x) <= rho
+    e = np.linalg.eigvalsh(o.matrix)
+    d = x - o.center[None]
+    level = np.einsum('ki,ij,kj->k', d, np.linalg.inv(o.matrix), d)
+    out = level <= (1 + rho / math.sqrt(e[-1])) ** 2
+    unsure = ~out & (level <= (1 + rho / math.sqrt(e[0])) ** 2)
+    if np.any(unsure):
+        out[unsure] = _signed_distance(o, x[unsure]) <= rho
+    return out
+
+
 def walled_off(q0: np.ndarray, m_f: np.ndarray, sigma: float, reach: float,
                obstacles: tuple[Obstacle, ...], radius: float) -> Blocked | None:
     """
@@ -97,7 +117,10 @@ def walled_off(q0: np.ndarray, m_f: np.ndarray, sigma: float, reach: float,
     if D <= focal:
         return None
     mid = 0.5 * (q0 + m_f)
-    half = 0.5 * D                                            # semi-major axis of R
+    major = 0.5 * D                                           # semi-axes of R
+    minor = math.sqrt(max(major ** 2 - (0.5 * focal) ** 2, 0.0))
+    e = (m_f - q0) / focal if focal > 0 else np.eye(n)[0]
+    half = np.sqrt(major ** 2 * e ** 2 + minor ** 2 * (1 - e ** 2))   # R's bounding box
     lo, hi = mid - half, mid + half
     cells = MAX_CELLS[n]
     size = float(np.prod(hi - lo)) ** (1 / n) / cells ** (1 / n)
@@ -116,8 +139,7 @@ def walled_off(q0: np.ndarray, m_f: np.ndarray, sigma: float, reach: float,
         near &= np.all(np.abs(X - o.center[None]) <= extent + half_diag, axis=1)
         idx = np.nonzero(near)[0]
         if idx.size:
-            inside = _signed_distance(o, X[idx]) <= r - half_diag
-            blocked_by[idx[inside]] = k
+            blocked_by[idx[_within(o, X[idx], r - half_diag)]] = k
     free = (~outside & (blocked_by < 0)).reshape(tuple(shape))
     start = tuple(np.clip(((q0 - lo) / size).astype(int), 0, shape - 1))
     if not free[start]:

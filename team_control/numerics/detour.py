@@ -36,7 +36,7 @@ most :data:`LONGER` times the shortest).
 **Timing** (path–velocity decomposition). A spatial path avoids the static obstacles
 at every t. Moving obstacles are avoided by choosing s(t), the arclength at the nodes
 τ_j: dynamic programming over s_i = i·L/M at the nodes, non-decreasing, at most
-``speed`` per unit time, minimising Σ (Δs)²/h (constant speed when nothing is in the
+``speed`` per unit time (no timing when the path is longer than speed·(θ − t0)), minimising Σ (Δs)²/h (constant speed when nothing is in the
 way), never at a point inside a moving grown obstacle (grown again by how far it and
 the centre move in half an interval, so the segments between nodes are clear too, up
 to the s-grid). A path with no timing is retried with the moving obstacles' swept
@@ -284,6 +284,9 @@ def timing(path: np.ndarray, node_t: np.ndarray, moving: list[Grown], speed: flo
     N = len(node_t) - 1
     if total <= 0:
         return np.repeat(path[:1], N + 1, axis=0)
+    if total > speed * (node_t[-1] - node_t[0]):
+        return None
+    speed = min(speed, 4.0 * total / (node_t[-1] - node_t[0]))
     if not moving:
         s = total * (node_t - node_t[0]) / (node_t[-1] - node_t[0])
         return point(s)

@@ -663,6 +663,16 @@ class ConstrainedTube:
             reach=self.max_speed is not None,
             obstacles=tuple(o.kind for o in spec.obstacles),
             linear_v=not np.any(self.A), linear_V=not np.any(self.T))
+        self.ways: list[np.ndarray] | None = None
+        """The centre paths around the obstacles (numerics/detour.py); None with a warm start."""
+        if spec.obstacles and warm_start is None:
+            from team_control.numerics.detour import centre_guesses
+
+            self.ways = centre_guesses(
+                np.asarray(spec.center, dtype=float), np.asarray(spec.target.center, dtype=float),
+                spec.obstacles, math.sqrt(self.eps), self.node_t, self.guess_speed(), self.t0)
+            if not self.ways:
+                _blocked(self, walls=True)
         self._solve(warm_start, progress)
 
     # ---------------------------------------------------------------- evaluation
@@ -842,13 +852,13 @@ class ConstrainedTube:
         return q, Q
 
     def guess_speed(self) -> float:
-        """Return the centre speed the guesses' timing keeps to: 0.8 of what eq 5 and reach allow."""
+        """Return the centre speed the guesses' timing keeps to: 0.95 of what eq 5 and reach allow."""
         limits = [math.inf]
         b = self.spec.bounds
         if b.mu is not None and not np.any(self.A):
-            limits.append(0.8 * b.mu / float(np.linalg.norm(self.Cinv, 2)))
+            limits.append(0.95 * b.mu / float(np.linalg.norm(self.Cinv, 2)))
         if self.max_speed is not None:
-            limits.append(0.8 * self.max_speed)
+            limits.append(0.95 * self.max_speed)
         return min(limits)
 
     def _initial_guesses(self, nlp: _NLP, values: dict[str, Any]) -> list[tuple[str, np.ndarray]]:
@@ -860,8 +870,6 @@ class ConstrainedTube:
         radius ρ(t) = min_i dist(q(t), O_i(t)) − δ_i around the centre is smaller, so that
         the start's ellipsoids clear the obstacles too (Q ⪰ εI kept).
         """
-        from team_control.numerics.detour import centre_guesses
-
         spec = self.spec
         t = self.node_t[1:]
         q_base, Q_base = self._base_tube()
@@ -869,10 +877,7 @@ class ConstrainedTube:
         self.guess_paths: list[np.ndarray] = []
         """The centre paths q(τ_j) (N + 1, n) of the ways around, in solving order."""
         if spec.obstacles:
-            q0 = np.asarray(spec.center, dtype=float)
-            qf = np.asarray(spec.target.center, dtype=float)
-            paths = centre_guesses(q0, qf, spec.obstacles, math.sqrt(self.eps), self.node_t,
-                                   self.guess_speed(), self.t0)
+            paths = self.ways if self.ways is not None else []
             for k, path in enumerate(paths):
                 self.guess_paths.append(path)
                 q = path[1:]
@@ -1269,8 +1274,13 @@ def _precheck(tube: ConstrainedTube) -> None:
     _blocked(tube)
 
 
-def _blocked(tube: ConstrainedTube) -> None:
-    """Refuse (TubeBlocked, exit 3) a scenario whose obstacles or speed bound leave no way."""
+def _blocked(tube: ConstrainedTube, walls: bool = False) -> None:
+    """
+    Refuse (TubeBlocked, exit 3) a scenario whose speed bound (or, ``walls``, obstacles) leave no way.
+
+    The obstacle check (a grid, up to ~1 s in 3-D) runs only when the roadmap found no
+    way around (:meth:`ConstrainedTube._initial_guesses`).
+    """
     from team_control.errors import TubeBlocked
     from team_control.numerics import blocking
 
@@ -1283,7 +1293,7 @@ def _blocked(tube: ConstrainedTube) -> None:
     q0 = np.asarray(spec.center, dtype=float)
     m_f = np.asarray(spec.target.center, dtype=float)
     found = blocking.too_far(q0, m_f, spec.target.sigma, reach)
-    if found is None and spec.obstacles:
+    if found is None and walls and spec.obstacles:
         found = blocking.walled_off(q0, m_f, spec.target.sigma, reach, spec.obstacles,
                                     math.sqrt(tube.eps))
     if found is not None:

@@ -1,0 +1,166 @@
+"""
+Mode constrained around obstacles that stand on the path (numerics/detour.py, blocking.py).
+
+* The first example of the problem report: a 2-D team of 3 from the origin to (4, 0), a
+  sphere of radius 0.5 at (2, 0): it plans, and the tube passes test_tube_constrained's
+  independent checks (secular-equation clearance by brentq, bounds 5-7, Q >= min_eig I,
+  on the dense flight grid); the straight-line start would not do (planted: the test
+  that the guess goes around fails when the guess is the straight line again).
+* A seeded subset of bench/_obstacle_family.py's 50 feasible placements (one of each
+  kind and dimension; bench/obstacles.py runs all 50): each plans, passes the same
+  checks, and its ``simulate`` keeps every member out of every obstacle exactly along
+  every step (the quadratic's minimum on each step, test_tube_constrained).
+* Every infeasible placement of the family: exit 2 or 3 (in process: BadInput or an
+  IllPosedError), one line naming the blocking obstacle, in under 10 s, IPOPT never run.
+* A non-converged but feasible iterate is kept (IPOPT's success statuses removed by
+  monkeypatch: the converged iterate is then only "not converged", and must be accepted
+  by the grid check and said so).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from team_control.errors import BadInput, IllPosedError, TubeBlocked
+from team_control.numerics import detour
+from team_control.numerics import tube_constrained as tc
+from team_control.numerics.closed_loop import simulate_plan
+from team_control.numerics.plan import make_plan
+from team_control.scenario_loader import load_scenario
+from test_tube_constrained import assert_all_hold, check_tube, member_obstacle_margin
+import yaml
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'bench'))
+import _obstacle_family as family  # noqa: E402
+
+SUBSET = ['2d-on_line-0', '2d-near_line-1', '2d-walls-0', '2d-moving-0',
+          '3d-on_line-0', '3d-near_line-2', '3d-walls-1', '3d-moving-1']
+"""One placement of each kind and dimension (the full 50: bench/obstacles.py)."""
+
+
+def write(tmp_path: Path, data: dict) -> Path:
+    path = tmp_path / f'{data["name"]}.yaml'
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def issue_example(steps: int = 100, intervals: int = 25) -> dict:
+    data = family.base(2, steps, intervals, mu=8.0)
+    data['name'] = 'on_the_line'
+    data['obstacles'] = [{'name': 'radar', 'kind': 'sphere', 'center': [2.0, 0.0],
+                          'radius': 0.5, 'clearance': 0.05}]
+    return data
+
+
+def clear_of_grown(path: np.ndarray, t: np.ndarray, obstacles, radius: float) -> float:
+    """Smallest margin |x(t) − c(t)| − (R + clearance + radius) along the path, 50 points a leg."""
+    s = np.linspace(0.0, 1.0, 50)[:-1]
+    x = np.concatenate([path[:-1, None] + s[None, :, None] * np.diff(path, axis=0)[:, None],
+                        path[-1:, None]], axis=0).reshape(-1, path.shape[1])
+    tt = np.concatenate([(t[:-1, None] + s[None] * np.diff(t)[:, None]).ravel(), t[-1:]])
+    worst = math.inf
+    for o in obstacles:
+        c = o.center[None] + tt[:, None] * o.velocity[None]
+        worst = min(worst, float(np.min(np.linalg.norm(x - c, axis=1) - o.radius
+                                        - o.clearance - radius)))
+    return worst
+
+
+@pytest.fixture(scope='module')
+def example(tmp_path_factory):
+    path = write(tmp_path_factory.mktemp('example'), issue_example())
+    return make_plan(load_scenario(path))
+
+
+def test_the_reported_example_plans_and_holds_every_constraint(example):
+    assert_all_hold(check_tube(example.tube, example.scenario))
+    assert 'way around' in example.tube.start_label
+
+
+def test_the_initial_guess_goes_around(example):
+    tube = example.tube
+    sc = example.scenario
+    assert tube.ways, 'no way around was found'
+    radius = math.sqrt(tube.eps)
+    for path in tube.ways:
+        # collision-free for the centre: every obstacle grown by clearance + sqrt(eps)
+        assert clear_of_grown(path, tube.node_t - tube.t0, sc.obstacles, radius) > 0
+        # ... hence not the straight line through the sphere
+        assert np.max(np.abs(path[:, 1])) > 0.5
+    # both sides of the sphere (two homotopy classes), each solved
+    sides = {float(np.sign(path[np.argmax(np.abs(path[:, 1])), 1])) for path in tube.ways}
+    assert sides == {-1.0, 1.0}
+    assert sum(a.label.startswith('way around') for a in tube.attempts) == 2
+
+
+def test_a_moving_obstacle_is_passed_by_timing():
+    obstacles = family.placement('moving', 2, np.random.default_rng(5))
+    data = family.base(2)
+    data['obstacles'] = obstacles
+    sc = load_scenario_dict(data)
+    o = sc.obstacles
+    node_t = np.linspace(0.0, 1.0, 26)
+    ways = detour.centre_guesses(np.zeros(2), np.array([4.0, 0.0]), o, 0.0316, node_t, 5.7, 0.0)
+    assert ways
+    assert clear_of_grown(ways[0], node_t, o, 0.0316) > 0
+
+
+def load_scenario_dict(data: dict):
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        return load_scenario(write(Path(tmp), data))
+
+
+@pytest.mark.parametrize('label', SUBSET)
+def test_feasible_placements_plan_hold_and_fly_clear(label, tmp_path):
+    data = dict(family.feasible())[label]
+    plan = make_plan(load_scenario(write(tmp_path, data)))
+    assert_all_hold(check_tube(plan.tube, plan.scenario))
+    run = simulate_plan(plan)
+    for o in plan.scenario.obstacles:
+        assert member_obstacle_margin(run.trajectory, o, plan.scenario.horizon.t0) > 0.0, o.name
+
+
+@pytest.mark.parametrize('label', [case[0] for case in family.infeasible()])
+def test_infeasible_placements_name_the_obstacle_fast(label, tmp_path, monkeypatch):
+    _, data, name = next(case for case in family.infeasible() if case[0] == label)
+    path = write(tmp_path, data)
+
+    def no_ipopt(*args, **kwargs):
+        raise AssertionError('IPOPT ran on a scenario proved infeasible')
+
+    monkeypatch.setattr(tc.ConstrainedTube, '_solve', no_ipopt)
+    started = time.perf_counter()
+    with pytest.raises((BadInput, IllPosedError)) as caught:
+        make_plan(load_scenario(path))
+    assert time.perf_counter() - started < 10.0
+    text = str(caught.value)
+    assert '\n' not in text and name in text
+    if isinstance(caught.value, TubeBlocked):
+        assert 'no tube exists' in text
+
+
+def test_the_command_line_says_it_in_one_line_with_exit_3(tmp_path):
+    _, data, name = next(case for case in family.infeasible() if case[0] == '2d-wall-gap-0.1')
+    done = subprocess.run([sys.executable, '-m', 'team_control.cli', 'plan',
+                           str(write(tmp_path, data))], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 3, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and name in lines[0] and 'gap' in lines[0], done.stderr
+
+
+def test_a_feasible_iterate_that_did_not_converge_is_kept(tmp_path, monkeypatch):
+    monkeypatch.setattr(tc, 'ACCEPTED', ())
+    data = issue_example(steps=100, intervals=20)
+    data['name'] = 'not_converged'
+    tube = make_plan(load_scenario(write(tmp_path, data))).tube
+    assert all(a.verdict.startswith('accepted') for a in tube.attempts if a.cost == tube.cost)
+    assert any('did not converge' in line and 'accepted' in line for line in tube.notes)
