@@ -2,6 +2,13 @@
 Time mode constrained (team_control/numerics/tube_constrained.py; see bench/README.md).
 
     python bench/tube.py [--repeat R] [--scenario config/obstacle_3d.yaml]
+    python bench/tube.py --obstacles [--repeat R]
+
+``--obstacles``: planning time with 1, 3 and 10 spheres on and near the straight line
+(bench/_obstacle_family.py's team, 2-D and 3-D, 25 intervals): the default starts (the
+ways around, numerics/detour.py) against the former start (``guesses='legacy'``: the LQ
+tube bent around the obstacles, one solve), both measured in this run on this machine,
+the NLP already built. A legacy run that fails counts its time to the failure (exit 3).
 
 On one scenario (default config/obstacle_3d.yaml: 3-D, 100 intervals, one obstacle):
 
@@ -53,11 +60,79 @@ def timed(fn, repeat: int) -> tuple[float, object, float]:
     return statistics.median(times), result, others
 
 
+def field(n: int, count: int) -> list[dict]:
+    """Return ``count`` (1, 3 or 10) spheres on and near the straight line (0, 0) → (4, 0)."""
+    def sphere(k: int, x: float, y: float, r: float) -> dict:
+        return {'name': f'rock{k + 1}', 'kind': 'sphere', 'center': [x, y] + [0.0] * (n - 2),
+                'radius': r, 'clearance': 0.05}
+
+    if count == 1:
+        spots = [(2.0, 0.0, 0.5)]
+    elif count == 3:
+        spots = [(1.2, 0.0, 0.25), (2.0, 0.1, 0.25), (2.8, -0.1, 0.25)]
+    else:
+        spots = ([(x, 0.0, 0.15) for x in (1.2, 1.73, 2.27, 2.8)]
+                 + [(x, y, 0.15) for x in (1.47, 2.0, 2.53) for y in (0.5, -0.5)])
+    return [sphere(k, *spot) for k, spot in enumerate(spots)]
+
+
+def obstacles_table(repeat: int) -> int:
+    """Print the --obstacles table (see the module docstring)."""
+    import casadi
+
+    sys.path.insert(0, str(ROOT / 'bench'))
+    import _obstacle_family as family
+
+    from team_control.errors import IllPosedError
+    from team_control.numerics import tube_constrained as tc
+    from team_control.scenario_loader import load_scenario
+
+    quiet = wait_for_quiet(30.0, 0.3)
+    print('# bench/tube.py --obstacles: planning around obstacles on the line\n')
+    print(*machine_lines({}), sep='\n')
+    print(f'- casadi {casadi.__version__}; team of 3 from (0, 0) to (4, 0), tube radius 0.3 '
+          f'at both ends, |v| <= 8, 25 intervals, 100 steps; median of {repeat}; other '
+          f'processes before the run: {quiet:.2f} cores\n')
+    print('| n | obstacles | ways around: result | s | IPOPT solves | legacy start: result '
+          '| s | ratio (ways / legacy) | other cores |')
+    print('|---|---|---|---|---|---|---|---|---|')
+    for n in (2, 3):
+        for count in (1, 3, 10):
+            data = family.base(n, 100, 25, mu=8.0)
+            data['name'] = f'field_{n}d_{count}'
+            data['obstacles'] = field(n, count)
+            with tempfile.TemporaryDirectory() as tmp:
+                path = Path(tmp) / 'field.yaml'
+                path.write_text(yaml.safe_dump(data, sort_keys=False))
+                scenario = load_scenario(path)
+            spec, hz = scenario.ellipsoid, scenario.horizon
+
+            def run(guesses: str, spec=spec, hz=hz):
+                try:
+                    tube = tc.ConstrainedTube(spec, hz.t0, hz.theta, hz.steps, guesses=guesses)
+                    return f'ok, cost {tube.cost:.4g}', len(tube.attempts)
+                except IllPosedError as error:
+                    status = getattr(error, 'status', 'blocked')
+                    return f'exit 3 ({status})', 0
+
+            run('legacy')                                    # build the NLP once
+            t_new, (new, solves), load_new = timed(lambda: run('around'), repeat)
+            t_old, (old, _), load_old = timed(lambda: run('legacy'), repeat)
+            print(f'| {n} | {count} | {new} | {t_new:.2f} | {solves} | {old} | {t_old:.2f} | '
+                  f'{t_new / t_old:.2f} | {max(load_new, load_old):.2f} |', flush=True)
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--repeat', type=int, default=5)
     parser.add_argument('--scenario', default=str(ROOT / 'config' / 'obstacle_3d.yaml'))
+    parser.add_argument('--obstacles', action='store_true',
+                        help='time planning around 1, 3, 10 obstacles (2-D, 3-D) vs the '
+                             'former start')
     args = parser.parse_args(argv)
+    if args.obstacles:
+        return obstacles_table(args.repeat)
 
     import casadi
 

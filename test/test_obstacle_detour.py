@@ -61,8 +61,8 @@ def issue_example(steps: int = 100, intervals: int = 25) -> dict:
 def clear_of_grown(path: np.ndarray, t: np.ndarray, obstacles, radius: float) -> float:
     """Smallest margin |x(t) − c(t)| − (R + clearance + radius) along the path, 50 points a leg."""
     s = np.linspace(0.0, 1.0, 50)[:-1]
-    x = np.concatenate([path[:-1, None] + s[None, :, None] * np.diff(path, axis=0)[:, None],
-                        path[-1:, None]], axis=0).reshape(-1, path.shape[1])
+    x = np.concatenate([(path[:-1, None] + s[None, :, None] * np.diff(path, axis=0)[:, None]
+                         ).reshape(-1, path.shape[1]), path[-1:]])
     tt = np.concatenate([(t[:-1, None] + s[None] * np.diff(t)[:, None]).ravel(), t[-1:]])
     worst = math.inf
     for o in obstacles:

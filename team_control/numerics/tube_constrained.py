@@ -633,8 +633,17 @@ class ConstrainedTube:
 
     def __init__(self, spec: ConstrainedTubeSpec, t0: float, theta: float, steps: int,
                  warm_start: ConstrainedTube | None = None,
-                 progress: Progress | None = None) -> None:
-        """Solve the NLP (raises BadInput for what no tube can meet, TubeInfeasible on failure)."""
+                 progress: Progress | None = None, guesses: str = 'around') -> None:
+        """
+        Solve the NLP (raises BadInput for what no tube can meet, TubeInfeasible on failure).
+
+        ``guesses``: ``around`` (the ways around, then the bent LQ tube) or ``legacy`` (only
+        the bent LQ tube, solved once, IPOPT's verdict final: the former behaviour, kept
+        as bench/tube.py's baseline).
+        """
+        if guesses not in ('around', 'legacy'):
+            raise ValueError(f'guesses must be around or legacy, got {guesses!r}')
+        self.guesses = guesses
         self.spec = spec
         n = int(np.asarray(spec.center).shape[0])
         self.dimension = n
@@ -665,7 +674,7 @@ class ConstrainedTube:
             linear_v=not np.any(self.A), linear_V=not np.any(self.T))
         self.ways: list[np.ndarray] | None = None
         """The centre paths around the obstacles (numerics/detour.py); None with a warm start."""
-        if spec.obstacles and warm_start is None:
+        if spec.obstacles and warm_start is None and guesses == 'around':
             from team_control.numerics.detour import centre_guesses
 
             self.ways = centre_guesses(
@@ -1038,7 +1047,8 @@ class ConstrainedTube:
             cost = float(result['f'])
             if status in ACCEPTED and violation <= FEASIBLE and finite:
                 verdict = 'converged'
-            elif violation <= FEASIBLE and finite and self._holds(x, values, nlp):
+            elif (self.guesses == 'around' and violation <= FEASIBLE and finite
+                  and self._holds(x, values, nlp)):
                 verdict = 'accepted: not converged, but meets every constraint on the grid'
             else:
                 verdict = 'failed'
