@@ -10,7 +10,7 @@ the NLP from each.
 **Grown obstacles.** The centre of any admissible tube stays out of O(t) ⊕ B(r),
 r = clearance + √ε, √ε the tube's smallest admissible semi-axis (Q ⪰ εI). For the
 search each obstacle is replaced by an ellipsoid that contains O ⊕ B(r') (r' = r plus a
-margin, :data:`GROW`): E(c, S) ⊕ B(r') ⊂ E(c, (1 + 1/p) S + (1 + p) r'² I) for every
+margin, :data:`GROW`): E(c, S) ⊕ B(r') ⊂ E(c, (1 + p) S + (1 + 1/p) r'² I) for every
 p > 0 (the external approximation of a Minkowski sum of ellipsoids, Kurzhanski &
 Vályi 1997); p = r'/√λ_max(S) makes it exact for a ball. A segment a + s(b − a) and
 an ellipsoid E(c(t), G) moving linearly over the segment's time meet iff the whitened
@@ -96,7 +96,7 @@ def grow(obstacle: Obstacle, r: float) -> Grown:
     n = S.shape[0]
     if r > 0:
         p = r / math.sqrt(float(np.linalg.eigvalsh(S)[-1]))
-        G = (1 + 1 / p) * S + (1 + p) * r * r * np.eye(n)
+        G = (1 + p) * S + (1 + 1 / p) * r * r * np.eye(n)
     else:
         G = S.copy()
     L = np.linalg.cholesky(0.5 * (G + G.T))
@@ -300,7 +300,7 @@ def timing(path: np.ndarray, node_t: np.ndarray, moving: list[Grown], speed: flo
         step = 0.5 * float(np.max(h)) * (np.linalg.norm(o.velocity) + speed) + total / M
         # a point within `step` of E(c, G) is inside E(c, G') with G' grown by `step`
         p = step / math.sqrt(float(np.linalg.eigvalsh(o.G)[-1]))
-        Wg = np.linalg.inv(np.linalg.cholesky((1 + 1 / p) * o.G + (1 + p) * step ** 2
+        Wg = np.linalg.inv(np.linalg.cholesky((1 + p) * o.G + (1 + 1 / p) * step ** 2
                                               * np.eye(len(o.center))))
         z = (xs[None, :, :] - c[:, None, :]) @ Wg.T
         free &= np.einsum('tki,tki->tk', z, z) > 1.0
