@@ -355,7 +355,9 @@ def test_plan_prints_each_constraint_with_margin_time_and_activity(planned_2d):
      'ellipsoid.bounds.lambda_plus'),
     ({'obstacles': [{'name': 'hangar', 'kind': 'sphere', 'center': [1.0, 1.0], 'radius': 0.3,
                      'clearance': 0.0}]}, 2, 'obstacles[0] (hangar): covers the target set'),
-    ({'ellipsoid': {'bounds': {'mu': 0.5}}}, 3, 'IPOPT'),
+    ({'ellipsoid': {'bounds': {'mu': 0.5}}}, 3, 'ellipsoid.bounds.mu'),
+    ({'ellipsoid': {'bounds': {'upsilon': 0.01}, 'target_shape': [[0.1, 0.0], [0.0, 0.1]]}}, 3,
+     'IPOPT'),
 ])
 def test_infeasible_scenarios_give_one_clear_line(tmp_path, change, status, field):
     data = yaml.safe_load((CONFIG / 'obstacle_2d.yaml').read_text())
@@ -373,10 +375,14 @@ def test_infeasible_scenarios_give_one_clear_line(tmp_path, change, status, fiel
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and 'Traceback' not in done.stderr, done.stderr
     assert field in lines[0]
-    if status == 3:
-        # IPOPT's status and the constraint most likely infeasible (|v| <= 0.5 cannot reach)
+    if status == 3 and field == 'IPOPT':
+        # IPOPT's status and the constraint most likely infeasible ([V, V] <= 0.01^2 cannot
+        # shrink Q from 0.25 I to within sigma of 0.1 I)
         assert 'most likely infeasible: ' in lines[0]
-        assert ('<v,v> <= mu^2 (5)' in lines[0] or 'target set M_sigma (15)' in lines[0])
+        assert ('[V,V] <= upsilon^2 (5)' in lines[0] or 'target set M_sigma (15)' in lines[0])
+    elif status == 3:
+        # proved before IPOPT: |target_center - center| - sigma = 1.13 > mu (theta - t0)
+        assert 'no tube exists' in lines[0] and 'travels at most' in lines[0]
 
 
 def test_tube_infeasible_is_an_ill_posed_error_with_one_line():

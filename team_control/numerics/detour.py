@@ -63,7 +63,7 @@ CLASSES_PER = 3
 """Obstacles (closest to the straight line first) whose sides make the ways around."""
 MAX_PATHS = 4
 """At most this many ways around are returned."""
-LONGER = 1.6
+LONGER = 1.25
 """Ways around longer than this times the shortest are dropped."""
 ARC_POINTS = 240
 """Arclength grid of the timing search."""

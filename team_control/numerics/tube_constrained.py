@@ -158,6 +158,8 @@ WARM_OPTIONS = {
 ACCEPTED = ('Solve_Succeeded', 'Solved_To_Acceptable_Level')
 WAYS_SOLVED = 3
 """At most this many ways around are solved (detour.py returns them shortest first)."""
+SAME_LENGTH = 1e-6
+"""A way around as long as one already solved (to this, relative) is its mirror image: skipped."""
 
 Progress = Callable[[int, float, float, float], None]
 """progress(iteration, objective, infeasibility, elapsed seconds) after every IPOPT iteration."""
@@ -1001,7 +1003,9 @@ class ConstrainedTube:
         A start's result counts when IPOPT converged (:data:`ACCEPTED`) with every row
         within :data:`FEASIBLE`, or when it stopped otherwise but its iterate meets every
         row *and* passes the independent check on the flight grid (:meth:`_holds`). Every
-        way around within :data:`WAYS_SOLVED` is solved and the cheapest result kept; the
+        way around within :data:`WAYS_SOLVED` is solved (but not one exactly as long as a way
+        already solved: on a symmetric placement that is its mirror image, of the same cost)
+        and the cheapest result kept; the
         bent LQ tube is tried only when no way around gave one. No result: TubeInfeasible
         (exit 3) with the first failure's status and culprit.
         """
@@ -1034,9 +1038,17 @@ class ConstrainedTube:
         best: tuple[float, Any, str, int, str] | None = None
         failure: TubeInfeasible | None = None
         ways = [k for k, (label, _) in enumerate(starts) if label.startswith('way around')]
+        lengths = [float(np.sum(np.linalg.norm(np.diff(w, axis=0), axis=1)))
+                   for w in (self.ways or [])]
+        solved_lengths: list[float] = []
         for k, (label, args) in enumerate(starts):
-            if best is not None and (k not in ways or k >= WAYS_SOLVED):
+            if best is not None and (k not in ways or len(solved_lengths) >= WAYS_SOLVED):
                 break
+            if k in ways and any(abs(lengths[k] - other) <= SAME_LENGTH * other
+                                 for other in solved_lengths):
+                continue      # a mirror image of a way already solved (a symmetric placement)
+            if k in ways:
+                solved_lengths.append(lengths[k])
             t_start = time.perf_counter()
             result, status, iterations = self._run(nlp, solver, args, progress, t_start)
             seconds = time.perf_counter() - t_start
