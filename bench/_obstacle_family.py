@@ -157,7 +157,8 @@ def infeasible(steps: int = 100, intervals: int = 25) -> list[tuple[str, dict, s
             cases.append(('2d-ridge', flat, 'ridge'))
         else:
             grid = base(n, steps, intervals, mu=4.5)
-            grid['obstacles'] = [_sphere(f'ball{3 * i + j + 1}', [2.0, 1.0 * (i - 1), 1.0 * (j - 1)],
+            grid['obstacles'] = [_sphere(f'ball{3 * i + j + 1}',
+                                         [2.0, 1.0 * (i - 1), 1.0 * (j - 1)],
                                          0.75) for i in range(3) for j in range(3)]
             cases.append(('3d-grid-closed', grid, 'ball5'))
             disc = base(n, steps, intervals, mu=4.5)

@@ -26,14 +26,12 @@ import sys
 import tempfile
 import time
 
+import _obstacle_family as family
 import numpy as np
+from planner import machine_lines
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / 'bench'))
-
-import _obstacle_family as family  # noqa: E402
-from planner import machine_lines  # noqa: E402
 
 
 def member_margin(trajectory, obstacle, t0: float) -> float:

@@ -5,7 +5,8 @@ Every exception the command line maps to an exit status (docs/interface.md, "Exi
 |---|---|---|
 | BadInput, ScenarioError, FlightBagError | a bad argument, scenario file or bag | 2 |
 | IdentifyError | ``identify``: a member without commands, or too short a flight | 2 |
-| IllPosedError, TubeInfeasible, TubeBlocked | a Riccati escape; IPOPT finds no constrained tube; obstacles leave no way | 3 |
+| IllPosedError, TubeInfeasible | a Riccati escape; IPOPT finds no constrained tube | 3 |
+| TubeBlocked | no constrained tube exists (proved before solving) | 3 |
 | PlanMessageError | a plan message that breaks its layout (nodes: logged, dropped) | 1 |
 | FlightFailed | ``fly``: a process failed (its ``status``, 2 and 3 passed on) | status |
 | Interrupted | ``fly``: SIGINT/SIGTERM | 128 + signal |

@@ -19,6 +19,7 @@ Mode constrained around obstacles that stand on the path (numerics/detour.py, bl
 
 from __future__ import annotations
 
+import importlib.util
 import math
 from pathlib import Path
 import subprocess
@@ -36,11 +37,14 @@ from team_control.scenario_loader import load_scenario
 from test_tube_constrained import assert_all_hold, check_tube, member_obstacle_margin
 import yaml
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'bench'))
-import _obstacle_family as family  # noqa: E402
+_FAMILY = importlib.util.spec_from_file_location(
+    'obstacle_family', Path(__file__).resolve().parents[1] / 'bench' / '_obstacle_family.py')
+assert _FAMILY is not None and _FAMILY.loader is not None
+family = importlib.util.module_from_spec(_FAMILY)
+_FAMILY.loader.exec_module(family)
 
-SUBSET = ['2d-on_line-0', '2d-near_line-1', '2d-walls-0', '2d-moving-0',
-          '3d-on_line-0', '3d-near_line-2', '3d-walls-1', '3d-moving-1']
+SUBSET = ['2d-on_line-0', '2d-near_line-1', '2d-walls-0', '2d-moving-2',
+          '3d-on_line-5', '3d-near_line-2', '3d-walls-1', '3d-moving-0']
 """One placement of each kind and dimension (the full 50: bench/obstacles.py)."""
 
 

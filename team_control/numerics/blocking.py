@@ -1,4 +1,4 @@
-"""
+r"""
 Proofs that no constrained tube gets past the obstacles (checked before IPOPT).
 
 Every tube of mode constrained has Q(t) ⪰ εI, so it contains the ball B(q(t), √ε), and
@@ -61,7 +61,7 @@ def travel(mu: float | None, A: np.ndarray, C: np.ndarray, span: float) -> float
 
 
 def too_far(q0: np.ndarray, m_f: np.ndarray, sigma: float, reach: float) -> Blocked | None:
-    """The target set out of reach at all (module docstring)."""
+    """Return why the target set is out of reach at all (module docstring), or None."""
     need = float(np.linalg.norm(m_f - q0)) - sigma
     if need > reach:
         return Blocked('ellipsoid.bounds.mu',
@@ -94,7 +94,7 @@ def _within(o: Obstacle, x: np.ndarray, rho: float) -> np.ndarray:
     e = np.linalg.eigvalsh(o.matrix)
     d = x - o.center[None]
     level = np.einsum('ki,ij,kj->k', d, np.linalg.inv(o.matrix), d)
-    out = level <= (1 + rho / math.sqrt(e[-1])) ** 2
+    out: np.ndarray = level <= (1 + rho / math.sqrt(e[-1])) ** 2
     unsure = ~out & (level <= (1 + rho / math.sqrt(e[0])) ** 2)
     if np.any(unsure):
         out[unsure] = _signed_distance(o, x[unsure]) <= rho
@@ -159,7 +159,7 @@ def walled_off(q0: np.ndarray, m_f: np.ndarray, sigma: float, reach: float,
         o = obstacles[owners[0]]
         return Blocked(f'obstacles[{owners[0]}] ({o.name})',
                        f'blocks every way from the start to the target set (static, at every '
-                       f't): around it grown by clearance {o.clearance:g} + the tube\'s smallest '
+                       f"t): around it grown by clearance {o.clearance:g} + the tube's smallest "
                        f'semi-axis {radius:.4g}, no path of length <= |C| mu (theta - t0) = '
                        f'{reach:.4g} (eq 5) exists')
     from team_control.numerics.obstacles import ellipsoid_separation
@@ -170,8 +170,8 @@ def walled_off(q0: np.ndarray, m_f: np.ndarray, sigma: float, reach: float,
             oa, ob = obstacles[owners[a]], obstacles[owners[b]]
             gap = float(ellipsoid_separation(oa.center[None], oa.matrix[None],
                                              ob.center[None], ob.matrix[None])[0])
-            if gap <= oa.clearance + ob.clearance + 2 * radius and (best is None
-                                                                      or gap > best[0]):
+            narrow = gap <= oa.clearance + ob.clearance + 2 * radius
+            if narrow and (best is None or gap > best[0]):
                 best = (gap, a, b)
     field = 'obstacles ' + ', '.join(f'[{k}] ({nm})' for k, nm in zip(owners, names))
     if best is None:

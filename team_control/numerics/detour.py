@@ -36,7 +36,8 @@ most :data:`LONGER` times the shortest).
 **Timing** (path–velocity decomposition). A spatial path avoids the static obstacles
 at every t. Moving obstacles are avoided by choosing s(t), the arclength at the nodes
 τ_j: dynamic programming over s_i = i·L/M at the nodes, non-decreasing, at most
-``speed`` per unit time (no timing when the path is longer than speed·(θ − t0)), minimising Σ (Δs)²/h (constant speed when nothing is in the
+``speed`` per unit time (no timing when the path is longer than speed·(θ − t0)),
+minimising Σ (Δs)²/h (constant speed when nothing is in the
 way), never at a point inside a moving grown obstacle (grown again by how far it and
 the centre move in half an interval, so the segments between nodes are clear too, up
 to the s-grid). A path with no timing is retried with the moving obstacles' swept
@@ -87,7 +88,8 @@ class Grown:
     def center_at(self, t: np.ndarray, t0: float) -> np.ndarray:
         """Centre at times t (T, n)."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
-        return self.center[None] + (t - t0)[:, None] * self.velocity[None]
+        result: np.ndarray = self.center[None] + (t - t0)[:, None] * self.velocity[None]
+        return result
 
 
 def grow(obstacle: Obstacle, r: float) -> Grown:
@@ -155,7 +157,7 @@ def _shell(o: Grown, n: int) -> np.ndarray:
 
 
 def _frame(q0: np.ndarray, qf: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
-    """Unit direction e of q0 → qf and the unit normals spanning its orthogonal complement."""
+    """Return the unit direction e of q0 → qf and unit normals spanning its complement."""
     n = len(q0)
     e = qf - q0
     e = e / np.linalg.norm(e) if np.linalg.norm(e) > 0 else np.eye(n)[0]
@@ -174,10 +176,12 @@ def side_of(points: np.ndarray, c: np.ndarray, normals: list[np.ndarray]) -> np.
     """Side index of points about the line through c along e: 2 sides in 2-D, 4 in 3-D."""
     d = points - c[None]
     if len(normals) == 1:
-        return (d @ normals[0] < 0).astype(int)
+        two: np.ndarray = (d @ normals[0] < 0).astype(int)
+        return two
     x, y = d @ normals[0], d @ normals[1]
     angle = np.mod(np.arctan2(y, x) + np.pi / 4, 2 * np.pi)
-    return np.floor(angle / (np.pi / 2)).astype(int) % 4
+    four: np.ndarray = np.floor(angle / (np.pi / 2)).astype(int) % 4
+    return four
 
 
 def signature(path: np.ndarray, centers: list[np.ndarray], e: np.ndarray,
@@ -250,8 +254,7 @@ def spatial_paths(q0: np.ndarray, qf: np.ndarray, grown: list[Grown],
 
     offer(best)
     for k in chosen:
-        members = np.nonzero(own == k)[0]
-        members = [int(v) for v in members if v in d0 and v in d1]
+        members = [int(v) for v in np.nonzero(own == k)[0] if v in d0 and v in d1]
         if not members:
             continue
         sides = side_of(pts[members], static[k].center, normals)

@@ -91,14 +91,25 @@ t, so the m members fit. Sufficient, and strict for a flat tube.
 
 **Solving**: CasADi builds the NLP once per structure (dimension, intervals, which
 bounds, obstacles by kind; the scenario's numbers are parameters) and IPOPT solves it
-(exact Hessian, MUMPS). The cold start is the optimal (LQ) tube of the same data
-(linear interpolation if that one is ill-posed), bent around the obstacles, with
-L_j = chol(Q_j − εI). ``ConstrainedTube(..., warm_start=previous)`` starts from a
+(exact Hessian, MUMPS). The cold starts are, first, the ways around the obstacles of
+numerics/detour.py (centre paths clear of every obstacle grown by its clearance + √ε,
+one per side of each obstacle near the line, timed around the moving ones) with the
+optimal (LQ) tube's shapes scaled down to the ball that clears the obstacles; then the
+optimal tube of the same data (linear interpolation if that one is ill-posed), bent
+around the obstacles; always L_j = chol(Q_j − εI). Up to :data:`WAYS_SOLVED` ways are
+solved (mirror images skipped) and the cheapest tube kept; the bent LQ tube only when
+no way gave one. A start's result counts when IPOPT converged, or when it stopped
+otherwise but its iterate meets every row and passes tube_report's independent check on
+the flight grid (it is then kept and ``notes`` says so).
+``ConstrainedTube(..., warm_start=previous)`` starts from a
 previous solution of the same structure, its multipliers included. Every inequality is
 tightened by 1e-9 (relative) so that IPOPT's tolerances cannot leave the returned tube
 outside a bound. What no tube can meet is refused before solving (:class:`BadInput`,
 exit 2, naming the field): Q(t0) below the packing floor, an obstacle within its
-clearance of E(t0), an obstacle covering M_σ. When IPOPT fails (infeasible, iteration
+clearance of E(t0), an obstacle covering M_σ; and (:class:`TubeBlocked`, exit 3,
+numerics/blocking.py) a
+target set out of reach at |v| ≤ μ, or — when the roadmap finds no way — static
+obstacles that provably wall the start off from M_σ. When IPOPT fails (infeasible, iteration
 limit, ...) the error is :class:`TubeInfeasible` (an IllPosedError: exit 3), one line
 with IPOPT's status and the constraint most violated at its last iterate, normalised by
 its bound — the one most likely infeasible.
@@ -863,7 +874,7 @@ class ConstrainedTube:
         return q, Q
 
     def guess_speed(self) -> float:
-        """Return the centre speed the guesses' timing keeps to: 0.95 of what eq 5 and reach allow."""
+        """Return the centre speed of the guesses' timing: 0.95 of what eq 5 and reach allow."""
         limits = [math.inf]
         b = self.spec.bounds
         if b.mu is not None and not np.any(self.A):
@@ -1298,7 +1309,7 @@ def _precheck(tube: ConstrainedTube) -> None:
 
 def _blocked(tube: ConstrainedTube, walls: bool = False) -> None:
     """
-    Refuse (TubeBlocked, exit 3) a scenario whose speed bound (or, ``walls``, obstacles) leave no way.
+    Refuse (TubeBlocked, exit 3) a scenario whose speed bound or obstacles leave no way.
 
     The obstacle check (a grid, up to ~1 s in 3-D) runs only when the roadmap found no
     way around (:meth:`ConstrainedTube._initial_guesses`).
