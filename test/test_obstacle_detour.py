@@ -100,7 +100,23 @@ def test_the_initial_guess_goes_around(example):
     # both sides of the sphere (two homotopy classes), each solved
     sides = {float(np.sign(path[np.argmax(np.abs(path[:, 1])), 1])) for path in tube.ways}
     assert sides == {-1.0, 1.0}
-    assert sum(a.label.startswith('way around') for a in tube.attempts) == 2
+    # on the line, the two ways are mirror images (the same length): one is solved
+    lengths = [np.sum(np.linalg.norm(np.diff(w, axis=0), axis=1)) for w in tube.ways]
+    assert lengths[1] == pytest.approx(lengths[0], rel=1e-6)
+    assert sum(a.label.startswith('way around') for a in tube.attempts) == 1
+
+
+def test_both_ways_are_solved_and_the_cheaper_kept(tmp_path):
+    data = issue_example()
+    data['name'] = 'off_the_line'
+    data['obstacles'][0]['center'] = [2.0, 0.1]
+    tube = make_plan(load_scenario(write(tmp_path, data))).tube
+    ways = [a for a in tube.attempts if a.label.startswith('way around')]
+    assert len(ways) == 2 and all(a.verdict == 'converged' for a in ways)
+    assert tube.cost == min(a.cost for a in ways)
+    # the short way (below the sphere, away from its offset) is the cheaper one
+    assert ways[0].cost < ways[1].cost and tube.start_label == ways[0].label
+    assert np.min(tube.node_q[:, 1]) < -0.4
 
 
 def test_a_moving_obstacle_is_passed_by_timing():

@@ -336,14 +336,26 @@ def timing(path: np.ndarray, node_t: np.ndarray, moving: list[Grown], speed: flo
 
 
 def centre_guesses(q0: np.ndarray, qf: np.ndarray, obstacles: tuple[Obstacle, ...],
-                   radius: float, node_t: np.ndarray, speed: float,
-                   t0: float) -> list[np.ndarray]:
+                   radius: float, node_t: np.ndarray, speed: float, t0: float,
+                   roomy: float = 0.0) -> list[np.ndarray]:
     """
     Return centre paths q(τ_j) (N + 1, n) clear of every obstacle grown by its clearance + radius.
 
     ``radius`` is the tube's smallest admissible semi-axis √ε; the growth gets the
-    :data:`GROW` margin. Shortest way around first; [] when no path is found.
+    :data:`GROW` margin. Shortest way around first; [] when no path is found. With
+    ``roomy`` > radius (the radius of the smallest ball the size bounds allow) the ways
+    that leave that much room are searched first, and taken when there are any.
     """
+    if roomy > radius:
+        out = _centre_guesses(q0, qf, obstacles, roomy, node_t, speed, t0)
+        if out:
+            return out
+    return _centre_guesses(q0, qf, obstacles, radius, node_t, speed, t0)
+
+
+def _centre_guesses(q0: np.ndarray, qf: np.ndarray, obstacles: tuple[Obstacle, ...],
+                    radius: float, node_t: np.ndarray, speed: float,
+                    t0: float) -> list[np.ndarray]:
     r = [(1 + GROW) * (o.clearance + radius) + GROW * radius for o in obstacles]
     grown = [grow(o, rk) for o, rk in zip(obstacles, r)]
     moving = [g for g in grown if g.moving]

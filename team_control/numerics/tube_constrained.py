@@ -692,7 +692,8 @@ class ConstrainedTube:
 
             self.ways = centre_guesses(
                 np.asarray(spec.center, dtype=float), np.asarray(spec.target.center, dtype=float),
-                spec.obstacles, math.sqrt(self.eps), self.node_t, self.guess_speed(), self.t0)
+                spec.obstacles, math.sqrt(self.eps), self.node_t, self.guess_speed(), self.t0,
+                roomy=self.roomy_radius())
             if not self.ways:
                 _blocked(self, walls=True)
         self._solve(warm_start, progress)
@@ -872,6 +873,22 @@ class ConstrainedTube:
             q = (1 - a) * spec.center + a * spec.target.center
             Q = (1 - a[:, :, None]) * spec.shape + a[:, :, None] * spec.target.shape
         return q, Q
+
+    def roomy_radius(self) -> float:
+        """
+        Return the radius of the smallest ball the size bound λ₋ (eq 7) allows, ≥ √ε.
+
+        [r²I, r²I] = n r⁴ ≥ λ₋² (``frobenius``) or tr r²I = n r² ≥ λ₋² (``trace``): ways
+        around with this much room need no flattening of the tube.
+        """
+        low = self.spec.bounds.lambda_minus
+        r = math.sqrt(self.eps)
+        if low is None:
+            return r
+        n = self.dimension
+        ball = ((low ** 2 / n) ** 0.25 if self.spec.volume_measure == 'frobenius'
+                else low / math.sqrt(n))
+        return max(r, 1.05 * ball)
 
     def guess_speed(self) -> float:
         """Return the centre speed of the guesses' timing: 0.95 of what eq 5 and reach allow."""
