@@ -940,7 +940,15 @@ class ConstrainedTube:
                 d = point_ellipsoid_distance(q, c, o.matrix)
             room = np.minimum(room, d - o.clearance)
         big = np.linalg.eigvalsh(Q)[:, -1]
-        scale = np.minimum(1.0, (0.9 * np.maximum(room, 0.0)) ** 2 / big)
+        size = np.sqrt(big) * np.minimum(1.0, 0.9 * np.maximum(room, 0.0) / np.sqrt(big))
+        # lower Lipschitz envelope in t: the size changes at most at the rate [V, V] <= υ²
+        # allows a ball (|Q'| = 2 r r' √n), so the start does not jump where it shrinks
+        upsilon = self.spec.bounds.upsilon
+        top = float(np.max(np.sqrt(big)))
+        rate = (0.5 * upsilon / (2 * top * math.sqrt(self.dimension)) if upsilon is not None
+                else 4 * top / (self.theta - self.t0))
+        size = np.min(size[None, :] + rate * np.abs(t[:, None] - t[None, :]), axis=1)
+        scale = (size / np.sqrt(big)) ** 2
         result: np.ndarray = Q * scale[:, None, None]
         return result
 
