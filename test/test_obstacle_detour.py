@@ -54,7 +54,7 @@ def write(tmp_path: Path, data: dict) -> Path:
     return path
 
 
-def issue_example(steps: int = 100, intervals: int = 25) -> dict:
+def reported_example(steps: int = 100, intervals: int = 25) -> dict:
     data = family.base(2, steps, intervals, mu=8.0)
     data['name'] = 'on_the_line'
     data['obstacles'] = [{'name': 'radar', 'kind': 'sphere', 'center': [2.0, 0.0],
@@ -78,7 +78,7 @@ def clear_of_grown(path: np.ndarray, t: np.ndarray, obstacles, radius: float) ->
 
 @pytest.fixture(scope='module')
 def example(tmp_path_factory):
-    path = write(tmp_path_factory.mktemp('example'), issue_example())
+    path = write(tmp_path_factory.mktemp('example'), reported_example())
     return make_plan(load_scenario(path))
 
 
@@ -107,7 +107,7 @@ def test_the_initial_guess_goes_around(example):
 
 
 def test_both_ways_are_solved_and_the_cheaper_kept(tmp_path):
-    data = issue_example()
+    data = reported_example()
     data['name'] = 'off_the_line'
     data['obstacles'][0]['center'] = [2.0, 0.1]
     tube = make_plan(load_scenario(write(tmp_path, data))).tube
@@ -179,7 +179,7 @@ def test_the_command_line_says_it_in_one_line_with_exit_3(tmp_path):
 
 def test_a_feasible_iterate_that_did_not_converge_is_kept(tmp_path, monkeypatch):
     monkeypatch.setattr(tc, 'ACCEPTED', ())
-    data = issue_example(steps=100, intervals=20)
+    data = reported_example(steps=100, intervals=20)
     data['name'] = 'not_converged'
     tube = make_plan(load_scenario(write(tmp_path, data))).tube
     assert all(a.verdict.startswith('accepted') for a in tube.attempts if a.cost == tube.cost)
