@@ -166,7 +166,9 @@ def cmd_fly(args: argparse.Namespace) -> int:
                             timeout=args.timeout, figures=not args.no_figures,
                             external=args.external, start_now=args.start_now,
                             pose_frame=args.pose_frame, remaps=list(args.remap),
-                            log_level=args.log_level, compose=args.compose)
+                            log_level=args.log_level, compose=args.compose,
+                            network=args.network or '', loss=args.loss,
+                            blackouts=list(args.blackout), bandwidth=args.bandwidth)
     try:
         status = fly(options)
     except FlightFailed as failure:
@@ -339,6 +341,20 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument('--remap', action='append', default=[], metavar='FROM:=TO',
                      help='a remapping rule for every process, e.g. '
                           '/uav1/pose:=/uav1/mavros/local_position/pose (repeatable)')
+    fly.add_argument('--network', metavar='hosts',
+                     help='hosts: every UAV controller, the planner and the simulator with the '
+                          'recorder on a network host of its own (network namespaces on one '
+                          'private bridge, unicast UDP only); needs root')
+    fly.add_argument('--loss', type=float, default=0.0, metavar='P',
+                     help='with --network hosts: drop this share of the packets on every UAV '
+                          "host's link (both ways)")
+    fly.add_argument('--blackout', action='append', default=[],
+                     metavar='MEMBER:START_S:DURATION_S',
+                     help="with --network hosts --realtime: cut that member's host off for "
+                          'DURATION_S s from START_S s of flight time (repeatable)')
+    fly.add_argument('--bandwidth', default='', metavar='RATE',
+                     help="with --network hosts: limit every UAV host's link (tc rate, e.g. "
+                          '2mbit)')
     fly.set_defaults(func=cmd_fly)
 
     report = sub.add_parser('report', help='print the metrics of a recorded flight or run')

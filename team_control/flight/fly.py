@@ -77,7 +77,9 @@ from typing import Any
 from team_control.contract.names import LINK_NODE
 from team_control.errors import BadInput, FlightFailed, Interrupted
 from team_control.flight.environment import (child_environment, executable_dir,
-                                             reserved_domain)
+                                             PROFILE_VARIABLES, reserved_domain)
+from team_control.flight.network_hosts import (Blackout, capable, Faults, NetworkHosts,
+                                               PLAN_HOST, SIM_HOST)
 from team_control.flight.outputs import write_outputs
 from team_control.flight.processes import Child, last_error, stop
 from team_control.flight.progress import Progress
@@ -91,6 +93,7 @@ COMPOSED = 'uav_controllers'
 LOGS = 'logs'
 BAG = 'bag'
 PIDS = 'pids.json'
+NETWORK = 'network.json'
 
 START_TIMEOUT = 60.0
 """Seconds to wait for every controller to take the plan."""
@@ -146,6 +149,15 @@ class FlightOptions:
     """``from:=to`` remapping rules given to every process (``-r``)."""
     compose: bool = False
     """Every controller node in one process (``uav_controllers``) instead of one each."""
+    network: str = ''
+    """``hosts``: every UAV, the planner and the simulator on hosts of their own
+    (:mod:`team_control.flight.network_hosts`); '' : all on this host, as ever."""
+    loss: float = 0.0
+    """``--network hosts``: share of the packets dropped on every UAV host's link."""
+    blackouts: list[str] = field(default_factory=list)
+    """``--network hosts``: MEMBER:START_S:DURATION_S windows of a host cut off."""
+    bandwidth: str = ''
+    """``--network hosts``: the rate of every UAV host's link (tc, e.g. ``2mbit``)."""
 
     @property
     def mode(self) -> str:
@@ -157,9 +169,12 @@ class Flight:
     """The processes of one flight and their supervision (see the module docstring)."""
 
     def __init__(self, options: FlightOptions, scenario: Scenario, lib: Path,
-                 env: dict[str, str]) -> None:
+                 env: dict[str, str], network: NetworkHosts | None = None) -> None:
         """Describe the processes; nothing starts yet."""
         self.options = options
+        self.network = network
+        if network is not None:
+            env = network.environment(env)
         self.scenario = scenario
         self.env = env
         self.logs = options.output / LOGS
@@ -170,9 +185,11 @@ class Flight:
         lockstep = 'false' if options.realtime or options.external else 'true'
         remaps = [part for rule in options.remaps for part in ('-r', rule)]
 
-        def child(name: str, exe: str, *args: str) -> Child:
-            return Child(name, [str(lib / exe), '--ros-args', *args, *remaps],
-                         self.logs / f'{name}.log')
+        def child(name: str, exe: str, *args: str, host: str = SIM_HOST) -> Child:
+            argv = [str(lib / exe), '--ros-args', *args, *remaps]
+            if network is not None:
+                argv = network.wrap(network.host(host), argv)
+            return Child(name, argv, self.logs / f'{name}.log')
 
         if options.external:
             options.pose_source = 'members'
@@ -197,19 +214,25 @@ class Flight:
             # ms); it keeps its nice-10 share of a busy machine (SCHED_IDLE would not)
             self.recorder.nice = 10
             self.recorder.batch = True
-        self.planner = child(PLANNER, PLANNER, '-p', f'scenario:={path}')
+        self.planner = child(PLANNER, PLANNER, '-p', f'scenario:={path}', host=PLAN_HOST)
         level = ['--log-level', options.log_level] if options.log_level else []
         external = ['-p', 'hover_before_start:=true', '-p', f'pose_frame:={options.pose_frame}'
                     ] if options.external else []
+        # on hosts of their own in real time the controllers take the poses best effort, as
+        # from drivers: a lost pose is lost (its age grows), it never holds up the next one
+        # (a reliable reader gets samples in order: one lost datagram delays all behind it)
+        controller_qos = ('sensor_data' if network is not None and options.realtime
+                          else pose_qos)
         settings = ('-p', f'lockstep:={lockstep}', '-p', f'pose_source:={options.pose_source}',
-                    '-p', f'pose_qos:={pose_qos}', *external, *level)
+                    '-p', f'pose_qos:={controller_qos}', *external, *level)
         if options.compose:
             members = ', '.join(scenario.names)
             self.controllers = [child(COMPOSED, COMPOSED, '-p', f'members:=[{members}]',
                                       *settings)]
         else:
             self.controllers = [child(f'controller_{name}', 'uav_controller', '-r',
-                                      f'__ns:=/{name}', '-p', f'member:={name}', *settings)
+                                      f'__ns:=/{name}', '-p', f'member:={name}', *settings,
+                                      host=name)
                                 for name in scenario.names]
         self.simulator: Child | None = None
         if not options.external:
@@ -289,10 +312,25 @@ class Flight:
         from team_control.flight.link import FlightLink
 
         domain = int(self.env.get('ROS_DOMAIN_ID', '0') or 0)
-        os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE',
-                              self.env['ROS_AUTOMATIC_DISCOVERY_RANGE'])
-        self.link = FlightLink(self.scenario.names, domain, self.options.remaps,
-                               watch_poses=self.options.external)
+        if self.network is None:
+            os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE',
+                                  self.env['ROS_AUTOMATIC_DISCOVERY_RANGE'])
+            self.link = FlightLink(self.scenario.names, domain, self.options.remaps,
+                                   watch_poses=self.options.external)
+            return
+        # on the simulator's host, with its profile (the middleware reads it at its first
+        # participant: fly's node is this process' only one)
+        network = self.network
+        os.environ.update({name: value for name, value in network.environment({}).items()})
+        os.environ.pop('ROS_LOCALHOST_ONLY', None)
+        profile = str(network.profile(network.host(SIM_HOST)))
+        for name in PROFILE_VARIABLES:
+            os.environ[name] = profile
+        with network.entered(SIM_HOST):
+            self.link = FlightLink(self.scenario.names, domain, self.options.remaps,
+                                   watch_poses=self.options.external)
+        link = self.link
+        network.follow(link.flight_start, link.now_ns)
 
     def late_starters(self) -> list[Child]:
         """
@@ -303,7 +341,7 @@ class Flight:
         are seen by fly's node: those then have participant ids below 32, which every
         controller announces itself to, whatever its own id.
         """
-        if len(self.children) + 1 <= LOCALHOST_PARTICIPANTS:
+        if len(self.children) + 1 <= LOCALHOST_PARTICIPANTS or self.network is not None:
             return []
         return list(self.controllers)
 
@@ -476,6 +514,11 @@ class Flight:
         handlers = {signum: signal.signal(signum, self.on_signal)
                     for signum in (signal.SIGINT, signal.SIGTERM)}
         try:
+            if self.network is not None:
+                self.network.create()
+                print(f'fly: network hosts: {len(self.network.hosts)} hosts on '
+                      f'{self.network.subnet} (bridge namespace {self.network.bridge_ns})'
+                      + self.network_faults(), flush=True)
             # every process at once, discovery and imports overlapping (but the
             # controllers of a flight of more than 32 participants: late_starters); fly's
             # own node after them. The simulator waits by itself for every controller's
@@ -506,8 +549,55 @@ class Flight:
             try:
                 self.shutdown()
             finally:
-                for signum, handler in handlers.items():
-                    signal.signal(signum, handler)
+                try:
+                    if self.network is not None:
+                        self.network.record(self.logs / NETWORK)
+                        self.network.destroy()
+                finally:
+                    for signum, handler in handlers.items():
+                        signal.signal(signum, handler)
+
+    def network_faults(self) -> str:
+        """Return the faults of ``--network hosts``, said in a few words ('' : none)."""
+        faults = self.network.faults
+        said = [f'loss {faults.loss:g}' if faults.loss else '',
+                f'bandwidth {faults.bandwidth}' if faults.bandwidth else '',
+                *[f'blackout {b.member} {b.start:g}-{b.start + b.duration:g} s'
+                  for b in faults.blackouts]]
+        return ''.join(f', {part}' for part in said if part)
+
+
+def network_of(options: FlightOptions, scenario: Scenario) -> Faults | None:
+    """
+    Return the faults of ``--network hosts`` (None without it); BadInput on what cannot be.
+
+    ``--compose`` is refused (one host per UAV is the point), and so is ``--external`` (real
+    UAVs are on a real network). Lockstep is allowed (the same processes, reliable
+    topics: loss and a thin link only slow it down), but not ``--blackout``: its window is
+    in seconds of flight time, which only a real-time flight keeps to.
+    """
+    faults = Faults(options.loss, options.bandwidth,
+                    tuple(Blackout.parse(text, scenario.names) for text in options.blackouts))
+    if not options.network:
+        if faults != Faults():
+            raise BadInput('--loss, --blackout and --bandwidth need --network hosts')
+        return None
+    if options.network != 'hosts':
+        raise BadInput(f'--network must be hosts, got {options.network!r}')
+    if options.compose:
+        raise BadInput('--compose and --network hosts exclude each other (one host per UAV '
+                       'is the point)')
+    if options.external:
+        raise BadInput('--external and --network hosts exclude each other (real UAVs fly on '
+                       'their real network)')
+    if faults.blackouts and not options.realtime:
+        raise BadInput('--blackout needs --realtime (its window is in seconds of flight '
+                       'time, which a lockstep flight does not keep to)')
+    faults.check()
+    if not capable():
+        raise BadInput('--network hosts needs root or CAP_NET_ADMIN and CAP_SYS_ADMIN (it '
+                       'makes network namespaces): run it as root')
+    return faults
 
 
 def fly(options: FlightOptions) -> int:
@@ -543,6 +633,7 @@ def fly(options: FlightOptions) -> int:
         raise BadInput(f'--remap must be FROM:=TO, got {bad[0]!r}')
     if options.timeout is not None and not options.timeout > 0:
         raise BadInput(f'--timeout must be positive, got {options.timeout:g}')
+    network = network_of(options, scenario)
     bag = options.output / BAG
     if bag.exists():
         raise BadInput(f'{bag} exists already: choose another output directory')
@@ -553,7 +644,9 @@ def fly(options: FlightOptions) -> int:
     team_poses = options.pose_source == 'team' and not options.external
     with reserved_domain() as domain:
         env = child_environment(domain, logs)
-        flight = Flight(options, scenario, lib, env)
+        hosts = (NetworkHosts(scenario.names, network, logs / 'network')
+                 if network is not None else None)
+        flight = Flight(options, scenario, lib, env, hosts)
         hz = scenario.horizon
         print(f'fly: {scenario.name}, {scenario.m} members, {hz.steps} steps of '
               f'{scenario.flight.time_scale * hz.dt:g} s, {options.mode}, poses from '

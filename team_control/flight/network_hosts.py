@@ -1,0 +1,480 @@
+"""
+``fly --network hosts``: every UAV's controller, the planner, and the simulator with the recorder
+each on a network host of its own (a Linux network namespace), joined by one private bridge.
+
+Layout, for a flight of fly pid P and members u_0 … u_{m-1} (names are per flight, so
+flights never meet, and :func:`clean_stale` finds those of a fly that is gone):
+
+    tcn<P>-br           the bridge's namespace: bridge ``br0`` and one veth end per host
+    tcn<P>-sim          simulator, recorder and fly's own node      10.213.0.2/24
+    tcn<P>-plan         the planner                                 10.213.0.3/24
+    tcn<P>-u<i>         member i's controller                       10.213.0.(10 + i)/24
+
+Each host's veth end is ``eth0`` inside its namespace; the other end, ``h<k>``, is a port of
+``br0`` in ``tcn<P>-br``. Every link is created directly in its namespaces: nothing is ever
+in the machine's own namespace, no namespace has a default route (only the /24 of its
+``eth0``; IPv6 is off in every namespace), and the bridge has no address and no port but the hosts' veths — no packet can
+reach a real interface.
+
+**Discovery and transport.** Every process runs with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``
+and ``ROS_STATIC_PEERS`` the addresses of every host: rmw_fastrtps (Jazzy) then clears the
+multicast discovery locators and announces each participant to the static peers (every
+participant id up to ``maxInitialPeersRange`` of each) and to its own host's loopback —
+unicast discovery between the hosts' addresses (measured with tcpdump on the bridge: no
+multicast; with ``SUBNET`` Fast DDS also announces to 239.255.0.1; ``OFF`` turns discovery
+off altogether). Every process of a host gets a Fast DDS profile (:func:`profile_xml`,
+``DIR/logs/network/<host>.xml``): the UDPv4 transport only (``useBuiltinTransports``
+false: no shared-memory transport), datagrams kept under the bridge's MTU
+(``maxMessageSize`` MAX_MESSAGE: a large sample goes as RTPS fragments, repaired one by
+one, never as IP fragments of which one lost piece loses the lot), and the package's
+heartbeat and announcement settings. Each process also gets a private ``/dev/shm`` (a tmpfs
+in its own mount namespace), so that no two processes can share memory whatever a
+transport tries.
+
+**Faults**, on every UAV host's link (inside its namespace; both directions):
+``--loss P``: iptables ``-m statistic --mode random --probability P -j DROP`` on INPUT and
+OUTPUT of ``eth0`` (a packet between a UAV and the ground crosses one such link, between
+two UAVs two); ``--bandwidth RATE``: ``tc qdisc … tbf rate RATE`` on the host's ``eth0``
+and on its port of the bridge; ``--blackout MEMBER:START_S:DURATION_S``: a DROP of
+everything on that host's ``eth0`` from START_S to START_S + DURATION_S of flight time,
+counted from the flight start S on /team/flight_start (:class:`Blackouts`).
+
+**Cleanup.** :meth:`NetworkHosts.destroy` kills what is left in the namespaces and deletes
+them (their veths, qdiscs and rules go with them); fly calls it in ``finally`` and at exit.
+A fly killed outright (SIGKILL) leaves its namespaces: the next ``--network hosts`` flight
+removes those whose fly pid is gone (:func:`clean_stale`).
+"""
+
+from __future__ import annotations
+
+import atexit
+import contextlib
+import ctypes
+from dataclasses import dataclass
+import json
+import os
+from pathlib import Path
+import re
+import signal
+import subprocess
+import threading
+from typing import Any, Callable, Iterator
+
+from team_control.errors import BadInput, FlightFailed
+
+PREFIX = 'tcn'
+"""Namespace names: ``tcn<fly pid>-<host>``."""
+
+SUBNET = '10.213.0'
+"""The flight's /24 (RFC 1918), used only inside the flight's namespaces."""
+
+SIM_HOST, PLAN_HOST = 'sim', 'plan'
+MAX_MESSAGE = 1400
+"""Largest UDP payload Fast DDS sends (bytes): under the 1500-byte MTU with IP and UDP headers."""
+
+PEER_RANGE = 8
+"""Participant ids per host that the initial peers reach (maxInitialPeersRange)."""
+
+TBF_LATENCY = '200ms'
+"""tc tbf: the longest a packet may wait in the queue (the queue is sized from it)."""
+
+CAP_NET_ADMIN, CAP_SYS_ADMIN = 12, 21
+CLONE_NEWNET = 0x40000000
+
+_NAME = re.compile(rf'^{PREFIX}(\d+)-')
+_RATE = re.compile(r'^[0-9]+(\.[0-9]+)?([kmgt]?(bit|bps)|[kmgt]?)$', re.IGNORECASE)
+
+
+@dataclass(frozen=True)
+class Blackout:
+    """One UAV host cut off from ``start`` s to ``start + duration`` s of flight time."""
+
+    member: str
+    start: float
+    duration: float
+
+    @classmethod
+    def parse(cls, text: str, members: tuple[str, ...]) -> Blackout:
+        """Parse MEMBER:START_S:DURATION_S or raise BadInput naming what is wrong."""
+        parts = text.split(':')
+        if len(parts) != 3:
+            raise BadInput(f'--blackout must be MEMBER:START_S:DURATION_S, got {text!r}')
+        member, start, duration = parts
+        if member not in members:
+            raise BadInput(f'--blackout {text}: {member!r} is not a member of the scenario '
+                           f'({", ".join(members)})')
+        try:
+            begin, length = float(start), float(duration)
+        except ValueError:
+            raise BadInput(f'--blackout {text}: START_S and DURATION_S must be numbers') \
+                from None
+        if not begin >= 0.0 or not length > 0.0 or not (begin + length) < float('inf'):
+            raise BadInput(f'--blackout {text}: START_S must be >= 0 and DURATION_S > 0')
+        return cls(member, begin, length)
+
+
+@dataclass(frozen=True)
+class Faults:
+    """What ``--loss``, ``--bandwidth`` and ``--blackout`` ask for."""
+
+    loss: float = 0.0
+    bandwidth: str = ''
+    blackouts: tuple[Blackout, ...] = ()
+
+    def check(self) -> None:
+        """Raise BadInput on a loss outside [0, 1) or a rate tc would not take."""
+        if not 0.0 <= self.loss < 1.0:
+            raise BadInput(f'--loss must be a share in [0, 1), got {self.loss:g}')
+        if self.bandwidth and not _RATE.match(self.bandwidth):
+            raise BadInput(f'--bandwidth must be a tc rate such as 2mbit or 500kbit, got '
+                           f'{self.bandwidth!r}')
+
+
+@dataclass
+class Host:
+    """One network host of the flight."""
+
+    role: str
+    """``sim``, ``plan`` or ``u<i>``."""
+    netns: str
+    address: str
+    port: str
+    """Its veth end on the bridge (in the bridge's namespace)."""
+    member: str | None = None
+
+
+def capable() -> bool:
+    """Return whether this process may make namespaces and links (root, or both capabilities)."""
+    if os.geteuid() == 0:
+        return True
+    try:
+        for line in Path('/proc/self/status').read_text().splitlines():
+            if line.startswith('CapEff:'):
+                caps = int(line.split()[1], 16)
+                return bool(caps >> CAP_NET_ADMIN & 1 and caps >> CAP_SYS_ADMIN & 1)
+    except (OSError, ValueError):
+        pass
+    return False
+
+
+def run(*argv: str, check: bool = True) -> subprocess.CompletedProcess:
+    """Run one ``ip``/``iptables``/``tc`` command; raise FlightFailed with its error line."""
+    result = subprocess.run(argv, capture_output=True, text=True, stdin=subprocess.DEVNULL)
+    if check and result.returncode != 0:
+        line = (result.stderr.strip() or result.stdout.strip()).splitlines()
+        raise FlightFailed(f'network hosts: {" ".join(argv)}: '
+                           f'{line[-1] if line else f"status {result.returncode}"}')
+    return result
+
+
+def namespaces() -> list[str]:
+    """Return the names of the machine's named network namespaces (``ip netns list``)."""
+    result = run('ip', 'netns', 'list', check=False)
+    return [line.split()[0] for line in result.stdout.splitlines() if line.strip()]
+
+
+def pid_alive(pid: int) -> bool:
+    """Return whether process ``pid`` exists."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def delete_namespace(name: str) -> None:
+    """Kill every process left in namespace ``name``, then delete it (links and rules go too)."""
+    result = run('ip', 'netns', 'pids', name, check=False)
+    for word in result.stdout.split():
+        with contextlib.suppress(ProcessLookupError, ValueError, PermissionError):
+            os.kill(int(word), signal.SIGKILL)
+    run('ip', 'netns', 'del', name, check=False)
+
+
+def clean_stale() -> list[str]:
+    """Delete the namespaces of ``--network hosts`` flights whose fly is gone; return them."""
+    stale = []
+    for name in namespaces():
+        match = _NAME.match(name)
+        if match and not pid_alive(int(match[1])):
+            delete_namespace(name)
+            stale.append(name)
+    return stale
+
+
+def profile_xml(address: str, participant_id: int) -> str:
+    """
+    Return the Fast DDS profile of a process on the host at ``address``: UDPv4 only.
+
+    ``participant_id``: its participant's id, unique on its host. Fast DDS picks a free id
+    by the port files in /dev/shm, which the processes' private /dev/shm hide from each
+    other: two processes of a host would take the same id (and ports) without it.
+
+    It keeps the package's own settings (config/fastdds.xml: a writer's heartbeat every
+    100 ms, twenty initial announcements 150 ms apart). Discovery's peers come from
+    ROS_STATIC_PEERS (:meth:`NetworkHosts.environment`).
+    """
+    locator = f'<locator><udpv4><address>{address}</address></udpv4></locator>'
+    return f"""<?xml version="1.0" encoding="UTF-8" ?>
+<!-- team-control fly --network hosts: the profile of the host {address} -->
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <transport_descriptors>
+    <transport_descriptor>
+      <transport_id>team_udp</transport_id>
+      <type>UDPv4</type>
+      <maxMessageSize>{MAX_MESSAGE}</maxMessageSize>
+      <maxInitialPeersRange>{PEER_RANGE}</maxInitialPeersRange>
+    </transport_descriptor>
+  </transport_descriptors>
+  <participant profile_name="team_control_host" is_default_profile="true">
+    <rtps>
+      <useBuiltinTransports>false</useBuiltinTransports>
+      <userTransports><transport_id>team_udp</transport_id></userTransports>
+      <participantID>{participant_id}</participantID>
+      <defaultUnicastLocatorList>{locator}</defaultUnicastLocatorList>
+      <builtin>
+        <metatrafficUnicastLocatorList>{locator}</metatrafficUnicastLocatorList>
+        <discovery_config>
+          <initialAnnouncements>
+            <count>20</count>
+            <period><sec>0</sec><nanosec>150000000</nanosec></period>
+          </initialAnnouncements>
+        </discovery_config>
+      </builtin>
+    </rtps>
+  </participant>
+  <publisher profile_name="team_control_writer" is_default_profile="true">
+    <times>
+      <heartbeatPeriod><sec>0</sec><nanosec>100000000</nanosec></heartbeatPeriod>
+    </times>
+  </publisher>
+</profiles>
+"""
+
+
+SHM_WRAPPER = ('mount -t tmpfs -o size=256m,mode=1777 team_control_shm /dev/shm && '
+               'FASTRTPS_DEFAULT_PROFILES_FILE="$0" FASTDDS_DEFAULT_PROFILES_FILE="$0" '
+               'exec "$@"')
+"""In the new process' own mount namespace (``ip netns exec`` makes one): a private
+/dev/shm, the host's profile, then the executable (same pid: ``ip netns exec`` and ``sh``
+exec, they do not fork)."""
+
+
+class NetworkHosts:
+    """The namespaces, bridge, links and faults of one flight (module docstring)."""
+
+    def __init__(self, members: tuple[str, ...], faults: Faults, directory: Path,
+                 pid: int | None = None) -> None:
+        """Describe the hosts; nothing is created yet."""
+        self.pid = os.getpid() if pid is None else pid
+        self.faults = faults
+        self.directory = directory
+        base = f'{PREFIX}{self.pid}'
+        self.bridge_ns = f'{base}-br'
+        roles = [(SIM_HOST, None, 2), (PLAN_HOST, None, 3),
+                 *[(f'u{i}', name, 10 + i) for i, name in enumerate(members)]]
+        if len(roles) + 10 > 254:
+            raise BadInput(f'--network hosts: at most {254 - 12} members on one /24, '
+                           f'got {len(members)}')
+        self.hosts = [Host(role, f'{base}-{role}', f'{SUBNET}.{octet}', f'h{k}', member)
+                      for k, (role, member, octet) in enumerate(roles)]
+        self.by_member = {h.member: h for h in self.hosts if h.member is not None}
+        self.created: list[str] = []
+        self.participants: dict[str, int] = {}
+        """Participant ids given out per host (:meth:`profile`)."""
+        self.events: list[dict[str, Any]] = []
+        """What was applied when (blackouts), for DIR/logs/network.json."""
+        self.lock = threading.Lock()
+        self.blackouts: Blackouts | None = None
+        atexit.register(self.destroy)
+
+    def host(self, role: str) -> Host:
+        """Return the host of ``role`` (``sim``, ``plan``) or of member ``role``."""
+        if role in self.by_member:
+            return self.by_member[role]
+        return next(h for h in self.hosts if h.role == role)
+
+    @property
+    def subnet(self) -> str:
+        """Return the flight's network, CIDR."""
+        return f'{SUBNET}.0/24'
+
+    def profile(self, host: Host) -> Path:
+        """Write the Fast DDS profile of the next process of ``host``; return its path."""
+        with self.lock:
+            index = self.participants.get(host.role, 0)
+            self.participants[host.role] = index + 1
+        if index >= PEER_RANGE:
+            raise FlightFailed(f'network hosts: more than {PEER_RANGE} processes on {host.role}')
+        self.directory.mkdir(parents=True, exist_ok=True)
+        path = self.directory / f'{host.role}-{index}.xml'
+        path.write_text(profile_xml(host.address, index))
+        return path
+
+    # creation ----------------------------------------------------------------------------
+
+    def create(self) -> None:
+        """Make the namespaces, the bridge, the links, the profiles and the faults."""
+        clean_stale()
+        self.directory.mkdir(parents=True, exist_ok=True)
+        try:
+            self._netns_add(self.bridge_ns)
+            br = ('ip', '-n', self.bridge_ns)
+            run(*br, 'link', 'set', 'lo', 'up')
+            run(*br, 'link', 'add', 'br0', 'type', 'bridge')
+            run(*br, 'link', 'set', 'br0', 'up')
+            for host in self.hosts:
+                self._netns_add(host.netns)
+                run('ip', 'link', 'add', 'eth0', 'netns', host.netns, 'type', 'veth',
+                    'peer', 'name', host.port, 'netns', self.bridge_ns)
+                run(*br, 'link', 'set', host.port, 'master', 'br0', 'up')
+                inside = ('ip', '-n', host.netns)
+                run(*inside, 'link', 'set', 'lo', 'up')
+                run(*inside, 'addr', 'add', f'{host.address}/24', 'dev', 'eth0')
+                run(*inside, 'link', 'set', 'eth0', 'up')
+                if host.member is not None:
+                    self._faults(host)
+        except BaseException:
+            self.destroy()
+            raise
+
+    def _netns_add(self, name: str) -> None:
+        """Make namespace ``name``, IPv6 off in it (IPv4 unicast is all the flight sends)."""
+        run('ip', 'netns', 'add', name)
+        self.created.append(name)
+        run('ip', 'netns', 'exec', name, 'sysctl', '-q', '-w',
+            'net.ipv6.conf.all.disable_ipv6=1', 'net.ipv6.conf.default.disable_ipv6=1')
+
+    def _faults(self, host: Host) -> None:
+        """Loss and bandwidth on a UAV host's link (module docstring)."""
+        faults = self.faults
+        if faults.loss > 0.0:
+            for chain, way in (('INPUT', '-i'), ('OUTPUT', '-o')):
+                self.iptables(host, '-A', chain, way, 'eth0', '-m', 'statistic', '--mode',
+                              'random', '--probability', f'{faults.loss:.6g}', '-j', 'DROP')
+        if faults.bandwidth:
+            for ns, dev in ((host.netns, 'eth0'), (self.bridge_ns, host.port)):
+                run('ip', 'netns', 'exec', ns, 'tc', 'qdisc', 'add', 'dev', dev, 'root', 'tbf',
+                    'rate', faults.bandwidth, 'burst', '32kbit', 'latency', TBF_LATENCY)
+
+    def iptables(self, host: Host, *rule: str) -> None:
+        """Apply one iptables command inside ``host``'s namespace."""
+        run('ip', 'netns', 'exec', host.netns, 'iptables', '-w', *rule)
+
+    # processes ---------------------------------------------------------------------------
+
+    def wrap(self, host: Host, argv: list[str]) -> list[str]:
+        """Return ``argv`` run on ``host``: its namespace, a private /dev/shm, its profile."""
+        return ['ip', 'netns', 'exec', host.netns, 'sh', '-c', SHM_WRAPPER,
+                str(self.profile(host)), *argv]
+
+    def environment(self, env: dict[str, str]) -> dict[str, str]:
+        """Return ``env`` for the hosts: unicast discovery to every host (module docstring)."""
+        env = dict(env)
+        env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        env['ROS_STATIC_PEERS'] = ';'.join(h.address for h in self.hosts)
+        env.pop('ROS_LOCALHOST_ONLY', None)
+        return env
+
+    @contextlib.contextmanager
+    def entered(self, role: str) -> Iterator[None]:
+        """
+        Run the calling thread in ``role``'s namespace meanwhile (setns(2)), then come back.
+
+        fly's own node is started in it: the threads its middleware starts then live there
+        too (a thread's network namespace is inherited by the threads it creates).
+        """
+        libc = ctypes.CDLL(None, use_errno=True)
+        own = os.open('/proc/thread-self/ns/net', os.O_RDONLY)
+        target = os.open(f'/run/netns/{self.host(role).netns}', os.O_RDONLY)
+        try:
+            if libc.setns(target, CLONE_NEWNET) != 0:
+                raise FlightFailed(f'network hosts: setns into {self.host(role).netns}: '
+                                   f'{os.strerror(ctypes.get_errno())}')
+            try:
+                yield
+            finally:
+                libc.setns(own, CLONE_NEWNET)
+        finally:
+            os.close(target)
+            os.close(own)
+
+    # blackouts and cleanup ---------------------------------------------------------------
+
+    def cut(self, member: str, off: bool) -> None:
+        """Cut member's host off (``off``) or join it again: DROP everything on its eth0."""
+        host = self.by_member[member]
+        action = '-I' if off else '-D'
+        with self.lock:
+            for chain, way in (('INPUT', '-i'), ('OUTPUT', '-o')):
+                rule = [chain, '1'] if off else [chain]
+                self.iptables(host, action, *rule, way, 'eth0', '-j', 'DROP')
+
+    def follow(self, flight_start: Callable[[], tuple[str, int] | None],
+               now_ns: Callable[[], int]) -> None:
+        """Start the blackouts' thread, timed from the flight start (:class:`Blackouts`)."""
+        if self.faults.blackouts:
+            self.blackouts = Blackouts(self, flight_start, now_ns)
+            self.blackouts.start()
+
+    def record(self, path: Path) -> None:
+        """Write what the network was and what was applied when (DIR/logs/network.json)."""
+        faults = self.faults
+        data = {'hosts': {h.member or h.role: {'namespace': h.netns, 'address': h.address}
+                          for h in self.hosts},
+                'bridge': self.bridge_ns, 'subnet': self.subnet, 'loss': faults.loss,
+                'bandwidth': faults.bandwidth,
+                'blackouts': [vars(b) for b in faults.blackouts], 'events': self.events}
+        path.write_text(json.dumps(data, indent=2) + '\n')
+
+    def destroy(self) -> None:
+        """Stop the blackouts and delete every namespace of the flight (idempotent)."""
+        if self.blackouts is not None:
+            self.blackouts.stop.set()
+        with self.lock:
+            created, self.created = self.created, []
+        for name in reversed(created):
+            delete_namespace(name)
+        left = [n for n in namespaces() if n in created]
+        if left:
+            raise FlightFailed(f'network hosts: could not delete {", ".join(left)}')
+
+
+class Blackouts(threading.Thread):
+    """Applies each ``--blackout`` window at S + START_S and lifts it DURATION_S later."""
+
+    def __init__(self, hosts: NetworkHosts, flight_start: Callable[[], tuple[str, int] | None],
+                 now_ns: Callable[[], int]) -> None:
+        """Make the thread (a daemon: it must never keep fly alive)."""
+        super().__init__(name='blackouts', daemon=True)
+        self.hosts = hosts
+        self.flight_start = flight_start
+        self.now_ns = now_ns
+        self.stop = threading.Event()
+
+    def run(self) -> None:
+        """Wait for S, then cut and join the hosts at their times (ROS clock of fly's node)."""
+        while self.flight_start() is None:
+            if self.stop.wait(0.01):
+                return
+        start_ns = self.flight_start()[1]
+        plan = sorted([(b.start, True, b) for b in self.hosts.faults.blackouts]
+                      + [(b.start + b.duration, False, b) for b in self.hosts.faults.blackouts],
+                      key=lambda e: (e[0], e[1]))
+        for at, off, blackout in plan:
+            while True:
+                left = (start_ns + at * 1e9 - self.now_ns()) / 1e9
+                if left <= 0.0:
+                    break
+                if self.stop.wait(min(left, 0.05)):
+                    return
+            self.hosts.cut(blackout.member, off)
+            applied = (self.now_ns() - start_ns) / 1e9
+            self.hosts.events.append({'member': blackout.member,
+                                      'what': 'cut off' if off else 'joined',
+                                      'scheduled_s': at, 'applied_s': round(applied, 4)})
+            print(f'fly: network: {blackout.member} {"cut off" if off else "joined again"} '
+                  f'at {applied:.3f} s of flight time', flush=True)
+
