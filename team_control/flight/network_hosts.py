@@ -323,8 +323,9 @@ class NetworkHosts:
             self._netns_add(self.bridge_ns)
             br = ('ip', '-n', self.bridge_ns)
             run(*br, 'link', 'set', 'lo', 'up')
-            run(*br, 'link', 'add', 'br0', 'type', 'bridge')
-            run(*br, 'link', 'set', 'br0', 'up')
+            # no multicast of its own (no IGMP reports from the bridge's own interface)
+            run(*br, 'link', 'add', 'br0', 'type', 'bridge', 'mcast_snooping', '0')
+            run(*br, 'link', 'set', 'br0', 'multicast', 'off', 'up')
             for host in self.hosts:
                 self._netns_add(host.netns)
                 run('ip', 'link', 'add', 'eth0', 'netns', host.netns, 'type', 'veth',

@@ -1,0 +1,458 @@
+"""
+``team-control fly --network hosts``: the flight on hosts of their own (network namespaces).
+
+Needs root (namespaces, veths, iptables, tc). Outside CI a test without root is skipped; in
+CI (``TEAM_CONTROL_CI`` set, as .ci/run does) that skip is a failure.
+
+One realtime flight of a 4-member 2-D scenario at 5 % loss with a 1 s blackout is shared by
+the tests of its properties (module fixture): fly exits 0, the bag holds every step, γ is
+kept on the recorded poses (exact on the piecewise-linear path), containment ≤ 1; the
+traffic on the bridge is unicast UDP between the hosts' addresses; no packet of it is seen
+on the machine's real interfaces (tcpdump there, shown to work by a probe it must see);
+each process is on its host's namespace with a /dev/shm of its own.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+from flights import read_pids, start_cli, stop_process, wait_for_line
+import numpy as np
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / 'config'
+CI_VARIABLE = 'TEAM_CONTROL_CI'
+STEPS, TIME_SCALE = 200, 8.0        # 8 s of flight at 25 Hz
+BLACKOUT = ('uav2', 3.0, 1.0)
+PROBE = b'RTPS team_control network capture probe'
+IFF_UP, IFF_LOOPBACK = 0x1, 0x8
+
+pytestmark = pytest.mark.ros
+
+
+def require_root() -> None:
+    """Skip without root; in CI (TEAM_CONTROL_CI set) fail instead."""
+    if os.geteuid() == 0:
+        return
+    if os.environ.get(CI_VARIABLE):
+        pytest.fail(f'--network hosts needs root and {CI_VARIABLE} is set (CI): these tests '
+                    'must run, not be skipped')
+    pytest.skip('--network hosts needs root (network namespaces)')
+
+
+def team4(directory: Path, steps: int = STEPS, time_scale: float = TIME_SCALE) -> Path:
+    """Write a 4-member 2-D scenario: paper_fig1 and a fourth member (``uav4``)."""
+    data = yaml.safe_load((CONFIG / 'paper_fig1.yaml').read_text())
+    data['name'] = 'team4_2d'
+    data['members'].append({'name': 'uav4', 'start': [0.35, 0.3], 'target': [0.85, 1.25],
+                            'beta': 5.86})
+    data['kappa'] = [row + [1.12] for row in data['kappa']] + [[1.12, 1.12, 1.12, 0.0]]
+    data['horizon']['steps'] = steps
+    data['flight']['time_scale'] = time_scale
+    path = directory / 'team4_2d.yaml'
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def namespaces() -> list[str]:
+    """Return the machine's named network namespaces."""
+    out = subprocess.run(['ip', 'netns', 'list'], capture_output=True, text=True).stdout
+    return [line.split()[0] for line in out.splitlines() if line.strip()]
+
+
+def real_interfaces() -> list[str]:
+    """Return this (the machine's) namespace's interfaces that are up, loopback aside."""
+    names = []
+    for path in sorted(Path('/sys/class/net').iterdir()):
+        try:
+            flags = int((path / 'flags').read_text(), 16)
+        except (OSError, ValueError):
+            continue
+        if flags & IFF_UP and not flags & IFF_LOOPBACK:
+            names.append(path.name)
+    return names
+
+
+def broadcast_of(interface: str) -> str | None:
+    """Return the IPv4 broadcast address of ``interface`` (None: it has none)."""
+    out = subprocess.run(['ip', '-4', '-o', 'addr', 'show', 'dev', interface],
+                         capture_output=True, text=True).stdout.split()
+    return out[out.index('brd') + 1] if 'brd' in out else None
+
+
+def capture_filter(domain: int) -> str:
+    """
+    What would be the flight's traffic on a real interface (tcpdump, outgoing).
+
+    Any packet from or to the flight's subnet, any UDP datagram that is RTPS (its payload
+    starts with ``RTPS``), any UDP to or from the ports of the flight's ROS domain. The
+    machine's own traffic (ssh, DNS, another domain's nothing) is not counted.
+    """
+    from team_control.flight.network_hosts import SUBNET
+
+    low = 7400 + 250 * domain
+    return (f'net {SUBNET}.0/24 or (udp and (udp[8:4] = 0x52545053 or '
+            f'portrange {low}-{low + 249}))')
+
+
+class Tcpdump:
+    """tcpdump -nn -l in a namespace (or the machine's), its lines to a file."""
+
+    def __init__(self, argv: list[str], out: Path, netns: str | None = None) -> None:
+        """Start it; wait until it listens."""
+        prefix = ['ip', 'netns', 'exec', netns] if netns else []
+        self.out = out
+        self.err = out.with_suffix('.err')
+        with open(out, 'wb') as log, open(self.err, 'wb') as err:
+            self.process = subprocess.Popen([*prefix, 'tcpdump', '-nn', '-l', *argv],
+                                            stdout=log, stderr=err)
+        deadline = time.monotonic() + 10.0
+        while b'listening on' not in self.err.read_bytes():
+            if time.monotonic() > deadline or self.process.poll() is not None:
+                pytest.fail(f'tcpdump did not start: {self.err.read_text()}')
+            time.sleep(0.02)
+
+    def lines(self) -> list[str]:
+        """Return the packets captured so far, one line each."""
+        return [line for line in self.out.read_text(errors='replace').splitlines() if line]
+
+    def stop(self) -> None:
+        """Stop it (SIGINT: it flushes); return once it is gone."""
+        if self.process.poll() is None:
+            self.process.send_signal(signal.SIGINT)
+            try:
+                self.process.wait(5)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait(5)
+
+
+def send_probe(interface: str) -> str:
+    """Send one UDP datagram with PROBE out of ``interface`` (its broadcast, discard port)."""
+    target = broadcast_of(interface)
+    if target is None:
+        pytest.fail(f'{interface} has no IPv4 broadcast address: the capture probe cannot be '
+                    'sent, the capture there is unverified')
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_BROADCAST, 1)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_BINDTODEVICE, interface.encode())
+        sock.sendto(PROBE, (target, 9))
+    return target
+
+
+def is_probe(line: str, target: str) -> bool:
+    """Return whether a tcpdump line is our probe going out."""
+    return f'> {target}.9: UDP, length {len(PROBE)}' in line
+
+
+def process_view(pid: int) -> dict:
+    """Return what a process sees: its network namespace, its /dev/shm and its mounts there."""
+    shm = [line.split() for line in Path(f'/proc/{pid}/mountinfo').read_text().splitlines()
+           if line.split()[4] == '/dev/shm']
+    return {'netns': os.stat(f'/proc/{pid}/ns/net').st_ino,
+            'shm_dev': os.stat(f'/proc/{pid}/root/dev/shm').st_dev,
+            'shm_source': shm[-1][shm[-1].index('-') + 2] if shm else None}
+
+
+def fly_network(installed, directory: Path, *args: str, capture: bool = False) -> dict:
+    """Fly team4 with ``--network hosts ARGS`` in real time; return what was seen."""
+    scenario = team4(directory)
+    out = directory / 'fly'
+    env = installed.env()
+    domain = int(env['ROS_DOMAIN_ID'])
+    real, bridge, targets = None, None, {}
+    if capture:
+        interfaces = real_interfaces()
+        if not interfaces:
+            pytest.fail('no real interface is up: nothing to prove the flight stays off')
+        real = [Tcpdump(['-i', name, '-Q', 'out', capture_filter(domain)],
+                        directory / f'real_{name}.txt') for name in interfaces]
+    fly = start_cli(['fly', scenario, '-o', out, '--realtime', '--no-figures',
+                     '--network', 'hosts', *args], env, directory / 'fly.log')
+    views: dict[str, dict] = {}
+    try:
+        if capture:
+            bridge_ns = f'tcn{fly.pid}-br'
+            deadline = time.monotonic() + 30.0
+            while bridge_ns not in namespaces() or subprocess.run(
+                    ['ip', '-n', bridge_ns, 'link', 'show', 'br0'],
+                    capture_output=True).returncode != 0:
+                assert fly.poll() is None, (directory / 'fly.log').read_text()
+                assert time.monotonic() < deadline, f'no namespace {bridge_ns}'
+                time.sleep(0.02)
+            # the bridge is made before any host (and any process): it sees every packet
+            bridge = Tcpdump(['-i', 'br0', '-U', '-q'], directory / 'bridge.txt', netns=bridge_ns)
+        pids = read_pids(out)
+        if capture:
+            wait_for_line(out / 'logs' / 'kinematic_simulator.log', 'step ', 60.0, fly)
+            views = {name: process_view(pid) for name, pid in pids['processes'].items()}
+            targets = {name: send_probe(name) for name in real_interfaces()}
+        status = fly.wait(240)
+    finally:
+        stop_process(fly)
+        for dump in [*(real or []), *([bridge] if bridge else [])]:
+            dump.stop()
+    text = (directory / 'fly.log').read_text()
+    print(text)
+    return {'status': status, 'out': out, 'text': text, 'pids': pids, 'fly_pid': fly.pid,
+            'real': real, 'bridge': bridge, 'targets': targets, 'views': views,
+            'domain': domain}
+
+
+@pytest.fixture(scope='module')
+def lossy(installed, tmp_path_factory) -> dict:
+    """The realtime flight at 5 % loss with ``uav2`` cut off from 3 s to 4 s, captured."""
+    require_root()
+    member, start, duration = BLACKOUT
+    return fly_network(installed, tmp_path_factory.mktemp('lossy'), '--loss', '0.05',
+                       '--blackout', f'{member}:{start:g}:{duration:g}', capture=True)
+
+
+def check_safety(flown: dict) -> dict:
+    """Assert exit 0, every step in the bag, γ and containment on it; return metrics.json."""
+    from team_control.numerics.metrics import containment
+    from team_control.numerics.tube import build_tube
+    from team_control.numerics.watch import closest_over_steps
+    from team_control.records.bag import read_flight
+
+    assert flown['status'] == 0, flown['text'][-3000:]
+    flight = read_flight(flown['out'] / 'bag')
+    assert flight.complete, flight.problem
+    assert flight.pose_timing == 'grid'
+    trajectory = flight.trajectory
+    assert trajectory.x.shape == (STEPS + 1, 4, 2)
+    assert flight.message_counts.get('/team/poses', 0) >= STEPS + 1
+    sc = flight.scenario
+    # γ on the straight segments between the recorded poses, every pair, every step
+    distance, i, j, step, s = closest_over_steps(trajectory.x, trajectory.u, trajectory.t)
+    print(f'closest pair {sc.names[i]}-{sc.names[j]} at step {step} + {s:.3g}: '
+          f'{distance:.6g} (γ {sc.min_separation:g})')
+    assert distance >= sc.min_separation
+    _, level = containment(trajectory, build_tube(sc.ellipsoid, sc.horizon))
+    metrics = json.loads((flown['out'] / 'metrics.json').read_text())
+    relaxed = metrics['containment_relaxed_steps']
+    print(f'max containment {level.max():.6g}, relaxed member-steps {relaxed}; terminal '
+          f'error {np.round(metrics["terminal_error"], 4).tolist()}')
+    if relaxed == 0:
+        assert level.max() <= 1.0 + 1e-9
+    assert abs(metrics['min_pairwise_distance'] - distance) <= 1e-12
+    return metrics
+
+
+def test_lossy_flight_with_a_blackout_keeps_gamma_and_the_tube(lossy):
+    """5 % loss, uav2 cut off 1 s: exit 0, the bag complete, γ and containment kept."""
+    check_safety(lossy)
+    network = json.loads((lossy['out'] / 'logs' / 'network.json').read_text())
+    member, start, duration = BLACKOUT
+    events = network['events']
+    print(events)
+    assert [(e['member'], e['what']) for e in events] == [(member, 'cut off'),
+                                                         (member, 'joined')]
+    # applied at its flight time (give or take the commands' own time on a busy machine)
+    assert start <= events[0]['applied_s'] <= start + 0.5
+    assert start + duration <= events[1]['applied_s'] <= start + duration + 0.5
+    assert network['loss'] == 0.05
+    # the others saw it go: its poses stopped reaching them
+    log = (lossy['out'] / 'logs' / 'controller_uav1.log').read_text()
+    assert f'{member} lost' in log
+
+
+def test_traffic_is_unicast_udp_between_the_hosts(lossy):
+    """On the bridge: only UDP between the hosts' addresses (and ARP); no multicast at all."""
+    from team_control.flight.network_hosts import SUBNET
+
+    lines = lossy['bridge'].lines()
+    hosts = {host['address'] for host in json.loads(
+        (lossy['out'] / 'logs' / 'network.json').read_text())['hosts'].values()}
+    ip = [line for line in lines if ' IP ' in line]
+    udp = [line for line in ip if ': UDP, length' in line]
+    other = [line for line in ip if ': UDP, length' not in line and ': ICMP ' not in line]
+    group = [line for line in ip if ' > 22' in line or ' > 23' in line or '.255.' in line]
+    print(f'bridge: {len(lines)} packets, {len(udp)} UDP, {len(ip) - len(udp)} other IP; '
+          f'e.g. {udp[:2]}')
+    assert len(udp) > 1000       # the whole flight went over it
+    assert other == [], other[:5]
+    ends = {(line.split()[2].rsplit('.', 1)[0], line.split()[4].rsplit('.', 1)[0])
+            for line in udp}
+    assert {address for pair in ends for address in pair} <= hosts, ends
+    icmp = [line for line in ip if ': ICMP ' in line]   # port probes of the static peers
+    assert all(line.split()[2] in hosts and line.split()[4].rstrip(':') in hosts
+               for line in icmp), icmp[:3]
+    assert SUBNET.startswith('10.')
+    assert group == []
+
+
+def test_no_packet_leaves_on_the_real_interfaces(lossy):
+    """tcpdump on every real interface counts 0 packets of the flight; it saw its probe."""
+    seen = {}
+    for dump in lossy['real']:
+        name = dump.out.stem.removeprefix('real_')
+        target = lossy['targets'][name]
+        lines = dump.lines()
+        probes = [line for line in lines if is_probe(line, target)]
+        leaked = [line for line in lines if not is_probe(line, target)]
+        seen[name] = (len(probes), len(leaked))
+        assert probes, f'the capture on {name} did not see its own probe to {target}'
+        assert leaked == [], leaked[:5]
+    print(f'real interfaces (probe seen, flight packets): {seen}; filter '
+          f'{capture_filter(lossy["domain"])!r}')
+
+
+def test_every_process_on_its_own_host_with_its_own_shm(lossy):
+    """Controllers, planner, simulator+recorder: their namespaces; no shared /dev/shm."""
+    views = lossy['views']
+    own = os.stat('/proc/self/ns/net').st_ino
+    names = ['controller_uav1', 'controller_uav2', 'controller_uav3', 'controller_uav4',
+             'ellipsoid_planner']
+    assert set(views) == {*names, 'kinematic_simulator', 'flight_recorder'}
+    netns = {name: views[name]['netns'] for name in views}
+    assert own not in netns.values()
+    assert len({netns[name] for name in names} | {netns['kinematic_simulator']}) == 6
+    assert netns['flight_recorder'] == netns['kinematic_simulator']
+    devices = [view['shm_dev'] for view in views.values()]
+    assert len(set(devices)) == len(devices), views
+    assert os.stat('/dev/shm').st_dev not in devices
+    assert all(view['shm_source'] == 'team_control_shm' for view in views.values()), views
+
+
+def test_nothing_is_left_after_the_flight(lossy):
+    """No namespace of the flight, no process of it."""
+    assert not [name for name in namespaces() if name.startswith(f'tcn{lossy["fly_pid"]}-')]
+    for pid in lossy['pids']['processes'].values():
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+
+
+def test_twenty_percent_loss_keeps_gamma(installed, tmp_path):
+    """20 % loss on every UAV link: γ and containment kept; the terminal error given."""
+    require_root()
+    flown = fly_network(installed, tmp_path, '--loss', '0.2')
+    metrics = check_safety(flown)
+    assert 'terminal error' in flown['text'] or metrics['terminal_error']
+    print(f'20 % loss: terminal error {metrics["terminal_error"]}, zero commands '
+          f'{metrics["flight"]["zero_commands"]}')
+
+
+def root_state() -> tuple[str, str, str]:
+    """Return the machine's own links, iptables rules and traffic-control qdiscs."""
+    def out(*argv: str) -> str:
+        return subprocess.run(argv, capture_output=True, text=True).stdout
+
+    links = '\n'.join(sorted(line.split('@')[0] for line in out('ip', '-o', 'link').splitlines()
+                             if ':' in line))
+    return links, out('iptables-save').replace('\n#', '\n'), out('tc', 'qdisc', 'show')
+
+
+def test_sigint_mid_flight_leaves_nothing(installed, tmp_path):
+    """SIGINT to fly mid-flight: status 130, no namespace, veth, rule or process left."""
+    require_root()
+    before = root_state()
+    scenario = team4(tmp_path)
+    out = tmp_path / 'fly'
+    fly = start_cli(['fly', scenario, '-o', out, '--realtime', '--no-figures', '--network',
+                     'hosts', '--loss', '0.05', '--bandwidth', '2mbit'], installed.env(),
+                    tmp_path / 'fly.log')
+    try:
+        pids = read_pids(out)
+        wait_for_line(out / 'logs' / 'kinematic_simulator.log', 'step ', 60.0, fly)
+        mine = [name for name in namespaces() if name.startswith(f'tcn{fly.pid}-')]
+        assert len(mine) == 7, mine           # 6 hosts and the bridge
+        os.kill(fly.pid, signal.SIGINT)
+        status = fly.wait(60)
+    finally:
+        stop_process(fly)
+    print((tmp_path / 'fly.log').read_text())
+    assert status == 130
+    assert [name for name in namespaces() if name.startswith(f'tcn{fly.pid}-')] == []
+    for pid in pids['processes'].values():
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+    links, rules, qdiscs = root_state()
+    assert links == before[0]
+    assert [r for r in rules.splitlines() if 'statistic' in r or 'DROP' in r] == \
+        [r for r in before[1].splitlines() if 'statistic' in r or 'DROP' in r]
+    assert 'tbf' not in qdiscs or qdiscs == before[2]
+
+
+def test_stale_namespaces_of_a_dead_fly_are_removed():
+    """A fly killed outright leaves its namespaces: the next flight's start removes them."""
+    require_root()
+    from team_control.flight import network_hosts
+    from team_control.flight.network_hosts import Faults, NetworkHosts
+
+    dead = subprocess.Popen(['true'])
+    dead.wait()
+    hosts = NetworkHosts(('uav1', 'uav2'), Faults(loss=0.1, bandwidth='1mbit'),
+                         Path('/tmp') / f'tcn_stale_{os.getpid()}', pid=dead.pid)
+    try:
+        hosts.create()
+        made = [name for name in namespaces() if name.startswith(f'tcn{dead.pid}-')]
+        assert len(made) == 5
+        hosts.created = []                      # as if its fly had been SIGKILLed
+        removed = network_hosts.clean_stale()
+        assert sorted(removed) == sorted(made)
+        assert not [name for name in namespaces() if name.startswith(f'tcn{dead.pid}-')]
+    finally:
+        for name in namespaces():
+            if name.startswith(f'tcn{dead.pid}-'):
+                network_hosts.delete_namespace(name)
+
+
+@pytest.mark.parametrize('args, said', [
+    (['--compose'], '--compose and --network hosts exclude each other'),
+    (['--blackout', 'uav2:1:1'], '--blackout needs --realtime'),
+    (['--realtime', '--blackout', 'uav9:1:1'], "'uav9' is not a member"),
+    (['--realtime', '--loss', '1.5'], '--loss must be a share in [0, 1)'),
+    (['--realtime', '--bandwidth', 'fast'], '--bandwidth must be a tc rate'),
+])
+def test_refused_arguments_exit_2_in_one_line(tmp_path, args, said):
+    """What --network hosts cannot do: exit 2, one line, nothing started."""
+    result = subprocess.run([sys.executable, '-m', 'team_control.cli', 'fly',
+                             str(team4(tmp_path)), '-o', str(tmp_path / 'fly'), '--network',
+                             'hosts', *args], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and said in lines[0], lines
+    assert not (tmp_path / 'fly' / 'logs').exists()
+
+
+def test_faults_without_network_hosts_are_refused(tmp_path):
+    """--loss without --network hosts: exit 2, one line."""
+    result = subprocess.run([sys.executable, '-m', 'team_control.cli', 'fly',
+                             str(team4(tmp_path)), '-o', str(tmp_path / 'fly'), '--loss', '0.1'],
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines() == [
+        'team-control: error: --loss, --blackout and --bandwidth need --network hosts']
+
+
+def test_without_root_exit_2_in_one_line(tmp_path):
+    """As an unprivileged user: exit 2, one line saying it needs root."""
+    if os.geteuid() != 0:
+        command: list[str] = []
+    elif subprocess.run(['which', 'setpriv'], capture_output=True).returncode == 0:
+        command = ['setpriv', '--reuid=65534', '--regid=65534', '--clear-groups',
+                   '--inh-caps=-all', '--bounding-set=-all']
+    else:
+        pytest.skip('no setpriv to drop root')
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix='team_control_') as where:   # nobody reads it
+        directory = Path(where)
+        directory.chmod(0o777)
+        result = subprocess.run([*command, sys.executable, '-m', 'team_control.cli', 'fly',
+                                 str(team4(directory)), '-o', str(directory / 'fly'),
+                                 '--realtime', '--network', 'hosts'], capture_output=True,
+                                text=True, timeout=120, env=dict(os.environ, HOME=where))
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and 'needs root' in lines[0], lines
