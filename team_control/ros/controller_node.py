@@ -434,6 +434,8 @@ class UavController(Node):
         self.lost = np.zeros(0, dtype=bool)
         self.lost_checked_ns = -(1 << 62)
         self.hover_commands = 0
+        self.max_pose_age_s = 0.0
+        """Realtime: the largest pose age [s of flight time] a tick's rows used."""
         self.hover_step = -1
         self.zero_period = -1
         self.tick_timer = None
@@ -1148,6 +1150,8 @@ class UavController(Node):
                 stamps = np.minimum(stamps, self.velocity_book.latest_stamps_ns)
             now = units.t0 + (now_ns - self.start_ns) / scale
             ages = np.maximum(np.maximum(now_ns - stamps, 0) / scale, self.age_floor)
+            self.max_pose_age_s = max(self.max_pose_age_s,
+                                      float(ages.max()) * units.time_scale)
             since = units.t0 + (int(stamps[i]) - self.start_ns) / scale
         P[i] = P[i] + travel(self.effects, self.own_commands, since,
                              now + float(lead.latency[i]))
@@ -1259,7 +1263,8 @@ class UavController(Node):
                   'pose_age_bound_s': self.age_bound_s,
                   'flight_start_ns': self.start_ns if self.start_ns is not None else '',
                   'stopped': self.stopped, 'lost': ','.join(lost),
-                  'hover_commands': self.hover_commands}
+                  'hover_commands': self.hover_commands,
+                  'max_pose_age_s': self.max_pose_age_s}
         if self.safety is not None:
             values.update(self.stats.values())
         if self.needs_velocity:

@@ -1,0 +1,259 @@
+"""
+The team on a network (``fly --network hosts``): loss, a blackout, a thin link.
+
+    sudo python bench/network.py [--cases loss0,loss1,loss5,loss20,blackout,2mbit]
+                                 [--plan-ms 4,16,64] [--plan-rate 2mbit] [--keep DIR]
+
+Flight cases: a realtime flight of a 4-member 2-D team (config/paper_fig1.yaml and a fourth
+member, 200 steps of 40 ms: an 8 s flight, as test/test_fly_network.py flies) with every
+controller, the planner and the simulator on hosts of their own, at 0, 1, 5 and 20 % loss
+on every UAV host's link, with ``uav2`` cut off from 3 s to 4 s of flight (no loss), and
+with every UAV link limited to 2 Mbit/s (no loss). For each: the closest pair on the
+simulator's true poses (metrics.json ``min_pairwise_distance``: exact on the
+piecewise-linear path, from the bag), the largest terminal error, the commands lost (sent
+by the controllers, by their last /diagnostics, minus those the recorder on the
+simulator's host received; and the simulator's ticks that found no command of their step,
+``missed_deadlines``, and that flew zero velocity for a command older than
+``command_timeout``), the largest pose age a controller's rows used (``max_pose_age_s``
+on /diagnostics) and the plan distribution time (below). The baseline is the same flight
+without ``--network`` (one host, shared memory), flown in the same run.
+
+Plan cases (``--plan-ms``): the time from the planner's start to every controller holding
+its plan (its 'taking plan' log line), over ``--plan-rate`` links, for a 3-D team of m
+members and 1 000 steps (bench/flight.py's circle team lifted to 3-D): fly starts, the bench
+waits for every controller's line, then stops fly (SIGINT; the flight itself is not
+flown). The planner's start is its process' start time (/proc); its own computing time
+(its 'computed in' figure) is given apart, so the network's share is the difference.
+Needs root. A markdown table goes to stdout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+from pathlib import Path
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / 'bench'))
+sys.path.insert(0, str(ROOT / 'test'))
+
+FLIGHT_CASES = {
+    'loss0': [], 'loss1': ['--loss', '0.01'], 'loss5': ['--loss', '0.05'],
+    'loss20': ['--loss', '0.2'], 'blackout': ['--blackout', 'uav2:3:1'],
+    '2mbit': ['--bandwidth', '2mbit'],
+}
+TAKING = re.compile(r'^\[INFO\] \[(?P<t>[0-9.]+)\] .*taking plan ')
+COMPUTED = re.compile(r'computed in (?P<s>[0-9.]+) s')
+TICK = os.sysconf('SC_CLK_TCK')
+
+
+def environment() -> dict[str, str]:
+    """The children's environment: the worktree's install, localhost discovery elsewhere."""
+    env = dict(os.environ)
+    prefixes = [str(ROOT / 'install' / 'team_control'), sys.prefix]
+    env['AMENT_PREFIX_PATH'] = os.pathsep.join(prefixes)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env.setdefault('ROS_DOMAIN_ID', str(60 + os.getpid() % 30))
+    return env
+
+
+def team4(directory: Path) -> Path:
+    """The 4-member 2-D scenario of test/test_fly_network.py."""
+    from test_fly_network import team4 as make
+
+    return make(directory)
+
+
+def team3d(m: int, directory: Path, steps: int = 1000) -> Path:
+    """bench/flight.py's circle team, in 3-D (z = ±0.05 alternating; a ball tube)."""
+    from flight import bench_scenario
+
+    data = bench_scenario(m, steps)
+    data['name'] = f'bench_network_m{m}'
+    data['dimension'] = 3
+    for i, member in enumerate(data['members']):
+        z = 0.05 if i % 2 else -0.05
+        member['start'] = [*member['start'], z]
+        member['target'] = [*member['target'], -z]
+    shape = [[0.25, 0.0, 0.0], [0.0, 0.25, 0.0], [0.0, 0.0, 0.25]]
+    for knot in data['ellipsoid']['knots']:
+        knot['center'] = [*knot['center'], 0.0]
+        knot['shape'] = shape
+    path = directory / f'team3d_m{m}.yaml'
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def process_start(pid: int) -> float | None:
+    """Return the wall time (s) process ``pid`` started at (None once gone)."""
+    try:
+        rest = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+        uptime = float(Path('/proc/uptime').read_text().split()[0])
+    except (OSError, ValueError):
+        return None
+    return time.time() - (uptime - int(rest[19]) / TICK)
+
+
+def taking_times(logs: Path, names: list[str]) -> dict[str, float]:
+    """Return each controller's 'taking plan' log time (ROS time, s) found so far."""
+    found = {}
+    for name in names:
+        path = logs / f'controller_{name}.log'
+        if not path.is_file():
+            continue
+        for line in path.read_text(errors='replace').splitlines():
+            match = TAKING.match(line)
+            if match:
+                found[name] = float(match['t'])
+                break
+    return found
+
+
+def fly(scenario: Path, out: Path, args: list[str], env: dict[str, str], stop_when_held: bool
+        = False, timeout: float = 600.0) -> dict:
+    """Run ``team-control fly``; return its status, output, plan timings and outputs."""
+    from team_control.scenario_loader import load_scenario
+
+    names = list(load_scenario(scenario).names)
+    log = out.parent / f'{out.name}.log'
+    with open(log, 'wb') as stream:
+        process = subprocess.Popen([sys.executable, '-m', 'team_control.cli', 'fly',
+                                    str(scenario), '-o', str(out), '--no-figures', *args],
+                                   env=env, stdout=stream, stderr=subprocess.STDOUT,
+                                   start_new_session=True)
+    planner_start = None
+    held: dict[str, float] = {}
+    deadline = time.monotonic() + timeout
+    while process.poll() is None and time.monotonic() < deadline:
+        pids = out / 'logs' / 'pids.json'
+        if planner_start is None and pids.is_file():
+            try:
+                pid = json.loads(pids.read_text())['processes']['ellipsoid_planner']
+                planner_start = process_start(pid)
+            except (ValueError, KeyError):
+                pass
+        held = taking_times(out / 'logs', names)
+        if stop_when_held and len(held) == len(names):
+            os.killpg(process.pid, signal.SIGINT)
+            break
+        time.sleep(0.1)
+    try:
+        status = process.wait(max(1.0, deadline - time.monotonic()))
+    except subprocess.TimeoutExpired:
+        os.killpg(process.pid, signal.SIGINT)
+        status = process.wait(60)
+    held = taking_times(out / 'logs', names)
+    planner_log = out / 'logs' / 'ellipsoid_planner.log'
+    computed = COMPUTED.search(planner_log.read_text(errors='replace')) \
+        if planner_log.is_file() else None
+    result = {'status': status, 'text': log.read_text(errors='replace'), 'members': names,
+              'plan_s': (max(held.values()) - planner_start
+                         if planner_start and len(held) == len(names) else math.nan),
+              'planner_compute_s': float(computed['s']) if computed else math.nan}
+    metrics = out / 'metrics.json'
+    if metrics.is_file():
+        result['metrics'] = json.loads(metrics.read_text())
+    return result
+
+
+def commands_lost(out: Path) -> tuple[int, int]:
+    """Return (commands the controllers sent, commands recorded on the simulator's host)."""
+    from rosbags.rosbag2 import Reader
+    from team_control.records.bag import read_flight
+
+    flight = read_flight(out / 'bag')
+    sent = sum(int(float(values.get('commands', 0))) for values in flight.controllers.values())
+    with Reader(out / 'bag') as reader:
+        received = sum(c.msgcount for c in reader.connections if c.topic.endswith('/cmd_vel'))
+    return sent, received
+
+
+def max_pose_age(out: Path) -> float:
+    """Return the largest pose age [s] a controller's rows used (its last /diagnostics)."""
+    from team_control.records.bag import read_flight
+
+    ages = [float(values.get('max_pose_age_s', 'nan'))
+            for values in read_flight(out / 'bag').controllers.values()]
+    return max(ages) if ages else math.nan
+
+
+def flight_row(name: str, flown: dict) -> str:
+    """Return one markdown row of a flight case."""
+    if flown['status'] != 0 or 'metrics' not in flown:
+        return f'| {name} | failed (status {flown["status"]}) | | | | | | |'
+    metrics = flown['metrics']
+    out = Path(flown['out'])
+    sent, received = commands_lost(out)
+    section = metrics['flight']
+    return (f'| {name} | {metrics["min_pairwise_distance"]:.4f} | '
+            f'{max(metrics["terminal_error"]):.4f} | {sent - received} of {sent} | '
+            f'{section["missed_deadlines"]} / {section["zero_commands"]} | '
+            f'{max_pose_age(out):.3f} | {flown["plan_s"]:.2f} | '
+            f'{section.get("real_time_factor", math.nan):.2f} |')
+
+
+def main() -> int:
+    """Run the cases; print the tables."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--cases', default=','.join(FLIGHT_CASES))
+    parser.add_argument('--plan-ms', default='4,16,64')
+    parser.add_argument('--plan-rate', default='2mbit')
+    parser.add_argument('--no-baseline', action='store_true')
+    parser.add_argument('--keep', type=Path)
+    args = parser.parse_args()
+    if os.geteuid() != 0:
+        print('bench/network.py: needs root (fly --network hosts)', file=sys.stderr)
+        return 2
+    env = environment()
+    work = Path(tempfile.mkdtemp(prefix='bench_network_'))
+    try:
+        scenario = team4(work)
+        cases = [c for c in args.cases.split(',') if c]
+        if cases:
+            print('| case | closest pair (γ 0.05) | terminal error (max) | commands lost | '
+                  'missed / zero ticks | largest pose age used [s] | plan distribution [s] '
+                  '| real-time factor |')
+            print('|---|---|---|---|---|---|---|---|')
+        if cases and not args.no_baseline:
+            flown = fly(scenario, work / 'baseline', ['--realtime'], env)
+            flown['out'] = work / 'baseline'
+            print(flight_row('one host (no --network)', flown), flush=True)
+        for name in cases:
+            out = work / name
+            flown = fly(scenario, out, ['--realtime', '--network', 'hosts',
+                                        *FLIGHT_CASES[name]], env)
+            flown['out'] = out
+            print(flight_row(name, flown), flush=True)
+        ms = [int(m) for m in args.plan_ms.split(',') if m]
+        if ms:
+            print(f'\n| m (3-D, 1000 steps) | plan distribution over {args.plan_rate} [s] | '
+                  'of it the planner computing [s] | gains message per member [MB] |')
+            print('|---|---|---|---|')
+        for m in ms:
+            out = work / f'plan_m{m}'
+            flown = fly(team3d(m, work), out, ['--realtime', '--network', 'hosts',
+                                                '--bandwidth', args.plan_rate], env,
+                        stop_when_held=True)
+            size = 8 * 3 * (3 * m) * 1000 / 1e6
+            print(f'| {m} | {flown["plan_s"]:.2f} | {flown["planner_compute_s"]:.2f} | '
+                  f'~{size:.2f} |', flush=True)
+    finally:
+        if args.keep:
+            shutil.copytree(work, args.keep, dirs_exist_ok=True)
+        shutil.rmtree(work, ignore_errors=True)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
