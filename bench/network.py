@@ -59,7 +59,7 @@ TICK = os.sysconf('SC_CLK_TCK')
 
 
 def environment() -> dict[str, str]:
-    """The children's environment: the worktree's install, localhost discovery elsewhere."""
+    """Return the children's environment: the worktree's install, localhost discovery."""
     env = dict(os.environ)
     prefixes = [str(ROOT / 'install' / 'team_control'), sys.prefix]
     env['AMENT_PREFIX_PATH'] = os.pathsep.join(prefixes)
@@ -69,7 +69,7 @@ def environment() -> dict[str, str]:
 
 
 def team4(directory: Path) -> Path:
-    """The 4-member 2-D scenario of test/test_fly_network.py."""
+    """Write the 4-member 2-D scenario of test/test_fly_network.py; return its path."""
     from test_fly_network import team4 as make
 
     return make(directory)
@@ -242,9 +242,8 @@ def main() -> int:
             print('|---|---|---|---|')
         for m in ms:
             out = work / f'plan_m{m}'
-            flown = fly(team3d(m, work), out, ['--realtime', '--network', 'hosts',
-                                                '--bandwidth', args.plan_rate], env,
-                        stop_when_held=True)
+            hosts = ['--realtime', '--network', 'hosts', '--bandwidth', args.plan_rate]
+            flown = fly(team3d(m, work), out, hosts, env, stop_when_held=True)
             size = 8 * 3 * (3 * m) * 1000 / 1e6
             print(f'| {m} | {flown["plan_s"]:.2f} | {flown["planner_compute_s"]:.2f} | '
                   f'~{size:.2f} |', flush=True)

@@ -91,7 +91,7 @@ def broadcast_of(interface: str) -> str | None:
 
 def capture_filter(domain: int) -> str:
     """
-    What would be the flight's traffic on a real interface (tcpdump, outgoing).
+    Return the tcpdump filter of the flight's traffic on a real interface (outgoing).
 
     Any packet from or to the flight's subnet, any UDP datagram that is RTPS (its payload
     starts with ``RTPS``), any UDP to or from the ports of the flight's ROS domain. The
@@ -210,7 +210,7 @@ def fly_network(installed, directory: Path, *args: str, capture: bool = False) -
 
 @pytest.fixture(scope='module')
 def lossy(installed, tmp_path_factory) -> dict:
-    """The realtime flight at 5 % loss with ``uav2`` cut off from 3 s to 4 s, captured."""
+    """Fly in real time at 5 % loss with ``uav2`` cut off from 3 s to 4 s, captured."""
     require_root()
     member, start, duration = BLACKOUT
     return fly_network(installed, tmp_path_factory.mktemp('lossy'), '--loss', '0.05',
@@ -255,8 +255,8 @@ def test_lossy_flight_with_a_blackout_keeps_gamma_and_the_tube(lossy):
     member, start, duration = BLACKOUT
     events = network['events']
     print(events)
-    assert [(e['member'], e['what']) for e in events] == [(member, 'cut off'),
-                                                         (member, 'joined')]
+    said = [(e['member'], e['what']) for e in events]
+    assert said == [(member, 'cut off'), (member, 'joined')]
     # applied at its flight time (give or take the commands' own time on a busy machine)
     assert start <= events[0]['applied_s'] <= start + 0.5
     assert start + duration <= events[1]['applied_s'] <= start + duration + 0.5
@@ -292,7 +292,7 @@ def test_traffic_is_unicast_udp_between_the_hosts(lossy):
 
 
 def test_no_packet_leaves_on_the_real_interfaces(lossy):
-    """tcpdump on every real interface counts 0 packets of the flight; it saw its probe."""
+    """Count 0 packets of the flight on every real interface (tcpdump); it saw its probe."""
     seen = {}
     for dump in lossy['real']:
         name = dump.out.stem.removeprefix('real_')

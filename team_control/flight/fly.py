@@ -321,7 +321,7 @@ class Flight:
         # on the simulator's host, with its profile (the middleware reads it at its first
         # participant: fly's node is this process' only one)
         network = self.network
-        os.environ.update({name: value for name, value in network.environment({}).items()})
+        os.environ.update(network.environment({}))
         os.environ.pop('ROS_LOCALHOST_ONLY', None)
         profile = str(network.profile(network.host(SIM_HOST)))
         for name in PROFILE_VARIABLES:

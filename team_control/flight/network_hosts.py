@@ -1,6 +1,8 @@
 """
-``fly --network hosts``: every UAV's controller, the planner, and the simulator with the recorder
-each on a network host of its own (a Linux network namespace), joined by one private bridge.
+``fly --network hosts``: each UAV, the planner, the simulator on a network host of its own.
+
+Every UAV's controller, the planner, and the simulator with the recorder each run on a
+network host of their own (a Linux network namespace), joined by one private bridge.
 
 Layout, for a flight of fly pid P and members u_0 … u_{m-1} (names are per flight, so
 flights never meet, and :func:`clean_stale` finds those of a fly that is gone):
@@ -13,8 +15,8 @@ flights never meet, and :func:`clean_stale` finds those of a fly that is gone):
 Each host's veth end is ``eth0`` inside its namespace; the other end, ``h<k>``, is a port of
 ``br0`` in ``tcn<P>-br``. Every link is created directly in its namespaces: nothing is ever
 in the machine's own namespace, no namespace has a default route (only the /24 of its
-``eth0``; IPv6 is off in every namespace), and the bridge has no address and no port but the hosts' veths — no packet can
-reach a real interface.
+``eth0``; IPv6 is off in every namespace), and the bridge has no address and no port but
+the hosts' veths — no packet can reach a real interface.
 
 **Discovery and transport.** Every process runs with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``
 and ``ROS_STATIC_PEERS`` the addresses of every host: rmw_fastrtps (Jazzy) then clears the
@@ -168,7 +170,7 @@ def run(*argv: str, check: bool = True) -> subprocess.CompletedProcess:
 
 
 def namespaces() -> list[str]:
-    """Return the names of the machine's named network namespaces (``ip netns list``)."""
+    """Return the names of the machine's named network namespaces, as ip netns lists them."""
     result = run('ip', 'netns', 'list', check=False)
     return [line.split()[0] for line in result.stdout.splitlines() if line.strip()]
 
@@ -478,4 +480,3 @@ class Blackouts(threading.Thread):
                                       'scheduled_s': at, 'applied_s': round(applied, 4)})
             print(f'fly: network: {blackout.member} {"cut off" if off else "joined again"} '
                   f'at {applied:.3f} s of flight time', flush=True)
-
