@@ -10,9 +10,9 @@ controller, the planner and the simulator on hosts of their own, at 0, 1, 5 and 
 on every UAV host's link, with ``uav2`` cut off from 3 s to 4 s of flight (no loss), and
 with every UAV link limited to 2 Mbit/s (no loss). For each: the closest pair on the
 simulator's true poses (metrics.json ``min_pairwise_distance``: exact on the
-piecewise-linear path, from the bag), the largest terminal error, the commands lost (sent
-by the controllers, by their last /diagnostics, minus those the recorder on the
-simulator's host received; and the simulator's ticks that found no command of their step,
+piecewise-linear path, from the bag), the largest terminal error, the commands lost
+(member-steps with no command stamped on them in the bag, which the recorder writes on the
+simulator's host; and the simulator's ticks that found no command of their step,
 ``missed_deadlines``, and that flew zero velocity for a command older than
 ``command_timeout``), the largest pose age a controller's rows used (``max_pose_age_s``
 on /diagnostics) and the plan distribution time (below). The baseline is the same flight
@@ -167,16 +167,31 @@ def fly(scenario: Path, out: Path, args: list[str], env: dict[str, str], stop_wh
     return result
 
 
-def commands_lost(out: Path) -> tuple[int, int]:
-    """Return (commands the controllers sent, commands recorded on the simulator's host)."""
-    from rosbags.rosbag2 import Reader
+def commands_lost(out: Path) -> tuple[int, int, int]:
+    """
+    Return (commands sent, of them never received, member-steps with no command at all).
+
+    Sent: the controllers' ``commands`` on their final /diagnostics (right after the final
+    step is commanded). Received: the /<member>/cmd_vel stamped on a step of the flight in
+    the bag, which the recorder writes on the simulator's host. A controller that a busy
+    machine kept from a step's tick commands the next one instead: those steps have no
+    command whatever the network (the third figure).
+    """
+    from flights import command_steps
     from team_control.records.bag import read_flight
 
     flight = read_flight(out / 'bag')
-    sent = sum(int(float(values.get('commands', 0))) for values in flight.controllers.values())
-    with Reader(out / 'bag') as reader:
-        received = sum(c.msgcount for c in reader.connections if c.topic.endswith('/cmd_vel'))
-    return sent, received
+    sc = flight.scenario
+    period_ns = int(round(sc.flight.time_scale * sc.horizon.dt * 1e9))
+    steps = sc.horizon.steps
+    sent = received = uncommanded = 0
+    for name in sc.names:
+        seen = [k for k in command_steps(out / 'bag', name, flight.start_ns, period_ns)
+                if 0 <= k < steps]
+        sent += int(float(flight.controllers.get(name, {}).get('commands', 0)))
+        received += len(seen)
+        uncommanded += steps - len(set(seen))
+    return sent, sent - received, uncommanded
 
 
 def max_pose_age(out: Path) -> float:
@@ -194,10 +209,10 @@ def flight_row(name: str, flown: dict) -> str:
         return f'| {name} | failed (status {flown["status"]}) | | | | | | |'
     metrics = flown['metrics']
     out = Path(flown['out'])
-    sent, received = commands_lost(out)
+    sent, lost, uncommanded = commands_lost(out)
     section = metrics['flight']
     return (f'| {name} | {metrics["min_pairwise_distance"]:.4f} | '
-            f'{max(metrics["terminal_error"]):.4f} | {sent - received} of {sent} | '
+            f'{max(metrics["terminal_error"]):.4f} | {lost} of {sent} ({uncommanded}) | '
             f'{section["missed_deadlines"]} / {section["zero_commands"]} | '
             f'{max_pose_age(out):.3f} | {flown["plan_s"]:.2f} | '
             f'{section.get("real_time_factor", math.nan):.2f} |')
@@ -221,7 +236,8 @@ def main() -> int:
         scenario = team4(work)
         cases = [c for c in args.cases.split(',') if c]
         if cases:
-            print('| case | closest pair (γ 0.05) | terminal error (max) | commands lost | '
+            print('| case | closest pair (γ 0.05) | terminal error (max) | commands lost of sent '
+                  '(steps not commanded) | '
                   'missed / zero ticks | largest pose age used [s] | plan distribution [s] '
                   '| real-time factor |')
             print('|---|---|---|---|---|---|---|---|')

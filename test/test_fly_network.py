@@ -192,10 +192,14 @@ def fly_network(installed, directory: Path, *args: str, capture: bool = False) -
             # the bridge is made before any host (and any process): it sees every packet
             bridge = Tcpdump(['-i', 'br0', '-U', '-q'], directory / 'bridge.txt', netns=bridge_ns)
         pids = read_pids(out)
+        counters: dict[str, tuple[int, int]] = {}
         if capture:
             wait_for_line(out / 'logs' / 'kinematic_simulator.log', 'step ', 60.0, fly)
             views = {name: process_view(pid) for name, pid in pids['processes'].items()}
             targets = {name: send_probe(name) for name in real_interfaces()}
+            while fly.poll() is None:         # the last reading before the namespaces go
+                counters.update(drop_counters(f'tcn{fly.pid}-u0'))
+                time.sleep(0.5)
         status = fly.wait(240)
     finally:
         stop_process(fly)
@@ -205,7 +209,29 @@ def fly_network(installed, directory: Path, *args: str, capture: bool = False) -
     print(text)
     return {'status': status, 'out': out, 'text': text, 'pids': pids, 'fly_pid': fly.pid,
             'real': real, 'bridge': bridge, 'targets': targets, 'views': views,
-            'domain': domain}
+            'domain': domain, 'counters': counters}
+
+
+def drop_counters(netns: str) -> dict[str, tuple[int, int]]:
+    """Return {'in': (dropped, received), 'out': (dropped, sent)} of a host's eth0 (or {})."""
+    rules = subprocess.run(['ip', 'netns', 'exec', netns, 'iptables', '-w', '-L', '-v', '-n',
+                            '-x'], capture_output=True, text=True).stdout
+    stats = subprocess.run(['ip', '-n', netns, '-s', '-j', 'link', 'show', 'eth0'],
+                           capture_output=True, text=True).stdout
+    try:
+        link = json.loads(stats)[0]['stats64']
+    except (ValueError, IndexError, KeyError):
+        return {}
+    dropped, chain = {}, None
+    for line in rules.splitlines():
+        if line.startswith('Chain '):
+            chain = line.split()[1]
+        elif 'statistic' in line and chain in ('INPUT', 'OUTPUT'):
+            dropped[chain] = int(line.split()[0])
+    if set(dropped) != {'INPUT', 'OUTPUT'}:
+        return {}
+    return {'in': (dropped['INPUT'], int(link['rx']['packets'])),
+            'out': (dropped['OUTPUT'], int(link['tx']['packets']) + dropped['OUTPUT'])}
 
 
 @pytest.fixture(scope='module')
@@ -261,9 +287,34 @@ def test_lossy_flight_with_a_blackout_keeps_gamma_and_the_tube(lossy):
     assert start <= events[0]['applied_s'] <= start + 0.5
     assert start + duration <= events[1]['applied_s'] <= start + duration + 0.5
     assert network['loss'] == 0.05
+    # the loss: uav1's link dropped about 5 % each way (binomial: within 4 sigma)
+    for way, (dropped, packets) in lossy['counters'].items():
+        share, sigma = dropped / packets, (0.05 * 0.95 / packets) ** 0.5
+        print(f'uav1 {way}: {dropped} of {packets} dropped ({share:.2%})')
+        assert packets > 500 and abs(share - 0.05) <= 4 * sigma
+    assert set(lossy['counters']) == {'in', 'out'}
+    # the blackout: uav2's commands stopped reaching the simulator's host for its window
+    gap, at = longest_gap(lossy['out'] / 'bag', f'/{member}/cmd_vel')
+    print(f'{member}: longest gap between commands received {gap:.3f} s, from {at:.3f} s')
+    assert gap >= 0.8 * duration
+    assert start - 0.5 <= at <= start + 0.5
     # the others saw it go: its poses stopped reaching them
     log = (lossy['out'] / 'logs' / 'controller_uav1.log').read_text()
     assert f'{member} lost' in log
+
+
+def longest_gap(bag: Path, topic: str) -> tuple[float, float]:
+    """Return the longest gap [s] between two receipts of ``topic`` and its start [s of flight]."""
+    from rosbags.rosbag2 import Reader
+    from team_control.records.bag import read_flight
+
+    start_ns = read_flight(bag).start_ns
+    with Reader(bag) as reader:
+        connections = [c for c in reader.connections if c.topic == topic]
+        times = np.array([t for _, t, _ in reader.messages(connections=connections)])
+    gaps = np.diff(times)
+    k = int(np.argmax(gaps))
+    return gaps[k] / 1e9, (times[k] - start_ns) / 1e9
 
 
 def test_traffic_is_unicast_udp_between_the_hosts(lossy):
