@@ -168,6 +168,9 @@ class FlightOptions:
 class Flight:
     """The processes of one flight and their supervision (see the module docstring)."""
 
+    network: NetworkHosts | None = None
+    """``--network hosts``: the flight's hosts (None: every process on this host)."""
+
     def __init__(self, options: FlightOptions, scenario: Scenario, lib: Path,
                  env: dict[str, str], network: NetworkHosts | None = None) -> None:
         """Describe the processes; nothing starts yet."""
