@@ -304,7 +304,7 @@ def test_lossy_flight_with_a_blackout_keeps_gamma_and_the_tube(lossy):
 
 
 def longest_gap(bag: Path, topic: str) -> tuple[float, float]:
-    """Return the longest gap [s] between two receipts of ``topic`` and its start [s of flight]."""
+    """Return the longest gap [s] between two receipts of ``topic`` in flight, and its start."""
     from rosbags.rosbag2 import Reader
     from team_control.records.bag import read_flight
 
@@ -312,6 +312,7 @@ def longest_gap(bag: Path, topic: str) -> tuple[float, float]:
     with Reader(bag) as reader:
         connections = [c for c in reader.connections if c.topic == topic]
         times = np.array([t for _, t, _ in reader.messages(connections=connections)])
+    times = times[times >= start_ns]         # in flight (before it, the step-0 wait)
     gaps = np.diff(times)
     k = int(np.argmax(gaps))
     return gaps[k] / 1e9, (times[k] - start_ns) / 1e9
