@@ -283,9 +283,9 @@ def test_lossy_flight_with_a_blackout_keeps_gamma_and_the_tube(lossy):
     print(events)
     said = [(e['member'], e['what']) for e in events]
     assert said == [(member, 'cut off'), (member, 'joined')]
-    # applied at its flight time (give or take the commands' own time on a busy machine)
-    assert start <= events[0]['applied_s'] <= start + 0.5
-    assert start + duration <= events[1]['applied_s'] <= start + duration + 0.5
+    # applied at its flight time (a few ms; fly's thread may wake late on a busy machine)
+    assert start <= events[0]['applied_s'] <= start + 0.25
+    assert start + duration <= events[1]['applied_s'] <= start + duration + 0.25
     assert network['loss'] == 0.05
     # the loss: uav1's link dropped about 5 % each way (binomial: within 4 sigma)
     for way, (dropped, packets) in lossy['counters'].items():

@@ -39,7 +39,8 @@ OUTPUT of ``eth0`` (a packet between a UAV and the ground crosses one such link,
 two UAVs two); ``--bandwidth RATE``: ``tc qdisc … tbf rate RATE`` on the host's ``eth0``
 and on its port of the bridge; ``--blackout MEMBER:START_S:DURATION_S``: a DROP of
 everything on that host's ``eth0`` from START_S to START_S + DURATION_S of flight time,
-counted from the flight start S on /team/flight_start (:class:`Blackouts`).
+counted from the flight start S on /team/flight_start (:class:`Blackouts`), applied through
+an ``iptables-restore`` started in that host beforehand (within 1 ms of its time here).
 
 **Cleanup.** :meth:`NetworkHosts.destroy` kills what is left in the namespaces and deletes
 them (their veths, qdiscs and rules go with them); fly calls it in ``finally`` and at exit.
@@ -286,6 +287,8 @@ class NetworkHosts:
         self.created: list[str] = []
         self.participants: dict[str, int] = {}
         """Participant ids given out per host (:meth:`profile`)."""
+        self.restorers: dict[str, subprocess.Popen] = {}
+        """Blackouts: one ``iptables-restore`` per member cut off (:meth:`cut`)."""
         self.events: list[dict[str, Any]] = []
         """What was applied when (blackouts), for DIR/logs/network.json."""
         self.lock = threading.Lock()
@@ -407,18 +410,37 @@ class NetworkHosts:
     # blackouts and cleanup ---------------------------------------------------------------
 
     def cut(self, member: str, off: bool) -> None:
-        """Cut member's host off (``off``) or join it again: DROP everything on its eth0."""
-        host = self.by_member[member]
-        action = '-I' if off else '-D'
+        """
+        Cut member's host off (``off``) or join it again: DROP everything on its eth0.
+
+        Through the member's ``iptables-restore`` (:meth:`restorer`), which applies a
+        block at its COMMIT: a few ms, not the 50–300 ms of starting ``iptables`` on a busy
+        machine.
+        """
+        action = '-I INPUT 1' if off else '-D INPUT'
+        out = '-I OUTPUT 1' if off else '-D OUTPUT'
+        block = f'*filter\n{action} -i eth0 -j DROP\n{out} -o eth0 -j DROP\nCOMMIT\n'
+        restorer = self.restorer(member)
         with self.lock:
-            for chain, way in (('INPUT', '-i'), ('OUTPUT', '-o')):
-                rule = [chain, '1'] if off else [chain]
-                self.iptables(host, action, *rule, way, 'eth0', '-j', 'DROP')
+            restorer.stdin.write(block)
+            restorer.stdin.flush()
+
+    def restorer(self, member: str) -> subprocess.Popen:
+        """Return the ``iptables-restore --noflush`` waiting on its stdin in member's host."""
+        with self.lock:
+            if member not in self.restorers:
+                self.restorers[member] = subprocess.Popen(
+                    ['ip', 'netns', 'exec', self.by_member[member].netns, 'iptables-restore',
+                     '-w', '--noflush'], stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL, text=True)
+            return self.restorers[member]
 
     def follow(self, flight_start: Callable[[], tuple[str, int] | None],
                now_ns: Callable[[], int]) -> None:
         """Start the blackouts' thread, timed from the flight start (:class:`Blackouts`)."""
         if self.faults.blackouts:
+            for member in {b.member for b in self.faults.blackouts}:
+                self.restorer(member)         # started now, ready at its time
             self.blackouts = Blackouts(self, flight_start, now_ns)
             self.blackouts.start()
 
@@ -438,6 +460,12 @@ class NetworkHosts:
             self.blackouts.stop.set()
         with self.lock:
             created, self.created = self.created, []
+            restorers, self.restorers = list(self.restorers.values()), {}
+        for restorer in restorers:
+            with contextlib.suppress(OSError, ValueError):
+                restorer.stdin.close()
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                restorer.wait(2.0)
         for name in reversed(created):
             delete_namespace(name)
         left = [n for n in namespaces() if n in created]
@@ -473,7 +501,12 @@ class Blackouts(threading.Thread):
                     break
                 if self.stop.wait(min(left, 0.05)):
                     return
-            self.hosts.cut(blackout.member, off)
+            try:
+                self.hosts.cut(blackout.member, off)
+            except (OSError, ValueError) as error:     # the flight is being torn down
+                print(f'fly: network: could not {"cut" if off else "join"} '
+                      f'{blackout.member}: {error}', flush=True)
+                return
             applied = (self.now_ns() - start_ns) / 1e9
             self.hosts.events.append({'member': blackout.member,
                                       'what': 'cut off' if off else 'joined',
