@@ -75,8 +75,12 @@ SIM_HOST, PLAN_HOST = 'sim', 'plan'
 MAX_MESSAGE = 1400
 """Largest UDP payload Fast DDS sends (bytes): under the 1500-byte MTU with IP and UDP headers."""
 
-PEER_RANGE = 8
-"""Participant ids per host that the initial peers reach (maxInitialPeersRange)."""
+PEER_RANGE = 3
+"""Participant ids per host that the initial peers reach (maxInitialPeersRange): the most
+processes a host runs (the simulator's: recorder, simulator, fly's node). Every id more is
+one more port every participant announces itself to on every host; 8 instead of 3 roughly
+doubled the time of a plan to reach its controllers over 2 Mbit/s links (m = 4, 3-D:
+15–20 s after its publication against 10 s)."""
 
 TBF_LATENCY = '200ms'
 """tc tbf: the longest a packet may wait in the queue (the queue is sized from it)."""
