@@ -394,6 +394,26 @@ def test_twenty_percent_loss_keeps_gamma(installed, tmp_path):
           f'{metrics["flight"]["zero_commands"]}')
 
 
+def test_lockstep_over_lossy_thin_links_gives_j_equal_v(installed, tmp_path):
+    """Lockstep (LQ only) over hosts at 5 % loss and 2 Mbit/s: J = V(t0, X0) to 1e-9."""
+    require_root()
+    data = yaml.safe_load(team4(tmp_path, steps=100).read_text())
+    data['safety'] = {'filter': 'none'}
+    scenario = tmp_path / 'team4_lq.yaml'
+    scenario.write_text(yaml.safe_dump(data, sort_keys=False))
+    out = tmp_path / 'fly'
+    result = subprocess.run([sys.executable, '-m', 'team_control.cli', 'fly', str(scenario),
+                             '-o', str(out), '--no-figures', '--network', 'hosts', '--loss',
+                             '0.05', '--bandwidth', '2mbit'], env=installed.env(),
+                            capture_output=True, text=True, timeout=240)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    metrics = json.loads((out / 'metrics.json').read_text())
+    gap = metrics['closed_loop_cost'] - metrics['predicted_cost']
+    print(f'lockstep over lossy hosts: J - V = {gap:.3g}')
+    assert abs(gap) <= 1e-9 * max(1.0, abs(metrics['predicted_cost']))
+    assert metrics['flight']['mode'] == 'lockstep'
+
+
 def root_state() -> tuple[str, str, str]:
     """Return the machine's own links, iptables rules and traffic-control qdiscs."""
     def out(*argv: str) -> str:

@@ -54,6 +54,15 @@ then the others. Ctrl-C calls /team/stop first, too. The bag is read as any othe
 off-grid poses resampled at the steps (:mod:`team_control.records.bag`). No timeout applies
 before the start unless ``--timeout`` is given.
 
+**Network hosts** (``--network hosts``, :mod:`team_control.flight.network_hosts`): every
+controller, the planner, and the simulator with the recorder each run on a network host of
+their own (a network namespace on a private bridge), started through ``ip netns exec`` with
+a private /dev/shm and a UDP-only Fast DDS profile; fly's own node joins the simulator's
+host (setns). In real time the controllers take the poses best effort. ``--loss``,
+``--bandwidth`` and ``--blackout`` are applied on the UAV hosts' links; the namespaces are
+deleted when the flight ends, whatever ends it. Refused with ``--compose``, ``--external``,
+without root; ``--blackout`` needs ``--realtime``.
+
 Failures stop every process: the planner's status 2 or 3 (bad or ill-posed scenario)
 is passed on with its error line; a simulator that gives up (stall, start timeout), a
 recorder that fails, or the overall timeout (default 10 × the flight time + 60 s) is
