@@ -39,14 +39,35 @@ IFF_UP, IFF_LOOPBACK = 0x1, 0x8
 pytestmark = pytest.mark.ros
 
 
+TOOLS = ('ip', 'iptables', 'iptables-restore', 'tc', 'tcpdump')
+
+
 def require_root() -> None:
-    """Skip without root; in CI (TEAM_CONTROL_CI set) fail instead."""
-    if os.geteuid() == 0:
+    """Skip without root or the tools; in CI (TEAM_CONTROL_CI set) fail instead."""
+    import shutil
+
+    missing = [tool for tool in TOOLS if shutil.which(tool) is None]
+    if os.geteuid() == 0 and not missing:
         return
+    why = ('--network hosts needs root (network namespaces)' if os.geteuid() != 0 else
+           f'--network hosts needs {", ".join(missing)} (apt-get install iproute2 iptables '
+           'tcpdump)')
     if os.environ.get(CI_VARIABLE):
-        pytest.fail(f'--network hosts needs root and {CI_VARIABLE} is set (CI): these tests '
-                    'must run, not be skipped')
-    pytest.skip('--network hosts needs root (network namespaces)')
+        pytest.fail(f'{why}, and {CI_VARIABLE} is set (CI): these tests must run, not be '
+                    'skipped')
+    pytest.skip(why)
+
+
+def test_a_skip_for_want_of_root_is_a_failure_in_ci(monkeypatch):
+    """Without root: skipped outside CI, failed with TEAM_CONTROL_CI set (as .ci/run sets)."""
+    monkeypatch.setattr(os, 'geteuid', lambda: 1000)
+    monkeypatch.delenv(CI_VARIABLE, raising=False)
+    with pytest.raises(pytest.skip.Exception):
+        require_root()
+    monkeypatch.setenv(CI_VARIABLE, '1')
+    with pytest.raises(pytest.fail.Exception, match='must run, not be skipped'):
+        require_root()
+    assert f'export {CI_VARIABLE}=1' in (ROOT / '.ci' / 'run').read_text()
 
 
 def team4(directory: Path, steps: int = STEPS, time_scale: float = TIME_SCALE) -> Path:
