@@ -279,7 +279,7 @@ def test_bad_team_poses_are_dropped_counted_and_never_used(tmp_path):
     path = scenario_copy(tmp_path, 'paper_fig1.yaml', steps=100)
     with team_flight(path, pose_source='team') as flight:
         injector = flight.add(bad_pose_injector(flight, team=True))
-        flown = flight.fly(timeout=60)
+        flown = flight.fly(timeout=180)    # 100 lockstep steps; ~10 s idle, 60 s seen at load 12
         counts = [dict(c.dropped) for c in flight.controllers.values()]
         assert injector.sent > 0
     expected, _ = offline(path)
