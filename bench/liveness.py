@@ -1,15 +1,17 @@
 """
 The jam rate of the safety filter's deadlock rules over many random swaps (issue 23).
 
-    python bench/liveness.py [--quick] [--workers W] [--seeds S] [--ms 4,8,16,32]
+    python bench/liveness.py [--quick] [--workers W | --scheduler ADDRESS] [-o DIR]
+                             [--seeds S] [--ms 4,8,16,32]
                              [--families antipodal,permutation,crossing,dense]
-                             [--rules roundabout,right_hand,none] [--json FILE]
+                             [--rules roundabout,right_hand,none] [--rerun RULES]
+                             [--json FILE]
 
-Every run is one seeded scenario (γ = 0.1, max_speed 3, rate 1, horizon [0, 1] in 500
-steps, ω = 0.1, β = 1, no cohesion), planned once and flown offline (``simulate_plan``,
-what ``team-control simulate`` and a lockstep flight fly) with ``safety.filter: none`` (the
-LQ) and with the filter under each deadlock rule in ``--rules``, the same plan each time
-(the gains do not depend on the filter). Families, each in 2-D and 3-D, in a stationary
+Every case is one seeded scenario (γ = 0.1, max_speed 3, rate 1, horizon [0, 1] in 500
+steps, ω = 0.1, β = 1, no cohesion), flown by ``team-control simulate`` with
+``safety.filter: none`` (the LQ) and with the filter under each deadlock rule in
+``--rules``: one run of the sweep engine each (team_control/sweep, on Dask workers), the
+same scenario file but for its safety block (the gains do not depend on the filter). Families, each in 2-D and 3-D, in a stationary
 tube (a ball centred at 0) and a moving one (the same ball translating by 1 along x over
 the horizon; the targets move with it), for m = 4, 8, 16, 32:
 
@@ -35,8 +37,11 @@ A run **arrives** under a rule when its max terminal error is at most the LQ's +
 it is ≥ 0.25, a quarter of the horizon); its **price** is
 J / J_LQ (``closed_loop_cost`` against the LQ's). Every filtered run is also checked for
 γ kept (the exact closest approach of metrics.json) and counts its relaxed containment
-steps and QP failures. Runs go to a process pool (concurrent.futures, ``--workers``
-processes, each with one BLAS thread: numerics/blas_threads.py). Tables go to stdout
+steps and QP failures. Runs go to the sweep engine (:func:`team_control.sweep.runner.
+run_specs`: a Dask LocalCluster of ``--workers`` processes or the cluster at
+``--scheduler``, one BLAS thread per run), their files under ``-o DIR``/runs/<run>/
+(keyed by the run's scenario: a second call on DIR runs only what is missing; ``--rerun``
+names rules whose runs are run again after a change of their code). Tables go to stdout
 (markdown), progress to stderr; ``--json FILE`` keeps every row, ``--from-json FILE``
 prints the tables of such a file again.
 """
@@ -44,7 +49,6 @@ prints the tables of such a file again.
 from __future__ import annotations
 
 import argparse
-from concurrent.futures import as_completed, ProcessPoolExecutor
 import dataclasses
 import json
 import math
@@ -52,9 +56,11 @@ import os
 from pathlib import Path
 import statistics
 import sys
+import tempfile
 import time
 
 import numpy as np
+from team_control.sweep.grid import RunSpec
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
@@ -314,47 +320,70 @@ def scenario_data(case: Case, rule: str = RULES[0]) -> dict:
 
 # ---------------------------------------------------------------------------- runs
 
-def _with(plan, **safety):
-    """Return ``plan`` with its scenario's safety block changed (the gains do not depend on it)."""
-    sc = plan.scenario
-    return dataclasses.replace(plan, scenario=dataclasses.replace(
-        sc, safety=dataclasses.replace(sc.safety, **safety)))
+LQ = 'lq'
+"""The rule name of a case's LQ run (``safety.filter: none``)."""
 
 
-def fly(plan) -> dict:
-    """Fly ``plan`` offline; return the numbers the tables use."""
-    from team_control.numerics.closed_loop import simulate_plan
-    from team_control.numerics.metrics import run_metrics
+def spec(case: Case, rule: str) -> RunSpec:
+    """Return the sweep run of ``case`` flown with ``rule`` (``lq``: the filter off)."""
+    from team_control.sweep.grid import ID_LENGTH, run_key
 
-    start = time.perf_counter()
-    run = simulate_plan(plan)
-    seconds = time.perf_counter() - start
-    counts = run.filter_log.counts() if run.filter_log is not None else None
-    metrics = run_metrics(run.trajectory, plan.tube, plan.scenario, plan.predicted_cost,
-                          plan.method, filter_counts=counts)
+    data = scenario_data(case, RULES[0] if rule == LQ else rule)
+    if rule == LQ:
+        data['safety']['filter'] = 'none'
+    key = run_key('simulate', case.index, data)
+    values = tuple(dataclasses.asdict(case).items()) + (('rule', rule),)
+    return RunSpec(run=key[:ID_LENGTH], key=key, kind='simulate', seed=case.index,
+                   values=values, scenario=data)
+
+
+def numbers(out: Path, record: dict) -> dict:
+    """Return the numbers the tables use from a finished run's record and metrics.json."""
+    if record['status'] != 'ok':
+        raise RuntimeError(f"run {record['run']} {record['values']}: {record['status']}: "
+                           f"{record['error']}")
+    metrics = json.loads((out / 'runs' / record['run'] / 'metrics.json').read_text())
     return {'error': max(metrics['terminal_error']), 'stall': max(metrics['stall_time']),
             'cost': metrics['closed_loop_cost'], 'closest': metrics['min_pairwise_distance'],
             'relaxed': metrics['containment_relaxed_steps'],
-            'failures': metrics['qp_failures'], 'seconds': seconds}
+            'failures': metrics['qp_failures'], 'seconds': record['wall_s']}
 
 
-def run_case(case: Case, rules: tuple[str, ...]) -> dict:
-    """Plan ``case`` once and fly it as the LQ and under every rule; one result row."""
-    from team_control.numerics.plan import make_plan
-    from team_control.scenario_loader import scenario_from_dict
+def run_all(todo: list[Case], rules: tuple[str, ...], out: Path, workers: int | None,
+            scheduler: str | None, rerun: tuple[str, ...] = ()) -> list[dict]:
+    """
+    Run every case as the LQ and under every rule through the sweep engine; the rows.
 
-    plan = make_plan(scenario_from_dict(scenario_data(case)))
-    row: dict = {'case': dataclasses.asdict(case), 'lq': fly(_with(plan, filter='none'))}
-    for rule in rules:
-        row[rule] = fly(_with(plan, deadlock=rule))
-    return row
+    Each (case, rule) is one run of ``team-control simulate`` on a Dask worker
+    (team_control/sweep: a LocalCluster of ``workers`` processes, or the running cluster
+    at ``scheduler``), its files under ``out``/runs/<run>/, keyed by its scenario: a
+    second call on the same ``out`` runs only what is missing. ``rerun``: rules whose
+    finished runs are run again (the code of a rule changed, not its scenario).
+    """
+    from team_control.sweep.runner import RECORD, RUNS, run_specs
 
+    specs = {(case, rule): spec(case, rule) for case in todo for rule in (LQ,) + rules}
+    for (case, rule), one in specs.items():
+        if rule in rerun:
+            (out / RUNS / one.run / RECORD).unlink(missing_ok=True)
+    start = time.time()
+    done = [0]
 
-def _worker_init() -> None:
-    """One BLAS thread in each worker process (numerics/blas_threads.py)."""
-    from team_control.numerics.blas_threads import SingleThreaded
+    def progress(one: RunSpec, record: dict) -> None:
+        done[0] += 1
+        values = dict(one.values)
+        label = Case(**{k: values[k] for k in ('family', 'n', 'moving', 'm', 'index')}).label
+        print(f"[{done[0]} {time.time() - start:.0f} s] {label} {values['rule']}: "
+              f"{record['status']}", file=sys.stderr, flush=True)
 
-    SingleThreaded().__enter__()
+    records = run_specs(list(specs.values()), out, workers, scheduler, progress)
+    rows = []
+    for case in todo:
+        row: dict = {'case': dataclasses.asdict(case)}
+        for rule in (LQ,) + rules:
+            row[rule] = numbers(out, records[specs[case, rule].run])
+        rows.append(row)
+    return rows
 
 
 def cases(families: tuple[str, ...], ms: tuple[int, ...], seeds: int) -> list[Case]:
@@ -434,7 +463,15 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--quick', action='store_true',
                         help=f'one seed per case, m = {", ".join(map(str, QUICK_MS))}')
-    parser.add_argument('--workers', type=int, default=2, help='worker processes (default 2)')
+    parser.add_argument('--workers', type=int, default=2,
+                        help='Dask workers of the local cluster (default 2)')
+    parser.add_argument('--scheduler', default=None,
+                        help='a running Dask scheduler (tcp://host:8786) instead')
+    parser.add_argument('-o', '--out', type=Path, default=None,
+                        help='the sweep directory (runs/<run>/; default a temporary one); '
+                             'a second call on it runs only what is missing')
+    parser.add_argument('--rerun', default='',
+                        help='rules whose runs in --out are run again (their code changed)')
     parser.add_argument('--seeds', type=int, default=None,
                         help=f'runs per family × dimension × tube × m (default {SEEDS})')
     parser.add_argument('--ms', default=None, help='member counts (default 4,8,16,32)')
@@ -460,21 +497,18 @@ def main(argv: list[str] | None = None) -> int:
 
     machine = machine_lines(dict(os.environ))
     start = time.time()
-    rows: list[dict] = []
-    print(f'liveness: {len(todo)} runs × (LQ + {len(rules)} rules) on {args.workers} workers',
+    print(f'liveness: {len(todo)} cases × (LQ + {len(rules)} rules) through the sweep engine',
           file=sys.stderr, flush=True)
-    with ProcessPoolExecutor(args.workers, initializer=_worker_init) as pool:
-        futures = {pool.submit(run_case, case, rules): case for case in todo}
-        for done, future in enumerate(as_completed(futures), 1):
-            case = futures[future]
-            row = future.result()
-            rows.append(row)
-            flags = ' '.join(f"{rule} {'ok' if arrived(row, rule) else 'NO'}" for rule in rules)
-            print(f'[{done}/{len(todo)} {time.time() - start:.0f} s] {case.label}: {flags}',
-                  file=sys.stderr, flush=True)
+    rerun = tuple(r for r in args.rerun.split(',') if r)
+    if args.out is None:
+        with tempfile.TemporaryDirectory(prefix='liveness-') as tmp:
+            rows = run_all(todo, rules, Path(tmp), args.workers, args.scheduler)
+    else:
+        rows = run_all(todo, rules, args.out, args.workers, args.scheduler, rerun)
+    where = args.scheduler or f'{args.workers} local Dask workers'
     rows.sort(key=lambda r: tuple(r['case'].values()))
-    header = [f'# bench/liveness.py: {len(rows)} runs, {time.time() - start:.0f} s on '
-              f'{args.workers} workers', ''] + machine + ['']
+    header = [f'# bench/liveness.py: {len(rows)} cases, {time.time() - start:.0f} s on '
+              f'{where} (team_control/sweep)', ''] + machine + ['']
     if args.json is not None:
         args.json.write_text(json.dumps({'header': header, 'rows': rows}))
     print('\n'.join(report(rows, rules, header)))

@@ -58,6 +58,8 @@ ALIGNED = 0.9
 """|n × z| below which a neighbour counts as above or below (its tangent is about x)."""
 HALF_TURN_TOL = 1e-9
 """Angular slack (rad) of the closed half-plane test of :func:`plane_edge`."""
+AIM_SPEED = 1.0
+"""Nonzero: the circulation aims at the speed of the aim, min(|a|, r_i); 0: at r_i."""
 _PLANES = ((0, 1), (1, 2), (2, 0))
 """The coordinate planes of :func:`edge`: xy (about z), yz (about x), zx (about y)."""
 
@@ -184,14 +186,15 @@ def circulation_aims(aim: np.ndarray, u_lq: np.ndarray, u: np.ndarray, A: np.nda
     if not len(directions):
         return []
     w = min(1.0, (loss - LOSS_START) / (LOSS_FULL - LOSS_START))
+    speed = min(size, r) if AIM_SPEED else r
     out = []
     t = circulation(directions)
     if t is not None:
-        out.append((1.0 - w) * aim + (w * r) * t)
+        out.append((1.0 - w) * aim + (w * speed) * t)
     if w == 1.0:
         e = edge(directions)
         if e is not None:
-            out.append(r * e)
+            out.append(speed * e)
     return out
 
 

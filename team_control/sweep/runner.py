@@ -204,6 +204,28 @@ def run_sweep(sweep: Sweep, out: Path, workers: int | None = None,
     return outcome
 
 
+def run_specs(specs: list[RunSpec], out: Path, workers: int | None = None,
+              scheduler: str | None = None, progress: Progress | None = None
+              ) -> dict[str, dict[str, Any]]:
+    """
+    Run every run of ``specs`` not finished in ``out`` on Dask; return every run's record.
+
+    What :func:`run_sweep` does without the table and the figures: for runs built by the
+    caller (a bench's generated scenarios) rather than expanded from a sweep file. The
+    records are by run id; DIR/runs/<run>/ holds each run's files as in a sweep.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    records = {spec.run: record for spec in specs
+               if (record := finished(out, spec)) is not None}
+    todo = [spec for spec in specs if spec.run not in records]
+    if todo:
+        for spec in todo:
+            prepare(out, spec)
+        with client(workers or default_workers(), scheduler) as dask:
+            _run(dask, out, todo, records, progress)
+    return records
+
+
 def _run(dask: Any, out: Path, todo: list[RunSpec], records: dict[str, dict[str, Any]],
          progress: Progress | None) -> None:
     """Run every run of ``todo`` as a task; store each as it finishes."""
