@@ -73,6 +73,10 @@ MAX_SPEED = 3.0
 STEPS = 500
 RADIUS = 0.6
 """The tube's radius unless a family needs more room (antipodal m = 32, crossing)."""
+SPEED_ROOM = 1.5
+"""The filtered runs' max_speed is at least SPEED_ROOM × the LQ's peak speed (and MAX_SPEED):
+the LQ (filter none) has no speed limit, and a member that cannot even follow it alone
+cannot be asked to arrive as it does; the room is what a detour needs."""
 SLACK = 0.05
 """A run arrives when its max terminal error is at most the LQ's + SLACK."""
 NOISE = 0.05
@@ -114,23 +118,30 @@ def _sphere(m: int) -> np.ndarray:
 
 
 def antipodal(rng: np.random.Generator, n: int, m: int) -> tuple[np.ndarray, np.ndarray, float]:
-    """Return starts, targets and tube radius of the antipodal family."""
+    """
+    Return starts, targets and tube radius of the antipodal family.
+
+    Noise of radius σ ~ U(0, NOISE) moves each start and target; in 2-D the circle is
+    large enough that neighbours stay 1.2 γ apart after it (ρ ≥ (1.2 γ + 2σ) / (2 sin(π/m))),
+    and both the starts and the targets are drawn until they are 1.05 γ apart (targets
+    closer than γ cannot all be reached).
+    """
+    sigma = rng.uniform(0.0, NOISE)
     if n == 2:
         a = 2.0 * math.pi * np.arange(m) / m + rng.uniform(0.0, 2.0 * math.pi / m)
         unit = np.stack([np.cos(a), np.sin(a)], axis=1)
-        rho = max(0.4, 1.4 * GAMMA / (2.0 * math.sin(math.pi / m)))
+        rho = max(0.4, (1.2 * GAMMA + 2.0 * sigma) / (2.0 * math.sin(math.pi / m)))
     else:
         R = np.linalg.qr(rng.standard_normal((3, 3)))[0]
         unit = _sphere(m) @ R.T
         rho = 0.4
     radius = max(RADIUS, rho + 2.0 * NOISE + 0.02)
-    sigma = rng.uniform(0.0, NOISE)
     for _ in range(1000):
         starts = rho * unit + np.array([_in_ball(rng, n, sigma) for _ in range(m)])
         targets = -rho * unit + np.array([_in_ball(rng, n, sigma) for _ in range(m)])
-        if _apart(starts, 1.05 * GAMMA):
+        if _apart(starts, 1.05 * GAMMA) and _apart(targets, 1.05 * GAMMA):
             return starts, targets, radius
-    raise RuntimeError('antipodal: no starts apart')
+    raise RuntimeError('antipodal: no starts and targets apart')
 
 
 def permutation(rng: np.random.Generator, n: int, m: int
@@ -213,23 +224,53 @@ def _radius_for(capacity: float, n: int) -> float:
     return hi
 
 
+SPREADS = (1.2, 1.15, 1.1, 1.05)
+"""The spacings (× γ) a dense pack is spread to, widest first: the widest that fits."""
+
+
 def packing(rng: np.random.Generator, n: int, m: int, radius: float, tries: int = 4
             ) -> np.ndarray | None:
     """
-    Return m points at mutual distance ≥ 1.001 γ inside the ball of ``radius``, or None.
+    Return m points spread in the ball of ``radius`` at mutual distance ≥ 1.05 γ, or None.
 
-    The hexagonal / FCC lattice placement of numerics/team_fit.py first; else minimise the
-    squared overlaps Σ (g − |x_a − x_b|)⁺² + Σ (|x_a| − (radius − 1e-6))⁺² (L-BFGS,
-    ``tries`` random starts) and accept a placement that meets both bounds.
+    The hexagonal / FCC lattice placement of numerics/team_fit.py at the widest spacing
+    of SPREADS that holds m points (m of them at random); else minimise the squared
+    overlaps Σ (g − |x_a − x_b|)⁺² + Σ (|x_a| − (radius − 1e-6))⁺² at g = 1.05 γ (L-BFGS,
+    ``tries`` random starts), accept a placement that meets both bounds, and spread it:
+    the same minimisation from it at g = 1.1 γ, 1.15 γ, … (SPREADS), kept while it still
+    meets them. A pack at spacing exactly γ would hold every neighbour pair at
+    b_ij = 0, where the filter's halves forbid the pair any common motion along its
+    axis: the pack could not even translate with a moving tube.
     """
-    from scipy.optimize import minimize
-
     from team_control.numerics.team_fit import lattice_placement
 
-    points = lattice_placement(radius * radius * np.eye(n) * (1.0 - 1e-6), GAMMA, m)
-    if len(points) >= m:
-        return points[rng.choice(len(points), m, replace=False)]
-    g = 1.002 * GAMMA
+    for spread in SPREADS:
+        points = lattice_placement(radius * radius * np.eye(n) * (1.0 - 1e-6),
+                                   spread * GAMMA, m)
+        if len(points) >= m:
+            return points[rng.choice(len(points), m, replace=False)]
+    found = None
+    for _ in range(tries):
+        start = np.array([_in_ball(rng, n, radius) for _ in range(m)])
+        found = _overlap_packing(start, radius, SPREADS[-1] * GAMMA)
+        if found is not None:
+            break
+    if found is None:
+        return None
+    for spread in sorted(SPREADS):
+        wider = _overlap_packing(found, radius, spread * GAMMA)
+        if wider is None:
+            break
+        found = wider
+    return found
+
+
+def _overlap_packing(start: np.ndarray, radius: float, spacing: float) -> np.ndarray | None:
+    """Return the overlap minimum from ``start`` (m, n) if its points are ``spacing``/1.001 apart."""
+    from scipy.optimize import minimize
+
+    m, n = start.shape
+    g = 1.001 * spacing
     wall = radius - 1e-6
     upper = np.triu(np.ones((m, m), dtype=bool), 1)
 
@@ -244,13 +285,12 @@ def packing(rng: np.random.Generator, n: int, m: int, radius: float, tries: int 
         grad += 2.0 * (out / np.maximum(norm, 1e-12))[:, None] * x
         return float(0.5 * (over ** 2).sum() + (out ** 2).sum()), grad.ravel()
 
-    for _ in range(tries):
-        start = np.array([_in_ball(rng, n, radius) for _ in range(m)])
-        result = minimize(energy, start.ravel(), jac=True, method='L-BFGS-B',
-                          options={'maxiter': 2000, 'gtol': 1e-12, 'ftol': 1e-15})
-        x = result.x.reshape(m, n)
-        if _apart(x, 1.001 * GAMMA) and np.all(np.linalg.norm(x, axis=1) <= radius * (1 - 1e-7)):
-            return x
+    result = minimize(energy, start.ravel(), jac=True, method='L-BFGS-B',
+                      options={'maxiter': 2000, 'gtol': 1e-12, 'ftol': 1e-15})
+    x = result.x.reshape(m, n)
+    if _apart(x, max(spacing / 1.001, 1.001 * GAMMA)) and \
+            np.all(np.linalg.norm(x, axis=1) <= radius * (1 - 1e-7)):
+        return x
     return None
 
 
@@ -258,10 +298,10 @@ def dense(rng: np.random.Generator, n: int, m: int) -> tuple[np.ndarray, np.ndar
     """
     Return starts, targets and tube radius of the dense-pack family.
 
-    The share f ~ U(0.5, 0.8) of the packing bound asked for; where no placement is found
-    at that radius (3-D: the Steiner bound is far above the densest packings of a small
-    ball), the radius grows by 3 % until one is: the share flown is then lower (in 3-D
-    0.35–0.50; bench/README.md).
+    The share f ~ U(0.5, 0.8) of the packing bound asked for, the pack spread as widely
+    as fits (:func:`packing`); where no placement is found at that radius (3-D: the
+    Steiner bound is far above the densest packings of a small ball), the radius grows
+    by 3 % until one is: the share flown is then lower (in 3-D 0.35–0.50; bench/README.md).
     """
     share = rng.uniform(0.5, 0.8)
     radius = _radius_for(m / share, n)
@@ -294,7 +334,7 @@ class Case:
         return f'{self.family} {self.n}-D {tube} m={self.m} #{self.index}'
 
 
-def scenario_data(case: Case, rule: str = RULES[0]) -> dict:
+def scenario_data(case: Case, rule: str = RULES[0], max_speed: float = MAX_SPEED) -> dict:
     """Return the scenario mapping of ``case`` (seeded by its fields) flown with ``rule``."""
     rng = np.random.default_rng([FAMILIES.index(case.family), case.n, int(case.moving),
                                  case.m, case.index])
@@ -313,7 +353,7 @@ def scenario_data(case: Case, rule: str = RULES[0]) -> dict:
         'ellipsoid': {'mode': 'waypoints', 'knots': [
             {'t': 0.0, 'center': [0.0] * n, 'shape': shape},
             {'t': 1.0, 'center': move.tolist(), 'shape': shape}]},
-        'safety': {'filter': 'barrier', 'max_speed': MAX_SPEED, 'rate': 1.0, 'deadlock': rule},
+        'safety': {'filter': 'barrier', 'max_speed': max_speed, 'rate': 1.0, 'deadlock': rule},
         'flight': {'time_scale': 10.0, 'length_scale': 10.0, 'altitude': 50.0},
     }
 
@@ -324,11 +364,16 @@ LQ = 'lq'
 """The rule name of a case's LQ run (``safety.filter: none``)."""
 
 
-def spec(case: Case, rule: str) -> RunSpec:
+def speed_for(lq_peak: float) -> float:
+    """Return the speed limit of a case whose LQ peaks at ``lq_peak``: max(3, 1.5 × it)."""
+    return max(MAX_SPEED, SPEED_ROOM * lq_peak)
+
+
+def spec(case: Case, rule: str, max_speed: float = MAX_SPEED) -> RunSpec:
     """Return the sweep run of ``case`` flown with ``rule`` (``lq``: the filter off)."""
     from team_control.sweep.grid import ID_LENGTH, run_key
 
-    data = scenario_data(case, RULES[0] if rule == LQ else rule)
+    data = scenario_data(case, RULES[0] if rule == LQ else rule, max_speed)
     if rule == LQ:
         data['safety']['filter'] = 'none'
     key = run_key('simulate', case.index, data)
@@ -346,7 +391,8 @@ def numbers(out: Path, record: dict) -> dict:
     return {'error': max(metrics['terminal_error']), 'stall': max(metrics['stall_time']),
             'cost': metrics['closed_loop_cost'], 'closest': metrics['min_pairwise_distance'],
             'relaxed': metrics['containment_relaxed_steps'],
-            'failures': metrics['qp_failures'], 'seconds': record['wall_s']}
+            'failures': metrics['qp_failures'], 'peak': metrics['max_speed_used'],
+            'seconds': record['wall_s']}
 
 
 def run_all(todo: list[Case], rules: tuple[str, ...], out: Path, workers: int | None,
@@ -362,10 +408,6 @@ def run_all(todo: list[Case], rules: tuple[str, ...], out: Path, workers: int | 
     """
     from team_control.sweep.runner import RECORD, RUNS, run_specs
 
-    specs = {(case, rule): spec(case, rule) for case in todo for rule in (LQ,) + rules}
-    for (case, rule), one in specs.items():
-        if rule in rerun:
-            (out / RUNS / one.run / RECORD).unlink(missing_ok=True)
     start = time.time()
     done = [0]
 
@@ -376,11 +418,24 @@ def run_all(todo: list[Case], rules: tuple[str, ...], out: Path, workers: int | 
         print(f"[{done[0]} {time.time() - start:.0f} s] {label} {values['rule']}: "
               f"{record['status']}", file=sys.stderr, flush=True)
 
-    records = run_specs(list(specs.values()), out, workers, scheduler, progress)
+    def run(specs: dict) -> dict:
+        for (case, rule), one in specs.items():
+            if rule in rerun:
+                (out / RUNS / one.run / RECORD).unlink(missing_ok=True)
+        return run_specs(list(specs.values()), out, workers, scheduler, progress)
+
+    # the LQ first: its peak speed sets the filtered runs' limit (speed_for)
+    lq_specs = {(case, LQ): spec(case, LQ) for case in todo}
+    records = run(lq_specs)
+    lq = {case: numbers(out, records[lq_specs[case, LQ].run]) for case in todo}
+    specs = {(case, rule): spec(case, rule, speed_for(lq[case]['peak']))
+             for case in todo for rule in rules}
+    records = run(specs)
     rows = []
     for case in todo:
-        row: dict = {'case': dataclasses.asdict(case)}
-        for rule in (LQ,) + rules:
+        row: dict = {'case': dataclasses.asdict(case), LQ: lq[case],
+                     'max_speed': speed_for(lq[case]['peak'])}
+        for rule in rules:
             row[rule] = numbers(out, records[specs[case, rule].run])
         rows.append(row)
     return rows

@@ -258,6 +258,59 @@ def test_three_neighbours_whose_turned_sum_is_blocked_still_move():
     assert np.linalg.norm(frozen.u) < 1e-5
 
 
+def slides() -> list[tuple[np.ndarray, np.ndarray]]:
+    """
+    Return 64 members each with one neighbour at γ, its LQ command 80° off the neighbour.
+
+    The neighbour in direction θ (θ over the circle), ū = 1.5 (cos(θ + 80°), sin(θ + 80°)):
+    the right-hand aim a is 53° off the neighbour, its projection onto the contact's plane
+    keeps 64 % of it (loss 0.36 < LOSS_START, no circulation), a slide along the neighbour
+    at |a| sin 53° ≈ 0.9.
+    """
+    out = []
+    for theta in np.linspace(0.0, 2.0 * math.pi, 64, endpoint=False):
+        n = np.array([math.cos(theta), math.sin(theta)])
+        X = np.array([[0.0, 0.0], GAMMA * (1.0 + 1e-9) * n])
+        out.append((X, 1.5 * np.array([math.cos(theta + math.radians(80.0)),
+                                       math.sin(theta + math.radians(80.0))])))
+    return out
+
+
+def slide_speeds(rule: str = 'roundabout') -> np.ndarray:
+    """Return |u| of every member of :func:`slides`, its rows checked (A u ≤ b exactly)."""
+    speeds = []
+    for X, u_lq in slides():
+        member = SafetyFilter(0, FilterSettings(GAMMA, 1.0, np.full(2, MAX_SPEED), rule))
+        A, b = member.pair_rows(X, 0.002)
+        assert np.all(np.abs(b) < 1e-15)
+        result = member.command(X, u_lq, 0.002, None)
+        assert result.active and np.all(A @ result.u <= b)
+        speeds.append(float(np.linalg.norm(result.u)))
+    return np.array(speeds)
+
+
+def test_a_member_slides_along_a_neighbour_at_gamma():
+    """
+    A slide along a contact (b = 0) keeps its speed: the rounding into it is removed.
+
+    The QP's answer lies on the contact's plane to rounding, A u ≈ ±1e-20; the final
+    scaling λ = min b_j / A_j u would make every positive one λ = 0 (the member stops,
+    as with ``right_hand``, below). deadlock.off_contacts takes the normal part out.
+    """
+    speeds = slide_speeds()
+    assert np.all(speeds > 0.8), speeds.min()
+    stopped = slide_speeds('right_hand') < 1e-9
+    assert 0 < stopped.sum() < len(stopped)     # the rounding stops some of them before
+
+
+def test_without_off_contacts_slides_stop(monkeypatch):
+    """Planted bug: deadlock.off_contacts does nothing: some slides are scaled to 0."""
+    import team_control.numerics.safety_filter as safety_filter
+
+    monkeypatch.setattr(safety_filter, 'off_contacts', lambda u, A, b: u)
+    assert np.any(slide_speeds() < 1e-9)
+
+
 def test_without_the_edge_three_neighbours_stay_frozen(monkeypatch):
     """Planted bug: only the circulation solve (no edge of the cone): the member stays at 0."""
     import team_control.numerics.safety_filter as safety_filter

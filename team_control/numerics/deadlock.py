@@ -58,8 +58,9 @@ ALIGNED = 0.9
 """|n × z| below which a neighbour counts as above or below (its tangent is about x)."""
 HALF_TURN_TOL = 1e-9
 """Angular slack (rad) of the closed half-plane test of :func:`plane_edge`."""
-AIM_SPEED = 1.0
-"""Nonzero: the circulation aims at the speed of the aim, min(|a|, r_i); 0: at r_i."""
+CONTACT_ROOM = 1e-9
+"""The overshoot (relative) :func:`off_contacts` takes for rounding, and how far (× |u|)
+it moves a slide off the contact, away from it."""
 _PLANES = ((0, 1), (1, 2), (2, 0))
 """The coordinate planes of :func:`edge`: xy (about z), yz (about x), zx (about y)."""
 
@@ -186,18 +187,49 @@ def circulation_aims(aim: np.ndarray, u_lq: np.ndarray, u: np.ndarray, A: np.nda
     if not len(directions):
         return []
     w = min(1.0, (loss - LOSS_START) / (LOSS_FULL - LOSS_START))
-    speed = min(size, r) if AIM_SPEED else r
     out = []
     t = circulation(directions)
     if t is not None:
-        out.append((1.0 - w) * aim + (w * speed) * t)
+        out.append((1.0 - w) * aim + (w * r) * t)
     if w == 1.0:
         e = edge(directions)
         if e is not None:
-            out.append(speed * e)
+            out.append(r * e)
+    return out
+
+
+def off_contacts(u: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """
+    Return u with its rounding into the contacts removed: a slide along them is kept.
+
+    A pair at γ has b_j ≈ 0 (0 or a rounding above), and its row A_j u ≤ b_j lets the
+    member slide along the neighbour. A QP answer on that plane is off it by rounding
+    (A_j u − b_j ≈ ±1e-20), and the final scaling into the star-shaped set (λu, λ =
+    min b_j / A_j u) makes a positive one λ ≈ 0: the member stops. For each row with
+    b_j ≥ 0 that u breaks by at most CONTACT_ROOM (|A_j||u| + b_j), u ← u − ((A_jᵀu − b_j)
+    / |A_j|² + CONTACT_ROOM |u| / |A_j|) A_j: the overshoot removed and CONTACT_ROOM |u|
+    more, away from the neighbour, so A_j u = b_j − CONTACT_ROOM |u||A_j| up to rounding
+    far below it. The scaling still runs after: every row holds as before.
+    """
+    if not len(b):
+        return u
+    lhs = A @ u
+    norms = np.sqrt((A * A).sum(axis=1))
+    speed = math.sqrt(float(u @ u))
+    broken = (b >= 0.0) & (lhs > b) & (lhs - b <= CONTACT_ROOM * (norms * speed + b)) \
+        & (norms > 0.0)
+    if not broken.any():
+        return u
+    out = u.copy()
+    for j in np.flatnonzero(broken):
+        row = A[j]
+        size = math.sqrt(float(out @ out))
+        out = out - ((float(row @ out) - float(b[j])) / float(norms[j]) ** 2
+                     + CONTACT_ROOM * size / float(norms[j])) * row
     return out
 
 
 def frozen(u: np.ndarray, r: float) -> bool:
     """Return whether a solution is frozen: |u| < FROZEN r_i."""
     return math.sqrt(float(u @ u)) < FROZEN * r
+

@@ -95,7 +95,7 @@ from typing import TYPE_CHECKING
 import daqp
 import numpy as np
 
-from team_control.numerics.deadlock import circulation_aims, frozen
+from team_control.numerics.deadlock import circulation_aims, frozen, off_contacts
 from team_control.numerics.tube import knot_rows
 
 if TYPE_CHECKING:
@@ -1316,6 +1316,8 @@ class SafetyFilter:
                     u, flag = v, flag_v
                     if not frozen(v, self.r):
                         break
+            if self._robust is None:
+                u = off_contacts(u, A, b)    # a slide along a contact is not scaled to 0
         relaxed = False
         if u is None and flag == _EXIT_INFEASIBLE and tube is not None:
             # containment cannot be held with (12)-(13): come as close into the tube as we can
