@@ -11,26 +11,34 @@ Every case is one seeded scenario (γ = 0.1, max_speed 3, rate 1, horizon [0, 1]
 steps, ω = 0.1, β = 1, no cohesion), flown by ``team-control simulate`` with
 ``safety.filter: none`` (the LQ) and with the filter under each deadlock rule in
 ``--rules``: one run of the sweep engine each (team_control/sweep, on Dask workers), the
-same scenario file but for its safety block (the gains do not depend on the filter). Families, each in 2-D and 3-D, in a stationary
-tube (a ball centred at 0) and a moving one (the same ball translating by 1 along x over
-the horizon; the targets move with it), for m = 4, 8, 16, 32:
+same scenario file but for its safety block (the gains do not depend on the filter). The
+LQ runs first: the filtered runs' max_speed is max(3, 1.5 × the LQ's peak speed), since
+the LQ has no speed limit and peaks above 3 in moving tubes and dense packs (a member
+that cannot follow the LQ even alone cannot be asked to arrive as it does). Families,
+each in 2-D and 3-D, in a stationary tube (a ball centred at 0) and a moving one (the
+same ball translating by 1 along x over the horizon; the targets move with it), for
+m = 4, 8, 16, 32:
 
 antipodal    members on a circle (2-D) or a Fibonacci sphere (3-D) of radius ρ, each aiming
-             at its antipode; starts and targets each moved by noise of radius U(0, 0.05)
-             (uniform in the ball).
+             at its antipode; starts and targets each moved by noise of radius σ ~
+             U(0, 0.05) (uniform in the ball), both drawn until 1.05 γ apart (2-D: ρ
+             large enough for neighbours 1.2 γ + 2σ apart).
 permutation  starts drawn uniformly in the ball of radius 0.8 R, at least 1.2 γ apart (R
              0.6, or more so that their discs of radius 0.6 γ fill at most 30 % of it,
              20 % in 3-D); the targets are the starts in a random order.
 crossing     two blocks of m/2 members (rows of ⌈√(m/2)⌉ or a square grid in 3-D, 1.5 γ
              apart) on opposite sides of the centre along two directions at an angle
              U(60°, 180°); each block crosses to the far side of its own direction.
-dense        m members packed at mutual distance ≥ γ in a ball whose packing bound
-             (team_fit.packing_capacity) is m / f, f ~ U(0.5, 0.8): m points of the
-             hexagonal / FCC lattice placement of numerics/team_fit.py if it holds them,
-             else a packing found by minimising the overlaps (the radius grown by 3 %
-             until one is: in 3-D the Steiner bound is far above the densest packings of a
-             small ball, and the share flown is 0.35–0.50); the targets a random
-             permutation of the starts.
+dense        m members packed in a ball whose packing bound (team_fit.packing_capacity)
+             is m / f, f ~ U(0.5, 0.8), spread as widely as fits, at least 1.05 γ apart
+             (a pack at exactly γ has every contact at b_ij = 0, where the filter's
+             halves forbid even a common translation): m points of the hexagonal / FCC
+             lattice placement of numerics/team_fit.py at spacing 1.2, 1.15, 1.1 or
+             1.05 γ if one holds them, else a packing found by minimising the overlaps
+             at 1.05 γ and spread further (the radius grown by 3 % until one is found:
+             in 3-D the Steiner bound is far above the densest packings of a small ball,
+             and the share flown is lower); the targets a random permutation of the
+             starts.
 
 A run **arrives** under a rule when its max terminal error is at most the LQ's + 0.05; it
 **stalls** when some member's ``stall_time`` (numerics/stall.py) is > 0 (and for long when
@@ -266,7 +274,7 @@ def packing(rng: np.random.Generator, n: int, m: int, radius: float, tries: int 
 
 
 def _overlap_packing(start: np.ndarray, radius: float, spacing: float) -> np.ndarray | None:
-    """Return the overlap minimum from ``start`` (m, n) if its points are ``spacing``/1.001 apart."""
+    """Return the overlap minimum from ``start`` (m, n) if its points are spacing/1.001 apart."""
     from scipy.optimize import minimize
 
     m, n = start.shape

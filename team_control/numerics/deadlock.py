@@ -232,4 +232,3 @@ def off_contacts(u: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray:
 def frozen(u: np.ndarray, r: float) -> bool:
     """Return whether a solution is frozen: |u| < FROZEN r_i."""
     return math.sqrt(float(u @ u)) < FROZEN * r
-
