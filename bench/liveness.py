@@ -58,6 +58,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -342,11 +343,17 @@ class Case:
         return f'{self.family} {self.n}-D {tube} m={self.m} #{self.index}'
 
 
-def scenario_data(case: Case, rule: str = RULES[0], max_speed: float = MAX_SPEED) -> dict:
-    """Return the scenario mapping of ``case`` (seeded by its fields) flown with ``rule``."""
+@functools.lru_cache(maxsize=None)
+def generated(case: Case) -> tuple[np.ndarray, np.ndarray, float]:
+    """Return the starts, targets and tube radius of ``case`` (seeded by its fields; cached)."""
     rng = np.random.default_rng([FAMILIES.index(case.family), case.n, int(case.moving),
                                  case.m, case.index])
-    starts, targets, radius = GENERATORS[case.family](rng, case.n, case.m)
+    return GENERATORS[case.family](rng, case.n, case.m)
+
+
+def scenario_data(case: Case, rule: str = RULES[0], max_speed: float = MAX_SPEED) -> dict:
+    """Return the scenario mapping of ``case`` (seeded by its fields) flown with ``rule``."""
+    starts, targets, radius = generated(case)
     n = case.n
     move = np.zeros(n)
     if case.moving:
@@ -404,7 +411,8 @@ def numbers(out: Path, record: dict) -> dict:
 
 
 def run_all(todo: list[Case], rules: tuple[str, ...], out: Path, workers: int | None,
-            scheduler: str | None, rerun: tuple[str, ...] = ()) -> list[dict]:
+            scheduler: str | None, rerun: tuple[str, ...] = (), finished_only: bool = False
+            ) -> list[dict]:
     """
     Run every case as the LQ and under every rule through the sweep engine; the rows.
 
@@ -413,8 +421,9 @@ def run_all(todo: list[Case], rules: tuple[str, ...], out: Path, workers: int | 
     at ``scheduler``), its files under ``out``/runs/<run>/, keyed by its scenario: a
     second call on the same ``out`` runs only what is missing. ``rerun``: rules whose
     finished runs are run again (the code of a rule changed, not its scenario).
+    ``finished_only``: run nothing; the rows of the cases whose runs are all finished.
     """
-    from team_control.sweep.runner import RECORD, RUNS, run_specs
+    from team_control.sweep.runner import finished, RECORD, RUNS, run_specs
 
     start = time.time()
     done = [0]
@@ -427,6 +436,9 @@ def run_all(todo: list[Case], rules: tuple[str, ...], out: Path, workers: int | 
               f"{record['status']}", file=sys.stderr, flush=True)
 
     def run(specs: dict) -> dict:
+        if finished_only:
+            return {one.run: record for one in specs.values()
+                    if (record := finished(out, one)) is not None}
         for (case, rule), one in specs.items():
             if rule in rerun:
                 (out / RUNS / one.run / RECORD).unlink(missing_ok=True)
@@ -435,12 +447,15 @@ def run_all(todo: list[Case], rules: tuple[str, ...], out: Path, workers: int | 
     # the LQ first: its peak speed sets the filtered runs' limit (speed_for)
     lq_specs = {(case, LQ): spec(case, LQ) for case in todo}
     records = run(lq_specs)
+    todo = [case for case in todo if lq_specs[case, LQ].run in records]
     lq = {case: numbers(out, records[lq_specs[case, LQ].run]) for case in todo}
     specs = {(case, rule): spec(case, rule, speed_for(lq[case]['peak']))
              for case in todo for rule in rules}
     records = run(specs)
     rows = []
     for case in todo:
+        if not all(specs[case, rule].run in records for rule in rules):
+            continue
         row: dict = {'case': dataclasses.asdict(case), LQ: lq[case],
                      'max_speed': speed_for(lq[case]['peak'])}
         for rule in rules:
@@ -473,7 +488,7 @@ def tables(rows: list[dict], rules: tuple[str, ...], by: tuple[str, ...]) -> lis
     for row in rows:
         key = tuple(row['case'][k] for k in by)
         groups.setdefault(key, []).append(row)
-    head = ' | '.join(by) + ' | runs | ' + ' | '.join(
+    head = ' | '.join(by) + ' | cases | ' + ' | '.join(
         f'{rule}: arrive / stall / stall ≥ {LONG_STALL:g} / J price' for rule in rules)
     lines = ['| ' + head + ' |', '|' + '---|' * (len(by) + 1 + len(rules))]
     for key in sorted(groups):
@@ -533,6 +548,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('-o', '--out', type=Path, default=None,
                         help='the sweep directory (runs/<run>/; default a temporary one); '
                              'a second call on it runs only what is missing')
+    parser.add_argument('--finished-only', action='store_true',
+                        help='run nothing: the tables of the cases finished in --out')
     parser.add_argument('--rerun', default='',
                         help='rules whose runs in --out are run again (their code changed)')
     parser.add_argument('--seeds', type=int, default=None,
@@ -567,7 +584,8 @@ def main(argv: list[str] | None = None) -> int:
         with tempfile.TemporaryDirectory(prefix='liveness-') as tmp:
             rows = run_all(todo, rules, Path(tmp), args.workers, args.scheduler)
     else:
-        rows = run_all(todo, rules, args.out, args.workers, args.scheduler, rerun)
+        rows = run_all(todo, rules, args.out, args.workers, args.scheduler, rerun,
+                       args.finished_only)
     where = args.scheduler or f'{args.workers} local Dask workers'
     rows.sort(key=lambda r: tuple(r['case'].values()))
     header = [f'# bench/liveness.py: {len(rows)} cases, {time.time() - start:.0f} s on '
