@@ -28,8 +28,11 @@ as the right-hand rule does) about its local centre, and t̂ = t/|t|. If that so
 leaves the member frozen (|u| < FROZEN r_i) with w = 1, a third solve aims at r_i e,
 e ∈ C_i an edge of the cone (:func:`edge`): the clockwise-most active neighbour's
 direction turned a quarter clockwise in the first coordinate plane where the neighbours'
-projections lie in a closed half-plane, else the retreat −Σ n_j / |Σ n_j|. Only the aim
-changes, never the constraints: every guarantee of the filter holds as before.
+projections lie in a closed half-plane, else the retreat −Σ n_j / |Σ n_j|. Last, on plain
+rows, :func:`off_contacts` takes out the QP's rounding into a contact (b_j ≈ 0), which the
+final scaling into the star-shaped set would turn into λ = 0 (a slide along a neighbour
+at γ stopped dead). Only the aim changes, and u by 10⁻⁹ of its size before that same
+scaling, never the constraints: every guarantee of the filter holds as before.
 
 Everything is computed from what the member holds on the step (its LQ command, its first
 solution, its own pair rows A u ≤ b — row j is −2h d_ijᵀ, so n_j = A_j/|A_j| — and, for

@@ -42,7 +42,8 @@ towards the member's right, ū_i + η·R ū_i (R: a quarter turn clockwise about
 axis, z in 3-D), on the steps where ū_i itself is not admissible. With ``roundabout``
 (the default) the same, and when that leaves the member blocked by its neighbours (most
 of the aim lost, a pair row active) one or two further solves aim along the consistent
-circulation of numerics/deadlock.py (docs/safety.md §1.1). Both change
+circulation of numerics/deadlock.py (docs/safety.md §1.1), and a slide along
+a neighbour at γ is not scaled to 0 by rounding. Both change
 only which admissible command is chosen, never the constraints; symmetric jams
 (antipodal swaps) then resolve as a roundabout. Progress is still not guaranteed.
 
