@@ -492,3 +492,43 @@ def test_the_documented_sweep_files_are_what_ships_and_what_loads():
     part = interface[interface.index('### Sweeps'):]
     example = yaml.safe_load(re.search(r'```yaml\n(.*?)```', part, re.S).group(1))
     assert set(example) == set(KEYS)
+
+
+def test_runs_built_by_a_caller_run_once_and_fly_their_scenarios(tmp_path):
+    """
+    ``run_specs``: runs a caller built (a bench's generated scenarios), not a sweep file.
+
+    Two scenarios (paper_fig3 at two rates) on one local worker: each record is 'ok', its
+    metrics.json is what ``simulate`` gives for its scenario.yaml by hand; a second call on
+    the same directory runs nothing (the progress callback is not called).
+    """
+    from team_control.sweep.grid import ID_LENGTH, run_key, RunSpec
+    from team_control.sweep.runner import run_specs
+
+    specs = []
+    for rate in (0.5, 1.0):
+        data = base_scenario(60)
+        data['safety']['rate'] = rate
+        key = run_key('simulate', 0, data)
+        specs.append(RunSpec(run=key[:ID_LENGTH], key=key, kind='simulate', seed=0,
+                             values=(('safety.rate', rate),), scenario=data))
+    seen: list[str] = []
+    records = run_specs(specs, tmp_path / 'out', workers=1,
+                        progress=lambda spec, record: seen.append(spec.run))
+    assert sorted(seen) == sorted(spec.run for spec in specs)
+    costs = []
+    for spec in specs:
+        assert records[spec.run]['status'] == 'ok', records[spec.run]['error']
+        assert records[spec.run]['key'] == spec.key
+        run = tmp_path / 'out' / 'runs' / spec.run
+        by_hand = tmp_path / f'hand-{spec.run}'
+        assert cli.main(['simulate', str(run / 'scenario.yaml'), '-o', str(by_hand),
+                         '--no-figures']) == 0
+        mine = json.loads((run / 'metrics.json').read_text())
+        assert mine == json.loads((by_hand / 'metrics.json').read_text())
+        costs.append(mine['closed_loop_cost'])
+    assert costs[0] != costs[1]          # the two scenarios were flown, not one twice
+    seen.clear()
+    again = run_specs(specs, tmp_path / 'out', workers=1,
+                      progress=lambda spec, record: seen.append(spec.run))
+    assert not seen and set(again) == {spec.run for spec in specs}
