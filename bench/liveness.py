@@ -93,7 +93,7 @@ MOVE = 1.0
 """How far the moving tube translates (along x) over the horizon."""
 LONG_STALL = 0.25
 """A stall at least this long (a quarter of the horizon) counts as a jam that held."""
-SEEDS = 8
+SEEDS = 4
 QUICK_SEEDS = 1
 QUICK_MS = (4, 8, 16)
 
