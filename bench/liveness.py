@@ -1,42 +1,55 @@
 """
 The jam rate of the safety filter's deadlock rules over many random swaps (issue 23).
 
-    python bench/liveness.py [--quick] [--workers W] [--seeds S] [--ms 4,8,16,32]
+    python bench/liveness.py [--quick] [--workers W | --scheduler ADDRESS] [-o DIR]
+                             [--seeds S] [--ms 4,8,16,32]
                              [--families antipodal,permutation,crossing,dense]
-                             [--rules roundabout,right_hand,none] [--json FILE]
+                             [--rules roundabout,right_hand,none] [--rerun RULES]
+                             [--json FILE]
 
-Every run is one seeded scenario (γ = 0.1, max_speed 3, rate 1, horizon [0, 1] in 500
-steps, ω = 0.1, β = 1, no cohesion), planned once and flown offline (``simulate_plan``,
-what ``team-control simulate`` and a lockstep flight fly) with ``safety.filter: none`` (the
-LQ) and with the filter under each deadlock rule in ``--rules``, the same plan each time
-(the gains do not depend on the filter). Families, each in 2-D and 3-D, in a stationary
-tube (a ball centred at 0) and a moving one (the same ball translating by 1 along x over
-the horizon; the targets move with it), for m = 4, 8, 16, 32:
+Every case is one seeded scenario (γ = 0.1, max_speed 3, rate 1, horizon [0, 1] in 500
+steps, ω = 0.1, β = 1, no cohesion), flown by ``team-control simulate`` with
+``safety.filter: none`` (the LQ) and with the filter under each deadlock rule in
+``--rules``: one run of the sweep engine each (team_control/sweep, on Dask workers), the
+same scenario file but for its safety block (the gains do not depend on the filter). The
+LQ runs first: the filtered runs' max_speed is max(3, 1.5 × the LQ's peak speed), since
+the LQ has no speed limit and peaks above 3 in moving tubes and dense packs (a member
+that cannot follow the LQ even alone cannot be asked to arrive as it does). Families,
+each in 2-D and 3-D, in a stationary tube (a ball centred at 0) and a moving one (the
+same ball translating by 1 along x over the horizon; the targets move with it), for
+m = 4, 8, 16, 32:
 
 antipodal    members on a circle (2-D) or a Fibonacci sphere (3-D) of radius ρ, each aiming
-             at its antipode; starts and targets each moved by noise of radius U(0, 0.05)
-             (uniform in the ball).
+             at its antipode; starts and targets each moved by noise of radius σ ~
+             U(0, 0.05) (uniform in the ball), both drawn until 1.05 γ apart (2-D: ρ
+             large enough for neighbours 1.2 γ + 2σ apart).
 permutation  starts drawn uniformly in the ball of radius 0.8 R, at least 1.2 γ apart (R
              0.6, or more so that their discs of radius 0.6 γ fill at most 30 % of it,
              20 % in 3-D); the targets are the starts in a random order.
 crossing     two blocks of m/2 members (rows of ⌈√(m/2)⌉ or a square grid in 3-D, 1.5 γ
              apart) on opposite sides of the centre along two directions at an angle
              U(60°, 180°); each block crosses to the far side of its own direction.
-dense        m members packed at mutual distance ≥ γ in a ball whose packing bound
-             (team_fit.packing_capacity) is m / f, f ~ U(0.5, 0.8): m points of the
-             hexagonal / FCC lattice placement of numerics/team_fit.py if it holds them,
-             else a packing found by minimising the overlaps (the radius grown by 3 %
-             until one is: in 3-D the Steiner bound is far above the densest packings of a
-             small ball, and the share flown is 0.35–0.50); the targets a random
-             permutation of the starts.
+dense        m members packed in a ball whose packing bound (team_fit.packing_capacity)
+             is m / f, f ~ U(0.5, 0.8), spread as widely as fits, at least 1.05 γ apart
+             (a pack at exactly γ has every contact at b_ij = 0, where the filter's
+             halves forbid even a common translation): m points of the hexagonal / FCC
+             lattice placement of numerics/team_fit.py at spacing 1.2, 1.15, 1.1 or
+             1.05 γ if one holds them, else a packing found by minimising the overlaps
+             at 1.05 γ and spread further (the radius grown by 3 % until one is found:
+             in 3-D the Steiner bound is far above the densest packings of a small ball,
+             and the share flown is lower); the targets a random permutation of the
+             starts.
 
 A run **arrives** under a rule when its max terminal error is at most the LQ's + 0.05; it
 **stalls** when some member's ``stall_time`` (numerics/stall.py) is > 0 (and for long when
 it is ≥ 0.25, a quarter of the horizon); its **price** is
 J / J_LQ (``closed_loop_cost`` against the LQ's). Every filtered run is also checked for
 γ kept (the exact closest approach of metrics.json) and counts its relaxed containment
-steps and QP failures. Runs go to a process pool (concurrent.futures, ``--workers``
-processes, each with one BLAS thread: numerics/blas_threads.py). Tables go to stdout
+steps and QP failures. Runs go to the sweep engine (:func:`team_control.sweep.runner.
+run_specs`: a Dask LocalCluster of ``--workers`` processes or the cluster at
+``--scheduler``, one BLAS thread per run), their files under ``-o DIR``/runs/<run>/
+(keyed by the run's scenario: a second call on DIR runs only what is missing; ``--rerun``
+names rules whose runs are run again after a change of their code). Tables go to stdout
 (markdown), progress to stderr; ``--json FILE`` keeps every row, ``--from-json FILE``
 prints the tables of such a file again.
 """
@@ -44,17 +57,19 @@ prints the tables of such a file again.
 from __future__ import annotations
 
 import argparse
-from concurrent.futures import as_completed, ProcessPoolExecutor
 import dataclasses
+import functools
 import json
 import math
 import os
 from pathlib import Path
 import statistics
 import sys
+import tempfile
 import time
 
 import numpy as np
+from team_control.sweep.grid import RunSpec
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
@@ -67,6 +82,10 @@ MAX_SPEED = 3.0
 STEPS = 500
 RADIUS = 0.6
 """The tube's radius unless a family needs more room (antipodal m = 32, crossing)."""
+SPEED_ROOM = 1.5
+"""The filtered runs' max_speed is at least SPEED_ROOM × the LQ's peak speed (and MAX_SPEED):
+the LQ (filter none) has no speed limit, and a member that cannot even follow it alone
+cannot be asked to arrive as it does; the room is what a detour needs."""
 SLACK = 0.05
 """A run arrives when its max terminal error is at most the LQ's + SLACK."""
 NOISE = 0.05
@@ -74,7 +93,7 @@ MOVE = 1.0
 """How far the moving tube translates (along x) over the horizon."""
 LONG_STALL = 0.25
 """A stall at least this long (a quarter of the horizon) counts as a jam that held."""
-SEEDS = 8
+SEEDS = 4
 QUICK_SEEDS = 1
 QUICK_MS = (4, 8, 16)
 
@@ -108,23 +127,30 @@ def _sphere(m: int) -> np.ndarray:
 
 
 def antipodal(rng: np.random.Generator, n: int, m: int) -> tuple[np.ndarray, np.ndarray, float]:
-    """Return starts, targets and tube radius of the antipodal family."""
+    """
+    Return starts, targets and tube radius of the antipodal family.
+
+    Noise of radius σ ~ U(0, NOISE) moves each start and target; in 2-D the circle is
+    large enough that neighbours stay 1.2 γ apart after it (ρ ≥ (1.2 γ + 2σ) / (2 sin(π/m))),
+    and both the starts and the targets are drawn until they are 1.05 γ apart (targets
+    closer than γ cannot all be reached).
+    """
+    sigma = rng.uniform(0.0, NOISE)
     if n == 2:
         a = 2.0 * math.pi * np.arange(m) / m + rng.uniform(0.0, 2.0 * math.pi / m)
         unit = np.stack([np.cos(a), np.sin(a)], axis=1)
-        rho = max(0.4, 1.4 * GAMMA / (2.0 * math.sin(math.pi / m)))
+        rho = max(0.4, (1.2 * GAMMA + 2.0 * sigma) / (2.0 * math.sin(math.pi / m)))
     else:
         R = np.linalg.qr(rng.standard_normal((3, 3)))[0]
         unit = _sphere(m) @ R.T
         rho = 0.4
     radius = max(RADIUS, rho + 2.0 * NOISE + 0.02)
-    sigma = rng.uniform(0.0, NOISE)
     for _ in range(1000):
         starts = rho * unit + np.array([_in_ball(rng, n, sigma) for _ in range(m)])
         targets = -rho * unit + np.array([_in_ball(rng, n, sigma) for _ in range(m)])
-        if _apart(starts, 1.05 * GAMMA):
+        if _apart(starts, 1.05 * GAMMA) and _apart(targets, 1.05 * GAMMA):
             return starts, targets, radius
-    raise RuntimeError('antipodal: no starts apart')
+    raise RuntimeError('antipodal: no starts and targets apart')
 
 
 def permutation(rng: np.random.Generator, n: int, m: int
@@ -207,23 +233,53 @@ def _radius_for(capacity: float, n: int) -> float:
     return hi
 
 
+SPREADS = (1.2, 1.15, 1.1, 1.05)
+"""The spacings (× γ) a dense pack is spread to, widest first: the widest that fits."""
+
+
 def packing(rng: np.random.Generator, n: int, m: int, radius: float, tries: int = 4
             ) -> np.ndarray | None:
     """
-    Return m points at mutual distance ≥ 1.001 γ inside the ball of ``radius``, or None.
+    Return m points spread in the ball of ``radius`` at mutual distance ≥ 1.05 γ, or None.
 
-    The hexagonal / FCC lattice placement of numerics/team_fit.py first; else minimise the
-    squared overlaps Σ (g − |x_a − x_b|)⁺² + Σ (|x_a| − (radius − 1e-6))⁺² (L-BFGS,
-    ``tries`` random starts) and accept a placement that meets both bounds.
+    The hexagonal / FCC lattice placement of numerics/team_fit.py at the widest spacing
+    of SPREADS that holds m points (m of them at random); else minimise the squared
+    overlaps Σ (g − |x_a − x_b|)⁺² + Σ (|x_a| − (radius − 1e-6))⁺² at g = 1.05 γ (L-BFGS,
+    ``tries`` random starts), accept a placement that meets both bounds, and spread it:
+    the same minimisation from it at g = 1.1 γ, 1.15 γ, … (SPREADS), kept while it still
+    meets them. A pack at spacing exactly γ would hold every neighbour pair at
+    b_ij = 0, where the filter's halves forbid the pair any common motion along its
+    axis: the pack could not even translate with a moving tube.
     """
-    from scipy.optimize import minimize
-
     from team_control.numerics.team_fit import lattice_placement
 
-    points = lattice_placement(radius * radius * np.eye(n) * (1.0 - 1e-6), GAMMA, m)
-    if len(points) >= m:
-        return points[rng.choice(len(points), m, replace=False)]
-    g = 1.002 * GAMMA
+    for spread in SPREADS:
+        points = lattice_placement(radius * radius * np.eye(n) * (1.0 - 1e-6),
+                                   spread * GAMMA, m)
+        if len(points) >= m:
+            return points[rng.choice(len(points), m, replace=False)]
+    found = None
+    for _ in range(tries):
+        start = np.array([_in_ball(rng, n, radius) for _ in range(m)])
+        found = _overlap_packing(start, radius, SPREADS[-1] * GAMMA)
+        if found is not None:
+            break
+    if found is None:
+        return None
+    for spread in sorted(SPREADS):
+        wider = _overlap_packing(found, radius, spread * GAMMA)
+        if wider is None:
+            break
+        found = wider
+    return found
+
+
+def _overlap_packing(start: np.ndarray, radius: float, spacing: float) -> np.ndarray | None:
+    """Return the overlap minimum from ``start`` (m, n) if its points are spacing/1.001 apart."""
+    from scipy.optimize import minimize
+
+    m, n = start.shape
+    g = 1.001 * spacing
     wall = radius - 1e-6
     upper = np.triu(np.ones((m, m), dtype=bool), 1)
 
@@ -238,13 +294,12 @@ def packing(rng: np.random.Generator, n: int, m: int, radius: float, tries: int 
         grad += 2.0 * (out / np.maximum(norm, 1e-12))[:, None] * x
         return float(0.5 * (over ** 2).sum() + (out ** 2).sum()), grad.ravel()
 
-    for _ in range(tries):
-        start = np.array([_in_ball(rng, n, radius) for _ in range(m)])
-        result = minimize(energy, start.ravel(), jac=True, method='L-BFGS-B',
-                          options={'maxiter': 2000, 'gtol': 1e-12, 'ftol': 1e-15})
-        x = result.x.reshape(m, n)
-        if _apart(x, 1.001 * GAMMA) and np.all(np.linalg.norm(x, axis=1) <= radius * (1 - 1e-7)):
-            return x
+    result = minimize(energy, start.ravel(), jac=True, method='L-BFGS-B',
+                      options={'maxiter': 2000, 'gtol': 1e-12, 'ftol': 1e-15})
+    x = result.x.reshape(m, n)
+    if _apart(x, max(spacing / 1.001, 1.001 * GAMMA)) and \
+            np.all(np.linalg.norm(x, axis=1) <= radius * (1 - 1e-7)):
+        return x
     return None
 
 
@@ -252,10 +307,10 @@ def dense(rng: np.random.Generator, n: int, m: int) -> tuple[np.ndarray, np.ndar
     """
     Return starts, targets and tube radius of the dense-pack family.
 
-    The share f ~ U(0.5, 0.8) of the packing bound asked for; where no placement is found
-    at that radius (3-D: the Steiner bound is far above the densest packings of a small
-    ball), the radius grows by 3 % until one is: the share flown is then lower (in 3-D
-    0.35–0.50; bench/README.md).
+    The share f ~ U(0.5, 0.8) of the packing bound asked for, the pack spread as widely
+    as fits (:func:`packing`); where no placement is found at that radius (3-D: the
+    Steiner bound is far above the densest packings of a small ball), the radius grows
+    by 3 % until one is: the share flown is then lower (in 3-D 0.35–0.50; bench/README.md).
     """
     share = rng.uniform(0.5, 0.8)
     radius = _radius_for(m / share, n)
@@ -288,11 +343,17 @@ class Case:
         return f'{self.family} {self.n}-D {tube} m={self.m} #{self.index}'
 
 
-def scenario_data(case: Case, rule: str = RULES[0]) -> dict:
-    """Return the scenario mapping of ``case`` (seeded by its fields) flown with ``rule``."""
+@functools.lru_cache(maxsize=None)
+def generated(case: Case) -> tuple[np.ndarray, np.ndarray, float]:
+    """Return the starts, targets and tube radius of ``case`` (seeded by its fields; cached)."""
     rng = np.random.default_rng([FAMILIES.index(case.family), case.n, int(case.moving),
                                  case.m, case.index])
-    starts, targets, radius = GENERATORS[case.family](rng, case.n, case.m)
+    return GENERATORS[case.family](rng, case.n, case.m)
+
+
+def scenario_data(case: Case, rule: str = RULES[0], max_speed: float = MAX_SPEED) -> dict:
+    """Return the scenario mapping of ``case`` (seeded by its fields) flown with ``rule``."""
+    starts, targets, radius = generated(case)
     n = case.n
     move = np.zeros(n)
     if case.moving:
@@ -307,54 +368,100 @@ def scenario_data(case: Case, rule: str = RULES[0]) -> dict:
         'ellipsoid': {'mode': 'waypoints', 'knots': [
             {'t': 0.0, 'center': [0.0] * n, 'shape': shape},
             {'t': 1.0, 'center': move.tolist(), 'shape': shape}]},
-        'safety': {'filter': 'barrier', 'max_speed': MAX_SPEED, 'rate': 1.0, 'deadlock': rule},
+        'safety': {'filter': 'barrier', 'max_speed': max_speed, 'rate': 1.0, 'deadlock': rule},
         'flight': {'time_scale': 10.0, 'length_scale': 10.0, 'altitude': 50.0},
     }
 
 
 # ---------------------------------------------------------------------------- runs
 
-def _with(plan, **safety):
-    """Return ``plan`` with its scenario's safety block changed (the gains do not depend on it)."""
-    sc = plan.scenario
-    return dataclasses.replace(plan, scenario=dataclasses.replace(
-        sc, safety=dataclasses.replace(sc.safety, **safety)))
+LQ = 'lq'
+"""The rule name of a case's LQ run (``safety.filter: none``)."""
 
 
-def fly(plan) -> dict:
-    """Fly ``plan`` offline; return the numbers the tables use."""
-    from team_control.numerics.closed_loop import simulate_plan
-    from team_control.numerics.metrics import run_metrics
+def speed_for(lq_peak: float) -> float:
+    """Return the speed limit of a case whose LQ peaks at ``lq_peak``: max(3, 1.5 × it)."""
+    return max(MAX_SPEED, SPEED_ROOM * lq_peak)
 
-    start = time.perf_counter()
-    run = simulate_plan(plan)
-    seconds = time.perf_counter() - start
-    counts = run.filter_log.counts() if run.filter_log is not None else None
-    metrics = run_metrics(run.trajectory, plan.tube, plan.scenario, plan.predicted_cost,
-                          plan.method, filter_counts=counts)
+
+def spec(case: Case, rule: str, max_speed: float = MAX_SPEED) -> RunSpec:
+    """Return the sweep run of ``case`` flown with ``rule`` (``lq``: the filter off)."""
+    from team_control.sweep.grid import ID_LENGTH, run_key
+
+    data = scenario_data(case, RULES[0] if rule == LQ else rule, max_speed)
+    if rule == LQ:
+        data['safety']['filter'] = 'none'
+    key = run_key('simulate', case.index, data)
+    values = tuple(dataclasses.asdict(case).items()) + (('rule', rule),)
+    return RunSpec(run=key[:ID_LENGTH], key=key, kind='simulate', seed=case.index,
+                   values=values, scenario=data)
+
+
+def numbers(out: Path, record: dict) -> dict:
+    """Return the numbers the tables use from a finished run's record and metrics.json."""
+    if record['status'] != 'ok':
+        raise RuntimeError(f"run {record['run']} {record['values']}: {record['status']}: "
+                           f"{record['error']}")
+    metrics = json.loads((out / 'runs' / record['run'] / 'metrics.json').read_text())
     return {'error': max(metrics['terminal_error']), 'stall': max(metrics['stall_time']),
             'cost': metrics['closed_loop_cost'], 'closest': metrics['min_pairwise_distance'],
             'relaxed': metrics['containment_relaxed_steps'],
-            'failures': metrics['qp_failures'], 'seconds': seconds}
+            'failures': metrics['qp_failures'], 'peak': metrics['max_speed_used'],
+            'seconds': record['wall_s']}
 
 
-def run_case(case: Case, rules: tuple[str, ...]) -> dict:
-    """Plan ``case`` once and fly it as the LQ and under every rule; one result row."""
-    from team_control.numerics.plan import make_plan
-    from team_control.scenario_loader import scenario_from_dict
+def run_all(todo: list[Case], rules: tuple[str, ...], out: Path, workers: int | None,
+            scheduler: str | None, rerun: tuple[str, ...] = (), finished_only: bool = False
+            ) -> list[dict]:
+    """
+    Run every case as the LQ and under every rule through the sweep engine; the rows.
 
-    plan = make_plan(scenario_from_dict(scenario_data(case)))
-    row: dict = {'case': dataclasses.asdict(case), 'lq': fly(_with(plan, filter='none'))}
-    for rule in rules:
-        row[rule] = fly(_with(plan, deadlock=rule))
-    return row
+    Each (case, rule) is one run of ``team-control simulate`` on a Dask worker
+    (team_control/sweep: a LocalCluster of ``workers`` processes, or the running cluster
+    at ``scheduler``), its files under ``out``/runs/<run>/, keyed by its scenario: a
+    second call on the same ``out`` runs only what is missing. ``rerun``: rules whose
+    finished runs are run again (the code of a rule changed, not its scenario).
+    ``finished_only``: run nothing; the rows of the cases whose runs are all finished.
+    """
+    from team_control.sweep.runner import finished, RECORD, RUNS, run_specs
 
+    start = time.time()
+    done = [0]
 
-def _worker_init() -> None:
-    """One BLAS thread in each worker process (numerics/blas_threads.py)."""
-    from team_control.numerics.blas_threads import SingleThreaded
+    def progress(one: RunSpec, record: dict) -> None:
+        done[0] += 1
+        values = dict(one.values)
+        label = Case(**{k: values[k] for k in ('family', 'n', 'moving', 'm', 'index')}).label
+        print(f"[{done[0]} {time.time() - start:.0f} s] {label} {values['rule']}: "
+              f"{record['status']}", file=sys.stderr, flush=True)
 
-    SingleThreaded().__enter__()
+    def run(specs: dict) -> dict:
+        if finished_only:
+            return {one.run: record for one in specs.values()
+                    if (record := finished(out, one)) is not None}
+        for (case, rule), one in specs.items():
+            if rule in rerun:
+                (out / RUNS / one.run / RECORD).unlink(missing_ok=True)
+        return run_specs(list(specs.values()), out, workers, scheduler, progress)
+
+    # the LQ first: its peak speed sets the filtered runs' limit (speed_for)
+    lq_specs = {(case, LQ): spec(case, LQ) for case in todo}
+    records = run(lq_specs)
+    todo = [case for case in todo if lq_specs[case, LQ].run in records]
+    lq = {case: numbers(out, records[lq_specs[case, LQ].run]) for case in todo}
+    specs = {(case, rule): spec(case, rule, speed_for(lq[case]['peak']))
+             for case in todo for rule in rules}
+    records = run(specs)
+    rows = []
+    for case in todo:
+        if not all(specs[case, rule].run in records for rule in rules):
+            continue
+        row: dict = {'case': dataclasses.asdict(case), LQ: lq[case],
+                     'max_speed': speed_for(lq[case]['peak'])}
+        for rule in rules:
+            row[rule] = numbers(out, records[specs[case, rule].run])
+        rows.append(row)
+    return rows
 
 
 def cases(families: tuple[str, ...], ms: tuple[int, ...], seeds: int) -> list[Case]:
@@ -381,7 +488,7 @@ def tables(rows: list[dict], rules: tuple[str, ...], by: tuple[str, ...]) -> lis
     for row in rows:
         key = tuple(row['case'][k] for k in by)
         groups.setdefault(key, []).append(row)
-    head = ' | '.join(by) + ' | runs | ' + ' | '.join(
+    head = ' | '.join(by) + ' | cases | ' + ' | '.join(
         f'{rule}: arrive / stall / stall ≥ {LONG_STALL:g} / J price' for rule in rules)
     lines = ['| ' + head + ' |', '|' + '---|' * (len(by) + 1 + len(rules))]
     for key in sorted(groups):
@@ -434,7 +541,17 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--quick', action='store_true',
                         help=f'one seed per case, m = {", ".join(map(str, QUICK_MS))}')
-    parser.add_argument('--workers', type=int, default=2, help='worker processes (default 2)')
+    parser.add_argument('--workers', type=int, default=2,
+                        help='Dask workers of the local cluster (default 2)')
+    parser.add_argument('--scheduler', default=None,
+                        help='a running Dask scheduler (tcp://host:8786) instead')
+    parser.add_argument('-o', '--out', type=Path, default=None,
+                        help='the sweep directory (runs/<run>/; default a temporary one); '
+                             'a second call on it runs only what is missing')
+    parser.add_argument('--finished-only', action='store_true',
+                        help='run nothing: the tables of the cases finished in --out')
+    parser.add_argument('--rerun', default='',
+                        help='rules whose runs in --out are run again (their code changed)')
     parser.add_argument('--seeds', type=int, default=None,
                         help=f'runs per family × dimension × tube × m (default {SEEDS})')
     parser.add_argument('--ms', default=None, help='member counts (default 4,8,16,32)')
@@ -460,21 +577,19 @@ def main(argv: list[str] | None = None) -> int:
 
     machine = machine_lines(dict(os.environ))
     start = time.time()
-    rows: list[dict] = []
-    print(f'liveness: {len(todo)} runs × (LQ + {len(rules)} rules) on {args.workers} workers',
+    print(f'liveness: {len(todo)} cases × (LQ + {len(rules)} rules) through the sweep engine',
           file=sys.stderr, flush=True)
-    with ProcessPoolExecutor(args.workers, initializer=_worker_init) as pool:
-        futures = {pool.submit(run_case, case, rules): case for case in todo}
-        for done, future in enumerate(as_completed(futures), 1):
-            case = futures[future]
-            row = future.result()
-            rows.append(row)
-            flags = ' '.join(f"{rule} {'ok' if arrived(row, rule) else 'NO'}" for rule in rules)
-            print(f'[{done}/{len(todo)} {time.time() - start:.0f} s] {case.label}: {flags}',
-                  file=sys.stderr, flush=True)
+    rerun = tuple(r for r in args.rerun.split(',') if r)
+    if args.out is None:
+        with tempfile.TemporaryDirectory(prefix='liveness-') as tmp:
+            rows = run_all(todo, rules, Path(tmp), args.workers, args.scheduler)
+    else:
+        rows = run_all(todo, rules, args.out, args.workers, args.scheduler, rerun,
+                       args.finished_only)
+    where = args.scheduler or f'{args.workers} local Dask workers'
     rows.sort(key=lambda r: tuple(r['case'].values()))
-    header = [f'# bench/liveness.py: {len(rows)} runs, {time.time() - start:.0f} s on '
-              f'{args.workers} workers', ''] + machine + ['']
+    header = [f'# bench/liveness.py: {len(rows)} cases, {time.time() - start:.0f} s on '
+              f'{where} (team_control/sweep)', ''] + machine + ['']
     if args.json is not None:
         args.json.write_text(json.dumps({'header': header, 'rows': rows}))
     print('\n'.join(report(rows, rules, header)))

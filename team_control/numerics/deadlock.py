@@ -28,8 +28,11 @@ as the right-hand rule does) about its local centre, and t̂ = t/|t|. If that so
 leaves the member frozen (|u| < FROZEN r_i) with w = 1, a third solve aims at r_i e,
 e ∈ C_i an edge of the cone (:func:`edge`): the clockwise-most active neighbour's
 direction turned a quarter clockwise in the first coordinate plane where the neighbours'
-projections lie in a closed half-plane, else the retreat −Σ n_j / |Σ n_j|. Only the aim
-changes, never the constraints: every guarantee of the filter holds as before.
+projections lie in a closed half-plane, else the retreat −Σ n_j / |Σ n_j|. Last, on plain
+rows, :func:`off_contacts` takes out the QP's rounding into a contact (b_j ≈ 0), which the
+final scaling into the star-shaped set would turn into λ = 0 (a slide along a neighbour
+at γ stopped dead). Only the aim changes, and u by 10⁻⁹ of its size before that same
+scaling, never the constraints: every guarantee of the filter holds as before.
 
 Everything is computed from what the member holds on the step (its LQ command, its first
 solution, its own pair rows A u ≤ b — row j is −2h d_ijᵀ, so n_j = A_j/|A_j| — and, for
@@ -58,6 +61,9 @@ ALIGNED = 0.9
 """|n × z| below which a neighbour counts as above or below (its tangent is about x)."""
 HALF_TURN_TOL = 1e-9
 """Angular slack (rad) of the closed half-plane test of :func:`plane_edge`."""
+CONTACT_ROOM = 1e-9
+"""The overshoot (relative) :func:`off_contacts` takes for rounding, and how far (× |u|)
+it moves a slide off the contact, away from it."""
 _PLANES = ((0, 1), (1, 2), (2, 0))
 """The coordinate planes of :func:`edge`: xy (about z), yz (about x), zx (about y)."""
 
@@ -192,6 +198,37 @@ def circulation_aims(aim: np.ndarray, u_lq: np.ndarray, u: np.ndarray, A: np.nda
         e = edge(directions)
         if e is not None:
             out.append(r * e)
+    return out
+
+
+def off_contacts(u: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """
+    Return u with its rounding into the contacts removed: a slide along them is kept.
+
+    A pair at γ has b_j ≈ 0 (0 or a rounding above), and its row A_j u ≤ b_j lets the
+    member slide along the neighbour. A QP answer on that plane is off it by rounding
+    (A_j u − b_j ≈ ±1e-20), and the final scaling into the star-shaped set (λu, λ =
+    min b_j / A_j u) makes a positive one λ ≈ 0: the member stops. For each row with
+    b_j ≥ 0 that u breaks by at most CONTACT_ROOM (|A_j||u| + b_j), u ← u − ((A_jᵀu − b_j)
+    / |A_j|² + CONTACT_ROOM |u| / |A_j|) A_j: the overshoot removed and CONTACT_ROOM |u|
+    more, away from the neighbour, so A_j u = b_j − CONTACT_ROOM |u||A_j| up to rounding
+    far below it. The scaling still runs after: every row holds as before.
+    """
+    if not len(b):
+        return u
+    lhs = A @ u
+    norms = np.sqrt((A * A).sum(axis=1))
+    speed = math.sqrt(float(u @ u))
+    broken = (b >= 0.0) & (lhs > b) & (lhs - b <= CONTACT_ROOM * (norms * speed + b)) \
+        & (norms > 0.0)
+    if not broken.any():
+        return u
+    out = u.copy()
+    for j in np.flatnonzero(broken):
+        row = A[j]
+        size = math.sqrt(float(out @ out))
+        out = out - ((float(row @ out) - float(b[j])) / float(norms[j]) ** 2
+                     + CONTACT_ROOM * size / float(norms[j])) * row
     return out
 
 

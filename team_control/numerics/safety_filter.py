@@ -42,7 +42,8 @@ towards the member's right, ū_i + η·R ū_i (R: a quarter turn clockwise about
 axis, z in 3-D), on the steps where ū_i itself is not admissible. With ``roundabout``
 (the default) the same, and when that leaves the member blocked by its neighbours (most
 of the aim lost, a pair row active) one or two further solves aim along the consistent
-circulation of numerics/deadlock.py (docs/safety.md §1.1). Both change
+circulation of numerics/deadlock.py (docs/safety.md §1.1), and a slide along
+a neighbour at γ is not scaled to 0 by rounding. Both change
 only which admissible command is chosen, never the constraints; symmetric jams
 (antipodal swaps) then resolve as a roundabout. Progress is still not guaranteed.
 
@@ -95,7 +96,7 @@ from typing import Sequence, TYPE_CHECKING
 import daqp
 import numpy as np
 
-from team_control.numerics.deadlock import circulation_aims, frozen
+from team_control.numerics.deadlock import circulation_aims, frozen, off_contacts
 from team_control.numerics.tube import knot_rows
 
 if TYPE_CHECKING:
@@ -1350,6 +1351,8 @@ class SafetyFilter:
                     u, flag = v, flag_v
                     if not frozen(v, self.r):
                         break
+            if self._robust is None:
+                u = off_contacts(u, A, b)    # a slide along a contact is not scaled to 0
         relaxed = False
         if u is None and flag == _EXIT_INFEASIBLE and tube is not None:
             # containment cannot be held with (12)-(13): come as close into the tube as we can
