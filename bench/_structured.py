@@ -1,5 +1,5 @@
 """
-Scenario families with team structure for bench/planner.py ``--structured`` (issue 12).
+Scenario families with team structure for bench/planner.py ``--structured``.
 
 n = 3, 1 000 steps over [0, 1], ω = 0.1, members start inside the first ellipsoid and
 aim inside the last one (as bench/_scenarios.py). Families:

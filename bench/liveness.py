@@ -1,5 +1,5 @@
 """
-The jam rate of the safety filter's deadlock rules over many random swaps (issue 23).
+The jam rate of the safety filter's deadlock rules over many random swaps.
 
     python bench/liveness.py [--quick] [--workers W | --scheduler ADDRESS] [-o DIR]
                              [--seeds S] [--ms 4,8,16,32]

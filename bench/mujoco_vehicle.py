@@ -1,5 +1,5 @@
 """
-The shipped scenarios flown by MuJoCo quadrotors that know their vehicle (issue 22, item 3).
+The shipped scenarios flown by MuJoCo quadrotors that know their vehicle.
 
     python bench/mujoco_vehicle.py [--scenarios paper_fig1,...] [--gusts 0.3,0.1,7]
 

@@ -32,7 +32,7 @@ timed     first the time to first-touch a fresh buffer of the gains' size ("touc
 
 Each worker prints one line ``RESULT {json}`` on stdout; nothing large goes to disk.
 
-``--structured`` (issue 12) instead runs the planner paths (per_axis, modal, uniform) at
+``--structured`` instead runs the planner paths (per_axis, modal, uniform) at
 m = 10, 100, 1 000, 10 000 where each can: ``team-control plan`` as a whole process
 against bench/rk45_script.py on the same scenario file in the same run, make_plan in a
 fresh worker with the flown J − V, and ``team-control simulate`` at m = 100 and 1 000
@@ -564,7 +564,7 @@ def report(checks: dict, timed: dict, ms: tuple[int, ...], repeat: int) -> None:
               + ', '.join(f'm={m} {v} #{i} ({c:.2f})' for m, v, i, c in noisy))
 
 
-# --------------------------------------------------------------------------- structured (issue 12)
+# --------------------------------------------------------------------- structured planner paths
 
 STRUCTURED_CASES = (
     ('generic', 'dense', (10, 100)),
@@ -661,7 +661,7 @@ def structured_main(args, env: dict) -> int:
 
     ms = tuple(int(v) for v in args.ms.split(',')) if args.ms else STRUCTURED_MS
     repeat = max(1, args.repeat if args.repeat is not None else (1 if args.quick else 3))
-    print('## bench/planner.py --structured (issue 12: planner paths)\n')
+    print('## bench/planner.py --structured (planner paths)\n')
     print('\n'.join(machine_lines(env)))
     print(f'- {repeat} whole-process run(s) per case (medians), m in {list(ms)}')
     started = time.perf_counter()
@@ -788,7 +788,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--timeout', type=float, default=600.0,
                         help='kill a worker running longer than this many s (default 600)')
     parser.add_argument('--structured', action='store_true',
-                        help='the planner paths of issue 12 (per-axis, modal, uniform) and the '
+                        help='the structured planner paths (per-axis, modal, uniform) and the '
                              'whole-process goals, instead of the dense tables (--ms: '
                              'default 10,100,1000,10000; --quick: 1 run per case)')
     parser.add_argument('--worker', choices=VARIANTS, help=argparse.SUPPRESS)

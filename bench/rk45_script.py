@@ -1,5 +1,5 @@
 """
-The plain script a user would write instead of ``team-control plan`` (issue 12's baseline).
+The plain script a user would write instead of ``team-control plan`` (the planner paths' baseline).
 
     python bench/rk45_script.py SCENARIO.yaml
 

@@ -48,7 +48,7 @@ def offline_run(path: Path) -> tuple[ClosedLoop, Plan]:
 
 
 KNOT = 0.5025
-"""The reviewer's knot off the control grid (issue 22, item 6): inside step 50 of h = 0.01."""
+"""The reviewer's knot off the control grid: inside step 50 of h = 0.01."""
 
 
 def knot_off_grid(safety_filter: str = 'barrier', narrow: float = 0.085, steps: int = 100,

@@ -1,5 +1,5 @@
 """
-Case 3, exact (issue 11 item 1): members x_i' = A x_i + B u_i + w0(t) (docs/math.md §6).
+Case 3, exact: members x_i' = A x_i + B u_i + w0(t) (docs/math.md §6).
 
 - a scalar closed form (x' = a x + b u + w, terminal cost only) for the continuous AND the
   sampled-data optimum, matched to 1e-9 (sampled: 1e-11), and the sampled one converging

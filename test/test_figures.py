@@ -408,7 +408,7 @@ def test_single_member_has_no_closest_approach():
     assert [ln for ln in _fig4(rec).axes[0].get_lines() if ln.get_gid() == GID_PAIR] == []
 
 
-# -- Figure 4: the true closest distance against γ (issue 22, item 7) ------------------------
+# -- Figure 4: the true closest distance against γ -------------------------------------------
 
 
 def _capture_fig4(monkeypatch) -> list:

@@ -898,7 +898,7 @@ def test_large_separate_flights_start_the_controllers_after_the_others():
     recorder, the planner and the simulator start first and the controllers once fly's
     node sees those three (then they hold ids below 32, which every controller reaches).
     At m = 40 without it the simulator never saw 10 of the controllers nor the plan
-    (bench/README.md, issue 9, fourth pass); with it the flight flies.
+    (bench/README.md, "Flights at scale, fourth pass"); with it the flight flies.
     """
     from team_control.flight import fly as fly_module
 

@@ -1,4 +1,4 @@
-"""The team gains against independent expectations (issue: core numerics, 'Must show')."""
+"""The team gains against independent expectations (the core numerics)."""
 
 from __future__ import annotations
 

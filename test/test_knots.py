@@ -1,5 +1,5 @@
 """
-Knots off the control grid: containment held and measured at every knot (issue 22, item 6).
+Knots off the control grid: containment held and measured at every knot.
 
 A waypoint tube is linear between its knots and kinks at them. The filter held (14) at
 each step's midpoint and end only, and metrics.json measured it at the grid times and

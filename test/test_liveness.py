@@ -1,11 +1,11 @@
 """
-Teams that arrive (issue 23): symmetric swaps in a stationary tube, and the rule that frees them.
+Teams that arrive: symmetric swaps in a stationary tube, and the rule that frees them.
 
 The reviewer's swaps (γ = 0.1, a stationary disc / ball of radius 0.6, max_speed 3): with
-``deadlock: right_hand`` (the rule before issue 23) and ``none`` every member stops with two
-neighbours at exactly γ and never moves again. With ``roundabout`` (numerics/deadlock.py,
-docs/safety.md §1.1) each swap arrives: max terminal error at most the
-LQ's + 0.05, the LQ being the same scenario flown with ``filter: none`` (computed here),
+``deadlock: right_hand`` (the default rule before the roundabout) and ``none`` every member
+stops with two neighbours at exactly γ and never moves again. With ``roundabout``
+(numerics/deadlock.py, docs/safety.md §1.1) each swap arrives: max terminal error at most
+the LQ's + 0.05, the LQ being the same scenario flown with ``filter: none`` (computed here),
 γ kept on the exact closest approach of the piecewise-linear paths (computed here, and
 metrics.json's), no containment relaxed, no QP failure.
 """
@@ -29,7 +29,7 @@ GAMMA = 0.1
 RADIUS = 0.6
 MAX_SPEED = 3.0
 SLACK = 0.05
-"""Arrival: max terminal error ≤ the LQ's + SLACK (issue 23)."""
+"""Arrival: max terminal error ≤ the LQ's + SLACK."""
 
 
 def _ring(m: int, rho: float = 0.4) -> np.ndarray:
@@ -145,7 +145,7 @@ def test_symmetric_swaps_arrive_in_a_stationary_tube(plans, name):
 @pytest.mark.parametrize('rule', ['right_hand', 'none'])
 @pytest.mark.parametrize('name', list(SWAPS))
 def test_without_the_roundabout_the_swaps_freeze(plans, name, rule):
-    """The same swaps under the rules of before issue 23: they stop for good, far off."""
+    """The same swaps under the rules from before the roundabout: they stop for good, far off."""
     plan = plans[name]
     run, sc = flown(plan, deadlock=rule)
     metrics = run_metrics(run.trajectory, plan.tube, sc, plan.predicted_cost, plan.method,

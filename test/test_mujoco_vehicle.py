@@ -1,5 +1,5 @@
 """
-MuJoCo knows its vehicle (issue 22, item 3; docs/safety.md §6, numerics/quadrotor_vehicle.py).
+MuJoCo knows its vehicle (docs/safety.md §6, numerics/quadrotor_vehicle.py).
 
 - the vehicle derived from ``flight.quadrotor``: τ, the tilt-limited acceleration, the
   speed limit and the velocity ball are the documented formulas; ``plan`` prints them
@@ -292,7 +292,7 @@ def test_paper_fig1_as_shipped_flies_safely_on_the_quadrotors(tmp_path):
     γ on the states at every physics step, 0 QP failures, inside the tube, within the bounds.
 
     The kinematic flight of the filter on positions comes to 0.0204 with 2 355 QP failures
-    and containment 3.3 on these quadrotors (issue 22); the team arrives (its terminal
+    and containment 3.3 on these quadrotors; the team arrives (its terminal
     error, 0.32 at most with k = 1/τ and 0.49 with k = 1 /s, is the cost of the lower
     speed limit and the wider pairs: 0.25 kinematic). The jam's outcome is chaotic: a step
     length one ulp shorter (the horizon's dt instead of the grid's t_k+1 − t_k, which the

@@ -670,7 +670,7 @@ def worst_offline_vehicles(sc, max_age: float) -> float:
 def test_fly_external_keeps_gamma_for_lagging_late_stand_ins(installed, tmp_path, lag, latency,
                                                              accel):
     """
-    Issue 22's realtime must-show: the installed executables fly stand-ins that lag and wait.
+    Lagging vehicles in real time: the installed executables fly stand-ins that lag and wait.
 
     The stand-ins follow each command through a first-order velocity lag, apply it
     ``latency`` after it arrives, on their own clocks (asynchronously), and publish their

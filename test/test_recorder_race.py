@@ -1,7 +1,7 @@
 """
 The recorder never loses the start of a flight: step 0 waits until it matched every publisher.
 
-The race (issue: bags with 542 of 1000 /m1/cmd_vel): the simulator waited for the
+The race (seen as bags with 542 of 1000 /m1/cmd_vel): the simulator waited for the
 recorder only on /clock and /team/poses, so a recorder that had not yet matched a
 controller's /cmd_vel missed the first steps, silently. Here the recorder is a separate
 process, and the last controller joins the simulator's process after it: the simulator

@@ -385,7 +385,7 @@ def test_a_controller_gives_its_filter_each_members_pose_age(context, tmp_path, 
 def test_a_realtime_controller_of_lagging_vehicles_floors_ages_and_watches_its_vehicle(
         context, tmp_path):
     """
-    Issue 22, items 5 and 7: the age floor, the velocities, the tracking watch.
+    Vehicles that lag: the age floor, the velocities, the tracking watch.
 
     A plan whose vehicles lag (τ 0.2 s) with poses up to 20 ms late, and a controller
     given ``pose_age_bound`` 5 ms: the bound is raised to the declared 20 ms (per member

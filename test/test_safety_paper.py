@@ -129,7 +129,7 @@ def _swap(runs, rule):
 
 
 def test_crowded_swap_arrives_with_the_right_hand_rule(runs):
-    """Goal of issue 6: terminal error within 0.05 of the unfiltered LQ's, containment held."""
+    """The filter's goal: terminal error within 0.05 of the unfiltered LQ's, containment held."""
     plan, run, metrics = _swap(runs, 'right_hand')
     lq = simulate_team(plan.gains, plan.scenario.starts, plan.scenario.names).trajectory
     lq_error = np.linalg.norm(lq.x[-1] - plan.scenario.targets, axis=1)

@@ -1,5 +1,5 @@
 """
-The structured planner paths (issue 12; docs/paper-notes.md §11) against independent expectations.
+The structured planner paths (docs/paper-notes.md §11) against independent expectations.
 
 * every structured path (per_axis, modal, per_axis_modal, uniform) equals the dense exact
   recursion on the same scenario to 1e-10 relative: gains applied to random states (team

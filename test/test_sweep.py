@@ -1,5 +1,5 @@
 """
-team-control sweep (issue 27; docs/interface.md, "Sweeps"; README "Sweeps").
+team-control sweep (docs/interface.md, "Sweeps"; README "Sweeps").
 
 The study of the issue's "Must show": the paper's Figure-3 team at 200 steps over
 safety.rate ∈ {0.5, 1.0, 1.5} (1.5 is outside (0, 1]: bad input) × members[0].beta ∈

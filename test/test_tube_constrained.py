@@ -1,5 +1,5 @@
 """
-Mode constrained (issue 10): hard constraints, Case 2 obstacles, reports and failures.
+Mode constrained: hard constraints, Case 2 obstacles, reports and failures.
 
 Every constraint is checked on the returned tube densely on the flight grid (every
 grid point and 4 points inside every step) by code of this file that does not use the

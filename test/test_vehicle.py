@@ -1,5 +1,5 @@
 """
-Vehicles that lag, wait and switch on their own clocks (issue 22; docs/safety.md §6).
+Vehicles that lag, wait and switch on their own clocks (docs/safety.md §6).
 
 - the ``vehicle`` block and ``members[i].vehicle`` load, merge key by key and are
   validated (one line, exit 2 through the command line);

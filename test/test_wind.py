@@ -1,5 +1,5 @@
 """
-Case 1, unknown wind (issue 11 item 2), on the kinematic backend (numerics/wind.py).
+Case 1, unknown wind, on the kinematic backend (numerics/wind.py).
 
 - a constant unknown wind matches an analytic drift: open loop (A = 0: x shifts by
   w·(t − t0); A ≠ 0: by γ(t − t0) w), and in closed loop, where the feedback reacts, the

@@ -816,7 +816,7 @@ def draw_figures(record: RunRecord, out_dir: str | os.PathLike[str]) -> list[Pat
     return paths
 
 
-# --------------------------------------------------------------------------- the gap (issue 11)
+# ----------------------------------------------------------- the gap: dynamic against kinematic
 
 TOP_VIEW_OUTLINES = 6
 """Tube outlines (evenly spaced in time) of :func:`top_view_figure`."""
