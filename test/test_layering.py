@@ -99,6 +99,24 @@ def test_each_package_imports_only_what_its_job_allows(package):
     assert not wrong, '\n'.join(wrong)
 
 
+def test_the_flight_outputs_do_not_import_the_flight_launcher():
+    """flight.outputs reads the bag fly recorded without importing flight.fly (no cycle)."""
+    ours, _ = imports(modules()['flight.outputs'])
+    assert not {name for name in ours if name == 'flight.fly' or name.startswith('flight.fly.')}
+
+
+def test_the_run_directory_names_are_defined_once():
+    """The name of a run's bag (``BAG``) is assigned in records.run_dir and nowhere else."""
+    where = []
+    for name, path in modules().items():
+        for node in ast.walk(ast.parse(path.read_text())):
+            targets = (node.targets if isinstance(node, ast.Assign)
+                       else [node.target] if isinstance(node, ast.AnnAssign) else [])
+            if any(isinstance(t, ast.Name) and t.id == 'BAG' for t in targets):
+                where.append(name)
+    assert where == ['records.run_dir'], where
+
+
 def test_ros_holds_only_the_ros_side():
     """Every module of ros/ imports rclpy or a ROS message package."""
     plain = [name for name, path in modules().items()

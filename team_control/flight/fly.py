@@ -98,6 +98,7 @@ from team_control.flight.network_hosts import (Blackout, capable, Faults, Networ
 from team_control.flight.outputs import write_outputs
 from team_control.flight.processes import Child, last_error, stop
 from team_control.flight.progress import Progress
+from team_control.records.run_dir import BAG
 from team_control.scenario import Scenario
 
 RECORDER = 'flight_recorder'
@@ -106,7 +107,6 @@ SIMULATOR = 'kinematic_simulator'
 COMPOSED = 'uav_controllers'
 """``--compose``: the executable hosting every controller node in one process."""
 LOGS = 'logs'
-BAG = 'bag'
 PIDS = 'pids.json'
 NETWORK = 'network.json'
 
