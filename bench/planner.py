@@ -756,8 +756,8 @@ def structured_main(args, env: dict) -> int:
     if dense and dense['script']:
         print(f"- dense path m = 100 (rotating axes, unequal β): {dense['plan']['time']:.2f} s "
               f"vs the RK45 script {dense['script']['time']:.2f} s "
-              f"({dense['plan']['time'] / dense['script']['time']:.2f}×; the issue measured "
-              '1.5–2.0× before: the dense recursion is unchanged)')
+              f"({dense['plan']['time'] / dense['script']['time']:.2f}×; measured "
+              '1.5–2.0× before the structured paths: the dense recursion is unchanged)')
     worst = max(abs(r['J'] - r['V']) / abs(r['V']) for r in rows) if rows else float('nan')
     print(f'- flown J − V over every case: max {worst:.1e} relative')
     print(f'\n(total bench wall time {time.perf_counter() - started:.0f} s)')

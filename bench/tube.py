@@ -42,7 +42,7 @@ import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 GOAL = 2.0
-"""Seconds: the issue's goal for one constrained solve (3-D, 100 intervals, one obstacle)."""
+"""Seconds: the goal for one constrained solve (3-D, 100 intervals, one obstacle)."""
 
 
 def timed(fn, repeat: int) -> tuple[float, object, float]:

@@ -1,7 +1,7 @@
 """
 team-control sweep (docs/interface.md, "Sweeps"; README "Sweeps").
 
-The study of the issue's "Must show": the paper's Figure-3 team at 200 steps over
+The sweep's reference study: the paper's Figure-3 team at 200 steps over
 safety.rate ∈ {0.5, 1.0, 1.5} (1.5 is outside (0, 1]: bad input) × members[0].beta ∈
 {4, 6}, two seeds with a start jitter of 0.01 — twelve runs on a local cluster of two
 workers, once per module. The table is checked against the scenario files the runs

@@ -58,7 +58,7 @@ d with |d| ≤ 1 has
 with r = ρ + δ for a ball and r = δ for an ellipsoid (then the slab between the two
 supporting planes of normal d/|d| has width ≥ r/|d| ≥ r: *sufficient*, and exact at
 each t for the best unit d — this is the separating-hyperplane form of the condition;
-Kurzhanski's external approximation of E ⊕ B(r) given in the issue is its dual). One
+Kurzhanski's external approximation of E ⊕ B(r), the usual alternative, is its dual). One
 decision direction d_j per interval and obstacle, 1/4 ≤ |d_j|² ≤ 1 (the lower bound
 only keeps d away from 0, where the condition is vacuous when r = 0). The interval
 condition is made linear in s: dᵀ(c − q) is linear in s, and √(x(s)),
