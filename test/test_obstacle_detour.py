@@ -119,6 +119,29 @@ def test_both_ways_are_solved_and_the_cheaper_kept(tmp_path):
     assert np.min(tube.node_q[:, 1]) < -0.4
 
 
+def test_an_lq_tube_clear_of_the_obstacles_is_solved_first_and_alone(tmp_path, monkeypatch):
+    """
+    An obstacle well off the LQ tube's centre: that tube is the start, and no way is solved.
+
+    Independent check: the ways around, solved when the LQ start is not offered, find no
+    cheaper tube (the LQ's way is one of theirs), and the kept tube holds every constraint.
+    """
+    data = reported_example()
+    data['name'] = 'off_the_way'
+    data['obstacles'][0].update(center=[2.0, 1.0], radius=0.3)
+    path = write(tmp_path, data)
+    plan = make_plan(load_scenario(path))
+    tube = plan.tube
+    assert tube.start_label == tc.LQ_CLEAR
+    assert [a.label for a in tube.attempts] == [tc.LQ_CLEAR]
+    assert_all_hold(check_tube(tube, plan.scenario))
+    monkeypatch.setattr(detour, 'path_clear', lambda *args, **kwargs: False)
+    monkeypatch.setattr(tc, '_TUBES', {})       # planned afresh, not from the process' cache
+    around = make_plan(load_scenario(path)).tube
+    assert around.start_label.startswith('way around')
+    assert around.cost >= tube.cost - 1e-6 * abs(tube.cost)
+
+
 def test_a_moving_obstacle_is_passed_by_timing():
     obstacles = family.placement('moving', 2, np.random.default_rng(5))
     data = family.base(2)

@@ -353,11 +353,28 @@ def centre_guesses(q0: np.ndarray, qf: np.ndarray, obstacles: tuple[Obstacle, ..
     return _centre_guesses(q0, qf, obstacles, radius, node_t, speed, t0)
 
 
+def grown_for_centre(obstacles: tuple[Obstacle, ...], radius: float) -> list[Grown]:
+    """Return the obstacles grown by clearance + ``radius`` with the :data:`GROW` margin."""
+    r = [(1 + GROW) * (o.clearance + radius) + GROW * radius for o in obstacles]
+    return [grow(o, rk) for o, rk in zip(obstacles, r)]
+
+
+def path_clear(q: np.ndarray, node_t: np.ndarray, obstacles: tuple[Obstacle, ...],
+               radius: float, t0: float) -> bool:
+    """
+    Return whether the centre path q(τ_j) (N + 1, n), flown node to node, meets no obstacle.
+
+    The obstacles are grown as for :func:`centre_guesses`; exact for linear motion of
+    both along every segment (:func:`segments_clear`).
+    """
+    grown = grown_for_centre(obstacles, radius)
+    return bool(np.all(segments_clear(q[:-1], q[1:], grown, node_t[:-1], node_t[1:], t0)))
+
+
 def _centre_guesses(q0: np.ndarray, qf: np.ndarray, obstacles: tuple[Obstacle, ...],
                     radius: float, node_t: np.ndarray, speed: float,
                     t0: float) -> list[np.ndarray]:
-    r = [(1 + GROW) * (o.clearance + radius) + GROW * radius for o in obstacles]
-    grown = [grow(o, rk) for o, rk in zip(obstacles, r)]
+    grown = grown_for_centre(obstacles, radius)
     moving = [g for g in grown if g.moving]
     out: list[np.ndarray] = []
     for path in spatial_paths(q0, qf, grown, t0):

@@ -171,6 +171,8 @@ WAYS_SOLVED = 3
 """At most this many ways around are solved (detour.py returns them shortest first)."""
 SAME_LENGTH = 1e-6
 """A way around as long as one already solved (to this, relative) is its mirror image: skipped."""
+LQ_CLEAR = 'the LQ tube, clear of every obstacle'
+"""The start label of an LQ tube whose centre clears every grown obstacle (solved first)."""
 
 Progress = Callable[[int, float, float, float], None]
 """progress(iteration, objective, infeasibility, elapsed seconds) after every IPOPT iteration."""
@@ -902,7 +904,10 @@ class ConstrainedTube:
 
     def _initial_guesses(self, nlp: _NLP, values: dict[str, Any]) -> list[tuple[str, np.ndarray]]:
         """
-        Return the starts to solve from, in order: the ways around, then the bent LQ tube.
+        Return the starts to solve from, in the order they are solved.
+
+        First the LQ tube itself when its centre clears every grown obstacle
+        (:data:`LQ_CLEAR`), then the ways around, then the bent LQ tube.
 
         Each way around (numerics/detour.py) is a centre path clear of every obstacle grown
         by its clearance + √ε; the shape is the LQ tube's, scaled down where the ball of
@@ -915,6 +920,14 @@ class ConstrainedTube:
         out: list[tuple[str, np.ndarray]] = []
         self.guess_paths: list[np.ndarray] = []
         """The centre paths q(τ_j) (N + 1, n) of the ways around, in solving order."""
+        if spec.obstacles and self.ways is not None:
+            from team_control.numerics.detour import path_clear
+
+            if path_clear(np.vstack([np.asarray(spec.center, dtype=float)[None], q_base]),
+                          self.node_t, spec.obstacles, math.sqrt(self.eps), self.t0):
+                # the LQ tube's own centre already clears every obstacle: its way is the
+                # natural one, solved first; when it gives a tube no way around is solved
+                out.append((LQ_CLEAR, self._pack(nlp, values, q_base, Q_base)))
         if spec.obstacles:
             paths = self.ways if self.ways is not None else []
             for k, path in enumerate(paths):
@@ -1041,7 +1054,8 @@ class ConstrainedTube:
         row *and* passes the independent check on the flight grid (:meth:`_holds`). Every
         way around within :data:`WAYS_SOLVED` is solved (but not one exactly as long as a way
         already solved: on a symmetric placement that is its mirror image, of the same cost)
-        and the cheapest result kept; the
+        and the cheapest result kept; a result from the clear LQ tube (:data:`LQ_CLEAR`,
+        solved first) ends the search at once, and the
         bent LQ tube is tried only when no way around gave one. No result: TubeInfeasible
         (exit 3) with the first failure's status and culprit.
         """
@@ -1080,11 +1094,12 @@ class ConstrainedTube:
         for k, (label, args) in enumerate(starts):
             if best is not None and (k not in ways or len(solved_lengths) >= WAYS_SOLVED):
                 break
-            if k in ways and any(abs(lengths[k] - other) <= SAME_LENGTH * other
+            length = lengths[ways.index(k)] if k in ways else 0.0
+            if k in ways and any(abs(length - other) <= SAME_LENGTH * other
                                  for other in solved_lengths):
                 continue      # a mirror image of a way already solved (a symmetric placement)
             if k in ways:
-                solved_lengths.append(lengths[k])
+                solved_lengths.append(length)
             t_start = time.perf_counter()
             result, status, iterations = self._run(nlp, solver, args, progress, t_start)
             seconds = time.perf_counter() - t_start
@@ -1107,6 +1122,8 @@ class ConstrainedTube:
             self.attempts.append(Attempt(label, status, iterations, seconds, cost, verdict))
             if verdict != 'failed' and (best is None or cost < best[0]):
                 best = (cost, result, status, iterations, label)
+            if verdict != 'failed' and label == LQ_CLEAR:
+                break
         solved = time.perf_counter()
         if best is None:
             assert failure is not None   # no result means some start failed
