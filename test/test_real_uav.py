@@ -16,6 +16,7 @@ Scenario: paper_fig1 (its safety filter on: γ = 0.05, max_speed 3) with 200 ste
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 import json
 import time
 
@@ -460,32 +461,14 @@ def test_fly_external_flies_the_stand_ins(installed, tmp_path):
     poses resampled at the steps), stops the team after the horizon and writes the same
     outputs as a simulated flight.
     """
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-
     path = scenario(tmp_path)
     out = tmp_path / 'ext'
-    context = Context()
-    rclpy.init(context=context)
-    executor = SingleThreadedExecutor(context=context)
-    stand_in = UavStandIn(starts_m(path), context=context, timeout=COMMAND_TIMEOUT)
-    executor.add_node(stand_in)
-    fly = start_cli(['fly', path, '-o', out, '--external', '--start-now', '--no-figures'],
-                    installed.env(), tmp_path / 'fly.log')
-    try:
-        deadline = time.monotonic() + 120
-        while fly.poll() is None and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.02)
-        status = fly.wait(5)
+    with external_flight(installed, tmp_path, path, timeout=COMMAND_TIMEOUT) as (stand_in, fly,
+                                                                                 spin):
+        status = fly_to_the_end(fly, spin, 120, 0.02)
         t, x_m = stand_in.paths()
         commands = {name: stand_in.commands(name) for name in stand_in.members}
         published = stand_in.published()
-    finally:
-        stop_process(fly)
-        executor.shutdown(timeout_sec=1.0)
-        stand_in.destroy_node()
-        context.try_shutdown()
     text = (tmp_path / 'fly.log').read_text()
     print(text)
     assert status == 0, text
@@ -527,6 +510,44 @@ def test_fly_external_flies_the_stand_ins(installed, tmp_path):
     assert metrics['steps'] == STEPS
 
 
+@contextmanager
+def external_flight(installed, tmp_path, path, **stand_in_options):
+    """
+    Run ``fly PATH -o tmp_path/ext --external --start-now`` over stand-ins of its members.
+
+    Yields (stand_in, fly process, spin_once); on leaving, stops fly and the stand-ins.
+    ``stand_in_options`` go to :class:`UavStandIn` (lag, latency, timeout).
+    """
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    context = Context()
+    rclpy.init(context=context)
+    executor = SingleThreadedExecutor(context=context)
+    stand_in = UavStandIn(starts_m(path), context=context, **stand_in_options)
+    executor.add_node(stand_in)
+    fly = start_cli(['fly', path, '-o', tmp_path / 'ext', '--external', '--start-now',
+                     '--no-figures'], installed.env(), tmp_path / 'fly.log')
+    try:
+        yield stand_in, fly, executor.spin_once
+    finally:
+        stop_process(fly)
+        executor.shutdown(timeout_sec=1.0)
+        stand_in.destroy_node()
+        context.try_shutdown()
+
+
+def fly_to_the_end(fly, spin, seconds: float, step: float, each=None) -> int:
+    """Spin the stand-ins (``step`` s at a time, then ``each()``) until fly exits; its status."""
+    deadline = time.monotonic() + seconds
+    while fly.poll() is None and time.monotonic() < deadline:
+        spin(timeout_sec=step)
+        if each is not None:
+            each()
+    return fly.wait(5)
+
+
 def controller_pid(out, member: str, timeout: float = 60.0) -> int:
     """Return the process id of ``member``'s controller from fly's DIR/logs/pids.json."""
     path = out / 'logs' / 'pids.json'
@@ -559,25 +580,15 @@ def test_a_paused_controller_s_stand_in_brakes_and_gamma_holds(installed, tmp_pa
     import os
     import signal
 
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-
     path = scenario(tmp_path)
     out = tmp_path / 'ext'
-    context = Context()
-    rclpy.init(context=context)
-    executor = SingleThreadedExecutor(context=context)
-    stand_in = UavStandIn(starts_m(path), context=context, timeout=COMMAND_TIMEOUT)
-    executor.add_node(stand_in)
-    fly = start_cli(['fly', path, '-o', out, '--external', '--start-now', '--no-figures'],
-                    installed.env(), tmp_path / 'fly.log')
     paused = resumed = None
-    try:
+    with external_flight(installed, tmp_path, path, timeout=COMMAND_TIMEOUT) as (stand_in, fly,
+                                                                                 spin):
         pid = controller_pid(out, 'uav2')
-        deadline = time.monotonic() + 120
-        while fly.poll() is None and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.01)
+
+        def pause_and_resume() -> None:
+            nonlocal paused, resumed
             if paused is None:
                 moving = [wall for _, wall, v in stand_in.commands('uav2') if np.any(v != 0.0)]
                 if moving and time.time() > moving[0] + 0.4 * FLIGHT_S:
@@ -586,17 +597,14 @@ def test_a_paused_controller_s_stand_in_brakes_and_gamma_holds(installed, tmp_pa
             elif resumed is None and time.time() > paused + PAUSE_S:
                 os.killpg(pid, signal.SIGCONT)
                 resumed = time.time()
-        status = fly.wait(5)
+        try:
+            status = fly_to_the_end(fly, spin, 120, 0.01, pause_and_resume)
+        finally:
+            if paused is not None and resumed is None:
+                os.killpg(pid, signal.SIGCONT)
         t, x_m = stand_in.paths()
         commands = stand_in.commands('uav2')
         brakes = stand_in.brakes('uav2')
-    finally:
-        if paused is not None and resumed is None:
-            os.killpg(pid, signal.SIGCONT)
-        stop_process(fly)
-        executor.shutdown(timeout_sec=1.0)
-        stand_in.destroy_node()
-        context.try_shutdown()
     text = (tmp_path / 'fly.log').read_text()
     assert status == 0, text
     assert paused is not None and resumed is not None
@@ -685,34 +693,15 @@ def test_fly_external_keeps_gamma_for_lagging_late_stand_ins(installed, tmp_path
     0.31/0.48/0.27 and 0.15/0.60/0.63 against at most 0.81 and 0.62 offline — the price
     of the bounds (the kinematic flight: 0.17/0.26/0.11).
     """
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-
     path = lagging_scenario(tmp_path, lag, latency, accel)
     sc = load_scenario(path)
     out = tmp_path / 'ext'
-    context = Context()
-    rclpy.init(context=context)
-    executor = SingleThreadedExecutor(context=context)
     # fly's default command timeout: 3 periods of 50 ms, from when a command took effect
     timeout = HOLD_PERIODS * sc.flight.time_scale * sc.horizon.dt
-    stand_in = UavStandIn(starts_m(path), context=context, lag=lag, latency=latency,
-                          timeout=timeout)
-    executor.add_node(stand_in)
-    fly = start_cli(['fly', path, '-o', out, '--external', '--start-now', '--no-figures'],
-                    installed.env(), tmp_path / 'fly.log')
-    try:
-        deadline = time.monotonic() + 180
-        while fly.poll() is None and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.02)
-        status = fly.wait(5)
+    with external_flight(installed, tmp_path, path, lag=lag, latency=latency,
+                         timeout=timeout) as (stand_in, fly, spin):
+        status = fly_to_the_end(fly, spin, 180, 0.02)
         t, x_m = stand_in.paths()
-    finally:
-        stop_process(fly)
-        executor.shutdown(timeout_sec=1.0)
-        stand_in.destroy_node()
-        context.try_shutdown()
     text = (tmp_path / 'fly.log').read_text()
     assert status == 0, text
     metrics = json.loads((out / 'metrics.json').read_text())
