@@ -605,6 +605,7 @@ def test_a_paused_controller_s_stand_in_brakes_and_gamma_holds(installed, tmp_pa
         t, x_m = stand_in.paths()
         commands = stand_in.commands('uav2')
         brakes = stand_in.brakes('uav2')
+        standstills = stand_in.standstills('uav2')
     text = (tmp_path / 'fly.log').read_text()
     assert status == 0, text
     assert paused is not None and resumed is not None
@@ -620,10 +621,14 @@ def test_a_paused_controller_s_stand_in_brakes_and_gamma_holds(installed, tmp_pa
     assert during, (brakes, paused)
     last = max(wall for wall in before if wall < during[0])
     assert during[0] - last == pytest.approx(COMMAND_TIMEOUT, abs=0.01)
+    # it stood still from that brake until a command after the resume took effect (the
+    # brake's own record: path samples need the test process awake through the pause)
+    stood = [s for s in standstills if s[0] == during[0]]
+    assert stood, (standstills, during)
+    _, at_brake, released, at_release = stood[0]
+    assert released >= resumed - 0.005, (released - paused, resumed - paused)
+    assert np.array_equal(at_brake, at_release), (at_brake, at_release)
     x = plan_units(path, x_m)
-    i = load_scenario(path).names.index('uav2')
-    still = (t > during[0] + 0.005) & (t < paused + PAUSE_S - 0.05)
-    assert still.sum() > 10 and np.ptp(x[still, i], axis=0).max() < 1e-12
     # γ on the true paths, however late the ticks
     sc = load_scenario(path)
     separation = pairwise_min(x[t >= start_ns / 1e9])

@@ -26,7 +26,9 @@ It imports nothing of team_control: it publishes what a UAV driver publishes (MA
 
 Positions are metres; the test maps them to plan units. ``silence(member)`` stops that
 member's poses (lost tracking) while it keeps flying its commands. ``brakes(member)``
-lists the instants its timeout replaced a command by zero velocity.
+lists the instants its timeout replaced a command by zero velocity; ``standstills(member)``
+where it was at each brake and when, and where when the next command ended it (sampled
+at those instants, not at ``integrate_rate``, so a starved test process still sees them).
 """
 
 from __future__ import annotations
@@ -60,11 +62,17 @@ class Member:
     """Monotonic time [s] at which the held command times out (braking: zero velocity)."""
     braked: list[float] = field(default_factory=list)
     """Wall times [s] at which the timeout replaced a command by zero velocity."""
+    standstills: list[tuple[float, np.ndarray, float, np.ndarray]] = field(
+        default_factory=list)
+    """(wall time braked [s], position then [m], wall time the next command took effect [s],
+    position then [m]) of every brake that a command ended."""
     path: list[tuple[float, np.ndarray]] = field(default_factory=list)
     """(wall time [s], position [m]) after every integration step."""
     commands: list[tuple[int, float, np.ndarray]] = field(default_factory=list)
     """(stamp [ns], wall time received [s], velocity [m/s]) of every cmd_vel."""
     silent: bool = False
+    braking: tuple[float, np.ndarray] | None = None
+    """(wall time [s], position [m]) of the brake in force, until a command ends it."""
 
 
 class UavStandIn(Node):
@@ -125,6 +133,7 @@ class UavStandIn(Node):
         wall = time.time()
         for member in self.members.values():
             t = self.last
+            braked_at = member.braking
             while True:
                 effect = member.pending[0][0] if member.pending else float('inf')
                 if min(effect, member.expires) > now:
@@ -134,13 +143,19 @@ class UavStandIn(Node):
                     t, member.command = max(member.expires, t), np.zeros(3)
                     member.braked.append(wall - (now - t))
                     member.expires = float('inf')
+                    braked_at = (member.braked[-1], member.position.copy())
                     continue
                 effect, command = member.pending.pop(0)
                 effect = max(effect, t)
                 self.flow(member, effect - t)
+                if braked_at is not None:
+                    member.standstills.append((*braked_at, wall - (now - effect),
+                                               member.position.copy()))
+                    braked_at = None
                 t, member.command = effect, command
                 member.expires = effect + self.timeout
             self.flow(member, now - t)
+            member.braking = braked_at
             member.path.append((wall, member.position.copy()))
         self.last = now
 
@@ -205,6 +220,12 @@ class UavStandIn(Node):
         """Return the wall times [s] at which ``name``'s timeout braked it (zero velocity)."""
         with self.lock:
             return list(self.members[name].braked)
+
+    def standstills(self, name: str) -> list[tuple[float, np.ndarray, float, np.ndarray]]:
+        """Return ``name``'s brakes that a command ended: (braked [s; wall], position [m],
+        released [s; wall], position [m])."""
+        with self.lock:
+            return list(self.members[name].standstills)
 
     def commands(self, name: str) -> list[tuple[int, float, np.ndarray]]:
         """Return a copy of the commands ``name`` received."""
