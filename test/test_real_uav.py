@@ -323,14 +323,19 @@ def test_stand_in_team_flies_hovers_and_stops(tmp_path, safety):
         assert_separated(sc, separation, sum(c.stats.late_holds for c in statuses.values()))
     else:
         print(f"min separation on the stand-ins' paths {separation:.4g} (the LQ alone)")
-    # hover: zero velocity commands after the horizon, still coming, and nobody moves
+    # hover: zero velocity commands stamped after the horizon, still coming, and nobody
+    # moves once the last command stamped before it (late on a starved machine) is over
+    end_ns = start_ns + STEPS * period_ns
+    settled = end_wall + 0.1
     for name in names:
-        after = [(stamp, v) for stamp, wall, v in stand_in.commands(name)
-                 if end_wall + 0.1 < wall < hover_until]
+        commands = stand_in.commands(name)
+        after = [v for stamp, wall, v in commands if stamp >= end_ns and wall < hover_until]
         assert len(after) >= 0.5 / (period_ns / 1e9), f'{name}: no hover stream'
-        assert all(np.all(v == 0.0) for _, v in after)
-        assert all(stamp >= start_ns + STEPS * period_ns for stamp, _ in after)
-    hovering = (t > end_wall + 0.1) & (t < hover_until)
+        assert all(np.all(v == 0.0) for v in after), f'{name}: a nonzero hover command'
+        settled = max([settled] + [wall + 0.01 for stamp, wall, _ in commands
+                                   if stamp < end_ns])
+    assert settled < hover_until - 0.5, (settled - end_wall, hover_until - end_wall)
+    hovering = (t > settled) & (t < hover_until)
     assert np.ptp(x[hovering], axis=0).max() < 1e-12
     # stop: only zeros after it, the controllers say so
     for name in names:
