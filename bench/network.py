@@ -22,8 +22,10 @@ Plan cases (``--plan-ms``): the time from the planner's start to every controlle
 its plan (its 'taking plan' log line), over ``--plan-rate`` links, for a 3-D team of m
 members and 1 000 steps (bench/flight.py's circle team lifted to 3-D): fly starts, the bench
 waits for every controller's line, then stops fly (SIGINT; the flight itself is not
-flown). The planner's start is its process' start time (/proc); its own computing time
-(its 'computed in' figure) is given apart, so the network's share is the difference.
+flown). The planner's start is its process' start time (/proc); the time from its
+'published on' line to the last 'taking plan' (the network's share) and its own computing
+time (its 'computed in' figure) are given apart: on a loaded machine most of the rest is
+the processes' start-up. The message sizes are those of the plan computed here.
 Needs root. A markdown table goes to stdout.
 """
 
@@ -54,6 +56,7 @@ FLIGHT_CASES = {
     '2mbit': ['--bandwidth', '2mbit'],
 }
 TAKING = re.compile(r'^\[INFO\] \[(?P<t>[0-9.]+)\] .*taking plan ')
+TAKING_TIME = re.compile(r'^\[INFO\] \[(?P<t>[0-9.]+)\] ')
 COMPUTED = re.compile(r'computed in (?P<s>[0-9.]+) s')
 TICK = os.sysconf('SC_CLK_TCK')
 
@@ -93,6 +96,28 @@ def team3d(m: int, directory: Path, steps: int = 1000) -> Path:
     path = directory / f'team3d_m{m}.yaml'
     path.write_text(yaml.safe_dump(data, sort_keys=False))
     return path
+
+
+def message_sizes(scenario: Path) -> tuple[float, float]:
+    """Return the largest gains message and the tube message of ``scenario``'s plan [MB]."""
+    from team_control.numerics.plan import make_plan
+    from team_control.ros.plan_codec import encode_gains, encode_tube
+    from team_control.scenario_loader import load_scenario
+
+    plan = make_plan(load_scenario(scenario))
+    gains = max(len(encode_gains(plan, i).data) for i in range(plan.scenario.m))
+    return 8 * gains / 1e6, 8 * len(encode_tube(plan).data) / 1e6
+
+
+def published_at(logs: Path) -> float | None:
+    """Return the planner's 'published on' log time (ROS time, s), if it logged it."""
+    path = logs / 'ellipsoid_planner.log'
+    if path.is_file():
+        for line in path.read_text(errors='replace').splitlines():
+            match = TAKING_TIME.match(line)
+            if match and 'published on' in line:
+                return float(match['t'])
+    return None
 
 
 def process_start(pid: int) -> float | None:
@@ -161,6 +186,9 @@ def fly(scenario: Path, out: Path, args: list[str], env: dict[str, str], stop_wh
               'plan_s': (max(held.values()) - planner_start
                          if planner_start and len(held) == len(names) else math.nan),
               'planner_compute_s': float(computed['s']) if computed else math.nan}
+    published = published_at(out / 'logs')
+    result['published_s'] = (max(held.values()) - published
+                             if published and len(held) == len(names) else math.nan)
     metrics = out / 'metrics.json'
     if metrics.is_file():
         result['metrics'] = json.loads(metrics.read_text())
@@ -254,15 +282,16 @@ def main() -> int:
         ms = [int(m) for m in args.plan_ms.split(',') if m]
         if ms:
             print(f'\n| m (3-D, 1000 steps) | plan distribution over {args.plan_rate} [s] | '
-                  'of it the planner computing [s] | gains message per member [MB] |')
-            print('|---|---|---|---|')
+                  'of it after the publication [s] | the planner computing [s] | '
+                  'gains per member / tube [MB] |')
+            print('|---|---|---|---|---|')
         for m in ms:
             out = work / f'plan_m{m}'
             hosts = ['--realtime', '--network', 'hosts', '--bandwidth', args.plan_rate]
             flown = fly(team3d(m, work), out, hosts, env, stop_when_held=True)
-            size = 8 * 3 * (3 * m) * 1000 / 1e6
-            print(f'| {m} | {flown["plan_s"]:.2f} | {flown["planner_compute_s"]:.2f} | '
-                  f'~{size:.2f} |', flush=True)
+            gains, tube = message_sizes(team3d(m, work))
+            print(f'| {m} | {flown["plan_s"]:.2f} | {flown["published_s"]:.2f} | '
+                  f'{flown["planner_compute_s"]:.2f} | {gains:.3f} / {tube:.3f} |', flush=True)
     finally:
         if args.keep:
             shutil.copytree(work, args.keep, dirs_exist_ok=True)

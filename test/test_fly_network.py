@@ -433,6 +433,11 @@ def test_lockstep_over_lossy_thin_links_gives_j_equal_v(installed, tmp_path):
     print(f'lockstep over lossy hosts: J - V = {gap:.3g}')
     assert abs(gap) <= 1e-9 * max(1.0, abs(metrics['predicted_cost']))
     assert metrics['flight']['mode'] == 'lockstep'
+    # every process read its profile (the planner's paced writers among them) without an
+    # error of Fast DDS (an XML it cannot parse, a shared-memory segment it cannot open)
+    errors = [line for log in sorted((out / 'logs').glob('*.log'))
+              for line in log.read_text(errors='replace').splitlines() if ' Error] ' in line]
+    assert not errors, errors[:5]
 
 
 def root_state() -> tuple[str, str, str]:
@@ -549,3 +554,56 @@ def test_without_root_exit_2_in_one_line(tmp_path):
     assert result.returncode == 2, result.stderr
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and 'needs root' in lines[0], lines
+
+
+def test_tc_rates_in_bytes_per_second():
+    """tc(8)'s units: bit (and a bare number) bits per second, bps bytes per second."""
+    from team_control.flight.network_hosts import rate_bytes
+
+    assert rate_bytes('2mbit') == 250_000.0
+    assert rate_bytes('500kbit') == 62_500.0
+    assert rate_bytes('1.5mbps') == 1_500_000.0
+    assert rate_bytes('8000') == 1000.0
+    assert rate_bytes('1gbit') == 125_000_000.0
+
+
+def test_the_planner_paces_each_plan_message_to_a_thin_link(tmp_path):
+    """
+    With --bandwidth the planner's plan writers publish through flow controllers at
+    PACE_SHARE of a link; every other process, and every process without --bandwidth,
+    keeps the package's synchronous writers. The profile is one Fast DDS reads: checked by
+    the thin-link lockstep flight (no XML error in any log).
+    """
+    import xml.etree.ElementTree as ET
+
+    from team_control.contract.names import gains_topic, TUBE
+    from team_control.flight import network_hosts as nh
+
+    ns = {'f': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
+
+    def profile(faults, role):
+        hosts = nh.NetworkHosts(('uav1', 'uav2', 'uav3'), faults, tmp_path / role, pid=1)
+        import atexit
+        atexit.unregister(hosts.destroy)
+        return ET.parse(hosts.profile(hosts.host(role))).getroot()
+
+    root = profile(nh.Faults(bandwidth='2mbit'), nh.PLAN_HOST)
+    controllers = {c.findtext('f:name', namespaces=ns): c for c in
+                   root.iterfind('.//f:flow_controller_descriptor', ns)}
+    writers = {w.get('profile_name'): w for w in root.iterfind('f:data_writer', ns)}
+    assert set(writers) == {TUBE, *(gains_topic(m) for m in ('uav1', 'uav2', 'uav3'))}
+    for writer in writers.values():
+        mode = writer.find('f:qos/f:publishMode', ns)
+        assert mode.findtext('f:kind', namespaces=ns) == 'ASYNCHRONOUS'
+        controller = controllers[mode.findtext('f:flow_controller_name', namespaces=ns)]
+        per_period = int(controller.findtext('f:max_bytes_per_period', namespaces=ns))
+        period = int(controller.findtext('f:period_ms', namespaces=ns))
+        assert per_period * 1000 / period == pytest.approx(nh.PACE_SHARE * 250_000, rel=1e-3)
+    assert len(controllers) == len(writers)
+    for faults, role in ((nh.Faults(bandwidth='2mbit'), 'u0'), (nh.Faults(), nh.PLAN_HOST)):
+        root = profile(faults, role)
+        assert root.find('.//f:flow_controller_descriptor', ns) is None
+        assert root.find('f:data_writer', ns) is None
+        default = root.find('f:publisher/f:qos/f:publishMode/f:kind', ns)
+        assert default.text == 'SYNCHRONOUS'
+    assert 'RMW_FASTRTPS_USE_QOS_FROM_XML=1' in nh.SHM_WRAPPER

@@ -63,6 +63,7 @@ import subprocess
 import threading
 from typing import Any, Callable, Iterator
 
+from team_control.contract.names import gains_topic, TUBE
 from team_control.errors import BadInput, FlightFailed
 
 PREFIX = 'tcn'
@@ -211,7 +212,77 @@ def clean_stale() -> list[str]:
     return stale
 
 
-def profile_xml(address: str, participant_id: int) -> str:
+PACE_SHARE = 0.5
+"""Share of a UAV host's link rate (``--bandwidth``) the planner's writer of one plan
+message to that host may send at (:func:`profile_xml`)."""
+
+PACED_HEARTBEAT_MS = 500
+"""A paced writer's heartbeat period [ms]. Each heartbeat makes the reader ask again for
+every fragment it lacks, and the ones still queued on the link (up to TBF_LATENCY) are
+then sent twice: at the package's 100 ms the planner sent 5.0 MB down one 2 Mbit/s link
+for a 0.62 MB plan (m = 16, 3-D, measured on the bridge)."""
+
+PACED_NACK_SUPPRESSION_MS = 300
+"""A paced writer ignores a reader's request for a fragment it sent less than this long
+ago [ms] (nackSupressionDuration): longer than a fragment waits in the link's queue."""
+
+PACE_PERIOD_MS = 20
+"""A pacing flow controller's period [ms]: it sends at most rate × period bytes in each."""
+
+_UNIT = {'': 1.0, 'k': 1e3, 'm': 1e6, 'g': 1e9, 't': 1e12}
+
+
+def rate_bytes(rate: str) -> float:
+    """
+    Return a tc rate (``--bandwidth``: 2mbit, 500kbit, 1mbps) in bytes per second.
+
+    tc's units: ``bit`` (and a bare number) bits per second, ``bps`` bytes per second,
+    with the decimal prefixes k, m, g, t (tc(8), RATES).
+    """
+    match = re.fullmatch(r'([0-9]+(?:\.[0-9]+)?)([kmgt]?)(bit|bps|)', rate.strip().lower())
+    if match is None:
+        raise BadInput(f'--bandwidth must be a tc rate such as 2mbit or 500kbit, got {rate!r}')
+    value = float(match[1]) * _UNIT[match[2]]
+    return value if match[3] == 'bps' else value / 8.0
+
+
+def _duration(ms: int) -> str:
+    """A Fast DDS XML duration of ``ms`` milliseconds."""
+    return f'<sec>{ms // 1000}</sec><nanosec>{ms % 1000 * 1_000_000}</nanosec>'
+
+
+def _paced_writers(paced: dict[str, float]) -> tuple[str, str]:
+    """The flow controllers and the data-writer profiles of :func:`profile_xml`'s ``paced``."""
+    controllers, writers = [], []
+    for k, (topic, rate) in enumerate(sorted(paced.items())):
+        name = f'team_pace_{k}'
+        per_period = max(MAX_MESSAGE, int(rate * PACE_PERIOD_MS / 1000.0))
+        controllers.append(f"""
+        <flow_controller_descriptor>
+          <name>{name}</name>
+          <scheduler>FIFO</scheduler>
+          <max_bytes_per_period>{per_period}</max_bytes_per_period>
+          <period_ms>{PACE_PERIOD_MS}</period_ms>
+        </flow_controller_descriptor>""")
+        writers.append(f"""
+  <data_writer profile_name="{topic}">
+    <qos>
+      <publishMode><kind>ASYNCHRONOUS</kind><flow_controller_name>{name}</flow_controller_name></publishMode>
+      <data_sharing><kind>OFF</kind></data_sharing>
+    </qos>
+    <historyMemoryPolicy>PREALLOCATED_WITH_REALLOC</historyMemoryPolicy>
+    <times>
+      <heartbeatPeriod>{_duration(PACED_HEARTBEAT_MS)}</heartbeatPeriod>
+      <nackSupressionDuration>{_duration(PACED_NACK_SUPPRESSION_MS)}</nackSupressionDuration>
+    </times>
+  </data_writer>""")
+    listed = (f"""
+      <flow_controller_descriptor_list>{''.join(controllers)}
+      </flow_controller_descriptor_list>""" if controllers else '')
+    return listed, ''.join(writers)
+
+
+def profile_xml(address: str, participant_id: int, paced: dict[str, float] | None = None) -> str:
     """
     Return the Fast DDS profile of a process on the host at ``address``: UDPv4 only.
 
@@ -222,10 +293,22 @@ def profile_xml(address: str, participant_id: int) -> str:
     It keeps the package's own settings (config/fastdds.xml: a writer's heartbeat every
     100 ms, twenty initial announcements 150 ms apart). Discovery's peers come from
     ROS_STATIC_PEERS (:meth:`NetworkHosts.environment`).
+
+    ``paced``: topic → bytes per second. Each of these topics' writers publishes
+    asynchronously through a flow controller of its own that sends at most that rate
+    (``PACE_PERIOD_MS`` periods): a plan message of hundreds of kB for a host behind a thin
+    link then leaves at the link's pace, instead of as one burst that the link's queue
+    drops most of and that the writer repairs fragment by fragment, many times over. The
+    process must run with ``RMW_FASTRTPS_USE_QOS_FROM_XML=1`` (rmw_fastrtps otherwise
+    overrides the publish mode); the default writer and reader profiles then state
+    rmw_fastrtps' own defaults (synchronous, preallocated with realloc, no data sharing:
+    Fast DDS' own default would try shared memory between the processes of a host, which
+    their private /dev/shm refuse, with an error line each), so nothing else changes.
     """
     locator = f'<locator><udpv4><address>{address}</address></udpv4></locator>'
+    controllers, writers = _paced_writers(paced or {})
     return f"""<?xml version="1.0" encoding="UTF-8" ?>
-<!-- team-control fly --network hosts: the profile of the host {address} -->
+<!-- team-control fly, network hosts: the profile of the host {address} -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <transport_descriptors>
     <transport_descriptor>
@@ -249,21 +332,30 @@ def profile_xml(address: str, participant_id: int) -> str:
             <period><sec>0</sec><nanosec>150000000</nanosec></period>
           </initialAnnouncements>
         </discovery_config>
-      </builtin>
+      </builtin>{controllers}
     </rtps>
   </participant>
   <publisher profile_name="team_control_writer" is_default_profile="true">
+    <qos>
+      <publishMode><kind>SYNCHRONOUS</kind></publishMode>
+      <data_sharing><kind>OFF</kind></data_sharing>
+    </qos>
+    <historyMemoryPolicy>PREALLOCATED_WITH_REALLOC</historyMemoryPolicy>
     <times>
       <heartbeatPeriod><sec>0</sec><nanosec>100000000</nanosec></heartbeatPeriod>
     </times>
   </publisher>
+  <subscriber profile_name="team_control_reader" is_default_profile="true">
+    <qos><data_sharing><kind>OFF</kind></data_sharing></qos>
+    <historyMemoryPolicy>PREALLOCATED_WITH_REALLOC</historyMemoryPolicy>
+  </subscriber>{writers}
 </profiles>
 """
 
 
 SHM_WRAPPER = ('mount -t tmpfs -o size=256m,mode=1777 team_control_shm /dev/shm && '
                'FASTRTPS_DEFAULT_PROFILES_FILE="$0" FASTDDS_DEFAULT_PROFILES_FILE="$0" '
-               'exec "$@"')
+               'RMW_FASTRTPS_USE_QOS_FROM_XML=1 exec "$@"')
 """In the new process' own mount namespace (``ip netns exec`` makes one): a private
 /dev/shm, the host's profile, then the executable (same pid: ``ip netns exec`` and ``sh``
 exec, they do not fork)."""
@@ -319,8 +411,25 @@ class NetworkHosts:
             raise FlightFailed(f'network hosts: more than {PEER_RANGE} processes on {host.role}')
         self.directory.mkdir(parents=True, exist_ok=True)
         path = self.directory / f'{host.role}-{index}.xml'
-        path.write_text(profile_xml(host.address, index))
+        path.write_text(profile_xml(host.address, index, self.paced() if host.role == PLAN_HOST
+                                    else None))
         return path
+
+    def paced(self) -> dict[str, float]:
+        """
+        Return the planner's plan topics → the rate [bytes/s] their writers send at.
+
+        With ``--bandwidth``: each member's gains, and the tube, at PACE_SHARE of a host's
+        link. The tube's writer sends each fragment to all its readers at once, and its flow
+        controller counts it once: each host's link sees the tube at that rate too
+        (measured: paced at the link's rate times the number of hosts, its bursts overran
+        the links' queues and it went 2.3 times over).
+        """
+        if not self.faults.bandwidth:
+            return {}
+        rate = PACE_SHARE * rate_bytes(self.faults.bandwidth)
+        return {TUBE: rate,
+                **{gains_topic(member): rate for member in self.by_member}}
 
     # creation ----------------------------------------------------------------------------
 

@@ -53,6 +53,15 @@ from visualization_msgs.msg import MarkerArray
 REPUBLISH_AFTER = 0.25
 """Seconds after a new reader matched before its plan message goes out a second time."""
 
+REPUBLISH_MAX_BYTES = 65536
+"""Largest plan message [bytes of data] published again when a reader matches. A new copy
+of a latched message (depth 1) replaces the copy in flight to every reader of its topic,
+so the transfer of a large one starts over each time a reader matches: over 2 Mbit/s links
+(m = 16, 3-D, 1 000 steps: a 0.2 MB tube and 0.4 MB gains per member) one UAV host
+received the plan three times over, in part, before the copy that stayed. A larger message
+reaches a late reader through its writer's heartbeat instead (every 100 ms in the
+package's Fast DDS profile, config/fastdds.xml)."""
+
 
 class EllipsoidPlanner(Node):
     """Plans once from the ``scenario`` parameter and publishes the plan, latched."""
@@ -171,8 +180,10 @@ class EllipsoidPlanner(Node):
         reader, it goes out at once — and once more REPUBLISH_AFTER later, for a reader
         that had not yet seen the writer when the first copy came (discovery is not
         symmetric). Readers that have it already take the same plan id and ignore it.
+        Only a message of at most REPUBLISH_MAX_BYTES is sent again.
         """
-        if info.current_count_change > 0:
+        small = 8 * len(self.plan_msgs[k].data) <= REPUBLISH_MAX_BYTES
+        if info.current_count_change > 0 and small:
             self.republish(k)
             self.again.add(k)
             if self.again_timer is None:
