@@ -569,10 +569,11 @@ def test_tc_rates_in_bytes_per_second():
 
 def test_the_planner_paces_each_plan_message_to_a_thin_link(tmp_path):
     """
-    With --bandwidth the planner's plan writers publish through flow controllers at
-    PACE_SHARE of a link; every other process, and every process without --bandwidth,
-    keeps the package's synchronous writers. The profile is one Fast DDS reads: checked by
-    the thin-link lockstep flight (no XML error in any log).
+    With --bandwidth the planner's plan writers go through flow controllers.
+
+    They publish at PACE_SHARE of a link; every other process, and every process without
+    --bandwidth, keeps the package's synchronous writers. The profile is one Fast DDS
+    reads: checked by the thin-link lockstep flight (no XML error in any log).
     """
     import xml.etree.ElementTree as ET
 

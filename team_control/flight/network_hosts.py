@@ -247,12 +247,12 @@ def rate_bytes(rate: str) -> float:
 
 
 def _duration(ms: int) -> str:
-    """A Fast DDS XML duration of ``ms`` milliseconds."""
+    """Return a Fast DDS XML duration of ``ms`` milliseconds."""
     return f'<sec>{ms // 1000}</sec><nanosec>{ms % 1000 * 1_000_000}</nanosec>'
 
 
 def _paced_writers(paced: dict[str, float]) -> tuple[str, str]:
-    """The flow controllers and the data-writer profiles of :func:`profile_xml`'s ``paced``."""
+    """Return the flow controllers and data-writer profiles of :func:`profile_xml`'s ``paced``."""
     controllers, writers = [], []
     for k, (topic, rate) in enumerate(sorted(paced.items())):
         name = f'team_pace_{k}'
