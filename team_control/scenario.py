@@ -97,6 +97,14 @@ class Vehicle:
     speed_limit: float = math.inf
     """[m/s; world]: the filter's speed limit the vehicle's bounds hold for (the smaller of
     it and the member's max_speed is used). Derived only."""
+    frame_acceleration: float = 0.0
+    """A [m/s²; world]: the largest acceleration of the tube frame (numerics/tube_frame.py)
+    the bounds hold for; > 0: the filter bounds the command relative to the frame,
+    ``speed_limit`` is that relative limit and ``top_speed`` the absolute one (0: no
+    frame). Derived only."""
+    top_speed: float = math.inf
+    """[m/s; world]: the absolute speed |u| the bounds hold for with a frame (eq 12: the
+    smaller of it and the member's max_speed). Derived only."""
 
     @property
     def kinematic(self) -> bool:
@@ -105,7 +113,8 @@ class Vehicle:
                 and self.command_latency == 0.0 and self.pose_latency == 0.0
                 and self.max_disturbance == 0.0 and self.max_tracking_error is None
                 and self.lead_stray == 0.0 and self.reference_gain == 0.0
-                and self.velocity_ball == math.inf and self.speed_limit == math.inf)
+                and self.velocity_ball == math.inf and self.speed_limit == math.inf
+                and self.frame_acceleration == 0.0 and self.top_speed == math.inf)
 
     @property
     def tracked(self) -> bool:

@@ -139,7 +139,8 @@ class PlanInfo:
         return info, fields.get('member')
 
 
-TRACKED_FIELDS = ('tau', 'speed', 'push', 'age', 'latency', 'rho', 'stray', 'gain', 'ball')
+TRACKED_FIELDS = ('tau', 'speed', 'push', 'age', 'latency', 'rho', 'stray', 'gain', 'ball',
+                  'frame', 'top')
 """The LeadTeam constants a ``tracked=`` word holds per member, in this order."""
 
 
@@ -150,7 +151,7 @@ def _tracked_of(scenario: Any) -> tuple[tuple[float, ...], ...] | None:
     from team_control.numerics.vehicle_bound import team_bounds
 
     return tuple((b.tau, b.speed, b.disturbance, b.pose_age, b.latency, b.rho, b.stray,
-                  b.gain, b.ball) for b in team_bounds(scenario))
+                  b.gain, b.ball, b.frame, b.top) for b in team_bounds(scenario))
 
 
 def _tracked(text: str, m: int) -> tuple[tuple[float, ...], ...]:
@@ -161,7 +162,7 @@ def _tracked(text: str, m: int) -> tuple[tuple[float, ...], ...]:
         if len(row) != len(TRACKED_FIELDS):
             raise ValueError(f'a tracked block has {len(row)} values, expected '
                              f'{len(TRACKED_FIELDS)}: {word!r}')
-        if not all(v >= 0.0 and (math.isfinite(v) or name == 'ball')
+        if not all(v >= 0.0 and (math.isfinite(v) or name in ('ball', 'top'))
                    for v, name in zip(row, TRACKED_FIELDS)):
             raise ValueError(f'a tracked block holds a negative or non-finite value: {word!r}')
         rows.append(row)

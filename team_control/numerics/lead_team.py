@@ -44,6 +44,7 @@ import numpy as np
 from team_control.numerics.gains import MemberCommand
 from team_control.numerics.safety_filter import (FilterResult, FilterSettings, SafetyFilter,
                                                  TubeStep)
+from team_control.numerics.tube_frame import shifted
 from team_control.numerics.vehicle_bound import MemberBound
 
 
@@ -80,7 +81,9 @@ class LeadTeam:
     ``latency`` (m,) ℓ_j [plan time]; ``rho`` (m,) ρ_j [plan units]; ``need`` (m, m)
     Γ_ij; ``hold`` H = h [plan time]; ``stray`` (m,) E_j [plan units] and ``gain``
     (m,) k_j [1/plan time] and ``ball`` (m,) β_j [plan units / plan time] of tracked
-    vehicles (0, 0, inf: untracked).
+    vehicles (0, 0, inf: untracked); ``frame`` (m,) A_j [plan units / plan time²] of a
+    team flying in the tube frame (0: none) and ``top`` (m,) the absolute speed limits
+    then (numerics/tube_frame.py).
     """
 
     tau: np.ndarray
@@ -94,6 +97,8 @@ class LeadTeam:
     stray: np.ndarray | None = None
     gain: np.ndarray | None = None
     ball: np.ndarray | None = None
+    frame: np.ndarray | None = None
+    top: np.ndarray | None = None
 
     @classmethod
     def of(cls, bounds: tuple[MemberBound, ...], gamma: float, h: float) -> LeadTeam:
@@ -107,27 +112,37 @@ class LeadTeam:
                    rho=rho, need=float(gamma) + rho[:, None] + rho[None, :], hold=float(h),
                    stray=np.array([b.stray for b in bounds], dtype=float),
                    gain=np.array([b.gain for b in bounds], dtype=float),
-                   ball=np.array([b.ball for b in bounds], dtype=float))
+                   ball=np.array([b.ball for b in bounds], dtype=float),
+                   frame=np.array([b.frame for b in bounds], dtype=float),
+                   top=np.array([b.top for b in bounds], dtype=float))
 
     @classmethod
     def of_rows(cls, rows: tuple[tuple[float, ...], ...], gamma: float, h: float) -> LeadTeam:
         """
-        Return the constants of per-member rows (τ, r, w, a, ℓ, ρ, E, k, β), as :meth:`of`.
+        Return the constants of per-member rows (τ, r, w, a, ℓ, ρ, E, k, β, A, top), as :meth:`of`.
 
         What a plan label's ``tracked=`` carries (contract/plan_info.py): the same arrays
         :meth:`of` builds from the members' bounds, value for value.
         """
-        a = np.array(rows, dtype=float).reshape(len(rows), 9)
+        a = np.array(rows, dtype=float).reshape(len(rows), 11)
         rho = a[:, 5].copy()
         return cls(tau=a[:, 0].copy(), speed=a[:, 1].copy(), push=a[:, 2].copy(),
                    age=a[:, 3].copy(), latency=a[:, 4].copy(), rho=rho,
                    need=float(gamma) + rho[:, None] + rho[None, :], hold=float(h),
-                   stray=a[:, 6].copy(), gain=a[:, 7].copy(), ball=a[:, 8].copy())
+                   stray=a[:, 6].copy(), gain=a[:, 7].copy(), ball=a[:, 8].copy(),
+                   frame=a[:, 9].copy(), top=a[:, 10].copy())
 
     def settings(self, gamma: float, rate: float, deadlock: str) -> FilterSettings:
         """Return the filters' settings: the lead points' speed limits r_i = min(r, a τ / 2)."""
         return FilterSettings(gamma=float(gamma), rate=float(rate), max_speeds=self.speed,
                               deadlock=deadlock)
+
+    @property
+    def frame_acceleration(self) -> float:
+        """Return the team's tube-frame acceleration A (the least of the members'; 0: none)."""
+        if self.frame is None or not len(self.frame) or not np.all(self.frame > 0.0):
+            return 0.0
+        return float(self.frame.min())
 
     def lead_points(self, X: np.ndarray, V: np.ndarray) -> np.ndarray:
         """Return p_j = x_j + τ_j v_j (m, n) of positions X and velocities V (m, n)."""
@@ -202,7 +217,8 @@ class LeadTick:
 
 def lead_tick(lead: LeadTeam, i: int, gains: MemberCommand, safety: SafetyFilter | None,
               k: int, X: np.ndarray, V: np.ndarray, tube: TubeStep | None,
-              reference: np.ndarray | None = None) -> LeadTick:
+              reference: np.ndarray | None = None, frame: np.ndarray | None = None,
+              frame_next: np.ndarray | None = None) -> LeadTick:
     """
     Return member ``i``'s tick ``k`` in lockstep from every member's X, V (m, n), plan units.
 
@@ -211,22 +227,51 @@ def lead_tick(lead: LeadTeam, i: int, gains: MemberCommand, safety: SafetyFilter
     LQ on the lead points), u = the filter's command (``safety``; the LQ's without),
     ``tube`` the tube shrunk by ρ_i where this command holds containment. Tracked
     (k_i > 0): the vehicle gets u + k_i (q_i − p_i) and q_i moves on to q_i + h u.
+
+    **In the tube frame** (``frame`` f_k (n,), the step's frame velocity, and
+    ``frame_next`` f_k+1; numerics/tube_frame.py): the points are P = X + τ (V − f_k)
+    (the lead points relative to the frame), the filter is solved for ũ = u − f_k (the
+    LQ's u_lq − f_k, the tube's samples moved by −s f_k: :func:`tube_frame.shifted`),
+    ũ is scaled towards 0 into the velocity ball about V_i − f_k − k_i (q_i − p_i) and
+    into |f_k + ũ| ≤ top_i (eq 12), u = f_k + ũ, and the vehicle is sent
+    u + k_i (q_i − p_i) + τ_i (f_k+1 − f_k)/h (the frame's acceleration fed forward).
+    ``frame`` None: the above with f = 0, bit for bit the tick without a frame.
     """
-    P = lead.lead_points(X, V)
+    f = None if frame is None or not np.any(frame) and (
+        frame_next is None or not np.any(frame_next)) else np.asarray(frame, dtype=float)
+    P = lead.lead_points(X, V if f is None else np.asarray(V, dtype=float) - f)
     gain = 0.0 if lead.gain is None else float(lead.gain[i])
     own = P[i].copy() if reference is None else np.asarray(reference, dtype=float)
     if gain:
         measured = P[i].copy()
         P[i] = own
     lq = gains.command(k, P.ravel())
-    result = None if safety is None else lead.command(safety, P, lq, tube)
-    u = lq if result is None else result.u
+    if f is None:
+        result = None if safety is None else lead.command(safety, P, lq, tube)
+        u = lq if result is None else result.u
+    else:
+        result = (None if safety is None else
+                  lead.command(safety, P, lq - f, shifted(tube, f, lead.hold)))
+        u = lq - f if result is None else result.u          # ũ, relative to the frame
     if not gain:
+        if f is not None:
+            u = f + u
         return LeadTick(u=u, command=u, reference=None, lq=lq, result=result)
     pull = gain * (own - measured)
+    centre = np.asarray(V[i], dtype=float) - pull
+    if f is not None:
+        centre = centre - f
     if lead.ball is not None and math.isfinite(float(lead.ball[i])):
-        u = into_ball(u, np.asarray(V[i], dtype=float) - pull, float(lead.ball[i]))
-    command: np.ndarray = u + pull
+        u = into_ball(u, centre, float(lead.ball[i]))
+    if f is None:
+        command: np.ndarray = u + pull
+    else:
+        top = math.inf if lead.top is None else float(lead.top[i])
+        if math.isfinite(top):
+            u = into_ball(u, -f, top)                       # eq 12: |f + ũ| ≤ top
+        u = f + u
+        ahead = f if frame_next is None else np.asarray(frame_next, dtype=float)
+        command = u + pull + float(lead.tau[i]) * (ahead - f) / lead.hold
     return LeadTick(u=u, command=command, reference=own + lead.hold * u, lq=lq, result=result)
 
 

@@ -35,6 +35,7 @@ from team_control.numerics.lead_team import lead_tick, LeadTeam
 from team_control.numerics.mujoco_team import MujocoTeam
 from team_control.numerics.safety_filter import FilterLog, SafetyFilter
 from team_control.numerics.trajectory import Trajectory
+from team_control.numerics.tube_frame import grid_frame
 from team_control.numerics.vehicle_bound import MemberBound, team_bounds
 from team_control.numerics.vehicle_loop import grid_tube
 from team_control.numerics.watch import levels
@@ -66,12 +67,16 @@ class QuadrotorRun:
     positions: np.ndarray
     velocities: np.ndarray
     references: np.ndarray
+    frames: np.ndarray | None = None
+    """(S + 1, n) the tube frame's velocity at every state (numerics/tube_frame.py: f_k,
+    straight between steps); None: no frame."""
 
     @property
     def leads(self) -> np.ndarray:
-        """Return the lead points p = x + τ v (S + 1, m, n) [plan units]."""
+        """Return the lead points p = x + τ (v − f) (S + 1, m, n) [plan units] (f: the frame)."""
         tau = np.array([b.tau for b in self.bounds])
-        lead: np.ndarray = self.positions + tau[None, :, None] * self.velocities
+        v = self.velocities if self.frames is None else self.velocities - self.frames[:, None]
+        lead: np.ndarray = self.positions + tau[None, :, None] * v
         return lead
 
     def tracking_errors(self) -> np.ndarray:
@@ -190,12 +195,15 @@ def simulate_quadrotors(plan: Plan, filtered: bool = True, wind: Wind | None = N
     log = FilterLog.empty(gains.steps, m) if filtered else None
     members = [gains.member(i) for i in range(m)]
     grid = np.asarray(gains.t, dtype=float)
+    frame = grid_frame(plan.tube, grid, lead.frame_acceleration)
+    framed = bool(np.any(frame))
     team = MujocoTeam(sc.starts, flight=sc.flight, t0=t0, dynamics=sc.dynamics, wind=wind)
     team.record = True
     references: list[np.ndarray | None] = [None] * m
     x = np.empty((gains.steps + 1, m, n))
     sent = np.empty((gains.steps, m, n))
     times, states, speeds, refs = [t0], [team.positions.copy()], [team.velocities.copy()], []
+    frames = [frame[0]]
     for k in range(gains.steps):
         X = wire.seen(team.positions)
         V = from_speed(team.velocities, L, T)
@@ -206,11 +214,12 @@ def simulate_quadrotors(plan: Plan, filtered: bool = True, wind: Wind | None = N
         for i in range(m):
             began = time.perf_counter()
             tube = None if tubes is None else tubes[i].step(k)
-            tick = lead_tick(lead, i, members[i], filters[i], k, X, V, tube, references[i])
+            tick = lead_tick(lead, i, members[i], filters[i], k, X, V, tube, references[i],
+                             frame[k] if framed else None, frame[k + 1] if framed else None)
             if log is not None and tick.result is not None:
                 log.record(k, i, tick.result, tick.lq, time.perf_counter() - began)
             U[i] = tick.command
-            start[i] = X[i] + lead.tau[i] * V[i] if tick.reference is None else (
+            start[i] = X[i] + lead.tau[i] * (V[i] - frame[k]) if tick.reference is None else (
                 tick.reference - h * tick.u)
             moving[i] = 0.0 if tick.reference is None else tick.u
             references[i] = tick.reference
@@ -224,15 +233,18 @@ def simulate_quadrotors(plan: Plan, filtered: bool = True, wind: Wind | None = N
             states.append(xs)
             speeds.append(vs)
             refs.append(start + s * moving)
+            frames.append(frame[k] + (j / sub) * (frame[k + 1] - frame[k]))
     x[-1] = team.positions
     # the reference at t0 is every member's first (its lead point then); untracked
     # members' references are their measured lead points, held over each step
     positions = np.array(states)
     velocities = from_speed(np.array(speeds), L, T)
-    first = positions[0] + np.array([b.tau for b in bounds])[:, None] * velocities[0]
+    first = positions[0] + np.array([b.tau for b in bounds])[:, None] * (velocities[0]
+                                                                        - frame[0])
     references_all = np.concatenate([first[None], np.array(refs)])
     trajectory = Trajectory(t=np.asarray(gains.t, dtype=float).copy(), x=x, u=sent,
                             names=tuple(sc.names))
     return QuadrotorRun(trajectory=trajectory, filter_log=log, bounds=bounds,
                         times=np.array(times), positions=positions, velocities=velocities,
-                        references=references_all)
+                        references=references_all,
+                        frames=np.array(frames) if framed else None)

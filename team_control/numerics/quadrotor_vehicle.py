@@ -70,6 +70,14 @@ MARGIN = 1.25
 """M: E and ρ are the characterisation's largest |p − q| and |x − q| times this."""
 DURATION = 8.0
 """[s] how long every characterisation case flies."""
+FRAME_SHARE = 0.0625
+"""The share of the tilt-limited acceleration a kept for the tube frame's: A = a/16."""
+SPEED_SHARE = 0.9
+"""With the tube frame, the relative speed limit r is this share of the velocity ball β:
+the rest is room for the frame's start (the team starts at rest in a moving frame) and
+the tracker's pull; chattering at r = β (3-D, 20 ms) strays 1.44 m, at 0.9 β 0.38 m."""
+DRAG_SHARE = 0.25
+"""The share of a the drag at the top speed may take when no max_speed bounds |u|."""
 
 
 def reference_gain(tau: float) -> float:
@@ -216,9 +224,33 @@ def _cases(speed: float, dimension: int, wind: float, period: float, steps: int
     return names, np.stack(commands, axis=1), np.stack(winds, axis=1)
 
 
+def _frames(cases: int, steps: int, period: float, dimension: int, frame: float,
+            top: float) -> np.ndarray:
+    """
+    Return the frame velocities (steps + 1, cases, n) [m/s]: still, then the moving frame.
+
+    The first half of the cases fly in a still frame (f = 0), the second half the same
+    commands in the frame f(t) = F sin(A t / F) along x (3-D: x + z), F = ``top``
+    (at most 10 m/s), A = ``frame``: it accelerates at up to A, reaches ±F, reverses.
+    """
+    n = int(dimension)
+    out = np.zeros((steps + 1, cases, n))
+    if frame <= 0.0:
+        return out
+    F = min(float(top), 10.0)
+    axis = np.zeros(n)
+    axis[0] = 1.0
+    if n == 3:
+        axis = np.array([1.0, 0.0, 1.0]) / math.sqrt(2.0)
+    t = np.arange(steps + 1) * period
+    out[:, cases // 2:] = (F * np.sin(frame * t / F))[:, None, None] * axis
+    return out
+
+
 @lru_cache(maxsize=32)
 def characterise(vehicle: Quadrotor, speed: float, period: float, dimension: int, wind: float,
-                 tau: float, ball: float, gain: float) -> Characterisation:
+                 tau: float, ball: float, gain: float, frame: float = 0.0,
+                 top: float = math.inf) -> Characterisation:
     """
     Fly the characterisation cases on MuJoCo, as a member flies them; return the largest strays.
 
@@ -232,13 +264,24 @@ def characterise(vehicle: Quadrotor, speed: float, period: float, dimension: int
     vehicle sent u + k (q − p), the reference moved on by h u; ``period`` h [s], ``tau``
     τ [s], ``gain`` k [1/s]. |p − q|, |x − q| and |v + k (p − q)| are taken at every physics
     step. Deterministic (seeds 0 and 1; plan units are metres and seconds here).
+
+    With a tube frame (``frame`` A [m/s²] > 0, numerics/tube_frame.py) every case is flown
+    twice, in a still frame and in the frame of :func:`_frames`, as ``lead_tick`` flies
+    it: the commands are relative (u = f + ũ), the points p = x + τ (v − f), ũ scaled into
+    the ball about v − f − k (q − p) and into |f + ũ| ≤ ``top`` [m/s], the frame's
+    acceleration fed forward, τ (f_k+1 − f_k)/h.
     """
     from team_control.numerics.lead_team import into_balls
     from team_control.numerics.mujoco_team import MujocoTeam
 
     steps = int(math.ceil(DURATION / period))
     names, commands, winds = _cases(speed, dimension, wind, period, steps)
+    if frame > 0.0:
+        names = names + [f'{name}, in the moving frame' for name in names]
+        commands = np.concatenate([commands, commands], axis=1)
+        winds = np.concatenate([winds, winds], axis=1)
     m, n = len(names), int(dimension)
+    frames = _frames(m, steps, period, dimension, frame, top)
     air = np.zeros((m, n))
     flight = Flight(time_scale=1.0, length_scale=1.0, altitude=50.0, backend='mujoco',
                     quadrotor=vehicle)
@@ -249,17 +292,23 @@ def characterise(vehicle: Quadrotor, speed: float, period: float, dimension: int
     stray, error, centre = np.zeros(m), np.zeros(m), np.zeros(m)
     for k in range(steps):
         air[:] = winds[k]
-        p = team.positions + tau * team.velocities
+        f, ahead = frames[k], frames[k + 1]
+        p = team.positions + tau * (team.velocities - f)
         pull = gain * (q - p)
-        u = into_balls(commands[k], team.velocities - pull, ball)
+        u = into_balls(commands[k], team.velocities - f - pull, ball)
+        if frame > 0.0 and math.isfinite(top):
+            u = into_balls(u, -f, top)
+        u = f + u
         team.substeps.clear()
-        team.step(u + pull, period)
+        team.step(u + pull + tau * (ahead - f) / period, period)
+        sub = len(team.substeps)
         for j, (xs, vs) in enumerate(team.substeps, start=1):
-            off = xs + tau * vs - (q + (j * period / len(team.substeps)) * u)
+            fs = f + (j / sub) * (ahead - f)
+            off = xs + tau * (vs - fs) - (q + (j * period / sub) * u)
             stray = np.maximum(stray, np.sqrt(np.einsum('mn,mn->m', off, off)))
-            back = off - tau * vs
+            back = off - tau * (vs - fs)
             error = np.maximum(error, np.sqrt(np.einsum('mn,mn->m', back, back)))
-            c = vs + gain * off
+            c = vs - fs + gain * off
             centre = np.maximum(centre, np.sqrt(np.einsum('mn,mn->m', c, c)))
         q = q + period * u
     return Characterisation(stray=float(stray.max()), error=float(error.max()),
@@ -273,8 +322,10 @@ class QuadrotorLimits:
     A member's derived numbers (SI; module docstring).
 
     ``tau`` [s]; ``acceleration`` a [m/s²]; ``braking`` r* = a τ [m/s]; ``speed`` r
-    [m/s]; ``ball`` β [m/s]; ``stray`` E and ``error`` ρ [m]; ``wind`` w [m/s];
-    ``gain`` k [1/s]; ``found`` the characterisation they come from.
+    [m/s] (relative to the tube frame with one); ``ball`` β [m/s]; ``stray`` E and
+    ``error`` ρ [m]; ``wind`` w [m/s]; ``gain`` k [1/s]; ``frame`` A [m/s²] the tube
+    frame's acceleration (0: no frame); ``top`` [m/s] the absolute speed limit with a
+    frame (inf without); ``found`` the characterisation they come from.
     """
 
     tau: float
@@ -287,28 +338,44 @@ class QuadrotorLimits:
     error: float
     wind: float
     found: Characterisation
+    frame: float = 0.0
+    top: float = math.inf
 
 
 def limits(vehicle: Quadrotor, max_speed: float, period: float, dimension: int,
-           wind: float = 0.0, tau: float | None = None, acceleration: float | None = None
-           ) -> QuadrotorLimits:
+           wind: float = 0.0, tau: float | None = None, acceleration: float | None = None,
+           frame: bool = True) -> QuadrotorLimits:
     """
     Return a member's derived numbers (module docstring) for ``max_speed`` [m/s] (inf: none).
 
     ``period`` [s] the control period, ``wind`` w [m/s]; ``tau`` [s] and ``acceleration``
-    [m/s²] replace the derived τ and a.
+    [m/s²] replace the derived τ and a. ``frame`` True (what ships): the tube frame, A =
+    a/16 (:data:`FRAME_SHARE`), the absolute limit top = min(max_speed, a m / (4 c)) (the drag there takes a/4),
+    β = (a − (c/m) top − K_v τ A)/K_v and the relative speed limit r = min(max_speed,
+    0.9 β) (:data:`SPEED_SHARE`);
+    False: no frame, r = min(max_speed, a τ), β = (a − (c/m) r)/K_v (a reference that
+    may stop at once, braking within the tilt).
     """
     tau = velocity_time_constant(vehicle) if tau is None else float(tau)
     a = tilt_acceleration(vehicle, dimension) if acceleration is None else float(acceleration)
     braking = a * tau
-    speed = min(float(max_speed), braking)
-    ball = (a - vehicle.drag / vehicle.mass * speed) / vehicle.velocity_gain
     gain = reference_gain(tau)
+    drag = vehicle.drag / vehicle.mass
+    if frame:
+        accel = FRAME_SHARE * a
+        top = min(float(max_speed), DRAG_SHARE * a / drag if drag > 0.0 else math.inf)
+        ball = (a - drag * (top if math.isfinite(top) else 0.0)
+                - vehicle.velocity_gain * tau * accel) / vehicle.velocity_gain
+        speed = min(float(max_speed), SPEED_SHARE * ball)
+    else:
+        accel, top = 0.0, math.inf
+        speed = min(float(max_speed), braking)
+        ball = (a - drag * speed) / vehicle.velocity_gain
     found = characterise(vehicle, speed, float(period), int(dimension), float(wind), tau, ball,
-                         gain)
+                         gain, accel, top)
     return QuadrotorLimits(tau=tau, gain=gain, acceleration=a, braking=braking, speed=speed,
                            ball=ball, stray=MARGIN * found.stray, error=MARGIN * found.error,
-                           wind=float(wind), found=found)
+                           wind=float(wind), found=found, frame=accel, top=top)
 
 
 def derived_vehicle(vehicle: Quadrotor, given: Vehicle, keys: tuple[str, ...], max_speed: float,
@@ -331,7 +398,8 @@ def derived_vehicle(vehicle: Quadrotor, given: Vehicle, keys: tuple[str, ...], m
                    command_latency=given.command_latency, pose_latency=given.pose_latency,
                    max_disturbance=found.wind, max_tracking_error=error_m,
                    lead_stray=found.stray, reference_gain=found.gain,
-                   velocity_ball=found.ball, speed_limit=found.speed)
+                   velocity_ball=found.ball, speed_limit=found.speed,
+                   frame_acceleration=found.frame, top_speed=found.top)
 
 
 def derived_vehicles(scenario: Scenario) -> tuple[Vehicle, ...]:

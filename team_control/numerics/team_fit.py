@@ -123,7 +123,9 @@ import numpy as np
 from team_control.errors import BadInput
 from team_control.numerics.tube import Tube, WaypointTube
 from team_control.numerics.tube_report import checks_by_name
-from team_control.numerics.vehicle_bound import ShrunkTube, speeds, team_bounds
+from team_control.numerics.lead_team import LeadTeam
+from team_control.numerics.tube_frame import frame_acceleration, FramedTube, grid_frame
+from team_control.numerics.vehicle_bound import MemberBound, ShrunkTube, speeds, team_bounds
 from team_control.numerics.watch import pair_min
 from team_control.scenario import OptimalTubeSpec, Scenario
 
@@ -686,8 +688,8 @@ def _reach_check(scenario: Scenario, reach: Reach, barrier: bool,
         # the vehicle's own limit (docs/safety.md §6), not the file's max_speed
         field = ('flight.quadrotor' if scenario.flight.backend == 'mujoco'
                  else 'vehicle.max_acceleration')
-        limit = ('the speed limit its quadrotor brakes from within its tilt'
-                 if scenario.flight.backend == 'mujoco' else
+        limit = ('the speed limit its quadrotor follows the tube frame within, relative to '
+                 'the frame,' if scenario.flight.backend == 'mujoco' else
                  'the speed limit its vehicle accelerates within')
     failing = [names[j] for j in np.argsort(speeds, kind='stable')
                if not _at_most(reach.required, float(speeds[j]))]
@@ -708,6 +710,71 @@ def _reach_check(scenario: Scenario, reach: Reach, barrier: bool,
                   f'{_members_text(failing)} {where}')
     return FitCheck('reach', label, ok, _level('reach', ok, barrier), reach.time,
                     reach.required, slowest, field, message, detail)
+
+
+def _framed_reach(scenario: Scenario, moving: Tube, grid: np.ndarray, barrier: bool,
+                  limits: np.ndarray) -> FitCheck:
+    """
+    Return the reach check of a team in the tube frame (``moving``: the tube seen from it).
+
+    Where the relative inward speed R(t) of the boundary exceeds the relative speed limit
+    r (the team starts at rest while the tube already moves, and the frame takes a while
+    to catch up: swarm3d), a member on the boundary can fall behind it by at most the
+    deficit D = ∫ (R − r)⁺ dt (the support function argument of the module docstring,
+    integrated). That is a warning with D, not an error, while D is below a hundredth of
+    the shrunk tube's smallest semi-axis; above it, an error.
+    """
+    check = _reach_check(scenario, required_speed(moving, grid), barrier, limits)
+    if check.ok:
+        return check
+    r = float(np.min(limits))
+    q_dot, Q_dot = tube_rates(moving, grid, 'right')
+    _, Q = moving.evaluate(grid)
+    rate, _ = _chunked(inward_speed, q_dot, Q, Q_dot)
+    excess = np.maximum(rate[:-1] - r, 0.0)
+    deficit = float(np.sum(excess * np.diff(grid)))
+    smallest = float(np.sqrt(np.linalg.eigvalsh(Q)[:, 0]).min())
+    if deficit > 0.01 * smallest:
+        return check
+    late = grid[:-1][excess > 0.0]
+    span = (f'{float(late.min()):.4g} to {float(late.max()) + float(np.diff(grid)[0]):.4g}'
+            if late.size else f'{check.time:.4g}')
+    message = (f"{check.message.split(':', 1)[1].strip()}; relative to the tube frame only "
+               f'from t = {span}: a member on the boundary falls behind it by at most '
+               f'{deficit:.3g} (1/{smallest / max(deficit, 1e-300):.0f} of the smallest '
+               'semi-axis; containment is measured)')
+    return FitCheck(check.name, check.label, False, 'warning', check.time, check.value,
+                    check.limit, check.field, message,
+                    check.detail + f'; deficit {deficit:.3g} (warning)')
+
+
+def _frame_checks(scenario: Scenario, bounds: tuple[MemberBound, ...], grid: np.ndarray,
+                  frame: np.ndarray, accel: float) -> None:
+    """
+    Refuse (BadInput, one line) a tube frame the tracked quadrotors cannot follow.
+
+    Its acceleration above A (numerics/tube_frame.py: a tube whose centre's velocity
+    varies too much within the smoothing window), its speed above an absolute limit
+    (eq 12 needs the fallback ũ = 0, u = f, within it), or its first velocity outside
+    the velocity ball (the team starts at rest).
+    """
+    L, T = scenario.flight.length_scale, scenario.flight.time_scale
+    found = frame_acceleration(grid, frame)
+    if found > accel * (1.0 + 1e-9):
+        raise BadInput(f'flight.quadrotor: the tube frame accelerates at {found * L / T ** 2:.4g}'
+                       f' m/s^2, above the {accel * L / T ** 2:.4g} m/s^2 the quadrotors\' '
+                       'bounds hold for (docs/safety.md §6, the tube frame)')
+    speed = np.linalg.norm(frame, axis=1)
+    top = min(b.top for b in bounds)
+    k = int(np.argmax(speed))
+    if float(speed[k]) > top * (1.0 + 1e-9):
+        raise BadInput(f"flight.quadrotor: the tube frame moves at {float(speed[k]):.4g} at "
+                       f't = {float(grid[min(k, len(grid) - 1)]):.6g}, faster than the absolute '
+                       f'speed limit {top:.4g} (max_speed, eq 12)')
+    ball = min(b.ball for b in bounds)
+    if float(speed[0]) > ball:
+        raise BadInput(f'flight.quadrotor: the tube frame starts at {float(speed[0]):.4g}, '
+                       f'beyond the velocity ball {ball:.4g} of quadrotors at rest')
 
 
 def _packing_checks(scenario: Scenario, tube: Tube, grid: np.ndarray, barrier: bool,
@@ -898,7 +965,16 @@ def team_fit(plan_or_scenario: _PlanLike | Scenario, tube: Tube | None = None) -
             raise BadInput(f'vehicle: {error}: the lead points cannot be held in the tube '
                            f'(min_separation {scenario.min_separation:g})') from error
         gamma = float(scenario.min_separation)
-        reach = _reach_check(scenario, required_speed(shrunk, grid), barrier, speeds(bounds))
+        accel = LeadTeam.of(bounds, gamma, scenario.horizon.dt).frame_acceleration
+        if accel > 0.0:
+            # a tracked team in the tube frame: its speed limits are relative to the frame
+            frame = grid_frame(tube, grid, accel)
+            _frame_checks(scenario, bounds, grid, frame, accel)
+            moving: Tube = FramedTube(shrunk, grid, frame)    # type: ignore[assignment]
+            reach = _framed_reach(scenario, moving, grid, barrier, speeds(bounds))
+        else:
+            reach = _reach_check(scenario, required_speed(shrunk, grid), barrier,
+                                 speeds(bounds))
         necessary, sufficient = _packing_checks(scenario, shrunk, grid, barrier,
                                                 (least, gamma + 2.0 * least))
         apart, inside = _start_checks(scenario, tube, barrier, rho)

@@ -73,7 +73,10 @@ class MemberBound:
     |x − q| (q = p untracked); ``measured`` whether ``lag`` is the declared
     ``max_tracking_error``; ``stray`` E [plan units] the bound of |p − q|, ``gain``
     k [1/plan time] and ``ball`` β [plan units / plan time] of a tracked vehicle
-    (0, 0, inf: untracked, q = p).
+    (0, 0, inf: untracked, q = p); ``frame`` A [plan units / plan time²] the tube frame's
+    acceleration its bounds hold for (0: no frame, ``speed`` is absolute; > 0: ``speed``
+    bounds the command relative to the frame, numerics/tube_frame.py) and ``top``
+    [plan units / plan time] the absolute |u| then (eq 12).
     """
 
     tau: float
@@ -87,6 +90,8 @@ class MemberBound:
     stray: float = 0.0
     gain: float = 0.0
     ball: float = math.inf
+    frame: float = 0.0
+    top: float = math.inf
 
     @property
     def span(self) -> float:
@@ -128,6 +133,10 @@ def member_bound(vehicle: Vehicle, max_speed: float, h: float, length_scale: flo
         # a tracked vehicle (module docstring): its bounds are measured, w is inside them
         assert vehicle.max_tracking_error is not None
         limit = float(from_speed(np.array(vehicle.speed_limit), length_scale, time_scale))
+        top = min(speed, float(from_speed(np.array(vehicle.top_speed), length_scale,
+                                          time_scale)))
+        frame = (float(from_speed(np.array(vehicle.frame_acceleration), length_scale,
+                                  time_scale)) * time_scale)
         return MemberBound(tau=tau, speed=min(speed, limit), disturbance=0.0,
                            pose_age=vehicle.pose_latency / time_scale,
                            latency=vehicle.command_latency / time_scale, hold_time=float(h),
@@ -137,7 +146,8 @@ def member_bound(vehicle: Vehicle, max_speed: float, h: float, length_scale: flo
                            stray=float(from_metres(np.array(vehicle.lead_stray), length_scale)),
                            gain=vehicle.reference_gain * time_scale,
                            ball=float(from_speed(np.array(vehicle.velocity_ball), length_scale,
-                                                 time_scale)))
+                                                 time_scale)),
+                           frame=frame, top=top if frame > 0.0 else math.inf)
     if vehicle.max_acceleration is not None and tau > 0.0:
         # a_max [m/s²] in plan units per unit plan time²: (T²/L)·a_max
         a_max = np.array(vehicle.max_acceleration)

@@ -119,6 +119,7 @@ from team_control.contract.names import POSE_QOS, POSE_SOURCES, WORLD_FRAME
 from team_control.contract.plan_info import filter_settings
 from team_control.contract.units import nanoseconds, pose_problem, Units
 from team_control.numerics.lead_team import lead_tick, LeadTeam, LeadTick, travel
+from team_control.numerics.tube_frame import frame_velocities
 from team_control.numerics.safety_filter import FilterResult, SafetyFilter, TubeSteps
 from team_control.numerics.stall import StallWatch
 from team_control.numerics.vehicle_bound import member_bound, shrink_steps
@@ -437,6 +438,7 @@ class UavController(Node):
         """Own commands in flight: the plan times they take effect (+ℓ_i), and the commands."""
         self.tracking = TrackingWatch()
         self.reference: np.ndarray | None = None
+        self.frame: np.ndarray | None = None
         """A tracked vehicle's reference q_i (q' = u; numerics/lead_team.py lead_tick)."""
         self.stall: StallWatch | None = None
         """This member's stall (numerics/stall.py) on its own positions, as they come."""
@@ -710,6 +712,11 @@ class UavController(Node):
             self.hold_bound = max(self.vehicle_timeout, units.dt)
         self.age_bound_s = float(np.max(self.age_floor)) * units.time_scale
         self.tracking = tracking
+        # a tracked team flies in the tube frame (numerics/tube_frame.py): the grid and
+        # centres /team/tube carries are those simulate computes it from
+        accel = lead.frame_acceleration
+        self.frame = (frame_velocities(tube.t, tube.q, accel)
+                      if info.tracked is not None and accel > 0.0 else None)
         return lead, samples
 
     def log_taking(self) -> None:
@@ -1094,8 +1101,9 @@ class UavController(Node):
         :func:`~team_control.numerics.lead_team.lead_tick`, as ``simulate`` calls it
         (numerics/quadrotor_loop.py): the filter holds the reference q_i, the vehicle gets
         u + k_i (q_i − p_i) within its velocity ball, and q_i moves on by h u. An exception
-        or a non-finite answer gives u = 0: the reference stops, the vehicle is pulled onto
-        it (the braking of docs/safety.md §6), counted as a QP failure.
+        or a non-finite answer gives ũ = 0: the reference moves with the tube frame (u = f;
+        without a frame it stops), the vehicle is pulled onto it (the fallback of
+        docs/safety.md §6), counted as a QP failure.
         """
         m, n = len(self.book.roster), self.units.n
         i = self.plan.gains.index
@@ -1104,26 +1112,34 @@ class UavController(Node):
         tube = self.lead_samples.step(step)
         start = time.perf_counter()
         try:
+            f = self.frame
             tick: LeadTick = lead_tick(self.lead, i, self.plan.gains, self.safety, step, Xm, V,
-                                       tube, self.reference)
+                                       tube, self.reference,
+                                       None if f is None else f[step],
+                                       None if f is None else f[step + 1])
             if tick.result is None or not np.all(np.isfinite(tick.command)):
                 raise FloatingPointError(f'the tracked tick answered {tick.command}')
             result = tick.result
         except Exception as error:      # noqa: B902 - whatever the solver does, fly on
-            p = Xm[i] + float(self.lead.tau[i]) * V[i]
+            f = np.zeros(n) if self.frame is None else self.frame[step]
+            p = Xm[i] + float(self.lead.tau[i]) * (V[i] - f)
             own = p if self.reference is None else self.reference
-            command = float(self.lead.gain[i]) * (own - p)
+            # the fallback ũ = 0: the reference moves with the tube frame (u = f)
+            command = f + float(self.lead.gain[i]) * (own - p)
+            own = own + self.units.dt * f
             result = FilterResult(u=np.zeros(n), active=True, failed=True)
             self.stats.exceptions += 1
             self.say_once(f'exception:{type(error).__name__}', 'error',
                           f'step {step}: the tracked tick raised {type(error).__name__}: '
-                          f'{error}; the reference stops (counted as qp_failures; logged once)')
+                          f'{error}; the reference moves with the tube frame (counted as qp_failures; '
+                          'logged once)')
             tick = LeadTick(u=result.u, command=command, reference=own, lq=np.zeros(n),
                             result=result)
         seconds = time.perf_counter() - start
         if result.failed:
             self.say_once('qp_failed', 'warning',
-                          f'step {step}: the safety QP gave no solution; the reference stops '
+                          f'step {step}: the safety QP gave no solution; the reference moves with the '
+                          'tube frame '
                           '(counted as qp_failures on /diagnostics; logged once)')
         self.stats.record(result, tick.lq, seconds, 0.0)
         if result.active:
