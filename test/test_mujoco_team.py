@@ -171,6 +171,7 @@ def test_a_lockstep_flight_flies_the_quadrotors_as_simulate_bit_for_bit(tmp_path
     path = scenario_copy_path(tmp_path, steps=200)
     sc = load_scenario(path)
     assert sc.flight.backend == 'mujoco'
+    assert sc.vehicles[0].frame_acceleration > 0.0          # it flies in the tube frame
     plan = make_plan(sc)
     team = team_model(sc.starts, 'mujoco', t0=sc.horizon.t0,
                       **sc.flight.backend_options(sc.horizon.t0))

@@ -106,7 +106,8 @@ def test_block_keys_replace_derived_values_and_latencies_are_refused():
 # --------------------------------------------------------------------------- the bounds
 
 def fly_commands(n: int, period: float, wind: float, seed: int, ball: bool = True,
-                 gain: float | None = None, members: int = 40, seconds: float = 6.0
+                 gain: float | None = None, members: int = 40, seconds: float = 6.0,
+                 frame: bool = False, framed_point: bool = True
                  ) -> tuple[float, float, float, float]:
     """
     Fly random commands within the derived speed limit as members do (ball, tracker).
@@ -116,6 +117,12 @@ def fly_commands(n: int, period: float, wind: float, seed: int, ball: bool = Tru
     reverse of the last (a third of them), r in a random direction, or a random speed
     in a random direction; winds within ``wind`` [m/s] jump likewise (mean 0.3 s).
     Returns (max |p − q|, max |x − q|, E, ρ) [m] over members and physics steps.
+
+    ``frame``: the commands are relative to a tube frame the characterisation did not
+    fly — f(t) = F (sin(A t/F), 1 − cos(A t/F)) / √2 (3-D: and the same on z), its
+    acceleration A, F = 3 m/s — flown as lead_tick flies it (p = x + τ (v − f), the ball
+    about v − f − k (q − p), |f + ũ| ≤ 3, τ ḟ fed forward); ``framed_point`` False
+    plants the bug of a tracker that takes the lead point p = x + τ v as in still air.
     """
     found = limits(QUAD, 3.0, period, n, wind)
     gain = found.gain if gain is None else gain
@@ -149,17 +156,40 @@ def fly_commands(n: int, period: float, wind: float, seed: int, ball: bool = Tru
             g *= (wind * rng.random(members) / np.linalg.norm(g, axis=1))[:, None]
             air[:] = np.where(blow[:, None], g, air)
             gusts = np.where(blow, t + rng.exponential(0.3, members), gusts)
-        p = team.positions + tau * team.velocities
+        f, ahead = frame_at(t, n, found) if frame else 0.0, (
+            frame_at(t + period, n, found) if frame else 0.0)
+        p = team.positions + tau * (team.velocities - (f if framed_point else 0.0))
         pull = gain * (q - p)
-        sent = into_balls(u, team.velocities - pull, found.ball) if ball else u
+        sent = into_balls(u, team.velocities - f - pull, found.ball) if ball else u
+        if frame:
+            sent = f + into_balls(sent, -np.broadcast_to(f, sent.shape), found.top)
         team.substeps.clear()
-        team.step(sent + pull, period)
+        team.step(sent + pull + tau * (ahead - f) / period, period)
+        sub = len(team.substeps)
         for j, (xs, vs) in enumerate(team.substeps, start=1):
-            qs = q + (j * period / len(team.substeps)) * sent
-            stray = max(stray, float(np.linalg.norm(xs + tau * vs - qs, axis=1).max()))
+            qs = q + (j * period / sub) * sent
+            fs = f + (j / sub) * (ahead - f)
+            stray = max(stray, float(np.linalg.norm(xs + tau * (vs - fs) - qs, axis=1).max()))
             error = max(error, float(np.linalg.norm(xs - qs, axis=1).max()))
         q = q + period * sent
     return stray, error, found.stray, found.error
+
+
+def frame_at(t: float, n: int, found) -> np.ndarray:
+    """
+    Return fly_commands' frame velocity f(t) (n,) [m/s]: a circle through 0, |f| ≤ 3.
+
+    f = (F/2) (sin(w t) e1 + (1 − cos(w t)) e2), F = 3 m/s, w = 2A/F: |f'| = A exactly;
+    e1 = x (3-D: (x + z)/√2), e2 = y.
+    """
+    F = 3.0
+    w = 2.0 * found.frame / F
+    e1, e2 = np.zeros(n), np.zeros(n)
+    e1[0], e2[1] = 1.0, 1.0
+    if n == 3:
+        e1[2] = 1.0
+        e1 /= math.sqrt(2.0)
+    return 0.5 * F * (math.sin(w * t) * e1 + (1.0 - math.cos(w * t)) * e2)
 
 
 @pytest.mark.parametrize('n, period, wind', [(2, 0.01, 0.0), (2, 0.01, 1.5), (3, 0.02, 0.0)])
@@ -168,6 +198,26 @@ def test_other_commands_and_winds_stay_within_the_derived_bounds(n, period, wind
     stray, error, E, rho = fly_commands(n, period, wind, seed=11)
     assert stray <= E, (stray, E)
     assert error <= rho, (error, rho)
+
+
+@pytest.mark.parametrize('n, period, wind', [(2, 0.01, 0.0), (3, 0.02, 0.0), (2, 0.01, 1.5)])
+def test_in_a_moving_frame_commands_and_winds_stay_within_the_derived_bounds(n, period, wind):
+    """
+    Relative commands in a tube frame the characterisation did not fly: within E and ρ.
+
+    The frame turns a full circle at up to 3 m/s with the acceleration A the bounds are
+    for; the tracker's point is the lead point relative to the frame, x + τ (v − f).
+    """
+    stray, error, E, rho = fly_commands(n, period, wind, seed=12, frame=True, seconds=8.0)
+    assert stray <= E, (stray, E)
+    assert error <= rho, (error, rho)
+
+
+def test_a_tracker_that_ignores_the_frame_leaves_its_bounds():
+    """Planted: the tracker's point x + τ v (not x + τ (v − f)): the τ f offset breaks E."""
+    stray, error, E, rho = fly_commands(2, 0.01, 0.0, seed=12, frame=True, seconds=8.0,
+                                        framed_point=False)
+    assert stray > E, (stray, E)
 
 
 def test_without_the_velocity_ball_the_quadrotor_leaves_its_bounds():

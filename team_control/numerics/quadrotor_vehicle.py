@@ -379,19 +379,21 @@ def limits(vehicle: Quadrotor, max_speed: float, period: float, dimension: int,
 
 
 def derived_vehicle(vehicle: Quadrotor, given: Vehicle, keys: tuple[str, ...], max_speed: float,
-                    period: float, dimension: int) -> Vehicle:
+                    period: float, dimension: int, frame: bool = True) -> Vehicle:
     """
     Return a member's vehicle derived from ``vehicle`` (module docstring; SI).
 
     ``given`` is the member's merged ``vehicle`` block and ``keys`` the keys it gave: each
     replaces the derived value (``max_disturbance`` is the wind the bounds are for;
     ``max_tracking_error`` replaces ρ). ``max_speed`` [m/s] is the member's P_i radius
-    (inf: none), ``period`` the control period [s].
+    (inf: none), ``period`` the control period [s]; ``frame`` whether the team flies in
+    the tube frame (:func:`limits`).
     """
     tau = given.velocity_time_constant if 'velocity_time_constant' in keys else None
     accel = (given.max_acceleration if 'max_acceleration' in keys
              and given.max_acceleration is not None else None)
-    found = limits(vehicle, max_speed, period, dimension, given.max_disturbance, tau, accel)
+    found = limits(vehicle, max_speed, period, dimension, given.max_disturbance, tau, accel,
+                   frame)
     error_m = (given.max_tracking_error if 'max_tracking_error' in keys
                and given.max_tracking_error is not None else found.error)
     return Vehicle(velocity_time_constant=found.tau, max_acceleration=found.acceleration,
@@ -402,14 +404,32 @@ def derived_vehicle(vehicle: Quadrotor, given: Vehicle, keys: tuple[str, ...], m
                    frame_acceleration=found.frame, top_speed=found.top)
 
 
+def starts_inside(scenario: Scenario) -> bool:
+    """
+    Return True when every member starts in the tube at t0 (its spec's first centre, shape).
+
+    A team flies in the tube frame only then (docs/safety.md §6): a member that starts
+    outside (the paper's Figure 2) must cross the tube's motion to enter it, which,
+    relative to the frame, costs it the frame's speed; such a team flies without one.
+    """
+    spec = scenario.ellipsoid
+    knots = getattr(spec, 'knots', None)
+    first = knots[0] if knots else spec
+    q = np.asarray(getattr(first, 'center'), dtype=float)
+    Q = np.asarray(getattr(first, 'shape'), dtype=float)
+    d = np.asarray(scenario.starts, dtype=float) - q
+    return bool(np.all(np.einsum('mn,mn->m', d, np.linalg.solve(Q, d.T).T) <= 1.0))
+
+
 def derived_vehicles(scenario: Scenario) -> tuple[Vehicle, ...]:
     """Return every member's vehicle of a ``flight.backend: mujoco`` scenario (derived)."""
     flight = scenario.flight
     speed = flight.length_scale / flight.time_scale
     period = flight.time_scale * scenario.horizon.dt
+    frame = starts_inside(scenario)
     return tuple(derived_vehicle(flight.quadrotor, member.vehicle or Vehicle(),
                                  member.vehicle_keys, float(r) * speed, period,
-                                 scenario.dimension)
+                                 scenario.dimension, frame)
                  for member, r in zip(scenario.members, scenario.max_speeds))
 
 
@@ -428,14 +448,23 @@ def derivation_lines(scenario: Scenario) -> list[str]:
         seen.add(key)
         found = limits(flight.quadrotor, given, period, scenario.dimension,
                        derived.max_disturbance, derived.velocity_time_constant,
-                       derived.max_acceleration)
+                       derived.max_acceleration, derived.frame_acceleration > 0.0)
         c = found.found
+        if found.frame > 0.0:
+            speed = (f'in the tube frame (frame acceleration A = a/16 = {found.frame:.4g} '
+                     f'm/s^2, |u| <= {found.top:.4g} m/s): velocity ball (a - drag/mass '
+                     f'{found.top:.4g} - velocity_gain tau A)/velocity_gain = '
+                     f'{found.ball:.4g} m/s, speed limit relative to the frame '
+                     f'min(max_speed {given:.4g}, 0.9 x ball) = {found.speed:.4g} m/s')
+        else:
+            speed = (f'speed limit min(max_speed {given:.4g}, a tau {found.braking:.4g}) = '
+                     f'{found.speed:.4g} m/s, velocity ball {found.ball:.4g} m/s (no tube '
+                     'frame: a member starts outside the tube)')
         lines.append(
             f'  quadrotor of flight.quadrotor ({member.name}'
             f'{" and the members like it" if scenario.m > 1 else ""}): tau = 1/(velocity_gain '
             f'+ drag/mass) = {found.tau:.4g} s, tilt-limited acceleration a = '
-            f'{found.acceleration:.4g} m/s^2, speed limit min(max_speed {given:.4g}, a tau '
-            f'{found.braking:.4g}) = {found.speed:.4g} m/s, velocity ball {found.ball:.4g} m/s, '
+            f'{found.acceleration:.4g} m/s^2, {speed}, '
             f'reference tracker k = 1/tau = {found.gain:.4g}/s; {c.cases} characterisation '
             f'cases on '
             f'MuJoCo (wind {found.wind:g} m/s) x {MARGIN:g}: |p - q| <= {found.stray:.3g} m, '

@@ -438,7 +438,7 @@ class UavController(Node):
         """Own commands in flight: the plan times they take effect (+ℓ_i), and the commands."""
         self.tracking = TrackingWatch()
         self.reference: np.ndarray | None = None
-        self.frame: np.ndarray | None = None
+        self.tube_frame: np.ndarray | None = None
         """A tracked vehicle's reference q_i (q' = u; numerics/lead_team.py lead_tick)."""
         self.stall: StallWatch | None = None
         """This member's stall (numerics/stall.py) on its own positions, as they come."""
@@ -715,8 +715,8 @@ class UavController(Node):
         # a tracked team flies in the tube frame (numerics/tube_frame.py): the grid and
         # centres /team/tube carries are those simulate computes it from
         accel = lead.frame_acceleration
-        self.frame = (frame_velocities(tube.t, tube.q, accel)
-                      if info.tracked is not None and accel > 0.0 else None)
+        self.tube_frame = (frame_velocities(tube.t, tube.q, accel)
+                           if info.tracked is not None and accel > 0.0 else None)
         return lead, samples
 
     def log_taking(self) -> None:
@@ -1112,7 +1112,7 @@ class UavController(Node):
         tube = self.lead_samples.step(step)
         start = time.perf_counter()
         try:
-            f = self.frame
+            f = self.tube_frame
             tick: LeadTick = lead_tick(self.lead, i, self.plan.gains, self.safety, step, Xm, V,
                                        tube, self.reference,
                                        None if f is None else f[step],
@@ -1121,7 +1121,7 @@ class UavController(Node):
                 raise FloatingPointError(f'the tracked tick answered {tick.command}')
             result = tick.result
         except Exception as error:      # noqa: B902 - whatever the solver does, fly on
-            f = np.zeros(n) if self.frame is None else self.frame[step]
+            f = np.zeros(n) if self.tube_frame is None else self.tube_frame[step]
             p = Xm[i] + float(self.lead.tau[i]) * (V[i] - f)
             own = p if self.reference is None else self.reference
             # the fallback ũ = 0: the reference moves with the tube frame (u = f)
