@@ -60,17 +60,25 @@ def write(tmp_path: Path, data: dict) -> Path:
 # --------------------------------------------------------------------------- the derivation
 
 def test_the_default_quadrotor_is_derived_as_documented(tmp_path, capsys):
-    """τ = 1/(K_v + c/m), a = g tan(0.6), r = min(3, a τ), β = (a − (c/m) r)/K_v; plan says so."""
+    """
+    τ = 1/(K_v + c/m), a = g tan(0.6); in the tube frame A = a/16, top = min(3, a m/(4c)),
+    β = (a − (c/m) top − K_v τ A)/K_v, r = min(3, 0.9 β); plan says so.
+    """
     sc = scenario_from_dict(shipped('paper_fig1'))
     assert not sc.kinematic_vehicles
     vehicle = sc.vehicles[0]
     tau = 1.0 / (4.0 + 0.3 / 1.0)
     accel = G * math.tan(0.6)
+    frame = accel / 16.0
+    top = min(3.0, accel / 4.0 / 0.3)                             # 3: the file's max_speed
+    ball = (accel - 0.3 * top - 4.0 * tau * frame) / 4.0          # 1.355 m/s
+    speed = min(3.0, 0.9 * ball)                                  # 1.220 m/s
     assert vehicle.velocity_time_constant == pytest.approx(tau, rel=1e-12)
     assert vehicle.max_acceleration == pytest.approx(accel, rel=1e-12)
-    assert vehicle.speed_limit == pytest.approx(min(3.0, accel * tau), rel=1e-12)
-    speed = accel * tau                                           # 1.5608 m/s < 3
-    assert vehicle.velocity_ball == pytest.approx((accel - 0.3 * speed) / 4.0, rel=1e-12)
+    assert vehicle.frame_acceleration == pytest.approx(frame, rel=1e-12)
+    assert vehicle.top_speed == pytest.approx(top, rel=1e-12)
+    assert vehicle.velocity_ball == pytest.approx(ball, rel=1e-12)
+    assert vehicle.speed_limit == pytest.approx(speed, rel=1e-12)
     assert vehicle.reference_gain == pytest.approx(1.0 / tau, rel=1e-12)   # k = 1/τ
     assert vehicle.command_latency == vehicle.pose_latency == 0.0
     # the characterised bounds: at least the linear loop's worst case (ℓ1 gain of x − q
@@ -79,6 +87,8 @@ def test_the_default_quadrotor_is_derived_as_documented(tmp_path, capsys):
     assert 0.2 < vehicle.lead_stray < 1.0
     bound = team_bounds(sc)[0]                                     # plan units: / 10
     assert bound.speed == pytest.approx(speed, rel=1e-12)
+    assert bound.top == pytest.approx(top, rel=1e-12)
+    assert bound.frame == pytest.approx(frame * 10.0 / 10.0 * 10.0, rel=1e-12)   # T²/L
     assert bound.lag == pytest.approx(vehicle.max_tracking_error / 10.0, rel=1e-12)
     assert bound.stray == pytest.approx(vehicle.lead_stray / 10.0, rel=1e-12)
     assert bound.gain == pytest.approx(10.0 / tau)
@@ -86,8 +96,21 @@ def test_the_default_quadrotor_is_derived_as_documented(tmp_path, capsys):
     assert main(['plan', str(write(tmp_path, shipped('paper_fig1')))]) == 0
     out = capsys.readouterr().out
     assert 'tau = 1/(velocity_gain + drag/mass) = 0.2326 s' in out
-    assert 'speed limit min(max_speed 3, a tau 1.561) = 1.561 m/s' in out
+    assert (f'speed limit relative to the frame min(max_speed 3, 0.9 x ball) = {speed:.4g} m/s'
+            in out)
     assert f'lead point within {bound.stray:.4g} ({vehicle.lead_stray:.3g} m) of it' in out
+
+
+def test_a_team_that_starts_outside_its_tube_flies_without_a_frame():
+    """Figure 2 starts outside: r = min(3, a τ), β = (a − (c/m) r)/K_v, as before the frame."""
+    sc = scenario_from_dict(shipped('paper_fig2'))
+    vehicle = sc.vehicles[0]
+    tau = 1.0 / (4.0 + 0.3 / 1.0)
+    accel = G * math.tan(0.6)
+    assert vehicle.frame_acceleration == 0.0 and vehicle.top_speed == math.inf
+    assert vehicle.speed_limit == pytest.approx(min(3.0, accel * tau), rel=1e-12)
+    assert vehicle.velocity_ball == pytest.approx((accel - 0.3 * accel * tau) / 4.0, rel=1e-12)
+    assert team_bounds(sc)[0].frame == 0.0
 
 
 def test_block_keys_replace_derived_values_and_latencies_are_refused():
@@ -238,7 +261,7 @@ def test_a_tracker_as_fast_as_the_velocity_loop_keeps_the_bounds_near_the_lag(n,
     point shows it), and stays within 1.4 τ r (2-D: 0.40 m, 0.49 m) and 4 τ r (3-D:
     1.1 m, 0.99 m).
     """
-    found = limits(QUAD, 3.0, period, n)
+    found = limits(QUAD, 3.0, period, n, frame=False)
     lag = found.tau * found.speed
     assert lag < found.error <= (1.4 if n == 2 else 4.0) * lag, (found.error, lag)
     assert found.stray <= (1.2 if n == 2 else 4.0) * lag, (found.stray, lag)
@@ -379,17 +402,50 @@ def test_paper_fig1_in_gusts_within_the_declared_bound(tmp_path):
     assert metrics['max_lead_stray'] <= min(metrics['lead_stray_bound'])
 
 
-def test_a_tube_faster_than_the_quadrotors_brake_from_is_exit_2(tmp_path, capsys):
-    """swarm3d's tube moves inward at 2.17; a 3-D quadrotor brakes within its tilt from 1.29."""
-    assert main(['plan', str(write(tmp_path, shipped('swarm3d')))]) == 2
+def test_a_tube_faster_than_the_quadrotors_brake_from_flies_in_the_tube_frame(tmp_path, capsys):
+    """
+    swarm3d's tube moves at 2.17 m/s; a 3-D quadrotor brakes within its tilt from 1.29.
+
+    Without the frame that was exit 2. In the frame the speed limit is relative (0.97 m/s)
+    and |u| ≤ 3: plan is 0, with one warning: the tube starts at 2.09 while the team is
+    at rest, and the frame, which starts at half of it, leaves a member on the boundary
+    behind by a deficit it states.
+    """
+    assert main(['plan', str(write(tmp_path, shipped('swarm3d')))]) == 0
+    out = capsys.readouterr().out
+    found = re.search(r'reach \(eqs 12, 14\) +WARN .* relative to the tube frame, from t = 0 '
+                      r'to [\d.]+: a member on the boundary falls behind it by at most '
+                      r'([\d.e-]+)', out)
+    assert found, out
+    assert float(found.group(1)) < 0.001              # 1 cm; the smallest semi-axis: 0.37
+
+
+def test_a_frame_faster_than_max_speed_is_exit_2(tmp_path, capsys):
+    """crowded_swap's tube moves at 1 m/s; with max_speed 0.9 the fallback u = f breaks eq 12."""
+    data = shipped('crowded_swap')
+    data['safety']['max_speed'] = 0.9
+    assert main(['plan', str(write(tmp_path, data))]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1, err
-    accel = G * math.sin(0.6)                       # the ball about hover in the tilt cone
-    speed = accel / (4.0 + 0.3)
-    # (the tube shrunk by ρ: its centre alone moves at 2.1)
-    assert re.search(r": flight\.quadrotor: the tube's boundary moves inward at 2\.1\d",
-                     err[0])
-    assert f'the speed limit its quadrotor brakes from within its tilt {speed:.4g}' in err[0]
+    assert re.search(r'^.*flight\.quadrotor: the tube frame moves at 1 at t = [\d.]+, faster '
+                     r'than the absolute speed limit 0\.9 \(max_speed, eq 12\)', err[0]), err[0]
+
+
+@pytest.mark.parametrize('name', ['swarm3d', 'crowded_swap'])
+def test_the_fast_and_the_crowded_tube_fly_safely_on_the_quadrotors(tmp_path, name):
+    """
+    In the tube frame: γ on the states at every physics step, 0 QP failures, inside.
+
+    Without it swarm3d was exit 2 and crowded_swap left its tube (3.18): a reference that
+    may stop at once needs ρ ≥ τ r and braking within the tilt r ≤ a τ.
+    """
+    metrics = simulate(tmp_path, shipped(name))
+    gamma = 0.05 if name == 'swarm3d' else 0.1
+    assert metrics['min_pairwise_distance'] >= gamma
+    assert metrics['qp_failures'] == 0
+    assert metrics['max_containment'] <= 1.0
+    assert metrics['max_tracking_error'] <= min(metrics['tracking_bound'])
+    assert metrics['max_lead_stray'] <= min(metrics['lead_stray_bound'])
 
 
 def test_the_team_reads_velocities_in_metres_per_second():

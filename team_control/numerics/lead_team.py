@@ -253,9 +253,10 @@ def lead_tick(lead: LeadTeam, i: int, gains: MemberCommand, safety: SafetyFilter
         result = (None if safety is None else
                   lead.command(safety, P, lq - f, shifted(tube, f, lead.hold)))
         u = lq - f if result is None else result.u          # ũ, relative to the frame
+    top = math.inf if f is None or lead.top is None else float(lead.top[i])
     if not gain:
         if f is not None:
-            u = f + u
+            u = f + (into_ball(u, -f, top) if math.isfinite(top) else u)
         return LeadTick(u=u, command=u, reference=None, lq=lq, result=result)
     pull = gain * (own - measured)
     centre = np.asarray(V[i], dtype=float) - pull
@@ -266,7 +267,6 @@ def lead_tick(lead: LeadTeam, i: int, gains: MemberCommand, safety: SafetyFilter
     if f is None:
         command: np.ndarray = u + pull
     else:
-        top = math.inf if lead.top is None else float(lead.top[i])
         if math.isfinite(top):
             u = into_ball(u, -f, top)                       # eq 12: |f + ũ| ≤ top
         u = f + u

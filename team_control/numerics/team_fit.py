@@ -745,7 +745,8 @@ def _framed_reach(scenario: Scenario, moving: Tube, grid: np.ndarray, barrier: b
                'semi-axis; containment is measured)')
     return FitCheck(check.name, check.label, False, 'warning', check.time, check.value,
                     check.limit, check.field, message,
-                    check.detail + f'; deficit {deficit:.3g} (warning)')
+                    check.detail + f' relative to the tube frame, from t = {span}: a member '
+                    f'on the boundary falls behind it by at most {deficit:.3g}')
 
 
 def _frame_checks(scenario: Scenario, bounds: tuple[MemberBound, ...], grid: np.ndarray,
