@@ -61,7 +61,9 @@ def write(tmp_path: Path, data: dict) -> Path:
 
 def test_the_default_quadrotor_is_derived_as_documented(tmp_path, capsys):
     """
-    τ = 1/(K_v + c/m), a = g tan(0.6); in the tube frame A = a/16, top = min(3, a m/(4c)),
+    The default quadrotor's numbers in the tube frame are the documented formulas.
+
+    τ = 1/(K_v + c/m), a = g tan(0.6); A = a/16, top = min(3, a m/(4c)),
     β = (a − (c/m) top − K_v τ A)/K_v, r = min(3, 0.9 β); plan says so.
     """
     sc = scenario_from_dict(shipped('paper_fig1'))

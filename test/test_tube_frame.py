@@ -22,9 +22,9 @@ import pytest
 from team_control.numerics import lead_team
 from team_control.numerics.lead_team import lead_tick, LeadTeam
 from team_control.numerics.safety_filter import SafetyFilter, TubeStep
+from team_control.numerics.tube import WaypointTube
 from team_control.numerics.tube_frame import (frame_acceleration, frame_velocities, FramedTube,
                                               shifted)
-from team_control.numerics.tube import WaypointTube
 from team_control.numerics.vehicle_bound import MemberBound
 from team_control.scenario import Knot
 
@@ -117,7 +117,7 @@ def tick(lead: LeadTeam, f: np.ndarray | None, u_lq: np.ndarray):
 @pytest.mark.parametrize('planted', [False, True])
 def test_in_the_frame_the_filter_keeps_the_absolute_motion_inside(planted, monkeypatch):
     """
-    f = (1, 0), the LQ asks for u = (1.5, 0): the filter holds 0.9 + h u_x ≤ 1, u_x ≤ 1.
+    With f = (1, 0) and the LQ asking for u = (1.5, 0), the filter holds u_x ≤ 1.
 
     Planted: the samples left unshifted hold 0.9 + h ũ_x ≤ 1 instead, and the member
     (u = f + ũ) leaves the circle.
@@ -135,7 +135,7 @@ def test_in_the_frame_the_filter_keeps_the_absolute_motion_inside(planted, monke
 
 
 def test_a_zero_frame_is_the_tick_without_one_and_eq_12_holds_in_a_fast_frame():
-    """f = 0 gives the same floats as no frame; in a frame at 4.5, |u| ≤ top = 5 (eq 12)."""
+    """A zero frame gives the same floats as no frame; in a frame at 4.5, |u| ≤ 5 (eq 12)."""
     lead = frame_team(1.0)
     u_lq = np.array([-0.3, 0.2])
     a, b = tick(lead, None, u_lq), tick(lead, np.zeros(2), u_lq)

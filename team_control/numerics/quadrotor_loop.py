@@ -239,8 +239,8 @@ def simulate_quadrotors(plan: Plan, filtered: bool = True, wind: Wind | None = N
     # members' references are their measured lead points, held over each step
     positions = np.array(states)
     velocities = from_speed(np.array(speeds), L, T)
-    first = positions[0] + np.array([b.tau for b in bounds])[:, None] * (velocities[0]
-                                                                        - frame[0])
+    taus = np.array([b.tau for b in bounds])
+    first = positions[0] + taus[:, None] * (velocities[0] - frame[0])
     references_all = np.concatenate([first[None], np.array(refs)])
     trajectory = Trajectory(t=np.asarray(gains.t, dtype=float).copy(), x=x, u=sent,
                             names=tuple(sc.names))

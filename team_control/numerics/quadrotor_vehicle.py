@@ -350,7 +350,8 @@ def limits(vehicle: Quadrotor, max_speed: float, period: float, dimension: int,
 
     ``period`` [s] the control period, ``wind`` w [m/s]; ``tau`` [s] and ``acceleration``
     [m/s²] replace the derived τ and a. ``frame`` True (what ships): the tube frame, A =
-    a/16 (:data:`FRAME_SHARE`), the absolute limit top = min(max_speed, a m / (4 c)) (the drag there takes a/4),
+    a/16 (:data:`FRAME_SHARE`), the absolute limit top = min(max_speed, a m / (4 c)) (the
+    drag there takes a/4),
     β = (a − (c/m) top − K_v τ A)/K_v and the relative speed limit r = min(max_speed,
     0.9 β) (:data:`SPEED_SHARE`);
     False: no frame, r = min(max_speed, a τ), β = (a − (c/m) r)/K_v (a reference that

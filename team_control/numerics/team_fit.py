@@ -121,10 +121,10 @@ from typing import Any, cast, Protocol
 import numpy as np
 
 from team_control.errors import BadInput
-from team_control.numerics.tube import Tube, WaypointTube
-from team_control.numerics.tube_report import checks_by_name
 from team_control.numerics.lead_team import LeadTeam
+from team_control.numerics.tube import Tube, WaypointTube
 from team_control.numerics.tube_frame import frame_acceleration, FramedTube, grid_frame
+from team_control.numerics.tube_report import checks_by_name
 from team_control.numerics.vehicle_bound import MemberBound, ShrunkTube, speeds, team_bounds
 from team_control.numerics.watch import pair_min
 from team_control.scenario import OptimalTubeSpec, Scenario
@@ -763,13 +763,13 @@ def _frame_checks(scenario: Scenario, bounds: tuple[MemberBound, ...], grid: np.
     found = frame_acceleration(grid, frame)
     if found > accel * (1.0 + 1e-9):
         raise BadInput(f'flight.quadrotor: the tube frame accelerates at {found * L / T ** 2:.4g}'
-                       f' m/s^2, above the {accel * L / T ** 2:.4g} m/s^2 the quadrotors\' '
-                       'bounds hold for (docs/safety.md §6, the tube frame)')
+                       f' m/s^2, above the {accel * L / T ** 2:.4g} m/s^2 the bounds of the '
+                       'quadrotors hold for (docs/safety.md §6, the tube frame)')
     speed = np.linalg.norm(frame, axis=1)
     top = min(b.top for b in bounds)
     k = int(np.argmax(speed))
     if float(speed[k]) > top * (1.0 + 1e-9):
-        raise BadInput(f"flight.quadrotor: the tube frame moves at {float(speed[k]):.4g} at "
+        raise BadInput(f'flight.quadrotor: the tube frame moves at {float(speed[k]):.4g} at '
                        f't = {float(grid[min(k, len(grid) - 1)]):.6g}, faster than the absolute '
                        f'speed limit {top:.4g} (max_speed, eq 12)')
     ball = min(b.ball for b in bounds)

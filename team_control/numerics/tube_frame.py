@@ -16,7 +16,8 @@ grid velocity c_k' = (c_k+1 − c_k)/(t_k+1 − t_k), preceded by rest (the team
 rest) and averaged over a centred window of W steps (scipy's ``uniform_filter1d``),
 W the fewest that keep each jump J of c' within the frame's acceleration A:
 W = ⌈J_max / (A h)⌉ (odd), widened while the frame's acceleration is still above A (a
-window's total variation can exceed its largest jump). The frame's own acceleration |f_k+1 − f_k| / h is then what
+window's total variation can exceed its largest jump). The frame's own acceleration
+|f_k+1 − f_k| / h is then what
 the tracker feeds forward (numerics/lead_team.py ``lead_tick``); ``plan`` refuses a
 tube whose frame accelerates faster than A (numerics/team_fit.py).
 

@@ -119,9 +119,9 @@ from team_control.contract.names import POSE_QOS, POSE_SOURCES, WORLD_FRAME
 from team_control.contract.plan_info import filter_settings
 from team_control.contract.units import nanoseconds, pose_problem, Units
 from team_control.numerics.lead_team import lead_tick, LeadTeam, LeadTick, travel
-from team_control.numerics.tube_frame import frame_velocities
 from team_control.numerics.safety_filter import FilterResult, SafetyFilter, TubeSteps
 from team_control.numerics.stall import StallWatch
+from team_control.numerics.tube_frame import frame_velocities
 from team_control.numerics.vehicle_bound import member_bound, shrink_steps
 from team_control.ros import topics
 from team_control.ros.diagnostics import diagnostic_array, OK, WARN
@@ -1131,15 +1131,15 @@ class UavController(Node):
             self.stats.exceptions += 1
             self.say_once(f'exception:{type(error).__name__}', 'error',
                           f'step {step}: the tracked tick raised {type(error).__name__}: '
-                          f'{error}; the reference moves with the tube frame (counted as qp_failures; '
-                          'logged once)')
+                          f'{error}; the reference moves with the tube frame (counted as '
+                          'qp_failures; logged once)')
             tick = LeadTick(u=result.u, command=command, reference=own, lq=np.zeros(n),
                             result=result)
         seconds = time.perf_counter() - start
         if result.failed:
             self.say_once('qp_failed', 'warning',
-                          f'step {step}: the safety QP gave no solution; the reference moves with the '
-                          'tube frame '
+                          f'step {step}: the safety QP gave no solution; the reference moves '
+                          'with the tube frame '
                           '(counted as qp_failures on /diagnostics; logged once)')
         self.stats.record(result, tick.lq, seconds, 0.0)
         if result.active:
