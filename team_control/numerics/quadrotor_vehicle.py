@@ -453,7 +453,7 @@ def derivation_lines(scenario: Scenario) -> list[str]:
         c = found.found
         if found.frame > 0.0:
             speed = (f'in the tube frame (frame acceleration A = a/16 = {found.frame:.4g} '
-                     f'm/s^2, |u| <= {found.top:.4g} m/s): velocity ball (a - drag/mass '
+                     f'm/s^2, |u| <= {found.top:.4g} m/s): velocity ball (a - drag/mass x '
                      f'{found.top:.4g} - velocity_gain tau A)/velocity_gain = '
                      f'{found.ball:.4g} m/s, speed limit relative to the frame '
                      f'min(max_speed {given:.4g}, 0.9 x ball) = {found.speed:.4g} m/s')
