@@ -18,8 +18,16 @@ numerics/vehicle_bound.py):
   meets: g·tan(max_tilt) horizontally in 2-D (altitude held), and in 3-D the radius of
   the ball about hover inside the feasible set, min(g·sin(max_tilt), 3g/4,
   4 max_thrust / mass − g) (a descent leaves less thrust to tilt with).
-* **The speed limit** r = min(max_speed, r*), r* = a τ: braking from r (the filter's
-  fallback u = 0, and any stop) asks the velocity loop for K_v r ≤ a: within the tilt.
+* **The tube frame** (numerics/tube_frame.py; a team that starts inside its tube, what
+  ships): commands u = f + ũ relative to the tube's smoothed motion f, whose
+  acceleration is at most A = a/16 (:data:`FRAME_SHARE`); |u| ≤ top = min(max_speed,
+  a m/(4c)) absolute (eq 12), the velocity ball β = (a − (c/m) top − K_v τ A)/K_v and the
+  relative speed limit r = min(max_speed, 0.9 β) (:data:`SPEED_SHARE`); the fallback
+  ũ = 0 moves with the frame, and the tracker feeds K_v's share of ḟ forward, τ ḟ.
+* **Without a frame** (a member starts outside the tube): the speed limit r =
+  min(max_speed, r*), r* = a τ: braking from r (the filter's fallback u = 0, and any stop)
+  asks the velocity loop for K_v r ≤ a: within the tilt. That r* (1.288 m/s in 3-D) is
+  this modelling choice, every stop one command step, not the vehicle's physics.
 * **The reference tracker.** Each member keeps a reference q, q' = u exactly (its own
   integral of its commands from q(t0) = x(t0)), and sends the vehicle
   v_cmd = u + k (q − p), k = 1/τ (:func:`reference_gain`): the vehicle chases q (the planning
@@ -44,9 +52,11 @@ numerics/vehicle_bound.py):
   more so in 3-D, where climbing and descending take the collective thrust the torques
   need: measured, not derived.
 
-For the default quadrotor at 10 ms periods in 2-D and still air: τ = 0.2326 s,
-a = 6.711 m/s², r = β = 1.561 m/s, k = 4.3 /s, E = 0.40 m, ρ = 0.49 m (τ r = 0.36 m;
-set by ±r reversed after random dwells). test/test_mujoco_vehicle.py flies other random
+For the default quadrotor at 10 ms periods in 2-D and still air, in the tube frame:
+τ = 0.2326 s, a = 6.711 m/s², A = 0.419 m/s², β = 1.355 m/s, r = 1.220 m/s, k = 4.3 /s,
+E = 0.32 m, ρ = 0.40 m (τ r = 0.28 m; set by ±r reversed after random dwells); 3-D at
+20 ms: r = 0.971 m/s, E = 0.51 m, ρ = 0.43 m. Without the frame (2-D, 10 ms): r = β =
+1.561 m/s, E = 0.40 m, ρ = 0.49 m. test/test_mujoco_vehicle.py flies other random
 commands and winds within these and holds them to E and ρ on MuJoCo, and the shipped
 flights too.
 """
