@@ -23,7 +23,7 @@ numerics/vehicle_bound.py):
   acceleration is at most A = a/16 (:data:`FRAME_SHARE`); |u| ≤ top = min(max_speed,
   a m/(4c)) absolute (eq 12), the velocity ball β = (a − (c/m) top − K_v τ A)/K_v and the
   relative speed limit r = min(max_speed, 0.9 β) (:data:`SPEED_SHARE`); the fallback
-  ũ = 0 moves with the frame, and the tracker feeds K_v's share of ḟ forward, τ ḟ.
+  ũ = 0 moves with the frame, and the tracker feeds the frame's acceleration forward, τ ḟ.
 * **Without a frame** (a member starts outside the tube): the speed limit r =
   min(max_speed, r*), r* = a τ: braking from r (the filter's fallback u = 0, and any stop)
   asks the velocity loop for K_v r ≤ a: within the tilt. That r* (1.288 m/s in 3-D) is

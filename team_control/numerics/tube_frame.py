@@ -13,7 +13,7 @@ a translation of the whole team over each step: distances are unchanged, the tub
 samples move by −s f_k). The fallback ũ = 0 moves the reference with the frame, and
 the vehicle follows the frame's velocity because it is smooth: it is the centres'
 grid velocity c_k' = (c_k+1 − c_k)/(t_k+1 − t_k), preceded by rest (the team starts at
-rest) and averaged over a centred window of W steps (scipy's ``uniform_filter1d``),
+rest) and averaged over a centred window of W steps (numpy's ``convolve``),
 W the fewest that keep each jump J of c' within the frame's acceleration A:
 W = ⌈J_max / (A h)⌉ (odd), widened while the frame's acceleration is still above A (a
 window's total variation can exceed its largest jump). The frame's own acceleration
@@ -31,7 +31,6 @@ import math
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.ndimage import uniform_filter1d
 
 if TYPE_CHECKING:
     from team_control.numerics.safety_filter import TubeStep
@@ -60,15 +59,29 @@ def frame_velocities(t: np.ndarray, centres: np.ndarray, acceleration: float) ->
     width = max(int(math.ceil(float(jumps.max()) / (acceleration * h))), 1)
     for _ in range(8):
         width += 1 - width % 2                  # odd: centred on its step
-        rest = np.zeros((width, n))
-        f = uniform_filter1d(np.concatenate([rest, raw]), size=width, axis=0, mode='nearest')
-        out: np.ndarray = np.concatenate([f[width:], f[-1:]])
+        out: np.ndarray = np.concatenate([_box(raw, width), raw[-1:] * 0.0])
+        out[-1] = out[-2]
         # the window's total variation can exceed its largest jump: widen until within A
         found = frame_acceleration(t, out)
         if found <= acceleration:
             break
         width = int(math.ceil(width * found / acceleration)) + 1
     return out
+
+
+def _box(raw: np.ndarray, width: int) -> np.ndarray:
+    """
+    Return the centred mean of ``raw`` (S, n) over ``width`` (odd) rows, from rest.
+
+    Rows before the first are 0 (the team starts at rest), rows after the last repeat it;
+    numpy's ``convolve`` per axis (the controllers import no scipy).
+    """
+    half = width // 2
+    padded = np.concatenate([np.zeros((half, raw.shape[1])), raw,
+                             np.repeat(raw[-1:], half, axis=0)])
+    kernel = np.full(width, 1.0 / width)
+    return np.stack([np.convolve(padded[:, j], kernel, mode='valid')
+                     for j in range(raw.shape[1])], axis=1)
 
 
 def grid_frame(tube: Tube, t: np.ndarray, acceleration: float) -> np.ndarray:
