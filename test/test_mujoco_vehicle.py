@@ -60,17 +60,27 @@ def write(tmp_path: Path, data: dict) -> Path:
 # --------------------------------------------------------------------------- the derivation
 
 def test_the_default_quadrotor_is_derived_as_documented(tmp_path, capsys):
-    """τ = 1/(K_v + c/m), a = g tan(0.6), r = min(3, a τ), β = (a − (c/m) r)/K_v; plan says so."""
+    """
+    The default quadrotor's numbers in the tube frame are the documented formulas.
+
+    τ = 1/(K_v + c/m), a = g tan(0.6); A = a/16, top = min(3, a m/(4c)),
+    β = (a − (c/m) top − K_v τ A)/K_v, r = min(3, 0.9 β); plan says so.
+    """
     sc = scenario_from_dict(shipped('paper_fig1'))
     assert not sc.kinematic_vehicles
     vehicle = sc.vehicles[0]
     tau = 1.0 / (4.0 + 0.3 / 1.0)
     accel = G * math.tan(0.6)
+    frame = accel / 16.0
+    top = min(3.0, accel / 4.0 / 0.3)                             # 3: the file's max_speed
+    ball = (accel - 0.3 * top - 4.0 * tau * frame) / 4.0          # 1.355 m/s
+    speed = min(3.0, 0.9 * ball)                                  # 1.220 m/s
     assert vehicle.velocity_time_constant == pytest.approx(tau, rel=1e-12)
     assert vehicle.max_acceleration == pytest.approx(accel, rel=1e-12)
-    assert vehicle.speed_limit == pytest.approx(min(3.0, accel * tau), rel=1e-12)
-    speed = accel * tau                                           # 1.5608 m/s < 3
-    assert vehicle.velocity_ball == pytest.approx((accel - 0.3 * speed) / 4.0, rel=1e-12)
+    assert vehicle.frame_acceleration == pytest.approx(frame, rel=1e-12)
+    assert vehicle.top_speed == pytest.approx(top, rel=1e-12)
+    assert vehicle.velocity_ball == pytest.approx(ball, rel=1e-12)
+    assert vehicle.speed_limit == pytest.approx(speed, rel=1e-12)
     assert vehicle.reference_gain == pytest.approx(1.0 / tau, rel=1e-12)   # k = 1/τ
     assert vehicle.command_latency == vehicle.pose_latency == 0.0
     # the characterised bounds: at least the linear loop's worst case (ℓ1 gain of x − q
@@ -79,6 +89,8 @@ def test_the_default_quadrotor_is_derived_as_documented(tmp_path, capsys):
     assert 0.2 < vehicle.lead_stray < 1.0
     bound = team_bounds(sc)[0]                                     # plan units: / 10
     assert bound.speed == pytest.approx(speed, rel=1e-12)
+    assert bound.top == pytest.approx(top, rel=1e-12)
+    assert bound.frame == pytest.approx(frame * 10.0 / 10.0 * 10.0, rel=1e-12)   # T²/L
     assert bound.lag == pytest.approx(vehicle.max_tracking_error / 10.0, rel=1e-12)
     assert bound.stray == pytest.approx(vehicle.lead_stray / 10.0, rel=1e-12)
     assert bound.gain == pytest.approx(10.0 / tau)
@@ -86,8 +98,21 @@ def test_the_default_quadrotor_is_derived_as_documented(tmp_path, capsys):
     assert main(['plan', str(write(tmp_path, shipped('paper_fig1')))]) == 0
     out = capsys.readouterr().out
     assert 'tau = 1/(velocity_gain + drag/mass) = 0.2326 s' in out
-    assert 'speed limit min(max_speed 3, a tau 1.561) = 1.561 m/s' in out
+    assert (f'speed limit relative to the frame min(max_speed 3, 0.9 x ball) = {speed:.4g} m/s'
+            in out)
     assert f'lead point within {bound.stray:.4g} ({vehicle.lead_stray:.3g} m) of it' in out
+
+
+def test_a_team_that_starts_outside_its_tube_flies_without_a_frame():
+    """Figure 2 starts outside: r = min(3, a τ), β = (a − (c/m) r)/K_v, as before the frame."""
+    sc = scenario_from_dict(shipped('paper_fig2'))
+    vehicle = sc.vehicles[0]
+    tau = 1.0 / (4.0 + 0.3 / 1.0)
+    accel = G * math.tan(0.6)
+    assert vehicle.frame_acceleration == 0.0 and vehicle.top_speed == math.inf
+    assert vehicle.speed_limit == pytest.approx(min(3.0, accel * tau), rel=1e-12)
+    assert vehicle.velocity_ball == pytest.approx((accel - 0.3 * accel * tau) / 4.0, rel=1e-12)
+    assert team_bounds(sc)[0].frame == 0.0
 
 
 def test_block_keys_replace_derived_values_and_latencies_are_refused():
@@ -106,7 +131,8 @@ def test_block_keys_replace_derived_values_and_latencies_are_refused():
 # --------------------------------------------------------------------------- the bounds
 
 def fly_commands(n: int, period: float, wind: float, seed: int, ball: bool = True,
-                 gain: float | None = None, members: int = 40, seconds: float = 6.0
+                 gain: float | None = None, members: int = 40, seconds: float = 6.0,
+                 frame: bool = False, framed_point: bool = True
                  ) -> tuple[float, float, float, float]:
     """
     Fly random commands within the derived speed limit as members do (ball, tracker).
@@ -116,6 +142,12 @@ def fly_commands(n: int, period: float, wind: float, seed: int, ball: bool = Tru
     reverse of the last (a third of them), r in a random direction, or a random speed
     in a random direction; winds within ``wind`` [m/s] jump likewise (mean 0.3 s).
     Returns (max |p − q|, max |x − q|, E, ρ) [m] over members and physics steps.
+
+    ``frame``: the commands are relative to a tube frame the characterisation did not
+    fly — f(t) = F (sin(A t/F), 1 − cos(A t/F)) / √2 (3-D: and the same on z), its
+    acceleration A, F = 3 m/s — flown as lead_tick flies it (p = x + τ (v − f), the ball
+    about v − f − k (q − p), |f + ũ| ≤ 3, τ ḟ fed forward); ``framed_point`` False
+    plants the bug of a tracker that takes the lead point p = x + τ v as in still air.
     """
     found = limits(QUAD, 3.0, period, n, wind)
     gain = found.gain if gain is None else gain
@@ -149,17 +181,40 @@ def fly_commands(n: int, period: float, wind: float, seed: int, ball: bool = Tru
             g *= (wind * rng.random(members) / np.linalg.norm(g, axis=1))[:, None]
             air[:] = np.where(blow[:, None], g, air)
             gusts = np.where(blow, t + rng.exponential(0.3, members), gusts)
-        p = team.positions + tau * team.velocities
+        f, ahead = frame_at(t, n, found) if frame else 0.0, (
+            frame_at(t + period, n, found) if frame else 0.0)
+        p = team.positions + tau * (team.velocities - (f if framed_point else 0.0))
         pull = gain * (q - p)
-        sent = into_balls(u, team.velocities - pull, found.ball) if ball else u
+        sent = into_balls(u, team.velocities - f - pull, found.ball) if ball else u
+        if frame:
+            sent = f + into_balls(sent, -np.broadcast_to(f, sent.shape), found.top)
         team.substeps.clear()
-        team.step(sent + pull, period)
+        team.step(sent + pull + tau * (ahead - f) / period, period)
+        sub = len(team.substeps)
         for j, (xs, vs) in enumerate(team.substeps, start=1):
-            qs = q + (j * period / len(team.substeps)) * sent
-            stray = max(stray, float(np.linalg.norm(xs + tau * vs - qs, axis=1).max()))
+            qs = q + (j * period / sub) * sent
+            fs = f + (j / sub) * (ahead - f)
+            stray = max(stray, float(np.linalg.norm(xs + tau * (vs - fs) - qs, axis=1).max()))
             error = max(error, float(np.linalg.norm(xs - qs, axis=1).max()))
         q = q + period * sent
     return stray, error, found.stray, found.error
+
+
+def frame_at(t: float, n: int, found) -> np.ndarray:
+    """
+    Return fly_commands' frame velocity f(t) (n,) [m/s]: a circle through 0, |f| ≤ 3.
+
+    f = (F/2) (sin(w t) e1 + (1 − cos(w t)) e2), F = 3 m/s, w = 2A/F: |f'| = A exactly;
+    e1 = x (3-D: (x + z)/√2), e2 = y.
+    """
+    F = 3.0
+    w = 2.0 * found.frame / F
+    e1, e2 = np.zeros(n), np.zeros(n)
+    e1[0], e2[1] = 1.0, 1.0
+    if n == 3:
+        e1[2] = 1.0
+        e1 /= math.sqrt(2.0)
+    return 0.5 * F * (math.sin(w * t) * e1 + (1.0 - math.cos(w * t)) * e2)
 
 
 @pytest.mark.parametrize('n, period, wind', [(2, 0.01, 0.0), (2, 0.01, 1.5), (3, 0.02, 0.0)])
@@ -168,6 +223,26 @@ def test_other_commands_and_winds_stay_within_the_derived_bounds(n, period, wind
     stray, error, E, rho = fly_commands(n, period, wind, seed=11)
     assert stray <= E, (stray, E)
     assert error <= rho, (error, rho)
+
+
+@pytest.mark.parametrize('n, period, wind', [(2, 0.01, 0.0), (3, 0.02, 0.0), (2, 0.01, 1.5)])
+def test_in_a_moving_frame_commands_and_winds_stay_within_the_derived_bounds(n, period, wind):
+    """
+    Relative commands in a tube frame the characterisation did not fly: within E and ρ.
+
+    The frame turns a full circle at up to 3 m/s with the acceleration A the bounds are
+    for; the tracker's point is the lead point relative to the frame, x + τ (v − f).
+    """
+    stray, error, E, rho = fly_commands(n, period, wind, seed=12, frame=True, seconds=8.0)
+    assert stray <= E, (stray, E)
+    assert error <= rho, (error, rho)
+
+
+def test_a_tracker_that_ignores_the_frame_leaves_its_bounds():
+    """Planted: the tracker's point x + τ v (not x + τ (v − f)): the τ f offset breaks E."""
+    stray, error, E, rho = fly_commands(2, 0.01, 0.0, seed=12, frame=True, seconds=8.0,
+                                        framed_point=False)
+    assert stray > E, (stray, E)
 
 
 def test_without_the_velocity_ball_the_quadrotor_leaves_its_bounds():
@@ -188,7 +263,7 @@ def test_a_tracker_as_fast_as_the_velocity_loop_keeps_the_bounds_near_the_lag(n,
     point shows it), and stays within 1.4 τ r (2-D: 0.40 m, 0.49 m) and 4 τ r (3-D:
     1.1 m, 0.99 m).
     """
-    found = limits(QUAD, 3.0, period, n)
+    found = limits(QUAD, 3.0, period, n, frame=False)
     lag = found.tau * found.speed
     assert lag < found.error <= (1.4 if n == 2 else 4.0) * lag, (found.error, lag)
     assert found.stray <= (1.2 if n == 2 else 4.0) * lag, (found.stray, lag)
@@ -329,17 +404,50 @@ def test_paper_fig1_in_gusts_within_the_declared_bound(tmp_path):
     assert metrics['max_lead_stray'] <= min(metrics['lead_stray_bound'])
 
 
-def test_a_tube_faster_than_the_quadrotors_brake_from_is_exit_2(tmp_path, capsys):
-    """swarm3d's tube moves inward at 2.17; a 3-D quadrotor brakes within its tilt from 1.29."""
-    assert main(['plan', str(write(tmp_path, shipped('swarm3d')))]) == 2
+def test_a_tube_faster_than_the_quadrotors_brake_from_flies_in_the_tube_frame(tmp_path, capsys):
+    """
+    swarm3d's tube moves at 2.17 m/s; a 3-D quadrotor brakes within its tilt from 1.29.
+
+    Without the frame that was exit 2. In the frame the speed limit is relative (0.97 m/s)
+    and |u| ≤ 3: plan is 0, with one warning: the tube starts at 2.09 while the team is
+    at rest, and the frame, which starts at half of it, leaves a member on the boundary
+    behind by a deficit it states.
+    """
+    assert main(['plan', str(write(tmp_path, shipped('swarm3d')))]) == 0
+    out = capsys.readouterr().out
+    found = re.search(r'reach \(eqs 12, 14\) +WARN .* relative to the tube frame, from t = 0 '
+                      r'to [\d.]+: a member on the boundary falls behind it by at most '
+                      r'([\d.e-]+)', out)
+    assert found, out
+    assert float(found.group(1)) < 0.001              # 1 cm; the smallest semi-axis: 0.37
+
+
+def test_a_frame_faster_than_max_speed_is_exit_2(tmp_path, capsys):
+    """crowded_swap's tube moves at 1 m/s; with max_speed 0.9 the fallback u = f breaks eq 12."""
+    data = shipped('crowded_swap')
+    data['safety']['max_speed'] = 0.9
+    assert main(['plan', str(write(tmp_path, data))]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1, err
-    accel = G * math.sin(0.6)                       # the ball about hover in the tilt cone
-    speed = accel / (4.0 + 0.3)
-    # (the tube shrunk by ρ: its centre alone moves at 2.1)
-    assert re.search(r": flight\.quadrotor: the tube's boundary moves inward at 2\.1\d",
-                     err[0])
-    assert f'the speed limit its quadrotor brakes from within its tilt {speed:.4g}' in err[0]
+    assert re.search(r'^.*flight\.quadrotor: the tube frame moves at 1 at t = [\d.]+, faster '
+                     r'than the absolute speed limit 0\.9 \(max_speed, eq 12\)', err[0]), err[0]
+
+
+@pytest.mark.parametrize('name', ['swarm3d', 'crowded_swap'])
+def test_the_fast_and_the_crowded_tube_fly_safely_on_the_quadrotors(tmp_path, name):
+    """
+    In the tube frame: γ on the states at every physics step, 0 QP failures, inside.
+
+    Without it swarm3d was exit 2 and crowded_swap left its tube (3.18): a reference that
+    may stop at once needs ρ ≥ τ r and braking within the tilt r ≤ a τ.
+    """
+    metrics = simulate(tmp_path, shipped(name))
+    gamma = 0.05 if name == 'swarm3d' else 0.1
+    assert metrics['min_pairwise_distance'] >= gamma
+    assert metrics['qp_failures'] == 0
+    assert metrics['max_containment'] <= 1.0
+    assert metrics['max_tracking_error'] <= min(metrics['tracking_bound'])
+    assert metrics['max_lead_stray'] <= min(metrics['lead_stray_bound'])
 
 
 def test_the_team_reads_velocities_in_metres_per_second():
