@@ -37,12 +37,14 @@ from contextlib import contextmanager
 import os
 from pathlib import Path
 import time
+from typing import TypeVar
 
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.subscription import Subscription
 from team_control.numerics.trajectory import Trajectory
 from team_control.ros.controller_node import UavController
 from team_control.ros.hot_loop import spin_hot
@@ -57,6 +59,9 @@ def apply_networking_rule(domain_id: int | None = None) -> int:
     if domain_id is None:
         domain_id = int(os.environ.get('ROS_DOMAIN_ID', '0'))
     return domain_id
+
+AnyNode = TypeVar('AnyNode', bound=Node)
+"""A node of any kind (TeamFlight.add returns the node it was given)."""
 
 
 class TeamFlight:
@@ -74,7 +79,7 @@ class TeamFlight:
         self.simulator: KinematicSimulator | None = None
         self.nodes: list[Node] = []
 
-    def add(self, node: Node) -> Node:
+    def add(self, node: AnyNode) -> AnyNode:
         """Spin ``node`` with the others (create it with ``context=flight.context``)."""
         self.nodes.append(node)
         self.executor.add_node(node)
@@ -136,19 +141,20 @@ class TeamFlight:
             self.executor.spin_once(timeout_sec=0.05)
         return True
 
-    def hot_subscriptions(self) -> list:
+    def hot_subscriptions(self) -> list[Subscription]:
         """Return the per-step subscriptions of every node that has them (the lean loop's)."""
         return [sub for node in self.nodes if hasattr(node, 'hot_subscriptions')
                 for sub in node.hot_subscriptions()]
 
     def fly(self, timeout: float = 120.0) -> Trajectory:
         """Spin until the simulator's flight is complete and return the flown trajectory."""
-        if self.simulator is None:
+        simulator = self.simulator
+        if simulator is None:
             raise RuntimeError('no simulator: start_simulator() first')
-        if not self.spin_until(lambda: self.simulator.finished, timeout):
+        if not self.spin_until(lambda: simulator.finished, timeout):
             raise TimeoutError(f'flight not complete after {timeout} s: step '
-                               f'{self.simulator.step}/{self.simulator.units.steps}')
-        return self.simulator.trajectory()
+                               f'{simulator.step}/{simulator.units.steps}')
+        return simulator.trajectory()
 
 
 @contextmanager

@@ -207,6 +207,7 @@ class Flight:
         self.logs = options.output / LOGS
         hz = scenario.horizon
         self.flight_time = scenario.flight.time_scale * (hz.theta - hz.t0)   # scheduled, s
+        assert scenario.source is not None    # a flown scenario is read from a file
         path = str(scenario.source.resolve())    # load_scenario resolved package:// paths
         mode = options.mode
         lockstep = 'false' if options.realtime or options.external else 'true'
@@ -326,7 +327,7 @@ class Flight:
         if status is not None:
             line = last_error(self.planner.log) or f'exited with status {status}'
             raise FlightFailed(f'{PLANNER}: {line}', status if status in (2, 3) else 1)
-        status = self.recorder.popen.poll()
+        status = self.recorder.process.poll()
         if status is not None and status != 0:
             line = last_error(self.recorder.log) or ''
             raise FlightFailed(f'{RECORDER} failed (status {status}): {line}')
@@ -388,7 +389,7 @@ class Flight:
     @staticmethod
     def early_exit(child: Child) -> FlightFailed:
         """Return the failure of a controller that exited before the flight (its last error)."""
-        return FlightFailed(f'{child.name} exited with status {child.popen.returncode} before '
+        return FlightFailed(f'{child.name} exited with status {child.process.returncode} before '
                             f'the flight: {last_error(child.log)}')
 
     def wait_for_controllers(self, deadline: float) -> None:
@@ -400,7 +401,7 @@ class Flight:
             if not waiting:
                 return
             for child in self.controllers:
-                if child.popen.poll() is not None:
+                if child.process.poll() is not None:
                     raise self.early_exit(child)
             if time.monotonic() > limit:
                 raise FlightFailed(f'the controllers of {", ".join(waiting)} did not take the '
@@ -419,9 +420,10 @@ class Flight:
                     self.status = status
                     self.progress.step(status.step)
                 self.check(deadline)
-                if self.recorder.popen.poll() == 0:
+                if self.recorder.process.poll() == 0:
                     break
-                if simulator_done is None and self.simulator.popen.poll() == 0:
+                if (simulator_done is None and self.simulator is not None    # simulated flights only
+                        and self.simulator.process.poll() == 0):
                     simulator_done = time.monotonic()
                 if simulator_done is not None and time.monotonic() - simulator_done > \
                         RECORDER_GRACE:
@@ -429,15 +431,15 @@ class Flight:
                                        f'{RECORDER_GRACE:g} s of the end of the flight')
                 started = self.status is not None and self.status.state != 'waiting'
                 for child in self.controllers:
-                    if child.name not in reported and child.popen.poll() is not None:
+                    if child.name not in reported and child.process.poll() is not None:
                         # a controller that failed (status > 0: a bad parameter, …) before
                         # the flight: the simulator would wait for it in vain. A signal is
                         # somebody stopping it; fly's view of the start may lag: go on
-                        if not started and child.popen.returncode > 0:
+                        if not started and child.process.returncode > 0:
                             raise self.early_exit(child)
                         reported.add(child.name)
                         print(f'fly: warning: {child.name} exited with status '
-                              f'{child.popen.returncode} during the flight', file=sys.stderr)
+                              f'{child.process.returncode} during the flight', file=sys.stderr)
                 time.sleep(POLL)
             # the simulator's final status (latched) may reach fly's node just after the
             # recorder is done: wait a moment for it (metrics take the flight's timings)
@@ -590,6 +592,8 @@ class Flight:
 
     def network_faults(self) -> str:
         """Return the faults of ``--network hosts``, said in a few words ('' : none)."""
+        if self.network is None:
+            return ''
         faults = self.network.faults
         said = [f'loss {faults.loss:g}' if faults.loss else '',
                 f'bandwidth {faults.bandwidth}' if faults.bandwidth else '',

@@ -11,6 +11,7 @@ at the processes; one executor spins it in a background thread.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 import threading
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -64,7 +65,7 @@ class FlightLink:
         self.closer: threading.Thread | None = None
         qos = topics.pose_qos(pose_qos)
         self.pose_subs = [self.node.create_subscription(
-            PoseStamped, topics.pose_topic(name), lambda msg, name=name: self._pose(name), qos)
+            PoseStamped, topics.pose_topic(name), self._pose_callback(name), qos)
             for name in (members if watch_poses else ())]
         self.status_sub = self.node.create_subscription(
             DiagnosticStatus, topics.FLIGHT_STATUS, self._status, topics.LATCHED, raw=True)
@@ -86,6 +87,10 @@ class FlightLink:
                 self.executor.spin_once(timeout_sec=0.05)
         except Exception:   # noqa: B902 - the context went away under the executor
             pass
+
+    def _pose_callback(self, name: str) -> Callable[[PoseStamped], None]:
+        """Return the callback of ``name``'s pose subscription (the pose itself unread)."""
+        return lambda msg: self._pose(name)
 
     def _pose(self, name: str) -> None:
         with self.lock:

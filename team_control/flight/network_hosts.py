@@ -164,7 +164,7 @@ def capable() -> bool:
     return False
 
 
-def run(*argv: str, check: bool = True) -> subprocess.CompletedProcess:
+def run(*argv: str, check: bool = True) -> subprocess.CompletedProcess[str]:
     """Run one ``ip``/``iptables``/``tc`` command; raise FlightFailed with its error line."""
     result = subprocess.run(argv, capture_output=True, text=True, stdin=subprocess.DEVNULL)
     if check and result.returncode != 0:
@@ -291,7 +291,7 @@ class NetworkHosts:
         self.created: list[str] = []
         self.participants: dict[str, int] = {}
         """Participant ids given out per host (:meth:`profile`)."""
-        self.restorers: dict[str, subprocess.Popen] = {}
+        self.restorers: dict[str, subprocess.Popen[str]] = {}
         """Blackouts: one ``iptables-restore`` per member cut off (:meth:`cut`)."""
         self.events: list[dict[str, Any]] = []
         """What was applied when (blackouts), for DIR/logs/network.json."""
@@ -424,12 +424,13 @@ class NetworkHosts:
         action = '-I INPUT 1' if off else '-D INPUT'
         out = '-I OUTPUT 1' if off else '-D OUTPUT'
         block = f'*filter\n{action} -i eth0 -j DROP\n{out} -o eth0 -j DROP\nCOMMIT\n'
-        restorer = self.restorer(member)
+        stdin = self.restorer(member).stdin
+        assert stdin is not None  # started with stdin=PIPE
         with self.lock:
-            restorer.stdin.write(block)
-            restorer.stdin.flush()
+            stdin.write(block)
+            stdin.flush()
 
-    def restorer(self, member: str) -> subprocess.Popen:
+    def restorer(self, member: str) -> subprocess.Popen[str]:
         """Return the ``iptables-restore --noflush`` waiting on its stdin in member's host."""
         with self.lock:
             if member not in self.restorers:
@@ -467,7 +468,8 @@ class NetworkHosts:
             restorers, self.restorers = list(self.restorers.values()), {}
         for restorer in restorers:
             with contextlib.suppress(OSError, ValueError):
-                restorer.stdin.close()
+                if restorer.stdin is not None:  # started with stdin=PIPE: always
+                    restorer.stdin.close()
             with contextlib.suppress(subprocess.TimeoutExpired):
                 restorer.wait(2.0)
         for name in reversed(created):
@@ -491,10 +493,10 @@ class Blackouts(threading.Thread):
 
     def run(self) -> None:
         """Wait for S, then cut and join the hosts at their times (ROS clock of fly's node)."""
-        while self.flight_start() is None:
+        while (started := self.flight_start()) is None:
             if self.stop.wait(0.01):
                 return
-        start_ns = self.flight_start()[1]
+        start_ns = started[1]
         plan = sorted([(b.start, True, b) for b in self.hosts.faults.blackouts]
                       + [(b.start + b.duration, False, b) for b in self.hosts.faults.blackouts],
                       key=lambda e: (e[0], e[1]))

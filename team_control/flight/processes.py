@@ -64,7 +64,7 @@ class Child:
     name: str
     argv: list[str]
     log: Path
-    popen: subprocess.Popen | None = None
+    popen: subprocess.Popen[bytes] | None = None
     nice: int = 0
     batch: bool = False
 
@@ -85,9 +85,15 @@ class Child:
                 os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
 
     @property
+    def process(self) -> subprocess.Popen[bytes]:
+        """The started child's ``Popen`` (the child must have been started)."""
+        assert self.popen is not None, f'{self.name}: not started'
+        return self.popen
+
+    @property
     def pid(self) -> int:
-        """Process id (and process group id)."""
-        return self.popen.pid
+        """Process id (and process group id); the child must have been started."""
+        return self.process.pid
 
     def signal(self, signum: int) -> None:
         """Send ``signum`` to the child's process group."""

@@ -37,22 +37,26 @@ board each UAV instead (one process per member).
 
 from __future__ import annotations
 
+from typing import Any
+
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.subscription import Subscription
+from rclpy.timer import Timer
 from team_control.contract.names import is_member_name
 from team_control.ros.controller_node import UavController
 from team_control.ros.node_main import NodeExit, run
+from team_control.ros.typed_node import TypedNode
 
 GROUP_NODE = 'uav_controllers'
 """The host node's name (its parameters: ``members``)."""
 
 
-class ControllerGroup(Node):
+class ControllerGroup(TypedNode):
     """Hosts one UavController node per member of ``members`` (see the module docstring)."""
 
-    def __init__(self, **kwargs) -> None:
+    def __init__(self, **kwargs: Any) -> None:
         """Declare ``members`` and create one controller node per member."""
         super().__init__(GROUP_NODE, **kwargs)
         self.declare_parameter('members', Parameter.Type.STRING_ARRAY, ParameterDescriptor(
@@ -76,7 +80,7 @@ class ControllerGroup(Node):
         self.controllers: dict[str, UavController] = {}
         self.wanted = members
         self.unattached: list[UavController] = []
-        self.phased: tuple = ()
+        self.phased: tuple[Timer, ...] = ()
         """The tick timers last given one phase (align_ticks)."""
         for name in members:
             self.load(name)

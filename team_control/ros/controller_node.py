@@ -112,12 +112,13 @@ from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.event_handler import PublisherEventCallbacks, QoSPublisherMatchedInfo
-from rclpy.node import Node
+from rclpy.timer import Timer
 from std_msgs.msg import Float64MultiArray, Header
 from team_control.contract import cdr
 from team_control.contract.names import POSE_QOS, POSE_SOURCES, WORLD_FRAME
 from team_control.contract.plan_info import filter_settings
 from team_control.contract.units import nanoseconds, pose_problem, Units
+from team_control.errors import PlanMessageError
 from team_control.numerics.lead_team import lead_tick, LeadTeam, LeadTick, travel
 from team_control.numerics.safety_filter import FilterResult, SafetyFilter, TubeSteps
 from team_control.numerics.stall import StallWatch
@@ -125,8 +126,8 @@ from team_control.numerics.vehicle_bound import member_bound, shrink_steps
 from team_control.ros import topics
 from team_control.ros.diagnostics import diagnostic_array, OK, WARN
 from team_control.ros.node_main import NodeExit, run
-from team_control.ros.plan_codec import (decode_gains, decode_tube, GainsMessage, PlanMessageError,
-                                         TubeMessage)
+from team_control.ros.plan_codec import decode_gains, decode_tube, GainsMessage, TubeMessage
+from team_control.ros.typed_node import TypedNode
 from team_control.scenario import Vehicle
 
 DEFAULT_COMMAND_TIMEOUT = 0.1
@@ -325,7 +326,7 @@ class PoseBook:
         return np.maximum(now_ns - self.latest_stamps_ns, 0) / 1e9
 
 
-class UavController(Node):
+class UavController(TypedNode):
     """Computes and publishes one member's velocity command at every control step."""
 
     def __init__(self, **kwargs) -> None:
@@ -459,7 +460,7 @@ class UavController(Node):
         """Realtime: the largest pose age [s of flight time] a tick's rows used."""
         self.hover_step = -1
         self.zero_period = -1
-        self.tick_timer = None
+        self.tick_timer: Timer | None = None
         self.early: deque[tuple[str | None, int, np.ndarray]] = deque(maxlen=EARLY_POSES)
         """Poses that came before the flight start (replayed once it is in)."""
         self.early_velocities: deque[tuple[str, int, np.ndarray]] = deque(maxlen=EARLY_POSES)

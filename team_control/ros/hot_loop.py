@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 import time
+from typing import Any
 
 from rclpy.executors import (ConditionReachedException, Executor, ShutdownException,
                              TimeoutException)
@@ -103,7 +104,8 @@ def spin_hot(executor: Executor, node: Node, hot: Callable[[], list[Subscription
     context = node.context
     last_turn = 0.0
     timeout_ns = int(period * 1e9)
-    wait_set, size = None, None
+    wait_set: Any = None    # an _rclpy.WaitSet (the C extension has no type stubs)
+    size: tuple[int, int] | None = None
     hosted = nodes if nodes is not None else (lambda: [node])
     take = take_all if batch > 0.0 else take_one
     while context.ok() and not should_stop():
@@ -120,7 +122,8 @@ def spin_hot(executor: Executor, node: Node, hot: Callable[[], list[Subscription
         # the handles are held while the wait set refers to them (as the executors do);
         # entered and left directly: an ExitStack costs ~1 µs per entity, and a process
         # hosting sixteen controllers has ~100 of them
-        held = [entity.handle for entity in (*subscriptions, *timers)]
+        entities: list[Subscription | Timer] = [*subscriptions, *timers]
+        held = [entity.handle for entity in entities]
         held.append(context.handle)
         for handle in held:
             handle.__enter__()

@@ -48,7 +48,8 @@ def ellipse_points(q: np.ndarray, Q: np.ndarray, count: int = 48) -> np.ndarray:
     w, V = np.linalg.eigh(Q)
     root = V @ np.diag(np.sqrt(np.maximum(w, 0.0))) @ V.T
     phi = np.linspace(0.0, 2.0 * np.pi, count + 1)
-    return q + (root @ np.stack([np.cos(phi), np.sin(phi)])).T
+    points: np.ndarray = q + (root @ np.stack([np.cos(phi), np.sin(phi)])).T
+    return points
 
 
 def _quaternion(R: np.ndarray) -> tuple[float, float, float, float]:

@@ -35,7 +35,9 @@ import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from rclpy.utilities import try_shutdown
 from team_control.ros.hot_loop import spin_hot
+from team_control.ros.typed_node import TypedNode
 
 SPIN_PERIOD = 0.5
 """Seconds the loop waits at most: how soon a stop signal is acted on."""
@@ -66,7 +68,7 @@ class StopSignal:
         self.signal = signum
 
 
-def finish(node: Node, status: int = 0) -> None:
+def finish(node: TypedNode, status: int = 0) -> None:
     """Stop spinning ``node``'s context from inside a callback; main() exits with ``status``."""
     node.exit_status = status
     node.context.try_shutdown()
@@ -82,14 +84,14 @@ def run(factory: Callable[[], Node], name: str, args: list[str] | None = None) -
         node = factory()
     except NodeExit as error:
         rclpy.logging.get_logger(name).error(str(error))
-        rclpy.try_shutdown()
+        try_shutdown()
         sys.exit(error.status)
     except KeyboardInterrupt:       # a second signal while starting
-        rclpy.try_shutdown()
+        try_shutdown()
         sys.exit(0)
     if stop.signal is not None:     # a signal while starting: a normal shutdown
         node.destroy_node()
-        rclpy.try_shutdown()
+        try_shutdown()
         sys.exit(0)
     executor = SingleThreadedExecutor()
     node_done = getattr(node, 'should_stop', None)
@@ -128,5 +130,5 @@ def run(factory: Callable[[], Node], name: str, args: list[str] | None = None) -
             close()
         executor.shutdown(timeout_sec=0.0)
         node.destroy_node()
-        rclpy.try_shutdown()
+        try_shutdown()
     sys.exit(getattr(node, 'exit_status', 0))

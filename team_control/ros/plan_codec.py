@@ -62,7 +62,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from team_control.contract.plan_info import PlanInfo
 from team_control.errors import PlanMessageError
 from team_control.numerics.gains import MemberGains, TeamGains
-from team_control.numerics.structured import MEMBER_CLASSES
+from team_control.numerics.structured import AxisMember, MEMBER_CLASSES, ModalMember, UniformMember
 
 if TYPE_CHECKING:       # a controller decodes plans, it never makes one (scipy)
     from team_control.numerics.plan import Plan
@@ -81,7 +81,7 @@ def _dims(*dims: tuple[str, int]) -> list[MultiArrayDimension]:
     return out
 
 
-def _data(values: np.ndarray) -> array.array:
+def _data(values: np.ndarray) -> array.array[float]:
     """Return a float64[] field value of an array (one copy, no per-element conversion)."""
     out = array.array('d')
     out.frombytes(np.ascontiguousarray(values, dtype=np.float64).tobytes())
@@ -222,12 +222,14 @@ def decode_tube(msg: Float64MultiArray) -> TubeMessage:
 def encode_gains(plan: Plan, index: int) -> Float64MultiArray:
     """Encode the /<member>/gains message of member ``index`` (dense rows or structured)."""
     info = PlanInfo.of(plan)
-    gains = plan.gains.member(index)
     name = info.members[index]
     label = info.label(name) + ' target=' + ','.join(
         repr(float(v)) for v in plan.scenario.targets[index])
     if not isinstance(plan.gains, TeamGains):
-        return _encode_structured(label, gains)
+        structured = plan.gains.member(index)
+        assert isinstance(structured, (AxisMember, ModalMember, UniformMember))
+        return _encode_structured(label, structured)
+    gains = plan.gains.member(index)
     n = plan.gains.n
     cols = state_labels(info.members, n) + ['1']
     rows = [f'{name}_{_AXES[a]}' for a in range(n)]
@@ -245,7 +247,7 @@ class GainsMessage:
 
     info: PlanInfo
     member: str
-    gains: MemberGains
+    gains: MemberGains | AxisMember | ModalMember | UniformMember
     """A MemberGains (dense rows) or a structured member (AxisMember, ModalMember,
     UniformMember): each has index, n, t, steps and command(step, X)."""
     target: np.ndarray | None = None
@@ -298,7 +300,8 @@ LAYOUT = 'layout:'
 ARRAY = 'array:'
 
 
-def _encode_structured(label: str, gains) -> Float64MultiArray:
+def _encode_structured(label: str,
+                       gains: AxisMember | ModalMember | UniformMember) -> Float64MultiArray:
     """Encode structured member gains: one dim per named array, values concatenated."""
     arrays = gains.arrays()
     dims = [(label, 1), (LAYOUT + gains.kind, 1)]
@@ -312,7 +315,8 @@ def _encode_structured(label: str, gains) -> Float64MultiArray:
     return msg
 
 
-def _expected_shapes(kind: str, steps: int, m: int, n: int) -> dict[str, tuple[tuple, ...]]:
+def _expected_shapes(kind: str, steps: int, m: int,
+                     n: int) -> dict[str, tuple[tuple[int, ...], ...]]:
     """Return the allowed shapes of each array of a structured member message."""
     if kind == 'per_axis':
         return {'R': ((n, n),), 'K': ((n, steps, m),), 'k': ((n, steps),)}

@@ -27,12 +27,14 @@ A bad scenario file exits with status 2, an ill-posed one
 
 from __future__ import annotations
 
+from collections.abc import Callable
 import time
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.event_handler import PublisherEventCallbacks, QoSPublisherMatchedInfo
-from rclpy.node import Node
+from rclpy.timer import Timer
 from std_msgs.msg import Float64MultiArray, Header
 from std_srvs.srv import Trigger
 from team_control.contract.units import Units
@@ -46,6 +48,7 @@ from team_control.ros.markers import plan_markers
 from team_control.ros.node_main import NodeExit, run
 from team_control.ros.plan_codec import encode_gains, encode_tube
 from team_control.ros.stamps import time_msg
+from team_control.ros.typed_node import TypedNode
 from team_control.scenario_loader import load_scenario
 from visualization_msgs.msg import MarkerArray
 
@@ -54,10 +57,10 @@ REPUBLISH_AFTER = 0.25
 """Seconds after a new reader matched before its plan message goes out a second time."""
 
 
-class EllipsoidPlanner(Node):
+class EllipsoidPlanner(TypedNode):
     """Plans once from the ``scenario`` parameter and publishes the plan, latched."""
 
-    def __init__(self, **kwargs) -> None:
+    def __init__(self, **kwargs: Any) -> None:
         """Declare parameters, plan, publish."""
         super().__init__('ellipsoid_planner', **kwargs)
         self.declare_parameter('scenario', '', ParameterDescriptor(
@@ -94,11 +97,11 @@ class EllipsoidPlanner(Node):
                                                      for index in range(scenario.m)]
         self.republished = 0
         self.again: set[int] = set()
-        self.again_timer = None
+        self.again_timer: Timer | None = None
         self.tube_pub, *self.gains_pubs = [
             self.create_publisher(Float64MultiArray, topic, topics.LATCHED,
                                   event_callbacks=PublisherEventCallbacks(
-                                      matched=lambda info, k=k: self.on_matched(k, info)))
+                                      matched=self._matched_callback(k)))
             for k, topic in enumerate([topics.TUBE, *map(topics.gains_topic, scenario.names)])]
         self.markers_pub = self.create_publisher(MarkerArray, topics.MARKERS, topics.MARKERS_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
@@ -160,6 +163,10 @@ class EllipsoidPlanner(Node):
                             'commands zero velocity, for good')
         self.get_logger().warning(f'{topics.STOP_SERVICE}: {response.message}')
         return response
+
+    def _matched_callback(self, k: int) -> Callable[[QoSPublisherMatchedInfo], None]:
+        """Return the matched-event callback of plan message ``k``'s publisher."""
+        return lambda info: self.on_matched(k, info)
 
     def on_matched(self, k: int, info: QoSPublisherMatchedInfo) -> None:
         """

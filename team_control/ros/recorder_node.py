@@ -70,9 +70,8 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.event_handler import PublisherEventCallbacks
+from rclpy.event_handler import PublisherEventCallbacks, QoSPublisherMatchedInfo
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from rclpy.subscription import Subscription
 from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness, QosReliability,
@@ -89,6 +88,7 @@ from team_control.contract.units import Units
 from team_control.errors import ScenarioError
 from team_control.ros import topics
 from team_control.ros.node_main import NodeExit, run
+from team_control.ros.typed_node import TypedNode
 from team_control.scenario import Scenario
 from team_control.scenario_loader import read_scenario_text, scenario_from_text
 from visualization_msgs.msg import MarkerArray
@@ -170,7 +170,7 @@ def recording_qos(profile: QoSProfile) -> QoSProfile:
                       reliability=profile.reliability, durability=profile.durability)
 
 
-class FlightRecorder(Node):
+class FlightRecorder(TypedNode):
     """Writes every message of a flight, as serialized, into a rosbag2 MCAP bag."""
 
     def __init__(self, **kwargs: Any) -> None:
@@ -258,7 +258,8 @@ class FlightRecorder(Node):
 
         # which members' final pose each topic carries (stop_at_end)
         if poses == 'members':
-            finals = {topics.pose_topic(name): (name,) for name in scenario.names}
+            finals: dict[str, tuple[str, ...]] = {topics.pose_topic(name): (name,)
+                                                  for name in scenario.names}
         else:
             finals = {topics.TEAM_POSES: scenario.names}
         plan = recorded_topics(scenario, poses, pose_qos)
@@ -295,9 +296,7 @@ class FlightRecorder(Node):
         # status at once, not at the next report
         self.diag_pub = self.create_publisher(
             DiagnosticArray, topics.DIAGNOSTICS, topics.DIAGNOSTICS_QOS,
-            event_callbacks=PublisherEventCallbacks(
-                matched=lambda info: self.report_matched() if info.current_count_change > 0
-                else None))
+            event_callbacks=PublisherEventCallbacks(matched=self.on_diagnostics_matched))
         self.sim_time = bool(self.get_parameter('use_sim_time').value)
         """Receive times from /clock (use_sim_time) instead of the system clock."""
         self.own_status = f'{self.get_name()}: recorder'.encode() + b'\x00'
@@ -309,6 +308,11 @@ class FlightRecorder(Node):
         """Return the topics that must have a publisher and have none matched yet."""
         return [topic for topic in self.must_match
                 if self.subscriptions_by_topic[topic].get_publisher_count() == 0]
+
+    def on_diagnostics_matched(self, info: QoSPublisherMatchedInfo) -> None:
+        """Report the status at once to a new /diagnostics reader."""
+        if info.current_count_change > 0:
+            self.report_matched()
 
     def report_matched(self) -> None:
         """Publish whether every topic the flight needs has a matched publisher."""

@@ -45,15 +45,19 @@ the pose → command latency.
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Callable
 import math
 import time
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
+from rclpy.clock import Clock
+from rclpy.clock_type import ClockType
+from rclpy.subscription import Subscription
+from rclpy.timer import Timer
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64MultiArray, Header
 from team_control.contract import cdr
@@ -63,6 +67,7 @@ from team_control.contract.plan_info import PlanInfo
 from team_control.contract.units import Units
 from team_control.errors import PlanMessageError
 from team_control.errors import ScenarioError
+from team_control.numerics.mujoco_team import MujocoTeam
 from team_control.numerics.team_model import team_model, TeamModel
 from team_control.numerics.trajectory import Trajectory
 from team_control.numerics.tube import build_tube
@@ -73,15 +78,16 @@ from team_control.ros.diagnostics import diagnostic_array, ERROR, OK, WARN
 from team_control.ros.markers import flight_markers
 from team_control.ros.node_main import finish, NodeExit, run
 from team_control.ros.stamps import time_msg
+from team_control.ros.typed_node import TypedNode
 from team_control.scenario import Scenario
 from team_control.scenario_loader import load_scenario
 from visualization_msgs.msg import MarkerArray
 
 
-class KinematicSimulator(Node):
+class KinematicSimulator(TypedNode):
     """The team's kinematics x_i' = u_i in lockstep or real time (see the module docstring)."""
 
-    def __init__(self, **kwargs) -> None:
+    def __init__(self, **kwargs: Any) -> None:
         """Declare parameters, load the scenario, wait for the controllers."""
         super().__init__('kinematic_simulator', **kwargs)
         describe = ParameterDescriptor
@@ -183,7 +189,7 @@ class KinematicSimulator(Node):
         self.start_ns = 0
         self.ticking = False
         self.tick_armed = False
-        self.arm_timer = None
+        self.arm_timer: Timer | None = None
         self.finished = False
         self.started_wall = 0.0
         self.last_progress = time.monotonic()
@@ -220,7 +226,7 @@ class KinematicSimulator(Node):
         self.tube_sub = self.create_subscription(Float64MultiArray, topics.TUBE, self.on_tube,
                                                  topics.LATCHED)
         self.cmd_subs = [self.create_subscription(
-            TwistStamped, topics.cmd_topic(name), lambda raw, i=i: self.on_command(i, raw),
+            TwistStamped, topics.cmd_topic(name), self._command_callback(i),
             topics.STATE, raw=True) for i, name in enumerate(sc.names)]
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.wait_timer = self.create_timer(0.05, self.check_ready, clock=self.steady)
@@ -235,7 +241,7 @@ class KinematicSimulator(Node):
             f'{sc.name}: {m} members, {hz.steps} steps of {self.period:g} s, {self.mode}; '
             f'waiting for {m} controllers' + (f' and {self.wait_for}' if self.wait_for else ''))
 
-    def hot_subscriptions(self) -> list:
+    def hot_subscriptions(self) -> list[Subscription]:
         """
         Return the subscriptions the lean loop drains: every member's commands.
 
@@ -397,7 +403,8 @@ class KinematicSimulator(Node):
         """Realtime: at S, start the ticks (one per control period on the steady clock)."""
         if self.get_clock().now().nanoseconds < self.start_ns:
             return
-        self.destroy_timer(self.arm_timer)
+        if self.arm_timer is not None:
+            self.destroy_timer(self.arm_timer)
         self.ticking = True
         self.started_wall = time.monotonic()
         self.last_tick = self.started_wall
@@ -408,6 +415,10 @@ class KinematicSimulator(Node):
         self.get_logger().info('every member answered step 0: real-time ticks start')
 
     # commands ----------------------------------------------------------------------
+
+    def _command_callback(self, i: int) -> Callable[[bytes], None]:
+        """Return the callback of member ``i``'s command subscription (raw CDR)."""
+        return lambda raw: self.on_command(i, raw)
 
     def on_command(self, i: int, raw: bytes) -> None:
         """Take a member's command (CDR bytes); lockstep: advance once all are in."""
@@ -476,6 +487,7 @@ class KinematicSimulator(Node):
         self.last_tick = now
         parts = []
         for i, held in enumerate(self.held):
+            assert held is not None     # the ticks start once every member has a command
             if held[2] < self.step:
                 # the command for this step is not in: a missed deadline (the last one
                 # is held, or zero velocity once it has flown command_timeout)
@@ -543,6 +555,7 @@ class KinematicSimulator(Node):
                                                         quat)))
         if self.velocity_pubs:
             speeds = np.zeros((self.scenario.m, 3))
+            assert isinstance(self.model, MujocoTeam)   # velocity_pubs: the mujoco backend
             speeds[:, :self.units.n] = self.model.velocities     # [m/s; world]
             stamp = cdr.stamp(stamp_ns)
             for pub, v in zip(self.velocity_pubs, speeds):

@@ -32,10 +32,19 @@ from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from team_control.contract.names import (  # noqa: F401 - the names are part of the registry
+from team_control.contract.names import (
     CLOCK, cmd_topic, DIAGNOSTICS, FLIGHT_START, FLIGHT_STATUS, gains_topic, MARKERS,
     nominal_topic, pose_topic, START_SERVICE, STOP_SERVICE, STOPPED, TEAM_POSES, TUBE,
     velocity_topic, WORLD_FRAME)
+
+__all__ = [
+    # the names (contract/names.py) are part of the registry
+    'CLOCK', 'cmd_topic', 'DIAGNOSTICS', 'FLIGHT_START', 'FLIGHT_STATUS', 'gains_topic',
+    'MARKERS', 'nominal_topic', 'pose_topic', 'START_SERVICE', 'STOP_SERVICE', 'STOPPED',
+    'TEAM_POSES', 'TUBE', 'velocity_topic', 'WORLD_FRAME',
+    # the QoS profiles
+    'CLOCK_QOS', 'DIAGNOSTICS_QOS', 'LATCHED', 'MARKERS_QOS', 'pose_qos', 'SENSOR_DATA',
+    'STATE']
 
 
 def _reliable(depth: int, durability: DurabilityPolicy) -> QoSProfile:
