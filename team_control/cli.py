@@ -15,8 +15,16 @@ import os
 from pathlib import Path
 import sys
 import time
+from typing import Any, NoReturn, TYPE_CHECKING
 
 from team_control.errors import BadInput
+
+if TYPE_CHECKING:     # the subcommands import what they need when they run
+    from team_control.numerics.plan import Plan
+    from team_control.numerics.team_fit import TeamFit
+    from team_control.scenario import Scenario
+    from team_control.sweep.grid import RunSpec
+    from team_control.sweep.runner import Progress
 
 EXIT_OK = 0
 EXIT_FAILURE = 1
@@ -27,7 +35,7 @@ EXIT_ILL_POSED = 3
 class _Parser(argparse.ArgumentParser):
     """argparse that reports a bad command line in one line with exit status 2."""
 
-    def error(self, message: str) -> None:  # noqa: D102 - argparse hook
+    def error(self, message: str) -> NoReturn:  # noqa: D102 - argparse hook
         self.exit(EXIT_BAD_INPUT, f'{self.prog}: error: {message}\n')
 
 
@@ -45,14 +53,14 @@ def _progress(label: str) -> tuple[Callable[[int, int], None] | None, Callable[[
     return update, bar.close
 
 
-def _load(path: str):
+def _load(path: str) -> Scenario:
     """Load and validate a scenario file (ScenarioError → exit 2)."""
     from team_control.scenario_loader import load_scenario
 
     return load_scenario(path)
 
 
-def _make_plan(scenario, method: str | None):
+def _make_plan(scenario: Scenario, method: str | None) -> Plan:
     """Plan with a progress bar on a terminal."""
     from team_control.numerics.plan import make_plan
 
@@ -63,7 +71,7 @@ def _make_plan(scenario, method: str | None):
         close()
 
 
-def _summary(plan, elapsed: float, fit=None) -> list[str]:
+def _summary(plan: Plan, elapsed: float, fit: TeamFit | None = None) -> list[str]:
     """Human-readable plan summary lines (with the team-fit checks when ``fit`` is given)."""
     from team_control.numerics.vehicle_bound import bound_lines
 
@@ -73,8 +81,8 @@ def _summary(plan, elapsed: float, fit=None) -> list[str]:
         f'scenario {sc.name}: {sc.m} members, n = {sc.dimension}, '
         f'horizon [{hz.t0:g}, {hz.theta:g}] in {hz.steps} steps (dt = {hz.dt:g}), '
         f'method {plan.method}',
-        *(sc.dynamics.lines() if getattr(sc, 'dynamics', None) is not None else ()),
-        *(sc.wind.lines() if getattr(sc, 'wind', None) is not None else ()),
+        *(sc.dynamics.lines() if sc.dynamics is not None else ()),
+        *(sc.wind.lines() if sc.wind is not None else ()),
         *bound_lines(sc),
         f'tube ({sc.ellipsoid.mode}):',
         *plan.tube_report.lines(),
@@ -90,7 +98,7 @@ def _summary(plan, elapsed: float, fit=None) -> list[str]:
     return lines
 
 
-def _checked_plan(args: argparse.Namespace):
+def _checked_plan(args: argparse.Namespace) -> Plan:
     """Plan, and refuse (exit 2) a team that cannot be a team motion in its tube (team_fit)."""
     from team_control.numerics.team_fit import team_fit
 
@@ -229,7 +237,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _sweep_progress(total: int, done: int):
+def _sweep_progress(total: int, done: int) -> tuple[Progress | None, Callable[[], None]]:
     """Return (callback, close) of the sweep's bar on a terminal: runs done, failed, time left."""
     if not sys.stderr.isatty() or total == 0:
         return None, lambda: None
@@ -250,7 +258,7 @@ def _sweep_progress(total: int, done: int):
         bar.set_postfix_str(', '.join(f'{status} {counts[status]}' for status in STATUSES
                                       if counts[status] or status == 'failed'), refresh=False)
 
-    def update(spec, record) -> None:
+    def update(spec: RunSpec, record: dict[str, Any]) -> None:
         counts[record['status']] += 1
         show()
         bar.update(1)
@@ -411,7 +419,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     source = getattr(args, 'scenario', None) or getattr(args, 'source', '')
     try:
-        return args.func(args)
+        status: int = args.func(args)
+        return status
     except ScenarioError as error:
         print(f'team-control: error: {source}: {error}', file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -259,13 +259,15 @@ class Obstacle:
     def matrix(self) -> np.ndarray:
         """Return the obstacle's shape matrix: radius²·I for a sphere, ``shape`` otherwise."""
         if self.kind == 'sphere':
-            return float(self.radius) ** 2 * np.eye(len(self.center))
+            assert self.radius is not None  # the loader sets it for every sphere
+            return self.radius ** 2 * np.eye(len(self.center))
         return np.asarray(self.shape, dtype=float)
 
     def center_at(self, t: np.ndarray, t0: float) -> np.ndarray:
         """Centre at plan times ``t`` (shape (T, n)): center + velocity·(t − t0)."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
-        return self.center[None, :] + (t - t0)[:, None] * self.velocity[None, :]
+        centres: np.ndarray = self.center[None, :] + (t - t0)[:, None] * self.velocity[None, :]
+        return centres
 
 
 @dataclass(frozen=True)

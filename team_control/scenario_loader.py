@@ -136,7 +136,8 @@ class _Loader(_BASE_LOADER):  # type: ignore[misc,valid-type]
     """The safe loader (C when present) that rejects a mapping holding the same key twice."""
 
 
-def _construct_mapping(loader: _Loader, node: yaml.MappingNode, deep: bool = False) -> dict:
+def _construct_mapping(loader: _Loader, node: yaml.MappingNode,
+                       deep: bool = False) -> dict[Any, Any]:
     loader.flatten_mapping(node)
     seen: dict[Any, int] = {}
     for key_node, _ in node.value:
@@ -151,7 +152,9 @@ def _construct_mapping(loader: _Loader, node: yaml.MappingNode, deep: bool = Fal
                 'yaml', f'line {mark.line + 1}, column {mark.column + 1}: duplicate key {key!r} '
                 f'(already given on line {seen[key] + 1})')
         seen[key] = key_node.start_mark.line
-    return yaml.constructor.SafeConstructor.construct_mapping(loader, node, deep=deep)
+    mapping: dict[Any, Any] = yaml.constructor.SafeConstructor.construct_mapping(
+        loader, node, deep=deep)
+    return mapping
 
 
 _Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
@@ -281,7 +284,7 @@ class _Section:
     then demands the required keys that were never given.
     """
 
-    def __init__(self, data: Mapping, path: str, fields: dict[str, tuple[Validator, str]],
+    def __init__(self, data: Mapping[str, Any], path: str, fields: dict[str, tuple[Validator, str]],
                  required: Iterable[str], context: str = '') -> None:
         self.data = data
         self.path = path
@@ -331,7 +334,7 @@ class _Section:
         return text + '; expected one of: ' + ', '.join(allowed)
 
 
-def _mapping(value: Any, path: str, what: str) -> Mapping:
+def _mapping(value: Any, path: str, what: str) -> Mapping[str, Any]:
     if not isinstance(value, Mapping):
         raise ScenarioError(path, f'expected a mapping {what}, got {_kind(value)}')
     return value
@@ -461,7 +464,7 @@ def _matrix(value: Any, path: str, n: int) -> np.ndarray:
 
 def _spd(value: Any, path: str, n: int) -> np.ndarray:
     """Check an n × n symmetric positive definite matrix; return it exactly symmetric."""
-    S = _matrix(value, path, n)
+    S: np.ndarray = _matrix(value, path, n)
     scale = float(np.max(np.abs(S)))
     for i in range(n):
         for j in range(i):
@@ -497,7 +500,7 @@ _TOP_REQUIRED = ('name', 'dimension', 'horizon', 'omega', 'min_separation', 'mem
                  'ellipsoid')
 
 
-def _top_section(data: Mapping) -> _Section:
+def _top_section(data: Mapping[str, Any]) -> _Section:
     """Make the top-level section; its validators reach other top-level fields through it."""
     top: _Section
 
@@ -521,7 +524,8 @@ def _top_section(data: Mapping) -> _Section:
     def kappa(value: Any, path: str) -> np.ndarray:
         return _kappa(value, path, top.get('members'))
 
-    def ellipsoid(value: Any, path: str) -> WaypointTubeSpec | OptimalTubeSpec:
+    def ellipsoid(value: Any,
+                  path: str) -> WaypointTubeSpec | OptimalTubeSpec | ConstrainedTubeSpec:
         return _ellipsoid(value, path, lambda: top.get('dimension'), lambda: top.get('horizon'),
                           lambda: _world(top))
 
@@ -655,7 +659,7 @@ def _members(value: Any, path: str, n: int) -> tuple[Member, ...]:
 
 # --------------------------------------------------------------------------- kappa
 
-def _is_pair_list(value: list) -> bool:
+def _is_pair_list(value: list[Any]) -> bool:
     return not value or any(isinstance(item, list) and item and isinstance(item[0], str)
                             for item in value)
 
@@ -694,7 +698,7 @@ def _kappa(value: Any, path: str, members: tuple[Member, ...]) -> np.ndarray:
     return (K + K.T) / 2
 
 
-def _kappa_uniform(value: Mapping, path: str, m: int) -> np.ndarray:
+def _kappa_uniform(value: Mapping[str, Any], path: str, m: int) -> np.ndarray:
     """``kappa: {uniform: value}``: every pair the same κ, held in O(m) (uniform_kappa_matrix)."""
     section = _Section(value, path, {
         'uniform': (_bounded(ge=0, role='the weight kappa_ij of every pair'),
@@ -704,12 +708,12 @@ def _kappa_uniform(value: Mapping, path: str, m: int) -> np.ndarray:
     return uniform_kappa_matrix(m, section.get('uniform'))
 
 
-def _kappa_pairs(value: list, path: str, members: tuple[Member, ...]) -> np.ndarray:
+def _kappa_pairs(value: list[Any], path: str, members: tuple[Member, ...]) -> np.ndarray:
     names = [member.name for member in members]
     index = {name: i for i, name in enumerate(names)}
     m = len(names)
     K = np.zeros((m, m))
-    given: dict[frozenset, int] = {}
+    given: dict[frozenset[str], int] = {}
     for k, item in enumerate(value):
         p = f'{path}[{k}]'
         if not isinstance(item, list) or len(item) != 3:
@@ -781,7 +785,7 @@ def _target_fields(n: int) -> dict[str, tuple[Validator, str]]:
     }
 
 
-def _waypoints(data: Mapping, path: str, n: int,
+def _waypoints(data: Mapping[str, Any], path: str, n: int,
                horizon: Callable[[], Horizon]) -> WaypointTubeSpec:
     fields: dict[str, tuple[Validator, str]] = {
         'mode': (lambda raw, p: raw, 'waypoints'),
@@ -875,7 +879,7 @@ def _optimal_fields(n: int, mode: str) -> dict[str, tuple[Validator, str]]:
 _OPTIMAL_REQUIRED = ('mode', 'center', 'shape', 'target_center', 'target_shape', 'sigma')
 
 
-def _optimal(data: Mapping, path: str, n: int) -> OptimalTubeSpec:
+def _optimal(data: Mapping[str, Any], path: str, n: int) -> OptimalTubeSpec:
     section = _Section(data, path, _optimal_fields(n, 'optimal'), _OPTIMAL_REQUIRED,
                        context=" for mode 'optimal'")
     section.walk()
@@ -894,7 +898,7 @@ def _optimal(data: Mapping, path: str, n: int) -> OptimalTubeSpec:
     )
 
 
-def _constrained(data: Mapping, path: str, n: int, horizon: Horizon,
+def _constrained(data: Mapping[str, Any], path: str, n: int, horizon: Horizon,
                  obstacles: tuple[Obstacle, ...], team: TeamLimits | None) -> ConstrainedTubeSpec:
     steps = horizon.steps
 
@@ -906,7 +910,7 @@ def _constrained(data: Mapping, path: str, n: int, horizon: Horizon,
         return k
 
     def min_eig(raw: Any, p: str) -> float:
-        value = _bounded(gt=0, role='the floor of Q(t) >= min_eig I')(raw, p)
+        value: float = _bounded(gt=0, role='the floor of Q(t) >= min_eig I')(raw, p)
         if section.has('shape'):
             low = float(np.linalg.eigvalsh(section.get('shape'))[0])
             if not value < low:
@@ -1198,7 +1202,8 @@ def _vehicle_keys(value: Any, path: str) -> dict[str, tuple[float | None, str]]:
         def check(raw: Any, p: str) -> float | None:
             if raw is None and key in _VEHICLE_NULLABLE:
                 return None
-            return number(raw, p)
+            checked: float = number(raw, p)
+            return checked
         return check
 
     section = _Section(data, path, {key: (field(key), _VEHICLE_ROLES[key][0])
@@ -1215,7 +1220,7 @@ def _vehicle(keys: Mapping[str, tuple[float | None, str]], mujoco: bool = False)
     ``mujoco``: the keys replace those derived from ``flight.quadrotor`` (τ among them),
     and the quadrotors fly in lockstep: a latency is refused.
     """
-    values = {key: value for key, (value, _) in keys.items()}
+    values: dict[str, Any] = {key: value for key, (value, _) in keys.items()}
     vehicle = Vehicle(**values)
     if mujoco:
         for key in ('command_latency', 'pose_latency'):
@@ -1291,7 +1296,8 @@ def _drift(value: Any, path: str, n: int) -> tuple[np.ndarray, np.ndarray]:
     def knots(raw: Any, p: str) -> tuple[np.ndarray, np.ndarray]:
         if not isinstance(raw, list) or not raw:
             raise ScenarioError(p, f'expected a non-empty list of {{t, value}}, got {_kind(raw)}')
-        times, rows = [], []
+        times: list[float] = []
+        rows: list[np.ndarray] = []
         for j, item in enumerate(raw):
             knot_path = f'{p}[{j}]'
             knot = _Section(_mapping(item, knot_path, '{t, value}'), knot_path, {

@@ -42,6 +42,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 import textwrap
+from typing import Any
 
 from matplotlib import colormaps
 from matplotlib.artist import Artist
@@ -100,7 +101,8 @@ def spd_sqrt(Q: np.ndarray) -> np.ndarray:
     w, v = np.linalg.eigh(0.5 * (Q + Q.T))
     if w[0] <= 0.0:
         raise ValueError(f'shape matrix is not positive definite (eigenvalues {w})')
-    return (v * np.sqrt(w)) @ v.T
+    root: np.ndarray = (v * np.sqrt(w)) @ v.T
+    return root
 
 
 def ellipse_boundary(q: np.ndarray, Q: np.ndarray, num: int = 96) -> np.ndarray:
@@ -111,7 +113,8 @@ def ellipse_boundary(q: np.ndarray, Q: np.ndarray, num: int = 96) -> np.ndarray:
     """
     phi = np.linspace(0.0, 2.0 * np.pi, num)
     z = np.stack([np.cos(phi), np.sin(phi)], axis=1)
-    return np.asarray(q, dtype=float) + z @ spd_sqrt(Q).T
+    points: np.ndarray = np.asarray(q, dtype=float) + z @ spd_sqrt(Q).T
+    return points
 
 
 def ellipsoid_surface(q: np.ndarray, Q: np.ndarray, n_lon: int = 24,
@@ -170,7 +173,7 @@ def positions_at(trajectory: Trajectory, times: np.ndarray) -> np.ndarray:
     u = np.asarray(trajectory.u, dtype=float)
     k = np.clip(np.searchsorted(t, times, side='right') - 1, 0, trajectory.steps - 1)
     s = np.clip(times - t[k], 0.0, None)
-    p = x[k] + s[:, None, None] * u[k]
+    p: np.ndarray = x[k] + s[:, None, None] * u[k]
     p[times >= t[-1]] = x[-1]
     return p
 
@@ -417,7 +420,7 @@ def _separation_proxy(record: RunRecord, count: int, circles: bool) -> Line2D:
 
 
 def _separation_circles_time_vertical(ax: Axes3D, record: RunRecord, times: np.ndarray,
-                                      colours: list) -> None:
+                                      colours: list[Any]) -> None:
     """Circles of radius γ/2 around every member at ``times`` (n = 2, time vertical)."""
     radius = 0.5 * float(record.min_separation)
     phi = np.linspace(0.0, 2.0 * np.pi, 65)
@@ -429,7 +432,7 @@ def _separation_circles_time_vertical(ax: Axes3D, record: RunRecord, times: np.n
 
 
 def _snapshot_markers(ax: Axes3D, record: RunRecord, times: np.ndarray,
-                      colours: list) -> None:
+                      colours: list[Any]) -> None:
     """Small markers at every member's position at ``times`` (n = 3)."""
     p = positions_at(record.trajectory, times)
     for i in range(record.trajectory.m):
@@ -441,7 +444,7 @@ def _closest_segment(ax: Axes3D, record: RunRecord,
                      closest: tuple[float, tuple[int, int], float]) -> None:
     """Join the closest pair by a segment at the closest time, annotated with the distance."""
     d, (i, j), tc = closest
-    p = positions_at(record.trajectory, [tc])[0]
+    p = positions_at(record.trajectory, np.array([tc]))[0]
     a, b = p[i], p[j]
     if record.trajectory.n == 2:
         a, b = np.append(a, tc), np.append(b, tc)
@@ -456,7 +459,7 @@ def _closest_segment(ax: Axes3D, record: RunRecord,
 
 
 def _closest_plan_view(ax: Axes, record: RunRecord,
-                       closest: tuple[float, tuple[int, int], float], colours: list) -> None:
+                       closest: tuple[float, tuple[int, int], float], colours: list[Any]) -> None:
     """
     Plan view (x, y) around the closest approach: every member's disc of radius γ/2 then.
 
@@ -467,7 +470,7 @@ def _closest_plan_view(ax: Axes, record: RunRecord,
     x = np.asarray(traj.x, dtype=float)
     d, (i, j), tc = closest
     gamma = float(record.min_separation)
-    p = positions_at(traj, [tc])[0]
+    p = positions_at(traj, np.array([tc]))[0]
     centre = 0.5 * (p[i] + p[j])
     half = max(2.0 * gamma, 0.6 * d + gamma)
     # Coincident circles stay visible: wider outlines below, a line style per member.
@@ -677,7 +680,7 @@ def _fig1c(record: RunRecord) -> Figure:
     return fig
 
 
-def _pair_styles(count: int) -> list[dict]:
+def _pair_styles(count: int) -> list[dict[str, Any]]:
     """
     Colour, line style, width and z-order of each of ``count`` highlighted pairs.
 
@@ -722,7 +725,7 @@ def _fig4(record: RunRecord) -> Figure:
     if flags is None:
         fig = _new_figure(10.0, 7.5)
         ax, ax_log = fig.subplots(2, 1, sharex=True, height_ratios=(3.0, 2.0))
-        panels = (ax, ax_log)
+        panels: tuple[Axes, ...] = (ax, ax_log)
     else:
         strip = 0.25 + 0.14 * traj.m
         fig = _new_figure(10.0, 7.5 + strip)
@@ -763,7 +766,7 @@ def _fig4(record: RunRecord) -> Figure:
 
     extra: tuple[Artist, ...] = ()
     if flags is not None:
-        intervals = active_intervals(t, flags.any(axis=1))
+        intervals = active_intervals(t, np.asarray(flags.any(axis=1)))
         for a in panels:
             for lo, hi in intervals:
                 a.axvspan(lo, hi, color=FILTER_COLOUR, alpha=0.18, lw=0, zorder=0.5,

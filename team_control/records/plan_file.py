@@ -23,12 +23,14 @@ dense (mn)² per step; docs/paper-notes.md §11):
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from team_control.numerics.gains import TeamGains
 from team_control.numerics.plan import Plan
-from team_control.numerics.structured import gains_from_arrays
+from team_control.numerics.structured import (AxisGains, gains_from_arrays, ModalGains,
+                                               UniformGains)
 
 
 def write_plan(plan: Plan, path: str | Path) -> Path:
@@ -39,9 +41,11 @@ def write_plan(plan: Plan, path: str | Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     gains = plan.gains
     q, Q = plan.tube.evaluate(gains.t)
+    arrays: dict[str, Any]     # np.savez's keyword arrays (Any: beside its own keywords)
     if isinstance(gains, TeamGains):
         arrays = {'K': gains.K, 'k': gains.k, 'P0': gains.P0, 'p0': gains.p0}
     else:
+        assert isinstance(gains, (AxisGains, ModalGains, UniformGains))
         arrays = {f'gains_{key}': value for key, value in gains.arrays().items()}
     np.savez(path, t=gains.t, r0=np.float64(gains.r0), tube_q=q, tube_Q=Q,
              plan_id=plan.plan_id, method=gains.method, path=gains.path,
@@ -50,7 +54,7 @@ def write_plan(plan: Plan, path: str | Path) -> Path:
     return path
 
 
-def read_gains(path: str | Path):
+def read_gains(path: str | Path) -> TeamGains | AxisGains | ModalGains | UniformGains:
     """Return the team gains stored in a plan file (dense or structured, as written)."""
     with np.load(Path(path)) as data:
         t = data['t']

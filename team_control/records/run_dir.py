@@ -13,6 +13,7 @@ Run directories: what ``simulate`` (and ``fly``) writes, and reading them back.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 import json
 from pathlib import Path
 import shutil
@@ -25,7 +26,11 @@ from team_control.numerics.tube import build_tube, Tube
 from team_control.scenario import Scenario
 
 if TYPE_CHECKING:
+    from team_control.numerics.dynamics import LinearModel
     from team_control.numerics.vehicle_loop import VehicleRun
+
+PathAt = Callable[[np.ndarray], np.ndarray]
+"""The members' positions (P, m, n) at any plan times (P,) of the flight."""
 
 METRICS = 'metrics.json'
 TRAJECTORY = 'trajectory.csv'
@@ -66,7 +71,8 @@ def run_record(scenario: Scenario, tube: Tube, trajectory: Trajectory,
     """
     from team_control.numerics.metrics import closest_approach
 
-    path = closest = None
+    path: PathAt | None = None
+    closest: tuple[float, int, int, float] | None = None
     source = ''
     curved = False
     if vehicles is not None:
@@ -102,7 +108,7 @@ def run_record(scenario: Scenario, tube: Tube, trajectory: Trajectory,
                      path=path, closest=closest, source=source)
 
 
-def _chords(trajectory: Trajectory):
+def _chords(trajectory: Trajectory) -> PathAt:
     """Return the positions at any times on the chords between grid samples (np.interp)."""
     t, x = trajectory.t, trajectory.x
 
@@ -113,7 +119,7 @@ def _chords(trajectory: Trajectory):
     return at
 
 
-def _model_path(trajectory: Trajectory, model):
+def _model_path(trajectory: Trajectory, model: LinearModel) -> PathAt:
     """Return the positions at any times on a dynamics model's paths from each grid sample."""
     from team_control.numerics.watch import path_points
 
@@ -180,7 +186,8 @@ def read_metrics(source: Path) -> dict[str, Any]:
 
             return flight_metrics(read_flight(bag))
         raise BadInput(f'{source}: no {METRICS} here (expected a run directory or a bag)')
-    return json.loads(path.read_text())
+    metrics: dict[str, Any] = json.loads(path.read_text())
+    return metrics
 
 
 def read_record(source: Path) -> RunRecord:
