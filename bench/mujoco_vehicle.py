@@ -34,7 +34,7 @@ import sys
 import time
 
 import numpy as np
-from team_control.errors import BadInput
+from team_control.errors import ScenarioConflict
 from team_control.numerics.closed_loop import simulate_plan
 from team_control.numerics.metrics import run_metrics
 from team_control.numerics.plan import make_plan
@@ -96,7 +96,7 @@ def fly(sc):
     plan = make_plan(sc)
     try:
         team_fit(plan).raise_errors()
-    except BadInput as error:
+    except ScenarioConflict as error:
         return str(error), None, plan, 0.0
     started = time.process_time()
     run = simulate_plan(plan)

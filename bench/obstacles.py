@@ -14,7 +14,7 @@ obstacles crossing; 1-5 obstacles; 2-D and 3-D): for each, ``plan`` (make_plan),
   |S^(-1/2)(x - c)|² is a quadratic in time, minimised in closed form.
 
 ``--baseline`` also plans each with the former start (``guesses='legacy'``) in the same
-run. Infeasible family: the exit status (2: BadInput, 3: IllPosedError), whether the
+run. Infeasible family: the exit status (2: ScenarioConflict, 3: NoSolution), whether the
 one line names the blocking obstacle, the seconds. Markdown to stdout.
 """
 
@@ -60,7 +60,7 @@ def main(argv=None) -> int:
     parser.add_argument('--no-simulate', action='store_true')
     args = parser.parse_args(argv)
 
-    from team_control.errors import BadInput, IllPosedError
+    from team_control.errors import NoSolution, ScenarioConflict
     from team_control.numerics import tube_constrained as tc
     from team_control.numerics.closed_loop import simulate_plan
     from team_control.numerics.plan import make_plan
@@ -91,7 +91,7 @@ def main(argv=None) -> int:
         try:
             plan = make_plan(scenario)
             result = 'ok'
-        except (BadInput, IllPosedError) as error:
+        except (ScenarioConflict, NoSolution) as error:
             plan, result = None, f'FAIL: {error}'
         seconds.append(time.perf_counter() - started)
         check = clear = '-'
@@ -115,7 +115,7 @@ def main(argv=None) -> int:
             try:
                 tc.ConstrainedTube(spec, hz.t0, hz.theta, hz.steps, guesses='legacy')
                 legacy, totals['legacy'] = ' ok |', totals['legacy'] + 1
-            except (BadInput, IllPosedError) as error:
+            except (ScenarioConflict, NoSolution) as error:
                 legacy = f' exit 3 ({getattr(error, "status", "")}) |'
         print(f'| {label} | {len(data["obstacles"])} | {result} | {seconds[-1]:.2f} | {start} | '
               f'{check} | {clear} |{legacy}', flush=True)
@@ -133,9 +133,9 @@ def main(argv=None) -> int:
         try:
             make_plan(load(data))
             status, text = 0, 'planned'
-        except BadInput as error:
+        except ScenarioConflict as error:
             status, text = 2, str(error)
-        except IllPosedError as error:
+        except NoSolution as error:
             status, text = 3, str(error)
         took = time.perf_counter() - started
         print(f'| {label} | {status} | {name in text} | {took:.2f} | {text} |', flush=True)

@@ -17,7 +17,7 @@ import sys
 import time
 from typing import Any, NoReturn, TYPE_CHECKING
 
-from team_control.errors import BadInput
+from team_control.errors import BadInput, ScenarioConflict
 
 if TYPE_CHECKING:     # the subcommands import what they need when they run
     from team_control.numerics.plan import Plan
@@ -108,7 +108,7 @@ def _checked_plan(args: argparse.Namespace) -> Plan:
     fit = team_fit(plan)
     try:
         fit.raise_errors()
-    except BadInput as error:
+    except ScenarioConflict as error:
         # the team cannot be a team motion in this tube (eqs 12-14): one line, exit 2
         raise BadInput(f'{args.scenario}: {error}') from error
     print('\n'.join(_summary(plan, time.perf_counter() - start, fit)))
@@ -414,8 +414,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one subcommand and return its exit status."""
     args = build_parser().parse_args(argv)
-    from team_control.errors import IllPosedError
-    from team_control.errors import ScenarioError
+    from team_control.errors import InputError, NoSolution, ScenarioError
 
     source = getattr(args, 'scenario', None) or getattr(args, 'source', '')
     try:
@@ -424,10 +423,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ScenarioError as error:
         print(f'team-control: error: {source}: {error}', file=sys.stderr)
         return EXIT_BAD_INPUT
-    except BadInput as error:
+    except InputError as error:     # BadInput, ScenarioConflict, FlightBagError, IdentifyError
         print(f'team-control: error: {error}', file=sys.stderr)
         return EXIT_BAD_INPUT
-    except IllPosedError as error:
+    except NoSolution as error:     # IllPosedError, TubeInfeasible, TubeBlocked
         print(f'team-control: {source}: {error}', file=sys.stderr)
         return EXIT_ILL_POSED
     except KeyboardInterrupt:

@@ -1,15 +1,26 @@
 """
-Every exception the command line maps to an exit status (docs/interface.md, "Exit status").
+The package's exceptions: one base class, two families the command line maps to exit statuses.
 
-| exception | raised by | exit |
-|---|---|---|
-| BadInput, ScenarioError, FlightBagError | a bad argument, scenario file or bag | 2 |
-| IdentifyError | ``identify``: a member without commands, or too short a flight | 2 |
-| IllPosedError, TubeInfeasible | a Riccati escape; IPOPT finds no constrained tube | 3 |
-| TubeBlocked | no constrained tube exists (proved before solving) | 3 |
-| PlanMessageError | a plan message that breaks its layout (nodes: logged, dropped) | 1 |
-| FlightFailed | ``fly``: a process failed (its ``status``, 2 and 3 passed on) | status |
-| Interrupted | ``fly``: SIGINT/SIGTERM | 128 + signal |
+Every exception here is a :class:`TeamControlError`. The code that finds the problem
+raises what the problem is (the numerics a :class:`ScenarioConflict` or a
+:class:`NoSolution`, the loader a :class:`ScenarioError`, the bag reader a
+:class:`FlightBagError`), never an exit status; ``team_control.cli.main`` alone turns them
+into exit statuses (docs/interface.md, "Exit status"), and the planner process, which
+has no command line of its own, uses the same families for its own exit status.
+
+| exception | raised by | family | exit |
+|---|---|---|---|
+| BadInput | the command line: an unusable argument or file | InputError | 2 |
+| ScenarioError | the loader: a scenario field that is invalid | InputError | 2 |
+| ScenarioConflict | the numerics: a valid scenario they cannot do as asked | InputError | 2 |
+| FlightBagError | the bag reader: not a readable team_control flight | InputError | 2 |
+| IdentifyError | ``identify``: a member without commands, or too short a flight | InputError | 2 |
+| IllPosedError | a Riccati escape (no optimal control) | NoSolution | 3 |
+| TubeInfeasible | IPOPT finds no constrained tube | NoSolution | 3 |
+| TubeBlocked | no constrained tube exists (proved before solving) | NoSolution | 3 |
+| PlanMessageError | a plan message that breaks its layout (nodes: logged, dropped) | | 1 |
+| FlightFailed | ``fly``: a process failed (its ``status``, 2 and 3 passed on) | | status |
+| Interrupted | ``fly``: SIGINT/SIGTERM | | 128 + signal |
 """
 
 from __future__ import annotations
@@ -17,11 +28,35 @@ from __future__ import annotations
 import signal
 
 
-class BadInput(Exception):
-    """An argument or input file is unusable: exit status 2, one line."""
+class TeamControlError(Exception):
+    """The base class of every exception team_control raises on purpose."""
 
 
-class ScenarioError(Exception):
+class InputError(TeamControlError):
+    """The input cannot be used as given (the command line: exit status 2, one line)."""
+
+
+class NoSolution(TeamControlError):
+    """The problem is well-formed but has no solution (the command line: exit status 3)."""
+
+
+class BadInput(InputError):
+    """An argument or input file of the command line is unusable, one line."""
+
+
+class ScenarioConflict(InputError):
+    """
+    A valid scenario that the numerics cannot plan or fly as it asks, one line.
+
+    The message starts with the field at fault (``planner_path: ...``, ``method: ...``,
+    ``min_separation: ...``): a forced planner path the structure does not allow, the
+    Euler method with dynamics, a tube whose shape leaves the positive definite cone, an
+    obstacle over the start or the target set, a team that cannot be a team motion in its
+    tube.
+    """
+
+
+class ScenarioError(InputError):
     """
     A scenario file is invalid: ``field`` says where, ``message`` what is wrong.
 
@@ -39,7 +74,7 @@ class ScenarioError(Exception):
         return f'{self.field}: {self.message}'
 
 
-class IllPosedError(Exception):
+class IllPosedError(NoSolution):
     """
     The LQ problem has a conjugate point: the Riccati solution escapes at ``escape_time``.
 
@@ -63,9 +98,9 @@ class IllPosedError(Exception):
         super().__init__(text)
 
 
-class TubeInfeasible(IllPosedError):
+class TubeInfeasible(NoSolution):
     """
-    IPOPT found no constrained tube: exit status 3, one line.
+    IPOPT found no constrained tube, one line.
 
     ``status`` is IPOPT's return status, ``constraint`` the label of the constraint most
     violated at the last iterate (the most likely infeasible one), ``time`` where.
@@ -74,7 +109,6 @@ class TubeInfeasible(IllPosedError):
     def __init__(self, status: str, constraint: str, violation: float, when: float | None,
                  iterations: int, seconds: float) -> None:
         """Record what IPOPT said and which constraint is the likely culprit."""
-        super().__init__(when if when is not None else float('nan'), problem='tube')
         self.status = status
         self.constraint = constraint
         self.violation = violation
@@ -84,26 +118,26 @@ class TubeInfeasible(IllPosedError):
                    'the last iterate violates no constraint (IPOPT did not converge)')
         self.text = (f'ellipsoid: mode constrained: no tube found: IPOPT {status} after '
                      f'{iterations} iterations ({seconds:.2f} s); {culprit}')
-        self.args = (self.text,)
+        super().__init__(self.text)
 
     def __str__(self) -> str:
         """Return the one-line message."""
         return self.text
 
 
-class FlightBagError(BadInput):
-    """A bag that is not a readable team_control flight (exit status 2 on the command line)."""
+class FlightBagError(InputError):
+    """A bag that is not a readable team_control flight, one line."""
 
 
-class IdentifyError(BadInput):
-    """A recorded member whose vehicle cannot be identified (exit status 2, one line)."""
+class IdentifyError(InputError):
+    """A recorded member whose vehicle cannot be identified, one line."""
 
 
-class PlanMessageError(ValueError):
+class PlanMessageError(TeamControlError, ValueError):
     """A plan or gains message that does not follow the layout above."""
 
 
-class FlightFailed(Exception):
+class FlightFailed(TeamControlError):
     """The flight could not be flown: one line for the user and the exit status."""
 
     def __init__(self, message: str, status: int = 1) -> None:
@@ -112,7 +146,7 @@ class FlightFailed(Exception):
         self.status = status
 
 
-class Interrupted(Exception):
+class Interrupted(TeamControlError):
     """SIGINT or SIGTERM reached ``fly`` while flying."""
 
     def __init__(self, signum: int) -> None:
@@ -126,9 +160,9 @@ class Interrupted(Exception):
         return 128 + self.signum
 
 
-class TubeBlocked(IllPosedError):
+class TubeBlocked(NoSolution):
     """
-    No constrained tube exists, proved before solving (numerics/blocking.py): exit 3, one line.
+    No constrained tube exists, proved before solving (numerics/blocking.py), one line.
 
     ``field`` names the culprit (the obstacles that close the way, or the bound), ``reason``
     the numbers.
@@ -136,11 +170,10 @@ class TubeBlocked(IllPosedError):
 
     def __init__(self, field: str, reason: str) -> None:
         """Record the culprit and the reason."""
-        super().__init__(float('nan'), problem='tube')
         self.field = field
         self.reason = reason
         self.text = f'ellipsoid: mode constrained: no tube exists: {field}: {reason}'
-        self.args = (self.text,)
+        super().__init__(self.text)
 
     def __str__(self) -> str:
         """Return the one-line message."""

@@ -284,7 +284,8 @@ class _Section:
     then demands the required keys that were never given.
     """
 
-    def __init__(self, data: Mapping[str, Any], path: str, fields: dict[str, tuple[Validator, str]],
+    def __init__(self, data: Mapping[str, Any], path: str,
+                 fields: dict[str, tuple[Validator, str]],
                  required: Iterable[str], context: str = '') -> None:
         self.data = data
         self.path = path

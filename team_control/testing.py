@@ -60,6 +60,7 @@ def apply_networking_rule(domain_id: int | None = None) -> int:
         domain_id = int(os.environ.get('ROS_DOMAIN_ID', '0'))
     return domain_id
 
+
 AnyNode = TypeVar('AnyNode', bound=Node)
 """A node of any kind (TeamFlight.add returns the node it was given)."""
 

@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 import reference as ref
 from scipy.integrate import quad, solve_ivp
-from team_control.errors import BadInput, ScenarioError
+from team_control.errors import ScenarioConflict, ScenarioError
 from team_control.numerics.closed_loop import simulate_plan, simulate_team
 from team_control.numerics.cost import team_cost
 from team_control.numerics.moments import dynamic_moments, tube_moments
@@ -288,9 +288,9 @@ def test_structured_paths_decline_dynamics():
         [[0, 0], [0, 0]], [[1, 0], [0, 1]], [0.0], [[0.3, 0.0]]))
     structure = detect_structure(sc, None, 'exact')
     assert structure.path == 'dense' and 'dynamics' in structure.reason
-    with pytest.raises(BadInput, match='planner_path: modal'):
+    with pytest.raises(ScenarioConflict, match='planner_path: modal'):
         detect_structure(sc, None, 'exact', 'modal')
-    with pytest.raises(BadInput, match='euler'):
+    with pytest.raises(ScenarioConflict, match='euler'):
         make_plan(sc, method='euler')
 
 

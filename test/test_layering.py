@@ -126,8 +126,10 @@ def test_ros_holds_only_the_ros_side():
 
 def test_every_exception_the_cli_maps_lives_in_errors():
     """No module but errors.py defines an Exception subclass the command line maps."""
-    mapped = {'BadInput', 'ScenarioError', 'IllPosedError', 'TubeInfeasible', 'FlightBagError',
-              'PlanMessageError', 'FlightFailed', 'Interrupted'}
+    mapped = {'TeamControlError', 'InputError', 'NoSolution', 'BadInput', 'ScenarioError',
+              'ScenarioConflict', 'IllPosedError', 'TubeInfeasible', 'TubeBlocked',
+              'FlightBagError', 'IdentifyError', 'PlanMessageError', 'FlightFailed',
+              'Interrupted'}
     defined = {}
     for name, path in modules().items():
         for node in ast.walk(ast.parse(path.read_text())):

@@ -10,8 +10,8 @@ Mode constrained around obstacles that stand on the path (numerics/detour.py, bl
   kind and dimension; bench/obstacles.py runs all 50): each plans, passes the same
   checks, and its ``simulate`` keeps every member out of every obstacle exactly along
   every step (the quadratic's minimum on each step, test_tube_constrained).
-* Every infeasible placement of the family: exit 2 or 3 (in process: BadInput or an
-  IllPosedError), one line naming the blocking obstacle, in under 10 s, IPOPT never run.
+* Every infeasible placement of the family: exit 2 or 3 (in process: ScenarioConflict or a
+  NoSolution), one line naming the blocking obstacle, in under 10 s, IPOPT never run.
 * A non-converged but feasible iterate is kept (IPOPT's success statuses removed by
   monkeypatch: the converged iterate is then only "not converged", and must be accepted
   by the grid check and said so).
@@ -28,7 +28,7 @@ import time
 
 import numpy as np
 import pytest
-from team_control.errors import BadInput, IllPosedError, TubeBlocked
+from team_control.errors import NoSolution, ScenarioConflict, TubeBlocked
 from team_control.numerics import detour
 from team_control.numerics import tube_constrained as tc
 from team_control.numerics.closed_loop import simulate_plan
@@ -181,7 +181,7 @@ def test_infeasible_placements_name_the_obstacle_fast(label, tmp_path, monkeypat
 
     monkeypatch.setattr(tc.ConstrainedTube, '_solve', no_ipopt)
     started = time.perf_counter()
-    with pytest.raises((BadInput, IllPosedError)) as caught:
+    with pytest.raises((ScenarioConflict, NoSolution)) as caught:
         make_plan(load_scenario(path))
     assert time.perf_counter() - started < 10.0
     text = str(caught.value)

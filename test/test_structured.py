@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from team_control.errors import BadInput, ScenarioError
+from team_control.errors import ScenarioConflict, ScenarioError
 from team_control.numerics.closed_loop import simulate_team
 from team_control.numerics.cost import team_cost
 from team_control.numerics.moments import tube_moments
@@ -165,7 +165,7 @@ def test_unstructured_scenario_takes_the_dense_path_unchanged():
     assert np.array_equal(plan.gains.K, today.K) and np.array_equal(plan.gains.k, today.k)
     assert np.array_equal(plan.gains.P0, today.P0) and plan.gains.r0 == today.r0
     for path in ('per_axis', 'modal', 'per_axis_modal', 'uniform'):
-        with pytest.raises(BadInput, match=f'planner_path: {path} is not exact'):
+        with pytest.raises(ScenarioConflict, match=f'planner_path: {path} is not exact'):
             make_plan(dataclasses.replace(sc, planner_path=path))
 
 

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 from scipy.special import ellipe, elliprg
 
-from team_control.errors import BadInput
+from team_control.errors import ScenarioConflict
 from team_control.numerics import team_fit as tf
 from team_control.numerics.tube import build_tube, WaypointTube
 from team_control.scenario import Horizon, Knot, Safety
@@ -280,7 +280,7 @@ def test_reach_error_names_the_field_the_time_and_the_numbers():
     assert check.level == 'error' and check.field == 'safety.max_speed'
     assert check.message.startswith("safety.max_speed: the tube's boundary moves inward at "
                                     '1.179 at t = 0, faster than max_speed 1 of uav1')
-    with pytest.raises(BadInput, match=r'^safety\.max_speed: '):
+    with pytest.raises(ScenarioConflict, match=r'^safety\.max_speed: '):
         fit.raise_errors()
     # a member's own max_speed: that member and its field
     members = list(sc.members)

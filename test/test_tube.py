@@ -471,12 +471,12 @@ def test_make_plan_refuses_a_tube_that_leaves_the_positive_definite_cone():
     import dataclasses
 
     from reference import paper_fig1
-    from team_control.errors import BadInput
+    from team_control.errors import ScenarioConflict
     from team_control.numerics.plan import make_plan
 
     spec = optimal_spec(2, Q0=np.eye(2), M=np.array([[1.0, 0.5], [0.5, 1.0]]), alpha2=1.0,
                         beta1=0.0, beta2=100.0, D_shape=np.diag([100.0, 1.0]))
     scenario = dataclasses.replace(paper_fig1(100), ellipsoid=spec)
     for method in ('exact', 'euler'):   # refused before any quadrature near the pole
-        with pytest.raises(BadInput, match=r'^ellipsoid: .*not positive definite at t = 1 '):
+        with pytest.raises(ScenarioConflict, match=r'^ellipsoid: .*not positive definite at t = 1 '):
             make_plan(scenario, method=method)

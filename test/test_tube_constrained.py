@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 from scipy.sparse import csc_matrix
-from team_control.errors import TubeInfeasible
+from team_control.errors import IllPosedError, NoSolution, TubeInfeasible
 from team_control.numerics.closed_loop import simulate_plan
 from team_control.numerics.obstacles import point_ellipsoid_distance
 from team_control.numerics.plan import make_plan
@@ -385,9 +385,10 @@ def test_infeasible_scenarios_give_one_clear_line(tmp_path, change, status, fiel
         assert 'no tube exists' in lines[0] and 'travels at most' in lines[0]
 
 
-def test_tube_infeasible_is_an_ill_posed_error_with_one_line():
+def test_tube_infeasible_is_a_no_solution_error_with_one_line():
     error = TubeInfeasible('Infeasible_Problem_Detected', 'target set M_sigma (15)', 0.3, 1.0,
                            12, 0.5)
+    assert isinstance(error, NoSolution) and not isinstance(error, IllPosedError)
     assert '\n' not in str(error) and 'Infeasible_Problem_Detected' in str(error)
     assert 'most likely infeasible: target set M_sigma (15)' in str(error)
 

@@ -27,7 +27,7 @@ import pytest
 from scipy.linalg import expm
 
 from team_control.cli import main
-from team_control.errors import BadInput, ScenarioError
+from team_control.errors import ScenarioConflict, ScenarioError
 from team_control.numerics.closed_loop import simulate_plan
 from team_control.numerics.plan import make_plan
 from team_control.numerics.vehicle_bound import member_bound, team_bounds
@@ -455,7 +455,7 @@ def test_simulate_refuses_a_vehicle_block_with_a_kinematic_wind():
     data = fig1(vehicle={'velocity_time_constant': 0.2},
                 wind={'gusts': {'intensity': 0.2, 'correlation_time': 0.1, 'seed': 7}})
     plan = make_plan(scenario_from_dict(data))
-    with pytest.raises(BadInput, match='^vehicle: simulate flies a vehicle block with '
+    with pytest.raises(ScenarioConflict, match='^vehicle: simulate flies a vehicle block with '
                                        'flight.backend kinematic only without dynamics or '
                                        'wind blocks'):
         simulate_plan(plan)

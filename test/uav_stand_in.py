@@ -222,8 +222,11 @@ class UavStandIn(Node):
             return list(self.members[name].braked)
 
     def standstills(self, name: str) -> list[tuple[float, np.ndarray, float, np.ndarray]]:
-        """Return ``name``'s brakes that a command ended: (braked [s; wall], position [m],
-        released [s; wall], position [m])."""
+        """
+        Return ``name``'s brakes that a command ended.
+
+        Each is (braked [s; wall], position [m], released [s; wall], position [m]).
+        """
         with self.lock:
             return list(self.members[name].standstills)
 

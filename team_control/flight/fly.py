@@ -422,7 +422,7 @@ class Flight:
                 self.check(deadline)
                 if self.recorder.process.poll() == 0:
                     break
-                if (simulator_done is None and self.simulator is not None    # simulated flights only
+                if (simulator_done is None and self.simulator is not None    # simulated only
                         and self.simulator.process.poll() == 0):
                     simulator_done = time.monotonic()
                 if simulator_done is not None and time.monotonic() - simulator_done > \

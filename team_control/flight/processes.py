@@ -86,7 +86,7 @@ class Child:
 
     @property
     def process(self) -> subprocess.Popen[bytes]:
-        """The started child's ``Popen`` (the child must have been started)."""
+        """Return the started child's ``Popen`` (the child must have been started)."""
         assert self.popen is not None, f'{self.name}: not started'
         return self.popen
 

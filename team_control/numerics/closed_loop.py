@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from team_control.errors import BadInput
+from team_control.errors import ScenarioConflict
 from team_control.numerics.dynamics import is_trivial
 from team_control.numerics.gains import Gains, TeamGains
 from team_control.numerics.quadrotor_loop import QuadrotorRun, simulate_quadrotors
@@ -119,7 +119,7 @@ def simulate_plan(plan: Plan, margin: float = 0.0) -> ClosedLoop:
                           quadrotors=quadrotors)
     if not sc.kinematic_vehicles:
         if not is_trivial(sc.dynamics) or sc.wind:
-            raise BadInput('vehicle: simulate flies a vehicle block with flight.backend '
+            raise ScenarioConflict('vehicle: simulate flies a vehicle block with flight.backend '
                            'kinematic only without dynamics or wind blocks (with mujoco, '
                            'wind too)')
         run = simulate_vehicles(plan, filtered=sc.safety.enabled)

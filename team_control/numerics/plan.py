@@ -15,7 +15,7 @@ import json
 
 import numpy as np
 
-from team_control.errors import BadInput
+from team_control.errors import ScenarioConflict
 from team_control.numerics.backward import Progress
 from team_control.numerics.dynamics import is_trivial
 from team_control.numerics.euler import solve_euler
@@ -108,9 +108,9 @@ def make_plan(scenario: Scenario, method: str | None = None,
     scenario's ``planner_path``): dense, per-axis, modal, both, uniform κ
     (:func:`~team_control.numerics.structured.detect_structure`); every path is the same
     exact sampled-data optimum. Raises IllPosedError when the tube's or the team's Riccati
-    solution escapes, BadInput for a forced path the structure does not allow, and
-    BadInput when the tube's shape Q(t) leaves the positive definite cone (the team cost
-    weighs Q⁻¹(t): no gains exist for such a tube).
+    solution escapes, ScenarioConflict for a forced path the structure does not allow,
+    and ScenarioConflict when the tube's shape Q(t) leaves the positive definite cone (the
+    team cost weighs Q⁻¹(t): no gains exist for such a tube).
     """
     method = method or scenario.method
     grid = scenario.horizon.grid
@@ -118,7 +118,7 @@ def make_plan(scenario: Scenario, method: str | None = None,
     report = tube_report(tube, scenario.ellipsoid, scenario.horizon, scenario.obstacles)
     shape = report['positive_definite']
     if not shape.ok:
-        raise BadInput("ellipsoid: the tube's shape Q(t) is not positive definite at "
+        raise ScenarioConflict("ellipsoid: the tube's shape Q(t) is not positive definite at "
                        f't = {shape.time:.6g} (smallest eigenvalue {shape.value:.3g}); the '
                        'team cost needs Q(t) ≻ 0 on the whole horizon')
     dynamics = scenario.dynamics
@@ -135,7 +135,7 @@ def make_plan(scenario: Scenario, method: str | None = None,
         structure = detect_structure(scenario, moments, method, scenario.planner_path)
         gains = solve_structured(structure, scenario, moments, grid, progress)
     elif method == 'euler' and not is_trivial(dynamics):
-        raise BadInput("method: euler does not model dynamics (it integrates x' = u); use "
+        raise ScenarioConflict("method: euler does not model dynamics (it integrates x' = u); use "
                        'method exact with a dynamics block')
     elif method == 'euler':
         structure = detect_structure(scenario, None, method, scenario.planner_path)

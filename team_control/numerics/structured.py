@@ -55,7 +55,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from team_control.errors import BadInput, IllPosedError
+from team_control.errors import IllPosedError, ScenarioConflict
 from team_control.numerics.backward import backward_steps, Progress
 from team_control.numerics.gains import Gains, TeamGains
 from team_control.numerics.moments import TubeMoments
@@ -134,7 +134,7 @@ def detect_structure(scenario: Scenario, moments: TubeMoments | None, method: st
 
     ``auto`` takes the cheapest exact path the structure allows: uniform (equal β,
     uniform κ) < per_axis_modal (equal β, fixed axes) < modal (equal β) < per_axis (fixed
-    axes) < dense. A forced path the structure does not allow is BadInput; the Euler
+    axes) < dense. A forced path the structure does not allow is a ScenarioConflict; the Euler
     method has the dense path only.
     """
     betas = scenario.betas
@@ -144,13 +144,13 @@ def detect_structure(scenario: Scenario, moments: TubeMoments | None, method: st
     if dynamics is not None and not dynamics.trivial:
         # the structured recursions solve x' = u only; Case 3 (A, B, w0) plans dense
         if forced not in ('auto', 'dense'):
-            raise BadInput(f'planner_path: {forced} is not available with dynamics (A ≠ 0, '
+            raise ScenarioConflict(f'planner_path: {forced} is not available with dynamics (A ≠ 0, '
                            'B ≠ I or w0 ≠ 0: only the dense path solves Case 3)')
         return Structure('dense', 'dynamics: A ≠ 0, B ≠ I or w0 ≠ 0 → dense (the structured '
                          "paths solve x' = u only)", None, float('nan'), equal, uniform)
     if method != 'exact' or moments is None:
         if forced not in ('auto', 'dense'):
-            raise BadInput(f'planner_path: {forced} needs method exact (the {method} method '
+            raise ScenarioConflict(f'planner_path: {forced} needs method exact (the {method} method '
                            'has the dense path only)')
         return Structure('dense', f'method {method}: dense only', None, float('nan'),
                          equal, uniform)
@@ -173,7 +173,7 @@ def detect_structure(scenario: Scenario, moments: TubeMoments | None, method: st
         how = 'chosen'
     else:
         if not allowed[forced]:
-            raise BadInput(f'planner_path: {forced} is not exact for this scenario '
+            raise ScenarioConflict(f'planner_path: {forced} is not exact for this scenario '
                            f'({beta_text}; {axes_text}; {kappa_text})')
         path, how = forced, 'forced by planner_path'
     sizes = {'dense': f'one problem of size mn = {m * n}',

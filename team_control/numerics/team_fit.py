@@ -120,7 +120,7 @@ from typing import Any, cast, Protocol
 
 import numpy as np
 
-from team_control.errors import BadInput
+from team_control.errors import ScenarioConflict
 from team_control.numerics.tube import Tube, WaypointTube
 from team_control.numerics.tube_report import checks_by_name
 from team_control.numerics.vehicle_bound import ShrunkTube, speeds, team_bounds
@@ -228,14 +228,14 @@ class TeamFit:
         return [head, *(check.line() for check in self.checks)]
 
     def raise_errors(self) -> None:
-        """Raise :class:`BadInput` with the first error's line (others named at its end)."""
+        """Raise :class:`ScenarioConflict`: the first error's line (others named at its end)."""
         errors = self.errors
         if not errors:
             return
         message = errors[0].message
         if len(errors) > 1:
             message += ' (also failing: ' + ', '.join(e.field for e in errors[1:]) + ')'
-        raise BadInput(message)
+        raise ScenarioConflict(message)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able: {'safety_filter', 'declared', 'ok', 'checks': {name: {...}}}."""
@@ -895,7 +895,7 @@ def team_fit(plan_or_scenario: _PlanLike | Scenario, tube: Tube | None = None) -
         try:
             shrunk.evaluate(grid)
         except ValueError as error:
-            raise BadInput(f'vehicle: {error}: the lead points cannot be held in the tube '
+            raise ScenarioConflict(f'vehicle: {error}: the lead points cannot be held in the tube '
                            f'(min_separation {scenario.min_separation:g})') from error
         gamma = float(scenario.min_separation)
         reach = _reach_check(scenario, required_speed(shrunk, grid), barrier, speeds(bounds))

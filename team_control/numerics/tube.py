@@ -134,10 +134,12 @@ def build_tube(spec: TubeSpec, horizon: Horizon) -> Tube:
     Build the tube a scenario's ``ellipsoid`` section describes, on [t0, θ].
 
     Raises :class:`team_control.errors.IllPosedError` when the tube's own
-    LQ problem (``mode: optimal``) has no solution on the horizon, or when IPOPT finds no
-    constrained tube (``mode: constrained``: its subclass
-    :class:`~team_control.numerics.tube_constrained.TubeInfeasible`); BadInput when the
-    constraints of mode constrained cannot be met from the start.
+    LQ problem (``mode: optimal``) has no solution on the horizon,
+    :class:`~team_control.errors.TubeInfeasible` when IPOPT finds no constrained tube and
+    :class:`~team_control.errors.TubeBlocked` when none exists (``mode: constrained``;
+    all three are :class:`~team_control.errors.NoSolution`), and
+    :class:`~team_control.errors.ScenarioConflict` when the constraints of mode
+    constrained cannot be met from the start.
     """
     if isinstance(spec, WaypointTubeSpec):
         return WaypointTube(spec.knots, horizon.t0, horizon.theta)

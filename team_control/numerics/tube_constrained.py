@@ -104,13 +104,13 @@ the flight grid (it is then kept and ``notes`` says so).
 ``ConstrainedTube(..., warm_start=previous)`` starts from a
 previous solution of the same structure, its multipliers included. Every inequality is
 tightened by 1e-9 (relative) so that IPOPT's tolerances cannot leave the returned tube
-outside a bound. What no tube can meet is refused before solving (:class:`BadInput`,
-exit 2, naming the field): Q(t0) below the packing floor, an obstacle within its
+outside a bound. What no tube can meet is refused before solving (:class:`ScenarioConflict`,
+exit 2 on the command line, naming the field): Q(t0) below the packing floor, an obstacle within its
 clearance of E(t0), an obstacle covering M_σ; and (:class:`TubeBlocked`, exit 3,
 numerics/blocking.py) a
 target set out of reach at |v| ≤ μ, or — when the roadmap finds no way — static
 obstacles that provably wall the start off from M_σ. When IPOPT fails (infeasible, iteration
-limit, ...) the error is :class:`TubeInfeasible` (an IllPosedError: exit 3), one line
+limit, ...) the error is :class:`TubeInfeasible` (a NoSolution: exit 3), one line
 with IPOPT's status and the constraint most violated at its last iterate, normalised by
 its bound — the one most likely infeasible.
 """
@@ -128,7 +128,7 @@ from typing import Any, TYPE_CHECKING
 import casadi as ca
 import numpy as np
 
-from team_control.errors import BadInput
+from team_control.errors import ScenarioConflict
 from team_control.errors import IllPosedError
 from team_control.errors import TubeInfeasible
 from team_control.scenario import ConstrainedTubeSpec, Horizon, Obstacle
@@ -650,7 +650,7 @@ class ConstrainedTube:
                  warm_start: ConstrainedTube | None = None,
                  progress: Progress | None = None, guesses: str = 'around') -> None:
         """
-        Solve the NLP (raises BadInput for what no tube can meet, TubeInfeasible on failure).
+        Solve the NLP (ScenarioConflict for what no tube can meet, TubeInfeasible on failure).
 
         ``guesses``: ``around`` (the ways around, then the bent LQ tube) or ``legacy`` (only
         the bent LQ tube, solved once, IPOPT's verdict final: the former behaviour, kept
@@ -1308,7 +1308,7 @@ def _terminal_progress() -> Callable[[int, float, float, float], None]:
 # --------------------------------------------------------------------------- pre-checks
 
 def _precheck(tube: ConstrainedTube) -> None:
-    """Refuse (BadInput, exit 2) what no tube can meet, naming the field."""
+    """Refuse (ScenarioConflict, exit 2) what no tube can meet, naming the field."""
     from team_control.numerics.obstacles import obstacle_separation, point_ellipsoid_distance
 
     spec, n = tube.spec, tube.dimension
@@ -1317,7 +1317,7 @@ def _precheck(tube: ConstrainedTube) -> None:
     if tube.fit_radius ** 2 >= low:
         team = spec.team
         assert team is not None   # fit_radius > 0 needs a team (Q0 is positive definite)
-        raise BadInput(f'min_separation: mode constrained keeps a ball of radius '
+        raise ScenarioConflict(f'min_separation: mode constrained keeps a ball of radius '
                        f'{tube.fit_radius:.4g} (where {team.members} members at mutual distance '
                        f'{team.gamma:g} fit) inside the tube, but Q(t0) = ellipsoid.shape has '
                        f'smallest semi-axis {math.sqrt(low):.4g}')
@@ -1326,7 +1326,7 @@ def _precheck(tube: ConstrainedTube) -> None:
         field_name = f'obstacles[{i}] ({o.name})'
         sep = float(obstacle_separation(o, q0, Q0[None], np.array([tube.t0]), tube.t0)[0])
         if sep < o.clearance:
-            raise BadInput(f'{field_name}: the initial tube E(t0) is {sep:.4g} from it '
+            raise ScenarioConflict(f'{field_name}: the initial tube E(t0) is {sep:.4g} from it '
                            f'(negative: overlapping), less than its clearance {o.clearance:g}; '
                            'no tube can keep the clearance')
         if spec.terminal == 'hard':
@@ -1340,7 +1340,7 @@ def _precheck(tube: ConstrainedTube) -> None:
                 depth = float(point_ellipsoid_distance(m_f, c, o.shape)[0])
             room = depth + spec.target.sigma - o.clearance - math.sqrt(tube.eps)
             if room < 0:
-                raise BadInput(f'{field_name}: covers the target set: every centre within '
+                raise ScenarioConflict(f'{field_name}: covers the target set: every centre within '
                                f'sigma = {spec.target.sigma:g} of target_center is closer than '
                                f'clearance {o.clearance:g} + the smallest semi-axis '
                                f'{math.sqrt(tube.eps):.3g} to it at theta = {tube.theta:g}, so no '

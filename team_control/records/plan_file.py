@@ -30,7 +30,7 @@ import numpy as np
 from team_control.numerics.gains import TeamGains
 from team_control.numerics.plan import Plan
 from team_control.numerics.structured import (AxisGains, gains_from_arrays, ModalGains,
-                                               UniformGains)
+                                              UniformGains)
 
 
 def write_plan(plan: Plan, path: str | Path) -> Path:

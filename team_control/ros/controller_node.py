@@ -105,13 +105,14 @@ from __future__ import annotations
 from collections import Counter, deque
 import math
 import time
-from typing import Callable
+from typing import Any, Callable
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.event_handler import PublisherEventCallbacks, QoSPublisherMatchedInfo
+from rclpy.subscription import Subscription
 from rclpy.timer import Timer
 from std_msgs.msg import Float64MultiArray, Header
 from team_control.contract import cdr
@@ -329,7 +330,7 @@ class PoseBook:
 class UavController(TypedNode):
     """Computes and publishes one member's velocity command at every control step."""
 
-    def __init__(self, **kwargs) -> None:
+    def __init__(self, **kwargs: Any) -> None:
         """Declare parameters; wait for the plan on /<member>/gains and /team/tube."""
         super().__init__('uav_controller', **kwargs)
         describe = ParameterDescriptor
@@ -413,7 +414,7 @@ class UavController(TypedNode):
                               f'> 0, got {self.command_timeout!r}')
 
         self.plan: GainsMessage | None = None
-        self.units: Units | None = None
+        self._units: Units | None = None
         self.book: PoseBook | None = None
         self.tube: TubeMessage | None = None
         self.safety: SafetyFilter | None = None
@@ -426,7 +427,7 @@ class UavController(TypedNode):
         """Realtime: the least age [plan time] of each member's measurement (pose_age_bound,
         the vehicle's pose_latency)."""
         self.velocity_book: PoseBook | None = None
-        self.velocity_subs: list = []
+        self.velocity_subs: list[Subscription] = []
         self.needs_velocity = False
         self.effects: list[float] = []
         self.hold_bound = 0.0
@@ -464,7 +465,7 @@ class UavController(TypedNode):
         self.early: deque[tuple[str | None, int, np.ndarray]] = deque(maxlen=EARLY_POSES)
         """Poses that came before the flight start (replayed once it is in)."""
         self.early_velocities: deque[tuple[str, int, np.ndarray]] = deque(maxlen=EARLY_POSES)
-        self.pose_subs = []
+        self.pose_subs: list[Subscription] = []
         self.sent: dict[int, bytes] = {}
         self.outbox: list[bytes] | None = None
         """None: commands go out at once; a list (a composed lockstep flight,
@@ -519,7 +520,19 @@ class UavController(TypedNode):
         if info.current_count_change > 0 and self.plan is not None:
             self.publish_diagnostics()
 
-    def hot_subscriptions(self) -> list:
+    @property
+    def plan_in_use(self) -> GainsMessage:
+        """Return the plan flown (the node's methods that use it run only once it is in)."""
+        assert self.plan is not None, 'no plan yet'
+        return self.plan
+
+    @property
+    def units(self) -> Units:
+        """Return the plan's time and length scales, set with the plan."""
+        assert self._units is not None, 'no plan yet'
+        return self._units
+
+    def hot_subscriptions(self) -> list[Subscription]:
         """Return the subscriptions the lean loop serves: poses, plan, start and stop."""
         return [*self.pose_subs, *self.velocity_subs, self.gains_sub, self.tube_sub,
                 self.start_sub, self.stop_sub]
@@ -557,7 +570,7 @@ class UavController(TypedNode):
             self.dropped['bad_plan'] += 1
             self.get_logger().error(f'ignoring gains of {plan.member} on my topic')
             return
-        if self.plan is not None and plan.info.plan_id == self.plan.info.plan_id:
+        if self.plan is not None and plan.info.plan_id == self.plan_in_use.info.plan_id:
             return
         n = plan.gains.n
         roster = plan.info.members
@@ -568,7 +581,7 @@ class UavController(TypedNode):
                 qos = topics.pose_qos(self.pose_qos)
                 self.pose_subs = [self.create_subscription(
                     PoseStamped, topics.pose_topic(name),
-                    lambda raw, name=name: self.on_pose(name, raw), qos, raw=True)
+                    self._pose_callback(name), qos, raw=True)
                     for name in roster]
         self.needs_velocity = plan.info.filtered and (
             (plan.info.vehicles is not None and any(
@@ -579,9 +592,9 @@ class UavController(TypedNode):
             self.destroy_subscription(sub)
         self.velocity_subs = ([self.create_subscription(
             TwistStamped, topics.velocity_topic(name),
-            lambda raw, name=name: self.on_velocity(name, raw), topics.pose_qos(self.pose_qos),
+            self._velocity_callback(name), topics.pose_qos(self.pose_qos),
             raw=True) for name in roster] if self.needs_velocity else [])
-        self.plan, self.units = plan, Units.of(plan.info, n)
+        self.plan, self._units = plan, Units.of(plan.info, n)
         self.book = PoseBook(roster, n)
         self.velocity_book = PoseBook(roster, n)
         self.lead = self.lead_samples = None
@@ -641,6 +654,7 @@ class UavController(TypedNode):
             return
         try:
             settings = filter_settings(plan.info)
+            assert settings is not None     # a plan without a filter is ready without arming
             samples = tube.filter_steps()
             if samples.steps != plan.info.steps or samples.dimension != self.units.n:
                 raise PlanMessageError(f'tube has {samples.steps} steps in R^'
@@ -678,6 +692,8 @@ class UavController(TypedNode):
         raised).
         """
         info, units = plan.info, self.units
+        assert info.gamma is not None and info.max_speeds is not None   # a filtered plan's
+        assert tube.Q_mid is not None           # filter_steps took the step midpoints
         i = plan.gains.index
         vehicles = info.vehicles or tuple(Vehicle() for _ in info.members)
         if info.tracked is not None:    # a mujoco team: the planner's derived constants
@@ -715,12 +731,12 @@ class UavController(TypedNode):
 
     def log_taking(self) -> None:
         """Say that the plan is taken and commands will go out (``fly`` waits for this line)."""
-        info = self.plan.info
+        info = self.plan_in_use.info
         safety = ('no safety filter' if self.safety is None else
                   f'safety filter barrier (max speed {self.safety.r:g}, pose age bound '
                   f'{self.age_bound_s:g} s)' if self.lead is None else
                   f'safety filter barrier on lead points (max speed {self.safety.r:g}, '
-                  f'rho {float(self.lead.rho[self.plan.gains.index]):g}, '
+                  f'rho {float(self.lead.rho[self.plan_in_use.gains.index]):g}, '
                   + ('hold one period, ' if self.lockstep else
                      f'hold up to command_timeout {self.hold_bound * self.units.time_scale:g} s, ')
                   + ('velocities from /<member>/velocity)' if self.needs_velocity
@@ -742,6 +758,7 @@ class UavController(TypedNode):
 
     def apply_start(self) -> None:
         """Take the latest flight start if it belongs to the plan in use (else refuse it)."""
+        assert self.book is not None     # a start is taken with a plan
         if self.start_offer is None:
             return
         plan_id, stamp_ns = self.start_offer
@@ -750,11 +767,11 @@ class UavController(TypedNode):
                           f'flight start for plan {plan_id} received before any plan: kept '
                           'until the plan is in')
             return
-        if plan_id != self.plan.info.plan_id:
+        if plan_id != self.plan_in_use.info.plan_id:
             self.dropped['other_plan_start'] += 1
             self.say_once(f'refused-start:{plan_id}', 'error',
                           f'refusing the flight start of plan {plan_id!r}: this controller '
-                          f'flies plan {self.plan.info.plan_id}')
+                          f'flies plan {self.plan_in_use.info.plan_id}')
             return
         if self.start_ns == stamp_ns:
             return
@@ -775,11 +792,11 @@ class UavController(TypedNode):
         for name, stamp, v in velocities:
             self.take_velocity(name, stamp, v)
         early, self.early = list(self.early), deque(maxlen=EARLY_POSES)
-        for name, pose_ns, x in early:      # poses that came before the start message
-            if name is None:
+        for member, pose_ns, x in early:      # poses that came before the start message
+            if member is None:
                 self.take_team(pose_ns, x)
             else:
-                self.take_pose(name, pose_ns, x)
+                self.take_pose(member, pose_ns, x)
 
     def on_stopped(self, msg: Header) -> None:
         """/team/stopped: zero velocity from now on, for good, whatever the plan."""
@@ -823,8 +840,9 @@ class UavController(TypedNode):
         if not self.ready:
             self.dropped['before_tube'] += 1
             self.say_once('before_tube', 'info',
-                          f'poses arrive but the safety filter of plan {self.plan.info.plan_id} '
-                          f'has no {topics.TUBE} of that plan yet: not commanding')
+                          'poses arrive but the safety filter of plan '
+                          f'{self.plan_in_use.info.plan_id} has no {topics.TUBE} of that plan '
+                          'yet: not commanding')
             return False
         return True
 
@@ -840,8 +858,8 @@ class UavController(TypedNode):
             if self.lockstep:
                 self.dropped['before_start'] += 1
                 self.say_once('before_start', 'info',
-                              f'poses arrive but plan {self.plan.info.plan_id} has no flight '
-                              f'start on {topics.FLIGHT_START} yet: not commanding')
+                              f'poses arrive but plan {self.plan_in_use.info.plan_id} has no '
+                              f'flight start on {topics.FLIGHT_START} yet: not commanding')
             return None
         if self.lockstep:
             step = self.units.step_of_ns(stamp_ns - self.start_ns)
@@ -849,16 +867,25 @@ class UavController(TypedNode):
                 self.dropped['outside_horizon'] += 1
                 self.say_once('outside_horizon', 'warning',
                               f'a pose stamped {stamp_ns / 1e9:.3f} s is outside the flight of '
-                              f'plan {self.plan.info.plan_id} (start {self.start_ns / 1e9:.3f}'
-                              f' s, {self.units.steps} steps): dropped (counted as '
-                              'dropped.outside_horizon; logged once)')
+                              f'plan {self.plan_in_use.info.plan_id} (start '
+                              f'{self.start_ns / 1e9:.3f} s, {self.units.steps} steps): dropped '
+                              '(counted as dropped.outside_horizon; logged once)')
                 return None
             return step
         step = self.units.step_in_ns(stamp_ns - self.start_ns)
         return step if 0 <= step < self.units.steps else None
 
+    def _pose_callback(self, name: str) -> Callable[[bytes], None]:
+        """Return the callback of ``name``'s pose subscription (raw CDR)."""
+        return lambda raw: self.on_pose(name, raw)
+
+    def _velocity_callback(self, name: str) -> Callable[[bytes], None]:
+        """Return the callback of ``name``'s velocity subscription (raw CDR)."""
+        return lambda raw: self.on_velocity(name, raw)
+
     def on_pose(self, name: str, raw: bytes) -> None:
         """Take one member's pose (pose_source: members), as CDR bytes."""
+        assert self.book is not None     # subscribed with the plan
         msg = cdr.decode(raw, 'geometry_msgs/msg/PoseStamped')
         problem = pose_problem(msg, self.frame)
         if problem is not None:
@@ -878,6 +905,7 @@ class UavController(TypedNode):
 
     def take_pose(self, name: str, stamp_ns: int, x: np.ndarray) -> None:
         """Store one member's position (plan units) stamped ``stamp_ns``; command if due."""
+        assert self.book is not None     # subscribed with the plan
         step = self._step(stamp_ns)
         if self.lockstep and step is None:
             return
@@ -909,6 +937,7 @@ class UavController(TypedNode):
 
     def take_velocity(self, name: str, stamp_ns: int, v: np.ndarray) -> None:
         """Store one member's velocity (plan units) stamped ``stamp_ns``; command if due."""
+        assert self.velocity_book is not None     # subscribed with the plan
         step = self._step(stamp_ns)
         if self.lockstep and step is None:
             return
@@ -920,6 +949,7 @@ class UavController(TypedNode):
 
     def on_team_poses(self, raw: bytes) -> None:
         """Take every member's pose in roster order (pose_source: team), as CDR bytes."""
+        assert self.book is not None     # subscribed with the plan
         stamp_ns, frame, metres = cdr.pose_array_positions(raw)
         if frame != self.frame:
             self.dropped['wrong_frame'] += 1
@@ -939,6 +969,7 @@ class UavController(TypedNode):
 
     def take_team(self, stamp_ns: int, X: np.ndarray) -> None:
         """Store every member's position (m, n) stamped ``stamp_ns``; command if due."""
+        assert self.book is not None     # subscribed with the plan
         step = self._step(stamp_ns)
         if self.lockstep and step is None:
             return
@@ -990,8 +1021,8 @@ class UavController(TypedNode):
             return
         self.hover_step = step
         self.say_once('hover', 'info',
-                      f'horizon of plan {self.plan.info.plan_id} over: commanding zero velocity '
-                      '(hover) at every control period')
+                      f'horizon of plan {self.plan_in_use.info.plan_id} over: commanding zero '
+                      'velocity (hover) at every control period')
         self.publish_zero(step)
         self.hover_commands += 1
         if not self.final_commanded:
@@ -1018,6 +1049,7 @@ class UavController(TypedNode):
 
     def command(self, step: int) -> None:
         """Publish u_i for ``step`` once its positions are known (see the module docstring)."""
+        assert self.book is not None     # commanded once the plan is in
         if step >= self.units.steps:
             return
         if step in self.sent:
@@ -1032,7 +1064,7 @@ class UavController(TypedNode):
             X = self.book.newest()
         if X is None:
             return
-        own_lost = not self.lockstep and bool(self.lost[self.plan.gains.index])
+        own_lost = not self.lockstep and bool(self.lost[self.plan_in_use.gains.index])
         lead = None if self.lead is None else self.lead_points(step, X)
         if lead is None and self.lead is not None:
             return          # a velocity is missing (said once)
@@ -1043,11 +1075,11 @@ class UavController(TypedNode):
             u_lq, result, u = self.tracked_command(step, X)
         elif lead is not None:
             P, ages, now = lead
-            u_lq = self.plan.gains.command(step, P.ravel())
+            u_lq = self.plan_in_use.gains.command(step, P.ravel())
             result = self.lead_filtered(step, P, u_lq, ages, now)
             u = result.u
         else:
-            u_lq = self.plan.gains.command(step, X)
+            u_lq = self.plan_in_use.gains.command(step, X)
             result = None if self.safety is None else self.filtered(step, X, u_lq,
                                                                     self.pose_margin())
             u = u_lq if result is None else result.u
@@ -1076,16 +1108,18 @@ class UavController(TypedNode):
         actual age now, at least the bound (one control period by default). Only the
         filter needs it: a flight without one skips the clock read (~10 µs a step).
         """
+        assert self.book is not None     # the filter flies with a plan
         if self.lockstep:
             return self.age_bound_s / self.units.time_scale
         ages = self.book.ages_s(self.now_ns())
-        return np.maximum(ages, self.age_bound_s) / self.units.time_scale
+        margin: np.ndarray = np.maximum(ages, self.age_bound_s) / self.units.time_scale
+        return margin
 
     @property
     def tracked(self) -> bool:
         """Return True for a tracked vehicle (a mujoco team's reference tracker, lockstep)."""
         gain = None if self.lead is None else self.lead.gain
-        return gain is not None and float(gain[self.plan.gains.index]) > 0.0
+        return gain is not None and float(gain[self.plan_in_use.gains.index]) > 0.0
 
     def tracked_command(self, step: int, X: np.ndarray
                         ) -> tuple[np.ndarray, FilterResult, np.ndarray]:
@@ -1098,22 +1132,28 @@ class UavController(TypedNode):
         or a non-finite answer gives u = 0: the reference stops, the vehicle is pulled onto
         it (the braking of docs/safety.md §6), counted as a QP failure.
         """
+        assert (self.book is not None and self.velocity_book is not None and self.lead is not None
+                and self.lead_samples is not None)     # a tracked member: armed lead filter
         m, n = len(self.book.roster), self.units.n
-        i = self.plan.gains.index
+        i = self.plan_in_use.gains.index
         Xm = np.asarray(X, dtype=float).reshape(m, n)
-        V = self.velocity_book.complete(step).reshape(m, n)
+        seen = self.velocity_book.complete(step)
+        assert seen is not None     # lead_points found every velocity of the step
+        V = seen.reshape(m, n)
         tube = self.lead_samples.step(step)
         start = time.perf_counter()
         try:
-            tick: LeadTick = lead_tick(self.lead, i, self.plan.gains, self.safety, step, Xm, V,
-                                       tube, self.reference)
+            tick: LeadTick = lead_tick(self.lead, i, self.plan_in_use.gains, self.safety, step,
+                                       Xm, V, tube, self.reference)
             if tick.result is None or not np.all(np.isfinite(tick.command)):
                 raise FloatingPointError(f'the tracked tick answered {tick.command}')
             result = tick.result
         except Exception as error:      # noqa: B902 - whatever the solver does, fly on
             p = Xm[i] + float(self.lead.tau[i]) * V[i]
             own = p if self.reference is None else self.reference
-            command = float(self.lead.gain[i]) * (own - p)
+            gain = self.lead.gain
+            assert gain is not None     # a tracked member (the tracked property)
+            command = float(gain[i]) * (own - p)
             result = FilterResult(u=np.zeros(n), active=True, failed=True)
             self.stats.exceptions += 1
             self.say_once(f'exception:{type(error).__name__}', 'error',
@@ -1136,11 +1176,12 @@ class UavController(TypedNode):
 
     def note_stall(self, step: int, X: np.ndarray) -> None:
         """Feed this member's own position (at its pose's time) to its stall watch."""
+        assert self.book is not None     # fed by command()
         if self.stall is None or self.start_ns is None:
             return
-        i = self.plan.gains.index
+        i = self.plan_in_use.gains.index
         n = self.units.n
-        t = (float(self.plan.gains.t[step]) if self.lockstep else self.units.t0
+        t = (float(self.plan_in_use.gains.t[step]) if self.lockstep else self.units.t0
              + (int(self.book.latest_stamps_ns[i]) - self.start_ns) / (self.units.time_scale
                                                                        * 1e9))
         self.stall.note(t, np.asarray(X, dtype=float)[i * n:(i + 1) * n])
@@ -1156,10 +1197,12 @@ class UavController(TypedNode):
         the declared ones); now the tick's plan time. None while a velocity is missing.
         """
         lead, units = self.lead, self.units
+        assert lead is not None and self.book is not None     # the lead-point filter, armed
         m, n = len(self.book.roster), units.n
         X = np.asarray(X, dtype=float).reshape(m, n)
         V = np.zeros((m, n))
         if self.needs_velocity:
+            assert self.velocity_book is not None     # made with the plan when needed
             seen = (self.velocity_book.complete(step) if self.lockstep
                     else self.velocity_book.newest())
             if seen is None:
@@ -1168,16 +1211,18 @@ class UavController(TypedNode):
                               '(the lead points need them, docs/safety.md §6): not commanding')
                 return None
             V = seen.reshape(m, n)
-        i = self.plan.gains.index
+        i = self.plan_in_use.gains.index
         P = lead.lead_points(X, V)
         scale = units.time_scale * 1e9
         if self.lockstep:
-            now = float(self.plan.gains.t[step])
+            now = float(self.plan_in_use.gains.t[step])
             ages, since = None, now - float(lead.age[i])
         else:
+            assert self.start_ns is not None     # a realtime tick comes after the start
             now_ns = self.now_ns()
             stamps = self.book.latest_stamps_ns
             if self.needs_velocity:
+                assert self.velocity_book is not None     # made with the plan when needed
                 stamps = np.minimum(stamps, self.velocity_book.latest_stamps_ns)
             now = units.t0 + (now_ns - self.start_ns) / scale
             ages = np.maximum(np.maximum(now_ns - stamps, 0) / scale, self.age_floor)
@@ -1202,7 +1247,8 @@ class UavController(TypedNode):
 
     def note_own(self, now: float, u: np.ndarray) -> None:
         """Keep the command just sent: it takes effect at ``now`` + ℓ_i (plan time)."""
-        effect = now + float(self.lead.latency[self.plan.gains.index])
+        assert self.lead is not None     # the lead-point filter only
+        effect = now + float(self.lead.latency[self.plan_in_use.gains.index])
         if self.effects and effect < self.effects[-1]:
             effect = self.effects[-1]       # a command never takes effect before the last
         if self.effects and not self.lockstep:
@@ -1223,16 +1269,17 @@ class UavController(TypedNode):
         The tube is the step's whose interval holds the instant the command takes effect
         (realtime: now + ℓ_i; lockstep: step k), shrunk by ρ_i.
         """
-        lead = self.lead
+        lead, safety = self.lead, self.safety
+        assert lead is not None and self.lead_samples is not None and safety is not None  # armed
         k = step
         if not self.lockstep:
-            effect = now + float(lead.latency[self.plan.gains.index])
+            effect = now + float(lead.latency[self.plan_in_use.gains.index])
             k = min(max(int((effect - self.units.t0) // self.units.dt), 0), self.units.steps - 1)
         tube = self.lead_samples.step(k)
         margin = 0.0 if ages is None else float(np.max(ages))
         hold = self.hold()
         return self.guarded(step, u_lq, margin, lambda: lead.command(
-            self.safety, P, u_lq, tube, ages, None if self.lockstep else hold))
+            safety, P, u_lq, tube, ages, None if self.lockstep else hold))
 
     def filtered(self, step: int, X: np.ndarray, u_lq: np.ndarray,
                  margin: float | np.ndarray) -> FilterResult:
@@ -1243,11 +1290,13 @@ class UavController(TypedNode):
         member (realtime). Never raises: an exception or a non-finite command gives u = 0,
         ``failed``.
         """
+        safety, h = self.safety, self.h
+        assert self.samples is not None and safety is not None and h is not None   # armed
         n = self.units.n
         tube = self.samples.step(step)
         most = margin if type(margin) is float else float(np.max(margin))
-        return self.guarded(step, u_lq, most, lambda: self.safety.command(
-            X.reshape(-1, n), u_lq, float(self.h[step]), tube, margin))
+        return self.guarded(step, u_lq, most, lambda: safety.command(
+            X.reshape(-1, n), u_lq, float(h[step]), tube, margin))
 
     def guarded(self, step: int, u_lq: np.ndarray, margin: float,
                 solve: Callable[[], FilterResult]) -> FilterResult:
@@ -1283,7 +1332,7 @@ class UavController(TypedNode):
 
     def publish_diagnostics(self) -> None:
         """Publish the plan in use, commands sent, the filter's counters and dropped poses."""
-        info = self.plan.info if self.plan else None
+        info = self.plan_in_use.info if self.plan else None
         lost = ([name for name, gone in zip(self.book.roster, self.lost) if gone]
                 if self.book is not None else [])
         values = {'member': self.member, 'plan_id': info.plan_id if info else '',

@@ -36,6 +36,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import try_shutdown
+from team_control.errors import TeamControlError
 from team_control.ros.hot_loop import spin_hot
 from team_control.ros.typed_node import TypedNode
 
@@ -45,7 +46,7 @@ SPIN_PERIOD = 0.5
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
-class NodeExit(Exception):
+class NodeExit(TeamControlError):
     """Raised while a node starts: stop with ``status`` after one error log line."""
 
     def __init__(self, status: int, message: str) -> None:

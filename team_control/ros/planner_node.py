@@ -38,8 +38,8 @@ from rclpy.timer import Timer
 from std_msgs.msg import Float64MultiArray, Header
 from std_srvs.srv import Trigger
 from team_control.contract.units import Units
-from team_control.errors import BadInput
-from team_control.errors import IllPosedError
+from team_control.errors import InputError
+from team_control.errors import NoSolution
 from team_control.errors import ScenarioError
 from team_control.numerics.plan import make_plan, Plan
 from team_control.ros import topics
@@ -87,9 +87,9 @@ class EllipsoidPlanner(TypedNode):
         start = time.perf_counter()
         try:
             self.plan: Plan = make_plan(scenario, method=method)
-        except IllPosedError as error:
+        except NoSolution as error:     # an ill-posed LQ, no constrained tube: as the CLI's 3
             raise NodeExit(3, f'{path}: {error}') from None
-        except BadInput as error:
+        except InputError as error:     # a scenario the numerics refuse: as the CLI's 2
             raise NodeExit(2, f'{path}: {error}') from None
         elapsed = time.perf_counter() - start
 
