@@ -40,8 +40,8 @@ ellipsoid:
   target_shape: [[0.25, 0.0], [0.0, 0.25]]
   sigma: 0.05
 safety:
-  # eqs 12-14 held by every controller's filter (docs/safety.md; README "What it
-  # guarantees"). filter: none flies the paper's soft problem (13, 14 only measured).
+  # eqs 12-14 held by every controller's filter (docs/safety.md; docs/guarantees.md,
+  # "What it guarantees"). filter: none flies the paper's soft problem (13, 14 only measured).
   filter: none
   max_speed: 3.0         # P_i of eq 12: |u_i| <= 3 plan units per unit plan time
   rate: 1.0              # alpha: share of a pair's separation margin one step may spend

@@ -53,8 +53,8 @@ ellipsoid:
   weights: {alpha1: 1.0, alpha2: 1.0, beta1: 0.0, beta2: 0.0, D_center: 100.0, D_shape: 100.0}
   bounds: {mu: 2.0, upsilon: 0.5, lambda_minus: 0.3, lambda_plus: 0.8}
 safety:
-  # eqs 12-14 held by every controller's filter (docs/safety.md; README "What it
-  # guarantees"). filter: none flies the paper's soft problem (13, 14 only measured).
+  # eqs 12-14 held by every controller's filter (docs/safety.md; docs/guarantees.md,
+  # "What it guarantees"). filter: none flies the paper's soft problem (13, 14 only measured).
   filter: barrier
   max_speed: 3.0         # P_i of eq 12: |u_i| <= 3 plan units per unit plan time
   rate: 1.0              # alpha: share of a pair's separation margin one step may spend

@@ -1094,7 +1094,8 @@ def _obstacles(value: Any, path: str, n: int) -> tuple[Obstacle, ...]:
 # --------------------------------------------------------------------------- flight
 
 def _quadrotor(value: Any, path: str) -> Quadrotor:
-    data = _mapping(value, path, '{mass, arm, inertia, max_thrust, ...} (README "MuJoCo")')
+    data = _mapping(value, path,
+                    '{mass, arm, inertia, max_thrust, ...} (docs/mujoco.md, "MuJoCo")')
     default = Quadrotor()
 
     def inertia(raw: Any, p: str) -> tuple[float, ...]:

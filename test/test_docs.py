@@ -19,7 +19,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / 'docs'
 
-SKIP_DIRS = frozenset({'.git', '.venv', 'install', 'build', 'log', 'runs', '__pycache__',
+SKIP_DIRS = frozenset({'.git', '.venv', 'install', 'build', 'log', 'runs', 'site', '__pycache__',
                        '.hypothesis', '.pytest_cache', '.mypy_cache'})
 """Not part of the repository's text: environments, build products, caches, flight output."""
 MAX_BYTES = 2_000_000

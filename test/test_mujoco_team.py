@@ -1,7 +1,7 @@
 """
 The mujoco backend: quadrotors in MuJoCo under the inner loop (numerics/mujoco_team.py).
 
-Bounds are those of README "MuJoCo" for the default vehicle (flight.quadrotor defaults)
+Bounds are those of docs/mujoco.md, "MuJoCo" for the default vehicle (flight.quadrotor defaults)
 at the shipped scales (length_scale 10 m, time_scale 10 s: 1 plan unit per unit plan
 time is 1 m/s; a control step of dt = 0.001 plan time is 10 ms).
 """
@@ -28,10 +28,10 @@ from team_control.testing import team_flight
 
 FLIGHT = Flight(backend='mujoco')
 DT = 0.001                      # plan time: 10 ms of flight
-HOVER_DRIFT_M = 1e-6            # README: hover, zero command, 3 s: |z − altitude| bound
-RISE_TIME_S = (0.25, 0.45)      # README: 10–90 % rise time of a 2 m/s velocity step
-OVERSHOOT = 0.05                # README: overshoot of that step, relative
-SETTLED_S, SETTLED = 1.0, 0.01  # README: within 1 % of the step after 1 s
+HOVER_DRIFT_M = 1e-6            # docs/mujoco.md: hover, zero command, 3 s: |z − altitude| bound
+RISE_TIME_S = (0.25, 0.45)      # docs/mujoco.md: 10–90 % rise time of a 2 m/s velocity step
+OVERSHOOT = 0.05                # docs/mujoco.md: overshoot of that step, relative
+SETTLED_S, SETTLED = 1.0, 0.01  # docs/mujoco.md: within 1 % of the step after 1 s
 
 
 def body_z(quaternions: np.ndarray) -> np.ndarray:
@@ -76,7 +76,7 @@ def velocity_step(speed: float = 2.0, seconds: float = 2.0) -> tuple[np.ndarray,
 
 
 def test_velocity_step_response_is_within_the_documented_bounds():
-    """2 m/s step: 10–90 % rise time, overshoot and settling as README "MuJoCo" says."""
+    """2 m/s step: 10–90 % rise time, overshoot and settling as docs/mujoco.md, "MuJoCo" says."""
     t, v = velocity_step(2.0)
     rise = t[np.argmax(v >= 1.8)] - t[np.argmax(v >= 0.2)]
     assert RISE_TIME_S[0] <= rise <= RISE_TIME_S[1], rise
@@ -226,7 +226,7 @@ def test_the_recommended_inflation_keeps_eqs_13_and_14_for_the_quadrotors(name):
     With Δ, α = RECOMMENDED the quadrotors keep γ and stay inside the tube.
 
     The scenario's own filter (Δ = 0, α = 1) does not: the quadrotors cannot stop within
-    one control step, pairs come closer than γ (README "MuJoCo", bench/gap.py).
+    one control step, pairs come closer than γ (docs/mujoco.md, "MuJoCo", bench/gap.py).
     """
     sc = load_scenario(CONFIG / f'{name}.yaml')
     plan = make_plan(sc)

@@ -407,7 +407,7 @@ def test_lost_member_commands_zero_and_the_others_keep_gamma(tmp_path, safety):
 
 def test_start_and_stop_edge_cases(tmp_path):
     """
-    The documented outcomes (README "Flying real UAVs").
+    The documented outcomes (docs/real-uavs.md, "Flying real UAVs").
 
     * a start before the controllers have the plan: they keep it and obey it when the
       plan comes; a start for another plan id is refused (counted, logged);

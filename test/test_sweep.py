@@ -1,5 +1,5 @@
 """
-team-control sweep (docs/interface.md, "Sweeps"; README "Sweeps").
+team-control sweep (docs/interface.md, "Sweeps"; docs/sweeps.md, "Sweeps").
 
 The sweep's reference study: the paper's Figure-3 team at 200 steps over
 safety.rate ∈ {0.5, 1.0, 1.5} (1.5 is outside (0, 1]: bad input) × members[0].beta ∈
@@ -306,7 +306,7 @@ def _free_port() -> int:
 
 @pytest.fixture
 def dask_cluster(tmp_path):
-    """``dask scheduler`` and two ``dask worker`` processes on 127.0.0.1 (README's commands)."""
+    """``dask scheduler`` and two ``dask worker`` processes on 127.0.0.1 (the guide's commands)."""
     dask = Path(sys.executable).with_name('dask')
     port = _free_port()
     address = f'tcp://{LOCALHOST}:{port}'
@@ -479,13 +479,13 @@ def test_the_seed_is_the_gusts_seed_and_a_base_without_wind_gets_none(tmp_path):
 
 
 def test_the_documented_sweep_files_are_what_ships_and_what_loads():
-    """README "Sweeps" shows config/sweeps/paper_fig3_kappa.yaml; interface.md's example parses."""
+    """docs/sweeps.md shows config/sweeps/paper_fig3_kappa.yaml; interface.md's example parses."""
     import re
 
     from team_control.sweep.sweep_file import KEYS
 
-    readme = (ROOT / 'README.md').read_text()
-    section = readme[readme.index('## Sweeps'):]
+    guide = (ROOT / 'docs' / 'sweeps.md').read_text()
+    section = guide[guide.index('# Sweeps'):]
     shown = yaml.safe_load(re.search(r'```yaml\n(.*?)```', section, re.S).group(1))
     assert shown == yaml.safe_load((CONFIG / 'sweeps' / 'paper_fig3_kappa.yaml').read_text())
     interface = (ROOT / 'docs' / 'interface.md').read_text()

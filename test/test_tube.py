@@ -478,5 +478,6 @@ def test_make_plan_refuses_a_tube_that_leaves_the_positive_definite_cone():
                         beta1=0.0, beta2=100.0, D_shape=np.diag([100.0, 1.0]))
     scenario = dataclasses.replace(paper_fig1(100), ellipsoid=spec)
     for method in ('exact', 'euler'):   # refused before any quadrature near the pole
-        with pytest.raises(ScenarioConflict, match=r'^ellipsoid: .*not positive definite at t = 1 '):
+        with pytest.raises(ScenarioConflict,
+                           match=r'^ellipsoid: .*not positive definite at t = 1 '):
             make_plan(scenario, method=method)

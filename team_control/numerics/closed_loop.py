@@ -120,8 +120,8 @@ def simulate_plan(plan: Plan, margin: float = 0.0) -> ClosedLoop:
     if not sc.kinematic_vehicles:
         if not is_trivial(sc.dynamics) or sc.wind:
             raise ScenarioConflict('vehicle: simulate flies a vehicle block with flight.backend '
-                           'kinematic only without dynamics or wind blocks (with mujoco, '
-                           'wind too)')
+                                   'kinematic only without dynamics or wind blocks (with mujoco, '
+                                   'wind too)')
         run = simulate_vehicles(plan, filtered=sc.safety.enabled)
         return ClosedLoop(trajectory=run.trajectory, filter_log=run.filter_log, vehicles=run)
     safety = TeamSafety.of_plan(plan) if sc.safety.enabled else None

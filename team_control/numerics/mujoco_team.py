@@ -30,7 +30,7 @@ v_air = w·length_scale/time_scale [m/s], and acts as the drag force
 F = −drag·(v − v_air) [N; world] on each body (still air: v_air = 0, the vehicle's own
 linear drag). The kinematic backend adds w to ẋ directly;
 here the inner loop measures the ground velocity and rejects a steady wind up to
-drag·|v_air| / (mass·velocity_gain + drag) of velocity error (README "MuJoCo").
+drag·|v_air| / (mass·velocity_gain + drag) of velocity error (docs/mujoco.md, "MuJoCo").
 
 Known dynamics (``dynamics`` with A ≠ 0, B ≠ I or w0 ≠ 0) are refused: the quadrotor's
 motion is its own physics, not x' = A x + B u + w0 (ScenarioError on flight.backend).

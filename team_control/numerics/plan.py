@@ -118,9 +118,10 @@ def make_plan(scenario: Scenario, method: str | None = None,
     report = tube_report(tube, scenario.ellipsoid, scenario.horizon, scenario.obstacles)
     shape = report['positive_definite']
     if not shape.ok:
-        raise ScenarioConflict("ellipsoid: the tube's shape Q(t) is not positive definite at "
-                       f't = {shape.time:.6g} (smallest eigenvalue {shape.value:.3g}); the '
-                       'team cost needs Q(t) ≻ 0 on the whole horizon')
+        raise ScenarioConflict(
+            "ellipsoid: the tube's shape Q(t) is not positive definite at "
+            f't = {shape.time:.6g} (smallest eigenvalue {shape.value:.3g}); the '
+            'team cost needs Q(t) ≻ 0 on the whole horizon')
     dynamics = scenario.dynamics
     gains: Gains
     if method == 'exact' and not is_trivial(dynamics):
@@ -136,7 +137,7 @@ def make_plan(scenario: Scenario, method: str | None = None,
         gains = solve_structured(structure, scenario, moments, grid, progress)
     elif method == 'euler' and not is_trivial(dynamics):
         raise ScenarioConflict("method: euler does not model dynamics (it integrates x' = u); use "
-                       'method exact with a dynamics block')
+                               'method exact with a dynamics block')
     elif method == 'euler':
         structure = detect_structure(scenario, None, method, scenario.planner_path)
         gains = solve_euler(TeamLQ.from_scenario(scenario), tube_points(tube, grid), progress)

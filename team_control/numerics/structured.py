@@ -144,14 +144,14 @@ def detect_structure(scenario: Scenario, moments: TubeMoments | None, method: st
     if dynamics is not None and not dynamics.trivial:
         # the structured recursions solve x' = u only; Case 3 (A, B, w0) plans dense
         if forced not in ('auto', 'dense'):
-            raise ScenarioConflict(f'planner_path: {forced} is not available with dynamics (A ≠ 0, '
-                           'B ≠ I or w0 ≠ 0: only the dense path solves Case 3)')
+            raise ScenarioConflict(f'planner_path: {forced} is not available with dynamics '
+                                   '(A ≠ 0, B ≠ I or w0 ≠ 0: only the dense path solves Case 3)')
         return Structure('dense', 'dynamics: A ≠ 0, B ≠ I or w0 ≠ 0 → dense (the structured '
                          "paths solve x' = u only)", None, float('nan'), equal, uniform)
     if method != 'exact' or moments is None:
         if forced not in ('auto', 'dense'):
-            raise ScenarioConflict(f'planner_path: {forced} needs method exact (the {method} method '
-                           'has the dense path only)')
+            raise ScenarioConflict(f'planner_path: {forced} needs method exact (the {method} '
+                                   'method has the dense path only)')
         return Structure('dense', f'method {method}: dense only', None, float('nan'),
                          equal, uniform)
     R, residual = principal_axes(moments)
@@ -174,7 +174,7 @@ def detect_structure(scenario: Scenario, moments: TubeMoments | None, method: st
     else:
         if not allowed[forced]:
             raise ScenarioConflict(f'planner_path: {forced} is not exact for this scenario '
-                           f'({beta_text}; {axes_text}; {kappa_text})')
+                                   f'({beta_text}; {axes_text}; {kappa_text})')
         path, how = forced, 'forced by planner_path'
     sizes = {'dense': f'one problem of size mn = {m * n}',
              'per_axis': f'{n} problems of size m = {m}',

@@ -896,7 +896,7 @@ def team_fit(plan_or_scenario: _PlanLike | Scenario, tube: Tube | None = None) -
             shrunk.evaluate(grid)
         except ValueError as error:
             raise ScenarioConflict(f'vehicle: {error}: the lead points cannot be held in the tube '
-                           f'(min_separation {scenario.min_separation:g})') from error
+                                   f'(min_separation {scenario.min_separation:g})') from error
         gamma = float(scenario.min_separation)
         reach = _reach_check(scenario, required_speed(shrunk, grid), barrier, speeds(bounds))
         necessary, sufficient = _packing_checks(scenario, shrunk, grid, barrier,

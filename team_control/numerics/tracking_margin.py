@@ -19,7 +19,7 @@ the scenario's γ and tube):
   lag: the closed loop τ g'' + g' + (α/h) g = 0 is not oscillatory).
 
 bench/gap.py measures which (Δ, α) keeps the quadrotors at ≥ γ and inside the tube on
-the shipped scenarios; README "MuJoCo" gives the table and test/test_mujoco_team.py
+the shipped scenarios; docs/mujoco.md, "MuJoCo" gives the table and test/test_mujoco_team.py
 holds the recommended setting, :data:`RECOMMENDED`.
 """
 

@@ -105,8 +105,8 @@ the flight grid (it is then kept and ``notes`` says so).
 previous solution of the same structure, its multipliers included. Every inequality is
 tightened by 1e-9 (relative) so that IPOPT's tolerances cannot leave the returned tube
 outside a bound. What no tube can meet is refused before solving (:class:`ScenarioConflict`,
-exit 2 on the command line, naming the field): Q(t0) below the packing floor, an obstacle within its
-clearance of E(t0), an obstacle covering M_σ; and (:class:`TubeBlocked`, exit 3,
+exit 2 on the command line, naming the field): Q(t0) below the packing floor, an obstacle
+within its clearance of E(t0), an obstacle covering M_σ; and (:class:`TubeBlocked`, exit 3,
 numerics/blocking.py) a
 target set out of reach at |v| ≤ μ, or — when the roadmap finds no way — static
 obstacles that provably wall the start off from M_σ. When IPOPT fails (infeasible, iteration
@@ -1317,18 +1317,20 @@ def _precheck(tube: ConstrainedTube) -> None:
     if tube.fit_radius ** 2 >= low:
         team = spec.team
         assert team is not None   # fit_radius > 0 needs a team (Q0 is positive definite)
-        raise ScenarioConflict(f'min_separation: mode constrained keeps a ball of radius '
-                       f'{tube.fit_radius:.4g} (where {team.members} members at mutual distance '
-                       f'{team.gamma:g} fit) inside the tube, but Q(t0) = ellipsoid.shape has '
-                       f'smallest semi-axis {math.sqrt(low):.4g}')
+        raise ScenarioConflict(
+            f'min_separation: mode constrained keeps a ball of radius '
+            f'{tube.fit_radius:.4g} (where {team.members} members at mutual distance '
+            f'{team.gamma:g} fit) inside the tube, but Q(t0) = ellipsoid.shape has '
+            f'smallest semi-axis {math.sqrt(low):.4g}')
     q0 = np.asarray(spec.center, dtype=float)[None]
     for i, o in enumerate(spec.obstacles):
         field_name = f'obstacles[{i}] ({o.name})'
         sep = float(obstacle_separation(o, q0, Q0[None], np.array([tube.t0]), tube.t0)[0])
         if sep < o.clearance:
-            raise ScenarioConflict(f'{field_name}: the initial tube E(t0) is {sep:.4g} from it '
-                           f'(negative: overlapping), less than its clearance {o.clearance:g}; '
-                           'no tube can keep the clearance')
+            raise ScenarioConflict(
+                f'{field_name}: the initial tube E(t0) is {sep:.4g} from it '
+                f'(negative: overlapping), less than its clearance {o.clearance:g}; '
+                'no tube can keep the clearance')
         if spec.terminal == 'hard':
             c = o.center_at(np.array([tube.theta]), tube.t0)
             m_f = np.asarray(spec.target.center, dtype=float)[None]
@@ -1340,11 +1342,12 @@ def _precheck(tube: ConstrainedTube) -> None:
                 depth = float(point_ellipsoid_distance(m_f, c, o.shape)[0])
             room = depth + spec.target.sigma - o.clearance - math.sqrt(tube.eps)
             if room < 0:
-                raise ScenarioConflict(f'{field_name}: covers the target set: every centre within '
-                               f'sigma = {spec.target.sigma:g} of target_center is closer than '
-                               f'clearance {o.clearance:g} + the smallest semi-axis '
-                               f'{math.sqrt(tube.eps):.3g} to it at theta = {tube.theta:g}, so no '
-                               'tube in M_sigma (eq 15) keeps the clearance')
+                raise ScenarioConflict(
+                    f'{field_name}: covers the target set: every centre within '
+                    f'sigma = {spec.target.sigma:g} of target_center is closer than '
+                    f'clearance {o.clearance:g} + the smallest semi-axis '
+                    f'{math.sqrt(tube.eps):.3g} to it at theta = {tube.theta:g}, so no '
+                    'tube in M_sigma (eq 15) keeps the clearance')
     del n
     _blocked(tube)
 

@@ -1,5 +1,5 @@
 """
-``team-control sweep``: studies of many runs on Dask (docs/interface.md §3, README "Sweeps").
+``team-control sweep``: studies of many runs on Dask (docs/interface.md §3; docs/sweeps.md).
 
 - :mod:`.sweep_file`: the sweep file (base scenario, grid, seeds, jitter), checked;
 - :mod:`.grid`: its runs, each a scenario and a seed, keyed by a hash of both;

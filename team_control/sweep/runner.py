@@ -1,5 +1,5 @@
 """
-Run a sweep on Dask and leave its directory (docs/interface.md §3, README "Sweeps").
+Run a sweep on Dask and leave its directory (docs/interface.md §3, docs/sweeps.md, "Sweeps").
 
     DIR/runs/<run>/scenario.yaml    the run's scenario (written before it runs)
     DIR/runs/<run>/metrics.json     what ``simulate`` (or ``fly``) wrote, and the rest of
