@@ -329,8 +329,7 @@ quadrotor rigid body with an inner velocity loop, numerics/mujoco_team.py)."""
 @dataclass(frozen=True)
 class Quadrotor:
     """
-    The ``mujoco`` backend's vehicle and inner loop (``flight.quadrotor``; docs/mujoco.md,
-    "MuJoCo").
+    The ``mujoco`` backend's vehicle and inner loop (``flight.quadrotor``; docs/mujoco.md).
 
     An X2-like 1 kg quadrotor in X configuration. Units and frames: mass [kg]; arm [m;
     body: centre to each rotor]; inertia [kg m²; body principal axes x, y, z];

@@ -63,8 +63,8 @@ def test_the_numerics_raise_domain_errors_not_the_command_lines():
     offenders = []
     for path in sorted((PACKAGE / 'numerics').rglob('*.py')):
         for node in ast.walk(ast.parse(path.read_text())):
-            if isinstance(node, ast.ImportFrom) and node.module in ('team_control.errors',
-                                                                     'team_control.cli'):
+            if isinstance(node, ast.ImportFrom) and node.module in (
+                    'team_control.errors', 'team_control.cli'):
                 names = {alias.name for alias in node.names}
                 if node.module == 'team_control.cli' or 'BadInput' in names:
                     offenders.append(f'{path.name}: from {node.module} import {names}')

@@ -456,8 +456,8 @@ def test_simulate_refuses_a_vehicle_block_with_a_kinematic_wind():
                 wind={'gusts': {'intensity': 0.2, 'correlation_time': 0.1, 'seed': 7}})
     plan = make_plan(scenario_from_dict(data))
     with pytest.raises(ScenarioConflict, match='^vehicle: simulate flies a vehicle block with '
-                                       'flight.backend kinematic only without dynamics or '
-                                       'wind blocks'):
+                                               'flight.backend kinematic only without dynamics '
+                                               'or wind blocks'):
         simulate_plan(plan)
 
 

@@ -237,9 +237,9 @@ class Flight:
             # never delays a pose or a command (in lockstep every core is busy, and a
             # recorder left behind would lose samples). At SCHED_BATCH too: a recorder
             # thread woken by a command (every command wakes its Fast DDS thread) waits for
-            # a free core or the tick instead of preempting the controllers (m = 10 at
-            # 50 Hz, composed, 4 interleaved pairs here: latency p99 5.13-5.91 ms -> 4.44-5.03
-            # ms); it keeps its nice-10 share of a busy machine (SCHED_IDLE would not)
+            # a free core or the tick instead of preempting the controllers (the command
+            # latency it saves: bench/README.md, "Flights at scale, fifth pass"); it
+            # keeps its nice-10 share of a busy machine (SCHED_IDLE would not)
             self.recorder.nice = 10
             self.recorder.batch = True
         self.planner = child(PLANNER, PLANNER, '-p', f'scenario:={path}', host=PLAN_HOST)

@@ -3,12 +3,12 @@ Run one LAPACK call single-threaded inside a multi-threaded BLAS recursion.
 
 And a whole process's work on one thread (:class:`OneThreadEach`).
 
-Measured on the 2-core target at N = 300 (the m = 100 planner): OpenBLAS's dpotrf takes
-0.53 ms with one thread and 0.75 ms with two, while dtrtri, dtrmm and dsyrk are 1.2–1.8×
-faster with two. :class:`SingleThreaded` switches every loaded OpenBLAS to one thread
-for the Cholesky factorisation of each step and back afterwards (a switch costs ~2 µs),
-through threadpoolctl. Without threadpoolctl, or with one thread already, it does
-nothing: the results are the same either way, only the time differs.
+At the planner's sizes OpenBLAS's dpotrf is faster on one thread, while dtrtri, dtrmm
+and dsyrk are faster on two (the figures: bench/README.md, "One BLAS thread for the
+Cholesky"). :class:`SingleThreaded` switches every loaded OpenBLAS to one thread for
+the Cholesky factorisation of each step and back afterwards, through threadpoolctl.
+Without threadpoolctl, or with one thread already, it does nothing: the results are the
+same either way, only the time differs.
 """
 
 from __future__ import annotations

@@ -62,18 +62,43 @@ def simulate_team(gains: Gains, starts: np.ndarray, names: tuple[str, ...],
                   model: TeamModel | None = None, wire: Wire | None = None,
                   by_member: bool | None = None) -> ClosedLoop:
     """
-    Fly the team from ``starts`` (m, n) with ``gains`` (and ``safety``'s filters, if given).
+    Fly the team from ``starts`` with ``gains`` (and ``safety``'s filters, if given).
 
-    ``margin``: the pose age (plan time) the filters allow for; 0 (exact positions) is
-    ``simulate`` and lockstep; a realtime controller allows for one control period.
-    ``model``: the backend that moves the team (None: x' = u, X + h U exactly).
-    ``wire``: the flight's round trips through metres (None: none). With one, the members
-    compute from ``wire.seen(X_k)`` and the team moves by ``wire.applied(U_k)``, which is
-    what ``trajectory.u`` holds; ``trajectory.x`` holds the true positions.
-    ``by_member``: compute the LQ command member by member, from each member's own gains,
-    as the controllers do (True), or as one team command (False). None: by member for dense
-    gains and with a filter; structured gains without a filter as one team command in their
-    own coordinates (O(m) a step, not O(m²); equal to the members' to ~1e-15, not bits).
+    Each step holds U_k = −(K_k X_k + k_k) for h_k (X_{k+1} = X_k + h_k U_k for x' = u),
+    or the filtered command of each member (docs/safety.md §2).
+
+    Parameters
+    ----------
+    gains : Gains
+        Dense or structured team gains on the grid t (steps + 1 times).
+    starts : ndarray, shape (m, n)
+        The members' positions at t0 [plan units].
+    names : tuple of str
+        The members' names (m).
+    safety : TeamSafety, optional
+        The members' safety filters (None: the plain LQ).
+    margin : float, optional
+        The pose age [plan time] the filters allow for; 0 (exact positions) is
+        ``simulate`` and lockstep; a realtime controller allows for one control period.
+    model : TeamModel, optional
+        The backend that moves the team (None: x' = u, X + h U exactly).
+    wire : Wire, optional
+        The flight's round trips through metres (None: none). With one, the members
+        compute from ``wire.seen(X_k)`` and the team moves by ``wire.applied(U_k)``, which
+        is what ``trajectory.u`` holds; ``trajectory.x`` holds the true positions.
+    by_member : bool, optional
+        Compute the LQ command member by member, from each member's own gains, as the
+        controllers do (True), or as one team command (False). None: by member for dense
+        gains and with a filter; structured gains without a filter as one team command in
+        their own coordinates (O(m) a step, not O(m²); equal to the members' to ~1e-15, not
+        bits).
+
+    Returns
+    -------
+    ClosedLoop
+        The trajectory (x (steps + 1, m, n), u (steps, m, n) [plan units]) and, with
+        filters, what they did.
+
     """
     m, n = gains.m, gains.n
     x = np.empty((gains.steps + 1, m * n))
@@ -108,9 +133,24 @@ def simulate_plan(plan: Plan, margin: float = 0.0) -> ClosedLoop:
     """
     Fly a plan offline as its scenario says (what ``team-control simulate`` runs).
 
-    With every member's filter if ``safety.filter`` is ``barrier``, else the plain LQ;
-    ``margin`` as in :func:`simulate_team`; the team moved by ``flight.backend``; positions
-    and commands through the flight's round trips (``wire``), as in a lockstep flight.
+    With every member's filter if ``safety.filter`` is ``barrier`` (eqs 12–14), else the
+    plain LQ U_k = −(K_k X_k + k_k); the team moved by ``flight.backend``; positions and
+    commands through the flight's round trips (``wire``), as in a lockstep flight.
+
+    Parameters
+    ----------
+    plan : Plan
+        The plan (:func:`~team_control.numerics.plan.make_plan`).
+    margin : float, optional
+        The pose age [plan time] the filters allow for; 0 (exact positions) is lockstep.
+
+    Returns
+    -------
+    ClosedLoop
+        ``trajectory`` (x (steps + 1, m, n), u (steps, m, n) [plan units]), the filters'
+        log, and the true continuous paths of vehicles or quadrotors where the scenario
+        has them.
+
     """
     sc = plan.scenario
     if sc.flight.backend == 'mujoco':
@@ -141,5 +181,24 @@ def wire_of(scenario: Scenario) -> Wire:
 
 def simulate(gains: Gains, starts: np.ndarray, names: tuple[str, ...],
              safety: TeamSafety | None = None) -> Trajectory:
-    """Fly the team from ``starts`` (m, n) with ``gains``; returns the trajectory."""
+    """
+    Fly the team from ``starts`` with ``gains``: :func:`simulate_team`'s trajectory alone.
+
+    Parameters
+    ----------
+    gains : Gains
+        Team gains on the grid t (steps + 1 times).
+    starts : ndarray, shape (m, n)
+        The members' positions at t0 [plan units].
+    names : tuple of str
+        The members' names (m).
+    safety : TeamSafety, optional
+        The members' safety filters (None: the plain LQ).
+
+    Returns
+    -------
+    Trajectory
+        x (steps + 1, m, n) and u (steps, m, n) [plan units].
+
+    """
     return simulate_team(gains, starts, names, safety).trajectory

@@ -58,7 +58,37 @@ class CostTerms:
 def team_cost(trajectory: Trajectory, tube: Tube, omega: float, betas: np.ndarray,
               kappa: np.ndarray, targets: np.ndarray, order: int = DEFAULT_ORDER,
               dynamics: Dynamics | None = None) -> CostTerms:
-    """J of ``trajectory`` against ``tube`` (plan units); ``dynamics``: the members' model."""
+    """
+    J of ``trajectory`` against ``tube`` (paper eq 17, corrected: see the module docstring).
+
+    J = ∫ ω Σ|u_i|² + Σ β_i (x_i − q)ᵀQ⁻¹(x_i − q) − Σ_{i<j} κ_ij |x_i − x_j|² dt
+    + Σ |x_i(θ) − m_i|², term by term on the flown paths.
+
+    Parameters
+    ----------
+    trajectory : Trajectory
+        x (steps + 1, m, n), u (steps, m, n) [plan units].
+    tube : Tube
+        q(t), Q(t).
+    omega : float
+        ω, the control weight.
+    betas : ndarray, shape (m,)
+        β_i, the containment weights.
+    kappa : ndarray, shape (m, m)
+        κ_ij, the cohesion weights (symmetric, zero diagonal).
+    targets : ndarray, shape (m, n)
+        m_i, the targets [plan units].
+    order : int, optional
+        Gauss–Legendre points per piece of the containment term.
+    dynamics : Dynamics, optional
+        The members' model (None: x' = u between samples).
+
+    Returns
+    -------
+    CostTerms
+        control, containment, cohesion and terminal terms; ``total`` is J [plan units].
+
+    """
     if not is_trivial(dynamics):
         assert dynamics is not None
         return _dynamic_cost(trajectory, tube, omega, betas, kappa, targets, order,

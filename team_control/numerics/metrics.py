@@ -23,14 +23,30 @@ from team_control.scenario import Dynamics, Scenario
 def closest_approach(trajectory: Trajectory, dynamics: Dynamics | None = None
                      ) -> tuple[float, tuple[int, int], float]:
     """
-    Minimum over time and pairs of |x_i − x_j| on the piecewise-linear paths.
+    Minimum over time and pairs of |x_i − x_j| on the members' paths (eq 13 measured).
 
-    With ``dynamics`` (non-trivial) on the model's curved paths instead, certified to
+    On the piecewise-linear paths x_i(t_k + s) = x_i(t_k) + s u_i[k], exact on every step
+    (:func:`team_control.numerics.watch.closest_over_steps`: the watch the simulator node
+    keeps, step by step, searched over all steps at once). With ``dynamics`` (non-trivial)
+    on the model's curved paths instead, certified to
     :data:`team_control.numerics.watch.CURVED_TOL` (docs/math.md §6.1).
 
-    Exact on every step (:func:`team_control.numerics.watch.closest_over_steps`: the
-    watch the simulator node keeps, step by step, searched over all steps at once).
-    Returns (distance, (i, j), t).
+    Parameters
+    ----------
+    trajectory : Trajectory
+        x (steps + 1, m, n), u (steps, m, n) [plan units].
+    dynamics : Dynamics, optional
+        The members' model x' = Ax + Bu + w0 (None or trivial: x' = u).
+
+    Returns
+    -------
+    distance : float
+        The closest approach [plan units].
+    pair : tuple of int
+        The members (i, j), i < j.
+    time : float
+        When [plan time].
+
     """
     t = trajectory.t
     distance, i, j, step, s = closest_over_steps(trajectory.x, trajectory.u, t,
@@ -47,16 +63,34 @@ PositionsAt = Callable[[np.ndarray], np.ndarray]
 def containment(trajectory: Trajectory, tube: Tube, dynamics: Dynamics | None = None,
                 path: PositionsAt | None = None) -> tuple[np.ndarray, np.ndarray]:
     """
-    (x_i − q)ᵀQ⁻¹(x_i − q) at the grid times, step midpoints and knots: (times, values (T, m)).
+    Return the containment levels (x_i − q)ᵀQ⁻¹(x_i − q) of every member (eq 14 measured).
 
-    The knots are the tube's breakpoints strictly inside a step (a waypoint knot off the
-    grid, :func:`~team_control.numerics.safety_filter.knot_rows`), where q and Q kink and
-    the level can peak between the other samples (docs/safety.md §3). Between grid points
-    the member is where the flight puts it: x_k + s u_k with the held command (x' = u);
-    ``dynamics`` (non-trivial): on the model's path (watch.path_points); ``path``: the
-    members' true positions at those times (a vehicle flight,
-    :meth:`~team_control.numerics.vehicle_loop.VehicleRun.positions_at`). The grid
-    samples are the trajectory's own x_k.
+    Sampled at the grid times, the step midpoints and the knots: the tube's breakpoints
+    strictly inside a step (a waypoint knot off the grid,
+    :func:`~team_control.numerics.safety_filter.knot_rows`), where q and Q kink and the
+    level can peak between the other samples (docs/safety.md §3). Between grid points the
+    member is where the flight puts it: x_k + s u_k with the held command (x' = u). The grid
+    samples are the trajectory's own x_k. A level ≤ 1 is inside.
+
+    Parameters
+    ----------
+    trajectory : Trajectory
+        x (steps + 1, m, n), u (steps, m, n) [plan units].
+    tube : Tube
+        q(t), Q(t).
+    dynamics : Dynamics, optional
+        Non-trivial: the members between samples on the model's path (watch.path_points).
+    path : callable, optional
+        ``path(times)`` the members' true positions (T, m, n) at those times (a vehicle
+        flight, :meth:`~team_control.numerics.vehicle_loop.VehicleRun.positions_at`).
+
+    Returns
+    -------
+    times : ndarray, shape (T,)
+        The sample times [plan time], sorted.
+    levels : ndarray, shape (T, m)
+        Each member's level at each time (dimensionless).
+
     """
     t = trajectory.t
     mid = 0.5 * (t[:-1] + t[1:])
@@ -107,12 +141,39 @@ def run_metrics(trajectory: Trajectory, tube: Tube, scenario: Scenario, predicte
     """
     Compute the metrics.json dictionary of one run (docs/interface.md §3, plus a few extra keys).
 
-    ``filter_counts``: what the members' safety filters did (None: no filter ran, all 0).
-    ``cost_inexact``: why J is not the cost of the controls the members applied (a flight
-    whose controls could not be recovered exactly; None: it is), written as
-    ``closed_loop_cost_exact`` and ``closed_loop_cost_inexact_reason``. ``path``: the
-    members' true positions between grid points, where containment is measured (a vehicle
-    flight; None: the trajectory's segments), as in :func:`containment`.
+    J is :func:`~team_control.numerics.cost.team_cost` on the flown trajectory (paper
+    eq 17 as corrected in docs/interface.md §1), ``cost_gap`` = J − V(t0, X0); separation
+    and containment are measured by :func:`closest_approach` and :func:`containment`.
+
+    Parameters
+    ----------
+    trajectory : Trajectory
+        x (steps + 1, m, n), u (steps, m, n) [plan units].
+    tube : Tube
+        The plan's tube.
+    scenario : Scenario
+        The scenario flown.
+    predicted_cost : float
+        V(t0, X0) of the plan [plan units].
+    method : str
+        How the gains were computed (``exact`` or ``euler``).
+    plan_id : str, optional
+        The plan's id.
+    filter_counts : FilterCounts, optional
+        What the members' safety filters did (None: no filter ran, all 0).
+    cost_inexact : str, optional
+        Why J is not the cost of the controls the members applied (a flight whose controls
+        could not be recovered exactly; None: it is), written as ``closed_loop_cost_exact``
+        and ``closed_loop_cost_inexact_reason``.
+    path : callable, optional
+        The members' true positions between grid points, where containment is measured (a
+        vehicle flight; None: the trajectory's segments), as in :func:`containment`.
+
+    Returns
+    -------
+    dict
+        The keys of docs/interface.md, "metrics.json", in plan units.
+
     """
     cost = team_cost(trajectory, tube, scenario.omega, scenario.betas, scenario.kappa,
                      scenario.targets, dynamics=scenario.dynamics)

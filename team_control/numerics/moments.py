@@ -55,7 +55,28 @@ def tube_points(tube: Tube, t: np.ndarray) -> TubePoints:
 
 
 def tube_moments(tube: Tube, grid: np.ndarray, order: int = DEFAULT_ORDER) -> TubeMoments:
-    """Moments of Q⁻¹, Q⁻¹q and qᵀQ⁻¹q over every step of ``grid``."""
+    """
+    Moments of Q⁻¹, Q⁻¹q and qᵀQ⁻¹q over every step of ``grid`` (see the module docstring).
+
+    Qinv[k, j] = ∫ s^j Q⁻¹(t_k + s) ds (j = 0, 1, 2), Qinv_q[k, j] = ∫ s^j Q⁻¹q ds
+    (j = 0, 1), qQq[k] = ∫ qᵀQ⁻¹q ds over s ∈ [0, h_k], by Gauss–Legendre split at the
+    tube's breakpoints.
+
+    Parameters
+    ----------
+    tube : Tube
+        q(t), Q(t) [plan units].
+    grid : ndarray, shape (steps + 1,)
+        The control grid [plan time].
+    order : int, optional
+        Gauss–Legendre points per piece.
+
+    Returns
+    -------
+    TubeMoments
+        h (steps,), Qinv (steps, 3, n, n), Qinv_q (steps, 2, n), qQq (steps,).
+
+    """
     n = tube.dimension
 
     def integrand(t: np.ndarray, step: np.ndarray, s: np.ndarray) -> np.ndarray:

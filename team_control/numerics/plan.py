@@ -102,15 +102,42 @@ def plan_id(scenario: Scenario, method: str) -> str:
 def make_plan(scenario: Scenario, method: str | None = None,
               progress: Progress | None = None) -> Plan:
     """
-    Compute the tube and the team gains of ``scenario``.
+    Compute the tube and the team gains of ``scenario``: the plan every flight flies.
 
-    The team gains take the cheapest exact path the team's structure allows (or the
-    scenario's ``planner_path``): dense, per-axis, modal, both, uniform κ
-    (:func:`~team_control.numerics.structured.detect_structure`); every path is the same
-    exact sampled-data optimum. Raises IllPosedError when the tube's or the team's Riccati
-    solution escapes, ScenarioConflict for a forced path the structure does not allow,
-    and ScenarioConflict when the tube's shape Q(t) leaves the positive definite cone (the
-    team cost weighs Q⁻¹(t): no gains exist for such a tube).
+    The team gains are the exact sampled-data optimum (docs/math.md §3): on each step the
+    control U_k = −(K_k X_k + k_k) is held, and the predicted optimal cost is
+    V(t0, X0) = X0ᵀP0 X0 + 2 p0ᵀX0 + r0. They take the cheapest exact path the team's
+    structure allows (or the scenario's ``planner_path``): dense, per-axis, modal, both,
+    uniform κ (:func:`~team_control.numerics.structured.detect_structure`); every path is
+    the same optimum.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A loaded scenario (:func:`team_control.scenario_loader.load_scenario`), plan units.
+    method : str, optional
+        ``exact`` (the sampled-data optimum) or ``euler`` (the paper's explicit Euler, x' = u
+        only); None takes the scenario's ``method``.
+    progress : callable, optional
+        ``progress(done, total)`` called as the backward recursion advances.
+
+    Returns
+    -------
+    Plan
+        The scenario, its tube q(t), Q(t), the gains on the grid t (steps + 1 times), the
+        tube report and a plan id; ``plan.predicted_cost`` is V(t0, X0) [plan units].
+
+    Raises
+    ------
+    IllPosedError
+        The tube's or the team's Riccati solution escapes (a conjugate point).
+    ScenarioConflict
+        A forced planner path the structure does not allow, ``euler`` with dynamics, or a
+        tube shape Q(t) that leaves the positive definite cone (the team cost weighs
+        Q⁻¹(t): no gains exist for such a tube).
+    TubeInfeasible, TubeBlocked
+        ``mode: constrained`` finds no tube, or proves that none exists.
+
     """
     method = method or scenario.method
     grid = scenario.horizon.grid

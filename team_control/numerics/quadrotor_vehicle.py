@@ -80,12 +80,20 @@ def reference_gain(tau: float) -> float:
     attitude's ~0.1 s: p' = u − Δu at first); e = p − q obeys e' = −k e + (those), so a
     slow tracker lets the transients of a chattering filter pile up over 1/k, and E, ρ
     are set by the chattering instead of the lag. As fast as the velocity loop itself,
-    they decay within τ. Measured on the default quadrotor (characterisation × 1.25;
-    τ r = 0.36 m in 2-D, 0.30 m in 3-D): k = 1/s (an earlier default) gave E = 0.73 m,
-    ρ = 0.69 m (2-D, 10 ms) and 2.2 m, 2.0 m (3-D, 20 ms); k = 1/τ = 4.3/s gives 0.40 m,
-    0.49 m and 1.1 m, 0.99 m. A faster tracker, 2/τ, tightens 3-D further (0.63 m,
-    0.49 m) but its pull k (q − p) moves the velocity ball's centre, the ball scales the
-    filter's commands more, and paper_fig1 jammed out of its tube (1.21; docs/safety.md).
+    they decay within τ. A faster tracker's pull k (q − p) moves the velocity ball's
+    centre, and the ball then scales the filter's commands more (docs/safety.md). The
+    bounds each gain gave are in bench/README.md ("mujoco_vehicle.py").
+
+    Parameters
+    ----------
+    tau : float
+        The vehicle's velocity time constant τ [s].
+
+    Returns
+    -------
+    float
+        k = 1/τ [1/s].
+
     """
     return 1.0 / float(tau)
 

@@ -26,7 +26,8 @@ G ≈ ωh(I + hΦ/ω)); Yᵀ = S L⁻ᵀ, P_k = W0 + Φ − YᵀY (a symmetric r
 K_kᵀ = Yᵀ L⁻¹ written in place into the gain array; k_k by two triangular solves
 with L (OpenBLAS's trsv is never threaded: k_k does not depend on the number of BLAS
 threads, where its threaded trmv with L⁻¹ summed in another order on two threads from
-N = 6 on; and trsv was faster at every N measured, 6–300). All work buffers are allocated
+N = 6 on; trsv is also the faster: bench/README.md, "One BLAS thread for the Cholesky").
+All work buffers are allocated
 once; the Cholesky factorisation runs on one BLAS thread (faster at these sizes,
 :mod:`team_control.numerics.blas_threads`); the structured parts of W (block
 diagonal β_i Q⁻¹ moments and Λ ⊗ I) are added without forming W.
@@ -115,8 +116,32 @@ def solve_sampled(lq: TeamLQ, moments: TubeMoments, t: np.ndarray,
     """
     Gains of the exact sampled-data optimum on the grid ``t`` (see the module docstring).
 
-    Raises IllPosedError with the escape time t_k when the stage matrix G_k is not
-    positive definite (a conjugate point: the cost is unbounded below).
+    Backward from P_N = I, p_N = −M̄, r_N = |M̄|²: on each step G = ωhI + W2 + h²Φ,
+    S = W1 + hΦ, K_k = G⁻¹S, k_k = G⁻¹(w1 + hφ), P_k = W0 + Φ − S G⁻¹ S.
+
+    Parameters
+    ----------
+    lq : TeamLQ
+        The stacked LQ of the team: W(t), w(t), c(t) (docs/interface.md §1).
+    moments : TubeMoments
+        The stage moments of the tube terms on each step of ``t``
+        (:func:`~team_control.numerics.moments.tube_moments`).
+    t : ndarray, shape (steps + 1,)
+        The control grid [plan time].
+    progress : callable, optional
+        ``progress(done, total)`` as the recursion advances.
+
+    Returns
+    -------
+    TeamGains
+        K (steps, mn, mn), k (steps, mn), and V(t0, X) = XᵀP0 X + 2 p0ᵀX + r0.
+
+    Raises
+    ------
+    IllPosedError
+        With the escape time t_k when the stage matrix G_k is not positive definite (a
+        conjugate point: the cost is unbounded below).
+
     """
     m, n = lq.m, lq.n
     size = m * n

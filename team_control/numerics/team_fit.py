@@ -458,7 +458,26 @@ def _first_max(values: np.ndarray) -> int:
 
 
 def required_speed(tube: Tube, grid: np.ndarray) -> Reach:
-    """Evaluate the reach check of ``tube`` on ``grid`` (the flight's control grid)."""
+    """
+    Evaluate the reach check of ``tube`` on ``grid`` (the flight's control grid).
+
+    The speed a member needs to stay inside E(q(t), Q(t)) from anywhere: the fastest inward
+    normal speed R(t) of the tube's boundary, and the per-step excess e_k of E(t_k) over
+    E(t_k+1) divided by h_k (see the module docstring).
+
+    Parameters
+    ----------
+    tube : Tube
+        q(t), Q(t) [plan units].
+    grid : ndarray, shape (steps + 1,)
+        The control grid [plan time].
+
+    Returns
+    -------
+    Reach
+        ``required`` = max(``rate``, ``step``) [plan units per unit plan time], and where.
+
+    """
     grid = np.asarray(grid, dtype=float)
     q_grid, Q_grid = tube.evaluate(grid)
     Q = Q_grid
@@ -868,8 +887,24 @@ def team_fit(plan_or_scenario: _PlanLike | Scenario, tube: Tube | None = None) -
     """
     Check whether the team can be a team motion in the tube (see the module docstring).
 
-    Call with a plan (anything with ``scenario`` and ``tube``, e.g. the result of
-    :func:`team_control.numerics.plan.make_plan`) or with ``(scenario, tube)``.
+    Reach (|u_i| ≤ max_speed_i against the tube's boundary speed, eq 12), packing (m
+    members at mutual distance γ in E(t), eq 13) and the starts (pairwise ≥ γ and inside
+    E(t0), eqs 13–14).
+
+    Parameters
+    ----------
+    plan_or_scenario : Plan or Scenario
+        A plan (anything with ``scenario`` and ``tube``, e.g. the result of
+        :func:`team_control.numerics.plan.make_plan`) or a scenario.
+    tube : Tube, optional
+        The tube, with a scenario.
+
+    Returns
+    -------
+    TeamFit
+        Every check in a fixed order; ``raise_errors()`` raises the first error as a
+        :class:`~team_control.errors.ScenarioConflict`.
+
     """
     # the call form (a plan alone, or a scenario and its tube) is told by ``tube``
     if tube is None:

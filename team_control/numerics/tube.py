@@ -131,15 +131,31 @@ def knot_rows(t: np.ndarray, tube: Tube) -> tuple[np.ndarray, np.ndarray, np.nda
 
 def build_tube(spec: TubeSpec, horizon: Horizon) -> Tube:
     """
-    Build the tube a scenario's ``ellipsoid`` section describes, on [t0, θ].
+    Build the tube E(q(t), Q(t)) a scenario's ``ellipsoid`` section describes, on [t0, θ].
 
-    Raises :class:`team_control.errors.IllPosedError` when the tube's own
-    LQ problem (``mode: optimal``) has no solution on the horizon,
-    :class:`~team_control.errors.TubeInfeasible` when IPOPT finds no constrained tube and
-    :class:`~team_control.errors.TubeBlocked` when none exists (``mode: constrained``;
-    all three are :class:`~team_control.errors.NoSolution`), and
-    :class:`~team_control.errors.ScenarioConflict` when the constraints of mode
-    constrained cannot be met from the start.
+    Parameters
+    ----------
+    spec : TubeSpec
+        The ``ellipsoid`` section: waypoints, the tube LQ (``mode: optimal``, paper eqs 2–7,
+        15–16) or the constrained tube (``mode: constrained``).
+    horizon : Horizon
+        t0, θ and the control grid.
+
+    Returns
+    -------
+    Tube
+        ``evaluate(t)`` gives q (T, n) and Q (T, n, n) [plan units] at times t (T,).
+
+    Raises
+    ------
+    IllPosedError
+        The tube's own LQ problem (``mode: optimal``) has no solution on the horizon.
+    TubeInfeasible, TubeBlocked
+        IPOPT finds no constrained tube, or none exists (``mode: constrained``; both are
+        :class:`~team_control.errors.NoSolution`).
+    ScenarioConflict
+        The constraints of mode constrained cannot be met from the start.
+
     """
     if isinstance(spec, WaypointTubeSpec):
         return WaypointTube(spec.knots, horizon.t0, horizon.theta)

@@ -128,8 +128,8 @@ from typing import Any, TYPE_CHECKING
 import casadi as ca
 import numpy as np
 
-from team_control.errors import ScenarioConflict
 from team_control.errors import IllPosedError
+from team_control.errors import ScenarioConflict
 from team_control.errors import TubeInfeasible
 from team_control.scenario import ConstrainedTubeSpec, Horizon, Obstacle
 

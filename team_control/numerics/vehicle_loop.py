@@ -67,8 +67,27 @@ def flow(x0: np.ndarray, v0: np.ndarray, u: np.ndarray, tau: float, s: float | n
     """
     Return (x, v) after holding ``u`` for ``s`` from (x0, v0): the exact first-order lag.
 
-    ``s`` a number or an array (S,) (then the results have a leading axis S); τ = 0 is
-    x' = u (v = u at once). ``wind`` a constant w of x' = v + w (None: 0).
+    The vehicle model of docs/safety.md §6: τ v' = u − v, x' = v + w, so that
+    v(s) = u + (v0 − u) e^{−s/τ} and x(s) = x0 + (u + w) s + τ (v0 − u)(1 − e^{−s/τ}).
+
+    Parameters
+    ----------
+    x0, v0 : ndarray, shape (..., n)
+        Position and velocity at the start [plan units, per unit plan time].
+    u : ndarray, shape (..., n)
+        The command held [plan units per unit plan time].
+    tau : float
+        The velocity time constant τ [plan time]; τ = 0 is x' = u (v = u at once).
+    s : float or ndarray, shape (S,)
+        How long it is held [plan time]; an array gives the results a leading axis S.
+    wind : ndarray, shape (n,), optional
+        A constant wind w of x' = v + w (None: 0).
+
+    Returns
+    -------
+    x, v : ndarray
+        Position and velocity after ``s``, shaped as ``x0`` (with the leading axis S).
+
     """
     s_arr = np.asarray(s, dtype=float)
     grow = s_arr[..., None] if s_arr.ndim else s_arr
