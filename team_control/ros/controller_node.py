@@ -758,7 +758,6 @@ class UavController(TypedNode):
 
     def apply_start(self) -> None:
         """Take the latest flight start if it belongs to the plan in use (else refuse it)."""
-        assert self.book is not None     # a start is taken with a plan
         if self.start_offer is None:
             return
         plan_id, stamp_ns = self.start_offer
@@ -767,6 +766,7 @@ class UavController(TypedNode):
                           f'flight start for plan {plan_id} received before any plan: kept '
                           'until the plan is in')
             return
+        assert self.book is not None     # made with the plan
         if plan_id != self.plan_in_use.info.plan_id:
             self.dropped['other_plan_start'] += 1
             self.say_once(f'refused-start:{plan_id}', 'error',
@@ -885,7 +885,6 @@ class UavController(TypedNode):
 
     def on_pose(self, name: str, raw: bytes) -> None:
         """Take one member's pose (pose_source: members), as CDR bytes."""
-        assert self.book is not None     # subscribed with the plan
         msg = cdr.decode(raw, 'geometry_msgs/msg/PoseStamped')
         problem = pose_problem(msg, self.frame)
         if problem is not None:
@@ -898,6 +897,7 @@ class UavController(TypedNode):
             return
         if not self._usable():
             return
+        assert self.book is not None     # usable: the plan is in, and its book
         stamp_ns = nanoseconds(msg.header.stamp)
         if self.start_ns is None and name in self.book.index:
             self.early.append((name, stamp_ns, self.units.position(msg.pose)))
@@ -949,13 +949,13 @@ class UavController(TypedNode):
 
     def on_team_poses(self, raw: bytes) -> None:
         """Take every member's pose in roster order (pose_source: team), as CDR bytes."""
-        assert self.book is not None     # subscribed with the plan
         stamp_ns, frame, metres = cdr.pose_array_positions(raw)
         if frame != self.frame:
             self.dropped['wrong_frame'] += 1
             return
         if not self._usable():
             return
+        assert self.book is not None     # usable: the plan is in, and its book
         if len(metres) != len(self.book.roster):
             self.dropped['unknown_member'] += 1
             return
