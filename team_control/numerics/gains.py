@@ -16,7 +16,24 @@ import numpy as np
 
 
 def feedback(K: np.ndarray, k: np.ndarray, X: np.ndarray) -> np.ndarray:
-    """Return the control −(K X + k) for stacked positions X (the one place the law is written)."""
+    """
+    Return the control −(K X + k) for stacked positions X (the one place the law is written).
+
+    Parameters
+    ----------
+    K : ndarray, shape (r, mn)
+        Gain rows (a member's n rows, or the team's mn) of one step.
+    k : ndarray, shape (r,)
+        The feedforward of those rows.
+    X : ndarray, shape (mn,)
+        The team's stacked positions [plan units].
+
+    Returns
+    -------
+    ndarray, shape (r,)
+        U = −(K X + k) [plan units per unit plan time].
+
+    """
     control: np.ndarray = -(K @ X + k)
     return control
 

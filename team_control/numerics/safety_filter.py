@@ -1274,11 +1274,31 @@ class SafetyFilter:
         """
         Return the admissible command closest to ``u_lq`` (see the module docstring).
 
-        ``X`` (m, n) are the positions at the start of the step (plan units), ``h`` the
-        held step (plan time), ``tube`` where containment is checked (None: not
-        enforced), ``margin`` the age of the positions (plan time; 0 in lockstep), or one
-        age per member (an array (m,)): with an age > 0 the pair rows are the robust ones
-        of :meth:`robust_rows`.
+        The QP of docs/safety.md §2: minimise |u − u_lq|² over u with |u| ≤ r_i (eq 12), this
+        member's half of every pair row of the exact sampled-data separation (eq 13), and
+        containment at the step's samples (eq 14, relaxed and counted when it cannot be held
+        with the others); a QP that fails gives u = 0.
+
+        Parameters
+        ----------
+        X : ndarray, shape (m, n) or (mn,)
+            The team's positions at the start of the step [plan units].
+        u_lq : ndarray, shape (n,)
+            This member's LQ command [plan units per unit plan time].
+        h : float
+            The step the command is held [plan time].
+        tube : TubeStep or None
+            Where containment is checked on this step (None: not enforced).
+        margin : float or ndarray, shape (m,), optional
+            The age of the positions [plan time; 0 in lockstep], or one age per member: with an
+            age > 0 the pair rows are the robust ones of :meth:`robust_rows`.
+
+        Returns
+        -------
+        FilterResult
+            ``u`` (n,) the command to apply and what the filter did (active, relaxed, failed,
+            solves).
+
         """
         if not isinstance(margin, float):
             if np.ndim(margin):
