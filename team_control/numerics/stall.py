@@ -64,10 +64,30 @@ class StallWatch:
 def stall_times(t: np.ndarray, x: np.ndarray, targets: np.ndarray, max_speeds: np.ndarray,
                 gamma: float) -> np.ndarray:
     """
-    Return every member's ``stall_time`` (m,) [plan time] on the samples t (T,), x (T, m, n).
+    Return every member's ``stall_time``: the longest stand-still far from its target.
 
-    Without a speed limit the share is of the member's fastest speed over the whole run
-    (the run is known in full here).
+    A stand-still is a run of samples over which |x_b − x_a| / (t_b − t_a) < STALL_SPEED · r_i
+    (see the module docstring). Without a speed limit the share is of the member's fastest
+    speed over the whole run (the run is known in full here).
+
+    Parameters
+    ----------
+    t : ndarray, shape (T,)
+        Sample times [plan time].
+    x : ndarray, shape (T, m, n)
+        The members' positions at them [plan units].
+    targets : ndarray, shape (m, n)
+        m_i [plan units].
+    max_speeds : ndarray, shape (m,)
+        r_i [plan units per unit plan time] (inf: no limit).
+    gamma : float
+        γ [plan units]: a member within STALL_DISTANCE · γ of its target is not stalled.
+
+    Returns
+    -------
+    ndarray, shape (m,)
+        The longest stall of each member [plan time].
+
     """
     t = np.asarray(t, dtype=float)
     x = np.asarray(x, dtype=float)

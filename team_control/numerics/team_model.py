@@ -152,11 +152,33 @@ def team_model(starts: np.ndarray, backend: str = 'kinematic', *,
                dynamics: Dynamics | None = None, wind: Wind | None = None, t0: float = 0.0,
                **backend_options: Any) -> TeamModel:
     """
-    Return the backend ``backend`` started at ``starts`` (m, n) at plan time ``t0``.
+    Return the simulator backend ``backend`` started at ``starts`` at plan time ``t0``.
 
-    ``dynamics`` (the scenario's block, or None), ``wind`` (numerics/wind.py ``wind_of``,
-    or None) and ``t0`` go to every backend; ``backend_options`` to the chosen one
-    (``mujoco``: ``flight``; :meth:`team_control.scenario.Flight.backend_options`).
+    The backend holds each step's commands: x' = u (kinematic, exact), x' = A x + B u + w0
+    (+ wind) with a ``dynamics`` block, or the team as MuJoCo quadrotors.
+
+    Parameters
+    ----------
+    starts : ndarray, shape (m, n)
+        The members' positions at ``t0`` [plan units].
+    backend : str, optional
+        ``kinematic`` or ``mujoco`` (the scenario's ``flight.backend``).
+    dynamics : Dynamics, optional
+        The scenario's dynamics block (None: x' = u).
+    wind : Wind, optional
+        The unknown wind (numerics/wind.py ``wind_of``; None: none).
+    t0 : float, optional
+        The start [plan time].
+    **backend_options
+        Options of the chosen backend (``mujoco``: ``flight``;
+        :meth:`team_control.scenario.Flight.backend_options`).
+
+    Returns
+    -------
+    TeamModel
+        ``positions`` (m, n) [plan units] and ``step(commands, dt)`` with commands (m, n)
+        [plan units per unit plan time] held for ``dt`` [plan time].
+
     """
     if backend not in BACKENDS:
         raise ValueError(f'unknown team model backend {backend!r}; known: '

@@ -336,14 +336,32 @@ def grid_tube(t: np.ndarray, tube: Tube, rho: float) -> TubeSteps:
 def closest_approach_exact(run: VehicleRun, until: float | None = None
                            ) -> tuple[float, int, int, float]:
     """
-    Return (distance, i, j, t) of the closest approach on the TRUE continuous paths.
+    Return the closest approach of eq 13 on the TRUE continuous paths of a vehicle flight.
 
-    Over [t0, ``until``] (None: the end of the last hold plus 5 τ_max, when every lead
-    point has stopped). Every interval between command changes of any member is sampled
+    Over [t0, ``until``]. Every interval between command changes of any member is sampled
     at 16 sub-intervals; a sub-interval whose bound (mean of its ends − half its length ×
     the pair's largest relative speed) is below the best sample is refined by bounded
     scalar minimisation (xatol 1e-12 of the interval), so the result is the minimum to
     that accuracy.
+
+    Parameters
+    ----------
+    run : VehicleRun
+        The flight (:func:`simulate_vehicles`): each member's breakpoints, commands and
+        states on its first-order-lag path.
+    until : float, optional
+        The end [plan time] (None: the end of the last hold plus 5 τ_max, when every lead
+        point has stopped).
+
+    Returns
+    -------
+    distance : float
+        min over pairs and time of |x_i(t) − x_j(t)| [plan units].
+    i, j : int
+        The pair, i < j.
+    t : float
+        When [plan time].
+
     """
     m = len(run.times)
     tau_max = float(np.max(run.taus)) if m else 0.0

@@ -117,11 +117,31 @@ def _candidate_pairs(X: np.ndarray, U: np.ndarray, h: float, bound: float | None
 
 def closest_on_step(X: np.ndarray, U: np.ndarray, h: float) -> tuple[float, int, int, float]:
     """
-    Return (min distance, i, j, s*) over every pair on one step: X, U (m, n), held for h.
+    Return the closest approach over every pair on one step, exactly (eq 13 on the step).
 
+    |x_i − x_j + s (u_i − u_j)| is minimised in closed form over s ∈ [0, h] for each pair.
     With one member the distance is inf. Above PRUNE_ABOVE members only the candidate
     pairs of :func:`_candidate_pairs` are evaluated, with the same arithmetic in the same
     order: bitwise the same minimum and pair.
+
+    Parameters
+    ----------
+    X : ndarray, shape (m, n)
+        Positions at the start of the step [plan units].
+    U : ndarray, shape (m, n)
+        The commands held [plan units per unit plan time].
+    h : float
+        The step [plan time].
+
+    Returns
+    -------
+    distance : float
+        The minimum distance [plan units].
+    i, j : int
+        The pair.
+    s : float
+        Where in the step [plan time from its start].
+
     """
     m = len(X)
     if m < 2:
@@ -449,7 +469,24 @@ def model_of(dynamics: Dynamics | None) -> LinearModel | None:
 
 
 def levels(X: np.ndarray, q: np.ndarray, Q_inv: np.ndarray) -> np.ndarray:
-    """Return (x_i − q)ᵀQ⁻¹(x_i − q) per member; X (..., m, n), q (..., n), Q⁻¹ (..., n, n)."""
+    """
+    Return the containment level (x_i − q)ᵀQ⁻¹(x_i − q) of every member (eq 14: ≤ 1 inside).
+
+    Parameters
+    ----------
+    X : ndarray, shape (..., m, n)
+        Positions [plan units].
+    q : ndarray, shape (..., n)
+        The tube's centre [plan units].
+    Q_inv : ndarray, shape (..., n, n)
+        The inverse of the tube's shape Q [1 / plan units²].
+
+    Returns
+    -------
+    ndarray, shape (..., m)
+        The levels (dimensionless).
+
+    """
     d = X - q[..., None, :]
     level: np.ndarray = np.einsum('...ia,...ab,...ib->...i', d, Q_inv, d)
     return level
