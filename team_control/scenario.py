@@ -268,13 +268,15 @@ class Obstacle:
     def matrix(self) -> np.ndarray:
         """Return the obstacle's shape matrix: radius²·I for a sphere, ``shape`` otherwise."""
         if self.kind == 'sphere':
-            return float(self.radius) ** 2 * np.eye(len(self.center))
+            assert self.radius is not None  # the loader sets it for every sphere
+            return self.radius ** 2 * np.eye(len(self.center))
         return np.asarray(self.shape, dtype=float)
 
     def center_at(self, t: np.ndarray, t0: float) -> np.ndarray:
         """Centre at plan times ``t`` (shape (T, n)): center + velocity·(t − t0)."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
-        return self.center[None, :] + (t - t0)[:, None] * self.velocity[None, :]
+        centres: np.ndarray = self.center[None, :] + (t - t0)[:, None] * self.velocity[None, :]
+        return centres
 
 
 @dataclass(frozen=True)
@@ -336,7 +338,7 @@ quadrotor rigid body with an inner velocity loop, numerics/mujoco_team.py)."""
 @dataclass(frozen=True)
 class Quadrotor:
     """
-    The ``mujoco`` backend's vehicle and inner loop (``flight.quadrotor``; README "MuJoCo").
+    The ``mujoco`` backend's vehicle and inner loop (``flight.quadrotor``; docs/mujoco.md).
 
     An X2-like 1 kg quadrotor in X configuration. Units and frames: mass [kg]; arm [m;
     body: centre to each rotor]; inertia [kg m²; body principal axes x, y, z];

@@ -225,7 +225,7 @@ class UavStandIn(Node):
         """
         Return ``name``'s brakes that a command ended.
 
-        Each: (braked [s; wall], position [m], released [s; wall], position [m]).
+        Each is (braked [s; wall], position [m], released [s; wall], position [m]).
         """
         with self.lock:
             return list(self.members[name].standstills)

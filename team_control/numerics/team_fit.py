@@ -120,7 +120,7 @@ from typing import Any, cast, Protocol
 
 import numpy as np
 
-from team_control.errors import BadInput
+from team_control.errors import ScenarioConflict
 from team_control.numerics.lead_team import LeadTeam
 from team_control.numerics.tube import Tube, WaypointTube
 from team_control.numerics.tube_frame import frame_acceleration, FramedTube, grid_frame
@@ -230,14 +230,14 @@ class TeamFit:
         return [head, *(check.line() for check in self.checks)]
 
     def raise_errors(self) -> None:
-        """Raise :class:`BadInput` with the first error's line (others named at its end)."""
+        """Raise :class:`ScenarioConflict`: the first error's line (others named at its end)."""
         errors = self.errors
         if not errors:
             return
         message = errors[0].message
         if len(errors) > 1:
             message += ' (also failing: ' + ', '.join(e.field for e in errors[1:]) + ')'
-        raise BadInput(message)
+        raise ScenarioConflict(message)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able: {'safety_filter', 'declared', 'ok', 'checks': {name: {...}}}."""
@@ -460,7 +460,26 @@ def _first_max(values: np.ndarray) -> int:
 
 
 def required_speed(tube: Tube, grid: np.ndarray) -> Reach:
-    """Evaluate the reach check of ``tube`` on ``grid`` (the flight's control grid)."""
+    """
+    Evaluate the reach check of ``tube`` on ``grid`` (the flight's control grid).
+
+    The speed a member needs to stay inside E(q(t), Q(t)) from anywhere: the fastest inward
+    normal speed R(t) of the tube's boundary, and the per-step excess e_k of E(t_k) over
+    E(t_k+1) divided by h_k (see the module docstring).
+
+    Parameters
+    ----------
+    tube : Tube
+        q(t), Q(t) [plan units].
+    grid : ndarray, shape (steps + 1,)
+        The control grid [plan time].
+
+    Returns
+    -------
+    Reach
+        ``required`` = max(``rate``, ``step``) [plan units per unit plan time], and where.
+
+    """
     grid = np.asarray(grid, dtype=float)
     q_grid, Q_grid = tube.evaluate(grid)
     Q = Q_grid
@@ -752,7 +771,7 @@ def _framed_reach(scenario: Scenario, moving: Tube, grid: np.ndarray, barrier: b
 def _frame_checks(scenario: Scenario, bounds: tuple[MemberBound, ...], grid: np.ndarray,
                   frame: np.ndarray, accel: float) -> None:
     """
-    Refuse (BadInput, one line) a tube frame the tracked quadrotors cannot follow.
+    Refuse (ScenarioConflict, one line) a tube frame the tracked quadrotors cannot follow.
 
     Its acceleration above A (numerics/tube_frame.py: a tube whose centre's velocity
     varies too much within the smoothing window), its speed above an absolute limit
@@ -762,19 +781,19 @@ def _frame_checks(scenario: Scenario, bounds: tuple[MemberBound, ...], grid: np.
     L, T = scenario.flight.length_scale, scenario.flight.time_scale
     found = frame_acceleration(grid, frame)
     if found > accel * (1.0 + 1e-9):
-        raise BadInput(f'flight.quadrotor: the tube frame accelerates at {found * L / T ** 2:.4g}'
+        raise ScenarioConflict(f'flight.quadrotor: the tube frame accelerates at {found * L / T ** 2:.4g}'
                        f' m/s^2, above the {accel * L / T ** 2:.4g} m/s^2 the bounds of the '
                        'quadrotors hold for (docs/safety.md §6, the tube frame)')
     speed = np.linalg.norm(frame, axis=1)
     top = min(b.top for b in bounds)
     k = int(np.argmax(speed))
     if float(speed[k]) > top * (1.0 + 1e-9):
-        raise BadInput(f'flight.quadrotor: the tube frame moves at {float(speed[k]):.4g} at '
+        raise ScenarioConflict(f'flight.quadrotor: the tube frame moves at {float(speed[k]):.4g} at '
                        f't = {float(grid[min(k, len(grid) - 1)]):.6g}, faster than the absolute '
                        f'speed limit {top:.4g} (max_speed, eq 12)')
     ball = min(b.ball for b in bounds)
     if float(speed[0]) > ball:
-        raise BadInput(f'flight.quadrotor: the tube frame starts at {float(speed[0]):.4g}, '
+        raise ScenarioConflict(f'flight.quadrotor: the tube frame starts at {float(speed[0]):.4g}, '
                        f'beyond the velocity ball {ball:.4g} of quadrotors at rest')
 
 
@@ -936,8 +955,24 @@ def team_fit(plan_or_scenario: _PlanLike | Scenario, tube: Tube | None = None) -
     """
     Check whether the team can be a team motion in the tube (see the module docstring).
 
-    Call with a plan (anything with ``scenario`` and ``tube``, e.g. the result of
-    :func:`team_control.numerics.plan.make_plan`) or with ``(scenario, tube)``.
+    Reach (|u_i| ≤ max_speed_i against the tube's boundary speed, eq 12), packing (m
+    members at mutual distance γ in E(t), eq 13) and the starts (pairwise ≥ γ and inside
+    E(t0), eqs 13–14).
+
+    Parameters
+    ----------
+    plan_or_scenario : Plan or Scenario
+        A plan (anything with ``scenario`` and ``tube``, e.g. the result of
+        :func:`team_control.numerics.plan.make_plan`) or a scenario.
+    tube : Tube, optional
+        The tube, with a scenario.
+
+    Returns
+    -------
+    TeamFit
+        Every check in a fixed order; ``raise_errors()`` raises the first error as a
+        :class:`~team_control.errors.ScenarioConflict`.
+
     """
     # the call form (a plan alone, or a scenario and its tube) is told by ``tube``
     if tube is None:
@@ -963,8 +998,8 @@ def team_fit(plan_or_scenario: _PlanLike | Scenario, tube: Tube | None = None) -
         try:
             shrunk.evaluate(grid)
         except ValueError as error:
-            raise BadInput(f'vehicle: {error}: the lead points cannot be held in the tube '
-                           f'(min_separation {scenario.min_separation:g})') from error
+            raise ScenarioConflict(f'vehicle: {error}: the lead points cannot be held in the tube '
+                                   f'(min_separation {scenario.min_separation:g})') from error
         gamma = float(scenario.min_separation)
         accel = LeadTeam.of(bounds, gamma, scenario.horizon.dt).frame_acceleration
         if accel > 0.0:

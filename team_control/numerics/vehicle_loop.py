@@ -67,8 +67,27 @@ def flow(x0: np.ndarray, v0: np.ndarray, u: np.ndarray, tau: float, s: float | n
     """
     Return (x, v) after holding ``u`` for ``s`` from (x0, v0): the exact first-order lag.
 
-    ``s`` a number or an array (S,) (then the results have a leading axis S); τ = 0 is
-    x' = u (v = u at once). ``wind`` a constant w of x' = v + w (None: 0).
+    The vehicle model of docs/safety.md §6: τ v' = u − v, x' = v + w, so that
+    v(s) = u + (v0 − u) e^{−s/τ} and x(s) = x0 + (u + w) s + τ (v0 − u)(1 − e^{−s/τ}).
+
+    Parameters
+    ----------
+    x0, v0 : ndarray, shape (..., n)
+        Position and velocity at the start [plan units, per unit plan time].
+    u : ndarray, shape (..., n)
+        The command held [plan units per unit plan time].
+    tau : float
+        The velocity time constant τ [plan time]; τ = 0 is x' = u (v = u at once).
+    s : float or ndarray, shape (S,)
+        How long it is held [plan time]; an array gives the results a leading axis S.
+    wind : ndarray, shape (n,), optional
+        A constant wind w of x' = v + w (None: 0).
+
+    Returns
+    -------
+    x, v : ndarray
+        Position and velocity after ``s``, shaped as ``x0`` (with the leading axis S).
+
     """
     s_arr = np.asarray(s, dtype=float)
     grow = s_arr[..., None] if s_arr.ndim else s_arr
@@ -317,14 +336,32 @@ def grid_tube(t: np.ndarray, tube: Tube, rho: float) -> TubeSteps:
 def closest_approach_exact(run: VehicleRun, until: float | None = None
                            ) -> tuple[float, int, int, float]:
     """
-    Return (distance, i, j, t) of the closest approach on the TRUE continuous paths.
+    Return the closest approach of eq 13 on the TRUE continuous paths of a vehicle flight.
 
-    Over [t0, ``until``] (None: the end of the last hold plus 5 τ_max, when every lead
-    point has stopped). Every interval between command changes of any member is sampled
+    Over [t0, ``until``]. Every interval between command changes of any member is sampled
     at 16 sub-intervals; a sub-interval whose bound (mean of its ends − half its length ×
     the pair's largest relative speed) is below the best sample is refined by bounded
     scalar minimisation (xatol 1e-12 of the interval), so the result is the minimum to
     that accuracy.
+
+    Parameters
+    ----------
+    run : VehicleRun
+        The flight (:func:`simulate_vehicles`): each member's breakpoints, commands and
+        states on its first-order-lag path.
+    until : float, optional
+        The end [plan time] (None: the end of the last hold plus 5 τ_max, when every lead
+        point has stopped).
+
+    Returns
+    -------
+    distance : float
+        min over pairs and time of |x_i(t) − x_j(t)| [plan units].
+    i, j : int
+        The pair, i < j.
+    t : float
+        When [plan time].
+
     """
     m = len(run.times)
     tau_max = float(np.max(run.taus)) if m else 0.0
