@@ -31,9 +31,10 @@ import numpy as np
 
 from team_control.errors import BadInput
 from team_control.numerics.dynamics import is_trivial
+from team_control.numerics.filter_log import FilterLog
 from team_control.numerics.gains import Gains, TeamGains
 from team_control.numerics.quadrotor_loop import QuadrotorRun, simulate_quadrotors
-from team_control.numerics.safety_filter import FilterLog, TeamSafety
+from team_control.numerics.safety_filter import TeamSafety
 from team_control.numerics.team_model import integrate_step, team_model, TeamModel
 from team_control.numerics.trajectory import Trajectory
 from team_control.numerics.vehicle_loop import simulate_vehicles, VehicleRun

@@ -12,7 +12,7 @@ from typing import Any, Callable
 import numpy as np
 
 from team_control.numerics.cost import team_cost
-from team_control.numerics.safety_filter import FilterCounts
+from team_control.numerics.filter_log import FilterCounts
 from team_control.numerics.stall import stall_times
 from team_control.numerics.trajectory import Trajectory
 from team_control.numerics.tube import knot_rows, Tube

@@ -31,9 +31,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from team_control.numerics.filter_log import FilterLog
 from team_control.numerics.lead_team import lead_tick, LeadTeam
 from team_control.numerics.mujoco_team import MujocoTeam
-from team_control.numerics.safety_filter import FilterLog, SafetyFilter
+from team_control.numerics.safety_filter import SafetyFilter
 from team_control.numerics.trajectory import Trajectory
 from team_control.numerics.vehicle_bound import MemberBound, team_bounds
 from team_control.numerics.vehicle_loop import grid_tube

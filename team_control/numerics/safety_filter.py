@@ -97,6 +97,7 @@ import daqp
 import numpy as np
 
 from team_control.numerics.deadlock import circulation_aims, frozen, off_contacts
+from team_control.numerics.filter_log import FilterLog
 from team_control.numerics.tube import knot_rows
 
 if TYPE_CHECKING:
@@ -1561,63 +1562,6 @@ class SafetyFilter:
                 return not above
         speed = math.sqrt(float(u @ u))
         return speed <= self.r and not (len(b) and _count(A @ u + c * speed > b))
-
-
-@dataclass
-class FilterLog:
-    """
-    What the filters did on every member-step of a run, arrays (steps, m).
-
-    ``deviation`` is |u_i − u_i^LQ|; ``solve_s`` the filter's wall time per call [s].
-    """
-
-    active: np.ndarray
-    relaxed: np.ndarray
-    failed: np.ndarray
-    deviation: np.ndarray
-    solve_s: np.ndarray
-
-    @classmethod
-    def empty(cls, steps: int, m: int) -> FilterLog:
-        """Return a log of ``steps`` × ``m`` member-steps where nothing happened yet."""
-        return cls(active=np.zeros((steps, m), dtype=bool),
-                   relaxed=np.zeros((steps, m), dtype=bool),
-                   failed=np.zeros((steps, m), dtype=bool),
-                   deviation=np.zeros((steps, m)), solve_s=np.zeros((steps, m)))
-
-    def record(self, step: int, i: int, result: FilterResult, u_lq: np.ndarray,
-               seconds: float) -> None:
-        """Note member ``i``'s filter result on ``step``."""
-        self.active[step, i] = result.active
-        self.relaxed[step, i] = result.relaxed
-        self.failed[step, i] = result.failed
-        # an inactive result is u_lq itself: |u − u_lq| = 0 exactly
-        self.deviation[step, i] = float(np.linalg.norm(result.u - u_lq)) if result.active else 0.0
-        self.solve_s[step, i] = seconds
-
-    def counts(self) -> FilterCounts:
-        """Return the totals metrics.json reports."""
-        return FilterCounts(active_steps=int(self.active.sum()),
-                            max_deviation=float(self.deviation.max(initial=0.0)),
-                            relaxed_steps=int(self.relaxed.sum()),
-                            qp_failures=int(self.failed.sum()))
-
-
-@dataclass(frozen=True)
-class FilterCounts:
-    """Totals over a run's member-steps (metrics.json, docs/interface.md §3)."""
-
-    active_steps: int = 0
-    max_deviation: float = 0.0
-    relaxed_steps: int = 0
-    qp_failures: int = 0
-
-    def __add__(self, other: FilterCounts) -> FilterCounts:
-        """Combine the counts of two sets of members (a flight's controllers)."""
-        return FilterCounts(self.active_steps + other.active_steps,
-                            max(self.max_deviation, other.max_deviation),
-                            self.relaxed_steps + other.relaxed_steps,
-                            self.qp_failures + other.qp_failures)
 
 
 class TeamSafety:

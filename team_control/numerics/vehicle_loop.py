@@ -42,9 +42,10 @@ import zlib
 import numpy as np
 from scipy.optimize import minimize_scalar
 
+from team_control.numerics.filter_log import FilterLog
 from team_control.numerics.lead_team import LeadTeam, travel
-from team_control.numerics.safety_filter import (FilterLog, FilterSettings, SafetyFilter,
-                                                 steps_of_samples, tube_steps, TubeSteps)
+from team_control.numerics.safety_filter import (FilterSettings, SafetyFilter, steps_of_samples,
+                                                 tube_steps, TubeSteps)
 from team_control.numerics.trajectory import Trajectory
 from team_control.numerics.tube import knot_rows, knots_inside
 from team_control.numerics.vehicle_bound import MemberBound, shrink_steps, team_bounds

@@ -66,7 +66,7 @@ from team_control.contract.names import (cmd_topic, DIAGNOSTICS, FLIGHT_START, F
 from team_control.contract.units import Units
 from team_control.errors import FlightBagError
 from team_control.numerics.dynamics import is_trivial, LinearModel
-from team_control.numerics.safety_filter import FilterCounts
+from team_control.numerics.filter_log import FilterCounts
 from team_control.numerics.trajectory import Trajectory
 from team_control.numerics.tube import Tube
 from team_control.scenario import Dynamics, Scenario

@@ -1,0 +1,121 @@
+"""
+Lockstep and realtime: the two schedulers of one controller core.
+
+Both decide *when* step k is commanded and *from which positions*; the command itself is
+the core's (control/core.py). Times are ROS time in integer nanoseconds.
+
+**Lockstep** (the simulator in lockstep): a pose's step is the nearest step of its stamp
+(a pose outside [0, N] is dropped, counted); step k is commanded once the poses of every
+member for step k are in, so a flight is deterministic; asked again (the simulator resent
+the poses) the command of step k is sent again, the same bytes. There is no timer.
+
+**Realtime** (real UAVs): a pose stamped in [S + τ_k, S + τ_k+1) commands step k at once
+(if not yet commanded) from the newest pose of every member; a timer (TICKS_PER_PERIOD per
+control period) looks for lost members once per period, commands a step no pose has
+triggered FALLBACK_AFTER periods after its stamp, and after the horizon hovers.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from team_control.contract.names import FLIGHT_START
+
+if TYPE_CHECKING:
+    from team_control.control.core import ControllerCore
+
+
+class Lockstep:
+    """Step k once every member's pose of step k is in (see the module docstring)."""
+
+    lockstep = True
+    keeps_unstepped = False
+    """Poses with no step of the flight are not stored."""
+    commands_on_velocity = True
+    """A velocity may complete a step (lead points need every member's)."""
+
+    def step_of(self, core: ControllerCore, stamp_ns: int) -> int | None:
+        """Return the nearest step of a stamp (None, counted, unstarted or outside [0, N])."""
+        clock = core.clock
+        if clock.start_ns is None:
+            core.dropped['before_start'] += 1
+            core.say_once('before_start', 'info',
+                          f'poses arrive but plan {core.plan_id} has no flight start on '
+                          f'{FLIGHT_START} yet: not commanding')
+            return None
+        step = clock.nearest_step(stamp_ns)
+        if not 0 <= step <= clock.units.steps:
+            core.dropped['outside_horizon'] += 1
+            core.say_once('outside_horizon', 'warning',
+                          f'a pose stamped {stamp_ns / 1e9:.3f} s is outside the flight of '
+                          f'plan {core.plan_id} (start {clock.start_ns / 1e9:.3f} s, '
+                          f'{clock.units.steps} steps): dropped (counted as '
+                          'dropped.outside_horizon; logged once)')
+            return None
+        return step
+
+    def positions(self, core: ControllerCore, step: int) -> np.ndarray | None:
+        """Return step ``step``'s positions once all are in (resend a step already sent)."""
+        if step in core.sent:
+            core.out.repeat(core.sent[step])     # the simulator asked again
+            return None
+        return core.book.complete(step)
+
+    def current_step(self, core: ControllerCore, now_ns: int) -> int:
+        """Return the step a command sent now answers: the next one not sent."""
+        return core.clock.last_step + 1
+
+    def tick(self, core: ControllerCore, now_ns: int) -> None:
+        """Lockstep has no timer."""
+
+
+class Realtime:
+    """A pose in step k commands it; a timer does the rest (see the module docstring)."""
+
+    lockstep = False
+    keeps_unstepped = True
+    """The newest pose of each member counts, whatever its stamp."""
+    commands_on_velocity = False
+
+    def step_of(self, core: ControllerCore, stamp_ns: int) -> int | None:
+        """Return the step whose interval holds the stamp (None unstarted or outside)."""
+        if core.clock.start_ns is None:
+            return None
+        return core.clock.step_holding(stamp_ns)
+
+    def positions(self, core: ControllerCore, step: int) -> np.ndarray | None:
+        """Return the newest position of every member (None: a step already commanded)."""
+        if step in core.sent or step <= core.clock.last_step:
+            return None
+        return core.book.newest()
+
+    def current_step(self, core: ControllerCore, now_ns: int) -> int:
+        """Return the step whose interval holds now (0 before S)."""
+        return core.clock.running_step(now_ns)
+
+    def tick(self, core: ControllerCore, now_ns: int) -> None:
+        """
+        One tick of the timer: lost members, the zero stream, the fallback, the hover.
+
+        Commands the step due (FALLBACK_AFTER periods after its stamp) from the newest
+        poses when no pose has triggered it; after the horizon, and once stopped (or
+        before the start with ``hover_before_start``), zero velocity once per period.
+        """
+        clock = core.clock
+        if core.lost_watch.due(now_ns):
+            core.watch_lost(now_ns)
+        if core.stopped or clock.start_ns is None:
+            core.zero_stream(now_ns)
+            return
+        if not core.ready:
+            return
+        due = clock.due_step(now_ns)
+        if due < 0:
+            return
+        if due >= clock.units.steps:
+            core.hover(due)
+            return
+        if due > clock.last_step:
+            core.command(due)
