@@ -106,7 +106,7 @@ def pose_all(core, ms: float, skip: tuple[int, ...] = ()) -> None:
     assert len(core.book.roster) == len(STARTS)
     for i, name in enumerate(core.book.roster):
         if i not in skip:
-            core.pose(name, int(round(ms * MS)), STARTS[i])
+            core.pose(core.held, name, int(round(ms * MS)), STARTS[i])
 
 
 def stamp_ms(core, step: int) -> float:
@@ -253,12 +253,12 @@ def test_the_filter_gets_each_poses_age_at_least_the_bound(plans):
     node.at(START_MS + 500)
     scale = core.units.time_scale
     expected = np.maximum(np.array([0.5, 0.4, 0.3]), 0.2) / scale
-    assert np.allclose(core.pose_margin(), expected, rtol=0, atol=1e-12)
+    assert np.allclose(core.pose_margin(core.held), expected, rtol=0, atol=1e-12)
     node.at(START_MS + 250)
-    assert np.allclose(core.pose_margin(), np.array([0.25, 0.2, 0.2]) / scale, rtol=0,
-                       atol=1e-12)
+    assert np.allclose(core.pose_margin(core.held), np.array([0.25, 0.2, 0.2]) / scale,
+                       rtol=0, atol=1e-12)
     lockstep, _ = core_of(plans[1], lockstep=True, pose_age_bound=0.2)
-    assert lockstep.pose_margin() == pytest.approx(0.2 / scale, rel=1e-15)
+    assert lockstep.pose_margin(lockstep.held) == pytest.approx(0.2 / scale, rel=1e-15)
 
 
 def test_lockstep_commands_a_step_once_all_poses_are_in_and_resends_it(plans):
@@ -267,10 +267,10 @@ def test_lockstep_commands_a_step_once_all_poses_are_in_and_resends_it(plans):
     core.offer_start(core.plan_id, START_MS * MS)
     pose_all(core, stamp_ms(core, 0), skip=(2,))
     assert core.commands == 0
-    core.pose(core.book.roster[2], int(round(stamp_ms(core, 0) * MS)), STARTS[2])
+    core.pose(core.held, core.book.roster[2], int(round(stamp_ms(core, 0) * MS)), STARTS[2])
     assert core.commands == 1 and node.repeats == []
     pose_all(core, stamp_ms(core, 0))       # the simulator asked again
     assert core.commands == 1 and node.repeats == [0, 0, 0]
-    core.pose(core.book.roster[0], int(round((START_MS - 10 * period_ms(core)) * MS)),
-              STARTS[0])
+    core.pose(core.held, core.book.roster[0],
+              int(round((START_MS - 10 * period_ms(core)) * MS)), STARTS[0])
     assert core.dropped['outside_horizon'] == 1

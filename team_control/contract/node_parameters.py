@@ -13,11 +13,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
-from typing import Callable
+from typing import Any, Callable
 
 from team_control.contract.names import MODES, POSE_QOS, POSE_SOURCES, WORLD_FRAME
 
-Check = Callable[[object], 'str | None']
+Check = Callable[[Any], 'str | None']
 
 DEFAULT_COMMAND_TIMEOUT = 0.1
 """Seconds: the controllers' default ``command_timeout``, the simulator's default too."""
@@ -45,22 +45,22 @@ class Parameter:
 
 def one_of(choices: tuple[str, ...]) -> Check:
     """Check: the value is one of ``choices``."""
-    def check(value: object) -> str | None:
+    def check(value: Any) -> str | None:
         return None if value in choices else f'must be one of {choices}, got {value!r}'
     return check
 
 
-def at_least_zero(value: object) -> str | None:
+def at_least_zero(value: Any) -> str | None:
     """Check: a number of seconds ≥ 0."""
     return None if float(value) >= 0.0 else f'must be >= 0 seconds, got {float(value)!r}'
 
 
-def above_zero(value: object) -> str | None:
+def above_zero(value: Any) -> str | None:
     """Check: a number of seconds > 0."""
     return None if float(value) > 0.0 else f'must be > 0 seconds, got {float(value)!r}'
 
 
-def finite_above_zero(value: object) -> str | None:
+def finite_above_zero(value: Any) -> str | None:
     """Check: a finite number of seconds > 0."""
     seconds = float(value)
     if seconds > 0.0 and math.isfinite(seconds):
@@ -70,12 +70,12 @@ def finite_above_zero(value: object) -> str | None:
 
 def not_empty(hint: str) -> Check:
     """Check: a non-empty string (the error says ``hint``)."""
-    def check(value: object) -> str | None:
+    def check(value: Any) -> str | None:
         return None if value else f'is empty: {hint}'
     return check
 
 
-def batch(value: object) -> str | None:
+def batch(value: Any) -> str | None:
     """Check: the recorder's batch period in [0, 0.1] s."""
     seconds = float(value)
     return None if 0.0 <= seconds <= 0.1 else f'must be in [0, 0.1] seconds, got {seconds!r}'

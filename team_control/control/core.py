@@ -32,7 +32,8 @@ from team_control.contract.names import gains_topic, TUBE
 from team_control.contract.plan_info import filter_settings
 from team_control.contract.plan_messages import GainsMessage, TubeMessage
 from team_control.contract.units import Units
-from team_control.control.decision import FilterSeat
+from team_control.control.decision import FilterSeat, lead_setup, LeadSetup, needs_velocity
+from team_control.control.held_plan import HeldPlan
 from team_control.control.lost_watch import LostWatch
 from team_control.control.pose_book import PoseBook
 from team_control.control.schedulers import Lockstep, Realtime
@@ -75,17 +76,12 @@ class ControllerCore:
         self.out = out
         self.now_ns = now_ns
         self.scheduler: Lockstep | Realtime = Lockstep() if self.lockstep else Realtime()
-        self.plan: GainsMessage | None = None
-        self.units: Units | None = None
+        self.held: HeldPlan | None = None
+        """The plan in use with its clock and pose books (None: no plan yet)."""
         self.tube: TubeMessage | None = None
-        self.clock: StepClock | None = None
-        self.book: PoseBook | None = None
-        self.velocity_book: PoseBook | None = None
         self.lost_watch = LostWatch(0, settings.lost_timeout, 1)
         self.seat: FilterSeat | None = None
         """The plan's safety filter once armed (None: no filter, or not armed yet)."""
-        self.stall: StallWatch | None = None
-        """This member's stall (numerics/stall.py) on its own positions, as they come."""
         self.ready = False
         self.age_bound_s = 0.0
         self.stats = FilterTally()
@@ -105,32 +101,57 @@ class ControllerCore:
         self.waiting_logged = False
         self.said: set[str] = set()
 
-    # state the status shows -----------------------------------------------------------
+    # what the node and the status read ------------------------------------------------
+
+    @property
+    def plan(self) -> GainsMessage | None:
+        """Return the plan in use (None: none yet)."""
+        return None if self.held is None else self.held.plan
+
+    @property
+    def units(self) -> Units | None:
+        """Return the conversions of the plan in use (None: no plan)."""
+        return None if self.held is None else self.held.units
+
+    @property
+    def clock(self) -> StepClock | None:
+        """Return the step clock of the plan in use (None: no plan)."""
+        return None if self.held is None else self.held.clock
+
+    @property
+    def book(self) -> PoseBook | None:
+        """Return the pose book of the plan in use (None: no plan)."""
+        return None if self.held is None else self.held.book
+
+    @property
+    def stall(self) -> StallWatch | None:
+        """Return this member's stall watch (None: no plan, or no target)."""
+        return None if self.held is None else self.held.stall
 
     @property
     def plan_id(self) -> str:
         """Return the id of the plan in use ('' without one)."""
-        return self.plan.info.plan_id if self.plan is not None else ''
+        return '' if self.held is None else self.held.plan_id
 
     @property
     def start_ns(self) -> int | None:
         """Return the flight's start S (ROS time, ns) of the plan in use; None: not started."""
-        return None if self.clock is None else self.clock.start_ns
+        return None if self.held is None else self.held.clock.start_ns
 
     @property
     def last_step(self) -> int:
         """Return the last step commanded (−1: none)."""
-        return -1 if self.clock is None else self.clock.last_step
+        return -1 if self.held is None else self.held.clock.last_step
 
     @property
     def final_commanded(self) -> bool:
         """Return whether the final step was commanded (or the horizon is over)."""
-        return self.clock is not None and self.clock.final_commanded
+        return self.held is not None and self.held.clock.final_commanded
 
     @property
     def hover_step(self) -> int:
         """Return the last step after the horizon a hover was sent for (−1: none)."""
-        return -1 if self.clock is None else self.clock.hover_step
+        return -1 if self.held is None else self.held.clock.hover_step
 
     @property
     def lost(self) -> np.ndarray:
@@ -140,7 +161,7 @@ class ControllerCore:
     @property
     def needs_velocity(self) -> bool:
         """Return whether the plan's filter needs every member's velocity."""
-        return needs_velocity(self.plan) if self.plan is not None else False
+        return self.held is not None and needs_velocity(self.held.plan)
 
     def say_once(self, key: str, level: str, text: str) -> None:
         """Log ``text`` at ``level`` the first time ``key`` comes up (per plan)."""
@@ -148,6 +169,10 @@ class ControllerCore:
             return
         self.said.add(key)
         self.out.log(level, text)
+
+    def repeat(self, sent: object) -> None:
+        """Send a command again (lockstep: the simulator asked again)."""
+        self.out.repeat(sent)
 
     # plan ------------------------------------------------------------------------------
 
@@ -162,26 +187,17 @@ class ControllerCore:
             self.dropped['bad_plan'] += 1
             self.out.log('error', f'ignoring gains of {plan.member} on my topic')
             return False
-        if self.plan is not None and plan.info.plan_id == self.plan.info.plan_id:
+        if self.held is not None and plan.info.plan_id == self.held.plan_id:
             return False
-        n = plan.gains.n
-        roster = plan.info.members
-        self.plan, self.units = plan, Units.of(plan.info, n)
-        self.clock = StepClock(self.units)
-        self.book = PoseBook(roster, n)
-        self.velocity_book = PoseBook(roster, n)
+        held = self.held = HeldPlan.of(plan)
         self.seat = None
-        info = plan.info
-        self.stall = (None if plan.target is None or info.gamma is None
-                      or info.max_speeds is None else
-                      StallWatch(plan.target, info.max_speeds[plan.gains.index], info.gamma))
         checked = self.lost_watch.checked_ns
-        self.lost_watch = LostWatch(len(roster), self.settings.lost_timeout,
-                                    self.units.period_ns)
+        self.lost_watch = LostWatch(len(plan.info.members), self.settings.lost_timeout,
+                                    held.units.period_ns)
         self.lost_watch.checked_ns = checked
         bound = self.settings.pose_age_bound
         self.age_bound_s = (bound if bound > 0.0 else
-                            0.0 if self.lockstep else self.units.period_ns / 1e9)
+                            0.0 if self.lockstep else held.units.period_ns / 1e9)
         self.ready = not plan.info.filtered
         self.stats = FilterTally()
         self.early.clear()
@@ -189,7 +205,7 @@ class ControllerCore:
         self.said.clear()
         self.sent.clear()
         if self.ready:
-            self.log_taking()
+            self.log_taking(held)
         else:
             self.arm()
             if not self.ready:
@@ -207,47 +223,51 @@ class ControllerCore:
 
     def arm(self) -> None:
         """Build the plan's safety filter once its gains and its tube (same plan id) are in."""
-        plan, tube = self.plan, self.tube
-        if (self.ready or plan is None or tube is None
-                or tube.info.plan_id != plan.info.plan_id):
+        held, tube = self.held, self.tube
+        if self.ready or held is None or tube is None or tube.info.plan_id != held.plan_id:
             return
+        plan = held.plan
         try:
             settings = filter_settings(plan.info)
             samples = tube.filter_steps()
-            if samples.steps != plan.info.steps or samples.dimension != self.units.n:
+            if samples.steps != plan.info.steps or samples.dimension != held.units.n:
                 raise PlanMessageError(f'tube has {samples.steps} steps in R^'
                                        f'{samples.dimension}, the gains {plan.info.steps} in '
-                                       f'R^{self.units.n}')
+                                       f'R^{held.units.n}')
         except PlanMessageError as error:
             self.dropped['bad_plan'] += 1
             self.out.log('error', f'cannot fly plan {plan.info.plan_id} with its safety '
                          f'filter: {error}')
             return
-        seat = FilterSeat(self, plan, samples)
+        assert settings is not None         # only a filtered plan waits to be armed
+        setup: LeadSetup | None = None
         if (plan.info.vehicles is not None or plan.info.tracked is not None
                 or not self.lockstep):
             try:
-                seat.lead_filter(tube)
+                setup = lead_setup(held, tube, samples, self.settings, self.out.log)
             except ValueError as error:
                 self.dropped['bad_plan'] += 1
                 self.out.log('error', f'cannot fly plan {plan.info.plan_id} with its safety '
                              f'filter: {error}')
                 return
-            settings = seat.lead.settings(settings.gamma, settings.rate, settings.deadlock)
-        seat.safety = SafetyFilter(plan.gains.index, settings)
-        self.seat = seat
+            settings = setup.lead.settings(settings.gamma, settings.rate, settings.deadlock)
+            self.age_bound_s = float(np.max(setup.age_floor)) * held.units.time_scale
+        self.seat = FilterSeat(held, self.settings, samples,
+                               SafetyFilter(plan.gains.index, settings), setup, self.stats,
+                               self.say_once, self.now_ns)
         self.ready = True
-        self.log_taking()
+        self.log_taking(held)
 
-    def log_taking(self) -> None:
+    def log_taking(self, held: HeldPlan) -> None:
         """Say that the plan is taken and commands will go out (``fly`` waits for this line)."""
-        info, s = self.plan.info, self.settings
-        safety = 'no safety filter' if self.seat is None else self.seat.describe()
+        info, s = held.plan.info, self.settings
+        safety = ('no safety filter' if self.seat is None else
+                  self.seat.describe(self.age_bound_s))
         poses = ('/team/poses' if s.pose_source == 'team' else
                  f'/<member>/pose ({s.pose_qos}, frame {s.frame})')
         self.out.log('info',
                      f'taking plan {info.plan_id} ({info.scenario}, {len(info.members)} members, '
-                     f'{info.steps} steps of {self.units.period_ns / 1e9:g} s, poses from '
+                     f'{info.steps} steps of {held.units.period_ns / 1e9:g} s, poses from '
                      f'{poses}, {"lockstep" if self.lockstep else "realtime"}, {safety})')
         self.out.status()      # says at once that this controller holds the plan
 
@@ -263,27 +283,26 @@ class ControllerCore:
         if self.start_offer is None:
             return
         plan_id, stamp_ns = self.start_offer
-        if self.plan is None:
+        held = self.held
+        if held is None:
             self.say_once(f'start-before-plan:{plan_id}', 'info',
                           f'flight start for plan {plan_id} received before any plan: kept '
                           'until the plan is in')
             return
-        if plan_id != self.plan.info.plan_id:
+        if plan_id != held.plan_id:
             self.dropped['other_plan_start'] += 1
             self.say_once(f'refused-start:{plan_id}', 'error',
                           f'refusing the flight start of plan {plan_id!r}: this controller '
-                          f'flies plan {self.plan.info.plan_id}')
+                          f'flies plan {held.plan_id}')
             return
-        clock = self.clock
+        clock = held.clock
         if clock.start_ns == stamp_ns:
             return
         moved = clock.start_ns is not None
         clock.start_ns = stamp_ns
         if moved:       # the steps begin again from the new start
-            clock.restart()
+            held.restart()
             self.sent.clear()
-            self.book = PoseBook(self.book.roster, self.units.n)
-            self.velocity_book = PoseBook(self.book.roster, self.units.n)
             if self.seat is not None:
                 self.seat.restart()
         self.out.log('info', f'flight of plan {plan_id} starts at {stamp_ns / 1e9:.3f} s '
@@ -291,13 +310,13 @@ class ControllerCore:
         velocities, self.early_velocities = (list(self.early_velocities),
                                              deque(maxlen=EARLY_POSES))
         for name, stamp, v in velocities:
-            self.take_velocity(name, stamp, v)
+            self.take_velocity(held, name, stamp, v)
         early, self.early = list(self.early), deque(maxlen=EARLY_POSES)
-        for name, pose_ns, x in early:      # poses that came before the start message
-            if name is None:
-                self.take_team(pose_ns, x)
+        for who, pose_ns, x in early:      # poses that came before the start message
+            if who is None:
+                self.take_team(held, pose_ns, x)
             else:
-                self.take_pose(name, pose_ns, x)
+                self.take_pose(held, who, pose_ns, x)
 
     def stop(self, plan_id: str) -> None:
         """/team/stopped: zero velocity from now on, for good, whatever the plan."""
@@ -307,89 +326,86 @@ class ControllerCore:
         self.sent.clear()
         self.out.log('warning', f'team stopped (/team/stop, plan {plan_id or "?"}): '
                      'commanding zero velocity from now on, for good')
-        if self.plan is not None:
-            self.publish_zero(self.current_step())
+        if self.held is not None:
+            self.publish_zero(self.held, self.current_step(self.held))
 
-    def current_step(self) -> int:
+    def current_step(self, held: HeldPlan) -> int:
         """Return the step to stamp a command with now (lockstep: the next one not sent)."""
-        if self.clock is None or self.clock.start_ns is None:
-            return max(self.last_step, 0)
-        return self.scheduler.current_step(self, self.now_ns())
+        if held.clock.start_ns is None:
+            return max(held.clock.last_step, 0)
+        return self.scheduler.current_step(held, self.now_ns())
 
-    def stamp_ns(self, step: int) -> int:
-        """Return the ROS time stamp (ns) of ``step``: S + τ_k (S = 0 before the start)."""
-        return self.clock.stamp_ns(step)
-
-    def publish_zero(self, step: int, stamp_ns: int | None = None) -> None:
+    def publish_zero(self, held: HeldPlan, step: int, stamp_ns: int | None = None) -> None:
         """Send zero velocity stamped ``stamp_ns`` (default: ``step``'s stamp)."""
-        self.out.send(self.stamp_ns(step) if stamp_ns is None else stamp_ns, np.zeros(3))
+        self.out.send(held.clock.stamp_ns(step) if stamp_ns is None else stamp_ns, np.zeros(3))
 
     # poses -----------------------------------------------------------------------------
 
-    def usable(self) -> bool:
-        """Return whether poses can be used now (the plan and its filter are in; counted)."""
-        if self.plan is None:
+    def usable(self) -> HeldPlan | None:
+        """Return the plan if poses can be used now (it and its filter are in), else None."""
+        held = self.held
+        if held is None:
             self.dropped['before_plan'] += 1
             if not self.waiting_logged:
                 self.waiting_logged = True
                 self.out.log('info', 'poses arrive but no plan yet: waiting for '
                              f'{gains_topic(self.member)}')
-            return False
+            return None
         if not self.ready:
             self.dropped['before_tube'] += 1
             self.say_once('before_tube', 'info',
-                          f'poses arrive but the safety filter of plan {self.plan.info.plan_id} '
+                          f'poses arrive but the safety filter of plan {held.plan_id} '
                           f'has no {TUBE} of that plan yet: not commanding')
-            return False
-        return True
+            return None
+        return held
 
-    def pose(self, name: str, stamp_ns: int, x: np.ndarray) -> None:
+    def pose(self, held: HeldPlan, name: str, stamp_ns: int, x: np.ndarray) -> None:
         """Take one member's position x (plan units) stamped ``stamp_ns`` (checked, usable)."""
-        if self.clock.start_ns is None and name in self.book.index:
+        if held.clock.start_ns is None and name in held.book.index:
             self.early.append((name, stamp_ns, x))
-        self.take_pose(name, stamp_ns, x)
+        self.take_pose(held, name, stamp_ns, x)
 
-    def take_pose(self, name: str, stamp_ns: int, x: np.ndarray) -> None:
+    def take_pose(self, held: HeldPlan, name: str, stamp_ns: int, x: np.ndarray) -> None:
         """Store one member's position (plan units) stamped ``stamp_ns``; command if due."""
-        step = self.scheduler.step_of(self, stamp_ns)
+        step = self.scheduler.step_of(self, held, stamp_ns)
         if step is None and not self.scheduler.keeps_unstepped:
             return
-        if not self.book.add(name, step, x, stamp_ns):
+        if not held.book.add(name, step, x, stamp_ns):
             self.dropped['unknown_member'] += 1
             return
         if step is not None:
             self.command(step)
 
-    def velocity(self, name: str, stamp_ns: int, v: np.ndarray) -> None:
+    def velocity(self, held: HeldPlan, name: str, stamp_ns: int, v: np.ndarray) -> None:
         """Take one member's velocity v (plan units) stamped ``stamp_ns`` (checked, usable)."""
-        if self.clock.start_ns is None:
+        if held.clock.start_ns is None:
             self.early_velocities.append((name, stamp_ns, v))
             return
-        self.take_velocity(name, stamp_ns, v)
+        self.take_velocity(held, name, stamp_ns, v)
 
-    def take_velocity(self, name: str, stamp_ns: int, v: np.ndarray) -> None:
+    def take_velocity(self, held: HeldPlan, name: str, stamp_ns: int, v: np.ndarray) -> None:
         """Store one member's velocity (plan units) stamped ``stamp_ns``; command if due."""
-        step = self.scheduler.step_of(self, stamp_ns)
+        step = self.scheduler.step_of(self, held, stamp_ns)
         if step is None and not self.scheduler.keeps_unstepped:
             return
-        if not self.velocity_book.add(name, step, v, stamp_ns):
+        if not held.velocity_book.add(name, step, v, stamp_ns):
             self.dropped['unknown_member'] += 1
             return
         if step is not None and self.scheduler.commands_on_velocity:
             self.command(step)
 
-    def team(self, stamp_ns: int, X: np.ndarray) -> None:
+    def team(self, held: HeldPlan, stamp_ns: int, X: np.ndarray) -> None:
         """Take every member's position (m, n) stamped ``stamp_ns`` (checked, usable)."""
-        if self.clock.start_ns is None:
+        if held.clock.start_ns is None:
             self.early.append((None, stamp_ns, X))
-        self.take_team(stamp_ns, X)
+        self.take_team(held, stamp_ns, X)
 
-    def take_team(self, stamp_ns: int, X: np.ndarray) -> None:
+    def take_team(self, held: HeldPlan, stamp_ns: int, X: np.ndarray) -> None:
         """Store every member's position (m, n) stamped ``stamp_ns``; command if due."""
-        step = self.scheduler.step_of(self, stamp_ns)
+        step = self.scheduler.step_of(self, held, stamp_ns)
         if step is None and not self.scheduler.keeps_unstepped:
             return
-        self.book.add_all(step, X, stamp_ns)
+        held.book.add_all(step, X, stamp_ns)
         if step is not None:
             self.command(step)
 
@@ -397,42 +413,47 @@ class ControllerCore:
 
     def tick(self) -> None:
         """Run the realtime timer's rules (TICKS_PER_PERIOD a period; control/schedulers.py)."""
-        if self.plan is None:
-            return
-        self.scheduler.tick(self, self.now_ns())
+        if self.held is not None:
+            self.scheduler.tick(self, self.held, self.now_ns())
 
     def zero_stream(self, now_ns: int) -> None:
         """Send zero once per period: stopped, or before the start (``hover_before_start``)."""
-        period = self.clock.period_of(now_ns)
+        held = self.held
+        assert held is not None
+        period = held.clock.period_of(now_ns)
         if period > self.zero_period and (self.stopped or self.settings.hover_before_start):
             self.zero_period = period
             if self.stopped:
-                self.publish_zero(self.current_step())
+                self.publish_zero(held, self.current_step(held))
             else:
-                self.publish_zero(0, stamp_ns=now_ns)
+                self.publish_zero(held, 0, stamp_ns=now_ns)
             self.hover_commands += 1
 
     def hover(self, step: int) -> None:
         """After the horizon: zero velocity at every control period (drivers need a stream)."""
-        if step <= self.clock.hover_step:
+        held = self.held
+        assert held is not None
+        clock = held.clock
+        if step <= clock.hover_step:
             return
-        self.clock.hover_step = step
+        clock.hover_step = step
         self.say_once('hover', 'info',
-                      f'horizon of plan {self.plan.info.plan_id} over: commanding zero velocity '
+                      f'horizon of plan {held.plan_id} over: commanding zero velocity '
                       '(hover) at every control period')
-        self.publish_zero(step)
+        self.publish_zero(held, step)
         self.hover_commands += 1
-        if not self.clock.final_commanded:
-            self.clock.final_commanded = True
+        if not clock.final_commanded:
+            clock.final_commanded = True
             self.out.status()
 
     def watch_lost(self, now_ns: int) -> None:
         """Mark the members whose latest pose is older than ``lost_timeout`` (logged)."""
-        if self.book is None or self.clock.start_ns is None:
+        held = self.held
+        if held is None or held.clock.start_ns is None:
             return
         timeout = self.settings.lost_timeout
-        for i, lost, age in self.lost_watch.update(self.book, now_ns, self.clock.start_ns):
-            name = self.book.roster[i]
+        for i, lost, age in self.lost_watch.update(held.book, now_ns, held.clock.start_ns):
+            name = held.book.roster[i]
             if lost:
                 what = ('commanding zero velocity' if name == self.member else
                         'keeping gamma from its last position, inflated by max_speed × age')
@@ -445,46 +466,53 @@ class ControllerCore:
 
     def command(self, step: int) -> None:
         """Send u_i for ``step`` once its positions are known (see the module docstring)."""
-        if step >= self.units.steps:
+        held = self.held
+        assert held is not None
+        units, gains = held.units, held.plan.gains
+        if step >= units.steps:
             return
-        X = self.scheduler.positions(self, step)
+        X = self.scheduler.positions(self, held, step)
         if X is None:
             return
         seat = self.seat
-        own_lost = not self.lockstep and bool(self.lost_watch.lost[self.plan.gains.index])
+        own_lost = not self.lockstep and bool(self.lost_watch.lost[held.index])
         lead = None if seat is None or seat.lead is None else seat.lead_points(step, X)
         if lead is None and seat is not None and seat.lead is not None:
             return          # a velocity is missing (said once)
+        if lead is not None and lead[1] is not None:
+            self.max_pose_age_s = max(self.max_pose_age_s,
+                                      float(lead[1].max()) * units.time_scale)
         if self.stopped or own_lost:
-            u_lq = u = np.zeros(self.units.n)
+            u_lq = u = np.zeros(units.n)
             result = None
-        elif lead is not None and seat.tracked:
+        elif seat is not None and lead is not None and seat.tracked:
             u_lq, result, u = seat.tracked_command(step, X)
-        elif lead is not None:
+        elif seat is not None and lead is not None:
             P, ages, now = lead
-            u_lq = self.plan.gains.command(step, P.ravel())
+            u_lq = gains.command(step, P.ravel())
             result = seat.lead_filtered(step, P, u_lq, ages, now)
             u = result.u
         else:
-            u_lq = self.plan.gains.command(step, X)
-            result = None if seat is None else seat.filtered(step, X, u_lq, self.pose_margin())
+            u_lq = gains.command(step, X)
+            result = None if seat is None else seat.filtered(step, X, u_lq,
+                                                             self.pose_margin(held))
             u = u_lq if result is None else result.u
-        if lead is not None:
+        if seat is not None and lead is not None:
             seat.note_own(lead[2], u)
-        self.note_stall(step, X)
-        stamp_ns = self.stamp_ns(step)
-        self.sent[step] = self.out.send(stamp_ns, self.units.velocity(u))
+        self.note_stall(held, step, X)
+        stamp_ns = held.clock.stamp_ns(step)
+        self.sent[step] = self.out.send(stamp_ns, units.velocity(u))
         if result is not None and result.active and self.settings.publish_nominal:
-            self.out.nominal(stamp_ns, self.units.velocity(u_lq))
+            self.out.nominal(stamp_ns, units.velocity(u_lq))
         for old in [s for s in self.sent if s < step - 8]:
             del self.sent[old]
         self.commands += 1
-        self.clock.last_step = step
-        if step == self.units.steps - 1:
-            self.clock.final_commanded = True
+        held.clock.last_step = step
+        if step == units.steps - 1:
+            held.clock.final_commanded = True
             self.out.status()      # the totals, right after the final step
 
-    def pose_margin(self) -> float | np.ndarray:
+    def pose_margin(self, held: HeldPlan) -> float | np.ndarray:
         """
         Return the positions' age the filter allows for, in plan time.
 
@@ -493,26 +521,18 @@ class ControllerCore:
         filter needs it: a flight without one skips the clock read (~10 µs a step).
         """
         if self.lockstep:
-            return self.age_bound_s / self.units.time_scale
-        ages = self.book.ages_s(self.now_ns())
-        return np.maximum(ages, self.age_bound_s) / self.units.time_scale
+            return self.age_bound_s / held.units.time_scale
+        ages = held.book.ages_s(self.now_ns())
+        margin: np.ndarray = np.maximum(ages, self.age_bound_s) / held.units.time_scale
+        return margin
 
-    def note_stall(self, step: int, X: np.ndarray) -> None:
+    def note_stall(self, held: HeldPlan, step: int, X: np.ndarray) -> None:
         """Feed this member's own position (at its pose's time) to its stall watch."""
-        if self.stall is None or self.clock.start_ns is None:
+        start_ns = held.clock.start_ns
+        if held.stall is None or start_ns is None:
             return
-        i = self.plan.gains.index
-        n = self.units.n
-        t = (float(self.plan.gains.t[step]) if self.lockstep else self.units.t0
-             + (int(self.book.latest_stamps_ns[i]) - self.clock.start_ns)
-             / (self.units.time_scale * 1e9))
-        self.stall.note(t, np.asarray(X, dtype=float)[i * n:(i + 1) * n])
-
-
-def needs_velocity(plan: GainsMessage) -> bool:
-    """Return whether a plan's filter needs every member's /<member>/velocity (some τ_j > 0)."""
-    info = plan.info
-    return info.filtered and (
-        (info.vehicles is not None and any(vehicle.velocity_time_constant > 0.0
-                                           for vehicle in info.vehicles))
-        or (info.tracked is not None and any(row[0] > 0.0 for row in info.tracked)))
+        i, units = held.index, held.units
+        n = units.n
+        t = (float(held.plan.gains.t[step]) if self.lockstep else units.t0
+             + (int(held.book.latest_stamps_ns[i]) - start_ns) / (units.time_scale * 1e9))
+        held.stall.note(t, np.asarray(X, dtype=float)[i * n:(i + 1) * n])

@@ -17,14 +17,56 @@ triggered FALLBACK_AFTER periods after its stamp, and after the horizon hovers.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from collections import Counter
+from typing import Protocol
 
 import numpy as np
 
 from team_control.contract.names import FLIGHT_START
+from team_control.control.held_plan import HeldPlan
+from team_control.control.lost_watch import LostWatch
 
-if TYPE_CHECKING:
-    from team_control.control.core import ControllerCore
+
+class Host(Protocol):
+    """What a scheduler reads of the core, and the core's steps it calls."""
+
+    @property
+    def dropped(self) -> Counter[str]:
+        """Dropped messages by reason."""
+
+    @property
+    def sent(self) -> dict[int, object]:
+        """The commands sent of the last steps, by step."""
+
+    @property
+    def stopped(self) -> bool:
+        """Whether /team/stopped came."""
+
+    @property
+    def ready(self) -> bool:
+        """Whether the plan (and its filter) is in."""
+
+    @property
+    def lost_watch(self) -> LostWatch:
+        """The lost-member watch."""
+
+    def say_once(self, key: str, level: str, text: str) -> None:
+        """Log ``text`` the first time ``key`` comes up (per plan)."""
+
+    def repeat(self, sent: object) -> None:
+        """Send a command again."""
+
+    def watch_lost(self, now_ns: int) -> None:
+        """Mark the lost members."""
+
+    def zero_stream(self, now_ns: int) -> None:
+        """Send zero once per period (stopped, or before the start)."""
+
+    def hover(self, step: int) -> None:
+        """Send the hover of ``step`` (after the horizon)."""
+
+    def command(self, step: int) -> None:
+        """Send u_i of ``step`` once its positions are known."""
 
 
 class Lockstep:
@@ -36,38 +78,38 @@ class Lockstep:
     commands_on_velocity = True
     """A velocity may complete a step (lead points need every member's)."""
 
-    def step_of(self, core: ControllerCore, stamp_ns: int) -> int | None:
+    def step_of(self, host: Host, held: HeldPlan, stamp_ns: int) -> int | None:
         """Return the nearest step of a stamp (None, counted, unstarted or outside [0, N])."""
-        clock = core.clock
+        clock = held.clock
         if clock.start_ns is None:
-            core.dropped['before_start'] += 1
-            core.say_once('before_start', 'info',
-                          f'poses arrive but plan {core.plan_id} has no flight start on '
+            host.dropped['before_start'] += 1
+            host.say_once('before_start', 'info',
+                          f'poses arrive but plan {held.plan_id} has no flight start on '
                           f'{FLIGHT_START} yet: not commanding')
             return None
         step = clock.nearest_step(stamp_ns)
-        if not 0 <= step <= clock.units.steps:
-            core.dropped['outside_horizon'] += 1
-            core.say_once('outside_horizon', 'warning',
+        if not 0 <= step <= held.units.steps:
+            host.dropped['outside_horizon'] += 1
+            host.say_once('outside_horizon', 'warning',
                           f'a pose stamped {stamp_ns / 1e9:.3f} s is outside the flight of '
-                          f'plan {core.plan_id} (start {clock.start_ns / 1e9:.3f} s, '
-                          f'{clock.units.steps} steps): dropped (counted as '
+                          f'plan {held.plan_id} (start {clock.start_ns / 1e9:.3f} s, '
+                          f'{held.units.steps} steps): dropped (counted as '
                           'dropped.outside_horizon; logged once)')
             return None
         return step
 
-    def positions(self, core: ControllerCore, step: int) -> np.ndarray | None:
+    def positions(self, host: Host, held: HeldPlan, step: int) -> np.ndarray | None:
         """Return step ``step``'s positions once all are in (resend a step already sent)."""
-        if step in core.sent:
-            core.out.repeat(core.sent[step])     # the simulator asked again
+        if step in host.sent:
+            host.repeat(host.sent[step])     # the simulator asked again
             return None
-        return core.book.complete(step)
+        return held.book.complete(step)
 
-    def current_step(self, core: ControllerCore, now_ns: int) -> int:
+    def current_step(self, held: HeldPlan, now_ns: int) -> int:
         """Return the step a command sent now answers: the next one not sent."""
-        return core.clock.last_step + 1
+        return held.clock.last_step + 1
 
-    def tick(self, core: ControllerCore, now_ns: int) -> None:
+    def tick(self, host: Host, held: HeldPlan, now_ns: int) -> None:
         """Lockstep has no timer."""
 
 
@@ -79,23 +121,23 @@ class Realtime:
     """The newest pose of each member counts, whatever its stamp."""
     commands_on_velocity = False
 
-    def step_of(self, core: ControllerCore, stamp_ns: int) -> int | None:
+    def step_of(self, host: Host, held: HeldPlan, stamp_ns: int) -> int | None:
         """Return the step whose interval holds the stamp (None unstarted or outside)."""
-        if core.clock.start_ns is None:
+        if held.clock.start_ns is None:
             return None
-        return core.clock.step_holding(stamp_ns)
+        return held.clock.step_holding(stamp_ns)
 
-    def positions(self, core: ControllerCore, step: int) -> np.ndarray | None:
+    def positions(self, host: Host, held: HeldPlan, step: int) -> np.ndarray | None:
         """Return the newest position of every member (None: a step already commanded)."""
-        if step in core.sent or step <= core.clock.last_step:
+        if step in host.sent or step <= held.clock.last_step:
             return None
-        return core.book.newest()
+        return held.book.newest()
 
-    def current_step(self, core: ControllerCore, now_ns: int) -> int:
+    def current_step(self, held: HeldPlan, now_ns: int) -> int:
         """Return the step whose interval holds now (0 before S)."""
-        return core.clock.running_step(now_ns)
+        return held.clock.running_step(now_ns)
 
-    def tick(self, core: ControllerCore, now_ns: int) -> None:
+    def tick(self, host: Host, held: HeldPlan, now_ns: int) -> None:
         """
         One tick of the timer: lost members, the zero stream, the fallback, the hover.
 
@@ -103,19 +145,19 @@ class Realtime:
         poses when no pose has triggered it; after the horizon, and once stopped (or
         before the start with ``hover_before_start``), zero velocity once per period.
         """
-        clock = core.clock
-        if core.lost_watch.due(now_ns):
-            core.watch_lost(now_ns)
-        if core.stopped or clock.start_ns is None:
-            core.zero_stream(now_ns)
+        clock = held.clock
+        if host.lost_watch.due(now_ns):
+            host.watch_lost(now_ns)
+        if host.stopped or clock.start_ns is None:
+            host.zero_stream(now_ns)
             return
-        if not core.ready:
+        if not host.ready:
             return
         due = clock.due_step(now_ns)
         if due < 0:
             return
-        if due >= clock.units.steps:
-            core.hover(due)
+        if due >= held.units.steps:
+            host.hover(due)
             return
         if due > clock.last_step:
-            core.command(due)
+            host.command(due)

@@ -63,7 +63,7 @@ def controller_status(core: ControllerCore) -> tuple[bool, str, dict[str, object
     values.update({f'dropped.{reason}': count
                    for reason, count in sorted(core.dropped.items())})
     bad = sum(c for r, c in core.dropped.items() if r not in NOT_BAD)
-    problems = []
+    problems: list[str] = []
     if lost:
         problems.append(f'lost: {", ".join(lost)}')
     if stats.failures:
@@ -72,7 +72,8 @@ def controller_status(core: ControllerCore) -> tuple[bool, str, dict[str, object
         problems.append(f'containment relaxed on {stats.relaxed} steps')
     if bad:
         problems.append(f'{bad} bad messages dropped')
-    if stall is not None and stall.current >= STALL_WARN_STEPS * core.units.dt:
+    units = core.units
+    if stall is not None and units is not None and stall.current >= STALL_WARN_STEPS * units.dt:
         problems.append(f'stalled for {stall.current:.3g} plan time: slower than 2 % '
                         'of max_speed, far from the target (a jam)')
     if stats.late_holds:

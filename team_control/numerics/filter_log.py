@@ -26,10 +26,21 @@ SOLVE_WINDOW = 1000
 class Verdict(Protocol):
     """What a filter call answered (``safety_filter.FilterResult`` is one)."""
 
-    u: np.ndarray
-    active: bool
-    relaxed: bool
-    failed: bool
+    @property
+    def u(self) -> np.ndarray:
+        """The command applied (n,)."""
+
+    @property
+    def active(self) -> bool:
+        """Whether it differs from the LQ command."""
+
+    @property
+    def relaxed(self) -> bool:
+        """Whether containment was given up."""
+
+    @property
+    def failed(self) -> bool:
+        """Whether the QP gave no solution (u = 0)."""
 
 
 @dataclass(frozen=True)

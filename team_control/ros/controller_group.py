@@ -37,13 +37,15 @@ board each UAV instead (one process per member).
 
 from __future__ import annotations
 
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.subscription import Subscription
 from team_control.contract.names import is_member_name
+from team_control.contract.node_parameters import CONTROLLER_GROUP
 from team_control.ros.controller_node import UavController
 from team_control.ros.node_main import NodeExit, run
+from team_control.ros.parameters import declare
 
 GROUP_NODE = 'uav_controllers'
 """The host node's name (its parameters: ``members``)."""
@@ -55,21 +57,9 @@ class ControllerGroup(Node):
     def __init__(self, **kwargs) -> None:
         """Declare ``members`` and create one controller node per member."""
         super().__init__(GROUP_NODE, **kwargs)
-        self.declare_parameter('members', Parameter.Type.STRING_ARRAY, ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING_ARRAY,
-            description='the members whose controllers this process hosts, e.g. '
-                        '"[uav1, uav2]"; settable at run time: a member removed has its node '
-                        'destroyed, a member added gets one'))
-        self.declare_parameter('node_services', False, ParameterDescriptor(
-            description='give each hosted controller node its own parameter and type '
-                        'description services (14 more DDS endpoints per member, which every '
-                        'other process of the graph must discover before the flight starts)',
-            read_only=True))
-        self.node_services = bool(self.get_parameter('node_services').value)
-        try:
-            members = list(self.get_parameter('members').value)
-        except Exception:       # noqa: B902 - an unset STRING_ARRAY parameter raises
-            members = []
+        params = declare(self, CONTROLLER_GROUP)
+        self.node_services = bool(params['node_services'])
+        members = list(params['members'] or [])
         problem = self.check_members(members)
         if problem is not None:
             raise NodeExit(2, problem)

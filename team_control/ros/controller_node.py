@@ -102,6 +102,7 @@ together.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -115,7 +116,9 @@ from std_msgs.msg import Float64MultiArray, Header
 from team_control.contract import cdr
 from team_control.contract.node_parameters import CONTROLLER
 from team_control.contract.units import nanoseconds, pose_problem, Units
-from team_control.control.core import ControllerCore, needs_velocity
+from team_control.control.core import ControllerCore
+from team_control.control.decision import needs_velocity
+from team_control.control.pose_book import PoseBook
 from team_control.control.settings import ControllerSettings, TICKS_PER_PERIOD
 from team_control.control.status import controller_status
 from team_control.control.tracking_watch import TrackingWatch
@@ -325,8 +328,9 @@ class UavController(Node):
                               f'{self.frame!r} (parameter pose_frame): dropped (counted as '
                               'dropped.wrong_frame; logged once)')
             return
-        if core.usable():
-            core.pose(name, nanoseconds(msg.header.stamp), core.units.position(msg.pose))
+        held = core.usable()
+        if held is not None:
+            core.pose(held, name, nanoseconds(msg.header.stamp), held.units.position(msg.pose))
 
     def on_velocity(self, name: str, raw: bytes) -> None:
         """Take one member's velocity (/<name>/velocity, TwistStamped in m/s), as CDR bytes."""
@@ -342,8 +346,9 @@ class UavController(Node):
         if not np.all(np.isfinite(linear)):
             core.dropped['not_finite'] += 1
             return
-        if core.usable():
-            core.velocity(name, stamp_ns, core.units.control_of(linear))
+        held = core.usable()
+        if held is not None:
+            core.velocity(held, name, stamp_ns, held.units.control_of(linear))
 
     def on_team_poses(self, raw: bytes) -> None:
         """Take every member's pose in roster order (pose_source: team), as CDR bytes."""
@@ -352,16 +357,17 @@ class UavController(Node):
         if frame != self.frame:
             core.dropped['wrong_frame'] += 1
             return
-        if not core.usable():
+        held = core.usable()
+        if held is None:
             return
-        if len(metres) != len(core.book.roster):
+        if len(metres) != len(held.book.roster):
             core.dropped['unknown_member'] += 1
             return
-        X = core.units.positions(metres)
+        X = held.units.positions(metres)
         if not np.isfinite(X).all():
             core.dropped['not_finite'] += 1
             return
-        core.team(stamp_ns, X)
+        core.team(held, stamp_ns, X)
 
     # time ------------------------------------------------------------------------------
 
@@ -386,6 +392,16 @@ class UavController(Node):
     def plan(self) -> GainsMessage | None:
         """Return the plan in use (None: none yet)."""
         return self.core.plan
+
+    @property
+    def book(self) -> PoseBook | None:
+        """Return the pose book of the plan in use (None: no plan)."""
+        return self.core.book
+
+    @property
+    def last_step(self) -> int:
+        """Return the last step commanded (−1: none)."""
+        return self.core.last_step
 
     @property
     def units(self) -> Units | None:
@@ -421,6 +437,18 @@ class UavController(Node):
     def age_floor(self) -> np.ndarray:
         """Return the least age [plan time] of each member's measurement (realtime)."""
         return np.zeros(0) if self.core.seat is None else self.core.seat.age_floor
+
+    def hold(self) -> float:
+        """Return the hold H [plan time] the next command's rows allow for (§6)."""
+        seat, units = self.core.seat, self.core.units
+        if seat is None:
+            return units.dt if self.lockstep and units is not None else 0.0
+        return seat.hold()
+
+    @property
+    def vehicle_timeout(self) -> float:
+        """Return the vehicle's command_timeout [plan time] (realtime; inf: not set)."""
+        return math.inf if self.core.seat is None else self.core.seat.vehicle_timeout
 
     @property
     def tracking(self) -> TrackingWatch:

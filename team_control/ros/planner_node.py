@@ -30,11 +30,11 @@ from __future__ import annotations
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.event_handler import PublisherEventCallbacks, QoSPublisherMatchedInfo
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray, Header
 from std_srvs.srv import Trigger
+from team_control.contract.node_parameters import PLANNER
 from team_control.contract.units import Units
 from team_control.errors import BadInput
 from team_control.errors import IllPosedError
@@ -44,6 +44,7 @@ from team_control.ros import topics
 from team_control.ros.diagnostics import diagnostic_array, OK, WARN
 from team_control.ros.markers import plan_markers
 from team_control.ros.node_main import NodeExit, run
+from team_control.ros.parameters import declare
 from team_control.ros.plan_codec import encode_gains, encode_tube
 from team_control.ros.stamps import time_msg
 from team_control.scenario_loader import load_scenario
@@ -60,27 +61,14 @@ class EllipsoidPlanner(Node):
     def __init__(self, **kwargs) -> None:
         """Declare parameters, plan, publish."""
         super().__init__('ellipsoid_planner', **kwargs)
-        self.declare_parameter('scenario', '', ParameterDescriptor(
-            description='scenario YAML file (docs/interface.md §2)', read_only=True))
-        self.declare_parameter('method', '', ParameterDescriptor(
-            description="'exact' or 'euler'; empty: the scenario's method", read_only=True))
-        self.declare_parameter('diagnostics_period', 1.0, ParameterDescriptor(
-            description='seconds between /diagnostics messages'))
-        self.declare_parameter('start_lead', 1.0, ParameterDescriptor(
-            description='seconds from a /team/start call to the flight start it fixes '
-                        '(time for the start to reach every controller)', read_only=True))
-        self.start_lead = float(self.get_parameter('start_lead').value)
-        if not self.start_lead >= 0.0:
-            raise NodeExit(2, f'parameter start_lead must be >= 0 seconds, got '
-                              f'{self.start_lead!r}')
-        path = self.get_parameter('scenario').value
-        if not path:
-            raise NodeExit(2, 'parameter scenario is empty: give -p scenario:=FILE.yaml')
+        params = declare(self, PLANNER)
+        self.start_lead = float(params['start_lead'])
+        path = str(params['scenario'])
         try:
             scenario = load_scenario(path)
         except ScenarioError as error:
             raise NodeExit(2, f'{path}: {error}') from None
-        method = self.get_parameter('method').value or None
+        method = str(params['method']) or None
         start = time.perf_counter()
         try:
             self.plan: Plan = make_plan(scenario, method=method)

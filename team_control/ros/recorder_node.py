@@ -69,7 +69,6 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -84,11 +83,13 @@ from team_control import __version__
 from team_control.contract.bag_keys import (CUSTOM_MISSING, CUSTOM_MODE, CUSTOM_SCENARIO,
                                             CUSTOM_VERSION)
 from team_control.contract.cdr import decode, header_stamp_ns, TYPESTORE
-from team_control.contract.names import POSE_QOS, POSE_SOURCES, RECORDED_MODES
+from team_control.contract.names import RECORDED_MODES
+from team_control.contract.node_parameters import RECORDER
 from team_control.contract.units import Units
 from team_control.errors import ScenarioError
 from team_control.ros import topics
 from team_control.ros.node_main import NodeExit, run
+from team_control.ros.parameters import declare
 from team_control.scenario import Scenario
 from team_control.scenario_loader import read_scenario_text, scenario_from_text
 from visualization_msgs.msg import MarkerArray
@@ -176,39 +177,11 @@ class FlightRecorder(Node):
     def __init__(self, **kwargs: Any) -> None:
         """Declare the parameters, open the bag and subscribe to the flight's topics."""
         super().__init__('flight_recorder', **kwargs)
-        self.declare_parameter('scenario', '', ParameterDescriptor(
-            description='scenario YAML file (docs/interface.md §2): the members to record; its '
-                        'text is stored in the bag', read_only=True))
-        self.declare_parameter('output', '', ParameterDescriptor(
-            description='bag directory to create (must not exist)', read_only=True))
-        self.declare_parameter('stop_at_end', True, ParameterDescriptor(
-            description="close the bag and exit once every member's final pose (step "
-                        '`steps`) is recorded', read_only=True))
-        self.declare_parameter('mode', 'lockstep', ParameterDescriptor(
-            description="mode stored in the bag: the simulator's ('lockstep', 'realtime') or "
-                        "'external' (real UAVs)",
-            read_only=True))
-        self.declare_parameter('poses', 'members', ParameterDescriptor(
-            description="'members': record every /<member>/pose; 'team': only /team/poses "
-                        '(the same positions, one message per step)', read_only=True))
-        self.declare_parameter('pose_qos', 'reliable', ParameterDescriptor(
-            description="/<member>/pose subscriptions: 'reliable' (the simulator) or "
-                        "'sensor_data' (best effort, as UAV drivers publish)", read_only=True))
-        self.declare_parameter('batch_period', 0.005, ParameterDescriptor(
-            description='seconds the recorder lets messages gather between two looks (they '
-                        'queue in DDS, depth 100 per topic); waking once per message costs '
-                        'CPU the flight needs. 0: take each message as it comes',
-            read_only=True))
-        self.spin_batch = float(self.get_parameter('batch_period').value)
-        if not 0.0 <= self.spin_batch <= 0.1:
-            raise NodeExit(2, f'parameter batch_period must be in [0, 0.1] seconds, got '
-                              f'{self.spin_batch!r}')
-
-        path = self.get_parameter('scenario').value
-        output = self.get_parameter('output').value
+        params = declare(self, RECORDER)
+        self.spin_batch = float(params['batch_period'])
+        path = str(params['scenario'])
+        output = str(params['output'])
         mode = self.get_parameter('mode').value
-        if not path:
-            raise NodeExit(2, 'parameter scenario is empty: give -p scenario:=FILE.yaml')
         try:
             source, text = read_scenario_text(path)     # the text goes into the bag
         except ScenarioError as error:
@@ -217,19 +190,13 @@ class FlightRecorder(Node):
             scenario = scenario_from_text(text, source=source)
         except ScenarioError as error:
             raise NodeExit(2, f'{path}: {error}') from None
-        if not output:
-            raise NodeExit(2, 'parameter output is empty: give -p output:=BAG_DIR')
         if Path(output).exists():
             raise NodeExit(2, f'output {output} exists already (the recorder never overwrites)')
         if mode not in RECORDED_MODES:
             raise NodeExit(2, f'parameter mode must be one of {RECORDED_MODES}, got {mode!r}')
-        poses = self.get_parameter('poses').value
-        if poses not in POSE_SOURCES:
-            raise NodeExit(2, f'parameter poses must be one of {POSE_SOURCES}, got {poses!r}')
+        poses = str(params['poses'])
 
-        pose_qos = self.get_parameter('pose_qos').value
-        if pose_qos not in POSE_QOS:
-            raise NodeExit(2, f'parameter pose_qos must be one of {POSE_QOS}, got {pose_qos!r}')
+        pose_qos = str(params['pose_qos'])
         self.scenario = scenario
         self.start_ns = 0
         self.output = Path(output)

@@ -51,14 +51,13 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
 import numpy as np
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64MultiArray, Header
 from team_control.contract import cdr
 from team_control.contract import flight_status
-from team_control.contract.names import MODES
+from team_control.contract.node_parameters import SIMULATOR
 from team_control.contract.plan_info import PlanInfo
 from team_control.contract.units import Units
 from team_control.errors import PlanMessageError
@@ -72,6 +71,7 @@ from team_control.ros import topics
 from team_control.ros.diagnostics import diagnostic_array, ERROR, OK, WARN
 from team_control.ros.markers import flight_markers
 from team_control.ros.node_main import finish, NodeExit, run
+from team_control.ros.parameters import declare
 from team_control.ros.stamps import time_msg
 from team_control.scenario import Scenario
 from team_control.scenario_loader import load_scenario
@@ -84,64 +84,13 @@ class KinematicSimulator(Node):
     def __init__(self, **kwargs) -> None:
         """Declare parameters, load the scenario, wait for the controllers."""
         super().__init__('kinematic_simulator', **kwargs)
-        describe = ParameterDescriptor
-        self.declare_parameter('scenario', '', describe(
-            description='scenario YAML file (docs/interface.md §2)', read_only=True))
-        self.declare_parameter('mode', 'lockstep', describe(
-            description="'lockstep' (deterministic) or 'realtime' (fixed rate on wall time)",
-            read_only=True))
-        self.declare_parameter('command_timeout', 0.1, describe(
-            description='realtime: seconds of flight time a command is held at most, from the '
-                        'step it first flies (whole steps, at least one control period); then '
-                        'zero velocity until the next command. Give the controllers the same '
-                        'value (their command_timeout)', read_only=True))
-        self.declare_parameter('resend_period', 0.5, describe(
-            description='lockstep: seconds without all commands before the poses are sent again'))
-        self.declare_parameter('stall_timeout', 30.0, describe(
-            description='lockstep: seconds without a missing command before the flight stops'))
-        self.declare_parameter('start_timeout', 60.0, describe(
-            description='seconds to wait for controllers, the plan and subscribers without '
-                        'progress before giving up: whatever of them comes in starts the '
-                        'count again (a large team on a small machine comes up slowly)'))
-        self.declare_parameter('wait_for_subscribers', [''], describe(
-            description='node names that must subscribe to /clock and /team/poses, and say '
-                        'matched: True on /diagnostics (every publisher they record matched), '
-                        "before the flight starts, e.g. ['flight_recorder']"))
-        self.declare_parameter('wait_for_status_readers', [''], describe(
-            description='node names that must subscribe to /team/flight_status before the '
-                        "flight starts, e.g. ['fly'] (team-control fly's own node, which "
-                        'follows the flight by it)'))
-        self.declare_parameter('wait_for_controllers', False, describe(
-            description="also wait until every member's controller says on /diagnostics "
-                        'that it holds the plan of /team/tube (its status "<node>: '
-                        'controller", hardware_id the member, value plan_id; fly sets it)',
-            read_only=True))
-        self.declare_parameter('wait_for_member_poses', False, describe(
-            description='those nodes must also subscribe to every /<member>/pose'))
-        self.declare_parameter('marker_period', 0.1, describe(
-            description='seconds of flight time between /team/markers updates'))
-        self.declare_parameter('diagnostics_period', 1.0, describe(
-            description='seconds between /diagnostics messages'))
-        self.declare_parameter('exit_at_end', True, describe(
-            description='exit (status 0) once the final poses are published'))
-        self.declare_parameter('start_time', 0.0, describe(
-            description='lockstep: the flight start S on /clock [s]; step k is stamped '
-                        'S + time_scale·(t_k − t0)', read_only=True))
-        self.declare_parameter('start_lead', 1.0, describe(
-            description='realtime: the flight starts this many seconds after the controllers '
-                        'are there (its step-0 poses go out at once, so every member answers '
-                        'step 0 before it; if one does not, the start moves)', read_only=True))
-
-        path = self.get_parameter('scenario').value
-        if not path:
-            raise NodeExit(2, 'parameter scenario is empty: give -p scenario:=FILE.yaml')
+        params = declare(self, SIMULATOR)
+        path = str(params['scenario'])
         try:
             self.scenario: Scenario = load_scenario(path)
         except ScenarioError as error:
             raise NodeExit(2, f'{path}: {error}') from None
-        self.mode = self.get_parameter('mode').value
-        if self.mode not in MODES:
-            raise NodeExit(2, f'parameter mode must be one of {MODES}, got {self.mode!r}')
+        self.mode = str(params['mode'])
         sc = self.scenario
         hz = sc.horizon
         self.units = Units.of_scenario(sc)
