@@ -246,6 +246,15 @@ class UavController(Node):
         return [*self.pose_subs, *self.velocity_subs, self.gains_sub, self.tube_sub,
                 self.start_sub, self.stop_sub]
 
+    def say_once(self, key: str, level: str, text: str) -> None:
+        """Log ``text`` at ``level`` the first time ``key`` comes up (per plan)."""
+        self.core.say_once(key, level, text)
+
+    @property
+    def said(self) -> set[str]:
+        """Return the keys said once (per plan)."""
+        return self.core.said
+
     def now_ns(self) -> int:
         """Return this node's clock (ROS time) in nanoseconds."""
         return self.get_clock().now().nanoseconds

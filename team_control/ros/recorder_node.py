@@ -85,6 +85,7 @@ from team_control.contract.bag_keys import (CUSTOM_MISSING, CUSTOM_MODE, CUSTOM_
 from team_control.contract.cdr import decode, header_stamp_ns, TYPESTORE
 from team_control.contract.names import RECORDED_MODES
 from team_control.contract.node_parameters import RECORDER
+from team_control.contract.recording_end import RecordingEnd
 from team_control.contract.units import Units
 from team_control.errors import ScenarioError
 from team_control.ros import topics
@@ -99,9 +100,6 @@ RECORD_DEPTH = 1000
 
 SPIN_PERIOD = 0.1
 """Seconds the executor waits at most, so a signal is acted on within this time."""
-
-FINAL_STATUS_WAIT = 2.0
-"""Seconds after the final poses to wait for the controllers' final /diagnostics status."""
 
 DRAIN_IDLE = 0.2
 """When stopping, keep writing until nothing has arrived for this long (seconds) ..."""
@@ -198,19 +196,14 @@ class FlightRecorder(Node):
 
         pose_qos = str(params['pose_qos'])
         self.scenario = scenario
-        self.start_ns = 0
         self.output = Path(output)
-        self.stop_at_end: bool = self.get_parameter('stop_at_end').value
-        self.finished = False
+        self.stop_at_end = bool(params['stop_at_end'])
         self.last_write = time.monotonic()
         units = Units.of_scenario(scenario)
         self.units = units
         self.mode = mode
-        self._final_stamp_ns = units.stamp_ns(units.steps)
-        self._half_period_ns = 0.5 * units.period_ns
-        self._waiting_final = set(scenario.names)
-        self._waiting_status = set(scenario.names)
-        self._final_poses_at: float | None = None
+        self.end = RecordingEnd(units, scenario.names, self.stop_at_end)
+        """When the recording is over, which steps it lacks (records/recording_end.py)."""
 
         self.writer: Writer | None = None
         try:
@@ -306,25 +299,17 @@ class FlightRecorder(Node):
 
     def missing_steps(self) -> dict[str, list[list[int]]]:
         """Return, per checked topic, the runs of steps it lacks (see the module docstring)."""
-        if not self.steps_seen:
-            return {}
-        by_topic = {topic: {self.units.step_of_ns(stamp - self.start_ns) for stamp in stamps}
-                    for topic, stamps in self.steps_seen.items()}
-        last = self.units.steps if not self._waiting_final else max(
-            (max(steps) for steps in by_topic.values() if steps), default=-1)
-        out = {}
-        for topic, steps in by_topic.items():
-            top = min(last, self.units.steps - 1) if topic.endswith('/cmd_vel') else last
-            gone = sorted(set(range(top + 1)) - steps)
-            if gone:
-                runs: list[list[int]] = []
-                for k in gone:
-                    if runs and runs[-1][1] == k - 1:
-                        runs[-1][1] = k
-                    else:
-                        runs.append([k, k])
-                out[topic] = runs
-        return out
+        return self.end.missing_steps(self.steps_seen)
+
+    @property
+    def start_ns(self) -> int:
+        """Return the flight start S recorded (ROS time, ns; 0 before)."""
+        return self.end.start_ns
+
+    @property
+    def finished(self) -> bool:
+        """Return whether the recording is over (``stop_at_end``)."""
+        return self.end.finished
 
     spin_period = SPIN_PERIOD
 
@@ -342,55 +327,49 @@ class FlightRecorder(Node):
 
     def poses_recorded(self, members: tuple[str, ...], data: bytes) -> None:
         """Note poses of ``members``: the final ones of every member start the end."""
-        if not self._waiting_final.intersection(members):
+        if not self.end.waiting_final.intersection(members):
             return
         try:
             stamp_ns = header_stamp_ns(data)
         except ValueError:          # not plain CDR: written to the bag, never a final pose
             return
-        if abs(stamp_ns - self.start_ns - self._final_stamp_ns) < self._half_period_ns:
-            self._waiting_final.difference_update(members)
-            if not self._waiting_final and self.stop_at_end:
-                self.get_logger().info('final poses of every member recorded')
-                self._final_poses_at = time.monotonic()
-                self.check_end()
+        line = self.end.poses(members, stamp_ns)
+        if line is not None:
+            self.get_logger().info(line)
+            self.check_end()
 
     def start_recorded(self, data: bytes) -> None:
         """Note the flight start S (/team/flight_start): final poses are stamped S + τ_N."""
         try:
-            self.start_ns = header_stamp_ns(data)
+            self.end.start_ns = header_stamp_ns(data)
         except ValueError:
             return
 
     def status_recorded(self, data: bytes) -> None:
         """Note the controllers' final /diagnostics statuses (``final: True``)."""
-        if not self._waiting_status:
+        waiting = self.end.waiting_status
+        if not waiting:
             return
         try:
             msg = decode(data, 'diagnostic_msgs/msg/DiagnosticArray')
         except Exception:       # noqa: B902 - a message we cannot read is still recorded
             return
         for status in msg.status:
-            if (status.name.endswith(': controller') and status.hardware_id in self._waiting_status
+            if (status.name.endswith(': controller') and status.hardware_id in waiting
                     and any(kv.key == 'final' and kv.value == 'True' for kv in status.values)):
-                self._waiting_status.discard(status.hardware_id)
-        if self._final_poses_at is not None:
+                self.end.final_status(status.hardware_id)
+        if self.end.final_poses_at is not None:
             self.check_end()
 
     def check_end(self) -> bool:
-        """Return (and note in ``finished``) whether recording is over (``stop_at_end``)."""
-        if self.finished or self._final_poses_at is None:
-            return self.finished
-        if not self._waiting_status:
-            self.get_logger().info('final diagnostics of every controller recorded')
-            self.finished = True
-        elif time.monotonic() - self._final_poses_at > FINAL_STATUS_WAIT:
-            self.get_logger().warning(
-                f'no final diagnostics from the controller of '
-                f'{", ".join(sorted(self._waiting_status))} within {FINAL_STATUS_WAIT:g} s of '
-                'the final poses: closing without them')
-            self.finished = True
-        return self.finished
+        """Return whether recording is over (``stop_at_end``; records/recording_end.py)."""
+        finished, line, level = self.end.check()
+        if line is not None:
+            if level == 'warning':
+                self.get_logger().warning(line)
+            else:
+                self.get_logger().info(line)
+        return finished
 
     def latched_missing(self) -> list[str]:
         """Return the latched topics that have a publisher but no message in the bag yet."""
