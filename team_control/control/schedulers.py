@@ -32,23 +32,23 @@ class Host(Protocol):
 
     @property
     def dropped(self) -> Counter[str]:
-        """Dropped messages by reason."""
+        """Return the dropped messages by reason."""
 
     @property
     def sent(self) -> dict[int, object]:
-        """The commands sent of the last steps, by step."""
+        """Return the commands sent of the last steps, by step."""
 
     @property
     def stopped(self) -> bool:
-        """Whether /team/stopped came."""
+        """Return whether /team/stopped came."""
 
     @property
     def ready(self) -> bool:
-        """Whether the plan (and its filter) is in."""
+        """Return whether the plan (and its filter) is in."""
 
     @property
     def lost_watch(self) -> LostWatch:
-        """The lost-member watch."""
+        """Return the lost-member watch."""
 
     def say_once(self, key: str, level: str, text: str) -> None:
         """Log ``text`` the first time ``key`` comes up (per plan)."""

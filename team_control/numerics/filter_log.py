@@ -28,19 +28,19 @@ class Verdict(Protocol):
 
     @property
     def u(self) -> np.ndarray:
-        """The command applied (n,)."""
+        """Return the command applied (n,)."""
 
     @property
     def active(self) -> bool:
-        """Whether it differs from the LQ command."""
+        """Return whether it differs from the LQ command."""
 
     @property
     def relaxed(self) -> bool:
-        """Whether containment was given up."""
+        """Return whether containment was given up."""
 
     @property
     def failed(self) -> bool:
-        """Whether the QP gave no solution (u = 0)."""
+        """Return whether the QP gave no solution (u = 0)."""
 
 
 @dataclass(frozen=True)
