@@ -57,6 +57,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64MultiArray, Header
 from team_control.contract import cdr
 from team_control.contract import flight_status
+from team_control.contract.held_commands import HeldCommands
 from team_control.contract.node_parameters import SIMULATOR
 from team_control.contract.plan_info import PlanInfo
 from team_control.contract.units import Units
@@ -105,8 +106,7 @@ class KinematicSimulator(Node):
         if self.mode == 'realtime' and not timeout >= self.period * (1.0 - 1e-9):
             raise NodeExit(2, f'parameter command_timeout must be at least one control period '
                               f'({self.period:g} s) in realtime, got {timeout!r}')
-        self.hold_steps = max(int(math.floor(timeout / self.period + 1e-9)), 1)
-        """Realtime: the steps a command is flown at most (command_timeout, whole steps)."""
+        hold_steps = max(int(math.floor(timeout / self.period + 1e-9)), 1)
         self.wait_for = [name for name in self.get_parameter('wait_for_subscribers').value if name]
         self.status_readers = [name for name in
                                self.get_parameter('wait_for_status_readers').value if name]
@@ -121,8 +121,8 @@ class KinematicSimulator(Node):
         self.watch.start(self.model.positions)
         self.us: list[np.ndarray] = []
         self.pending: dict[int, np.ndarray] = {}
-        self.held: list[tuple[np.ndarray, int, int] | None] = [None] * m
-        """Realtime: each member's last command (u, steps flown so far, its step)."""
+        self.held = HeldCommands(m, self.units.n, hold_steps)
+        """Realtime: each member's last command, flown at most command_timeout (whole steps)."""
         self.counts: Counter[str] = Counter()
         self.late_members: Counter[str] = Counter()
         self.latency: list[float] = []
@@ -335,7 +335,7 @@ class KinematicSimulator(Node):
         if self.get_clock().now().nanoseconds >= self.start_ns:
             self.get_logger().warning('a member answered step 0 after the flight start: '
                                       'moving the start')
-            self.held = [None] * self.scenario.m
+            self.held.reset()
             self.fix_start()
             self.publish_state()
             return
@@ -352,7 +352,7 @@ class KinematicSimulator(Node):
         self.last_tick = self.started_wall
         # the step-0 answers came before S (that is what armed the ticks): they are the
         # commands of the step that starts now, none of them flown yet
-        self.held = [None if held is None else (held[0], 0, held[2]) for held in self.held]
+        self.held.begin()
         self.create_timer(self.period, self.tick, clock=self.steady)
         self.get_logger().info('every member answered step 0: real-time ticks start')
 
@@ -374,15 +374,11 @@ class KinematicSimulator(Node):
         step = self.units.step_of_ns(stamp_ns - self.start_ns)
         now = time.monotonic()
         if self.mode == 'realtime':
-            previous = self.held[i]
-            if (self.ticking and (previous is None or previous[2] < step)
-                    and step in self.published_at):
+            if self.ticking and self.held.is_new(i, step) and step in self.published_at:
                 self.latency.append(now - self.published_at[step])
-            if previous is not None and previous[2] > step:
+            if not self.held.take(i, u, step):
                 return      # an older command overtaken by a newer one
-            self.held[i] = (u, 0, step)
-            if (not self.ticking and not self.tick_armed
-                    and all(held is not None and held[2] >= 0 for held in self.held)):
+            if not self.ticking and not self.tick_armed and self.held.answered():
                 self.arm_ticks()
             return
         if step != self.step:
@@ -404,7 +400,7 @@ class KinematicSimulator(Node):
         if idle < self.get_parameter('resend_period').value:
             return
         answered = (self.pending if self.mode == 'lockstep' else
-                    {j for j, held in enumerate(self.held) if held is not None})
+                    {j for j, held in enumerate(self.held.held) if held is not None})
         missing = [name for j, name in enumerate(self.scenario.names) if j not in answered]
         if idle > self.get_parameter('stall_timeout').value:
             self.fail(f'no command from {", ".join(missing)} for step {self.step} '
@@ -423,20 +419,15 @@ class KinematicSimulator(Node):
         if now - self.last_tick > 1.5 * self.period:
             self.counts['late_ticks'] += 1
         self.last_tick = now
-        parts = []
-        for i, held in enumerate(self.held):
-            if held[2] < self.step:
-                # the command for this step is not in: a missed deadline (the last one
-                # is held, or zero velocity once it has flown command_timeout)
-                self.counts['missed_deadlines'] += 1
-                self.late_members[self.scenario.names[i]] += 1
-            if held[1] >= self.hold_steps:
-                self.counts['zero_commands'] += 1
-                parts.append(np.zeros(self.units.n))
-            else:
-                self.held[i] = (held[0], held[1] + 1, held[2])
-                parts.append(held[0])
-        self.advance(np.concatenate(parts))
+        U, missed, zeroed = self.held.fly(self.step)
+        # a member whose command for this step is not in missed its deadline: the last one
+        # is held, or zero velocity once it has flown command_timeout
+        for i in missed:
+            self.counts['missed_deadlines'] += 1
+            self.late_members[self.scenario.names[i]] += 1
+        if zeroed:
+            self.counts['zero_commands'] += zeroed
+        self.advance(U)
 
     # state -------------------------------------------------------------------------
 
