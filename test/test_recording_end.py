@@ -46,7 +46,9 @@ def test_the_end_comes_after_every_final_pose_and_then_every_final_status():
     end, clock = end_of()
     assert end.poses(('a', 'b', 'c'), FINAL - PERIOD) is None      # step N − 1: not final
     assert end.poses(('a',), FINAL + PERIOD // 2) is None            # half a period off
+    assert end.waiting_final == {'a', 'b', 'c'}
     assert end.poses(('a', 'b'), FINAL + PERIOD // 2 - 1) is None    # inside: a, b in
+    assert end.waiting_final == {'c'}
     assert end.check() == (False, None, 'info') and end.final_poses_at is None
     assert end.poses(('c',), FINAL) == 'final poses of every member recorded'
     for member in ('a', 'b'):
