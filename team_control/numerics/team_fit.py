@@ -781,20 +781,23 @@ def _frame_checks(scenario: Scenario, bounds: tuple[MemberBound, ...], grid: np.
     L, T = scenario.flight.length_scale, scenario.flight.time_scale
     found = frame_acceleration(grid, frame)
     if found > accel * (1.0 + 1e-9):
-        raise ScenarioConflict(f'flight.quadrotor: the tube frame accelerates at {found * L / T ** 2:.4g}'
-                       f' m/s^2, above the {accel * L / T ** 2:.4g} m/s^2 the bounds of the '
-                       'quadrotors hold for (docs/safety.md §6, the tube frame)')
+        raise ScenarioConflict(
+            f'flight.quadrotor: the tube frame accelerates at {found * L / T ** 2:.4g}'
+            f' m/s^2, above the {accel * L / T ** 2:.4g} m/s^2 the bounds of the '
+            'quadrotors hold for (docs/safety.md §6, the tube frame)')
     speed = np.linalg.norm(frame, axis=1)
     top = min(b.top for b in bounds)
     k = int(np.argmax(speed))
     if float(speed[k]) > top * (1.0 + 1e-9):
-        raise ScenarioConflict(f'flight.quadrotor: the tube frame moves at {float(speed[k]):.4g} at '
-                       f't = {float(grid[min(k, len(grid) - 1)]):.6g}, faster than the absolute '
-                       f'speed limit {top:.4g} (max_speed, eq 12)')
+        raise ScenarioConflict(
+            f'flight.quadrotor: the tube frame moves at {float(speed[k]):.4g} at '
+            f't = {float(grid[min(k, len(grid) - 1)]):.6g}, faster than the absolute '
+            f'speed limit {top:.4g} (max_speed, eq 12)')
     ball = min(b.ball for b in bounds)
     if float(speed[0]) > ball:
-        raise ScenarioConflict(f'flight.quadrotor: the tube frame starts at {float(speed[0]):.4g}, '
-                       f'beyond the velocity ball {ball:.4g} of quadrotors at rest')
+        raise ScenarioConflict(
+            f'flight.quadrotor: the tube frame starts at {float(speed[0]):.4g}, '
+            f'beyond the velocity ball {ball:.4g} of quadrotors at rest')
 
 
 def _packing_checks(scenario: Scenario, tube: Tube, grid: np.ndarray, barrier: bool,

@@ -69,7 +69,6 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.event_handler import PublisherEventCallbacks, QoSPublisherMatchedInfo
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile
@@ -83,11 +82,14 @@ from team_control import __version__
 from team_control.contract.bag_keys import (CUSTOM_MISSING, CUSTOM_MODE, CUSTOM_SCENARIO,
                                             CUSTOM_VERSION)
 from team_control.contract.cdr import decode, header_stamp_ns, TYPESTORE
-from team_control.contract.names import POSE_QOS, POSE_SOURCES, RECORDED_MODES
+from team_control.contract.names import RECORDED_MODES
+from team_control.contract.node_parameters import RECORDER
+from team_control.contract.recording_end import RecordingEnd
 from team_control.contract.units import Units
 from team_control.errors import ScenarioError
 from team_control.ros import topics
 from team_control.ros.node_main import NodeExit, run
+from team_control.ros.parameters import declare
 from team_control.ros.typed_node import TypedNode
 from team_control.scenario import Scenario
 from team_control.scenario_loader import read_scenario_text, scenario_from_text
@@ -98,9 +100,6 @@ RECORD_DEPTH = 1000
 
 SPIN_PERIOD = 0.1
 """Seconds the executor waits at most, so a signal is acted on within this time."""
-
-FINAL_STATUS_WAIT = 2.0
-"""Seconds after the final poses to wait for the controllers' final /diagnostics status."""
 
 DRAIN_IDLE = 0.2
 """When stopping, keep writing until nothing has arrived for this long (seconds) ..."""
@@ -176,39 +175,11 @@ class FlightRecorder(TypedNode):
     def __init__(self, **kwargs: Any) -> None:
         """Declare the parameters, open the bag and subscribe to the flight's topics."""
         super().__init__('flight_recorder', **kwargs)
-        self.declare_parameter('scenario', '', ParameterDescriptor(
-            description='scenario YAML file (docs/interface.md §2): the members to record; its '
-                        'text is stored in the bag', read_only=True))
-        self.declare_parameter('output', '', ParameterDescriptor(
-            description='bag directory to create (must not exist)', read_only=True))
-        self.declare_parameter('stop_at_end', True, ParameterDescriptor(
-            description="close the bag and exit once every member's final pose (step "
-                        '`steps`) is recorded', read_only=True))
-        self.declare_parameter('mode', 'lockstep', ParameterDescriptor(
-            description="mode stored in the bag: the simulator's ('lockstep', 'realtime') or "
-                        "'external' (real UAVs)",
-            read_only=True))
-        self.declare_parameter('poses', 'members', ParameterDescriptor(
-            description="'members': record every /<member>/pose; 'team': only /team/poses "
-                        '(the same positions, one message per step)', read_only=True))
-        self.declare_parameter('pose_qos', 'reliable', ParameterDescriptor(
-            description="/<member>/pose subscriptions: 'reliable' (the simulator) or "
-                        "'sensor_data' (best effort, as UAV drivers publish)", read_only=True))
-        self.declare_parameter('batch_period', 0.005, ParameterDescriptor(
-            description='seconds the recorder lets messages gather between two looks (they '
-                        'queue in DDS, depth 100 per topic); waking once per message costs '
-                        'CPU the flight needs. 0: take each message as it comes',
-            read_only=True))
-        self.spin_batch = float(self.get_parameter('batch_period').value)
-        if not 0.0 <= self.spin_batch <= 0.1:
-            raise NodeExit(2, f'parameter batch_period must be in [0, 0.1] seconds, got '
-                              f'{self.spin_batch!r}')
-
-        path = self.get_parameter('scenario').value
-        output = self.get_parameter('output').value
+        params = declare(self, RECORDER)
+        self.spin_batch = float(params['batch_period'])
+        path = str(params['scenario'])
+        output = str(params['output'])
         mode = self.get_parameter('mode').value
-        if not path:
-            raise NodeExit(2, 'parameter scenario is empty: give -p scenario:=FILE.yaml')
         try:
             source, text = read_scenario_text(path)     # the text goes into the bag
         except ScenarioError as error:
@@ -217,33 +188,22 @@ class FlightRecorder(TypedNode):
             scenario = scenario_from_text(text, source=source)
         except ScenarioError as error:
             raise NodeExit(2, f'{path}: {error}') from None
-        if not output:
-            raise NodeExit(2, 'parameter output is empty: give -p output:=BAG_DIR')
         if Path(output).exists():
             raise NodeExit(2, f'output {output} exists already (the recorder never overwrites)')
         if mode not in RECORDED_MODES:
             raise NodeExit(2, f'parameter mode must be one of {RECORDED_MODES}, got {mode!r}')
-        poses = self.get_parameter('poses').value
-        if poses not in POSE_SOURCES:
-            raise NodeExit(2, f'parameter poses must be one of {POSE_SOURCES}, got {poses!r}')
+        poses = str(params['poses'])
 
-        pose_qos = self.get_parameter('pose_qos').value
-        if pose_qos not in POSE_QOS:
-            raise NodeExit(2, f'parameter pose_qos must be one of {POSE_QOS}, got {pose_qos!r}')
+        pose_qos = str(params['pose_qos'])
         self.scenario = scenario
-        self.start_ns = 0
         self.output = Path(output)
-        self.stop_at_end: bool = self.get_parameter('stop_at_end').value
-        self.finished = False
+        self.stop_at_end = bool(params['stop_at_end'])
         self.last_write = time.monotonic()
         units = Units.of_scenario(scenario)
         self.units = units
         self.mode = mode
-        self._final_stamp_ns = units.stamp_ns(units.steps)
-        self._half_period_ns = 0.5 * units.period_ns
-        self._waiting_final = set(scenario.names)
-        self._waiting_status = set(scenario.names)
-        self._final_poses_at: float | None = None
+        self.end = RecordingEnd(units, scenario.names, self.stop_at_end)
+        """When the recording is over, which steps it lacks (records/recording_end.py)."""
 
         self.writer: Writer | None = None
         try:
@@ -343,25 +303,17 @@ class FlightRecorder(TypedNode):
 
     def missing_steps(self) -> dict[str, list[list[int]]]:
         """Return, per checked topic, the runs of steps it lacks (see the module docstring)."""
-        if not self.steps_seen:
-            return {}
-        by_topic = {topic: {self.units.step_of_ns(stamp - self.start_ns) for stamp in stamps}
-                    for topic, stamps in self.steps_seen.items()}
-        last = self.units.steps if not self._waiting_final else max(
-            (max(steps) for steps in by_topic.values() if steps), default=-1)
-        out = {}
-        for topic, steps in by_topic.items():
-            top = min(last, self.units.steps - 1) if topic.endswith('/cmd_vel') else last
-            gone = sorted(set(range(top + 1)) - steps)
-            if gone:
-                runs: list[list[int]] = []
-                for k in gone:
-                    if runs and runs[-1][1] == k - 1:
-                        runs[-1][1] = k
-                    else:
-                        runs.append([k, k])
-                out[topic] = runs
-        return out
+        return self.end.missing_steps(self.steps_seen)
+
+    @property
+    def start_ns(self) -> int:
+        """Return the flight start S recorded (ROS time, ns; 0 before)."""
+        return self.end.start_ns
+
+    @property
+    def finished(self) -> bool:
+        """Return whether the recording is over (``stop_at_end``)."""
+        return self.end.finished
 
     spin_period = SPIN_PERIOD
 
@@ -379,55 +331,49 @@ class FlightRecorder(TypedNode):
 
     def poses_recorded(self, members: tuple[str, ...], data: bytes) -> None:
         """Note poses of ``members``: the final ones of every member start the end."""
-        if not self._waiting_final.intersection(members):
+        if not self.end.waiting_final.intersection(members):
             return
         try:
             stamp_ns = header_stamp_ns(data)
         except ValueError:          # not plain CDR: written to the bag, never a final pose
             return
-        if abs(stamp_ns - self.start_ns - self._final_stamp_ns) < self._half_period_ns:
-            self._waiting_final.difference_update(members)
-            if not self._waiting_final and self.stop_at_end:
-                self.get_logger().info('final poses of every member recorded')
-                self._final_poses_at = time.monotonic()
-                self.check_end()
+        line = self.end.poses(members, stamp_ns)
+        if line is not None:
+            self.get_logger().info(line)
+            self.check_end()
 
     def start_recorded(self, data: bytes) -> None:
         """Note the flight start S (/team/flight_start): final poses are stamped S + τ_N."""
         try:
-            self.start_ns = header_stamp_ns(data)
+            self.end.start_ns = header_stamp_ns(data)
         except ValueError:
             return
 
     def status_recorded(self, data: bytes) -> None:
         """Note the controllers' final /diagnostics statuses (``final: True``)."""
-        if not self._waiting_status:
+        waiting = self.end.waiting_status
+        if not waiting:
             return
         try:
             msg = decode(data, 'diagnostic_msgs/msg/DiagnosticArray')
         except Exception:       # noqa: B902 - a message we cannot read is still recorded
             return
         for status in msg.status:
-            if (status.name.endswith(': controller') and status.hardware_id in self._waiting_status
+            if (status.name.endswith(': controller') and status.hardware_id in waiting
                     and any(kv.key == 'final' and kv.value == 'True' for kv in status.values)):
-                self._waiting_status.discard(status.hardware_id)
-        if self._final_poses_at is not None:
+                self.end.final_status(status.hardware_id)
+        if self.end.final_poses_at is not None:
             self.check_end()
 
     def check_end(self) -> bool:
-        """Return (and note in ``finished``) whether recording is over (``stop_at_end``)."""
-        if self.finished or self._final_poses_at is None:
-            return self.finished
-        if not self._waiting_status:
-            self.get_logger().info('final diagnostics of every controller recorded')
-            self.finished = True
-        elif time.monotonic() - self._final_poses_at > FINAL_STATUS_WAIT:
-            self.get_logger().warning(
-                f'no final diagnostics from the controller of '
-                f'{", ".join(sorted(self._waiting_status))} within {FINAL_STATUS_WAIT:g} s of '
-                'the final poses: closing without them')
-            self.finished = True
-        return self.finished
+        """Return whether recording is over (``stop_at_end``; records/recording_end.py)."""
+        finished, line, level = self.end.check()
+        if line is not None:
+            if level == 'warning':
+                self.get_logger().warning(line)
+            else:
+                self.get_logger().info(line)
+        return finished
 
     def latched_missing(self) -> list[str]:
         """Return the latched topics that have a publisher but no message in the bag yet."""

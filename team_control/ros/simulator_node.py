@@ -53,7 +53,6 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
 import numpy as np
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock
 from rclpy.clock_type import ClockType
 from rclpy.subscription import Subscription
@@ -62,7 +61,8 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64MultiArray, Header
 from team_control.contract import cdr
 from team_control.contract import flight_status
-from team_control.contract.names import MODES
+from team_control.contract.held_commands import HeldCommands
+from team_control.contract.node_parameters import SIMULATOR
 from team_control.contract.plan_info import PlanInfo
 from team_control.contract.units import Units
 from team_control.errors import PlanMessageError
@@ -77,6 +77,7 @@ from team_control.ros import topics
 from team_control.ros.diagnostics import diagnostic_array, ERROR, OK, WARN
 from team_control.ros.markers import flight_markers
 from team_control.ros.node_main import finish, NodeExit, run
+from team_control.ros.parameters import declare
 from team_control.ros.stamps import time_msg
 from team_control.ros.typed_node import TypedNode
 from team_control.scenario import Scenario
@@ -90,64 +91,13 @@ class KinematicSimulator(TypedNode):
     def __init__(self, **kwargs: Any) -> None:
         """Declare parameters, load the scenario, wait for the controllers."""
         super().__init__('kinematic_simulator', **kwargs)
-        describe = ParameterDescriptor
-        self.declare_parameter('scenario', '', describe(
-            description='scenario YAML file (docs/interface.md §2)', read_only=True))
-        self.declare_parameter('mode', 'lockstep', describe(
-            description="'lockstep' (deterministic) or 'realtime' (fixed rate on wall time)",
-            read_only=True))
-        self.declare_parameter('command_timeout', 0.1, describe(
-            description='realtime: seconds of flight time a command is held at most, from the '
-                        'step it first flies (whole steps, at least one control period); then '
-                        'zero velocity until the next command. Give the controllers the same '
-                        'value (their command_timeout)', read_only=True))
-        self.declare_parameter('resend_period', 0.5, describe(
-            description='lockstep: seconds without all commands before the poses are sent again'))
-        self.declare_parameter('stall_timeout', 30.0, describe(
-            description='lockstep: seconds without a missing command before the flight stops'))
-        self.declare_parameter('start_timeout', 60.0, describe(
-            description='seconds to wait for controllers, the plan and subscribers without '
-                        'progress before giving up: whatever of them comes in starts the '
-                        'count again (a large team on a small machine comes up slowly)'))
-        self.declare_parameter('wait_for_subscribers', [''], describe(
-            description='node names that must subscribe to /clock and /team/poses, and say '
-                        'matched: True on /diagnostics (every publisher they record matched), '
-                        "before the flight starts, e.g. ['flight_recorder']"))
-        self.declare_parameter('wait_for_status_readers', [''], describe(
-            description='node names that must subscribe to /team/flight_status before the '
-                        "flight starts, e.g. ['fly'] (team-control fly's own node, which "
-                        'follows the flight by it)'))
-        self.declare_parameter('wait_for_controllers', False, describe(
-            description="also wait until every member's controller says on /diagnostics "
-                        'that it holds the plan of /team/tube (its status "<node>: '
-                        'controller", hardware_id the member, value plan_id; fly sets it)',
-            read_only=True))
-        self.declare_parameter('wait_for_member_poses', False, describe(
-            description='those nodes must also subscribe to every /<member>/pose'))
-        self.declare_parameter('marker_period', 0.1, describe(
-            description='seconds of flight time between /team/markers updates'))
-        self.declare_parameter('diagnostics_period', 1.0, describe(
-            description='seconds between /diagnostics messages'))
-        self.declare_parameter('exit_at_end', True, describe(
-            description='exit (status 0) once the final poses are published'))
-        self.declare_parameter('start_time', 0.0, describe(
-            description='lockstep: the flight start S on /clock [s]; step k is stamped '
-                        'S + time_scale·(t_k − t0)', read_only=True))
-        self.declare_parameter('start_lead', 1.0, describe(
-            description='realtime: the flight starts this many seconds after the controllers '
-                        'are there (its step-0 poses go out at once, so every member answers '
-                        'step 0 before it; if one does not, the start moves)', read_only=True))
-
-        path = self.get_parameter('scenario').value
-        if not path:
-            raise NodeExit(2, 'parameter scenario is empty: give -p scenario:=FILE.yaml')
+        params = declare(self, SIMULATOR)
+        path = str(params['scenario'])
         try:
             self.scenario: Scenario = load_scenario(path)
         except ScenarioError as error:
             raise NodeExit(2, f'{path}: {error}') from None
-        self.mode = self.get_parameter('mode').value
-        if self.mode not in MODES:
-            raise NodeExit(2, f'parameter mode must be one of {MODES}, got {self.mode!r}')
+        self.mode = str(params['mode'])
         sc = self.scenario
         hz = sc.horizon
         self.units = Units.of_scenario(sc)
@@ -162,8 +112,7 @@ class KinematicSimulator(TypedNode):
         if self.mode == 'realtime' and not timeout >= self.period * (1.0 - 1e-9):
             raise NodeExit(2, f'parameter command_timeout must be at least one control period '
                               f'({self.period:g} s) in realtime, got {timeout!r}')
-        self.hold_steps = max(int(math.floor(timeout / self.period + 1e-9)), 1)
-        """Realtime: the steps a command is flown at most (command_timeout, whole steps)."""
+        hold_steps = max(int(math.floor(timeout / self.period + 1e-9)), 1)
         self.wait_for = [name for name in self.get_parameter('wait_for_subscribers').value if name]
         self.status_readers = [name for name in
                                self.get_parameter('wait_for_status_readers').value if name]
@@ -178,8 +127,8 @@ class KinematicSimulator(TypedNode):
         self.watch.start(self.model.positions)
         self.us: list[np.ndarray] = []
         self.pending: dict[int, np.ndarray] = {}
-        self.held: list[tuple[np.ndarray, int, int] | None] = [None] * m
-        """Realtime: each member's last command (u, steps flown so far, its step)."""
+        self.held = HeldCommands(m, self.units.n, hold_steps)
+        """Realtime: each member's last command, flown at most command_timeout (whole steps)."""
         self.counts: Counter[str] = Counter()
         self.late_members: Counter[str] = Counter()
         self.latency: list[float] = []
@@ -392,7 +341,7 @@ class KinematicSimulator(TypedNode):
         if self.get_clock().now().nanoseconds >= self.start_ns:
             self.get_logger().warning('a member answered step 0 after the flight start: '
                                       'moving the start')
-            self.held = [None] * self.scenario.m
+            self.held.reset()
             self.fix_start()
             self.publish_state()
             return
@@ -410,7 +359,7 @@ class KinematicSimulator(TypedNode):
         self.last_tick = self.started_wall
         # the step-0 answers came before S (that is what armed the ticks): they are the
         # commands of the step that starts now, none of them flown yet
-        self.held = [None if held is None else (held[0], 0, held[2]) for held in self.held]
+        self.held.begin()
         self.create_timer(self.period, self.tick, clock=self.steady)
         self.get_logger().info('every member answered step 0: real-time ticks start')
 
@@ -436,15 +385,11 @@ class KinematicSimulator(TypedNode):
         step = self.units.step_of_ns(stamp_ns - self.start_ns)
         now = time.monotonic()
         if self.mode == 'realtime':
-            previous = self.held[i]
-            if (self.ticking and (previous is None or previous[2] < step)
-                    and step in self.published_at):
+            if self.ticking and self.held.is_new(i, step) and step in self.published_at:
                 self.latency.append(now - self.published_at[step])
-            if previous is not None and previous[2] > step:
+            if not self.held.take(i, u, step):
                 return      # an older command overtaken by a newer one
-            self.held[i] = (u, 0, step)
-            if (not self.ticking and not self.tick_armed
-                    and all(held is not None and held[2] >= 0 for held in self.held)):
+            if not self.ticking and not self.tick_armed and self.held.answered():
                 self.arm_ticks()
             return
         if step != self.step:
@@ -466,7 +411,7 @@ class KinematicSimulator(TypedNode):
         if idle < self.get_parameter('resend_period').value:
             return
         answered = (self.pending if self.mode == 'lockstep' else
-                    {j for j, held in enumerate(self.held) if held is not None})
+                    {j for j, held in enumerate(self.held.held) if held is not None})
         missing = [name for j, name in enumerate(self.scenario.names) if j not in answered]
         if idle > self.get_parameter('stall_timeout').value:
             self.fail(f'no command from {", ".join(missing)} for step {self.step} '
@@ -485,21 +430,15 @@ class KinematicSimulator(TypedNode):
         if now - self.last_tick > 1.5 * self.period:
             self.counts['late_ticks'] += 1
         self.last_tick = now
-        parts = []
-        for i, held in enumerate(self.held):
-            assert held is not None     # the ticks start once every member has a command
-            if held[2] < self.step:
-                # the command for this step is not in: a missed deadline (the last one
-                # is held, or zero velocity once it has flown command_timeout)
-                self.counts['missed_deadlines'] += 1
-                self.late_members[self.scenario.names[i]] += 1
-            if held[1] >= self.hold_steps:
-                self.counts['zero_commands'] += 1
-                parts.append(np.zeros(self.units.n))
-            else:
-                self.held[i] = (held[0], held[1] + 1, held[2])
-                parts.append(held[0])
-        self.advance(np.concatenate(parts))
+        U, missed, zeroed = self.held.fly(self.step)
+        # a member whose command for this step is not in missed its deadline: the last one
+        # is held, or zero velocity once it has flown command_timeout
+        for i in missed:
+            self.counts['missed_deadlines'] += 1
+            self.late_members[self.scenario.names[i]] += 1
+        if zeroed:
+            self.counts['zero_commands'] += zeroed
+        self.advance(U)
 
     # state -------------------------------------------------------------------------
 
