@@ -97,6 +97,7 @@ import daqp
 import numpy as np
 
 from team_control.numerics.deadlock import circulation_aims, frozen, off_contacts
+from team_control.numerics.inner_polytope import canonical_rows, reflection as _reflection
 from team_control.numerics.tube import knot_rows
 
 if TYPE_CHECKING:
@@ -122,6 +123,9 @@ SPEED_ROOM = 1e-12
 PRIMAL_TOL = 1e-12
 """daqp's primal feasibility tolerance (its default 1e-6 lets the cutting planes stall
 ~1e-6 outside the ball, and send the step to the slower conic solver)."""
+INNER_ROOM = 1e-10
+"""Relative room of the inner polytopes' rows (:meth:`SafetyFilter._inner`): their answers
+meet the exact sets with room for daqp's primal tolerance."""
 MAX_ROUNDS = 5
 POLISH_ROUNDS = 30
 """Rounds of the polish after the conic solver (rare steps; an ill-conditioned relaxed
@@ -135,6 +139,8 @@ _GUARD = 1e-13
 numpy's (BLAS, fused multiply–add) by a few 1e-16 of the sum of the terms' sizes; within
 1e-13 of it a decision is left to the numpy expression the filter always used."""
 _SQRT_LEVEL = math.sqrt(CONTAINMENT_LEVEL)
+_ROW_SUMS = {n: float(np.abs(canonical_rows(n)).sum(axis=1).max()) for n in (2, 3)}
+"""max_k Σ_a |G_ka| of the inner polytopes: bounds |c_j G_k u| by c_j·that·r."""
 _CUT_LEVEL = CONTAINMENT_LEVEL + TOLERANCE
 _NO_ROWS = {n: (np.zeros((1, n)), np.ones(1)) for n in (1, 2, 3)}
 _LOWER: dict[int, np.ndarray] = {}
@@ -581,6 +587,10 @@ class SafetyFilter:
     process that calls it with the same positions gets the same command.
     """
 
+    inner = True
+    """Whether lead-point steps try the inner polytopes first (docs/safety.md §4.1); False:
+    the exact cutting planes alone (the previous treatment, bench/safety.py's baseline)."""
+
     def __init__(self, index: int, settings: FilterSettings) -> None:
         """Filter for member ``index`` of a team with ``settings``."""
         self.index = index
@@ -941,8 +951,144 @@ class SafetyFilter:
         :meth:`_cutting_planes` with ``x`` also as a list ``xl``.
 
         An answer that passed the final check of every set is kept in ``_checked`` (so
-        :meth:`_solve` need not check its containment again).
+        :meth:`_solve` need not check its containment again). A lead-point step (§6)
+        first tries the inner polytopes (:meth:`_inner`): one QP whose every answer meets
+        the exact rows; only when it is infeasible or its answer fails the exact check do
+        the cutting planes below run.
         """
+        if self._lead and self.inner:
+            if tube is not None and self._unreachable(xl, h, tube):
+                return None, _EXIT_INFEASIBLE, 0
+            u = self._inner(H, f, A, b, x, h, tube, start)
+            if u is not None:
+                return u, 1, 1
+            u, flag, count = self._exact_planes(H, f, A, b, x, xl, h, tube, start)
+            return u, flag, count + 1
+        return self._exact_planes(H, f, A, b, x, xl, h, tube, start)
+
+    def _inner(self, H: np.ndarray, f: np.ndarray, A: np.ndarray, b: np.ndarray,
+               x: np.ndarray, h: float, tube: TubeStep | None, start: np.ndarray
+               ) -> np.ndarray | None:
+        """
+        Solve the step once on inner polytopes of its convex sets (docs/safety.md §4.1).
+
+        The ball, each robust row's cone and each containment ellipsoid are replaced by
+        the linear rows of numerics/inner_polytope.py, oriented so that the polytopes are
+        tight at the unconstrained minimiser ``start`` (the aim; for an ellipsoid, the
+        aim's image in its whitened coordinates): every point of the rows meets the exact
+        set, so one daqp QP gives an admissible command. The answer is still checked on
+        the exact sets (ball and cones to 1e-9 of their terms, which the final scaling of
+        :meth:`_solve` then makes exact; containment to CONTAINMENT_LEVEL); None when the
+        QP fails or is infeasible, or the check fails.
+        """
+        n = len(start)
+        if tube is not None and tube.knot_offsets is not None:
+            return None     # a knot inside the step (rare): the exact planes take it
+        G = canonical_rows(n)
+        k = len(G)
+        aim = start.tolist()
+        R = _reflection(aim)
+        GR = G @ np.array(R) if R is not None else G    # the rows of R P, tight at the aim
+        blocks_A = [A.reshape(-1, n), GR]
+        blocks_b = [b, np.full(k, self.r * (1.0 - INNER_ROOM))]      # (I1): r R P ⊆ ball
+        robust = self._robust
+        if robust is not None and len(robust[1]):
+            Ar, br, cr = robust
+            # (I2): (a_j + c_j G_k) u ≤ b_j for every k implies a_j u + c_j |u| ≤ b_j
+            blocks_A.append((cr[:, None, None] * GR[None, :, :] + Ar[:, None, :]).reshape(-1, n))
+            rows, _, cs, rhs = self._lists()
+            g1 = _ROW_SUMS[n]
+            blocks_b.append(np.repeat([bj - INNER_ROOM * (abs(bj) + (sum(map(abs, a)) + cj * g1)
+                                                          * self.r)
+                                       for a, bj, cj in zip(rows, rhs, cs)], k))
+        if tube is not None:
+            # (I1) in each sample's whitened coordinates w = s_e W_e u + W_e (x − q_e):
+            # G R_e (s_e W_e u + z_e) ≤ √level, R_e tight at the aim's image
+            floats = tube._floats()
+            xl = x.tolist()
+            Ms, zs = [], []
+            for e, s_e in enumerate((0.5 * h, h)):
+                part = floats[e * (n * n + n):(e + 1) * (n * n + n)]
+                W = [list(part[a * n:(a + 1) * n]) for a in range(n)]
+                q = part[n * n:]
+                z = [sum(w * (xa - qa) for w, xa, qa in zip(Wa, xl, q)) for Wa in W]
+                M = [[s_e * w for w in Wa] for Wa in W]
+                image = [sum(m * ua for m, ua in zip(Ma, aim)) + za for Ma, za in zip(M, z)]
+                Re = _reflection(image)
+                if Re is not None:      # R_e M and R_e z (R_e symmetric)
+                    M = [[sum(Re[a][c] * M[c][b] for c in range(n)) for b in range(n)]
+                         for a in range(n)]
+                    z = [sum(Re[a][c] * z[c] for c in range(n)) for a in range(n)]
+                Ms.append(M)
+                zs.append(z)
+            blocks_A.append((G @ np.array(Ms)).reshape(-1, n))
+            blocks_b.append((_SQRT_LEVEL * (1.0 - INNER_ROOM) - np.array(zs) @ G.T).ravel())
+        A_all = np.concatenate(blocks_A)
+        b_all = np.concatenate(blocks_b)
+        u, _, flag, _ = daqp.solve(H, f, A_all, b_all, _lower(len(b_all)), primal_tol=PRIMAL_TOL)
+        if flag not in _EXIT_OPTIMAL or not _finite(u):
+            return None
+        return u if self._inner_holds(u, x, h, tube) else None
+
+    def _unreachable(self, xl: list[float], h: float, tube: TubeStep) -> bool:
+        """
+        Return whether no |u| ≤ r reaches the tube at the midpoint or the end (a proof).
+
+        |W_e (x + s_e u − q_e)| ≥ |W_e (x − q_e)| − s_e |W_e|_F r (triangle inequality,
+        |W|₂ ≤ |W|_F): when that exceeds √CONTAINMENT_LEVEL (with room for rounding) at
+        one sample, containment is infeasible and the step is relaxed without a QP.
+        """
+        n = len(xl)
+        floats = tube._floats()
+        for e, s_e in enumerate((0.5 * h, h)):
+            part = floats[e * (n * n + n):(e + 1) * (n * n + n)]
+            q = part[n * n:]
+            v = [xa - qa for xa, qa in zip(xl, q)]
+            z2 = 0.0
+            for a in range(n):
+                za = sum(w * va for w, va in zip(part[a * n:(a + 1) * n], v))
+                z2 += za * za
+            reach = s_e * math.sqrt(floats[-2 + e]) * self.r
+            if math.sqrt(z2) - reach > _SQRT_LEVEL * (1.0 + 1e-9):
+                return True
+        return False
+
+    def _inner_holds(self, u: np.ndarray, x: np.ndarray, h: float, tube: TubeStep | None
+                     ) -> bool:
+        """
+        Return whether an inner answer meets the exact sets (:meth:`_inner`'s check).
+
+        |u| ≤ r (1 + 1e-9) and every robust row within 1e-9 of its terms (the final
+        scaling makes them exact), containment at every sample ≤ CONTAINMENT_LEVEL (on
+        floats with guards; numpy's levels within a guard).
+        """
+        ul = u.tolist()
+        speed = math.sqrt(_square(ul))
+        if not speed <= self.r * (1.0 + 1e-9):
+            return False
+        if self._robust is not None and len(self._robust[1]):
+            rows, _, cs, rhs = self._lists()
+            for row, cj, bj in zip(rows, cs, rhs):
+                lhs = cj * speed
+                size = abs(bj) + cj * speed
+                for a, ua in zip(row, ul):
+                    lhs += a * ua
+                    size += abs(a * ua)
+                if not lhs <= bj + 1e-9 * size:
+                    return False
+        if tube is None:
+            return True
+        xl = x.tolist()
+        l0, g0, l1, g1 = _levels(xl, ul, h, tube)
+        if l0 > CONTAINMENT_LEVEL - g0 or l1 > CONTAINMENT_LEVEL - g1:
+            return max(self._containment(x, u, h, tube)) <= CONTAINMENT_LEVEL
+        return tube.knot_offsets is None or bool(
+            _knot_levels(x, u, tube).max() <= CONTAINMENT_LEVEL)
+
+    def _exact_planes(self, H: np.ndarray, f: np.ndarray, A: np.ndarray, b: np.ndarray,
+                      x: np.ndarray, xl: list[float], h: float, tube: TubeStep | None,
+                      start: np.ndarray) -> tuple[np.ndarray | None, int, int]:
+        """The cutting planes of :meth:`_planes` on the exact sets (module docstring)."""
         n = len(xl)
         k = rows = len(b)
         A_all, b_all = A, b
