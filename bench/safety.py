@@ -329,6 +329,9 @@ class InProcess:
     n: int
     method: str = 'command'
     """The filter timed: ``command`` (today's) or ``lead_command`` (the vehicle-aware one)."""
+    cones: str = 'inner'
+    """The vehicle-aware filter's treatment of its cone rows: ``inner`` (the inner polytopes,
+    one QP) or ``exact`` (the cutting planes and the conic fallback alone, as before)."""
     member_steps: int = 0
     active: float = math.nan
     shares: tuple = ()
@@ -353,14 +356,34 @@ class InProcess:
     repeats: list = dataclasses.field(default_factory=list)
 
 
-def run_in_process(label: str, plan, repeat: int, quiet: Quiet, clock: str = 'wall'
-                   ) -> InProcess:
+@contextmanager
+def cone_treatment(cones: str):
+    """Make the vehicle-aware filter treat its cone rows ``inner`` (shipped) or ``exact``."""
+    from team_control.numerics.safety_filter import SafetyFilter
+
+    saved = SafetyFilter.inner
+    SafetyFilter.inner = cones == 'inner'
+    try:
+        yield
+    finally:
+        SafetyFilter.inner = saved
+
+
+def run_in_process(label: str, plan, repeat: int, quiet: Quiet, clock: str = 'wall',
+                   cones: str = 'inner') -> InProcess:
     """Time ``plan``'s closed loop with and without the filter ``repeat`` times each."""
+    with cone_treatment(cones):
+        return _run_in_process(label, plan, repeat, quiet, clock, cones)
+
+
+def _run_in_process(label: str, plan, repeat: int, quiet: Quiet, clock: str, cones: str
+                    ) -> InProcess:
+    """:func:`run_in_process` with the cone treatment set."""
     from team_control.numerics.closed_loop import simulate_plan
 
     sc = plan.scenario
     res = InProcess(label, sc.m, sc.dimension,
-                    'command' if sc.kinematic_vehicles else 'lead_command')
+                    'command' if sc.kinematic_vehicles else 'lead_command', cones)
     plain = without_filter(plan)
     print(f'bench: {label}: classifying paths, capturing daqp problems', file=sys.stderr,
           flush=True)
@@ -458,8 +481,18 @@ def shipped_scenario(name: str, block: dict | None):
     return scenario_from_dict(data, source=path)
 
 
-def run_price(name: str, block: dict | None, quiet: Quiet, clock: str = 'wall') -> Price:
+def run_price(name: str, block: dict | None, quiet: Quiet, clock: str = 'wall',
+              cones: str = 'inner') -> Price:
     """Simulate config/NAME.yaml (with ``block``) and take metrics.json's figures."""
+    with cone_treatment(cones):
+        out = _run_price(name, block, quiet, clock)
+    if block is not None and cones != 'inner':
+        out.vehicle = f'vehicle, {cones} cones'
+    return out
+
+
+def _run_price(name: str, block: dict | None, quiet: Quiet, clock: str) -> Price:
+    """:func:`run_price` with the cone treatment set."""
     from team_control.numerics.closed_loop import simulate_plan
     from team_control.numerics.metrics import run_metrics
     from team_control.numerics.vehicle_loop import vehicle_metrics
@@ -497,15 +530,19 @@ def run_price(name: str, block: dict | None, quiet: Quiet, clock: str = 'wall') 
 def price_table(prices: list[Price]) -> list[str]:
     """Return the table of what a vehicle block costs on each shipped scenario."""
     by = {(p.scenario, p.vehicle): p for p in prices}
-    lines = ['| scenario | m | n | vehicle | J | J / J kinematic | J / V | terminal error mean / '
-             'max | closest approach (γ) | QP failures | relaxed steps | max containment | '
-             'filter median / p99 [µs] | simulate [s] |',
-             '|---|---:|---:|---|---:|---:|---:|---|---|---:|---:|---:|---:|---:|']
+    lines = ['| scenario | m | n | vehicle | J | J / J kinematic | J / J exact cones | J / V | '
+             'terminal error mean / max | closest approach (γ) | QP failures | relaxed steps | '
+             'max containment | filter median / p99 [µs] | simulate [s] |',
+             '|---|---:|---:|---|---:|---:|---:|---:|---|---|---:|---:|---:|---:|---:|']
     for p in prices:
         base = by.get((p.scenario, 'kinematic'))
+        exact = by.get((p.scenario, 'vehicle, exact cones'))
         ratio = p.cost / base.cost if base is not None and base.cost else math.nan
+        to_exact = (p.cost / exact.cost if exact is not None and exact.cost
+                    and p.vehicle == 'vehicle' else math.nan)
         lines.append(f'| {p.scenario} | {p.m} | {p.n} | {p.vehicle} | {p.cost:.6g} | '
-                     f'{_f(ratio, "{:.3f}")} | {_f(p.cost / p.predicted, "{:.3f}")} | '
+                     f'{_f(ratio, "{:.3f}")} | {_f(to_exact, "{:.4f}")} | '
+                     f'{_f(p.cost / p.predicted, "{:.3f}")} | '
                      f'{p.terminal_mean:.3f} / {p.terminal_max:.3f} | '
                      f'{p.closest:.4f} ({p.gamma:g}) | {p.qp_failures} | {p.relaxed} | '
                      f'{p.max_containment:.3f} | {_f(p.median_us)} / {_f(p.p99_us)} | '
@@ -561,7 +598,7 @@ def in_process_tables(results: list[InProcess]) -> list[str]:
              'load average before / after |',
              '|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|']
     for r in results:
-        lines.append(f'| {r.label} | {r.m} | {r.n} | {r.method} | {r.member_steps} | '
+        lines.append(f'| {r.label} | {r.m} | {r.n} | {method(r)} | {r.member_steps} | '
                      f'{r.active:.1%} | {_f(r.median_us)} | {_f(r.p99_us)} | {_f(r.mean_us)} | '
                      f'{_f(r.max_us, "{:.0f}")} | '
                      f'{_f(r.best_median_us)} / {_f(r.best_p99_us)} | '
@@ -575,9 +612,31 @@ def in_process_tables(results: list[InProcess]) -> list[str]:
               '|---|---:|---|' + '---:|' * (len(PATHS) + 2)]
     for r in results:
         cells = [f'{share:.1%}: {_f(us)}' for share, us in zip(r.shares, r.path_us)]
-        lines.append(f'| {r.label} | {r.m} | {r.method} | ' + ' | '.join(cells)
+        lines.append(f'| {r.label} | {r.m} | {method(r)} | ' + ' | '.join(cells)
                      + f' | {r.relaxed} | {r.failed} |')
-    pairs = [(r, today(results, r)) for r in results if r.method == 'lead_command']
+    cones = [(r, exact_cones(results, r)) for r in results
+             if r.method == 'lead_command' and r.cones == 'inner']
+    if any(base is not None for _, base in cones):
+        lines += ['', 'The cone rows as inner polytopes (one QP) against the exact treatment '
+                  '(cutting planes, conic fallback; same scenario and plan, this run; µs per '
+                  'member-step):', '',
+                  '| scenario | exact: median / p99 (best p99) | inner: median / p99 (best p99) '
+                  '| median inner / exact | p99 inner / exact | best p99 inner / exact | '
+                  'one QP: exact / inner | conic: exact / inner |',
+                  '|---|---:|---:|---:|---:|---:|---:|---:|']
+        for r, base in cones:
+            if base is None:
+                continue
+            lines.append(
+                f'| {r.label} | {_f(base.median_us)} / {_f(base.p99_us)} '
+                f'({_f(base.best_p99_us)}) | {_f(r.median_us)} / {_f(r.p99_us)} '
+                f'({_f(r.best_p99_us)}) | {_f(r.median_us / base.median_us, "{:.2f}")} | '
+                f'{_f(r.p99_us / base.p99_us, "{:.2f}")} | '
+                f'{_f(r.best_p99_us / base.best_p99_us, "{:.2f}")} | '
+                f'{base.shares[1]:.1%} / {r.shares[1]:.1%} | '
+                f'{base.shares[3]:.1%} / {r.shares[3]:.1%} |')
+    pairs = [(r, today(results, r)) for r in results
+             if r.method == 'lead_command' and r.cones == 'inner']
     if pairs:
         lines += ['', "The vehicle-aware filter against today's (same scenario and plan, this "
                   'run; µs per member-step):', '',
@@ -605,6 +664,17 @@ def in_process_tables(results: list[InProcess]) -> list[str]:
                      f'{r.simulate_filter_s:.3f} | '
                      f'{r.simulate_filter_s / r.simulate_plain_s:.1f}× |')
     return lines
+
+
+def method(r: InProcess) -> str:
+    """Return the filter column of a row: the method, and the cone treatment of lead_command."""
+    return r.method if r.method == 'command' else f'{r.method} ({r.cones} cones)'
+
+
+def exact_cones(results: list[InProcess], r: InProcess) -> InProcess | None:
+    """Return the exact-cones row of the scenario of an inner-polytope row, if measured."""
+    return next((b for b in results if b.method == r.method and b.cones == 'exact'
+                 and b.m == r.m and b.n == r.n and b.label == r.label), None)
 
 
 def today(results: list[InProcess], r: InProcess) -> InProcess | None:
@@ -657,13 +727,20 @@ def goal_lines(results: list[InProcess], cases: list | None) -> list[str]:
         if r.m == GOAL_M:
             verdict = 'MET' if r.p99_us <= GOAL_P99_US else 'NOT MET'
             best = 'MET' if r.best_p99_us <= GOAL_P99_US else 'NOT MET'
-            lines.append(f'- in process, {r.label} ({r.method}): filter p99 {r.p99_us:.1f} µs '
+            lines.append(f'- in process, {r.label} ({method(r)}): filter p99 {r.p99_us:.1f} µs '
                          f'per member per step (median {r.median_us:.1f} µs; the best of the '
                          f'repeats of each member-step: p99 {r.best_p99_us:.1f} µs, median '
                          f'{r.best_median_us:.1f} µs; daqp floor {r.floor_us:.1f} µs; 2–5 QPs '
                          f'on {r.shares[2]:.1%}, conic fallback on {r.shares[3]:.1%} of '
                          f'member-steps), goal ≤ {GOAL_P99_US:g} µs: {verdict} (best of the '
                          f'repeats: {best})')
+    for r in results:
+        base = exact_cones(results, r) if r.cones == 'inner' else None
+        if base is not None:
+            lines.append(f'- {r.label}: the inner polytopes against the exact cones, this run: '
+                         f'median {r.median_us:.1f} / {base.median_us:.1f} µs '
+                         f'({r.median_us / base.median_us:.2f}×), p99 {r.p99_us:.1f} / '
+                         f'{base.p99_us:.1f} µs ({r.p99_us / base.p99_us:.2f}×)')
     for r in results:
         if r.m == SIMULATE_M:
             lines.append(f'- simulate at m = {r.m} ({r.label}): with the filter '
@@ -808,8 +885,9 @@ def main(argv: list[str] | None = None) -> int:
         gc.collect()
         if m == GOAL_M and not args.no_vehicles:
             plan = make_plan_quietly(with_vehicle(scenario, FAMILY_VEHICLE))
-            results.append(run_in_process(f'family m = {m}, vehicles', plan, repeat, quiet,
-                                          args.clock))
+            for cones in ('exact', 'inner'):
+                results.append(run_in_process(f'family m = {m}, vehicles', plan, repeat,
+                                              quiet, args.clock, cones))
             del plan
             gc.collect()
     scenario = scenario_from_dict(flight_scenario(FLIGHT_M, args.flight_steps, 'barrier'))
@@ -818,16 +896,17 @@ def main(argv: list[str] | None = None) -> int:
     del plan
     if not args.no_vehicles:
         plan = make_plan_quietly(with_vehicle(scenario, VEHICLE))
-        results.append(run_in_process(f'flight m = {FLIGHT_M}, vehicles (2-D)', plan, repeat,
-                                      quiet, args.clock))
+        for cones in ('exact', 'inner'):
+            results.append(run_in_process(f'flight m = {FLIGHT_M}, vehicles (2-D)', plan,
+                                          repeat, quiet, args.clock, cones))
         del plan
     gc.collect()
     print('\n'.join(in_process_tables(results)))
     if not args.no_price:
         prices = []
         for name in (n for n in args.price_scenarios.split(',') if n):
-            for block in (None, VEHICLE):
-                prices.append(run_price(name, block, quiet, args.clock))
+            for block, cones in ((None, 'inner'), (VEHICLE, 'exact'), (VEHICLE, 'inner')):
+                prices.append(run_price(name, block, quiet, args.clock, cones))
         print(f'\nThe price of a vehicle block ({VEHICLE}) on the shipped scenarios '
               "(`simulate`, metrics.json's figures; with the block the closest approach is on "
               'the true continuous paths and J that of the commands on the plan grid):\n')

@@ -575,6 +575,58 @@ def _cone_above(rows: list[list[float]], rhs: list[float], cs: list[float], u: l
     return out
 
 
+def _sample_frame(part: Sequence[float], s: float, xl: list[float], aim: list[float]
+                  ) -> tuple[list[list[float]], list[float]]:
+    """
+    Return R M and R z of one containment sample, as lists (:meth:`SafetyFilter._inner`).
+
+    ``part`` the sample's W (row by row) then q, as :meth:`TubeStep._floats` holds them;
+    M = s W, z = W (x − q), and R = I − c v vᵀ the reflection of
+    numerics/inner_polytope.py that turns the inner polytope's pole to the aim's image
+    y = M·aim + z (v = e_n − y/|y|, c = 2/vᵀv): R M = M − c v (vᵀM), R z = z − c v (vᵀz).
+    Unrolled for n = 2, 3.
+    """
+    n = len(xl)
+    if n == 3:
+        w00, w01, w02, w10, w11, w12, w20, w21, w22, q0, q1, q2 = part
+        d0, d1, d2 = xl[0] - q0, xl[1] - q1, xl[2] - q2
+        z0 = w00 * d0 + w01 * d1 + w02 * d2
+        z1 = w10 * d0 + w11 * d1 + w12 * d2
+        z2 = w20 * d0 + w21 * d1 + w22 * d2
+        m00, m01, m02, m10, m11, m12, m20, m21, m22 = (
+            s * w00, s * w01, s * w02, s * w10, s * w11, s * w12, s * w20, s * w21, s * w22)
+        a0, a1, a2 = aim
+        y0 = m00 * a0 + m01 * a1 + m02 * a2 + z0
+        y1 = m10 * a0 + m11 * a1 + m12 * a2 + z1
+        y2 = m20 * a0 + m21 * a1 + m22 * a2 + z2
+        norm = math.sqrt(y0 * y0 + y1 * y1 + y2 * y2)
+        if norm > 0.0 and math.isfinite(norm):
+            v0, v1, v2 = -y0 / norm, -y1 / norm, 1.0 - y2 / norm
+            vv = v0 * v0 + v1 * v1 + v2 * v2
+            if vv >= 1e-24:
+                c = 2.0 / vv
+                t0 = c * (v0 * m00 + v1 * m10 + v2 * m20)
+                t1 = c * (v0 * m01 + v1 * m11 + v2 * m21)
+                t2 = c * (v0 * m02 + v1 * m12 + v2 * m22)
+                tz = c * (v0 * z0 + v1 * z1 + v2 * z2)
+                return ([[m00 - v0 * t0, m01 - v0 * t1, m02 - v0 * t2],
+                         [m10 - v1 * t0, m11 - v1 * t1, m12 - v1 * t2],
+                         [m20 - v2 * t0, m21 - v2 * t1, m22 - v2 * t2]],
+                        [z0 - v0 * tz, z1 - v1 * tz, z2 - v2 * tz])
+        return [[m00, m01, m02], [m10, m11, m12], [m20, m21, m22]], [z0, z1, z2]
+    W = [list(part[a * n:(a + 1) * n]) for a in range(n)]
+    d = [xa - qa for xa, qa in zip(xl, part[n * n:])]
+    z = [sum([w * da for w, da in zip(Wa, d)]) for Wa in W]
+    M = [[s * w for w in Wa] for Wa in W]
+    image = [sum([m * ua for m, ua in zip(Ma, aim)]) + za for Ma, za in zip(M, z)]
+    R = _reflection(image)
+    if R is None:
+        return M, z
+    cols = list(zip(*M))
+    return ([[sum([ra * mb for ra, mb in zip(Ra, col)]) for col in cols] for Ra in R],
+            [sum([ra * za for ra, za in zip(Ra, z)]) for Ra in R])
+
+
 _Lists = tuple[list[list[float]], list[float], list[float], list[float]]
 """Robust rows as lists: A, the cut bound b + TOLERANCE max(1, |b|), c, b."""
 
@@ -1008,17 +1060,7 @@ class SafetyFilter:
             xl = x.tolist()
             Ms, zs = [], []
             for e, s_e in enumerate((0.5 * h, h)):
-                part = floats[e * (n * n + n):(e + 1) * (n * n + n)]
-                W = [list(part[a * n:(a + 1) * n]) for a in range(n)]
-                q = part[n * n:]
-                z = [sum(w * (xa - qa) for w, xa, qa in zip(Wa, xl, q)) for Wa in W]
-                M = [[s_e * w for w in Wa] for Wa in W]
-                image = [sum(m * ua for m, ua in zip(Ma, aim)) + za for Ma, za in zip(M, z)]
-                Re = _reflection(image)
-                if Re is not None:      # R_e M and R_e z (R_e symmetric)
-                    M = [[sum(Re[a][c] * M[c][b] for c in range(n)) for b in range(n)]
-                         for a in range(n)]
-                    z = [sum(Re[a][c] * z[c] for c in range(n)) for a in range(n)]
+                M, z = _sample_frame(floats[e * (n * n + n):(e + 1) * (n * n + n)], s_e, xl, aim)
                 Ms.append(M)
                 zs.append(z)
             blocks_A.append((G @ np.array(Ms)).reshape(-1, n))
@@ -1038,20 +1080,11 @@ class SafetyFilter:
         |W|₂ ≤ |W|_F): when that exceeds √CONTAINMENT_LEVEL (with room for rounding) at
         one sample, containment is infeasible and the step is relaxed without a QP.
         """
-        n = len(xl)
+        l0, _, l1, _ = _levels(xl, [0.0] * len(xl), h, tube)     # |W_e (x − q_e)|²
         floats = tube._floats()
-        for e, s_e in enumerate((0.5 * h, h)):
-            part = floats[e * (n * n + n):(e + 1) * (n * n + n)]
-            q = part[n * n:]
-            v = [xa - qa for xa, qa in zip(xl, q)]
-            z2 = 0.0
-            for a in range(n):
-                za = sum(w * va for w, va in zip(part[a * n:(a + 1) * n], v))
-                z2 += za * za
-            reach = s_e * math.sqrt(floats[-2 + e]) * self.r
-            if math.sqrt(z2) - reach > _SQRT_LEVEL * (1.0 + 1e-9):
-                return True
-        return False
+        bound = _SQRT_LEVEL * (1.0 + 1e-9)
+        return (math.sqrt(l0) - 0.5 * h * math.sqrt(floats[-2]) * self.r > bound
+                or math.sqrt(l1) - h * math.sqrt(floats[-1]) * self.r > bound)
 
     def _inner_holds(self, u: np.ndarray, x: np.ndarray, h: float, tube: TubeStep | None
                      ) -> bool:
