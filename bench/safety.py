@@ -23,7 +23,10 @@ vehicles     the vehicle-aware filter (docs/safety.md §6) on the m = 16 cases o
              tick calls ``LeadTeam.command`` (numerics/lead_team.py), i.e.
              ``SafetyFilter.lead_command``, and the loop's log holds each call's wall time —
              against today's filter (``command``, the in-process row of the same scenario)
-             and the daqp floor of its own QPs. The block is VEHICLE (the flight scenario)
+             and the daqp floor of its own QPs; twice: with the cone rows as inner
+             polytopes (one QP, docs/safety.md §4.1, as shipped) and with the exact
+             treatment alone (cutting planes and the conic fallback, ``SafetyFilter.inner
+             = False``), with the ratios inner / exact. The block is VEHICLE (the flight scenario)
              and FAMILY_VEHICLE (the 3-D family: VEHICLE's times / 5, so that ρ ≈ 1.5 γ as
              in the flight scenario; VEHICLE's ρ = 0.15 would be as wide as the tube).
 simulate     ``simulate_plan`` of each case with the filter against the same plan with
@@ -32,7 +35,9 @@ price        the shipped scenarios (PRICE_SCENARIOS, config/) simulated as ``tea
              simulate`` does (``simulate_plan``, metrics as metrics.json's) without and with
              the VEHICLE block: J (``closed_loop_cost``), mean and max terminal error, the
              closest approach (on the true continuous paths with the block), QP failures,
-             relaxed steps, the filter's time per member-step.
+             relaxed steps, the filter's time per member-step; with the block both with the
+             inner polytopes and with the exact cones (J / J exact cones: the price of the
+             inner approximation).
 flights      lockstep m = 16 through ``team-control fly SCENARIO -o DIR --no-figures``
              (bench/flight.py's scenario, case runner and /proc sampling), once with
              ``safety.filter: barrier`` and once with ``none``, otherwise identical; the

@@ -65,7 +65,12 @@ filters the lead point p = x + τv, which moves as p' = u: robust rows
 uncertainty δ_ij that covers the others' motion since their poses, the latency and the
 hold until the next command, so that each member's half holds at every instant of its own
 hold, whenever the other switches. Its fallback u = 0 stops the lead point: the braking
-the proof assumes.
+the proof assumes. Such a step is first solved ONCE on inner polytopes of the ball, the
+robust cones and the containment ellipsoids (numerics/inner_polytope.py, docs/safety.md
+§4.1): linear rows whose every solution meets the exact sets, so one daqp QP gives an
+admissible command; its answer is checked on the exact sets, and only an infeasible or
+rejected inner QP goes to the cutting planes and clarabel above. A member that cannot reach
+the tube at all (a triangle-inequality bound) is relaxed without a QP.
 
 **Cost** (bench/safety.py). On arrays of 2–3 entries every numpy call costs about a
 µs, so the filter computes every number that reaches the answer (the cuts, the QP data,
@@ -1121,7 +1126,7 @@ class SafetyFilter:
     def _exact_planes(self, H: np.ndarray, f: np.ndarray, A: np.ndarray, b: np.ndarray,
                       x: np.ndarray, xl: list[float], h: float, tube: TubeStep | None,
                       start: np.ndarray) -> tuple[np.ndarray | None, int, int]:
-        """The cutting planes of :meth:`_planes` on the exact sets (module docstring)."""
+        """Run the cutting planes of :meth:`_planes` on the exact sets (module docstring)."""
         n = len(xl)
         k = rows = len(b)
         A_all, b_all = A, b
