@@ -14,6 +14,7 @@ from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 from scipy import sparse
+from scipy.spatial import ConvexHull
 
 from team_control.numerics import inner_polytope as ip
 from team_control.numerics.safety_filter import FilterSettings, SafetyFilter, TubeStep
@@ -53,6 +54,16 @@ def test_the_oriented_polytope_lies_inside_the_ball_and_is_tight_at_its_pole(n, 
     norm = np.linalg.norm(d)
     if norm > 1e-6:
         assert (G @ (d / norm)).max() == pytest.approx(1.0, abs=1e-12)   # φ(d̂) = |d̂|
+
+
+@pytest.mark.parametrize('n', [2, 3])
+def test_the_rows_are_the_facets_of_scipys_hull(n):
+    equations = ConvexHull(ip.sphere_points(n)).equations
+    hull = equations[:, :n] / (-equations[:, n:])
+    G = ip.canonical_rows(n)
+    assert len(G) == len(hull) == (10 if n == 2 else 30)
+    for row in hull:
+        assert np.min(np.abs(G - row).max(axis=1)) < 1e-9
 
 
 @pytest.mark.parametrize('n', [2, 3])

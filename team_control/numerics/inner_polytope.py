@@ -28,10 +28,10 @@ where G_R are the rows of the oriented polytope.
 
 from __future__ import annotations
 
+from itertools import combinations
 import math
 
 import numpy as np
-from scipy.spatial import ConvexHull
 
 RING_ANGLES_2D = (20.0, 45.0, 80.0, 130.0, 180.0)
 """Polar angles [deg] of the 2-D polygon's vertices (each ± about the pole; 180: one)."""
@@ -68,14 +68,41 @@ def canonical_rows(n: int) -> np.ndarray:
     """
     Return G (k, n) with P = {w : G w ≤ 1} the hull of :func:`sphere_points` (cached).
 
-    From scipy's hull facets νᵀw + o ≤ 0 (o < 0: the origin is interior), G_k = ν/(−o).
+    A facet is the plane νᵀw = o through n of the vertices with every vertex on its side
+    (o > 0: the origin is interior), G_k = ν/o; found by trying every n-tuple (a few
+    hundred), without scipy (the controllers start without it; test/test_inner_polytope.py
+    checks the rows against scipy's hull).
     """
     G = _ROWS.get(n)
     if G is None:
-        eq = ConvexHull(sphere_points(n)).equations
-        G = eq[:, :n] / (-eq[:, n:])
-        G.flags.writeable = False
-        _ROWS[n] = G
+        G = _ROWS[n] = _hull_rows(sphere_points(n))
+    return G
+
+
+def _hull_rows(V: np.ndarray) -> np.ndarray:
+    """Return the facets ν/o of the hull of points V (k, n), n = 2, 3, origin interior."""
+    n = V.shape[1]
+    rows: list[np.ndarray] = []
+    for tup in combinations(range(len(V)), n):
+        P = V[list(tup)]
+        if n == 2:
+            normal = np.array([P[1, 1] - P[0, 1], P[0, 0] - P[1, 0]])
+        else:
+            normal = np.cross(P[1] - P[0], P[2] - P[0])
+        size = float(np.linalg.norm(normal))
+        if size < 1e-9:
+            continue
+        normal /= size
+        offset = float(normal @ P[0])
+        if offset < 0.0:
+            normal, offset = -normal, -offset
+        if offset < 1e-9 or np.any(V @ normal > offset + 1e-9):
+            continue        # not a facet: a vertex beyond the plane (or through the origin)
+        row = normal / offset
+        if not any(np.allclose(row, other, atol=1e-9) for other in rows):
+            rows.append(row)
+    G = np.array(rows)
+    G.flags.writeable = False
     return G
 
 
