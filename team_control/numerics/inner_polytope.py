@@ -82,26 +82,22 @@ def canonical_rows(n: int) -> np.ndarray:
 def _hull_rows(V: np.ndarray) -> np.ndarray:
     """Return the facets ν/o of the hull of points V (k, n), n = 2, 3, origin interior."""
     n = V.shape[1]
-    rows: list[np.ndarray] = []
-    for tup in combinations(range(len(V)), n):
-        P = V[list(tup)]
-        if n == 2:
-            normal = np.array([P[1, 1] - P[0, 1], P[0, 0] - P[1, 0]])
-        else:
-            normal = np.cross(P[1] - P[0], P[2] - P[0])
-        size = float(np.linalg.norm(normal))
-        if size < 1e-9:
-            continue
-        normal /= size
-        offset = float(normal @ P[0])
-        if offset < 0.0:
-            normal, offset = -normal, -offset
-        if offset < 1e-9 or np.any(V @ normal > offset + 1e-9):
-            continue        # not a facet: a vertex beyond the plane (or through the origin)
-        row = normal / offset
-        if not any(np.allclose(row, other, atol=1e-9) for other in rows):
-            rows.append(row)
-    G = np.array(rows)
+    T = V[np.array(list(combinations(range(len(V)), n)))]        # (tuples, n, n)
+    if n == 2:
+        normal = np.stack([T[:, 1, 1] - T[:, 0, 1], T[:, 0, 0] - T[:, 1, 0]], axis=1)
+    else:
+        normal = np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0])
+    size = np.linalg.norm(normal, axis=1)
+    keep = size > 1e-9
+    normal = normal[keep] / size[keep, None]
+    offset = np.einsum('ta,ta->t', normal, T[keep, 0])
+    normal = normal * np.sign(offset)[:, None]
+    offset = np.abs(offset)
+    # a facet: no vertex beyond its plane, and not through the origin
+    facet = (offset > 1e-9) & np.all(V @ normal.T <= offset + 1e-9, axis=0)
+    rows = normal[facet] / offset[facet, None]
+    _, first = np.unique(np.round(rows, 9), axis=0, return_index=True)
+    G: np.ndarray = rows[np.sort(first)]
     G.flags.writeable = False
     return G
 

@@ -144,8 +144,9 @@ _GUARD = 1e-13
 numpy's (BLAS, fused multiply–add) by a few 1e-16 of the sum of the terms' sizes; within
 1e-13 of it a decision is left to the numpy expression the filter always used."""
 _SQRT_LEVEL = math.sqrt(CONTAINMENT_LEVEL)
-_ROW_SUMS = {n: float(np.abs(canonical_rows(n)).sum(axis=1).max()) for n in (2, 3)}
-"""max_k Σ_a |G_ka| of the inner polytopes: bounds |c_j G_k u| by c_j·that·r."""
+_ROW_SUMS: dict[int, float] = {}
+"""max_k Σ_a |G_ka| of the inner polytopes, by n (built on first use): bounds |c_j G_k u|
+by c_j·that·r."""
 _CUT_LEVEL = CONTAINMENT_LEVEL + TOLERANCE
 _NO_ROWS = {n: (np.zeros((1, n)), np.ones(1)) for n in (1, 2, 3)}
 _LOWER: dict[int, np.ndarray] = {}
@@ -685,6 +686,8 @@ class SafetyFilter:
         self._checked: np.ndarray | None = None
         """The answer of the step being solved that passed every set's check, if any."""
         self._cut2: dict[float, float] = {}
+        for n in (2, 3):
+            canonical_rows(n)   # the inner polytopes (~10 ms once): not on a first step
         """The squared pruning distance of :meth:`_pairs_plain`, by step h."""
 
     # constraints ----------------------------------------------------------------------
@@ -1054,7 +1057,10 @@ class SafetyFilter:
             # (I2): (a_j + c_j G_k) u ≤ b_j for every k implies a_j u + c_j |u| ≤ b_j
             blocks_A.append((cr[:, None, None] * GR[None, :, :] + Ar[:, None, :]).reshape(-1, n))
             rows, _, cs, rhs = self._lists()
-            g1 = _ROW_SUMS[n]
+            g1 = _ROW_SUMS.get(n)
+            if g1 is None:
+                # |v|₁ ≤ √n |v|₂, and |G_k|₂ is the same in every orientation
+                g1 = _ROW_SUMS[n] = math.sqrt(n) * float(np.sqrt((G * G).sum(axis=1)).max())
             blocks_b.append(np.repeat([bj - INNER_ROOM * (abs(bj) + (sum(map(abs, a)) + cj * g1)
                                                           * self.r)
                                        for a, bj, cj in zip(rows, rhs, cs)], k))
