@@ -104,63 +104,35 @@ def _hull_rows(V: np.ndarray) -> np.ndarray:
 
 def oriented(n: int, pole: np.ndarray) -> np.ndarray:
     """
-    Return the rows of R P with R e_n = pole/|pole| (a Householder reflection), (k, n).
+    Return the rows of R P with R e_n = pole/|pole| (:func:`reflection`), (k, n).
 
     A zero (or non-finite) ``pole`` gives the canonical rows: the polytope is an inner
     approximation in every orientation, only its tight direction changes.
     """
     G = canonical_rows(n)
-    d = np.asarray(pole, dtype=float)
-    norm = math.sqrt(float(d @ d))
-    if not (norm > 0.0 and math.isfinite(norm)):
+    R = reflection(np.asarray(pole, dtype=float).tolist())
+    if R is None:
         return G
-    v = -d / norm
-    v[-1] += 1.0                     # v = e_n − d̂; R = I − 2 v vᵀ/(vᵀv) maps e_n to d̂
-    vv = float(v @ v)
-    if vv < 1e-24:
-        return G
-    # rows of G Rᵀ = G R (R symmetric): G − (2/vv) (G v) vᵀ
-    out: np.ndarray = G - np.outer(G @ v, v * (2.0 / vv))
-    return out
-
-
-def oriented_many(n: int, poles: np.ndarray) -> np.ndarray:
-    """
-    Return :func:`oriented` for every row of ``poles`` (p, n) at once: (p, k, n).
-
-    The same reflections in a few array operations (the filter orients one polytope for
-    the ball and its cones, and one per containment sample, on every step).
-    """
-    G = canonical_rows(n)
-    D = np.asarray(poles, dtype=float)
-    norms = np.sqrt(np.einsum('pa,pa->p', D, D))
-    good = (norms > 0.0) & np.isfinite(norms)
-    V = np.where(good[:, None], -D / np.where(good, norms, 1.0)[:, None], 0.0)
-    V[:, -1] += 1.0
-    vv = np.einsum('pa,pa->p', V, V)
-    scale = np.where(good & (vv >= 1e-24), 2.0 / np.maximum(vv, 1e-24), 0.0)
-    out: np.ndarray = G[None, :, :] - (V @ G.T * scale[:, None])[:, :, None] * V[:, None, :]
+    out: np.ndarray = G @ np.array(R)
     return out
 
 
 def reflection(pole: list[float]) -> list[list[float]] | None:
     """
-    Return R = I − 2 v vᵀ/(vᵀv), v = e_n − d̂ (d̂ = pole/|pole|), as lists: R e_n = d̂.
+    Return an orthogonal, symmetric R with R e_n = d̂ = pole/|pole|, as lists.
 
-    R is symmetric and orthogonal, so the rows of R P are G R. None when R = I will do:
-    a zero or non-finite ``pole`` (the polytope is inner in every orientation, only its
-    tight direction changes) or d̂ = e_n.
+    A Householder reflection chosen without cancellation: with t = +1 when d̂_n ≥ 0 (else
+    −1), v = e_n + t d̂ (|v| ≥ 1) and R = −t (I − 2 v vᵀ/(vᵀv)). The rows of R P are then
+    G R. None (R = I will do) for a zero or non-finite ``pole``.
     """
     norm = math.sqrt(sum(a * a for a in pole))
     if not (norm > 0.0 and math.isfinite(norm)):
         return None
-    v = [-a / norm for a in pole]
+    t = 1.0 if pole[-1] >= 0.0 else -1.0
+    v = [t * a / norm for a in pole]
     v[-1] += 1.0
-    vv = sum(a * a for a in v)
-    if vv < 1e-24:
-        return None
-    scale = 2.0 / vv
-    return [[(1.0 if a == b else 0.0) - scale * va * vb for b, vb in enumerate(v)]
+    scale = 2.0 / sum(a * a for a in v)
+    return [[-t * ((1.0 if a == b else 0.0) - scale * va * vb) for b, vb in enumerate(v)]
             for a, va in enumerate(v)]
 
 

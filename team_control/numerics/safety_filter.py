@@ -587,10 +587,11 @@ def _sample_frame(part: Sequence[float], s: float, xl: list[float], aim: list[fl
     Return R M and R z of one containment sample, as lists (:meth:`SafetyFilter._inner`).
 
     ``part`` the sample's W (row by row) then q, as :meth:`TubeStep._floats` holds them;
-    M = s W, z = W (x − q), and R = I − c v vᵀ the reflection of
+    M = s W, z = W (x − q), and R = −t (I − c v vᵀ) the reflection of
     numerics/inner_polytope.py that turns the inner polytope's pole to the aim's image
-    y = M·aim + z (v = e_n − y/|y|, c = 2/vᵀv): R M = M − c v (vᵀM), R z = z − c v (vᵀz).
-    Unrolled for n = 2, 3.
+    y = M·aim + z (v = e_n + t y/|y|, c = 2/vᵀv): R M = −t (M − c v (vᵀM)), likewise R z.
+    Unrolled for n = 3; R from :func:`~team_control.numerics.inner_polytope.reflection`
+    otherwise.
     """
     n = len(xl)
     if n == 3:
@@ -607,18 +608,18 @@ def _sample_frame(part: Sequence[float], s: float, xl: list[float], aim: list[fl
         y2 = m20 * a0 + m21 * a1 + m22 * a2 + z2
         norm = math.sqrt(y0 * y0 + y1 * y1 + y2 * y2)
         if norm > 0.0 and math.isfinite(norm):
-            v0, v1, v2 = -y0 / norm, -y1 / norm, 1.0 - y2 / norm
-            vv = v0 * v0 + v1 * v1 + v2 * v2
-            if vv >= 1e-24:
-                c = 2.0 / vv
-                t0 = c * (v0 * m00 + v1 * m10 + v2 * m20)
-                t1 = c * (v0 * m01 + v1 * m11 + v2 * m21)
-                t2 = c * (v0 * m02 + v1 * m12 + v2 * m22)
-                tz = c * (v0 * z0 + v1 * z1 + v2 * z2)
-                return ([[m00 - v0 * t0, m01 - v0 * t1, m02 - v0 * t2],
-                         [m10 - v1 * t0, m11 - v1 * t1, m12 - v1 * t2],
-                         [m20 - v2 * t0, m21 - v2 * t1, m22 - v2 * t2]],
-                        [z0 - v0 * tz, z1 - v1 * tz, z2 - v2 * tz])
+            t = 1.0 if y2 >= 0.0 else -1.0
+            v0, v1, v2 = t * y0 / norm, t * y1 / norm, 1.0 + t * y2 / norm
+            c = 2.0 / (v0 * v0 + v1 * v1 + v2 * v2)
+            t0 = c * (v0 * m00 + v1 * m10 + v2 * m20)
+            t1 = c * (v0 * m01 + v1 * m11 + v2 * m21)
+            t2 = c * (v0 * m02 + v1 * m12 + v2 * m22)
+            tz = c * (v0 * z0 + v1 * z1 + v2 * z2)
+            t = -t
+            return ([[t * (m00 - v0 * t0), t * (m01 - v0 * t1), t * (m02 - v0 * t2)],
+                     [t * (m10 - v1 * t0), t * (m11 - v1 * t1), t * (m12 - v1 * t2)],
+                     [t * (m20 - v2 * t0), t * (m21 - v2 * t1), t * (m22 - v2 * t2)]],
+                    [t * (z0 - v0 * tz), t * (z1 - v1 * tz), t * (z2 - v2 * tz)])
         return [[m00, m01, m02], [m10, m11, m12], [m20, m21, m22]], [z0, z1, z2]
     W = [list(part[a * n:(a + 1) * n]) for a in range(n)]
     d = [xa - qa for xa, qa in zip(xl, part[n * n:])]
