@@ -61,7 +61,7 @@ def test_the_rows_are_the_facets_of_scipys_hull(n):
     equations = ConvexHull(ip.sphere_points(n)).equations
     hull = equations[:, :n] / (-equations[:, n:])
     G = ip.canonical_rows(n)
-    assert len(G) == len(hull) == (10 if n == 2 else 30)
+    assert len(G) == len(hull) == (20 if n == 2 else 30)
     for row in hull:
         assert np.min(np.abs(G - row).max(axis=1)) < 1e-9
 

@@ -33,7 +33,7 @@ import math
 
 import numpy as np
 
-RING_ANGLES_2D = (20.0, 45.0, 80.0, 130.0, 180.0)
+RING_ANGLES_2D = (10.0, 20.0, 35.0, 50.0, 65.0, 80.0, 100.0, 120.0, 145.0, 180.0)
 """Polar angles [deg] of the 2-D polygon's vertices (each ± about the pole; 180: one)."""
 RINGS_3D = ((20.0, 5, 0.0), (50.0, 5, 36.0), (100.0, 5, 0.0))
 """The 3-D polytope's rings of vertices: (polar angle [deg], count, azimuth offset [deg]);
