@@ -590,7 +590,7 @@ def _sample_frame(part: Sequence[float], s: float, xl: list[float], aim: list[fl
     M = s W, z = W (x − q), and R = −t (I − c v vᵀ) the reflection of
     numerics/inner_polytope.py that turns the inner polytope's pole to the aim's image
     y = M·aim + z (v = e_n + t y/|y|, c = 2/vᵀv): R M = −t (M − c v (vᵀM)), likewise R z.
-    Unrolled for n = 3; R from :func:`~team_control.numerics.inner_polytope.reflection`
+    Unrolled for n = 2, 3; R from :func:`~team_control.numerics.inner_polytope.reflection`
     otherwise.
     """
     n = len(xl)
@@ -621,6 +621,25 @@ def _sample_frame(part: Sequence[float], s: float, xl: list[float], aim: list[fl
                      [t * (m20 - v2 * t0), t * (m21 - v2 * t1), t * (m22 - v2 * t2)]],
                     [t * (z0 - v0 * tz), t * (z1 - v1 * tz), t * (z2 - v2 * tz)])
         return [[m00, m01, m02], [m10, m11, m12], [m20, m21, m22]], [z0, z1, z2]
+    if n == 2:
+        w00, w01, w10, w11, q0, q1 = part
+        d0, d1 = xl[0] - q0, xl[1] - q1
+        z0, z1 = w00 * d0 + w01 * d1, w10 * d0 + w11 * d1
+        m00, m01, m10, m11 = s * w00, s * w01, s * w10, s * w11
+        a0, a1 = aim
+        y0, y1 = m00 * a0 + m01 * a1 + z0, m10 * a0 + m11 * a1 + z1
+        norm = math.sqrt(y0 * y0 + y1 * y1)
+        if norm > 0.0 and math.isfinite(norm):
+            t = 1.0 if y1 >= 0.0 else -1.0
+            v0, v1 = t * y0 / norm, 1.0 + t * y1 / norm
+            c = 2.0 / (v0 * v0 + v1 * v1)
+            t0, t1 = c * (v0 * m00 + v1 * m10), c * (v0 * m01 + v1 * m11)
+            tz = c * (v0 * z0 + v1 * z1)
+            t = -t
+            return ([[t * (m00 - v0 * t0), t * (m01 - v0 * t1)],
+                     [t * (m10 - v1 * t0), t * (m11 - v1 * t1)]],
+                    [t * (z0 - v0 * tz), t * (z1 - v1 * tz)])
+        return [[m00, m01], [m10, m11]], [z0, z1]
     W = [list(part[a * n:(a + 1) * n]) for a in range(n)]
     d = [xa - qa for xa, qa in zip(xl, part[n * n:])]
     z = [sum([w * da for w, da in zip(Wa, d)]) for Wa in W]
@@ -689,6 +708,8 @@ class SafetyFilter:
         self._cut2: dict[float, float] = {}
         for n in (2, 3):
             canonical_rows(n)   # the inner polytopes (~10 ms once): not on a first step
+        self._inner_ball: dict[int, np.ndarray] = {}
+        """The right-hand side r (1 − INNER_ROOM) of the inner ball rows, by row count."""
         """The squared pruning distance of :meth:`_pairs_plain`, by step h."""
 
     # constraints ----------------------------------------------------------------------
@@ -1051,7 +1072,10 @@ class SafetyFilter:
         R = _reflection(aim)
         GR = G @ np.array(R) if R is not None else G    # the rows of R P, tight at the aim
         blocks_A = [A.reshape(-1, n), GR]
-        blocks_b = [b, np.full(k, self.r * (1.0 - INNER_ROOM))]      # (I1): r R P ⊆ ball
+        ball_b = self._inner_ball.get(k)
+        if ball_b is None:
+            ball_b = self._inner_ball[k] = np.full(k, self.r * (1.0 - INNER_ROOM))
+        blocks_b = [b, ball_b]      # (I1): r R P ⊆ ball
         robust = self._robust
         if robust is not None and len(robust[1]):
             Ar, br, cr = robust
