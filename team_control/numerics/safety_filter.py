@@ -65,7 +65,12 @@ filters the lead point p = x + τv, which moves as p' = u: robust rows
 uncertainty δ_ij that covers the others' motion since their poses, the latency and the
 hold until the next command, so that each member's half holds at every instant of its own
 hold, whenever the other switches. Its fallback u = 0 stops the lead point: the braking
-the proof assumes.
+the proof assumes. Such a step is first solved ONCE on inner polytopes of the ball, the
+robust cones and the containment ellipsoids (numerics/inner_polytope.py, docs/safety.md
+§4.1): linear rows whose every solution meets the exact sets, so one daqp QP gives an
+admissible command; its answer is checked on the exact sets, and only an infeasible or
+rejected inner QP goes to the cutting planes and clarabel above. A member that cannot reach
+the tube at all (a triangle-inequality bound) is relaxed without a QP.
 
 **Cost** (bench/safety.py). On arrays of 2–3 entries every numpy call costs about a
 µs, so the filter computes every number that reaches the answer (the cuts, the QP data,
@@ -98,6 +103,7 @@ import numpy as np
 
 from team_control.numerics.deadlock import circulation_aims, frozen, off_contacts
 from team_control.numerics.filter_log import FilterLog
+from team_control.numerics.inner_polytope import canonical_rows, reflection as _reflection
 from team_control.numerics.tube import knot_rows
 
 if TYPE_CHECKING:
@@ -123,6 +129,9 @@ SPEED_ROOM = 1e-12
 PRIMAL_TOL = 1e-12
 """daqp's primal feasibility tolerance (its default 1e-6 lets the cutting planes stall
 ~1e-6 outside the ball, and send the step to the slower conic solver)."""
+INNER_ROOM = 1e-10
+"""Relative room of the inner polytopes' rows (:meth:`SafetyFilter._inner`): their answers
+meet the exact sets with room for daqp's primal tolerance."""
 MAX_ROUNDS = 5
 POLISH_ROUNDS = 30
 """Rounds of the polish after the conic solver (rare steps; an ill-conditioned relaxed
@@ -136,6 +145,9 @@ _GUARD = 1e-13
 numpy's (BLAS, fused multiply–add) by a few 1e-16 of the sum of the terms' sizes; within
 1e-13 of it a decision is left to the numpy expression the filter always used."""
 _SQRT_LEVEL = math.sqrt(CONTAINMENT_LEVEL)
+_ROW_SUMS: dict[int, float] = {}
+"""max_k Σ_a |G_ka| of the inner polytopes, by n (built on first use): bounds |c_j G_k u|
+by c_j·that·r."""
 _CUT_LEVEL = CONTAINMENT_LEVEL + TOLERANCE
 _NO_ROWS = {n: (np.zeros((1, n)), np.ones(1)) for n in (1, 2, 3)}
 _LOWER: dict[int, np.ndarray] = {}
@@ -570,6 +582,78 @@ def _cone_above(rows: list[list[float]], rhs: list[float], cs: list[float], u: l
     return out
 
 
+def _sample_frame(part: Sequence[float], s: float, xl: list[float], aim: list[float]
+                  ) -> tuple[list[list[float]], list[float]]:
+    """
+    Return R M and R z of one containment sample, as lists (:meth:`SafetyFilter._inner`).
+
+    ``part`` the sample's W (row by row) then q, as :meth:`TubeStep._floats` holds them;
+    M = s W, z = W (x − q), and R = −t (I − c v vᵀ) the reflection of
+    numerics/inner_polytope.py that turns the inner polytope's pole to the aim's image
+    y = M·aim + z (v = e_n + t y/|y|, c = 2/vᵀv): R M = −t (M − c v (vᵀM)), likewise R z.
+    Unrolled for n = 2, 3; R from :func:`~team_control.numerics.inner_polytope.reflection`
+    otherwise.
+    """
+    n = len(xl)
+    if n == 3:
+        w00, w01, w02, w10, w11, w12, w20, w21, w22, q0, q1, q2 = part
+        d0, d1, d2 = xl[0] - q0, xl[1] - q1, xl[2] - q2
+        z0 = w00 * d0 + w01 * d1 + w02 * d2
+        z1 = w10 * d0 + w11 * d1 + w12 * d2
+        z2 = w20 * d0 + w21 * d1 + w22 * d2
+        m00, m01, m02, m10, m11, m12, m20, m21, m22 = (
+            s * w00, s * w01, s * w02, s * w10, s * w11, s * w12, s * w20, s * w21, s * w22)
+        a0, a1, a2 = aim
+        y0 = m00 * a0 + m01 * a1 + m02 * a2 + z0
+        y1 = m10 * a0 + m11 * a1 + m12 * a2 + z1
+        y2 = m20 * a0 + m21 * a1 + m22 * a2 + z2
+        norm = math.sqrt(y0 * y0 + y1 * y1 + y2 * y2)
+        if norm > 0.0 and math.isfinite(norm):
+            t = 1.0 if y2 >= 0.0 else -1.0
+            v0, v1, v2 = t * y0 / norm, t * y1 / norm, 1.0 + t * y2 / norm
+            c = 2.0 / (v0 * v0 + v1 * v1 + v2 * v2)
+            t0 = c * (v0 * m00 + v1 * m10 + v2 * m20)
+            t1 = c * (v0 * m01 + v1 * m11 + v2 * m21)
+            t2 = c * (v0 * m02 + v1 * m12 + v2 * m22)
+            tz = c * (v0 * z0 + v1 * z1 + v2 * z2)
+            t = -t
+            return ([[t * (m00 - v0 * t0), t * (m01 - v0 * t1), t * (m02 - v0 * t2)],
+                     [t * (m10 - v1 * t0), t * (m11 - v1 * t1), t * (m12 - v1 * t2)],
+                     [t * (m20 - v2 * t0), t * (m21 - v2 * t1), t * (m22 - v2 * t2)]],
+                    [t * (z0 - v0 * tz), t * (z1 - v1 * tz), t * (z2 - v2 * tz)])
+        return [[m00, m01, m02], [m10, m11, m12], [m20, m21, m22]], [z0, z1, z2]
+    if n == 2:
+        w00, w01, w10, w11, q0, q1 = part
+        d0, d1 = xl[0] - q0, xl[1] - q1
+        z0, z1 = w00 * d0 + w01 * d1, w10 * d0 + w11 * d1
+        m00, m01, m10, m11 = s * w00, s * w01, s * w10, s * w11
+        a0, a1 = aim
+        y0, y1 = m00 * a0 + m01 * a1 + z0, m10 * a0 + m11 * a1 + z1
+        norm = math.sqrt(y0 * y0 + y1 * y1)
+        if norm > 0.0 and math.isfinite(norm):
+            t = 1.0 if y1 >= 0.0 else -1.0
+            v0, v1 = t * y0 / norm, 1.0 + t * y1 / norm
+            c = 2.0 / (v0 * v0 + v1 * v1)
+            t0, t1 = c * (v0 * m00 + v1 * m10), c * (v0 * m01 + v1 * m11)
+            tz = c * (v0 * z0 + v1 * z1)
+            t = -t
+            return ([[t * (m00 - v0 * t0), t * (m01 - v0 * t1)],
+                     [t * (m10 - v1 * t0), t * (m11 - v1 * t1)]],
+                    [t * (z0 - v0 * tz), t * (z1 - v1 * tz)])
+        return [[m00, m01], [m10, m11]], [z0, z1]
+    W = [list(part[a * n:(a + 1) * n]) for a in range(n)]
+    d = [xa - qa for xa, qa in zip(xl, part[n * n:])]
+    z = [sum([w * da for w, da in zip(Wa, d)]) for Wa in W]
+    M = [[s * w for w in Wa] for Wa in W]
+    image = [sum([m * ua for m, ua in zip(Ma, aim)]) + za for Ma, za in zip(M, z)]
+    R = _reflection(image)
+    if R is None:
+        return M, z
+    cols = list(zip(*M))
+    return ([[sum([ra * mb for ra, mb in zip(Ra, col)]) for col in cols] for Ra in R],
+            [sum([ra * za for ra, za in zip(Ra, z)]) for Ra in R])
+
+
 _Lists = tuple[list[list[float]], list[float], list[float], list[float]]
 """Robust rows as lists: A, the cut bound b + TOLERANCE max(1, |b|), c, b."""
 
@@ -581,6 +665,10 @@ class SafetyFilter:
     Stateless between steps: :meth:`command` depends only on its arguments, so every
     process that calls it with the same positions gets the same command.
     """
+
+    inner = True
+    """Whether lead-point steps try the inner polytopes first (docs/safety.md §4.1); False:
+    the exact cutting planes alone (the previous treatment, bench/safety.py's baseline)."""
 
     def __init__(self, index: int, settings: FilterSettings) -> None:
         """Filter for member ``index`` of a team with ``settings``."""
@@ -619,6 +707,10 @@ class SafetyFilter:
         self._checked: np.ndarray | None = None
         """The answer of the step being solved that passed every set's check, if any."""
         self._cut2: dict[float, float] = {}
+        for n in (2, 3):
+            canonical_rows(n)   # the inner polytopes (~10 ms once): not on a first step
+        self._inner_ball: dict[int, np.ndarray] = {}
+        """The right-hand side r (1 − INNER_ROOM) of the inner ball rows, by row count."""
         """The squared pruning distance of :meth:`_pairs_plain`, by step h."""
 
     # constraints ----------------------------------------------------------------------
@@ -942,8 +1034,131 @@ class SafetyFilter:
         :meth:`_cutting_planes` with ``x`` also as a list ``xl``.
 
         An answer that passed the final check of every set is kept in ``_checked`` (so
-        :meth:`_solve` need not check its containment again).
+        :meth:`_solve` need not check its containment again). A lead-point step (§6)
+        first tries the inner polytopes (:meth:`_inner`): one QP whose every answer meets
+        the exact rows; only when it is infeasible or its answer fails the exact check do
+        the cutting planes below run.
         """
+        if self._lead and self.inner:
+            if tube is not None and self._unreachable(xl, h, tube):
+                return None, _EXIT_INFEASIBLE, 0
+            u = self._inner(H, f, A, b, x, h, tube, start)
+            if u is not None:
+                return u, 1, 1
+            u, flag, count = self._exact_planes(H, f, A, b, x, xl, h, tube, start)
+            return u, flag, count + 1
+        return self._exact_planes(H, f, A, b, x, xl, h, tube, start)
+
+    def _inner(self, H: np.ndarray, f: np.ndarray, A: np.ndarray, b: np.ndarray,
+               x: np.ndarray, h: float, tube: TubeStep | None, start: np.ndarray
+               ) -> np.ndarray | None:
+        """
+        Solve the step once on inner polytopes of its convex sets (docs/safety.md §4.1).
+
+        The ball, each robust row's cone and each containment ellipsoid are replaced by
+        the linear rows of numerics/inner_polytope.py, oriented so that the polytopes are
+        tight at the unconstrained minimiser ``start`` (the aim; for an ellipsoid, the
+        aim's image in its whitened coordinates): every point of the rows meets the exact
+        set, so one daqp QP gives an admissible command. The answer is still checked on
+        the exact sets (ball and cones to 1e-9 of their terms, which the final scaling of
+        :meth:`_solve` then makes exact; containment to CONTAINMENT_LEVEL); None when the
+        QP fails or is infeasible, or the check fails.
+        """
+        n = len(start)
+        if tube is not None and tube.knot_offsets is not None:
+            return None     # a knot inside the step (rare): the exact planes take it
+        G = canonical_rows(n)
+        k = len(G)
+        aim = start.tolist()
+        R = _reflection(aim)
+        GR = G @ np.array(R) if R is not None else G    # the rows of R P, tight at the aim
+        blocks_A = [A.reshape(-1, n), GR]
+        ball_b = self._inner_ball.get(k)
+        if ball_b is None:
+            ball_b = self._inner_ball[k] = np.full(k, self.r * (1.0 - INNER_ROOM))
+        blocks_b = [b, ball_b]      # (I1): r R P ⊆ ball
+        robust = self._robust
+        if robust is not None and len(robust[1]):
+            Ar, br, cr = robust
+            # (I2): (a_j + c_j G_k) u ≤ b_j for every k implies a_j u + c_j |u| ≤ b_j
+            blocks_A.append((cr[:, None, None] * GR[None, :, :] + Ar[:, None, :]).reshape(-1, n))
+            rows, _, cs, rhs = self._lists()
+            g1 = _ROW_SUMS.get(n)
+            if g1 is None:
+                # |v|₁ ≤ √n |v|₂, and |G_k|₂ is the same in every orientation
+                g1 = _ROW_SUMS[n] = math.sqrt(n) * float(np.sqrt((G * G).sum(axis=1)).max())
+            blocks_b.append(np.repeat([bj - INNER_ROOM * (abs(bj) + (sum(map(abs, a)) + cj * g1)
+                                                          * self.r)
+                                       for a, bj, cj in zip(rows, rhs, cs)], k))
+        if tube is not None:
+            # (I1) in each sample's whitened coordinates w = s_e W_e u + W_e (x − q_e):
+            # G R_e (s_e W_e u + z_e) ≤ √level, R_e tight at the aim's image
+            floats = tube._floats()
+            xl = x.tolist()
+            Ms, zs = [], []
+            for e, s_e in enumerate((0.5 * h, h)):
+                M, z = _sample_frame(floats[e * (n * n + n):(e + 1) * (n * n + n)], s_e, xl, aim)
+                Ms.append(M)
+                zs.append(z)
+            blocks_A.append((G @ np.array(Ms)).reshape(-1, n))
+            blocks_b.append((_SQRT_LEVEL * (1.0 - INNER_ROOM) - np.array(zs) @ G.T).ravel())
+        A_all = np.concatenate(blocks_A)
+        b_all = np.concatenate(blocks_b)
+        u, _, flag, _ = daqp.solve(H, f, A_all, b_all, _lower(len(b_all)), primal_tol=PRIMAL_TOL)
+        if flag not in _EXIT_OPTIMAL or not _finite(u):
+            return None
+        return u if self._inner_holds(u, x, h, tube) else None
+
+    def _unreachable(self, xl: list[float], h: float, tube: TubeStep) -> bool:
+        """
+        Return whether no |u| ≤ r reaches the tube at the midpoint or the end (a proof).
+
+        |W_e (x + s_e u − q_e)| ≥ |W_e (x − q_e)| − s_e |W_e|_F r (triangle inequality,
+        |W|₂ ≤ |W|_F): when that exceeds √CONTAINMENT_LEVEL (with room for rounding) at
+        one sample, containment is infeasible and the step is relaxed without a QP.
+        """
+        l0, _, l1, _ = _levels(xl, [0.0] * len(xl), h, tube)     # |W_e (x − q_e)|²
+        floats = tube._floats()
+        bound = _SQRT_LEVEL * (1.0 + 1e-9)
+        return (math.sqrt(l0) - 0.5 * h * math.sqrt(floats[-2]) * self.r > bound
+                or math.sqrt(l1) - h * math.sqrt(floats[-1]) * self.r > bound)
+
+    def _inner_holds(self, u: np.ndarray, x: np.ndarray, h: float, tube: TubeStep | None
+                     ) -> bool:
+        """
+        Return whether an inner answer meets the exact sets (:meth:`_inner`'s check).
+
+        |u| ≤ r (1 + 1e-9) and every robust row within 1e-9 of its terms (the final
+        scaling makes them exact), containment at every sample ≤ CONTAINMENT_LEVEL (on
+        floats with guards; numpy's levels within a guard).
+        """
+        ul = u.tolist()
+        speed = math.sqrt(_square(ul))
+        if not speed <= self.r * (1.0 + 1e-9):
+            return False
+        if self._robust is not None and len(self._robust[1]):
+            rows, _, cs, rhs = self._lists()
+            for row, cj, bj in zip(rows, cs, rhs):
+                lhs = cj * speed
+                size = abs(bj) + cj * speed
+                for a, ua in zip(row, ul):
+                    lhs += a * ua
+                    size += abs(a * ua)
+                if not lhs <= bj + 1e-9 * size:
+                    return False
+        if tube is None:
+            return True
+        xl = x.tolist()
+        l0, g0, l1, g1 = _levels(xl, ul, h, tube)
+        if l0 > CONTAINMENT_LEVEL - g0 or l1 > CONTAINMENT_LEVEL - g1:
+            return max(self._containment(x, u, h, tube)) <= CONTAINMENT_LEVEL
+        return tube.knot_offsets is None or bool(
+            _knot_levels(x, u, tube).max() <= CONTAINMENT_LEVEL)
+
+    def _exact_planes(self, H: np.ndarray, f: np.ndarray, A: np.ndarray, b: np.ndarray,
+                      x: np.ndarray, xl: list[float], h: float, tube: TubeStep | None,
+                      start: np.ndarray) -> tuple[np.ndarray | None, int, int]:
+        """Run the cutting planes of :meth:`_planes` on the exact sets (module docstring)."""
         n = len(xl)
         k = rows = len(b)
         A_all, b_all = A, b
