@@ -24,10 +24,12 @@ PLANNER_PATHS = ('auto', 'dense', 'per_axis', 'modal', 'per_axis_modal', 'unifor
 SAFETY_FILTERS = ('barrier', 'none')
 """``safety.filter``: ``barrier`` holds eqs 12–14 in every controller (docs/safety.md);
 ``none`` is the paper's soft problem, where (13) and (14) are only measured."""
-DEADLOCK_RULES = ('roundabout', 'right_hand', 'none')
+DEADLOCK_RULES = ('roundabout', 'catch_up', 'right_hand', 'none')
 """``safety.deadlock``: how the filter breaks symmetric jams, by its objective only (never
 weakens separation): ``roundabout`` (the default: the right-hand aim, and a circulation when
-neighbours block the member, numerics/deadlock.py), ``right_hand``, ``none``."""
+neighbours block the member, numerics/deadlock.py), ``catch_up`` (the roundabout, and near
+the horizon's end an aim that reaches the target by θ, numerics/catch_up.py),
+``right_hand``, ``none``."""
 OBSTACLE_KINDS = ('sphere', 'ellipsoid')
 """``obstacles[i].kind``: a ball (a disc in 2-D) of ``radius``, or an ellipsoid of ``shape``."""
 VOLUME_MEASURES = ('frobenius', 'trace')

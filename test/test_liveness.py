@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 import pytest
-from team_control.numerics import deadlock
+from team_control.numerics import catch_up, deadlock
 from team_control.numerics.closed_loop import simulate_plan
 from team_control.numerics.metrics import run_metrics
 from team_control.numerics.plan import make_plan
@@ -366,5 +366,127 @@ def test_roundabout_is_the_default_and_the_rules_are_listed():
     data = swap_data('antipodal_4')
     del data['safety']['deadlock']
     assert scenario_from_dict(data).safety.deadlock == 'roundabout'
-    assert DEADLOCK_RULES == ('roundabout', 'right_hand', 'none')
+    assert DEADLOCK_RULES == ('roundabout', 'catch_up', 'right_hand', 'none')
     assert FilterSettings(GAMMA, 1.0, np.ones(2)).deadlock == 'roundabout'
+    data['safety']['deadlock'] = 'catch_up'
+    assert scenario_from_dict(data).safety.deadlock == 'catch_up'
+
+
+# ------------------------------------------------------------------ catch_up: late members
+
+def noisy_ring(m: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Return the antipodal swap of ``m`` with every start moved by U(−0.001, 0.001)² noise."""
+    rng = np.random.default_rng(seed)
+    return _ring(m) + rng.uniform(-1e-3, 1e-3, (m, 2)), -_ring(m)
+
+
+LATE = {'noisy_ring_8_1': noisy_ring(8, 1), 'noisy_ring_8_2': noisy_ring(8, 2),
+        'noisy_ring_12_1': noisy_ring(12, 1)}
+"""Rings that noise has broken: the roundabout frees every member, but some end late."""
+
+
+def late_plan(name: str):
+    """Return the plan of a :data:`LATE` swap (the tube, γ and speeds of :func:`swap_data`)."""
+    SWAPS[name] = LATE[name]
+    try:
+        return make_plan(scenario_from_dict(swap_data(name)))
+    finally:
+        del SWAPS[name]
+
+
+def check_safe(run, plan, sc) -> None:
+    """γ kept on the exact closest approach, no containment relaxed, no QP failure, |u| ≤ r."""
+    x = run.trajectory.x
+    metrics = run_metrics(run.trajectory, plan.tube, sc, plan.predicted_cost, plan.method,
+                          filter_counts=run.filter_log.counts())
+    assert exact_closest(x) >= GAMMA
+    assert metrics['containment_relaxed_steps'] == 0 and metrics['qp_failures'] == 0
+    assert np.all(np.linalg.norm(x, axis=2) <= RADIUS)
+    assert np.all(np.linalg.norm(run.trajectory.u, axis=2) <= MAX_SPEED)
+
+
+@pytest.mark.parametrize('name', list(SWAPS))
+def test_catch_up_reaches_the_targets_of_the_swaps(plans, name):
+    """
+    The must-show swaps under ``catch_up``: every member ends at its target, safely.
+
+    Once the ring has turned, each member's last stretch is free, and the direct command
+    d_i = (m_i − x_i)/(θ − t_k) held to θ puts it at m_i exactly (numerics/catch_up.py):
+    the max terminal error is ~0 where the LQ (and the roundabout) ends 0.12–0.15 short.
+    """
+    plan = plans[name]
+    run, sc = flown(plan, deadlock='catch_up')
+    error = max_error(run, sc)
+    before, _ = flown(plan, deadlock='roundabout')
+    print(f'{name} catch_up: max terminal error {error:.2e} (roundabout '
+          f'{max_error(before, sc):.4f}, LQ {lq_error(plan):.4f})')
+    assert error < 1e-6
+    assert error <= max_error(before, sc)
+    check_safe(run, plan, sc)
+
+
+@pytest.mark.parametrize('name', list(LATE))
+def test_a_late_member_catches_up(name):
+    """
+    Broken rings: the roundabout ends 0.07–0.15 behind the LQ; ``catch_up`` arrives.
+
+    The members are freed, but the crowd in the middle holds some until late, and the LQ law
+    takes back only Φ(θ, t) of a delay at t (0.46 of it at t = 0.9). The catch-up aims
+    straight at the target for the rest of the horizon: they arrive, γ kept exactly.
+    """
+    plan = late_plan(name)
+    reference = lq_error(plan)
+    late, sc = flown(plan, deadlock='roundabout')
+    run, _ = flown(plan, deadlock='catch_up')
+    print(f'{name}: catch_up {max_error(run, sc):.4f}, roundabout {max_error(late, sc):.4f}, '
+          f'LQ {reference:.4f}')
+    assert max_error(late, sc) > reference + SLACK
+    assert max_error(run, sc) <= reference + SLACK
+    check_safe(run, plan, sc)
+
+
+def test_without_the_catch_up_the_late_member_stays_late(monkeypatch):
+    """Planted bug: the catch-up's weight is 0 (its aim is ū_i): the broken ring ends late."""
+    monkeypatch.setattr(catch_up, 'weight', lambda remaining, span: 0.0)
+    plan = late_plan('noisy_ring_8_1')
+    run, sc = flown(plan, deadlock='catch_up')
+    assert max_error(run, sc) > lq_error(plan) + SLACK
+
+
+def test_the_catch_up_aim():
+    """
+    The aim: ū_i itself before the window, the blend inside it, the direct command at the end.
+
+    θ = 1 on 500 steps, s = θ − t_k: w = 0 for s ≥ S_START, (S_START − s)/(S_START − S_FULL)
+    between, 1 for s ≤ S_FULL; at the last step the aim (m − x)/h takes the member to m in
+    one held step.
+    """
+    t = np.linspace(0.0, 1.0, 501)
+    one = catch_up.CatchUp(np.array([1.0, 2.0]), t)
+    x, u_lq = np.array([0.5, 0.5]), np.array([0.3, -0.1])
+    before = int(round(500 * (1.0 - catch_up.S_START))) - 1          # s = S_START + h
+    assert one.aim(0, x, u_lq) is u_lq and one.aim(before, x, u_lq) is u_lq
+    middle = 0.5 * (catch_up.S_START + catch_up.S_FULL)
+    k = int(round(500 * (1.0 - middle)))
+    s = 1.0 - t[k]
+    w = (catch_up.S_START - s) / (catch_up.S_START - catch_up.S_FULL)
+    assert w == pytest.approx(0.5, abs=0.01)
+    assert np.allclose(one.aim(k, x, u_lq), (1 - w) * u_lq + w * (one.target - x) / s)
+    k = int(round(500 * (1.0 - catch_up.S_FULL))) + 1
+    assert np.allclose(one.aim(k, x, u_lq), (one.target - x) / (1.0 - t[k]))
+    last = one.aim(499, x, u_lq)
+    assert np.allclose(x + (t[500] - t[499]) * last, one.target)
+    assert catch_up.catch_up_of('roundabout', one.target, t) is None
+    assert catch_up.catch_ups('catch_up', np.eye(2), t)[1].target.tolist() == [0.0, 1.0]
+
+
+def test_an_answer_that_is_the_aim_counts_as_the_filters():
+    """A member alone takes the aim itself; it is not ū_i, so the result is marked active."""
+    t = np.linspace(0.0, 1.0, 501)
+    one = catch_up.CatchUp(np.array([0.05, 0.0]), t)     # 1.25 < r at step 480
+    member = SafetyFilter(0, FilterSettings(GAMMA, 1.0, np.full(1, MAX_SPEED), 'catch_up'))
+    X, u_lq = np.zeros((1, 2)), np.array([0.1, 0.0])
+    early = one.command(1, X[0], u_lq, lambda aim: member.command(X, aim, 0.002, None))
+    assert not early.active and np.array_equal(early.u, u_lq)
+    late = one.command(480, X[0], u_lq, lambda aim: member.command(X, aim, 0.002, None))
+    assert late.active and np.allclose(late.u, (one.target - X[0]) / (1.0 - t[480]))

@@ -96,6 +96,7 @@ from typing import Sequence, TYPE_CHECKING
 import daqp
 import numpy as np
 
+from team_control.numerics.catch_up import CatchUp, catch_ups
 from team_control.numerics.deadlock import circulation_aims, frozen, off_contacts
 from team_control.numerics.tube import knot_rows
 
@@ -226,7 +227,9 @@ class FilterSettings:
     What every member's filter knows of the team (plan units).
 
     ``gamma`` is γ of eq 13; ``rate`` α ∈ (0, 1]; ``max_speeds`` the radius r_j of
-    every member's P_j, shape (m,); ``deadlock`` ``roundabout``, ``right_hand`` or ``none``.
+    every member's P_j, shape (m,); ``deadlock`` ``catch_up``, ``roundabout``, ``right_hand``
+    or ``none`` (``catch_up`` solves as ``roundabout``: its catch-up changes the aim
+    before the filter, numerics/catch_up.py).
     """
 
     gamma: float
@@ -605,8 +608,8 @@ class SafetyFilter:
         self._ball = self.r * (1.0 + TOLERANCE)
         self._ball_above = self._ball * self._ball * (1.0 + 1e3 * _GUARD)
         self._ball_below = self._ball * self._ball * (1.0 - 1e3 * _GUARD)
-        self._right_hand = settings.deadlock in ('right_hand', 'roundabout')
-        self._circulate = settings.deadlock == 'roundabout'
+        self._right_hand = settings.deadlock in ('right_hand', 'roundabout', 'catch_up')
+        self._circulate = settings.deadlock in ('roundabout', 'catch_up')
         self._robust: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         """The robust pair rows (A, b, c) of the step being solved with aged positions."""
         self._lead = False
@@ -1628,16 +1631,21 @@ class TeamSafety:
     from /team/tube (``TubeMessage.filter_steps``); this class only loops over the members.
     """
 
-    def __init__(self, settings: FilterSettings, tube: TubeSteps) -> None:
-        """Build every member's filter; ``tube`` from :func:`tube_steps`."""
+    def __init__(self, settings: FilterSettings, tube: TubeSteps,
+                 catch_up: list[CatchUp] | None = None) -> None:
+        """Build every member's filter; ``tube`` from :func:`tube_steps`; ``catch_up`` per member."""
         self.settings = settings
         self.filters = [SafetyFilter(i, settings) for i in range(len(settings.max_speeds))]
         self.tube = tube
+        self.catch_up = catch_up
+        """Every member's catch-up aim (numerics/catch_up.py; None: the aim is ū_i)."""
 
     @classmethod
     def of_plan(cls, plan: Plan) -> TeamSafety:
         """Return the team's filters for ``plan`` (its scenario's safety block and tube)."""
-        return cls(FilterSettings.of_scenario(plan.scenario), tube_steps(plan.gains.t, plan.tube))
+        settings = FilterSettings.of_scenario(plan.scenario)
+        return cls(settings, tube_steps(plan.gains.t, plan.tube),
+                   catch_ups(settings.deadlock, plan.scenario.targets, plan.gains.t))
 
     def step(self, k: int) -> TubeStep:
         """Return where step ``k``'s containment is checked."""
@@ -1658,7 +1666,11 @@ class TeamSafety:
         out = np.empty_like(U_lq)
         for i, member in enumerate(self.filters):
             start = time.perf_counter()
-            result = member.command(X, U_lq[i], h, tube, margin)
+            if self.catch_up is None:
+                result = member.command(X, U_lq[i], h, tube, margin)
+            else:
+                result = self.catch_up[i].command(
+                    k, X[i], U_lq[i], lambda aim: member.command(X, aim, h, tube, margin))
             seconds = time.perf_counter() - start
             out[i] = result.u
             if log is not None:

@@ -42,9 +42,11 @@ import zlib
 import numpy as np
 from scipy.optimize import minimize_scalar
 
+from team_control.numerics.catch_up import catch_ups
 from team_control.numerics.lead_team import LeadTeam, travel
-from team_control.numerics.safety_filter import (FilterLog, FilterSettings, SafetyFilter,
-                                                 steps_of_samples, tube_steps, TubeSteps)
+from team_control.numerics.safety_filter import (FilterLog, FilterResult, FilterSettings,
+                                                 SafetyFilter, steps_of_samples, tube_steps,
+                                                 TubeSteps)
 from team_control.numerics.trajectory import Trajectory
 from team_control.numerics.tube import knot_rows, knots_inside
 from team_control.numerics.vehicle_bound import MemberBound, shrink_steps, team_bounds
@@ -226,6 +228,7 @@ def simulate_vehicles(plan: Plan, phase: np.ndarray | None = None, filtered: boo
     filters, tubes = None, None
     lead = LeadTeam.of(bounds, float(sc.min_separation), h)
     log = FilterLog.empty(gains.steps, m) if filtered else None
+    catch_up = catch_ups(sc.safety.deadlock, sc.targets, gains.t) if filtered else None
     if filtered:
         settings = (lead.settings(float(sc.min_separation), float(sc.safety.rate),
                                   sc.safety.deadlock) if not old_filter
@@ -253,10 +256,17 @@ def simulate_vehicles(plan: Plan, phase: np.ndarray | None = None, filtered: boo
         if filters is not None and tubes is not None and log is not None:
             start = time.perf_counter()
             tube = tubes[i].step(k)
+            member_filter = filters[i]
             if old_filter:
-                result = filters[i].command(X, lq, h, tube, ages)
+                def solve(aim: np.ndarray) -> FilterResult:
+                    return member_filter.command(X, aim, h, tube, ages)
             else:
-                result = lead.command(filters[i], P, lq, tube, hold=rows_hold)
+                def solve(aim: np.ndarray) -> FilterResult:
+                    return lead.command(member_filter, P, aim, tube, hold=rows_hold)
+            if catch_up is None:
+                result = solve(lq)
+            else:       # the member's own state: what its LQ command is computed from
+                result = catch_up[i].command(k, state[i], lq, solve)
             log.record(k, i, result, lq, time.perf_counter() - start)
             u = result.u
         own.commands[slots[i][k]] = np.array(u, dtype=float)

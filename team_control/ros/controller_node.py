@@ -118,6 +118,7 @@ from team_control.contract import cdr
 from team_control.contract.names import POSE_QOS, POSE_SOURCES, WORLD_FRAME
 from team_control.contract.plan_info import filter_settings
 from team_control.contract.units import nanoseconds, pose_problem, Units
+from team_control.numerics.catch_up import catch_up_of, CatchUp
 from team_control.numerics.lead_team import lead_tick, LeadTeam, LeadTick, travel
 from team_control.numerics.safety_filter import FilterResult, SafetyFilter, TubeSteps
 from team_control.numerics.stall import StallWatch
@@ -596,6 +597,7 @@ class UavController(Node):
         self.age_bound_s = (self.pose_age_bound if self.pose_age_bound > 0.0 else
                             0.0 if self.lockstep else self.units.period_ns / 1e9)
         self.safety = self.samples = None
+        self.catch_up: CatchUp | None = None
         self.ready = not plan.info.filtered
         self.stats = FilterStats()
         self.last_step, self.final_commanded, self.hover_step = -1, False, -1
@@ -661,6 +663,8 @@ class UavController(Node):
                 return
             settings = self.lead.settings(settings.gamma, settings.rate, settings.deadlock)
         self.safety = SafetyFilter(plan.gains.index, settings)
+        self.catch_up = None if plan.target is None else catch_up_of(
+            settings.deadlock, plan.target, plan.gains.t)
         self.samples = samples
         self.ready = True
         self.log_taking()
@@ -1230,8 +1234,14 @@ class UavController(Node):
         tube = self.lead_samples.step(k)
         margin = 0.0 if ages is None else float(np.max(ages))
         hold = self.hold()
-        return self.guarded(step, u_lq, margin, lambda: lead.command(
-            self.safety, P, u_lq, tube, ages, None if self.lockstep else hold))
+        catch_up = self.catch_up
+        if catch_up is None:
+            return self.guarded(step, u_lq, margin, lambda: lead.command(
+                self.safety, P, u_lq, tube, ages, None if self.lockstep else hold))
+        own = P[self.plan.gains.index]
+        return self.guarded(step, u_lq, margin, lambda: catch_up.command(
+            step, own, u_lq, lambda aim: lead.command(
+                self.safety, P, aim, tube, ages, None if self.lockstep else hold)))
 
     def filtered(self, step: int, X: np.ndarray, u_lq: np.ndarray,
                  margin: float | np.ndarray) -> FilterResult:
@@ -1245,8 +1255,14 @@ class UavController(Node):
         n = self.units.n
         tube = self.samples.step(step)
         most = margin if type(margin) is float else float(np.max(margin))
-        return self.guarded(step, u_lq, most, lambda: self.safety.command(
-            X.reshape(-1, n), u_lq, float(self.h[step]), tube, margin))
+        catch_up = self.catch_up
+        if catch_up is None:
+            return self.guarded(step, u_lq, most, lambda: self.safety.command(
+                X.reshape(-1, n), u_lq, float(self.h[step]), tube, margin))
+        team = X.reshape(-1, n)
+        return self.guarded(step, u_lq, most, lambda: catch_up.command(
+            step, team[self.plan.gains.index], u_lq, lambda aim: self.safety.command(
+                team, aim, float(self.h[step]), tube, margin)))
 
     def guarded(self, step: int, u_lq: np.ndarray, margin: float,
                 solve: Callable[[], FilterResult]) -> FilterResult:
