@@ -411,7 +411,8 @@ def test_catch_up_reaches_the_targets_of_the_swaps(plans, name):
     The must-show swaps under ``catch_up``: every member ends at its target, safely.
 
     Once the ring has turned, each member's last stretch is free, and the direct command
-    d_i = (m_i − x_i)/(θ − t_k) held to θ puts it at m_i exactly (numerics/catch_up.py):
+    d_i = (m_i − x_i)/(θ − t_k), the whole aim from the middle of the horizon on and held
+    to θ, puts it at m_i exactly (numerics/catch_up.py):
     the max terminal error is ~0 where the LQ (and the roundabout) ends 0.12–0.15 short.
     """
     plan = plans[name]
@@ -432,7 +433,7 @@ def test_a_late_member_catches_up(name):
 
     The members are freed, but the crowd in the middle holds some until late, and the LQ law
     takes back only Φ(θ, t) of a delay at t (0.46 of it at t = 0.9). The catch-up aims
-    straight at the target for the rest of the horizon: they arrive, γ kept exactly.
+    at arriving on time whatever the delay: they arrive, γ kept exactly.
     """
     plan = late_plan(name)
     reference = lq_error(plan)
@@ -455,16 +456,16 @@ def test_without_the_catch_up_the_late_member_stays_late(monkeypatch):
 
 def test_the_catch_up_aim():
     """
-    The aim: ū_i itself before the window, the blend inside it, the direct command at the end.
+    The aim: ū_i itself where w = 0, the blend, then the direct command.
 
-    θ = 1 on 500 steps, s = θ − t_k: w = 0 for s ≥ S_START, (S_START − s)/(S_START − S_FULL)
-    between, 1 for s ≤ S_FULL; at the last step the aim (m − x)/h takes the member to m in
-    one held step.
+    θ = 1 on 500 steps, s = θ − t_k: w = 0 for s ≥ S_START (at t_0 when S_START = 1),
+    (S_START − s)/(S_START − S_FULL) between, 1 for s ≤ S_FULL; at the last step the aim
+    (m − x)/h takes the member to m in one held step.
     """
     t = np.linspace(0.0, 1.0, 501)
     one = catch_up.CatchUp(np.array([1.0, 2.0]), t)
     x, u_lq = np.array([0.5, 0.5]), np.array([0.3, -0.1])
-    before = int(round(500 * (1.0 - catch_up.S_START))) - 1          # s = S_START + h
+    before = max(0, int(round(500 * (1.0 - catch_up.S_START))) - 1)   # s ≥ S_START
     assert one.aim(0, x, u_lq) is u_lq and one.aim(before, x, u_lq) is u_lq
     middle = 0.5 * (catch_up.S_START + catch_up.S_FULL)
     k = int(round(500 * (1.0 - middle)))
@@ -486,7 +487,7 @@ def test_an_answer_that_is_the_aim_counts_as_the_filters():
     one = catch_up.CatchUp(np.array([0.05, 0.0]), t)     # 1.25 < r at step 480
     member = SafetyFilter(0, FilterSettings(GAMMA, 1.0, np.full(1, MAX_SPEED), 'catch_up'))
     X, u_lq = np.zeros((1, 2)), np.array([0.1, 0.0])
-    early = one.command(1, X[0], u_lq, lambda aim: member.command(X, aim, 0.002, None))
+    early = one.command(0, X[0], u_lq, lambda aim: member.command(X, aim, 0.002, None))
     assert not early.active and np.array_equal(early.u, u_lq)
     late = one.command(480, X[0], u_lq, lambda aim: member.command(X, aim, 0.002, None))
     assert late.active and np.allclose(late.u, (one.target - X[0]) / (1.0 - t[480]))

@@ -536,6 +536,85 @@ def test_lockstep_fly_with_the_filter_equals_simulate(installed, tmp_path, deplo
     assert metrics['max_filter_deviation'] == expected['max_filter_deviation']
 
 
+def catch_up_swap(directory: Path, steps: int = STEPS) -> Path:
+    """
+    Write the antipodal swap of 6 (a ring of radius 0.4, γ 0.1, a stationary disc) under ``catch_up``.
+
+    The review's swap of test_liveness.py on ``steps`` steps: the catch-up takes every
+    member to its target, where the LQ ends 0.14 short.
+    """
+    a = 2.0 * np.pi * np.arange(6) / 6
+    ring = 0.4 * np.stack([np.cos(a), np.sin(a)], axis=1)
+    path = directory / 'catch_up_swap.yaml'
+    path.write_text(yaml.safe_dump({
+        'name': 'catch_up_swap', 'dimension': 2,
+        'horizon': {'t0': 0.0, 'theta': 1.0, 'steps': steps}, 'omega': 0.1,
+        'min_separation': 0.1,
+        'members': [{'name': f'uav{i + 1}', 'start': ring[i].tolist(),
+                     'target': (-ring[i]).tolist(), 'beta': 1.0} for i in range(6)],
+        'kappa': [],
+        'ellipsoid': {'mode': 'waypoints', 'knots': [
+            {'t': 0.0, 'center': [0.0, 0.0], 'shape': [[0.36, 0.0], [0.0, 0.36]]},
+            {'t': 1.0, 'center': [0.0, 0.0], 'shape': [[0.36, 0.0], [0.0, 0.36]]}]},
+        'safety': {'filter': 'barrier', 'max_speed': 3.0, 'rate': 1.0, 'deadlock': 'catch_up'},
+        'flight': {'time_scale': 4.0, 'length_scale': 10.0, 'altitude': 50.0}},
+        sort_keys=False))
+    return path
+
+
+@pytest.mark.ros
+def test_lockstep_fly_with_the_catch_up_equals_simulate(installed, tmp_path):
+    """
+    ``deadlock: catch_up`` in the controllers: a lockstep flight is ``simulate`` bit for bit.
+
+    Each controller takes its target from its gains label and blends its aim as
+    ``simulate``'s TeamSafety does (numerics/catch_up.py, the same operations): the bag's
+    trajectory equals simulate's, and both end at the targets (the LQ 0.14 short).
+    """
+    from team_control.records.bag import read_flight
+
+    scenario = catch_up_swap(tmp_path)
+    run, plan = offline_run(scenario)
+    targets = plan.scenario.targets
+    assert np.linalg.norm(run.trajectory.x[-1] - targets, axis=1).max() < 1e-9
+    out = tmp_path / 'fly'
+    flown = cli(['fly', scenario, '-o', out, '--no-figures'], installed.env())
+    assert flown.returncode == 0, flown.stdout[-3000:] + flown.stderr[-3000:]
+    bag = read_flight(out / 'bag')
+    assert bag.complete, bag.problem
+    seen = wire_of(plan.scenario).seen(run.trajectory.x)
+    assert np.array_equal(bag.trajectory.x, seen), SAME_ARITHMETIC
+    assert np.array_equal(bag.filter_active, run.filter_log.active)
+    metrics = json.loads((out / 'metrics.json').read_text())
+    assert max(metrics['terminal_error']) < 1e-6 and metrics['separation_ok']
+
+
+@pytest.mark.ros
+def test_realtime_flight_with_the_catch_up_arrives(installed, tmp_path):
+    """
+    The same swap in real time (lead-point rows, aged poses): it arrives, γ kept.
+
+    The realtime controllers solve the lead-point filter with the catch-up's aim: the max
+    terminal error is far below the LQ's 0.14 (the LQ's own, with filter none, simulated).
+    """
+    scenario = catch_up_swap(tmp_path)
+    out = tmp_path / 'fly'
+    flown = cli(['fly', scenario, '-o', out, '--realtime', '--no-figures'], installed.env())
+    assert flown.returncode == 0, flown.stdout[-3000:] + flown.stderr[-3000:]
+    metrics = json.loads((out / 'metrics.json').read_text())
+    data = yaml.safe_load(scenario.read_text())
+    data['safety']['filter'] = 'none'
+    lq_path = tmp_path / 'lq.yaml'
+    lq_path.write_text(yaml.safe_dump(data, sort_keys=False))
+    lq, plan = offline_run(lq_path)
+    lq_error = float(np.linalg.norm(lq.trajectory.x[-1] - plan.scenario.targets, axis=1).max())
+    print(f'realtime catch_up: max terminal error {max(metrics["terminal_error"]):.4f} '
+          f'(LQ {lq_error:.4f}), min distance {metrics["min_pairwise_distance"]:.6g}')
+    assert metrics['complete'] is True and metrics['mode'] == 'realtime'
+    assert metrics['min_pairwise_distance'] >= 0.1 and metrics['separation_ok']
+    assert max(metrics['terminal_error']) <= lq_error - 0.05
+
+
 # -- a failing QP --------------------------------------------------------------------------
 
 

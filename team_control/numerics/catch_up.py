@@ -3,22 +3,26 @@ The catch-up aim of ``deadlock: catch_up``: a member the filter held up makes up
 
 The LQ law takes back only part of a late delay: the closed loop x' = −(P x + p)/ω
 carries a displacement δ at time t to Φ(θ, t) δ at the end, Φ(θ, t) = exp(−∫_t^θ P/ω)
-(0.25 at t = 0.8, 0.46 at t = 0.9 on the bench's scenarios, docs/safety.md §1.2). Near
-the horizon's end the rule therefore blends the filter's aim from the LQ command ū_i to
-the command that reaches the member's target m_i exactly at θ along a straight line,
+(0.25 at t = 0.8, 0.46 at t = 0.9 on the bench's scenarios, docs/safety.md §1.2), and
+its paths dive to the tube's centre first (the β term), so that most teams become a crowd
+in the middle that must disperse late. The rule therefore blends the filter's aim, over
+the horizon, from the LQ command ū_i to the command that reaches the member's target m_i
+exactly at θ along a straight line,
 
     d_i = (m_i − x_i) / s,   s = θ − t_k ≥ h_k                  (held to θ: x_i(θ) = m_i)
     w   = clip((S_START − s/T) / (S_START − S_FULL), 0, 1),      T = θ − t_0
     aim = (1 − w) ū_i + w d_i,
 
 d_i being the minimum-energy command (min ∫|u|² with x' = u, x(θ) = m_i) from where the
-member is, whatever delay it has. Before the window (s > S_START T) the aim is ū_i itself
-(the same object: the rule is ``roundabout`` bit for bit there). The aim then goes to the
-same filter (numerics/safety_filter.py) as ū_i would, roundabout included: only the aim
-changes, never the constraints, so every guarantee of the filter (γ exact, containment,
-the speed ball, robust and lead-point rows) holds as before. Everything is computed from
-what the member holds (its position, its target, the plan's time grid, its LQ command),
-with the same floating-point operations in ``simulate`` and in every controller.
+member is, whatever delay it has: w grows from 0 at t_0 to 1 at the middle of the
+horizon, and from there on every member aims at arriving on time. Where w = 0 the aim is
+ū_i itself (the same object: the rule is ``roundabout`` bit for bit there). The aim then
+goes to the same filter (numerics/safety_filter.py) as ū_i would, roundabout included:
+only the aim changes, never the constraints, so every guarantee of the filter (γ exact,
+containment, the speed ball, robust and lead-point rows) holds as before. Everything is
+computed from what the member holds (its position, its target, the plan's time grid,
+its LQ command), with the same floating-point operations in ``simulate`` and in every
+controller.
 """
 
 from __future__ import annotations
@@ -33,9 +37,9 @@ if TYPE_CHECKING:
 
 RULE = 'catch_up'
 """The ``safety.deadlock`` value that turns the catch-up on (with the roundabout)."""
-S_START = 0.3
-"""Share of the horizon before θ at which the aim starts to leave ū_i (w = 0 there)."""
-S_FULL = 0.1
+S_START = 1.0
+"""Share of the horizon before θ at which the aim starts to leave ū_i (w = 0 there; 1: t_0)."""
+S_FULL = 0.5
 """Share of the horizon before θ from which the aim is the direct command d_i (w = 1)."""
 
 
