@@ -74,9 +74,10 @@ Rules, besides "every key known, every required key present":
   deadlock}``, all optional: ``filter`` ``barrier`` (the default once the block is
   given) or ``none``; ``max_speed > 0`` (default unbounded); ``0 < rate ≤ 1``
   (default 1); ``deadlock`` ``roundabout`` (default), ``catch_up``, ``right_hand`` or
-  ``none``. With ``filter: barrier`` every member needs a speed limit: ``safety.max_speed`` is required unless
-  every member gives its own ``max_speed``. A file without the block gets
-  ``Safety()`` (filter ``none``, ``declared`` False); with it, ``declared`` is True.
+  ``none``. With ``filter: barrier`` every member needs a speed limit:
+  ``safety.max_speed`` is required unless every member gives its own ``max_speed``. A
+  file without the block gets ``Safety()`` (filter ``none``, ``declared`` False); with
+  it, ``declared`` is True.
 * ``vehicle`` (optional, docs/interface.md §2.1; SI units): a mapping of any of
   ``velocity_time_constant`` (≥ 0 s), ``max_acceleration`` (> 0 m/s², or null: what τ
   and max_speed imply; needs ``velocity_time_constant > 0``), ``command_latency`` and

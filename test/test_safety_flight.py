@@ -538,7 +538,7 @@ def test_lockstep_fly_with_the_filter_equals_simulate(installed, tmp_path, deplo
 
 def catch_up_swap(directory: Path, steps: int = STEPS) -> Path:
     """
-    Write the antipodal swap of 6 (a ring of radius 0.4, γ 0.1, a stationary disc) under ``catch_up``.
+    Write the antipodal swap of 6 (ring radius 0.4, γ 0.1, a stationary disc) under ``catch_up``.
 
     The review's swap of test_liveness.py on ``steps`` steps: the catch-up takes every
     member to its target, where the LQ ends 0.14 short.

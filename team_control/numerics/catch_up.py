@@ -44,7 +44,7 @@ S_FULL = 0.5
 
 
 def weight(remaining: float, span: float) -> float:
-    """Return w = clip((S_START − s/T) / (S_START − S_FULL), 0, 1), s = ``remaining``, T = ``span``."""
+    """Return w = clip((S_START − s/T) / (S_START − S_FULL), 0, 1), s ``remaining``, T ``span``."""
     share = remaining / span
     return min(1.0, max(0.0, (S_START - share) / (S_START - S_FULL)))
 

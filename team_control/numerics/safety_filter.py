@@ -96,7 +96,7 @@ from typing import Sequence, TYPE_CHECKING
 import daqp
 import numpy as np
 
-from team_control.numerics.catch_up import CatchUp, catch_ups
+from team_control.numerics.catch_up import catch_ups, CatchUp
 from team_control.numerics.deadlock import circulation_aims, frozen, off_contacts
 from team_control.numerics.tube import knot_rows
 
@@ -1633,7 +1633,7 @@ class TeamSafety:
 
     def __init__(self, settings: FilterSettings, tube: TubeSteps,
                  catch_up: list[CatchUp] | None = None) -> None:
-        """Build every member's filter; ``tube`` from :func:`tube_steps`; ``catch_up`` per member."""
+        """Build every member's filter (``tube`` from :func:`tube_steps`; ``catch_up`` each's)."""
         self.settings = settings
         self.filters = [SafetyFilter(i, settings) for i in range(len(settings.max_speeds))]
         self.tube = tube
