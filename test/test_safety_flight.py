@@ -595,7 +595,7 @@ def test_realtime_flight_with_the_catch_up_arrives(installed, tmp_path):
     The same swap in real time (lead-point rows, aged poses): it arrives, γ kept.
 
     The realtime controllers solve the lead-point filter with the catch-up's aim: the max
-    terminal error is far below the LQ's 0.14 (the LQ's own, with filter none, simulated).
+    terminal error (0.047 measured) is at least 0.05 below the LQ's 0.14 (filter none).
     """
     scenario = catch_up_swap(tmp_path)
     out = tmp_path / 'fly'
