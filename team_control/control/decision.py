@@ -33,6 +33,7 @@ from team_control.control.held_plan import HeldPlan
 from team_control.control.settings import ControllerSettings, OWN_HISTORY
 from team_control.control.tracking_watch import TrackingWatch
 from team_control.numerics.filter_log import FilterTally
+from team_control.numerics.catch_up import catch_up_of, CatchUp
 from team_control.numerics.lead_team import lead_tick, LeadTeam, LeadTick, travel
 from team_control.numerics.safety_filter import FilterResult, SafetyFilter, TubeSteps
 from team_control.numerics.tube_frame import frame_velocities
@@ -152,6 +153,11 @@ class FilterSeat:
         """… and the commands."""
         self.reference: np.ndarray | None = None
         """A tracked vehicle's reference q_i (q' = u; numerics/lead_team.py lead_tick)."""
+        plan = held.plan
+        self.catch_up: CatchUp | None = None if plan.target is None else catch_up_of(
+            safety.settings.deadlock, plan.target, plan.gains.t)
+        """The catch-up aim of ``deadlock: catch_up`` (numerics/catch_up.py; None: the
+        filter's aim is ū_i)."""
 
     def restart(self) -> None:
         """Forget the commands in flight and the reference (a new start)."""
@@ -352,8 +358,14 @@ class FilterSeat:
         tube = self.setup.samples.step(k)
         margin = 0.0 if ages is None else float(np.max(ages))
         hold = self.hold()
-        return self.guarded(step, u_lq, margin, lambda: lead.command(
-            self.safety, P, u_lq, tube, ages, None if self.lockstep else hold))
+        catch_up = self.catch_up
+        if catch_up is None:
+            return self.guarded(step, u_lq, margin, lambda: lead.command(
+                self.safety, P, u_lq, tube, ages, None if self.lockstep else hold))
+        own = P[self.held.index]
+        return self.guarded(step, u_lq, margin, lambda: catch_up.command(
+            step, own, u_lq, lambda aim: lead.command(
+                self.safety, P, aim, tube, ages, None if self.lockstep else hold)))
 
     def filtered(self, step: int, X: np.ndarray, u_lq: np.ndarray,
                  margin: float | np.ndarray) -> FilterResult:
@@ -367,8 +379,14 @@ class FilterSeat:
         n = self.held.units.n
         tube = self.samples.step(step)
         most = margin if type(margin) is float else float(np.max(margin))
-        return self.guarded(step, u_lq, most, lambda: self.safety.command(
-            X.reshape(-1, n), u_lq, float(self.h[step]), tube, margin))
+        catch_up = self.catch_up
+        if catch_up is None:
+            return self.guarded(step, u_lq, most, lambda: self.safety.command(
+                X.reshape(-1, n), u_lq, float(self.h[step]), tube, margin))
+        team = X.reshape(-1, n)
+        return self.guarded(step, u_lq, most, lambda: catch_up.command(
+            step, team[self.held.index], u_lq, lambda aim: self.safety.command(
+                team, aim, float(self.h[step]), tube, margin)))
 
     def guarded(self, step: int, u_lq: np.ndarray, margin: float,
                 solve: Callable[[], FilterResult]) -> FilterResult:
