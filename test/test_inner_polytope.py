@@ -187,7 +187,9 @@ def exact_optimum(flt, P, aim, h, tube, need, delta, own_reach) -> np.ndarray | 
 
 
 @pytest.mark.parametrize('n', [2, 3])
-def test_the_filter_answer_meets_the_exact_rows_and_never_beats_the_exact_optimum(n):
+def test_the_filter_answer_meets_the_exact_rows_and_never_beats_the_exact_optimum(
+        n, monkeypatch):
+    monkeypatch.setattr(SafetyFilter, 'inner', True)      # off by default (docs/safety.md §4.1)
     rng = np.random.default_rng(7 + n)
     one, active, compared, price = 0, 0, 0, []
     for _ in range(300):

@@ -32,8 +32,8 @@ from team_control.contract.plan_messages import GainsMessage, TubeMessage
 from team_control.control.held_plan import HeldPlan
 from team_control.control.settings import ControllerSettings, OWN_HISTORY
 from team_control.control.tracking_watch import TrackingWatch
-from team_control.numerics.filter_log import FilterTally
 from team_control.numerics.catch_up import catch_up_of, CatchUp
+from team_control.numerics.filter_log import FilterTally
 from team_control.numerics.lead_team import lead_tick, LeadTeam, LeadTick, travel
 from team_control.numerics.safety_filter import FilterResult, SafetyFilter, TubeSteps
 from team_control.numerics.tube_frame import frame_velocities

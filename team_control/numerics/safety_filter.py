@@ -669,9 +669,12 @@ class SafetyFilter:
     process that calls it with the same positions gets the same command.
     """
 
-    inner = True
-    """Whether lead-point steps try the inner polytopes first (docs/safety.md §4.1); False:
-    the exact cutting planes alone (the previous treatment, bench/safety.py's baseline)."""
+    inner = False
+    """Whether lead-point steps try the inner polytopes first (docs/safety.md §4.1); False
+    (the default): the exact cutting planes alone. The polytopes are safe and 3-5x faster
+    at the p99, but their answers can be far from the exact optimum where a cone row
+    binds away from the aim: a realtime 3-member flight under ``deadlock: catch_up`` ended
+    0.26-0.63 from its targets with them, 0.002 without (bench/safety.py measures both)."""
 
     def __init__(self, index: int, settings: FilterSettings) -> None:
         """Filter for member ``index`` of a team with ``settings``."""
@@ -1043,8 +1046,6 @@ class SafetyFilter:
         the cutting planes below run.
         """
         if self._lead and self.inner:
-            if tube is not None and self._unreachable(xl, h, tube):
-                return None, _EXIT_INFEASIBLE, 0
             u = self._inner(H, f, A, b, x, h, tube, start)
             if u is not None:
                 return u, 1, 1
@@ -1111,20 +1112,6 @@ class SafetyFilter:
         if flag not in _EXIT_OPTIMAL or not _finite(u):
             return None
         return u if self._inner_holds(u, x, h, tube) else None
-
-    def _unreachable(self, xl: list[float], h: float, tube: TubeStep) -> bool:
-        """
-        Return whether no |u| ≤ r reaches the tube at the midpoint or the end (a proof).
-
-        |W_e (x + s_e u − q_e)| ≥ |W_e (x − q_e)| − s_e |W_e|_F r (triangle inequality,
-        |W|₂ ≤ |W|_F): when that exceeds √CONTAINMENT_LEVEL (with room for rounding) at
-        one sample, containment is infeasible and the step is relaxed without a QP.
-        """
-        l0, _, l1, _ = _levels(xl, [0.0] * len(xl), h, tube)     # |W_e (x − q_e)|²
-        floats = tube._floats()
-        bound = _SQRT_LEVEL * (1.0 + 1e-9)
-        return (math.sqrt(l0) - 0.5 * h * math.sqrt(floats[-2]) * self.r > bound
-                or math.sqrt(l1) - h * math.sqrt(floats[-1]) * self.r > bound)
 
     def _inner_holds(self, u: np.ndarray, x: np.ndarray, h: float, tube: TubeStep | None
                      ) -> bool:
