@@ -547,6 +547,9 @@ SIOCGIFBRDADDR = 0x8919
 PACKET_OUTGOING = 4
 PROBE = b'team_control capture probe'   # not RTPS: nobody's DDS takes it for a message
 PROBE_PORT = 9   # discard
+NETWORK_PROBE = b'RTPS team_control network capture probe'
+"""test/test_fly_network.py's own capture probe (to PROBE_PORT, starting with RTPS on
+purpose): another pytest worker may send it while this test captures, so it is not ours."""
 PROBE_GROUP = '239.255.0.1'     # the RTPS discovery group, when an interface has no broadcast
 NETWORK_VARIABLES = ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID', 'ROS_LOCALHOST_ONLY',
                      'ROS_STATIC_PEERS')
@@ -648,14 +651,15 @@ class Capture:
             elif payload.startswith(PROBE):
                 self.probes[name] += 1
             else:
-                self.outgoing.append((name, sport, dport, payload[:8]))
+                self.outgoing.append((name, sport, dport, payload[:len(NETWORK_PROBE)]))
 
     def dds(self, domain_id: int) -> list[str]:
         """Return the outgoing UDP that is DDS: RTPS messages, or to the domain's ports."""
         ports = dds_ports(domain_id)
-        return [f'{name}: UDP {sport} -> {dport}, payload {head!r}'
+        return [f'{name}: UDP {sport} -> {dport}, payload {head[:8]!r}'
                 for name, sport, dport, head in self.outgoing
-                if head.startswith(b'RTPS') or dport in ports]
+                if (head.startswith(b'RTPS') or dport in ports)
+                and not (dport == PROBE_PORT and head == NETWORK_PROBE)]
 
 
 def send_probe(interface: str) -> str:
