@@ -324,7 +324,8 @@ def test_stand_in_team_flies_hovers_and_stops(tmp_path, safety):
     else:
         print(f"min separation on the stand-ins' paths {separation:.4g} (the LQ alone)")
     # hover: zero velocity commands stamped after the horizon, still coming, and nobody
-    # moves once the last command stamped before it (late on a starved machine) is over
+    # moves once the last nonzero command (late on a starved machine) is over: replaced
+    # by a zero, or braked COMMAND_TIMEOUT after it took effect, whichever comes first
     end_ns = start_ns + STEPS * period_ns
     settled = end_wall + 0.1
     for name in names:
@@ -332,8 +333,8 @@ def test_stand_in_team_flies_hovers_and_stops(tmp_path, safety):
         after = [v for stamp, wall, v in commands if stamp >= end_ns and wall < hover_until]
         assert len(after) >= 0.5 / (period_ns / 1e9), f'{name}: no hover stream'
         assert all(np.all(v == 0.0) for v in after), f'{name}: a nonzero hover command'
-        settled = max([settled] + [wall + 0.01 for stamp, wall, _ in commands
-                                   if stamp < end_ns])
+        settled = max([settled] + [wall + COMMAND_TIMEOUT + 0.005 for _, wall, v in commands
+                                   if np.any(v != 0.0)])
     assert settled < hover_until - 0.5, (settled - end_wall, hover_until - end_wall)
     hovering = (t > settled) & (t < hover_until)
     assert np.ptp(x[hovering], axis=0).max() < 1e-12
