@@ -234,6 +234,54 @@ def _write_cuts(A_buf: np.ndarray, b_buf: np.ndarray, rows: int,
     return rows
 
 
+def _ball_cut(u: np.ndarray, ul: list[float], r: float) -> _Cut:
+    """
+    Return the ball's supporting hyperplane (u/|u|)ᵀv ≤ r at u's radial point.
+
+    numpy's ``u / sqrt(u @ u)``: for 2–3 entries ``u @ u`` (ddot) is the left-to-right sum
+    of the squares, and the division is element by element, so floats give the same bits.
+    """
+    if len(ul) <= 3:
+        speed = math.sqrt(_square(ul))
+        return [a / speed for a in ul], r
+    return u / math.sqrt(float(u @ u)), r
+
+
+def _cut_floats(W: np.ndarray, part: Sequence[float], s: float, xl: list[float],
+                ul: list[float]) -> _Cut:
+    """
+    :meth:`SafetyFilter._containment_cut` of one sample, n = 2 or 3, on floats.
+
+    ``W`` the sample's whitening matrix, ``part`` its W (row by row) then q as
+    :meth:`TubeStep._floats` holds them. numpy's expression is
+    z = W @ (x + s u − q), ẑ = z / sqrt(z @ z), w = W.T @ ẑ, (s w, √level − w @ (x − q)):
+    the vector x + s u − q and ẑ element by element (the same IEEE operations), W @ v
+    numpy's own product, z @ z, W.T @ ẑ and w @ (x − q) left-to-right sums.
+    """
+    if len(xl) == 3:
+        w00, w01, w02, w10, w11, w12, w20, w21, w22, q0, q1, q2 = part
+        x0, x1, x2 = xl
+        u0, u1, u2 = ul
+        z0, z1, z2 = (W @ np.array([x0 + s * u0 - q0, x1 + s * u1 - q1,
+                                    x2 + s * u2 - q2])).tolist()
+        norm = math.sqrt(z0 * z0 + z1 * z1 + z2 * z2)
+        z0, z1, z2 = z0 / norm, z1 / norm, z2 / norm
+        a0 = w00 * z0 + w10 * z1 + w20 * z2
+        a1 = w01 * z0 + w11 * z1 + w21 * z2
+        a2 = w02 * z0 + w12 * z1 + w22 * z2
+        return ([s * a0, s * a1, s * a2],
+                _SQRT_LEVEL - (a0 * (x0 - q0) + a1 * (x1 - q1) + a2 * (x2 - q2)))
+    w00, w01, w10, w11, q0, q1 = part
+    x0, x1 = xl
+    u0, u1 = ul
+    z0, z1 = (W @ np.array([x0 + s * u0 - q0, x1 + s * u1 - q1])).tolist()
+    norm = math.sqrt(z0 * z0 + z1 * z1)
+    z0, z1 = z0 / norm, z1 / norm
+    a0 = w00 * z0 + w10 * z1
+    a1 = w01 * z0 + w11 * z1
+    return [s * a0, s * a1], _SQRT_LEVEL - (a0 * (x0 - q0) + a1 * (x1 - q1))
+
+
 @dataclass(frozen=True)
 class FilterSettings:
     """
@@ -984,9 +1032,26 @@ class SafetyFilter:
         return (float(z0 @ z0), float(z1 @ z1), *_knot_levels(x, u, tube).tolist())
 
     @staticmethod
-    def _containment_cut(x: np.ndarray, u: np.ndarray, h: float, tube: TubeStep, e: int
-                         ) -> tuple[np.ndarray, float]:
-        """Supporting hyperplane aᵀu ≤ c of containment set ``e`` at u's radial point."""
+    def _containment_cut(x: np.ndarray, u: np.ndarray, h: float, tube: TubeStep, e: int,
+                         xl: list[float] | None = None, ul: list[float] | None = None
+                         ) -> _Cut:
+        """
+        Supporting hyperplane aᵀu ≤ c of containment set ``e`` at u's radial point.
+
+        With z = W (x + s u − q) and ẑ = z/|z|: a = s Wᵀẑ, c = √level − (Wᵀẑ)ᵀ(x − q).
+        For the midpoint and the end (n = 2, 3; ``xl``, ``ul``: x and u as lists) only
+        W (x + s u − q) is numpy's (the matrix–vector product of the plain expression);
+        the rest is the same element-by-element IEEE operations on floats, and the dot
+        products and Wᵀẑ the left-to-right sums that numpy's (BLAS's) ddot and transposed
+        gemv of 2–3 entries compute (:func:`_cut_floats`; test/test_safety_fast.py holds
+        it against the numpy expression to 1e-12).
+        """
+        if e < 2 and xl is not None and ul is not None and 2 <= len(xl) <= 3:
+            s = (0.5 * h, h)[e]
+            floats = tube._floats()
+            n = len(xl)
+            part = floats[e * (n * n + n):(e + 1) * (n * n + n)]
+            return _cut_floats(tube.whiten[e], part, s, xl, ul)
         if e < 2:
             s, W, q = (0.5 * h, h)[e], tube.whiten[e], tube.centers[e]
         else:
@@ -1317,7 +1382,7 @@ class SafetyFilter:
         u2 = _square(ul)
         if u2 > self._ball_above or (u2 >= self._ball_below
                                      and math.sqrt(float(u @ u)) > self._ball):
-            cuts.append((u / math.sqrt(float(u @ u)), self.r))
+            cuts.append(_ball_cut(u, ul, self.r))
         if tube is not None:
             l0, g0, l1, g1 = _levels(xl, ul, h, tube)
             if l0 > _CUT_LEVEL - g0 or l1 > _CUT_LEVEL - g1:
@@ -1332,7 +1397,7 @@ class SafetyFilter:
                     else:
                         violated = False
                     if violated:
-                        cuts.append(self._containment_cut(x, u, h, tube, e))
+                        cuts.append(self._containment_cut(x, u, h, tube, e, xl, ul))
             if tube.knot_offsets is not None:
                 for e, level in enumerate(_knot_levels(x, u, tube).tolist(), start=2):
                     if level > _CUT_LEVEL:
