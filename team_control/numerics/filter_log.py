@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass, field
+import math
 from typing import Protocol
 
 import numpy as np
@@ -60,6 +61,21 @@ class FilterCounts:
                             self.qp_failures + other.qp_failures)
 
 
+def _distance(u: np.ndarray, v: np.ndarray) -> float:
+    """
+    Return |u − v| of two commands.
+
+    numpy's ``norm(u − v)`` of a vector is √((u − v)·(u − v)); for 2–3 entries the same
+    element-by-element differences and left-to-right sum on floats (a third of its cost).
+    """
+    if type(v) is np.ndarray and u.shape == v.shape and u.ndim == 1 and len(u) <= 3:
+        total = 0.0
+        for a, b in zip(u.tolist(), v.tolist()):
+            total += (a - b) * (a - b)
+        return math.sqrt(total)
+    return float(np.linalg.norm(u - v))
+
+
 @dataclass
 class FilterTally:
     """
@@ -89,7 +105,7 @@ class FilterTally:
                margin: float = 0.0) -> float:
         """Count one call of ``step`` that took ``seconds``; return its |u − ū|."""
         # an inactive result is u_lq itself: |u − u_lq| = 0 exactly
-        deviation = float(np.linalg.norm(result.u - u_lq)) if result.active else 0.0
+        deviation = _distance(result.u, u_lq) if result.active else 0.0
         self.active += bool(result.active)
         self.relaxed += bool(result.relaxed)
         self.failures += bool(result.failed)

@@ -101,6 +101,7 @@ from typing import Sequence, TYPE_CHECKING
 import daqp
 import numpy as np
 
+from team_control.numerics.ball_projection import MAX_ROWS, project
 from team_control.numerics.catch_up import catch_ups, CatchUp
 from team_control.numerics.deadlock import circulation_aims, frozen, off_contacts
 from team_control.numerics.filter_log import FilterLog
@@ -589,6 +590,16 @@ def _square(u: list[float]) -> float:
     return sum(a * a for a in u)
 
 
+def _dot_self(u: np.ndarray, ul: list[float], u2: float) -> float:
+    """
+    Return numpy's ``u @ u`` given u2 = :func:`_square` of its floats.
+
+    For 2–3 entries numpy's (BLAS's) ddot is the same left-to-right sum of the squares
+    (test/test_safety_fast.py checks it on the installed BLAS), so u2 is its value.
+    """
+    return u2 if len(ul) <= 3 else float(u @ u)
+
+
 def _cone_above(rows: list[list[float]], rhs: list[float], cs: list[float], u: list[float],
                 speed: float) -> list[int] | None:
     """
@@ -723,6 +734,13 @@ class SafetyFilter:
     at the p99, but their answers can be far from the exact optimum where a cone row
     binds away from the aim: a realtime 3-member flight under ``deadlock: catch_up`` ended
     0.26-0.63 from its targets with them, 0.002 without (bench/safety.py measures both)."""
+
+    project = True
+    """Whether a step without aged or lead-point rows first tries the closed-form projection
+    onto the ball and the pair rows (numerics/ball_projection.py), kept when it is also
+    contained: the same optimum as the cutting planes (to rounding rather than to their
+    1e-13), in one closed formula instead of 1–5 QPs. False: the cutting planes alone
+    (bench/safety.py times both)."""
 
     def __init__(self, index: int, settings: FilterSettings) -> None:
         """Filter for member ``index`` of a team with ``settings``."""
@@ -1118,6 +1136,28 @@ class SafetyFilter:
             return u, flag, count + 1
         return self._exact_planes(H, f, A, b, x, xl, h, tube, start)
 
+    def _projected(self, A: np.ndarray, b: np.ndarray, x: np.ndarray, xl: list[float],
+                   h: float, tube: TubeStep | None, start: np.ndarray) -> np.ndarray | None:
+        """
+        Return the step's optimum from the closed-form projection, or None (docs/safety.md §2).
+
+        min |u − aim|² over the ball (12) and the pair rows (13) alone is the projection of
+        numerics/ball_projection.py (n = 2, 3; at most MAX_ROWS rows); when its answer also
+        meets containment (eq 14, at CONTAINMENT_LEVEL, knots included) it is the optimum
+        of the whole problem (its feasible set is a subset of the projection's), and is
+        kept as checked. None: no closed form, or containment binds (the cutting planes).
+        """
+        if not 2 <= len(xl) <= 3 or len(b) > MAX_ROWS:
+            return None
+        ul = project(start.tolist(), A.tolist(), b.tolist(), self.r)
+        if ul is None:
+            return None
+        u = np.array(ul)
+        if tube is not None and not self._inside(x, u, h, tube, xl, ul):
+            return None
+        self._checked = u
+        return u
+
     def _inner(self, H: np.ndarray, f: np.ndarray, A: np.ndarray, b: np.ndarray,
                x: np.ndarray, h: float, tube: TubeStep | None, start: np.ndarray
                ) -> np.ndarray | None:
@@ -1221,11 +1261,17 @@ class SafetyFilter:
         b_buf: np.ndarray   # allocated together with A_buf, read only after it
         count = 0
         probe = start
+        project = self.project and self._robust is None and H is _EYE.get(n)
         for _ in range(MAX_ROUNDS):
             cuts = self._violated(probe, x, xl, h, tube)
             if cuts is None and count:
                 self._checked = probe
                 return probe, 1, count
+            if count == 1 and project:
+                # the first QP did not settle it: the closed form, if it applies
+                u = self._projected(A, b, x, xl, h, tube, start)
+                if u is not None:
+                    return u, 1, 2
             if cuts:
                 if A_buf is None:
                     # room for every cut of every round: at most the ball and one per
@@ -1381,7 +1427,7 @@ class SafetyFilter:
             cuts += self._robust_cuts(u, ul)
         u2 = _square(ul)
         if u2 > self._ball_above or (u2 >= self._ball_below
-                                     and math.sqrt(float(u @ u)) > self._ball):
+                                     and math.sqrt(_dot_self(u, ul, u2)) > self._ball):
             cuts.append(_ball_cut(u, ul, self.r))
         if tube is not None:
             l0, g0, l1, g1 = _levels(xl, ul, h, tube)
@@ -1503,14 +1549,20 @@ class SafetyFilter:
         """
         lam = 1.0
         ul = u.tolist()
-        if _square(ul) >= self._star2:
-            speed = math.sqrt(float(u @ u))
+        u2 = _square(ul)
+        if u2 >= self._star2:
+            speed = math.sqrt(_dot_self(u, ul, u2))
             if speed > self._star:
                 lam = self._star / speed
         if not len(b):
             return u if lam == 1.0 else lam * u   # 1.0 · u is u, bit for bit
-        if lam == 1.0 and lists is not None and self._rows_hold(lists[0], lists[1], ul):
-            return u    # no row above b as numpy decides it: u as it is
+        if lists is not None and self._rows_hold(lists[0], lists[1], ul):
+            # no row above b as numpy decides it: u as it is, or scaled onto the ball
+            if lam == 1.0:
+                return u
+            scaled = [lam * a for a in ul]      # numpy's lam * u, element by element
+            if self._rows_hold(lists[0], lists[1], scaled):
+                return np.array(scaled)     # numpy's A @ (lam u) ≤ b on every row too
         lhs = A @ u
         above = lhs > b
         if _count(above):
