@@ -31,9 +31,12 @@ import math
 
 MAX_ROWS = 6
 """More rows than this: no closed form (the faces grow as C(k, n)); the caller's QP."""
-_FEASIBLE = 1e-13
-"""A row holds when a_jᵀu ≤ b_j + 1e-13 (|a_j||u| + |b_j|) (the caller then scales
-u exactly inside)."""
+TIGHTEN = 1e-14
+"""The faces are solved on the rows b_j − 1e-14 (|a_j| r + |b_j|): far above the rounding
+of aᵀu (~1e-16 of its terms), far below the filter's SEPARATION_ROOM (1e-9)."""
+_INSIDE = 1e-15
+"""An answer meets a row when a_jᵀu ≤ b_j − 1e-15 (|a_j||u| + |b_j|) on floats (inside
+the tightened row by rounding alone; a face whose rounding is worse is not taken)."""
 _MULTIPLIER = 1e-12
 """A face's multipliers count as non-negative down to −1e-12 of the problem's size."""
 _SINGULAR = 1e-12
@@ -72,12 +75,17 @@ def _solve(G: list[list[float]], v: list[float]) -> list[float] | None:
 
 
 def _feasible(u: list[float], rows: list[list[float]], rhs: list[float], r2: float) -> bool:
-    """Return whether u meets every row and the ball (to the tolerances above)."""
+    """
+    Return whether u meets the ball (to 1e-12) and every row strictly.
+
+    Each row by _INSIDE of its terms, far above the difference between this sum and
+    numpy's A @ u (a few 1e-16 of the terms), so numpy finds no row above its bound.
+    """
     if not _dot(u, u) <= r2 * (1.0 + 1e-12):
         return False
     size = math.sqrt(_dot(u, u))
     for a, b in zip(rows, rhs):
-        if not _dot(a, u) <= b + _FEASIBLE * (math.sqrt(_dot(a, a)) * size + abs(b)):
+        if not _dot(a, u) <= b - _INSIDE * (math.sqrt(_dot(a, a)) * size + abs(b)):
             return False
     return True
 
@@ -98,6 +106,10 @@ def project(t: list[float], rows: list[list[float]], rhs: list[float], r: float
     if not 2 <= n <= 3 or k > MAX_ROWS or not r > 0.0:
         return None
     r2 = r * r
+    # every row tightened by TIGHTEN of its terms: the answer lands inside the rows it
+    # touches, not a rounding above them (a row with b = 0 that the answer were above by
+    # rounding would make the caller's exact scaling shrink it to 0)
+    tight = [b - TIGHTEN * (math.sqrt(_dot(a, a)) * r + abs(b)) for a, b in zip(rows, rhs)]
     t2 = _dot(t, t)
     size = math.sqrt(t2)
     shrink = 1.0 if size <= r else r / size
@@ -105,14 +117,14 @@ def project(t: list[float], rows: list[list[float]], rhs: list[float], r: float
     u = t if shrink == 1.0 else [a * shrink for a in t]
     at = [_dot(a, t) for a in rows]
     norms2 = [_dot(a, a) for a in rows]
-    violated = [j for j in range(k) if not at[j] * shrink <= rhs[j]]
+    violated = [j for j in range(k) if not at[j] * shrink <= tight[j]]
     if not violated and _feasible(u, rows, rhs, r2):
         return u
     scale = _MULTIPLIER * (size + r)
     order = violated + [j for j in range(k) if j not in violated]
     for m in range(1, min(n, k) + 1):
         for S in (combinations(order, m) if m > 1 else ((j,) for j in order)):
-            w = _face(t, S, rows, rhs, at, norms2, r2, scale, m == n)
+            w = _face(t, S, rows, tight, at, norms2, r2, scale, m == n)
             if w is not None and _feasible(w, rows, rhs, r2):
                 return w
     return None
