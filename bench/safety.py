@@ -91,7 +91,7 @@ GOAL_FLIGHT_RATIO = 0.9
 SIMULATE_M = 100
 CONTENDED = 0.3
 FLOOR_SAMPLES = 300
-PATHS = ('admissible', '1 QP', '2–5 QPs', 'conic')
+PATHS = ('admissible', '1 QP', '2–5 QPs', 'conic', '1 QP + closed form')
 VEHICLE = {'velocity_time_constant': 0.25, 'command_latency': 0.03, 'pose_latency': 0.01}
 """The vehicle block of the price table and of the flight scenario's vehicle row (SI)."""
 FAMILY_VEHICLE = {'velocity_time_constant': 0.05, 'command_latency': 0.006,
@@ -236,7 +236,9 @@ def classify(plan) -> tuple[np.ndarray, list[tuple]]:
     Fly ``plan`` once more, instrumented (not timed): each member-step's path, QPs.
 
     Returns the index into PATHS of every member-step (steps, m) — simulate is
-    deterministic, so it is the path of the same member-step in the timed runs — and
+    deterministic, so it is the path of the same member-step in the timed runs; '1 QP +
+    closed form': the first QP did not settle the step, the projection of
+    numerics/ball_projection.py did — and
     the first daqp problem (H, f, A, b) of a sample of the member-steps that solve one.
     A plan with vehicles is flown by ``simulate_vehicles`` (its calls of
     ``SafetyFilter.lead_command``, in the loop's tick order, are laid out by step and
@@ -251,7 +253,7 @@ def classify(plan) -> tuple[np.ndarray, list[tuple]]:
     path = np.zeros(steps * sc.m, dtype=np.int8)
     where: list[int] = []
     problems: list[tuple] = []
-    state = {'call': 0, 'conic': 0, 'want': False}
+    state = {'call': 0, 'conic': 0, 'want': False, 'projected': 0}
     every = max(1, steps * sc.m // (4 * FLOOR_SAMPLES))
     real_daqp, real_conic = sf.daqp, sf.SafetyFilter._conic
 
@@ -269,19 +271,27 @@ def classify(plan) -> tuple[np.ndarray, list[tuple]]:
         state['conic'] += 1
         return real_conic(self, *args)
 
+    def counting_projection(self, *args):
+        u = real_projected(self, *args)
+        state['projected'] += u is not None
+        return u
+
     def recording(command):
         def call(*args, **kw):
             state['want'] = state['call'] % every == 0
-            before = state['conic']
+            before, projected = state['conic'], state['projected']
             result = command(*args, **kw)
             path[state['call']] = (0 if not result.active else 3 if state['conic'] > before
+                                   else 4 if state['projected'] > projected
                                    else 1 if result.solves <= 1 else 2)
             state['call'] += 1
             return result
         return call
 
     real_lead = sf.SafetyFilter.lead_command
+    real_projected = sf.SafetyFilter._projected
     sf.daqp, sf.SafetyFilter._conic = Recorder, counting_conic
+    sf.SafetyFilter._projected = counting_projection
     try:
         if vehicles:
             lead = recording(real_lead)
@@ -300,6 +310,7 @@ def classify(plan) -> tuple[np.ndarray, list[tuple]]:
     finally:
         sf.daqp, sf.SafetyFilter._conic = real_daqp, real_conic
         sf.SafetyFilter.lead_command = real_lead
+        sf.SafetyFilter._projected = real_projected
     if vehicles:
         # the ticks come in time order, each member's k-th tick is its step k
         out = np.zeros((steps, sc.m), dtype=np.int8)
@@ -337,6 +348,10 @@ class InProcess:
     cones: str = 'inner'
     """The vehicle-aware filter's treatment of its cone rows: ``inner`` (the inner polytopes,
     one QP) or ``exact`` (the cutting planes and the conic fallback alone, as before)."""
+    solver: str = 'projection'
+    """The kinematic filter's (``command``) solver: ``projection`` (as shipped: the closed-form
+    projection onto the ball and the pair rows when one QP does not settle a step) or
+    ``planes`` (the cutting planes and the conic fallback alone: the code before it)."""
     member_steps: int = 0
     active: float = math.nan
     shares: tuple = ()
@@ -374,11 +389,26 @@ def cone_treatment(cones: str):
         SafetyFilter.inner = saved
 
 
+@contextmanager
+def kinematic_solver(solver: str):
+    """Make the kinematic filter solve with the ``projection`` (shipped) or the ``planes`` alone."""
+    from team_control.numerics.safety_filter import SafetyFilter
+
+    saved = SafetyFilter.project
+    SafetyFilter.project = solver == 'projection'
+    try:
+        yield
+    finally:
+        SafetyFilter.project = saved
+
+
 def run_in_process(label: str, plan, repeat: int, quiet: Quiet, clock: str = 'wall',
-                   cones: str = 'inner') -> InProcess:
+                   cones: str = 'inner', solver: str = 'projection') -> InProcess:
     """Time ``plan``'s closed loop with and without the filter ``repeat`` times each."""
-    with cone_treatment(cones):
-        return _run_in_process(label, plan, repeat, quiet, clock, cones)
+    with cone_treatment(cones), kinematic_solver(solver):
+        out = _run_in_process(label, plan, repeat, quiet, clock, cones)
+    out.solver = solver
+    return out
 
 
 def _run_in_process(label: str, plan, repeat: int, quiet: Quiet, clock: str, cones: str
@@ -619,6 +649,29 @@ def in_process_tables(results: list[InProcess]) -> list[str]:
         cells = [f'{share:.1%}: {_f(us)}' for share, us in zip(r.shares, r.path_us)]
         lines.append(f'| {r.label} | {r.m} | {method(r)} | ' + ' | '.join(cells)
                      + f' | {r.relaxed} | {r.failed} |')
+    solvers = [(r, planes_alone(results, r)) for r in results
+               if r.method == 'command' and r.solver == 'projection']
+    if any(base is not None for _, base in solvers):
+        lines += ['', 'The kinematic filter with the closed-form projection (as shipped) against '
+                  'the cutting planes alone (the code before it, bit for bit; same scenario and '
+                  'plan, this run; µs per member-step):', '',
+                  '| scenario | planes alone: median / p99 (best: median / p99) | projection: '
+                  'median / p99 (best: median / p99) | median projection / planes | p99 '
+                  'projection / planes | best p99 projection / planes | 2–5 QPs: planes / '
+                  'projection | conic: planes / projection |',
+                  '|---|---:|---:|---:|---:|---:|---:|---:|']
+        for r, base in solvers:
+            if base is None:
+                continue
+            lines.append(
+                f'| {r.label} | {_f(base.median_us)} / {_f(base.p99_us)} '
+                f'({_f(base.best_median_us)} / {_f(base.best_p99_us)}) | {_f(r.median_us)} / '
+                f'{_f(r.p99_us)} ({_f(r.best_median_us)} / {_f(r.best_p99_us)}) | '
+                f'{_f(r.median_us / base.median_us, "{:.2f}")} | '
+                f'{_f(r.p99_us / base.p99_us, "{:.2f}")} | '
+                f'{_f(r.best_p99_us / base.best_p99_us, "{:.2f}")} | '
+                f'{base.shares[2]:.1%} / {r.shares[2]:.1%} | '
+                f'{base.shares[3]:.1%} / {r.shares[3]:.1%} |')
     cones = [(r, exact_cones(results, r)) for r in results
              if r.method == 'lead_command' and r.cones == 'inner']
     if any(base is not None for _, base in cones):
@@ -672,8 +725,9 @@ def in_process_tables(results: list[InProcess]) -> list[str]:
 
 
 def method(r: InProcess) -> str:
-    """Return the filter column of a row: the method, and the cone treatment of lead_command."""
-    return r.method if r.method == 'command' else f'{r.method} ({r.cones} cones)'
+    """Return the filter column of a row: the method, and its solver or cone treatment."""
+    return (f'{r.method} ({r.solver})' if r.method == 'command'
+            else f'{r.method} ({r.cones} cones)')
 
 
 def exact_cones(results: list[InProcess], r: InProcess) -> InProcess | None:
@@ -684,9 +738,16 @@ def exact_cones(results: list[InProcess], r: InProcess) -> InProcess | None:
 
 def today(results: list[InProcess], r: InProcess) -> InProcess | None:
     """Return today's filter's row of the scenario of a vehicle-aware row, if measured."""
-    return next((b for b in results if b.method == 'command' and b.m == r.m and b.n == r.n
+    return next((b for b in results if b.method == 'command' and b.solver == 'projection'
+                 and b.m == r.m and b.n == r.n
                  and b.label.split(' (')[0] == r.label.split(' (')[0].removesuffix(', vehicles')),
                 None)
+
+
+def planes_alone(results: list[InProcess], r: InProcess) -> InProcess | None:
+    """Return the planes-alone row of the scenario of a kinematic projection row, if measured."""
+    return next((b for b in results if b.method == 'command' and b.solver == 'planes'
+                 and b.label == r.label), None)
 
 
 def flight_tables(cases: list) -> list[str]:
@@ -740,7 +801,15 @@ def goal_lines(results: list[InProcess], cases: list | None) -> list[str]:
                          f'member-steps), goal ≤ {GOAL_P99_US:g} µs: {verdict} (best of the '
                          f'repeats: {best})')
     for r in results:
-        base = exact_cones(results, r) if r.cones == 'inner' else None
+        base = planes_alone(results, r) if r.method == 'command' else None
+        if base is not None and r.solver == 'projection':
+            lines.append(f'- {r.label}: the projection against the planes alone, this run: '
+                         f'median {r.median_us:.1f} / {base.median_us:.1f} µs '
+                         f'({r.median_us / base.median_us:.2f}×), p99 {r.p99_us:.1f} / '
+                         f'{base.p99_us:.1f} µs ({r.p99_us / base.p99_us:.2f}×), best of the '
+                         f'repeats p99 {r.best_p99_us:.1f} / {base.best_p99_us:.1f} µs')
+    for r in results:
+        base = exact_cones(results, r) if r.cones == 'inner' and r.method != 'command' else None
         if base is not None:
             lines.append(f'- {r.label}: the inner polytopes against the exact cones, this run: '
                          f'median {r.median_us:.1f} / {base.median_us:.1f} µs '
@@ -796,7 +865,8 @@ def flight_goal_lines(results: list[InProcess], cases: list, deployment: str) ->
                      f'{statistics.median(plain_walls):.2f} s), goal ≥ '
                      f'{GOAL_FLIGHT_RATIO:g}×: '
                      f'{"MET" if ratio >= GOAL_FLIGHT_RATIO else "NOT MET"}')
-        flown = [r for r in results if r.label.startswith('flight')]
+        flown = [r for r in results if r.label.startswith('flight') and r.method == 'command'
+                 and r.solver == 'projection']
         extra = (statistics.median(controller_us(c) for c in ok)
                  - statistics.median(controller_us(c) for c in plain))
         lines.append(f'- {deployment}: the controllers used {extra:+.0f} µs of CPU per '
@@ -885,7 +955,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f'bench: planning the family at m = {m}', file=sys.stderr, flush=True)
         scenario = family_scenario(m, STEPS, args.separation, args.max_speed)
         plan = make_plan_quietly(scenario)
-        results.append(run_in_process(f'family m = {m}', plan, repeat, quiet, args.clock))
+        for solver in (('planes', 'projection') if m == GOAL_M else ('projection',)):
+            results.append(run_in_process(f'family m = {m}', plan, repeat, quiet, args.clock,
+                                          solver=solver))
         del plan
         gc.collect()
         if m == GOAL_M and not args.no_vehicles:
@@ -897,7 +969,9 @@ def main(argv: list[str] | None = None) -> int:
             gc.collect()
     scenario = scenario_from_dict(flight_scenario(FLIGHT_M, args.flight_steps, 'barrier'))
     plan = make_plan_quietly(scenario)
-    results.append(run_in_process(f'flight m = {FLIGHT_M} (2-D)', plan, repeat, quiet, args.clock))
+    for solver in ('planes', 'projection'):
+        results.append(run_in_process(f'flight m = {FLIGHT_M} (2-D)', plan, repeat, quiet,
+                                      args.clock, solver=solver))
     del plan
     if not args.no_vehicles:
         plan = make_plan_quietly(with_vehicle(scenario, VEHICLE))

@@ -646,6 +646,8 @@ def never_converging_daqp(H, f, A, b, *args, **kwargs):
                                     'AlmostDualInfeasible', 'PrimalInfeasible'])
 def test_conic_status_is_checked(monkeypatch, status):
     """Clarabel's status is never ignored: anything but solved is a failure (u = 0)."""
+    # (the closed-form projection would settle this step before clarabel: the planes alone)
+    monkeypatch.setattr(sf.SafetyFilter, 'project', False)
     monkeypatch.setattr(sf.daqp, 'solve', never_converging_daqp)
     monkeypatch.setattr(FakeClarabel, 'status', getattr(clarabel.SolverStatus, status))
     monkeypatch.setattr(clarabel, 'DefaultSolver', FakeClarabel)   # imported on use

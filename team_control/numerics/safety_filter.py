@@ -1271,7 +1271,7 @@ class SafetyFilter:
                 # the first QP did not settle it: the closed form, if it applies
                 u = self._projected(A, b, x, xl, h, tube, start)
                 if u is not None:
-                    return u, 1, 2
+                    return u, 1, count      # (the closed form is no QP call)
             if cuts:
                 if A_buf is None:
                     # room for every cut of every round: at most the ball and one per
