@@ -74,18 +74,21 @@ def _solve(G: list[list[float]], v: list[float]) -> list[float] | None:
             (co2 * v0 + co5 * v1 + co8 * v2) / det]
 
 
-def _feasible(u: list[float], rows: list[list[float]], rhs: list[float], r2: float) -> bool:
+def _feasible(u: list[float], rows: list[list[float]], rhs: list[float], norms: list[float],
+              r2: float) -> bool:
     """
     Return whether u meets the ball (to 1e-12) and every row strictly.
 
-    Each row by _INSIDE of its terms, far above the difference between this sum and
-    numpy's A @ u (a few 1e-16 of the terms), so numpy finds no row above its bound.
+    Each row by _INSIDE of its terms (``norms`` the rows' |a_j|), far above the difference
+    between this sum and numpy's A @ u (a few 1e-16 of the terms), so numpy finds no row
+    above its bound.
     """
-    if not _dot(u, u) <= r2 * (1.0 + 1e-12):
+    u2 = _dot(u, u)
+    if not u2 <= r2 * (1.0 + 1e-12):
         return False
-    size = math.sqrt(_dot(u, u))
-    for a, b in zip(rows, rhs):
-        if not _dot(a, u) <= b - _INSIDE * (math.sqrt(_dot(a, a)) * size + abs(b)):
+    size = math.sqrt(u2)
+    for a, b, na in zip(rows, rhs, norms):
+        if not _dot(a, u) <= b - _INSIDE * (na * size + abs(b)):
             return False
     return True
 
@@ -106,27 +109,88 @@ def project(t: list[float], rows: list[list[float]], rhs: list[float], r: float
     if not 2 <= n <= 3 or k > MAX_ROWS or not r > 0.0:
         return None
     r2 = r * r
+    norms2 = [_dot(a, a) for a in rows]
+    norms = [math.sqrt(g) for g in norms2]
     # every row tightened by TIGHTEN of its terms: the answer lands inside the rows it
     # touches, not a rounding above them (a row with b = 0 that the answer were above by
     # rounding would make the caller's exact scaling shrink it to 0)
-    tight = [b - TIGHTEN * (math.sqrt(_dot(a, a)) * r + abs(b)) for a, b in zip(rows, rhs)]
-    t2 = _dot(t, t)
-    size = math.sqrt(t2)
+    tight = [b - TIGHTEN * (na * r + abs(b)) for na, b in zip(norms, rhs)]
+    size = math.sqrt(_dot(t, t))
     shrink = 1.0 if size <= r else r / size
-    # S = ∅: the ball's own projection p = t·min(1, r/|t|)
-    u = t if shrink == 1.0 else [a * shrink for a in t]
     at = [_dot(a, t) for a in rows]
-    norms2 = [_dot(a, a) for a in rows]
     violated = [j for j in range(k) if not at[j] * shrink <= tight[j]]
-    if not violated and _feasible(u, rows, rhs, r2):
-        return u
+    if not violated:
+        # S = ∅: the ball's own projection p = t·min(1, r/|t|)
+        u = t if shrink == 1.0 else [a * shrink for a in t]
+        if _feasible(u, rows, rhs, norms, r2):
+            return u
     scale = _MULTIPLIER * (size + r)
+    for j in violated:      # the likeliest faces first: one violated row (and the sphere)
+        w = _one_row(t, rows[j], tight[j], norms2[j], at[j], r2, scale)
+        if w is not None and _feasible(w, rows, rhs, norms, r2):
+            return w
     order = violated + [j for j in range(k) if j not in violated]
     for m in range(1, min(n, k) + 1):
-        for S in (combinations(order, m) if m > 1 else ((j,) for j in order)):
+        for S in (combinations(order, m) if m > 1 else ((j,) for j in order[len(violated):])):
             w = _face(t, S, rows, tight, at, norms2, r2, scale, m == n)
-            if w is not None and _feasible(w, rows, rhs, r2):
+            if w is not None and _feasible(w, rows, rhs, norms, r2):
                 return w
+    return None
+
+
+def _one_row(t: list[float], a: list[float], b: float, g: float, at: float, r2: float,
+             scale: float) -> list[float] | None:
+    """
+    Return the KKT point of the face of one row aᵀu = b (g = |a|², at = aᵀt), or None.
+
+    :func:`_face` for |S| = 1, unrolled: u = t − λa, λ = (aᵀt − b)/g; if that leaves the
+    ball, the row and the sphere: u = c + ρ d/|d| with c = (b/g) a, d = u − c.
+    """
+    if not g > 0.0:
+        return None
+    la = (at - b) / g
+    if len(t) == 3:
+        t0, t1, t2 = t
+        a0, a1, a2 = a
+        u0, u1, u2 = t0 - la * a0, t1 - la * a1, t2 - la * a2
+        if not u0 * u0 + u1 * u1 + u2 * u2 > r2:
+            return [u0, u1, u2] if la * math.sqrt(g) >= -scale else None
+        y = b / g
+        c0, c1, c2 = y * a0, y * a1, y * a2
+        d0, d1, d2 = u0 - c0, u1 - c1, u2 - c2
+        rho2 = r2 - (c0 * c0 + c1 * c1 + c2 * c2)
+        dd = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        if not (rho2 > 0.0 and dd > 0.0):
+            return None
+        rho = math.sqrt(rho2)
+        f = rho / dd
+        w0, w1, w2 = c0 + f * d0, c1 + f * d1, c2 + f * d2
+        mu = dd / rho - 1.0
+        g0, g1, g2 = (1.0 + mu) * w0 - t0, (1.0 + mu) * w1 - t1, (1.0 + mu) * w2 - t2
+        lam = -(a0 * g0 + a1 * g1 + a2 * g2) / g
+        if mu >= -_MULTIPLIER and lam * math.sqrt(g) >= -scale:
+            return [w0, w1, w2]
+        return None
+    t0, t1 = t
+    a0, a1 = a
+    u0, u1 = t0 - la * a0, t1 - la * a1
+    if not u0 * u0 + u1 * u1 > r2:
+        return [u0, u1] if la * math.sqrt(g) >= -scale else None
+    y = b / g
+    c0, c1 = y * a0, y * a1
+    d0, d1 = u0 - c0, u1 - c1
+    rho2 = r2 - (c0 * c0 + c1 * c1)
+    dd = math.sqrt(d0 * d0 + d1 * d1)
+    if not (rho2 > 0.0 and dd > 0.0):
+        return None
+    rho = math.sqrt(rho2)
+    f = rho / dd
+    w0, w1 = c0 + f * d0, c1 + f * d1
+    mu = dd / rho - 1.0
+    g0, g1 = (1.0 + mu) * w0 - t0, (1.0 + mu) * w1 - t1
+    lam = -(a0 * g0 + a1 * g1) / g
+    if mu >= -_MULTIPLIER and lam * math.sqrt(g) >= -scale:
+        return [w0, w1]
     return None
 
 

@@ -28,7 +28,10 @@ metric), until the violation is below TOLERANCE (1e-13); an outer approximation 
 is infeasible proves the true problem infeasible. A step that does not settle in
 MAX_ROUNDS goes to clarabel with the ball and ellipsoids as second-order cones (status
 checked), and clarabel's answer (accurate to ~1e-8) is polished by daqp on the
-supporting planes at it, which land within rounding of the optimum. When containment
+supporting planes at it, which land within rounding of the optimum. A step without aged
+or lead-point rows whose first QP does not settle it is solved in closed form when it can
+be (:meth:`SafetyFilter._projected`, numerics/ball_projection.py: the projection onto the
+ball and the pair rows, kept when it is also contained). When containment
 cannot be held with (12) and (13), it is **relaxed**: the member takes the command
 that brings it closest into the tube (min Σ_e |W_e(x_i + s_e u − q_e)|² under (12),
 (13)), and the step is counted. A final scaling u ← λu, λ ∈ [0, 1], puts the answer
@@ -87,8 +90,14 @@ own distance bound, :meth:`SafetyFilter._lead_cutoff`), the robust rows' yes/no
 questions (admissible, violated, must be scaled) are decided on floats, and their cuts
 computed in numpy row by row. An answer the cutting planes checked is not checked for
 containment again; results and each step's tube floats are built directly
-(:func:`_result`, :meth:`TubeSteps.step`). Every command, flag and solve count is bit for
-bit what the plain numpy implementation gives (bench/README.md "safety.py").
+(:func:`_result`, :meth:`TubeSteps.step`). The containment and ball cuts, |u|² and the
+scaled answer's row test are computed on floats too, with numpy's matrix–vector product
+W (x + s u − q) the one numpy call left in a cut: 2–3-entry dot products and transposed
+products are left-to-right sums in numpy's BLAS here, so these floats are numpy's bits
+(test/test_safety_fast.py holds them to 1e-12 of numpy's on any BLAS). With
+``SafetyFilter.project = False`` every command, flag and solve count is bit for bit what
+the plain numpy implementation gives; the closed-form projection changes the commands of
+the steps it settles by the cutting planes' tolerance (bench/README.md "safety.py").
 """
 
 from __future__ import annotations
