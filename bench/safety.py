@@ -391,7 +391,7 @@ def cone_treatment(cones: str):
 
 @contextmanager
 def kinematic_solver(solver: str):
-    """Make the kinematic filter solve with the ``projection`` (shipped) or the ``planes`` alone."""
+    """Make the kinematic filter solve with the ``projection`` (shipped) or ``planes`` alone."""
     from team_control.numerics.safety_filter import SafetyFilter
 
     saved = SafetyFilter.project

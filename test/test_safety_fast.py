@@ -29,7 +29,7 @@ from team_control.numerics.safety_filter import FilterSettings, SafetyFilter, Tu
 def reference_projection(t: np.ndarray, A: np.ndarray, b: np.ndarray, r: float
                          ) -> np.ndarray | None:
     """
-    argmin |u − t|² over |u| ≤ r, A u ≤ b: every face's point, the best feasible one.
+    Return argmin |u − t|² over |u| ≤ r, A u ≤ b: every face's point, the best feasible one.
 
     A face is a set S of rows held with equality, with or without the sphere; its point is
     the nearest to t on that affine set (or on its circle). None: nothing feasible.
@@ -63,7 +63,7 @@ def reference_projection(t: np.ndarray, A: np.ndarray, b: np.ndarray, r: float
 
 
 def conic_projection(t: np.ndarray, A: np.ndarray, b: np.ndarray, r: float) -> np.ndarray:
-    """The same projection by clarabel: the ball a second-order cone, the rows linear."""
+    """Return the same projection by clarabel: the ball a second-order cone, the rows linear."""
     n, k = len(t), len(b)
     G = np.vstack([A, np.zeros((1, n)), -np.eye(n)])
     h = np.concatenate([b, [r], np.zeros(n)])
@@ -80,7 +80,7 @@ def conic_projection(t: np.ndarray, A: np.ndarray, b: np.ndarray, r: float) -> n
 
 @st.composite
 def instances(draw, rows_max: int = bp.MAX_ROWS):
-    """A random projection: aim t, 0..rows_max unit-scale rows through the ball, radius r."""
+    """Draw a random projection: aim t, 0..rows_max unit-scale rows, radius r."""
     n = draw(st.sampled_from([2, 3]))
     seed = draw(st.integers(0, 2**32 - 1))
     k = draw(st.integers(0, rows_max))
@@ -149,7 +149,7 @@ def test_a_row_through_the_origin_is_met_from_inside():
 
 
 def numpy_cut(x, u, s, W, q):
-    """The containment cut of the plain numpy expression (safety_filter's e ≥ 2 path)."""
+    """Return the containment cut of the plain numpy expression (its e ≥ 2 path)."""
     z = W @ (x + s * u - q)
     z_hat = z / math.sqrt(float(z @ z))
     wz = W.T @ z_hat
@@ -180,7 +180,7 @@ def test_the_float_cuts_are_the_numpy_expressions(n, seed):
 
 
 def random_step(seed: int):
-    """A random step of a jammed team: members near γ, aims beyond the ball, a wide tube."""
+    """Return a random step of a jammed team: members near γ, aims beyond the ball."""
     rng = np.random.default_rng(seed)
     n = int(rng.integers(2, 4))
     m = int(rng.integers(2, 7))

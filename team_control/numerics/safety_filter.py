@@ -1325,7 +1325,7 @@ class SafetyFilter:
         within ~1e-16 of it; then the usual rounds. Returns (u or None, solves).
         """
         n = len(xl)
-        cuts = [(u / math.sqrt(float(u @ u)), self.r)] if float(u @ u) > 0.0 else []
+        cuts: list[_Cut] = [(u / math.sqrt(float(u @ u)), self.r)] if float(u @ u) > 0.0 else []
         if tube is not None:
             cuts += [self._containment_cut(x, u, h, tube, e)
                      for e, level in enumerate(self._containment(x, u, h, tube)) if level > 0.0]
