@@ -40,7 +40,7 @@ from flight import bench_scenario
 import numpy as np
 from team_control.numerics.closed_loop import simulate_team
 from team_control.numerics.plan import make_plan
-from team_control.numerics.team_model import team_model
+from team_control.numerics.world.team_model import team_model
 from team_control.scenario_loader import scenario_from_dict
 import yaml
 

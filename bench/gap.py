@@ -8,8 +8,8 @@ For every scenario of config/, without and with gusts (``wind.gusts`` {intensity
 correlation_time, seed}: by default σ = 0.5 plan units per unit plan time, i.e. 0.5 m/s
 at the shipped scales, τ = 0.1 plan time = 1 s, seed 7), ``simulate``'s closed loop is
 flown four times, offline: the ``kinematic`` and the ``mujoco`` backend (default
-quadrotor, numerics/mujoco_team.py), each with the scenario's safety filter and with
-the filter given room for tracking error (numerics/tracking_margin.py: γ + Δ, the tube
+quadrotor, numerics/world/mujoco_team.py), each with the scenario's safety filter and with
+the filter given room for tracking error (numerics/safety/tracking_margin.py: γ + Δ, the tube
 shrunk by Δ, rate α; ``--inflation`` Δ, ``--rate`` α). One markdown table row per
 scenario, gusts and filter:
 
@@ -38,11 +38,11 @@ import time
 
 import numpy as np
 from team_control.numerics.closed_loop import simulate_team
-from team_control.numerics.metrics import containment, entry_times, run_metrics
+from team_control.numerics.evaluation.metrics import containment, entry_times, run_metrics
 from team_control.numerics.plan import make_plan
-from team_control.numerics.team_model import team_model
-from team_control.numerics.tracking_margin import inflated_safety, RECOMMENDED
-from team_control.numerics.wind import wind_of
+from team_control.numerics.safety.tracking_margin import inflated_safety, RECOMMENDED
+from team_control.numerics.world.team_model import team_model
+from team_control.numerics.world.wind import wind_of
 from team_control.scenario import Gusts, WindSpec
 from team_control.scenario_loader import load_scenario
 

@@ -10,7 +10,7 @@ The jam rate of the safety filter's deadlock rules over many random swaps.
 Every case is one seeded scenario (γ = 0.1, max_speed 3, rate 1, horizon [0, 1] in 500
 steps, ω = 0.1, β = 1, no cohesion), flown by ``team-control simulate`` with
 ``safety.filter: none`` (the LQ) and with the filter under each deadlock rule in
-``--rules`` (``catch_up``, the roundabout with the catch-up aim of numerics/catch_up.py,
+``--rules`` (``catch_up``, the roundabout with the catch-up aim of numerics/safety/catch_up.py,
 first): one run of the sweep engine each (team_control/sweep, on Dask workers), the
 same scenario file but for its safety block (the gains do not depend on the filter, and
 ``filter: none`` reads neither ``max_speed`` nor ``deadlock``). The
@@ -35,7 +35,7 @@ dense        m members packed in a ball whose packing bound (team_fit.packing_ca
              is m / f, f ~ U(0.5, 0.8), spread as widely as fits, at least 1.05 γ apart
              (a pack at exactly γ has every contact at b_ij = 0, where the filter's
              halves forbid even a common translation): m points of the hexagonal / FCC
-             lattice placement of numerics/team_fit.py at spacing 1.2, 1.15, 1.1 or
+             lattice placement of numerics/safety/fit.py at spacing 1.2, 1.15, 1.1 or
              1.05 γ if one holds them, else a packing found by minimising the overlaps
              at 1.05 γ and spread further (the radius grown by 3 % until one is found:
              in 3-D the Steiner bound is far above the densest packings of a small ball,
@@ -43,7 +43,7 @@ dense        m members packed in a ball whose packing bound (team_fit.packing_ca
              starts.
 
 A run **arrives** under a rule when its max terminal error is at most the LQ's + 0.05; it
-**stalls** when some member's ``stall_time`` (numerics/stall.py) is > 0 (and for long when
+**stalls** when some member's ``stall_time`` (evaluation/stall.py) is > 0 (and for long when
 it is ≥ 0.25, a quarter of the horizon); its **price** is
 J / J_LQ (``closed_loop_cost`` against the LQ's). Every filtered run is also checked for
 γ kept (the exact closest approach of metrics.json) and counts its relaxed containment
@@ -223,7 +223,7 @@ def crossing(rng: np.random.Generator, n: int, m: int) -> tuple[np.ndarray, np.n
 
 def _radius_for(capacity: float, n: int) -> float:
     """Return the ball radius whose packing bound (team_fit.packing_capacity) is ``capacity``."""
-    from team_control.numerics.team_fit import packing_capacity
+    from team_control.numerics.geometry.packing import packing_capacity
 
     lo, hi = 0.0, 10.0
     for _ in range(60):
@@ -244,7 +244,7 @@ def packing(rng: np.random.Generator, n: int, m: int, radius: float, tries: int 
     """
     Return m points spread in the ball of ``radius`` at mutual distance ≥ 1.05 γ, or None.
 
-    The hexagonal / FCC lattice placement of numerics/team_fit.py at the widest spacing
+    The hexagonal / FCC lattice placement of numerics/safety/fit.py at the widest spacing
     of SPREADS that holds m points (m of them at random); else minimise the squared
     overlaps Σ (g − |x_a − x_b|)⁺² + Σ (|x_a| − (radius − 1e-6))⁺² at g = 1.05 γ (L-BFGS,
     ``tries`` random starts), accept a placement that meets both bounds, and spread it:
@@ -253,7 +253,7 @@ def packing(rng: np.random.Generator, n: int, m: int, radius: float, tries: int 
     b_ij = 0, where the filter's halves forbid the pair any common motion along its
     axis: the pack could not even translate with a moving tube.
     """
-    from team_control.numerics.team_fit import lattice_placement
+    from team_control.numerics.geometry.packing import lattice_placement
 
     for spread in SPREADS:
         points = lattice_placement(radius * radius * np.eye(n) * (1.0 - 1e-6),

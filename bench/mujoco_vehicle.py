@@ -6,7 +6,7 @@ The shipped scenarios flown by MuJoCo quadrotors that know their vehicle.
 For every scenario of config/ (paper_fig1, paper_fig2, paper_fig3, swarm3d,
 crowded_swap), what ``team-control simulate`` does with ``flight: {backend: mujoco}``
 added and nothing else: the vehicle derived from flight.quadrotor
-(numerics/quadrotor_vehicle.py), the team-fit check with its bounds (exit 2 is reported
+(numerics/safety/quadrotor_vehicle.py), the team-fit check with its bounds (exit 2 is reported
 with its line), and the lead-point filter with each member's reference tracker
 (numerics/quadrotor_loop.py). Then the same with gusts (``wind.gusts`` {intensity σ,
 correlation_time, seed}, plan units: by default σ = 0.3 m/s at the shipped scales, 1 s,
@@ -36,10 +36,10 @@ import time
 import numpy as np
 from team_control.errors import ScenarioConflict
 from team_control.numerics.closed_loop import simulate_plan
-from team_control.numerics.metrics import run_metrics
+from team_control.numerics.evaluation.metrics import run_metrics
 from team_control.numerics.plan import make_plan
-from team_control.numerics.team_fit import team_fit
-from team_control.numerics.wind import wind_of
+from team_control.numerics.safety.fit import team_fit
+from team_control.numerics.world.wind import wind_of
 from team_control.scenario_loader import scenario_from_dict
 import yaml
 

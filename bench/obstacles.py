@@ -61,10 +61,10 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
 
     from team_control.errors import NoSolution, ScenarioConflict
-    from team_control.numerics import tube_constrained as tc
     from team_control.numerics.closed_loop import simulate_plan
     from team_control.numerics.plan import make_plan
-    from team_control.numerics.team_fit import required_speed
+    from team_control.numerics.tube import constrained as tc
+    from team_control.numerics.tube.rates import required_speed
     from team_control.scenario_loader import load_scenario
 
     tmp = Path(tempfile.mkdtemp())

@@ -139,8 +139,8 @@ def warm_up(nbytes: int) -> float:
 def setup_case(m: int, tube_scale: float = 1.0):
     """Scenario, tube, team LQ and grid of the bench case with ``m`` members."""
     from _scenarios import make_scenario
-    from team_control.numerics.team_lq import TeamLQ
-    from team_control.numerics.tube import build_tube
+    from team_control.numerics.lq.problem import TeamLQ
+    from team_control.numerics.tube.build import build_tube
 
     sc = make_scenario(m, tube_scale=tube_scale)
     tube = build_tube(sc.ellipsoid, sc.horizon)
@@ -150,7 +150,7 @@ def setup_case(m: int, tube_scale: float = 1.0):
 def closed_loop_cost(sc, tube, gains) -> float:
     """J of the closed loop flown with ``gains`` from the scenario's starts."""
     from team_control.numerics.closed_loop import simulate
-    from team_control.numerics.cost import team_cost
+    from team_control.numerics.evaluation.cost import team_cost
 
     trajectory = simulate(gains, sc.starts, sc.names)
     return team_cost(trajectory, tube, sc.omega, sc.betas, sc.kappa, sc.targets).total
@@ -158,8 +158,8 @@ def closed_loop_cost(sc, tube, gains) -> float:
 
 def run_exact(sc, tube, lq, grid) -> tuple[dict, object]:
     """Run the package's planner: tube_moments + solve_sampled (timed)."""
-    from team_control.numerics.moments import tube_moments
-    from team_control.numerics.sampled import solve_sampled
+    from team_control.numerics.lq.moments import tube_moments
+    from team_control.numerics.lq.sampled import solve_sampled
 
     t0 = time.perf_counter()
     moments = tube_moments(tube, grid)
@@ -195,7 +195,7 @@ def run_baseline(sc, tube, lq, grid) -> tuple[dict, object]:
     """solve_ivp on the flattened continuous Riccati ODE, gains sampled at the steps (timed)."""
     from scipy.integrate import solve_ivp
 
-    from team_control.numerics.gains import TeamGains
+    from team_control.numerics.lq.gains import TeamGains
 
     t_start = time.perf_counter()
     m, n = sc.m, sc.dimension
@@ -265,8 +265,8 @@ def run_lu(sc, tube, lq, grid) -> tuple[dict, object]:
     """
     from scipy.linalg import lu_factor, lu_solve
 
-    from team_control.numerics.gains import TeamGains
-    from team_control.numerics.moments import tube_moments
+    from team_control.numerics.lq.gains import TeamGains
+    from team_control.numerics.lq.moments import tube_moments
 
     t_start = time.perf_counter()
     moments = tube_moments(tube, grid)
@@ -321,9 +321,9 @@ def worker(variant: str, m: int, mode: str, tube_scale: float, warm_mb: float) -
     import scipy.integrate  # noqa: F401  (imports outside the timed region)
     import scipy.linalg  # noqa: F401
     import team_control.numerics.closed_loop  # noqa: F401
-    import team_control.numerics.cost  # noqa: F401
-    import team_control.numerics.moments  # noqa: F401
-    import team_control.numerics.sampled  # noqa: F401
+    import team_control.numerics.evaluation.cost  # noqa: F401
+    import team_control.numerics.lq.moments  # noqa: F401
+    import team_control.numerics.lq.sampled  # noqa: F401
 
     sc, tube, lq, grid = setup_case(m, tube_scale)
     N = m * sc.dimension
@@ -587,7 +587,7 @@ def structured_worker(family: str, m: int) -> None:
     """Plan (make_plan) one structured case in this fresh process; fly it; print RESULT."""
     import team_control.numerics.closed_loop  # noqa: F401  (imports outside the timed region)
     from team_control.numerics.closed_loop import simulate
-    from team_control.numerics.cost import team_cost
+    from team_control.numerics.evaluation.cost import team_cost
     from team_control.numerics.plan import make_plan
     from _structured import make_structured
 

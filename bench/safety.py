@@ -1,5 +1,5 @@
 """
-Time the safety filter (team_control/numerics/safety_filter.py; see bench/README.md).
+Time the safety filter (team_control/numerics/safety/filter.py; see bench/README.md).
 
     python bench/safety.py [--quick] [--repeat R] [--ms 3,16,100] [--max-speed V]
                            [--separation G] [--flight-repeat F] [--no-flight]
@@ -20,7 +20,7 @@ in process   every member's filter on every step of the offline closed loop
 vehicles     the vehicle-aware filter (docs/safety.md §6) on the m = 16 cases of the in-
              process part: the same plans with a ``vehicle`` block, flown by ``simulate_plan``
              as numerics/vehicle_loop.py's ``simulate_vehicles`` flies them — every member's
-             tick calls ``LeadTeam.command`` (numerics/lead_team.py), i.e.
+             tick calls ``LeadTeam.command`` (numerics/safety/lead_team.py), i.e.
              ``SafetyFilter.lead_command``, and the loop's log holds each call's wall time —
              against today's filter (``command``, the in-process row of the same scenario)
              and the daqp floor of its own QPs; twice: with the cone rows as inner
@@ -162,7 +162,8 @@ def filter_clock(clock: str):
         return
     from types import SimpleNamespace
 
-    from team_control.numerics import quadrotor_loop, safety_filter, vehicle_loop
+    from team_control.numerics import quadrotor_loop, vehicle_loop
+    from team_control.numerics.safety import filter as safety_filter
 
     modules = (safety_filter, vehicle_loop, quadrotor_loop)
     saved = [module.time for module in modules]
@@ -242,8 +243,8 @@ def classify(plan) -> tuple[np.ndarray, list[tuple]]:
     ``SafetyFilter.lead_command``, in the loop's tick order, are laid out by step and
     member as its log is).
     """
-    from team_control.numerics import safety_filter as sf
     from team_control.numerics.closed_loop import simulate_team
+    from team_control.numerics.safety import filter as sf
     from team_control.numerics.vehicle_loop import simulate_vehicles
 
     sc, steps = plan.scenario, plan.gains.steps
@@ -364,7 +365,7 @@ class InProcess:
 @contextmanager
 def cone_treatment(cones: str):
     """Make the vehicle-aware filter treat its cone rows ``inner`` (shipped) or ``exact``."""
-    from team_control.numerics.safety_filter import SafetyFilter
+    from team_control.numerics.safety.filter import SafetyFilter
 
     saved = SafetyFilter.inner
     SafetyFilter.inner = cones == 'inner'
@@ -499,7 +500,7 @@ def run_price(name: str, block: dict | None, quiet: Quiet, clock: str = 'wall',
 def _run_price(name: str, block: dict | None, quiet: Quiet, clock: str) -> Price:
     """:func:`run_price` with the cone treatment set."""
     from team_control.numerics.closed_loop import simulate_plan
-    from team_control.numerics.metrics import run_metrics
+    from team_control.numerics.evaluation.metrics import run_metrics
     from team_control.numerics.vehicle_loop import vehicle_metrics
 
     plan = make_plan_quietly(shipped_scenario(name, block))

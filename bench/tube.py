@@ -1,12 +1,12 @@
 """
-Time mode constrained (team_control/numerics/tube_constrained.py; see bench/README.md).
+Time mode constrained (team_control/numerics/tube/constrained.py; see bench/README.md).
 
     python bench/tube.py [--repeat R] [--scenario config/obstacle_3d.yaml]
     python bench/tube.py --obstacles [--repeat R]
 
 ``--obstacles``: planning time with 1, 3 and 10 spheres on and near the straight line
 (bench/_obstacle_family.py's team, 2-D and 3-D, 25 intervals): the default starts (the
-ways around, numerics/detour.py) against the former start (``guesses='legacy'``: the LQ
+ways around, numerics/tube/detour.py) against the former start (``guesses='legacy'``: the LQ
 tube bent around the obstacles, one solve), both measured in this run on this machine,
 the NLP already built. A legacy run that fails counts its time to the failure (exit 3).
 
@@ -84,7 +84,7 @@ def obstacles_table(repeat: int) -> int:
     import _obstacle_family as family
 
     from team_control.errors import IllPosedError
-    from team_control.numerics import tube_constrained as tc
+    from team_control.numerics.tube import constrained as tc
     from team_control.scenario_loader import load_scenario
 
     quiet = wait_for_quiet(30.0, 0.3)
@@ -136,9 +136,9 @@ def main(argv=None) -> int:
 
     import casadi
 
-    from team_control.numerics import tube_constrained as tc
-    from team_control.numerics.tube_lq import OptimalTube
-    from team_control.numerics.tube_report import tube_report
+    from team_control.numerics.tube import constrained as tc
+    from team_control.numerics.tube.optimal import OptimalTube
+    from team_control.numerics.tube.report import tube_report
     from team_control.scenario import OptimalTubeSpec
     from team_control.scenario_loader import load_scenario
 

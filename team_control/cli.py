@@ -21,7 +21,7 @@ from team_control.errors import BadInput, ScenarioConflict
 
 if TYPE_CHECKING:     # the subcommands import what they need when they run
     from team_control.numerics.plan import Plan
-    from team_control.numerics.team_fit import TeamFit
+    from team_control.numerics.safety.fit import TeamFit
     from team_control.scenario import Scenario
     from team_control.sweep.grid import RunSpec
     from team_control.sweep.runner import Progress
@@ -73,7 +73,7 @@ def _make_plan(scenario: Scenario, method: str | None) -> Plan:
 
 def _summary(plan: Plan, elapsed: float, fit: TeamFit | None = None) -> list[str]:
     """Human-readable plan summary lines (with the team-fit checks when ``fit`` is given)."""
-    from team_control.numerics.vehicle_bound import bound_lines
+    from team_control.numerics.safety.vehicle_bound import bound_lines
 
     sc = plan.scenario
     hz = sc.horizon
@@ -100,7 +100,7 @@ def _summary(plan: Plan, elapsed: float, fit: TeamFit | None = None) -> list[str
 
 def _checked_plan(args: argparse.Namespace) -> Plan:
     """Plan, and refuse (exit 2) a team that cannot be a team motion in its tube (team_fit)."""
-    from team_control.numerics.team_fit import team_fit
+    from team_control.numerics.safety.fit import team_fit
 
     scenario = _load(args.scenario)
     start = time.perf_counter()
@@ -129,7 +129,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
 def cmd_simulate(args: argparse.Namespace) -> int:
     """team-control simulate SCENARIO -o DIR."""
     from team_control.numerics.closed_loop import simulate_plan
-    from team_control.numerics.metrics import run_metrics
+    from team_control.numerics.evaluation.metrics import run_metrics
     from team_control.records.run_dir import write_run
 
     plan = _checked_plan(args)
@@ -167,8 +167,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 def cmd_fly(args: argparse.Namespace) -> int:
     """team-control fly SCENARIO -o DIR."""
-    from team_control.flight.fly import FlightOptions, fly
     from team_control.errors import FlightFailed
+    from team_control.flight.fly import FlightOptions, fly
 
     options = FlightOptions(scenario=args.scenario, output=Path(args.output),
                             realtime=args.realtime, pose_source=args.pose_source,

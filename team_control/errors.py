@@ -162,7 +162,7 @@ class Interrupted(TeamControlError):
 
 class TubeBlocked(NoSolution):
     """
-    No constrained tube exists, proved before solving (numerics/blocking.py), one line.
+    No constrained tube exists, proved before solving (numerics/tube/blocking.py), one line.
 
     ``field`` names the culprit (the obstacles that close the way, or the bound), ``reason``
     the numbers.

@@ -20,15 +20,15 @@ METHODS = ('exact', 'euler')
 piecewise-constant controls; ``euler`` is the paper's explicit Euler (typos fixed)."""
 PLANNER_PATHS = ('auto', 'dense', 'per_axis', 'modal', 'per_axis_modal', 'uniform')
 """``planner_path``: ``auto`` (default) picks the cheapest exact path; the others force one
-(numerics/structured.py; a forced path the structure does not allow is refused by ``plan``)."""
+(numerics/lq/structured.py; a forced path the structure does not allow is refused by ``plan``)."""
 SAFETY_FILTERS = ('barrier', 'none')
 """``safety.filter``: ``barrier`` holds eqs 12–14 in every controller (docs/safety.md);
 ``none`` is the paper's soft problem, where (13) and (14) are only measured."""
 DEADLOCK_RULES = ('roundabout', 'catch_up', 'right_hand', 'none')
 """``safety.deadlock``: how the filter breaks symmetric jams, by its objective only (never
 weakens separation): ``roundabout`` (the default: the right-hand aim, and a circulation when
-neighbours block the member, numerics/deadlock.py), ``catch_up`` (the roundabout, and near
-the horizon's end an aim that reaches the target by θ, numerics/catch_up.py),
+neighbours block the member, numerics/safety/deadlock.py), ``catch_up`` (the roundabout, and near
+the horizon's end an aim that reaches the target by θ, numerics/safety/catch_up.py),
 ``right_hand``, ``none``."""
 OBSTACLE_KINDS = ('sphere', 'ellipsoid')
 """``obstacles[i].kind``: a ball (a disc in 2-D) of ``radius``, or an ellipsoid of ``shape``."""
@@ -89,7 +89,7 @@ class Vehicle:
     lead_stray: float = 0.0
     """E [m; world frame, |p − q|]: how far the lead point strays from the reference q
     (q' = u) the vehicle is made to chase (``reference_gain`` > 0). Derived only
-    (``flight.backend: mujoco``, numerics/quadrotor_vehicle.py); not a key of the block."""
+    (``flight.backend: mujoco``, numerics/safety/quadrotor_vehicle.py); not a key of the block."""
     reference_gain: float = 0.0
     """k [1/s]: the reference tracker v_cmd = u + k (q − p) (docs/safety.md §6; 0: none,
     the vehicle is sent u and q is its measured lead point). Derived only."""
@@ -100,7 +100,7 @@ class Vehicle:
     """[m/s; world]: the filter's speed limit the vehicle's bounds hold for (the smaller of
     it and the member's max_speed is used). Derived only."""
     frame_acceleration: float = 0.0
-    """A [m/s²; world]: the largest acceleration of the tube frame (numerics/tube_frame.py)
+    """A [m/s²; world]: the largest acceleration of the tube frame (numerics/safety/tube_frame.py)
     the bounds hold for; > 0: the filter bounds the command relative to the frame,
     ``speed_limit`` is that relative limit and ``top_speed`` the absolute one (0: no
     frame). Derived only."""
@@ -308,7 +308,7 @@ class ConstrainedTubeSpec:
     transcription intervals on [t0, θ] (their nodes lie on the flight grid).
     ``obstacles`` (a copy of the scenario's) are kept at their clearance; ``team``
     (None without a barrier filter) adds the team-fit constraints.
-    See :mod:`team_control.numerics.tube_constrained`.
+    See :mod:`team_control.numerics.tube.constrained`.
     """
 
     center: np.ndarray
@@ -334,7 +334,7 @@ TubeSpec = WaypointTubeSpec | OptimalTubeSpec | ConstrainedTubeSpec
 
 FLIGHT_BACKENDS = ('kinematic', 'mujoco')
 """``flight.backend``: ``kinematic`` (x_i' = u_i, exact) or ``mujoco`` (each member a
-quadrotor rigid body with an inner velocity loop, numerics/mujoco_team.py)."""
+quadrotor rigid body with an inner velocity loop, numerics/world/mujoco_team.py)."""
 
 
 @dataclass(frozen=True)
@@ -386,7 +386,7 @@ class Flight:
         """
         Return the keyword options the backend needs beyond starts, dynamics, wind and t0.
 
-        For :func:`team_control.numerics.team_model.team_model` (which passes ``t0`` to
+        For :func:`team_control.numerics.world.team_model.team_model` (which passes ``t0`` to
         every backend itself, so ``t0`` is not repeated here): none for ``kinematic``;
         ``mujoco`` takes this flight section.
         """
@@ -404,7 +404,7 @@ class Dynamics:
     knots (``w0_times`` strictly increasing, ``w0_values`` one row per knot) and constant
     before the first and after the last knot; a constant w0 is one knot. The team LQ, the
     exact sampled-data recursion and the kinematic backend all use this model
-    (numerics/dynamics.py; docs/math.md §6).
+    (numerics/world/dynamics.py; docs/math.md §6).
     """
 
     A: np.ndarray
@@ -448,7 +448,7 @@ class Gusts:
     ``intensity`` [plan units per unit plan time] and correlation time
     ``correlation_time`` [plan time], sampled exactly on a lattice of spacing
     ``resolution`` [plan time] anchored at t0 and held between lattice points
-    (numerics/wind.py); ``seed`` fixes it.
+    (numerics/world/wind.py); ``seed`` fixes it.
     """
 
     intensity: float
@@ -463,7 +463,7 @@ class WindSpec:
     The ``wind`` block (paper Case 1): disturbances the controllers do NOT know.
 
     ``gusts`` (or None) and ``field``, an entry point ``package.module:function`` of
-    w(x, t) -> R^n (or None). The simulator adds both to x_i' (numerics/wind.py).
+    w(x, t) -> R^n (or None). The simulator adds both to x_i' (numerics/world/wind.py).
     """
 
     gusts: Gusts | None = None
@@ -507,7 +507,7 @@ class Scenario:
     """The paper's Case 2 obstacles (top-level ``obstacles``); empty when none."""
     planner_path: str = 'auto'
     """``planner_path`` (PLANNER_PATHS): force a planner path (testing); ``auto`` takes the
-    cheapest exact path the team's structure allows (numerics/structured.py)."""
+    cheapest exact path the team's structure allows (numerics/lq/structured.py)."""
     dynamics: Dynamics | None = None
     """The member dynamics (``dynamics``); None: x_i' = u_i (no block)."""
     wind: WindSpec | None = None
@@ -523,10 +523,10 @@ class Scenario:
 
         With ``flight.backend: mujoco`` every member's vehicle is derived from
         ``flight.quadrotor``, the keys a block gives replacing the derived values
-        (numerics/quadrotor_vehicle.py; a characterisation flight of the quadrotor, cached).
+        (numerics/safety/quadrotor_vehicle.py; a characterisation flight of the quadrotor, cached).
         """
         if self.flight.backend == 'mujoco':
-            from team_control.numerics.quadrotor_vehicle import derived_vehicles
+            from team_control.numerics.safety.quadrotor_vehicle import derived_vehicles
 
             return derived_vehicles(self)
         return tuple(member.vehicle or Vehicle() for member in self.members)

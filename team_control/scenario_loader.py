@@ -87,7 +87,7 @@ Rules, besides "every key known, every required key present":
   path of the key that set the offending value. Without any block a member's vehicle
   is kinematic (``Vehicle()``, all zeros), except with ``flight.backend: mujoco``:
   there every member's vehicle is derived from ``flight.quadrotor``
-  (numerics/quadrotor_vehicle.py) and the keys given replace the derived values; a
+  (numerics/safety/quadrotor_vehicle.py) and the keys given replace the derived values; a
   latency is refused (the quadrotors fly in lockstep).
 
 A mapping with the same key twice is rejected (PyYAML would silently keep the
@@ -1345,7 +1345,7 @@ def _wind(value: Any, path: str, n: int, horizon: Horizon,
                      seed=section.get('seed', 0), resolution=section.get('resolution', tau / 10))
 
     def field(raw: Any, p: str) -> str:
-        from team_control.numerics.wind import check_field, resolve_field
+        from team_control.numerics.world.wind import check_field, resolve_field
 
         function = resolve_field(raw, p)
         start = members[0].start if members else np.zeros(n)

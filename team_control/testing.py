@@ -45,7 +45,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.subscription import Subscription
-from team_control.numerics.trajectory import Trajectory
+from team_control.numerics.core.trajectory import Trajectory
 from team_control.ros.controller_node import UavController
 from team_control.ros.hot_loop import spin_hot
 from team_control.ros.node_main import SPIN_PERIOD

@@ -5,8 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from team_control.numerics.closed_loop import ClosedLoop, simulate_plan
+from team_control.numerics.core.trajectory import Trajectory
 from team_control.numerics.plan import make_plan, Plan
-from team_control.numerics.trajectory import Trajectory
 from team_control.scenario_loader import load_scenario
 import yaml
 

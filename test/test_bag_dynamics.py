@@ -21,10 +21,10 @@ from team_control.contract.bag_keys import CUSTOM_MODE, CUSTOM_SCENARIO, CUSTOM_
 from team_control.contract.names import cmd_topic, FLIGHT_START, pose_topic
 from team_control.contract.units import Units
 from team_control.numerics.closed_loop import wire_of
-from team_control.numerics.cost import team_cost
-from team_control.numerics.team_model import KinematicTeam
-from team_control.numerics.tube import build_tube
-from team_control.numerics.wind import wind_of
+from team_control.numerics.evaluation.cost import team_cost
+from team_control.numerics.tube.build import build_tube
+from team_control.numerics.world.team_model import KinematicTeam
+from team_control.numerics.world.wind import wind_of
 from team_control.records.bag import flight_metrics, read_flight
 from team_control.scenario_loader import scenario_from_text
 import yaml
@@ -242,7 +242,7 @@ def test_lockstep_fly_case3_equals_simulate(installed, tmp_path):
     J, V = fly_metrics['closed_loop_cost'], sim_metrics['closed_loop_cost']
     print(f'case3_drift (200 steps): |Δx| {dx:.3g}, |Δu| {du:.3g}, J fly {J:.12g}, '
           f'simulate {V:.12g}')
-    # the same arithmetic (numerics/wire.py): bit for bit. J of the flight is computed from
+    # the same arithmetic (numerics/core/wire.py): bit for bit. J of the flight is computed from
     # the bag's positions (read back from metres, each within an ulp of simulate's): a sum
     # of O(steps·m) terms, each off by a few ulps, so 1e-9 relative is 1e6 times its rounding
     assert np.array_equal(bag.trajectory.x, seen)

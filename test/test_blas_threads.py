@@ -5,7 +5,7 @@ import os
 import numpy as np
 import pytest
 from scipy.linalg import lapack
-from team_control.numerics.blas_threads import SingleThreaded
+from team_control.numerics.core.blas_threads import SingleThreaded
 import threadpoolctl   # in requirements.txt: the switch must be tested, not skipped
 
 

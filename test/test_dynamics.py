@@ -27,14 +27,14 @@ import reference as ref
 from scipy.integrate import quad, solve_ivp
 from team_control.errors import ScenarioConflict, ScenarioError
 from team_control.numerics.closed_loop import simulate_plan, simulate_team
-from team_control.numerics.cost import team_cost
-from team_control.numerics.moments import dynamic_moments, tube_moments
+from team_control.numerics.evaluation.cost import team_cost
+from team_control.numerics.lq.moments import dynamic_moments, tube_moments
+from team_control.numerics.lq.problem import TeamLQ
+from team_control.numerics.lq.sampled import solve_sampled, solve_sampled_dynamics
+from team_control.numerics.lq.structured import detect_structure
 from team_control.numerics.plan import make_plan
-from team_control.numerics.sampled import solve_sampled, solve_sampled_dynamics
-from team_control.numerics.structured import detect_structure
-from team_control.numerics.team_lq import TeamLQ
-from team_control.numerics.team_model import KinematicTeam, team_model
-from team_control.numerics.tube import build_tube
+from team_control.numerics.tube.build import build_tube
+from team_control.numerics.world.team_model import KinematicTeam, team_model
 from team_control.scenario import Dynamics
 from team_control.scenario_loader import load_scenario, scenario_from_dict
 

@@ -12,16 +12,15 @@ from matplotlib.patches import Circle
 import numpy as np
 import pytest
 
-from team_control.numerics.metrics import closest_approach
-from team_control.numerics.trajectory import RunRecord, Trajectory, TubeSamples
+from team_control.numerics.core.trajectory import RunRecord, Trajectory, TubeSamples
+from team_control.numerics.evaluation.metrics import closest_approach
 from team_control.records.figures import (_fig1a_2d, _fig1a_3d, _fig4, active_intervals,
                                           draw_figures, ellipse_boundary, ellipsoid_surface,
                                           FIGURE_NAMES, GID_CLOSEST, GID_FILTER_SPAN,
                                           GID_FILTER_STRIP, GID_GAMMA, GID_MINIMUM, GID_PAIR,
-                                          GID_SEPARATION_CIRCLE,
-                                          GID_SNAPSHOT_MARKER, pair_distance_curves,
-                                          pairwise_distances, positions_at, SEPARATION_SNAPSHOTS,
-                                          spd_sqrt, tube_at)
+                                          GID_SEPARATION_CIRCLE, GID_SNAPSHOT_MARKER,
+                                          pair_distance_curves, pairwise_distances, positions_at,
+                                          SEPARATION_SNAPSHOTS, spd_sqrt, tube_at)
 
 
 def _rotation(n: int, seed: int) -> np.ndarray:

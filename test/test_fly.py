@@ -221,7 +221,7 @@ def fly_and_simulate(installed: Install, scenario: Path, out: Path, sim: Path,
 def test_fly_paper_fig1_equals_simulate(installed, tmp_path):
     """The shipped paper_fig1 flown in lockstep equals ``simulate``; metrics, report, plot."""
     from team_control.numerics.closed_loop import wire_of
-    from team_control.numerics.wire import from_speed, to_metres
+    from team_control.numerics.core.wire import from_speed, to_metres
     from team_control.records.trajectory_csv import read_trajectory_csv
 
     out, sim = tmp_path / 'fly', tmp_path / 'sim'
@@ -231,7 +231,7 @@ def test_fly_paper_fig1_equals_simulate(installed, tmp_path):
     wire = wire_of(bag.scenario)
     dx = float(np.max(np.abs(bag.trajectory.x - wire.seen(reference.x))))
     print(f'paper_fig1: max |Δx| bag vs simulate = {dx:.3g}')
-    # the same arithmetic (numerics/wire.py): the poses are simulate's positions in metres
+    # the same arithmetic (numerics/core/wire.py): the poses are simulate's positions in metres
     assert np.array_equal(bag.trajectory.x, wire.seen(reference.x))
     written = read_trajectory_csv(out / 'trajectory.csv')
     assert np.array_equal(written.x, bag.trajectory.x)

@@ -266,9 +266,9 @@ def lossy(installed, tmp_path_factory) -> dict:
 
 def check_safety(flown: dict) -> dict:
     """Assert exit 0, every step in the bag, γ and containment on it; return metrics.json."""
-    from team_control.numerics.metrics import containment
-    from team_control.numerics.tube import build_tube
-    from team_control.numerics.watch import closest_over_steps
+    from team_control.numerics.evaluation.metrics import containment
+    from team_control.numerics.safety.watch import closest_over_steps
+    from team_control.numerics.tube.build import build_tube
     from team_control.records.bag import read_flight
 
     assert flown['status'] == 0, flown['text'][-3000:]

@@ -9,13 +9,13 @@ import pytest
 import reference as ref
 from team_control.errors import IllPosedError
 from team_control.numerics.closed_loop import simulate, simulate_team
-from team_control.numerics.cost import team_cost
-from team_control.numerics.euler import solve_euler
-from team_control.numerics.moments import tube_moments, tube_points
-from team_control.numerics.sampled import solve_sampled
-from team_control.numerics.team_lq import laplacian, TeamLQ
-from team_control.numerics.team_model import team_model
-from team_control.numerics.tube import WaypointTube
+from team_control.numerics.evaluation.cost import team_cost
+from team_control.numerics.lq.euler import solve_euler
+from team_control.numerics.lq.moments import tube_moments, tube_points
+from team_control.numerics.lq.problem import laplacian, TeamLQ
+from team_control.numerics.lq.sampled import solve_sampled
+from team_control.numerics.tube.ellipsoid import WaypointTube
+from team_control.numerics.world.team_model import team_model
 
 
 def tube_of(sc):
@@ -182,7 +182,7 @@ def test_equal_beta_gains_match_laplacian_modes():
     Diagonalising L_κ gives m independent n × n problems; the same recursion on each
     reproduces the team gains to 1e-10.
     """
-    from team_control.numerics.team_lq import TeamLQ as LQ
+    from team_control.numerics.lq.problem import TeamLQ as LQ
 
     sc = equal_beta_scenario()
     tube = tube_of(sc)
@@ -346,7 +346,7 @@ def test_control_minimises_stage_cost_plus_value():
 
         def total(U):
             """Stage cost over [t_k, t_k+1] (member-wise evaluator) + V_{k+1}(X + hU)."""
-            from team_control.numerics.trajectory import Trajectory
+            from team_control.numerics.core.trajectory import Trajectory
             one = Trajectory(t=grid[step:step + 2],
                              x=np.stack([X, X + h * U]).reshape(2, sc.m, -1),
                              u=U.reshape(1, sc.m, -1), names=sc.names)

@@ -27,8 +27,8 @@ import pytest
 from scenario_files import scenario_copy
 from scipy.linalg import expm
 from team_control.errors import IdentifyError
-from team_control.numerics.identify import (fit_vehicle, model_states, Recording,
-                                            residual_bound, tracking_bound)
+from team_control.numerics.identify import (fit_vehicle, model_states, Recording, residual_bound,
+                                            tracking_bound)
 from team_control.scenario_loader import load_scenario, scenario_from_text
 import yaml
 

@@ -1,5 +1,5 @@
 """
-The inner polytopes of the vehicle-aware filter (numerics/inner_polytope.py, docs/safety.md §4.1).
+The inner polytopes of the vehicle-aware filter (docs/safety.md §4.1).
 
 Properties checked against the exact sets, independently of the filter: every point of the
 oriented polytope lies in the unit ball (I1), its gauge bounds the norm (I2), and the rows
@@ -16,8 +16,8 @@ import pytest
 from scipy import sparse
 from scipy.spatial import ConvexHull
 
-from team_control.numerics import inner_polytope as ip
-from team_control.numerics.safety_filter import FilterSettings, SafetyFilter, TubeStep
+from team_control.numerics.safety import inner_polytope as ip
+from team_control.numerics.safety.filter import FilterSettings, SafetyFilter, TubeStep
 
 finite = st.floats(-10.0, 10.0, allow_nan=False)
 

@@ -35,18 +35,17 @@ import numpy as np
 import pytest
 from scenario_files import KNOT, knot_off_grid, write_scenario
 from team_control.cli import main
-from team_control.numerics import metrics as metrics_module
-from team_control.numerics import safety_filter
 from team_control.numerics.closed_loop import ClosedLoop, simulate_plan, wire_of
-from team_control.numerics.metrics import run_metrics
+from team_control.numerics.core.trajectory import Trajectory
+from team_control.numerics.evaluation import metrics as metrics_module
+from team_control.numerics.evaluation.metrics import run_metrics
 from team_control.numerics.plan import make_plan, Plan
-from team_control.numerics.safety_filter import (CONTAINMENT_LEVEL, FilterSettings,
-                                                 SafetyFilter, tube_steps, TubeStep,
-                                                 whitening)
-from team_control.numerics.trajectory import Trajectory
-from team_control.numerics.tube import knots_inside, WaypointTube
+from team_control.numerics.safety import filter as safety_filter
+from team_control.numerics.safety.filter import (CONTAINMENT_LEVEL, FilterSettings, SafetyFilter,
+                                                 tube_steps, TubeStep, whitening)
+from team_control.numerics.safety.watch import SafetyWatch
+from team_control.numerics.tube.ellipsoid import knots_inside, WaypointTube
 from team_control.numerics.vehicle_loop import member_tube
-from team_control.numerics.watch import SafetyWatch
 from team_control.scenario import Knot
 from team_control.scenario_loader import scenario_from_dict
 
@@ -299,7 +298,7 @@ def test_with_dynamics_the_knot_is_measured_on_the_models_path():
     the model's position there (the exact step map over s = t_knot − t_k), not the
     straight segment's.
     """
-    from team_control.numerics.dynamics import LinearModel
+    from team_control.numerics.world.dynamics import LinearModel
 
     data = knot_off_grid(safety_filter='none', narrow=0.02, reach=0.3)
     data['dynamics'] = {'A': [[0.0, 0.5], [-0.5, 0.0]], 'w0': [0.3, 0.0]}

@@ -20,10 +20,13 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 import pkgutil
+import shutil
 import subprocess
 import sys
 
 import pytest
+from support.imports import circles, import_edges, private_imports, upward
+from support.layout import listed_modules
 import team_control
 
 PACKAGE = Path(team_control.__file__).parent
@@ -181,22 +184,74 @@ def test_the_package_list_of_setup_finds_every_folder():
 
 def test_the_readme_layout_matches_the_tree():
     """Every module of the package is named in README "Layout", and every name there exists."""
-    import re
-
-    readme = (PACKAGE.parent / 'README.md').read_text()
-    block = readme[readme.index('## Layout'):]
-    block = block[block.index('```') + 3:]
-    block = block[:block.index('```')]
-    listed, folder = set(), ''
-    for line in block.splitlines():
-        indent = len(line) - len(line.lstrip())
-        entry = line.strip().split('  ')[0]
-        if indent == 2 and entry.endswith('/'):
-            folder = entry
-        elif indent in (2, 4):
-            prefix = folder if indent == 4 else ''
-            listed |= {prefix + name for name in re.findall(r'\w+\.py', entry)}
+    listed, _ = listed_modules(PACKAGE.parent / 'README.md')
     tree = {str(path.relative_to(PACKAGE)) for path in PACKAGE.rglob('*.py')
             if path.name != '__init__.py'}
     assert sorted(tree - listed) == [], 'modules missing from README "Layout"'
     assert sorted(listed - tree) == [], 'README "Layout" names modules that do not exist'
+
+
+# --------------------------------------------------------------------------- numerics' layers
+
+def numerics_layers() -> list[str]:
+    """Return the sub-packages of numerics in README "Layout"'s order (the lowest first)."""
+    _, folders = listed_modules(PACKAGE.parent / 'README.md')
+    return [f.split('/')[1] for f in folders if f.startswith('numerics/') and f.count('/') == 2]
+
+
+def check_numerics(root: Path) -> list[str]:
+    """Return what is wrong with the numerics under ``root``: arrows up, circles, privates."""
+    edges = import_edges(root)
+    wrong = [f'upward: {arrow}' for arrow in upward(edges, numerics_layers())]
+    wrong += [f'circle: {" <-> ".join(circle)}' for circle in circles(edges)]
+    return wrong + [f'private: {line}' for line in private_imports(root)]
+
+
+def test_the_numerics_layers_are_its_sub_packages_in_the_readme_order():
+    """README lists every sub-package of numerics once, in the order the imports obey."""
+    layers = numerics_layers()
+    found = sorted(p.parent.name for p in (PACKAGE / 'numerics').glob('*/__init__.py'))
+    assert sorted(layers) == found
+    assert layers[0] == 'core' and len(set(layers)) == len(layers)
+
+
+def test_no_numerics_import_runs_up_or_round_and_none_takes_a_private_name():
+    """
+    Each module imports only its own layer or lower ones, with no circle, and no ``_name``.
+
+    Computed from every import statement of the source (inside functions and under
+    TYPE_CHECKING too): a module of numerics/tube may import numerics/core, geometry,
+    world and tube, never lq, safety, evaluation or the top (plan, closed_loop, ...).
+    """
+    assert check_numerics(PACKAGE / 'numerics') == []
+
+
+def test_no_module_of_the_package_is_in_an_import_circle():
+    """The same circle check over the whole package (numerics, contract, control, ros, ...)."""
+    assert circles(import_edges(PACKAGE)) == []
+    assert private_imports(PACKAGE) == []
+
+
+@pytest.mark.parametrize('plant', ['upward', 'circle', 'private'])
+def test_the_layer_check_fails_on_a_planted_fault(tmp_path, plant):
+    """A copy of numerics with one planted import: an arrow up, a circle, a private name."""
+    root = tmp_path / 'numerics'
+    shutil.copytree(PACKAGE / 'numerics', root, ignore=shutil.ignore_patterns('__pycache__'))
+    assert check_numerics(root) == []
+    if plant == 'upward':           # the tube layer reaching up to the safety layer
+        (root / 'tube' / 'planted.py').write_text(
+            'def f():\n    from team_control.numerics.safety.filter import SafetyFilter\n'
+            '    return SafetyFilter\n')
+        expected = 'upward: numerics.tube.planted -> numerics.safety.filter'
+    elif plant == 'circle':         # two modules of one layer, each importing the other
+        (root / 'geometry' / 'planted_a.py').write_text(
+            'from team_control.numerics.geometry import planted_b\n')
+        (root / 'geometry' / 'planted_b.py').write_text(
+            'from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n'
+            '    from team_control.numerics.geometry.planted_a import X\n')
+        expected = 'circle: numerics.geometry.planted_a <-> numerics.geometry.planted_b'
+    else:
+        (root / 'core' / 'planted.py').write_text(
+            'from team_control.numerics.core.quadrature import _private\n')
+        expected = 'private: numerics.core.planted imports team_control.numerics.core.quadrature._private'
+    assert check_numerics(root) == [expected]

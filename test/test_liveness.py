@@ -4,7 +4,7 @@ Teams that arrive: symmetric swaps in a stationary tube, and the rule that frees
 The reviewer's swaps (γ = 0.1, a stationary disc / ball of radius 0.6, max_speed 3): with
 ``deadlock: right_hand`` (the default rule before the roundabout) and ``none`` every member
 stops with two neighbours at exactly γ and never moves again. With ``roundabout``
-(numerics/deadlock.py, docs/safety.md §1.1) each swap arrives: max terminal error at most
+(numerics/safety/deadlock.py, docs/safety.md §1.1) each swap arrives: max terminal error at most
 the LQ's + 0.05, the LQ being the same scenario flown with ``filter: none`` (computed here),
 γ kept on the exact closest approach of the piecewise-linear paths (computed here, and
 metrics.json's), no containment relaxed, no QP failure.
@@ -17,11 +17,11 @@ import math
 
 import numpy as np
 import pytest
-from team_control.numerics import catch_up, deadlock
 from team_control.numerics.closed_loop import simulate_plan
-from team_control.numerics.metrics import run_metrics
+from team_control.numerics.evaluation.metrics import run_metrics
 from team_control.numerics.plan import make_plan
-from team_control.numerics.safety_filter import FilterSettings, SafetyFilter
+from team_control.numerics.safety import catch_up, deadlock
+from team_control.numerics.safety.filter import FilterSettings, SafetyFilter
 from team_control.scenario import DEADLOCK_RULES
 from team_control.scenario_loader import scenario_from_dict
 
@@ -170,7 +170,7 @@ def never_when_frozen(original):
 @pytest.mark.parametrize('name', list(SWAPS))
 def test_the_roundabout_without_its_circulation_freezes(plans, name, monkeypatch):
     """Planted bug: the rule keeps its right-hand aim but never engages the circulation."""
-    import team_control.numerics.safety_filter as safety_filter
+    import team_control.numerics.safety.filter as safety_filter
 
     monkeypatch.setattr(safety_filter, 'circulation_aims', lambda *args: [])
     plan = plans[name]
@@ -187,7 +187,7 @@ def test_the_part_that_frees_a_frozen_member_is_needed(plans, name, monkeypatch)
 
     The swaps of 4 avoid the jam before anyone is frozen; those of 6 and 8 reach it and stay.
     """
-    import team_control.numerics.safety_filter as safety_filter
+    import team_control.numerics.safety.filter as safety_filter
 
     monkeypatch.setattr(safety_filter, 'circulation_aims',
                         never_when_frozen(deadlock.circulation_aims))
@@ -305,7 +305,7 @@ def test_a_member_slides_along_a_neighbour_at_gamma():
 
 def test_without_off_contacts_slides_stop(monkeypatch):
     """Planted bug: deadlock.off_contacts does nothing: some slides are scaled to 0."""
-    import team_control.numerics.safety_filter as safety_filter
+    import team_control.numerics.safety.filter as safety_filter
 
     monkeypatch.setattr(safety_filter, 'off_contacts', lambda u, A, b: u)
     assert np.any(slide_speeds() < 1e-9)
@@ -313,7 +313,7 @@ def test_without_off_contacts_slides_stop(monkeypatch):
 
 def test_without_the_edge_three_neighbours_stay_frozen(monkeypatch):
     """Planted bug: only the circulation solve (no edge of the cone): the member stays at 0."""
-    import team_control.numerics.safety_filter as safety_filter
+    import team_control.numerics.safety.filter as safety_filter
 
     original = deadlock.circulation_aims
     monkeypatch.setattr(safety_filter, 'circulation_aims', lambda *args: original(*args)[:1])
@@ -412,7 +412,7 @@ def test_catch_up_reaches_the_targets_of_the_swaps(plans, name):
 
     Once the ring has turned, each member's last stretch is free, and the direct command
     d_i = (m_i − x_i)/(θ − t_k), the whole aim from the middle of the horizon on and held
-    to θ, puts it at m_i exactly (numerics/catch_up.py):
+    to θ, puts it at m_i exactly (numerics/safety/catch_up.py):
     the max terminal error is ~0 where the LQ (and the roundabout) ends 0.12–0.15 short.
     """
     plan = plans[name]

@@ -1,5 +1,5 @@
 """
-The mujoco backend: quadrotors in MuJoCo under the inner loop (numerics/mujoco_team.py).
+The mujoco backend: quadrotors in MuJoCo under the inner loop (numerics/world/mujoco_team.py).
 
 Bounds are those of docs/mujoco.md, "MuJoCo" for the default vehicle (flight.quadrotor defaults)
 at the shipped scales (length_scale 10 m, time_scale 10 s: 1 plan unit per unit plan
@@ -16,12 +16,12 @@ from scenario_files import CONFIG, scenario_copy
 from team_control.contract.units import Units
 from team_control.errors import ScenarioError
 from team_control.numerics.closed_loop import simulate_plan, simulate_team, wire_of
-from team_control.numerics.metrics import run_metrics
-from team_control.numerics.mujoco_team import MujocoTeam, physics_steps
+from team_control.numerics.evaluation.metrics import run_metrics
 from team_control.numerics.plan import make_plan
-from team_control.numerics.safety_filter import TeamSafety
-from team_control.numerics.team_model import team_model
-from team_control.numerics.tracking_margin import inflated_safety, RECOMMENDED
+from team_control.numerics.safety.filter import TeamSafety
+from team_control.numerics.safety.tracking_margin import inflated_safety, RECOMMENDED
+from team_control.numerics.world.mujoco_team import MujocoTeam, physics_steps
+from team_control.numerics.world.team_model import team_model
 from team_control.scenario import Dynamics, Flight
 from team_control.scenario_loader import load_scenario
 from team_control.testing import team_flight
@@ -103,7 +103,7 @@ def test_chattering_commands_never_tip_a_quadrotor_over():
     3-D commands jumping between 0 and 3 m/s in random directions every 50 ms: tilt stays bounded.
 
     What a safety filter near its barriers sends. The rotor mixing gives roll and pitch
-    priority over yaw (numerics/quadrotor_control.py, step 5); clipping A⁻¹(T, τ) instead
+    priority over yaw (numerics/world/quadrotor_control.py, step 5); clipping A⁻¹(T, τ) instead
     let the weak yaw axis take the rotors and tipped 12 of these 40 members past 1.2 rad
     (up to 2.5 rad: upside down). Tilt limit 0.6 rad, seen 0.64 with the priorities.
     """
@@ -164,7 +164,7 @@ def test_a_lockstep_flight_flies_the_quadrotors_as_simulate_bit_for_bit(tmp_path
 
     ``simulate`` flies the quadrotors' derived vehicle: the lead-point filter on each
     member's tracked reference (numerics/quadrotor_loop.py); the controllers run the same
-    tick (numerics/lead_team.py ``lead_tick``) from the simulator's poses and
+    tick (numerics/safety/lead_team.py ``lead_tick``) from the simulator's poses and
     /<member>/velocity, with the constants the planner derived (the label's ``tracked=``).
     The filter on positions (what the controllers flew before) is another flight.
     """

@@ -1,5 +1,5 @@
 """
-MuJoCo knows its vehicle (docs/safety.md §6, numerics/quadrotor_vehicle.py).
+MuJoCo knows its vehicle (docs/safety.md §6, numerics/safety/quadrotor_vehicle.py).
 
 - the vehicle derived from ``flight.quadrotor``: τ, the tilt-limited acceleration, the
   speed limit and the velocity ball are the documented formulas; ``plan`` prints them
@@ -28,11 +28,12 @@ import numpy as np
 import pytest
 from team_control.cli import main
 from team_control.errors import ScenarioError
-from team_control.numerics.lead_team import into_ball, into_balls, lead_tick, LeadTeam
-from team_control.numerics.mujoco_team import MujocoTeam
-from team_control.numerics.quadrotor_vehicle import limits
-from team_control.numerics.safety_filter import SafetyFilter
-from team_control.numerics.vehicle_bound import MemberBound, team_bounds
+from team_control.numerics.geometry.balls import into_ball, into_balls
+from team_control.numerics.safety.filter import SafetyFilter
+from team_control.numerics.safety.lead_team import lead_tick, LeadTeam
+from team_control.numerics.safety.quadrotor_vehicle import limits
+from team_control.numerics.safety.vehicle_bound import MemberBound, team_bounds
+from team_control.numerics.world.mujoco_team import MujocoTeam
 from team_control.scenario import Flight, Quadrotor
 from team_control.scenario_loader import scenario_from_dict
 import yaml
@@ -390,7 +391,7 @@ def test_paper_fig1_in_gusts_within_the_declared_bound(tmp_path):
                                                  'seed': 7}},
                    vehicle={'max_disturbance': 1.5})
     sc = scenario_from_dict(data)
-    from team_control.numerics.wind import wind_of
+    from team_control.numerics.world.wind import wind_of
 
     wind = wind_of(sc)
     largest = max(float(np.linalg.norm(wind(sc.starts, t), axis=1).max())
@@ -451,7 +452,7 @@ def test_the_fast_and_the_crowded_tube_fly_safely_on_the_quadrotors(tmp_path, na
 
 
 def test_the_team_reads_velocities_in_metres_per_second():
-    """MujocoTeam.velocities are the bodies' [m/s; world] (plan units: numerics/wire.py)."""
+    """MujocoTeam.velocities are the bodies' [m/s; world] (plan units: numerics/core/wire.py)."""
     team = MujocoTeam(np.zeros((2, 2)), flight=Flight(backend='mujoco'))
     for _ in range(30):
         team.step(np.array([[2.0, 0.0], [0.0, -1.0]]), 0.001)

@@ -11,7 +11,7 @@ import pytest
 from rclpy.node import Node
 from scenario_files import offline, scenario_copy
 from std_msgs.msg import Float64MultiArray
-from team_control.numerics.wire import from_speed
+from team_control.numerics.core.wire import from_speed
 from team_control.ros import topics
 from team_control.ros.stamps import time_msg
 from team_control.testing import team_flight
@@ -444,7 +444,7 @@ def test_realtime_simulator_flies_a_command_at_most_command_timeout(tmp_path, pe
     the others' commands fly one step each. A command_timeout below one period is exit 2
     with one line.
     """
-    from team_control.numerics.wire import to_speed
+    from team_control.numerics.core.wire import to_speed
     from team_control.ros.node_main import NodeExit
     from team_control.scenario_loader import load_scenario
 

@@ -1,5 +1,5 @@
 """
-Mode constrained around obstacles that stand on the path (numerics/detour.py, blocking.py).
+Mode constrained around obstacles that stand on the path (numerics/tube/detour.py, blocking.py).
 
 * The first example of the problem report: a 2-D team of 3 from the origin to (4, 0), a
   sphere of radius 0.5 at (2, 0): it plans, and the tube passes test_tube_constrained's
@@ -29,10 +29,10 @@ import time
 import numpy as np
 import pytest
 from team_control.errors import NoSolution, ScenarioConflict, TubeBlocked
-from team_control.numerics import detour
-from team_control.numerics import tube_constrained as tc
 from team_control.numerics.closed_loop import simulate_plan
 from team_control.numerics.plan import make_plan
+from team_control.numerics.tube import constrained as tc
+from team_control.numerics.tube import detour
 from team_control.scenario_loader import load_scenario
 from test_tube_constrained import assert_all_hold, check_tube, member_obstacle_margin
 import yaml

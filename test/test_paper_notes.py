@@ -7,13 +7,13 @@ import pytest
 
 import reference as ref
 from team_control.numerics.closed_loop import simulate
-from team_control.numerics.cost import team_cost
-from team_control.numerics.metrics import closest_approach
-from team_control.numerics.moments import tube_moments
-from team_control.numerics.sampled import solve_sampled
-from team_control.numerics.team_lq import TeamLQ
-from team_control.numerics.trajectory import Trajectory
-from team_control.numerics.tube import WaypointTube
+from team_control.numerics.core.trajectory import Trajectory
+from team_control.numerics.evaluation.cost import team_cost
+from team_control.numerics.evaluation.metrics import closest_approach
+from team_control.numerics.lq.moments import tube_moments
+from team_control.numerics.lq.problem import TeamLQ
+from team_control.numerics.lq.sampled import solve_sampled
+from team_control.numerics.tube.ellipsoid import WaypointTube
 
 
 def tube_of(sc):

@@ -14,10 +14,9 @@ from std_msgs.msg import Float64MultiArray
 from team_control.contract.plan_info import filter_settings
 from team_control.contract.units import Units
 from team_control.numerics.plan import make_plan
-from team_control.numerics.safety_filter import FilterSettings, TeamSafety, TubeSteps
+from team_control.numerics.safety.filter import FilterSettings, TeamSafety, TubeSteps
 from team_control.ros.plan_codec import (decode_gains, decode_tube, encode_gains, encode_tube,
-                                         GRID_ONLY, MID_ONLY, PlanInfo, PlanMessageError,
-                                         SAMPLES)
+                                         GRID_ONLY, MID_ONLY, PlanInfo, PlanMessageError, SAMPLES)
 from team_control.ros.stamps import time_msg
 from team_control.scenario_loader import load_scenario
 import yaml
@@ -144,10 +143,10 @@ def test_label_carries_every_members_vehicle(tmp_path):
     """
     A plan of lagging vehicles carries each member's block (SI) whole; a kinematic team none.
 
-    The controllers derive their lead-point bounds from it (numerics/vehicle_bound.py), so
+    The controllers derive their lead-point bounds from it (numerics/safety/vehicle_bound.py), so
     the bounds from the label equal ``simulate``'s from the scenario, bit for bit.
     """
-    from team_control.numerics.vehicle_bound import member_bound, team_bounds
+    from team_control.numerics.safety.vehicle_bound import member_bound, team_bounds
     from team_control.scenario_loader import scenario_from_dict
 
     path = scenario_copy(tmp_path, 'paper_fig1.yaml', steps=10)

@@ -1,10 +1,10 @@
-"""The adaptive Gauss–Legendre quadrature (team_control.numerics.quadrature) on hard cases."""
+"""The adaptive Gauss–Legendre quadrature (team_control.numerics.core.quadrature) on hard cases."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from team_control.numerics.quadrature import integrate_steps
+from team_control.numerics.core.quadrature import integrate_steps
 
 
 def test_polynomials_and_a_pole_nearby_are_exact():

@@ -190,7 +190,7 @@ class Player:
         from team_control.contract import cdr
         from team_control.contract.units import Units
 
-        from team_control.numerics.gains import feedback
+        from team_control.numerics.lq.gains import feedback
 
         units = Units.of_scenario(self.plan.scenario)
         x, u = self.trajectory.x, self.trajectory.u
@@ -593,8 +593,8 @@ def write_pose_bag(path: Path, scenario_file: Path, trajectory, skip: set[tuple[
     """Write a bag of poses with rosbags alone (no ROS graph), leaving out (step, member)."""
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import get_typestore, Stores
-    from team_control.records.bag import CUSTOM_SCENARIO
     from team_control.contract.units import Units
+    from team_control.records.bag import CUSTOM_SCENARIO
     from team_control.scenario_loader import load_scenario
 
     store = get_typestore(Stores.ROS2_JAZZY)
@@ -624,8 +624,8 @@ def write_pose_bag(path: Path, scenario_file: Path, trajectory, skip: set[tuple[
 
 def test_read_flight_names_a_lost_pose(scenario_file, flight, tmp_path):
     """A pose lost mid-flight: the trajectory stops before it and the problem names it."""
-    from team_control.records.bag import flight_metrics, read_flight
     from team_control.errors import FlightBagError
+    from team_control.records.bag import flight_metrics, read_flight
 
     plan, trajectory = flight
     write_pose_bag(tmp_path / 'lost', scenario_file, trajectory, skip={(7, 2)})

@@ -1,5 +1,5 @@
 """
-The decentralised safety filter (numerics/safety_filter.py) against independent expectations.
+The decentralised safety filter (numerics/safety/filter.py) against independent expectations.
 
 - one filter step equals the optimum of the same convex problem written out from the
   module docstring, solved by scipy's SLSQP (a different algorithm) and certified by
@@ -33,17 +33,16 @@ import pytest
 from scipy.optimize import minimize
 from scipy.stats import special_ortho_group
 
-from team_control.numerics import safety_filter as sf
 from team_control.numerics.closed_loop import simulate_plan, simulate_team, wire_of
-from team_control.numerics.cost import team_cost
-from team_control.numerics.metrics import closest_approach, containment
+from team_control.numerics.core.trajectory import Trajectory
+from team_control.numerics.evaluation.cost import team_cost
+from team_control.numerics.evaluation.metrics import closest_approach, containment
+from team_control.numerics.lq.problem import laplacian
 from team_control.numerics.plan import make_plan
-from team_control.numerics.safety_filter import (CONTAINMENT_LEVEL, FilterSettings,
-                                                 SafetyFilter, TeamSafety, TubeStep,
-                                                 whitening)
-from team_control.numerics.team_lq import laplacian
-from team_control.numerics.trajectory import Trajectory
-from team_control.numerics.tube import knot_rows
+from team_control.numerics.safety import filter as sf
+from team_control.numerics.safety.filter import (CONTAINMENT_LEVEL, FilterSettings, SafetyFilter,
+                                                 TeamSafety, TubeStep, whitening)
+from team_control.numerics.tube.ellipsoid import knot_rows
 from team_control.scenario_loader import scenario_from_dict
 import yaml
 

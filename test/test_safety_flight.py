@@ -34,11 +34,11 @@ from flights import (cli, killed_member_steps, read_pids, start_cli, stop_bound_
 import numpy as np
 import pytest
 from scenario_files import offline_run, scenario_copy
-from team_control.numerics import safety_filter
 from team_control.numerics.closed_loop import simulate_plan, wire_of
-from team_control.numerics.metrics import run_metrics
+from team_control.numerics.evaluation.metrics import run_metrics
 from team_control.numerics.plan import make_plan
-from team_control.numerics.safety_filter import FilterSettings, SafetyFilter
+from team_control.numerics.safety import filter as safety_filter
+from team_control.numerics.safety.filter import FilterSettings, SafetyFilter
 from team_control.scenario_loader import load_scenario
 import yaml
 
@@ -524,7 +524,7 @@ def test_lockstep_fly_with_the_filter_equals_simulate(installed, tmp_path, deplo
     controllers = sorted(name for name in pids if 'controller' in name)
     assert controllers == (['uav_controllers'] if deployment == 'composed' else
                            [f'controller_{name}' for name in plan.scenario.names])
-    # the same arithmetic by construction (numerics/wire.py): simulate reads its positions
+    # the same arithmetic by construction (numerics/core/wire.py): simulate reads its positions
     # back from metres and its commands back from m/s, as the nodes do, so the flight is
     # bit-identical to it whatever the CPU and BLAS kernel (SAME_ARITHMETIC)
     seen = wire_of(plan.scenario).seen(run.trajectory.x)
@@ -568,7 +568,7 @@ def test_lockstep_fly_with_the_catch_up_equals_simulate(installed, tmp_path):
     ``deadlock: catch_up`` in the controllers: a lockstep flight is ``simulate`` bit for bit.
 
     Each controller takes its target from its gains label and blends its aim as
-    ``simulate``'s TeamSafety does (numerics/catch_up.py, the same operations): the bag's
+    ``simulate``'s TeamSafety does (numerics/safety/catch_up.py, the same operations): the bag's
     trajectory equals simulate's, and both end at the targets (the LQ 0.14 short).
     """
     from team_control.records.bag import read_flight

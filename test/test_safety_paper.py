@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from team_control.numerics.closed_loop import simulate_plan, simulate_team
-from team_control.numerics.metrics import closest_approach, containment, run_metrics
+from team_control.numerics.evaluation.metrics import closest_approach, containment, run_metrics
 from team_control.numerics.plan import make_plan
 from team_control.scenario_loader import load_scenario
 

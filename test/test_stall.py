@@ -1,4 +1,4 @@
-"""stall_time (docs/interface.md §3, numerics/stall.py): the longest stand-still, far off."""
+"""stall_time (docs/interface.md §3): the longest stand-still, far off."""
 
 from __future__ import annotations
 
@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 from scenario_files import scenario_copy
 from team_control.numerics.closed_loop import simulate_plan
-from team_control.numerics.metrics import run_metrics
+from team_control.numerics.evaluation.metrics import run_metrics
+from team_control.numerics.evaluation.stall import (STALL_DISTANCE, STALL_SPEED, stall_times,
+                                                    StallWatch)
 from team_control.numerics.plan import make_plan
-from team_control.numerics.stall import STALL_DISTANCE, STALL_SPEED, stall_times, StallWatch
 from team_control.scenario_loader import load_scenario
 
 GAMMA = 0.1

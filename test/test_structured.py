@@ -21,12 +21,12 @@ from scipy.integrate import solve_ivp
 
 from team_control.errors import ScenarioConflict, ScenarioError
 from team_control.numerics.closed_loop import simulate_team
-from team_control.numerics.cost import team_cost
-from team_control.numerics.moments import tube_moments
+from team_control.numerics.evaluation.cost import team_cost
+from team_control.numerics.lq.moments import tube_moments
+from team_control.numerics.lq.problem import TeamLQ
+from team_control.numerics.lq.sampled import solve_sampled
 from team_control.numerics.plan import make_plan
-from team_control.numerics.sampled import solve_sampled
-from team_control.numerics.team_lq import TeamLQ
-from team_control.numerics.tube import build_tube
+from team_control.numerics.tube.build import build_tube
 from team_control.scenario import (Horizon, Knot, Member, Scenario, uniform_kappa_matrix,
                                    WaypointTubeSpec)
 from team_control.scenario_loader import scenario_from_text

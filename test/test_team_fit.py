@@ -22,8 +22,11 @@ import pytest
 from scipy.special import ellipe, elliprg
 
 from team_control.errors import ScenarioConflict
-from team_control.numerics import team_fit as tf
-from team_control.numerics.tube import build_tube, WaypointTube
+from team_control.numerics.geometry import packing
+from team_control.numerics.safety import fit as tf
+from team_control.numerics.tube import rates
+from team_control.numerics.tube.build import build_tube
+from team_control.numerics.tube.ellipsoid import WaypointTube
 from team_control.scenario import Horizon, Knot, Safety
 from team_control.scenario_loader import load_scenario
 
@@ -61,7 +64,7 @@ def test_translating_ball_needs_the_centre_speed(v):
     v = np.asarray(v)
     n = v.size
     tube = waypoints((0.0, np.zeros(n), 0.25 * np.eye(n)), (1.0, v, 0.25 * np.eye(n)))
-    reach = tf.required_speed(tube, GRID)
+    reach = rates.required_speed(tube, GRID)
     speed = float(np.linalg.norm(v))
     assert reach.rate == pytest.approx(speed, rel=1e-12)
     assert reach.step == pytest.approx(speed, rel=1e-12)
@@ -75,10 +78,10 @@ def test_shrinking_circle_needs_minus_r_dot():
     """r(t) = 1 − 0.5 t: ḣ = r' = −0.5 everywhere, so R = 0.5 (finite-difference rates)."""
     tube = FunctionTube(lambda t: np.array([0.2, -0.1]),
                         lambda t: (1.0 - 0.5 * t) ** 2 * np.eye(2), 2)
-    reach = tf.required_speed(tube, GRID)
+    reach = rates.required_speed(tube, GRID)
     assert reach.rate == pytest.approx(0.5, rel=1e-8)
     assert reach.step == pytest.approx(0.5, rel=1e-12)
-    q_dot, Q_dot = tf.tube_rates(tube, GRID)
+    q_dot, Q_dot = rates.tube_rates(tube, GRID)
     np.testing.assert_allclose(q_dot, 0.0, atol=1e-9)
     np.testing.assert_allclose(Q_dot[:, 0, 0], -(1.0 - 0.5 * GRID), rtol=1e-8, atol=1e-9)
 
@@ -86,7 +89,7 @@ def test_shrinking_circle_needs_minus_r_dot():
 def test_shrinking_waypoint_circle_is_fastest_at_the_end():
     """Q = (1 − 0.75 t) I: r = √(1 − 0.75 t), −r' = 0.375 / r, largest (0.75) at t = 1."""
     tube = waypoints((0.0, [0, 0], np.eye(2)), (1.0, [0, 0], 0.25 * np.eye(2)))
-    reach = tf.required_speed(tube, GRID)
+    reach = rates.required_speed(tube, GRID)
     assert reach.required == pytest.approx(0.75, rel=1e-12) and reach.time == 1.0
     r = np.sqrt(1.0 - 0.75 * GRID)
     assert reach.step == pytest.approx(np.max(-np.diff(r) / np.diff(GRID)), rel=1e-12)
@@ -95,10 +98,10 @@ def test_shrinking_waypoint_circle_is_fastest_at_the_end():
 def test_growing_circle_needs_no_speed_and_translation_minus_growth():
     """ḣ = v·d + r': R = (|v| − r')⁺. A growing circle needs none (max |ḣ| would say r')."""
     grow = FunctionTube(lambda t: np.zeros(2), lambda t: (0.5 + t) ** 2 * np.eye(2), 2)
-    assert tf.required_speed(grow, GRID).required == pytest.approx(0.0, abs=1e-9)
+    assert rates.required_speed(grow, GRID).required == pytest.approx(0.0, abs=1e-9)
     both = FunctionTube(lambda t: np.array([2.0 * t, 0.0]),
                         lambda t: (0.5 + 0.5 * t) ** 2 * np.eye(2), 2)
-    reach = tf.required_speed(both, GRID)
+    reach = rates.required_speed(both, GRID)
     assert reach.required == pytest.approx(1.5, rel=1e-8)
     np.testing.assert_allclose(reach.rate_normal, [-1.0, 0.0], atol=1e-6)
 
@@ -119,7 +122,7 @@ def test_rotating_ellipse_matches_the_boundary_velocity():
     normal /= np.linalg.norm(normal, axis=1)[:, None]
     velocity = omega * np.stack([-x[:, 1], x[:, 0]], axis=1)
     expected = np.max(-np.sum(velocity * normal, axis=1))
-    reach = tf.required_speed(tube, GRID)
+    reach = rates.required_speed(tube, GRID)
     assert reach.rate == pytest.approx(expected, rel=1e-7)
     assert reach.step == pytest.approx(expected, rel=1e-3)  # O(h) chord of the rotation
 
@@ -130,14 +133,14 @@ def test_rates_of_the_shipped_tubes_match_finite_differences():
         sc = load_scenario(CONFIG / f'{name}.yaml')
         tube = build_tube(sc.ellipsoid, sc.horizon)
         t = np.array([0.13, 0.77, 1.31, 1.9])
-        q_dot, Q_dot = tf.tube_rates(tube, t)
+        q_dot, Q_dot = rates.tube_rates(tube, t)
         h = 1e-6
         (q1, Q1), (q0, Q0) = tube.evaluate(t + h), tube.evaluate(t - h)
         np.testing.assert_allclose(q_dot, (q1 - q0) / (2 * h), atol=1e-7)
         np.testing.assert_allclose(Q_dot, (Q1 - Q0) / (2 * h), atol=1e-7)
     knot = np.array([1.5])  # swarm3d: a knot, the segments on both sides differ
     tube = build_tube(load_scenario(CONFIG / 'swarm3d.yaml').ellipsoid, Horizon(0.0, 2.0, 10))
-    left, right = tf.tube_rates(tube, knot, 'left'), tf.tube_rates(tube, knot, 'right')
+    left, right = rates.tube_rates(tube, knot, 'left'), rates.tube_rates(tube, knot, 'right')
     (qa, Qa), (qb, Qb), (qc, Qc) = (tube.evaluate(np.array([s])) for s in (1.0, 1.5, 2.0))
     np.testing.assert_allclose(left[1], (Qb - Qa) / 0.5, atol=1e-12)
     np.testing.assert_allclose(right[1], (Qc - Qb) / 0.5, atol=1e-12)
@@ -150,10 +153,10 @@ def test_sphere_search_finds_the_maximum_of_a_dense_sample():
     Y = rng.normal(size=(4, 3, 3))
     Q_dot = Y + np.swapaxes(Y, 1, 2)
     q_dot = rng.normal(size=(4, 3))
-    value, _ = tf.inward_speed(q_dot, Q, Q_dot)
+    value, _ = rates.inward_speed(q_dot, Q, Q_dot)
     d = rng.normal(size=(400000, 3))
     d /= np.linalg.norm(d, axis=1)[:, None]
-    dense = np.max(-tf.support_rate(q_dot, Q, Q_dot, np.broadcast_to(d, (4,) + d.shape)),
+    dense = np.max(-rates.support_rate(q_dot, Q, Q_dot, np.broadcast_to(d, (4,) + d.shape)),
                    axis=1)
     assert np.all(value >= dense - 1e-12)
     np.testing.assert_allclose(value, dense, rtol=1e-3)
@@ -165,10 +168,11 @@ def test_packing_bound_of_a_circle_and_a_ball_by_hand():
     # circle radius 0.5, gamma 0.1 (r = 0.05): volume (0.55 / 0.05)^2 = 121;
     # Oler (2/√3)·π·0.25/0.01 + π/(2·0.1) + 1 = 90.690 + 15.708 + 1 = 107.398
     oler = 2 / math.sqrt(3) * math.pi * 0.25 / 0.01 + math.pi * 1.0 / 0.2 + 1
-    cap = tf.packing_capacity(0.25 * np.eye(2)[None], 0.1)[0]
+    cap = packing.packing_capacity(0.25 * np.eye(2)[None], 0.1)[0]
     assert cap == pytest.approx(oler, rel=1e-12) and cap == pytest.approx(107.398, abs=1e-3)
     # ball radius 0.5, gamma 0.1: (0.55 / 0.05)^3 = 1331 (the notes' formula: equal for a ball)
-    assert tf.packing_capacity(0.25 * np.eye(3)[None], 0.1)[0] == pytest.approx(1331, rel=1e-12)
+    capacity = packing.packing_capacity(0.25 * np.eye(3)[None], 0.1)[0]
+    assert capacity == pytest.approx(1331, rel=1e-12)
 
 
 def test_packing_bound_of_an_ellipse_and_an_ellipsoid_by_elliptic_integrals():
@@ -179,13 +183,13 @@ def test_packing_bound_of_an_ellipse_and_an_ellipsoid_by_elliptic_integrals():
                    2 / math.sqrt(3) * A / (2 * r) ** 2 + P / (4 * r) + 1)
     R = np.array([[0.6, -0.8], [0.8, 0.6]])
     Q2 = R @ np.diag([a * a, b * b]) @ R.T
-    assert tf.packing_capacity(Q2[None], 2 * r)[0] == pytest.approx(expected, rel=1e-10)
+    assert packing.packing_capacity(Q2[None], 2 * r)[0] == pytest.approx(expected, rel=1e-10)
     s = np.array([0.3, 0.5, 0.9])
     V = 4 * math.pi / 3 * s.prod()
     S = 4 * math.pi * s.prod() * elliprg(*(1 / s ** 2))
     M = 4 * math.pi * elliprg(*(s ** 2))
     expected = (V + S * r + M * r * r + 4 * math.pi / 3 * r ** 3) / (4 * math.pi / 3 * r ** 3)
-    capacity = tf.packing_capacity(np.diag(s ** 2)[None], 2 * r)[0]
+    capacity = packing.packing_capacity(np.diag(s ** 2)[None], 2 * r)[0]
     assert capacity == pytest.approx(expected, rel=1e-10)
 
 
@@ -203,12 +207,12 @@ def test_lattice_places_the_team_when_room_is_ample(n):
     X = rng.normal(size=(n, n))
     Q = 0.04 * (X @ X.T / n + 0.5 * np.eye(n))
     gamma = 0.05
-    points = tf.lattice_placement(Q, gamma, 12)
+    points = packing.lattice_placement(Q, gamma, 12)
     assert len(points) >= 12
     _check_placement(points, Q, gamma)
-    everything = tf.lattice_placement(Q, gamma, 10 ** 9)  # as many as the lattice gives
+    everything = packing.lattice_placement(Q, gamma, 10 ** 9)  # as many as the lattice gives
     _check_placement(everything, Q, gamma)
-    assert len(everything) <= tf.packing_capacity(Q[None], gamma)[0]
+    assert len(everything) <= packing.packing_capacity(Q[None], gamma)[0]
 
 
 def test_no_lattice_beats_the_necessary_bound():
@@ -218,8 +222,8 @@ def test_no_lattice_beats_the_necessary_bound():
             for gamma in (1.5, 0.7, 0.3, 0.15):
                 a = np.array([1.0] + [ratio] * (n - 1))
                 Q = np.diag(a ** 2)
-                count = len(tf.lattice_placement(Q, gamma, 10 ** 9))
-                assert count <= tf.packing_capacity(Q[None], gamma)[0] + 1e-9
+                count = len(packing.lattice_placement(Q, gamma, 10 ** 9))
+                assert count <= packing.packing_capacity(Q[None], gamma)[0] + 1e-9
 
 
 def fig1(**changes):

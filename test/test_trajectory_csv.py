@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from team_control.numerics.trajectory import Trajectory
+from team_control.numerics.core.trajectory import Trajectory
 from team_control.records.trajectory_csv import read_trajectory_csv, write_trajectory_csv
 
 

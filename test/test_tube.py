@@ -15,9 +15,10 @@ import pytest
 from scipy.integrate import quad, solve_ivp
 
 from team_control.errors import IllPosedError
-from team_control.numerics.tube import build_tube, WaypointTube
-from team_control.numerics.tube_lq import OptimalTube, smat, svec
-from team_control.numerics.tube_report import sample_times, tube_report
+from team_control.numerics.tube.build import build_tube
+from team_control.numerics.tube.ellipsoid import WaypointTube
+from team_control.numerics.tube.optimal import OptimalTube, smat, svec
+from team_control.numerics.tube.report import sample_times, tube_report
 from team_control.scenario import (Bounds, Horizon, Knot, OptimalTubeSpec, TargetSet, TubeWeights,
                                    WaypointTubeSpec)
 

@@ -24,11 +24,11 @@ from scipy.optimize import brentq
 from scipy.sparse import csc_matrix
 from team_control.errors import IllPosedError, NoSolution, TubeInfeasible
 from team_control.numerics.closed_loop import simulate_plan
-from team_control.numerics.obstacles import point_ellipsoid_distance
+from team_control.numerics.geometry.ellipsoids import point_ellipsoid_distance
 from team_control.numerics.plan import make_plan
-from team_control.numerics.team_fit import required_speed
-from team_control.numerics.tube import build_tube
-from team_control.numerics.tube_constrained import ConstrainedTube
+from team_control.numerics.tube.build import build_tube
+from team_control.numerics.tube.constrained import ConstrainedTube
+from team_control.numerics.tube.rates import required_speed
 from team_control.scenario import OptimalTubeSpec
 from team_control.scenario_loader import load_scenario
 import yaml

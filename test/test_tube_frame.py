@@ -1,5 +1,5 @@
 """
-The tube frame of a tracked team (numerics/tube_frame.py, docs/safety.md §6).
+The tube frame of a tracked team (numerics/safety/tube_frame.py, docs/safety.md §6).
 
 - a translating tube's frame ramps up from rest within A and is then its velocity; a
   jump of the centre's velocity (a waypoint knot) is spread linearly over the window,
@@ -19,13 +19,13 @@ import math
 
 import numpy as np
 import pytest
-from team_control.numerics import lead_team
-from team_control.numerics.lead_team import lead_tick, LeadTeam
-from team_control.numerics.safety_filter import SafetyFilter, TubeStep
-from team_control.numerics.tube import WaypointTube
-from team_control.numerics.tube_frame import (frame_acceleration, frame_velocities, FramedTube,
-                                              shifted)
-from team_control.numerics.vehicle_bound import MemberBound
+from team_control.numerics.safety import lead_team
+from team_control.numerics.safety.filter import SafetyFilter, TubeStep
+from team_control.numerics.safety.lead_team import lead_tick, LeadTeam
+from team_control.numerics.safety.tube_frame import (frame_acceleration, frame_velocities,
+                                                     FramedTube, shifted)
+from team_control.numerics.safety.vehicle_bound import MemberBound
+from team_control.numerics.tube.ellipsoid import WaypointTube
 from team_control.scenario import Knot
 
 

@@ -3,7 +3,7 @@ Vehicles that lag, wait and switch on their own clocks (docs/safety.md §6).
 
 - the ``vehicle`` block and ``members[i].vehicle`` load, merge key by key and are
   validated (one line, exit 2 through the command line);
-- the per-member bounds in plan units (numerics/vehicle_bound.py) are the documented
+- the per-member bounds in plan units (numerics/safety/vehicle_bound.py) are the documented
   formulas; ``plan`` prints them in plan units and metres; a team whose enlarged γ does
   not fit is exit 2 with one line giving the numbers;
 - the exact step map of the lag equals the matrix exponential of the linear system
@@ -30,7 +30,7 @@ from team_control.cli import main
 from team_control.errors import ScenarioConflict, ScenarioError
 from team_control.numerics.closed_loop import simulate_plan
 from team_control.numerics.plan import make_plan
-from team_control.numerics.vehicle_bound import member_bound, team_bounds
+from team_control.numerics.safety.vehicle_bound import member_bound, team_bounds
 from team_control.numerics.vehicle_loop import (closest_approach_exact, closest_lead_approach,
                                                 flow, phases, simulate_vehicles)
 from team_control.scenario import Vehicle
@@ -269,7 +269,7 @@ def test_head_on_with_four_periods_of_latency_needs_it_in_both_places():
     """
     100 ms of latency (four periods of 25 ms): 1.066 γ; each half of the latency left out fails.
 
-    The latency enters twice (numerics/lead_team.py): the member's own prediction of its
+    The latency enters twice (numerics/safety/lead_team.py): the member's own prediction of its
     lead point at the instant its command takes effect, and δ_ij, how long the other member
     moves unseen. With a short latency either alone has room enough; here, measured, the
     own prediction left out comes to 0.976 γ and the latency left out of δ to 0.963 γ.
@@ -546,7 +546,7 @@ def test_a_starved_controller_with_latency_is_covered_until_its_vehicle_brakes()
 
 def test_the_own_prediction_knows_the_vehicle_brakes_at_its_timeout():
     """travel(): a command ends at the next one or its timeout, whichever comes first."""
-    from team_control.numerics.lead_team import travel
+    from team_control.numerics.safety.lead_team import travel
 
     times = [0.0, 1.0, 5.0]
     commands = [np.array([1.0]), np.array([2.0]), np.array([4.0])]

@@ -1,8 +1,8 @@
-"""The safety watch (numerics/watch.py): exact per-step closest approach, pruned or not."""
+"""The safety watch (numerics/safety/watch.py): exact per-step closest approach, pruned or not."""
 
 import numpy as np
 import pytest
-from team_control.numerics import watch
+from team_control.numerics.safety import watch
 
 
 def brute(X: np.ndarray, U: np.ndarray, h: float) -> float:

@@ -1,7 +1,7 @@
 """
 The safety watch on curved paths (members x' = A x + B u + w0, docs/math.md §6.1).
 
-The reference is brute force, independent of numerics/dynamics.py: each pair's relative
+The reference is brute force, independent of numerics/world/dynamics.py: each pair's relative
 path from scipy's expm of the augmented system [[A, B e], [0, 0]] on a fine grid of the
 step, then finer grids around the best sample (nested sub-sampling); the members' own
 paths (with the drift) from solve_ivp. A, B, w0 are random, with ‖A‖h up to about
@@ -16,11 +16,11 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
-from team_control.numerics import watch
-from team_control.numerics.dynamics import LinearModel
-from team_control.numerics.metrics import closest_approach, containment
-from team_control.numerics.trajectory import Trajectory
-from team_control.numerics.tube import build_tube
+from team_control.numerics.core.trajectory import Trajectory
+from team_control.numerics.evaluation.metrics import closest_approach, containment
+from team_control.numerics.safety import watch
+from team_control.numerics.tube.build import build_tube
+from team_control.numerics.world.dynamics import LinearModel
 from team_control.scenario import Dynamics
 from team_control.scenario_loader import load_scenario
 

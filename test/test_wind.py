@@ -1,5 +1,5 @@
 """
-Case 1, unknown wind, on the kinematic backend (numerics/wind.py).
+Case 1, unknown wind, on the kinematic backend (numerics/world/wind.py).
 
 - a constant unknown wind matches an analytic drift: open loop (A = 0: x shifts by
   w·(t − t0); A ≠ 0: by γ(t − t0) w), and in closed loop, where the feedback reacts, the
@@ -22,11 +22,11 @@ import reference as ref
 from scipy.integrate import quad_vec, solve_ivp
 from scipy.linalg import expm
 from team_control.numerics.closed_loop import simulate_plan
-from team_control.numerics.cost import team_cost
-from team_control.numerics.dynamics import LinearModel
+from team_control.numerics.evaluation.cost import team_cost
 from team_control.numerics.plan import make_plan
-from team_control.numerics.team_model import KinematicTeam, team_model
-from team_control.numerics.wind import resolve_field, Wind, wind_of
+from team_control.numerics.world.dynamics import LinearModel
+from team_control.numerics.world.team_model import KinematicTeam, team_model
+from team_control.numerics.world.wind import resolve_field, Wind, wind_of
 from team_control.scenario import Dynamics, Gusts, WindSpec
 import wind_fields
 

@@ -15,7 +15,7 @@ settings from them. A label without them (written before they existed) reads as
 ``safety=none``. ``vehicles`` (only when some member's vehicle is not kinematic) is every
 member's ``vehicle`` block in SI units, ``τ:a_max:ℓ:a:w_max:e_max`` in the order of
 docs/interface.md §2.1 (``-`` for an absent a_max or e_max): a controller derives its lead
-point bounds (numerics/vehicle_bound.py) from it as ``simulate`` does from the scenario.
+point bounds (numerics/safety/vehicle_bound.py) from it as ``simulate`` does from the scenario.
 Pure Python: the bag reader uses it without ROS message packages.
 """
 
@@ -30,7 +30,7 @@ from team_control.scenario import DEADLOCK_RULES, Horizon, SAFETY_FILTERS, Vehic
 
 if TYPE_CHECKING:   # annotations only: bag readers need no filter, controllers no planner
     from team_control.numerics.plan import Plan
-    from team_control.numerics.safety_filter import FilterSettings
+    from team_control.numerics.safety.filter import FilterSettings
 
 
 @dataclass(frozen=True)
@@ -61,9 +61,10 @@ class PlanInfo:
     """Every member's vehicle (SI), in ``members`` order; None: every one kinematic."""
     tracked: tuple[tuple[float, ...], ...] | None = None
     """A mujoco team's tracked vehicles: every member's lead-point constants in plan units,
-    (τ, r, w, a, ℓ, ρ, E, k, β) as numerics/lead_team.py's LeadTeam holds them (None: not
-    a mujoco team with the filter). Derived once by the planner (numerics/quadrotor_vehicle.py
-    characterises the quadrotor on MuJoCo), so a controller needs no MuJoCo."""
+    (τ, r, w, a, ℓ, ρ, E, k, β) as numerics/safety/lead_team.py's LeadTeam holds them (None: not
+    a mujoco team with the filter). Derived once by the planner
+    (numerics/safety/quadrotor_vehicle.py characterises the quadrotor on MuJoCo), so a
+    controller needs no MuJoCo."""
 
     @property
     def horizon(self) -> Horizon:
@@ -148,7 +149,7 @@ def _tracked_of(scenario: Any) -> tuple[tuple[float, ...], ...] | None:
     """Return a mujoco team's lead-point constants per member (plan units), else None."""
     if scenario.flight.backend != 'mujoco' or not scenario.safety.enabled:
         return None
-    from team_control.numerics.vehicle_bound import team_bounds
+    from team_control.numerics.safety.vehicle_bound import team_bounds
 
     return tuple((b.tau, b.speed, b.disturbance, b.pose_age, b.latency, b.rho, b.stray,
                   b.gain, b.ball, b.frame, b.top) for b in team_bounds(scenario))
@@ -225,14 +226,14 @@ def filter_settings(info: PlanInfo) -> FilterSettings | None:
     """
     Return the safety filter's settings of a plan (None when the plan flies without one).
 
-    The same :class:`~team_control.numerics.safety_filter.FilterSettings` that
+    The same :class:`~team_control.numerics.safety.filter.FilterSettings` that
     ``FilterSettings.of_scenario`` gives for the plan's scenario (``simulate``), built
     from the label alone, so a controller needs nothing but the plan messages.
     """
     if not info.filtered:
         return None
     import numpy as np
-    from team_control.numerics.safety_filter import FilterSettings
+    from team_control.numerics.safety.filter import FilterSettings
 
     if info.gamma is None or info.max_speeds is None:
         raise PlanMessageError('plan label says safety=barrier without gamma and max_speeds')

@@ -15,11 +15,11 @@ import numpy as np
 
 from team_control.contract.plan_info import PlanInfo
 from team_control.errors import PlanMessageError
-from team_control.numerics.gains import MemberGains
+from team_control.numerics.lq.gains import MemberGains
 
 if TYPE_CHECKING:
-    from team_control.numerics.safety_filter import TubeSteps
-    from team_control.numerics.structured import AxisMember, ModalMember, UniformMember
+    from team_control.numerics.lq.structured import AxisMember, ModalMember, UniformMember
+    from team_control.numerics.safety.filter import TubeSteps
 
 SAMPLES = 'sample:grid,mid,knot'
 """dims[1] label of /team/tube: grid times and step midpoints interleaved (2N + 1 rows),
@@ -56,14 +56,14 @@ class TubeMessage:
         """
         Return the safety filter's samples of every step (midpoint, end, knots inside).
 
-        Exactly what :func:`~team_control.numerics.safety_filter.tube_steps` gives for the
+        Exactly what :func:`~team_control.numerics.safety.filter.tube_steps` gives for the
         plan (``simulate``), from the same floats by the same functions: step k's TubeStep
         is ``filter_steps().step(k)``. Raises PlanMessageError without midpoints or knot
         rows (an older layout), for a knot row that is not inside a step, or when a Q is
         not positive definite.
         """
-        from team_control.numerics.safety_filter import steps_of_samples
-        from team_control.numerics.tube import knots_inside
+        from team_control.numerics.safety.filter import steps_of_samples
+        from team_control.numerics.tube.ellipsoid import knots_inside
 
         if self.q_mid is None or self.t_mid is None or self.Q_mid is None:
             raise PlanMessageError('tube message has no step midpoints (grid-only layout): '

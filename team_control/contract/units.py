@@ -20,7 +20,7 @@ import numpy as np
 from team_control.contract import cdr
 from team_control.contract.names import WORLD_FRAME
 from team_control.contract.plan_info import PlanInfo
-from team_control.numerics.wire import from_metres, from_speed, to_metres, to_speed
+from team_control.numerics.core.wire import from_metres, from_speed, to_metres, to_speed
 from team_control.scenario import Scenario
 
 

@@ -40,9 +40,9 @@ from team_control.control.schedulers import Lockstep, Realtime
 from team_control.control.settings import ControllerSettings, EARLY_POSES
 from team_control.control.step_clock import StepClock
 from team_control.errors import PlanMessageError
-from team_control.numerics.filter_log import FilterTally
-from team_control.numerics.safety_filter import SafetyFilter
-from team_control.numerics.stall import StallWatch
+from team_control.numerics.evaluation.stall import StallWatch
+from team_control.numerics.safety.filter import SafetyFilter
+from team_control.numerics.safety.filter_log import FilterTally
 
 
 class Outputs(Protocol):

@@ -2,13 +2,14 @@
 The command decision with the safety filter: one member's filter, as ``simulate`` asks it.
 
 On X_k (lockstep, kinematic vehicles): the command is the member's
-:class:`~team_control.numerics.safety_filter.SafetyFilter` answer ``command(X_k (m, n), ū_i,
+:class:`~team_control.numerics.safety.filter.SafetyFilter` answer ``command(X_k (m, n), ū_i,
 h_k, samples.step(k), margin)``, margin the pose age (:meth:`ControllerCore.pose_margin`).
 
 On lead points (realtime, or vehicles that lag; docs/safety.md §6): every member's lead
 point p_j = x_j + τ_j v_j from its newest pose and velocity, its own predicted at the
-instant its command takes effect (now + ℓ_i) from the commands it sent (numerics/lead_team.py
-``travel``), and rows whose δ_ij = w_i(a_i + ℓ_i + H) + (r_j + w_j)(a_j + ℓ_i + H) hold eq 13
+instant its command takes effect (now + ℓ_i) from the commands it sent
+(numerics/safety/lead_team.py ``travel``), and rows whose
+δ_ij = w_i(a_i + ℓ_i + H) + (r_j + w_j)(a_j + ℓ_i + H) hold eq 13
 for the true positions: a_j each measurement's age, at least its floor (``pose_age_bound``,
 the vehicle's ``pose_latency``), H the hold (realtime: the vehicle's ``command_timeout``, at
 least one period; lockstep: one period). The tube is the step's that holds the instant the
@@ -32,12 +33,13 @@ from team_control.contract.plan_messages import GainsMessage, TubeMessage
 from team_control.control.held_plan import HeldPlan
 from team_control.control.settings import ControllerSettings, OWN_HISTORY
 from team_control.control.tracking_watch import TrackingWatch
-from team_control.numerics.catch_up import catch_up_of, CatchUp
-from team_control.numerics.filter_log import FilterTally
-from team_control.numerics.lead_team import lead_tick, LeadTeam, LeadTick, travel
-from team_control.numerics.safety_filter import FilterResult, SafetyFilter, TubeSteps
-from team_control.numerics.tube_frame import frame_velocities
-from team_control.numerics.vehicle_bound import member_bound, shrink_steps
+from team_control.numerics.safety.catch_up import catch_up_of, CatchUp
+from team_control.numerics.safety.filter import SafetyFilter, TubeSteps
+from team_control.numerics.safety.filter_log import FilterResult
+from team_control.numerics.safety.filter_log import FilterTally
+from team_control.numerics.safety.lead_team import lead_tick, LeadTeam, LeadTick, travel
+from team_control.numerics.safety.tube_frame import frame_velocities
+from team_control.numerics.safety.vehicle_bound import member_bound, shrink_steps
 from team_control.scenario import Vehicle
 
 SayOnce = Callable[[str, str, str], None]
@@ -72,7 +74,7 @@ class LeadSetup:
     """Realtime: the vehicle's command_timeout [plan time] (its own prediction's)."""
     tube_frame: np.ndarray | None = None
     """A tracked team's tube frame f_k (N + 1, n) [plan units / plan time]
-    (numerics/tube_frame.py; None: no frame)."""
+    (numerics/safety/tube_frame.py; None: no frame)."""
 
 
 def lead_setup(held: HeldPlan, tube: TubeMessage, samples: TubeSteps,
@@ -80,7 +82,7 @@ def lead_setup(held: HeldPlan, tube: TubeMessage, samples: TubeSteps,
     """
     Return the lead-point constants and this member's shrunk tube (docs/safety.md §6).
 
-    The bounds are numerics/vehicle_bound.py's of the plan's vehicles (kinematic where
+    The bounds are numerics/safety/vehicle_bound.py's of the plan's vehicles (kinematic where
     the plan has none), as ``simulate`` derives them; the tube is step k's samples
     (midpoint, end, knots inside the step) shrunk by ρ_i, as vehicle_loop.member_tube
     shrinks them. The age floors are ``pose_age_bound`` raised to each vehicle's
@@ -112,7 +114,7 @@ def lead_setup(held: HeldPlan, tube: TubeMessage, samples: TubeSteps,
             f'{float(declared.max()):g} s the plan declares: raised to it per member '
             '(docs/safety.md §6)')
     age_floor = np.maximum(bound, declared) / units.time_scale
-    # a tracked team flies in the tube frame (numerics/tube_frame.py): the grid and
+    # a tracked team flies in the tube frame (numerics/safety/tube_frame.py): the grid and
     # centres /team/tube carries are those simulate computes it from
     accel = lead.frame_acceleration
     frame = (frame_velocities(tube.t, tube.q, accel)
@@ -152,11 +154,11 @@ class FilterSeat:
         self.own_commands: list[np.ndarray] = []
         """… and the commands."""
         self.reference: np.ndarray | None = None
-        """A tracked vehicle's reference q_i (q' = u; numerics/lead_team.py lead_tick)."""
+        """A tracked vehicle's reference q_i (q' = u; numerics/safety/lead_team.py lead_tick)."""
         plan = held.plan
         self.catch_up: CatchUp | None = None if plan.target is None else catch_up_of(
             safety.settings.deadlock, plan.target, plan.gains.t)
-        """The catch-up aim of ``deadlock: catch_up`` (numerics/catch_up.py; None: the
+        """The catch-up aim of ``deadlock: catch_up`` (numerics/safety/catch_up.py; None: the
         filter's aim is ū_i)."""
 
     def restart(self) -> None:
@@ -209,7 +211,7 @@ class FilterSeat:
         """
         Return (u_lq, the filter's result, the command sent) of a tracked member's tick.
 
-        :func:`~team_control.numerics.lead_team.lead_tick`, as ``simulate`` calls it
+        :func:`~team_control.numerics.safety.lead_team.lead_tick`, as ``simulate`` calls it
         (numerics/quadrotor_loop.py): the filter holds the reference q_i, the vehicle gets
         u + k_i (q_i − p_i) within its velocity ball, and q_i moves on by h u. An exception
         or a non-finite answer gives ũ = 0: the reference moves with the tube frame (u = f;
@@ -270,7 +272,7 @@ class FilterSeat:
         Return (P, ages, now) of this tick of the lead-point filter (docs/safety.md §6).
 
         P (m, n) the lead points x_j + τ_j v_j, row i this member's own predicted at the
-        instant its command takes effect (its commands in flight, numerics/lead_team.py);
+        instant its command takes effect (its commands in flight, numerics/safety/lead_team.py);
         ages (m,) [plan time] each measurement's age, at least its floor (None in lockstep:
         the declared ones); now the tick's plan time. None while a velocity is missing.
         """

@@ -13,7 +13,7 @@ from team_control.contract.plan_messages import GainsMessage
 from team_control.contract.units import Units
 from team_control.control.pose_book import PoseBook
 from team_control.control.step_clock import StepClock
-from team_control.numerics.stall import StallWatch
+from team_control.numerics.evaluation.stall import StallWatch
 
 
 @dataclass
@@ -26,7 +26,7 @@ class HeldPlan:
     book: PoseBook
     velocity_book: PoseBook
     stall: StallWatch | None
-    """This member's stall (numerics/stall.py) on its own positions, as they come."""
+    """This member's stall (numerics/evaluation/stall.py) on its own positions, as they come."""
 
     @classmethod
     def of(cls, plan: GainsMessage) -> HeldPlan:

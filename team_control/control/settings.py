@@ -23,8 +23,8 @@ OWN_HISTORY = 64
 """Own commands kept (effect instant, command) for the lead point's prediction (§6)."""
 
 STALL_WARN_STEPS = 10
-"""/diagnostics WARNs while this member has stalled (numerics/stall.py) this many control
-periods in a row: it stands still far from its target (a jam)."""
+"""/diagnostics WARNs while this member has stalled (numerics/evaluation/stall.py) this many
+control periods in a row: it stands still far from its target (a jam)."""
 
 NOT_BAD = ('before_plan', 'before_tube', 'before_start', 'other_plan_start')
 """Dropped poses that are no fault of the sender: they came before the plan was complete."""

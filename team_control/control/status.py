@@ -13,7 +13,7 @@ from __future__ import annotations
 from team_control.control.core import ControllerCore
 from team_control.control.settings import NOT_BAD, STALL_WARN_STEPS
 from team_control.control.tracking_watch import TrackingWatch
-from team_control.numerics.filter_log import FilterTally
+from team_control.numerics.safety.filter_log import FilterTally
 
 
 def filter_values(stats: FilterTally) -> dict[str, object]:

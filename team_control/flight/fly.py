@@ -91,10 +91,10 @@ from typing import Any
 
 from team_control.contract.names import LINK_NODE
 from team_control.errors import BadInput, FlightFailed, Interrupted
-from team_control.flight.environment import (child_environment, executable_dir,
-                                             PROFILE_VARIABLES, reserved_domain)
-from team_control.flight.network_hosts import (Blackout, capable, Faults, NetworkHosts,
-                                               PLAN_HOST, SIM_HOST)
+from team_control.flight.environment import (child_environment, executable_dir, PROFILE_VARIABLES,
+                                             reserved_domain)
+from team_control.flight.network_hosts import (Blackout, capable, Faults, NetworkHosts, PLAN_HOST,
+                                               SIM_HOST)
 from team_control.flight.outputs import write_outputs
 from team_control.flight.processes import Child, last_error, stop
 from team_control.flight.progress import Progress
@@ -643,7 +643,7 @@ def fly(options: FlightOptions) -> int:
     mujoco = scenario.flight.backend == 'mujoco'
     if mujoco and scenario.safety.enabled and options.realtime:
         # its vehicle is derived from flight.quadrotor and tracked (docs/safety.md §6): the
-        # controllers run the reference tracker in lockstep only (numerics/lead_team.py)
+        # controllers run the reference tracker in lockstep only (numerics/safety/lead_team.py)
         raise BadInput('flight.backend: mujoco flies the safety filter in lockstep only (the '
                        "controllers track each quadrotor's reference step by step); drop "
                        '--realtime')

@@ -118,8 +118,8 @@ def write_outputs(flight: Any, wall: float) -> tuple[list[str], str | None]:
 
     Returns the lines to print and the bag's problem (None when every step is there).
     """
+    from team_control.numerics.tube.build import build_tube
     from team_control.records.bag import flight_metrics, read_flight
-    from team_control.numerics.tube import build_tube
     from team_control.records.run_dir import BAG, write_run
 
     options = flight.options

@@ -3,16 +3,16 @@ Offline closed loop of the team with sampled feedback.
 
 On step k every member holds u_i = −(K_k[i] X_k + k_k[i]) for h_k = t_k+1 − t_k, so
 X_{k+1} = X_k + h_k U_k exactly (paper eq 8 with piecewise-constant controls); with a
-``dynamics`` block or ``wind`` the team model of numerics/team_model.py moves the team
+``dynamics`` block or ``wind`` the team model of numerics/world/team_model.py moves the team
 (x' = A x + B u + w0 (+ w), exact step map), as the simulator node does. The gains
-may be dense (:class:`TeamGains`) or structured (numerics/structured.py): both give
+may be dense (:class:`TeamGains`) or structured (numerics/lq/structured.py): both give
 ``team_command(step, X)`` and ``member(i).command(step, X)``; structured gains are applied
 in their per-axis / modal coordinates, never as a dense (mn)² matrix. This
 is what the kinematic simulator integrates too, step for step. With a safety filter
 (``safety.filter: barrier``) each member's LQ command goes through its own
-:class:`~team_control.numerics.safety_filter.SafetyFilter` first, from the same X_k,
+:class:`~team_control.numerics.safety.filter.SafetyFilter` first, from the same X_k,
 exactly as every ``uav_controller`` does. ``simulate_plan`` also applies what a flight's
-messages do (numerics/wire.py): the members see their positions as read back from poses in
+messages do (numerics/core/wire.py): the members see their positions as read back from poses in
 metres and the team moves by the commands as read back from cmd_vel, so a lockstep flight
 and ``simulate`` are the same arithmetic and their trajectories are bit-identical. With
 vehicles that are not kinematic (a ``vehicle`` block, docs/safety.md §6) ``simulate_plan``
@@ -30,16 +30,16 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from team_control.errors import ScenarioConflict
-from team_control.numerics.dynamics import is_trivial
-from team_control.numerics.filter_log import FilterLog
-from team_control.numerics.gains import Gains, TeamGains
+from team_control.numerics.core.trajectory import Trajectory
+from team_control.numerics.core.wire import Wire
+from team_control.numerics.lq.gains import Gains, TeamGains
 from team_control.numerics.quadrotor_loop import QuadrotorRun, simulate_quadrotors
-from team_control.numerics.safety_filter import TeamSafety
-from team_control.numerics.team_model import integrate_step, team_model, TeamModel
-from team_control.numerics.trajectory import Trajectory
+from team_control.numerics.safety.filter import TeamSafety
+from team_control.numerics.safety.filter_log import FilterLog
 from team_control.numerics.vehicle_loop import simulate_vehicles, VehicleRun
-from team_control.numerics.wind import wind_of
-from team_control.numerics.wire import Wire
+from team_control.numerics.world.dynamics import is_trivial
+from team_control.numerics.world.team_model import integrate_step, team_model, TeamModel
+from team_control.numerics.world.wind import wind_of
 
 if TYPE_CHECKING:
     from team_control.numerics.plan import Plan

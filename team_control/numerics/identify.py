@@ -3,7 +3,7 @@ A vehicle's ``vehicle`` block from its recorded poses and commands (``team-contr
 
 SI units throughout (the block's): times [s] on one clock (the flight's; any origin),
 positions [m; world], velocities [m/s; world]. The model is the one the filter assumes
-(docs/safety.md §6 (V1), numerics/vehicle_bound.py) with the latency in the command,
+(docs/safety.md §6 (V1), numerics/safety/vehicle_bound.py) with the latency in the command,
 
     v' = (u(t − ℓ) − v)/τ,   x' = v,
 

@@ -7,26 +7,25 @@ ellipsoid planner node publishes: one function, :func:`make_plan`, for all of th
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from functools import cached_property
 import hashlib
 import json
 
-import numpy as np
-
 from team_control.errors import ScenarioConflict
-from team_control.numerics.backward import Progress
-from team_control.numerics.dynamics import is_trivial
-from team_control.numerics.euler import solve_euler
-from team_control.numerics.gains import Gains
-from team_control.numerics.moments import dynamic_moments, tube_moments, tube_points
-from team_control.numerics.sampled import solve_sampled_dynamics
-from team_control.numerics.structured import detect_structure, solve_structured, Structure
-from team_control.numerics.team_lq import TeamLQ
-from team_control.numerics.tube import build_tube, Tube
-from team_control.numerics.tube_report import tube_report, TubeReport
-from team_control.scenario import Scenario, uniform_kappa_value
+from team_control.numerics.core.plain import plain_form
+from team_control.numerics.lq.backward import Progress
+from team_control.numerics.lq.euler import solve_euler
+from team_control.numerics.lq.gains import Gains
+from team_control.numerics.lq.moments import dynamic_moments, tube_moments, tube_points
+from team_control.numerics.lq.problem import TeamLQ
+from team_control.numerics.lq.sampled import solve_sampled_dynamics
+from team_control.numerics.lq.structured import detect_structure, solve_structured, Structure
+from team_control.numerics.tube.build import build_tube
+from team_control.numerics.tube.ellipsoid import Tube
+from team_control.numerics.tube.report import tube_report, TubeReport
+from team_control.numerics.world.dynamics import is_trivial
+from team_control.scenario import Scenario
 
 
 @dataclass(frozen=True)
@@ -35,7 +34,7 @@ class Plan:
     Tube, gains and predicted cost V(t0, X0) of a scenario, tagged with a plan id.
 
     ``gains`` is a dense :class:`TeamGains` or structured gains (per-axis, modal,
-    uniform; numerics/structured.py), whichever path ``structure`` names.
+    uniform; numerics/lq/structured.py), whichever path ``structure`` names.
     """
 
     scenario: Scenario
@@ -61,40 +60,9 @@ class Plan:
         return self.gains.value(self.scenario.starts)
 
 
-LARGE_ARRAY = 100_000
-"""Arrays with more elements than this (a large team's κ) are hashed by their bytes."""
-
-
-def _plain(value: object) -> object:
-    """
-    JSON-able form of scenario values (arrays to nested lists, exact float repr).
-
-    Large arrays become the SHA-256 of their float64 bytes (κ at m = 10 000 has 10⁸
-    entries), a large uniform κ held in O(m) (``kappa: {uniform: ..}``) its shape and
-    value; ``planner_path: auto`` and absent ``dynamics`` / ``wind`` blocks are left out,
-    so the ids of plans from files without them are unchanged.
-    """
-    if isinstance(value, np.ndarray):
-        uniform = uniform_kappa_value(value, dense=False) if value.size > LARGE_ARRAY else None
-        if uniform is not None:   # kappa: {uniform: ..} held in O(m): its value, not 10⁸ bytes
-            return {'shape': list(value.shape), 'uniform': uniform}
-        if value.size > LARGE_ARRAY:
-            data = np.ascontiguousarray(value, dtype=np.float64)
-            return {'shape': list(value.shape), 'sha256': hashlib.sha256(data.data).hexdigest()}
-        return value.tolist()
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)
-                if f.name != 'source'
-                and not (f.name == 'planner_path' and getattr(value, f.name) == 'auto')
-                and not (f.name in ('dynamics', 'wind') and getattr(value, f.name) is None)}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    return value
-
-
 def plan_id(scenario: Scenario, method: str) -> str:
     """Hash everything that determines the plan (scenario content and method) to a short digest."""
-    text = json.dumps({'scenario': _plain(scenario), 'method': method}, sort_keys=True,
+    text = json.dumps({'scenario': plain_form(scenario), 'method': method}, sort_keys=True,
                       default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -108,7 +76,7 @@ def make_plan(scenario: Scenario, method: str | None = None,
     control U_k = −(K_k X_k + k_k) is held, and the predicted optimal cost is
     V(t0, X0) = X0ᵀP0 X0 + 2 p0ᵀX0 + r0. They take the cheapest exact path the team's
     structure allows (or the scenario's ``planner_path``): dense, per-axis, modal, both,
-    uniform κ (:func:`~team_control.numerics.structured.detect_structure`); every path is
+    uniform κ (:func:`~team_control.numerics.lq.structured.detect_structure`); every path is
     the same optimum.
 
     Parameters

@@ -1,16 +1,16 @@
 """
 The offline closed loop of ``flight.backend: mujoco``: the quadrotors fly the lead-point filter.
 
-What ``simulate`` flies for a mujoco scenario (docs/safety.md §6, numerics/lead_team.py).
+What ``simulate`` flies for a mujoco scenario (docs/safety.md §6, numerics/safety/lead_team.py).
 Every member's vehicle is the one derived from ``flight.quadrotor``
-(numerics/quadrotor_vehicle.py): a first-order lag τ up to a characterised stray, chased
+(numerics/safety/quadrotor_vehicle.py): a first-order lag τ up to a characterised stray, chased
 by the member's reference tracker. At every control step k, in lockstep (no latency):
 
 1. X_k [plan units] and V_k [plan units per unit plan time] of every member are read from
    the MuJoCo team as a lockstep controller receives them, positions from poses
    (``Wire.seen``) and velocities from the m/s the simulator publishes
-   (numerics/wire.py ``from_speed``);
-2. each member's tick (:func:`~team_control.numerics.lead_team.lead_tick`): the lead
+   (numerics/core/wire.py ``from_speed``);
+2. each member's tick (:func:`~team_control.numerics.safety.lead_team.lead_tick`): the lead
    points P = X + τ V, its own row its reference q_i, the LQ on them, its filter on the
    tube shrunk by ρ_i (``member_tube``: sampled at the midpoint and end of this hold and
    at the tube's knots inside it),
@@ -31,21 +31,21 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from team_control.numerics.filter_log import FilterLog
-from team_control.numerics.lead_team import lead_tick, LeadTeam
-from team_control.numerics.mujoco_team import MujocoTeam
-from team_control.numerics.safety_filter import SafetyFilter
-from team_control.numerics.trajectory import Trajectory
-from team_control.numerics.tube_frame import grid_frame
-from team_control.numerics.vehicle_bound import MemberBound, team_bounds
+from team_control.numerics.core.trajectory import Trajectory
+from team_control.numerics.core.wire import from_speed, Wire
+from team_control.numerics.safety.filter import SafetyFilter
+from team_control.numerics.safety.filter_log import FilterLog
+from team_control.numerics.safety.lead_team import lead_tick, LeadTeam
+from team_control.numerics.safety.tube_frame import grid_frame
+from team_control.numerics.safety.vehicle_bound import MemberBound, team_bounds
+from team_control.numerics.safety.watch import levels
 from team_control.numerics.vehicle_loop import grid_tube
-from team_control.numerics.watch import levels
-from team_control.numerics.wire import from_speed, Wire
+from team_control.numerics.world.mujoco_team import MujocoTeam
 
 if TYPE_CHECKING:
     from team_control.numerics.plan import Plan
-    from team_control.numerics.tube import Tube
-    from team_control.numerics.wind import Wind
+    from team_control.numerics.tube.ellipsoid import Tube
+    from team_control.numerics.world.wind import Wind
 
 
 @dataclass(frozen=True)
@@ -69,7 +69,7 @@ class QuadrotorRun:
     velocities: np.ndarray
     references: np.ndarray
     frames: np.ndarray | None = None
-    """(S + 1, n) the tube frame's velocity at every state (numerics/tube_frame.py: f_k,
+    """(S + 1, n) the tube frame's velocity at every state (numerics/safety/tube_frame.py: f_k,
     straight between steps); None: no frame."""
 
     @property
@@ -174,7 +174,7 @@ def simulate_quadrotors(plan: Plan, filtered: bool = True, wind: Wind | None = N
     Fly a mujoco plan's team with every member's lead-point filter (module docstring).
 
     ``filtered`` False flies the LQ on the lead points alone; ``wind`` the unknown wind
-    (numerics/wind.py) the MuJoCo team feels as air velocity.
+    (numerics/world/wind.py) the MuJoCo team feels as air velocity.
     """
     sc = plan.scenario
     gains = plan.gains

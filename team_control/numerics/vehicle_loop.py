@@ -2,7 +2,7 @@
 The offline closed loop of vehicles that lag, wait and switch on their own clocks.
 
 What ``simulate`` flies when a scenario's vehicles are not kinematic (docs/safety.md §6,
-numerics/vehicle_bound.py). Member i's vehicle is v' = (u − v)/τ_i, x' = v (τ_i = 0:
+numerics/safety/vehicle_bound.py). Member i's vehicle is v' = (u − v)/τ_i, x' = v (τ_i = 0:
 x' = u), integrated **exactly** between the instants any command changes: over a held
 command u, with e = exp(−s/τ),
 
@@ -42,18 +42,18 @@ import zlib
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from team_control.numerics.catch_up import catch_ups
-from team_control.numerics.filter_log import FilterLog
-from team_control.numerics.lead_team import LeadTeam, travel
-from team_control.numerics.safety_filter import (FilterResult, FilterSettings, SafetyFilter,
-                                                 steps_of_samples, tube_steps, TubeSteps)
-from team_control.numerics.trajectory import Trajectory
-from team_control.numerics.tube import knot_rows, knots_inside
-from team_control.numerics.vehicle_bound import MemberBound, shrink_steps, team_bounds
+from team_control.numerics.core.trajectory import Trajectory
+from team_control.numerics.safety.catch_up import catch_ups
+from team_control.numerics.safety.filter import (FilterSettings, SafetyFilter, steps_of_samples,
+                                                 tube_steps, TubeSteps)
+from team_control.numerics.safety.filter_log import FilterLog, FilterResult
+from team_control.numerics.safety.lead_team import LeadTeam, travel
+from team_control.numerics.safety.vehicle_bound import MemberBound, shrink_steps, team_bounds
+from team_control.numerics.tube.ellipsoid import knot_rows, knots_inside
 
 if TYPE_CHECKING:
     from team_control.numerics.plan import Plan
-    from team_control.numerics.tube import Tube
+    from team_control.numerics.tube.ellipsoid import Tube
     from team_control.scenario import Scenario
 
 
@@ -310,7 +310,7 @@ def member_tube(tube: Tube, effect: np.ndarray, h: float, rho: float) -> TubeSte
     ``effect`` (steps,) the instants its commands take effect; each is checked at the
     midpoint and end of its own hold (clipped to [t0, θ]) and at every knot of the tube
     inside the hold (at s = t_knot − effect, docs/safety.md §3). Returns the
-    :class:`~team_control.numerics.safety_filter.TubeSteps` of the holds, each W divided by
+    :class:`~team_control.numerics.safety.filter.TubeSteps` of the holds, each W divided by
     the shrink factor of its sample.
     """
     lo, hi = tube.t0, tube.theta
@@ -333,7 +333,7 @@ def grid_tube(t: np.ndarray, tube: Tube, rho: float) -> TubeSteps:
     """
     Return the tube of commands that take effect on the grid ``t`` (lockstep), shrunk by ρ.
 
-    The samples of :func:`~team_control.numerics.safety_filter.tube_steps` (what /team/tube
+    The samples of :func:`~team_control.numerics.safety.filter.tube_steps` (what /team/tube
     carries, so a lockstep controller builds the same ones) through :func:`shrink_steps`.
     """
     t = np.asarray(t, dtype=float)
@@ -501,8 +501,8 @@ def vehicle_metrics(run: VehicleRun, gamma: float) -> dict[str, object]:
     bound of it (None without a speed limit), and ``min_pairwise_distance``,
     ``min_pairwise_pair``, ``min_pairwise_time`` and ``separation_ok`` on the TRUE
     continuous paths (:func:`closest_approach_exact`), replacing the values of the sampled
-    grid. (Containment on the true paths is :func:`~team_control.numerics.metrics.run_metrics`
-    with ``path=run.positions_at``.)
+    grid. (Containment on the true paths is
+    :func:`~team_control.numerics.evaluation.metrics.run_metrics` with ``path=run.positions_at``.)
     """
     closest, i, j, t = closest_approach_exact(run)
     names = run.trajectory.names

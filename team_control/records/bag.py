@@ -61,14 +61,13 @@ from team_control.contract.bag_keys import (CUSTOM_MISSING, CUSTOM_MODE, CUSTOM_
 from team_control.contract.cdr import decode, header_stamp_ns, pose_array_positions
 from team_control.contract.flight_status import decode as decode_status, FlightStatus
 from team_control.contract.names import (cmd_topic, DIAGNOSTICS, FLIGHT_START, FLIGHT_STATUS,
-                                         nominal_topic, pose_topic, TEAM_POSES, TUBE,
-                                         WORLD_FRAME)
+                                         nominal_topic, pose_topic, TEAM_POSES, TUBE, WORLD_FRAME)
 from team_control.contract.units import Units
 from team_control.errors import FlightBagError
-from team_control.numerics.dynamics import is_trivial, LinearModel
-from team_control.numerics.filter_log import FilterCounts
-from team_control.numerics.trajectory import Trajectory
-from team_control.numerics.tube import Tube
+from team_control.numerics.core.trajectory import Trajectory
+from team_control.numerics.safety.filter_log import FilterCounts
+from team_control.numerics.tube.ellipsoid import Tube
+from team_control.numerics.world.dynamics import is_trivial, LinearModel
 from team_control.scenario import Dynamics, Scenario
 import yaml
 
@@ -147,8 +146,8 @@ def _status_values(status: Any) -> dict[str, str]:
 
 def stored_scenario(path: Path) -> tuple[Scenario, dict[str, str]]:
     """Return the scenario the recorder stored in the bag ``path``, and its custom data."""
-    from team_control.scenario_loader import scenario_from_text
     from team_control.errors import ScenarioError
+    from team_control.scenario_loader import scenario_from_text
 
     if not is_bag(path):
         raise FlightBagError(f'{path}: not a rosbag2 bag (no {METADATA}; was the recorder '
@@ -483,9 +482,9 @@ def flight_metrics(flight: FlightBag, tube: Tube | None = None) -> dict[str, Any
 
     ``tube``: the scenario's tube, if the caller has built it already.
     """
-    from team_control.numerics.metrics import run_metrics
+    from team_control.numerics.evaluation.metrics import run_metrics
     from team_control.numerics.plan import make_plan, plan_id
-    from team_control.numerics.tube import build_tube
+    from team_control.numerics.tube.build import build_tube
 
     scenario = flight.scenario
     method = flight.method or scenario.method

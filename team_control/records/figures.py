@@ -55,7 +55,7 @@ from matplotlib.ticker import LogLocator, MaxNLocator
 from mpl_toolkits.mplot3d import Axes3D  # also registers the '3d' projection
 import numpy as np
 
-from team_control.numerics.trajectory import RunRecord, Trajectory, TubeSamples
+from team_control.numerics.core.trajectory import RunRecord, Trajectory, TubeSamples
 
 DPI = 120
 """Resolution of every PNG."""

@@ -27,10 +27,10 @@ from typing import Any
 
 import numpy as np
 
-from team_control.numerics.gains import TeamGains
+from team_control.numerics.lq.gains import TeamGains
+from team_control.numerics.lq.structured import (AxisGains, gains_from_arrays, ModalGains,
+                                                 UniformGains)
 from team_control.numerics.plan import Plan
-from team_control.numerics.structured import (AxisGains, gains_from_arrays, ModalGains,
-                                              UniformGains)
 
 
 def write_plan(plan: Plan, path: str | Path) -> Path:

@@ -21,13 +21,14 @@ from typing import Any, TYPE_CHECKING
 
 import numpy as np
 from team_control.errors import BadInput
-from team_control.numerics.trajectory import RunRecord, Trajectory, TubeSamples
-from team_control.numerics.tube import build_tube, Tube
+from team_control.numerics.core.trajectory import RunRecord, Trajectory, TubeSamples
+from team_control.numerics.tube.build import build_tube
+from team_control.numerics.tube.ellipsoid import Tube
 from team_control.scenario import Scenario
 
 if TYPE_CHECKING:
-    from team_control.numerics.dynamics import LinearModel
     from team_control.numerics.vehicle_loop import VehicleRun
+    from team_control.numerics.world.dynamics import LinearModel
 
 PathAt = Callable[[np.ndarray], np.ndarray]
 """The members' positions (P, m, n) at any plan times (P,) of the flight."""
@@ -63,13 +64,13 @@ def run_record(scenario: Scenario, tube: Tube, trajectory: Trajectory,
     - a vehicle block without the run (a run directory read back): the true positions at
       the grid times only, straight between them (chords), and said so;
     - a ``dynamics`` block: the model's paths from each sample and the exact closest
-      approach on them (:func:`~team_control.numerics.metrics.closest_approach`);
+      approach on them (:func:`~team_control.numerics.evaluation.metrics.closest_approach`);
     - otherwise the straight segments x_k + s u_k, exact for x' = u.
 
     ``recorded``: the trajectory is a bag's (``fly``, ``plot BAG``): Figure 4 says the
     distances are of its recorded poses.
     """
-    from team_control.numerics.metrics import closest_approach
+    from team_control.numerics.evaluation.metrics import closest_approach
 
     path: PathAt | None = None
     closest: tuple[float, int, int, float] | None = None
@@ -92,7 +93,7 @@ def run_record(scenario: Scenario, tube: Tube, trajectory: Trajectory,
         source = ('the true positions at the control steps only, straight between them '
                   "(not the vehicles' paths: simulate draws those)")
     else:
-        from team_control.numerics.watch import model_of
+        from team_control.numerics.safety.watch import model_of
 
         model = model_of(scenario.dynamics)
         if model is not None:
@@ -121,7 +122,7 @@ def _chords(trajectory: Trajectory) -> PathAt:
 
 def _model_path(trajectory: Trajectory, model: LinearModel) -> PathAt:
     """Return the positions at any times on a dynamics model's paths from each grid sample."""
-    from team_control.numerics.watch import path_points
+    from team_control.numerics.safety.watch import path_points
 
     t = trajectory.t
 
@@ -192,8 +193,8 @@ def read_metrics(source: Path) -> dict[str, Any]:
 
 def read_record(source: Path) -> RunRecord:
     """Rebuild the figures' input from a run directory (trajectory + scenario) or a bag."""
-    from team_control.scenario_loader import load_scenario
     from team_control.records.trajectory_csv import read_trajectory_csv
+    from team_control.scenario_loader import load_scenario
 
     if not all((source / name).is_file() for name in (TRAJECTORY, SCENARIO)):
         bag = flight_bag(source)

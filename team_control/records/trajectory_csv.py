@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from team_control.numerics.trajectory import Trajectory
+from team_control.numerics.core.trajectory import Trajectory
 
 _AXES = ('x', 'y', 'z')
 _FORBIDDEN = frozenset(',"\r\n')

@@ -38,9 +38,9 @@ from pathlib import Path
 
 import numpy as np
 from team_control.errors import IdentifyError
+from team_control.numerics.core.wire import to_speed
 from team_control.numerics.identify import (fit_vehicle, pose_ages, Recording, tracking_bound,
                                             VehicleFit, WINDOW)
-from team_control.numerics.wire import to_speed
 from team_control.records.recorded_motion import MemberMotion, read_motion, RecordedMotion
 
 PLAUSIBLE_AGE = 1.0

@@ -10,7 +10,7 @@ computed locally: the member needs every member's pose (docs/paper-notes.md §5)
 
 **Safety filter.** When the plan says ``safety=barrier`` (its label, plan_info.py) the
 command published is not ū_i but the member's own
-:class:`~team_control.numerics.safety_filter.SafetyFilter` answer, called exactly as
+:class:`~team_control.numerics.safety.filter.SafetyFilter` answer, called exactly as
 ``simulate`` calls it (``TeamSafety.team_command``): ``command(X_k (m, n), ū_i, h_k,
 samples.step(k), margin)``, with the tube's step midpoints, ends and knots inside steps
 from /team/tube (latched; ``TubeMessage.filter_steps``, the numerics of ``simulate``).
@@ -34,7 +34,7 @@ current X_k; ``pose_age_bound`` (0 by default) > 0 makes them robust rows
 
 **Realtime, and vehicles that lag** (docs/safety.md §6). Without lockstep, and in lockstep
 when the plan declares vehicles that are not kinematic (its ``vehicles`` label,
-plan_info.py), the controller runs the lead-point filter of numerics/lead_team.py, as
+plan_info.py), the controller runs the lead-point filter of numerics/safety/lead_team.py, as
 ``simulate`` does (numerics/vehicle_loop.py): every member's lead point p_j = x_j + τ_j v_j
 from its newest pose and velocity (``/<member>/velocity``, TwistStamped [m/s; the pose
 frame], stamped like the pose: a driver's twist; read only when some τ_j > 0), its own
@@ -124,10 +124,10 @@ from team_control.control.settings import ControllerSettings, TICKS_PER_PERIOD
 from team_control.control.status import controller_status
 from team_control.control.tracking_watch import TrackingWatch
 from team_control.errors import PlanMessageError
-from team_control.numerics.filter_log import FilterTally
-from team_control.numerics.lead_team import LeadTeam
-from team_control.numerics.safety_filter import SafetyFilter, TubeSteps
-from team_control.numerics.stall import StallWatch
+from team_control.numerics.evaluation.stall import StallWatch
+from team_control.numerics.safety.filter import SafetyFilter, TubeSteps
+from team_control.numerics.safety.filter_log import FilterTally
+from team_control.numerics.safety.lead_team import LeadTeam
 from team_control.ros import topics
 from team_control.ros.diagnostics import diagnostic_array, OK, WARN
 from team_control.ros.node_main import NodeExit, run

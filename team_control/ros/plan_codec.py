@@ -18,9 +18,9 @@ label identifies the plan, so a receiver never mixes two plans::
 't,q_x,q_y,Q_xx,Q_xy,Q_yx,Q_yy' (1 + n + n²)]; row j is t, q(t), Q(t) row-major at the
 grid times and the step midpoints interleaved: row 2k is t_k, row 2k + 1 is the midpoint
 (t_k + t_k+1)/2 of step k (the same floats as
-:func:`team_control.numerics.safety_filter.tube_steps` evaluates), so the rows are t_0,
+:func:`team_control.numerics.safety.filter.tube_steps` evaluates), so the rows are t_0,
 t_0 + h/2, t_1, …, t_N; then K rows at the tube's knots strictly inside a step
-(:func:`~team_control.numerics.safety_filter.knot_rows`: a waypoint knot off the grid,
+(:func:`~team_control.numerics.safety.filter.knot_rows`: a waypoint knot off the grid,
 where q and Q kink), in time order. The safety filter checks containment of step k at
 its midpoint (row 2k + 1), its end (row 2k + 2) and at each knot inside it
 (docs/safety.md §3). Older layouts are still read, but a plan with ``safety=barrier``
@@ -62,8 +62,9 @@ from team_control.contract.plan_info import PlanInfo
 from team_control.contract.plan_messages import (GainsMessage, GRID_ONLY, MID_ONLY, SAMPLES,
                                                  TubeMessage)
 from team_control.errors import PlanMessageError
-from team_control.numerics.gains import MemberGains, TeamGains
-from team_control.numerics.structured import AxisMember, MEMBER_CLASSES, ModalMember, UniformMember
+from team_control.numerics.lq.gains import MemberGains, TeamGains
+from team_control.numerics.lq.structured import (AxisMember, MEMBER_CLASSES, ModalMember,
+                                                 UniformMember)
 
 if TYPE_CHECKING:       # a controller decodes plans, it never makes one (scipy)
     from team_control.numerics.plan import Plan
@@ -95,7 +96,7 @@ def state_labels(names: tuple[str, ...], n: int) -> list[str]:
 
 def encode_tube(plan: Plan) -> Float64MultiArray:
     """Encode the /team/tube message of ``plan``: q, Q at the grid times, midpoints, knots."""
-    from team_control.numerics.tube import knot_rows
+    from team_control.numerics.tube.ellipsoid import knot_rows
 
     info = PlanInfo.of(plan)
     t = plan.gains.t

@@ -22,9 +22,9 @@ From the scenario's starts it publishes, for every step k, /clock (S + τ_k, fli
 S + τ_k; to the topics somebody subscribes to) and /team/poses (all members, one
 PoseArray), then integrates
 X_{k+1} with the members' commands held over the step by its team model (a
-:class:`team_control.numerics.team_model.TeamModel` backend: ``kinematic``, X + h U, the
+:class:`team_control.numerics.world.team_model.TeamModel` backend: ``kinematic``, X + h U, the
 integrator the offline ``simulate`` steps), and keeps the safety watch of
-:mod:`team_control.numerics.watch` (the one ``simulate``'s metrics use): the node is a
+:mod:`team_control.numerics.safety.watch` (the one ``simulate``'s metrics use): the node is a
 shell over both. It publishes its state on /team/flight_status (latched;
 :mod:`team_control.contract.flight_status`): waiting, flying (with the step), done or
 failed — what ``fly`` follows.
@@ -67,12 +67,12 @@ from team_control.contract.plan_info import PlanInfo
 from team_control.contract.units import Units
 from team_control.errors import PlanMessageError
 from team_control.errors import ScenarioError
-from team_control.numerics.mujoco_team import MujocoTeam
-from team_control.numerics.team_model import team_model, TeamModel
-from team_control.numerics.trajectory import Trajectory
-from team_control.numerics.tube import build_tube
-from team_control.numerics.watch import SafetyWatch
-from team_control.numerics.wind import wind_of
+from team_control.numerics.core.trajectory import Trajectory
+from team_control.numerics.safety.watch import SafetyWatch
+from team_control.numerics.tube.build import build_tube
+from team_control.numerics.world.mujoco_team import MujocoTeam
+from team_control.numerics.world.team_model import team_model, TeamModel
+from team_control.numerics.world.wind import wind_of
 from team_control.ros import topics
 from team_control.ros.diagnostics import diagnostic_array, ERROR, OK, WARN
 from team_control.ros.markers import flight_markers

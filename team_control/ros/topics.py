@@ -32,10 +32,10 @@ from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from team_control.contract.names import (
-    CLOCK, cmd_topic, DIAGNOSTICS, FLIGHT_START, FLIGHT_STATUS, gains_topic, MARKERS,
-    nominal_topic, pose_topic, START_SERVICE, STOP_SERVICE, STOPPED, TEAM_POSES, TUBE,
-    velocity_topic, WORLD_FRAME)
+from team_control.contract.names import (CLOCK, cmd_topic, DIAGNOSTICS, FLIGHT_START,
+                                         FLIGHT_STATUS, gains_topic, MARKERS, nominal_topic,
+                                         pose_topic, START_SERVICE, STOP_SERVICE, STOPPED,
+                                         TEAM_POSES, TUBE, velocity_topic, WORLD_FRAME)
 
 __all__ = [
     # the names (contract/names.py) are part of the registry

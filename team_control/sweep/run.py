@@ -141,7 +141,7 @@ def run_one(spec: RunSpec) -> RunResult:
 
     import numpy  # noqa: F401  (load the BLAS pools before limiting them)
     import scipy.linalg  # noqa: F401
-    from team_control.numerics.blas_threads import OneThreadEach
+    from team_control.numerics.core.blas_threads import OneThreadEach
 
     result = RunResult(status=FAILED, exit_code=1, error='', wall_s=0.0,
                        host=platform.node(), worker=_worker())

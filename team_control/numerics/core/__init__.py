@@ -1,0 +1,5 @@
+"""
+Building blocks every layer uses.
+
+Quadrature, sampled trajectories, BLAS threads, units on the wire, plain forms for digests.
+"""

@@ -1,0 +1,5 @@
+"""
+Geometry of ellipsoids, balls and spheres.
+
+Direction searches on the sphere, packings, ellipsoid distances and separations.
+"""
