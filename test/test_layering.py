@@ -253,5 +253,6 @@ def test_the_layer_check_fails_on_a_planted_fault(tmp_path, plant):
     else:
         (root / 'core' / 'planted.py').write_text(
             'from team_control.numerics.core.quadrature import _private\n')
-        expected = 'private: numerics.core.planted imports team_control.numerics.core.quadrature._private'
+        expected = ('private: numerics.core.planted imports '
+                    'team_control.numerics.core.quadrature._private')
     assert check_numerics(root) == [expected]

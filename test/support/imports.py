@@ -14,7 +14,7 @@ from pathlib import Path
 
 
 def module_files(root: Path) -> dict[str, Path]:
-    """Return the modules under ``root`` (a package folder): dotted name below its parent → file."""
+    """Return the modules under ``root`` (a package folder): dotted name below its parent: file."""
     out = {}
     for path in sorted(root.rglob('*.py')):
         parts = path.relative_to(root.parent).with_suffix('').parts
