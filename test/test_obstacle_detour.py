@@ -135,7 +135,7 @@ def test_an_lq_tube_clear_of_the_obstacles_is_solved_first_and_alone(tmp_path, m
     assert tube.start_label == tc.LQ_CLEAR
     assert [a.label for a in tube.attempts] == [tc.LQ_CLEAR]
     assert_all_hold(check_tube(tube, plan.scenario))
-    monkeypatch.setattr(detour, 'path_clear', lambda *args, **kwargs: False)
+    monkeypatch.setattr(tc, 'path_clear', lambda *args, **kwargs: False)
     monkeypatch.setattr(tc, '_TUBES', {})       # planned afresh, not from the process' cache
     around = make_plan(load_scenario(path)).tube
     assert around.start_label.startswith('way around')
