@@ -1,5 +1,5 @@
 """
-Mode constrained around obstacles that stand on the path (numerics/detour.py, blocking.py).
+Mode constrained around obstacles that stand on the path (numerics/tube/detour.py, blocking.py).
 
 * The first example of the problem report: a 2-D team of 3 from the origin to (4, 0), a
   sphere of radius 0.5 at (2, 0): it plans, and the tube passes test_tube_constrained's
@@ -29,10 +29,10 @@ import time
 import numpy as np
 import pytest
 from team_control.errors import NoSolution, ScenarioConflict, TubeBlocked
-from team_control.numerics import detour
-from team_control.numerics import tube_constrained as tc
 from team_control.numerics.closed_loop import simulate_plan
 from team_control.numerics.plan import make_plan
+from team_control.numerics.tube import constrained as tc
+from team_control.numerics.tube import detour
 from team_control.scenario_loader import load_scenario
 from test_tube_constrained import assert_all_hold, check_tube, member_obstacle_margin
 import yaml
@@ -135,7 +135,7 @@ def test_an_lq_tube_clear_of_the_obstacles_is_solved_first_and_alone(tmp_path, m
     assert tube.start_label == tc.LQ_CLEAR
     assert [a.label for a in tube.attempts] == [tc.LQ_CLEAR]
     assert_all_hold(check_tube(tube, plan.scenario))
-    monkeypatch.setattr(detour, 'path_clear', lambda *args, **kwargs: False)
+    monkeypatch.setattr(tc, 'path_clear', lambda *args, **kwargs: False)
     monkeypatch.setattr(tc, '_TUBES', {})       # planned afresh, not from the process' cache
     around = make_plan(load_scenario(path)).tube
     assert around.start_label.startswith('way around')

@@ -1,7 +1,7 @@
 """
 The safety filter's fast paths against straightforward references (docs/safety.md §2).
 
-numerics/ball_projection.py's closed-form projection onto the ball and the pair rows is
+numerics/geometry/ball_projection.py's closed-form projection onto the ball and the pair rows is
 held against an exhaustive reference (every face of every size, the feasible point of
 least objective, in numpy) to 1e-12 and against clarabel's conic solution (no worse, and as
 close as strong convexity demands); the
@@ -21,9 +21,9 @@ import numpy as np
 import pytest
 from scipy import sparse
 
-from team_control.numerics import ball_projection as bp
-from team_control.numerics import safety_filter as sf
-from team_control.numerics.safety_filter import FilterSettings, SafetyFilter, TubeStep
+from team_control.numerics.geometry import ball_projection as bp
+from team_control.numerics.safety import filter as sf
+from team_control.numerics.safety.filter import FilterSettings, SafetyFilter, TubeStep
 
 
 def reference_projection(t: np.ndarray, A: np.ndarray, b: np.ndarray, r: float
