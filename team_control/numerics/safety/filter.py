@@ -1132,11 +1132,12 @@ class SafetyFilter:
         """
         Return the step's optimum from the closed-form projection, or None (docs/safety.md §2).
 
-        min |u − aim|² over the ball (12) and the pair rows (13) alone is the projection of
-        numerics/geometry/ball_projection.py (n = 2, 3; at most MAX_ROWS rows); when its answer also
-        meets containment (eq 14, at CONTAINMENT_LEVEL, knots included) it is the optimum
-        of the whole problem (its feasible set is a subset of the projection's), and is
-        kept as checked. None: no closed form, or containment binds (the cutting planes).
+        min |u − aim|² over the ball (12) and the pair rows (13) alone is the projection
+        of numerics/geometry/ball_projection.py (n = 2, 3; at most MAX_ROWS rows); when
+        its answer also meets containment (eq 14, at CONTAINMENT_LEVEL, knots included)
+        it is the optimum of the whole problem (its feasible set is a subset of the
+        projection's), and is kept as checked. None: no closed form, or containment
+        binds (the cutting planes).
         """
         if not 2 <= len(xl) <= 3 or len(b) > MAX_ROWS:
             return None
