@@ -5,7 +5,7 @@ The team on a network (``fly --network hosts``): loss, a blackout, a thin link.
                                  [--plan-ms 4,16,64] [--plan-rate 2mbit] [--keep DIR]
 
 Flight cases: a realtime flight of a 4-member 2-D team (config/paper_fig1.yaml and a fourth
-member, 200 steps of 40 ms: an 8 s flight, as test/test_fly_network.py flies) with every
+member, 200 steps of 40 ms: an 8 s flight, as test/flight/test_network_hosts.py flies) with every
 controller, the planner and the simulator on hosts of their own, at 0, 1, 5 and 20 % loss
 on every UAV host's link, with ``uav2`` cut off from 3 s to 4 s of flight (no loss), and
 with every UAV link limited to 2 Mbit/s (no loss). For each: the closest pair on the
@@ -72,7 +72,7 @@ def environment() -> dict[str, str]:
 
 
 def team4(directory: Path) -> Path:
-    """Write the 4-member 2-D scenario of test/test_fly_network.py; return its path."""
+    """Write the 4-member 2-D scenario of test/flight/test_network_hosts.py; return its path."""
     from test_fly_network import team4 as make
 
     return make(directory)

@@ -4,8 +4,8 @@
 # head-on there (the LQ's soft terms keep no distance). With the safety filter and no
 # deadlock rule (`deadlock: none`) the members jam in the middle; with the right-hand
 # rule (`right_hand`, and `roundabout`, the default) they pass each other as on a
-# roundabout while the tube moves. test/test_safety_paper.py and docs/paper-notes.md
-# report both; test/test_liveness.py the same swaps in a stationary tube.
+# roundabout while the tube moves. test/numerics/safety/test_shipped_team_motions.py and docs/paper-notes.md
+# report both; test/numerics/safety/test_liveness.py the same swaps in a stationary tube.
 name: crowded_swap
 dimension: 2
 horizon: {t0: 0.0, theta: 1.0, steps: 500}

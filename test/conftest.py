@@ -14,8 +14,8 @@ import os
 from pathlib import Path
 import sys
 
-from flights import build_install, Install
 import pytest
+from support.flights import build_install, Install
 from team_control.flight.environment import free_domain
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -39,13 +39,14 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     Mark every test that starts ROS 2 nodes as ``ros`` and ``flight`` (pytest.ini).
 
     Those marked ``ros`` by their module, and those that take a node fixture (``context``,
-    a private rclpy Context; ``installed``, the executables).
+    a private rclpy Context; ``installed``, the executables). A ``realtime`` test (a flight
+    on the wall clock, marked by hand) is a ``flight`` too.
     """
     for item in items:
         nodes = {'context', 'installed'} & set(getattr(item, 'fixturenames', ()))
         if nodes and item.get_closest_marker('ros') is None:
             item.add_marker(pytest.mark.ros)
-        if item.get_closest_marker('ros') is not None:
+        if item.get_closest_marker('ros') is not None or item.get_closest_marker('realtime'):
             item.add_marker(pytest.mark.flight)
 
 

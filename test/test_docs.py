@@ -193,3 +193,36 @@ def test_markdown_links_between_the_documents_resolve():
             if not ((ROOT / rel).parent / target).is_file():
                 bad.append(f'{rel}:{number}: {target}')
     assert not bad, '\n'.join(bad)
+
+
+SOURCE_PATH = re.compile(r'(?<![\w/.-])((?:team_control|numerics|contract|control|ros|records|flight|'
+                         r'sweep|test|bench|scripts)/[\w/]+\.py)\b')
+"""A path to a Python file of the repository, as the text names it (from its root, from
+team_control/, or a test's from test/)."""
+
+
+def test_every_python_file_the_text_names_exists():
+    """
+    README "Layout", docs/interface.md, the guide, docstrings and comments name real files.
+
+    A path is looked up from the repository's root, from team_control/ (``numerics/...``)
+    and from test/ (``support/...``): after a module moves, a stale path fails here.
+    """
+    stale = []
+    for where, number, line in LINES:
+        if where == 'test/test_docs.py':
+            continue                                    # the planted paths below
+        for path in SOURCE_PATH.findall(line):
+            if not any((base / path).is_file() for base in (ROOT, ROOT / 'team_control',
+                                                             ROOT / 'test')):
+                stale.append(f'{where}:{number}: {path}')
+    assert stale == []
+
+
+def test_the_path_check_sees_a_stale_path():
+    """The pattern finds the paths of a line, and a moved module's old path is not a file."""
+    line = 'the filter (numerics/safety_filter.py) and test/test_gains.py, see numerics/plan.py'
+    found = SOURCE_PATH.findall(line)
+    assert found == ['numerics/safety_filter.py', 'test/test_gains.py', 'numerics/plan.py']
+    assert [p for p in found if (ROOT / 'team_control' / p).is_file()
+            or (ROOT / p).is_file()] == ['numerics/plan.py']

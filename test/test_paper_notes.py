@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import reference as ref
+from support import reference as ref
 from team_control.numerics.closed_loop import simulate
 from team_control.numerics.core.trajectory import Trajectory
 from team_control.numerics.evaluation.cost import team_cost

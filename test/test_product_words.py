@@ -41,7 +41,7 @@ def _product_files() -> list[pathlib.Path]:
 def test_the_product_files_are_found():
     """Check the walk reads the trees it names (an empty walk would pass anything)."""
     files = {p.relative_to(ROOT).as_posix() for p in _product_files()}
-    for expected in ('README.md', 'bench/README.md', 'docs/safety.md', 'test/test_fly.py',
+    for expected in ('README.md', 'bench/README.md', 'docs/safety.md', 'test/flight/test_fly.py',
                      'team_control/flight/fly.py'):
         assert expected in files, expected
 

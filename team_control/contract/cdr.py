@@ -5,7 +5,7 @@ Poses, team poses, commands and /clock go out and come in once per control step 
 member. rclpy turns CDR into Python message objects slowly (a 16-pose PoseArray takes
 ~0.5 ms to deserialise here); rosbags' generated CDR code does the same in ~0.07 ms and
 writes the CDR rclpy sends (equal but for alignment padding, which rosbags zeroes and
-Fast CDR leaves as it finds it; test/test_cdr.py). So the simulator and the controllers
+Fast CDR leaves as it finds it; test/contract/test_cdr.py). So the simulator and the controllers
 publish these as serialised bytes (``Publisher.publish(bytes)``) and subscribe with
 ``raw=True``; the topics, types and QoS are unchanged and any ROS 2 node talks to them as
 usual. The message objects here are rosbags dataclasses with the same field names as rclpy's.
@@ -112,7 +112,7 @@ def pose_array_positions(raw: bytes) -> tuple[int, str, np.ndarray]:
     reads the CDR layout directly: after the 4-byte encapsulation header, stamp (int32,
     uint32), frame_id (uint32 length including the NUL, then the bytes), the sequence
     length (uint32, 4-aligned), then k Poses of 7 float64 each (8-aligned).
-    test/test_cdr.py checks it against rclpy's serialiser for frame ids of every
+    test/contract/test_cdr.py checks it against rclpy's serialiser for frame ids of every
     alignment and both byte orders.
     """
     stamp_ns, order, frame, end = _header(raw)
@@ -133,7 +133,7 @@ class CommandEncoder:
     is fixed once its frame_id is: so rosbags serialises one template (little-endian CDR)
     and each command is the template with the stamp (bytes 4–11) and the linear velocity
     (the 48-byte Twist at the end: linear x, y, z, then the angular zeros) written in
-    place. test/test_cdr.py checks every frame-id length against rosbags and rclpy.
+    place. test/contract/test_cdr.py checks every frame-id length against rosbags and rclpy.
     """
 
     def __init__(self, frame: str) -> None:
@@ -160,7 +160,7 @@ class PoseArrayEncoder:
     the count fixed the layout is: rosbags serialises one template (little-endian CDR),
     and each message is the template with the stamp (bytes 4–11) and the k poses (7
     float64 each, position then orientation xyzw, at the end) written in place.
-    test/test_cdr.py checks it against rosbags and rclpy for frame ids of every length.
+    test/contract/test_cdr.py checks it against rosbags and rclpy for frame ids of every length.
     """
 
     def __init__(self, frame: str, count: int) -> None:

@@ -203,7 +203,7 @@ class FlightRecorder(TypedNode):
         self.units = units
         self.mode = mode
         self.end = RecordingEnd(units, scenario.names, self.stop_at_end)
-        """When the recording is over, which steps it lacks (records/recording_end.py)."""
+        """When the recording is over, which steps it lacks (contract/recording_end.py)."""
 
         self.writer: Writer | None = None
         try:
@@ -366,7 +366,7 @@ class FlightRecorder(TypedNode):
             self.check_end()
 
     def check_end(self) -> bool:
-        """Return whether recording is over (``stop_at_end``; records/recording_end.py)."""
+        """Return whether recording is over (``stop_at_end``; contract/recording_end.py)."""
         finished, line, level = self.end.check()
         if line is not None:
             if level == 'warning':

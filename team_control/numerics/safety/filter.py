@@ -54,7 +54,7 @@ r_j·age each, so the relative position d̂_ij a member holds is within δ_ij =
 b_low = max(|d̂| − δ, 0)² − γ²: since dᵀu ≥ d̂ᵀu − δ|u| for the true d, the two halves
 again add up to the exact pair constraint, and (13) holds on the whole held step for
 the TRUE positions. (A plain inflation γ → γ + δ, discussed in docs/safety.md §2, does
-not: test/test_safety_flight.py keeps its two counterexamples.) The rows are
+not: test/flight/test_safety_flight.py keeps its two counterexamples.) The rows are
 second-order cones containing u = 0: cut like the ball, a cone in clarabel, scaled like
 the rest. The guarantee assumes each command is held at most h/α (α = 1: one step).
 

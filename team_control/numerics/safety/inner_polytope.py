@@ -70,8 +70,8 @@ def canonical_rows(n: int) -> np.ndarray:
 
     A facet is the plane νᵀw = o through n of the vertices with every vertex on its side
     (o > 0: the origin is interior), G_k = ν/o; found by trying every n-tuple (a few
-    hundred), without scipy (the controllers start without it; test/test_inner_polytope.py
-    checks the rows against scipy's hull).
+    hundred), without scipy (the controllers start without it;
+    test/numerics/safety/test_inner_polytope.py checks the rows against scipy's hull).
     """
     G = _ROWS.get(n)
     if G is None:

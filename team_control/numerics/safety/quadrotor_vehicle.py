@@ -56,8 +56,8 @@ For the default quadrotor at 10 ms periods in 2-D and still air, in the tube fra
 τ = 0.2326 s, a = 6.711 m/s², A = 0.419 m/s², β = 1.355 m/s, r = 1.220 m/s, k = 4.3 /s,
 E = 0.32 m, ρ = 0.40 m (τ r = 0.28 m; set by ±r reversed after random dwells); 3-D at
 20 ms: r = 0.971 m/s, E = 0.51 m, ρ = 0.43 m. Without the frame (2-D, 10 ms): r = β =
-1.561 m/s, E = 0.40 m, ρ = 0.49 m. test/test_mujoco_vehicle.py flies other random
-commands and winds within these and holds them to E and ρ on MuJoCo, and the shipped
+1.561 m/s, E = 0.40 m, ρ = 0.49 m. test/numerics/safety/test_quadrotor_vehicle.py flies
+other random commands and winds within these and holds them to E and ρ on MuJoCo, and the shipped
 flights too.
 """
 

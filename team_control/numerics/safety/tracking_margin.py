@@ -19,8 +19,8 @@ the scenario's γ and tube):
   lag: the closed loop τ g'' + g' + (α/h) g = 0 is not oscillatory).
 
 bench/gap.py measures which (Δ, α) keeps the quadrotors at ≥ γ and inside the tube on
-the shipped scenarios; docs/mujoco.md, "MuJoCo" gives the table and test/test_mujoco_team.py
-holds the recommended setting, :data:`RECOMMENDED`.
+the shipped scenarios; docs/mujoco.md, "MuJoCo" gives the table and
+test/numerics/world/test_mujoco_team.py holds the recommended setting, :data:`RECOMMENDED`.
 """
 
 from __future__ import annotations

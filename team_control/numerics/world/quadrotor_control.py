@@ -28,7 +28,8 @@ A cascade, run at every physics step for every member at once (numpy over the te
 Gains (``flight.quadrotor``; defaults): K_v = velocity_gain = 4 /s, K_R =
 attitude_gain = 12 /s, K_ω = rate_gain = 30 /s. Each loop is about 2.5–3× faster than
 the one around it; with the rotors' lag of 20 ms the rate loop is damped (ζ ≈ 0.65).
-test/test_mujoco_team.py holds the step response to the bounds of docs/mujoco.md, "MuJoCo".
+test/numerics/world/test_mujoco_team.py holds the step response to the bounds of docs/mujoco.md,
+"MuJoCo".
 """
 
 from __future__ import annotations
