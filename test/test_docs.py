@@ -195,8 +195,8 @@ def test_markdown_links_between_the_documents_resolve():
     assert not bad, '\n'.join(bad)
 
 
-SOURCE_PATH = re.compile(r'(?<![\w/.-])((?:team_control|numerics|contract|control|ros|records|flight|'
-                         r'sweep|test|bench|scripts)/[\w/]+\.py)\b')
+SOURCE_PATH = re.compile(r'(?<![\w/.-])((?:team_control|numerics|contract|control|ros|records|'
+                         r'flight|sweep|test|bench|scripts)/[\w/]+\.py)\b')
 """A path to a Python file of the repository, as the text names it (from its root, from
 team_control/, or a test's from test/)."""
 
@@ -213,8 +213,8 @@ def test_every_python_file_the_text_names_exists():
         if where == 'test/test_docs.py':
             continue                                    # the planted paths below
         for path in SOURCE_PATH.findall(line):
-            if not any((base / path).is_file() for base in (ROOT, ROOT / 'team_control',
-                                                             ROOT / 'test')):
+            bases = (ROOT, ROOT / 'team_control', ROOT / 'test')
+            if not any((base / path).is_file() for base in bases):
                 stale.append(f'{where}:{number}: {path}')
     assert stale == []
 
