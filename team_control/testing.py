@@ -27,7 +27,7 @@ is the plain executor.
 
 The nodes are the executables' own classes, so a scenario with ``safety: {filter:
 barrier}`` flies with every controller's safety filter, exactly as ``fly`` and
-``simulate``; each controller's counters are on ``flight.controllers[name].stats``.
+``simulate``; each controller's counters are on ``flight.controllers[name].core.stats``.
 """
 
 from __future__ import annotations

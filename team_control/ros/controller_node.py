@@ -103,7 +103,6 @@ together.
 from __future__ import annotations
 
 from collections.abc import Callable
-import math
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -119,15 +118,9 @@ from team_control.contract.plan_messages import GainsMessage
 from team_control.contract.units import nanoseconds, pose_problem, Units
 from team_control.control.core import ControllerCore
 from team_control.control.decision import needs_velocity
-from team_control.control.pose_book import PoseBook
 from team_control.control.settings import ControllerSettings, TICKS_PER_PERIOD
 from team_control.control.status import controller_status
-from team_control.control.tracking_watch import TrackingWatch
 from team_control.errors import PlanMessageError
-from team_control.numerics.evaluation.stall import StallWatch
-from team_control.numerics.safety.filter import SafetyFilter, TubeSteps
-from team_control.numerics.safety.filter_log import FilterTally
-from team_control.numerics.safety.lead_team import LeadTeam
 from team_control.ros import topics
 from team_control.ros.diagnostics import diagnostic_array, OK, WARN
 from team_control.ros.node_main import NodeExit, run
@@ -404,57 +397,7 @@ class UavController(TypedNode):
                                                self.member, WARN if warn else OK, message,
                                                values, self.get_clock().now().to_msg()))
 
-    # what tests and the status read of the core ------------------------------------------
-
-    @property
-    def plan(self) -> GainsMessage | None:
-        """Return the plan in use (None: none yet)."""
-        return self.core.plan
-
-    @property
-    def book(self) -> PoseBook | None:
-        """Return the pose book of the plan in use (None: no plan)."""
-        return self.core.book
-
-    @property
-    def last_step(self) -> int:
-        """Return the last step commanded (−1: none)."""
-        return self.core.last_step
-
-    @property
-    def units(self) -> Units | None:
-        """Return the plan's units."""
-        return self.core.units
-
-    @property
-    def ready(self) -> bool:
-        """Return whether the plan (and its filter, if it has one) is in."""
-        return self.core.ready
-
-    @property
-    def safety(self) -> SafetyFilter | None:
-        """Return the plan's safety filter (None: none, or not armed)."""
-        return None if self.core.seat is None else self.core.seat.safety
-
-    @property
-    def samples(self) -> TubeSteps | None:
-        """Return the filter's tube samples of every step."""
-        return None if self.core.seat is None else self.core.seat.samples
-
-    @property
-    def lead(self) -> LeadTeam | None:
-        """Return the lead-point filter's constants (None: the filter on X_k, or none)."""
-        return None if self.core.seat is None else self.core.seat.lead
-
-    @property
-    def lead_samples(self) -> TubeSteps | None:
-        """Return this member's lead-point tube samples (shrunk by ρ_i)."""
-        return None if self.core.seat is None else self.core.seat.lead_samples
-
-    @property
-    def age_floor(self) -> np.ndarray:
-        """Return the least age [plan time] of each member's measurement (realtime)."""
-        return np.zeros(0) if self.core.seat is None else self.core.seat.age_floor
+    # the hold the next command's rows allow for ------------------------------------------
 
     def hold(self) -> float:
         """Return the hold H [plan time] the next command's rows allow for (§6)."""
@@ -462,56 +405,6 @@ class UavController(TypedNode):
         if seat is None:
             return units.dt if self.lockstep and units is not None else 0.0
         return seat.hold()
-
-    @property
-    def vehicle_timeout(self) -> float:
-        """Return the vehicle's command_timeout [plan time] (realtime; inf: not set)."""
-        return math.inf if self.core.seat is None else self.core.seat.vehicle_timeout
-
-    @property
-    def tracking(self) -> TrackingWatch:
-        """Return the own vehicle's tracking watch."""
-        return TrackingWatch() if self.core.seat is None else self.core.seat.tracking
-
-    @property
-    def needs_velocity(self) -> bool:
-        """Return whether the plan's filter needs every member's velocity."""
-        return self.core.needs_velocity
-
-    @property
-    def stats(self) -> FilterTally:
-        """Return the filter's counters of the plan in use."""
-        return self.core.stats
-
-    @property
-    def stall(self) -> StallWatch | None:
-        """Return this member's stall watch."""
-        return self.core.stall
-
-    @property
-    def commands(self) -> int:
-        """Return the commands sent."""
-        return self.core.commands
-
-    @property
-    def dropped(self) -> Any:
-        """Return the dropped messages by reason."""
-        return self.core.dropped
-
-    @property
-    def lost(self) -> np.ndarray:
-        """Return a mask (m,): True for each member gone missing (realtime)."""
-        return self.core.lost
-
-    @property
-    def start_ns(self) -> int | None:
-        """Return the flight start S (ROS time, ns; None: not started)."""
-        return self.core.start_ns
-
-    @property
-    def stopped(self) -> bool:
-        """Return whether /team/stopped came."""
-        return self.core.stopped
 
 
 def main(args: list[str] | None = None) -> None:

@@ -331,15 +331,15 @@ def test_a_controller_gives_its_filter_each_members_pose_age(context, tmp_path, 
         for msg, callback in ((encode_gains(plan, 0), node.on_gains),
                               (encode_tube(plan), node.on_tube)):
             callback(deserialize_message(serialize_message(msg), Float64MultiArray))
-        assert node.ready and node.safety is not None
-        period_ns, scale = node.units.period_ns, node.units.time_scale
+        assert node.core.ready and node.core.seat.safety is not None
+        period_ns, scale = node.core.units.period_ns, node.core.units.time_scale
         step = 100
         start_ns = node.now_ns() - step * period_ns - period_ns // 4
         start = Header(frame_id=plan.plan_id)
         start.stamp.sec, start.stamp.nanosec = divmod(start_ns, 10**9)
         node.on_flight_start(start)
         margins, deltas = [], []
-        command, lead_command = node.safety.command, node.safety.lead_command
+        command, lead_command = node.core.seat.safety.command, node.core.seat.safety.lead_command
 
         def spy(X, u_lq, h, tube, margin):
             margins.append(np.array(margin, dtype=float))
@@ -349,15 +349,15 @@ def test_a_controller_gives_its_filter_each_members_pose_age(context, tmp_path, 
             deltas.append((np.array(delta, dtype=float), h, own_reach))
             return lead_command(P, u_lq, h, tube, need, delta, own_reach, push)
 
-        node.safety.command, node.safety.lead_command = spy, lead_spy
+        node.core.seat.safety.command, node.core.seat.safety.lead_command = spy, lead_spy
         old = len(names) - 1        # not the node's own member
         stale_ns = 0 if lockstep else int(0.3e9)    # lockstep: one complete step
         X0 = plan.scenario.starts
         before_ns = node.now_ns()
         for i in (old, *[j for j in range(len(names)) if j != old]):
-            stamp_ns = start_ns + node.units.stamp_ns(step) - (stale_ns if i == old else 0)
+            stamp_ns = start_ns + node.core.units.stamp_ns(step) - (stale_ns if i == old else 0)
             node.on_pose(names[i], cdr.encode(cdr.pose_stamped(
-                stamp_ns, topics.WORLD_FRAME, node.units.metres(X0[i]))))
+                stamp_ns, topics.WORLD_FRAME, node.core.units.metres(X0[i]))))
         after_ns = node.now_ns()
     finally:
         node.destroy_node()
@@ -372,7 +372,7 @@ def test_a_controller_gives_its_filter_each_members_pose_age(context, tmp_path, 
     assert hold == pytest.approx(0.1 / scale, rel=1e-12)     # command_timeout's default
     margin = (delta / r - hold) * scale     # a_j back to seconds of flight time
     assert margin.shape == (len(names),)
-    fresh_ns = start_ns + node.units.stamp_ns(step)
+    fresh_ns = start_ns + node.core.units.stamp_ns(step)
     fresh = np.delete(margin, old)      # a quarter of a period old (more if slow)
     assert np.all(fresh >= (before_ns - fresh_ns) / 1e9 - 1e-9)
     assert np.all(fresh <= (after_ns - fresh_ns) / 1e9 + 1e-9)
@@ -417,58 +417,60 @@ def test_a_realtime_controller_of_lagging_vehicles_floors_ages_and_watches_its_v
         for msg, callback in ((encode_gains(plan, 0), node.on_gains),
                               (encode_tube(plan), node.on_tube)):
             callback(deserialize_message(serialize_message(msg), Float64MultiArray))
-        scale = node.units.time_scale
-        assert node.ready and node.lead is not None and node.needs_velocity
-        assert np.array_equal(node.age_floor, np.full(len(names), 0.02 / scale))
+        scale = node.core.units.time_scale
+        assert node.core.ready and node.core.seat.lead is not None and node.core.needs_velocity
+        assert np.array_equal(node.core.seat.age_floor, np.full(len(names), 0.02 / scale))
         tau = 0.2 / scale
         bound = tau * float(sc.max_speeds[0])
-        assert node.tracking.bound == bound and node.tracking.tau == tau
+        assert node.core.seat.tracking.bound == bound and node.core.seat.tracking.tau == tau
         seen = []
-        lead_command = node.safety.lead_command
+        lead_command = node.core.seat.safety.lead_command
 
         def spy(P, u_lq, h, tube, need, delta, own_reach, push=0.0):
             seen.append(np.array(P))
             return lead_command(P, u_lq, h, tube, need, delta, own_reach, push)
 
-        node.safety.lead_command = spy
+        node.core.seat.safety.lead_command = spy
         step = 100
-        start_ns = node.now_ns() - step * node.units.period_ns - node.units.period_ns // 4
+        period_ns = node.core.units.period_ns
+        start_ns = node.now_ns() - step * period_ns - period_ns // 4
         start = Header(frame_id=plan.plan_id)
         start.stamp.sec, start.stamp.nanosec = divmod(start_ns, 10**9)
         node.on_flight_start(start)
-        stamp_ns = start_ns + node.units.stamp_ns(step)
+        stamp_ns = start_ns + node.core.units.stamp_ns(step)
         X0 = sc.starts
         V = np.array([[0.5, 0.0], [0.0, -1.0], [1.0, 1.0]])        # plan units / plan time
         for i, name in enumerate(names):
             node.on_pose(name, cdr.encode(cdr.pose_stamped(stamp_ns, topics.WORLD_FRAME,
-                                                           node.units.metres(X0[i]))))
-        assert not seen and node.commands == 0         # no velocities yet: no command
+                                                           node.core.units.metres(X0[i]))))
+        assert not seen and node.core.commands == 0         # no velocities yet: no command
         for i, name in enumerate(names):
             node.on_velocity(name, cdr.encode(cdr.twist_stamped(
-                cdr.stamp(stamp_ns), topics.WORLD_FRAME, node.units.velocity(V[i]))))
+                cdr.stamp(stamp_ns), topics.WORLD_FRAME, node.core.units.velocity(V[i]))))
         node.command(step)
-        assert len(seen) == 1 and node.commands == 1
+        assert len(seen) == 1 and node.core.commands == 1
         assert np.allclose(seen[0], X0 + tau * V, rtol=0, atol=1e-12)
         node.publish_diagnostics()
-        assert node.tracking.outside == 0 and node.tracking.max_error == pytest.approx(tau * 0.5)
+        tracking = node.core.seat.tracking
+        assert tracking.outside == 0 and tracking.max_error == pytest.approx(tau * 0.5)
         fast = np.array([1.2 * float(sc.max_speeds[0]), 0.0])   # beyond r: not as declared
         node.on_velocity(names[0], cdr.encode(cdr.twist_stamped(
-            cdr.stamp(stamp_ns + node.units.period_ns), topics.WORLD_FRAME,
-            node.units.velocity(fast))))
+            cdr.stamp(stamp_ns + node.core.units.period_ns), topics.WORLD_FRAME,
+            node.core.units.velocity(fast))))
         node.command(step + 1)
-        assert node.tracking.outside == 1
-        assert node.tracking.values()['vehicle.tracking_error'] == pytest.approx(tau * fast[0])
+        assert node.core.seat.tracking.outside == 1
+        assert tracking.values()['vehicle.tracking_error'] == pytest.approx(tau * fast[0])
         # standing still far from its target for 13 control periods (from the pose of step
         # 100 to that of step 113): a stall, WARN
-        period = node.units.period_ns
+        period = node.core.units.period_ns
         for k in range(2, 14):
             for i, name in enumerate(names):
                 node.on_pose(name, cdr.encode(cdr.pose_stamped(
-                    stamp_ns + k * period, topics.WORLD_FRAME, node.units.metres(X0[i]))))
+                    stamp_ns + k * period, topics.WORLD_FRAME, node.core.units.metres(X0[i]))))
             node.command(step + k)
-        assert node.stall is not None
-        assert node.stall.current == pytest.approx(13 * sc.horizon.dt)
-        assert node.stall.longest == node.stall.current
+        assert node.core.stall is not None
+        assert node.core.stall.current == pytest.approx(13 * sc.horizon.dt)
+        assert node.core.stall.longest == node.core.stall.current
     finally:
         node.destroy_node()
 
@@ -674,8 +676,8 @@ def test_a_failed_qp_never_crashes_a_controller(tmp_path, monkeypatch, capfd, mo
         names = tuple(flight.controllers)
         assert flight.spin_until(lambda: all(statuses.get(name, {}).get('final') == 'True'
                                              for name in names), timeout=10)
-        failures = {name: c.stats.failures for name, c in flight.controllers.items()}
-        commands = {name: c.commands for name, c in flight.controllers.items()}
+        failures = {name: c.core.stats.failures for name, c in flight.controllers.items()}
+        commands = {name: c.core.commands for name, c in flight.controllers.items()}
     assert sum(failures.values()) > 0 and all(c == 100 for c in commands.values())
     for name in names:
         assert int(statuses[name]['filter.qp_failures']) == failures[name]

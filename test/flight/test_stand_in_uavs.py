@@ -292,7 +292,7 @@ def test_stand_in_team_flies_hovers_and_stops(tmp_path, safety):
         response = caller.call(flight, 'start')
         assert response.success, response.message
         start_ns = planner.start_ns
-        assert flight.spin_until(lambda: all(c.start_ns == start_ns
+        assert flight.spin_until(lambda: all(c.core.start_ns == start_ns
                                              for c in flight.controllers.values()), 5)
         end_wall = start_ns / 1e9 + FLIGHT_S
         flight.spin_until(lambda: time.time() > end_wall + 1.0, timeout=FLIGHT_S + 10)
@@ -304,7 +304,7 @@ def test_stand_in_team_flies_hovers_and_stops(tmp_path, safety):
         t, x_m = stand_in.paths()
         published = stand_in.published()
         statuses = dict(flight.controllers)
-        max_age = max(c.stats.max_margin for c in statuses.values())
+        max_age = max(c.core.stats.max_margin for c in statuses.values())
     finally:
         cm.__exit__(None, None, None)
 
@@ -317,12 +317,12 @@ def test_stand_in_team_flies_hovers_and_stops(tmp_path, safety):
         assert len(got & posed) >= MIN_COMMANDED * len(posed) and len(posed) >= STEPS / 4
     x = plan_units(path, x_m)
     starved = (len(posed_steps(published, start_ns, period_ns)) < STEPS - 1
-               or any(c.stats.late_holds for c in statuses.values()))
+               or any(c.core.stats.late_holds for c in statuses.values()))
     assert_arrives(sc, at(t, x, end_wall), safety, max_age, starved)
     flying = (t >= start_ns / 1e9) & (t <= stopped_wall)
     separation = pairwise_min(x[flying])
     if safety == 'barrier':
-        assert_separated(sc, separation, sum(c.stats.late_holds for c in statuses.values()))
+        assert_separated(sc, separation, sum(c.core.stats.late_holds for c in statuses.values()))
     else:
         print(f"min separation on the stand-ins' paths {separation:.4g} (the LQ alone)")
     # hover: zero velocity commands stamped after the horizon, still coming, and nobody
@@ -375,8 +375,8 @@ def test_lost_member_commands_zero_and_the_others_keep_gamma(tmp_path, safety):
         controllers = dict(flight.controllers)
         for controller in controllers.values():
             controller.publish_diagnostics()
-        lost = {name: list(c.lost) for name, c in controllers.items()}
-        late_holds = sum(c.stats.late_holds for c in controllers.values())
+        lost = {name: list(c.core.lost) for name, c in controllers.items()}
+        late_holds = sum(c.core.stats.late_holds for c in controllers.values())
         t, x_m = stand_in.paths()
         commands = {name: stand_in.commands(name) for name in controllers}
     finally:
@@ -446,7 +446,7 @@ def test_start_and_stop_edge_cases(tmp_path):
         assert not refused.success and 'stopped' in refused.message
         flight.spin_until(lambda: False, timeout=1.0)
         names = planner.plan.scenario.names
-        assert all(c.stopped and c.start_ns is None for c in flight.controllers.values())
+        assert all(c.core.stopped and c.core.start_ns is None for c in flight.controllers.values())
         for name in names:
             got = stand_in.commands(name)
             assert got and all(np.all(v == 0.0) for _, _, v in got)

@@ -208,30 +208,30 @@ def test_planner_restart_mid_flight_with_another_roster_and_grid(tmp_path, lean)
         listener = flight.add(CommandListener(flight, ('uav1', 'uav2', 'uav3', 'uav4')))
         old = flight.start_simulator()
         assert flight.spin_until(lambda: old.step >= 30, timeout=30)
-        assert {c.plan.info.plan_id for c in controllers.values()} == {plan_a.plan_id}
+        assert {c.core.plan.info.plan_id for c in controllers.values()} == {plan_a.plan_id}
 
         flight.start_planner(second)                      # mid-flight
         uav2 = controllers['uav2']
-        assert flight.spin_until(lambda: uav2.plan.info.plan_id == plan_b.plan_id
-                                 and uav2.ready, timeout=10)
-        switched_at, commands_at_switch = len(listener.received), uav2.commands
+        assert flight.spin_until(lambda: uav2.core.plan.info.plan_id == plan_b.plan_id
+                                 and uav2.core.ready, timeout=10)
+        switched_at, commands_at_switch = len(listener.received), uav2.core.commands
         flight.spin_until(lambda: False, timeout=1.5)     # > the simulator's resend_period
         stalled_at = old.step
         flight.spin_until(lambda: False, timeout=1.0)
         assert 30 <= stalled_at == old.step < steps, 'the old simulator must not fly on'
         assert old.plan_id == plan_a.plan_id
         # uav2: the new plan whole, and nothing commanded on the old flight since
-        assert uav2.book.roster == ('uav2', 'uav4') and uav2.units.steps == 60
-        assert uav2.plan.gains.steps == 60 and np.array_equal(uav2.plan.gains.t,
-                                                              plan_b.gains.t)
-        assert uav2.start_ns is None and uav2.dropped['other_plan_start'] >= 1
+        assert uav2.core.book.roster == ('uav2', 'uav4') and uav2.core.units.steps == 60
+        assert uav2.core.plan.gains.steps == 60
+        assert np.array_equal(uav2.core.plan.gains.t, plan_b.gains.t)
+        assert uav2.core.start_ns is None and uav2.core.dropped['other_plan_start'] >= 1
         # nothing sent since; commands on their way when the plan switched may still come,
         # none of them for a step the old simulator did not fly past
-        assert uav2.commands == commands_at_switch
+        assert uav2.core.commands == commands_at_switch
         stalled_stamp = old.start_ns + old.units.stamp_ns(stalled_at)
         assert all(stamp < stalled_stamp for stamp in listener.of('uav2', since=switched_at))
         for name in ('uav1', 'uav3'):
-            assert controllers[name].plan.info.plan_id == plan_a.plan_id
+            assert controllers[name].core.plan.info.plan_id == plan_a.plan_id
         flown_a = old.trajectory()
         assert flown_a.x.shape[0] == stalled_at + 1
         assert np.array_equal(flown_a.x, expected_a.x[:stalled_at + 1])
@@ -243,7 +243,7 @@ def test_planner_restart_mid_flight_with_another_roster_and_grid(tmp_path, lean)
         flown_b = flight.fly(timeout=60)
         assert new.plan_id == plan_b.plan_id
         for name in ('uav1', 'uav3'):     # they refused the new flight's start
-            assert controllers[name].dropped['other_plan_start'] >= 1
+            assert controllers[name].core.dropped['other_plan_start'] >= 1
     assert flown_b.x.shape == expected_b.x.shape == (61, 2, 2)
     assert np.array_equal(flown_b.x, expected_b.x)
     assert np.array_equal(flown_b.u, expected_b.u)
@@ -259,7 +259,7 @@ def test_bad_poses_are_dropped_counted_and_never_used(tmp_path):
     with team_flight(path, pose_source='members') as flight:
         injector = flight.add(bad_pose_injector(flight))
         flown = flight.fly(timeout=60)
-        counts = {name: dict(c.dropped) for name, c in flight.controllers.items()}
+        counts = {name: dict(c.core.dropped) for name, c in flight.controllers.items()}
         assert injector.sent > 0
     expected, _ = offline(path)
     assert np.array_equal(flown.x, expected.x)
@@ -280,7 +280,7 @@ def test_bad_team_poses_are_dropped_counted_and_never_used(tmp_path):
     with team_flight(path, pose_source='team') as flight:
         injector = flight.add(bad_pose_injector(flight, team=True))
         flown = flight.fly(timeout=180)    # 100 lockstep steps; ~10 s idle, 60 s seen at load 12
-        counts = [dict(c.dropped) for c in flight.controllers.values()]
+        counts = [dict(c.core.dropped) for c in flight.controllers.values()]
         assert injector.sent > 0
     expected, _ = offline(path)
     assert np.array_equal(flown.x, expected.x)

@@ -381,7 +381,7 @@ def test_lockstep_flight_with_a_structured_plan_equals_simulate(tmp_path, path):
     run = simulate_team(plan.gains, sc.starts, sc.names, wire=wire_of(sc), by_member=True)
     with team_flight(copy) as flight:
         flown = flight.fly(timeout=60)
-        assert all(type(c.plan.gains) is type(plan.gains.member(0))
+        assert all(type(c.core.plan.gains) is type(plan.gains.member(0))
                    for c in flight.controllers.values())
     assert flown.x.shape == run.trajectory.x.shape == (201, 3, 2)
     dx = float(np.max(np.abs(flown.x - run.trajectory.x)))

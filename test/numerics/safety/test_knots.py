@@ -409,20 +409,20 @@ def test_a_controller_takes_the_knot_samples_from_the_tube_message(context, tmp_
             for msg, callback in ((encode_gains(plan, 0), node.on_gains),
                                   (encode_tube(plan), node.on_tube)):
                 callback(deserialize_message(serialize_message(msg), Float64MultiArray))
-            assert node.ready and node.samples is not None
+            assert node.core.ready and node.core.seat.samples is not None
             expected = tube_steps(plan.gains.t, plan.tube).step(KNOT_STEP)
-            got = node.samples.step(KNOT_STEP)
+            got = node.core.seat.samples.step(KNOT_STEP)
             assert got.knot_offsets is not None and len(got.knot_offsets) == 1
             for field in ('centers', 'whiten', 'knot_offsets', 'knot_centers', 'knot_whiten'):
                 assert np.array_equal(getattr(got, field), getattr(expected, field)), field
             if lockstep:
-                assert node.lead is None
+                assert node.core.seat.lead is None
                 continue
-            assert node.lead is not None and node.lead_samples is not None
-            rho = float(node.lead.rho[0])
+            assert node.core.seat.lead is not None and node.core.seat.lead_samples is not None
+            rho = float(node.core.seat.lead.rho[0])
             _, Q = plan.tube.evaluate(np.array([KNOT]))
             shrink = 1.0 - rho / np.sqrt(np.linalg.eigvalsh(Q[0])[0])
-            lead = node.lead_samples.step(KNOT_STEP)
+            lead = node.core.seat.lead_samples.step(KNOT_STEP)
             assert rho > 0.0 and np.allclose(lead.knot_whiten[0], got.knot_whiten[0] / shrink,
                                              rtol=1e-14, atol=0)
         finally:
