@@ -94,7 +94,8 @@ containment again; results and each step's tube floats are built directly
 scaled answer's row test are computed on floats too, with numpy's matrix–vector product
 W (x + s u − q) the one numpy call left in a cut: 2–3-entry dot products and transposed
 products are left-to-right sums in numpy's BLAS here, so these floats are numpy's bits
-(test/test_safety_fast.py holds them to 1e-12 of numpy's on any BLAS). With
+(test/numerics/safety/test_filter_fast_paths.py holds them to 1e-12 of numpy's on any
+BLAS). With
 ``SafetyFilter.project = False`` every command, flag and solve count is bit for bit what
 the plain numpy implementation gives; the closed-form projection changes the commands of
 the steps it settles by the cutting planes' tolerance (bench/README.md "safety.py").
@@ -586,7 +587,8 @@ def _dot_self(u: np.ndarray, ul: list[float], u2: float) -> float:
     Return numpy's ``u @ u`` given u2 = :func:`_square` of its floats.
 
     For 2–3 entries numpy's (BLAS's) ddot is the same left-to-right sum of the squares
-    (test/test_safety_fast.py checks it on the installed BLAS), so u2 is its value.
+    (test/numerics/safety/test_filter_fast_paths.py checks it on the installed BLAS), so
+    u2 is its value.
     """
     return u2 if len(ul) <= 3 else float(u @ u)
 
@@ -1052,8 +1054,9 @@ class SafetyFilter:
         W (x + s u − q) is numpy's (the matrix–vector product of the plain expression);
         the rest is the same element-by-element IEEE operations on floats, and the dot
         products and Wᵀẑ the left-to-right sums that numpy's (BLAS's) ddot and transposed
-        gemv of 2–3 entries compute (:func:`_cut_floats`; test/test_safety_fast.py holds
-        it against the numpy expression to 1e-12).
+        gemv of 2–3 entries compute (:func:`_cut_floats`;
+        test/numerics/safety/test_filter_fast_paths.py holds it against the numpy
+        expression to 1e-12).
         """
         if e < 2 and xl is not None and ul is not None and 2 <= len(xl) <= 3:
             s = (0.5 * h, h)[e]
