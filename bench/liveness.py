@@ -77,7 +77,8 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
 FAMILIES = ('antipodal', 'permutation', 'crossing', 'dense')
-RULES = ('catch_up', 'roundabout', 'right_hand', 'none')
+RULES = ('on_time', 'roundabout', 'catch_up', 'none')
+ALL_RULES = ('on_time', 'roundabout', 'catch_up', 'right_hand', 'none')
 MS = (4, 8, 16, 32)
 GAMMA = 0.1
 MAX_SPEED = 3.0
@@ -379,6 +380,10 @@ def scenario_data(case: Case, rule: str = RULES[0], max_speed: float = MAX_SPEED
 
 LQ = 'lq'
 """The rule name of a case's LQ run (``safety.filter: none``)."""
+LQ_RULE = 'catch_up'
+"""The ``deadlock`` written in the LQ run's file: ``filter: none`` reads it not (its
+trajectory is the same under any rule), and it stays what it was so that the LQ runs of a
+DIR keep their keys when the default rule changes."""
 
 
 def speed_for(lq_peak: float) -> float:
@@ -390,7 +395,7 @@ def spec(case: Case, rule: str, max_speed: float = MAX_SPEED) -> RunSpec:
     """Return the sweep run of ``case`` flown with ``rule`` (``lq``: the filter off)."""
     from team_control.sweep.grid import ID_LENGTH, run_key
 
-    data = scenario_data(case, RULES[0] if rule == LQ else rule, max_speed)
+    data = scenario_data(case, LQ_RULE if rule == LQ else rule, max_speed)
     if rule == LQ:
         data['safety']['filter'] = 'none'
     key = run_key('simulate', case.index, data)

@@ -24,11 +24,13 @@ PLANNER_PATHS = ('auto', 'dense', 'per_axis', 'modal', 'per_axis_modal', 'unifor
 SAFETY_FILTERS = ('barrier', 'none')
 """``safety.filter``: ``barrier`` holds eqs 12–14 in every controller (docs/safety.md);
 ``none`` is the paper's soft problem, where (13) and (14) are only measured."""
-DEADLOCK_RULES = ('roundabout', 'catch_up', 'right_hand', 'none')
+DEADLOCK_RULES = ('on_time', 'roundabout', 'catch_up', 'right_hand', 'none')
 """``safety.deadlock``: how the filter breaks symmetric jams, by its objective only (never
-weakens separation): ``roundabout`` (the default: the right-hand aim, and a circulation when
-neighbours block the member, numerics/deadlock.py), ``catch_up`` (the roundabout, and near
-the horizon's end an aim that reaches the target by θ, numerics/catch_up.py),
+weakens separation): ``on_time`` (the default: the roundabout, and for a member that the
+filter has held behind its LQ shadow an aim that reaches its target by θ,
+numerics/catch_up.py), ``roundabout`` (the right-hand aim, and a circulation when
+neighbours block the member, numerics/deadlock.py), ``catch_up`` (the roundabout, and from
+t_0 on a blend towards the aim that reaches the target by θ, whatever the delay),
 ``right_hand``, ``none``."""
 OBSTACLE_KINDS = ('sphere', 'ellipsoid')
 """``obstacles[i].kind``: a ball (a disc in 2-D) of ``radius``, or an ellipsoid of ``shape``."""
@@ -162,7 +164,7 @@ class Safety:
     filter: str = 'none'  # noqa: A003 - the field name is fixed by docs/interface.md §2.1
     max_speed: float = float('inf')
     rate: float = 1.0
-    deadlock: str = 'roundabout'
+    deadlock: str = 'on_time'
     declared: bool = False
 
     @property

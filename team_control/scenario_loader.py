@@ -73,8 +73,8 @@ Rules, besides "every key known, every required key present":
 * ``safety`` (optional, docs/interface.md §2.1): a mapping ``{filter, max_speed, rate,
   deadlock}``, all optional: ``filter`` ``barrier`` (the default once the block is
   given) or ``none``; ``max_speed > 0`` (default unbounded); ``0 < rate ≤ 1``
-  (default 1); ``deadlock`` ``roundabout`` (default), ``catch_up``, ``right_hand`` or
-  ``none``. With ``filter: barrier`` every member needs a speed limit:
+  (default 1); ``deadlock`` ``on_time`` (default), ``roundabout``, ``catch_up``,
+  ``right_hand`` or ``none``. With ``filter: barrier`` every member needs a speed limit:
   ``safety.max_speed`` is required unless every member gives its own ``max_speed``. A
   file without the block gets ``Safety()`` (filter ``none``, ``declared`` False); with
   it, ``declared`` is True.

@@ -4,7 +4,9 @@ Teams that arrive: symmetric swaps in a stationary tube, and the rule that frees
 The reviewer's swaps (γ = 0.1, a stationary disc / ball of radius 0.6, max_speed 3): with
 ``deadlock: right_hand`` (the default rule before the roundabout) and ``none`` every member
 stops with two neighbours at exactly γ and never moves again. With ``roundabout``
-(numerics/deadlock.py, docs/safety.md §1.1) each swap arrives: max terminal error at most
+(numerics/deadlock.py, docs/safety.md §1.1) and ``on_time`` (the default: the roundabout
+and the catch-up of numerics/catch_up.py gated on the member's own delay, §1.3) each swap
+arrives: max terminal error at most
 the LQ's + 0.05, the LQ being the same scenario flown with ``filter: none`` (computed here),
 γ kept on the exact closest approach of the piecewise-linear paths (computed here, and
 metrics.json's), no containment relaxed, no QP failure.
@@ -120,17 +122,19 @@ def max_error(run, sc) -> float:
     return float(np.linalg.norm(run.trajectory.x[-1] - sc.targets, axis=1).max())
 
 
+@pytest.mark.parametrize('rule', ['on_time', 'roundabout'])
 @pytest.mark.parametrize('name', list(SWAPS))
-def test_symmetric_swaps_arrive_in_a_stationary_tube(plans, name):
+def test_symmetric_swaps_arrive_in_a_stationary_tube(plans, name, rule):
     """Each swap arrives (≤ LQ + 0.05), γ kept exactly, nothing relaxed, no QP failure."""
     plan = plans[name]
-    run, sc = flown(plan, deadlock='roundabout')
+    run, sc = flown(plan, deadlock=rule)
     x = run.trajectory.x
     error, reference = max_error(run, sc), lq_error(plan)
     closest = exact_closest(x)
     metrics = run_metrics(run.trajectory, plan.tube, sc, plan.predicted_cost, plan.method,
                           filter_counts=run.filter_log.counts())
-    print(f'{name}: max terminal error {error:.4f} (LQ {reference:.4f}), closest {closest:.6f}, '
+    print(f'{name} {rule}: max terminal error {error:.4f} (LQ {reference:.4f}), '
+          f'closest {closest:.6f}, '
           f"relaxed {metrics['containment_relaxed_steps']}, "
           f"stall {max(metrics['stall_time']):.3f}")
     assert error <= reference + SLACK
@@ -167,21 +171,28 @@ def never_when_frozen(original):
     return rule
 
 
+@pytest.mark.parametrize('rule', ['on_time', 'roundabout'])
 @pytest.mark.parametrize('name', list(SWAPS))
-def test_the_roundabout_without_its_circulation_freezes(plans, name, monkeypatch):
-    """Planted bug: the rule keeps its right-hand aim but never engages the circulation."""
+def test_the_roundabout_without_its_circulation_freezes(plans, name, rule, monkeypatch):
+    """
+    Planted bug: the rule keeps its aim but never engages the circulation.
+
+    ``roundabout`` keeps its right-hand aim; ``on_time`` its catch-up aim as well (the late
+    members' straight command to the target, through the jam): neither frees the jam.
+    """
     import team_control.numerics.safety_filter as safety_filter
 
     monkeypatch.setattr(safety_filter, 'circulation_aims', lambda *args: [])
     plan = plans[name]
-    run, sc = flown(plan, deadlock='roundabout')
+    run, sc = flown(plan, deadlock=rule)
     error = max_error(run, sc)
-    print(f'{name} planted (never engaged): max terminal error {error:.4f}')
+    print(f'{name} {rule} planted (never engaged): max terminal error {error:.4f}')
     assert error > lq_error(plan) + SLACK
 
 
+@pytest.mark.parametrize('rule', ['on_time', 'roundabout'])
 @pytest.mark.parametrize('name', ['antipodal_6', 'antipodal_8'])
-def test_the_part_that_frees_a_frozen_member_is_needed(plans, name, monkeypatch):
+def test_the_part_that_frees_a_frozen_member_is_needed(plans, name, rule, monkeypatch):
     """
     Planted bug: the circulation engaged only while the member still moves (|u*| ≥ FROZEN r).
 
@@ -192,9 +203,9 @@ def test_the_part_that_frees_a_frozen_member_is_needed(plans, name, monkeypatch)
     monkeypatch.setattr(safety_filter, 'circulation_aims',
                         never_when_frozen(deadlock.circulation_aims))
     plan = plans[name]
-    run, sc = flown(plan, deadlock='roundabout')
+    run, sc = flown(plan, deadlock=rule)
     error = max_error(run, sc)
-    print(f'{name} planted (not when frozen): max terminal error {error:.4f}')
+    print(f'{name} {rule} planted (not when frozen): max terminal error {error:.4f}')
     assert error > lq_error(plan) + SLACK
 
 
@@ -361,13 +372,13 @@ def test_the_circulation_turns_a_pair_about_its_centre():
     assert np.allclose(deadlock.tangent(up), [0.0, 1.0, 0.0])
 
 
-def test_roundabout_is_the_default_and_the_rules_are_listed():
-    """A safety block without ``deadlock`` gets the roundabout; every rule stays selectable."""
+def test_on_time_is_the_default_and_the_rules_are_listed():
+    """A safety block without ``deadlock`` gets ``on_time``; every rule stays selectable."""
     data = swap_data('antipodal_4')
     del data['safety']['deadlock']
-    assert scenario_from_dict(data).safety.deadlock == 'roundabout'
-    assert DEADLOCK_RULES == ('roundabout', 'catch_up', 'right_hand', 'none')
-    assert FilterSettings(GAMMA, 1.0, np.ones(2)).deadlock == 'roundabout'
+    assert scenario_from_dict(data).safety.deadlock == 'on_time'
+    assert DEADLOCK_RULES == ('on_time', 'roundabout', 'catch_up', 'right_hand', 'none')
+    assert FilterSettings(GAMMA, 1.0, np.ones(2)).deadlock == 'on_time'
     data['safety']['deadlock'] = 'catch_up'
     assert scenario_from_dict(data).safety.deadlock == 'catch_up'
 
@@ -426,8 +437,9 @@ def test_catch_up_reaches_the_targets_of_the_swaps(plans, name):
     check_safe(run, plan, sc)
 
 
+@pytest.mark.parametrize('rule', ['on_time', 'catch_up'])
 @pytest.mark.parametrize('name', list(LATE))
-def test_a_late_member_catches_up(name):
+def test_a_late_member_catches_up(name, rule):
     """
     Broken rings: the roundabout ends 0.07–0.15 behind the LQ; ``catch_up`` arrives.
 
@@ -438,8 +450,8 @@ def test_a_late_member_catches_up(name):
     plan = late_plan(name)
     reference = lq_error(plan)
     late, sc = flown(plan, deadlock='roundabout')
-    run, _ = flown(plan, deadlock='catch_up')
-    print(f'{name}: catch_up {max_error(run, sc):.4f}, roundabout {max_error(late, sc):.4f}, '
+    run, _ = flown(plan, deadlock=rule)
+    print(f'{name}: {rule} {max_error(run, sc):.4f}, roundabout {max_error(late, sc):.4f}, '
           f'LQ {reference:.4f}')
     assert max_error(late, sc) > reference + SLACK
     assert max_error(run, sc) <= reference + SLACK
@@ -491,3 +503,78 @@ def test_an_answer_that_is_the_aim_counts_as_the_filters():
     assert not early.active and np.array_equal(early.u, u_lq)
     late = one.command(480, X[0], u_lq, lambda aim: member.command(X, aim, 0.002, None))
     assert late.active and np.allclose(late.u, (one.target - X[0]) / (1.0 - t[480]))
+
+
+# ------------------------------------------------------ on_time: the catch-up of late members
+
+def test_without_the_gate_on_time_is_the_roundabout_and_ends_late(monkeypatch):
+    """Planted bug: ``on_time``'s gate g always 0 (no member is ever late): the ring ends late."""
+    monkeypatch.setattr(catch_up.CatchUp, 'late', lambda self, k, x, team: 0.0)
+    plan = late_plan('noisy_ring_8_1')
+    run, sc = flown(plan, deadlock='on_time')
+    before, _ = flown(plan, deadlock='roundabout')
+    assert np.array_equal(run.trajectory.x, before.trajectory.x)
+    assert max_error(run, sc) > lq_error(plan) + SLACK
+
+
+def test_the_shadow_is_the_lq_path(plans):
+    """
+    ``on_time``'s shadow x̂_i, flown from the start by the member's own rows, is its LQ path.
+
+    Independent of the shadow's loop: the closed loop of ``simulate`` with ``filter: none``
+    (the team law U = −(K X + k) on the whole stacked state); κ = 0 here, so member i's rows
+    do not read the others and the shadow is exact.
+    """
+    plan = plans['antipodal_8']
+    lq, sc = flown(plan, filter='none')
+    x = lq.trajectory.x
+    for i in range(len(sc.targets)):
+        one = catch_up.catch_up_of('on_time', sc.targets[i], plan.gains.t,
+                                   plan.gains.member(i), GAMMA)
+        assert one is not None
+        shadow = np.array([one.nominal(k, x[0, i], x[0]) for k in range(len(x))])
+        assert np.allclose(shadow, x[:, i], rtol=0.0, atol=1e-12)
+        assert one.late(0, x[0, i], x[0]) == 0.0
+
+
+def test_the_gate_of_a_late_member():
+    """g = 0 up to LATE_START γ behind the shadow, linear to 1 at LATE_FULL γ, 1 beyond."""
+    plan = make_plan(scenario_from_dict(swap_data('antipodal_4')))
+    sc = plan.scenario
+    one = catch_up.catch_up_of('on_time', sc.targets[0], plan.gains.t, plan.gains.member(0),
+                               GAMMA)
+    assert one is not None and catch_up.catch_up_of('catch_up', sc.targets[0],
+                                                    plan.gains.t).gains is None
+    X = np.asarray(sc.starts, dtype=float)
+    k = 300
+    at = one.nominal(k, X[0], X).copy()
+    side = np.array([0.6, 0.8])
+    mid = 0.5 * (catch_up.LATE_START + catch_up.LATE_FULL)
+    for behind, g in ((0.0, 0.0), (0.99 * catch_up.LATE_START, 0.0), (mid, 0.5),
+                      (catch_up.LATE_FULL, 1.0), (3.0, 1.0)):
+        assert one.late(k, at + behind * GAMMA * side, X) == pytest.approx(g, abs=1e-9)
+    u_lq = np.array([0.3, -0.1])
+    assert one.aim(k, at, u_lq, X) is u_lq          # on its shadow: the LQ command itself
+    s = 1.0 - plan.gains.t[k]
+    x = at + catch_up.LATE_FULL * GAMMA * side
+    assert np.allclose(one.aim(k, x, u_lq, X), (sc.targets[0] - x) / s)  # w = g = 1 here
+    one.restart()
+    assert not one.shadow
+
+
+def test_a_member_alone_flies_the_lq_under_on_time():
+    """
+    An unblocked member flies ū_i exactly under ``on_time`` (J = J_LQ); ``catch_up`` does not.
+
+    One member of the swap of 4, alone in the disc: no pair rows, the LQ inside the tube and
+    the speed ball, so its shadow is where it is on every step (g = 0, the aim is ū_i).
+    """
+    data = swap_data('antipodal_4')
+    data['members'] = data['members'][:1]
+    plan = make_plan(scenario_from_dict(data))
+    lq, sc = flown(plan, filter='none')
+    run, _ = flown(plan, deadlock='on_time')
+    eager, _ = flown(plan, deadlock='catch_up')
+    assert np.array_equal(run.trajectory.x, lq.trajectory.x)
+    assert not np.any(run.filter_log.active)
+    assert max_error(eager, sc) < 1e-9 < max_error(run, sc)      # catch_up leaves the LQ

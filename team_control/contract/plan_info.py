@@ -4,7 +4,7 @@ The identity of a plan on the wire: the label of dim[0] of /team/tube and /<memb
     'plan id=<16 hex> scenario=<name> method=exact t0=<t0> theta=<θ> steps=<N>
      time_scale=<s/unit> length_scale=<m/unit> altitude=<m> members=uav1,uav2,...
      predicted_cost=<V(t0, X0)>
-     safety=<barrier|none> gamma=<γ> rate=<α> deadlock=<roundabout|catch_up|right_hand|none>
+     safety=<barrier|none> gamma=<γ> rate=<α> deadlock=<on_time|roundabout|catch_up|right_hand|none>
      max_speeds=<r_1>,<r_2>,... [vehicles=<v_1>,<v_2>,...] [member=<name>]'
 
 Floats are written with ``repr`` (round-trip exact; an unbounded speed is ``inf``). The
@@ -54,7 +54,7 @@ class PlanInfo:
     """γ of eq 13 (None in a label written before the safety fields existed)."""
     rate: float = 1.0
     """α of the separation rows, in (0, 1]."""
-    deadlock: str = 'roundabout'
+    deadlock: str = 'on_time'
     max_speeds: tuple[float, ...] | None = None
     """r_j of every member's P_j, in ``members`` order (plan units per unit plan time)."""
     vehicles: tuple[Vehicle, ...] | None = None

@@ -155,7 +155,8 @@ class FilterSeat:
         """A tracked vehicle's reference q_i (q' = u; numerics/lead_team.py lead_tick)."""
         plan = held.plan
         self.catch_up: CatchUp | None = None if plan.target is None else catch_up_of(
-            safety.settings.deadlock, plan.target, plan.gains.t)
+            safety.settings.deadlock, plan.target, plan.gains.t, plan.gains,
+            float(safety.settings.gamma))
         """The catch-up aim of ``deadlock: catch_up`` (numerics/catch_up.py; None: the
         filter's aim is ū_i)."""
 
@@ -163,6 +164,8 @@ class FilterSeat:
         """Forget the commands in flight and the reference (a new start)."""
         self.effects, self.own_commands = [], []
         self.reference = None
+        if self.catch_up is not None:
+            self.catch_up.restart()
 
     @property
     def lead(self) -> LeadTeam | None:
@@ -365,7 +368,7 @@ class FilterSeat:
         own = P[self.held.index]
         return self.guarded(step, u_lq, margin, lambda: catch_up.command(
             step, own, u_lq, lambda aim: lead.command(
-                self.safety, P, aim, tube, ages, None if self.lockstep else hold)))
+                self.safety, P, aim, tube, ages, None if self.lockstep else hold), P))
 
     def filtered(self, step: int, X: np.ndarray, u_lq: np.ndarray,
                  margin: float | np.ndarray) -> FilterResult:
@@ -386,7 +389,7 @@ class FilterSeat:
         team = X.reshape(-1, n)
         return self.guarded(step, u_lq, most, lambda: catch_up.command(
             step, team[self.held.index], u_lq, lambda aim: self.safety.command(
-                team, aim, float(self.h[step]), tube, margin)))
+                team, aim, float(self.h[step]), tube, margin), team))
 
     def guarded(self, step: int, u_lq: np.ndarray, margin: float,
                 solve: Callable[[], FilterResult]) -> FilterResult:

@@ -23,20 +23,46 @@ containment, the speed ball, robust and lead-point rows) holds as before. Everyt
 computed from what the member holds (its position, its target, the plan's time grid,
 its LQ command), with the same floating-point operations in ``simulate`` and in every
 controller.
+
+``deadlock: on_time`` (the default) gates that blend on the member's **own delay**: its
+distance behind where the LQ would have it,
+
+    x̂_i(t_{l+1}) = x̂_i(t_l) + h_l ū_i(l, X̂_l),   x̂_i(t_{k0}) = x_i(t_{k0})
+                    (X̂_l: the team as the member saw it at its first step k0, row i = x̂_i)
+    δ_i = |x_i(t_k) − x̂_i(t_k)|
+    g   = clip((δ_i/γ − LATE_START) / (LATE_FULL − LATE_START), 0, 1)
+    aim = (1 − w g) ū_i + w g d_i,
+
+the shadow x̂_i being the member's own LQ law (its gains rows, eq 9 of the paper) flown
+from where it first was, without the filter: exact where the team has no cohesion
+terms (κ = 0: member i's rows do not read the others), the others held where they were at
+k0 otherwise. A member that the filter has not held back by more than LATE_START γ flies
+ū_i exactly (the aim is ū_i itself: ``roundabout`` bit for bit), so an unblocked team is
+the LQ, at its J; a late one blends, by mid-horizon fully, towards arriving on time.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
+import math
 from typing import Callable, TYPE_CHECKING
 
 import numpy as np
 
 if TYPE_CHECKING:
+    from team_control.numerics.gains import Gains, MemberCommand
     from team_control.numerics.safety_filter import FilterResult
 
 RULE = 'catch_up'
 """The ``safety.deadlock`` value that turns the catch-up on (with the roundabout)."""
+ON_TIME = 'on_time'
+"""The ``safety.deadlock`` value of the catch-up gated on the member's own delay (default)."""
+RULES = (ON_TIME, RULE)
+"""The rules with a catch-up aim (both solve as ``roundabout`` in the filter)."""
+LATE_START = 0.5
+"""Delay behind the LQ shadow (× γ) below which ``on_time`` flies ū_i itself (g = 0)."""
+LATE_FULL = 1.0
+"""Delay behind the LQ shadow (× γ) from which ``on_time`` blends fully (g = 1)."""
 S_START = 1.0
 """Share of the horizon before θ at which the aim starts to leave ū_i (w = 0 there; 1: t_0)."""
 S_FULL = 0.5
@@ -55,17 +81,71 @@ class CatchUp:
     One member's catch-up: its target m_i (n,) and the plan's time grid t (N + 1,).
 
     ``simulate`` holds one per member (``TeamSafety``), a controller its own (the
-    target of its gains label).
+    target of its gains label). With ``gains`` (the member's own rows, ``on_time``) the
+    blend is gated on the member's delay behind its LQ shadow (module docstring), γ
+    ``gamma``; the shadow is flown once, at the first step the member is asked about.
     """
 
     target: np.ndarray
     t: np.ndarray
+    gains: MemberCommand | None = None
+    gamma: float = 0.0
+    shadow: dict[int, np.ndarray] = field(default_factory=dict, compare=False, repr=False)
+    """x̂_i on the steps from the first one asked (empty until then; :meth:`restart`)."""
 
-    def aim(self, k: int, x: np.ndarray, u_lq: np.ndarray) -> np.ndarray:
-        """Return step ``k``'s aim from the member's position ``x`` and LQ command ``u_lq``."""
+    def restart(self) -> None:
+        """Forget the shadow (a new start: it is flown again from the next step asked)."""
+        self.shadow.clear()
+
+    def nominal(self, k: int, x: np.ndarray, team: np.ndarray) -> np.ndarray:
+        """
+        Return x̂_i(t_k), the member's LQ shadow, flying it first if it is not flown yet.
+
+        The shadow starts at ``x`` on the first step asked (k0) and follows the member's
+        own law ū_i(l, X̂_l) = −(K_l[i] X̂_l + k_l[i]), X̂_l the team ``team`` (m, n) as
+        seen at k0 with row i replaced by x̂_i.
+        """
+        if k not in self.shadow:
+            gains = self.gains
+            assert gains is not None
+            x = np.asarray(x, dtype=float)
+            n = len(x)
+            X = np.array(team, dtype=float).ravel()
+            rows = slice(gains.index * n, (gains.index + 1) * n)
+            self.shadow.clear()
+            at = x.copy()
+            self.shadow[k] = at.copy()
+            for step in range(k, len(self.t) - 1):
+                X[rows] = at
+                at = at + float(self.t[step + 1] - self.t[step]) * gains.command(step, X)
+                self.shadow[step + 1] = at.copy()
+        return self.shadow[k]
+
+    def late(self, k: int, x: np.ndarray, team: np.ndarray | None) -> float:
+        """
+        Return g = clip((δ_i/γ − LATE_START) / (LATE_FULL − LATE_START), 0, 1).
+
+        1 (no gate) without gains (``catch_up``) or without the team's positions.
+        """
+        if self.gains is None or team is None:
+            return 1.0
+        behind = np.asarray(x, dtype=float) - self.nominal(k, x, team)
+        delay = math.sqrt(float(behind @ behind)) / self.gamma
+        return min(1.0, max(0.0, (delay - LATE_START) / (LATE_FULL - LATE_START)))
+
+    def aim(self, k: int, x: np.ndarray, u_lq: np.ndarray,
+            team: np.ndarray | None = None) -> np.ndarray:
+        """
+        Return step ``k``'s aim from the member's position ``x`` and LQ command ``u_lq``.
+
+        ``team`` (m, n): the positions the member holds (``on_time``'s shadow reads them
+        on its first step only).
+        """
         theta = float(self.t[-1])
         remaining = theta - float(self.t[k])
         w = weight(remaining, theta - float(self.t[0]))
+        if self.gains is not None:
+            w *= self.late(k, x, team)
         if w == 0.0 or not remaining > 0.0:
             return u_lq
         direct = (self.target - np.asarray(x, dtype=float)) / remaining
@@ -73,32 +153,43 @@ class CatchUp:
         return out
 
     def command(self, k: int, x: np.ndarray, u_lq: np.ndarray,
-                solve: Callable[[np.ndarray], FilterResult]) -> FilterResult:
+                solve: Callable[[np.ndarray], FilterResult],
+                team: np.ndarray | None = None) -> FilterResult:
         """
         Return ``solve(aim)``, marked active when the aim is not ū_i.
 
         ``solve`` is the member's filter call with the aim in place of ū_i (plain,
-        robust or lead-point rows). An answer that is the aim itself differs from the
-        LQ command all the same: it counts as the filter's (FilterResult.active).
+        robust or lead-point rows); ``team`` the positions it holds (:meth:`aim`). An
+        answer that is the aim itself differs from the LQ command all the same: it
+        counts as the filter's (FilterResult.active).
         """
-        aim = self.aim(k, x, u_lq)
+        aim = self.aim(k, x, u_lq, team)
         result = solve(aim)
         if aim is not u_lq and not result.active:
             result = replace(result, active=True)
         return result
 
 
-def catch_up_of(deadlock: str, target: np.ndarray, t: np.ndarray) -> CatchUp | None:
-    """Return one member's :class:`CatchUp` under rule ``deadlock`` (None: not this rule)."""
-    if deadlock != RULE:
+def catch_up_of(deadlock: str, target: np.ndarray, t: np.ndarray,
+                gains: MemberCommand | None = None, gamma: float = 0.0) -> CatchUp | None:
+    """
+    Return one member's :class:`CatchUp` under rule ``deadlock`` (None: not such a rule).
+
+    ``on_time`` needs the member's own ``gains`` rows and γ ``gamma`` (its shadow);
+    without them (a caller that has no gains) it is the ungated ``catch_up``.
+    """
+    if deadlock not in RULES:
         return None
-    return CatchUp(np.asarray(target, dtype=float), np.asarray(t, dtype=float))
+    own = gains if deadlock == ON_TIME and gamma > 0.0 else None
+    return CatchUp(np.asarray(target, dtype=float), np.asarray(t, dtype=float), own,
+                   float(gamma))
 
 
-def catch_ups(deadlock: str, targets: np.ndarray | None, t: np.ndarray
-              ) -> list[CatchUp] | None:
-    """Return every member's :class:`CatchUp` under rule ``deadlock`` (None: not this rule)."""
-    if deadlock != RULE or targets is None:
+def catch_ups(deadlock: str, targets: np.ndarray | None, t: np.ndarray,
+              gains: Gains | None = None, gamma: float = 0.0) -> list[CatchUp] | None:
+    """Return every member's :class:`CatchUp` under rule ``deadlock`` (None: not such a rule)."""
+    if deadlock not in RULES or targets is None:
         return None
-    out = [catch_up_of(deadlock, m_i, t) for m_i in np.asarray(targets)]
+    out = [catch_up_of(deadlock, m_i, t, None if gains is None else gains.member(i), gamma)
+           for i, m_i in enumerate(np.asarray(targets))]
     return [one for one in out if one is not None]

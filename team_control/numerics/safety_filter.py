@@ -240,15 +240,16 @@ class FilterSettings:
     What every member's filter knows of the team (plan units).
 
     ``gamma`` is γ of eq 13; ``rate`` α ∈ (0, 1]; ``max_speeds`` the radius r_j of
-    every member's P_j, shape (m,); ``deadlock`` ``catch_up``, ``roundabout``, ``right_hand``
-    or ``none`` (``catch_up`` solves as ``roundabout``: its catch-up changes the aim
-    before the filter, numerics/catch_up.py).
+    every member's P_j, shape (m,); ``deadlock`` ``on_time`` (the default),
+    ``catch_up``, ``roundabout``, ``right_hand`` or ``none`` (``on_time`` and ``catch_up``
+    solve as ``roundabout``: their catch-up changes the aim before the filter,
+    numerics/catch_up.py).
     """
 
     gamma: float
     rate: float
     max_speeds: np.ndarray
-    deadlock: str = 'roundabout'
+    deadlock: str = 'on_time'
 
     @classmethod
     def of_scenario(cls, scenario: Scenario) -> FilterSettings:
@@ -700,8 +701,9 @@ class SafetyFilter:
         self._ball = self.r * (1.0 + TOLERANCE)
         self._ball_above = self._ball * self._ball * (1.0 + 1e3 * _GUARD)
         self._ball_below = self._ball * self._ball * (1.0 - 1e3 * _GUARD)
-        self._right_hand = settings.deadlock in ('right_hand', 'roundabout', 'catch_up')
-        self._circulate = settings.deadlock in ('roundabout', 'catch_up')
+        self._right_hand = settings.deadlock in ('right_hand', 'roundabout', 'catch_up',
+                                                 'on_time')
+        self._circulate = settings.deadlock in ('roundabout', 'catch_up', 'on_time')
         self._robust: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         """The robust pair rows (A, b, c) of the step being solved with aged positions."""
         self._lead = False
@@ -1811,7 +1813,8 @@ class TeamSafety:
         """Return the team's filters for ``plan`` (its scenario's safety block and tube)."""
         settings = FilterSettings.of_scenario(plan.scenario)
         return cls(settings, tube_steps(plan.gains.t, plan.tube),
-                   catch_ups(settings.deadlock, plan.scenario.targets, plan.gains.t))
+                   catch_ups(settings.deadlock, plan.scenario.targets, plan.gains.t,
+                             plan.gains, settings.gamma))
 
     def step(self, k: int) -> TubeStep:
         """Return where step ``k``'s containment is checked."""
@@ -1836,7 +1839,7 @@ class TeamSafety:
                 result = member.command(X, U_lq[i], h, tube, margin)
             else:
                 result = self.catch_up[i].command(
-                    k, X[i], U_lq[i], lambda aim: member.command(X, aim, h, tube, margin))
+                    k, X[i], U_lq[i], lambda aim: member.command(X, aim, h, tube, margin), X)
             seconds = time.perf_counter() - start
             out[i] = result.u
             if log is not None:

@@ -247,7 +247,8 @@ def simulate_vehicles(plan: Plan, phase: np.ndarray | None = None, filtered: boo
     filters, tubes = None, None
     lead = LeadTeam.of(bounds, float(sc.min_separation), h)
     log = FilterLog.empty(gains.steps, m) if filtered else None
-    catch_up = catch_ups(sc.safety.deadlock, sc.targets, gains.t) if filtered else None
+    catch_up = (catch_ups(sc.safety.deadlock, sc.targets, gains.t, gains,
+                          float(sc.min_separation)) if filtered else None)
     if filtered:
         settings = (lead.settings(float(sc.min_separation), float(sc.safety.rate),
                                   sc.safety.deadlock) if not old_filter
@@ -285,7 +286,7 @@ def simulate_vehicles(plan: Plan, phase: np.ndarray | None = None, filtered: boo
             if catch_up is None:
                 result = solve(lq)
             else:       # the member's own state: what its LQ command is computed from
-                result = catch_up[i].command(k, state[i], lq, solve)
+                result = catch_up[i].command(k, state[i], lq, solve, state)
             log.record(k, i, result, lq, time.perf_counter() - start)
             u = result.u
         own.commands[slots[i][k]] = np.array(u, dtype=float)
