@@ -538,7 +538,7 @@ def test_the_shadow_is_the_lq_path(plans):
 
 
 def test_the_gate_of_a_late_member():
-    """g = 0 up to LATE_START γ behind the shadow, linear to 1 at LATE_FULL γ, 1 beyond."""
+    """The gate: g = 0 up to LATE_START γ behind the shadow, 1 from LATE_FULL γ, linear between."""
     plan = make_plan(scenario_from_dict(swap_data('antipodal_4')))
     sc = plan.scenario
     one = catch_up.catch_up_of('on_time', sc.targets[0], plan.gains.t, plan.gains.member(0),

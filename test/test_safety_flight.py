@@ -536,16 +536,17 @@ def test_lockstep_fly_with_the_filter_equals_simulate(installed, tmp_path, deplo
     assert metrics['max_filter_deviation'] == expected['max_filter_deviation']
 
 
-def catch_up_swap(directory: Path, steps: int = STEPS) -> Path:
+def catch_up_swap(directory: Path, steps: int = STEPS, rule: str = 'catch_up') -> Path:
     """
-    Write the antipodal swap of 6 (ring radius 0.4, γ 0.1, a stationary disc) under ``catch_up``.
+    Write the antipodal swap of 6 (ring radius 0.4, γ 0.1, a stationary disc) under ``rule``.
 
-    The review's swap of test_liveness.py on ``steps`` steps: the catch-up takes every
-    member to its target, where the LQ ends 0.14 short.
+    The review's swap of test_liveness.py on ``steps`` steps: ``catch_up`` takes every
+    member to its target, where the LQ ends 0.14 short; ``on_time`` (the default) flies the
+    LQ where no member is late and ends as the LQ does.
     """
     a = 2.0 * np.pi * np.arange(6) / 6
     ring = 0.4 * np.stack([np.cos(a), np.sin(a)], axis=1)
-    path = directory / 'catch_up_swap.yaml'
+    path = directory / f'{rule}_swap.yaml'
     path.write_text(yaml.safe_dump({
         'name': 'catch_up_swap', 'dimension': 2,
         'horizon': {'t0': 0.0, 'theta': 1.0, 'steps': steps}, 'omega': 0.1,
@@ -556,7 +557,7 @@ def catch_up_swap(directory: Path, steps: int = STEPS) -> Path:
         'ellipsoid': {'mode': 'waypoints', 'knots': [
             {'t': 0.0, 'center': [0.0, 0.0], 'shape': [[0.36, 0.0], [0.0, 0.36]]},
             {'t': 1.0, 'center': [0.0, 0.0], 'shape': [[0.36, 0.0], [0.0, 0.36]]}]},
-        'safety': {'filter': 'barrier', 'max_speed': 3.0, 'rate': 1.0, 'deadlock': 'catch_up'},
+        'safety': {'filter': 'barrier', 'max_speed': 3.0, 'rate': 1.0, 'deadlock': rule},
         'flight': {'time_scale': 4.0, 'length_scale': 10.0, 'altitude': 50.0}},
         sort_keys=False))
     return path
@@ -589,29 +590,64 @@ def test_lockstep_fly_with_the_catch_up_equals_simulate(installed, tmp_path):
     assert max(metrics['terminal_error']) < 1e-6 and metrics['separation_ok']
 
 
-@pytest.mark.ros
-def test_realtime_flight_with_the_catch_up_keeps_gamma(installed, tmp_path):
-    """
-    The same swap in real time (lead-point rows, aged poses): γ kept, the flight complete.
+def lq_error_of(scenario: Path, directory: Path) -> float:
+    """Return the LQ's max terminal error: ``scenario`` flown by simulate with ``filter: none``."""
+    data = yaml.safe_load(scenario.read_text())
+    data['safety']['filter'] = 'none'
+    lq_path = directory / 'lq.yaml'
+    lq_path.write_text(yaml.safe_dump(data, sort_keys=False))
+    lq, plan = offline_run(lq_path)
+    return float(np.linalg.norm(lq.trajectory.x[-1] - plan.scenario.targets, axis=1).max())
 
-    The realtime controllers solve the lead-point filter with the catch-up's aim. Its
-    arrival is printed, not asserted: 0.002–0.005 from the targets in five runs on a
-    quiet machine (LQ 0.14), 0.59–0.62 in one run of the full suite on two loaded cores
-    (docs/safety.md §1.2: the realtime jam is chaotic in the timing).
+
+@pytest.mark.ros
+def test_lockstep_fly_on_time_equals_simulate(installed, tmp_path):
     """
-    scenario = catch_up_swap(tmp_path)
+    ``deadlock: on_time`` (the default) in the controllers: a lockstep flight is ``simulate``.
+
+    Each controller flies its own LQ shadow from its first step (numerics/catch_up.py, its
+    gains rows and the positions it holds, the same operations as simulate's TeamSafety):
+    the bag's trajectory equals simulate's bit for bit, and it arrives (≤ the LQ's + 0.05).
+    """
+    from team_control.records.bag import read_flight
+
+    scenario = catch_up_swap(tmp_path, rule='on_time')
+    run, plan = offline_run(scenario)
+    out = tmp_path / 'fly'
+    flown = cli(['fly', scenario, '-o', out, '--no-figures'], installed.env())
+    assert flown.returncode == 0, flown.stdout[-3000:] + flown.stderr[-3000:]
+    bag = read_flight(out / 'bag')
+    assert bag.complete, bag.problem
+    seen = wire_of(plan.scenario).seen(run.trajectory.x)
+    assert np.array_equal(bag.trajectory.x, seen), SAME_ARITHMETIC
+    assert np.array_equal(bag.filter_active, run.filter_log.active)
+    metrics = json.loads((out / 'metrics.json').read_text())
+    assert max(metrics['terminal_error']) <= lq_error_of(scenario, tmp_path) + 0.05
+    assert metrics['separation_ok']
+
+
+@pytest.mark.ros
+def test_realtime_flight_on_time_keeps_gamma(installed, tmp_path):
+    """
+    The swap of 6 in real time under ``on_time`` (lead-point rows, aged poses): γ kept.
+
+    The realtime controllers solve the lead-point filter with the gated catch-up's aim
+    (each flies its own LQ shadow from its first step). Its arrival is printed, not
+    asserted: on two loaded cores (load average 17–20) it ended 0.60 and 0.23 from the
+    targets in two runs, ``catch_up`` 0.61 in the same minutes (LQ 0.14). With aged poses
+    the lead-point rows are cones A u + c|u| ≤ b whose c terms grow with the ages, and a
+    ring pressed together at Γ can have no admissible motion but u = 0 (docs/safety.md
+    §1.3, where it still can freeze).
+    """
+    scenario = catch_up_swap(tmp_path, rule='on_time')
     out = tmp_path / 'fly'
     flown = cli(['fly', scenario, '-o', out, '--realtime', '--no-figures'], installed.env())
     assert flown.returncode == 0, flown.stdout[-3000:] + flown.stderr[-3000:]
     metrics = json.loads((out / 'metrics.json').read_text())
-    data = yaml.safe_load(scenario.read_text())
-    data['safety']['filter'] = 'none'
-    lq_path = tmp_path / 'lq.yaml'
-    lq_path.write_text(yaml.safe_dump(data, sort_keys=False))
-    lq, plan = offline_run(lq_path)
-    lq_error = float(np.linalg.norm(lq.trajectory.x[-1] - plan.scenario.targets, axis=1).max())
-    print(f'realtime catch_up: max terminal error {max(metrics["terminal_error"]):.4f} '
-          f'(LQ {lq_error:.4f}), min distance {metrics["min_pairwise_distance"]:.6g}')
+    lq_error = lq_error_of(scenario, tmp_path)
+    print(f'realtime on_time: max terminal error {max(metrics["terminal_error"]):.4f} '
+          f'(LQ {lq_error:.4f}), min distance {metrics["min_pairwise_distance"]:.6g}, '
+          f'longest stall {max(metrics["stall_time"]):.3f}')
     assert metrics['complete'] is True and metrics['mode'] == 'realtime'
     assert metrics['min_pairwise_distance'] >= 0.1 and metrics['separation_ok']
 

@@ -4,7 +4,8 @@ The identity of a plan on the wire: the label of dim[0] of /team/tube and /<memb
     'plan id=<16 hex> scenario=<name> method=exact t0=<t0> theta=<θ> steps=<N>
      time_scale=<s/unit> length_scale=<m/unit> altitude=<m> members=uav1,uav2,...
      predicted_cost=<V(t0, X0)>
-     safety=<barrier|none> gamma=<γ> rate=<α> deadlock=<on_time|roundabout|catch_up|right_hand|none>
+     safety=<barrier|none> gamma=<γ> rate=<α>
+     deadlock=<on_time|roundabout|catch_up|right_hand|none>
      max_speeds=<r_1>,<r_2>,... [vehicles=<v_1>,<v_2>,...] [member=<name>]'
 
 Floats are written with ``repr`` (round-trip exact; an unbounded speed is ``inf``). The
