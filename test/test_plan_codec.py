@@ -129,12 +129,12 @@ def test_label_carries_the_safety_settings(tmp_path):
     plan = safety_plan(tmp_path, 'paper_fig1.yaml', 10, filter='barrier', max_speed=3.0)
     info = PlanInfo.of(plan)
     label = info.label('uav2')
-    assert ' safety=barrier gamma=0.05 rate=1.0 deadlock=roundabout max_speeds=3.0,3.0,3.0 ' \
+    assert ' safety=barrier gamma=0.05 rate=1.0 deadlock=on_time max_speeds=3.0,3.0,3.0 ' \
         'member=uav2' in label
     assert PlanInfo.parse(label) == (info, 'uav2')
     unbounded = PlanInfo.of(make_plan(ref.paper_fig1(10)))
     assert unbounded.safety == 'none' and unbounded.max_speeds == (float('inf'),) * 3
-    assert 'safety=none gamma=0.05 rate=1.0 deadlock=roundabout max_speeds=inf,inf,inf' in \
+    assert 'safety=none gamma=0.05 rate=1.0 deadlock=on_time max_speeds=inf,inf,inf' in \
         unbounded.label()
     assert PlanInfo.parse(unbounded.label())[0] == unbounded
     assert filter_settings(unbounded) is None

@@ -616,9 +616,9 @@ def test_safety_full_block_and_member_override():
 
 
 def test_safety_block_defaults():
-    """Once the block is given: filter barrier, rate 1, deadlock roundabout, declared."""
+    """Once the block is given: filter barrier, rate 1, deadlock on_time, declared."""
     sc = scenario_from_dict(yaml.safe_load(W + 'safety: {max_speed: 2}\n'))
-    assert sc.safety == Safety(filter='barrier', max_speed=2.0, rate=1.0, deadlock='roundabout',
+    assert sc.safety == Safety(filter='barrier', max_speed=2.0, rate=1.0, deadlock='on_time',
                                declared=True)
     assert isinstance(sc.safety.max_speed, float)
     np.testing.assert_array_equal(sc.max_speeds, [2.0] * 3)
