@@ -4,14 +4,15 @@ The jam rate of the safety filter's deadlock rules over many random swaps.
     python bench/liveness.py [--quick] [--workers W | --scheduler ADDRESS] [-o DIR]
                              [--seeds S] [--ms 4,8,16,32]
                              [--families antipodal,permutation,crossing,dense]
-                             [--rules catch_up,roundabout,right_hand,none] [--rerun RULES]
+                             [--rules on_time,roundabout,catch_up,none] [--rerun RULES]
                              [--json FILE]
 
 Every case is one seeded scenario (γ = 0.1, max_speed 3, rate 1, horizon [0, 1] in 500
 steps, ω = 0.1, β = 1, no cohesion), flown by ``team-control simulate`` with
 ``safety.filter: none`` (the LQ) and with the filter under each deadlock rule in
-``--rules`` (``catch_up``, the roundabout with the catch-up aim of numerics/catch_up.py,
-first): one run of the sweep engine each (team_control/sweep, on Dask workers), the
+``--rules`` (default ``on_time``, the default rule: the roundabout with the catch-up aim
+of numerics/catch_up.py for members behind their LQ shadow, then ``roundabout``,
+``catch_up`` and ``none``; ``right_hand`` on request): one run of the sweep engine each (team_control/sweep, on Dask workers), the
 same scenario file but for its safety block (the gains do not depend on the filter, and
 ``filter: none`` reads neither ``max_speed`` nor ``deadlock``). The
 LQ runs first: the filtered runs' max_speed is max(3, 1.5 × the LQ's peak speed), since
@@ -78,7 +79,6 @@ sys.path.insert(0, str(HERE))
 
 FAMILIES = ('antipodal', 'permutation', 'crossing', 'dense')
 RULES = ('on_time', 'roundabout', 'catch_up', 'none')
-ALL_RULES = ('on_time', 'roundabout', 'catch_up', 'right_hand', 'none')
 MS = (4, 8, 16, 32)
 GAMMA = 0.1
 MAX_SPEED = 3.0
