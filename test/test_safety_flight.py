@@ -633,8 +633,9 @@ def test_realtime_flight_on_time_keeps_gamma(installed, tmp_path):
 
     The realtime controllers solve the lead-point filter with the gated catch-up's aim
     (each flies its own LQ shadow from its first step). Its arrival is printed, not
-    asserted: on two loaded cores (load average 17–20) it ended 0.60 and 0.23 from the
-    targets in two runs, ``catch_up`` 0.61 in the same minutes (LQ 0.14). With aged poses
+    asserted: at a load average of 5–11 on two cores it ended 0.148, 0.003 and 0.94 from
+    the targets in three runs (the last standing still for 0.70 of the horizon), at 17–20
+    0.60 and 0.23, ``catch_up`` 0.61 in the same minutes (LQ 0.14). With aged poses
     the lead-point rows are cones A u + c|u| ≤ b whose c terms grow with the ages, and a
     ring pressed together at Γ can have no admissible motion but u = 0 (docs/safety.md
     §1.3, where it still can freeze).
