@@ -27,7 +27,7 @@ is the plain executor.
 
 The nodes are the executables' own classes, so a scenario with ``safety: {filter:
 barrier}`` flies with every controller's safety filter, exactly as ``fly`` and
-``simulate``; each controller's counters are on ``flight.controllers[name].stats``.
+``simulate``; each controller's counters are on ``flight.controllers[name].core.stats``.
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.subscription import Subscription
-from team_control.numerics.trajectory import Trajectory
+from team_control.numerics.core.trajectory import Trajectory
 from team_control.ros.controller_node import UavController
 from team_control.ros.hot_loop import spin_hot
 from team_control.ros.node_main import SPIN_PERIOD
