@@ -543,9 +543,9 @@ def catch_up_swap(directory: Path, steps: int = STEPS, rule: str = 'catch_up') -
     """
     Write the antipodal swap of 6 (ring radius 0.4, γ 0.1, a stationary disc) under ``rule``.
 
-    The review's swap of test/numerics/safety/test_liveness.py on ``steps`` steps: ``catch_up`` takes every
-    member to its target, where the LQ ends 0.14 short; ``on_time`` (the default) flies the
-    LQ where no member is late and ends as the LQ does.
+    The review's swap of test/numerics/safety/test_liveness.py on ``steps`` steps:
+    ``catch_up`` takes every member to its target, where the LQ ends 0.14 short; ``on_time``
+    (the default) flies the LQ where no member is late and ends as the LQ does.
     """
     a = 2.0 * np.pi * np.arange(6) / 6
     ring = 0.4 * np.stack([np.cos(a), np.sin(a)], axis=1)
