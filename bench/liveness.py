@@ -16,8 +16,9 @@ of numerics/safety/catch_up.py for members behind their LQ shadow, then ``rounda
 (team_control/sweep, on Dask workers), the same scenario file but for its safety block
 (the gains do not depend on the filter, and ``filter: none`` reads neither ``max_speed``
 nor ``deadlock``). The LQ runs first: the filtered runs' max_speed is max(3, 1.5 × the
-LQ's peak speed), since the LQ has no speed limit and peaks above 3 in moving tubes and dense packs (a member
-that cannot follow the LQ even alone cannot be asked to arrive as it does). Families,
+LQ's peak speed), since the LQ has no speed limit and peaks above 3 in moving tubes and
+dense packs (a member that cannot follow the LQ even alone cannot be asked to arrive as it
+does). Families,
 each in 2-D and 3-D, in a stationary tube (a ball centred at 0) and a moving one (the
 same ball translating by 1 along x over the horizon; the targets move with it), for
 m = 4, 8, 16, 32:
