@@ -4,19 +4,21 @@ The jam rate of the safety filter's deadlock rules over many random swaps.
     python bench/liveness.py [--quick] [--workers W | --scheduler ADDRESS] [-o DIR]
                              [--seeds S] [--ms 4,8,16,32]
                              [--families antipodal,permutation,crossing,dense]
-                             [--rules catch_up,roundabout,right_hand,none] [--rerun RULES]
+                             [--rules on_time,roundabout,catch_up,none] [--rerun RULES]
                              [--json FILE]
 
 Every case is one seeded scenario (γ = 0.1, max_speed 3, rate 1, horizon [0, 1] in 500
 steps, ω = 0.1, β = 1, no cohesion), flown by ``team-control simulate`` with
 ``safety.filter: none`` (the LQ) and with the filter under each deadlock rule in
-``--rules`` (``catch_up``, the roundabout with the catch-up aim of numerics/safety/catch_up.py,
-first): one run of the sweep engine each (team_control/sweep, on Dask workers), the
-same scenario file but for its safety block (the gains do not depend on the filter, and
-``filter: none`` reads neither ``max_speed`` nor ``deadlock``). The
-LQ runs first: the filtered runs' max_speed is max(3, 1.5 × the LQ's peak speed), since
-the LQ has no speed limit and peaks above 3 in moving tubes and dense packs (a member
-that cannot follow the LQ even alone cannot be asked to arrive as it does). Families,
+``--rules`` (default ``on_time``, the default rule: the roundabout with the catch-up aim
+of numerics/safety/catch_up.py for members behind their LQ shadow, then ``roundabout``,
+``catch_up`` and ``none``; ``right_hand`` on request): one run of the sweep engine each
+(team_control/sweep, on Dask workers), the same scenario file but for its safety block
+(the gains do not depend on the filter, and ``filter: none`` reads neither ``max_speed``
+nor ``deadlock``). The LQ runs first: the filtered runs' max_speed is max(3, 1.5 × the
+LQ's peak speed), since the LQ has no speed limit and peaks above 3 in moving tubes and
+dense packs (a member that cannot follow the LQ even alone cannot be asked to arrive as it
+does). Families,
 each in 2-D and 3-D, in a stationary tube (a ball centred at 0) and a moving one (the
 same ball translating by 1 along x over the horizon; the targets move with it), for
 m = 4, 8, 16, 32:
@@ -77,7 +79,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
 FAMILIES = ('antipodal', 'permutation', 'crossing', 'dense')
-RULES = ('catch_up', 'roundabout', 'right_hand', 'none')
+RULES = ('on_time', 'roundabout', 'catch_up', 'none')
 MS = (4, 8, 16, 32)
 GAMMA = 0.1
 MAX_SPEED = 3.0
@@ -379,6 +381,10 @@ def scenario_data(case: Case, rule: str = RULES[0], max_speed: float = MAX_SPEED
 
 LQ = 'lq'
 """The rule name of a case's LQ run (``safety.filter: none``)."""
+LQ_RULE = 'catch_up'
+"""The ``deadlock`` written in the LQ run's file: ``filter: none`` reads it not (its
+trajectory is the same under any rule), and it stays what it was so that the LQ runs of a
+DIR keep their keys when the default rule changes."""
 
 
 def speed_for(lq_peak: float) -> float:
@@ -390,7 +396,7 @@ def spec(case: Case, rule: str, max_speed: float = MAX_SPEED) -> RunSpec:
     """Return the sweep run of ``case`` flown with ``rule`` (``lq``: the filter off)."""
     from team_control.sweep.grid import ID_LENGTH, run_key
 
-    data = scenario_data(case, RULES[0] if rule == LQ else rule, max_speed)
+    data = scenario_data(case, LQ_RULE if rule == LQ else rule, max_speed)
     if rule == LQ:
         data['safety']['filter'] = 'none'
     key = run_key('simulate', case.index, data)
