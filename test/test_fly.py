@@ -539,6 +539,38 @@ def test_sigint_to_fly_exits_130_bag_readable_nothing_left(installed, tmp_path, 
     assert 'bag closed' in (out / 'logs' / 'flight_recorder.log').read_text()
 
 
+START_UP_EXIT = 10.0
+"""Seconds fly may take to exit after a SIGINT during a flight's start-up (was 21 s at
+m = 16 and over a minute at m = 64 on hosts of their own, when no wait acted on it)."""
+
+
+def test_sigint_during_the_start_up_exits_promptly_nothing_left(installed, tmp_path):
+    """SIGINT once every process is started, before the plan is out: 130 within seconds."""
+    scenario = scenario_copy(tmp_path, CONFIG / 'paper_fig1.yaml', steps=2000)
+    out = tmp_path / 'fly'
+    fly = start_cli(['fly', scenario, '-o', out, '--realtime', '--no-figures'],
+                    installed.env(), tmp_path / 'fly.log')
+    try:
+        pids = read_pids(out)
+        os.kill(fly.pid, signal.SIGINT)
+        start = time.monotonic()
+        planner = out / 'logs' / 'ellipsoid_planner.log'
+        published = planner.is_file() and 'published on' in planner.read_text(errors='replace')
+        status = fly.wait(60)
+        stopped_in = time.monotonic() - start
+    finally:
+        stop_process(fly)
+    text = (tmp_path / 'fly.log').read_text()
+    print(text, f'fly stopped {stopped_in:.1f} s after SIGINT')
+    assert not published, 'the planner published before the signal: no start-up was tested'
+    assert status == 130, text
+    assert stopped_in <= START_UP_EXIT
+    for name, pid in pids['processes'].items():
+        with pytest.raises(ProcessLookupError):
+            os.killpg(pid, 0)
+    assert proc_matches(str(tmp_path), os.environ['ROS_DOMAIN_ID']) == []
+
+
 # -- no DDS traffic off the machine ---------------------------------------------------------
 
 

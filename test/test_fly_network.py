@@ -84,6 +84,22 @@ def team4(directory: Path, steps: int = STEPS, time_scale: float = TIME_SCALE) -
     return path
 
 
+def ring(directory: Path, m: int) -> Path:
+    """Write an m-member 2-D team on a ring in paper_fig1's tube, LQ only (no filter)."""
+    data = yaml.safe_load((CONFIG / 'paper_fig1.yaml').read_text())
+    data['name'] = f'ring{m}_2d'
+    angles = 2 * np.pi * np.arange(m) / m
+    data['members'] = [{'name': f'uav{i + 1}',
+                        'start': [float(0.17 + 0.3 * np.cos(a)), float(0.17 + 0.3 * np.sin(a))],
+                        'target': [float(1.0 - 0.3 * np.cos(a)), float(1.0 - 0.3 * np.sin(a))],
+                        'beta': 5.87} for i, a in enumerate(angles)]
+    data['kappa'] = [[0.0 if i == j else 1.12 for j in range(m)] for i in range(m)]
+    data['safety'] = {'filter': 'none'}
+    path = directory / f'ring{m}_2d.yaml'
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
 def namespaces() -> list[str]:
     """Return the machine's named network namespaces."""
     out = subprocess.run(['ip', 'netns', 'list'], capture_output=True, text=True).stdout
@@ -474,6 +490,52 @@ def test_sigint_mid_flight_leaves_nothing(installed, tmp_path):
     for pid in pids['processes'].values():
         with pytest.raises(ProcessLookupError):
             os.kill(pid, 0)
+    links, rules, qdiscs = root_state()
+    assert links == before[0]
+    assert [r for r in rules.splitlines() if 'statistic' in r or 'DROP' in r] == \
+        [r for r in before[1].splitlines() if 'statistic' in r or 'DROP' in r]
+    assert 'tbf' not in qdiscs or qdiscs == before[2]
+
+
+@pytest.mark.parametrize('moment, members, within', [
+    ('making the hosts', 16, 3.0),          # was 21 s: every host made, every process started
+    ('every process started', 4, 10.0),
+])
+def test_sigint_during_the_start_up_exits_promptly_leaves_nothing(installed, tmp_path, moment,
+                                                                  members, within):
+    """SIGINT before the plan is out: status 130 within seconds; no namespace, veth, rule."""
+    require_root()
+    before = root_state()
+    out = tmp_path / 'fly'
+    scenario = team4(tmp_path) if members == 4 else ring(tmp_path, members)
+    fly = start_cli(['fly', scenario, '-o', out, '--realtime', '--no-figures',
+                     '--network', 'hosts', '--loss', '0.05', '--bandwidth', '2mbit'],
+                    installed.env(), tmp_path / 'fly.log')
+    pids: dict = {}
+    try:
+        if moment == 'making the hosts':
+            deadline = time.monotonic() + 30.0
+            while not [n for n in namespaces() if n.startswith(f'tcn{fly.pid}-')]:
+                assert fly.poll() is None and time.monotonic() < deadline
+                time.sleep(0.01)
+        else:
+            pids = read_pids(out)
+        os.kill(fly.pid, signal.SIGINT)
+        start = time.monotonic()
+        planner = out / 'logs' / 'ellipsoid_planner.log'
+        published = planner.is_file() and 'published on' in planner.read_text(errors='replace')
+        status = fly.wait(60)
+        stopped_in = time.monotonic() - start
+    finally:
+        stop_process(fly)
+    print((tmp_path / 'fly.log').read_text(), f'fly stopped {stopped_in:.1f} s after SIGINT')
+    assert not published, 'the planner published before the signal: no start-up was tested'
+    assert status == 130
+    assert stopped_in <= within
+    assert [name for name in namespaces() if name.startswith(f'tcn{fly.pid}-')] == []
+    for pid in pids.get('processes', {}).values():
+        with pytest.raises(ProcessLookupError):
+            os.killpg(pid, 0)
     links, rules, qdiscs = root_state()
     assert links == before[0]
     assert [r for r in rules.splitlines() if 'statistic' in r or 'DROP' in r] == \

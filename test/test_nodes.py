@@ -545,3 +545,44 @@ def test_a_late_reader_gets_the_plan_and_only_a_small_message_is_sent_again(tmp_
         small = size <= REPUBLISH_MAX_BYTES
         assert small == (steps == 50), size
         assert (planner.republished >= 1) == small, planner.republished
+
+
+SLOW_START = '''
+import time
+from team_control.ros.node_main import run
+
+
+def slow():
+    print('starting', flush=True)
+    end = time.monotonic() + 60.0
+    while time.monotonic() < end:         # a node computing while it starts (the planner)
+        time.sleep(0.05)
+    raise SystemExit(7)
+
+
+run(slow, 'slow_start')
+'''
+
+
+@pytest.mark.parametrize('signum', ['SIGINT', 'SIGTERM'])
+def test_a_node_still_starting_stops_at_its_first_signal(signum):
+    """A node being made exits (status 0) at its first SIGINT or SIGTERM, not once it is up."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    process = subprocess.Popen([sys.executable, '-c', SLOW_START], stdout=subprocess.PIPE,
+                               stderr=subprocess.STDOUT, text=True)
+    try:
+        assert process.stdout is not None and process.stdout.readline().strip() == 'starting'
+        start = time.monotonic()
+        os.kill(process.pid, getattr(signal, signum))
+        status = process.wait(10.0)
+        took = time.monotonic() - start
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    print(f'{signum}: exited {status} after {took:.2f} s')
+    assert status == 0 and took < 5.0

@@ -96,7 +96,7 @@ from team_control.flight.environment import (child_environment, executable_dir,
 from team_control.flight.network_hosts import (Blackout, capable, Faults, NetworkHosts,
                                                PLAN_HOST, SIM_HOST)
 from team_control.flight.outputs import write_outputs
-from team_control.flight.processes import Child, last_error, stop
+from team_control.flight.processes import Child, last_error, START_GRACE, stop, STOP_GRACE
 from team_control.flight.progress import Progress
 from team_control.records.run_dir import BAG
 from team_control.scenario import Scenario
@@ -293,6 +293,8 @@ class Flight:
         """The last /team/flight_status (a FlightStatus), once the simulator sent one."""
         self.start_ns: int | None = None
         self.signal: int | None = None
+        self.signals = 0
+        """SIGINT and SIGTERM received so far."""
         self.started = time.monotonic()
         self.progress: Progress | None = None
 
@@ -313,13 +315,23 @@ class Flight:
         (self.logs / PIDS).write_text(json.dumps(pids, indent=2) + '\n')
 
     def on_signal(self, signum: int, frame: object) -> None:
-        """Note SIGINT/SIGTERM; the supervision loop acts on it."""
-        self.signal = signum
+        """Note SIGINT/SIGTERM (the first one); every wait of fly acts on it (:meth:`interrupted`)."""
+        if self.signal is None:
+            self.signal = signum
+        self.signals += 1
+
+    def interrupted(self) -> None:
+        """Raise Interrupted once a SIGINT or SIGTERM came (fly then tears the flight down)."""
+        if self.signal is not None:
+            raise Interrupted(self.signal)
+
+    def hurried(self) -> bool:
+        """Return whether a second signal came: the teardown then skips its graces."""
+        return self.signals > 1
 
     def check(self, deadline: float) -> None:
         """Raise when the flight cannot go on: a signal, the timeout, a failed process."""
-        if self.signal is not None:
-            raise Interrupted(self.signal)
+        self.interrupted()
         if time.monotonic() > deadline:
             raise FlightFailed(f'the flight did not end within --timeout '
                                f'{self.options.timeout:g} s (logs in {self.logs})')
@@ -444,7 +456,7 @@ class Flight:
             # the simulator's final status (latched) may reach fly's node just after the
             # recorder is done: wait a moment for it (metrics take the flight's timings)
             settle = time.monotonic() + FINAL_STATUS_WAIT
-            while time.monotonic() < settle:
+            while time.monotonic() < settle and self.signal is None:
                 said = self.link.flight_status()
                 if said is not None and said.state in ('done', 'failed'):
                     break
@@ -516,26 +528,47 @@ class Flight:
 
         fly's own node goes first, while the others are still there: a participant that
         sees many others go away while it is destroyed is where Fast DDS can deadlock
-        (:meth:`team_control.flight.link.FlightLink.close`, which bounds the wait).
+        (:meth:`team_control.flight.link.FlightLink.close`, which bounds the wait). A
+        flight stopped before it started (a signal during the start-up) has nothing to
+        keep: every grace is START_GRACE. A signal during the teardown cuts the graces left.
         """
+        began = self.flight_began()
+        grace, close = (STOP_GRACE, RECORDER_CLOSE) if began else (START_GRACE, START_GRACE)
+        signals = self.signals
+
+        def hurry() -> bool:
+            return self.signals > signals
+
         try:
-            self.close_link()
+            self.close_link(None if began else START_GRACE)
             if self.options.external:
                 # the recorder first: it keeps the last zero commands; then the team
-                stop([self.recorder], grace=RECORDER_CLOSE)
+                stop([self.recorder], grace=close, hurry=hurry)
             stop(([self.simulator] if self.simulator else []) + self.controllers
-                 + [self.planner])
+                 + [self.planner], grace=grace, hurry=hurry)
         finally:
-            stop([self.recorder], grace=RECORDER_CLOSE)
+            stop([self.recorder], grace=close, hurry=hurry)
 
-    def close_link(self) -> None:
-        """Close fly's own node (once); say so if the middleware would not let it go."""
+    def flight_began(self) -> bool:
+        """Return whether the flight started (fly's node saw its start or a flying status)."""
+        if self.start_ns is not None or (self.status is not None
+                                         and self.status.state != 'waiting'):
+            return True
+        if self.link is None:
+            return False
+        status = self.link.flight_status()
+        return self.link.flight_start() is not None or (status is not None
+                                                        and status.state != 'waiting')
+
+    def close_link(self, timeout: float | None = None) -> None:
+        """Close fly's own node once (``timeout`` None: CLOSE_TIMEOUT); warn if it would not go."""
         from team_control.flight.link import CLOSE_TIMEOUT
 
+        timeout = CLOSE_TIMEOUT if timeout is None else timeout
         link, self.link = self.link, None
-        if link is not None and not link.close():
+        if link is not None and not link.close(timeout):
             print(f"fly: warning: the middleware did not let fly's own node go within "
-                  f'{CLOSE_TIMEOUT:g} s (a Fast DDS deadlock at shutdown): leaving without it',
+                  f'{timeout:g} s (a Fast DDS deadlock at shutdown): leaving without it',
                   file=sys.stderr)
 
     def run(self) -> None:
@@ -548,7 +581,7 @@ class Flight:
                     for signum in (signal.SIGINT, signal.SIGTERM)}
         try:
             if self.network is not None:
-                self.network.create()
+                self.network.create(self.interrupted)
                 print(f'fly: network hosts: {len(self.network.hosts)} hosts on '
                       f'{self.network.subnet} (bridge namespace {self.network.bridge_ns})'
                       + self.network_faults(), flush=True)
@@ -560,11 +593,14 @@ class Flight:
             late = self.late_starters()
             for child in self.children:
                 if child not in late:
+                    self.interrupted()
                     self.start(child)
+            self.interrupted()
             self.open_link()
             if late:
                 self.wait_for_nodes([c.name for c in self.children if c not in late], deadline)
                 for child in late:
+                    self.interrupted()
                     self.start(child)
             self.write_pids()
             if self.options.external:

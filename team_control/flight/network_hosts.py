@@ -433,8 +433,13 @@ class NetworkHosts:
 
     # creation ----------------------------------------------------------------------------
 
-    def create(self) -> None:
-        """Make the namespaces, the bridge, the links, the profiles and the faults."""
+    def create(self, check: Callable[[], None] = lambda: None) -> None:
+        """
+        Make the namespaces, the bridge, the links, the profiles and the faults.
+
+        ``check`` is called before each host: what it raises (fly's Interrupted on a
+        signal) stops the creation, and what was made is deleted before it propagates.
+        """
         clean_stale()
         self.directory.mkdir(parents=True, exist_ok=True)
         try:
@@ -445,6 +450,7 @@ class NetworkHosts:
             run(*br, 'link', 'add', 'br0', 'type', 'bridge', 'mcast_snooping', '0')
             run(*br, 'link', 'set', 'br0', 'multicast', 'off', 'up')
             for host in self.hosts:
+                check()
                 self._netns_add(host.netns)
                 run('ip', 'link', 'add', 'eth0', 'netns', host.netns, 'type', 'veth',
                     'peer', 'name', host.port, 'netns', self.bridge_ns)

@@ -8,6 +8,7 @@ line a failure reports); nothing here follows a flight by its log text.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 import contextlib
 from dataclasses import dataclass
 import os
@@ -21,6 +22,10 @@ from team_control.errors import FlightFailed
 
 STOP_GRACE = 5.0
 """Seconds between SIGINT and SIGTERM (and between SIGTERM and SIGKILL) when stopping."""
+
+START_GRACE = 1.0
+"""The same, for a flight stopped before it started: its processes hold nothing to keep
+(and each one still starting exits at its first signal, team_control.ros.node_main)."""
 
 LOG_FORMAT = '[{severity}] [{time}] [{name}]: {message}'
 _LOG_LINE = re.compile(r'^\[(?P<severity>[A-Z]+)\] \[(?P<time>[0-9.]+)\] \[(?P<name>[^\]]*)\]: '
@@ -115,8 +120,13 @@ class Child:
         return True
 
 
-def stop(children: list[Child], grace: float = STOP_GRACE) -> None:
-    """SIGINT every child's group, then SIGTERM after ``grace`` s, then SIGKILL; reap all."""
+def stop(children: list[Child], grace: float = STOP_GRACE,
+         hurry: Callable[[], bool] = lambda: False) -> None:
+    """
+    SIGINT every child's group, then SIGTERM after ``grace`` s, then SIGKILL; reap all.
+
+    ``hurry``: once it returns True (a second Ctrl-C to fly) each grace left is cut short.
+    """
     for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
         alive = [child for child in children if child.group_alive()]
         if not alive:
@@ -125,6 +135,8 @@ def stop(children: list[Child], grace: float = STOP_GRACE) -> None:
             child.signal(signum)
         deadline = time.monotonic() + (grace if signum != signal.SIGKILL else 2.0)
         while time.monotonic() < deadline and any(child.group_alive() for child in alive):
+            if signum != signal.SIGKILL and hurry():
+                break
             time.sleep(0.05)
     left = [f'{child.name} ({child.pid})' for child in children if child.group_alive()]
     if left:

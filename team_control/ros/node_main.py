@@ -4,8 +4,8 @@ The one main() of the team_control executables: init, spin, signals, clean shutd
 Every executable is ``run(NodeClass, name)``. SIGINT (Ctrl-C) and SIGTERM are handled
 here, not by rclpy (whose handlers shut the context down at once, losing what is still
 queued): the first asks the node to stop — the spin loop ends within ``spin_period``
-seconds (a node attribute; default SPIN_PERIOD) — and a second one interrupts. A node
-may define:
+seconds (a node attribute; default SPIN_PERIOD) — and a second one interrupts; while the
+node is being made the first one interrupts (:class:`StopSignal`). A node may define:
 
 * ``hot_subscriptions()``: its per-step subscriptions, spun on a lean wait set
   (:func:`team_control.ros.hot_loop.spin_hot`); otherwise the executor spins it;
@@ -56,17 +56,26 @@ class NodeExit(TeamControlError):
 
 
 class StopSignal:
-    """SIGINT/SIGTERM handler: the first signal asks to stop, a second one interrupts."""
+    """
+    SIGINT/SIGTERM handler: the first signal asks to stop, a second one interrupts.
+
+    While the node is being made (``starting``) the first signal interrupts too: there is
+    nothing queued to keep yet, and a node that computes (the planner's plan) or waits for
+    a starved machine while it starts would otherwise stop only once it is up.
+    """
 
     def __init__(self) -> None:
         """No signal yet."""
         self.signal: int | None = None
+        self.starting = True
 
     def __call__(self, signum: int, frame: object) -> None:
-        """Note the first signal; raise KeyboardInterrupt on the second."""
-        if self.signal is not None:
+        """Note the first signal; raise KeyboardInterrupt on the second, or while starting."""
+        first = self.signal is None
+        if first:
+            self.signal = signum
+        if self.starting or not first:
             raise KeyboardInterrupt
-        self.signal = signum
 
 
 def finish(node: TypedNode, status: int = 0) -> None:
@@ -83,14 +92,15 @@ def run(factory: Callable[[], Node], name: str, args: list[str] | None = None) -
         signal.signal(signum, stop)
     try:
         node = factory()
+        stop.starting = False
     except NodeExit as error:
         rclpy.logging.get_logger(name).error(str(error))
         try_shutdown()
         sys.exit(error.status)
-    except KeyboardInterrupt:       # a second signal while starting
+    except KeyboardInterrupt:       # a signal while starting
         try_shutdown()
         sys.exit(0)
-    if stop.signal is not None:     # a signal while starting: a normal shutdown
+    if stop.signal is not None:     # a signal at the very end of the start: a normal shutdown
         node.destroy_node()
         try_shutdown()
         sys.exit(0)
