@@ -547,7 +547,7 @@ def test_a_late_reader_gets_the_plan_and_only_a_small_message_is_sent_again(tmp_
         assert (planner.republished >= 1) == small, planner.republished
 
 
-SLOW_START = '''
+SLOW_START = """
 import time
 from team_control.ros.node_main import run
 
@@ -561,7 +561,7 @@ def slow():
 
 
 run(slow, 'slow_start')
-'''
+"""
 
 
 @pytest.mark.parametrize('signum', ['SIGINT', 'SIGTERM'])

@@ -315,7 +315,7 @@ class Flight:
         (self.logs / PIDS).write_text(json.dumps(pids, indent=2) + '\n')
 
     def on_signal(self, signum: int, frame: object) -> None:
-        """Note SIGINT/SIGTERM (the first one); every wait of fly acts on it (:meth:`interrupted`)."""
+        """Note SIGINT/SIGTERM (the first one); every wait acts on it (:meth:`interrupted`)."""
         if self.signal is None:
             self.signal = signum
         self.signals += 1
