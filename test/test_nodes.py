@@ -524,10 +524,10 @@ def test_a_late_reader_gets_the_plan_and_only_a_small_message_is_sent_again(tmp_
     A reader of /team/tube that matches after the planner published still gets the plan.
 
     The planner publishes a plan message again when a reader matches only if it is at
-    most REPUBLISH_MAX_BYTES: a copy of a large one would restart its transfer to every
-    reader (docs/interface.md). 50 steps: the tube is 101 rows of 7 floats (5.7 kB), sent
-    again; 1000 steps: 2001 rows (112 kB), never sent again, and it still arrives
-    (through the writer's heartbeat).
+    most REPUBLISH_MAX_BYTES before packing: a copy of a large one would restart its
+    transfer to every reader (docs/interface.md). 50 steps: the tube is 101 rows of 7 floats
+    (5.7 kB), sent again; 1000 steps: 2001 rows (112 kB), never sent again, and it still
+    arrives (through the writer's heartbeat), packed.
     """
     from team_control.ros.planner_node import REPUBLISH_MAX_BYTES
 
@@ -535,13 +535,14 @@ def test_a_late_reader_gets_the_plan_and_only_a_small_message_is_sent_again(tmp_
     with team_flight(path, start=False) as flight:
         planner = flight.start_planner()
         flight.spin_until(lambda: False, timeout=0.5)
-        size = 8 * len(planner.plan_msgs[0].data)
+        size = planner.plan_bytes[0]        # before packing (1000 steps: 112 kB, 11 kB packed)
         got: list[Float64MultiArray] = []
         reader = flight.add(Node('late_reader', context=flight.context))
         reader.create_subscription(Float64MultiArray, topics.TUBE, got.append, topics.LATCHED)
         assert flight.spin_until(lambda: got, timeout=10.0)
         flight.spin_until(lambda: False, timeout=2 * 0.25 + 0.2)
-        assert list(got[-1].data) == list(planner.plan_msgs[0].data)
+        assert got[-1].data.tobytes() == planner.plan_msgs[0].data.tobytes()
+        assert got[-1].layout.dim[1].label.startswith('packed:') == (steps == 1000)
         small = size <= REPUBLISH_MAX_BYTES
         assert small == (steps == 50), size
         assert (planner.republished >= 1) == small, planner.republished

@@ -16,8 +16,8 @@ from team_control.contract.units import Units
 from team_control.numerics.plan import make_plan
 from team_control.numerics.safety_filter import FilterSettings, TeamSafety, TubeSteps
 from team_control.ros.plan_codec import (decode_gains, decode_tube, encode_gains, encode_tube,
-                                         GRID_ONLY, MID_ONLY, PlanInfo, PlanMessageError,
-                                         SAMPLES)
+                                         GRID_ONLY, MID_ONLY, pack, PACK_MIN_BYTES, PlanInfo,
+                                         PlanMessageError, SAMPLES, unpack)
 from team_control.ros.stamps import time_msg
 from team_control.scenario_loader import load_scenario
 import yaml
@@ -35,13 +35,14 @@ def test_structured_gains_message_is_the_structured_form():
     assert auto.gains.path == 'per_axis'
     msg = wire(encode_gains(auto, 1))
     assert msg.layout.dim[1].label == 'layout:per_axis'
-    assert [d.label for d in msg.layout.dim[2:]] == ['array:R:2x2', 'array:K:2x40x3',
+    # a round tube: both axes' one-axis problems are one, their K is sent once
+    assert [d.label for d in msg.layout.dim[2:]] == ['array:R:2x2', 'array:K:1x40x3',
                                                      'array:k:2x40']
     got = decode_gains(msg)
     X = np.arange(6.0)
     assert np.array_equal(got.gains.command(7, X), auto.gains.member(1).command(7, X))
     broken = wire(encode_gains(auto, 1))
-    broken.layout.dim[3].label = 'array:K:2x39x3'
+    broken.layout.dim[3].label = 'array:K:1x39x3'
     with pytest.raises(PlanMessageError):
         decode_gains(broken)
 
@@ -285,3 +286,82 @@ def test_units_round_trip_and_step_stamps(plan):
     cmd = units.command(u, pose.header.stamp)
     assert cmd.twist.linear.x == pytest.approx(1.5 * 10 / 10)
     assert np.abs(units.control(cmd) - u).max() <= 1e-15
+
+
+def test_an_elliptic_tube_sends_every_axis_of_its_per_axis_gains():
+    """Axes of unequal semi-axes are unequal problems (Q⁻¹ weighs them): every K is sent."""
+    shape = np.diag([0.25, 0.16])
+    sc = ref.scenario([[0, 0.5], [0.5, 0], [0, 0]], [[0.75, 0.75], [1.25, 1.25], [1, 1]],
+                      [5.87, 5.88, 5.85], [[0, 1.13, 1.15], [1.13, 0, 1.10], [1.15, 1.10, 0]],
+                      [(0.0, [1 / 6, 1 / 6], shape), (1.0, [1.0, 1.0], shape)], steps=40)
+    plan = make_plan(sc)
+    assert plan.gains.path == 'per_axis'
+    K = plan.gains.member(1).arrays()['K']
+    assert not np.array_equal(K[0], K[1])
+    msg = wire(encode_gains(plan, 1))
+    assert [d.label for d in msg.layout.dim[2:]] == ['array:R:2x2', 'array:K:2x40x3',
+                                                     'array:k:2x40']
+    got = decode_gains(msg).gains
+    assert all(np.array_equal(a, b) for a, b in zip(got.K, plan.gains.member(1).K))
+
+
+@pytest.mark.parametrize('path', ['per_axis', 'dense'])
+def test_packed_plan_messages_decode_to_the_same_floats(path):
+    """
+    pack: fewer bytes on the wire, and after DDS' round trip the very same plan, bit for bit.
+
+    The compressed bytes travel as float64 words (some of them NaN patterns): the round
+    trip must keep every bit, which the inflation's own check (zlib's Adler-32) would
+    catch otherwise; the decoded arrays are compared with those of the unpacked message.
+    """
+    plan = make_plan(dataclasses.replace(ref.paper_fig1(1000), planner_path=path))
+    for raw, decode in [(encode_tube(plan), decode_tube),
+                        *[(encode_gains(plan, i), decode_gains) for i in range(3)]]:
+        packed = pack(raw)
+        assert packed.layout.dim[1].label == f'packed:zlib-shuffle8:{len(raw.data)}'
+        assert len(packed.data) < 0.6 * len(raw.data), (len(packed.data), len(raw.data))
+        sent = wire(packed)
+        assert sent.data.tobytes() == packed.data.tobytes()
+        assert [d.label for d in unpack(sent).layout.dim] == [d.label for d in raw.layout.dim]
+        assert np.frombuffer(unpack(sent).data).tobytes() == np.frombuffer(raw.data).tobytes()
+        got, want = decode(sent), decode(wire(raw))
+        for name in ('gains', 'q', 'Q', 'q_mid', 'Q_mid', 't'):
+            if hasattr(want, name):
+                mine, theirs = getattr(got, name), getattr(want, name)
+                if name == 'gains':
+                    X = np.linspace(0.1, 0.9, 6)
+                    assert all(np.array_equal(mine.command(k, X), theirs.command(k, X))
+                               for k in (0, 500, 999))
+                else:
+                    assert np.array_equal(mine, theirs)
+
+
+def test_small_or_incompressible_messages_go_as_they_are():
+    """Below PACK_MIN_BYTES, or when zlib saves less than a tenth: the message itself."""
+    small = encode_tube(make_plan(ref.paper_fig1(40)))
+    assert 8 * len(small.data) < PACK_MIN_BYTES and pack(small) is small
+    noise = Float64MultiArray()
+    noise.layout.dim = small.layout.dim[:1]
+    noise.data = array.array('d', np.random.default_rng(1).standard_normal(4096))
+    assert pack(noise) is noise and unpack(noise) is noise
+
+
+@pytest.mark.parametrize('damage', ['a flipped byte', 'cut short', 'another count',
+                                    'another codec'])
+def test_a_damaged_packed_message_is_refused(damage):
+    """A packed message that does not inflate to what its label says: PlanMessageError."""
+    plan = make_plan(ref.paper_fig1(1000))
+    msg = wire(pack(encode_gains(plan, 0)))
+    label = msg.layout.dim[1].label
+    if damage == 'a flipped byte':
+        words = bytearray(msg.data.tobytes())
+        words[len(words) // 2] ^= 0x40
+        msg.data = array.array('d', bytes(words))
+    elif damage == 'cut short':
+        msg.data = msg.data[:len(msg.data) // 2]
+    elif damage == 'another count':
+        msg.layout.dim[1].label = label.rsplit(':', 1)[0] + ':1000'
+    else:
+        msg.layout.dim[1].label = label.replace('zlib', 'lzma')
+    with pytest.raises(PlanMessageError):
+        decode_gains(msg)

@@ -48,12 +48,29 @@ member list, as m × n):
 * ``uniform`` (equal β, uniform κ): K0, Kd (N, n, n), k (N, n);
   u_i = −(K0[k] x̄ + Kd[k] (x_i − x̄) + k[k]) with x̄ the team mean: N (2n² + n)
   numbers, whatever m; O(m n) flops a step (the mean).
+
+A ``per_axis`` K whose n axes hold the same numbers (a round tube: the n one-axis
+problems are one, docs/paper-notes.md §11) is sent once, ``array:K:1xNxm``, and decoded
+as n copies: a third of the gains in 3-D.
+
+**Packed messages** (:func:`pack`, what the planner publishes). A message of at least
+PACK_MIN_BYTES of data is sent zlib-compressed when that saves at least a tenth: dims
+[plan label, 'packed:zlib-shuffle8:<values>' (bytes), the message's own dims …], data
+the compressed bytes padded with zeros to whole float64 words. What is compressed is the
+float64 data with its bytes regrouped by significance (byte 0 of every value, then byte
+1, …: the exponents and high mantissa bytes of neighbouring values repeat). Lossless:
+:func:`unpack` (every decoder's first step) gives back the very same floats, so a flight
+flies the gains the planner computed, bit for bit (J = V(t0, X0) in lockstep holds as
+before). Measured on the 3-D circle team of bench/network.py, 1 000 steps: the tube
+208 kB → 24 kB; a member's gains (compact K) 0.41 → 0.10 MB at m = 16, 1.56 → 0.41 MB
+at m = 64.
 """
 
 from __future__ import annotations
 
 import array
 from typing import TYPE_CHECKING
+import zlib
 
 import numpy as np
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -121,6 +138,7 @@ def encode_tube(plan: Plan) -> Float64MultiArray:
 
 def decode_tube(msg: Float64MultiArray) -> TubeMessage:
     """Check and unpack a /team/tube message (either layout of the module docstring)."""
+    msg = unpack(msg)
     dims = msg.layout.dim
     if len(dims) != 3:
         raise PlanMessageError(f'tube message has {len(dims)} dimensions, expected 3')
@@ -194,6 +212,7 @@ def _target(label: str, n: int) -> np.ndarray | None:
 
 def decode_gains(msg: Float64MultiArray) -> GainsMessage:
     """Check and unpack a /<member>/gains message (either layout of the module docstring)."""
+    msg = unpack(msg)
     dims = msg.layout.dim
     if len(dims) >= 2 and dims[1].label.startswith(LAYOUT):
         return _decode_structured(msg)
@@ -227,6 +246,10 @@ def _encode_structured(label: str,
                        gains: AxisMember | ModalMember | UniformMember) -> Float64MultiArray:
     """Encode structured member gains: one dim per named array, values concatenated."""
     arrays = gains.arrays()
+    K = arrays.get('K')
+    if gains.kind == 'per_axis' and K is not None and len(K) > 1 and all(
+            np.array_equal(K[0], K_l) for K_l in K[1:]):
+        arrays = {**arrays, 'K': K[:1]}      # one axis for all (module docstring)
     dims = [(label, 1), (LAYOUT + gains.kind, 1)]
     for key, value in arrays.items():
         shape = 'x'.join(str(d) for d in value.shape)
@@ -242,7 +265,7 @@ def _expected_shapes(kind: str, steps: int, m: int,
                      n: int) -> dict[str, tuple[tuple[int, ...], ...]]:
     """Return the allowed shapes of each array of a structured member message."""
     if kind == 'per_axis':
-        return {'R': ((n, n),), 'K': ((n, steps, m),), 'k': ((n, steps),)}
+        return {'R': ((n, n),), 'K': ((n, steps, m), (1, steps, m)), 'k': ((n, steps),)}
     if kind == 'modal':
         return {'U': ((m, m),), 'R': ((n, n),), 'K': ((steps, m, n, n), (steps, m, n)),
                 'k': ((steps, m, n),)}
@@ -284,7 +307,68 @@ def _decode_structured(msg: Float64MultiArray) -> GainsMessage:
         raise PlanMessageError(f'{kind} gains arrays do not match the plan ({info.steps} '
                                f'steps, {m} members): '
                                + ', '.join(f'{k} {v.shape}' for k, v in arrays.items()))
+    if kind == 'per_axis' and len(arrays['K']) == 1 < n:
+        arrays['K'] = np.repeat(arrays['K'], n, axis=0)     # one axis for all
     gains = MEMBER_CLASSES[kind].from_arrays(info.members.index(member), info.horizon.grid,
                                              arrays)
     return GainsMessage(info=info, member=member, gains=gains,
                         target=_target(dims[0].label, gains.n))
+
+
+PACKED = 'packed:'
+"""dims[1] label prefix of a packed plan message (module docstring)."""
+CODEC = 'zlib-shuffle8'
+PACK_MIN_BYTES = 16384
+"""Smallest message [bytes of data] :func:`pack` compresses (a smaller one goes as it is)."""
+PACK_LEVEL = 3
+"""zlib level: 1–3 compress these arrays within 1 % of 6–9, in half the time or less."""
+
+
+def pack(msg: Float64MultiArray) -> Float64MultiArray:
+    """Return ``msg`` packed (module docstring), or ``msg`` itself where that saves little."""
+    values = np.frombuffer(msg.data, dtype=np.float64)
+    if values.nbytes < PACK_MIN_BYTES or not msg.layout.dim:
+        return msg
+    planes = np.ascontiguousarray(values.view(np.uint8).reshape(-1, 8).T)
+    packed = zlib.compress(planes.tobytes(), PACK_LEVEL)
+    if len(packed) > 0.9 * values.nbytes:
+        return msg
+    out = Float64MultiArray()
+    out.layout.dim = [msg.layout.dim[0],
+                      MultiArrayDimension(label=f'{PACKED}{CODEC}:{values.size}',
+                                          size=len(packed), stride=len(packed)),
+                      *msg.layout.dim[1:]]
+    out.layout.data_offset = msg.layout.data_offset
+    words = array.array('d')
+    words.frombytes(packed + bytes(-len(packed) % 8))
+    out.data = words
+    return out
+
+
+def unpack(msg: Float64MultiArray) -> Float64MultiArray:
+    """Return the message :func:`pack` packed (``msg`` itself if it is not packed)."""
+    dims = msg.layout.dim
+    if len(dims) < 2 or not dims[1].label.startswith(PACKED):
+        return msg
+    parts = dims[1].label.split(':')
+    if len(parts) != 3 or parts[1] != CODEC or not parts[2].isdigit():
+        raise PlanMessageError(f'packed plan message of unknown form {dims[1].label!r}')
+    count, size = int(parts[2]), dims[1].size
+    raw = np.frombuffer(msg.data, dtype=np.float64).view(np.uint8)
+    if not 0 < size <= len(raw) < size + 8:
+        raise PlanMessageError(f'packed plan message holds {len(raw)} bytes, its label says '
+                               f'{size}')
+    inflate = zlib.decompressobj()
+    try:
+        planes = inflate.decompress(raw[:size].tobytes(), 8 * count + 1)
+    except zlib.error as error:
+        raise PlanMessageError(f'packed plan message does not inflate: {error}') from None
+    if len(planes) != 8 * count or not inflate.eof or inflate.unconsumed_tail:
+        raise PlanMessageError(f'packed plan message does not inflate to {count} values')
+    values = np.ascontiguousarray(np.frombuffer(planes, dtype=np.uint8).reshape(8, count).T)
+    values = values.view(np.float64).reshape(-1)
+    out = Float64MultiArray()
+    out.layout.dim = [dims[0], *dims[2:]]
+    out.layout.data_offset = msg.layout.data_offset
+    out.data = _data(values)
+    return out

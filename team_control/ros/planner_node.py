@@ -47,7 +47,7 @@ from team_control.ros.diagnostics import diagnostic_array, OK, WARN
 from team_control.ros.markers import plan_markers
 from team_control.ros.node_main import NodeExit, run
 from team_control.ros.parameters import declare
-from team_control.ros.plan_codec import encode_gains, encode_tube
+from team_control.ros.plan_codec import encode_gains, encode_tube, pack
 from team_control.ros.stamps import time_msg
 from team_control.ros.typed_node import TypedNode
 from team_control.scenario_loader import load_scenario
@@ -58,7 +58,8 @@ REPUBLISH_AFTER = 0.25
 """Seconds after a new reader matched before its plan message goes out a second time."""
 
 REPUBLISH_MAX_BYTES = 65536
-"""Largest plan message [bytes of data] published again when a reader matches. A new copy
+"""Largest plan message [bytes of data, before packing: the rule does not change with the
+compression] published again when a reader matches. A new copy
 of a latched message (depth 1) replaces the copy in flight to every reader of its topic,
 so the transfer of a large one starts over each time a reader matches: over 2 Mbit/s links
 (m = 16, 3-D, 1 000 steps: a 0.2 MB tube and 0.4 MB gains per member) one UAV host
@@ -90,8 +91,11 @@ class EllipsoidPlanner(TypedNode):
             raise NodeExit(2, f'{path}: {error}') from None
         elapsed = time.perf_counter() - start
 
-        self.plan_msgs = [encode_tube(self.plan)] + [encode_gains(self.plan, index)
-                                                     for index in range(scenario.m)]
+        encoded = [encode_tube(self.plan)] + [encode_gains(self.plan, index)
+                                              for index in range(scenario.m)]
+        self.plan_bytes = [8 * len(msg.data) for msg in encoded]
+        """Each plan message's data before packing [bytes] (what REPUBLISH_MAX_BYTES bounds)."""
+        self.plan_msgs = [pack(msg) for msg in encoded]
         self.republished = 0
         self.again: set[int] = set()
         self.again_timer: Timer | None = None
@@ -177,7 +181,7 @@ class EllipsoidPlanner(TypedNode):
         symmetric). Readers that have it already take the same plan id and ignore it.
         Only a message of at most REPUBLISH_MAX_BYTES is sent again.
         """
-        small = 8 * len(self.plan_msgs[k].data) <= REPUBLISH_MAX_BYTES
+        small = self.plan_bytes[k] <= REPUBLISH_MAX_BYTES
         if info.current_count_change > 0 and small:
             self.republish(k)
             self.again.add(k)
