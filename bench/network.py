@@ -25,7 +25,12 @@ waits for every controller's line, then stops fly (SIGINT; the flight itself is 
 flown). The planner's start is its process' start time (/proc); the time from its
 'published on' line to the last 'taking plan' (the network's share) and its own computing
 time (its 'computed in' figure) are given apart: on a loaded machine most of the rest is
-the processes' start-up. The message sizes are those of the plan computed here.
+the processes' start-up. The message sizes are those of the plan computed here, as the
+planner publishes them (packed: team_control/ros/plan_codec.py) and as they were before
+(``--plan-baseline-ms``, default 4 and 16: the same flight with a planner that publishes
+them unpacked, every axis of a per_axis K sent, flown in the same run just before; its
+executables are this checkout's, the planner's packing switched off in a wrapper, see
+:func:`unpacked_prefix`). The load average is given with each row.
 Needs root. A markdown table goes to stdout.
 """
 
@@ -98,15 +103,62 @@ def team3d(m: int, directory: Path, steps: int = 1000) -> Path:
     return path
 
 
-def message_sizes(scenario: Path) -> tuple[float, float]:
+def message_sizes(scenario: Path, packed: bool = True) -> tuple[float, float]:
     """Return the largest gains message and the tube message of ``scenario``'s plan [MB]."""
     from team_control.numerics.plan import make_plan
-    from team_control.ros.plan_codec import encode_gains, encode_tube
+    from team_control.ros import plan_codec
     from team_control.scenario_loader import load_scenario
 
     plan = make_plan(load_scenario(scenario))
-    gains = max(len(encode_gains(plan, i).data) for i in range(plan.scenario.m))
-    return 8 * gains / 1e6, 8 * len(encode_tube(plan).data) / 1e6
+    compact = plan_codec.one_axis_for_all
+    if not packed:
+        plan_codec.one_axis_for_all = lambda kind, arrays: arrays
+    try:
+        pack = plan_codec.pack if packed else (lambda msg: msg)
+        gains = max(len(pack(plan_codec.encode_gains(plan, i)).data)
+                    for i in range(plan.scenario.m))
+        tube = len(pack(plan_codec.encode_tube(plan)).data)
+    finally:
+        plan_codec.one_axis_for_all = compact
+    return 8 * gains / 1e6, 8 * tube / 1e6
+
+
+UNPACKED_PLANNER = """#!{python}
+# bench/network.py's baseline: this checkout's planner, its plan messages as they were
+# before packing (every axis of a per_axis K, no compression)
+import sys
+
+from team_control.ros import plan_codec, planner_node
+
+plan_codec.one_axis_for_all = lambda kind, arrays: arrays
+planner_node.pack = lambda msg: msg
+sys.exit(planner_node.main())
+"""
+
+
+def unpacked_prefix(work: Path) -> Path:
+    """
+    Return an install prefix whose planner publishes unpacked plan messages.
+
+    Its ``lib/team_control`` links every executable of this checkout's install but the
+    planner, a wrapper that switches the packing off (UNPACKED_PLANNER); its ament index
+    names the package, so that ``fly`` (first on AMENT_PREFIX_PATH) takes it.
+    """
+    real = ROOT / 'install' / 'team_control'
+    prefix = work / 'unpacked_prefix'
+    lib = prefix / 'lib' / 'team_control'
+    lib.mkdir(parents=True, exist_ok=True)
+    for exe in (real / 'lib' / 'team_control').iterdir():
+        if exe.name != 'ellipsoid_planner':
+            (lib / exe.name).symlink_to(exe.resolve())
+    planner = lib / 'ellipsoid_planner'
+    planner.write_text(UNPACKED_PLANNER.format(python=sys.executable))
+    planner.chmod(0o755)
+    index = prefix / 'share' / 'ament_index' / 'resource_index' / 'packages'
+    index.mkdir(parents=True, exist_ok=True)
+    (index / 'team_control').write_text('')
+    (prefix / 'share' / 'team_control').symlink_to((real / 'share' / 'team_control').resolve())
+    return prefix
 
 
 def published_at(logs: Path) -> float | None:
@@ -252,6 +304,8 @@ def main() -> int:
     parser.add_argument('--cases', default=','.join(FLIGHT_CASES))
     parser.add_argument('--plan-ms', default='4,16,64')
     parser.add_argument('--plan-rate', default='2mbit')
+    parser.add_argument('--plan-baseline-ms', default='4,16',
+                        help='the m whose plan case is also flown with unpacked plan messages')
     parser.add_argument('--no-baseline', action='store_true')
     parser.add_argument('--keep', type=Path)
     args = parser.parse_args()
@@ -280,18 +334,32 @@ def main() -> int:
             flown['out'] = out
             print(flight_row(name, flown), flush=True)
         ms = [int(m) for m in args.plan_ms.split(',') if m]
+        baseline_ms = {int(m) for m in args.plan_baseline_ms.split(',') if m}
         if ms:
-            print(f'\n| m (3-D, 1000 steps) | plan distribution over {args.plan_rate} [s] | '
-                  'of it after the publication [s] | the planner computing [s] | '
-                  'gains per member / tube [MB] |')
-            print('|---|---|---|---|---|')
+            print(f'\n| m (3-D, 1000 steps) | plan messages | plan distribution over '
+                  f'{args.plan_rate} [s] | of it after the publication [s] | the planner '
+                  'computing [s] | gains per member / tube [MB] | load average (1 min) |')
+            print('|---|---|---|---|---|---|---|')
+        unpacked_env = None
         for m in ms:
-            out = work / f'plan_m{m}'
+            scenario = team3d(m, work)
             hosts = ['--realtime', '--network', 'hosts', '--bandwidth', args.plan_rate]
-            flown = fly(team3d(m, work), out, hosts, env, stop_when_held=True)
-            gains, tube = message_sizes(team3d(m, work))
-            print(f'| {m} | {flown["plan_s"]:.2f} | {flown["published_s"]:.2f} | '
-                  f'{flown["planner_compute_s"]:.2f} | {gains:.3f} / {tube:.3f} |', flush=True)
+            runs = [('unpacked (before)', False)] if m in baseline_ms else []
+            for name, packed in [*runs, ('packed', True)]:
+                flight_env = env
+                if not packed:
+                    if unpacked_env is None:
+                        unpacked_env = dict(env)
+                        unpacked_env['AMENT_PREFIX_PATH'] = os.pathsep.join(
+                            [str(unpacked_prefix(work)), env['AMENT_PREFIX_PATH']])
+                    flight_env = unpacked_env
+                out = work / f'plan_m{m}_{"packed" if packed else "unpacked"}'
+                flown = fly(scenario, out, hosts, flight_env, stop_when_held=True)
+                load = os.getloadavg()[0]
+                gains, tube = message_sizes(scenario, packed)
+                print(f'| {m} | {name} | {flown["plan_s"]:.2f} | {flown["published_s"]:.2f} | '
+                      f'{flown["planner_compute_s"]:.2f} | {gains:.3f} / {tube:.3f} | '
+                      f'{load:.1f} |', flush=True)
     finally:
         if args.keep:
             shutil.copytree(work, args.keep, dirs_exist_ok=True)

@@ -245,11 +245,7 @@ ARRAY = 'array:'
 def _encode_structured(label: str,
                        gains: AxisMember | ModalMember | UniformMember) -> Float64MultiArray:
     """Encode structured member gains: one dim per named array, values concatenated."""
-    arrays = gains.arrays()
-    K = arrays.get('K')
-    if gains.kind == 'per_axis' and K is not None and len(K) > 1 and all(
-            np.array_equal(K[0], K_l) for K_l in K[1:]):
-        arrays = {**arrays, 'K': K[:1]}      # one axis for all (module docstring)
+    arrays = one_axis_for_all(gains.kind, gains.arrays())
     dims = [(label, 1), (LAYOUT + gains.kind, 1)]
     for key, value in arrays.items():
         shape = 'x'.join(str(d) for d in value.shape)
@@ -259,6 +255,15 @@ def _encode_structured(label: str,
                       for lab, size in dims]
     msg.data = _data(np.concatenate([np.ravel(v) for v in arrays.values()]))
     return msg
+
+
+def one_axis_for_all(kind: str, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Return ``arrays`` with a per_axis K sent once if its axes are equal (module docstring)."""
+    K = arrays.get('K')
+    if kind == 'per_axis' and K is not None and len(K) > 1 and all(
+            np.array_equal(K[0], K_l) for K_l in K[1:]):
+        return {**arrays, 'K': K[:1]}
+    return arrays
 
 
 def _expected_shapes(kind: str, steps: int, m: int,
