@@ -73,7 +73,10 @@ is passed on with its error line; a simulator that gives up (stall, start timeou
 recorder that fails, or the overall timeout (default 10 × the flight time + 60 s) is
 status 1. Ctrl-C (or SIGTERM) stops the
 simulator, controllers and planner first, then asks the recorder to close the bag and
-waits for it: the bag stays readable; the exit status is 130 (143 for SIGTERM).
+waits for it: the bag stays readable; the exit status is 130 (143 for SIGTERM). Every
+wait acts on it at once, the start-up's too (the hosts' creation, each process' start,
+the plan); a flight stopped before it started is torn down with START_GRACE graces (its
+processes hold nothing to keep), and a second signal cuts the graces of any teardown.
 """
 
 from __future__ import annotations

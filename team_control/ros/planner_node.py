@@ -6,7 +6,10 @@ Executable ``ellipsoid_planner``: plans the tube and the team gains, publishes t
 Publishes /team/tube and /<member>/gains (reliable, transient local, depth 1: a
 controller started later still gets them; each is published again when a new reader
 matches, so that reader need not wait for the writer's next heartbeat), the planned tube
-on /team/markers, and its status on /diagnostics.
+on /team/markers, and its status on /diagnostics. The plan messages go out packed
+(:func:`team_control.ros.plan_codec.pack`: lossless, a fifth of the bytes of a 3-D plan),
+and their writers exist before the plan is computed, so that the controllers' discovery
+of them (reliable endpoint discovery: seconds over a thin link) overlaps the computing.
 
 **Start and stop** (real flights; a simulator publishes its own start). The services
 exist once the plan is published:
@@ -82,6 +85,16 @@ class EllipsoidPlanner(TypedNode):
         except ScenarioError as error:
             raise NodeExit(2, f'{path}: {error}') from None
         method = str(params['method']) or None
+        self.republished = 0
+        self.again: set[int] = set()
+        self.again_timer: Timer | None = None
+        # the plan's writers before the plan: the controllers discover them (reliable
+        # endpoint discovery, over a thin link seconds) while it is computed
+        self.tube_pub, *self.gains_pubs = [
+            self.create_publisher(Float64MultiArray, topic, topics.LATCHED,
+                                  event_callbacks=PublisherEventCallbacks(
+                                      matched=self._matched_callback(k)))
+            for k, topic in enumerate([topics.TUBE, *map(topics.gains_topic, scenario.names)])]
         start = time.perf_counter()
         try:
             self.plan: Plan = make_plan(scenario, method=method)
@@ -96,14 +109,6 @@ class EllipsoidPlanner(TypedNode):
         self.plan_bytes = [8 * len(msg.data) for msg in encoded]
         """Each plan message's data before packing [bytes] (what REPUBLISH_MAX_BYTES bounds)."""
         self.plan_msgs = [pack(msg) for msg in encoded]
-        self.republished = 0
-        self.again: set[int] = set()
-        self.again_timer: Timer | None = None
-        self.tube_pub, *self.gains_pubs = [
-            self.create_publisher(Float64MultiArray, topic, topics.LATCHED,
-                                  event_callbacks=PublisherEventCallbacks(
-                                      matched=self._matched_callback(k)))
-            for k, topic in enumerate([topics.TUBE, *map(topics.gains_topic, scenario.names)])]
         self.markers_pub = self.create_publisher(MarkerArray, topics.MARKERS, topics.MARKERS_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                               topics.DIAGNOSTICS_QOS)
