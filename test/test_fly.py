@@ -571,6 +571,32 @@ def test_sigint_during_the_start_up_exits_promptly_nothing_left(installed, tmp_p
     assert proc_matches(str(tmp_path), os.environ['ROS_DOMAIN_ID']) == []
 
 
+def test_a_second_signal_cuts_the_teardown_graces(tmp_path):
+    """stop(): a process that ignores SIGINT gets SIGTERM at once when ``hurry`` says so."""
+    from team_control.flight.processes import Child, stop
+
+    def deaf() -> Child:
+        code = ('import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); '
+                "print('deaf', flush=True); time.sleep(30)")
+        child = Child('deaf', [sys.executable, '-c', code], tmp_path / 'deaf.log')
+        child.popen = subprocess.Popen(child.argv, start_new_session=True,
+                                       stdout=subprocess.PIPE, text=True)
+        assert child.popen.stdout is not None and child.popen.stdout.readline() == 'deaf\n'
+        return child
+
+    child = deaf()
+    start = time.monotonic()
+    stop([child], grace=10.0, hurry=lambda: True)
+    hurried = time.monotonic() - start
+    child = deaf()
+    start = time.monotonic()
+    stop([child], grace=1.0)
+    patient = time.monotonic() - start
+    print(f'hurried {hurried:.2f} s, patient {patient:.2f} s')
+    assert hurried < 1.0 <= patient < 3.0
+    assert not child.group_alive()
+
+
 # -- no DDS traffic off the machine ---------------------------------------------------------
 
 
@@ -917,13 +943,18 @@ def test_fly_leaves_its_node_when_the_middleware_does_not_let_it_go(tmp_path, mo
     assert exits == [4]
 
     calls: list[str] = []
-    monkeypatch.setattr(fly_module, 'stop', lambda children, grace=0.0: calls.append(
-        'stop ' + ' '.join(child for child in children)))
-    flight = SimpleNamespace(options=SimpleNamespace(external=False), simulator='simulator',
-                             controllers=['uav1'], planner='planner', recorder='recorder',
-                             close_link=lambda: calls.append('close link'))
-    fly_module.Flight.shutdown(flight)
-    assert calls == ['close link', 'stop simulator uav1 planner', 'stop recorder']
+    monkeypatch.setattr(fly_module, 'stop', lambda children, grace=0.0, hurry=None: calls.append(
+        f'stop {" ".join(child for child in children)} ({grace:g} s)'))
+    for began, graces in ((True, (5, 20)), (False, (1, 1))):
+        calls.clear()
+        flight = SimpleNamespace(options=SimpleNamespace(external=False), simulator='simulator',
+                                 controllers=['uav1'], planner='planner', recorder='recorder',
+                                 close_link=lambda timeout=None: calls.append('close link'),
+                                 flight_began=lambda began=began: began, signals=1)
+        fly_module.Flight.shutdown(flight)
+        # a flight stopped before it started: short graces, nothing to keep
+        assert calls == ['close link', f'stop simulator uav1 planner ({graces[0]} s)',
+                         f'stop recorder ({graces[1]} s)']
 
 
 def test_large_separate_flights_start_the_controllers_after_the_others():
