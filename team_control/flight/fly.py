@@ -197,6 +197,10 @@ class Flight:
 
     network: NetworkHosts | None = None
     """``--network hosts``: the flight's hosts (None: every process on this host)."""
+    signal: int | None = None
+    """The first SIGINT or SIGTERM fly received (None: none yet)."""
+    signals: int = 0
+    """SIGINT and SIGTERM received so far."""
 
     def __init__(self, options: FlightOptions, scenario: Scenario, lib: Path,
                  env: dict[str, str], network: NetworkHosts | None = None) -> None:
@@ -295,9 +299,8 @@ class Flight:
         self.status: Any = None
         """The last /team/flight_status (a FlightStatus), once the simulator sent one."""
         self.start_ns: int | None = None
-        self.signal: int | None = None
+        self.signal = None
         self.signals = 0
-        """SIGINT and SIGTERM received so far."""
         self.started = time.monotonic()
         self.progress: Progress | None = None
 

@@ -370,8 +370,8 @@ def unpack(msg: Float64MultiArray) -> Float64MultiArray:
         raise PlanMessageError(f'packed plan message does not inflate: {error}') from None
     if len(planes) != 8 * count or not inflate.eof or inflate.unconsumed_tail:
         raise PlanMessageError(f'packed plan message does not inflate to {count} values')
-    values = np.ascontiguousarray(np.frombuffer(planes, dtype=np.uint8).reshape(8, count).T)
-    values = values.view(np.float64).reshape(-1)
+    regrouped = np.frombuffer(planes, dtype=np.uint8).reshape(8, count).T
+    values = np.ascontiguousarray(regrouped).view(np.float64).reshape(-1)
     out = Float64MultiArray()
     out.layout.dim = [dims[0], *dims[2:]]
     out.layout.data_offset = msg.layout.data_offset
