@@ -331,10 +331,6 @@ class Flight:
         if self.signal is not None:
             raise Interrupted(self.signal)
 
-    def hurried(self) -> bool:
-        """Return whether a second signal came: the teardown then skips its graces."""
-        return self.signals > 1
-
     def check(self, deadline: float) -> None:
         """Raise when the flight cannot go on: a signal, the timeout, a failed process."""
         self.interrupted()
