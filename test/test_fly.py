@@ -949,11 +949,14 @@ def test_fly_leaves_its_node_when_the_middleware_does_not_let_it_go(tmp_path, mo
         calls.clear()
         flight = SimpleNamespace(options=SimpleNamespace(external=False), simulator='simulator',
                                  controllers=['uav1'], planner='planner', recorder='recorder',
-                                 close_link=lambda timeout=None: calls.append('close link'),
+                                 close_link=lambda: calls.append('close link'),
+                                 abandon_link=lambda: calls.append('abandon link'),
                                  flight_began=lambda began=began: began, signals=1)
         fly_module.Flight.shutdown(flight)
-        # a flight stopped before it started: short graces, nothing to keep
-        assert calls == ['close link', f'stop simulator uav1 planner ({graces[0]} s)',
+        # a flight stopped before it started: short graces, nothing to keep, fly's own node
+        # left to the process' end (its destruction may hold the GIL for minutes)
+        assert calls == [f'{"close" if began else "abandon"} link',
+                         f'stop simulator uav1 planner ({graces[0]} s)',
                          f'stop recorder ({graces[1]} s)']
 
 

@@ -542,7 +542,10 @@ class Flight:
             return self.signals > signals
 
         try:
-            self.close_link(None if began else START_GRACE)
+            if began:
+                self.close_link()
+            else:           # its destruction could hold the GIL for minutes (FlightLink.abandon)
+                self.abandon_link()
             if self.options.external:
                 # the recorder first: it keeps the last zero commands; then the team
                 stop([self.recorder], grace=close, hurry=hurry)
@@ -562,16 +565,21 @@ class Flight:
         return self.link.flight_start() is not None or (status is not None
                                                         and status.state != 'waiting')
 
-    def close_link(self, timeout: float | None = None) -> None:
-        """Close fly's own node once (``timeout`` None: CLOSE_TIMEOUT); warn if it would not go."""
+    def close_link(self) -> None:
+        """Close fly's own node (once); say so if the middleware would not let it go."""
         from team_control.flight.link import CLOSE_TIMEOUT
 
-        timeout = CLOSE_TIMEOUT if timeout is None else timeout
         link, self.link = self.link, None
-        if link is not None and not link.close(timeout):
+        if link is not None and not link.close():
             print(f"fly: warning: the middleware did not let fly's own node go within "
-                  f'{timeout:g} s (a Fast DDS deadlock at shutdown): leaving without it',
+                  f'{CLOSE_TIMEOUT:g} s (a Fast DDS deadlock at shutdown): leaving without it',
                   file=sys.stderr)
+
+    def abandon_link(self) -> None:
+        """Leave fly's own node without destroying it (once; the process ends by os._exit)."""
+        link, self.link = self.link, None
+        if link is not None:
+            link.abandon()
 
     def run(self) -> None:
         """Start the processes, supervise the flight, stop everything (even on errors)."""

@@ -77,13 +77,14 @@ class FlightLink:
         self.stop_client = self.node.create_client(Trigger, topics.STOP_SERVICE)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
+        self.stopping = threading.Event()
         self.thread = threading.Thread(target=self._spin, daemon=True)
         self.thread.start()
 
     def _spin(self) -> None:
         """Spin until the context shuts down."""
         try:
-            while self.context.ok():
+            while self.context.ok() and not self.stopping.is_set():
                 self.executor.spin_once(timeout_sec=0.05)
         except Exception:   # noqa: B902 - the context went away under the executor
             pass
@@ -189,6 +190,19 @@ class FlightLink:
             _ABANDONED.append(self)
             return False
         return True
+
+    def abandon(self) -> None:
+        """
+        Stop spinning and leave the node to the process' end (:func:`abandoned`: os._exit).
+
+        Destroying a node calls into the middleware with the GIL held: when Fast DDS blocks
+        there (its event thread busy announcing to 66 hosts on a starved machine: minutes)
+        no other thread of fly runs, not even to see :meth:`close`'s timeout. A flight
+        stopped before it started has nothing of its node to keep: fly leaves it.
+        """
+        self.stopping.set()
+        self.thread.join(timeout=1.0)
+        _ABANDONED.append(self)
 
     def _close(self) -> None:
         """Shut the context down, end the spin thread, destroy the node."""

@@ -43,7 +43,8 @@ counted from the flight start S on /team/flight_start (:class:`Blackouts`), appl
 an ``iptables-restore`` started in that host beforehand (within 1 ms of its time here).
 
 **Cleanup.** :meth:`NetworkHosts.destroy` kills what is left in the namespaces and deletes
-them (their veths, qdiscs and rules go with them); fly calls it in ``finally`` and at exit.
+them (their veths, qdiscs and rules go with them; :func:`delete_namespaces`, two commands
+in all); fly calls it in ``finally`` and at exit.
 A fly killed outright (SIGKILL) leaves its namespaces: the next ``--network hosts`` flight
 removes those whose fly pid is gone (:func:`clean_stale`).
 """
@@ -194,21 +195,37 @@ def pid_alive(pid: int) -> bool:
 
 def delete_namespace(name: str) -> None:
     """Kill every process left in namespace ``name``, then delete it (links and rules go too)."""
-    result = run('ip', 'netns', 'pids', name, check=False)
-    for word in result.stdout.split():
-        with contextlib.suppress(ProcessLookupError, ValueError, PermissionError):
-            os.kill(int(word), signal.SIGKILL)
-    run('ip', 'netns', 'del', name, check=False)
+    delete_namespaces([name])
+
+
+def delete_namespaces(names: list[str]) -> None:
+    """
+    Kill every process left in the namespaces ``names``, then delete them all.
+
+    One look at /proc finds the processes (a process is in a namespace when its
+    ``/proc/PID/ns/net`` is the inode ``/run/netns/NAME`` binds) and one ``ip -batch`` deletes
+    the namespaces: two commands whatever their number, not two per namespace (134 at
+    m = 64: seconds on a starved machine).
+    """
+    inodes = set()
+    for name in names:
+        with contextlib.suppress(OSError):
+            inodes.add(os.stat(f'/run/netns/{name}').st_ino)
+    for entry in Path('/proc').iterdir():
+        if entry.name.isdigit() and int(entry.name) != os.getpid():
+            with contextlib.suppress(OSError):
+                if os.stat(entry / 'ns' / 'net').st_ino in inodes:
+                    os.kill(int(entry.name), signal.SIGKILL)
+    if names:
+        subprocess.run(['ip', '-force', '-batch', '-'], input=''.join(
+            f'netns del {name}\n' for name in names), capture_output=True, text=True)
 
 
 def clean_stale() -> list[str]:
     """Delete the namespaces of ``--network hosts`` flights whose fly is gone; return them."""
-    stale = []
-    for name in namespaces():
-        match = _NAME.match(name)
-        if match and not pid_alive(int(match[1])):
-            delete_namespace(name)
-            stale.append(name)
+    stale = [name for name in namespaces()
+             if (match := _NAME.match(name)) and not pid_alive(int(match[1]))]
+    delete_namespaces(stale)
     return stale
 
 
@@ -587,8 +604,7 @@ class NetworkHosts:
                     restorer.stdin.close()
             with contextlib.suppress(subprocess.TimeoutExpired):
                 restorer.wait(2.0)
-        for name in reversed(created):
-            delete_namespace(name)
+        delete_namespaces(list(reversed(created)))
         left = [n for n in namespaces() if n in created]
         if left:
             raise FlightFailed(f'network hosts: could not delete {", ".join(left)}')
