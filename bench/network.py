@@ -229,7 +229,11 @@ def fly(scenario: Path, out: Path, args: list[str], env: dict[str, str], stop_wh
         status = process.wait(max(1.0, deadline - time.monotonic()))
     except subprocess.TimeoutExpired:
         os.killpg(process.pid, signal.SIGINT)
-        status = process.wait(60)
+        try:
+            status = process.wait(60)
+        except subprocess.TimeoutExpired:      # a second Ctrl-C: fly cuts its graces
+            os.killpg(process.pid, signal.SIGINT)
+            status = process.wait(60)
     held = taking_times(out / 'logs', names)
     planner_log = out / 'logs' / 'ellipsoid_planner.log'
     computed = COMPUTED.search(planner_log.read_text(errors='replace')) \
