@@ -64,6 +64,8 @@ TAKING = re.compile(r'^\[INFO\] \[(?P<t>[0-9.]+)\] .*taking plan ')
 TAKING_TIME = re.compile(r'^\[INFO\] \[(?P<t>[0-9.]+)\] ')
 COMPUTED = re.compile(r'computed in (?P<s>[0-9.]+) s')
 TICK = os.sysconf('SC_CLK_TCK')
+PLAN_TIMEOUT = 600.0
+"""Seconds a plan case may take (fly's --timeout and the bench's wait)."""
 
 
 def environment() -> dict[str, str]:
@@ -347,7 +349,10 @@ def main() -> int:
         unpacked_env = None
         for m in ms:
             scenario = team3d(m, work)
-            hosts = ['--realtime', '--network', 'hosts', '--bandwidth', args.plan_rate]
+            # fly's own timeout (10 x the 10 s flight + 60 s) is shorter than a large
+            # team's start-up on a busy machine (m = 64: over 160 s): the bench's instead
+            hosts = ['--realtime', '--network', 'hosts', '--bandwidth', args.plan_rate,
+                     '--timeout', f'{PLAN_TIMEOUT:g}']
             runs = [('unpacked (before)', False)] if m in baseline_ms else []
             for name, packed in [*runs, ('packed', True)]:
                 flight_env = env
@@ -358,7 +363,8 @@ def main() -> int:
                             [str(unpacked_prefix(work)), env['AMENT_PREFIX_PATH']])
                     flight_env = unpacked_env
                 out = work / f'plan_m{m}_{"packed" if packed else "unpacked"}'
-                flown = fly(scenario, out, hosts, flight_env, stop_when_held=True)
+                flown = fly(scenario, out, hosts, flight_env, stop_when_held=True,
+                        timeout=PLAN_TIMEOUT)
                 load = os.getloadavg()[0]
                 gains, tube = message_sizes(scenario, packed)
                 print(f'| {m} | {name} | {flown["plan_s"]:.2f} | {flown["published_s"]:.2f} | '
