@@ -365,7 +365,7 @@ def main() -> int:
                     flight_env = unpacked_env
                 out = work / f'plan_m{m}_{"packed" if packed else "unpacked"}'
                 flown = fly(scenario, out, hosts, flight_env, stop_when_held=True,
-                        timeout=PLAN_TIMEOUT)
+                            timeout=PLAN_TIMEOUT)
                 load = os.getloadavg()[0]
                 gains, tube = message_sizes(scenario, packed)
                 print(f'| {m} | {name} | {flown["plan_s"]:.2f} | {flown["published_s"]:.2f} | '
