@@ -73,7 +73,10 @@ is passed on with its error line; a simulator that gives up (stall, start timeou
 recorder that fails, or the overall timeout (default 10 × the flight time + 60 s) is
 status 1. Ctrl-C (or SIGTERM) stops the
 simulator, controllers and planner first, then asks the recorder to close the bag and
-waits for it: the bag stays readable; the exit status is 130 (143 for SIGTERM).
+waits for it: the bag stays readable; the exit status is 130 (143 for SIGTERM). Every
+wait acts on it at once, the start-up's too (the hosts' creation, each process' start,
+the plan); a flight stopped before it started is torn down with START_GRACE graces (its
+processes hold nothing to keep), and a second signal cuts the graces of any teardown.
 """
 
 from __future__ import annotations
@@ -96,7 +99,7 @@ from team_control.flight.environment import (child_environment, executable_dir, 
 from team_control.flight.network_hosts import (Blackout, capable, Faults, NetworkHosts, PLAN_HOST,
                                                SIM_HOST)
 from team_control.flight.outputs import write_outputs
-from team_control.flight.processes import Child, last_error, stop
+from team_control.flight.processes import Child, last_error, START_GRACE, stop, STOP_GRACE
 from team_control.flight.progress import Progress
 from team_control.records.run_dir import BAG
 from team_control.scenario import Scenario
@@ -194,6 +197,10 @@ class Flight:
 
     network: NetworkHosts | None = None
     """``--network hosts``: the flight's hosts (None: every process on this host)."""
+    signal: int | None = None
+    """The first SIGINT or SIGTERM fly received (None: none yet)."""
+    signals: int = 0
+    """SIGINT and SIGTERM received so far."""
 
     def __init__(self, options: FlightOptions, scenario: Scenario, lib: Path,
                  env: dict[str, str], network: NetworkHosts | None = None) -> None:
@@ -292,7 +299,8 @@ class Flight:
         self.status: Any = None
         """The last /team/flight_status (a FlightStatus), once the simulator sent one."""
         self.start_ns: int | None = None
-        self.signal: int | None = None
+        self.signal = None
+        self.signals = 0
         self.started = time.monotonic()
         self.progress: Progress | None = None
 
@@ -313,13 +321,19 @@ class Flight:
         (self.logs / PIDS).write_text(json.dumps(pids, indent=2) + '\n')
 
     def on_signal(self, signum: int, frame: object) -> None:
-        """Note SIGINT/SIGTERM; the supervision loop acts on it."""
-        self.signal = signum
+        """Note SIGINT/SIGTERM (the first one); every wait acts on it (:meth:`interrupted`)."""
+        if self.signal is None:
+            self.signal = signum
+        self.signals += 1
+
+    def interrupted(self) -> None:
+        """Raise Interrupted once a SIGINT or SIGTERM came (fly then tears the flight down)."""
+        if self.signal is not None:
+            raise Interrupted(self.signal)
 
     def check(self, deadline: float) -> None:
         """Raise when the flight cannot go on: a signal, the timeout, a failed process."""
-        if self.signal is not None:
-            raise Interrupted(self.signal)
+        self.interrupted()
         if time.monotonic() > deadline:
             raise FlightFailed(f'the flight did not end within --timeout '
                                f'{self.options.timeout:g} s (logs in {self.logs})')
@@ -444,7 +458,7 @@ class Flight:
             # the simulator's final status (latched) may reach fly's node just after the
             # recorder is done: wait a moment for it (metrics take the flight's timings)
             settle = time.monotonic() + FINAL_STATUS_WAIT
-            while time.monotonic() < settle:
+            while time.monotonic() < settle and self.signal is None:
                 said = self.link.flight_status()
                 if said is not None and said.state in ('done', 'failed'):
                     break
@@ -516,17 +530,40 @@ class Flight:
 
         fly's own node goes first, while the others are still there: a participant that
         sees many others go away while it is destroyed is where Fast DDS can deadlock
-        (:meth:`team_control.flight.link.FlightLink.close`, which bounds the wait).
+        (:meth:`team_control.flight.link.FlightLink.close`, which bounds the wait). A
+        flight stopped before it started (a signal during the start-up) has nothing to
+        keep: every grace is START_GRACE. A signal during the teardown cuts the graces left.
         """
+        began = self.flight_began()
+        grace, close = (STOP_GRACE, RECORDER_CLOSE) if began else (START_GRACE, START_GRACE)
+        signals = self.signals
+
+        def hurry() -> bool:
+            return self.signals > signals
+
         try:
-            self.close_link()
+            if began:
+                self.close_link()
+            else:           # its destruction could hold the GIL for minutes (FlightLink.abandon)
+                self.abandon_link()
             if self.options.external:
                 # the recorder first: it keeps the last zero commands; then the team
-                stop([self.recorder], grace=RECORDER_CLOSE)
+                stop([self.recorder], grace=close, hurry=hurry)
             stop(([self.simulator] if self.simulator else []) + self.controllers
-                 + [self.planner])
+                 + [self.planner], grace=grace, hurry=hurry)
         finally:
-            stop([self.recorder], grace=RECORDER_CLOSE)
+            stop([self.recorder], grace=close, hurry=hurry)
+
+    def flight_began(self) -> bool:
+        """Return whether the flight started (fly's node saw its start or a flying status)."""
+        if self.start_ns is not None or (self.status is not None
+                                         and self.status.state != 'waiting'):
+            return True
+        if self.link is None:
+            return False
+        status = self.link.flight_status()
+        return self.link.flight_start() is not None or (status is not None
+                                                        and status.state != 'waiting')
 
     def close_link(self) -> None:
         """Close fly's own node (once); say so if the middleware would not let it go."""
@@ -538,6 +575,12 @@ class Flight:
                   f'{CLOSE_TIMEOUT:g} s (a Fast DDS deadlock at shutdown): leaving without it',
                   file=sys.stderr)
 
+    def abandon_link(self) -> None:
+        """Leave fly's own node without destroying it (once; the process ends by os._exit)."""
+        link, self.link = self.link, None
+        if link is not None:
+            link.abandon()
+
     def run(self) -> None:
         """Start the processes, supervise the flight, stop everything (even on errors)."""
         if self.options.timeout is None:
@@ -548,7 +591,7 @@ class Flight:
                     for signum in (signal.SIGINT, signal.SIGTERM)}
         try:
             if self.network is not None:
-                self.network.create()
+                self.network.create(self.interrupted)
                 print(f'fly: network hosts: {len(self.network.hosts)} hosts on '
                       f'{self.network.subnet} (bridge namespace {self.network.bridge_ns})'
                       + self.network_faults(), flush=True)
@@ -560,11 +603,14 @@ class Flight:
             late = self.late_starters()
             for child in self.children:
                 if child not in late:
+                    self.interrupted()
                     self.start(child)
+            self.interrupted()
             self.open_link()
             if late:
                 self.wait_for_nodes([c.name for c in self.children if c not in late], deadline)
                 for child in late:
+                    self.interrupted()
                     self.start(child)
             self.write_pids()
             if self.options.external:

@@ -6,7 +6,10 @@ Executable ``ellipsoid_planner``: plans the tube and the team gains, publishes t
 Publishes /team/tube and /<member>/gains (reliable, transient local, depth 1: a
 controller started later still gets them; each is published again when a new reader
 matches, so that reader need not wait for the writer's next heartbeat), the planned tube
-on /team/markers, and its status on /diagnostics.
+on /team/markers, and its status on /diagnostics. The plan messages go out packed
+(:func:`team_control.ros.plan_codec.pack`: lossless, a fifth of the bytes of a 3-D plan),
+and their writers exist before the plan is computed, so that the controllers' discovery
+of them (reliable endpoint discovery: seconds over a thin link) overlaps the computing.
 
 **Start and stop** (real flights; a simulator publishes its own start). The services
 exist once the plan is published:
@@ -47,7 +50,7 @@ from team_control.ros.diagnostics import diagnostic_array, OK, WARN
 from team_control.ros.markers import plan_markers
 from team_control.ros.node_main import NodeExit, run
 from team_control.ros.parameters import declare
-from team_control.ros.plan_codec import encode_gains, encode_tube
+from team_control.ros.plan_codec import encode_gains, encode_tube, pack
 from team_control.ros.stamps import time_msg
 from team_control.ros.typed_node import TypedNode
 from team_control.scenario_loader import load_scenario
@@ -58,7 +61,8 @@ REPUBLISH_AFTER = 0.25
 """Seconds after a new reader matched before its plan message goes out a second time."""
 
 REPUBLISH_MAX_BYTES = 65536
-"""Largest plan message [bytes of data] published again when a reader matches. A new copy
+"""Largest plan message [bytes of data, before packing: the rule does not change with the
+compression] published again when a reader matches. A new copy
 of a latched message (depth 1) replaces the copy in flight to every reader of its topic,
 so the transfer of a large one starts over each time a reader matches: over 2 Mbit/s links
 (m = 16, 3-D, 1 000 steps: a 0.2 MB tube and 0.4 MB gains per member) one UAV host
@@ -81,6 +85,16 @@ class EllipsoidPlanner(TypedNode):
         except ScenarioError as error:
             raise NodeExit(2, f'{path}: {error}') from None
         method = str(params['method']) or None
+        self.republished = 0
+        self.again: set[int] = set()
+        self.again_timer: Timer | None = None
+        # the plan's writers before the plan: the controllers discover them (reliable
+        # endpoint discovery, over a thin link seconds) while it is computed
+        self.tube_pub, *self.gains_pubs = [
+            self.create_publisher(Float64MultiArray, topic, topics.LATCHED,
+                                  event_callbacks=PublisherEventCallbacks(
+                                      matched=self._matched_callback(k)))
+            for k, topic in enumerate([topics.TUBE, *map(topics.gains_topic, scenario.names)])]
         start = time.perf_counter()
         try:
             self.plan: Plan = make_plan(scenario, method=method)
@@ -90,16 +104,11 @@ class EllipsoidPlanner(TypedNode):
             raise NodeExit(2, f'{path}: {error}') from None
         elapsed = time.perf_counter() - start
 
-        self.plan_msgs = [encode_tube(self.plan)] + [encode_gains(self.plan, index)
-                                                     for index in range(scenario.m)]
-        self.republished = 0
-        self.again: set[int] = set()
-        self.again_timer: Timer | None = None
-        self.tube_pub, *self.gains_pubs = [
-            self.create_publisher(Float64MultiArray, topic, topics.LATCHED,
-                                  event_callbacks=PublisherEventCallbacks(
-                                      matched=self._matched_callback(k)))
-            for k, topic in enumerate([topics.TUBE, *map(topics.gains_topic, scenario.names)])]
+        encoded = [encode_tube(self.plan)] + [encode_gains(self.plan, index)
+                                              for index in range(scenario.m)]
+        self.plan_bytes = [8 * len(msg.data) for msg in encoded]
+        """Each plan message's data before packing [bytes] (what REPUBLISH_MAX_BYTES bounds)."""
+        self.plan_msgs = [pack(msg) for msg in encoded]
         self.markers_pub = self.create_publisher(MarkerArray, topics.MARKERS, topics.MARKERS_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                               topics.DIAGNOSTICS_QOS)
@@ -177,7 +186,7 @@ class EllipsoidPlanner(TypedNode):
         symmetric). Readers that have it already take the same plan id and ignore it.
         Only a message of at most REPUBLISH_MAX_BYTES is sent again.
         """
-        small = 8 * len(self.plan_msgs[k].data) <= REPUBLISH_MAX_BYTES
+        small = self.plan_bytes[k] <= REPUBLISH_MAX_BYTES
         if info.current_count_change > 0 and small:
             self.republish(k)
             self.again.add(k)

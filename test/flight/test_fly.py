@@ -540,6 +540,64 @@ def test_sigint_to_fly_exits_130_bag_readable_nothing_left(installed, tmp_path, 
     assert 'bag closed' in (out / 'logs' / 'flight_recorder.log').read_text()
 
 
+START_UP_EXIT = 10.0
+"""Seconds fly may take to exit after a SIGINT during a flight's start-up (was 21 s at
+m = 16 and over a minute at m = 64 on hosts of their own, when no wait acted on it)."""
+
+
+def test_sigint_during_the_start_up_exits_promptly_nothing_left(installed, tmp_path):
+    """SIGINT once every process is started, before the plan is out: 130 within seconds."""
+    scenario = scenario_copy(tmp_path, CONFIG / 'paper_fig1.yaml', steps=2000)
+    out = tmp_path / 'fly'
+    fly = start_cli(['fly', scenario, '-o', out, '--realtime', '--no-figures'],
+                    installed.env(), tmp_path / 'fly.log')
+    try:
+        pids = read_pids(out)
+        os.kill(fly.pid, signal.SIGINT)
+        start = time.monotonic()
+        planner = out / 'logs' / 'ellipsoid_planner.log'
+        published = planner.is_file() and 'published on' in planner.read_text(errors='replace')
+        status = fly.wait(60)
+        stopped_in = time.monotonic() - start
+    finally:
+        stop_process(fly)
+    text = (tmp_path / 'fly.log').read_text()
+    print(text, f'fly stopped {stopped_in:.1f} s after SIGINT')
+    assert not published, 'the planner published before the signal: no start-up was tested'
+    assert status == 130, text
+    assert stopped_in <= START_UP_EXIT
+    for name, pid in pids['processes'].items():
+        with pytest.raises(ProcessLookupError):
+            os.killpg(pid, 0)
+    assert proc_matches(str(tmp_path), os.environ['ROS_DOMAIN_ID']) == []
+
+
+def test_a_second_signal_cuts_the_teardown_graces(tmp_path):
+    """stop(): a process that ignores SIGINT gets SIGTERM at once when ``hurry`` says so."""
+    from team_control.flight.processes import Child, stop
+
+    def deaf() -> Child:
+        code = ('import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); '
+                "print('deaf', flush=True); time.sleep(30)")
+        child = Child('deaf', [sys.executable, '-c', code], tmp_path / 'deaf.log')
+        child.popen = subprocess.Popen(child.argv, start_new_session=True,
+                                       stdout=subprocess.PIPE, text=True)
+        assert child.popen.stdout is not None and child.popen.stdout.readline() == 'deaf\n'
+        return child
+
+    child = deaf()
+    start = time.monotonic()
+    stop([child], grace=10.0, hurry=lambda: True)
+    hurried = time.monotonic() - start
+    child = deaf()
+    start = time.monotonic()
+    stop([child], grace=1.0)
+    patient = time.monotonic() - start
+    print(f'hurried {hurried:.2f} s, patient {patient:.2f} s')
+    assert hurried < 1.0 <= patient < 3.0
+    assert not child.group_alive()
+
+
 # -- no DDS traffic off the machine ---------------------------------------------------------
 
 
@@ -886,13 +944,21 @@ def test_fly_leaves_its_node_when_the_middleware_does_not_let_it_go(tmp_path, mo
     assert exits == [4]
 
     calls: list[str] = []
-    monkeypatch.setattr(fly_module, 'stop', lambda children, grace=0.0: calls.append(
-        'stop ' + ' '.join(child for child in children)))
-    flight = SimpleNamespace(options=SimpleNamespace(external=False), simulator='simulator',
-                             controllers=['uav1'], planner='planner', recorder='recorder',
-                             close_link=lambda: calls.append('close link'))
-    fly_module.Flight.shutdown(flight)
-    assert calls == ['close link', 'stop simulator uav1 planner', 'stop recorder']
+    monkeypatch.setattr(fly_module, 'stop', lambda children, grace=0.0, hurry=None: calls.append(
+        f'stop {" ".join(child for child in children)} ({grace:g} s)'))
+    for began, graces in ((True, (5, 20)), (False, (1, 1))):
+        calls.clear()
+        flight = SimpleNamespace(options=SimpleNamespace(external=False), simulator='simulator',
+                                 controllers=['uav1'], planner='planner', recorder='recorder',
+                                 close_link=lambda: calls.append('close link'),
+                                 abandon_link=lambda: calls.append('abandon link'),
+                                 flight_began=lambda began=began: began, signals=1)
+        fly_module.Flight.shutdown(flight)
+        # a flight stopped before it started: short graces, nothing to keep, fly's own node
+        # left to the process' end (its destruction may hold the GIL for minutes)
+        assert calls == [f'{"close" if began else "abandon"} link',
+                         f'stop simulator uav1 planner ({graces[0]} s)',
+                         f'stop recorder ({graces[1]} s)']
 
 
 def test_large_separate_flights_start_the_controllers_after_the_others():

@@ -526,10 +526,10 @@ def test_a_late_reader_gets_the_plan_and_only_a_small_message_is_sent_again(tmp_
     A reader of /team/tube that matches after the planner published still gets the plan.
 
     The planner publishes a plan message again when a reader matches only if it is at
-    most REPUBLISH_MAX_BYTES: a copy of a large one would restart its transfer to every
-    reader (docs/interface.md). 50 steps: the tube is 101 rows of 7 floats (5.7 kB), sent
-    again; 1000 steps: 2001 rows (112 kB), never sent again, and it still arrives
-    (through the writer's heartbeat).
+    most REPUBLISH_MAX_BYTES before packing: a copy of a large one would restart its
+    transfer to every reader (docs/interface.md). 50 steps: the tube is 101 rows of 7 floats
+    (5.7 kB), sent again; 1000 steps: 2001 rows (112 kB), never sent again, and it still
+    arrives (through the writer's heartbeat), packed.
     """
     from team_control.ros.planner_node import REPUBLISH_MAX_BYTES
 
@@ -537,13 +537,55 @@ def test_a_late_reader_gets_the_plan_and_only_a_small_message_is_sent_again(tmp_
     with team_flight(path, start=False) as flight:
         planner = flight.start_planner()
         flight.spin_until(lambda: False, timeout=0.5)
-        size = 8 * len(planner.plan_msgs[0].data)
+        size = planner.plan_bytes[0]        # before packing (1000 steps: 112 kB, 11 kB packed)
         got: list[Float64MultiArray] = []
         reader = flight.add(Node('late_reader', context=flight.context))
         reader.create_subscription(Float64MultiArray, topics.TUBE, got.append, topics.LATCHED)
         assert flight.spin_until(lambda: got, timeout=10.0)
         flight.spin_until(lambda: False, timeout=2 * 0.25 + 0.2)
-        assert list(got[-1].data) == list(planner.plan_msgs[0].data)
+        assert got[-1].data.tobytes() == planner.plan_msgs[0].data.tobytes()
+        assert got[-1].layout.dim[1].label.startswith('packed:') == (steps == 1000)
         small = size <= REPUBLISH_MAX_BYTES
         assert small == (steps == 50), size
         assert (planner.republished >= 1) == small, planner.republished
+
+
+SLOW_START = """
+import time
+from team_control.ros.node_main import run
+
+
+def slow():
+    print('starting', flush=True)
+    end = time.monotonic() + 60.0
+    while time.monotonic() < end:         # a node computing while it starts (the planner)
+        time.sleep(0.05)
+    raise SystemExit(7)
+
+
+run(slow, 'slow_start')
+"""
+
+
+@pytest.mark.parametrize('signum', ['SIGINT', 'SIGTERM'])
+def test_a_node_still_starting_stops_at_its_first_signal(signum):
+    """A node being made exits (status 0) at its first SIGINT or SIGTERM, not once it is up."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    process = subprocess.Popen([sys.executable, '-c', SLOW_START], stdout=subprocess.PIPE,
+                               stderr=subprocess.STDOUT, text=True)
+    try:
+        assert process.stdout is not None and process.stdout.readline().strip() == 'starting'
+        start = time.monotonic()
+        os.kill(process.pid, getattr(signal, signum))
+        status = process.wait(10.0)
+        took = time.monotonic() - start
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    print(f'{signum}: exited {status} after {took:.2f} s')
+    assert status == 0 and took < 5.0
