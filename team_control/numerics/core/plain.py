@@ -21,6 +21,22 @@ def plain_form(value: object) -> object:
     entries), a large uniform κ held in O(m) (``kappa: {uniform: ..}``) its shape and
     value; ``planner_path: auto`` and absent ``dynamics`` / ``wind`` blocks are left out,
     so the ids of plans from files without them are unchanged.
+
+    Parameters
+    ----------
+    value : object
+        A scenario value: an array, a dataclass (a spec, a scenario), a list or tuple of
+        them, or a scalar / string (returned as is). A dataclass's ``source`` field is
+        left out.
+
+    Returns
+    -------
+    object
+        Nested dicts, lists and scalars (``json.dumps``-able with ``default=str``): an
+        array of at most LARGE_ARRAY elements as nested lists, a larger one as
+        ``{'shape', 'sha256'}`` or, for a uniform κ, ``{'shape', 'uniform'}``; a dataclass
+        as a dict of its fields by name.
+
     """
     if isinstance(value, np.ndarray):
         uniform = uniform_kappa_value(value, dense=False) if value.size > LARGE_ARRAY else None

@@ -52,7 +52,40 @@ def _rule(a: np.ndarray, b: np.ndarray, order: int) -> tuple[np.ndarray, np.ndar
 def integrate_steps(f: Integrand, grid: np.ndarray, breakpoints: np.ndarray = np.empty(0),
                     order: int = DEFAULT_ORDER, rtol: float = DEFAULT_RTOL,
                     max_depth: int = 30) -> np.ndarray:
-    """∫_{t_k}^{t_k+1} f dt for every step k of ``grid``; shape (steps, *value shape)."""
+    """
+    ∫_{t_k}^{t_k+1} f dt for every step k of ``grid``; shape (steps, *value shape).
+
+    Parameters
+    ----------
+    f : Integrand
+        ``f(t, step, s)`` with t (P,) plan times, step (P,) int the step each point lies
+        in and s = t − t_step (P,) [plan time]; returns values (P, *value shape).
+    grid : array_like
+        The control grid t_0 < … < t_steps, shape (steps + 1,) [plan time].
+    breakpoints : array_like, optional
+        Times where f is not smooth (the tube's knots), shape (B,) [plan time]; those
+        outside (t_0, t_steps) are ignored. Every step is first split at them.
+    order : int, optional
+        Gauss–Legendre points per piece.
+    rtol : float, optional
+        A piece is accepted when its whole-piece and two-halves rules agree to ``rtol``
+        of the larger of its integral and FLOOR × the largest first-level piece's.
+    max_depth : int, optional
+        Most halvings of a piece.
+
+    Returns
+    -------
+    numpy.ndarray
+        The integral over each step, shape (steps, *value shape), the units of f × plan
+        time.
+
+    Raises
+    ------
+    ArithmeticError
+        Pieces left unsettled after ``max_depth`` halvings, or more of them than
+        max(MAX_PIECES, 64 × first-level pieces) (not a package error).
+
+    """
     grid = np.asarray(grid, dtype=float)
     inner = np.asarray(breakpoints, dtype=float)
     inner = inner[(inner > grid[0]) & (inner < grid[-1])]

@@ -20,22 +20,86 @@ import numpy as np
 
 
 def to_metres(x: np.ndarray, length_scale: float) -> np.ndarray:
-    """Return positions x [plan units] in metres: length_scale · x (any shape)."""
+    """
+    Return positions x [plan units] in metres: length_scale · x (any shape).
+
+    Parameters
+    ----------
+    x : array_like
+        Positions [plan units], any shape.
+    length_scale : float
+        [m per plan unit].
+
+    Returns
+    -------
+    numpy.ndarray
+        length_scale · x [m], float, the shape of ``x``.
+
+    """
     return length_scale * np.asarray(x, dtype=float)
 
 
 def from_metres(metres: np.ndarray, length_scale: float) -> np.ndarray:
-    """Return positions in metres as plan units: metres / length_scale (any shape)."""
+    """
+    Return positions in metres as plan units: metres / length_scale (any shape).
+
+    Parameters
+    ----------
+    metres : array_like
+        Positions [m], any shape.
+    length_scale : float
+        [m per plan unit].
+
+    Returns
+    -------
+    numpy.ndarray
+        metres / length_scale [plan units], float, the shape of ``metres``.
+
+    """
     return np.asarray(metres, dtype=float) / length_scale
 
 
 def to_speed(u: np.ndarray, length_scale: float, time_scale: float) -> np.ndarray:
-    """Return controls u [plan units per unit plan time] in m/s: u · (L / T)."""
+    """
+    Return controls u [plan units per unit plan time] in m/s: u · (L / T).
+
+    Parameters
+    ----------
+    u : array_like
+        Controls [plan units / plan time], any shape.
+    length_scale : float
+        L [m per plan unit].
+    time_scale : float
+        T [s of flight per unit of plan time].
+
+    Returns
+    -------
+    numpy.ndarray
+        u · (L / T) [m/s], float, the shape of ``u``.
+
+    """
     return np.asarray(u, dtype=float) * (length_scale / time_scale)
 
 
 def from_speed(v: np.ndarray, length_scale: float, time_scale: float) -> np.ndarray:
-    """Return velocities v [m/s] as plan controls: v · (T / L)."""
+    """
+    Return velocities v [m/s] as plan controls: v · (T / L).
+
+    Parameters
+    ----------
+    v : array_like
+        Velocities [m/s], any shape.
+    length_scale : float
+        L [m per plan unit].
+    time_scale : float
+        T [s of flight per unit of plan time].
+
+    Returns
+    -------
+    numpy.ndarray
+        v · (T / L) [plan units / plan time], float, the shape of ``v``.
+
+    """
     return np.asarray(v, dtype=float) * (time_scale / length_scale)
 
 

@@ -14,7 +14,27 @@ import numpy as np
 
 
 def into_balls(U: np.ndarray, centres: np.ndarray, radius: float | np.ndarray) -> np.ndarray:
-    """Return :func:`into_ball` of each row of ``U`` (m, n) with ``centres`` (m, n), at once."""
+    """
+    Return :func:`into_ball` of each row of ``U`` (m, n) with ``centres`` (m, n), at once.
+
+    Parameters
+    ----------
+    U : array_like
+        Commands, one a row, shape (m, n), any velocity units (the same for all three
+        arguments).
+    centres : array_like
+        The ball centres, shape (m, n).
+    radius : float or array_like
+        The ball radii, a scalar or shape (m,), ≥ 0.
+
+    Returns
+    -------
+    numpy.ndarray
+        s_i · U[i] with the largest s_i ∈ [0, 1] such that |s_i U[i] − centres[i]| ≤
+        radius_i (if none, the s_i of the closest point of [0, U[i]]), shape (m, n); a row
+        already inside its ball, or zero, is unchanged.
+
+    """
     U = np.asarray(U, dtype=float)
     C = np.asarray(centres, dtype=float)
     R = np.broadcast_to(np.asarray(radius, dtype=float), (U.shape[0],))
@@ -42,6 +62,21 @@ def into_ball(u: np.ndarray, centre: np.ndarray, radius: float) -> np.ndarray:
     the ball. Scaling towards 0 keeps every convex constraint that holds at 0 and at u
     (the filter's rows and speed limit): a tracked vehicle's command is kept within the
     velocity step β it follows unsaturated, v_cmd − v = s u − (v − k (q − p)).
+
+    Parameters
+    ----------
+    u : numpy.ndarray
+        The command, shape (n,), any velocity units (the same for all three arguments).
+    centre : numpy.ndarray
+        The ball centre, shape (n,).
+    radius : float
+        The ball radius, ≥ 0.
+
+    Returns
+    -------
+    numpy.ndarray
+        s · u, shape (n,); ``u`` itself when it is already in the ball or zero.
+
     """
     d = u - centre
     if float(d @ d) <= radius * radius:

@@ -50,6 +50,25 @@ def point_ellipsoid_distance(z: np.ndarray, q: np.ndarray, Q: np.ndarray) -> np.
     Signed distance from points z to E(q, Q) (see the module docstring), shape (T,).
 
     ``z`` and ``q`` have shape (T, n) (or (n,)), ``Q`` (T, n, n) (or (n, n)); broadcast.
+
+    Parameters
+    ----------
+    z : array_like
+        The points, shape (T, n) or (n,), any length unit (the same for ``q``; ``Q`` in its
+        square).
+    q : array_like
+        The ellipsoid centres, shape (T, n) or (n,).
+    Q : array_like
+        The shape matrices, symmetric positive definite, shape (T, n, n) or (n, n); only
+        the symmetric part is used.
+
+    Returns
+    -------
+    numpy.ndarray
+        The signed Euclidean distance from z to the boundary of E(q, Q), shape (T,) with T
+        the largest of the three leading sizes, in the unit of z: > 0 outside, < 0 inside
+        (minus the distance to the boundary), 0 on it.
+
     """
     z = np.atleast_2d(np.asarray(z, dtype=float))
     q = np.atleast_2d(np.asarray(q, dtype=float))
@@ -149,7 +168,25 @@ def _inside(y: np.ndarray, e: np.ndarray) -> np.ndarray:
 
 
 def support(q: np.ndarray, Q: np.ndarray, d: np.ndarray) -> np.ndarray:
-    """Support function h(d) = qᵀd + √(dᵀQd) of E(q, Q); q (T, n), Q (T, n, n), d (T, K, n)."""
+    """
+    Support function h(d) = qᵀd + √(dᵀQd) of E(q, Q); q (T, n), Q (T, n, n), d (T, K, n).
+
+    Parameters
+    ----------
+    q : numpy.ndarray
+        The centres, shape (T, n), any length unit.
+    Q : numpy.ndarray
+        The shape matrices, symmetric positive semidefinite, shape (T, n, n).
+    d : numpy.ndarray
+        K directions per time, shape (T, K, n); not normalised here (h is positively
+        homogeneous in d).
+
+    Returns
+    -------
+    numpy.ndarray
+        h(d), shape (T, K): the unit of q times that of d.
+
+    """
     h: np.ndarray = np.einsum('tn,tkn->tk', q, d) + np.sqrt(np.sum((d @ Q) * d, axis=-1))
     return h
 
@@ -163,6 +200,25 @@ def ellipsoid_separation_bounds(q1: np.ndarray, Q1: np.ndarray, q2: np.ndarray,
     docstring; every d gives a lower bound of the distance). The upper bound is the
     distance between the support points of E1 in d* and of E2 in −d* (≥ the distance);
     for overlapping ellipsoids it is meaningless and set to ``value``.
+
+    Parameters
+    ----------
+    q1, q2 : array_like
+        The centres, shape (T, n) or (n,), any length unit (one for all four arguments;
+        Q in its square).
+    Q1, Q2 : array_like
+        The shape matrices, symmetric positive definite, shape (T, n, n) or (n, n);
+        broadcast over T with the centres.
+
+    Returns
+    -------
+    value : numpy.ndarray
+        The signed separation, shape (T,): the distance when apart, minus the penetration
+        depth when they overlap (to ~1e-14 relative).
+    upper : numpy.ndarray
+        An upper bound of the distance, shape (T,): |x2 − x1| of the support points in d*;
+        equal to ``value`` where ``value`` ≤ 0.
+
     """
     q1, q2 = np.atleast_2d(q1).astype(float), np.atleast_2d(q2).astype(float)
     Q1 = np.asarray(Q1, dtype=float).reshape(-1, q1.shape[1], q1.shape[1])
@@ -194,5 +250,22 @@ def ellipsoid_separation_bounds(q1: np.ndarray, Q1: np.ndarray, q2: np.ndarray,
 
 def ellipsoid_separation(q1: np.ndarray, Q1: np.ndarray, q2: np.ndarray,
                          Q2: np.ndarray) -> np.ndarray:
-    """Signed separation of E(q1, Q1) and E(q2, Q2) (see the module docstring), shape (T,)."""
+    """
+    Signed separation of E(q1, Q1) and E(q2, Q2) (see the module docstring), shape (T,).
+
+    Parameters
+    ----------
+    q1, q2 : array_like
+        The centres, shape (T, n) or (n,), any length unit (one for all four arguments).
+    Q1, Q2 : array_like
+        The shape matrices, symmetric positive definite, shape (T, n, n) or (n, n).
+
+    Returns
+    -------
+    numpy.ndarray
+        The distance between the ellipsoids when apart, minus the penetration depth when
+        they overlap, shape (T,), in the unit of q
+        (:func:`ellipsoid_separation_bounds`'s ``value``).
+
+    """
     return ellipsoid_separation_bounds(q1, Q1, q2, Q2)[0]

@@ -25,7 +25,22 @@ def _sphere_rule(n: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def semi_axes(Q: np.ndarray) -> np.ndarray:
-    """Semi-axes a_l = √λ_l(Q), ascending, shape (T, n)."""
+    """
+    Semi-axes a_l = √λ_l(Q), ascending, shape (T, n).
+
+    Parameters
+    ----------
+    Q : array_like
+        Shape matrices of E(q, Q), shape (..., n, n) (in practice (T, n, n)), in a length
+        unit squared; only the symmetric part is used.
+
+    Returns
+    -------
+    numpy.ndarray
+        The semi-axes, ascending, shape (..., n), in that length unit; a negative
+        eigenvalue (rounding) gives 0.
+
+    """
     Q = np.asarray(Q, dtype=float)
     lam = np.linalg.eigvalsh(0.5 * (Q + np.swapaxes(Q, -1, -2)))
     axes: np.ndarray = np.sqrt(np.clip(lam, 0.0, None))
@@ -38,6 +53,19 @@ def packing_capacity(Q: np.ndarray, gamma: float) -> np.ndarray:
 
     vol(E ⊕ (γ/2)B) / vol((γ/2)B) by Steiner's formula, and in 2-D also Oler's
     (2/√3) A/γ² + P/(2γ) + 1; the smaller (see the module docstring).
+
+    Parameters
+    ----------
+    Q : array_like
+        Shape matrices, shape (T, n, n) or (n, n), n = 2 or 3, in a length unit squared.
+    gamma : float
+        The least distance γ > 0 between points, in that length unit.
+
+    Returns
+    -------
+    numpy.ndarray
+        The bound (a real number, not rounded down), shape (T,) ((1,) for one Q).
+
     """
     a = semi_axes(np.asarray(Q, dtype=float).reshape((-1,) + np.shape(Q)[-2:]))
     n = a.shape[1]
@@ -108,6 +136,23 @@ def lattice_placement(Q: np.ndarray, gamma: float, m: int) -> np.ndarray:
     first set with k ≥ m points, or the largest found (a trial that would need more
     than MAX_LATTICE_CANDIDATES candidate points is skipped). All pairwise distances
     are ≥ γ and every point satisfies pᵀQ⁻¹p ≤ 1.
+
+    Parameters
+    ----------
+    Q : array_like
+        The shape matrix of E(0, Q), shape (n, n), n = 2 or 3, in a length unit squared;
+        only the symmetric part is used (a flat axis admits only 0 along it).
+    gamma : float
+        The least distance γ > 0 between points, in that length unit.
+    m : int
+        How many points are wanted.
+
+    Returns
+    -------
+    numpy.ndarray
+        The points relative to the centre, world frame, shape (k, n), in that length
+        unit: k ≥ m when a trial holds m, else the largest set found (possibly (0, n)).
+
     """
     Q = 0.5 * (np.asarray(Q, dtype=float) + np.asarray(Q, dtype=float).T)
     lam, U = np.linalg.eigh(Q)

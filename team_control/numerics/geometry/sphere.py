@@ -17,7 +17,25 @@ SPHERE_DIRECTIONS = 200
 
 
 def unit_directions(n: int) -> np.ndarray:
-    """Return the fixed unit directions: 64 on the circle, a 200-point Fibonacci sphere."""
+    """
+    Return the fixed unit directions: 64 on the circle, a 200-point Fibonacci sphere.
+
+    Parameters
+    ----------
+    n : int
+        The dimension, 2 or 3.
+
+    Returns
+    -------
+    numpy.ndarray
+        Unit vectors, shape (CIRCLE_DIRECTIONS, 2) or (SPHERE_DIRECTIONS, 3).
+
+    Raises
+    ------
+    ValueError
+        ``n`` is neither 2 nor 3 (not a package error).
+
+    """
     if n == 2:
         angle = 2.0 * np.pi * np.arange(CIRCLE_DIRECTIONS) / CIRCLE_DIRECTIONS
         return np.stack([np.cos(angle), np.sin(angle)], axis=1)
@@ -31,7 +49,20 @@ def unit_directions(n: int) -> np.ndarray:
 
 
 def normalise(d: np.ndarray) -> np.ndarray:
-    """Scale the last axis to unit length (a zero vector becomes NaN, dropped later)."""
+    """
+    Scale the last axis to unit length (a zero vector becomes NaN, dropped later).
+
+    Parameters
+    ----------
+    d : numpy.ndarray
+        Vectors along the last axis, any shape (..., n).
+
+    Returns
+    -------
+    numpy.ndarray
+        d / |d| along the last axis, the shape of ``d`` (dimensionless).
+
+    """
     with np.errstate(invalid='ignore', divide='ignore'):
         unit: np.ndarray = d / np.linalg.norm(d, axis=-1, keepdims=True)
     return unit
@@ -56,6 +87,26 @@ def maximise_on_sphere(f: Callable[[np.ndarray], np.ndarray], candidates: np.nda
     the sphere (steps of ``step`` radians along a tangent basis, halved when no
     neighbour is better) refines to ``tolerance``. Returns the maxima (T,) and the
     maximisers (T, n).
+
+    Parameters
+    ----------
+    f : callable
+        Directions (T, K, n) → values (T, K); NaN values count as −∞. Called with the
+        candidates first, then with the 3ⁿ⁻¹ − 1 pattern neighbours of each maximiser.
+    candidates : numpy.ndarray
+        Starting unit directions, shape (T, K, n) (NaN rows are ignored).
+    step : float
+        The first pattern step [rad] (:func:`start_step`).
+    tolerance : float, optional
+        The step [rad] below which a problem's search stops (at most 400 rounds).
+
+    Returns
+    -------
+    value : numpy.ndarray
+        The maxima of f, shape (T,).
+    d : numpy.ndarray
+        The maximising unit directions, shape (T, n).
+
     """
     values = f(candidates)
     values = np.where(np.isnan(values), -np.inf, values)
@@ -86,7 +137,24 @@ def maximise_on_sphere(f: Callable[[np.ndarray], np.ndarray], candidates: np.nda
 
 
 def direction_candidates(n: int, extra: list[np.ndarray]) -> np.ndarray:
-    """Return the fixed directions plus, per time, ± each extra direction (T, K_e, n)."""
+    """
+    Return the fixed directions plus, per time, ± each extra direction (T, K_e, n).
+
+    Parameters
+    ----------
+    n : int
+        The dimension, 2 or 3.
+    extra : list of numpy.ndarray
+        Extra directions per time, each shape (T, J, n), not necessarily unit (a zero
+        vector becomes a NaN row, ignored by :func:`maximise_on_sphere`).
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (T, K_e, n) with K_e = len(:func:`unit_directions`) + 2 Σ J: the fixed
+        sample, then ``+e`` and ``−e`` normalised for each extra array.
+
+    """
     fixed = unit_directions(n)
     T = extra[0].shape[0]
     parts = [np.broadcast_to(fixed, (T,) + fixed.shape)]
@@ -97,12 +165,39 @@ def direction_candidates(n: int, extra: list[np.ndarray]) -> np.ndarray:
 
 
 def eigenvectors(S: np.ndarray) -> np.ndarray:
-    """Eigenvectors of symmetric matrices (T, n, n) as rows: (T, n, n)."""
+    """
+    Eigenvectors of symmetric matrices (T, n, n) as rows: (T, n, n).
+
+    Parameters
+    ----------
+    S : numpy.ndarray
+        Matrices, shape (T, n, n); only the symmetric part is used.
+
+    Returns
+    -------
+    numpy.ndarray
+        Unit eigenvectors, shape (T, n, n): row j of each is the eigenvector of the
+        j-th eigenvalue, ascending.
+
+    """
     return np.swapaxes(np.linalg.eigh(0.5 * (S + np.swapaxes(S, 1, 2)))[1], 1, 2)
 
 
 def start_step(n: int) -> float:
-    """Angular spacing of the fixed direction sample, the first pattern-search step."""
+    """
+    Angular spacing of the fixed direction sample, the first pattern-search step.
+
+    Parameters
+    ----------
+    n : int
+        The dimension, 2 or 3 (anything but 2 is taken as 3).
+
+    Returns
+    -------
+    float
+        2π / CIRCLE_DIRECTIONS in 2-D, √(4π / SPHERE_DIRECTIONS) in 3-D [rad].
+
+    """
     if n == 2:
         return 2.0 * np.pi / CIRCLE_DIRECTIONS
     return math.sqrt(4.0 * np.pi / SPHERE_DIRECTIONS)

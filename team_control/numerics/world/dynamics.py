@@ -35,7 +35,20 @@ TAYLOR_TERMS = 24
 
 
 def is_trivial(dynamics: Dynamics | None) -> bool:
-    """Return True when the members are x_i' = u_i (no block, or A = 0, B = I, w0 = 0)."""
+    """
+    Return True when the members are x_i' = u_i (no block, or A = 0, B = I, w0 = 0).
+
+    Parameters
+    ----------
+    dynamics : Dynamics or None
+        The scenario's ``dynamics`` block, None when it has none.
+
+    Returns
+    -------
+    bool
+        True for no block or a trivial one (``dynamics.trivial``).
+
+    """
     return dynamics is None or dynamics.trivial
 
 
@@ -48,6 +61,23 @@ def flows(A: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndar
     φ = Σ A^j s^j/j!, γ = Σ A^j s^{j+1}/(j+1)!, γ₂ = Σ A^j s^{j+2}/(j+2)! is summed to
     :data:`TAYLOR_TERMS` terms (truncation below 1e-20 relative, far under rounding);
     elsewhere scipy's expm of M s (batched).
+
+    Parameters
+    ----------
+    A : numpy.ndarray
+        The member drift matrix, shape (n, n) [1 / plan time].
+    s : array_like
+        Durations, a scalar or shape (S,) [plan time].
+
+    Returns
+    -------
+    phi : numpy.ndarray
+        φ(s) = e^{As}, shape (S, n, n), dimensionless.
+    gam : numpy.ndarray
+        γ(s), shape (S, n, n) [plan time].
+    gam2 : numpy.ndarray
+        γ₂(s), shape (S, n, n) [plan time²].
+
     """
     n = A.shape[0]
     s = np.atleast_1d(np.asarray(s, dtype=float))
@@ -88,6 +118,21 @@ def van_loan_gram(F: np.ndarray, D: np.ndarray, h: np.ndarray) -> np.ndarray:
 
     expm([[−Fᵀ, D], [0, F]] h) = [[·, F₁₂], [0, F₂₂]] with F₂₂ = e^{Fh}, and the integral
     is F₂₂ᵀ F₁₂ (symmetrised: D is symmetric).
+
+    Parameters
+    ----------
+    F : numpy.ndarray
+        The system matrix, shape (k, k) [1 / plan time].
+    D : numpy.ndarray
+        The symmetric weight, shape (k, k).
+    h : array_like
+        The upper limits, a scalar or shape (H,) [plan time].
+
+    Returns
+    -------
+    numpy.ndarray
+        The symmetric Gram integrals, shape (H, k, k): D's units × plan time.
+
     """
     from scipy.linalg import expm
 

@@ -58,7 +58,22 @@ if TYPE_CHECKING:
 
 
 def physics_steps(period: float, timestep: float) -> int:
-    """Return n_sub = ceil(period / timestep) (1e-9 relative slack for rounding)."""
+    """
+    Return n_sub = ceil(period / timestep) (1e-9 relative slack for rounding).
+
+    Parameters
+    ----------
+    period : float
+        The control period τ = time_scale·dt [s].
+    timestep : float
+        The largest physics step [s], > 0.
+
+    Returns
+    -------
+    int
+        n_sub ≥ 1, so that τ / n_sub ≤ timestep (to the slack).
+
+    """
     return max(1, math.ceil(period / timestep * (1.0 - 1e-9)))
 
 

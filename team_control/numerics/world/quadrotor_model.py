@@ -38,13 +38,41 @@ ROTOR_ANGLES = tuple(math.radians(a) for a in (45.0, 135.0, 225.0, 315.0))
 
 
 def rotor_positions(vehicle: Quadrotor) -> np.ndarray:
-    """Return the rotors' positions (4, 3) [m; body frame]."""
+    """
+    Return the rotors' positions (4, 3) [m; body frame].
+
+    Parameters
+    ----------
+    vehicle : Quadrotor
+        The vehicle (``arm`` [m] is used).
+
+    Returns
+    -------
+    numpy.ndarray
+        Row k: rotor k at distance ``arm`` in direction ROTOR_ANGLES[k], z = 0, shape
+        (4, 3) [m; body frame].
+
+    """
     return np.array([[vehicle.arm * math.cos(a), vehicle.arm * math.sin(a), 0.0]
                      for a in ROTOR_ANGLES])
 
 
 def allocation(vehicle: Quadrotor) -> np.ndarray:
-    """Return A (4, 4): (T, τx, τy, τz) = A f for rotor thrusts f [N; body z]."""
+    """
+    Return A (4, 4): (T, τx, τy, τz) = A f for rotor thrusts f [N; body z].
+
+    Parameters
+    ----------
+    vehicle : Quadrotor
+        The vehicle (``arm`` [m] and ``yaw_moment`` [m], drag torque per thrust).
+
+    Returns
+    -------
+    numpy.ndarray
+        The allocation matrix, shape (4, 4): rows 1, y_k, −x_k [m] and
+        s_k·yaw_moment [m], so A f is (T [N], τx, τy, τz [N·m]) in the body frame.
+
+    """
     r = rotor_positions(vehicle)
     return np.array([[1.0] * 4, list(r[:, 1]), list(-r[:, 0]),
                      [s * vehicle.yaw_moment for s in SPIN]])
@@ -60,7 +88,25 @@ def _vec(values: np.ndarray | tuple[float, ...] | list[float]) -> str:
 
 
 def member_body(i: int, vehicle: Quadrotor, start: np.ndarray) -> str:
-    """Return the ``<body>`` of member ``i`` at ``start`` (3,) [m; world], level."""
+    """
+    Return the ``<body>`` of member ``i`` at ``start`` (3,) [m; world], level.
+
+    Parameters
+    ----------
+    i : int
+        The member index (body ``member<i>``, sites ``member<i>_rotor<k>``).
+    vehicle : Quadrotor
+        Mass [kg], inertia [kg·m²] and ``arm`` [m] of the body.
+    start : numpy.ndarray
+        The body's position, shape (3,) [m; world].
+
+    Returns
+    -------
+    str
+        MJCF text of one free body with its visual geoms and four rotor sites, lines
+        indented for ``<worldbody>``, no trailing newline.
+
+    """
     arm = vehicle.arm
     rotors = rotor_positions(vehicle)
     parts = [f'    <body name="member{i}" pos="{_vec(start)}">',
@@ -87,6 +133,21 @@ def team_mjcf(vehicle: Quadrotor, starts: np.ndarray, timestep: float) -> str:
     ``timestep`` [s] is the physics step (the backend makes it divide the control
     period); the integrator is MuJoCo's semi-implicit Euler, gravity −GRAVITY along z.
     Body i is ``member<i>`` (body id i + 1), its rotors are actuators 4i … 4i + 3.
+
+    Parameters
+    ----------
+    vehicle : Quadrotor
+        Every member's vehicle.
+    starts : array_like
+        The members' start positions, shape (m, 3) [m; world].
+    timestep : float
+        The physics step [s].
+
+    Returns
+    -------
+    str
+        The MJCF document (ends with a newline), for ``mujoco.MjModel.from_xml_string``.
+
     """
     starts = np.asarray(starts, dtype=float)
     lines = ['<mujoco model="team_quadrotors">',

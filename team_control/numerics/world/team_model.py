@@ -42,7 +42,24 @@ FIELD_ATOL = 1e-13
 
 
 def integrate_step(X: np.ndarray, U: np.ndarray, h: float) -> np.ndarray:
-    """Return the positions after holding controls U for h plan time units: X + h U (exact)."""
+    """
+    Return the positions after holding controls U for h plan time units: X + h U (exact).
+
+    Parameters
+    ----------
+    X : numpy.ndarray
+        Positions [plan units], any shape (the backends pass the flat stacked (m n,)).
+    U : numpy.ndarray
+        Held controls [plan units / plan time], the shape of ``X``.
+    h : float
+        The step length [plan time].
+
+    Returns
+    -------
+    numpy.ndarray
+        X + h U [plan units], the shape of ``X``.
+
+    """
     return X + h * U
 
 

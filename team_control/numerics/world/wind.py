@@ -53,6 +53,27 @@ def resolve_field(entry: str, path: str = 'wind.field') -> Field:
 
     The module is imported with importlib.import_module; the part after ``:`` is looked
     up attribute by attribute and must be callable.
+
+    Parameters
+    ----------
+    entry : str
+        ``package.module:function`` (the function may be an attribute path).
+    path : str, optional
+        The scenario field the errors name.
+
+    Returns
+    -------
+    Field
+        w(x, t): one member's position x (n,) [plan units] and plan time t → the
+        target's value as a float array [plan units / plan time; world] (its shape is
+        not checked here: :func:`check_field`).
+
+    Raises
+    ------
+    ScenarioError
+        ``entry`` is not an entry point, its module does not import, it has no such
+        attribute, or the attribute is not callable.
+
     """
     if not isinstance(entry, str) or not ENTRY_POINT.fullmatch(entry):
         raise ScenarioError(path, f'expected an entry point package.module:function, got '
@@ -78,7 +99,26 @@ def resolve_field(entry: str, path: str = 'wind.field') -> Field:
 
 
 def check_field(field: Field, x: np.ndarray, t: float, path: str = 'wind.field') -> None:
-    """Call ``field`` once at (x, t): ScenarioError naming ``path`` unless n finite numbers."""
+    """
+    Call ``field`` once at (x, t): ScenarioError naming ``path`` unless n finite numbers.
+
+    Parameters
+    ----------
+    field : Field
+        w(x, t), as :func:`resolve_field` returns it.
+    x : numpy.ndarray
+        One member's position, shape (n,) [plan units].
+    t : float
+        The plan time [plan time].
+    path : str, optional
+        The scenario field the errors name.
+
+    Raises
+    ------
+    ScenarioError
+        ``field`` raises, or returns anything but n finite numbers (shape (n,)).
+
+    """
     n = len(x)
     try:
         value = field(np.array(x, dtype=float), float(t))
@@ -188,7 +228,27 @@ class Wind:
 
 
 def wind_of(scenario: Scenario) -> Wind | None:
-    """Return the scenario's unknown wind, or None when it has none (no block, or an empty one)."""
+    """
+    Return the scenario's unknown wind, or None when it has none (no block, or an empty one).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A loaded scenario; its ``wind`` block, m, dimension and t0 are used.
+
+    Returns
+    -------
+    Wind or None
+        ``wind(positions (m, n), t)`` → (m, n) [plan units / plan time; world], gusts
+        from t0 plus the field; None without a block, or with no field and no gusts of
+        positive intensity.
+
+    Raises
+    ------
+    ScenarioError
+        The ``wind.field`` entry point cannot be resolved (:func:`resolve_field`).
+
+    """
     spec = scenario.wind
     if spec is None or (spec.field is None
                         and (spec.gusts is None or spec.gusts.intensity == 0)):
