@@ -89,6 +89,26 @@ def knots_inside(starts: np.ndarray, mids: np.ndarray, ends: np.ndarray, knots: 
     Step k is (``starts[k]``, ``ends[k]``) with midpoint ``mids[k]`` (starts increasing);
     ``knots`` the tube's breakpoints (:attr:`Tube.breakpoints`). A knot on a step's start,
     end or midpoint is left out: it is sampled already. ``index`` is into ``knots``.
+
+    Parameters
+    ----------
+    starts : array_like
+        The steps' start times, increasing, shape (S,) [plan time].
+    mids : array_like
+        The steps' midpoints, shape (S,) [plan time].
+    ends : array_like
+        The steps' end times, shape (S,) [plan time].
+    knots : array_like
+        The tube's breakpoints, shape (B,) [plan time].
+
+    Returns
+    -------
+    step : numpy.ndarray
+        The step of each knot strictly inside one, int, shape (K,), K ≤ B (a knot counts
+        for each step it is strictly inside).
+    index : numpy.ndarray
+        Its index into ``knots``, int, shape (K,); sorted by step, then knot time.
+
     """
     starts, mids, ends = (np.asarray(a, dtype=float) for a in (starts, mids, ends))
     knots = np.asarray(knots, dtype=float)
@@ -116,6 +136,25 @@ def knot_rows(t: np.ndarray, tube: Tube) -> tuple[np.ndarray, np.ndarray, np.nda
     breakpoints), q (K, n), Q (K, n, n) the tube there. What /team/tube carries beside
     the grid and the midpoints, and
     :func:`~team_control.numerics.safety.filter.tube_steps` samples.
+
+    Parameters
+    ----------
+    t : array_like
+        The control grid, shape (steps + 1,) [plan time].
+    tube : Tube
+        q(t), Q(t) [plan units]; its ``breakpoints`` are the knots.
+
+    Returns
+    -------
+    step : numpy.ndarray
+        The step each knot lies strictly inside, int, shape (K,).
+    time : numpy.ndarray
+        The knot times, shape (K,) [plan time].
+    q : numpy.ndarray
+        The tube's centre there, shape (K, n) [plan units].
+    Q : numpy.ndarray
+        The tube's shape there, shape (K, n, n) [plan units²].
+
     """
     t = np.asarray(t, dtype=float)
     breaks = np.asarray(tube.breakpoints, dtype=float)

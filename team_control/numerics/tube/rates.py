@@ -36,6 +36,23 @@ def tube_rates(tube: Tube, t: np.ndarray, side: str = 'right') -> tuple[np.ndarr
     at t, which differs at a knot). Mode optimal: q' = A q + C v, Q' = T Q + Q Tᵀ +
     B V Bᵀ. Any other tube: a central finite difference of ``evaluate`` (one-sided at
     the ends of the horizon and on the chosen ``side`` at its breakpoints).
+
+    Parameters
+    ----------
+    tube : Tube
+        q(t), Q(t) [plan units].
+    t : array_like
+        Times, a scalar or shape (T,) [plan time], in [t0, θ].
+    side : str, optional
+        ``'right'`` or ``'left'``: the one-sided rate taken at a knot / breakpoint.
+
+    Returns
+    -------
+    q_dot : numpy.ndarray
+        q'(t), shape (T, n) [plan units per unit plan time].
+    Q_dot : numpy.ndarray
+        Q'(t), shape (T, n, n) [plan units² per unit plan time].
+
     """
     t = np.atleast_1d(np.asarray(t, dtype=float))
     if isinstance(tube, WaypointTube):
@@ -70,7 +87,27 @@ def _quad(d: np.ndarray, S: np.ndarray) -> np.ndarray:
 
 def support_rate(q_dot: np.ndarray, Q: np.ndarray, Q_dot: np.ndarray,
                  d: np.ndarray) -> np.ndarray:
-    """ḣ(d) = q'ᵀd + dᵀQ'd / (2√(dᵀQd)): the boundary's outward normal speed at normal d (T, K)."""
+    """
+    ḣ(d) = q'ᵀd + dᵀQ'd / (2√(dᵀQd)): the boundary's outward normal speed at normal d (T, K).
+
+    Parameters
+    ----------
+    q_dot : numpy.ndarray
+        q'(t), shape (T, n) [plan units per unit plan time].
+    Q : numpy.ndarray
+        Q(t), shape (T, n, n) [plan units²], positive definite.
+    Q_dot : numpy.ndarray
+        Q'(t), shape (T, n, n) [plan units² per unit plan time].
+    d : numpy.ndarray
+        Unit normals, K per time, shape (T, K, n).
+
+    Returns
+    -------
+    numpy.ndarray
+        ḣ(d), shape (T, K) [plan units per unit plan time]; > 0 where the boundary moves
+        outwards.
+
+    """
     rate: np.ndarray = (np.einsum('tn,tkn->tk', q_dot, d)
                         + _quad(d, Q_dot) / (2.0 * np.sqrt(_quad(d, Q))))
     return rate
@@ -78,7 +115,26 @@ def support_rate(q_dot: np.ndarray, Q: np.ndarray, Q_dot: np.ndarray,
 
 def inward_speed(q_dot: np.ndarray, Q: np.ndarray,
                  Q_dot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """R = max over unit d of (−ḣ(d))⁺ at each of T times, and the worst normal d (T, n)."""
+    """
+    R = max over unit d of (−ḣ(d))⁺ at each of T times, and the worst normal d (T, n).
+
+    Parameters
+    ----------
+    q_dot : numpy.ndarray
+        q'(t), shape (T, n) [plan units per unit plan time].
+    Q : numpy.ndarray
+        Q(t), shape (T, n, n) [plan units²], positive definite.
+    Q_dot : numpy.ndarray
+        Q'(t), shape (T, n, n) [plan units² per unit plan time].
+
+    Returns
+    -------
+    R : numpy.ndarray
+        The fastest inward normal speed, ≥ 0, shape (T,) [plan units per unit plan time].
+    d : numpy.ndarray
+        The maximising unit normal, shape (T, n).
+
+    """
     n = Q.shape[1]
     cand = direction_candidates(n, _rate_extras(q_dot, Q, Q_dot))
     value, d = maximise_on_sphere(lambda x: -support_rate(q_dot, Q, Q_dot, x), cand,
@@ -97,6 +153,21 @@ def step_excess(q: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
     e_k = max over x ∈ E_k of dist(x, E_{k+1}): the distance a member anywhere in E_k
     may have to cover to be in E_{k+1}. Returns e (T − 1,) and the worst normals.
+
+    Parameters
+    ----------
+    q : numpy.ndarray
+        Centres at consecutive samples, shape (T, n) [plan units].
+    Q : numpy.ndarray
+        Shapes at the same samples, shape (T, n, n) [plan units²], positive definite.
+
+    Returns
+    -------
+    e : numpy.ndarray
+        The excess of each E_k over E_{k+1}, ≥ 0, shape (T − 1,) [plan units].
+    d : numpy.ndarray
+        The maximising unit normals, shape (T − 1, n).
+
     """
     q0, q1, Q0, Q1 = q[:-1], q[1:], Q[:-1], Q[1:]
     dq = q0 - q1
@@ -135,13 +206,42 @@ class Reach:
 
 def chunked(fn: Callable[..., tuple[np.ndarray, np.ndarray]], *arrays: np.ndarray
             ) -> tuple[np.ndarray, np.ndarray]:
-    """Apply ``fn`` to CHUNK rows of ``arrays`` at a time (bounded memory); concatenate."""
+    """
+    Apply ``fn`` to CHUNK rows of ``arrays`` at a time (bounded memory); concatenate.
+
+    Parameters
+    ----------
+    fn : callable
+        Arrays of ≤ CHUNK rows each → a pair of arrays over those rows (e.g.
+        :func:`inward_speed`).
+    *arrays : numpy.ndarray
+        The inputs, all with the same first axis (N, ...); at least one, N ≥ 1.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        ``fn``'s two outputs over all N rows, concatenated along the first axis.
+
+    """
     parts = [fn(*(a[lo:lo + CHUNK] for a in arrays)) for lo in range(0, len(arrays[0]), CHUNK)]
     return (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]))
 
 
 def first_max(values: np.ndarray) -> int:
-    """Index of the first value within rounding of the maximum (the earliest worst time)."""
+    """
+    Index of the first value within rounding of the maximum (the earliest worst time).
+
+    Parameters
+    ----------
+    values : numpy.ndarray
+        Values, shape (N,), N ≥ 1, finite.
+
+    Returns
+    -------
+    int
+        The least i with values[i] ≥ max − ROUNDING · max(1, |max|).
+
+    """
     top = float(np.max(values))
     return int(np.argmax(values >= top - ROUNDING * max(1.0, abs(top))))
 

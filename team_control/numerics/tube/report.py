@@ -58,7 +58,22 @@ class NamedCheck(Protocol):
 
 
 def checks_by_name(checks: Iterable[NamedCheck]) -> dict[str, dict[str, Any]]:
-    """Return {check.name: the check's other fields} of dataclass checks (JSON-able reports)."""
+    """
+    Return {check.name: the check's other fields} of dataclass checks (JSON-able reports).
+
+    Parameters
+    ----------
+    checks : iterable of NamedCheck
+        Dataclass instances with a ``name`` field (:class:`TubeCheck`,
+        :class:`ConstraintSummary`, ...).
+
+    Returns
+    -------
+    dict
+        {name: {field: value}} with every field but ``name`` (``dataclasses.asdict``), in
+        the order of ``checks``; a repeated name keeps the last.
+
+    """
     out: dict[str, dict[str, Any]] = {}
     for check in checks:
         entry = asdict(check)
@@ -169,7 +184,24 @@ class TubeReport:
 
 
 def sample_times(tube: Tube, horizon: Horizon) -> np.ndarray:
-    """Return the sorted sample times: grid, 4 inside each step, ≥ 2001 points, breakpoints."""
+    """
+    Return the sorted sample times: grid, 4 inside each step, ≥ 2001 points, breakpoints.
+
+    Parameters
+    ----------
+    tube : Tube
+        The tube (its ``breakpoints`` [plan time] are used).
+    horizon : Horizon
+        t0, θ and the control grid (steps + 1,) [plan time].
+
+    Returns
+    -------
+    numpy.ndarray
+        Unique increasing times in [t0, θ], shape (S,) [plan time]: the grid, INSIDE_PER_STEP
+        equispaced points inside each step, the breakpoints, and MIN_SAMPLES equispaced
+        points when the grid and those give fewer.
+
+    """
     grid = horizon.grid
     inside = grid[:-1, None] + np.diff(grid)[:, None] * (np.arange(1, INSIDE_PER_STEP + 1)
                                                          / (INSIDE_PER_STEP + 1))
@@ -203,6 +235,30 @@ def tube_report(tube: Tube, spec: TubeSpec, horizon: Horizon,
     Check ``tube`` (built from ``spec``) on ``horizon``; see the module docstring.
 
     ``obstacles`` (the scenario's) default to those of a mode-constrained ``spec``.
+
+    Parameters
+    ----------
+    tube : Tube
+        q(t), Q(t) and the controls v(t), V(t) [plan units].
+    spec : TubeSpec
+        The ``ellipsoid`` section the tube was built from: its bounds μ, υ, λ₊, λ₋
+        (eqs 5–7), the target set M_σ (eq 15) and, mode constrained, ``min_eig``.
+    horizon : Horizon
+        t0, θ and the control grid [plan time] (:func:`sample_times`).
+    obstacles : tuple of Obstacle, optional
+        The scenario's obstacles (Case 2); None takes ``spec.obstacles`` (mode
+        constrained), else none.
+
+    Returns
+    -------
+    TubeReport
+        The checks in a fixed order (Q ≻ 0, mode constrained min_eig, eqs 5, 6, 7, 15,
+        one clearance per obstacle), each with value, bound and margin in the terms of its
+        inequality (λ_min(Q) [plan units²], ⟨v, v⟩ [(plan units / plan time)²], [V, V]
+        [(plan units² / plan time)²], [Q, Q] [plan units⁴], the eq 15 sum as written,
+        clearance [plan units]) and the plan time of the worst sample; the number of
+        samples; mode constrained, the NLP's constraint groups.
+
     """
     t = sample_times(tube, horizon)
     q, Q = tube.evaluate(t)
