@@ -104,8 +104,9 @@ def knots_inside(starts: np.ndarray, mids: np.ndarray, ends: np.ndarray, knots: 
     Returns
     -------
     step : numpy.ndarray
-        The step of each knot strictly inside one, int, shape (K,), K ≤ B (a knot counts
-        for each step it is strictly inside).
+        The step of each knot strictly inside one, int, shape (K,) (a knot counts once
+        for each step it is strictly inside: twice only where a step's end overlaps the
+        next start by rounding).
     index : numpy.ndarray
         Its index into ``knots``, int, shape (K,); sorted by step, then knot time.
 

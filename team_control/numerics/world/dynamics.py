@@ -131,7 +131,7 @@ def van_loan_gram(F: np.ndarray, D: np.ndarray, h: np.ndarray) -> np.ndarray:
     Returns
     -------
     numpy.ndarray
-        The symmetric Gram integrals, shape (H, k, k): D's units × plan time.
+        The symmetric Gram integrals, one per h, shape (H, k, k).
 
     """
     from scipy.linalg import expm
