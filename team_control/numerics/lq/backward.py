@@ -25,6 +25,21 @@ def terminal_value(lq: TeamLQ) -> tuple[np.ndarray, np.ndarray, float]:
 
     The corrected terminal condition (docs/paper-notes.md §1: k_i(θ) = −2m_i), where
     every backward recursion of the planner starts.
+
+    Parameters
+    ----------
+    lq : TeamLQ
+        The team problem; its targets M̄ (m, n) [plan units] are read.
+
+    Returns
+    -------
+    P_N : ndarray, shape (mn, mn)
+        The identity.
+    p_N : ndarray, shape (mn,)
+        −M̄ stacked member by member [plan units].
+    r_N : float
+        |M̄|² [plan units²].
+
     """
     p = -np.ravel(lq.target).astype(float)
     return np.eye(lq.m * lq.n), p, float(p @ p)
@@ -35,6 +50,19 @@ def backward_steps(steps: int, progress: Progress | None) -> Iterator[int]:
     Yield the steps N − 1, …, 0 of a backward recursion; report each hundredth of them done.
 
     ``progress(done, steps)`` is called after the loop body of a step.
+
+    Parameters
+    ----------
+    steps : int
+        N, the number of control steps of the grid.
+    progress : callable or None
+        ``progress(done, N)``, called whenever done is a multiple of max(1, N // 100).
+
+    Yields
+    ------
+    int
+        The step index k, from N − 1 down to 0.
+
     """
     every = max(1, steps // 100)
     for step in range(steps - 1, -1, -1):

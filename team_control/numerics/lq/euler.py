@@ -34,7 +34,28 @@ from team_control.numerics.lq.sampled import diagonal_blocks
 
 def running_weights(lq: TeamLQ, points: TubePoints,
                     j: int) -> tuple[np.ndarray, np.ndarray, float]:
-    """W(t_j), w(t_j), c(t_j) of the stacked running cost at sample ``j``."""
+    """
+    W(t_j), w(t_j), c(t_j) of the stacked running cost at sample ``j``.
+
+    Parameters
+    ----------
+    lq : TeamLQ
+        The team problem (β (m,), Λ (m, m), γ (m,), c_w).
+    points : TubePoints
+        The tube terms at the grid times (:func:`~team_control.numerics.lq.moments.tube_points`).
+    j : int
+        The index of the time t_j in ``points.t``.
+
+    Returns
+    -------
+    W : ndarray, shape (mn, mn)
+        diag(β) ⊗ Q⁻¹(t_j) − Λ ⊗ I_n.
+    w : ndarray, shape (mn,)
+        −γ ⊗ Q⁻¹(t_j) q(t_j).
+    c : float
+        c_w · q(t_j)ᵀQ⁻¹(t_j) q(t_j).
+
+    """
     size = lq.m * lq.n
     W = np.zeros((size, size))
     diagonal_blocks(W, lq.m, lq.n)[...] = lq.beta[:, None, None] * points.Qinv[j]
@@ -44,7 +65,31 @@ def running_weights(lq: TeamLQ, points: TubePoints,
 
 
 def solve_euler(lq: TeamLQ, points: TubePoints, progress: Progress | None = None) -> TeamGains:
-    """Gains of the paper's explicit Euler on the grid ``points.t`` (see the module docstring)."""
+    """
+    Gains of the paper's explicit Euler on the grid ``points.t`` (see the module docstring).
+
+    Parameters
+    ----------
+    lq : TeamLQ
+        The team problem (m members in n dimensions).
+    points : TubePoints
+        The tube terms at the grid times ``points.t`` (steps + 1,) [plan time].
+    progress : callable, optional
+        ``progress(done, total)`` called as the backward recursion advances.
+
+    Returns
+    -------
+    TeamGains
+        K (steps, mn, mn), k (steps, mn) with K_k = P_k/ω, k_k = p_k/ω, and P0 (mn, mn),
+        p0 (mn,), r0 of V(t0, X) [plan units]; ``method`` is ``euler``.
+
+    Raises
+    ------
+    IllPosedError
+        I + (h/ω)P_{k+1} is not positive definite (the explicit step diverges, at t_{k+1}),
+        or the solution at t0 is not finite.
+
+    """
     t = points.t
     steps = len(t) - 1
     size = lq.m * lq.n

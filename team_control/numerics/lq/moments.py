@@ -45,7 +45,22 @@ class TubePoints:
 
 
 def tube_points(tube: Tube, t: np.ndarray) -> TubePoints:
-    """Evaluate the tube terms of the running cost at times ``t``."""
+    """
+    Evaluate the tube terms of the running cost at times ``t``.
+
+    Parameters
+    ----------
+    tube : Tube
+        q(t), Q(t) [plan units].
+    t : array_like, shape (T,)
+        The times [plan time].
+
+    Returns
+    -------
+    TubePoints
+        t (T,), Qinv (T, n, n) (symmetrised), Qinv_q (T, n) and qQq (T,).
+
+    """
     q, Q = tube.evaluate(np.asarray(t, dtype=float))
     Qinv = np.linalg.inv(Q)
     Qinv = 0.5 * (Qinv + np.swapaxes(Qinv, 1, 2))
@@ -127,6 +142,24 @@ def dynamic_moments(tube: Tube, grid: np.ndarray, dynamics: Dynamics,
     The tube terms by adaptive Gauss–Legendre (numerics/core/quadrature.py) split at the
     tube's breakpoints and w0's knots, with φ, Γ, δ at every node from one block
     exponential (exact to rounding, like :func:`tube_moments`).
+
+    Parameters
+    ----------
+    tube : Tube
+        q(t), Q(t) [plan units].
+    grid : array_like, shape (steps + 1,)
+        The control grid [plan time].
+    dynamics : Dynamics
+        The scenario's ``dynamics`` block: A, B (n × n) and the drift w0(t).
+    order : int, optional
+        Gauss–Legendre points per piece.
+
+    Returns
+    -------
+    DynamicMoments
+        h (steps,), gram (steps, 2n + 2, 2n + 2), phi and gamma (steps, n, n), drift
+        (steps, n), coupling (steps, 2n, 2n).
+
     """
     model = LinearModel(dynamics)
     n = tube.dimension

@@ -30,6 +30,17 @@ def laplacian(kappa: np.ndarray) -> np.ndarray:
     Return the κ-weighted graph Laplacian L = diag(k·1) − k with k = (κ + κᵀ)/2, zero diagonal.
 
     The paper's cohesion term ½Σ_{i<j}(κ_ij + κ_ji)|x_i − x_j|² (eq 17) equals XᵀL⊗I X.
+
+    Parameters
+    ----------
+    kappa : array_like, shape (m, m)
+        The cohesion weights κ_ij (need not be symmetric; the diagonal is ignored).
+
+    Returns
+    -------
+    ndarray, shape (m, m)
+        L, symmetric with zero row sums.
+
     """
     k = 0.5 * (np.asarray(kappa, dtype=float) + np.asarray(kappa, dtype=float).T)
     np.fill_diagonal(k, 0.0)

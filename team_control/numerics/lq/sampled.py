@@ -52,6 +52,21 @@ def diagonal_blocks(a: np.ndarray, m: int, n: int) -> np.ndarray:
 
     Block i starts at element (i n, i n), so it is i n (s0 + s1) bytes in for strides
     (s0, s1): one strided view, whatever the memory order of ``a``.
+
+    Parameters
+    ----------
+    a : ndarray, shape (mn, mn)
+        Any memory order; the view writes through to it.
+    m : int
+        Number of blocks.
+    n : int
+        Block size.
+
+    Returns
+    -------
+    ndarray, shape (m, n, n)
+        The view; element [i, a, b] is a[i n + a, i n + b].
+
     """
     s0, s1 = a.strides
     return np.lib.stride_tricks.as_strided(a, shape=(m, n, n), strides=(n * (s0 + s1), s0, s1))
@@ -219,6 +234,30 @@ def solve_sampled_dynamics(lq: TeamLQ, moments: DynamicMoments, t: np.ndarray,
 
     from P_N = I, p_N = −M̄, r_N = |M̄|². With A = 0, B = I, w0 = 0 this is
     :func:`solve_sampled` (which the planner keeps for that case).
+
+    Parameters
+    ----------
+    lq : TeamLQ
+        The team problem (m members in n dimensions).
+    moments : DynamicMoments
+        The step weights on the grid (:func:`~team_control.numerics.lq.moments.dynamic_moments`).
+    t : ndarray, shape (steps + 1,)
+        The control grid [plan time].
+    progress : callable, optional
+        ``progress(done, total)`` called as the backward recursion advances.
+
+    Returns
+    -------
+    TeamGains
+        K (steps, mn, mn), k (steps, mn) and P0 (mn, mn), p0 (mn,), r0 of V(t0, X) [plan
+        units]; ``method`` is ``exact``.
+
+    Raises
+    ------
+    IllPosedError
+        H_k is not positive definite at some step (the cost is unbounded below, at t_k), or
+        the value function at t0 is not finite.
+
     """
     m, n = lq.m, lq.n
     size = m * n

@@ -110,6 +110,19 @@ def principal_axes(moments: TubeMoments) -> tuple[np.ndarray, float]:
     eigenvectors of a random positive combination of the moments (a common eigenbasis,
     if one exists, is generically the only one that diagonalises it). ``residual`` is the
     largest off-diagonal of Rᵀ (∫ s^j Q⁻¹ ds) R relative to the largest entry.
+
+    Parameters
+    ----------
+    moments : TubeMoments
+        The tube moments; Qinv (steps, 3, n, n) is read.
+
+    Returns
+    -------
+    R : ndarray, shape (n, n)
+        Orthonormal columns (the identity when the moments are already diagonal).
+    residual : float
+        The relative off-diagonal left in that frame (≤ :data:`AXES_TOLERANCE`: fixed axes).
+
     """
     Qinv = moments.Qinv
     n = Qinv.shape[-1]
@@ -123,7 +136,21 @@ def principal_axes(moments: TubeMoments) -> tuple[np.ndarray, float]:
 
 
 def uniform_kappa(kappa: np.ndarray) -> bool:
-    """Return True when every off-diagonal κ_ij is one and the same number (exactly)."""
+    """
+    Return True when every off-diagonal κ_ij is one and the same number (exactly).
+
+    Parameters
+    ----------
+    kappa : ndarray, shape (m, m)
+        The scenario's κ (zero diagonal).
+
+    Returns
+    -------
+    bool
+        False also for fewer than two members or a non-zero diagonal
+        (:func:`~team_control.scenario.uniform_kappa_value`).
+
+    """
     return uniform_kappa_value(kappa) is not None
 
 
@@ -136,6 +163,31 @@ def detect_structure(scenario: Scenario, moments: TubeMoments | None, method: st
     uniform κ) < per_axis_modal (equal β, fixed axes) < modal (equal β) < per_axis (fixed
     axes) < dense. A forced path the structure does not allow is a ScenarioConflict; the Euler
     method has the dense path only.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A loaded scenario (β, κ, dimension n, m members, ``dynamics``).
+    moments : TubeMoments or None
+        The tube moments on the grid (exact method); None for the Euler method or with
+        dynamics (the dense path only).
+    method : str
+        ``exact`` or ``euler``.
+    forced : str, optional
+        One of :data:`PATHS`; ``auto`` chooses.
+
+    Returns
+    -------
+    Structure
+        The path, the reason line, the frame R (n, n) when Q(t) has fixed principal axes
+        (else None), the axes residual (NaN when not checked), and the equal-β and
+        uniform-κ flags.
+
+    Raises
+    ------
+    ScenarioConflict
+        ``forced`` is a path the structure, the method or the dynamics do not allow.
+
     """
     betas = scenario.betas
     equal = bool(np.all(betas == betas[0]))
@@ -215,6 +267,39 @@ def solve_blocks(omega: float, t: np.ndarray, h: np.ndarray, A: np.ndarray, a: n
 
     (the constant c(t) of the running cost is the caller's: it only adds to r).
     IllPosedError with t_k when some G_k is not positive definite (conjugate point).
+
+    Parameters
+    ----------
+    omega : float
+        ω, the control weight.
+    t : ndarray, shape (steps + 1,)
+        The control grid [plan time] (for the time of an escape).
+    h : ndarray, shape (steps,)
+        The step lengths [plan time].
+    A : ndarray, shape (steps, 3, G, d, d)
+        ∫ s^j A_g ds, j = 0, 1, 2; G = 1 shares one group among all blocks.
+    a : ndarray, shape (steps, 2, G, d)
+        ∫ s^j a_g ds, j = 0, 1.
+    group : ndarray of int, shape (B,)
+        The group g of each block (ignored when G = 1).
+    alpha, lam, gamma : ndarray, shape (B,)
+        α_b, λ_b, γ_b of the stage weights.
+    phi_end : ndarray, shape (B, d, c)
+        The terminal affine terms φ_b(θ).
+    progress : callable, optional
+        ``progress(done, total)`` called as the backward recursion advances.
+
+    Returns
+    -------
+    BlockSolution
+        K (steps, B, d, d), k (steps, B, d, c), P0 (B, d, d), p0 (B, d, c), r0 (c, c)
+        summed over the blocks, without the running constant.
+
+    Raises
+    ------
+    IllPosedError
+        Some G_k is not positive definite (at t_k), or the value at t0 is not finite.
+
     """
     steps = len(h)
     B, d, c = phi_end.shape
@@ -749,7 +834,28 @@ MEMBER_CLASSES: dict[str, type[AxisMember] | type[ModalMember] | type[UniformMem
 def gains_from_arrays(path: str, t: np.ndarray, m: int, n: int,
                       arrays: Mapping[str, np.ndarray],
                       method: str = 'exact') -> AxisGains | ModalGains | UniformGains:
-    """Rebuild structured team gains of ``path`` from their :meth:`arrays`."""
+    """
+    Rebuild structured team gains of ``path`` from their :meth:`arrays`.
+
+    Parameters
+    ----------
+    path : str
+        ``per_axis``, ``modal``, ``per_axis_modal`` or ``uniform``.
+    t : ndarray, shape (steps + 1,)
+        The control grid [plan time].
+    m, n : int
+        Members and dimension.
+    arrays : mapping of str to ndarray
+        What the gains' ``arrays()`` returned (the plan file's ``gains_*`` entries).
+    method : str, optional
+        The method recorded in the gains.
+
+    Returns
+    -------
+    AxisGains, ModalGains or UniformGains
+        The gains of ``path``.
+
+    """
     if path == 'per_axis_modal':
         return ModalGains.from_arrays(t, m, n, arrays, method, path)
     return GAIN_CLASSES[path].from_arrays(t, m, n, arrays, method)
@@ -770,6 +876,30 @@ def solve_per_axis(scenario: Scenario, moments: TubeMoments, t: np.ndarray, R: n
 
     Axis l: W_l = diag(β) ∫ s^j/a_l − L_κ ∫ s^j, w_l = −β (RᵀQ⁻¹q)_l, target (M̄ R)_l;
     qᵀQ⁻¹q (the constant) is carried by axis 0.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A loaded scenario (x' = u), plan units.
+    moments : TubeMoments
+        The tube moments on ``t``.
+    t : ndarray, shape (steps + 1,)
+        The control grid [plan time].
+    R : ndarray, shape (n, n)
+        The fixed principal frame of Q(t) (:func:`principal_axes`).
+    progress : callable, optional
+        ``progress(done, total)`` over all n axes.
+
+    Returns
+    -------
+    AxisGains
+        R and one m-member :class:`TeamGains` (n = 1) per axis, K (steps, m, m).
+
+    Raises
+    ------
+    IllPosedError
+        An axis problem's stage matrix is not positive definite (a conjugate point).
+
     """
     from team_control.numerics.lq.sampled import solve_sampled
 
@@ -797,6 +927,31 @@ def solve_modal(scenario: Scenario, moments: TubeMoments, t: np.ndarray,
 
     L_κ = U Λ Uᵀ (numpy eigh); mode j: W = β Q⁻¹ − λ_j I, w = −β (Uᵀ1)_j Q⁻¹q,
     φ(θ) = −(Uᵀ M̄ R)_j; with R each mode splits further per axis.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A loaded scenario with equal β (x' = u), plan units.
+    moments : TubeMoments
+        The tube moments on ``t``.
+    t : ndarray, shape (steps + 1,)
+        The control grid [plan time].
+    R : ndarray, shape (n, n), optional
+        The fixed principal frame of Q(t); None solves n × n mode blocks.
+    progress : callable, optional
+        ``progress(done, total)`` called as the backward recursion advances.
+
+    Returns
+    -------
+    ModalGains
+        U (m, m), R (n, n), mode gains K (steps, m, n, n) and k (steps, m, n), or K, k
+        (steps, m, n) with R (path ``per_axis_modal``), value blocks and r0.
+
+    Raises
+    ------
+    IllPosedError
+        A mode's stage matrix is not positive definite (a conjugate point).
+
     """
     m, n = scenario.m, scenario.dimension
     beta = float(scenario.betas[0])
@@ -834,6 +989,29 @@ def solve_uniform(scenario: Scenario, moments: TubeMoments, t: np.ndarray,
     Mean: z0 = √m x̄, W = β Q⁻¹, w = −β√m Q⁻¹q, φ(θ) = −√m m̄. Deviations: W = β Q⁻¹ − κm I,
     w = 0, and φ(θ) = −I as an n-column affine term (φ_i = F d_i for d_i = m_i − m̄), so
     r_dev = tr(R_dev Σ_i d_i d_iᵀ).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A loaded scenario with equal β and uniform κ (x' = u), plan units.
+    moments : TubeMoments
+        The tube moments on ``t``.
+    t : ndarray, shape (steps + 1,)
+        The control grid [plan time].
+    progress : callable, optional
+        ``progress(done, total)`` over both blocks.
+
+    Returns
+    -------
+    UniformGains
+        K0 (steps, n, n), k0 (steps, n), Kd and Ed (steps, n, n), the target deviations
+        (m, n), value blocks and r0.
+
+    Raises
+    ------
+    IllPosedError
+        The mean or the deviation block's stage matrix is not positive definite.
+
     """
     m, n = scenario.m, scenario.dimension
     beta = float(scenario.betas[0])
@@ -860,7 +1038,34 @@ def solve_uniform(scenario: Scenario, moments: TubeMoments, t: np.ndarray,
 
 def solve_structured(structure: Structure, scenario: Scenario, moments: TubeMoments,
                      t: np.ndarray, progress: Progress | None = None) -> Gains:
-    """Gains of ``scenario`` on the path ``structure`` chose (dense: solve_sampled)."""
+    """
+    Gains of ``scenario`` on the path ``structure`` chose (dense: solve_sampled).
+
+    Parameters
+    ----------
+    structure : Structure
+        The path (:func:`detect_structure`) and, for ``per_axis``/``per_axis_modal``, R.
+    scenario : Scenario
+        A loaded scenario, plan units.
+    moments : TubeMoments
+        The tube moments on ``t``.
+    t : ndarray, shape (steps + 1,)
+        The control grid [plan time].
+    progress : callable, optional
+        ``progress(done, total)`` called as the backward recursion advances.
+
+    Returns
+    -------
+    Gains
+        :class:`TeamGains` (dense) or the structured gains of the path; every path is the
+        same optimum.
+
+    Raises
+    ------
+    IllPosedError
+        A stage matrix is not positive definite (a conjugate point).
+
+    """
     from team_control.numerics.lq.sampled import solve_sampled
 
     path = structure.path
