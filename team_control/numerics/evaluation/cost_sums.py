@@ -31,7 +31,31 @@ from team_control.scenario import uniform_kappa_value
 
 def containment_sum(x: np.ndarray, u: np.ndarray, grid: np.ndarray, tube: Tube,
                     betas: np.ndarray, order: int) -> float:
-    """Return Σ_i β_i ∫ (x_i − q)ᵀQ⁻¹(x_i − q) dt; x (steps + 1, m, n), u (steps, m, n)."""
+    """
+    Return Σ_i β_i ∫ (x_i − q)ᵀQ⁻¹(x_i − q) dt; x (steps + 1, m, n), u (steps, m, n).
+
+    Parameters
+    ----------
+    x : ndarray, shape (steps + 1, m, n)
+        The members' positions on the grid [plan units].
+    u : ndarray, shape (steps, m, n)
+        The controls held on each step [plan units per plan time].
+    grid : ndarray, shape (steps + 1,)
+        The grid times [plan time].
+    tube : Tube
+        q(t), Q(t) [plan units].
+    betas : array_like, shape (m,)
+        β_i.
+    order : int
+        Gauss–Legendre points per piece of the quadrature.
+
+    Returns
+    -------
+    float
+        The containment term of J, Σ_i β_i ∫ level_i dt (a level is dimensionless, so the
+        integral is in plan time times β).
+
+    """
     beta = np.asarray(betas, dtype=float)
     q_start = tube.evaluate(grid[:-1])[0]                        # q(t_k), (steps, n)
     y = x[:-1] - q_start[:, None, :]
@@ -62,6 +86,23 @@ def cohesion_sum(x: np.ndarray, u: np.ndarray, h: np.ndarray, kappa: np.ndarray)
 
     Per step h xᵀLx + h² xᵀLu + h³/3 uᵀLu (L from (κ + κᵀ)/2 with zero diagonal), as one
     GEMM over the steps; with uniform κ the closed form κ m Σ|·− mean|², O(m n).
+
+    Parameters
+    ----------
+    x : ndarray, shape (steps + 1, m, n)
+        The members' positions on the grid [plan units]; the last row is not used.
+    u : ndarray, shape (steps, m, n)
+        The controls held on each step [plan units per plan time].
+    h : ndarray, shape (steps,)
+        The step lengths [plan time].
+    kappa : ndarray, shape (m, m)
+        κ_ij (symmetrised; the diagonal is ignored).
+
+    Returns
+    -------
+    float
+        The cohesion integral (≥ 0; J subtracts it) [κ · plan units² · plan time].
+
     """
     x0 = x[:-1]
     uniform = uniform_kappa_value(kappa)

@@ -120,6 +120,19 @@ def entry_times(levels: np.ndarray, times: np.ndarray) -> list[float | None]:
 
     ``levels`` (T, m) and ``times`` (T,) as :func:`containment` returns them; 0-based
     ``times[0]`` for a member inside throughout, None for one that never settles inside.
+
+    Parameters
+    ----------
+    levels : ndarray, shape (T, m)
+        The members' levels (x_i − q)ᵀQ⁻¹(x_i − q) at ``times`` (≤ 1: inside).
+    times : ndarray, shape (T,)
+        Sorted times [plan time].
+
+    Returns
+    -------
+    list of float or None
+        One entry per member (m) [plan time].
+
     """
     out: list[float | None] = []
     for column in levels.T:
