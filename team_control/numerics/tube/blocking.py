@@ -54,14 +54,52 @@ def _norm2(C: np.ndarray) -> float:
 
 
 def travel(mu: float | None, A: np.ndarray, C: np.ndarray, span: float) -> float | None:
-    """Longest distance the centre can travel, ‖C‖₂ μ (θ − t0); None when unbounded or A ≠ 0."""
+    """
+    Longest distance the centre can travel, ‖C‖₂ μ (θ − t0); None when unbounded or A ≠ 0.
+
+    Parameters
+    ----------
+    mu : float or None
+        μ of eq 5, ⟨v, v⟩ ≤ μ² [plan units per plan time]; None: no bound.
+    A : ndarray, shape (n, n)
+        The centre's drift matrix (q' = A q + C v).
+    C : ndarray, shape (n, k)
+        The centre's control matrix.
+    span : float
+        θ − t0 [plan time].
+
+    Returns
+    -------
+    float or None
+        D = ‖C‖₂ μ (θ − t0) [plan units].
+
+    """
     if mu is None or np.any(A):
         return None
     return _norm2(C) * float(mu) * span
 
 
 def too_far(q0: np.ndarray, m_f: np.ndarray, sigma: float, reach: float) -> Blocked | None:
-    """Return why the target set is out of reach at all (module docstring), or None."""
+    """
+    Return why the target set is out of reach at all (module docstring), or None.
+
+    Parameters
+    ----------
+    q0 : ndarray, shape (n,)
+        The centre at t0 [plan units].
+    m_f : ndarray, shape (n,)
+        The target set's centre (eq 15) [plan units].
+    sigma : float
+        σ, the target set's radius [plan units].
+    reach : float
+        D, the longest centre travel (:func:`travel`) [plan units].
+
+    Returns
+    -------
+    Blocked or None
+        Field ``ellipsoid.bounds.mu`` and the distances, when |m_f − q0| − σ > D.
+
+    """
     need = float(np.linalg.norm(m_f - q0)) - sigma
     if need > reach:
         return Blocked('ellipsoid.bounds.mu',
@@ -107,6 +145,29 @@ def walled_off(q0: np.ndarray, m_f: np.ndarray, sigma: float, reach: float,
     Return why the static obstacles (grown by clearance + ``radius``) wall q0 off, or None.
 
     ``radius`` is √ε; see the module docstring for the grid argument.
+
+    Parameters
+    ----------
+    q0 : ndarray, shape (n,)
+        The centre at t0 [plan units]; n = 2 or 3.
+    m_f : ndarray, shape (n,)
+        The target set's centre (eq 15) [plan units].
+    sigma : float
+        σ, the target set's radius [plan units].
+    reach : float
+        D, the longest centre travel (:func:`travel`) [plan units].
+    obstacles : tuple of Obstacle
+        The scenario's obstacles; only those with zero velocity are used.
+    radius : float
+        √ε, the radius of the ball every tube contains [plan units].
+
+    Returns
+    -------
+    Blocked or None
+        The obstacle(s) that close every way (field ``obstacles[k] (name)``, or a list),
+        with the widest gap and the width needed; None when a way may exist, when R is
+        empty (D ≤ |m_f − q0|, see :func:`too_far`), or when q0's cell is blocked.
+
     """
     static = [(k, o) for k, o in enumerate(obstacles) if not np.any(o.velocity)]
     if not static:

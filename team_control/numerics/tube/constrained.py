@@ -186,12 +186,40 @@ Progress = Callable[[int, float, float, float], None]
 # --------------------------------------------------------------------------- small algebra
 
 def tril_indices(n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Row and column indices of the entries of a lower-triangular n × n factor (row-major)."""
+    """
+    Row and column indices of the entries of a lower-triangular n × n factor (row-major).
+
+    Parameters
+    ----------
+    n : int
+        The factor's size.
+
+    Returns
+    -------
+    rows, cols : ndarray of int, shape (n(n+1)/2,)
+        ``np.tril_indices(n)``.
+
+    """
     return np.tril_indices(n)
 
 
 def tril_matrix(entries: np.ndarray, n: int) -> np.ndarray:
-    """Return lower-triangular L (..., n, n) from its entries (..., n(n+1)/2), row-major."""
+    """
+    Return lower-triangular L (..., n, n) from its entries (..., n(n+1)/2), row-major.
+
+    Parameters
+    ----------
+    entries : array_like, shape (..., n(n+1)/2)
+        The entries in :func:`tril_indices` order.
+    n : int
+        The factor's size.
+
+    Returns
+    -------
+    ndarray, shape (..., n, n)
+        L, zero above the diagonal.
+
+    """
     entries = np.asarray(entries, dtype=float)
     L = np.zeros(entries.shape[:-1] + (n, n))
     rows, cols = tril_indices(n)
@@ -200,7 +228,20 @@ def tril_matrix(entries: np.ndarray, n: int) -> np.ndarray:
 
 
 def tril_entries(L: np.ndarray) -> np.ndarray:
-    """Return the lower-triangular entries (..., n(n+1)/2) of L (..., n, n), row-major."""
+    """
+    Return the lower-triangular entries (..., n(n+1)/2) of L (..., n, n), row-major.
+
+    Parameters
+    ----------
+    L : array_like, shape (..., n, n)
+        Any square stack (the part above the diagonal is not read).
+
+    Returns
+    -------
+    ndarray, shape (..., n(n+1)/2)
+        The entries in :func:`tril_indices` order (the inverse of :func:`tril_matrix`).
+
+    """
     L = np.asarray(L, dtype=float)
     rows, cols = tril_indices(L.shape[-1])
     return L[..., rows, cols]
@@ -250,6 +291,21 @@ def floor_factor(Q: np.ndarray, eps: float, lift: float = 1e-3) -> np.ndarray:
 
     Eigenvalues of Q below ε(1 + ``lift``) are raised to it first, so that Q − εI is
     positive definite and has a Cholesky factor.
+
+    Parameters
+    ----------
+    Q : array_like, shape (..., n, n)
+        Shape matrices (symmetrised first) [plan units²], e.g. (T, n, n).
+    eps : float
+        ε, the floor of Q(t) ⪰ εI [plan units²].
+    lift : float, optional
+        The relative lift of the eigenvalues below ε.
+
+    Returns
+    -------
+    ndarray, shape (..., n, n)
+        L; ε I + L Lᵀ = Q exactly for every Q whose eigenvalues all reach ε(1 + ``lift``).
+
     """
     Q = 0.5 * (np.asarray(Q, dtype=float) + np.swapaxes(np.asarray(Q, dtype=float), -1, -2))
     e, U = np.linalg.eigh(Q)
@@ -265,6 +321,21 @@ def packing_radius(n: int, m: int, gamma: float) -> float:
 
     The points are at mutual distance ≥ γ (geometry.packing.lattice_placement); 0 when m ≤ 1 or
     γ = 0. Bisection between the necessary packing bound and a radius that works.
+
+    Parameters
+    ----------
+    n : int
+        The dimension (2 or 3).
+    m : int
+        The number of members.
+    gamma : float
+        γ, the members' least mutual distance [plan units].
+
+    Returns
+    -------
+    float
+        ρ_fit [plan units].
+
     """
     if m <= 1 or gamma <= 0:
         return 0.0
@@ -580,7 +651,27 @@ def _nlp(structure: _Structure) -> _NLP:
 # --------------------------------------------------------------------------- the tube
 
 def node_indices(steps: int, intervals: int) -> np.ndarray:
-    """Return the grid indices of the nodes: round(j·steps/N), j = 0 … N (increasing)."""
+    """
+    Return the grid indices of the nodes: round(j·steps/N), j = 0 … N (increasing).
+
+    Parameters
+    ----------
+    steps : int
+        Control steps of the flight grid.
+    intervals : int
+        N, the tube's intervals.
+
+    Returns
+    -------
+    ndarray of int, shape (N + 1,)
+        From 0 to ``steps``.
+
+    Raises
+    ------
+    ValueError
+        ``intervals`` is not in [1, steps].
+
+    """
     if not 1 <= intervals <= steps:
         raise ValueError(f'intervals must be in [1, {steps}], got {intervals}')
     return np.round(np.arange(intervals + 1) * steps / intervals).astype(int)
@@ -1352,7 +1443,24 @@ def _blocked(tube: ConstrainedTube, walls: bool = False) -> None:
 # --------------------------------------------------------------------------- entry point
 
 def spec_digest(spec: ConstrainedTubeSpec, t0: float, theta: float, steps: int) -> str:
-    """Hash everything the constrained tube depends on (for the in-process cache)."""
+    """
+    Hash everything the constrained tube depends on (for the in-process cache).
+
+    Parameters
+    ----------
+    spec : ConstrainedTubeSpec
+        The ``ellipsoid`` section (mode constrained).
+    t0, theta : float
+        The horizon [plan time].
+    steps : int
+        Control steps of the flight grid.
+
+    Returns
+    -------
+    str
+        The SHA-256 hex digest (64 digits) of the spec's plain form and the horizon.
+
+    """
     text = repr((plain_form(spec), float(t0), float(theta), int(steps)))
     return hashlib.sha256(text.encode()).hexdigest()
 
@@ -1365,6 +1473,34 @@ def constrained_tube(spec: ConstrainedTubeSpec, horizon: Horizon,
 
     The cache makes the several :func:`build_tube` calls of one command solve once; a
     cached tube is returned as is (the same object), whatever ``warm_start`` says.
+
+    Parameters
+    ----------
+    spec : ConstrainedTubeSpec
+        The ``ellipsoid`` section (mode constrained), plan units.
+    horizon : Horizon
+        t0, θ [plan time] and the steps of the flight grid.
+    warm_start : ConstrainedTube, optional
+        A previous solution of the same NLP structure to start IPOPT from.
+    progress : callable, optional
+        ``progress(iteration, objective, infeasibility, seconds)`` after every IPOPT iteration.
+
+    Returns
+    -------
+    ConstrainedTube
+        q (T, n) and Q (T, n, n) linear between the nodes [plan units], with its cost and
+        constraint summary.
+
+    Raises
+    ------
+    ScenarioConflict
+        A constraint no tube can meet (Q(t0) below the packing floor, an obstacle within its
+        clearance of E(t0), an obstacle covering M_σ).
+    TubeBlocked
+        The target set is out of reach at |v| ≤ μ, or static obstacles wall the start off.
+    TubeInfeasible
+        IPOPT finds no tube from any start.
+
     """
     key = spec_digest(spec, horizon.t0, horizon.theta, horizon.steps)
     if key in _TUBES:
@@ -1378,5 +1514,18 @@ def constrained_tube(spec: ConstrainedTubeSpec, horizon: Horizon,
 
 
 def obstacle_kinds(obstacles: tuple[Obstacle, ...]) -> tuple[str, ...]:
-    """Return the kinds of the obstacles, in order (the NLP structure depends on them)."""
+    """
+    Return the kinds of the obstacles, in order (the NLP structure depends on them).
+
+    Parameters
+    ----------
+    obstacles : tuple of Obstacle
+        The scenario's obstacles.
+
+    Returns
+    -------
+    tuple of str
+        ``sphere`` or ``ellipsoid``, one per obstacle.
+
+    """
     return tuple(o.kind for o in obstacles)

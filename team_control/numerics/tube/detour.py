@@ -93,7 +93,24 @@ class Grown:
 
 
 def grow(obstacle: Obstacle, r: float) -> Grown:
-    """Return the ellipsoid containing ``obstacle`` ⊕ B(r) (module docstring, exact for a ball)."""
+    """
+    Return the ellipsoid containing ``obstacle`` ⊕ B(r) (module docstring, exact for a ball).
+
+    Parameters
+    ----------
+    obstacle : Obstacle
+        An obstacle E(c, S) (centre (n,), matrix S (n, n), velocity (n,)) [plan units,
+        plan units per plan time].
+    r : float
+        The growth radius [plan units]; r ≤ 0 keeps S.
+
+    Returns
+    -------
+    Grown
+        E(c, G) with G = (1 + p) S + (1 + 1/p) r² I, p = r/√λ_max(S), its whitening
+        W and Cholesky factor L (n, n), moving while its velocity is not zero.
+
+    """
     S = obstacle.matrix
     n = S.shape[0]
     if r > 0:
@@ -114,6 +131,23 @@ def segments_clear(a: np.ndarray, b: np.ndarray, obstacles: list[Grown],
     Return, per segment a_k → b_k (K, n) flown from ta to tb, whether it meets no obstacle.
 
     Exact for linear motion of both (module docstring); static obstacles ignore the times.
+
+    Parameters
+    ----------
+    a, b : ndarray, shape (K, n) or (n,)
+        The segments' ends [plan units].
+    obstacles : list of Grown
+        The grown obstacles, each moving at its velocity from its centre at ``t0``.
+    ta, tb : float or ndarray, shape (K,), optional
+        The times at a and at b [plan time], broadcast to K.
+    t0 : float, optional
+        The time of the obstacles' centres [plan time].
+
+    Returns
+    -------
+    ndarray of bool, shape (K,)
+        True where the segment stays strictly outside every obstacle.
+
     """
     a, b = np.atleast_2d(a), np.atleast_2d(b)
     ok = np.ones(len(a), dtype=bool)
@@ -173,7 +207,26 @@ def _frame(q0: np.ndarray, qf: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]
 
 
 def side_of(points: np.ndarray, c: np.ndarray, normals: list[np.ndarray]) -> np.ndarray:
-    """Side index of points about the line through c along e: 2 sides in 2-D, 4 in 3-D."""
+    """
+    Side index of points about the line through c along e: 2 sides in 2-D, 4 in 3-D.
+
+    Parameters
+    ----------
+    points : ndarray, shape (P, n)
+        The points [plan units].
+    c : ndarray, shape (n,)
+        A point on the line (an obstacle's centre).
+    normals : list of ndarray, shape (n,)
+        Unit normals to e: one in 2-D, two in 3-D.
+
+    Returns
+    -------
+    ndarray of int, shape (P,)
+        2-D: 0 where the offset from c has a non-negative component along the normal, else
+        1. 3-D: the quarter of the normals' plane the offset lies in, 0, 1, 2, 3 centred on
+        +normals[0], +normals[1], −normals[0], −normals[1].
+
+    """
     d = points - c[None]
     if len(normals) == 1:
         two: np.ndarray = (d @ normals[0] < 0).astype(int)
@@ -186,7 +239,27 @@ def side_of(points: np.ndarray, c: np.ndarray, normals: list[np.ndarray]) -> np.
 
 def signature(path: np.ndarray, centers: list[np.ndarray], e: np.ndarray,
               normals: list[np.ndarray]) -> tuple[int, ...]:
-    """Side on which ``path`` (P, n) first crosses the plane through each centre normal to e."""
+    """
+    Side on which ``path`` (P, n) first crosses the plane through each centre normal to e.
+
+    Parameters
+    ----------
+    path : ndarray, shape (P, n)
+        A polyline [plan units].
+    centers : list of ndarray, shape (n,)
+        The centres of the obstacles that tell the ways apart.
+    e : ndarray, shape (n,)
+        The unit direction of q0 → m_f.
+    normals : list of ndarray, shape (n,)
+        Unit normals spanning the complement of e (:func:`side_of`).
+
+    Returns
+    -------
+    tuple of int
+        One :func:`side_of` index per centre, −1 where the path does not cross that plane
+        (in the direction of e).
+
+    """
     out = []
     for c in centers:
         h = (path - c[None]) @ e
@@ -207,6 +280,24 @@ def spatial_paths(q0: np.ndarray, qf: np.ndarray, grown: list[Grown],
     Return collision-free polylines q0 → qf around the static ``grown`` obstacles.
 
     Several ways around (module docstring), shortest first; [] when the roadmap finds none.
+
+    Parameters
+    ----------
+    q0 : ndarray, shape (n,)
+        The start [plan units].
+    qf : ndarray, shape (n,)
+        The end (the target centre m_f) [plan units].
+    grown : list of Grown
+        The grown obstacles; the moving ones are ignored here.
+    t0 : float
+        The start time [plan time] (unused by the static search).
+
+    Returns
+    -------
+    list of ndarray, shape (P, n)
+        At most :data:`MAX_PATHS` polylines from q0 to qf, each no longer than
+        :data:`LONGER` times the first; [q0, qf] itself when the straight line is clear.
+
     """
     n = len(q0)
     static = [o for o in grown if not o.moving]
@@ -273,6 +364,26 @@ def timing(path: np.ndarray, node_t: np.ndarray, moving: list[Grown], speed: flo
     Return the centres q(τ_j) (N + 1, n) along ``path`` avoiding ``moving``, or None.
 
     Path–velocity decomposition by dynamic programming (module docstring).
+
+    Parameters
+    ----------
+    path : ndarray, shape (P, n)
+        The spatial polyline [plan units].
+    node_t : ndarray, shape (N + 1,)
+        The node times τ_j [plan time], increasing.
+    moving : list of Grown
+        The moving grown obstacles to avoid.
+    speed : float
+        The centre's largest speed [plan units per plan time].
+    t0 : float
+        The time of the obstacles' centres [plan time].
+
+    Returns
+    -------
+    ndarray, shape (N + 1, n), or None
+        The centre at each node [plan units] (constant speed when nothing moves); None when
+        the path is longer than speed · (τ_N − τ_0) or no timing avoids the obstacles.
+
     """
     seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
     cum = np.concatenate([[0.0], np.cumsum(seg)])
@@ -345,6 +456,31 @@ def centre_guesses(q0: np.ndarray, qf: np.ndarray, obstacles: tuple[Obstacle, ..
     :data:`GROW` margin. Shortest way around first; [] when no path is found. With
     ``roomy`` > radius (the radius of the smallest ball the size bounds allow) the ways
     that leave that much room are searched first, and taken when there are any.
+
+    Parameters
+    ----------
+    q0 : ndarray, shape (n,)
+        The tube's centre at t0 [plan units].
+    qf : ndarray, shape (n,)
+        The target centre m_f [plan units].
+    obstacles : tuple of Obstacle
+        The scenario's obstacles (static and moving).
+    radius : float
+        √ε [plan units].
+    node_t : ndarray, shape (N + 1,)
+        The node times τ_j [plan time].
+    speed : float
+        The centre's largest speed [plan units per plan time].
+    t0 : float
+        The time the obstacles' centres refer to [plan time].
+    roomy : float, optional
+        The radius of the smallest ball the size bounds allow [plan units]; 0: none.
+
+    Returns
+    -------
+    list of ndarray, shape (N + 1, n)
+        The centre paths at the nodes [plan units], shortest way first.
+
     """
     if roomy > radius:
         out = _centre_guesses(q0, qf, obstacles, roomy, node_t, speed, t0)
@@ -354,7 +490,22 @@ def centre_guesses(q0: np.ndarray, qf: np.ndarray, obstacles: tuple[Obstacle, ..
 
 
 def grown_for_centre(obstacles: tuple[Obstacle, ...], radius: float) -> list[Grown]:
-    """Return the obstacles grown by clearance + ``radius`` with the :data:`GROW` margin."""
+    """
+    Return the obstacles grown by clearance + ``radius`` with the :data:`GROW` margin.
+
+    Parameters
+    ----------
+    obstacles : tuple of Obstacle
+        The scenario's obstacles.
+    radius : float
+        √ε [plan units].
+
+    Returns
+    -------
+    list of Grown
+        One per obstacle, grown by r' = (1 + GROW)(clearance + radius) + GROW · radius.
+
+    """
     r = [(1 + GROW) * (o.clearance + radius) + GROW * radius for o in obstacles]
     return [grow(o, rk) for o, rk in zip(obstacles, r)]
 
@@ -366,6 +517,25 @@ def path_clear(q: np.ndarray, node_t: np.ndarray, obstacles: tuple[Obstacle, ...
 
     The obstacles are grown as for :func:`centre_guesses`; exact for linear motion of
     both along every segment (:func:`segments_clear`).
+
+    Parameters
+    ----------
+    q : ndarray, shape (N + 1, n)
+        The centre at the nodes [plan units].
+    node_t : ndarray, shape (N + 1,)
+        The node times τ_j [plan time].
+    obstacles : tuple of Obstacle
+        The scenario's obstacles.
+    radius : float
+        √ε [plan units].
+    t0 : float
+        The time the obstacles' centres refer to [plan time].
+
+    Returns
+    -------
+    bool
+        True when every segment q_j → q_{j+1} stays outside every grown obstacle.
+
     """
     grown = grown_for_centre(obstacles, radius)
     return bool(np.all(segments_clear(q[:-1], q[1:], grown, node_t[:-1], node_t[1:], t0)))

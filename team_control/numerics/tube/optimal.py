@@ -181,7 +181,43 @@ class LQSolution:
 def solve_lq(F: np.ndarray, G: np.ndarray, R: np.ndarray, S: np.ndarray, D: np.ndarray,
              z_f: np.ndarray, z0: np.ndarray, t0: float, theta: float,
              problem: str = 'tube') -> LQSolution:
-    """Solve the time-invariant LQ problem of :class:`LQSolution`."""
+    """
+    Solve the time-invariant LQ problem of :class:`LQSolution`.
+
+    Parameters
+    ----------
+    F : ndarray, shape (N, N)
+        The drift of z' = F z + G u.
+    G : ndarray, shape (N, k)
+        The control matrix.
+    R : ndarray, shape (k, k)
+        The control weight (≻ 0).
+    S : ndarray, shape (N, N)
+        The state weight (symmetrised; may be indefinite).
+    D : ndarray, shape (N, N)
+        The terminal weight (symmetrised).
+    z_f : ndarray, shape (N,)
+        The terminal target.
+    z0 : ndarray, shape (N,)
+        The start z(t0).
+    t0, theta : float
+        The horizon [plan time], θ > t0.
+    problem : str, optional
+        The name an :class:`IllPosedError` carries.
+
+    Returns
+    -------
+    LQSolution
+        P(t), p(t), z(t), u*(t) on [t0, θ] and the optimal ``cost``.
+
+    Raises
+    ------
+    IllPosedError
+        P escapes inside [t0, θ] (a conjugate point) or the Riccati integration fails.
+    ValueError
+        θ ≤ t0 or R not positive definite.
+
+    """
     return LQSolution(F, G, R, S, D, z_f, z0, t0, theta, problem=problem)
 
 
@@ -190,6 +226,17 @@ def sym_basis(n: int) -> np.ndarray:
     Orthonormal basis (Frobenius) of symmetric n × n matrices, shape (n(n+1)/2, n, n).
 
     Ordered like ``np.triu_indices(n)``: E_ii = e_i e_iᵀ, E_ij = (e_i e_jᵀ + e_j e_iᵀ)/√2.
+
+    Parameters
+    ----------
+    n : int
+        The matrix size.
+
+    Returns
+    -------
+    ndarray, shape (n(n+1)/2, n, n)
+        The basis matrices E_k.
+
     """
     rows, cols = np.triu_indices(n)
     basis = np.zeros((len(rows), n, n))
@@ -206,6 +253,17 @@ def svec(X: np.ndarray) -> np.ndarray:
     Coordinates of symmetric X (shape (..., n, n)) in :func:`sym_basis`.
 
     Off-diagonal entries are scaled by √2, so [X, Y] = tr(XY) = svec X · svec Y.
+
+    Parameters
+    ----------
+    X : array_like, shape (..., n, n)
+        Symmetric in its last two axes (only the upper triangle is read).
+
+    Returns
+    -------
+    ndarray, shape (..., n(n+1)/2)
+        The coordinates, ordered like ``np.triu_indices(n)``.
+
     """
     X = np.asarray(X, dtype=float)
     n = X.shape[-1]
@@ -215,7 +273,25 @@ def svec(X: np.ndarray) -> np.ndarray:
 
 
 def smat(x: np.ndarray) -> np.ndarray:
-    """Return the symmetric matrix with svec coordinates x (shape (..., n(n+1)/2))."""
+    """
+    Return the symmetric matrix with svec coordinates x (shape (..., n(n+1)/2)).
+
+    Parameters
+    ----------
+    x : array_like, shape (..., n(n+1)/2)
+        svec coordinates.
+
+    Returns
+    -------
+    ndarray, shape (..., n, n)
+        Σ_k x_k E_k, symmetric.
+
+    Raises
+    ------
+    ValueError
+        The last axis of ``x`` is not a triangular number long.
+
+    """
     x = np.asarray(x, dtype=float)
     X: np.ndarray = np.einsum('...k,kij->...ij', x, sym_basis(_side(x.shape[-1])))
     return X
@@ -235,6 +311,19 @@ def svec_operator(linear_map: Callable[[np.ndarray], np.ndarray], n: int) -> np.
 
     Column k is svec(linear_map(E_k)) for the orthonormal basis E_k; exact, no assumptions
     on the map beyond linearity and symmetric values.
+
+    Parameters
+    ----------
+    linear_map : callable
+        ``linear_map(X)`` maps a symmetric (n, n) matrix to a symmetric (n, n) one.
+    n : int
+        The matrix size.
+
+    Returns
+    -------
+    ndarray, shape (n(n+1)/2, n(n+1)/2)
+        M with svec(linear_map(X)) = M svec(X).
+
     """
     basis = sym_basis(n)
     return np.stack([svec(linear_map(E)) for E in basis], axis=1)
