@@ -176,7 +176,20 @@ def simulate_plan(plan: Plan, margin: float = 0.0) -> ClosedLoop:
 
 
 def wire_of(scenario: Scenario) -> Wire:
-    """Return the round trips of a scenario's flight scales (``flight.length_scale``, ...)."""
+    """
+    Return the round trips of a scenario's flight scales (``flight.length_scale``, ...).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A loaded scenario; only its ``flight`` section is read.
+
+    Returns
+    -------
+    Wire
+        ``length_scale`` [m per plan unit] and ``time_scale`` [s per unit of plan time].
+
+    """
     return Wire(scenario.flight.length_scale, scenario.flight.time_scale)
 
 

@@ -188,6 +188,32 @@ def model_states(record: Recording, tau: float, latency: float, windows: float =
     t (P,) [s] the pose times used, x̂ (P, n) [m] and v̂ (P, n) [m/s] the model of the
     module docstring with this τ [s] and ℓ [s], each window's initial state fitted to
     its poses by linear least squares. IdentifyError if the record cannot be fitted.
+
+    Parameters
+    ----------
+    record : Recording
+        One member's poses (P₀,) / (P₀, n) and commands (C,) / (C, n) [s, m, m/s; world].
+    tau : float
+        τ [s].
+    latency : float
+        ℓ [s].
+    windows : float, optional
+        The length of a fresh initial state [s].
+
+    Returns
+    -------
+    t : ndarray, shape (P,)
+        The pose times in the commanded span [s].
+    x : ndarray, shape (P, n)
+        x̂ [m; world].
+    v : ndarray, shape (P, n)
+        v̂ [m/s; world].
+
+    Raises
+    ------
+    IdentifyError
+        No commands, none other than zero, or too few poses or too short a commanded span.
+
     """
     cut = _windows(record, windows)
     x, v = _project(record, cut, tau, latency)
@@ -235,6 +261,28 @@ def fit_vehicle(record: Recording, window: float = WINDOW, latency: float | None
 
     ``window`` [s] the length of a fresh initial state; ``latency`` [s] holds ℓ fixed
     (None: fitted). IdentifyError for a recording without commands or too short.
+
+    Parameters
+    ----------
+    record : Recording
+        One member's poses (P₀,) / (P₀, n) and commands (C,) / (C, n) [s, m, m/s; world].
+    window : float, optional
+        The length of a fresh initial state [s].
+    latency : float, optional
+        ℓ [s] held fixed; None fits it.
+
+    Returns
+    -------
+    VehicleFit
+        τ̂, ℓ̂ [s] and their standard errors, the residuals' rms, max and bound ε [m], the
+        lead error [m], the model's largest speed [m/s], and the poses, windows and span
+        [s] used.
+
+    Raises
+    ------
+    IdentifyError
+        No commands, none other than zero, or too few poses or too short a commanded span.
+
     """
     cut = _windows(record, window)
     fitted = latency is None
@@ -300,6 +348,19 @@ def residual_bound(times: np.ndarray, residuals: np.ndarray) -> float:
     Return ε [m]: the residual's bound between the poses (module docstring).
 
     ``times`` (P,) [s], ``residuals`` (P, n) [m] the e_k at them.
+
+    Parameters
+    ----------
+    times : ndarray, shape (P,)
+        The pose times [s], increasing.
+    residuals : ndarray, shape (P, n)
+        e_k [m].
+
+    Returns
+    -------
+    float
+        ε [m] (max_k |e_k| with fewer than two poses).
+
     """
     norms = np.linalg.norm(residuals, axis=1)
     if len(norms) < 2:
@@ -311,11 +372,41 @@ def residual_bound(times: np.ndarray, residuals: np.ndarray) -> float:
 
 
 def tracking_bound(fit: VehicleFit, speed: float) -> float:
-    """Return max_tracking_error = τ̂ r + ε [m] for the speed limit r = ``speed`` [m/s]."""
+    """
+    Return max_tracking_error = τ̂ r + ε [m] for the speed limit r = ``speed`` [m/s].
+
+    Parameters
+    ----------
+    fit : VehicleFit
+        The fitted model (τ̂ [s], ε [m]).
+    speed : float
+        r [m/s].
+
+    Returns
+    -------
+    float
+        max_tracking_error [m].
+
+    """
     return fit.tau * float(speed) + fit.residual_bound
 
 
 def pose_ages(stamps: np.ndarray, received: np.ndarray) -> np.ndarray:
-    """Return each pose's age at its receipt, received − stamp [s] (both (P,) [s], one clock)."""
+    """
+    Return each pose's age at its receipt, received − stamp [s] (both (P,) [s], one clock).
+
+    Parameters
+    ----------
+    stamps : array_like, shape (P,)
+        The header stamps [s].
+    received : array_like, shape (P,)
+        The receive times [s], on the same clock.
+
+    Returns
+    -------
+    ndarray, shape (P,)
+        The ages [s].
+
+    """
     ages: np.ndarray = np.asarray(received, dtype=float) - np.asarray(stamps, dtype=float)
     return ages

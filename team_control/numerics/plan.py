@@ -61,7 +61,22 @@ class Plan:
 
 
 def plan_id(scenario: Scenario, method: str) -> str:
-    """Hash everything that determines the plan (scenario content and method) to a short digest."""
+    """
+    Hash everything that determines the plan (scenario content and method) to a short digest.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A loaded scenario; its whole content (``plain_form``) enters the digest.
+    method : str
+        ``exact`` or ``euler``.
+
+    Returns
+    -------
+    str
+        The first 16 hex digits of the SHA-256 of the JSON of (scenario, method).
+
+    """
     text = json.dumps({'scenario': plain_form(scenario), 'method': method}, sort_keys=True,
                       default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]

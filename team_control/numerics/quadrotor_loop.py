@@ -175,6 +175,27 @@ def simulate_quadrotors(plan: Plan, filtered: bool = True, wind: Wind | None = N
 
     ``filtered`` False flies the LQ on the lead points alone; ``wind`` the unknown wind
     (numerics/world/wind.py) the MuJoCo team feels as air velocity.
+
+    Parameters
+    ----------
+    plan : Plan
+        A plan of a ``flight.backend: mujoco`` scenario
+        (:func:`~team_control.numerics.plan.make_plan`); ``flight`` gives the scales to
+        [m] and [s] and the quadrotor model.
+    filtered : bool, optional
+        False: the LQ command on the lead points alone.
+    wind : Wind, optional
+        The air velocity the quadrotors feel (None: still air).
+
+    Returns
+    -------
+    QuadrotorRun
+        The trajectory on the plan grid (x (steps + 1, m, n), u (steps, m, n): the
+        commands as the simulator read them [plan units]), the filter log (None when not
+        filtered), the members' bounds, and at every physics step (S + 1 states) the times
+        [plan time], positions, velocities, references (S + 1, m, n) and tube-frame
+        velocities (S + 1, n) or None [plan units, plan units per plan time].
+
     """
     sc = plan.scenario
     gains = plan.gains

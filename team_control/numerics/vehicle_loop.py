@@ -58,7 +58,20 @@ if TYPE_CHECKING:
 
 
 def phases(scenario: Scenario) -> np.ndarray:
-    """Return every member's phase φ_i ∈ [0, h) (m,): CRC-32 of the scenario and member names."""
+    """
+    Return every member's phase φ_i ∈ [0, h) (m,): CRC-32 of the scenario and member names.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A loaded scenario; its name, the members' names and h are read.
+
+    Returns
+    -------
+    ndarray, shape (m,)
+        φ_i = h · crc32(``name/member``) / 2³² [plan time].
+
+    """
     h = scenario.horizon.dt
     return np.array([h * (zlib.crc32(f'{scenario.name}/{name}'.encode()) / 2.0 ** 32)
                      for name in scenario.names])
@@ -209,6 +222,36 @@ def simulate_vehicles(plan: Plan, phase: np.ndarray | None = None, filtered: boo
     the next one, however late). ``starved`` member → the ticks k its controller misses
     (no command: the vehicle holds the last one). ``hold`` the H the rows allow for
     (None: max(T, h) with a timeout, else h).
+
+    Parameters
+    ----------
+    plan : Plan
+        The plan (:func:`~team_control.numerics.plan.make_plan`); its scenario's vehicle
+        blocks give each member's τ_i, pose age and command latency [plan time].
+    phase : ndarray, shape (m,), optional
+        The controllers' phases φ_i ∈ [0, h) [plan time].
+    filtered : bool, optional
+        False: the LQ command alone.
+    old_filter : bool, optional
+        True: the kinematic filter on measured positions (see above).
+    winds : array_like, shape (m, n), optional
+        The unknown constant winds [plan units per plan time].
+    timeout : float, optional
+        T [plan time].
+    starved : dict of int to collection of int, optional
+        Member index → the tick indices k it misses.
+    hold : float, optional
+        H [plan time].
+
+    Returns
+    -------
+    VehicleRun
+        Per member the breakpoints (B_i,), commands, positions and velocities (B_i, n) of
+        the true path [plan units, plan units per plan time], the lags τ (m,), the
+        trajectory sampled on the plan grid (x (steps + 1, m, n), u (steps, m, n): what the
+        controllers computed), the filter log (None when not filtered), the bounds and the
+        winds (m, n).
+
     """
     sc = plan.scenario
     gains = plan.gains
@@ -313,6 +356,23 @@ def member_tube(tube: Tube, effect: np.ndarray, h: float, rho: float) -> TubeSte
     inside the hold (at s = t_knot − effect, docs/safety.md §3). Returns the
     :class:`~team_control.numerics.safety.filter.TubeSteps` of the holds, each W divided by
     the shrink factor of its sample.
+
+    Parameters
+    ----------
+    tube : Tube
+        q(t), Q(t) [plan units].
+    effect : ndarray, shape (steps,)
+        The instants the member's commands take effect [plan time].
+    h : float
+        The hold, one control step [plan time].
+    rho : float
+        ρ_i, the shrink of the tube (the member's lead-point allowance) [plan units].
+
+    Returns
+    -------
+    TubeSteps
+        One containment sample set per step: the midpoint, the end and the knots of each hold.
+
     """
     lo, hi = tube.t0, tube.theta
     effect = np.asarray(effect, dtype=float)
@@ -336,6 +396,22 @@ def grid_tube(t: np.ndarray, tube: Tube, rho: float) -> TubeSteps:
 
     The samples of :func:`~team_control.numerics.safety.filter.tube_steps` (what /team/tube
     carries, so a lockstep controller builds the same ones) through :func:`shrink_steps`.
+
+    Parameters
+    ----------
+    t : array_like, shape (steps + 1,)
+        The control grid [plan time].
+    tube : Tube
+        q(t), Q(t) [plan units].
+    rho : float
+        ρ, the shrink of the tube [plan units].
+
+    Returns
+    -------
+    TubeSteps
+        The samples of each step [t_k, t_k+1] (midpoint, end, knots), W divided by the
+        shrink factor of its sample.
+
     """
     t = np.asarray(t, dtype=float)
     _, Q_mid = tube.evaluate(0.5 * (t[:-1] + t[1:]))
@@ -441,6 +517,24 @@ def closest_lead_approach(run: VehicleRun, need: np.ndarray) -> tuple[float, int
     The lead points p = x + τv move as p' = u, straight between command changes, so the
     minimum on each interval is that of a linear relative motion (closed form). ``need``
     (m, m) the pair distances the filter keeps (Γ_ij = γ + ρ_i + ρ_j).
+
+    Parameters
+    ----------
+    run : VehicleRun
+        The flight (:func:`simulate_vehicles`), over [t0, the end of the last hold].
+    need : ndarray, shape (m, m)
+        Γ_ij [plan units]; only i < j is read.
+
+    Returns
+    -------
+    gap : float
+        min over pairs and time of |p_i(t) − p_j(t)| − Γ_ij [plan units] (negative: the
+        lead points came closer than the filter keeps them).
+    i, j : int
+        The pair, i < j.
+    t : float
+        When [plan time].
+
     """
     m = len(run.times)
     t0 = float(run.times[0][0])
@@ -504,6 +598,22 @@ def vehicle_metrics(run: VehicleRun, gamma: float) -> dict[str, object]:
     continuous paths (:func:`closest_approach_exact`), replacing the values of the sampled
     grid. (Containment on the true paths is
     :func:`~team_control.numerics.evaluation.metrics.run_metrics` with ``path=run.positions_at``.)
+
+    Parameters
+    ----------
+    run : VehicleRun
+        The flight (:func:`simulate_vehicles`).
+    gamma : float
+        γ, the minimum separation of eq 13 [plan units].
+
+    Returns
+    -------
+    dict
+        ``max_tracking_error`` (float), ``tracking_bound`` (m floats or None),
+        ``min_pairwise_distance`` (float), ``min_pairwise_pair`` (two member names),
+        ``min_pairwise_time`` (float, plan time), ``separation_ok`` (bool: the distance
+        ≥ γ); lengths in plan units.
+
     """
     closest, i, j, t = closest_approach_exact(run)
     names = run.trajectory.names
