@@ -71,7 +71,22 @@ S_FULL = 0.5
 
 
 def weight(remaining: float, span: float) -> float:
-    """Return w = clip((S_START − s/T) / (S_START − S_FULL), 0, 1), s ``remaining``, T ``span``."""
+    """
+    Return w = clip((S_START − s/T) / (S_START − S_FULL), 0, 1), s ``remaining``, T ``span``.
+
+    Parameters
+    ----------
+    remaining : float
+        s = θ − t_k, the time left to the horizon's end [plan time].
+    span : float
+        T = θ − t_0, the horizon's length [plan time], > 0.
+
+    Returns
+    -------
+    float
+        w ∈ [0, 1]: 0 while s/T ≥ S_START, 1 once s/T ≤ S_FULL, linear between.
+
+    """
     share = remaining / span
     return min(1.0, max(0.0, (S_START - share) / (S_START - S_FULL)))
 
@@ -178,6 +193,26 @@ def catch_up_of(deadlock: str, target: np.ndarray, t: np.ndarray,
 
     ``on_time`` needs the member's own ``gains`` rows and γ ``gamma`` (its shadow);
     without them (a caller that has no gains) it is the ungated ``catch_up``.
+
+    Parameters
+    ----------
+    deadlock : str
+        The ``safety.deadlock`` rule; only those in :data:`RULES` have a catch-up.
+    target : ndarray, shape (n,)
+        The member's target m_i [plan units].
+    t : ndarray, shape (steps + 1,)
+        The plan's control grid [plan time], t_0 … θ.
+    gains : MemberCommand or None
+        The member's own gains rows (used by ``on_time`` only; None: ungated).
+    gamma : float
+        γ, the minimum separation [plan units] (``on_time`` gates on δ_i/γ; ≤ 0: ungated).
+
+    Returns
+    -------
+    CatchUp or None
+        The member's catch-up (with ``gains`` only under ``on_time`` with γ > 0); None
+        when ``deadlock`` is not in :data:`RULES`.
+
     """
     if deadlock not in RULES:
         return None
@@ -188,7 +223,29 @@ def catch_up_of(deadlock: str, target: np.ndarray, t: np.ndarray,
 
 def catch_ups(deadlock: str, targets: np.ndarray | None, t: np.ndarray,
               gains: Gains | None = None, gamma: float = 0.0) -> list[CatchUp] | None:
-    """Return every member's :class:`CatchUp` under rule ``deadlock`` (None: not such a rule)."""
+    """
+    Return every member's :class:`CatchUp` under rule ``deadlock`` (None: not such a rule).
+
+    Parameters
+    ----------
+    deadlock : str
+        The ``safety.deadlock`` rule (:data:`RULES` have a catch-up).
+    targets : ndarray, shape (m, n), or None
+        The members' targets m_i [plan units]; None: no catch-up.
+    t : ndarray, shape (steps + 1,)
+        The plan's control grid [plan time].
+    gains : Gains or None
+        The team's gains; member i gets ``gains.member(i)`` (None: every catch-up ungated).
+    gamma : float
+        γ [plan units], as :func:`catch_up_of`.
+
+    Returns
+    -------
+    list of CatchUp, length m, or None
+        Member i's at index i; None when ``deadlock`` is not in :data:`RULES` or
+        ``targets`` is None.
+
+    """
     if deadlock not in RULES or targets is None:
         return None
     out = [catch_up_of(deadlock, m_i, t, None if gains is None else gains.member(i), gamma)

@@ -75,6 +75,17 @@ def tangent(n: np.ndarray) -> np.ndarray:
     2-D: R n = (n_y, −n_x), n turned a quarter clockwise. 3-D: n × z / |n × z| (the same
     in the plane z = 0), or n × x / |n × x| for a neighbour within arccos(ALIGNED) of
     the vertical (|n × z| < ALIGNED), where n × z vanishes.
+
+    Parameters
+    ----------
+    n : ndarray, shape (2,) or (3,)
+        A unit neighbour direction (dimensionless; the plan's axes).
+
+    Returns
+    -------
+    ndarray, same shape as ``n``
+        The unit tangent τ(n), orthogonal to n.
+
     """
     if len(n) == 2:
         return np.array([n[1], -n[0]])
@@ -87,7 +98,20 @@ def tangent(n: np.ndarray) -> np.ndarray:
 
 
 def circulation(directions: np.ndarray) -> np.ndarray | None:
-    """Return t̂ = Σ_j τ(n_j) / |Σ_j τ(n_j)| of unit directions (k, n); None if Σ = 0."""
+    """
+    Return t̂ = Σ_j τ(n_j) / |Σ_j τ(n_j)| of unit directions (k, n); None if Σ = 0.
+
+    Parameters
+    ----------
+    directions : ndarray, shape (k, n), n = 2 or 3
+        Unit neighbour directions n_j (dimensionless).
+
+    Returns
+    -------
+    ndarray, shape (n,), or None
+        The unit circulation t̂ (:func:`tangent` summed); None when |Σ_j τ(n_j)| ≤ 1e-9 k.
+
+    """
     total = np.zeros(directions.shape[1])
     for n in directions:
         total += tangent(n)
@@ -106,6 +130,18 @@ def plane_edge(points: list[tuple[float, float]]) -> tuple[float, float] | None:
     going anticlockwise (the clockwise-most of the sector they span, of width ≤ π). Then
     e = p̂_a turned a quarter clockwise makes an angle in [π/2, 3π/2] with every p_j:
     p_jᵀe ≤ 0.
+
+    Parameters
+    ----------
+    points : list of (float, float), length ≥ 1
+        The nonzero plane vectors p_j (any length; only their directions count).
+
+    Returns
+    -------
+    (float, float) or None
+        The unit e = (sin a, −cos a), a the angle of p_a; None when the largest angular gap
+        is below π − HALF_TURN_TOL (no closed half-plane holds the p_j).
+
     """
     angles = sorted(math.atan2(y, x) for x, y in points)
     k = len(angles)
@@ -130,6 +166,17 @@ def edge(directions: np.ndarray) -> np.ndarray | None:
     −Σ n_j: when the n_j lie in an open half-space (C has an interior), Σ μ_j n_j = 0 has
     no solution μ > 0, so −Σ n_j is not in cone{n_j} = C° and its projection onto C is
     not 0. None when Σ n_j = 0 as well (e.g. three neighbours 120° apart: C = {0}).
+
+    Parameters
+    ----------
+    directions : ndarray, shape (k, n), n = 2 or 3
+        Unit neighbour directions n_j (dimensionless).
+
+    Returns
+    -------
+    ndarray, shape (n,), or None
+        The unit edge e; None when no plane has one and |Σ n_j| ≤ 1e-9 k.
+
     """
     n = directions.shape[1]
     for a, b in _PLANES[:1] if n == 2 else _PLANES:
@@ -154,6 +201,26 @@ def active_directions(A: np.ndarray, b: np.ndarray, c: np.ndarray | None, u: np.
 
     Row j (A_j u + c_j|u| ≤ b_j; c None: plain rows) is active when
     A_j u + c_j |u| ≥ b_j − ACTIVE_TOL (|A_j| r + |b_j|).
+
+    Parameters
+    ----------
+    A : ndarray, shape (k, n)
+        The member's pair rows, row j = −2h d_ijᵀ [plan units × plan time].
+    b : ndarray, shape (k,)
+        Their right-hand sides α b_ij / 2 [plan units²].
+    c : ndarray, shape (k,), or None
+        The robust or lead-point rows' c_j [plan units × plan time]; None: plain rows.
+    u : ndarray, shape (n,)
+        The solution u* [plan units per unit plan time].
+    r : float
+        The member's speed limit r_i [plan units per unit plan time].
+
+    Returns
+    -------
+    ndarray, shape (k', n), k' ≤ k
+        The unit directions n_j (dimensionless) of the active rows with A_j ≠ 0, in row
+        order.
+
     """
     lhs = A @ u
     if c is not None:
@@ -175,6 +242,30 @@ def circulation_aims(aim: np.ndarray, u_lq: np.ndarray, u: np.ndarray, A: np.nda
     else [(1 − w) a + w r_i t̂] (see the module docstring), followed, when w = 1, by
     r_i e with e the cone's edge (:func:`edge`), the solve to take if the first leaves the
     member frozen (:func:`frozen`).
+
+    Parameters
+    ----------
+    aim : ndarray, shape (n,)
+        a, the first solve's aim [plan units per unit plan time].
+    u_lq : ndarray, shape (n,)
+        ū_i, the LQ command [plan units per unit plan time].
+    u : ndarray, shape (n,)
+        u*, the first solve's solution [plan units per unit plan time].
+    A : ndarray, shape (k, n)
+        The member's pair rows, row j = −2h d_ijᵀ [plan units × plan time].
+    b : ndarray, shape (k,)
+        Their right-hand sides α b_ij / 2 [plan units²].
+    c : ndarray, shape (k,), or None
+        The robust or lead-point rows' c_j (None: plain rows).
+    r : float
+        r_i, the member's speed limit [plan units per unit plan time].
+
+    Returns
+    -------
+    list of ndarray, each shape (n,), length 0 to 2
+        The circulation aim (if t̂ exists), then r_i e when w = 1 and e exists [plan units
+        per unit plan time].
+
     """
     if len(u_lq) < 2 or not len(b):
         return []
@@ -213,6 +304,22 @@ def off_contacts(u: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray:
     / |A_j|² + CONTACT_ROOM |u| / |A_j|) A_j: the overshoot removed and CONTACT_ROOM |u|
     more, away from the neighbour, so A_j u = b_j − CONTACT_ROOM |u||A_j| up to rounding
     far below it. The scaling still runs after: every row holds as before.
+
+    Parameters
+    ----------
+    u : ndarray, shape (n,)
+        The QP's answer [plan units per unit plan time].
+    A : ndarray, shape (k, n)
+        The member's pair rows, row j = −2h d_ijᵀ [plan units × plan time].
+    b : ndarray, shape (k,)
+        Their right-hand sides α b_ij / 2 [plan units²].
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        u moved off each barely broken contact (a new array), or ``u`` itself when no row
+        is broken that way.
+
     """
     if not len(b):
         return u
@@ -233,5 +340,20 @@ def off_contacts(u: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def frozen(u: np.ndarray, r: float) -> bool:
-    """Return whether a solution is frozen: |u| < FROZEN r_i."""
+    """
+    Return whether a solution is frozen: |u| < FROZEN r_i.
+
+    Parameters
+    ----------
+    u : ndarray, shape (n,)
+        The solution [plan units per unit plan time].
+    r : float
+        r_i, the member's speed limit [plan units per unit plan time].
+
+    Returns
+    -------
+    bool
+        True when |u| < FROZEN r.
+
+    """
     return math.sqrt(float(u @ u)) < FROZEN * r

@@ -46,6 +46,31 @@ def inflated_safety(plan: Planned, inflation: float, rate: float | None = None) 
 
     ``inflation`` Δ ≥ 0 [plan units]; ``rate`` α ∈ (0, 1] (None: the scenario's).
     Δ = 0 and the scenario's rate give exactly :meth:`TeamSafety.of_plan`.
+
+    Parameters
+    ----------
+    plan : Planned
+        The plan: its scenario (γ, rate, max_speeds, deadlock), control grid
+        ``gains.t`` (steps + 1,) [plan time] and tube.
+    inflation : float
+        Δ ≥ 0 [plan units]: added to γ, and the tube shrunk by it (every Q(t) scaled by
+        s², s = 1 − Δ/√λ_min(Q(t)), at each step's mid-point, end and inner knots).
+    rate : float or None
+        α ∈ (0, 1] [dimensionless share of the margin per step]; None: the scenario's
+        ``safety.rate``.
+
+    Returns
+    -------
+    TeamSafety
+        The team's filters with γ + Δ and the shrunk tube samples (the unshrunk ones
+        when Δ = 0).
+
+    Raises
+    ------
+    ValueError
+        Δ < 0 (or NaN), α outside (0, 1], or Δ ≥ the tube's smallest semi-axis √λ_min
+        at some sample (s ≤ 0).
+
     """
     sc = plan.scenario
     if not inflation >= 0.0:

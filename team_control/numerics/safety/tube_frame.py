@@ -46,6 +46,23 @@ def frame_velocities(t: np.ndarray, centres: np.ndarray, acceleration: float) ->
     Row k < steps is step k's; the last row repeats step steps − 1's (the feed-forward of
     the last step is zero). Deterministic: the same floats in ``simulate`` and in every
     controller (they have the same grid and centres).
+
+    Parameters
+    ----------
+    t : ndarray, shape (steps + 1,)
+        The control grid [plan time].
+    centres : ndarray, shape (steps + 1, n)
+        The tube's centres c_k at ``t`` [plan units].
+    acceleration : float
+        A, the frame's largest acceleration [plan units per unit plan time²]; ≤ 0 or inf:
+        no frame.
+
+    Returns
+    -------
+    ndarray, shape (steps + 1, n)
+        f_k [plan units per unit plan time]: the centred W-step mean of the grid velocity
+        c_k', from rest; all zeros with no frame or fewer than one step.
+
     """
     t = np.asarray(t, dtype=float)
     c = np.asarray(centres, dtype=float)
@@ -85,13 +102,46 @@ def _box(raw: np.ndarray, width: int) -> np.ndarray:
 
 
 def grid_frame(tube: Tube, t: np.ndarray, acceleration: float) -> np.ndarray:
-    """Return :func:`frame_velocities` of ``tube``'s centres on the grid ``t``."""
+    """
+    Return :func:`frame_velocities` of ``tube``'s centres on the grid ``t``.
+
+    Parameters
+    ----------
+    tube : Tube
+        The tube; its centres q(t) are evaluated at ``t``.
+    t : ndarray, shape (steps + 1,)
+        The control grid [plan time].
+    acceleration : float
+        A [plan units per unit plan time²] (≤ 0 or inf: no frame, zeros).
+
+    Returns
+    -------
+    ndarray, shape (steps + 1, n)
+        f_k [plan units per unit plan time], as :func:`frame_velocities`.
+
+    """
     t = np.asarray(t, dtype=float)
     return frame_velocities(t, tube.evaluate(t)[0], acceleration)
 
 
 def frame_acceleration(t: np.ndarray, f: np.ndarray) -> float:
-    """Return max_k |f_k+1 − f_k| / (t_k+1 − t_k) [plan units per unit plan time²]."""
+    """
+    Return max_k |f_k+1 − f_k| / (t_k+1 − t_k) [plan units per unit plan time²].
+
+    Parameters
+    ----------
+    t : ndarray, shape (steps + 1,)
+        The control grid [plan time]; only its first len(f) entries are used.
+    f : ndarray, shape (K, n), K ≤ steps + 1
+        Frame velocities [plan units per unit plan time] at ``t[:K]``.
+
+    Returns
+    -------
+    float
+        The largest acceleration between consecutive rows [plan units per unit plan
+        time²]; 0 with fewer than two rows.
+
+    """
     t = np.asarray(t, dtype=float)
     if len(f) < 2:
         return 0.0
@@ -105,6 +155,23 @@ def shifted(tube: TubeStep | None, f: np.ndarray, h: float) -> TubeStep | None:
     The filter holds |W_e (p + s_e ũ − c_e)|² ≤ 1 at its offsets s_e (h/2, h, the knots
     inside the step; ``TubeStep.samples``); with c_e − s_e f that is p + s_e (f + ũ) in
     the tube itself, for the command u = f + ũ.
+
+    Parameters
+    ----------
+    tube : TubeStep or None
+        The step's samples: ``centers`` (2, n) at s = h/2, h and ``knot_centers`` (k, n)
+        at ``knot_offsets`` (k,) [plan units, plan time]; None: no tube.
+    f : ndarray, shape (n,)
+        The frame velocity of the step [plan units per unit plan time].
+    h : float
+        The step [plan time].
+
+    Returns
+    -------
+    TubeStep or None
+        A copy with every centre c_e − s_e f (``whiten`` unchanged); ``tube`` itself when
+        it is None or f = 0.
+
     """
     if tube is None or not np.any(f):
         return tube
