@@ -59,6 +59,23 @@ def travel(times: Sequence[float], commands: Sequence[np.ndarray], start: float,
     comes first: then the vehicle brakes, u = 0 (docs/safety.md §6, the command timeout);
     before the first one u = 0. A lead point obeys p' = u, so this is how far the member's
     own commands in flight move it (module docstring, p̂_i).
+
+    Parameters
+    ----------
+    times : sequence of float, length K, sorted
+        The instants the commands take effect [plan time].
+    commands : sequence of ndarray, length K, each shape (n,)
+        The commands u [plan units per unit plan time].
+    start, end : float
+        The interval integrated over [plan time]; none when end ≤ start.
+    timeout : float
+        T, how long a command is held at most [plan time] (inf: until the next).
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        ∫_start^end u [plan units] (shape () zero when ``commands`` is empty).
+
     """
     total = np.zeros_like(np.asarray(commands[0], dtype=float)) if len(commands) else 0.0
     k = max(bisect_right(times, start) - 1, 0)
@@ -237,6 +254,36 @@ def lead_tick(lead: LeadTeam, i: int, gains: MemberCommand, safety: SafetyFilter
     into |f_k + ũ| ≤ top_i (eq 12), u = f_k + ũ, and the vehicle is sent
     u + k_i (q_i − p_i) + τ_i (f_k+1 − f_k)/h (the frame's acceleration fed forward).
     ``frame`` None: the above with f = 0, bit for bit the tick without a frame.
+
+    Parameters
+    ----------
+    lead : LeadTeam
+        The team's lead-point constants (τ, k, β, top, hold h, ...).
+    i : int
+        The member.
+    gains : MemberCommand
+        The member's LQ rows: ``command(k, P.ravel())`` gives ū_i (n,).
+    safety : SafetyFilter or None
+        Member i's filter (None: the LQ command unfiltered).
+    k : int
+        The control step.
+    X, V : ndarray, shape (m, n)
+        Every member's position [plan units] and velocity [plan units per unit plan time]
+        at the tick.
+    tube : TubeStep or None
+        The tube shrunk by ρ_i on step k (None: no containment rows).
+    reference : ndarray, shape (n,), or None
+        q_i, the tracked member's reference [plan units] (None: its first tick, q_i = p_i).
+    frame, frame_next : ndarray, shape (n,), or None
+        f_k and f_k+1, the tube frame's velocities [plan units per unit plan time] (None:
+        no frame; ``frame_next`` None: f_k+1 = f_k).
+
+    Returns
+    -------
+    LeadTick
+        ``u``, ``command``, ``lq`` (n,) [plan units per unit plan time], ``reference``
+        q_i + h u (n,) [plan units] (None untracked) and the filter's ``result``.
+
     """
     f = None if frame is None or not np.any(frame) and (
         frame_next is None or not np.any(frame_next)) else np.asarray(frame, dtype=float)

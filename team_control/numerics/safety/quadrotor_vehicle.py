@@ -117,7 +117,21 @@ def reference_gain(tau: float) -> float:
 
 
 def velocity_time_constant(vehicle: Quadrotor) -> float:
-    """Return τ = 1 / (velocity_gain + drag / mass) [s] (module docstring)."""
+    """
+    Return τ = 1 / (velocity_gain + drag / mass) [s] (module docstring).
+
+    Parameters
+    ----------
+    vehicle : Quadrotor
+        ``flight.quadrotor``: ``velocity_gain`` K_v [1/s], ``drag`` c [kg/s], ``mass``
+        m [kg].
+
+    Returns
+    -------
+    float
+        τ [s].
+
+    """
     return 1.0 / (vehicle.velocity_gain + vehicle.drag / vehicle.mass)
 
 
@@ -127,6 +141,21 @@ def tilt_acceleration(vehicle: Quadrotor, dimension: int) -> float:
 
     2-D: g tan(max_tilt) horizontally at hover thrust. 3-D: the largest ball about hover
     inside {|a_xy| ≤ (g + a_z) tan(max_tilt), g + a_z ≥ g/4, g + |a| ≤ 4 max_thrust / mass}.
+
+    Parameters
+    ----------
+    vehicle : Quadrotor
+        ``flight.quadrotor``: ``max_tilt`` [rad], ``max_thrust`` per rotor [N], ``mass``
+        [kg].
+    dimension : int
+        n, 2 or 3.
+
+    Returns
+    -------
+    float
+        a [m/s²]: g tan(max_tilt) in 2-D, min(g sin(max_tilt), 3g/4, 4 max_thrust / mass
+        − g) in 3-D.
+
     """
     if dimension == 2:
         return GRAVITY * math.tan(vehicle.max_tilt)
@@ -288,6 +317,36 @@ def characterise(vehicle: Quadrotor, speed: float, period: float, dimension: int
     it: the commands are relative (u = f + ũ), the points p = x + τ (v − f), ũ scaled into
     the ball about v − f − k (q − p) and into |f + ũ| ≤ ``top`` [m/s], the frame's
     acceleration fed forward, τ (f_k+1 − f_k)/h.
+
+    Parameters
+    ----------
+    vehicle : Quadrotor
+        ``flight.quadrotor``, flown on MuJoCo.
+    speed : float
+        r, the speed limit the commands keep to [m/s] (relative to the frame with one).
+    period : float
+        h, the control period [s].
+    dimension : int
+        n, 2 or 3.
+    wind : float
+        w, the largest wind [m/s] (0: still air only).
+    tau : float
+        τ, the lead point's lag [s].
+    ball : float
+        β, the velocity ball's radius [m/s].
+    gain : float
+        k, the reference tracker's gain [1/s].
+    frame : float
+        A, the tube frame's acceleration [m/s²] (0: no frame, each case flown once).
+    top : float
+        The absolute speed limit |f + ũ| [m/s] with a frame (inf: none).
+
+    Returns
+    -------
+    Characterisation
+        max |p − q|, max |x − q| [m] and max |v + k (p − q)| [m/s] over every case and
+        physics step (before :data:`MARGIN`), the worst case's name and the case count.
+
     """
     from team_control.numerics.geometry.balls import into_balls
     from team_control.numerics.world.mujoco_team import MujocoTeam
@@ -374,6 +433,33 @@ def limits(vehicle: Quadrotor, max_speed: float, period: float, dimension: int,
     0.9 β) (:data:`SPEED_SHARE`);
     False: no frame, r = min(max_speed, a τ), β = (a − (c/m) r)/K_v (a reference that
     may stop at once, braking within the tilt).
+
+    Parameters
+    ----------
+    vehicle : Quadrotor
+        ``flight.quadrotor``.
+    max_speed : float
+        The member's P_i radius [m/s] (inf: none).
+    period : float
+        h, the control period [s].
+    dimension : int
+        n, 2 or 3.
+    wind : float
+        w, the wind the bounds are for [m/s].
+    tau : float or None
+        τ [s] replacing :func:`velocity_time_constant` (None: derived).
+    acceleration : float or None
+        a [m/s²] replacing :func:`tilt_acceleration` (None: derived).
+    frame : bool
+        Whether the team flies in the tube frame.
+
+    Returns
+    -------
+    QuadrotorLimits
+        τ [s], k [1/s], a [m/s²], r* = aτ, r, β [m/s], E = M max |p − q| and
+        ρ = M max |x − q| [m] (:func:`characterise`, M = :data:`MARGIN`), w [m/s],
+        A [m/s²] (0 without a frame) and top [m/s] (inf without a frame).
+
     """
     tau = velocity_time_constant(vehicle) if tau is None else float(tau)
     a = tilt_acceleration(vehicle, dimension) if acceleration is None else float(acceleration)
@@ -407,6 +493,31 @@ def derived_vehicle(vehicle: Quadrotor, given: Vehicle, keys: tuple[str, ...], m
     ``max_tracking_error`` replaces ρ). ``max_speed`` [m/s] is the member's P_i radius
     (inf: none), ``period`` the control period [s]; ``frame`` whether the team flies in
     the tube frame (:func:`limits`).
+
+    Parameters
+    ----------
+    vehicle : Quadrotor
+        ``flight.quadrotor``.
+    given : Vehicle
+        The member's merged ``vehicle`` block [SI].
+    keys : tuple of str
+        The keys the scenario gave in it (those values replace the derived ones).
+    max_speed : float
+        The member's P_i radius [m/s] (inf: none).
+    period : float
+        The control period [s].
+    dimension : int
+        n, 2 or 3.
+    frame : bool
+        Whether the team flies in the tube frame.
+
+    Returns
+    -------
+    Vehicle
+        The derived block [SI]: τ [s], a [m/s²], the given latencies [s], w [m/s], ρ
+        (``max_tracking_error``) and E (``lead_stray``) [m], k [1/s], β, r [m/s],
+        A [m/s²] and top [m/s].
+
     """
     tau = given.velocity_time_constant if 'velocity_time_constant' in keys else None
     accel = (given.max_acceleration if 'max_acceleration' in keys
@@ -430,6 +541,18 @@ def starts_inside(scenario: Scenario) -> bool:
     A team flies in the tube frame only then (docs/safety.md §6): a member that starts
     outside (the paper's Figure 2) must cross the tube's motion to enter it, which,
     relative to the frame, costs it the frame's speed; such a team flies without one.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its ``starts`` (m, n) [plan units] and the ``ellipsoid`` spec's first knot (or the
+        spec itself): ``center`` q (n,) [plan units] and ``shape`` Q (n, n) [plan units²].
+
+    Returns
+    -------
+    bool
+        True when (x_i − q)ᵀ Q⁻¹ (x_i − q) ≤ 1 for every start x_i.
+
     """
     spec = scenario.ellipsoid
     knots = getattr(spec, 'knots', None)
@@ -441,7 +564,23 @@ def starts_inside(scenario: Scenario) -> bool:
 
 
 def derived_vehicles(scenario: Scenario) -> tuple[Vehicle, ...]:
-    """Return every member's vehicle of a ``flight.backend: mujoco`` scenario (derived)."""
+    """
+    Return every member's vehicle of a ``flight.backend: mujoco`` scenario (derived).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its ``flight`` (quadrotor, length and time scales [m, s]), control period
+        ``horizon.dt`` [plan time], members and ``max_speeds`` [plan units per unit plan
+        time], converted to SI here.
+
+    Returns
+    -------
+    tuple of Vehicle, length m
+        :func:`derived_vehicle` of each member [SI], with the tube frame when
+        :func:`starts_inside`.
+
+    """
     flight = scenario.flight
     speed = flight.length_scale / flight.time_scale
     period = flight.time_scale * scenario.horizon.dt
@@ -453,7 +592,22 @@ def derived_vehicles(scenario: Scenario) -> tuple[Vehicle, ...]:
 
 
 def derivation_lines(scenario: Scenario) -> list[str]:
-    """Describe each distinct derived vehicle (what ``plan`` prints)."""
+    """
+    Describe each distinct derived vehicle (what ``plan`` prints).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A ``flight.backend: mujoco`` scenario whose ``vehicles`` are the derived ones.
+
+    Returns
+    -------
+    list of str
+        One line per distinct (τ, a, max_speed, wind): τ [s], a [m/s²], speed limit and
+        velocity ball [m/s], k [1/s] and the characterisation's |p − q|, |x − q| [m]
+        (after :data:`MARGIN`). :func:`limits` runs again for each (cached).
+
+    """
     flight = scenario.flight
     period = flight.time_scale * scenario.horizon.dt
     scale = flight.length_scale / flight.time_scale

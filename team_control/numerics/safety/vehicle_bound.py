@@ -126,6 +126,26 @@ def member_bound(vehicle: Vehicle, max_speed: float, h: float, length_scale: flo
 
     ``max_speed`` [plan units per unit plan time] is its P_i radius (eq 12), ``h`` the
     control period [plan time]: the hold H.
+
+    Parameters
+    ----------
+    vehicle : Vehicle
+        The member's ``vehicle`` block [SI: s, m, m/s, m/s²; ``reference_gain`` 1/s].
+    max_speed : float
+        Its speed limit r [plan units per unit plan time].
+    h : float
+        The control period, the hold H [plan time].
+    length_scale : float
+        Metres per plan unit [m].
+    time_scale : float
+        Seconds per unit plan time [s].
+
+    Returns
+    -------
+    MemberBound
+        τ, r (≤ ``max_speed``; ≤ a_max τ/2 untracked), w_max, a, ℓ, H, lag and, tracked,
+        E, k, β, A and top, all in plan units / plan time.
+
     """
     tau = vehicle.velocity_time_constant / time_scale
     speed = float(max_speed)
@@ -167,7 +187,21 @@ def member_bound(vehicle: Vehicle, max_speed: float, h: float, length_scale: flo
 
 
 def team_bounds(scenario: Scenario) -> tuple[MemberBound, ...]:
-    """Return every member's bounds (plan units) of a scenario's vehicles."""
+    """
+    Return every member's bounds (plan units) of a scenario's vehicles.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its ``vehicles``, ``max_speeds`` [plan units per unit plan time], control period
+        ``horizon.dt`` [plan time] and ``flight`` length and time scales [m, s].
+
+    Returns
+    -------
+    tuple of MemberBound, length m
+        :func:`member_bound` of each member, in the scenario's member order.
+
+    """
     flight = scenario.flight
     return tuple(member_bound(vehicle, float(r), scenario.horizon.dt, flight.length_scale,
                               flight.time_scale)
@@ -175,7 +209,23 @@ def team_bounds(scenario: Scenario) -> tuple[MemberBound, ...]:
 
 
 def bound_lines(scenario: Scenario) -> list[str]:
-    """Describe every member's bound in plan units and metres (what ``plan`` prints)."""
+    """
+    Describe every member's bound in plan units and metres (what ``plan`` prints).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario (its vehicles, ``flight`` scales and backend, ``safety``).
+
+    Returns
+    -------
+    list of str
+        A header line, the quadrotor derivation (``flight.backend: mujoco``,
+        :func:`~team_control.numerics.safety.quadrotor_vehicle.derivation_lines`), then one
+        line per member: bound, lag, drift, hold, ρ [plan units, and m] and speed limit
+        [plan units per unit plan time]. Empty for kinematic vehicles.
+
+    """
     if scenario.kinematic_vehicles:
         return []
     L = scenario.flight.length_scale
@@ -205,7 +255,20 @@ def bound_lines(scenario: Scenario) -> list[str]:
 
 
 def speeds(bounds: tuple[MemberBound, ...]) -> np.ndarray:
-    """Return the filter's speed limits r_i (m,) of the members' bounds."""
+    """
+    Return the filter's speed limits r_i (m,) of the members' bounds.
+
+    Parameters
+    ----------
+    bounds : tuple of MemberBound, length m
+        The members' bounds.
+
+    Returns
+    -------
+    ndarray, shape (m,)
+        r_i = ``bounds[i].speed`` [plan units per unit plan time].
+
+    """
     return np.array([b.speed for b in bounds], dtype=float)
 
 
@@ -240,7 +303,27 @@ class ShrunkTube:
 
 
 def shrink_factors(Q: np.ndarray, rho: float) -> np.ndarray:
-    """Return s = 1 − ρ/√λ_min(Q) for shapes Q (..., n, n); ValueError if some s ≤ 0."""
+    """
+    Return s = 1 − ρ/√λ_min(Q) for shapes Q (..., n, n); ValueError if some s ≤ 0.
+
+    Parameters
+    ----------
+    Q : ndarray, shape (..., n, n)
+        Symmetric positive definite tube shapes [plan units²].
+    rho : float
+        ρ, the shrink [plan units].
+
+    Returns
+    -------
+    ndarray, shape (...)
+        s per shape (dimensionless), all > 0.
+
+    Raises
+    ------
+    ValueError
+        ρ is not below the smallest semi-axis √λ_min of some Q (s ≤ 0).
+
+    """
     smallest = np.sqrt(np.linalg.eigvalsh(Q)[..., 0])
     scale: np.ndarray = 1.0 - float(rho) / smallest
     if not np.all(scale > 0.0):
@@ -257,6 +340,29 @@ def shrink_steps(samples: TubeSteps, Q_mid: np.ndarray, Q_end: np.ndarray, Q_kno
     ``Q_mid``, ``Q_end`` (steps, n, n) and ``Q_knot`` (K, n, n) the shapes the samples were
     made of (s = 1 − ρ/√λ_min(Q), numerics/safety/vehicle_bound.py). The one shrink of the offline
     loops and the controllers (which have the shapes from /team/tube).
+
+    Parameters
+    ----------
+    samples : TubeSteps
+        The tube's filter samples on every step.
+    Q_mid, Q_end : ndarray, shape (steps, n, n)
+        The shapes at each step's midpoint and end [plan units²].
+    Q_knot : ndarray, shape (K, n, n)
+        The shapes at the knots inside steps [plan units²] (K may be 0).
+    rho : float
+        ρ [plan units]; ≤ 0: no shrink.
+
+    Returns
+    -------
+    TubeSteps
+        The samples with every whitening W divided by its sample's s (``samples`` itself
+        when ρ ≤ 0).
+
+    Raises
+    ------
+    ValueError
+        ρ is not below the smallest semi-axis at some sample (:func:`shrink_factors`).
+
     """
     if rho <= 0.0:
         return samples

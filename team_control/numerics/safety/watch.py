@@ -160,7 +160,22 @@ def _all_pairs(m: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def pair_min(X: np.ndarray) -> tuple[float, int, int]:
-    """Return (min distance, i, j) of the positions X (m, n) (inf with one member)."""
+    """
+    Return (min distance, i, j) of the positions X (m, n) (inf with one member).
+
+    Parameters
+    ----------
+    X : ndarray, shape (m, n)
+        Positions [plan units].
+
+    Returns
+    -------
+    distance : float
+        The smallest pair distance [plan units] (inf, pair (0, 0), when m < 2).
+    i, j : int
+        The pair, i < j.
+
+    """
     return closest_on_step(X, np.zeros_like(X), 0.0)[:3]
 
 
@@ -197,6 +212,29 @@ def closest_over_steps(x: np.ndarray, u: np.ndarray, t: np.ndarray,
 
     ``model``: the members' dynamics (None: x' = u, the segments above); with one, every
     step is searched on the model's paths (:func:`closest_on_curved_step`).
+
+    Parameters
+    ----------
+    x : ndarray, shape (steps + 1, m, n)
+        Positions at the grid times [plan units].
+    u : ndarray, shape (steps, m, n)
+        The commands held on each step [plan units per unit plan time].
+    t : ndarray, shape (steps + 1,)
+        The grid [plan time].
+    model : LinearModel or None
+        The members' dynamics (None: straight segments x' = u).
+
+    Returns
+    -------
+    distance : float
+        The flight's minimum pair distance [plan units] (inf when m < 2).
+    i, j : int
+        The pair, i < j.
+    step : int
+        The step that holds it (``steps``: the final positions).
+    s : float
+        Where in the step [plan time from its start] (0 at the final positions).
+
     """
     steps, m = len(u), x.shape[1]
     h = np.diff(np.asarray(t, dtype=float))
@@ -365,6 +403,30 @@ def closest_on_curved_step(X: np.ndarray, U: np.ndarray, h: float, model: Linear
     distance already reached elsewhere; pairs that cannot beat it are skipped, and the
     answer is (inf, 0, 0, 0.0) when none does. Above PRUNE_ABOVE members only candidate
     pairs are evaluated (:func:`_curved_candidates`).
+
+    Parameters
+    ----------
+    X : ndarray, shape (m, n)
+        Positions at t_k [plan units].
+    U : ndarray, shape (m, n)
+        The commands held [plan units per unit plan time].
+    h : float
+        The step [plan time].
+    model : LinearModel
+        The members' dynamics x' = A x + B u + w0(t).
+    bound : float
+        A distance already reached elsewhere [plan units] (inf: none).
+
+    Returns
+    -------
+    distance : float
+        The minimum pair distance on the step [plan units] (inf when m < 2 or no pair
+        beats ``bound``).
+    i, j : int
+        The pair, i < j.
+    s : float
+        Where in the step [plan time from its start].
+
     """
     m = len(X)
     if m < 2:
@@ -454,6 +516,27 @@ def path_points(model: LinearModel, grid: np.ndarray, x: np.ndarray, u: np.ndarr
     x, u (P, m, n): the positions at the start of each step and the controls held on it;
     x(t) = φ(s) x + Γ(s) u + δ_k(s), s = t − t_k (:meth:`LinearModel.node_path`, exact
     across w0's knots). The watch's and the metrics' mid-step containment points.
+
+    Parameters
+    ----------
+    model : LinearModel
+        The members' dynamics.
+    grid : ndarray, shape (steps + 1,)
+        The control grid t_0 … t_N [plan time].
+    x : ndarray, shape (P, m, n)
+        Positions at the start of each point's step [plan units].
+    u : ndarray, shape (P, m, n)
+        The commands held on it [plan units per unit plan time].
+    steps : ndarray of int, shape (P,)
+        The step k of each point.
+    t : ndarray, shape (P,)
+        The times t_k + s, inside their steps and not straddling a knot of w0 [plan time].
+
+    Returns
+    -------
+    ndarray, shape (P, m, n)
+        x(t) of every member [plan units].
+
     """
     phi, gam, delta = model.node_path(grid, t, steps)
     out: np.ndarray = (np.einsum('pab,pib->pia', phi, x) + np.einsum('pab,pib->pia', gam, u)
@@ -462,7 +545,20 @@ def path_points(model: LinearModel, grid: np.ndarray, x: np.ndarray, u: np.ndarr
 
 
 def model_of(dynamics: Dynamics | None) -> LinearModel | None:
-    """Return the members' model for the watch (None without dynamics: straight segments)."""
+    """
+    Return the members' model for the watch (None without dynamics: straight segments).
+
+    Parameters
+    ----------
+    dynamics : Dynamics or None
+        The scenario's ``dynamics`` block (A, B, w0).
+
+    Returns
+    -------
+    LinearModel or None
+        Its flow; None when ``dynamics`` is None or trivial (x' = u).
+
+    """
     if dynamics is None or is_trivial(dynamics):
         return None
     return LinearModel(dynamics)
