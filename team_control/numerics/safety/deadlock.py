@@ -205,9 +205,9 @@ def active_directions(A: np.ndarray, b: np.ndarray, c: np.ndarray | None, u: np.
     Parameters
     ----------
     A : ndarray, shape (k, n)
-        The member's pair rows, row j = −2h d_ijᵀ [plan units × plan time].
+        The member's pair rows (plain rows: row j = −2h d_ijᵀ) [plan units × plan time].
     b : ndarray, shape (k,)
-        Their right-hand sides α b_ij / 2 [plan units²].
+        Their right-hand sides (plain rows: α b_ij / 2) [plan units²].
     c : ndarray, shape (k,), or None
         The robust or lead-point rows' c_j [plan units × plan time]; None: plain rows.
     u : ndarray, shape (n,)
@@ -252,9 +252,9 @@ def circulation_aims(aim: np.ndarray, u_lq: np.ndarray, u: np.ndarray, A: np.nda
     u : ndarray, shape (n,)
         u*, the first solve's solution [plan units per unit plan time].
     A : ndarray, shape (k, n)
-        The member's pair rows, row j = −2h d_ijᵀ [plan units × plan time].
+        The member's pair rows (plain rows: row j = −2h d_ijᵀ) [plan units × plan time].
     b : ndarray, shape (k,)
-        Their right-hand sides α b_ij / 2 [plan units²].
+        Their right-hand sides (plain rows: α b_ij / 2) [plan units²].
     c : ndarray, shape (k,), or None
         The robust or lead-point rows' c_j (None: plain rows).
     r : float
@@ -310,9 +310,9 @@ def off_contacts(u: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray:
     u : ndarray, shape (n,)
         The QP's answer [plan units per unit plan time].
     A : ndarray, shape (k, n)
-        The member's pair rows, row j = −2h d_ijᵀ [plan units × plan time].
+        The member's pair rows (plain rows: row j = −2h d_ijᵀ) [plan units × plan time].
     b : ndarray, shape (k,)
-        Their right-hand sides α b_ij / 2 [plan units²].
+        Their right-hand sides (plain rows: α b_ij / 2) [plan units²].
 
     Returns
     -------
