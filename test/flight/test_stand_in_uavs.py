@@ -344,7 +344,7 @@ def test_stand_in_team_flies_hovers_and_stops(tmp_path, safety):
     for name in names:
         late = [v for _, wall, v in stand_in.commands(name) if wall > stopped_wall + 0.05]
         assert late and all(np.all(v == 0.0) for v in late)
-        assert statuses[name].stopped
+        assert statuses[name].core.stopped
 
 
 @pytest.mark.parametrize('safety', ['none', 'barrier'])
@@ -427,11 +427,11 @@ def test_start_and_stop_edge_cases(tmp_path):
         second = caller.call(flight, 'start')
         assert not second.success and 'already starts' in second.message
         late = flight.start_controller('uav1', lockstep=False, pose_source='members')
-        assert flight.spin_until(lambda: late.start_ns == planner.start_ns, timeout=10)
+        assert flight.spin_until(lambda: late.core.start_ns == planner.start_ns, timeout=10)
         # a start of another plan: refused, the plan's own start stands
         caller.start_pub.publish(Header(stamp=first_stamp(planner), frame_id='0123456789abcdef'))
-        assert flight.spin_until(lambda: late.dropped['other_plan_start'] == 1, timeout=5)
-        assert late.start_ns == planner.start_ns
+        assert flight.spin_until(lambda: late.core.dropped['other_plan_start'] == 1, timeout=5)
+        assert late.core.start_ns == planner.start_ns
 
     with team_flight(path, start=False) as flight:
         planner = flight.start_planner()

@@ -77,23 +77,24 @@ def test_controller_before_planner_waits_and_late_controller_joins(tmp_path, cap
             msg.poses = [PoseStamped().pose for _ in plan.scenario.names]
             poses.publish(msg)
             flight.spin_until(lambda: False, timeout=0.1)
-        flight.spin_until(lambda: early.dropped['bad_plan'] >= 1
-                          and early.dropped['before_plan'] >= 5, timeout=5.0)
-        assert early.dropped['bad_plan'] == 1, dict(early.dropped)    # uav2's gains refused
-        assert early.dropped['before_plan'] == 5, dict(early.dropped)  # every pose, unused
-        assert early.plan is None and early.book is None
-        assert early.commands == 0 and listener.received == []
+        flight.spin_until(lambda: early.core.dropped['bad_plan'] >= 1
+                          and early.core.dropped['before_plan'] >= 5, timeout=5.0)
+        dropped = early.core.dropped
+        assert dropped['bad_plan'] == 1, dict(dropped)          # uav2's gains refused
+        assert dropped['before_plan'] == 5, dict(dropped)       # every pose, unused
+        assert early.core.plan is None and early.core.book is None
+        assert early.core.commands == 0 and listener.received == []
         flight.remove(meddler)
         flight.start_planner()
-        assert flight.spin_until(lambda: early.plan is not None, timeout=10)
-        assert early.plan.member == 'uav1' and early.plan.info.plan_id == plan.plan_id
+        assert flight.spin_until(lambda: early.core.plan is not None, timeout=10)
+        assert early.core.plan.member == 'uav1' and early.core.plan.info.plan_id == plan.plan_id
         flight.start_controller('uav2')
         sim = flight.start_simulator()
         flight.spin_until(lambda: False, timeout=1.0)
         assert not sim.started, 'the simulator must wait for the third controller'
         late = flight.start_controller('uav3')
         flown = flight.fly(timeout=60)
-        assert late.plan is not None and late.commands == 100
+        assert late.core.plan is not None and late.core.commands == 100
     assert np.array_equal(flown.x, expected.x)
     err = capfd.readouterr().err
     # the constructor's line, then the one said when poses come before the plan: once
@@ -504,11 +505,11 @@ def test_realtime_controller_rows_allow_for_its_command_timeout(tmp_path, capfd)
         short = flight.start_controller('uav2', lockstep=False, pose_source='members',
                                         command_timeout=0.25 * period)
         lockstep = flight.start_controller('uav3', command_timeout=3 * period)
-        assert flight.spin_until(lambda: three.ready and short.ready and lockstep.ready, 30)
+        assert flight.spin_until(lambda: all(c.core.ready for c in (three, short, lockstep)), 30)
         assert three.hold() == pytest.approx(3 * sc.horizon.dt, rel=1e-12)
-        assert three.vehicle_timeout == pytest.approx(3 * sc.horizon.dt, rel=1e-12)
+        assert three.core.seat.vehicle_timeout == pytest.approx(3 * sc.horizon.dt, rel=1e-12)
         assert short.hold() == sc.horizon.dt
-        assert short.vehicle_timeout == pytest.approx(0.25 * sc.horizon.dt, rel=1e-12)
+        assert short.core.seat.vehicle_timeout == pytest.approx(0.25 * sc.horizon.dt, rel=1e-12)
         assert lockstep.hold() == sc.horizon.dt
         for bad in (0.0, -1.0, float('inf')):
             with pytest.raises(NodeExit, match=r'^parameter command_timeout must be a finite '
