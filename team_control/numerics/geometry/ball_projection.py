@@ -103,6 +103,30 @@ def project(t: list[float], rows: list[list[float]], rhs: list[float], r: float
     the caller's QP decides). The faces are tried from the likeliest: the ball's own
     projection, then single rows (those it violates first), then pairs and triples; the
     first that passes is the optimum (a KKT point of a strictly convex problem).
+
+    Parameters
+    ----------
+    t : list of float
+        The aim, length n (2 or 3); in the safety filter the member's target command
+        [plan units / plan time].
+    rows : list of list of float
+        The rows a_j of (13), (k, n), k ≤ MAX_ROWS (k = 0 allowed); in the filter the pair
+        rows −2h d_ijᵀ [plan units · plan time].
+    rhs : list of float
+        Their bounds b_j, (k,), in the units of a_jᵀt (in the filter α b_ij / 2
+        [plan units²]).
+    r : float
+        The ball's radius (12), in the units of ``t`` (the speed bound r_i
+        [plan units / plan time]); not positive: None.
+
+    Returns
+    -------
+    list of float or None
+        The optimum u, length n, in the units of ``t``: inside the ball to 1e-12 of r² and
+        strictly inside every row by rounding (each row is solved tightened by TIGHTEN).
+        None when there is no closed form (n not 2 or 3, k > MAX_ROWS, r ≤ 0) or no face
+        passes its tests; the caller then solves the QP.
+
     """
     n = len(t)
     k = len(rows)

@@ -511,7 +511,23 @@ def _result(u: np.ndarray, active: bool, relaxed: bool = False, failed: bool = F
 
 
 def whitening(Q: np.ndarray) -> np.ndarray:
-    """Return W = L⁻¹ with Q = L Lᵀ (batched over leading axes), so WᵀW = Q⁻¹."""
+    """
+    Return W = L⁻¹ with Q = L Lᵀ (batched over leading axes), so WᵀW = Q⁻¹.
+
+    Then (x − q)ᵀQ⁻¹(x − q) = |W (x − q)|²: the containment level of (14).
+
+    Parameters
+    ----------
+    Q : numpy.ndarray
+        Symmetric positive definite tube shapes, shape (..., n, n) [plan units²]
+        (numpy.linalg.LinAlgError when one is not positive definite).
+
+    Returns
+    -------
+    numpy.ndarray
+        W = L⁻¹, shape (..., n, n) (that of ``Q``) [1 / plan units].
+
+    """
     L = np.linalg.cholesky(Q)
     eye = np.broadcast_to(np.eye(Q.shape[-1]), Q.shape)
     return np.linalg.solve(L, eye)
@@ -524,6 +540,24 @@ def tube_steps(t: np.ndarray, tube: Tube) -> TubeSteps:
     Step k's :class:`TubeStep` is ``tube_steps(t, tube).step(k)``: the midpoint and end of
     [t_k, t_k+1] and every knot t_k < t_knot < t_k+1 of a waypoint (or constrained) tube,
     where q and Q kink (docs/safety.md §3).
+
+    Parameters
+    ----------
+    t : array_like
+        The control grid t_0 < … < t_steps, shape (steps + 1,) [plan time].
+    tube : Tube
+        q(t), Q(t) [plan units, plan units²]; evaluated at the midpoints and ends, and
+        its ``breakpoints`` are the knots
+        (:func:`~team_control.numerics.tube.ellipsoid.knot_rows`).
+
+    Returns
+    -------
+    TubeSteps
+        ``centers`` (steps, 2, n) [plan units] and ``whiten`` (steps, 2, n, n)
+        [1 / plan units] at each step's midpoint and end; the knots inside steps as
+        ``knot_step`` (K,), ``knot_offsets`` (K,) [plan time], ``knot_centers`` (K, n)
+        and ``knot_whiten`` (K, n, n) (K = 0 for a tube without knots inside a step).
+
     """
     t = np.asarray(t, dtype=float)
     q_mid, Q_mid = tube.evaluate(0.5 * (t[:-1] + t[1:]))
@@ -544,6 +578,36 @@ def steps_of_samples(q_mid: np.ndarray, Q_mid: np.ndarray, q_end: np.ndarray,
     ``q_end``, ``Q_end`` at the step ends t_k+1 (what /team/tube carries); the knots inside
     steps (None: none): ``knot_step`` (K,) their steps, ``knot_offsets`` (K,) s = t_knot − t_k,
     ``q_knot`` (K, n), ``Q_knot`` (K, n, n) the tube there.
+
+    Parameters
+    ----------
+    q_mid : numpy.ndarray
+        The tube's centre at the step midpoints t_k + h/2, shape (steps, n) [plan units].
+    Q_mid : numpy.ndarray
+        Its shape there, shape (steps, n, n) [plan units²], positive definite.
+    q_end : numpy.ndarray
+        The centre at the step ends t_k+1, shape (steps, n) [plan units].
+    Q_end : numpy.ndarray
+        The shape at the step ends, shape (steps, n, n) [plan units²], positive definite.
+    knot_step : numpy.ndarray, optional
+        The step each knot lies strictly inside, int, shape (K,), sorted (None or empty:
+        no knots; the other three knot arguments are then not read).
+    knot_offsets : numpy.ndarray, optional
+        Each knot's offset s = t_knot − t_k from its step's start, shape (K,) [plan time];
+        required with ``knot_step``.
+    q_knot : numpy.ndarray, optional
+        The centre at the knots, shape (K, n) [plan units]; required with ``knot_step``.
+    Q_knot : numpy.ndarray, optional
+        The shape at the knots, shape (K, n, n) [plan units²]; required with ``knot_step``.
+
+    Returns
+    -------
+    TubeSteps
+        ``centers`` (steps, 2, n) = (q_mid, q_end) per step [plan units], ``whiten``
+        (steps, 2, n, n) their :func:`whitening` [1 / plan units]; ``knot_step`` (K,),
+        ``knot_offsets`` (K,) [plan time], ``knot_centers`` (K, n) [plan units] and
+        ``knot_whiten`` (K, n, n) [1 / plan units] (K = 0 without knots).
+
     """
     centers = np.stack([q_mid, q_end], axis=1)
     whiten = whitening(np.stack([Q_mid, Q_end], axis=1))

@@ -186,15 +186,22 @@ def team_model(starts: np.ndarray, backend: str = 'kinematic', *,
         The unknown wind (numerics/world/wind.py ``wind_of``; None: none).
     t0 : float, optional
         The start [plan time].
-    **backend_options
-        Options of the chosen backend (``mujoco``: ``flight``;
-        :meth:`team_control.scenario.Flight.backend_options`).
+    **backend_options : Any
+        Keyword options of the chosen backend beyond starts, dynamics, wind and t0, as
+        :meth:`team_control.scenario.Flight.backend_options` gives them: none for
+        ``kinematic``; ``flight`` (the scenario's :class:`~team_control.scenario.Flight`
+        section) for ``mujoco``.
 
     Returns
     -------
     TeamModel
         ``positions`` (m, n) [plan units] and ``step(commands, dt)`` with commands (m, n)
         [plan units per unit plan time] held for ``dt`` [plan time].
+
+    Raises
+    ------
+    ValueError
+        ``backend`` is not one of :data:`BACKENDS`.
 
     """
     if backend not in BACKENDS:
