@@ -41,7 +41,27 @@ with the pole and its antipode."""
 
 
 def sphere_points(n: int) -> np.ndarray:
-    """Return the canonical polytope's vertices (k, n), all on the unit sphere, pole e_n first."""
+    """
+    Return the canonical polytope's vertices (k, n), all on the unit sphere, pole e_n first.
+
+    Parameters
+    ----------
+    n : int
+        The dimension, 2 or 3.
+
+    Returns
+    -------
+    numpy.ndarray
+        The vertices, shape (k, n), unit length (dimensionless): for n = 2 the pole and
+        ± each of RING_ANGLES_2D (k = 20); for n = 3 the pole, the RINGS_3D rings and the
+        antipode −e_3 (k = 17).
+
+    Raises
+    ------
+    ValueError
+        ``n`` is not 2 or 3.
+
+    """
     if n == 2:
         angles = [0.0]
         for a in RING_ANGLES_2D:
@@ -72,6 +92,18 @@ def canonical_rows(n: int) -> np.ndarray:
     (o > 0: the origin is interior), G_k = ν/o; found by trying every n-tuple (a few
     hundred), without scipy (the controllers start without it;
     test/numerics/safety/test_inner_polytope.py checks the rows against scipy's hull).
+
+    Parameters
+    ----------
+    n : int
+        The dimension, 2 or 3 (else ValueError, from :func:`sphere_points`).
+
+    Returns
+    -------
+    numpy.ndarray
+        G, shape (k, n) with k the number of facets (20 for n = 2, 30 for n = 3),
+        dimensionless; read-only and shared between calls (the cache).
+
     """
     G = _ROWS.get(n)
     if G is None:
@@ -108,6 +140,21 @@ def oriented(n: int, pole: np.ndarray) -> np.ndarray:
 
     A zero (or non-finite) ``pole`` gives the canonical rows: the polytope is an inner
     approximation in every orientation, only its tight direction changes.
+
+    Parameters
+    ----------
+    n : int
+        The dimension, 2 or 3.
+    pole : array_like
+        The direction the polytope is to be tight along, shape (n,), any scale and units
+        (only pole/|pole| is used).
+
+    Returns
+    -------
+    numpy.ndarray
+        G R, shape (k, n) as :func:`canonical_rows` (dimensionless); for a zero or
+        non-finite ``pole`` the canonical rows themselves (read-only, shared).
+
     """
     G = canonical_rows(n)
     R = reflection(np.asarray(pole, dtype=float).tolist())
@@ -124,6 +171,18 @@ def reflection(pole: list[float]) -> list[list[float]] | None:
     A Householder reflection chosen without cancellation: with t = +1 when d̂_n ≥ 0 (else
     −1), v = e_n + t d̂ (|v| ≥ 1) and R = −t (I − 2 v vᵀ/(vᵀv)). The rows of R P are then
     G R. None (R = I will do) for a zero or non-finite ``pole``.
+
+    Parameters
+    ----------
+    pole : list of float
+        The direction d̂ is taken from, length n (any n ≥ 1), any scale and units.
+
+    Returns
+    -------
+    list of list of float or None
+        R, n × n row by row (dimensionless, R = Rᵀ = R⁻¹), or None for a zero or non-finite
+        ``pole``.
+
     """
     norm = math.sqrt(sum(a * a for a in pole))
     if not (norm > 0.0 and math.isfinite(norm)):
@@ -137,7 +196,25 @@ def reflection(pole: list[float]) -> list[list[float]] | None:
 
 
 def ball_rows(G: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
-    """Return rows (A, b) with {u : A u ≤ b} = radius·P ⊆ {|u| ≤ radius} (I1)."""
+    """
+    Return rows (A, b) with {u : A u ≤ b} = radius·P ⊆ {|u| ≤ radius} (I1).
+
+    Parameters
+    ----------
+    G : numpy.ndarray
+        The polytope's rows, shape (k, n) (:func:`canonical_rows` or :func:`oriented`).
+    radius : float
+        The ball's radius, in the units of u (the speed bound r_i of (12)
+        [plan units / plan time] in the filter).
+
+    Returns
+    -------
+    A : numpy.ndarray
+        ``G`` itself (not a copy), shape (k, n).
+    b : numpy.ndarray
+        ``radius`` in every entry, shape (k,), in the units of u.
+
+    """
     return G, np.full(len(G), float(radius))
 
 
@@ -148,6 +225,25 @@ def cone_rows(G: np.ndarray, a: np.ndarray, c: np.ndarray, b: np.ndarray
 
     Row (j, k) is (a_j + c_j G_k) u ≤ b_j: then a_j u + c_j |u| ≤ a_j u + c_j φ(u) ≤ b_j.
     ``a`` (J, n), ``c`` and ``b`` (J,); returns (J·k, n) and (J·k,), row j's block first.
+
+    Parameters
+    ----------
+    G : numpy.ndarray
+        The polytope's rows, shape (k, n) (:func:`canonical_rows` or :func:`oriented`).
+    a : array_like
+        The cones' linear parts a_j, shape (J, n).
+    c : array_like
+        Their norm coefficients c_j ≥ 0, shape (J,), in the units of ``a``.
+    b : array_like
+        Their bounds b_j, shape (J,), in the units of a_j u.
+
+    Returns
+    -------
+    A : numpy.ndarray
+        The rows a_j + c_j G_k, shape (J·k, n): row j·k + k' is (j, k').
+    rhs : numpy.ndarray
+        b_j repeated k times each, shape (J·k,).
+
     """
     a, c, b = np.asarray(a, dtype=float), np.asarray(c, dtype=float), np.asarray(b, dtype=float)
     k, n = G.shape
@@ -162,5 +258,29 @@ def ellipsoid_rows(G: np.ndarray, M: np.ndarray, z: np.ndarray, radius: float
 
     That is (G M) u ≤ radius − G z; ``G`` is oriented in the ellipsoid's own (whitened)
     coordinates w = (M u + z)/radius.
+
+    Parameters
+    ----------
+    G : numpy.ndarray
+        The polytope's rows, shape (k, p) (:func:`canonical_rows` or :func:`oriented`,
+        p = n for the filter's containment).
+    M : numpy.ndarray
+        The ellipsoid's linear map, shape (p, n) (in the filter s W of (14), W from
+        :func:`~team_control.numerics.safety.filter.whitening`, s [plan time]).
+    z : numpy.ndarray
+        Its offset, shape (p,), in the units of M u (in the filter W (x − q),
+        dimensionless).
+    radius : float
+        ρ > 0, in the units of M u (the filter's containment rows, built the same way in
+        :meth:`~team_control.numerics.safety.filter.SafetyFilter._inner`, use
+        √CONTAINMENT_LEVEL less INNER_ROOM).
+
+    Returns
+    -------
+    A : numpy.ndarray
+        G M, shape (k, n).
+    rhs : numpy.ndarray
+        radius − G z, shape (k,).
+
     """
     return G @ M, radius - G @ z
