@@ -14,9 +14,20 @@ import os
 from pathlib import Path
 import sys
 
+from hypothesis import settings
 import pytest
 from support.flights import build_install, Install
 from team_control.flight.environment import free_domain
+
+settings.register_profile('fixed', derandomize=True, print_blob=True)
+settings.register_profile('explore', derandomize=False, print_blob=True)
+settings.load_profile(os.environ.get('TEAM_CONTROL_HYPOTHESIS', 'fixed'))
+"""
+The property tests draw the same examples on every run and machine (``fixed``: hypothesis
+derives them from each test's name), so the suite's verdict does not depend on luck; a
+developer explores new examples with ``--hypothesis-profile explore`` (or
+TEAM_CONTROL_HYPOTHESIS=explore), and a failure found there prints its reproduction blob.
+"""
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / 'config'
