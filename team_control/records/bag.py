@@ -395,16 +395,19 @@ def _positions(units: Units, samples: list[list[tuple[int, np.ndarray]]],
     """
     Return each member's position by step, and 'grid' or 'resampled' (module docstring).
 
-    On the grid (every stamp within 1 µs of some S + τ_k) a step keeps its first pose;
-    otherwise every member is interpolated at the steps within its first and last pose.
+    On the grid (every stamp from S on within 1 µs of some S + τ_k) a step keeps its first
+    pose; otherwise every member is interpolated at the steps within its first and last
+    pose. The simulator stamps no pose before S, save those of a start it moved (a member
+    that answered step 0 after S: a new S, step 0 again): on the grid they are left out.
     """
     def on_grid(stamp: int) -> bool:
         step = units.step_of_ns(stamp - start_ns)
         return abs(stamp - start_ns - units.stamp_ns(step)) <= 1000
 
-    if all(on_grid(stamp) for got in samples for stamp, _ in got):
+    flown = [[(stamp, x) for stamp, x in got if stamp >= start_ns - 1000] for got in samples]
+    if all(on_grid(stamp) for got in flown for stamp, _ in got):
         positions: list[dict[int, np.ndarray]] = [{} for _ in samples]
-        for got, by_step in zip(samples, positions):
+        for got, by_step in zip(flown, positions):
             for stamp, x in got:
                 by_step.setdefault(units.step_of_ns(stamp - start_ns), x)
         return positions, 'grid'

@@ -133,6 +133,24 @@ def test_plain_kinematic_flight_keeps_the_pose_differences(tmp_path):
     assert np.array_equal(t.u, np.diff(t.x, axis=0) / np.diff(t.t)[:, None, None])
 
 
+def test_a_moved_start_leaves_its_step_0_poses_out_of_the_grid(tmp_path):
+    """
+    A start the simulator moved (a member answered step 0 after S) is not a resampling.
+
+    The bag holds a first /team/flight_start, its step-0 poses, then the flown S 13.3 ms
+    later (not a whole number of periods) and the flight's poses from S on: the positions
+    assert np.allclose(flight.trajectory.x, x, rtol=0.0, atol=1e-12)     # metres and back
+    made every member 'resampled' (seen in a realtime flight at 20 % loss).
+    """
+    text = scenario_text(wind=False, dynamics=False)
+    x, _, commands = held_flight(text)
+    write_bag(tmp_path / 'bag', text, 'realtime', x, commands, moved_ns=13_333_333)
+    flight = read_flight(tmp_path / 'bag')
+    assert flight.complete, flight.problem
+    assert flight.pose_timing == 'grid'
+    assert np.allclose(flight.trajectory.x, x, rtol=0.0, atol=1e-12)   # metres and back
+
+
 @pytest.mark.ros
 def test_lockstep_fly_case3_equals_simulate(installed, tmp_path):
     """

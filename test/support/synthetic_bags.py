@@ -72,8 +72,14 @@ def held_flight(text: str, seed: int = 0) -> tuple[np.ndarray, np.ndarray, list[
 
 
 def write_bag(path: Path, text: str, mode: str, x: np.ndarray,
-              commands: list[dict[int, np.ndarray]]) -> None:
-    """Write a flight bag as the recorder does: poses, commands, flight start, custom data."""
+              commands: list[dict[int, np.ndarray]], moved_ns: int | None = None) -> None:
+    """
+    Write a flight bag as the recorder does: poses, commands, flight start, custom data.
+
+    ``moved_ns``: the flight start was moved, as the realtime simulator does when a member
+    answers step 0 after S: a first start at 10 s, its step-0 poses, then the flown start
+    ``moved_ns`` later (S, from which the poses of ``x`` are stamped).
+    """
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     sc = scenario_from_text(text)
@@ -84,17 +90,24 @@ def write_bag(path: Path, text: str, mode: str, x: np.ndarray,
     writer.set_custom_data(CUSTOM_VERSION, 'test')
     writer.open()
     start = writer.add_connection(FLIGHT_START, 'std_msgs/msg/Header', typestore=cdr.TYPESTORE)
-    writer.write(start, 1, cdr.encode(cdr.TYPESTORE.types['std_msgs/msg/Header'](
-        stamp=cdr.stamp(0), frame_id='')))
     poses = [writer.add_connection(pose_topic(name), 'geometry_msgs/msg/PoseStamped',
                                    typestore=cdr.TYPESTORE) for name in sc.names]
+    first = 0 if moved_ns is None else 10 * 10 ** 9
+    if moved_ns is not None:                        # the first start, its step-0 poses
+        writer.write(start, 1, cdr.encode(cdr.TYPESTORE.types['std_msgs/msg/Header'](
+            stamp=cdr.stamp(first), frame_id='')))
+        for i in range(sc.m):
+            writer.write(poses[i], 2, cdr.encode(units.pose(x[0, i], first)))
+    flown = first + (moved_ns or 0)
+    writer.write(start, 3, cdr.encode(cdr.TYPESTORE.types['std_msgs/msg/Header'](
+        stamp=cdr.stamp(flown), frame_id='')))
     cmds = [writer.add_connection(cmd_topic(name), 'geometry_msgs/msg/TwistStamped',
                                   typestore=cdr.TYPESTORE) for name in sc.names]
     for k in range(len(x)):
-        stamp = units.stamp_ns(k)
+        stamp = flown + units.stamp_ns(k)
         for i in range(sc.m):
-            writer.write(poses[i], 10 * k + 2, cdr.encode(units.pose(x[k, i], stamp)))
+            writer.write(poses[i], 10 * k + 12, cdr.encode(units.pose(x[k, i], stamp)))
             if k in commands[i]:
-                writer.write(cmds[i], 10 * k + 3, cdr.encode(
+                writer.write(cmds[i], 10 * k + 13, cdr.encode(
                     units.command(commands[i][k], cdr.stamp(stamp))))
     writer.close()
