@@ -376,8 +376,8 @@ def test_simulator_start_timeout_counts_from_the_last_progress(tmp_path):
     with team_flight(path, start=False) as flight:
         flight.start_planner()
         flight.start_controller('uav1')
+        began = time.monotonic()            # before the simulator's own clock of the wait
         simulator = flight.start_simulator(start_timeout=1.0)
-        began = time.monotonic()
         flight.spin_until(lambda: not flight.context.ok(), timeout=30.0)
         waited = time.monotonic() - began
         assert simulator.exit_status == 1 and not simulator.started
