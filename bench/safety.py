@@ -377,36 +377,25 @@ class InProcess:
     repeats: list = dataclasses.field(default_factory=list)
 
 
-@contextmanager
-def cone_treatment(cones: str):
-    """Make the vehicle-aware filter treat its cone rows ``inner`` (shipped) or ``exact``."""
+def filter_treatment(cones: str, solver: str = 'projection'):
+    """
+    Patch the filter class for one case (a context manager).
+
+    Cone rows ``inner`` or ``exact``; the kinematic filter solving with the ``projection``
+    (shipped) or the ``planes`` alone.
+    """
+    from unittest import mock
+
     from team_control.numerics.safety.filter import SafetyFilter
 
-    saved = SafetyFilter.inner
-    SafetyFilter.inner = cones == 'inner'
-    try:
-        yield
-    finally:
-        SafetyFilter.inner = saved
-
-
-@contextmanager
-def kinematic_solver(solver: str):
-    """Make the kinematic filter solve with the ``projection`` (shipped) or ``planes`` alone."""
-    from team_control.numerics.safety.filter import SafetyFilter
-
-    saved = SafetyFilter.project
-    SafetyFilter.project = solver == 'projection'
-    try:
-        yield
-    finally:
-        SafetyFilter.project = saved
+    return mock.patch.multiple(SafetyFilter, inner=cones == 'inner',
+                               project=solver == 'projection')
 
 
 def run_in_process(label: str, plan, repeat: int, quiet: Quiet, clock: str = 'wall',
                    cones: str = 'inner', solver: str = 'projection') -> InProcess:
     """Time ``plan``'s closed loop with and without the filter ``repeat`` times each."""
-    with cone_treatment(cones), kinematic_solver(solver):
+    with filter_treatment(cones, solver):
         out = _run_in_process(label, plan, repeat, quiet, clock, cones)
     out.solver = solver
     return out
@@ -520,7 +509,7 @@ def shipped_scenario(name: str, block: dict | None):
 def run_price(name: str, block: dict | None, quiet: Quiet, clock: str = 'wall',
               cones: str = 'inner') -> Price:
     """Simulate config/NAME.yaml (with ``block``) and take metrics.json's figures."""
-    with cone_treatment(cones):
+    with filter_treatment(cones):
         out = _run_price(name, block, quiet, clock)
     if block is not None and cones != 'inner':
         out.vehicle = f'vehicle, {cones} cones'
