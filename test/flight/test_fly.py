@@ -30,8 +30,9 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from support.flights import (bag_poses, cli, command_steps, Install, killed_member_steps,
-                             read_pids, start_cli, stop_bound_steps, stop_process, wait_for_line)
+from support.flights import (bag_poses, cli, command_steps, Install, interrupt_start_up,
+                             killed_member_steps, read_pids, start_cli, stop_bound_steps,
+                             stop_process, wait_for_line)
 from support.scenario_files import scenario_copy
 import yaml
 
@@ -553,18 +554,10 @@ def test_sigint_during_the_start_up_exits_promptly_nothing_left(installed, tmp_p
                     installed.env(), tmp_path / 'fly.log')
     try:
         pids = read_pids(out)
-        os.kill(fly.pid, signal.SIGINT)
-        start = time.monotonic()
-        planner = out / 'logs' / 'ellipsoid_planner.log'
-        published = planner.is_file() and 'published on' in planner.read_text(errors='replace')
-        status = fly.wait(60)
-        stopped_in = time.monotonic() - start
+        status, stopped_in = interrupt_start_up(fly, out, tmp_path / 'fly.log')
     finally:
         stop_process(fly)
-    text = (tmp_path / 'fly.log').read_text()
-    print(text, f'fly stopped {stopped_in:.1f} s after SIGINT')
-    assert not published, 'the planner published before the signal: no start-up was tested'
-    assert status == 130, text
+    assert status == 130, (tmp_path / 'fly.log').read_text()
     assert stopped_in <= START_UP_EXIT
     for name, pid in pids['processes'].items():
         with pytest.raises(ProcessLookupError):

@@ -25,7 +25,7 @@ import time
 
 import numpy as np
 import pytest
-from support.flights import read_pids, start_cli, stop_process, wait_for_line
+from support.flights import interrupt_start_up, read_pids, start_cli, stop_process, wait_for_line
 import yaml
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -527,16 +527,9 @@ def test_sigint_during_the_start_up_exits_promptly_leaves_nothing(installed, tmp
                 time.sleep(0.01)
         else:
             pids = read_pids(out)
-        os.kill(fly.pid, signal.SIGINT)
-        start = time.monotonic()
-        planner = out / 'logs' / 'ellipsoid_planner.log'
-        published = planner.is_file() and 'published on' in planner.read_text(errors='replace')
-        status = fly.wait(60)
-        stopped_in = time.monotonic() - start
+        status, stopped_in = interrupt_start_up(fly, out, tmp_path / 'fly.log')
     finally:
         stop_process(fly)
-    print((tmp_path / 'fly.log').read_text(), f'fly stopped {stopped_in:.1f} s after SIGINT')
-    assert not published, 'the planner published before the signal: no start-up was tested'
     assert status == 130
     assert stopped_in <= within
     assert [name for name in namespaces() if name.startswith(f'tcn{fly.pid}-')] == []

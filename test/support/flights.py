@@ -199,3 +199,25 @@ def stop_bound_steps(command_timeout: float, period_ns: int) -> int:
     more for the late case, one for a tick jitter, and the pose after the last tick.
     """
     return int(np.ceil(command_timeout * 1e9 / period_ns)) + 3
+
+
+def interrupt_start_up(fly: subprocess.Popen, out: Path, log: Path) -> tuple[int, float]:
+    """
+    Send ``fly`` SIGINT, before the plan is out; return (its status, seconds until it exited).
+
+    Fails if the planner had already published when the signal went: then no start-up was
+    interrupted. Prints fly's log and the time.
+    """
+    import os
+    import signal
+    import time
+
+    os.kill(fly.pid, signal.SIGINT)
+    start = time.monotonic()
+    planner = out / 'logs' / 'ellipsoid_planner.log'
+    published = planner.is_file() and 'published on' in planner.read_text(errors='replace')
+    status = fly.wait(60)
+    stopped_in = time.monotonic() - start
+    print(log.read_text(), f'fly stopped {stopped_in:.1f} s after SIGINT')
+    assert not published, 'the planner published before the signal: no start-up was tested'
+    return status, stopped_in
