@@ -575,12 +575,18 @@ def test_lockstep_fly_with_the_catch_up_equals_simulate(installed, tmp_path):
     ``simulate``'s TeamSafety does (numerics/safety/catch_up.py, the same operations): the bag's
     trajectory equals simulate's, and both end at the targets (the LQ 0.14 short).
     """
-    from team_control.records.bag import read_flight
-
     scenario = catch_up_swap(tmp_path)
     run, plan = offline_run(scenario)
     targets = plan.scenario.targets
     assert np.linalg.norm(run.trajectory.x[-1] - targets, axis=1).max() < 1e-9
+    metrics = fly_lockstep_as(run, plan, scenario, installed, tmp_path)
+    assert max(metrics['terminal_error']) < 1e-6 and metrics['separation_ok']
+
+
+def fly_lockstep_as(run, plan, scenario: Path, installed, tmp_path: Path) -> dict:
+    """Fly ``scenario`` in lockstep, check its bag is simulate's ``run`` bit for bit: metrics."""
+    from team_control.records.bag import read_flight
+
     out = tmp_path / 'fly'
     flown = cli(['fly', scenario, '-o', out, '--no-figures'], installed.env())
     assert flown.returncode == 0, flown.stdout[-3000:] + flown.stderr[-3000:]
@@ -589,8 +595,7 @@ def test_lockstep_fly_with_the_catch_up_equals_simulate(installed, tmp_path):
     seen = wire_of(plan.scenario).seen(run.trajectory.x)
     assert np.array_equal(bag.trajectory.x, seen), SAME_ARITHMETIC
     assert np.array_equal(bag.filter_active, run.filter_log.active)
-    metrics = json.loads((out / 'metrics.json').read_text())
-    assert max(metrics['terminal_error']) < 1e-6 and metrics['separation_ok']
+    return json.loads((out / 'metrics.json').read_text())
 
 
 def lq_error_of(scenario: Path, directory: Path) -> float:
@@ -612,19 +617,9 @@ def test_lockstep_fly_on_time_equals_simulate(installed, tmp_path):
     gains rows and the positions it holds, the same operations as simulate's TeamSafety):
     the bag's trajectory equals simulate's bit for bit, and it arrives (≤ the LQ's + 0.05).
     """
-    from team_control.records.bag import read_flight
-
     scenario = catch_up_swap(tmp_path, rule='on_time')
     run, plan = offline_run(scenario)
-    out = tmp_path / 'fly'
-    flown = cli(['fly', scenario, '-o', out, '--no-figures'], installed.env())
-    assert flown.returncode == 0, flown.stdout[-3000:] + flown.stderr[-3000:]
-    bag = read_flight(out / 'bag')
-    assert bag.complete, bag.problem
-    seen = wire_of(plan.scenario).seen(run.trajectory.x)
-    assert np.array_equal(bag.trajectory.x, seen), SAME_ARITHMETIC
-    assert np.array_equal(bag.filter_active, run.filter_log.active)
-    metrics = json.loads((out / 'metrics.json').read_text())
+    metrics = fly_lockstep_as(run, plan, scenario, installed, tmp_path)
     assert max(metrics['terminal_error']) <= lq_error_of(scenario, tmp_path) + 0.05
     assert metrics['separation_ok']
 
