@@ -5,7 +5,7 @@ The jam rate of the safety filter's deadlock rules over many random swaps.
                              [--seeds S] [--ms 4,8,16,32]
                              [--families antipodal,permutation,crossing,dense]
                              [--rules on_time,roundabout,catch_up,none] [--rerun RULES]
-                             [--json FILE]
+                             [--witness] [--json FILE]
 
 Every case is one seeded scenario (γ = 0.1, max_speed 3, rate 1, horizon [0, 1] in 500
 steps, ω = 0.1, β = 1, no cohesion), flown by ``team-control simulate`` with
@@ -56,6 +56,14 @@ run_specs`: a Dask LocalCluster of ``--workers`` processes or the cluster at
 names rules whose runs are run again after a change of their code). Tables go to stdout
 (markdown), progress to stderr; ``--json FILE`` keeps every row, ``--from-json FILE``
 prints the tables of such a file again.
+
+``--witness`` also asks, for every case, whether *any* controller can arrive: a centralised
+witness (bench/_witness.py: one joint piecewise-linear flight of the team found by CasADi
++ IPOPT, then checked exactly for γ, the tube, the speed limit and arrival within the
+LQ's error + SLACK). The tables then gain the share of cases witnessed and each rule's
+arrival share among the witnessed cases. Witnesses are cached in DIR/witness/<key>.json
+(keyed by the case, its speed limit and allowed error, and the witness's settings), run
+on a process pool of ``--workers``.
 """
 
 from __future__ import annotations
@@ -472,6 +480,70 @@ def run_all(todo: list[Case], rules: tuple[str, ...], out: Path, workers: int | 
     return rows
 
 
+WITNESS = 'witness'
+"""The key of a row's witness (bench/_witness.py), when ``--witness`` asked for it."""
+
+
+def _witness_key(case: Case, speed: float, reach: float) -> str:
+    """Return the cache key of a case's witness: the case, its limits, the settings."""
+    import hashlib
+
+    import _witness
+
+    settings = {k: getattr(_witness, k) for k in (
+        'KNOTS', 'SUBSAMPLES', 'GAMMA_MARGIN', 'SPEED_MARGIN', 'CONTAIN_MARGIN',
+        'ERROR_MARGIN', 'MAX_ITER', 'MAX_SECONDS', 'REFINED_SUBSAMPLES')}
+    text = json.dumps([dataclasses.asdict(case), repr(speed), repr(reach), settings],
+                      sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _witness_of(job: tuple[Case, float, float]) -> dict:
+    """Return the witness of one (case, speed limit, allowed error) as a dict (a pool job)."""
+    from _witness import witness
+
+    case, speed, reach = job
+    starts, targets, radius = generated(case)
+    move = np.zeros(case.n)
+    if case.moving:
+        move[0] = MOVE
+    return witness(starts, targets + move, radius, move, speed, reach, GAMMA,
+                   seed=case.index).as_dict()
+
+
+def add_witnesses(rows: list[dict], out: Path, workers: int) -> None:
+    """
+    Add every row's centralised witness (bench/_witness.py) under WITNESS, cached in ``out``.
+
+    The witness must keep the filtered runs' speed limit and end within the LQ's max
+    terminal error + SLACK. Missing ones run on a process pool of ``workers``.
+    """
+    from concurrent.futures import as_completed, ProcessPoolExecutor
+
+    folder = out / 'witness'
+    folder.mkdir(parents=True, exist_ok=True)
+    todo = {}
+    for row in rows:
+        case = Case(**row['case'])
+        reach = row[LQ]['error'] + SLACK
+        path = folder / f"{_witness_key(case, row['max_speed'], reach)}.json"
+        if path.exists():
+            row[WITNESS] = json.loads(path.read_text())
+        else:
+            todo[path] = (row, (case, row['max_speed'], reach))
+    start = time.time()
+    with ProcessPoolExecutor(max_workers=max(1, workers)) as pool:
+        futures = {pool.submit(_witness_of, job): path for path, (_, job) in todo.items()}
+        for k, future in enumerate(as_completed(futures)):
+            path = futures[future]
+            row, (case, _, _) = todo[path]
+            row[WITNESS] = future.result()
+            path.write_text(json.dumps(row[WITNESS]))
+            print(f"[witness {k + 1}/{len(todo)} {time.time() - start:.0f} s] {case.label}: "
+                  f"{row[WITNESS]['status']} ({row[WITNESS]['seconds']:.0f} s)",
+                  file=sys.stderr, flush=True)
+
+
 def cases(families: tuple[str, ...], ms: tuple[int, ...], seeds: int) -> list[Case]:
     """Return every case: family × dimension × tube × m × seed, the largest m first."""
     out = [Case(f, n, moving, m, k) for m in sorted(ms, reverse=True) for f in families
@@ -513,6 +585,47 @@ def tables(rows: list[dict], rules: tuple[str, ...], by: tuple[str, ...]) -> lis
                  for k, v in zip(by, key)]
         lines.append('| ' + ' | '.join(names) + f' | {len(group)} | ' + ' | '.join(cells) + ' |')
     return lines
+
+
+def witness_tables(rows: list[dict], rules: tuple[str, ...], by: tuple[str, ...]
+                   ) -> list[str]:
+    """Return a markdown table: the share witnessed, each rule's arrival among those."""
+    groups: dict[tuple, list[dict]] = {}
+    for row in rows:
+        if WITNESS in row:
+            groups.setdefault(tuple(row['case'][k] for k in by), []).append(row)
+    head = ' | '.join(by) + ' | cases | witnessed | ' + ' | '.join(
+        f'{rule}: arrive / arrive among witnessed' for rule in rules)
+    lines = ['| ' + head + ' |', '|' + '---|' * (len(by) + 2 + len(rules))]
+    for key in sorted(groups):
+        group = groups[key]
+        seen = [r for r in group if r[WITNESS]['found']]
+        cells = [f"{_share([arrived(r, rule) for r in group])} / "
+                 f"{_share([arrived(r, rule) for r in seen])}" for rule in rules]
+        names = [('3-D' if v == 3 else '2-D') if k == 'n' else
+                 ('moving' if v else 'stationary') if k == 'moving' else str(v)
+                 for k, v in zip(by, key)]
+        lines.append('| ' + ' | '.join(names) + f' | {len(group)} | '
+                     + _share([r[WITNESS]['found'] for r in group]) + ' | '
+                     + ' | '.join(cells) + ' |')
+    return lines
+
+
+def witness_lines(rows: list[dict]) -> list[str]:
+    """Return one line per reason a witness was not found, and the witnesses' times."""
+    found = [r[WITNESS] for r in rows if WITNESS in r]
+    if not found:
+        return []
+    reasons: dict[str, int] = {}
+    for w in found:
+        if not w['found']:
+            reasons[w['status']] = reasons.get(w['status'], 0) + 1
+    out = [f"- {sum(w['found'] for w in found)} of {len(found)} cases witnessed; median "
+           f"search {statistics.median(w['seconds'] for w in found):.1f} s, longest "
+           f"{max(w['seconds'] for w in found):.0f} s; closest approach of the witnesses "
+           f"{min((w['closest'] for w in found if w['found']), default=math.nan):.6f}"]
+    out += [f'- not witnessed ({count}): {why}' for why, count in sorted(reasons.items())]
+    return out
 
 
 def safety_lines(rows: list[dict], rules: tuple[str, ...]) -> list[str]:
@@ -565,6 +678,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--ms', default=None, help='member counts (default 4,8,16,32)')
     parser.add_argument('--families', default=','.join(FAMILIES))
     parser.add_argument('--rules', default=','.join(RULES))
+    parser.add_argument('--witness', action='store_true',
+                        help='also look for a centralised witness of every case '
+                             '(bench/_witness.py; cached in DIR/witness/)')
     parser.add_argument('--json', type=Path, default=None, help='also write every row here')
     parser.add_argument('--from-json', type=Path, default=None,
                         help='print the tables of the rows a run wrote with --json (no runs)')
@@ -594,6 +710,9 @@ def main(argv: list[str] | None = None) -> int:
     else:
         rows = run_all(todo, rules, args.out, args.workers, args.scheduler, rerun,
                        args.finished_only)
+    if args.witness:
+        with tempfile.TemporaryDirectory(prefix='witness-') as tmp:
+            add_witnesses(rows, args.out or Path(tmp), args.workers)
     where = args.scheduler or f'{args.workers} local Dask workers'
     rows.sort(key=lambda r: tuple(r['case'].values()))
     header = [f'# bench/liveness.py: {len(rows)} cases, {time.time() - start:.0f} s on '
@@ -614,6 +733,12 @@ def report(rows: list[dict], rules: tuple[str, ...], header: list[str]) -> list[
     out += ['## Per family, dimension and tube', '']
     out += tables(rows, rules, ('family', 'n', 'moving')) + ['']
     out += ['## Per family and m', ''] + tables(rows, rules, ('family', 'm')) + ['']
+    if any(WITNESS in r for r in rows):
+        out += ['## Witnessed (a centralised flight that arrives exists)', '']
+        out += witness_tables(rows, rules, ('family',)) + ['']
+        out += witness_tables(rows, rules, ('family', 'n', 'moving')) + ['']
+        out += witness_tables(rows, rules, ('family', 'm')) + ['']
+        out += witness_lines(rows) + ['']
     out += ['## Safety', ''] + safety_lines(rows, rules) + ['']
     out += [f'## Runs that did not arrive under {rules[0]}', '']
     out += failures_lines(rows, rules[0]) or ['- none']
