@@ -54,8 +54,8 @@ SPEED_MARGIN = 0.995
 CONTAIN_MARGIN = 0.999
 ERROR_MARGIN = 0.99
 MAX_ITER = 1500
-MAX_SECONDS = 240.0
-"""IPOPT's CPU time limit per solve."""
+MAX_SECONDS = 300.0
+"""The CPU time one case's solves may take together (IPOPT's max_cpu_time: what is left)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -76,10 +76,14 @@ class Witness:
     """Σ ∫|u|² of the answer."""
     iterations: int
     """IPOPT's iterations for that guess (both homotopy stages)."""
+    path: np.ndarray = dataclasses.field(repr=False, compare=False)
+    """The knots (K + 1, m, n) of the answer reported [plan units]."""
 
     def as_dict(self) -> dict:
-        """Return the JSON form."""
-        return dataclasses.asdict(self)
+        """Return the JSON form (without the path)."""
+        out = dataclasses.asdict(self)
+        del out['path']
+        return out
 
 
 def _rotation_path(starts: np.ndarray, targets: np.ndarray, centres: np.ndarray
@@ -185,6 +189,7 @@ def witness(starts: np.ndarray, targets: np.ndarray, radius: float, move: np.nda
     import casadi as ca
 
     started = time.time()
+    cpu = time.process_time()
     m, n = starts.shape
     h = 1.0 / KNOTS
     tk = np.linspace(0.0, 1.0, KNOTS + 1)
@@ -219,10 +224,6 @@ def witness(starts: np.ndarray, targets: np.ndarray, radius: float, move: np.nda
                 Ds = (1.0 - s) * D[:, :-1] + s * D[:, 1:] if s > 0 else D[:, 1:]
                 opti.subject_to(ca.vec(ca.mtimes(sums, Ds ** 2)) >= g2)
         opti.minimize(h * ca.sumsqr(U))
-        opti.solver('ipopt', {'print_time': False, 'expand': True},
-                    {'print_level': 0, 'max_iter': MAX_ITER, 'tol': 1e-7,
-                     'hessian_approximation': 'limited-memory',
-                     'max_cpu_time': MAX_SECONDS, 'sb': 'yes'})
         return opti, X, g2
 
     coarse = problem(SUBSAMPLES)
@@ -236,9 +237,13 @@ def witness(starts: np.ndarray, targets: np.ndarray, radius: float, move: np.nda
         if ok:
             energy = float(h * np.sum((np.diff(guess, axis=0) / h) ** 2))
             return Witness(True, why, closest, error, time.time() - started,
-                           f'{name} (as is)', energy, 0)
+                           f'{name} (as is)', energy, 0, guess)
     for name, guess in guesses:
         x0 = guess.reshape(KNOTS + 1, m * n).T
+        x = guess
+        ok, why, closest, error = _check(x, starts, targets, centres, radius, speed, reach,
+                                         gamma)
+        status = 'not solved'
         iterations = 0
         stages = [(coarse, 0.5), (coarse, GAMMA_MARGIN), (None, GAMMA_MARGIN)]
         for stage, fraction in stages:
@@ -248,6 +253,14 @@ def witness(starts: np.ndarray, targets: np.ndarray, radius: float, move: np.nda
                 fine = fine or problem(REFINED_SUBSAMPLES)
                 stage = fine
             opti, X, g2 = stage
+            left = MAX_SECONDS - (time.process_time() - cpu)
+            if left <= 1.0:
+                status = 'time limit'
+                break
+            opti.solver('ipopt', {'print_time': False, 'expand': True},
+                        {'print_level': 0, 'max_iter': MAX_ITER, 'tol': 1e-7,
+                         'hessian_approximation': 'limited-memory', 'max_cpu_time': left,
+                         'sb': 'yes'})
             opti.set_value(g2, (fraction * gamma) ** 2)
             opti.set_initial(X, x0)
             try:
@@ -262,9 +275,11 @@ def witness(starts: np.ndarray, targets: np.ndarray, radius: float, move: np.nda
                                              reach, gamma)
         energy = float(h * np.sum((np.diff(x, axis=0) / h) ** 2))
         result = Witness(ok, why if status == 'solved' or ok else f'{status}; {why}',
-                         closest, error, time.time() - started, name, energy, iterations)
+                         closest, error, time.time() - started, name, energy, iterations, x)
         if ok:
             return result
-        best = best or result
+        best = result
+        if status == 'time limit':
+            break
     assert best is not None
     return dataclasses.replace(best, seconds=time.time() - started)

@@ -63,7 +63,8 @@ witness (bench/_witness.py: one joint piecewise-linear flight of the team found 
 LQ's error + SLACK). The tables then gain the share of cases witnessed and each rule's
 arrival share among the witnessed cases. Witnesses are cached in DIR/witness/<key>.json
 (keyed by the case, its speed limit and allowed error, and the witness's settings), run
-on a process pool of ``--workers``.
+on a process pool of ``--workers`` (with ``--finished-only`` only those in DIR are read:
+the cases without one are left out of the witness tables).
 """
 
 from __future__ import annotations
@@ -511,12 +512,14 @@ def _witness_of(job: tuple[Case, float, float]) -> dict:
                    seed=case.index).as_dict()
 
 
-def add_witnesses(rows: list[dict], out: Path, workers: int) -> None:
+def add_witnesses(rows: list[dict], out: Path, workers: int, cached_only: bool = False
+                  ) -> None:
     """
     Add every row's centralised witness (bench/_witness.py) under WITNESS, cached in ``out``.
 
     The witness must keep the filtered runs' speed limit and end within the LQ's max
-    terminal error + SLACK. Missing ones run on a process pool of ``workers``.
+    terminal error + SLACK. Missing ones run on a process pool of ``workers`` (none with
+    ``cached_only``: those rows are left without WITNESS, out of the witness tables).
     """
     from concurrent.futures import as_completed, ProcessPoolExecutor
 
@@ -529,11 +532,12 @@ def add_witnesses(rows: list[dict], out: Path, workers: int) -> None:
         path = folder / f"{_witness_key(case, row['max_speed'], reach)}.json"
         if path.exists():
             row[WITNESS] = json.loads(path.read_text())
-        else:
+        elif not cached_only:
             todo[path] = (row, (case, row['max_speed'], reach))
     start = time.time()
     with ProcessPoolExecutor(max_workers=max(1, workers)) as pool:
-        futures = {pool.submit(_witness_of, job): path for path, (_, job) in todo.items()}
+        order = sorted(todo, key=lambda path: todo[path][1][0].m)    # the quick ones first
+        futures = {pool.submit(_witness_of, todo[path][1]): path for path in order}
         for k, future in enumerate(as_completed(futures)):
             path = futures[future]
             row, (case, _, _) = todo[path]
@@ -670,7 +674,8 @@ def main(argv: list[str] | None = None) -> int:
                         help='the sweep directory (runs/<run>/; default a temporary one); '
                              'a second call on it runs only what is missing')
     parser.add_argument('--finished-only', action='store_true',
-                        help='run nothing: the tables of the cases finished in --out')
+                        help='run nothing: the tables of the cases finished in --out '
+                             '(with --witness: of the witnesses found there)')
     parser.add_argument('--rerun', default='',
                         help='rules whose runs in --out are run again (their code changed)')
     parser.add_argument('--seeds', type=int, default=None,
@@ -712,7 +717,7 @@ def main(argv: list[str] | None = None) -> int:
                        args.finished_only)
     if args.witness:
         with tempfile.TemporaryDirectory(prefix='witness-') as tmp:
-            add_witnesses(rows, args.out or Path(tmp), args.workers)
+            add_witnesses(rows, args.out or Path(tmp), args.workers, args.finished_only)
     where = args.scheduler or f'{args.workers} local Dask workers'
     rows.sort(key=lambda r: tuple(r['case'].values()))
     header = [f'# bench/liveness.py: {len(rows)} cases, {time.time() - start:.0f} s on '
