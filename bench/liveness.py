@@ -543,7 +543,7 @@ def add_witnesses(rows: list[dict], out: Path, workers: int, cached_only: bool =
             row, (case, _, _) = todo[path]
             row[WITNESS] = future.result()
             path.write_text(json.dumps(row[WITNESS]))
-            print(f"[witness {k + 1}/{len(todo)} {time.time() - start:.0f} s] {case.label}: "
+            print(f'[witness {k + 1}/{len(todo)} {time.time() - start:.0f} s] {case.label}: '
                   f"{row[WITNESS]['status']} ({row[WITNESS]['seconds']:.0f} s)",
                   file=sys.stderr, flush=True)
 
@@ -604,8 +604,8 @@ def witness_tables(rows: list[dict], rules: tuple[str, ...], by: tuple[str, ...]
     for key in sorted(groups):
         group = groups[key]
         seen = [r for r in group if r[WITNESS]['found']]
-        cells = [f"{_share([arrived(r, rule) for r in group])} / "
-                 f"{_share([arrived(r, rule) for r in seen])}" for rule in rules]
+        cells = [f'{_share([arrived(r, rule) for r in group])} / '
+                 f'{_share([arrived(r, rule) for r in seen])}' for rule in rules]
         names = [('3-D' if v == 3 else '2-D') if k == 'n' else
                  ('moving' if v else 'stationary') if k == 'moving' else str(v)
                  for k, v in zip(by, key)]
@@ -620,10 +620,13 @@ def witness_lines(rows: list[dict]) -> list[str]:
     found = [r[WITNESS] for r in rows if WITNESS in r]
     if not found:
         return []
+    import re
+
     reasons: dict[str, int] = {}
     for w in found:
         if not w['found']:
-            reasons[w['status']] = reasons.get(w['status'], 0) + 1
+            why = re.sub(r' \(.*?\)', '', w['status'])     # without the figures
+            reasons[why] = reasons.get(why, 0) + 1
     out = [f"- {sum(w['found'] for w in found)} of {len(found)} cases witnessed; median "
            f"search {statistics.median(w['seconds'] for w in found):.1f} s, longest "
            f"{max(w['seconds'] for w in found):.0f} s; closest approach of the witnesses "
