@@ -7,7 +7,8 @@ Each folder has one job, and the imports say so (README "Layout").
 | contract | contract, numerics, scenario, errors             | rclpy, ros, records, …  |
 | records  | records, contract, numerics, scenario(_loader), … | rclpy, ros, flight      |
 | control  | control, contract, numerics, scenario, errors     | rclpy, ros, records, …  |
-| ros      | ros, control, contract, numerics, scenario(_loader), … | records, flight    |
+| rig      | rig, contract, numerics, scenario, errors         | rclpy, ros, records, …  |
+| ros      | ros, control, rig, contract, numerics, scenario(_loader), … | records, flight |
 | flight   | flight, records, contract, ros.topics, …         | the node modules of ros |
 | sweep    | sweep, cli, flight.environment, numerics, …      | rclpy, ros, records     |
 
@@ -39,7 +40,9 @@ ALLOWED = {
     'contract': {'contract', 'numerics', 'scenario', 'errors'},
     'records': {'records', 'contract', 'numerics', 'scenario', 'scenario_loader', 'errors'},
     'control': {'control', 'contract', 'numerics', 'scenario', 'errors'},
-    'ros': {'ros', 'control', 'contract', 'numerics', 'scenario', 'scenario_loader', 'errors'},
+    'rig': {'rig', 'contract', 'numerics', 'scenario', 'errors'},
+    'ros': {'ros', 'control', 'rig', 'contract', 'numerics', 'scenario', 'scenario_loader',
+            'errors'},
     'flight': {'flight', 'records', 'contract', 'numerics', 'scenario', 'scenario_loader',
                'errors', 'ros.topics'},
     # a run is the command line's simulate (in the worker) or fly (a child process)
@@ -99,7 +102,7 @@ def test_each_package_imports_only_what_its_job_allows(package):
         ours, others = imports(path)
         wrong += [f'{name} imports team_control.{target}' for target in sorted(ours)
                   if not allowed(package, target)]
-        if package in ('numerics', 'contract', 'control', 'records', 'sweep'):
+        if package in ('numerics', 'contract', 'control', 'rig', 'records', 'sweep'):
             wrong += [f'{name} imports {other}' for other in sorted(others & set(ROS_MESSAGES))]
     assert not wrong, '\n'.join(wrong)
 
@@ -143,10 +146,11 @@ def test_every_exception_the_cli_maps_lives_in_errors():
     assert defined == {cls: ['errors'] for cls in mapped}
 
 
-def test_numerics_contract_control_records_sweep_and_offline_cli_do_not_import_rclpy():
+def test_numerics_contract_control_rig_records_sweep_and_offline_cli_do_not_import_rclpy():
     """Import them all in a fresh interpreter; rclpy and the message packages stay unloaded."""
     names = [f'team_control.{name}' for name in modules()
-             if name.split('.')[0] in ('numerics', 'contract', 'control', 'records', 'sweep')
+             if name.split('.')[0] in ('numerics', 'contract', 'control', 'rig', 'records',
+                                       'sweep')
              or name in ('cli', 'scenario_loader')]
     code = ('import sys\n' + ''.join(f'import {m}\n' for m in names)
             + f'print(sorted(k for k in sys.modules if k.split(".")[0] in {ROS_MESSAGES!r}))')
@@ -178,7 +182,8 @@ def test_the_package_list_of_setup_finds_every_folder():
     """setup.py packages every folder with modules (a moved module must still install)."""
     found = {m.name for m in pkgutil.walk_packages([str(PACKAGE)], prefix='')
              if m.ispkg}
-    assert {'numerics', 'contract', 'control', 'records', 'ros', 'flight', 'sweep'} <= found
+    assert {'numerics', 'contract', 'control', 'rig', 'records', 'ros', 'flight',
+            'sweep'} <= found
     assert TOP <= {name for name in modules() if '.' not in name}
 
 

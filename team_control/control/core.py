@@ -3,41 +3,109 @@ One member's controller without ROS: the plan it holds, the poses, and each step
 
 The node (ros/controller_node.py) decodes messages into calls of :class:`ControllerCore`
 and publishes what it answers through :class:`Outputs`; a test drives it on a fake clock.
-The rules (module docstring of ros/controller_node.py for the whole story):
+The rules (what the node ros/controller_node.py does with every message):
 
-* **Plan.** A new plan (other plan id) is taken whole: gains, roster, grid, filter and
-  start switch together. A plan that says ``safety=barrier`` commands nothing until the
-  tube of the same plan id is in (the filter is armed then).
-* **Start.** Step k is the ROS time S + τ_k, S from /team/flight_start; a start for
-  another plan id is refused (``dropped.other_plan_start``), one that comes before the
-  plan is kept until it is in; poses that overtake the start are kept (EARLY_POSES) and
-  replayed once it is in. A start that moves restarts the steps.
-* **When** step k is commanded: the scheduler's (control/schedulers.py, lockstep or
-  realtime).
-* **Command** ū_i = −(K_k[i] X_k + k_k[i]) (the LQ rows), then: the safety filter's
-  answer (``safety=barrier``: on X_k with the pose margin, or on lead points,
-  control/decision.py), zero velocity once stopped or when this member is lost
-  (realtime), zero velocity after the horizon (hover, realtime).
-* **Stop.** /team/stopped: zero velocity at once and for good, whatever the plan.
+**Safety filter.** When the plan says ``safety=barrier`` (its label, plan_info.py) the
+command published is not ū_i but the member's own
+:class:`~team_control.numerics.safety.filter.SafetyFilter` answer, called exactly as
+``simulate`` calls it (``TeamSafety.team_command``): ``command(X_k (m, n), ū_i, h_k,
+samples.step(k), margin)``, with the tube's step midpoints, ends and knots inside steps
+from /team/tube (latched; ``TubeMessage.filter_steps``, the numerics of ``simulate``).
+The filter is built once per plan, and only once the tube and the gains of the *same*
+plan id are both in; until then the controller does not command
+(it says so once). On the steps where the filter changed the command, ū_i is published
+too, on /<member>/cmd_vel_nominal (same stamp and units; sparse) when ``publish_nominal``
+is true; the steps where it acted are always in /diagnostics ``filter.active_runs``.
+A failed QP never stops the controller: the filter's own fallback (u = 0, ``failed``) and
+any exception or
+non-finite answer of the solver give zero velocity, counted as ``qp_failures`` and
+logged once per kind. The counters (commands, active steps, max |u − ū|, relaxed
+containment, QP failures, solve time median/p99/max in µs over the last SOLVE_WINDOW
+calls) go out on /diagnostics every ``diagnostics_period`` and right after the final
+step (k = N − 1) is commanded (``final: True``), so a bag always holds the totals.
+
+**Pose age bound** (``pose_age_bound``, seconds of flight time). Lockstep with kinematic
+vehicles: the filter's pair rows are exact when every member filters from the same,
+current X_k; ``pose_age_bound`` (0 by default) > 0 makes them robust rows
+(SafetyFilter.robust_rows: d̂_ij within δ_ij = r_i a + r_j a of the truth).
+
+**Realtime, and vehicles that lag** (docs/safety.md §6). Without lockstep, and in lockstep
+when the plan declares vehicles that are not kinematic (its ``vehicles`` label,
+plan_info.py), the controller runs the lead-point filter of numerics/safety/lead_team.py, as
+``simulate`` does (numerics/vehicle_loop.py): every member's lead point p_j = x_j + τ_j v_j
+from its newest pose and velocity (``/<member>/velocity``, TwistStamped [m/s; the pose
+frame], stamped like the pose: a driver's twist; read only when some τ_j > 0), its own
+predicted at the instant its command takes effect (now + ``command_latency``) from the
+commands it sent, the LQ command of the lead points, and rows whose δ_ij = w_i(a_i + ℓ_i +
+H) + (r_j + w_j)(a_j + ℓ_i + H) hold eq 13 for the TRUE positions whatever instants the
+members switch at. a_j is each measurement's actual age (now − its stamp), at least its
+floor: ``pose_age_bound`` and the vehicle's declared ``pose_latency`` (a ``pose_age_bound``
+below a declared ``pose_latency`` is raised to it, with one warning); H is the longest
+the vehicle can hold one command, its ``command_timeout`` T (the vehicle holds a command
+at most T after it takes effect, then commands itself zero velocity, the braking the proof
+assumes; a T below one control period is raised to one period in the rows, with one
+warning). So a controller that stops commanding — starved, crashed, cut off — stays
+inside the guarantee without having seen it happen: its last command is covered until the
+vehicle's timeout ends it. Its own prediction models that timeout too. A command not
+replaced within T is counted (``filter.late_holds``, the longest gap ``filter.max_hold``;
+WARN): the vehicle braked on its own, which is inside the guarantee as long as it honours
+its declared timeout. The tube is the
+step's that holds the instant the command takes effect, shrunk by ρ_i. /diagnostics shows
+the own vehicle's tracking error τ_i|v_i| against its bound (``vehicle.tracking_error``,
+``vehicle.tracking_bound``) and goes WARN when a measurement leaves it (the vehicle is not
+behaving as declared): the controller flies on with the declared bounds (nothing better is
+known), and the guarantee is void until the block is fixed — stop the team (/team/stop) or
+re-identify the vehicle. What the rows cannot see: a latency that varies (they assume the
+declared one, constant), a vehicle that holds a command longer than its declared
+``command_timeout``, a driver's delay between sampling and stamping.
+
+**Time base.** Step k is the ROS time S + τ_k, S the flight's start on
+/team/flight_start (latched; published by the planner's /team/start for a real flight,
+by the simulator for a simulated one; frame_id = the plan id). A start for another plan
+id is refused (logged, ``dropped.other_plan_start``); a start that comes before the
+plan is kept until the plan of that id is in; poses that overtake the start are kept
+(EARLY_POSES) and used once it is in (poses before the plan are not: nothing says they
+belong to it). Before the start nothing is commanded (with ``hover_before_start``, zero
+velocity at the control period, for drivers that want a setpoint stream before they
+switch mode).
+
+**Lockstep** (``lockstep: true``, the simulator in lockstep): step k (the nearest step
+of the stamp) is commanded once the poses of every member for step k are in, so a
+flight is deterministic. **Realtime** (``lockstep: false``, real UAVs): a pose stamped
+in [S + τ_k, S + τ_k+1) commands step k at once (if not yet commanded) from the newest
+pose of every member, and a timer on this node's clock (TICKS_PER_PERIOD per control
+period) commands a step no pose has triggered FALLBACK_AFTER periods after its stamp:
+poses arrive at their own rates, members apart. The filter is the lead-point filter above,
+with one age per member.
+
+**Lost tracking** (realtime). A member whose newest pose is older than
+``lost_timeout`` is lost: its own controller commands zero velocity; the others keep
+γ from its last known position inflated by r_j times its age (its ages entry grows),
+and say so in /diagnostics (``lost``; level WARN) and once in the log.
+
+**End and stop.** After the horizon (realtime) every controller commands zero velocity
+at the control period (hover: PX4 offboard mode needs a continuous setpoint stream).
+/team/stopped (latched; the planner's /team/stop) makes the controller command zero
+velocity at once and for good, whatever the plan, also when it starts after the stop.
 """
 
 from __future__ import annotations
 
 from collections import Counter, deque
-from typing import Callable, Protocol
+from typing import Any, Callable, Protocol
 
 import numpy as np
 
 from team_control.contract.names import gains_topic, TUBE
 from team_control.contract.plan_info import filter_settings
 from team_control.contract.plan_messages import GainsMessage, TubeMessage
-from team_control.contract.units import Units
+from team_control.contract.units import nanoseconds, pose_problem, Units
 from team_control.control.decision import FilterSeat, lead_setup, LeadSetup, needs_velocity
 from team_control.control.held_plan import HeldPlan
 from team_control.control.lost_watch import LostWatch
 from team_control.control.pose_book import PoseBook
 from team_control.control.schedulers import Lockstep, Realtime
-from team_control.control.settings import ControllerSettings, EARLY_POSES
+from team_control.control.settings import ControllerSettings, EARLY_POSES, TICKS_PER_PERIOD
 from team_control.control.step_clock import StepClock
 from team_control.errors import PlanMessageError
 from team_control.numerics.evaluation.stall import StallWatch
@@ -175,6 +243,33 @@ class ControllerCore:
         self.out.repeat(sent)
 
     # plan ------------------------------------------------------------------------------
+
+    def takes(self, plan: GainsMessage) -> bool:
+        """Return whether :meth:`take_plan` takes ``plan``: this member's, a new plan id."""
+        return plan.member == self.member and (self.held is None
+                                               or plan.info.plan_id != self.held.plan_id)
+
+    def malformed(self, what: str, error: Exception) -> None:
+        """Refuse a plan message (``what``: gains, tube) that does not decode (counted)."""
+        self.dropped['bad_plan'] += 1
+        self.out.log('error', f'ignoring a malformed {what} message: {error}')
+
+    def tick_period_s(self, plan: GainsMessage) -> float | None:
+        """Return the period [s] of the timer ``plan`` needs (realtime), None: no timer."""
+        if not self.scheduler.ticks:
+            return None
+        return Units.of(plan.info, plan.gains.n).period_ns / 1e9 / TICKS_PER_PERIOD
+
+    def hold(self) -> float:
+        """
+        Return the hold H [plan time] the next command's rows allow for (docs/safety.md §6).
+
+        The filter's (:meth:`FilterSeat.hold`); without one, the scheduler's: one control
+        period in lockstep, 0 in realtime (and 0 without a plan).
+        """
+        if self.seat is not None:
+            return self.seat.hold()
+        return 0.0 if self.held is None else self.scheduler.idle_hold(self.held.units)
 
     def take_plan(self, plan: GainsMessage) -> bool:
         """
@@ -338,6 +433,53 @@ class ControllerCore:
     def publish_zero(self, held: HeldPlan, step: int, stamp_ns: int | None = None) -> None:
         """Send zero velocity stamped ``stamp_ns`` (default: ``step``'s stamp)."""
         self.out.send(held.clock.stamp_ns(step) if stamp_ns is None else stamp_ns, np.zeros(3))
+
+    # poses as decoded ------------------------------------------------------------------
+
+    def member_pose(self, name: str, msg: Any) -> None:
+        """Take /<name>/pose (a decoded PoseStamped, metres): checked, then :meth:`pose`."""
+        problem = pose_problem(msg, self.settings.frame)
+        if problem is not None:
+            self.dropped[problem] += 1
+            if problem == 'wrong_frame':
+                self.say_once('wrong_frame', 'warning',
+                              f'a pose of {name} in frame {msg.header.frame_id!r}, expected '
+                              f'{self.settings.frame!r} (parameter pose_frame): dropped '
+                              '(counted as dropped.wrong_frame; logged once)')
+            return
+        held = self.usable()
+        if held is not None:
+            self.pose(held, name, nanoseconds(msg.header.stamp), held.units.position(msg.pose))
+
+    def member_velocity(self, name: str, stamp_ns: int, frame: str,
+                        linear: np.ndarray) -> None:
+        """Take /<name>/velocity (linear (3,) m/s in ``frame``): checked, then :meth:`velocity`."""
+        if frame != self.settings.frame:
+            self.dropped['wrong_frame'] += 1
+            return
+        if not np.all(np.isfinite(linear)):
+            self.dropped['not_finite'] += 1
+            return
+        held = self.usable()
+        if held is not None:
+            self.velocity(held, name, stamp_ns, held.units.control_of(linear))
+
+    def team_poses(self, stamp_ns: int, frame: str, metres: np.ndarray) -> None:
+        """Take /team/poses (positions (m, 3) m in roster order): checked, then :meth:`team`."""
+        if frame != self.settings.frame:
+            self.dropped['wrong_frame'] += 1
+            return
+        held = self.usable()
+        if held is None:
+            return
+        if len(metres) != len(held.book.roster):
+            self.dropped['unknown_member'] += 1
+            return
+        X = held.units.positions(metres)
+        if not np.isfinite(X).all():
+            self.dropped['not_finite'] += 1
+            return
+        self.team(held, stamp_ns, X)
 
     # poses -----------------------------------------------------------------------------
 

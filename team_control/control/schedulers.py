@@ -23,6 +23,7 @@ from typing import Protocol
 import numpy as np
 
 from team_control.contract.names import FLIGHT_START
+from team_control.contract.units import Units
 from team_control.control.held_plan import HeldPlan
 from team_control.control.lost_watch import LostWatch
 
@@ -77,6 +78,12 @@ class Lockstep:
     """Poses with no step of the flight are not stored."""
     commands_on_velocity = True
     """A velocity may complete a step (lead points need every member's)."""
+    ticks = False
+    """No timer: the poses alone drive the steps."""
+
+    def idle_hold(self, units: Units) -> float:
+        """Return the hold H [plan time] without a filter: one control period."""
+        return units.dt
 
     def step_of(self, host: Host, held: HeldPlan, stamp_ns: int) -> int | None:
         """Return the nearest step of a stamp (None, counted, unstarted or outside [0, N])."""
@@ -120,6 +127,12 @@ class Realtime:
     keeps_unstepped = True
     """The newest pose of each member counts, whatever its stamp."""
     commands_on_velocity = False
+    ticks = True
+    """A timer runs TICKS_PER_PERIOD times a control period (:meth:`tick`)."""
+
+    def idle_hold(self, units: Units) -> float:
+        """Return the hold H [plan time] without a filter: none (0)."""
+        return 0.0
 
     def step_of(self, host: Host, held: HeldPlan, stamp_ns: int) -> int | None:
         """Return the step whose interval holds the stamp (None unstarted or outside)."""

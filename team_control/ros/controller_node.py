@@ -8,96 +8,19 @@ gains, from /<member>/gains) from the latest positions X_k of every member and p
 a TwistStamped on /<member>/cmd_vel stamped with step k's stamp. Full-state feedback,
 computed locally: the member needs every member's pose (docs/paper-notes.md §5).
 
-**Safety filter.** When the plan says ``safety=barrier`` (its label, plan_info.py) the
-command published is not ū_i but the member's own
-:class:`~team_control.numerics.safety.filter.SafetyFilter` answer, called exactly as
-``simulate`` calls it (``TeamSafety.team_command``): ``command(X_k (m, n), ū_i, h_k,
-samples.step(k), margin)``, with the tube's step midpoints, ends and knots inside steps
-from /team/tube (latched; ``TubeMessage.filter_steps``, the numerics of ``simulate``).
-The filter is built once per plan, and only once the tube and the gains of the *same*
-plan id are both in; until then the controller does not command
-(it says so once). On the steps where the filter changed the command, ū_i is published
-too, on /<member>/cmd_vel_nominal (same stamp and units; sparse) when ``publish_nominal``
-is true; the steps where it acted are always in /diagnostics ``filter.active_runs``.
-A failed QP never stops the controller: the filter's own fallback (u = 0, ``failed``) and
-any exception or
-non-finite answer of the solver give zero velocity, counted as ``qp_failures`` and
-logged once per kind. The counters (commands, active steps, max |u − ū|, relaxed
-containment, QP failures, solve time median/p99/max in µs over the last SOLVE_WINDOW
-calls) go out on /diagnostics every ``diagnostics_period`` and right after the final
-step (k = N − 1) is commanded (``final: True``), so a bag always holds the totals.
-
-**Pose age bound** (``pose_age_bound``, seconds of flight time). Lockstep with kinematic
-vehicles: the filter's pair rows are exact when every member filters from the same,
-current X_k; ``pose_age_bound`` (0 by default) > 0 makes them robust rows
-(SafetyFilter.robust_rows: d̂_ij within δ_ij = r_i a + r_j a of the truth).
-
-**Realtime, and vehicles that lag** (docs/safety.md §6). Without lockstep, and in lockstep
-when the plan declares vehicles that are not kinematic (its ``vehicles`` label,
-plan_info.py), the controller runs the lead-point filter of numerics/safety/lead_team.py, as
-``simulate`` does (numerics/vehicle_loop.py): every member's lead point p_j = x_j + τ_j v_j
-from its newest pose and velocity (``/<member>/velocity``, TwistStamped [m/s; the pose
-frame], stamped like the pose: a driver's twist; read only when some τ_j > 0), its own
-predicted at the instant its command takes effect (now + ``command_latency``) from the
-commands it sent, the LQ command of the lead points, and rows whose δ_ij = w_i(a_i + ℓ_i +
-H) + (r_j + w_j)(a_j + ℓ_i + H) hold eq 13 for the TRUE positions whatever instants the
-members switch at. a_j is each measurement's actual age (now − its stamp), at least its
-floor: ``pose_age_bound`` and the vehicle's declared ``pose_latency`` (a ``pose_age_bound``
-below a declared ``pose_latency`` is raised to it, with one warning); H is the longest
-the vehicle can hold one command, its ``command_timeout`` T (the vehicle holds a command
-at most T after it takes effect, then commands itself zero velocity, the braking the proof
-assumes; a T below one control period is raised to one period in the rows, with one
-warning). So a controller that stops commanding — starved, crashed, cut off — stays
-inside the guarantee without having seen it happen: its last command is covered until the
-vehicle's timeout ends it. Its own prediction models that timeout too. A command not
-replaced within T is counted (``filter.late_holds``, the longest gap ``filter.max_hold``;
-WARN): the vehicle braked on its own, which is inside the guarantee as long as it honours
-its declared timeout. The tube is the
-step's that holds the instant the command takes effect, shrunk by ρ_i. /diagnostics shows
-the own vehicle's tracking error τ_i|v_i| against its bound (``vehicle.tracking_error``,
-``vehicle.tracking_bound``) and goes WARN when a measurement leaves it (the vehicle is not
-behaving as declared): the controller flies on with the declared bounds (nothing better is
-known), and the guarantee is void until the block is fixed — stop the team (/team/stop) or
-re-identify the vehicle. What the rows cannot see: a latency that varies (they assume the
-declared one, constant), a vehicle that holds a command longer than its declared
-``command_timeout``, a driver's delay between sampling and stamping.
-
-**Time base.** Step k is the ROS time S + τ_k, S the flight's start on
-/team/flight_start (latched; published by the planner's /team/start for a real flight,
-by the simulator for a simulated one; frame_id = the plan id). A start for another plan
-id is refused (logged, ``dropped.other_plan_start``); a start that comes before the
-plan is kept until the plan of that id is in; poses that overtake the start are kept
-(EARLY_POSES) and used once it is in (poses before the plan are not: nothing says they
-belong to it). Before the start nothing is commanded (with ``hover_before_start``, zero
-velocity at the control period, for drivers that want a setpoint stream before they
-switch mode).
-
-**Lockstep** (``lockstep: true``, the simulator in lockstep): step k (the nearest step
-of the stamp) is commanded once the poses of every member for step k are in, so a
-flight is deterministic. **Realtime** (``lockstep: false``, real UAVs): a pose stamped
-in [S + τ_k, S + τ_k+1) commands step k at once (if not yet commanded) from the newest
-pose of every member, and a timer on this node's clock (TICKS_PER_PERIOD per control
-period) commands a step no pose has triggered FALLBACK_AFTER periods after its stamp:
-poses arrive at their own rates, members apart. The filter is the lead-point filter above,
-with one age per member.
-
-**Lost tracking** (realtime). A member whose newest pose is older than
-``lost_timeout`` is lost: its own controller commands zero velocity; the others keep
-γ from its last known position inflated by r_j times its age (its ages entry grows),
-and say so in /diagnostics (``lost``; level WARN) and once in the log.
-
-**End and stop.** After the horizon (realtime) every controller commands zero velocity
-at the control period (hover: PX4 offboard mode needs a continuous setpoint stream).
-/team/stopped (latched; the planner's /team/stop) makes the controller command zero
-velocity at once and for good, whatever the plan, also when it starts after the stop.
-
 Poses come from each member's /<name>/pose (``pose_source: members``, as real UAVs
 publish them; best effort by default, ``pose_qos``; frame ``pose_frame``, which the
 commands carry too) or from the simulator's /team/poses, one PoseArray per step
 (``pose_source: team``: m deliveries per step instead of m²). Bad poses (NaN/inf, another
 frame, a member not in the plan) are dropped and counted on /diagnostics, never used.
-A new plan (other plan id) is taken whole: gains, roster, grid, filter and start switch
-together.
+A new plan (other plan id) is taken whole: the node subscribes to its roster's poses (and
+velocities, when its filter needs them) and, in realtime, runs the core's timer.
+
+The node only decodes, feeds :class:`~team_control.control.core.ControllerCore` and
+publishes what it answers (commands, /diagnostics of control/status.py); every rule — the
+safety filter, the pose age bound, realtime and vehicles that lag, the time base, lockstep,
+lost tracking, end and stop — is the core's, stated in the module docstring of
+control/core.py and tested there on a fake clock (test/control/).
 """
 
 from __future__ import annotations
@@ -115,10 +38,10 @@ from std_msgs.msg import Float64MultiArray, Header
 from team_control.contract import cdr
 from team_control.contract.node_parameters import CONTROLLER
 from team_control.contract.plan_messages import GainsMessage
-from team_control.contract.units import nanoseconds, pose_problem, Units
+from team_control.contract.units import nanoseconds
 from team_control.control.core import ControllerCore
 from team_control.control.decision import needs_velocity
-from team_control.control.settings import ControllerSettings, TICKS_PER_PERIOD
+from team_control.control.settings import ControllerSettings
 from team_control.control.status import controller_status
 from team_control.errors import PlanMessageError
 from team_control.ros import topics
@@ -242,15 +165,6 @@ class UavController(TypedNode):
         return [*self.pose_subs, *self.velocity_subs, self.gains_sub, self.tube_sub,
                 self.start_sub, self.stop_sub]
 
-    def say_once(self, key: str, level: str, text: str) -> None:
-        """Log ``text`` at ``level`` the first time ``key`` comes up (per plan)."""
-        self.core.say_once(key, level, text)
-
-    @property
-    def said(self) -> set[str]:
-        """Return the keys said once (per plan)."""
-        return self.core.said
-
     def now_ns(self) -> int:
         """Return this node's clock (ROS time) in nanoseconds."""
         return self.get_clock().now().nanoseconds
@@ -262,21 +176,16 @@ class UavController(TypedNode):
         try:
             plan = decode_gains(msg)
         except PlanMessageError as error:
-            self.core.dropped['bad_plan'] += 1
-            self.get_logger().error(f'ignoring a malformed gains message: {error}')
+            self.core.malformed('gains', error)
             return
-        core = self.core
-        if plan.member != self.member or (core.plan is not None
-                                          and plan.info.plan_id == core.plan.info.plan_id):
-            core.take_plan(plan)        # refused (counted, logged) or the plan in use
-            return
-        self.subscribe(plan)
-        if not self.lockstep:
-            if self.tick_timer is not None:
-                self.destroy_timer(self.tick_timer)
-            period_s = Units.of(plan.info, plan.gains.n).period_ns / 1e9
-            self.tick_timer = self.create_timer(period_s / TICKS_PER_PERIOD, self.tick)
-        core.take_plan(plan)
+        if self.core.takes(plan):       # else refused (counted, logged) or the plan in use
+            self.subscribe(plan)
+            period_s = self.core.tick_period_s(plan)
+            if period_s is not None:
+                if self.tick_timer is not None:
+                    self.destroy_timer(self.tick_timer)
+                self.tick_timer = self.create_timer(period_s, self.core.tick)
+        self.core.take_plan(plan)
 
     def subscribe(self, plan: GainsMessage) -> None:
         """Subscribe to the poses (a new roster) and velocities (when needed) of ``plan``."""
@@ -303,8 +212,7 @@ class UavController(TypedNode):
         try:
             tube = decode_tube(msg)
         except PlanMessageError as error:
-            self.core.dropped['bad_plan'] += 1
-            self.get_logger().error(f'ignoring a malformed tube message: {error}')
+            self.core.malformed('tube', error)
             return
         self.core.take_tube(tube)
 
@@ -328,67 +236,22 @@ class UavController(TypedNode):
 
     def on_pose(self, name: str, raw: bytes) -> None:
         """Take one member's pose (pose_source: members), as CDR bytes."""
-        msg = cdr.decode(raw, 'geometry_msgs/msg/PoseStamped')
-        problem = pose_problem(msg, self.frame)
-        core = self.core
-        if problem is not None:
-            core.dropped[problem] += 1
-            if problem == 'wrong_frame':
-                core.say_once('wrong_frame', 'warning',
-                              f'a pose of {name} in frame {msg.header.frame_id!r}, expected '
-                              f'{self.frame!r} (parameter pose_frame): dropped (counted as '
-                              'dropped.wrong_frame; logged once)')
-            return
-        held = core.usable()
-        if held is not None:
-            core.pose(held, name, nanoseconds(msg.header.stamp), held.units.position(msg.pose))
+        self.core.member_pose(name, cdr.decode(raw, 'geometry_msgs/msg/PoseStamped'))
 
     def on_velocity(self, name: str, raw: bytes) -> None:
         """Take one member's velocity (/<name>/velocity, TwistStamped in m/s), as CDR bytes."""
-        core = self.core
         try:
             stamp_ns, frame, linear = cdr.twist_stamped_linear(raw)
         except ValueError:
-            core.dropped['bad_velocity'] += 1
+            self.core.dropped['bad_velocity'] += 1
             return
-        if frame != self.frame:
-            core.dropped['wrong_frame'] += 1
-            return
-        if not np.all(np.isfinite(linear)):
-            core.dropped['not_finite'] += 1
-            return
-        held = core.usable()
-        if held is not None:
-            core.velocity(held, name, stamp_ns, held.units.control_of(linear))
+        self.core.member_velocity(name, stamp_ns, frame, linear)
 
     def on_team_poses(self, raw: bytes) -> None:
         """Take every member's pose in roster order (pose_source: team), as CDR bytes."""
-        stamp_ns, frame, metres = cdr.pose_array_positions(raw)
-        core = self.core
-        if frame != self.frame:
-            core.dropped['wrong_frame'] += 1
-            return
-        held = core.usable()
-        if held is None:
-            return
-        if len(metres) != len(held.book.roster):
-            core.dropped['unknown_member'] += 1
-            return
-        X = held.units.positions(metres)
-        if not np.isfinite(X).all():
-            core.dropped['not_finite'] += 1
-            return
-        core.team(held, stamp_ns, X)
+        self.core.team_poses(*cdr.pose_array_positions(raw))
 
-    # time ------------------------------------------------------------------------------
-
-    def tick(self) -> None:
-        """Realtime, TICKS_PER_PERIOD times per control period: the core's timer rules."""
-        self.core.tick()
-
-    def command(self, step: int) -> None:
-        """Send u_i for ``step`` once its positions are known (the core's rule)."""
-        self.core.command(step)
+    # status ----------------------------------------------------------------------------
 
     def publish_diagnostics(self) -> None:
         """Publish the plan in use, commands sent, the filter's counters and dropped poses."""
@@ -396,15 +259,6 @@ class UavController(TypedNode):
         self.diag_pub.publish(diagnostic_array(f'{self.get_fully_qualified_name()}: controller',
                                                self.member, WARN if warn else OK, message,
                                                values, self.get_clock().now().to_msg()))
-
-    # the hold the next command's rows allow for ------------------------------------------
-
-    def hold(self) -> float:
-        """Return the hold H [plan time] the next command's rows allow for (§6)."""
-        seat, units = self.core.seat, self.core.units
-        if seat is None:
-            return units.dt if self.lockstep and units is not None else 0.0
-        return seat.hold()
 
 
 def main(args: list[str] | None = None) -> None:

@@ -84,9 +84,11 @@ from team_control.contract.bag_keys import (CUSTOM_MISSING, CUSTOM_MODE, CUSTOM_
 from team_control.contract.cdr import decode, header_stamp_ns, TYPESTORE
 from team_control.contract.names import RECORDED_MODES
 from team_control.contract.node_parameters import RECORDER
-from team_control.contract.recording_end import RecordingEnd
 from team_control.contract.units import Units
 from team_control.errors import ScenarioError
+from team_control.rig.drain import Drain, DRAIN_IDLE
+from team_control.rig.recording_end import RecordingEnd
+from team_control.rig.recording_topics import RecordingTopics
 from team_control.ros import topics
 from team_control.ros.node_main import NodeExit, run
 from team_control.ros.parameters import declare
@@ -100,15 +102,6 @@ RECORD_DEPTH = 1000
 
 SPIN_PERIOD = 0.1
 """Seconds the executor waits at most, so a signal is acted on within this time."""
-
-DRAIN_IDLE = 0.2
-"""When stopping, keep writing until nothing has arrived for this long (seconds) ..."""
-
-DRAIN_MAX = 2.0
-"""... but for no longer than this (seconds) ..."""
-
-DRAIN_LATCHED = 5.0
-"""... unless a latched topic with a publisher has not delivered yet: then up to this."""
 
 
 def type_name(msg_type: type) -> str:
@@ -203,7 +196,7 @@ class FlightRecorder(TypedNode):
         self.units = units
         self.mode = mode
         self.end = RecordingEnd(units, scenario.names, self.stop_at_end)
-        """When the recording is over, which steps it lacks (contract/recording_end.py)."""
+        """When the recording is over, which steps it lacks (rig/recording_end.py)."""
 
         self.writer: Writer | None = None
         try:
@@ -216,31 +209,17 @@ class FlightRecorder(TypedNode):
             raise NodeExit(2, f'cannot create the bag {output}: {error}') from None
         self.writer = writer
 
-        # which members' final pose each topic carries (stop_at_end)
-        if poses == 'members':
-            finals: dict[str, tuple[str, ...]] = {topics.pose_topic(name): (name,)
-                                                  for name in scenario.names}
-        else:
-            finals = {topics.TEAM_POSES: scenario.names}
         plan = recorded_topics(scenario, poses, pose_qos)
-        # the per-step topics whose steps are checked at close, and what must be matched
-        pose_topics = ([topics.pose_topic(name) for name in scenario.names] if poses == 'members'
-                       else [topics.TEAM_POSES])
-        cmd_topics = [topics.cmd_topic(name) for name in scenario.names]
-        self.steps_seen: dict[str, set[int]] = {
-            topic: set() for topic in pose_topics + (cmd_topics if mode == 'lockstep' else [])}
-        if mode == 'external':
-            self.steps_seen = {}
-        must = [topics.TUBE, *(topics.gains_topic(name) for name in scenario.names), *cmd_topics,
-                *pose_topics]
-        if mode != 'external':
-            must.append(topics.CLOCK)
-        self.must_match = must
+        # which topics must be matched, are checked step by step, carry the final poses
+        roles = RecordingTopics.of(scenario.names, poses, mode)
+        self.steps_seen: dict[str, set[int]] = {topic: set() for topic in roles.checked}
+        """The stamps each per-step topic held (steps at close: the start S may come later)."""
+        self.must_match = list(roles.must_match)
         self.matched = False
         self.recorded: list[Subscription] = []
         self.latched: list[_Channel] = []
         for topic, msg_type, qos in plan:
-            channel = _Channel(self, topic, msg_type, qos, finals.get(topic, ()),
+            channel = _Channel(self, topic, msg_type, qos, roles.finals.get(topic, ()),
                                topic == topics.DIAGNOSTICS, topic == topics.FLIGHT_START,
                                self.steps_seen.get(topic))
             self.recorded.append(self.create_subscription(msg_type, topic, channel,
@@ -366,7 +345,7 @@ class FlightRecorder(TypedNode):
             self.check_end()
 
     def check_end(self) -> bool:
-        """Return whether recording is over (``stop_at_end``; contract/recording_end.py)."""
+        """Return whether recording is over (``stop_at_end``; rig/recording_end.py)."""
         finished, line, level = self.end.check()
         if line is not None:
             if level == 'warning':
@@ -455,29 +434,19 @@ class _Channel:
 
 
 def drain(executor: SingleThreadedExecutor, node: FlightRecorder) -> None:
-    """
-    Write what is still queued or arriving until DRAIN_IDLE passes without a message.
-
-    For at most DRAIN_MAX, or DRAIN_LATCHED while a latched topic with a publisher has
-    not delivered its message (then the bag would lack the plan it was flown with).
-    """
-    start = time.monotonic()
-    node.last_write = max(node.last_write, start)
-    said = False
+    """Write what is still queued or arriving until the drain rule (rig/drain.py) says stop."""
+    rule = Drain()
+    node.last_write = max(node.last_write, rule.start)
+    logger = node.get_logger()
     while True:
-        now = time.monotonic()
-        missing = node.latched_missing()
-        if (missing and now - start < DRAIN_LATCHED) or (
-                now - node.last_write < DRAIN_IDLE and now - start < DRAIN_MAX):
-            if missing and not said and now - start >= DRAIN_IDLE:
-                node.get_logger().info(f'waiting for the latched {", ".join(missing)}')
-                said = True
-            executor.spin_once(timeout_sec=DRAIN_IDLE / 4)
-            continue
-        if missing:
-            node.get_logger().warning(f'closing without {", ".join(missing)}: not delivered '
-                                      f'within {DRAIN_LATCHED:g} s')
-        return
+        go, line, level = rule.check(node.latched_missing(), node.last_write)
+        if line is not None and level == 'warning':
+            logger.warning(line)
+        elif line is not None:
+            logger.info(line)
+        if not go:
+            return
+        executor.spin_once(timeout_sec=DRAIN_IDLE / 4)
 
 
 def main(args: list[str] | None = None) -> None:

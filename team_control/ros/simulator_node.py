@@ -44,9 +44,7 @@ the pose → command latency.
 
 from __future__ import annotations
 
-from collections import Counter
 from collections.abc import Callable
-import math
 import time
 from typing import Any
 
@@ -61,7 +59,6 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64MultiArray, Header
 from team_control.contract import cdr
 from team_control.contract import flight_status
-from team_control.contract.held_commands import HeldCommands
 from team_control.contract.node_parameters import SIMULATOR
 from team_control.contract.plan_info import PlanInfo
 from team_control.contract.units import Units
@@ -73,6 +70,9 @@ from team_control.numerics.tube.build import build_tube
 from team_control.numerics.world.mujoco_team import MujocoTeam
 from team_control.numerics.world.team_model import team_model, TeamModel
 from team_control.numerics.world.wind import wind_of
+from team_control.rig.simulator_core import SimulatorCore
+from team_control.rig.simulator_settings import hold_steps, SimulatorSettings
+from team_control.rig.simulator_status import simulator_status
 from team_control.ros import topics
 from team_control.ros.diagnostics import diagnostic_array, ERROR, OK, WARN
 from team_control.ros.markers import flight_markers
@@ -83,6 +83,9 @@ from team_control.ros.typed_node import TypedNode
 from team_control.scenario import Scenario
 from team_control.scenario_loader import load_scenario
 from visualization_msgs.msg import MarkerArray
+
+LEVELS = {'ok': OK, 'warn': WARN, 'error': ERROR}
+"""The core's status levels as DiagnosticStatus levels."""
 
 
 class KinematicSimulator(TypedNode):
@@ -108,17 +111,15 @@ class KinematicSimulator(TypedNode):
         self.tube_q, self.tube_Q = tube.evaluate(hz.grid)
         self.watch = SafetyWatch.of_tube(tube, hz.grid, sc.dynamics)
         self.period = self.units.period_ns / 1e9
-        timeout = float(self.get_parameter('command_timeout').value)
-        if self.mode == 'realtime' and not timeout >= self.period * (1.0 - 1e-9):
-            raise NodeExit(2, f'parameter command_timeout must be at least one control period '
-                              f'({self.period:g} s) in realtime, got {timeout!r}')
-        hold_steps = max(int(math.floor(timeout / self.period + 1e-9)), 1)
+        try:
+            steps = hold_steps(self.mode, float(params['command_timeout']), self.period)
+        except ValueError as error:
+            raise NodeExit(2, str(error)) from None
         self.wait_for = [name for name in self.get_parameter('wait_for_subscribers').value if name]
         self.status_readers = [name for name in
                                self.get_parameter('wait_for_status_readers').value if name]
 
         m = sc.m
-        self.step = 0
         self.model: TeamModel = team_model(      # the same team model as simulate
             sc.starts, sc.flight.backend, dynamics=sc.dynamics, wind=wind_of(sc),
             t0=sc.horizon.t0, **sc.flight.backend_options(sc.horizon.t0))
@@ -126,22 +127,11 @@ class KinematicSimulator(TypedNode):
         self.xs = [self.X.copy()]
         self.watch.start(self.model.positions)
         self.us: list[np.ndarray] = []
-        self.pending: dict[int, np.ndarray] = {}
-        self.held = HeldCommands(m, self.units.n, hold_steps)
-        """Realtime: each member's last command, flown at most command_timeout (whole steps)."""
-        self.counts: Counter[str] = Counter()
-        self.late_members: Counter[str] = Counter()
-        self.latency: list[float] = []
-        self.published_at: dict[int, float] = {}
-        self.started = False
-        self.plan_id: str | None = None
-        self.start_ns = 0
-        self.ticking = False
-        self.tick_armed = False
+        self.core = SimulatorCore(self.units, sc.names, SimulatorSettings(
+            mode=self.mode, hold_steps=steps, start_time=float(params['start_time']),
+            start_lead=float(params['start_lead'])), self, self.now_ns)
+        """The simulator's state machine without ROS (rig/simulator_core.py)."""
         self.arm_timer: Timer | None = None
-        self.finished = False
-        self.started_wall = 0.0
-        self.last_progress = time.monotonic()
         self.last_marker_step = -10 ** 9
         self.marker_every = max(1, int(round(self.get_parameter('marker_period').value
                                              / self.period)))
@@ -181,14 +171,60 @@ class KinematicSimulator(TypedNode):
         self.wait_timer = self.create_timer(0.05, self.check_ready, clock=self.steady)
         self.create_timer(self.get_parameter('diagnostics_period').value,
                           self.publish_diagnostics, clock=self.steady)
-        self.waiting_since = time.monotonic()
-        self.last_missing: set[str] | None = None
-        self.flying_from: float | None = None
         self.status_every = max(1, self.units.steps // flight_status.STATUS_EVERY)
         self.publish_status('waiting')
         self.get_logger().info(
             f'{sc.name}: {m} members, {hz.steps} steps of {self.period:g} s, {self.mode}; '
             f'waiting for {m} controllers' + (f' and {self.wait_for}' if self.wait_for else ''))
+
+    @property
+    def plan_id(self) -> str | None:
+        """Return the plan id of /team/tube in use (None: none yet)."""
+        return self.core.plan_id
+
+    @property
+    def step(self) -> int:
+        """Return the step whose poses are out."""
+        return self.core.step
+
+    @property
+    def started(self) -> bool:
+        """Return whether S is fixed and step 0 is out."""
+        return self.core.started
+
+    @property
+    def finished(self) -> bool:
+        """Return whether the final step's poses are out."""
+        return self.core.finished
+
+    @property
+    def start_ns(self) -> int:
+        """Return the flight start S (ROS time, ns)."""
+        return self.core.start_ns
+
+    @property
+    def started_wall(self) -> float:
+        """Return when the flight (realtime: its ticks) started, steady seconds."""
+        return self.core.started_wall
+
+    @property
+    def last_missing(self) -> set[str] | None:
+        """Return what the start waited for at the last look (None: no look yet)."""
+        return self.core.last_missing
+
+    def now_ns(self) -> int:
+        """Return this node's clock (ROS time) in nanoseconds."""
+        return self.get_clock().now().nanoseconds
+
+    def log(self, level: str, text: str) -> None:
+        """Log ``text`` at ``level``."""
+        logger = self.get_logger()     # one call site per severity (rclpy's rule)
+        if level == 'error':
+            logger.error(text)
+        elif level == 'warning':
+            logger.warning(text)
+        else:
+            logger.info(text)
 
     def hot_subscriptions(self) -> list[Subscription]:
         """
@@ -210,18 +246,7 @@ class KinematicSimulator(TypedNode):
         except PlanMessageError as error:
             self.get_logger().error(f'ignoring a malformed {topics.TUBE}: {error}')
             return
-        if info.members != self.scenario.names or info.steps != self.units.steps:
-            self.get_logger().error(
-                f'{topics.TUBE} plan {info.plan_id} is for members {",".join(info.members)} '
-                f'and {info.steps} steps, this simulator flies {",".join(self.scenario.names)} '
-                f'and {self.units.steps}: not flying it')
-            return
-        if info.plan_id == self.plan_id:
-            return
-        self.plan_id = info.plan_id
-        if self.started:
-            self.get_logger().info(f'new plan {info.plan_id}: same flight start')
-            self.publish_start()
+        self.core.take_plan(info)
 
     def on_diagnostics(self, msg: DiagnosticArray) -> None:
         """Note the awaited nodes that say every publisher they need is matched."""
@@ -236,10 +261,7 @@ class KinematicSimulator(TypedNode):
 
     def publish_status(self, state: str, reason: str = '') -> None:
         """Publish /team/flight_status (latched): the state, the step, the timings."""
-        now = time.monotonic()
-        flying = 0.0 if self.flying_from is None else now - self.flying_from
-        waited = (0.0 if self.flying_from is None or not self.started
-                  else self.flying_from - self.started_wall)
+        flying, waited = self.core.timings()
         extra = {'min_separation': repr(float(self.watch.min_distance)),
                  'max_containment': repr(float(self.watch.max_containment))}
         self.status_pub.publish(flight_status.encode(flight_status.FlightStatus(
@@ -299,68 +321,24 @@ class KinematicSimulator(TypedNode):
 
     def check_ready(self) -> None:
         """Start the flight once every controller and awaited subscriber is there."""
-        missing = self._missing()
-        if missing:
-            now = time.monotonic()
-            if self.last_missing is not None and self.last_missing - set(missing):
-                self.waiting_since = now    # progress: something waited for came in
-            self.last_missing = set(missing)
-            timeout = self.get_parameter('start_timeout').value
-            if now - self.waiting_since > timeout:
-                self.fail(f'giving up: nothing more came in {timeout:g} s (start_timeout): '
-                          f'still waiting for {", ".join(missing)}')
+        if not self.core.wait_over(self._missing(), self.get_parameter('start_timeout').value):
             return
         self.wait_timer.cancel()
-        self.started = True
-        self.started_wall = time.monotonic()
-        self.fix_start()
-        self.publish_state()
+        self.core.begin()
         self.create_timer(self.get_parameter('resend_period').value, self.check_stall,
                           clock=self.steady)
 
-    def fix_start(self) -> None:
-        """Fix the flight start S (module docstring) and publish it."""
-        if self.mode == 'lockstep':
-            self.start_ns = int(round(self.get_parameter('start_time').value * 1e9))
-        else:
-            lead = self.get_parameter('start_lead').value
-            self.start_ns = self.get_clock().now().nanoseconds + int(round(lead * 1e9))
-        self.publish_start()
-        self.get_logger().info(f'flight starts ({self.mode}) at {self.start_ns / 1e9:.3f} s, '
-                               f'plan {self.plan_id}')
-
-    def arm_ticks(self) -> None:
-        """
-        Realtime: start the wall-clock ticks at S once every member answered step 0.
-
-        The first pose over a newly matched connection can take much longer than the
-        next ones; waiting for one round of commands keeps that out of the flight (and
-        out of its deadline and latency counts). A member that answers only after S
-        moves the start: a new S, step 0 again.
-        """
-        if self.get_clock().now().nanoseconds >= self.start_ns:
-            self.get_logger().warning('a member answered step 0 after the flight start: '
-                                      'moving the start')
-            self.held.reset()
-            self.fix_start()
-            self.publish_state()
-            return
-        self.tick_armed = True
+    def arm(self) -> None:
+        """Realtime: look for the instant S every 2 ms (the core armed the ticks)."""
         self.arm_timer = self.create_timer(0.002, self.start_ticks, clock=self.steady)
 
     def start_ticks(self) -> None:
         """Realtime: at S, start the ticks (one per control period on the steady clock)."""
-        if self.get_clock().now().nanoseconds < self.start_ns:
+        if not self.core.start_ticks():
             return
         if self.arm_timer is not None:
             self.destroy_timer(self.arm_timer)
-        self.ticking = True
-        self.started_wall = time.monotonic()
-        self.last_tick = self.started_wall
-        # the step-0 answers came before S (that is what armed the ticks): they are the
-        # commands of the step that starts now, none of them flown yet
-        self.held.begin()
-        self.create_timer(self.period, self.tick, clock=self.steady)
+        self.create_timer(self.period, self.core.tick, clock=self.steady)
         self.get_logger().info('every member answered step 0: real-time ticks start')
 
     # commands ----------------------------------------------------------------------
@@ -370,75 +348,20 @@ class KinematicSimulator(TypedNode):
         return lambda raw: self.on_command(i, raw)
 
     def on_command(self, i: int, raw: bytes) -> None:
-        """Take a member's command (CDR bytes); lockstep: advance once all are in."""
-        if not self.started or self.finished:
+        """Take a member's command (CDR bytes): the core's rules."""
+        if not self.core.listening:
             return
         try:
             stamp_ns, frame, linear = cdr.twist_stamped_linear(raw)
         except (ValueError, UnicodeDecodeError):
-            self.counts['bad_commands'] += 1
+            self.core.counts['bad_commands'] += 1
             return
-        u = self.units.control_of(linear)
-        if frame != topics.WORLD_FRAME or not all(map(math.isfinite, linear)):
-            self.counts['bad_commands'] += 1
-            return
-        step = self.units.step_of_ns(stamp_ns - self.start_ns)
-        now = time.monotonic()
-        if self.mode == 'realtime':
-            if self.ticking and self.held.is_new(i, step) and step in self.published_at:
-                self.latency.append(now - self.published_at[step])
-            if not self.held.take(i, u, step):
-                return      # an older command overtaken by a newer one
-            if not self.ticking and not self.tick_armed and self.held.answered():
-                self.arm_ticks()
-            return
-        if step != self.step:
-            self.counts['stale_commands'] += 1
-            return
-        self.pending.setdefault(i, u)
-        if len(self.pending) == self.scenario.m:
-            self.advance(np.concatenate([self.pending[j] for j in range(self.scenario.m)]))
+        self.core.command(i, stamp_ns, frame, linear)
 
     def check_stall(self) -> None:
-        """
-        Send the poses again while commands are missing; stop after stall_timeout.
-
-        Lockstep: at any step; realtime: until every member has answered step 0.
-        """
-        if self.finished or self.ticking or self.tick_armed:
-            return
-        idle = time.monotonic() - self.last_progress
-        if idle < self.get_parameter('resend_period').value:
-            return
-        answered = (self.pending if self.mode == 'lockstep' else
-                    {j for j, held in enumerate(self.held.held) if held is not None})
-        missing = [name for j, name in enumerate(self.scenario.names) if j not in answered]
-        if idle > self.get_parameter('stall_timeout').value:
-            self.fail(f'no command from {", ".join(missing)} for step {self.step} '
-                      f'in {idle:.0f} s: stopping the flight')
-            return
-        self.counts['resends'] += 1
-        self.publish_state()
-
-    def tick(self) -> None:
-        """Realtime: integrate one step with the held commands (zero when too old)."""
-        if self.finished:
-            return
-        now = time.monotonic()
-        # late: more than 1.5 periods since the previous tick (rcl skips missed periods,
-        # so an absolute schedule would count every tick after one slip as late)
-        if now - self.last_tick > 1.5 * self.period:
-            self.counts['late_ticks'] += 1
-        self.last_tick = now
-        U, missed, zeroed = self.held.fly(self.step)
-        # a member whose command for this step is not in missed its deadline: the last one
-        # is held, or zero velocity once it has flown command_timeout
-        for i in missed:
-            self.counts['missed_deadlines'] += 1
-            self.late_members[self.scenario.names[i]] += 1
-        if zeroed:
-            self.counts['zero_commands'] += zeroed
-        self.advance(U)
+        """Send the poses again while commands are missing; stop after stall_timeout."""
+        self.core.check_stall(self.get_parameter('resend_period').value,
+                              self.get_parameter('stall_timeout').value)
 
     # state -------------------------------------------------------------------------
 
@@ -452,14 +375,11 @@ class KinematicSimulator(TypedNode):
         self.X = self.model.step(U, h).ravel().copy()
         self.us.append(U.ravel().copy())
         self.xs.append(self.X.copy())
-        self.step = k + 1
-        self.pending = {}
-        self.last_progress = time.monotonic()
+        self.core.stepped()
         self.publish_state()
         # after the poses are out: the watch of step k is done while the controllers compute
         self.watch.step(k, X_k, U, h)
-        if self.step == self.units.steps:
-            self.finished = True
+        if self.core.end():
             self.get_logger().info(
                 f'flight complete: {self.units.steps} steps in '
                 f'{time.monotonic() - self.started_wall:.2f} s wall, min separation '
@@ -500,14 +420,11 @@ class KinematicSimulator(TypedNode):
             for pub, v in zip(self.velocity_pubs, speeds):
                 pub.publish(cdr.encode(cdr.twist_stamped(stamp, topics.WORLD_FRAME, v)))
         self.clock_pub.publish(cdr.clock_bytes(stamp_ns))
-        self.published_at[self.step] = time.monotonic()
+        self.core.published()
         if not realtime:
             self.publish_markers(stamp_ns, x)
-        if self.step == 0:
-            self.flying_from = self.published_at[0]    # the last step-0 publication counts
         if self.started and not self.finished and (self.step % self.status_every == 0):
             self.publish_status('flying')
-        self.published_at.pop(self.step - 64, None)
         tenth = max(1, self.units.steps // 10)
         if self.step % tenth == 0:
             self.get_logger().info(f'step {self.step}/{self.units.steps}')
@@ -530,33 +447,12 @@ class KinematicSimulator(TypedNode):
 
     def publish_diagnostics(self) -> None:
         """Publish progress, containment margin, minimum separation and timing counters."""
-        sc = self.scenario
-        values = {'mode': self.mode, 'step': self.step, 'steps': self.units.steps,
-                  'min_separation': self.watch.min_distance, 'gamma': sc.min_separation,
-                  'max_containment': self.watch.max_containment}
-        values.update(dict(sorted(self.counts.items())))
-        values.update({f'missed_deadlines.{name}': count
-                       for name, count in sorted(self.late_members.items())})
-        if self.latency:
-            lat = np.array(self.latency) * 1e3
-            values.update({'latency_ms.median': float(np.median(lat)),
-                           'latency_ms.p99': float(np.percentile(lat, 99)),
-                           'latency_ms.max': float(lat.max()), 'latency.samples': len(lat)})
-        problems = []
-        if self.watch.min_distance < sc.min_separation:
-            problems.append('separation below gamma')
-        if self.watch.max_containment > 1.0:
-            problems.append('a member left the tube')
-        if self.counts['missed_deadlines'] or self.counts['late_ticks']:
-            problems.append('missed deadlines')
-        level = ERROR if self.exit_status else WARN if problems else OK
-        state = ('flight complete' if self.finished else 'flying' if self.started
-                 else 'waiting for controllers')
-        message = '; '.join([state] + problems)
-        self.diag_pub.publish(diagnostic_array(f'{self.get_name()}: simulator', 'team', level,
-                                               message, values, time_msg(
-                                                   self.start_ns
-                                                   + self.units.stamp_ns(self.step))))
+        level, message, values = simulator_status(self.core, self.watch,
+                                                  self.scenario.min_separation,
+                                                  bool(self.exit_status))
+        self.diag_pub.publish(diagnostic_array(
+            f'{self.get_name()}: simulator', 'team', LEVELS[level], message, values,
+            time_msg(self.start_ns + self.units.stamp_ns(self.step))))
 
 
 def main(args: list[str] | None = None) -> None:

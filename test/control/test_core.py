@@ -2,7 +2,7 @@
 The controller's core (team_control/control) on a fake clock, in milliseconds: no DDS.
 
 paper_fig1 at 20 steps: a control period of 0.05 plan time × time_scale 10 = 500 ms. The
-rules checked (ros/controller_node.py module docstring): nothing before the start, poses
+rules checked (control/core.py module docstring): nothing before the start, poses
 that overtake the start replayed; realtime: a pose in step k commands step k, the timer
 commands a step no pose triggered half a period after its stamp and not before, a member
 without a pose for lost_timeout is lost (its own controller commands zero), after the
@@ -16,6 +16,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from support.scenario_files import scenario_copy
+from team_control.contract import cdr
+from team_control.contract.names import WORLD_FRAME
 from team_control.control.core import ControllerCore
 from team_control.control.settings import ControllerSettings
 from team_control.control.step_clock import FALLBACK_AFTER
@@ -274,3 +276,64 @@ def test_lockstep_commands_a_step_once_all_poses_are_in_and_resends_it(plans):
     core.pose(core.held, core.book.roster[0],
               int(round((START_MS - 10 * period_ms(core)) * MS)), STARTS[0])
     assert core.dropped['outside_horizon'] == 1
+
+
+def test_bad_messages_are_dropped_counted_and_never_used(plans):
+    """Checks of the decoded messages: frame, finite, roster size; each counted, none used."""
+    core, node = core_of(plans[0])
+    core.offer_start(core.plan_id, START_MS * MS)
+    node.at(START_MS + 1)
+    stamp = int(round((START_MS + 1) * MS))
+    metres = core.units.metres(STARTS)
+    other = cdr.pose_stamped(stamp, 'map', metres[0])
+    core.member_pose(core.book.roster[0], other)
+    core.member_pose(core.book.roster[0], other)
+    assert core.dropped['wrong_frame'] == 2
+    assert [text for _, text in node.lines].count(next(
+        text for _, text in node.lines if 'pose_frame' in text)) == 1       # said once
+    nan = metres[0].copy()
+    nan[1] = np.nan
+    core.member_pose(core.book.roster[0], cdr.pose_stamped(stamp, WORLD_FRAME, nan))
+    assert core.dropped['not_finite'] == 1
+    core.team_poses(stamp, 'map', metres)
+    core.team_poses(stamp, WORLD_FRAME, metres[:2])
+    bad = metres.copy()
+    bad[2, 0] = np.inf
+    core.team_poses(stamp, WORLD_FRAME, bad)
+    core.member_velocity(core.book.roster[0], stamp, 'map', np.zeros(3))
+    core.member_velocity(core.book.roster[0], stamp, WORLD_FRAME, np.array([0, np.nan, 0]))
+    assert (core.dropped['wrong_frame'], core.dropped['unknown_member'],
+            core.dropped['not_finite']) == (4, 1, 3)
+    assert core.book.newest() is None and node.sent == []      # nothing got in
+    for i, name in enumerate(core.book.roster):                # good ones command step 0
+        core.member_pose(name, cdr.pose_stamped(stamp, WORLD_FRAME, metres[i]))
+    assert core.last_step == 0 and len(node.sent) == 1
+
+
+def test_a_plan_is_taken_once_per_plan_id_and_only_the_own_members(plans):
+    """takes(): the own member's gains of a new plan id; the timer only in realtime."""
+    core, node = core_of(plans[0])
+    same = decode_gains(encode_gains(plans[0], 0))
+    assert not core.takes(same) and not core.take_plan(same)
+    other_member = decode_gains(encode_gains(plans[0], 1))
+    assert not core.takes(other_member) and not core.take_plan(other_member)
+    assert core.dropped['bad_plan'] == 1
+    new = decode_gains(encode_gains(plans[1], 0))
+    assert core.takes(new) and core.take_plan(new)
+    assert core.tick_period_s(new) == pytest.approx(core.units.period_ns / 1e9 / 4, rel=1e-15)
+    lockstep, _ = core_of(plans[0], lockstep=True)
+    assert lockstep.tick_period_s(new) is None
+
+
+def test_the_hold_the_rows_allow_for(plans):
+    """Hold rule (§6): without a filter one period in lockstep, 0 in realtime; else the seat's."""
+    realtime, _ = core_of(plans[0])
+    lockstep, _ = core_of(plans[0], lockstep=True)
+    assert realtime.seat is None and realtime.hold() == 0.0
+    assert lockstep.hold() == lockstep.units.dt
+    filtered, _ = core_of(plans[1], command_timeout=3 * plans[1].scenario.flight.time_scale
+                          * plans[1].scenario.horizon.dt)
+    assert filtered.seat is not None
+    assert filtered.hold() == pytest.approx(3 * filtered.units.dt, rel=1e-12)
+    filtered_lockstep, _ = core_of(plans[1], lockstep=True)
+    assert filtered_lockstep.hold() == filtered_lockstep.units.dt

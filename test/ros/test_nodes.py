@@ -506,11 +506,11 @@ def test_realtime_controller_rows_allow_for_its_command_timeout(tmp_path, capfd)
                                         command_timeout=0.25 * period)
         lockstep = flight.start_controller('uav3', command_timeout=3 * period)
         assert flight.spin_until(lambda: all(c.core.ready for c in (three, short, lockstep)), 30)
-        assert three.hold() == pytest.approx(3 * sc.horizon.dt, rel=1e-12)
+        assert three.core.hold() == pytest.approx(3 * sc.horizon.dt, rel=1e-12)
         assert three.core.seat.vehicle_timeout == pytest.approx(3 * sc.horizon.dt, rel=1e-12)
-        assert short.hold() == sc.horizon.dt
+        assert short.core.hold() == sc.horizon.dt
         assert short.core.seat.vehicle_timeout == pytest.approx(0.25 * sc.horizon.dt, rel=1e-12)
-        assert lockstep.hold() == sc.horizon.dt
+        assert lockstep.core.hold() == sc.horizon.dt
         for bad in (0.0, -1.0, float('inf')):
             with pytest.raises(NodeExit, match=r'^parameter command_timeout must be a finite '
                                                r'number of seconds > 0') as error:

@@ -1,5 +1,5 @@
 """
-How a vehicle holds its commands (contract/held_commands.py), the realtime simulator's rule.
+How a vehicle holds its commands (rig/held_commands.py), the realtime simulator's rule.
 
 A command is flown from the step it first flies for at most hold_steps steps, then zero
 until the next; an older command than the one held is dropped; a step whose command is
@@ -9,7 +9,7 @@ not in is a missed deadline (the held one, or zero, is flown).
 from __future__ import annotations
 
 import numpy as np
-from team_control.contract.held_commands import HeldCommands
+from team_control.rig.held_commands import HeldCommands
 
 
 def u(value: float) -> np.ndarray:

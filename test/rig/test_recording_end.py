@@ -1,5 +1,5 @@
 """
-The recorder's end and missing-step rules (contract/recording_end.py) on a fake clock.
+The recorder's end and missing-step rules (rig/recording_end.py) on a fake clock.
 
 Units: 10 steps of 0.1 plan time at time_scale 2: a period of 200 ms, the final poses
 stamped S + 2 s. The recording ends once every member's final pose is in and then every
@@ -9,8 +9,8 @@ close each per-step topic lacks the steps 0 … N (cmd_vel: 0 … N − 1) it ho
 
 from __future__ import annotations
 
-from team_control.contract.recording_end import FINAL_STATUS_WAIT, RecordingEnd
 from team_control.contract.units import Units
+from team_control.rig.recording_end import FINAL_STATUS_WAIT, RecordingEnd
 
 UNITS = Units(t0=0.0, dt=0.1, steps=10, time_scale=2.0, length_scale=1.0, altitude=1.0, n=2)
 S = 5_000_000_000
