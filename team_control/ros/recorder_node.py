@@ -58,6 +58,10 @@ what is still queued in its subscriptions (everything the middleware has acknowl
 to a publisher), closes the bag (MCAP summary and metadata.yaml) and only then shuts
 ROS down. A bad parameter (no or unreadable scenario, existing output) is one error
 line and exit status 2.
+
+The rules without ROS are in rig/, tested on a fake clock (test/rig/): which topics must
+be matched, are checked by step and end the recording (rig/recording_topics.py), when it
+is over and which steps it lacks (rig/recording_end.py), and the drain (rig/drain.py).
 """
 
 from __future__ import annotations

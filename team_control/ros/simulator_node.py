@@ -40,6 +40,11 @@ next command — the vehicle's own braking, which the controllers' rows allow fo
 are given the same ``command_timeout`` (docs/safety.md §6; ``fly`` gives both the same);
 late ticks and commands missing at their tick are counted on /diagnostics together with
 the pose → command latency.
+
+The node integrates, watches and publishes; the rules of when (the start S, the wait, the
+lockstep gate, the realtime ticks and held commands, the stall) are
+:class:`~team_control.rig.simulator_core.SimulatorCore`'s, tested on a fake clock
+(test/rig/).
 """
 
 from __future__ import annotations
@@ -73,6 +78,7 @@ from team_control.numerics.world.wind import wind_of
 from team_control.rig.simulator_core import SimulatorCore
 from team_control.rig.simulator_settings import hold_steps, SimulatorSettings
 from team_control.rig.simulator_status import simulator_status
+from team_control.rig.start_wait import StartWait
 from team_control.ros import topics
 from team_control.ros.diagnostics import diagnostic_array, ERROR, OK, WARN
 from team_control.ros.markers import flight_markers
@@ -115,9 +121,10 @@ class KinematicSimulator(TypedNode):
             steps = hold_steps(self.mode, float(params['command_timeout']), self.period)
         except ValueError as error:
             raise NodeExit(2, str(error)) from None
-        self.wait_for = [name for name in self.get_parameter('wait_for_subscribers').value if name]
-        self.status_readers = [name for name in
-                               self.get_parameter('wait_for_status_readers').value if name]
+        self.wait = StartWait(sc.names, self.get_parameter('wait_for_subscribers').value,
+                              self.get_parameter('wait_for_status_readers').value,
+                              bool(self.get_parameter('wait_for_controllers').value))
+        """What the start waits for (rig/start_wait.py)."""
 
         m = sc.m
         self.model: TeamModel = team_model(      # the same team model as simulate
@@ -153,12 +160,8 @@ class KinematicSimulator(TypedNode):
         self.start_pub = self.create_publisher(Header, topics.FLIGHT_START, topics.LATCHED)
         self.status_pub = self.create_publisher(DiagnosticStatus, topics.FLIGHT_STATUS,
                                                 topics.LATCHED)
-        self.ready_nodes: set[str] = set()
-        self.wait_for_controllers = bool(self.get_parameter('wait_for_controllers').value)
-        self.holding: dict[str, str] = {}
-        """The plan id each member's controller last said it holds (/diagnostics)."""
         self.diag_sub = None
-        if self.wait_for or self.wait_for_controllers:
+        if self.wait.reads_diagnostics:
             # their "every publisher matched" status (the recorder's), the controllers' plan
             self.diag_sub = self.create_subscription(DiagnosticArray, topics.DIAGNOSTICS,
                                                      self.on_diagnostics, topics.DIAGNOSTICS_QOS)
@@ -175,7 +178,8 @@ class KinematicSimulator(TypedNode):
         self.publish_status('waiting')
         self.get_logger().info(
             f'{sc.name}: {m} members, {hz.steps} steps of {self.period:g} s, {self.mode}; '
-            f'waiting for {m} controllers' + (f' and {self.wait_for}' if self.wait_for else ''))
+            f'waiting for {m} controllers'
+            + (f' and {self.wait.wait_for}' if self.wait.wait_for else ''))
 
     @property
     def plan_id(self) -> str | None:
@@ -251,13 +255,8 @@ class KinematicSimulator(TypedNode):
     def on_diagnostics(self, msg: DiagnosticArray) -> None:
         """Note the awaited nodes that say every publisher they need is matched."""
         for status in msg.status:
-            node = status.name.split(':', 1)[0]
-            if node in self.wait_for and any(kv.key == 'matched' and kv.value == 'True'
-                                             for kv in status.values):
-                self.ready_nodes.add(node)
-            if status.name.endswith(': controller'):
-                plan_id = next((kv.value for kv in status.values if kv.key == 'plan_id'), '')
-                self.holding[status.hardware_id] = plan_id
+            self.wait.note_status(status.name, status.hardware_id,
+                                  [(kv.key, kv.value) for kv in status.values])
 
     def publish_status(self, state: str, reason: str = '') -> None:
         """Publish /team/flight_status (latched): the state, the step, the timings."""
@@ -282,42 +281,22 @@ class KinematicSimulator(TypedNode):
 
     def _missing(self) -> list[str]:
         """List what the flight still waits for: the plan, controllers, subscribers."""
-        missing = [self.scenario.names[i] for i, sub in enumerate(self.cmd_subs)
-                   if sub.get_publisher_count() == 0]
-        if not missing:     # every controller must also hear this simulator's poses
-            team = {info.node_namespace
-                    for info in self.get_subscriptions_info_by_topic(topics.TEAM_POSES)}
-            for name in self.scenario.names:
-                if f'/{name}' in team:
-                    continue
-                own = {info.node_namespace for info in
-                       self.get_subscriptions_info_by_topic(topics.pose_topic(name))}
-                if f'/{name}' not in own:
-                    missing.append(f'the controller of {name} on its poses')
-        if self.plan_id is None:
-            missing.append(f'the plan on {topics.TUBE}')
-        elif self.wait_for_controllers:
-            missing += [f'the controller of {name} to hold plan {self.plan_id}'
-                        for name in self.scenario.names
-                        if self.holding.get(name) != self.plan_id]
-        if self.status_readers:
-            readers = {info.node_name
-                       for info in self.get_subscriptions_info_by_topic(topics.FLIGHT_STATUS)}
-            missing += [f'{node} on {topics.FLIGHT_STATUS}' for node in self.status_readers
-                        if node not in readers]
-        published = [topics.CLOCK, topics.TEAM_POSES]
-        if self.get_parameter('wait_for_member_poses').value:
-            published += [topics.pose_topic(name) for name in self.scenario.names]
-        for node in self.wait_for:
-            if node not in self.ready_nodes:
-                missing.append(f'{node} to match every publisher')
-                continue
-            for topic in published:
-                names = {info.node_name for info in self.get_subscriptions_info_by_topic(topic)}
-                if node not in names:
-                    missing.append(f'{node} on {topic}')
-                    break
-        return missing
+        return self.wait.missing(self, self.plan_id,
+                                 bool(self.get_parameter('wait_for_member_poses').value))
+
+    # the wait's Graph ----------------------------------------------------------------
+
+    def command_publishers(self, member: str) -> int:
+        """Return the publishers matched to /<member>/cmd_vel."""
+        return self.cmd_subs[self.scenario.names.index(member)].get_publisher_count()
+
+    def reader_namespaces(self, topic: str) -> set[str]:
+        """Return the namespaces of the nodes subscribed to ``topic``."""
+        return {info.node_namespace for info in self.get_subscriptions_info_by_topic(topic)}
+
+    def reader_nodes(self, topic: str) -> set[str]:
+        """Return the names of the nodes subscribed to ``topic``."""
+        return {info.node_name for info in self.get_subscriptions_info_by_topic(topic)}
 
     def check_ready(self) -> None:
         """Start the flight once every controller and awaited subscriber is there."""

@@ -315,7 +315,7 @@ def test_a_plan_is_taken_once_per_plan_id_and_only_the_own_members(plans):
     core, node = core_of(plans[0])
     same = decode_gains(encode_gains(plans[0], 0))
     assert not core.takes(same) and not core.take_plan(same)
-    other_member = decode_gains(encode_gains(plans[0], 1))
+    other_member = decode_gains(encode_gains(plans[1], 1))     # a new plan, not mine
     assert not core.takes(other_member) and not core.take_plan(other_member)
     assert core.dropped['bad_plan'] == 1
     new = decode_gains(encode_gains(plans[1], 0))

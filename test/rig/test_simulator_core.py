@@ -244,6 +244,36 @@ def test_realtime_flies_a_command_at_most_its_hold_and_counts_missed_deadlines()
     assert core.counts['zero_commands'] == 3 and core.counts['late_ticks'] == 0
 
 
+@pytest.mark.parametrize('steps', [1, 2, 3])
+def test_a_members_last_command_flies_exactly_its_hold_then_zero_to_the_end(steps):
+    """
+    Tick rule over a whole flight: uav2 stops answering after step 8.
+
+    Its last command flies exactly ``steps`` steps (command_timeout in whole periods, from
+    the step it first flew), consecutive, then zero velocity to the end; the others'
+    commands fly one step each, never a zero (the realtime flight this replaces, on a
+    fake clock).
+    """
+    core, node = realtime_core(steps=steps)
+    last = 8
+    while not core.finished:
+        node.t_ms += PERIOD_MS
+        for i in range(3):
+            if i != 1 or core.step <= last:
+                send(core, i, core.step, np.array([(core.step + 1) * 1e-3, float(i), 0.0]))
+        core.tick()
+    U = np.array(node.advanced).reshape(UNITS.steps, 3, 2)
+    unit = UNITS.control_of(np.array([1e-3, 0.0, 0.0]))[0]       # 1 mm/s in plan units
+    flown = np.round(U[:, :, 0] / unit).astype(int) - 1      # the step each command answers
+    zero = np.all(U[:, 1] == 0.0, axis=1)
+    held = np.flatnonzero(~zero & (flown[:, 1] == last))
+    assert held.tolist() == list(range(last, last + steps))
+    assert np.all(zero[last + steps:]) and not np.any(zero[:last + steps])
+    for i in (0, 2):
+        assert flown[:, i].tolist() == list(range(UNITS.steps))
+    assert core.late_members == {'uav2': UNITS.steps - 1 - last}
+
+
 def test_a_tick_later_than_late_tick_periods_is_late_and_latency_is_the_first_answer():
     """Late-tick rule and the latency: poses out → each member's first newer answer."""
     core, node = realtime_core()
@@ -265,7 +295,7 @@ def test_the_hold_is_whole_steps_at_least_one_and_realtime_needs_a_period():
     """command_timeout T, period h: floor(T/h) steps, ≥ 1; realtime refuses T < h."""
     assert hold_steps('realtime', 1.0, 0.5) == 2
     assert hold_steps('realtime', 0.99, 0.5) == 1
-    assert hold_steps('realtime', 0.3 * 3, 0.3) == 3          # to rounding
+    assert hold_steps('realtime', 0.7, 0.1) == 7          # 0.7 / 0.1 = 6.999…: to rounding
     assert hold_steps('lockstep', 0.1, 0.5) == 1
     for bad in (0.49, float('nan')):
         with pytest.raises(ValueError, match='command_timeout must be at least one control'):

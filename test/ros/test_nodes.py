@@ -407,79 +407,27 @@ def test_simulator_waits_for_its_status_readers(tmp_path):
     assert flown.x.shape[0] == 51
 
 
-class StoppingCommander(Node):
+def test_a_realtime_simulator_refuses_a_command_timeout_below_one_period(tmp_path):
     """
-    A member's stand-in controller: answers every step's /team/poses, up to step ``last``.
+    A command_timeout below one control period is exit 2 with one line (realtime only).
 
-    Its command of step k is distinct, u = ((k + 1)·1e-3, ``index``) m/s, so the
-    simulator's record shows which command flew at each step. In the member's namespace,
-    as the simulator expects its controller.
+    How the simulator holds a command for command_timeout (whole steps, then zero) is
+    test/rig/test_simulator_core.py's, on a fake clock; this is the node's refusal.
     """
-
-    def __init__(self, name: str, index: int, start_ns, period_ns: int, last: int,
-                 **kwargs) -> None:
-        super().__init__('stopping_commander', namespace=f'/{name}', **kwargs)
-        self.index, self.start_ns, self.period_ns, self.last = index, start_ns, period_ns, last
-        self.pub = self.create_publisher(TwistStamped, topics.cmd_topic(name), topics.STATE)
-        self.create_subscription(PoseArray, topics.TEAM_POSES, self.on_poses, topics.STATE)
-
-    def on_poses(self, msg: PoseArray) -> None:
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        k = round((stamp - self.start_ns()) / self.period_ns)
-        if k > self.last:
-            return
-        cmd = TwistStamped()
-        cmd.header.stamp, cmd.header.frame_id = msg.header.stamp, topics.WORLD_FRAME
-        cmd.twist.linear.x, cmd.twist.linear.y = (k + 1) * 1e-3, float(self.index)
-        self.pub.publish(cmd)
-
-
-@pytest.mark.parametrize('periods', [1, 3])
-@pytest.mark.realtime
-def test_realtime_simulator_flies_a_command_at_most_command_timeout(tmp_path, periods):
-    """
-    Realtime: a command flies at most command_timeout (whole steps), then zero velocity.
-
-    uav2's commands stop after step 20: its last command flies exactly ``periods`` steps
-    (command_timeout = that many control periods, counted from the step it first flew,
-    however late it arrived), then the simulator flies zero velocity for it to the end;
-    the others' commands fly one step each. A command_timeout below one period is exit 2
-    with one line.
-    """
-    from team_control.numerics.core.wire import to_speed
     from team_control.ros.node_main import NodeExit
     from team_control.scenario_loader import load_scenario
 
     path = scenario_copy(tmp_path, 'paper_fig1.yaml', steps=60, safety={'filter': 'none'})
     sc = load_scenario(path)
-    period_ns = int(round(sc.flight.time_scale * sc.horizon.dt * 1e9))
-    last = 20
+    period = round(sc.flight.time_scale * sc.horizon.dt * 1e9) / 1e9     # whole ns, as stamped
     with team_flight(path, start=False) as flight:
-        flight.start_planner()
-        simulator = flight.start_simulator(mode='realtime',
-                                           command_timeout=periods * period_ns / 1e9)
-        for j, name in enumerate(sc.names):
-            flight.add(StoppingCommander(name, j, lambda: simulator.start_ns, period_ns,
-                                         last if name == 'uav2' else 10 ** 6,
-                                         context=flight.context))
-        assert flight.spin_until(lambda: simulator.finished, timeout=60)
-        U = np.array(simulator.us).reshape(len(simulator.us), sc.m, sc.dimension)
         with pytest.raises(NodeExit, match=r'^parameter command_timeout must be at least one '
                                            r'control period') as error:
-            flight.start_simulator(mode='realtime', command_timeout=0.5 * period_ns / 1e9)
-        assert '\n' not in str(error.value)
-    i = sc.names.index('uav2')
-    mps = to_speed(U[:, i, 0], sc.flight.length_scale, sc.flight.time_scale)
-    flown = np.round(mps / 1e-3).astype(int) - 1        # the step of the command flown
-    print('uav2 flew the commands of steps', flown.tolist())
-    zero = U[:, i, 0] == 0.0
-    assert np.array_equal(zero, np.all(U[:, i] == 0.0, axis=1))
-    held = np.flatnonzero(~zero & (flown == last))
-    assert len(held) == periods and np.all(np.diff(held) == 1), held
-    assert np.all(zero[held[-1] + 1:]) and held[-1] + 1 < len(U)
-    for j, name in enumerate(sc.names):
-        if name != 'uav2':      # a command a step, never a zero once they fly
-            assert not np.any(np.all(U[last + 5:, j] == 0.0, axis=1))
+            flight.start_simulator(mode='realtime', command_timeout=0.5 * period)
+        assert '\n' not in str(error.value) and error.value.status == 2
+        held = flight.start_simulator(mode='realtime', command_timeout=3 * period).core.held
+        assert held.hold_steps == 3
+        assert flight.start_simulator(command_timeout=0.5 * period).core.held.hold_steps == 1
 
 
 @pytest.mark.realtime
