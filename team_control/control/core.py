@@ -291,8 +291,7 @@ class ControllerCore:
                                     held.units.period_ns)
         self.lost_watch.checked_ns = checked
         bound = self.settings.pose_age_bound
-        self.age_bound_s = (bound if bound > 0.0 else
-                            0.0 if self.lockstep else held.units.period_ns / 1e9)
+        self.age_bound_s = bound if bound > 0.0 else self.scheduler.default_age_bound_s(held.units)
         self.ready = not plan.info.filtered
         self.stats = FilterTally()
         self.early.clear()
@@ -337,7 +336,7 @@ class ControllerCore:
         assert settings is not None         # only a filtered plan waits to be armed
         setup: LeadSetup | None = None
         if (plan.info.vehicles is not None or plan.info.tracked is not None
-                or not self.lockstep):
+                or self.scheduler.lead_points):
             try:
                 setup = lead_setup(held, tube, samples, self.settings, self.out.log)
             except ValueError as error:
@@ -363,7 +362,7 @@ class ControllerCore:
         self.out.log('info',
                      f'taking plan {info.plan_id} ({info.scenario}, {len(info.members)} members, '
                      f'{info.steps} steps of {held.units.period_ns / 1e9:g} s, poses from '
-                     f'{poses}, {"lockstep" if self.lockstep else "realtime"}, {safety})')
+                     f'{poses}, {self.scheduler.name}, {safety})')
         self.out.status()      # says at once that this controller holds the plan
 
     # start and stop --------------------------------------------------------------------
@@ -617,7 +616,7 @@ class ControllerCore:
         if X is None:
             return
         seat = self.seat
-        own_lost = not self.lockstep and bool(self.lost_watch.lost[held.index])
+        own_lost = self.scheduler.watches_lost and bool(self.lost_watch.lost[held.index])
         lead = None if seat is None or seat.lead is None else seat.lead_points(step, X)
         if lead is None and seat is not None and seat.lead is not None:
             return          # a velocity is missing (said once)
@@ -656,17 +655,13 @@ class ControllerCore:
 
     def pose_margin(self, held: HeldPlan) -> float | np.ndarray:
         """
-        Return the positions' age the filter allows for, in plan time.
+        Return the positions' age the filter allows for, in plan time (the scheduler's rule).
 
         Lockstep: ``pose_age_bound`` (0 by default), one for all; realtime: each member's
         actual age now, at least the bound (one control period by default). Only the
         filter needs it: a flight without one skips the clock read (~10 µs a step).
         """
-        if self.lockstep:
-            return self.age_bound_s / held.units.time_scale
-        ages = held.book.ages_s(self.now_ns())
-        margin: np.ndarray = np.maximum(ages, self.age_bound_s) / held.units.time_scale
-        return margin
+        return self.scheduler.pose_margin(held, self.age_bound_s, self.now_ns)
 
     def note_stall(self, held: HeldPlan, step: int, X: np.ndarray) -> None:
         """Feed this member's own position (at its pose's time) to its stall watch."""
@@ -675,6 +670,5 @@ class ControllerCore:
             return
         i, units = held.index, held.units
         n = units.n
-        t = (float(held.plan.gains.t[step]) if self.lockstep else units.t0
-             + (int(held.book.latest_stamps_ns[i]) - start_ns) / (units.time_scale * 1e9))
+        t = self.scheduler.own_time(held, step, start_ns)
         held.stall.note(t, np.asarray(X, dtype=float)[i * n:(i + 1) * n])

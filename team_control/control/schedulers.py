@@ -13,12 +13,20 @@ the poses) the command of step k is sent again, the same bytes. There is no time
 (if not yet commanded) from the newest pose of every member; a timer (TICKS_PER_PERIOD per
 control period) looks for lost members once per period, commands a step no pose has
 triggered FALLBACK_AFTER periods after its stamp, and after the horizon hovers.
+
+Everything else that differs between the two is theirs too, so the core never asks which
+it runs: the timer (realtime only), the pose margin of the filter (lockstep: the
+``pose_age_bound``, 0 by default; realtime: each member's age, at least the bound, one
+period by default), the lead-point filter (always in realtime; in lockstep only for
+vehicles that lag), the lost watch (realtime), the hold without a filter (lockstep: one
+period) and the time of the own position the stall watch gets (lockstep: t_k; realtime:
+its pose's stamp).
 """
 
 from __future__ import annotations
 
 from collections import Counter
-from typing import Protocol
+from typing import Callable, Protocol
 
 import numpy as np
 
@@ -80,10 +88,28 @@ class Lockstep:
     """A velocity may complete a step (lead points need every member's)."""
     ticks = False
     """No timer: the poses alone drive the steps."""
+    name = 'lockstep'
+    lead_points = False
+    """Kinematic vehicles are filtered on X_k itself (lead points only for vehicles that lag)."""
+    watches_lost = False
+    """Every step waits for every member's pose: nobody is lost."""
 
     def idle_hold(self, units: Units) -> float:
         """Return the hold H [plan time] without a filter: one control period."""
         return units.dt
+
+    def default_age_bound_s(self, units: Units) -> float:
+        """Return the pose age bound [s] when ``pose_age_bound`` is 0: none (same X_k)."""
+        return 0.0
+
+    def pose_margin(self, held: HeldPlan, bound_s: float,
+                    now_ns: Callable[[], int]) -> float | np.ndarray:
+        """Return the filter's pose margin [plan time]: the bound, one for all."""
+        return bound_s / held.units.time_scale
+
+    def own_time(self, held: HeldPlan, step: int, start_ns: int) -> float:
+        """Return the plan time of this member's position used for ``step``: t_k."""
+        return float(held.plan.gains.t[step])
 
     def step_of(self, host: Host, held: HeldPlan, stamp_ns: int) -> int | None:
         """Return the nearest step of a stamp (None, counted, unstarted or outside [0, N])."""
@@ -129,10 +155,32 @@ class Realtime:
     commands_on_velocity = False
     ticks = True
     """A timer runs TICKS_PER_PERIOD times a control period (:meth:`tick`)."""
+    name = 'realtime'
+    lead_points = True
+    """Members apart, poses of their own ages: always the lead-point filter."""
+    watches_lost = True
+    """A member without a pose for lost_timeout is lost (its own controller commands zero)."""
 
     def idle_hold(self, units: Units) -> float:
         """Return the hold H [plan time] without a filter: none (0)."""
         return 0.0
+
+    def default_age_bound_s(self, units: Units) -> float:
+        """Return the pose age bound [s] when ``pose_age_bound`` is 0: one control period."""
+        return units.period_ns / 1e9
+
+    def pose_margin(self, held: HeldPlan, bound_s: float,
+                    now_ns: Callable[[], int]) -> float | np.ndarray:
+        """Return the filter's pose margins (m,) [plan time]: each age now, at least the bound."""
+        ages = held.book.ages_s(now_ns())
+        margin: np.ndarray = np.maximum(ages, bound_s) / held.units.time_scale
+        return margin
+
+    def own_time(self, held: HeldPlan, step: int, start_ns: int) -> float:
+        """Return the plan time of this member's position used for ``step``: its pose's."""
+        units = held.units
+        return units.t0 + ((int(held.book.latest_stamps_ns[held.index]) - start_ns)
+                           / (units.time_scale * 1e9))
 
     def step_of(self, host: Host, held: HeldPlan, stamp_ns: int) -> int | None:
         """Return the step whose interval holds the stamp (None unstarted or outside)."""

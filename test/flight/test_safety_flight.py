@@ -447,7 +447,7 @@ def test_a_realtime_controller_of_lagging_vehicles_floors_ages_and_watches_its_v
         for i, name in enumerate(names):
             node.on_velocity(name, cdr.encode(cdr.twist_stamped(
                 cdr.stamp(stamp_ns), topics.WORLD_FRAME, node.core.units.velocity(V[i]))))
-        node.command(step)
+        node.core.command(step)
         assert len(seen) == 1 and node.core.commands == 1
         assert np.allclose(seen[0], X0 + tau * V, rtol=0, atol=1e-12)
         node.publish_diagnostics()
@@ -457,7 +457,7 @@ def test_a_realtime_controller_of_lagging_vehicles_floors_ages_and_watches_its_v
         node.on_velocity(names[0], cdr.encode(cdr.twist_stamped(
             cdr.stamp(stamp_ns + node.core.units.period_ns), topics.WORLD_FRAME,
             node.core.units.velocity(fast))))
-        node.command(step + 1)
+        node.core.command(step + 1)
         assert node.core.seat.tracking.outside == 1
         assert tracking.values()['vehicle.tracking_error'] == pytest.approx(tau * fast[0])
         # standing still far from its target for 13 control periods (from the pose of step
@@ -467,7 +467,7 @@ def test_a_realtime_controller_of_lagging_vehicles_floors_ages_and_watches_its_v
             for i, name in enumerate(names):
                 node.on_pose(name, cdr.encode(cdr.pose_stamped(
                     stamp_ns + k * period, topics.WORLD_FRAME, node.core.units.metres(X0[i]))))
-            node.command(step + k)
+            node.core.command(step + k)
         assert node.core.stall is not None
         assert node.core.stall.current == pytest.approx(13 * sc.horizon.dt)
         assert node.core.stall.longest == node.core.stall.current
@@ -857,6 +857,7 @@ def test_a_controller_says_once_at_every_severity(tmp_path, capfd):
     with team_flight(path, start=False) as flight:
         controller = flight.start_controller('uav1')
         for level in ('warning', 'error', 'info', 'error'):
-            controller.say_once(f'test:{level}:{len(controller.said)}', level, f'said at {level}')
+            controller.core.say_once(f'test:{level}:{len(controller.core.said)}', level,
+                                     f'said at {level}')
     err = capfd.readouterr().err
     assert sum('said at' in line for line in err.splitlines()) == 4
