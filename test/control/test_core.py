@@ -337,3 +337,21 @@ def test_the_hold_the_rows_allow_for(plans):
     assert filtered.hold() == pytest.approx(3 * filtered.units.dt, rel=1e-12)
     filtered_lockstep, _ = core_of(plans[1], lockstep=True)
     assert filtered_lockstep.hold() == filtered_lockstep.units.dt
+
+
+def test_without_pose_age_bound_realtime_allows_one_period_lockstep_none(plans):
+    """
+    Default age bound: realtime one control period (margins at least it), lockstep 0.
+
+    (A realtime filter's lead points replace it by the vehicles' age floor, control/decision.py.)
+    """
+    core, node = core_of(plans[0])
+    assert core.age_bound_s == pytest.approx(core.units.period_ns / 1e9, rel=1e-15)
+    core.offer_start(core.plan_id, START_MS * MS)
+    for i, name in enumerate(core.book.roster):
+        core.book.add(name, None, STARTS[i], int(round((START_MS + 300 * i) * MS)))
+    node.at(START_MS + 1000)          # ages 1.0, 0.7, 0.4 s; the period 0.5 s
+    assert np.allclose(core.pose_margin(core.held), np.array([1.0, 0.7, 0.5])
+                       / core.units.time_scale, rtol=0, atol=1e-12)
+    lockstep, _ = core_of(plans[0], lockstep=True)
+    assert lockstep.age_bound_s == 0.0 and lockstep.pose_margin(lockstep.held) == 0.0
