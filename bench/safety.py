@@ -23,10 +23,12 @@ vehicles     the vehicle-aware filter (docs/safety.md §6) on the m = 16 cases o
              tick calls ``LeadTeam.command`` (numerics/safety/lead_team.py), i.e.
              ``SafetyFilter.lead_command``, and the loop's log holds each call's wall time —
              against today's filter (``command``, the in-process row of the same scenario)
-             and the daqp floor of its own QPs; twice: with the cone rows as inner
-             polytopes (one QP, docs/safety.md §4.1, as shipped) and with the exact
-             treatment alone (cutting planes and the conic fallback, ``SafetyFilter.inner
-             = False``), with the ratios inner / exact. The block is VEHICLE (the flight scenario)
+             and the daqp floor of its own QPs; twice: with the exact treatment alone
+             (cutting planes and the conic fallback, ``SafetyFilter.inner = False``, as
+             shipped) and with the cone rows as inner polytopes (one QP, docs/safety.md
+             §4.1; off by default: safe, faster, but farther from the optimum), with the
+             ratios inner / exact. The vehicle-aware filter against today's is the one
+             shipped (``SafetyFilter.inner``). The block is VEHICLE (the flight scenario)
              and FAMILY_VEHICLE (the 3-D family: VEHICLE's times / 5, so that ρ ≈ 1.5 γ as
              in the flight scenario; VEHICLE's ρ = 0.15 would be as wide as the tube).
 simulate     ``simulate_plan`` of each case with the filter against the same plan with
@@ -683,11 +685,14 @@ def in_process_tables(results: list[InProcess]) -> list[str]:
                 f'{_f(r.best_p99_us / base.best_p99_us, "{:.2f}")} | '
                 f'{base.shares[1]:.1%} / {r.shares[1]:.1%} | '
                 f'{base.shares[3]:.1%} / {r.shares[3]:.1%} |')
+    from team_control.numerics.safety.filter import SafetyFilter
+
+    shipped = 'inner' if SafetyFilter.inner else 'exact'
     pairs = [(r, today(results, r)) for r in results
-             if r.method == 'lead_command' and r.cones == 'inner']
+             if r.method == 'lead_command' and r.cones == shipped]
     if pairs:
-        lines += ['', "The vehicle-aware filter against today's (same scenario and plan, this "
-                  'run; µs per member-step):', '',
+        lines += ['', f"The vehicle-aware filter as shipped ({shipped} cones) against today's "
+                  '(same scenario and plan, this run; µs per member-step):', '',
                   '| scenario | m | n | vehicle block | today: median / p99 (best p99) | '
                   "vehicle-aware: median / p99 (best p99) | median / today's | p99 / today's | "
                   "best p99 / today's | p99 / its daqp floor |",

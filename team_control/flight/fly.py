@@ -382,21 +382,40 @@ class Flight:
         """
         Return the processes to start once the others are discovered (none, mostly).
 
-        With more participants than LOCALHOST_PARTICIPANTS (the processes and fly's own
-        node), the controllers start after the recorder, the planner and the simulator
-        are seen by fly's node: those then have participant ids below 32, which every
-        controller announces itself to, whatever its own id.
+        - ``--network hosts``: the planner, once every other host's process is seen by
+          fly's node. The UAVs' computers are up before the ground station plans, as in
+          the field; the plan then goes out over links whose discovery is done, and the
+          planner computes on a machine no longer busy starting the team (the rehearsal
+          runs every host on the same cores; docs/ros-graph.md "Rehearsing on a network").
+        - More participants than LOCALHOST_PARTICIPANTS (the processes and fly's own
+          node) on one host: the controllers start after the recorder, the planner and
+          the simulator are seen by fly's node: those then have participant ids below 32,
+          which every controller announces itself to, whatever its own id.
         """
-        if len(self.children) + 1 <= LOCALHOST_PARTICIPANTS or self.network is not None:
+        if self.network is not None:
+            return [self.planner]
+        if len(self.children) + 1 <= LOCALHOST_PARTICIPANTS:
             return []
         return list(self.controllers)
 
-    def wait_for_nodes(self, names: list[str], deadline: float) -> None:
-        """Wait until fly's node sees the nodes ``names`` (their processes are up)."""
-        print(f'fly: {len(self.children) + 1} participants, more than the '
-              f'{LOCALHOST_PARTICIPANTS} that find each other on one host: the controllers '
-              f'start once {", ".join(names)} are up', flush=True)
-        while set(names) - self.link.node_names():
+    def node_name(self, child: Child) -> str:
+        """Return the full name of ``child``'s node (``/<member>/uav_controller``, …)."""
+        if child in self.controllers and child.name.startswith('controller_'):
+            return f'/{child.name[len("controller_"):]}/uav_controller'
+        return f'/{child.name}'
+
+    def wait_for_nodes(self, children: list[Child], deadline: float) -> None:
+        """Wait until fly's node sees the nodes of ``children`` (their processes are up)."""
+        if self.network is not None:
+            print(f'fly: network hosts: the planner starts once the {len(children)} other '
+                  'processes are up', flush=True)
+        else:
+            print(f'fly: {len(self.children) + 1} participants, more than the '
+                  f'{LOCALHOST_PARTICIPANTS} that find each other on one host: the '
+                  f'controllers start once {", ".join(c.name for c in children)} are up',
+                  flush=True)
+        names = {self.node_name(child) for child in children}
+        while names - self.link.full_node_names():
             self.check(deadline)
             time.sleep(POLL)
 
@@ -596,10 +615,11 @@ class Flight:
                       f'{self.network.subnet} (bridge namespace {self.network.bridge_ns})'
                       + self.network_faults(), flush=True)
             # every process at once, discovery and imports overlapping (but the
-            # controllers of a flight of more than 32 participants: late_starters); fly's
-            # own node after them. The simulator waits by itself for every controller's
-            # commands, the plan and the recorder's handshake, and in real time for every
-            # member's answer to step 0 (the first steps are never flown without a plan)
+            # controllers of a flight of more than 32 participants, and the planner on
+            # network hosts: late_starters); fly's own node after them. The simulator
+            # waits by itself for every controller's commands, the plan and the
+            # recorder's handshake, and in real time for every member's answer to step 0
+            # (the first steps are never flown without a plan)
             late = self.late_starters()
             for child in self.children:
                 if child not in late:
@@ -608,7 +628,7 @@ class Flight:
             self.interrupted()
             self.open_link()
             if late:
-                self.wait_for_nodes([c.name for c in self.children if c not in late], deadline)
+                self.wait_for_nodes([c for c in self.children if c not in late], deadline)
                 for child in late:
                     self.interrupted()
                     self.start(child)

@@ -136,6 +136,11 @@ class FlightLink:
         """Return the names of the nodes this node has discovered (itself included)."""
         return set(self.node.get_node_names())
 
+    def full_node_names(self) -> set[str]:
+        """Return the discovered nodes' full names, e.g. ``/uav1/uav_controller``."""
+        return {f'{namespace.rstrip("/")}/{name}'
+                for name, namespace in self.node.get_node_names_and_namespaces()}
+
     def controllers_waiting(self) -> list[str]:
         """Return the members whose controller has not said it holds the plan."""
         with self.lock:

@@ -954,9 +954,12 @@ def test_fly_leaves_its_node_when_the_middleware_does_not_let_it_go(tmp_path, mo
                          f'stop recorder ({graces[1]} s)']
 
 
-def test_large_separate_flights_start_the_controllers_after_the_others():
+def test_late_starters_large_separate_flights_and_network_hosts():
     """
     More participants than find each other on one host (32): the controllers start last.
+
+    On network hosts the planner starts last (the team is up before the ground station
+    plans, docs/ros-graph.md).
 
     rmw_fastrtps announces a participant on localhost to participant ids 0–31 only; the
     recorder, the planner and the simulator start first and the controllers once fly's
@@ -970,9 +973,11 @@ def test_large_separate_flights_start_the_controllers_after_the_others():
         new = object.__new__(fly_module.Flight)
         names = ['uav_controllers'] if compose else [f'controller_uav{i}' for i in range(m)]
         new.controllers = [SimpleNamespace(name=name) for name in names]
-        new.children = [SimpleNamespace(name=name) for name in (
-            'flight_recorder', 'ellipsoid_planner')] + new.controllers + [
-            SimpleNamespace(name='kinematic_simulator')]
+        new.recorder, new.planner = (SimpleNamespace(name=name) for name in (
+            'flight_recorder', 'ellipsoid_planner'))
+        new.children = [new.recorder, new.planner, *new.controllers,
+                        SimpleNamespace(name='kinematic_simulator')]
+        new.network = None
         return new
 
     assert fly_module.LOCALHOST_PARTICIPANTS == 32
@@ -986,16 +991,40 @@ def test_large_separate_flights_start_the_controllers_after_the_others():
     big.started = time.monotonic()
     big.start = lambda child: calls.append(f'start {child.name}')
     big.open_link = lambda: calls.append('link')
-    big.wait_for_nodes = lambda names, deadline: calls.append('wait ' + ' '.join(names))
+    big.wait_for_nodes = lambda children, deadline: calls.append(
+        'wait ' + ' '.join(big.node_name(child) for child in children))
     big.write_pids = lambda: calls.append('pids')
     big.supervise = lambda deadline: calls.append('supervise')
     big.shutdown = lambda: calls.append('shutdown')
     big.run()
     first = ['start flight_recorder', 'start ellipsoid_planner', 'start kinematic_simulator',
-             'link', 'wait flight_recorder ellipsoid_planner kinematic_simulator']
+             'link', 'wait /flight_recorder /ellipsoid_planner /kinematic_simulator']
     assert calls[:5] == first
     assert calls[5:34] == [f'start controller_uav{i}' for i in range(29)]
     assert calls[34:] == ['pids', 'supervise', 'shutdown']
+
+    # on network hosts the planner starts last, once every other node (by its full name)
+    # is seen, whatever the team's size
+    hosts = flight(3)
+    hosts.network = SimpleNamespace(create=lambda interrupted: None, hosts=[], subnet='s',
+                                    bridge_ns='b', record=lambda path: None,
+                                    destroy=lambda: calls.append('destroy'))
+    hosts.logs = Path('/nonexistent')
+    hosts.network_faults = lambda: ''
+    assert hosts.late_starters() == [hosts.planner]
+    calls.clear()
+    for name in ('start', 'open_link', 'write_pids', 'supervise', 'shutdown'):
+        setattr(hosts, name, getattr(big, name))
+    hosts.options = big.options
+    hosts.started = time.monotonic()
+    hosts.wait_for_nodes = lambda children, deadline: calls.append(
+        'wait ' + ' '.join(hosts.node_name(child) for child in children))
+    hosts.run()
+    assert calls == ['start flight_recorder', 'start controller_uav0', 'start controller_uav1',
+                     'start controller_uav2', 'start kinematic_simulator', 'link',
+                     'wait /flight_recorder /uav0/uav_controller /uav1/uav_controller '
+                     '/uav2/uav_controller /kinematic_simulator',
+                     'start ellipsoid_planner', 'pids', 'supervise', 'shutdown', 'destroy']
 
 
 def test_flight_timings_come_from_the_bag_when_fly_missed_the_final_status():

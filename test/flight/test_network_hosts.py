@@ -195,9 +195,12 @@ def process_view(pid: int) -> dict:
     """Return what a process sees: its network namespace, its /dev/shm and its mounts there."""
     shm = [line.split() for line in Path(f'/proc/{pid}/mountinfo').read_text().splitlines()
            if line.split()[4] == '/dev/shm']
+    stat = Path(f'/proc/{pid}/stat').read_text()
     return {'netns': os.stat(f'/proc/{pid}/ns/net').st_ino,
             'shm_dev': os.stat(f'/proc/{pid}/root/dev/shm').st_dev,
-            'shm_source': shm[-1][shm[-1].index('-') + 2] if shm else None}
+            'shm_source': shm[-1][shm[-1].index('-') + 2] if shm else None,
+            # field 22 of /proc/PID/stat: the start time, clock ticks after boot
+            'started': int(stat[stat.rindex(')') + 2:].split()[19])}
 
 
 def fly_network(installed, directory: Path, *args: str, capture: bool = False) -> dict:
@@ -415,6 +418,17 @@ def test_every_process_on_its_own_host_with_its_own_shm(lossy):
     assert len(set(devices)) == len(devices), views
     assert os.stat('/dev/shm').st_dev not in devices
     assert all(view['shm_source'] == 'team_control_shm' for view in views.values()), views
+
+
+@pytest.mark.realtime
+def test_the_planner_starts_once_the_team_is_up(lossy):
+    """The planner's process starts after every other one, once fly's node saw them."""
+    views = lossy['views']
+    planner = views['ellipsoid_planner']['started']
+    others = {name: view['started'] for name, view in views.items()
+              if name != 'ellipsoid_planner'}
+    assert all(planner > started for started in others.values()), (planner, others)
+    assert 'the planner starts once the 6 other processes are up' in lossy['text']
 
 
 @pytest.mark.realtime
