@@ -132,18 +132,6 @@ class UavController(TypedNode):
         """Publish the LQ command (m/s) on /<member>/cmd_vel_nominal."""
         self.nominal_pub.publish(self.encode(stamp_ns, velocity))
 
-    def log(self, level: str, text: str) -> None:
-        """Log ``text`` at ``level``."""
-        # one call site per severity: rclpy keys a logger's context on the caller's line and
-        # refuses another severity from the same line ("Logger severity cannot be changed")
-        logger = self.get_logger()
-        if level == 'error':
-            logger.error(text)
-        elif level == 'warning':
-            logger.warning(text)
-        else:
-            logger.info(text)
-
     def status(self) -> None:
         """Publish the status now."""
         self.publish_diagnostics()

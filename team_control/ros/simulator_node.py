@@ -220,16 +220,6 @@ class KinematicSimulator(TypedNode):
         """Return this node's clock (ROS time) in nanoseconds."""
         return self.get_clock().now().nanoseconds
 
-    def log(self, level: str, text: str) -> None:
-        """Log ``text`` at ``level``."""
-        logger = self.get_logger()     # one call site per severity (rclpy's rule)
-        if level == 'error':
-            logger.error(text)
-        elif level == 'warning':
-            logger.warning(text)
-        else:
-            logger.info(text)
-
     def hot_subscriptions(self) -> list[Subscription]:
         """
         Return the subscriptions the lean loop drains: every member's commands.

@@ -18,6 +18,18 @@ class TypedNode(Node):
         logger: RcutilsLogger = super().get_logger()  # type: ignore[no-untyped-call]
         return logger
 
+    def log(self, level: str, text: str) -> None:
+        """Log ``text`` at ``level`` ('error', 'warning', else info): what the cores call."""
+        # one call site per severity: rclpy keys a logger's context on the caller's line and
+        # refuses another severity from the same line ("Logger severity cannot be changed")
+        logger = self.get_logger()
+        if level == 'error':
+            logger.error(text)
+        elif level == 'warning':
+            logger.warning(text)
+        else:
+            logger.info(text)
+
     def destroy_node(self) -> None:
         """Destroy the node's entities (rclpy's ``Node.destroy_node``)."""
         # rclpy 7 leaves Node.destroy_node unannotated (it returns None)
