@@ -136,7 +136,7 @@ from team_control.numerics.tube import blocking
 from team_control.numerics.tube.detour import centre_guesses, path_clear
 from team_control.numerics.tube.ellipsoid import Tube
 from team_control.numerics.tube.obstacles import obstacle_separation
-from team_control.numerics.tube.optimal import OptimalTube
+from team_control.numerics.tube.optimal import constant_cost, OptimalTube
 from team_control.numerics.tube.rates import required_speed
 from team_control.numerics.tube.report import ConstraintSummary, tube_report
 from team_control.scenario import ConstrainedTubeSpec, Horizon, Obstacle, OptimalTubeSpec
@@ -814,14 +814,7 @@ class ConstrainedTube:
     @property
     def constant_cost(self) -> float | None:
         """(θ − t0)(β1 λ₊² − β2 λ₋²), Ψ's constant terms (None if a needed λ is missing)."""
-        w, b = self.spec.weights, self.spec.bounds
-        total = 0.0
-        for beta, lam, sign in ((w.beta1, b.lambda_plus, 1.0), (w.beta2, b.lambda_minus, -1.0)):
-            if beta != 0.0:
-                if lam is None:
-                    return None
-                total += sign * beta * lam ** 2
-        return (self.theta - self.t0) * total
+        return constant_cost(self.spec, self.t0, self.theta)
 
     @property
     def cost_with_constants(self) -> float | None:

@@ -32,7 +32,7 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import cho_factor, cho_solve
 
 from team_control.errors import IllPosedError
-from team_control.scenario import OptimalTubeSpec
+from team_control.scenario import ConstrainedTubeSpec, OptimalTubeSpec
 
 RTOL = 1e-11
 ATOL = 1e-12
@@ -329,6 +329,35 @@ def svec_operator(linear_map: Callable[[np.ndarray], np.ndarray], n: int) -> np.
     return np.stack([svec(linear_map(E)) for E in basis], axis=1)
 
 
+def constant_cost(spec: OptimalTubeSpec | ConstrainedTubeSpec, t0: float, theta: float
+                  ) -> float | None:
+    """
+    Return (θ − t0)(β1 λ₊² − β2 λ₋²), the terms of eq 16 that no control changes.
+
+    Parameters
+    ----------
+    spec : OptimalTubeSpec or ConstrainedTubeSpec
+        The tube's spec: its weights β1, β2 and bounds λ₊, λ₋ (eqs 5–7).
+    t0, theta : float
+        The horizon [plan time].
+
+    Returns
+    -------
+    float or None
+        The constant part of Ψ; None when β1 ≠ 0 and λ₊ is not given, or β2 ≠ 0 and λ₋
+        is not given.
+
+    """
+    w, b = spec.weights, spec.bounds
+    total = 0.0
+    for beta, lam, sign in ((w.beta1, b.lambda_plus, 1.0), (w.beta2, b.lambda_minus, -1.0)):
+        if beta != 0.0:
+            if lam is None:
+                return None
+            total += sign * beta * lam ** 2
+    return (theta - t0) * total
+
+
 class OptimalTube:
     """
     ``mode: optimal``: the tube that minimises Ψ (paper eq 16) subject to eqs 2–4.
@@ -378,19 +407,8 @@ class OptimalTube:
 
     @property
     def constant_cost(self) -> float | None:
-        """
-        (θ − t0)(β1 λ₊² − β2 λ₋²), the terms of eq 16 that no control changes.
-
-        None when β1 ≠ 0 and λ₊ is not given, or β2 ≠ 0 and λ₋ is not given.
-        """
-        w, b = self.spec.weights, self.spec.bounds
-        total = 0.0
-        for beta, lam, sign in ((w.beta1, b.lambda_plus, 1.0), (w.beta2, b.lambda_minus, -1.0)):
-            if beta != 0.0:
-                if lam is None:
-                    return None
-                total += sign * beta * lam ** 2
-        return (self.theta - self.t0) * total
+        """(θ − t0)(β1 λ₊² − β2 λ₋²): :func:`constant_cost` of this tube's spec."""
+        return constant_cost(self.spec, self.t0, self.theta)
 
     @property
     def cost_with_constants(self) -> float | None:
