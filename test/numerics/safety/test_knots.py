@@ -265,6 +265,17 @@ def test_the_filter_keeps_every_knot_sample(monkeypatch, rounds):
                        rtol=0, atol=1e-6)
 
 
+def watched(run, plan: Plan) -> SafetyWatch:
+    """Return the simulator's safety watch (SafetyWatch.of_tube) fed the run's every step."""
+    trajectory = run.trajectory
+    watch = SafetyWatch.of_tube(plan.tube, trajectory.t, plan.scenario.dynamics)
+    watch.start(trajectory.x[0])
+    h = np.diff(trajectory.t)
+    for k in range(trajectory.steps):
+        watch.step(k, trajectory.x[k], trajectory.u[k], float(h[k]))
+    return watch
+
+
 def test_relaxed_containment_counts_the_knot():
     """A member outside at the knot, whatever it does: relaxed, and brought in as far as can be."""
     step, _ = wall_step()
@@ -280,12 +291,7 @@ def test_the_watch_measures_the_knots(monkeypatch):
     monkeypatch.setattr(safety_filter, 'knot_rows', no_knots)
     data = knot_off_grid()
     run, plan, metrics = fly(data)
-    trajectory = run.trajectory
-    watch = SafetyWatch.of_tube(plan.tube, trajectory.t, plan.scenario.dynamics)
-    watch.start(trajectory.x[0])
-    h = np.diff(trajectory.t)
-    for k in range(trajectory.steps):
-        watch.step(k, trajectory.x[k], trajectory.u[k], float(h[k]))
+    watch = watched(run, plan)
     assert abs(watch.max_containment - metrics['max_containment']) <= 1e-12
     assert watch.max_containment > 1.009
 
@@ -304,11 +310,7 @@ def test_with_dynamics_the_knot_is_measured_on_the_models_path():
     data['dynamics'] = {'A': [[0.0, 0.5], [-0.5, 0.0]], 'w0': [0.3, 0.0]}
     run, plan, metrics = fly(data)
     trajectory = run.trajectory
-    watch = SafetyWatch.of_tube(plan.tube, trajectory.t, plan.scenario.dynamics)
-    watch.start(trajectory.x[0])
-    h = np.diff(trajectory.t)
-    for k in range(trajectory.steps):
-        watch.step(k, trajectory.x[k], trajectory.u[k], float(h[k]))
+    watch = watched(run, plan)
     assert abs(watch.max_containment - metrics['max_containment']) <= 1e-12
     assert metrics['max_containment_time'] == KNOT
     model = LinearModel(plan.scenario.dynamics)
