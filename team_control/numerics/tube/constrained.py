@@ -136,7 +136,7 @@ from team_control.numerics.tube import blocking
 from team_control.numerics.tube.detour import centre_guesses, path_clear
 from team_control.numerics.tube.ellipsoid import Tube
 from team_control.numerics.tube.obstacles import obstacle_separation
-from team_control.numerics.tube.optimal import constant_cost, OptimalTube
+from team_control.numerics.tube.optimal import OptimalTube, PsiCost
 from team_control.numerics.tube.rates import required_speed
 from team_control.numerics.tube.report import ConstraintSummary, tube_report
 from team_control.scenario import ConstrainedTubeSpec, Horizon, Obstacle, OptimalTubeSpec
@@ -708,7 +708,7 @@ class Solution:
     groups: list[_Group] = field(default_factory=list)
 
 
-class ConstrainedTube:
+class ConstrainedTube(PsiCost):
     """
     ``mode: constrained``: the tube of Ψ (eq 16) under hard constraints (module docstring).
 
@@ -721,6 +721,7 @@ class ConstrainedTube:
     """
 
     solution: Solution
+    spec: ConstrainedTubeSpec
 
     def __init__(self, spec: ConstrainedTubeSpec, t0: float, theta: float, steps: int,
                  warm_start: ConstrainedTube | None = None,
@@ -809,18 +810,6 @@ class ConstrainedTube:
         """Return q'(t) and Q'(t) of the interpolant (right derivative at a knot)."""
         _, _, dq, dQ = self._pieces(t)
         return dq, dQ
-
-    # ---------------------------------------------------------------- costs
-    @property
-    def constant_cost(self) -> float | None:
-        """(θ − t0)(β1 λ₊² − β2 λ₋²), Ψ's constant terms (None if a needed λ is missing)."""
-        return constant_cost(self.spec, self.t0, self.theta)
-
-    @property
-    def cost_with_constants(self) -> float | None:
-        """Ψ of eq 16 including its constant terms (None if a needed λ is not given)."""
-        constant = self.constant_cost
-        return None if constant is None else self.cost + constant
 
     # ---------------------------------------------------------------- solving
     def _parameters(self) -> dict[str, Any]:

@@ -329,36 +329,43 @@ def svec_operator(linear_map: Callable[[np.ndarray], np.ndarray], n: int) -> np.
     return np.stack([svec(linear_map(E)) for E in basis], axis=1)
 
 
-def constant_cost(spec: OptimalTubeSpec | ConstrainedTubeSpec, t0: float, theta: float
-                  ) -> float | None:
+class PsiCost:
     """
-    Return (θ − t0)(β1 λ₊² − β2 λ₋²), the terms of eq 16 that no control changes.
+    Ψ (eq 16) of a tube whose ``cost`` leaves out the terms no control changes.
 
-    Parameters
-    ----------
-    spec : OptimalTubeSpec or ConstrainedTubeSpec
-        The tube's spec: its weights β1, β2 and bounds λ₊, λ₋ (eqs 5–7).
-    t0, theta : float
-        The horizon [plan time].
-
-    Returns
-    -------
-    float or None
-        The constant part of Ψ; None when β1 ≠ 0 and λ₊ is not given, or β2 ≠ 0 and λ₋
-        is not given.
-
+    For :class:`OptimalTube` and the constrained tube, which set ``spec``, ``t0``,
+    ``theta`` and ``cost``.
     """
-    w, b = spec.weights, spec.bounds
-    total = 0.0
-    for beta, lam, sign in ((w.beta1, b.lambda_plus, 1.0), (w.beta2, b.lambda_minus, -1.0)):
-        if beta != 0.0:
-            if lam is None:
-                return None
-            total += sign * beta * lam ** 2
-    return (theta - t0) * total
+
+    spec: OptimalTubeSpec | ConstrainedTubeSpec
+    t0: float
+    theta: float
+    cost: float
+
+    @property
+    def constant_cost(self) -> float | None:
+        """
+        (θ − t0)(β1 λ₊² − β2 λ₋²), the terms of eq 16 that no control changes.
+
+        None when β1 ≠ 0 and λ₊ is not given, or β2 ≠ 0 and λ₋ is not given.
+        """
+        w, b = self.spec.weights, self.spec.bounds
+        total = 0.0
+        for beta, lam, sign in ((w.beta1, b.lambda_plus, 1.0), (w.beta2, b.lambda_minus, -1.0)):
+            if beta != 0.0:
+                if lam is None:
+                    return None
+                total += sign * beta * lam ** 2
+        return (self.theta - self.t0) * total
+
+    @property
+    def cost_with_constants(self) -> float | None:
+        """Ψ of eq 16 including its constant terms (None if a needed λ is not given)."""
+        constant = self.constant_cost
+        return None if constant is None else self.cost + constant
 
 
-class OptimalTube:
+class OptimalTube(PsiCost):
     """
     ``mode: optimal``: the tube that minimises Ψ (paper eq 16) subject to eqs 2–4.
 
@@ -373,6 +380,8 @@ class OptimalTube:
     ``cost_with_constants`` adds it (None when a λ it needs is not given).
     The solution is smooth on [t0, θ], so ``breakpoints`` is empty.
     """
+
+    spec: OptimalTubeSpec
 
     def __init__(self, spec: OptimalTubeSpec, t0: float, theta: float) -> None:
         """Solve both LQ problems on [t0, θ]; IllPosedError(problem='tube') on escape."""
@@ -404,17 +413,6 @@ class OptimalTube:
                                  self.t0, self.theta)
         self.cost = self.center_lq.cost + self.shape_lq.cost
         """Optimal Ψ without the constant terms (θ − t0)(β1 λ₊² − β2 λ₋²)."""
-
-    @property
-    def constant_cost(self) -> float | None:
-        """(θ − t0)(β1 λ₊² − β2 λ₋²): :func:`constant_cost` of this tube's spec."""
-        return constant_cost(self.spec, self.t0, self.theta)
-
-    @property
-    def cost_with_constants(self) -> float | None:
-        """Ψ* of eq 16 including its constant terms (None if a needed λ is not given)."""
-        constant = self.constant_cost
-        return None if constant is None else self.cost + constant
 
     def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Centre q(t), shape (T, n), and shape matrix Q(t), shape (T, n, n)."""
