@@ -220,11 +220,12 @@ class Flight:
         lockstep = 'false' if options.realtime or options.external else 'true'
         remaps = [part for rule in options.remaps for part in ('-r', rule)]
 
-        def child(name: str, exe: str, *args: str, host: str = SIM_HOST) -> Child:
+        def child(name: str, exe: str, *args: str, host: str = SIM_HOST, node: str = ''
+                  ) -> Child:
             argv = [str(lib / exe), '--ros-args', *args, *remaps]
             if network is not None:
                 argv = network.wrap(network.host(host), argv)
-            return Child(name, argv, self.logs / f'{name}.log')
+            return Child(name, argv, self.logs / f'{name}.log', node=node)
 
         if options.external:
             options.pose_source = 'members'
@@ -271,7 +272,7 @@ class Flight:
         else:
             self.controllers = [child(f'controller_{name}', 'uav_controller', '-r',
                                       f'__ns:=/{name}', '-p', f'member:={name}', *settings,
-                                      host=name)
+                                      host=name, node=f'/{name}/uav_controller')
                                 for name in scenario.names]
         self.simulator: Child | None = None
         if not options.external:
@@ -398,12 +399,6 @@ class Flight:
             return []
         return list(self.controllers)
 
-    def node_name(self, child: Child) -> str:
-        """Return the full name of ``child``'s node (``/<member>/uav_controller``, …)."""
-        if child in self.controllers and child.name.startswith('controller_'):
-            return f'/{child.name[len("controller_"):]}/uav_controller'
-        return f'/{child.name}'
-
     def wait_for_nodes(self, children: list[Child], deadline: float) -> None:
         """Wait until fly's node sees the nodes of ``children`` (their processes are up)."""
         if self.network is not None:
@@ -414,7 +409,7 @@ class Flight:
                   f'{LOCALHOST_PARTICIPANTS} that find each other on one host: the '
                   f'controllers start once {", ".join(c.name for c in children)} are up',
                   flush=True)
-        names = {self.node_name(child) for child in children}
+        names = {child.node_name for child in children}
         while names - self.link.full_node_names():
             self.check(deadline)
             time.sleep(POLL)

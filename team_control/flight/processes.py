@@ -61,9 +61,10 @@ class Child:
     """
     One process of the flight.
 
-    ``nice``: its nice value; ``batch``: it runs at SCHED_BATCH (Linux), with every thread
-    it starts (Fast DDS' threads inherit it). Both are set by :meth:`prepare` in the new
-    process, before it executes its program.
+    ``node``: the full name of its node when it is not ``/<name>`` (a controller's
+    ``/<member>/uav_controller``). ``nice``: its nice value; ``batch``: it runs at
+    SCHED_BATCH (Linux), with every thread it starts (Fast DDS' threads inherit it). Both
+    are set by :meth:`prepare` in the new process, before it executes its program.
     """
 
     name: str
@@ -72,6 +73,12 @@ class Child:
     popen: subprocess.Popen[bytes] | None = None
     nice: int = 0
     batch: bool = False
+    node: str = ''
+
+    @property
+    def node_name(self) -> str:
+        """Return the full name of the process' node (``/<name>`` unless ``node`` says)."""
+        return self.node or f'/{self.name}'
 
     def prepare(self) -> None:
         """

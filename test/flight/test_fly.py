@@ -971,12 +971,16 @@ def test_late_starters_large_separate_flights_and_network_hosts():
 
     def flight(m: int, compose: bool = False) -> fly_module.Flight:
         new = object.__new__(fly_module.Flight)
-        names = ['uav_controllers'] if compose else [f'controller_uav{i}' for i in range(m)]
-        new.controllers = [SimpleNamespace(name=name) for name in names]
-        new.recorder, new.planner = (SimpleNamespace(name=name) for name in (
-            'flight_recorder', 'ellipsoid_planner'))
+
+        def child(name: str, node: str = '') -> fly_module.Child:
+            return fly_module.Child(name, [], Path(f'{name}.log'), node=node)
+
+        new.controllers = ([child('uav_controllers')] if compose else
+                           [child(f'controller_uav{i}', f'/uav{i}/uav_controller')
+                            for i in range(m)])
+        new.recorder, new.planner = child('flight_recorder'), child('ellipsoid_planner')
         new.children = [new.recorder, new.planner, *new.controllers,
-                        SimpleNamespace(name='kinematic_simulator')]
+                        child('kinematic_simulator')]
         new.network = None
         return new
 
@@ -992,7 +996,7 @@ def test_late_starters_large_separate_flights_and_network_hosts():
     big.start = lambda child: calls.append(f'start {child.name}')
     big.open_link = lambda: calls.append('link')
     big.wait_for_nodes = lambda children, deadline: calls.append(
-        'wait ' + ' '.join(big.node_name(child) for child in children))
+        'wait ' + ' '.join(child.node_name for child in children))
     big.write_pids = lambda: calls.append('pids')
     big.supervise = lambda deadline: calls.append('supervise')
     big.shutdown = lambda: calls.append('shutdown')
@@ -1018,7 +1022,7 @@ def test_late_starters_large_separate_flights_and_network_hosts():
     hosts.options = big.options
     hosts.started = time.monotonic()
     hosts.wait_for_nodes = lambda children, deadline: calls.append(
-        'wait ' + ' '.join(hosts.node_name(child) for child in children))
+        'wait ' + ' '.join(child.node_name for child in children))
     hosts.run()
     assert calls == ['start flight_recorder', 'start controller_uav0', 'start controller_uav1',
                      'start controller_uav2', 'start kinematic_simulator', 'link',
