@@ -132,12 +132,8 @@ class FlightLink:
         with self.lock:
             return self.recorder_matched
 
-    def node_names(self) -> set[str]:
-        """Return the names of the nodes this node has discovered (itself included)."""
-        return set(self.node.get_node_names())
-
     def full_node_names(self) -> set[str]:
-        """Return the discovered nodes' full names, e.g. ``/uav1/uav_controller``."""
+        """Return the full names of the nodes this node has discovered (itself included)."""
         return {f'{namespace.rstrip("/")}/{name}'
                 for name, namespace in self.node.get_node_names_and_namespaces()}
 

@@ -909,9 +909,9 @@ def test_fly_leaves_its_node_when_the_middleware_does_not_let_it_go(tmp_path, mo
     rclpy.init(context=other, domain_id=int(os.environ['ROS_DOMAIN_ID']))
     node = rclpy.create_node('early_starter', context=other)
     deadline = time.monotonic() + 20.0
-    while 'early_starter' not in link.node_names() and time.monotonic() < deadline:
+    while '/early_starter' not in link.full_node_names() and time.monotonic() < deadline:
         time.sleep(0.05)
-    assert {'early_starter', 'fly'} <= link.node_names()
+    assert {'/early_starter', '/fly'} <= link.full_node_names()
     node.destroy_node()
     other.try_shutdown()
     release = threading.Event()
