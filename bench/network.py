@@ -30,7 +30,10 @@ planner publishes them (packed: team_control/ros/plan_codec.py) and as they were
 (``--plan-baseline-ms``, default 4 and 16: the same flight with a planner that publishes
 them unpacked, every axis of a per_axis K sent, flown in the same run just before; its
 executables are this checkout's, the planner's packing switched off in a wrapper, see
-:func:`unpacked_prefix`). The load average is given with each row.
+:func:`unpacked_prefix`). Discovery goes through the flight's discovery server; the same
+case is also flown as before it (``--plan-peers-ms``, default 4 and 16: every participant
+announcing itself to every host, ``network_hosts.DISCOVERY = 'peers'`` in fly's process,
+PEERS_FLY), in the same run just before. The load average is given with each row.
 Needs root. A markdown table goes to stdout.
 """
 
@@ -200,15 +203,24 @@ def taking_times(logs: Path, names: list[str]) -> dict[str, float]:
     return found
 
 
+PEERS_FLY = ('import sys; from team_control.flight import network_hosts; '
+             "network_hosts.DISCOVERY = 'peers'; from team_control.cli import main; "
+             'sys.exit(main(sys.argv[1:]))')
+"""``python -c`` of the baseline's fly: this checkout's, its hosts discovering each other as
+before the discovery server (every participant announcing itself to every host)."""
+
+
 def fly(scenario: Path, out: Path, args: list[str], env: dict[str, str], stop_when_held: bool
-        = False, timeout: float = 600.0) -> dict:
+        = False, timeout: float = 600.0, discovery: str = 'server') -> dict:
     """Run ``team-control fly``; return its status, output, plan timings and outputs."""
     from team_control.scenario_loader import load_scenario
 
     names = list(load_scenario(scenario).names)
     log = out.parent / f'{out.name}.log'
+    command = ([sys.executable, '-c', PEERS_FLY] if discovery == 'peers'
+               else [sys.executable, '-m', 'team_control.cli'])
     with open(log, 'wb') as stream:
-        process = subprocess.Popen([sys.executable, '-m', 'team_control.cli', 'fly',
+        process = subprocess.Popen([*command, 'fly',
                                     str(scenario), '-o', str(out), '--no-figures', *args],
                                    env=env, stdout=stream, stderr=subprocess.STDOUT,
                                    start_new_session=True)
@@ -264,7 +276,7 @@ def commands_lost(out: Path) -> tuple[int, int, int]:
     machine kept from a step's tick commands the next one instead: those steps have no
     command whatever the network (the third figure).
     """
-    from flights import command_steps
+    from support.flights import command_steps
     from team_control.records.bag import read_flight
 
     flight = read_flight(out / 'bag')
@@ -313,6 +325,9 @@ def main() -> int:
     parser.add_argument('--plan-rate', default='2mbit')
     parser.add_argument('--plan-baseline-ms', default='4,16',
                         help='the m whose plan case is also flown with unpacked plan messages')
+    parser.add_argument('--plan-peers-ms', default='4,16',
+                        help='the m whose plan case is also flown with the hosts discovering '
+                             'each other without the discovery server')
     parser.add_argument('--no-baseline', action='store_true')
     parser.add_argument('--keep', type=Path)
     args = parser.parse_args()
@@ -342,8 +357,9 @@ def main() -> int:
             print(flight_row(name, flown), flush=True)
         ms = [int(m) for m in args.plan_ms.split(',') if m]
         baseline_ms = {int(m) for m in args.plan_baseline_ms.split(',') if m}
+        peers_ms = {int(m) for m in args.plan_peers_ms.split(',') if m}
         if ms:
-            print(f'\n| m (3-D, 1000 steps) | plan messages | plan distribution over '
+            print(f'\n| m (3-D, 1000 steps) | plan messages, discovery | plan distribution over '
                   f'{args.plan_rate} [s] | of it after the publication [s] | the planner '
                   'computing [s] | gains per member / tube [MB] | load average (1 min) |')
             print('|---|---|---|---|---|---|---|')
@@ -354,8 +370,10 @@ def main() -> int:
             # team's start-up on a busy machine (m = 64: over 160 s): the bench's instead
             hosts = ['--realtime', '--network', 'hosts', '--bandwidth', args.plan_rate,
                      '--timeout', f'{PLAN_TIMEOUT:g}']
-            runs = [('unpacked (before)', False)] if m in baseline_ms else []
-            for name, packed in [*runs, ('packed', True)]:
+            runs = [('unpacked, server', False, 'server')] if m in baseline_ms else []
+            if m in peers_ms:
+                runs.append(('packed, peers (before)', True, 'peers'))
+            for name, packed, discovery in [*runs, ('packed, server', True, 'server')]:
                 flight_env = env
                 if not packed:
                     if unpacked_env is None:
@@ -363,9 +381,9 @@ def main() -> int:
                         unpacked_env['AMENT_PREFIX_PATH'] = os.pathsep.join(
                             [str(unpacked_prefix(work)), env['AMENT_PREFIX_PATH']])
                     flight_env = unpacked_env
-                out = work / f'plan_m{m}_{"packed" if packed else "unpacked"}'
+                out = work / f'plan_m{m}_{"packed" if packed else "unpacked"}_{discovery}'
                 flown = fly(scenario, out, hosts, flight_env, stop_when_held=True,
-                            timeout=PLAN_TIMEOUT)
+                            timeout=PLAN_TIMEOUT, discovery=discovery)
                 load = os.getloadavg()[0]
                 gains, tube = message_sizes(scenario, packed)
                 print(f'| {m} | {name} | {flown["plan_s"]:.2f} | {flown["published_s"]:.2f} | '

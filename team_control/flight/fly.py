@@ -275,13 +275,18 @@ class Flight:
                                       host=name, node=f'/{name}/uav_controller')
                                 for name in scenario.names]
         self.simulator: Child | None = None
+        # fly's own --timeout bounds the start as well: the simulator then waits as long for
+        # the team to come up (its own start_timeout, 60 s without progress, is too short
+        # for 64 hosts on two cores)
+        start_timeout = (('-p', f'start_timeout:={float(options.timeout)!r}')
+                         if options.timeout is not None else ())
         if not options.external:
             self.simulator = child(SIMULATOR, SIMULATOR, '-p', f'scenario:={path}', '-p',
                                    f'mode:={mode}', '-p', f"wait_for_subscribers:=['{RECORDER}']",
                                    '-p', f"wait_for_status_readers:=['{LINK_NODE}']",
                                    '-p', f'wait_for_member_poses:={str(member_poses).lower()}',
                                    '-p', 'wait_for_controllers:=true', *timeout,
-                                   *level)
+                                   *start_timeout, *level)
         self.children = [self.recorder, self.planner, *self.controllers,
                          *([self.simulator] if self.simulator else [])]
         if lockstep == 'true':

@@ -18,20 +18,27 @@ in the machine's own namespace, no namespace has a default route (only the /24 o
 ``eth0``; IPv6 is off in every namespace), and the bridge has no address and no port but
 the hosts' veths — no packet can reach a real interface.
 
-**Discovery and transport.** Every process runs with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``
-and ``ROS_STATIC_PEERS`` the addresses of every host: rmw_fastrtps (Jazzy) then clears the
-multicast discovery locators and announces each participant to the static peers (every
-participant id up to ``maxInitialPeersRange`` of each) and to its own host's loopback —
-unicast discovery between the hosts' addresses (measured with tcpdump on the bridge: no
-multicast; with ``SUBNET`` Fast DDS also announces to 239.255.0.1; ``OFF`` turns discovery
-off altogether). Every process of a host gets a Fast DDS profile (:func:`profile_xml`,
-``DIR/logs/network/<host>.xml``): the UDPv4 transport only (``useBuiltinTransports``
-false: no shared-memory transport), datagrams kept under the bridge's MTU
-(``maxMessageSize`` MAX_MESSAGE: a large sample goes as RTPS fragments, repaired one by
-one, never as IP fragments of which one lost piece loses the lot), and the package's
-heartbeat and announcement settings. Each process also gets a private ``/dev/shm`` (a tmpfs
-in its own mount namespace), so that no two processes can share memory whatever a
-transport tries.
+**Discovery and transport.** Discovery goes through one **discovery server**
+(Fast DDS' ``fast-discovery-server``, what ``fastdds discovery`` starts; the ground station's
+in the field), which :meth:`NetworkHosts.create` starts on the simulator's host at
+``10.213.0.2:DISCOVERY_PORT`` (:func:`discovery_server_xml`). Every process of the flight is
+its client (:func:`profile_xml`): the simulator's host holds SUPER_CLIENTs (the simulator,
+the recorder and fly's own node read the whole graph), every other host plain CLIENTs, which
+learn only what matches their own endpoints. Each participant then exchanges discovery with
+the server alone — m + 3 reliable sessions instead of every pair of (m + 4) participants:
+with the participants announcing themselves to each other (``ROS_STATIC_PEERS``, as before),
+sixteen idle controllers behind 2 Mbit/s links kept the load average at 15–27 and a
+16-member plan took 19–29 s from the planner's start to reach them all; through the server
+the load stays at 3–11 and the plan takes 4–5.5 s (bench/README.md, ``network.py``). Every
+process runs with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and no ``ROS_STATIC_PEERS``;
+nothing is multicast (measured with tcpdump on the bridge). Every process of a host gets a
+Fast DDS profile (``DIR/logs/network/<host>.xml``): the UDPv4 transport only
+(``useBuiltinTransports`` false: no shared-memory transport), datagrams kept under the
+bridge's MTU (``maxMessageSize`` MAX_MESSAGE: a large sample goes as RTPS fragments,
+repaired one by one, never as IP fragments of which one lost piece loses the lot), the
+flight's own writers heartbeating every FAST_HEARTBEAT_MS and every other writer every
+DEFAULT_HEARTBEAT_MS. Each process also gets a private ``/dev/shm`` (a tmpfs in its own
+mount namespace), so that no two processes can share memory whatever a transport tries.
 
 **Faults**, on every UAV host's link (inside its namespace; both directions):
 ``--loss P``: iptables ``-m statistic --mode random --probability P -j DROP`` on INPUT and
@@ -59,12 +66,16 @@ import json
 import os
 from pathlib import Path
 import re
+import shutil
 import signal
 import subprocess
+import sys
 import threading
-from typing import Any, Callable, Iterator
+from typing import Any, Callable, Iterable, Iterator
 
-from team_control.contract.names import gains_topic, TUBE
+from team_control.contract.names import (CLOCK, cmd_topic, DIAGNOSTICS, FLIGHT_START,
+                                         FLIGHT_STATUS, gains_topic, MARKERS, nominal_topic,
+                                         pose_topic, STOPPED, TEAM_POSES, TUBE, velocity_topic)
 from team_control.errors import BadInput, FlightFailed
 
 PREFIX = 'tcn'
@@ -78,11 +89,9 @@ MAX_MESSAGE = 1400
 """Largest UDP payload Fast DDS sends (bytes): under the 1500-byte MTU with IP and UDP headers."""
 
 PEER_RANGE = 3
-"""Participant ids per host that the initial peers reach (maxInitialPeersRange): the most
-processes a host runs (the simulator's: recorder, simulator, fly's node). Every id more is
-one more port every participant announces itself to on every host; 8 instead of 3 roughly
-doubled the time of a plan to reach its controllers over 2 Mbit/s links (m = 4, 3-D:
-15–20 s after its publication against 10 s)."""
+"""Participant ids per host: the most processes a host runs (the simulator's: recorder,
+simulator, fly's node). Each gets its own id (:meth:`NetworkHosts.profile`), so its own
+ports."""
 
 TBF_LATENCY = '200ms'
 """tc tbf: the longest a packet may wait in the queue (the queue is sized from it)."""
@@ -150,6 +159,11 @@ class Host:
     port: str
     """Its veth end on the bridge (in the bridge's namespace)."""
     member: str | None = None
+
+    @property
+    def mac(self) -> str:
+        """Return its eth0's MAC address: locally administered, 02:00 then its IPv4 address."""
+        return '02:00:' + ':'.join(f'{int(part):02x}' for part in self.address.split('.'))
 
 
 def capable() -> bool:
@@ -243,6 +257,19 @@ PACED_NACK_SUPPRESSION_MS = 300
 """A paced writer ignores a reader's request for a fragment it sent less than this long
 ago [ms] (nackSupressionDuration): longer than a fragment waits in the link's queue."""
 
+DEFAULT_HEARTBEAT_MS = 3000
+"""Heartbeat period [ms] of every other writer (Fast DDS' own default): the graph's
+``ros_discovery_info``, /rosout, /parameter_events. Every participant has a reliable
+``ros_discovery_info`` writer matched with every other participant's reader; at the
+package's 100 ms, m = 32 in 3-D over 2 Mbit/s links carried ~400 of their heartbeats a
+second into each UAV host (and as many acknowledgements out), and the load average rose
+to 60–90 with nothing flying."""
+
+FAST_HEARTBEAT_MS = 100
+"""Heartbeat period [ms] of the flight's own writers (:meth:`NetworkHosts.fast_topics`):
+the package's setting (config/fastdds.xml), so that a lost command, pose or plan fragment
+is repaired within 0.1 s."""
+
 PACE_PERIOD_MS = 20
 """A pacing flow controller's period [ms]: it sends at most rate × period bytes in each."""
 
@@ -299,7 +326,73 @@ def _paced_writers(paced: dict[str, float]) -> tuple[str, str]:
     return listed, ''.join(writers)
 
 
-def profile_xml(address: str, participant_id: int, paced: dict[str, float] | None = None) -> str:
+DISCOVERY = 'server'
+"""How the hosts find each other: ``server``, through the flight's discovery server (module
+docstring); ``peers``, every participant announcing itself to every host's address
+(``ROS_STATIC_PEERS``, PEER_RANGE participant ids per host) — what the flights did before
+the server, kept for bench/network.py's baseline."""
+
+DISCOVERY_PORT = 11811
+"""UDP port of the flight's discovery server on the simulator's host (Fast DDS' default)."""
+
+DISCOVERY_PREFIX = '44.53.00.5f.45.50.52.4f.53.49.4d.41'
+"""The discovery server's GUID prefix: Fast DDS' default for server id 0 ("DS", 0, "_EPROSIMA")."""
+
+DISCOVERY_SERVER = 'fast-discovery-server'
+"""Fast DDS' discovery server executable (the fastrtps package; ``fastdds discovery`` runs it)."""
+
+
+def discovery_server_xml(address: str) -> str:
+    """
+    Return the Fast DDS profile of the flight's discovery server, listening on ``address``.
+
+    A SERVER participant, UDPv4 only, at DISCOVERY_PREFIX and ``address``:DISCOVERY_PORT.
+    """
+    return f"""<?xml version="1.0" encoding="UTF-8" ?>
+<!-- team-control fly, network hosts: the discovery server on {address} -->
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <transport_descriptors>
+    <transport_descriptor>
+      <transport_id>team_udp</transport_id>
+      <type>UDPv4</type>
+      <maxMessageSize>{MAX_MESSAGE}</maxMessageSize>
+    </transport_descriptor>
+  </transport_descriptors>
+  <participant profile_name="team_control_discovery_server" is_default_profile="true">
+    <rtps>
+      <prefix>{DISCOVERY_PREFIX}</prefix>
+      <useBuiltinTransports>false</useBuiltinTransports>
+      <userTransports><transport_id>team_udp</transport_id></userTransports>
+      <builtin>
+        <discovery_config><discoveryProtocol>SERVER</discoveryProtocol></discovery_config>
+        <metatrafficUnicastLocatorList>
+          <locator><udpv4><address>{address}</address><port>{DISCOVERY_PORT}</port></udpv4></locator>
+        </metatrafficUnicastLocatorList>
+      </builtin>
+    </rtps>
+  </participant>
+</profiles>
+"""
+
+
+def _fast_writers(topics: Iterable[str]) -> str:
+    """Return the data-writer profiles of :func:`profile_xml`'s ``fast`` topics."""
+    return ''.join(f"""
+  <data_writer profile_name="{topic}">
+    <qos>
+      <publishMode><kind>SYNCHRONOUS</kind></publishMode>
+      <data_sharing><kind>OFF</kind></data_sharing>
+    </qos>
+    <historyMemoryPolicy>PREALLOCATED_WITH_REALLOC</historyMemoryPolicy>
+    <times>
+      <heartbeatPeriod>{_duration(FAST_HEARTBEAT_MS)}</heartbeatPeriod>
+    </times>
+  </data_writer>""" for topic in topics)
+
+
+def profile_xml(address: str, participant_id: int, paced: dict[str, float] | None = None,
+                server: str | None = None, super_client: bool = False,
+                fast: Iterable[str] = ()) -> str:
     """
     Return the Fast DDS profile of a process on the host at ``address``: UDPv4 only.
 
@@ -307,9 +400,13 @@ def profile_xml(address: str, participant_id: int, paced: dict[str, float] | Non
     by the port files in /dev/shm, which the processes' private /dev/shm hide from each
     other: two processes of a host would take the same id (and ports) without it.
 
-    It keeps the package's own settings (config/fastdds.xml: a writer's heartbeat every
-    100 ms, twenty initial announcements 150 ms apart). Discovery's peers come from
-    ROS_STATIC_PEERS (:meth:`NetworkHosts.environment`).
+    ``server``: the discovery server's address; the process is its SUPER_CLIENT with
+    ``super_client`` (it reads the whole graph), else its CLIENT. None: simple discovery,
+    announced to PEER_RANGE participant ids of every ROS_STATIC_PEERS address.
+
+    ``fast``: the topics whose writers keep the package's heartbeat of FAST_HEARTBEAT_MS
+    (config/fastdds.xml); every other writer heartbeats every DEFAULT_HEARTBEAT_MS. It
+    keeps the package's twenty initial announcements, 150 ms apart.
 
     ``paced``: topic → bytes per second. Each of these topics' writers publishes
     asynchronously through a flow controller of its own that sends at most that rate
@@ -324,6 +421,19 @@ def profile_xml(address: str, participant_id: int, paced: dict[str, float] | Non
     """
     locator = f'<locator><udpv4><address>{address}</address></udpv4></locator>'
     controllers, writers = _paced_writers(paced or {})
+    discovery = ''
+    peers = ('' if server is not None
+             else f'\n      <maxInitialPeersRange>{PEER_RANGE}</maxInitialPeersRange>')
+    if server is not None:
+        discovery = f"""
+          <discoveryProtocol>{'SUPER_CLIENT' if super_client else 'CLIENT'}</discoveryProtocol>
+          <discoveryServersList>
+            <RemoteServer prefix="{DISCOVERY_PREFIX}">
+              <metatrafficUnicastLocatorList>
+                <locator><udpv4><address>{server}</address><port>{DISCOVERY_PORT}</port></udpv4></locator>
+              </metatrafficUnicastLocatorList>
+            </RemoteServer>
+          </discoveryServersList>"""
     return f"""<?xml version="1.0" encoding="UTF-8" ?>
 <!-- team-control fly, network hosts: the profile of the host {address} -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
@@ -331,8 +441,7 @@ def profile_xml(address: str, participant_id: int, paced: dict[str, float] | Non
     <transport_descriptor>
       <transport_id>team_udp</transport_id>
       <type>UDPv4</type>
-      <maxMessageSize>{MAX_MESSAGE}</maxMessageSize>
-      <maxInitialPeersRange>{PEER_RANGE}</maxInitialPeersRange>
+      <maxMessageSize>{MAX_MESSAGE}</maxMessageSize>{peers}
     </transport_descriptor>
   </transport_descriptors>
   <participant profile_name="team_control_host" is_default_profile="true">
@@ -343,7 +452,7 @@ def profile_xml(address: str, participant_id: int, paced: dict[str, float] | Non
       <defaultUnicastLocatorList>{locator}</defaultUnicastLocatorList>
       <builtin>
         <metatrafficUnicastLocatorList>{locator}</metatrafficUnicastLocatorList>
-        <discovery_config>
+        <discovery_config>{discovery}
           <initialAnnouncements>
             <count>20</count>
             <period><sec>0</sec><nanosec>150000000</nanosec></period>
@@ -359,13 +468,13 @@ def profile_xml(address: str, participant_id: int, paced: dict[str, float] | Non
     </qos>
     <historyMemoryPolicy>PREALLOCATED_WITH_REALLOC</historyMemoryPolicy>
     <times>
-      <heartbeatPeriod><sec>0</sec><nanosec>100000000</nanosec></heartbeatPeriod>
+      <heartbeatPeriod>{_duration(DEFAULT_HEARTBEAT_MS)}</heartbeatPeriod>
     </times>
   </publisher>
   <subscriber profile_name="team_control_reader" is_default_profile="true">
     <qos><data_sharing><kind>OFF</kind></data_sharing></qos>
     <historyMemoryPolicy>PREALLOCATED_WITH_REALLOC</historyMemoryPolicy>
-  </subscriber>{writers}
+  </subscriber>{writers}{_fast_writers(t for t in fast if t not in (paced or {}))}
 </profiles>
 """
 
@@ -406,6 +515,10 @@ class NetworkHosts:
         """What was applied when (blackouts), for DIR/logs/network.json."""
         self.lock = threading.Lock()
         self.blackouts: Blackouts | None = None
+        self.discovery = DISCOVERY
+        """``server`` or ``peers`` (DISCOVERY)."""
+        self.server: subprocess.Popen[bytes] | None = None
+        """The flight's discovery server (:meth:`start_discovery_server`)."""
         atexit.register(self.destroy)
 
     def host(self, role: str) -> Host:
@@ -429,8 +542,39 @@ class NetworkHosts:
         self.directory.mkdir(parents=True, exist_ok=True)
         path = self.directory / f'{host.role}-{index}.xml'
         path.write_text(profile_xml(host.address, index, self.paced() if host.role == PLAN_HOST
-                                    else None))
+                                    else None, server=(self.host(SIM_HOST).address
+                                                       if self.discovery == 'server' else None),
+                                    super_client=host.role == SIM_HOST,
+                                    fast=self.fast_topics()))
         return path
+
+    def fast_topics(self) -> list[str]:
+        """Return the flight's own topics, whose writers heartbeat every FAST_HEARTBEAT_MS."""
+        members = [f(member) for member in self.by_member
+                   for f in (cmd_topic, pose_topic, velocity_topic, nominal_topic, gains_topic)]
+        return [TUBE, TEAM_POSES, MARKERS, CLOCK, DIAGNOSTICS, FLIGHT_START, FLIGHT_STATUS,
+                STOPPED, *members]
+
+    def start_discovery_server(self) -> None:
+        """
+        Start the flight's discovery server on the simulator's host (module docstring).
+
+        Its output goes to ``discovery_server.log`` next to the profiles' directory
+        (DIR/logs/); it dies with the host's namespace (:meth:`destroy`).
+        """
+        host = self.host(SIM_HOST)
+        log = self.directory.parent / 'discovery_server.log'
+        profile = self.directory / 'discovery-server.xml'
+        profile.write_text(discovery_server_xml(host.address))
+        exe = shutil.which(DISCOVERY_SERVER, path=os.pathsep.join(
+            [str(Path(sys.prefix) / 'bin'), os.environ.get('PATH', '')]))
+        if exe is None:
+            raise FlightFailed(f'network hosts: {DISCOVERY_SERVER} not found (Fast DDS tools)')
+        with open(log, 'wb') as out:
+            self.server = subprocess.Popen(
+                ['ip', 'netns', 'exec', host.netns, 'sh', '-c', SHM_WRAPPER, str(profile),
+                 exe, '-x', str(profile)], stdout=out, stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL)
 
     def paced(self) -> dict[str, float]:
         """
@@ -469,8 +613,8 @@ class NetworkHosts:
             for host in self.hosts:
                 check()
                 self._netns_add(host.netns)
-                run('ip', 'link', 'add', 'eth0', 'netns', host.netns, 'type', 'veth',
-                    'peer', 'name', host.port, 'netns', self.bridge_ns)
+                run('ip', 'link', 'add', 'eth0', 'netns', host.netns, 'address', host.mac,
+                    'type', 'veth', 'peer', 'name', host.port, 'netns', self.bridge_ns)
                 run(*br, 'link', 'set', host.port, 'master', 'br0', 'up')
                 inside = ('ip', '-n', host.netns)
                 run(*inside, 'link', 'set', 'lo', 'up')
@@ -478,6 +622,11 @@ class NetworkHosts:
                 run(*inside, 'link', 'set', 'eth0', 'up')
                 if host.member is not None:
                     self._faults(host)
+            for host in self.hosts:
+                check()
+                self._neighbours(host)
+            if self.discovery == 'server':
+                self.start_discovery_server()
         except BaseException:
             self.destroy()
             raise
@@ -488,6 +637,26 @@ class NetworkHosts:
         self.created.append(name)
         run('ip', 'netns', 'exec', name, 'sysctl', '-q', '-w',
             'net.ipv6.conf.all.disable_ipv6=1', 'net.ipv6.conf.default.disable_ipv6=1')
+
+    def _neighbours(self, host: Host) -> None:
+        """
+        Give ``host`` every other host's MAC address as a permanent neighbour (no ARP).
+
+        The kernel's neighbour table is shared by every namespace, and holds at most
+        ``net.ipv4.neigh.default.gc_thresh3`` (1 024 by default) entries learnt by ARP:
+        hosts that all talk to all fill it from m ≈ 30 on (m + 3 hosts, (m + 3)² entries),
+        and a host that starts talking last (the planner) then cannot resolve anyone — its
+        every datagram is dropped unsent ("neighbor table overflow" in the kernel's log;
+        m = 64 never got its plan). Permanent entries are not counted against that limit;
+        they go with the namespace. One ``ip -batch`` per host.
+        """
+        lines = ''.join(f'neigh replace {other.address} lladdr {other.mac} dev eth0 '
+                        'nud permanent\n' for other in self.hosts if other is not host)
+        done = subprocess.run(['ip', '-n', host.netns, '-batch', '-'], input=lines,
+                              capture_output=True, text=True)
+        if done.returncode != 0:
+            raise FlightFailed(f'network hosts: neighbours of {host.netns}: '
+                               f'{done.stderr.strip() or done.returncode}')
 
     def _faults(self, host: Host) -> None:
         """Loss and bandwidth on a UAV host's link (module docstring)."""
@@ -513,10 +682,12 @@ class NetworkHosts:
                 str(self.profile(host)), *argv]
 
     def environment(self, env: dict[str, str]) -> dict[str, str]:
-        """Return ``env`` for the hosts: unicast discovery to every host (module docstring)."""
+        """Return ``env`` for the hosts: LOCALHOST, static peers only for ``peers`` discovery."""
         env = dict(env)
         env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-        env['ROS_STATIC_PEERS'] = ';'.join(h.address for h in self.hosts)
+        env.pop('ROS_STATIC_PEERS', None)
+        if self.discovery == 'peers':
+            env['ROS_STATIC_PEERS'] = ';'.join(h.address for h in self.hosts)
         env.pop('ROS_LOCALHOST_ONLY', None)
         return env
 

@@ -581,6 +581,60 @@ def test_stale_namespaces_of_a_dead_fly_are_removed():
                 network_hosts.delete_namespace(name)
 
 
+def test_every_host_reaches_every_other_past_the_kernel_s_neighbour_limit(tmp_path):
+    """
+    33 hosts (30 members) that all send to all: every datagram arrives, none needs ARP.
+
+    The kernel's neighbour table is shared by every namespace and holds 1 024 entries
+    learnt by ARP (net.ipv4.neigh.default.gc_thresh3, by default): 33² of them overflow
+    it, and the hosts that come last cannot resolve anyone (m = 64 never got its plan).
+    Each host has every other as a permanent neighbour instead (its right MAC address),
+    which the limit does not count, and learns none by ARP: each host sends one datagram
+    to every other, and receives one from each. The discovery server runs on the
+    simulator's host and goes with its namespace.
+    """
+    require_root()
+    from team_control.flight import network_hosts
+    from team_control.flight.network_hosts import Faults, NetworkHosts
+
+    members = tuple(f'uav{i}' for i in range(30))
+    hosts = NetworkHosts(members, Faults(), tmp_path / 'network')
+    try:
+        hosts.create()
+        assert hosts.server is not None and hosts.server.poll() is None
+        others = {h.netns: [o.address for o in hosts.hosts if o is not h] for h in hosts.hosts}
+        send = ('import socket, sys\n'
+                's = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)\n'
+                'for a in sys.argv[1:]:\n'
+                '    s.sendto(b"team_control neighbour probe", (a, 9))\n')
+        for netns, addresses in others.items():
+            neighbours = subprocess.run(['ip', '-n', netns, 'neigh', 'show', 'dev', 'eth0'],
+                                        capture_output=True, text=True, check=True).stdout
+            assert sorted(line.split()[0] for line in neighbours.splitlines()
+                          if 'PERMANENT' in line) == sorted(addresses)
+            subprocess.run(['ip', 'netns', 'exec', netns, sys.executable, '-S', '-c', send,
+                            *addresses], check=True, timeout=30)
+        for host in hosts.hosts:
+            snmp = subprocess.run(['ip', 'netns', 'exec', host.netns, 'cat', '/proc/net/snmp'],
+                                  capture_output=True, text=True, check=True).stdout
+            names, values = [line.split()[1:] for line in snmp.splitlines()
+                             if line.startswith('Udp:')]
+            udp = dict(zip(names, map(int, values)))
+            sent = len(others[host.netns])      # the server on the simulator's may send too
+            assert (udp['OutDatagrams'] >= sent if host.role == network_hosts.SIM_HOST
+                    else udp['OutDatagrams'] == sent), (host.netns, udp)
+            assert udp['SndbufErrors'] == 0, (host.netns, udp)
+            # and every other host's datagram arrived (to port 9, where nothing listens)
+            assert udp['NoPorts'] == sent, (host.netns, udp)
+            learnt = subprocess.run(['ip', '-n', host.netns, 'neigh', 'show', 'nud', 'all'],
+                                    capture_output=True, text=True, check=True).stdout
+            assert all('PERMANENT' in line for line in learnt.splitlines()), learnt
+    finally:
+        hosts.destroy()
+    assert not [n for n in namespaces() if n.startswith(f'{network_hosts.PREFIX}{os.getpid()}-')]
+    assert hosts.server.poll() is not None
+
+
 @pytest.mark.parametrize('args, said', [
     (['--compose'], '--compose and --network hosts exclude each other'),
     (['--blackout', 'uav2:1:1'], '--blackout needs --realtime'),
@@ -667,7 +721,8 @@ def test_the_planner_paces_each_plan_message_to_a_thin_link(tmp_path):
     root = profile(nh.Faults(bandwidth='2mbit'), nh.PLAN_HOST)
     controllers = {c.findtext('f:name', namespaces=ns): c for c in
                    root.iterfind('.//f:flow_controller_descriptor', ns)}
-    writers = {w.get('profile_name'): w for w in root.iterfind('f:data_writer', ns)}
+    writers = {w.get('profile_name'): w for w in root.iterfind('f:data_writer', ns)
+               if w.findtext('f:qos/f:publishMode/f:kind', namespaces=ns) == 'ASYNCHRONOUS'}
     assert set(writers) == {TUBE, *(gains_topic(m) for m in ('uav1', 'uav2', 'uav3'))}
     for writer in writers.values():
         mode = writer.find('f:qos/f:publishMode', ns)
@@ -680,7 +735,58 @@ def test_the_planner_paces_each_plan_message_to_a_thin_link(tmp_path):
     for faults, role in ((nh.Faults(bandwidth='2mbit'), 'u0'), (nh.Faults(), nh.PLAN_HOST)):
         root = profile(faults, role)
         assert root.find('.//f:flow_controller_descriptor', ns) is None
-        assert root.find('f:data_writer', ns) is None
+        assert all(w.findtext('f:qos/f:publishMode/f:kind', namespaces=ns) == 'SYNCHRONOUS'
+                   for w in root.iterfind('f:data_writer', ns))
         default = root.find('f:publisher/f:qos/f:publishMode/f:kind', ns)
         assert default.text == 'SYNCHRONOUS'
     assert 'RMW_FASTRTPS_USE_QOS_FROM_XML=1' in nh.SHM_WRAPPER
+
+
+def test_every_host_discovers_through_the_flight_s_discovery_server(tmp_path):
+    """
+    Every process is a client of one discovery server on the simulator's host.
+
+    The simulator's host (simulator, recorder, fly's node: they read the whole graph) holds
+    super clients, every other host plain clients, all pointed at the server's address and
+    port; the server's own profile is a SERVER there. The flight's own topics heartbeat
+    every FAST_HEARTBEAT_MS, every other writer (the graph's) every DEFAULT_HEARTBEAT_MS.
+    That Fast DDS reads these profiles and finds the team through the server is what the
+    flights of this file show.
+    """
+    import atexit
+    import xml.etree.ElementTree as ET
+
+    from team_control.contract.names import cmd_topic, gains_topic, TEAM_POSES
+    from team_control.flight import network_hosts as nh
+
+    ns = {'f': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
+    hosts = nh.NetworkHosts(('uav1', 'uav2'), nh.Faults(), tmp_path, pid=1)
+    atexit.unregister(hosts.destroy)
+    server = hosts.host(nh.SIM_HOST).address
+
+    def period_ms(writer):
+        times = writer.find('f:times/f:heartbeatPeriod', ns)
+        return (1000 * int(times.findtext('f:sec', namespaces=ns))
+                + int(times.findtext('f:nanosec', namespaces=ns)) // 1_000_000)
+
+    for role, kind in ((nh.SIM_HOST, 'SUPER_CLIENT'), (nh.PLAN_HOST, 'CLIENT'),
+                       ('uav2', 'CLIENT')):
+        root = ET.parse(hosts.profile(hosts.host(role))).getroot()
+        config = root.find('.//f:discovery_config', ns)
+        assert config.findtext('f:discoveryProtocol', namespaces=ns) == kind
+        remote = config.find('f:discoveryServersList/f:RemoteServer', ns)
+        assert remote.get('prefix') == nh.DISCOVERY_PREFIX
+        locator = remote.find('.//f:udpv4', ns)
+        assert locator.findtext('f:address', namespaces=ns) == server
+        assert int(locator.findtext('f:port', namespaces=ns)) == nh.DISCOVERY_PORT
+        fast = {w.get('profile_name'): period_ms(w) for w in root.iterfind('f:data_writer', ns)}
+        assert {cmd_topic('uav1'), gains_topic('uav2'), TEAM_POSES} <= set(fast)
+        assert set(fast.values()) == {nh.FAST_HEARTBEAT_MS}
+        assert period_ms(root.find('f:publisher', ns)) == nh.DEFAULT_HEARTBEAT_MS
+    root = ET.fromstring(nh.discovery_server_xml(server))
+    rtps = root.find('f:participant/f:rtps', ns)
+    assert rtps.findtext('f:prefix', namespaces=ns) == nh.DISCOVERY_PREFIX
+    assert rtps.findtext('.//f:discoveryProtocol', namespaces=ns) == 'SERVER'
+    locator = rtps.find('.//f:metatrafficUnicastLocatorList//f:udpv4', ns)
+    assert (locator.findtext('f:address', namespaces=ns),
+            int(locator.findtext('f:port', namespaces=ns))) == (server, nh.DISCOVERY_PORT)
