@@ -612,8 +612,8 @@ class Flight:
             if self.network is not None:
                 self.network.create(self.interrupted)
                 print(f'fly: network hosts: {len(self.network.hosts)} hosts on '
-                      f'{self.network.subnet} (bridge namespace {self.network.bridge_ns})'
-                      + self.network_faults(), flush=True)
+                      f'{self.network.subnet} (bridge namespace {self.network.bridge_ns}'
+                      f'{self.network.discovery_said()})' + self.network_faults(), flush=True)
             # every process at once, discovery and imports overlapping (but the
             # controllers of a flight of more than 32 participants, and the planner on
             # network hosts: late_starters); fly's own node after them. The simulator

@@ -548,6 +548,12 @@ class NetworkHosts:
                                     fast=self.fast_topics()))
         return path
 
+    def discovery_said(self) -> str:
+        """Return where discovery goes, said for fly's log line (', discovery server at …')."""
+        if self.discovery != 'server':
+            return ', discovery to every host'
+        return f', discovery server at {self.host(SIM_HOST).address}:{DISCOVERY_PORT}'
+
     def fast_topics(self) -> list[str]:
         """Return the flight's own topics, whose writers heartbeat every FAST_HEARTBEAT_MS."""
         members = [f(member) for member in self.by_member
@@ -757,7 +763,10 @@ class NetworkHosts:
         faults = self.faults
         data = {'hosts': {h.member or h.role: {'namespace': h.netns, 'address': h.address}
                           for h in self.hosts},
-                'bridge': self.bridge_ns, 'subnet': self.subnet, 'loss': faults.loss,
+                'bridge': self.bridge_ns, 'subnet': self.subnet,
+                'discovery': (f'server {self.host(SIM_HOST).address}:{DISCOVERY_PORT}'
+                              if self.discovery == 'server' else 'peers'),
+                'loss': faults.loss,
                 'bandwidth': faults.bandwidth,
                 'blackouts': [vars(b) for b in faults.blackouts], 'events': self.events}
         path.write_text(json.dumps(data, indent=2) + '\n')

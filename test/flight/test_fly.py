@@ -1012,6 +1012,7 @@ def test_late_starters_large_separate_flights_and_network_hosts():
     hosts = flight(3)
     hosts.network = SimpleNamespace(create=lambda interrupted: None, hosts=[], subnet='s',
                                     bridge_ns='b', record=lambda path: None,
+                                    discovery_said=lambda: '',
                                     destroy=lambda: calls.append('destroy'))
     hosts.logs = Path('/nonexistent')
     hosts.network_faults = lambda: ''

@@ -378,7 +378,7 @@ def test_traffic_is_unicast_udp_between_the_hosts(lossy):
     ends = {(line.split()[2].rsplit('.', 1)[0], line.split()[4].rsplit('.', 1)[0])
             for line in udp}
     assert {address for pair in ends for address in pair} <= hosts, ends
-    icmp = [line for line in ip if ': ICMP ' in line]   # port probes of the static peers
+    icmp = [line for line in ip if ': ICMP ' in line]   # port unreachables between hosts
     assert all(line.split()[2] in hosts and line.split()[4].rstrip(':') in hosts
                for line in icmp), icmp[:3]
     assert SUBNET.startswith('10.')
@@ -418,6 +418,18 @@ def test_every_process_on_its_own_host_with_its_own_shm(lossy):
     assert len(set(devices)) == len(devices), views
     assert os.stat('/dev/shm').st_dev not in devices
     assert all(view['shm_source'] == 'team_control_shm' for view in views.values()), views
+
+
+def test_the_team_discovered_through_the_flight_s_server(lossy):
+    """Fly says where discovery goes; the server ran on the simulator's host, as a SERVER."""
+    from team_control.flight.network_hosts import DISCOVERY_PORT
+
+    network = json.loads((lossy['out'] / 'logs' / 'network.json').read_text())
+    server = f"{network['hosts']['sim']['address']}:{DISCOVERY_PORT}"
+    assert network['discovery'] == f'server {server}'
+    assert f'discovery server at {server}' in (lossy['out'].parent / 'fly.log').read_text()
+    said = (lossy['out'] / 'logs' / 'discovery_server.log').read_text()
+    assert 'Participant Type:   SERVER' in said and f'UDPv4:[{server.replace(":", "]:")}' in said
 
 
 @pytest.mark.realtime
