@@ -2,7 +2,8 @@
 The team on a network (``fly --network hosts``): loss, a blackout, a thin link.
 
     sudo python bench/network.py [--cases loss0,loss1,loss5,loss20,blackout,2mbit]
-                                 [--plan-ms 4,16,64] [--plan-rate 2mbit] [--keep DIR]
+                                 [--plan-ms 4,16,64] [--plan-rate 2mbit]
+                                 [--plan-baseline-ms 4,16] [--plan-peers-ms 4,16] [--keep DIR]
 
 Flight cases: a realtime flight of a 4-member 2-D team (config/paper_fig1.yaml and a fourth
 member, 200 steps of 40 ms: an 8 s flight, as test/flight/test_network_hosts.py flies) with every
