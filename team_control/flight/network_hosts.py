@@ -308,18 +308,10 @@ def _paced_writers(paced: dict[str, float]) -> tuple[str, str]:
           <max_bytes_per_period>{per_period}</max_bytes_per_period>
           <period_ms>{PACE_PERIOD_MS}</period_ms>
         </flow_controller_descriptor>""")
-        writers.append(f"""
-  <data_writer profile_name="{topic}">
-    <qos>
-      <publishMode><kind>ASYNCHRONOUS</kind><flow_controller_name>{name}</flow_controller_name></publishMode>
-      <data_sharing><kind>OFF</kind></data_sharing>
-    </qos>
-    <historyMemoryPolicy>PREALLOCATED_WITH_REALLOC</historyMemoryPolicy>
-    <times>
-      <heartbeatPeriod>{_duration(PACED_HEARTBEAT_MS)}</heartbeatPeriod>
-      <nackSupressionDuration>{_duration(PACED_NACK_SUPPRESSION_MS)}</nackSupressionDuration>
-    </times>
-  </data_writer>""")
+        writers.append(_writer(
+            'data_writer', f'profile_name="{topic}"',
+            f'<kind>ASYNCHRONOUS</kind><flow_controller_name>{name}</flow_controller_name>',
+            PACED_HEARTBEAT_MS, PACED_NACK_SUPPRESSION_MS))
     listed = (f"""
       <flow_controller_descriptor_list>{''.join(controllers)}
       </flow_controller_descriptor_list>""" if controllers else '')
@@ -342,6 +334,17 @@ DISCOVERY_SERVER = 'fast-discovery-server'
 """Fast DDS' discovery server executable (the fastrtps package; ``fastdds discovery`` runs it)."""
 
 
+def _transport(extra: str = '') -> str:
+    """Return the profiles' one transport, ``team_udp``: UDPv4, MAX_MESSAGE, and ``extra``."""
+    return f"""  <transport_descriptors>
+    <transport_descriptor>
+      <transport_id>team_udp</transport_id>
+      <type>UDPv4</type>
+      <maxMessageSize>{MAX_MESSAGE}</maxMessageSize>{extra}
+    </transport_descriptor>
+  </transport_descriptors>"""
+
+
 def discovery_server_xml(address: str) -> str:
     """
     Return the Fast DDS profile of the flight's discovery server, listening on ``address``.
@@ -351,13 +354,7 @@ def discovery_server_xml(address: str) -> str:
     return f"""<?xml version="1.0" encoding="UTF-8" ?>
 <!-- team-control fly, network hosts: the discovery server on {address} -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
-  <transport_descriptors>
-    <transport_descriptor>
-      <transport_id>team_udp</transport_id>
-      <type>UDPv4</type>
-      <maxMessageSize>{MAX_MESSAGE}</maxMessageSize>
-    </transport_descriptor>
-  </transport_descriptors>
+{_transport()}
   <participant profile_name="team_control_discovery_server" is_default_profile="true">
     <rtps>
       <prefix>{DISCOVERY_PREFIX}</prefix>
@@ -375,19 +372,32 @@ def discovery_server_xml(address: str) -> str:
 """
 
 
-def _fast_writers(topics: Iterable[str]) -> str:
-    """Return the data-writer profiles of :func:`profile_xml`'s ``fast`` topics."""
-    return ''.join(f"""
-  <data_writer profile_name="{topic}">
+SYNCHRONOUS = '<kind>SYNCHRONOUS</kind>'
+"""The publish mode of every writer but the paced ones: rmw_fastrtps' own default."""
+
+
+def _writer(element: str, attributes: str, mode: str, heartbeat_ms: int,
+            nack_suppression_ms: int | None = None) -> str:
+    """
+    Return one writer profile of :func:`profile_xml` (``element``: publisher, data_writer).
+
+    rmw_fastrtps' own defaults (no data sharing, preallocated with realloc) but for the
+    publish ``mode`` and the heartbeat period [ms] (and the NACK suppression [ms], if given).
+    """
+    nack = ('' if nack_suppression_ms is None else
+            f'\n      <nackSupressionDuration>{_duration(nack_suppression_ms)}'
+            '</nackSupressionDuration>')
+    return f"""
+  <{element} {attributes}>
     <qos>
-      <publishMode><kind>SYNCHRONOUS</kind></publishMode>
+      <publishMode>{mode}</publishMode>
       <data_sharing><kind>OFF</kind></data_sharing>
     </qos>
     <historyMemoryPolicy>PREALLOCATED_WITH_REALLOC</historyMemoryPolicy>
     <times>
-      <heartbeatPeriod>{_duration(FAST_HEARTBEAT_MS)}</heartbeatPeriod>
+      <heartbeatPeriod>{_duration(heartbeat_ms)}</heartbeatPeriod>{nack}
     </times>
-  </data_writer>""" for topic in topics)
+  </{element}>"""
 
 
 def profile_xml(address: str, participant_id: int, paced: dict[str, float] | None = None,
@@ -421,6 +431,11 @@ def profile_xml(address: str, participant_id: int, paced: dict[str, float] | Non
     """
     locator = f'<locator><udpv4><address>{address}</address></udpv4></locator>'
     controllers, writers = _paced_writers(paced or {})
+    default_writer = _writer('publisher', 'profile_name="team_control_writer" '
+                             'is_default_profile="true"', SYNCHRONOUS, DEFAULT_HEARTBEAT_MS)
+    fast_writers = ''.join(_writer('data_writer', f'profile_name="{topic}"', SYNCHRONOUS,
+                                   FAST_HEARTBEAT_MS)
+                           for topic in fast if topic not in (paced or {}))
     discovery = ''
     peers = ('' if server is not None
              else f'\n      <maxInitialPeersRange>{PEER_RANGE}</maxInitialPeersRange>')
@@ -437,13 +452,7 @@ def profile_xml(address: str, participant_id: int, paced: dict[str, float] | Non
     return f"""<?xml version="1.0" encoding="UTF-8" ?>
 <!-- team-control fly, network hosts: the profile of the host {address} -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
-  <transport_descriptors>
-    <transport_descriptor>
-      <transport_id>team_udp</transport_id>
-      <type>UDPv4</type>
-      <maxMessageSize>{MAX_MESSAGE}</maxMessageSize>{peers}
-    </transport_descriptor>
-  </transport_descriptors>
+{_transport(peers)}
   <participant profile_name="team_control_host" is_default_profile="true">
     <rtps>
       <useBuiltinTransports>false</useBuiltinTransports>
@@ -460,21 +469,11 @@ def profile_xml(address: str, participant_id: int, paced: dict[str, float] | Non
         </discovery_config>
       </builtin>{controllers}
     </rtps>
-  </participant>
-  <publisher profile_name="team_control_writer" is_default_profile="true">
-    <qos>
-      <publishMode><kind>SYNCHRONOUS</kind></publishMode>
-      <data_sharing><kind>OFF</kind></data_sharing>
-    </qos>
-    <historyMemoryPolicy>PREALLOCATED_WITH_REALLOC</historyMemoryPolicy>
-    <times>
-      <heartbeatPeriod>{_duration(DEFAULT_HEARTBEAT_MS)}</heartbeatPeriod>
-    </times>
-  </publisher>
+  </participant>{default_writer}
   <subscriber profile_name="team_control_reader" is_default_profile="true">
     <qos><data_sharing><kind>OFF</kind></data_sharing></qos>
     <historyMemoryPolicy>PREALLOCATED_WITH_REALLOC</historyMemoryPolicy>
-  </subscriber>{writers}{_fast_writers(t for t in fast if t not in (paced or {}))}
+  </subscriber>{writers}{fast_writers}
 </profiles>
 """
 
