@@ -544,7 +544,7 @@ class NetworkHosts:
                                     else None, server=(self.host(SIM_HOST).address
                                                        if self.discovery == 'server' else None),
                                     super_client=host.role == SIM_HOST,
-                                    fast=self.fast_topics()))
+                                    fast=self.fast_topics(host)))
         return path
 
     def discovery_said(self) -> str:
@@ -553,12 +553,20 @@ class NetworkHosts:
             return ', discovery to every host'
         return f', discovery server at {self.host(SIM_HOST).address}:{DISCOVERY_PORT}'
 
-    def fast_topics(self) -> list[str]:
-        """Return the flight's own topics, whose writers heartbeat every FAST_HEARTBEAT_MS."""
-        members = [f(member) for member in self.by_member
-                   for f in (cmd_topic, pose_topic, velocity_topic, nominal_topic, gains_topic)]
+    def fast_topics(self, host: Host) -> list[str]:
+        """
+        Return the flight's own topics ``host`` may write, which heartbeat every FAST_HEARTBEAT_MS.
+
+        The team's topics, and the per-member ones of every member on the simulator's and
+        the planner's hosts (they write every member's poses, velocities and gains), of its
+        own member only on a UAV's host (its controller writes its own commands): a UAV's
+        profile does not grow with the team.
+        """
+        members = self.by_member if host.member is None else [host.member]
+        own = [f(member) for member in members
+               for f in (cmd_topic, pose_topic, velocity_topic, nominal_topic, gains_topic)]
         return [TUBE, TEAM_POSES, MARKERS, CLOCK, DIAGNOSTICS, FLIGHT_START, FLIGHT_STATUS,
-                STOPPED, *members]
+                STOPPED, *own]
 
     def start_discovery_server(self) -> None:
         """

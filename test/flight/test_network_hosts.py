@@ -792,7 +792,9 @@ def test_every_host_discovers_through_the_flight_s_discovery_server(tmp_path):
         assert locator.findtext('f:address', namespaces=ns) == server
         assert int(locator.findtext('f:port', namespaces=ns)) == nh.DISCOVERY_PORT
         fast = {w.get('profile_name'): period_ms(w) for w in root.iterfind('f:data_writer', ns)}
-        assert {cmd_topic('uav1'), gains_topic('uav2'), TEAM_POSES} <= set(fast)
+        assert {cmd_topic('uav2'), gains_topic('uav2'), TEAM_POSES} <= set(fast)
+        # a UAV's host names its own member's topics only; the others every member's
+        assert (cmd_topic('uav1') in fast) == (role != 'uav2')
         assert set(fast.values()) == {nh.FAST_HEARTBEAT_MS}
         assert period_ms(root.find('f:publisher', ns)) == nh.DEFAULT_HEARTBEAT_MS
     root = ET.fromstring(nh.discovery_server_xml(server))
