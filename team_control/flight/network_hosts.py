@@ -547,11 +547,17 @@ class NetworkHosts:
                                     fast=self.fast_topics(host)))
         return path
 
+    @property
+    def server_at(self) -> str | None:
+        """Return the discovery server's ``address:port`` (None: ``peers`` discovery)."""
+        if self.discovery != 'server':
+            return None
+        return f'{self.host(SIM_HOST).address}:{DISCOVERY_PORT}'
+
     def discovery_said(self) -> str:
         """Return where discovery goes, said for fly's log line (', discovery server at …')."""
-        if self.discovery != 'server':
-            return ', discovery to every host'
-        return f', discovery server at {self.host(SIM_HOST).address}:{DISCOVERY_PORT}'
+        at = self.server_at
+        return ', discovery to every host' if at is None else f', discovery server at {at}'
 
     def fast_topics(self, host: Host) -> list[str]:
         """
@@ -771,8 +777,7 @@ class NetworkHosts:
         data = {'hosts': {h.member or h.role: {'namespace': h.netns, 'address': h.address}
                           for h in self.hosts},
                 'bridge': self.bridge_ns, 'subnet': self.subnet,
-                'discovery': (f'server {self.host(SIM_HOST).address}:{DISCOVERY_PORT}'
-                              if self.discovery == 'server' else 'peers'),
+                'discovery': 'peers' if self.server_at is None else f'server {self.server_at}',
                 'loss': faults.loss,
                 'bandwidth': faults.bandwidth,
                 'blackouts': [vars(b) for b in faults.blackouts], 'events': self.events}
